@@ -1,0 +1,1 @@
+"""FMU wrappers of the softarm models, their shared FMI plumbing and the build."""

@@ -1,0 +1,184 @@
+"""Build the softarm FMUs with pythonfmu, then repair their modelDescription.xml.
+
+pythonfmu 0.7 writes no InitialUnknowns, no units, no output dependencies and sets
+``needsExecutionTool="true"`` (see shared/INTEROP.md). :func:`build_fmu` post-processes the archive until
+``fmpy.validation.validate_fmu`` reports nothing. Usage: ``softarm build`` or ``python -m fmus.build``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import shutil
+import sys
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+REPO = Path(__file__).resolve().parent.parent
+FMU_DIR = REPO / "fmus"
+
+# SI base-unit exponents of every unit an FMU may declare (FMI 2.0 BaseUnit attributes)
+BASE_UNITS: dict[str, dict[str, int]] = {
+    "1": {},
+    "s": {"s": 1},
+    "1/s": {"s": -1},
+    "m": {"m": 1},
+    "m/s2": {"m": 1, "s": -2},
+    "kg": {"kg": 1},
+    "kg.m": {"kg": 1, "m": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "Pa": {"kg": 1, "m": -1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/s2": {"rad": 1, "s": -2},
+    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+    "N.m/(rad.s)": {"kg": 1, "m": 2, "s": -3, "rad": -1},
+    "N.s/rad": {"kg": 1, "m": 1, "s": -1, "rad": -1},
+    "N/s": {"kg": 1, "m": 1, "s": -3},
+    "Pa/s": {"kg": 1, "m": -1, "s": -3},
+    "1/rad": {"rad": -1},
+    "1/(N.rad)": {"kg": -1, "m": -1, "s": 2, "rad": -1},
+    "kg.m/(N.s.rad)": {"s": 1, "rad": -1},
+    "kg2.m2/(N.s.rad)": {"kg": 1, "m": 1, "s": 1, "rad": -1},
+}
+# order of the children of fmiModelDescription required by the FMI 2.0 schema
+ELEMENT_ORDER = ("CoSimulation", "UnitDefinitions", "TypeDefinitions", "LogCategories", "DefaultExperiment",
+                 "VendorAnnotations", "ModelVariables", "ModelStructure")
+
+
+class BuildError(RuntimeError):
+    """An FMU could not be built or its model description could not be repaired."""
+
+
+@dataclass(frozen=True)
+class FmuSpec:
+    """What goes into one FMU: its wrapper script, its class and the packages it bundles."""
+
+    script: str
+    class_name: str
+    packages: tuple[str, ...]
+
+
+FMUS = (
+    FmuSpec("fmus/plant_fmu.py", "SoftArmPlant", ("plant",)),
+    FmuSpec("fmus/controller_fmu.py", "SoftArmController", ("controller",)),
+)
+EXPERIMENT = {"startTime": "0.0", "stopTime": "40.0", "stepSize": "0.001"}
+
+
+def build_fmu(spec: FmuSpec, dest_dir: Path) -> Path:
+    """Build one FMU into ``dest_dir`` and repair its model description; return the FMU path."""
+    from pythonfmu import FmuBuilder
+
+    script = REPO / spec.script
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="softarm_build_") as tmp:
+        staging = Path(tmp)
+        # the shared FMI plumbing, alone in its package, byte-identical in every FMU
+        (staging / "fmus").mkdir()
+        for name in ("__init__.py", "slave_base.py"):
+            shutil.copy2(REPO / "fmus" / name, staging / "fmus" / name)
+        project = [staging / "fmus"]
+        for package in spec.packages:
+            shutil.copytree(REPO / package, staging / package, ignore=shutil.ignore_patterns("__pycache__"))
+            project.append(staging / package)
+        fmu = FmuBuilder.build_FMU(
+            script, dest=dest_dir, project_files=project, needsExecutionTool=False,
+            canGetAndSetFMUstate=True, canSerializeFMUstate=True, canHandleVariableCommunicationStepSize=True,
+        )
+    slave_class = getattr(importlib.import_module(Path(spec.script).stem), spec.class_name)
+    _rewrite_model_description(Path(fmu), slave_class.output_dependencies)
+    return Path(fmu)
+
+
+def build_all(dest_dir: Path = FMU_DIR) -> list[Path]:
+    """Build every softarm FMU into ``dest_dir``."""
+    sys.path.insert(0, str(REPO / "fmus"))
+    try:
+        return [build_fmu(spec, dest_dir) for spec in FMUS]
+    finally:
+        sys.path.remove(str(REPO / "fmus"))
+
+
+def repair_model_description(xml: bytes, output_dependencies: dict[str, tuple[str, ...]]) -> bytes:
+    """Return the repaired modelDescription.xml: units, dependencies, InitialUnknowns, flags, experiment."""
+    root = ET.fromstring(xml)
+    cosim = root.find("CoSimulation")
+    for flag, value in (("needsExecutionTool", "false"), ("canGetAndSetFMUstate", "true"),
+                        ("canSerializeFMUstate", "true"), ("canHandleVariableCommunicationStepSize", "true")):
+        cosim.set(flag, value)
+    variables = root.find("ModelVariables").findall("ScalarVariable")
+    index = {v.get("name"): i + 1 for i, v in enumerate(variables)}
+    units = sorted({child.get("unit") for v in variables for child in v if child.get("unit")})
+    unknown = [u for u in units if u not in BASE_UNITS]
+    if unknown:
+        raise BuildError(f"units {unknown} have no entry in fmus.build.BASE_UNITS")
+    for v in variables:
+        if v.get("causality") == "parameter" and v.get("variability") is None:
+            raise BuildError(f"parameter {v.get('name')} has no variability")
+    unit_defs = ET.Element("UnitDefinitions")
+    for unit in units:
+        ET.SubElement(ET.SubElement(unit_defs, "Unit", name=unit), "BaseUnit",
+                      {k: str(e) for k, e in BASE_UNITS[unit].items()})
+    for old in root.findall("UnitDefinitions") + root.findall("DefaultExperiment"):
+        root.remove(old)
+    root.append(unit_defs)
+    root.append(ET.Element("DefaultExperiment", EXPERIMENT))
+    structure = root.find("ModelStructure")
+    for child in list(structure):
+        structure.remove(child)
+    outputs = [v.get("name") for v in variables if v.get("causality") == "output"]
+    out_node = ET.SubElement(structure, "Outputs")
+    for name in outputs:
+        deps = output_dependencies.get(name, ())
+        missing = [d for d in deps if d not in index]
+        if missing:
+            raise BuildError(f"output {name} depends on unknown variables {missing}")
+        attrib = {"index": str(index[name]), "dependencies": " ".join(str(index[d]) for d in deps)}
+        if deps:
+            attrib["dependenciesKind"] = " ".join("dependent" for _ in deps)
+        ET.SubElement(out_node, "Unknown", attrib)
+    initial = ET.SubElement(structure, "InitialUnknowns")
+    for name in outputs:  # initial outputs are calculated from parameters and inputs: no attribute = all
+        ET.SubElement(initial, "Unknown", index=str(index[name]))
+    children = sorted(root, key=lambda e: ELEMENT_ORDER.index(e.tag))
+    for child in list(root):
+        root.remove(child)
+    root.extend(children)
+    for element in root.iter():
+        element.tail = None
+        if element.text is not None and not element.text.strip():
+            element.text = None
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def _rewrite_model_description(fmu: Path, output_dependencies: dict[str, tuple[str, ...]]) -> None:
+    with zipfile.ZipFile(fmu) as archive:
+        entries = [(info, archive.read(info)) for info in archive.infolist()]
+    tmp = fmu.with_suffix(".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
+        for info, data in entries:
+            if info.filename == "modelDescription.xml":
+                data = repair_model_description(data, output_dependencies)
+            archive.writestr(info.filename, data)
+    tmp.replace(fmu)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line: build both FMUs."""
+    parser = argparse.ArgumentParser(prog="softarm build", description="Build the softarm FMUs.")
+    parser.add_argument("--out", type=Path, default=FMU_DIR, help="destination folder (default: fmus/)")
+    args = parser.parse_args(argv)
+    for fmu in build_all(args.out):
+        print(f"built {fmu}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

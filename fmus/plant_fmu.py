@@ -1,0 +1,142 @@
+"""``SoftArmPlant``: the 2-DoF arm with antagonistic McKibben muscles as an FMI 2.0 co-simulation slave.
+
+Thin wrapper: the math is in :mod:`plant`; this class declares the interface (SPEC S12), unpacks the
+variables, calls :func:`plant.simulate.advance` and packs the outputs.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from fmus.slave_base import SoftArmSlave, StepRefused
+from plant.actuator import check_joint_range, clip_pressures, joint_stiffness, joint_torque
+from plant.parameters import ArmParameters, MuscleParameters
+from plant.simulate import advance
+
+PRESSURES = ("P1a", "P1b", "P2a", "P2b")
+EXTERNAL_TORQUES = ("tau_ext1", "tau_ext2")
+STATE = ("q1", "q2", "q1dot", "q2dot")
+INITIAL_STATE = ("q1_0", "q2_0", "q1dot_0", "q2dot_0")
+
+_ARM = ArmParameters()
+_MUSCLE = MuscleParameters()
+# name, default, unit, description
+ARM_PARAMETERS = (
+    ("m1", _ARM.m1, "kg", "mass of link 1"),
+    ("m2", _ARM.m2, "kg", "mass of link 2"),
+    ("l1", _ARM.l1, "m", "length of link 1 (centre of mass at l1/2)"),
+    ("l2", _ARM.l2, "m", "length of link 2 (centre of mass at l2/2)"),
+    ("I1", _ARM.I1, "kg.m2", "moment of inertia of link 1 about its centre of mass"),
+    ("I2", _ARM.I2, "kg.m2", "moment of inertia of link 2 about its centre of mass"),
+    ("g", _ARM.g, "m/s2", "gravity acceleration along -y (q1 = 0 is the horizontal arm)"),
+    ("P_max", _ARM.P_max, "Pa", "highest muscle gauge pressure (relief valve); inputs above are clipped"),
+)
+MUSCLE_PARAMETERS = (
+    ("K", _MUSCLE.K, "1", "Chou-Hannaford constant 3/(4 pi n^2) of joint {i}'s muscles"),
+    ("lmax", _MUSCLE.lmax, "m", "rest (maximum) muscle length of joint {i}"),
+    ("lmin", _MUSCLE.lmin, "m", "zero-force (fully contracted) muscle length of joint {i}"),
+    ("R", _MUSCLE.R, "m", "pulley radius of joint {i}"),
+    ("q_off", _MUSCLE.q_off, "rad", "joint {i} offset: range [q_off, q_off + (lmax - lmin)/R]"),
+)
+INITIAL_VALUES = (0.85, 1.339711, 1.256637, 0.989602)  # SPEC S8.3: on the reference trajectory
+OUTPUTS = (
+    ("q1", "rad", "angle of joint 1 from the horizontal +x axis"),
+    ("q2", "rad", "angle of joint 2 relative to link 1"),
+    ("q1dot", "rad/s", "velocity of joint 1"),
+    ("q2dot", "rad/s", "velocity of joint 2"),
+    ("S1", "N.m/rad", "true stiffness of joint 1 at the current posture with the pressures applied"),
+    ("S2", "N.m/rad", "true stiffness of joint 2 at the current posture with the pressures applied"),
+    ("tau1", "N.m", "elastic muscle torque at joint 1"),
+    ("tau2", "N.m", "elastic muscle torque at joint 2"),
+)
+
+PARAMETER_NAMES = tuple(n for n, *_ in ARM_PARAMETERS) + tuple(
+    f"{n}{i}" for i in (1, 2) for n, *_ in MUSCLE_PARAMETERS
+)
+
+
+def arm_from_values(values: dict[str, float]) -> ArmParameters:
+    """Build the validated :class:`ArmParameters` from FMU parameter values (raises on non-physical ones)."""
+    muscles = [
+        MuscleParameters(**{name: values[f"{name}{i}"] for name, *_ in MUSCLE_PARAMETERS}) for i in (1, 2)
+    ]
+    return ArmParameters(**{name: values[name] for name, *_ in ARM_PARAMETERS}, joint1=muscles[0], joint2=muscles[1])
+
+
+class SoftArmPlant(SoftArmSlave):
+    """2-DoF planar arm, each joint driven by an antagonistic McKibben pair (SPEC S2, S3, S12)."""
+
+    author = "softarm"
+    description = "2-DoF planar arm with antagonistic McKibben muscles (Chou-Hannaford); pressures in, joint state and stiffness out"
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        for name, start, unit, text in ARM_PARAMETERS:
+            self.parameter(name, start, unit, text)
+        for i in (1, 2):
+            for name, start, unit, text in MUSCLE_PARAMETERS:
+                self.parameter(f"{name}{i}", start, unit, text.format(i=i))
+        for name, start, (unit, text) in zip(
+            INITIAL_STATE, INITIAL_VALUES, (("rad", "initial q1"), ("rad", "initial q2"),
+                                            ("rad/s", "initial q1dot"), ("rad/s", "initial q2dot")), strict=True
+        ):
+            self.parameter(name, start, unit, text)
+        self.parameter("h_max", 1e-3, "s", "longest RK4 sub-step; each communication step uses ceil(step/h_max) equal sub-steps")
+        for name in PRESSURES:
+            self.real_input(name, 0.0, "Pa", f"gauge pressure of muscle {name[1:]}, clipped into [0, P_max]")
+        for i, name in enumerate(EXTERNAL_TORQUES, start=1):
+            self.real_input(name, 0.0, "N.m", f"external torque at joint {i}")
+        for name, unit, text in OUTPUTS:
+            self.real_output(name, unit, text)
+        self.arm: ArmParameters | None = None
+        self.applied = np.zeros(4)
+        self.clipping = [False] * 4
+
+    def initialize(self) -> None:
+        self.arm = arm_from_values(dict(zip(PARAMETER_NAMES, self.values(PARAMETER_NAMES), strict=True)))
+        if not self.h_max > 0.0:
+            raise StepRefused(f"h_max = {self.h_max!r} s is not allowed: it must be > 0")
+        state = self.finite_inputs(INITIAL_STATE)
+        check_joint_range(state[:2], self.arm)
+        self.clipping = [False] * 4
+        self.applied = self._applied_pressures()
+        self._publish(np.array(state))
+
+    def step(self, current_time: float, step_size: float) -> None:
+        x = np.array(self.values(STATE), dtype=float)
+        self.applied = self._applied_pressures()
+        tau_ext = self.finite_inputs(EXTERNAL_TORQUES)
+        x_new = advance(x, self.applied, tau_ext, step_size, self.h_max, self.arm)
+        try:
+            check_joint_range(x_new[:2], self.arm)
+        except ValueError as err:
+            raise StepRefused(f"at t = {current_time + step_size:.9g} s {err}") from err
+        if not np.all(np.isfinite(x_new)):
+            raise StepRefused(f"the state became non-finite at t = {current_time + step_size:.9g} s: {x_new}")
+        self._publish(x_new)
+
+    def _applied_pressures(self) -> np.ndarray:
+        applied, clipped = clip_pressures(self.finite_inputs(PRESSURES), self.arm)
+        for j, name in enumerate(PRESSURES):
+            if clipped[j] and not self.clipping[j]:
+                self.warn(f"input {name} = {getattr(self, name)!r} Pa is outside [0, {self.arm.P_max:g}] Pa; "
+                          "applied clipped (logged once until it is back in range)")
+            self.clipping[j] = bool(clipped[j])
+        return applied
+
+    def _publish(self, x: np.ndarray) -> None:
+        self.q1, self.q2, self.q1dot, self.q2dot = (float(v) for v in x)
+        # outputs at t_k use the pressures held over the interval that ended at t_k (no feedthrough)
+        self.S1, self.S2 = (float(v) for v in joint_stiffness(x[:2], self.applied, self.arm))
+        self.tau1, self.tau2 = (float(v) for v in joint_torque(x[:2], self.applied, self.arm))
+
+    def extra_state(self) -> dict[str, Any]:
+        return {"applied": [float(v) for v in self.applied], "clipping": list(self.clipping)}
+
+    def restore_extra_state(self, state: dict[str, Any]) -> None:
+        self.applied = np.array(state["applied"], dtype=float)
+        self.clipping = [bool(v) for v in state["clipping"]]
+        if self.initialized:
+            self.arm = arm_from_values(dict(zip(PARAMETER_NAMES, self.values(PARAMETER_NAMES), strict=True)))

@@ -1,0 +1,182 @@
+"""FMI plumbing shared by the softarm FMUs: variable declaration with units, time guard, errors, state.
+
+This module is bundled (byte-identical) into every softarm FMU as ``fmus/slave_base.py``; the model
+math lives in ``plant/`` and ``controller/``. It imports pythonfmu and the standard library only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+from xml.etree.ElementTree import Element
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Status
+
+# relative tolerance when comparing a host's communication point with the FMU's own time
+TIME_TOLERANCE = 1e-9
+
+
+class StepRefused(Exception):
+    """A communication step cannot be taken; the message is logged as fmi2Error."""
+
+
+class UnitReal(Real):
+    """A Real variable that also writes its ``unit`` attribute into the model description."""
+
+    def __init__(self, name: str, unit: str | None = None, **kwargs: Any) -> None:
+        super().__init__(name, **kwargs)
+        self.unit = unit
+
+    def to_xml(self) -> Element:
+        node = super().to_xml()
+        if self.unit:
+            node[0].set("unit", self.unit)
+        return node
+
+
+class SoftArmSlave(Fmi2Slave):
+    """Base of the softarm slaves: declaration helpers, checked time, logged errors, full FMU state.
+
+    Subclasses implement :meth:`initialize` (called at exitInitializationMode) and :meth:`step`
+    (called by doStep with the checked time), both free to raise :class:`StepRefused` or
+    ``ValueError`` subclasses; the message is logged with status fmi2Error and the call fails.
+    Subclasses list the attributes that complete the FMU state in :meth:`extra_state` /
+    :meth:`restore_extra_state`.
+    """
+
+    #: output name -> names of the inputs it depends on directly (missing: depends on none)
+    output_dependencies: dict[str, tuple[str, ...]] = {}  # noqa: RUF012  (read-only class data)
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.start_time = 0.0
+        self.time = 0.0
+        self.step_count = 0
+        self.initialized = False
+
+    # ------------------------------------------------------------------ declarations
+    def parameter(self, name: str, start: float, unit: str | None, description: str, *, tunable: bool = False) -> None:
+        """Declare a Real parameter (fixed unless ``tunable``) and set its start value."""
+        setattr(self, name, float(start))
+        variability = Fmi2Variability.tunable if tunable else Fmi2Variability.fixed
+        self.register_variable(UnitReal(name, unit=unit, causality=Fmi2Causality.parameter,
+                                        variability=variability, description=description))
+
+    def integer_parameter(self, name: str, start: int, description: str) -> None:
+        """Declare a fixed Integer parameter."""
+        setattr(self, name, int(start))
+        self.register_variable(Integer(name, causality=Fmi2Causality.parameter,
+                                       variability=Fmi2Variability.fixed, description=description))
+
+    def string_parameter(self, name: str, start: str, description: str) -> None:
+        """Declare a fixed String parameter (an option such as ``stiffness_source``)."""
+        setattr(self, name, str(start))
+        self.register_variable(String(name, causality=Fmi2Causality.parameter,
+                                      variability=Fmi2Variability.fixed, description=description))
+
+    def real_input(self, name: str, start: float, unit: str | None, description: str) -> None:
+        """Declare a continuous Real input."""
+        setattr(self, name, float(start))
+        self.register_variable(UnitReal(name, unit=unit, causality=Fmi2Causality.input,
+                                        variability=Fmi2Variability.continuous, description=description))
+
+    def real_output(self, name: str, unit: str | None, description: str, *, discrete: bool = False) -> None:
+        """Declare a Real output (``discrete`` for values that change only at communication points)."""
+        setattr(self, name, 0.0)
+        variability = Fmi2Variability.discrete if discrete else Fmi2Variability.continuous
+        self.register_variable(UnitReal(name, unit=unit, causality=Fmi2Causality.output,
+                                        variability=variability, description=description))
+
+    def integer_output(self, name: str, description: str) -> None:
+        """Declare a discrete Integer output (a counter)."""
+        setattr(self, name, 0)
+        self.register_variable(Integer(name, causality=Fmi2Causality.output,
+                                       variability=Fmi2Variability.discrete, description=description))
+
+    def values(self, names: tuple[str, ...]) -> tuple[Any, ...]:
+        """Current values of the named variables."""
+        return tuple(getattr(self, n) for n in names)
+
+    def finite_inputs(self, names: tuple[str, ...]) -> tuple[float, ...]:
+        """Values of the named Real inputs; :class:`StepRefused` names the first NaN or infinite one."""
+        vals = tuple(float(getattr(self, n)) for n in names)
+        for name, value in zip(names, vals, strict=True):
+            if not math.isfinite(value):
+                raise StepRefused(f"input {name} = {value!r} at t = {self.time:.9g} s: inputs must be finite")
+        return vals
+
+    # ------------------------------------------------------------------ FMI calls
+    def setup_experiment(self, start_time: float, stop_time: float | None, tolerance: float | None) -> None:
+        self.start_time = float(start_time)
+        self.time = float(start_time)
+
+    def exit_initialization_mode(self) -> None:
+        self.step_count = 0
+        self.time = self.start_time
+        self._guarded("exitInitializationMode", self.initialize)
+        self.initialized = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        expected = self.time
+        if not (step_size > 0.0 and math.isfinite(step_size)):
+            return self._refuse(f"doStep at t = {current_time!r} s: step size {step_size!r} s must be > 0")
+        if abs(current_time - expected) > TIME_TOLERANCE * max(1.0, abs(expected)):
+            return self._refuse(
+                f"doStep at t = {current_time!r} s, but this FMU is at t = {expected!r} s: "
+                "communication points must follow each other (no rollback without fmi2SetFMUstate)"
+            )
+        try:
+            self.step(current_time, step_size)
+        except (StepRefused, ValueError, ArithmeticError) as err:
+            return self._refuse(f"doStep({current_time:.9g} s, {step_size:.9g} s) failed: {err}")
+        self.step_count += 1
+        self.time = current_time + step_size
+        return True
+
+    def _guarded(self, call: str, function: Callable[[], None]) -> None:
+        try:
+            function()
+        except (StepRefused, ValueError, ArithmeticError) as err:
+            self.log(f"{call} failed: {err}", Fmi2Status.error)
+            raise StepRefused(f"{call} failed: {err}") from err
+
+    def _refuse(self, message: str) -> bool:
+        self.log(message, Fmi2Status.error)
+        return False
+
+    def warn(self, message: str) -> None:
+        """Log a warning at the current time."""
+        self.log(f"t = {self.time:.9g} s: {message}", Fmi2Status.warning)
+
+    # ------------------------------------------------------------------ hooks
+    def initialize(self) -> None:
+        """Validate parameters and compute the initial outputs (exitInitializationMode)."""
+
+    def step(self, current_time: float, step_size: float) -> None:  # pragma: no cover - abstract
+        """Advance from ``current_time`` by ``step_size`` [s]."""
+        raise NotImplementedError
+
+    def extra_state(self) -> dict[str, Any]:
+        """JSON-serialisable internal state that is not held in a registered variable."""
+        return {}
+
+    def restore_extra_state(self, state: dict[str, Any]) -> None:
+        """Inverse of :meth:`extra_state`."""
+
+    # ------------------------------------------------------------------ FMU state
+    def _get_fmu_state(self) -> dict[str, Any]:
+        state = super()._get_fmu_state()
+        state["__base__"] = [self.start_time, self.time, self.step_count, self.initialized]
+        state["__extra__"] = self.extra_state()
+        return state
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        base = state.pop("__base__")
+        extra = state.pop("__extra__")
+        super()._set_fmu_state(state)
+        self.start_time, self.time, self.step_count, self.initialized = (
+            float(base[0]), float(base[1]), int(base[2]), bool(base[3]))
+        self.restore_extra_state(extra)

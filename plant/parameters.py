@@ -1,0 +1,145 @@
+"""Physical parameters of the arm and its antagonistic McKibben muscles (SPEC S8.1, S8.2)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from functools import cached_property
+
+import numpy as np
+
+
+class PlantParameterError(ValueError):
+    """A plant parameter has a non-physical value; the message names it, its value and the allowed range."""
+
+
+def _require_positive(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0.0):
+        raise PlantParameterError(f"{name} = {value!r} is not allowed: it must be finite and > 0")
+
+
+@dataclass(frozen=True)
+class MuscleParameters:
+    """One antagonistic muscle pair on a pulley (Chou–Hannaford model, SPEC S3).
+
+    Parameters
+    ----------
+    K : float
+        Dimensionless Chou–Hannaford constant, ``3/(4 pi n^2)`` [-].
+    lmax : float
+        Rest (uninflated, maximum) muscle length [m].
+    lmin : float
+        Zero-force (fully contracted) muscle length [m].
+    R : float
+        Pulley radius [m].
+    q_off : float
+        Joint offset: the joint range is ``[q_off, q_off + (lmax - lmin)/R]`` [rad].
+    """
+
+    K: float = 0.04
+    lmax: float = 0.300
+    lmin: float = 0.225
+    R: float = 0.04
+    q_off: float = 0.0
+
+    def validate(self, prefix: str = "") -> None:
+        """Raise :class:`PlantParameterError` for a non-physical value."""
+        for name in ("K", "lmax", "lmin", "R"):
+            _require_positive(prefix + name, getattr(self, name))
+        if not math.isfinite(self.q_off):
+            raise PlantParameterError(f"{prefix}q_off = {self.q_off!r} is not allowed: it must be finite")
+        if self.lmin >= self.lmax:
+            raise PlantParameterError(
+                f"{prefix}lmin = {self.lmin!r} m is not allowed: it must be < {prefix}lmax = {self.lmax!r} m"
+            )
+
+    @property
+    def k(self) -> float:
+        """Torque constant ``K R`` [m]."""
+        return self.K * self.R
+
+    @property
+    def q_lo(self) -> float:
+        """Lower end of the admissible joint range, where muscle b is at ``lmin`` [rad]."""
+        return self.q_off
+
+    @property
+    def q_hi(self) -> float:
+        """Upper end of the admissible joint range, where muscle a is at ``lmin`` [rad]."""
+        return self.q_off + (self.lmax - self.lmin) / self.R
+
+
+@dataclass(frozen=True)
+class ArmParameters:
+    """Rigid 2-DoF planar arm (SPEC S2) with one muscle pair per joint.
+
+    Parameters
+    ----------
+    m1, m2 : float
+        Link masses [kg].
+    l1, l2 : float
+        Link lengths [m]; each centre of mass is at mid-link.
+    I1, I2 : float
+        Link moments of inertia about their own centre of mass [kg m^2].
+    g : float
+        Gravity acceleration along -y [m/s^2]; 0 is allowed (horizontal plane).
+    joint1, joint2 : MuscleParameters
+        Muscle pairs of joints 1 and 2.
+    P_max : float
+        Highest gauge pressure a muscle accepts (relief valve) [Pa].
+    """
+
+    m1: float = 1.2
+    m2: float = 0.8
+    l1: float = 0.30
+    l2: float = 0.25
+    I1: float = 1.2 * 0.30**2 / 12.0
+    I2: float = 0.8 * 0.25**2 / 12.0
+    g: float = 9.81
+    joint1: MuscleParameters = field(default_factory=MuscleParameters)
+    joint2: MuscleParameters = field(default_factory=MuscleParameters)
+    P_max: float = 6.0e5
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise :class:`PlantParameterError` naming the first non-physical parameter."""
+        for name in ("m1", "m2", "l1", "l2", "I1", "I2", "P_max"):
+            _require_positive(name, getattr(self, name))
+        if not (math.isfinite(self.g) and self.g >= 0.0):
+            raise PlantParameterError(f"g = {self.g!r} is not allowed: it must be finite and >= 0")
+        self.joint1.validate("joint1.")
+        self.joint2.validate("joint2.")
+
+    @property
+    def muscles(self) -> tuple[MuscleParameters, MuscleParameters]:
+        """The muscle pairs of joints 1 and 2."""
+        return (self.joint1, self.joint2)
+
+    @cached_property
+    def base_tuple(self) -> tuple[float, float, float, float, float]:
+        """Base parameters ``a1..a5`` as plain floats, computed once (hot path of the integrator)."""
+        lc1, lc2 = self.l1 / 2.0, self.l2 / 2.0
+        return (
+            self.I1 + self.m1 * lc1**2 + self.I2 + self.m2 * (self.l1**2 + lc2**2),
+            self.I2 + self.m2 * lc2**2,
+            self.m2 * self.l1 * lc2,
+            (self.m1 * lc1 + self.m2 * self.l1) * self.g,
+            self.m2 * lc2 * self.g,
+        )
+
+    def base_parameters(self) -> np.ndarray:
+        """Base parameters ``a1..a5`` of the linear parameterisation (SPEC S2.3).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``[a1, a2, a3]`` in kg m^2 followed by ``[a4, a5]`` in N m.
+        """
+        return np.array(self.base_tuple)
+
+
+def scalar_field_names() -> tuple[str, ...]:
+    """Names of the arm's own scalar fields (not the muscle pairs), in declaration order."""
+    return tuple(f.name for f in fields(ArmParameters) if f.name not in ("joint1", "joint2"))

@@ -1,0 +1,117 @@
+"""State derivative and fixed-step RK4 integration of the arm with pressures held constant (ZOH).
+
+The state is ``x = [q1, q2, q1dot, q2dot]`` [rad, rad, rad/s, rad/s].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from plant.actuator import pair_potential, pair_torque
+from plant.dynamics import gravity_potential, joint_acceleration, kinetic_energy
+from plant.parameters import ArmParameters
+
+State = tuple[float, float, float, float]
+
+
+def _derivative(
+    x: State, P: tuple[float, float, float, float], tau_ext: tuple[float, float], p: ArmParameters
+) -> State:
+    q1, q2, v1, v2 = x
+    tau1 = pair_torque(q1, P[0], P[1], p.joint1) + tau_ext[0]
+    tau2 = pair_torque(q2, P[2], P[3], p.joint2) + tau_ext[1]
+    acc1, acc2 = joint_acceleration(q1, q2, v1, v2, tau1, tau2, p)
+    return (v1, v2, acc1, acc2)
+
+
+def state_derivative(x: ArrayLike, P: ArrayLike, tau_ext: ArrayLike, p: ArmParameters) -> np.ndarray:
+    """``x' = [q', B^-1 (tau(q, P) + tau_ext - C q' - G)]``.
+
+    Parameters
+    ----------
+    x : array_like, shape (4,)
+        State ``[q1, q2, q1dot, q2dot]`` [rad, rad/s].
+    P : array_like, shape (4,)
+        Applied pressures ``[P1a, P1b, P2a, P2b]`` [Pa].
+    tau_ext : array_like, shape (2,)
+        External joint torques [N m].
+    p : ArmParameters
+        Arm parameters.
+    """
+    return np.array(_derivative(_as_state(x), _as4(P), _as2(tau_ext), p))
+
+
+def _as_state(x: ArrayLike) -> State:
+    return (float(x[0]), float(x[1]), float(x[2]), float(x[3]))
+
+
+def _as4(P: ArrayLike) -> tuple[float, float, float, float]:
+    return (float(P[0]), float(P[1]), float(P[2]), float(P[3]))
+
+
+def _as2(v: ArrayLike) -> tuple[float, float]:
+    return (float(v[0]), float(v[1]))
+
+
+def _rk4(x: State, P: tuple, tau_ext: tuple, h: float, p: ArmParameters) -> State:
+    k1 = _derivative(x, P, tau_ext, p)
+    k2 = _derivative(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1, strict=True)), P, tau_ext, p)
+    k3 = _derivative(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2, strict=True)), P, tau_ext, p)
+    k4 = _derivative(tuple(xi + h * ki for xi, ki in zip(x, k3, strict=True)), P, tau_ext, p)
+    return tuple(
+        xi + (h / 6.0) * (a + 2.0 * b + 2.0 * c + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4, strict=True)
+    )
+
+
+def rk4_step(x: ArrayLike, P: ArrayLike, tau_ext: ArrayLike, h: float, p: ArmParameters) -> np.ndarray:
+    """One classical RK4 step of length ``h`` [s] with ``P`` and ``tau_ext`` held constant."""
+    return np.array(_rk4(_as_state(x), _as4(P), _as2(tau_ext), h, p))
+
+
+def substep_count(dt: float, h_max: float) -> int:
+    """Number of equal RK4 sub-steps, each no longer than ``h_max``, that cover ``dt`` [s]."""
+    # the relative slack keeps dt = n * h_max (up to rounding) at n sub-steps, not n + 1
+    return max(1, math.ceil(dt / h_max * (1.0 - 1e-12)))
+
+
+def advance(
+    x: ArrayLike, P: ArrayLike, tau_ext: ArrayLike, dt: float, h_max: float, p: ArmParameters
+) -> np.ndarray:
+    """Integrate over ``dt`` [s] with ``ceil(dt/h_max)`` equal RK4 sub-steps, inputs held (ZOH).
+
+    Parameters
+    ----------
+    x : array_like, shape (4,)
+        State at the start of the interval [rad, rad/s].
+    P : array_like, shape (4,)
+        Applied pressures [Pa], already inside ``[0, P_max]``.
+    tau_ext : array_like, shape (2,)
+        External joint torques [N m].
+    dt : float
+        Interval length [s], > 0.
+    h_max : float
+        Longest allowed sub-step [s], > 0.
+    p : ArmParameters
+        Arm parameters.
+
+    Returns
+    -------
+    numpy.ndarray
+        State at the end of the interval.
+    """
+    n = substep_count(dt, h_max)
+    h = dt / n
+    state, pressures, torques = _as_state(x), _as4(P), _as2(tau_ext)
+    for _ in range(n):
+        state = _rk4(state, pressures, torques, h, p)
+    return np.array(state)
+
+
+def total_energy(x: ArrayLike, P: ArrayLike, p: ArmParameters) -> float:
+    """Kinetic + gravity + muscle elastic energy [J] at constant pressures ``P`` [Pa] (no external torque)."""
+    q, v = (float(x[0]), float(x[1])), (float(x[2]), float(x[3]))
+    muscles = sum(pair_potential(q[i], float(P[2 * i]), float(P[2 * i + 1]), m) for i, m in enumerate(p.muscles))
+    return kinetic_energy(q, v, p) + gravity_potential(q, p) + muscles
