@@ -47,8 +47,16 @@ BASE_UNITS: dict[str, dict[str, int]] = {
     "kg2.m2/(N.s.rad)": {"kg": 1, "m": 1, "s": 1, "rad": -1},
 }
 # order of the children of fmiModelDescription required by the FMI 2.0 schema
-ELEMENT_ORDER = ("CoSimulation", "UnitDefinitions", "TypeDefinitions", "LogCategories", "DefaultExperiment",
-                 "VendorAnnotations", "ModelVariables", "ModelStructure")
+ELEMENT_ORDER = (
+    "CoSimulation",
+    "UnitDefinitions",
+    "TypeDefinitions",
+    "LogCategories",
+    "DefaultExperiment",
+    "VendorAnnotations",
+    "ModelVariables",
+    "ModelStructure",
+)
 
 
 class BuildError(RuntimeError):
@@ -88,8 +96,13 @@ def build_fmu(spec: FmuSpec, dest_dir: Path) -> Path:
             shutil.copytree(REPO / package, staging / package, ignore=shutil.ignore_patterns("__pycache__"))
             project.append(staging / package)
         fmu = FmuBuilder.build_FMU(
-            script, dest=dest_dir, project_files=project, needsExecutionTool=False,
-            canGetAndSetFMUstate=True, canSerializeFMUstate=True, canHandleVariableCommunicationStepSize=True,
+            script,
+            dest=dest_dir,
+            project_files=project,
+            needsExecutionTool=False,
+            canGetAndSetFMUstate=True,
+            canSerializeFMUstate=True,
+            canHandleVariableCommunicationStepSize=True,
         )
     slave_class = getattr(importlib.import_module(Path(spec.script).stem), spec.class_name)
     _rewrite_model_description(Path(fmu), slave_class.output_dependencies)
@@ -109,8 +122,12 @@ def repair_model_description(xml: bytes, output_dependencies: dict[str, tuple[st
     """Return the repaired modelDescription.xml: units, dependencies, InitialUnknowns, flags, experiment."""
     root = ET.fromstring(xml)
     cosim = root.find("CoSimulation")
-    for flag, value in (("needsExecutionTool", "false"), ("canGetAndSetFMUstate", "true"),
-                        ("canSerializeFMUstate", "true"), ("canHandleVariableCommunicationStepSize", "true")):
+    for flag, value in (
+        ("needsExecutionTool", "false"),
+        ("canGetAndSetFMUstate", "true"),
+        ("canSerializeFMUstate", "true"),
+        ("canHandleVariableCommunicationStepSize", "true"),
+    ):
         cosim.set(flag, value)
     variables = root.find("ModelVariables").findall("ScalarVariable")
     index = {v.get("name"): i + 1 for i, v in enumerate(variables)}
@@ -123,8 +140,11 @@ def repair_model_description(xml: bytes, output_dependencies: dict[str, tuple[st
             raise BuildError(f"parameter {v.get('name')} has no variability")
     unit_defs = ET.Element("UnitDefinitions")
     for unit in units:
-        ET.SubElement(ET.SubElement(unit_defs, "Unit", name=unit), "BaseUnit",
-                      {k: str(e) for k, e in BASE_UNITS[unit].items()})
+        ET.SubElement(
+            ET.SubElement(unit_defs, "Unit", name=unit),
+            "BaseUnit",
+            {k: str(e) for k, e in BASE_UNITS[unit].items()},
+        )
     for old in root.findall("UnitDefinitions") + root.findall("DefaultExperiment"):
         root.remove(old)
     root.append(unit_defs)

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from fmus.slave_base import SoftArmSlave, StepRefused
+from fmus.slave_base import SlaveCallError, SoftArmSlave
 from plant.actuator import check_joint_range, clip_pressures, joint_stiffness, joint_torque
 from plant.parameters import ArmParameters, MuscleParameters
 from plant.simulate import advance
@@ -62,14 +62,19 @@ def arm_from_values(values: dict[str, float]) -> ArmParameters:
     muscles = [
         MuscleParameters(**{name: values[f"{name}{i}"] for name, *_ in MUSCLE_PARAMETERS}) for i in (1, 2)
     ]
-    return ArmParameters(**{name: values[name] for name, *_ in ARM_PARAMETERS}, joint1=muscles[0], joint2=muscles[1])
+    return ArmParameters(
+        **{name: values[name] for name, *_ in ARM_PARAMETERS}, joint1=muscles[0], joint2=muscles[1]
+    )
 
 
 class SoftArmPlant(SoftArmSlave):
     """2-DoF planar arm, each joint driven by an antagonistic McKibben pair (SPEC S2, S3, S12)."""
 
     author = "softarm"
-    description = "2-DoF planar arm with antagonistic McKibben muscles (Chou-Hannaford); pressures in, joint state and stiffness out"
+    description = (
+        "2-DoF planar arm with antagonistic McKibben muscles (Chou-Hannaford); "
+        "pressures in, joint state and stiffness out"
+    )
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -79,11 +84,23 @@ class SoftArmPlant(SoftArmSlave):
             for name, start, unit, text in MUSCLE_PARAMETERS:
                 self.parameter(f"{name}{i}", start, unit, text.format(i=i))
         for name, start, (unit, text) in zip(
-            INITIAL_STATE, INITIAL_VALUES, (("rad", "initial q1"), ("rad", "initial q2"),
-                                            ("rad/s", "initial q1dot"), ("rad/s", "initial q2dot")), strict=True
+            INITIAL_STATE,
+            INITIAL_VALUES,
+            (
+                ("rad", "initial q1"),
+                ("rad", "initial q2"),
+                ("rad/s", "initial q1dot"),
+                ("rad/s", "initial q2dot"),
+            ),
+            strict=True,
         ):
             self.parameter(name, start, unit, text)
-        self.parameter("h_max", 1e-3, "s", "longest RK4 sub-step; each communication step uses ceil(step/h_max) equal sub-steps")
+        self.parameter(
+            "h_max",
+            1e-3,
+            "s",
+            "longest RK4 sub-step; each communication step uses ceil(step/h_max) equal sub-steps",
+        )
         for name in PRESSURES:
             self.real_input(name, 0.0, "Pa", f"gauge pressure of muscle {name[1:]}, clipped into [0, P_max]")
         for i, name in enumerate(EXTERNAL_TORQUES, start=1):
@@ -97,7 +114,7 @@ class SoftArmPlant(SoftArmSlave):
     def initialize(self) -> None:
         self.arm = arm_from_values(dict(zip(PARAMETER_NAMES, self.values(PARAMETER_NAMES), strict=True)))
         if not self.h_max > 0.0:
-            raise StepRefused(f"h_max = {self.h_max!r} s is not allowed: it must be > 0")
+            raise SlaveCallError(f"h_max = {self.h_max!r} s is not allowed: it must be > 0")
         state = self.finite_inputs(INITIAL_STATE)
         check_joint_range(state[:2], self.arm)
         self.clipping = [False] * 4
@@ -112,17 +129,21 @@ class SoftArmPlant(SoftArmSlave):
         try:
             check_joint_range(x_new[:2], self.arm)
         except ValueError as err:
-            raise StepRefused(f"at t = {current_time + step_size:.9g} s {err}") from err
+            raise SlaveCallError(f"at t = {current_time + step_size:.9g} s {err}") from err
         if not np.all(np.isfinite(x_new)):
-            raise StepRefused(f"the state became non-finite at t = {current_time + step_size:.9g} s: {x_new}")
+            raise SlaveCallError(
+                f"the state became non-finite at t = {current_time + step_size:.9g} s: {x_new}"
+            )
         self._publish(x_new)
 
     def _applied_pressures(self) -> np.ndarray:
         applied, clipped = clip_pressures(self.finite_inputs(PRESSURES), self.arm)
         for j, name in enumerate(PRESSURES):
             if clipped[j] and not self.clipping[j]:
-                self.warn(f"input {name} = {getattr(self, name)!r} Pa is outside [0, {self.arm.P_max:g}] Pa; "
-                          "applied clipped (logged once until it is back in range)")
+                self.warn(
+                    f"input {name} = {getattr(self, name)!r} Pa is outside [0, {self.arm.P_max:g}] Pa; "
+                    "applied clipped (logged once until it is back in range)"
+                )
             self.clipping[j] = bool(clipped[j])
         return applied
 

@@ -18,7 +18,7 @@ from pythonfmu.enums import Fmi2Status
 TIME_TOLERANCE = 1e-9
 
 
-class StepRefused(Exception):
+class SlaveCallError(Exception):
     """A communication step cannot be taken; the message is logged as fmi2Error."""
 
 
@@ -40,7 +40,7 @@ class SoftArmSlave(Fmi2Slave):
     """Base of the softarm slaves: declaration helpers, checked time, logged errors, full FMU state.
 
     Subclasses implement :meth:`initialize` (called at exitInitializationMode) and :meth:`step`
-    (called by doStep with the checked time), both free to raise :class:`StepRefused` or
+    (called by doStep with the checked time), both free to raise :class:`SlaveCallError` or
     ``ValueError`` subclasses; the message is logged with status fmi2Error and the call fails.
     Subclasses list the attributes that complete the FMU state in :meth:`extra_state` /
     :meth:`restore_extra_state`.
@@ -57,54 +57,97 @@ class SoftArmSlave(Fmi2Slave):
         self.initialized = False
 
     # ------------------------------------------------------------------ declarations
-    def parameter(self, name: str, start: float, unit: str | None, description: str, *, tunable: bool = False) -> None:
+    def parameter(
+        self, name: str, start: float, unit: str | None, description: str, *, tunable: bool = False
+    ) -> None:
         """Declare a Real parameter (fixed unless ``tunable``) and set its start value."""
         setattr(self, name, float(start))
         variability = Fmi2Variability.tunable if tunable else Fmi2Variability.fixed
-        self.register_variable(UnitReal(name, unit=unit, causality=Fmi2Causality.parameter,
-                                        variability=variability, description=description))
+        self.register_variable(
+            UnitReal(
+                name,
+                unit=unit,
+                causality=Fmi2Causality.parameter,
+                variability=variability,
+                description=description,
+            )
+        )
 
     def integer_parameter(self, name: str, start: int, description: str) -> None:
         """Declare a fixed Integer parameter."""
         setattr(self, name, int(start))
-        self.register_variable(Integer(name, causality=Fmi2Causality.parameter,
-                                       variability=Fmi2Variability.fixed, description=description))
+        self.register_variable(
+            Integer(
+                name,
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description=description,
+            )
+        )
 
     def string_parameter(self, name: str, start: str, description: str) -> None:
         """Declare a fixed String parameter (an option such as ``stiffness_source``)."""
         setattr(self, name, str(start))
-        self.register_variable(String(name, causality=Fmi2Causality.parameter,
-                                      variability=Fmi2Variability.fixed, description=description))
+        self.register_variable(
+            String(
+                name,
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description=description,
+            )
+        )
 
     def real_input(self, name: str, start: float, unit: str | None, description: str) -> None:
         """Declare a continuous Real input."""
         setattr(self, name, float(start))
-        self.register_variable(UnitReal(name, unit=unit, causality=Fmi2Causality.input,
-                                        variability=Fmi2Variability.continuous, description=description))
+        self.register_variable(
+            UnitReal(
+                name,
+                unit=unit,
+                causality=Fmi2Causality.input,
+                variability=Fmi2Variability.continuous,
+                description=description,
+            )
+        )
 
     def real_output(self, name: str, unit: str | None, description: str, *, discrete: bool = False) -> None:
         """Declare a Real output (``discrete`` for values that change only at communication points)."""
         setattr(self, name, 0.0)
         variability = Fmi2Variability.discrete if discrete else Fmi2Variability.continuous
-        self.register_variable(UnitReal(name, unit=unit, causality=Fmi2Causality.output,
-                                        variability=variability, description=description))
+        self.register_variable(
+            UnitReal(
+                name,
+                unit=unit,
+                causality=Fmi2Causality.output,
+                variability=variability,
+                description=description,
+            )
+        )
 
     def integer_output(self, name: str, description: str) -> None:
         """Declare a discrete Integer output (a counter)."""
         setattr(self, name, 0)
-        self.register_variable(Integer(name, causality=Fmi2Causality.output,
-                                       variability=Fmi2Variability.discrete, description=description))
+        self.register_variable(
+            Integer(
+                name,
+                causality=Fmi2Causality.output,
+                variability=Fmi2Variability.discrete,
+                description=description,
+            )
+        )
 
     def values(self, names: tuple[str, ...]) -> tuple[Any, ...]:
         """Current values of the named variables."""
         return tuple(getattr(self, n) for n in names)
 
     def finite_inputs(self, names: tuple[str, ...]) -> tuple[float, ...]:
-        """Values of the named Real inputs; :class:`StepRefused` names the first NaN or infinite one."""
+        """Values of the named Real inputs; :class:`SlaveCallError` names the first NaN or infinite one."""
         vals = tuple(float(getattr(self, n)) for n in names)
         for name, value in zip(names, vals, strict=True):
             if not math.isfinite(value):
-                raise StepRefused(f"input {name} = {value!r} at t = {self.time:.9g} s: inputs must be finite")
+                raise SlaveCallError(
+                    f"input {name} = {value!r} at t = {self.time:.9g} s: inputs must be finite"
+                )
         return vals
 
     # ------------------------------------------------------------------ FMI calls
@@ -129,7 +172,7 @@ class SoftArmSlave(Fmi2Slave):
             )
         try:
             self.step(current_time, step_size)
-        except (StepRefused, ValueError, ArithmeticError) as err:
+        except (SlaveCallError, ValueError, ArithmeticError) as err:
             return self._refuse(f"doStep({current_time:.9g} s, {step_size:.9g} s) failed: {err}")
         self.step_count += 1
         self.time = current_time + step_size
@@ -138,9 +181,9 @@ class SoftArmSlave(Fmi2Slave):
     def _guarded(self, call: str, function: Callable[[], None]) -> None:
         try:
             function()
-        except (StepRefused, ValueError, ArithmeticError) as err:
+        except (SlaveCallError, ValueError, ArithmeticError) as err:
             self.log(f"{call} failed: {err}", Fmi2Status.error)
-            raise StepRefused(f"{call} failed: {err}") from err
+            raise SlaveCallError(f"{call} failed: {err}") from err
 
     def _refuse(self, message: str) -> bool:
         self.log(message, Fmi2Status.error)
@@ -178,5 +221,9 @@ class SoftArmSlave(Fmi2Slave):
         extra = state.pop("__extra__")
         super()._set_fmu_state(state)
         self.start_time, self.time, self.step_count, self.initialized = (
-            float(base[0]), float(base[1]), int(base[2]), bool(base[3]))
+            float(base[0]),
+            float(base[1]),
+            int(base[2]),
+            bool(base[3]),
+        )
         self.restore_extra_state(extra)

@@ -1,7 +1,8 @@
 """Antagonistic McKibben muscle pairs (Chou–Hannaford, SPEC S3): torque and passive stiffness.
 
 Muscle a is the agonist for positive q: ``l_a = lmax - R (q - q_off)``, ``l_b = lmin + R (q - q_off)``,
-``F = K (l^2 - lmin^2) P``, ``tau = K R (phi_a P_a - phi_b P_b)``, ``S = -dtau/dq = 2 K R^2 (l_a P_a + l_b P_b)``.
+``F = K (l^2 - lmin^2) P``, ``tau = K R (phi_a P_a - phi_b P_b)``,
+``S = -dtau/dq = 2 K R^2 (l_a P_a + l_b P_b)``.
 """
 
 from __future__ import annotations
@@ -73,14 +74,19 @@ def actuator_matrix(q: ArrayLike, p: ArmParameters) -> np.ndarray:
 
 def joint_torque(q: ArrayLike, P: ArrayLike, p: ArmParameters) -> np.ndarray:
     """Elastic joint torques ``K Phi(q) P`` [N m] for pressures ``P = [P1a, P1b, P2a, P2b]`` [Pa]."""
-    return np.array([pair_torque(float(q[i]), float(P[2 * i]), float(P[2 * i + 1]), m)
-                     for i, m in enumerate(p.muscles)])
+    return np.array(
+        [pair_torque(float(q[i]), float(P[2 * i]), float(P[2 * i + 1]), m) for i, m in enumerate(p.muscles)]
+    )
 
 
 def joint_stiffness(q: ArrayLike, P: ArrayLike, p: ArmParameters) -> np.ndarray:
     """Passive joint stiffnesses ``S = K M(q) P`` [N m/rad] for pressures ``P`` [Pa]."""
-    return np.array([pair_stiffness(float(q[i]), float(P[2 * i]), float(P[2 * i + 1]), m)
-                     for i, m in enumerate(p.muscles)])
+    return np.array(
+        [
+            pair_stiffness(float(q[i]), float(P[2 * i]), float(P[2 * i + 1]), m)
+            for i, m in enumerate(p.muscles)
+        ]
+    )
 
 
 def check_joint_range(q: ArrayLike, p: ArmParameters) -> None:

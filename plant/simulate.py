@@ -113,5 +113,7 @@ def advance(
 def total_energy(x: ArrayLike, P: ArrayLike, p: ArmParameters) -> float:
     """Kinetic + gravity + muscle elastic energy [J] at constant pressures ``P`` [Pa] (no external torque)."""
     q, v = (float(x[0]), float(x[1])), (float(x[2]), float(x[3]))
-    muscles = sum(pair_potential(q[i], float(P[2 * i]), float(P[2 * i + 1]), m) for i, m in enumerate(p.muscles))
+    muscles = sum(
+        pair_potential(q[i], float(P[2 * i]), float(P[2 * i + 1]), m) for i, m in enumerate(p.muscles)
+    )
     return kinetic_energy(q, v, p) + gravity_potential(q, p) + muscles
