@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import shutil
-import sys
 import tempfile
 import zipfile
 from dataclasses import dataclass
@@ -104,18 +103,22 @@ def build_fmu(spec: FmuSpec, dest_dir: Path) -> Path:
             canSerializeFMUstate=True,
             canHandleVariableCommunicationStepSize=True,
         )
-    slave_class = getattr(importlib.import_module(Path(spec.script).stem), spec.class_name)
-    _rewrite_model_description(Path(fmu), slave_class.output_dependencies)
+    module = importlib.import_module(f"fmus.{Path(spec.script).stem}")
+    _rewrite_model_description(Path(fmu), getattr(module, spec.class_name).output_dependencies)
     return Path(fmu)
+
+
+def fmu_spec(model_name: str) -> FmuSpec:
+    """The :class:`FmuSpec` of ``SoftArmPlant`` or ``SoftArmController``."""
+    for spec in FMUS:
+        if spec.class_name == model_name:
+            return spec
+    raise BuildError(f"unknown FMU {model_name!r}; known: {[s.class_name for s in FMUS]}")
 
 
 def build_all(dest_dir: Path = FMU_DIR) -> list[Path]:
     """Build every softarm FMU into ``dest_dir``."""
-    sys.path.insert(0, str(REPO / "fmus"))
-    try:
-        return [build_fmu(spec, dest_dir) for spec in FMUS]
-    finally:
-        sys.path.remove(str(REPO / "fmus"))
+    return [build_fmu(spec, dest_dir) for spec in FMUS]
 
 
 def repair_model_description(xml: bytes, output_dependencies: dict[str, tuple[str, ...]]) -> bytes:

@@ -1,0 +1,109 @@
+"""Session fixtures: FMUs built once per test session, and a minimal fmpy driver that keeps the log."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import fmpy
+import pytest
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+
+
+class FmuDriver:
+    """One FMU instance driven by name through fmpy, with every log message kept in :attr:`log`."""
+
+    def __init__(self, path: Path, instance_name: str = "instance") -> None:
+        self.md = fmpy.read_model_description(str(path))
+        self.unzipped = fmpy.extract(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.types = {v.name: v.type for v in self.md.modelVariables}
+        self.log: list[tuple[int, str, str]] = []
+
+        def logger(env, name, status, category, message):
+            self.log.append((status, (category or b"").decode(), (message or b"").decode()))
+
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+        self.slave = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self.unzipped,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=instance_name,
+        )
+        self.slave.instantiate(loggingOn=True, callbacks=self._callbacks)
+
+    def set(self, **values: float | str | int) -> None:
+        for name, value in values.items():
+            kind = self.types[name]
+            if kind == "Real":
+                self.slave.setReal([self.vr[name]], [float(value)])
+            elif kind == "Integer":
+                self.slave.setInteger([self.vr[name]], [int(value)])
+            elif kind == "String":
+                self.slave.setString([self.vr[name]], [str(value)])
+            else:
+                self.slave.setBoolean([self.vr[name]], [bool(value)])
+
+    def get(self, *names: str) -> list[float]:
+        return self.slave.getReal([self.vr[n] for n in names])
+
+    def initialize(self, start_time: float = 0.0, **values: float | str | int) -> None:
+        self.slave.setupExperiment(startTime=start_time)
+        self.slave.enterInitializationMode()
+        self.set(**values)
+        self.slave.exitInitializationMode()
+
+    def close(self) -> None:
+        self.slave.terminate()
+        self.slave.freeInstance()
+
+    def messages(self, status: int | None = None) -> list[str]:
+        return [m for s, _, m in self.log if status is None or s == status]
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Where this session builds its FMUs."""
+    return tmp_path_factory.mktemp("fmus")
+
+
+@pytest.fixture(scope="session")
+def plant_fmu(fmu_dir: Path) -> Path:
+    """``SoftArmPlant.fmu`` built once per session by the project's own build."""
+    from fmus.build import build_fmu, fmu_spec
+
+    return build_fmu(fmu_spec("SoftArmPlant"), fmu_dir)
+
+
+@pytest.fixture(scope="session")
+def controller_fmu(fmu_dir: Path) -> Path:
+    """``SoftArmController.fmu`` built once per session by the project's own build."""
+    from fmus.build import build_fmu, fmu_spec
+
+    return build_fmu(fmu_spec("SoftArmController"), fmu_dir)
+
+
+@pytest.fixture
+def open_fmu() -> Iterator:
+    """Factory ``open_fmu(path, name)`` of :class:`FmuDriver`; every instance is freed at teardown."""
+    drivers: list[FmuDriver] = []
+
+    def factory(path: Path, instance_name: str = "instance") -> FmuDriver:
+        drivers.append(FmuDriver(path, instance_name))
+        return drivers[-1]
+
+    yield factory
+    for driver in drivers:
+        try:
+            driver.close()
+        except Exception:
+            driver.slave.freeInstance()

@@ -1,0 +1,188 @@
+"""SoftArmPlant FMU through fmpy: validity, equality with the plant math, state, steps and bad input."""
+
+from __future__ import annotations
+
+import math
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+
+from plant.actuator import joint_stiffness, joint_torque
+from plant.parameters import ArmParameters
+from plant.simulate import advance
+
+STATE = ("q1", "q2", "q1dot", "q2dot")
+OUTPUTS = (*STATE, "S1", "S2", "tau1", "tau2")
+X0 = np.array([0.85, 1.339711, 1.256637, 0.989602])
+PRESSURES = {"P1a": 2.0e5, "P1b": 1.5e5, "P2a": 2.2e5, "P2b": 1.0e5}
+FMI_WARNING, FMI_ERROR = 1, 3
+
+
+def test_validate_fmu_reports_nothing(plant_fmu: Path) -> None:
+    assert validate_fmu(str(plant_fmu)) == []
+
+
+def test_model_description_declares_units_dependencies_and_flags(plant_fmu: Path) -> None:
+    import fmpy
+
+    md = fmpy.read_model_description(str(plant_fmu))
+    assert md.coSimulation.needsExecutionTool is False
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    by_name = {v.name: v for v in md.modelVariables}
+    assert (
+        by_name["P1a"].unit == "Pa" and by_name["S1"].unit == "N.m/rad" and by_name["tau_ext1"].unit == "N.m"
+    )
+    assert all(v.variability in ("fixed", "tunable") for v in md.modelVariables if v.causality == "parameter")
+    assert all(o.dependencies == [] for o in md.outputs)  # no direct feedthrough from inputs
+    assert {u.variable.name for u in md.initialUnknowns} == set(OUTPUTS)
+    assert float(md.defaultExperiment.stopTime) == 40.0 and float(md.defaultExperiment.stepSize) == 1e-3
+    names = zipfile.ZipFile(plant_fmu).namelist()
+    assert "resources/plant/simulate.py" in names and not any("controller" in n for n in names)
+    assert not any(
+        "scipy" in zipfile.ZipFile(plant_fmu).read(n).decode(errors="ignore")
+        for n in names
+        if n.startswith("resources/plant/")
+    )
+
+
+def test_open_loop_equals_plant_math(plant_fmu: Path, open_fmu) -> None:
+    fmu = open_fmu(plant_fmu)
+    fmu.initialize(**PRESSURES)
+    arm, P, x = ArmParameters(), np.array(list(PRESSURES.values())), X0.copy()
+    h, worst = 1e-3, 0.0
+    for k in range(1000):
+        fmu.slave.doStep(k * h, h)
+        x = advance(x, P, (0.0, 0.0), h, 1e-3, arm)
+        got = np.array(fmu.get(*OUTPUTS))
+        want = np.concatenate([x, joint_stiffness(x[:2], P, arm), joint_torque(x[:2], P, arm)])
+        worst = max(worst, float(np.max(np.abs(got - want) / np.maximum(1.0, np.abs(want)))))
+    # the FMU calls the same functions with the same floats: any difference is a wrapper bug
+    assert worst <= 1e-12
+
+
+def test_outputs_hold_pressures_of_the_last_interval(plant_fmu: Path, open_fmu) -> None:
+    fmu = open_fmu(plant_fmu)
+    fmu.initialize(**PRESSURES)
+    s_before = fmu.get("S1")[0]
+    fmu.set(P1a=4e5)  # set but not yet stepped: S1 must not change (no direct feedthrough)
+    assert fmu.get("S1")[0] == s_before
+    fmu.slave.doStep(0.0, 1e-3)
+    q = fmu.get("q1", "q2")
+    P = [4e5, 1.5e5, 2.2e5, 1.0e5]
+    # S_meas,k = k M(q_k) P_(k-1): same float operations as the plant math
+    assert fmu.get("S1")[0] == pytest.approx(joint_stiffness(q, P, ArmParameters())[0], rel=1e-14)
+
+
+def test_variable_communication_steps_and_sub_steps(plant_fmu: Path, open_fmu) -> None:
+    fmu = open_fmu(plant_fmu)
+    fmu.initialize(h_max=1e-3, **PRESSURES)
+    arm, P, x, t = ArmParameters(), np.array(list(PRESSURES.values())), X0.copy(), 0.0
+    for dt in (0.5e-3, 2.5e-3, 1e-3, 3e-3, 0.25e-3):
+        fmu.slave.doStep(t, dt)
+        t += dt  # the host's own points; the FMU compares them with its own time
+        x = advance(x, P, (0.0, 0.0), dt, 1e-3, arm)
+    # same sub-step counts (1, 3, 1, 3, 1) and same operations as advance()
+    np.testing.assert_allclose(fmu.get(*STATE), x, rtol=1e-12)
+
+
+def test_external_torque_moves_the_arm(plant_fmu: Path, open_fmu) -> None:
+    fmu = open_fmu(plant_fmu)
+    fmu.initialize(tau_ext1=0.5, **PRESSURES)
+    fmu.slave.doStep(0.0, 1e-3)
+    x = advance(X0, list(PRESSURES.values()), (0.5, 0.0), 1e-3, 1e-3, ArmParameters())
+    np.testing.assert_allclose(fmu.get(*STATE), x, rtol=1e-12)  # same operations as the math
+
+
+def test_state_round_trip_continues_bit_identically(plant_fmu: Path, open_fmu) -> None:
+    fmu = open_fmu(plant_fmu)
+    fmu.initialize(**PRESSURES)
+    h = 1e-3
+    for k in range(50):
+        fmu.slave.doStep(k * h, h)
+    state = fmu.slave.getFMUstate()
+    blob = fmu.slave.serializeFMUstate(state)
+
+    def run_on() -> list[float]:
+        for k in range(50, 120):
+            fmu.set(P1a=2.0e5 + 1e3 * k)
+            fmu.slave.doStep(k * h, h)
+        return fmu.get(*OUTPUTS)
+
+    first = run_on()
+    fmu.slave.setFMUstate(state)
+    second = run_on()
+    fmu.slave.setFMUstate(fmu.slave.deSerializeFMUstate(blob))
+    third = run_on()
+    assert first == second == third  # exact: the whole integrator state is restored
+    fmu.slave.freeFMUstate(state)
+
+
+def test_wrong_communication_point_is_refused(plant_fmu: Path, open_fmu) -> None:
+    fmu = open_fmu(plant_fmu)
+    fmu.initialize(**PRESSURES)
+    fmu.slave.doStep(0.0, 1e-3)
+    with pytest.raises(FMICallException, match="discard"):
+        fmu.slave.doStep(0.005, 1e-3)
+    assert any("this FMU is at t = 0.001 s" in m for m in fmu.messages(FMI_ERROR))
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "needle"),
+    [
+        ("m1", -1.0, "m1 = -1.0 is not allowed: it must be finite and > 0"),
+        ("R2", 0.0, "joint2.R = 0.0 is not allowed"),
+        ("lmin1", 0.35, "joint1.lmin = 0.35 m is not allowed: it must be < joint1.lmax = 0.3 m"),
+        ("P_max", -1.0, "P_max = -1.0 is not allowed"),
+        ("h_max", 0.0, "h_max = 0.0 s is not allowed: it must be > 0"),
+        ("q1_0", 2.5, "joint 1 angle q1 = 2.5 rad left its admissible range [0, 1.875] rad"),
+    ],
+)
+def test_non_physical_parameter_fails_initialization(plant_fmu: Path, open_fmu, name, value, needle) -> None:
+    fmu = open_fmu(plant_fmu)
+    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
+        fmu.initialize(**{name: value})
+    errors = fmu.messages(FMI_ERROR)
+    assert any(needle in m for m in errors), errors
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf])
+def test_non_finite_input_fails_the_step(plant_fmu: Path, open_fmu, value: float) -> None:
+    fmu = open_fmu(plant_fmu)
+    fmu.initialize(**PRESSURES)
+    fmu.slave.doStep(0.0, 1e-3)
+    fmu.set(tau_ext2=value)
+    with pytest.raises(FMICallException, match="discard"):
+        fmu.slave.doStep(1e-3, 1e-3)
+    assert any(f"input tau_ext2 = {value!r} at t = 0.001 s" in m for m in fmu.messages(FMI_ERROR))
+
+
+def test_out_of_range_pressure_is_clipped_and_warned_once_per_episode(plant_fmu: Path, open_fmu) -> None:
+    fmu = open_fmu(plant_fmu)
+    fmu.initialize(**PRESSURES)
+    ref = open_fmu(plant_fmu, "reference")
+    ref.initialize(**{**PRESSURES, "P2b": 0.0})
+    h = 1e-3
+    for k in range(6):
+        fmu.set(P2b=-5e4 if k < 3 else (1e5 if k == 3 else -1e4))
+        ref.set(P2b=0.0 if k != 3 else 1e5)
+        fmu.slave.doStep(k * h, h)
+        ref.slave.doStep(k * h, h)
+    assert fmu.get(*OUTPUTS) == ref.get(*OUTPUTS)  # a clipped -P is exactly a vented muscle (0 Pa)
+    warnings = [m for m in fmu.messages(FMI_WARNING) if "P2b" in m]
+    assert len(warnings) == 2, warnings  # two episodes out of range: k = 0..2 and k = 4..5
+    assert "outside [0, 600000] Pa" in warnings[0]
+
+
+def test_joint_leaving_its_range_fails_with_time(plant_fmu: Path, open_fmu) -> None:
+    fmu = open_fmu(plant_fmu)
+    fmu.initialize(P1a=6e5, P2a=6e5)  # agonists at full pressure drive both joints to their upper end
+    h = 1e-3
+    with pytest.raises(FMICallException, match="discard"):
+        for k in range(2000):
+            fmu.slave.doStep(k * h, h)
+    errors = fmu.messages(FMI_ERROR)
+    assert any("left its admissible range [0, 1.875] rad" in m and "at t = " in m for m in errors), errors
