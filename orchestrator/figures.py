@@ -1,0 +1,127 @@
+"""The paper's figures (Figs 4-7) and the decoupling figure, drawn from exchange-format columns (SPEC S10.2).
+
+Every function takes a mapping ``column name -> 1-D array`` as read from ``exchange.csv`` and writes one
+PNG. Pressures are plotted in bar (1 bar = 1e5 Pa), errors in mrad or µrad.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+Columns = Mapping[str, np.ndarray]
+PA_PER_BAR = 1e5
+
+
+def _figure(rows: int, cols: int, size: tuple[float, float]) -> tuple[Figure, np.ndarray]:
+    # a bare Figure (no pyplot): no global figure registry, no display backend needed
+    fig = Figure(figsize=size)
+    return fig, np.atleast_1d(fig.subplots(rows, cols, sharex=True, squeeze=False))
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def plot_positions(run: Columns, path: Path) -> Path:
+    """Fig 4: joint angles with their references, and the tracking errors [mrad]."""
+    t = run["t"]
+    fig, axes = _figure(2, 2, (11, 6))
+    for i in (1, 2):
+        q, qd = run[f"q{i}"], run[f"q{i}d"]
+        axes[0, i - 1].plot(t, qd, "k--", lw=1.0, label=f"$q_{{d,{i}}}$")
+        axes[0, i - 1].plot(t, q, lw=1.0, label=f"$q_{i}$")
+        axes[0, i - 1].set_ylabel("angle [rad]")
+        axes[0, i - 1].set_title(f"joint {i}: position")
+        axes[0, i - 1].legend(loc="upper right")
+        axes[1, i - 1].plot(t, 1e3 * (qd - q), lw=0.8)
+        axes[1, i - 1].set_ylabel(r"$\tilde q$ [mrad]")
+        axes[1, i - 1].set_xlabel("t [s]")
+        axes[1, i - 1].set_title(f"joint {i}: tracking error")
+        axes[1, i - 1].grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_stiffness(run: Columns, path: Path) -> Path:
+    """Fig 5: joint stiffness and its reference [N m/rad]."""
+    t = run["t"]
+    fig, grid = _figure(1, 2, (11, 3.6))
+    axes = grid[0]
+    for i in (1, 2):
+        axes[i - 1].plot(t, run[f"Sd{i}"], "k--", lw=1.0, label=f"$S_{{d,{i}}}$")
+        axes[i - 1].plot(t, run[f"S{i}"], lw=1.0, label=f"$S_{i}$")
+        axes[i - 1].set_xlabel("t [s]")
+        axes[i - 1].set_ylabel("stiffness [N m/rad]")
+        axes[i - 1].set_title(f"joint {i}: stiffness")
+        axes[i - 1].legend(loc="upper right")
+        axes[i - 1].grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_pressures(run: Columns, path: Path) -> Path:
+    """Fig 6: the four muscle pressures [bar]."""
+    t = run["t"]
+    fig, grid = _figure(1, 2, (11, 3.6))
+    axes = grid[0]
+    for i in (1, 2):
+        for side in ("a", "b"):
+            axes[i - 1].plot(t, run[f"P{i}{side}"] / PA_PER_BAR, lw=0.9, label=f"$P_{{{i}{side}}}$")
+        axes[i - 1].set_xlabel("t [s]")
+        axes[i - 1].set_ylabel("pressure [bar]")
+        axes[i - 1].set_title(f"joint {i}: muscle pressures")
+        axes[i - 1].legend(loc="upper right")
+        axes[i - 1].grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_estimates(run: Columns, path: Path, pi_true: Sequence[float] | None = None) -> Path:
+    """Fig 7: parameter estimates, relative to ``pi_true`` when given (else raw, S5.3 units)."""
+    t = run["t"]
+    fig, grid = _figure(1, 1, (11, 4))
+    ax = grid[0, 0]
+    for j in range(1, 9):
+        values = run[f"pihat{j}"]
+        ax.plot(t, values / pi_true[j - 1] if pi_true is not None else values, lw=0.9,
+                label=rf"$\hat\Pi_{j}$")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(r"$\hat\Pi_j / \Pi_j$" if pi_true is not None else r"$\hat\Pi_j$")
+    ax.set_title("adaptive parameter estimates")
+    ax.legend(ncol=4, loc="lower right")
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_decoupling(run_a: Columns, run_b: Columns, path: Path) -> Path:
+    """Position difference between run A (stiffness steps) and run B (constant S_d) [µrad]."""
+    n = min(len(run_a["t"]), len(run_b["t"]))
+    t = run_a["t"][:n]
+    fig, grid = _figure(1, 1, (11, 3.6))
+    ax = grid[0, 0]
+    for i in (1, 2):
+        ax.plot(t, 1e6 * (run_a[f"q{i}"][:n] - run_b[f"q{i}"][:n]), lw=0.9, label=f"joint {i}")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(r"$q^A - q^B$ [µrad]")
+    ax.set_title("decoupling: effect of the stiffness steps on position")
+    ax.legend(loc="upper right")
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def draw_all(run: Columns, out_dir: Path, *, pi_true: Sequence[float] | None = None,
+             run_b: Columns | None = None) -> list[Path]:
+    """Draw Figs 4-7 of ``run`` into ``out_dir``, plus the decoupling figure when ``run_b`` is given."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = [
+        plot_positions(run, out_dir / "fig4_positions.png"),
+        plot_stiffness(run, out_dir / "fig5_stiffness.png"),
+        plot_pressures(run, out_dir / "fig6_pressures.png"),
+        plot_estimates(run, out_dir / "fig7_estimates.png", pi_true),
+    ]
+    if run_b is not None:
+        paths.append(plot_decoupling(run, run_b, out_dir / "fig_decoupling.png"))
+    return paths
