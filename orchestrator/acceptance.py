@@ -1,0 +1,357 @@
+"""Acceptance checks AC1-AC10 of SPEC S9, computed from exchange-format arrays (SPEC S10.2).
+
+Windows are half-open ``[a, b)`` unless the SPEC says otherwise (AC3 uses ``[30, 40]``). Sample times
+are matched to window bounds with a half-sample tolerance, so a logged ``t`` with rounding noise falls in
+the window its index belongs to.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from controller.parameters import ControllerParameters, true_pi_new
+from orchestrator.direct import EXCHANGE_COLUMNS
+
+__all__ = [
+    "AcceptanceError",
+    "CheckResult",
+    "format_results",
+    "load_exchange_csv",
+    "run_checks",
+]
+
+_BAR = 1e5  # Pa per bar
+
+
+class AcceptanceError(ValueError):
+    """Malformed exchange data or inconsistent check arguments."""
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    """Outcome of one acceptance check.
+
+    Attributes
+    ----------
+    id : str
+        ``'AC1'`` ... ``'AC10'``.
+    description : str
+        What is measured.
+    values : tuple of float
+        The measured value per joint (units as in ``unit``).
+    threshold : str
+        The pass condition, human readable.
+    passed : bool
+        Whether the check passed.
+    unit : str
+        Unit of ``values``.
+    detail : str
+        Further numbers (window values, ranges).
+    """
+
+    id: str
+    description: str
+    values: tuple[float, ...]
+    threshold: str
+    passed: bool
+    unit: str = ""
+    detail: str = ""
+
+
+def load_exchange_csv(path: str | Path) -> np.ndarray:
+    """Read an exchange.csv (SPEC S10.2) into an array with columns in :data:`EXCHANGE_COLUMNS` order.
+
+    Parameters
+    ----------
+    path : str or Path
+        CSV file with a header row naming (at least) every exchange column, in any order.
+
+    Returns
+    -------
+    numpy.ndarray, shape (rows, 23)
+
+    Raises
+    ------
+    AcceptanceError
+        Missing columns, non-numeric or non-finite entries, no rows.
+    """
+    with Path(path).open(newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise AcceptanceError(f"{path}: empty file, expected a header row") from None
+        missing = [c for c in EXCHANGE_COLUMNS if c not in header]
+        if missing:
+            raise AcceptanceError(f"{path}: missing exchange columns {missing}")
+        idx = [header.index(c) for c in EXCHANGE_COLUMNS]
+        rows = []
+        for line_no, row in enumerate(reader, start=2):
+            if not row:
+                continue
+            try:
+                rows.append([float(row[i]) for i in idx])
+            except (ValueError, IndexError):
+                raise AcceptanceError(f"{path}:{line_no}: non-numeric or short row") from None
+    if not rows:
+        raise AcceptanceError(f"{path}: no data rows")
+    data = np.array(rows)
+    if not np.all(np.isfinite(data)):
+        raise AcceptanceError(f"{path}: non-finite values")
+    return data
+
+
+def _col(data: np.ndarray, *names: str) -> np.ndarray:
+    return data[:, [EXCHANGE_COLUMNS.index(n) for n in names]]
+
+
+def _window(t: np.ndarray, a: float, b: float, T: float, closed: bool = False) -> np.ndarray:
+    eps = 0.5 * T
+    return (t >= a - eps) & ((t <= b + eps) if closed else (t < b - eps))
+
+
+def _rms(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(x * x, axis=0))
+
+
+def _switches(sd: np.ndarray) -> list[int]:
+    return [int(i) + 1 for i in np.flatnonzero(sd[1:] != sd[:-1])]
+
+
+def run_checks(
+    run_a: np.ndarray,
+    run_b: np.ndarray | None = None,
+    params: ControllerParameters | None = None,
+    pi_true: tuple[float, ...] | None = None,
+    joint_ranges: tuple[tuple[float, float], tuple[float, float]] | None = None,
+    n_nu_clamped: int | None = None,
+    n_saturated: int | None = None,
+) -> list[CheckResult]:
+    """Compute AC1-AC10 of SPEC S9.
+
+    Parameters
+    ----------
+    run_a : numpy.ndarray, shape (rows, 23)
+        Exchange data of run A (default scenario).
+    run_b : numpy.ndarray, optional
+        Exchange data of run B (constant ``S_d``) for AC7; AC7 is skipped (reported failed) without it.
+    params : ControllerParameters, optional
+        Source of ``T``, ``K_s``, ``S_init`` and (default) the joint ranges; default SPEC S8.4.
+    pi_true : tuple of 8 float, optional
+        True ``Pi_new`` for AC9; default from SPEC S8.1/S8.2.
+    joint_ranges : ((q_lo, q_hi), (q_lo, q_hi)), optional
+        Admissible ranges [rad] for AC10; default from the geometry in ``params``.
+    n_nu_clamped, n_saturated : int, optional
+        Controller counters for AC8, if known (the pressure band already excludes clamp and clipping).
+
+    Returns
+    -------
+    list of CheckResult
+        AC1 ... AC10 in order.
+
+    Raises
+    ------
+    AcceptanceError
+        Malformed arrays, or run B not on the same time grid as run A.
+    """
+    cp = ControllerParameters() if params is None else params
+    pt = np.asarray(true_pi_new() if pi_true is None else pi_true, dtype=float)
+    ranges = joint_ranges or ((cp.joint1.q_lo, cp.joint1.q_hi), (cp.joint2.q_lo, cp.joint2.q_hi))
+    a = np.asarray(run_a, dtype=float)
+    if a.ndim != 2 or a.shape[1] != len(EXCHANGE_COLUMNS) or a.shape[0] < 2:
+        raise AcceptanceError(f"run A has shape {a.shape}, expected (rows >= 2, {len(EXCHANGE_COLUMNS)})")
+    T = cp.T
+    t = a[:, 0]
+    t0, t1 = float(t[0]), float(t[-1])
+    q = _col(a, "q1", "q2")
+    qt = _col(a, "q1d", "q2d") - q
+    S = _col(a, "S1", "S2")
+    Sd = _col(a, "Sd1", "Sd2")
+    P = _col(a, "P1a", "P1b", "P2a", "P2b")
+    ratio = a[:, 15:] / pt
+    results: list[CheckResult] = []
+
+    # AC1 / AC2: windowed RMS of the tracking error.
+    edges = [t0 + 10.0 * i for i in range(5)]
+    rms = np.array([_rms(qt[_window(t, edges[i], edges[i + 1], T)]) for i in range(4)])  # (4, 2)
+    r1 = rms[3] / rms[0]
+    results.append(
+        CheckResult(
+            "AC1",
+            "RMS(q~) on [30,40) / RMS(q~) on [0,10)",
+            tuple(r1),
+            "<= 0.40",
+            bool(np.all(r1 <= 0.40)),
+            "-",
+        )
+    )
+    dec = [bool(np.all(np.diff(rms[:, i]) < 0.0)) for i in range(2)]
+    results.append(
+        CheckResult(
+            "AC2",
+            "RMS(q~) over [0,10),[10,20),[20,30),[30,40) strictly decreasing",
+            tuple(float(v) for v in rms[3] * 1e3),
+            "strictly decreasing",
+            all(dec),
+            "mrad (last window)",
+            "; ".join(
+                f"j{i + 1}: " + ", ".join(f"{v * 1e3:.3g}" for v in rms[:, i]) + " mrad" for i in range(2)
+            ),
+        )
+    )
+
+    # AC3: max tracking error on [30, 40].
+    m3 = np.max(np.abs(qt[_window(t, t0 + 30.0, t0 + 40.0, T, closed=True)]), axis=0)
+    results.append(
+        CheckResult(
+            "AC3", "max|q~| on [30,40]", tuple(m3 * 1e3), "<= 2.5 mrad", bool(np.all(m3 <= 2.5e-3)), "mrad"
+        )
+    )
+
+    # AC4: relative stiffness error outside [t_s, t_s + 2 s) of every switch and of t = 0.
+    sw_idx = sorted({0, *_switches(Sd[:, 0]), *_switches(Sd[:, 1])})
+    keep = np.ones(len(t), dtype=bool)
+    for i in sw_idx:
+        keep &= ~_window(t, float(t[i]), float(t[i]) + 2.0, T)
+    e4 = np.max(np.abs(S[keep] - Sd[keep]) / Sd[keep], axis=0)
+    results.append(
+        CheckResult(
+            "AC4",
+            "max|S - S_d|/S_d outside [t_s, t_s + 2 s) of every switch and of t = 0",
+            tuple(e4 * 100.0),
+            "<= 1 %",
+            bool(np.all(e4 <= 0.01)),
+            "%",
+            f"switch times {[round(float(t[i]), 9) for i in sw_idx[1:]]} s",
+        )
+    )
+
+    # AC5: time from each S_d step to entering the 5 % band of the step.
+    times: list[list[float]] = [[], []]
+    for j in range(2):
+        idx = _switches(Sd[:, j])
+        for n_sw, i in enumerate(idx):
+            stop = idx[n_sw + 1] if n_sw + 1 < len(idx) else len(t)
+            new, old = Sd[i, j], Sd[i - 1, j]
+            inside = np.flatnonzero(np.abs(S[i:stop, j] - new) <= 0.05 * abs(new - old))
+            times[j].append(float(t[i + inside[0]] - t[i]) if inside.size else math.inf)
+    flat5 = times[0] + times[1]
+    results.append(
+        CheckResult(
+            "AC5",
+            "time from each S_d step to entering the 5 % band of the step",
+            tuple(max(v) if v else math.nan for v in times),
+            "in [0.50, 0.70] s",
+            bool(flat5) and all(0.50 <= v <= 0.70 for v in flat5),
+            "s (slowest)",
+            "; ".join(f"j{j + 1}: " + ", ".join(f"{v:.4f}" for v in times[j]) for j in range(2)),
+        )
+    )
+
+    # AC6: distance to the ideal discrete first-order response.
+    ks = np.asarray(cp.K_s)
+    Sf = np.empty_like(S)
+    Sf[0] = cp.S_init
+    for k in range(len(t) - 1):
+        Sf[k + 1] = Sf[k] - T * ks * (Sf[k] - Sd[k])
+    e6 = np.max(np.abs(S - Sf), axis=0)
+    results.append(
+        CheckResult(
+            "AC6",
+            "max|S - S_f| (ideal first-order response from S_init)",
+            tuple(e6),
+            "<= 0.05 N m/rad",
+            bool(np.all(e6 <= 0.05)),
+            "N m/rad",
+        )
+    )
+
+    # AC7: stiffness steps do not move the joints (run A vs run B).
+    if run_b is None:
+        results.append(
+            CheckResult(
+                "AC7",
+                "max|q^A - q^B| (run B: constant S_d)",
+                (math.nan, math.nan),
+                "<= 1e-4 rad",
+                False,
+                "rad",
+                "not evaluated: no run B",
+            )
+        )
+    else:
+        b = np.asarray(run_b, dtype=float)
+        if b.shape != a.shape or np.max(np.abs(b[:, 0] - t)) > 0.5 * T:
+            raise AcceptanceError(f"run B (shape {b.shape}) is not on run A's time grid (shape {a.shape})")
+        e7 = np.max(np.abs(q - _col(b, "q1", "q2")), axis=0)
+        results.append(
+            CheckResult(
+                "AC7",
+                "max|q^A - q^B| (run B: constant S_d)",
+                tuple(e7),
+                "<= 1e-4 rad",
+                bool(np.all(e7 <= 1e-4)),
+                "rad",
+            )
+        )
+
+    # AC8: physical pressures.
+    pj = [P[:, 0:2], P[:, 2:4]]
+    pmin = tuple(float(p.min()) / _BAR for p in pj)
+    pmax = tuple(float(p.max()) / _BAR for p in pj)
+    ok8 = min(pmin) >= 0.2 and max(pmax) <= 4.0 and not n_nu_clamped and not n_saturated
+    counters = "" if n_nu_clamped is None else f"; {n_nu_clamped} clamped, {n_saturated} clipped"
+    results.append(
+        CheckResult(
+            "AC8",
+            "0.2 bar <= P <= 4.0 bar at all samples (no nu-clamp, no clipping)",
+            pmin + pmax,
+            "[0.2, 4.0] bar",
+            ok8,
+            "bar (min j1, j2; max j1, j2)",
+            f"range {min(pmin):.3f} .. {max(pmax):.3f} bar{counters}",
+        )
+    )
+
+    # AC9: parameter estimates.
+    lo, hi = float(ratio.min()), float(ratio.max())
+    g4, g8 = float(ratio[-1, 3]), float(ratio[-1, 7])
+    ok9 = lo >= 0.8 and hi <= 1.2 and abs(g4 - 1.0) <= 0.02 and abs(g8 - 1.0) <= 0.02
+    results.append(
+        CheckResult(
+            "AC9",
+            "all pihat_j/Pi_j in [0.8, 1.2]; pihat_4/Pi_4, pihat_8/Pi_8 within 2 % at the end",
+            (g4, g8),
+            "[0.8, 1.2]; end 1 +- 0.02",
+            ok9,
+            "- (end ratios 4, 8)",
+            f"range [{lo:.4f}, {hi:.4f}] at all t; end t = {t1:g} s",
+        )
+    )
+
+    # AC10: model validity (margin to the joint range).
+    marg = tuple(float(min(np.min(q[:, i] - ranges[i][0]), np.min(ranges[i][1] - q[:, i]))) for i in range(2))
+    results.append(
+        CheckResult(
+            "AC10", "distance of q to the ends of [q_lo, q_hi]", marg, ">= 0.30 rad", min(marg) >= 0.30, "rad"
+        )
+    )
+    return results
+
+
+def format_results(results: list[CheckResult]) -> str:
+    """One line per check: id, PASS/FAIL, per-joint values, threshold, description and details."""
+    lines = []
+    for r in results:
+        vals = ", ".join(f"{v:.4g}" for v in r.values)
+        verdict = "PASS" if r.passed else "FAIL"
+        line = f"{r.id:<5} {verdict}  {vals} {r.unit}  (threshold {r.threshold})  {r.description}"
+        if r.detail:
+            line += f"  [{r.detail}]"
+        lines.append(line)
+    return "\n".join(lines)
