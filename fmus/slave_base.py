@@ -11,7 +11,7 @@ from collections.abc import Callable
 from typing import Any
 from xml.etree.ElementTree import Element
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
 # relative tolerance when comparing a host's communication point with the FMU's own time
@@ -78,6 +78,18 @@ class SoftArmSlave(Fmi2Slave):
         setattr(self, name, int(start))
         self.register_variable(
             Integer(
+                name,
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description=description,
+            )
+        )
+
+    def boolean_parameter(self, name: str, start: bool, description: str) -> None:
+        """Declare a fixed Boolean parameter (an on/off option)."""
+        setattr(self, name, bool(start))
+        self.register_variable(
+            Boolean(
                 name,
                 causality=Fmi2Causality.parameter,
                 variability=Fmi2Variability.fixed,

@@ -1,0 +1,353 @@
+"""``SoftArmController``: adaptive position and kernel-based stiffness control as an FMI 2.0 CS slave.
+
+Thin wrapper: the math is :func:`controller.step.controller_step`; this class declares the interface
+(SPEC S12), builds :class:`controller.parameters.ControllerParameters` from its parameters, calls one
+step per communication step and packs the outputs. The sample period is the communication step, which
+must equal the parameter ``T``. Outputs are valid right after exitInitializationMode (sample 0 computed
+from the initial inputs), so Jacobi hosts hold a meaningful pressure on the first interval.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from controller.parameters import (
+    ControllerParameters,
+    JointGeometry,
+    SinusoidReference,
+    StiffnessSchedule,
+)
+from controller.step import (
+    Measurement,
+    ReferenceInputs,
+    controller_step,
+    initial_state,
+    state_from_vector,
+    state_to_vector,
+)
+from fmus.slave_base import TIME_TOLERANCE, SlaveCallError, SoftArmSlave
+
+MEASUREMENTS = ("q1", "q2", "q1dot", "q2dot", "S1", "S2")
+REFERENCE_INPUTS = (
+    "q1_ref",
+    "q2_ref",
+    "q1dot_ref",
+    "q2dot_ref",
+    "q1ddot_ref",
+    "q2ddot_ref",
+    "S1_ref",
+    "S2_ref",
+)
+PRESSURES = ("P1a", "P1b", "P2a", "P2b")
+MAX_SWITCHES = 4  # stiffness-schedule slots per joint
+
+_D = ControllerParameters()
+_G = JointGeometry()
+
+
+def _pair(name: str, values: tuple[float, float], unit: str, text: str) -> list[tuple[str, float, str, str]]:
+    return [(f"{name}{i}", values[i - 1], unit, text.format(i=i)) for i in (1, 2)]
+
+
+# name, default, unit, description
+REAL_PARAMETERS: tuple[tuple[str, float, str, str], ...] = (
+    *[
+        row
+        for i in (1, 2)
+        for row in (
+            (f"R{i}", _G.R, "m", f"pulley radius of joint {i} (known geometry)"),
+            (f"lmin{i}", _G.lmin, "m", f"zero-force muscle length of joint {i}"),
+            (f"lmax{i}", _G.lmax, "m", f"rest muscle length of joint {i}"),
+            (f"q_off{i}", _G.q_off, "rad", f"offset of joint {i}: range [q_off, q_off + (lmax - lmin)/R]"),
+        )
+    ],
+    ("P_max", _D.P_max, "Pa", "highest commanded pressure; the null-space clamp keeps P in [0, P_max]"),
+    *_pair("k_hat_S", _D.k_hat_S, "m", "muscle constant K R of joint {i} used by the stiffness estimate"),
+    *_pair("Lambda", _D.Lambda, "1/s", "sliding-surface gain lambda of joint {i}"),
+    *_pair("K_d", _D.K_d, "N.s/rad", "damping gain of joint {i} in tau_new units (physical: K R K_d)"),
+    *_pair("K_s", _D.K_s, "1/s", "stiffness-loop rate of joint {i}: dS/dt = -K_s (S - S_d)"),
+    *[
+        (f"Gamma{j}", _D.Gamma[j - 1], "1", f"adaptation gain of Pi_hat_{j} (S5.3 units squared per N.rad)")
+        for j in range(1, 9)
+    ],
+    *[
+        (
+            f"pihat0_{j}",
+            _D.pihat0[j - 1],
+            "kg.m" if j in (1, 2, 3, 6, 7) else "N",
+            f"initial estimate of Pi_new,{j}",
+        )
+        for j in range(1, 9)
+    ],
+    *_pair("S_init", _D.S_init, "N.m/rad", "initial stiffness of joint {i} (sets nu(0))"),
+    ("T", _D.T, "s", "sample period; every communication step must have this length"),
+    *[
+        row
+        for i, ref in ((1, _D.q_ref1), (2, _D.q_ref2))
+        for row in (
+            (f"q{i}d_offset", ref.offset, "rad", f"built-in reference q{i}d: mean"),
+            (f"q{i}d_amplitude", ref.amplitude, "rad", f"built-in reference q{i}d: amplitude"),
+            (f"q{i}d_frequency", ref.frequency, "Hz", f"built-in reference q{i}d: frequency"),
+            (f"q{i}d_phase", ref.phase, "rad", f"built-in reference q{i}d: phase at t = 0"),
+        )
+    ],
+    *[
+        (
+            f"Sd{i}_initial",
+            s.initial,
+            "N.m/rad",
+            f"built-in stiffness reference of joint {i} before its first switch",
+        )
+        for i, s in ((1, _D.S_ref1), (2, _D.S_ref2))
+    ],
+    *[
+        row
+        for i, s in ((1, _D.S_ref1), (2, _D.S_ref2))
+        for n in range(1, MAX_SWITCHES + 1)
+        for row in (
+            (
+                f"Sd{i}_t{n}",
+                s.switches[n - 1][0] if n <= len(s.switches) else 0.0,
+                "s",
+                f"time of switch {n} of the stiffness reference of joint {i} (used if n <= Sd{i}_switches)",
+            ),
+            (
+                f"Sd{i}_v{n}",
+                s.switches[n - 1][1] if n <= len(s.switches) else 1.0,
+                "N.m/rad",
+                f"value after switch {n} of the stiffness reference of joint {i}",
+            ),
+        )
+    ],
+)
+STRING_PARAMETERS = (
+    ("stiffness_source", _D.stiffness_source, "stiffness feedback: measured_corrected | estimate | measured"),
+    (
+        "delay_compensation",
+        _D.delay_compensation,
+        "none | euler | model: compensate one sample of loop delay (Jacobi hosts such as libcosim, Ecos)",
+    ),
+    ("reference_source", _D.reference_source, "internal (built-in references) | input (the *_ref inputs)"),
+)
+INTEGER_PARAMETERS = (
+    (
+        "geom_predict",
+        _D.geom_predict,
+        "1: actuator geometry at q + (T/2) qdot (SPEC S7.6); 0: plain sampled law",
+    ),
+    (
+        "Sd1_switches",
+        len(_D.S_ref1.switches),
+        f"number of used stiffness switches of joint 1 (0..{MAX_SWITCHES})",
+    ),
+    (
+        "Sd2_switches",
+        len(_D.S_ref2.switches),
+        f"number of used stiffness switches of joint 2 (0..{MAX_SWITCHES})",
+    ),
+)
+BOOLEAN_PARAMETERS = (
+    ("nu_clamp", _D.nu_clamp, "clamp nu so that the pressures stay in [0, P_max] (anti-windup, SPEC S6.4)"),
+    ("sd_feedforward", _D.sd_feedforward, "add the rate of S_d in the stiffness law"),
+)
+REAL_OUTPUTS = (
+    *[
+        (name, "Pa", f"commanded (applied) pressure of muscle {name[1:]}, held over one sample")
+        for name in PRESSURES
+    ],
+    ("q1d", "rad", "position reference of joint 1 in use"),
+    ("q2d", "rad", "position reference of joint 2 in use"),
+    ("Sd1", "N.m/rad", "stiffness reference of joint 1 in use"),
+    ("Sd2", "N.m/rad", "stiffness reference of joint 2 in use"),
+    *[
+        (
+            f"pihat{j}",
+            "kg.m" if j in (1, 2, 3, 6, 7) else "N",
+            f"estimate of Pi_new,{j} used for these pressures",
+        )
+        for j in range(1, 9)
+    ],
+    ("nu1", "Pa", "null-space coordinate of joint 1 (raises both pressures)"),
+    ("nu2", "Pa", "null-space coordinate of joint 2"),
+    ("S1hat", "N.m/rad", "stiffness estimate of joint 1"),
+    ("S2hat", "N.m/rad", "stiffness estimate of joint 2"),
+)
+INTEGER_OUTPUTS = (
+    (
+        "n_nu_clamped",
+        "samples in which the null-space clamp limited nu (stiffness outside the feasible band)",
+    ),
+    ("n_saturated", "samples in which a pressure was clipped (torque infeasible)"),
+)
+INPUT_DESCRIPTIONS = {
+    "q1": ("rad", "measured angle of joint 1"),
+    "q2": ("rad", "measured angle of joint 2"),
+    "q1dot": ("rad/s", "measured velocity of joint 1"),
+    "q2dot": ("rad/s", "measured velocity of joint 2"),
+    "S1": ("N.m/rad", "measured stiffness of joint 1 (stiffness_source measured*)"),
+    "S2": ("N.m/rad", "measured stiffness of joint 2 (stiffness_source measured*)"),
+    "q1_ref": ("rad", "position reference of joint 1 (reference_source = input)"),
+    "q2_ref": ("rad", "position reference of joint 2 (reference_source = input)"),
+    "q1dot_ref": ("rad/s", "velocity reference of joint 1 (reference_source = input)"),
+    "q2dot_ref": ("rad/s", "velocity reference of joint 2 (reference_source = input)"),
+    "q1ddot_ref": ("rad/s2", "acceleration reference of joint 1 (reference_source = input)"),
+    "q2ddot_ref": ("rad/s2", "acceleration reference of joint 2 (reference_source = input)"),
+    "S1_ref": ("N.m/rad", "stiffness reference of joint 1 (reference_source = input)"),
+    "S2_ref": ("N.m/rad", "stiffness reference of joint 2 (reference_source = input)"),
+}
+INPUT_STARTS = dict(
+    zip(
+        ("q1", "q2", "q1dot", "q2dot", "S1", "S2"),
+        (0.85, 1.339711, 1.256637, 0.989602, 5.0, 3.0),
+        strict=True,
+    )
+)
+REF_STARTS = dict(
+    zip(REFERENCE_INPUTS, (0.85, 1.339711, 1.256637, 0.989602, 0.0, 0.0, 8.0, 5.0), strict=True)
+)
+PARAMETER_NAMES = tuple(
+    n for n, *_ in REAL_PARAMETERS + STRING_PARAMETERS + INTEGER_PARAMETERS + BOOLEAN_PARAMETERS
+)
+
+
+def parameters_from_values(v: dict[str, Any], t_start: float) -> ControllerParameters:
+    """Build validated :class:`ControllerParameters` from FMU parameter values (raises on invalid ones)."""
+
+    def schedule(i: int) -> StiffnessSchedule:
+        n = v[f"Sd{i}_switches"]
+        if not 0 <= n <= MAX_SWITCHES:
+            raise SlaveCallError(f"Sd{i}_switches = {n} is not allowed: it must be in [0, {MAX_SWITCHES}]")
+        switches = tuple((v[f"Sd{i}_t{m}"], v[f"Sd{i}_v{m}"]) for m in range(1, n + 1))
+        return StiffnessSchedule(initial=v[f"Sd{i}_initial"], switches=switches)
+
+    return ControllerParameters(
+        joint1=JointGeometry(R=v["R1"], lmin=v["lmin1"], lmax=v["lmax1"], q_off=v["q_off1"]),
+        joint2=JointGeometry(R=v["R2"], lmin=v["lmin2"], lmax=v["lmax2"], q_off=v["q_off2"]),
+        P_max=v["P_max"],
+        k_hat_S=(v["k_hat_S1"], v["k_hat_S2"]),
+        Lambda=(v["Lambda1"], v["Lambda2"]),
+        K_d=(v["K_d1"], v["K_d2"]),
+        K_s=(v["K_s1"], v["K_s2"]),
+        Gamma=tuple(v[f"Gamma{j}"] for j in range(1, 9)),
+        pihat0=tuple(v[f"pihat0_{j}"] for j in range(1, 9)),
+        S_init=(v["S_init1"], v["S_init2"]),
+        T=v["T"],
+        t_start=t_start,
+        q_ref1=SinusoidReference(*(v[f"q1d_{f}"] for f in ("offset", "amplitude", "frequency", "phase"))),
+        q_ref2=SinusoidReference(*(v[f"q2d_{f}"] for f in ("offset", "amplitude", "frequency", "phase"))),
+        S_ref1=schedule(1),
+        S_ref2=schedule(2),
+        stiffness_source=v["stiffness_source"],
+        delay_compensation=v["delay_compensation"],
+        geom_predict=v["geom_predict"],
+        nu_clamp=v["nu_clamp"],
+        sd_feedforward=v["sd_feedforward"],
+        reference_source=v["reference_source"],
+    )
+
+
+class SoftArmController(SoftArmSlave):
+    """Slotine-Li adaptive position control with kernel-based stiffness control (SPEC S5-S7, S10, S12)."""
+
+    author = "softarm"
+    description = (
+        "Adaptive position and kernel-based stiffness control of an antagonistic McKibben arm "
+        "(Trumic, Jovanovic, Fagiolini); joint state in, muscle pressures out"
+    )
+    #: the pressures and diagnostics are computed from the inputs of the same communication point
+    output_dependencies = {  # noqa: RUF012 - read-only class data
+        name: (*MEASUREMENTS, *REFERENCE_INPUTS)
+        for name in (
+            *PRESSURES,
+            "q1d",
+            "q2d",
+            "Sd1",
+            "Sd2",
+            "nu1",
+            "nu2",
+            "S1hat",
+            "S2hat",
+            "n_nu_clamped",
+            "n_saturated",
+        )
+    }
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        for name, start, unit, text in REAL_PARAMETERS:
+            self.parameter(name, start, unit, text)
+        for name, start, text in STRING_PARAMETERS:
+            self.string_parameter(name, start, text)
+        for name, start, text in INTEGER_PARAMETERS:
+            self.integer_parameter(name, start, text)
+        for name, start, text in BOOLEAN_PARAMETERS:
+            self.boolean_parameter(name, start, text)
+        for name, start in {**INPUT_STARTS, **REF_STARTS}.items():
+            self.real_input(name, start, *INPUT_DESCRIPTIONS[name])
+        for name, unit, text in REAL_OUTPUTS:
+            self.real_output(name, unit, text, discrete=True)
+        for name, text in INTEGER_OUTPUTS:
+            self.integer_output(name, text)
+        self.params: ControllerParameters | None = None
+        self.state = None
+        self.clamping = False
+        self.saturating = False
+
+    def initialize(self) -> None:
+        self.params = parameters_from_values(
+            dict(zip(PARAMETER_NAMES, self.values(PARAMETER_NAMES), strict=True)), self.start_time
+        )
+        self.state = initial_state(self.params)
+        self.clamping = self.saturating = False
+        # preview of sample 0 from the initial inputs: valid outputs before the first doStep
+        self._sample(advance=False)
+
+    def step(self, current_time: float, step_size: float) -> None:
+        T = self.params.T
+        if abs(step_size - T) > TIME_TOLERANCE * T:
+            raise SlaveCallError(f"step size {step_size!r} s differs from the sample period T = {T!r} s")
+        self._sample(advance=True)
+
+    def _sample(self, *, advance: bool) -> None:
+        measurement = Measurement(*self.values(MEASUREMENTS))
+        references = (
+            ReferenceInputs(*self.values(REFERENCE_INPUTS))
+            if self.params.reference_source == "input"
+            else None
+        )
+        pressures, diag, new_state = controller_step(self.state, measurement, references, self.params)
+        self.P1a, self.P1b, self.P2a, self.P2b = pressures
+        (self.q1d, self.q2d), (self.Sd1, self.Sd2) = diag.q_d, diag.S_d
+        for j, value in enumerate(diag.pihat, start=1):
+            setattr(self, f"pihat{j}", value)
+        (self.nu1, self.nu2), (self.S1hat, self.S2hat) = diag.nu, diag.S_hat
+        self.n_nu_clamped, self.n_saturated = diag.n_nu_clamped, diag.n_saturated
+        if not advance:
+            return
+        self.state = new_state
+        if diag.nu_clamped and not self.clamping:
+            self.warn(
+                "stiffness reference outside the feasible band: nu clamped so that the pressures stay "
+                f"in [0, {self.params.P_max:g}] Pa (S_d = {diag.S_d}, S_hat = {diag.S_hat}); "
+                "logged once per episode"
+            )
+        if diag.saturated and not self.saturating:
+            self.warn(
+                f"torque infeasible: pressures clipped into [0, {self.params.P_max:g}] Pa, "
+                "the torque is wrong; logged once per episode"
+            )
+        self.clamping, self.saturating = diag.nu_clamped, diag.saturated
+
+    def extra_state(self) -> dict[str, Any]:
+        return {
+            "controller": state_to_vector(self.state) if self.state is not None else None,
+            "episodes": [self.clamping, self.saturating],
+        }
+
+    def restore_extra_state(self, state: dict[str, Any]) -> None:
+        self.clamping, self.saturating = (bool(v) for v in state["episodes"])
+        if self.initialized:
+            self.params = parameters_from_values(
+                dict(zip(PARAMETER_NAMES, self.values(PARAMETER_NAMES), strict=True)), self.start_time
+            )
+            self.state = state_from_vector(state["controller"])
