@@ -1,0 +1,219 @@
+"""SoftArmController FMU through fmpy: validity, equality with the pure step, state and bad input."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+
+from controller.parameters import ControllerParameters
+from controller.step import Measurement, controller_step, initial_state
+from plant.actuator import joint_stiffness
+from plant.parameters import ArmParameters
+from plant.simulate import advance
+
+MEASUREMENTS = ("q1", "q2", "q1dot", "q2dot", "S1", "S2")
+PRESSURES = ("P1a", "P1b", "P2a", "P2b")
+DIAGNOSTICS = (
+    "q1d",
+    "q2d",
+    "Sd1",
+    "Sd2",
+    *(f"pihat{j}" for j in range(1, 9)),
+    "nu1",
+    "nu2",
+    "S1hat",
+    "S2hat",
+)
+X0 = (0.85, 1.339711, 1.256637, 0.989602)
+FMI_WARNING, FMI_ERROR = 1, 3
+H = 1e-3
+
+
+def recorded_loop(
+    n: int, params: ControllerParameters | None = None
+) -> tuple[list[Measurement], list[tuple]]:
+    """Plant outputs and pressures of ``n`` samples of the closed loop run on the pure functions."""
+    params = params or ControllerParameters()
+    arm, state, x = ArmParameters(), initial_state(params), np.array(X0)
+    S, measurements, pressures = (5.0, 3.0), [], []
+    for _ in range(n):
+        m = Measurement(*x, *S)
+        P, _, state = controller_step(state, m, None, params)
+        measurements.append(m)
+        pressures.append(P)
+        x = advance(x, P, (0.0, 0.0), H, H, arm)
+        S = tuple(joint_stiffness(x[:2], P, arm))
+    return measurements, pressures
+
+
+def test_validate_fmu_reports_nothing(controller_fmu: Path) -> None:
+    assert validate_fmu(str(controller_fmu)) == []
+
+
+def test_pressures_depend_directly_on_measurements(controller_fmu: Path) -> None:
+    md = fmpy.read_model_description(str(controller_fmu))
+    by_name = {o.variable.name: {d.name for d in o.dependencies} for o in md.outputs}
+    assert set(MEASUREMENTS) <= by_name["P1a"]
+    units = {v.name: v.unit for v in md.modelVariables}
+    assert (
+        units["P1a"] == "Pa"
+        and units["q1"] == "rad"
+        and units["S1"] == "N.m/rad"
+        and units["K_d1"] == "N.s/rad"
+    )
+
+
+def test_fmu_returns_the_pure_step_pressures(controller_fmu: Path, open_fmu) -> None:
+    measurements, pressures = recorded_loop(1500)
+    fmu = open_fmu(controller_fmu)
+    fmu.initialize(**dict(zip(MEASUREMENTS, measurements[0], strict=True)))
+    worst = 0.0
+    for k, (m, P) in enumerate(zip(measurements, pressures, strict=True)):
+        fmu.set(**dict(zip(MEASUREMENTS, m, strict=True)))
+        fmu.slave.doStep(k * H, H)
+        got = np.array(fmu.get(*PRESSURES))
+        worst = max(worst, float(np.max(np.abs(got - P) / np.abs(P))))
+    # the FMU calls controller_step with the same floats: any difference is a wrapper bug
+    assert worst <= 1e-12
+
+
+def test_outputs_are_valid_after_initialization(controller_fmu: Path, open_fmu) -> None:
+    measurements, pressures = recorded_loop(1)
+    fmu = open_fmu(controller_fmu)
+    fmu.initialize(**dict(zip(MEASUREMENTS, measurements[0], strict=True)))
+    # sample 0 computed from the initial inputs: what a Jacobi host holds on [t0, t1)
+    assert fmu.get(*PRESSURES) == list(pressures[0])
+    fmu.slave.doStep(0.0, H)
+    assert fmu.get(*PRESSURES) == list(pressures[0])  # doStep(t0) computes the same sample and advances
+
+
+def test_state_round_trip_continues_bit_identically(controller_fmu: Path, open_fmu) -> None:
+    measurements, _ = recorded_loop(300)
+    fmu = open_fmu(controller_fmu)
+    fmu.initialize(**dict(zip(MEASUREMENTS, measurements[0], strict=True)))
+    for k in range(100):
+        fmu.set(**dict(zip(MEASUREMENTS, measurements[k], strict=True)))
+        fmu.slave.doStep(k * H, H)
+    state = fmu.slave.getFMUstate()
+    blob = fmu.slave.serializeFMUstate(state)
+
+    def run_on() -> list[float]:
+        rows = []
+        for k in range(100, 300):
+            fmu.set(**dict(zip(MEASUREMENTS, measurements[k], strict=True)))
+            fmu.slave.doStep(k * H, H)
+            rows.append(fmu.get(*PRESSURES, *DIAGNOSTICS))
+        return rows
+
+    first = run_on()
+    fmu.slave.setFMUstate(state)
+    second = run_on()
+    fmu.slave.setFMUstate(fmu.slave.deSerializeFMUstate(blob))
+    third = run_on()
+    assert first == second == third  # exact: estimates, nu, tau_prev and counters are all restored
+    fmu.slave.freeFMUstate(state)
+
+
+def test_reference_inputs_drive_the_controller(controller_fmu: Path, open_fmu) -> None:
+    measurements, _ = recorded_loop(50)
+    internal = open_fmu(controller_fmu, "internal")
+    external = open_fmu(controller_fmu, "external")
+    m0 = dict(zip(MEASUREMENTS, measurements[0], strict=True))
+    internal.initialize(**m0)
+    external.initialize(reference_source="input", **m0)
+    from controller.references import reference_at
+
+    params = ControllerParameters()
+    for k, m in enumerate(measurements):
+        (qd1, qd2), (vd1, vd2), (ad1, ad2), (sd1, sd2) = reference_at(params, k)
+        for fmu in (internal, external):
+            fmu.set(**dict(zip(MEASUREMENTS, m, strict=True)))
+        external.set(
+            q1_ref=qd1,
+            q2_ref=qd2,
+            q1dot_ref=vd1,
+            q2dot_ref=vd2,
+            q1ddot_ref=ad1,
+            q2ddot_ref=ad2,
+            S1_ref=sd1,
+            S2_ref=sd2,
+        )
+        internal.slave.doStep(k * H, H)
+        external.slave.doStep(k * H, H)
+        # the same references reach the same arithmetic: identical pressures
+        assert external.get(*PRESSURES) == internal.get(*PRESSURES)
+
+
+@pytest.mark.parametrize(
+    ("values", "needle"),
+    [
+        ({"K_d1": 0.0}, "K_d[0]=0.0 is invalid: must be > 0"),
+        ({"Lambda2": -1.0}, "Lambda[1]=-1.0 is invalid: must be > 0"),
+        ({"Gamma3": 0.0}, "Gamma[2]=0.0 is invalid: must be > 0"),
+        ({"K_s1": -5.0}, "K_s[0]=-5.0 is invalid: must be > 0"),
+        ({"T": 0.0}, "T=0.0 is invalid: must be > 0"),
+        ({"stiffness_source": "magic"}, "stiffness_source='magic' is invalid: must be one of"),
+        ({"delay_compensation": "psychic"}, "delay_compensation='psychic' is invalid"),
+        ({"q1d_offset": 1.7}, "q_ref1="),
+        ({"Sd1_switches": 9}, "Sd1_switches = 9 is not allowed: it must be in [0, 4]"),
+    ],
+)
+def test_invalid_parameter_fails_initialization(controller_fmu: Path, open_fmu, values, needle) -> None:
+    fmu = open_fmu(controller_fmu)
+    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
+        fmu.initialize(**values)
+    errors = fmu.messages(FMI_ERROR)
+    assert any(needle in m for m in errors), errors
+
+
+def test_reference_outside_range_names_the_range(controller_fmu: Path, open_fmu) -> None:
+    fmu = open_fmu(controller_fmu)
+    with pytest.raises(FMICallException):
+        fmu.initialize(q2d_amplitude=1.0)
+    assert any("admissible range" in m and "q_ref2" in m for m in fmu.messages(FMI_ERROR))
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf])
+def test_non_finite_measurement_fails_the_step(controller_fmu: Path, open_fmu, value: float) -> None:
+    fmu = open_fmu(controller_fmu)
+    fmu.initialize()
+    fmu.slave.doStep(0.0, H)
+    fmu.set(q2dot=value)
+    with pytest.raises(FMICallException, match="discard"):
+        fmu.slave.doStep(H, H)
+    assert any(
+        f"q2dot = {value!r} is not finite" in m and "doStep(0.001 s" in m for m in fmu.messages(FMI_ERROR)
+    )
+
+
+def test_step_size_other_than_sample_period_is_refused(controller_fmu: Path, open_fmu) -> None:
+    fmu = open_fmu(controller_fmu)
+    fmu.initialize()
+    with pytest.raises(FMICallException, match="discard"):
+        fmu.slave.doStep(0.0, 2e-3)
+    assert any("differs from the sample period T = 0.001 s" in m for m in fmu.messages(FMI_ERROR))
+
+
+def test_infeasible_stiffness_is_clamped_counted_and_logged_once(controller_fmu: Path, open_fmu) -> None:
+    # S_d1 = 1 N m/rad from t = 0.1 s is below S_min (SPEC S6.4 demo): clamp, not an error
+    n = 400
+    params = ControllerParameters()
+    fmu = open_fmu(controller_fmu)
+    measurements, _ = recorded_loop(n)
+    fmu.initialize(
+        Sd1_switches=1, Sd1_t1=0.1, Sd1_v1=1.0, **dict(zip(MEASUREMENTS, measurements[0], strict=True))
+    )
+    for k in range(n):
+        fmu.set(**dict(zip(MEASUREMENTS, measurements[k], strict=True)))
+        fmu.slave.doStep(k * H, H)
+    clamped = fmu.slave.getInteger([fmu.vr["n_nu_clamped"]])[0]
+    assert clamped > 0
+    warnings = [m for m in fmu.messages(FMI_WARNING) if "nu clamped" in m]
+    assert len(warnings) == 1, warnings
+    assert params.P_max == 6e5 and min(fmu.get(*PRESSURES)) >= 0.0
