@@ -1,0 +1,395 @@
+"""Fixed-step co-simulation master: Gauss-Seidel and Jacobi.
+
+The grid is ``t_k = start + k * step`` for integer ``k = 0 ... N`` (never ``t += step``). Each step every
+slave gets one ``set_inputs``, one ``do_step`` and one ``get_outputs`` call on pre-computed index arrays.
+
+Algorithms (order = ``experiment.order`` or :func:`orchestrator.wiring.derive_order`)
+--------------------------------------------------------------------------------------
+Gauss-Seidel, step k: for each instance in order, set its inputs from the latest outputs, ``doStep(t_k, h)``,
+read its outputs. An instance earlier in the order thus sees the *pre-step* outputs (at t_k) of those after
+it, and a later instance the *post-step* outputs of those before it. With the order [controller, plant]
+(SPEC S13): the controller gets the plant's state at t_k, computes P_k; the plant integrates [t_k, t_k+1)
+with P_k.
+
+Jacobi, step k: every instance's inputs are set from the outputs at t_k, then all ``doStep(t_k, h)``, then all
+outputs are read (a one-step delay on every connection).
+
+What a recorded row contains
+----------------------------
+The row at t_k holds every value **as the exchange of step k used it**; so in every row a connected input
+equals its source output, and an input is the value applied over [t_k, t_k+1).
+
+* Jacobi: outputs of every instance at t_k (read after the step that ended at t_k, or after
+  initialisation for k = 0), and the inputs set from them.
+* Gauss-Seidel: an instance whose outputs feed an instance *later* in the order, or feed nobody but depend
+  directly on its inputs ("after-step" instance, e.g. the controller), is recorded after its
+  ``doStep(t_k)``: the outputs it computed from its inputs at t_k (P_k, the Π̂ used for P_k). Every other
+  instance ("before-step", e.g. the plant) is recorded before its ``doStep(t_k)``: its outputs at t_k
+  (q_k). This is the exchange format of SPEC S10.2. Unconnected outputs follow their instance. (With an
+  explicit order that puts an instance without feedthrough before its consumer, that instance is an
+  after-step one and its row at t_k shows its outputs at t_k+1, the values its consumers used.)
+
+The final row at t_N: before-step instances hold their outputs at t_N and inputs are set from the latest
+outputs. After-step instances (Gauss-Seidel only) have no step at t_N; ``experiment.final_row`` chooses:
+``"step"`` (default) sets their inputs at t_N and steps them once more over [t_N, t_N + h) so the row holds
+the outputs they compute from the state at t_N (these instances are set up with stop time t_N + h; the
+others are not stepped past t_N); ``"hold"`` repeats their last computed outputs (from step N-1).
+
+Rows are recorded at k = 0, n, 2n, ... and always at k = N (n = ``record_every``). A row is kept only once
+its step has completed: after a failure in step k the rows before t_k are kept.
+
+Failures
+--------
+An exception from a slave (an FMU status of discard or worse, a Python error in a fake) or a NaN/inf in
+anything read stops the run: :class:`SimulationError` names the instance, the call, the communication
+point and carries the slave's last log messages and the :class:`~orchestrator.results.Results` so far.
+Ctrl-C gives :class:`SimulationInterruptedError` likewise. With ``raise_on_error=False`` the results are
+returned with ``status`` ``"error"``/``"interrupted"`` and ``error`` set instead.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time as _time
+from collections.abc import Callable, Mapping
+
+import numpy as np
+
+from orchestrator.errors import (
+    SimulationError,
+    SimulationInterruptedError,
+    SystemDescriptionError,
+)
+from orchestrator.results import Results
+from orchestrator.slaves import FMUSlave, Slave
+from orchestrator.system import System
+from orchestrator.wiring import Wiring, has_feedthrough, resolve
+
+__all__ = ["ProgressCallback", "create_slaves", "simulate"]
+
+ProgressCallback = Callable[[int, int, float], None]
+"""``progress(k, n_steps, t_k)``."""
+
+_LOG_LINES = 10  # FMU log messages attached to an error
+
+
+def create_slaves(
+    system: System, given: Mapping[str, Slave] | None = None, *, validate: bool = True
+) -> dict[str, Slave]:
+    """One slave per component: those in ``given``, else an :class:`FMUSlave` from the component's FMU."""
+    given = dict(given or {})
+    slaves: dict[str, Slave] = {}
+    for comp in system.components:
+        if comp.name in given:
+            slaves[comp.name] = given.pop(comp.name)
+        elif comp.fmu is None:
+            raise SystemDescriptionError(
+                f"components.{comp.name}.fmu is required (no slave object was given)"
+            )
+        else:
+            slaves[comp.name] = FMUSlave(comp.fmu, comp.name, validate=validate)
+    if given:
+        raise SystemDescriptionError(f"slaves given for unknown instances: {', '.join(sorted(given))}")
+    return slaves
+
+
+def simulate(
+    system: System,
+    slaves: Mapping[str, Slave] | None = None,
+    *,
+    progress: ProgressCallback | None = None,
+    progress_every: int = 1000,
+    raise_on_error: bool = True,
+    validate: bool = True,
+) -> Results:
+    """Check, set up and run ``system``; return the recorded results.
+
+    Parameters
+    ----------
+    system
+        The system description.
+    slaves
+        Slave objects by instance name (e.g. fakes); the other components are loaded from their FMUs.
+        The master drives their whole life cycle, so a slave object serves one run.
+    progress
+        Called as ``progress(k, n_steps, t_k)`` every ``progress_every`` steps and at the end.
+    progress_every
+        Steps between progress calls.
+    raise_on_error
+        Raise :class:`SimulationError` (with ``.result``) on failure; else return the partial results
+        with ``status`` and ``error`` set.
+    validate
+        Validate FMUs with fmpy when loading them.
+
+    Raises
+    ------
+    SystemDescriptionError, FMULoadError, WiringError
+        Before anything runs.
+    SimulationError
+        The run stopped early (``raise_on_error``); ``SimulationInterruptedError`` for Ctrl-C.
+    """
+    all_slaves = create_slaves(system, slaves, validate=validate)
+    wiring = resolve(system, all_slaves)
+    result = _Run(system, wiring, all_slaves).execute(progress, max(1, int(progress_every)))
+    if result.error is not None and raise_on_error:
+        raise result.error
+    return result
+
+
+class _StepError(Exception):
+    """Internal: a slave call failed; carries where."""
+
+    def __init__(self, index: int, call: str, t: float, message: str) -> None:
+        super().__init__(message)
+        self.index, self.call, self.t, self.message = index, call, t, message
+
+
+class _Run:
+    """Index arrays and buffers for one run (see the module docstring for the semantics)."""
+
+    def __init__(self, system: System, wiring: Wiring, slaves: Mapping[str, Slave]) -> None:
+        exp = system.experiment
+        self.exp = exp
+        self.gauss_seidel = exp.algorithm == "gauss-seidel"
+        self.order = wiring.order
+        self.slaves = [slaves[n] for n in self.order]
+        pos = {n: i for i, n in enumerate(self.order)}
+        self.parameters = [dict(wiring.parameters[n]) for n in self.order]
+
+        src_of = {(d.instance, d.fmu_name): s for s, d in wiring.connections}
+        inputs: list[list[str]] = [[] for _ in self.order]
+        reads: list[list[str]] = [[] for _ in self.order]
+        for s, d in wiring.connections:
+            inputs[pos[d.instance]].append(d.fmu_name)
+            if s.fmu_name not in reads[pos[s.instance]]:
+                reads[pos[s.instance]].append(s.fmu_name)
+        for p in wiring.record:
+            if (p.instance, p.fmu_name) not in src_of and p.fmu_name not in reads[pos[p.instance]]:
+                reads[pos[p.instance]].append(p.fmu_name)
+        self.reads = reads
+
+        y_at: dict[tuple[str, str], int] = {}
+        u_at: dict[tuple[str, str], int] = {}
+        for i, n in enumerate(self.order):
+            y_at.update({(n, v): len(y_at) for v in reads[i]})
+            u_at.update({(n, v): len(u_at) for v in inputs[i]})
+        self.y = np.zeros(len(y_at))
+        self.u = np.zeros(len(u_at))
+        self.ys, self.us, self.srcs = [], [], []
+        for i, n in enumerate(self.order):
+            y0 = y_at[(n, reads[i][0])] if reads[i] else 0
+            u0 = u_at[(n, inputs[i][0])] if inputs[i] else 0
+            self.ys.append(self.y[y0 : y0 + len(reads[i])])
+            self.us.append(self.u[u0 : u0 + len(inputs[i])])
+            srcs = [src_of[(n, v)] for v in inputs[i]]
+            self.srcs.append(np.array([y_at[(s.instance, s.fmu_name)] for s in srcs], dtype=np.intp))
+            self.slaves[i].bind(inputs[i], reads[i])
+
+        # after-step instances (Gauss-Seidel): outputs consumed by an instance later in the order, or
+        # not consumed at all but depending directly on the inputs
+        consumers: dict[str, list[int]] = {n: [] for n in self.order}
+        for s, d in wiring.connections:
+            consumers[s.instance].append(pos[d.instance])
+        self.after = [
+            self.gauss_seidel
+            and (any(c > i for c in consumers[n]) or (not consumers[n] and has_feedthrough(slaves[n])))
+            for i, n in enumerate(self.order)
+        ]
+        cols: dict[str, list[int]] = {"before": [], "after": [], "input": []}
+        idx: dict[str, list[int]] = {"before": [], "after": [], "input": []}
+        for c, p in enumerate(wiring.record, start=1):
+            key = (p.instance, p.fmu_name)
+            group = "input" if key in src_of else "after" if self.after[pos[p.instance]] else "before"
+            cols[group].append(c)
+            idx[group].append(u_at[key] if group == "input" else y_at[key])
+        self.cols = {g: np.array(v, dtype=np.intp) for g, v in cols.items()}
+        self.idx = {g: np.array(v, dtype=np.intp) for g, v in idx.items()}
+
+        self.columns = ("time", *(p.ref for p in wiring.record))
+        self.units = ("s", *(p.variable.unit for p in wiring.record))
+        n = exp.n_steps
+        self.recorded_k = sorted({*range(0, n + 1, exp.record_every), n})
+        self.data = np.full((len(self.recorded_k), len(self.columns)), np.nan)
+        self.final_step = [a and exp.final_row == "step" for a in self.after]
+
+    # -- one sweep per communication point ----------------------------------------------------
+    def _check(self, i: int, t: float, call: str) -> None:
+        y_i = self.ys[i]
+        if not np.isfinite(y_i).all():
+            j = int(np.flatnonzero(~np.isfinite(y_i))[0])
+            raise _StepError(i, call, t, f"non-finite value {self.reads[i][j]} = {y_i[j]}")
+
+    def _sweep_gauss_seidel(self, t: float, h: float, row: np.ndarray | None, final: bool) -> None:
+        y, u = self.y, self.u
+        if row is not None:
+            row[self.cols["before"]] = y[self.idx["before"]]
+        i, call = 0, "setReal"
+        try:
+            for i, slave in enumerate(self.slaves):
+                u_i = self.us[i]
+                if u_i.size:
+                    np.take(y, self.srcs[i], out=u_i, mode="clip")
+                if final and not self.final_step[i]:
+                    continue
+                if u_i.size:
+                    call = "setReal"
+                    slave.set_inputs(u_i)
+                call = "doStep"
+                slave.do_step(t, h)
+                call = "getReal"
+                slave.get_outputs(self.ys[i])
+                self._check(i, t, call)
+        except _StepError:
+            raise
+        except Exception as exc:
+            raise _StepError(i, call, t, _describe(exc)) from exc
+        if row is not None:
+            row[self.cols["after"]] = y[self.idx["after"]]
+            row[self.cols["input"]] = u[self.idx["input"]]
+
+    def _sweep_jacobi(self, t: float, h: float, row: np.ndarray | None, final: bool) -> None:
+        y, u = self.y, self.u
+        for i, u_i in enumerate(self.us):
+            if u_i.size:
+                np.take(y, self.srcs[i], out=u_i, mode="clip")
+        if row is not None:
+            row[self.cols["before"]] = y[self.idx["before"]]
+            row[self.cols["input"]] = u[self.idx["input"]]
+        if final:
+            return
+        i, call = 0, "setReal"
+        try:
+            for i, slave in enumerate(self.slaves):
+                if self.us[i].size:
+                    call = "setReal"
+                    slave.set_inputs(self.us[i])
+                call = "doStep"
+                slave.do_step(t, h)
+            call = "getReal"
+            for i, slave in enumerate(self.slaves):
+                slave.get_outputs(self.ys[i])
+                self._check(i, t, call)
+        except _StepError:
+            raise
+        except Exception as exc:
+            raise _StepError(i, call, t, _describe(exc)) from exc
+
+    def _initialize(self, started: list[Slave]) -> None:
+        """Set up all slaves (appending each to ``started``), propagate connections in initialisation
+        mode, and exit it."""
+        exp = self.exp
+        stop = exp.time(exp.n_steps)
+        i, call = 0, "setup"
+        try:
+            for i, slave in enumerate(self.slaves):
+                started.append(slave)
+                slave.setup(
+                    exp.start, exp.time(exp.n_steps + 1) if self.final_step[i] else stop, self.parameters[i]
+                )
+            call = "getReal (initialization mode)"
+            for i, slave in enumerate(self.slaves):
+                slave.get_outputs(self.ys[i])
+            call = "setReal (initialization mode)"
+            for i, slave in enumerate(self.slaves):  # one pass in order: direct feedthrough propagates
+                if self.us[i].size:
+                    np.take(self.y, self.srcs[i], out=self.us[i], mode="clip")
+                    slave.set_inputs(self.us[i])
+                    slave.get_outputs(self.ys[i])
+            call = "exitInitializationMode"
+            for i in range(len(self.slaves)):
+                self.slaves[i].exit_initialization()
+            call = "getReal"
+            for i, slave in enumerate(self.slaves):
+                slave.get_outputs(self.ys[i])
+                self._check(i, exp.start, call)
+        except _StepError:
+            raise
+        except Exception as exc:
+            raise _StepError(i, call, exp.start, _describe(exc)) from exc
+
+    # -- the run ------------------------------------------------------------------------------
+    def execute(self, progress: ProgressCallback | None, progress_every: int) -> Results:
+        exp = self.exp
+        n, h = exp.n_steps, exp.step
+        sweep = self._sweep_gauss_seidel if self.gauss_seidel else self._sweep_jacobi
+        every = exp.record_every
+        data = self.data
+        rows = k = 0
+        started: list[Slave] = []
+        error: SimulationError | None = None
+        wall = _time.perf_counter()
+        try:
+            self._initialize(started)
+            for k in range(n):
+                t = exp.time(k)
+                if k % every == 0:
+                    row = data[rows]
+                    row[0] = t
+                    sweep(t, h, row, False)
+                    rows += 1
+                else:
+                    sweep(t, h, None, False)
+                if progress is not None and k % progress_every == 0:
+                    progress(k, n, t)
+            k = n
+            row = data[rows]
+            row[0] = t = exp.time(n)
+            sweep(t, h, row, True)
+            rows += 1
+            if progress is not None:
+                progress(n, n, exp.time(n))
+        except _StepError as f:
+            slave = self.slaves[f.index]
+            error = SimulationError(
+                f.message,
+                instance=self.order[f.index],
+                call=f.call,
+                time=f.t,
+                log=[str(m) for m in list(slave.log)[-_LOG_LINES:]],
+            )
+        except KeyboardInterrupt:
+            error = SimulationInterruptedError(
+                f"interrupted by the user at t = {exp.time(k):.9g} s (last completed communication point)"
+            )
+        finally:
+            wall = _time.perf_counter() - wall
+            teardown_error = _teardown(
+                started, self.order, terminate=error is None or isinstance(error, SimulationInterruptedError)
+            )
+            if error is None and teardown_error is not None:
+                error = teardown_error
+        status = (
+            "ok"
+            if error is None
+            else "interrupted"
+            if isinstance(error, SimulationInterruptedError)
+            else "error"
+        )
+        result = Results(self.columns, self.units, data[:rows], status, error, exp.time(k), wall)
+        if error is not None:
+            error.result = result
+        return result
+
+
+def _teardown(started: list[Slave], names: tuple[str, ...], terminate: bool) -> SimulationError | None:
+    """Terminate (if the run did not fail) and free every slave that was set up; report a failed terminate."""
+    error = None
+    for slave in started:
+        if terminate:
+            try:
+                slave.terminate()
+            except Exception as exc:
+                error = error or SimulationError(
+                    _describe(exc),
+                    instance=slave.name,
+                    call="terminate",
+                    log=[str(m) for m in list(slave.log)[-_LOG_LINES:]],
+                )
+        with contextlib.suppress(Exception):
+            slave.free()
+    return error
+
+
+def _describe(exc: BaseException) -> str:
+    text = str(exc)
+    return text if type(exc).__module__.startswith("orchestrator") else f"{type(exc).__name__}: {text}"

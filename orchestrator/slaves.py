@@ -1,0 +1,538 @@
+"""What the master needs from a co-simulation slave, an FMI 2.0 implementation on fmpy, and a fake.
+
+Life cycle driven by the master (:mod:`orchestrator.master`)::
+
+    bind(inputs, outputs)           # once: which variables are exchanged, in which order
+    setup(start, stop, parameters)  # instantiate, setupExperiment, parameters, enterInitializationMode
+    set_inputs(u) / get_outputs(y)  # in initialisation mode, to propagate connections
+    exit_initialization()
+    loop: set_inputs(u); do_step(t, h); get_outputs(y)
+    terminate(); free()
+
+Values cross this interface as float64 arrays in the order given to ``bind`` (Integer and Boolean
+values are converted; an Integer is exact up to 2**53, a Boolean is 0.0 or 1.0). String variables
+cannot be exchanged (the wiring check rejects them).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import shutil
+import xml.etree.ElementTree as ET
+import zipfile
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from orchestrator.errors import FMULoadError, SlaveCallError
+from orchestrator.system import Value
+
+__all__ = ["FMUSlave", "FunctionSlave", "LogMessage", "Slave", "Variable", "inspect_fmu"]
+
+_STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
+_OK_OR_WARNING = 1  # fmi2Warning: any larger status stops the run (discard included: no step retries)
+
+
+@dataclass(frozen=True)
+class Variable:
+    """Metadata of one variable of a slave.
+
+    Attributes
+    ----------
+    name, value_reference
+        FMU name and value reference.
+    causality, variability
+        FMI 2.0 strings (``"parameter"``, ``"input"``, ``"output"``, ``"local"`` ...; ``"fixed"``,
+        ``"tunable"``, ``"continuous"`` ...).
+    type
+        ``"Real"``, ``"Integer"``, ``"Boolean"``, ``"String"`` or ``"Enumeration"``.
+    unit
+        Declared unit, or None.
+    start
+        Start value (converted to the type), or None.
+    description
+        Free text.
+    depends_on
+        Outputs only: names of the variables the output depends on directly (declared
+        ``dependencies``); None when not declared, which FMI reads as "depends on all inputs".
+    """
+
+    name: str
+    value_reference: int
+    causality: str
+    variability: str
+    type: str = "Real"
+    unit: str | None = None
+    start: Value | None = None
+    description: str = ""
+    depends_on: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
+class LogMessage:
+    """One message from a slave's logger callback."""
+
+    instance: str
+    status: str
+    category: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"[{self.status}] {self.instance} ({self.category}): {self.message}"
+
+
+@runtime_checkable
+class Slave(Protocol):
+    """The interface the master drives (see the module docstring for the call sequence)."""
+
+    name: str
+    variables: Mapping[str, Variable]
+    log: Sequence[LogMessage]
+
+    def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
+        """Fix the variables written by ``set_inputs`` and read by ``get_outputs`` (any causality)."""
+
+    def setup(self, start_time: float, stop_time: float, parameters: Mapping[str, Value]) -> None:
+        """Instantiate, set up the experiment, apply parameters and enter initialisation mode."""
+
+    def exit_initialization(self) -> None:
+        """Leave initialisation mode."""
+
+    def set_inputs(self, values: np.ndarray) -> None:
+        """Write the bound inputs (float64 array in ``bind`` order)."""
+
+    def get_outputs(self, out: np.ndarray) -> None:
+        """Read the bound outputs into ``out`` (float64 array in ``bind`` order)."""
+
+    def do_step(self, t: float, h: float) -> None:
+        """Advance from communication point ``t`` by ``h``."""
+
+    def terminate(self) -> None:
+        """End the simulation (the instance stays allocated)."""
+
+    def free(self) -> None:
+        """Release the instance and its resources (idempotent)."""
+
+
+# ------------------------------------------------------------------------------------ FMI 2.0
+
+
+def inspect_fmu(path: str | Path) -> tuple[str, tuple[str, ...]]:
+    """Return ``(fmi_version, kinds)`` of an FMU without loading it, kinds ⊆ {co-simulation, model exchange}.
+
+    Raises
+    ------
+    FMULoadError
+        The file is missing or not an FMU.
+    """
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as zf, zf.open("modelDescription.xml") as f:
+            root = ET.parse(f).getroot()
+    except FileNotFoundError as exc:
+        raise FMULoadError(f"{path}: no such file") from exc
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError) as exc:
+        raise FMULoadError(f"{path}: not a readable FMU (zip with modelDescription.xml): {exc}") from exc
+    version = root.get("fmiVersion", "?")
+    if version.startswith("1."):
+        cs = root.find("Implementation") is not None
+        kinds = ("co-simulation",) if cs else ("model exchange",)
+    else:
+        kinds = tuple(
+            k
+            for tag, k in (("CoSimulation", "co-simulation"), ("ModelExchange", "model exchange"))
+            if root.find(tag) is not None
+        )
+    return version, kinds
+
+
+def _convert(text: str | None, vtype: str) -> Value | None:
+    if text is None:
+        return None
+    if vtype == "Real":
+        return float(text)
+    if vtype in ("Integer", "Enumeration"):
+        return int(text)
+    if vtype == "Boolean":
+        return text.strip().lower() in ("true", "1")
+    return text
+
+
+def _raw(fmu: Any, name: str) -> Callable[..., int]:
+    """The bare ctypes function ``name`` of an fmpy FMU (returns the status; no per-call wrapper)."""
+    raw = getattr(fmu, "_functions", {}).get(name)
+    if raw is not None:
+        return raw
+    from fmpy.fmi1 import FMICallException  # fmpy without a function table: wrap the checked method
+
+    method = getattr(fmu, name)
+
+    def call(*args: Any) -> int:
+        try:
+            method(*args)
+        except FMICallException as exc:
+            return exc.status
+        return 0
+
+    return call
+
+
+class FMUSlave:
+    """An FMI 2.0 co-simulation FMU driven through fmpy.
+
+    Parameters
+    ----------
+    path
+        The ``.fmu`` file.
+    name
+        Instance name.
+    validate
+        Run ``fmpy.validation.validate_fmu`` and refuse the FMU if it reports problems.
+    logging_on
+        Passed to ``fmi2Instantiate``.
+    max_log
+        Number of log messages kept (the most recent).
+
+    Raises
+    ------
+    FMULoadError
+        Not FMI 2.0, no co-simulation interface, or validation problems (all listed).
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        name: str,
+        *,
+        validate: bool = True,
+        logging_on: bool = True,
+        max_log: int = 200,
+    ) -> None:
+        from fmpy import read_model_description
+        from fmpy.validation import validate_fmu
+
+        self.path = Path(path)
+        self.name = name
+        version, kinds = inspect_fmu(self.path)
+        if version != "2.0" or "co-simulation" not in kinds:
+            raise FMULoadError(
+                f"{self.path}: is an FMI {version} FMU ({' and '.join(kinds) or 'no interface'}); "
+                "this master runs FMI 2.0 co-simulation FMUs only"
+            )
+        if validate:
+            problems = validate_fmu(str(self.path))
+            if problems:
+                raise FMULoadError(
+                    f"{self.path}: fmpy validation found {len(problems)} problem(s):\n"
+                    + "\n".join(f"  - {p}" for p in problems)
+                )
+        try:
+            self._md = read_model_description(str(self.path), validate=validate)
+        except Exception as exc:  # fmpy raises plain Exception / ValidationError
+            raise FMULoadError(f"{self.path}: cannot read modelDescription.xml: {exc}") from exc
+        deps = {
+            u.variable.name: (None if u.dependencies is None else tuple(d.name for d in u.dependencies))
+            for u in self._md.outputs
+        }
+        self.variables: dict[str, Variable] = {
+            v.name: Variable(
+                v.name,
+                v.valueReference,
+                v.causality,
+                v.variability,
+                v.type,
+                v.unit,
+                _convert(v.start, v.type),
+                v.description or "",
+                deps.get(v.name),
+            )
+            for v in self._md.modelVariables
+        }
+        self._logging_on = logging_on
+        self.log: deque[LogMessage] = deque(maxlen=max_log)
+        self._fmu: Any = None
+        self._unzip: Path | None = None
+        self._fatal = False
+        self._in: _Channel = _Channel(self, ())
+        self._out: _Channel = _Channel(self, ())
+
+    # -- set-up ---------------------------------------------------------------------------
+    def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
+        self._in = _Channel(self, inputs)
+        self._out = _Channel(self, outputs)
+        if self._fmu is not None:
+            self._in.attach(self._fmu)
+            self._out.attach(self._fmu)
+
+    def setup(self, start_time: float, stop_time: float, parameters: Mapping[str, Value]) -> None:
+        from fmpy import extract
+        from fmpy.fmi2 import FMU2Slave
+
+        self._unzip = Path(extract(str(self.path)))
+        try:
+            self._fmu = FMU2Slave(
+                guid=self._md.guid,
+                unzipDirectory=str(self._unzip),
+                modelIdentifier=self._md.coSimulation.modelIdentifier,
+                instanceName=self.name,
+            )
+        except Exception as exc:  # fmpy: missing or unloadable shared library
+            raise FMULoadError(f"{self.path}: {exc}") from exc
+        self._callbacks = self._make_callbacks()
+        self._checked(
+            "fmi2Instantiate", self._fmu.instantiate, loggingOn=self._logging_on, callbacks=self._callbacks
+        )
+        self._checked(
+            "fmi2SetupExperiment", self._fmu.setupExperiment, startTime=start_time, stopTime=stop_time
+        )
+        for name, value in parameters.items():
+            var = self.variables[name]
+            setter = {
+                "Real": self._fmu.setReal,
+                "Integer": self._fmu.setInteger,
+                "Enumeration": self._fmu.setInteger,
+                "Boolean": self._fmu.setBoolean,
+                "String": self._fmu.setString,
+            }[var.type]
+            self._checked(f"fmi2Set{var.type} ({name})", setter, [var.value_reference], [value])
+        self._checked("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
+        self._in.attach(self._fmu)
+        self._out.attach(self._fmu)
+        self._do_step = _raw(self._fmu, "fmi2DoStep")
+        self._component = self._fmu.component
+
+    def exit_initialization(self) -> None:
+        self._checked("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
+
+    def _make_callbacks(self) -> Any:
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+
+        def logger(env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
+            with contextlib.suppress(Exception):  # never let an exception cross the C boundary
+                label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+                self.log.append(
+                    LogMessage(
+                        (instance or b"").decode(errors="replace"),
+                        label,
+                        (category or b"").decode(errors="replace"),
+                        (message or b"").decode(errors="replace").rstrip(),
+                    )
+                )
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        with contextlib.suppress(Exception):  # formats printf-style messages; optional in fmpy
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(ctypes.byref(callbacks))
+        return callbacks
+
+    def _checked(self, call: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+        from fmpy.fmi1 import FMICallException
+
+        try:
+            return fn(*args, **kwargs)
+        except FMICallException as exc:
+            self._fatal = self._fatal or exc.status >= 4
+            raise SlaveCallError(call, exc.status) from exc
+        except SlaveCallError:
+            raise
+        except Exception as exc:  # e.g. "Failed to instantiate model"
+            raise SlaveCallError(call, 3) from exc
+
+    # -- stepping (hot path) -------------------------------------------------------------
+    def set_inputs(self, values: np.ndarray) -> None:
+        self._in.write(values)
+
+    def get_outputs(self, out: np.ndarray) -> None:
+        self._out.read(out)
+
+    def do_step(self, t: float, h: float) -> None:
+        status = self._do_step(self._component, t, h, 1)
+        if status > _OK_OR_WARNING:
+            self._fatal = status >= 4
+            raise SlaveCallError("fmi2DoStep", status)
+
+    # -- tear-down -----------------------------------------------------------------------
+    def terminate(self) -> None:
+        if self._fmu is not None and not self._fatal:
+            self._checked("fmi2Terminate", self._fmu.terminate)
+
+    def free(self) -> None:
+        try:
+            if self._fmu is not None:
+                fmu, self._fmu = self._fmu, None
+                with contextlib.suppress(Exception):
+                    fmu.freeInstance()
+        finally:
+            if self._unzip is not None:
+                shutil.rmtree(self._unzip, ignore_errors=True)
+                self._unzip = None
+
+
+class _Channel:
+    """Pre-computed value references and ctypes buffers for one direction of exchange of an FMUSlave.
+
+    Real variables go through one bare ``fmi2GetReal``/``fmi2SetReal`` call on cached arrays; other types
+    (rare) through fmpy's checked per-call methods.
+    """
+
+    def __init__(self, slave: FMUSlave, names: Sequence[str]) -> None:
+        self.slave = slave
+        groups: dict[str, list[tuple[int, int]]] = {}
+        for pos, name in enumerate(names):
+            var = slave.variables[name]
+            kind = "Integer" if var.type == "Enumeration" else var.type
+            groups.setdefault(kind, []).append((pos, var.value_reference))
+        real = groups.pop("Real", [])
+        self.n = len(real)
+        self.all_real = not groups
+        self.real_pos = np.array([p for p, _ in real], dtype=np.intp)
+        self.real_vr = (ctypes.c_uint * self.n)(*(vr for _, vr in real))
+        self.buffer = (ctypes.c_double * self.n)()
+        self.values = np.ctypeslib.as_array(self.buffer) if self.n else np.empty(0)
+        self.other = {
+            kind: (np.array([p for p, _ in items], dtype=np.intp), [vr for _, vr in items])
+            for kind, items in groups.items()
+        }
+        self.fmu: Any = None
+
+    def attach(self, fmu: Any) -> None:
+        self.fmu = fmu
+        self.component = fmu.component
+        self.get_real = _raw(fmu, "fmi2GetReal")
+        self.set_real = _raw(fmu, "fmi2SetReal")
+
+    def write(self, values: np.ndarray) -> None:
+        if self.n:
+            self.values[:] = values if self.all_real else values[self.real_pos]
+            status = self.set_real(self.component, self.real_vr, self.n, self.buffer)
+            if status > _OK_OR_WARNING:
+                raise SlaveCallError("fmi2SetReal", status)
+        for kind, (pos, vrs) in self.other.items():
+            vals = [bool(v) for v in values[pos]] if kind == "Boolean" else [int(v) for v in values[pos]]
+            setter = self.fmu.setBoolean if kind == "Boolean" else self.fmu.setInteger
+            self.slave._checked(f"fmi2Set{kind}", setter, vrs, vals)
+
+    def read(self, out: np.ndarray) -> None:
+        if self.n:
+            status = self.get_real(self.component, self.real_vr, self.n, self.buffer)
+            if status > _OK_OR_WARNING:
+                raise SlaveCallError("fmi2GetReal", status)
+            if self.all_real:
+                out[:] = self.values
+            else:
+                out[self.real_pos] = self.values
+        for kind, (pos, vrs) in self.other.items():
+            getter = self.fmu.getBoolean if kind == "Boolean" else self.fmu.getInteger
+            out[pos] = self.slave._checked(f"fmi2Get{kind}", getter, vrs)
+
+
+# --------------------------------------------------------------------------------------- fake
+
+
+class FunctionSlave:
+    """An in-process slave around a Python function (for tests and quick experiments).
+
+    Parameters
+    ----------
+    name
+        Instance name.
+    outputs
+        Output names and their values after initialisation.
+    step
+        ``step(t, h, inputs) -> outputs``: advance over [t, t + h) with ``inputs`` (all input values by
+        name, held constant) and return the outputs at t + h (a subset may be returned; the others keep
+        their values). Exceptions propagate to the master, which reports them.
+    inputs
+        Input names and start values (None: no start value).
+    parameters
+        Parameter names and default values; current values are in :attr:`parameters`.
+    init
+        Optional ``init(inputs) -> outputs``, called at ``exit_initialization`` with the inputs set
+        during initialisation.
+    units
+        Unit per variable name.
+    types
+        Type per variable name (default ``"Real"``), to test type checks.
+    feedthrough
+        Whether the outputs depend directly on the inputs (declared dependencies: all inputs, or none).
+    """
+
+    def __init__(
+        self,
+        name: str,
+        outputs: Mapping[str, float],
+        step: Callable[[float, float, Mapping[str, float]], Mapping[str, float]],
+        *,
+        inputs: Mapping[str, float | None] | None = None,
+        parameters: Mapping[str, Value] | None = None,
+        init: Callable[[Mapping[str, float]], Mapping[str, float]] | None = None,
+        units: Mapping[str, str] | None = None,
+        types: Mapping[str, str] | None = None,
+        feedthrough: bool = True,
+    ) -> None:
+        self.name = name
+        self._step_fn = step
+        self._init_fn = init
+        inputs = dict(inputs or {})
+        units = dict(units or {})
+        types = dict(types or {})
+        deps = tuple(inputs) if feedthrough else ()
+        table = [(n, "input", "continuous", s) for n, s in inputs.items()]
+        table += [(n, "output", "continuous", s) for n, s in outputs.items()]
+        table += [(n, "parameter", "fixed", s) for n, s in (parameters or {}).items()]
+        self.variables: dict[str, Variable] = {
+            n: Variable(
+                n, vr, c, v, types.get(n, "Real"), units.get(n), s, "", deps if c == "output" else None
+            )
+            for vr, (n, c, v, s) in enumerate(table)
+        }
+        self._inputs = tuple(inputs)
+        self.values: dict[str, Any] = {n: v.start for n, v in self.variables.items()}
+        self.parameters: dict[str, Value] = dict(parameters or {})
+        self.log: list[LogMessage] = []
+        self.calls: list[tuple[str, float]] = []  # ("do_step", t) ... for tests of the call sequence
+        self._bound_in: tuple[str, ...] = ()
+        self._bound_out: tuple[str, ...] = ()
+
+    def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
+        self._bound_in, self._bound_out = tuple(inputs), tuple(outputs)
+
+    def setup(self, start_time: float, stop_time: float, parameters: Mapping[str, Value]) -> None:
+        self.parameters.update(parameters)
+        self.values.update(parameters)
+        self.calls.append(("setup", start_time))
+
+    def exit_initialization(self) -> None:
+        if self._init_fn is not None:
+            self.values.update(self._init_fn({n: self.values[n] for n in self._inputs}))
+
+    def set_inputs(self, values: np.ndarray) -> None:
+        self.values.update(zip(self._bound_in, values.tolist(), strict=True))
+
+    def get_outputs(self, out: np.ndarray) -> None:
+        out[:] = [self.values[n] for n in self._bound_out]
+
+    def do_step(self, t: float, h: float) -> None:
+        self.calls.append(("do_step", t))
+        self.values.update(self._step_fn(t, h, {n: self.values[n] for n in self._inputs}))
+
+    def terminate(self) -> None:
+        self.calls.append(("terminate", float("nan")))
+
+    def free(self) -> None:
+        self.calls.append(("free", float("nan")))

@@ -1,0 +1,466 @@
+"""System description as data: experiment, components (FMUs), connections and recorded variables.
+
+A system is read from TOML (:func:`load_system`, :func:`loads_system`) or built from a plain dict of
+the same shape (:func:`system_from_dict`), so that a built-in default system can be written in code::
+
+    [experiment]
+    start = 0.0
+    stop = 40.0
+    step = 1e-3
+    algorithm = "gauss-seidel"        # or "jacobi"
+    order = ["controller", "plant"]   # optional (Gauss-Seidel only)
+    record_every = 1                  # record every n-th communication point (t0 and t_N always)
+    final_row = "step"                # Gauss-Seidel: how the last row is completed ("step" | "hold")
+
+    [components.plant]
+    fmu = "{fmus}/SoftArmPlant.fmu"   # placeholder, relative (to the TOML's folder) or absolute path
+    [components.plant.parameters]
+    m1 = 1.2
+    [components.plant.rename]         # contract name -> this FMU's variable name
+    q1 = "joint1.angle"
+
+    [[connections]]
+    from = "plant.q1"
+    to = "controller.q1"
+    # or: connections = ["plant.q1 -> controller.q1", ...]
+
+    [record]
+    variables = ["plant.q1", "controller.*"]   # default "*": every input and output
+
+Everything here is checked for form only; whether names exist in the FMUs is checked by
+:func:`orchestrator.wiring.resolve`. All checks raise :class:`SystemDescriptionError` naming the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import tomllib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from orchestrator.errors import SystemDescriptionError, did_you_mean
+
+__all__ = [
+    "ALGORITHMS",
+    "FINAL_ROWS",
+    "Component",
+    "Connection",
+    "Experiment",
+    "System",
+    "Value",
+    "apply_overrides",
+    "load_system",
+    "loads_system",
+    "parse_value",
+    "replace_fmu",
+    "system_from_dict",
+    "system_to_dict",
+]
+
+Value = bool | int | float | str
+ALGORITHMS = ("gauss-seidel", "jacobi")
+FINAL_ROWS = ("step", "hold")
+_STEP_RTOL = 1e-9  # (stop - start) / step may differ from an integer by this much (relative)
+_PLACEHOLDER = re.compile(r"\{(\w+)\}")
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """Fixed-step experiment on the grid ``t_k = start + k * step``, ``k = 0 ... n_steps``.
+
+    Attributes
+    ----------
+    stop, step, start
+        Stop time, communication step and start time [s].
+    algorithm
+        ``"gauss-seidel"`` or ``"jacobi"``.
+    order
+        Gauss-Seidel order of the instances, or None to derive it (see :mod:`orchestrator.master`).
+    record_every
+        Record every n-th communication point; t0 and the final time are always recorded.
+    final_row
+        Gauss-Seidel only: ``"step"`` steps the instances recorded after their doStep once more at t_N
+        (over [t_N, t_N + step)) to fill the last row; ``"hold"`` repeats their last computed outputs.
+    """
+
+    stop: float
+    step: float
+    start: float = 0.0
+    algorithm: str = "gauss-seidel"
+    order: tuple[str, ...] | None = None
+    record_every: int = 1
+    final_row: str = "step"
+
+    @property
+    def n_steps(self) -> int:
+        """Number of communication steps N = (stop - start) / step (checked to be an integer)."""
+        return round((self.stop - self.start) / self.step)
+
+    def time(self, k: int) -> float:
+        """Communication point ``t_k = start + k * step`` from the integer k (no accumulated drift)."""
+        return self.start + k * self.step
+
+
+@dataclass(frozen=True)
+class Component:
+    """One FMU instance.
+
+    Attributes
+    ----------
+    name
+        Instance name (used in ``instance.variable`` references).
+    fmu
+        Path of the FMU, or None when the caller supplies the slave object itself.
+    parameters
+        Parameter values by contract name (applied before initialisation). Do not mutate.
+    rename
+        Contract name -> this FMU's variable name, for FMUs whose names differ from the contract.
+    """
+
+    name: str
+    fmu: Path | None = None
+    parameters: dict[str, Value] = field(default_factory=dict)
+    rename: dict[str, str] = field(default_factory=dict)
+
+    def fmu_name(self, name: str) -> str:
+        """The FMU's name for contract variable ``name``."""
+        return self.rename.get(name, name)
+
+
+@dataclass(frozen=True)
+class Connection:
+    """``source.source_var -> target.target_var`` (contract names)."""
+
+    source: str
+    source_var: str
+    target: str
+    target_var: str
+
+    def __str__(self) -> str:
+        return f"{self.source}.{self.source_var} -> {self.target}.{self.target_var}"
+
+
+@dataclass(frozen=True)
+class System:
+    """A complete co-simulation set-up (form-checked; see :func:`orchestrator.wiring.resolve`)."""
+
+    experiment: Experiment
+    components: tuple[Component, ...]
+    connections: tuple[Connection, ...] = ()
+    record: tuple[str, ...] = ("*",)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Instance names in the listed order."""
+        return tuple(c.name for c in self.components)
+
+    def component(self, name: str) -> Component:
+        """The component called ``name``."""
+        for c in self.components:
+            if c.name == name:
+                return c
+        raise SystemDescriptionError(f"no component '{name}'{did_you_mean(name, self.names)}")
+
+
+# --------------------------------------------------------------------------------------- reading
+
+
+def load_system(path: str | Path, placeholders: Mapping[str, str | Path] | None = None) -> System:
+    """Read a system from a TOML file; relative FMU paths are resolved against its folder.
+
+    Parameters
+    ----------
+    path
+        The TOML file.
+    placeholders
+        Values for ``{name}`` placeholders in FMU paths, e.g. ``{"fmus": "/abs/fmus"}``.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise SystemDescriptionError(f"cannot read system file {path}: {exc}") from exc
+    return loads_system(text, base_dir=path.resolve().parent, placeholders=placeholders, source=str(path))
+
+
+def loads_system(
+    text: str,
+    base_dir: str | Path | None = None,
+    placeholders: Mapping[str, str | Path] | None = None,
+    source: str = "<string>",
+) -> System:
+    """Read a system from TOML text (see :func:`load_system`); ``source`` names it in errors."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SystemDescriptionError(f"{source}: invalid TOML: {exc}") from exc
+    return system_from_dict(data, base_dir=base_dir, placeholders=placeholders)
+
+
+def system_from_dict(
+    data: Mapping[str, Any],
+    base_dir: str | Path | None = None,
+    placeholders: Mapping[str, str | Path] | None = None,
+) -> System:
+    """Build and form-check a :class:`System` from a dict shaped like the TOML file.
+
+    Parameters
+    ----------
+    data
+        ``{"experiment": {...}, "components": {name: {"fmu": ..., "parameters": {...}}},
+        "connections": [...], "record": {"variables": [...]}}``.
+    base_dir
+        Folder that relative FMU paths are resolved against; None leaves them as given.
+    placeholders
+        Values for ``{name}`` placeholders in FMU paths.
+    """
+    _check_keys(data, {"experiment", "components", "connections", "record"}, "")
+    experiment = _experiment(_table(data, "experiment", required=True))
+    comp_table = _table(data, "components", required=True)
+    if not comp_table:
+        raise SystemDescriptionError("components must define at least one component")
+    components = tuple(
+        _component(name, _table(comp_table, name, prefix="components."), base_dir, placeholders or {})
+        for name in comp_table
+    )
+    names = tuple(c.name for c in components)
+    connections = tuple(_connections(data.get("connections", [])))
+    record_table = _table(data, "record")
+    _check_keys(record_table, {"variables"}, "record.")
+    raw_record = record_table.get("variables", "*")
+    record = (raw_record,) if isinstance(raw_record, str) else raw_record
+    if not isinstance(record, list | tuple) or not all(isinstance(r, str) for r in record):
+        raise SystemDescriptionError(
+            f"record.variables must be a string or a list of strings, got {raw_record!r}"
+        )
+    if experiment.order is not None:
+        _check_order(experiment.order, names)
+    return System(experiment, components, connections, tuple(record))
+
+
+def _experiment(table: Mapping[str, Any]) -> Experiment:
+    _check_keys(table, {f.name for f in dataclasses.fields(Experiment)}, "experiment.")
+    for key in ("stop", "step"):
+        if key not in table:
+            raise SystemDescriptionError(f"experiment.{key} is required")
+    start = _real(table.get("start", 0.0), "experiment.start")
+    stop = _real(table["stop"], "experiment.stop")
+    step = _real(table["step"], "experiment.step")
+    if step <= 0:
+        raise SystemDescriptionError(f"experiment.step must be > 0, got {step:g}")
+    if stop <= start:
+        raise SystemDescriptionError(f"experiment.stop must be > experiment.start ({start:g}), got {stop:g}")
+    ratio = (stop - start) / step
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > _STEP_RTOL * max(n, 1):
+        raise SystemDescriptionError(
+            f"experiment.step = {step:g} does not divide stop - start = {stop - start:g} into an integer "
+            f"number of steps ({ratio:.12g}; relative tolerance {_STEP_RTOL:g})"
+        )
+    algorithm = table.get("algorithm", "gauss-seidel")
+    if algorithm not in ALGORITHMS:
+        raise SystemDescriptionError(f"experiment.algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
+    final_row = table.get("final_row", "step")
+    if final_row not in FINAL_ROWS:
+        raise SystemDescriptionError(f"experiment.final_row must be one of {FINAL_ROWS}, got {final_row!r}")
+    record_every = table.get("record_every", 1)
+    if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+        raise SystemDescriptionError(f"experiment.record_every must be an integer >= 1, got {record_every!r}")
+    order = table.get("order")
+    if order is not None:
+        if not isinstance(order, list | tuple) or not all(isinstance(o, str) for o in order):
+            raise SystemDescriptionError(f"experiment.order must be a list of instance names, got {order!r}")
+        order = tuple(order)
+    return Experiment(stop, step, start, algorithm, order, record_every, final_row)
+
+
+def _component(
+    name: str, table: Mapping[str, Any], base_dir: str | Path | None, placeholders: Mapping[str, str | Path]
+) -> Component:
+    key = f"components.{name}"
+    if not name.isidentifier():
+        raise SystemDescriptionError(f"{key}: instance names must be identifiers (letters, digits, _)")
+    _check_keys(table, {"fmu", "parameters", "rename"}, key + ".")
+    fmu = table.get("fmu")
+    path = None
+    if fmu is not None:
+        if not isinstance(fmu, str | Path):
+            raise SystemDescriptionError(f"{key}.fmu must be a path string, got {type(fmu).__name__}")
+        path = Path(_substitute(str(fmu), placeholders, f"{key}.fmu"))
+        if base_dir is not None and not path.is_absolute():
+            path = Path(base_dir) / path
+    parameters = dict(_table(table, "parameters", prefix=key + "."))
+    for pname, value in parameters.items():
+        if not isinstance(value, bool | int | float | str):
+            raise SystemDescriptionError(
+                f"{key}.parameters.{pname} must be a number, boolean or string, got {type(value).__name__}"
+            )
+    rename = dict(_table(table, "rename", prefix=key + "."))
+    for cname, fname in rename.items():
+        if not isinstance(fname, str):
+            raise SystemDescriptionError(
+                f"{key}.rename.{cname} must be a variable name string, got {fname!r}"
+            )
+    return Component(name, path, parameters, rename)
+
+
+def _connections(raw: Any) -> Iterable[Connection]:
+    if not isinstance(raw, list | tuple):
+        raise SystemDescriptionError(f"connections must be a list, got {type(raw).__name__}")
+    for i, item in enumerate(raw):
+        key = f"connections[{i}]"
+        if isinstance(item, str):
+            parts = item.split("->")
+            if len(parts) != 2:
+                raise SystemDescriptionError(f"{key} must look like 'a.x -> b.u', got {item!r}")
+            src, dst = parts
+        elif isinstance(item, Mapping):
+            _check_keys(item, {"from", "to"}, key + ".")
+            if "from" not in item or "to" not in item:
+                raise SystemDescriptionError(f"{key} needs both 'from' and 'to'")
+            src, dst = item["from"], item["to"]
+        else:
+            raise SystemDescriptionError(f"{key} must be a string or a table, got {type(item).__name__}")
+        s_inst, s_var = _split_ref(src, key + ".from")
+        d_inst, d_var = _split_ref(dst, key + ".to")
+        yield Connection(s_inst, s_var, d_inst, d_var)
+
+
+def _split_ref(ref: Any, key: str) -> tuple[str, str]:
+    if not isinstance(ref, str):
+        raise SystemDescriptionError(f"{key} must be 'instance.variable', got {ref!r}")
+    inst, dot, var = ref.strip().partition(".")
+    if not dot or not inst or not var:
+        raise SystemDescriptionError(f"{key} must be 'instance.variable', got {ref!r}")
+    return inst, var
+
+
+def _check_order(order: tuple[str, ...], names: tuple[str, ...]) -> None:
+    problems = [f"unknown instance '{o}'{did_you_mean(o, names)}" for o in order if o not in names]
+    problems += [f"'{n}' is missing" for n in names if n not in order]
+    problems += [f"'{o}' is listed twice" for o in set(order) if order.count(o) > 1]
+    if problems:
+        raise SystemDescriptionError("experiment.order must list every instance once: " + "; ".join(problems))
+
+
+# ----------------------------------------------------------------------------- changing a system
+
+
+def system_to_dict(system: System) -> dict[str, Any]:
+    """The dict form of ``system`` (inverse of :func:`system_from_dict`; FMU paths as stored)."""
+    exp = dataclasses.asdict(system.experiment)
+    if exp["order"] is None:
+        del exp["order"]
+    else:
+        exp["order"] = list(exp["order"])
+    components: dict[str, Any] = {}
+    for c in system.components:
+        entry: dict[str, Any] = {"parameters": dict(c.parameters), "rename": dict(c.rename)}
+        if c.fmu is not None:
+            entry["fmu"] = str(c.fmu)
+        components[c.name] = entry
+    return {
+        "experiment": exp,
+        "components": components,
+        "connections": [str(c) for c in system.connections],
+        "record": {"variables": list(system.record)},
+    }
+
+
+def parse_value(text: str) -> Value:
+    """Parse an override value: ``true``/``false`` -> bool, then int, then float, else string.
+
+    A value in single or double quotes is always a string (quotes removed).
+    """
+    s = text.strip()
+    if len(s) >= 2 and s[0] == s[-1] and s[0] in "'\"":
+        return s[1:-1]
+    if s.lower() in ("true", "false"):
+        return s.lower() == "true"
+    try:
+        return int(s)
+    except ValueError:
+        pass
+    try:
+        return float(s)
+    except ValueError:
+        return s
+
+
+def apply_overrides(system: System, overrides: Iterable[str]) -> System:
+    """Return a copy of ``system`` with ``instance.name=value`` overrides applied.
+
+    ``instance.name`` sets a parameter of that instance (its existence in the FMU is checked by the
+    wiring check). ``experiment.key`` sets an experiment field (``order`` as a comma-separated list).
+    """
+    data = system_to_dict(system)
+    for item in overrides:
+        target, eq, raw = item.partition("=")
+        inst, dot, name = target.strip().partition(".")
+        if not eq or not dot or not inst or not name:
+            raise SystemDescriptionError(f"override {item!r} must look like 'instance.name=value'")
+        if inst == "experiment":
+            value: Any = parse_value(raw)
+            if name == "order":
+                value = [s.strip() for s in raw.split(",") if s.strip()]
+            elif name in ("start", "stop", "step") and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            data["experiment"][name] = value
+        elif inst in data["components"]:
+            data["components"][inst]["parameters"][name] = parse_value(raw)
+        else:
+            hint = did_you_mean(inst, (*system.names, "experiment"))
+            raise SystemDescriptionError(f"override {item!r}: unknown instance '{inst}'{hint}")
+    return system_from_dict(data)
+
+
+def replace_fmu(system: System, instance: str, fmu: str | Path) -> System:
+    """Return a copy of ``system`` in which ``instance`` uses the FMU at ``fmu``."""
+    comp = system.component(instance)
+    new = dataclasses.replace(comp, fmu=Path(fmu))
+    return dataclasses.replace(system, components=tuple(new if c is comp else c for c in system.components))
+
+
+# ------------------------------------------------------------------------------------- helpers
+
+
+def _table(
+    data: Mapping[str, Any], key: str, *, required: bool = False, prefix: str = ""
+) -> Mapping[str, Any]:
+    if key not in data:
+        if required:
+            raise SystemDescriptionError(f"{prefix}{key} is required")
+        return {}
+    value = data[key]
+    if not isinstance(value, Mapping):
+        raise SystemDescriptionError(f"{prefix}{key} must be a table, got {type(value).__name__}")
+    return value
+
+
+def _check_keys(table: Mapping[str, Any], allowed: set[str], prefix: str) -> None:
+    for key in table:
+        if key not in allowed:
+            raise SystemDescriptionError(f"unknown key {prefix}{key}{did_you_mean(key, allowed)}")
+
+
+def _real(value: Any, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise SystemDescriptionError(f"{key} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise SystemDescriptionError(f"{key} must be finite, got {value!r}")
+    return float(value)
+
+
+def _substitute(text: str, placeholders: Mapping[str, str | Path], key: str) -> str:
+    def repl(match: re.Match[str]) -> str:
+        name = match.group(1)
+        if name not in placeholders:
+            known = ", ".join(sorted(placeholders)) or "none"
+            raise SystemDescriptionError(f"{key}: unknown placeholder {{{name}}} (known: {known})")
+        return str(placeholders[name])
+
+    return _PLACEHOLDER.sub(repl, text)
