@@ -1,0 +1,282 @@
+"""Interop fixtures: a native C host built with the machine's compiler, and an fmpy twin of its loop.
+
+``fmu_host.c`` (beside this file) and :func:`run_fmpy` run the same call sequence on the same plan
+(instantiate all, setupExperiment, enterInitializationMode, start values, exitInitializationMode, then
+Gauss-Seidel in the plan's order, rows read at each t_k before any doStep), so their CSVs are comparable
+value for value. Test modules reach the helpers through fixtures (``--import-mode=importlib`` does not
+let test modules import each other).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+
+from orchestrator.hostenv import host_process_environment
+
+HERE = Path(__file__).resolve().parent
+Value = float | int | bool | str
+
+
+@dataclass(frozen=True)
+class FmuInfo:
+    """An unzipped FMU: what a host needs to load it and to address its variables by name."""
+
+    path: Path
+    unzipped: Path
+    model_identifier: str
+    guid: str
+    vr: dict[str, int]
+    types: dict[str, str]
+
+    @classmethod
+    def extract(cls, path: Path, dest: Path) -> FmuInfo:
+        """Unzip ``path`` into ``dest`` (created) and read its model description."""
+        md = fmpy.read_model_description(str(path))
+        fmpy.extract(str(path), str(dest))
+        return cls(
+            path=path,
+            unzipped=dest,
+            model_identifier=md.coSimulation.modelIdentifier,
+            guid=md.guid,
+            vr={v.name: v.valueReference for v in md.modelVariables},
+            types={v.name: v.type for v in md.modelVariables},
+        )
+
+    @property
+    def binary(self) -> Path:
+        """The Linux shared library of the FMU."""
+        return self.unzipped / "binaries" / "linux64" / f"{self.model_identifier}.so"
+
+    @property
+    def resource_uri(self) -> str:
+        """``file://`` URI of ``resources/`` as passed to fmi2Instantiate."""
+        return (self.unzipped / "resources").as_uri()
+
+
+@dataclass
+class HostPlan:
+    """One fixed-step run: instances, start values, connections, Gauss-Seidel order, recorded outputs.
+
+    Attributes
+    ----------
+    t0, h, n_steps
+        Grid ``t_k = t0 + k h``, k = 0 ... n_steps [s].
+    fmus
+        Instance name -> unzipped FMU (instantiated in this order).
+    starts
+        ``(instance, variable, value)`` set after fmi2EnterInitializationMode, in this order.
+    connections
+        ``(source, output, target, input)`` Real connections, transferred just before the target steps.
+    order
+        Gauss-Seidel order (default: as listed in ``fmus``).
+    outputs
+        ``(instance, variable)`` Real values recorded at every t_k; columns ``instance.variable``.
+    """
+
+    t0: float
+    h: float
+    n_steps: int
+    fmus: dict[str, FmuInfo]
+    starts: list[tuple[str, str, Value]] = field(default_factory=list)
+    connections: list[tuple[str, str, str, str]] = field(default_factory=list)
+    order: list[str] = field(default_factory=list)
+    outputs: list[tuple[str, str]] = field(default_factory=list)
+
+    @property
+    def columns(self) -> list[str]:
+        """CSV header: ``time`` then ``instance.variable`` per output."""
+        return ["time", *(f"{i}.{v}" for i, v in self.outputs)]
+
+    def sweep(self) -> list[str]:
+        """The Gauss-Seidel order actually used."""
+        return list(self.order or self.fmus)
+
+    def write(self, path: Path) -> Path:
+        """Write the plan file read by ``fmu_host`` (tab-separated directives)."""
+        lines = [f"experiment\t{self.t0!r}\t{self.h!r}\t{self.n_steps}"]
+        for name, info in self.fmus.items():
+            lines.append(
+                f"fmu\t{name}\t{info.model_identifier}\t{info.guid}\t{info.binary}\t{info.resource_uri}"
+            )
+        for inst, var, value in self.starts:
+            kind = self.fmus[inst].types[var].lower()
+            text = {"boolean": str(int(value)), "real": repr(float(value))}.get(kind, str(value))
+            lines.append(f"{kind}\t{inst}\t{self.fmus[inst].vr[var]}\t{text}")
+        for src, out, dst, inp in self.connections:
+            lines.append(f"connect\t{src}\t{self.fmus[src].vr[out]}\t{dst}\t{self.fmus[dst].vr[inp]}")
+        lines.append("order\t" + "\t".join(self.sweep()))
+        for inst, var in self.outputs:
+            lines.append(f"output\t{inst}\t{self.fmus[inst].vr[var]}\t{inst}.{var}")
+        path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+        return path
+
+
+@dataclass(frozen=True)
+class HostRun:
+    """Outcome of one ``fmu_host`` process."""
+
+    returncode: int
+    stderr: str
+    data: np.ndarray | None
+    columns: list[str]
+
+
+class NativeHost:
+    """The compiled ``fmu_host`` executable, run as a subprocess with :mod:`orchestrator.hostenv`'s
+    environment."""
+
+    def __init__(self, executable: Path) -> None:
+        self.executable = executable
+
+    def run(
+        self, plan: HostPlan, workdir: Path, *, env: dict[str, str] | None = None, timeout: float = 300.0
+    ) -> HostRun:
+        """Run ``plan``; return the exit status, stderr and the CSV (None if not written completely)."""
+        workdir.mkdir(parents=True, exist_ok=True)
+        plan_file = plan.write(workdir / "plan.txt")
+        out = workdir / "out.csv"
+        out.unlink(missing_ok=True)
+        proc = subprocess.run(
+            [str(self.executable), str(plan_file), str(out)],
+            env=host_process_environment() if env is None else env,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+        )
+        data, columns = None, []
+        if proc.returncode == 0:
+            columns = out.read_text(encoding="utf-8").splitlines()[0].split(",")
+            data = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
+        return HostRun(proc.returncode, proc.stderr, data, columns)
+
+
+def run_fmpy(plan: HostPlan) -> np.ndarray:
+    """Run ``plan`` in this process through fmpy with the same call sequence as ``fmu_host``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_steps + 1, 1 + len(plan.outputs))
+        Columns as :attr:`HostPlan.columns`.
+    """
+    log: list[str] = []
+
+    def logger(env, name, status, category, message):
+        log.append((message or b"").decode())
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+    slaves: dict[str, FMU2Slave] = {}
+    try:
+        for name, info in plan.fmus.items():
+            slave = FMU2Slave(
+                guid=info.guid,
+                unzipDirectory=str(info.unzipped),
+                modelIdentifier=info.model_identifier,
+                instanceName=name,
+            )
+            slave.instantiate(loggingOn=True, callbacks=callbacks)
+            slaves[name] = slave
+            slave.setupExperiment(startTime=plan.t0, stopTime=plan.t0 + plan.n_steps * plan.h)
+        for slave in slaves.values():
+            slave.enterInitializationMode()
+        for inst, var, value in plan.starts:
+            slave, vr, kind = slaves[inst], [plan.fmus[inst].vr[var]], plan.fmus[inst].types[var]
+            if kind == "Real":
+                slave.setReal(vr, [float(value)])
+            elif kind == "Integer":
+                slave.setInteger(vr, [int(value)])
+            elif kind == "Boolean":
+                slave.setBoolean(vr, [bool(value)])
+            else:
+                slave.setString(vr, [str(value)])
+        for slave in slaves.values():
+            slave.exitInitializationMode()
+        rows = np.empty((plan.n_steps + 1, 1 + len(plan.outputs)))
+        inbound: dict[str, list[tuple[str, int, int]]] = {name: [] for name in plan.fmus}
+        for src, out, dst, inp in plan.connections:
+            inbound[dst].append((src, plan.fmus[src].vr[out], plan.fmus[dst].vr[inp]))
+        for k in range(plan.n_steps + 1):
+            t = plan.t0 + k * plan.h
+            rows[k, 0] = t
+            for j, (inst, var) in enumerate(plan.outputs, start=1):
+                rows[k, j] = slaves[inst].getReal([plan.fmus[inst].vr[var]])[0]
+            if k == plan.n_steps:
+                break
+            for name in plan.sweep():
+                for src, src_vr, dst_vr in inbound[name]:
+                    slaves[name].setReal([dst_vr], slaves[src].getReal([src_vr]))
+                slaves[name].doStep(currentCommunicationPoint=t, communicationStepSize=plan.h)
+        for slave in slaves.values():
+            slave.terminate()
+    finally:
+        for slave in slaves.values():
+            slave.freeInstance()
+    return rows
+
+
+@pytest.fixture(scope="session")
+def native_host(tmp_path_factory: pytest.TempPathFactory) -> NativeHost:
+    """``fmu_host`` compiled once per session with ``$CC`` (default ``cc``) against fmpy's FMI 2.0 headers."""
+    compiler = shutil.which(os.environ.get("CC", "cc"))
+    if compiler is None:
+        pytest.skip("no C compiler (set CC) for the native host test")
+    headers = Path(fmpy.__file__).parent / "c-code"
+    assert (headers / "fmi2Functions.h").is_file(), f"fmpy ships no FMI 2.0 headers in {headers}"
+    exe = tmp_path_factory.mktemp("native_host") / "fmu_host"
+    cmd = [compiler, "-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{headers}"]
+    cmd += ["-o", str(exe), str(HERE / "fmu_host.c"), "-ldl"]
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    return NativeHost(exe)
+
+
+@pytest.fixture(scope="session")
+def plant_info(plant_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> FmuInfo:
+    """The session's plant FMU, unzipped once."""
+    return FmuInfo.extract(plant_fmu, tmp_path_factory.mktemp("plant_unzipped"))
+
+
+@pytest.fixture(scope="session")
+def controller_info(controller_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> FmuInfo:
+    """The session's controller FMU, unzipped once."""
+    return FmuInfo.extract(controller_fmu, tmp_path_factory.mktemp("controller_unzipped"))
+
+
+@pytest.fixture(scope="session")
+def fmpy_host() -> Callable[[HostPlan], np.ndarray]:
+    """:func:`run_fmpy`, the in-process twin of ``fmu_host``."""
+    return run_fmpy
+
+
+@pytest.fixture(scope="session")
+def fmu_info_factory(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Callable[[Path], FmuInfo]]:
+    """``factory(path)``: unzip any FMU (e.g. a deliberately broken copy) into a fresh folder."""
+
+    def factory(path: Path) -> FmuInfo:
+        return FmuInfo.extract(path, tmp_path_factory.mktemp(path.stem + "_unzipped"))
+
+    yield factory
+
+
+@pytest.fixture(scope="session")
+def make_plan() -> type[HostPlan]:
+    """The :class:`HostPlan` class, to build plans in test modules."""
+    return HostPlan

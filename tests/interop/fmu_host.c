@@ -1,0 +1,376 @@
+/*
+ * fmu_host: a minimal native FMI 2.0 co-simulation host for the softarm interop tests.
+ *
+ * It dlopens one or more FMU binaries (already unzipped), runs the FMI 2.0 CS call sequence
+ *   fmi2Instantiate -> fmi2SetupExperiment -> fmi2EnterInitializationMode -> fmi2Set* (start values)
+ *   -> fmi2ExitInitializationMode -> { fmi2GetReal / fmi2SetReal / fmi2DoStep } x N
+ *   -> fmi2Terminate -> fmi2FreeInstance
+ * and writes a CSV with one row per communication point t_k = t0 + k*h, k = 0 ... N (from the integer k,
+ * never by accumulating h). The values of row k are the outputs the FMUs hold at t_k, read before any
+ * doStep at t_k; they are printed with %.17g so that they round-trip exactly.
+ *
+ * Gauss-Seidel in the listed order (SPEC S13: controller first): at t_k, for each instance in `order`,
+ * every connection into it is transferred (fmi2GetReal on the source now, fmi2SetReal on the target),
+ * then the instance is stepped.
+ *
+ * Usage: fmu_host PLAN OUT.csv
+ * PLAN is a text file, one directive per line, fields separated by TABs ('#' starts a comment line):
+ *   experiment  t0  h  N
+ *   fmu         name  modelIdentifier  guid  binary_path  resource_uri
+ *   real        name  vr  value          (set after fmi2EnterInitializationMode)
+ *   integer     name  vr  value
+ *   boolean     name  vr  0|1
+ *   string      name  vr  value
+ *   connect     src_name  src_vr  dst_name  dst_vr   (Real)
+ *   order       name  name ...
+ *   output      name  vr  column_name                (Real)
+ *
+ * Exit status: 0 success; 1 bad usage or plan; 2 an FMU binary or symbol cannot be loaded; 3 an FMI call
+ * returned a status worse than fmi2Warning (the call, instance and time are printed on stderr, then all
+ * instances are freed). The FMU's log messages go to stderr through the logger callback.
+ *
+ * Built by tests/interop/conftest.py with the machine's cc against the FMI 2.0 headers fmpy ships.
+ */
+#define _POSIX_C_SOURCE 200809L
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+#define MAX_FMUS 8
+#define MAX_ITEMS 512
+#define MAX_FIELDS 16
+#define LINE_LEN 8192
+
+enum { EXIT_PLAN = 1, EXIT_LOAD = 2, EXIT_FMI = 3 };
+
+typedef struct {
+    char name[128];
+    char id[256];
+    char guid[256];
+    char binary[4096];
+    char resources[4096];
+    void *lib;
+    fmi2Component c;
+    int instantiated;
+    fmi2InstantiateTYPE *instantiate;
+    fmi2FreeInstanceTYPE *freeInstance;
+    fmi2SetupExperimentTYPE *setupExperiment;
+    fmi2EnterInitializationModeTYPE *enterInitializationMode;
+    fmi2ExitInitializationModeTYPE *exitInitializationMode;
+    fmi2TerminateTYPE *terminate;
+    fmi2SetRealTYPE *setReal;
+    fmi2SetIntegerTYPE *setInteger;
+    fmi2SetBooleanTYPE *setBoolean;
+    fmi2SetStringTYPE *setString;
+    fmi2GetRealTYPE *getReal;
+    fmi2DoStepTYPE *doStep;
+} Fmu;
+
+typedef struct {
+    char kind; /* 'r' real, 'i' integer, 'b' boolean, 's' string */
+    int fmu;
+    fmi2ValueReference vr;
+    double real;
+    int integer;
+    char text[1024];
+} StartValue;
+
+typedef struct {
+    int src, dst;
+    fmi2ValueReference src_vr, dst_vr;
+} Connection;
+
+typedef struct {
+    int fmu;
+    fmi2ValueReference vr;
+    char column[128];
+} Output;
+
+typedef struct {
+    double t0, h;
+    long n_steps;
+    int n_fmus, n_starts, n_connections, n_outputs, n_order;
+    Fmu fmus[MAX_FMUS];
+    StartValue starts[MAX_ITEMS];
+    Connection connections[MAX_ITEMS];
+    Output outputs[MAX_ITEMS];
+    int order[MAX_FMUS];
+} Plan;
+
+static const char *status_name(fmi2Status s) {
+    switch (s) {
+    case fmi2OK: return "ok";
+    case fmi2Warning: return "warning";
+    case fmi2Discard: return "discard";
+    case fmi2Error: return "error";
+    case fmi2Fatal: return "fatal";
+    case fmi2Pending: return "pending";
+    default: return "illegal";
+    }
+}
+
+/* pythonfmu passes its messages without format arguments: print them literally (a '%' in a Python
+ * traceback must not be read as a conversion). */
+static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status, fmi2String category,
+                   fmi2String message, ...) {
+    (void)env;
+    fprintf(stderr, "[%s] %s (%s): %s\n", status_name(status), instance ? instance : "?",
+            category ? category : "", message ? message : "");
+}
+
+static int find_fmu(const Plan *p, const char *name) {
+    for (int i = 0; i < p->n_fmus; i++)
+        if (strcmp(p->fmus[i].name, name) == 0) return i;
+    return -1;
+}
+
+static int split(char *line, char **fields) {
+    int n = 0;
+    char *save = NULL;
+    for (char *tok = strtok_r(line, "\t\r\n", &save); tok && n < MAX_FIELDS; tok = strtok_r(NULL, "\t\r\n", &save))
+        fields[n++] = tok;
+    return n;
+}
+
+static void copy(char *dst, size_t size, const char *src) {
+    snprintf(dst, size, "%s", src);
+}
+
+static int plan_error(int line_no, const char *what) {
+    fprintf(stderr, "fmu_host: plan line %d: %s\n", line_no, what);
+    return EXIT_PLAN;
+}
+
+static int read_plan(const char *path, Plan *p) {
+    FILE *f = fopen(path, "r");
+    if (!f) {
+        perror(path);
+        return EXIT_PLAN;
+    }
+    char line[LINE_LEN];
+    char *fl[MAX_FIELDS];
+    int line_no = 0, have_experiment = 0, rc = 0;
+    while (rc == 0 && fgets(line, sizeof line, f)) {
+        line_no++;
+        if (line[0] == '#') continue;
+        int n = split(line, fl);
+        if (n == 0) continue;
+        const char *kind = fl[0];
+        if (strcmp(kind, "experiment") == 0 && n == 4) {
+            p->t0 = strtod(fl[1], NULL);
+            p->h = strtod(fl[2], NULL);
+            p->n_steps = strtol(fl[3], NULL, 10);
+            have_experiment = p->h > 0 && p->n_steps >= 0;
+            if (!have_experiment) rc = plan_error(line_no, "experiment needs h > 0 and N >= 0");
+        } else if (strcmp(kind, "fmu") == 0 && n == 6) {
+            if (p->n_fmus == MAX_FMUS) { rc = plan_error(line_no, "too many FMUs"); break; }
+            Fmu *u = &p->fmus[p->n_fmus++];
+            copy(u->name, sizeof u->name, fl[1]);
+            copy(u->id, sizeof u->id, fl[2]);
+            copy(u->guid, sizeof u->guid, fl[3]);
+            copy(u->binary, sizeof u->binary, fl[4]);
+            copy(u->resources, sizeof u->resources, fl[5]);
+        } else if ((strcmp(kind, "real") == 0 || strcmp(kind, "integer") == 0 || strcmp(kind, "boolean") == 0 ||
+                    strcmp(kind, "string") == 0) && n == 4) {
+            if (p->n_starts == MAX_ITEMS) { rc = plan_error(line_no, "too many start values"); break; }
+            StartValue *s = &p->starts[p->n_starts++];
+            s->kind = kind[0];
+            s->fmu = find_fmu(p, fl[1]);
+            s->vr = (fmi2ValueReference)strtoul(fl[2], NULL, 10);
+            s->real = strtod(fl[3], NULL);
+            s->integer = (int)strtol(fl[3], NULL, 10);
+            copy(s->text, sizeof s->text, fl[3]);
+            if (s->fmu < 0) rc = plan_error(line_no, "unknown instance");
+        } else if (strcmp(kind, "connect") == 0 && n == 5) {
+            if (p->n_connections == MAX_ITEMS) { rc = plan_error(line_no, "too many connections"); break; }
+            Connection *c = &p->connections[p->n_connections++];
+            c->src = find_fmu(p, fl[1]);
+            c->src_vr = (fmi2ValueReference)strtoul(fl[2], NULL, 10);
+            c->dst = find_fmu(p, fl[3]);
+            c->dst_vr = (fmi2ValueReference)strtoul(fl[4], NULL, 10);
+            if (c->src < 0 || c->dst < 0) rc = plan_error(line_no, "unknown instance");
+        } else if (strcmp(kind, "order") == 0 && n >= 2) {
+            p->n_order = 0;
+            for (int i = 1; i < n && rc == 0; i++) {
+                int k = find_fmu(p, fl[i]);
+                if (k < 0 || p->n_order == MAX_FMUS) rc = plan_error(line_no, "unknown instance in order");
+                else p->order[p->n_order++] = k;
+            }
+        } else if (strcmp(kind, "output") == 0 && n == 4) {
+            if (p->n_outputs == MAX_ITEMS) { rc = plan_error(line_no, "too many outputs"); break; }
+            Output *o = &p->outputs[p->n_outputs++];
+            o->fmu = find_fmu(p, fl[1]);
+            o->vr = (fmi2ValueReference)strtoul(fl[2], NULL, 10);
+            copy(o->column, sizeof o->column, fl[3]);
+            if (o->fmu < 0) rc = plan_error(line_no, "unknown instance");
+        } else {
+            rc = plan_error(line_no, "unknown directive or wrong number of fields");
+        }
+    }
+    fclose(f);
+    if (rc == 0 && !have_experiment) rc = plan_error(line_no, "no experiment line");
+    if (rc == 0 && p->n_fmus == 0) rc = plan_error(line_no, "no fmu line");
+    if (rc == 0 && p->n_order == 0) { /* default order: as listed */
+        for (int i = 0; i < p->n_fmus; i++) p->order[i] = i;
+        p->n_order = p->n_fmus;
+    }
+    if (rc == 0 && p->n_order != p->n_fmus) rc = plan_error(line_no, "order must list every instance once");
+    return rc;
+}
+
+#define LOAD(u, field, symbol)                                                                 \
+    do {                                                                                       \
+        *(void **)(&(u)->field) = dlsym((u)->lib, symbol);                                     \
+        if (!(u)->field) {                                                                     \
+            fprintf(stderr, "fmu_host: %s: symbol %s not found: %s\n", (u)->binary, symbol, dlerror()); \
+            return EXIT_LOAD;                                                                  \
+        }                                                                                      \
+    } while (0)
+
+static int load(Fmu *u) {
+    u->lib = dlopen(u->binary, RTLD_NOW | RTLD_LOCAL);
+    if (!u->lib) {
+        fprintf(stderr, "fmu_host: cannot load %s: %s\n", u->binary, dlerror());
+        return EXIT_LOAD;
+    }
+    LOAD(u, instantiate, "fmi2Instantiate");
+    LOAD(u, freeInstance, "fmi2FreeInstance");
+    LOAD(u, setupExperiment, "fmi2SetupExperiment");
+    LOAD(u, enterInitializationMode, "fmi2EnterInitializationMode");
+    LOAD(u, exitInitializationMode, "fmi2ExitInitializationMode");
+    LOAD(u, terminate, "fmi2Terminate");
+    LOAD(u, setReal, "fmi2SetReal");
+    LOAD(u, setInteger, "fmi2SetInteger");
+    LOAD(u, setBoolean, "fmi2SetBoolean");
+    LOAD(u, setString, "fmi2SetString");
+    LOAD(u, getReal, "fmi2GetReal");
+    LOAD(u, doStep, "fmi2DoStep");
+    return 0;
+}
+
+static int check(fmi2Status s, const char *call, const Fmu *u, double t) {
+    if (s == fmi2OK || s == fmi2Warning) return 0;
+    fprintf(stderr, "fmu_host: %s of instance '%s' at t = %.17g s returned %d (%s)\n", call, u->name, t, (int)s,
+            status_name(s));
+    return EXIT_FMI;
+}
+
+static int set_start(Plan *p, const StartValue *s) {
+    Fmu *u = &p->fmus[s->fmu];
+    fmi2Status st;
+    if (s->kind == 'r') {
+        st = u->setReal(u->c, &s->vr, 1, &s->real);
+        return check(st, "fmi2SetReal", u, p->t0);
+    }
+    if (s->kind == 'i') {
+        fmi2Integer v = s->integer;
+        st = u->setInteger(u->c, &s->vr, 1, &v);
+        return check(st, "fmi2SetInteger", u, p->t0);
+    }
+    if (s->kind == 'b') {
+        fmi2Boolean v = s->integer ? fmi2True : fmi2False;
+        st = u->setBoolean(u->c, &s->vr, 1, &v);
+        return check(st, "fmi2SetBoolean", u, p->t0);
+    }
+    fmi2String v = s->text;
+    st = u->setString(u->c, &s->vr, 1, &v);
+    return check(st, "fmi2SetString", u, p->t0);
+}
+
+static int write_row(Plan *p, FILE *out, double t) {
+    fprintf(out, "%.17g", t);
+    for (int i = 0; i < p->n_outputs; i++) {
+        Fmu *u = &p->fmus[p->outputs[i].fmu];
+        fmi2Real v = 0.0;
+        int rc = check(u->getReal(u->c, &p->outputs[i].vr, 1, &v), "fmi2GetReal", u, t);
+        if (rc) return rc;
+        fprintf(out, ",%.17g", v);
+    }
+    fputc('\n', out);
+    return 0;
+}
+
+static int simulate(Plan *p, FILE *out) {
+    static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+    const double t_stop = p->t0 + (double)p->n_steps * p->h;
+    int rc = 0;
+    for (int i = 0; i < p->n_fmus && rc == 0; i++) {
+        Fmu *u = &p->fmus[i];
+        u->c = u->instantiate(u->name, fmi2CoSimulation, u->guid, u->resources, &callbacks, fmi2False, fmi2True);
+        if (!u->c) {
+            fprintf(stderr, "fmu_host: fmi2Instantiate of instance '%s' failed\n", u->name);
+            return EXIT_FMI;
+        }
+        u->instantiated = 1;
+        rc = check(u->setupExperiment(u->c, fmi2False, 0.0, p->t0, fmi2True, t_stop), "fmi2SetupExperiment", u,
+                   p->t0);
+    }
+    for (int i = 0; i < p->n_fmus && rc == 0; i++)
+        rc = check(p->fmus[i].enterInitializationMode(p->fmus[i].c), "fmi2EnterInitializationMode", &p->fmus[i],
+                   p->t0);
+    for (int i = 0; i < p->n_starts && rc == 0; i++) rc = set_start(p, &p->starts[i]);
+    for (int i = 0; i < p->n_fmus && rc == 0; i++)
+        rc = check(p->fmus[i].exitInitializationMode(p->fmus[i].c), "fmi2ExitInitializationMode", &p->fmus[i],
+                   p->t0);
+    if (rc) return rc;
+
+    fprintf(out, "time");
+    for (int i = 0; i < p->n_outputs; i++) fprintf(out, ",%s", p->outputs[i].column);
+    fputc('\n', out);
+    for (long k = 0; k <= p->n_steps; k++) {
+        const double t = p->t0 + (double)k * p->h; /* from the integer counter: no drift */
+        if ((rc = write_row(p, out, t))) return rc;
+        if (k == p->n_steps) break;
+        for (int j = 0; j < p->n_order; j++) {
+            int target = p->order[j];
+            Fmu *u = &p->fmus[target];
+            for (int c = 0; c < p->n_connections; c++) {
+                const Connection *cn = &p->connections[c];
+                if (cn->dst != target) continue;
+                Fmu *src = &p->fmus[cn->src];
+                fmi2Real v;
+                if ((rc = check(src->getReal(src->c, &cn->src_vr, 1, &v), "fmi2GetReal", src, t))) return rc;
+                if ((rc = check(u->setReal(u->c, &cn->dst_vr, 1, &v), "fmi2SetReal", u, t))) return rc;
+            }
+            if ((rc = check(u->doStep(u->c, t, p->h, fmi2True), "fmi2DoStep", u, t))) return rc;
+        }
+    }
+    for (int i = 0; i < p->n_fmus && rc == 0; i++)
+        rc = check(p->fmus[i].terminate(p->fmus[i].c), "fmi2Terminate", &p->fmus[i], t_stop);
+    return rc;
+}
+
+int main(int argc, char **argv) {
+    if (argc != 3) {
+        fprintf(stderr, "usage: %s PLAN OUT.csv\n", argv[0]);
+        return EXIT_PLAN;
+    }
+    Plan *p = calloc(1, sizeof *p);
+    if (!p) return EXIT_PLAN;
+    int rc = read_plan(argv[1], p);
+    for (int i = 0; i < p->n_fmus && rc == 0; i++) rc = load(&p->fmus[i]);
+    FILE *out = NULL;
+    if (rc == 0) {
+        out = fopen(argv[2], "w");
+        if (!out) {
+            perror(argv[2]);
+            rc = EXIT_PLAN;
+        }
+    }
+    if (rc == 0) rc = simulate(p, out);
+    /* free every instance that exists, also after an error (allowed in every FMI 2.0 state but fatal) */
+    for (int i = 0; i < p->n_fmus; i++)
+        if (p->fmus[i].instantiated) p->fmus[i].freeInstance(p->fmus[i].c);
+    if (out && fclose(out) != 0 && rc == 0) {
+        perror(argv[2]);
+        rc = EXIT_PLAN;
+    }
+    for (int i = 0; i < p->n_fmus; i++)
+        if (p->fmus[i].lib) dlclose(p->fmus[i].lib);
+    free(p);
+    return rc;
+}

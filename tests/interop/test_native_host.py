@@ -1,0 +1,107 @@
+"""The FMUs in a native (C) FMI 2.0 host: same results as fmpy, clean exits, non-zero exit on failure.
+
+The host (``fmu_host.c``) is started with :func:`orchestrator.hostenv.host_process_environment`. The FMU
+code runs in the same Python version with the same numpy in both hosts and the host only moves doubles
+through the C ABI (printed with ``%.17g``, which round-trips), so the CSV must equal fmpy's run **exactly**.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator.hostenv import host_environment, host_process_environment
+
+pytestmark = pytest.mark.interop
+
+PLANT_OUTPUTS = ("q1", "q2", "q1dot", "q2dot", "S1", "S2", "tau1", "tau2")
+PRESSURES = {"P1a": 2.0e5, "P1b": 1.5e5, "P2a": 2.2e5, "P2b": 1.0e5}
+EXIT_LOAD, EXIT_FMI = 2, 3  # fmu_host's exit statuses (see fmu_host.c)
+
+
+def plant_plan(make_plan, info, n_steps: int = 1000, **starts: float):
+    """Open-loop plant run at 1 ms with constant pressures (set once, in initialisation mode)."""
+    values = {**PRESSURES, "tau_ext1": 0.05, **starts}
+    return make_plan(
+        t0=0.0,
+        h=1e-3,
+        n_steps=n_steps,
+        fmus={"plant": info},
+        starts=[("plant", k, v) for k, v in values.items()],
+        outputs=[("plant", v) for v in PLANT_OUTPUTS],
+    )
+
+
+def test_host_environment_names_existing_files() -> None:
+    env = host_environment()
+    assert set(env) == {"LD_PRELOAD", "PYTHONHOME", "PYTHONPATH"}
+    assert Path(env["LD_PRELOAD"]).is_file() and "libpython" in Path(env["LD_PRELOAD"]).name
+    assert (Path(env["PYTHONHOME"]) / "lib").is_dir()
+    assert any((Path(p) / "numpy").is_dir() for p in env["PYTHONPATH"].split(os.pathsep))
+
+
+def test_plant_in_native_host_equals_fmpy(native_host, make_plan, plant_info, fmpy_host, tmp_path) -> None:
+    plan = plant_plan(make_plan, plant_info, m2=0.9)  # a non-default parameter travels too
+    run = native_host.run(plan, tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert run.columns == plan.columns
+    reference = fmpy_host(plan)
+    assert run.data.shape == reference.shape == (1001, 1 + len(PLANT_OUTPUTS))
+    np.testing.assert_array_equal(run.data[:, 0], np.arange(1001) * 1e-3)  # t_k = k h, no drift
+    np.testing.assert_array_equal(run.data, reference)  # exact: see the module docstring
+    assert np.ptp(run.data[:, 1]) > 0.05  # the arm moved: the comparison is not of constants
+
+
+def test_native_host_exits_cleanly_every_time(native_host, make_plan, plant_info, tmp_path) -> None:
+    plan = plant_plan(make_plan, plant_info, n_steps=200)
+    results = [native_host.run(plan, tmp_path / f"run{i}") for i in range(10)]
+    # a negative return code is a signal (e.g. -11 SIGSEGV at Py_Finalize during exit)
+    codes = [r.returncode for r in results]
+    assert codes == [0] * 10, [(c, signal.Signals(-c).name if c < 0 else "") for c in codes]
+    assert all(np.array_equal(r.data, results[0].data) for r in results)
+
+
+def test_missing_libpython_fails_the_load(native_host, make_plan, plant_info, tmp_path) -> None:
+    env = host_process_environment()
+    del env["LD_PRELOAD"]  # why softarm env exists: the pythonfmu binary does not link libpython
+    run = native_host.run(plant_plan(make_plan, plant_info, n_steps=5), tmp_path, env=env)
+    assert run.returncode == EXIT_LOAD, run.stderr
+    assert "undefined symbol" in run.stderr
+
+
+def test_bad_parameter_exits_non_zero(native_host, make_plan, plant_info, tmp_path) -> None:
+    run = native_host.run(plant_plan(make_plan, plant_info, n_steps=5, m1=-1.0), tmp_path)
+    assert run.returncode == EXIT_FMI, run.stderr
+    assert "m1 = -1.0 is not allowed" in run.stderr
+    assert "fmi2ExitInitializationMode of instance 'plant'" in run.stderr
+
+
+def test_failing_step_exits_non_zero(native_host, make_plan, plant_info, tmp_path) -> None:
+    # agonists at full pressure drive both joints out of their range within 2 s
+    plan = plant_plan(make_plan, plant_info, n_steps=2000, P1a=6e5, P2a=6e5)
+    run = native_host.run(plan, tmp_path)
+    assert run.returncode == EXIT_FMI, run.stderr
+    assert "left its admissible range" in run.stderr and "fmi2DoStep of instance 'plant'" in run.stderr
+
+
+def test_corrupted_fmu_code_exits_non_zero(
+    native_host, make_plan, plant_fmu, fmu_info_factory, tmp_path
+) -> None:
+    broken = tmp_path / "SoftArmPlant.fmu"
+    shutil.copy(plant_fmu, broken)
+    with zipfile.ZipFile(plant_fmu) as src, zipfile.ZipFile(broken, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "resources/plant_fmu.py":
+                data = data.replace(b"class SoftArmPlant(", b"class SoftArmPlant((")  # a syntax error
+            dst.writestr(item, data)
+    run = native_host.run(plant_plan(make_plan, fmu_info_factory(broken), n_steps=5), tmp_path / "run")
+    assert run.returncode == EXIT_FMI, run.stderr
+    assert "fmi2Instantiate of instance 'plant' failed" in run.stderr
+    assert "SyntaxError" in run.stderr  # pythonfmu logs the traceback through the logger callback
