@@ -301,7 +301,8 @@ def controller_step(
     ControllerInputError
         A non-finite measurement or reference, or missing references for ``reference_source='input'``.
     """
-    q1, q2, w1, w2 = measurement[0], measurement[1], measurement[2], measurement[3]
+    q1, q2 = float(measurement[0]), float(measurement[1])  # plain floats: fast, and the state stays float
+    w1, w2 = float(measurement[2]), float(measurement[3])
     _check_finite(("q1", "q2", "q1dot", "q2dot"), (q1, q2, w1, w2))
     k = state.k
     T = params.T
@@ -334,8 +335,8 @@ def controller_step(
             raise ControllerInputError(
                 "controller input references are required with reference_source='input'"
             )
-        qd1, qd2, vd1, vd2, ad1, ad2, sd1, sd2 = reference_inputs
-        _check_finite(ReferenceInputs._fields, tuple(reference_inputs))
+        qd1, qd2, vd1, vd2, ad1, ad2, sd1, sd2 = (float(v) for v in reference_inputs)
+        _check_finite(ReferenceInputs._fields, (qd1, qd2, vd1, vd2, ad1, ad2, sd1, sd2))
     t_ref = params.t_start + j * T
 
     # 2. errors, reference velocity/acceleration, regressor, normalised torque.
@@ -399,11 +400,13 @@ def controller_step(
     if source != "estimate" and k == 0:
         sh1, sh2 = params.S_init
     else:
+        sm1 = sm2 = 0.0
         if source != "estimate":
-            _check_finite(("S1", "S2"), (measurement[4], measurement[5]))
+            sm1, sm2 = float(measurement[4]), float(measurement[5])
+            _check_finite(("S1", "S2"), (sm1, sm2))
         pp = state.p_prev if delay == "none" else state.p_prev2
-        sh1 = stiffness_estimate(source, jt1, P[0], P[1], khat1, measurement[4], pp[0], pp[1])
-        sh2 = stiffness_estimate(source, jt2, P[2], P[3], khat2, measurement[5], pp[2], pp[3])
+        sh1 = stiffness_estimate(source, jt1, P[0], P[1], khat1, sm1, pp[0], pp[1])
+        sh2 = stiffness_estimate(source, jt2, P[2], P[3], khat2, sm2, pp[2], pp[3])
     if params.sd_feedforward and k > 0:
         sdd1 = (sd1 - state.sd_prev[0]) / T
         sdd2 = (sd2 - state.sd_prev[1]) / T

@@ -62,6 +62,10 @@ class CheckResult:
     unit: str = ""
     detail: str = ""
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "values", tuple(float(v) for v in self.values))
+        object.__setattr__(self, "passed", bool(self.passed))
+
 
 def load_exchange_csv(path: str | Path) -> np.ndarray:
     """Read an exchange.csv (SPEC S10.2) into an array with columns in :data:`EXCHANGE_COLUMNS` order.
@@ -116,7 +120,13 @@ def _window(t: np.ndarray, a: float, b: float, T: float, closed: bool = False) -
 
 
 def _rms(x: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.mean(x * x, axis=0))
+    """Column RMS; NaN for an empty window (the check then fails)."""
+    return np.sqrt(np.mean(x * x, axis=0)) if len(x) else np.full(x.shape[1], np.nan)
+
+
+def _colmax(x: np.ndarray) -> np.ndarray:
+    """Column maximum; NaN for an empty window (the check then fails)."""
+    return np.max(x, axis=0) if len(x) else np.full(x.shape[1], np.nan)
 
 
 def _switches(sd: np.ndarray) -> list[int]:
@@ -206,7 +216,7 @@ def run_checks(
     )
 
     # AC3: max tracking error on [30, 40].
-    m3 = np.max(np.abs(qt[_window(t, t0 + 30.0, t0 + 40.0, T, closed=True)]), axis=0)
+    m3 = _colmax(np.abs(qt[_window(t, t0 + 30.0, t0 + 40.0, T, closed=True)]))
     results.append(
         CheckResult(
             "AC3", "max|q~| on [30,40]", tuple(m3 * 1e3), "<= 2.5 mrad", bool(np.all(m3 <= 2.5e-3)), "mrad"
@@ -218,7 +228,7 @@ def run_checks(
     keep = np.ones(len(t), dtype=bool)
     for i in sw_idx:
         keep &= ~_window(t, float(t[i]), float(t[i]) + 2.0, T)
-    e4 = np.max(np.abs(S[keep] - Sd[keep]) / Sd[keep], axis=0)
+    e4 = _colmax(np.abs(S[keep] - Sd[keep]) / Sd[keep])
     results.append(
         CheckResult(
             "AC4",
