@@ -6,14 +6,13 @@ variables, calls :func:`plant.simulate.advance` and packs the outputs.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
-import numpy as np
-
 from fmus.slave_base import SlaveCallError, SoftArmSlave
-from plant.actuator import check_joint_range, clip_pressures, joint_stiffness, joint_torque
+from plant.actuator import check_joint_range, clip_pressure, pair_stiffness, pair_torque
 from plant.parameters import ArmParameters, MuscleParameters
-from plant.simulate import advance
+from plant.simulate import advance_state
 
 PRESSURES = ("P1a", "P1b", "P2a", "P2b")
 EXTERNAL_TORQUES = ("tau_ext1", "tau_ext2")
@@ -108,7 +107,7 @@ class SoftArmPlant(SoftArmSlave):
         for name, unit, text in OUTPUTS:
             self.real_output(name, unit, text)
         self.arm: ArmParameters | None = None
-        self.applied = np.zeros(4)
+        self.applied = (0.0, 0.0, 0.0, 0.0)
         self.clipping = [False] * 4
 
     def initialize(self) -> None:
@@ -119,45 +118,48 @@ class SoftArmPlant(SoftArmSlave):
         check_joint_range(state[:2], self.arm)
         self.clipping = [False] * 4
         self.applied = self._applied_pressures()
-        self._publish(np.array(state))
+        self._publish(state)
 
     def step(self, current_time: float, step_size: float) -> None:
-        x = np.array(self.values(STATE), dtype=float)
         self.applied = self._applied_pressures()
         tau_ext = self.finite_inputs(EXTERNAL_TORQUES)
-        x_new = advance(x, self.applied, tau_ext, step_size, self.h_max, self.arm)
+        x = advance_state(
+            (self.q1, self.q2, self.q1dot, self.q2dot), self.applied, tau_ext, step_size, self.h_max, self.arm
+        )
         try:
-            check_joint_range(x_new[:2], self.arm)
+            check_joint_range(x[:2], self.arm)
         except ValueError as err:
             raise SlaveCallError(f"at t = {current_time + step_size:.9g} s {err}") from err
-        if not np.all(np.isfinite(x_new)):
-            raise SlaveCallError(
-                f"the state became non-finite at t = {current_time + step_size:.9g} s: {x_new}"
-            )
-        self._publish(x_new)
+        if not all(math.isfinite(v) for v in x):
+            raise SlaveCallError(f"the state became non-finite at t = {current_time + step_size:.9g} s: {x}")
+        self._publish(x)
 
-    def _applied_pressures(self) -> np.ndarray:
-        applied, clipped = clip_pressures(self.finite_inputs(PRESSURES), self.arm)
+    def _applied_pressures(self) -> tuple[float, float, float, float]:
+        raw = self.finite_inputs(PRESSURES)
+        p_max = self.arm.P_max
+        applied = tuple(clip_pressure(v, p_max) for v in raw)
         for j, name in enumerate(PRESSURES):
-            if clipped[j] and not self.clipping[j]:
+            clipped = applied[j] != raw[j]
+            if clipped and not self.clipping[j]:
                 self.warn(
-                    f"input {name} = {getattr(self, name)!r} Pa is outside [0, {self.arm.P_max:g}] Pa; "
+                    f"input {name} = {raw[j]!r} Pa is outside [0, {p_max:g}] Pa; "
                     "applied clipped (logged once until it is back in range)"
                 )
-            self.clipping[j] = bool(clipped[j])
+            self.clipping[j] = clipped
         return applied
 
-    def _publish(self, x: np.ndarray) -> None:
-        self.q1, self.q2, self.q1dot, self.q2dot = (float(v) for v in x)
+    def _publish(self, x: tuple[float, float, float, float]) -> None:
+        self.q1, self.q2, self.q1dot, self.q2dot = x
         # outputs at t_k use the pressures held over the interval that ended at t_k (no feedthrough)
-        self.S1, self.S2 = (float(v) for v in joint_stiffness(x[:2], self.applied, self.arm))
-        self.tau1, self.tau2 = (float(v) for v in joint_torque(x[:2], self.applied, self.arm))
+        (pa1, pb1, pa2, pb2), (m1, m2) = self.applied, self.arm.muscles
+        self.S1, self.S2 = pair_stiffness(x[0], pa1, pb1, m1), pair_stiffness(x[1], pa2, pb2, m2)
+        self.tau1, self.tau2 = pair_torque(x[0], pa1, pb1, m1), pair_torque(x[1], pa2, pb2, m2)
 
     def extra_state(self) -> dict[str, Any]:
         return {"applied": [float(v) for v in self.applied], "clipping": list(self.clipping)}
 
     def restore_extra_state(self, state: dict[str, Any]) -> None:
-        self.applied = np.array(state["applied"], dtype=float)
+        self.applied = tuple(float(v) for v in state["applied"])
         self.clipping = [bool(v) for v in state["clipping"]]
         if self.initialized:
             self.arm = arm_from_values(dict(zip(PARAMETER_NAMES, self.values(PARAMETER_NAMES), strict=True)))

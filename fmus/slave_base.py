@@ -7,7 +7,6 @@ math lives in ``plant/`` and ``controller/``. It imports pythonfmu and the stand
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 from xml.etree.ElementTree import Element
 
@@ -40,10 +39,11 @@ class SoftArmSlave(Fmi2Slave):
     """Base of the softarm slaves: declaration helpers, checked time, logged errors, full FMU state.
 
     Subclasses implement :meth:`initialize` (called at exitInitializationMode) and :meth:`step`
-    (called by doStep with the checked time), both free to raise :class:`SlaveCallError` or
-    ``ValueError`` subclasses; the message is logged with status fmi2Error and the call fails.
-    Subclasses list the attributes that complete the FMU state in :meth:`extra_state` /
-    :meth:`restore_extra_state`.
+    (called by doStep with the checked time); both may raise :class:`SlaveCallError` or a
+    ``ValueError`` subclass. No exception ever reaches pythonfmu: a failed step is logged with status
+    fmi2Error and doStep returns fmi2Discard; a failed initialization is logged with status fmi2Error
+    and every later doStep is refused with the same message. Subclasses list the attributes that
+    complete the FMU state in :meth:`extra_state` / :meth:`restore_extra_state`.
     """
 
     #: output name -> names of the inputs it depends on directly (missing: depends on none)
@@ -55,6 +55,7 @@ class SoftArmSlave(Fmi2Slave):
         self.time = 0.0
         self.step_count = 0
         self.initialized = False
+        self.failure: str | None = None
 
     # ------------------------------------------------------------------ declarations
     def parameter(
@@ -170,10 +171,21 @@ class SoftArmSlave(Fmi2Slave):
     def exit_initialization_mode(self) -> None:
         self.step_count = 0
         self.time = self.start_time
-        self._guarded("exitInitializationMode", self.initialize)
+        self.failure = None
+        try:
+            self.initialize()
+        except (SlaveCallError, ValueError, ArithmeticError) as err:
+            # pythonfmu 0.7 turns an exception here into fmi2Fatal and, after a few such instances,
+            # corrupts the interpreter (seen as segfaults); so the error is logged and every later
+            # doStep is refused with it instead
+            self.failure = f"exitInitializationMode failed: {err}"
+            self.log(self.failure, Fmi2Status.error)
+            return
         self.initialized = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        if self.failure is not None:
+            return self._refuse(f"doStep refused: {self.failure}")
         expected = self.time
         if not (step_size > 0.0 and math.isfinite(step_size)):
             return self._refuse(f"doStep at t = {current_time!r} s: step size {step_size!r} s must be > 0")
@@ -189,13 +201,6 @@ class SoftArmSlave(Fmi2Slave):
         self.step_count += 1
         self.time = current_time + step_size
         return True
-
-    def _guarded(self, call: str, function: Callable[[], None]) -> None:
-        try:
-            function()
-        except (SlaveCallError, ValueError, ArithmeticError) as err:
-            self.log(f"{call} failed: {err}", Fmi2Status.error)
-            raise SlaveCallError(f"{call} failed: {err}") from err
 
     def _refuse(self, message: str) -> bool:
         self.log(message, Fmi2Status.error)
@@ -223,7 +228,7 @@ class SoftArmSlave(Fmi2Slave):
     # ------------------------------------------------------------------ FMU state
     def _get_fmu_state(self) -> dict[str, Any]:
         state = super()._get_fmu_state()
-        state["__base__"] = [self.start_time, self.time, self.step_count, self.initialized]
+        state["__base__"] = [self.start_time, self.time, self.step_count, self.initialized, self.failure]
         state["__extra__"] = self.extra_state()
         return state
 
@@ -238,4 +243,5 @@ class SoftArmSlave(Fmi2Slave):
             int(base[2]),
             bool(base[3]),
         )
+        self.failure = base[4]
         self.restore_extra_state(extra)

@@ -166,16 +166,16 @@ def test_reference_inputs_drive_the_controller(controller_fmu: Path, open_fmu) -
 )
 def test_invalid_parameter_fails_initialization(controller_fmu: Path, open_fmu, values, needle) -> None:
     fmu = open_fmu(controller_fmu)
-    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
-        fmu.initialize(**values)
+    fmu.initialize(**values)
     errors = fmu.messages(FMI_ERROR)
-    assert any(needle in m for m in errors), errors
+    assert any(m.startswith("exitInitializationMode failed") and needle in m for m in errors), errors
+    with pytest.raises(FMICallException, match="discard"):  # the failed instance refuses to step
+        fmu.slave.doStep(0.0, H)
 
 
 def test_reference_outside_range_names_the_range(controller_fmu: Path, open_fmu) -> None:
     fmu = open_fmu(controller_fmu)
-    with pytest.raises(FMICallException):
-        fmu.initialize(q2d_amplitude=1.0)
+    fmu.initialize(q2d_amplitude=1.0)
     assert any("admissible range" in m and "q_ref2" in m for m in fmu.messages(FMI_ERROR))
 
 

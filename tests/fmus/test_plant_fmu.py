@@ -143,10 +143,11 @@ def test_wrong_communication_point_is_refused(plant_fmu: Path, open_fmu) -> None
 )
 def test_non_physical_parameter_fails_initialization(plant_fmu: Path, open_fmu, name, value, needle) -> None:
     fmu = open_fmu(plant_fmu)
-    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
-        fmu.initialize(**{name: value})
+    fmu.initialize(**{name: value})
     errors = fmu.messages(FMI_ERROR)
-    assert any(needle in m for m in errors), errors
+    assert any(m.startswith("exitInitializationMode failed") and needle in m for m in errors), errors
+    with pytest.raises(FMICallException, match="discard"):  # the failed instance refuses to step
+        fmu.slave.doStep(0.0, 1e-3)
 
 
 @pytest.mark.parametrize("value", [math.nan, math.inf])
