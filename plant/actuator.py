@@ -45,8 +45,12 @@ def muscle_forces(q: float, pa: float, pb: float, m: MuscleParameters) -> tuple[
 
 def pair_torque(q: float, pa: float, pb: float, m: MuscleParameters) -> float:
     """Elastic torque ``k (phi_a P_a - phi_b P_b)`` [N m] of one muscle pair, eq (5)."""
-    phi_a, phi_b = muscle_phi(q, m)
-    return m.k * (phi_a * pa - phi_b * pb)
+    # lengths and phi written out: this runs four times per RK4 step
+    x = q - m.q_off
+    la = m.lmax - m.R * x
+    lb = m.lmin + m.R * x
+    lmin2 = m.lmin * m.lmin
+    return m.k * ((la * la - lmin2) * pa - (lb * lb - lmin2) * pb)
 
 
 def pair_stiffness(q: float, pa: float, pb: float, m: MuscleParameters) -> float:
@@ -97,16 +101,20 @@ def check_joint_range(q: ArrayLike, p: ArmParameters) -> None:
             raise JointRangeError(i + 1, angle, m.q_lo, m.q_hi)
 
 
-def clip_pressures(P: ArrayLike, p: ArmParameters) -> tuple[np.ndarray, np.ndarray]:
-    """Clip pressures into ``[0, P_max]`` [Pa]: a vented muscle cannot push, a relief valve caps it.
+def clip_pressure(value: float, p_max: float) -> float:
+    """Clip one pressure into ``[0, p_max]`` [Pa]: a vented muscle cannot push, a relief valve caps it."""
+    return 0.0 if value < 0.0 else (p_max if value > p_max else value)
+
+
+def clip_pressures(P: ArrayLike, p: ArmParameters) -> tuple[tuple[float, ...], tuple[bool, ...]]:
+    """Clip pressures into ``[0, P_max]`` [Pa].
 
     Returns
     -------
-    clipped : numpy.ndarray
+    clipped : tuple of float
         The applied pressures [Pa].
-    was_clipped : numpy.ndarray of bool
+    was_clipped : tuple of bool
         Which inputs were outside the range.
     """
-    raw = np.asarray(P, dtype=float)
-    clipped = np.clip(raw, 0.0, p.P_max)
-    return clipped, clipped != raw
+    clipped = tuple(clip_pressure(float(v), p.P_max) for v in P)
+    return clipped, tuple(c != float(v) for c, v in zip(clipped, P, strict=True))

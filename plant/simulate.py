@@ -57,12 +57,19 @@ def _as2(v: ArrayLike) -> tuple[float, float]:
 
 
 def _rk4(x: State, P: tuple, tau_ext: tuple, h: float, p: ArmParameters) -> State:
-    k1 = _derivative(x, P, tau_ext, p)
-    k2 = _derivative(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1, strict=True)), P, tau_ext, p)
-    k3 = _derivative(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2, strict=True)), P, tau_ext, p)
-    k4 = _derivative(tuple(xi + h * ki for xi, ki in zip(x, k3, strict=True)), P, tau_ext, p)
-    return tuple(
-        xi + (h / 6.0) * (a + 2.0 * b + 2.0 * c + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4, strict=True)
+    # unrolled classical RK4 (the per-step hot path of the plant FMU)
+    q1, q2, v1, v2 = x
+    hh = 0.5 * h
+    a = _derivative(x, P, tau_ext, p)
+    b = _derivative((q1 + hh * a[0], q2 + hh * a[1], v1 + hh * a[2], v2 + hh * a[3]), P, tau_ext, p)
+    c = _derivative((q1 + hh * b[0], q2 + hh * b[1], v1 + hh * b[2], v2 + hh * b[3]), P, tau_ext, p)
+    d = _derivative((q1 + h * c[0], q2 + h * c[1], v1 + h * c[2], v2 + h * c[3]), P, tau_ext, p)
+    h6 = h / 6.0
+    return (
+        q1 + h6 * (a[0] + 2.0 * b[0] + 2.0 * c[0] + d[0]),
+        q2 + h6 * (a[1] + 2.0 * b[1] + 2.0 * c[1] + d[1]),
+        v1 + h6 * (a[2] + 2.0 * b[2] + 2.0 * c[2] + d[2]),
+        v2 + h6 * (a[3] + 2.0 * b[3] + 2.0 * c[3] + d[3]),
     )
 
 
@@ -75,6 +82,22 @@ def substep_count(dt: float, h_max: float) -> int:
     """Number of equal RK4 sub-steps, each no longer than ``h_max``, that cover ``dt`` [s]."""
     # the relative slack keeps dt = n * h_max (up to rounding) at n sub-steps, not n + 1
     return max(1, math.ceil(dt / h_max * (1.0 - 1e-12)))
+
+
+def advance_state(
+    x: State,
+    P: tuple[float, float, float, float],
+    tau_ext: tuple[float, float],
+    dt: float,
+    h_max: float,
+    p: ArmParameters,
+) -> State:
+    """:func:`advance` on plain float tuples (the FMU's per-step path, no array conversions)."""
+    n = substep_count(dt, h_max)
+    h = dt / n
+    for _ in range(n):
+        x = _rk4(x, P, tau_ext, h, p)
+    return x
 
 
 def advance(
@@ -102,12 +125,7 @@ def advance(
     numpy.ndarray
         State at the end of the interval.
     """
-    n = substep_count(dt, h_max)
-    h = dt / n
-    state, pressures, torques = _as_state(x), _as4(P), _as2(tau_ext)
-    for _ in range(n):
-        state = _rk4(state, pressures, torques, h, p)
-    return np.array(state)
+    return np.array(advance_state(_as_state(x), _as4(P), _as2(tau_ext), dt, h_max, p))
 
 
 def total_energy(x: ArrayLike, P: ArrayLike, p: ArmParameters) -> float:

@@ -195,6 +195,6 @@ def test_joint_range_and_clipping() -> None:
     with pytest.raises(JointRangeError, match=r"joint 2 angle q2 = 1\.9 rad left .* \[0, 1\.875\]"):
         check_joint_range([0.5, 1.9], ARM)
     applied, clipped = clip_pressures([-1.0, 3e5, 7e5, 6e5], ARM)
-    assert applied.tolist() == [0.0, 3e5, 6e5, 6e5]
-    assert clipped.tolist() == [True, False, True, False]
+    assert applied == (0.0, 3e5, 6e5, 6e5)
+    assert clipped == (True, False, True, False)
     assert math.isclose(ARM.joint2.k, 1.6e-3, rel_tol=1e-15)
