@@ -317,7 +317,9 @@ def controller_step(
         a1 = a2 = 0.0
         if delay == "model" and k > 0:
             p = state.p_prev  # held by the plant on [t_k, t_k+1)
-            hm = 0.5 * T if params.geom_predict else 0.0  # interval-average torque (S7.6)
+            # torque of the held pressures at the mid-interval posture (interval average, as S7.6);
+            # Phi(q_k) instead gives 4x the SPEC's S10.1a AC7 values (18/76 instead of 4.3/18 urad)
+            hm = 0.5 * T if params.geom_predict else 0.0
             t1 = joint_terms(q1 + hm * w1, g1)
             t2 = joint_terms(q2 + hm * w2, g2)
             a1, a2 = model_acceleration(
