@@ -149,6 +149,32 @@ class SoftArmSlave(Fmi2Slave):
             )
         )
 
+    # ------------------------------------------------------------------ fast Real access
+    def _real_attributes(self) -> dict[int, str]:
+        # value reference -> attribute of every Real variable; built once, after all registrations
+        table = self.__dict__.get("_real_table")
+        if table is None:
+            table = {vr: v.local_name for vr, v in self.vars.items() if isinstance(v, Real)}
+            self._real_table = table
+        return table
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        """fmi2GetReal without pythonfmu's per-variable getter closures (the per-step bridge cost)."""
+        table = self._real_attributes()
+        try:
+            return [float(getattr(self, table[vr])) for vr in vrs]
+        except KeyError as err:
+            raise TypeError(f"Variable with valueReference={err.args[0]} is not of type Real!") from None
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        """fmi2SetReal, the counterpart of :meth:`get_real`."""
+        table = self._real_attributes()
+        try:
+            for vr, value in zip(vrs, values, strict=False):
+                setattr(self, table[vr], value)
+        except KeyError as err:
+            raise TypeError(f"Variable with valueReference={err.args[0]} is not of type Real!") from None
+
     def values(self, names: tuple[str, ...]) -> tuple[Any, ...]:
         """Current values of the named variables."""
         return tuple(getattr(self, n) for n in names)
