@@ -266,6 +266,21 @@ def _check_finite(names: tuple[str, ...], values: tuple[float, ...]) -> None:
             raise ControllerInputError(f"controller input {name} = {value!r} is not finite")
 
 
+def _check_reference_inputs(
+    qd1: float, qd2: float, sd1: float, sd2: float, params: ControllerParameters
+) -> None:
+    # the same admissible ranges the built-in references are held to (S3.2), and S_d > 0
+    for name, value, g in (("q1d", qd1, params.joint1), ("q2d", qd2, params.joint2)):
+        if not g.q_lo < value < g.q_hi:
+            raise ControllerInputError(
+                f"controller input reference {name} = {value!r} rad is outside the joint's admissible "
+                f"range ({g.q_lo:.6g}, {g.q_hi:.6g}) rad (S3.2)"
+            )
+    for name, value in (("Sd1", sd1), ("Sd2", sd2)):
+        if not value > 0.0:
+            raise ControllerInputError(f"controller input reference {name} = {value!r} N.m/rad must be > 0")
+
+
 def _clip(p: float, p_max: float) -> float:
     return _P_LO if p < _P_LO else (p_max if p > p_max else p)
 
@@ -339,6 +354,7 @@ def controller_step(
             )
         qd1, qd2, vd1, vd2, ad1, ad2, sd1, sd2 = (float(v) for v in reference_inputs)
         _check_finite(ReferenceInputs._fields, (qd1, qd2, vd1, vd2, ad1, ad2, sd1, sd2))
+        _check_reference_inputs(qd1, qd2, sd1, sd2, params)
     t_ref = params.t_start + j * T
 
     # 2. errors, reference velocity/acceleration, regressor, normalised torque.

@@ -217,3 +217,22 @@ def test_infeasible_stiffness_is_clamped_counted_and_logged_once(controller_fmu:
     warnings = [m for m in fmu.messages(FMI_WARNING) if "nu clamped" in m]
     assert len(warnings) == 1, warnings
     assert params.P_max == 6e5 and min(fmu.get(*PRESSURES)) >= 0.0
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "needle"),
+    [
+        ("q1_ref", 2.0, "q1d = 2.0 rad is outside the joint's admissible range (0, 1.875) rad"),
+        ("q2_ref", -0.1, "q2d = -0.1 rad is outside"),
+        ("S2_ref", 0.0, "Sd2 = 0.0 N.m/rad must be > 0"),
+    ],
+)
+def test_reference_input_outside_range_fails_the_step(
+    controller_fmu: Path, open_fmu, name, value, needle
+) -> None:
+    fmu = open_fmu(controller_fmu)
+    fmu.initialize(reference_source="input")
+    fmu.set(**{name: value})
+    with pytest.raises(FMICallException, match="discard"):
+        fmu.slave.doStep(0.0, H)
+    assert any(needle in m for m in fmu.messages(FMI_ERROR)), fmu.messages(FMI_ERROR)
