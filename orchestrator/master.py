@@ -50,6 +50,7 @@ returned with ``status`` ``"error"``/``"interrupted"`` and ``error`` set instead
 from __future__ import annotations
 
 import contextlib
+import math
 import time as _time
 from collections.abc import Callable, Mapping
 
@@ -166,15 +167,16 @@ class _Run:
         for p in wiring.record:
             if (p.instance, p.fmu_name) not in src_of and p.fmu_name not in reads[pos[p.instance]]:
                 reads[pos[p.instance]].append(p.fmu_name)
-        self.reads = reads
 
         y_at: dict[tuple[str, str], int] = {}
         u_at: dict[tuple[str, str], int] = {}
         for i, n in enumerate(self.order):
-            y_at.update({(n, v): len(y_at) for v in reads[i]})
-            u_at.update({(n, v): len(u_at) for v in inputs[i]})
-        self.y = np.zeros(len(y_at))
+            y_at.update({(n, v): len(y_at) + j for j, v in enumerate(reads[i])})
+            u_at.update({(n, v): len(u_at) + j for j, v in enumerate(inputs[i])})
+        starts = [slaves[n].variables[v].start for n, v in y_at]
+        self.y = np.array([float(v) if isinstance(v, int | float) else 0.0 for v in starts])
         self.u = np.zeros(len(u_at))
+        self.y_owner = [(i, name) for i, names in enumerate(reads) for name in names]
         self.ys, self.us, self.srcs = [], [], []
         for i, n in enumerate(self.order):
             y0 = y_at[(n, reads[i][0])] if reads[i] else 0
@@ -208,112 +210,130 @@ class _Run:
         self.columns = ("time", *(p.ref for p in wiring.record))
         self.units = ("s", *(p.variable.unit for p in wiring.record))
         n = exp.n_steps
-        self.recorded_k = sorted({*range(0, n + 1, exp.record_every), n})
-        self.data = np.full((len(self.recorded_k), len(self.columns)), np.nan)
+        self.recorded_k = np.array(sorted({*range(0, n + 1, exp.record_every), n}))
+        # snapshots per recorded row: y before the steps, y after them (Gauss-Seidel), the inputs applied
+        rows = len(self.recorded_k)
+        self.y_before = np.zeros((rows, self.y.size))
+        self.y_after = np.zeros((rows, self.y.size if self.gauss_seidel else 0))
+        self.u_rows = np.zeros((rows, self.u.size))
         self.final_step = [a and exp.final_row == "step" for a in self.after]
+        self.plan = tuple(
+            (i, s, self.us[i], self.srcs[i] if self.us[i].size else None, self.ys[i], self.final_step[i])
+            for i, s in enumerate(self.slaves)
+        )
 
-    # -- one sweep per communication point ----------------------------------------------------
-    def _check(self, i: int, t: float, call: str) -> None:
-        y_i = self.ys[i]
-        if not np.isfinite(y_i).all():
-            j = int(np.flatnonzero(~np.isfinite(y_i))[0])
-            raise _StepError(i, call, t, f"non-finite value {self.reads[i][j]} = {y_i[j]}")
-
-    def _sweep_gauss_seidel(self, t: float, h: float, row: np.ndarray | None, final: bool) -> None:
-        y, u = self.y, self.u
-        if row is not None:
-            row[self.cols["before"]] = y[self.idx["before"]]
+    # -- one sweep per communication point (the hot path) -------------------------------------
+    def _sweep_gauss_seidel(self, t: float, h: float, row: int, final: bool) -> None:
+        y = self.y
+        if row >= 0:
+            self.y_before[row] = y
         i, call = 0, "setReal"
         try:
-            for i, slave in enumerate(self.slaves):
-                u_i = self.us[i]
-                if u_i.size:
-                    np.take(y, self.srcs[i], out=u_i, mode="clip")
-                if final and not self.final_step[i]:
+            for entry in self.plan:
+                i, slave, u_i, src_i, y_i, step_final = entry
+                if src_i is not None:
+                    u_i[:] = y[src_i]
+                if final and not step_final:
                     continue
-                if u_i.size:
+                if src_i is not None:
                     call = "setReal"
                     slave.set_inputs(u_i)
                 call = "doStep"
                 slave.do_step(t, h)
                 call = "getReal"
-                slave.get_outputs(self.ys[i])
-                self._check(i, t, call)
-        except _StepError:
-            raise
+                slave.get_outputs(y_i)
         except Exception as exc:
-            raise _StepError(i, call, t, _describe(exc)) from exc
-        if row is not None:
-            row[self.cols["after"]] = y[self.idx["after"]]
-            row[self.cols["input"]] = u[self.idx["input"]]
+            raise self._failure(i, call, t, exc) from exc
+        if not math.isfinite(sum(y.tolist())) and not np.isfinite(y).all():  # cheap test first
+            raise self._failure(0, "getReal", t, None)
+        if row >= 0:
+            self.y_after[row] = y
+            self.u_rows[row] = self.u
 
-    def _sweep_jacobi(self, t: float, h: float, row: np.ndarray | None, final: bool) -> None:
-        y, u = self.y, self.u
-        for i, u_i in enumerate(self.us):
-            if u_i.size:
-                np.take(y, self.srcs[i], out=u_i, mode="clip")
-        if row is not None:
-            row[self.cols["before"]] = y[self.idx["before"]]
-            row[self.cols["input"]] = u[self.idx["input"]]
+    def _sweep_jacobi(self, t: float, h: float, row: int, final: bool) -> None:
+        y = self.y
+        for _, _, u_i, src_i, _, _ in self.plan:
+            if src_i is not None:
+                u_i[:] = y[src_i]
+        if row >= 0:
+            self.y_before[row] = y
+            self.u_rows[row] = self.u
         if final:
             return
         i, call = 0, "setReal"
         try:
-            for i, slave in enumerate(self.slaves):
-                if self.us[i].size:
+            for entry in self.plan:
+                i, slave, u_i, src_i, _, _ = entry
+                if src_i is not None:
                     call = "setReal"
-                    slave.set_inputs(self.us[i])
+                    slave.set_inputs(u_i)
                 call = "doStep"
                 slave.do_step(t, h)
             call = "getReal"
-            for i, slave in enumerate(self.slaves):
-                slave.get_outputs(self.ys[i])
-                self._check(i, t, call)
-        except _StepError:
-            raise
+            for entry in self.plan:
+                i, slave, _, _, y_i, _ = entry
+                slave.get_outputs(y_i)
         except Exception as exc:
-            raise _StepError(i, call, t, _describe(exc)) from exc
+            raise self._failure(i, call, t, exc) from exc
+        if not math.isfinite(sum(y.tolist())) and not np.isfinite(y).all():
+            raise self._failure(0, "getReal", t, None)
+
+    def _failure(self, i: int, call: str, t: float, exc: BaseException | None) -> _StepError:
+        """Locate the failure; a non-finite value read earlier in the sweep is reported as the cause."""
+        bad = np.flatnonzero(~np.isfinite(self.y))
+        if bad.size:
+            owner, name = self.y_owner[int(bad[0])]
+            message = f"non-finite value {name} = {self.y[bad[0]]}"
+            if exc is not None:
+                message += f" (then {self.order[i]}.{call} failed: {_describe(exc)})"
+            return _StepError(owner, "getReal", t, message)
+        return _StepError(i, call, t, _describe(exc) if exc is not None else "non-finite value")
 
     def _initialize(self, started: list[Slave]) -> None:
-        """Set up all slaves (appending each to ``started``), propagate connections in initialisation
-        mode, and exit it."""
+        """Set up every slave (appending it to ``started``), then leave initialisation mode one by one.
+
+        Instances without direct feedthrough (e.g. the plant) leave first, then the others in execution
+        order; before each leaves, its inputs are set from its sources: their outputs after initialisation
+        if they have left already, else their start values. So a controller computes its initial
+        outputs from the plant's initial state (needed by Jacobi hosts, INTEROP.md). Finally every
+        instance's inputs are set once more from the initial outputs of all, and its outputs re-read.
+        """
         exp = self.exp
-        stop = exp.time(exp.n_steps)
         i, call = 0, "setup"
         try:
-            for i, slave in enumerate(self.slaves):
+            for entry in self.plan:
+                i, slave, *_ = entry
                 started.append(slave)
-                slave.setup(
-                    exp.start, exp.time(exp.n_steps + 1) if self.final_step[i] else stop, self.parameters[i]
-                )
-            call = "getReal (initialization mode)"
-            for i, slave in enumerate(self.slaves):
-                slave.get_outputs(self.ys[i])
-            call = "setReal (initialization mode)"
-            for i, slave in enumerate(self.slaves):  # one pass in order: direct feedthrough propagates
-                if self.us[i].size:
-                    np.take(self.y, self.srcs[i], out=self.us[i], mode="clip")
-                    slave.set_inputs(self.us[i])
-                    slave.get_outputs(self.ys[i])
-            call = "exitInitializationMode"
-            for i in range(len(self.slaves)):
-                self.slaves[i].exit_initialization()
-            call = "getReal"
-            for i, slave in enumerate(self.slaves):
-                slave.get_outputs(self.ys[i])
-                self._check(i, exp.start, call)
-        except _StepError:
-            raise
+                stop = exp.time(exp.n_steps + 1 if self.final_step[i] else exp.n_steps)
+                slave.setup(exp.start, stop, self.parameters[i])
+            for entry in sorted(self.plan, key=lambda e: has_feedthrough(e[1])):  # stable: keeps the order
+                i, slave, u_i, src_i, y_i, _ = entry
+                if src_i is not None:
+                    call = "setReal (initialization mode)"
+                    u_i[:] = self.y[src_i]
+                    slave.set_inputs(u_i)
+                call = "exitInitializationMode"
+                slave.exit_initialization()
+                call = "getReal"
+                slave.get_outputs(y_i)
+            for entry in self.plan:  # all have left: give every instance its sources' initial outputs
+                i, slave, u_i, src_i, y_i, _ = entry
+                if src_i is not None:
+                    call = "setReal"
+                    u_i[:] = self.y[src_i]
+                    slave.set_inputs(u_i)
+                    call = "getReal"
+                    slave.get_outputs(y_i)
         except Exception as exc:
-            raise _StepError(i, call, exp.start, _describe(exc)) from exc
+            raise self._failure(i, call, exp.start, exc) from exc
+        if not np.isfinite(self.y).all():
+            raise self._failure(0, "getReal", exp.start, None)
 
     # -- the run ------------------------------------------------------------------------------
     def execute(self, progress: ProgressCallback | None, progress_every: int) -> Results:
         exp = self.exp
-        n, h = exp.n_steps, exp.step
+        n, h, t0, every = exp.n_steps, exp.step, exp.start, exp.record_every
         sweep = self._sweep_gauss_seidel if self.gauss_seidel else self._sweep_jacobi
-        every = exp.record_every
-        data = self.data
         rows = k = 0
         started: list[Slave] = []
         error: SimulationError | None = None
@@ -321,31 +341,26 @@ class _Run:
         try:
             self._initialize(started)
             for k in range(n):
-                t = exp.time(k)
-                if k % every == 0:
-                    row = data[rows]
-                    row[0] = t
-                    sweep(t, h, row, False)
-                    rows += 1
+                t = t0 + k * h
+                if k % every:
+                    sweep(t, h, -1, False)
                 else:
-                    sweep(t, h, None, False)
+                    sweep(t, h, rows, False)
+                    rows += 1
                 if progress is not None and k % progress_every == 0:
                     progress(k, n, t)
             k = n
-            row = data[rows]
-            row[0] = t = exp.time(n)
-            sweep(t, h, row, True)
+            sweep(exp.time(n), h, rows, True)
             rows += 1
             if progress is not None:
                 progress(n, n, exp.time(n))
         except _StepError as f:
-            slave = self.slaves[f.index]
             error = SimulationError(
                 f.message,
                 instance=self.order[f.index],
                 call=f.call,
                 time=f.t,
-                log=[str(m) for m in list(slave.log)[-_LOG_LINES:]],
+                log=[str(m) for m in list(self.slaves[f.index].log)[-_LOG_LINES:]],
             )
         except KeyboardInterrupt:
             error = SimulationInterruptedError(
@@ -353,25 +368,28 @@ class _Run:
             )
         finally:
             wall = _time.perf_counter() - wall
-            teardown_error = _teardown(
-                started, self.order, terminate=error is None or isinstance(error, SimulationInterruptedError)
-            )
-            if error is None and teardown_error is not None:
-                error = teardown_error
-        status = (
-            "ok"
-            if error is None
-            else "interrupted"
-            if isinstance(error, SimulationInterruptedError)
-            else "error"
-        )
-        result = Results(self.columns, self.units, data[:rows], status, error, exp.time(k), wall)
+            terminate = error is None or isinstance(error, SimulationInterruptedError)
+            teardown_error = _teardown(started, terminate)
+            error = error or teardown_error
+        if error is None:
+            status = "ok"
+        else:
+            status = "interrupted" if isinstance(error, SimulationInterruptedError) else "error"
+        result = Results(self.columns, self.units, self._table(rows), status, error, exp.time(k), wall)
         if error is not None:
             error.result = result
         return result
 
+    def _table(self, rows: int) -> np.ndarray:
+        """The first ``rows`` recorded rows, assembled from the snapshots."""
+        data = np.empty((rows, len(self.columns)))
+        data[:, 0] = self.exp.start + self.recorded_k[:rows] * self.exp.step  # = start + k * step
+        for group, source in (("before", self.y_before), ("after", self.y_after), ("input", self.u_rows)):
+            data[:, self.cols[group]] = source[:rows][:, self.idx[group]]
+        return data
 
-def _teardown(started: list[Slave], names: tuple[str, ...], terminate: bool) -> SimulationError | None:
+
+def _teardown(started: list[Slave], terminate: bool) -> SimulationError | None:
     """Terminate (if the run did not fail) and free every slave that was set up; report a failed terminate."""
     error = None
     for slave in started:

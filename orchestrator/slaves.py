@@ -258,8 +258,8 @@ class FMUSlave:
         self._fmu: Any = None
         self._unzip: Path | None = None
         self._fatal = False
-        self._in: _Channel = _Channel(self, ())
-        self._out: _Channel = _Channel(self, ())
+        self._in = _Channel(self, ())
+        self._out = _Channel(self, ())
 
     # -- set-up ---------------------------------------------------------------------------
     def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
@@ -330,14 +330,13 @@ class FMUSlave:
                     )
                 )
 
+        # fmpy's native logger proxy (fmpy.logging.addLoggerProxy) would expand printf-style arguments,
+        # but it keeps one target per process: with two FMUs every message reaches the last registered
+        # logger. Messages are therefore taken as passed (pythonfmu passes plain text).
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = fmi2CallbackLoggerTYPE(logger)
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        with contextlib.suppress(Exception):  # formats printf-style messages; optional in fmpy
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(ctypes.byref(callbacks))
         return callbacks
 
     def _checked(self, call: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
@@ -383,62 +382,55 @@ class FMUSlave:
                 self._unzip = None
 
 
-class _Channel:
-    """Pre-computed value references and ctypes buffers for one direction of exchange of an FMUSlave.
+class _Group:
+    """Value references and a ctypes buffer (with a numpy view) for the variables of one FMI type."""
 
-    Real variables go through one bare ``fmi2GetReal``/``fmi2SetReal`` call on cached arrays; other types
-    (rare) through fmpy's checked per-call methods.
-    """
+    def __init__(self, kind: str, positions: list[int], vrs: list[int]) -> None:
+        self.kind = kind
+        self.n = len(vrs)
+        self.pos = np.array(positions, dtype=np.intp)
+        self.vr = (ctypes.c_uint * self.n)(*vrs)
+        self.buffer = ((ctypes.c_double if kind == "Real" else ctypes.c_int) * self.n)()
+        self.view = np.ctypeslib.as_array(self.buffer)
+
+
+class _Channel:
+    """Pre-computed groups for one direction of exchange of an FMUSlave: one bare ``fmi2Get<Type>`` /
+    ``fmi2Set<Type>`` call per FMI type present, on cached arrays (one call in the usual all-Real case)."""
 
     def __init__(self, slave: FMUSlave, names: Sequence[str]) -> None:
-        self.slave = slave
-        groups: dict[str, list[tuple[int, int]]] = {}
+        by_kind: dict[str, tuple[list[int], list[int]]] = {}
         for pos, name in enumerate(names):
             var = slave.variables[name]
             kind = "Integer" if var.type == "Enumeration" else var.type
-            groups.setdefault(kind, []).append((pos, var.value_reference))
-        real = groups.pop("Real", [])
-        self.n = len(real)
-        self.all_real = not groups
-        self.real_pos = np.array([p for p, _ in real], dtype=np.intp)
-        self.real_vr = (ctypes.c_uint * self.n)(*(vr for _, vr in real))
-        self.buffer = (ctypes.c_double * self.n)()
-        self.values = np.ctypeslib.as_array(self.buffer) if self.n else np.empty(0)
-        self.other = {
-            kind: (np.array([p for p, _ in items], dtype=np.intp), [vr for _, vr in items])
-            for kind, items in groups.items()
-        }
-        self.fmu: Any = None
+            by_kind.setdefault(kind, ([], []))
+            by_kind[kind][0].append(pos)
+            by_kind[kind][1].append(var.value_reference)
+        self.groups = [_Group(kind, pos, vrs) for kind, (pos, vrs) in by_kind.items()]
+        self.whole = len(self.groups) == 1  # one group covering all positions in order: no scatter
+        self.calls: list[tuple[_Group, Callable[..., int], Callable[..., int]]] = []
 
     def attach(self, fmu: Any) -> None:
-        self.fmu = fmu
         self.component = fmu.component
-        self.get_real = _raw(fmu, "fmi2GetReal")
-        self.set_real = _raw(fmu, "fmi2SetReal")
+        self.calls = [(g, _raw(fmu, f"fmi2Get{g.kind}"), _raw(fmu, f"fmi2Set{g.kind}")) for g in self.groups]
 
     def write(self, values: np.ndarray) -> None:
-        if self.n:
-            self.values[:] = values if self.all_real else values[self.real_pos]
-            status = self.set_real(self.component, self.real_vr, self.n, self.buffer)
+        for g, _, set_ in self.calls:
+            v = values if self.whole else values[g.pos]
+            g.view[:] = v if g.kind == "Real" else np.rint(v) if g.kind == "Integer" else v != 0.0
+            status = set_(self.component, g.vr, g.n, g.buffer)
             if status > _OK_OR_WARNING:
-                raise SlaveCallError("fmi2SetReal", status)
-        for kind, (pos, vrs) in self.other.items():
-            vals = [bool(v) for v in values[pos]] if kind == "Boolean" else [int(v) for v in values[pos]]
-            setter = self.fmu.setBoolean if kind == "Boolean" else self.fmu.setInteger
-            self.slave._checked(f"fmi2Set{kind}", setter, vrs, vals)
+                raise SlaveCallError(f"fmi2Set{g.kind}", status)
 
     def read(self, out: np.ndarray) -> None:
-        if self.n:
-            status = self.get_real(self.component, self.real_vr, self.n, self.buffer)
+        for g, get, _ in self.calls:
+            status = get(self.component, g.vr, g.n, g.buffer)
             if status > _OK_OR_WARNING:
-                raise SlaveCallError("fmi2GetReal", status)
-            if self.all_real:
-                out[:] = self.values
+                raise SlaveCallError(f"fmi2Get{g.kind}", status)
+            if self.whole:
+                out[:] = g.view
             else:
-                out[self.real_pos] = self.values
-        for kind, (pos, vrs) in self.other.items():
-            getter = self.fmu.getBoolean if kind == "Boolean" else self.fmu.getInteger
-            out[pos] = self.slave._checked(f"fmi2Get{kind}", getter, vrs)
+                out[g.pos] = g.view
 
 
 # --------------------------------------------------------------------------------------- fake

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from orchestrator.slaves import FMUSlave, FunctionSlave
 from orchestrator.system import system_from_dict
 
 ECHO = """
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 
 
 class Echo(Fmi2Slave):
@@ -25,7 +26,10 @@ class Echo(Fmi2Slave):
         self.u = 0.0
         self.y = 0.0
         self.gain = 2.0
+        self.count = 0
         self.register_variable(Real("u", causality=Fmi2Causality.input))
+        self.register_variable(Integer("count", causality=Fmi2Causality.output,
+                                       variability=Fmi2Variability.discrete))
         self.register_variable(Real("y", causality=Fmi2Causality.output))
         self.register_variable(Real("gain", causality=Fmi2Causality.parameter,
                                     variability=Fmi2Variability.tunable))
@@ -34,6 +38,7 @@ class Echo(Fmi2Slave):
         if self.u > 100:
             raise ValueError(f"u too large: {self.u}")
         self.y = self.gain * self.u
+        self.count += 1
         return True
 """
 
@@ -88,19 +93,26 @@ def echo_fmus(tmp_path_factory) -> tuple[Path, Path]:
         for item in src.infolist():
             data = src.read(item.filename)
             if item.filename == "modelDescription.xml":
-                xml = data.decode()
-                xml = xml.replace(
-                    '<Unknown index="2"/>\n\t\t</Outputs>',
-                    '<Unknown index="2" dependencies="1"/>\n\t\t</Outputs>\n\t\t<InitialUnknowns>'
-                    '<Unknown index="2"/></InitialUnknowns>',
-                )
-                xml = xml.replace('<Real start="0"/>', '<Real unit="m" start="0"/>', 1)
-                xml = xml.replace(
-                    "<LogCategories>", '<UnitDefinitions><Unit name="m"/></UnitDefinitions><LogCategories>'
-                )
-                data = xml.encode()
+                data = _post_process(data)
             dst.writestr(item, data)
     return raw, fixed
+
+
+def _post_process(xml: bytes) -> bytes:
+    """What our build step does to pythonfmu's XML: InitialUnknowns, dependencies, a unit."""
+    root = ET.fromstring(xml)
+    units = ET.Element("UnitDefinitions")
+    ET.SubElement(units, "Unit", name="m")
+    root.insert(list(root).index(root.find("LogCategories")), units)
+    variables = root.find("ModelVariables")
+    index = {v.get("name"): str(i) for i, v in enumerate(variables, start=1)}
+    variables[int(index["u"]) - 1][0].set("unit", "m")
+    structure = root.find("ModelStructure")
+    initial = ET.SubElement(structure, "InitialUnknowns")
+    for unknown in structure.find("Outputs"):
+        unknown.set("dependencies", index["u"])
+        ET.SubElement(initial, "Unknown", index=unknown.get("index"))
+    return ET.tostring(root, xml_declaration=True, encoding="UTF-8")
 
 
 def _system(fmu: Path) -> object:
@@ -137,7 +149,8 @@ def test_run_with_a_real_fmu(echo_fmus):
     # src is recorded at t_k; echo (feedthrough) after its doStep at t_k: y_k = 3 u_k, dyadic -> exact
     np.testing.assert_array_equal(res["src.x"], t)
     np.testing.assert_array_equal(res["echo.y"], 3 * t)
-    assert res.units == ("s", None, "m", None)
+    np.testing.assert_array_equal(res["echo.count"], np.arange(1, 10))  # Integer output, after its doStep
+    assert res.units == ("s", None, "m", None, None)
 
 
 def test_fmu_exception_is_reported_with_its_log(echo_fmus):

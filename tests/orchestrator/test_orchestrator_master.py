@@ -228,3 +228,65 @@ def test_parameters_reach_the_slave_and_progress_is_reported():
     simulate(system, {"plant": plant}, progress=lambda k, n, t: seen.append((k, n, t)), progress_every=2)
     assert plant.parameters == {"m": 2.0}
     assert seen == [(0, 4, 0.0), (2, 4, 0.5), (4, 4, 1.0)]  # exact: k * 0.25
+
+
+def test_every_column_holds_its_own_variable():
+    # several outputs and unconnected inputs per instance: each column must map to its own variable
+    src = FunctionSlave(
+        "src",
+        outputs={"a": 1.0, "b": 2.0, "c": 3.0},
+        inputs={"spare": 7.0},
+        step=lambda t, h, i: {"a": 1.0 + t + h, "b": 2.0 + t + h, "c": 3.0 + t + h},
+        feedthrough=False,
+        units={"b": "Pa"},
+    )
+    sink = FunctionSlave(
+        "sink",
+        outputs={"sum": 0.0},
+        inputs={"a": 0.0, "c": 0.0, "k": 0.5},
+        step=lambda t, h, i: {"sum": i["a"] + i["c"] + i["k"]},
+    )
+    system = system_from_dict(
+        {
+            "experiment": {"stop": 1.0, "step": 0.25},
+            "components": {"src": {}, "sink": {}},
+            "connections": ["src.a -> sink.a", "src.c -> sink.c"],
+        }
+    )
+    res = simulate(system, {"src": src, "sink": sink})
+    t = np.arange(5) * 0.25
+    assert res.columns == (
+        "time",
+        "src.spare",
+        "src.a",
+        "src.b",
+        "src.c",
+        "sink.a",
+        "sink.c",
+        "sink.k",
+        "sink.sum",
+    )
+    # all values are sums of quarters: exact
+    np.testing.assert_array_equal(res["src.a"], 1.0 + t)
+    np.testing.assert_array_equal(res["src.b"], 2.0 + t)
+    np.testing.assert_array_equal(res["src.c"], 3.0 + t)
+    np.testing.assert_array_equal(res["sink.c"], 3.0 + t)
+    np.testing.assert_array_equal(res["src.spare"], 7.0)
+    np.testing.assert_array_equal(res["sink.k"], 0.5)
+    np.testing.assert_array_equal(res["sink.sum"], 4.5 + 2 * t)  # sink (feedthrough) recorded after its step
+    assert res.unit("src.b") == "Pa"
+
+
+def test_controller_initial_outputs_come_from_the_plants_initial_state(make_system, make_negator):
+    # the plant's output start value is 0, its value after initialisation 3: the plant leaves
+    # initialisation first, so the controller's initial output (used by Jacobi on [t0, t1)) is -3
+    plant = FunctionSlave(
+        "plant",
+        outputs={"x": 0.0},
+        inputs={"u": 0.0},
+        feedthrough=False,
+        init=lambda i: {"x": 3.0},
+        step=lambda t, h, i: {},
+    )
+    res = simulate(make_system("jacobi"), {"plant": plant, "controller": make_negator()})
+    assert res["controller.y"][0] == -3.0 and res["plant.u"][0] == -3.0  # exact
