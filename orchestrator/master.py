@@ -35,6 +35,11 @@ outputs. After-step instances (Gauss-Seidel only) have no step at t_N; ``experim
 the outputs they compute from the state at t_N (these instances are set up with stop time t_N + h; the
 others are not stepped past t_N); ``"hold"`` repeats their last computed outputs (from step N-1).
 
+Outputs are read once per step, after the doStep (one ``get_outputs`` per slave): an output of a
+before-step instance that depends on its inputs (e.g. a plant's stiffness "with the pressures now
+applied") therefore shows the inputs of step k-1 in the row at t_k. At t_0 it shows the inputs set
+during initialisation (see ``_Run._initialize``).
+
 Rows are recorded at k = 0, n, 2n, ... and always at k = N (n = ``record_every``). A row is kept only once
 its step has completed: after a failure in step k the rows before t_k are kept.
 

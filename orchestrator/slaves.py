@@ -4,10 +4,11 @@ Life cycle driven by the master (:mod:`orchestrator.master`)::
 
     bind(inputs, outputs)           # once: which variables are exchanged, in which order
     setup(start, stop, parameters)  # instantiate, setupExperiment, parameters, enterInitializationMode
-    set_inputs(u) / get_outputs(y)  # in initialisation mode, to propagate connections
-    exit_initialization()
+    set_inputs(u)                   # initial inputs, still in initialisation mode
+    exit_initialization(); get_outputs(y)
+    set_inputs(u); get_outputs(y)   # once more, with every instance initialised
     loop: set_inputs(u); do_step(t, h); get_outputs(y)
-    terminate(); free()
+    terminate(); free()             # terminate is skipped after a failure
 
 Values cross this interface as float64 arrays in the order given to ``bind`` (Integer and Boolean
 values are converted; an Integer is exact up to 2**53, a Boolean is 0.0 or 1.0). String variables
@@ -196,7 +197,8 @@ class FMUSlave:
     logging_on
         Passed to ``fmi2Instantiate``.
     max_log
-        Number of log messages kept (the most recent).
+        Number of log messages kept (the most recent) in :attr:`log`. Messages are stored as the FMU
+        passes them: printf-style arguments of C FMUs are not expanded (see ``_make_callbacks``).
 
     Raises
     ------
@@ -232,7 +234,7 @@ class FMUSlave:
                     + "\n".join(f"  - {p}" for p in problems)
                 )
         try:
-            self._md = read_model_description(str(self.path), validate=validate)
+            self._md = read_model_description(str(self.path), validate=False)  # validated above
         except Exception as exc:  # fmpy raises plain Exception / ValidationError
             raise FMULoadError(f"{self.path}: cannot read modelDescription.xml: {exc}") from exc
         deps = {
