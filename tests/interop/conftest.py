@@ -9,6 +9,7 @@ let test modules import each other).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import subprocess
@@ -280,3 +281,113 @@ def fmu_info_factory(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Calla
 def make_plan() -> type[HostPlan]:
     """The :class:`HostPlan` class, to build plans in test modules."""
     return HostPlan
+
+
+MEASURED = ("q1", "q2", "q1dot", "q2dot", "S1", "S2")  # plant outputs -> controller inputs (S12)
+PRESSURE_NAMES = ("P1a", "P1b", "P2a", "P2b")  # controller outputs -> plant inputs
+
+
+class Instance:
+    """One fmpy instance of an already unzipped FMU, addressed by variable name.
+
+    Parameters
+    ----------
+    info
+        The unzipped FMU (no extraction per instance: 300 instantiations stay cheap).
+    name
+        Instance name.
+    """
+
+    def __init__(self, info: FmuInfo, name: str) -> None:
+        self.info = info
+        self.slave = FMU2Slave(
+            guid=info.guid,
+            unzipDirectory=str(info.unzipped),
+            modelIdentifier=info.model_identifier,
+            instanceName=name,
+        )
+        self.slave.instantiate(loggingOn=False)
+        self.freed = False
+
+    def vrs(self, names: tuple[str, ...]) -> list[int]:
+        """Value references of ``names``."""
+        return [self.info.vr[n] for n in names]
+
+    def initialize(self, **values: Value) -> None:
+        """setupExperiment(0), enterInitializationMode, set ``values``, exitInitializationMode."""
+        self.slave.setupExperiment(startTime=0.0)
+        self.slave.enterInitializationMode()
+        for name, value in values.items():
+            vr = [self.info.vr[name]]
+            kind = self.info.types[name]
+            if kind == "String":
+                self.slave.setString(vr, [str(value)])
+            elif kind == "Integer":
+                self.slave.setInteger(vr, [int(value)])
+            elif kind == "Boolean":
+                self.slave.setBoolean(vr, [bool(value)])
+            else:
+                self.slave.setReal(vr, [float(value)])
+        self.slave.exitInitializationMode()
+
+    def free(self) -> None:
+        """fmi2Terminate (if possible) and fmi2FreeInstance, once."""
+        if not self.freed:
+            self.freed = True
+            try:
+                self.slave.terminate()
+            finally:
+                self.slave.freeInstance()
+
+
+class ClosedLoop:
+    """Plant and controller instances wired as in SPEC S12, stepped in the S13 order (controller first).
+
+    Parameters
+    ----------
+    plant, controller
+        Initialised instances.
+    """
+
+    def __init__(self, plant: Instance, controller: Instance) -> None:
+        self.plant, self.controller = plant, controller
+        self._y = plant.vrs(MEASURED)
+        self._u = controller.vrs(MEASURED)
+        self._p_out = controller.vrs(PRESSURE_NAMES)
+        self._p_in = plant.vrs(PRESSURE_NAMES)
+
+    def run(self, k0: int, k1: int, h: float = 1e-3) -> np.ndarray:
+        """Steps k0 ... k1-1; rows ``(q..S at t_k, P_k)`` for each k (shape (k1 - k0, 10))."""
+        rows = np.empty((k1 - k0, 10))
+        p, c = self.plant.slave, self.controller.slave
+        for i, k in enumerate(range(k0, k1)):
+            y = p.getReal(self._y)
+            c.setReal(self._u, y)
+            c.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+            pressures = c.getReal(self._p_out)
+            p.setReal(self._p_in, pressures)
+            p.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+            rows[i, :6], rows[i, 6:] = y, pressures
+        return rows
+
+
+@pytest.fixture
+def instance_factory() -> Iterator[Callable[[FmuInfo, str], Instance]]:
+    """``factory(info, name)`` of :class:`Instance`; every instance still alive is freed at teardown."""
+    made: list[Instance] = []
+
+    def factory(info: FmuInfo, name: str) -> Instance:
+        made[:] = [inst for inst in made if not inst.freed]  # freed ones need no teardown: let them go
+        made.append(Instance(info, name))
+        return made[-1]
+
+    yield factory
+    for inst in made:
+        with contextlib.suppress(Exception):  # terminate may fail for an instance left in error
+            inst.free()
+
+
+@pytest.fixture(scope="session")
+def closed_loop() -> type[ClosedLoop]:
+    """The :class:`ClosedLoop` class."""
+    return ClosedLoop

@@ -8,6 +8,7 @@ through the C ABI (printed with ``%.17g``, which round-trips), so the CSV must e
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import zipfile
@@ -79,7 +80,11 @@ def test_bad_parameter_exits_non_zero(native_host, make_plan, plant_info, tmp_pa
     run = native_host.run(plant_plan(make_plan, plant_info, n_steps=5, m1=-1.0), tmp_path)
     assert run.returncode == EXIT_FMI, run.stderr
     assert "m1 = -1.0 is not allowed" in run.stderr
-    assert "fmi2ExitInitializationMode of instance 'plant'" in run.stderr
+    # the FMU logs the error at exitInitializationMode and refuses every doStep (fmus/slave_base.py:
+    # raising into pythonfmu 0.7 corrupts the interpreter), so the host stops at the latest at t = 0
+    assert re.search(
+        r"fmu_host: fmi2(ExitInitializationMode|DoStep) of instance 'plant' at t = 0 s", run.stderr
+    )
 
 
 def test_failing_step_exits_non_zero(native_host, make_plan, plant_info, tmp_path) -> None:
