@@ -23,7 +23,7 @@ import shutil
 import xml.etree.ElementTree as ET
 import zipfile
 from collections import deque
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -150,6 +150,10 @@ def inspect_fmu(path: str | Path) -> tuple[str, tuple[str, ...]]:
             if root.find(tag) is not None
         )
     return version, kinds
+
+
+def _count_errors(log: Iterable[LogMessage]) -> int:
+    return sum(1 for m in log if m.status in ("ERROR", "FATAL"))
 
 
 def _convert(text: str | None, vtype: str) -> Value | None:
@@ -309,7 +313,12 @@ class FMUSlave:
         self._component = self._fmu.component
 
     def exit_initialization(self) -> None:
+        errors_before = _count_errors(self.log)
         self._checked("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
+        # an FMU that logs an error while returning OK (pythonfmu FMUs cannot return fmi2Error from
+        # exitInitializationMode without crashing the process) has still failed to initialise
+        if _count_errors(self.log) > errors_before:
+            raise SlaveCallError("fmi2ExitInitializationMode (error logged)", 3)
 
     def _make_callbacks(self) -> Any:
         from fmpy import calloc, free
