@@ -75,6 +75,7 @@ class FmuSpec:
 FMUS = (
     FmuSpec("fmus/plant_fmu.py", "SoftArmPlant", ("plant",)),
     FmuSpec("fmus/controller_fmu.py", "SoftArmController", ("controller",)),
+    FmuSpec("fmus/pulse_fmu.py", "TorquePulse", ("stimuli",)),
 )
 EXPERIMENT = {"startTime": "0.0", "stopTime": "40.0", "stepSize": "0.001"}
 

@@ -1,0 +1,1 @@
+"""Test signals for disturbance studies (FMI-free)."""
