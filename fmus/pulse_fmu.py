@@ -13,7 +13,7 @@ from stimuli.pulse import Pulse
 
 
 class TorquePulse(SoftArmSlave):
-    """Rectangular torque pulses ``amplitude_i`` on ``[start, start + duration)``, zero elsewhere."""
+    """Rectangular torque pulses ``amplitude_i`` of length ``duration`` from ``start``, every ``period``."""
 
     author = "softarm"
     description = "Rectangular external-torque pulse for each joint (disturbance source)"
@@ -21,14 +21,17 @@ class TorquePulse(SoftArmSlave):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.parameter("start", Pulse.start, "s", "onset of the pulse")
-        self.parameter("duration", Pulse.duration, "s", "length of the pulse (>= 0)")
+        self.parameter("duration", Pulse.duration, "s", "length of each pulse (>= 0)")
+        self.parameter("period", Pulse.period, "s", "repetition period; 0 for a single pulse")
         for i in (1, 2):
             self.parameter(f"amplitude{i}", 0.0, "N.m", f"torque at joint {i} during the pulse")
             self.real_output(f"tau{i}", "N.m", f"external torque for joint {i}", discrete=True)
         self.pulses: tuple[Pulse, Pulse] | None = None
 
     def initialize(self) -> None:
-        self.pulses = tuple(Pulse(self.start, self.duration, getattr(self, f"amplitude{i}")) for i in (1, 2))
+        self.pulses = tuple(
+            Pulse(self.start, self.duration, getattr(self, f"amplitude{i}"), self.period) for i in (1, 2)
+        )
         self._publish(self.start_time)
 
     def step(self, current_time: float, step_size: float) -> None:
@@ -40,5 +43,5 @@ class TorquePulse(SoftArmSlave):
     def restore_extra_state(self, state: dict[str, Any]) -> None:
         if self.initialized:
             self.pulses = tuple(
-                Pulse(self.start, self.duration, getattr(self, f"amplitude{i}")) for i in (1, 2)
+                Pulse(self.start, self.duration, getattr(self, f"amplitude{i}"), self.period) for i in (1, 2)
             )

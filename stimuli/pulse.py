@@ -12,31 +12,43 @@ class PulseParameterError(ValueError):
 
 @dataclass(frozen=True)
 class Pulse:
-    """``amplitude`` on ``[start, start + duration)``, 0 elsewhere.
+    """``amplitude`` on ``[start + n period, start + n period + duration)``, 0 elsewhere.
 
     Parameters
     ----------
     start : float
-        Onset [s].
+        Onset of the first pulse [s].
     duration : float
-        Length [s], >= 0.
+        Length of each pulse [s], >= 0.
     amplitude : float
         Height [N m] (any finite value).
+    period : float
+        Repetition period [s]; 0 for a single pulse, else > ``duration``.
     """
 
-    start: float = 12.0
-    duration: float = 0.2
+    start: float = 4.0
+    duration: float = 0.05
     amplitude: float = 0.0
+    period: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("start", "duration", "amplitude"):
+        for name in ("start", "duration", "amplitude", "period"):
             if not math.isfinite(getattr(self, name)):
                 raise PulseParameterError(
                     f"{name} = {getattr(self, name)!r} is not allowed: it must be finite"
                 )
         if self.duration < 0.0:
             raise PulseParameterError(f"duration = {self.duration!r} s is not allowed: it must be >= 0")
+        if self.period != 0.0 and not self.period > self.duration:
+            raise PulseParameterError(
+                f"period = {self.period!r} s is not allowed: it must be 0 (one pulse) or > duration"
+            )
 
     def value(self, t: float) -> float:
         """The pulse at time ``t`` [s] (right-continuous at both edges)."""
-        return self.amplitude if self.start <= t < self.start + self.duration else 0.0
+        if t < self.start:
+            return 0.0
+        since = t - self.start
+        if self.period > 0.0:
+            since -= self.period * math.floor(since / self.period)
+        return self.amplitude if since < self.duration else 0.0

@@ -15,6 +15,10 @@ def test_pulse_is_right_continuous() -> None:
     assert [p.value(t) for t in (0.999, 1.0, 1.499, 1.5)] == [0.0, 2.0, 2.0, 0.0]  # exact edges
     with pytest.raises(PulseParameterError, match=r"duration = -1.0 s is not allowed: it must be >= 0"):
         Pulse(duration=-1.0)
+    repeated = Pulse(start=1.0, duration=0.5, amplitude=2.0, period=10.0)
+    assert [repeated.value(t) for t in (10.9, 11.0, 11.25, 11.5, 21.0)] == [0.0, 2.0, 2.0, 0.0, 2.0]
+    with pytest.raises(PulseParameterError, match=r"period = 0\.2 s is not allowed"):
+        Pulse(duration=0.5, period=0.2)
 
 
 def test_pulse_fmu_follows_the_math(tmp_path: Path, fmu_dir: Path, open_fmu) -> None:
