@@ -1,0 +1,300 @@
+"""The paper's study on top of the generic master: scenarios, runs, result files, acceptance, figures.
+
+The generic pieces (:mod:`orchestrator.system`, :mod:`orchestrator.master`) know nothing of arms; this
+module knows the roles ``plant`` and ``controller`` of SPEC S12 and turns a run into the files a user
+reads: ``results.csv`` + ``units.json`` (every recorded variable), ``exchange.csv`` (SPEC S10.2),
+``metadata.json`` and the figures.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+import sys
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from orchestrator.errors import OrchestratorError, SimulationError
+from orchestrator.results import Results, write_results
+from orchestrator.system import System, load_system, system_to_dict
+
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+DEFAULT_SCENARIO = "default"
+#: run B of the default study, written beside run A so that AC7 and the decoupling figure can use it
+COMPANION = {"default": "constant-stiffness"}
+COMPANION_DIR = "constant-stiffness"
+PLANT, CONTROLLER = "plant", "controller"
+EXCHANGE_NAME, METADATA_NAME = "exchange.csv", "metadata.json"
+
+
+class StudyError(OrchestratorError):
+    """A scenario cannot be found, or results do not hold what the study needs."""
+
+
+def scenario_names() -> tuple[str, ...]:
+    """Names of the scenarios shipped with softarm (``softarm run NAME``)."""
+    return tuple(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
+
+
+def default_fmu_dir() -> Path:
+    """Where ``softarm build`` writes the FMUs (``fmus/`` of the source tree)."""
+    from fmus.build import FMU_DIR
+
+    return FMU_DIR
+
+
+def load_scenario(spec: str | Path | None, fmu_dir: Path) -> tuple[System, str]:
+    """Resolve a scenario given by name, TOML path or SSP archive; return it with a label.
+
+    Parameters
+    ----------
+    spec
+        None (the built-in default), a shipped scenario name, a ``.toml`` file or an ``.ssp`` archive.
+    fmu_dir
+        Folder substituted for the ``{fmus}`` placeholder of FMU paths.
+    """
+    name = DEFAULT_SCENARIO if spec is None else str(spec)
+    placeholders = {"fmus": fmu_dir}
+    if name in scenario_names():
+        return load_system(SCENARIO_DIR / f"{name}.toml", placeholders), name
+    path = Path(name)
+    if path.suffix == ".ssp":
+        from orchestrator.ssp import load_ssp
+
+        return load_ssp(path), path.stem
+    if path.suffix == ".toml" and path.is_file():
+        return load_system(path, placeholders), path.stem
+    raise StudyError(
+        f"no scenario {name!r}: give one of {', '.join(scenario_names())}, a .toml file or an .ssp archive"
+    )
+
+
+def missing_fmus(system: System) -> list[Path]:
+    """FMU files the system names that do not exist."""
+    return [c.fmu for c in system.components if c.fmu is not None and not Path(c.fmu).is_file()]
+
+
+# --------------------------------------------------------------------------------- parameters
+def plant_parameters(system: System):  # -> plant.parameters.ArmParameters
+    """The arm of the ``plant`` component: FMU defaults overridden by the scenario's values."""
+    from fmus.plant_fmu import ARM_PARAMETERS, MUSCLE_PARAMETERS, arm_from_values
+
+    values = {name: default for name, default, *_ in ARM_PARAMETERS}
+    values |= {f"{name}{i}": default for i in (1, 2) for name, default, *_ in MUSCLE_PARAMETERS}
+    overrides = _parameters(system, PLANT)
+    values |= {k: float(v) for k, v in overrides.items() if k in values}
+    return arm_from_values(values)
+
+
+def controller_parameters(system: System):  # -> controller.parameters.ControllerParameters
+    """The controller's parameters: FMU defaults overridden by the scenario's values."""
+    from fmus.controller_fmu import (
+        BOOLEAN_PARAMETERS,
+        INTEGER_PARAMETERS,
+        REAL_PARAMETERS,
+        STRING_PARAMETERS,
+        parameters_from_values,
+    )
+
+    values: dict[str, Any] = {row[0]: row[1] for row in REAL_PARAMETERS + STRING_PARAMETERS}
+    values |= {row[0]: row[1] for row in INTEGER_PARAMETERS + BOOLEAN_PARAMETERS}
+    values |= {k: v for k, v in _parameters(system, CONTROLLER).items() if k in values}
+    return parameters_from_values(values, system.experiment.start)
+
+
+def _parameters(system: System, role: str) -> Mapping[str, Any]:
+    return system.component(role).parameters if role in system.names else {}
+
+
+# --------------------------------------------------------------------------------- exchange
+def exchange_from_results(results: Results, system: System) -> np.ndarray:
+    """The SPEC S10.2 exchange table of a run of the arm loop.
+
+    Row k holds q_k (plant outputs at t_k), the references and P_k the controller computed at t_k,
+    the Pi_hat used for P_k, and ``S_k = 2 K R (l_a(q_k) P_ka + l_b(q_k) P_kb)``: the true stiffness at
+    the sampled posture with the pressures applied on [t_k, t_k+1), from the plant's muscle parameters.
+    (The plant's own S output at t_k is the one behind P_k-1, as a sensor would see it.)
+    """
+    from orchestrator.direct import EXCHANGE_COLUMNS
+    from plant.actuator import pair_stiffness
+
+    sources = {"t": "time"}
+    sources |= {n: f"{PLANT}.{n}" for n in ("q1", "q2", "q1dot", "q2dot")}
+    sources |= {n: f"{CONTROLLER}.{n}" for n in ("q1d", "q2d", "Sd1", "Sd2", "P1a", "P1b", "P2a", "P2b")}
+    sources |= {f"pihat{j}": f"{CONTROLLER}.pihat{j}" for j in range(1, 9)}
+    missing = sorted(v for v in sources.values() if v != "time" and v not in results.columns)
+    if missing:
+        raise StudyError(f"the run did not record {missing}, which the exchange format needs")
+    out = np.empty((len(results), len(EXCHANGE_COLUMNS)))
+    for j, name in enumerate(EXCHANGE_COLUMNS):
+        if name in sources:
+            out[:, j] = results[sources[name]] if name != "t" else results.time
+    arm = plant_parameters(system)
+    for i, muscle in ((1, arm.joint1), (2, arm.joint2)):
+        qi, pa, pb = results[f"{PLANT}.q{i}"], results[f"{CONTROLLER}.P{i}a"], results[f"{CONTROLLER}.P{i}b"]
+        out[:, EXCHANGE_COLUMNS.index(f"S{i}")] = [
+            pair_stiffness(float(a), float(b), float(c), muscle) for a, b, c in zip(qi, pa, pb, strict=True)
+        ]
+    return out
+
+
+def read_exchange(directory: Path) -> dict[str, np.ndarray]:
+    """``exchange.csv`` of a result folder as ``column -> array``."""
+    from orchestrator.acceptance import load_exchange_csv
+    from orchestrator.direct import EXCHANGE_COLUMNS
+
+    path = Path(directory) / EXCHANGE_NAME
+    if not path.is_file():
+        raise StudyError(f"{directory} holds no {EXCHANGE_NAME} (run `softarm run --out {directory}` first)")
+    data = load_exchange_csv(path)
+    return {name: data[:, j] for j, name in enumerate(EXCHANGE_COLUMNS)}
+
+
+# --------------------------------------------------------------------------------- running
+@dataclass(frozen=True)
+class RunOutcome:
+    """What one run wrote, and how it ended."""
+
+    directory: Path
+    results: Results
+    files: tuple[Path, ...]
+    error: SimulationError | None
+
+
+def run_scenario(
+    system: System,
+    out_dir: Path,
+    label: str,
+    *,
+    progress: Callable[[int, int, float], None] | None = None,
+    draw: bool = True,
+) -> RunOutcome:
+    """Run ``system`` with the master and write every result file into ``out_dir``.
+
+    A run that stops early still writes the rows it has (and says why in ``metadata.json``); the
+    error is returned in the outcome rather than raised.
+    """
+    from orchestrator.master import simulate
+
+    started = time.perf_counter()
+    results = simulate(system, progress=progress, progress_every=200, raise_on_error=False)
+    wall = time.perf_counter() - started
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = [write_results(results, out_dir), out_dir / "units.json"]
+    exchange_error = None
+    if {PLANT, CONTROLLER} <= set(system.names) and len(results):
+        try:
+            from orchestrator.direct import write_exchange_csv
+
+            files.append(write_exchange_csv(out_dir / EXCHANGE_NAME, exchange_from_results(results, system)))
+        except StudyError as exc:  # e.g. a swapped-in controller without the diagnostics
+            exchange_error = str(exc)
+    meta = run_metadata(system, label, results, wall, exchange_error)
+    (out_dir / METADATA_NAME).write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
+    files.append(out_dir / METADATA_NAME)
+    if draw and (out_dir / EXCHANGE_NAME).is_file():
+        files.extend(draw_figures(out_dir))
+    return RunOutcome(out_dir, results, tuple(files), results.error)
+
+
+def draw_figures(directory: Path) -> list[Path]:
+    """(Re)draw the figures of a result folder; with run B beside it, also the decoupling figure."""
+    from controller.parameters import true_pi_new
+    from orchestrator.figures import draw_all
+
+    run = read_exchange(directory)
+    companion = Path(directory) / COMPANION_DIR
+    run_b = read_exchange(companion) if (companion / EXCHANGE_NAME).is_file() else None
+    return draw_all(run, Path(directory), pi_true=true_pi_new(), run_b=run_b)
+
+
+def run_metadata(
+    system: System, label: str, results: Results, wall: float, exchange_error: str | None
+) -> dict[str, Any]:
+    """Provenance of a run: scenario, FMU hashes and GUIDs, algorithm, step, timing, versions."""
+    err = results.error
+    return {
+        "scenario": label,
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "command": sys.argv,
+        "status": results.status,
+        "error": None
+        if err is None
+        else {
+            "message": str(err),
+            "instance": getattr(err, "instance", None),
+            "call": getattr(err, "call", None),
+            "time": getattr(err, "time", None),
+            "log": [str(m) for m in getattr(err, "log", ())],
+        },
+        "time_reached": results.time_reached,
+        "rows": len(results),
+        "algorithm": system.experiment.algorithm,
+        "step": system.experiment.step,
+        "start": system.experiment.start,
+        "stop": system.experiment.stop,
+        "wall_time_s": wall,
+        "stepping_wall_time_s": results.wall_time,
+        "fmus": {c.name: fmu_identity(Path(c.fmu)) for c in system.components if c.fmu is not None},
+        "system": system_to_dict(system),
+        "exchange": "written" if exchange_error is None else f"not written: {exchange_error}",
+        "versions": versions(),
+    }
+
+
+def fmu_identity(path: Path) -> dict[str, Any]:
+    """sha256, GUID and generator of an FMU file."""
+    import fmpy
+
+    md = fmpy.read_model_description(str(path), validate=False)
+    return {
+        "path": str(path),
+        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+        "guid": md.guid,
+        "model_name": md.modelName,
+        "generation_tool": md.generationTool,
+        "fmi_version": md.fmiVersion,
+    }
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python, the platform and the packages a run depends on."""
+    out = {"python": sys.version.split()[0], "platform": platform.platform()}
+    for package in ("softarm", "numpy", "fmpy", "pythonfmu", "matplotlib"):
+        try:
+            out[package] = importlib_metadata.version(package)
+        except importlib_metadata.PackageNotFoundError:
+            out[package] = "not installed"
+    return out
+
+
+# --------------------------------------------------------------------------------- acceptance
+def verify(directory: Path, system: System | None = None) -> list:
+    """AC1-AC10 (SPEC S9) of the run in ``directory`` (run B read from its ``constant-stiffness/``)."""
+    from orchestrator.acceptance import load_exchange_csv, run_checks
+
+    directory = Path(directory)
+    if system is None:
+        meta_file = directory / METADATA_NAME
+        from orchestrator.system import system_from_dict
+
+        system = (
+            system_from_dict(json.loads(meta_file.read_text(encoding="utf-8"))["system"])
+            if meta_file.is_file()
+            else None
+        )
+    if not (directory / EXCHANGE_NAME).is_file():
+        raise StudyError(f"{directory} holds no {EXCHANGE_NAME} (run `softarm run --out {directory}` first)")
+    run_a = load_exchange_csv(directory / EXCHANGE_NAME)
+    companion = directory / COMPANION_DIR / EXCHANGE_NAME
+    run_b = load_exchange_csv(companion) if companion.is_file() else None
+    params = controller_parameters(system) if system is not None else None
+    return run_checks(run_a, run_b, params=params)
