@@ -1,0 +1,290 @@
+"""The FMU interface contract of SPEC S12 as data, and :func:`check_fmu` (behind ``softarm check``).
+
+A *required* signal is one the default wiring needs to close the loop (plant ``q1, q2, q1dot, q2dot`` to the
+controller, controller ``P1a ... P2b`` to the plant); its absence is an error. An *optional* signal may be
+absent (a warning says what is lost), but if present it must match like a required one: causality, type
+Real, a non-constant variability and the unit (compared by BaseUnit exponents when the FMU defines them).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from orchestrator.errors import OrchestratorError, did_you_mean
+from orchestrator.slaves import inspect_fmu
+
+__all__ = ["CONTRACTS", "ROLES", "CheckReport", "ContractError", "Signal", "check_fmu"]
+
+ROLES = ("plant", "controller")
+_SI = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")  # order of the exponent tuples below
+_BASE_UNITS: Mapping[str, tuple[int, ...]] = MappingProxyType(
+    {
+        "Pa": (1, -1, -2, 0, 0, 0, 0, 0),
+        "N": (1, 1, -2, 0, 0, 0, 0, 0),
+        "N.m": (1, 2, -2, 0, 0, 0, 0, 0),
+        "N.m/rad": (1, 2, -2, 0, 0, 0, 0, -1),
+        "kg.m": (1, 1, 0, 0, 0, 0, 0, 0),
+        "rad": (0, 0, 0, 0, 0, 0, 0, 1),
+        "rad/s": (0, 0, -1, 0, 0, 0, 0, 1),
+    }
+)
+
+
+class ContractError(OrchestratorError, ValueError):
+    """``check_fmu`` was called with an unknown role or a malformed rename mapping."""
+
+
+@dataclass(frozen=True)
+class Signal:
+    """One variable of the S12 contract.
+
+    Attributes
+    ----------
+    name, causality, unit
+        Contract name, ``"input"`` or ``"output"``, and the unit string of S12.
+    required
+        Needed to close the loop with the default wiring: absent is an error, not a warning.
+    wired
+        Connected by the default wiring (direct-feedthrough and unit-spelling checks matter).
+    absent
+        What is lost when an optional signal is absent (the warning's explanation).
+    """
+
+    name: str
+    causality: str
+    unit: str
+    required: bool = True
+    wired: bool = True
+    absent: str = ""
+
+
+def _signals(
+    names: tuple[str, ...], causality: str, unit: str, absent: str = "", *, wired: bool | None = None
+) -> tuple[Signal, ...]:
+    """Required signals when ``absent`` is empty, else optional; wired (by default) when required."""
+    wired = not absent if wired is None else wired
+    return tuple(Signal(n, causality, unit, not absent, wired, absent) for n in names)
+
+
+_PRESSURES = ("P1a", "P1b", "P2a", "P2b")
+_MEASURED = (
+    "the controller's stiffness_source=measured and measured_corrected read the measured stiffness; "
+    "pair this plant with a controller set to stiffness_source=estimate"
+)
+_REFS = "the acceptance checks and figures of `softarm run` read the references in use"
+_DIAG = "diagnostic output only"
+_PIHAT = "diagnostic: the acceptance check and figure of the estimates read it"
+CONTRACTS: Mapping[str, tuple[Signal, ...]] = MappingProxyType(
+    {
+        "plant": (
+            *_signals(_PRESSURES, "input", "Pa"),
+            *_signals(
+                ("tau_ext1", "tau_ext2"), "input", "N.m", "the external torques stay at 0 (their default)"
+            ),
+            *_signals(("q1", "q2"), "output", "rad"),
+            *_signals(("q1dot", "q2dot"), "output", "rad/s"),
+            *_signals(("S1", "S2"), "output", "N.m/rad", _MEASURED, wired=True),
+            *_signals(("tau1", "tau2"), "output", "N.m", _DIAG),
+        ),
+        "controller": (
+            *_signals(("q1", "q2"), "input", "rad"),
+            *_signals(("q1dot", "q2dot"), "input", "rad/s"),
+            *_signals(("S1", "S2"), "input", "N.m/rad", "fine if it uses no measured stiffness", wired=True),
+            *_signals(_PRESSURES, "output", "Pa"),
+            *_signals(("q1d", "q2d"), "output", "rad", _REFS),
+            *_signals(("Sd1", "Sd2"), "output", "N.m/rad", _REFS),
+            *_signals(tuple(f"pihat{j}" for j in (1, 2, 3, 6, 7)), "output", "kg.m", _PIHAT),
+            *_signals(("pihat4", "pihat5", "pihat8"), "output", "N", _PIHAT),
+            *_signals(("nu1", "nu2"), "output", "Pa", _DIAG),
+            *_signals(("S1hat", "S2hat"), "output", "N.m/rad", _DIAG),
+        ),
+    }
+)
+
+
+@dataclass(frozen=True)
+class CheckReport:
+    """Everything :func:`check_fmu` found; ``ok`` when there is no error.
+
+    Attributes
+    ----------
+    path, role
+        The FMU checked and the role it was checked against.
+    errors, warnings, notes
+        One sentence each, prefixed by the contract name concerned (``"q1: ..."``) where there is one.
+    """
+
+    path: Path
+    role: str
+    errors: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
+
+    @property
+    def ok(self) -> bool:
+        """No errors (warnings and notes are tolerated)."""
+        return not self.errors
+
+    def format(self) -> str:
+        """One line per finding, then a summary line."""
+        lines = [
+            f"{level}: {text}"
+            for level, items in (("error", self.errors), ("warning", self.warnings), ("note", self.notes))
+            for text in items
+        ]
+        verdict = "passes" if self.ok else "FAILS"
+        lines.append(
+            f"{self.path.name} {verdict} the S12 {self.role} contract: {len(self.errors)} error(s), "
+            f"{len(self.warnings)} warning(s), {len(self.notes)} note(s)"
+        )
+        return "\n".join(lines)
+
+
+def _unit_finding(sig: Signal, declared: str | None, definitions: Mapping[str, Any]) -> tuple[str, str]:
+    """``(level, message)`` about ``declared`` against the contract unit, level "" when it matches."""
+    if not declared:
+        return "error", f"declares no unit, expected '{sig.unit}'"
+    base = getattr(definitions.get(declared), "baseUnit", None)
+    if base is None:
+        if declared == sig.unit:
+            return "", ""
+        return "error", (
+            f"unit '{declared}', expected '{sig.unit}' (and the FMU's UnitDefinitions give no "
+            f"BaseUnit of '{declared}' that would show them equivalent)"
+        )
+    got, want = tuple(getattr(base, k) for k in _SI), _BASE_UNITS[sig.unit]
+    if got != want:
+
+        def show(exps: tuple[int, ...]) -> str:
+            return ".".join(f"{k}{e}" for k, e in zip(_SI, exps, strict=True) if e) or "1"
+
+        return "error", f"unit '{declared}' has base units {show(got)}, expected '{sig.unit}' ({show(want)})"
+    if base.factor != 1.0 or base.offset != 0.0:
+        offset = f" + {base.offset:g}" if base.offset else ""
+        return "error", (
+            f"unit '{declared}' is {base.factor:g} x {sig.unit}{offset} (BaseUnit factor/offset), "
+            f"expected '{sig.unit}': the master converts no units, declare '{sig.unit}'"
+        )
+    if declared != sig.unit:
+        return ("warning" if sig.wired else "note"), (
+            f"unit '{declared}' is '{sig.unit}' spelled differently (same base units); the wiring check "
+            "of `softarm run` compares unit strings, so both sides of a connection must spell it alike"
+        )
+    return "", ""
+
+
+def _report(path: Path, role: str, found: Mapping[str, list[str]]) -> CheckReport:
+    return CheckReport(path, role, tuple(found["error"]), tuple(found["warning"]), tuple(found["note"]))
+
+
+def check_fmu(path: str | Path, role: str, rename: Mapping[str, str] | None = None) -> CheckReport:
+    """Check an FMU against the S12 contract of ``role``, listing every mismatch at once.
+
+    Parameters
+    ----------
+    path
+        The ``.fmu`` file.
+    role
+        ``"plant"`` or ``"controller"``.
+    rename
+        Contract name -> the FMU's variable name (as ``[components.X.rename]`` of a scenario).
+
+    Returns
+    -------
+    CheckReport
+        Errors (FMI version or kind, fmpy validation, missing required signals, causality, type,
+        variability, unit, plant direct feedthrough), warnings and notes.
+
+    Raises
+    ------
+    ContractError
+        Unknown role, or a rename value that is not a string.
+    FMULoadError
+        The file is missing or is not a zip with a modelDescription.xml.
+    """
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    if role not in CONTRACTS:
+        raise ContractError(f"unknown role {role!r}{did_you_mean(role, ROLES)}; expected one of {ROLES}")
+    rename = dict(rename or {})
+    if bad := [k for k, v in rename.items() if not isinstance(v, str) or not v]:
+        raise ContractError(f"rename values must be non-empty variable names; bad entries: {bad}")
+    path, contract = Path(path), CONTRACTS[role]
+    found: dict[str, list[str]] = {"error": [], "warning": [], "note": []}
+    version, kinds = inspect_fmu(path)
+    if version != "2.0":
+        found["error"].append(f"is an FMI {version} FMU; the contract is for FMI 2.0")
+    if "co-simulation" not in kinds:
+        found["error"].append(f"has no co-simulation interface ({' and '.join(kinds) or 'none'})")
+    try:
+        found["error"].extend(f"fmpy validation: {p}" for p in validate_fmu(str(path)))
+        md = read_model_description(str(path), validate=False)
+    except Exception as exc:  # fmpy raises plain Exception on unreadable descriptions
+        found["error"].append(f"cannot read modelDescription.xml: {exc}")
+        return _report(path, role, found)
+    names = {s.name for s in contract}
+    for key in rename:
+        if key not in names:
+            found["error"].append(
+                f"rename key '{key}' is not a {role} contract name{did_you_mean(key, names)}"
+            )
+    if len(set(rename.values())) < len(rename):
+        found["error"].append(f"rename maps several contract names to one FMU variable: {rename}")
+    if md.coSimulation is not None:
+        if md.coSimulation.needsExecutionTool:
+            found["note"].append("needsExecutionTool=true: the FMU needs its authoring tool to run")
+        if not md.coSimulation.canHandleVariableCommunicationStepSize:
+            found["note"].append(
+                "canHandleVariableCommunicationStepSize=false: fine, the master uses a fixed step"
+            )
+    variables = {v.name: v for v in md.modelVariables}
+    deps = {u.variable.name: u.dependencies for u in md.outputs}
+    units = {u.name: u for u in md.unitDefinitions}
+    signals = {n for n, v in variables.items() if v.causality in ("input", "output")}
+    taken = {rename.get(s.name, s.name) for s in contract}  # not suggested for another signal
+    for sig in contract:
+        fname = rename.get(sig.name, sig.name)
+        label = sig.name if fname == sig.name else f"{sig.name} (FMU '{fname}')"
+        what = f"{role} {sig.causality} {label} [{sig.unit}]"
+        v = variables.get(fname)
+        if v is None:
+            hint = did_you_mean(fname, signals - taken)
+            if sig.required:
+                found["error"].append(f"{what} is missing{hint}; map another name to it with rename")
+            else:
+                found["warning"].append(f"optional {what} is absent{hint}: {sig.absent}")
+            continue
+        if v.type != "Real":
+            found["error"].append(f"{label}: type {v.type}, expected Real")
+        if v.causality != sig.causality:
+            found["error"].append(f"{label}: causality '{v.causality}', expected '{sig.causality}'")
+        elif v.variability in ("constant", "fixed", "tunable"):
+            found["error"].append(
+                f"{label}: variability '{v.variability}', but it is exchanged every step "
+                "(expected continuous or discrete)"
+            )
+        if v.type == "Real":
+            level, text = _unit_finding(sig, v.unit, units)
+            if level:
+                found[level].append(f"{label}: {text}")
+        if role != "plant" or sig.causality != "output" or v.causality != "output":
+            continue
+        if deps.get(fname, ()) is None:
+            found["warning" if sig.wired else "note"].append(
+                f"{label}: declares no dependencies, which FMI 2.0 reads as depending directly on every "
+                'input; the master then sees a plant-controller cycle; declare dependencies=""'
+            )
+        direct = [d.name for d in deps.get(fname) or () if d.causality == "input"]
+        if direct:
+            found["error" if sig.wired else "warning"].append(
+                f"{label}: declares a direct dependency on input(s) {', '.join(direct)}: a plant's outputs "
+                "at t_k must be its state at t_k (S13); with direct feedthrough from the pressures the "
+                "plant-controller loop is algebraic, and the default Gauss-Seidel order (controller first, "
+                "reading the plant's outputs before P_k is set) gives it values that change once P_k is set"
+            )
+    return _report(path, role, found)
