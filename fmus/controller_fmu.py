@@ -17,6 +17,7 @@ from controller.parameters import (
     SinusoidReference,
     StiffnessSchedule,
 )
+from controller.references import position_reference
 from controller.step import (
     Measurement,
     ReferenceInputs,
@@ -195,15 +196,30 @@ INPUT_DESCRIPTIONS = {
     "S1_ref": ("N.m/rad", "stiffness reference of joint 1 (reference_source = input)"),
     "S2_ref": ("N.m/rad", "stiffness reference of joint 2 (reference_source = input)"),
 }
+# start values: the default references at t = 0 (SPEC S8.3: the arm starts on the trajectory)
+_REF0 = [position_reference(ref, 0.0) for ref in (_D.q_ref1, _D.q_ref2)]
 INPUT_STARTS = dict(
     zip(
         ("q1", "q2", "q1dot", "q2dot", "S1", "S2"),
-        (0.85, 1.339711, 1.256637, 0.989602, 5.0, 3.0),
+        (_REF0[0][0], _REF0[1][0], _REF0[0][1], _REF0[1][1], *_D.S_init),
         strict=True,
     )
 )
 REF_STARTS = dict(
-    zip(REFERENCE_INPUTS, (0.85, 1.339711, 1.256637, 0.989602, 0.0, 0.0, 8.0, 5.0), strict=True)
+    zip(
+        REFERENCE_INPUTS,
+        (
+            _REF0[0][0],
+            _REF0[1][0],
+            _REF0[0][1],
+            _REF0[1][1],
+            _REF0[0][2],
+            _REF0[1][2],
+            _D.S_ref1.initial,
+            _D.S_ref2.initial,
+        ),
+        strict=True,
+    )
 )
 PARAMETER_NAMES = tuple(
     n for n, *_ in REAL_PARAMETERS + STRING_PARAMETERS + INTEGER_PARAMETERS + BOOLEAN_PARAMETERS

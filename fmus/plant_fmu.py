@@ -39,7 +39,15 @@ MUSCLE_PARAMETERS = (
     ("R", _MUSCLE.R, "m", "pulley radius of joint {i}"),
     ("q_off", _MUSCLE.q_off, "rad", "joint {i} offset: range [q_off, q_off + (lmax - lmin)/R]"),
 )
-INITIAL_VALUES = (0.85, 1.339711, 1.256637, 0.989602)  # SPEC S8.3: on the reference trajectory
+# SPEC S8.3: the arm starts on the reference trajectory, q(0) = q_d(0), qdot(0) = qdot_d(0), with
+# q_d,1 = 0.85 + 0.40 sin(pi t), q_d,2 = 0.95 + 0.45 sin(1.4 pi t + pi/3), evaluated exactly as the
+# controller evaluates its references (same float operations), i.e. (0.85, 1.339711, 1.256637, 0.989602)
+INITIAL_VALUES = (
+    0.85 + 0.40 * math.sin(0.0),
+    0.95 + 0.45 * math.sin(math.pi / 3.0),
+    0.40 * (2.0 * math.pi * 0.5) * math.cos(0.0),
+    0.45 * (2.0 * math.pi * 0.7) * math.cos(math.pi / 3.0),
+)
 OUTPUTS = (
     ("q1", "rad", "angle of joint 1 from the horizontal +x axis"),
     ("q2", "rad", "angle of joint 2 relative to link 1"),
