@@ -19,6 +19,7 @@ STATE = ("q1", "q2", "q1dot", "q2dot")
 OUTPUTS = (*STATE, "S1", "S2", "tau1", "tau2")
 X0 = np.array([0.85, 1.339711, 1.256637, 0.989602])
 PRESSURES = {"P1a": 2.0e5, "P1b": 1.5e5, "P2a": 2.2e5, "P2b": 1.0e5}
+START = {"q1_0": X0[0], "q2_0": X0[1], "q1dot_0": X0[2], "q2dot_0": X0[3], **PRESSURES}
 FMI_WARNING, FMI_ERROR = 1, 3
 
 
@@ -51,7 +52,7 @@ def test_model_description_declares_units_dependencies_and_flags(plant_fmu: Path
 
 def test_open_loop_equals_plant_math(plant_fmu: Path, open_fmu) -> None:
     fmu = open_fmu(plant_fmu)
-    fmu.initialize(**PRESSURES)
+    fmu.initialize(**START)
     arm, P, x = ArmParameters(), np.array(list(PRESSURES.values())), X0.copy()
     h, worst = 1e-3, 0.0
     for k in range(1000):
@@ -66,7 +67,7 @@ def test_open_loop_equals_plant_math(plant_fmu: Path, open_fmu) -> None:
 
 def test_outputs_hold_pressures_of_the_last_interval(plant_fmu: Path, open_fmu) -> None:
     fmu = open_fmu(plant_fmu)
-    fmu.initialize(**PRESSURES)
+    fmu.initialize(**START)
     s_before = fmu.get("S1")[0]
     fmu.set(P1a=4e5)  # set but not yet stepped: S1 must not change (no direct feedthrough)
     assert fmu.get("S1")[0] == s_before
@@ -79,7 +80,7 @@ def test_outputs_hold_pressures_of_the_last_interval(plant_fmu: Path, open_fmu) 
 
 def test_variable_communication_steps_and_sub_steps(plant_fmu: Path, open_fmu) -> None:
     fmu = open_fmu(plant_fmu)
-    fmu.initialize(h_max=1e-3, **PRESSURES)
+    fmu.initialize(h_max=1e-3, **START)
     arm, P, x, t = ArmParameters(), np.array(list(PRESSURES.values())), X0.copy(), 0.0
     for dt in (0.5e-3, 2.5e-3, 1e-3, 3e-3, 0.25e-3):
         fmu.slave.doStep(t, dt)
@@ -91,7 +92,7 @@ def test_variable_communication_steps_and_sub_steps(plant_fmu: Path, open_fmu) -
 
 def test_external_torque_moves_the_arm(plant_fmu: Path, open_fmu) -> None:
     fmu = open_fmu(plant_fmu)
-    fmu.initialize(tau_ext1=0.5, **PRESSURES)
+    fmu.initialize(tau_ext1=0.5, **START)
     fmu.slave.doStep(0.0, 1e-3)
     x = advance(X0, list(PRESSURES.values()), (0.5, 0.0), 1e-3, 1e-3, ArmParameters())
     np.testing.assert_allclose(fmu.get(*STATE), x, rtol=1e-12)  # same operations as the math
@@ -99,7 +100,7 @@ def test_external_torque_moves_the_arm(plant_fmu: Path, open_fmu) -> None:
 
 def test_state_round_trip_continues_bit_identically(plant_fmu: Path, open_fmu) -> None:
     fmu = open_fmu(plant_fmu)
-    fmu.initialize(**PRESSURES)
+    fmu.initialize(**START)
     h = 1e-3
     for k in range(50):
         fmu.slave.doStep(k * h, h)
@@ -123,7 +124,7 @@ def test_state_round_trip_continues_bit_identically(plant_fmu: Path, open_fmu) -
 
 def test_wrong_communication_point_is_refused(plant_fmu: Path, open_fmu) -> None:
     fmu = open_fmu(plant_fmu)
-    fmu.initialize(**PRESSURES)
+    fmu.initialize(**START)
     fmu.slave.doStep(0.0, 1e-3)
     with pytest.raises(FMICallException, match="discard"):
         fmu.slave.doStep(0.005, 1e-3)
@@ -153,7 +154,7 @@ def test_non_physical_parameter_fails_initialization(plant_fmu: Path, open_fmu, 
 @pytest.mark.parametrize("value", [math.nan, math.inf])
 def test_non_finite_input_fails_the_step(plant_fmu: Path, open_fmu, value: float) -> None:
     fmu = open_fmu(plant_fmu)
-    fmu.initialize(**PRESSURES)
+    fmu.initialize(**START)
     fmu.slave.doStep(0.0, 1e-3)
     fmu.set(tau_ext2=value)
     with pytest.raises(FMICallException, match="discard"):
@@ -163,9 +164,9 @@ def test_non_finite_input_fails_the_step(plant_fmu: Path, open_fmu, value: float
 
 def test_out_of_range_pressure_is_clipped_and_warned_once_per_episode(plant_fmu: Path, open_fmu) -> None:
     fmu = open_fmu(plant_fmu)
-    fmu.initialize(**PRESSURES)
+    fmu.initialize(**START)
     ref = open_fmu(plant_fmu, "reference")
-    ref.initialize(**{**PRESSURES, "P2b": 0.0})
+    ref.initialize(**{**START, "P2b": 0.0})
     h = 1e-3
     for k in range(6):
         fmu.set(P2b=-5e4 if k < 3 else (1e5 if k == 3 else -1e4))
