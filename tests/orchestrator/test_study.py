@@ -1,0 +1,115 @@
+"""The paper's study through the FMUs: equality with the no-FMI loop, AC1-AC10, CLI files, failures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator.acceptance import load_exchange_csv
+from orchestrator.cli import main
+from orchestrator.direct import EXCHANGE_COLUMNS, constant_stiffness, run_direct
+from orchestrator.study import COMPANION_DIR, load_scenario, run_scenario, verify
+from orchestrator.system import apply_overrides
+
+
+@pytest.fixture(scope="module")
+def study_dir(tmp_path_factory: pytest.TempPathFactory, plant_fmu: Path, controller_fmu: Path) -> Path:
+    """Runs A and B of the default study co-simulated through the FMUs (40 s each)."""
+    out = tmp_path_factory.mktemp("study")
+    fmu_dir = plant_fmu.parent
+    for name, directory in (("constant-stiffness", out / COMPANION_DIR), ("default", out)):
+        system, label = load_scenario(name, fmu_dir)
+        outcome = run_scenario(system, directory, label, draw=False)
+        assert outcome.error is None
+    return out
+
+
+@pytest.mark.slow
+def test_cosimulation_equals_the_direct_loop(study_dir: Path) -> None:
+    # same functions, same float operations, same S13 order: rtol 1e-12 is margin, not slack
+    for directory, controller in ((study_dir, None), (study_dir / COMPANION_DIR, "B")):
+        params = None
+        if controller == "B":
+            from controller.parameters import ControllerParameters
+
+            params = constant_stiffness(ControllerParameters())
+        direct = run_direct(params).exchange
+        cosim = load_exchange_csv(directory / "exchange.csv")
+        assert cosim.shape == direct.shape == (40001, len(EXCHANGE_COLUMNS))
+        np.testing.assert_allclose(cosim, direct, rtol=1e-12, atol=0.0)
+
+
+@pytest.mark.slow
+def test_cosimulated_study_passes_ac1_to_ac10(study_dir: Path) -> None:
+    results = verify(study_dir)
+    assert [r.id for r in results] == [f"AC{i}" for i in range(1, 11)]
+    failed = [f"{r.id}: {r.values}" for r in results if not r.passed]
+    assert not failed, failed
+
+
+def test_time_grid_is_exact(study_dir: Path) -> None:
+    t = load_exchange_csv(study_dir / "exchange.csv")[:, 0]
+    assert np.all(t == np.arange(40001) * 1e-3)  # t_k = t0 + k h from an integer k, bit for bit
+
+
+def test_cli_run_writes_every_file(
+    tmp_path: Path, plant_fmu: Path, controller_fmu: Path, monkeypatch
+) -> None:
+    monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: plant_fmu.parent)
+    out = tmp_path / "run"
+    status = main(["run", "--out", str(out), "--set", "experiment.stop=0.5", "--set", "controller.K_s1=4.0"])
+    assert status == 0
+    for name in (
+        "results.csv",
+        "units.json",
+        "exchange.csv",
+        "metadata.json",
+        "fig4_positions.png",
+        "fig5_stiffness.png",
+        "fig6_pressures.png",
+        "fig7_estimates.png",
+        "fig_decoupling.png",
+    ):
+        assert (out / name).is_file(), name
+    assert (out / COMPANION_DIR / "exchange.csv").is_file()
+    header = (out / "exchange.csv").read_text().splitlines()[0].split(",")
+    assert header == list(EXCHANGE_COLUMNS)  # SPEC S10.2 column order
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["status"] == "ok" and meta["rows"] == 501 and meta["algorithm"] == "gauss-seidel"
+    assert meta["system"]["components"]["controller"]["parameters"]["K_s1"] == 4.0
+    assert len(meta["fmus"]["plant"]["sha256"]) == 64 and meta["fmus"]["controller"]["guid"]
+    units = json.loads((out / "units.json").read_text())
+    assert units["plant.q1"] == "rad" and units["controller.P1a"] == "Pa"
+    for png in out.glob("*.png"):
+        png.unlink()
+    assert main(["plot", str(out)]) == 0
+    assert (out / "fig_decoupling.png").is_file()
+
+
+def test_failed_run_keeps_its_rows_and_says_why(
+    tmp_path: Path, fmu_dir: Path, plant_fmu: Path, controller_fmu: Path
+) -> None:
+    from fmus.build import build_fmu, fmu_spec
+
+    build_fmu(fmu_spec("TorquePulse"), fmu_dir)
+    system, label = load_scenario("disturbance", fmu_dir)
+    # a 40 N.m blow for 0.3 s from t = 0.2 s pushes joint 1 below q_lo = 0: the plant refuses the step
+    system = apply_overrides(
+        system, ["pulse.amplitude1=-40.0", "pulse.duration=0.3", "pulse.start=0.2", "experiment.stop=2.0"]
+    )
+    outcome = run_scenario(system, tmp_path, label, draw=False)
+    assert outcome.error is not None and outcome.error.instance == "plant"
+    assert "joint 1 angle q1 = -" in str(outcome.error) and "left its admissible range" in str(outcome.error)
+    meta = json.loads((tmp_path / "metadata.json").read_text())
+    assert meta["status"] == "error" and 0.2 < meta["time_reached"] < 2.0
+    rows = (tmp_path / "results.csv").read_text().splitlines()
+    assert len(rows) - 1 == meta["rows"] > 200  # everything up to the failure is on disk
+
+
+def test_unknown_scenario_names_the_choices(capsys) -> None:
+    assert main(["run", "no-such-scenario"]) == 1
+    err = capsys.readouterr().err
+    assert "no scenario 'no-such-scenario'" in err and "constant-stiffness" in err and "default" in err
