@@ -58,96 +58,62 @@ class SoftArmSlave(Fmi2Slave):
         self.failure: str | None = None
 
     # ------------------------------------------------------------------ declarations
+    def _declare(
+        self,
+        kind: type,
+        name: str,
+        value: Any,
+        causality: Any,
+        variability: Any,
+        description: str,
+        **extra: Any,
+    ) -> None:
+        setattr(self, name, value)
+        self.register_variable(
+            kind(name, causality=causality, variability=variability, description=description, **extra)
+        )
+
     def parameter(
         self, name: str, start: float, unit: str | None, description: str, *, tunable: bool = False
     ) -> None:
         """Declare a Real parameter (fixed unless ``tunable``) and set its start value."""
-        setattr(self, name, float(start))
         variability = Fmi2Variability.tunable if tunable else Fmi2Variability.fixed
-        self.register_variable(
-            UnitReal(
-                name,
-                unit=unit,
-                causality=Fmi2Causality.parameter,
-                variability=variability,
-                description=description,
-            )
+        self._declare(
+            UnitReal, name, float(start), Fmi2Causality.parameter, variability, description, unit=unit
         )
 
     def integer_parameter(self, name: str, start: int, description: str) -> None:
         """Declare a fixed Integer parameter."""
-        setattr(self, name, int(start))
-        self.register_variable(
-            Integer(
-                name,
-                causality=Fmi2Causality.parameter,
-                variability=Fmi2Variability.fixed,
-                description=description,
-            )
-        )
+        self._declare(Integer, name, int(start), Fmi2Causality.parameter, Fmi2Variability.fixed, description)
 
     def boolean_parameter(self, name: str, start: bool, description: str) -> None:
         """Declare a fixed Boolean parameter (an on/off option)."""
-        setattr(self, name, bool(start))
-        self.register_variable(
-            Boolean(
-                name,
-                causality=Fmi2Causality.parameter,
-                variability=Fmi2Variability.fixed,
-                description=description,
-            )
-        )
+        self._declare(Boolean, name, bool(start), Fmi2Causality.parameter, Fmi2Variability.fixed, description)
 
     def string_parameter(self, name: str, start: str, description: str) -> None:
         """Declare a fixed String parameter (an option such as ``stiffness_source``)."""
-        setattr(self, name, str(start))
-        self.register_variable(
-            String(
-                name,
-                causality=Fmi2Causality.parameter,
-                variability=Fmi2Variability.fixed,
-                description=description,
-            )
-        )
+        self._declare(String, name, str(start), Fmi2Causality.parameter, Fmi2Variability.fixed, description)
 
     def real_input(self, name: str, start: float, unit: str | None, description: str) -> None:
         """Declare a continuous Real input."""
-        setattr(self, name, float(start))
-        self.register_variable(
-            UnitReal(
-                name,
-                unit=unit,
-                causality=Fmi2Causality.input,
-                variability=Fmi2Variability.continuous,
-                description=description,
-            )
+        self._declare(
+            UnitReal,
+            name,
+            float(start),
+            Fmi2Causality.input,
+            Fmi2Variability.continuous,
+            description,
+            unit=unit,
         )
 
     def real_output(self, name: str, unit: str | None, description: str, *, discrete: bool = False) -> None:
         """Declare a Real output (``discrete`` for values that change only at communication points)."""
-        setattr(self, name, 0.0)
         variability = Fmi2Variability.discrete if discrete else Fmi2Variability.continuous
-        self.register_variable(
-            UnitReal(
-                name,
-                unit=unit,
-                causality=Fmi2Causality.output,
-                variability=variability,
-                description=description,
-            )
-        )
+        self._declare(UnitReal, name, 0.0, Fmi2Causality.output, variability, description, unit=unit)
 
     def integer_output(self, name: str, description: str) -> None:
         """Declare a discrete Integer output (a counter)."""
-        setattr(self, name, 0)
-        self.register_variable(
-            Integer(
-                name,
-                causality=Fmi2Causality.output,
-                variability=Fmi2Variability.discrete,
-                description=description,
-            )
-        )
+        self._declare(Integer, name, 0, Fmi2Causality.output, Fmi2Variability.discrete, description)
 
     # ------------------------------------------------------------------ fast Real access
     def _real_attributes(self) -> dict[int, str]:
