@@ -115,6 +115,24 @@ class SoftArmSlave(Fmi2Slave):
         """Declare a discrete Integer output (a counter)."""
         self._declare(Integer, name, 0, Fmi2Causality.output, Fmi2Variability.discrete, description)
 
+    def register_variable(self, var: Any, nested: bool = True) -> None:
+        super().register_variable(var, nested)
+        # start values, for fmi2Reset (the helpers above set the attribute before registering)
+        self.__dict__.setdefault("_start_values", {})[var.name] = getattr(self, var.name)
+
+    def reset(self) -> None:
+        """fmi2Reset: every variable back to its start value, time and counters to the instantiated state.
+
+        pythonfmu calls this method but its base class has none (an AttributeError would reach the C++
+        layer); the model state is rebuilt by the next exitInitializationMode.
+        """
+        for name, value in self._start_values.items():
+            setattr(self, name, value)
+        self.start_time = self.time = 0.0
+        self.step_count = 0
+        self.initialized = False
+        self.failure = None
+
     # ------------------------------------------------------------------ fast Real access
     def _real_attributes(self) -> dict[int, str]:
         # value reference -> attribute of every Real variable; built once, after all registrations

@@ -188,3 +188,18 @@ def test_joint_leaving_its_range_fails_with_time(plant_fmu: Path, open_fmu) -> N
             fmu.slave.doStep(k * h, h)
     errors = fmu.messages(FMI_ERROR)
     assert any("left its admissible range [0, 1.875] rad" in m and "at t = " in m for m in errors), errors
+
+
+def test_reset_returns_to_the_instantiated_state(plant_fmu: Path, open_fmu) -> None:
+    def run(fmu, **values) -> list[float]:
+        fmu.initialize(**values)
+        for k in range(20):
+            fmu.slave.doStep(k * 1e-3, 1e-3)
+        return fmu.get(*OUTPUTS)
+
+    fresh = run(open_fmu(plant_fmu, "fresh"), **START)
+    fmu = open_fmu(plant_fmu, "reused")
+    heavier = run(fmu, m1=2.0, tau_ext1=0.3, **START)
+    fmu.slave.reset()
+    # exact: after reset m1 and tau_ext1 are back at their start values, so this is the fresh run again
+    assert run(fmu, **START) == fresh != heavier
