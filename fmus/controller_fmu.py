@@ -40,6 +40,7 @@ REFERENCE_INPUTS = (
     "S2_ref",
 )
 PRESSURES = ("P1a", "P1b", "P2a", "P2b")
+PIHAT_OUTPUTS = tuple(f"pihat{j}" for j in range(1, 9))
 MAX_SWITCHES = 4  # stiffness-schedule slots per joint
 
 _D = ControllerParameters()
@@ -334,8 +335,7 @@ class SoftArmController(SoftArmSlave):
         pressures, diag, new_state = controller_step(self.state, measurement, references, self.params)
         self.P1a, self.P1b, self.P2a, self.P2b = pressures
         (self.q1d, self.q2d), (self.Sd1, self.Sd2) = diag.q_d, diag.S_d
-        for j, value in enumerate(diag.pihat, start=1):
-            setattr(self, f"pihat{j}", value)
+        self.__dict__.update(zip(PIHAT_OUTPUTS, diag.pihat, strict=True))
         (self.nu1, self.nu2), (self.S1hat, self.S2hat) = diag.nu, diag.S_hat
         self.n_nu_clamped, self.n_saturated = diag.n_nu_clamped, diag.n_saturated
         if not advance:

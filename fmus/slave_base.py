@@ -161,11 +161,15 @@ class SoftArmSlave(Fmi2Slave):
 
     def values(self, names: tuple[str, ...]) -> tuple[Any, ...]:
         """Current values of the named variables."""
-        return tuple(getattr(self, n) for n in names)
+        attributes = self.__dict__
+        return tuple([attributes[n] for n in names])
 
     def finite_inputs(self, names: tuple[str, ...]) -> tuple[float, ...]:
         """Values of the named Real inputs; :class:`SlaveCallError` names the first NaN or infinite one."""
-        vals = tuple(float(getattr(self, n)) for n in names)
+        attributes = self.__dict__
+        vals = tuple([float(attributes[n]) for n in names])
+        if math.isfinite(sum(vals)):  # one test for the common case (a NaN or inf makes the sum non-finite)
+            return vals
         for name, value in zip(names, vals, strict=True):
             if not math.isfinite(value):
                 raise SlaveCallError(
