@@ -10,9 +10,13 @@ let test modules import each other).
 from __future__ import annotations
 
 import contextlib
+import importlib.util
+import json
 import os
 import shutil
 import subprocess
+import sys
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -391,3 +395,158 @@ def instance_factory() -> Iterator[Callable[[FmuInfo, str], Instance]]:
 def closed_loop() -> type[ClosedLoop]:
     """The :class:`ClosedLoop` class."""
     return ClosedLoop
+
+
+# ------------------------------------------------------------------------ libcosim and Ecos hosts
+JACOBI_OVERRIDES = ("experiment.algorithm=jacobi", "controller.delay_compensation=model")
+HOST_RECORD = {
+    "plant": ["q1", "q2", "q1dot", "q2dot", "S1", "S2", *PRESSURE_NAMES],
+    "controller": [*PRESSURE_NAMES, "q1d", "q2d", "Sd1", "Sd2", *(f"pihat{j}" for j in range(1, 9))],
+}
+
+
+def fmu_types(path: Path) -> dict[str, str]:
+    """Variable name -> FMI type of an FMU."""
+    return {v.name: v.type for v in fmpy.read_model_description(str(path)).modelVariables}
+
+
+def host_request(host: str, system, n_steps: int, out: Path, ssp: Path | None = None) -> dict:
+    """The JSON request of ``host_runner.py`` for ``system`` (API set-up), or for an SSP archive."""
+    parameters = []
+    for comp in system.components:
+        types = fmu_types(comp.fmu)
+        parameters += [
+            [comp.name, comp.fmu_name(k), types[comp.fmu_name(k)], v] for k, v in comp.parameters.items()
+        ]
+    return {
+        "host": host,
+        "ssp": None if ssp is None else str(ssp),
+        "fmus": {c.name: str(c.fmu) for c in system.components},
+        "parameters": parameters,
+        "connections": [[c.source, c.source_var, c.target, c.target_var] for c in system.connections],
+        "parameter_set": "softarm",
+        "step": system.experiment.step,
+        "n_steps": n_steps,
+        "record": HOST_RECORD,
+        "out": str(out),
+    }
+
+
+@dataclass(frozen=True)
+class HostResult:
+    """Samples of one host run: ``"instance.variable"`` -> array (sample j after j steps), the wall time
+    of the stepping loop and of the whole subprocess (start-up, loading, stepping) [s]."""
+
+    name: str
+    samples: dict[str, np.ndarray]
+    wall: float
+    n_steps: int
+    process_wall: float
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.samples[key]
+
+
+class HostJobs:
+    """``host_runner.py`` subprocesses started at once and collected by name (they run in parallel)."""
+
+    def __init__(self, workdir: Path) -> None:
+        self.workdir = workdir
+        self.jobs: dict[str, tuple[subprocess.Popen, dict, float]] = {}
+
+    def start(self, name: str, request: dict) -> None:
+        """Launch ``request`` as job ``name``."""
+        path = self.workdir / f"{name}.json"
+        path.write_text(json.dumps(request), encoding="utf-8")
+        proc = subprocess.Popen(
+            [sys.executable, str(HERE / "host_runner.py"), str(path)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        self.jobs[name] = (proc, request, time.perf_counter())
+
+    def result(self, name: str, timeout: float = 600.0) -> HostResult:
+        """Wait for job ``name``; fail the test with the host's stderr if it did not succeed."""
+        proc, request, started = self.jobs[name]
+        _, err = proc.communicate(timeout=timeout)
+        process_wall = time.perf_counter() - started  # an upper bound when collected late
+        if proc.returncode != 0:
+            pytest.fail(f"{name}: host_runner exited with {proc.returncode}\n{err[-4000:]}")
+        with np.load(request["out"]) as data:
+            samples = {k: data[k] for k in data.files if k != "wall"}
+            wall = float(data["wall"])
+        return HostResult(name, samples, wall, request["n_steps"], process_wall)
+
+    def kill(self) -> None:
+        """Stop every job still running."""
+        for proc, _, _ in self.jobs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
+@pytest.fixture(scope="session")
+def ecos_ready() -> None:
+    """Ecos needs Debian's libtbb12; its wheel ships the ``ecos``/``proxyfmu`` binaries without +x."""
+    if not any("libtbb.so.12" in line for line in _ldconfig()):
+        pytest.skip("Ecos needs libtbb.so.12 (apt-get install libtbb12; .ci/run installs it)")
+    spec = importlib.util.find_spec("ecospy")
+    if spec is None or spec.origin is None:
+        pytest.skip("ecospy is not installed")
+    for exe in ("ecos", "proxyfmu"):
+        path = Path(spec.origin).parent / "binaries" / exe
+        if path.is_file() and not os.access(path, os.X_OK):
+            path.chmod(path.stat().st_mode | 0o111)
+
+
+def _ldconfig() -> list[str]:
+    try:
+        return subprocess.run(
+            ["ldconfig", "-p"], capture_output=True, text=True, check=False
+        ).stdout.splitlines()
+    except OSError:
+        return []
+
+
+@pytest.fixture(scope="session")
+def scenario(plant_fmu: Path, controller_fmu: Path) -> Callable[..., object]:
+    """``scenario(name, *overrides)``: a shipped scenario with the session's FMUs, overrides applied."""
+    from orchestrator.system import apply_overrides, load_system
+
+    assert plant_fmu.parent == controller_fmu.parent
+
+    def load(name: str, *overrides: str):
+        path = Path(__file__).resolve().parents[2] / "orchestrator" / "scenarios" / f"{name}.toml"
+        return apply_overrides(load_system(path, {"fmus": plant_fmu.parent}), overrides)
+
+    return load
+
+
+@pytest.fixture(scope="session")
+def host_jobs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[HostJobs]:
+    """A :class:`HostJobs` for the session; jobs still running at the end are killed."""
+    jobs = HostJobs(tmp_path_factory.mktemp("host_jobs"))
+    yield jobs
+    jobs.kill()
+
+
+@pytest.fixture(scope="session")
+def make_host_request() -> Callable[..., dict]:
+    """:func:`host_request`."""
+    return host_request
+
+
+@pytest.fixture(scope="session")
+def plant_init_mode_outputs(plant_info: FmuInfo) -> tuple[list[float], list[float]]:
+    """The plant's ``q1, q2, q1dot, q2dot`` read in initialization mode, and its ``q1_0 ... q2dot_0``."""
+    plant = Instance(plant_info, "plant")
+    try:
+        plant.slave.setupExperiment(startTime=0.0)
+        plant.slave.enterInitializationMode()
+        got = plant.slave.getReal(plant.vrs(("q1", "q2", "q1dot", "q2dot")))
+        start = plant.slave.getReal(plant.vrs(("q1_0", "q2_0", "q1dot_0", "q2dot_0")))
+        plant.slave.exitInitializationMode()
+    finally:
+        plant.free()
+    return got, start

@@ -1,0 +1,547 @@
+"""SSP 1.0 export and import of a system (``softarm export-ssp``, ``softarm run X.ssp``).
+
+:func:`export_ssp` writes an archive that libcosim (``CosimExecution.from_ssp_file``) and Ecos
+(``EcosSimulation(ssp_path=...)``) load as they are::
+
+    SystemStructure.ssd     the system: components, connectors, connections, parameters, experiment
+    resources/<name>.fmu    every FMU the system uses (one copy per distinct file)
+
+``SystemStructure.ssd`` holds
+
+* one ``ssd:Component`` per instance (``source="resources/<name>.fmu"``) with an ``ssd:Connector`` for
+  every input and output of its FMU and for every parameter the system sets, each with its type
+  (``ssc:Real`` ...) and, for Real variables, the FMU's unit; the units are defined once in
+  ``ssd:Units`` (base-unit exponents copied from the FMUs' ``UnitDefinitions``);
+* the system's parameter values inline, ``ssd:ParameterBindings/ssd:ParameterBinding/
+  ssd:ParameterValues/ssv:ParameterSet`` named :data:`PARAMETER_SET` in every component (Ecos applies
+  a set only when ``init(parameter_set=...)`` names it; libcosim takes each component's first set);
+* the connections (FMU variable names);
+* ``ssd:DefaultExperiment`` with start and stop time, the fixed step as an OSP annotation
+  (``osp:Algorithm/osp:FixedStepAlgorithm baseStepSize``), and a softarm annotation
+  (:data:`SOFTARM_ANNOTATION`) with what SSP has no place for: the master algorithm, the Gauss-Seidel
+  order, the recording settings and each component's contract-name renames. Other tools ignore it;
+  :func:`load_ssp` reads it back so that an export/import round trip gives the same system.
+
+The literal prefixes ``ssd:``, ``ssc:``, ``ssv:`` (and ``osp:``) are kept: Ecos and libcosim match
+element names textually, so the tags are written verbatim with their ``xmlns`` declarations on the root
+element. The XML is built with :mod:`xml.etree.ElementTree`, never by string concatenation.
+
+Jacobi hosts. libcosim's fixed-step algorithm and Ecos step every FMU on the values exchanged after the
+previous step, so the controller's pressures reach the plant one sample late (SPEC S10.1a). By default
+:func:`export_ssp` therefore sets ``delay_compensation = "model"`` on every component whose FMU declares
+that parameter, and records the algorithm ``jacobi`` in the softarm annotation (so ``softarm run X.ssp``
+runs the same loop as the other hosts). Pass ``delay_compensation=None`` for a faithful copy.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tempfile
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+from typing import Any
+from xml.etree import ElementTree as ET
+
+from orchestrator.errors import OrchestratorError
+from orchestrator.system import System, Value, system_from_dict
+
+__all__ = [
+    "NAMESPACES",
+    "PARAMETER_SET",
+    "SOFTARM_ANNOTATION",
+    "SSD_NAME",
+    "SSPError",
+    "export_ssp",
+    "load_ssp",
+]
+
+SSD_NAME = "SystemStructure.ssd"
+PARAMETER_SET = "softarm"
+OSP_ANNOTATION = "com.opensimulationplatform"
+SOFTARM_ANNOTATION = "org.softarm.system"
+NAMESPACES = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "https://opensimulationplatform.com/xsd/OspSystemStructure-0.1",
+    "softarm": "https://softarm.invalid/ssp/1",
+}
+FMU_MIME = "application/x-fmu-sharedlibrary"
+_TYPES = ("Real", "Integer", "Boolean", "String")
+_KINDS = {"input": "input", "output": "output", "parameter": "parameter"}
+
+
+class SSPError(OrchestratorError):
+    """An SSP archive cannot be written or read (the message names the file and the element)."""
+
+
+# ----------------------------------------------------------------------------------- FMU metadata
+
+
+@dataclass(frozen=True)
+class _FmuVariable:
+    name: str
+    causality: str
+    type: str
+    unit: str | None
+
+
+@dataclass(frozen=True)
+class _FmuInterface:
+    variables: dict[str, _FmuVariable]
+    units: dict[str, dict[str, str]]  # unit name -> BaseUnit attributes
+
+
+def _read_interface(fmu: Path) -> _FmuInterface:
+    try:
+        with zipfile.ZipFile(fmu) as archive, archive.open("modelDescription.xml") as fh:
+            root = ET.parse(fh).getroot()
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError) as exc:
+        raise SSPError(f"{fmu}: not a readable FMU: {exc}") from exc
+    variables: dict[str, _FmuVariable] = {}
+    for sv in root.iter("ScalarVariable"):
+        kind = next((child.tag for child in sv if child.tag in (*_TYPES, "Enumeration")), None)
+        if kind is None:
+            continue
+        unit = next((child.get("unit") for child in sv if child.tag == kind), None)
+        name = sv.get("name", "")
+        variables[name] = _FmuVariable(name, sv.get("causality", "local"), kind, unit)
+    units = {}
+    for unit in root.iter("Unit"):
+        base = unit.find("BaseUnit")
+        units[unit.get("name", "")] = dict(base.attrib) if base is not None else {}
+    return _FmuInterface(variables, units)
+
+
+# ----------------------------------------------------------------------------------------- writing
+
+
+def _q(prefix: str, tag: str) -> str:
+    """A literal prefixed tag (``ssd:Component``): written verbatim, as Ecos and libcosim expect."""
+    return f"{prefix}:{tag}"
+
+
+def _format_value(value: Value, vtype: str, where: str) -> str:
+    if vtype == "Real":
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise SSPError(f"{where}: a Real parameter needs a finite number, got {value!r}")
+        return repr(float(value))
+    if vtype == "Integer":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SSPError(f"{where}: an Integer parameter needs an integer, got {value!r}")
+        return str(value)
+    if vtype == "Boolean":
+        if not isinstance(value, bool):
+            raise SSPError(f"{where}: a Boolean parameter needs true/false, got {value!r}")
+        return "true" if value else "false"
+    if vtype == "String":
+        if not isinstance(value, str):
+            raise SSPError(f"{where}: a String parameter needs a string, got {value!r}")
+        return value
+    raise SSPError(f"{where}: variables of type {vtype} cannot be written to an SSP parameter set")
+
+
+def _connector(parent: ET.Element, var: _FmuVariable, kind: str) -> None:
+    if var.type not in _TYPES:
+        return  # Enumerations have no SSP connector type that both hosts read
+    node = ET.SubElement(parent, _q("ssd", "Connector"), name=var.name, kind=kind)
+    type_node = ET.SubElement(node, _q("ssc", var.type))
+    if var.type == "Real" and var.unit:
+        type_node.set("unit", var.unit)
+
+
+def _fmu_entries(system: System) -> tuple[dict[str, str], dict[str, Path]]:
+    """Archive name ``resources/<file>`` per component, and the file behind each archive name."""
+    by_digest: dict[str, str] = {}
+    sources: dict[str, Path] = {}
+    names: dict[str, str] = {}
+    for comp in system.components:
+        if comp.fmu is None:
+            raise SSPError(f"component '{comp.name}' has no FMU file: only FMU components can be exported")
+        path = Path(comp.fmu)
+        if not path.is_file():
+            raise SSPError(f"component '{comp.name}': FMU {path} does not exist")
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        if digest not in by_digest:
+            stem, n = path.stem, 1
+            entry = f"resources/{path.name}"
+            while entry in sources:
+                n += 1
+                entry = f"resources/{stem}_{n}.fmu"
+            by_digest[digest] = entry
+            sources[entry] = path
+        names[comp.name] = by_digest[digest]
+    return names, sources
+
+
+def _system_structure(
+    system: System,
+    sources: Mapping[str, str],
+    interfaces: Mapping[str, _FmuInterface],
+    *,
+    delay_compensation: str | None = "model",
+    name: str = "softarm",
+) -> ET.Element:
+    """The ``ssd:SystemStructureDescription`` element of ``system`` (see the module docstring).
+
+    Parameters
+    ----------
+    system
+        The system to describe.
+    sources
+        Instance name -> archive path of its FMU (``resources/X.fmu``).
+    interfaces
+        Instance name -> FMU interface (as read from its modelDescription.xml).
+    delay_compensation
+        Value written for every component whose FMU has a ``delay_compensation`` parameter (then the
+        softarm annotation records the algorithm ``jacobi``); None keeps the system's values.
+    name
+        System name (also of the root element).
+
+    Raises
+    ------
+    SSPError
+        A parameter, connection or rename names a variable the FMU does not have, or a value does not
+        fit its type.
+    """
+    root = ET.Element(_q("ssd", "SystemStructureDescription"))
+    for prefix, uri in NAMESPACES.items():
+        root.set(f"xmlns:{prefix}", uri)
+    root.set("version", "1.0")
+    root.set("name", name)
+    root.set("generationTool", "softarm")
+    sys_node = ET.SubElement(root, _q("ssd", "System"), name=name)
+    elements = ET.SubElement(sys_node, _q("ssd", "Elements"))
+    used_units: set[str] = set()
+    algorithm = system.experiment.algorithm
+    for comp in system.components:
+        iface = interfaces[comp.name]
+        parameters = dict(comp.parameters)
+        if delay_compensation is not None and "delay_compensation" in iface.variables:
+            parameters["delay_compensation"] = delay_compensation
+            algorithm = "jacobi"
+        for contract, fmu_name in comp.rename.items():
+            if fmu_name not in iface.variables:
+                raise SSPError(
+                    f"components.{comp.name}.rename.{contract}: the FMU has no variable {fmu_name!r}"
+                )
+        node = ET.SubElement(
+            elements, _q("ssd", "Component"), name=comp.name, source=sources[comp.name], type=FMU_MIME
+        )
+        connectors = ET.SubElement(node, _q("ssd", "Connectors"))
+        bound = {comp.fmu_name(p) for p in parameters}
+        for var in iface.variables.values():
+            if var.causality in ("input", "output") or (var.causality == "parameter" and var.name in bound):
+                _connector(connectors, var, _KINDS[var.causality])
+                if var.type == "Real" and var.unit:
+                    used_units.add(var.unit)
+        if parameters:
+            values = ET.SubElement(
+                ET.SubElement(
+                    ET.SubElement(node, _q("ssd", "ParameterBindings")), _q("ssd", "ParameterBinding")
+                ),
+                _q("ssd", "ParameterValues"),
+            )
+            pset = ET.SubElement(values, _q("ssv", "ParameterSet"), version="1.0", name=PARAMETER_SET)
+            plist = ET.SubElement(pset, _q("ssv", "Parameters"))
+            for contract, value in parameters.items():
+                fmu_name = comp.fmu_name(contract)
+                var = iface.variables.get(fmu_name)
+                where = f"components.{comp.name}.parameters.{contract}"
+                if var is None:
+                    raise SSPError(f"{where}: the FMU has no variable {fmu_name!r}")
+                param = ET.SubElement(plist, _q("ssv", "Parameter"), name=fmu_name)
+                ET.SubElement(param, _q("ssv", var.type), value=_format_value(value, var.type, where))
+        if comp.rename:
+            annotation = ET.SubElement(
+                ET.SubElement(node, _q("ssd", "Annotations")),
+                _q("ssc", "Annotation"),
+                type=SOFTARM_ANNOTATION,
+            )
+            for contract, fmu_name in comp.rename.items():
+                ET.SubElement(annotation, _q("softarm", "Rename"), contract=contract, variable=fmu_name)
+    connections = ET.SubElement(sys_node, _q("ssd", "Connections"))
+    for conn in system.connections:
+        ends = []
+        for inst, var in ((conn.source, conn.source_var), (conn.target, conn.target_var)):
+            comp = system.component(inst)
+            fmu_name = comp.fmu_name(var)
+            if fmu_name not in interfaces[inst].variables:
+                raise SSPError(f"connection {conn}: {inst} has no variable {fmu_name!r}")
+            ends.append((inst, fmu_name))
+        ET.SubElement(
+            connections,
+            _q("ssd", "Connection"),
+            startElement=ends[0][0],
+            startConnector=ends[0][1],
+            endElement=ends[1][0],
+            endConnector=ends[1][1],
+        )
+    units_node = ET.SubElement(root, _q("ssd", "Units"))
+    for unit in sorted(used_units):
+        base = next((i.units[unit] for i in interfaces.values() if unit in i.units), {})
+        ET.SubElement(ET.SubElement(units_node, _q("ssc", "Unit"), name=unit), _q("ssc", "BaseUnit"), base)
+    exp = system.experiment
+    experiment = ET.SubElement(
+        root, _q("ssd", "DefaultExperiment"), startTime=repr(float(exp.start)), stopTime=repr(float(exp.stop))
+    )
+    annotations = ET.SubElement(experiment, _q("ssd", "Annotations"))
+    osp = ET.SubElement(annotations, _q("ssc", "Annotation"), type=OSP_ANNOTATION)
+    ET.SubElement(
+        ET.SubElement(osp, _q("osp", "Algorithm")),
+        _q("osp", "FixedStepAlgorithm"),
+        baseStepSize=repr(exp.step),
+    )
+    ours = ET.SubElement(annotations, _q("ssc", "Annotation"), type=SOFTARM_ANNOTATION)
+    attrib = {"algorithm": algorithm, "recordEvery": str(exp.record_every), "finalRow": exp.final_row}
+    if exp.order is not None:
+        attrib["order"] = " ".join(exp.order)
+    ET.SubElement(ours, _q("softarm", "Experiment"), attrib)
+    for ref in system.record:
+        ET.SubElement(ours, _q("softarm", "Record"), variables=ref)
+    return root
+
+
+def export_ssp(
+    system: System,
+    out_path: str | Path,
+    *,
+    delay_compensation: str | None = "model",
+    name: str = "softarm",
+) -> Path:
+    """Write ``system`` as an SSP 1.0 archive (see the module docstring).
+
+    Parameters
+    ----------
+    system
+        The system; every component needs an FMU file.
+    out_path
+        The ``.ssp`` file to write (replaced if it exists).
+    delay_compensation
+        ``"model"`` (default: the archive is meant for Jacobi hosts such as libcosim and Ecos, SPEC
+        S10.1a), another value of the controller's parameter, or None to keep the system's values.
+    name
+        System name written into the SSD.
+
+    Returns
+    -------
+    Path
+        ``out_path``.
+
+    Raises
+    ------
+    SSPError
+        A component without an FMU, a missing FMU file, a name the FMU does not have, a value that does
+        not fit its variable's type.
+    """
+    out = Path(out_path)
+    entries, sources = _fmu_entries(system)
+    interfaces = {c.name: _read_interface(sources[entries[c.name]]) for c in system.components}
+    root = _system_structure(system, entries, interfaces, delay_compensation=delay_compensation, name=name)
+    ET.indent(root)
+    ssd = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr(SSD_NAME, ssd)
+        for entry, path in sources.items():
+            archive.write(path, entry)
+    tmp.replace(out)
+    return out
+
+
+# ----------------------------------------------------------------------------------------- reading
+
+
+def _tag(prefix: str, tag: str) -> str:
+    return f"{{{NAMESPACES[prefix]}}}{tag}"
+
+
+def _parse_value(node: ET.Element, where: str) -> Value:
+    for vtype in _TYPES:
+        typed = node.find(_tag("ssv", vtype))
+        if typed is None:
+            continue
+        text = typed.get("value")
+        if text is None:
+            raise SSPError(f"{where}: ssv:{vtype} has no value attribute")
+        try:
+            if vtype == "Real":
+                return float(text)
+            if vtype == "Integer":
+                return int(text)
+            if vtype == "Boolean":
+                if text.strip().lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(text)
+                return text.strip().lower() in ("true", "1")
+        except ValueError as exc:
+            raise SSPError(f"{where}: {text!r} is not a valid {vtype}") from exc
+        return text
+    raise SSPError(f"{where}: no ssv:Real, ssv:Integer, ssv:Boolean or ssv:String value")
+
+
+def _annotation(parent: ET.Element | None, kind: str) -> ET.Element | None:
+    if parent is None:
+        return None
+    for node in parent.findall(f"{_tag('ssd', 'Annotations')}/{_tag('ssc', 'Annotation')}"):
+        if node.get("type") == kind:
+            return node
+    return None
+
+
+def _required(node: ET.Element, key: str, where: str) -> str:
+    value = node.get(key)
+    if value is None:
+        raise SSPError(f"{where}: attribute {key!r} is missing")
+    return value
+
+
+def load_ssp(
+    path: str | Path,
+    *,
+    extract_dir: str | Path | None = None,
+    step: float | None = None,
+    parameter_set: str | None = None,
+) -> System:
+    """Read an SSP archive (or an unpacked SSP folder) into a :class:`~orchestrator.system.System`.
+
+    Parameters
+    ----------
+    path
+        The ``.ssp`` file, or a folder holding ``SystemStructure.ssd`` and the FMUs.
+    extract_dir
+        Where the archive's FMUs are unpacked (they must outlive the returned system); default a new
+        temporary folder. Not used for a folder ``path``.
+    step
+        Communication step [s] if the SSD gives none (no OSP fixed-step annotation).
+    parameter_set
+        Name of the parameter set to apply per component; default :data:`PARAMETER_SET` if present,
+        else each component's first set.
+
+    Returns
+    -------
+    System
+        Components with absolute FMU paths, parameters by contract name (renames from the softarm
+        annotation), the connections, and the experiment (algorithm, order and recording from the
+        softarm annotation if present, else the :class:`~orchestrator.system.Experiment` defaults).
+
+    Raises
+    ------
+    SSPError
+        Not an SSP, a malformed SSD (the message names the element), a missing FMU, no step size.
+    SystemDescriptionError
+        The resulting system fails the form check of :func:`orchestrator.system.system_from_dict`.
+    """
+    src = Path(path)
+    if src.is_dir():
+        base = src
+    else:
+        if not zipfile.is_zipfile(src):
+            raise SSPError(f"{src}: not an SSP archive (zip)")
+        base = Path(extract_dir) if extract_dir is not None else Path(tempfile.mkdtemp(prefix="softarm_ssp_"))
+        base.mkdir(parents=True, exist_ok=True)
+        with zipfile.ZipFile(src) as archive:
+            for info in archive.infolist():
+                target = PurePosixPath(info.filename)
+                if target.is_absolute() or ".." in target.parts:
+                    raise SSPError(f"{src}: unsafe entry {info.filename!r}")
+            archive.extractall(base)
+    ssd_path = base / SSD_NAME
+    try:
+        root = ET.parse(ssd_path).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise SSPError(f"{src}: cannot read {SSD_NAME}: {exc}") from exc
+    if root.tag != _tag("ssd", "SystemStructureDescription"):
+        raise SSPError(f"{src}: root element is {root.tag}, expected ssd:SystemStructureDescription")
+    system_node = root.find(_tag("ssd", "System"))
+    if system_node is None:
+        raise SSPError(f"{src}: no ssd:System")
+
+    components: dict[str, Any] = {}
+    for node in system_node.iterfind(f"{_tag('ssd', 'Elements')}/{_tag('ssd', 'Component')}"):
+        cname = _required(node, "name", f"{src}: ssd:Component")
+        where = f"{src}: component '{cname}'"
+        source = _required(node, "source", where)
+        fmu = (base / source).resolve()
+        if not fmu.is_file():
+            raise SSPError(f"{where}: source {source!r} is not in the archive")
+        rename: dict[str, str] = {}
+        ours = _annotation(node, SOFTARM_ANNOTATION)
+        if ours is not None:
+            for item in ours.iter(_tag("softarm", "Rename")):
+                rename[_required(item, "contract", where)] = _required(item, "variable", where)
+        contract_of = {v: k for k, v in rename.items()}
+        sets = node.findall(
+            f"{_tag('ssd', 'ParameterBindings')}/{_tag('ssd', 'ParameterBinding')}/"
+            f"{_tag('ssd', 'ParameterValues')}/{_tag('ssv', 'ParameterSet')}"
+        )
+        if (
+            node.find(f"{_tag('ssd', 'ParameterBindings')}/{_tag('ssd', 'ParameterBinding')}[@source]")
+            is not None
+        ):
+            raise SSPError(f"{where}: parameter bindings from separate .ssv files are not supported")
+        wanted = parameter_set or (
+            PARAMETER_SET if any(s.get("name") == PARAMETER_SET for s in sets) else None
+        )
+        chosen = next((s for s in sets if wanted is None or s.get("name") == wanted), None)
+        parameters: dict[str, Value] = {}
+        if chosen is not None:
+            for param in chosen.iterfind(f"{_tag('ssv', 'Parameters')}/{_tag('ssv', 'Parameter')}"):
+                pname = _required(param, "name", f"{where}: ssv:Parameter")
+                parameters[contract_of.get(pname, pname)] = _parse_value(param, f"{where}: parameter {pname}")
+        components[cname] = {"fmu": str(fmu), "parameters": parameters, "rename": rename}
+    if not components:
+        raise SSPError(f"{src}: the system has no ssd:Component")
+
+    connections = []
+    for conn in system_node.iterfind(f"{_tag('ssd', 'Connections')}/{_tag('ssd', 'Connection')}"):
+        ends = []
+        for element, connector in (("startElement", "startConnector"), ("endElement", "endConnector")):
+            inst = _required(conn, element, f"{src}: ssd:Connection")
+            var = _required(conn, connector, f"{src}: ssd:Connection")
+            if inst not in components:
+                raise SSPError(f"{src}: connection names unknown component '{inst}'")
+            contract = {v: k for k, v in components[inst]["rename"].items()}.get(var, var)
+            ends.append(f"{inst}.{contract}")
+        connections.append(f"{ends[0]} -> {ends[1]}")
+
+    experiment_node = root.find(_tag("ssd", "DefaultExperiment"))
+    experiment: dict[str, Any] = {}
+    record: list[str] = []
+    if experiment_node is not None:
+        if experiment_node.get("startTime") is not None:
+            experiment["start"] = float(experiment_node.get("startTime"))
+        if experiment_node.get("stopTime") is not None:
+            experiment["stop"] = float(experiment_node.get("stopTime"))
+        osp = _annotation(experiment_node, OSP_ANNOTATION)
+        fixed = None if osp is None else osp.find(f".//{_tag('osp', 'FixedStepAlgorithm')}")
+        if fixed is not None:
+            experiment["step"] = float(_required(fixed, "baseStepSize", f"{src}: osp:FixedStepAlgorithm"))
+        ours = _annotation(experiment_node, SOFTARM_ANNOTATION)
+        if ours is not None:
+            node = ours.find(_tag("softarm", "Experiment"))
+            if node is not None:
+                experiment["algorithm"] = node.get("algorithm", "gauss-seidel")
+                experiment["record_every"] = int(node.get("recordEvery", "1"))
+                experiment["final_row"] = node.get("finalRow", "step")
+                if node.get("order"):
+                    experiment["order"] = node.get("order", "").split()
+            record = [
+                _required(r, "variables", f"{src}: softarm:Record")
+                for r in ours.iter(_tag("softarm", "Record"))
+            ]
+    if step is not None:
+        experiment.setdefault("step", float(step))
+    if "stop" not in experiment:
+        raise SSPError(f"{src}: ssd:DefaultExperiment gives no stopTime")
+    if "step" not in experiment:
+        raise SSPError(
+            f"{src}: no fixed step (OSP FixedStepAlgorithm annotation); pass load_ssp(..., step=...)"
+        )
+    data: dict[str, Any] = {"experiment": experiment, "components": components, "connections": connections}
+    if record:
+        data["record"] = {"variables": record}
+    return system_from_dict(data)
