@@ -121,7 +121,12 @@ class HostPlan:
             )
         for inst, var, value in self.starts:
             kind = self.fmus[inst].types[var].lower()
-            text = {"boolean": str(int(value)), "real": repr(float(value))}.get(kind, str(value))
+            if kind == "boolean":
+                text = str(int(bool(value)))
+            elif kind == "real":
+                text = repr(float(value))
+            else:
+                text = str(value)
             lines.append(f"{kind}\t{inst}\t{self.fmus[inst].vr[var]}\t{text}")
         for src, out, dst, inp in self.connections:
             lines.append(f"connect\t{src}\t{self.fmus[src].vr[out]}\t{dst}\t{self.fmus[dst].vr[inp]}")

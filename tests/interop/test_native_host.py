@@ -110,3 +110,93 @@ def test_corrupted_fmu_code_exits_non_zero(
     assert run.returncode == EXIT_FMI, run.stderr
     assert "fmi2Instantiate of instance 'plant' failed" in run.stderr
     assert "SyntaxError" in run.stderr  # pythonfmu logs the traceback through the logger callback
+
+
+CONTROLLER_OUTPUTS = (
+    "P1a",
+    "P1b",
+    "P2a",
+    "P2b",
+    "q1d",
+    "q2d",
+    "Sd1",
+    "Sd2",
+    *(f"pihat{j}" for j in range(1, 9)),
+    "nu1",
+    "nu2",
+    "S1hat",
+    "S2hat",
+)
+MEASURED = ("q1", "q2", "q1dot", "q2dot", "S1", "S2")
+
+
+def loop_plan(make_plan, plant_info, controller_info, n_steps: int, **controller_values):
+    """The closed loop of SPEC S12 in the S13 order (controller first), recording both sides."""
+    return make_plan(
+        t0=0.0,
+        h=1e-3,
+        n_steps=n_steps,
+        fmus={"controller": controller_info, "plant": plant_info},
+        starts=[("controller", k, v) for k, v in controller_values.items()],
+        connections=[("plant", v, "controller", v) for v in MEASURED]
+        + [("controller", v, "plant", v) for v in PRESSURES],
+        order=["controller", "plant"],
+        outputs=[("plant", v) for v in PLANT_OUTPUTS] + [("controller", v) for v in CONTROLLER_OUTPUTS],
+    )
+
+
+def test_controller_in_native_host_equals_fmpy(
+    native_host, make_plan, controller_info, fmpy_host, tmp_path
+) -> None:
+    # constant measured state slightly off the reference start, a String and an Integer parameter set
+    inputs = {"q1": 0.86, "q2": 1.33, "q1dot": 1.2, "q2dot": 1.0, "S1": 8.0, "S2": 5.0}
+    plan = make_plan(
+        t0=0.0,
+        h=1e-3,
+        n_steps=500,
+        fmus={"controller": controller_info},
+        starts=[
+            ("controller", "delay_compensation", "euler"),
+            ("controller", "Sd1_switches", 1),
+            *(("controller", k, v) for k, v in inputs.items()),
+        ],
+        outputs=[("controller", v) for v in CONTROLLER_OUTPUTS],
+    )
+    run = native_host.run(plan, tmp_path)
+    assert run.returncode == 0, run.stderr
+    np.testing.assert_array_equal(run.data, fmpy_host(plan))  # exact: see the module docstring
+    assert np.ptp(run.data[:, 1]) > 1e3  # P1a moves (Pa): the adaptation acts on the constant error
+
+
+def test_wired_loop_in_native_host_equals_fmpy_and_our_master(
+    native_host, make_plan, plant_info, controller_info, fmpy_host, scenario, tmp_path
+) -> None:
+    from orchestrator.master import simulate
+
+    plan = loop_plan(make_plan, plant_info, controller_info, n_steps=2000)
+    run = native_host.run(plan, tmp_path)
+    assert run.returncode == 0, run.stderr
+    np.testing.assert_array_equal(run.data, fmpy_host(plan))
+    # our master (Gauss-Seidel, the same S13 order) on the shipped scenario: row k holds q_k as well
+    master = simulate(scenario("default", "experiment.stop=2.0"))
+    for j, column in enumerate(plan.columns):
+        if column.startswith("plant.") and column.split(".")[1] in ("q1", "q2", "q1dot", "q2dot"):
+            np.testing.assert_array_equal(run.data[:, j], master[column], err_msg=column)
+
+
+def test_wired_loop_exits_cleanly_every_time(
+    native_host, make_plan, plant_info, controller_info, tmp_path
+) -> None:
+    plan = loop_plan(make_plan, plant_info, controller_info, n_steps=200)
+    codes = [native_host.run(plan, tmp_path / f"run{i}").returncode for i in range(5)]
+    assert codes == [0] * 5, [(c, signal.Signals(-c).name if c < 0 else "") for c in codes]
+
+
+def test_bad_controller_option_exits_non_zero(
+    native_host, make_plan, plant_info, controller_info, tmp_path
+) -> None:
+    run = native_host.run(
+        loop_plan(make_plan, plant_info, controller_info, 5, delay_compensation="smith"), tmp_path
+    )
+    assert run.returncode == EXIT_FMI, run.stderr
+    assert "delay_compensation" in run.stderr and "smith" in run.stderr
