@@ -66,7 +66,7 @@ NAMESPACES = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
-    "osp": "https://opensimulationplatform.com/xsd/OspSystemStructure-0.1",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
     "softarm": "https://softarm.invalid/ssp/1",
 }
 FMU_MIME = "application/x-fmu-sharedlibrary"
