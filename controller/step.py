@@ -266,6 +266,16 @@ def _check_finite(names: tuple[str, ...], values: tuple[float, ...]) -> None:
             raise ControllerInputError(f"controller input {name} = {value!r} is not finite")
 
 
+def _check_inside(q1: float, q2: float, params: ControllerParameters) -> None:
+    # at either end of [q_lo, q_hi] one muscle has no force lever (phi = 0) and the kernel degenerates
+    for name, value, g in (("q1", q1, params.joint1), ("q2", q2, params.joint2)):
+        if not g.q_lo < value < g.q_hi:
+            raise ControllerInputError(
+                f"controller input {name} = {value!r} rad is not inside the joint's admissible range "
+                f"({g.q_lo:.6g}, {g.q_hi:.6g}) rad, where the muscle model and its kernel hold (S3.2)"
+            )
+
+
 def _check_reference_inputs(
     qd1: float, qd2: float, sd1: float, sd2: float, params: ControllerParameters
 ) -> None:
@@ -319,6 +329,7 @@ def controller_step(
     q1, q2 = float(measurement[0]), float(measurement[1])  # plain floats: fast, and the state stays float
     w1, w2 = float(measurement[2]), float(measurement[3])
     _check_finite(("q1", "q2", "q1dot", "q2dot"), (q1, q2, w1, w2))
+    _check_inside(q1, q2, params)
     k = state.k
     T = params.T
     pihat = state.pihat

@@ -319,6 +319,9 @@ class SoftArmController(SoftArmSlave):
         # preview of sample 0 from the initial inputs: valid outputs before the first doStep
         self._sample(advance=False)
 
+    def initial_outputs(self) -> None:
+        self.initialize()
+
     def step(self, current_time: float, step_size: float) -> None:
         T = self.params.T
         if abs(step_size - T) > TIME_TOLERANCE * T:

@@ -128,6 +128,12 @@ class SoftArmPlant(SoftArmSlave):
         self.applied = self._applied_pressures()
         self._publish(state)
 
+    def initial_outputs(self) -> None:
+        self.arm = arm_from_values(dict(zip(PARAMETER_NAMES, self.values(PARAMETER_NAMES), strict=True)))
+        p_max = self.arm.P_max
+        self.applied = tuple(clip_pressure(v, p_max) for v in self.finite_inputs(PRESSURES))
+        self._publish(self.finite_inputs(INITIAL_STATE))
+
     def step(self, current_time: float, step_size: float) -> None:
         self.applied = self._applied_pressures()
         tau_ext = self.finite_inputs(EXTERNAL_TORQUES)

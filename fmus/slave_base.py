@@ -144,6 +144,8 @@ class SoftArmSlave(Fmi2Slave):
 
     def get_real(self, vrs: list[int]) -> list[float]:
         """fmi2GetReal without pythonfmu's per-variable getter closures (the per-step bridge cost)."""
+        if not self.initialized:
+            self._preview_outputs()
         table = self._real_attributes()
         try:
             return [float(getattr(self, table[vr])) for vr in vrs]
@@ -216,6 +218,16 @@ class SoftArmSlave(Fmi2Slave):
         self.time = current_time + step_size
         return True
 
+    def _preview_outputs(self) -> None:
+        # hosts such as libcosim and Ecos read outputs in initialization mode (InitialUnknowns) and
+        # pass them on before exitInitializationMode: they must already follow the parameters and inputs
+        if self.failure is not None:
+            return
+        try:
+            self.initial_outputs()
+        except (SlaveCallError, ValueError, ArithmeticError):
+            pass  # an invalid set-up is reported, with its reason, by exitInitializationMode
+
     def _refuse(self, message: str) -> bool:
         self.log(message, Fmi2Status.error)
         return False
@@ -227,6 +239,9 @@ class SoftArmSlave(Fmi2Slave):
     # ------------------------------------------------------------------ hooks
     def initialize(self) -> None:
         """Validate parameters and compute the initial outputs (exitInitializationMode)."""
+
+    def initial_outputs(self) -> None:
+        """Set the outputs from the current parameters and inputs, before initialization ends."""
 
     def step(self, current_time: float, step_size: float) -> None:  # pragma: no cover - abstract
         """Advance from ``current_time`` by ``step_size`` [s]."""

@@ -80,8 +80,9 @@ def rk4_step(x: ArrayLike, P: ArrayLike, tau_ext: ArrayLike, h: float, p: ArmPar
 
 def substep_count(dt: float, h_max: float) -> int:
     """Number of equal RK4 sub-steps, each no longer than ``h_max``, that cover ``dt`` [s]."""
-    # the relative slack keeps dt = n * h_max (up to rounding) at n sub-steps, not n + 1
-    return max(1, math.ceil(dt / h_max * (1.0 - 1e-12)))
+    # the relative slack keeps dt = n * h_max at n sub-steps, not n + 1, also when a host passes the
+    # step as a difference of time points (libcosim: 0.0010000000000012221 at t = 8.001 s)
+    return max(1, math.ceil(dt / h_max * (1.0 - 1e-9)))
 
 
 def advance_state(

@@ -236,3 +236,15 @@ def test_reference_input_outside_range_fails_the_step(
     with pytest.raises(FMICallException, match="discard"):
         fmu.slave.doStep(0.0, H)
     assert any(needle in m for m in fmu.messages(FMI_ERROR)), fmu.messages(FMI_ERROR)
+
+
+def test_measurement_at_the_end_of_the_range_names_the_input(controller_fmu: Path, open_fmu) -> None:
+    fmu = open_fmu(controller_fmu)
+    fmu.initialize()
+    fmu.set(q1=0.0)  # q_lo: muscle b has no lever there, the kernel basis degenerates
+    with pytest.raises(FMICallException, match="discard"):
+        fmu.slave.doStep(0.0, H)
+    assert any(
+        "q1 = 0.0 rad is not inside the joint's admissible range (0, 1.875)" in m
+        for m in fmu.messages(FMI_ERROR)
+    )

@@ -203,3 +203,18 @@ def test_reset_returns_to_the_instantiated_state(plant_fmu: Path, open_fmu) -> N
     fmu.slave.reset()
     # exact: after reset m1 and tau_ext1 are back at their start values, so this is the fresh run again
     assert run(fmu, **START) == fresh != heavier
+
+
+def test_outputs_follow_parameters_in_initialization_mode(plant_fmu: Path, open_fmu) -> None:
+    fmu = open_fmu(plant_fmu)
+    fmu.slave.setupExperiment(startTime=0.0)
+    fmu.slave.enterInitializationMode()
+    fmu.set(q1_0=0.5, P1a=2e5)
+    # libcosim and Ecos read the outputs here and hand them to the controller before exiting
+    q1, s1 = fmu.get("q1", "S1")
+    assert q1 == 0.5
+    assert s1 == pytest.approx(
+        float(joint_stiffness([0.5, X0[1]], [2e5, 0, 0, 0], ArmParameters())[0]), rel=1e-14
+    )
+    fmu.slave.exitInitializationMode()
+    assert fmu.get("q1")[0] == 0.5

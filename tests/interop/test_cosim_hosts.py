@@ -122,9 +122,10 @@ def test_hosts_sample_inputs_as_documented(study, host) -> None:
     ctrl_p = np.column_stack([run[c] for c in PRESSURES])
     if host == "libcosim":
         # its observer samples before the transfer: the plant's inputs at sample k+1 are those applied on
-        # [t_k, t_k+1), i.e. the controller's outputs at sample k; at sample 0 they are still the start values
+        # [t_k, t_k+1), i.e. the controller's outputs at sample k; at sample 0 they are what libcosim
+        # transferred in initialization mode: the controller's initial output (its sample-0 result)
         np.testing.assert_array_equal(plant_p[1:], ctrl_p[:-1])
-        np.testing.assert_array_equal(plant_p[0], 0.0)
+        np.testing.assert_array_equal(plant_p[0], ctrl_p[0])
     else:
         # Ecos shows after a step the inputs the plant holds on the next one: the controller's outputs now
         np.testing.assert_array_equal(plant_p, ctrl_p)

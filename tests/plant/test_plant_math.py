@@ -198,3 +198,9 @@ def test_joint_range_and_clipping() -> None:
     assert applied == (0.0, 3e5, 6e5, 6e5)
     assert clipped == (True, False, True, False)
     assert math.isclose(ARM.joint2.k, 1.6e-3, rel_tol=1e-15)
+
+
+def test_a_host_rounded_step_takes_one_substep() -> None:
+    # libcosim passes h as a difference of time points: 1 ms plus ~1e-15 must not become 2 sub-steps
+    assert substep_count(0.0010000000000012221, 1e-3) == 1
+    assert substep_count(1e-3 * (1.0 + 2e-9), 1e-3) == 2  # a genuinely longer step still splits
