@@ -212,7 +212,7 @@ def _check(args: argparse.Namespace) -> int:
 def _env(args: argparse.Namespace) -> int:
     from orchestrator.hostenv import format_host_environment
 
-    print(format_host_environment())
+    print(format_host_environment(), end="")
     return EXIT_OK
 
 

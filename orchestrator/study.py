@@ -69,9 +69,9 @@ def load_scenario(spec: str | Path | None, fmu_dir: Path) -> tuple[System, str]:
     if path.suffix == ".ssp":
         from orchestrator.ssp import load_ssp
 
-        return load_ssp(path), path.stem
+        return load_ssp(path), path.name
     if path.suffix == ".toml" and path.is_file():
-        return load_system(path, placeholders), path.stem
+        return load_system(path, placeholders), path.name
     raise StudyError(
         f"no scenario {name!r}: give one of {', '.join(scenario_names())}, a .toml file or an .ssp archive"
     )
