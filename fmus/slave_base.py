@@ -21,6 +21,13 @@ class SlaveCallError(Exception):
     """A communication step cannot be taken; the message is logged as fmi2Error."""
 
 
+def _describe(err: Exception) -> str:
+    # expected failures carry a complete message; anything else is a bug and says what it is
+    if isinstance(err, SlaveCallError | ValueError | ArithmeticError):
+        return str(err)
+    return f"internal error {type(err).__name__}: {err}"
+
+
 class UnitReal(Real):
     """A Real variable that also writes its ``unit`` attribute into the model description."""
 
@@ -40,9 +47,11 @@ class SoftArmSlave(Fmi2Slave):
 
     Subclasses implement :meth:`initialize` (called at exitInitializationMode) and :meth:`step`
     (called by doStep with the checked time); both may raise :class:`SlaveCallError` or a
-    ``ValueError`` subclass. No exception ever reaches pythonfmu: a failed step is logged with status
-    fmi2Error and doStep returns fmi2Discard; a failed initialization is logged with status fmi2Error
-    and every later doStep is refused with the same message. Subclasses list the attributes that
+    ``ValueError`` subclass. No exception ever reaches pythonfmu, whose 0.7 C++ layer corrupts the
+    host's heap when one does (observed as segfaults in Python's garbage collector, much later): a
+    failed step is logged with status fmi2Error and doStep returns fmi2Discard; a failed
+    initialization is logged with status fmi2Error and every later doStep is refused with the same
+    message. Subclasses list the attributes that
     complete the FMU state in :meth:`extra_state` / :meth:`restore_extra_state`.
     """
 
@@ -190,11 +199,11 @@ class SoftArmSlave(Fmi2Slave):
         self.failure = None
         try:
             self.initialize()
-        except (SlaveCallError, ValueError, ArithmeticError) as err:
-            # pythonfmu 0.7 turns an exception here into fmi2Fatal and, after a few such instances,
-            # corrupts the interpreter (seen as segfaults); so the error is logged and every later
-            # doStep is refused with it instead
-            self.failure = f"exitInitializationMode failed: {err}"
+        except Exception as err:  # nothing may reach pythonfmu (see the class docstring)
+            # pythonfmu 0.7 turns an exception here into fmi2Fatal and corrupts the host's heap (seen as
+            # later segfaults in the garbage collector); so the error is logged and every later doStep
+            # is refused with it instead
+            self.failure = f"exitInitializationMode failed: {_describe(err)}"
             self.log(self.failure, Fmi2Status.error)
             return
         self.initialized = True
@@ -212,8 +221,8 @@ class SoftArmSlave(Fmi2Slave):
             )
         try:
             self.step(current_time, step_size)
-        except (SlaveCallError, ValueError, ArithmeticError) as err:
-            return self._refuse(f"doStep({current_time:.9g} s, {step_size:.9g} s) failed: {err}")
+        except Exception as err:  # nothing may reach pythonfmu (see the class docstring)
+            return self._refuse(f"doStep({current_time:.9g} s, {step_size:.9g} s) failed: {_describe(err)}")
         self.step_count += 1
         self.time = current_time + step_size
         return True
@@ -225,8 +234,8 @@ class SoftArmSlave(Fmi2Slave):
             return
         try:
             self.initial_outputs()
-        except (SlaveCallError, ValueError, ArithmeticError):
-            pass  # an invalid set-up is reported, with its reason, by exitInitializationMode
+        except Exception:  # reported, with its reason, by exitInitializationMode
+            pass
 
     def _refuse(self, message: str) -> bool:
         self.log(message, Fmi2Status.error)

@@ -18,6 +18,7 @@ from orchestrator.system import system_from_dict
 
 ECHO = """
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
 
 
 class Echo(Fmi2Slave):
@@ -36,7 +37,10 @@ class Echo(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         if self.u > 100:
-            raise ValueError(f"u too large: {self.u}")
+            # log and return False (fmi2Discard): an exception raised into pythonfmu 0.7 corrupts the
+            # host's heap (seen as later segfaults in Python's garbage collector)
+            self.log(f"u too large: {self.u}", Fmi2Status.error)
+            return False
         self.y = self.gain * self.u
         self.count += 1
         return True
