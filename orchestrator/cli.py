@@ -118,7 +118,7 @@ def _build(args: argparse.Namespace) -> int:
 def _prepared_system(
     scenario: str | None, overrides: list[str], plant: Path | None = None, controller: Path | None = None
 ):
-    from orchestrator.study import default_fmu_dir, load_scenario, missing_fmus
+    from orchestrator.study import default_fmu_dir, load_scenario, stale_fmus
     from orchestrator.system import apply_overrides, replace_fmu
 
     fmu_dir = default_fmu_dir()
@@ -127,13 +127,13 @@ def _prepared_system(
         if path is not None:
             system = replace_fmu(system, role, path.resolve())
     system = apply_overrides(system, overrides)
-    missing = missing_fmus(system)
-    if missing and all(Path(p).parent == fmu_dir for p in missing):
+    stale = stale_fmus(system, fmu_dir)
+    if stale:
         from fmus.build import build_all
 
+        names = ", ".join(p.name for p in stale)
         print(
-            f"building the FMUs into {fmu_dir} (missing: {', '.join(p.name for p in missing)})",
-            file=sys.stderr,
+            f"building the FMUs into {fmu_dir} (missing or older than their source: {names})", file=sys.stderr
         )
         build_all(fmu_dir)
     return system, label

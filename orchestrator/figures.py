@@ -86,8 +86,9 @@ def plot_estimates(run: Columns, path: Path, pi_true: Sequence[float] | None = N
     ax = grid[0, 0]
     for j in range(1, 9):
         values = run[f"pihat{j}"]
-        ax.plot(t, values / pi_true[j - 1] if pi_true is not None else values, lw=0.9,
-                label=rf"$\hat\Pi_{j}$")
+        ax.plot(
+            t, values / pi_true[j - 1] if pi_true is not None else values, lw=0.9, label=rf"$\hat\Pi_{j}$"
+        )
     ax.set_xlabel("t [s]")
     ax.set_ylabel(r"$\hat\Pi_j / \Pi_j$" if pi_true is not None else r"$\hat\Pi_j$")
     ax.set_title("adaptive parameter estimates")
@@ -112,8 +113,9 @@ def plot_decoupling(run_a: Columns, run_b: Columns, path: Path) -> Path:
     return _save(fig, path)
 
 
-def draw_all(run: Columns, out_dir: Path, *, pi_true: Sequence[float] | None = None,
-             run_b: Columns | None = None) -> list[Path]:
+def draw_all(
+    run: Columns, out_dir: Path, *, pi_true: Sequence[float] | None = None, run_b: Columns | None = None
+) -> list[Path]:
     """Draw Figs 4-7 of ``run`` into ``out_dir``, plus the decoupling figure when ``run_b`` is given."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [

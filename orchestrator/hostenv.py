@@ -44,6 +44,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 __all__ = [
+    "MALLOC_TUNABLE",
     "REQUIRED_MODULES",
     "HostEnvironmentError",
     "format_host_environment",
@@ -55,6 +56,15 @@ __all__ = [
 
 #: third-party modules the FMU code imports inside the host (their folders must be on PYTHONPATH)
 REQUIRED_MODULES = ("numpy", "pythonfmu")
+
+
+#: pythonfmu 0.7 binaries release a static ``shared_ptr`` twice when they are unloaded (at dlclose or
+#: process exit): its destructor frees the 128-byte control block, then ``finalizePythonInterpreter``
+#: decrements a counter inside the freed block (found with valgrind). Where that chunk sits in malloc's
+#: unsorted bin the stray write hits a list pointer and glibc aborts at exit ("free(): corrupted unsorted
+#: chunks"). With a tcache that never fills, the freed block always lands in the tcache, where the word
+#: written is only the double-free detection key: the exit stays clean.
+MALLOC_TUNABLE = "glibc.malloc.tcache_count=65535"
 
 
 class HostEnvironmentError(RuntimeError):
@@ -140,9 +150,11 @@ def host_environment() -> dict[str, str]:
     Returns
     -------
     dict of str to str
-        Exactly ``LD_PRELOAD``, ``PYTHONHOME`` and ``PYTHONPATH`` (see the module docstring). These
-        replace, not extend, any values already set: a second libpython or another interpreter's
-        site-packages in the host process would break the embedded interpreter.
+        ``LD_PRELOAD``, ``PYTHONHOME`` and ``PYTHONPATH`` (see the module docstring). These replace,
+        not extend, any values already set: a second libpython or another interpreter's
+        site-packages in the host process would break the embedded interpreter. And
+        ``GLIBC_TUNABLES`` (:data:`MALLOC_TUNABLE`, see there), which only takes effect when a process
+        starts.
 
     Raises
     ------
@@ -153,6 +165,7 @@ def host_environment() -> dict[str, str]:
         "LD_PRELOAD": str(libpython_path()),
         "PYTHONHOME": str(Path(sys.base_prefix).resolve()),
         "PYTHONPATH": os.pathsep.join(python_path_entries()),
+        "GLIBC_TUNABLES": MALLOC_TUNABLE,
     }
 
 

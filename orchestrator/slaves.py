@@ -152,6 +152,18 @@ def inspect_fmu(path: str | Path) -> tuple[str, tuple[str, ...]]:
     return version, kinds
 
 
+def free_instance(fmu: Any) -> None:
+    """fmi2FreeInstance on an fmpy ``FMU2Slave`` without unloading its shared library.
+
+    fmpy's ``freeInstance`` also dlcloses the library. pythonfmu 0.7 binaries release a static
+    ``shared_ptr`` twice when they are unloaded (its destructor runs from ``__cxa_finalize``, then the
+    library's ``finalizePythonInterpreter`` decrements the freed control block): the stray write lands
+    in malloc's free-list metadata and the process crashes later ("corrupted unsorted chunks", or a
+    segfault in Python's garbage collector). A library that stays loaded is released only at exit.
+    """
+    fmu.fmi2FreeInstance(fmu.component)
+
+
 def _count_errors(log: Iterable[LogMessage]) -> int:
     return sum(1 for m in log if m.status in ("ERROR", "FATAL"))
 
@@ -386,7 +398,7 @@ class FMUSlave:
             if self._fmu is not None:
                 fmu, self._fmu = self._fmu, None
                 with contextlib.suppress(Exception):
-                    fmu.freeInstance()
+                    free_instance(fmu)
         finally:
             if self._unzip is not None:
                 shutil.rmtree(self._unzip, ignore_errors=True)

@@ -82,6 +82,16 @@ def missing_fmus(system: System) -> list[Path]:
     return [c.fmu for c in system.components if c.fmu is not None and not Path(c.fmu).is_file()]
 
 
+def stale_fmus(system: System, fmu_dir: Path) -> list[Path]:
+    """FMUs in ``fmu_dir`` (ours) that are missing or older than the source they are built from."""
+    from fmus.build import REPO
+
+    sources = [p for d in ("plant", "controller", "stimuli", "fmus") for p in (REPO / d).glob("*.py")]
+    newest = max((p.stat().st_mtime for p in sources), default=0.0)
+    ours = [Path(c.fmu) for c in system.components if c.fmu is not None and Path(c.fmu).parent == fmu_dir]
+    return [p for p in ours if not p.is_file() or p.stat().st_mtime < newest]
+
+
 # --------------------------------------------------------------------------------- parameters
 def plant_parameters(system: System):  # -> plant.parameters.ArmParameters
     """The arm of the ``plant`` component: FMU defaults overridden by the scenario's values."""

@@ -15,6 +15,8 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
 )
 
+from orchestrator.slaves import free_instance
+
 
 class FmuDriver:
     """One FMU instance driven by name through fmpy, with every log message kept in :attr:`log`."""
@@ -64,7 +66,7 @@ class FmuDriver:
 
     def close(self) -> None:
         self.slave.terminate()
-        self.slave.freeInstance()
+        free_instance(self.slave)
 
     def messages(self, status: int | None = None) -> list[str]:
         return [m for s, _, m in self.log if status is None or s == status]
@@ -106,4 +108,4 @@ def open_fmu() -> Iterator:
         try:
             driver.close()
         except Exception:
-            driver.slave.freeInstance()
+            free_instance(driver.slave)

@@ -33,6 +33,7 @@ from fmpy.fmi2 import (
 )
 
 from orchestrator.hostenv import host_process_environment
+from orchestrator.slaves import free_instance
 
 HERE = Path(__file__).resolve().parent
 Value = float | int | bool | str
@@ -239,7 +240,7 @@ def run_fmpy(plan: HostPlan) -> np.ndarray:
             slave.terminate()
     finally:
         for slave in slaves.values():
-            slave.freeInstance()
+            free_instance(slave)
     return rows
 
 
@@ -346,7 +347,7 @@ class Instance:
             try:
                 self.slave.terminate()
             finally:
-                self.slave.freeInstance()
+                free_instance(self.slave)
 
 
 class ClosedLoop:

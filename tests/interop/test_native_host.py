@@ -41,7 +41,8 @@ def plant_plan(make_plan, info, n_steps: int = 1000, **starts: float):
 
 def test_host_environment_names_existing_files() -> None:
     env = host_environment()
-    assert set(env) == {"LD_PRELOAD", "PYTHONHOME", "PYTHONPATH"}
+    assert set(env) == {"LD_PRELOAD", "PYTHONHOME", "PYTHONPATH", "GLIBC_TUNABLES"}
+    assert env["GLIBC_TUNABLES"] == "glibc.malloc.tcache_count=65535"  # see orchestrator.hostenv
     assert Path(env["LD_PRELOAD"]).is_file() and "libpython" in Path(env["LD_PRELOAD"]).name
     assert (Path(env["PYTHONHOME"]) / "lib").is_dir()
     assert any((Path(p) / "numpy").is_dir() for p in env["PYTHONPATH"].split(os.pathsep))
