@@ -68,8 +68,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--no-companion",
         action="store_true",
-        help="with the default scenario, skip run B (constant stiffness) used by AC7 and the "
-        "decoupling figure",
+        help="skip the reference run (default: run B with constant stiffness, for AC7 and the decoupling "
+        "figure; disturbance: the same run without the pulses)",
     )
     p.add_argument("--no-figures", action="store_true", help="write data only")
     p.set_defaults(handler=_run)
@@ -140,19 +140,19 @@ def _prepared_system(
 
 
 def _run(args: argparse.Namespace) -> int:
-    from orchestrator.study import COMPANION, COMPANION_DIR, draw_figures, load_scenario, run_scenario
+    from orchestrator.study import COMPANIONS, draw_figures, run_scenario
 
     system, label = _prepared_system(args.scenario, args.overrides, args.plant, args.controller)
     runs = [(system, label, args.out)]
-    if label in COMPANION and not args.no_companion:
-        from orchestrator.study import default_fmu_dir
-        from orchestrator.system import apply_overrides, replace_fmu
-
-        companion, _ = load_scenario(COMPANION[label], default_fmu_dir())
-        for role in ("plant", "controller"):
-            if getattr(args, role) is not None:
-                companion = replace_fmu(companion, role, getattr(args, role).resolve())
-        runs.append((apply_overrides(companion, args.overrides), COMPANION[label], args.out / COMPANION_DIR))
+    if label in COMPANIONS and not args.no_companion:
+        twin = COMPANIONS[label]
+        companion, _ = _prepared_system(
+            twin.scenario, [*args.overrides, *twin.overrides], args.plant, args.controller
+        )
+        twin_label = (
+            twin.scenario if twin.directory == twin.scenario else f"{twin.scenario} ({twin.directory})"
+        )
+        runs.append((companion, twin_label, args.out / twin.directory))
     status = EXIT_OK
     for run_system, run_label, out in reversed(runs):  # run B first: run A's figures then include it
         print(

@@ -97,8 +97,13 @@ def plot_estimates(run: Columns, path: Path, pi_true: Sequence[float] | None = N
     return _save(fig, path)
 
 
-def plot_decoupling(run_a: Columns, run_b: Columns, path: Path) -> Path:
-    """Position difference between run A (stiffness steps) and run B (constant S_d) [µrad]."""
+def plot_decoupling(
+    run_a: Columns,
+    run_b: Columns,
+    path: Path,
+    title: str = "decoupling: effect of the stiffness steps on position",
+) -> Path:
+    """Position difference between run A and run B [µrad] (default: stiffness steps vs constant S_d)."""
     n = min(len(run_a["t"]), len(run_b["t"]))
     t = run_a["t"][:n]
     fig, grid = _figure(1, 1, (11, 3.6))
@@ -107,16 +112,25 @@ def plot_decoupling(run_a: Columns, run_b: Columns, path: Path) -> Path:
         ax.plot(t, 1e6 * (run_a[f"q{i}"][:n] - run_b[f"q{i}"][:n]), lw=0.9, label=f"joint {i}")
     ax.set_xlabel("t [s]")
     ax.set_ylabel(r"$q^A - q^B$ [µrad]")
-    ax.set_title("decoupling: effect of the stiffness steps on position")
+    ax.set_title(title)
     ax.legend(loc="upper right")
     ax.grid(alpha=0.3)
     return _save(fig, path)
 
 
 def draw_all(
-    run: Columns, out_dir: Path, *, pi_true: Sequence[float] | None = None, run_b: Columns | None = None
+    run: Columns,
+    out_dir: Path,
+    *,
+    pi_true: Sequence[float] | None = None,
+    run_b: Columns | None = None,
+    comparison: tuple[str, str] = (
+        "fig_decoupling.png",
+        "decoupling: effect of the stiffness steps on position",
+    ),
 ) -> list[Path]:
-    """Draw Figs 4-7 of ``run`` into ``out_dir``, plus the decoupling figure when ``run_b`` is given."""
+    """Draw Figs 4-7 of ``run`` into ``out_dir``; with ``run_b``, also ``q^A - q^B`` as ``comparison``
+    (file name, title)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [
         plot_positions(run, out_dir / "fig4_positions.png"),
@@ -125,5 +139,5 @@ def draw_all(
         plot_estimates(run, out_dir / "fig7_estimates.png", pi_true),
     ]
     if run_b is not None:
-        paths.append(plot_decoupling(run, run_b, out_dir / "fig_decoupling.png"))
+        paths.append(plot_decoupling(run, run_b, out_dir / comparison[0], comparison[1]))
     return paths

@@ -28,9 +28,46 @@ from orchestrator.system import System, load_system, system_to_dict
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 DEFAULT_SCENARIO = "default"
-#: run B of the default study, written beside run A so that AC7 and the decoupling figure can use it
-COMPANION = {"default": "constant-stiffness"}
-COMPANION_DIR = "constant-stiffness"
+
+
+@dataclass(frozen=True)
+class Companion:
+    """A reference run written into a sub-folder of a run, to compare positions with (run B).
+
+    Attributes
+    ----------
+    scenario
+        Shipped scenario the reference run starts from.
+    directory
+        Sub-folder of the main run's folder.
+    overrides
+        ``instance.param=value`` changes applied after the main run's own ``--set`` values.
+    figure
+        File name and title of the ``q^A - q^B`` figure.
+    """
+
+    scenario: str
+    directory: str
+    overrides: tuple[str, ...]
+    figure: tuple[str, str]
+
+
+#: run B of the default study (AC7, the decoupling figure) and the pulse-free twin of the disturbance demo
+COMPANIONS = {
+    "default": Companion(
+        "constant-stiffness",
+        "constant-stiffness",
+        (),
+        ("fig_decoupling.png", "decoupling: effect of the stiffness steps on position"),
+    ),
+    "disturbance": Companion(
+        "disturbance",
+        "no-pulse",
+        ("pulse.amplitude1=0.0", "pulse.amplitude2=0.0"),
+        ("fig_deflection.png", "deflection caused by the torque pulses (soft joints at 30 s, stiff at 35 s)"),
+    ),
+}
+COMPANION_DIR = COMPANIONS["default"].directory
 PLANT, CONTROLLER = "plant", "controller"
 EXCHANGE_NAME, METADATA_NAME = "exchange.csv", "metadata.json"
 
@@ -216,14 +253,22 @@ def run_scenario(
 
 
 def draw_figures(directory: Path) -> list[Path]:
-    """(Re)draw the figures of a result folder; with run B beside it, also the decoupling figure."""
+    """(Re)draw the figures of a result folder; with a companion run beside it, also ``q^A - q^B``."""
     from controller.parameters import true_pi_new
     from orchestrator.figures import draw_all
 
     run = read_exchange(directory)
-    companion = Path(directory) / COMPANION_DIR
-    run_b = read_exchange(companion) if (companion / EXCHANGE_NAME).is_file() else None
-    return draw_all(run, Path(directory), pi_true=true_pi_new(), run_b=run_b)
+    for companion in COMPANIONS.values():
+        folder = Path(directory) / companion.directory
+        if (folder / EXCHANGE_NAME).is_file():
+            return draw_all(
+                run,
+                Path(directory),
+                pi_true=true_pi_new(),
+                run_b=read_exchange(folder),
+                comparison=companion.figure,
+            )
+    return draw_all(run, Path(directory), pi_true=true_pi_new())
 
 
 def run_metadata(
