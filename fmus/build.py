@@ -77,7 +77,7 @@ FMUS = (
     FmuSpec("fmus/controller_fmu.py", "SoftArmController", ("controller",)),
     FmuSpec("fmus/pulse_fmu.py", "TorquePulse", ("stimuli",)),
 )
-EXPERIMENT = {"startTime": "0.0", "stopTime": "40.0", "stepSize": "0.001"}
+DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "40.0", "stepSize": "0.001"}
 
 
 def build_fmu(spec: FmuSpec, dest_dir: Path) -> Path:
@@ -153,7 +153,7 @@ def repair_model_description(xml: bytes, output_dependencies: dict[str, tuple[st
     for old in root.findall("UnitDefinitions") + root.findall("DefaultExperiment"):
         root.remove(old)
     root.append(unit_defs)
-    root.append(ET.Element("DefaultExperiment", EXPERIMENT))
+    root.append(ET.Element("DefaultExperiment", DEFAULT_EXPERIMENT))
     structure = root.find("ModelStructure")
     for child in list(structure):
         structure.remove(child)
