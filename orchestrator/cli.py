@@ -140,7 +140,7 @@ def _prepared_system(
 
 
 def _run(args: argparse.Namespace) -> int:
-    from orchestrator.study import COMPANIONS, draw_figures, run_scenario
+    from orchestrator.study import COMPANIONS, run_scenario
 
     system, label = _prepared_system(args.scenario, args.overrides, args.plant, args.controller)
     runs = [(system, label, args.out)]
@@ -153,8 +153,8 @@ def _run(args: argparse.Namespace) -> int:
             twin.scenario if twin.directory == twin.scenario else f"{twin.scenario} ({twin.directory})"
         )
         runs.append((companion, twin_label, args.out / twin.directory))
-    status = EXIT_OK
-    for run_system, run_label, out in reversed(runs):  # run B first: run A's figures then include it
+    # the reference run first: run A's figures then include the q^A - q^B figure
+    for run_system, run_label, out in reversed(runs):
         print(
             f"running {run_label} ({run_system.experiment.stop - run_system.experiment.start:g} s, "
             f"{run_system.experiment.algorithm}) into {out}",
@@ -172,9 +172,7 @@ def _run(args: argparse.Namespace) -> int:
             print(f"softarm run: {run_label} {kind}: {outcome.error}", file=sys.stderr)
             print(f"  the results up to t = {outcome.results.time_reached} s are in {out}", file=sys.stderr)
             return EXIT_INTERRUPTED if kind == "interrupted" else EXIT_FAILED
-    if not args.no_figures and len(runs) > 1:
-        draw_figures(args.out)
-    return status
+    return EXIT_OK
 
 
 def _verify(args: argparse.Namespace) -> int:
