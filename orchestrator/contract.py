@@ -171,8 +171,8 @@ def _unit_finding(sig: Signal, declared: str | None, definitions: Mapping[str, A
         )
     if declared != sig.unit:
         return ("warning" if sig.wired else "note"), (
-            f"unit '{declared}' is '{sig.unit}' spelled differently (same base units); the wiring check "
-            "of `softarm run` compares unit strings, so both sides of a connection must spell it alike"
+            f"unit '{declared}' is '{sig.unit}' spelled differently (same base units); `softarm run` "
+            "accepts it where both FMUs define their units (UnitDefinitions)"
         )
     return "", ""
 

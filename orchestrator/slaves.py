@@ -61,6 +61,9 @@ class Variable:
     depends_on
         Outputs only: names of the variables the output depends on directly (declared
         ``dependencies``); None when not declared, which FMI reads as "depends on all inputs".
+    base_unit
+        The unit's SI base-unit exponents and scaling from the FMU's UnitDefinitions, as
+        ``(kg, m, s, A, K, mol, cd, rad, factor, offset)``; None when the FMU defines none.
     """
 
     name: str
@@ -72,6 +75,10 @@ class Variable:
     start: Value | None = None
     description: str = ""
     depends_on: tuple[str, ...] | None = None
+    base_unit: tuple[float, ...] | None = None
+
+
+BASE_UNIT_FIELDS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor", "offset")
 
 
 @dataclass(frozen=True)
@@ -257,6 +264,11 @@ class FMUSlave:
             u.variable.name: (None if u.dependencies is None else tuple(d.name for d in u.dependencies))
             for u in self._md.outputs
         }
+        base_units = {
+            u.name: tuple(float(getattr(u.baseUnit, f)) for f in BASE_UNIT_FIELDS)
+            for u in self._md.unitDefinitions
+            if u.baseUnit is not None
+        }
         self.variables: dict[str, Variable] = {
             v.name: Variable(
                 v.name,
@@ -268,6 +280,7 @@ class FMUSlave:
                 _convert(v.start, v.type),
                 v.description or "",
                 deps.get(v.name),
+                base_units.get(v.unit) if v.unit else None,
             )
             for v in self._md.modelVariables
         }

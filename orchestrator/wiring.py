@@ -61,6 +61,22 @@ class Wiring:
     record: tuple[Port, ...]
 
 
+def _unit_mismatch(src: Variable, dst: Variable) -> str | None:
+    """Why the units of a connection do not match, or None (also for one spelling of one unit)."""
+    su, du = src.unit, dst.unit
+    if not su or not du or su == du:
+        return None
+    if src.base_unit is not None and dst.base_unit is not None:
+        if src.base_unit == dst.base_unit:
+            return None  # e.g. 'N.m' and 'N*m': the same SI unit by both FMUs' UnitDefinitions
+        if src.base_unit[:8] == dst.base_unit[:8]:
+            return (
+                f"unit mismatch ('{su}' -> '{du}'): the same dimension but another factor or offset "
+                "(this master converts no units)"
+            )
+    return f"unit mismatch ('{su}' -> '{du}')"
+
+
 def resolve(system: System, slaves: Mapping[str, Slave]) -> Wiring:
     """Check ``system`` against ``slaves`` (one per component, by instance name) and resolve it.
 
@@ -123,9 +139,9 @@ def resolve(system: System, slaves: Mapping[str, Slave]) -> Wiring:
         elif src.variable.type not in _EXCHANGEABLE:
             problems.append(f"{what}: {src.variable.type} variables cannot be exchanged by this master")
             ok = False
-        su, du = src.variable.unit, dst.variable.unit
-        if su and du and su != du:
-            problems.append(f"{what}: unit mismatch ('{su}' -> '{du}')")
+        unit_problem = _unit_mismatch(src.variable, dst.variable)
+        if unit_problem:
+            problems.append(f"{what}: {unit_problem}")
             ok = False
         driven.setdefault((dst.instance, dst.fmu_name), []).append(str(conn))
         if ok:
