@@ -213,6 +213,7 @@ def test_outputs_follow_parameters_in_initialization_mode(plant_fmu: Path, open_
     # libcosim and Ecos read the outputs here and hand them to the controller before exiting
     q1, s1 = fmu.get("q1", "S1")
     assert q1 == 0.5
+    # the FMU calls the same stiffness function on the same floats: rounding only
     assert s1 == pytest.approx(
         float(joint_stiffness([0.5, X0[1]], [2e5, 0, 0, 0], ArmParameters())[0]), rel=1e-14
     )
