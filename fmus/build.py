@@ -2,7 +2,8 @@
 
 pythonfmu 0.7 writes no InitialUnknowns, no units, no output dependencies and sets
 ``needsExecutionTool="true"`` (see shared/INTEROP.md). :func:`build_fmu` post-processes the archive until
-``fmpy.validation.validate_fmu`` reports nothing. Usage: ``softarm build`` or ``python -m fmus.build``.
+``fmpy.validation.validate_fmu`` reports nothing, and repairs the Linux binary's double release at
+process exit (:mod:`fmus.unload_fix`). Usage: ``softarm build`` or ``python -m fmus.build``.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
+
+from fmus.unload_fix import BinaryPatchError, patch_unload_hook
 
 REPO = Path(__file__).resolve().parent.parent
 FMU_DIR = REPO / "fmus"
@@ -106,7 +109,7 @@ def build_fmu(spec: FmuSpec, dest_dir: Path) -> Path:
             canHandleVariableCommunicationStepSize=True,
         )
     module = importlib.import_module(f"fmus.{Path(spec.script).stem}")
-    _rewrite_model_description(Path(fmu), getattr(module, spec.class_name).output_dependencies)
+    _repair_archive(Path(fmu), getattr(module, spec.class_name).output_dependencies)
     return Path(fmu)
 
 
@@ -183,16 +186,29 @@ def repair_model_description(xml: bytes, output_dependencies: dict[str, tuple[st
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
-def _rewrite_model_description(fmu: Path, output_dependencies: dict[str, tuple[str, ...]]) -> None:
+def _repair_archive(fmu: Path, output_dependencies: dict[str, tuple[str, ...]]) -> None:
+    """Rewrite ``fmu`` with a repaired modelDescription.xml and Linux binary."""
     with zipfile.ZipFile(fmu) as archive:
         entries = [(info, archive.read(info)) for info in archive.infolist()]
+    names = [info.filename for info, _ in entries]
+    if not any(_is_linux_binary(n) for n in names):
+        raise BuildError(f"{fmu.name} has no binaries/linux64/*.so (entries: {names})")
     tmp = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
         for info, data in entries:
             if info.filename == "modelDescription.xml":
                 data = repair_model_description(data, output_dependencies)
-            archive.writestr(info.filename, data)
+            elif _is_linux_binary(info.filename):
+                try:
+                    data, _ = patch_unload_hook(data, f"{fmu.name}:{info.filename}")
+                except BinaryPatchError as exc:
+                    raise BuildError(str(exc)) from exc
+            archive.writestr(info, data)
     tmp.replace(fmu)
+
+
+def _is_linux_binary(filename: str) -> bool:
+    return filename.startswith("binaries/linux64/") and filename.endswith(".so")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -28,8 +28,10 @@ Typical use, from a shell with the project's virtual environment active::
 
 or from Python, for a subprocess: ``subprocess.run(cmd, env=host_process_environment())``.
 
-Known limitation (shared/INTEROP.md): FMUs importing scipy can crash at process exit in native hosts,
-after all output is written; the softarm FMUs import numpy only.
+The exit of a native host is clean: ``softarm build`` repairs pythonfmu 0.7's double release at process
+exit in the FMU binary (:mod:`fmus.unload_fix`). Known limitation (shared/INTEROP.md): FMUs importing
+scipy can crash at process exit in native hosts, after all output is written; the softarm FMUs import
+numpy only.
 """
 
 from __future__ import annotations
@@ -44,7 +46,6 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 __all__ = [
-    "MALLOC_TUNABLE",
     "REQUIRED_MODULES",
     "HostEnvironmentError",
     "format_host_environment",
@@ -57,14 +58,6 @@ __all__ = [
 #: third-party modules the FMU code imports inside the host (their folders must be on PYTHONPATH)
 REQUIRED_MODULES = ("numpy", "pythonfmu")
 
-
-#: pythonfmu 0.7 binaries release a static ``shared_ptr`` twice when they are unloaded (at dlclose or
-#: process exit): its destructor frees the 128-byte control block, then ``finalizePythonInterpreter``
-#: decrements a counter inside the freed block (found with valgrind). Where that chunk sits in malloc's
-#: unsorted bin the stray write hits a list pointer and glibc aborts at exit ("free(): corrupted unsorted
-#: chunks"). With a tcache that never fills, the freed block always lands in the tcache, where the word
-#: written is only the double-free detection key: the exit stays clean.
-MALLOC_TUNABLE = "glibc.malloc.tcache_count=65535"
 
 
 class HostEnvironmentError(RuntimeError):
@@ -152,9 +145,7 @@ def host_environment() -> dict[str, str]:
     dict of str to str
         ``LD_PRELOAD``, ``PYTHONHOME`` and ``PYTHONPATH`` (see the module docstring). These replace,
         not extend, any values already set: a second libpython or another interpreter's
-        site-packages in the host process would break the embedded interpreter. And
-        ``GLIBC_TUNABLES`` (:data:`MALLOC_TUNABLE`, see there), which only takes effect when a process
-        starts.
+        site-packages in the host process would break the embedded interpreter.
 
     Raises
     ------
@@ -165,7 +156,6 @@ def host_environment() -> dict[str, str]:
         "LD_PRELOAD": str(libpython_path()),
         "PYTHONHOME": str(Path(sys.base_prefix).resolve()),
         "PYTHONPATH": os.pathsep.join(python_path_entries()),
-        "GLIBC_TUNABLES": MALLOC_TUNABLE,
     }
 
 

@@ -162,11 +162,11 @@ def inspect_fmu(path: str | Path) -> tuple[str, tuple[str, ...]]:
 def free_instance(fmu: Any) -> None:
     """fmi2FreeInstance on an fmpy ``FMU2Slave`` without unloading its shared library.
 
-    fmpy's ``freeInstance`` also dlcloses the library. pythonfmu 0.7 binaries release a static
-    ``shared_ptr`` twice when they are unloaded (its destructor runs from ``__cxa_finalize``, then the
-    library's ``finalizePythonInterpreter`` decrements the freed control block): the stray write lands
-    in malloc's free-list metadata and the process crashes later ("corrupted unsorted chunks", or a
-    segfault in Python's garbage collector). A library that stays loaded is released only at exit.
+    fmpy's ``freeInstance`` also dlcloses the library. A pythonfmu library stays mapped anyway (its
+    interpreter thread and C++ unique symbols pin it), so the dlclose only costs a reload of the
+    handle; keeping the handle makes repeated runs in one process cheaper. Plain ``freeInstance`` is
+    safe too: the exit-time double release of pythonfmu 0.7 is repaired in the FMU binaries
+    (:mod:`fmus.unload_fix`).
     """
     fmu.fmi2FreeInstance(fmu.component)
 

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import os
+import re
+import shutil
+import subprocess
+import zipfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import fmpy
@@ -109,3 +114,80 @@ def open_fmu() -> Iterator:
             driver.close()
         except Exception:
             free_instance(driver.slave)
+
+
+class Memcheck:
+    """valgrind's memcheck around a subprocess, reporting only accesses to freed memory.
+
+    An embedded CPython and the dynamic loader produce reports that are not ours (uninitialised reads in
+    ``strncmp`` of ld.so, pymalloc arenas); ``--undef-value-errors=no`` and ``PYTHONMALLOC=malloc`` remove
+    most of them, and :meth:`freed_memory_reports` keeps the reports that name a freed block.
+    """
+
+    def __init__(self, executable: str) -> None:
+        self.executable = executable
+
+    def run(
+        self, argv: list[str], log: Path, env: dict[str, str] | None = None
+    ) -> subprocess.CompletedProcess:
+        """Run ``argv`` under memcheck with its report in ``log``."""
+        command = [
+            self.executable,
+            "--tool=memcheck",
+            "--undef-value-errors=no",
+            "--leak-check=no",
+            "--num-callers=16",
+            f"--log-file={log}",
+            *argv,
+        ]
+        environment = {**(os.environ if env is None else env), "PYTHONMALLOC": "malloc"}
+        return subprocess.run(
+            command, env=environment, capture_output=True, text=True, timeout=600, check=False
+        )
+
+    @staticmethod
+    def freed_memory_reports(log: Path) -> list[str]:
+        """The error reports in ``log`` about an address inside a block that was freed."""
+        reports, current = [], []
+        for line in log.read_text(encoding="utf-8", errors="replace").splitlines():
+            text = re.sub(r"^==\d+== ?", "", line)
+            if text.strip():
+                current.append(text)
+                continue
+            if current and any("free'd" in t for t in current):
+                reports.append("\n".join(current))
+            current = []
+        if current and any("free'd" in t for t in current):
+            reports.append("\n".join(current))
+        return reports
+
+
+@pytest.fixture(scope="session")
+def memcheck() -> Memcheck:
+    """:class:`Memcheck`; a missing valgrind skips, or fails where ``SOFTARM_REQUIRE_VALGRIND=1`` (CI)."""
+    executable = shutil.which("valgrind")
+    if executable is None:
+        if os.environ.get("SOFTARM_REQUIRE_VALGRIND") == "1":
+            pytest.fail("valgrind is required (SOFTARM_REQUIRE_VALGRIND=1) but not installed")
+        pytest.skip("valgrind is not installed")
+    return Memcheck(executable)
+
+
+@pytest.fixture(scope="session")
+def unrepair_fmu() -> Callable[[Path, Path], Path]:
+    """``unrepair_fmu(fmu, dest)``: a copy of ``fmu`` whose Linux binary is the one pythonfmu ships,
+    without the build's exit-time repair (:mod:`fmus.unload_fix`), to show what the repair prevents."""
+    import pythonfmu
+
+    shipped = (
+        Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so"
+    )
+
+    def factory(fmu: Path, dest: Path) -> Path:
+        with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as out:
+            for info in src.infolist():
+                is_binary = info.filename.startswith("binaries/linux64/")
+                out.writestr(info, shipped.read_bytes() if is_binary else src.read(info))
+        return dest
+
+    return factory

@@ -156,21 +156,30 @@ class NativeHost:
         self.executable = executable
 
     def run(
-        self, plan: HostPlan, workdir: Path, *, env: dict[str, str] | None = None, timeout: float = 300.0
+        self,
+        plan: HostPlan,
+        workdir: Path,
+        *,
+        env: dict[str, str] | None = None,
+        timeout: float = 300.0,
+        runner: Callable[[list[str], dict[str, str]], subprocess.CompletedProcess] | None = None,
     ) -> HostRun:
-        """Run ``plan``; return the exit status, stderr and the CSV (None if not written completely)."""
+        """Run ``plan``; return the exit status, stderr and the CSV (None if not written completely).
+
+        ``runner(argv, env)`` replaces ``subprocess.run`` (e.g. to run the host under valgrind).
+        """
         workdir.mkdir(parents=True, exist_ok=True)
         plan_file = plan.write(workdir / "plan.txt")
         out = workdir / "out.csv"
         out.unlink(missing_ok=True)
-        proc = subprocess.run(
-            [str(self.executable), str(plan_file), str(out)],
-            env=host_process_environment() if env is None else env,
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-            check=False,
-        )
+        argv = [str(self.executable), str(plan_file), str(out)]
+        environment = host_process_environment() if env is None else env
+        if runner is not None:
+            proc = runner(argv, environment)
+        else:
+            proc = subprocess.run(
+                argv, env=environment, capture_output=True, text=True, timeout=timeout, check=False
+            )
         data, columns = None, []
         if proc.returncode == 0:
             columns = out.read_text(encoding="utf-8").splitlines()[0].split(",")

@@ -41,8 +41,7 @@ def plant_plan(make_plan, info, n_steps: int = 1000, **starts: float):
 
 def test_host_environment_names_existing_files() -> None:
     env = host_environment()
-    assert set(env) == {"LD_PRELOAD", "PYTHONHOME", "PYTHONPATH", "GLIBC_TUNABLES"}
-    assert env["GLIBC_TUNABLES"] == "glibc.malloc.tcache_count=65535"  # see orchestrator.hostenv
+    assert set(env) == {"LD_PRELOAD", "PYTHONHOME", "PYTHONPATH"}
     assert Path(env["LD_PRELOAD"]).is_file() and "libpython" in Path(env["LD_PRELOAD"]).name
     assert (Path(env["PYTHONHOME"]) / "lib").is_dir()
     assert any((Path(p) / "numpy").is_dir() for p in env["PYTHONPATH"].split(os.pathsep))
@@ -67,6 +66,25 @@ def test_native_host_exits_cleanly_every_time(native_host, make_plan, plant_info
     codes = [r.returncode for r in results]
     assert codes == [0] * 10, [(c, signal.Signals(-c).name if c < 0 else "") for c in codes]
     assert all(np.array_equal(r.data, results[0].data) for r in results)
+
+
+def test_native_host_exit_touches_freed_memory_only_without_the_repair(
+    native_host, make_plan, plant_info, fmu_info_factory, memcheck, unrepair_fmu, tmp_path
+) -> None:
+    """valgrind on the C host: pythonfmu 0.7's exit-time double release, and its repair (fmus.unload_fix)."""
+    broken = fmu_info_factory(unrepair_fmu(plant_info.path, tmp_path / "SoftArmPlant.fmu"))
+    reports = {}
+    for name, info in (("repaired", plant_info), ("unrepaired", broken)):
+        log = tmp_path / f"{name}.valgrind"
+        plan = plant_plan(make_plan, info, n_steps=20)
+        run = native_host.run(
+            plan, tmp_path / name, runner=lambda argv, env, log=log: memcheck.run(argv, log, env)
+        )
+        assert run.returncode == 0, run.stderr
+        assert run.data is not None and run.data.shape == (21, 1 + len(PLANT_OUTPUTS))
+        reports[name] = memcheck.freed_memory_reports(log)
+    assert reports["repaired"] == []
+    assert any("finalizePythonInterpreter" in r for r in reports["unrepaired"]), reports  # the check can fail
 
 
 def test_missing_libpython_fails_the_load(native_host, make_plan, plant_info, tmp_path) -> None:

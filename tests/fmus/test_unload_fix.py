@@ -1,0 +1,96 @@
+"""The build's repair of pythonfmu 0.7's exit-time double release (``fmus.unload_fix``).
+
+Static checks compare the built binaries with the one pythonfmu ships; the memcheck runs show the
+defect itself: under valgrind the unrepaired binary touches its freed ``shared_ptr`` control block at
+exit, the repaired one touches no freed memory.
+"""
+
+from __future__ import annotations
+
+import struct
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+import pythonfmu
+
+from fmus.unload_fix import UNLOAD_HOOK, BinaryPatchError, _function_location, patch_unload_hook
+
+SHIPPED = Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so"
+
+# fmpy's own call sequence, freeInstance included (it dlcloses); then the interpreter exits normally
+FMPY_CYCLES = """
+import sys, fmpy
+from fmpy.fmi2 import FMU2Slave
+path = sys.argv[1]
+md = fmpy.read_model_description(path)
+unzipped = fmpy.extract(path)
+for i in range(2):
+    s = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=f"i{i}")
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    s.doStep(0.0, 1e-3)
+    s.terminate()
+    s.freeInstance()
+print("done")
+"""
+
+
+def linux_binary(fmu: Path) -> bytes:
+    with zipfile.ZipFile(fmu) as archive:
+        (name,) = [n for n in archive.namelist() if n.startswith("binaries/linux64/")]
+        return archive.read(name)
+
+
+def test_repair_changes_only_the_jump_of_the_unload_hook() -> None:
+    image = SHIPPED.read_bytes()
+    offset, size = _function_location(image, UNLOAD_HOOK, "shipped")
+    repaired, changed = patch_unload_hook(image)
+    assert changed and len(repaired) == len(image)
+    changed_at = [i for i, (a, b) in enumerate(zip(image, repaired, strict=True)) if a != b]
+    assert changed_at and set(changed_at) <= set(range(offset + 4, offset + 9))  # after endbr64, in the hook
+    assert size == 9 and repaired[offset + 4] == 0xC3  # the hook is now endbr64; ret
+    assert patch_unload_hook(repaired) == (repaired, False)  # idempotent
+
+
+@pytest.mark.parametrize("fmu_fixture", ["plant_fmu", "controller_fmu"])
+def test_built_binary_is_the_shipped_binary_repaired(
+    fmu_fixture: str, request: pytest.FixtureRequest
+) -> None:
+    fmu = request.getfixturevalue(fmu_fixture)
+    assert linux_binary(fmu) == patch_unload_hook(SHIPPED.read_bytes())[0]
+
+
+def test_repair_refuses_a_binary_it_was_not_written_for() -> None:
+    image = SHIPPED.read_bytes()
+    with pytest.raises(BinaryPatchError, match="not a 64-bit little-endian ELF"):
+        patch_unload_hook(b"MZ" + image[2:], "dll")
+    aarch64 = image[:0x12] + struct.pack("<H", 183) + image[0x14:]
+    with pytest.raises(BinaryPatchError, match="ELF machine 183, expected x86-64"):
+        patch_unload_hook(aarch64, "arm")
+    renamed = image.replace(UNLOAD_HOOK.encode() + b"\0", UNLOAD_HOOK[:-1].encode() + b"X\0")
+    with pytest.raises(BinaryPatchError, match=f"renamed: no symbol {UNLOAD_HOOK}"):
+        patch_unload_hook(renamed, "renamed")
+    offset, _ = _function_location(image, UNLOAD_HOOK, "shipped")
+    other_code = image[: offset + 4] + b"\x55" + image[offset + 5 :]  # push %rbp: not the tail call
+    with pytest.raises(BinaryPatchError, match="not endbr64; jmp rel32"):
+        patch_unload_hook(other_code, "changed")
+
+
+def test_fmpy_exit_touches_freed_memory_only_without_the_repair(
+    plant_fmu: Path, memcheck, unrepair_fmu, tmp_path: Path
+) -> None:
+    broken = unrepair_fmu(plant_fmu, tmp_path / "Unrepaired.fmu")
+    runs = {}
+    for name, fmu in (("repaired", plant_fmu), ("unrepaired", broken)):
+        log = tmp_path / f"{name}.valgrind"
+        proc = memcheck.run([sys.executable, "-c", FMPY_CYCLES, str(fmu)], log)
+        assert proc.stdout.strip() == "done", proc.stderr[-2000:]
+        runs[name] = memcheck.freed_memory_reports(log)
+    assert runs["repaired"] == []
+    # the check can fail: valgrind sees the second release of the freed control block
+    assert any("finalizePythonInterpreter" in r and "size 128 free'd" in r for r in runs["unrepaired"]), runs
