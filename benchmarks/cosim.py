@@ -4,6 +4,11 @@ Prints wall times, their ratio, the real-time factors and the peak memory of eac
 in its own child process (so peak RSS is its own) and is repeated; the best wall time counts, as the
 least disturbed by other load on the machine.
 
+To show where the difference goes, it also steps the FMU classes of ``fmus/`` in-process, wired as in
+SPEC S13 but without FMI (the cost of the FMU wrappers: input checks, clipping, time guard, outputs),
+and measures the FMI bridge: the FMI calls the master makes per step and the cost of one bare
+fmi2GetReal through pythonfmu.
+
     python benchmarks/cosim.py [--repeat 3] [--stop 40]
 
 Targets (issue 4): co-simulation <= 1.3x the direct loop, and >= 20x faster than real time.
@@ -44,8 +49,104 @@ def _cosim(stop: float) -> dict[str, float]:
     return {"wall": results.wall_time, "wall_with_loading": total}
 
 
+def _classes(stop: float) -> dict[str, float]:
+    """The plant and controller FMU classes stepped in-process in the S13 order, no FMI in between."""
+    from fmus.controller_fmu import SoftArmController
+    from fmus.plant_fmu import SoftArmPlant
+
+    plant = SoftArmPlant(instance_name="plant", resources=".", visible=False)
+    controller = SoftArmController(instance_name="controller", resources=".", visible=False)
+    for slave in (controller, plant):
+        slave.setup_experiment(0.0, stop, None)
+        slave.enter_initialization_mode()
+        slave.exit_initialization_mode()
+    measured = ("q1", "q2", "q1dot", "q2dot", "S1", "S2")
+    pressures = ("P1a", "P1b", "P2a", "P2b")
+    h, n = 1e-3, round(stop / 1e-3)
+    started = time.perf_counter()
+    for k in range(n):
+        t = k * h
+        controller.__dict__.update(zip(measured, plant.values(measured), strict=True))
+        ok = controller.do_step(t, h)
+        plant.__dict__.update(zip(pressures, controller.values(pressures), strict=True))
+        if not (ok and plant.do_step(t, h)):
+            raise RuntimeError(f"in-process step failed at t = {t} s")
+    return {"wall": time.perf_counter() - started}
+
+
+def _bridge(stop: float) -> dict[str, object]:
+    """FMI calls per step of the master (counted on a short run) and the cost of one bare call."""
+    import orchestrator.slaves as slaves
+    from orchestrator.master import simulate
+    from orchestrator.study import default_fmu_dir, load_scenario
+    from orchestrator.system import apply_overrides
+
+    counts: dict[str, int] = {}
+    bare = slaves._raw
+
+    def counting(fmu: object, name: str) -> object:  # the master's bare FMI functions, counted
+        function = bare(fmu, name)
+
+        def call(*args: object) -> int:
+            counts[name] = counts.get(name, 0) + 1
+            return function(*args)
+
+        return call
+
+    def calls_in_run(n: int) -> dict[str, int]:
+        counts.clear()
+        system, _ = load_scenario("default", default_fmu_dir())
+        simulate(apply_overrides(system, [f"experiment.stop={n * 1e-3}"]), validate=False)
+        return dict(counts)
+
+    slaves._raw = counting
+    try:
+        short, long = calls_in_run(100), calls_in_run(300)
+    finally:
+        slaves._raw = bare
+    # the difference of two run lengths leaves out the calls of initialisation and the last row
+    per_step = {name: (long[name] - short.get(name, 0)) / 200 for name in long}
+    return {"wall": 0.0, "calls_per_step": per_step, "bare_call_us": _bare_call_us()}
+
+
+def _bare_call_us(calls: int = 20000, blocks: int = 5) -> float:
+    """Best per-call time of fmi2GetReal of one Real output of SoftArmPlant [us]."""
+    import ctypes
+
+    import fmpy
+    from fmpy.fmi2 import FMU2Slave
+
+    from orchestrator.slaves import free_instance
+    from orchestrator.study import default_fmu_dir
+
+    path = str(default_fmu_dir() / "SoftArmPlant.fmu")
+    md = fmpy.read_model_description(path)
+    fmu = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=fmpy.extract(path),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="floor",
+    )
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    get = fmu._functions["fmi2GetReal"]  # the bare ctypes function the master calls too
+    vr = (ctypes.c_uint * 1)(next(v.valueReference for v in md.modelVariables if v.name == "q1"))
+    value = (ctypes.c_double * 1)()
+    best = float("inf")
+    for _ in range(blocks):
+        started = time.perf_counter()
+        for _ in range(calls):
+            get(fmu.component, vr, 1, value)
+        best = min(best, (time.perf_counter() - started) / calls)
+    fmu.terminate()
+    free_instance(fmu)
+    return 1e6 * best
+
+
 def _child(part: str, stop: float) -> dict[str, float]:
-    out = (_direct if part == "direct" else _cosim)(stop)
+    out = {"direct": _direct, "cosim": _cosim, "classes": _classes, "bridge": _bridge}[part](stop)
     out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out
 
@@ -60,24 +161,36 @@ def _run_part(part: str, stop: float) -> dict[str, float]:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+PARTS = (
+    ("direct", "direct loop (no FMI)"),
+    ("classes", "FMU classes, no FMI"),
+    ("cosim", "co-simulation via FMUs"),
+)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3, help="runs per side (best wall time counts)")
     parser.add_argument("--stop", type=float, default=40.0, help="simulated time [s]")
-    parser.add_argument("--child", choices=("direct", "cosim"), help=argparse.SUPPRESS)
+    parser.add_argument("--child", choices=("direct", "classes", "cosim", "bridge"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
         print(json.dumps(_child(args.child, args.stop)))
         return 0
-    runs = {part: [_run_part(part, args.stop) for _ in range(args.repeat)] for part in ("direct", "cosim")}
+    runs: dict[str, list[dict]] = {part: [] for part, _ in PARTS}
+    for _ in range(args.repeat):  # interleaved, so that a slow spell of the machine hits every side
+        for part, _ in PARTS:
+            runs[part].append(_run_part(part, args.stop))
+    bridge = _run_part("bridge", args.stop)
     best = {part: min(r["wall"] for r in rs) for part, rs in runs.items()}
     steps = round(args.stop / 1e-3)
+    us = {part: 1e6 * wall / steps for part, wall in best.items()}
     print(f"default scenario, {args.stop:g} s simulated, {steps} steps of 1 ms, best of {args.repeat}")
-    for part, label in (("direct", "direct loop (no FMI)"), ("cosim", "co-simulation via FMUs")):
+    for part, label in PARTS:
         walls = ", ".join(f"{r['wall']:.2f}" for r in runs[part])
         peak = max(r["peak_rss_mib"] for r in runs[part])
         print(
-            f"  {label:24s} wall {best[part]:6.2f} s  ({walls})  {1e6 * best[part] / steps:6.1f} us/step  "
+            f"  {label:24s} wall {best[part]:6.2f} s  ({walls})  {us[part]:6.1f} us/step  "
             f"real-time factor {args.stop / best[part]:5.1f}x  peak RSS {peak:6.0f} MiB"
         )
     loading = min(r["wall_with_loading"] for r in runs["cosim"])
@@ -85,6 +198,22 @@ def main(argv: list[str] | None = None) -> int:
     ratio = best["cosim"] / best["direct"]
     print(f"  ratio co-simulation / direct: {ratio:.2f}  (target <= 1.3)")
     print(f"  co-simulation real-time factor: {args.stop / best['cosim']:.1f}x  (target >= 20x)")
+    calls = bridge["calls_per_step"]
+    total_calls = sum(calls.values())
+    floor = total_calls * bridge["bare_call_us"]
+    listing = ", ".join(f"{name.removeprefix('fmi2')} {count:g}" for name, count in sorted(calls.items()))
+    print("where the time goes, per step:")
+    print(f"  model math (direct loop)                 {us['direct']:6.1f} us")
+    print(f"  + FMU wrappers (classes without FMI)     {us['classes'] - us['direct']:6.1f} us")
+    print(f"  + FMI bridge (co-simulation - classes)   {us['cosim'] - us['classes']:6.1f} us")
+    print(
+        f"  FMI calls per step: {total_calls:g} ({listing}); one bare fmi2GetReal through pythonfmu: "
+        f"{bridge['bare_call_us']:.2f} us, so at least {floor:.1f} us of bridge per step"
+    )
+    print(
+        f"  lower bound of the ratio with this bridge, even with free FMU wrappers: "
+        f"{(us['direct'] + floor) / us['direct']:.2f}"
+    )
     return 0
 
 

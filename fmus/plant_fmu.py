@@ -144,13 +144,15 @@ class SoftArmPlant(SoftArmSlave):
             check_joint_range(x[:2], self.arm)
         except ValueError as err:
             raise SlaveCallError(f"at t = {current_time + step_size:.9g} s {err}") from err
-        if not all(math.isfinite(v) for v in x):
+        if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2]) and math.isfinite(x[3])):
             raise SlaveCallError(f"the state became non-finite at t = {current_time + step_size:.9g} s: {x}")
         self._publish(x)
 
     def _applied_pressures(self) -> tuple[float, float, float, float]:
         raw = self.finite_inputs(PRESSURES)
         p_max = self.arm.P_max
+        if 0.0 <= min(raw) and max(raw) <= p_max and not any(self.clipping):
+            return raw  # the usual case: in range, and no clipping episode to end
         applied = tuple(clip_pressure(v, p_max) for v in raw)
         for j, name in enumerate(PRESSURES):
             clipped = applied[j] != raw[j]

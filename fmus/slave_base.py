@@ -142,33 +142,44 @@ class SoftArmSlave(Fmi2Slave):
         self.initialized = False
         self.failure = None
 
-    # ------------------------------------------------------------------ fast Real access
-    def _real_attributes(self) -> dict[int, str]:
-        # value reference -> attribute of every Real variable; built once, after all registrations
-        table = self.__dict__.get("_real_table")
-        if table is None:
-            table = {vr: v.local_name for vr, v in self.vars.items() if isinstance(v, Real)}
-            self._real_table = table
-        return table
+    # ------------------------------------------------------------------ fast Real/Integer access
+    # A host asks for the same value references at every step. pythonfmu's own get/set go through one
+    # getter or setter closure per variable; here each distinct request is resolved once to attribute
+    # names (every variable is a plain instance attribute) and later answered from the instance dict.
+    def _names(self, kind: type, vrs: list[int]) -> tuple[str, ...]:
+        cache = self.__dict__.get("_access_cache")
+        if cache is None:
+            cache = self._access_cache = {}
+        key = (kind, *vrs)
+        names = cache.get(key)
+        if names is None:
+            try:
+                names = tuple(self.vars[vr].local_name for vr in vrs if isinstance(self.vars[vr], kind))
+            except KeyError as err:
+                raise TypeError(f"no variable has valueReference={err.args[0]}") from None
+            if len(names) != len(vrs):
+                wrong = next(vr for vr in vrs if not isinstance(self.vars[vr], kind))
+                raise TypeError(f"Variable with valueReference={wrong} is not of type {kind.__name__}!")
+            cache[key] = names
+        return names
 
     def get_real(self, vrs: list[int]) -> list[float]:
-        """fmi2GetReal without pythonfmu's per-variable getter closures (the per-step bridge cost)."""
+        """fmi2GetReal from the instance dict (see :meth:`_names`)."""
         if not self.initialized:
             self._preview_outputs()
-        table = self._real_attributes()
-        try:
-            return [float(getattr(self, table[vr])) for vr in vrs]
-        except KeyError as err:
-            raise TypeError(f"Variable with valueReference={err.args[0]} is not of type Real!") from None
+        attributes = self.__dict__
+        return [float(attributes[n]) for n in self._names(Real, vrs)]
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         """fmi2SetReal, the counterpart of :meth:`get_real`."""
-        table = self._real_attributes()
-        try:
-            for vr, value in zip(vrs, values, strict=False):
-                setattr(self, table[vr], value)
-        except KeyError as err:
-            raise TypeError(f"Variable with valueReference={err.args[0]} is not of type Real!") from None
+        self.__dict__.update(zip(self._names(Real, vrs), values, strict=True))
+
+    def get_integer(self, vrs: list[int]) -> list[int]:
+        """fmi2GetInteger from the instance dict (see :meth:`_names`)."""
+        if not self.initialized:
+            self._preview_outputs()
+        attributes = self.__dict__
+        return [int(attributes[n]) for n in self._names(Integer, vrs)]
 
     def values(self, names: tuple[str, ...]) -> tuple[Any, ...]:
         """Current values of the named variables."""

@@ -1,0 +1,58 @@
+"""fmi2Get/SetReal and fmi2GetInteger of the softarm slaves, on the Python classes (no FMI build).
+
+The FMU classes answer each distinct request from attribute names resolved once; these tests compare
+them with pythonfmu's own per-variable getters (an independent path through the registered variables).
+"""
+
+from __future__ import annotations
+
+import pytest
+from pythonfmu import Integer, Real
+
+from fmus.controller_fmu import SoftArmController
+from fmus.plant_fmu import SoftArmPlant
+
+
+def started(cls):
+    slave = cls(instance_name="test", resources=".", visible=False)
+    slave.setup_experiment(0.0, None, None)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    return slave
+
+
+def vrs_of(slave, kind) -> list[int]:
+    return [vr for vr, v in slave.vars.items() if isinstance(v, kind)]
+
+
+@pytest.mark.parametrize("cls", [SoftArmPlant, SoftArmController])
+def test_get_real_and_get_integer_equal_pythonfmus_getters(cls) -> None:
+    slave = started(cls)
+    slave.do_step(0.0, 1e-3)
+    for kind, get in ((Real, slave.get_real), (Integer, slave.get_integer)):
+        vrs = vrs_of(slave, kind)
+        expected = [slave.vars[vr].getter() for vr in vrs]
+        assert get(vrs) == expected  # identity: the same attributes, read two ways
+        assert get(vrs[::-1]) == expected[::-1]  # a second, differently ordered request
+        assert get(vrs) == expected  # served from the cache
+
+
+def test_set_real_writes_the_named_inputs_and_a_later_request_sees_them() -> None:
+    plant = started(SoftArmPlant)
+    by_name = {v.name: vr for vr, v in plant.vars.items()}
+    vrs = [by_name["P1a"], by_name["tau_ext2"]]
+    plant.set_real(vrs, [1.5e5, -0.25])
+    assert (plant.P1a, plant.tau_ext2) == (1.5e5, -0.25)
+    assert plant.get_real(vrs) == [1.5e5, -0.25]
+
+
+def test_a_value_reference_of_another_type_or_none_is_a_type_error() -> None:
+    controller = started(SoftArmController)
+    integer_vr = vrs_of(controller, Integer)[0]
+    real_vr = vrs_of(controller, Real)[0]
+    with pytest.raises(TypeError, match=f"valueReference={integer_vr} is not of type Real"):
+        controller.get_real([real_vr, integer_vr])
+    with pytest.raises(TypeError, match=f"valueReference={real_vr} is not of type Integer"):
+        controller.get_integer([real_vr])
+    with pytest.raises(TypeError, match="no variable has valueReference=99999"):
+        controller.set_real([99999], [1.0])
