@@ -101,6 +101,34 @@ def test_exchange_csv_round_trip_is_exact(default_runs, tmp_path) -> None:
     assert np.array_equal(back, a.exchange)  # repr() of a float reads back bit-exactly
 
 
+# AC11, numerics-only variant: RK4 with 10 sub-steps per 1 ms interval against the default single step.
+# The reference implementation reports 4e-9 rad, 2.5e-8 N.m/rad, 1e-8 bar and 9e-9 (relative pihat).
+AC11_NUMERICS = {"q": 4e-9, "S": 2.5e-8, "P_bar": 1e-8, "pihat_rel": 9e-9}
+
+
+@pytest.mark.slow
+def test_ac11_numerics_variant_differs_like_the_reference(default_runs) -> None:
+    a, _ = default_runs
+    b = run_direct(CP, substeps=10)
+    d = np.abs(a.exchange - b.exchange)
+
+    def worst(*names: str) -> float:
+        return float(d[:, [EXCHANGE_COLUMNS.index(n) for n in names]].max())
+
+    pihat = d[:, [EXCHANGE_COLUMNS.index(f"pihat{j}") for j in range(1, 9)]] / np.asarray(true_pi_new())
+    measured = {
+        "q": worst("q1", "q2"),
+        "S": worst("S1", "S2"),
+        "P_bar": worst("P1a", "P1b", "P2a", "P2b") / 1e5,
+        "pihat_rel": float(pihat.max()),
+    }
+    # RK4's truncation error at 1 ms is all that differs: the same size as the reference's own variant
+    # (within a factor 2 either way: both are single maxima of a rounding-and-truncation signal), and
+    # four orders below the AC11 tolerances (5e-5 rad, 0.05 N.m/rad, 0.02 bar, 1e-3)
+    for key, reference in AC11_NUMERICS.items():
+        assert reference / 2 <= measured[key] <= 2 * reference, (key, measured)
+
+
 # S10.1a: one-sample loop delay (Jacobi host). Reference: AC7 490/2200, 4.5/20, 4.3/18 urad.
 DELAY = {"none": (4.9e-4, 2.2e-3), "euler": (4.5e-6, 2.0e-5), "model": (4.3e-6, 1.8e-5)}
 
