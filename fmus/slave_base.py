@@ -21,10 +21,12 @@ class SlaveCallError(Exception):
     """A communication step cannot be taken; the message is logged as fmi2Error."""
 
 
-def _describe(err: Exception) -> str:
+def _describe(err: BaseException) -> str:
     # expected failures carry a complete message; anything else is a bug and says what it is
     if isinstance(err, SlaveCallError | ValueError | ArithmeticError):
         return str(err)
+    if isinstance(err, KeyboardInterrupt | SystemExit):
+        return f"interrupted by the host process ({type(err).__name__})"
     return f"internal error {type(err).__name__}: {err}"
 
 
@@ -210,7 +212,7 @@ class SoftArmSlave(Fmi2Slave):
         self.failure = None
         try:
             self.initialize()
-        except Exception as err:  # nothing may reach pythonfmu (see the class docstring)
+        except BaseException as err:  # nothing may reach pythonfmu, not even Ctrl-C (class docstring)
             # pythonfmu 0.7 turns an exception here into fmi2Fatal and corrupts the host's heap (seen as
             # later segfaults in the garbage collector); so the error is logged and every later doStep
             # is refused with it instead
@@ -232,7 +234,7 @@ class SoftArmSlave(Fmi2Slave):
             )
         try:
             self.step(current_time, step_size)
-        except Exception as err:  # nothing may reach pythonfmu (see the class docstring)
+        except BaseException as err:  # nothing may reach pythonfmu, not even Ctrl-C (class docstring)
             return self._refuse(f"doStep({current_time:.9g} s, {step_size:.9g} s) failed: {_describe(err)}")
         self.step_count += 1
         self.time = current_time + step_size
@@ -245,7 +247,7 @@ class SoftArmSlave(Fmi2Slave):
             return
         try:
             self.initial_outputs()
-        except Exception:  # reported, with its reason, by exitInitializationMode
+        except BaseException:  # reported, with its reason, by exitInitializationMode
             pass
 
     def _refuse(self, message: str) -> bool:

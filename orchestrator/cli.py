@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from orchestrator.acceptance import AcceptanceError
 from orchestrator.errors import OrchestratorError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -22,7 +23,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         return args.handler(args)
-    except OrchestratorError as exc:
+    except (OrchestratorError, AcceptanceError) as exc:
         print(f"softarm {args.command}: {exc}", file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:
@@ -140,7 +141,7 @@ def _prepared_system(
 
 
 def _run(args: argparse.Namespace) -> int:
-    from orchestrator.study import COMPANIONS, run_scenario
+    from orchestrator.study import COMPANIONS, prepare_output_folder, run_scenario
 
     system, label = _prepared_system(args.scenario, args.overrides, args.plant, args.controller)
     runs = [(system, label, args.out)]
@@ -153,6 +154,9 @@ def _run(args: argparse.Namespace) -> int:
             twin.scenario if twin.directory == twin.scenario else f"{twin.scenario} ({twin.directory})"
         )
         runs.append((companion, twin_label, args.out / twin.directory))
+    # every folder cleared (and checked writable) before the first run: a failure leaves no older files
+    for _, _, out in runs:
+        prepare_output_folder(out)
     # the reference run first: run A's figures then include the q^A - q^B figure
     for run_system, run_label, out in reversed(runs):
         print(
@@ -167,12 +171,35 @@ def _run(args: argparse.Namespace) -> int:
             f"{', '.join(p.name for p in outcome.files)}",
             file=sys.stderr,
         )
+        shown = set() if outcome.error is None else {str(m) for m in outcome.error.log}
+        _print_messages([m for m in outcome.results.messages if m not in shown], out)
         if outcome.error is not None:
             kind = "interrupted" if outcome.results.status == "interrupted" else "failed"
             print(f"softarm run: {run_label} {kind}: {outcome.error}", file=sys.stderr)
-            print(f"  the results up to t = {outcome.results.time_reached} s are in {out}", file=sys.stderr)
+            data = outcome.results.data
+            kept = (
+                f"the {rows} rows recorded, t = {data[0, 0]:.9g} ... {data[-1, 0]:.9g} s, are in {out}"
+                if rows
+                else f"no row was recorded; {out} holds the metadata"
+            )
+            print(f"  {kept}", file=sys.stderr)
             return EXIT_INTERRUPTED if kind == "interrupted" else EXIT_FAILED
     return EXIT_OK
+
+
+#: FMU log lines printed after a run (all of them are in metadata.json)
+_MESSAGES_SHOWN = 10
+
+
+def _print_messages(messages: Sequence[str], out: Path) -> None:
+    """The warnings and errors the FMUs logged, so that a clipped or clamped run does not pass unseen."""
+    if not messages:
+        return
+    print(f"  the FMUs logged {len(messages)} warning(s) or error(s):", file=sys.stderr)
+    for line in messages[:_MESSAGES_SHOWN]:
+        print(f"    {line}", file=sys.stderr)
+    if len(messages) > _MESSAGES_SHOWN:
+        print(f"    ... all {len(messages)} are in {out / 'metadata.json'}", file=sys.stderr)
 
 
 def _verify(args: argparse.Namespace) -> int:

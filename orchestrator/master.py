@@ -56,6 +56,8 @@ from __future__ import annotations
 
 import contextlib
 import math
+import signal
+import threading
 import time as _time
 from collections.abc import Callable, Mapping
 
@@ -77,6 +79,38 @@ ProgressCallback = Callable[[int, int, float], None]
 """``progress(k, n_steps, t_k)``."""
 
 _LOG_LINES = 10  # FMU log messages attached to an error
+_REPORTED_STATUSES = frozenset({"WARNING", "ERROR", "FATAL", "DISCARD"})  # kept in Results.messages
+
+
+class _DeferredInterrupt:
+    """Ctrl-C while the master runs: noted by a SIGINT handler and acted on between two steps.
+
+    Python raises ``KeyboardInterrupt`` wherever the main thread happens to be, and during a
+    co-simulation that is mostly inside an FMU's own Python code (pythonfmu, in this process). An
+    exception there reaches pythonfmu's C++ layer, which corrupts the heap: the process then segfaults.
+    So while stepping, SIGINT only sets :attr:`requested`; the loop stops at the next communication
+    point. A second Ctrl-C falls back to the previous handler (an FMU that never returns can still be
+    interrupted). Outside the main thread no handler can be installed and Ctrl-C behaves as usual.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: object = None
+
+    def __enter__(self) -> _DeferredInterrupt:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._note)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+    def _note(self, signum: int, frame: object) -> None:
+        if self.requested and callable(self._previous):
+            self._previous(signum, frame)  # second Ctrl-C
+        self.requested = True
 
 
 def create_slaves(
@@ -344,21 +378,24 @@ class _Run:
         error: SimulationError | None = None
         wall = _time.perf_counter()
         try:
-            self._initialize(started)
-            for k in range(n):
-                t = t0 + k * h
-                if k % every:
-                    sweep(t, h, -1, False)
-                else:
-                    sweep(t, h, rows, False)
-                    rows += 1
-                if progress is not None and k % progress_every == 0:
-                    progress(k, n, t)
-            k = n
-            sweep(exp.time(n), h, rows, True)
-            rows += 1
-            if progress is not None:
-                progress(n, n, exp.time(n))
+            with _DeferredInterrupt() as interrupt:
+                self._initialize(started)
+                for k in range(n):
+                    if interrupt.requested:
+                        raise KeyboardInterrupt
+                    t = t0 + k * h
+                    if k % every:
+                        sweep(t, h, -1, False)
+                    else:
+                        sweep(t, h, rows, False)
+                        rows += 1
+                    if progress is not None and k % progress_every == 0:
+                        progress(k, n, t)
+                k = n
+                sweep(exp.time(n), h, rows, True)
+                rows += 1
+                if progress is not None:
+                    progress(n, n, exp.time(n))
         except _StepError as f:
             error = SimulationError(
                 f.message,
@@ -380,7 +417,12 @@ class _Run:
             status = "ok"
         else:
             status = "interrupted" if isinstance(error, SimulationInterruptedError) else "error"
-        result = Results(self.columns, self.units, self._table(rows), status, error, exp.time(k), wall)
+        messages = tuple(
+            str(m) for slave in self.slaves for m in slave.log if m.status in _REPORTED_STATUSES
+        )
+        result = Results(
+            self.columns, self.units, self._table(rows), status, error, exp.time(k), wall, messages
+        )
         if error is not None:
             error.result = result
         return result

@@ -49,6 +49,9 @@ class Results:
         Last communication point the run completed [s].
     wall_time
         Wall-clock duration of the stepping loop [s].
+    messages
+        The warnings and errors the instances logged during the run (``[STATUS] instance (category):
+        message``), in the order they arrived per instance.
     """
 
     columns: tuple[str, ...]
@@ -58,6 +61,7 @@ class Results:
     error: SimulationError | None = field(default=None, repr=False)
     time_reached: float | None = None
     wall_time: float = 0.0
+    messages: tuple[str, ...] = ()
 
     @property
     def time(self) -> np.ndarray:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import platform
 import sys
 import time
@@ -23,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from orchestrator.errors import OrchestratorError, SimulationError
-from orchestrator.results import Results, write_results
+from orchestrator.results import CSV_NAME, UNITS_NAME, Results, write_results
 from orchestrator.system import System, load_system, system_to_dict
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -70,6 +71,16 @@ COMPANIONS = {
 COMPANION_DIR = COMPANIONS["default"].directory
 PLANT, CONTROLLER = "plant", "controller"
 EXCHANGE_NAME, METADATA_NAME = "exchange.csv", "metadata.json"
+FIGURE_NAMES = ("fig4_positions.png", "fig5_stiffness.png", "fig6_pressures.png", "fig7_estimates.png")
+#: every file a run may write into its folder
+RUN_FILES = (
+    CSV_NAME,
+    UNITS_NAME,
+    EXCHANGE_NAME,
+    METADATA_NAME,
+    *FIGURE_NAMES,
+    *(c.figure[0] for c in COMPANIONS.values()),
+)
 
 
 class StudyError(OrchestratorError):
@@ -231,11 +242,11 @@ def run_scenario(
     """
     from orchestrator.master import simulate
 
+    prepare_output_folder(out_dir)
     started = time.perf_counter()
     results = simulate(system, progress=progress, progress_every=200, raise_on_error=False)
     wall = time.perf_counter() - started
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = [write_results(results, out_dir), out_dir / "units.json"]
+    files = [write_results(results, out_dir), out_dir / UNITS_NAME]
     exchange_error = None
     if {PLANT, CONTROLLER} <= set(system.names) and len(results):
         try:
@@ -250,6 +261,27 @@ def run_scenario(
     if draw and (out_dir / EXCHANGE_NAME).is_file():
         files.extend(draw_figures(out_dir))
     return RunOutcome(out_dir, results, tuple(files), results.error)
+
+
+def prepare_output_folder(out_dir: Path) -> None:
+    """Create ``out_dir`` if needed and remove the files an earlier run left in it (:data:`RUN_FILES`).
+
+    Done before a run starts, so that a folder that cannot be written fails at once, not after the
+    simulation, and a run that fails leaves only its own files, never a mix with an older run's.
+
+    Raises
+    ------
+    StudyError
+        ``out_dir`` cannot be created or written.
+    """
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StudyError(f"output folder {out_dir} cannot be created: {exc.strerror or exc}") from exc
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        raise StudyError(f"output folder {out_dir} is not writable")
+    for name in RUN_FILES:
+        (out_dir / name).unlink(missing_ok=True)
 
 
 def draw_figures(directory: Path) -> list[Path]:
@@ -292,6 +324,8 @@ def run_metadata(
         },
         "time_reached": results.time_reached,
         "rows": len(results),
+        "last_row_time": float(results.data[-1, 0]) if len(results) else None,
+        "messages": list(results.messages),
         "algorithm": system.experiment.algorithm,
         "step": system.experiment.step,
         "start": system.experiment.start,
@@ -332,20 +366,46 @@ def versions() -> dict[str, str]:
 
 
 # --------------------------------------------------------------------------------- acceptance
+def read_metadata(directory: Path) -> dict[str, Any] | None:
+    """``metadata.json`` of a result folder (None if there is none).
+
+    Raises
+    ------
+    StudyError
+        The file is not valid JSON or not an object.
+    """
+    meta_file = Path(directory) / METADATA_NAME
+    if not meta_file.is_file():
+        return None
+    try:
+        meta = json.loads(meta_file.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise StudyError(f"{meta_file} cannot be read: {exc}") from exc
+    if not isinstance(meta, dict):
+        raise StudyError(f"{meta_file} does not hold a JSON object")
+    return meta
+
+
 def verify(directory: Path, system: System | None = None) -> list:
     """AC1-AC10 (SPEC S9) of the run in ``directory`` (run B read from its ``constant-stiffness/``)."""
     from orchestrator.acceptance import load_exchange_csv, run_checks
 
     directory = Path(directory)
-    if system is None:
-        meta_file = directory / METADATA_NAME
+    meta = read_metadata(directory)
+    if meta is not None and meta.get("status") != "ok":
+        error = meta.get("error") or {}
+        raise StudyError(
+            f"the run in {directory} did not finish (status {meta.get('status')!r}: "
+            f"{error.get('message', 'no message')}); its rows end at t = {meta.get('last_row_time')} s "
+            f"of {meta.get('stop')} s, and AC1-AC10 need the whole run"
+        )
+    if system is None and meta is not None:
         from orchestrator.system import system_from_dict
 
-        system = (
-            system_from_dict(json.loads(meta_file.read_text(encoding="utf-8"))["system"])
-            if meta_file.is_file()
-            else None
-        )
+        try:
+            system = system_from_dict(meta["system"])
+        except (KeyError, TypeError) as exc:
+            raise StudyError(f"{directory / METADATA_NAME} has no valid 'system' entry ({exc})") from exc
     if not (directory / EXCHANGE_NAME).is_file():
         raise StudyError(f"{directory} holds no {EXCHANGE_NAME} (run `softarm run --out {directory}` first)")
     run_a = load_exchange_csv(directory / EXCHANGE_NAME)

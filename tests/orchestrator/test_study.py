@@ -113,3 +113,96 @@ def test_unknown_scenario_names_the_choices(capsys) -> None:
     assert main(["run", "no-such-scenario"]) == 1
     err = capsys.readouterr().err
     assert "no scenario 'no-such-scenario'" in err and "constant-stiffness" in err and "default" in err
+
+
+def _softarm(*args: str, fmu_dir: Path) -> list[str]:
+    """``softarm ARGS`` as a subprocess command, with the session's FMUs swapped in."""
+    import sys
+
+    return [
+        sys.executable,
+        "-m",
+        "orchestrator.cli",
+        *args,
+        "--plant",
+        str(fmu_dir / "SoftArmPlant.fmu"),
+        "--controller",
+        str(fmu_dir / "SoftArmController.fmu"),
+    ]
+
+
+def test_ctrl_c_stops_between_steps_and_keeps_the_rows(
+    tmp_path: Path, plant_fmu: Path, controller_fmu: Path
+) -> None:
+    """SIGINT lands inside FMU code most of the time; it must never reach pythonfmu (a segfault)."""
+    import signal
+    import subprocess
+    import time
+
+    for attempt in range(3):  # where it lands varies: a crash showed in about half of the attempts
+        out = tmp_path / f"run{attempt}"
+        proc = subprocess.Popen(
+            _softarm("run", "--no-figures", "--out", str(out), fmu_dir=plant_fmu.parent),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=Path(__file__).resolve().parents[2],
+        )
+        time.sleep(2.0 + 0.3 * attempt)  # start-up, then a second or so of stepping
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 130, err[-2000:]
+        assert "interrupted by the user at t = " in err, err[-2000:]
+        folder = out / COMPANION_DIR if (out / COMPANION_DIR / "metadata.json").is_file() else out
+        meta = json.loads((folder / "metadata.json").read_text())
+        rows = (folder / "results.csv").read_text().splitlines()
+        assert meta["status"] == "interrupted" and len(rows) - 1 == meta["rows"]
+        assert f"t = 0 ... {meta['last_row_time']:.9g} s" in err
+
+
+def test_fmu_warnings_are_printed_and_kept(
+    tmp_path: Path, plant_fmu: Path, controller_fmu: Path, capsys, monkeypatch
+) -> None:
+    monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: plant_fmu.parent)
+    out = tmp_path / "run"
+    # a relief valve at 1 bar: the controller's pressures are clipped by the plant (one warning per episode)
+    status = main(
+        ["run", "--no-figures", "--out", str(out), "--set", "experiment.stop=0.2", "--set", "plant.P_max=1e5"]
+    )
+    err = capsys.readouterr().err
+    assert status == 0
+    assert "the FMUs logged" in err and "applied clipped" in err
+    meta = json.loads((out / "metadata.json").read_text())
+    assert any("[WARNING] plant" in m and "applied clipped" in m for m in meta["messages"])
+
+
+def test_an_unwritable_output_folder_fails_before_the_run(
+    tmp_path: Path, plant_fmu: Path, capsys, monkeypatch
+) -> None:
+    monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: plant_fmu.parent)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    assert main(["run", "--no-figures", "--out", str(blocker / "sub")]) == 1
+    err = capsys.readouterr().err
+    assert f"output folder {blocker / 'sub'}" in err and "cannot be created" in err
+    assert "running default" not in err  # refused before any simulation
+
+
+def test_a_failed_run_leaves_no_older_results_and_verify_says_it_failed(
+    tmp_path: Path, plant_fmu: Path, controller_fmu: Path, capsys, monkeypatch
+) -> None:
+    monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: plant_fmu.parent)
+    out = tmp_path / "run"
+    assert main(["run", "--no-figures", "--out", str(out), "--set", "experiment.stop=0.1"]) == 0
+    assert (out / "exchange.csv").is_file()
+    # the same folder, a run that fails in initialisation: nothing of the older run may be left beside it
+    assert main(["run", "--no-figures", "--out", str(out), "--set", "plant.m1=-1"]) == 1
+    # run B goes first and fails; run A's folder was cleared before it and is never written
+    assert not (out / "exchange.csv").exists() and not (out / "metadata.json").exists()
+    meta = json.loads((out / COMPANION_DIR / "metadata.json").read_text())
+    assert meta["status"] == "error" and meta["rows"] == 0
+    assert not (out / COMPANION_DIR / "exchange.csv").exists()
+    capsys.readouterr()
+    assert main(["verify", str(out / COMPANION_DIR)]) == 1
+    err = capsys.readouterr().err
+    assert "did not finish" in err and "m1 = -1.0 is not allowed" in err
