@@ -47,7 +47,21 @@ _PIHAT0_SCALE = 0.85  # S8.4: estimates start 15 % below the true values
 
 
 class ControllerParameterError(ValueError):
-    """An invalid controller parameter (the message names it, its value and what is allowed)."""
+    """An invalid controller parameter (the message names it, its value and what is allowed).
+
+    Attributes
+    ----------
+    name : str
+        The parameter as this package names it (``Lambda[0]``: entry 0 of ``Lambda``).
+    value : object
+        The rejected value.
+    allowed : str
+        What is allowed.
+    """
+
+    def __init__(self, name: str, value: object, allowed: str) -> None:
+        super().__init__(f"controller parameter {name}={value!r} is invalid: {allowed}")
+        self.name, self.value, self.allowed = name, value, allowed
 
 
 def true_pi_new() -> tuple[float, ...]:
@@ -87,7 +101,7 @@ def default_gamma(
 
 
 def _fail(name: str, value: object, allowed: str) -> ControllerParameterError:
-    return ControllerParameterError(f"controller parameter {name}={value!r} is invalid: {allowed}")
+    return ControllerParameterError(name, value, allowed)
 
 
 def _finite(name: str, value: object) -> float:

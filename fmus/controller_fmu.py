@@ -9,9 +9,11 @@ from the initial inputs), so Jacobi hosts hold a meaningful pressure on the firs
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 from controller.parameters import (
+    ControllerParameterError,
     ControllerParameters,
     JointGeometry,
     SinusoidReference,
@@ -228,39 +230,91 @@ PARAMETER_NAMES = tuple(
 
 
 def parameters_from_values(v: dict[str, Any], t_start: float) -> ControllerParameters:
-    """Build validated :class:`ControllerParameters` from FMU parameter values (raises on invalid ones)."""
+    """Build validated :class:`ControllerParameters` from FMU parameter values.
+
+    Raises
+    ------
+    SlaveCallError
+        An invalid value, named as the FMU parameter (``Lambda1``, ``lmax2``, ``q1d_offset``) with its
+        unit and what is allowed.
+    """
 
     def schedule(i: int) -> StiffnessSchedule:
         n = v[f"Sd{i}_switches"]
         if not 0 <= n <= MAX_SWITCHES:
             raise SlaveCallError(f"Sd{i}_switches = {n} is not allowed: it must be in [0, {MAX_SWITCHES}]")
         switches = tuple((v[f"Sd{i}_t{m}"], v[f"Sd{i}_v{m}"]) for m in range(1, n + 1))
-        return StiffnessSchedule(initial=v[f"Sd{i}_initial"], switches=switches)
+        try:
+            return StiffnessSchedule(initial=v[f"Sd{i}_initial"], switches=switches)
+        except ControllerParameterError as err:
+            raise _in_fmu_terms(err, f"Sd{i}_{{}}") from err
 
-    return ControllerParameters(
-        joint1=JointGeometry(R=v["R1"], lmin=v["lmin1"], lmax=v["lmax1"], q_off=v["q_off1"]),
-        joint2=JointGeometry(R=v["R2"], lmin=v["lmin2"], lmax=v["lmax2"], q_off=v["q_off2"]),
-        P_max=v["P_max"],
-        k_hat_S=(v["k_hat_S1"], v["k_hat_S2"]),
-        Lambda=(v["Lambda1"], v["Lambda2"]),
-        K_d=(v["K_d1"], v["K_d2"]),
-        K_s=(v["K_s1"], v["K_s2"]),
-        Gamma=tuple(v[f"Gamma{j}"] for j in range(1, 9)),
-        pihat0=tuple(v[f"pihat0_{j}"] for j in range(1, 9)),
-        S_init=(v["S_init1"], v["S_init2"]),
-        T=v["T"],
-        t_start=t_start,
-        q_ref1=SinusoidReference(*(v[f"q1d_{f}"] for f in ("offset", "amplitude", "frequency", "phase"))),
-        q_ref2=SinusoidReference(*(v[f"q2d_{f}"] for f in ("offset", "amplitude", "frequency", "phase"))),
-        S_ref1=schedule(1),
-        S_ref2=schedule(2),
-        stiffness_source=v["stiffness_source"],
-        delay_compensation=v["delay_compensation"],
-        geom_predict=v["geom_predict"],
-        nu_clamp=v["nu_clamp"],
-        sd_feedforward=v["sd_feedforward"],
-        reference_source=v["reference_source"],
-    )
+    def joint(i: int) -> JointGeometry:
+        try:
+            return JointGeometry(R=v[f"R{i}"], lmin=v[f"lmin{i}"], lmax=v[f"lmax{i}"], q_off=v[f"q_off{i}"])
+        except ControllerParameterError as err:
+            raise _in_fmu_terms(err, f"{{}}{i}") from err
+
+    def sinusoid(i: int) -> SinusoidReference:
+        try:
+            return SinusoidReference(
+                *(v[f"q{i}d_{f}"] for f in ("offset", "amplitude", "frequency", "phase"))
+            )
+        except ControllerParameterError as err:
+            raise _in_fmu_terms(err, f"q{i}d_{{}}") from err
+
+    try:
+        return ControllerParameters(
+            joint1=joint(1),
+            joint2=joint(2),
+            P_max=v["P_max"],
+            k_hat_S=(v["k_hat_S1"], v["k_hat_S2"]),
+            Lambda=(v["Lambda1"], v["Lambda2"]),
+            K_d=(v["K_d1"], v["K_d2"]),
+            K_s=(v["K_s1"], v["K_s2"]),
+            Gamma=tuple(v[f"Gamma{j}"] for j in range(1, 9)),
+            pihat0=tuple(v[f"pihat0_{j}"] for j in range(1, 9)),
+            S_init=(v["S_init1"], v["S_init2"]),
+            T=v["T"],
+            t_start=t_start,
+            q_ref1=sinusoid(1),
+            q_ref2=sinusoid(2),
+            S_ref1=schedule(1),
+            S_ref2=schedule(2),
+            stiffness_source=v["stiffness_source"],
+            delay_compensation=v["delay_compensation"],
+            geom_predict=v["geom_predict"],
+            nu_clamp=v["nu_clamp"],
+            sd_feedforward=v["sd_feedforward"],
+            reference_source=v["reference_source"],
+        )
+    except ControllerParameterError as err:
+        raise _in_fmu_terms(err, "{}") from err
+
+
+#: unit of every Real parameter, for messages
+_UNITS = {name: unit for name, _, unit, _ in REAL_PARAMETERS}
+
+
+def _in_fmu_terms(err: ControllerParameterError, pattern: str) -> SlaveCallError:
+    """``err`` restated with the FMU's parameter name: ``pattern`` places the package's field name
+    (``"{}1"``: ``lmax`` of joint 1 is ``lmax1``); vector entries ``Lambda[0]`` become ``Lambda1``."""
+    entry = re.fullmatch(r"(\w+)\[(\d+)\]", err.name)
+    if entry is not None:
+        base, index = entry.group(1), int(entry.group(2)) + 1
+        name = f"pihat0_{index}" if base == "pihat0" else f"{base}{index}"
+        value = err.value
+    elif err.name in ("q_ref1", "q_ref2"):  # the range check of a whole sinusoid
+        j = err.name[-1]
+        name = f"q{j}d_offset ± q{j}d_amplitude"
+        value = (err.value.offset, err.value.amplitude)
+    else:
+        name, value = pattern.format(err.name), err.value
+    allowed = re.sub(r"\b(lmin|lmax) =", lambda m: pattern.format(m.group(1)) + " =", err.allowed)
+    unit = _UNITS.get(name)
+    shown = f"{value!r} {unit}" if unit and unit != "1" else repr(value)
+    reason = f"it {allowed}" if allowed.startswith("must") else allowed
+    return SlaveCallError(f"{name} = {shown} is not allowed: {reason}")
 
 
 class SoftArmController(SoftArmSlave):

@@ -10,7 +10,7 @@ import math
 from typing import Any
 
 from fmus.slave_base import SlaveCallError, SoftArmSlave
-from plant.actuator import check_joint_range, clip_pressure, pair_stiffness, pair_torque
+from plant.actuator import JointRangeError, check_joint_range, clip_pressure, pair_stiffness, pair_torque
 from plant.parameters import ArmParameters, MuscleParameters
 from plant.simulate import advance_state
 
@@ -123,7 +123,13 @@ class SoftArmPlant(SoftArmSlave):
         if not self.h_max > 0.0:
             raise SlaveCallError(f"h_max = {self.h_max!r} s is not allowed: it must be > 0")
         state = self.finite_inputs(INITIAL_STATE)
-        check_joint_range(state[:2], self.arm)
+        try:
+            check_joint_range(state[:2], self.arm)
+        except JointRangeError as err:
+            raise SlaveCallError(
+                f"initial state q{err.joint}_0 = {err.angle!r} rad is not allowed: it must lie in the "
+                f"joint's range [{err.q_lo:.6g}, {err.q_hi:.6g}] rad (muscle lengths in [lmin, lmax])"
+            ) from err
         self.clipping = [False] * 4
         self.applied = self._applied_pressures()
         self._publish(state)
@@ -137,9 +143,15 @@ class SoftArmPlant(SoftArmSlave):
     def step(self, current_time: float, step_size: float) -> None:
         self.applied = self._applied_pressures()
         tau_ext = self.finite_inputs(EXTERNAL_TORQUES)
-        x = advance_state(
-            (self.q1, self.q2, self.q1dot, self.q2dot), self.applied, tau_ext, step_size, self.h_max, self.arm
-        )
+        x0 = (self.q1, self.q2, self.q1dot, self.q2dot)
+        try:
+            x = advance_state(x0, self.applied, tau_ext, step_size, self.h_max, self.arm)
+        except (ArithmeticError, ValueError) as err:  # overflow, or a domain error of a non-finite state
+            raise SlaveCallError(
+                f"the arm cannot be integrated over [{current_time:.9g}, {current_time + step_size:.9g}] s "
+                f"({err}): state (q1, q2, q1dot, q2dot) = {x0} rad, rad/s, inputs tau_ext1, tau_ext2 = "
+                f"{tau_ext} N.m, pressures {self.applied} Pa; the torques must keep the state finite"
+            ) from err
         try:
             check_joint_range(x[:2], self.arm)
         except ValueError as err:

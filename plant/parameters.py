@@ -42,15 +42,18 @@ class MuscleParameters:
     R: float = 0.04
     q_off: float = 0.0
 
-    def validate(self, prefix: str = "") -> None:
-        """Raise :class:`PlantParameterError` for a non-physical value."""
+    def validate(self, joint: str = "") -> None:
+        """Raise :class:`PlantParameterError` for a non-physical value.
+
+        ``joint`` is appended to the names in the message (``"1"``: ``lmin1``, as the FMU calls it).
+        """
         for name in ("K", "lmax", "lmin", "R"):
-            _require_positive(prefix + name, getattr(self, name))
+            _require_positive(name + joint, getattr(self, name))
         if not math.isfinite(self.q_off):
-            raise PlantParameterError(f"{prefix}q_off = {self.q_off!r} is not allowed: it must be finite")
+            raise PlantParameterError(f"q_off{joint} = {self.q_off!r} is not allowed: it must be finite")
         if self.lmin >= self.lmax:
             raise PlantParameterError(
-                f"{prefix}lmin = {self.lmin!r} m is not allowed: it must be < {prefix}lmax = {self.lmax!r} m"
+                f"lmin{joint} = {self.lmin!r} m is not allowed: it must be < lmax{joint} = {self.lmax!r} m"
             )
 
     @property
@@ -109,8 +112,8 @@ class ArmParameters:
             _require_positive(name, getattr(self, name))
         if not (math.isfinite(self.g) and self.g >= 0.0):
             raise PlantParameterError(f"g = {self.g!r} is not allowed: it must be finite and >= 0")
-        self.joint1.validate("joint1.")
-        self.joint2.validate("joint2.")
+        self.joint1.validate("1")
+        self.joint2.validate("2")
 
     @property
     def muscles(self) -> tuple[MuscleParameters, MuscleParameters]:

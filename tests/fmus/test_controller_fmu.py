@@ -153,14 +153,18 @@ def test_reference_inputs_drive_the_controller(controller_fmu: Path, open_fmu) -
 @pytest.mark.parametrize(
     ("values", "needle"),
     [
-        ({"K_d1": 0.0}, "K_d[0]=0.0 is invalid: must be > 0"),
-        ({"Lambda2": -1.0}, "Lambda[1]=-1.0 is invalid: must be > 0"),
-        ({"Gamma3": 0.0}, "Gamma[2]=0.0 is invalid: must be > 0"),
-        ({"K_s1": -5.0}, "K_s[0]=-5.0 is invalid: must be > 0"),
-        ({"T": 0.0}, "T=0.0 is invalid: must be > 0"),
-        ({"stiffness_source": "magic"}, "stiffness_source='magic' is invalid: must be one of"),
-        ({"delay_compensation": "psychic"}, "delay_compensation='psychic' is invalid"),
-        ({"q1d_offset": 1.7}, "q_ref1="),
+        # every message names the FMU parameter the user set, with its unit, as the plant's do
+        ({"K_d1": 0.0}, "K_d1 = 0.0 N.s/rad is not allowed: it must be > 0"),
+        ({"Lambda2": -1.0}, "Lambda2 = -1.0 1/s is not allowed: it must be > 0"),
+        ({"Gamma3": 0.0}, "Gamma3 = 0.0 is not allowed: it must be > 0"),
+        ({"K_s1": -5.0}, "K_s1 = -5.0 1/s is not allowed: it must be > 0"),
+        ({"pihat0_8": math.nan}, "pihat0_8 = nan N is not allowed: it must be finite"),
+        ({"lmax2": 0.2}, "lmax2 = 0.2 m is not allowed: it must be > lmin2 = 0.225"),
+        ({"q2d_frequency": -0.1}, "q2d_frequency = -0.1 Hz is not allowed: it must be >= 0 Hz"),
+        ({"T": 0.0}, "T = 0.0 s is not allowed: it must be > 0"),
+        ({"stiffness_source": "magic"}, "stiffness_source = 'magic' is not allowed: it must be one of"),
+        ({"delay_compensation": "psychic"}, "delay_compensation = 'psychic' is not allowed"),
+        ({"q1d_offset": 1.7}, "q1d_offset ± q1d_amplitude = (1.7, 0.4) is not allowed: reference spans"),
         ({"Sd1_switches": 9}, "Sd1_switches = 9 is not allowed: it must be in [0, 4]"),
     ],
 )
@@ -176,7 +180,7 @@ def test_invalid_parameter_fails_initialization(controller_fmu: Path, open_fmu, 
 def test_reference_outside_range_names_the_range(controller_fmu: Path, open_fmu) -> None:
     fmu = open_fmu(controller_fmu)
     fmu.initialize(q2d_amplitude=1.0)
-    assert any("admissible range" in m and "q_ref2" in m for m in fmu.messages(FMI_ERROR))
+    assert any("admissible range" in m and "q2d_offset ± q2d_amplitude" in m for m in fmu.messages(FMI_ERROR))
 
 
 @pytest.mark.parametrize("value", [math.nan, math.inf])

@@ -135,11 +135,11 @@ def test_wrong_communication_point_is_refused(plant_fmu: Path, open_fmu) -> None
     ("name", "value", "needle"),
     [
         ("m1", -1.0, "m1 = -1.0 is not allowed: it must be finite and > 0"),
-        ("R2", 0.0, "joint2.R = 0.0 is not allowed"),
-        ("lmin1", 0.35, "joint1.lmin = 0.35 m is not allowed: it must be < joint1.lmax = 0.3 m"),
+        ("R2", 0.0, "R2 = 0.0 is not allowed"),
+        ("lmin1", 0.35, "lmin1 = 0.35 m is not allowed: it must be < lmax1 = 0.3 m"),
         ("P_max", -1.0, "P_max = -1.0 is not allowed"),
         ("h_max", 0.0, "h_max = 0.0 s is not allowed: it must be > 0"),
-        ("q1_0", 2.5, "joint 1 angle q1 = 2.5 rad left its admissible range [0, 1.875] rad"),
+        ("q1_0", 2.5, "q1_0 = 2.5 rad is not allowed: it must lie in the joint's range [0, 1.875]"),
     ],
 )
 def test_non_physical_parameter_fails_initialization(plant_fmu: Path, open_fmu, name, value, needle) -> None:
@@ -160,6 +160,19 @@ def test_non_finite_input_fails_the_step(plant_fmu: Path, open_fmu, value: float
     with pytest.raises(FMICallException, match="discard"):
         fmu.slave.doStep(1e-3, 1e-3)
     assert any(f"input tau_ext2 = {value!r} at t = 0.001 s" in m for m in fmu.messages(FMI_ERROR))
+
+
+def test_an_overflowing_torque_fails_the_step_naming_state_and_inputs(plant_fmu: Path, open_fmu) -> None:
+    fmu = open_fmu(plant_fmu)
+    fmu.initialize(**START)
+    fmu.set(tau_ext1=1e308)  # finite, but the accelerations overflow within the first RK4 stage
+    with pytest.raises(FMICallException, match="discard"):
+        fmu.slave.doStep(0.0, 1e-3)
+    errors = fmu.messages(FMI_ERROR)
+    assert any(
+        "the arm cannot be integrated over [0, 0.001] s" in m and "tau_ext1, tau_ext2 = (1e+308" in m
+        for m in errors
+    ), errors
 
 
 def test_out_of_range_pressure_is_clipped_and_warned_once_per_episode(plant_fmu: Path, open_fmu) -> None:

@@ -169,11 +169,11 @@ def test_substeps_cover_step_with_at_most_h_max() -> None:
         ({"l2": 0.0}, "l2 = 0.0"),
         ({"I1": float("nan")}, "I1 = nan"),
         ({"P_max": -5.0}, "P_max = -5.0"),
-        ({"joint1": MuscleParameters(K=0.0)}, "joint1.K = 0.0"),
-        ({"joint2": MuscleParameters(R=-0.04)}, "joint2.R = -0.04"),
+        ({"joint1": MuscleParameters(K=0.0)}, "K1 = 0.0"),
+        ({"joint2": MuscleParameters(R=-0.04)}, "R2 = -0.04"),
         (
             {"joint1": MuscleParameters(lmin=0.3, lmax=0.3)},
-            "joint1.lmin = 0.3 m is not allowed: it must be <",
+            "lmin1 = 0.3 m is not allowed: it must be < lmax1",
         ),
     ],
 )
