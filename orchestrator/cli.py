@@ -26,6 +26,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (OrchestratorError, AcceptanceError) as exc:
         print(f"softarm {args.command}: {exc}", file=sys.stderr)
         return EXIT_FAILED
+    except OSError as exc:  # a path that cannot be read or written: the message names it
+        print(f"softarm {args.command}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print(f"softarm {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

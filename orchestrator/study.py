@@ -114,6 +114,8 @@ def load_scenario(spec: str | Path | None, fmu_dir: Path) -> tuple[System, str]:
     if name in scenario_names():
         return load_system(SCENARIO_DIR / f"{name}.toml", placeholders), name
     path = Path(name)
+    if path.suffix in (".ssp", ".toml") and not path.is_file():
+        raise StudyError(f"no scenario {name!r}: the file {path.resolve()} does not exist")
     if path.suffix == ".ssp":
         from orchestrator.ssp import load_ssp
 
