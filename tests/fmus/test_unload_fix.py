@@ -10,6 +10,7 @@ from __future__ import annotations
 import struct
 import sys
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -86,11 +87,16 @@ def test_fmpy_exit_touches_freed_memory_only_without_the_repair(
 ) -> None:
     broken = unrepair_fmu(plant_fmu, tmp_path / "Unrepaired.fmu")
     runs = {}
-    for name, fmu in (("repaired", plant_fmu), ("unrepaired", broken)):
+
+    def run(name: str, fmu: Path) -> None:
         log = tmp_path / f"{name}.valgrind"
         proc = memcheck.run([sys.executable, "-c", FMPY_CYCLES, str(fmu)], log)
         assert proc.stdout.strip() == "done", proc.stderr[-2000:]
         runs[name] = memcheck.freed_memory_reports(log)
+
+    with ThreadPoolExecutor(2) as pool:  # two valgrind processes, one per core
+        for job in [pool.submit(run, "repaired", plant_fmu), pool.submit(run, "unrepaired", broken)]:
+            job.result()
     assert runs["repaired"] == []
     # the check can fail: valgrind sees the second release of the freed control block
     assert any("finalizePythonInterpreter" in r and "size 128 free'd" in r for r in runs["unrepaired"]), runs

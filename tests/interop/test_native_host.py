@@ -12,6 +12,7 @@ import re
 import shutil
 import signal
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -74,15 +75,18 @@ def test_native_host_exit_touches_freed_memory_only_without_the_repair(
     """valgrind on the C host: pythonfmu 0.7's exit-time double release, and its repair (fmus.unload_fix)."""
     broken = fmu_info_factory(unrepair_fmu(plant_info.path, tmp_path / "SoftArmPlant.fmu"))
     reports = {}
-    for name, info in (("repaired", plant_info), ("unrepaired", broken)):
+
+    def run(name: str, info) -> None:
         log = tmp_path / f"{name}.valgrind"
         plan = plant_plan(make_plan, info, n_steps=20)
-        run = native_host.run(
-            plan, tmp_path / name, runner=lambda argv, env, log=log: memcheck.run(argv, log, env)
-        )
-        assert run.returncode == 0, run.stderr
-        assert run.data is not None and run.data.shape == (21, 1 + len(PLANT_OUTPUTS))
+        result = native_host.run(plan, tmp_path / name, runner=lambda argv, env: memcheck.run(argv, log, env))
+        assert result.returncode == 0, result.stderr
+        assert result.data is not None and result.data.shape == (21, 1 + len(PLANT_OUTPUTS))
         reports[name] = memcheck.freed_memory_reports(log)
+
+    with ThreadPoolExecutor(2) as pool:  # two valgrind processes, one per core
+        for job in [pool.submit(run, "repaired", plant_info), pool.submit(run, "unrepaired", broken)]:
+            job.result()
     assert reports["repaired"] == []
     assert any("finalizePythonInterpreter" in r for r in reports["unrepaired"]), reports  # the check can fail
 
