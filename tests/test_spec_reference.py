@@ -853,3 +853,26 @@ def test_open_loop_rk4_converged_against_dop853() -> None:
     # S10.1 item 10 requires "accurate to ~1e-8 rad over one interval"; over 3000 intervals the global
     # error of a converged RK4 stays below 1e-6 rad (observed ~1e-8 .. 1e-7).
     assert np.all(err_h[:2] <= 1e-6)
+
+
+def test_project_plant_open_loop_matches_the_reference_plant() -> None:
+    """The project's plant (``plant.simulate``, the math inside SoftArmPlant.fmu) against this module's
+    plant, both RK4 at 1 ms with constant pressures for 3 s (the issue-2 review check, 1e-9 rad)."""
+    from plant.parameters import ArmParameters
+    from plant.simulate import advance_state
+
+    P = (2.6e5, 1.4e5, 1.8e5, 1.2e5)  # Pa, inside [0, P_max]
+    x0 = (0.85, 1.2, 0.5, -0.8)
+    h, n = 1.0e-3, 3000
+    reference = integrate_rk4(x0, P, h, n)
+    arm = ArmParameters()
+    ours = np.empty_like(reference)
+    ours[0] = x = x0
+    for k in range(n):
+        x = advance_state(x, P, (0.0, 0.0), h, h, arm)
+        ours[k + 1] = x
+    assert np.ptp(reference[:, :2], axis=0).min() > 0.05  # the arm swings: not a comparison of constants
+    # two independent codings of the same equations and the same RK4: they differ only by the order of
+    # float operations, far below the 1e-9 rad the review asks for
+    np.testing.assert_allclose(ours[:, :2], reference[:, :2], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ours[:, 2:], reference[:, 2:], rtol=0, atol=1e-8)  # rad/s
