@@ -25,10 +25,20 @@ __all__ = [
 ]
 
 
-def did_you_mean(name: str, candidates: Iterable[str]) -> str:
-    """A `` (did you mean 'x', 'y'?)`` suffix naming the closest candidates, or an empty string."""
-    close = difflib.get_close_matches(name, list(candidates), n=3)
-    return f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
+def did_you_mean(name: str, candidates: Iterable[str], listing: str | None = None, shown: int = 12) -> str:
+    """A `` (did you mean 'x', 'y'?)`` suffix naming the closest candidates.
+
+    Without a close candidate: an empty string, or with ``listing`` (e.g. ``"its inputs"``) a
+    `` (its inputs: 'a', 'b', ...)`` suffix naming up to ``shown`` of them.
+    """
+    names = list(candidates)
+    close = difflib.get_close_matches(name, names, n=3)
+    if close:
+        return f" (did you mean {', '.join(repr(c) for c in close)}?)"
+    if listing is None or not names:
+        return ""
+    more = f", ... {len(names) - shown} more" if len(names) > shown else ""
+    return f" ({listing}: {', '.join(repr(c) for c in sorted(names)[:shown])}{more})"
 
 
 class OrchestratorError(Exception):

@@ -104,16 +104,22 @@ def resolve(system: System, slaves: Mapping[str, Slave]) -> Wiring:
                     f"'{fname}'{did_you_mean(fname, slaves[c.name].variables)}"
                 )
 
-    def port(inst: str, name: str, what: str) -> Port | None:
+    def port(inst: str, name: str, what: str, causality: str | None = None) -> Port | None:
         if inst not in comps:
             problems.append(f"{what}: unknown instance '{inst}'{did_you_mean(inst, comps)}")
             return None
         comp, slave = comps[inst], slaves[inst]
         fname = comp.fmu_name(name)
         if fname not in slave.variables:
+            # suggest names of the causality this end needs (an output for a source, an input for a target)
+            fitting = [
+                _contract(comp, n)
+                for n, v in slave.variables.items()
+                if causality is None or v.causality == causality
+            ]
+            listing = "its variables" if causality is None else f"its {causality}s"
             problems.append(
-                f"{what}: instance '{inst}' has no variable '{name}'"
-                f"{did_you_mean(name, _contract_names(comp, slave))}"
+                f"{what}: instance '{inst}' has no variable '{name}'{did_you_mean(name, fitting, listing)}"
             )
             return None
         return Port(inst, name, fname, slave.variables[fname])
@@ -122,8 +128,8 @@ def resolve(system: System, slaves: Mapping[str, Slave]) -> Wiring:
     driven: dict[tuple[str, str], list[str]] = {}
     for conn in system.connections:
         what = f"connection {conn}"
-        src = port(conn.source, conn.source_var, what)
-        dst = port(conn.target, conn.target_var, what)
+        src = port(conn.source, conn.source_var, what, "output")
+        dst = port(conn.target, conn.target_var, what, "input")
         if src is None or dst is None:
             continue
         ok = True

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fmus.unload_fix import patch_unload_hook
 from orchestrator.errors import FMULoadError, SimulationError
 from orchestrator.master import simulate
 from orchestrator.slaves import FMUSlave, FunctionSlave
@@ -82,7 +83,11 @@ def test_missing_or_broken_file(tmp_path):
 
 @pytest.fixture(scope="module")
 def echo_fmus(tmp_path_factory) -> tuple[Path, Path]:
-    """(as built by pythonfmu, post-processed with InitialUnknowns, units and dependencies)."""
+    """(as built by pythonfmu, post-processed with InitialUnknowns, units and dependencies).
+
+    Both get the build's exit-time repair of the pythonfmu binary (fmus.unload_fix): without it the
+    test session itself may abort at exit ("corrupted double-linked list").
+    """
     root = tmp_path_factory.mktemp("echo")
     (root / "echo_fmu.py").write_text(ECHO)
     subprocess.run(
@@ -91,14 +96,17 @@ def echo_fmus(tmp_path_factory) -> tuple[Path, Path]:
         check=True,
         capture_output=True,
     )
-    raw = root / "out" / "Echo.fmu"
-    fixed = root / "EchoFixed.fmu"
-    with zipfile.ZipFile(raw) as src, zipfile.ZipFile(fixed, "w", zipfile.ZIP_DEFLATED) as dst:
-        for item in src.infolist():
-            data = src.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                data = _post_process(data)
-            dst.writestr(item, data)
+    built = root / "out" / "Echo.fmu"
+    raw, fixed = root / "EchoRaw.fmu", root / "EchoFixed.fmu"
+    for dest, post_process in ((raw, False), (fixed, True)):
+        with zipfile.ZipFile(built) as src, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as dst:
+            for item in src.infolist():
+                data = src.read(item.filename)
+                if item.filename == "modelDescription.xml" and post_process:
+                    data = _post_process(data)
+                elif item.filename.startswith("binaries/linux64/"):
+                    data, _ = patch_unload_hook(data, item.filename)
+                dst.writestr(item, data)
     return raw, fixed
 
 
