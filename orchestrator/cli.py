@@ -160,6 +160,7 @@ def _run(args: argparse.Namespace) -> int:
     # every folder cleared (and checked writable) before the first run: a failure leaves no older files
     for _, _, out in runs:
         prepare_output_folder(out)
+    _print_unconnected(system)
     # the reference run first: run A's figures then include the q^A - q^B figure
     for run_system, run_label, out in reversed(runs):
         print(
@@ -192,6 +193,16 @@ def _run(args: argparse.Namespace) -> int:
 
 #: FMU log lines printed after a run (all of them are in metadata.json)
 _MESSAGES_SHOWN = 10
+
+
+def _print_unconnected(system: object) -> None:
+    """One line naming the inputs that no connection drives (held at their start values)."""
+    from orchestrator.study import unconnected_inputs
+
+    names = [f"{inst}.{name}" for inst, held in unconnected_inputs(system).items() for name in held]
+    if names:
+        listed = ", ".join(names[:_MESSAGES_SHOWN]) + (", ..." if len(names) > _MESSAGES_SHOWN else "")
+        print(f"  {len(names)} input(s) not connected, held at their start values: {listed}", file=sys.stderr)
 
 
 def _print_messages(messages: Sequence[str], out: Path) -> None:

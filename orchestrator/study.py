@@ -335,6 +335,7 @@ def run_metadata(
         "wall_time_s": wall,
         "stepping_wall_time_s": results.wall_time,
         "fmus": {c.name: fmu_identity(Path(c.fmu)) for c in system.components if c.fmu is not None},
+        "unconnected_inputs": unconnected_inputs(system),
         "system": system_to_dict(system),
         "exchange": "written" if exchange_error is None else f"not written: {exchange_error}",
         "versions": versions(),
@@ -354,6 +355,35 @@ def fmu_identity(path: Path) -> dict[str, Any]:
         "generation_tool": md.generationTool,
         "fmi_version": md.fmiVersion,
     }
+
+
+def unconnected_inputs(system: System) -> dict[str, dict[str, str | None]]:
+    """The inputs no connection drives, per instance, with the start value they are held at.
+
+    Legal in FMI, and often intended (a disturbance input left at 0, references the controller makes
+    itself), but a forgotten measurement wire shows here.
+
+    Returns
+    -------
+    dict
+        ``{instance: {FMU variable name: start value as written in the model description}}``.
+    """
+    import fmpy
+
+    driven = {(c.target, system.component(c.target).fmu_name(c.target_var)) for c in system.connections}
+    held: dict[str, dict[str, str | None]] = {}
+    for comp in system.components:
+        if comp.fmu is None or not Path(comp.fmu).is_file():
+            continue
+        md = fmpy.read_model_description(str(comp.fmu), validate=False)
+        inputs = {
+            v.name: None if v.start is None else str(v.start)
+            for v in md.modelVariables
+            if v.causality == "input" and (comp.name, v.name) not in driven
+        }
+        if inputs:
+            held[comp.name] = inputs
+    return held
 
 
 def versions() -> dict[str, str]:

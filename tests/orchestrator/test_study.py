@@ -206,3 +206,19 @@ def test_a_failed_run_leaves_no_older_results_and_verify_says_it_failed(
     assert main(["verify", str(out / COMPANION_DIR)]) == 1
     err = capsys.readouterr().err
     assert "did not finish" in err and "m1 = -1.0 is not allowed" in err
+
+
+def test_unconnected_inputs_are_listed_with_their_start_values(plant_fmu: Path, controller_fmu: Path) -> None:
+    import dataclasses
+
+    from orchestrator.study import unconnected_inputs
+
+    system, _ = load_scenario("default", plant_fmu.parent)
+    held = unconnected_inputs(system)
+    assert held["plant"] == {"tau_ext1": "0", "tau_ext2": "0"}  # no disturbance in run A
+    assert "q1" not in held["controller"] and held["controller"]["S1_ref"] == "8"  # built-in references
+    # a forgotten measurement wire shows up
+    forgotten = dataclasses.replace(
+        system, connections=tuple(c for c in system.connections if str(c) != "plant.q1 -> controller.q1")
+    )
+    assert set(unconnected_inputs(forgotten)["controller"]) - set(held["controller"]) == {"q1"}
