@@ -225,7 +225,9 @@ class StiffnessSchedule:
             _finite(f"switches[{i}].t_switch", t)
             _positive(f"switches[{i}].value", v)
             if i and t < sw[i - 1][0]:
-                raise _fail("switches", self.switches, "switch times must be non-decreasing")
+                raise _fail(
+                    f"switches[{i}].t_switch", t, f"must be >= the previous switch time {sw[i - 1][0]!r} s"
+                )
         object.__setattr__(self, "switches", sw)
 
     def switch_indices(self, T: float, t_start: float = 0.0) -> tuple[tuple[int, float], ...]:

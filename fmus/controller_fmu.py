@@ -300,7 +300,11 @@ def _in_fmu_terms(err: ControllerParameterError, pattern: str) -> SlaveCallError
     """``err`` restated with the FMU's parameter name: ``pattern`` places the package's field name
     (``"{}1"``: ``lmax`` of joint 1 is ``lmax1``); vector entries ``Lambda[0]`` become ``Lambda1``."""
     entry = re.fullmatch(r"(\w+)\[(\d+)\]", err.name)
-    if entry is not None:
+    switch = re.fullmatch(r"switches\[(\d+)\]\.(t_switch|value)", err.name)
+    if switch is not None:  # entry m of a stiffness schedule: Sd<j>_t<m+1> / Sd<j>_v<m+1>
+        field = "t" if switch.group(2) == "t_switch" else "v"
+        name, value = pattern.format(f"{field}{int(switch.group(1)) + 1}"), err.value
+    elif entry is not None:
         base, index = entry.group(1), int(entry.group(2)) + 1
         name = f"pihat0_{index}" if base == "pihat0" else f"{base}{index}"
         value = err.value

@@ -59,7 +59,10 @@ def patch_unload_hook(image: bytes, name: str = "library") -> tuple[bytes, bool]
         If the image is not a 64-bit little-endian x86-64 ELF file with a symbol table, has no
         ``onLibraryUnload``, or that function is not the expected tail call.
     """
-    offset, size = _function_location(image, UNLOAD_HOOK, name)
+    try:
+        offset, size = _function_location(image, UNLOAD_HOOK, name)
+    except (IndexError, ValueError, struct.error) as exc:  # a truncated or malformed image
+        raise BinaryPatchError(f"{name}: not a readable ELF shared library ({exc})") from exc
     body = image[offset : offset + size]
     start = len(_ENDBR64) if body.startswith(_ENDBR64) else 0
     jump = body[start : start + len(_RET_PADDED)]
@@ -86,14 +89,15 @@ def _function_location(image: bytes, symbol: str, name: str) -> tuple[int, int]:
     sections = [
         struct.unpack_from("<IIQQQQIIQQ", image, section_table + i * entry_size) for i in range(count)
     ]
+    wanted = symbol.encode()
     for _, kind, _, _, sym_offset, sym_size, strtab_index, _, _, sym_entry in sections:
-        if kind != _SHT_SYMTAB:
+        if kind != _SHT_SYMTAB or sym_entry <= 0:
             continue
         strtab_offset = sections[strtab_index][4]
         for pos in range(sym_offset, sym_offset + sym_size, sym_entry):
             st_name, _, _, st_shndx, st_value, st_size = struct.unpack_from("<IBBHQQ", image, pos)
             end = image.index(b"\0", strtab_offset + st_name)
-            if image[strtab_offset + st_name : end].decode() != symbol:
+            if image[strtab_offset + st_name : end] != wanted:
                 continue
             _, _, _, sh_addr, sh_offset, *_ = sections[st_shndx]
             return sh_offset + st_value - sh_addr, st_size

@@ -157,8 +157,11 @@ def _run(args: argparse.Namespace) -> int:
             twin.scenario if twin.directory == twin.scenario else f"{twin.scenario} ({twin.directory})"
         )
         runs.append((companion, twin_label, args.out / twin.directory))
-    # every folder cleared (and checked writable) before the first run: a failure leaves no older files
-    for _, _, out in runs:
+    # every folder cleared (and checked writable) before the first run: a failure leaves no older files;
+    # so is every companion folder this run does not write, which an older run's figures would use
+    written = {out for _, _, out in runs}
+    stale = [args.out / c.directory for c in COMPANIONS.values() if (args.out / c.directory).is_dir()]
+    for out in [*written, *(folder for folder in stale if folder not in written)]:
         prepare_output_folder(out)
     _print_unconnected(system)
     # the reference run first: run A's figures then include the q^A - q^B figure

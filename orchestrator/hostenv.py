@@ -59,7 +59,6 @@ __all__ = [
 REQUIRED_MODULES = ("numpy", "pythonfmu")
 
 
-
 class HostEnvironmentError(RuntimeError):
     """This interpreter cannot serve a native FMI host (no shared libpython, a module is missing)."""
 

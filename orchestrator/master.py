@@ -88,28 +88,35 @@ class _DeferredInterrupt:
     Python raises ``KeyboardInterrupt`` wherever the main thread happens to be, and during a
     co-simulation that is mostly inside an FMU's own Python code (pythonfmu, in this process). An
     exception there reaches pythonfmu's C++ layer, which corrupts the heap: the process then segfaults.
-    So while stepping, SIGINT only sets :attr:`requested`; the loop stops at the next communication
-    point. A second Ctrl-C falls back to the previous handler (an FMU that never returns can still be
-    interrupted). Outside the main thread no handler can be installed and Ctrl-C behaves as usual.
+    So while the master runs, SIGINT only sets :attr:`requested`; the loop stops at the next
+    communication point. A second Ctrl-C raises ``KeyboardInterrupt`` at once, wherever that lands (an
+    FMU that never returns can still be stopped; a step it interrupts is reported as interrupted).
+
+    The handler is installed only over Python's own default one, in the main thread: a process that
+    ignores SIGINT (``nohup``) or a host application with its own handler keeps its behaviour.
     """
 
     def __init__(self) -> None:
         self.requested = False
-        self._previous: object = None
+        self._installed = False
 
     def __enter__(self) -> _DeferredInterrupt:
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._note)
+        if (
+            threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        ):
+            signal.signal(signal.SIGINT, self._note)
+            self._installed = True
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-            self._previous = None
+        if self._installed:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+            self._installed = False
 
     def _note(self, signum: int, frame: object) -> None:
-        if self.requested and callable(self._previous):
-            self._previous(signum, frame)  # second Ctrl-C
+        if self.requested:
+            signal.default_int_handler(signum, frame)  # second Ctrl-C: raises KeyboardInterrupt
         self.requested = True
 
 
@@ -377,49 +384,49 @@ class _Run:
         started: list[Slave] = []
         error: SimulationError | None = None
         wall = _time.perf_counter()
-        try:
-            with _DeferredInterrupt() as interrupt:
+        with _DeferredInterrupt() as interrupt:  # over teardown too: Ctrl-C there must not hit an FMU
+            try:
                 self._initialize(started)
-                for k in range(n):
+                for k in range(n + 1):
                     if interrupt.requested:
                         raise KeyboardInterrupt
                     t = t0 + k * h
-                    if k % every:
+                    if k == n:
+                        sweep(exp.time(n), h, rows, True)
+                        rows += 1
+                    elif k % every:
                         sweep(t, h, -1, False)
                     else:
                         sweep(t, h, rows, False)
                         rows += 1
-                    if progress is not None and k % progress_every == 0:
-                        progress(k, n, t)
-                k = n
-                sweep(exp.time(n), h, rows, True)
-                rows += 1
-                if progress is not None:
-                    progress(n, n, exp.time(n))
-        except _StepError as f:
-            error = SimulationError(
-                f.message,
-                instance=self.order[f.index],
-                call=f.call,
-                time=f.t,
-                log=[str(m) for m in list(self.slaves[f.index].log)[-_LOG_LINES:]],
-            )
-        except KeyboardInterrupt:
-            error = SimulationInterruptedError(
-                f"interrupted by the user at t = {exp.time(k):.9g} s (last completed communication point)"
-            )
-        finally:
-            wall = _time.perf_counter() - wall
-            terminate = error is None or isinstance(error, SimulationInterruptedError)
-            teardown_error = _teardown(started, terminate)
-            error = error or teardown_error
+                    if progress is not None and (k % progress_every == 0 or k == n):
+                        progress(k, n, exp.time(k))
+            except _StepError as f:
+                error = SimulationError(
+                    f.message,
+                    instance=self.order[f.index],
+                    call=f.call,
+                    time=f.t,
+                    log=[str(m) for m in list(self.slaves[f.index].log)[-_LOG_LINES:]],
+                )
+                if interrupt.requested:  # a second Ctrl-C stopped that step: say so
+                    error = SimulationInterruptedError(
+                        f"interrupted by the user during step {k} at t = {f.t:.9g} s ({f.message})"
+                    )
+            except KeyboardInterrupt:
+                error = SimulationInterruptedError(
+                    f"interrupted by the user at t = {exp.time(k):.9g} s (last completed communication point)"
+                )
+            finally:
+                wall = _time.perf_counter() - wall
+                terminate = error is None or isinstance(error, SimulationInterruptedError)
+                teardown_error = _teardown(started, terminate)
+                error = error or teardown_error
         if error is None:
             status = "ok"
         else:
             status = "interrupted" if isinstance(error, SimulationInterruptedError) else "error"
-        messages = tuple(
-            str(m) for slave in self.slaves for m in slave.log if m.status in _REPORTED_STATUSES
-        )
+        messages = tuple(line for slave in self.slaves for line in _warnings(slave))
         result = Results(
             self.columns, self.units, self._table(rows), status, error, exp.time(k), wall, messages
         )
@@ -434,6 +441,18 @@ class _Run:
         for group, source in (("before", self.y_before), ("after", self.y_after), ("input", self.u_rows)):
             data[:, self.cols[group]] = source[:rows][:, self.idx[group]]
         return data
+
+
+def _warnings(slave: Slave) -> list[str]:
+    """The warnings and errors ``slave`` logged: all that an FMU slave kept, else those still in its log."""
+    kept = getattr(slave, "warnings", None)
+    if kept is None:
+        return [str(m) for m in slave.log if m.status in _REPORTED_STATUSES]
+    lines = [str(m) for m in kept]
+    dropped = getattr(slave, "warnings_dropped", 0)
+    if dropped:
+        lines.append(f"[WARNING] {slave.name}: {dropped} more warning(s) or error(s) not kept")
+    return lines
 
 
 def _teardown(started: list[Slave], terminate: bool) -> SimulationError | None:

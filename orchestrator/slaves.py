@@ -36,6 +36,7 @@ from orchestrator.system import Value
 __all__ = ["FMUSlave", "FunctionSlave", "LogMessage", "Slave", "Variable", "inspect_fmu"]
 
 _STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
+MAX_WARNINGS = 1000  # warnings or worse kept per instance and run
 _OK_OR_WARNING = 1  # fmi2Warning: any larger status stops the run (discard included: no step retries)
 
 
@@ -286,6 +287,9 @@ class FMUSlave:
         }
         self._logging_on = logging_on
         self.log: deque[LogMessage] = deque(maxlen=max_log)
+        #: every warning or worse, apart from :attr:`log` (where chatty INFO lines would push them out)
+        self.warnings: list[LogMessage] = []
+        self.warnings_dropped = 0  # beyond MAX_WARNINGS
         self._fmu: Any = None
         self._unzip: Path | None = None
         self._fatal = False
@@ -357,14 +361,18 @@ class FMUSlave:
         def logger(env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
             with contextlib.suppress(Exception):  # never let an exception cross the C boundary
                 label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-                self.log.append(
-                    LogMessage(
-                        (instance or b"").decode(errors="replace"),
-                        label,
-                        (category or b"").decode(errors="replace"),
-                        (message or b"").decode(errors="replace").rstrip(),
-                    )
+                entry = LogMessage(
+                    (instance or b"").decode(errors="replace"),
+                    label,
+                    (category or b"").decode(errors="replace"),
+                    (message or b"").decode(errors="replace").rstrip(),
                 )
+                self.log.append(entry)
+                if status >= 1:  # warning, discard, error, fatal, pending
+                    if len(self.warnings) < MAX_WARNINGS:
+                        self.warnings.append(entry)
+                    else:
+                        self.warnings_dropped += 1
 
         # fmpy's native logger proxy (fmpy.logging.addLoggerProxy) would expand printf-style arguments,
         # but it keeps one target per process: with two FMUs every message reaches the last registered

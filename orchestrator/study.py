@@ -269,12 +269,14 @@ def prepare_output_folder(out_dir: Path) -> None:
     """Create ``out_dir`` if needed and remove the files an earlier run left in it (:data:`RUN_FILES`).
 
     Done before a run starts, so that a folder that cannot be written fails at once, not after the
-    simulation, and a run that fails leaves only its own files, never a mix with an older run's.
+    simulation, and a run that fails leaves only its own files, never a mix with an older run's. Files
+    with these names that softarm did not write (no softarm ``metadata.json`` beside them) are not
+    touched: the folder is refused instead.
 
     Raises
     ------
     StudyError
-        ``out_dir`` cannot be created or written.
+        ``out_dir`` cannot be created or written, or holds result-like files of another program.
     """
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -282,27 +284,51 @@ def prepare_output_folder(out_dir: Path) -> None:
         raise StudyError(f"output folder {out_dir} cannot be created: {exc.strerror or exc}") from exc
     if not os.access(out_dir, os.W_OK | os.X_OK):
         raise StudyError(f"output folder {out_dir} is not writable")
-    for name in RUN_FILES:
-        (out_dir / name).unlink(missing_ok=True)
+    present = [name for name in RUN_FILES if (out_dir / name).exists()]
+    if not present:
+        return
+    try:
+        meta = read_metadata(out_dir)
+    except StudyError:
+        meta = None
+    if meta is None or not {"scenario", "system", "fmus"} <= set(meta):
+        raise StudyError(
+            f"output folder {out_dir} holds {', '.join(present)} but no softarm metadata.json: "
+            "softarm did not write them and will not overwrite them; choose another folder"
+        )
+    for name in present:
+        (out_dir / name).unlink()
+
+
+def companion_of(directory: Path) -> Companion | None:
+    """The companion run of the scenario recorded in ``directory``'s metadata.json (None: none)."""
+    meta = read_metadata(directory)
+    return None if meta is None else COMPANIONS.get(str(meta.get("scenario")))
+
+
+def _finished(directory: Path) -> bool:
+    meta = read_metadata(directory) if (directory / EXCHANGE_NAME).is_file() else None
+    return meta is not None and meta.get("status") == "ok"
 
 
 def draw_figures(directory: Path) -> list[Path]:
-    """(Re)draw the figures of a result folder; with a companion run beside it, also ``q^A - q^B``."""
+    """(Re)draw the figures of a result folder; with its scenario's finished companion run beside it,
+    also ``q^A - q^B``."""
     from controller.parameters import true_pi_new
     from orchestrator.figures import draw_all
 
+    directory = Path(directory)
     run = read_exchange(directory)
-    for companion in COMPANIONS.values():
-        folder = Path(directory) / companion.directory
-        if (folder / EXCHANGE_NAME).is_file():
-            return draw_all(
-                run,
-                Path(directory),
-                pi_true=true_pi_new(),
-                run_b=read_exchange(folder),
-                comparison=companion.figure,
-            )
-    return draw_all(run, Path(directory), pi_true=true_pi_new())
+    companion = companion_of(directory)
+    if companion is not None and _finished(directory / companion.directory):
+        return draw_all(
+            run,
+            directory,
+            pi_true=true_pi_new(),
+            run_b=read_exchange(directory / companion.directory),
+            comparison=companion.figure,
+        )
+    return draw_all(run, directory, pi_true=true_pi_new())
 
 
 def run_metadata(
@@ -426,10 +452,12 @@ def verify(directory: Path, system: System | None = None) -> list:
     meta = read_metadata(directory)
     if meta is not None and meta.get("status") != "ok":
         error = meta.get("error") or {}
+        last = meta.get("last_row_time")
+        rows = "it recorded no row" if last is None else f"its rows end at t = {last} s"
         raise StudyError(
             f"the run in {directory} did not finish (status {meta.get('status')!r}: "
-            f"{error.get('message', 'no message')}); its rows end at t = {meta.get('last_row_time')} s "
-            f"of {meta.get('stop')} s, and AC1-AC10 need the whole run"
+            f"{error.get('message', 'no message')}); {rows} of {meta.get('stop')} s, and AC1-AC10 "
+            "need the whole run"
         )
     if system is None and meta is not None:
         from orchestrator.system import system_from_dict
@@ -441,7 +469,14 @@ def verify(directory: Path, system: System | None = None) -> list:
     if not (directory / EXCHANGE_NAME).is_file():
         raise StudyError(f"{directory} holds no {EXCHANGE_NAME} (run `softarm run --out {directory}` first)")
     run_a = load_exchange_csv(directory / EXCHANGE_NAME)
-    companion = directory / COMPANION_DIR / EXCHANGE_NAME
-    run_b = load_exchange_csv(companion) if companion.is_file() else None
+    # run B of AC7 is the default study's constant-stiffness run, and only a finished one (a folder
+    # without metadata.json, e.g. exchange files from another tool, is taken as it is)
+    run_b_dir = directory / COMPANION_DIR
+    if meta is None:
+        use_b = (run_b_dir / EXCHANGE_NAME).is_file()
+    else:
+        companion = COMPANIONS.get(str(meta.get("scenario")))
+        use_b = companion is not None and companion.directory == COMPANION_DIR and _finished(run_b_dir)
+    run_b = load_exchange_csv(run_b_dir / EXCHANGE_NAME) if use_b else None
     params = controller_parameters(system) if system is not None else None
     return run_checks(run_a, run_b, params=params)

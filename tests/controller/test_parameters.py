@@ -103,7 +103,10 @@ def test_input_references_skip_the_builtin_range_check() -> None:
         (lambda: JointGeometry(lmin=0.3, lmax=0.3), r"lmax=0\.3 is invalid: must be > lmin = 0\.3"),
         (lambda: SinusoidReference(0.8, 0.1, -1.0), r"frequency=-1\.0 is invalid: must be >= 0 Hz"),
         (lambda: StiffnessSchedule(0.0), r"initial=0\.0 is invalid: must be > 0"),
-        (lambda: StiffnessSchedule(5.0, ((2.0, 6.0), (1.0, 7.0))), r"switch times must be non-decreasing"),
+        (
+            lambda: StiffnessSchedule(5.0, ((2.0, 6.0), (1.0, 7.0))),
+            r"switches\[1\]\.t_switch=1\.0 is invalid: must be >= the previous switch time 2\.0 s",
+        ),
         (
             lambda: StiffnessSchedule(5.0, ((2.0, -6.0),)),
             r"switches\[0\]\.value=-6\.0 is invalid: must be > 0",

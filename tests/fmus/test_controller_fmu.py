@@ -166,6 +166,8 @@ def test_reference_inputs_drive_the_controller(controller_fmu: Path, open_fmu) -
         ({"delay_compensation": "psychic"}, "delay_compensation = 'psychic' is not allowed"),
         ({"q1d_offset": 1.7}, "q1d_offset ± q1d_amplitude = (1.7, 0.4) is not allowed: reference spans"),
         ({"Sd1_switches": 9}, "Sd1_switches = 9 is not allowed: it must be in [0, 4]"),
+        ({"Sd1_v1": -1.0}, "Sd1_v1 = -1.0 N.m/rad is not allowed: it must be > 0"),
+        ({"Sd2_t2": 1.0}, "Sd2_t2 = 1.0 s is not allowed: it must be >= the previous switch time 15.0 s"),
     ],
 )
 def test_invalid_parameter_fails_initialization(controller_fmu: Path, open_fmu, values, needle) -> None:

@@ -31,10 +31,18 @@ def test_get_real_and_get_integer_equal_pythonfmus_getters(cls) -> None:
     slave.do_step(0.0, 1e-3)
     for kind, get in ((Real, slave.get_real), (Integer, slave.get_integer)):
         vrs = vrs_of(slave, kind)
+        if not vrs:  # the plant has no Integer variable
+            continue
+        # distinct values in every variable, so that a swapped value reference cannot pass unseen
+        for n, vr in enumerate(vrs):
+            setattr(slave, slave.vars[vr].local_name, 0.5 + n if kind is Real else n + 1)
         expected = [slave.vars[vr].getter() for vr in vrs]
+        assert len(set(expected)) == len(vrs)
         assert get(vrs) == expected  # identity: the same attributes, read two ways
         assert get(vrs[::-1]) == expected[::-1]  # a second, differently ordered request
         assert get(vrs) == expected  # served from the cache
+        setattr(slave, slave.vars[vrs[0]].local_name, -7.25 if kind is Real else -7)
+        assert get(vrs)[0] == slave.vars[vrs[0]].getter()  # the cache holds names, never values
 
 
 def test_set_real_writes_the_named_inputs_and_a_later_request_sees_them() -> None:

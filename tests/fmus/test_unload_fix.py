@@ -70,6 +70,8 @@ def test_repair_refuses_a_binary_it_was_not_written_for() -> None:
     image = SHIPPED.read_bytes()
     with pytest.raises(BinaryPatchError, match="not a 64-bit little-endian ELF"):
         patch_unload_hook(b"MZ" + image[2:], "dll")
+    with pytest.raises(BinaryPatchError, match="cut: not a readable ELF shared library"):
+        patch_unload_hook(image[:4096], "cut")  # a truncated download
     aarch64 = image[:0x12] + struct.pack("<H", 183) + image[0x14:]
     with pytest.raises(BinaryPatchError, match="ELF machine 183, expected x86-64"):
         patch_unload_hook(aarch64, "arm")

@@ -205,6 +205,57 @@ def test_keyboard_interrupt_keeps_rows_and_reports_time_reached(make_system, mak
     assert [c for c, _ in slaves["plant"].calls][-2:] == ["terminate", "free"]
 
 
+def _signalling(slave: FunctionSlave, at: float, times: int = 1) -> FunctionSlave:
+    """``slave`` whose step sends SIGINT to this process ``times`` times at ``t >= at``, once."""
+    import os
+    import signal
+
+    sent: list[float] = []
+
+    def step(t: float, h: float, inputs: Mapping[str, float]) -> dict[str, float]:
+        if t >= at and not sent:
+            sent.append(t)
+            for _ in range(times):
+                os.kill(os.getpid(), signal.SIGINT)
+        return {"y": -inputs["x"]}
+
+    slave._step_fn = step
+    return slave
+
+
+def test_ctrl_c_inside_a_step_stops_at_the_next_communication_point(
+    make_system, make_integrator, make_negator
+):
+    import signal
+
+    slaves = {"plant": make_integrator(), "controller": _signalling(make_negator(), 1.5)}
+    res = simulate(make_system(), slaves, raise_on_error=False)
+    # the step at t = 1.5 runs to its end (no exception inside the slave); the loop stops before t = 2.0
+    assert res.status == "interrupted" and res.time_reached == 2.0 and "t = 2 s" in str(res.error)
+    np.testing.assert_array_equal(res.time, [0.0, 0.5, 1.0, 1.5])  # every completed row is kept
+    assert [c for c, _ in slaves["plant"].calls][-2:] == ["terminate", "free"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def test_a_second_ctrl_c_interrupts_at_once(make_system, make_integrator, make_negator):
+    slaves = {"plant": make_integrator(), "controller": _signalling(make_negator(), 1.5, times=2)}
+    res = simulate(make_system(), slaves, raise_on_error=False)
+    assert res.status == "interrupted"
+    np.testing.assert_array_equal(res.time, [0.0, 0.5, 1.0])  # the step at 1.5 did not complete
+
+
+def test_an_ignored_sigint_stays_ignored(make_system, make_integrator, make_negator):
+    import signal
+
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as under nohup
+    try:
+        slaves = {"plant": make_integrator(), "controller": _signalling(make_negator(), 1.5)}
+        res = simulate(make_system(), slaves)
+        assert res.status == "ok" and signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def test_setup_failure_is_reported_at_start_time(make_system, make_integrator, make_negator):
     bad = make_negator()
 

@@ -137,26 +137,28 @@ def test_ctrl_c_stops_between_steps_and_keeps_the_rows(
     """SIGINT lands inside FMU code most of the time; it must never reach pythonfmu (a segfault)."""
     import signal
     import subprocess
-    import time
 
     for attempt in range(3):  # where it lands varies: a crash showed in about half of the attempts
         out = tmp_path / f"run{attempt}"
         proc = subprocess.Popen(
             _softarm("run", "--no-figures", "--out", str(out), fmu_dir=plant_fmu.parent),
-            stdout=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,
             cwd=Path(__file__).resolve().parents[2],
         )
-        time.sleep(2.0 + 0.3 * attempt)  # start-up, then a second or so of stepping
+        seen = []
+        for line in proc.stderr:  # the first quarter of run B is stepped: Ctrl-C now hits the stepping
+            seen.append(line)
+            if "25 %" in line:
+                break
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
+        err = "".join(seen) + proc.communicate(timeout=120)[1]
         assert proc.returncode == 130, err[-2000:]
         assert "interrupted by the user at t = " in err, err[-2000:]
-        folder = out / COMPANION_DIR if (out / COMPANION_DIR / "metadata.json").is_file() else out
-        meta = json.loads((folder / "metadata.json").read_text())
-        rows = (folder / "results.csv").read_text().splitlines()
-        assert meta["status"] == "interrupted" and len(rows) - 1 == meta["rows"]
+        meta = json.loads((out / COMPANION_DIR / "metadata.json").read_text())
+        rows = (out / COMPANION_DIR / "results.csv").read_text().splitlines()
+        assert meta["status"] == "interrupted" and len(rows) - 1 == meta["rows"] > 10000  # past 10 s
         assert f"t = 0 ... {meta['last_row_time']:.9g} s" in err
 
 
@@ -222,3 +224,32 @@ def test_unconnected_inputs_are_listed_with_their_start_values(plant_fmu: Path, 
         system, connections=tuple(c for c in system.connections if str(c) != "plant.q1 -> controller.q1")
     )
     assert set(unconnected_inputs(forgotten)["controller"]) - set(held["controller"]) == {"q1"}
+
+
+def test_a_run_clears_companion_folders_it_does_not_write(
+    tmp_path: Path, plant_fmu: Path, capsys, monkeypatch
+) -> None:
+    monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: plant_fmu.parent)
+    out = tmp_path / "run"
+    assert main(["run", "--out", str(out), "--set", "experiment.stop=0.1"]) == 0
+    assert (out / COMPANION_DIR / "exchange.csv").is_file() and (out / "fig_decoupling.png").is_file()
+    # without run B this time: the old run B must neither be compared against nor stay beside it
+    assert main(["run", "--no-companion", "--out", str(out), "--set", "experiment.stop=0.2"]) == 0
+    assert not (out / COMPANION_DIR / "exchange.csv").exists()
+    assert not (out / "fig_decoupling.png").exists()
+    capsys.readouterr()
+    main(["verify", str(out)])
+    ac7 = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("AC7"))
+    assert "not evaluated: no run B" in ac7  # not computed against the older run B
+
+
+def test_files_softarm_did_not_write_are_never_overwritten(
+    tmp_path: Path, plant_fmu: Path, capsys, monkeypatch
+) -> None:
+    monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: plant_fmu.parent)
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "results.csv").write_text("my own data\n")
+    assert main(["run", "--no-companion", "--out", str(out), "--set", "experiment.stop=0.1"]) == 1
+    assert "softarm did not write them" in capsys.readouterr().err
+    assert (out / "results.csv").read_text() == "my own data\n"
