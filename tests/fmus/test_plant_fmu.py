@@ -232,3 +232,36 @@ def test_outputs_follow_parameters_in_initialization_mode(plant_fmu: Path, open_
     )
     fmu.slave.exitInitializationMode()
     assert fmu.get("q1")[0] == 0.5
+
+
+def test_fmpy_simulate_fmu_equals_the_math(plant_fmu: Path) -> None:
+    """The one-call way users test a component in fmpy: ``fmpy.simulate_fmu`` with start values."""
+    import fmpy
+
+    from plant.simulate import advance_state
+
+    result = fmpy.simulate_fmu(
+        str(plant_fmu), stop_time=0.5, output_interval=1e-3, start_values=START, output=["q1", "q2"]
+    )
+    np.testing.assert_allclose(result["time"], np.arange(501) * 1e-3, rtol=0, atol=1e-12)  # fmpy's own t += h
+    x, arm = tuple(float(v) for v in X0), ArmParameters()
+    q = [x[:2]]
+    for _ in range(500):
+        x = advance_state(x, tuple(PRESSURES.values()), (0.0, 0.0), 1e-3, 1e-3, arm)
+        q.append(x[:2])
+    # the same function, but fmpy forms each step as the difference of accumulated times, so h differs
+    # from 1e-3 by an ulp now and then: rounding-level differences (4e-16 rad seen), 1e-12 is ample
+    np.testing.assert_allclose(np.column_stack([result["q1"], result["q2"]]), np.array(q), rtol=0, atol=1e-12)
+
+
+def test_fmpy_simulate_fmu_ends_a_failed_run_at_the_last_good_step(plant_fmu: Path, capsys) -> None:
+    """fmi2Discard is the only failure status a pythonfmu doStep can return without corrupting the host
+    (see fmus/slave_base.py); fmpy then stops at fmi2LastSuccessfulTime and does not raise. With
+    ``debug_logging=True`` it prints the reason (pythonfmu forwards no message with logging off)."""
+    import fmpy
+
+    # no pressure at all: the arm falls out of its range within a fraction of a second
+    result = fmpy.simulate_fmu(str(plant_fmu), stop_time=1.0, output_interval=1e-3, debug_logging=True)
+    assert 0.05 < result["time"][-1] < 0.5
+    out = capsys.readouterr().out
+    assert "[ERROR] doStep(" in out and "left its admissible range" in out
