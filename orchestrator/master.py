@@ -411,11 +411,11 @@ class _Run:
                 )
                 if interrupt.requested:  # a second Ctrl-C stopped that step: say so
                     error = SimulationInterruptedError(
-                        f"interrupted by the user during step {k} at t = {f.t:.9g} s ({f.message})"
+                        f"interrupted by the user during that step ({f.message})", time=f.t
                     )
             except KeyboardInterrupt:
                 error = SimulationInterruptedError(
-                    f"interrupted by the user at t = {exp.time(k):.9g} s (last completed communication point)"
+                    "interrupted by the user (the last completed communication point)", time=exp.time(k)
                 )
             finally:
                 wall = _time.perf_counter() - wall

@@ -131,6 +131,12 @@ def _softarm(*args: str, fmu_dir: Path) -> list[str]:
     ]
 
 
+def meta_time_matches(out: Path) -> bool:
+    """The interruption's time is in metadata.json: the communication point after the last row."""
+    meta = json.loads((out / COMPANION_DIR / "metadata.json").read_text())
+    return abs(meta["error"]["time"] - meta["last_row_time"] - 1e-3) < 1e-9  # one step of h = 1 ms
+
+
 def test_ctrl_c_stops_between_steps_and_keeps_the_rows(
     tmp_path: Path, plant_fmu: Path, controller_fmu: Path
 ) -> None:
@@ -155,7 +161,8 @@ def test_ctrl_c_stops_between_steps_and_keeps_the_rows(
         proc.send_signal(signal.SIGINT)
         err = "".join(seen) + proc.communicate(timeout=120)[1]
         assert proc.returncode == 130, err[-2000:]
-        assert "interrupted by the user at t = " in err, err[-2000:]
+        assert "at t = " in err and ": interrupted by the user" in err, err[-2000:]
+        assert meta_time_matches(out)
         meta = json.loads((out / COMPANION_DIR / "metadata.json").read_text())
         rows = (out / COMPANION_DIR / "results.csv").read_text().splitlines()
         assert meta["status"] == "interrupted" and len(rows) - 1 == meta["rows"] > 10000  # past 10 s
