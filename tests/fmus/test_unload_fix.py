@@ -8,6 +8,7 @@ exit, the repaired one touches no freed memory.
 from __future__ import annotations
 
 import struct
+import subprocess
 import sys
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
@@ -20,14 +21,15 @@ from fmus.unload_fix import UNLOAD_HOOK, BinaryPatchError, _function_location, p
 
 SHIPPED = Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so"
 
-# fmpy's own call sequence, freeInstance included (it dlcloses); then the interpreter exits normally
+# fmpy's own call sequence with an FMU state round trip, freeInstance included (it dlcloses), N times
+# (argv[2]); then the interpreter exits normally
 FMPY_CYCLES = """
-import sys, fmpy
+import gc, sys, fmpy
 from fmpy.fmi2 import FMU2Slave
-path = sys.argv[1]
+path, cycles = sys.argv[1], int(sys.argv[2])
 md = fmpy.read_model_description(path)
 unzipped = fmpy.extract(path)
-for i in range(2):
+for i in range(cycles):
     s = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
                   instanceName=f"i{i}")
     s.instantiate()
@@ -35,9 +37,15 @@ for i in range(2):
     s.enterInitializationMode()
     s.exitInitializationMode()
     s.doStep(0.0, 1e-3)
+    state = s.getFMUstate()
+    copy = s.deSerializeFMUstate(s.serializeFMUstate(state))
+    s.setFMUstate(copy)
+    s.freeFMUstate(copy)
+    s.freeFMUstate(state)
     s.terminate()
     s.freeInstance()
-print("done")
+    gc.collect()
+print("clean")
 """
 
 
@@ -92,8 +100,8 @@ def test_fmpy_exit_touches_freed_memory_only_without_the_repair(
 
     def run(name: str, fmu: Path) -> None:
         log = tmp_path / f"{name}.valgrind"
-        proc = memcheck.run([sys.executable, "-c", FMPY_CYCLES, str(fmu)], log)
-        assert proc.stdout.strip() == "done", proc.stderr[-2000:]
+        proc = memcheck.run([sys.executable, "-c", FMPY_CYCLES, str(fmu), "2"], log)
+        assert proc.stdout.strip() == "clean", proc.stderr[-2000:]
         runs[name] = memcheck.freed_memory_reports(log)
 
     with ThreadPoolExecutor(2) as pool:  # two valgrind processes, one per core
@@ -102,3 +110,15 @@ def test_fmpy_exit_touches_freed_memory_only_without_the_repair(
     assert runs["repaired"] == []
     # the check can fail: valgrind sees the second release of the freed control block
     assert any("finalizePythonInterpreter" in r and "size 128 free'd" in r for r in runs["unrepaired"]), runs
+
+
+@pytest.mark.parametrize("fmu_fixture", ["plant_fmu", "controller_fmu"])
+def test_state_serialize_free_cycles_leave_a_clean_heap(
+    fmu_fixture: str, request: pytest.FixtureRequest
+) -> None:
+    """60 cycles without valgrind: a corrupted heap aborts the child ("corrupted double-linked list")."""
+    fmu = request.getfixturevalue(fmu_fixture)
+    proc = subprocess.run(
+        [sys.executable, "-c", FMPY_CYCLES, str(fmu), "60"], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0 and proc.stdout.strip().endswith("clean"), proc.stderr[-2000:]
