@@ -1,17 +1,25 @@
-"""Build the softarm FMUs with pythonfmu, then repair their modelDescription.xml.
+"""Build the softarm FMUs with pythonfmu, repair their modelDescription.xml, give them our own binary.
 
 pythonfmu 0.7 writes no InitialUnknowns, no units, no output dependencies and sets
 ``needsExecutionTool="true"`` (see shared/INTEROP.md). :func:`build_fmu` post-processes the archive until
-``fmpy.validation.validate_fmu`` reports nothing, and repairs the Linux binary's double release at
-process exit (:mod:`fmus.unload_fix`). Usage: ``softarm build`` or ``python -m fmus.build``.
+``fmpy.validation.validate_fmu`` reports nothing. Its Linux binary is replaced by ours
+(``fmus/native/softarm_fmu.c``, compiled here with the system C compiler, GUID compiled in), which starts
+or reuses a Python interpreter itself; the interpreter of this build is recorded in
+``resources/softarm_python.txt``. Without a C compiler the FMU keeps pythonfmu's binary, repaired against
+its double release at process exit (:mod:`fmus.unload_fix`), and a warning says that native hosts then
+need ``softarm env``. Usage: ``softarm build`` or ``python -m fmus.build``.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import shutil
+import subprocess
+import sys
 import tempfile
+import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +29,9 @@ from fmus.unload_fix import BinaryPatchError, patch_unload_hook
 
 REPO = Path(__file__).resolve().parent.parent
 FMU_DIR = REPO / "fmus"
+NATIVE_SOURCE = REPO / "fmus" / "native" / "softarm_fmu.c"
+#: the file in resources/ naming the build's interpreter (read by the native binary, precedence (b))
+PYTHON_RECORD = "softarm_python.txt"
 
 # SI base-unit exponents of every unit an FMU may declare (FMI 2.0 BaseUnit attributes)
 BASE_UNITS: dict[str, dict[str, int]] = {
@@ -66,6 +77,10 @@ class BuildError(RuntimeError):
     """An FMU could not be built or its model description could not be repaired."""
 
 
+class NoCompilerWarning(UserWarning):
+    """No C compiler: the FMU carries pythonfmu's binary, which needs ``softarm env`` in native hosts."""
+
+
 @dataclass(frozen=True)
 class FmuSpec:
     """What goes into one FMU: its wrapper script, its class and the packages it bundles."""
@@ -109,8 +124,92 @@ def build_fmu(spec: FmuSpec, dest_dir: Path) -> Path:
             canHandleVariableCommunicationStepSize=True,
         )
     module = importlib.import_module(f"fmus.{Path(spec.script).stem}")
-    _repair_archive(Path(fmu), getattr(module, spec.class_name).output_dependencies)
+    _repair_archive(Path(fmu), getattr(module, spec.class_name).output_dependencies, spec.class_name)
     return Path(fmu)
+
+
+def c_compiler() -> str | None:
+    """The C compiler of this machine: ``$CC``, else ``cc``, else ``gcc`` on PATH; ``None`` without one."""
+    for name in (os.environ.get("CC"), "cc", "gcc"):
+        if name:
+            path = shutil.which(name)
+            if path is not None:
+                return path
+    return None
+
+
+def fmi_headers() -> Path:
+    """The folder of the FMI 2.0 C headers that fmpy ships (``fmi2Functions.h``)."""
+    import fmpy
+
+    folder = Path(fmpy.__file__).resolve().parent / "c-code"
+    if not (folder / "fmi2Functions.h").is_file():
+        raise BuildError(f"fmpy's FMI 2.0 headers are missing in {folder}")
+    return folder
+
+
+def compile_native_binary(model_identifier: str, guid: str, compiler: str) -> bytes:
+    """Compile ``fmus/native/softarm_fmu.c`` for one FMU and return the shared library.
+
+    Parameters
+    ----------
+    model_identifier : str
+        The FMU's model identifier, also the name of its slave class.
+    guid : str
+        The modelDescription's GUID, checked by fmi2Instantiate.
+    compiler : str
+        Path of the C compiler.
+
+    Raises
+    ------
+    BuildError
+        The compiler failed (its output is in the message).
+    """
+    for name, value in (("model identifier", model_identifier), ("GUID", guid)):
+        if not value or any(not (ch.isalnum() or ch in "-_{}") for ch in value):
+            raise BuildError(f"{name} {value!r} cannot be compiled in (letters, digits, - _ {{ }} only)")
+    with tempfile.TemporaryDirectory(prefix="softarm_cc_") as tmp:
+        out = Path(tmp) / f"{model_identifier}.so"
+        argv = [
+            compiler,
+            "-shared",
+            "-fPIC",
+            "-O2",
+            "-std=c11",
+            "-Wall",
+            "-Wno-format-truncation",  # messages are cut at their buffer size on purpose
+            "-fvisibility=default",
+            f"-I{fmi_headers()}",
+            f'-DSOFTARM_MODEL_IDENTIFIER="{model_identifier}"',
+            f'-DSOFTARM_GUID="{guid}"',
+            "-o",
+            str(out),
+            str(NATIVE_SOURCE),
+            "-ldl",
+            "-lpthread",
+        ]
+        proc = subprocess.run(argv, capture_output=True, text=True, check=False)
+        if proc.returncode != 0 or not out.is_file():
+            raise BuildError(f"compiling {NATIVE_SOURCE.name} failed ({' '.join(argv)}):\n{proc.stderr}")
+        return out.read_bytes()
+
+
+def python_record() -> bytes:
+    """``resources/softarm_python.txt``: this interpreter, its libpython, prefix and site-packages.
+
+    The native binary reads it when it must start Python itself and ``SOFTARM_PYTHON`` is not set.
+    An interpreter without a shared libpython gets an empty ``libpython`` line (the binary then says so).
+    """
+    from orchestrator.hostenv import HostEnvironmentError, libpython_path, python_path_entries
+
+    try:
+        libpython = str(libpython_path())
+    except HostEnvironmentError:
+        libpython = ""
+    lines = [f"executable={sys.executable}", f"libpython={libpython}", f"prefix={sys.base_prefix}"]
+    lines += [f"sitepackages={p}" for p in python_path_entries()[:8]]  # the binary reads up to 8
+    lines.append("numpy=1")
+    return ("\n".join(lines) + "\n").encode()
 
 
 def fmu_spec(model_name: str) -> FmuSpec:
@@ -186,24 +285,50 @@ def repair_model_description(xml: bytes, output_dependencies: dict[str, tuple[st
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
-def _repair_archive(fmu: Path, output_dependencies: dict[str, tuple[str, ...]]) -> None:
-    """Rewrite ``fmu`` with a repaired modelDescription.xml and Linux binary."""
+def _repair_archive(
+    fmu: Path, output_dependencies: dict[str, tuple[str, ...]], model_identifier: str | None = None
+) -> None:
+    """Rewrite ``fmu`` with a repaired modelDescription.xml and our Linux binary (see the module docstring).
+
+    ``model_identifier`` ``None`` keeps pythonfmu's binary (repaired), as does a machine without a C
+    compiler.
+    """
     with zipfile.ZipFile(fmu) as archive:
         entries = [(info, archive.read(info)) for info in archive.infolist()]
     names = [info.filename for info, _ in entries]
     if not any(_is_linux_binary(n) for n in names):
         raise BuildError(f"{fmu.name} has no binaries/linux64/*.so (entries: {names})")
+    native = None
+    if model_identifier is not None:
+        compiler = c_compiler()
+        if compiler is None:
+            warnings.warn(
+                f"{fmu.name}: no C compiler (cc, gcc or $CC) found: the FMU carries pythonfmu's binary, "
+                'which runs in Python hosts (fmpy, libcosimpy, ecospy) but needs `eval "$(softarm env)"` '
+                "in native FMI hosts; install gcc and run `softarm build` again",
+                NoCompilerWarning,
+                stacklevel=2,
+            )
+        else:
+            xml = next(data for info, data in entries if info.filename == "modelDescription.xml")
+            guid = ET.fromstring(xml).get("guid", "")
+            native = compile_native_binary(model_identifier, guid, compiler)
     tmp = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
         for info, data in entries:
             if info.filename == "modelDescription.xml":
                 data = repair_model_description(data, output_dependencies)
             elif _is_linux_binary(info.filename):
-                try:
-                    data, _ = patch_unload_hook(data, f"{fmu.name}:{info.filename}")
-                except BinaryPatchError as exc:
-                    raise BuildError(str(exc)) from exc
+                if native is not None:
+                    data = native
+                else:
+                    try:
+                        data, _ = patch_unload_hook(data, f"{fmu.name}:{info.filename}")
+                    except BinaryPatchError as exc:
+                        raise BuildError(str(exc)) from exc
             archive.writestr(info, data)
+        if native is not None:
+            archive.writestr(f"resources/{PYTHON_RECORD}", python_record())
     tmp.replace(fmu)
 
 

@@ -1,0 +1,1280 @@
+/*
+ * softarm_fmu.c: the FMI 2.0 co-simulation binary of every softarm FMU (binaries/linux64/<model>.so).
+ *
+ * It implements every FMI 2.0 CS entry point itself and calls the FMU's Python slave class (a pythonfmu
+ * Fmi2Slave subclass in resources/) through the CPython API, as pythonfmu 0.7's C++ layer does:
+ *   - fmi2Instantiate puts resources/ first on sys.path, executes resources/<slavemodule.txt>.py in a
+ *     fresh namespace (__name__ = that module name), takes the class named MODEL_IDENTIFIER from it and
+ *     calls it with instance_name=, resources=, logger=, visible= (the keywords pythonfmu passes);
+ *   - every other call is one Python method call: setup_experiment(start, stop|None, tol|None),
+ *     enter/exit_initialization_mode(), do_step(t, h) -> bool, terminate(), get_real(vrs) -> list,
+ *     set_real(vrs, values) (the same for integer, boolean, string), _get_fmu_state(), _set_fmu_state(s),
+ *     the class's _fmu_state_to_bytes(s) / _fmu_state_from_bytes(b); fmi2Reset makes a new instance;
+ *   - after each call the slave's log queue (a list of LogMsg with .status, .category, .msg) is emptied
+ *     and, when the host instantiated with loggingOn (or called fmi2SetDebugLogging on), passed to the
+ *     host's logger, as pythonfmu does; nothing is done when it is empty. Errors of this layer itself
+ *     (instantiation, a Python exception) are always logged.
+ *
+ * No Py* symbol is linked: the CPython API is resolved at run time with dlsym. A process that already
+ * runs Python (fmpy, libcosimpy, ecospy) is reused with PyGILState_Ensure/Release. Otherwise the binary
+ * finds a libpython, dlopens it RTLD_GLOBAL, initialises it and releases the GIL. The interpreter is
+ * chosen in this order (README "Other FMI hosts"):
+ *   (a) $SOFTARM_PYTHON, a python executable, asked for its libpython and site-packages;
+ *   (b) the interpreter recorded at build time in resources/softarm_python.txt (key=value lines:
+ *       executable, libpython, prefix, sitepackages (repeated));
+ *   (c) python3 found on $PATH (or /usr/local/bin:/usr/bin:/bin without PATH), asked the same way.
+ * A candidate without a loadable libpython or without numpy is skipped; when none is left,
+ * fmi2Instantiate logs one message naming everything searched and returns NULL. The interpreter is
+ * never finalised (numpy does not survive Py_Finalize reliably); nothing runs at unload or exit.
+ *
+ * Contract with the Python slave methods: a method may raise. The exception never escapes: its str()
+ * (a complete message, e.g. "fmi2GetReal: value reference 99999 does not exist (this FMU has 0..37)")
+ * is logged through the host's logger with status fmi2Error and category logStatusError, and the call
+ * returns fmi2Error; if the exception has an int attribute fmi2_status (1 warning, 2 discard, 3 error),
+ * that status is logged and returned instead. do_step returning False is fmi2Discard. fmi2Fatal is
+ * returned only when memory runs out. A wrong GUID, a missing resources folder or a module without the
+ * class make fmi2Instantiate log an error and return NULL.
+ *
+ * Compiled by fmus/build.py: cc -shared -fPIC -O2 -DSOFTARM_MODEL_IDENTIFIER=... -DSOFTARM_GUID=...
+ * against the FMI 2.0 headers fmpy ships (-I .../fmpy/c-code), linked with -ldl -lpthread only.
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <errno.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+#include <wchar.h>
+
+#include "fmi2Functions.h"
+
+#ifndef SOFTARM_MODEL_IDENTIFIER
+#error "define SOFTARM_MODEL_IDENTIFIER (the class name, e.g. SoftArmPlant)"
+#endif
+#ifndef SOFTARM_GUID
+#error "define SOFTARM_GUID (the modelDescription's guid)"
+#endif
+
+/* ------------------------------------------------------------------ the CPython API, by dlsym */
+typedef struct _object PyObject;
+typedef ptrdiff_t Py_ssize_t;
+typedef int PyGILState_STATE;
+
+#define PY_FUNCTIONS(X)                                                                         \
+    X(int, Py_IsInitialized, (void))                                                            \
+    X(void, Py_InitializeEx, (int))                                                             \
+    X(void *, PyEval_SaveThread, (void))                                                        \
+    X(PyGILState_STATE, PyGILState_Ensure, (void))                                              \
+    X(void, PyGILState_Release, (PyGILState_STATE))                                             \
+    X(void, Py_IncRef, (PyObject *))                                                            \
+    X(void, Py_DecRef, (PyObject *))                                                            \
+    X(PyObject *, PyImport_ImportModule, (const char *))                                        \
+    X(PyObject *, PyObject_GetAttrString, (PyObject *, const char *))                           \
+    X(int, PyObject_HasAttrString, (PyObject *, const char *))                                  \
+    X(PyObject *, PyObject_Call, (PyObject *, PyObject *, PyObject *))                          \
+    X(PyObject *, PyObject_Str, (PyObject *))                                                   \
+    X(int, PyObject_IsTrue, (PyObject *))                                                       \
+    X(PyObject *, PyUnicode_FromString, (const char *))                                         \
+    X(const char *, PyUnicode_AsUTF8, (PyObject *))                                             \
+    X(PyObject *, PyBytes_FromStringAndSize, (const char *, Py_ssize_t))                        \
+    X(int, PyBytes_AsStringAndSize, (PyObject *, char **, Py_ssize_t *))                        \
+    X(PyObject *, PyTuple_New, (Py_ssize_t))                                                    \
+    X(int, PyTuple_SetItem, (PyObject *, Py_ssize_t, PyObject *))                               \
+    X(PyObject *, PyList_New, (Py_ssize_t))                                                     \
+    X(Py_ssize_t, PyList_Size, (PyObject *))                                                    \
+    X(PyObject *, PyList_GetItem, (PyObject *, Py_ssize_t))                                     \
+    X(int, PyList_SetItem, (PyObject *, Py_ssize_t, PyObject *))                                \
+    X(int, PyList_Insert, (PyObject *, Py_ssize_t, PyObject *))                                 \
+    X(int, PyList_SetSlice, (PyObject *, Py_ssize_t, Py_ssize_t, PyObject *))                   \
+    X(PyObject *, PySequence_List, (PyObject *))                                                \
+    X(PyObject *, PyDict_New, (void))                                                           \
+    X(int, PyDict_SetItemString, (PyObject *, const char *, PyObject *))                        \
+    X(PyObject *, PyDict_GetItemString, (PyObject *, const char *))                             \
+    X(PyObject *, PyLong_FromLong, (long))                                                      \
+    X(PyObject *, PyLong_FromUnsignedLong, (unsigned long))                                     \
+    X(PyObject *, PyLong_FromVoidPtr, (void *))                                                 \
+    X(long, PyLong_AsLong, (PyObject *))                                                        \
+    X(PyObject *, PyFloat_FromDouble, (double))                                                 \
+    X(double, PyFloat_AsDouble, (PyObject *))                                                   \
+    X(PyObject *, PyBool_FromLong, (long))                                                      \
+    X(PyObject *, PyErr_Occurred, (void))                                                       \
+    X(void, PyErr_Fetch, (PyObject **, PyObject **, PyObject **))                               \
+    X(void, PyErr_NormalizeException, (PyObject **, PyObject **, PyObject **))                  \
+    X(void, PyErr_Clear, (void))                                                                \
+    X(PyObject *, PyObject_CallMethod, (PyObject *, const char *, const char *, ...))
+
+#define PY_DECLARE(ret, name, args) ret(*name) args;
+typedef struct {
+    PY_FUNCTIONS(PY_DECLARE)
+    void (*Py_SetProgramName)(const wchar_t *); /* optional: absent in future Pythons */
+    wchar_t *(*Py_DecodeLocale)(const char *, size_t *);
+    PyObject *none;
+} PyApi;
+
+/* process-wide: one interpreter per process, resolved once */
+static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;
+static int g_ready = 0;
+static PyApi g_py;
+
+/* ------------------------------------------------------------------ the instance */
+#define VR_CACHE 16
+
+typedef struct {
+    size_t n;
+    fmi2ValueReference *vrs; /* owned copy */
+    PyObject *list;          /* the Python list of ints passed to the getters and setters */
+} VrEntry;
+
+typedef struct {
+    char *instance_name;
+    char *resources;
+    const fmi2CallbackFunctions *cb;
+    int logging_on;
+    int visible;
+    PyObject *cls;      /* the slave class */
+    PyObject *instance; /* the slave object */
+    PyObject *queue;    /* its log_queue list */
+    PyObject *m_get_real, *m_set_real, *m_get_integer, *m_set_integer;
+    PyObject *m_get_boolean, *m_set_boolean, *m_get_string, *m_set_string, *m_do_step;
+    VrEntry cache[VR_CACHE];
+    size_t cache_next;
+    PyObject *strings; /* the last fmi2GetString result, kept alive for the host */
+    fmi2Status last_step_status;
+    double last_successful_time;
+} Instance;
+
+/* ------------------------------------------------------------------ logging */
+static void host_log(const fmi2CallbackFunctions *cb, const char *name, fmi2Status status, const char *cat,
+                     const char *msg)
+{
+    if (cb == NULL || cb->logger == NULL) return;
+    /* the message is passed as the format, as pythonfmu does; a '%' is doubled so that printf-style
+       loggers print it and never read a missing argument */
+    if (strchr(msg, '%') == NULL) {
+        cb->logger(cb->componentEnvironment, name, status, cat, msg);
+        return;
+    }
+    size_t n = strlen(msg), k = 0;
+    char *esc = malloc(2 * n + 1);
+    if (esc == NULL) return;
+    for (size_t i = 0; i < n; i++) {
+        esc[k++] = msg[i];
+        if (msg[i] == '%') esc[k++] = '%';
+    }
+    esc[k] = '\0';
+    cb->logger(cb->componentEnvironment, name, status, cat, esc);
+    free(esc);
+}
+
+static const char *status_category(long status)
+{
+    switch (status) {
+    case fmi2Warning: return "logStatusWarning";
+    case fmi2Discard: return "logStatusDiscard";
+    case fmi2Error: return "logStatusError";
+    case fmi2Fatal: return "logStatusFatal";
+    default: return "logAll";
+    }
+}
+
+static void logf_(const fmi2CallbackFunctions *cb, const char *name, fmi2Status status, const char *fmt, ...)
+{
+    char buf[8192];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof buf, fmt, ap);
+    va_end(ap);
+    host_log(cb, name, status, status_category(status), buf);
+}
+
+/* pass the slave's queued messages to the host and empty the queue (GIL held) */
+static void drain_log(Instance *s)
+{
+    if (s->queue == NULL) return;
+    Py_ssize_t n = g_py.PyList_Size(s->queue);
+    if (n <= 0) {
+        if (n < 0) g_py.PyErr_Clear();
+        return;
+    }
+    for (Py_ssize_t i = 0; s->logging_on && i < n; i++) {
+        PyObject *m = g_py.PyList_GetItem(s->queue, i); /* borrowed */
+        PyObject *st = m ? g_py.PyObject_GetAttrString(m, "status") : NULL;
+        PyObject *cat = m ? g_py.PyObject_GetAttrString(m, "category") : NULL;
+        PyObject *msg = m ? g_py.PyObject_GetAttrString(m, "msg") : NULL;
+        long status = st ? g_py.PyLong_AsLong(st) : fmi2Error;
+        PyObject *text = msg ? g_py.PyObject_Str(msg) : NULL;
+        const char *ctext = text ? g_py.PyUnicode_AsUTF8(text) : NULL;
+        const char *ccat = (cat && cat != g_py.none) ? g_py.PyUnicode_AsUTF8(cat) : NULL;
+        if (g_py.PyErr_Occurred()) g_py.PyErr_Clear();
+        if (status < fmi2OK || status > fmi2Fatal) status = fmi2Error;
+        host_log(s->cb, s->instance_name, (fmi2Status)status, ccat ? ccat : status_category(status),
+                 ctext ? ctext : "(a log message that could not be read)");
+        if (st) g_py.Py_DecRef(st);
+        if (cat) g_py.Py_DecRef(cat);
+        if (msg) g_py.Py_DecRef(msg);
+        if (text) g_py.Py_DecRef(text);
+    }
+    if (g_py.PyList_SetSlice(s->queue, 0, n, NULL) != 0) g_py.PyErr_Clear();
+}
+
+/* the pending Python exception as "Type: message" or its bare str(); clears it; returns the status */
+static fmi2Status take_exception(char *out, size_t size, int with_type)
+{
+    PyObject *type = NULL, *value = NULL, *tb = NULL;
+    g_py.PyErr_Fetch(&type, &value, &tb);
+    g_py.PyErr_NormalizeException(&type, &value, &tb);
+    fmi2Status status = fmi2Error;
+    const char *tname = "exception";
+    PyObject *tn = type ? g_py.PyObject_GetAttrString(type, "__name__") : NULL;
+    if (tn) tname = g_py.PyUnicode_AsUTF8(tn);
+    if (g_py.PyErr_Occurred()) g_py.PyErr_Clear();
+    PyObject *text = value ? g_py.PyObject_Str(value) : NULL;
+    const char *ctext = text ? g_py.PyUnicode_AsUTF8(text) : NULL;
+    if (g_py.PyErr_Occurred()) g_py.PyErr_Clear();
+    if (value && g_py.PyObject_HasAttrString(value, "fmi2_status")) {
+        PyObject *code = g_py.PyObject_GetAttrString(value, "fmi2_status");
+        long c = code ? g_py.PyLong_AsLong(code) : -1;
+        if (g_py.PyErr_Occurred()) g_py.PyErr_Clear();
+        if (c >= fmi2Warning && c <= fmi2Error) status = (fmi2Status)c;
+        if (code) g_py.Py_DecRef(code);
+    }
+    if (ctext == NULL || ctext[0] == '\0' || with_type)
+        snprintf(out, size, "%s%s%s", tname ? tname : "exception", (ctext && ctext[0]) ? ": " : "",
+                 ctext ? ctext : "");
+    else
+        snprintf(out, size, "%s", ctext);
+    if (text) g_py.Py_DecRef(text);
+    if (tn) g_py.Py_DecRef(tn);
+    if (type) g_py.Py_DecRef(type);
+    if (value) g_py.Py_DecRef(value);
+    if (tb) g_py.Py_DecRef(tb);
+    return status;
+}
+
+/* a failed Python call: drain the queue, log the exception, return its status (GIL held) */
+static fmi2Status fail(Instance *s, const char *call)
+{
+    char msg[8192];
+    fmi2Status status = take_exception(msg, sizeof msg, 0);
+    drain_log(s);
+    (void)call;
+    host_log(s->cb, s->instance_name, status, status_category(status), msg);
+    return status;
+}
+
+/* ------------------------------------------------------------------ finding an interpreter */
+typedef struct {
+    char executable[4096];
+    char libpython[4096];
+    char prefix[4096];
+    char sitepackages[8][4096];
+    int n_site;
+    int has_numpy; /* -1 unknown (recorded), 0 no, 1 yes */
+} Candidate;
+
+static void trim(char *line)
+{
+    size_t n = strlen(line);
+    while (n > 0 && (line[n - 1] == '\n' || line[n - 1] == '\r')) line[--n] = '\0';
+}
+
+static void parse_line(Candidate *c, char *line)
+{
+    trim(line);
+    char *eq = strchr(line, '=');
+    if (eq == NULL) return;
+    *eq = '\0';
+    const char *key = line, *val = eq + 1;
+    if (strcmp(key, "executable") == 0) snprintf(c->executable, sizeof c->executable, "%s", val);
+    else if (strcmp(key, "libpython") == 0) snprintf(c->libpython, sizeof c->libpython, "%s", val);
+    else if (strcmp(key, "prefix") == 0) snprintf(c->prefix, sizeof c->prefix, "%s", val);
+    else if (strcmp(key, "numpy") == 0) c->has_numpy = atoi(val);
+    else if (strcmp(key, "sitepackages") == 0 && c->n_site < 8)
+        snprintf(c->sitepackages[c->n_site++], sizeof c->sitepackages[0], "%s", val);
+}
+
+static int is_file(const char *path)
+{
+    struct stat st;
+    return path[0] != '\0' && stat(path, &st) == 0 && S_ISREG(st.st_mode);
+}
+
+static int is_executable(const char *path)
+{
+    return is_file(path) && access(path, X_OK) == 0;
+}
+
+/* what the interpreter says about itself; the same script as fmus/build.py's record */
+static const char QUERY[] =
+    "import sys, sysconfig, site, os, importlib.util as u\n"
+    "d = sysconfig.get_config_var('LIBDIR') or ''\n"
+    "n = sysconfig.get_config_var('INSTSONAME') or ''\n"
+    "m = sysconfig.get_config_var('MULTIARCH') or ''\n"
+    "c = [os.path.join(p, n) for p in (d, os.path.join(sys.base_prefix, 'lib'), os.path.join(d, m)) if n]\n"
+    "print('executable=' + sys.executable)\n"
+    "print('libpython=' + next((p for p in c if '.so' in n and os.path.isfile(p)), ''))\n"
+    "print('prefix=' + sys.base_prefix)\n"
+    "[print('sitepackages=' + p) for p in site.getsitepackages() if os.path.isdir(p)]\n"
+    "print('numpy=%d' % (u.find_spec('numpy') is not None))\n";
+
+/* ask `exe` for its paths: returns 0 on success, else a reason in why */
+static int ask_interpreter(const char *exe, Candidate *c, char *why, size_t why_size)
+{
+    memset(c, 0, sizeof *c);
+    c->has_numpy = 0;
+    if (!is_executable(exe)) {
+        snprintf(why, why_size, "%s does not exist or is not executable", exe);
+        return -1;
+    }
+    char cmd[8192];
+    /* single quotes around the path; the script goes through stdin-free -c with its own quoting */
+    if (strchr(exe, '\'') != NULL) {
+        snprintf(why, why_size, "%s: a path with a quote is not supported", exe);
+        return -1;
+    }
+    char script[sizeof QUERY * 2];
+    size_t k = 0;
+    for (const char *p = QUERY; *p && k + 5 < sizeof script; p++) {
+        if (*p == '\'') { memcpy(script + k, "'\\''", 4); k += 4; }
+        else script[k++] = *p;
+    }
+    script[k] = '\0';
+    snprintf(cmd, sizeof cmd, "'%s' -c '%s' 2>/dev/null", exe, script);
+    FILE *f = popen(cmd, "r");
+    if (f == NULL) {
+        snprintf(why, why_size, "%s could not be started (%s)", exe, strerror(errno));
+        return -1;
+    }
+    char line[4200];
+    while (fgets(line, sizeof line, f) != NULL) parse_line(c, line);
+    int rc = pclose(f);
+    if (rc != 0 || c->prefix[0] == '\0') {
+        snprintf(why, why_size, "%s did not answer (exit status %d)", exe, rc);
+        return -1;
+    }
+    return 0;
+}
+
+static int read_record(const char *resources, Candidate *c)
+{
+    char path[4200];
+    snprintf(path, sizeof path, "%s/softarm_python.txt", resources);
+    FILE *f = fopen(path, "r");
+    if (f == NULL) return -1;
+    memset(c, 0, sizeof *c);
+    c->has_numpy = -1;
+    char line[4200];
+    while (fgets(line, sizeof line, f) != NULL) parse_line(c, line);
+    fclose(f);
+    return 0;
+}
+
+static int find_on_path(const char *name, char *out, size_t size)
+{
+    const char *path = getenv("PATH");
+    if (path == NULL || path[0] == '\0') path = "/usr/local/bin:/usr/bin:/bin";
+    const char *p = path;
+    while (*p) {
+        const char *end = strchr(p, ':');
+        size_t len = end ? (size_t)(end - p) : strlen(p);
+        if (len > 0) {
+            snprintf(out, size, "%.*s/%s", (int)len, p, name);
+            if (is_executable(out)) return 0;
+        }
+        if (end == NULL) break;
+        p = end + 1;
+    }
+    return -1;
+}
+
+static int resolve(void *lib, int with_init)
+{
+#define PY_RESOLVE(ret, name, args)                                                             \
+    g_py.name = (ret(*) args)dlsym(lib, #name);                                                 \
+    if (g_py.name == NULL && (with_init || strcmp(#name, "Py_InitializeEx") != 0)) return -1;
+    PY_FUNCTIONS(PY_RESOLVE)
+#undef PY_RESOLVE
+    g_py.Py_SetProgramName = (void (*)(const wchar_t *))dlsym(lib, "Py_SetProgramName");
+    g_py.Py_DecodeLocale = (wchar_t * (*)(const char *, size_t *)) dlsym(lib, "Py_DecodeLocale");
+    g_py.none = (PyObject *)dlsym(lib, "_Py_NoneStruct");
+    return g_py.none == NULL ? -1 : 0;
+}
+
+/* add the candidate's site-packages to sys.path (site.addsitedir, so that .pth files count) and check
+   numpy; GIL held. Returns 0, or -1 with a reason. */
+static int prepare_paths(const Candidate *c, char *why, size_t why_size)
+{
+    PyObject *site = g_py.PyImport_ImportModule("site");
+    if (site == NULL) {
+        take_exception(why, why_size, 1);
+        return -1;
+    }
+    for (int i = 0; i < c->n_site; i++) {
+        PyObject *r = g_py.PyObject_CallMethod(site, "addsitedir", "s", c->sitepackages[i]);
+        if (r == NULL) g_py.PyErr_Clear();
+        else g_py.Py_DecRef(r);
+    }
+    g_py.Py_DecRef(site);
+    PyObject *np = g_py.PyImport_ImportModule("numpy");
+    if (np == NULL) {
+        char err[2048];
+        take_exception(err, sizeof err, 1);
+        snprintf(why, why_size, "numpy cannot be imported (%s)", err);
+        return -1;
+    }
+    g_py.Py_DecRef(np);
+    return 0;
+}
+
+/* start an interpreter from one candidate; 0 on success (GIL released), else -1 and a reason */
+static int start_candidate(const Candidate *c, char *why, size_t why_size)
+{
+    if (c->has_numpy == 0) {
+        snprintf(why, why_size, "%s has no numpy", c->executable[0] ? c->executable : c->prefix);
+        return -1;
+    }
+    if (!is_file(c->libpython)) {
+        snprintf(why, why_size, "%s: libpython '%s' not found (a Python built with --enable-shared is needed)",
+                 c->executable, c->libpython);
+        return -1;
+    }
+    void *lib = dlopen(c->libpython, RTLD_NOW | RTLD_GLOBAL);
+    if (lib == NULL) {
+        snprintf(why, why_size, "%s: %s", c->libpython, dlerror());
+        return -1;
+    }
+    if (resolve(lib, 1) != 0) {
+        snprintf(why, why_size, "%s lacks part of the CPython API", c->libpython);
+        return -1; /* never dlclose a libpython: it may have run code */
+    }
+    if (!g_py.Py_IsInitialized()) {
+        if (g_py.Py_SetProgramName && g_py.Py_DecodeLocale && c->executable[0]) {
+            /* the executable decides prefix and, for a virtual environment, its pyvenv.cfg */
+            wchar_t *w = g_py.Py_DecodeLocale(c->executable, NULL);
+            if (w) g_py.Py_SetProgramName(w); /* kept for the interpreter's lifetime, as required */
+        }
+        g_py.Py_InitializeEx(0); /* 0: leave the host's signal handlers alone */
+        int rc = prepare_paths(c, why, why_size);
+        g_py.PyEval_SaveThread(); /* any host thread may call from now on */
+        return rc;
+    }
+    PyGILState_STATE gil = g_py.PyGILState_Ensure();
+    int rc = prepare_paths(c, why, why_size);
+    g_py.PyGILState_Release(gil);
+    return rc;
+}
+
+/* make sure an interpreter is running; 0 or -1 with the full search report in why */
+static int ensure_python(const char *resources, char *why, size_t why_size)
+{
+    pthread_mutex_lock(&g_lock);
+    if (g_ready) {
+        pthread_mutex_unlock(&g_lock);
+        return 0;
+    }
+    int (*initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    if (initialized != NULL && initialized()) {
+        /* a Python host (fmpy, libcosimpy, ecospy) or an earlier load of this binary */
+        if (resolve(RTLD_DEFAULT, 0) == 0) {
+            g_ready = 1;
+            pthread_mutex_unlock(&g_lock);
+            return 0;
+        }
+    }
+    char report[8192] = "";
+    size_t used = 0;
+    char reason[4096];
+    Candidate c;
+    int ok = -1;
+    const char *override = getenv("SOFTARM_PYTHON");
+    if (override != NULL && override[0] != '\0') {
+        if (ask_interpreter(override, &c, reason, sizeof reason) == 0)
+            ok = start_candidate(&c, reason, sizeof reason);
+        used += snprintf(report + used, sizeof report - used, " (a) SOFTARM_PYTHON=%s: %s;", override,
+                         ok == 0 ? "ok" : reason);
+    } else {
+        used += snprintf(report + used, sizeof report - used, " (a) SOFTARM_PYTHON is not set;");
+    }
+    if (ok != 0 && used < sizeof report) {
+        if (read_record(resources, &c) == 0) {
+            ok = start_candidate(&c, reason, sizeof reason);
+            used += snprintf(report + used, sizeof report - used, " (b) the build's interpreter %s: %s;",
+                             c.executable, ok == 0 ? "ok" : reason);
+        } else {
+            used += snprintf(report + used, sizeof report - used, " (b) %s/softarm_python.txt is missing;",
+                             resources);
+        }
+    }
+    if (ok != 0 && used < sizeof report) {
+        char exe[4096];
+        if (find_on_path("python3", exe, sizeof exe) == 0) {
+            if (ask_interpreter(exe, &c, reason, sizeof reason) == 0)
+                ok = start_candidate(&c, reason, sizeof reason);
+            used += snprintf(report + used, sizeof report - used, " (c) python3 on PATH (%s): %s;", exe,
+                             ok == 0 ? "ok" : reason);
+        } else {
+            const char *path = getenv("PATH");
+            used += snprintf(report + used, sizeof report - used, " (c) no python3 on PATH=%s;",
+                             path && path[0] ? path : "/usr/local/bin:/usr/bin:/bin (default)");
+        }
+    }
+    if (ok == 0) g_ready = 1;
+    else
+        snprintf(why, why_size,
+                 "no usable Python with numpy was found. Searched:%s. Point the FMU at an interpreter "
+                 "whose environment has numpy with SOFTARM_PYTHON=/path/to/python (a build with a "
+                 "shared libpython), or start the host with `eval \"$(softarm env)\"`",
+                 report);
+    pthread_mutex_unlock(&g_lock);
+    return ok;
+}
+
+/* ------------------------------------------------------------------ instance set-up */
+static char *uri_to_path(const char *uri)
+{
+    const char *p = uri;
+    if (strncmp(p, "file://", 7) == 0) {
+        p += 7;
+        if (strncmp(p, "localhost/", 10) == 0) p += 9;
+    } else if (strncmp(p, "file:", 5) == 0) {
+        p += 5;
+    }
+    size_t n = strlen(p);
+    char *out = malloc(n + 1);
+    if (out == NULL) return NULL;
+    size_t k = 0;
+    for (size_t i = 0; i < n; i++) {
+        if (p[i] == '%' && i + 2 < n + 1 && p[i + 1] && p[i + 2]) {
+            char hex[3] = {p[i + 1], p[i + 2], 0};
+            char *end;
+            long v = strtol(hex, &end, 16);
+            if (*end == '\0') {
+                out[k++] = (char)v;
+                i += 2;
+                continue;
+            }
+        }
+        out[k++] = p[i];
+    }
+    while (k > 1 && out[k - 1] == '/') k--; /* resources/ without the trailing slash */
+    out[k] = '\0';
+    return out;
+}
+
+static char *read_text(const char *path, size_t *size)
+{
+    FILE *f = fopen(path, "rb");
+    if (f == NULL) return NULL;
+    size_t cap = 65536, n = 0;
+    char *buf = malloc(cap);
+    while (buf) {
+        size_t got = fread(buf + n, 1, cap - n, f);
+        n += got;
+        if (n < cap) break;
+        char *bigger = realloc(buf, cap * 2);
+        if (bigger == NULL) {
+            free(buf);
+            buf = NULL;
+            break;
+        }
+        buf = bigger;
+        cap *= 2;
+    }
+    fclose(f);
+    if (buf) buf[n < cap ? n : cap - 1] = '\0';
+    *size = n;
+    return buf;
+}
+
+static void clear_py(Instance *s)
+{
+    PyObject **refs[] = {&s->m_get_real,    &s->m_set_real,    &s->m_get_integer, &s->m_set_integer,
+                         &s->m_get_boolean, &s->m_set_boolean, &s->m_get_string,  &s->m_set_string,
+                         &s->m_do_step,     &s->queue,         &s->instance,      &s->strings};
+    for (size_t i = 0; i < sizeof refs / sizeof refs[0]; i++) {
+        if (*refs[i]) g_py.Py_DecRef(*refs[i]);
+        *refs[i] = NULL;
+    }
+    for (size_t i = 0; i < VR_CACHE; i++) {
+        if (s->cache[i].list) g_py.Py_DecRef(s->cache[i].list);
+        free(s->cache[i].vrs);
+        memset(&s->cache[i], 0, sizeof s->cache[i]);
+    }
+    s->cache_next = 0;
+}
+
+/* create the slave object from s->cls (GIL held): pythonfmu's constructor keywords */
+static int make_instance(Instance *s)
+{
+    PyObject *args = g_py.PyTuple_New(0);
+    PyObject *kw = g_py.PyDict_New();
+    if (args == NULL || kw == NULL) goto fail;
+    PyObject *v;
+    v = g_py.PyUnicode_FromString(s->instance_name);
+    g_py.PyDict_SetItemString(kw, "instance_name", v);
+    g_py.Py_DecRef(v);
+    v = g_py.PyUnicode_FromString(s->resources);
+    g_py.PyDict_SetItemString(kw, "resources", v);
+    g_py.Py_DecRef(v);
+    v = g_py.PyLong_FromVoidPtr((void *)s->cb);
+    g_py.PyDict_SetItemString(kw, "logger", v);
+    g_py.Py_DecRef(v);
+    v = g_py.PyLong_FromLong(s->visible);
+    g_py.PyDict_SetItemString(kw, "visible", v);
+    g_py.Py_DecRef(v);
+    s->instance = g_py.PyObject_Call(s->cls, args, kw);
+    g_py.Py_DecRef(args);
+    g_py.Py_DecRef(kw);
+    if (s->instance == NULL) return -1;
+    s->queue = g_py.PyObject_CallMethod(s->instance, "_get_log_queue", NULL);
+    if (s->queue == NULL) return -1;
+    const char *names[] = {"get_real",    "set_real",    "get_integer", "set_integer", "get_boolean",
+                           "set_boolean", "get_string",  "set_string",  "do_step"};
+    PyObject **slots[] = {&s->m_get_real,    &s->m_set_real,    &s->m_get_integer,
+                          &s->m_set_integer, &s->m_get_boolean, &s->m_set_boolean,
+                          &s->m_get_string,  &s->m_set_string,  &s->m_do_step};
+    for (size_t i = 0; i < sizeof names / sizeof names[0]; i++) {
+        *slots[i] = g_py.PyObject_GetAttrString(s->instance, names[i]); /* bound once */
+        if (*slots[i] == NULL) return -1;
+    }
+    return 0;
+fail:
+    if (args) g_py.Py_DecRef(args);
+    if (kw) g_py.Py_DecRef(kw);
+    return -1;
+}
+
+static void free_instance(Instance *s)
+{
+    if (s == NULL) return;
+    if (g_ready && (s->cls || s->instance)) {
+        PyGILState_STATE gil = g_py.PyGILState_Ensure();
+        drain_log(s);
+        clear_py(s);
+        if (s->cls) g_py.Py_DecRef(s->cls);
+        s->cls = NULL;
+        g_py.PyGILState_Release(gil);
+    }
+    free(s->instance_name);
+    free(s->resources);
+    free(s);
+}
+
+/* ------------------------------------------------------------------ FMI: general */
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[])
+{
+    (void)n;
+    (void)cats;
+    if (c == NULL) return fmi2Error;
+    ((Instance *)c)->logging_on = on;
+    return fmi2OK;
+}
+
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resource_uri,
+                              const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging_on)
+{
+    const char *iname = name ? name : "";
+    if (cb == NULL) return NULL;
+    if (type != fmi2CoSimulation) {
+        logf_(cb, iname, fmi2Error, "fmi2Instantiate: %s is a co-simulation FMU (fmuType %d requested)",
+              SOFTARM_MODEL_IDENTIFIER, (int)type);
+        return NULL;
+    }
+    if (guid == NULL || strcmp(guid, SOFTARM_GUID) != 0) {
+        logf_(cb, iname, fmi2Error,
+              "fmi2Instantiate: GUID '%s' does not match this FMU's modelDescription.xml (%s has GUID '%s')",
+              guid ? guid : "(null)", SOFTARM_MODEL_IDENTIFIER, SOFTARM_GUID);
+        return NULL;
+    }
+    if (resource_uri == NULL || resource_uri[0] == '\0') {
+        logf_(cb, iname, fmi2Error, "fmi2Instantiate: no fmuResourceLocation given (%s needs its resources/)",
+              SOFTARM_MODEL_IDENTIFIER);
+        return NULL;
+    }
+    Instance *s = calloc(1, sizeof *s);
+    if (s == NULL) return NULL;
+    s->instance_name = strdup(iname);
+    s->resources = uri_to_path(resource_uri);
+    s->cb = cb;
+    s->visible = visible;
+    s->logging_on = logging_on;
+    if (s->instance_name == NULL || s->resources == NULL) {
+        free_instance(s);
+        return NULL;
+    }
+    char why[12288];
+    if (ensure_python(s->resources, why, sizeof why) != 0) {
+        logf_(cb, iname, fmi2Error, "fmi2Instantiate: %s", why);
+        free_instance(s);
+        return NULL;
+    }
+    char path[4300];
+    snprintf(path, sizeof path, "%s/slavemodule.txt", s->resources);
+    size_t size = 0;
+    char *module = read_text(path, &size);
+    if (module == NULL) {
+        logf_(cb, iname, fmi2Error, "fmi2Instantiate: cannot read %s (%s)", path, strerror(errno));
+        free_instance(s);
+        return NULL;
+    }
+    module[strcspn(module, "\r\n")] = '\0';
+    char source_path[4600];
+    snprintf(source_path, sizeof source_path, "%s/%s.py", s->resources, module);
+    char *source = read_text(source_path, &size);
+    if (source == NULL) {
+        logf_(cb, iname, fmi2Error, "fmi2Instantiate: cannot read %s (%s)", source_path, strerror(errno));
+        free(module);
+        free_instance(s);
+        return NULL;
+    }
+
+    PyGILState_STATE gil = g_py.PyGILState_Ensure();
+    int ok = 0;
+    char msg[8192];
+    PyObject *sys = NULL, *sys_path = NULL, *res = NULL, *builtins = NULL, *ns = NULL, *code = NULL;
+    PyObject *src = NULL, *r = NULL, *tmp = NULL;
+    /* resources first on sys.path, as pythonfmu does (the bundled packages import from there) */
+    sys = g_py.PyImport_ImportModule("sys");
+    sys_path = sys ? g_py.PyObject_GetAttrString(sys, "path") : NULL;
+    res = g_py.PyUnicode_FromString(s->resources);
+    if (sys_path == NULL || res == NULL || g_py.PyList_Insert(sys_path, 0, res) != 0) goto py_error;
+    builtins = g_py.PyImport_ImportModule("builtins");
+    ns = g_py.PyDict_New();
+    if (builtins == NULL || ns == NULL) goto py_error;
+    g_py.PyDict_SetItemString(ns, "__builtins__", builtins);
+    tmp = g_py.PyUnicode_FromString(module);
+    g_py.PyDict_SetItemString(ns, "__name__", tmp);
+    g_py.Py_DecRef(tmp);
+    tmp = g_py.PyUnicode_FromString(source_path);
+    g_py.PyDict_SetItemString(ns, "__file__", tmp);
+    g_py.Py_DecRef(tmp);
+    tmp = NULL;
+    src = g_py.PyBytes_FromStringAndSize(source, (Py_ssize_t)size);
+    code = src ? g_py.PyObject_CallMethod(builtins, "compile", "Oss", src, source_path, "exec") : NULL;
+    if (code == NULL) goto py_error;
+    r = g_py.PyObject_CallMethod(builtins, "exec", "OO", code, ns);
+    if (r == NULL) goto py_error;
+    s->cls = g_py.PyDict_GetItemString(ns, SOFTARM_MODEL_IDENTIFIER); /* borrowed */
+    if (s->cls == NULL) {
+        snprintf(msg, sizeof msg, "fmi2Instantiate: %s defines no class %s", source_path,
+                 SOFTARM_MODEL_IDENTIFIER);
+        goto logged_error;
+    }
+    g_py.Py_IncRef(s->cls);
+    if (make_instance(s) != 0) goto py_error;
+    drain_log(s);
+    ok = 1;
+    goto done;
+py_error : {
+    char err[6144];
+    take_exception(err, sizeof err, 1);
+    snprintf(msg, sizeof msg, "fmi2Instantiate of %s from %s failed: %s", SOFTARM_MODEL_IDENTIFIER,
+             source_path, err);
+}
+logged_error:
+    drain_log(s);
+    host_log(cb, iname, fmi2Error, "logStatusError", msg);
+done:
+    if (r) g_py.Py_DecRef(r);
+    if (code) g_py.Py_DecRef(code);
+    if (src) g_py.Py_DecRef(src);
+    if (ns) g_py.Py_DecRef(ns);
+    if (builtins) g_py.Py_DecRef(builtins);
+    if (res) g_py.Py_DecRef(res);
+    if (sys_path) g_py.Py_DecRef(sys_path);
+    if (sys) g_py.Py_DecRef(sys);
+    g_py.PyGILState_Release(gil);
+    free(module);
+    free(source);
+    if (!ok) {
+        free_instance(s);
+        return NULL;
+    }
+    return s;
+}
+
+void fmi2FreeInstance(fmi2Component c) { free_instance((Instance *)c); }
+
+/* ------------------------------------------------------------------ FMI: calls without values */
+static fmi2Status finish(Instance *s, PyObject *r, const char *call)
+{
+    if (r == NULL) return fail(s, call);
+    g_py.Py_DecRef(r);
+    drain_log(s);
+    return fmi2OK;
+}
+
+#define ENTER(c)                                                                                \
+    Instance *s = (Instance *)(c);                                                              \
+    if (s == NULL || s->instance == NULL) return fmi2Error;                                     \
+    PyGILState_STATE gil = g_py.PyGILState_Ensure();                                            \
+    fmi2Status status;
+#define LEAVE                                                                                   \
+    g_py.PyGILState_Release(gil);                                                               \
+    return status;
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real start,
+                               fmi2Boolean stop_defined, fmi2Real stop)
+{
+    ENTER(c)
+    PyObject *py_stop = stop_defined ? g_py.PyFloat_FromDouble(stop) : (g_py.Py_IncRef(g_py.none), g_py.none);
+    PyObject *py_tol = tol_defined ? g_py.PyFloat_FromDouble(tol) : (g_py.Py_IncRef(g_py.none), g_py.none);
+    PyObject *r = g_py.PyObject_CallMethod(s->instance, "setup_experiment", "(dOO)", start, py_stop, py_tol);
+    g_py.Py_DecRef(py_stop);
+    g_py.Py_DecRef(py_tol);
+    status = finish(s, r, "fmi2SetupExperiment");
+    s->last_successful_time = start;
+    LEAVE
+}
+
+static fmi2Status call0(fmi2Component c, const char *method, const char *call)
+{
+    ENTER(c)
+    status = finish(s, g_py.PyObject_CallMethod(s->instance, method, NULL), call);
+    LEAVE
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    return call0(c, "enter_initialization_mode", "fmi2EnterInitializationMode");
+}
+fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    return call0(c, "exit_initialization_mode", "fmi2ExitInitializationMode");
+}
+fmi2Status fmi2Terminate(fmi2Component c) { return call0(c, "terminate", "fmi2Terminate"); }
+
+fmi2Status fmi2Reset(fmi2Component c)
+{
+    /* pythonfmu makes a new slave object: the instantiated state by construction */
+    ENTER(c)
+    drain_log(s);
+    clear_py(s);
+    status = make_instance(s) == 0 ? (drain_log(s), fmi2OK) : fail(s, "fmi2Reset");
+    LEAVE
+}
+
+/* ------------------------------------------------------------------ FMI: values */
+/* the Python list of value references of this request, built once per distinct request (GIL held) */
+static PyObject *vr_list(Instance *s, const fmi2ValueReference vr[], size_t n)
+{
+    for (size_t i = 0; i < VR_CACHE; i++) {
+        VrEntry *e = &s->cache[i];
+        if (e->list && e->n == n && memcmp(e->vrs, vr, n * sizeof vr[0]) == 0) return e->list;
+    }
+    PyObject *list = g_py.PyList_New((Py_ssize_t)n);
+    if (list == NULL) return NULL;
+    for (size_t i = 0; i < n; i++) {
+        PyObject *v = g_py.PyLong_FromUnsignedLong(vr[i]);
+        if (v == NULL) {
+            g_py.Py_DecRef(list);
+            return NULL;
+        }
+        g_py.PyList_SetItem(list, (Py_ssize_t)i, v);
+    }
+    fmi2ValueReference *copy = malloc(n * sizeof vr[0] + 1);
+    if (copy == NULL) return list; /* used once, uncached: the caller releases it */
+    memcpy(copy, vr, n * sizeof vr[0]);
+    VrEntry *e = &s->cache[s->cache_next];
+    s->cache_next = (s->cache_next + 1) % VR_CACHE;
+    if (e->list) g_py.Py_DecRef(e->list);
+    free(e->vrs);
+    e->n = n;
+    e->vrs = copy;
+    e->list = list;
+    return list;
+}
+
+static int cached(Instance *s, PyObject *list)
+{
+    for (size_t i = 0; i < VR_CACHE; i++)
+        if (s->cache[i].list == list) return 1;
+    return 0;
+}
+
+/* call getter(vrs) and return the result as a list of n items, or NULL with a Python error set */
+static PyObject *get_values(Instance *s, PyObject *getter, const fmi2ValueReference vr[], size_t n)
+{
+    PyObject *vrs = vr_list(s, vr, n);
+    if (vrs == NULL) return NULL;
+    PyObject *args = g_py.PyTuple_New(1);
+    if (args == NULL) return NULL;
+    g_py.Py_IncRef(vrs);
+    g_py.PyTuple_SetItem(args, 0, vrs);
+    PyObject *r = g_py.PyObject_Call(getter, args, NULL);
+    g_py.Py_DecRef(args);
+    if (!cached(s, vrs)) g_py.Py_DecRef(vrs);
+    if (r == NULL) return NULL;
+    Py_ssize_t len = g_py.PyList_Size(r);
+    if (len < 0) { /* not a list: any sequence will do */
+        g_py.PyErr_Clear();
+        PyObject *l = g_py.PySequence_List(r);
+        g_py.Py_DecRef(r);
+        if (l == NULL) return NULL;
+        r = l;
+        len = g_py.PyList_Size(r);
+    }
+    if ((size_t)len != n) {
+        g_py.Py_DecRef(r);
+        return NULL; /* reported by the caller */
+    }
+    return r;
+}
+
+static fmi2Status wrong_count(Instance *s, const char *call, size_t n)
+{
+    if (g_py.PyErr_Occurred()) return fail(s, call);
+    drain_log(s);
+    logf_(s->cb, s->instance_name, fmi2Error, "%s: the slave returned another number of values than the %zu asked for",
+          call, n);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[])
+{
+    ENTER(c)
+    PyObject *r = get_values(s, s->m_get_real, vr, n);
+    if (r == NULL) {
+        status = wrong_count(s, "fmi2GetReal", n);
+        LEAVE
+    }
+    for (size_t i = 0; i < n; i++) value[i] = g_py.PyFloat_AsDouble(g_py.PyList_GetItem(r, (Py_ssize_t)i));
+    g_py.Py_DecRef(r);
+    status = g_py.PyErr_Occurred() ? fail(s, "fmi2GetReal") : fmi2OK;
+    if (status == fmi2OK) drain_log(s);
+    LEAVE
+}
+
+static fmi2Status get_ints(fmi2Component c, int boolean, const fmi2ValueReference vr[], size_t n, int value[])
+{
+    const char *call = boolean ? "fmi2GetBoolean" : "fmi2GetInteger";
+    ENTER(c)
+    PyObject *r = get_values(s, boolean ? s->m_get_boolean : s->m_get_integer, vr, n);
+    if (r == NULL) {
+        status = wrong_count(s, call, n);
+        LEAVE
+    }
+    for (size_t i = 0; i < n; i++) {
+        PyObject *item = g_py.PyList_GetItem(r, (Py_ssize_t)i);
+        value[i] = boolean ? (g_py.PyObject_IsTrue(item) > 0) : (int)g_py.PyLong_AsLong(item);
+    }
+    g_py.Py_DecRef(r);
+    status = g_py.PyErr_Occurred() ? fail(s, call) : fmi2OK;
+    if (status == fmi2OK) drain_log(s);
+    LEAVE
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer value[])
+{
+    return get_ints(c, 0, vr, n, value);
+}
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean value[])
+{
+    return get_ints(c, 1, vr, n, value);
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String value[])
+{
+    ENTER(c)
+    PyObject *r = get_values(s, s->m_get_string, vr, n);
+    if (r == NULL) {
+        status = wrong_count(s, "fmi2GetString", n);
+        LEAVE
+    }
+    /* the strings stay valid until the next fmi2GetString on this instance */
+    PyObject *texts = g_py.PyList_New((Py_ssize_t)n);
+    status = fmi2OK;
+    for (size_t i = 0; texts && i < n; i++) {
+        PyObject *t = g_py.PyObject_Str(g_py.PyList_GetItem(r, (Py_ssize_t)i));
+        const char *ct = t ? g_py.PyUnicode_AsUTF8(t) : NULL;
+        if (ct == NULL) {
+            if (t) g_py.Py_DecRef(t);
+            status = fail(s, "fmi2GetString");
+            break;
+        }
+        g_py.PyList_SetItem(texts, (Py_ssize_t)i, t);
+        value[i] = ct;
+    }
+    g_py.Py_DecRef(r);
+    if (texts == NULL) status = fail(s, "fmi2GetString");
+    else {
+        if (s->strings) g_py.Py_DecRef(s->strings);
+        s->strings = texts;
+    }
+    if (status == fmi2OK) drain_log(s);
+    LEAVE
+}
+
+static fmi2Status set_values(Instance *s, PyObject *setter, const fmi2ValueReference vr[], size_t n,
+                             PyObject *values, const char *call)
+{
+    if (values == NULL) return fail(s, call);
+    PyObject *vrs = vr_list(s, vr, n);
+    PyObject *args = vrs ? g_py.PyTuple_New(2) : NULL;
+    if (args == NULL) {
+        g_py.Py_DecRef(values);
+        return fail(s, call);
+    }
+    g_py.Py_IncRef(vrs);
+    g_py.PyTuple_SetItem(args, 0, vrs);
+    g_py.PyTuple_SetItem(args, 1, values); /* stolen */
+    PyObject *r = g_py.PyObject_Call(setter, args, NULL);
+    g_py.Py_DecRef(args);
+    if (!cached(s, vrs)) g_py.Py_DecRef(vrs);
+    return finish(s, r, call);
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[])
+{
+    ENTER(c)
+    PyObject *values = g_py.PyList_New((Py_ssize_t)n);
+    for (size_t i = 0; values && i < n; i++) g_py.PyList_SetItem(values, (Py_ssize_t)i, g_py.PyFloat_FromDouble(value[i]));
+    status = set_values(s, s->m_set_real, vr, n, values, "fmi2SetReal");
+    LEAVE
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer value[])
+{
+    ENTER(c)
+    PyObject *values = g_py.PyList_New((Py_ssize_t)n);
+    for (size_t i = 0; values && i < n; i++) g_py.PyList_SetItem(values, (Py_ssize_t)i, g_py.PyLong_FromLong(value[i]));
+    status = set_values(s, s->m_set_integer, vr, n, values, "fmi2SetInteger");
+    LEAVE
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[])
+{
+    ENTER(c)
+    PyObject *values = g_py.PyList_New((Py_ssize_t)n);
+    for (size_t i = 0; values && i < n; i++) g_py.PyList_SetItem(values, (Py_ssize_t)i, g_py.PyBool_FromLong(value[i]));
+    status = set_values(s, s->m_set_boolean, vr, n, values, "fmi2SetBoolean");
+    LEAVE
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String value[])
+{
+    ENTER(c)
+    PyObject *values = g_py.PyList_New((Py_ssize_t)n);
+    for (size_t i = 0; values && i < n; i++)
+        g_py.PyList_SetItem(values, (Py_ssize_t)i, g_py.PyUnicode_FromString(value[i] ? value[i] : ""));
+    status = set_values(s, s->m_set_string, vr, n, values, "fmi2SetString");
+    LEAVE
+}
+
+/* ------------------------------------------------------------------ FMI: stepping */
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior)
+{
+    (void)no_prior;
+    ENTER(c)
+    PyObject *args = g_py.PyTuple_New(2);
+    if (args == NULL) {
+        status = fail(s, "fmi2DoStep");
+        LEAVE
+    }
+    g_py.PyTuple_SetItem(args, 0, g_py.PyFloat_FromDouble(t));
+    g_py.PyTuple_SetItem(args, 1, g_py.PyFloat_FromDouble(h));
+    PyObject *r = g_py.PyObject_Call(s->m_do_step, args, NULL);
+    g_py.Py_DecRef(args);
+    if (r == NULL) {
+        status = fail(s, "fmi2DoStep");
+        LEAVE
+    }
+    int truth = g_py.PyObject_IsTrue(r);
+    g_py.Py_DecRef(r);
+    if (truth < 0) {
+        status = fail(s, "fmi2DoStep");
+        LEAVE
+    }
+    drain_log(s);
+    status = truth ? fmi2OK : fmi2Discard;
+    s->last_step_status = status;
+    if (truth) s->last_successful_time = t + h;
+    LEAVE
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c)
+{
+    Instance *s = (Instance *)c;
+    if (s) logf_(s->cb, s->instance_name, fmi2Error, "fmi2CancelStep: doStep is synchronous in this FMU");
+    return fmi2Error;
+}
+
+/* status queries: doStep is synchronous; after a discarded step the slave asks to terminate, at the end
+   of its last successful step (what fmpy's simulate_fmu reads) */
+static fmi2Status no_status(fmi2Component c, const char *call)
+{
+    Instance *s = (Instance *)c;
+    if (s) logf_(s->cb, s->instance_name, fmi2Discard, "%s: no asynchronous step is running", call);
+    return fmi2Discard;
+}
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v)
+{
+    Instance *s = (Instance *)c;
+    if (s == NULL || v == NULL) return fmi2Error;
+    if (k != fmi2DoStepStatus) return no_status(c, "fmi2GetStatus");
+    *v = s->last_step_status;
+    return fmi2OK;
+}
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
+{
+    Instance *s = (Instance *)c;
+    if (s == NULL || v == NULL) return fmi2Error;
+    if (k != fmi2LastSuccessfulTime) return no_status(c, "fmi2GetRealStatus");
+    *v = s->last_successful_time;
+    return fmi2OK;
+}
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v)
+{
+    (void)k;
+    (void)v;
+    return no_status(c, "fmi2GetIntegerStatus");
+}
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v)
+{
+    Instance *s = (Instance *)c;
+    if (s == NULL || v == NULL) return fmi2Error;
+    if (k != fmi2Terminated) return no_status(c, "fmi2GetBooleanStatus");
+    *v = s->last_step_status == fmi2Discard ? fmi2True : fmi2False;
+    return fmi2OK;
+}
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v)
+{
+    (void)k;
+    (void)v;
+    return no_status(c, "fmi2GetStringStatus");
+}
+
+static fmi2Status unsupported(fmi2Component c, const char *call)
+{
+    Instance *s = (Instance *)c;
+    if (s) logf_(s->cb, s->instance_name, fmi2Error, "%s is not supported by %s", call, SOFTARM_MODEL_IDENTIFIER);
+    return fmi2Error;
+}
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
+                                        fmi2Real dz[])
+{
+    (void)u, (void)nu, (void)z, (void)nz, (void)dv, (void)dz;
+    return unsupported(c, "fmi2GetDirectionalDerivative");
+}
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                       const fmi2Integer order[], const fmi2Real value[])
+{
+    (void)vr, (void)n, (void)order, (void)value;
+    return unsupported(c, "fmi2SetRealInputDerivatives");
+}
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                        const fmi2Integer order[], fmi2Real value[])
+{
+    (void)vr, (void)n, (void)order, (void)value;
+    return unsupported(c, "fmi2GetRealOutputDerivatives");
+}
+
+/* ------------------------------------------------------------------ FMI: state */
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
+{
+    ENTER(c)
+    PyObject *r = g_py.PyObject_CallMethod(s->instance, "_get_fmu_state", NULL);
+    if (r == NULL) {
+        status = fail(s, "fmi2GetFMUstate");
+        LEAVE
+    }
+    if (*state != NULL) g_py.Py_DecRef((PyObject *)*state); /* FMI: an earlier state may be overwritten */
+    *state = r;
+    drain_log(s);
+    status = fmi2OK;
+    LEAVE
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
+{
+    ENTER(c)
+    if (state == NULL) {
+        logf_(s->cb, s->instance_name, fmi2Error, "fmi2SetFMUstate: the state is NULL");
+        status = fmi2Error;
+        LEAVE
+    }
+    status = finish(s, g_py.PyObject_CallMethod(s->instance, "_set_fmu_state", "(O)", (PyObject *)state),
+                    "fmi2SetFMUstate");
+    LEAVE
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
+{
+    ENTER(c)
+    if (state != NULL && *state != NULL) g_py.Py_DecRef((PyObject *)*state);
+    if (state != NULL) *state = NULL;
+    status = fmi2OK;
+    LEAVE
+}
+
+/* the state as bytes, a new reference (GIL held) */
+static PyObject *state_bytes(Instance *s, fmi2FMUstate state)
+{
+    return g_py.PyObject_CallMethod(s->cls, "_fmu_state_to_bytes", "(O)", (PyObject *)state);
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
+{
+    ENTER(c)
+    PyObject *b = state ? state_bytes(s, state) : NULL;
+    char *data;
+    Py_ssize_t len;
+    if (b == NULL || g_py.PyBytes_AsStringAndSize(b, &data, &len) != 0) {
+        if (b) g_py.Py_DecRef(b);
+        status = state ? fail(s, "fmi2SerializedFMUstateSize") : fmi2Error;
+        LEAVE
+    }
+    *size = (size_t)len;
+    g_py.Py_DecRef(b);
+    drain_log(s);
+    status = fmi2OK;
+    LEAVE
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte out[], size_t size)
+{
+    ENTER(c)
+    PyObject *b = state ? state_bytes(s, state) : NULL;
+    char *data;
+    Py_ssize_t len;
+    if (b == NULL || g_py.PyBytes_AsStringAndSize(b, &data, &len) != 0) {
+        if (b) g_py.Py_DecRef(b);
+        status = state ? fail(s, "fmi2SerializeFMUstate") : fmi2Error;
+        LEAVE
+    }
+    if ((size_t)len > size) {
+        logf_(s->cb, s->instance_name, fmi2Error, "fmi2SerializeFMUstate: %zu bytes given, %zd needed", size, len);
+        status = fmi2Error;
+    } else {
+        memcpy(out, data, (size_t)len);
+        status = fmi2OK;
+    }
+    g_py.Py_DecRef(b);
+    if (status == fmi2OK) drain_log(s);
+    LEAVE
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte in[], size_t size, fmi2FMUstate *state)
+{
+    ENTER(c)
+    PyObject *b = g_py.PyBytes_FromStringAndSize(in, (Py_ssize_t)size);
+    PyObject *r = b ? g_py.PyObject_CallMethod(s->cls, "_fmu_state_from_bytes", "(O)", b) : NULL;
+    if (b) g_py.Py_DecRef(b);
+    if (r == NULL) {
+        status = fail(s, "fmi2DeSerializeFMUstate");
+        LEAVE
+    }
+    *state = r;
+    drain_log(s);
+    status = fmi2OK;
+    LEAVE
+}
