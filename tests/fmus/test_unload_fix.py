@@ -1,8 +1,9 @@
 """The build's repair of pythonfmu 0.7's exit-time double release (``fmus.unload_fix``).
 
-Static checks compare the built binaries with the one pythonfmu ships; the memcheck runs show the
-defect itself: under valgrind the unrepaired binary touches its freed ``shared_ptr`` control block at
-exit, the repaired one touches no freed memory.
+The FMUs normally carry our own binary (``fmus/native/``); pythonfmu's binary, repaired, is what a build
+without a C compiler ships. Static checks compare that fallback binary with the one pythonfmu ships; the
+memcheck runs show the defect itself: under valgrind the unrepaired binary touches its freed
+``shared_ptr`` control block at exit, while the repaired one and ours touch no freed memory.
 """
 
 from __future__ import annotations
@@ -66,12 +67,30 @@ def test_repair_changes_only_the_jump_of_the_unload_hook() -> None:
     assert patch_unload_hook(repaired) == (repaired, False)  # idempotent
 
 
+@pytest.fixture(scope="module")
+def fallback_plant_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The plant built as on a machine without a C compiler: pythonfmu's binary, repaired."""
+    from fmus import build
+
+    original = build.c_compiler
+    build.c_compiler = lambda: None  # module-scoped: restored below, before any other build
+    try:
+        with pytest.warns(build.NoCompilerWarning, match="softarm env.* in native FMI hosts"):
+            return build.build_fmu(build.fmu_spec("SoftArmPlant"), tmp_path_factory.mktemp("fallback"))
+    finally:
+        build.c_compiler = original
+
+
+def test_fallback_binary_is_the_shipped_binary_repaired(fallback_plant_fmu: Path) -> None:
+    assert linux_binary(fallback_plant_fmu) == patch_unload_hook(SHIPPED.read_bytes())[0]
+    with zipfile.ZipFile(fallback_plant_fmu) as archive:  # no interpreter record: pythonfmu reads none
+        assert "resources/softarm_python.txt" not in archive.namelist()
+
+
 @pytest.mark.parametrize("fmu_fixture", ["plant_fmu", "controller_fmu"])
-def test_built_binary_is_the_shipped_binary_repaired(
-    fmu_fixture: str, request: pytest.FixtureRequest
-) -> None:
-    fmu = request.getfixturevalue(fmu_fixture)
-    assert linux_binary(fmu) == patch_unload_hook(SHIPPED.read_bytes())[0]
+def test_built_binary_is_ours_not_pythonfmus(fmu_fixture: str, request: pytest.FixtureRequest) -> None:
+    image = linux_binary(request.getfixturevalue(fmu_fixture))
+    assert image[:4] == b"\x7fELF" and UNLOAD_HOOK.encode() not in image and b"fmi2DoStep" in image
 
 
 def test_repair_refuses_a_binary_it_was_not_written_for() -> None:
@@ -93,7 +112,7 @@ def test_repair_refuses_a_binary_it_was_not_written_for() -> None:
 
 
 def test_fmpy_exit_touches_freed_memory_only_without_the_repair(
-    plant_fmu: Path, memcheck, unrepair_fmu, tmp_path: Path
+    plant_fmu: Path, fallback_plant_fmu: Path, memcheck, unrepair_fmu, tmp_path: Path
 ) -> None:
     broken = unrepair_fmu(plant_fmu, tmp_path / "Unrepaired.fmu")
     runs = {}
@@ -104,15 +123,16 @@ def test_fmpy_exit_touches_freed_memory_only_without_the_repair(
         assert proc.stdout.strip() == "clean", proc.stderr[-2000:]
         runs[name] = memcheck.freed_memory_reports(log)
 
+    jobs = {"ours": plant_fmu, "repaired": fallback_plant_fmu, "unrepaired": broken}
     with ThreadPoolExecutor(2) as pool:  # two valgrind processes, one per core
-        for job in [pool.submit(run, "repaired", plant_fmu), pool.submit(run, "unrepaired", broken)]:
+        for job in [pool.submit(run, name, fmu) for name, fmu in jobs.items()]:
             job.result()
-    assert runs["repaired"] == []
+    assert runs["ours"] == [] and runs["repaired"] == []
     # the check can fail: valgrind sees the second release of the freed control block
     assert any("finalizePythonInterpreter" in r and "size 128 free'd" in r for r in runs["unrepaired"]), runs
 
 
-@pytest.mark.parametrize("fmu_fixture", ["plant_fmu", "controller_fmu"])
+@pytest.mark.parametrize("fmu_fixture", ["plant_fmu", "controller_fmu", "fallback_plant_fmu"])
 def test_state_serialize_free_cycles_leave_a_clean_heap(
     fmu_fixture: str, request: pytest.FixtureRequest
 ) -> None:

@@ -1,7 +1,9 @@
 """The FMUs in a native (C) FMI 2.0 host: same results as fmpy, clean exits, non-zero exit on failure.
 
-The host (``fmu_host.c``) is started with :func:`orchestrator.hostenv.host_process_environment`. The FMU
-code runs in the same Python version with the same numpy in both hosts and the host only moves doubles
+The host (``fmu_host.c``) is started either with an empty environment (``env -i``: the FMU binary finds
+and starts Python itself, see ``fmus/native/softarm_fmu.c``) or with
+:func:`orchestrator.hostenv.host_process_environment` (``softarm env``, for older builds). The FMU code
+runs in the same Python version with the same numpy in both hosts and the host only moves doubles
 through the C ABI (printed with ``%.17g``, which round-trips), so the CSV must equal fmpy's run **exactly**.
 """
 
@@ -11,6 +13,8 @@ import os
 import re
 import shutil
 import signal
+import subprocess
+import sys
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -18,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.hostenv import host_environment, host_process_environment
+from orchestrator.hostenv import host_environment
 
 pytestmark = pytest.mark.interop
 
@@ -91,12 +95,137 @@ def test_native_host_exit_touches_freed_memory_only_without_the_repair(
     assert any("finalizePythonInterpreter" in r for r in reports["unrepaired"]), reports  # the check can fail
 
 
-def test_missing_libpython_fails_the_load(native_host, make_plan, plant_info, tmp_path) -> None:
-    env = host_process_environment()
-    del env["LD_PRELOAD"]  # why softarm env exists: the pythonfmu binary does not link libpython
-    run = native_host.run(plant_plan(make_plan, plant_info, n_steps=5), tmp_path, env=env)
+CLEAN: dict[str, str] = {}  # env -i: no PATH, LD_PRELOAD, PYTHONHOME or PYTHONPATH
+
+
+def test_plant_in_clean_environment_equals_fmpy(
+    native_host, make_plan, plant_info, fmpy_host, tmp_path
+) -> None:
+    plan = plant_plan(make_plan, plant_info, m2=0.9)
+    run = native_host.run(plan, tmp_path, env=CLEAN)
+    assert run.returncode == 0, run.stderr
+    np.testing.assert_array_equal(run.data, fmpy_host(plan))  # exact: see the module docstring
+    assert np.ptp(run.data[:, 1]) > 0.05
+
+
+def test_pythonfmu_binary_without_softarm_env_fails_the_load(
+    native_host, make_plan, plant_info, fmu_info_factory, unrepair_fmu, tmp_path
+) -> None:
+    """Why the FMUs carry our binary: pythonfmu's does not link libpython (older builds need softarm env)."""
+    old = fmu_info_factory(unrepair_fmu(plant_info.path, tmp_path / "SoftArmPlant.fmu"))
+    run = native_host.run(plant_plan(make_plan, old, n_steps=5), tmp_path / "run", env=CLEAN)
     assert run.returncode == EXIT_LOAD, run.stderr
     assert "undefined symbol" in run.stderr
+
+
+def with_record(info, fmu_info_factory, tmp_path: Path, record: str):
+    """A copy of the FMU whose resources/softarm_python.txt is ``record``."""
+    copy = tmp_path / info.path.name
+    with zipfile.ZipFile(info.path) as src, zipfile.ZipFile(copy, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "resources/softarm_python.txt":
+                data = record.encode()
+            dst.writestr(item, data)
+    return fmu_info_factory(copy)
+
+
+GONE = (  # a recorded interpreter that no longer exists
+    "executable=/nonexistent/bin/python3\nlibpython=/nonexistent/lib/libpython3.11.so.1.0\nprefix=/nonexistent\n"
+)
+
+
+def test_override_variable_points_the_fmu_at_an_interpreter(
+    native_host, make_plan, plant_info, fmu_info_factory, fmpy_host, tmp_path
+) -> None:
+    # the recorded interpreter is gone and PATH finds no python3: only SOFTARM_PYTHON can work
+    info = with_record(plant_info, fmu_info_factory, tmp_path, GONE)
+    plan = plant_plan(make_plan, info, n_steps=200)
+    env = {"PATH": str(tmp_path / "empty"), "SOFTARM_PYTHON": sys.executable}
+    run = native_host.run(plan, tmp_path / "run", env=env)
+    assert run.returncode == 0, run.stderr
+    np.testing.assert_array_equal(run.data, fmpy_host(plan))
+
+
+def test_no_interpreter_is_a_logged_instantiate_error(
+    native_host, make_plan, plant_info, fmu_info_factory, tmp_path
+) -> None:
+    info = with_record(plant_info, fmu_info_factory, tmp_path, GONE)
+    env = {"PATH": str(tmp_path / "empty")}
+    run = native_host.run(plant_plan(make_plan, info, n_steps=5), tmp_path / "run", env=env)
+    assert run.returncode == EXIT_FMI, run.stderr  # a normal exit, not a signal
+    assert "fmi2Instantiate of instance 'plant' failed" in run.stderr
+    message = next(line for line in run.stderr.splitlines() if "no usable Python" in line)
+    for searched in (
+        "SOFTARM_PYTHON is not set",
+        "/nonexistent/bin/python3",
+        "no python3 on PATH=",
+        "SOFTARM_PYTHON=",
+    ):
+        assert searched in message, message
+
+
+def test_interpreter_without_numpy_is_a_logged_instantiate_error(
+    native_host, make_plan, plant_info, fmu_info_factory, tmp_path
+) -> None:
+    bare = tmp_path / "bare"  # the same Python, an environment without numpy
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(bare)], check=True, timeout=300)
+    info = with_record(plant_info, fmu_info_factory, tmp_path, GONE)
+    env = {"PATH": str(tmp_path / "empty"), "SOFTARM_PYTHON": str(bare / "bin" / "python")}
+    run = native_host.run(plant_plan(make_plan, info, n_steps=5), tmp_path / "run", env=env)
+    assert run.returncode == EXIT_FMI, run.stderr
+    assert f"(a) SOFTARM_PYTHON={bare / 'bin' / 'python'}: " in run.stderr
+    assert "has no numpy" in run.stderr
+
+
+def invalid_accesses(log: Path) -> list[str]:
+    """valgrind reports of an invalid read or write (any address, freed or not).
+
+    Left out: the dynamic loader's word-wise ``strncmp`` in ``is_dst`` (``dl-load.c``), which reads up
+    to 7 bytes past the end of an rpath string while libpython's dependencies are mapped: a read inside
+    the same aligned word that cannot fault, a known valgrind false positive of glibc's ld.so.
+    """
+    reports, current = [], []
+    for line in [*log.read_text(encoding="utf-8", errors="replace").splitlines(), ""]:
+        text = re.sub(r"^==\d+== ?", "", line)
+        if text.strip():
+            current.append(text)
+            continue
+        loader = len(current) > 2 and "strncmp" in current[1] and "(dl-load.c:" in current[2]
+        if current and current[0].startswith(("Invalid read", "Invalid write")) and not loader:
+            reports.append("\n".join(current))
+        current = []
+    return reports
+
+
+def test_invalid_access_filter_keeps_real_reports(tmp_path) -> None:
+    """Negative control of :func:`invalid_accesses`: a real report is kept, the loader's is not."""
+    log = tmp_path / "fake.valgrind"
+    log.write_text(
+        "==7== Invalid write of size 4\n==7==    at 0x1: fmi2DoStep (softarm_fmu.c:1)\n"
+        "==7==    by 0x2: main\n"
+        "==7== \n==7== Invalid read of size 8\n==7==    at 0x3: strncmp (strcmp-sse2.S:160)\n"
+        "==7==    by 0x4: is_dst (dl-load.c:216)\n==7== \n",
+        encoding="utf-8",
+    )
+    assert [r.splitlines()[0] for r in invalid_accesses(log)] == ["Invalid write of size 4"]
+
+
+def test_clean_environment_run_has_no_invalid_access_under_valgrind(
+    native_host, make_plan, plant_info, controller_info, memcheck, tmp_path
+) -> None:
+    log = tmp_path / "clean.valgrind"
+    plan = loop_plan(make_plan, plant_info, controller_info, n_steps=20)
+    # memcheck adds only PYTHONMALLOC=malloc (so that valgrind sees Python's blocks)
+    run = native_host.run(
+        plan, tmp_path / "run", env=CLEAN, runner=lambda argv, env: memcheck.run(argv, log, env)
+    )
+    assert run.returncode == 0, run.stderr
+    assert run.data is not None and run.data.shape[0] == 21
+    text = log.read_text(encoding="utf-8", errors="replace")
+    assert "ERROR SUMMARY" in text  # valgrind ran to the end
+    assert invalid_accesses(log) == []
+    assert memcheck.freed_memory_reports(log) == []
 
 
 def test_bad_parameter_exits_non_zero(native_host, make_plan, plant_info, tmp_path) -> None:
@@ -212,7 +341,17 @@ def test_wired_loop_exits_cleanly_every_time(
 ) -> None:
     plan = loop_plan(make_plan, plant_info, controller_info, n_steps=200)
     codes = [native_host.run(plan, tmp_path / f"run{i}").returncode for i in range(5)]
-    assert codes == [0] * 5, [(c, signal.Signals(-c).name if c < 0 else "") for c in codes]
+    codes += [native_host.run(plan, tmp_path / f"clean{i}", env=CLEAN).returncode for i in range(5)]
+    assert codes == [0] * 10, [(c, signal.Signals(-c).name if c < 0 else "") for c in codes]
+
+
+def test_wired_loop_in_clean_environment_equals_fmpy(
+    native_host, make_plan, plant_info, controller_info, fmpy_host, tmp_path
+) -> None:
+    plan = loop_plan(make_plan, plant_info, controller_info, n_steps=2000)
+    run = native_host.run(plan, tmp_path, env=CLEAN)
+    assert run.returncode == 0, run.stderr
+    np.testing.assert_array_equal(run.data, fmpy_host(plan))  # exact: see the module docstring
 
 
 def test_bad_controller_option_exits_non_zero(
