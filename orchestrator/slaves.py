@@ -436,11 +436,19 @@ class _Group:
         self.vr = (ctypes.c_uint * self.n)(*vrs)
         self.buffer = ((ctypes.c_double if kind == "Real" else ctypes.c_int) * self.n)()
         self.view = np.ctypeslib.as_array(self.buffer)
+        # positions a, a+1, ..., a+n-1: a slice of the caller's array instead of a scatter
+        contiguous = positions == list(range(positions[0], positions[0] + self.n)) if positions else False
+        self.span = slice(positions[0], positions[0] + self.n) if contiguous else None
 
 
 class _Channel:
     """Pre-computed groups for one direction of exchange of an FMUSlave: one bare ``fmi2Get<Type>`` /
-    ``fmi2Set<Type>`` call per FMI type present, on cached arrays (one call in the usual all-Real case)."""
+    ``fmi2Set<Type>`` call per FMI type present, on cached arrays (one call in the usual all-Real case).
+
+    The master passes the same array at every step. The first array seen is bound: a Real group whose
+    positions form a slice of it is read and written by the FMU in place (a ctypes array over that
+    memory, no copy); other groups, and any other array, go through the group's buffer.
+    """
 
     def __init__(self, slave: FMUSlave, names: Sequence[str]) -> None:
         by_kind: dict[str, tuple[list[int], list[int]]] = {}
@@ -453,26 +461,54 @@ class _Channel:
         self.groups = [_Group(kind, pos, vrs) for kind, (pos, vrs) in by_kind.items()]
         self.whole = len(self.groups) == 1  # one group covering all positions in order: no scatter
         self.calls: list[tuple[_Group, Callable[..., int], Callable[..., int]]] = []
+        self._bound: np.ndarray | None = None  # the array the in-place views below point into
+        self._direct: list[Any] = []  # per group: a ctypes array over the bound array, or None
 
     def attach(self, fmu: Any) -> None:
         self.component = fmu.component
         self.calls = [(g, _raw(fmu, f"fmi2Get{g.kind}"), _raw(fmu, f"fmi2Set{g.kind}")) for g in self.groups]
 
+    def _in_place(self, values: np.ndarray) -> list[Any] | None:
+        """The per-group in-place views of ``values`` if it is the bound array (binding the first one)."""
+        if values is self._bound:
+            return self._direct
+        if self._bound is not None or values.dtype != np.float64 or not values.flags.c_contiguous:
+            return None
+        address = values.ctypes.data
+        self._direct = [
+            (ctypes.c_double * g.n).from_address(address + g.span.start * values.itemsize)
+            if g.kind == "Real" and g.span is not None and g.span.stop <= values.size
+            else None
+            for g in self.groups
+        ]
+        self._bound = values  # keeps the memory of the views alive
+        return self._direct
+
     def write(self, values: np.ndarray) -> None:
-        for g, _, set_ in self.calls:
-            v = values if self.whole else values[g.pos]
-            g.view[:] = v if g.kind == "Real" else np.rint(v) if g.kind == "Integer" else v != 0.0
-            status = set_(self.component, g.vr, g.n, g.buffer)
+        direct = self._in_place(values)
+        for j, (g, _, set_) in enumerate(self.calls):
+            buffer = direct[j] if direct is not None else None
+            if buffer is None:
+                v = values if self.whole else values[g.pos]
+                g.view[:] = v if g.kind == "Real" else np.rint(v) if g.kind == "Integer" else v != 0.0
+                buffer = g.buffer
+            status = set_(self.component, g.vr, g.n, buffer)
             if status > _OK_OR_WARNING:
                 raise SlaveCallError(f"fmi2Set{g.kind}", status)
 
     def read(self, out: np.ndarray) -> None:
-        for g, get, _ in self.calls:
-            status = get(self.component, g.vr, g.n, g.buffer)
+        direct = self._in_place(out)
+        for j, (g, get, _) in enumerate(self.calls):
+            buffer = direct[j] if direct is not None else None
+            status = get(self.component, g.vr, g.n, g.buffer if buffer is None else buffer)
             if status > _OK_OR_WARNING:
                 raise SlaveCallError(f"fmi2Get{g.kind}", status)
+            if buffer is not None:
+                continue  # read in place
             if self.whole:
                 out[:] = g.view
+            elif g.span is not None:
+                out[g.span] = g.view
             else:
                 out[g.pos] = g.view
 

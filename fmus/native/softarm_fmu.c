@@ -112,6 +112,8 @@ typedef int PyGILState_STATE;
 typedef struct {
     PY_FUNCTIONS(PY_DECLARE)
     void (*Py_SetProgramName)(const wchar_t *); /* optional: absent in future Pythons */
+    /* optional (exported since 3.9): calls without building an argument tuple */
+    PyObject *(*PyObject_Vectorcall)(PyObject *, PyObject *const *, size_t, PyObject *);
     wchar_t *(*Py_DecodeLocale)(const char *, size_t *);
     PyObject *none;
 } PyApi;
@@ -401,6 +403,8 @@ static int resolve(void *lib, int with_init)
 #undef PY_RESOLVE
     g_py.Py_SetProgramName = (void (*)(const wchar_t *))dlsym(lib, "Py_SetProgramName");
     g_py.Py_DecodeLocale = (wchar_t * (*)(const char *, size_t *)) dlsym(lib, "Py_DecodeLocale");
+    g_py.PyObject_Vectorcall =
+        (PyObject * (*)(PyObject *, PyObject *const *, size_t, PyObject *)) dlsym(lib, "PyObject_Vectorcall");
     g_py.none = (PyObject *)dlsym(lib, "_Py_NoneStruct");
     return g_py.none == NULL ? -1 : 0;
 }
@@ -862,6 +866,21 @@ fmi2Status fmi2Reset(fmi2Component c)
     LEAVE
 }
 
+/* callable(args[0..n-1]) (GIL held; the arguments stay owned by the caller) */
+static PyObject *call_n(PyObject *callable, PyObject *const *args, size_t n)
+{
+    if (g_py.PyObject_Vectorcall != NULL) return g_py.PyObject_Vectorcall(callable, args, n, NULL);
+    PyObject *tuple = g_py.PyTuple_New((Py_ssize_t)n);
+    if (tuple == NULL) return NULL;
+    for (size_t i = 0; i < n; i++) {
+        g_py.Py_IncRef(args[i]);
+        g_py.PyTuple_SetItem(tuple, (Py_ssize_t)i, args[i]);
+    }
+    PyObject *r = g_py.PyObject_Call(callable, tuple, NULL);
+    g_py.Py_DecRef(tuple);
+    return r;
+}
+
 /* ------------------------------------------------------------------ FMI: values */
 /* the Python list of value references of this request, built once per distinct request (GIL held) */
 static PyObject *vr_list(Instance *s, const fmi2ValueReference vr[], size_t n)
@@ -905,12 +924,7 @@ static PyObject *get_values(Instance *s, PyObject *getter, const fmi2ValueRefere
 {
     PyObject *vrs = vr_list(s, vr, n);
     if (vrs == NULL) return NULL;
-    PyObject *args = g_py.PyTuple_New(1);
-    if (args == NULL) return NULL;
-    g_py.Py_IncRef(vrs);
-    g_py.PyTuple_SetItem(args, 0, vrs);
-    PyObject *r = g_py.PyObject_Call(getter, args, NULL);
-    g_py.Py_DecRef(args);
+    PyObject *r = call_n(getter, &vrs, 1);
     if (!cached(s, vrs)) g_py.Py_DecRef(vrs);
     if (r == NULL) return NULL;
     Py_ssize_t len = g_py.PyList_Size(r);
@@ -1018,16 +1032,13 @@ static fmi2Status set_values(Instance *s, PyObject *setter, const fmi2ValueRefer
 {
     if (values == NULL) return fail(s, call);
     PyObject *vrs = vr_list(s, vr, n);
-    PyObject *args = vrs ? g_py.PyTuple_New(2) : NULL;
-    if (args == NULL) {
+    if (vrs == NULL) {
         g_py.Py_DecRef(values);
         return fail(s, call);
     }
-    g_py.Py_IncRef(vrs);
-    g_py.PyTuple_SetItem(args, 0, vrs);
-    g_py.PyTuple_SetItem(args, 1, values); /* stolen */
-    PyObject *r = g_py.PyObject_Call(setter, args, NULL);
-    g_py.Py_DecRef(args);
+    PyObject *args[2] = {vrs, values};
+    PyObject *r = call_n(setter, args, 2);
+    g_py.Py_DecRef(values);
     if (!cached(s, vrs)) g_py.Py_DecRef(vrs);
     return finish(s, r, call);
 }
@@ -1074,15 +1085,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
 {
     (void)no_prior;
     ENTER(c)
-    PyObject *args = g_py.PyTuple_New(2);
-    if (args == NULL) {
-        status = fail(s, "fmi2DoStep");
-        LEAVE
-    }
-    g_py.PyTuple_SetItem(args, 0, g_py.PyFloat_FromDouble(t));
-    g_py.PyTuple_SetItem(args, 1, g_py.PyFloat_FromDouble(h));
-    PyObject *r = g_py.PyObject_Call(s->m_do_step, args, NULL);
-    g_py.Py_DecRef(args);
+    PyObject *args[2] = {g_py.PyFloat_FromDouble(t), g_py.PyFloat_FromDouble(h)};
+    PyObject *r = (args[0] && args[1]) ? call_n(s->m_do_step, args, 2) : NULL;
+    if (args[0]) g_py.Py_DecRef(args[0]);
+    if (args[1]) g_py.Py_DecRef(args[1]);
     if (r == NULL) {
         status = fail(s, "fmi2DoStep");
         LEAVE
