@@ -57,12 +57,12 @@ class SoftArmSlave(Fmi2Slave):
     complete the FMU state in :meth:`extra_state` / :meth:`restore_extra_state`.
 
     Contract with the FMU binary (``fmus/native/softarm_fmu.c``): the FMI methods (``get_real``,
-    ``set_real``, ``get_integer``, ..., ``do_step``, ``setup_experiment``, ``enter_/exit_initialization_mode``,
-    ``terminate``, the state calls) may raise. The binary catches the exception, logs its ``str()`` (which
-    must be a complete message) with status fmi2Error and returns fmi2Error; an exception with an integer
-    attribute ``fmi2_status`` (1 warning, 2 discard, 3 error) gives that status instead. ``do_step``
-    returning False is fmi2Discard. pythonfmu's own binary (the fallback without a C compiler) has no such
-    guard, hence the catching above.
+    ``set_real``, ``get_integer``, ..., ``do_step``, ``setup_experiment``, ``enter_initialization_mode``,
+    ``exit_initialization_mode``, ``terminate``, the state calls) may raise. The binary catches the
+    exception, logs its ``str()`` (which must be a complete message) with status fmi2Error and returns
+    fmi2Error; an exception with an integer attribute ``fmi2_status`` (1 warning, 2 discard, 3 error)
+    gives that status instead. ``do_step`` returning False is fmi2Discard. pythonfmu's own binary (the
+    fallback without a C compiler) has no such guard, hence the catching above.
     """
 
     #: output name -> names of the inputs it depends on directly (missing: depends on none)
