@@ -137,6 +137,7 @@ def stale_fmus(system: System, fmu_dir: Path) -> list[Path]:
     from fmus.build import REPO
 
     sources = [p for d in ("plant", "controller", "stimuli", "fmus") for p in (REPO / d).glob("*.py")]
+    sources += list((REPO / "fmus" / "native").glob("*.c"))  # the FMU binary's source
     newest = max((p.stat().st_mtime for p in sources), default=0.0)
     ours = [Path(c.fmu) for c in system.components if c.fmu is not None and Path(c.fmu).parent == fmu_dir]
     return [p for p in ours if not p.is_file() or p.stat().st_mtime < newest]
