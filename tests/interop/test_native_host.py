@@ -147,6 +147,18 @@ def test_override_variable_points_the_fmu_at_an_interpreter(
     np.testing.assert_array_equal(run.data, fmpy_host(plan))
 
 
+def test_python3_on_path_is_the_fallback(
+    native_host, make_plan, plant_info, fmu_info_factory, fmpy_host, tmp_path
+) -> None:
+    # an FMU copied to another machine: its recorded interpreter is gone, python3 on PATH has numpy
+    info = with_record(plant_info, fmu_info_factory, tmp_path, GONE)
+    plan = plant_plan(make_plan, info, n_steps=200)
+    assert (Path(sys.executable).parent / "python3").is_file()
+    run = native_host.run(plan, tmp_path / "run", env={"PATH": str(Path(sys.executable).parent)})
+    assert run.returncode == 0, run.stderr
+    np.testing.assert_array_equal(run.data, fmpy_host(plan))
+
+
 def test_no_interpreter_is_a_logged_instantiate_error(
     native_host, make_plan, plant_info, fmu_info_factory, tmp_path
 ) -> None:
