@@ -5,8 +5,10 @@ binaries must find and start Python themselves (``fmus/native/softarm_fmu.c``). 
 died with SIGSEGV and no message (shared/INTEROP.md). Ecos is a Jacobi master; through ecospy's API it is
 bit-identical to our master in Jacobi mode (tests/interop/test_cosim_hosts.py), so its CSV is compared
 with that master. The CSV holds every value with six decimals (``%f``), so the tolerance is half a unit
-of the sixth decimal (5e-7, in rad, rad/s and Pa) plus the 1e-10 of the API comparison: a shifted
-sample or a different coupling moves q by more than 1e-4 rad and P by more than 1 Pa within 5 s.
+of the sixth decimal (5e-7, in rad, rad/s and Pa) plus 1e-10, which covers the API comparison's
+tolerance and the rounding of a printed ~1e5 Pa back to a double (ulp 1.5e-11; over 40 s the largest
+difference seen was 5.00004e-7 Pa): a shifted sample or a different coupling moves q by more than
+1e-4 rad and P by more than 1 Pa within 5 s.
 """
 
 from __future__ import annotations
