@@ -188,15 +188,11 @@ def _convert(text: str | None, vtype: str) -> Value | None:
     return text
 
 
-#: exported by the softarm FMU binary (fmus/native/softarm_fmu.c): safe to call with the GIL held
-_GIL_SAFE_MARKER = "softarm_fmu_gil_safe"
-
-
 def _raw(fmu: Any, name: str) -> Callable[..., int]:
     """The bare ctypes function ``name`` of an fmpy FMU (returns the status; no per-call wrapper)."""
     raw = getattr(fmu, "_functions", {}).get(name)
     if raw is not None:
-        return _holding_gil(fmu, name, raw)
+        return raw
     from fmpy.fmi1 import FMICallException  # fmpy without a function table: wrap the checked method
 
     method = getattr(fmu, name)
@@ -209,30 +205,6 @@ def _raw(fmu: Any, name: str) -> Callable[..., int]:
         return 0
 
     return call
-
-
-def _holding_gil(fmu: Any, name: str, raw: Any) -> Any:
-    """For an FMU with the softarm binary, ``raw`` called through :class:`ctypes.PyDLL`, else ``raw``.
-
-    fmpy loads FMU binaries with ``ctypes.CDLL``, which releases the GIL around every call; the softarm
-    binary then takes it again at once to call its Python slave, and gives it back before returning: two
-    hand-overs per call (about 2.8k of the 13k instructions an FMI call adds, measured with cachegrind).
-    Its binary calls no other thread, so it may run with the GIL held; it says so by exporting
-    :data:`_GIL_SAFE_MARKER`. Any other FMU keeps the GIL-releasing call.
-    """
-    dll = getattr(fmu, "dll", None)
-    path = getattr(dll, "_name", None)
-    try:
-        if path is None or not hasattr(dll, _GIL_SAFE_MARKER):
-            return raw
-        lib = fmu.__dict__.get("_softarm_pydll")
-        if lib is None:
-            lib = fmu.__dict__["_softarm_pydll"] = ctypes.PyDLL(path)  # the library fmpy loaded, again
-        fast = getattr(lib, name)
-    except (OSError, AttributeError):
-        return raw
-    fast.argtypes, fast.restype = raw.argtypes, raw.restype
-    return fast
 
 
 class FMUSlave:

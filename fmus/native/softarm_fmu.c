@@ -670,11 +670,6 @@ static void free_instance(Instance *s)
 }
 
 /* ------------------------------------------------------------------ FMI: general */
-/* Marker for Python hosts: every entry point may be called with the GIL held (ctypes.PyDLL), since this
-   binary starts no thread and waits on none; orchestrator/slaves.py then skips two GIL hand-overs per
-   call. */
-const int softarm_fmu_gil_safe = 1;
-
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 

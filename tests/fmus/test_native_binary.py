@@ -177,24 +177,3 @@ def test_state_round_trip_and_reset(session: Session) -> None:
     slave.freeFMUstate(state)
     slave.reset()
     assert slave.getReal([q1]) == [0.85]  # the start value again (exact: a parameter's copy)
-
-
-def test_master_calls_our_binary_holding_the_gil(session: Session, unzipped_plant: Path, tmp_path) -> None:
-    """orchestrator.slaves calls the softarm binary through ctypes.PyDLL (no GIL hand-over), others not."""
-    import ctypes
-
-    from orchestrator.slaves import _holding_gil
-
-    session.instantiate()
-    raw = session.slave._functions["fmi2GetReal"]
-    fast = _holding_gil(session.slave, "fmi2GetReal", raw)
-    assert fast is not raw and fast._flags_ & ctypes._FUNCFLAG_PYTHONAPI
-    assert not raw._flags_ & ctypes._FUNCFLAG_PYTHONAPI
-    values = (ctypes.c_double * 1)()
-    vr = (ctypes.c_uint * 1)(session.vr["q1"])
-    assert fast(session.slave.component, vr, 1, values) == 0 and values[0] == 0.85  # the start value
-
-    class Foreign:  # an FMU whose binary does not export the marker: left as it is
-        dll = ctypes.CDLL(None)
-
-    assert _holding_gil(Foreign(), "fmi2GetReal", raw) is raw
