@@ -14,7 +14,8 @@ the difference per step, for:
 ``ours``
     the built FMUs with our binary (``fmus/native/softarm_fmu.c``), the same calls;
 ``ours-gil``
-    the same, called holding the GIL (``ctypes.PyDLL``), as ``orchestrator.slaves`` does for our binary.
+    the same, called holding the GIL (``ctypes.PyDLL``): what the GIL hand-over of fmpy's ``ctypes.CDLL``
+    calls costs (measured: 1.6k instructions per step, too little for a special path in the master).
 
 The master's own bookkeeping (recording rows, copies) is not included. Usage:
 ``python benchmarks/fmi_instructions.py [--steps 100 400]`` (needs valgrind; takes minutes).
