@@ -12,7 +12,7 @@ from typing import Any
 from fmus.slave_base import SlaveCallError, SoftArmSlave
 from plant.actuator import JointRangeError, check_joint_range, clip_pressure, pair_stiffness, pair_torque
 from plant.parameters import ArmParameters, MuscleParameters
-from plant.simulate import advance_state
+from plant.simulate import WorkLimitError, advance_state, check_h_max, check_substeps
 
 PRESSURES = ("P1a", "P1b", "P2a", "P2b")
 EXTERNAL_TORQUES = ("tau_ext1", "tau_ext2")
@@ -106,7 +106,8 @@ class SoftArmPlant(SoftArmSlave):
             "h_max",
             1e-3,
             "s",
-            "longest RK4 sub-step; each communication step uses ceil(step/h_max) equal sub-steps",
+            "longest RK4 sub-step, in [1e-7, 1] s; each communication step uses ceil(step/h_max) equal "
+            "sub-steps, at most 100000",
         )
         for name in PRESSURES:
             self.real_input(name, 0.0, "Pa", f"gauge pressure of muscle {name[1:]}, clipped into [0, P_max]")
@@ -120,8 +121,7 @@ class SoftArmPlant(SoftArmSlave):
 
     def initialize(self) -> None:
         self.arm = arm_from_values(dict(zip(PARAMETER_NAMES, self.values(PARAMETER_NAMES), strict=True)))
-        if not self.h_max > 0.0:
-            raise SlaveCallError(f"h_max = {self.h_max!r} s is not allowed: it must be > 0")
+        check_h_max(self.h_max)
         state = self.finite_inputs(INITIAL_STATE)
         try:
             check_joint_range(state[:2], self.arm)
@@ -139,6 +139,13 @@ class SoftArmPlant(SoftArmSlave):
         p_max = self.arm.P_max
         self.applied = tuple(clip_pressure(v, p_max) for v in self.finite_inputs(PRESSURES))
         self._publish(self.finite_inputs(INITIAL_STATE))
+
+    def check_step(self, current_time: float, step_size: float) -> str | None:
+        try:
+            check_substeps(step_size, self.h_max)
+        except WorkLimitError as err:
+            return str(err)
+        return None
 
     def step(self, current_time: float, step_size: float) -> None:
         self.applied = self._applied_pressures()

@@ -6,7 +6,9 @@ math lives in ``plant/`` and ``controller/``. It imports pythonfmu and the stand
 
 from __future__ import annotations
 
+import json
 import math
+import zlib
 from typing import Any
 from xml.etree.ElementTree import Element
 
@@ -21,9 +23,54 @@ class SlaveCallError(Exception):
     """A communication step cannot be taken; the message is logged as fmi2Error."""
 
 
+class FmiCallError(Exception):
+    """An FMI call that is not allowed: bad argument or wrong state (the one exception the FMU raises).
+
+    ``str()`` is the complete message, naming the call, the argument and why, e.g.
+    ``"fmi2GetReal: value reference 99999 does not exist (this FMU has 0..73)"``. The FMU's C binary
+    logs it through the host's logger and returns ``fmi2_status`` (3, fmi2Error).
+    """
+
+    def __init__(self, message: str, status: int = 3) -> None:
+        super().__init__(message)
+        #: the fmi2Status the C layer returns: 1 warning, 2 discard, 3 error
+        self.fmi2_status = status
+
+
+# The FMI 2.0 co-simulation states (as the Reference FMUs name them); one interned string each, so that
+# the state check of a call is one comparison or one frozenset lookup.
+INSTANTIATED = "instantiated"
+INITIALIZATION_MODE = "initialization mode"
+STEP_COMPLETE = "step complete"
+STEP_FAILED = "step failed"
+TERMINATED = "terminated"
+ERROR = "error"
+STATES = (INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR)
+
+#: states in which a variable of this (causality, variability) may be set (FMI 2.0 CS, section 4.2.4)
+_SETTABLE = {
+    ("parameter", "fixed"): frozenset((INSTANTIATED, INITIALIZATION_MODE)),
+    ("parameter", "tunable"): frozenset((INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE)),
+    ("input", "continuous"): frozenset((INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE)),
+    ("input", "discrete"): frozenset((INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE)),
+}
+_TERMINATE_STATES = frozenset((STEP_COMPLETE, STEP_FAILED))
+#: FMI type name of each pythonfmu variable class, for messages
+_TYPE_NAMES = {Real: "Real", Integer: "Integer", Boolean: "Boolean", String: "String"}
+#: what a refused getter returns when the host's binary cannot return fmi2Error (pythonfmu's own)
+_PLACEHOLDER = {Real: math.nan, Integer: 0, Boolean: False, String: ""}
+#: Python types a value of each FMI type may have in an FMU state (JSON gives int for a whole Real)
+_STATE_TYPES = {Real: (float, int), Integer: (int,), Boolean: (bool,), String: (str,)}
+
+
+def _kind(var: Any) -> type:
+    """The pythonfmu variable class (Real, Integer, Boolean, String) of ``var`` (UnitReal is a Real)."""
+    return next(k for k in _TYPE_NAMES if isinstance(var, k))
+
+
 def _describe(err: BaseException) -> str:
     # expected failures carry a complete message; anything else is a bug and says what it is
-    if isinstance(err, SlaveCallError | ValueError | ArithmeticError):
+    if isinstance(err, SlaveCallError | FmiCallError | ValueError | ArithmeticError):
         return str(err)
     if isinstance(err, KeyboardInterrupt | SystemExit):
         return f"interrupted by the host process ({type(err).__name__})"
@@ -45,16 +92,29 @@ class UnitReal(Real):
 
 
 class SoftArmSlave(Fmi2Slave):
-    """Base of the softarm slaves: declaration helpers, checked time, logged errors, full FMU state.
+    """Base of the softarm slaves: FMI 2.0 state machine, checked calls, logged errors, full FMU state.
 
     Subclasses implement :meth:`initialize` (called at exitInitializationMode) and :meth:`step`
     (called by doStep with the checked time); both may raise :class:`SlaveCallError` or a
-    ``ValueError`` subclass. No exception ever reaches pythonfmu, whose 0.7 C++ layer corrupts the
-    host's heap when one does (observed as segfaults in Python's garbage collector, much later): a
-    failed step is logged with status fmi2Error and doStep returns fmi2Discard; a failed
-    initialization is logged with status fmi2Error and every later doStep is refused with the same
-    message. Subclasses list the attributes that
-    complete the FMU state in :meth:`extra_state` / :meth:`restore_extra_state`.
+    ``ValueError`` subclass. Subclasses list the attributes that complete the FMU state in
+    :meth:`extra_state` / :meth:`restore_extra_state`.
+
+    Every FMI call is checked against the FMI 2.0 co-simulation state machine (:data:`STATES`) and its
+    arguments (value references, types, causality/variability of a set, FMU states). A violation
+    raises one :class:`FmiCallError` whose message names the call, the argument and why, and leaves the
+    instance as it was (usable), as the Reference FMUs do. A failed exitInitializationMode moves the
+    instance to ``error`` (then only get, reset, setFMUstate and free are accepted); a failed step
+    (doStep returning False, fmi2Discard) to ``step failed``.
+
+    Contract with the C binary (``fmus/native/``): it catches every exception a slave method raises,
+    logs its ``str()`` through the host's logger with status fmi2Error and returns fmi2Error, or the
+    exception's integer attribute ``fmi2_status`` if it has one (1 warning, 2 discard, 3 error); a
+    ``False`` from ``do_step`` is fmi2Discard. That binary constructs the slave with the keyword
+    ``exceptions_caught=True``. pythonfmu 0.7's own C++ binary (the fallback without a C compiler) turns
+    any exception into fmi2Fatal and corrupts the host's heap (later segfaults); without that keyword a
+    violation is therefore logged with status fmi2Error and the call does nothing (getters answer
+    placeholders: NaN, 0, False, ""), doStep returns fmi2Discard; that binary is not hardened (a garbage
+    fmi2DeSerializeFMUstate still raises, as the class-level call has no instance to log through).
     """
 
     #: output name -> names of the inputs it depends on directly (missing: depends on none)
@@ -67,6 +127,11 @@ class SoftArmSlave(Fmi2Slave):
         self.step_count = 0
         self.initialized = False
         self.failure: str | None = None
+        self.fmi_state = INSTANTIATED
+        # True only under the softarm C binary, which turns an exception into fmi2Error (class docstring)
+        self.exceptions_caught = bool(kwargs.get("exceptions_caught", False))
+        self._get_cache: dict[tuple[Any, ...], tuple[str, ...]] = {}
+        self._set_cache: dict[tuple[Any, ...], tuple[str, ...]] = {}
 
     # ------------------------------------------------------------------ declarations
     def _declare(
@@ -131,57 +196,140 @@ class SoftArmSlave(Fmi2Slave):
         # start values, for fmi2Reset (the helpers above set the attribute before registering)
         self.__dict__.setdefault("_start_values", {})[var.name] = getattr(self, var.name)
 
-    def reset(self) -> None:
-        """fmi2Reset: every variable back to its start value, time and counters to the instantiated state.
+    # ------------------------------------------------------------------ refusals
+    def _refuse_call(self, message: str, fallback: Any = None) -> Any:
+        """Raise :class:`FmiCallError` (C binary), or log it as fmi2Error and return ``fallback``."""
+        if self.exceptions_caught:
+            raise FmiCallError(message)
+        self.log(message, Fmi2Status.error)
+        return fallback
 
-        pythonfmu calls this method but its base class has none (an AttributeError would reach the C++
-        layer); the model state is rebuilt by the next exitInitializationMode.
-        """
-        for name, value in self._start_values.items():
-            setattr(self, name, value)
-        self.start_time = self.time = 0.0
-        self.step_count = 0
-        self.initialized = False
-        self.failure = None
+    def _not_allowed(self, call: str) -> str:
+        why = f" ({self.failure})" if self.fmi_state == ERROR and self.failure else ""
+        return f"{call} is not allowed in state '{self.fmi_state}'{why}"
 
-    # ------------------------------------------------------------------ fast Real/Integer access
+    def _enter_state(self, state: str) -> None:
+        self.fmi_state = state
+        self.initialized = state in (STEP_COMPLETE, STEP_FAILED, TERMINATED)
+
+    # ------------------------------------------------------------------ fast, checked variable access
     # A host asks for the same value references at every step. pythonfmu's own get/set go through one
-    # getter or setter closure per variable; here each distinct request is resolved once to attribute
-    # names (every variable is a plain instance attribute) and later answered from the instance dict.
-    def _names(self, kind: type, vrs: list[int]) -> tuple[str, ...]:
-        cache = self.__dict__.get("_access_cache")
-        if cache is None:
-            cache = self._access_cache = {}
+    # getter or setter closure per variable; here each distinct request is checked and resolved once to
+    # attribute names (every variable is a plain instance attribute) and later answered from the
+    # instance dict. A setter's check depends on the state, so the state is part of its cache key.
+    def _check_request(self, call: str, kind: type, vrs: Any, state: str | None) -> tuple[str, ...]:
+        variables = self.vars
+        names = []
+        for vr in vrs:
+            var = variables.get(vr) if isinstance(vr, int) else None
+            if var is None:
+                raise FmiCallError(
+                    f"{call}: value reference {vr!r} does not exist (this FMU has 0..{len(variables) - 1})"
+                )
+            if not isinstance(var, kind):
+                raise FmiCallError(
+                    f"{call}: value reference {vr} is {var.name}, a {_TYPE_NAMES[_kind(var)]} variable, "
+                    f"not {_TYPE_NAMES[kind]}"
+                )
+            if state is not None:
+                causality, variability = var.causality.name, var.variability.name
+                allowed = _SETTABLE.get((causality, variability))
+                if allowed is None:
+                    raise FmiCallError(
+                        f"{call}: {var.name} (value reference {vr}) has causality {causality}: "
+                        "it cannot be set"
+                    )
+                if state not in allowed:
+                    when = (
+                        "only before fmi2ExitInitializationMode"
+                        if variability == "fixed"
+                        else "in states " + ", ".join(f"'{s}'" for s in STATES if s in allowed)
+                    )
+                    raise FmiCallError(
+                        f"{call}: {var.name} (value reference {vr}) is a {variability} {causality} "
+                        f"and can be set {when}, not in state '{state}'"
+                    )
+            names.append(var.local_name)
+        return tuple(names)
+
+    def _get_names(self, call: str, kind: type, vrs: list[int]) -> tuple[str, ...] | None:
         key = (kind, *vrs)
-        names = cache.get(key)
+        names = self._get_cache.get(key)
         if names is None:
             try:
-                names = tuple(self.vars[vr].local_name for vr in vrs if isinstance(self.vars[vr], kind))
-            except KeyError as err:
-                raise TypeError(f"no variable has valueReference={err.args[0]}") from None
-            if len(names) != len(vrs):
-                wrong = next(vr for vr in vrs if not isinstance(self.vars[vr], kind))
-                raise TypeError(f"Variable with valueReference={wrong} is not of type {kind.__name__}!")
-            cache[key] = names
+                names = self._get_cache[key] = self._check_request(call, kind, vrs, None)
+            except FmiCallError as err:
+                return self._refuse_call(str(err))
         return names
 
-    def get_real(self, vrs: list[int]) -> list[float]:
-        """fmi2GetReal from the instance dict (see :meth:`_names`)."""
+    def _set(self, call: str, kind: type, vrs: list[int], values: list[Any]) -> None:
+        state = self.fmi_state
+        key = (kind, state, *vrs)
+        names = self._set_cache.get(key)
+        if names is None:
+            try:
+                if len(values) != len(vrs):
+                    raise FmiCallError(f"{call}: {len(vrs)} value references but {len(values)} values")
+                names = self._set_cache[key] = self._check_request(call, kind, vrs, state)
+            except FmiCallError as err:
+                return self._refuse_call(str(err))
+        self.__dict__.update(zip(names, values, strict=True))
+        return None
+
+    def _get(self, call: str, kind: type, convert: Any, vrs: list[int]) -> list[Any]:
+        names = self._get_names(call, kind, vrs)
+        if names is None:
+            return [_PLACEHOLDER[kind]] * len(vrs)
         if not self.initialized:
             self._preview_outputs()
         attributes = self.__dict__
-        return [float(attributes[n]) for n in self._names(Real, vrs)]
+        return [convert(attributes[n]) for n in names]
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        """fmi2GetReal from the instance dict (see :meth:`_check_request`)."""
+        names = self._get_cache.get((Real, *vrs))
+        if names is None or not self.initialized:
+            return self._get("fmi2GetReal", Real, float, vrs)
+        attributes = self.__dict__
+        return [float(attributes[n]) for n in names]
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         """fmi2SetReal, the counterpart of :meth:`get_real`."""
-        self.__dict__.update(zip(self._names(Real, vrs), values, strict=True))
+        names = self._set_cache.get((Real, self.fmi_state, *vrs))
+        if names is None:
+            return self._set("fmi2SetReal", Real, vrs, values)
+        self.__dict__.update(zip(names, values, strict=True))
+        return None
 
     def get_integer(self, vrs: list[int]) -> list[int]:
-        """fmi2GetInteger from the instance dict (see :meth:`_names`)."""
-        if not self.initialized:
-            self._preview_outputs()
-        attributes = self.__dict__
-        return [int(attributes[n]) for n in self._names(Integer, vrs)]
+        """fmi2GetInteger from the instance dict (see :meth:`_check_request`)."""
+        return self._get("fmi2GetInteger", Integer, int, vrs)
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:
+        """fmi2SetInteger (checked like :meth:`set_real`)."""
+        if not all(type(v) is int for v in values):
+            return self._refuse_call(f"fmi2SetInteger: values {values!r} must be integers")
+        return self._set("fmi2SetInteger", Integer, vrs, values)
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:
+        """fmi2GetBoolean (checked like :meth:`get_real`)."""
+        return self._get("fmi2GetBoolean", Boolean, bool, vrs)
+
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
+        """fmi2SetBoolean (checked like :meth:`set_real`); fmi2Boolean is an integer in C."""
+        if not all(isinstance(v, int) for v in values):
+            return self._refuse_call(f"fmi2SetBoolean: values {values!r} must be booleans")
+        return self._set("fmi2SetBoolean", Boolean, vrs, [bool(v) for v in values])
+
+    def get_string(self, vrs: list[int]) -> list[str]:
+        """fmi2GetString (checked like :meth:`get_real`)."""
+        return self._get("fmi2GetString", String, str, vrs)
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        """fmi2SetString (checked like :meth:`set_real`)."""
+        if not all(isinstance(v, str) for v in values):
+            return self._refuse_call(f"fmi2SetString: values {values!r} must be strings (not NULL)")
+        return self._set("fmi2SetString", String, vrs, values)
 
     def values(self, names: tuple[str, ...]) -> tuple[Any, ...]:
         """Current values of the named variables."""
@@ -202,57 +350,106 @@ class SoftArmSlave(Fmi2Slave):
         return vals
 
     # ------------------------------------------------------------------ FMI calls
-    def setup_experiment(self, start_time: float, stop_time: float | None, tolerance: float | None) -> None:
-        self.start_time = float(start_time)
-        self.time = float(start_time)
+    def setup_experiment(
+        self, start_time: float, stop_time: float | None = None, tolerance: float | None = None
+    ) -> None:
+        if self.fmi_state is not INSTANTIATED:
+            return self._refuse_call(self._not_allowed("fmi2SetupExperiment"))
+        start = float(start_time)
+        if not math.isfinite(start):
+            return self._refuse_call(f"fmi2SetupExperiment: startTime = {start_time!r} s must be finite")
+        if stop_time is not None and not float(stop_time) >= start:
+            return self._refuse_call(
+                f"fmi2SetupExperiment: stopTime = {stop_time!r} s must be >= startTime = {start!r} s"
+            )
+        self.start_time = self.time = start
+        return None
+
+    def enter_initialization_mode(self) -> None:
+        if self.fmi_state is not INSTANTIATED:
+            return self._refuse_call(self._not_allowed("fmi2EnterInitializationMode"))
+        self._enter_state(INITIALIZATION_MODE)
+        return None
 
     def exit_initialization_mode(self) -> None:
+        if self.fmi_state is not INITIALIZATION_MODE:
+            return self._refuse_call(self._not_allowed("fmi2ExitInitializationMode"))
         self.step_count = 0
         self.time = self.start_time
         self.failure = None
         try:
             self.initialize()
         except BaseException as err:  # nothing may reach pythonfmu, not even Ctrl-C (class docstring)
-            # pythonfmu 0.7 turns an exception here into fmi2Fatal and corrupts the host's heap (seen as
-            # later segfaults in the garbage collector); so the error is logged and every later doStep
-            # is refused with it instead
             self.failure = f"exitInitializationMode failed: {_describe(err)}"
-            self.log(self.failure, Fmi2Status.error)
-            return
-        self.initialized = True
+            self._enter_state(ERROR)
+            # under pythonfmu's binary an exception here is fmi2Fatal and corrupts the host's heap: the
+            # error is logged and every later doStep is refused with it instead
+            return self._refuse_call(self.failure)
+        self._enter_state(STEP_COMPLETE)
+        return None
+
+    def terminate(self) -> None:
+        if self.fmi_state not in _TERMINATE_STATES:
+            return self._refuse_call(self._not_allowed("fmi2Terminate"))
+        self._enter_state(TERMINATED)
+        return None
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.failure is not None:
-            return self._refuse(f"doStep refused: {self.failure}")
+        if self.fmi_state is not STEP_COMPLETE:
+            return self._refuse_step(self._not_allowed("fmi2DoStep"))
         expected = self.time
         if not (step_size > 0.0 and math.isfinite(step_size)):
-            return self._refuse(f"doStep at t = {current_time!r} s: step size {step_size!r} s must be > 0")
+            return self._refuse_step(
+                f"fmi2DoStep at t = {current_time!r} s: communicationStepSize = {step_size!r} s must be "
+                "finite and > 0"
+            )
         if abs(current_time - expected) > TIME_TOLERANCE * max(1.0, abs(expected)):
-            return self._refuse(
-                f"doStep at t = {current_time!r} s, but this FMU is at t = {expected!r} s: "
+            return self._refuse_step(
+                f"fmi2DoStep at t = {current_time!r} s, but this FMU is at t = {expected!r} s: "
                 "communication points must follow each other (no rollback without fmi2SetFMUstate)"
             )
+        refusal = self.check_step(current_time, step_size)
+        if refusal is not None:
+            return self._refuse_step(f"fmi2DoStep at t = {current_time!r} s: {refusal}")
         try:
             self.step(current_time, step_size)
         except BaseException as err:  # nothing may reach pythonfmu, not even Ctrl-C (class docstring)
-            return self._refuse(f"doStep({current_time:.9g} s, {step_size:.9g} s) failed: {_describe(err)}")
+            self._enter_state(STEP_FAILED)
+            self.log(
+                f"doStep({current_time:.9g} s, {step_size:.9g} s) failed: {_describe(err)}", Fmi2Status.error
+            )
+            return False
         self.step_count += 1
         self.time = current_time + step_size
         return True
 
+    def _refuse_step(self, message: str) -> bool:
+        # a refused call (bad argument or state) leaves the instance as it was; under pythonfmu's binary
+        # it can only be reported as fmi2Discard
+        return self._refuse_call(message, False)
+
     def _preview_outputs(self) -> None:
         # hosts such as libcosim and Ecos read outputs in initialization mode (InitialUnknowns) and
         # pass them on before exitInitializationMode: they must already follow the parameters and inputs
-        if self.failure is not None:
+        if self.fmi_state not in (INSTANTIATED, INITIALIZATION_MODE):
             return
         try:
             self.initial_outputs()
         except BaseException:  # reported, with its reason, by exitInitializationMode
             pass
 
-    def _refuse(self, message: str) -> bool:
-        self.log(message, Fmi2Status.error)
-        return False
+    def reset(self) -> None:
+        """fmi2Reset: every variable back to its start value, time and counters to the instantiated state.
+
+        pythonfmu's binary builds a new instance instead; the model state is rebuilt by the next
+        exitInitializationMode.
+        """
+        for name, value in self._start_values.items():
+            setattr(self, name, value)
+        self.start_time = self.time = 0.0
+        self.step_count = 0
+        self.failure = None
+        self._enter_state(INSTANTIATED)
 
     def warn(self, message: str) -> None:
         """Log a warning at the current time."""
@@ -265,6 +462,10 @@ class SoftArmSlave(Fmi2Slave):
     def initial_outputs(self) -> None:
         """Set the outputs from the current parameters and inputs, before initialization ends."""
 
+    def check_step(self, current_time: float, step_size: float) -> str | None:
+        """Why a step of ``step_size`` [s] is refused before any work (bounded work), or None."""
+        return None
+
     def step(self, current_time: float, step_size: float) -> None:  # pragma: no cover - abstract
         """Advance from ``current_time`` by ``step_size`` [s]."""
         raise NotImplementedError
@@ -274,25 +475,81 @@ class SoftArmSlave(Fmi2Slave):
         return {}
 
     def restore_extra_state(self, state: dict[str, Any]) -> None:
-        """Inverse of :meth:`extra_state`."""
+        """Inverse of :meth:`extra_state`; raises ``ValueError``/``KeyError``/``TypeError`` if malformed."""
 
     # ------------------------------------------------------------------ FMU state
+    def _model_tag(self) -> list[Any]:
+        # which FMU a state belongs to: the model and its variable list (not the instance: a state may
+        # go into another instance of the same FMU)
+        return [type(self).__name__, len(self.vars), zlib.crc32("\0".join(self._start_values).encode())]
+
     def _get_fmu_state(self) -> dict[str, Any]:
-        state = super()._get_fmu_state()
-        state["__base__"] = [self.start_time, self.time, self.step_count, self.initialized, self.failure]
+        attributes = self.__dict__
+        state = {var.name: attributes[var.local_name] for var in self.vars.values()}
+        state["__base__"] = [self.start_time, self.time, self.step_count, self.fmi_state, self.failure]
         state["__extra__"] = self.extra_state()
+        state["__model__"] = self._model_tag()
         return state
 
-    def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        state = dict(state)
-        base = state.pop("__base__")
-        extra = state.pop("__extra__")
-        super()._set_fmu_state(state)
-        self.start_time, self.time, self.step_count, self.initialized = (
-            float(base[0]),
-            float(base[1]),
-            int(base[2]),
-            bool(base[3]),
-        )
-        self.failure = base[4]
+    def _set_fmu_state(self, state: Any) -> None:
+        try:
+            values, base, extra = self._checked_state(state)
+        except FmiCallError as err:
+            return self._refuse_call(str(err))
+        before = self._get_fmu_state()
+        try:
+            self._apply_state(values, base, extra)
+        except (KeyError, TypeError, ValueError, IndexError) as err:
+            self._apply_state(*self._checked_state(before))  # all or nothing
+            return self._refuse_call(f"fmi2SetFMUstate: the FMU state is malformed ({_describe(err)})")
+        return None
+
+    def _checked_state(self, state: Any) -> tuple[dict[str, Any], list[Any], Any]:
+        call = "fmi2SetFMUstate"
+        if not isinstance(state, dict) or "__model__" not in state:
+            raise FmiCallError(f"{call}: the argument is not an FMU state of a softarm FMU")
+        tag = state["__model__"]
+        if tag != self._model_tag():
+            owner = tag[0] if isinstance(tag, list) and tag and isinstance(tag[0], str) else "another FMU"
+            raise FmiCallError(
+                f"{call}: the FMU state belongs to {owner} (a different variable list), "
+                f"not to this {type(self).__name__}"
+            )
+        missing = [n for n in (*self._start_values, "__base__", "__extra__") if n not in state]
+        if missing:
+            raise FmiCallError(f"{call}: the FMU state is partial: {', '.join(missing[:5])} missing")
+        base = state["__base__"]
+        if not (isinstance(base, list) and len(base) == 5 and base[3] in STATES):
+            raise FmiCallError(f"{call}: the FMU state's time and state record is malformed: {base!r}")
+        values = {}
+        for var in self.vars.values():
+            value = state[var.name]
+            if type(value) not in _STATE_TYPES[_kind(var)]:
+                raise FmiCallError(
+                    f"{call}: the FMU state's {var.name} = {value!r} is not a {_TYPE_NAMES[_kind(var)]}"
+                )
+            values[var.local_name] = value
+        return values, base, state["__extra__"]
+
+    def _apply_state(self, values: dict[str, Any], base: list[Any], extra: Any) -> None:
+        self.__dict__.update(values)
+        self.start_time, self.time, self.step_count = float(base[0]), float(base[1]), int(base[2])
+        self._enter_state(next(s for s in STATES if s == base[3]))  # the interned constant
+        self.failure = None if base[4] is None else str(base[4])
         self.restore_extra_state(extra)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
+        # called on the class (no instance to log through): a garbage state is refused here, always
+        try:
+            decoded = json.loads(bytes(state).decode("utf-8"))
+        except (ValueError, TypeError) as err:
+            raise FmiCallError(
+                f"fmi2DeSerializeFMUstate: the {len(state)} bytes are not a serialized softarm FMU state "
+                f"({type(err).__name__}: {err})"
+            ) from None
+        if not isinstance(decoded, dict) or "__model__" not in decoded:
+            raise FmiCallError(
+                f"fmi2DeSerializeFMUstate: the {len(state)} bytes are not a serialized softarm FMU state"
+            )
+        return decoded

@@ -78,6 +78,33 @@ def rk4_step(x: ArrayLike, P: ArrayLike, tau_ext: ArrayLike, h: float, p: ArmPar
     return np.array(_rk4(_as_state(x), _as4(P), _as2(tau_ext), h, p))
 
 
+#: most RK4 sub-steps one call may take (bounded work per communication step: about a second of CPU)
+MAX_SUBSTEPS = 100_000
+#: allowed range of the longest sub-step ``h_max`` [s]: positive, finite, and not absurdly small
+H_MAX_RANGE = (1e-7, 1.0)
+
+
+class WorkLimitError(ValueError):
+    """An interval or sub-step length that would make one call's work unbounded (the message says why)."""
+
+
+def check_h_max(h_max: float) -> None:
+    """Raise :class:`WorkLimitError` unless ``h_max`` [s] lies in :data:`H_MAX_RANGE` (NaN and inf do not)."""
+    lo, hi = H_MAX_RANGE
+    if not lo <= h_max <= hi:
+        raise WorkLimitError(f"h_max = {h_max!r} s is not allowed: it must lie in [{lo:g}, {hi:g}] s")
+
+
+def check_substeps(dt: float, h_max: float) -> None:
+    """Raise :class:`WorkLimitError` if covering ``dt`` [s] takes more than :data:`MAX_SUBSTEPS` sub-steps."""
+    if dt > MAX_SUBSTEPS * h_max:  # also catches dt = inf; n = ceil(dt/h_max) itself could overflow
+        raise WorkLimitError(
+            f"step size h = {dt!r} s needs ceil(h/h_max) = {dt / h_max:.6g} sub-steps of "
+            f"h_max = {h_max!r} s, more than the limit {MAX_SUBSTEPS} per doStep "
+            f"(h <= {MAX_SUBSTEPS * h_max:g} s)"
+        )
+
+
 def substep_count(dt: float, h_max: float) -> int:
     """Number of equal RK4 sub-steps, each no longer than ``h_max``, that cover ``dt`` [s]."""
     # the relative slack keeps dt = n * h_max at n sub-steps, not n + 1, also when a host passes the

@@ -138,7 +138,7 @@ def test_wrong_communication_point_is_refused(plant_fmu: Path, open_fmu) -> None
         ("R2", 0.0, "R2 = 0.0 is not allowed"),
         ("lmin1", 0.35, "lmin1 = 0.35 m is not allowed: it must be < lmax1 = 0.3 m"),
         ("P_max", -1.0, "P_max = -1.0 is not allowed"),
-        ("h_max", 0.0, "h_max = 0.0 s is not allowed: it must be > 0"),
+        ("h_max", 0.0, "h_max = 0.0 s is not allowed: it must lie in [1e-07, 1] s"),
         ("q1_0", 2.5, "q1_0 = 2.5 rad is not allowed: it must lie in the joint's range [0, 1.875]"),
     ],
 )

@@ -11,10 +11,11 @@ from pythonfmu import Integer, Real
 
 from fmus.controller_fmu import SoftArmController
 from fmus.plant_fmu import SoftArmPlant
+from fmus.slave_base import FmiCallError
 
 
-def started(cls):
-    slave = cls(instance_name="test", resources=".", visible=False)
+def started(cls, **kwargs):
+    slave = cls(instance_name="test", resources=".", visible=False, **kwargs)
     slave.setup_experiment(0.0, None, None)
     slave.enter_initialization_mode()
     slave.exit_initialization_mode()
@@ -54,13 +55,13 @@ def test_set_real_writes_the_named_inputs_and_a_later_request_sees_them() -> Non
     assert plant.get_real(vrs) == [1.5e5, -0.25]
 
 
-def test_a_value_reference_of_another_type_or_none_is_a_type_error() -> None:
-    controller = started(SoftArmController)
+def test_a_value_reference_of_another_type_or_none_is_refused() -> None:
+    controller = started(SoftArmController, exceptions_caught=True)
     integer_vr = vrs_of(controller, Integer)[0]
     real_vr = vrs_of(controller, Real)[0]
-    with pytest.raises(TypeError, match=f"valueReference={integer_vr} is not of type Real"):
+    with pytest.raises(FmiCallError, match=f"fmi2GetReal: value reference {integer_vr} is .*, a Integer"):
         controller.get_real([real_vr, integer_vr])
-    with pytest.raises(TypeError, match=f"valueReference={real_vr} is not of type Integer"):
+    with pytest.raises(FmiCallError, match=f"fmi2GetInteger: value reference {real_vr} is .* not Integer"):
         controller.get_integer([real_vr])
-    with pytest.raises(TypeError, match="no variable has valueReference=99999"):
+    with pytest.raises(FmiCallError, match=r"fmi2SetReal: value reference 99999 does not exist \(this FMU"):
         controller.set_real([99999], [1.0])
