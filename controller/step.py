@@ -258,12 +258,34 @@ def state_from_vector(vector: object) -> ControllerState:
     )
 
 
+#: largest magnitude of any measurement or reference input, in its SI unit (rad, rad/s, rad/s2, N.m/rad):
+#: far beyond any physical arm state, and small enough that every term of the law stays finite
+INPUT_LIMIT = 1e6
+
+
 def _check_finite(names: tuple[str, ...], values: tuple[float, ...]) -> None:
-    if math.isfinite(sum(values)):  # fast path: a NaN or inf anywhere makes the sum non-finite
+    # fast path: a NaN or inf anywhere makes the sum non-finite
+    if math.isfinite(sum(values)) and max(values) <= INPUT_LIMIT and min(values) >= -INPUT_LIMIT:
         return
     for name, value in zip(names, values, strict=True):
         if not math.isfinite(value):
             raise ControllerInputError(f"controller input {name} = {value!r} is not finite")
+        if abs(value) > INPUT_LIMIT:
+            raise ControllerInputError(
+                f"controller input {name} = {value!r} is not allowed: its magnitude must be <= "
+                f"{INPUT_LIMIT:g} (SI units)"
+            )
+
+
+def _check_result(values: tuple[float, ...], measurement: Measurement, k: int) -> None:
+    # the last guard of "finite outputs or an error": a law that overflowed (e.g. an adaptation that
+    # diverged over many samples) is refused instead of returning NaN pressures
+    if math.isfinite(sum(values)):
+        return
+    raise ControllerInputError(
+        f"the control law is not finite at sample {k} (an estimate or the torque overflowed) for the "
+        f"measurement q1, q2, q1dot, q2dot = {tuple(measurement[:4])}; the adaptation has diverged"
+    )
 
 
 def _check_inside(q1: float, q2: float, params: ControllerParameters) -> None:
@@ -458,6 +480,7 @@ def controller_step(
         pihat[6] + G[6] * row2[1] * ts2,
         pihat[7] + G[7] * row2[2] * ts2,
     )
+    _check_result((*P, tau1, tau2, nu1, nu2, sh1, sh2, al1, al2, *new_pihat), measurement, k)
     n_cl = state.n_nu_clamped + (1 if clamped else 0)
     n_sat = state.n_saturated + (1 if saturated else 0)
     new_state = ControllerState(
