@@ -12,7 +12,7 @@ from typing import Any
 from fmus.slave_base import SlaveCallError, SoftArmSlave
 from plant.actuator import JointRangeError, check_joint_range, clip_pressure, pair_stiffness, pair_torque
 from plant.parameters import ArmParameters, MuscleParameters
-from plant.simulate import WorkLimitError, advance_state, check_h_max, check_substeps
+from plant.simulate import MAX_SUBSTEPS, WorkLimitError, advance_state, check_h_max, check_substeps
 
 PRESSURES = ("P1a", "P1b", "P2a", "P2b")
 EXTERNAL_TORQUES = ("tau_ext1", "tau_ext2")
@@ -141,6 +141,8 @@ class SoftArmPlant(SoftArmSlave):
         self._publish(self.finite_inputs(INITIAL_STATE))
 
     def check_step(self, current_time: float, step_size: float) -> str | None:
+        if step_size <= MAX_SUBSTEPS * self.h_max:  # the usual case, one comparison
+            return None
         try:
             check_substeps(step_size, self.h_max)
         except WorkLimitError as err:
