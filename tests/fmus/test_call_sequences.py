@@ -263,3 +263,65 @@ def test_the_cases_cover_the_issue() -> None:
     # the list of issue 9, each for both FMUs where it applies (a guard against dropping a case)
     assert len(PARAMS) == 47
     assert {f for fmus, *_ in CASES.values() for f in fmus} == {"plant", "controller"}
+
+
+# a handful of the cases under valgrind: the state calls (pointers into Python objects), a refused
+# getter, a refused step; every access valid (an embedded interpreter gives no invalid read or write)
+VALGRIND_CASES = [
+    ("plant", "get_real_unknown_vr"),
+    ("plant", "set_state_of_another_fmu"),
+    ("controller", "set_partial_state"),
+    ("controller", "do_step_after_terminate"),
+]
+
+
+def invalid_accesses(log: Path) -> list[str]:
+    """memcheck's invalid read/write/free reports in ``log``, without the dynamic loader's own.
+
+    ld.so's word-wise ``strncmp`` in ``is_dst`` (dl-load.c, while it expands an RPATH) reads past the
+    end of a string on purpose; memcheck reports it in every process that dlopens a library with an
+    RPATH, whatever the library does, so those reports say nothing about the FMU.
+    """
+    reports, current = [], []
+    for line in log.read_text(encoding="utf-8", errors="replace").splitlines():
+        text = re.sub(r"^==\d+== ?", "", line)
+        if re.match(r"Invalid (read|write|free)|Jump to the invalid", text):
+            current = [text]
+        elif current and text.strip():
+            current.append(text)
+            continue
+        elif current:
+            if not any("(dl-load.c:" in t for t in current[1:3]):
+                reports.append("\n".join(current))
+            current = []
+    if current and not any("(dl-load.c:" in t for t in current[1:3]):
+        reports.append("\n".join(current))
+    return reports
+
+
+def test_bad_calls_under_valgrind_make_no_invalid_access(
+    plant_fmu: Path, controller_fmu: Path, memcheck, tmp_path: Path
+) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    fmus = {"plant": (plant_fmu, controller_fmu), "controller": (controller_fmu, plant_fmu)}
+    legacy = binary_kind(plant_fmu) == "pythonfmu"
+
+    def run(which: str, case: str) -> tuple[str, list[str], dict]:
+        log = tmp_path / f"{which}-{case}.valgrind"
+        proc = memcheck.run([sys.executable, str(CHILD), *map(str, fmus[which]), case], log)
+        assert proc.returncode == 0 and proc.stdout.strip().endswith("clean"), proc.stderr[-3000:]
+        report = json.loads(proc.stdout.strip().splitlines()[-2])
+        return case, invalid_accesses(log) + memcheck.freed_memory_reports(log), report
+
+    cases = [*VALGRIND_CASES, ("plant", "deserialize_garbage")] if legacy else VALGRIND_CASES
+    with ThreadPoolExecutor(2) as pool:  # two valgrind processes, one per core
+        results = list(pool.map(lambda args: run(*args), cases))
+    for case, problems, report in results:
+        if case == "deserialize_garbage" and legacy:
+            # the negative control: an exception that reaches pythonfmu's binary (fmi2Fatal) corrupts
+            # the heap, and the check sees it (freed memory read by the garbage collector at exit)
+            assert report["status"] == 4 and problems, (case, report)
+        else:
+            assert report["status"] in (OK, DISCARD, ERROR) and report["messages"], (case, report)
+            assert problems == [], (case, problems)
