@@ -106,10 +106,10 @@ class SoftArmSlave(Fmi2Slave):
     instance to ``error`` (then only get, reset, setFMUstate and free are accepted); a failed step
     (doStep returning False, fmi2Discard) to ``step failed``.
 
-    Contract with the C binary (``fmus/native/``): it catches every exception a slave method raises,
-    logs its ``str()`` through the host's logger with status fmi2Error and returns fmi2Error, or the
-    exception's integer attribute ``fmi2_status`` if it has one (1 warning, 2 discard, 3 error); a
-    ``False`` from ``do_step`` is fmi2Discard. That binary constructs the slave with the keyword
+    Contract with the C binary (``fmus/native/softarm_fmu.c``): it catches every exception a slave
+    method raises, logs its ``str()`` (a complete message) through the host's logger with status
+    fmi2Error and returns fmi2Error, or the exception's integer attribute ``fmi2_status`` if it has one
+    (1 warning, 2 discard, 3 error); a ``False`` from ``do_step`` is fmi2Discard. That binary constructs the slave with the keyword
     ``exceptions_caught=True``. pythonfmu 0.7's own C++ binary (the fallback without a C compiler) turns
     any exception into fmi2Fatal and corrupts the host's heap (later segfaults); without that keyword a
     violation is therefore logged with status fmi2Error and the call does nothing (getters answer

@@ -154,7 +154,7 @@ CASES: dict[str, tuple[tuple[str, ...], int, int | None, str]] = {
         ("plant", "controller"),
         ERROR,
         None,
-        r"^fmi2DeSerializeFMUstate: the 69 bytes are not a serialized softarm FMU state \(",
+        r"^fmi2DeSerializeFMUstate: the 66 bytes are not a serialized softarm FMU state \(",
     ),
     "set_state_of_another_fmu": (
         ("plant", "controller"),
