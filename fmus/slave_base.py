@@ -109,12 +109,13 @@ class SoftArmSlave(Fmi2Slave):
     Contract with the C binary (``fmus/native/softarm_fmu.c``): it catches every exception a slave
     method raises, logs its ``str()`` (a complete message) through the host's logger with status
     fmi2Error and returns fmi2Error, or the exception's integer attribute ``fmi2_status`` if it has one
-    (1 warning, 2 discard, 3 error); a ``False`` from ``do_step`` is fmi2Discard. That binary constructs the slave with the keyword
-    ``exceptions_caught=True``. pythonfmu 0.7's own C++ binary (the fallback without a C compiler) turns
-    any exception into fmi2Fatal and corrupts the host's heap (later segfaults); without that keyword a
-    violation is therefore logged with status fmi2Error and the call does nothing (getters answer
-    placeholders: NaN, 0, False, ""), doStep returns fmi2Discard; that binary is not hardened (a garbage
-    fmi2DeSerializeFMUstate still raises, as the class-level call has no instance to log through).
+    (1 warning, 2 discard, 3 error); a ``False`` from ``do_step`` is fmi2Discard. That binary
+    constructs the slave with the keyword ``exceptions_caught=True``. pythonfmu 0.7's own C++ binary
+    (the fallback without a C compiler) turns any exception into fmi2Fatal and corrupts the host's heap
+    (later segfaults); without that keyword a violation is therefore logged with status fmi2Error and
+    the call does nothing (getters answer placeholders: NaN, 0, False, ""), doStep returns fmi2Discard;
+    that binary is not hardened (a garbage fmi2DeSerializeFMUstate still raises, as the class-level call
+    has no instance to log through).
     """
 
     #: output name -> names of the inputs it depends on directly (missing: depends on none)
