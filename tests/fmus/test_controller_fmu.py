@@ -13,6 +13,7 @@ from fmpy.validation import validate_fmu
 
 from controller.parameters import ControllerParameters
 from controller.step import Measurement, controller_step, initial_state
+from fmus.build import c_compiler
 from plant.actuator import joint_stiffness
 from plant.parameters import ArmParameters
 from plant.simulate import advance
@@ -32,6 +33,21 @@ DIAGNOSTICS = (
 )
 X0 = (0.85, 1.339711, 1.256637, 0.989602)
 FMI_WARNING, FMI_ERROR = 1, 3
+# the binary the session's build gave the FMUs: the softarm C binary returns fmi2Error for a refused call
+# (slave_base.FmiCallError); pythonfmu's fallback binary (no C compiler) logs it and returns OK/discard
+NATIVE = c_compiler() is not None
+REFUSED = "error" if NATIVE else "discard"
+
+
+def initialize_refused(fmu, **values) -> None:
+    """``fmu.initialize(**values)`` whose exitInitializationMode fails (fmi2Error from the C binary)."""
+    if NATIVE:
+        with pytest.raises(FMICallException, match="fmi2ExitInitializationMode failed with status 3"):
+            fmu.initialize(**values)
+    else:
+        fmu.initialize(**values)  # pythonfmu's binary: logged, and every later doStep refused
+
+
 H = 1e-3
 
 
@@ -172,16 +188,16 @@ def test_reference_inputs_drive_the_controller(controller_fmu: Path, open_fmu) -
 )
 def test_invalid_parameter_fails_initialization(controller_fmu: Path, open_fmu, values, needle) -> None:
     fmu = open_fmu(controller_fmu)
-    fmu.initialize(**values)
+    initialize_refused(fmu, **values)
     errors = fmu.messages(FMI_ERROR)
     assert any(m.startswith("exitInitializationMode failed") and needle in m for m in errors), errors
-    with pytest.raises(FMICallException, match="discard"):  # the failed instance refuses to step
+    with pytest.raises(FMICallException, match=REFUSED):  # the failed instance refuses to step
         fmu.slave.doStep(0.0, H)
 
 
 def test_reference_outside_range_names_the_range(controller_fmu: Path, open_fmu) -> None:
     fmu = open_fmu(controller_fmu)
-    fmu.initialize(q2d_amplitude=1.0)
+    initialize_refused(fmu, q2d_amplitude=1.0)
     assert any("admissible range" in m and "q2d_offset ± q2d_amplitude" in m for m in fmu.messages(FMI_ERROR))
 
 

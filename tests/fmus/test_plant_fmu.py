@@ -11,6 +11,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
+from fmus.build import c_compiler
 from plant.actuator import joint_stiffness, joint_torque
 from plant.parameters import ArmParameters
 from plant.simulate import advance
@@ -21,6 +22,19 @@ X0 = np.array([0.85, 1.339711, 1.256637, 0.989602])
 PRESSURES = {"P1a": 2.0e5, "P1b": 1.5e5, "P2a": 2.2e5, "P2b": 1.0e5}
 START = {"q1_0": X0[0], "q2_0": X0[1], "q1dot_0": X0[2], "q2dot_0": X0[3], **PRESSURES}
 FMI_WARNING, FMI_ERROR = 1, 3
+# the binary the session's build gave the FMUs: the softarm C binary returns fmi2Error for a refused call
+# (slave_base.FmiCallError); pythonfmu's fallback binary (no C compiler) logs it and returns OK/discard
+NATIVE = c_compiler() is not None
+REFUSED = "error" if NATIVE else "discard"
+
+
+def initialize_refused(fmu, **values) -> None:
+    """``fmu.initialize(**values)`` whose exitInitializationMode fails (fmi2Error from the C binary)."""
+    if NATIVE:
+        with pytest.raises(FMICallException, match="fmi2ExitInitializationMode failed with status 3"):
+            fmu.initialize(**values)
+    else:
+        fmu.initialize(**values)  # pythonfmu's binary: logged, and every later doStep refused
 
 
 def test_validate_fmu_reports_nothing(plant_fmu: Path) -> None:
@@ -126,9 +140,10 @@ def test_wrong_communication_point_is_refused(plant_fmu: Path, open_fmu) -> None
     fmu = open_fmu(plant_fmu)
     fmu.initialize(**START)
     fmu.slave.doStep(0.0, 1e-3)
-    with pytest.raises(FMICallException, match="discard"):
+    with pytest.raises(FMICallException, match=REFUSED):
         fmu.slave.doStep(0.005, 1e-3)
     assert any("this FMU is at t = 0.001 s" in m for m in fmu.messages(FMI_ERROR))
+    fmu.slave.doStep(1e-3, 1e-3)  # a refused call changes nothing: the right time point still steps
 
 
 @pytest.mark.parametrize(
@@ -144,10 +159,10 @@ def test_wrong_communication_point_is_refused(plant_fmu: Path, open_fmu) -> None
 )
 def test_non_physical_parameter_fails_initialization(plant_fmu: Path, open_fmu, name, value, needle) -> None:
     fmu = open_fmu(plant_fmu)
-    fmu.initialize(**{name: value})
+    initialize_refused(fmu, **{name: value})
     errors = fmu.messages(FMI_ERROR)
     assert any(m.startswith("exitInitializationMode failed") and needle in m for m in errors), errors
-    with pytest.raises(FMICallException, match="discard"):  # the failed instance refuses to step
+    with pytest.raises(FMICallException, match=REFUSED):  # the failed instance refuses to step
         fmu.slave.doStep(0.0, 1e-3)
 
 
