@@ -258,11 +258,13 @@ def controller_huge_velocity(fmu: Instance, other: str, extra: dict) -> tuple:
 
 
 def wrong_guid(fmu: Instance, other: str, extra: dict) -> tuple:
+    stranger = Instance.__new__(Instance)  # its log survives a failed fmi2Instantiate
     try:
-        Instance(sys.argv[1], "wrong guid", guid="{00000000-0000-0000-0000-000000000000}")
+        Instance.__init__(stranger, sys.argv[1], "wrong guid", guid="{00000000-0000-0000-0000-000000000000}")
     except Exception as exc:  # fmpy: "Failed to instantiate model" when fmi2Instantiate returns NULL
-        return (3, None, [str(exc)])
-    return (0, None, [])
+        extra["host_error"] = str(exc)
+        return (3, None, [m for s, m in stranger.log if s >= 1])
+    return (0, None, [m for s, m in stranger.log if s >= 1])
 
 
 def main() -> None:

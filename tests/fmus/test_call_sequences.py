@@ -198,7 +198,14 @@ CASES: dict[str, tuple[tuple[str, ...], int, int | None, str]] = {
         r"must be <= 1e\+06 \(SI units\)$",
     ),
     # pythonfmu's binary hides the GUID from Python: only the C binary checks it
-    "wrong_guid": (("plant", "controller"), ERROR, None, r"Failed to instantiate model"),
+    "wrong_guid": (
+        ("plant", "controller"),
+        ERROR,
+        None,
+        # str.format pattern ({n}): literal braces doubled
+        r"^fmi2Instantiate: GUID '\{{00000000-0000-0000-0000-000000000000\}}' does not match this FMU's "
+        r"modelDescription\.xml \(SoftArm(Plant|Controller) has GUID '[0-9a-f-]+'\)$",
+    ),
 }
 
 
@@ -255,6 +262,8 @@ def test_bad_call_gets_its_status_and_message_and_the_process_lives_on(
     if case == "plant_tiny_h_max":
         assert report["then_do_step"][0] == (ERROR if kind == "softarm" else DISCARD), report
         assert "fmi2DoStep is not allowed in state 'error' (exitInitializationMode failed" in str(report)
+    if case == "wrong_guid":
+        assert report["host_error"] == "Failed to instantiate model", report  # fmi2Instantiate gave NULL
     if case == "controller_huge_velocity":
         assert all(v == v for v in report["pressures"]), report  # no NaN left in the outputs
 
