@@ -39,12 +39,12 @@ def _terminate(self):
     raise _Discarded("terminate: asked to discard by the test")
 
 
-def _enter(self):
-    raise RuntimeError("enterInitializationMode: a bare exception from the test")
+def _setup(self, start_time, stop_time=None, tolerance=None):
+    raise RuntimeError("setupExperiment: a bare exception from the test")
 
 
 SoftArmPlant.terminate = _terminate
-SoftArmPlant.enter_initialization_mode = _enter
+SoftArmPlant.setup_experiment = _setup
 """
 
 
@@ -131,7 +131,10 @@ def test_unknown_value_reference_is_an_error_not_an_exception(session: Session) 
     with pytest.raises(FMICallException) as err:
         session.slave.getReal([99999])
     assert err.value.status == FMI2_ERROR  # fmi2Error, not fmi2Fatal
-    assert (FMI2_ERROR, "no variable has valueReference=99999") in session.messages
+    assert (
+        FMI2_ERROR,
+        "fmi2GetReal: value reference 99999 does not exist (this FMU has 0..36)",
+    ) in session.messages
     # the instance still works after the failed call
     assert session.slave.getReal([session.vr["q1"]]) == [pytest.approx(0.85, abs=0.0)]
 
@@ -142,11 +145,12 @@ def test_raising_slave_methods_give_their_message_and_status(unzipped_plant: Pat
     s = Session(unzipped_plant)
     try:
         s.instantiate()
-        s.slave.setupExperiment(startTime=0.0)
         with pytest.raises(FMICallException) as err:
-            s.slave.enterInitializationMode()
+            s.slave.setupExperiment(startTime=0.0)
         assert err.value.status == FMI2_ERROR
-        assert (FMI2_ERROR, "enterInitializationMode: a bare exception from the test") in s.messages
+        assert (FMI2_ERROR, "setupExperiment: a bare exception from the test") in s.messages
+        # (the slave's state machine: a failed call changes nothing, the instance goes on)
+        s.slave.enterInitializationMode()
         s.slave.exitInitializationMode()
         s.slave.doStep(0.0, 1e-3)  # the instance keeps working
         with pytest.raises(FMICallException) as err:
