@@ -76,6 +76,18 @@ def _parser() -> argparse.ArgumentParser:
         "figure; disturbance: the same run without the pulses)",
     )
     p.add_argument("--no-figures", action="store_true", help="write data only")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="runs (A, B) at the same time, each in its own process (default: one per usable core)",
+    )
+    p.add_argument(
+        "--discard-previous",
+        action="store_true",
+        help="if this run does not finish, remove the previous results in --out too (default: keep them)",
+    )
     p.set_defaults(handler=_run)
 
     p = sub.add_parser("verify", help="compute the acceptance checks AC1-AC10 (SPEC S9) of a result folder")
@@ -144,7 +156,7 @@ def _prepared_system(
 
 
 def _run(args: argparse.Namespace) -> int:
-    from orchestrator.study import COMPANIONS, prepare_output_folder, run_scenario
+    from orchestrator.study import COMPANIONS
 
     system, label = _prepared_system(args.scenario, args.overrides, args.plant, args.controller)
     runs = [(system, label, args.out)]
@@ -157,41 +169,26 @@ def _run(args: argparse.Namespace) -> int:
             twin.scenario if twin.directory == twin.scenario else f"{twin.scenario} ({twin.directory})"
         )
         runs.append((companion, twin_label, args.out / twin.directory))
-    # every folder cleared (and checked writable) before the first run: a failure leaves no older files;
-    # so is every companion folder this run does not write, which an older run's figures would use
-    written = {out for _, _, out in runs}
-    stale = [args.out / c.directory for c in COMPANIONS.values() if (args.out / c.directory).is_dir()]
-    for out in [*written, *(folder for folder in stale if folder not in written)]:
-        prepare_output_folder(out)
+    # the runs go to a staging folder that replaces the target only when all are complete (runner.py)
+    from orchestrator.runner import StudyRun, run_study
+    from orchestrator.study import RUN_FILES
+
+    study = [StudyRun(s, lbl, "" if o == args.out else o.name) for s, lbl, o in runs]
+    comparison = None
+    if len(runs) > 1:
+        twin = COMPANIONS[label]
+        comparison = (twin.directory, *twin.figure)
     _print_unconnected(system)
-    # the reference run first: run A's figures then include the q^A - q^B figure
-    for run_system, run_label, out in reversed(runs):
-        print(
-            f"running {run_label} ({run_system.experiment.stop - run_system.experiment.start:g} s, "
-            f"{run_system.experiment.algorithm}) into {out}",
-            file=sys.stderr,
-        )
-        outcome = run_scenario(run_system, out, run_label, progress=_progress_bar(), draw=not args.no_figures)
-        rows = len(outcome.results)
-        print(
-            f"  {rows} rows, stepping {outcome.results.wall_time:.2f} s wall; wrote "
-            f"{', '.join(p.name for p in outcome.files)}",
-            file=sys.stderr,
-        )
-        shown = set() if outcome.error is None else {str(m) for m in outcome.error.log}
-        _print_messages([m for m in outcome.results.messages if m not in shown], out)
-        if outcome.error is not None:
-            kind = "interrupted" if outcome.results.status == "interrupted" else "failed"
-            print(f"softarm run: {run_label} {kind}: {outcome.error}", file=sys.stderr)
-            data = outcome.results.data
-            kept = (
-                f"the {rows} rows recorded, t = {data[0, 0]:.9g} ... {data[-1, 0]:.9g} s, are in {out}"
-                if rows
-                else f"no row was recorded; {out} holds the metadata"
-            )
-            print(f"  {kept}", file=sys.stderr)
-            return EXIT_INTERRUPTED if kind == "interrupted" else EXIT_FAILED
-    return EXIT_OK
+    return run_study(
+        study,
+        args.out,
+        jobs=args.jobs,
+        draw=not args.no_figures,
+        discard_previous=args.discard_previous,
+        comparison=comparison,
+        run_files=RUN_FILES,
+        run_dirs=tuple(c.directory for c in COMPANIONS.values()),
+    )
 
 
 #: FMU log lines printed after a run (all of them are in metadata.json)
@@ -221,16 +218,20 @@ def _print_messages(messages: Sequence[str], out: Path) -> None:
 
 def _verify(args: argparse.Namespace) -> int:
     from orchestrator.acceptance import format_results
+    from orchestrator.outdir import require_complete
     from orchestrator.study import verify
 
+    require_complete(args.directory)
     results = verify(args.directory)
     print(format_results(results))
     return EXIT_OK if all(r.passed for r in results) else EXIT_FAILED
 
 
 def _plot(args: argparse.Namespace) -> int:
+    from orchestrator.outdir import require_complete
     from orchestrator.study import draw_figures
 
+    require_complete(args.directory)
     for path in draw_figures(args.directory):
         print(f"wrote {path}")
     return EXIT_OK

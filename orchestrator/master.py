@@ -93,25 +93,30 @@ class _DeferredInterrupt:
     FMU that never returns can still be stopped; a step it interrupts is reported as interrupted).
 
     The handler is installed only over Python's own default one, in the main thread: a process that
-    ignores SIGINT (``nohup``) or a host application with its own handler keeps its behaviour.
+    ignores SIGINT (``nohup``) or a host application with its own handler keeps its behaviour. A handler
+    with ``defers_to_master = True`` (:class:`orchestrator.outdir.StopSignals`) hands over too: a stop it
+    noted before (its ``requested``) stops the run at once, and it is put back afterwards.
     """
 
     def __init__(self) -> None:
         self.requested = False
         self._installed = False
+        self._previous: object = signal.default_int_handler
 
     def __enter__(self) -> _DeferredInterrupt:
-        if (
-            threading.current_thread() is threading.main_thread()
-            and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        current = signal.getsignal(signal.SIGINT)
+        if threading.current_thread() is threading.main_thread() and (
+            current is signal.default_int_handler or getattr(current, "defers_to_master", False)
         ):
+            self._previous = current
+            self.requested = bool(getattr(current, "requested", False))
             signal.signal(signal.SIGINT, self._note)
             self._installed = True
         return self
 
     def __exit__(self, *exc: object) -> None:
         if self._installed:
-            signal.signal(signal.SIGINT, signal.default_int_handler)
+            signal.signal(signal.SIGINT, self._previous)
             self._installed = False
 
     def _note(self, signum: int, frame: object) -> None:

@@ -13,7 +13,6 @@ import json
 import os
 import platform
 import sys
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -24,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from orchestrator.errors import OrchestratorError, SimulationError
-from orchestrator.results import CSV_NAME, UNITS_NAME, Results, write_results
+from orchestrator.results import CSV_NAME, UNITS_NAME, Results
 from orchestrator.system import System, load_system, system_to_dict
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -240,28 +239,16 @@ def run_scenario(
     """Run ``system`` with the master and write every result file into ``out_dir``.
 
     A run that stops early still writes the rows it has (and says why in ``metadata.json``); the
-    error is returned in the outcome rather than raised.
+    error is returned in the outcome rather than raised. This writes into ``out_dir`` itself (metadata.json
+    first, saying "running", and last); ``softarm run`` calls it through :mod:`orchestrator.runner`, in a
+    staging folder that replaces the target only when complete.
     """
-    from orchestrator.master import simulate
+    from orchestrator.runner import execute_run
 
     prepare_output_folder(out_dir)
-    started = time.perf_counter()
-    results = simulate(system, progress=progress, progress_every=200, raise_on_error=False)
-    wall = time.perf_counter() - started
-    files = [write_results(results, out_dir), out_dir / UNITS_NAME]
-    exchange_error = None
-    if {PLANT, CONTROLLER} <= set(system.names) and len(results):
-        try:
-            from orchestrator.direct import write_exchange_csv
-
-            files.append(write_exchange_csv(out_dir / EXCHANGE_NAME, exchange_from_results(results, system)))
-        except StudyError as exc:  # e.g. a swapped-in controller without the diagnostics
-            exchange_error = str(exc)
-    meta = run_metadata(system, label, results, wall, exchange_error)
-    (out_dir / METADATA_NAME).write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
-    files.append(out_dir / METADATA_NAME)
-    if draw and (out_dir / EXCHANGE_NAME).is_file():
-        files.extend(draw_figures(out_dir))
+    results, files, _ = execute_run(
+        system, out_dir, label, draw=draw, progress=progress, figures=lambda d, _ex: draw_figures(d)
+    )
     return RunOutcome(out_dir, results, tuple(files), results.error)
 
 

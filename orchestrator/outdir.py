@@ -1,0 +1,471 @@
+"""The output folder as a transaction: one run per folder (an OS lock), a staging folder, an atomic swap.
+
+A ``softarm run --out DIR`` never writes into ``DIR``. It
+
+1. takes an exclusive ``flock`` on ``.DIR.lock`` beside ``DIR`` (released by the kernel when the process
+   ends, however it ends; a second run into ``DIR`` is refused at once with the holder's pid),
+2. checks that ``DIR`` is absent, empty or a softarm result folder (anything else is refused, never
+   replaced),
+3. creates the staging folder ``DIR.partial-<UTC time>`` beside ``DIR`` with a ``metadata.json`` in every run
+   folder saying ``"status": "running"`` (written and fsynced before anything else),
+4. lets the runs write there; each run replaces its ``metadata.json`` last,
+5. and only when every run finished: marks every ``metadata.json`` ``"complete": true``, fsyncs every file
+   and folder, and swaps the staging folder with ``DIR`` in one ``renameat2(RENAME_EXCHANGE)`` (a plain
+   ``rename`` when ``DIR`` does not exist), then removes the previous run.
+
+So at every instant ``DIR`` holds the previous complete run or the new complete run. A run that did not
+finish stays in ``DIR.partial-<time>`` with its rows, its ``metadata.json`` saying why (status
+``"running"`` if the process was killed), ``"complete": false``; ``softarm verify`` and ``softarm plot``
+refuse it (:func:`require_complete`).
+
+Test hook (for the signal tests, not for users): with ``SOFTARM_TEST_PAUSE=<phase>`` and
+``SOFTARM_TEST_PAUSE_FILE=<path>`` in the environment, the process that reaches ``<phase>`` writes
+``<path>`` (its pid and the phase) and waits there until it gets SIGINT, SIGTERM or SIGHUP (at most
+:data:`PAUSE_LIMIT_S`), which it then handles as it would have without the pause. Phases: ``load``,
+``step``, ``write:<file name>`` (``write:figures`` for the figures), ``commit``; ``<phase>@<sub-folder>``
+pauses the companion run (e.g. ``step@constant-stiffness``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import errno
+import fcntl
+import json
+import os
+import shutil
+import signal
+import sys
+import time
+from collections.abc import Callable, Iterator, Mapping
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from orchestrator.errors import OrchestratorError
+
+__all__ = [
+    "OutputBusyError",
+    "OutputFolderError",
+    "StopSignals",
+    "commit",
+    "create_staging",
+    "discard_target",
+    "finalize_partial",
+    "output_lock",
+    "pause_point",
+    "require_complete",
+    "write_json_atomic",
+]
+
+METADATA_NAME = "metadata.json"
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+PAUSE_ENV, PAUSE_FILE_ENV = "SOFTARM_TEST_PAUSE", "SOFTARM_TEST_PAUSE_FILE"
+PAUSE_LIMIT_S = 120.0
+PARTIAL_TAG, REPLACED_TAG = ".partial-", ".replaced-"
+_AT_FDCWD, _RENAME_EXCHANGE = -100, 2
+
+
+class OutputFolderError(OrchestratorError):
+    """The output folder cannot be used (not creatable, not writable, holds files softarm did not write)."""
+
+
+class OutputBusyError(OutputFolderError):
+    """Another softarm run holds the output folder's lock."""
+
+
+# --------------------------------------------------------------------------------- lock
+def lock_path(out: Path) -> Path:
+    """The lock file of output folder ``out``: ``.NAME.lock`` beside it (it survives the folder swap)."""
+    return out.parent / f".{out.name}.lock"
+
+
+@contextlib.contextmanager
+def output_lock(out: Path) -> Iterator[Path]:
+    """Hold the exclusive OS lock (``flock``) of ``out`` while the block runs.
+
+    The kernel drops the lock when the process ends (also on SIGKILL), so the lock file left behind is
+    never stale: it only holds the pid of the last run.
+
+    Raises
+    ------
+    OutputBusyError
+        Another process holds the lock; the message names its pid.
+    OutputFolderError
+        The parent folder cannot be created or the lock file cannot be opened.
+    """
+    path = lock_path(out)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    except OSError as exc:
+        raise OutputFolderError(f"output folder {out} cannot be created: {exc.strerror or exc}") from exc
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode("ascii", "replace").strip() or "unknown"
+            raise OutputBusyError(
+                f"output folder {out} is in use by another softarm run (pid {holder}); wait for it to "
+                "end or choose another --out"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        yield path
+    finally:
+        os.close(fd)  # releases the lock
+
+
+# --------------------------------------------------------------------------------- target check
+def check_replaceable(out: Path, run_files: tuple[str, ...], run_dirs: tuple[str, ...]) -> None:
+    """Refuse ``out`` unless it is absent, empty, or holds only a softarm run (its files, its companions).
+
+    Raises
+    ------
+    OutputFolderError
+        ``out`` is not a folder, or holds anything softarm did not write, or holds run files without a
+        softarm ``metadata.json`` (e.g. another program's ``results.csv``).
+    """
+    if not out.exists() and not out.is_symlink():
+        return
+    if out.is_symlink() or not out.is_dir():
+        raise OutputFolderError(f"output folder {out} exists and is not a folder; choose another --out")
+    if not os.access(out, os.W_OK | os.X_OK) or not os.access(out.parent, os.W_OK | os.X_OK):
+        raise OutputFolderError(f"output folder {out} is not writable")
+    foreign: list[str] = []
+    for entry in sorted(out.iterdir()):
+        if entry.name in run_dirs and entry.is_dir() and not entry.is_symlink():
+            foreign += [f"{entry.name}/{e.name}" for e in sorted(entry.iterdir()) if e.name not in run_files]
+        elif entry.name not in run_files or not entry.is_file():
+            foreign.append(entry.name)
+    if not foreign and any(out.iterdir()) and not _softarm_metadata(out / METADATA_NAME):
+        foreign = sorted(e.name for e in out.iterdir())
+    if foreign:
+        shown = ", ".join(foreign[:8]) + (", ..." if len(foreign) > 8 else "")
+        raise OutputFolderError(
+            f"output folder {out} holds {shown} but no softarm run there wrote them: softarm did not write "
+            "them and will not overwrite them (a run replaces the whole folder); choose another folder"
+        )
+
+
+def _softarm_metadata(path: Path) -> bool:
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+    return isinstance(meta, dict) and {"scenario", "status"} <= set(meta)
+
+
+# --------------------------------------------------------------------------------- files
+def fsync_path(path: Path) -> None:
+    """fsync a file or a folder (a renamed or created entry is durable only once its folder is synced)."""
+    fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC | (os.O_DIRECTORY if path.is_dir() else 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_json_atomic(path: Path, data: Mapping[str, Any]) -> Path:
+    """Write ``data`` as JSON to ``path`` through a temporary file, fsync, rename: never a half file."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("w", encoding="utf-8") as f:
+        f.write(json.dumps(data, indent=1) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    fsync_path(path.parent)
+    return path
+
+
+def read_json(path: Path) -> dict[str, Any] | None:
+    """A JSON object from ``path`` (None: missing or unreadable)."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _stamp() -> str:
+    return datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ")
+
+
+# --------------------------------------------------------------------------------- staging
+def create_staging(out: Path, run_dirs: Mapping[str, Mapping[str, Any]]) -> Path:
+    """Create ``OUT.partial-<time>`` with one sub-folder per run and its ``"running"`` metadata.json.
+
+    Parameters
+    ----------
+    out
+        The target folder.
+    run_dirs
+        ``{relative folder ("" for the main run): first metadata entries (e.g. the scenario)}``.
+
+    Returns
+    -------
+    Path
+        The staging folder.
+    """
+    stamp = _stamp()
+    staging = out.parent / f"{out.name}{PARTIAL_TAG}{stamp}"
+    try:
+        staging.mkdir()
+    except OSError as exc:
+        raise OutputFolderError(f"cannot create {staging}: {exc.strerror or exc}") from exc
+    started = datetime.now(UTC).isoformat(timespec="seconds")
+    for rel, first in run_dirs.items():
+        folder = staging / rel
+        folder.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(
+            folder / METADATA_NAME,
+            {
+                **first,
+                "status": "running",
+                "complete": False,
+                "pid": os.getpid(),
+                "created": started,
+                "command": sys.argv,
+                "target": str(out / rel) if rel else str(out),
+                "note": "a softarm run is writing this folder, or was killed while writing it",
+            },
+        )
+    fsync_path(out.parent)
+    return staging
+
+
+def _run_folders(staging: Path) -> list[Path]:
+    return [staging, *(p.parent for p in sorted(staging.glob(f"*/{METADATA_NAME}")))]
+
+
+def finalize_partial(staging: Path, status: str, cause: str) -> None:
+    """Leave ``staging`` as a recognisable partial run: every metadata.json ``complete: false`` with
+    ``study_error``; a run still marked ``running`` (its process never finished) gets ``status`` and the
+    cause."""
+    for folder in _run_folders(staging):
+        meta = read_json(folder / METADATA_NAME) or {"status": "running"}
+        if meta.get("status") in (None, "running", "ok"):
+            if meta.get("status") != "ok":
+                meta["status"] = status
+                meta.setdefault("error", None)
+                meta["error"] = meta["error"] or {"message": cause}
+            meta["complete"] = False
+            meta["study_error"] = cause
+        meta.pop("note", None)
+        with contextlib.suppress(OSError):  # a full disk: the "running" status stays, also recognisable
+            write_json_atomic(folder / METADATA_NAME, meta)
+
+
+def _rename_exchange(a: Path, b: Path) -> bool:
+    """Swap ``a`` and ``b`` atomically (Linux ``renameat2``); False where the system cannot."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _blocked_signals() -> contextlib.AbstractContextManager[None]:
+    @contextlib.contextmanager
+    def block() -> Iterator[None]:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        try:
+            yield
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+    return block()
+
+
+def commit(staging: Path, out: Path) -> None:
+    """Mark every run in ``staging`` complete, make it durable, and put it in place of ``out``.
+
+    With ``out`` present the two folders are swapped by one atomic rename and the previous run, now
+    at a ``OUT.replaced-<time>`` name, is removed. Stop signals are blocked meanwhile (they are handled
+    right after).
+    """
+    for folder in _run_folders(staging):
+        meta = read_json(folder / METADATA_NAME) or {}
+        meta["complete"] = True
+        write_json_atomic(folder / METADATA_NAME, meta)
+    for root, dirs, files in os.walk(staging):
+        for name in files:
+            fsync_path(Path(root) / name)
+        for name in dirs:
+            fsync_path(Path(root) / name)
+    fsync_path(staging)
+    pause_point("commit")
+    with _blocked_signals():
+        if out.exists() and _rename_exchange(staging, out):
+            old = out.parent / f"{out.name}{REPLACED_TAG}{_stamp()}"
+            os.rename(staging, old)  # staging's name now holds the previous run: give it its own name
+            fsync_path(out.parent)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            if out.exists():  # no atomic swap here: move the previous run aside first (documented)
+                old = out.parent / f"{out.name}{REPLACED_TAG}{_stamp()}"
+                os.rename(out, old)
+                os.rename(staging, out)
+                fsync_path(out.parent)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.rename(staging, out)
+        fsync_path(out.parent)
+
+
+def discard_target(out: Path) -> None:
+    """Remove the previous run in ``out`` (``--discard-previous`` after a run that did not finish)."""
+    if out.is_dir():
+        old = out.parent / f"{out.name}{REPLACED_TAG}{_stamp()}"
+        os.rename(out, old)
+        fsync_path(out.parent)
+        shutil.rmtree(old, ignore_errors=True)
+
+
+# --------------------------------------------------------------------------------- completeness
+def require_complete(directory: Path) -> None:
+    """Refuse a folder that is not a complete run (for ``softarm verify`` and ``softarm plot``).
+
+    A folder without ``metadata.json`` (e.g. another tool's exchange.csv) is taken as it is, unless its
+    name marks it as a partial run.
+
+    Raises
+    ------
+    OutputFolderError
+        The folder is a partial run, a run still being written (or killed), or a run that did not finish.
+    """
+    directory = Path(directory)
+    staged = next((p for p in (directory, *directory.parents) if PARTIAL_TAG in p.name), None)
+    meta = read_json(directory / METADATA_NAME)
+    if (directory / METADATA_NAME).is_file() and meta is None:
+        raise OutputFolderError(f"{directory / METADATA_NAME} cannot be read: not a complete softarm run")
+    if meta is None:
+        if staged is not None:
+            raise OutputFolderError(f"{directory} is a partial run ({staged.name}), not a complete one")
+        return
+    status = meta.get("status")
+    if status == "running":
+        raise OutputFolderError(
+            f"the run in {directory} never finished: its metadata.json still says 'running' (pid "
+            f"{meta.get('pid')} was killed, or is still writing); its files may be incomplete"
+        )
+    if status != "ok":
+        error = meta.get("error") if isinstance(meta.get("error"), dict) else {}
+        last = meta.get("last_row_time")
+        stop = meta.get("stop")
+        rows = "it recorded no row" if last is None else f"its rows end at t = {last} s of {stop} s"
+        raise OutputFolderError(
+            f"the run in {directory} did not finish (status {status!r}: "
+            f"{error.get('message', 'no message')}); {rows}: not a complete run"
+        )
+    if meta.get("complete") is False or staged is not None:
+        cause = meta.get("study_error") or "the study stopped before its folder was put in place"
+        raise OutputFolderError(
+            f"{directory} is a partial run, not a complete one ({cause}); the complete run is in "
+            f"{meta.get('target', 'the target folder')}"
+        )
+
+
+# --------------------------------------------------------------------------------- signals
+class StopSignals:
+    """SIGINT, SIGTERM and SIGHUP as stop requests: counted, forwarded, acted on at safe points.
+
+    Installed as the handler of all three. While the master steps it hands SIGINT over to the master's
+    deferred handler (``defers_to_master``), and passes SIGTERM and SIGHUP on to it as SIGINT: the run
+    stops at the next communication point, never inside an FMU.
+
+    Parameters
+    ----------
+    forward
+        Called with the signal number for each signal (e.g. to pass it to child processes).
+    raise_on_second
+        Raise ``KeyboardInterrupt`` on the second signal (a run writing a file stops at once).
+    """
+
+    defers_to_master = True
+
+    def __init__(
+        self, forward: Callable[[int], None] | None = None, *, raise_on_second: bool = False
+    ) -> None:
+        self.count = 0
+        self.first: int | None = None
+        self._forward = forward
+        self._raise = raise_on_second
+        self._previous: dict[int, Any] = {}
+
+    @property
+    def requested(self) -> bool:
+        """A stop signal has arrived."""
+        return self.count > 0
+
+    def describe(self) -> str:
+        """The first signal's name, e.g. ``"SIGTERM"``."""
+        return signal.Signals(self.first).name if self.first is not None else "SIGINT"
+
+    def note(self, signum: int = signal.SIGINT) -> None:
+        """Count a stop request that arrived another way (e.g. the master stopped on SIGINT)."""
+        self.count = max(self.count, 1)
+        self.first = signum if self.first is None else self.first
+
+    def __enter__(self) -> StopSignals:
+        for sig in STOP_SIGNALS:
+            self._previous[sig] = signal.signal(sig, self)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+    def __call__(self, signum: int, frame: object) -> None:
+        self.count += 1
+        self.first = signum if self.first is None else self.first
+        if self._forward is not None:
+            self._forward(signum)
+        holder = signal.getsignal(signal.SIGINT)
+        holder = getattr(holder, "wrapped", holder)  # the test hook's pause wraps the real handler
+        if holder is not self and callable(holder):  # the master steps: it decides (and may raise)
+            holder(signal.SIGINT, frame)
+        elif self._raise and self.count == 2:
+            raise KeyboardInterrupt
+
+
+# --------------------------------------------------------------------------------- test hook
+def pause_point(phase: str) -> None:
+    """Test hook: pause at ``phase`` when ``SOFTARM_TEST_PAUSE`` names it (see the module docstring)."""
+    if os.environ.get(PAUSE_ENV) != phase or not os.environ.get(PAUSE_FILE_ENV):
+        return
+    arrived: list[int] = []
+    previous = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+
+    def note(signum: int, frame: object) -> None:
+        arrived.append(signum)
+        handler = previous[signum]
+        if callable(handler):
+            handler(signum, frame)
+        elif handler == signal.SIG_DFL and signum != signal.SIGINT:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+
+    note.wrapped = previous[signal.SIGINT]  # type: ignore[attr-defined]
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, note)
+    try:
+        ready = Path(os.environ[PAUSE_FILE_ENV])
+        tmp = ready.with_name(ready.name + ".tmp")
+        tmp.write_text(f"{os.getpid()} {phase}\n", encoding="ascii")
+        os.replace(tmp, ready)
+        deadline = time.monotonic() + PAUSE_LIMIT_S
+        while not arrived and time.monotonic() < deadline:
+            time.sleep(0.005)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

@@ -1,0 +1,514 @@
+"""A study's runs in child processes, written into a staging folder and put in place as one.
+
+``softarm run`` (the parent) checks everything, takes the output folder's lock and creates the staging
+folder (:mod:`orchestrator.outdir`); then every run of the study (run A, and its companion run B) is one
+child process, ``python -m orchestrator.runner``, all at once where there are cores (``--jobs``). A child
+loads its FMUs, steps, and writes its files in its staging sub-folder: ``results.csv`` + ``units.json``,
+``exchange.csv``, its figures, and ``metadata.json`` last. Once every child succeeded, the parent draws
+the comparison figure (q^A - q^B) and commits the staging folder in place of the target.
+
+Signals: the children run in their own sessions, so a terminal's Ctrl-C reaches only the parent, which
+passes every SIGINT, SIGTERM and SIGHUP on to each child as one SIGINT. In a child, a first SIGINT stops
+the stepping at the next communication point (the master's deferred handler: never inside an FMU) or,
+while the files are written, lets the file being written finish and skips the rest; a second one
+interrupts at once. A child whose parent dies (SIGKILL) sees its stdin close and stops the same way.
+Each child reports its outcome (status, rows, error with instance, call and time) as one JSON object
+on a pipe of its own.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from orchestrator.errors import OrchestratorError, SimulationError, SimulationInterruptedError
+from orchestrator.outdir import (
+    METADATA_NAME,
+    StopSignals,
+    check_replaceable,
+    commit,
+    create_staging,
+    discard_target,
+    finalize_partial,
+    fsync_path,
+    output_lock,
+    pause_point,
+    write_json_atomic,
+)
+from orchestrator.results import CSV_NAME, UNITS_NAME, Results
+from orchestrator.system import System
+
+__all__ = ["StudyRun", "execute_run", "run_study"]
+
+EXCHANGE_NAME = "exchange.csv"
+_FIGURES_PHASE = "figures"
+
+
+@dataclass(frozen=True)
+class StudyRun:
+    """One run of a study: its system, its label, its folder relative to the output folder ("": the top)."""
+
+    system: System
+    label: str
+    rel: str
+
+
+# --------------------------------------------------------------------------------- one run
+def _empty_results(system: System, status: str, error: SimulationError) -> Results:
+    result = Results(("time",), ("s",), np.empty((0, 1)), status, error, system.experiment.start)
+    error.result = result
+    return result
+
+
+def _simulate(system: System, progress: Callable[[int, int, float], None] | None) -> Results:
+    """The master's run; a load failure or an interruption while loading becomes a result without rows.
+
+    The master takes SIGINT over from :class:`~orchestrator.outdir.StopSignals` while it steps (its
+    deferred handler: a stop at the next communication point, never inside an FMU).
+    """
+    from orchestrator.master import simulate
+
+    try:
+        return simulate(system, progress=progress, progress_every=200, raise_on_error=False)
+    except KeyboardInterrupt:  # a second stop request while the FMUs were loaded
+        return _empty_results(
+            system, "interrupted", SimulationInterruptedError("interrupted while loading the FMUs")
+        )
+    except OrchestratorError as exc:  # an FMU that cannot be loaded, a wiring problem
+        return _empty_results(system, "error", SimulationError(str(exc), call="load"))
+
+
+def execute_run(
+    system: System,
+    directory: Path,
+    label: str,
+    *,
+    draw: bool = True,
+    stop: StopSignals | None = None,
+    rel: str = "",
+    progress: Callable[[int, int, float], None] | None = None,
+    complete: bool = True,
+    figures: Callable[[Path, np.ndarray], list[Path]] | None = None,
+) -> tuple[Results, list[Path], dict[str, Any]]:
+    """Run ``system`` and write its files into ``directory``, ``metadata.json`` first and last.
+
+    Parameters
+    ----------
+    system, directory, label
+        What to run, where to write, the scenario's label in metadata.json.
+    draw
+        Draw the figures.
+    stop
+        Stop requests (SIGINT, SIGTERM, SIGHUP) noted outside the stepping: the file being written is
+        finished, the others are skipped; the second request interrupts at once.
+    rel
+        The run's sub-folder in the study ("" for the main run), for the test hook's phase names.
+    progress
+        ``progress(k, n, t_k)`` during the stepping.
+    complete
+        The value of ``"complete"`` in metadata.json for a run that finished (False inside a staging
+        folder, until the study is committed).
+    figures
+        ``figures(directory, exchange) -> paths``; default: Figs 4-7 from ``exchange``.
+
+    Returns
+    -------
+    tuple
+        The results, the files written, and the final metadata.
+    """
+    from orchestrator.study import StudyError, exchange_from_results, run_metadata
+
+    stop = stop if stop is not None else StopSignals()
+    phase = (lambda name: name) if not rel else (lambda name: f"{name}@{rel}")
+    meta_path = directory / METADATA_NAME
+    if not meta_path.is_file():  # outside a staging folder: say "running" before anything else
+        write_json_atomic(meta_path, {"scenario": label, "status": "running", "complete": False})
+
+    def stepping_progress(k: int, n: int, t: float) -> None:
+        if progress is not None:
+            progress(k, n, t)
+        if 0 < k < n:
+            pause_point(phase("step"))
+
+    started = time.perf_counter()
+    pause_point(phase("load"))
+    if stop.requested:
+        results = _empty_results(
+            system, "interrupted", SimulationInterruptedError(f"stopped by {stop.describe()} before loading")
+        )
+    else:
+        results = _simulate(system, stepping_progress)
+        if results.status == "interrupted":
+            stop.note()
+    wall = time.perf_counter() - started
+
+    files: list[Path] = []
+    skipped: list[str] = []
+    exchange_error: str | None = None
+    write_error: str | None = None
+    cut: str | None = None
+    current = ""
+    exchange = None
+
+    def step(name: str) -> bool:
+        nonlocal current
+        current = name
+        if stop.requested or write_error is not None:
+            skipped.append(name)
+            return False
+        pause_point(phase(f"write:{name}"))  # a signal here: this file is still finished, the next not
+        return True
+
+    try:
+        if len(results) and step(CSV_NAME):
+            from orchestrator.results import write_results
+
+            try:
+                files.append(write_results(results, directory))
+                files.append(directory / UNITS_NAME)
+                for path in files:
+                    fsync_path(path)
+            except OSError as exc:
+                write_error = _write_failure(exc, directory / CSV_NAME)
+        if len(results) and {"plant", "controller"} <= set(system.names) and step(EXCHANGE_NAME):
+            try:
+                from orchestrator.direct import write_exchange_csv
+
+                exchange = exchange_from_results(results, system)
+                files.append(write_exchange_csv(directory / EXCHANGE_NAME, exchange))
+                fsync_path(files[-1])
+            except StudyError as exc:  # e.g. a swapped-in controller without the diagnostics
+                exchange_error, exchange = str(exc), None
+            except OSError as exc:
+                write_error, exchange = _write_failure(exc, directory / EXCHANGE_NAME), None
+        if draw and exchange is not None and step(_FIGURES_PHASE):
+            try:
+                drawn = (figures or _draw_run_figures)(directory, exchange)
+                for path in drawn:
+                    fsync_path(path)
+                files.extend(drawn)
+            except OSError as exc:
+                write_error = _write_failure(exc, Path(getattr(exc, "filename", None) or directory))
+        current = METADATA_NAME
+        pause_point(phase(f"write:{METADATA_NAME}"))
+    except KeyboardInterrupt:  # the second stop request: the file being written is cut short
+        cut = current
+    meta = run_metadata(system, label, results, wall, exchange_error)
+    stopped = stop.requested and results.status != "interrupted" and (skipped or cut)
+    if cut is not None or stopped:
+        where = f"{cut} is incomplete" if cut is not None else f"not written: {', '.join(skipped)}"
+        meta["status"] = "interrupted"
+        meta["error"] = {"message": f"interrupted by {stop.describe()} while writing the files ({where})"}
+    elif write_error is not None:
+        meta["status"] = "error"
+        meta["error"] = {"message": write_error}
+    meta["complete"] = complete and meta["status"] == "ok"
+    meta["files"] = [p.name for p in files]
+    meta["not_written"] = skipped + ([cut] if cut else [])
+    meta["pid"] = os.getpid()
+    try:
+        write_json_atomic(meta_path, meta)
+        files.append(meta_path)
+    except OSError as exc:  # e.g. the disk is full: the "running" metadata stays, which is recognisable
+        write_error = write_error or _write_failure(exc, meta_path)
+        meta["status"], meta["error"] = "error", {"message": write_error}
+    return results, files, meta
+
+
+def _write_failure(exc: OSError, path: Path) -> str:
+    path = Path(exc.filename) if getattr(exc, "filename", None) else path
+    hint = " (the disk is full or a file size limit is set)" if exc.errno in (27, 28, 122) else ""
+    return f"cannot write {path}: {exc.strerror or exc}{hint}"
+
+
+def _draw_run_figures(directory: Path, exchange: np.ndarray) -> list[Path]:
+    from controller.parameters import true_pi_new
+    from orchestrator.direct import EXCHANGE_COLUMNS
+    from orchestrator.figures import draw_all
+
+    run = {name: exchange[:, j] for j, name in enumerate(EXCHANGE_COLUMNS)}
+    return draw_all(run, directory, pi_true=true_pi_new())
+
+
+# --------------------------------------------------------------------------------- the child
+def _watch_parent() -> None:
+    """Stop this run (as one SIGINT) when the parent's end of stdin closes: the parent died."""
+    while os.read(0, 4096):  # the raw fd: a buffered reader's lock would block the interpreter's exit
+        pass
+    os.kill(os.getpid(), signal.SIGINT)
+
+
+def _read_job() -> dict[str, Any]:
+    line = b""
+    while not line.endswith(b"\n"):
+        chunk = os.read(0, 1)
+        if not chunk:
+            raise OrchestratorError("the run's job did not arrive on stdin")
+        line += chunk
+    return json.loads(line)
+
+
+def child_main() -> int:
+    """``python -m orchestrator.runner``: one run, job on stdin (one JSON line), report on ``report_fd``."""
+    from orchestrator.cli import _progress_bar
+    from orchestrator.system import system_from_dict
+
+    job = _read_job()
+    report_fd = int(job["report_fd"])
+    with StopSignals(raise_on_second=True) as stop:
+        threading.Thread(target=_watch_parent, daemon=True).start()
+        system = system_from_dict(job["system"])
+        results, files, meta = execute_run(
+            system,
+            Path(job["directory"]),
+            job["label"],
+            draw=bool(job["draw"]),
+            stop=stop,
+            rel=job["rel"],
+            progress=_progress_bar(),
+            complete=False,
+        )
+        error = results.error
+        report = {
+            "status": meta["status"],
+            "rows": len(results),
+            "stepping_wall_time_s": results.wall_time,
+            "files": [p.name for p in files],
+            "messages": list(results.messages),
+            "error_text": str(error) if error is not None else (meta.get("error") or {}).get("message"),
+            "error_log": [str(m) for m in error.log] if error is not None else [],
+            "first_time": float(results.data[0, 0]) if len(results) else None,
+            "last_time": float(results.data[-1, 0]) if len(results) else None,
+        }
+        with os.fdopen(report_fd, "w", encoding="utf-8") as f:
+            f.write(json.dumps(report) + "\n")
+    return 0
+
+
+# --------------------------------------------------------------------------------- the parent
+def usable_cores() -> int:
+    """CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+class _Child:
+    """A started child run: its process and the read end of its report pipe."""
+
+    def __init__(self, run: StudyRun, staging: Path, draw: bool) -> None:
+        from orchestrator.system import system_to_dict
+
+        self.run = run
+        read_fd, write_fd = os.pipe()
+        try:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "orchestrator.runner"],
+                stdin=subprocess.PIPE,
+                pass_fds=(write_fd,),
+                start_new_session=True,  # a terminal's Ctrl-C reaches the parent only, which passes it on
+            )
+        finally:
+            os.close(write_fd)
+        self.read_fd = read_fd
+        job = {
+            "system": system_to_dict(run.system),
+            "label": run.label,
+            "directory": str(staging / run.rel),
+            "rel": run.rel,
+            "draw": draw,
+            "report_fd": write_fd,
+        }
+        if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
+            raise OrchestratorError("the run's process has no stdin")
+        self.proc.stdin.write((json.dumps(job) + "\n").encode("utf-8"))
+        self.proc.stdin.flush()  # stdin stays open: its end tells the child that the parent died
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+
+    def wait(self) -> dict[str, Any]:
+        chunks = []
+        while chunk := os.read(self.read_fd, 1 << 16):
+            chunks.append(chunk)
+        os.close(self.read_fd)
+        code = self.proc.wait()
+        if self.proc.stdin is not None:
+            self.proc.stdin.close()
+        try:
+            report = json.loads(b"".join(chunks).decode("utf-8"))
+        except ValueError:
+            how = f"signal {signal.Signals(-code).name}" if code < 0 else f"exit status {code}"
+            report = {"status": "error", "rows": None, "files": [], "messages": [], "error_log": []}
+            report["error_text"] = f"the run's process ended by {how} without reporting"
+        return report
+
+
+def run_study(
+    runs: Sequence[StudyRun],
+    out: Path,
+    *,
+    jobs: int | None = None,
+    draw: bool = True,
+    discard_previous: bool = False,
+    comparison: tuple[str, str, str] | None = None,
+    run_files: tuple[str, ...] = (),
+    run_dirs: tuple[str, ...] = (),
+    echo: Callable[[str], None] | None = None,
+) -> int:
+    """Run a study's runs in child processes into a staging folder; commit it in place of ``out``.
+
+    Parameters
+    ----------
+    runs
+        The runs; the first is the main run (``rel == ""``). They are started last first (run B, then A).
+    out
+        The output folder.
+    jobs
+        Runs at the same time (default: as many as there are usable cores, at most the number of runs).
+    draw
+        Draw figures.
+    discard_previous
+        If the study does not finish, remove the previous run in ``out`` too.
+    comparison
+        ``(companion sub-folder, figure file, title)`` of the q^A - q^B figure, drawn by this process.
+    run_files, run_dirs
+        The file names and sub-folders a softarm run writes (what may be replaced in ``out``).
+    echo
+        Where progress lines go (default: stderr).
+
+    Returns
+    -------
+    int
+        0, 1 (a run failed) or 130 (stopped by a signal).
+    """
+    say = echo or (lambda line: print(line, file=sys.stderr, flush=True))
+    if jobs is not None and jobs < 1:
+        raise OrchestratorError(f"--jobs {jobs}: give 1 or more runs at the same time")
+    jobs = min(len(runs), jobs or usable_cores())
+    with output_lock(out):
+        check_replaceable(out, run_files, run_dirs)
+        live: list[_Child] = []
+
+        def forward(signum: int) -> None:
+            for child in live:
+                child.stop()
+
+        with StopSignals(forward) as stop:
+            staging = create_staging(out, {r.rel: {"scenario": r.label} for r in runs})
+            reports: dict[str, dict[str, Any]] = {}
+            pending = list(reversed(runs))  # the reference run first, as before
+            while pending and not stop.requested:
+                batch, pending = pending[:jobs], pending[jobs:]
+                for run in batch:
+                    exp = run.system.experiment
+                    span = exp.stop - exp.start
+                    say(f"running {run.label} ({span:g} s, {exp.algorithm}) into {out / run.rel}")
+                    live.append(_Child(run, staging, draw))
+                for child in list(live):
+                    reports[child.run.rel] = child.wait()
+                    live.remove(child)
+                if jobs == 1 and any(r["status"] != "ok" for r in reports.values()):
+                    break  # one after the other: a failed run ends the study
+            if not reports:  # stopped before any run started: nothing to keep
+                import shutil
+
+                shutil.rmtree(staging, ignore_errors=True)
+                say(f"softarm run: stopped by {stop.describe()} before the run started; {out} is untouched")
+                return 130
+            extra: list[str] = []
+            all_ok = len(reports) == len(runs) and all(r["status"] == "ok" for r in reports.values())
+            if all_ok and draw and comparison is not None and not stop.requested:
+                extra = _draw_comparison(staging, comparison)
+            status = _print_reports(runs, reports, out, extra, say)
+            if all_ok and not stop.requested:
+                commit(staging, out)
+                return 0
+            interrupted = stop.requested or any(r["status"] == "interrupted" for r in reports.values())
+            cause = _study_cause(runs, reports, stop)
+            finalize_partial(staging, "interrupted" if interrupted else "error", cause)
+            say(f"  the partial results are in {staging} (not a complete run: verify and plot refuse it)")
+            if discard_previous:
+                discard_target(out)
+                say(f"  the previous results in {out} were removed (--discard-previous)")
+            elif out.exists():
+                say(f"  the previous results in {out} are untouched")
+            return 130 if interrupted else max(status, 1)
+
+
+def _study_cause(runs: Sequence[StudyRun], reports: dict[str, dict[str, Any]], stop: StopSignals) -> str:
+    for run in reversed(runs):
+        report = reports.get(run.rel)
+        if report is not None and report["status"] != "ok":
+            return f"{run.label}: {report.get('error_text') or report['status']}".splitlines()[0]
+    if stop.requested:
+        return f"stopped by {stop.describe()}"
+    missing = [r.label for r in runs if r.rel not in reports]
+    return f"not run: {', '.join(missing)}"
+
+
+def _draw_comparison(staging: Path, comparison: tuple[str, str, str]) -> list[str]:
+    from orchestrator.figures import plot_decoupling
+    from orchestrator.study import read_exchange
+
+    rel, name, title = comparison
+    pause_point(f"write:{name}")
+    path = plot_decoupling(read_exchange(staging), read_exchange(staging / rel), staging / name, title)
+    fsync_path(path)
+    return [path.name]
+
+
+def _print_reports(
+    runs: Sequence[StudyRun],
+    reports: dict[str, dict[str, Any]],
+    out: Path,
+    extra: list[str],
+    say: Callable[[str], None],
+) -> int:
+    """The lines the CLI prints after each run (in start order); returns 1 if one failed, else 0."""
+    from orchestrator.cli import _MESSAGES_SHOWN
+
+    status = 0
+    for run in reversed(runs):
+        report = reports.get(run.rel)
+        if report is None:
+            say(f"  {run.label}: not run")
+            continue
+        files = report["files"] + (extra if run.rel == "" else [])
+        rows = report["rows"]
+        if rows is not None:
+            wall = report.get("stepping_wall_time_s") or 0.0
+            say(f"  {rows} rows, stepping {wall:.2f} s wall; wrote {', '.join(files)}")
+        shown = set(report.get("error_log") or ())
+        messages = [m for m in report["messages"] if m not in shown]
+        if messages:
+            say(f"  the FMUs logged {len(messages)} warning(s) or error(s):")
+            for line in messages[:_MESSAGES_SHOWN]:
+                say(f"    {line}")
+            if len(messages) > _MESSAGES_SHOWN:
+                say(f"    ... all {len(messages)} are in {out / run.rel / METADATA_NAME}")
+        if report["status"] != "ok":
+            status = 1
+            kind = "interrupted" if report["status"] == "interrupted" else "failed"
+            say(f"softarm run: {run.label} {kind}: {report.get('error_text')}")
+            if rows:
+                first, last = report["first_time"], report["last_time"]
+                say(f"  the {rows} rows recorded, t = {first:.9g} ... {last:.9g} s, are kept")
+    return status
+
+
+if __name__ == "__main__":
+    raise SystemExit(child_main())
