@@ -20,8 +20,9 @@ refuse it (:func:`require_complete`).
 
 Test hook (for the signal tests, not for users): with ``SOFTARM_TEST_PAUSE=<phase>`` and
 ``SOFTARM_TEST_PAUSE_FILE=<path>`` in the environment, the process that reaches ``<phase>`` writes
-``<path>`` (its pid and the phase) and waits there until it gets SIGINT, SIGTERM or SIGHUP (at most
-:data:`PAUSE_LIMIT_S`), which it then handles as it would have without the pause. Phases: ``load``,
+``<path>`` (its pid and the phase) and waits there until it gets SIGINT, SIGTERM or SIGHUP, which it
+then handles as it would have without the pause, or until ``<path>`` is deleted (at most
+:data:`PAUSE_LIMIT_S`). Phases: ``load``,
 ``step``, ``write:<file name>`` (``write:figures`` for the figures), ``commit``; ``<phase>@<sub-folder>``
 pauses the companion run (e.g. ``step@constant-stiffness``).
 """
@@ -464,7 +465,7 @@ def pause_point(phase: str) -> None:
         tmp.write_text(f"{os.getpid()} {phase}\n", encoding="ascii")
         os.replace(tmp, ready)
         deadline = time.monotonic() + PAUSE_LIMIT_S
-        while not arrived and time.monotonic() < deadline:
+        while not arrived and ready.exists() and time.monotonic() < deadline:
             time.sleep(0.005)
     finally:
         for sig, handler in previous.items():

@@ -152,6 +152,7 @@ def execute_run(
         if results.status == "interrupted":
             stop.note()
     wall = time.perf_counter() - started
+    noted = stop.count  # a stop that ended the stepping: its rows are still written; a later one skips files
 
     files: list[Path] = []
     skipped: list[str] = []
@@ -164,7 +165,7 @@ def execute_run(
     def step(name: str) -> bool:
         nonlocal current
         current = name
-        if stop.requested or write_error is not None:
+        if stop.count > noted or write_error is not None:
             skipped.append(name)
             return False
         pause_point(phase(f"write:{name}"))  # a signal here: this file is still finished, the next not
@@ -205,7 +206,7 @@ def execute_run(
     except KeyboardInterrupt:  # the second stop request: the file being written is cut short
         cut = current
     meta = run_metadata(system, label, results, wall, exchange_error)
-    stopped = stop.requested and results.status != "interrupted" and (skipped or cut)
+    stopped = stop.count > noted and (skipped or cut)
     if cut is not None or stopped:
         where = f"{cut} is incomplete" if cut is not None else f"not written: {', '.join(skipped)}"
         meta["status"] = "interrupted"
