@@ -244,8 +244,10 @@ def finalize_partial(staging: Path, status: str, cause: str) -> None:
     """Leave ``staging`` as a recognisable partial run: every metadata.json ``complete: false`` with
     ``study_error``; a run still marked ``running`` (its process never finished) gets ``status`` and the
     cause."""
+    target = staging.parent / staging.name.split(PARTIAL_TAG)[0]
     for folder in _run_folders(staging):
         meta = read_json(folder / METADATA_NAME) or {"status": "running"}
+        meta["target"] = str(target / folder.relative_to(staging))
         if meta.get("status") in (None, "running", "ok"):
             if meta.get("status") != "ok":
                 meta["status"] = status
@@ -293,9 +295,10 @@ def commit(staging: Path, out: Path) -> None:
     at a ``OUT.replaced-<time>`` name, is removed. Stop signals are blocked meanwhile (they are handled
     right after).
     """
+    pause_point("commit")
     for folder in _run_folders(staging):
         meta = read_json(folder / METADATA_NAME) or {}
-        meta["complete"] = True
+        meta["complete"] = True  # a kill from here to the rename: the folder's partial name still says it
         write_json_atomic(folder / METADATA_NAME, meta)
     for root, dirs, files in os.walk(staging):
         for name in files:
@@ -303,7 +306,6 @@ def commit(staging: Path, out: Path) -> None:
         for name in dirs:
             fsync_path(Path(root) / name)
     fsync_path(staging)
-    pause_point("commit")
     with _blocked_signals():
         if out.exists() and _rename_exchange(staging, out):
             old = out.parent / f"{out.name}{REPLACED_TAG}{_stamp()}"
@@ -350,13 +352,13 @@ def require_complete(directory: Path) -> None:
         raise OutputFolderError(f"{directory / METADATA_NAME} cannot be read: not a complete softarm run")
     if meta is None:
         if staged is not None:
-            raise OutputFolderError(f"{directory} is a partial run ({staged.name}), not a complete one")
+            raise OutputFolderError(f"{directory} is a partial run ({staged.name}), not a complete run")
         return
     status = meta.get("status")
     if status == "running":
         raise OutputFolderError(
             f"the run in {directory} never finished: its metadata.json still says 'running' (pid "
-            f"{meta.get('pid')} was killed, or is still writing); its files may be incomplete"
+            f"{meta.get('pid')} was killed, or is still writing): not a complete run"
         )
     if status != "ok":
         error = meta.get("error") if isinstance(meta.get("error"), dict) else {}
@@ -370,8 +372,8 @@ def require_complete(directory: Path) -> None:
     if meta.get("complete") is False or staged is not None:
         cause = meta.get("study_error") or "the study stopped before its folder was put in place"
         raise OutputFolderError(
-            f"{directory} is a partial run, not a complete one ({cause}); the complete run is in "
-            f"{meta.get('target', 'the target folder')}"
+            f"{directory} is a partial run, not a complete run ({cause}); the previous complete run, if "
+            f"any, is in {meta.get('target', 'the target folder')}"
         )
 
 

@@ -35,6 +35,7 @@ import numpy as np
 from orchestrator.errors import OrchestratorError, SimulationError, SimulationInterruptedError
 from orchestrator.outdir import (
     METADATA_NAME,
+    STOP_SIGNALS,
     StopSignals,
     check_replaceable,
     commit,
@@ -268,6 +269,7 @@ def child_main() -> int:
     job = _read_job()
     report_fd = int(job["report_fd"])
     with StopSignals(raise_on_second=True) as stop:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # blocked by the parent until now
         threading.Thread(target=_watch_parent, daemon=True).start()
         system = system_from_dict(job["system"])
         results, files, meta = execute_run(
@@ -314,6 +316,9 @@ class _Child:
 
         self.run = run
         read_fd, write_fd = os.pipe()
+        # the child starts with the stop signals blocked (the mask survives exec): one that arrives
+        # while Python starts waits until the child's handlers are in place instead of killing it
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         try:
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "orchestrator.runner"],
@@ -322,6 +327,7 @@ class _Child:
                 start_new_session=True,  # a terminal's Ctrl-C reaches the parent only, which passes it on
             )
         finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
             os.close(write_fd)
         self.read_fd = read_fd
         job = {
