@@ -115,58 +115,7 @@ def test_unknown_scenario_names_the_choices(capsys) -> None:
     assert "no scenario 'no-such-scenario'" in err and "constant-stiffness" in err and "default" in err
 
 
-def _softarm(*args: str, fmu_dir: Path) -> list[str]:
-    """``softarm ARGS`` as a subprocess command, with the session's FMUs swapped in."""
-    import sys
-
-    return [
-        sys.executable,
-        "-m",
-        "orchestrator.cli",
-        *args,
-        "--plant",
-        str(fmu_dir / "SoftArmPlant.fmu"),
-        "--controller",
-        str(fmu_dir / "SoftArmController.fmu"),
-    ]
-
-
-def meta_time_matches(out: Path) -> bool:
-    """The interruption's time is in metadata.json: the communication point after the last row."""
-    meta = json.loads((out / COMPANION_DIR / "metadata.json").read_text())
-    return abs(meta["error"]["time"] - meta["last_row_time"] - 1e-3) < 1e-9  # one step of h = 1 ms
-
-
-def test_ctrl_c_stops_between_steps_and_keeps_the_rows(
-    tmp_path: Path, plant_fmu: Path, controller_fmu: Path
-) -> None:
-    """SIGINT lands inside FMU code most of the time; it must never reach pythonfmu (a segfault)."""
-    import signal
-    import subprocess
-
-    for attempt in range(3):  # where it lands varies: a crash showed in about half of the attempts
-        out = tmp_path / f"run{attempt}"
-        proc = subprocess.Popen(
-            _softarm("run", "--no-figures", "--out", str(out), fmu_dir=plant_fmu.parent),
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            text=True,
-            cwd=Path(__file__).resolve().parents[2],
-        )
-        seen = []
-        for line in proc.stderr:  # the first quarter of run B is stepped: Ctrl-C now hits the stepping
-            seen.append(line)
-            if "25 %" in line:
-                break
-        proc.send_signal(signal.SIGINT)
-        err = "".join(seen) + proc.communicate(timeout=120)[1]
-        assert proc.returncode == 130, err[-2000:]
-        assert "at t = " in err and ": interrupted by the user" in err, err[-2000:]
-        assert meta_time_matches(out)
-        meta = json.loads((out / COMPANION_DIR / "metadata.json").read_text())
-        rows = (out / COMPANION_DIR / "results.csv").read_text().splitlines()
-        assert meta["status"] == "interrupted" and len(rows) - 1 == meta["rows"] > 10000  # past 10 s
-        assert f"t = 0 ... {meta['last_row_time']:.9g} s" in err
+# Ctrl-C while stepping, and every other signal at every phase: tests/orchestrator/test_output_transaction.py
 
 
 def test_fmu_warnings_are_printed_and_kept(
@@ -197,22 +146,22 @@ def test_an_unwritable_output_folder_fails_before_the_run(
     assert "running default" not in err  # refused before any simulation
 
 
-def test_a_failed_run_leaves_no_older_results_and_verify_says_it_failed(
+def test_a_failed_run_keeps_the_older_results_and_verify_says_it_failed(
     tmp_path: Path, plant_fmu: Path, controller_fmu: Path, capsys, monkeypatch
 ) -> None:
     monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: plant_fmu.parent)
     out = tmp_path / "run"
     assert main(["run", "--no-figures", "--out", str(out), "--set", "experiment.stop=0.1"]) == 0
-    assert (out / "exchange.csv").is_file()
-    # the same folder, a run that fails in initialisation: nothing of the older run may be left beside it
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    # the same folder, a run that fails in initialisation: the older run stays as it was, complete
     assert main(["run", "--no-figures", "--out", str(out), "--set", "plant.m1=-1"]) == 1
-    # run B goes first and fails; run A's folder was cleared before it and is never written
-    assert not (out / "exchange.csv").exists() and not (out / "metadata.json").exists()
-    meta = json.loads((out / COMPANION_DIR / "metadata.json").read_text())
-    assert meta["status"] == "error" and meta["rows"] == 0
-    assert not (out / COMPANION_DIR / "exchange.csv").exists()
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    (partial,) = tmp_path.glob("run.partial-*")
+    meta = json.loads((partial / COMPANION_DIR / "metadata.json").read_text())
+    assert meta["status"] == "error" and meta["rows"] == 0 and meta["complete"] is False
+    assert not (partial / COMPANION_DIR / "exchange.csv").exists()
     capsys.readouterr()
-    assert main(["verify", str(out / COMPANION_DIR)]) == 1
+    assert main(["verify", str(partial / COMPANION_DIR)]) == 1
     err = capsys.readouterr().err
     assert "did not finish" in err and "m1 = -1.0 is not allowed" in err
 
