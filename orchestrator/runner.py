@@ -279,7 +279,7 @@ def child_main() -> int:
             draw=bool(job["draw"]),
             stop=stop,
             rel=job["rel"],
-            progress=_progress_bar(),
+            progress=_progress_bar() if job.get("progress", True) else None,
             complete=False,
         )
         error = results.error
@@ -311,7 +311,7 @@ def usable_cores() -> int:
 class _Child:
     """A started child run: its process and the read end of its report pipe."""
 
-    def __init__(self, run: StudyRun, staging: Path, draw: bool) -> None:
+    def __init__(self, run: StudyRun, staging: Path, draw: bool, progress: bool) -> None:
         from orchestrator.system import system_to_dict
 
         self.run = run
@@ -336,6 +336,7 @@ class _Child:
             "directory": str(staging / run.rel),
             "rel": run.rel,
             "draw": draw,
+            "progress": progress,
             "report_fd": write_fd,
         }
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
@@ -406,6 +407,12 @@ def run_study(
     if jobs is not None and jobs < 1:
         raise OrchestratorError(f"--jobs {jobs}: give 1 or more runs at the same time")
     jobs = min(len(runs), jobs or usable_cores())
+    out = Path(os.path.abspath(out))  # "." and ".." resolved: the folder is renamed, it needs a name
+    if out.parent == out or Path.cwd().is_relative_to(out):
+        raise OrchestratorError(
+            f"output folder {out} holds the current folder: a run replaces the whole folder, so give a "
+            "folder below the current one (e.g. --out results)"
+        )
     with output_lock(out):
         check_replaceable(out, run_files, run_dirs)
         live: list[_Child] = []
@@ -424,7 +431,8 @@ def run_study(
                     exp = run.system.experiment
                     span = exp.stop - exp.start
                     say(f"running {run.label} ({span:g} s, {exp.algorithm}) into {out / run.rel}")
-                    live.append(_Child(run, staging, draw))
+                    shown = len(batch) == 1 or run.rel == ""  # parallel: one progress line, run A's
+                    live.append(_Child(run, staging, draw, shown))
                 for child in list(live):
                     reports[child.run.rel] = child.wait()
                     live.remove(child)
