@@ -230,6 +230,26 @@ def test_ctrl_c_while_stepping_stops_at_the_next_communication_point(
     assert f"t = 0 ... {meta['last_row_time']:.9g} s" in err
 
 
+def test_a_run_process_killed_is_reported_and_its_folder_recognisable(
+    tmp_path: Path, out_with_previous: tuple[Path, dict[str, str]], plant_fmu: Path
+) -> None:
+    """SIGKILL of run A's own process (as a crash would end it): the study says so, the rest is kept."""
+    out, previous = out_with_previous
+    ready = tmp_path / "ready"
+    env = {"SOFTARM_TEST_PAUSE": "write:exchange.csv", "SOFTARM_TEST_PAUSE_FILE": str(ready)}
+    args = ["--no-figures", "--jobs", "2", "--out", str(out), "--set", f"experiment.stop={STOP}"]
+    proc = _start(_cmd(plant_fmu.parent, *args), tmp_path / "err", env)
+    _wait_for(lambda: ready.exists() or proc.poll() is not None, "run A writing")
+    os.kill(int(ready.read_text().split()[0]), signal.SIGKILL)
+    assert proc.wait(timeout=TIMEOUT) == 1
+    err = (tmp_path / "err").read_text()
+    assert "softarm run: default failed: the run's process ended by signal SIGKILL without reporting" in err
+    partial = _check_folder_after(out, previous, stopped=True)
+    meta = _meta(partial)
+    assert meta["status"] == "error" and "ended by signal SIGKILL" in meta["study_error"], meta
+    assert _meta(partial / COMPANION)["status"] == "ok"  # run B finished; kept, but not committed
+
+
 # --------------------------------------------------------------------------------- one run per folder
 def test_a_second_run_into_a_folder_in_use_is_refused_with_the_pid(
     tmp_path: Path, out_with_previous: tuple[Path, dict[str, str]], plant_fmu: Path
