@@ -8,7 +8,7 @@ loads its FMUs, steps, and writes its files in its staging sub-folder: ``results
 the comparison figure (q^A - q^B) and commits the staging folder in place of the target.
 
 Signals: the children run in their own sessions, so a terminal's Ctrl-C reaches only the parent, which
-passes every SIGINT, SIGTERM and SIGHUP on to each child as one SIGINT. In a child, a first SIGINT stops
+passes every SIGINT, SIGTERM and SIGHUP on to each child. In a child, a first one (all three alike) stops
 the stepping at the next communication point (the master's deferred handler: never inside an FMU) or,
 while the files are written, lets the file being written finish and skips the rest; a second one
 interrupts at once. A child whose parent dies (SIGKILL) sees its stdin close and stops the same way.
@@ -18,6 +18,7 @@ on a pipe of its own.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import signal
@@ -214,7 +215,8 @@ def execute_run(
         meta["error"] = {"message": f"interrupted by {stop.describe()} while writing the files ({where})"}
     elif write_error is not None:
         meta["status"] = "error"
-        meta["error"] = {"message": write_error}
+        meta["error"] = meta["error"] or {"message": write_error}
+    meta["write_error"] = write_error
     meta["complete"] = complete and meta["status"] == "ok"
     meta["files"] = [p.name for p in files]
     meta["not_written"] = skipped + ([cut] if cut else [])
@@ -230,7 +232,8 @@ def execute_run(
 
 def _write_failure(exc: OSError, path: Path) -> str:
     path = Path(exc.filename) if getattr(exc, "filename", None) else path
-    hint = " (the disk is full or a file size limit is set)" if exc.errno in (27, 28, 122) else ""
+    full = (errno.EFBIG, errno.ENOSPC, errno.EDQUOT)
+    hint = " (the disk is full or a file size limit is set)" if exc.errno in full else ""
     return f"cannot write {path}: {exc.strerror or exc}{hint}"
 
 
@@ -289,7 +292,8 @@ def child_main() -> int:
             "stepping_wall_time_s": results.wall_time,
             "files": [p.name for p in files],
             "messages": list(results.messages),
-            "error_text": str(error) if error is not None else (meta.get("error") or {}).get("message"),
+            "error_text": "; then ".join(str(e) for e in (error, meta.get("write_error")) if e is not None)
+            or (meta.get("error") or {}).get("message"),
             "error_log": [str(m) for m in error.log] if error is not None else [],
             "first_time": float(results.data[0, 0]) if len(results) else None,
             "last_time": float(results.data[-1, 0]) if len(results) else None,
@@ -344,9 +348,9 @@ class _Child:
         self.proc.stdin.write((json.dumps(job) + "\n").encode("utf-8"))
         self.proc.stdin.flush()  # stdin stays open: its end tells the child that the parent died
 
-    def stop(self) -> None:
+    def stop(self, signum: int) -> None:
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
+            self.proc.send_signal(signum)
 
     def wait(self) -> dict[str, Any]:
         chunks = []
@@ -419,7 +423,7 @@ def run_study(
 
         def forward(signum: int) -> None:
             for child in live:
-                child.stop()
+                child.stop(signum)
 
         with StopSignals(forward) as stop:
             staging = create_staging(out, {r.rel: {"scenario": r.label} for r in runs})
