@@ -320,9 +320,8 @@ class _Child:
 
         self.run = run
         read_fd, write_fd = os.pipe()
-        # the child starts with the stop signals blocked (the mask survives exec): one that arrives
-        # while Python starts waits until the child's handlers are in place instead of killing it
-        mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        # the child starts with the stop signals blocked (the caller blocks them; the mask survives
+        # exec): one that arrives while Python starts waits until the child's handlers are in place
         try:
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "orchestrator.runner"],
@@ -331,7 +330,6 @@ class _Child:
                 start_new_session=True,  # a terminal's Ctrl-C reaches the parent only, which passes it on
             )
         finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
             os.close(write_fd)
         self.read_fd = read_fd
         job = {
@@ -436,7 +434,15 @@ def run_study(
                     span = exp.stop - exp.start
                     say(f"running {run.label} ({span:g} s, {exp.algorithm}) into {out / run.rel}")
                     shown = len(batch) == 1 or run.rel == ""  # parallel: one progress line, run A's
-                    live.append(_Child(run, staging, draw, shown))
+                    # signals blocked from the start of the child until it is in `live`: none is lost
+                    # between the two, and those that came before are passed on now
+                    mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+                    try:
+                        live.append(_Child(run, staging, draw, shown))
+                        for _ in range(min(stop.count, 2)):
+                            live[-1].stop(stop.first or signal.SIGINT)
+                    finally:
+                        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
                 for child in list(live):
                     reports[child.run.rel] = child.wait()
                     live.remove(child)
