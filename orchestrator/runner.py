@@ -102,6 +102,7 @@ def execute_run(
     progress: Callable[[int, int, float], None] | None = None,
     complete: bool = True,
     figures: Callable[[Path, np.ndarray], list[Path]] | None = None,
+    command: Sequence[str] | None = None,
 ) -> tuple[Results, list[Path], dict[str, Any]]:
     """Run ``system`` and write its files into ``directory``, ``metadata.json`` first and last.
 
@@ -123,6 +124,8 @@ def execute_run(
         folder, until the study is committed).
     figures
         ``figures(directory, exchange) -> paths``; default: Figs 4-7 from ``exchange``.
+    command
+        The command line recorded in metadata.json (default: this process's).
 
     Returns
     -------
@@ -221,6 +224,8 @@ def execute_run(
     meta["files"] = [p.name for p in files]
     meta["not_written"] = skipped + ([cut] if cut else [])
     meta["pid"] = os.getpid()
+    if command is not None:
+        meta["command"] = list(command)
     try:
         write_json_atomic(meta_path, meta)
         files.append(meta_path)
@@ -284,6 +289,7 @@ def child_main() -> int:
             rel=job["rel"],
             progress=_progress_bar() if job.get("progress", True) else None,
             complete=False,
+            command=job.get("command"),
         )
         error = results.error
         report = {
@@ -339,6 +345,7 @@ class _Child:
             "rel": run.rel,
             "draw": draw,
             "progress": progress,
+            "command": sys.argv,
             "report_fd": write_fd,
         }
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
