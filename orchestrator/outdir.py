@@ -22,8 +22,8 @@ Test hook (for the signal tests, not for users): with ``SOFTARM_TEST_PAUSE=<phas
 ``SOFTARM_TEST_PAUSE_FILE=<path>`` in the environment, the process that reaches ``<phase>`` writes
 ``<path>`` (its pid and the phase) and waits there until it gets SIGINT, SIGTERM or SIGHUP, which it
 then handles as it would have without the pause, or until ``<path>`` is deleted (at most
-:data:`PAUSE_LIMIT_S`). Phases: ``load``,
-``step``, ``write:<file name>`` (``write:figures`` for the figures), ``commit``; ``<phase>@<sub-folder>``
+:data:`PAUSE_LIMIT_S`). Phases: ``prepare`` (before the lock: nothing touched yet), ``load``, ``step``,
+``write:<file name>`` (``write:figures`` for the figures), ``commit``; ``<phase>@<sub-folder>``
 pauses the companion run (e.g. ``step@constant-stiffness``).
 """
 

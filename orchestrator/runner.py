@@ -422,6 +422,7 @@ def run_study(
             f"output folder {out} holds the current folder: a run replaces the whole folder, so give a "
             "folder below the current one (e.g. --out results)"
         )
+    pause_point("prepare")  # nothing touched yet: a signal here just ends the command
     with output_lock(out):
         check_replaceable(out, run_files, run_dirs)
         live: list[_Child] = []

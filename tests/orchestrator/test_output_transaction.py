@@ -111,6 +111,7 @@ def out_with_previous(tmp_path: Path, previous_run: Path) -> tuple[Path, dict[st
 # --------------------------------------------------------------------------------- signals
 #: where a run can be stopped; "@constant-stiffness": in run B's process
 PHASES = (
+    "prepare",
     "load",
     "step",
     "step@constant-stiffness",
@@ -140,13 +141,18 @@ def _send(proc: subprocess.Popen, kind: str) -> None:
         proc.send_signal(getattr(signal, kind))
 
 
-def _check_folder_after(out: Path, previous: dict[str, str], stopped: bool) -> Path | None:
-    """The target holds the previous complete run (then a recognisable partial folder beside it, returned)
-    or a new complete one; nothing else is left beside it."""
+def _check_folder_after(
+    out: Path, previous: dict[str, str], stopped: bool, touched: bool = True
+) -> Path | None:
+    """The target holds the previous complete run (then a recognisable partial folder beside it, returned,
+    unless the run was stopped before it touched anything) or a new complete one; nothing else is left."""
     assert not list(out.parent.glob(f"{out.name}.replaced-*"))
     partials = _partials(out)
     if _snapshot(out) == previous:
         assert stopped, "a run that was not stopped must replace the previous results"
+        if not touched:
+            assert not partials, partials
+            return None
         assert len(partials) == 1, partials
         partial = partials[0]
         for folder in (partial, partial / COMPANION):
@@ -182,6 +188,10 @@ def test_a_signal_at_any_phase_leaves_the_previous_or_the_new_complete_run(
             proc.kill()
     err = (tmp_path / "err").read_text()
     assert "Traceback" not in err and "Fatal Python error" not in err, err
+    if phase == "prepare":  # before the lock: nothing was touched, the command just ends
+        assert code == {"SIGTERM": -signal.SIGTERM, "SIGHUP": -signal.SIGHUP, "SIGKILL": -9}.get(kind, 130)
+        assert _check_folder_after(out, previous, stopped=True, touched=False) is None
+        return
     if kind == "SIGKILL":
         assert code == -signal.SIGKILL
         # the children see their parent's end, stop at the next communication point and say so
