@@ -130,7 +130,11 @@ def check_replaceable(out: Path, run_files: tuple[str, ...], run_dirs: tuple[str
     """
     if not out.exists() and not out.is_symlink():
         return
-    if out.is_symlink() or not out.is_dir():
+    if out.is_symlink():  # the swap would replace the link, not the folder it points to
+        raise OutputFolderError(
+            f"output folder {out} is a symbolic link; give the folder it points to ({out.resolve()})"
+        )
+    if not out.is_dir():
         raise OutputFolderError(f"output folder {out} exists and is not a folder; choose another --out")
     if not os.access(out, os.W_OK | os.X_OK) or not os.access(out.parent, os.W_OK | os.X_OK):
         raise OutputFolderError(f"output folder {out} is not writable")
@@ -412,6 +416,10 @@ class StopSignals:
     def describe(self) -> str:
         """The first signal's name, e.g. ``"SIGTERM"``."""
         return signal.Signals(self.first).name if self.first is not None else "SIGINT"
+
+    def disarm(self) -> None:
+        """From now on only count: no ``KeyboardInterrupt`` (the run is writing its last words)."""
+        self._raise = False
 
     def note(self, signum: int = signal.SIGINT) -> None:
         """Count a stop request that arrived another way (e.g. the master stopped on SIGINT)."""

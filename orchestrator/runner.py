@@ -147,15 +147,19 @@ def execute_run(
             pause_point(phase("step"))
 
     started = time.perf_counter()
-    pause_point(phase("load"))
-    if stop.requested:
+    results: Results | None = None
+    try:
+        pause_point(phase("load"))
+        if not stop.requested:
+            results = _simulate(system, stepping_progress)
+    except KeyboardInterrupt:  # a second stop request before the master took SIGINT over
+        pass
+    if results is None:
         results = _empty_results(
             system, "interrupted", SimulationInterruptedError(f"stopped by {stop.describe()} before loading")
         )
-    else:
-        results = _simulate(system, stepping_progress)
-        if results.status == "interrupted":
-            stop.note()
+    if results.status == "interrupted":
+        stop.note()
     wall = time.perf_counter() - started
     noted = stop.count  # a stop that ended the stepping: its rows are still written; a later one skips files
 
@@ -208,7 +212,9 @@ def execute_run(
                 write_error = _write_failure(exc, Path(getattr(exc, "filename", None) or directory))
         current = METADATA_NAME
         pause_point(phase(f"write:{METADATA_NAME}"))
+        stop.disarm()  # metadata.json and the report are written whatever comes now
     except KeyboardInterrupt:  # the second stop request: the file being written is cut short
+        stop.disarm()
         cut = current
     meta = run_metadata(system, label, results, wall, exchange_error)
     stopped = stop.count > noted and (skipped or cut)
