@@ -518,7 +518,7 @@ def _print_reports(
     say: Callable[[str], None],
 ) -> int:
     """The lines the CLI prints after each run (in start order); returns 1 if one failed, else 0."""
-    from orchestrator.cli import _MESSAGES_SHOWN
+    from orchestrator.cli import _print_messages
 
     status = 0
     for run in reversed(runs):
@@ -532,13 +532,7 @@ def _print_reports(
             wall = report.get("stepping_wall_time_s") or 0.0
             say(f"  {rows} rows, stepping {wall:.2f} s wall; wrote {', '.join(files)}")
         shown = set(report.get("error_log") or ())
-        messages = [m for m in report["messages"] if m not in shown]
-        if messages:
-            say(f"  the FMUs logged {len(messages)} warning(s) or error(s):")
-            for line in messages[:_MESSAGES_SHOWN]:
-                say(f"    {line}")
-            if len(messages) > _MESSAGES_SHOWN:
-                say(f"    ... all {len(messages)} are in {out / run.rel / METADATA_NAME}")
+        _print_messages([m for m in report["messages"] if m not in shown], out / run.rel)
         if report["status"] != "ok":
             status = 1
             kind = "interrupted" if report["status"] == "interrupted" else "failed"

@@ -240,8 +240,8 @@ def run_scenario(
 
     A run that stops early still writes the rows it has (and says why in ``metadata.json``); the
     error is returned in the outcome rather than raised. This writes into ``out_dir`` itself (metadata.json
-    first, saying "running", and last); ``softarm run`` calls it through :mod:`orchestrator.runner`, in a
-    staging folder that replaces the target only when complete.
+    first, saying "running", and last); ``softarm run`` instead runs :func:`orchestrator.runner.execute_run`
+    in child processes, in a staging folder that replaces the target only when complete.
     """
     from orchestrator.runner import execute_run
 
