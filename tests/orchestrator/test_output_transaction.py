@@ -340,6 +340,10 @@ def test_a_failed_run_keeps_the_previous_results_unless_asked(
     partial = _partials(out)[0]
     refused = _verify(partial / COMPANION)
     assert refused.returncode == 1 and "did not finish" in refused.stderr and "m1 = -1.0" in refused.stderr
+    plot = [sys.executable, "-m", "orchestrator.cli", "plot", str(partial)]
+    refused = subprocess.run(plot, capture_output=True, text=True, cwd=REPO, timeout=TIMEOUT)
+    assert refused.returncode == 1 and "not a complete run" in refused.stderr, refused.stderr
+    assert not list(partial.glob("*.png"))  # nothing drawn from it
     # --discard-previous: the user asks that a run that did not finish leaves no older results behind
     proc = subprocess.run(
         _cmd(plant_fmu.parent, *args, "--discard-previous"), capture_output=True, text=True, cwd=REPO
