@@ -8,7 +8,9 @@ the window its index belongs to.
 from __future__ import annotations
 
 import csv
+import io
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -94,20 +96,45 @@ def load_exchange_csv(path: str | Path) -> np.ndarray:
         if missing:
             raise AcceptanceError(f"{path}: missing exchange columns {missing}")
         idx = [header.index(c) for c in EXCHANGE_COLUMNS]
+        body = fh.read()
+    rows = _parse_rows_fast(body, len(header), idx)
+    if rows is None:  # not the plain layout softarm writes: parse row by row, naming a bad line
         rows = []
-        for line_no, row in enumerate(reader, start=2):
+        for line_no, row in enumerate(csv.reader(io.StringIO(body, newline="")), start=2):
             if not row:
                 continue
             try:
                 rows.append([float(row[i]) for i in idx])
             except (ValueError, IndexError):
                 raise AcceptanceError(f"{path}:{line_no}: non-numeric or short row") from None
-    if not rows:
+    if len(rows) == 0:
         raise AcceptanceError(f"{path}: no data rows")
-    data = np.array(rows)
+    data = np.array(rows, dtype=float)
     if not np.all(np.isfinite(data)):
         raise AcceptanceError(f"{path}: non-finite values")
     return data
+
+
+def _parse_rows_fast(body: str, width: int, idx: list[int]) -> np.ndarray | None:
+    """The rows of ``body`` (CSV text after the header) parsed by numpy's C reader, or None.
+
+    Only for the plain layout: every non-empty line holds exactly ``width`` unquoted fields. Anything
+    else (quotes, short or long rows, a field ``float`` accepts but numpy does not) returns None, and
+    the caller's row-by-row parser decides, so both give the same values and the same errors.
+    """
+    if '"' in body or "#" in body:
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # numpy's "input contained no data"
+        try:
+            table = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, dtype=float, comments=None)
+        except ValueError:
+            return None
+    if table.size == 0:
+        return None
+    if table.shape[1] != width:
+        return None
+    return table[:, idx]
 
 
 def _col(data: np.ndarray, *names: str) -> np.ndarray:

@@ -11,7 +11,6 @@ The result is in the exchange format of SPEC S10.2 (:data:`EXCHANGE_COLUMNS`), p
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -34,6 +33,9 @@ __all__ = [
     "run_direct",
     "write_exchange_csv",
 ]
+
+#: row terminator of exchange.csv: csv.writer's default, which wrote the file before
+_CSV_NEWLINE = "\r\n"
 
 EXCHANGE_COLUMNS: tuple[str, ...] = (
     "t", "q1", "q2", "q1dot", "q2dot", "q1d", "q2d", "S1", "S2", "Sd1", "Sd2",
@@ -178,6 +180,8 @@ def write_exchange_csv(path: str | Path, exchange: np.ndarray) -> Path:
     """Write exchange-format rows to CSV (SPEC S10.2): header row, one row per ``t_k``.
 
     Values are written with ``repr`` precision (17 significant digits), so reading them back is exact.
+    The bytes equal those of ``csv.writer`` writing ``repr(float(v))`` per value (CRLF row ends), the
+    writer before, made in blocks by :func:`orchestrator.results.format_rows`.
 
     Parameters
     ----------
@@ -201,9 +205,11 @@ def write_exchange_csv(path: str | Path, exchange: np.ndarray) -> Path:
         raise DirectLoopError(
             f"exchange array has shape {data.shape}, expected (rows, {len(EXCHANGE_COLUMNS)})"
         )
+    from orchestrator.results import format_rows
+
     out = Path(path)
     with out.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(EXCHANGE_COLUMNS)
-        w.writerows([repr(float(v)) for v in row] for row in data)
+        fh.write(",".join(EXCHANGE_COLUMNS) + _CSV_NEWLINE)  # plain names: csv.writer quotes none
+        for block in format_rows(data, "repr", newline=_CSV_NEWLINE):
+            fh.write(block)
     return out

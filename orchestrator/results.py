@@ -7,11 +7,18 @@ Files (one run per folder)::
     units.json     {"time": "s", "instance.var": "rad" or null, ...}
 
 A run that stopped early has fewer rows; writing it is the same call.
+
+The writers format whole blocks of rows in one C-level call (:func:`format_rows`) instead of one Python
+call per row or per value, and produce the same bytes as the per-row writers they replace
+(``numpy.savetxt(fmt="%.17g")`` here, ``csv.writer`` of ``repr`` values for ``exchange.csv``): the tests
+compare both byte for byte. The readers parse with numpy's C parser.
 """
 
 from __future__ import annotations
 
 import json
+import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -23,10 +30,12 @@ from orchestrator.errors import OrchestratorError
 if TYPE_CHECKING:
     from orchestrator.errors import SimulationError
 
-__all__ = ["CSV_NAME", "UNITS_NAME", "Results", "read_results", "write_results"]
+__all__ = ["CSV_NAME", "UNITS_NAME", "Results", "format_rows", "read_results", "write_results"]
 
 CSV_NAME = "results.csv"
 UNITS_NAME = "units.json"
+#: rows formatted per call: large enough that the per-call cost vanishes, small enough to bound memory
+_BLOCK_ROWS = 4096
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,8 +92,53 @@ class Results:
         return self.units[self.columns.index(name)]
 
 
+def format_rows(data: np.ndarray, style: str, newline: str = "\n") -> Iterator[str]:
+    """The rows of a float table as CSV text, in blocks of up to ``_BLOCK_ROWS`` rows.
+
+    Parameters
+    ----------
+    data : numpy.ndarray, shape (rows, columns)
+        The values (float64).
+    style : {"%.17g", "repr"}
+        ``"%.17g"``: 17 significant digits as ``numpy.savetxt(fmt="%.17g")`` writes them (``0``,
+        ``0.10000000000000001``, ``nan``); ``"repr"``: Python's shortest round-trip ``repr`` as
+        ``csv.writer`` writes ``repr(float(v))`` (``0.0``, ``0.1``, ``nan``). Both read back exactly.
+    newline : str
+        Row terminator.
+
+    Yields
+    ------
+    str
+        Consecutive blocks of whole rows, each ending with ``newline``.
+
+    Raises
+    ------
+    OrchestratorError
+        Unknown ``style`` or a table that is not two-dimensional.
+    """
+    if style not in ("%.17g", "repr"):
+        raise OrchestratorError(f"unknown number format {style!r}, expected '%.17g' or 'repr'")
+    if data.ndim != 2:
+        raise OrchestratorError(f"a table of rows must be two-dimensional, got shape {data.shape}")
+    rows, cols = data.shape
+    line = ",".join(["%.17g"] * cols) + newline
+    for start in range(0, rows, _BLOCK_ROWS):
+        block = data[start : start + _BLOCK_ROWS]
+        if style == "%.17g":
+            # one %-format over the whole block: the same conversion as savetxt's per-row ``fmt % row``
+            yield (line * len(block)) % tuple(block.ravel().tolist())
+        else:
+            # repr of a list of lists holds repr(float) of every value, separated by ", " and "], ["
+            # (a float's repr contains neither), so two replacements make the CSV rows
+            text = repr(block.tolist())[2:-2].replace(", ", ",").replace("],[", newline)
+            yield text + newline
+
+
 def write_results(results: Results, directory: str | Path) -> Path:
     """Write ``results.csv`` and ``units.json`` into ``directory`` (created if needed).
+
+    The CSV is byte-identical to ``numpy.savetxt(fmt="%.17g", delimiter=",", header=..., comments="")``
+    of the same table (the writer before), written faster (:func:`format_rows`).
 
     Returns
     -------
@@ -94,14 +148,11 @@ def write_results(results: Results, directory: str | Path) -> Path:
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     csv = directory / CSV_NAME
-    np.savetxt(
-        csv,
-        results.data.reshape(-1, len(results.columns)),
-        fmt="%.17g",
-        delimiter=",",
-        header=",".join(results.columns),
-        comments="",
-    )
+    data = np.asarray(results.data, dtype=float).reshape(-1, len(results.columns))
+    with csv.open("w", encoding="utf-8", newline="") as fh:
+        fh.write(",".join(results.columns) + "\n")
+        for block in format_rows(data, "%.17g"):
+            fh.write(block)
     units = dict(zip(results.columns, results.units, strict=True))
     (directory / UNITS_NAME).write_text(json.dumps(units, indent=1) + "\n", encoding="utf-8")
     return csv
@@ -117,12 +168,11 @@ def read_results(path: str | Path) -> Results:
     try:
         with csv.open(encoding="utf-8") as f:
             columns = tuple(f.readline().strip().split(","))
-            body = f.read()
-        data = (
-            np.loadtxt(body.splitlines(), delimiter=",", ndmin=2)
-            if body.strip()
-            else np.empty((0, len(columns)))
-        )
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # numpy's "input contained no data"
+                data = np.loadtxt(f, delimiter=",", ndmin=2, dtype=float)
+        if data.size == 0:
+            data = np.empty((0, len(columns)))
     except (OSError, ValueError) as exc:
         raise OrchestratorError(f"cannot read results from {csv}: {exc}") from exc
     if data.shape[1] != len(columns):
