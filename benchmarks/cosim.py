@@ -9,15 +9,21 @@ SPEC S13 but without FMI (the cost of the FMU wrappers: input checks, clipping, 
 and measures the FMI bridge: the FMI calls the master makes per step and the cost of one bare
 fmi2GetReal through pythonfmu.
 
-    python benchmarks/cosim.py [--repeat 3] [--stop 40]
+    python benchmarks/cosim.py [--repeat 3] [--stop 40] [--no-end-to-end]
 
-Targets (issue 4): co-simulation <= 1.3x the direct loop, and >= 20x faster than real time.
+With the parts of ``benchmarks/end_to_end.py`` interleaved into the same rounds, it prints every ratio
+of issue 12 in one run, with the machine's core count: end to end / stepping of run A, co-simulation /
+direct loop, ours vs Ecos and libcosim, and the start-up of ``softarm --help`` and ``softarm verify``.
+
+Targets: co-simulation <= 1.6x the direct loop (issue 12; issue 4 asked 1.3x), >= 20x faster than real
+time (issue 4); the others in ``end_to_end.py``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -161,6 +167,9 @@ def _run_part(part: str, stop: float) -> dict[str, float]:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+#: co-simulation / direct loop, per step (issue 12)
+PER_STEP_TARGET = 1.6
+
 PARTS = (
     ("direct", "direct loop (no FMI)"),
     ("classes", "FMU classes, no FMI"),
@@ -173,14 +182,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=3, help="runs per side (best wall time counts)")
     parser.add_argument("--stop", type=float, default=40.0, help="simulated time [s]")
     parser.add_argument("--child", choices=("direct", "classes", "cosim", "bridge"), help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--no-end-to-end",
+        action="store_true",
+        help="per-step parts only",
+    )
     args = parser.parse_args(argv)
     if args.child:
         print(json.dumps(_child(args.child, args.stop)))
         return 0
+    print(f"machine: {os.cpu_count()} cores (os.cpu_count), load average {_load()}")
     runs: dict[str, list[dict]] = {part: [] for part, _ in PARTS}
-    for _ in range(args.repeat):  # interleaved, so that a slow spell of the machine hits every side
+
+    def one_round() -> None:
         for part, _ in PARTS:
             runs[part].append(_run_part(part, args.stop))
+
+    end_to_end = None
+    if args.no_end_to_end:
+        for _ in range(args.repeat):  # interleaved, so that a slow spell of the machine hits every side
+            one_round()
+    else:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import end_to_end
+
+        measured = end_to_end.measure(args.repeat, args.stop, between=one_round)  # rounds interleaved
     bridge = _run_part("bridge", args.stop)
     best = {part: min(r["wall"] for r in rs) for part, rs in runs.items()}
     steps = round(args.stop / 1e-3)
@@ -196,7 +222,8 @@ def main(argv: list[str] | None = None) -> int:
     loading = min(r["wall_with_loading"] for r in runs["cosim"])
     print(f"  co-simulation incl. FMU loading and initialisation: {loading:.2f} s")
     ratio = best["cosim"] / best["direct"]
-    print(f"  ratio co-simulation / direct: {ratio:.2f}  (target <= 1.3)")
+    verdict = "met" if ratio <= PER_STEP_TARGET else "NOT met"
+    print(f"  ratio co-simulation / direct: {ratio:.2f}  (target <= {PER_STEP_TARGET:g}: {verdict})")
     print(f"  co-simulation real-time factor: {args.stop / best['cosim']:.1f}x  (target >= 20x)")
     calls = bridge["calls_per_step"]
     total_calls = sum(calls.values())
@@ -214,7 +241,19 @@ def main(argv: list[str] | None = None) -> int:
         f"  lower bound of the ratio with this bridge, even with free FMU wrappers: "
         f"{(us['direct'] + floor) / us['direct']:.2f}"
     )
+    if end_to_end is not None:
+        print(f"end to end, best of {args.repeat}, interleaved with the runs above:")
+        print("\n".join(end_to_end.report(measured, stepping_a=best["cosim"])))
+    print(f"machine load average at the end: {_load()}")
     return 0
+
+
+def _load() -> str:
+    """The 1, 5 and 15 minute load averages (other work on the machine skews every wall time)."""
+    try:
+        return ", ".join(f"{v:.1f}" for v in os.getloadavg())
+    except OSError:
+        return "unknown"
 
 
 if __name__ == "__main__":

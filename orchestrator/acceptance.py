@@ -18,6 +18,7 @@ import numpy as np
 
 from controller.parameters import ControllerParameters, true_pi_new
 from orchestrator.direct import EXCHANGE_COLUMNS
+from orchestrator.errors import AcceptanceError
 
 __all__ = [
     "AcceptanceError",
@@ -28,10 +29,6 @@ __all__ = [
 ]
 
 _BAR = 1e5  # Pa per bar
-
-
-class AcceptanceError(ValueError):
-    """Malformed exchange data or inconsistent check arguments."""
 
 
 @dataclass(frozen=True)
@@ -85,7 +82,17 @@ def load_exchange_csv(path: str | Path) -> np.ndarray:
     ------
     AcceptanceError
         Missing columns, non-numeric or non-finite entries, no rows.
+
+    Notes
+    -----
+    A file softarm wrote is read from its binary copy (``exchange.npz``) while the CSV holds the bytes
+    the copy was made from (:func:`orchestrator.results.read_binary_copy`); any other file is parsed.
     """
+    from orchestrator.results import read_binary_copy
+
+    copy = read_binary_copy(path)
+    if copy is not None and copy.shape[1] == len(EXCHANGE_COLUMNS):
+        return _checked(copy, path)
     with Path(path).open(newline="") as fh:
         reader = csv.reader(fh)
         try:
@@ -107,9 +114,13 @@ def load_exchange_csv(path: str | Path) -> np.ndarray:
                 rows.append([float(row[i]) for i in idx])
             except (ValueError, IndexError):
                 raise AcceptanceError(f"{path}:{line_no}: non-numeric or short row") from None
-    if len(rows) == 0:
+    return _checked(np.array(rows, dtype=float).reshape(-1, len(EXCHANGE_COLUMNS)), path)
+
+
+def _checked(data: np.ndarray, path: str | Path) -> np.ndarray:
+    """``data`` if it has rows and every value is finite."""
+    if len(data) == 0:
         raise AcceptanceError(f"{path}: no data rows")
-    data = np.array(rows, dtype=float)
     if not np.all(np.isfinite(data)):
         raise AcceptanceError(f"{path}: non-finite values")
     return data

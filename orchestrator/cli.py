@@ -8,8 +8,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from orchestrator.acceptance import AcceptanceError
-from orchestrator.errors import OrchestratorError
+from orchestrator.errors import AcceptanceError, OrchestratorError  # numpy-free: a fast --help
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 

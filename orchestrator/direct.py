@@ -11,6 +11,7 @@ The result is in the exchange format of SPEC S10.2 (:data:`EXCHANGE_COLUMNS`), p
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -181,7 +182,8 @@ def write_exchange_csv(path: str | Path, exchange: np.ndarray) -> Path:
 
     Values are written with ``repr`` precision (17 significant digits), so reading them back is exact.
     The bytes equal those of ``csv.writer`` writing ``repr(float(v))`` per value (CRLF row ends), the
-    writer before, made in blocks by :func:`orchestrator.results.format_rows`.
+    writer before, made in blocks by :func:`orchestrator.results.format_rows`. A binary copy,
+    ``<stem>.npz``, is written beside it for fast reading (:func:`orchestrator.results.write_binary_copy`).
 
     Parameters
     ----------
@@ -205,11 +207,15 @@ def write_exchange_csv(path: str | Path, exchange: np.ndarray) -> Path:
         raise DirectLoopError(
             f"exchange array has shape {data.shape}, expected (rows, {len(EXCHANGE_COLUMNS)})"
         )
-    from orchestrator.results import format_rows
+    from orchestrator.results import format_rows, write_binary_copy
 
     out = Path(path)
-    with out.open("w", newline="") as fh:
-        fh.write(",".join(EXCHANGE_COLUMNS) + _CSV_NEWLINE)  # plain names: csv.writer quotes none
-        for block in format_rows(data, "repr", newline=_CSV_NEWLINE):
-            fh.write(block)
+    digest = hashlib.sha256()
+    with out.open("wb") as fh:
+        header = ",".join(EXCHANGE_COLUMNS) + _CSV_NEWLINE  # plain names: csv.writer quoted none
+        for text in (header, *format_rows(data, "repr", newline=_CSV_NEWLINE)):
+            chunk = text.encode("ascii")  # names and float reprs are ASCII
+            fh.write(chunk)
+            digest.update(chunk)
+    write_binary_copy(out, data, digest.hexdigest())
     return out

@@ -14,6 +14,7 @@ if TYPE_CHECKING:
     from orchestrator.results import Results
 
 __all__ = [
+    "AcceptanceError",
     "FMULoadError",
     "OrchestratorError",
     "SimulationError",
@@ -136,3 +137,10 @@ class SimulationError(OrchestratorError):
 
 class SimulationInterruptedError(SimulationError):
     """The run was interrupted (Ctrl-C); ``result`` holds the rows recorded so far."""
+
+
+class AcceptanceError(ValueError):
+    """Malformed exchange data or inconsistent check arguments (:mod:`orchestrator.acceptance`).
+
+    Defined here, numpy-free, so that the ``softarm`` command can catch it without importing the checks.
+    """

@@ -12,10 +12,16 @@ The writers format whole blocks of rows in one C-level call (:func:`format_rows`
 call per row or per value, and produce the same bytes as the per-row writers they replace
 (``numpy.savetxt(fmt="%.17g")`` here, ``csv.writer`` of ``repr`` values for ``exchange.csv``): the tests
 compare both byte for byte. The readers parse with numpy's C parser.
+
+Parsing text stays the slow part of reading (about 0.2 us per value, 0.2 s for a 40 s exchange.csv),
+so ``exchange.csv`` gets a binary copy beside it, ``exchange.npz`` (:func:`write_binary_copy`): the same
+float64 table and the sha256 of the CSV's bytes. :func:`read_binary_copy` returns the table only while
+the CSV still has exactly those bytes, so an edited or replaced CSV is always parsed, never shadowed.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import warnings
 from collections.abc import Iterator
@@ -30,10 +36,22 @@ from orchestrator.errors import OrchestratorError
 if TYPE_CHECKING:
     from orchestrator.errors import SimulationError
 
-__all__ = ["CSV_NAME", "UNITS_NAME", "Results", "format_rows", "read_results", "write_results"]
+__all__ = [
+    "BINARY_SUFFIX",
+    "CSV_NAME",
+    "UNITS_NAME",
+    "Results",
+    "format_rows",
+    "read_binary_copy",
+    "read_results",
+    "write_binary_copy",
+    "write_results",
+]
 
 CSV_NAME = "results.csv"
 UNITS_NAME = "units.json"
+#: suffix of the binary copy of a CSV table (``exchange.csv`` -> ``exchange.npz``)
+BINARY_SUFFIX = ".npz"
 #: rows formatted per call: large enough that the per-call cost vanishes, small enough to bound memory
 _BLOCK_ROWS = 4096
 
@@ -180,3 +198,47 @@ def read_results(path: str | Path) -> Results:
     units_file = csv.with_name(UNITS_NAME)
     units_map = json.loads(units_file.read_text(encoding="utf-8")) if units_file.exists() else {}
     return Results(columns, tuple(units_map.get(c) for c in columns), data)
+
+
+def write_binary_copy(csv_path: str | Path, data: np.ndarray, csv_sha256: str) -> Path:
+    """Write ``data`` beside ``csv_path`` as ``<stem>.npz``, tied to the CSV by its sha256.
+
+    Parameters
+    ----------
+    csv_path : str or Path
+        The CSV file ``data`` was written to.
+    data : numpy.ndarray
+        The table exactly as written (float64).
+    csv_sha256 : str
+        Hex sha256 of the CSV file's bytes.
+
+    Returns
+    -------
+    Path
+        The ``.npz`` file.
+    """
+    path = Path(csv_path).with_suffix(BINARY_SUFFIX)
+    with path.open("wb") as fh:  # a file object: np.savez would otherwise append ".npz" itself
+        np.savez(fh, data=np.asarray(data, dtype=np.float64), csv_sha256=np.array(csv_sha256))
+    return path
+
+
+def read_binary_copy(csv_path: str | Path) -> np.ndarray | None:
+    """The table of the binary copy beside ``csv_path``, or None.
+
+    None when there is no copy, it cannot be read, or the CSV's bytes are not the ones it was written
+    for (edited, replaced, or written by another program): then the CSV must be parsed.
+    """
+    csv_path = Path(csv_path)
+    path = csv_path.with_suffix(BINARY_SUFFIX)
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            expected, data = str(archive["csv_sha256"]), archive["data"]
+        actual = hashlib.sha256(csv_path.read_bytes()).hexdigest()
+    except (OSError, ValueError, KeyError, EOFError):  # unreadable or foreign: parse the CSV
+        return None
+    if actual != expected or data.dtype != np.float64 or data.ndim != 2:
+        return None
+    return data

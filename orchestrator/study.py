@@ -77,6 +77,7 @@ RUN_FILES = (
     CSV_NAME,
     UNITS_NAME,
     EXCHANGE_NAME,
+    "exchange.npz",  # binary copy of exchange.csv, for fast reading (orchestrator.results)
     METADATA_NAME,
     *FIGURE_NAMES,
     *(c.figure[0] for c in COMPANIONS.values()),

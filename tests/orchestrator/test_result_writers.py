@@ -4,7 +4,8 @@ Reference: the writers of main at 20010ed, kept below verbatim in behaviour (``_
 ``_csv_writer_exchange``). A reference implementation rather than a stored digest of a run, so that the
 check keeps holding when the models or the recorded variables change: it compares the formatting of the
 same values, on hand-made tables with the awkward values and on the default study run through the FMUs.
-Read-back is checked bit for bit (``view(np.int64)``, so that -0.0 is told from 0.0).
+Read-back is checked bit for bit (``view(np.int64)``, so that -0.0 is told from 0.0), from the CSV and
+from the binary copy ``exchange.npz`` beside it.
 """
 
 from __future__ import annotations
@@ -18,7 +19,14 @@ import pytest
 from orchestrator.acceptance import AcceptanceError, load_exchange_csv
 from orchestrator.direct import EXCHANGE_COLUMNS, write_exchange_csv
 from orchestrator.errors import OrchestratorError
-from orchestrator.results import CSV_NAME, Results, format_rows, read_results, write_results
+from orchestrator.results import (
+    CSV_NAME,
+    Results,
+    format_rows,
+    read_binary_copy,
+    read_results,
+    write_results,
+)
 from orchestrator.study import (
     COMPANION_DIR,
     EXCHANGE_NAME,
@@ -181,3 +189,44 @@ def test_default_study_files_equal_the_old_writers(default_study, tmp_path: Path
     assert back.columns == results.columns and back.units == results.units
     assert np.array_equal(_bits(back.data), _bits(results.data))
     assert np.array_equal(_bits(load_exchange_csv(outcome.directory / EXCHANGE_NAME)), _bits(exchange))
+    copy = read_binary_copy(outcome.directory / EXCHANGE_NAME)  # what verify and plot read
+    assert copy is not None and np.array_equal(_bits(copy), _bits(exchange))
+
+
+# ------------------------------------------------------------------ the binary copy beside exchange.csv
+def test_binary_copy_is_used_only_while_the_csv_is_unchanged(tmp_path: Path) -> None:
+    data = _table(50, len(EXCHANGE_COLUMNS), seed=11)
+    path = write_exchange_csv(tmp_path / "exchange.csv", data)
+    copy = read_binary_copy(path)
+    assert copy is not None and np.array_equal(_bits(copy), _bits(data))
+    from_copy = load_exchange_csv(path)
+    (tmp_path / "exchange.npz").unlink()
+    assert np.array_equal(_bits(from_copy), _bits(load_exchange_csv(path)))  # parsed: the same bits
+    write_exchange_csv(path, data)
+    edited = data.copy()
+    edited[3, 1] = 0.5
+    lines = path.read_text().splitlines()  # one value edited by hand: the copy no longer applies
+    lines[4] = ",".join([lines[4].split(",")[0], "0.5", *lines[4].split(",")[2:]])
+    path.write_text("\r\n".join(lines) + "\r\n")
+    assert read_binary_copy(path) is None
+    assert np.array_equal(_bits(load_exchange_csv(path)), _bits(edited))
+
+
+def test_a_damaged_or_foreign_binary_copy_is_ignored(tmp_path: Path) -> None:
+    data = _table(20, len(EXCHANGE_COLUMNS), seed=12)
+    path = write_exchange_csv(tmp_path / "exchange.csv", data)
+    (tmp_path / "exchange.npz").write_bytes(b"not a zip archive")
+    assert read_binary_copy(path) is None
+    assert np.array_equal(_bits(load_exchange_csv(path)), _bits(data))
+    np.savez(tmp_path / "exchange.npz", data=data[:, :5])  # another program's file: no checksum
+    assert read_binary_copy(path) is None
+    assert np.array_equal(_bits(load_exchange_csv(path)), _bits(data))
+
+
+def test_binary_copy_keeps_the_readers_checks(tmp_path: Path) -> None:
+    data = _table(5, len(EXCHANGE_COLUMNS), seed=13)
+    data[2, 3] = np.inf
+    path = write_exchange_csv(tmp_path / "exchange.csv", data)
+    assert read_binary_copy(path) is not None
+    with pytest.raises(AcceptanceError, match="non-finite values"):
+        load_exchange_csv(path)

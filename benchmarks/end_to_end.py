@@ -1,0 +1,252 @@
+"""Benchmark parts of issue 12 beyond the per-step ratio: end to end, the peers, start-up.
+
+Called by ``benchmarks/cosim.py`` (which prints every ratio of issue 12 in one run); runnable alone:
+
+    python benchmarks/end_to_end.py [--repeat 3] [--stop 40]
+
+Parts, each in its own process, interleaved over the repeats, best of ``--repeat``:
+
+- ``e2e``: ``softarm run default`` (runs A and B, every figure) as a user starts it, wall clock of the
+  whole command; compared with the stepping of run A alone (the ``cosim`` part of ``cosim.py``).
+- ``ours_ssp``, ``ecos``, ``libcosim``: stepping only of the exported SSP of the default scenario (the
+  same FMUs, Jacobi with one sample of loop delay compensated in the controller) in our master, Ecos
+  (``ecospy``) and libcosim (``libcosimpy``). Ours records every variable of every step (its normal
+  run); the peers run without observers, so they do less work.
+- ``startup``: ``softarm --help`` and ``softarm verify DIR`` (on the folder ``e2e`` wrote), wall clock.
+
+Targets (issue 12): end to end <= 2.0x the stepping of run A; ours >= 1.2x faster than each peer;
+``--help`` and ``verify`` < 0.5 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+#: ratio targets of issue 12
+E2E_TARGET, PEER_TARGET, STARTUP_TARGET = 2.0, 1.2, 0.5
+PEERS = (("ours_ssp", "softarm master (SSP, jacobi)"), ("ecos", "Ecos (ecospy)"), ("libcosim", "libcosim"))
+
+
+# --------------------------------------------------------------------------------- child parts
+def _ours_ssp(ssp: Path, stop: float) -> dict[str, float]:
+    from orchestrator.master import simulate
+    from orchestrator.study import load_scenario
+    from orchestrator.system import apply_overrides
+
+    system, _ = load_scenario(str(ssp), ssp.parent)
+    system = apply_overrides(system, [f"experiment.stop={stop}"])
+    results = simulate(system)
+    return {"wall": results.wall_time, "algorithm": system.experiment.algorithm}
+
+
+def _ecos(ssp: Path, stop: float) -> dict[str, float]:
+    from ecospy.EcosSimulation import EcosSimulation
+    from ecospy.lib import EcosLib
+
+    EcosLib.set_log_level("warn")
+    h = 1e-3
+    n = round(stop / h)
+    sim = EcosSimulation(ssp_path=str(ssp), step_size=h)
+    if not sim.init(parameter_set="softarm"):  # the SSP's inline parameter set (delay compensation)
+        raise RuntimeError(f"Ecos init failed: {EcosLib.get_last_error()}")
+    started = time.perf_counter()
+    sim.step(n)  # step(n), not step_until(t): float time drift stops one step short (INTEROP.md)
+    wall = time.perf_counter() - started
+    reached = sim.get_time()
+    sim.terminate()
+    sim.free()
+    if abs(reached - n * h) > 0.5 * h:
+        raise RuntimeError(f"Ecos stopped at t = {reached} s instead of {n * h} s")
+    return {"wall": wall}
+
+
+def _libcosim(ssp: Path, stop: float) -> dict[str, float]:
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    log_output_level(CosimLogLevel.WARNING)
+    h_ns = 1_000_000
+    n = round(stop / 1e-3)
+    ex = CosimExecution.from_ssp_file(ssp_path=str(ssp), step_size=h_ns)
+    started = time.perf_counter()
+    if not ex.step(n):
+        raise RuntimeError("libcosim: a step failed")
+    wall = time.perf_counter() - started
+    reached = ex.status().current_time
+    if reached != n * h_ns:
+        raise RuntimeError(f"libcosim stopped at {reached} ns instead of {n * h_ns} ns")
+    return {"wall": wall}
+
+
+CHILDREN: dict[str, Callable[[Path, float], dict[str, float]]] = {
+    "ours_ssp": _ours_ssp,
+    "ecos": _ecos,
+    "libcosim": _libcosim,
+}
+
+
+def run_child(part: str, ssp: Path, stop: float) -> dict[str, float] | str:
+    """One peer part in a fresh process: its result, or the reason it could not run (a string)."""
+    here = str(Path(__file__).resolve())
+    proc = subprocess.run(
+        [sys.executable, here, "--child", part, "--ssp", str(ssp), "--stop", str(stop)],
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=REPO,
+    )
+    if proc.returncode != 0:
+        lines = (proc.stderr or proc.stdout).strip().splitlines()
+        return lines[-1] if lines else f"exit status {proc.returncode}"
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+# --------------------------------------------------------------------------------- commands
+def softarm_command() -> list[str]:
+    """The ``softarm`` console script of this interpreter's environment (else ``python -m``)."""
+    script = Path(sys.executable).with_name("softarm")
+    if script.is_file():
+        return [str(script)]
+    found = shutil.which("softarm")
+    return [found] if found else [sys.executable, "-m", "orchestrator.cli"]
+
+
+def timed(command: list[str], cwd: Path) -> tuple[float, subprocess.CompletedProcess]:
+    """Wall clock of one command [s] and its completed process (output captured)."""
+    started = time.perf_counter()
+    proc = subprocess.run(command, capture_output=True, text=True, check=False, cwd=cwd)
+    return time.perf_counter() - started, proc
+
+
+def end_to_end(out: Path, stop: float) -> float:
+    """``softarm run default`` into ``out`` (A, B, figures): wall clock [s]."""
+    shutil.rmtree(out, ignore_errors=True)
+    command = [*softarm_command(), "run", "default", "--set", f"experiment.stop={stop}", "--out", str(out)]
+    wall, proc = timed(command, REPO)
+    if proc.returncode != 0:
+        raise RuntimeError(f"softarm run default failed (exit {proc.returncode}): {proc.stderr[-500:]}")
+    return wall
+
+
+def startup(result_dir: Path) -> dict[str, float]:
+    """Wall clock of ``softarm --help`` and ``softarm verify result_dir`` [s]."""
+    help_wall, proc = timed([*softarm_command(), "--help"], REPO)
+    if proc.returncode != 0:
+        raise RuntimeError(f"softarm --help failed: {proc.stderr.strip()}")
+    verify_wall, proc = timed([*softarm_command(), "verify", str(result_dir)], REPO)
+    # exit 1 is a failed check, still a measured start-up; anything else is an error
+    if proc.returncode not in (0, 1):
+        raise RuntimeError(f"softarm verify failed (exit {proc.returncode}): {proc.stderr.strip()}")
+    return {"help": help_wall, "verify": verify_wall}
+
+
+def export_default_ssp(folder: Path) -> Path:
+    """The default scenario exported as an SSP archive (with its FMUs) into ``folder``."""
+    from fmus.build import build_all
+    from orchestrator.ssp import export_ssp
+    from orchestrator.study import default_fmu_dir, load_scenario, stale_fmus
+
+    system, _ = load_scenario("default", default_fmu_dir())
+    if stale_fmus(system, default_fmu_dir()):
+        build_all(default_fmu_dir())
+    return export_ssp(system, folder / "default.ssp")
+
+
+# --------------------------------------------------------------------------------- the whole measurement
+def measure(repeat: int, stop: float, between: Callable[[], None] | None = None) -> dict[str, object]:
+    """Every part of this file, interleaved over ``repeat`` rounds; ``between`` runs once per round.
+
+    Returns
+    -------
+    dict
+        ``e2e`` and ``help``/``verify`` wall lists [s], ``peers``: part -> list of results or the
+        reason a part could not run.
+    """
+    work = Path(tempfile.mkdtemp(prefix="softarm-bench-"))
+    try:
+        ssp = export_default_ssp(work)
+        out: dict[str, object] = {"e2e": [], "help": [], "verify": [], "peers": {p: [] for p, _ in PEERS}}
+        for _ in range(repeat):  # interleaved, so that a slow spell of the machine hits every part
+            if between is not None:
+                between()
+            for part, _ in PEERS:
+                out["peers"][part].append(run_child(part, ssp, stop))
+            out["e2e"].append(end_to_end(work / "run", stop))
+            times = startup(work / "run")
+            out["help"].append(times["help"])
+            out["verify"].append(times["verify"])
+        return out
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _walls(runs: list[dict[str, float] | str]) -> tuple[list[float], str | None]:
+    walls = [r["wall"] for r in runs if isinstance(r, dict)]
+    errors = [r for r in runs if isinstance(r, str)]
+    return walls, (errors[0] if errors else None)
+
+
+def report(measured: dict[str, object], stepping_a: float | None) -> list[str]:
+    """Lines of the end-to-end, peer and start-up figures, each ratio against its target."""
+    lines = []
+    e2e = min(measured["e2e"])
+    listing = ", ".join(f"{w:.2f}" for w in measured["e2e"])
+    lines.append(f"  softarm run default (A, B, figures)  wall {e2e:6.2f} s  ({listing})")
+    if stepping_a is not None:
+        ratio = e2e / stepping_a
+        lines.append(
+            f"  ratio end to end / stepping of run A alone ({stepping_a:.2f} s): {ratio:.2f}  "
+            f"(target <= {E2E_TARGET:g}: {'met' if ratio <= E2E_TARGET else 'NOT met'})"
+        )
+    lines.append("stepping only, exported SSP of the default scenario, each in its own process:")
+    ours, ours_error = _walls(measured["peers"]["ours_ssp"])
+    for part, label in PEERS:
+        walls, error = _walls(measured["peers"][part])
+        if not walls:
+            lines.append(f"  {label:30s} not run: {error}")
+            continue
+        text = f"  {label:30s} wall {min(walls):6.2f} s  ({', '.join(f'{w:.2f}' for w in walls)})"
+        if part != "ours_ssp" and ours:
+            ratio = min(walls) / min(ours)
+            verdict = "met" if ratio >= PEER_TARGET else "NOT met"
+            text += f"  {ratio:.2f}x ours  (target >= {PEER_TARGET:g}: {verdict})"
+        lines.append(text)
+    if ours_error:
+        lines.append(f"  (softarm master on the SSP failed once: {ours_error})")
+    lines.append("start-up, wall clock of the command:")
+    for name, label in (("help", "softarm --help"), ("verify", "softarm verify DIR")):
+        best = min(measured[name])
+        listing = ", ".join(f"{w:.2f}" for w in measured[name])
+        verdict = "met" if best < STARTUP_TARGET else "NOT met"
+        lines.append(f"  {label:22s} {best:5.2f} s  ({listing})  (target < {STARTUP_TARGET:g} s: {verdict})")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=3, help="runs per part (best wall time counts)")
+    parser.add_argument("--stop", type=float, default=40.0, help="simulated time [s]")
+    parser.add_argument("--child", choices=tuple(CHILDREN), help=argparse.SUPPRESS)
+    parser.add_argument("--ssp", type=Path, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child:
+        print(json.dumps(CHILDREN[args.child](args.ssp, args.stop)))
+        return 0
+    print(f"machine: {os.cpu_count()} cores; best of {args.repeat}; {args.stop:g} s simulated")
+    measured = measure(args.repeat, args.stop)
+    print("\n".join(report(measured, stepping_a=None)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
