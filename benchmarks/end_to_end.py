@@ -11,7 +11,8 @@ Parts, each in its own process, interleaved over the repeats, best of ``--repeat
 - ``ours_ssp``, ``ecos``, ``libcosim``: stepping only of the exported SSP of the default scenario (the
   same FMUs, Jacobi with one sample of loop delay compensated in the controller) in our master, Ecos
   (``ecospy``) and libcosim (``libcosimpy``). Ours records every variable of every step (its normal
-  run); the peers run without observers, so they do less work.
+  run); the peers run without observers, so they do less work. ``ours_ssp_bare`` is our master
+  recording only the first and the last row (``experiment.record_every``), the peers' workload.
 - ``startup``: ``softarm --help`` and ``softarm verify DIR`` (on the folder ``e2e`` wrote), wall clock.
 
 Targets (issue 12): end to end <= 2.0x the stepping of run A; ours >= 1.2x faster than each peer;
@@ -34,17 +35,26 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 #: ratio targets of issue 12
 E2E_TARGET, PEER_TARGET, STARTUP_TARGET = 2.0, 1.2, 0.5
-PEERS = (("ours_ssp", "softarm master (SSP, jacobi)"), ("ecos", "Ecos (ecospy)"), ("libcosim", "libcosim"))
+PEERS = (
+    ("ours_ssp", "softarm master (SSP, jacobi)"),
+    ("ours_ssp_bare", "  the same, rows t0, tN only"),
+    ("ecos", "Ecos (ecospy)"),
+    ("libcosim", "libcosim"),
+)
 
 
 # --------------------------------------------------------------------------------- child parts
-def _ours_ssp(ssp: Path, stop: float) -> dict[str, float]:
+def _ours_ssp(ssp: Path, stop: float, bare: bool = False) -> dict[str, float]:
+    """Our master on the SSP; ``bare``: recording only t0 and tN, as the peers without observers."""
     from orchestrator.master import simulate
     from orchestrator.study import load_scenario
     from orchestrator.system import apply_overrides
 
     system, _ = load_scenario(str(ssp), ssp.parent)
-    system = apply_overrides(system, [f"experiment.stop={stop}"])
+    overrides = [f"experiment.stop={stop}"]
+    if bare:
+        overrides.append(f"experiment.record_every={round(stop / system.experiment.step)}")
+    system = apply_overrides(system, overrides)
     results = simulate(system)
     return {"wall": results.wall_time, "algorithm": system.experiment.algorithm}
 
@@ -90,6 +100,7 @@ def _libcosim(ssp: Path, stop: float) -> dict[str, float]:
 
 CHILDREN: dict[str, Callable[[Path, float], dict[str, float]]] = {
     "ours_ssp": _ours_ssp,
+    "ours_ssp_bare": lambda ssp, stop: _ours_ssp(ssp, stop, bare=True),
     "ecos": _ecos,
     "libcosim": _libcosim,
 }
@@ -210,16 +221,19 @@ def report(measured: dict[str, object], stepping_a: float | None) -> list[str]:
         )
     lines.append("stepping only, exported SSP of the default scenario, each in its own process:")
     ours, ours_error = _walls(measured["peers"]["ours_ssp"])
+    bare, _ = _walls(measured["peers"]["ours_ssp_bare"])
     for part, label in PEERS:
         walls, error = _walls(measured["peers"][part])
         if not walls:
             lines.append(f"  {label:30s} not run: {error}")
             continue
         text = f"  {label:30s} wall {min(walls):6.2f} s  ({', '.join(f'{w:.2f}' for w in walls)})"
-        if part != "ours_ssp" and ours:
+        if part in ("ecos", "libcosim") and ours:
             ratio = min(walls) / min(ours)
             verdict = "met" if ratio >= PEER_TARGET else "NOT met"
             text += f"  {ratio:.2f}x ours  (target >= {PEER_TARGET:g}: {verdict})"
+            if bare:
+                text += f"; {min(walls) / min(bare):.2f}x ours without recording"
         lines.append(text)
     if ours_error:
         lines.append(f"  (softarm master on the SSP failed once: {ours_error})")
