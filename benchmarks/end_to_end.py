@@ -132,10 +132,23 @@ def softarm_command() -> list[str]:
     return [found] if found else [sys.executable, "-m", "orchestrator.cli"]
 
 
+def user_environment() -> dict[str, str]:
+    """This environment with Python's bytecode cache on, as an installed softarm has it.
+
+    Without it (``PYTHONDONTWRITEBYTECODE=1``, as on the shared build machine) every start compiles
+    every imported source file again, about 0.1 s more for ``softarm --help``.
+    """
+    env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
+
+
 def timed(command: list[str], cwd: Path) -> tuple[float, subprocess.CompletedProcess]:
     """Wall clock of one command [s] and its completed process (output captured)."""
     started = time.perf_counter()
-    proc = subprocess.run(command, capture_output=True, text=True, check=False, cwd=cwd)
+    proc = subprocess.run(
+        command, capture_output=True, text=True, check=False, cwd=cwd, env=user_environment()
+    )
     return time.perf_counter() - started, proc
 
 
@@ -150,7 +163,10 @@ def end_to_end(out: Path, stop: float) -> float:
 
 
 def startup(result_dir: Path) -> dict[str, float]:
-    """Wall clock of ``softarm --help`` and ``softarm verify result_dir`` [s]."""
+    """Wall clock of ``softarm --help`` and ``softarm verify result_dir`` [s], each after one untimed
+    call (so that the bytecode cache exists, as after a user's first call)."""
+    for args in (["--help"], ["verify", str(result_dir)]):
+        timed([*softarm_command(), *args], REPO)
     help_wall, proc = timed([*softarm_command(), "--help"], REPO)
     if proc.returncode != 0:
         raise RuntimeError(f"softarm --help failed: {proc.stderr.strip()}")

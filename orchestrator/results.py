@@ -29,11 +29,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from orchestrator.errors import OrchestratorError
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from orchestrator.errors import SimulationError
 
 __all__ = [
@@ -163,6 +163,8 @@ def write_results(results: Results, directory: str | Path) -> Path:
     Path
         The CSV file.
     """
+    import numpy as np
+
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     csv = directory / CSV_NAME
@@ -181,6 +183,8 @@ def read_results(path: str | Path) -> Results:
 
     The units come from ``units.json`` beside the CSV when present, else they are None.
     """
+    import numpy as np
+
     path = Path(path)
     csv = path / CSV_NAME if path.is_dir() else path
     try:
@@ -217,6 +221,8 @@ def write_binary_copy(csv_path: str | Path, data: np.ndarray, csv_sha256: str) -
     Path
         The ``.npz`` file.
     """
+    import numpy as np
+
     path = Path(csv_path).with_suffix(BINARY_SUFFIX)
     with path.open("wb") as fh:  # a file object: np.savez would otherwise append ".npz" itself
         np.savez(fh, data=np.asarray(data, dtype=np.float64), csv_sha256=np.array(csv_sha256))
@@ -229,6 +235,8 @@ def read_binary_copy(csv_path: str | Path) -> np.ndarray | None:
     None when there is no copy, it cannot be read, or the CSV's bytes are not the ones it was written
     for (edited, replaced, or written by another program): then the CSV must be parsed.
     """
+    import numpy as np
+
     csv_path = Path(csv_path)
     path = csv_path.with_suffix(BINARY_SUFFIX)
     if not path.is_file():

@@ -17,15 +17,15 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from orchestrator.errors import OrchestratorError, SimulationError
 from orchestrator.results import CSV_NAME, UNITS_NAME, Results, write_results
 from orchestrator.system import System, load_system, system_to_dict
+
+if TYPE_CHECKING:
+    import numpy as np  # imported where used: `softarm --help` and `verify` start without it
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 DEFAULT_SCENARIO = "default"
@@ -194,6 +194,8 @@ def exchange_from_results(results: Results, system: System) -> np.ndarray:
     missing = sorted(v for v in sources.values() if v != "time" and v not in results.columns)
     if missing:
         raise StudyError(f"the run did not record {missing}, which the exchange format needs")
+    import numpy as np
+
     out = np.empty((len(results), len(EXCHANGE_COLUMNS)))
     for j, name in enumerate(EXCHANGE_COLUMNS):
         if name in sources:
@@ -415,6 +417,8 @@ def unconnected_inputs(system: System) -> dict[str, dict[str, str | None]]:
 
 def versions() -> dict[str, str]:
     """Versions of Python, the platform and the packages a run depends on."""
+    from importlib import metadata as importlib_metadata
+
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
     for package in ("softarm", "numpy", "fmpy", "pythonfmu", "matplotlib"):
         try:
