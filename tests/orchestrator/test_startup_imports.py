@@ -1,0 +1,76 @@
+"""`softarm --help` and `softarm verify` start without the heavy packages (issue 12, start-up).
+
+No timing here: what each command imports is checked in a fresh interpreter, which is what its start-up
+time follows (numpy about 0.1 s, matplotlib 0.3 s, fmpy 0.1 s, scipy more). The timing itself is in
+``benchmarks/end_to_end.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+# runs the command in-process, then reports which of the packages were imported (stdout's last line)
+PROBE = """
+import json, sys
+from orchestrator.cli import main
+try:
+    status = main(sys.argv[1:])
+except SystemExit as exc:  # argparse's --help
+    status = exc.code
+names = ("numpy", "matplotlib", "fmpy", "scipy", "pythonfmu.builder", "lark")
+print(json.dumps({"status": status, "imported": [n for n in names if n in sys.modules]}))
+"""
+
+
+def _imported(*args: str, cwd: Path) -> tuple[int, list[str]]:
+    proc = subprocess.run(
+        [sys.executable, "-c", PROBE, *args],
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=cwd,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    return report["status"], report["imported"]
+
+
+def test_help_imports_no_numpy_and_no_fmi_or_plotting_package(tmp_path: Path) -> None:
+    status, imported = _imported("--help", cwd=tmp_path)
+    assert status == 0
+    assert imported == []  # not even numpy: the command list needs none of it
+
+
+def test_verify_imports_neither_fmpy_nor_matplotlib(
+    tmp_path: Path, plant_fmu: Path, controller_fmu: Path
+) -> None:
+    out = tmp_path / "run"
+    options = ["--no-figures", "--plant", str(plant_fmu), "--controller", str(controller_fmu)]
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "orchestrator.cli",
+            "run",
+            "--out",
+            str(out),
+            *options,
+            "--set",
+            "experiment.stop=0.2",
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=tmp_path,
+        timeout=600,
+    )
+    assert run.returncode == 0, run.stderr
+    status, imported = _imported("verify", str(out), cwd=tmp_path)
+    assert status == 1  # 0.2 s of the 40 s study: AC1-AC10 cannot pass, but verify ran them all
+    assert "numpy" in imported
+    # pythonfmu comes with the controller's parameter tables in fmus/controller_fmu.py (known, small)
+    assert not set(imported) & {"matplotlib", "fmpy", "scipy", "lark"}, imported
