@@ -31,12 +31,28 @@ import time
 from pathlib import Path
 
 
+def stepping_cpu_probe() -> tuple[dict[str, float], object]:
+    """A progress callback for ``simulate`` that notes the CPU time at the first and the last step.
+
+    CPU seconds of this process between them (``cpu``) are the stepping's own, which other load on the
+    machine inflates far less than its wall time.
+    """
+    marks: dict[str, float] = {}
+
+    def progress(k: int, n: int, t: float) -> None:
+        marks.setdefault("first", time.process_time())
+        if k >= n:
+            marks["cpu"] = time.process_time() - marks["first"]
+
+    return marks, progress
+
+
 def _direct(stop: float) -> dict[str, float]:
     from orchestrator.direct import run_direct
 
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     run_direct(t_end=stop)
-    return {"wall": time.perf_counter() - started}
+    return {"wall": time.perf_counter() - started, "cpu": time.process_time() - cpu}
 
 
 def _cosim(stop: float) -> dict[str, float]:
@@ -49,10 +65,11 @@ def _cosim(stop: float) -> dict[str, float]:
     if missing_fmus(system):
         build_all(default_fmu_dir())
     system = apply_overrides(system, [f"experiment.stop={stop}"])
+    marks, progress = stepping_cpu_probe()
     started = time.perf_counter()
-    results = simulate(system)
+    results = simulate(system, progress=progress, progress_every=1000)
     total = time.perf_counter() - started
-    return {"wall": results.wall_time, "wall_with_loading": total}
+    return {"wall": results.wall_time, "wall_with_loading": total, "cpu": marks["cpu"]}
 
 
 def _classes(stop: float) -> dict[str, float]:
@@ -69,7 +86,7 @@ def _classes(stop: float) -> dict[str, float]:
     measured = ("q1", "q2", "q1dot", "q2dot", "S1", "S2")
     pressures = ("P1a", "P1b", "P2a", "P2b")
     h, n = 1e-3, round(stop / 1e-3)
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     for k in range(n):
         t = k * h
         controller.__dict__.update(zip(measured, plant.values(measured), strict=True))
@@ -77,7 +94,7 @@ def _classes(stop: float) -> dict[str, float]:
         plant.__dict__.update(zip(pressures, controller.values(pressures), strict=True))
         if not (ok and plant.do_step(t, h)):
             raise RuntimeError(f"in-process step failed at t = {t} s")
-    return {"wall": time.perf_counter() - started}
+    return {"wall": time.perf_counter() - started, "cpu": time.process_time() - cpu}
 
 
 def _bridge(stop: float) -> dict[str, object]:
@@ -224,6 +241,12 @@ def main(argv: list[str] | None = None) -> int:
     ratio = best["cosim"] / best["direct"]
     verdict = "met" if ratio <= PER_STEP_TARGET else "NOT met"
     print(f"  ratio co-simulation / direct: {ratio:.2f}  (target <= {PER_STEP_TARGET:g}: {verdict})")
+    cpu = {part: min(r["cpu"] for r in rs) for part, rs in runs.items()}
+    print(
+        f"  the same by CPU time (steadier on a loaded machine): direct {cpu['direct']:.2f} s, classes "
+        f"{cpu['classes']:.2f} s, co-simulation {cpu['cosim']:.2f} s, "
+        f"ratio {cpu['cosim'] / cpu['direct']:.2f}"
+    )
     print(f"  co-simulation real-time factor: {args.stop / best['cosim']:.1f}x  (target >= 20x)")
     calls = bridge["calls_per_step"]
     total_calls = sum(calls.values())
@@ -243,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     if end_to_end is not None:
         print(f"end to end, best of {args.repeat}, interleaved with the runs above:")
-        print("\n".join(end_to_end.report(measured, stepping_a=best["cosim"])))
+        print("\n".join(end_to_end.report(measured, stepping_a=best["cosim"], stepping_a_cpu=cpu["cosim"])))
     print(f"machine load average at the end: {_load()}")
     return 0
 

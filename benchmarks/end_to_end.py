@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -55,8 +56,12 @@ def _ours_ssp(ssp: Path, stop: float, bare: bool = False) -> dict[str, float]:
     if bare:
         overrides.append(f"experiment.record_every={round(stop / system.experiment.step)}")
     system = apply_overrides(system, overrides)
-    results = simulate(system)
-    return {"wall": results.wall_time, "algorithm": system.experiment.algorithm}
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from cosim import stepping_cpu_probe
+
+    marks, progress = stepping_cpu_probe()
+    results = simulate(system, progress=progress, progress_every=1000)
+    return {"wall": results.wall_time, "cpu": marks["cpu"], "algorithm": system.experiment.algorithm}
 
 
 def _ecos(ssp: Path, stop: float) -> dict[str, float]:
@@ -69,15 +74,15 @@ def _ecos(ssp: Path, stop: float) -> dict[str, float]:
     sim = EcosSimulation(ssp_path=str(ssp), step_size=h)
     if not sim.init(parameter_set="softarm"):  # the SSP's inline parameter set (delay compensation)
         raise RuntimeError(f"Ecos init failed: {EcosLib.get_last_error()}")
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     sim.step(n)  # step(n), not step_until(t): float time drift stops one step short (INTEROP.md)
-    wall = time.perf_counter() - started
+    wall, cpu = time.perf_counter() - started, time.process_time() - cpu
     reached = sim.get_time()
     sim.terminate()
     sim.free()
     if abs(reached - n * h) > 0.5 * h:
         raise RuntimeError(f"Ecos stopped at t = {reached} s instead of {n * h} s")
-    return {"wall": wall}
+    return {"wall": wall, "cpu": cpu}
 
 
 def _libcosim(ssp: Path, stop: float) -> dict[str, float]:
@@ -88,14 +93,14 @@ def _libcosim(ssp: Path, stop: float) -> dict[str, float]:
     h_ns = 1_000_000
     n = round(stop / 1e-3)
     ex = CosimExecution.from_ssp_file(ssp_path=str(ssp), step_size=h_ns)
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     if not ex.step(n):
         raise RuntimeError("libcosim: a step failed")
-    wall = time.perf_counter() - started
+    wall, cpu = time.perf_counter() - started, time.process_time() - cpu
     reached = ex.status().current_time
     if reached != n * h_ns:
         raise RuntimeError(f"libcosim stopped at {reached} ns instead of {n * h_ns} ns")
-    return {"wall": wall}
+    return {"wall": wall, "cpu": cpu}
 
 
 CHILDREN: dict[str, Callable[[Path, float], dict[str, float]]] = {
@@ -152,14 +157,16 @@ def timed(command: list[str], cwd: Path) -> tuple[float, subprocess.CompletedPro
     return time.perf_counter() - started, proc
 
 
-def end_to_end(out: Path, stop: float) -> float:
-    """``softarm run default`` into ``out`` (A, B, figures): wall clock [s]."""
+def end_to_end(out: Path, stop: float) -> tuple[float, float]:
+    """``softarm run default`` into ``out`` (A, B, figures): wall clock and CPU of all its processes [s]."""
     shutil.rmtree(out, ignore_errors=True)
     command = [*softarm_command(), "run", "default", "--set", f"experiment.stop={stop}", "--out", str(out)]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     wall, proc = timed(command, REPO)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # every finished child process of this one
     if proc.returncode != 0:
         raise RuntimeError(f"softarm run default failed (exit {proc.returncode}): {proc.stderr[-500:]}")
-    return wall
+    return wall, (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
 
 
 def startup(result_dir: Path) -> dict[str, float]:
@@ -202,13 +209,16 @@ def measure(repeat: int, stop: float, between: Callable[[], None] | None = None)
     work = Path(tempfile.mkdtemp(prefix="softarm-bench-"))
     try:
         ssp = export_default_ssp(work)
-        out: dict[str, object] = {"e2e": [], "help": [], "verify": [], "peers": {p: [] for p, _ in PEERS}}
+        out: dict[str, object] = {"e2e": [], "e2e_cpu": [], "help": [], "verify": []}
+        out["peers"] = {p: [] for p, _ in PEERS}
         for _ in range(repeat):  # interleaved, so that a slow spell of the machine hits every part
             if between is not None:
                 between()
             for part, _ in PEERS:
                 out["peers"][part].append(run_child(part, ssp, stop))
-            out["e2e"].append(end_to_end(work / "run", stop))
+            wall, cpu = end_to_end(work / "run", stop)
+            out["e2e"].append(wall)
+            out["e2e_cpu"].append(cpu)
             times = startup(work / "run")
             out["help"].append(times["help"])
             out["verify"].append(times["verify"])
@@ -223,33 +233,51 @@ def _walls(runs: list[dict[str, float] | str]) -> tuple[list[float], str | None]
     return walls, (errors[0] if errors else None)
 
 
-def report(measured: dict[str, object], stepping_a: float | None) -> list[str]:
-    """Lines of the end-to-end, peer and start-up figures, each ratio against its target."""
+def report(
+    measured: dict[str, object], stepping_a: float | None = None, stepping_a_cpu: float | None = None
+) -> list[str]:
+    """Lines of the end-to-end, peer and start-up figures, each ratio against its target.
+
+    ``stepping_a`` and ``stepping_a_cpu``: wall and CPU time of the stepping of run A alone [s].
+    """
     lines = []
     e2e = min(measured["e2e"])
     listing = ", ".join(f"{w:.2f}" for w in measured["e2e"])
-    lines.append(f"  softarm run default (A, B, figures)  wall {e2e:6.2f} s  ({listing})")
+    cpu = min(measured["e2e_cpu"])
+    lines.append(f"  softarm run default (A, B, figures)  wall {e2e:6.2f} s  ({listing}), CPU {cpu:.2f} s")
     if stepping_a is not None:
         ratio = e2e / stepping_a
         lines.append(
             f"  ratio end to end / stepping of run A alone ({stepping_a:.2f} s): {ratio:.2f}  "
             f"(target <= {E2E_TARGET:g}: {'met' if ratio <= E2E_TARGET else 'NOT met'})"
         )
+    if stepping_a_cpu is not None:
+        cores = os.cpu_count() or 1
+        lines.append(
+            f"  CPU of the whole command / CPU of run A's stepping ({stepping_a_cpu:.2f} s): "
+            f"{cpu / stepping_a_cpu:.2f}; by CPU, on {cores} cores the ratio above cannot go below "
+            f"{cpu / cores / stepping_a_cpu:.2f}"
+        )
     lines.append("stepping only, exported SSP of the default scenario, each in its own process:")
     ours, ours_error = _walls(measured["peers"]["ours_ssp"])
     bare, _ = _walls(measured["peers"]["ours_ssp_bare"])
+    ours_cpu = [r["cpu"] for r in measured["peers"]["ours_ssp"] if isinstance(r, dict)]
     for part, label in PEERS:
         walls, error = _walls(measured["peers"][part])
         if not walls:
             lines.append(f"  {label:30s} not run: {error}")
             continue
-        text = f"  {label:30s} wall {min(walls):6.2f} s  ({', '.join(f'{w:.2f}' for w in walls)})"
+        cpus = [r["cpu"] for r in measured["peers"][part] if isinstance(r, dict)]
+        listing = ", ".join(f"{w:.2f}" for w in walls)
+        text = f"  {label:30s} wall {min(walls):6.2f} s  ({listing}), CPU {min(cpus):.2f} s"
         if part in ("ecos", "libcosim") and ours:
             ratio = min(walls) / min(ours)
             verdict = "met" if ratio >= PEER_TARGET else "NOT met"
             text += f"  {ratio:.2f}x ours  (target >= {PEER_TARGET:g}: {verdict})"
             if bare:
                 text += f"; {min(walls) / min(bare):.2f}x ours without recording"
+            if ours_cpu:
+                text += f"; by CPU {min(cpus) / min(ours_cpu):.2f}x"
         lines.append(text)
     if ours_error:
         lines.append(f"  (softarm master on the SSP failed once: {ours_error})")
