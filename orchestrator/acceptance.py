@@ -130,11 +130,10 @@ def _parse_rows_fast(body: str, width: int, idx: list[int]) -> np.ndarray | None
     """The rows of ``body`` (CSV text after the header) parsed by numpy's C reader, or None.
 
     Only for the plain layout: every non-empty line holds exactly ``width`` unquoted fields. Anything
-    else (quotes, short or long rows, a field ``float`` accepts but numpy does not) returns None, and
-    the caller's row-by-row parser decides, so both give the same values and the same errors.
+    else (quotes, short or long rows, a field ``float`` accepts but numpy does not) makes numpy's
+    reader fail and returns None; the caller's row-by-row parser then decides, so both give the same
+    values and the same errors.
     """
-    if '"' in body or "#" in body:
-        return None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # numpy's "input contained no data"
         try:

@@ -156,7 +156,8 @@ def write_results(results: Results, directory: str | Path) -> Path:
     """Write ``results.csv`` and ``units.json`` into ``directory`` (created if needed).
 
     The CSV is byte-identical to ``numpy.savetxt(fmt="%.17g", delimiter=",", header=..., comments="")``
-    of the same table (the writer before), written faster (:func:`format_rows`).
+    of the same table (the writer before), written faster (:func:`format_rows`). The header is UTF-8,
+    as :func:`read_results` reads it (savetxt wrote Latin-1: the same bytes for ASCII names).
 
     Returns
     -------
