@@ -170,18 +170,19 @@ def end_to_end(out: Path, stop: float) -> tuple[float, float]:
 
 
 def startup(result_dir: Path) -> dict[str, float]:
-    """Wall clock of ``softarm --help`` and ``softarm verify result_dir`` [s], each after one untimed
-    call (so that the bytecode cache exists, as after a user's first call)."""
-    for args in (["--help"], ["verify", str(result_dir)]):
+    """Wall clock and CPU time of ``softarm --help`` and ``softarm verify result_dir`` [s], each after
+    one untimed call (so that the bytecode cache exists, as after a user's first call)."""
+    out = {}
+    for name, args in (("help", ["--help"]), ("verify", ["verify", str(result_dir)])):
         timed([*softarm_command(), *args], REPO)
-    help_wall, proc = timed([*softarm_command(), "--help"], REPO)
-    if proc.returncode != 0:
-        raise RuntimeError(f"softarm --help failed: {proc.stderr.strip()}")
-    verify_wall, proc = timed([*softarm_command(), "verify", str(result_dir)], REPO)
-    # exit 1 is a failed check, still a measured start-up; anything else is an error
-    if proc.returncode not in (0, 1):
-        raise RuntimeError(f"softarm verify failed (exit {proc.returncode}): {proc.stderr.strip()}")
-    return {"help": help_wall, "verify": verify_wall}
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        out[name], proc = timed([*softarm_command(), *args], REPO)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        out[f"{name}_cpu"] = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+        # verify: exit 1 is a failed check, still a measured start-up; anything else is an error
+        if proc.returncode not in ((0,) if name == "help" else (0, 1)):
+            raise RuntimeError(f"softarm {' '.join(args)} failed (exit {proc.returncode}): {proc.stderr}")
+    return out
 
 
 def export_default_ssp(folder: Path) -> Path:
@@ -209,7 +210,8 @@ def measure(repeat: int, stop: float, between: Callable[[], None] | None = None)
     work = Path(tempfile.mkdtemp(prefix="softarm-bench-"))
     try:
         ssp = export_default_ssp(work)
-        out: dict[str, object] = {"e2e": [], "e2e_cpu": [], "help": [], "verify": []}
+        out: dict[str, object] = {"e2e": [], "e2e_cpu": [], "help": [], "verify": [], "help_cpu": []}
+        out["verify_cpu"] = []
         out["peers"] = {p: [] for p, _ in PEERS}
         for _ in range(repeat):  # interleaved, so that a slow spell of the machine hits every part
             if between is not None:
@@ -219,9 +221,8 @@ def measure(repeat: int, stop: float, between: Callable[[], None] | None = None)
             wall, cpu = end_to_end(work / "run", stop)
             out["e2e"].append(wall)
             out["e2e_cpu"].append(cpu)
-            times = startup(work / "run")
-            out["help"].append(times["help"])
-            out["verify"].append(times["verify"])
+            for name, value in startup(work / "run").items():
+                out[name].append(value)
         return out
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -286,7 +287,11 @@ def report(
         best = min(measured[name])
         listing = ", ".join(f"{w:.2f}" for w in measured[name])
         verdict = "met" if best < STARTUP_TARGET else "NOT met"
-        lines.append(f"  {label:22s} {best:5.2f} s  ({listing})  (target < {STARTUP_TARGET:g} s: {verdict})")
+        cpu = min(measured[f"{name}_cpu"])
+        lines.append(
+            f"  {label:22s} {best:5.2f} s  ({listing}), CPU {cpu:.2f} s  "
+            f"(target < {STARTUP_TARGET:g} s: {verdict})"
+        )
     return lines
 
 
