@@ -7,26 +7,53 @@ Files (one run per folder)::
     units.json     {"time": "s", "instance.var": "rad" or null, ...}
 
 A run that stopped early has fewer rows; writing it is the same call.
+
+The writers format whole blocks of rows in one C-level call (:func:`format_rows`) instead of one Python
+call per row or per value, and produce the same bytes as the per-row writers they replace
+(``numpy.savetxt(fmt="%.17g")`` here, ``csv.writer`` of ``repr`` values for ``exchange.csv``): the tests
+compare both byte for byte. The readers parse with numpy's C parser.
+
+Parsing text stays the slow part of reading (about 0.2 us per value, 0.2 s for a 40 s exchange.csv),
+so ``exchange.csv`` gets a binary copy beside it, ``exchange.npz`` (:func:`write_binary_copy`): the same
+float64 table and the sha256 of the CSV's bytes. :func:`read_binary_copy` returns the table only while
+the CSV still has exactly those bytes, so an edited or replaced CSV is always parsed, never shadowed.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from orchestrator.errors import OrchestratorError
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from orchestrator.errors import SimulationError
 
-__all__ = ["CSV_NAME", "UNITS_NAME", "Results", "read_results", "write_results"]
+__all__ = [
+    "BINARY_SUFFIX",
+    "CSV_NAME",
+    "UNITS_NAME",
+    "Results",
+    "format_rows",
+    "read_binary_copy",
+    "read_results",
+    "write_binary_copy",
+    "write_results",
+]
 
 CSV_NAME = "results.csv"
 UNITS_NAME = "units.json"
+#: suffix of the binary copy of a CSV table (``exchange.csv`` -> ``exchange.npz``)
+BINARY_SUFFIX = ".npz"
+#: rows formatted per call: large enough that the per-call cost vanishes, small enough to bound memory
+_BLOCK_ROWS = 4096
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,25 +110,70 @@ class Results:
         return self.units[self.columns.index(name)]
 
 
+def format_rows(data: np.ndarray, style: str, newline: str = "\n") -> Iterator[str]:
+    """The rows of a float table as CSV text, in blocks of up to ``_BLOCK_ROWS`` rows.
+
+    Parameters
+    ----------
+    data : numpy.ndarray, shape (rows, columns)
+        The values (float64).
+    style : {"%.17g", "repr"}
+        ``"%.17g"``: 17 significant digits as ``numpy.savetxt(fmt="%.17g")`` writes them (``0``,
+        ``0.10000000000000001``, ``nan``); ``"repr"``: Python's shortest round-trip ``repr`` as
+        ``csv.writer`` writes ``repr(float(v))`` (``0.0``, ``0.1``, ``nan``). Both read back exactly.
+    newline : str
+        Row terminator.
+
+    Yields
+    ------
+    str
+        Consecutive blocks of whole rows, each ending with ``newline``.
+
+    Raises
+    ------
+    OrchestratorError
+        Unknown ``style`` or a table that is not two-dimensional.
+    """
+    if style not in ("%.17g", "repr"):
+        raise OrchestratorError(f"unknown number format {style!r}, expected '%.17g' or 'repr'")
+    if data.ndim != 2:
+        raise OrchestratorError(f"a table of rows must be two-dimensional, got shape {data.shape}")
+    rows, cols = data.shape
+    line = ",".join(["%.17g"] * cols) + newline
+    for start in range(0, rows, _BLOCK_ROWS):
+        block = data[start : start + _BLOCK_ROWS]
+        if style == "%.17g":
+            # one %-format over the whole block: the same conversion as savetxt's per-row ``fmt % row``
+            yield (line * len(block)) % tuple(block.ravel().tolist())
+        else:
+            # repr of a list of lists holds repr(float) of every value, separated by ", " and "], ["
+            # (a float's repr contains neither), so two replacements make the CSV rows
+            text = repr(block.tolist())[2:-2].replace(", ", ",").replace("],[", newline)
+            yield text + newline
+
+
 def write_results(results: Results, directory: str | Path) -> Path:
     """Write ``results.csv`` and ``units.json`` into ``directory`` (created if needed).
+
+    The CSV is byte-identical to ``numpy.savetxt(fmt="%.17g", delimiter=",", header=..., comments="")``
+    of the same table (the writer before), written faster (:func:`format_rows`). The header is UTF-8,
+    as :func:`read_results` reads it (savetxt wrote Latin-1: the same bytes for ASCII names).
 
     Returns
     -------
     Path
         The CSV file.
     """
+    import numpy as np
+
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     csv = directory / CSV_NAME
-    np.savetxt(
-        csv,
-        results.data.reshape(-1, len(results.columns)),
-        fmt="%.17g",
-        delimiter=",",
-        header=",".join(results.columns),
-        comments="",
-    )
+    data = np.asarray(results.data, dtype=float).reshape(-1, len(results.columns))
+    with csv.open("w", encoding="utf-8", newline="") as fh:
+        fh.write(",".join(results.columns) + "\n")
+        for block in format_rows(data, "%.17g"):
+            fh.write(block)
     units = dict(zip(results.columns, results.units, strict=True))
     (directory / UNITS_NAME).write_text(json.dumps(units, indent=1) + "\n", encoding="utf-8")
     return csv
@@ -112,17 +184,18 @@ def read_results(path: str | Path) -> Results:
 
     The units come from ``units.json`` beside the CSV when present, else they are None.
     """
+    import numpy as np
+
     path = Path(path)
     csv = path / CSV_NAME if path.is_dir() else path
     try:
         with csv.open(encoding="utf-8") as f:
             columns = tuple(f.readline().strip().split(","))
-            body = f.read()
-        data = (
-            np.loadtxt(body.splitlines(), delimiter=",", ndmin=2)
-            if body.strip()
-            else np.empty((0, len(columns)))
-        )
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # numpy's "input contained no data"
+                data = np.loadtxt(f, delimiter=",", ndmin=2, dtype=float)
+        if data.size == 0:
+            data = np.empty((0, len(columns)))
     except (OSError, ValueError) as exc:
         raise OrchestratorError(f"cannot read results from {csv}: {exc}") from exc
     if data.shape[1] != len(columns):
@@ -130,3 +203,51 @@ def read_results(path: str | Path) -> Results:
     units_file = csv.with_name(UNITS_NAME)
     units_map = json.loads(units_file.read_text(encoding="utf-8")) if units_file.exists() else {}
     return Results(columns, tuple(units_map.get(c) for c in columns), data)
+
+
+def write_binary_copy(csv_path: str | Path, data: np.ndarray, csv_sha256: str) -> Path:
+    """Write ``data`` beside ``csv_path`` as ``<stem>.npz``, tied to the CSV by its sha256.
+
+    Parameters
+    ----------
+    csv_path : str or Path
+        The CSV file ``data`` was written to.
+    data : numpy.ndarray
+        The table exactly as written (float64).
+    csv_sha256 : str
+        Hex sha256 of the CSV file's bytes.
+
+    Returns
+    -------
+    Path
+        The ``.npz`` file.
+    """
+    import numpy as np
+
+    path = Path(csv_path).with_suffix(BINARY_SUFFIX)
+    with path.open("wb") as fh:  # a file object: np.savez would otherwise append ".npz" itself
+        np.savez(fh, data=np.asarray(data, dtype=np.float64), csv_sha256=np.array(csv_sha256))
+    return path
+
+
+def read_binary_copy(csv_path: str | Path) -> np.ndarray | None:
+    """The table of the binary copy beside ``csv_path``, or None.
+
+    None when there is no copy, it cannot be read, or the CSV's bytes are not the ones it was written
+    for (edited, replaced, or written by another program): then the CSV must be parsed.
+    """
+    import numpy as np
+
+    csv_path = Path(csv_path)
+    path = csv_path.with_suffix(BINARY_SUFFIX)
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            expected, data = str(archive["csv_sha256"]), archive["data"]
+        actual = hashlib.sha256(csv_path.read_bytes()).hexdigest()
+    except (OSError, ValueError, KeyError, EOFError):  # unreadable or foreign: parse the CSV
+        return None
+    if actual != expected or data.dtype != np.float64 or data.ndim != 2:
+        return None
+    return data
