@@ -206,7 +206,10 @@ class _Run:
         src_of = {(d.instance, d.fmu_name): s for s, d in wiring.connections}
         inputs: list[list[str]] = [[] for _ in self.order]
         reads: list[list[str]] = [[] for _ in self.order]
-        for s, d in wiring.connections:
+        maps: list[list[tuple[float, float]]] = [[] for _ in self.order]  # (factor, offset) per input
+        for c, (s, d) in enumerate(wiring.connections):
+            t = wiring.transform(c)
+            maps[pos[d.instance]].append((t.factor, t.offset))
             inputs[pos[d.instance]].append(d.fmu_name)
             if s.fmu_name not in reads[pos[s.instance]]:
                 reads[pos[s.instance]].append(s.fmu_name)
@@ -263,10 +266,39 @@ class _Run:
         self.y_after = np.zeros((rows, self.y.size if self.gauss_seidel else 0))
         self.u_rows = np.zeros((rows, self.u.size))
         self.final_step = [a and exp.final_row == "step" for a in self.after]
+        # unit conversions and transformations: (factors, offsets) arrays per instance, None when all of
+        # its inputs are plain copies (the default loop), so the hot path pays nothing for them
+        self.convert = [
+            (np.array([f for f, _ in m]), np.array([o for _, o in m]))
+            if any(f != 1.0 or o != 0.0 for f, o in m)
+            else None
+            for m in maps
+        ]
         self.plan = tuple(
-            (i, s, self.us[i], self.srcs[i] if self.us[i].size else None, self.ys[i], self.final_step[i])
+            (
+                i,
+                s,
+                self.us[i],
+                self.srcs[i] if self.us[i].size else None,
+                self.ys[i],
+                self.final_step[i],
+                self.convert[i],
+            )
             for i, s in enumerate(self.slaves)
         )
+        self.conversions = tuple(
+            {
+                "input": d.ref,
+                "unit": d.variable.unit,
+                "from": s.ref,
+                "from_unit": s.variable.unit,
+                "factor": wiring.transform(c).factor,
+                "offset": wiring.transform(c).offset,
+            }
+            for c, (s, d) in enumerate(wiring.connections)
+            if not wiring.transform(c).identity
+        )
+        self.wiring_warnings = tuple(f"[WARNING] wiring: {w}" for w in wiring.warnings)
 
     # -- one sweep per communication point (the hot path) -------------------------------------
     def _sweep_gauss_seidel(self, t: float, h: float, row: int, final: bool) -> None:
@@ -276,9 +308,11 @@ class _Run:
         i, call = 0, "setReal"
         try:
             for entry in self.plan:
-                i, slave, u_i, src_i, y_i, step_final = entry
+                i, slave, u_i, src_i, y_i, step_final, conv = entry
                 if src_i is not None:
                     u_i[:] = y[src_i]
+                    if conv is not None:
+                        _convert(u_i, conv)
                 if final and not step_final:
                     continue
                 if src_i is not None:
@@ -298,9 +332,11 @@ class _Run:
 
     def _sweep_jacobi(self, t: float, h: float, row: int, final: bool) -> None:
         y = self.y
-        for _, _, u_i, src_i, _, _ in self.plan:
+        for _, _, u_i, src_i, _, _, conv in self.plan:
             if src_i is not None:
                 u_i[:] = y[src_i]
+                if conv is not None:
+                    _convert(u_i, conv)
         if row >= 0:
             self.y_before[row] = y
             self.u_rows[row] = self.u
@@ -309,7 +345,7 @@ class _Run:
         i, call = 0, "setReal"
         try:
             for entry in self.plan:
-                i, slave, u_i, src_i, _, _ = entry
+                i, slave, u_i, src_i, *_ = entry
                 if src_i is not None:
                     call = "setReal"
                     slave.set_inputs(u_i)
@@ -317,7 +353,7 @@ class _Run:
                 slave.do_step(t, h)
             call = "getReal"
             for entry in self.plan:
-                i, slave, _, _, y_i, _ = entry
+                i, slave, _, _, y_i, *_ = entry
                 slave.get_outputs(y_i)
         except Exception as exc:
             raise self._failure(i, call, t, exc) from exc
@@ -353,20 +389,24 @@ class _Run:
                 stop = exp.time(exp.n_steps + 1 if self.final_step[i] else exp.n_steps)
                 slave.setup(exp.start, stop, self.parameters[i])
             for entry in sorted(self.plan, key=lambda e: has_feedthrough(e[1])):  # stable: keeps the order
-                i, slave, u_i, src_i, y_i, _ = entry
+                i, slave, u_i, src_i, y_i, _, conv = entry
                 if src_i is not None:
                     call = "setReal (initialization mode)"
                     u_i[:] = self.y[src_i]
+                    if conv is not None:
+                        _convert(u_i, conv)
                     slave.set_inputs(u_i)
                 call = "exitInitializationMode"
                 slave.exit_initialization()
                 call = "getReal"
                 slave.get_outputs(y_i)
             for entry in self.plan:  # all have left: give every instance its sources' initial outputs
-                i, slave, u_i, src_i, y_i, _ = entry
+                i, slave, u_i, src_i, y_i, _, conv = entry
                 if src_i is not None:
                     call = "setReal"
                     u_i[:] = self.y[src_i]
+                    if conv is not None:
+                        _convert(u_i, conv)
                     slave.set_inputs(u_i)
                     call = "getReal"
                     slave.get_outputs(y_i)
@@ -426,9 +466,17 @@ class _Run:
             status = "ok"
         else:
             status = "interrupted" if isinstance(error, SimulationInterruptedError) else "error"
-        messages = tuple(line for slave in self.slaves for line in _warnings(slave))
+        messages = (*self.wiring_warnings, *(line for slave in self.slaves for line in _warnings(slave)))
         result = Results(
-            self.columns, self.units, self._table(rows), status, error, exp.time(k), wall, messages
+            self.columns,
+            self.units,
+            self._table(rows),
+            status,
+            error,
+            exp.time(k),
+            wall,
+            messages,
+            self.conversions,
         )
         if error is not None:
             error.result = result
@@ -441,6 +489,13 @@ class _Run:
         for group, source in (("before", self.y_before), ("after", self.y_after), ("input", self.u_rows)):
             data[:, self.cols[group]] = source[:rows][:, self.idx[group]]
         return data
+
+
+def _convert(u: np.ndarray, conv: tuple[np.ndarray, np.ndarray]) -> None:
+    """Apply ``u = factor * u + offset`` in place (the connections' unit conversions, SI-exact copies
+    stay exact: an identity entry computes ``x * 1.0 + 0.0``)."""
+    np.multiply(u, conv[0], out=u)
+    np.add(u, conv[1], out=u)
 
 
 def _warnings(slave: Slave) -> list[str]:

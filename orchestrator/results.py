@@ -4,7 +4,11 @@ Files (one run per folder)::
 
     results.csv    header ``time,instance.var,...``; one row per recorded communication point;
                    values written with 17 significant digits (float64 round trip is exact)
-    units.json     {"time": "s", "instance.var": "rad" or null, ...}
+    units.json     {"time": "s", "instance.var": "rad" or null, ...}; each column in its own variable's
+                   unit: a source output in the source's unit, a converted input in the input's unit.
+                   A run whose connections convert also has "conversions": {input column:
+                   {"from": source column, "from_unit", "unit", "factor", "offset"}}: input = factor *
+                   source + offset (a key without a dot, so never a column name)
 
 A run that stopped early has fewer rows; writing it is the same call.
 """
@@ -12,9 +16,10 @@ A run that stopped early has fewer rows; writing it is the same call.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,10 +28,11 @@ from orchestrator.errors import OrchestratorError
 if TYPE_CHECKING:
     from orchestrator.errors import SimulationError
 
-__all__ = ["CSV_NAME", "UNITS_NAME", "Results", "read_results", "write_results"]
+__all__ = ["CONVERSIONS_KEY", "CSV_NAME", "UNITS_NAME", "Results", "read_results", "write_results"]
 
 CSV_NAME = "results.csv"
 UNITS_NAME = "units.json"
+CONVERSIONS_KEY = "conversions"
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,7 +57,11 @@ class Results:
         Wall-clock duration of the stepping loop [s].
     messages
         The warnings and errors the instances logged during the run (``[STATUS] instance (category):
-        message``), in the order they arrived per instance.
+        message``), in the order they arrived per instance; wiring warnings (a unit on one end of a
+        connection only) come first as ``[WARNING] wiring: ...``.
+    conversions
+        One entry per connection that converts or transforms: ``{"input", "unit", "from", "from_unit",
+        "factor", "offset"}`` (column names, units, and ``input = factor * from + offset``).
     """
 
     columns: tuple[str, ...]
@@ -62,6 +72,7 @@ class Results:
     time_reached: float | None = None
     wall_time: float = 0.0
     messages: tuple[str, ...] = ()
+    conversions: tuple[Mapping[str, Any], ...] = ()
 
     @property
     def time(self) -> np.ndarray:
@@ -102,7 +113,11 @@ def write_results(results: Results, directory: str | Path) -> Path:
         header=",".join(results.columns),
         comments="",
     )
-    units = dict(zip(results.columns, results.units, strict=True))
+    units: dict[str, Any] = dict(zip(results.columns, results.units, strict=True))
+    if results.conversions:
+        units[CONVERSIONS_KEY] = {
+            c["input"]: {k: v for k, v in c.items() if k != "input"} for c in results.conversions
+        }
     (directory / UNITS_NAME).write_text(json.dumps(units, indent=1) + "\n", encoding="utf-8")
     return csv
 
@@ -129,4 +144,7 @@ def read_results(path: str | Path) -> Results:
         raise OrchestratorError(f"{csv}: {data.shape[1]} values per row but {len(columns)} column names")
     units_file = csv.with_name(UNITS_NAME)
     units_map = json.loads(units_file.read_text(encoding="utf-8")) if units_file.exists() else {}
-    return Results(columns, tuple(units_map.get(c) for c in columns), data)
+    conversions = tuple(
+        {"input": name, **entry} for name, entry in units_map.get(CONVERSIONS_KEY, {}).items()
+    )
+    return Results(columns, tuple(units_map.get(c) for c in columns), data, conversions=conversions)

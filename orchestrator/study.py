@@ -187,7 +187,13 @@ def exchange_from_results(results: Results, system: System) -> np.ndarray:
     from plant.actuator import pair_stiffness
 
     sources = {"t": "time"}
-    sources |= {n: f"{PLANT}.{n}" for n in ("q1", "q2", "q1dot", "q2dot")}
+    # the joint state as the controller received it: in SI even when the plant's own outputs are in
+    # other units or directions (connections that convert); the same values otherwise (a connected
+    # input equals its source output in every row)
+    sources |= {
+        n: f"{CONTROLLER}.{n}" if f"{CONTROLLER}.{n}" in results.columns else f"{PLANT}.{n}"
+        for n in ("q1", "q2", "q1dot", "q2dot")
+    }
     sources |= {n: f"{CONTROLLER}.{n}" for n in ("q1d", "q2d", "Sd1", "Sd2", "P1a", "P1b", "P2a", "P2b")}
     sources |= {f"pihat{j}": f"{CONTROLLER}.pihat{j}" for j in range(1, 9)}
     missing = sorted(v for v in sources.values() if v != "time" and v not in results.columns)
@@ -199,7 +205,7 @@ def exchange_from_results(results: Results, system: System) -> np.ndarray:
             out[:, j] = results[sources[name]] if name != "t" else results.time
     arm = plant_parameters(system)
     for i, muscle in ((1, arm.joint1), (2, arm.joint2)):
-        qi, pa, pb = results[f"{PLANT}.q{i}"], results[f"{CONTROLLER}.P{i}a"], results[f"{CONTROLLER}.P{i}b"]
+        qi, pa, pb = results[sources[f"q{i}"]], results[f"{CONTROLLER}.P{i}a"], results[f"{CONTROLLER}.P{i}b"]
         out[:, EXCHANGE_COLUMNS.index(f"S{i}")] = [
             pair_stiffness(float(a), float(b), float(c), muscle) for a, b, c in zip(qi, pa, pb, strict=True)
         ]
@@ -354,6 +360,7 @@ def run_metadata(
         "rows": len(results),
         "last_row_time": float(results.data[-1, 0]) if len(results) else None,
         "messages": list(results.messages),
+        "conversions": list(results.conversions),
         "algorithm": system.experiment.algorithm,
         "step": system.experiment.step,
         "start": system.experiment.start,

@@ -22,7 +22,9 @@ the same shape (:func:`system_from_dict`), so that a built-in default system can
     [[connections]]
     from = "plant.q1"
     to = "controller.q1"
-    # or: connections = ["plant.q1 -> controller.q1", ...]
+    factor = -1.0                     # optional: y = factor * x + offset, in the source's unit
+    offset = 0.0                      # (before any unit conversion; see orchestrator.units)
+    # or: connections = ["plant.q1 -> controller.q1", ...]  (a list may mix both forms)
 
     [record]
     variables = ["plant.q1", "controller.*"]   # default "*": every input and output
@@ -133,15 +135,41 @@ class Component:
 
 @dataclass(frozen=True)
 class Connection:
-    """``source.source_var -> target.target_var`` (contract names)."""
+    """``source.source_var -> target.target_var`` (contract names), optionally transformed.
+
+    Attributes
+    ----------
+    factor, offset
+        Explicit linear transformation ``y = factor * x + offset`` applied to the source value in the
+        source's unit, before the unit conversion the wiring check derives (:mod:`orchestrator.units`).
+        Real connections only; the default (1, 0) passes the value unchanged.
+    """
 
     source: str
     source_var: str
     target: str
     target_var: str
+    factor: float = 1.0
+    offset: float = 0.0
+
+    @property
+    def transformed(self) -> bool:
+        """Whether the connection has an explicit transformation."""
+        return self.factor != 1.0 or self.offset != 0.0
 
     def __str__(self) -> str:
         return f"{self.source}.{self.source_var} -> {self.target}.{self.target_var}"
+
+    def to_data(self) -> str | dict[str, Any]:
+        """The TOML form: the string for a plain connection, else a table with factor and offset."""
+        if not self.transformed:
+            return str(self)
+        return {
+            "from": f"{self.source}.{self.source_var}",
+            "to": f"{self.target}.{self.target_var}",
+            "factor": self.factor,
+            "offset": self.offset,
+        }
 
 
 @dataclass(frozen=True)
@@ -319,15 +347,24 @@ def _connections(raw: Any) -> Iterable[Connection]:
                 raise SystemDescriptionError(f"{key} must look like 'a.x -> b.u', got {item!r}")
             src, dst = parts
         elif isinstance(item, Mapping):
-            _check_keys(item, {"from", "to"}, key + ".")
+            _check_keys(item, {"from", "to", "factor", "offset"}, key + ".")
             if "from" not in item or "to" not in item:
                 raise SystemDescriptionError(f"{key} needs both 'from' and 'to'")
             src, dst = item["from"], item["to"]
+            factor = _real(item.get("factor", 1.0), key + ".factor")
+            offset = _real(item.get("offset", 0.0), key + ".offset")
+            if factor == 0.0:
+                raise SystemDescriptionError(
+                    f"{key}.factor must be non-zero (a zero factor would disconnect the signal), got 0"
+                )
         else:
             raise SystemDescriptionError(f"{key} must be a string or a table, got {type(item).__name__}")
         s_inst, s_var = _split_ref(src, key + ".from")
         d_inst, d_var = _split_ref(dst, key + ".to")
-        yield Connection(s_inst, s_var, d_inst, d_var)
+        if isinstance(item, str):
+            yield Connection(s_inst, s_var, d_inst, d_var)
+        else:
+            yield Connection(s_inst, s_var, d_inst, d_var, factor, offset)
 
 
 def _split_ref(ref: Any, key: str) -> tuple[str, str]:
@@ -366,7 +403,7 @@ def system_to_dict(system: System) -> dict[str, Any]:
     return {
         "experiment": exp,
         "components": components,
-        "connections": [str(c) for c in system.connections],
+        "connections": [c.to_data() for c in system.connections],
         "record": {"variables": list(system.record)},
     }
 

@@ -4,6 +4,14 @@
 mismatches, inputs driven twice, unconnected inputs without a start value, bad parameter overrides,
 unknown recorded variables) and raises one :class:`WiringError` listing them all.
 
+Units. A Real connection between two units with the same base-unit exponents converts the value by
+the FMUs' ``BaseUnit`` factor and offset (``bar -> Pa``, ``deg -> rad``), composed with the connection's
+own ``factor``/``offset`` (applied first, in the source's unit); see :mod:`orchestrator.units`. Each
+such connection gets a note in :attr:`Wiring.notes`. A connection with a unit on one end only passes the
+value unchanged, with a warning in :attr:`Wiring.warnings` naming the variable without a unit.
+Different base units, undefined units that differ, and a transformation on a non-Real connection are
+problems.
+
 The Gauss-Seidel order, when not given, is derived by :func:`derive_order`: a connection ``a.y -> b.u``
 requires ``a`` before ``b`` unless ``a.y`` declares that it does not depend directly on ``a``'s inputs
 (its value at t_k is then known before ``a`` steps). Instances without any direct feedthrough go last.
@@ -18,6 +26,7 @@ from dataclasses import dataclass
 from orchestrator.errors import WiringError, did_you_mean
 from orchestrator.slaves import Slave, Variable
 from orchestrator.system import Component, System, Value
+from orchestrator.units import Transform, UnitConversionError, connection_transform
 
 __all__ = ["Port", "Wiring", "derive_order", "has_feedthrough", "resolve"]
 
@@ -53,28 +62,25 @@ class Wiring:
         Per instance: FMU variable name -> value.
     record
         The recorded ports, wildcards expanded, duplicates removed.
+    transforms
+        Per connection (same order), the map from the source value to the target value: the explicit
+        transformation composed with the unit conversion; identity for a plain copy. Empty means all
+        identity.
+    notes, warnings
+        One line per converted or transformed connection, and per connection with a unit on one end only.
     """
 
     order: tuple[str, ...]
     connections: tuple[tuple[Port, Port], ...]
     parameters: Mapping[str, Mapping[str, Value]]
     record: tuple[Port, ...]
+    transforms: tuple[Transform, ...] = ()
+    notes: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
 
-
-def _unit_mismatch(src: Variable, dst: Variable) -> str | None:
-    """Why the units of a connection do not match, or None (also for one spelling of one unit)."""
-    su, du = src.unit, dst.unit
-    if not su or not du or su == du:
-        return None
-    if src.base_unit is not None and dst.base_unit is not None:
-        if src.base_unit == dst.base_unit:
-            return None  # e.g. 'N.m' and 'N*m': the same SI unit by both FMUs' UnitDefinitions
-        if src.base_unit[:8] == dst.base_unit[:8]:
-            return (
-                f"unit mismatch ('{su}' -> '{du}'): the same dimension but another factor or offset "
-                "(this master converts no units)"
-            )
-    return f"unit mismatch ('{su}' -> '{du}')"
+    def transform(self, index: int) -> Transform:
+        """The map of connection ``index`` (identity when :attr:`transforms` is empty)."""
+        return self.transforms[index] if self.transforms else Transform()
 
 
 def resolve(system: System, slaves: Mapping[str, Slave]) -> Wiring:
@@ -125,6 +131,9 @@ def resolve(system: System, slaves: Mapping[str, Slave]) -> Wiring:
         return Port(inst, name, fname, slave.variables[fname])
 
     connections: list[tuple[Port, Port]] = []
+    transforms: list[Transform] = []
+    notes: list[str] = []
+    warnings: list[str] = []
     driven: dict[tuple[str, str], list[str]] = {}
     for conn in system.connections:
         what = f"connection {conn}"
@@ -145,13 +154,38 @@ def resolve(system: System, slaves: Mapping[str, Slave]) -> Wiring:
         elif src.variable.type not in _EXCHANGEABLE:
             problems.append(f"{what}: {src.variable.type} variables cannot be exchanged by this master")
             ok = False
-        unit_problem = _unit_mismatch(src.variable, dst.variable)
-        if unit_problem:
-            problems.append(f"{what}: {unit_problem}")
-            ok = False
+        transform = Transform()
+        if ok and src.variable.type != "Real":
+            if conn.transformed:
+                problems.append(
+                    f"{what}: a transformation (factor {conn.factor:g}, offset {conn.offset:g}) needs a Real "
+                    f"connection, this one is {src.variable.type}"
+                )
+                ok = False
+        elif ok:
+            sv, dv = src.variable, dst.variable
+            try:
+                explicit = Transform(conn.factor, conn.offset)
+            except UnitConversionError as exc:  # a Connection built in code, not form-checked
+                found, level, message = None, "error", f"transformation: {exc}"
+            else:
+                found, level, message = connection_transform(
+                    sv.unit, sv.base_unit, dv.unit, dv.base_unit, explicit
+                )
+            if found is None:
+                problems.append(f"{what}: {message}")
+                ok = False
+            else:
+                transform = found
+                if level == "warning":
+                    unitless = src.ref if not sv.unit else dst.ref
+                    warnings.append(f"{what}: '{unitless}' declares no unit; {message}")
+                elif level == "note":
+                    notes.append(f"{what}: {message}")
         driven.setdefault((dst.instance, dst.fmu_name), []).append(str(conn))
         if ok:
             connections.append((src, dst))
+            transforms.append(transform)
     for (inst, fname), conns in driven.items():
         if len(conns) > 1:
             problems.append(f"input '{inst}.{fname}' is driven {len(conns)} times: {'; '.join(conns)}")
@@ -168,7 +202,8 @@ def resolve(system: System, slaves: Mapping[str, Slave]) -> Wiring:
     if problems:
         raise WiringError(problems)
     order = system.experiment.order or derive_order(system.names, connections, slaves)
-    return Wiring(tuple(order), tuple(connections), parameters, record)
+    kept = tuple(transforms) if any(not t.identity for t in transforms) else ()
+    return Wiring(tuple(order), tuple(connections), parameters, record, kept, tuple(notes), tuple(warnings))
 
 
 def derive_order(
