@@ -4,6 +4,11 @@ A *required* signal is one the default wiring needs to close the loop (plant ``q
 controller, controller ``P1a ... P2b`` to the plant); its absence is an error. An *optional* signal may be
 absent (a warning says what is lost), but if present it must match like a required one: causality, type
 Real, a non-constant variability and the unit (compared by BaseUnit exponents when the FMU defines them).
+
+Units: a unit with the contract's base units but another factor or offset (``bar``, ``deg``, ``N.m/deg``)
+is a note, because ``softarm run`` converts it on the connection; other base units are an error; a
+signal without a unit is a warning (its values pass unchanged). The contract cannot see a sign
+convention (a joint counted clockwise): give such a connection ``factor = -1`` in the scenario.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from typing import Any
 
 from orchestrator.errors import OrchestratorError, did_you_mean
 from orchestrator.slaves import inspect_fmu
+from orchestrator.units import Transform, UnitConversionError
 
 __all__ = ["CONTRACTS", "ROLES", "CheckReport", "ContractError", "Signal", "check_fmu"]
 
@@ -147,14 +153,17 @@ class CheckReport:
 def _unit_finding(sig: Signal, declared: str | None, definitions: Mapping[str, Any]) -> tuple[str, str]:
     """``(level, message)`` about ``declared`` against the contract unit, level "" when it matches."""
     if not declared:
-        return "error", f"declares no unit, expected '{sig.unit}'"
+        return "warning", (
+            f"declares no unit, expected '{sig.unit}': `softarm run` passes its values unchanged (with a "
+            f"warning), so they must be in '{sig.unit}'"
+        )
     base = getattr(definitions.get(declared), "baseUnit", None)
     if base is None:
         if declared == sig.unit:
             return "", ""
         return "error", (
             f"unit '{declared}', expected '{sig.unit}' (and the FMU's UnitDefinitions give no "
-            f"BaseUnit of '{declared}' that would show them equivalent)"
+            f"BaseUnit of '{declared}' that would show them equivalent or convertible)"
         )
     got, want = tuple(getattr(base, k) for k in _SI), _BASE_UNITS[sig.unit]
     if got != want:
@@ -162,12 +171,24 @@ def _unit_finding(sig: Signal, declared: str | None, definitions: Mapping[str, A
         def show(exps: tuple[int, ...]) -> str:
             return ".".join(f"{k}{e}" for k, e in zip(_SI, exps, strict=True) if e) or "1"
 
-        return "error", f"unit '{declared}' has base units {show(got)}, expected '{sig.unit}' ({show(want)})"
+        return "error", (
+            f"unit '{declared}' has base units {show(got)}, expected '{sig.unit}' ({show(want)}): "
+            "different base units cannot be converted"
+        )
     if base.factor != 1.0 or base.offset != 0.0:
         offset = f" + {base.offset:g}" if base.offset else ""
-        return "error", (
-            f"unit '{declared}' is {base.factor:g} x {sig.unit}{offset} (BaseUnit factor/offset), "
-            f"expected '{sig.unit}': the master converts no units, declare '{sig.unit}'"
+        # the contract's units are SI (factor 1, offset 0): the master converts on the connection
+        try:
+            to_si = Transform(float(base.factor), float(base.offset))
+        except UnitConversionError as exc:
+            return "error", f"unit '{declared}': unusable BaseUnit ({exc})"
+        if sig.causality == "input":
+            direction = f"'{sig.unit}' -> '{declared}': {to_si.inverse()}"
+        else:
+            direction = f"'{declared}' -> '{sig.unit}': {to_si}"
+        return "note", (
+            f"unit '{declared}' is {base.factor:g} x {sig.unit}{offset} (BaseUnit factor/offset): "
+            f"`softarm run` converts it on the connection ({direction})"
         )
     if declared != sig.unit:
         return ("warning" if sig.wired else "note"), (

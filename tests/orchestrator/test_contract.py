@@ -99,16 +99,22 @@ def test_missing_plant_stiffness_is_a_warning_pointing_to_the_estimate_source(
     assert "stiffness_source=estimate" in report.warnings[0] and report.warnings[0].startswith("optional")
 
 
-def test_unit_in_degrees_is_rejected_with_or_without_a_definition(plant_fmu: Path, tmp_path: Path) -> None:
+def test_unit_in_degrees_is_an_error_without_a_definition_and_a_note_with_one(
+    plant_fmu: Path, tmp_path: Path
+) -> None:
     def edit(root: ET.Element) -> None:
         _set_unit(root, "q1", "deg")  # no UnitDefinitions entry
         _set_unit(root, "q2", "deg2", factor=0.017453292519943295, rad=1)  # defined, with its factor
 
     report = check_fmu(_broken(plant_fmu, tmp_path / "p.fmu", edit), "plant")
     assert "q1: unit 'deg', expected 'rad'" in "\n".join(report.errors)
-    # the factor is pi/180 as the message prints it (format :g, 6 significant digits)
-    assert any(e.startswith("q2: unit 'deg2' is 0.0174533 x rad") for e in report.errors)
-    assert not report.ok
+    # the factor is pi/180 as the message prints it (format :g, 6 significant digits); convertible: a note
+    assert not any(e.startswith("q2:") for e in report.errors)
+    assert any(
+        n.startswith("q2: unit 'deg2' is 0.0174533 x rad") and "converts it on the connection" in n
+        for n in report.notes
+    )
+    assert not report.ok  # q1 still fails
 
 
 def test_equivalent_unit_spelling_is_accepted_by_base_units(plant_fmu: Path, tmp_path: Path) -> None:
@@ -118,7 +124,10 @@ def test_equivalent_unit_spelling_is_accepted_by_base_units(plant_fmu: Path, tmp
         _set_unit(root, "tau2", "J", kg=1, m=1, s=-2)  # wrong exponents: not N.m
 
     report = check_fmu(_broken(plant_fmu, tmp_path / "p.fmu", edit), "plant")
-    assert report.errors == ("tau2: unit 'J' has base units kg1.m1.s-2, expected 'N.m' (kg1.m2.s-2)",)
+    assert report.errors == (
+        "tau2: unit 'J' has base units kg1.m1.s-2, expected 'N.m' (kg1.m2.s-2): "
+        "different base units cannot be converted",
+    )
     assert report.notes[0].startswith("tau1: unit 'N*m' is 'N.m' spelled differently")
     assert report.warnings[0].startswith("S1: unit 'Nm/rad' is 'N.m/rad' spelled differently")  # wired
 

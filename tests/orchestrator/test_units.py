@@ -1,4 +1,7 @@
-"""Unit checks of connections: one unit spelled two ways is accepted by base units, a scaled unit is not."""
+"""Unit checks of connections: one unit spelled two ways is accepted by base units, a scaled unit converts.
+
+The conversions themselves are tested in ``test_conversions.py``.
+"""
 
 from __future__ import annotations
 
@@ -42,6 +45,7 @@ def test_different_spelling_without_unit_definitions_is_refused() -> None:
         resolve(SYSTEM, _slaves("N.m", None, "N*m", NM))
 
 
-def test_scaled_unit_of_the_same_dimension_is_refused_with_the_reason() -> None:
-    with pytest.raises(WiringError, match="same dimension but another factor or offset"):
-        resolve(SYSTEM, _slaves("deg", DEG, "rad", RAD))
+def test_scaled_unit_of_the_same_dimension_is_converted_with_a_note() -> None:
+    wiring = resolve(SYSTEM, _slaves("deg", DEG, "rad", RAD))
+    assert wiring.transforms[0].factor == DEG[8]  # deg -> rad: exactly the BaseUnit factor (f / 1)
+    assert wiring.notes == ("connection a.y -> b.u: converts 'deg' -> 'rad': y = 0.0174532925199 * x",)
