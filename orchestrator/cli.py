@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from orchestrator.acceptance import AcceptanceError
@@ -173,6 +173,7 @@ def _run(args: argparse.Namespace) -> int:
         )
         outcome = run_scenario(run_system, out, run_label, progress=_progress_bar(), draw=not args.no_figures)
         rows = len(outcome.results)
+        _print_conversions(outcome.results.conversions)
         print(
             f"  {rows} rows, stepping {outcome.results.wall_time:.2f} s wall; wrote "
             f"{', '.join(p.name for p in outcome.files)}",
@@ -206,6 +207,20 @@ def _print_unconnected(system: object) -> None:
     if names:
         listed = ", ".join(names[:_MESSAGES_SHOWN]) + (", ..." if len(names) > _MESSAGES_SHOWN else "")
         print(f"  {len(names)} input(s) not connected, held at their start values: {listed}", file=sys.stderr)
+
+
+def _print_conversions(conversions: Sequence[Mapping[str, object]]) -> None:
+    """The connections that converted units or transformed values (also in units.json)."""
+    if not conversions:
+        return
+    print(f"  {len(conversions)} connection(s) converted:", file=sys.stderr)
+    for c in conversions:
+        offset = f" {'-' if c['offset'] < 0 else '+'} {abs(c['offset']):.12g}" if c["offset"] else ""
+        print(
+            f"    {c['from']} [{c['from_unit']}] -> {c['input']} [{c['unit']}]: "
+            f"y = {c['factor']:.12g} * x{offset}",
+            file=sys.stderr,
+        )
 
 
 def _print_messages(messages: Sequence[str], out: Path) -> None:
@@ -262,8 +277,20 @@ def _export_ssp(args: argparse.Namespace) -> int:
     from orchestrator.ssp import export_ssp
 
     system, _ = _prepared_system(args.scenario, args.overrides)
-    path = export_ssp(system, args.out)
+    transformed: list[str] = []
+    path = export_ssp(system, args.out, transformed=transformed)
     print(f"wrote {path}")
+    if transformed:
+        # libcosim and Ecos apply ssc:LinearTransformation (tests/interop/test_ssp_transformations.py);
+        # a host that ignores the element runs these connections unconverted
+        print(
+            f"softarm export-ssp: warning: {len(transformed)} connection(s) convert units or transform "
+            'values; each is written as one ssc:LinearTransformation with suppressUnitConversion="true". '
+            "libcosim and Ecos apply it; fmpy.ssp.simulate_ssp ignores it and would run them wrong:",
+            file=sys.stderr,
+        )
+        for line in transformed:
+            print(f"  {line}", file=sys.stderr)
     return EXIT_OK
 
 

@@ -15,7 +15,17 @@
 * the system's parameter values inline, ``ssd:ParameterBindings/ssd:ParameterBinding/
   ssd:ParameterValues/ssv:ParameterSet`` named :data:`PARAMETER_SET` in every component (Ecos applies
   a set only when ``init(parameter_set=...)`` names it; libcosim takes each component's first set);
-* the connections (FMU variable names);
+* the connections (FMU variable names). A connection that converts units or has its own
+  ``factor``/``offset`` carries one ``ssc:LinearTransformation`` holding the **whole** map from the start
+  connector's value to the end connector's (the explicit transformation composed with the unit
+  conversion, :mod:`orchestrator.units`) and ``suppressUnitConversion="true"``, so that a host converts
+  nothing more. libcosim and Ecos apply ``ssc:LinearTransformation`` and ignore units
+  (``tests/interop/test_ssp_transformations.py``), so this is the form both run right; a host that
+  converts units itself reads the same map. The explicit part alone is kept in a softarm annotation on
+  the connection (``softarm:Transformation factor offset``), so that :func:`load_ssp` gives back the
+  system as it was. Without that annotation (an SSP from another tool) the ``ssc:LinearTransformation``
+  is read as the connection's explicit ``factor``/``offset``, followed by the unit conversion unless
+  ``suppressUnitConversion`` is true;
 * ``ssd:DefaultExperiment`` with start and stop time, the fixed step as an OSP annotation
   (``osp:Algorithm/osp:FixedStepAlgorithm baseStepSize``), and a softarm annotation
   (:data:`SOFTARM_ANNOTATION`) with what SSP has no place for: the master algorithm, the Gauss-Seidel
@@ -46,7 +56,8 @@ from typing import Any
 from xml.etree import ElementTree as ET
 
 from orchestrator.errors import OrchestratorError
-from orchestrator.system import System, Value, system_from_dict
+from orchestrator.system import Connection, System, Value, system_from_dict
+from orchestrator.units import SI_NAMES, Transform, UnitConversionError, connection_transform
 
 __all__ = [
     "NAMESPACES",
@@ -71,6 +82,11 @@ NAMESPACES = {
 }
 FMU_MIME = "application/x-fmu-sharedlibrary"
 _TYPES = ("Real", "Integer", "Boolean", "String")
+_OTHER_TRANSFORMATIONS = (
+    "BooleanMappingTransformation",
+    "IntegerMappingTransformation",
+    "EnumerationMappingTransformation",
+)
 _KINDS = {"input": "input", "output": "output", "parameter": "parameter"}
 
 
@@ -114,6 +130,35 @@ def _read_interface(fmu: Path) -> _FmuInterface:
         base = unit.find("BaseUnit")
         units[unit.get("name", "")] = dict(base.attrib) if base is not None else {}
     return _FmuInterface(variables, units)
+
+
+def _base_unit(attrib: Mapping[str, str] | None) -> tuple[float, ...] | None:
+    """``(kg, ..., rad, factor, offset)`` of a BaseUnit's attributes (FMI defaults 0, 1, 0)."""
+    if attrib is None:
+        return None
+    try:
+        exponents = tuple(float(attrib.get(k, "0")) for k in SI_NAMES)
+        return (*exponents, float(attrib.get("factor", "1")), float(attrib.get("offset", "0")))
+    except ValueError as exc:
+        raise SSPError(f"unreadable BaseUnit {dict(attrib)}: {exc}") from exc
+
+
+def connection_map(
+    conn: Connection, source: _FmuVariable, target: _FmuVariable, interfaces: Mapping[str, _FmuInterface]
+) -> Transform:
+    """The whole map of ``conn`` (explicit transformation, then unit conversion unless suppressed)."""
+    try:
+        explicit = Transform(conn.factor, conn.offset)
+    except UnitConversionError as exc:
+        raise SSPError(f"connection {conn}: {exc}") from exc
+    if conn.suppress_unit_conversion or source.type != "Real":
+        return explicit
+    src_base = _base_unit(interfaces[conn.source].units.get(source.unit or ""))
+    dst_base = _base_unit(interfaces[conn.target].units.get(target.unit or ""))
+    total, _, message = connection_transform(source.unit, src_base, target.unit, dst_base, explicit)
+    if total is None:
+        raise SSPError(f"connection {conn}: {message}")
+    return total
 
 
 # ----------------------------------------------------------------------------------------- writing
@@ -184,6 +229,7 @@ def _system_structure(
     *,
     delay_compensation: str | None = "model",
     name: str = "softarm",
+    transformed: list[str] | None = None,
 ) -> ET.Element:
     """The ``ssd:SystemStructureDescription`` element of ``system`` (see the module docstring).
 
@@ -200,12 +246,14 @@ def _system_structure(
         softarm annotation records the algorithm ``jacobi``); None keeps the system's values.
     name
         System name (also of the root element).
+    transformed
+        If given, one line is appended per connection written with an ``ssc:LinearTransformation``.
 
     Raises
     ------
     SSPError
-        A parameter, connection or rename names a variable the FMU does not have, or a value does not
-        fit its type.
+        A parameter, connection or rename names a variable the FMU does not have, a value does not
+        fit its type, or a connection's units cannot be converted.
     """
     root = ET.Element(_q("ssd", "SystemStructureDescription"))
     for prefix, uri in NAMESPACES.items():
@@ -272,7 +320,7 @@ def _system_structure(
             if fmu_name not in interfaces[inst].variables:
                 raise SSPError(f"connection {conn}: {inst} has no variable {fmu_name!r}")
             ends.append((inst, fmu_name))
-        ET.SubElement(
+        node = ET.SubElement(
             connections,
             _q("ssd", "Connection"),
             startElement=ends[0][0],
@@ -280,6 +328,27 @@ def _system_structure(
             endElement=ends[1][0],
             endConnector=ends[1][1],
         )
+        source, target = (interfaces[i].variables[v] for i, v in ends)
+        if (conn.transformed or conn.suppress_unit_conversion) and source.type != "Real":
+            raise SSPError(f"connection {conn}: a transformation needs a Real connection, not {source.type}")
+        total = connection_map(conn, source, target, interfaces)
+        if not total.identity or conn.suppress_unit_conversion:
+            node.set("suppressUnitConversion", "true")  # the transformation below includes the conversion
+            ET.SubElement(
+                node,
+                _q("ssc", "LinearTransformation"),
+                factor=repr(float(total.factor)),
+                offset=repr(float(total.offset)),
+            )
+            if transformed is not None:
+                transformed.append(f"{conn}: {total}")
+        if not total.identity or conn.transformed or conn.suppress_unit_conversion:
+            annotations = ET.SubElement(node, _q("ssd", "Annotations"))
+            ours = ET.SubElement(annotations, _q("ssc", "Annotation"), type=SOFTARM_ANNOTATION)
+            attrib = {"factor": repr(float(conn.factor)), "offset": repr(float(conn.offset))}
+            if conn.suppress_unit_conversion:
+                attrib["suppressUnitConversion"] = "true"
+            ET.SubElement(ours, _q("softarm", "Transformation"), attrib)
     units_node = ET.SubElement(root, _q("ssd", "Units"))
     for unit in sorted(used_units):
         base = next((i.units[unit] for i in interfaces.values() if unit in i.units), {})
@@ -311,6 +380,7 @@ def export_ssp(
     *,
     delay_compensation: str | None = "model",
     name: str = "softarm",
+    transformed: list[str] | None = None,
 ) -> Path:
     """Write ``system`` as an SSP 1.0 archive (see the module docstring).
 
@@ -325,6 +395,9 @@ def export_ssp(
         S10.1a), another value of the controller's parameter, or None to keep the system's values.
     name
         System name written into the SSD.
+    transformed
+        If given, receives one line per connection written with an ``ssc:LinearTransformation``
+        (``softarm export-ssp`` prints them: a host that ignores the element would run them wrong).
 
     Returns
     -------
@@ -340,7 +413,9 @@ def export_ssp(
     out = Path(out_path)
     entries, sources = _fmu_entries(system)
     interfaces = {c.name: _read_interface(sources[entries[c.name]]) for c in system.components}
-    root = _system_structure(system, entries, interfaces, delay_compensation=delay_compensation, name=name)
+    root = _system_structure(
+        system, entries, interfaces, delay_compensation=delay_compensation, name=name, transformed=transformed
+    )
     ET.indent(root)
     ssd = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -390,6 +465,54 @@ def _annotation(parent: ET.Element | None, kind: str) -> ET.Element | None:
         if node.get("type") == kind:
             return node
     return None
+
+
+def _number(node: ET.Element, key: str, default: float, where: str) -> float:
+    text = node.get(key)
+    if text is None:
+        return default
+    try:
+        value = float(text)
+    except ValueError as exc:
+        raise SSPError(f"{where}: {key}={text!r} is not a number") from exc
+    if not math.isfinite(value):
+        raise SSPError(f"{where}: {key}={text!r} is not finite")
+    return value
+
+
+def _connection_entry(conn: ET.Element, ends: list[str], src: Path) -> str | dict[str, Any]:
+    """The system-description form of an ``ssd:Connection`` (a string, or a table if transformed)."""
+    where = f"{src}: ssd:Connection {ends[0]} -> {ends[1]}"
+    for kind in _OTHER_TRANSFORMATIONS:
+        if conn.find(_tag("ssc", kind)) is not None:
+            raise SSPError(f"{where}: ssc:{kind} is not supported (only ssc:LinearTransformation)")
+    suppress_text = conn.get("suppressUnitConversion", "false").strip().lower()
+    if suppress_text not in ("true", "false", "1", "0"):
+        raise SSPError(f"{where}: suppressUnitConversion={suppress_text!r} is not a boolean")
+    suppress = suppress_text in ("true", "1")
+    ours = _annotation(conn, SOFTARM_ANNOTATION)
+    mine = None if ours is None else ours.find(_tag("softarm", "Transformation"))
+    linear = conn.find(_tag("ssc", "LinearTransformation"))
+    if mine is not None:  # written by export_ssp: the explicit part (the ssc element holds the whole map)
+        factor = _number(mine, "factor", 1.0, where + " softarm:Transformation")
+        offset = _number(mine, "offset", 0.0, where + " softarm:Transformation")
+        suppress = mine.get("suppressUnitConversion", "false").strip().lower() in ("true", "1")
+    elif linear is not None:
+        if linear.get("unit"):
+            raise SSPError(
+                f"{where}: ssc:LinearTransformation with a unit attribute ({linear.get('unit')!r}) is not "
+                "supported; give factor and offset in the start connector's unit"
+            )
+        factor = _number(linear, "factor", 1.0, where + " ssc:LinearTransformation")
+        offset = _number(linear, "offset", 0.0, where + " ssc:LinearTransformation")
+    else:
+        factor, offset = 1.0, 0.0
+    if factor == 1.0 and offset == 0.0 and not suppress:
+        return f"{ends[0]} -> {ends[1]}"
+    entry: dict[str, Any] = {"from": ends[0], "to": ends[1], "factor": factor, "offset": offset}
+    if suppress:
+        entry["suppress_unit_conversion"] = True
+    return entry
 
 
 def _required(node: ET.Element, key: str, where: str) -> str:
@@ -506,7 +629,7 @@ def load_ssp(
                 raise SSPError(f"{src}: connection names unknown component '{inst}'")
             contract = {v: k for k, v in components[inst]["rename"].items()}.get(var, var)
             ends.append(f"{inst}.{contract}")
-        connections.append(f"{ends[0]} -> {ends[1]}")
+        connections.append(_connection_entry(conn, ends, src))
 
     experiment_node = root.find(_tag("ssd", "DefaultExperiment"))
     experiment: dict[str, Any] = {}

@@ -483,7 +483,10 @@ def verify(directory: Path, system: System | None = None) -> list:
         use_b = (run_b_dir / EXCHANGE_NAME).is_file()
     else:
         companion = COMPANIONS.get(str(meta.get("scenario")))
-        use_b = companion is not None and companion.directory == COMPANION_DIR and _finished(run_b_dir)
+        if companion is None:  # a scenario file run with its own run B beside it (e.g. a swapped plant)
+            use_b = _finished(run_b_dir)
+        else:
+            use_b = companion.directory == COMPANION_DIR and _finished(run_b_dir)
     run_b = load_exchange_csv(run_b_dir / EXCHANGE_NAME) if use_b else None
     params = controller_parameters(system) if system is not None else None
     return run_checks(run_a, run_b, params=params)

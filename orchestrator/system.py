@@ -24,6 +24,7 @@ the same shape (:func:`system_from_dict`), so that a built-in default system can
     to = "controller.q1"
     factor = -1.0                     # optional: y = factor * x + offset, in the source's unit
     offset = 0.0                      # (before any unit conversion; see orchestrator.units)
+    suppress_unit_conversion = false  # optional: true = no unit conversion on this connection
     # or: connections = ["plant.q1 -> controller.q1", ...]  (a list may mix both forms)
 
     [record]
@@ -143,6 +144,9 @@ class Connection:
         Explicit linear transformation ``y = factor * x + offset`` applied to the source value in the
         source's unit, before the unit conversion the wiring check derives (:mod:`orchestrator.units`).
         Real connections only; the default (1, 0) passes the value unchanged.
+    suppress_unit_conversion
+        Do not convert units on this connection (SSP's ``suppressUnitConversion``): the explicit
+        transformation is then the whole map, e.g. one that already includes the conversion.
     """
 
     source: str
@@ -151,6 +155,7 @@ class Connection:
     target_var: str
     factor: float = 1.0
     offset: float = 0.0
+    suppress_unit_conversion: bool = False
 
     @property
     def transformed(self) -> bool:
@@ -162,14 +167,17 @@ class Connection:
 
     def to_data(self) -> str | dict[str, Any]:
         """The TOML form: the string for a plain connection, else a table with factor and offset."""
-        if not self.transformed:
+        if not self.transformed and not self.suppress_unit_conversion:
             return str(self)
-        return {
+        table: dict[str, Any] = {
             "from": f"{self.source}.{self.source_var}",
             "to": f"{self.target}.{self.target_var}",
             "factor": self.factor,
             "offset": self.offset,
         }
+        if self.suppress_unit_conversion:
+            table["suppress_unit_conversion"] = True
+        return table
 
 
 @dataclass(frozen=True)
@@ -347,7 +355,7 @@ def _connections(raw: Any) -> Iterable[Connection]:
                 raise SystemDescriptionError(f"{key} must look like 'a.x -> b.u', got {item!r}")
             src, dst = parts
         elif isinstance(item, Mapping):
-            _check_keys(item, {"from", "to", "factor", "offset"}, key + ".")
+            _check_keys(item, {"from", "to", "factor", "offset", "suppress_unit_conversion"}, key + ".")
             if "from" not in item or "to" not in item:
                 raise SystemDescriptionError(f"{key} needs both 'from' and 'to'")
             src, dst = item["from"], item["to"]
@@ -357,6 +365,11 @@ def _connections(raw: Any) -> Iterable[Connection]:
                 raise SystemDescriptionError(
                     f"{key}.factor must be non-zero (a zero factor would disconnect the signal), got 0"
                 )
+            suppress = item.get("suppress_unit_conversion", False)
+            if not isinstance(suppress, bool):
+                raise SystemDescriptionError(
+                    f"{key}.suppress_unit_conversion must be true or false, got {suppress!r}"
+                )
         else:
             raise SystemDescriptionError(f"{key} must be a string or a table, got {type(item).__name__}")
         s_inst, s_var = _split_ref(src, key + ".from")
@@ -364,7 +377,7 @@ def _connections(raw: Any) -> Iterable[Connection]:
         if isinstance(item, str):
             yield Connection(s_inst, s_var, d_inst, d_var)
         else:
-            yield Connection(s_inst, s_var, d_inst, d_var, factor, offset)
+            yield Connection(s_inst, s_var, d_inst, d_var, factor, offset, suppress)
 
 
 def _split_ref(ref: Any, key: str) -> tuple[str, str]:

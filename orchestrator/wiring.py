@@ -169,9 +169,13 @@ def resolve(system: System, slaves: Mapping[str, Slave]) -> Wiring:
             except UnitConversionError as exc:  # a Connection built in code, not form-checked
                 found, level, message = None, "error", f"transformation: {exc}"
             else:
-                found, level, message = connection_transform(
-                    sv.unit, sv.base_unit, dv.unit, dv.base_unit, explicit
-                )
+                if conn.suppress_unit_conversion:
+                    found, level = explicit, "note" if (sv.unit != dv.unit or not explicit.identity) else ""
+                    message = f"no unit conversion (suppressed), '{sv.unit}' -> '{dv.unit}': {explicit}"
+                else:
+                    found, level, message = connection_transform(
+                        sv.unit, sv.base_unit, dv.unit, dv.base_unit, explicit
+                    )
             if found is None:
                 problems.append(f"{what}: {message}")
                 ok = False
