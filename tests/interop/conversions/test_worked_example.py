@@ -1,0 +1,96 @@
+"""The worked example of issue 13, end to end: a plant from another implementation (ArmSim, plain C, its
+own names, pressures in bar, angles in degrees, stiffness in N.m/deg, the elbow counted clockwise) runs
+the default study through renames, unit conversions and a ``factor = -1``, and passes AC1-AC10."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.validation import validate_fmu
+
+from orchestrator.contract import check_fmu
+from orchestrator.study import read_exchange, run_scenario, verify
+
+pytestmark = pytest.mark.interop
+
+DEG = 0.017453292519943295  # ArmSim's BaseUnit factor of deg (pi/180 rounded to float64)
+RENAME = {
+    "P1a": "p_shoulder_flexor",
+    "P1b": "p_shoulder_extensor",
+    "P2a": "p_elbow_flexor",
+    "P2b": "p_elbow_extensor",
+    "q1": "shoulder_angle",
+    "q2": "elbow_angle_cw",
+    "q1dot": "shoulder_speed",
+    "q2dot": "elbow_speed_cw",
+    "S1": "shoulder_stiffness",
+    "S2": "elbow_stiffness",
+}
+
+
+def test_armsim_is_a_valid_fmu_whose_units_the_contract_check_converts(armsim_fmu: Path) -> None:
+    assert validate_fmu(str(armsim_fmu)) == []
+    report = check_fmu(armsim_fmu, "plant", RENAME)
+    assert report.ok, report.format()
+    converted = [n for n in report.notes if "converts it on the connection" in n]
+    assert len(converted) == 10, report.format()  # 4 pressures, 4 angles/rates, 2 stiffnesses
+    assert any(n.startswith("P1a (FMU 'p_shoulder_flexor'): unit 'bar' is 100000 x Pa") for n in converted)
+    assert any("('N.m/deg' -> 'N.m/rad': y = 57.2957795131 * x)" in n for n in converted)
+
+
+def test_armsim_is_the_spec_plant_in_other_units(armsim_fmu: Path, plant_fmu: Path) -> None:
+    """Same constant pressures (bar there, Pa here): the same motion, shown in degrees, elbow clockwise."""
+    pressures = {"P1a": 2.0e5, "P1b": 1.5e5, "P2a": 2.2e5, "P2b": 1.0e5}
+    ours = fmpy.simulate_fmu(str(plant_fmu), stop_time=0.5, output_interval=1e-3, start_values=pressures)
+    theirs = fmpy.simulate_fmu(
+        str(armsim_fmu),
+        stop_time=0.5,
+        output_interval=1e-3,
+        start_values={RENAME[k]: v / 1e5 for k, v in pressures.items()},
+    )
+    # two independent implementations of the same RK4 step: equal up to the rounding of their
+    # different operation orders (1e-12 rad over 500 steps; an error in the model would be >= 1e-4)
+    np.testing.assert_allclose(theirs["shoulder_angle"] * DEG, ours["q1"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(-theirs["elbow_angle_cw"] * DEG, ours["q2"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(-theirs["elbow_speed_cw"] * DEG, ours["q2dot"], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(theirs["elbow_stiffness"] / DEG, ours["S2"], rtol=1e-12, atol=0)
+
+
+@pytest.mark.slow
+def test_worked_example_passes_ac1_to_ac10(worked_example, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    run_a = run_scenario(worked_example(), out, "scenario.toml", draw=False)
+    run_b = run_scenario(
+        worked_example("controller.Sd1_switches=0", "controller.Sd2_switches=0"),
+        out / "constant-stiffness",
+        "scenario.toml",
+        draw=False,
+    )
+    assert run_a.error is None and run_b.error is None
+    checks = verify(out)
+    assert [c.id for c in checks] == [f"AC{i}" for i in range(1, 11)]
+    failed = [f"{c.id}: {c.values} ({c.threshold})" for c in checks if not c.passed]
+    assert not failed, failed
+
+    # each side in its own unit: the plant's output in deg (clockwise), the controller's input in rad
+    res = run_a.results
+    assert res.unit("plant.q2") == "deg" and res.unit("controller.q2") == "rad"
+    assert res.unit("plant.P1a") == "bar" and res.unit("controller.P1a") == "Pa"
+    # the master computes factor * x + 0.0 in float64: exactly these products
+    np.testing.assert_array_equal(res["controller.q2"], res["plant.q2"] * -DEG)
+    np.testing.assert_array_equal(res["plant.P1a"], res["controller.P1a"] * 1e-5)
+    units = json.loads((out / "units.json").read_text())
+    assert units["conversions"]["controller.q2"] == {
+        "unit": "rad", "from": "plant.q2", "from_unit": "deg", "factor": -DEG, "offset": 0.0
+    }  # fmt: skip
+    assert units["conversions"]["plant.P2b"]["factor"] == 1e-5
+    # the exchange format stays SI: q2 counter-clockwise in rad, pressures in Pa
+    exchange = read_exchange(out)
+    np.testing.assert_array_equal(exchange["q2"], res["controller.q2"])
+    np.testing.assert_array_equal(exchange["P1a"], res["controller.P1a"])
+    meta = json.loads((out / "metadata.json").read_text())
+    assert len(meta["conversions"]) == 10
