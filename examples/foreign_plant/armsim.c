@@ -6,8 +6,9 @@
  * plant/.
  *
  * State x = (q1, q2, q1dot, q2dot) in SI, counter-clockwise (SPEC S2.1); the outputs convert on the
- * way out. The pressures are latched at exitInitializationMode and at the start of every doStep, and
- * held over the step (SPEC S3.7); they are clipped into [0, 6 bar]. RK4 with ceil(h / 1 ms) sub-steps.
+ * way out. The pressures are latched at the start of every doStep and held over the step (SPEC S3.7);
+ * before the first step they follow the inputs (the stiffness at t0 is that of the initial pressures).
+ * They are clipped into [0, 6 bar]. RK4 with ceil(h / 1 ms) sub-steps.
  */
 #define _POSIX_C_SOURCE 200809L /* strdup */
 #include <math.h>
@@ -37,6 +38,7 @@ typedef struct {
     double bar_in[N_IN]; /* inputs as set [bar] */
     double p_held[N_IN]; /* applied pressures [Pa], clipped */
     int failed;
+    int stepped; /* until the first doStep the held pressures follow the inputs (initial values) */
 } Arm;
 
 static void logf_(Arm *a, fmi2Status st, const char *cat, const char *fmt, ...) {
@@ -105,6 +107,7 @@ static void reset_state(Arm *a) {
     memset(a->bar_in, 0, sizeof a->bar_in);
     memset(a->p_held, 0, sizeof a->p_held);
     a->failed = 0;
+    a->stepped = 0;
 }
 
 static void latch(Arm *a) {
@@ -189,6 +192,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
         }
         a->bar_in[vr[i]] = value[i];
     }
+    if (!a->stepped) latch(a); /* S at t0: the stiffness with the initial pressures */
     return fmi2OK;
 }
 
@@ -239,6 +243,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
         }
     }
     latch(a);
+    a->stepped = 1;
     int n = (int)ceil(h / H_MAX - 1e-9);
     if (n < 1) n = 1;
     for (int i = 0; i < n; i++) rk4(a->x, a->p_held, h / n);

@@ -92,10 +92,12 @@ def model_description() -> bytes:
     structure = ET.SubElement(root, "ModelStructure")
     outputs = ET.SubElement(structure, "Outputs")
     initial = ET.SubElement(structure, "InitialUnknowns")
-    for index, (_, causality, _, _) in enumerate(VARIABLES, start=1):
+    for index, (name, causality, _, _) in enumerate(VARIABLES, start=1):
         if causality == "output":
             ET.SubElement(outputs, "Unknown", index=str(index), dependencies="")
-            ET.SubElement(initial, "Unknown", index=str(index), dependencies="")
+            # before the first step the stiffness follows its joint's pressure inputs (1-2 or 3-4)
+            initial_deps = {"shoulder_stiffness": "1 2", "elbow_stiffness": "3 4"}.get(name, "")
+            ET.SubElement(initial, "Unknown", index=str(index), dependencies=initial_deps)
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
