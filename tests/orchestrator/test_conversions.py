@@ -99,9 +99,12 @@ def test_a_conversion_and_its_inverse_compose_to_identity(su, sb, du, db, factor
     forward, _, _ = connection_transform(su, sb, du, db)
     back, _, _ = connection_transform(du, db, su, sb)
     round_trip = forward.then(back)
-    # two roundings per coefficient: within 4 ulp of 1 and within 4 ulp of the offsets' scale of 0
-    assert round_trip.factor == pytest.approx(1.0, rel=4 * 2.2e-16)
-    assert round_trip.offset == pytest.approx(0.0, abs=4 * 2.2e-16 * max(1.0, abs(offset)) * 300)
+    # each coefficient is rounded once per direction and once more when composed: the factor within
+    # 4 ulp of 1, the offset within 4 ulp of the largest offset term involved
+    eps = 2.2e-16
+    assert round_trip.factor == pytest.approx(1.0, rel=4 * eps)
+    scale = max(1.0, abs(forward.offset), abs(back.offset))
+    assert round_trip.offset == pytest.approx(0.0, abs=4 * eps * scale)
 
 
 def test_an_explicit_transformation_acts_in_the_source_unit_before_the_conversion() -> None:
