@@ -17,6 +17,7 @@ from orchestrator.study import read_exchange, run_scenario, verify
 
 pytestmark = pytest.mark.interop
 
+EXAMPLE = Path(__file__).resolve().parents[3] / "examples" / "foreign_plant"
 DEG = 0.017453292519943295  # ArmSim's BaseUnit factor of deg (pi/180 rounded to float64)
 RENAME = {
     "P1a": "p_shoulder_flexor",
@@ -94,3 +95,34 @@ def test_worked_example_passes_ac1_to_ac10(worked_example, tmp_path: Path) -> No
     np.testing.assert_array_equal(exchange["P1a"], res["controller.P1a"])
     meta = json.loads((out / "metadata.json").read_text())
     assert len(meta["conversions"]) == 10
+
+
+def test_the_commands_show_the_conversions(
+    armsim_fmu: Path, controller_fmu: Path, tmp_path: Path, capsys
+) -> None:
+    from orchestrator.cli import main
+
+    text = (EXAMPLE / "scenario.toml").read_text(encoding="utf-8")
+    text = text.replace('fmu = "ArmSim.fmu"', f'fmu = "{armsim_fmu}"')
+    text = text.replace('"{fmus}/SoftArmController.fmu"', f'"{controller_fmu}"')
+    scenario = tmp_path / "scenario.toml"
+    scenario.write_text(text, encoding="utf-8")
+
+    renames = [f"--rename={k}={v}" for k, v in RENAME.items()]
+    assert main(["check", str(armsim_fmu), "--role", "plant", *renames]) == 0
+    out = capsys.readouterr().out
+    assert "0 error(s), 4 warning(s), 10 note(s)" in out
+    assert "note: q2 (FMU 'elbow_angle_cw'): unit 'deg' is 0.0174533 x rad" in out
+
+    assert main(["run", str(scenario), "--out", str(tmp_path / "run"), "--set", "experiment.stop=0.01",
+                 "--no-figures"]) == 0  # fmt: skip
+    err = capsys.readouterr().err
+    assert "10 connection(s) converted:" in err
+    assert "plant.q2 [deg] -> controller.q2 [rad]: y = -0.0174532925199 * x" in err
+    assert "controller.P1a [Pa] -> plant.P1a [bar]: y = 1e-05 * x" in err
+
+    assert main(["export-ssp", str(scenario), str(tmp_path / "x.ssp")]) == 0
+    err = capsys.readouterr().err
+    assert "warning: 10 connection(s) convert units or transform values" in err
+    assert "fmpy.ssp.simulate_ssp ignores it" in err
+    assert "  plant.q2 -> controller.q2: y = -0.0174532925199 * x" in err
