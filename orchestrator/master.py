@@ -40,6 +40,11 @@ before-step instance that depends on its inputs (e.g. a plant's stiffness "with 
 applied") therefore shows the inputs of step k-1 in the row at t_k. At t_0 it shows the inputs set
 during initialisation (see ``_Run._initialize``).
 
+Connections that convert units or carry a ``factor``/``offset`` (:mod:`orchestrator.units`) apply
+``u = factor * y + offset`` where the inputs are set from the outputs, as one multiply (and add) on
+each instance's input array; an instance whose inputs are all plain copies pays nothing. A recorded
+input is the converted value, in the input's unit; its source output stays in the source's unit.
+
 Rows are recorded at k = 0, n, 2n, ... and always at k = N (n = ``record_every``). A row is kept only once
 its step has completed: after a failure in step k the rows before t_k are kept.
 
@@ -269,7 +274,7 @@ class _Run:
         # unit conversions and transformations: (factors, offsets) arrays per instance, None when all of
         # its inputs are plain copies (the default loop), so the hot path pays nothing for them
         self.convert = [
-            (np.array([f for f, _ in m]), np.array([o for _, o in m]))
+            (np.array([f for f, _ in m]), np.array([o for _, o in m]) if any(o for _, o in m) else None)
             if any(f != 1.0 or o != 0.0 for f, o in m)
             else None
             for m in maps
@@ -491,11 +496,13 @@ class _Run:
         return data
 
 
-def _convert(u: np.ndarray, conv: tuple[np.ndarray, np.ndarray]) -> None:
-    """Apply ``u = factor * u + offset`` in place (the connections' unit conversions, SI-exact copies
-    stay exact: an identity entry computes ``x * 1.0 + 0.0``)."""
+def _convert(u: np.ndarray, conv: tuple[np.ndarray, np.ndarray | None]) -> None:
+    """Apply ``u = factor * u + offset`` in place (the connections' unit conversions; offsets None when
+    all are 0, the usual case). An identity entry in a converted group computes ``x * 1.0 (+ 0.0)``,
+    which is ``x`` for every finite x."""
     np.multiply(u, conv[0], out=u)
-    np.add(u, conv[1], out=u)
+    if conv[1] is not None:
+        np.add(u, conv[1], out=u)
 
 
 def _warnings(slave: Slave) -> list[str]:
