@@ -65,6 +65,7 @@ __all__ = [
     "SOFTARM_ANNOTATION",
     "SSD_NAME",
     "SSPError",
+    "connection_map",
     "export_ssp",
     "load_ssp",
 ]
