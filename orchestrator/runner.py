@@ -304,6 +304,7 @@ def child_main() -> int:
             "stepping_wall_time_s": results.wall_time,
             "files": [p.name for p in files],
             "messages": list(results.messages),
+            "conversions": [dict(c) for c in results.conversions],
             "error_text": "; then ".join(str(e) for e in (error, meta.get("write_error")) if e is not None)
             or (meta.get("error") or {}).get("message"),
             "error_log": [str(m) for m in error.log] if error is not None else [],
@@ -518,7 +519,7 @@ def _print_reports(
     say: Callable[[str], None],
 ) -> int:
     """The lines the CLI prints after each run (in start order); returns 1 if one failed, else 0."""
-    from orchestrator.cli import _print_messages
+    from orchestrator.cli import _print_conversions, _print_messages
 
     status = 0
     for run in reversed(runs):
@@ -531,6 +532,7 @@ def _print_reports(
         if rows is not None:
             wall = report.get("stepping_wall_time_s") or 0.0
             say(f"  {rows} rows, stepping {wall:.2f} s wall; wrote {', '.join(files)}")
+        _print_conversions(report.get("conversions") or ())
         shown = set(report.get("error_log") or ())
         _print_messages([m for m in report["messages"] if m not in shown], out / run.rel)
         if report["status"] != "ok":
