@@ -8,7 +8,9 @@ the window its index belongs to.
 from __future__ import annotations
 
 import csv
+import io
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,6 +18,7 @@ import numpy as np
 
 from controller.parameters import ControllerParameters, true_pi_new
 from orchestrator.direct import EXCHANGE_COLUMNS
+from orchestrator.errors import AcceptanceError
 
 __all__ = [
     "AcceptanceError",
@@ -26,10 +29,6 @@ __all__ = [
 ]
 
 _BAR = 1e5  # Pa per bar
-
-
-class AcceptanceError(ValueError):
-    """Malformed exchange data or inconsistent check arguments."""
 
 
 @dataclass(frozen=True)
@@ -83,7 +82,17 @@ def load_exchange_csv(path: str | Path) -> np.ndarray:
     ------
     AcceptanceError
         Missing columns, non-numeric or non-finite entries, no rows.
+
+    Notes
+    -----
+    A file softarm wrote is read from its binary copy (``exchange.npz``) while the CSV holds the bytes
+    the copy was made from (:func:`orchestrator.results.read_binary_copy`); any other file is parsed.
     """
+    from orchestrator.results import read_binary_copy
+
+    copy = read_binary_copy(path)
+    if copy is not None and copy.shape[1] == len(EXCHANGE_COLUMNS):
+        return _checked(copy, path)
     with Path(path).open(newline="") as fh:
         reader = csv.reader(fh)
         try:
@@ -94,20 +103,48 @@ def load_exchange_csv(path: str | Path) -> np.ndarray:
         if missing:
             raise AcceptanceError(f"{path}: missing exchange columns {missing}")
         idx = [header.index(c) for c in EXCHANGE_COLUMNS]
+        body = fh.read()
+    rows = _parse_rows_fast(body, len(header), idx)
+    if rows is None:  # not the plain layout softarm writes: parse row by row, naming a bad line
         rows = []
-        for line_no, row in enumerate(reader, start=2):
+        for line_no, row in enumerate(csv.reader(io.StringIO(body, newline="")), start=2):
             if not row:
                 continue
             try:
                 rows.append([float(row[i]) for i in idx])
             except (ValueError, IndexError):
                 raise AcceptanceError(f"{path}:{line_no}: non-numeric or short row") from None
-    if not rows:
+    return _checked(np.array(rows, dtype=float).reshape(-1, len(EXCHANGE_COLUMNS)), path)
+
+
+def _checked(data: np.ndarray, path: str | Path) -> np.ndarray:
+    """``data`` if it has rows and every value is finite."""
+    if len(data) == 0:
         raise AcceptanceError(f"{path}: no data rows")
-    data = np.array(rows)
     if not np.all(np.isfinite(data)):
         raise AcceptanceError(f"{path}: non-finite values")
     return data
+
+
+def _parse_rows_fast(body: str, width: int, idx: list[int]) -> np.ndarray | None:
+    """The rows of ``body`` (CSV text after the header) parsed by numpy's C reader, or None.
+
+    Only for the plain layout: every non-empty line holds exactly ``width`` unquoted fields. Anything
+    else (quotes, short or long rows, a field ``float`` accepts but numpy does not) makes numpy's
+    reader fail and returns None; the caller's row-by-row parser then decides, so both give the same
+    values and the same errors.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # numpy's "input contained no data"
+        try:
+            table = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, dtype=float, comments=None)
+        except ValueError:
+            return None
+    if table.size == 0:
+        return None
+    if table.shape[1] != width:
+        return None
+    return table[:, idx]
 
 
 def _col(data: np.ndarray, *names: str) -> np.ndarray:

@@ -11,7 +11,7 @@ The result is in the exchange format of SPEC S10.2 (:data:`EXCHANGE_COLUMNS`), p
 
 from __future__ import annotations
 
-import csv
+import hashlib
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -34,6 +34,9 @@ __all__ = [
     "run_direct",
     "write_exchange_csv",
 ]
+
+#: row terminator of exchange.csv: csv.writer's default, which wrote the file before
+_CSV_NEWLINE = "\r\n"
 
 EXCHANGE_COLUMNS: tuple[str, ...] = (
     "t", "q1", "q2", "q1dot", "q2dot", "q1d", "q2d", "S1", "S2", "Sd1", "Sd2",
@@ -178,6 +181,9 @@ def write_exchange_csv(path: str | Path, exchange: np.ndarray) -> Path:
     """Write exchange-format rows to CSV (SPEC S10.2): header row, one row per ``t_k``.
 
     Values are written with ``repr`` precision (17 significant digits), so reading them back is exact.
+    The bytes equal those of ``csv.writer`` writing ``repr(float(v))`` per value (CRLF row ends), the
+    writer before, made in blocks by :func:`orchestrator.results.format_rows`. A binary copy,
+    ``<stem>.npz``, is written beside it for fast reading (:func:`orchestrator.results.write_binary_copy`).
 
     Parameters
     ----------
@@ -201,9 +207,15 @@ def write_exchange_csv(path: str | Path, exchange: np.ndarray) -> Path:
         raise DirectLoopError(
             f"exchange array has shape {data.shape}, expected (rows, {len(EXCHANGE_COLUMNS)})"
         )
+    from orchestrator.results import format_rows, write_binary_copy
+
     out = Path(path)
-    with out.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(EXCHANGE_COLUMNS)
-        w.writerows([repr(float(v)) for v in row] for row in data)
+    digest = hashlib.sha256()
+    with out.open("wb") as fh:
+        header = ",".join(EXCHANGE_COLUMNS) + _CSV_NEWLINE  # plain names: csv.writer quoted none
+        for text in (header, *format_rows(data, "repr", newline=_CSV_NEWLINE)):
+            chunk = text.encode("ascii")  # names and float reprs are ASCII
+            fh.write(chunk)
+            digest.update(chunk)
+    write_binary_copy(out, data, digest.hexdigest())
     return out

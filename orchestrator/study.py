@@ -13,19 +13,18 @@ import json
 import os
 import platform
 import sys
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from orchestrator.errors import OrchestratorError, SimulationError
-from orchestrator.results import CSV_NAME, UNITS_NAME, Results, write_results
+from orchestrator.results import CSV_NAME, UNITS_NAME, Results
 from orchestrator.system import System, load_system, system_to_dict
+
+if TYPE_CHECKING:
+    import numpy as np  # imported where used: `softarm --help` and `verify` start without it
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 DEFAULT_SCENARIO = "default"
@@ -77,6 +76,7 @@ RUN_FILES = (
     CSV_NAME,
     UNITS_NAME,
     EXCHANGE_NAME,
+    "exchange.npz",  # binary copy of exchange.csv, for fast reading (orchestrator.results)
     METADATA_NAME,
     *FIGURE_NAMES,
     *(c.figure[0] for c in COMPANIONS.values()),
@@ -188,19 +188,27 @@ def exchange_from_results(results: Results, system: System) -> np.ndarray:
     from plant.actuator import pair_stiffness
 
     sources = {"t": "time"}
-    sources |= {n: f"{PLANT}.{n}" for n in ("q1", "q2", "q1dot", "q2dot")}
+    # the joint state as the controller received it: in SI even when the plant's own outputs are in
+    # other units or directions (connections that convert); the same values otherwise (a connected
+    # input equals its source output in every row)
+    sources |= {
+        n: f"{CONTROLLER}.{n}" if f"{CONTROLLER}.{n}" in results.columns else f"{PLANT}.{n}"
+        for n in ("q1", "q2", "q1dot", "q2dot")
+    }
     sources |= {n: f"{CONTROLLER}.{n}" for n in ("q1d", "q2d", "Sd1", "Sd2", "P1a", "P1b", "P2a", "P2b")}
     sources |= {f"pihat{j}": f"{CONTROLLER}.pihat{j}" for j in range(1, 9)}
     missing = sorted(v for v in sources.values() if v != "time" and v not in results.columns)
     if missing:
         raise StudyError(f"the run did not record {missing}, which the exchange format needs")
+    import numpy as np
+
     out = np.empty((len(results), len(EXCHANGE_COLUMNS)))
     for j, name in enumerate(EXCHANGE_COLUMNS):
         if name in sources:
             out[:, j] = results[sources[name]] if name != "t" else results.time
     arm = plant_parameters(system)
     for i, muscle in ((1, arm.joint1), (2, arm.joint2)):
-        qi, pa, pb = results[f"{PLANT}.q{i}"], results[f"{CONTROLLER}.P{i}a"], results[f"{CONTROLLER}.P{i}b"]
+        qi, pa, pb = results[sources[f"q{i}"]], results[f"{CONTROLLER}.P{i}a"], results[f"{CONTROLLER}.P{i}b"]
         out[:, EXCHANGE_COLUMNS.index(f"S{i}")] = [
             pair_stiffness(float(a), float(b), float(c), muscle) for a, b, c in zip(qi, pa, pb, strict=True)
         ]
@@ -241,28 +249,16 @@ def run_scenario(
     """Run ``system`` with the master and write every result file into ``out_dir``.
 
     A run that stops early still writes the rows it has (and says why in ``metadata.json``); the
-    error is returned in the outcome rather than raised.
+    error is returned in the outcome rather than raised. This writes into ``out_dir`` itself (metadata.json
+    first, saying "running", and last); ``softarm run`` instead runs :func:`orchestrator.runner.execute_run`
+    in child processes, in a staging folder that replaces the target only when complete.
     """
-    from orchestrator.master import simulate
+    from orchestrator.runner import execute_run
 
     prepare_output_folder(out_dir)
-    started = time.perf_counter()
-    results = simulate(system, progress=progress, progress_every=200, raise_on_error=False)
-    wall = time.perf_counter() - started
-    files = [write_results(results, out_dir), out_dir / UNITS_NAME]
-    exchange_error = None
-    if {PLANT, CONTROLLER} <= set(system.names) and len(results):
-        try:
-            from orchestrator.direct import write_exchange_csv
-
-            files.append(write_exchange_csv(out_dir / EXCHANGE_NAME, exchange_from_results(results, system)))
-        except StudyError as exc:  # e.g. a swapped-in controller without the diagnostics
-            exchange_error = str(exc)
-    meta = run_metadata(system, label, results, wall, exchange_error)
-    (out_dir / METADATA_NAME).write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
-    files.append(out_dir / METADATA_NAME)
-    if draw and (out_dir / EXCHANGE_NAME).is_file():
-        files.extend(draw_figures(out_dir))
+    results, files, _ = execute_run(
+        system, out_dir, label, draw=draw, progress=progress, figures=lambda d, _ex: draw_figures(d)
+    )
     return RunOutcome(out_dir, results, tuple(files), results.error)
 
 
@@ -355,6 +351,7 @@ def run_metadata(
         "rows": len(results),
         "last_row_time": float(results.data[-1, 0]) if len(results) else None,
         "messages": list(results.messages),
+        "conversions": list(results.conversions),
         "algorithm": system.experiment.algorithm,
         "step": system.experiment.step,
         "start": system.experiment.start,
@@ -415,6 +412,8 @@ def unconnected_inputs(system: System) -> dict[str, dict[str, str | None]]:
 
 def versions() -> dict[str, str]:
     """Versions of Python, the platform and the packages a run depends on."""
+    from importlib import metadata as importlib_metadata
+
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
     for package in ("softarm", "numpy", "fmpy", "pythonfmu", "matplotlib"):
         try:
@@ -477,7 +476,10 @@ def verify(directory: Path, system: System | None = None) -> list:
         use_b = (run_b_dir / EXCHANGE_NAME).is_file()
     else:
         companion = COMPANIONS.get(str(meta.get("scenario")))
-        use_b = companion is not None and companion.directory == COMPANION_DIR and _finished(run_b_dir)
+        if companion is None:  # a scenario file run with its own run B beside it (e.g. a swapped plant)
+            use_b = _finished(run_b_dir)
+        else:
+            use_b = companion.directory == COMPANION_DIR and _finished(run_b_dir)
     run_b = load_exchange_csv(run_b_dir / EXCHANGE_NAME) if use_b else None
     params = controller_parameters(system) if system is not None else None
     return run_checks(run_a, run_b, params=params)

@@ -5,7 +5,8 @@
  * Fmi2Slave subclass in resources/) through the CPython API, as pythonfmu 0.7's C++ layer does:
  *   - fmi2Instantiate puts resources/ first on sys.path, executes resources/<slavemodule.txt>.py in a
  *     fresh namespace (__name__ = that module name), takes the class named MODEL_IDENTIFIER from it and
- *     calls it with instance_name=, resources=, logger=, visible= (the keywords pythonfmu passes);
+ *     calls it with instance_name=, resources=, logger=, visible= (the keywords pythonfmu passes) and
+ *     exceptions_caught=True (fmus/slave_base.py then raises FmiCallError for a refused call);
  *   - every other call is one Python method call: setup_experiment(start, stop|None, tol|None),
  *     enter/exit_initialization_mode(), do_step(t, h) -> bool, terminate(), get_real(vrs) -> list,
  *     set_real(vrs, values) (the same for integer, boolean, string), _get_fmu_state(), _set_fmu_state(s),
@@ -630,6 +631,10 @@ static int make_instance(Instance *s)
     g_py.Py_DecRef(v);
     v = g_py.PyLong_FromLong(s->visible);
     g_py.PyDict_SetItemString(kw, "visible", v);
+    g_py.Py_DecRef(v);
+    /* tells the slave that an exception is safe here (fmus/slave_base.py: it raises FmiCallError) */
+    v = g_py.PyBool_FromLong(1);
+    g_py.PyDict_SetItemString(kw, "exceptions_caught", v);
     g_py.Py_DecRef(v);
     s->instance = g_py.PyObject_Call(s->cls, args, kw);
     g_py.Py_DecRef(args);
