@@ -46,7 +46,24 @@ class OrchestratorError(Exception):
 
 
 class SystemDescriptionError(OrchestratorError, ValueError):
-    """The system description (TOML, dict or override) is malformed; the message names the key."""
+    """The system description (TOML, dict or override) is malformed; the message names the key.
+
+    Parameters
+    ----------
+    message
+        The message (for several problems: one line each).
+    problems
+        Every problem found, one sentence each; default ``(message,)``.
+    """
+
+    def __init__(self, message: str, problems: Sequence[str] | None = None) -> None:
+        self.problems: tuple[str, ...] = tuple(problems) if problems else (message,)
+        super().__init__(message)
+
+    @classmethod
+    def of(cls, problems: Sequence[str]) -> SystemDescriptionError:
+        """One error listing ``problems`` (one line each)."""
+        return cls("\n".join(problems), problems)
 
 
 class FMULoadError(OrchestratorError):

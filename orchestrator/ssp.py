@@ -37,9 +37,11 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
+import shutil
 import tempfile
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -56,6 +58,7 @@ __all__ = [
     "SSPError",
     "export_ssp",
     "load_ssp",
+    "load_ssp_data",
 ]
 
 SSD_NAME = "SystemStructure.ssd"
@@ -405,6 +408,8 @@ def load_ssp(
     extract_dir: str | Path | None = None,
     step: float | None = None,
     parameter_set: str | None = None,
+    allow_outside: bool = False,
+    overrides: Iterable[str] = (),
 ) -> System:
     """Read an SSP archive (or an unpacked SSP folder) into a :class:`~orchestrator.system.System`.
 
@@ -414,12 +419,19 @@ def load_ssp(
         The ``.ssp`` file, or a folder holding ``SystemStructure.ssd`` and the FMUs.
     extract_dir
         Where the archive's FMUs are unpacked (they must outlive the returned system); default a new
-        temporary folder. Not used for a folder ``path``.
+        temporary folder, which the caller removes (``softarm run`` removes it when the run ends).
+        Not used for a folder ``path``.
     step
         Communication step [s] if the SSD gives none (no OSP fixed-step annotation).
     parameter_set
         Name of the parameter set to apply per component; default :data:`PARAMETER_SET` if present,
         else each component's first set.
+    allow_outside
+        Accept a component ``source`` that names a file outside the archive (an absolute path, or one
+        leading out with ``..``); refused by default.
+    overrides
+        ``instance.name=value`` overrides applied before the form check
+        (:func:`orchestrator.system.override_data`), so they may supply what the SSD lacks.
 
     Returns
     -------
@@ -431,24 +443,119 @@ def load_ssp(
     Raises
     ------
     SSPError
-        Not an SSP, a malformed SSD (the message names the element), a missing FMU, no step size.
+        Not an SSP, too large (:data:`MAX_ARCHIVE_BYTES`, :data:`MAX_MEMBER_BYTES`,
+        :data:`MAX_EXTRACTED_BYTES`), a malformed SSD (the message names the element and value), a
+        missing FMU or one outside the archive, no step size.
     SystemDescriptionError
         The resulting system fails the form check of :func:`orchestrator.system.system_from_dict`.
     """
+    from orchestrator.system import override_data
+
+    data = load_ssp_data(
+        path, extract_dir=extract_dir, step=step, parameter_set=parameter_set, allow_outside=allow_outside
+    )
+    data = override_data(data, overrides)
+    if "stop" not in data["experiment"]:
+        raise SSPError(f"{path}: ssd:DefaultExperiment gives no stopTime")
+    if "step" not in data["experiment"]:
+        raise SSPError(
+            f"{path}: no fixed step (OSP FixedStepAlgorithm annotation); pass load_ssp(..., step=...) "
+            "or --set experiment.step=..."
+        )
+    return system_from_dict(data)
+
+
+#: limits of an archive ``softarm run`` unpacks: the .ssp file, each member, and all members together
+MAX_ARCHIVE_BYTES = 1 << 30
+MAX_MEMBER_BYTES = 512 << 20
+MAX_EXTRACTED_BYTES = 2 << 30
+
+
+def _extract(src: Path, base: Path) -> None:
+    """Unpack ``src`` into ``base`` within the size limits, refusing entries that leave ``base``."""
+    try:
+        size = src.stat().st_size
+    except OSError as exc:
+        raise SSPError(f"{src}: cannot be read: {exc.strerror or exc}") from exc
+    if size > MAX_ARCHIVE_BYTES:
+        raise SSPError(f"{src}: the archive has {size} bytes, more than the limit of {MAX_ARCHIVE_BYTES}")
+    try:
+        with zipfile.ZipFile(src) as archive:
+            infos = archive.infolist()
+            total = 0
+            for info in infos:
+                target = PurePosixPath(info.filename)
+                if target.is_absolute() or ".." in target.parts or "\\" in info.filename:
+                    raise SSPError(f"{src}: unsafe entry {info.filename!r}")
+                if info.file_size > MAX_MEMBER_BYTES:
+                    raise SSPError(
+                        f"{src}: member {info.filename!r} unpacks to {info.file_size} bytes, more than the "
+                        f"limit of {MAX_MEMBER_BYTES} per member"
+                    )
+                total += info.file_size
+            if total > MAX_EXTRACTED_BYTES:
+                raise SSPError(
+                    f"{src}: the members unpack to {total} bytes, more than the limit of "
+                    f"{MAX_EXTRACTED_BYTES}"
+                )
+            base.mkdir(parents=True, exist_ok=True)
+            for info in infos:
+                archive.extract(info, base)  # zipfile reads at most file_size bytes of a member
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, NotImplementedError, EOFError, ValueError) as exc:
+        raise SSPError(f"{src}: a corrupt SSP archive: {exc}") from exc
+    except OSError as exc:
+        raise SSPError(f"{src}: cannot be unpacked into {base}: {exc.strerror or exc}") from exc
+
+
+def _float(text: str | None, where: str) -> float:
+    try:
+        value = float(text)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise SSPError(f"{where}: {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise SSPError(f"{where}: {text!r} is not a finite number")
+    return value
+
+
+def _int(text: str, where: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise SSPError(f"{where}: {text!r} is not an integer") from None
+
+
+def load_ssp_data(
+    path: str | Path,
+    *,
+    extract_dir: str | Path | None = None,
+    step: float | None = None,
+    parameter_set: str | None = None,
+    allow_outside: bool = False,
+) -> dict[str, Any]:
+    """The system of an SSP as an unchecked dict (see :func:`load_ssp`, which checks it)."""
     src = Path(path)
     if src.is_dir():
         base = src
     else:
+        if not src.is_file():
+            raise SSPError(f"{src}: no such file")
         if not zipfile.is_zipfile(src):
             raise SSPError(f"{src}: not an SSP archive (zip)")
-        base = Path(extract_dir) if extract_dir is not None else Path(tempfile.mkdtemp(prefix="softarm_ssp_"))
-        base.mkdir(parents=True, exist_ok=True)
-        with zipfile.ZipFile(src) as archive:
-            for info in archive.infolist():
-                target = PurePosixPath(info.filename)
-                if target.is_absolute() or ".." in target.parts:
-                    raise SSPError(f"{src}: unsafe entry {info.filename!r}")
-            archive.extractall(base)
+        temporary = extract_dir is None
+        base = Path(tempfile.mkdtemp(prefix="softarm_ssp_")) if temporary else Path(extract_dir)
+        try:
+            _extract(src, base)
+            return _ssp_data(src, base, step, parameter_set, allow_outside)
+        except BaseException:
+            if temporary:  # nothing refers to it yet
+                shutil.rmtree(base, ignore_errors=True)
+            raise
+    return _ssp_data(src, base, step, parameter_set, allow_outside)
+
+
+def _ssp_data(
+    src: Path, base: Path, step: float | None, parameter_set: str | None, allow_outside: bool
+) -> dict[str, Any]:
     ssd_path = base / SSD_NAME
     try:
         root = ET.parse(ssd_path).getroot()
@@ -465,9 +572,15 @@ def load_ssp(
         cname = _required(node, "name", f"{src}: ssd:Component")
         where = f"{src}: component '{cname}'"
         source = _required(node, "source", where)
-        fmu = (base / source).resolve()
+        fmu = Path(os.path.normpath(base.absolute() / source))  # an absolute source replaces base
+        inside = fmu.is_relative_to(Path(os.path.normpath(base.absolute())))
+        if not inside and not allow_outside:
+            raise SSPError(
+                f"{where}: source {source!r} is outside the archive ({fmu}); refused unless allowed "
+                "(softarm run --ssp-allow-outside)"
+            )
         if not fmu.is_file():
-            raise SSPError(f"{where}: source {source!r} is not in the archive")
+            raise SSPError(f"{where}: source {source!r} is not {'in the archive' if inside else 'a file'}")
         rename: dict[str, str] = {}
         ours = _annotation(node, SOFTARM_ANNOTATION)
         if ours is not None:
@@ -513,19 +626,20 @@ def load_ssp(
     record: list[str] = []
     if experiment_node is not None:
         if experiment_node.get("startTime") is not None:
-            experiment["start"] = float(experiment_node.get("startTime"))
+            experiment["start"] = _float(experiment_node.get("startTime"), f"{src}: startTime")
         if experiment_node.get("stopTime") is not None:
-            experiment["stop"] = float(experiment_node.get("stopTime"))
+            experiment["stop"] = _float(experiment_node.get("stopTime"), f"{src}: stopTime")
         osp = _annotation(experiment_node, OSP_ANNOTATION)
         fixed = None if osp is None else osp.find(f".//{_tag('osp', 'FixedStepAlgorithm')}")
         if fixed is not None:
-            experiment["step"] = float(_required(fixed, "baseStepSize", f"{src}: osp:FixedStepAlgorithm"))
+            where = f"{src}: osp:FixedStepAlgorithm baseStepSize"
+            experiment["step"] = _float(_required(fixed, "baseStepSize", where), where)
         ours = _annotation(experiment_node, SOFTARM_ANNOTATION)
         if ours is not None:
             node = ours.find(_tag("softarm", "Experiment"))
             if node is not None:
                 experiment["algorithm"] = node.get("algorithm", "gauss-seidel")
-                experiment["record_every"] = int(node.get("recordEvery", "1"))
+                experiment["record_every"] = _int(node.get("recordEvery", "1"), f"{src}: recordEvery")
                 experiment["final_row"] = node.get("finalRow", "step")
                 if node.get("order"):
                     experiment["order"] = node.get("order", "").split()
@@ -535,13 +649,7 @@ def load_ssp(
             ]
     if step is not None:
         experiment.setdefault("step", float(step))
-    if "stop" not in experiment:
-        raise SSPError(f"{src}: ssd:DefaultExperiment gives no stopTime")
-    if "step" not in experiment:
-        raise SSPError(
-            f"{src}: no fixed step (OSP FixedStepAlgorithm annotation); pass load_ssp(..., step=...)"
-        )
     data: dict[str, Any] = {"experiment": experiment, "components": components, "connections": connections}
     if record:
         data["record"] = {"variables": record}
-    return system_from_dict(data)
+    return data

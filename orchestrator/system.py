@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import re
 import tomllib
 from collections.abc import Iterable, Mapping
@@ -55,6 +56,7 @@ __all__ = [
     "apply_overrides",
     "load_system",
     "loads_system",
+    "override_data",
     "parse_value",
     "replace_fmu",
     "system_from_dict",
@@ -180,11 +182,24 @@ def load_system(path: str | Path, placeholders: Mapping[str, str | Path] | None 
         Values for ``{name}`` placeholders in FMU paths, e.g. ``{"fmus": "/abs/fmus"}``.
     """
     path = Path(path)
+    text = read_system_text(path)
+    base_dir = Path(os.path.abspath(path)).parent  # not resolve(): a symlink loop raises RuntimeError there
+    return loads_system(text, base_dir=base_dir, placeholders=placeholders, source=str(path))
+
+
+def read_system_text(path: Path) -> str:
+    """The text of a system file; an unreadable or non-UTF-8 file raises a one-line error naming it."""
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except OSError as exc:
-        raise SystemDescriptionError(f"cannot read system file {path}: {exc}") from exc
-    return loads_system(text, base_dir=path.resolve().parent, placeholders=placeholders, source=str(path))
+        raise SystemDescriptionError(f"cannot read system file {path}: {exc.strerror or exc}") from exc
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SystemDescriptionError(
+            f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}); "
+            "TOML files are UTF-8"
+        ) from exc
 
 
 def loads_system(
@@ -197,7 +212,7 @@ def loads_system(
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SystemDescriptionError(f"{source}: invalid TOML: {exc}") from exc
+        raise SystemDescriptionError(f"{source}: invalid TOML: {_one_line(str(exc))}") from exc
     return system_from_dict(data, base_dir=base_dir, placeholders=placeholders)
 
 
@@ -218,17 +233,46 @@ def system_from_dict(
     placeholders
         Values for ``{name}`` placeholders in FMU paths.
     """
-    _check_keys(data, {"experiment", "components", "connections", "record"}, "")
-    experiment = _experiment(_table(data, "experiment", required=True))
-    comp_table = _table(data, "components", required=True)
-    if not comp_table:
-        raise SystemDescriptionError("components must define at least one component")
+    # every section is checked even when an earlier one fails: all problems are reported at once
+    problems: list[str] = []
+
+    def checked(fn: Any, *args: Any) -> Any:
+        try:
+            return fn(*args)
+        except SystemDescriptionError as exc:
+            problems.extend(exc.problems)
+            return None
+
+    if not isinstance(data, Mapping):
+        raise SystemDescriptionError(f"a system description must be a table, got {type(data).__name__}")
+    checked(_check_keys, data, {"experiment", "components", "connections", "record"}, "")
+    experiment = checked(lambda: _experiment(_table(data, "experiment", required=True)))
+    comp_table = checked(lambda: _table(data, "components", required=True)) or {}
+    if "components" in data and isinstance(data["components"], Mapping) and not comp_table:
+        problems.append("components must define at least one component")
     components = tuple(
-        _component(name, _table(comp_table, name, prefix="components."), base_dir, placeholders or {})
+        c
         for name in comp_table
+        if (
+            c := checked(
+                lambda n=name: _component(
+                    n, _table(comp_table, n, prefix="components."), base_dir, placeholders or {}
+                )
+            )
+        )
+        is not None
     )
     names = tuple(c.name for c in components)
-    connections = tuple(_connections(data.get("connections", [])))
+    connections = checked(lambda: tuple(_connections(data.get("connections", []))))
+    record = checked(_record, data)
+    if experiment is not None and experiment.order is not None and len(components) == len(comp_table):
+        checked(_check_order, experiment.order, names)
+    if problems:
+        raise SystemDescriptionError.of(problems)
+    return System(experiment, components, connections, record)
+
+
+def _record(data: Mapping[str, Any]) -> tuple[str, ...]:
     record_table = _table(data, "record")
     _check_keys(record_table, {"variables"}, "record.")
     raw_record = record_table.get("variables", "*")
@@ -237,44 +281,54 @@ def system_from_dict(
         raise SystemDescriptionError(
             f"record.variables must be a string or a list of strings, got {raw_record!r}"
         )
-    if experiment.order is not None:
-        _check_order(experiment.order, names)
-    return System(experiment, components, connections, tuple(record))
+    return tuple(record)
 
 
 def _experiment(table: Mapping[str, Any]) -> Experiment:
-    _check_keys(table, {f.name for f in dataclasses.fields(Experiment)}, "experiment.")
-    for key in ("stop", "step"):
-        if key not in table:
-            raise SystemDescriptionError(f"experiment.{key} is required")
-    start = _real(table.get("start", 0.0), "experiment.start")
-    stop = _real(table["stop"], "experiment.stop")
-    step = _real(table["step"], "experiment.step")
-    if step <= 0:
-        raise SystemDescriptionError(f"experiment.step must be > 0, got {step:g}")
-    if stop <= start:
-        raise SystemDescriptionError(f"experiment.stop must be > experiment.start ({start:g}), got {stop:g}")
-    ratio = (stop - start) / step
-    n = round(ratio)
-    if n < 1 or abs(ratio - n) > _STEP_RTOL * max(n, 1):
-        raise SystemDescriptionError(
-            f"experiment.step = {step:g} does not divide stop - start = {stop - start:g} into an integer "
-            f"number of steps ({ratio:.12g}; relative tolerance {_STEP_RTOL:g})"
-        )
+    problems: list[str] = []
+    try:
+        _check_keys(table, {f.name for f in dataclasses.fields(Experiment)}, "experiment.")
+    except SystemDescriptionError as exc:
+        problems.extend(exc.problems)
+    values: dict[str, float] = {}
+    for key, default in (("start", 0.0), ("stop", None), ("step", None)):
+        if key not in table and default is None:
+            problems.append(f"experiment.{key} is required")
+            continue
+        try:
+            values[key] = _real(table.get(key, default), f"experiment.{key}")
+        except SystemDescriptionError as exc:
+            problems.extend(exc.problems)
+    start, stop, step = values.get("start"), values.get("stop"), values.get("step")
+    if step is not None and step <= 0:
+        problems.append(f"experiment.step must be > 0, got {step:g}")
+    if start is not None and stop is not None and stop <= start:
+        problems.append(f"experiment.stop must be > experiment.start ({start:g}), got {stop:g}")
+    elif start is not None and stop is not None and step is not None and step > 0:
+        ratio = (stop - start) / step
+        n = round(ratio) if math.isfinite(ratio) else 0
+        if n < 1 or abs(ratio - n) > _STEP_RTOL * max(n, 1):
+            problems.append(
+                f"experiment.step = {step:g} does not divide stop - start = {stop - start:g} into an "
+                f"integer number of steps ({ratio:.12g}; relative tolerance {_STEP_RTOL:g})"
+            )
     algorithm = table.get("algorithm", "gauss-seidel")
     if algorithm not in ALGORITHMS:
-        raise SystemDescriptionError(f"experiment.algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
+        problems.append(f"experiment.algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
     final_row = table.get("final_row", "step")
     if final_row not in FINAL_ROWS:
-        raise SystemDescriptionError(f"experiment.final_row must be one of {FINAL_ROWS}, got {final_row!r}")
+        problems.append(f"experiment.final_row must be one of {FINAL_ROWS}, got {final_row!r}")
     record_every = table.get("record_every", 1)
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
-        raise SystemDescriptionError(f"experiment.record_every must be an integer >= 1, got {record_every!r}")
+        problems.append(f"experiment.record_every must be an integer >= 1, got {record_every!r}")
     order = table.get("order")
     if order is not None:
         if not isinstance(order, list | tuple) or not all(isinstance(o, str) for o in order):
-            raise SystemDescriptionError(f"experiment.order must be a list of instance names, got {order!r}")
-        order = tuple(order)
+            problems.append(f"experiment.order must be a list of instance names, got {order!r}")
+        else:
+            order = tuple(order)
+    if problems:
+        raise SystemDescriptionError.of(problems)
     return Experiment(stop, step, start, algorithm, order, record_every, final_row)
 
 
@@ -397,25 +451,52 @@ def apply_overrides(system: System, overrides: Iterable[str]) -> System:
     ``instance.name`` sets a parameter of that instance (its existence in the FMU is checked by the
     wiring check). ``experiment.key`` sets an experiment field (``order`` as a comma-separated list).
     """
-    data = system_to_dict(system)
+    return system_from_dict(override_data(system_to_dict(system), overrides))
+
+
+def override_data(data: Mapping[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
+    """Apply ``instance.name=value`` overrides to a system dict *before* it is checked.
+
+    So a key given by an override need not be in the file (``experiment.stop``). The dict is copied
+    (its tables, not the values). Every bad override is reported, in one
+    :class:`SystemDescriptionError`.
+    """
+    out = dict(data)
+    experiment = out.get("experiment", {})
+    out["experiment"] = experiment = dict(experiment) if isinstance(experiment, Mapping) else experiment
+    comps = out.get("components", {})
+    if isinstance(comps, Mapping):
+        out["components"] = comps = {
+            k: ({**v, "parameters": dict(v.get("parameters", {}))} if _is_table_of_parameters(v) else v)
+            for k, v in comps.items()
+        }
+    problems: list[str] = []
     for item in overrides:
         target, eq, raw = item.partition("=")
         inst, dot, name = target.strip().partition(".")
+        inst, name = inst.strip(), name.strip()
         if not eq or not dot or not inst or not name:
-            raise SystemDescriptionError(f"override {item!r} must look like 'instance.name=value'")
-        if inst == "experiment":
+            problems.append(f"override {item!r} must look like 'instance.name=value'")
+        elif inst == "experiment":
             value: Any = parse_value(raw)
             if name == "order":
                 value = [s.strip() for s in raw.split(",") if s.strip()]
             elif name in ("start", "stop", "step") and isinstance(value, int) and not isinstance(value, bool):
                 value = float(value)
-            data["experiment"][name] = value
-        elif inst in data["components"]:
-            data["components"][inst]["parameters"][name] = parse_value(raw)
-        else:
-            hint = did_you_mean(inst, (*system.names, "experiment"))
-            raise SystemDescriptionError(f"override {item!r}: unknown instance '{inst}'{hint}")
-    return system_from_dict(data)
+            if isinstance(experiment, dict):
+                experiment[name] = value
+        elif isinstance(comps, dict) and inst in comps and _is_table_of_parameters(comps[inst]):
+            comps[inst]["parameters"][name] = parse_value(raw)
+        elif isinstance(comps, dict) and inst not in comps:
+            hint = did_you_mean(inst, (*comps, "experiment"))
+            problems.append(f"override {item!r}: unknown instance '{inst}'{hint}")
+    if problems:
+        raise SystemDescriptionError.of(problems)
+    return out
+
+
+def _is_table_of_parameters(value: Any) -> bool:
+    return isinstance(value, Mapping) and isinstance(value.get("parameters", {}), Mapping)
 
 
 def replace_fmu(system: System, instance: str, fmu: str | Path) -> System:
@@ -442,9 +523,15 @@ def _table(
 
 
 def _check_keys(table: Mapping[str, Any], allowed: set[str], prefix: str) -> None:
-    for key in table:
-        if key not in allowed:
-            raise SystemDescriptionError(f"unknown key {prefix}{key}{did_you_mean(key, allowed)}")
+    unknown = [
+        f"unknown key {prefix}{key}{did_you_mean(str(key), allowed)}" for key in table if key not in allowed
+    ]
+    if unknown:
+        raise SystemDescriptionError.of(unknown)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
 
 
 def _real(value: Any, key: str) -> float:
