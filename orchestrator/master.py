@@ -73,7 +73,11 @@ from orchestrator.slaves import FMUSlave, Slave
 from orchestrator.system import System
 from orchestrator.wiring import Wiring, has_feedthrough, resolve
 
-__all__ = ["ProgressCallback", "create_slaves", "simulate"]
+__all__ = ["MAX_ROW_BYTES", "MAX_STEPS", "ProgressCallback", "check_size", "create_slaves", "simulate"]
+
+#: the largest run the master starts: communication steps, and memory for the recorded rows [bytes]
+MAX_STEPS = 10**9
+MAX_ROW_BYTES = 2 << 30
 
 ProgressCallback = Callable[[int, int, float], None]
 """``progress(k, n_steps, t_k)``."""
@@ -138,6 +142,53 @@ def create_slaves(
     if given:
         raise SystemDescriptionError(f"slaves given for unknown instances: {', '.join(sorted(given))}")
     return slaves
+
+
+def recorded_steps(n: int, every: int) -> np.ndarray:
+    """The recorded step indices k = 0, every, 2 every, ... and always N (an array, never a set of all k)."""
+    ks = np.arange(0, n + 1, every, dtype=np.int64)
+    return ks if ks[-1] == n else np.append(ks, np.int64(n))
+
+
+def run_size(system: System, wiring: Wiring) -> tuple[int, int, int]:
+    """``(steps, recorded rows, bytes)`` of a run: an upper bound of the memory its rows take.
+
+    Per row the master keeps the outputs it reads (before and, Gauss-Seidel, after the steps), the
+    inputs it sets and the assembled table: at most ``2 (c + r) + c + 1 + r`` floats for ``c``
+    connections and ``r`` recorded variables.
+    """
+    exp = system.experiment
+    n = exp.n_steps
+    rows = n // exp.record_every + 1 + (1 if n % exp.record_every else 0)
+    c, r = len(wiring.connections), len(wiring.record)
+    floats = (2 if exp.algorithm == "gauss-seidel" else 1) * (c + r) + c + 1 + r
+    return n, rows, rows * floats * 8
+
+
+def check_size(system: System, wiring: Wiring) -> None:
+    """Refuse a run beyond :data:`MAX_STEPS` steps or :data:`MAX_ROW_BYTES` of recorded rows.
+
+    Raises
+    ------
+    SystemDescriptionError
+        Naming the steps or rows, the memory they need, the limit and what to change.
+    """
+    exp = system.experiment
+    span = f"stop - start = {exp.stop - exp.start:g} s at step {exp.step:g} s"
+    n = exp.n_steps
+    if n > MAX_STEPS:
+        raise SystemDescriptionError(
+            f"experiment: {n:.3g} communication steps ({span}), more than the limit of {MAX_STEPS:.0e}; "
+            "shorten the run or lengthen the step"
+        )
+    _, rows, size = run_size(system, wiring)
+    if size > MAX_ROW_BYTES:
+        factor = math.ceil(size / MAX_ROW_BYTES) * exp.record_every
+        raise SystemDescriptionError(
+            f"experiment: {rows} recorded rows ({span}, record_every = {exp.record_every}) need about "
+            f"{size / 2**30:.3g} GiB of memory, more than the limit of {MAX_ROW_BYTES / 2**30:g} GiB; "
+            f"set experiment.record_every >= {factor} or shorten the run"
+        )
 
 
 def simulate(
@@ -256,7 +307,8 @@ class _Run:
         self.columns = ("time", *(p.ref for p in wiring.record))
         self.units = ("s", *(p.variable.unit for p in wiring.record))
         n = exp.n_steps
-        self.recorded_k = np.array(sorted({*range(0, n + 1, exp.record_every), n}))
+        check_size(system, wiring)  # before any buffer is allocated
+        self.recorded_k = recorded_steps(n, exp.record_every)
         # snapshots per recorded row: y before the steps, y after them (Gauss-Seidel), the inputs applied
         rows = len(self.recorded_k)
         self.y_before = np.zeros((rows, self.y.size))
