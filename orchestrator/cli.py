@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -22,9 +25,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return EXIT_USAGE
     try:
-        return args.handler(args)
+        with contextlib.ExitStack() as stack:
+            _ssp_folder(args, stack)
+            return args.handler(args)
     except (OrchestratorError, AcceptanceError) as exc:
-        print(f"softarm {args.command}: {exc}", file=sys.stderr)
+        # one line per problem (a preflight or form check lists every problem it found)
+        for line in getattr(exc, "problems", None) or (str(exc),):
+            print(f"softarm {args.command}: {line}", file=sys.stderr)
         return EXIT_FAILED
     except OSError as exc:  # a path that cannot be read or written: the message names it
         print(f"softarm {args.command}: {exc}", file=sys.stderr)
@@ -32,6 +39,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"softarm {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Exception as exc:  # a defect of softarm: one line, the traceback only on request
+        if os.environ.get("SOFTARM_TRACEBACK"):
+            raise
+        text = " ".join(str(exc).split())
+        print(
+            f"softarm {args.command}: internal error ({type(exc).__name__}: {text}); "
+            "SOFTARM_TRACEBACK=1 shows where",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
+
+
+def _ssp_folder(args: argparse.Namespace, stack: contextlib.ExitStack) -> None:
+    """Where an SSP scenario's FMUs are unpacked: ``--ssp-extract-dir`` (kept), else a temporary
+    folder removed when the command ends, whatever the outcome."""
+    if not str(getattr(args, "scenario", None) or "").endswith(".ssp"):
+        return
+    kept = getattr(args, "ssp_extract_dir", None)
+    if kept is not None:
+        args.ssp_folder = Path(os.path.abspath(kept))
+    else:
+        args.ssp_folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="softarm_ssp_")))
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -76,6 +105,7 @@ def _parser() -> argparse.ArgumentParser:
         "figure; disturbance: the same run without the pulses)",
     )
     p.add_argument("--no-figures", action="store_true", help="write data only")
+    _ssp_options(p)
     p.set_defaults(handler=_run)
 
     p = sub.add_parser("verify", help="compute the acceptance checks AC1-AC10 (SPEC S9) of a result folder")
@@ -105,8 +135,26 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="shipped scenario name or .toml file")
     p.add_argument("out", type=Path, help="the .ssp file to write")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="INSTANCE.PARAM=VALUE")
+    _ssp_options(p)
     p.set_defaults(handler=_export_ssp)
     return parser
+
+
+def _ssp_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--ssp-extract-dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="SSP scenario: unpack its FMUs into DIR and keep them (metadata.json points there); "
+        "default: a temporary folder removed when the run ends",
+    )
+    p.add_argument(
+        "--ssp-allow-outside",
+        action="store_true",
+        help="SSP scenario: accept a component source outside the archive (absolute, or leading out "
+        "with ..); refused by default",
+    )
 
 
 # --------------------------------------------------------------------------------- commands
@@ -120,38 +168,38 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _prepared_system(
-    scenario: str | None, overrides: list[str], plant: Path | None = None, controller: Path | None = None
+    scenario: str | None,
+    overrides: list[str],
+    plant: Path | None = None,
+    controller: Path | None = None,
+    args: argparse.Namespace | None = None,
+    memo: dict | None = None,
 ):
-    from orchestrator.study import default_fmu_dir, load_scenario, stale_fmus
-    from orchestrator.system import apply_overrides, replace_fmu
+    """The checked system (:func:`orchestrator.preflight.prepare_system`): every check, nothing touched."""
+    from orchestrator.preflight import prepare_system
 
-    fmu_dir = default_fmu_dir()
-    system, label = load_scenario(scenario, fmu_dir)
-    for role, path in (("plant", plant), ("controller", controller)):
-        if path is not None:
-            system = replace_fmu(system, role, path.resolve())
-    system = apply_overrides(system, overrides)
-    stale = stale_fmus(system, fmu_dir)
-    if stale:
-        from fmus.build import build_all
-
-        names = ", ".join(p.name for p in stale)
-        print(
-            f"building the FMUs into {fmu_dir} (missing or older than their source: {names})", file=sys.stderr
-        )
-        build_all(fmu_dir)
-    return system, label
+    return prepare_system(
+        scenario,
+        overrides,
+        plant,
+        controller,
+        ssp_dir=getattr(args, "ssp_folder", None),
+        ssp_allow_outside=bool(getattr(args, "ssp_allow_outside", False)),
+        report=lambda line: print(line, file=sys.stderr),
+        memo=memo,
+    )
 
 
 def _run(args: argparse.Namespace) -> int:
     from orchestrator.study import COMPANIONS, prepare_output_folder, run_scenario
 
-    system, label = _prepared_system(args.scenario, args.overrides, args.plant, args.controller)
+    memo: dict = {}  # each FMU file checked once for the run and its companion
+    system, label = _prepared_system(args.scenario, args.overrides, args.plant, args.controller, args, memo)
     runs = [(system, label, args.out)]
     if label in COMPANIONS and not args.no_companion:
         twin = COMPANIONS[label]
         companion, _ = _prepared_system(
-            twin.scenario, [*args.overrides, *twin.overrides], args.plant, args.controller
+            twin.scenario, [*args.overrides, *twin.overrides], args.plant, args.controller, args, memo
         )
         twin_label = (
             twin.scenario if twin.directory == twin.scenario else f"{twin.scenario} ({twin.directory})"
@@ -261,7 +309,7 @@ def _env(args: argparse.Namespace) -> int:
 def _export_ssp(args: argparse.Namespace) -> int:
     from orchestrator.ssp import export_ssp
 
-    system, _ = _prepared_system(args.scenario, args.overrides)
+    system, _ = _prepared_system(args.scenario, args.overrides, args=args)
     path = export_ssp(system, args.out)
     print(f"wrote {path}")
     return EXIT_OK

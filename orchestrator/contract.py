@@ -8,7 +8,7 @@ Real, a non-constant variability and the unit (compared by BaseUnit exponents wh
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -181,7 +181,13 @@ def _report(path: Path, role: str, found: Mapping[str, list[str]]) -> CheckRepor
     return CheckReport(path, role, tuple(found["error"]), tuple(found["warning"]), tuple(found["note"]))
 
 
-def check_fmu(path: str | Path, role: str, rename: Mapping[str, str] | None = None) -> CheckReport:
+def check_fmu(
+    path: str | Path,
+    role: str,
+    rename: Mapping[str, str] | None = None,
+    *,
+    validation: Sequence[str] | None = None,
+) -> CheckReport:
     """Check an FMU against the S12 contract of ``role``, listing every mismatch at once.
 
     Parameters
@@ -192,6 +198,9 @@ def check_fmu(path: str | Path, role: str, rename: Mapping[str, str] | None = No
         ``"plant"`` or ``"controller"``.
     rename
         Contract name -> the FMU's variable name (as ``[components.X.rename]`` of a scenario).
+    validation
+        The problems ``fmpy.validation.validate_fmu`` already reported for this file (it is not run
+        again); None runs it.
 
     Returns
     -------
@@ -222,7 +231,8 @@ def check_fmu(path: str | Path, role: str, rename: Mapping[str, str] | None = No
     if "co-simulation" not in kinds:
         found["error"].append(f"has no co-simulation interface ({' and '.join(kinds) or 'none'})")
     try:
-        found["error"].extend(f"fmpy validation: {p}" for p in validate_fmu(str(path)))
+        problems = validate_fmu(str(path)) if validation is None else validation
+        found["error"].extend(f"fmpy validation: {p}" for p in problems)
         md = read_model_description(str(path), validate=False)
     except Exception as exc:  # fmpy raises plain Exception on unreadable descriptions
         found["error"].append(f"cannot read modelDescription.xml: {exc}")

@@ -454,13 +454,16 @@ def apply_overrides(system: System, overrides: Iterable[str]) -> System:
     return system_from_dict(override_data(system_to_dict(system), overrides))
 
 
-def override_data(data: Mapping[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
+def override_data(
+    data: Mapping[str, Any], overrides: Iterable[str], problems: list[str] | None = None
+) -> dict[str, Any]:
     """Apply ``instance.name=value`` overrides to a system dict *before* it is checked.
 
     So a key given by an override need not be in the file (``experiment.stop``). The dict is copied
-    (its tables, not the values). Every bad override is reported, in one
-    :class:`SystemDescriptionError`.
+    (its tables, not the values). Every bad override is reported: appended to ``problems`` if given
+    (the good ones are applied), else raised in one :class:`SystemDescriptionError`.
     """
+    found: list[str] = []
     out = dict(data)
     experiment = out.get("experiment", {})
     out["experiment"] = experiment = dict(experiment) if isinstance(experiment, Mapping) else experiment
@@ -470,13 +473,12 @@ def override_data(data: Mapping[str, Any], overrides: Iterable[str]) -> dict[str
             k: ({**v, "parameters": dict(v.get("parameters", {}))} if _is_table_of_parameters(v) else v)
             for k, v in comps.items()
         }
-    problems: list[str] = []
     for item in overrides:
         target, eq, raw = item.partition("=")
         inst, dot, name = target.strip().partition(".")
         inst, name = inst.strip(), name.strip()
         if not eq or not dot or not inst or not name:
-            problems.append(f"override {item!r} must look like 'instance.name=value'")
+            found.append(f"override {item!r} must look like 'instance.name=value'")
         elif inst == "experiment":
             value: Any = parse_value(raw)
             if name == "order":
@@ -489,9 +491,11 @@ def override_data(data: Mapping[str, Any], overrides: Iterable[str]) -> dict[str
             comps[inst]["parameters"][name] = parse_value(raw)
         elif isinstance(comps, dict) and inst not in comps:
             hint = did_you_mean(inst, (*comps, "experiment"))
-            problems.append(f"override {item!r}: unknown instance '{inst}'{hint}")
-    if problems:
-        raise SystemDescriptionError.of(problems)
+            found.append(f"override {item!r}: unknown instance '{inst}'{hint}")
+    if found and problems is None:
+        raise SystemDescriptionError.of(found)
+    if problems is not None:
+        problems.extend(found)
     return out
 
 

@@ -1,0 +1,509 @@
+"""Every check of a run before anything is touched (``softarm run``, ``softarm export-ssp``).
+
+:func:`prepare_system` turns the command line (scenario, ``--set`` overrides, ``--plant`` and
+``--controller``) into a checked :class:`~orchestrator.system.System`, or raises one
+:class:`PreflightError` listing every problem it found, one line each, naming the file or value. Nothing
+is written before it returns: not the output folder, and not ``fmus/`` unless every problem found so far
+is none and shipped FMUs are missing or stale (they are then built, and checked like the others).
+
+The checks, in order (each level lists all its problems; a level that needs the previous one's result
+runs only when that one found none):
+
+1. the scenario: found, readable, UTF-8, TOML (or an SSP archive within its limits);
+   ``--set`` applied to the data *before* the form check, so a key given by ``--set`` need not be in
+   the file; the form of every section (all problems at once);
+2. the FMU files: every path exists (a missing one is reported, never built, unless it is one of the
+   shipped FMUs in ``fmus/``); each is a zip whose members pass their CRC check, holds a
+   modelDescription.xml that parses, declares FMI 2.0 co-simulation, passes fmpy's validation, and has a
+   binary for this platform that loads **in a child process** (so a truncated or foreign library
+   cannot take this process down) and exports the FMI 2.0 co-simulation functions;
+3. the roles: an instance called ``plant`` or ``controller`` meets that SPEC S12 contract (type,
+   causality, units, feedthrough), and an FMU of the other role is named as such;
+4. the wiring (:func:`orchestrator.wiring.resolve`, every problem), the communication step against the
+   controller's sample period ``T``, and the size of the run (:func:`orchestrator.master.check_size`).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import tomllib
+import zipfile
+from collections.abc import Callable, Mapping, MutableMapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from orchestrator.errors import OrchestratorError, WiringError
+from orchestrator.system import System
+
+__all__ = ["LOAD_TIMEOUT", "PreflightError", "check_fmu_file", "prepare_system"]
+
+#: seconds a child process may take to load one FMU binary
+LOAD_TIMEOUT = 120.0
+#: the FMI 2.0 co-simulation functions a binary must export
+_FMI2_CS_FUNCTIONS = (
+    "fmi2Instantiate",
+    "fmi2FreeInstance",
+    "fmi2SetupExperiment",
+    "fmi2EnterInitializationMode",
+    "fmi2ExitInitializationMode",
+    "fmi2Terminate",
+    "fmi2GetReal",
+    "fmi2SetReal",
+    "fmi2DoStep",
+)
+# run in a child: unpack the FMU, dlopen its binary, look up the functions (argv: fmu, member, names...)
+_LOAD_SCRIPT = """
+import ctypes, os, sys, tempfile, zipfile
+fmu, member, names = sys.argv[1], sys.argv[2], sys.argv[3:]
+with tempfile.TemporaryDirectory(prefix="softarm_preflight_") as tmp:
+    with zipfile.ZipFile(fmu) as zf:
+        zf.extractall(tmp)
+    try:
+        lib = ctypes.CDLL(os.path.join(tmp, member))
+    except OSError as exc:
+        print(" ".join(str(exc).split()))
+        sys.exit(3)
+    missing = [n for n in names if not hasattr(lib, n)]
+    if missing:
+        print("it does not export " + ", ".join(missing))
+        sys.exit(4)
+"""
+
+
+class PreflightError(OrchestratorError):
+    """What keeps a run from starting: every problem found, one line each.
+
+    Parameters
+    ----------
+    problems
+        One sentence each, naming the file or value concerned.
+    """
+
+    def __init__(self, problems: Sequence[str]) -> None:
+        self.problems: tuple[str, ...] = tuple(problems)
+        super().__init__("\n".join(self.problems))
+
+
+def prepare_system(
+    scenario: str | None,
+    overrides: Sequence[str] = (),
+    plant: Path | None = None,
+    controller: Path | None = None,
+    *,
+    fmu_dir: Path | None = None,
+    ssp_dir: Path | None = None,
+    ssp_allow_outside: bool = False,
+    build: bool = True,
+    report: Callable[[str], None] | None = None,
+    memo: MutableMapping[Any, Any] | None = None,
+) -> tuple[System, str]:
+    """Check everything a run needs and return the checked system and its label.
+
+    Parameters
+    ----------
+    scenario
+        A shipped scenario name, a ``.toml`` file, an ``.ssp`` archive, or None (the default study).
+    overrides
+        ``instance.name=value`` (``--set``), applied before the form check.
+    plant, controller
+        FMUs that replace the scenario's ``plant``/``controller`` instance.
+    fmu_dir
+        The shipped FMUs' folder, substituted for ``{fmus}``; default ``fmus/``.
+    ssp_dir
+        Where an SSP archive is unpacked (the caller removes it, or keeps it on request); default a new
+        temporary folder.
+    ssp_allow_outside
+        Accept SSP component sources outside the archive.
+    build
+        Build the shipped FMUs that are missing or older than their source (else: a problem).
+    report
+        Called with a line for the user (the build); default: nothing.
+    memo
+        A dict shared by the checks of several systems of one command (e.g. a run and its companion),
+        so that each FMU file is checked once.
+
+    Raises
+    ------
+    PreflightError
+        Listing every problem found.
+    """
+    from orchestrator.study import default_fmu_dir
+
+    fmu_dir = default_fmu_dir() if fmu_dir is None else fmu_dir
+    memo = {} if memo is None else memo
+    problems: list[str] = []
+    loaded = _scenario_data(scenario, fmu_dir, overrides, ssp_dir, ssp_allow_outside, problems)
+    if loaded is None:
+        raise PreflightError(problems)
+    data, label, base_dir = loaded
+    swapped: dict[str, str] = {}
+    for role, path in (("plant", plant), ("controller", controller)):
+        if path is not None:
+            _swap(data, role, path, swapped, problems)
+    system = _form(data, overrides, base_dir, fmu_dir, problems)
+    if system is None:
+        raise PreflightError(problems)
+
+    def where(name: str) -> str:
+        return swapped.get(name, f"components.{name}.fmu")
+
+    shipped = _shipped_names()
+    to_build: list[Path] = []
+    existing: list[tuple[str, Path]] = []
+    for comp in system.components:
+        if comp.fmu is None:
+            problems.append(f"components.{comp.name}.fmu is required")
+            continue
+        path = Path(comp.fmu)
+        ours = path.parent == fmu_dir and path.name in shipped
+        problem = _file_problem(path)
+        if problem is not None and not (ours and problem == "no such file"):
+            problems.append(f"{where(comp.name)} {path}: {problem}")
+        elif ours and (problem is not None or _stale(path)):
+            to_build.append(path)
+        else:
+            existing.append((comp.name, path))
+    problems += _check_files([(where(n), p) for n, p in existing], memo)
+    if problems:
+        raise PreflightError(problems)
+    if to_build:
+        if not build:
+            raise PreflightError(
+                [f"{p}: missing or older than its source; run `softarm build`" for p in to_build]
+            )
+        from fmus.build import build_all
+
+        if report is not None:
+            names = ", ".join(sorted({p.name for p in to_build}))
+            report(f"building the FMUs into {fmu_dir} (missing or older than their source: {names})")
+        build_all(fmu_dir)
+        for path in to_build:
+            memo.pop(("file", str(path)), None)
+        problems += _check_files([(where(c.name), Path(c.fmu)) for c in system.components], memo)
+        if problems:
+            raise PreflightError(problems)
+
+    problems += _check_roles(system, where, memo)
+    if not problems:  # the wiring of an FMU in the wrong role would only repeat its contract problems
+        problems += _check_run(system, where)
+    if problems:
+        raise PreflightError(problems)
+    return system, label
+
+
+# ------------------------------------------------------------------------------- 1. the scenario
+def _scenario_data(
+    spec: str | None,
+    fmu_dir: Path,
+    overrides: Sequence[str],
+    ssp_dir: Path | None,
+    allow_outside: bool,
+    problems: list[str],
+) -> tuple[dict[str, Any], str, Path | None] | None:
+    """``(raw data, label, folder relative FMU paths are resolved against)``, or None (problems)."""
+    from orchestrator.errors import SystemDescriptionError
+    from orchestrator.ssp import SSPError, load_ssp_data
+    from orchestrator.study import DEFAULT_SCENARIO, SCENARIO_DIR, scenario_names
+    from orchestrator.system import read_system_text
+
+    name = DEFAULT_SCENARIO if spec is None else str(spec)
+    shipped = scenario_names()
+    path = SCENARIO_DIR / f"{name}.toml" if name in shipped else Path(name)
+    label = name if name in shipped else path.name
+    if path.suffix not in (".toml", ".ssp"):
+        problems.append(
+            f"no scenario {name!r}: give one of {', '.join(shipped)}, a .toml file or an .ssp archive"
+        )
+        return None
+    problem = _file_problem(path, folder_ok=path.suffix == ".ssp")
+    if problem is not None:
+        problems.append(f"scenario {path}: {problem}")
+        return None
+    if path.suffix == ".ssp":
+        try:
+            data = load_ssp_data(path, extract_dir=ssp_dir, allow_outside=allow_outside)
+        except SSPError as exc:
+            problems.append(_one_line(str(exc)))
+            return None
+        experiment = data.get("experiment", {})
+        given = {o.partition("=")[0].strip() for o in overrides}
+        wanted = (("stop", "stopTime of ssd:DefaultExperiment"), ("step", "fixed step (OSP annotation)"))
+        for key, what in wanted:
+            if key not in experiment and f"experiment.{key}" not in given:
+                problems.append(f"{path}: no {what}; give it with --set experiment.{key}=...")
+        return (data, label, None) if not problems else None
+    try:
+        data = tomllib.loads(read_system_text(path))
+    except SystemDescriptionError as exc:
+        problems.append(_one_line(str(exc)))
+        return None
+    except tomllib.TOMLDecodeError as exc:
+        problems.append(f"{path}: invalid TOML: {_one_line(str(exc))}")
+        return None
+    return data, label, Path(os.path.abspath(path)).parent
+
+
+def _swap(data: dict[str, Any], role: str, path: Path, swapped: dict[str, str], problems: list[str]) -> None:
+    comps = data.get("components")
+    if not isinstance(comps, Mapping) or not isinstance(comps.get(role), Mapping):
+        problems.append(f"--{role} {path}: the scenario has no instance '{role}' to replace")
+        return
+    # abspath, not resolve(): a symlink loop must be reported as such below, not raise RuntimeError
+    data["components"] = {**comps, role: {**comps[role], "fmu": os.path.abspath(path)}}
+    swapped[role] = f"--{role}"
+
+
+def _form(
+    data: dict[str, Any],
+    overrides: Sequence[str],
+    base_dir: Path | None,
+    fmu_dir: Path,
+    problems: list[str],
+) -> System | None:
+    from orchestrator.errors import SystemDescriptionError
+    from orchestrator.system import override_data, system_from_dict
+
+    data = override_data(data, overrides, problems)
+    try:
+        system = system_from_dict(data, base_dir=base_dir, placeholders={"fmus": fmu_dir})
+    except SystemDescriptionError as exc:
+        problems.extend(exc.problems)
+        return None
+    return None if problems else system
+
+
+# ------------------------------------------------------------------------------- 2. the FMU files
+def _shipped_names() -> frozenset[str]:
+    from fmus.build import FMUS
+
+    return frozenset(f"{spec.class_name}.fmu" for spec in FMUS)
+
+
+def _stale(path: Path) -> bool:
+    from orchestrator.study import stale_fmus
+
+    return bool(stale_fmus(_one_component(path), path.parent))
+
+
+def _one_component(path: Path) -> System:
+    from orchestrator.system import Component, Experiment
+
+    return System(Experiment(1.0, 1.0), (Component("x", path),))
+
+
+def _file_problem(path: Path, *, folder_ok: bool = False) -> str | None:
+    """Why ``path`` is not a readable file (None: it is)."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return "no such file"
+    except OSError as exc:  # e.g. ELOOP: a symlink loop
+        return exc.strerror or str(exc)
+    except ValueError as exc:  # e.g. a NUL byte in the path
+        return str(exc)
+    import stat
+
+    if stat.S_ISDIR(st.st_mode):
+        return None if folder_ok else "is a folder, not a file"
+    if not os.access(path, os.R_OK):
+        return "cannot be read (permission denied)"
+    return None
+
+
+def check_fmu_file(path: Path, validation: list[str] | None = None) -> tuple[list[str], str | None]:
+    """The problems of one FMU file without loading it, and the archive name of its binary.
+
+    Parameters
+    ----------
+    path
+        The ``.fmu`` file (known to exist).
+    validation
+        Filled with what ``fmpy.validation.validate_fmu`` reports, for the contract check.
+
+    Returns
+    -------
+    tuple
+        ``(problems, binary)``: one sentence each (without the file name), and
+        ``binaries/<platform>/<modelIdentifier><ext>`` when the file is fit to be loaded.
+    """
+    import fmpy
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()
+            names = set(zf.namelist())
+    except zipfile.BadZipFile:
+        return ["not an FMU: not a zip archive"], None
+    except (OSError, EOFError, ValueError, RuntimeError, NotImplementedError, zipfile.LargeZipFile) as exc:
+        return [f"not an FMU: a corrupt zip archive ({_one_line(str(exc))})"], None
+    except Exception as exc:  # zlib.error and other decoder errors of a damaged member
+        return [f"not an FMU: a corrupt zip archive ({type(exc).__name__}: {_one_line(str(exc))})"], None
+    if bad is not None:
+        return [f"not an FMU: member {bad!r} of the zip archive is corrupt (CRC check failed)"], None
+    if "modelDescription.xml" not in names:
+        return ["not an FMU: the zip archive has no modelDescription.xml"], None
+    try:
+        md = fmpy.read_model_description(str(path), validate=False)
+    except Exception as exc:  # fmpy raises plain Exception, lxml XMLSyntaxError, KeyError ...
+        return [f"modelDescription.xml cannot be read: {_one_line(str(exc)) or type(exc).__name__}"], None
+    if md.fmiVersion != "2.0" or md.coSimulation is None:
+        interfaces = (("co-simulation", md.coSimulation), ("model exchange", md.modelExchange))
+        kinds = [k for k, v in interfaces if v]
+        return [
+            f"is an FMI {md.fmiVersion} FMU ({' and '.join(kinds) or 'no interface'}); "
+            "this master runs FMI 2.0 co-simulation FMUs only"
+        ], None
+    problems: list[str] = []
+    try:
+        from fmpy.validation import validate_fmu
+
+        found = [_one_line(str(p)) for p in validate_fmu(str(path))]
+    except Exception as exc:  # fmpy's validation of a malformed description
+        found = [f"cannot be validated: {_one_line(str(exc))}"]
+    problems += [f"fmpy validation: {p}" for p in found]
+    if validation is not None:
+        validation.extend(found)
+    binary = f"binaries/{fmpy.platform}/{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
+    if binary not in names:
+        platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") > 1})
+        has = f"it has binaries for {', '.join(platforms)}" if platforms else "it has no binaries"
+        problems.append(f"has no binary for this platform ({binary}); {has}")
+        return problems, None
+    return problems, None if problems else binary
+
+
+def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, Any]) -> list[str]:
+    """Problems of each FMU file (see :func:`check_fmu_file`), then its binary loaded in a child."""
+    problems: list[str] = []
+    children: list[tuple[str, Path, str, subprocess.Popen[str]]] = []
+    for label, path in items:
+        key = ("file", str(path))
+        if key in memo:
+            problems += [f"{label} {path}: {p}" for p in memo[key]]
+            continue
+        validation: list[str] = []
+        found, binary = check_fmu_file(path, validation)
+        memo[("validation", str(path))] = validation
+        memo[key] = found
+        problems += [f"{label} {path}: {p}" for p in found]
+        if binary is not None:
+            # one child per FMU, all at once: a crash or hang names its FMU
+            child = subprocess.Popen(
+                [sys.executable, "-I", "-c", _LOAD_SCRIPT, str(path), binary, *_FMI2_CS_FUNCTIONS],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                errors="replace",
+            )
+            children.append((label, path, binary, child))
+    for label, path, binary, child in children:
+        try:
+            out, _ = child.communicate(timeout=LOAD_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.communicate()
+            why = f"loading it did not finish within {LOAD_TIMEOUT:g} s"
+        else:
+            why = _load_failure(child.returncode, out)
+        if why is not None:
+            problem = f"its binary {binary} cannot be loaded: {why}"
+            memo[("file", str(path))] = [*memo[("file", str(path))], problem]
+            problems.append(f"{label} {path}: {problem}")
+    return problems
+
+
+def _load_failure(status: int, output: str) -> str | None:
+    if status == 0:
+        return None
+    last = [line for line in output.splitlines() if line.strip()]
+    if status < 0:
+        try:
+            name = signal.Signals(-status).name
+        except ValueError:
+            name = f"signal {-status}"
+        return f"the process that loaded it died of {name}"
+    return last[-1].strip() if last else f"the process that loaded it exited with status {status}"
+
+
+# ------------------------------------------------------------------------------- 3. the roles
+def _check_roles(system: System, where: Callable[[str], str], memo: MutableMapping[Any, Any]) -> list[str]:
+    from orchestrator.contract import ROLES, check_fmu
+
+    problems: list[str] = []
+    for comp in system.components:
+        if comp.name not in ROLES or comp.fmu is None:
+            continue
+        validation = memo.get(("validation", str(comp.fmu)), [])
+        rename = dict(comp.rename)
+        report = check_fmu(comp.fmu, comp.name, rename, validation=validation)
+        errors = [e for e in report.errors if not e.startswith("fmpy validation:")]
+        if not errors:
+            continue
+        label = f"{where(comp.name)} {comp.fmu}"
+        (other,) = (r for r in ROLES if r != comp.name)
+        if check_fmu(comp.fmu, other, validation=validation).ok:
+            problems.append(
+                f"{label} is a {other} FMU (it meets the SPEC S12 {other} contract), not a {comp.name}"
+            )
+            continue
+        problems += [f"{label} does not meet the {comp.name} contract (SPEC S12): {e}" for e in errors]
+    return problems
+
+
+# ------------------------------------------------------------------------------- 4. wiring, step, size
+def _check_run(system: System, where: Callable[[str], str]) -> list[str]:
+    from orchestrator.errors import SystemDescriptionError
+    from orchestrator.master import check_size
+    from orchestrator.slaves import FMUSlave
+    from orchestrator.wiring import resolve
+
+    problems: list[str] = []
+    slaves = {}
+    for comp in system.components:
+        try:  # reads the model description only; nothing is loaded
+            slaves[comp.name] = FMUSlave(comp.fmu, comp.name, validate=False)
+        except Exception as exc:  # checked above; a last guard
+            problems.append(f"{where(comp.name)} {comp.fmu}: {_one_line(str(exc))}")
+    if problems:
+        return problems
+    try:
+        wiring = resolve(system, slaves)
+    except WiringError as exc:
+        return list(exc.problems)
+    problems += _check_sample_period(system, slaves)
+    try:
+        check_size(system, wiring)
+    except SystemDescriptionError as exc:
+        problems.extend(exc.problems)
+    return problems
+
+
+def _check_sample_period(system: System, slaves: Mapping[str, Any]) -> list[str]:
+    """The controller refuses a doStep whose length is not its sample period ``T``."""
+    if "controller" not in system.names:
+        return []
+    comp = system.component("controller")
+    var = slaves["controller"].variables.get(comp.fmu_name("T"))
+    if var is None or var.causality != "parameter" or var.type != "Real":
+        return []
+    given = "T" in comp.parameters
+    period = comp.parameters["T"] if given else var.start
+    if not isinstance(period, int | float) or isinstance(period, bool):
+        return []  # a wrong type is a wiring problem, reported there
+    step = system.experiment.step
+    if abs(step - float(period)) <= 1e-12 * max(abs(step), abs(float(period))):
+        return []
+    source = "set in the scenario" if given else "its default"
+    return [
+        f"experiment.step = {step:g} s differs from the controller's sample period controller.T = "
+        f"{float(period):g} s ({source}); the controller refuses a doStep of another length: set both, "
+        f"e.g. --set experiment.step={step:g} --set controller.T={step:g}"
+    ]
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
