@@ -130,6 +130,30 @@ def prepare_system(
     PreflightError
         Listing every problem found.
     """
+    try:
+        return _prepare(
+            scenario, overrides, plant, controller, fmu_dir, ssp_dir, ssp_allow_outside, build, report, memo
+        )
+    except PreflightError as exc:
+        if ssp_dir is None:
+            raise
+        # an SSP's FMUs are named by their place in the archive, not by the temporary copy's path
+        prefix = f"{Path(os.path.abspath(ssp_dir))}{os.sep}"
+        raise PreflightError([p.replace(prefix, "") for p in exc.problems]) from None
+
+
+def _prepare(
+    scenario: str | None,
+    overrides: Sequence[str],
+    plant: Path | None,
+    controller: Path | None,
+    fmu_dir: Path | None,
+    ssp_dir: Path | None,
+    ssp_allow_outside: bool,
+    build: bool,
+    report: Callable[[str], None] | None,
+    memo: MutableMapping[Any, Any] | None,
+) -> tuple[System, str]:
     from orchestrator.study import default_fmu_dir
 
     fmu_dir = default_fmu_dir() if fmu_dir is None else fmu_dir
@@ -148,7 +172,11 @@ def prepare_system(
         raise PreflightError(problems)
 
     def where(name: str) -> str:
-        return swapped.get(name, f"components.{name}.fmu")
+        if name in swapped:
+            return swapped[name]
+        if scenario is not None and str(scenario).endswith(".ssp"):  # not the unpacked copy's path
+            return f"{scenario}: component '{name}'"
+        return f"components.{name}.fmu"
 
     shipped = _shipped_names()
     to_build: list[Path] = []
