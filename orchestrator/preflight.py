@@ -26,9 +26,11 @@ runs only when that one found none):
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import tomllib
 import zipfile
 from collections.abc import Callable, Mapping, MutableMapping, Sequence
@@ -54,22 +56,22 @@ _FMI2_CS_FUNCTIONS = (
     "fmi2SetReal",
     "fmi2DoStep",
 )
-# run in a child: unpack the FMU, dlopen its binary, look up the functions (argv: fmu, member, names...)
+# run in a child: unpack the FMU into a folder the parent made (and removes, even if the child dies),
+# dlopen its binary, look up the functions (argv: folder, fmu, member, names...)
 _LOAD_SCRIPT = """
-import ctypes, os, sys, tempfile, zipfile
-fmu, member, names = sys.argv[1], sys.argv[2], sys.argv[3:]
-with tempfile.TemporaryDirectory(prefix="softarm_preflight_") as tmp:
-    with zipfile.ZipFile(fmu) as zf:
-        zf.extractall(tmp)
-    try:
-        lib = ctypes.CDLL(os.path.join(tmp, member))
-    except OSError as exc:
-        print(" ".join(str(exc).split()))
-        sys.exit(3)
-    missing = [n for n in names if not hasattr(lib, n)]
-    if missing:
-        print("it does not export " + ", ".join(missing))
-        sys.exit(4)
+import ctypes, os, sys, zipfile
+tmp, fmu, member, names = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
+with zipfile.ZipFile(fmu) as zf:
+    zf.extractall(tmp)
+try:
+    lib = ctypes.CDLL(os.path.join(tmp, member))
+except OSError as exc:
+    print(" ".join(str(exc).split()))
+    sys.exit(3)
+missing = [n for n in names if not hasattr(lib, n)]
+if missing:
+    print("it does not export " + ", ".join(missing))
+    sys.exit(4)
 """
 
 
@@ -406,7 +408,7 @@ def check_fmu_file(path: Path, validation: list[str] | None = None) -> tuple[lis
 def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, Any]) -> list[str]:
     """Problems of each FMU file (see :func:`check_fmu_file`), then its binary loaded in a child."""
     problems: list[str] = []
-    children: list[tuple[str, Path, str, subprocess.Popen[str]]] = []
+    children: list[tuple[str, Path, str, subprocess.Popen[str], str]] = []
     for label, path in items:
         key = ("file", str(path))
         if key in memo:
@@ -419,16 +421,17 @@ def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, An
         problems += [f"{label} {path}: {p}" for p in found]
         if binary is not None:
             # one child per FMU, all at once: a crash or hang names its FMU
+            folder = tempfile.mkdtemp(prefix="softarm_preflight_")
             child = subprocess.Popen(
-                [sys.executable, "-I", "-c", _LOAD_SCRIPT, str(path), binary, *_FMI2_CS_FUNCTIONS],
+                [sys.executable, "-I", "-c", _LOAD_SCRIPT, folder, str(path), binary, *_FMI2_CS_FUNCTIONS],
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.PIPE,
                 stderr=subprocess.STDOUT,
                 text=True,
                 errors="replace",
             )
-            children.append((label, path, binary, child))
-    for label, path, binary, child in children:
+            children.append((label, path, binary, child, folder))
+    for label, path, binary, child, folder in children:
         try:
             out, _ = child.communicate(timeout=LOAD_TIMEOUT)
         except subprocess.TimeoutExpired:
@@ -437,6 +440,8 @@ def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, An
             why = f"loading it did not finish within {LOAD_TIMEOUT:g} s"
         else:
             why = _load_failure(child.returncode, out)
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
         if why is not None:
             problem = f"its binary {binary} cannot be loaded: {why}"
             memo[("file", str(path))] = [*memo[("file", str(path))], problem]
