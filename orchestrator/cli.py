@@ -219,7 +219,9 @@ def _run(args: argparse.Namespace) -> int:
             f"{run_system.experiment.algorithm}) into {out}",
             file=sys.stderr,
         )
-        outcome = run_scenario(run_system, out, run_label, progress=_progress_bar(), draw=not args.no_figures)
+        outcome = run_scenario(  # validate=False: the preflight has validated every FMU
+            run_system, out, run_label, progress=_progress_bar(), draw=not args.no_figures, validate=False
+        )
         rows = len(outcome.results)
         print(
             f"  {rows} rows, stepping {outcome.results.wall_time:.2f} s wall; wrote "

@@ -236,17 +236,19 @@ def run_scenario(
     *,
     progress: Callable[[int, int, float], None] | None = None,
     draw: bool = True,
+    validate: bool = True,
 ) -> RunOutcome:
     """Run ``system`` with the master and write every result file into ``out_dir``.
 
     A run that stops early still writes the rows it has (and says why in ``metadata.json``); the
-    error is returned in the outcome rather than raised.
+    error is returned in the outcome rather than raised. ``validate=False`` skips fmpy's validation of
+    the FMUs (for a system :func:`orchestrator.preflight.prepare_system` has checked).
     """
     from orchestrator.master import simulate
 
     prepare_output_folder(out_dir)
     started = time.perf_counter()
-    results = simulate(system, progress=progress, progress_every=200, raise_on_error=False)
+    results = simulate(system, progress=progress, progress_every=200, raise_on_error=False, validate=validate)
     wall = time.perf_counter() - started
     files = [write_results(results, out_dir), out_dir / UNITS_NAME]
     exchange_error = None
