@@ -95,6 +95,18 @@ def tau1_integer(xml: bytes) -> bytes:
     return out
 
 
+def _no_value_reference(xml: bytes) -> bytes:
+    out, n = re.subn(rb'(<ScalarVariable name="tau1") valueReference="\d+"', rb"\1", xml)
+    assert n == 1, "the plant's modelDescription changed: adapt this fixture"
+    return out
+
+
+def _q1_in_metres(xml: bytes) -> bytes:
+    out, n = re.subn(rb'(<ScalarVariable name="q1"[^>]*>\s*<Real[^>]*?)unit="rad"', rb'\1unit="m"', xml)
+    assert n == 1, "the plant's modelDescription changed: adapt this fixture"
+    return out
+
+
 # ------------------------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
 def previous(tmp_path_factory: pytest.TempPathFactory, plant_fmu: Path, controller_fmu: Path) -> Path:
@@ -241,6 +253,15 @@ CASES: list[tuple[str, Callable[[Env, Path], list[str]], list[str]]] = [
      [r"--plant /\S+/noso\.fmu: has no binary for this platform \(binaries/linux64/SoftArmPlant\.so\)"]),
     ("truncated binary (a bus error in-process)", lambda e, s: _plant(_truncated_so(e), e),
      [r"--plant /\S+/so\.fmu: its binary binaries/linux64/SoftArmPlant\.so cannot be loaded: "]),
+    ("a variable without valueReference (a TypeError in fmpy)",
+     lambda e, s: _plant(rewrite_zip(e.plant, e.tmp / "novr.fmu", md_change(_no_value_reference)), e),
+     [r"--plant /\S+/novr\.fmu: modelDescription\.xml cannot be read: int\(\) argument must be"]),
+    ("a contract variable in the wrong unit",
+     lambda e, s: _plant(rewrite_zip(e.plant, e.tmp / "unit.fmu", md_change(_q1_in_metres)), e),
+     [r"--plant /\S+/unit\.fmu does not meet the plant contract \(SPEC S12\): q1: unit 'm' has base "
+      r"units m1, expected 'rad'"]),
+    ("a folder as the plant", lambda e, s: _plant(e.tmp, e),
+     [r"--plant /\S+: is a folder, not a file"]),
     ("not a zip via the TOML",
      lambda e, s: [str(e.toml(edit=lambda t: t.replace(str(e.plant), str(_write(e.tmp / "g.fmu", b"x")))))],
      [r"components\.plant\.fmu /\S+/g\.fmu: not an FMU: not a zip archive"]),
