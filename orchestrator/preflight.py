@@ -25,9 +25,11 @@ runs only when that one found none):
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 import tempfile
@@ -40,10 +42,12 @@ from typing import Any
 from orchestrator.errors import OrchestratorError, WiringError
 from orchestrator.system import System
 
-__all__ = ["LOAD_TIMEOUT", "PreflightError", "check_fmu_file", "prepare_system"]
+__all__ = ["LOAD_TIMEOUT", "MAX_TOML_BYTES", "PreflightError", "check_fmu_file", "prepare_system"]
 
 #: seconds a child process may take to load one FMU binary
 LOAD_TIMEOUT = 120.0
+#: the largest scenario file read [bytes]
+MAX_TOML_BYTES = 16 << 20
 #: the FMI 2.0 co-simulation functions a binary must export
 _FMI2_CS_FUNCTIONS = (
     "fmi2Instantiate",
@@ -172,6 +176,12 @@ def _prepare(
     system = _form(data, overrides, base_dir, fmu_dir, problems)
     if system is None:
         raise PreflightError(problems)
+    problems += [  # an FMU would refuse these only in initialisation, after the output folder is touched
+        f"components.{c.name}.parameters.{name} = {value!r}: a parameter value must be finite"
+        for c in system.components
+        for name, value in c.parameters.items()
+        if isinstance(value, float) and not math.isfinite(value)
+    ]
 
     def where(name: str) -> str:
         if name in swapped:
@@ -248,7 +258,9 @@ def _scenario_data(
             f"no scenario {name!r}: give one of {', '.join(shipped)}, a .toml file or an .ssp archive"
         )
         return None
-    problem = _file_problem(path, folder_ok=path.suffix == ".ssp")
+    problem = _file_problem(
+        path, folder_ok=path.suffix == ".ssp", limit=MAX_TOML_BYTES if path.suffix == ".toml" else None
+    )
     if problem is not None:
         problems.append(f"scenario {path}: {problem}")
         return None
@@ -272,6 +284,9 @@ def _scenario_data(
         return None
     except tomllib.TOMLDecodeError as exc:
         problems.append(f"{path}: invalid TOML: {_one_line(str(exc))}")
+        return None
+    except RecursionError:
+        problems.append(f"{path}: invalid TOML: nested too deeply")
         return None
     return data, label, Path(os.path.abspath(path)).parent
 
@@ -324,8 +339,8 @@ def _one_component(path: Path) -> System:
     return System(Experiment(1.0, 1.0), (Component("x", path),))
 
 
-def _file_problem(path: Path, *, folder_ok: bool = False) -> str | None:
-    """Why ``path`` is not a readable file (None: it is)."""
+def _file_problem(path: Path, *, folder_ok: bool = False, limit: int | None = None) -> str | None:
+    """Why ``path`` is not a readable regular file of at most ``limit`` bytes (None: it is)."""
     try:
         st = os.stat(path)
     except FileNotFoundError:
@@ -334,12 +349,14 @@ def _file_problem(path: Path, *, folder_ok: bool = False) -> str | None:
         return exc.strerror or str(exc)
     except ValueError as exc:  # e.g. a NUL byte in the path
         return str(exc)
-    import stat
-
     if stat.S_ISDIR(st.st_mode):
         return None if folder_ok else "is a folder, not a file"
+    if not stat.S_ISREG(st.st_mode):  # a FIFO or a device would block or never end
+        return "is not a regular file (a pipe, socket or device)"
     if not os.access(path, os.R_OK):
         return "cannot be read (permission denied)"
+    if limit is not None and st.st_size > limit:
+        return f"has {st.st_size} bytes, more than the limit of {limit}"
     return None
 
 
@@ -361,8 +378,20 @@ def check_fmu_file(path: Path, validation: list[str] | None = None) -> tuple[lis
     """
     import fmpy
 
+    from orchestrator.ssp import MAX_EXTRACTED_BYTES, MAX_MEMBER_BYTES
+
     try:
         with zipfile.ZipFile(path) as zf:
+            infos = zf.infolist()
+            big = [i for i in infos if i.file_size > MAX_MEMBER_BYTES]
+            if big:  # checked from the zip directory: a zip bomb is not unpacked, not even by testzip
+                return [
+                    f"member {big[0].filename!r} unpacks to {big[0].file_size} bytes, more than the limit "
+                    f"of {MAX_MEMBER_BYTES}"
+                ], None
+            total = sum(i.file_size for i in infos)
+            if total > MAX_EXTRACTED_BYTES:
+                return [f"unpacks to {total} bytes, more than the limit of {MAX_EXTRACTED_BYTES}"], None
             bad = zf.testzip()
             names = set(zf.namelist())
     except zipfile.BadZipFile:

@@ -217,6 +217,18 @@ CASES: list[tuple[str, Callable[[Env, Path], list[str]], list[str]]] = [
     ("stop = 1e5", lambda e, s: [*e.swap, SET, "experiment.stop=1e5"],
      [r"experiment: 100000001 recorded rows .* GiB of memory, more than the limit of 2 GiB; "
       r"set experiment\.record_every >= \d+"]),
+    ("non-finite parameters", lambda e, s: [*e.swap, SET, "plant.m1=inf", SET, "controller.Lambda1=nan"],
+     [r"components\.plant\.parameters\.m1 = inf: a parameter value must be finite",
+      r"components\.controller\.parameters\.Lambda1 = nan: a parameter value must be finite"]),
+    ("a FIFO as the plant", lambda e, s: _plant(_fifo(e.tmp / "pipe.fmu"), e),
+     [r"--plant /\S+/pipe\.fmu: is not a regular file"]),
+    ("a device as the scenario", lambda e, s: [str(_device_toml(e))],
+     [r"scenario /\S+/zero\.toml: is not a regular file"]),
+    ("a scenario file beyond the size limit", lambda e, s: [str(_big_toml(e))],
+     [r"scenario /\S+/big\.toml: has 16777217 bytes, more than the limit of 16777216"]),
+    ("a zip bomb as the plant", lambda e, s: _plant(_bomb(e.tmp / "bomb.fmu"), e),
+     [r"--plant /\S+/bomb\.fmu: member 'binaries/linux64/x\.so' unpacks to 536870913 bytes, more than "
+      r"the limit of 536870912"]),
     ("malformed override", lambda e, s: [*e.swap, SET, "plant.m1"],
      [r"override 'plant\.m1' must look like 'instance\.name=value'"]),
     ("unknown instance in an override", lambda e, s: [*e.swap, SET, "plnt.m1=1"],
@@ -289,6 +301,36 @@ CASES: list[tuple[str, Callable[[Env, Path], list[str]], list[str]]] = [
     ("not an SSP", lambda e, s: [str(_write(e.tmp / "x.ssp", b"not a zip"))],
      [r"/\S+/x\.ssp: not an SSP archive \(zip\)"]),
 ]  # fmt: skip
+
+
+def _fifo(path: Path) -> Path:
+    os.mkfifo(path)  # opening it for reading would block until a writer comes: never
+    return path
+
+
+def _device_toml(e: Env) -> Path:
+    (e.tmp / "zero.toml").symlink_to("/dev/zero")  # an endless file
+    return e.tmp / "zero.toml"
+
+
+def _big_toml(e: Env) -> Path:
+    path = e.tmp / "big.toml"
+    with path.open("wb") as f:
+        f.truncate((16 << 20) + 1)  # sparse: no disk used
+    return path
+
+
+def _bomb(path: Path) -> Path:
+    """A zip whose one member claims 512 MiB + 1 byte (written from a stream of zeros, compressed)."""
+    with (
+        zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf,
+        zf.open("binaries/linux64/x.so", "w") as f,
+    ):
+        block = bytes(1 << 20)
+        for _ in range(512):
+            f.write(block)
+        f.write(b"\0")
+    return path
 
 
 def _write(path: Path, data: bytes) -> Path:
