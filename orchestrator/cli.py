@@ -39,6 +39,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"softarm {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except MemoryError:
+        print(
+            f"softarm {args.command}: out of memory (the run's rows are limited to "
+            "orchestrator.master.MAX_ROW_BYTES; less memory was available)",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
     except Exception as exc:  # a defect of softarm: one line, the traceback only on request
         if os.environ.get("SOFTARM_TRACEBACK"):
             raise

@@ -219,7 +219,12 @@ def _prepare(
         if report is not None:
             names = ", ".join(sorted({p.name for p in to_build}))
             report(f"building the FMUs into {fmu_dir} (missing or older than their source: {names})")
-        build_all(fmu_dir)
+        try:
+            build_all(fmu_dir)
+        except Exception as exc:  # pythonfmu, a compiler, a full disk: one line naming the folder
+            raise PreflightError(
+                [f"building the FMUs into {fmu_dir} failed: {type(exc).__name__}: {_one_line(str(exc))}"]
+            ) from exc
         for path in to_build:
             memo.pop(("file", str(path)), None)
         problems += _check_files([(where(c.name), Path(c.fmu)) for c in system.components], memo)
