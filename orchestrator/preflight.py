@@ -173,7 +173,7 @@ def _prepare(
     for role, path in (("plant", plant), ("controller", controller)):
         if path is not None:
             _swap(data, role, path, swapped, problems)
-    system = _form(data, overrides, base_dir, fmu_dir, problems)
+    system, experiment_ok = _form(data, overrides, base_dir, fmu_dir, problems)
     if system is None:
         raise PreflightError(problems)
     problems += [  # an FMU would refuse these only in initialisation, after the output folder is touched
@@ -206,8 +206,9 @@ def _prepare(
             to_build.append(path)
         else:
             existing.append((comp.name, path))
-    problems += _check_files([(where(n), p) for n, p in existing], memo)
-    if problems:
+    file_problems = _check_files([(where(n), p) for n, p in existing], memo)
+    problems += file_problems
+    if file_problems or (to_build and problems):  # no build while anything else is wrong
         raise PreflightError(problems)
     if to_build:
         if not build:
@@ -231,9 +232,10 @@ def _prepare(
         if problems:
             raise PreflightError(problems)
 
-    problems += _check_roles(system, where, memo)
-    if not problems:  # the wiring of an FMU in the wrong role would only repeat its contract problems
-        problems += _check_run(system, where)
+    role_problems = _check_roles(system, where, memo)
+    problems += role_problems
+    if not role_problems:  # the wiring of an FMU in the wrong role would only repeat its contract problems
+        problems += _check_run(system, where, experiment_ok)
     if problems:
         raise PreflightError(problems)
     return system, label
@@ -312,17 +314,22 @@ def _form(
     base_dir: Path | None,
     fmu_dir: Path,
     problems: list[str],
-) -> System | None:
+) -> tuple[System | None, bool]:
+    """``(system, experiment valid)``: with a bad experiment only, a system with a stand-in experiment,
+    so that the FMU and wiring checks still run and report their problems too."""
     from orchestrator.errors import SystemDescriptionError
     from orchestrator.system import override_data, system_from_dict
 
     data = override_data(data, overrides, problems)
     try:
-        system = system_from_dict(data, base_dir=base_dir, placeholders={"fmus": fmu_dir})
+        return system_from_dict(data, base_dir=base_dir, placeholders={"fmus": fmu_dir}), True
     except SystemDescriptionError as exc:
         problems.extend(exc.problems)
-        return None
-    return None if problems else system
+    stand_in = {**data, "experiment": {"stop": 1.0, "step": 1.0}}
+    try:
+        return system_from_dict(stand_in, base_dir=base_dir, placeholders={"fmus": fmu_dir}), False
+    except SystemDescriptionError:
+        return None, False
 
 
 # ------------------------------------------------------------------------------- 2. the FMU files
@@ -522,7 +529,7 @@ def _check_roles(system: System, where: Callable[[str], str], memo: MutableMappi
 
 
 # ------------------------------------------------------------------------------- 4. wiring, step, size
-def _check_run(system: System, where: Callable[[str], str]) -> list[str]:
+def _check_run(system: System, where: Callable[[str], str], experiment_ok: bool = True) -> list[str]:
     from orchestrator.errors import SystemDescriptionError
     from orchestrator.master import check_size
     from orchestrator.slaves import FMUSlave
@@ -541,6 +548,8 @@ def _check_run(system: System, where: Callable[[str], str]) -> list[str]:
         wiring = resolve(system, slaves)
     except WiringError as exc:
         return list(exc.problems)
+    if not experiment_ok:  # the experiment's own problems are reported already
+        return problems
     problems += _check_sample_period(system, slaves)
     try:
         check_size(system, wiring)
