@@ -450,43 +450,49 @@ def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, An
     """Problems of each FMU file (see :func:`check_fmu_file`), then its binary loaded in a child."""
     problems: list[str] = []
     children: list[tuple[str, Path, str, subprocess.Popen[str], str]] = []
-    for label, path in items:
-        key = ("file", str(path))
-        if key in memo:
-            problems += [f"{label} {path}: {p}" for p in memo[key]]
-            continue
-        validation: list[str] = []
-        found, binary = check_fmu_file(path, validation)
-        memo[("validation", str(path))] = validation
-        memo[key] = found
-        problems += [f"{label} {path}: {p}" for p in found]
-        if binary is not None:
-            # one child per FMU, all at once: a crash or hang names its FMU
-            folder = tempfile.mkdtemp(prefix="softarm_preflight_")
-            child = subprocess.Popen(
-                [sys.executable, "-I", "-c", _LOAD_SCRIPT, folder, str(path), binary, *_FMI2_CS_FUNCTIONS],
-                stdin=subprocess.DEVNULL,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                text=True,
-                errors="replace",
-            )
-            children.append((label, path, binary, child, folder))
-    for label, path, binary, child, folder in children:
-        try:
-            out, _ = child.communicate(timeout=LOAD_TIMEOUT)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.communicate()
-            why = f"loading it did not finish within {LOAD_TIMEOUT:g} s"
-        else:
-            why = _load_failure(child.returncode, out)
-        finally:
+    try:
+        for label, path in items:
+            key = ("file", str(path))
+            if key in memo:
+                problems += [f"{label} {path}: {p}" for p in memo[key]]
+                continue
+            validation: list[str] = []
+            found, binary = check_fmu_file(path, validation)
+            memo[("validation", str(path))] = validation
+            memo[key] = found
+            problems += [f"{label} {path}: {p}" for p in found]
+            if binary is not None:
+                # one child per FMU, all at once: a crash or hang names its FMU
+                folder = tempfile.mkdtemp(prefix="softarm_preflight_")
+                command = [sys.executable, "-I", "-c", _LOAD_SCRIPT, folder, str(path), binary]
+                child = subprocess.Popen(
+                    [*command, *_FMI2_CS_FUNCTIONS],
+                    stdin=subprocess.DEVNULL,
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.STDOUT,
+                    text=True,
+                    errors="replace",
+                )
+                children.append((label, path, binary, child, folder))
+        for label, path, binary, child, _ in children:
+            try:
+                out, _ = child.communicate(timeout=LOAD_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.communicate()
+                why: str | None = f"loading it did not finish within {LOAD_TIMEOUT:g} s"
+            else:
+                why = _load_failure(child.returncode, out)
+            if why is not None:
+                problem = f"its binary {binary} cannot be loaded: {why}"
+                memo[("file", str(path))] = [*memo[("file", str(path))], problem]
+                problems.append(f"{label} {path}: {problem}")
+    finally:  # also on Ctrl-C: no child outlives the check, no folder is left behind
+        for *_, child, folder in children:
+            if child.poll() is None:
+                child.kill()
+                child.wait()
             shutil.rmtree(folder, ignore_errors=True)
-        if why is not None:
-            problem = f"its binary {binary} cannot be loaded: {why}"
-            memo[("file", str(path))] = [*memo[("file", str(path))], problem]
-            problems.append(f"{label} {path}: {problem}")
     return problems
 
 
