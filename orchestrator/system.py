@@ -250,18 +250,16 @@ def system_from_dict(
     comp_table = checked(lambda: _table(data, "components", required=True)) or {}
     if "components" in data and isinstance(data["components"], Mapping) and not comp_table:
         problems.append("components must define at least one component")
-    components = tuple(
-        c
-        for name in comp_table
-        if (
-            c := checked(
-                lambda n=name: _component(
-                    n, _table(comp_table, n, prefix="components."), base_dir, placeholders or {}
-                )
+    found: list[Component] = []
+    for name in comp_table:
+        comp = checked(
+            lambda n=name: _component(
+                n, _table(comp_table, n, prefix="components."), base_dir, placeholders or {}
             )
         )
-        is not None
-    )
+        if comp is not None:
+            found.append(comp)
+    components = tuple(found)
     names = tuple(c.name for c in components)
     connections = checked(lambda: tuple(_connections(data.get("connections", []))))
     record = checked(_record, data)
