@@ -193,22 +193,23 @@ def _prepare(
     shipped = _shipped_names()
     to_build: list[Path] = []
     existing: list[tuple[str, Path]] = []
+    fmu_problems: list[str] = []
     for comp in system.components:
         if comp.fmu is None:
-            problems.append(f"components.{comp.name}.fmu is required")
+            fmu_problems.append(f"components.{comp.name}.fmu is required")
             continue
         path = Path(comp.fmu)
         ours = path.parent == fmu_dir and path.name in shipped
         problem = _file_problem(path)
         if problem is not None and not (ours and problem == "no such file"):
-            problems.append(f"{where(comp.name)} {path}: {problem}")
+            fmu_problems.append(f"{where(comp.name)} {path}: {problem}")
         elif ours and (problem is not None or _stale(path)):
             to_build.append(path)
         else:
             existing.append((comp.name, path))
-    file_problems = _check_files([(where(n), p) for n, p in existing], memo)
-    problems += file_problems
-    if file_problems or (to_build and problems):  # no build while anything else is wrong
+    fmu_problems += _check_files([(where(n), p) for n, p in existing], memo)
+    problems += fmu_problems
+    if fmu_problems or (to_build and problems):  # no build while anything else is wrong
         raise PreflightError(problems)
     if to_build:
         if not build:
