@@ -7,11 +7,13 @@ is written before it returns: not the output folder, and not ``fmus/`` unless ev
 is none and shipped FMUs are missing or stale (they are then built, and checked like the others).
 
 The checks, in order (each level lists all its problems; a level that needs the previous one's result
-runs only when that one found none):
+runs only when that one found none; a bad experiment alone does not stop levels 2 and 3 and the wiring,
+which are then checked with a stand-in experiment):
 
-1. the scenario: found, readable, UTF-8, TOML (or an SSP archive within its limits);
-   ``--set`` applied to the data *before* the form check, so a key given by ``--set`` need not be in
-   the file; the form of every section (all problems at once);
+1. the scenario: found, a regular file, readable, at most :data:`MAX_TOML_BYTES`, UTF-8, TOML (or an
+   SSP archive within its limits); ``--set`` applied to the data *before* the form check, so a key given
+   by ``--set`` need not be in the file; the form of every section (all problems at once); every Real
+   parameter value finite;
 2. the FMU files: every path exists (a missing one is reported, never built, unless it is one of the
    shipped FMUs in ``fmus/``); each is a zip whose members pass their CRC check, holds a
    modelDescription.xml that parses, declares FMI 2.0 co-simulation, passes fmpy's validation, and has a
