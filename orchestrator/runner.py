@@ -73,7 +73,9 @@ def _empty_results(system: System, status: str, error: SimulationError) -> Resul
     return result
 
 
-def _simulate(system: System, progress: Callable[[int, int, float], None] | None) -> Results:
+def _simulate(
+    system: System, progress: Callable[[int, int, float], None] | None, validate: bool = True
+) -> Results:
     """The master's run; a load failure or an interruption while loading becomes a result without rows.
 
     The master takes SIGINT over from :class:`~orchestrator.outdir.StopSignals` while it steps (its
@@ -82,7 +84,9 @@ def _simulate(system: System, progress: Callable[[int, int, float], None] | None
     from orchestrator.master import simulate
 
     try:
-        return simulate(system, progress=progress, progress_every=200, raise_on_error=False)
+        return simulate(
+            system, progress=progress, progress_every=200, raise_on_error=False, validate=validate
+        )
     except KeyboardInterrupt:  # a second stop request while the FMUs were loaded
         return _empty_results(
             system, "interrupted", SimulationInterruptedError("interrupted while loading the FMUs")
@@ -103,6 +107,7 @@ def execute_run(
     complete: bool = True,
     figures: Callable[[Path, np.ndarray], list[Path]] | None = None,
     command: Sequence[str] | None = None,
+    validate: bool = True,
 ) -> tuple[Results, list[Path], dict[str, Any]]:
     """Run ``system`` and write its files into ``directory``, ``metadata.json`` first and last.
 
@@ -151,7 +156,7 @@ def execute_run(
     try:
         pause_point(phase("load"))
         if not stop.requested:
-            results = _simulate(system, stepping_progress)
+            results = _simulate(system, stepping_progress, validate)
     except KeyboardInterrupt:  # a second stop request before the master took SIGINT over
         pass
     if results is None:
@@ -296,6 +301,7 @@ def child_main() -> int:
             progress=_progress_bar() if job.get("progress", True) else None,
             complete=False,
             command=job.get("command"),
+            validate=bool(job.get("validate", True)),
         )
         error = results.error
         report = {
@@ -328,7 +334,9 @@ def usable_cores() -> int:
 class _Child:
     """A started child run: its process and the read end of its report pipe."""
 
-    def __init__(self, run: StudyRun, staging: Path, draw: bool, progress: bool) -> None:
+    def __init__(
+        self, run: StudyRun, staging: Path, draw: bool, progress: bool, validate: bool = True
+    ) -> None:
         from orchestrator.system import system_to_dict
 
         self.run = run
@@ -353,6 +361,7 @@ class _Child:
             "draw": draw,
             "progress": progress,
             "command": sys.argv,
+            "validate": validate,
             "report_fd": write_fd,
         }
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
@@ -392,6 +401,7 @@ def run_study(
     run_files: tuple[str, ...] = (),
     run_dirs: tuple[str, ...] = (),
     echo: Callable[[str], None] | None = None,
+    validate: bool = True,
 ) -> int:
     """Run a study's runs in child processes into a staging folder; commit it in place of ``out``.
 
@@ -453,7 +463,7 @@ def run_study(
                     # between the two, and those that came before are passed on now
                     mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
                     try:
-                        live.append(_Child(run, staging, draw, shown))
+                        live.append(_Child(run, staging, draw, shown, validate))
                         for _ in range(min(stop.count, 2)):
                             live[-1].stop(stop.first or signal.SIGINT)
                     finally:

@@ -245,6 +245,7 @@ def run_scenario(
     *,
     progress: Callable[[int, int, float], None] | None = None,
     draw: bool = True,
+    validate: bool = True,
 ) -> RunOutcome:
     """Run ``system`` with the master and write every result file into ``out_dir``.
 
@@ -252,12 +253,20 @@ def run_scenario(
     error is returned in the outcome rather than raised. This writes into ``out_dir`` itself (metadata.json
     first, saying "running", and last); ``softarm run`` instead runs :func:`orchestrator.runner.execute_run`
     in child processes, in a staging folder that replaces the target only when complete.
+    ``validate=False`` skips fmpy's validation of the FMUs (for a system
+    :func:`orchestrator.preflight.prepare_system` has checked).
     """
     from orchestrator.runner import execute_run
 
     prepare_output_folder(out_dir)
     results, files, _ = execute_run(
-        system, out_dir, label, draw=draw, progress=progress, figures=lambda d, _ex: draw_figures(d)
+        system,
+        out_dir,
+        label,
+        draw=draw,
+        progress=progress,
+        validate=validate,
+        figures=lambda d, _ex: draw_figures(d),
     )
     return RunOutcome(out_dir, results, tuple(files), results.error)
 
