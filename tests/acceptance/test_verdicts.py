@@ -1,0 +1,314 @@
+"""Negative controls for every acceptance verdict AC1-AC10 (SPEC S9): data that must fail exactly that check.
+
+Two kinds of failing data:
+
+- the failing variants of SPEC S11.3 that the controller can express (no adaptation, the stiffness
+  estimate with 0.85 K, a slower stiffness loop), run through the no-FMI loop; each must fail exactly
+  the checks S11.3 lists;
+- the default runs A and B with a minimal edit of the exchange table (one sample, one window), placed
+  so that it can affect only the check under test; each asserts the exact set of failing checks, i.e.
+  FAIL for the check under test and PASS for all the others.
+
+Where an edit sits on a boundary (a window edge, a threshold reached exactly) it pins which side of the
+boundary the check counts, so that ``<=`` turned into ``<`` or a closed window made half-open fails a test.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from controller.parameters import ControllerParameters, true_pi_new
+from orchestrator.acceptance import CheckResult, format_results, run_checks
+from orchestrator.direct import EXCHANGE_COLUMNS, DirectResult, constant_stiffness, run_direct
+
+CP = ControllerParameters()
+COL = {name: j for j, name in enumerate(EXCHANGE_COLUMNS)}
+
+N_WINDOW = 10_000  # samples per 10 s window at T = 1 ms; row k is t = k T exactly
+
+
+@dataclasses.dataclass(frozen=True)
+class Pair:
+    """Runs A and B of one parameter set."""
+
+    a: DirectResult
+    b: DirectResult
+    params: ControllerParameters
+
+
+def run_pair(cp: ControllerParameters) -> Pair:
+    return Pair(run_direct(cp), run_direct(constant_stiffness(cp)), cp)
+
+
+def checks(
+    a: np.ndarray, b: np.ndarray | None, cp: ControllerParameters = CP, **counters: int
+) -> dict[str, CheckResult]:
+    return {r.id: r for r in run_checks(a, b, cp, **counters)}
+
+
+def failing(res: dict[str, CheckResult]) -> set[str]:
+    return {k for k, r in res.items() if not r.passed}
+
+
+@pytest.fixture(scope="module")
+def default_pair() -> Pair:
+    return run_pair(CP)
+
+
+@pytest.fixture
+def tables(default_pair: Pair) -> tuple[np.ndarray, np.ndarray]:
+    """Fresh copies of the default runs' exchange tables (A, B), to be edited by one test."""
+    return default_pair.a.exchange.copy(), default_pair.b.exchange.copy()
+
+
+def set_tracking_error(a: np.ndarray, rows: slice | int, joint: int, error: np.ndarray | float) -> None:
+    """Make q~ = q_d - q of ``joint`` (1, 2) equal ``error`` on ``rows`` by moving q_d only (q untouched,
+    so AC7 and AC10 see the same positions)."""
+    q = a[rows, COL[f"q{joint}"]]
+    a[rows, COL[f"q{joint}d"]] = q + error
+
+
+# ---------------------------------------------------------------------------------------- baseline
+@pytest.mark.slow
+def test_default_runs_pass_every_check(default_pair: Pair) -> None:
+    res = checks(default_pair.a.exchange, default_pair.b.exchange, n_nu_clamped=0, n_saturated=0)
+    assert failing(res) == set(), format_results(list(res.values()))
+    assert "FAIL" not in format_results(list(res.values()))
+
+
+# ------------------------------------------------------------------------ S11.3 failing variants
+S11_3 = {
+    # no adaptation: Gamma -> 1e-30 (must stay > 0), the estimates stay at 0.85 of true
+    "no adaptation": ({"Gamma": (1e-30,) * 8}, {"AC1", "AC2", "AC3", "AC9"}),
+    # the stiffness estimate with 0.85 K: S settles 17.6 % high, pressures above 4 bar
+    "0.85 K": (
+        {"k_hat_S": (0.85 * 1.6e-3,) * 2, "stiffness_source": "estimate"},
+        {"AC4", "AC5", "AC6", "AC8"},
+    ),
+    # a slower stiffness loop, judged with its own K_s in AC6: the 5 % band is entered after 0.75 s
+    "K_s = 4/s": ({"K_s": (4.0, 4.0)}, {"AC5"}),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", sorted(S11_3))
+def test_failing_variant_fails_exactly_its_checks(variant: str) -> None:
+    changes, expected = S11_3[variant]
+    pair = run_pair(dataclasses.replace(CP, **changes))
+    res = checks(
+        pair.a.exchange, pair.b.exchange, pair.params, n_nu_clamped=pair.a.n_nu_clamped, n_saturated=0
+    )
+    assert failing(res) == expected, format_results(list(res.values()))
+    if variant == "no adaptation":
+        # S11.3: error ratio 1.0, max|q~| 39 mrad (2 digits printed); the estimates never move
+        assert res["AC1"].values == pytest.approx((1.0, 1.0), abs=0.02)
+        assert res["AC3"].values[0] == pytest.approx(39.0, abs=0.5)
+        assert res["AC9"].values == pytest.approx((0.85, 0.85), abs=1e-9)  # 1e-30 gain: no change at all
+    if variant == "K_s = 4/s":
+        # discrete first-order step: (1 - 4 T)^k <= 0.05 at k = 748 samples -> 0.749 s (one-sample resolution)
+        assert max(res["AC5"].values) == pytest.approx(0.749, abs=1.5e-3)
+
+
+# ---------------------------------------------------------------------- AC1-AC3: tracking error
+@pytest.mark.slow
+def test_ac1_fails_when_the_error_does_not_shrink_enough(tables) -> None:
+    a, b = tables
+    for j in (1, 2):
+        qt = a[:, COL[f"q{j}d"]] - a[:, COL[f"q{j}"]]
+        rms = [np.sqrt(np.mean(qt[w * N_WINDOW : (w + 1) * N_WINDOW] ** 2)) for w in range(4)]
+        # windows 0 and 1 scaled down: still strictly decreasing, last/first = 0.45 > 0.40
+        targets = (rms[3] / 0.45, 0.5 * (rms[3] / 0.45 + rms[2]))
+        for w, target in enumerate(targets):
+            rows = slice(w * N_WINDOW, (w + 1) * N_WINDOW)
+            set_tracking_error(a, rows, j, qt[rows] * (target / rms[w]))
+    res = checks(a, b)
+    assert failing(res) == {"AC1"}, format_results(list(res.values()))
+    # the ratio is computed from the edited error; q_d + (q_d - q) rounding is ~1e-16 rad on 1e-3 rad
+    assert res["AC1"].values == pytest.approx((0.45, 0.45), rel=1e-9)
+
+
+@pytest.mark.slow
+def test_ac2_fails_when_two_windows_are_equal(tables) -> None:
+    """Window [20, 30) given exactly the samples of [30, 40): equal RMS is not strictly decreasing."""
+    a, b = tables
+    w2, w3 = slice(2 * N_WINDOW, 3 * N_WINDOW), slice(3 * N_WINDOW, 4 * N_WINDOW)
+    cols = [COL[n] for n in ("q1", "q2", "q1dot", "q2dot", "q1d", "q2d")]
+    a[w2, cols] = a[w3, cols]
+    b[w2, COL["q1"] : COL["q2"] + 1] = b[w3, COL["q1"] : COL["q2"] + 1]  # AC7 sees window 3's difference
+    res = checks(a, b)
+    assert failing(res) == {"AC2"}, format_results(list(res.values()))
+
+
+@pytest.mark.slow
+def test_ac2_fails_when_a_later_window_is_larger(tables) -> None:
+    a, b = tables
+    rows = slice(1 * N_WINDOW, 2 * N_WINDOW)
+    qt = a[rows, COL["q2d"]] - a[rows, COL["q2"]]
+    set_tracking_error(a, rows, 2, 0.4 * qt)  # j2: 0.743 -> 0.30 mrad, below [20, 30)'s 0.40 mrad
+    res = checks(a, b)
+    assert failing(res) == {"AC2"}, format_results(list(res.values()))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("row", "fails"), [(29_999, set()), (30_000, {"AC3"}), (40_000, {"AC3"})])
+def test_ac3_window_is_closed_30_to_40(tables, row: int, fails: set[str]) -> None:
+    """One sample with |q~| = 2.6 mrad: counted at t = 30 and t = 40 (closed window), not at 29.999."""
+    a, b = tables
+    set_tracking_error(a, row, 1, 2.6e-3)
+    res = checks(a, b)
+    assert failing(res) == fails, format_results(list(res.values()))  # AC1/AC2 RMS hardly move (1 sample)
+    if fails:
+        assert res["AC3"].values[0] == pytest.approx(2.6, rel=1e-9)  # mrad
+
+
+@pytest.mark.slow
+def test_ac3_threshold_is_inclusive(tables) -> None:
+    """|q~| of exactly 2.5 mrad passes, one float above fails. Exact only at q = 0 (q_d - q is then q_d
+    itself), which also breaks AC10's margin: AC10 is expected to fail in both cases."""
+    a, b = tables
+    a[40_000, COL["q1"]] = b[40_000, COL["q1"]] = 0.0  # the same in B: AC7 unaffected
+    a[40_000, COL["q1d"]] = 2.5e-3
+    assert failing(checks(a, b)) == {"AC10"}
+    a[40_000, COL["q1d"]] = np.nextafter(2.5e-3, 1.0)
+    assert failing(checks(a, b)) == {"AC3", "AC10"}
+
+
+# ------------------------------------------------------------------ AC4-AC6: stiffness response
+@pytest.mark.slow
+@pytest.mark.parametrize(("t", "fails"), [(11.999, {"AC6"}), (12.0, {"AC4", "AC6"}), (5.0, {"AC4", "AC6"})])
+def test_ac4_excludes_two_seconds_after_each_switch(tables, t: float, fails: set[str]) -> None:
+    """S1 2 % off S_d1 at one sample. AC4 ignores [10, 12) after the switch at 10 s; AC6 has no such
+    window, and 2 % of S_d >= 5 N.m/rad is always beyond AC6's 0.05 N.m/rad, so AC6 fails too."""
+    a, b = tables
+    k = round(t / CP.T)
+    a[k, COL["S1"]] = 1.02 * a[k, COL["Sd1"]]
+    res = checks(a, b)
+    assert failing(res) == fails, format_results(list(res.values()))
+    if "AC4" in fails:
+        assert res["AC4"].values[0] == pytest.approx(2.0, rel=1e-9)  # %
+
+
+@pytest.mark.slow
+def test_ac4_excludes_the_start(tables) -> None:
+    a, b = tables
+    k = round(1.999 / CP.T)  # inside [0, 2): the convergence from S_init is not judged by AC4
+    a[k, COL["S1"]] = 1.02 * a[k, COL["Sd1"]]
+    assert failing(checks(a, b)) == {"AC6"}
+
+
+@pytest.mark.slow
+def test_ac5_fails_on_a_step_the_stiffness_does_not_follow(tables) -> None:
+    """A one-sample S_d1 glitch 8 -> 9 -> 8 at t = 5 s: the step to 9 is never reached within its
+    1 ms (inf), the step back is 'reached' at once (0 s). AC4 skips 2 s after both; AC6's filter moves
+    by T K_s * 1 = 5e-3 N.m/rad only."""
+    a, b = tables
+    k = round(5.0 / CP.T)
+    a[k, COL["Sd1"]] = 9.0
+    res = checks(a, b)
+    assert failing(res) == {"AC5"}, format_results(list(res.values()))
+    assert res["AC5"].values[0] == np.inf
+    assert "0.0000" in res["AC5"].detail.split(";")[0]
+
+
+@pytest.mark.slow
+def test_ac6_fails_inside_the_ac4_window(tables) -> None:
+    a, b = tables
+    k = round(11.0 / CP.T)  # after the 5 % band was entered (10.6 s), inside AC4's [10, 12)
+    a[k, COL["S1"]] += 0.06
+    res = checks(a, b)
+    assert failing(res) == {"AC6"}, format_results(list(res.values()))
+    assert res["AC6"].values[0] == pytest.approx(0.06, abs=0.004)  # + the run's own 0.0039 at most
+
+
+@pytest.mark.slow
+def test_ac6_uses_the_given_k_s(default_pair: Pair) -> None:
+    """Run A judged as if K_s were 4/s: its S is then far from that first-order response."""
+    res = checks(default_pair.a.exchange, default_pair.b.exchange, dataclasses.replace(CP, K_s=(4.0, 4.0)))
+    assert "AC6" in failing(res) and "AC5" not in failing(res)
+
+
+# --------------------------------------------------------------------------- AC7: decoupling
+@pytest.mark.slow
+@pytest.mark.parametrize(("delta", "fails"), [(2e-4, {"AC7"}), (-2e-4, {"AC7"}), (5e-5, set())])
+def test_ac7_compares_positions_of_a_and_b(tables, delta: float, fails: set[str]) -> None:
+    a, b = tables
+    b[20_000, COL["q2"]] += delta  # run B is used by AC7 only
+    res = checks(a, b)
+    assert failing(res) == fails, format_results(list(res.values()))
+
+
+# ---------------------------------------------------------------------------- AC8: pressures
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("column", "value", "fails"),
+    [
+        ("P1a", 0.19e5, {"AC8"}),
+        ("P2b", 4.01e5, {"AC8"}),
+        ("P1b", 0.2e5, set()),  # the band is closed: exactly 0.2 bar passes
+        ("P2a", 4.0e5, set()),  # and exactly 4.0 bar
+    ],
+)
+def test_ac8_pressure_band(tables, column: str, value: float, fails: set[str]) -> None:
+    a, b = tables
+    a[12_345, COL[column]] = value
+    res = checks(a, b, n_nu_clamped=0, n_saturated=0)
+    assert failing(res) == fails, format_results(list(res.values()))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("counter", ["n_nu_clamped", "n_saturated"])
+def test_ac8_fails_on_a_clamp_or_clipping_count(tables, counter: str) -> None:
+    a, b = tables
+    counters = {"n_nu_clamped": 0, "n_saturated": 0} | {counter: 1}
+    res = checks(a, b, **counters)
+    assert failing(res) == {"AC8"}, format_results(list(res.values()))
+    assert "1 clamped" in res["AC8"].detail if counter == "n_nu_clamped" else "1 clipped" in res["AC8"].detail
+
+
+# ---------------------------------------------------------------------------- AC9: estimates
+PI = true_pi_new()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("row", "j", "ratio", "fails"),
+    [
+        (20_000, 1, 0.79, {"AC9"}),  # any estimate, any time: below 0.8 of true
+        (20_000, 6, 1.21, {"AC9"}),  # above 1.2
+        (40_000, 4, 1.021, {"AC9"}),  # gravity term 4 at the end: beyond 2 %
+        (40_000, 8, 0.979, {"AC9"}),  # gravity term 8 at the end
+        (39_999, 4, 1.03, set()),  # only the end counts for the 2 %
+        (20_000, 2, 0.801, set()),
+    ],
+)
+def test_ac9_estimate_ranges(tables, row: int, j: int, ratio: float, fails: set[str]) -> None:
+    a, b = tables
+    a[row, COL[f"pihat{j}"]] = ratio * PI[j - 1]
+    res = checks(a, b)
+    assert failing(res) == fails, format_results(list(res.values()))
+
+
+# ------------------------------------------------------------------------- AC10: joint range
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("joint", "value", "fails"),
+    [
+        (1, 0.29, {"AC10"}),  # 0.29 rad above q_lo = 0
+        (2, 1.875 - 0.29, {"AC10"}),  # 0.29 rad below q_hi = 1.875
+        (1, 0.30, set()),  # exactly 0.30 rad of margin passes (q_lo = 0: the margin is exact)
+    ],
+)
+def test_ac10_margin_to_the_joint_range(tables, joint: int, value: float, fails: set[str]) -> None:
+    a, b = tables
+    k = 25_000
+    error = a[k, COL[f"q{joint}d"]] - a[k, COL[f"q{joint}"]]
+    for table in (a, b):  # the same position in both runs: AC7 unaffected
+        table[k, COL[f"q{joint}"]] = value
+    set_tracking_error(a, k, joint, error)  # AC1-AC3 unaffected
+    res = checks(a, b)
+    assert failing(res) == fails, format_results(list(res.values()))
+    if fails:
+        assert min(res["AC10"].values) == pytest.approx(0.29, abs=1e-12)
