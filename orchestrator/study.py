@@ -479,4 +479,32 @@ def verify(directory: Path, system: System | None = None) -> list:
         use_b = companion is not None and companion.directory == COMPANION_DIR and _finished(run_b_dir)
     run_b = load_exchange_csv(run_b_dir / EXCHANGE_NAME) if use_b else None
     params = controller_parameters(system) if system is not None else None
-    return run_checks(run_a, run_b, params=params)
+    return run_checks(run_a, run_b, params=params, **controller_counters(directory))
+
+
+def controller_counters(directory: Path) -> dict[str, int]:
+    """AC8's ``n_nu_clamped`` and ``n_saturated``: the controller's counters in the last row of
+    ``results.csv`` (they count samples since the start). Empty when the run did not record them
+    (another controller, exchange files from another tool): AC8 then judges the pressures only."""
+    from orchestrator.results import CSV_NAME
+
+    path = Path(directory) / CSV_NAME
+    names = {f"{CONTROLLER}.n_nu_clamped": "n_nu_clamped", f"{CONTROLLER}.n_saturated": "n_saturated"}
+    if not path.is_file():
+        return {}
+    with path.open("rb") as fh:
+        header = fh.readline().decode("utf-8", errors="replace").strip().split(",")
+        if not set(names) <= set(header):
+            return {}
+        # the last line only: the file has ~40000 rows of ~60 columns
+        fh.seek(0, os.SEEK_END)
+        fh.seek(max(0, fh.tell() - 65536))
+        last = fh.read().decode("utf-8", errors="replace").strip().splitlines()[-1].split(",")
+    if last == header:
+        return {}  # no rows
+    if len(last) != len(header):
+        raise StudyError(f"{path}: its last row has {len(last)} values for {len(header)} columns")
+    try:
+        return {key: int(float(last[header.index(name)])) for name, key in names.items()}
+    except ValueError:
+        raise StudyError(f"{path}: the controller's counters in the last row are not numbers") from None

@@ -245,7 +245,7 @@ def test_a_run_clears_companion_folders_it_does_not_write(
     assert not (out / COMPANION_DIR / "exchange.csv").exists()
     assert not (out / "fig_decoupling.png").exists()
     capsys.readouterr()
-    main(["verify", str(out)])
+    assert main(["verify", str(out)]) == 1  # a 0.2 s run without run B fails AC1-AC7
     ac7 = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("AC7"))
     assert "not evaluated: no run B" in ac7  # not computed against the older run B
 
