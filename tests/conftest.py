@@ -9,6 +9,7 @@ import subprocess
 import zipfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import NoReturn
 
 import fmpy
 import pytest
@@ -162,14 +163,41 @@ class Memcheck:
         return reports
 
 
+#: start of the reason of every skip for a missing interop prerequisite (``.ci/run`` counts them)
+MISSING_PREREQUISITE = "missing prerequisite:"
+
+
+def interop_required() -> bool:
+    """Whether a missing interop prerequisite fails instead of skipping: in CI (``CI=true``, as CI sets
+    it) or with ``SOFTARM_REQUIRE_INTEROP=1`` (``SOFTARM_REQUIRE_VALGRIND=1``, the older name, too)."""
+    env = os.environ
+    return (
+        env.get("CI", "").lower() in ("true", "1")
+        or env.get("SOFTARM_REQUIRE_INTEROP") == "1"
+        or env.get("SOFTARM_REQUIRE_VALGRIND") == "1"
+    )
+
+
+def missing_prerequisite(what: str, how: str) -> NoReturn:
+    """Skip the test for a missing interop prerequisite (libtbb, ecospy, libcosimpy, a C compiler,
+    valgrind), or fail it where :func:`interop_required`."""
+    if interop_required():
+        pytest.fail(f"{MISSING_PREREQUISITE} {what} is required (CI, SOFTARM_REQUIRE_INTEROP=1): {how}")
+    pytest.skip(f"{MISSING_PREREQUISITE} {what} ({how})")
+
+
+@pytest.fixture(scope="session")
+def prerequisite() -> Callable[[str, str], NoReturn]:
+    """:func:`missing_prerequisite`, for the conftest files below this one."""
+    return missing_prerequisite
+
+
 @pytest.fixture(scope="session")
 def memcheck() -> Memcheck:
-    """:class:`Memcheck`; a missing valgrind skips, or fails where ``SOFTARM_REQUIRE_VALGRIND=1`` (CI)."""
+    """:class:`Memcheck`; a missing valgrind skips, or fails in CI (:func:`interop_required`)."""
     executable = shutil.which("valgrind")
     if executable is None:
-        if os.environ.get("SOFTARM_REQUIRE_VALGRIND") == "1":
-            pytest.fail("valgrind is required (SOFTARM_REQUIRE_VALGRIND=1) but not installed")
-        pytest.skip("valgrind is not installed")
+        missing_prerequisite("valgrind", "apt-get install valgrind; .ci/run installs it")
     return Memcheck(executable)
 
 

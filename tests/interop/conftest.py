@@ -254,11 +254,11 @@ def run_fmpy(plan: HostPlan) -> np.ndarray:
 
 
 @pytest.fixture(scope="session")
-def native_host(tmp_path_factory: pytest.TempPathFactory) -> NativeHost:
+def native_host(tmp_path_factory: pytest.TempPathFactory, prerequisite) -> NativeHost:
     """``fmu_host`` compiled once per session with ``$CC`` (default ``cc``) against fmpy's FMI 2.0 headers."""
     compiler = shutil.which(os.environ.get("CC", "cc"))
     if compiler is None:
-        pytest.skip("no C compiler (set CC) for the native host test")
+        prerequisite(f"a C compiler ({os.environ.get('CC', 'cc')})", "apt-get install gcc, or set CC")
     headers = Path(fmpy.__file__).parent / "c-code"
     assert (headers / "fmi2Functions.h").is_file(), f"fmpy ships no FMI 2.0 headers in {headers}"
     exe = tmp_path_factory.mktemp("native_host") / "fmu_host"
@@ -502,17 +502,26 @@ class HostJobs:
 
 
 @pytest.fixture(scope="session")
-def ecos_ready() -> None:
-    """Ecos needs Debian's libtbb12; its wheel ships the ``ecos``/``proxyfmu`` binaries without +x."""
+def ecos_ready(prerequisite, libcosim_ready) -> None:
+    """Ecos needs Debian's libtbb12; its wheel ships the ``ecos``/``proxyfmu`` binaries without +x.
+
+    The libcosim runs share a fixture with Ecos (one study), so libcosimpy is checked here as well."""
     if not any("libtbb.so.12" in line for line in _ldconfig()):
-        pytest.skip("Ecos needs libtbb.so.12 (apt-get install libtbb12; .ci/run installs it)")
+        prerequisite("libtbb.so.12 for Ecos", "apt-get install libtbb12; .ci/run installs it")
     spec = importlib.util.find_spec("ecospy")
     if spec is None or spec.origin is None:
-        pytest.skip("ecospy is not installed")
+        prerequisite("ecospy", 'pip install -e ".[test]"')
     for exe in ("ecos", "proxyfmu"):
         path = Path(spec.origin).parent / "binaries" / exe
         if path.is_file() and not os.access(path, os.X_OK):
             path.chmod(path.stat().st_mode | 0o111)
+
+
+@pytest.fixture(scope="session")
+def libcosim_ready(prerequisite) -> None:
+    """libcosimpy importable (its wheel carries libcosim)."""
+    if importlib.util.find_spec("libcosimpy") is None:
+        prerequisite("libcosimpy", 'pip install -e ".[test]"')
 
 
 def _ldconfig() -> list[str]:
