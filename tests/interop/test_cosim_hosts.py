@@ -35,11 +35,13 @@ RUNS = ("libcosim-api", "ecos-api", "libcosim-ssp", "ecos-ssp")
 # Tolerances against our master (Jacobi). All three run the same FMU code in the same order on the same
 # values; the only difference is the time base: libcosim keeps time in integer nanoseconds and passes
 # doStep the difference of two double time points, e.g. h = 0.0010000000000012221 s at t = 8.001 s, so
-# its RK4 steps differ by ~1e-16 relative. Measured over 40 s: Ecos 0 (bit-identical), libcosim 4.8e-14
-# rad and 2.6e-14 relative in P and pihat. 1e-10 rad is 2000x that and 6 orders of magnitude below
-# AC7's 1e-4 rad: a different coupling, a shifted sample or a changed integration fails it by far.
-Q_ATOL = 1e-10  # rad and rad/s
-RTOL = 1e-9  # pressures [Pa, ~1e5] and pihat, relative
+# its RK4 steps differ by ~1e-16 relative. Measured over 40 s: Ecos 0 (bit-identical: tested with exact
+# equality), libcosim 4.8e-14 rad and 2.6e-14 relative in P and pihat. libcosim's bound, 1e-13 (README
+# "Other FMI hosts"), is twice the measured value, so a libm or numpy change in the last bits does not
+# fail it, and 9 orders of magnitude below AC7's 1e-4 rad: a different coupling, a shifted sample or a
+# changed integration fails it by far.
+LIBCOSIM_Q_ATOL = 1e-13  # rad and rad/s
+LIBCOSIM_RTOL = 1e-13  # pressures [Pa, ~1e5] and pihat, relative
 # SPEC S10.1a, one-sample delay with delay_compensation = model (joint 1, joint 2), as printed there
 S10_1A_MODEL = {
     "AC1": ((0.099, 0.132), {"abs": 6e-4}),
@@ -109,10 +111,14 @@ def test_host_equals_our_jacobi_master(study, run) -> None:
     master = study["master"]
     n = host.n_steps + 1
     # sample k (after k host steps) and master row k are both the outputs at t_k
+    if run.startswith("ecos"):
+        for c in (*STATE, *CONTROLLER, *PIHAT):
+            np.testing.assert_array_equal(host[c], master[c][:n], err_msg=f"{run}: {c}")
+        return
     q_err = max(float(np.max(np.abs(host[c] - master[c][:n]))) for c in STATE)
-    assert q_err <= Q_ATOL, f"{run}: max |q - q_master| = {q_err:.3g}"
+    assert q_err <= LIBCOSIM_Q_ATOL, f"{run}: max |q - q_master| = {q_err:.3g}"
     for c in (*CONTROLLER, *PIHAT):
-        np.testing.assert_allclose(host[c], master[c][:n], rtol=RTOL, atol=0, err_msg=f"{run}: {c}")
+        np.testing.assert_allclose(host[c], master[c][:n], rtol=LIBCOSIM_RTOL, atol=0, err_msg=f"{run}: {c}")
 
 
 @pytest.mark.parametrize("host", ("libcosim", "ecos"))

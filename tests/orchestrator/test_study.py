@@ -28,8 +28,11 @@ def study_dir(tmp_path_factory: pytest.TempPathFactory, plant_fmu: Path, control
 
 
 @pytest.mark.slow
-def test_cosimulation_equals_the_direct_loop(study_dir: Path) -> None:
-    # same functions, same float operations, same S13 order: rtol 1e-12 is margin, not slack
+def test_cosimulation_equals_the_direct_loop(study_dir: Path, tmp_path: Path) -> None:
+    """README "bit for bit (tested)": same functions, same float operations, same S13 order, so the
+    co-simulated exchange.csv is byte for byte the one the no-FMI loop writes (no tolerance)."""
+    from orchestrator.direct import write_exchange_csv
+
     for directory, controller in ((study_dir, None), (study_dir / COMPANION_DIR, "B")):
         params = None
         if controller == "B":
@@ -39,7 +42,9 @@ def test_cosimulation_equals_the_direct_loop(study_dir: Path) -> None:
         direct = run_direct(params).exchange
         cosim = load_exchange_csv(directory / "exchange.csv")
         assert cosim.shape == direct.shape == (40001, len(EXCHANGE_COLUMNS))
-        np.testing.assert_allclose(cosim, direct, rtol=1e-12, atol=0.0)
+        assert np.array_equal(cosim, direct), f"max |difference| {np.max(np.abs(cosim - direct)):.3g}"
+        mine = write_exchange_csv(tmp_path / f"direct-{controller or 'A'}.csv", direct)
+        assert mine.read_bytes() == (directory / "exchange.csv").read_bytes()
 
 
 @pytest.mark.slow
@@ -137,27 +142,57 @@ def meta_time_matches(out: Path) -> bool:
     return abs(meta["error"]["time"] - meta["last_row_time"] - 1e-3) < 1e-9  # one step of h = 1 ms
 
 
+#: ``softarm`` (orchestrator.cli.main) with its progress display replaced by an event: one line on stderr
+#: as soon as a run has stepped 10 s (k = 10000 steps), whatever the machine's speed
+_STEPPED_MARKER = "test-hook: stepped to k ="
+_CLI_WITH_STEP_EVENT = f"""
+import sys
+import orchestrator.cli as cli
+
+def progress_event(width=30):
+    sent = []
+    def update(k, n, t):
+        if not sent and k >= 10_000:
+            sent.append(k)
+            print("{_STEPPED_MARKER}", k, file=sys.stderr, flush=True)
+    return update
+
+cli._progress_bar = progress_event
+raise SystemExit(cli.main(sys.argv[1:]))
+"""
+
+
 def test_ctrl_c_stops_between_steps_and_keeps_the_rows(
     tmp_path: Path, plant_fmu: Path, controller_fmu: Path
 ) -> None:
-    """SIGINT lands inside FMU code most of the time; it must never reach pythonfmu (a segfault)."""
+    """SIGINT lands inside FMU code most of the time; it must never reach pythonfmu (a segfault).
+
+    The signal is sent when the first run (run B) reports that it stepped past t = 10 s, an event, not a
+    time or a progress percentage: the CLI's progress display (shown after 1 s of wall time) is replaced by
+    a line printed at k = 10000, and everything else is the real command.
+    """
     import signal
     import subprocess
+    import sys
 
     for attempt in range(3):  # where it lands varies: a crash showed in about half of the attempts
         out = tmp_path / f"run{attempt}"
+        command = _softarm("run", "--no-figures", "--out", str(out), fmu_dir=plant_fmu.parent)
         proc = subprocess.Popen(
-            _softarm("run", "--no-figures", "--out", str(out), fmu_dir=plant_fmu.parent),
+            [sys.executable, "-c", _CLI_WITH_STEP_EVENT, *command[3:]],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,
             cwd=Path(__file__).resolve().parents[2],
         )
         seen = []
-        for line in proc.stderr:  # the first quarter of run B is stepped: Ctrl-C now hits the stepping
+        for line in proc.stderr:  # run B is stepping past 10 s: Ctrl-C now hits the stepping
             seen.append(line)
-            if "25 %" in line:
+            if line.startswith(_STEPPED_MARKER):
                 break
+        else:
+            proc.wait(timeout=120)
+            pytest.fail(f"the run ended (status {proc.returncode}) before stepping 10 s:\n{''.join(seen)}")
         proc.send_signal(signal.SIGINT)
         err = "".join(seen) + proc.communicate(timeout=120)[1]
         assert proc.returncode == 130, err[-2000:]
@@ -166,6 +201,8 @@ def test_ctrl_c_stops_between_steps_and_keeps_the_rows(
         meta = json.loads((out / COMPANION_DIR / "metadata.json").read_text())
         rows = (out / COMPANION_DIR / "results.csv").read_text().splitlines()
         assert meta["status"] == "interrupted" and len(rows) - 1 == meta["rows"] > 10000  # past 10 s
+        assert meta["rows"] < 40001  # stopped before the end of run B
+        assert not (out / "exchange.csv").exists()  # run A never started
         assert f"t = 0 ... {meta['last_row_time']:.9g} s" in err
 
 
