@@ -1,0 +1,110 @@
+"""orchestrator.acceptance's file reader, result type and report lines, exactly (short runs only)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator.acceptance import (
+    AcceptanceError,
+    CheckResult,
+    format_results,
+    load_exchange_csv,
+    run_checks,
+)
+from orchestrator.direct import EXCHANGE_COLUMNS, run_direct, write_exchange_csv
+
+
+@pytest.fixture(scope="module")
+def short() -> np.ndarray:
+    """50 ms of the default loop: 51 rows."""
+    return run_direct(t_end=0.05).exchange
+
+
+def test_round_trip_is_exact_and_columns_may_come_in_any_order(short: np.ndarray, tmp_path: Path) -> None:
+    path = write_exchange_csv(tmp_path / "x.csv", short)
+    assert np.array_equal(load_exchange_csv(path), short)
+    # another tool's file: columns reversed, one extra column, spaces after the commas
+    order = [*reversed(EXCHANGE_COLUMNS), "extra"]
+    lines = [", ".join(order)]
+    for row in short:
+        values = dict(zip(EXCHANGE_COLUMNS, row, strict=True)) | {"extra": 7.0}
+        lines.append(",".join(repr(float(values[c])) for c in order))
+    other = tmp_path / "other.csv"
+    other.write_text("\n".join(lines) + "\n")
+    assert np.array_equal(load_exchange_csv(other), short)
+
+
+def test_blank_lines_are_skipped_not_the_end(short: np.ndarray, tmp_path: Path) -> None:
+    path = write_exchange_csv(tmp_path / "x.csv", short)
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join([*lines[:10], "", *lines[10:]]) + "\n")
+    assert np.array_equal(load_exchange_csv(path), short)
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        ("", "{path}: empty file, expected a header row"),
+        ("t,q1\n0,1\n", "{path}: missing exchange columns ['q2', 'q1dot'"),
+        ("HEADER\n", "{path}: no data rows"),
+        ("HEADER\nROW\nx" + ",0" * 22 + "\n", "{path}:3: non-numeric or short row"),
+        ("HEADER\nROW\n0,1\n", "{path}:3: non-numeric or short row"),
+        ("HEADER\nROW\n" + "inf" + ",0" * 22 + "\n", "{path}: non-finite values"),
+    ],
+)
+def test_malformed_files_name_the_file_and_line(tmp_path: Path, content: str, message: str) -> None:
+    path = tmp_path / "bad.csv"
+    row = ",".join("0.5" for _ in EXCHANGE_COLUMNS)
+    path.write_text(content.replace("HEADER", ",".join(EXCHANGE_COLUMNS)).replace("ROW", row))
+    with pytest.raises(AcceptanceError) as info:
+        load_exchange_csv(path)
+    assert str(info.value).startswith(message.format(path=path)), str(info.value)
+
+
+def test_check_result_holds_plain_floats_and_a_bool() -> None:
+    r = CheckResult("AC1", "d", (np.float64(0.5), 1), "<= 1", np.bool_(True))
+    assert r.values == (0.5, 1.0) and all(type(v) is float for v in r.values)
+    assert r.passed is True
+    assert CheckResult("AC2", "d", [], "t", 0).passed is False
+
+
+def test_report_lines_are_exact() -> None:
+    results = [
+        CheckResult("AC1", "ratio", (0.1, 0.25), "<= 0.40", True, "-"),
+        CheckResult("AC10", "margin", (0.29,), ">= 0.30 rad", False, "rad", "j1 low"),
+    ]
+    assert format_results(results) == (
+        "AC1   PASS  0.1, 0.25 -  (threshold <= 0.40)  ratio\n"
+        "AC10  FAIL  0.29 rad  (threshold >= 0.30 rad)  margin  [j1 low]"
+    )
+
+
+def test_run_checks_refuses_malformed_arrays(short: np.ndarray) -> None:
+    with pytest.raises(AcceptanceError, match=r"run A has shape \(1, 23\), expected \(rows >= 2, 23\)"):
+        run_checks(short[:1])
+    with pytest.raises(AcceptanceError, match=r"run A has shape \(23,\)"):
+        run_checks(short[0])
+    run_checks(short[:2])  # two rows are enough to evaluate (and fail) every check
+
+
+def test_run_b_must_be_on_run_as_time_grid(short: np.ndarray) -> None:
+    b = short.copy()
+    b[:, 0] += 0.4e-3  # within half a sample: the same grid
+    res = {r.id: r for r in run_checks(short, b)}
+    assert res["AC7"].values == (0.0, 0.0) and res["AC7"].detail == ""
+    b[:, 0] += 0.2e-3  # 0.6 sample off
+    with pytest.raises(AcceptanceError, match="not on run A's time grid"):
+        run_checks(short, b)
+
+
+def test_a_short_run_fails_the_windowed_checks_with_nan(short: np.ndarray) -> None:
+    """50 ms: the [10, 40) windows are empty, so AC1-AC3 are NaN and fail; AC5 has no step: fails."""
+    res = {r.id: r for r in run_checks(short, short)}
+    for ac in ("AC1", "AC2", "AC3"):
+        assert not res[ac].passed and all(math.isnan(v) for v in res[ac].values), res[ac]
+    assert not res["AC5"].passed and all(math.isnan(v) for v in res["AC5"].values)
+    assert res["AC7"].passed and res["AC8"].passed and res["AC10"].passed
