@@ -16,6 +16,8 @@ boundary the check counts, so that ``<=`` turned into ``<`` or a closed window m
 from __future__ import annotations
 
 import dataclasses
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -40,7 +42,42 @@ class Pair:
 
 
 def run_pair(cp: ControllerParameters) -> Pair:
+    if os.environ.get("MUTANT_UNDER_TEST", "").startswith("orchestrator.acceptance."):
+        return _cached_pair(cp)
     return Pair(run_direct(cp), run_direct(constant_stiffness(cp)), cp)
+
+
+def _cached_pair(cp: ControllerParameters) -> Pair:
+    """Mutation testing of orchestrator/acceptance.py only (mutmut sets MUTANT_UNDER_TEST): the loop is
+    not mutated, so its runs are computed once and reused by every mutant, keyed by the parameters and
+    the loop's source. Never used in a normal test run."""
+    import hashlib
+    import tempfile
+
+    import controller
+    import plant
+    from orchestrator import direct
+
+    digest = hashlib.sha256(repr(cp).encode())
+    for folder in (Path(controller.__file__).parent, Path(plant.__file__).parent):
+        for source in sorted(folder.glob("*.py")):
+            digest.update(source.read_bytes())
+    digest.update(Path(direct.__file__).read_bytes())
+    cache = Path(tempfile.gettempdir()) / "softarm-mutation-cache" / f"{digest.hexdigest()}.npz"
+    if not cache.is_file():
+        a, b = run_direct(cp), run_direct(constant_stiffness(cp))
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        partial = cache.with_name(f"{cache.stem}.{os.getpid()}.npz")
+        fields = ("exchange", "nu", "S_hat", "S_meas", "n_nu_clamped", "n_saturated")
+        np.savez(partial, **{f"{tag}_{f}": getattr(r, f) for tag, r in (("a", a), ("b", b)) for f in fields})
+        partial.replace(cache)  # atomic: parallel mutants never read half a file
+    with np.load(cache) as data:
+
+        def result(tag: str) -> DirectResult:
+            arrays = [data[f"{tag}_{f}"] for f in ("exchange", "nu", "S_hat", "S_meas")]
+            return DirectResult(*arrays, int(data[f"{tag}_n_nu_clamped"]), int(data[f"{tag}_n_saturated"]))
+
+        return Pair(result("a"), result("b"), cp)
 
 
 def checks(
