@@ -279,13 +279,14 @@ def test_ac7_compares_positions_of_a_and_b(tables, delta: float, fails: set[str]
 
 # ---------------------------------------------------------------------------- AC8: pressures
 @pytest.mark.slow
+@pytest.mark.parametrize("column", ["P1a", "P1b", "P2a", "P2b"])
 @pytest.mark.parametrize(
-    ("column", "value", "fails"),
+    ("value", "fails"),
     [
-        ("P1a", 0.19e5, {"AC8"}),
-        ("P2b", 4.01e5, {"AC8"}),
-        ("P1b", 0.2e5, set()),  # the band is closed: exactly 0.2 bar passes
-        ("P2a", 4.0e5, set()),  # and exactly 4.0 bar
+        (0.19e5, {"AC8"}),
+        (4.01e5, {"AC8"}),
+        (0.2e5, set()),  # the band is closed: exactly 0.2 bar passes
+        (4.0e5, set()),  # and exactly 4.0 bar
     ],
 )
 def test_ac8_pressure_band(tables, column: str, value: float, fails: set[str]) -> None:
@@ -293,6 +294,10 @@ def test_ac8_pressure_band(tables, column: str, value: float, fails: set[str]) -
     a[12_345, COL[column]] = value
     res = checks(a, b, n_nu_clamped=0, n_saturated=0)
     assert failing(res) == fails, format_results(list(res.values()))
+    # values: (min j1, min j2, max j1, max j2) [bar]; the edited sample is the extreme of its joint
+    joint = int(column[1])
+    index = joint - 1 if value < 1e5 else joint + 1
+    assert res["AC8"].values[index] == value / 1e5, res["AC8"].values
 
 
 @pytest.mark.slow
@@ -326,6 +331,16 @@ def test_ac9_estimate_ranges(tables, row: int, j: int, ratio: float, fails: set[
     a[row, COL[f"pihat{j}"]] = ratio * PI[j - 1]
     res = checks(a, b)
     assert failing(res) == fails, format_results(list(res.values()))
+
+
+@pytest.mark.slow
+def test_ac9_uses_the_given_true_parameters(tables) -> None:
+    """Judged against true values 10 % higher, the estimates end 9 % low: AC9 fails on them."""
+    a, b = tables
+    res = {r.id: r for r in run_checks(a, b, CP, pi_true=tuple(1.1 * p for p in PI))}
+    assert failing(res) == {"AC9"}, format_results(list(res.values()))
+    assert res["AC9"].detail.endswith("end t = 40 s")
+    assert res["AC9"].values == pytest.approx((0.9985 / 1.1, 1.0066 / 1.1), abs=6e-5)  # SPEC S9 / 1.1
 
 
 # ------------------------------------------------------------------------- AC10: joint range
