@@ -108,3 +108,41 @@ def test_a_short_run_fails_the_windowed_checks_with_nan(short: np.ndarray) -> No
         assert not res[ac].passed and all(math.isnan(v) for v in res[ac].values), res[ac]
     assert not res["AC5"].passed and all(math.isnan(v) for v in res["AC5"].values)
     assert res["AC7"].passed and res["AC8"].passed and res["AC10"].passed
+
+
+#: what `softarm verify` prints for each check besides the numbers: description, threshold, unit (SPEC S9)
+TEXTS = {
+    "AC1": ("RMS(q~) on [30,40) / RMS(q~) on [0,10)", "<= 0.40", "-"),
+    "AC2": (
+        "RMS(q~) over [0,10),[10,20),[20,30),[30,40) strictly decreasing",
+        "strictly decreasing",
+        "mrad (last window)",
+    ),
+    "AC3": ("max|q~| on [30,40]", "<= 2.5 mrad", "mrad"),
+    "AC4": ("max|S - S_d|/S_d outside [t_s, t_s + 2 s) of every switch and of t = 0", "<= 1 %", "%"),
+    "AC5": (
+        "time from each S_d step to entering the 5 % band of the step",
+        "in [0.50, 0.70] s",
+        "s (slowest)",
+    ),
+    "AC6": ("max|S - S_f| (ideal first-order response from S_init)", "<= 0.05 N m/rad", "N m/rad"),
+    "AC7": ("max|q^A - q^B| (run B: constant S_d)", "<= 1e-4 rad", "rad"),
+    "AC8": (
+        "0.2 bar <= P <= 4.0 bar at all samples (no nu-clamp, no clipping)",
+        "[0.2, 4.0] bar",
+        "bar (min j1, j2; max j1, j2)",
+    ),
+    "AC9": (
+        "all pihat_j/Pi_j in [0.8, 1.2]; pihat_4/Pi_4, pihat_8/Pi_8 within 2 % at the end",
+        "[0.8, 1.2]; end 1 +- 0.02",
+        "- (end ratios 4, 8)",
+    ),
+    "AC10": ("distance of q to the ends of [q_lo, q_hi]", ">= 0.30 rad", "rad"),
+}
+
+
+@pytest.mark.parametrize("run_b", [True, False])
+def test_each_check_says_what_it_measures_and_its_threshold(short: np.ndarray, run_b: bool) -> None:
+    results = run_checks(short, short if run_b else None)
+    assert [r.id for r in results] == list(TEXTS)
+    assert {r.id: (r.description, r.threshold, r.unit) for r in results} == TEXTS

@@ -114,6 +114,14 @@ def test_default_runs_pass_every_check(default_pair: Pair) -> None:
     res = checks(default_pair.a.exchange, default_pair.b.exchange, n_nu_clamped=0, n_saturated=0)
     assert failing(res) == set(), format_results(list(res.values()))
     assert "FAIL" not in format_results(list(res.values()))
+    # the details `softarm verify` prints (SPEC S9 reference values, to the digits printed)
+    assert {k: r.detail for k, r in res.items() if r.detail} == {
+        "AC2": "j1: 3.45, 1.39, 0.611, 0.346 mrad; j2: 1.7, 0.743, 0.402, 0.232 mrad",
+        "AC4": "switch times [10.0, 15.0, 20.0, 25.0] s",
+        "AC5": "j1: 0.5970, 0.5980; j2: 0.5990, 0.5980",
+        "AC8": "range 0.340 .. 3.426 bar; 0 clamped, 0 clipped",
+        "AC9": "range [0.8373, 1.0699] at all t; end t = 40 s",
+    }
 
 
 # ------------------------------------------------------------------------ S11.3 failing variants
