@@ -176,6 +176,27 @@ def test_ac1_fails_when_the_error_does_not_shrink_enough(tables) -> None:
 
 
 @pytest.mark.slow
+def test_ac1_threshold_is_inclusive(tables) -> None:
+    """A ratio of exactly 0.40 passes. Dyadic errors make every RMS exact: q rounded to a multiple of
+    2^-20 rad (in A and B, moved by < 1e-6 rad), q~ constant per window: 2.5 c, 2 c, 1.5 c, c (c = 2^-10)."""
+    a, b = tables
+    c = 2.0**-10
+    for table in (a, b):
+        for j in (1, 2):
+            table[:, COL[f"q{j}"]] = np.round(table[:, COL[f"q{j}"]] * 2**20) / 2**20
+    for j in (1, 2):
+        for w, factor in enumerate((2.5, 2.0, 1.5, 1.0)):
+            rows = slice(w * N_WINDOW, (w + 1) * N_WINDOW)
+            set_tracking_error(a, rows, j, factor * c)
+        set_tracking_error(a, 40_000, j, c)
+    res = checks(a, b)
+    assert res["AC1"].values == (0.4, 0.4)
+    assert failing(res) == set(), format_results(list(res.values()))
+    set_tracking_error(a, 35_000, 1, 1.01 * c)  # window 3 of joint 1 a little larger: ratio > 0.40
+    assert failing(checks(a, b)) == {"AC1"}
+
+
+@pytest.mark.slow
 def test_ac2_fails_when_two_windows_are_equal(tables) -> None:
     """Window [20, 30) given exactly the samples of [30, 40): equal RMS is not strictly decreasing."""
     a, b = tables
@@ -256,6 +277,55 @@ def test_ac5_fails_on_a_step_the_stiffness_does_not_follow(tables) -> None:
     assert failing(res) == {"AC5"}, format_results(list(res.values()))
     assert res["AC5"].values[0] == np.inf
     assert "0.0000" in res["AC5"].detail.split(";")[0]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("switch", "after", "passes"),
+    [
+        (10_000, 500, True),  # 0.500 s (t_k - t_s exactly 0.5): the lower bound is inclusive
+        (10_000, 499, False),  # 0.499 s
+        (20_000, 700, True),  # 0.700 s (t_k - t_s = 0.6999999999999993 on this grid)
+        (20_000, 701, False),  # 0.701 s
+    ],
+)
+def test_ac5_band_entry_bounds(tables, switch: int, after: int, passes: bool) -> None:
+    """Joint 1's steps at 10 s (8 -> 16 N.m/rad) and 20 s (16 -> 8) made to enter their 5 % band
+    (|S - S_d,new| <= 0.4) exactly ``after`` samples after the step. Only AC5's verdict is asserted (AC6
+    sees the edit too). No sample difference on this grid equals 0.70 exactly, so a ``<`` instead of the
+    upper ``<=`` cannot be told apart here (tests/README.md, mutation survivors)."""
+    a, b = tables
+    new = a[switch, COL["Sd1"]]
+    a[switch : switch + after, COL["S1"]] = new + 0.5 * np.sign(a[switch - 1, COL["Sd1"]] - new)
+    a[switch + after, COL["S1"]] = new
+    res = checks(a, b)
+    entries = res["AC5"].detail.split(";")[0].split(":")[1].split(",")
+    entry = float(entries[0 if switch == 10_000 else 1])
+    assert entry == pytest.approx(after * 1e-3, abs=1e-9), res["AC5"].detail
+    assert res["AC5"].passed is passes, format_results([res["AC5"]])
+
+
+@pytest.mark.slow
+def test_ac7_threshold_is_inclusive(tables) -> None:
+    """|q^A - q^B| of exactly 1e-4 rad passes (exact only next to q = 0; AC1-AC3 and AC10 see that too)."""
+    a, b = tables
+    a[20_000, COL["q2"]], b[20_000, COL["q2"]] = 0.0, 1e-4
+    assert checks(a, b)["AC7"].passed
+    b[20_000, COL["q2"]] = np.nextafter(1e-4, 1.0)
+    assert not checks(a, b)["AC7"].passed
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("ratio", "passes"), [(0.8, True), (np.nextafter(0.8, 0.0), False), (1.2, True)])
+def test_ac9_range_bounds_are_inclusive(tables, ratio: float, passes: bool) -> None:
+    """Judged against true values of 1, every estimate is its own ratio, exactly."""
+    a, b = tables
+    a[:, COL["pihat1"] :] = 1.0
+    a[20_000, COL["pihat2"]] = ratio
+    res = {r.id: r for r in run_checks(a, b, CP, pi_true=(1.0,) * 8)}
+    assert res["AC9"].passed is passes, format_results([res["AC9"]])
+    bound = "0.8000" if ratio < 1 else "1.2000"
+    assert bound in res["AC9"].detail or not passes, res["AC9"].detail
 
 
 @pytest.mark.slow
