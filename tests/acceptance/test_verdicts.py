@@ -114,6 +114,10 @@ def test_default_runs_pass_every_check(default_pair: Pair) -> None:
     res = checks(default_pair.a.exchange, default_pair.b.exchange, n_nu_clamped=0, n_saturated=0)
     assert failing(res) == set(), format_results(list(res.values()))
     assert "FAIL" not in format_results(list(res.values()))
+    # AC2's value: RMS(q~) on [30, 40) in mrad, recomputed here (same operations up to summation order)
+    a = default_pair.a.exchange[3 * N_WINDOW : 4 * N_WINDOW]
+    rms = np.sqrt(np.mean((a[:, [COL["q1d"], COL["q2d"]]] - a[:, [COL["q1"], COL["q2"]]]) ** 2, axis=0))
+    assert res["AC2"].values == pytest.approx(tuple(rms * 1e3), rel=1e-12)
     # the details `softarm verify` prints (SPEC S9 reference values, to the digits printed)
     assert {k: r.detail for k, r in res.items() if r.detail} == {
         "AC2": "j1: 3.45, 1.39, 0.611, 0.346 mrad; j2: 1.7, 0.743, 0.402, 0.232 mrad",
@@ -329,6 +333,28 @@ def test_ac9_range_bounds_are_inclusive(tables, ratio: float, passes: bool) -> N
 
 
 @pytest.mark.slow
+def test_ac5_searches_each_step_only_until_the_next(tables) -> None:
+    """A glitch 8 -> 9 -> 8 at 39 s, S1 = 9 at 39.5 s: the step to 9 is not reached before the step back
+    (inf), although a later sample lies in its band."""
+    a, b = tables
+    a[39_000, COL["Sd1"]] = 9.0
+    a[39_500, COL["S1"]] = 9.0
+    res = checks(a, b)
+    assert res["AC5"].values[0] == np.inf and not res["AC5"].passed, res["AC5"].detail
+
+
+@pytest.mark.slow
+def test_ac3_window_ends_at_40_s_on_a_longer_table(tables) -> None:
+    """A table longer than 40 s: samples after t0 + 40 s are not AC3's (nor any window's)."""
+    a, b = tables
+    extra = a[-500:].copy()
+    extra[:, 0] += 0.5
+    extra[:, COL["q1d"]] = extra[:, COL["q1"]] + 5e-3  # 5 mrad, but after t = 40 s
+    res = checks(np.vstack([a, extra]), np.vstack([b, extra]))
+    assert res["AC3"].passed and res["AC3"].values == checks(a, b)["AC3"].values
+
+
+@pytest.mark.slow
 def test_ac6_fails_inside_the_ac4_window(tables) -> None:
     a, b = tables
     k = round(11.0 / CP.T)  # after the 5 % band was entered (10.6 s), inside AC4's [10, 12)
@@ -356,6 +382,12 @@ def test_ac7_compares_positions_of_a_and_b(tables, delta: float, fails: set[str]
 
 
 # ---------------------------------------------------------------------------- AC8: pressures
+def _pressure_extremes(a: np.ndarray) -> tuple[float, ...]:
+    """AC8's values: (min j1, min j2, max j1, max j2) [bar], each joint from its two columns."""
+    j1, j2 = a[:, [COL["P1a"], COL["P1b"]]], a[:, [COL["P2a"], COL["P2b"]]]
+    return (j1.min() / 1e5, j2.min() / 1e5, j1.max() / 1e5, j2.max() / 1e5)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("column", ["P1a", "P1b", "P2a", "P2b"])
 @pytest.mark.parametrize(
@@ -369,13 +401,22 @@ def test_ac7_compares_positions_of_a_and_b(tables, delta: float, fails: set[str]
 )
 def test_ac8_pressure_band(tables, column: str, value: float, fails: set[str]) -> None:
     a, b = tables
+    base = _pressure_extremes(a)
     a[12_345, COL[column]] = value
     res = checks(a, b, n_nu_clamped=0, n_saturated=0)
     assert failing(res) == fails, format_results(list(res.values()))
     # values: (min j1, min j2, max j1, max j2) [bar]; the edited sample is the extreme of its joint
     joint = int(column[1])
     index = joint - 1 if value < 1e5 else joint + 1
-    assert res["AC8"].values[index] == value / 1e5, res["AC8"].values
+    expected = list(base)
+    expected[index] = value / 1e5  # the other three extremes are the run's own
+    assert res["AC8"].values == tuple(expected), res["AC8"].values
+
+
+@pytest.mark.slow
+def test_ac8_without_counters_says_nothing_of_them(tables) -> None:
+    res = checks(*tables)
+    assert res["AC8"].passed and res["AC8"].detail == "range 0.340 .. 3.426 bar"
 
 
 @pytest.mark.slow
@@ -422,6 +463,16 @@ def test_ac9_uses_the_given_true_parameters(tables) -> None:
 
 
 # ------------------------------------------------------------------------- AC10: joint range
+@pytest.mark.slow
+def test_ac10_uses_the_given_joint_ranges(tables) -> None:
+    a, b = tables
+    ranges = ((0.2, 1.7), (0.1, 1.875))
+    res = checks(a, b) | {r.id: r for r in run_checks(a, b, CP, joint_ranges=ranges)}
+    q = a[:, [COL["q1"], COL["q2"]]]
+    expected = tuple(min(q[:, i].min() - lo, hi - q[:, i].max()) for i, (lo, hi) in enumerate(ranges))
+    assert res["AC10"].values == pytest.approx(expected, abs=1e-15)  # the same subtractions
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("joint", "value", "fails"),
