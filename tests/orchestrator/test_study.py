@@ -28,8 +28,11 @@ def study_dir(tmp_path_factory: pytest.TempPathFactory, plant_fmu: Path, control
 
 
 @pytest.mark.slow
-def test_cosimulation_equals_the_direct_loop(study_dir: Path) -> None:
-    # same functions, same float operations, same S13 order: rtol 1e-12 is margin, not slack
+def test_cosimulation_equals_the_direct_loop(study_dir: Path, tmp_path: Path) -> None:
+    """README "bit for bit (tested)": same functions, same float operations, same S13 order, so the
+    co-simulated exchange.csv is byte for byte the one the no-FMI loop writes (no tolerance)."""
+    from orchestrator.direct import write_exchange_csv
+
     for directory, controller in ((study_dir, None), (study_dir / COMPANION_DIR, "B")):
         params = None
         if controller == "B":
@@ -39,7 +42,9 @@ def test_cosimulation_equals_the_direct_loop(study_dir: Path) -> None:
         direct = run_direct(params).exchange
         cosim = load_exchange_csv(directory / "exchange.csv")
         assert cosim.shape == direct.shape == (40001, len(EXCHANGE_COLUMNS))
-        np.testing.assert_allclose(cosim, direct, rtol=1e-12, atol=0.0)
+        assert np.array_equal(cosim, direct), f"max |difference| {np.max(np.abs(cosim - direct)):.3g}"
+        mine = write_exchange_csv(tmp_path / f"direct-{controller or 'A'}.csv", direct)
+        assert mine.read_bytes() == (directory / "exchange.csv").read_bytes()
 
 
 @pytest.mark.slow
@@ -194,7 +199,7 @@ def test_a_run_clears_companion_folders_it_does_not_write(
     assert not (out / COMPANION_DIR / "exchange.csv").exists()
     assert not (out / "fig_decoupling.png").exists()
     capsys.readouterr()
-    main(["verify", str(out)])
+    assert main(["verify", str(out)]) == 1  # a 0.2 s run without run B fails AC1-AC7
     ac7 = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("AC7"))
     assert "not evaluated: no run B" in ac7  # not computed against the older run B
 
