@@ -209,8 +209,11 @@ def _prepared_system(
 
 
 def _run(args: argparse.Namespace) -> int:
-    from orchestrator.study import COMPANIONS
+    from orchestrator.runner import check_output
+    from orchestrator.study import COMPANIONS, RUN_FILES
 
+    run_dirs = tuple(c.directory for c in COMPANIONS.values())
+    check_output(args.out, args.jobs, RUN_FILES, run_dirs)  # before the preflight builds or loads anything
     memo: dict = {}  # each FMU file checked once for the run and its companion
     system, label = _prepared_system(args.scenario, args.overrides, args.plant, args.controller, args, memo)
     runs = [(system, label, args.out)]
@@ -225,7 +228,6 @@ def _run(args: argparse.Namespace) -> int:
         runs.append((companion, twin_label, args.out / twin.directory))
     # the runs go to a staging folder that replaces the target only when all are complete (runner.py)
     from orchestrator.runner import StudyRun, run_study
-    from orchestrator.study import RUN_FILES
 
     study = [StudyRun(s, lbl, "" if o == args.out else o.name) for s, lbl, o in runs]
     comparison = None
@@ -241,7 +243,7 @@ def _run(args: argparse.Namespace) -> int:
         discard_previous=args.discard_previous,
         comparison=comparison,
         run_files=RUN_FILES,
-        run_dirs=tuple(c.directory for c in COMPANIONS.values()),
+        run_dirs=run_dirs,
         validate=False,  # the preflight has validated every FMU
     )
 

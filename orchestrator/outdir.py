@@ -140,11 +140,18 @@ def check_replaceable(out: Path, run_files: tuple[str, ...], run_dirs: tuple[str
         raise OutputFolderError(f"output folder {out} is not writable")
     foreign: list[str] = []
     for entry in sorted(out.iterdir()):
+        if _nested_run_entry(entry.name, run_dirs):  # a companion run into OUT/DIR: its lock, its partial
+            continue
         if entry.name in run_dirs and entry.is_dir() and not entry.is_symlink():
             foreign += [f"{entry.name}/{e.name}" for e in sorted(entry.iterdir()) if e.name not in run_files]
         elif entry.name not in run_files or not entry.is_file():
             foreign.append(entry.name)
-    if not foreign and any(out.iterdir()) and not _softarm_metadata(out / METADATA_NAME):
+    # run files need a softarm metadata.json beside them: OUT's own, or each companion folder's
+    files = [e for e in out.iterdir() if e.name in run_files]
+    folders = [e for e in out.iterdir() if e.name in run_dirs and e.is_dir() and any(e.iterdir())]
+    if not foreign and files and not _softarm_metadata(out / METADATA_NAME):
+        foreign = sorted(e.name for e in out.iterdir())
+    elif not foreign and not files and not all(_softarm_metadata(d / METADATA_NAME) for d in folders):
         foreign = sorted(e.name for e in out.iterdir())
     if foreign:
         shown = ", ".join(foreign[:8]) + (", ..." if len(foreign) > 8 else "")
@@ -152,6 +159,16 @@ def check_replaceable(out: Path, run_files: tuple[str, ...], run_dirs: tuple[str
             f"output folder {out} holds {shown} but no softarm run there wrote them: softarm did not write "
             "them and will not overwrite them (a run replaces the whole folder); choose another folder"
         )
+
+
+def _nested_run_entry(name: str, run_dirs: tuple[str, ...]) -> bool:
+    """``name`` is what ``softarm run --out OUT/D`` leaves in OUT for a companion folder D."""
+    return any(
+        name == lock_path(Path(d)).name
+        or name.startswith(f"{d}{PARTIAL_TAG}")
+        or name.startswith(f"{d}{REPLACED_TAG}")
+        for d in run_dirs
+    )
 
 
 def _softarm_metadata(path: Path) -> bool:

@@ -580,7 +580,8 @@ def _check_sample_period(system: System, slaves: Mapping[str, Any]) -> list[str]
     if not isinstance(period, int | float) or isinstance(period, bool):
         return []  # a wrong type is a wiring problem, reported there
     step = system.experiment.step
-    if abs(step - float(period)) <= 1e-12 * max(abs(step), abs(float(period))):
+    # the controller's own test (fmus.slave_base.TIME_TOLERANCE, relative to T): refuse only what it refuses
+    if abs(step - float(period)) <= 1e-9 * abs(float(period)):
         return []
     source = "set in the scenario" if given else "its default"
     return [

@@ -48,7 +48,7 @@ from orchestrator.outdir import (
     pause_point,
     write_json_atomic,
 )
-from orchestrator.results import CSV_NAME, UNITS_NAME, Results
+from orchestrator.results import BINARY_SUFFIX, CSV_NAME, UNITS_NAME, Results
 from orchestrator.system import System
 
 __all__ = ["StudyRun", "execute_run", "run_study"]
@@ -202,7 +202,11 @@ def execute_run(
 
                 exchange = exchange_from_results(results, system)
                 files.append(write_exchange_csv(directory / EXCHANGE_NAME, exchange))
-                fsync_path(files[-1])
+                binary = files[-1].with_suffix(BINARY_SUFFIX)  # written beside it (results.py)
+                if binary.is_file():
+                    files.append(binary)
+                for path in files[-2:]:
+                    fsync_path(path)
             except StudyError as exc:  # e.g. a swapped-in controller without the diagnostics
                 exchange_error, exchange = str(exc), None
             except OSError as exc:
@@ -221,6 +225,14 @@ def execute_run(
     except KeyboardInterrupt:  # the second stop request: the file being written is cut short
         stop.disarm()
         cut = current
+    if exchange_error is None and directory / EXCHANGE_NAME not in files:
+        exchange_error = (
+            "no row was recorded"
+            if not len(results)
+            else "the system has no plant and controller"
+            if not {"plant", "controller"} <= set(system.names)
+            else "the run stopped or failed before it was written"
+        )
     meta = run_metadata(system, label, results, wall, exchange_error)
     stopped = stop.count > noted and (skipped or cut)
     if cut is not None or stopped:
@@ -390,6 +402,32 @@ class _Child:
         return report
 
 
+def check_output(
+    out: Path, jobs: int | None, run_files: tuple[str, ...], run_dirs: tuple[str, ...]
+) -> Path:
+    """The checks of ``--out`` and ``--jobs`` that need no lock; returns ``out`` as an absolute path.
+
+    The CLI calls it before anything else is touched (no build, no FMU loaded); :func:`run_study` calls
+    it again and checks ``out`` once more under the folder's lock.
+
+    Raises
+    ------
+    OrchestratorError
+        ``jobs`` < 1, ``out`` holds the current folder, or ``out`` may not be replaced
+        (:func:`orchestrator.outdir.check_replaceable`).
+    """
+    if jobs is not None and jobs < 1:
+        raise OrchestratorError(f"--jobs {jobs}: give 1 or more runs at the same time")
+    out = Path(os.path.abspath(out))  # "." and ".." resolved: the folder is renamed, it needs a name
+    if out.parent == out or Path.cwd().is_relative_to(out):
+        raise OrchestratorError(
+            f"output folder {out} holds the current folder: a run replaces the whole folder, so give a "
+            "folder below the current one (e.g. --out results)"
+        )
+    check_replaceable(out, run_files, run_dirs)
+    return out
+
+
 def run_study(
     runs: Sequence[StudyRun],
     out: Path,
@@ -430,15 +468,8 @@ def run_study(
         0, 1 (a run failed) or 130 (stopped by a signal).
     """
     say = echo or (lambda line: print(line, file=sys.stderr, flush=True))
-    if jobs is not None and jobs < 1:
-        raise OrchestratorError(f"--jobs {jobs}: give 1 or more runs at the same time")
+    out = check_output(out, jobs, run_files, run_dirs)  # again, under the lock below
     jobs = min(len(runs), jobs or usable_cores())
-    out = Path(os.path.abspath(out))  # "." and ".." resolved: the folder is renamed, it needs a name
-    if out.parent == out or Path.cwd().is_relative_to(out):
-        raise OrchestratorError(
-            f"output folder {out} holds the current folder: a run replaces the whole folder, so give a "
-            "folder below the current one (e.g. --out results)"
-        )
     pause_point("prepare")  # nothing touched yet: a signal here just ends the command
     with output_lock(out):
         check_replaceable(out, run_files, run_dirs)
@@ -483,8 +514,10 @@ def run_study(
             all_ok = len(reports) == len(runs) and all(r["status"] == "ok" for r in reports.values())
             if all_ok and draw and comparison is not None and not stop.requested:
                 extra = _draw_comparison(staging, comparison)
-            status = _print_reports(runs, reports, out, extra, say)
-            if all_ok and not stop.requested:
+            commits = all_ok and not stop.requested
+            # the messages' pointer to metadata.json: the folder the run's files will be in
+            status = _print_reports(runs, reports, out if commits else staging, extra, say)
+            if commits:
                 commit(staging, out)
                 return 0
             interrupted = stop.requested or any(r["status"] == "interrupted" for r in reports.values())

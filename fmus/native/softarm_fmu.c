@@ -840,7 +840,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Rea
     g_py.Py_DecRef(py_stop);
     g_py.Py_DecRef(py_tol);
     status = finish(s, r, "fmi2SetupExperiment");
-    s->last_successful_time = start;
+    if (status == fmi2OK) s->last_successful_time = start; /* a refused call moves nothing */
     LEAVE
 }
 
@@ -868,6 +868,8 @@ fmi2Status fmi2Reset(fmi2Component c)
     drain_log(s);
     clear_py(s);
     status = make_instance(s) == 0 ? (drain_log(s), fmi2OK) : fail(s, "fmi2Reset");
+    s->last_step_status = fmi2OK;
+    s->last_successful_time = 0.0;
     LEAVE
 }
 

@@ -114,3 +114,27 @@ def test_only_an_empty_or_softarm_folder_may_be_replaced(tmp_path: Path) -> None
     file.write_text("x")
     with pytest.raises(OutputFolderError, match="is not a folder"):
         check_replaceable(file, RUN_FILES, RUN_DIRS)
+
+
+def test_a_companion_run_of_its_own_leaves_a_folder_the_main_run_may_replace(tmp_path: Path) -> None:
+    """``softarm run constant-stiffness --out OUT/constant-stiffness`` then ``softarm run --out OUT``.
+
+    The companion's own run leaves its lock (and, if it failed, its partial folder) in OUT: softarm wrote
+    them, so they do not make OUT foreign (the worked example of the README runs its run B this way).
+    """
+    out = tmp_path / "results"
+    companion = out / "constant-stiffness"
+    with output_lock(companion):
+        staging = create_staging(companion, {"": {"scenario": "constant-stiffness"}})
+    (staging / "metadata.json").write_text(json.dumps({"scenario": "b", "status": "ok"}))
+    commit(staging, companion)
+    create_staging(companion, {"": {"scenario": "constant-stiffness"}})  # a later one that did not finish
+    assert {p.name for p in out.iterdir()} >= {".constant-stiffness.lock", "constant-stiffness"}
+    assert any(p.name.startswith("constant-stiffness.partial-") for p in out.iterdir())
+    check_replaceable(out, RUN_FILES, RUN_DIRS)  # only the companion's folder, lock and partial: accepted
+    (companion / "metadata.json").write_text(json.dumps({"written by": "another program"}))
+    with pytest.raises(OutputFolderError, match="no softarm run there wrote them"):
+        check_replaceable(out, RUN_FILES, RUN_DIRS)  # a companion folder without softarm metadata
+    (out / ".notes.lock").write_text("")
+    with pytest.raises(OutputFolderError, match=r"\.notes\.lock"):
+        check_replaceable(out, RUN_FILES, RUN_DIRS)  # a lock of no companion is foreign
