@@ -349,8 +349,9 @@ def _flip_member_byte(src: Path, dst: Path) -> Path:
     """A copy whose modelDescription.xml is stored uncompressed with one byte changed (CRC fails)."""
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_STORED) as zout:
         for info in zin.infolist():
+            data = zin.read(info)  # read as stored in the source, before the copy's method is set
             info.compress_type = zipfile.ZIP_STORED
-            zout.writestr(info, zin.read(info))
+            zout.writestr(info, data)
     raw = bytearray(dst.read_bytes())
     at = raw.index(b"<fmiModelDescription")
     raw[at + 1] ^= 0x01
@@ -457,9 +458,10 @@ def test_ssp_member_and_archive_limits(tmp_path: Path, ssp: Path, monkeypatch: p
         ssp_module.load_ssp(ssp, extract_dir=tmp_path / "x")
     assert not (tmp_path / "x").exists()
     monkeypatch.setattr(ssp_module, "MAX_MEMBER_BYTES", 1 << 30)
-    monkeypatch.setattr(ssp_module, "MAX_EXTRACTED_BYTES", 1_000_000)
+    # below the two FMUs together (about 0.9 MB), above each of them
+    monkeypatch.setattr(ssp_module, "MAX_EXTRACTED_BYTES", 600_000)
     with pytest.raises(
-        ssp_module.SSPError, match=r"members unpack to \d+ bytes, more than the limit of 1000000"
+        ssp_module.SSPError, match=r"members unpack to \d+ bytes, more than the limit of 600000"
     ):
         ssp_module.load_ssp(ssp, extract_dir=tmp_path / "y")
     monkeypatch.setattr(ssp_module, "MAX_ARCHIVE_BYTES", 1000)
