@@ -19,11 +19,12 @@ from orchestrator.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
 FMU_NAMES = ("SoftArmPlant", "SoftArmController", "TorquePulse")
-#: the model package and FMU module each FMU bundles (README "Other FMI hosts")
+#: the packages each FMU bundles (README "Other FMI hosts"); the slave module itself (plant_fmu, ...) is
+#: executed in a namespace of its own by the FMU binary, so it never appears in sys.modules
 BUNDLED = {
-    "SoftArmPlant": {"plant", "plant_fmu", "fmus"},
-    "SoftArmController": {"controller", "controller_fmu", "fmus"},
-    "TorquePulse": {"stimuli", "pulse_fmu", "fmus"},
+    "SoftArmPlant": {"plant", "fmus"},
+    "SoftArmController": {"controller", "fmus"},
+    "TorquePulse": {"stimuli", "fmus"},
 }
 
 # In a fresh interpreter: fmpy runs the FMU for 10 ms; prints the top-level modules the run imported.
