@@ -106,6 +106,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("out", type=Path, help="the .ssp file to write")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="INSTANCE.PARAM=VALUE")
     p.set_defaults(handler=_export_ssp)
+
+    p = sub.add_parser("sweep", help="run a parameter grid / Monte Carlo sweep of co-simulations on Dask")
+    p.add_argument("description", help="shipped study (robustness, gains) or a sweep .toml file")
+    p.add_argument("--out", type=Path, required=True, help="result folder")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="an existing Dask scheduler")
+    p.add_argument("--workers", type=int, help="local cluster size (default: one worker process per core)")
+    p.add_argument("--serial", action="store_true", help="run the samples one by one in this process")
+    p.add_argument("--resume", action="store_true", help="run only the samples missing in --out")
+    p.add_argument("--no-figures", action="store_true", help="write the table only")
+    p.set_defaults(handler=_sweep)
     return parser
 
 
@@ -265,6 +275,12 @@ def _export_ssp(args: argparse.Namespace) -> int:
     path = export_ssp(system, args.out)
     print(f"wrote {path}")
     return EXIT_OK
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from orchestrator.sweep.cli import sweep_command
+
+    return sweep_command(args)
 
 
 def _progress_bar(width: int = 30) -> Callable[[int, int, float], None]:

@@ -446,7 +446,8 @@ def read_metadata(directory: Path) -> dict[str, Any] | None:
 
 def verify(directory: Path, system: System | None = None) -> list:
     """AC1-AC10 (SPEC S9) of the run in ``directory`` (run B read from its ``constant-stiffness/``)."""
-    from orchestrator.acceptance import load_exchange_csv, run_checks
+    from orchestrator.acceptance import load_exchange_csv
+    from orchestrator.metrics import evaluate
 
     directory = Path(directory)
     meta = read_metadata(directory)
@@ -479,4 +480,4 @@ def verify(directory: Path, system: System | None = None) -> list:
         use_b = companion is not None and companion.directory == COMPANION_DIR and _finished(run_b_dir)
     run_b = load_exchange_csv(run_b_dir / EXCHANGE_NAME) if use_b else None
     params = controller_parameters(system) if system is not None else None
-    return run_checks(run_a, run_b, params=params)
+    return evaluate(run_a, run_b, params=params).checks  # the checks behind the sweep metrics too

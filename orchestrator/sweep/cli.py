@@ -1,0 +1,87 @@
+"""``softarm sweep DESCRIPTION --out DIR``: the command's handler (imported lazily by orchestrator.cli)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def _ensure_fmus() -> None:
+    """Build softarm's FMUs if any is missing or older than its source (as ``softarm run`` does)."""
+    from orchestrator.study import default_fmu_dir, load_scenario, stale_fmus
+
+    fmu_dir = default_fmu_dir()
+    stale = {
+        p for name in ("default", "disturbance") for p in stale_fmus(load_scenario(name, fmu_dir)[0], fmu_dir)
+    }
+    if stale:
+        from fmus.build import build_all
+
+        names = ", ".join(sorted(p.name for p in stale))
+        print(
+            f"building the FMUs into {fmu_dir} (missing or older than their source: {names})", file=sys.stderr
+        )
+        build_all(fmu_dir)
+
+
+def sweep_command(args: argparse.Namespace) -> int:
+    """Check the description, run the sweep, print the summary; the exit status."""
+    from orchestrator.study import default_fmu_dir
+    from orchestrator.sweep.description import load_sweep
+    from orchestrator.sweep.runner import run_sweep
+
+    if args.workers is not None and args.workers < 1:
+        print(f"softarm sweep: --workers must be >= 1, got {args.workers}", file=sys.stderr)
+        return EXIT_USAGE
+    if args.serial and (args.scheduler or args.workers):
+        print(
+            "softarm sweep: --serial runs in this process; it takes no --scheduler or --workers",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    if args.scheduler and args.workers:
+        print(
+            "softarm sweep: --workers sizes the local cluster; an external --scheduler has its own",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    _ensure_fmus()
+    spec, system = load_sweep(args.description, default_fmu_dir())
+    print(
+        f"sweep {spec.source}: {spec.size} samples ({len(spec.grid)} grid axes, {len(spec.draws)} random "
+        f"parameters) of {spec.base}, {system.experiment.stop - system.experiment.start:g} s each, "
+        f"into {args.out}",
+        file=sys.stderr,
+    )
+    outcome = run_sweep(
+        spec,
+        system,
+        args.out,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        serial=args.serial,
+        resume=args.resume,
+        draw=not args.no_figures,
+    )
+    done = outcome.ok + outcome.failed + outcome.lost
+    print(
+        f"softarm sweep: {done} of {outcome.total} samples in the table: {outcome.ok} ok, {outcome.failed} "
+        f"failed, {outcome.lost} lost; {outcome.not_run} not run",
+        file=sys.stderr,
+    )
+    failed = outcome.frame[outcome.frame["status"] != "ok"]
+    for _, row in failed.head(10).iterrows():
+        print(f"  sample {row['sample']}: {row['status']}: {row['error']}", file=sys.stderr)
+    if len(failed) > 10:
+        print(f"  ... all {len(failed)} are in {args.out / 'samples.csv'}", file=sys.stderr)
+    print(f"  wrote {', '.join(p.name for p in outcome.files)} into {args.out}", file=sys.stderr)
+    if outcome.interrupted:
+        print(
+            f"softarm sweep: interrupted: {outcome.not_run} sample(s) not run; "
+            f"`softarm sweep {args.description} --out {args.out} --resume` runs them",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    return EXIT_OK if outcome.failed + outcome.lost == 0 else EXIT_FAILED

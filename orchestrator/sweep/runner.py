@@ -1,0 +1,499 @@
+"""Running a sweep: serially in this process, or on Dask (a local cluster, or one at ``tcp://HOST:PORT``).
+
+Survival rules (README "Sweeps"):
+
+* a sample whose co-simulation fails is a row with ``status = error`` and its message;
+* a worker process that dies (kill -9, segfault) has its sample rescheduled by Dask on another worker;
+  after ``distributed.scheduler.allowed-failures`` + 1 deaths with that sample (softarm's local
+  cluster: :data:`RETRIES` = 3, so 4 attempts; an external scheduler: its own setting, default 3) the
+  sample is recorded with ``status = lost``. Every attempt logs a Dask event, so the ``attempts``
+  column shows a retry;
+* Ctrl-C stops scheduling, cancels the samples in flight, keeps every finished row and reports how many
+  were not run; ``--resume`` runs only the samples not in the journal (and the lost ones);
+* every worker process is restarted after ``recycle_after`` samples, which bounds its memory
+  (pythonfmu keeps ~50 kB per FMU instantiation).
+
+At most one sample per worker thread is in flight, so a sample is never queued behind a long one and
+Ctrl-C leaves little to cancel.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import shutil
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, TextIO
+
+from orchestrator.sweep.description import SweepSpec
+from orchestrator.sweep.sampling import Sample, make_samples
+from orchestrator.sweep.table import (
+    CSV_NAME,
+    JOURNAL_NAME,
+    METADATA_NAME,
+    PARQUET_NAME,
+    Journal,
+    SweepTableError,
+    read_journal,
+    rows_to_frame,
+    write_table,
+)
+from orchestrator.sweep.task import EVENT_TOPIC, make_job, run_sample
+from orchestrator.system import System
+
+__all__ = ["RETRIES", "SweepOutcome", "run_sweep"]
+
+#: allowed-failures of softarm's local cluster: a sample may see this many worker deaths and still run
+RETRIES = 3
+RUNS_DIR = "runs"
+_OUR_FILES = (JOURNAL_NAME, CSV_NAME, PARQUET_NAME, METADATA_NAME)
+
+
+@dataclass(frozen=True)
+class SweepOutcome:
+    """How a sweep ended.
+
+    Attributes
+    ----------
+    out_dir
+        The result folder.
+    frame
+        The result table (pandas DataFrame), every finished sample.
+    total, ok, failed, lost, not_run
+        Sample counts.
+    interrupted
+        Ctrl-C stopped the sweep.
+    files
+        Files written.
+    """
+
+    out_dir: Path
+    frame: Any
+    total: int
+    ok: int
+    failed: int
+    lost: int
+    not_run: int
+    interrupted: bool
+    files: tuple[Path, ...]
+
+
+# ----------------------------------------------------------------------------------- progress
+class Progress:
+    """Done/failed counts and the time left on stderr: a bar on a terminal, else a line per 10 %."""
+
+    def __init__(self, total: int, already: int, stream: TextIO | None = None, width: int = 30) -> None:
+        self.total, self.done, self.failed = total, already, 0
+        self.stream = sys.stderr if stream is None else stream
+        self.width = width
+        self.started = time.perf_counter()
+        self.session = 0
+        self.tty = self.stream.isatty()
+        self.tenth = 10 * already // max(total, 1)
+
+    def update(self, row: Mapping[str, Any]) -> None:
+        """Count one finished row and redraw."""
+        self.done += 1
+        self.session += 1
+        self.failed += row["status"] != "ok"
+        elapsed = time.perf_counter() - self.started
+        left = (self.total - self.done) * elapsed / self.session
+        fraction = self.done / max(self.total, 1)
+        text = (
+            f"{self.done}/{self.total} done, {self.failed} failed, "
+            f"{_duration(left)} left ({_duration(elapsed)} so far)"
+        )
+        if self.tty:
+            bar = "#" * int(self.width * fraction)
+            end = "\n" if self.done >= self.total else ""
+            print(f"\r  [{bar:.<{self.width}}] {text}   ", end=end, file=self.stream, flush=True)
+        elif int(10 * fraction) > self.tenth or self.done >= self.total:
+            self.tenth = int(10 * fraction)
+            print(f"  {text}", file=self.stream, flush=True)
+
+    def close(self) -> None:
+        """End the bar's line."""
+        if self.tty and self.done < self.total:
+            print(file=self.stream, flush=True)
+
+
+def _duration(seconds: float) -> str:
+    s = max(0, round(seconds))
+    return f"{s // 3600}h{s // 60 % 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+# --------------------------------------------------------------------------------------- folder
+def prepare_sweep_folder(out_dir: Path, digest: str, resume: bool) -> dict[int, dict[str, Any]]:
+    """Check the output folder; return the rows already done (``--resume``) or clear an older sweep.
+
+    Raises
+    ------
+    SweepTableError
+        The folder holds files of something else, or ``--resume`` finds no journal of this sweep.
+    """
+    journal = out_dir / JOURNAL_NAME
+    if resume:
+        if not journal.is_file():
+            raise SweepTableError(
+                f"--resume: {out_dir} holds no {JOURNAL_NAME} (no earlier run of this sweep)"
+            )
+        return read_journal(journal, digest)
+    present = [n for n in (*_OUR_FILES, RUNS_DIR) if (out_dir / n).exists()]
+    if present:
+        try:
+            first = journal.read_text(encoding="utf-8").split("\n", 1)[0] if journal.is_file() else ""
+        except OSError:
+            first = ""
+        if '"sweep"' not in first:
+            raise SweepTableError(
+                f"output folder {out_dir} holds {', '.join(present)} but no softarm sweep journal: "
+                "softarm will not overwrite them; choose another folder"
+            )
+        for name in present:
+            path = out_dir / name
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+        for fig in out_dir.glob("fig_*.png"):
+            fig.unlink()
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SweepTableError(f"output folder {out_dir} cannot be created: {exc.strerror or exc}") from exc
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        raise SweepTableError(f"output folder {out_dir} is not writable")
+    return {}
+
+
+# ------------------------------------------------------------------------------------------ run
+def run_sweep(
+    spec: SweepSpec,
+    system: System,
+    out_dir: Path,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    serial: bool = False,
+    resume: bool = False,
+    draw: bool = True,
+    log: Callable[[str], None] | None = None,
+    stream: TextIO | None = None,
+) -> SweepOutcome:
+    """Run every sample of ``spec`` not yet done and write the table, metadata and figures.
+
+    Parameters
+    ----------
+    spec, system
+        The checked description and its base system (:func:`~orchestrator.sweep.description.load_sweep`).
+    out_dir
+        Result folder.
+    scheduler
+        ``tcp://HOST:PORT`` of a running Dask scheduler; None starts a local cluster.
+    workers
+        Worker processes of the local cluster (default: one per core).
+    serial
+        Run the samples one after the other in this process (no Dask).
+    resume
+        Keep the rows in ``out_dir``'s journal and run only the missing (and lost) samples.
+    draw
+        Draw the figures.
+    log
+        Where status lines go (default: stderr).
+    stream
+        Where the progress bar goes (default: stderr).
+    """
+    say = log or (lambda text: print(text, file=sys.stderr, flush=True))
+    digest = spec.digest()
+    samples = make_samples(spec)
+    done = prepare_sweep_folder(out_dir, digest, resume)
+    done = {sid: row for sid, row in done.items() if row["status"] in ("ok", "error") and sid < len(samples)}
+    todo = [s for s in samples if s.id not in done]
+    if resume:
+        say(f"resuming: {len(done)} of {len(samples)} samples are done, {len(todo)} to run")
+    job = make_job(system, spec.base, spec.metrics, spec.windows, spec.keep_results)
+    journal = Journal(out_dir / JOURNAL_NAME, digest, fresh=not resume)
+    rows: dict[int, dict[str, Any]] = dict(done)
+    progress = Progress(len(samples), len(done), stream)
+    info: dict[str, Any] = {"mode": "serial" if serial else "dask"}
+    started = time.perf_counter()
+
+    def finish(row: dict[str, Any]) -> None:
+        results = row.pop("results", None)
+        if results is not None:
+            _write_run(out_dir, row["sample"], results)
+        journal.add(row)
+        rows[row["sample"]] = row
+        progress.update(row)
+
+    interrupted = False
+    try:
+        if todo:
+            if serial:
+                interrupted = _run_serial(todo, job, digest, finish)
+            else:
+                interrupted = _run_dask(
+                    todo, job, digest, scheduler, workers, spec.recycle_after, finish, say, info
+                )
+    finally:
+        journal.close()
+        progress.close()
+    wall = time.perf_counter() - started
+    values = {s.id: s.values for s in samples}
+    frame = rows_to_frame(rows.values(), spec.parameters, spec.metrics, values)
+    counts = Counter(row["status"] for row in rows.values())
+    not_run = len(samples) - len(rows)
+    meta = _metadata(spec, system, samples, counts, not_run, interrupted, wall, info)
+    files = write_table(frame, out_dir, meta)
+    if draw and len(frame):
+        from orchestrator.sweep.figures import draw_sweep_figures
+
+        files += draw_sweep_figures(frame, spec, out_dir)
+    return SweepOutcome(
+        out_dir,
+        frame,
+        len(samples),
+        counts.get("ok", 0),
+        counts.get("error", 0),
+        counts.get("lost", 0),
+        not_run,
+        interrupted,
+        tuple(files),
+    )
+
+
+def _write_run(out_dir: Path, sample_id: int, results: Mapping[str, Any]) -> None:
+    import pandas as pd
+
+    folder = out_dir / RUNS_DIR
+    folder.mkdir(exist_ok=True)
+    pd.DataFrame(results["data"], columns=results["columns"]).to_parquet(
+        folder / f"sample-{sample_id:05d}.parquet", index=False
+    )
+    if "exchange" in results:
+        from orchestrator.direct import EXCHANGE_COLUMNS
+
+        pd.DataFrame(results["exchange"], columns=list(EXCHANGE_COLUMNS)).to_parquet(
+            folder / f"sample-{sample_id:05d}-exchange.parquet", index=False
+        )
+
+
+def _run_serial(todo: Sequence[Sample], job: Mapping[str, Any], digest: str, finish: Callable) -> bool:
+    """One sample after the other in this process; True if Ctrl-C stopped it."""
+    try:
+        for sample in todo:
+            row = run_sample(job, digest, sample.id, sample.values)
+            if row["status"] == "error" and row["error"].startswith("interrupted:"):
+                return True  # Ctrl-C inside the co-simulation: that sample is not a result
+            row["attempts"] = 1
+            finish(row)
+    except KeyboardInterrupt:
+        return True
+    return False
+
+
+def _run_dask(
+    todo: Sequence[Sample],
+    job: Mapping[str, Any],
+    digest: str,
+    scheduler: str | None,
+    workers: int | None,
+    recycle_after: int,
+    finish: Callable,
+    say: Callable[[str], None],
+    info: dict[str, Any],
+) -> bool:
+    """Run the samples on Dask; True if Ctrl-C stopped it. Fills ``info`` for metadata.json."""
+    import dask
+    from distributed import Client, LocalCluster, as_completed
+    from distributed.scheduler import KilledWorker
+
+    cluster = None
+    client = None
+    attempts: Counter[int] = Counter()
+    futures: dict[Any, Sample] = {}
+    try:
+        if scheduler is None:
+            n = workers or os.cpu_count() or 1
+            with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES}):
+                cluster = LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=":0",
+                    silence_logs=logging.ERROR,
+                )
+            client = Client(cluster)
+            say(f"local Dask cluster: {n} worker process(es) at {cluster.scheduler_address}")
+        else:
+            client = Client(scheduler, timeout="30s")
+            say(f"Dask scheduler {scheduler}")
+            client.wait_for_workers(1, timeout=120)
+        link = client.dashboard_link if _has_dashboard() else None
+        say(f"dashboard: {link}" if link else "dashboard: not available (pip install 'bokeh>=3.1')")
+        info["scheduler"] = client.scheduler.address
+        info["allowed_failures"] = client.run_on_scheduler(_allowed_failures)
+        info["workers"] = {addr: n for addr, n in client.nthreads().items()}
+        slots = max(1, sum(client.nthreads().values()))
+
+        def count(event: Any) -> None:
+            msg = event[1] if isinstance(event, tuple) else event
+            if isinstance(msg, Mapping) and msg.get("sweep") == digest:
+                attempts[int(msg["sample"])] += 1
+
+        client.subscribe_topic(EVENT_TOPIC, count)
+        job_future = client.submit(_job_value, job, key=f"softarm-job-{digest[:16]}", pure=False)
+        pending = list(reversed(todo))
+        queue = as_completed()
+        per_worker: Counter[str] = Counter()
+        recycled = 0
+
+        def submit() -> None:
+            sample = pending.pop()
+            fut = client.submit(
+                run_sample,
+                job_future,
+                digest,
+                sample.id,
+                sample.values,
+                key=f"softarm-sample-{digest[:16]}-{sample.id}",
+                pure=False,
+            )
+            futures[fut] = sample
+            queue.add(fut)
+
+        for _ in range(min(slots, len(pending))):
+            submit()
+        for fut in queue:
+            sample = futures.pop(fut)
+            try:
+                row = fut.result()
+            except KilledWorker as exc:
+                row = _lost_row(
+                    sample, f"lost: the worker running it died {info['allowed_failures'] + 1} times ({exc})"
+                )
+            except Exception as exc:  # the task itself could not run (e.g. softarm missing on a worker)
+                row = _lost_row(sample, f"{type(exc).__name__}: {exc}")
+                row["status"] = "error"
+            fut.release()
+            row["attempts"] = max(attempts.get(sample.id, 1), 1)
+            addr = row.get("worker_address")
+            finish(row)
+            if addr:
+                per_worker[addr] += 1
+                if per_worker[addr] >= recycle_after:
+                    # bounded memory: a fresh process (the nanny restarts it; the address changes)
+                    del per_worker[addr]
+                    client.restart_workers([addr], raise_for_error=False)
+                    recycled += 1
+            if pending:
+                submit()
+        info["recycled_workers"] = recycled
+        return False
+    except KeyboardInterrupt:
+        if client is not None and futures:
+            client.cancel(list(futures))
+        return True
+    finally:
+        if client is not None:
+            info.setdefault("attempts_total", sum(attempts.values()))
+            with _quiet():
+                client.close()
+        if cluster is not None:
+            with _quiet():
+                cluster.close()
+
+
+class _quiet:  # noqa: N801 - a context manager used like a function
+    """Suppress the shutdown chatter (and errors) of closing a client or cluster."""
+
+    def __enter__(self) -> None:
+        self.level = logging.getLogger("distributed").level
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)
+
+    def __exit__(self, *exc: object) -> bool:
+        logging.getLogger("distributed").setLevel(self.level)
+        return exc[0] is not None and not issubclass(exc[0], KeyboardInterrupt)  # type: ignore[arg-type]
+
+
+def _has_dashboard() -> bool:
+    try:
+        import bokeh  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _job_value(job: Mapping[str, Any]) -> Mapping[str, Any]:
+    """The job as a Dask task result: uploaded once, fetched by each worker once, recomputable."""
+    return job
+
+
+def _allowed_failures(dask_scheduler: Any) -> int:
+    return int(dask_scheduler.allowed_failures)
+
+
+def _lost_row(sample: Sample, message: str) -> dict[str, Any]:
+    return {
+        "sample": sample.id,
+        "status": "lost",
+        "error": message,
+        "worker": "",
+        "worker_address": None,
+        "metrics": {},
+        "wall_time_s": math.nan,
+    }
+
+
+def _metadata(
+    spec: SweepSpec,
+    system: System,
+    samples: Sequence[Sample],
+    counts: Counter[str],
+    not_run: int,
+    interrupted: bool,
+    wall: float,
+    info: Mapping[str, Any],
+) -> dict[str, Any]:
+    from importlib import metadata as importlib_metadata
+
+    from orchestrator.study import fmu_identity, versions
+
+    vers = versions()
+    for package in ("dask", "distributed", "pandas", "pyarrow"):
+        try:
+            vers[package] = importlib_metadata.version(package)
+        except importlib_metadata.PackageNotFoundError:
+            vers[package] = "not installed"
+    return {
+        "sweep": spec.source,
+        "sha256": spec.digest(),
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "command": sys.argv,
+        "description": spec.raw,
+        "base": spec.base,
+        "seed": spec.seed,
+        "latin_hypercube": spec.latin_hypercube,
+        "parameters": list(spec.parameters),
+        "nominal": spec.nominal,
+        "distributions": {k: [d.kind, d.a, d.b] for k, d in spec.draws.items()},
+        "grid": {k: list(v) for k, v in spec.grid.items()},
+        "metrics": list(spec.metrics),
+        "windows": [list(w) for w in spec.windows],
+        "counts": {
+            "samples": len(samples),
+            "ok": counts.get("ok", 0),
+            "failed": counts.get("error", 0),
+            "lost": counts.get("lost", 0),
+            "not_run": not_run,
+        },
+        "interrupted": interrupted,
+        "wall_time_s": wall,
+        "execution": dict(info),
+        "fmus": {c.name: fmu_identity(Path(c.fmu)) for c in system.components if c.fmu is not None},
+        "versions": vers,
+    }

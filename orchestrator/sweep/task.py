@@ -1,0 +1,189 @@
+"""One sample: one full co-simulation through the FMUs, where it runs (a Dask worker, or in-process).
+
+Everything a worker needs travels with the work (:func:`make_job`): the base system as a dict whose
+FMU paths are ``{sha256}`` placeholders, and the FMU files' bytes. A worker writes each FMU once into
+its temporary folder under its sha256 (:func:`unpack_fmus`), so workers need nothing but softarm
+installed and no shared file system.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import math
+import os
+import socket
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from orchestrator.system import System, Value, system_from_dict, system_to_dict
+
+__all__ = ["EVENT_TOPIC", "apply_values", "make_job", "run_sample", "unpack_fmus"]
+
+#: Dask event topic on which each attempt of a sample announces itself (sample id, worker, pid)
+EVENT_TOPIC = "softarm-sweep"
+
+
+def apply_values(system: System, values: Mapping[str, Value]) -> System:
+    """``system`` with ``instance.parameter`` and ``experiment.KEY`` values set (already type-checked)."""
+    if not values:
+        return system
+    data = system_to_dict(system)
+    for name, value in values.items():
+        inst, _, var = name.partition(".")
+        if inst == "experiment":
+            data["experiment"][var] = value
+        else:
+            data["components"][inst]["parameters"][var] = value
+    return system_from_dict(data)
+
+
+def make_job(
+    system: System, label: str, metrics: Sequence[str], windows: Sequence[tuple[float, float]], keep: bool
+) -> dict[str, Any]:
+    """What every sample task carries: the system with FMUs by sha256, the FMU bytes, what to compute."""
+    data = system_to_dict(system)
+    fmus: dict[str, bytes] = {}
+    for entry in data["components"].values():
+        if "fmu" in entry:
+            blob = Path(entry["fmu"]).read_bytes()
+            sha = hashlib.sha256(blob).hexdigest()
+            fmus[sha] = blob
+            entry["fmu"] = sha
+    return {
+        "system": data,
+        "fmus": fmus,
+        "label": label,
+        "metrics": list(metrics),
+        "windows": [list(w) for w in windows],
+        "keep_results": keep,
+    }
+
+
+def unpack_fmus(fmus: Mapping[str, bytes]) -> dict[str, Path]:
+    """Write each FMU into this machine's temp folder as ``<sha256>.fmu`` (once); return the paths."""
+    folder = Path(tempfile.gettempdir()) / f"softarm-sweep-fmus-{os.getuid()}"
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    for sha, blob in fmus.items():
+        path = folder / f"{sha}.fmu"
+        if not path.is_file() or hashlib.sha256(path.read_bytes()).hexdigest() != sha:
+            tmp = folder / f".{sha}.{os.getpid()}.tmp"
+            tmp.write_bytes(blob)
+            os.replace(tmp, path)  # atomic: two workers on one machine never see half a file
+        paths[sha] = path
+    return paths
+
+
+def _announce(sample_id: int, sweep: str) -> str | None:
+    """Log a Dask event for this attempt (a retry shows as a second event); the worker's address."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+    except (ImportError, ValueError):
+        return None  # not on a Dask worker (serial run)
+    worker.log_event(
+        EVENT_TOPIC, {"sweep": sweep, "sample": sample_id, "pid": os.getpid(), "worker": worker.address}
+    )
+    return worker.address
+
+
+def run_sample(job: Mapping[str, Any], sweep: str, sample_id: int, values: Mapping[str, Value]) -> dict:
+    """Run one sample; never raises for a failing run (the row carries the error).
+
+    Returns
+    -------
+    dict
+        ``sample``, ``status`` (``ok`` / ``error``), ``error`` (message or ""), ``wall_time_s``,
+        ``worker`` (``host:pid``), ``worker_address`` (Dask), ``metrics`` (name -> float, NaN for a
+        failed run) and, with ``keep_results``, ``results`` (``columns``, ``data``, ``exchange``).
+    """
+    started = time.perf_counter()
+    address = _announce(sample_id, sweep)
+    row: dict[str, Any] = {
+        "sample": int(sample_id),
+        "status": "ok",
+        "error": "",
+        "worker": f"{socket.gethostname()}:{os.getpid()}",
+        "worker_address": address,
+    }
+    metrics = {name: math.nan for name in job["metrics"]}
+    try:
+        evaluated, kept = _simulate(job, values)
+        metrics.update({k: v for k, v in evaluated.items() if k in metrics})
+        if kept is not None:
+            row["results"] = kept
+    except _SampleFailedError as exc:
+        row["status"], row["error"] = "error", str(exc)
+        if exc.kept is not None:
+            row["results"] = exc.kept
+    except Exception as exc:  # any other problem of this sample is its row, not the end of the sweep
+        row["status"], row["error"] = "error", f"{type(exc).__name__}: {exc}"
+    row["metrics"] = metrics
+    row["wall_time_s"] = time.perf_counter() - started
+    return row
+
+
+class _SampleFailedError(Exception):
+    """The co-simulation of a sample stopped early; carries its results when they are kept."""
+
+    def __init__(self, message: str, kept: dict | None) -> None:
+        super().__init__(message)
+        self.kept = kept
+
+
+def _simulate(job: Mapping[str, Any], values: Mapping[str, Value]) -> tuple[dict[str, float], dict | None]:
+    from orchestrator.master import simulate
+    from orchestrator.metrics import evaluate
+    from orchestrator.study import exchange_from_results
+
+    paths = unpack_fmus(job["fmus"])
+    data = copy.deepcopy(job["system"])
+    for entry in data["components"].values():
+        if "fmu" in entry:
+            entry["fmu"] = str(paths[entry["fmu"]])
+    system = apply_values(system_from_dict(data), values)
+    results = simulate(system, raise_on_error=False)
+    kept = None
+    if job["keep_results"]:
+        kept = {"columns": list(results.columns), "data": results.data}
+    if results.error is not None:
+        err = results.error
+        where = ", ".join(
+            f"{k} {v}" for k, v in (("instance", err.instance), ("call", err.call), ("t =", err.time)) if v
+        )
+        detail = f" ({where})" if where else ""
+        raise _SampleFailedError(f"{results.status}: {err}{detail}", kept)
+    exchange = exchange_from_results(results, system)
+    if kept is not None:
+        kept["exchange"] = exchange
+    counters = None
+    if {"controller.n_nu_clamped", "controller.n_saturated"} <= set(results.columns):
+        counters = (
+            float(results["controller.n_nu_clamped"][-1]),
+            float(results["controller.n_saturated"][-1]),
+        )
+    from orchestrator.study import controller_parameters
+
+    evaluation = evaluate(
+        exchange,
+        params=controller_parameters(system),
+        pi_true=true_pi(system),
+        counters=counters,
+        windows=[tuple(w) for w in job["windows"]],
+    )
+    return evaluation.metrics, kept
+
+
+def true_pi(system: System) -> tuple[float, ...]:
+    """``Pi_new`` of the plant that runs (its masses, inertias, K and R), for AC9 under mismatch."""
+    from controller.regressor import base_parameters, pi_new
+    from orchestrator.study import plant_parameters
+
+    arm = plant_parameters(system)
+    a = base_parameters(arm.m1, arm.m2, arm.l1, arm.l2, arm.I1, arm.I2, arm.g)
+    return pi_new(a, arm.joint1.K * arm.joint1.R, arm.joint2.K * arm.joint2.R)
