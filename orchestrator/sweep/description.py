@@ -11,6 +11,8 @@ A sweep names a base scenario and what varies::
 
     [grid]                                 # full factorial over the axes, in the order written
     "controller.Lambda1" = [5, 10, 20]
+    Lambda = { set = ["controller.Lambda1", "controller.Lambda2"], values = [5, 10] }   # linked: one value
+    Gamma_scale = { scale = ["controller.Gamma1", "controller.Gamma2"], values = [0.5, 2] }  # x nominal
 
     [random]                               # the same draws for every grid point
     seed = 1
@@ -106,6 +108,8 @@ class SweepSpec:
         ``name -> value`` changes applied to every sample.
     grid
         Axis name -> values, in the order written.
+    links
+        Linked axes: axis name -> (``"set"`` or ``"scale"``, the parameters it sets or scales).
     draws
         Random parameter name -> distribution, in the order written.
     seed, samples, latin_hypercube
@@ -127,6 +131,7 @@ class SweepSpec:
     base: str
     fixed: dict[str, Value]
     grid: dict[str, tuple[Value, ...]]
+    links: dict[str, tuple[str, tuple[str, ...]]]
     draws: dict[str, Distribution]
     seed: int | None
     samples: int
@@ -149,6 +154,15 @@ class SweepSpec:
         for values in self.grid.values():
             n *= len(values)
         return n
+
+    def expand(self, values: Mapping[str, Value]) -> dict[str, Value]:
+        """The parameter values of a sample: linked axes set or scale (nominal x value) their parameters."""
+        out: dict[str, Value] = {}
+        for name, value in values.items():
+            mode, names = self.links.get(name, ("", (name,)))
+            for p in names:
+                out[p] = float(self.nominal[p]) * float(value) if mode == "scale" else value  # type: ignore[arg-type]
+        return out
 
     def digest(self) -> str:
         """sha256 of the description as read: a journal belongs to exactly this description."""
@@ -224,26 +238,40 @@ def check_sweep(raw: Mapping[str, Any], source: str, base_dir: Path, fmu_dir: Pa
                 fixed[name] = checked
 
     grid: dict[str, tuple[Value, ...]] = {}
+    links: dict[str, tuple[str, tuple[str, ...]]] = {}
     for name, values in _mapping(raw, "grid", problems).items():
         key = f"grid.{name}"
-        if not _check_name(name, params, problems, "grid"):
-            continue
+        if isinstance(values, Mapping):  # a linked axis: one value for several parameters, or a scale
+            linked = _linked_axis(name, values, params, problems)
+            if linked is None:
+                continue
+            links[name], values, check_as = linked, values.get("values"), linked[1][0]
+        else:
+            if not _check_name(name, params, problems, "grid"):
+                continue
+            check_as = name
         if not isinstance(values, list):
             problems.append(f"{key}: must be a list of values, got {type(values).__name__}")
             continue
         if not values:
             problems.append(f"{key}: empty axis (give at least one value)")
             continue
-        typed = [_typed(v, params, name, f"{key}[{i}]", problems) for i, v in enumerate(values)]
+        if name in links and links[name][0] == "scale":
+            typed = [_scale_factor(v, f"{key}.values[{i}]", problems) for i, v in enumerate(values)]
+        else:
+            typed = [_typed(v, params, check_as, f"{key}[{i}]", problems) for i, v in enumerate(values)]
         if all(v is not None for v in typed):
             if len(set(map(repr, typed))) != len(typed):
                 problems.append(f"{key}: a value is listed twice")
             grid[name] = tuple(typed)  # type: ignore[arg-type]
 
     draws, seed, samples, lhs = _random(raw, params, problems)
-    for name in set(grid) & set(draws):
+    varied = [p for axis in grid for p in (links[axis][1] if axis in links else (axis,))]
+    for name in sorted({p for p in varied if varied.count(p) > 1}):
+        problems.append(f"{name}: set by two grid axes (choose one)")
+    for name in set(varied) & set(draws):
         problems.append(f"{name}: both a grid axis and a random draw (choose one)")
-    for name in set(fixed) & (set(grid) | set(draws)):
+    for name in set(fixed) & (set(varied) | set(draws)):
         problems.append(f"{name}: in 'set' and varied as well (choose one)")
     if not grid and not draws and not problems:
         problems.append("nothing varies: give a [grid] axis or [random.parameters]")
@@ -278,8 +306,13 @@ def check_sweep(raw: Mapping[str, Any], source: str, base_dir: Path, fmu_dir: Pa
                         f"random.parameters.{name}: a relative spread needs a non-zero nominal value, "
                         f"the base has {nom!r}"
                     )
-        for name in grid:
+        for name in varied:
             nominal[name] = _nominal(name, params, fixed)
+        for axis, (mode, names) in links.items():
+            for name in names:
+                nom = nominal.get(name)
+                if mode == "scale" and (not isinstance(nom, int | float) or isinstance(nom, bool)):
+                    problems.append(f"grid.{axis}: {name} has no numeric nominal value to scale ({nom!r})")
     if problems:
         raise SweepDescriptionError(source, problems)
     draws = {name: _absolute(d, nominal[name]) for name, d in draws.items()}
@@ -289,6 +322,7 @@ def check_sweep(raw: Mapping[str, Any], source: str, base_dir: Path, fmu_dir: Pa
         base=base,
         fixed=fixed,
         grid=grid,
+        links=links,
         draws=draws,
         seed=seed,
         samples=samples,
@@ -500,6 +534,54 @@ def _distribution(entry: Any, key: str, problems: list[str]) -> Distribution | N
         return None
     a, b = {"uniform": ("low", "high"), "normal": ("mean", "std"), "lognormal": ("mu", "sigma")}[kind]
     return Distribution(kind, numbers[a], numbers[b])
+
+
+def _linked_axis(
+    name: str, table: Mapping[str, Any], params: Mapping[str, Any] | None, problems: list[str]
+) -> tuple[str, tuple[str, ...]] | None:
+    key = f"grid.{name}"
+    modes = [m for m in ("set", "scale") if m in table]
+    unknown = set(table) - {"set", "scale", "values"}
+    if unknown:
+        problems.append(
+            f"{key}: unknown key(s) {', '.join(sorted(unknown))} (a linked axis has set or scale, and values)"
+        )
+        return None
+    if len(modes) != 1:
+        problems.append(f"{key}: a linked axis needs exactly one of set = [...] or scale = [...], and values")
+        return None
+    names = table[modes[0]]
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+        problems.append(f"{key}.{modes[0]}: must be a non-empty list of parameter names, got {names!r}")
+        return None
+    if "values" not in table:
+        problems.append(f"{key}.values: missing (the values of the axis)")
+        return None
+    if not all([_check_name(n, params, problems, key) for n in names]):
+        return None
+    if modes[0] == "scale":
+        bad = [n for n in names if params[n][0] != "Real"]  # type: ignore[index]
+        if bad:
+            problems.append(f"{key}.scale: only Real parameters can be scaled, not {', '.join(bad)}")
+            return None
+    else:
+        types = {params[n][0] for n in names}  # type: ignore[index]
+        if len(types) > 1:
+            problems.append(f"{key}.set: the parameters have different types ({', '.join(sorted(types))})")
+            return None
+    return modes[0], tuple(names)
+
+
+def _scale_factor(value: Any, key: str, problems: list[str]) -> float | None:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not math.isfinite(value)
+        or value <= 0
+    ):
+        problems.append(f"{key}: a scale factor must be a finite number > 0, got {value!r}")
+        return None
+    return float(value)
 
 
 def _absolute(dist: Distribution, nominal: Value) -> Distribution:

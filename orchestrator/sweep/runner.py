@@ -234,10 +234,10 @@ def run_sweep(
     try:
         if todo:
             if serial:
-                interrupted = _run_serial(todo, job, digest, finish)
+                interrupted = _run_serial(todo, job, digest, finish, spec.expand)
             else:
                 interrupted = _run_dask(
-                    todo, job, digest, scheduler, workers, spec.recycle_after, finish, say, info
+                    todo, job, digest, scheduler, workers, spec.recycle_after, finish, say, info, spec.expand
                 )
     finally:
         journal.close()
@@ -282,11 +282,13 @@ def _write_run(out_dir: Path, sample_id: int, results: Mapping[str, Any]) -> Non
         )
 
 
-def _run_serial(todo: Sequence[Sample], job: Mapping[str, Any], digest: str, finish: Callable) -> bool:
+def _run_serial(
+    todo: Sequence[Sample], job: Mapping[str, Any], digest: str, finish: Callable, expand: Callable
+) -> bool:
     """One sample after the other in this process; True if Ctrl-C stopped it."""
     try:
         for sample in todo:
-            row = run_sample(job, digest, sample.id, sample.values)
+            row = run_sample(job, digest, sample.id, expand(sample.values))
             if row["status"] == "error" and row["error"].startswith("interrupted:"):
                 return True  # Ctrl-C inside the co-simulation: that sample is not a result
             row["attempts"] = 1
@@ -306,6 +308,7 @@ def _run_dask(
     finish: Callable,
     say: Callable[[str], None],
     info: dict[str, Any],
+    expand: Callable,
 ) -> bool:
     """Run the samples on Dask; True if Ctrl-C stopped it. Fills ``info`` for metadata.json."""
     import dask
@@ -359,7 +362,7 @@ def _run_dask(
                 job_future,
                 digest,
                 sample.id,
-                sample.values,
+                expand(sample.values),
                 key=f"softarm-sample-{digest[:16]}-{sample.id}",
                 pure=False,
             )
