@@ -152,12 +152,10 @@ def _simulate(job: Mapping[str, Any], values: Mapping[str, Value]) -> tuple[dict
     if job["keep_results"]:
         kept = {"columns": list(results.columns), "data": results.data}
     if results.error is not None:
-        err = results.error
-        where = ", ".join(
-            f"{k} {v}" for k, v in (("instance", err.instance), ("call", err.call), ("t =", err.time)) if v
-        )
-        detail = f" ({where})" if where else ""
-        raise _SampleFailedError(f"{results.status}: {err}{detail}", kept)
+        # one line: the master's message, then the FMU's last log lines
+        lines = [line.strip() for line in str(results.error).splitlines() if line.strip()]
+        text = " | ".join(line for line in lines if line != "last FMU log messages:")
+        raise _SampleFailedError(text if results.status == "error" else f"{results.status}: {text}", kept)
     exchange = exchange_from_results(results, system)
     if kept is not None:
         kept["exchange"] = exchange

@@ -1,0 +1,105 @@
+"""Fixtures of the sweep tests: the repository's FMUs built, sweep files, a real Dask cluster.
+
+The cluster is started as separate processes, as a user would: ``dask scheduler`` on 127.0.0.1 with
+port 0 (the scheduler picks a free one; the fixture reads it from the scheduler's own log line) and two
+``dask worker`` processes (each with its nanny, which restarts a killed worker process).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+DASK = str(Path(sys.executable).with_name("dask"))
+STARTUP_TIMEOUT = 180.0  # s: generous, the machine may be busy
+
+
+@pytest.fixture(scope="session")
+def built_fmus() -> Path:
+    """softarm's FMUs in ``fmus/`` (built if missing or stale, as ``softarm sweep`` itself does)."""
+    from orchestrator.study import default_fmu_dir
+    from orchestrator.sweep.cli import _ensure_fmus
+
+    _ensure_fmus()
+    return default_fmu_dir()
+
+
+@pytest.fixture
+def sweep_file(tmp_path: Path) -> Callable[[str], Path]:
+    """``sweep_file(text)`` writes a sweep description into the test's folder and returns its path."""
+    counter = iter(range(1000))
+
+    def write(text: str) -> Path:
+        path = tmp_path / f"sweep{next(counter)}.toml"
+        path.write_text(text, encoding="utf-8")
+        return path
+
+    return write
+
+
+def _wait_line(proc: subprocess.Popen, pattern: str, lines: list[str]) -> re.Match[str]:
+    """Read ``proc``'s stderr until a line matches ``pattern`` (the rest keeps being drained)."""
+    found: dict[str, re.Match[str]] = {}
+    event = threading.Event()
+
+    def drain() -> None:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            lines.append(line)
+            match = re.search(pattern, line)
+            if match and not event.is_set():
+                found["m"] = match
+                event.set()
+        event.set()
+
+    threading.Thread(target=drain, daemon=True).start()
+    if not event.wait(STARTUP_TIMEOUT) or "m" not in found:
+        raise RuntimeError(f"{proc.args} did not print {pattern!r}:\n{''.join(lines)}")
+    return found["m"]
+
+
+@pytest.fixture(scope="module")
+def dask_cluster(built_fmus: Path) -> Iterator[str]:
+    """A scheduler and two single-threaded workers on 127.0.0.1, separate processes; yields the address."""
+    from distributed import Client
+
+    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
+    procs: list[subprocess.Popen] = []
+    logs: list[list[str]] = []
+    try:
+        sched = subprocess.Popen(
+            [DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"],
+            stderr=subprocess.PIPE, text=True, env=env,
+        )
+        procs.append(sched)
+        logs.append([])
+        address = _wait_line(sched, r"Scheduler at:\s+(tcp://\S+)", logs[-1]).group(1)
+        for _ in range(2):
+            worker = subprocess.Popen(
+                [DASK, "worker", address, "--nthreads", "1", "--nworkers", "1", "--host", "127.0.0.1",
+                 "--no-dashboard"],
+                stderr=subprocess.PIPE, text=True, env=env,
+            )
+            procs.append(worker)
+            logs.append([])
+            _wait_line(worker, r"Registered to:", logs[-1])
+        with Client(address, timeout=STARTUP_TIMEOUT) as client:
+            client.wait_for_workers(2, timeout=STARTUP_TIMEOUT)
+        yield address
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+        deadline = time.monotonic() + 60
+        for proc in procs:
+            try:
+                proc.wait(max(1.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
