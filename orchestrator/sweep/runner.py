@@ -6,8 +6,9 @@ Survival rules (README "Sweeps"):
 * a worker process that dies (kill -9, segfault) has its sample rescheduled by Dask on another worker;
   after ``distributed.scheduler.allowed-failures`` + 1 deaths with that sample (softarm's local
   cluster: :data:`RETRIES` = 3, so 4 attempts; an external scheduler: its own setting, default 3) the
-  sample is recorded with ``status = lost``. Every attempt logs a Dask event, so the ``attempts``
-  column shows a retry;
+  sample is recorded with ``status = lost``. The ``attempts`` column is 1 + the number of worker
+  deaths during the sample (the scheduler's count); every attempt also logs a Dask event (topic
+  ``softarm-sweep``: sample, worker, pid);
 * Ctrl-C stops scheduling, cancels the samples in flight, keeps every finished row and reports how many
   were not run; ``--resume`` runs only the samples not in the journal (and the lost ones);
 * every worker process is restarted after ``recycle_after`` samples, which bounds its memory
@@ -45,7 +46,7 @@ from orchestrator.sweep.table import (
     rows_to_frame,
     write_table,
 )
-from orchestrator.sweep.task import EVENT_TOPIC, make_job, run_sample
+from orchestrator.sweep.task import make_job, run_sample
 from orchestrator.system import System
 
 __all__ = ["RETRIES", "SweepOutcome", "run_sweep"]
@@ -343,12 +344,6 @@ def _run_dask(
         info["workers"] = {addr: n for addr, n in client.nthreads().items()}
         slots = max(1, sum(client.nthreads().values()))
 
-        def count(event: Any) -> None:
-            msg = event[1] if isinstance(event, tuple) else event
-            if isinstance(msg, Mapping) and msg.get("sweep") == digest:
-                attempts[int(msg["sample"])] += 1
-
-        client.subscribe_topic(EVENT_TOPIC, count)
         job_future = client.submit(_job_value, job, key=f"softarm-job-{digest[:16]}", pure=False)
         pending = list(reversed(todo))
         queue = as_completed()
@@ -382,8 +377,10 @@ def _run_dask(
             except Exception as exc:  # the task itself could not run (e.g. softarm missing on a worker)
                 row = _lost_row(sample, f"{type(exc).__name__}: {exc}")
                 row["status"] = "error"
+            # attempts = 1 + the deaths of workers that were running it (the scheduler's count)
+            row["attempts"] = 1 + client.run_on_scheduler(_suspicious, key=fut.key)
+            attempts[sample.id] = row["attempts"]
             fut.release()
-            row["attempts"] = max(attempts.get(sample.id, 1), 1)
             addr = row.get("worker_address")
             finish(row)
             if addr:
@@ -434,6 +431,11 @@ def _has_dashboard() -> bool:
 def _job_value(job: Mapping[str, Any]) -> Mapping[str, Any]:
     """The job as a Dask task result: uploaded once, fetched by each worker once, recomputable."""
     return job
+
+
+def _suspicious(dask_scheduler: Any, key: str) -> int:
+    ts = dask_scheduler.tasks.get(key)
+    return 0 if ts is None else int(ts.suspicious)
 
 
 def _allowed_failures(dask_scheduler: Any) -> int:

@@ -77,16 +77,30 @@ def dask_cluster(built_fmus: Path) -> Iterator[str]:
     try:
         sched = subprocess.Popen(
             [DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"],
-            stderr=subprocess.PIPE, text=True, env=env,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
         )
         procs.append(sched)
         logs.append([])
         address = _wait_line(sched, r"Scheduler at:\s+(tcp://\S+)", logs[-1]).group(1)
         for _ in range(2):
             worker = subprocess.Popen(
-                [DASK, "worker", address, "--nthreads", "1", "--nworkers", "1", "--host", "127.0.0.1",
-                 "--no-dashboard"],
-                stderr=subprocess.PIPE, text=True, env=env,
+                [
+                    DASK,
+                    "worker",
+                    address,
+                    "--nthreads",
+                    "1",
+                    "--nworkers",
+                    "1",
+                    "--host",
+                    "127.0.0.1",
+                    "--no-dashboard",
+                ],
+                stderr=subprocess.PIPE,
+                text=True,
+                env=env,
             )
             procs.append(worker)
             logs.append([])

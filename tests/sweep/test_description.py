@@ -47,7 +47,9 @@ def test_cli_refuses_a_bad_description_before_anything_runs(built_fmus: Path, sw
     out = tmp_path / "never"
     proc = subprocess.run(
         [sys.executable, "-m", "orchestrator.cli", "sweep", str(sweep_file(BAD)), "--out", str(out)],
-        capture_output=True, text=True, timeout=300,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert proc.returncode == 1, proc.stderr
     lines = [line for line in proc.stderr.splitlines() if line.startswith("  ")]
@@ -62,12 +64,20 @@ def test_cli_refuses_a_bad_description_before_anything_runs(built_fmus: Path, sw
     [
         ('[grid]\n"controller.stiffness_source" = [1, 2]', "String parameter, got 1"),
         ('[grid]\n"controller.geom_predict" = [0.5]', "Integer parameter, got 0.5"),
-        ('[random]\nseed = 1\nsamples = 2\n[random.parameters]\n"plant.m1" = { distribution = "normal", '
-         "mean = 1.2, std = 0 }", "std: the spread must be > 0"),
-        ('[random]\nseed = 1\nsamples = 0\n[random.parameters]\n"plant.m1" = { relative = 0.1 }',
-         "random.samples: must be an integer >= 1"),
-        ('[random]\nseed = 1\nsamples = 2\n[random.parameters]\n"controller.stiffness_source" = '
-         "{ relative = 0.1 }", "only Real parameters can be drawn"),
+        (
+            '[random]\nseed = 1\nsamples = 2\n[random.parameters]\n"plant.m1" = { distribution = "normal", '
+            "mean = 1.2, std = 0 }",
+            "std: the spread must be > 0",
+        ),
+        (
+            '[random]\nseed = 1\nsamples = 0\n[random.parameters]\n"plant.m1" = { relative = 0.1 }',
+            "random.samples: must be an integer >= 1",
+        ),
+        (
+            '[random]\nseed = 1\nsamples = 2\n[random.parameters]\n"controller.stiffness_source" = '
+            "{ relative = 0.1 }",
+            "only Real parameters can be drawn",
+        ),
         ('[grid]\nG = { scale = ["controller.Gamma1"], values = [0.5, -1] }', "scale factor must be"),
         ("", "nothing varies"),
         ('metrics = ["q1_err_mx_0_1"]\n[grid]\n"controller.Lambda1" = [5.0]', "unknown metric"),
