@@ -51,8 +51,8 @@ def sweep_command(args: argparse.Namespace) -> int:
     spec, system = load_sweep(args.description, default_fmu_dir())
     print(
         f"sweep {spec.source}: {spec.size} samples ({len(spec.grid)} grid axes, {len(spec.draws)} random "
-        f"parameters) of {spec.base}, {system.experiment.stop - system.experiment.start:g} s each, "
-        f"into {args.out}",
+        f"parameters) of {spec.base} (base experiment "
+        f"{system.experiment.stop - system.experiment.start:g} s), into {args.out}",
         file=sys.stderr,
     )
     outcome = run_sweep(

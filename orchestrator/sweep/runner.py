@@ -330,6 +330,7 @@ def _run_dask(
                     processes=True,
                     dashboard_address=":0",
                     silence_logs=logging.ERROR,
+                    preload=["orchestrator.sweep.worker_setup"],  # Ctrl-C is ours, not the workers'
                 )
             client = Client(cluster)
             say(f"local Dask cluster: {n} worker process(es) at {cluster.scheduler_address}")

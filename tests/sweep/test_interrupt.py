@@ -1,0 +1,91 @@
+"""Ctrl-C stops a sweep and keeps its finished rows; ``--resume`` completes it to the uninterrupted table.
+
+The sweep runs as ``softarm sweep`` on its own local Dask cluster. Ctrl-C is sent the way a terminal
+sends it: SIGINT to the whole process group (the command and its worker processes), once the first row
+is in the journal (an event, not a delay). Metrics are compared exactly: no tolerance.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from orchestrator.sweep.description import load_sweep
+from orchestrator.sweep.runner import run_sweep
+from orchestrator.sweep.table import JOURNAL_NAME, PARQUET_NAME, RUN_COLUMNS
+
+TIMEOUT = 900  # s, generous: the machine may be busy
+
+# samples 0 and 1 simulate 0.5 s, samples 2 and 3 4 s: Ctrl-C after the first row leaves work undone
+SWEEP = 'base = "default"\n[grid]\n"experiment.stop" = [0.5, 4.0]\n"controller.Lambda1" = [9.0, 11.0]\n'
+
+
+def _cli(*args: str, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "orchestrator.cli", "sweep", *args],
+        stderr=subprocess.PIPE,
+        text=True,
+        **kwargs,
+    )
+
+
+def _rows(journal: Path) -> int:
+    try:
+        return max(0, len(journal.read_text(encoding="utf-8").splitlines()) - 1)  # minus the header line
+    except OSError:
+        return 0
+
+
+def test_ctrl_c_then_resume_equals_an_uninterrupted_sweep(
+    built_fmus: Path, sweep_file, tmp_path: Path
+) -> None:
+    path = sweep_file(SWEEP)
+    out = tmp_path / "interrupted"
+    first = _cli(str(path), "--out", str(out), "--workers", "1", "--no-figures", start_new_session=True)
+    deadline = time.monotonic() + TIMEOUT
+    while _rows(out / JOURNAL_NAME) < 1 and first.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)  # polling the journal for the first row
+    os.killpg(first.pid, signal.SIGINT)
+    _, err = first.communicate(timeout=TIMEOUT)
+    assert first.returncode == 130, err
+    kept = pd.read_parquet(out / PARQUET_NAME)
+    meta = json.loads((out / "metadata.json").read_text())
+    assert 1 <= len(kept) < 4 and set(kept["status"]) == {"ok"}, kept
+    assert meta["interrupted"] is True and meta["counts"]["not_run"] == 4 - len(kept)
+    assert f"interrupted: {4 - len(kept)} sample(s) not run" in err
+    assert "--resume" in err and "Traceback" not in err
+
+    second = _cli(str(path), "--out", str(out), "--resume", "--workers", "2", "--no-figures")
+    _, err = second.communicate(timeout=TIMEOUT)
+    assert second.returncode == 0, err
+    assert f"resuming: {len(kept)} of 4 samples are done, {4 - len(kept)} to run" in err
+    resumed = pd.read_parquet(out / PARQUET_NAME)
+    # the rows of the first session are kept as they were (same worker, same wall time)
+    pd.testing.assert_frame_equal(resumed.iloc[: len(kept)].reset_index(drop=True), kept, check_exact=True)
+
+    spec, system = load_sweep(path, built_fmus)
+    with open(os.devnull, "w") as quiet:
+        whole = run_sweep(
+            spec, system, tmp_path / "whole", serial=True, draw=False, log=lambda _: None, stream=quiet
+        )
+    pd.testing.assert_frame_equal(
+        resumed.drop(columns=list(RUN_COLUMNS)), whole.frame.drop(columns=list(RUN_COLUMNS)), check_exact=True
+    )
+
+
+def test_resume_refuses_another_description(built_fmus: Path, sweep_file, tmp_path: Path) -> None:
+    out = tmp_path / "one"
+    small = 'base = "default"\nset = { "experiment.stop" = 0.2 }\n[grid]\n"controller.Lambda1" = [9.0]\n'
+    done = _cli(str(sweep_file(small)), "--out", str(out), "--serial", "--no-figures")
+    assert done.wait(TIMEOUT) == 0
+    other = _cli(str(sweep_file(small.replace("9.0", "9.5"))), "--out", str(out), "--resume", "--serial")
+    _, err = other.communicate(timeout=TIMEOUT)
+    assert other.returncode == 1
+    assert "belongs to another sweep description" in err and "Traceback" not in err
