@@ -53,7 +53,12 @@ def draw_sweep_figures(frame: Any, spec: SweepSpec, out_dir: Path) -> list[Path]
     for param in spec.parameters:
         if not metrics or param not in numeric_params:
             continue
-        group = next((c for c in categorical if c != param), None)
+        others = [a for a in spec.grid if a != param]
+        if len(others) == 1 and len(spec.grid[others[0]]) <= 8:
+            group = others[0]  # one line (or colour) per value of the other axis
+        else:
+            group = next((c for c in categorical if c != param), None)
+        lines = param in spec.grid and not spec.draws and (not others or group == others[0])
         rows, cols = _grid(len(metrics))
         fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), squeeze=False)
         for ax, metric in zip(axes.flat, metrics, strict=False):
@@ -61,7 +66,7 @@ def draw_sweep_figures(frame: Any, spec: SweepSpec, out_dir: Path) -> list[Path]
             for value, sub in sets:
                 x, y = sub[param].to_numpy(dtype=float), sub[metric].to_numpy(dtype=float)
                 label = None if group is None else f"{group.split('.')[-1]} = {value}"
-                if param in spec.grid and len(spec.grid) <= 2 and not spec.draws:
+                if lines and len(others) <= 1:
                     order = np.argsort(x, kind="stable")
                     ax.plot(x[order], y[order], "o-", ms=3, label=label)
                 else:
