@@ -20,6 +20,8 @@ Ctrl-C leaves little to cancel.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
 import math
 import os
@@ -49,7 +51,7 @@ from orchestrator.sweep.table import (
 from orchestrator.sweep.task import make_job, run_sample
 from orchestrator.system import System
 
-__all__ = ["RETRIES", "SweepOutcome", "run_sweep"]
+__all__ = ["RETRIES", "SweepOutcome", "run_sweep", "sweep_digest"]
 
 #: allowed-failures of softarm's local cluster: a sample may see this many worker deaths and still run
 RETRIES = 3
@@ -209,18 +211,18 @@ def run_sweep(
         Where the progress bar goes (default: stderr).
     """
     say = log or (lambda text: print(text, file=sys.stderr, flush=True))
-    digest = spec.digest()
+    job = make_job(system, spec.base, spec.metrics, spec.windows, spec.keep_results)
+    digest = sweep_digest(spec, job)
     samples = make_samples(spec)
     done = prepare_sweep_folder(out_dir, digest, resume)
     done = {sid: row for sid, row in done.items() if row["status"] in ("ok", "error") and sid < len(samples)}
     todo = [s for s in samples if s.id not in done]
     if resume:
         say(f"resuming: {len(done)} of {len(samples)} samples are done, {len(todo)} to run")
-    job = make_job(system, spec.base, spec.metrics, spec.windows, spec.keep_results)
     journal = Journal(out_dir / JOURNAL_NAME, digest, fresh=not resume)
     rows: dict[int, dict[str, Any]] = dict(done)
     progress = Progress(len(samples), len(done), stream)
-    info: dict[str, Any] = {"mode": "serial" if serial else "dask"}
+    info: dict[str, Any] = {"mode": "serial" if serial else "dask", "journal_sha256": digest}
     started = time.perf_counter()
 
     def finish(row: dict[str, Any]) -> None:
@@ -265,6 +267,15 @@ def run_sweep(
         interrupted,
         tuple(files),
     )
+
+
+def sweep_digest(spec: SweepSpec, job: Mapping[str, Any]) -> str:
+    """sha256 of the description and of the base system with its FMUs' sha256: what a journal belongs to.
+
+    A changed description, base scenario or FMU makes ``--resume`` refuse the old journal.
+    """
+    text = json.dumps({"sweep": spec.digest(), "system": job["system"]}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def _write_run(out_dir: Path, sample_id: int, results: Mapping[str, Any]) -> None:
@@ -478,6 +489,7 @@ def _metadata(
     return {
         "sweep": spec.source,
         "sha256": spec.digest(),
+        "journal_sha256": info.get("journal_sha256"),
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "command": sys.argv,
         "description": spec.raw,

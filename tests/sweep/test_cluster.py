@@ -17,9 +17,9 @@ from pathlib import Path
 import pandas as pd
 
 from orchestrator.sweep.description import load_sweep
-from orchestrator.sweep.runner import run_sweep
+from orchestrator.sweep.runner import run_sweep, sweep_digest
 from orchestrator.sweep.table import PARQUET_NAME, RUN_COLUMNS
-from orchestrator.sweep.task import EVENT_TOPIC
+from orchestrator.sweep.task import EVENT_TOPIC, make_job
 
 TIMEOUT = 900  # s: a whole sweep on a busy machine
 
@@ -70,6 +70,8 @@ def test_a_killed_worker_has_its_sample_retried(
     path = sweep_file(
         'base = "default"\n[grid]\n"experiment.stop" = [0.5, 6.0]\n"controller.Lambda1" = [9.0, 11.0]\n'
     )
+    spec, system = load_sweep(path, built_fmus)  # events of earlier sweeps on this cluster differ in digest
+    digest = sweep_digest(spec, make_job(system, spec.base, spec.metrics, spec.windows, spec.keep_results))
     out = tmp_path / "killed"
     cli = subprocess.Popen(
         [
@@ -92,7 +94,7 @@ def test_a_killed_worker_has_its_sample_retried(
         deadline = time.monotonic() + TIMEOUT
         while killed is None and time.monotonic() < deadline and cli.poll() is None:
             for _, msg in client.get_events(EVENT_TOPIC):
-                if msg["sample"] == 2:  # the attempt has started on this worker process: kill it
+                if msg["sweep"] == digest and msg["sample"] == 2:  # it has started in this process: kill it
                     killed = msg["pid"]
                     os.kill(killed, signal.SIGKILL)
                     break
