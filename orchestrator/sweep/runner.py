@@ -359,10 +359,19 @@ def _run_dask(
         job_future = client.submit(_job_value, job, key=f"softarm-job-{digest[:16]}", pure=False)
         pending = list(reversed(todo))
         queue = as_completed()
-        per_worker: Counter[str] = Counter()
+        per_worker: Counter[str] = Counter()  # samples finished by each worker process since its start
+        placed: Counter[str] = Counter()  # samples in flight placed on each worker
+        where: dict[Any, str] = {}
         recycled = 0
 
-        def submit() -> None:
+        def free_worker() -> str | None:
+            """A worker with a free thread: one sample per worker thread, never queued behind another."""
+            for addr, threads in sorted(client.nthreads().items()):
+                if placed[addr] < threads:
+                    return addr
+            return None
+
+        def submit(addr: str | None) -> None:
             sample = pending.pop()
             fut = client.submit(
                 run_sample,
@@ -372,19 +381,27 @@ def _run_dask(
                 expand(sample.values),
                 key=f"softarm-sample-{digest[:16]}-{sample.id}",
                 pure=False,
+                # a preference, not a rule: if that worker dies, Dask runs the sample elsewhere
+                workers=None if addr is None else [addr],
+                allow_other_workers=True,
             )
             futures[fut] = sample
+            if addr is not None:
+                placed[addr] += 1
+                where[fut] = addr
             queue.add(fut)
 
         for _ in range(min(slots, len(pending))):
-            submit()
+            submit(free_worker())
         for fut in queue:
             sample = futures.pop(fut)
+            if fut in where:
+                placed[where.pop(fut)] -= 1
             try:
                 row = fut.result()
             except KilledWorker as exc:
                 row = _lost_row(
-                    sample, f"lost: the worker running it died {info['allowed_failures'] + 1} times ({exc})"
+                    sample, f"the worker running it died {info['allowed_failures'] + 1} times ({exc})"
                 )
             except Exception as exc:  # the task itself could not run (e.g. softarm missing on a worker)
                 row = _lost_row(sample, f"{type(exc).__name__}: {exc}")
@@ -397,13 +414,16 @@ def _run_dask(
             finish(row)
             if addr:
                 per_worker[addr] += 1
-                if per_worker[addr] >= recycle_after:
-                    # bounded memory: a fresh process (the nanny restarts it; the address changes)
+                if per_worker[addr] >= recycle_after and placed[addr] == 0:
+                    # bounded memory: a fresh process, restarted idle by its nanny (the address changes)
                     del per_worker[addr]
                     client.restart_workers([addr], raise_for_error=False)
                     recycled += 1
-            if pending:
-                submit()
+            while pending and len(futures) < max(1, sum(client.nthreads().values())):
+                target = free_worker()
+                if target is None and futures:
+                    break
+                submit(target)
         info["recycled_workers"] = recycled
         return False
     except KeyboardInterrupt:

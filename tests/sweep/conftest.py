@@ -7,8 +7,10 @@ port 0 (the scheduler picks a free one; the fixture reads it from the scheduler'
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import signal
 import subprocess
 import sys
 import threading
@@ -66,12 +68,15 @@ def _wait_line(proc: subprocess.Popen, pattern: str, lines: list[str]) -> re.Mat
     return found["m"]
 
 
-@pytest.fixture(scope="module")
-def dask_cluster(built_fmus: Path) -> Iterator[str]:
-    """A scheduler and two single-threaded workers on 127.0.0.1, separate processes; yields the address."""
+@contextlib.contextmanager
+def start_cluster(workers: int = 2, config: dict[str, str] | None = None) -> Iterator[str]:
+    """``dask scheduler`` and ``workers`` single-threaded ``dask worker`` processes; yields the address.
+
+    ``config`` adds environment variables (Dask reads ``DASK_...`` variables as configuration).
+    """
     from distributed import Client
 
-    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
+    env = {**os.environ, **(config or {})}
     procs: list[subprocess.Popen] = []
     logs: list[list[str]] = []
     try:
@@ -84,7 +89,7 @@ def dask_cluster(built_fmus: Path) -> Iterator[str]:
         procs.append(sched)
         logs.append([])
         address = _wait_line(sched, r"Scheduler at:\s+(tcp://\S+)", logs[-1]).group(1)
-        for _ in range(2):
+        for _ in range(workers):
             worker = subprocess.Popen(
                 [
                     DASK,
@@ -106,7 +111,7 @@ def dask_cluster(built_fmus: Path) -> Iterator[str]:
             logs.append([])
             _wait_line(worker, r"Registered to:", logs[-1])
         with Client(address, timeout=STARTUP_TIMEOUT) as client:
-            client.wait_for_workers(2, timeout=STARTUP_TIMEOUT)
+            client.wait_for_workers(workers, timeout=STARTUP_TIMEOUT)
         yield address
     finally:
         for proc in reversed(procs):
@@ -117,3 +122,40 @@ def dask_cluster(built_fmus: Path) -> Iterator[str]:
                 proc.wait(max(1.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 proc.kill()
+
+
+@pytest.fixture(scope="module")
+def dask_cluster(built_fmus: Path) -> Iterator[str]:
+    """A scheduler and two single-threaded workers on 127.0.0.1, separate processes; yields the address."""
+    with start_cluster() as address:
+        yield address
+
+
+def kill_when_started(scheduler: str, digest: str, sample: int, proc: subprocess.Popen) -> int | None:
+    """SIGKILL the worker process in which ``sample`` of sweep ``digest`` starts; its pid (None: never)."""
+    from distributed import Client
+
+    from orchestrator.sweep.task import EVENT_TOPIC
+
+    with Client(scheduler, timeout=120) as client:
+        deadline = time.monotonic() + 900
+        while time.monotonic() < deadline and proc.poll() is None:
+            for _, msg in client.get_events(EVENT_TOPIC):
+                if msg["sweep"] == digest and msg["sample"] == sample:  # started in this process
+                    os.kill(msg["pid"], signal.SIGKILL)
+                    return int(msg["pid"])
+            time.sleep(0.05)  # polling interval of the event log, not a wait for an outcome
+    return None
+
+
+@pytest.fixture
+def kill_worker() -> Callable[[str, str, int, subprocess.Popen], int | None]:
+    """:func:`kill_when_started` as a fixture (test modules do not import each other)."""
+    return kill_when_started
+
+
+@pytest.fixture(scope="module")
+def start_strict_cluster(built_fmus: Path) -> Iterator[str]:
+    """A cluster (scheduler + two workers) whose scheduler allows no worker death per task."""
+    with start_cluster(config={"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0"}) as address:
+        yield address

@@ -8,10 +8,8 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pandas as pd
@@ -19,7 +17,7 @@ import pandas as pd
 from orchestrator.sweep.description import load_sweep
 from orchestrator.sweep.runner import run_sweep, sweep_digest
 from orchestrator.sweep.table import PARQUET_NAME, RUN_COLUMNS
-from orchestrator.sweep.task import EVENT_TOPIC, make_job
+from orchestrator.sweep.task import make_job
 
 TIMEOUT = 900  # s: a whole sweep on a busy machine
 
@@ -62,10 +60,8 @@ def test_cluster_sweep_equals_the_serial_sweep(
 
 
 def test_a_killed_worker_has_its_sample_retried(
-    dask_cluster: str, built_fmus: Path, sweep_file, tmp_path
+    dask_cluster: str, built_fmus: Path, sweep_file, tmp_path: Path, kill_worker
 ) -> None:
-    from distributed import Client
-
     # sample 2 is a long one (6 s simulated): it is still running when its worker is killed
     path = sweep_file(
         'base = "default"\n[grid]\n"experiment.stop" = [0.5, 6.0]\n"controller.Lambda1" = [9.0, 11.0]\n'
@@ -89,16 +85,7 @@ def test_a_killed_worker_has_its_sample_retried(
         stderr=subprocess.PIPE,
         text=True,
     )
-    killed = None
-    with Client(dask_cluster, timeout=120) as client:
-        deadline = time.monotonic() + TIMEOUT
-        while killed is None and time.monotonic() < deadline and cli.poll() is None:
-            for _, msg in client.get_events(EVENT_TOPIC):
-                if msg["sweep"] == digest and msg["sample"] == 2:  # it has started in this process: kill it
-                    killed = msg["pid"]
-                    os.kill(killed, signal.SIGKILL)
-                    break
-            time.sleep(0.05)  # polling interval of the event log, not a wait for an outcome
+    killed = kill_worker(dask_cluster, digest, 2, cli)
     _, err = cli.communicate(timeout=TIMEOUT)
     assert killed is not None, err
     assert cli.returncode == 0, err
