@@ -340,7 +340,7 @@ def _run_dask(
                     threads_per_worker=1,
                     processes=True,
                     dashboard_address=":0",
-                    silence_logs=logging.ERROR,
+                    silence_logs=logging.CRITICAL,  # shutdown chatter; failures are in the rows
                     preload=["orchestrator.sweep.worker_setup"],  # Ctrl-C is ours, not the workers'
                 )
             client = Client(cluster)
