@@ -455,7 +455,8 @@ def read_metadata(directory: Path) -> dict[str, Any] | None:
 
 def verify(directory: Path, system: System | None = None) -> list:
     """AC1-AC10 (SPEC S9) of the run in ``directory`` (run B read from its ``constant-stiffness/``)."""
-    from orchestrator.acceptance import load_exchange_csv, run_checks
+    from orchestrator.acceptance import load_exchange_csv
+    from orchestrator.metrics import evaluate
 
     directory = Path(directory)
     meta = read_metadata(directory)
@@ -491,7 +492,10 @@ def verify(directory: Path, system: System | None = None) -> list:
             use_b = companion.directory == COMPANION_DIR and _finished(run_b_dir)
     run_b = load_exchange_csv(run_b_dir / EXCHANGE_NAME) if use_b else None
     params = controller_parameters(system) if system is not None else None
-    return run_checks(run_a, run_b, params=params, **controller_counters(directory))
+    counts = controller_counters(directory)
+    counters = (counts["n_nu_clamped"], counts["n_saturated"]) if counts else None
+    # the checks behind the sweep metrics too (orchestrator.metrics)
+    return evaluate(run_a, run_b, params=params, counters=counters).checks
 
 
 def controller_counters(directory: Path) -> dict[str, int]:
