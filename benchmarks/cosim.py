@@ -7,7 +7,7 @@ least disturbed by other load on the machine.
 To show where the difference goes, it also steps the FMU classes of ``fmus/`` in-process, wired as in
 SPEC S13 but without FMI (the cost of the FMU wrappers: input checks, clipping, time guard, outputs),
 and measures the FMI bridge: the FMI calls the master makes per step and the cost of one bare
-fmi2GetReal through pythonfmu.
+fmi2GetReal through the FMU binary.
 
     python benchmarks/cosim.py [--repeat 3] [--stop 40] [--no-end-to-end]
 
@@ -257,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  + FMU wrappers (classes without FMI)     {us['classes'] - us['direct']:6.1f} us")
     print(f"  + FMI bridge (co-simulation - classes)   {us['cosim'] - us['classes']:6.1f} us")
     print(
-        f"  FMI calls per step: {total_calls:g} ({listing}); one bare fmi2GetReal through pythonfmu: "
+        f"  FMI calls per step: {total_calls:g} ({listing}); one bare fmi2GetReal through the FMU binary: "
         f"{bridge['bare_call_us']:.2f} us, so at least {floor:.1f} us of bridge per step"
     )
     print(
