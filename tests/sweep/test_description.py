@@ -52,9 +52,9 @@ def test_cli_refuses_a_bad_description_before_anything_runs(built_fmus: Path, sw
         timeout=300,
     )
     assert proc.returncode == 1, proc.stderr
-    lines = [line for line in proc.stderr.splitlines() if line.startswith("  ")]
-    assert len(lines) == 5, proc.stderr
-    assert "5 problem(s), nothing was run" in proc.stderr
+    # the CLI's form for every check before a run: one line per problem, all problems at once
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("softarm sweep: ")]
+    assert len(lines) == 5 and len(proc.stderr.splitlines()) == 5, proc.stderr
     assert "Traceback" not in proc.stderr
     assert not out.exists()  # checked before the output folder is touched
 
