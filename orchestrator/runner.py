@@ -329,8 +329,14 @@ def child_main() -> int:
             "first_time": float(results.data[0, 0]) if len(results) else None,
             "last_time": float(results.data[-1, 0]) if len(results) else None,
         }
-        with os.fdopen(report_fd, "w", encoding="utf-8") as f:
-            f.write(json.dumps(report) + "\n")
+        data = (json.dumps(report) + "\n").encode("utf-8")
+        try:
+            while data:
+                data = data[os.write(report_fd, data) :]
+        except BrokenPipeError:  # the parent is gone (SIGKILL): the files are in place, nobody to tell
+            return 1
+        finally:
+            os.close(report_fd)
     return 0
 
 
@@ -402,9 +408,7 @@ class _Child:
         return report
 
 
-def check_output(
-    out: Path, jobs: int | None, run_files: tuple[str, ...], run_dirs: tuple[str, ...]
-) -> Path:
+def check_output(out: Path, jobs: int | None, run_files: tuple[str, ...], run_dirs: tuple[str, ...]) -> Path:
     """The checks of ``--out`` and ``--jobs`` that need no lock; returns ``out`` as an absolute path.
 
     The CLI calls it before anything else is touched (no build, no FMU loaded); :func:`run_study` calls
