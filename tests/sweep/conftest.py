@@ -24,6 +24,33 @@ DASK = str(Path(sys.executable).with_name("dask"))
 STARTUP_TIMEOUT = 180.0  # s: generous, the machine may be busy
 
 
+def sweep_command(path: Path, out: Path, *options: str) -> list[str]:
+    """``softarm sweep PATH --out OUT OPTIONS`` as a subprocess command of this interpreter."""
+    return [sys.executable, "-m", "orchestrator.cli", "sweep", str(path), "--out", str(out), *options]
+
+
+def events_digest(path: Path, fmu_dir: Path) -> str:
+    """The digest that tags the sweep's task events on a cluster (earlier sweeps there differ in it)."""
+    from orchestrator.sweep.description import load_sweep
+    from orchestrator.sweep.runner import sweep_digest
+    from orchestrator.sweep.task import make_job
+
+    spec, system = load_sweep(path, fmu_dir)
+    return sweep_digest(spec, make_job(system, spec.base, spec.metrics, spec.windows, spec.keep_results))
+
+
+@pytest.fixture
+def sweep_cli() -> Callable[..., list[str]]:
+    """:func:`sweep_command`, for the tests (conftest modules are not importable by name here)."""
+    return sweep_command
+
+
+@pytest.fixture
+def sweep_events_digest() -> Callable[[Path, Path], str]:
+    """:func:`events_digest`, for the tests."""
+    return events_digest
+
+
 @pytest.fixture(scope="session")
 def built_fmus() -> Path:
     """softarm's FMUs in ``fmus/`` (built if missing or stale, as ``softarm sweep`` itself does)."""

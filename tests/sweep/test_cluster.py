@@ -9,15 +9,13 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
 
 from orchestrator.sweep.description import load_sweep
-from orchestrator.sweep.runner import run_sweep, sweep_digest
+from orchestrator.sweep.runner import run_sweep
 from orchestrator.sweep.table import PARQUET_NAME, RUN_COLUMNS
-from orchestrator.sweep.task import make_job
 
 TIMEOUT = 900  # s: a whole sweep on a busy machine
 
@@ -60,28 +58,22 @@ def test_cluster_sweep_equals_the_serial_sweep(
 
 
 def test_a_killed_worker_has_its_sample_retried(
-    dask_cluster: str, built_fmus: Path, sweep_file, tmp_path: Path, kill_worker
+    dask_cluster: str,
+    built_fmus: Path,
+    sweep_file,
+    tmp_path: Path,
+    kill_worker,
+    sweep_cli,
+    sweep_events_digest,
 ) -> None:
     # sample 2 is a long one (6 s simulated): it is still running when its worker is killed
     path = sweep_file(
         'base = "default"\n[grid]\n"experiment.stop" = [0.5, 6.0]\n"controller.Lambda1" = [9.0, 11.0]\n'
     )
-    spec, system = load_sweep(path, built_fmus)  # events of earlier sweeps on this cluster differ in digest
-    digest = sweep_digest(spec, make_job(system, spec.base, spec.metrics, spec.windows, spec.keep_results))
+    digest = sweep_events_digest(path, built_fmus)
     out = tmp_path / "killed"
     cli = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "orchestrator.cli",
-            "sweep",
-            str(path),
-            "--out",
-            str(out),
-            "--scheduler",
-            dask_cluster,
-            "--no-figures",
-        ],
+        sweep_cli(path, out, "--scheduler", dask_cluster, "--no-figures"),
         stderr=subprocess.PIPE,
         text=True,
     )
@@ -98,24 +90,14 @@ def test_a_killed_worker_has_its_sample_retried(
     _same(table, serial.frame)
 
 
-def test_a_failing_sample_is_a_row_with_its_error(dask_cluster: str, sweep_file, tmp_path) -> None:
+def test_a_failing_sample_is_a_row_with_its_error(dask_cluster: str, sweep_file, tmp_path, sweep_cli) -> None:
     # a link-2 mass of 30 kg (nominal 0.8) drives joint 2 out of its range in about 0.1 s
     path = sweep_file(
         'base = "default"\nset = { "experiment.stop" = 1.0 }\n[grid]\n"plant.m2" = [0.8, 30.0]\n'
     )
     out = tmp_path / "failing"
     proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "orchestrator.cli",
-            "sweep",
-            str(path),
-            "--out",
-            str(out),
-            "--scheduler",
-            dask_cluster,
-        ],
+        sweep_cli(path, out, "--scheduler", dask_cluster),
         capture_output=True,
         text=True,
         timeout=TIMEOUT,

@@ -7,37 +7,27 @@ SIGKILL of the worker running the sample is enough.
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
 
-from orchestrator.sweep.description import load_sweep
-from orchestrator.sweep.runner import sweep_digest
 from orchestrator.sweep.table import PARQUET_NAME
-from orchestrator.sweep.task import make_job
 
 
 def test_a_sample_killed_beyond_the_allowed_failures_is_lost(
-    built_fmus: Path, sweep_file, tmp_path: Path, kill_worker, start_strict_cluster
+    built_fmus: Path,
+    sweep_file,
+    tmp_path: Path,
+    kill_worker,
+    start_strict_cluster,
+    sweep_cli,
+    sweep_events_digest,
 ) -> None:
     path = sweep_file('base = "default"\n[grid]\n"experiment.stop" = [0.5, 6.0]\n')
-    spec, system = load_sweep(path, built_fmus)
-    digest = sweep_digest(spec, make_job(system, spec.base, spec.metrics, spec.windows, spec.keep_results))
+    digest = sweep_events_digest(path, built_fmus)
     out = tmp_path / "lost"
     cli = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "orchestrator.cli",
-            "sweep",
-            str(path),
-            "--out",
-            str(out),
-            "--scheduler",
-            start_strict_cluster,
-            "--no-figures",
-        ],
+        sweep_cli(path, out, "--scheduler", start_strict_cluster, "--no-figures"),
         stderr=subprocess.PIPE,
         text=True,
     )
