@@ -9,6 +9,8 @@ from __future__ import annotations
 import json
 import math
 import zlib
+from collections.abc import Callable
+from operator import itemgetter
 from typing import Any
 from xml.etree.ElementTree import Element
 
@@ -59,6 +61,8 @@ _TERMINATE_STATES = frozenset((STEP_COMPLETE, STEP_FAILED))
 _TYPE_NAMES = {Real: "Real", Integer: "Integer", Boolean: "Boolean", String: "String"}
 #: what a refused getter returns when the host's binary cannot return fmi2Error (pythonfmu's own)
 _PLACEHOLDER = {Real: math.nan, Integer: 0, Boolean: False, String: ""}
+#: the FMI types the C binary reads and writes directly, by its kind code (see SoftArmSlave._direct_names)
+_DIRECT_KINDS = (Real, Integer, Boolean)
 #: Python types a value of each FMI type may have in an FMU state (JSON gives int for a whole Real)
 _STATE_TYPES = {Real: (float, int), Integer: (int,), Boolean: (bool,), String: (str,)}
 
@@ -66,6 +70,14 @@ _STATE_TYPES = {Real: (float, int), Integer: (int,), Boolean: (bool,), String: (
 def _kind(var: Any) -> type:
     """The pythonfmu variable class (Real, Integer, Boolean, String) of ``var`` (UnitReal is a Real)."""
     return next(k for k in _TYPE_NAMES if isinstance(var, k))
+
+
+def _tuple_getter(names: tuple[str, ...]) -> Callable[[dict[str, Any]], tuple[Any, ...]]:
+    """``d -> (d[names[0]], d[names[1]], ...)``, always a tuple (``itemgetter`` of one name is not)."""
+    if len(names) == 1:
+        (name,) = names
+        return lambda d: (d[name],)
+    return itemgetter(*names) if names else lambda d: ()
 
 
 def _describe(err: BaseException) -> str:
@@ -133,6 +145,7 @@ class SoftArmSlave(Fmi2Slave):
         self.exceptions_caught = bool(kwargs.get("exceptions_caught", False))
         self._get_cache: dict[tuple[Any, ...], tuple[str, ...]] = {}
         self._set_cache: dict[tuple[Any, ...], tuple[str, ...]] = {}
+        self._getters: dict[tuple[str, ...], Callable[[dict[str, Any]], tuple[Any, ...]]] = {}
 
     # ------------------------------------------------------------------ declarations
     def _declare(
@@ -332,15 +345,33 @@ class SoftArmSlave(Fmi2Slave):
             return self._refuse_call(f"fmi2SetString: values {values!r} must be strings (not NULL)")
         return self._set("fmi2SetString", String, vrs, values)
 
+    def _direct_names(self, kind_code: int, setting: bool, vrs: list[int]) -> tuple[str, ...] | None:
+        """The attribute names the softarm C binary may read (or write) in the instance dict itself for a
+        request that :meth:`get_real` and the others have already checked, or None.
+
+        ``kind_code`` is 0 Real, 1 Integer, 2 Boolean. The binary answers a get this way only while
+        ``initialized`` is True (as :meth:`get_real` does) and a set only while ``fmi_state`` is the state
+        of this answer (a setter's check depends on the state), with exactly the values the methods
+        would return or store. A subclass that overrides the method gets None: it is always called.
+        """
+        kind = _DIRECT_KINDS[kind_code]
+        method = f"{'set' if setting else 'get'}_{_TYPE_NAMES[kind].lower()}"
+        if getattr(type(self), method) is not getattr(SoftArmSlave, method):
+            return None
+        if setting:
+            return self._set_cache.get((kind, self.fmi_state, *vrs))
+        return self._get_cache.get((kind, *vrs))
+
     def values(self, names: tuple[str, ...]) -> tuple[Any, ...]:
-        """Current values of the named variables."""
-        attributes = self.__dict__
-        return tuple([attributes[n] for n in names])
+        """Current values of the named variables (one C-level getter per distinct ``names``)."""
+        getter = self._getters.get(names)
+        if getter is None:
+            getter = self._getters[names] = _tuple_getter(names)
+        return getter(self.__dict__)
 
     def finite_inputs(self, names: tuple[str, ...]) -> tuple[float, ...]:
         """Values of the named Real inputs; :class:`SlaveCallError` names the first NaN or infinite one."""
-        attributes = self.__dict__
-        vals = tuple([float(attributes[n]) for n in names])
+        vals = tuple(map(float, self.values(names)))
         if math.isfinite(sum(vals)):  # one test for the common case (a NaN or inf makes the sum non-finite)
             return vals
         for name, value in zip(names, vals, strict=True):

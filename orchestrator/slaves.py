@@ -188,23 +188,96 @@ def _convert(text: str | None, vtype: str) -> Value | None:
     return text
 
 
-def _raw(fmu: Any, name: str) -> Callable[..., int]:
-    """The bare ctypes function ``name`` of an fmpy FMU (returns the status; no per-call wrapper)."""
-    raw = getattr(fmu, "_functions", {}).get(name)
-    if raw is not None:
-        return raw
-    from fmpy.fmi1 import FMICallException  # fmpy without a function table: wrap the checked method
+#: argument types of the bare fmi2DoStep through ctypes; the bare fmi2Get*/fmi2Set* through ctypes have
+#: none: they are passed ready ctypes objects (component, value references, count, values), which ctypes
+#: passes without converting
+_DO_STEP_ARGS = (ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+#: exported by the softarm C binary (fmus/native/softarm_fmu.c): every call takes the GIL itself
+_KEEPS_GIL_SYMBOL = "softarm_fmu_keeps_gil"
+#: exported by the softarm C binary: its hot FMI functions as Python built-ins
+_PYTHON_API_SYMBOL = "softarm_fmu_python_api"
+#: the FMI functions of the stepping hot path
+HOT_FUNCTIONS = (
+    *(f"fmi2{op}{kind}" for kind in ("Real", "Integer", "Boolean") for op in ("Get", "Set")),
+    "fmi2DoStep",
+)
 
-    method = getattr(fmu, name)
 
-    def call(*args: Any) -> int:
+def _symbol(fmu: Any, name: str) -> Any:
+    try:
+        return getattr(getattr(fmu, "dll", None), name, None)
+    except AttributeError:  # ctypes raises it for a missing symbol
+        return None
+
+
+def keeps_gil(fmu: Any) -> bool:
+    """Whether the FMU's binary takes Python's GIL for the whole of every call (the softarm binary).
+
+    Calling such a binary without releasing the GIL first changes nothing for other threads (they could
+    not run during the call anyway) and saves a release and a re-acquisition per call; any other binary
+    is called as ctypes does by default, with the GIL released.
+    """
+    return _symbol(fmu, _KEEPS_GIL_SYMBOL) is not None
+
+
+def _raw(fmu: Any, name: str, keep_gil: bool = False) -> Callable[..., int]:
+    """The bare C function ``name`` of an fmpy FMU through ctypes: returns the status, no wrapper.
+
+    ``fmi2DoStep`` takes ``(component, t, h, noSetFMUStatePriorToCurrentPoint)`` as Python numbers;
+    ``fmi2Get*`` and ``fmi2Set*`` take ctypes objects only: ``(c_void_p component, c_uint array,
+    c_size_t n, values array or c_void_p address)``.
+    """
+    function = _symbol(fmu, name)
+    if function is None:
+        raise FMULoadError(f"the FMU's binary has no function {name}")
+    factory = ctypes.PYFUNCTYPE if keep_gil else ctypes.CFUNCTYPE
+    if name == "fmi2DoStep":
+        return factory(ctypes.c_int, *_DO_STEP_ARGS)(ctypes.cast(function, ctypes.c_void_p).value)
+    bare = factory(ctypes.c_int)(ctypes.cast(function, ctypes.c_void_p).value)
+    bare.argtypes = None  # the ctypes objects are passed as they are (no per-call conversion)
+    return bare
+
+
+@dataclass(frozen=True)
+class BareFunctions:
+    """The FMI functions of the hot path of one loaded FMU binary, and how their arguments are passed.
+
+    For the softarm binary these are the binary's own built-ins (``softarm_fmu_python_api``): the same
+    FMI functions, called as a compiled host calls them, without ctypes' libffi work per call; they take
+    the component and the array addresses as ints. For any other binary they are ctypes functions
+    (:func:`_raw`), whose value functions take ctypes objects.
+    """
+
+    functions: Mapping[str, Callable[..., int]]
+    addresses: bool  # True: the value functions take ints (addresses), False: ctypes objects
+
+    def values_args(self, component: int, vrs: Any, count: int, values: Any) -> tuple[Any, ...]:
+        """The arguments of ``fmi2Get<T>``/``fmi2Set<T>``: ``vrs`` a ctypes ``c_uint`` array, ``values``
+        a ctypes array or an address (int) of the values."""
+        if self.addresses:
+            address = values if isinstance(values, int) else ctypes.addressof(values)
+            return (component, ctypes.addressof(vrs), count, address)
+        return (
+            ctypes.c_void_p(component),
+            vrs,
+            ctypes.c_size_t(count),
+            ctypes.c_void_p(values) if isinstance(values, int) else values,
+        )
+
+
+def bare_functions(fmu: Any) -> BareFunctions:
+    """The :class:`BareFunctions` of an instantiated fmpy FMU (see there)."""
+    api = _symbol(fmu, _PYTHON_API_SYMBOL)
+    if api is not None:
+        getter = ctypes.PYFUNCTYPE(ctypes.py_object)(ctypes.cast(api, ctypes.c_void_p).value)
         try:
-            method(*args)
-        except FMICallException as exc:
-            return exc.status
-        return 0
-
-    return call
+            builtins = getter()
+        except ValueError:  # NULL: no interpreter yet (not instantiated), the ctypes path then
+            builtins = None
+        if isinstance(builtins, dict) and all(name in builtins for name in HOT_FUNCTIONS):
+            return BareFunctions({name: builtins[name] for name in HOT_FUNCTIONS}, addresses=True)
+    gil = keeps_gil(fmu)
+    return BareFunctions({name: _raw(fmu, name, gil) for name in HOT_FUNCTIONS}, addresses=False)
 
 
 class FMUSlave:
@@ -293,6 +366,8 @@ class FMUSlave:
         self._fmu: Any = None
         self._unzip: Path | None = None
         self._fatal = False
+        self._bare: BareFunctions | None = None
+        self._do_step: Callable[..., int] | None = None
         self._in = _Channel(self, ())
         self._out = _Channel(self, ())
 
@@ -300,9 +375,12 @@ class FMUSlave:
     def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
         self._in = _Channel(self, inputs)
         self._out = _Channel(self, outputs)
-        if self._fmu is not None:
-            self._in.attach(self._fmu)
-            self._out.attach(self._fmu)
+        # the hot path calls the channels directly (one Python call less per exchange)
+        self.set_inputs = self._in.write  # type: ignore[method-assign]
+        self.get_outputs = self._out.read  # type: ignore[method-assign]
+        if self._bare is not None:
+            self._in.attach(self._fmu.component, self._bare)
+            self._out.attach(self._fmu.component, self._bare)
 
     def setup(self, start_time: float, stop_time: float, parameters: Mapping[str, Value]) -> None:
         from fmpy import extract
@@ -336,9 +414,10 @@ class FMUSlave:
             }[var.type]
             self._checked(f"fmi2Set{var.type} ({name})", setter, [var.value_reference], [value])
         self._checked("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
-        self._in.attach(self._fmu)
-        self._out.attach(self._fmu)
-        self._do_step = _raw(self._fmu, "fmi2DoStep")
+        self._bare = bare_functions(self._fmu)
+        self._in.attach(self._fmu.component, self._bare)
+        self._out.attach(self._fmu.component, self._bare)
+        self._do_step = self._bare.functions["fmi2DoStep"]
         self._component = self._fmu.component
 
     def exit_initialization(self) -> None:
@@ -415,6 +494,9 @@ class FMUSlave:
             self._checked("fmi2Terminate", self._fmu.terminate)
 
     def free(self) -> None:
+        # the bare functions point into the binary: dropped before it is unloaded
+        self._bare = self._do_step = None
+        self.bind((), ())
         try:
             if self._fmu is not None:
                 fmu, self._fmu = self._fmu, None
@@ -441,13 +523,20 @@ class _Group:
         self.span = slice(positions[0], positions[0] + self.n) if contiguous else None
 
 
+#: one call of a channel's plan: get, set, their arguments (component, value references, count, the
+#: values: the group's buffer or the address in the bound array), the group if its values go through its
+#: buffer (else None: in place)
+_Step = tuple[Callable[..., int], Callable[..., int], tuple[Any, ...], "_Group | None"]
+
+
 class _Channel:
     """Pre-computed groups for one direction of exchange of an FMUSlave: one bare ``fmi2Get<Type>`` /
     ``fmi2Set<Type>`` call per FMI type present, on cached arrays (one call in the usual all-Real case).
 
     The master passes the same array at every step. The first array seen is bound: a Real group whose
-    positions form a slice of it is read and written by the FMU in place (a ctypes array over that
-    memory, no copy); other groups, and any other array, go through the group's buffer.
+    positions form a slice of it is read and written by the FMU in place (its address in that memory,
+    no copy); other groups go through the group's buffer. Each call on the bound array runs a plan made
+    once; any other array takes the general path through the buffers.
     """
 
     def __init__(self, slave: FMUSlave, names: Sequence[str]) -> None:
@@ -461,56 +550,87 @@ class _Channel:
         self.groups = [_Group(kind, pos, vrs) for kind, (pos, vrs) in by_kind.items()]
         self.whole = len(self.groups) == 1  # one group covering all positions in order: no scatter
         self.calls: list[tuple[_Group, Callable[..., int], Callable[..., int]]] = []
-        self._bound: np.ndarray | None = None  # the array the in-place views below point into
-        self._direct: list[Any] = []  # per group: a ctypes array over the bound array, or None
+        self._buffer_args: list[tuple[Any, ...]] = []  # per group: the call's arguments through its buffer
+        self._bound: np.ndarray | None = None  # the array the in-place addresses below point into
+        self._plan: tuple[_Step, ...] = ()
 
-    def attach(self, fmu: Any) -> None:
-        self.component = fmu.component
-        self.calls = [(g, _raw(fmu, f"fmi2Get{g.kind}"), _raw(fmu, f"fmi2Set{g.kind}")) for g in self.groups]
-
-    def _in_place(self, values: np.ndarray) -> list[Any] | None:
-        """The per-group in-place views of ``values`` if it is the bound array (binding the first one)."""
-        if values is self._bound:
-            return self._direct
-        if self._bound is not None or values.dtype != np.float64 or not values.flags.c_contiguous:
-            return None
-        address = values.ctypes.data
-        self._direct = [
-            (ctypes.c_double * g.n).from_address(address + g.span.start * values.itemsize)
-            if g.kind == "Real" and g.span is not None and g.span.stop <= values.size
-            else None
-            for g in self.groups
+    def attach(self, component: int, bare: BareFunctions) -> None:
+        self.bare = bare
+        self.component = component
+        self.calls = [
+            (g, bare.functions[f"fmi2Get{g.kind}"], bare.functions[f"fmi2Set{g.kind}"]) for g in self.groups
         ]
-        self._bound = values  # keeps the memory of the views alive
-        return self._direct
+        self._buffer_args = [bare.values_args(component, g.vr, g.n, g.buffer) for g in self.groups]
+        if self._bound is not None:
+            self._plan = self._make_plan(self._bound)
+
+    def _bind(self, values: np.ndarray) -> bool:
+        """Bind ``values`` if no array is bound yet and the FMU is attached; whether ``values`` is bound."""
+        if self._bound is not None or not self.calls or values.dtype != np.float64:
+            return values is self._bound
+        if not values.flags.c_contiguous:
+            return False
+        self._plan = self._make_plan(values)
+        self._bound = values  # keeps the memory of the addresses in the plan alive
+        return True
+
+    def _make_plan(self, values: np.ndarray) -> tuple[_Step, ...]:
+        plan = []
+        for (g, get, set_), through_buffer in zip(self.calls, self._buffer_args, strict=True):
+            if g.kind == "Real" and g.span is not None and g.span.stop <= values.size:
+                address = values.ctypes.data + g.span.start * values.itemsize
+                plan.append((get, set_, self.bare.values_args(self.component, g.vr, g.n, address), None))
+            else:
+                plan.append((get, set_, through_buffer, g))
+        return tuple(plan)
 
     def write(self, values: np.ndarray) -> None:
-        direct = self._in_place(values)
-        for j, (g, _, set_) in enumerate(self.calls):
-            buffer = direct[j] if direct is not None else None
-            if buffer is None:
-                v = values if self.whole else values[g.pos]
-                g.view[:] = v if g.kind == "Real" else np.rint(v) if g.kind == "Integer" else v != 0.0
-                buffer = g.buffer
-            status = set_(self.component, g.vr, g.n, buffer)
+        if values is not self._bound and not self._bind(values):
+            return self._write_through_buffers(values)
+        for _, set_, args, group in self._plan:
+            if group is not None:
+                self._fill(group, values)
+            status = set_(*args)
+            if status > _OK_OR_WARNING:
+                raise SlaveCallError(f"fmi2Set{group.kind if group else 'Real'}", status)
+        return None
+
+    def read(self, out: np.ndarray) -> None:
+        if out is not self._bound and not self._bind(out):
+            return self._read_through_buffers(out)
+        for get, _, args, group in self._plan:
+            status = get(*args)
+            if status > _OK_OR_WARNING:
+                raise SlaveCallError(f"fmi2Get{group.kind if group else 'Real'}", status)
+            if group is not None:
+                self._scatter(group, out)
+        return None
+
+    def _fill(self, g: _Group, values: np.ndarray) -> None:
+        v = values if self.whole else values[g.pos]
+        g.view[:] = v if g.kind == "Real" else np.rint(v) if g.kind == "Integer" else v != 0.0
+
+    def _scatter(self, g: _Group, out: np.ndarray) -> None:
+        if self.whole:
+            out[:] = g.view
+        elif g.span is not None:
+            out[g.span] = g.view
+        else:
+            out[g.pos] = g.view
+
+    def _write_through_buffers(self, values: np.ndarray) -> None:
+        for (g, _, set_), args in zip(self.calls, self._buffer_args, strict=True):
+            self._fill(g, values)
+            status = set_(*args)
             if status > _OK_OR_WARNING:
                 raise SlaveCallError(f"fmi2Set{g.kind}", status)
 
-    def read(self, out: np.ndarray) -> None:
-        direct = self._in_place(out)
-        for j, (g, get, _) in enumerate(self.calls):
-            buffer = direct[j] if direct is not None else None
-            status = get(self.component, g.vr, g.n, g.buffer if buffer is None else buffer)
+    def _read_through_buffers(self, out: np.ndarray) -> None:
+        for (g, get, _), args in zip(self.calls, self._buffer_args, strict=True):
+            status = get(*args)
             if status > _OK_OR_WARNING:
                 raise SlaveCallError(f"fmi2Get{g.kind}", status)
-            if buffer is not None:
-                continue  # read in place
-            if self.whole:
-                out[:] = g.view
-            elif g.span is not None:
-                out[g.span] = g.view
-            else:
-                out[g.pos] = g.view
+            self._scatter(g, out)
 
 
 # --------------------------------------------------------------------------------------- fake

@@ -65,6 +65,14 @@
 typedef struct _object PyObject;
 typedef ptrdiff_t Py_ssize_t;
 typedef int PyGILState_STATE;
+/* PyMethodDef of the stable ABI (for the built-ins of softarm_fmu_python_api) */
+typedef struct {
+    const char *ml_name;
+    void *ml_meth;
+    int ml_flags;
+    const char *ml_doc;
+} PyMethodDef;
+#define METH_FASTCALL 0x0080
 
 #define PY_FUNCTIONS(X)                                                                         \
     X(int, Py_IsInitialized, (void))                                                            \
@@ -96,9 +104,17 @@ typedef int PyGILState_STATE;
     X(PyObject *, PyDict_New, (void))                                                           \
     X(int, PyDict_SetItemString, (PyObject *, const char *, PyObject *))                        \
     X(PyObject *, PyDict_GetItemString, (PyObject *, const char *))                             \
+    X(PyObject *, PyDict_GetItem, (PyObject *, PyObject *))                                     \
+    X(int, PyDict_SetItem, (PyObject *, PyObject *, PyObject *))                                \
+    X(Py_ssize_t, PyTuple_Size, (PyObject *))                                                   \
+    X(PyObject *, PyTuple_GetItem, (PyObject *, Py_ssize_t))                                    \
     X(PyObject *, PyLong_FromLong, (long))                                                      \
     X(PyObject *, PyLong_FromUnsignedLong, (unsigned long))                                     \
     X(PyObject *, PyLong_FromVoidPtr, (void *))                                                 \
+    X(void *, PyLong_AsVoidPtr, (PyObject *))                                                   \
+    X(size_t, PyLong_AsSize_t, (PyObject *))                                                    \
+    X(PyObject *, PyCFunction_NewEx, (PyMethodDef *, PyObject *, PyObject *))                   \
+    X(void, PyErr_SetString, (PyObject *, const char *))                                        \
     X(long, PyLong_AsLong, (PyObject *))                                                        \
     X(PyObject *, PyFloat_FromDouble, (double))                                                 \
     X(double, PyFloat_AsDouble, (PyObject *))                                                   \
@@ -117,6 +133,7 @@ typedef struct {
     PyObject *(*PyObject_Vectorcall)(PyObject *, PyObject *const *, size_t, PyObject *);
     wchar_t *(*Py_DecodeLocale)(const char *, size_t *);
     PyObject *none;
+    PyObject **exc_type_error; /* PyExc_TypeError */
 } PyApi;
 
 /* process-wide: one interpreter per process, resolved once */
@@ -127,10 +144,19 @@ static PyApi g_py;
 /* ------------------------------------------------------------------ the instance */
 #define VR_CACHE 16
 
+/* the FMI types with direct access (below): index into VrEntry's arrays and the slave's kind code */
+enum { K_REAL, K_INTEGER, K_BOOLEAN, N_DIRECT };
+
 typedef struct {
     size_t n;
     fmi2ValueReference *vrs; /* owned copy */
     PyObject *list;          /* the Python list of ints passed to the getters and setters */
+    /* direct access to the slave's instance dict, per FMI type: the attribute names of this request
+       (a tuple, once the slave's own getter or setter has checked it), and for a set the fmi_state it
+       was checked in (a setter's check depends on the state) */
+    PyObject *get_names[N_DIRECT];
+    PyObject *set_names[N_DIRECT];
+    PyObject *set_state[N_DIRECT];
 } VrEntry;
 
 typedef struct {
@@ -144,6 +170,9 @@ typedef struct {
     PyObject *queue;    /* its log_queue list */
     PyObject *m_get_real, *m_set_real, *m_get_integer, *m_set_integer;
     PyObject *m_get_boolean, *m_set_boolean, *m_get_string, *m_set_string, *m_do_step;
+    /* direct access (slave_base.SoftArmSlave._direct_names): the bound method, the instance dict and
+       the interned keys of the two flags read at each direct call; all NULL for other slave classes */
+    PyObject *m_direct_names, *dict, *key_initialized, *key_state, *py_true;
     VrEntry cache[VR_CACHE];
     size_t cache_next;
     PyObject *strings; /* the last fmi2GetString result, kept alive for the host */
@@ -406,6 +435,7 @@ static int resolve(void *lib, int with_init)
     g_py.Py_DecodeLocale = (wchar_t * (*)(const char *, size_t *)) dlsym(lib, "Py_DecodeLocale");
     g_py.PyObject_Vectorcall =
         (PyObject * (*)(PyObject *, PyObject *const *, size_t, PyObject *)) dlsym(lib, "PyObject_Vectorcall");
+    g_py.exc_type_error = (PyObject **)dlsym(lib, "PyExc_TypeError");
     g_py.none = (PyObject *)dlsym(lib, "_Py_NoneStruct");
     return g_py.none == NULL ? -1 : 0;
 }
@@ -596,20 +626,32 @@ static char *read_text(const char *path, size_t *size)
     return buf;
 }
 
+static void clear_entry(VrEntry *e)
+{
+    PyObject *refs[1 + 3 * N_DIRECT] = {e->list};
+    for (size_t k = 0; k < N_DIRECT; k++) {
+        refs[1 + k] = e->get_names[k];
+        refs[1 + N_DIRECT + k] = e->set_names[k];
+        refs[1 + 2 * N_DIRECT + k] = e->set_state[k];
+    }
+    for (size_t i = 0; i < sizeof refs / sizeof refs[0]; i++)
+        if (refs[i]) g_py.Py_DecRef(refs[i]);
+    free(e->vrs);
+    memset(e, 0, sizeof *e);
+}
+
 static void clear_py(Instance *s)
 {
     PyObject **refs[] = {&s->m_get_real,    &s->m_set_real,    &s->m_get_integer, &s->m_set_integer,
                          &s->m_get_boolean, &s->m_set_boolean, &s->m_get_string,  &s->m_set_string,
-                         &s->m_do_step,     &s->queue,         &s->instance,      &s->strings};
+                         &s->m_do_step,     &s->queue,         &s->instance,      &s->strings,
+                         &s->m_direct_names, &s->dict,         &s->key_initialized, &s->key_state,
+                         &s->py_true};
     for (size_t i = 0; i < sizeof refs / sizeof refs[0]; i++) {
         if (*refs[i]) g_py.Py_DecRef(*refs[i]);
         *refs[i] = NULL;
     }
-    for (size_t i = 0; i < VR_CACHE; i++) {
-        if (s->cache[i].list) g_py.Py_DecRef(s->cache[i].list);
-        free(s->cache[i].vrs);
-        memset(&s->cache[i], 0, sizeof s->cache[i]);
-    }
+    for (size_t i = 0; i < VR_CACHE; i++) clear_entry(&s->cache[i]);
     s->cache_next = 0;
 }
 
@@ -650,6 +692,15 @@ static int make_instance(Instance *s)
     for (size_t i = 0; i < sizeof names / sizeof names[0]; i++) {
         *slots[i] = g_py.PyObject_GetAttrString(s->instance, names[i]); /* bound once */
         if (*slots[i] == NULL) return -1;
+    }
+    if (g_py.PyObject_HasAttrString(s->instance, "_direct_names")) {
+        /* SoftArmSlave never replaces its __dict__, so the dict object stays that of the instance */
+        s->m_direct_names = g_py.PyObject_GetAttrString(s->instance, "_direct_names");
+        s->dict = g_py.PyObject_GetAttrString(s->instance, "__dict__");
+        s->key_initialized = g_py.PyUnicode_FromString("initialized");
+        s->key_state = g_py.PyUnicode_FromString("fmi_state");
+        s->py_true = g_py.PyBool_FromLong(1);
+        if (!s->m_direct_names || !s->dict || !s->key_initialized || !s->key_state || !s->py_true) return -1;
     }
     return 0;
 fail:
@@ -890,12 +941,19 @@ static PyObject *call_n(PyObject *callable, PyObject *const *args, size_t n)
 
 /* ------------------------------------------------------------------ FMI: values */
 /* the Python list of value references of this request, built once per distinct request (GIL held) */
-static PyObject *vr_list(Instance *s, const fmi2ValueReference vr[], size_t n)
+static VrEntry *find_entry(Instance *s, const fmi2ValueReference vr[], size_t n)
 {
     for (size_t i = 0; i < VR_CACHE; i++) {
         VrEntry *e = &s->cache[i];
-        if (e->list && e->n == n && memcmp(e->vrs, vr, n * sizeof vr[0]) == 0) return e->list;
+        if (e->list && e->n == n && memcmp(e->vrs, vr, n * sizeof vr[0]) == 0) return e;
     }
+    return NULL;
+}
+
+static PyObject *vr_list(Instance *s, const fmi2ValueReference vr[], size_t n)
+{
+    VrEntry *found = find_entry(s, vr, n);
+    if (found != NULL) return found->list;
     PyObject *list = g_py.PyList_New((Py_ssize_t)n);
     if (list == NULL) return NULL;
     for (size_t i = 0; i < n; i++) {
@@ -911,12 +969,104 @@ static PyObject *vr_list(Instance *s, const fmi2ValueReference vr[], size_t n)
     memcpy(copy, vr, n * sizeof vr[0]);
     VrEntry *e = &s->cache[s->cache_next];
     s->cache_next = (s->cache_next + 1) % VR_CACHE;
-    if (e->list) g_py.Py_DecRef(e->list);
-    free(e->vrs);
+    clear_entry(e);
     e->n = n;
     e->vrs = copy;
     e->list = list;
     return list;
+}
+
+/* ------------------------------------------------------------------ direct access
+   A host asks for the same value references at every step. Once the slave's own getter or setter has
+   checked a request, slave_base.SoftArmSlave._direct_names gives its attribute names, and later calls
+   read or write the instance dict here, without a Python frame: the values the methods would return or
+   store (they do `float(attr)`, `int(attr)`, `bool(attr)` and `dict.update(zip(names, values))`). Anything
+   unusual (a missing attribute, a value of another type) takes the methods' path instead. All with the
+   GIL held. */
+
+/* fill out[0..n-1] from the dict: 1 if answered, 0 if the caller must call the slave's getter */
+static int direct_get(Instance *s, int kind, const fmi2ValueReference vr[], size_t n, void *out)
+{
+    if (s->dict == NULL) return 0;
+    VrEntry *e = find_entry(s, vr, n);
+    if (e == NULL || e->get_names[kind] == NULL) return 0;
+    /* the getters answer from the dict only once initialised (before, outputs follow the inputs) */
+    if (g_py.PyDict_GetItem(s->dict, s->key_initialized) != s->py_true) return 0;
+    for (size_t i = 0; i < n; i++) {
+        PyObject *v = g_py.PyDict_GetItem(s->dict, g_py.PyTuple_GetItem(e->get_names[kind], (Py_ssize_t)i));
+        if (v == NULL) return 0;
+        if (kind == K_REAL) {
+            double d = g_py.PyFloat_AsDouble(v);
+            if (d == -1.0 && g_py.PyErr_Occurred()) break;
+            ((fmi2Real *)out)[i] = d;
+        } else if (kind == K_INTEGER) {
+            long l = g_py.PyLong_AsLong(v); /* an int, or an integer type: int(attr); a float: the getter */
+            if (l == -1 && g_py.PyErr_Occurred()) break;
+            ((fmi2Integer *)out)[i] = (fmi2Integer)l;
+        } else {
+            int b = g_py.PyObject_IsTrue(v);
+            if (b < 0) break;
+            ((fmi2Boolean *)out)[i] = b;
+        }
+    }
+    if (g_py.PyErr_Occurred()) {
+        g_py.PyErr_Clear();
+        return 0;
+    }
+    return 1;
+}
+
+/* store in[0..n-1] in the dict: 1 if done, 0 if the caller must call the slave's setter */
+static int direct_set(Instance *s, int kind, const fmi2ValueReference vr[], size_t n, const void *in)
+{
+    if (s->dict == NULL) return 0;
+    VrEntry *e = find_entry(s, vr, n);
+    if (e == NULL || e->set_names[kind] == NULL) return 0;
+    if (g_py.PyDict_GetItem(s->dict, s->key_state) != e->set_state[kind]) return 0; /* checked in another state */
+    for (size_t i = 0; i < n; i++) {
+        PyObject *v = kind == K_REAL      ? g_py.PyFloat_FromDouble(((const fmi2Real *)in)[i])
+                      : kind == K_INTEGER ? g_py.PyLong_FromLong(((const fmi2Integer *)in)[i])
+                                          : g_py.PyBool_FromLong(((const fmi2Boolean *)in)[i]);
+        int rc = v ? g_py.PyDict_SetItem(s->dict, g_py.PyTuple_GetItem(e->set_names[kind], (Py_ssize_t)i), v) : -1;
+        if (v) g_py.Py_DecRef(v);
+        if (rc < 0) { /* out of memory: the setter sets them all again, or reports it */
+            g_py.PyErr_Clear();
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* after the slave's getter or setter accepted this request: note its attribute names for direct access */
+static void learn(Instance *s, int kind, int setting, const fmi2ValueReference vr[], size_t n)
+{
+    if (s->m_direct_names == NULL) return;
+    VrEntry *e = find_entry(s, vr, n);
+    if (e == NULL) return;
+    PyObject *state = setting ? g_py.PyDict_GetItem(s->dict, s->key_state) : NULL;
+    if (setting ? (e->set_names[kind] != NULL && e->set_state[kind] == state) : e->get_names[kind] != NULL)
+        return;
+    PyObject *args[3] = {g_py.PyLong_FromLong(kind), g_py.PyBool_FromLong(setting), e->list};
+    PyObject *names = (args[0] && args[1]) ? call_n(s->m_direct_names, args, 3) : NULL;
+    for (size_t i = 0; i < 2; i++)
+        if (args[i]) g_py.Py_DecRef(args[i]);
+    if (names == NULL) {
+        g_py.PyErr_Clear();
+        return;
+    }
+    if (names == g_py.none || g_py.PyTuple_Size(names) != (Py_ssize_t)n || (setting && state == NULL)) {
+        g_py.PyErr_Clear();
+        g_py.Py_DecRef(names);
+        return;
+    }
+    PyObject **slot = setting ? &e->set_names[kind] : &e->get_names[kind];
+    if (*slot) g_py.Py_DecRef(*slot);
+    *slot = names;
+    if (setting) {
+        g_py.Py_IncRef(state);
+        if (e->set_state[kind]) g_py.Py_DecRef(e->set_state[kind]);
+        e->set_state[kind] = state;
+    }
 }
 
 static int cached(Instance *s, PyObject *list)
@@ -962,6 +1112,10 @@ static fmi2Status wrong_count(Instance *s, const char *call, size_t n)
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[])
 {
     ENTER(c)
+    if (direct_get(s, K_REAL, vr, n, value)) {
+        status = fmi2OK;
+        LEAVE
+    }
     PyObject *r = get_values(s, s->m_get_real, vr, n);
     if (r == NULL) {
         status = wrong_count(s, "fmi2GetReal", n);
@@ -970,14 +1124,22 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     for (size_t i = 0; i < n; i++) value[i] = g_py.PyFloat_AsDouble(g_py.PyList_GetItem(r, (Py_ssize_t)i));
     g_py.Py_DecRef(r);
     status = g_py.PyErr_Occurred() ? fail(s, "fmi2GetReal") : fmi2OK;
-    if (status == fmi2OK) drain_log(s);
+    if (status == fmi2OK) {
+        drain_log(s);
+        learn(s, K_REAL, 0, vr, n);
+    }
     LEAVE
 }
 
 static fmi2Status get_ints(fmi2Component c, int boolean, const fmi2ValueReference vr[], size_t n, int value[])
 {
     const char *call = boolean ? "fmi2GetBoolean" : "fmi2GetInteger";
+    int kind = boolean ? K_BOOLEAN : K_INTEGER;
     ENTER(c)
+    if (direct_get(s, kind, vr, n, value)) {
+        status = fmi2OK;
+        LEAVE
+    }
     PyObject *r = get_values(s, boolean ? s->m_get_boolean : s->m_get_integer, vr, n);
     if (r == NULL) {
         status = wrong_count(s, call, n);
@@ -989,7 +1151,10 @@ static fmi2Status get_ints(fmi2Component c, int boolean, const fmi2ValueReferenc
     }
     g_py.Py_DecRef(r);
     status = g_py.PyErr_Occurred() ? fail(s, call) : fmi2OK;
-    if (status == fmi2OK) drain_log(s);
+    if (status == fmi2OK) {
+        drain_log(s);
+        learn(s, kind, 0, vr, n);
+    }
     LEAVE
 }
 
@@ -1053,27 +1218,42 @@ static fmi2Status set_values(Instance *s, PyObject *setter, const fmi2ValueRefer
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[])
 {
     ENTER(c)
+    if (direct_set(s, K_REAL, vr, n, value)) {
+        status = fmi2OK;
+        LEAVE
+    }
     PyObject *values = g_py.PyList_New((Py_ssize_t)n);
     for (size_t i = 0; values && i < n; i++) g_py.PyList_SetItem(values, (Py_ssize_t)i, g_py.PyFloat_FromDouble(value[i]));
     status = set_values(s, s->m_set_real, vr, n, values, "fmi2SetReal");
+    if (status == fmi2OK) learn(s, K_REAL, 1, vr, n);
     LEAVE
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer value[])
 {
     ENTER(c)
+    if (direct_set(s, K_INTEGER, vr, n, value)) {
+        status = fmi2OK;
+        LEAVE
+    }
     PyObject *values = g_py.PyList_New((Py_ssize_t)n);
     for (size_t i = 0; values && i < n; i++) g_py.PyList_SetItem(values, (Py_ssize_t)i, g_py.PyLong_FromLong(value[i]));
     status = set_values(s, s->m_set_integer, vr, n, values, "fmi2SetInteger");
+    if (status == fmi2OK) learn(s, K_INTEGER, 1, vr, n);
     LEAVE
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[])
 {
     ENTER(c)
+    if (direct_set(s, K_BOOLEAN, vr, n, value)) {
+        status = fmi2OK;
+        LEAVE
+    }
     PyObject *values = g_py.PyList_New((Py_ssize_t)n);
     for (size_t i = 0; values && i < n; i++) g_py.PyList_SetItem(values, (Py_ssize_t)i, g_py.PyBool_FromLong(value[i]));
     status = set_values(s, s->m_set_boolean, vr, n, values, "fmi2SetBoolean");
+    if (status == fmi2OK) learn(s, K_BOOLEAN, 1, vr, n);
     LEAVE
 }
 
@@ -1290,4 +1470,88 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte in[], size_t 
     drain_log(s);
     status = fmi2OK;
     LEAVE
+}
+
+/* ------------------------------------------------------------------ not FMI: for Python hosts
+   Every FMI call of this binary takes Python's GIL for its whole work, so a Python host (the softarm
+   master, orchestrator/slaves.py) may call it without releasing the GIL first: other threads could not
+   run during the call anyway, and the release and re-acquisition are saved. */
+int softarm_fmu_keeps_gil(void) { return 1; }
+
+/* The hot FMI functions of this binary as Python built-ins, so that a Python host calls them as a
+   compiled host does (PyFMI's Cython, a C master): the same functions, with the same arguments, without
+   ctypes' per-call libffi work. Arguments are Python ints (the component and the addresses of the
+   value-reference and value arrays, as a C host passes pointers) and floats; the result is the
+   fmi2Status. Obtained with softarm_fmu_python_api() (GIL held), a dict {FMI function name: built-in}
+   made once per loaded copy of this binary and never freed (the built-ins point into this library, so
+   they must not be deallocated after it is unloaded; the host drops them before fmi2FreeInstance). */
+static PyObject *bad_arguments(const char *call, Py_ssize_t want, Py_ssize_t got)
+{
+    char msg[160];
+    snprintf(msg, sizeof msg, "%s takes %zd arguments (%zd given)", call, (size_t)want, (size_t)got);
+    g_py.PyErr_SetString(*g_py.exc_type_error, msg);
+    return NULL;
+}
+
+#define VALUES_BUILTIN(cname, ctype)                                                            \
+    static PyObject *py_##cname(PyObject *self, PyObject *const *a, Py_ssize_t n)               \
+    {                                                                                           \
+        (void)self;                                                                             \
+        if (n != 4) return bad_arguments(#cname, 4, n);                                         \
+        void *c = g_py.PyLong_AsVoidPtr(a[0]);                                                  \
+        void *vr = g_py.PyLong_AsVoidPtr(a[1]);                                                 \
+        size_t count = g_py.PyLong_AsSize_t(a[2]);                                              \
+        void *values = g_py.PyLong_AsVoidPtr(a[3]);                                             \
+        if (g_py.PyErr_Occurred()) return NULL;                                                 \
+        return g_py.PyLong_FromLong(cname((fmi2Component)c, (const fmi2ValueReference *)vr, count, \
+                                          (ctype *)values));                                    \
+    }
+VALUES_BUILTIN(fmi2GetReal, fmi2Real)
+VALUES_BUILTIN(fmi2SetReal, const fmi2Real)
+VALUES_BUILTIN(fmi2GetInteger, fmi2Integer)
+VALUES_BUILTIN(fmi2SetInteger, const fmi2Integer)
+VALUES_BUILTIN(fmi2GetBoolean, fmi2Boolean)
+VALUES_BUILTIN(fmi2SetBoolean, const fmi2Boolean)
+#undef VALUES_BUILTIN
+
+static PyObject *py_fmi2DoStep(PyObject *self, PyObject *const *a, Py_ssize_t n)
+{
+    (void)self;
+    if (n != 4) return bad_arguments("fmi2DoStep", 4, n);
+    void *c = g_py.PyLong_AsVoidPtr(a[0]);
+    double t = g_py.PyFloat_AsDouble(a[1]);
+    double h = g_py.PyFloat_AsDouble(a[2]);
+    long no_prior = g_py.PyLong_AsLong(a[3]);
+    if (g_py.PyErr_Occurred()) return NULL;
+    return g_py.PyLong_FromLong(fmi2DoStep((fmi2Component)c, t, h, (fmi2Boolean)no_prior));
+}
+
+static PyMethodDef g_builtins[] = {
+    {"fmi2GetReal", (void *)py_fmi2GetReal, METH_FASTCALL, NULL},
+    {"fmi2SetReal", (void *)py_fmi2SetReal, METH_FASTCALL, NULL},
+    {"fmi2GetInteger", (void *)py_fmi2GetInteger, METH_FASTCALL, NULL},
+    {"fmi2SetInteger", (void *)py_fmi2SetInteger, METH_FASTCALL, NULL},
+    {"fmi2GetBoolean", (void *)py_fmi2GetBoolean, METH_FASTCALL, NULL},
+    {"fmi2SetBoolean", (void *)py_fmi2SetBoolean, METH_FASTCALL, NULL},
+    {"fmi2DoStep", (void *)py_fmi2DoStep, METH_FASTCALL, NULL},
+};
+static PyObject *g_builtin_dict = NULL; /* this copy's dict, made once (GIL held) */
+
+PyObject *softarm_fmu_python_api(void)
+{
+    if (!g_ready) return NULL; /* before the first fmi2Instantiate: the host uses its usual calls */
+    if (g_builtin_dict != NULL) return g_builtin_dict; /* borrowed: ctypes' py_object takes its own */
+    PyObject *d = g_py.PyDict_New();
+    if (d == NULL) return NULL;
+    for (size_t i = 0; i < sizeof g_builtins / sizeof g_builtins[0]; i++) {
+        PyObject *f = g_py.PyCFunction_NewEx(&g_builtins[i], NULL, NULL);
+        if (f == NULL || g_py.PyDict_SetItemString(d, g_builtins[i].ml_name, f) < 0) {
+            if (f) g_py.Py_DecRef(f);
+            g_py.Py_DecRef(d);
+            return NULL;
+        }
+        g_py.Py_DecRef(f);
+    }
+    g_builtin_dict = d;
+    return d;
 }
