@@ -43,6 +43,21 @@ REFERENCE_INPUTS = (
 )
 PRESSURES = ("P1a", "P1b", "P2a", "P2b")
 PIHAT_OUTPUTS = tuple(f"pihat{j}" for j in range(1, 9))
+#: the outputs one sample sets, in the order :meth:`SoftArmController._sample` lists their values
+SAMPLE_OUTPUTS = (
+    *PRESSURES,
+    "q1d",
+    "q2d",
+    "Sd1",
+    "Sd2",
+    *PIHAT_OUTPUTS,
+    "nu1",
+    "nu2",
+    "S1hat",
+    "S2hat",
+    "n_nu_clamped",
+    "n_saturated",
+)
 MAX_SWITCHES = 4  # stiffness-schedule slots per joint
 
 _D = ControllerParameters()
@@ -394,11 +409,23 @@ class SoftArmController(SoftArmSlave):
             else None
         )
         pressures, diag, new_state = controller_step(self.state, measurement, references, self.params)
-        self.P1a, self.P1b, self.P2a, self.P2b = pressures
-        (self.q1d, self.q2d), (self.Sd1, self.Sd2) = diag.q_d, diag.S_d
-        self.__dict__.update(zip(PIHAT_OUTPUTS, diag.pihat, strict=True))
-        (self.nu1, self.nu2), (self.S1hat, self.S2hat) = diag.nu, diag.S_hat
-        self.n_nu_clamped, self.n_saturated = diag.n_nu_clamped, diag.n_saturated
+        # every output in one update of the instance dict (the variables are plain attributes)
+        self.__dict__.update(
+            zip(
+                SAMPLE_OUTPUTS,
+                (
+                    *pressures,
+                    *diag.q_d,
+                    *diag.S_d,
+                    *diag.pihat,
+                    *diag.nu,
+                    *diag.S_hat,
+                    diag.n_nu_clamped,
+                    diag.n_saturated,
+                ),
+                strict=True,
+            )
+        )
         if not advance:
             return
         self.state = new_state

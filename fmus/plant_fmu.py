@@ -161,10 +161,13 @@ class SoftArmPlant(SoftArmSlave):
                 f"({err}): state (q1, q2, q1dot, q2dot) = {x0} rad, rad/s, inputs tau_ext1, tau_ext2 = "
                 f"{tau_ext} N.m, pressures {self.applied} Pa; the torques must keep the state finite"
             ) from err
-        try:
-            check_joint_range(x[:2], self.arm)
-        except ValueError as err:
-            raise SlaveCallError(f"at t = {current_time + step_size:.9g} s {err}") from err
+        m1, m2 = self.arm.muscles
+        # the usual case in two comparisons each (a NaN angle fails them too); the message from the check
+        if not (m1.q_lo <= x[0] <= m1.q_hi and m2.q_lo <= x[1] <= m2.q_hi):
+            try:
+                check_joint_range(x[:2], self.arm)
+            except ValueError as err:
+                raise SlaveCallError(f"at t = {current_time + step_size:.9g} s {err}") from err
         if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2]) and math.isfinite(x[3])):
             raise SlaveCallError(f"the state became non-finite at t = {current_time + step_size:.9g} s: {x}")
         self._publish(x)
@@ -172,7 +175,10 @@ class SoftArmPlant(SoftArmSlave):
     def _applied_pressures(self) -> tuple[float, float, float, float]:
         raw = self.finite_inputs(PRESSURES)
         p_max = self.arm.P_max
-        if 0.0 <= min(raw) and max(raw) <= p_max and not any(self.clipping):
+        a, b, c, d = raw
+        if (
+            0.0 <= a <= p_max and 0.0 <= b <= p_max and 0.0 <= c <= p_max and 0.0 <= d <= p_max
+        ) and True not in self.clipping:
             return raw  # the usual case: in range, and no clipping episode to end
         applied = tuple(clip_pressure(v, p_max) for v in raw)
         for j, name in enumerate(PRESSURES):
