@@ -107,8 +107,8 @@ def _bridge(stop: float) -> dict[str, object]:
     counts: dict[str, int] = {}
     bare = slaves._raw
 
-    def counting(fmu: object, name: str) -> object:  # the master's bare FMI functions, counted
-        function = bare(fmu, name)
+    def counting(fmu: object, name: str, keep_gil: bool = False) -> object:  # the master's, counted
+        function = bare(fmu, name, keep_gil)
 
         def call(*args: object) -> int:
             counts[name] = counts.get(name, 0) + 1
@@ -139,7 +139,7 @@ def _bare_call_us(calls: int = 20000, blocks: int = 5) -> float:
     import fmpy
     from fmpy.fmi2 import FMU2Slave
 
-    from orchestrator.slaves import free_instance
+    from orchestrator.slaves import _raw, free_instance, keeps_gil
     from orchestrator.study import default_fmu_dir
 
     path = str(default_fmu_dir() / "SoftArmPlant.fmu")
@@ -154,14 +154,15 @@ def _bare_call_us(calls: int = 20000, blocks: int = 5) -> float:
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
-    get = fmu._functions["fmi2GetReal"]  # the bare ctypes function the master calls too
-    vr = (ctypes.c_uint * 1)(next(v.valueReference for v in md.modelVariables if v.name == "q1"))
-    value = (ctypes.c_double * 1)()
+    get = _raw(fmu, "fmi2GetReal", keeps_gil(fmu))  # called as the master calls it
+    vrs = (ctypes.c_uint * 1)(next(v.valueReference for v in md.modelVariables if v.name == "q1"))
+    values = (ctypes.c_double * 1)()
+    component, count = ctypes.c_void_p(fmu.component), ctypes.c_size_t(1)
     best = float("inf")
     for _ in range(blocks):
         started = time.perf_counter()
         for _ in range(calls):
-            get(fmu.component, vr, 1, value)
+            get(component, vrs, count, values)
         best = min(best, (time.perf_counter() - started) / calls)
     fmu.terminate()
     free_instance(fmu)

@@ -15,9 +15,16 @@ the difference per step, for:
     the built FMUs with our binary (``fmus/native/softarm_fmu.c``), the same calls;
 ``ours-gil``
     the same, called holding the GIL (``ctypes.PyDLL``): what the GIL hand-over of fmpy's ``ctypes.CDLL``
-    calls costs (measured: 1.6k instructions per step, too little for a special path in the master).
+    calls costs;
+``ours-builtins``
+    the same seven calls through the binary's Python built-ins (``softarm_fmu_python_api``), as the
+    master calls them: no ctypes, no libffi;
+``master``
+    the whole co-simulation of the default scenario by the master (``orchestrator.master.simulate``):
+    the calls above plus recording every variable at every step, i.e. what ``benchmarks/cosim.py``
+    times.
 
-The master's own bookkeeping (recording rows, copies) is not included. Usage:
+Apart from ``master``, the master's own bookkeeping (recording rows, copies) is not included. Usage:
 ``python benchmarks/fmi_instructions.py [--steps 100 400]`` (needs valgrind; takes minutes).
 """
 
@@ -36,7 +43,7 @@ import zipfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-MODES = ("direct", "classes", "pythonfmu", "ours", "ours-gil")
+MODES = ("direct", "classes", "pythonfmu", "ours", "ours-gil", "ours-builtins", "master")
 MEASURED = ("q1", "q2", "q1dot", "q2dot", "S1", "S2")
 PRESSURES = ("P1a", "P1b", "P2a", "P2b")
 CONTROLLER_OUT = (*PRESSURES, "q1d", "q2d", "Sd1", "Sd2", *(f"pihat{j}" for j in range(1, 9)))
@@ -70,9 +77,20 @@ def _classes(n: int) -> None:
         y = p.get_real(p_out)
 
 
-def _fmi(n: int, fmu_dir: Path, holding_gil: bool) -> None:
+def _master(n: int, fmu_dir: Path) -> None:
+    from orchestrator.master import simulate
+    from orchestrator.study import load_scenario
+    from orchestrator.system import apply_overrides
+
+    system, _ = load_scenario("default", fmu_dir)
+    simulate(apply_overrides(system, [f"experiment.stop={n * 1e-3}"]), validate=False)
+
+
+def _fmi(n: int, fmu_dir: Path, holding_gil: bool, builtins: bool = False) -> None:
     import fmpy
     from fmpy.fmi2 import FMU2Slave
+
+    from orchestrator.slaves import bare_functions
 
     slaves = {}
     for model in ("SoftArmPlant", "SoftArmController"):
@@ -88,8 +106,12 @@ def _fmi(n: int, fmu_dir: Path, holding_gil: bool) -> None:
         s.exitInitializationMode()
         lib = ctypes.PyDLL(s.dll._name) if holding_gil else None
 
-        def fn(name: str, s=s, lib=lib):
+        bare = bare_functions(s) if builtins else None
+
+        def fn(name: str, s=s, lib=lib, bare=bare):
             raw = s._functions[name]
+            if bare is not None:
+                return bare.functions[name]
             if lib is None:
                 return raw
             fast = getattr(lib, name)
@@ -97,8 +119,8 @@ def _fmi(n: int, fmu_dir: Path, holding_gil: bool) -> None:
             return fast
 
         vr = {v.name: v.valueReference for v in md.modelVariables}
-        slaves[model] = (s, vr, fn)
-    (p, pv, pf), (c, cv, cf) = slaves["SoftArmPlant"], slaves["SoftArmController"]
+        slaves[model] = (s, vr, fn, bare)
+    (p, pv, pf, pb), (c, cv, cf, cb) = slaves["SoftArmPlant"], slaves["SoftArmController"]
 
     def refs(names, vr):
         return (ctypes.c_uint * len(names))(*[vr[x] for x in names])
@@ -110,17 +132,25 @@ def _fmi(n: int, fmu_dir: Path, holding_gil: bool) -> None:
     y, out = (ctypes.c_double * 8)(), (ctypes.c_double * 16)()
     counters, u = (ctypes.c_int * 2)(), (ctypes.c_double * 4)()
     pc, cc = p.component, c.component
-    pg(pc, p_out, 8, y)
+
+    def args(component, bare, vrs, values):  # the built-ins take addresses, ctypes takes the arrays
+        if bare is not None:
+            return (component, ctypes.addressof(vrs), len(vrs), ctypes.addressof(values))
+        return (component, vrs, len(vrs), values)
+
+    cs_a, cg_a, ci_a = args(cc, cb, c_in, y), args(cc, cb, c_out, out), args(cc, cb, c_int, counters)
+    ps_a, pg_a = args(pc, pb, p_in, u), args(pc, pb, p_out, y)
+    pg(*pg_a)
     for k in range(n):
         t = k * 1e-3
-        cs(cc, c_in, 6, y)
+        cs(*cs_a)
         cd(cc, t, 1e-3, 1)
-        cg(cc, c_out, 16, out)
-        ci(cc, c_int, 2, counters)
+        cg(*cg_a)
+        ci(*ci_a)
         u[0], u[1], u[2], u[3] = out[0], out[1], out[2], out[3]
-        ps(pc, p_in, 4, u)
+        ps(*ps_a)
         pd(pc, t, 1e-3, 1)
-        pg(pc, p_out, 8, y)
+        pg(*pg_a)
 
 
 def _build(dest: Path, native: bool) -> None:
@@ -141,9 +171,11 @@ def _child(mode: str, n: int, fmu_root: Path) -> None:
         run_direct(t_end=n * 1e-3)
     elif mode == "classes":
         _classes(n)
+    elif mode == "master":
+        _master(n, fmu_root / "ours")
     else:
         kind = "pythonfmu" if mode == "pythonfmu" else "ours"
-        _fmi(n, fmu_root / kind, holding_gil=mode == "ours-gil")
+        _fmi(n, fmu_root / kind, holding_gil=mode == "ours-gil", builtins=mode == "ours-builtins")
 
 
 def _instructions(valgrind: str, mode: str, n: int, fmu_root: Path, work: Path) -> int:
@@ -188,8 +220,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"instructions per step (cachegrind, difference of {n0} and {n1} steps)")
     for mode in MODES:
         ratio = per_step[mode] / per_step["direct"]
-        print(f"  {mode:10s} {per_step[mode] / 1e3:8.1f} k   {ratio:5.2f} x direct")
-    bridge = {m: per_step[m] - per_step["classes"] for m in ("pythonfmu", "ours", "ours-gil")}
+        print(f"  {mode:14s} {per_step[mode] / 1e3:8.1f} k   {ratio:5.2f} x direct")
+    fmi_modes = ("pythonfmu", "ours", "ours-gil", "ours-builtins")
+    bridge = {m: per_step[m] - per_step["classes"] for m in fmi_modes}
     listing = ", ".join(f"{m} {v / 1e3:.1f} k" for m, v in bridge.items())
     print(f"  FMI layer (7 calls) over the classes: {listing}")
     return 0

@@ -341,7 +341,7 @@ class _Run:
                 i,
                 s,
                 self.us[i],
-                self.srcs[i] if self.us[i].size else None,
+                _as_slice(self.srcs[i]) if self.us[i].size else None,
                 self.ys[i],
                 self.final_step[i],
                 self.convert[i],
@@ -551,6 +551,14 @@ class _Run:
         for group, source in (("before", self.y_before), ("after", self.y_after), ("input", self.u_rows)):
             data[:, self.cols[group]] = source[:rows][:, self.idx[group]]
         return data
+
+
+def _as_slice(index: np.ndarray) -> np.ndarray | slice:
+    """``index`` as the slice it spans if its entries are consecutive and ascending (``y[a:b]`` copies
+    faster than ``y[index]``), else unchanged."""
+    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
 
 
 def _convert(u: np.ndarray, conv: tuple[np.ndarray, np.ndarray | None]) -> None:
