@@ -48,7 +48,7 @@ def stepping_cpu_probe() -> tuple[dict[str, float], object]:
 
 
 def _direct(stop: float) -> dict[str, float]:
-    from orchestrator.direct import run_direct
+    from orchestrator.study.direct import run_direct
 
     started, cpu = time.perf_counter(), time.process_time()
     run_direct(t_end=stop)
@@ -58,7 +58,7 @@ def _direct(stop: float) -> dict[str, float]:
 def _cosim(stop: float) -> dict[str, float]:
     from fmus.build import build_all
     from orchestrator.master import simulate
-    from orchestrator.study import default_fmu_dir, load_scenario, missing_fmus
+    from orchestrator.study.runs import default_fmu_dir, load_scenario, missing_fmus
     from orchestrator.system import apply_overrides
 
     system, _ = load_scenario("default", default_fmu_dir())
@@ -101,7 +101,7 @@ def _bridge(stop: float) -> dict[str, object]:
     """FMI calls per step of the master (counted on a short run) and the cost of one bare call."""
     import orchestrator.slaves as slaves
     from orchestrator.master import simulate
-    from orchestrator.study import default_fmu_dir, load_scenario
+    from orchestrator.study.runs import default_fmu_dir, load_scenario
     from orchestrator.system import apply_overrides
 
     counts: dict[str, int] = {}
@@ -140,7 +140,7 @@ def _bare_call_us(calls: int = 20000, blocks: int = 5) -> float:
     from fmpy.fmi2 import FMU2Slave
 
     from orchestrator.slaves import free_instance
-    from orchestrator.study import default_fmu_dir
+    from orchestrator.study.runs import default_fmu_dir
 
     path = str(default_fmu_dir() / "SoftArmPlant.fmu")
     md = fmpy.read_model_description(path)

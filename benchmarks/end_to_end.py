@@ -48,7 +48,7 @@ PEERS = (
 def _ours_ssp(ssp: Path, stop: float, bare: bool = False) -> dict[str, float]:
     """Our master on the SSP; ``bare``: recording only t0 and tN, as the peers without observers."""
     from orchestrator.master import simulate
-    from orchestrator.study import load_scenario
+    from orchestrator.study.runs import load_scenario
     from orchestrator.system import apply_overrides
 
     system, _ = load_scenario(str(ssp), ssp.parent)
@@ -134,7 +134,7 @@ def softarm_command() -> list[str]:
     if script.is_file():
         return [str(script)]
     found = shutil.which("softarm")
-    return [found] if found else [sys.executable, "-m", "orchestrator.cli"]
+    return [found] if found else [sys.executable, "-m", "orchestrator.study.cli"]
 
 
 def user_environment() -> dict[str, str]:
@@ -189,7 +189,7 @@ def export_default_ssp(folder: Path) -> Path:
     """The default scenario exported as an SSP archive (with its FMUs) into ``folder``."""
     from fmus.build import build_all
     from orchestrator.ssp import export_ssp
-    from orchestrator.study import default_fmu_dir, load_scenario, stale_fmus
+    from orchestrator.study.runs import default_fmu_dir, load_scenario, stale_fmus
 
     system, _ = load_scenario("default", default_fmu_dir())
     if stale_fmus(system, default_fmu_dir()):

@@ -6,7 +6,7 @@ per step) in a child process under ``valgrind --tool=cachegrind`` for two number
 the difference per step, for:
 
 ``direct``
-    the model math called directly (``orchestrator.direct``);
+    the model math called directly (``orchestrator.study.direct``);
 ``classes``
     the FMU classes of ``fmus/`` called in-process, without FMI;
 ``pythonfmu``
@@ -136,7 +136,7 @@ def _build(dest: Path, native: bool) -> None:
 
 def _child(mode: str, n: int, fmu_root: Path) -> None:
     if mode == "direct":
-        from orchestrator.direct import run_direct
+        from orchestrator.study.direct import run_direct
 
         run_direct(t_end=n * 1e-3)
     elif mode == "classes":

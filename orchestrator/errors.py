@@ -157,7 +157,7 @@ class SimulationInterruptedError(SimulationError):
 
 
 class AcceptanceError(ValueError):
-    """Malformed exchange data or inconsistent check arguments (:mod:`orchestrator.acceptance`).
+    """Malformed exchange data or inconsistent check arguments (:mod:`orchestrator.study.acceptance`).
 
     Defined here, numpy-free, so that the ``softarm`` command can catch it without importing the checks.
     """

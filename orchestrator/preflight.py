@@ -162,7 +162,7 @@ def _prepare(
     report: Callable[[str], None] | None,
     memo: MutableMapping[Any, Any] | None,
 ) -> tuple[System, str]:
-    from orchestrator.study import default_fmu_dir
+    from orchestrator.study.runs import default_fmu_dir
 
     fmu_dir = default_fmu_dir() if fmu_dir is None else fmu_dir
     memo = {} if memo is None else memo
@@ -256,7 +256,7 @@ def _scenario_data(
     """``(raw data, label, folder relative FMU paths are resolved against)``, or None (problems)."""
     from orchestrator.errors import SystemDescriptionError
     from orchestrator.ssp import SSPError, load_ssp_data
-    from orchestrator.study import DEFAULT_SCENARIO, SCENARIO_DIR, scenario_names
+    from orchestrator.study.runs import DEFAULT_SCENARIO, SCENARIO_DIR, scenario_names
     from orchestrator.system import read_system_text
 
     name = DEFAULT_SCENARIO if spec is None else str(spec)
@@ -343,7 +343,7 @@ def _shipped_names() -> frozenset[str]:
 
 
 def _stale(path: Path) -> bool:
-    from orchestrator.study import stale_fmus
+    from orchestrator.study.runs import stale_fmus
 
     return bool(stale_fmus(_one_component(path), path.parent))
 
@@ -514,7 +514,7 @@ def _load_failure(status: int, output: str) -> str | None:
 
 # ------------------------------------------------------------------------------- 3. the roles
 def _check_roles(system: System, where: Callable[[str], str], memo: MutableMapping[Any, Any]) -> list[str]:
-    from orchestrator.contract import ROLES, check_fmu
+    from orchestrator.study.contract import ROLES, check_fmu
 
     problems: list[str] = []
     for comp in system.components:

@@ -137,7 +137,7 @@ def execute_run(
     tuple
         The results, the files written, and the final metadata.
     """
-    from orchestrator.study import StudyError, exchange_from_results, run_metadata
+    from orchestrator.study.runs import StudyError, exchange_from_results, run_metadata
 
     stop = stop if stop is not None else StopSignals()
     phase = (lambda name: name) if not rel else (lambda name: f"{name}@{rel}")
@@ -198,7 +198,7 @@ def execute_run(
                 write_error = _write_failure(exc, directory / CSV_NAME)
         if len(results) and {"plant", "controller"} <= set(system.names) and step(EXCHANGE_NAME):
             try:
-                from orchestrator.direct import write_exchange_csv
+                from orchestrator.study.direct import write_exchange_csv
 
                 exchange = exchange_from_results(results, system)
                 files.append(write_exchange_csv(directory / EXCHANGE_NAME, exchange))
@@ -267,8 +267,8 @@ def _write_failure(exc: OSError, path: Path) -> str:
 
 def _draw_run_figures(directory: Path, exchange: np.ndarray) -> list[Path]:
     from controller.parameters import true_pi_new
-    from orchestrator.direct import EXCHANGE_COLUMNS
-    from orchestrator.figures import draw_all
+    from orchestrator.study.direct import EXCHANGE_COLUMNS
+    from orchestrator.study.figures import draw_all
 
     run = {name: exchange[:, j] for j, name in enumerate(EXCHANGE_COLUMNS)}
     return draw_all(run, directory, pi_true=true_pi_new())
@@ -294,7 +294,7 @@ def _read_job() -> dict[str, Any]:
 
 def child_main() -> int:
     """``python -m orchestrator.runner``: one run, job on stdin (one JSON line), report on ``report_fd``."""
-    from orchestrator.cli import _progress_bar
+    from orchestrator.study.cli import _progress_bar
     from orchestrator.system import system_from_dict
 
     job = _read_job()
@@ -548,8 +548,8 @@ def _study_cause(runs: Sequence[StudyRun], reports: dict[str, dict[str, Any]], s
 
 
 def _draw_comparison(staging: Path, comparison: tuple[str, str, str]) -> list[str]:
-    from orchestrator.figures import plot_decoupling
-    from orchestrator.study import read_exchange
+    from orchestrator.study.figures import plot_decoupling
+    from orchestrator.study.runs import read_exchange
 
     rel, name, title = comparison
     pause_point(f"write:{name}")
@@ -566,7 +566,7 @@ def _print_reports(
     say: Callable[[str], None],
 ) -> int:
     """The lines the CLI prints after each run (in start order); returns 1 if one failed, else 0."""
-    from orchestrator.cli import _print_conversions, _print_messages
+    from orchestrator.study.cli import _print_conversions, _print_messages
 
     status = 0
     for run in reversed(runs):

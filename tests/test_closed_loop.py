@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from controller.parameters import ControllerParameters, StiffnessSchedule, true_pi_new
-from orchestrator.acceptance import (
+from orchestrator.study.acceptance import (
     AcceptanceError,
     CheckResult,
     format_results,
     load_exchange_csv,
     run_checks,
 )
-from orchestrator.direct import (
+from orchestrator.study.direct import (
     EXCHANGE_COLUMNS,
     DirectLoopError,
     DirectResult,

@@ -3,7 +3,7 @@
 Everything in the reference part of this module is written from ``SPEC.md`` alone (S2-S8, S10, S13);
 it deliberately does not import ``plant`` or ``controller``. Only
 :func:`test_reference_matches_run_direct_ac11` calls the project's public entry point
-``orchestrator.direct.run_direct`` and compares the two exchange logs (S10.2) with the AC11 thresholds
+``orchestrator.study.direct.run_direct`` and compares the two exchange logs (S10.2) with the AC11 thresholds
 of S9.
 
 Conventions: SI units, pressures in Pa, stiffness in N·m/rad, normalised torque ``tau_new`` in N (S3.5).
@@ -735,7 +735,7 @@ def test_reference_reproduces_spec_s9_values(reference_run: ReferenceRun) -> Non
 @pytest.fixture(scope="module")
 def direct_run() -> Any:
     """The project's ``run_direct`` default 40 s closed loop (the implementation under comparison)."""
-    from orchestrator.direct import EXCHANGE_COLUMNS, run_direct
+    from orchestrator.study.direct import EXCHANGE_COLUMNS, run_direct
 
     assert tuple(EXCHANGE_COLUMNS) == COLUMNS
     start = time.perf_counter()

@@ -1,4 +1,4 @@
-"""orchestrator.acceptance's file reader, result type and report lines, exactly (short runs only)."""
+"""orchestrator.study.acceptance's file reader, result type and report lines, exactly (short runs only)."""
 
 from __future__ import annotations
 
@@ -8,14 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.acceptance import (
+from orchestrator.study.acceptance import (
     AcceptanceError,
     CheckResult,
     format_results,
     load_exchange_csv,
     run_checks,
 )
-from orchestrator.direct import EXCHANGE_COLUMNS, run_direct, write_exchange_csv
+from orchestrator.study.direct import EXCHANGE_COLUMNS, run_direct, write_exchange_csv
 
 
 @pytest.fixture(scope="module")

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.acceptance import load_exchange_csv
-from orchestrator.cli import main
+from orchestrator.study.acceptance import load_exchange_csv
+from orchestrator.study.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
 FMU_NAMES = ("SoftArmPlant", "SoftArmController", "TorquePulse")

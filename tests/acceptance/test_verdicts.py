@@ -23,8 +23,8 @@ import numpy as np
 import pytest
 
 from controller.parameters import ControllerParameters, true_pi_new
-from orchestrator.acceptance import CheckResult, format_results, run_checks
-from orchestrator.direct import EXCHANGE_COLUMNS, DirectResult, constant_stiffness, run_direct
+from orchestrator.study.acceptance import CheckResult, format_results, run_checks
+from orchestrator.study.direct import EXCHANGE_COLUMNS, DirectResult, constant_stiffness, run_direct
 
 CP = ControllerParameters()
 COL = {name: j for j, name in enumerate(EXCHANGE_COLUMNS)}
@@ -42,13 +42,13 @@ class Pair:
 
 
 def run_pair(cp: ControllerParameters) -> Pair:
-    if os.environ.get("MUTANT_UNDER_TEST", "").startswith("orchestrator.acceptance."):
+    if os.environ.get("MUTANT_UNDER_TEST", "").startswith("orchestrator.study.acceptance."):
         return _cached_pair(cp)
     return Pair(run_direct(cp), run_direct(constant_stiffness(cp)), cp)
 
 
 def _cached_pair(cp: ControllerParameters) -> Pair:
-    """Mutation testing of orchestrator/acceptance.py only (mutmut sets MUTANT_UNDER_TEST): the loop is
+    """Mutation testing of orchestrator/study/acceptance.py only (mutmut sets MUTANT_UNDER_TEST): the loop is
     not mutated, so its runs are computed once and reused by every mutant, keyed by the parameters and
     the loop's source. Never used in a normal test run."""
     import hashlib
@@ -56,7 +56,7 @@ def _cached_pair(cp: ControllerParameters) -> Pair:
 
     import controller
     import plant
-    from orchestrator import direct
+    from orchestrator.study import direct
 
     digest = hashlib.sha256(repr(cp).encode())
     for folder in (Path(controller.__file__).parent, Path(plant.__file__).parent):

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.direct import EXCHANGE_COLUMNS, constant_stiffness, run_direct, write_exchange_csv
+from orchestrator.study.direct import EXCHANGE_COLUMNS, constant_stiffness, run_direct, write_exchange_csv
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -22,7 +22,7 @@ REPO = Path(__file__).resolve().parents[2]
 def softarm(*args: str) -> subprocess.CompletedProcess:
     """The installed command's entry point in a fresh interpreter (``softarm ARGS``)."""
     return subprocess.run(
-        [sys.executable, "-m", "orchestrator.cli", *args],
+        [sys.executable, "-m", "orchestrator.study.cli", *args],
         capture_output=True,
         text=True,
         cwd=REPO,

@@ -541,7 +541,7 @@ def scenario(plant_fmu: Path, controller_fmu: Path) -> Callable[..., object]:
     assert plant_fmu.parent == controller_fmu.parent
 
     def load(name: str, *overrides: str):
-        path = Path(__file__).resolve().parents[2] / "orchestrator" / "scenarios" / f"{name}.toml"
+        path = Path(__file__).resolve().parents[2] / "orchestrator" / "study" / "scenarios" / f"{name}.toml"
         return apply_overrides(load_system(path, {"fmus": plant_fmu.parent}), overrides)
 
     return load

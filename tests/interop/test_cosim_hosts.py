@@ -15,11 +15,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestrator.acceptance import format_results, run_checks
 from orchestrator.master import simulate
 from orchestrator.results import Results
 from orchestrator.ssp import export_ssp
-from orchestrator.study import controller_parameters, exchange_from_results
+from orchestrator.study.acceptance import format_results, run_checks
+from orchestrator.study.runs import controller_parameters, exchange_from_results
 
 pytestmark = pytest.mark.interop
 

@@ -9,8 +9,8 @@ from xml.etree import ElementTree as ET
 
 import pytest
 
-from orchestrator.contract import CONTRACTS, ContractError, check_fmu
 from orchestrator.errors import FMULoadError
+from orchestrator.study.contract import CONTRACTS, ContractError, check_fmu
 
 
 def _broken(src: Path, dest: Path, edit: Callable[[ET.Element], None]) -> Path:

@@ -16,8 +16,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.acceptance import AcceptanceError, load_exchange_csv
-from orchestrator.direct import EXCHANGE_COLUMNS, write_exchange_csv
 from orchestrator.errors import OrchestratorError
 from orchestrator.results import (
     CSV_NAME,
@@ -27,7 +25,9 @@ from orchestrator.results import (
     read_results,
     write_results,
 )
-from orchestrator.study import (
+from orchestrator.study.acceptance import AcceptanceError, load_exchange_csv
+from orchestrator.study.direct import EXCHANGE_COLUMNS, write_exchange_csv
+from orchestrator.study.runs import (
     COMPANION_DIR,
     EXCHANGE_NAME,
     exchange_from_results,
@@ -50,7 +50,7 @@ def _savetxt_results(data: np.ndarray, columns: tuple[str, ...], path: Path) -> 
 
 
 def _csv_writer_exchange(data: np.ndarray, path: Path) -> None:
-    """exchange.csv as orchestrator.direct.write_exchange_csv wrote it at 20010ed."""
+    """exchange.csv as orchestrator.study.direct.write_exchange_csv wrote it at 20010ed."""
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(EXCHANGE_COLUMNS)

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.acceptance import load_exchange_csv
-from orchestrator.cli import main
-from orchestrator.direct import EXCHANGE_COLUMNS, constant_stiffness, run_direct
-from orchestrator.study import COMPANION_DIR, load_scenario, run_scenario, verify
+from orchestrator.study.acceptance import load_exchange_csv
+from orchestrator.study.cli import main
+from orchestrator.study.direct import EXCHANGE_COLUMNS, constant_stiffness, run_direct
+from orchestrator.study.runs import COMPANION_DIR, load_scenario, run_scenario, verify
 from orchestrator.system import apply_overrides
 
 
@@ -31,7 +31,7 @@ def study_dir(tmp_path_factory: pytest.TempPathFactory, plant_fmu: Path, control
 def test_cosimulation_equals_the_direct_loop(study_dir: Path, tmp_path: Path) -> None:
     """README "bit for bit (tested)": same functions, same float operations, same S13 order, so the
     co-simulated exchange.csv is byte for byte the one the no-FMI loop writes (no tolerance)."""
-    from orchestrator.direct import write_exchange_csv
+    from orchestrator.study.direct import write_exchange_csv
 
     for directory, controller in ((study_dir, None), (study_dir / COMPANION_DIR, "B")):
         params = None
@@ -174,7 +174,7 @@ def test_a_failed_run_keeps_the_older_results_and_verify_says_it_failed(
 def test_unconnected_inputs_are_listed_with_their_start_values(plant_fmu: Path, controller_fmu: Path) -> None:
     import dataclasses
 
-    from orchestrator.study import unconnected_inputs
+    from orchestrator.study.runs import unconnected_inputs
 
     system, _ = load_scenario("default", plant_fmu.parent)
     held = unconnected_inputs(system)

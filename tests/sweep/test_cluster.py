@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from orchestrator.sweep.description import load_sweep
-from orchestrator.sweep.runner import run_sweep
-from orchestrator.sweep.table import PARQUET_NAME, RUN_COLUMNS
+from orchestrator.study.sweep.description import load_sweep
+from orchestrator.study.sweep.runner import run_sweep
+from orchestrator.study.sweep.table import PARQUET_NAME, RUN_COLUMNS
 
 TIMEOUT = 900  # s: a whole sweep on a busy machine
 

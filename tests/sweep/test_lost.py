@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from orchestrator.sweep.table import PARQUET_NAME
+from orchestrator.study.sweep.table import PARQUET_NAME
 
 
 def test_a_sample_killed_beyond_the_allowed_failures_is_lost(

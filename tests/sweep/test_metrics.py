@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from orchestrator.acceptance import run_checks
-from orchestrator.direct import run_direct
-from orchestrator.metrics import METRICS, evaluate, metric_names
+from orchestrator.study.acceptance import run_checks
+from orchestrator.study.direct import run_direct
+from orchestrator.study.metrics import METRICS, evaluate, metric_names
 
 
 @pytest.fixture(scope="module")

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from orchestrator.sweep.description import load_sweep
-from orchestrator.sweep.runner import run_sweep
+from orchestrator.study.sweep.description import load_sweep
+from orchestrator.study.sweep.runner import run_sweep
 
 
 def _run(path: Path, out: Path, fmus: Path):

@@ -18,7 +18,7 @@ from statistics import NormalDist
 
 import numpy as np
 
-from orchestrator.sweep.description import Distribution, SweepSpec
+from orchestrator.study.sweep.description import Distribution, SweepSpec
 from orchestrator.system import Value
 
 __all__ = ["Sample", "make_samples"]

@@ -1,7 +1,7 @@
 """The named metrics of one run, shared by ``softarm verify`` and ``softarm sweep``.
 
 :func:`evaluate` is the one function that turns a run's exchange table (SPEC S10.2) into the acceptance
-checks AC1-AC10 (:func:`orchestrator.acceptance.run_checks`) and the named metrics of :data:`METRICS`;
+checks AC1-AC10 (:func:`orchestrator.study.acceptance.run_checks`) and the named metrics of :data:`METRICS`;
 ``verify`` prints its checks, a sweep keeps its metrics as the columns of its result table.
 
 Metric names and units (``{w}`` is a window ``a_b`` in seconds, e.g. ``30_40``; the default window is
@@ -38,8 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.parameters import ControllerParameters
-from orchestrator.acceptance import CheckResult, _window, run_checks
-from orchestrator.direct import EXCHANGE_COLUMNS
+from orchestrator.study.acceptance import CheckResult, _window, run_checks
+from orchestrator.study.direct import EXCHANGE_COLUMNS
 
 __all__ = ["METRICS", "Evaluation", "default_windows", "evaluate", "metric_names"]
 
@@ -75,7 +75,7 @@ class Evaluation:
     Attributes
     ----------
     checks
-        AC1 ... AC10 as :func:`orchestrator.acceptance.run_checks` returns them.
+        AC1 ... AC10 as :func:`orchestrator.study.acceptance.run_checks` returns them.
     metrics
         Metric name -> value (see the module docstring for names and units).
     """

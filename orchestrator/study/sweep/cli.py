@@ -1,4 +1,4 @@
-"""``softarm sweep DESCRIPTION --out DIR``: the command's handler (imported lazily by orchestrator.cli)."""
+"""``softarm sweep DESCRIPTION --out DIR``: the command's handler (imported lazily by ``softarm``)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 def _ensure_fmus() -> None:
     """Build softarm's FMUs if any is missing or older than its source (as ``softarm run`` does)."""
-    from orchestrator.study import default_fmu_dir, load_scenario, stale_fmus
+    from orchestrator.study.runs import default_fmu_dir, load_scenario, stale_fmus
 
     fmu_dir = default_fmu_dir()
     stale = {
@@ -28,9 +28,9 @@ def _ensure_fmus() -> None:
 
 def sweep_command(args: argparse.Namespace) -> int:
     """Check the description, run the sweep, print the summary; the exit status."""
-    from orchestrator.study import default_fmu_dir
-    from orchestrator.sweep.description import load_sweep
-    from orchestrator.sweep.runner import run_sweep
+    from orchestrator.study.runs import default_fmu_dir
+    from orchestrator.study.sweep.description import load_sweep
+    from orchestrator.study.sweep.runner import run_sweep
 
     if args.workers is not None and args.workers < 1:
         print(f"softarm sweep: --workers must be >= 1, got {args.workers}", file=sys.stderr)

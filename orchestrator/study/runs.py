@@ -184,7 +184,7 @@ def exchange_from_results(results: Results, system: System) -> np.ndarray:
     the sampled posture with the pressures applied on [t_k, t_k+1), from the plant's muscle parameters.
     (The plant's own S output at t_k is the one behind P_k-1, as a sensor would see it.)
     """
-    from orchestrator.direct import EXCHANGE_COLUMNS
+    from orchestrator.study.direct import EXCHANGE_COLUMNS
     from plant.actuator import pair_stiffness
 
     sources = {"t": "time"}
@@ -217,8 +217,8 @@ def exchange_from_results(results: Results, system: System) -> np.ndarray:
 
 def read_exchange(directory: Path) -> dict[str, np.ndarray]:
     """``exchange.csv`` of a result folder as ``column -> array``."""
-    from orchestrator.acceptance import load_exchange_csv
-    from orchestrator.direct import EXCHANGE_COLUMNS
+    from orchestrator.study.acceptance import load_exchange_csv
+    from orchestrator.study.direct import EXCHANGE_COLUMNS
 
     path = Path(directory) / EXCHANGE_NAME
     if not path.is_file():
@@ -321,7 +321,7 @@ def draw_figures(directory: Path) -> list[Path]:
     """(Re)draw the figures of a result folder; with its scenario's finished companion run beside it,
     also ``q^A - q^B``."""
     from controller.parameters import true_pi_new
-    from orchestrator.figures import draw_all
+    from orchestrator.study.figures import draw_all
 
     directory = Path(directory)
     run = read_exchange(directory)
@@ -455,8 +455,8 @@ def read_metadata(directory: Path) -> dict[str, Any] | None:
 
 def verify(directory: Path, system: System | None = None) -> list:
     """AC1-AC10 (SPEC S9) of the run in ``directory`` (run B read from its ``constant-stiffness/``)."""
-    from orchestrator.acceptance import load_exchange_csv
-    from orchestrator.metrics import evaluate
+    from orchestrator.study.acceptance import load_exchange_csv
+    from orchestrator.study.metrics import evaluate
 
     directory = Path(directory)
     meta = read_metadata(directory)
@@ -494,7 +494,7 @@ def verify(directory: Path, system: System | None = None) -> list:
     params = controller_parameters(system) if system is not None else None
     counts = controller_counters(directory)
     counters = (counts["n_nu_clamped"], counts["n_saturated"]) if counts else None
-    # the checks behind the sweep metrics too (orchestrator.metrics)
+    # the checks behind the sweep metrics too (orchestrator.study.metrics)
     return evaluate(run_a, run_b, params=params, counters=counters).checks
 
 

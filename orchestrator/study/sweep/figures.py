@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.sweep.description import SweepSpec
+from orchestrator.study.sweep.description import SweepSpec
 
 __all__ = ["draw_sweep_figures"]
 

@@ -138,8 +138,8 @@ class _SampleFailedError(Exception):
 
 def _simulate(job: Mapping[str, Any], values: Mapping[str, Value]) -> tuple[dict[str, float], dict | None]:
     from orchestrator.master import simulate
-    from orchestrator.metrics import evaluate
-    from orchestrator.study import exchange_from_results
+    from orchestrator.study.metrics import evaluate
+    from orchestrator.study.runs import exchange_from_results
 
     paths = unpack_fmus(job["fmus"])
     data = copy.deepcopy(job["system"])
@@ -165,7 +165,7 @@ def _simulate(job: Mapping[str, Any], values: Mapping[str, Value]) -> tuple[dict
             float(results["controller.n_nu_clamped"][-1]),
             float(results["controller.n_saturated"][-1]),
         )
-    from orchestrator.study import controller_parameters
+    from orchestrator.study.runs import controller_parameters
 
     evaluation = evaluate(
         exchange,
@@ -180,7 +180,7 @@ def _simulate(job: Mapping[str, Any], values: Mapping[str, Value]) -> tuple[dict
 def true_pi(system: System) -> tuple[float, ...]:
     """``Pi_new`` of the plant that runs (its masses, inertias, K and R), for AC9 under mismatch."""
     from controller.regressor import base_parameters, pi_new
-    from orchestrator.study import plant_parameters
+    from orchestrator.study.runs import plant_parameters
 
     arm = plant_parameters(system)
     a = base_parameters(arm.m1, arm.m2, arm.l1, arm.l2, arm.I1, arm.I2, arm.g)

@@ -70,7 +70,7 @@ def _ssp_folder(args: argparse.Namespace, stack: contextlib.ExitStack) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from orchestrator.study import scenario_names
+    from orchestrator.study.runs import scenario_names
 
     parser = argparse.ArgumentParser(
         prog="softarm",
@@ -188,7 +188,7 @@ def _ssp_options(p: argparse.ArgumentParser) -> None:
 # --------------------------------------------------------------------------------- commands
 def _build(args: argparse.Namespace) -> int:
     from fmus.build import build_all
-    from orchestrator.study import default_fmu_dir
+    from orchestrator.study.runs import default_fmu_dir
 
     for fmu in build_all(args.out or default_fmu_dir()):
         print(f"built {fmu}")
@@ -220,7 +220,7 @@ def _prepared_system(
 
 def _run(args: argparse.Namespace) -> int:
     from orchestrator.runner import check_output
-    from orchestrator.study import COMPANIONS, RUN_FILES
+    from orchestrator.study.runs import COMPANIONS, RUN_FILES
 
     run_dirs = tuple(c.directory for c in COMPANIONS.values())
     check_output(args.out, args.jobs, RUN_FILES, run_dirs)  # before the preflight builds or loads anything
@@ -264,7 +264,7 @@ _MESSAGES_SHOWN = 10
 
 def _print_unconnected(system: object) -> None:
     """One line naming the inputs that no connection drives (held at their start values)."""
-    from orchestrator.study import unconnected_inputs
+    from orchestrator.study.runs import unconnected_inputs
 
     names = [f"{inst}.{name}" for inst, held in unconnected_inputs(system).items() for name in held]
     if names:
@@ -298,9 +298,9 @@ def _print_messages(messages: Sequence[str], out: Path) -> None:
 
 
 def _verify(args: argparse.Namespace) -> int:
-    from orchestrator.acceptance import format_results
     from orchestrator.outdir import require_complete
-    from orchestrator.study import verify
+    from orchestrator.study.acceptance import format_results
+    from orchestrator.study.runs import verify
 
     require_complete(args.directory)
     results = verify(args.directory)
@@ -310,7 +310,7 @@ def _verify(args: argparse.Namespace) -> int:
 
 def _plot(args: argparse.Namespace) -> int:
     from orchestrator.outdir import require_complete
-    from orchestrator.study import draw_figures
+    from orchestrator.study.runs import draw_figures
 
     require_complete(args.directory)
     for path in draw_figures(args.directory):
@@ -319,7 +319,7 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from orchestrator.contract import check_fmu
+    from orchestrator.study.contract import check_fmu
 
     rename = {}
     for item in args.rename:
@@ -362,7 +362,7 @@ def _export_ssp(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from orchestrator.sweep.cli import sweep_command
+    from orchestrator.study.sweep.cli import sweep_command
 
     return sweep_command(args)
 
