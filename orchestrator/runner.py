@@ -294,7 +294,7 @@ def _read_job() -> dict[str, Any]:
 
 def child_main() -> int:
     """``python -m orchestrator.runner``: one run, job on stdin (one JSON line), report on ``report_fd``."""
-    from orchestrator.study.cli import _progress_bar
+    from orchestrator.console import progress_bar
     from orchestrator.system import system_from_dict
 
     job = _read_job()
@@ -310,7 +310,7 @@ def child_main() -> int:
             draw=bool(job["draw"]),
             stop=stop,
             rel=job["rel"],
-            progress=_progress_bar() if job.get("progress", True) else None,
+            progress=progress_bar() if job.get("progress", True) else None,
             complete=False,
             command=job.get("command"),
             validate=bool(job.get("validate", True)),
@@ -566,7 +566,7 @@ def _print_reports(
     say: Callable[[str], None],
 ) -> int:
     """The lines the CLI prints after each run (in start order); returns 1 if one failed, else 0."""
-    from orchestrator.study.cli import _print_conversions, _print_messages
+    from orchestrator.console import print_conversions, print_messages
 
     status = 0
     for run in reversed(runs):
@@ -579,9 +579,9 @@ def _print_reports(
         if rows is not None:
             wall = report.get("stepping_wall_time_s") or 0.0
             say(f"  {rows} rows, stepping {wall:.2f} s wall; wrote {', '.join(files)}")
-        _print_conversions(report.get("conversions") or ())
+        print_conversions(report.get("conversions") or ())
         shown = set(report.get("error_log") or ())
-        _print_messages([m for m in report["messages"] if m not in shown], out / run.rel)
+        print_messages([m for m in report["messages"] if m not in shown], out / run.rel)
         if report["status"] != "ok":
             status = 1
             kind = "interrupted" if report["status"] == "interrupted" else "failed"

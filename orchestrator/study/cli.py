@@ -7,8 +7,7 @@ import contextlib
 import os
 import sys
 import tempfile
-import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 from orchestrator.errors import AcceptanceError, OrchestratorError  # numpy-free: a fast --help
@@ -258,43 +257,15 @@ def _run(args: argparse.Namespace) -> int:
     )
 
 
-#: FMU log lines printed after a run (all of them are in metadata.json)
-_MESSAGES_SHOWN = 10
-
-
 def _print_unconnected(system: object) -> None:
     """One line naming the inputs that no connection drives (held at their start values)."""
-    from orchestrator.study.runs import unconnected_inputs
+    from orchestrator.console import MESSAGES_SHOWN
+    from orchestrator.provenance import unconnected_inputs
 
     names = [f"{inst}.{name}" for inst, held in unconnected_inputs(system).items() for name in held]
     if names:
-        listed = ", ".join(names[:_MESSAGES_SHOWN]) + (", ..." if len(names) > _MESSAGES_SHOWN else "")
+        listed = ", ".join(names[:MESSAGES_SHOWN]) + (", ..." if len(names) > MESSAGES_SHOWN else "")
         print(f"  {len(names)} input(s) not connected, held at their start values: {listed}", file=sys.stderr)
-
-
-def _print_conversions(conversions: Sequence[Mapping[str, object]]) -> None:
-    """The connections that converted units or transformed values (also in units.json)."""
-    if not conversions:
-        return
-    print(f"  {len(conversions)} connection(s) converted:", file=sys.stderr)
-    for c in conversions:
-        offset = f" {'-' if c['offset'] < 0 else '+'} {abs(c['offset']):.12g}" if c["offset"] else ""
-        print(
-            f"    {c['from']} [{c['from_unit']}] -> {c['input']} [{c['unit']}]: "
-            f"y = {c['factor']:.12g} * x{offset}",
-            file=sys.stderr,
-        )
-
-
-def _print_messages(messages: Sequence[str], out: Path) -> None:
-    """The warnings and errors the FMUs logged, so that a clipped or clamped run does not pass unseen."""
-    if not messages:
-        return
-    print(f"  the FMUs logged {len(messages)} warning(s) or error(s):", file=sys.stderr)
-    for line in messages[:_MESSAGES_SHOWN]:
-        print(f"    {line}", file=sys.stderr)
-    if len(messages) > _MESSAGES_SHOWN:
-        print(f"    ... all {len(messages)} are in {out / 'metadata.json'}", file=sys.stderr)
 
 
 def _verify(args: argparse.Namespace) -> int:
@@ -365,32 +336,6 @@ def _sweep(args: argparse.Namespace) -> int:
     from orchestrator.study.sweep.cli import sweep_command
 
     return sweep_command(args)
-
-
-def _progress_bar(width: int = 30) -> Callable[[int, int, float], None]:
-    """Progress on stderr once a run has taken more than a second: a bar on a terminal, else quarters."""
-    started = time.perf_counter()
-    tty = sys.stderr.isatty()
-    shown = {"drawn": False, "quarter": 0}
-
-    def update(k: int, n: int, t: float) -> None:
-        if not shown["drawn"] and (time.perf_counter() - started < 1.0 or k >= n):
-            return  # short runs show no progress at all
-        shown["drawn"] = True
-        fraction = k / max(n, 1)
-        if tty:
-            done = int(width * fraction)
-            print(
-                f"\r  [{'#' * done}{'.' * (width - done)}] {100 * fraction:5.1f} %  t = {t:9.3f} s",
-                end="\n" if k >= n else "",
-                file=sys.stderr,
-                flush=True,
-            )
-        elif int(4 * fraction) > shown["quarter"]:
-            shown["quarter"] = int(4 * fraction)
-            print(f"  {100 * fraction:3.0f} %  t = {t:.3f} s", file=sys.stderr, flush=True)
-
-    return update
 
 
 if __name__ == "__main__":

@@ -8,20 +8,16 @@ reads: ``results.csv`` + ``units.json`` (every recorded variable), ``exchange.cs
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
-import platform
-import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from orchestrator.errors import OrchestratorError, SimulationError
 from orchestrator.results import CSV_NAME, UNITS_NAME, Results
-from orchestrator.system import System, load_system, system_to_dict
+from orchestrator.system import System, load_system
 
 if TYPE_CHECKING:
     import numpy as np  # imported where used: `softarm --help` and `verify` start without it
@@ -335,101 +331,6 @@ def draw_figures(directory: Path) -> list[Path]:
             comparison=companion.figure,
         )
     return draw_all(run, directory, pi_true=true_pi_new())
-
-
-def run_metadata(
-    system: System, label: str, results: Results, wall: float, exchange_error: str | None
-) -> dict[str, Any]:
-    """Provenance of a run: scenario, FMU hashes and GUIDs, algorithm, step, timing, versions."""
-    err = results.error
-    return {
-        "scenario": label,
-        "created": datetime.now(UTC).isoformat(timespec="seconds"),
-        "command": sys.argv,
-        "status": results.status,
-        "error": None
-        if err is None
-        else {
-            "message": str(err),
-            "instance": getattr(err, "instance", None),
-            "call": getattr(err, "call", None),
-            "time": getattr(err, "time", None),
-            "log": [str(m) for m in getattr(err, "log", ())],
-        },
-        "time_reached": results.time_reached,
-        "rows": len(results),
-        "last_row_time": float(results.data[-1, 0]) if len(results) else None,
-        "messages": list(results.messages),
-        "conversions": list(results.conversions),
-        "algorithm": system.experiment.algorithm,
-        "step": system.experiment.step,
-        "start": system.experiment.start,
-        "stop": system.experiment.stop,
-        "wall_time_s": wall,
-        "stepping_wall_time_s": results.wall_time,
-        "fmus": {c.name: fmu_identity(Path(c.fmu)) for c in system.components if c.fmu is not None},
-        "unconnected_inputs": unconnected_inputs(system),
-        "system": system_to_dict(system),
-        "exchange": "written" if exchange_error is None else f"not written: {exchange_error}",
-        "versions": versions(),
-    }
-
-
-def fmu_identity(path: Path) -> dict[str, Any]:
-    """sha256, GUID and generator of an FMU file."""
-    import fmpy
-
-    md = fmpy.read_model_description(str(path), validate=False)
-    return {
-        "path": str(path),
-        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
-        "guid": md.guid,
-        "model_name": md.modelName,
-        "generation_tool": md.generationTool,
-        "fmi_version": md.fmiVersion,
-    }
-
-
-def unconnected_inputs(system: System) -> dict[str, dict[str, str | None]]:
-    """The inputs no connection drives, per instance, with the start value they are held at.
-
-    Legal in FMI, and often intended (a disturbance input left at 0, references the controller makes
-    itself), but a forgotten measurement wire shows here.
-
-    Returns
-    -------
-    dict
-        ``{instance: {FMU variable name: start value as written in the model description}}``.
-    """
-    import fmpy
-
-    driven = {(c.target, system.component(c.target).fmu_name(c.target_var)) for c in system.connections}
-    held: dict[str, dict[str, str | None]] = {}
-    for comp in system.components:
-        if comp.fmu is None or not Path(comp.fmu).is_file():
-            continue
-        md = fmpy.read_model_description(str(comp.fmu), validate=False)
-        inputs = {
-            v.name: None if v.start is None else str(v.start)
-            for v in md.modelVariables
-            if v.causality == "input" and (comp.name, v.name) not in driven
-        }
-        if inputs:
-            held[comp.name] = inputs
-    return held
-
-
-def versions() -> dict[str, str]:
-    """Versions of Python, the platform and the packages a run depends on."""
-    from importlib import metadata as importlib_metadata
-
-    out = {"python": sys.version.split()[0], "platform": platform.platform()}
-    for package in ("softarm", "numpy", "fmpy", "pythonfmu", "matplotlib"):
-        try:
-            out[package] = importlib_metadata.version(package)
-        except importlib_metadata.PackageNotFoundError:
-            out[package] = "not installed"
-    return out
 
 
 # --------------------------------------------------------------------------------- acceptance

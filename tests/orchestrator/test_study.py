@@ -174,7 +174,7 @@ def test_a_failed_run_keeps_the_older_results_and_verify_says_it_failed(
 def test_unconnected_inputs_are_listed_with_their_start_values(plant_fmu: Path, controller_fmu: Path) -> None:
     import dataclasses
 
-    from orchestrator.study.runs import unconnected_inputs
+    from orchestrator.provenance import unconnected_inputs
 
     system, _ = load_scenario("default", plant_fmu.parent)
     held = unconnected_inputs(system)

@@ -498,7 +498,7 @@ def _metadata(
 ) -> dict[str, Any]:
     from importlib import metadata as importlib_metadata
 
-    from orchestrator.study.runs import fmu_identity, versions
+    from orchestrator.provenance import fmu_identity, versions
 
     vers = versions()
     for package in ("dask", "distributed", "pandas", "pyarrow"):
