@@ -19,10 +19,12 @@ which are then checked with a stand-in experiment):
    modelDescription.xml that parses, declares FMI 2.0 co-simulation, passes fmpy's validation, and has a
    binary for this platform that loads **in a child process** (so a truncated or foreign library
    cannot take this process down) and exports the FMI 2.0 co-simulation functions;
-3. the roles: an instance called ``plant`` or ``controller`` meets that SPEC S12 contract (type,
-   causality, units, feedthrough), and an FMU of the other role is named as such;
-4. the wiring (:func:`orchestrator.wiring.resolve`, every problem), the communication step against the
-   controller's sample period ``T``, and the size of the run (:func:`orchestrator.master.check_size`).
+3. the application's checks of its instances (:attr:`Hooks.instances`, e.g. an interface contract);
+4. the wiring (:func:`orchestrator.wiring.resolve`, every problem), the application's checks of the
+   wired system (:attr:`Hooks.system`), and the size of the run (:func:`orchestrator.master.check_size`).
+
+What an application ships (its scenarios by name, its FMUs and how to build them) and what it checks
+on top come in as :class:`Hooks`; without them only the generic checks run.
 """
 
 from __future__ import annotations
@@ -38,13 +40,14 @@ import tempfile
 import tomllib
 import zipfile
 from collections.abc import Callable, Mapping, MutableMapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from orchestrator.errors import OrchestratorError, WiringError
 from orchestrator.system import System
 
-__all__ = ["LOAD_TIMEOUT", "MAX_TOML_BYTES", "PreflightError", "check_fmu_file", "prepare_system"]
+__all__ = ["LOAD_TIMEOUT", "MAX_TOML_BYTES", "Hooks", "PreflightError", "check_fmu_file", "prepare_system"]
 
 #: seconds a child process may take to load one FMU binary
 LOAD_TIMEOUT = 120.0
@@ -95,12 +98,70 @@ class PreflightError(OrchestratorError):
         super().__init__("\n".join(self.problems))
 
 
+def _no_scenarios() -> Mapping[str, Path]:
+    return {}
+
+
+def _no_fmus() -> frozenset[str]:
+    return frozenset()
+
+
+def _never_stale(path: Path) -> bool:
+    return False
+
+
+def _no_instance_checks(
+    system: System, where: Callable[[str], str], memo: MutableMapping[Any, Any]
+) -> list[str]:
+    return []
+
+
+def _no_system_checks(system: System, slaves: Mapping[str, Any]) -> list[str]:
+    return []
+
+
+@dataclass(frozen=True)
+class Hooks:
+    """What an application ships and checks on top of the generic checks (default: nothing).
+
+    Attributes
+    ----------
+    scenarios
+        ``scenarios() -> {name: TOML file}``: the scenarios a run may name.
+    default_scenario
+        The scenario of a run that names none (None: a scenario must be given).
+    fmus
+        ``fmus() -> file names``: the FMUs that ``build`` writes into ``fmu_dir``. Such a file may be
+        missing or stale: it is then built, not reported.
+    stale
+        ``stale(path) -> bool``: the shipped FMU at ``path`` is older than its source.
+    build
+        ``build(fmu_dir)``: builds the shipped FMUs (None: they cannot be built here).
+    instances
+        ``instances(system, where, memo) -> problems``: level 3; ``where(instance)`` names where the
+        instance's FMU was given, ``memo[("validation", str(fmu))]`` holds fmpy's validation findings.
+    system
+        ``system(system, slaves) -> problems``: level 4, once the wiring resolves (``slaves`` read
+        the model descriptions only).
+    """
+
+    scenarios: Callable[[], Mapping[str, Path]] = _no_scenarios
+    default_scenario: str | None = None
+    fmus: Callable[[], frozenset[str]] = _no_fmus
+    stale: Callable[[Path], bool] = _never_stale
+    build: Callable[[Path], object] | None = None
+    instances: Callable[[System, Callable[[str], str], MutableMapping[Any, Any]], list[str]] = (
+        _no_instance_checks
+    )
+    system: Callable[[System, Mapping[str, Any]], list[str]] = _no_system_checks
+
+
 def prepare_system(
     scenario: str | None,
     overrides: Sequence[str] = (),
-    plant: Path | None = None,
-    controller: Path | None = None,
+    swaps: Mapping[str, Path | None] | None = None,
     *,
+    hooks: Hooks | None = None,
     fmu_dir: Path | None = None,
     ssp_dir: Path | None = None,
     ssp_allow_outside: bool = False,
@@ -113,13 +174,16 @@ def prepare_system(
     Parameters
     ----------
     scenario
-        A shipped scenario name, a ``.toml`` file, an ``.ssp`` archive, or None (the default study).
+        A shipped scenario name (``hooks.scenarios``), a ``.toml`` file, an ``.ssp`` archive, or None
+        (``hooks.default_scenario``).
     overrides
         ``instance.name=value`` (``--set``), applied before the form check.
-    plant, controller
-        FMUs that replace the scenario's ``plant``/``controller`` instance.
+    swaps
+        ``{instance: FMU}``: FMUs that replace an instance's FMU (given as ``--<instance>``; None: kept).
+    hooks
+        What the application ships and checks on top (default: nothing).
     fmu_dir
-        The shipped FMUs' folder, substituted for ``{fmus}``; default ``fmus/``.
+        The shipped FMUs' folder, substituted for ``{fmus}`` (None: no such placeholder).
     ssp_dir
         Where an SSP archive is unpacked (the caller removes it, or keeps it on request); default a new
         temporary folder.
@@ -140,8 +204,9 @@ def prepare_system(
     """
     try:
         return _prepare(
-            scenario, overrides, plant, controller, fmu_dir, ssp_dir, ssp_allow_outside, build, report, memo
-        )
+            scenario, overrides, swaps or {}, hooks or Hooks(), fmu_dir, ssp_dir, ssp_allow_outside, build,
+            report, memo,
+        )  # fmt: skip
     except PreflightError as exc:
         if ssp_dir is None:
             raise
@@ -153,8 +218,8 @@ def prepare_system(
 def _prepare(
     scenario: str | None,
     overrides: Sequence[str],
-    plant: Path | None,
-    controller: Path | None,
+    swaps: Mapping[str, Path | None],
+    hooks: Hooks,
     fmu_dir: Path | None,
     ssp_dir: Path | None,
     ssp_allow_outside: bool,
@@ -162,17 +227,14 @@ def _prepare(
     report: Callable[[str], None] | None,
     memo: MutableMapping[Any, Any] | None,
 ) -> tuple[System, str]:
-    from orchestrator.study.runs import default_fmu_dir
-
-    fmu_dir = default_fmu_dir() if fmu_dir is None else fmu_dir
     memo = {} if memo is None else memo
     problems: list[str] = []
-    loaded = _scenario_data(scenario, fmu_dir, overrides, ssp_dir, ssp_allow_outside, problems)
+    loaded = _scenario_data(scenario, hooks, overrides, ssp_dir, ssp_allow_outside, problems)
     if loaded is None:
         raise PreflightError(problems)
     data, label, base_dir = loaded
     swapped: dict[str, str] = {}
-    for role, path in (("plant", plant), ("controller", controller)):
+    for role, path in swaps.items():
         if path is not None:
             _swap(data, role, path, swapped, problems)
     system, experiment_ok = _form(data, overrides, base_dir, fmu_dir, problems)
@@ -192,7 +254,7 @@ def _prepare(
             return f"{scenario}: component '{name}'"
         return f"components.{name}.fmu"
 
-    shipped = _shipped_names()
+    shipped = hooks.fmus() if fmu_dir is not None else frozenset()
     to_build: list[Path] = []
     existing: list[tuple[str, Path]] = []
     fmu_problems: list[str] = []
@@ -205,7 +267,7 @@ def _prepare(
         problem = _file_problem(path)
         if problem is not None and not (ours and problem == "no such file"):
             fmu_problems.append(f"{where(comp.name)} {path}: {problem}")
-        elif ours and (problem is not None or _stale(path)):
+        elif ours and (problem is not None or hooks.stale(path)):
             to_build.append(path)
         else:
             existing.append((comp.name, path))
@@ -214,17 +276,15 @@ def _prepare(
     if fmu_problems or (to_build and problems):  # no build while anything else is wrong
         raise PreflightError(problems)
     if to_build:
-        if not build:
+        if not build or hooks.build is None:
             raise PreflightError(
                 [f"{p}: missing or older than its source; run `softarm build`" for p in to_build]
             )
-        from fmus.build import build_all
-
         if report is not None:
             names = ", ".join(sorted({p.name for p in to_build}))
             report(f"building the FMUs into {fmu_dir} (missing or older than their source: {names})")
         try:
-            build_all(fmu_dir)
+            hooks.build(fmu_dir)
         except Exception as exc:  # pythonfmu, a compiler, a full disk: one line naming the folder
             raise PreflightError(
                 [f"building the FMUs into {fmu_dir} failed: {type(exc).__name__}: {_one_line(str(exc))}"]
@@ -235,10 +295,10 @@ def _prepare(
         if problems:
             raise PreflightError(problems)
 
-    role_problems = _check_roles(system, where, memo)
+    role_problems = hooks.instances(system, where, memo)
     problems += role_problems
     if not role_problems:  # the wiring of an FMU in the wrong role would only repeat its contract problems
-        problems += _check_run(system, where, experiment_ok)
+        problems += _check_run(system, where, hooks, experiment_ok)
     if problems:
         raise PreflightError(problems)
     return system, label
@@ -247,7 +307,7 @@ def _prepare(
 # ------------------------------------------------------------------------------- 1. the scenario
 def _scenario_data(
     spec: str | None,
-    fmu_dir: Path,
+    hooks: Hooks,
     overrides: Sequence[str],
     ssp_dir: Path | None,
     allow_outside: bool,
@@ -256,17 +316,18 @@ def _scenario_data(
     """``(raw data, label, folder relative FMU paths are resolved against)``, or None (problems)."""
     from orchestrator.errors import SystemDescriptionError
     from orchestrator.ssp import SSPError, load_ssp_data
-    from orchestrator.study.runs import DEFAULT_SCENARIO, SCENARIO_DIR, scenario_names
     from orchestrator.system import read_system_text
 
-    name = DEFAULT_SCENARIO if spec is None else str(spec)
-    shipped = scenario_names()
-    path = SCENARIO_DIR / f"{name}.toml" if name in shipped else Path(name)
+    shipped = hooks.scenarios()
+    if spec is None and hooks.default_scenario is None:
+        problems.append("no scenario given: give a .toml file or an .ssp archive")
+        return None
+    name = hooks.default_scenario if spec is None else str(spec)
+    path = shipped[name] if name in shipped else Path(name)
     label = name if name in shipped else path.name
     if path.suffix not in (".toml", ".ssp"):
-        problems.append(
-            f"no scenario {name!r}: give one of {', '.join(shipped)}, a .toml file or an .ssp archive"
-        )
+        names = f"one of {', '.join(shipped)}, " if shipped else ""
+        problems.append(f"no scenario {name!r}: give {names}a .toml file or an .ssp archive")
         return None
     problem = _file_problem(
         path, folder_ok=path.suffix == ".ssp", limit=MAX_TOML_BYTES if path.suffix == ".toml" else None
@@ -315,7 +376,7 @@ def _form(
     data: dict[str, Any],
     overrides: Sequence[str],
     base_dir: Path | None,
-    fmu_dir: Path,
+    fmu_dir: Path | None,
     problems: list[str],
 ) -> tuple[System | None, bool]:
     """``(system, experiment valid)``: with a bad experiment only, a system with a stand-in experiment,
@@ -324,36 +385,19 @@ def _form(
     from orchestrator.system import override_data, system_from_dict
 
     data = override_data(data, overrides, problems)
+    placeholders = {} if fmu_dir is None else {"fmus": fmu_dir}
     try:
-        return system_from_dict(data, base_dir=base_dir, placeholders={"fmus": fmu_dir}), True
+        return system_from_dict(data, base_dir=base_dir, placeholders=placeholders), True
     except SystemDescriptionError as exc:
         problems.extend(exc.problems)
     stand_in = {**data, "experiment": {"stop": 1.0, "step": 1.0}}
     try:
-        return system_from_dict(stand_in, base_dir=base_dir, placeholders={"fmus": fmu_dir}), False
+        return system_from_dict(stand_in, base_dir=base_dir, placeholders=placeholders), False
     except SystemDescriptionError:
         return None, False
 
 
 # ------------------------------------------------------------------------------- 2. the FMU files
-def _shipped_names() -> frozenset[str]:
-    from fmus.build import FMUS
-
-    return frozenset(f"{spec.class_name}.fmu" for spec in FMUS)
-
-
-def _stale(path: Path) -> bool:
-    from orchestrator.study.runs import stale_fmus
-
-    return bool(stale_fmus(_one_component(path), path.parent))
-
-
-def _one_component(path: Path) -> System:
-    from orchestrator.system import Component, Experiment
-
-    return System(Experiment(1.0, 1.0), (Component("x", path),))
-
-
 def _file_problem(path: Path, *, folder_ok: bool = False, limit: int | None = None) -> str | None:
     """Why ``path`` is not a readable regular file of at most ``limit`` bytes (None: it is)."""
     try:
@@ -512,33 +556,10 @@ def _load_failure(status: int, output: str) -> str | None:
     return last[-1].strip() if last else f"the process that loaded it exited with status {status}"
 
 
-# ------------------------------------------------------------------------------- 3. the roles
-def _check_roles(system: System, where: Callable[[str], str], memo: MutableMapping[Any, Any]) -> list[str]:
-    from orchestrator.study.contract import ROLES, check_fmu
-
-    problems: list[str] = []
-    for comp in system.components:
-        if comp.name not in ROLES or comp.fmu is None:
-            continue
-        validation = memo.get(("validation", str(comp.fmu)), [])
-        rename = dict(comp.rename)
-        report = check_fmu(comp.fmu, comp.name, rename, validation=validation)
-        errors = [e for e in report.errors if not e.startswith("fmpy validation:")]
-        if not errors:
-            continue
-        label = f"{where(comp.name)} {comp.fmu}"
-        (other,) = (r for r in ROLES if r != comp.name)
-        if check_fmu(comp.fmu, other, validation=validation).ok:
-            problems.append(
-                f"{label} is a {other} FMU (it meets the SPEC S12 {other} contract), not a {comp.name}"
-            )
-            continue
-        problems += [f"{label} does not meet the {comp.name} contract (SPEC S12): {e}" for e in errors]
-    return problems
-
-
 # ------------------------------------------------------------------------------- 4. wiring, step, size
-def _check_run(system: System, where: Callable[[str], str], experiment_ok: bool = True) -> list[str]:
+def _check_run(
+    system: System, where: Callable[[str], str], hooks: Hooks, experiment_ok: bool = True
+) -> list[str]:
     from orchestrator.errors import SystemDescriptionError
     from orchestrator.master import check_size
     from orchestrator.slaves import FMUSlave
@@ -559,36 +580,12 @@ def _check_run(system: System, where: Callable[[str], str], experiment_ok: bool 
         return list(exc.problems)
     if not experiment_ok:  # the experiment's own problems are reported already
         return problems
-    problems += _check_sample_period(system, slaves)
+    problems += hooks.system(system, slaves)
     try:
         check_size(system, wiring)
     except SystemDescriptionError as exc:
         problems.extend(exc.problems)
     return problems
-
-
-def _check_sample_period(system: System, slaves: Mapping[str, Any]) -> list[str]:
-    """The controller refuses a doStep whose length is not its sample period ``T``."""
-    if "controller" not in system.names:
-        return []
-    comp = system.component("controller")
-    var = slaves["controller"].variables.get(comp.fmu_name("T"))
-    if var is None or var.causality != "parameter" or var.type != "Real":
-        return []
-    given = "T" in comp.parameters
-    period = comp.parameters["T"] if given else var.start
-    if not isinstance(period, int | float) or isinstance(period, bool):
-        return []  # a wrong type is a wiring problem, reported there
-    step = system.experiment.step
-    # the controller's own test (fmus.slave_base.TIME_TOLERANCE, relative to T): refuse only what it refuses
-    if abs(step - float(period)) <= 1e-9 * abs(float(period)):
-        return []
-    source = "set in the scenario" if given else "its default"
-    return [
-        f"experiment.step = {step:g} s differs from the controller's sample period controller.T = "
-        f"{float(period):g} s ({source}); the controller refuses a doStep of another length: set both, "
-        f"e.g. --set experiment.step={step:g} --set controller.T={step:g}"
-    ]
 
 
 def _one_line(text: str) -> str:

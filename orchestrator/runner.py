@@ -1,11 +1,15 @@
 """A study's runs in child processes, written into a staging folder and put in place as one.
 
 ``softarm run`` (the parent) checks everything, takes the output folder's lock and creates the staging
-folder (:mod:`orchestrator.outdir`); then every run of the study (run A, and its companion run B) is one
+folder (:mod:`orchestrator.outdir`); then every run of the study (a main run and its companions) is one
 child process, ``python -m orchestrator.runner``, all at once where there are cores (``--jobs``). A child
 loads its FMUs, steps, and writes its files in its staging sub-folder: ``results.csv`` + ``units.json``,
-``exchange.csv``, its figures, and ``metadata.json`` last. Once every child succeeded, the parent draws
-the comparison figure (q^A - q^B) and commits the staging folder in place of the target.
+the table and figures its study derives from them (:class:`RunProducts`, none by default), and
+``metadata.json`` last. Once every child succeeded, the parent draws the study's comparison figure of
+the main run against a companion and commits the staging folder in place of the target.
+
+The runner knows no study: a study names its :class:`RunProducts` by reference (``"module:attribute"``),
+which the parent and each child import (:func:`load_products`).
 
 Signals: the children run in their own sessions, so a terminal's Ctrl-C reaches only the parent, which
 passes every SIGINT, SIGTERM and SIGHUP on to each child. In a child, a first one (all three alike) stops
@@ -19,6 +23,7 @@ on a pipe of its own.
 from __future__ import annotations
 
 import errno
+import importlib
 import json
 import os
 import signal
@@ -51,10 +56,54 @@ from orchestrator.outdir import (
 from orchestrator.results import BINARY_SUFFIX, CSV_NAME, UNITS_NAME, Results
 from orchestrator.system import System
 
-__all__ = ["StudyRun", "execute_run", "run_study"]
+__all__ = ["ProductError", "RunProducts", "StudyRun", "execute_run", "load_products", "run_study"]
 
-EXCHANGE_NAME = "exchange.csv"
 _FIGURES_PHASE = "figures"
+
+
+class ProductError(OrchestratorError):
+    """The results do not hold what a study's derived table needs (the table is then not written)."""
+
+
+@dataclass(frozen=True)
+class RunProducts:
+    """What a study derives from each of its runs, besides ``results.csv`` and ``units.json``.
+
+    Attributes
+    ----------
+    table
+        File name of the derived table; its phase (test hook) is ``write:<table>``, and metadata.json
+        says under the name without suffix whether it was written.
+    derive
+        ``derive(results, system) -> table``; raises :class:`ProductError` when the run lacks what the
+        table needs.
+    write
+        ``write(path, table) -> path``; a binary copy beside it (``BINARY_SUFFIX``) is kept too.
+    applies
+        ``applies(system) -> None``, or why the table does not apply to this system.
+    figures
+        ``figures(directory, table) -> paths``: the run's figures.
+    compare
+        ``compare(run_dir, companion_dir, path, title) -> path``: the main run against a companion.
+    """
+
+    table: str
+    derive: Callable[[Results, System], np.ndarray]
+    write: Callable[[Path, np.ndarray], Path]
+    applies: Callable[[System], str | None]
+    figures: Callable[[Path, np.ndarray], list[Path]]
+    compare: Callable[[Path, Path, Path, str], Path]
+
+
+def load_products(ref: str | None) -> RunProducts | None:
+    """The :class:`RunProducts` named by ``ref`` (``"module:attribute"``); None for None."""
+    if ref is None:
+        return None
+    module, _, name = ref.partition(":")
+    products = getattr(importlib.import_module(module), name, None)
+    if not isinstance(products, RunProducts):
+        raise OrchestratorError(f"{ref!r} does not name the RunProducts of a study")
+    return products
 
 
 @dataclass(frozen=True)
@@ -108,6 +157,7 @@ def execute_run(
     figures: Callable[[Path, np.ndarray], list[Path]] | None = None,
     command: Sequence[str] | None = None,
     validate: bool = True,
+    products: RunProducts | None = None,
 ) -> tuple[Results, list[Path], dict[str, Any]]:
     """Run ``system`` and write its files into ``directory``, ``metadata.json`` first and last.
 
@@ -128,16 +178,20 @@ def execute_run(
         The value of ``"complete"`` in metadata.json for a run that finished (False inside a staging
         folder, until the study is committed).
     figures
-        ``figures(directory, exchange) -> paths``; default: Figs 4-7 from ``exchange``.
+        ``figures(directory, table) -> paths``; default: ``products.figures``.
     command
         The command line recorded in metadata.json (default: this process's).
+    validate
+        Let fmpy validate the FMUs before loading them.
+    products
+        The study's derived table and figures (default: none).
 
     Returns
     -------
     tuple
         The results, the files written, and the final metadata.
     """
-    from orchestrator.study.runs import StudyError, exchange_from_results, run_metadata
+    from orchestrator.provenance import run_metadata
 
     stop = stop if stop is not None else StopSignals()
     phase = (lambda name: name) if not rel else (lambda name: f"{name}@{rel}")
@@ -170,11 +224,11 @@ def execute_run(
 
     files: list[Path] = []
     skipped: list[str] = []
-    exchange_error: str | None = None
+    table_error: str | None = None
     write_error: str | None = None
     cut: str | None = None
     current = ""
-    exchange = None
+    table = None
 
     def step(name: str) -> bool:
         nonlocal current
@@ -196,24 +250,23 @@ def execute_run(
                     fsync_path(path)
             except OSError as exc:
                 write_error = _write_failure(exc, directory / CSV_NAME)
-        if len(results) and {"plant", "controller"} <= set(system.names) and step(EXCHANGE_NAME):
+        derives = products is not None and products.applies(system) is None
+        if len(results) and derives and step(products.table):
             try:
-                from orchestrator.study.direct import write_exchange_csv
-
-                exchange = exchange_from_results(results, system)
-                files.append(write_exchange_csv(directory / EXCHANGE_NAME, exchange))
+                table = products.derive(results, system)
+                files.append(products.write(directory / products.table, table))
                 binary = files[-1].with_suffix(BINARY_SUFFIX)  # written beside it (results.py)
                 if binary.is_file():
                     files.append(binary)
                 for path in files[-2:]:
                     fsync_path(path)
-            except StudyError as exc:  # e.g. a swapped-in controller without the diagnostics
-                exchange_error, exchange = str(exc), None
+            except ProductError as exc:  # e.g. a swapped-in controller without the diagnostics
+                table_error, table = str(exc), None
             except OSError as exc:
-                write_error, exchange = _write_failure(exc, directory / EXCHANGE_NAME), None
-        if draw and exchange is not None and step(_FIGURES_PHASE):
+                write_error, table = _write_failure(exc, directory / products.table), None
+        if draw and products is not None and table is not None and step(_FIGURES_PHASE):
             try:
-                drawn = (figures or _draw_run_figures)(directory, exchange)
+                drawn = (figures or products.figures)(directory, table)
                 for path in drawn:
                     fsync_path(path)
                 files.extend(drawn)
@@ -225,15 +278,17 @@ def execute_run(
     except KeyboardInterrupt:  # the second stop request: the file being written is cut short
         stop.disarm()
         cut = current
-    if exchange_error is None and directory / EXCHANGE_NAME not in files:
-        exchange_error = (
-            "no row was recorded"
-            if not len(results)
-            else "the system has no plant and controller"
-            if not {"plant", "controller"} <= set(system.names)
-            else "the run stopped or failed before it was written"
-        )
-    meta = run_metadata(system, label, results, wall, exchange_error)
+    derived: dict[str, str] = {}
+    if products is not None:
+        if table_error is None and directory / products.table not in files:
+            table_error = (
+                "no row was recorded"
+                if not len(results)
+                else products.applies(system) or "the run stopped or failed before it was written"
+            )
+        written = "written" if table_error is None else f"not written: {table_error}"
+        derived[Path(products.table).stem] = written
+    meta = run_metadata(system, label, results, wall, derived)
     stopped = stop.count > noted and (skipped or cut)
     if cut is not None or stopped:
         where = f"{cut} is incomplete" if cut is not None else f"not written: {', '.join(skipped)}"
@@ -263,15 +318,6 @@ def _write_failure(exc: OSError, path: Path) -> str:
     full = (errno.EFBIG, errno.ENOSPC, errno.EDQUOT)
     hint = " (the disk is full or a file size limit is set)" if exc.errno in full else ""
     return f"cannot write {path}: {exc.strerror or exc}{hint}"
-
-
-def _draw_run_figures(directory: Path, exchange: np.ndarray) -> list[Path]:
-    from controller.parameters import true_pi_new
-    from orchestrator.study.direct import EXCHANGE_COLUMNS
-    from orchestrator.study.figures import draw_all
-
-    run = {name: exchange[:, j] for j, name in enumerate(EXCHANGE_COLUMNS)}
-    return draw_all(run, directory, pi_true=true_pi_new())
 
 
 # --------------------------------------------------------------------------------- the child
@@ -314,6 +360,7 @@ def child_main() -> int:
             complete=False,
             command=job.get("command"),
             validate=bool(job.get("validate", True)),
+            products=load_products(job.get("products")),
         )
         error = results.error
         report = {
@@ -353,7 +400,13 @@ class _Child:
     """A started child run: its process and the read end of its report pipe."""
 
     def __init__(
-        self, run: StudyRun, staging: Path, draw: bool, progress: bool, validate: bool = True
+        self,
+        run: StudyRun,
+        staging: Path,
+        draw: bool,
+        progress: bool,
+        validate: bool = True,
+        products: str | None = None,
     ) -> None:
         from orchestrator.system import system_to_dict
 
@@ -380,6 +433,7 @@ class _Child:
             "progress": progress,
             "command": sys.argv,
             "validate": validate,
+            "products": products,
             "report_fd": write_fd,
         }
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
@@ -444,6 +498,7 @@ def run_study(
     run_dirs: tuple[str, ...] = (),
     echo: Callable[[str], None] | None = None,
     validate: bool = True,
+    products: str | None = None,
 ) -> int:
     """Run a study's runs in child processes into a staging folder; commit it in place of ``out``.
 
@@ -460,11 +515,16 @@ def run_study(
     discard_previous
         If the study does not finish, remove the previous run in ``out`` too.
     comparison
-        ``(companion sub-folder, figure file, title)`` of the q^A - q^B figure, drawn by this process.
+        ``(companion sub-folder, figure file, title)`` of the figure of the main run against that
+        companion (``products.compare``), drawn by this process.
     run_files, run_dirs
         The file names and sub-folders a softarm run writes (what may be replaced in ``out``).
     echo
         Where progress lines go (default: stderr).
+    validate
+        Let fmpy validate the FMUs before loading them.
+    products
+        ``"module:attribute"`` of the study's :class:`RunProducts` (default: none).
 
     Returns
     -------
@@ -472,6 +532,7 @@ def run_study(
         0, 1 (a run failed) or 130 (stopped by a signal).
     """
     say = echo or (lambda line: print(line, file=sys.stderr, flush=True))
+    derives = load_products(products)  # a wrong reference fails here, before anything is touched
     out = check_output(out, jobs, run_files, run_dirs)  # again, under the lock below
     jobs = min(len(runs), jobs or usable_cores())
     pause_point("prepare")  # nothing touched yet: a signal here just ends the command
@@ -498,7 +559,7 @@ def run_study(
                     # between the two, and those that came before are passed on now
                     mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
                     try:
-                        live.append(_Child(run, staging, draw, shown, validate))
+                        live.append(_Child(run, staging, draw, shown, validate, products))
                         for _ in range(min(stop.count, 2)):
                             live[-1].stop(stop.first or signal.SIGINT)
                     finally:
@@ -516,8 +577,8 @@ def run_study(
                 return 130
             extra: list[str] = []
             all_ok = len(reports) == len(runs) and all(r["status"] == "ok" for r in reports.values())
-            if all_ok and draw and comparison is not None and not stop.requested:
-                extra = _draw_comparison(staging, comparison)
+            if all_ok and draw and comparison is not None and derives is not None and not stop.requested:
+                extra = _draw_comparison(staging, comparison, derives)
             commits = all_ok and not stop.requested
             # the messages' pointer to metadata.json: the folder the run's files will be in
             status = _print_reports(runs, reports, out if commits else staging, extra, say)
@@ -547,13 +608,10 @@ def _study_cause(runs: Sequence[StudyRun], reports: dict[str, dict[str, Any]], s
     return f"not run: {', '.join(missing)}"
 
 
-def _draw_comparison(staging: Path, comparison: tuple[str, str, str]) -> list[str]:
-    from orchestrator.study.figures import plot_decoupling
-    from orchestrator.study.runs import read_exchange
-
+def _draw_comparison(staging: Path, comparison: tuple[str, str, str], products: RunProducts) -> list[str]:
     rel, name, title = comparison
     pause_point(f"write:{name}")
-    path = plot_decoupling(read_exchange(staging), read_exchange(staging / rel), staging / name, title)
+    path = products.compare(staging, staging / rel, staging / name, title)
     fsync_path(path)
     return [path.name]
 
@@ -593,4 +651,8 @@ def _print_reports(
 
 
 if __name__ == "__main__":
-    raise SystemExit(child_main())
+    # run the importable module's copy: a study's products use its classes (RunProducts, ProductError),
+    # which this __main__ module's own copies would not match
+    from orchestrator.runner import child_main as _child_main
+
+    raise SystemExit(_child_main())

@@ -202,8 +202,9 @@ def _prepared_system(
     args: argparse.Namespace | None = None,
     memo: dict | None = None,
 ):
-    """The checked system (:func:`orchestrator.preflight.prepare_system`): every check, nothing touched."""
-    from orchestrator.preflight import prepare_system
+    """The checked system (:func:`orchestrator.study.preflight.prepare_system`): every check, nothing
+    touched."""
+    from orchestrator.study.preflight import prepare_system
 
     return prepare_system(
         scenario,
@@ -237,6 +238,7 @@ def _run(args: argparse.Namespace) -> int:
         runs.append((companion, twin_label, args.out / twin.directory))
     # the runs go to a staging folder that replaces the target only when all are complete (runner.py)
     from orchestrator.runner import StudyRun, run_study
+    from orchestrator.study.products import REF
 
     study = [StudyRun(s, lbl, "" if o == args.out else o.name) for s, lbl, o in runs]
     comparison = None
@@ -254,6 +256,7 @@ def _run(args: argparse.Namespace) -> int:
         run_files=RUN_FILES,
         run_dirs=run_dirs,
         validate=False,  # the preflight has validated every FMU
+        products=REF,  # exchange.csv, Figs 4-7 and the comparison figure
     )
 
 

@@ -253,6 +253,7 @@ def run_scenario(
     :func:`orchestrator.preflight.prepare_system` has checked).
     """
     from orchestrator.runner import execute_run
+    from orchestrator.study.products import RUN_PRODUCTS
 
     prepare_output_folder(out_dir)
     results, files, _ = execute_run(
@@ -263,6 +264,7 @@ def run_scenario(
         progress=progress,
         validate=validate,
         figures=lambda d, _ex: draw_figures(d),
+        products=RUN_PRODUCTS,
     )
     return RunOutcome(out_dir, results, tuple(files), results.error)
 

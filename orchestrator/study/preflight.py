@@ -1,0 +1,159 @@
+"""The study's checks of a run before anything is touched, on top of :mod:`orchestrator.preflight`.
+
+:func:`prepare_system` is the engine's :func:`orchestrator.preflight.prepare_system` with what the study
+ships and knows (:data:`HOOKS`): the scenarios of ``orchestrator/study/scenarios/`` (``default`` when
+none is named), the FMUs of ``fmus/`` (built when missing or older than their source), ``--plant`` and
+``--controller``, the SPEC S12 contract of an instance called ``plant`` or ``controller`` (an FMU of the
+other role is named as such), and the communication step against the controller's sample period ``T``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, MutableMapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from orchestrator.preflight import Hooks
+from orchestrator.study.runs import DEFAULT_SCENARIO
+from orchestrator.system import System
+
+__all__ = ["HOOKS", "prepare_system"]
+
+
+def prepare_system(
+    scenario: str | None,
+    overrides: Sequence[str] = (),
+    plant: Path | None = None,
+    controller: Path | None = None,
+    *,
+    fmu_dir: Path | None = None,
+    ssp_dir: Path | None = None,
+    ssp_allow_outside: bool = False,
+    build: bool = True,
+    report: Callable[[str], None] | None = None,
+    memo: MutableMapping[Any, Any] | None = None,
+) -> tuple[System, str]:
+    """Check everything a run of the study needs and return the checked system and its label.
+
+    Parameters
+    ----------
+    scenario
+        A shipped scenario name, a ``.toml`` file, an ``.ssp`` archive, or None (the default study).
+    overrides
+        ``instance.name=value`` (``--set``), applied before the form check.
+    plant, controller
+        FMUs that replace the scenario's ``plant``/``controller`` instance.
+    fmu_dir
+        The shipped FMUs' folder, substituted for ``{fmus}``; default ``fmus/``.
+    ssp_dir, ssp_allow_outside, build, report, memo
+        As for :func:`orchestrator.preflight.prepare_system`.
+
+    Raises
+    ------
+    orchestrator.preflight.PreflightError
+        Listing every problem found.
+    """
+    from orchestrator import preflight
+    from orchestrator.study.runs import CONTROLLER, PLANT, default_fmu_dir
+
+    return preflight.prepare_system(
+        scenario,
+        overrides,
+        {PLANT: plant, CONTROLLER: controller},
+        hooks=HOOKS,
+        fmu_dir=default_fmu_dir() if fmu_dir is None else fmu_dir,
+        ssp_dir=ssp_dir,
+        ssp_allow_outside=ssp_allow_outside,
+        build=build,
+        report=report,
+        memo=memo,
+    )
+
+
+def _scenarios() -> Mapping[str, Path]:
+    from orchestrator.study.runs import SCENARIO_DIR, scenario_names
+
+    return {name: SCENARIO_DIR / f"{name}.toml" for name in scenario_names()}
+
+
+def _build(fmu_dir: Path) -> object:
+    from fmus.build import build_all
+
+    return build_all(fmu_dir)
+
+
+def _shipped_names() -> frozenset[str]:
+    from fmus.build import FMUS
+
+    return frozenset(f"{spec.class_name}.fmu" for spec in FMUS)
+
+
+def _stale(path: Path) -> bool:
+    from orchestrator.study.runs import stale_fmus
+
+    return bool(stale_fmus(_one_component(path), path.parent))
+
+
+def _one_component(path: Path) -> System:
+    from orchestrator.system import Component, Experiment
+
+    return System(Experiment(1.0, 1.0), (Component("x", path),))
+
+
+def _check_roles(system: System, where: Callable[[str], str], memo: MutableMapping[Any, Any]) -> list[str]:
+    from orchestrator.study.contract import ROLES, check_fmu
+
+    problems: list[str] = []
+    for comp in system.components:
+        if comp.name not in ROLES or comp.fmu is None:
+            continue
+        validation = memo.get(("validation", str(comp.fmu)), [])
+        rename = dict(comp.rename)
+        report = check_fmu(comp.fmu, comp.name, rename, validation=validation)
+        errors = [e for e in report.errors if not e.startswith("fmpy validation:")]
+        if not errors:
+            continue
+        label = f"{where(comp.name)} {comp.fmu}"
+        (other,) = (r for r in ROLES if r != comp.name)
+        if check_fmu(comp.fmu, other, validation=validation).ok:
+            problems.append(
+                f"{label} is a {other} FMU (it meets the SPEC S12 {other} contract), not a {comp.name}"
+            )
+            continue
+        problems += [f"{label} does not meet the {comp.name} contract (SPEC S12): {e}" for e in errors]
+    return problems
+
+
+def _check_sample_period(system: System, slaves: Mapping[str, Any]) -> list[str]:
+    """The controller refuses a doStep whose length is not its sample period ``T``."""
+    if "controller" not in system.names:
+        return []
+    comp = system.component("controller")
+    var = slaves["controller"].variables.get(comp.fmu_name("T"))
+    if var is None or var.causality != "parameter" or var.type != "Real":
+        return []
+    given = "T" in comp.parameters
+    period = comp.parameters["T"] if given else var.start
+    if not isinstance(period, int | float) or isinstance(period, bool):
+        return []  # a wrong type is a wiring problem, reported there
+    step = system.experiment.step
+    # the controller's own test (fmus.slave_base.TIME_TOLERANCE, relative to T): refuse only what it refuses
+    if abs(step - float(period)) <= 1e-9 * abs(float(period)):
+        return []
+    source = "set in the scenario" if given else "its default"
+    return [
+        f"experiment.step = {step:g} s differs from the controller's sample period controller.T = "
+        f"{float(period):g} s ({source}); the controller refuses a doStep of another length: set both, "
+        f"e.g. --set experiment.step={step:g} --set controller.T={step:g}"
+    ]
+
+
+HOOKS = Hooks(
+    scenarios=_scenarios,
+    default_scenario=DEFAULT_SCENARIO,
+    fmus=_shipped_names,
+    stale=_stale,
+    build=_build,
+    instances=_check_roles,
+    system=_check_sample_period,
+)

@@ -1,0 +1,57 @@
+"""What the study derives from each of its runs (the engine's :class:`~orchestrator.runner.RunProducts`).
+
+``exchange.csv`` (SPEC S10.2) from the results of a run of the arm loop, Figs 4-7 from it, and the
+figure of run A against its companion (q^A - q^B). ``softarm run`` hands :data:`REF` to the engine's
+runner, which imports it in each child process.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from orchestrator.results import Results
+from orchestrator.runner import ProductError, RunProducts
+from orchestrator.study.runs import CONTROLLER, EXCHANGE_NAME, PLANT
+from orchestrator.system import System
+
+
+def _derive(results: Results, system: System) -> np.ndarray:
+    from orchestrator.study.runs import StudyError, exchange_from_results
+
+    try:
+        return exchange_from_results(results, system)
+    except StudyError as exc:  # e.g. a swapped-in controller without the diagnostics
+        raise ProductError(str(exc)) from exc
+
+
+def _write(path: Path, exchange: np.ndarray) -> Path:
+    from orchestrator.study.direct import write_exchange_csv
+
+    return write_exchange_csv(path, exchange)
+
+
+def _applies(system: System) -> str | None:
+    return None if {PLANT, CONTROLLER} <= set(system.names) else "the system has no plant and controller"
+
+
+def _draw_run_figures(directory: Path, exchange: np.ndarray) -> list[Path]:
+    from controller.parameters import true_pi_new
+    from orchestrator.study.direct import EXCHANGE_COLUMNS
+    from orchestrator.study.figures import draw_all
+
+    run = {name: exchange[:, j] for j, name in enumerate(EXCHANGE_COLUMNS)}
+    return draw_all(run, directory, pi_true=true_pi_new())
+
+
+def _compare(run_dir: Path, companion_dir: Path, path: Path, title: str) -> Path:
+    from orchestrator.study.figures import plot_decoupling
+    from orchestrator.study.runs import read_exchange
+
+    return plot_decoupling(read_exchange(run_dir), read_exchange(companion_dir), path, title)
+
+
+RUN_PRODUCTS = RunProducts(EXCHANGE_NAME, _derive, _write, _applies, _draw_run_figures, _compare)
+#: the reference the engine's runner resolves (:func:`orchestrator.runner.load_products`)
+REF = f"{__name__}:RUN_PRODUCTS"
