@@ -188,8 +188,8 @@ def startup(result_dir: Path) -> dict[str, float]:
 def export_default_ssp(folder: Path) -> Path:
     """The default scenario exported as an SSP archive (with its FMUs) into ``folder``."""
     from fmus.build import build_all
-    from orchestrator.ssp import export_ssp
     from orchestrator.study.runs import default_fmu_dir, load_scenario, stale_fmus
+    from orchestrator.study.ssp import export_ssp
 
     system, _ = load_scenario("default", default_fmu_dir())
     if stale_fmus(system, default_fmu_dir()):

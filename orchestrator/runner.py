@@ -505,7 +505,7 @@ def run_study(
     Parameters
     ----------
     runs
-        The runs; the first is the main run (``rel == ""``). They are started last first (run B, then A).
+        The runs; the first is the main run (``rel == ""``). They are started last first (companions first).
     out
         The output folder.
     jobs
@@ -554,7 +554,7 @@ def run_study(
                     exp = run.system.experiment
                     span = exp.stop - exp.start
                     say(f"running {run.label} ({span:g} s, {exp.algorithm}) into {out / run.rel}")
-                    shown = len(batch) == 1 or run.rel == ""  # parallel: one progress line, run A's
+                    shown = len(batch) == 1 or run.rel == ""  # parallel: one progress line, the main run's
                     # signals blocked from the start of the child until it is in `live`: none is lost
                     # between the two, and those that came before are passed on now
                     mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)

@@ -37,10 +37,10 @@ element names textually, so the tags are written verbatim with their ``xmlns`` d
 element. The XML is built with :mod:`xml.etree.ElementTree`, never by string concatenation.
 
 Jacobi hosts. libcosim's fixed-step algorithm and Ecos step every FMU on the values exchanged after the
-previous step, so the controller's pressures reach the plant one sample late (SPEC S10.1a). By default
-:func:`export_ssp` therefore sets ``delay_compensation = "model"`` on every component whose FMU declares
-that parameter, and records the algorithm ``jacobi`` in the softarm annotation (so ``softarm run X.ssp``
-runs the same loop as the other hosts). Pass ``delay_compensation=None`` for a faithful copy.
+previous step, so every coupling gets one step of delay. An FMU may have a parameter that compensates
+it: ``jacobi_parameters`` of :func:`export_ssp` writes such values on every component whose FMU
+declares the parameter, and then records the algorithm ``jacobi`` in the softarm annotation (so
+``softarm run X.ssp`` runs the same loop as the other hosts). By default the archive is a faithful copy.
 """
 
 from __future__ import annotations
@@ -231,7 +231,7 @@ def _system_structure(
     sources: Mapping[str, str],
     interfaces: Mapping[str, _FmuInterface],
     *,
-    delay_compensation: str | None = "model",
+    jacobi_parameters: Mapping[str, Value] | None = None,
     name: str = "softarm",
     transformed: list[str] | None = None,
 ) -> ET.Element:
@@ -245,8 +245,8 @@ def _system_structure(
         Instance name -> archive path of its FMU (``resources/X.fmu``).
     interfaces
         Instance name -> FMU interface (as read from its modelDescription.xml).
-    delay_compensation
-        Value written for every component whose FMU has a ``delay_compensation`` parameter (then the
+    jacobi_parameters
+        Parameter values written for every component whose FMU declares that parameter (then the
         softarm annotation records the algorithm ``jacobi``); None keeps the system's values.
     name
         System name (also of the root element).
@@ -272,9 +272,10 @@ def _system_structure(
     for comp in system.components:
         iface = interfaces[comp.name]
         parameters = dict(comp.parameters)
-        if delay_compensation is not None and "delay_compensation" in iface.variables:
-            parameters["delay_compensation"] = delay_compensation
-            algorithm = "jacobi"
+        for parameter, value in (jacobi_parameters or {}).items():
+            if parameter in iface.variables:
+                parameters[parameter] = value
+                algorithm = "jacobi"
         for contract, fmu_name in comp.rename.items():
             if fmu_name not in iface.variables:
                 raise SSPError(
@@ -382,7 +383,7 @@ def export_ssp(
     system: System,
     out_path: str | Path,
     *,
-    delay_compensation: str | None = "model",
+    jacobi_parameters: Mapping[str, Value] | None = None,
     name: str = "softarm",
     transformed: list[str] | None = None,
 ) -> Path:
@@ -394,9 +395,10 @@ def export_ssp(
         The system; every component needs an FMU file.
     out_path
         The ``.ssp`` file to write (replaced if it exists).
-    delay_compensation
-        ``"model"`` (default: the archive is meant for Jacobi hosts such as libcosim and Ecos, SPEC
-        S10.1a), another value of the controller's parameter, or None to keep the system's values.
+    jacobi_parameters
+        ``{parameter: value}`` for Jacobi hosts such as libcosim and Ecos: written on every component
+        whose FMU declares the parameter, and the algorithm recorded as ``jacobi``; None (default)
+        keeps the system's values.
     name
         System name written into the SSD.
     transformed
@@ -418,7 +420,7 @@ def export_ssp(
     entries, sources = _fmu_entries(system)
     interfaces = {c.name: _read_interface(sources[entries[c.name]]) for c in system.components}
     root = _system_structure(
-        system, entries, interfaces, delay_compensation=delay_compensation, name=name, transformed=transformed
+        system, entries, interfaces, jacobi_parameters=jacobi_parameters, name=name, transformed=transformed
     )
     ET.indent(root)
     ssd = ET.tostring(root, encoding="UTF-8", xml_declaration=True)

@@ -315,7 +315,7 @@ def _env(args: argparse.Namespace) -> int:
 
 
 def _export_ssp(args: argparse.Namespace) -> int:
-    from orchestrator.ssp import export_ssp
+    from orchestrator.study.ssp import export_ssp
 
     system, _ = _prepared_system(args.scenario, args.overrides, args=args)
     transformed: list[str] = []

@@ -2,7 +2,7 @@
 
 Both hosts are Jacobi masters (every doStep on the values exchanged after the previous step, SPEC
 S10.1a), so each is compared with our own master in Jacobi mode on the same scenario, with the
-controller's ``delay_compensation = "model"`` (what :func:`orchestrator.ssp.export_ssp` writes for such
+controller's ``delay_compensation = "model"`` (what :func:`orchestrator.study.ssp.export_ssp` writes for such
 hosts). The 40 s runs A (default scenario) and B (constant stiffness) of each host set up through its
 API must pass AC1-AC10; the runs from the SSP are compared with the master over :data:`SSP_STEPS`.
 
@@ -17,9 +17,9 @@ import pytest
 
 from orchestrator.master import simulate
 from orchestrator.results import Results
-from orchestrator.ssp import export_ssp
 from orchestrator.study.acceptance import format_results, run_checks
 from orchestrator.study.runs import controller_parameters, exchange_from_results
+from orchestrator.study.ssp import export_ssp
 
 pytestmark = pytest.mark.interop
 

@@ -22,7 +22,8 @@ import numpy as np
 import pytest
 
 from orchestrator.master import simulate
-from orchestrator.ssp import PARAMETER_SET, export_ssp
+from orchestrator.ssp import PARAMETER_SET
+from orchestrator.study.ssp import export_ssp
 
 pytestmark = pytest.mark.interop
 

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from orchestrator.master import simulate
-from orchestrator.ssp import NAMESPACES, PARAMETER_SET, SSD_NAME, SSPError, export_ssp, load_ssp
+from orchestrator.ssp import NAMESPACES, PARAMETER_SET, SSD_NAME, SSPError, load_ssp
+from orchestrator.study.ssp import export_ssp
 from orchestrator.system import apply_overrides, replace_fmu, system_from_dict, system_to_dict
 
 pytestmark = pytest.mark.interop
