@@ -14,7 +14,6 @@ if TYPE_CHECKING:
     from orchestrator.results import Results
 
 __all__ = [
-    "AcceptanceError",
     "FMULoadError",
     "OrchestratorError",
     "SimulationError",
@@ -154,10 +153,3 @@ class SimulationError(OrchestratorError):
 
 class SimulationInterruptedError(SimulationError):
     """The run was interrupted (Ctrl-C); ``result`` holds the rows recorded so far."""
-
-
-class AcceptanceError(ValueError):
-    """Malformed exchange data or inconsistent check arguments (:mod:`orchestrator.study.acceptance`).
-
-    Defined here, numpy-free, so that the ``softarm`` command can catch it without importing the checks.
-    """

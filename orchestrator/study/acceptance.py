@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from controller.parameters import ControllerParameters, true_pi_new
-from orchestrator.errors import AcceptanceError
 from orchestrator.study.direct import EXCHANGE_COLUMNS
+from orchestrator.study.errors import AcceptanceError
 
 __all__ = [
     "AcceptanceError",

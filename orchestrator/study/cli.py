@@ -10,7 +10,8 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from orchestrator.errors import AcceptanceError, OrchestratorError  # numpy-free: a fast --help
+from orchestrator.errors import OrchestratorError  # numpy-free: a fast --help
+from orchestrator.study.errors import AcceptanceError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
