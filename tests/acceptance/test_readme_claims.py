@@ -108,7 +108,7 @@ def test_softarm_run_builds_missing_or_stale_fmus(tmp_path: Path, capsys, monkey
     """README: "softarm run builds the FMUs if they are missing or older than their source"."""
     fmu_dir = tmp_path / "fmus"
     fmu_dir.mkdir()
-    monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: fmu_dir)
+    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: fmu_dir)
     # missing: both FMUs of the default scenario are built before the run
     assert main(["run", "--out", *_quick_run(tmp_path / "r1")]) == 0
     err = capsys.readouterr().err
@@ -139,7 +139,7 @@ DEFLECTION_TOL_MRAD = 0.05
 def test_disturbance_study_writes_no_pulse_and_the_deflection(
     all_fmus: dict[str, Path], tmp_path: Path, capsys, monkeypatch
 ) -> None:
-    monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: all_fmus["TorquePulse"].parent)
+    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: all_fmus["TorquePulse"].parent)
     out = tmp_path / "disturbance"
     assert main(["run", "disturbance", "--out", str(out)]) == 0, capsys.readouterr().err[-3000:]
     twin = out / "no-pulse"

@@ -63,7 +63,7 @@ def test_time_grid_is_exact(study_dir: Path) -> None:
 def test_cli_run_writes_every_file(
     tmp_path: Path, plant_fmu: Path, controller_fmu: Path, monkeypatch
 ) -> None:
-    monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: plant_fmu.parent)
+    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
     out = tmp_path / "run"
     status = main(["run", "--out", str(out), "--set", "experiment.stop=0.5", "--set", "controller.K_s1=4.0"])
     assert status == 0
@@ -126,7 +126,7 @@ def test_unknown_scenario_names_the_choices(capsys) -> None:
 def test_fmu_warnings_are_printed_and_kept(
     tmp_path: Path, plant_fmu: Path, controller_fmu: Path, capsys, monkeypatch
 ) -> None:
-    monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: plant_fmu.parent)
+    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
     out = tmp_path / "run"
     # a relief valve at 1 bar: the controller's pressures are clipped by the plant (one warning per episode)
     status = main(
@@ -142,7 +142,7 @@ def test_fmu_warnings_are_printed_and_kept(
 def test_an_unwritable_output_folder_fails_before_the_run(
     tmp_path: Path, plant_fmu: Path, capsys, monkeypatch
 ) -> None:
-    monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: plant_fmu.parent)
+    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
     assert main(["run", "--no-figures", "--out", str(blocker / "sub")]) == 1
@@ -154,7 +154,7 @@ def test_an_unwritable_output_folder_fails_before_the_run(
 def test_a_failed_run_keeps_the_older_results_and_verify_says_it_failed(
     tmp_path: Path, plant_fmu: Path, controller_fmu: Path, capsys, monkeypatch
 ) -> None:
-    monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: plant_fmu.parent)
+    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
     out = tmp_path / "run"
     assert main(["run", "--no-figures", "--out", str(out), "--set", "experiment.stop=0.1"]) == 0
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
@@ -190,7 +190,7 @@ def test_unconnected_inputs_are_listed_with_their_start_values(plant_fmu: Path, 
 def test_a_run_clears_companion_folders_it_does_not_write(
     tmp_path: Path, plant_fmu: Path, capsys, monkeypatch
 ) -> None:
-    monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: plant_fmu.parent)
+    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
     out = tmp_path / "run"
     assert main(["run", "--out", str(out), "--set", "experiment.stop=0.1"]) == 0
     assert (out / COMPANION_DIR / "exchange.csv").is_file() and (out / "fig_decoupling.png").is_file()
@@ -207,7 +207,7 @@ def test_a_run_clears_companion_folders_it_does_not_write(
 def test_files_softarm_did_not_write_are_never_overwritten(
     tmp_path: Path, plant_fmu: Path, capsys, monkeypatch
 ) -> None:
-    monkeypatch.setattr("orchestrator.study.default_fmu_dir", lambda: plant_fmu.parent)
+    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
     out = tmp_path / "mine"
     out.mkdir()
     (out / "results.csv").write_text("my own data\n")
