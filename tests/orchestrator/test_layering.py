@@ -132,3 +132,27 @@ def test_the_scan_sees_an_import_of_the_study() -> None:
     found = _imported(ast.parse(source), "orchestrator.runner")
     assert {line for line, name in found if _is_study(name)} == {2, 3, 4, 5}
     assert (6, "orchestrator.results") in found  # an engine import is seen, and not taken for the study
+
+
+def test_the_engine_runs_a_system_without_a_study(plant_fmu: Path, tmp_path: Path) -> None:
+    """The engine's runner on its own: an FMU under a name no study knows, no products. It writes the
+    rows, their units and the metadata, and nothing a study derives (no exchange entry, no figures)."""
+    from orchestrator.runner import execute_run
+    from orchestrator.study.products import RUN_PRODUCTS
+    from orchestrator.system import system_from_dict
+
+    system = system_from_dict(
+        {"components": {"arm": {"fmu": str(plant_fmu)}}, "experiment": {"stop": 0.01, "step": 0.001}}
+    )
+    for name in ("bare", "study"):
+        (tmp_path / name).mkdir()
+    results, files, meta = execute_run(system, tmp_path / "bare", "one arm", draw=True)
+    assert results.status == "ok"
+    assert len(results) == 11  # t = 0, 1, ..., 10 ms: the grid t0 + k h, both ends recorded
+    assert [p.name for p in files] == ["results.csv", "units.json", "metadata.json"]
+    assert sorted(p.name for p in (tmp_path / "bare").iterdir()) == sorted(p.name for p in files)
+    assert "exchange" not in meta and meta["status"] == "ok" and meta["complete"] is True
+    # with the study's products the same system is not the arm loop: the study says so, and writes nothing
+    _, files, meta = execute_run(system, tmp_path / "study", "one arm", products=RUN_PRODUCTS)
+    assert meta["exchange"] == "not written: the system has no plant and controller"
+    assert [p.name for p in files] == ["results.csv", "units.json", "metadata.json"]
