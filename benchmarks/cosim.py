@@ -28,6 +28,7 @@ import resource
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -48,7 +49,7 @@ def stepping_cpu_probe() -> tuple[dict[str, float], object]:
 
 
 def _direct(stop: float) -> dict[str, float]:
-    from orchestrator.direct import run_direct
+    from orchestrator.study.direct import run_direct
 
     started, cpu = time.perf_counter(), time.process_time()
     run_direct(t_end=stop)
@@ -58,7 +59,7 @@ def _direct(stop: float) -> dict[str, float]:
 def _cosim(stop: float) -> dict[str, float]:
     from fmus.build import build_all
     from orchestrator.master import simulate
-    from orchestrator.study import default_fmu_dir, load_scenario, missing_fmus
+    from orchestrator.study.runs import default_fmu_dir, load_scenario, missing_fmus
     from orchestrator.system import apply_overrides
 
     system, _ = load_scenario("default", default_fmu_dir())
@@ -101,20 +102,23 @@ def _bridge(stop: float) -> dict[str, object]:
     """FMI calls per step of the master (counted on a short run) and the cost of one bare call."""
     import orchestrator.slaves as slaves
     from orchestrator.master import simulate
-    from orchestrator.study import default_fmu_dir, load_scenario
+    from orchestrator.study.runs import default_fmu_dir, load_scenario
     from orchestrator.system import apply_overrides
 
     counts: dict[str, int] = {}
-    bare = slaves._raw
+    bare = slaves.bare_functions
 
-    def counting(fmu: object, name: str, keep_gil: bool = False) -> object:  # the master's, counted
-        function = bare(fmu, name, keep_gil)
-
+    def counted(name: str, function: Callable[..., int]) -> Callable[..., int]:
         def call(*args: object) -> int:
             counts[name] = counts.get(name, 0) + 1
             return function(*args)
 
         return call
+
+    def counting(fmu: object) -> object:  # the master's hot FMI functions, counted
+        functions = bare(fmu)
+        wrapped = {name: counted(name, f) for name, f in functions.functions.items()}
+        return slaves.BareFunctions(wrapped, functions.addresses)
 
     def calls_in_run(n: int) -> dict[str, int]:
         counts.clear()
@@ -122,11 +126,11 @@ def _bridge(stop: float) -> dict[str, object]:
         simulate(apply_overrides(system, [f"experiment.stop={n * 1e-3}"]), validate=False)
         return dict(counts)
 
-    slaves._raw = counting
+    slaves.bare_functions = counting
     try:
         short, long = calls_in_run(100), calls_in_run(300)
     finally:
-        slaves._raw = bare
+        slaves.bare_functions = bare
     # the difference of two run lengths leaves out the calls of initialisation and the last row
     per_step = {name: (long[name] - short.get(name, 0)) / 200 for name in long}
     return {"wall": 0.0, "calls_per_step": per_step, "bare_call_us": _bare_call_us()}
@@ -139,8 +143,8 @@ def _bare_call_us(calls: int = 20000, blocks: int = 5) -> float:
     import fmpy
     from fmpy.fmi2 import FMU2Slave
 
-    from orchestrator.slaves import _raw, free_instance, keeps_gil
-    from orchestrator.study import default_fmu_dir
+    from orchestrator.slaves import bare_functions, free_instance
+    from orchestrator.study.runs import default_fmu_dir
 
     path = str(default_fmu_dir() / "SoftArmPlant.fmu")
     md = fmpy.read_model_description(path)
@@ -154,15 +158,16 @@ def _bare_call_us(calls: int = 20000, blocks: int = 5) -> float:
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
-    get = _raw(fmu, "fmi2GetReal", keeps_gil(fmu))  # called as the master calls it
+    bare = bare_functions(fmu)  # called as the master calls it
+    get = bare.functions["fmi2GetReal"]
     vrs = (ctypes.c_uint * 1)(next(v.valueReference for v in md.modelVariables if v.name == "q1"))
     values = (ctypes.c_double * 1)()
-    component, count = ctypes.c_void_p(fmu.component), ctypes.c_size_t(1)
+    args = bare.values_args(fmu.component, vrs, 1, values)
     best = float("inf")
     for _ in range(blocks):
         started = time.perf_counter()
         for _ in range(calls):
-            get(component, vrs, count, values)
+            get(*args)
         best = min(best, (time.perf_counter() - started) / calls)
     fmu.terminate()
     free_instance(fmu)

@@ -6,7 +6,7 @@ per step) in a child process under ``valgrind --tool=cachegrind`` for two number
 the difference per step, for:
 
 ``direct``
-    the model math called directly (``orchestrator.direct``);
+    the model math called directly (``orchestrator.study.direct``);
 ``classes``
     the FMU classes of ``fmus/`` called in-process, without FMI;
 ``pythonfmu``
@@ -79,7 +79,7 @@ def _classes(n: int) -> None:
 
 def _master(n: int, fmu_dir: Path) -> None:
     from orchestrator.master import simulate
-    from orchestrator.study import load_scenario
+    from orchestrator.study.runs import load_scenario
     from orchestrator.system import apply_overrides
 
     system, _ = load_scenario("default", fmu_dir)
@@ -166,7 +166,7 @@ def _build(dest: Path, native: bool) -> None:
 
 def _child(mode: str, n: int, fmu_root: Path) -> None:
     if mode == "direct":
-        from orchestrator.direct import run_direct
+        from orchestrator.study.direct import run_direct
 
         run_direct(t_end=n * 1e-3)
     elif mode == "classes":

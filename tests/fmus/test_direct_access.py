@@ -27,7 +27,7 @@ from fmus.controller_fmu import SoftArmController
 from fmus.plant_fmu import SoftArmPlant
 from fmus.slave_base import SoftArmSlave
 from orchestrator.master import simulate
-from orchestrator.study import load_scenario
+from orchestrator.study.runs import load_scenario
 from orchestrator.system import apply_overrides
 
 FMI2_ERROR = 3

@@ -7,11 +7,11 @@ import contextlib
 import os
 import sys
 import tempfile
-import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
-from orchestrator.errors import AcceptanceError, OrchestratorError  # numpy-free: a fast --help
+from orchestrator.errors import OrchestratorError  # numpy-free: a fast --help
+from orchestrator.study.errors import AcceptanceError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -70,7 +70,7 @@ def _ssp_folder(args: argparse.Namespace, stack: contextlib.ExitStack) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from orchestrator.study import scenario_names
+    from orchestrator.study.runs import scenario_names
 
     parser = argparse.ArgumentParser(
         prog="softarm",
@@ -188,7 +188,7 @@ def _ssp_options(p: argparse.ArgumentParser) -> None:
 # --------------------------------------------------------------------------------- commands
 def _build(args: argparse.Namespace) -> int:
     from fmus.build import build_all
-    from orchestrator.study import default_fmu_dir
+    from orchestrator.study.runs import default_fmu_dir
 
     for fmu in build_all(args.out or default_fmu_dir()):
         print(f"built {fmu}")
@@ -203,8 +203,9 @@ def _prepared_system(
     args: argparse.Namespace | None = None,
     memo: dict | None = None,
 ):
-    """The checked system (:func:`orchestrator.preflight.prepare_system`): every check, nothing touched."""
-    from orchestrator.preflight import prepare_system
+    """The checked system (:func:`orchestrator.study.preflight.prepare_system`): every check, nothing
+    touched."""
+    from orchestrator.study.preflight import prepare_system
 
     return prepare_system(
         scenario,
@@ -220,7 +221,7 @@ def _prepared_system(
 
 def _run(args: argparse.Namespace) -> int:
     from orchestrator.runner import check_output
-    from orchestrator.study import COMPANIONS, RUN_FILES
+    from orchestrator.study.runs import COMPANIONS, RUN_FILES
 
     run_dirs = tuple(c.directory for c in COMPANIONS.values())
     check_output(args.out, args.jobs, RUN_FILES, run_dirs)  # before the preflight builds or loads anything
@@ -238,6 +239,7 @@ def _run(args: argparse.Namespace) -> int:
         runs.append((companion, twin_label, args.out / twin.directory))
     # the runs go to a staging folder that replaces the target only when all are complete (runner.py)
     from orchestrator.runner import StudyRun, run_study
+    from orchestrator.study.products import REF
 
     study = [StudyRun(s, lbl, "" if o == args.out else o.name) for s, lbl, o in runs]
     comparison = None
@@ -255,52 +257,25 @@ def _run(args: argparse.Namespace) -> int:
         run_files=RUN_FILES,
         run_dirs=run_dirs,
         validate=False,  # the preflight has validated every FMU
+        products=REF,  # exchange.csv, Figs 4-7 and the comparison figure
     )
-
-
-#: FMU log lines printed after a run (all of them are in metadata.json)
-_MESSAGES_SHOWN = 10
 
 
 def _print_unconnected(system: object) -> None:
     """One line naming the inputs that no connection drives (held at their start values)."""
-    from orchestrator.study import unconnected_inputs
+    from orchestrator.console import MESSAGES_SHOWN
+    from orchestrator.provenance import unconnected_inputs
 
     names = [f"{inst}.{name}" for inst, held in unconnected_inputs(system).items() for name in held]
     if names:
-        listed = ", ".join(names[:_MESSAGES_SHOWN]) + (", ..." if len(names) > _MESSAGES_SHOWN else "")
+        listed = ", ".join(names[:MESSAGES_SHOWN]) + (", ..." if len(names) > MESSAGES_SHOWN else "")
         print(f"  {len(names)} input(s) not connected, held at their start values: {listed}", file=sys.stderr)
 
 
-def _print_conversions(conversions: Sequence[Mapping[str, object]]) -> None:
-    """The connections that converted units or transformed values (also in units.json)."""
-    if not conversions:
-        return
-    print(f"  {len(conversions)} connection(s) converted:", file=sys.stderr)
-    for c in conversions:
-        offset = f" {'-' if c['offset'] < 0 else '+'} {abs(c['offset']):.12g}" if c["offset"] else ""
-        print(
-            f"    {c['from']} [{c['from_unit']}] -> {c['input']} [{c['unit']}]: "
-            f"y = {c['factor']:.12g} * x{offset}",
-            file=sys.stderr,
-        )
-
-
-def _print_messages(messages: Sequence[str], out: Path) -> None:
-    """The warnings and errors the FMUs logged, so that a clipped or clamped run does not pass unseen."""
-    if not messages:
-        return
-    print(f"  the FMUs logged {len(messages)} warning(s) or error(s):", file=sys.stderr)
-    for line in messages[:_MESSAGES_SHOWN]:
-        print(f"    {line}", file=sys.stderr)
-    if len(messages) > _MESSAGES_SHOWN:
-        print(f"    ... all {len(messages)} are in {out / 'metadata.json'}", file=sys.stderr)
-
-
 def _verify(args: argparse.Namespace) -> int:
-    from orchestrator.acceptance import format_results
     from orchestrator.outdir import require_complete
-    from orchestrator.study import verify
+    from orchestrator.study.acceptance import format_results
+    from orchestrator.study.runs import verify
 
     require_complete(args.directory)
     results = verify(args.directory)
@@ -310,7 +285,7 @@ def _verify(args: argparse.Namespace) -> int:
 
 def _plot(args: argparse.Namespace) -> int:
     from orchestrator.outdir import require_complete
-    from orchestrator.study import draw_figures
+    from orchestrator.study.runs import draw_figures
 
     require_complete(args.directory)
     for path in draw_figures(args.directory):
@@ -319,7 +294,7 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from orchestrator.contract import check_fmu
+    from orchestrator.study.contract import check_fmu
 
     rename = {}
     for item in args.rename:
@@ -341,7 +316,7 @@ def _env(args: argparse.Namespace) -> int:
 
 
 def _export_ssp(args: argparse.Namespace) -> int:
-    from orchestrator.ssp import export_ssp
+    from orchestrator.study.ssp import export_ssp
 
     system, _ = _prepared_system(args.scenario, args.overrides, args=args)
     transformed: list[str] = []
@@ -362,35 +337,9 @@ def _export_ssp(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from orchestrator.sweep.cli import sweep_command
+    from orchestrator.study.sweep.cli import sweep_command
 
     return sweep_command(args)
-
-
-def _progress_bar(width: int = 30) -> Callable[[int, int, float], None]:
-    """Progress on stderr once a run has taken more than a second: a bar on a terminal, else quarters."""
-    started = time.perf_counter()
-    tty = sys.stderr.isatty()
-    shown = {"drawn": False, "quarter": 0}
-
-    def update(k: int, n: int, t: float) -> None:
-        if not shown["drawn"] and (time.perf_counter() - started < 1.0 or k >= n):
-            return  # short runs show no progress at all
-        shown["drawn"] = True
-        fraction = k / max(n, 1)
-        if tty:
-            done = int(width * fraction)
-            print(
-                f"\r  [{'#' * done}{'.' * (width - done)}] {100 * fraction:5.1f} %  t = {t:9.3f} s",
-                end="\n" if k >= n else "",
-                file=sys.stderr,
-                flush=True,
-            )
-        elif int(4 * fraction) > shown["quarter"]:
-            shown["quarter"] = int(4 * fraction)
-            print(f"  {100 * fraction:3.0f} %  t = {t:.3f} s", file=sys.stderr, flush=True)
-
-    return update
 
 
 if __name__ == "__main__":
