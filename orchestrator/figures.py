@@ -16,15 +16,36 @@ Columns = Mapping[str, np.ndarray]
 PA_PER_BAR = 1e5
 
 
+#: margins around and between the axes [inch]: room for the tick labels and the axis label on the left
+#: (tick labels of up to seven characters, e.g. "-0.0005"), the x label below, the title above
+_MARGINS = {"left": 0.95, "right": 0.15, "bottom": 0.55, "top": 0.35, "between_x": 0.95, "between_y": 0.45}
+#: PNG compression: zlib level 1 writes the same pixels as the default level 6 in a third of the time
+_PNG = {"compress_level": 1}
+
+
 def _figure(rows: int, cols: int, size: tuple[float, float]) -> tuple[Figure, np.ndarray]:
     # a bare Figure (no pyplot): no global figure registry, no display backend needed
     fig = Figure(figsize=size)
-    return fig, np.atleast_1d(fig.subplots(rows, cols, sharex=True, squeeze=False))
+    axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, squeeze=False))
+    # a fixed layout instead of tight_layout, which measures every text of the figure first (a third
+    # of the time of drawing it): the margins above fit every label these figures have
+    width, height = size
+    m = _MARGINS
+    axes_w = (width - m["left"] - m["right"] - (cols - 1) * m["between_x"]) / cols
+    axes_h = (height - m["bottom"] - m["top"] - (rows - 1) * m["between_y"]) / rows
+    fig.subplots_adjust(
+        left=m["left"] / width,
+        right=1.0 - m["right"] / width,
+        bottom=m["bottom"] / height,
+        top=1.0 - m["top"] / height,
+        wspace=m["between_x"] / axes_w,
+        hspace=m["between_y"] / axes_h,
+    )
+    return fig, axes
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, pil_kwargs=_PNG)
     return path
 
 

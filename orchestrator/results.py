@@ -12,8 +12,9 @@ Files (one run per folder)::
 
 A run that stopped early has fewer rows; writing it is the same call.
 
-The writers format whole blocks of rows in one C-level call (:func:`format_rows`) instead of one Python
-call per row or per value, and produce the same bytes as the per-row writers they replace
+The writers format blocks of rows column by column, each column in one C-level call (:func:`format_rows`),
+instead of one Python call per row or per value; a column equal to one already formatted and a constant
+column are formatted once. They produce the same bytes as the per-row writers they replace
 (``numpy.savetxt(fmt="%.17g")`` here, ``csv.writer`` of ``repr`` values for ``exchange.csv``): the tests
 compare both byte for byte. The readers parse with numpy's C parser.
 
@@ -149,18 +150,41 @@ def format_rows(data: np.ndarray, style: str, newline: str = "\n") -> Iterator[s
         raise OrchestratorError(f"unknown number format {style!r}, expected '%.17g' or 'repr'")
     if data.ndim != 2:
         raise OrchestratorError(f"a table of rows must be two-dimensional, got shape {data.shape}")
+    import numpy as np
+
     rows, cols = data.shape
-    line = ",".join(["%.17g"] * cols) + newline
     for start in range(0, rows, _BLOCK_ROWS):
         block = data[start : start + _BLOCK_ROWS]
-        if style == "%.17g":
-            # one %-format over the whole block: the same conversion as savetxt's per-row ``fmt % row``
-            yield (line * len(block)) % tuple(block.ravel().tolist())
-        else:
-            # repr of a list of lists holds repr(float) of every value, separated by ", " and "], ["
-            # (a float's repr contains neither), so two replacements make the CSV rows
-            text = repr(block.tolist())[2:-2].replace(", ", ",").replace("],[", newline)
-            yield text + newline
+        n = len(block)
+        if not cols:  # rows without values: empty lines, as a %-format of no value made them
+            yield newline * n
+            continue
+        # column by column: a column equal to one already formatted (a connected input is a copy of
+        # its source output) and a constant one are formatted once. Same bit pattern, same text.
+        bits = np.ascontiguousarray(block.T, dtype=np.float64).view(np.uint64)
+        done: dict[bytes, list[str]] = {}
+        texts: list[list[str]] = []
+        for col in bits:
+            key = col.tobytes()
+            text = done.get(key)
+            if text is None:
+                values = col.view(np.float64).tolist()
+                if (col == col[0]).all():
+                    text = [_format_one(values[0], style)] * n
+                elif style == "%.17g":
+                    # one %-format over the whole column: the conversion savetxt's ``fmt % row`` made
+                    text = ("\n".join(["%.17g"] * n) % tuple(values)).split("\n")
+                else:
+                    # repr of a list holds repr(float) of every value, separated by ", " (a float's
+                    # repr holds no comma): the conversion csv.writer of repr(value) made
+                    text = repr(values)[1:-1].split(", ")
+                done[key] = text
+            texts.append(text)
+        yield newline.join(map(",".join, zip(*texts))) + newline
+
+
+def _format_one(value: float, style: str) -> str:
+    return "%.17g" % value if style == "%.17g" else repr(value)
 
 
 def write_results(results: Results, directory: str | Path) -> Path:

@@ -67,6 +67,27 @@ class StudyRun:
 
 
 # --------------------------------------------------------------------------------- one run
+class _PhaseClock:
+    """CPU and wall time of a run's phases, for metadata.json's ``timings`` (the benchmark's breakdown).
+
+    ``phases[name] = {"cpu_s", "start", "end"}``: CPU seconds of this process in the phase, and its
+    wall-clock start and end (Unix time [s]). ``"start"`` is the process's own start (interpreter,
+    imports, reading the job; from ``spawned``, when the parent started it): its CPU is everything
+    before the clock was made.
+    """
+
+    def __init__(self, spawned: float | None = None) -> None:
+        self.phases: dict[str, dict[str, float]] = {}
+        self._cpu, self._wall = time.process_time(), time.time()
+        began = self._wall if spawned is None else spawned
+        self.phases["start"] = {"cpu_s": self._cpu, "start": began, "end": self._wall}
+
+    def mark(self, name: str) -> None:
+        cpu, wall = time.process_time(), time.time()
+        self.phases[name] = {"cpu_s": cpu - self._cpu, "start": self._wall, "end": wall}
+        self._cpu, self._wall = cpu, wall
+
+
 def _empty_results(system: System, status: str, error: SimulationError) -> Results:
     result = Results(("time",), ("s",), np.empty((0, 1)), status, error, system.experiment.start)
     error.result = result
@@ -108,6 +129,7 @@ def execute_run(
     figures: Callable[[Path, np.ndarray], list[Path]] | None = None,
     command: Sequence[str] | None = None,
     validate: bool = True,
+    spawned: float | None = None,
 ) -> tuple[Results, list[Path], dict[str, Any]]:
     """Run ``system`` and write its files into ``directory``, ``metadata.json`` first and last.
 
@@ -131,6 +153,10 @@ def execute_run(
         ``figures(directory, exchange) -> paths``; default: Figs 4-7 from ``exchange``.
     command
         The command line recorded in metadata.json (default: this process's).
+    validate
+        Validate the FMUs with fmpy while loading them (False: the caller has).
+    spawned
+        When this run's process was started (Unix time [s]), for metadata.json's ``timings``.
 
     Returns
     -------
@@ -146,11 +172,14 @@ def execute_run(
         write_json_atomic(meta_path, {"scenario": label, "status": "running", "complete": False})
 
     def stepping_progress(k: int, n: int, t: float) -> None:
+        if k == 0 and "load" not in clock.phases:  # after the FMUs were loaded and the first step
+            clock.mark("load")
         if progress is not None:
             progress(k, n, t)
         if 0 < k < n:
             pause_point(phase("step"))
 
+    clock = _PhaseClock(spawned)
     started = time.perf_counter()
     results: Results | None = None
     try:
@@ -166,6 +195,7 @@ def execute_run(
     if results.status == "interrupted":
         stop.note()
     wall = time.perf_counter() - started
+    clock.mark("step" if "load" in clock.phases else "load")
     noted = stop.count  # a stop that ended the stepping: its rows are still written; a later one skips files
 
     files: list[Path] = []
@@ -178,6 +208,8 @@ def execute_run(
 
     def step(name: str) -> bool:
         nonlocal current
+        if current:
+            clock.mark(current)
         current = name
         if stop.count > noted or write_error is not None:
             skipped.append(name)
@@ -219,6 +251,8 @@ def execute_run(
                 files.extend(drawn)
             except OSError as exc:
                 write_error = _write_failure(exc, Path(getattr(exc, "filename", None) or directory))
+        if current:
+            clock.mark(current)
         current = METADATA_NAME
         pause_point(phase(f"write:{METADATA_NAME}"))
         stop.disarm()  # metadata.json and the report are written whatever comes now
@@ -249,6 +283,7 @@ def execute_run(
     meta["pid"] = os.getpid()
     if command is not None:
         meta["command"] = list(command)
+    meta["timings"] = clock.phases
     try:
         write_json_atomic(meta_path, meta)
         files.append(meta_path)
@@ -314,6 +349,7 @@ def child_main() -> int:
             complete=False,
             command=job.get("command"),
             validate=bool(job.get("validate", True)),
+            spawned=job.get("spawned"),
         )
         error = results.error
         report = {
@@ -359,6 +395,7 @@ class _Child:
 
         self.run = run
         read_fd, write_fd = os.pipe()
+        spawned = time.time()
         # the child starts with the stop signals blocked (the caller blocks them; the mask survives
         # exec): one that arrives while Python starts waits until the child's handlers are in place
         try:
@@ -380,6 +417,7 @@ class _Child:
             "progress": progress,
             "command": sys.argv,
             "validate": validate,
+            "spawned": spawned,
             "report_fd": write_fd,
         }
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it

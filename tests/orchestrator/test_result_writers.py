@@ -109,6 +109,48 @@ def test_exchange_csv_equals_csv_writer_bytes(tmp_path: Path, rows: int) -> None
     assert np.array_equal(_bits(load_exchange_csv(tmp_path / "new.csv")), _bits(data))
 
 
+def _repeating_table(rows: int, seed: int) -> np.ndarray:
+    """Columns the writers format once: copies of another column, constant ones (0.0, -0.0, NaN, inf),
+    one constant in its first block only, and one that differs from another by the sign of its zeros."""
+    data = _table(rows, 12, seed)
+    data[:, 2] = data[:, 1]  # a connected input: the same values as its source
+    data[:, 3] = 0.0
+    data[:, 4] = -0.0  # the same value as column 3, not the same bits: written "-0" / "-0.0"
+    data[:, 5] = np.nan
+    data[:, 6] = -np.inf
+    data[:, 7] = 0.1
+    data[:, 8] = 0.1
+    data[4096:, 8] = 0.2  # constant in the first block of rows, not in the second
+    data[:, 9] = np.where(np.arange(rows) % 2, 0.0, 1.5)  # few distinct values
+    data[:, 10] = np.where(np.arange(rows) % 2, -0.0, 1.5)  # column 9 with -0.0 for 0.0
+    data[:, 11] = data[:, 0]
+    return data
+
+
+@pytest.mark.parametrize("rows", [1, 2, 4096, 4097, 9000])
+def test_repeated_and_constant_columns_are_written_like_before(tmp_path: Path, rows: int) -> None:
+    data = _repeating_table(rows, seed=200 + rows)
+    columns = ("time", *(f"x.c{j}" for j in range(1, data.shape[1])))
+    csv_path = write_results(Results(columns, (None,) * len(columns), data), tmp_path / "new")
+    _savetxt_results(data, columns, tmp_path / "old.csv")
+    assert csv_path.read_bytes() == (tmp_path / "old.csv").read_bytes()
+    exchange = np.tile(data, 2)[:, : len(EXCHANGE_COLUMNS)]
+    write_exchange_csv(tmp_path / "new_exchange.csv", exchange)
+    _csv_writer_exchange(exchange, tmp_path / "old_exchange.csv")
+    assert (tmp_path / "new_exchange.csv").read_bytes() == (tmp_path / "old_exchange.csv").read_bytes()
+
+
+def test_many_random_values_are_formatted_like_repr_and_savetxt() -> None:
+    """Random bit patterns (every exponent, subnormals, NaN payloads), against the per-value reference."""
+    rng = np.random.default_rng(2026)
+    data = rng.integers(0, 2**64, size=(5000, 40), dtype=np.uint64).view(np.float64)
+    data[::3, 1::2] = rng.standard_normal((len(data[::3]), 20))  # ordinary magnitudes too
+    text = "".join(format_rows(data, "%.17g"))
+    assert text == "".join(",".join("%.17g" % v for v in row) + "\n" for row in data.tolist())
+    text = "".join(format_rows(data, "repr", "\r\n"))
+    assert text == "".join(",".join(repr(v) for v in row) + "\r\n" for row in data.tolist())
+
+
 def test_exchange_csv_of_no_rows_is_the_header_alone(tmp_path: Path) -> None:
     empty = np.empty((0, len(EXCHANGE_COLUMNS)))
     write_exchange_csv(tmp_path / "new.csv", empty)
