@@ -180,11 +180,11 @@ def format_rows(data: np.ndarray, style: str, newline: str = "\n") -> Iterator[s
                     text = repr(values)[1:-1].split(", ")
                 done[key] = text
             texts.append(text)
-        yield newline.join(map(",".join, zip(*texts))) + newline
+        yield newline.join(map(",".join, zip(*texts, strict=True))) + newline
 
 
 def _format_one(value: float, style: str) -> str:
-    return "%.17g" % value if style == "%.17g" else repr(value)
+    return style % value if style == "%.17g" else repr(value)
 
 
 def write_results(results: Results, directory: str | Path) -> Path:

@@ -146,7 +146,8 @@ def test_many_random_values_are_formatted_like_repr_and_savetxt() -> None:
     data = rng.integers(0, 2**64, size=(5000, 40), dtype=np.uint64).view(np.float64)
     data[::3, 1::2] = rng.standard_normal((len(data[::3]), 20))  # ordinary magnitudes too
     text = "".join(format_rows(data, "%.17g"))
-    assert text == "".join(",".join("%.17g" % v for v in row) + "\n" for row in data.tolist())
+    g17 = "%.17g"  # savetxt's per-value conversion
+    assert text == "".join(",".join(g17 % v for v in row) + "\n" for row in data.tolist())
     text = "".join(format_rows(data, "repr", "\r\n"))
     assert text == "".join(",".join(repr(v) for v in row) + "\r\n" for row in data.tolist())
 
