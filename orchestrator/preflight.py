@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import shutil
 import signal
 import stat
@@ -44,7 +45,14 @@ from typing import Any
 from orchestrator.errors import OrchestratorError, WiringError
 from orchestrator.system import System
 
-__all__ = ["LOAD_TIMEOUT", "MAX_TOML_BYTES", "PreflightError", "check_fmu_file", "prepare_system"]
+__all__ = [
+    "LOAD_TIMEOUT",
+    "MAX_TOML_BYTES",
+    "PreflightError",
+    "check_fmu_file",
+    "prepare_system",
+    "validate_fmu",
+]
 
 #: seconds a child process may take to load one FMU binary
 LOAD_TIMEOUT = 120.0
@@ -62,13 +70,13 @@ _FMI2_CS_FUNCTIONS = (
     "fmi2SetReal",
     "fmi2DoStep",
 )
-# run in a child: unpack the FMU into a folder the parent made (and removes, even if the child dies),
+# run in a child: unpack the FMU's binaries into a folder the parent made (and removes, even if the child dies),
 # dlopen its binary, look up the functions (argv: folder, fmu, member, names...)
 _LOAD_SCRIPT = """
 import ctypes, os, sys, zipfile
 tmp, fmu, member, names = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
-with zipfile.ZipFile(fmu) as zf:
-    zf.extractall(tmp)
+with zipfile.ZipFile(fmu) as zf:  # the binaries only: loading one reads nothing else
+    zf.extractall(tmp, [n for n in zf.namelist() if n.startswith("binaries/")])
 try:
     lib = ctypes.CDLL(os.path.join(tmp, member))
 except OSError as exc:
@@ -432,9 +440,7 @@ def check_fmu_file(path: Path, validation: list[str] | None = None) -> tuple[lis
         ], None
     problems: list[str] = []
     try:
-        from fmpy.validation import validate_fmu
-
-        found = [_one_line(str(p)) for p in validate_fmu(str(path))]
+        found = [_one_line(str(p)) for p in validate_fmu(path, md)]
     except Exception as exc:  # fmpy's validation of a malformed description
         found = [f"cannot be validated: {_one_line(str(exc))}"]
     problems += [f"fmpy validation: {p}" for p in found]
@@ -447,6 +453,51 @@ def check_fmu_file(path: Path, validation: list[str] | None = None) -> tuple[lis
         problems.append(f"has no binary for this platform ({binary}); {has}")
         return problems, None
     return problems, None if problems else binary
+
+
+#: a variable name that the FMI 2.0 "structured" naming grammar accepts (a subset of it: dotted
+#: identifiers of ASCII letters, digits and "_", no array indices, no quoted names, no der(...))
+_PLAIN_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def validate_fmu(path: Path, md: Any) -> list[str]:
+    """What ``fmpy.validation.validate_fmu(path)`` reports, the same list, in less time.
+
+    fmpy checks every variable name of a "structured" FMU with an Earley parser (lark), most of the
+    time of its validation. A name of the form :data:`_PLAIN_NAME` is accepted by that grammar, so
+    when every name has this form, the names' check is left out and everything else is validated as
+    fmpy does; otherwise fmpy's own ``validate_fmu`` runs.
+
+    Parameters
+    ----------
+    path
+        The FMU file.
+    md
+        Its model description, as ``fmpy.read_model_description(path, validate=False)`` read it.
+    """
+    from fmpy.model_description import ValidationError
+    from fmpy.validation import validate_fmu as fmpy_validate_fmu
+
+    if not all(_PLAIN_NAME.fullmatch(v.name) for v in md.modelVariables):
+        return list(fmpy_validate_fmu(str(path)))
+    import fmpy
+
+    problems: list[str] = []
+    with zipfile.ZipFile(path) as zf:  # fmpy's check of the archive's file paths
+        problems += [
+            f'The file path "{f.orig_filename}" contains a backslash.'
+            for f in zf.filelist
+            if "\\" in f.orig_filename
+        ]
+    try:  # fmpy's validate_fmu, without the variable names' check (validate_variable_names=False)
+        fmpy.read_model_description(
+            str(path), validate=True, validate_variable_names=False, validate_model_structure=True
+        )
+    except ValidationError as exc:
+        problems = exc.problems
+    except Exception as exc:  # as fmpy's validate_fmu: the error is the problem
+        problems = [str(exc)]
+    return problems
 
 
 def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, Any]) -> list[str]:

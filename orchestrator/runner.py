@@ -524,6 +524,8 @@ def run_study(
         with StopSignals(forward) as stop:
             staging = create_staging(out, {r.rel: {"scenario": r.label} for r in runs})
             reports: dict[str, dict[str, Any]] = {}
+            # matplotlib imported while the runs step, not after them (the comparison figure's)
+            preimport: threading.Thread | None = None
             pending = list(reversed(runs))  # the reference run first, as before
             while pending and not stop.requested:
                 batch, pending = pending[:jobs], pending[jobs:]
@@ -536,6 +538,11 @@ def run_study(
                     # between the two, and those that came before are passed on now
                     mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
                     try:
+                        if preimport is None and draw and comparison is not None:
+                            # started with the stop signals blocked, which it keeps: they reach the
+                            # main thread, which passes them on to the children at once
+                            preimport = threading.Thread(target=_import_figures, daemon=True)
+                            preimport.start()
                         live.append(_Child(run, staging, draw, shown, validate))
                         for _ in range(min(stop.count, 2)):
                             live[-1].stop(stop.first or signal.SIGINT)
@@ -554,6 +561,8 @@ def run_study(
                 return 130
             extra: list[str] = []
             all_ok = len(reports) == len(runs) and all(r["status"] == "ok" for r in reports.values())
+            if preimport is not None:
+                preimport.join()
             if all_ok and draw and comparison is not None and not stop.requested:
                 extra = _draw_comparison(staging, comparison)
             commits = all_ok and not stop.requested
@@ -583,6 +592,16 @@ def _study_cause(runs: Sequence[StudyRun], reports: dict[str, dict[str, Any]], s
         return f"stopped by {stop.describe()}"
     missing = [r.label for r in runs if r.rel not in reports]
     return f"not run: {', '.join(missing)}"
+
+
+def _import_figures() -> None:
+    """Import what drawing a figure needs (in a thread of the parent while the runs step)."""
+    try:
+        import matplotlib.backends.backend_agg  # noqa: F401  (savefig's canvas)
+
+        import orchestrator.figures  # noqa: F401
+    except Exception:  # imported again where drawn, which reports the error
+        pass
 
 
 def _draw_comparison(staging: Path, comparison: tuple[str, str, str]) -> list[str]:
