@@ -70,8 +70,8 @@ _FMI2_CS_FUNCTIONS = (
     "fmi2SetReal",
     "fmi2DoStep",
 )
-# run in a child: unpack the FMU's binaries into a folder the parent made (and removes, even if the child dies),
-# dlopen its binary, look up the functions (argv: folder, fmu, member, names...)
+# run in a child: unpack the FMU's binaries into a folder the parent made (and removes, even if the child
+# dies), dlopen its binary, look up the functions (argv: folder, fmu, member, names...)
 _LOAD_SCRIPT = """
 import ctypes, os, sys, zipfile
 tmp, fmu, member, names = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
