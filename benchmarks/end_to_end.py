@@ -157,16 +157,54 @@ def timed(command: list[str], cwd: Path) -> tuple[float, subprocess.CompletedPro
     return time.perf_counter() - started, proc
 
 
-def end_to_end(out: Path, stop: float) -> tuple[float, float]:
-    """``softarm run default`` into ``out`` (A, B, figures): wall clock and CPU of all its processes [s]."""
+#: the runs of ``softarm run default``: label, folder below the output folder
+RUNS = (("run A", ""), ("run B", "constant-stiffness"))
+
+
+def end_to_end(out: Path, stop: float) -> tuple[float, float, dict[str, object]]:
+    """``softarm run default`` into ``out`` (A, B, figures): wall clock and CPU of all its processes [s],
+    and where they went (:func:`breakdown`)."""
     shutil.rmtree(out, ignore_errors=True)
     command = [*softarm_command(), "run", "default", "--set", f"experiment.stop={stop}", "--out", str(out)]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    began = time.time()
     wall, proc = timed(command, REPO)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)  # every finished child process of this one
     if proc.returncode != 0:
         raise RuntimeError(f"softarm run default failed (exit {proc.returncode}): {proc.stderr[-500:]}")
-    return wall, (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    return wall, cpu, breakdown(out, began, cpu)
+
+
+def breakdown(out: Path, began: float, cpu: float) -> dict[str, object]:
+    """Per run, the CPU [s] and the wall-clock span [s from ``began``] of each phase, as the run recorded
+    them in its ``metadata.json`` (``timings``); ``rest``: the CPU of everything else (``softarm run``
+    itself: start, checks, the preflight's loader processes, the comparison figure, the commit)."""
+    runs: dict[str, dict[str, tuple[float, float, float]]] = {}
+    for label, rel in RUNS:
+        meta = json.loads((out / rel / "metadata.json").read_text(encoding="utf-8"))
+        runs[label] = {
+            phase: (t["cpu_s"], t["start"] - began, t["end"] - began)
+            for phase, t in (meta.get("timings") or {}).items()
+        }
+    in_runs = sum(c for phases in runs.values() for c, _, _ in phases.values())
+    return {"runs": runs, "rest": cpu - in_runs}
+
+
+def breakdown_lines(parts: dict[str, object], wall: float) -> list[str]:
+    """The breakdown of one ``softarm run default`` as printed lines."""
+    lines = ["  where its CPU goes [s] (each run's phases as it recorded them; wall span from the start):"]
+    for label, phases in parts["runs"].items():
+        cells = ", ".join(f"{name} {c:.2f}" for name, (c, _, _) in phases.items())
+        total = sum(c for c, _, _ in phases.values())
+        lines.append(f"    {label}: {cells}; total {total:.2f}")
+        spans = ", ".join(f"{name} {a:.2f}-{b:.2f}" for name, (_, a, b) in phases.items())
+        lines.append(f"      wall: {spans} s")
+    lines.append(
+        f"    softarm run itself (start, checks, preflight loaders, comparison figure, commit): "
+        f"{parts['rest']:.2f}; the command ended at {wall:.2f} s"
+    )
+    return lines
 
 
 def startup(result_dir: Path) -> dict[str, float]:
@@ -198,8 +236,11 @@ def export_default_ssp(folder: Path) -> Path:
 
 
 # --------------------------------------------------------------------------------- the whole measurement
-def measure(repeat: int, stop: float, between: Callable[[], None] | None = None) -> dict[str, object]:
-    """Every part of this file, interleaved over ``repeat`` rounds; ``between`` runs once per round.
+def measure(
+    repeat: int, stop: float, between: Callable[[], None] | None = None, peers: bool = True
+) -> dict[str, object]:
+    """Every part of this file, interleaved over ``repeat`` rounds; ``between`` runs once per round;
+    ``peers=False`` leaves the peers out.
 
     Returns
     -------
@@ -211,16 +252,18 @@ def measure(repeat: int, stop: float, between: Callable[[], None] | None = None)
     try:
         ssp = export_default_ssp(work)
         out: dict[str, object] = {"e2e": [], "e2e_cpu": [], "help": [], "verify": [], "help_cpu": []}
+        out["e2e_parts"] = []
         out["verify_cpu"] = []
         out["peers"] = {p: [] for p, _ in PEERS}
         for _ in range(repeat):  # interleaved, so that a slow spell of the machine hits every part
             if between is not None:
                 between()
-            for part, _ in PEERS:
+            for part, _ in PEERS if peers else ():
                 out["peers"][part].append(run_child(part, ssp, stop))
-            wall, cpu = end_to_end(work / "run", stop)
+            wall, cpu, parts = end_to_end(work / "run", stop)
             out["e2e"].append(wall)
             out["e2e_cpu"].append(cpu)
+            out["e2e_parts"].append(parts)
             for name, value in startup(work / "run").items():
                 out[name].append(value)
         return out
@@ -246,6 +289,9 @@ def report(
     listing = ", ".join(f"{w:.2f}" for w in measured["e2e"])
     cpu = min(measured["e2e_cpu"])
     lines.append(f"  softarm run default (A, B, figures)  wall {e2e:6.2f} s  ({listing}), CPU {cpu:.2f} s")
+    best = measured["e2e"].index(e2e)
+    if measured.get("e2e_parts"):
+        lines += breakdown_lines(measured["e2e_parts"][best], e2e)
     if stepping_a is not None:
         ratio = e2e / stepping_a
         lines.append(
@@ -259,6 +305,8 @@ def report(
             f"{cpu / stepping_a_cpu:.2f}; by CPU, on {cores} cores the ratio above cannot go below "
             f"{cpu / cores / stepping_a_cpu:.2f}"
         )
+    if not any(measured["peers"].values()):
+        return lines + _startup_lines(measured)
     lines.append("stepping only, exported SSP of the default scenario, each in its own process:")
     ours, ours_error = _walls(measured["peers"]["ours_ssp"])
     bare, _ = _walls(measured["peers"]["ours_ssp_bare"])
@@ -282,7 +330,11 @@ def report(
         lines.append(text)
     if ours_error:
         lines.append(f"  (softarm master on the SSP failed once: {ours_error})")
-    lines.append("start-up, wall clock of the command:")
+    return lines + _startup_lines(measured)
+
+
+def _startup_lines(measured: dict[str, object]) -> list[str]:
+    lines = ["start-up, wall clock of the command:"]
     for name, label in (("help", "softarm --help"), ("verify", "softarm verify DIR")):
         best = min(measured[name])
         listing = ", ".join(f"{w:.2f}" for w in measured[name])
@@ -299,6 +351,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3, help="runs per part (best wall time counts)")
     parser.add_argument("--stop", type=float, default=40.0, help="simulated time [s]")
+    parser.add_argument(
+        "--no-peers", action="store_true", help="end to end and start-up only (no Ecos, no libcosim)"
+    )
     parser.add_argument("--child", choices=tuple(CHILDREN), help=argparse.SUPPRESS)
     parser.add_argument("--ssp", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -306,8 +361,20 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(CHILDREN[args.child](args.ssp, args.stop)))
         return 0
     print(f"machine: {os.cpu_count()} cores; best of {args.repeat}; {args.stop:g} s simulated")
-    measured = measure(args.repeat, args.stop)
-    print("\n".join(report(measured, stepping_a=None)))
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from cosim import _run_part
+
+    alone: list[dict[str, float]] = []  # run A's stepping alone, in its own process, once per round
+    measured = measure(
+        args.repeat,
+        args.stop,
+        between=lambda: alone.append(_run_part("cosim", args.stop)),
+        peers=not args.no_peers,
+    )
+    walls = ", ".join(f"{r['wall']:.2f}" for r in alone)
+    print(f"  stepping of run A alone: wall {walls} s")
+    best_wall, best_cpu = min(r["wall"] for r in alone), min(r["cpu"] for r in alone)
+    print("\n".join(report(measured, stepping_a=best_wall, stepping_a_cpu=best_cpu)))
     return 0
 
 
