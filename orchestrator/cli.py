@@ -224,6 +224,21 @@ def _run(args: argparse.Namespace) -> int:
 
     run_dirs = tuple(c.directory for c in COMPANIONS.values())
     check_output(args.out, args.jobs, RUN_FILES, run_dirs)  # before the preflight builds or loads anything
+    from orchestrator.runner import start_processes, usable_cores
+
+    # the runs' processes start now, so that their start-up overlaps the checks below (runner.py)
+    expected = 2 if (args.scenario or "default") in COMPANIONS and not args.no_companion else 1
+    processes = start_processes(min(expected, args.jobs or usable_cores()))
+    try:
+        return _run_checked(args, run_dirs, processes)
+    finally:
+        for process in processes:
+            process.close()
+
+
+def _run_checked(args: argparse.Namespace, run_dirs: tuple[str, ...], processes: list) -> int:
+    from orchestrator.study import COMPANIONS, RUN_FILES
+
     memo: dict = {}  # each FMU file checked once for the run and its companion
     system, label = _prepared_system(args.scenario, args.overrides, args.plant, args.controller, args, memo)
     runs = [(system, label, args.out)]
@@ -255,6 +270,7 @@ def _run(args: argparse.Namespace) -> int:
         run_files=RUN_FILES,
         run_dirs=run_dirs,
         validate=False,  # the preflight has validated every FMU
+        processes=processes,
     )
 
 

@@ -51,7 +51,7 @@ from orchestrator.outdir import (
 from orchestrator.results import BINARY_SUFFIX, CSV_NAME, UNITS_NAME, Results
 from orchestrator.system import System
 
-__all__ = ["StudyRun", "execute_run", "run_study"]
+__all__ = ["RunProcess", "StudyRun", "execute_run", "run_study", "start_processes"]
 
 EXCHANGE_NAME = "exchange.csv"
 _FIGURES_PHASE = "figures"
@@ -317,22 +317,31 @@ def _watch_parent() -> None:
     os.kill(os.getpid(), signal.SIGINT)
 
 
-def _read_job() -> dict[str, Any]:
+def _read_job() -> dict[str, Any] | None:
+    """The job (one JSON line on stdin); None when stdin closes before any byte of it."""
     line = b""
     while not line.endswith(b"\n"):
         chunk = os.read(0, 1)
         if not chunk:
-            raise OrchestratorError("the run's job did not arrive on stdin")
+            if not line:
+                return None
+            raise OrchestratorError("the run's job did not arrive complete on stdin")
         line += chunk
     return json.loads(line)
 
 
 def child_main() -> int:
     """``python -m orchestrator.runner``: one run, job on stdin (one JSON line), report on ``report_fd``."""
+    # what every run needs, imported while the parent still checks the scenario (started ahead)
+    import orchestrator.direct
+    import orchestrator.master
+    import orchestrator.study  # noqa: F401
     from orchestrator.cli import _progress_bar
     from orchestrator.system import system_from_dict
 
     job = _read_job()
+    if job is None:  # started ahead, then not needed (a failed check, a stop before the run)
+        return 0
     report_fd = int(job["report_fd"])
     with StopSignals(raise_on_second=True) as stop:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # blocked by the parent until now
@@ -385,19 +394,20 @@ def usable_cores() -> int:
         return os.cpu_count() or 1
 
 
-class _Child:
-    """A started child run: its process and the read end of its report pipe."""
+class RunProcess:
+    """A started ``python -m orchestrator.runner`` that waits for its run's job on stdin.
 
-    def __init__(
-        self, run: StudyRun, staging: Path, draw: bool, progress: bool, validate: bool = True
-    ) -> None:
-        from orchestrator.system import system_to_dict
+    Started before its run is known (``softarm run`` starts them before its checks, which then overlap
+    the children's interpreter start and imports), or when its run starts. It starts with the stop
+    signals blocked (the mask survives exec) and keeps them blocked until its job arrives: one that
+    arrives meanwhile waits until the child's handlers are in place. A process never given a job ends
+    quietly when its stdin closes (:meth:`close`, or the parent's end).
+    """
 
-        self.run = run
+    def __init__(self) -> None:
         read_fd, write_fd = os.pipe()
-        spawned = time.time()
-        # the child starts with the stop signals blocked (the caller blocks them; the mask survives
-        # exec): one that arrives while Python starts waits until the child's handlers are in place
+        self.spawned = time.time()
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         try:
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "orchestrator.runner"],
@@ -405,9 +415,56 @@ class _Child:
                 pass_fds=(write_fd,),
                 start_new_session=True,  # a terminal's Ctrl-C reaches the parent only, which passes it on
             )
+        except BaseException:
+            os.close(read_fd)
+            raise
         finally:
             os.close(write_fd)
-        self.read_fd = read_fd
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        self.read_fd, self.report_fd = read_fd, write_fd
+
+    def close(self) -> None:
+        """End a process that was given no job (idempotent)."""
+        if self.read_fd < 0:
+            return
+        if self.proc.stdin is not None:
+            self.proc.stdin.close()
+        os.close(self.read_fd)
+        self.read_fd = -1
+        self.proc.wait()
+
+
+def start_processes(count: int) -> list[RunProcess]:
+    """``count`` run processes started ahead of their runs (see :class:`RunProcess`)."""
+    started: list[RunProcess] = []
+    try:
+        for _ in range(count):
+            started.append(RunProcess())
+    except BaseException:
+        for process in started:
+            process.close()
+        raise
+    return started
+
+
+class _Child:
+    """A started child run: its process and the read end of its report pipe."""
+
+    def __init__(
+        self,
+        run: StudyRun,
+        staging: Path,
+        draw: bool,
+        progress: bool,
+        validate: bool = True,
+        process: RunProcess | None = None,
+    ) -> None:
+        from orchestrator.system import system_to_dict
+
+        self.run = run
+        process = process if process is not None else RunProcess()
+        self.proc, self.read_fd = process.proc, process.read_fd
+        process.read_fd = -1  # the process is this run's now
         job = {
             "system": system_to_dict(run.system),
             "label": run.label,
@@ -417,8 +474,8 @@ class _Child:
             "progress": progress,
             "command": sys.argv,
             "validate": validate,
-            "spawned": spawned,
-            "report_fd": write_fd,
+            "spawned": process.spawned,
+            "report_fd": process.report_fd,
         }
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
             raise OrchestratorError("the run's process has no stdin")
@@ -482,6 +539,7 @@ def run_study(
     run_dirs: tuple[str, ...] = (),
     echo: Callable[[str], None] | None = None,
     validate: bool = True,
+    processes: list[RunProcess] | None = None,
 ) -> int:
     """Run a study's runs in child processes into a staging folder; commit it in place of ``out``.
 
@@ -503,12 +561,49 @@ def run_study(
         The file names and sub-folders a softarm run writes (what may be replaced in ``out``).
     echo
         Where progress lines go (default: stderr).
+    validate
+        Validate the FMUs with fmpy in the runs (False: the caller has).
+    processes
+        Run processes started ahead (:func:`start_processes`), used first; the runs take them from the
+        list, and the ones left are ended when the study ends.
 
     Returns
     -------
     int
         0, 1 (a run failed) or 130 (stopped by a signal).
     """
+    try:
+        return _run_study(
+            runs,
+            out,
+            jobs,
+            draw,
+            discard_previous,
+            comparison,
+            run_files,
+            run_dirs,
+            echo,
+            validate,
+            processes,
+        )
+    finally:
+        for process in processes or ():
+            process.close()
+
+
+def _run_study(
+    runs: Sequence[StudyRun],
+    out: Path,
+    jobs: int | None,
+    draw: bool,
+    discard_previous: bool,
+    comparison: tuple[str, str, str] | None,
+    run_files: tuple[str, ...],
+    run_dirs: tuple[str, ...],
+    echo: Callable[[str], None] | None,
+    validate: bool,
+    processes: list[RunProcess] | None,
+) -> int:
     say = echo or (lambda line: print(line, file=sys.stderr, flush=True))
     out = check_output(out, jobs, run_files, run_dirs)  # again, under the lock below
     jobs = min(len(runs), jobs or usable_cores())
@@ -543,7 +638,8 @@ def run_study(
                             # main thread, which passes them on to the children at once
                             preimport = threading.Thread(target=_import_figures, daemon=True)
                             preimport.start()
-                        live.append(_Child(run, staging, draw, shown, validate))
+                        ahead = processes.pop(0) if processes else None
+                        live.append(_Child(run, staging, draw, shown, validate, ahead))
                         for _ in range(min(stop.count, 2)):
                             live[-1].stop(stop.first or signal.SIGINT)
                     finally:
