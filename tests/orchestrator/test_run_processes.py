@@ -1,0 +1,56 @@
+"""Run processes started ahead of their runs (``orchestrator.runner.RunProcess``).
+
+``softarm run`` starts the runs' processes before its checks; a process that is then given no job
+(a failed check, a stop before the run) must end by itself, quietly, and never outlive the command.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from orchestrator.runner import start_processes
+
+TIMEOUT = 180.0  # s: generous, for a loaded 2-core machine
+
+
+def test_a_process_given_no_job_ends_quietly_when_its_stdin_closes() -> None:
+    processes = start_processes(2)
+    for process in processes:
+        process.close()
+        assert process.proc.returncode == 0  # a traceback would be exit status 1
+        process.close()  # a second close is a no-op
+    with os.fdopen(os.pipe()[0]) as _:  # the report pipes were closed: no descriptor leaks into a new one
+        pass
+
+
+def test_a_failed_check_leaves_no_run_process_and_no_traceback(
+    tmp_path: Path, plant_fmu: Path, controller_fmu: Path
+) -> None:
+    """The command's stderr pipe closes only when every process holding it has ended: its children too."""
+    out = tmp_path / "results"
+    command = [
+        sys.executable, "-m", "orchestrator.cli", "run", "--out", str(out), "--set", "plant.nosuch=1",
+        "--plant", str(plant_fmu), "--controller", str(controller_fmu),
+    ]  # fmt: skip
+    proc = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT, check=False)
+    assert proc.returncode == 1, proc.stderr
+    assert "instance 'plant' has no variable 'nosuch'" in proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert not out.exists()
+
+
+def test_a_job_cut_short_is_an_error_not_a_hang() -> None:
+    """Half a job line and then the end of stdin: the child reports it (exit 1), it does not wait."""
+    child = subprocess.run(
+        [sys.executable, "-m", "orchestrator.runner"],
+        input=json.dumps({"label": "x"}).encode()[:5],
+        capture_output=True,
+        timeout=TIMEOUT,
+        check=False,
+    )
+    assert child.returncode == 1
+    assert b"did not arrive complete" in child.stderr
