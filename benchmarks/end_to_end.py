@@ -201,8 +201,8 @@ def breakdown_lines(parts: dict[str, object], wall: float) -> list[str]:
         spans = ", ".join(f"{name} {a:.2f}-{b:.2f}" for name, (_, a, b) in phases.items())
         lines.append(f"      wall: {spans} s")
     lines.append(
-        f"    softarm run itself (start, checks, preflight loaders, comparison figure, commit): "
-        f"{parts['rest']:.2f}; the command ended at {wall:.2f} s"
+        "    softarm run itself (start, checks, preflight loaders, comparison figure, commit, the runs' "
+        f"exits): {parts['rest']:.2f}; the command ended at {wall:.2f} s"
     )
     return lines
 

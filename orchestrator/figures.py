@@ -18,7 +18,7 @@ PA_PER_BAR = 1e5
 
 #: margins around and between the axes [inch]: room for the tick labels and the axis label on the left
 #: (tick labels of up to seven characters, e.g. "-0.0005"), the x label below, the title above
-_MARGINS = {"left": 0.95, "right": 0.15, "bottom": 0.55, "top": 0.35, "between_x": 0.95, "between_y": 0.45}
+_MARGINS = {"left": 1.05, "right": 0.15, "bottom": 0.55, "top": 0.35, "between_x": 1.05, "between_y": 0.45}
 #: PNG compression: zlib level 1 writes the same pixels as the default level 6 in a third of the time
 _PNG = {"compress_level": 1}
 
