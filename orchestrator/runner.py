@@ -2,10 +2,13 @@
 
 ``softarm run`` (the parent) checks everything, takes the output folder's lock and creates the staging
 folder (:mod:`orchestrator.outdir`); then every run of the study (run A, and its companion run B) is one
-child process, ``python -m orchestrator.runner``, all at once where there are cores (``--jobs``). A child
+child process, ``python -m orchestrator.runner``, all at once where there are cores (``--jobs``). The
+processes are started before the checks (:func:`start_processes`): they start Python and import what a
+run needs while the parent checks, then wait for their job; one that gets none ends quietly. A child
 loads its FMUs, steps, and writes its files in its staging sub-folder: ``results.csv`` + ``units.json``,
-``exchange.csv``, its figures, and ``metadata.json`` last. Once every child succeeded, the parent draws
-the comparison figure (q^A - q^B) and commits the staging folder in place of the target.
+``exchange.csv``, its figures, and ``metadata.json`` last (with the CPU and wall time of each phase,
+``timings``). Meanwhile the parent imports matplotlib; once every child succeeded, it draws the
+comparison figure (q^A - q^B) and commits the staging folder in place of the target.
 
 Signals: the children run in their own sessions, so a terminal's Ctrl-C reaches only the parent, which
 passes every SIGINT, SIGTERM and SIGHUP on to each child. In a child, a first one (all three alike) stops
