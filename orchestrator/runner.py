@@ -749,4 +749,10 @@ def _print_reports(
 
 
 if __name__ == "__main__":
-    raise SystemExit(child_main())
+    status = child_main()
+    # the run's files are written, made durable and reported (the FMUs freed, their unpacked copies
+    # removed): the interpreter's teardown (every module freed, matplotlib's and numpy's among them)
+    # would only delay the parent, which waits for this process to end
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
