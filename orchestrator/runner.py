@@ -2,10 +2,13 @@
 
 ``softarm run`` (the parent) checks everything, takes the output folder's lock and creates the staging
 folder (:mod:`orchestrator.outdir`); then every run of the study (a main run and its companions) is one
-child process, ``python -m orchestrator.runner``, all at once where there are cores (``--jobs``). A child
+child process, ``python -m orchestrator.runner``, all at once where there are cores (``--jobs``). The
+processes are started before the checks (:func:`start_processes`): they start Python and import what a
+run needs while the parent checks, then wait for their job; one that gets none ends quietly. A child
 loads its FMUs, steps, and writes its files in its staging sub-folder: ``results.csv`` + ``units.json``,
 the table and figures its study derives from them (:class:`RunProducts`, none by default), and
-``metadata.json`` last. Once every child succeeded, the parent draws the study's comparison figure of
+``metadata.json`` last (with the CPU and wall time of each phase, ``timings``). Meanwhile the parent
+imports what the study's comparison figure needs; once every child succeeded, it draws that figure of
 the main run against a companion and commits the staging folder in place of the target.
 
 The runner knows no study: a study names its :class:`RunProducts` by reference (``"module:attribute"``),
@@ -56,7 +59,16 @@ from orchestrator.outdir import (
 from orchestrator.results import BINARY_SUFFIX, CSV_NAME, UNITS_NAME, Results
 from orchestrator.system import System
 
-__all__ = ["ProductError", "RunProducts", "StudyRun", "execute_run", "load_products", "run_study"]
+__all__ = [
+    "ProductError",
+    "RunProcess",
+    "RunProducts",
+    "StudyRun",
+    "execute_run",
+    "load_products",
+    "run_study",
+    "start_processes",
+]
 
 _FIGURES_PHASE = "figures"
 
@@ -85,6 +97,10 @@ class RunProducts:
         ``figures(directory, table) -> paths``: the run's figures.
     compare
         ``compare(run_dir, companion_dir, path, title) -> path``: the main run against a companion.
+    warm_run, warm_compare
+        Import ahead what deriving and drawing a run's products, and drawing the comparison, need (in a
+        run's process before its job arrives, and in a thread of the parent while the runs step), or
+        None.
     """
 
     table: str
@@ -93,6 +109,8 @@ class RunProducts:
     applies: Callable[[System], str | None]
     figures: Callable[[Path, np.ndarray], list[Path]]
     compare: Callable[[Path, Path, Path, str], Path]
+    warm_run: Callable[[], None] | None = None
+    warm_compare: Callable[[], None] | None = None
 
 
 def load_products(ref: str | None) -> RunProducts | None:
@@ -116,6 +134,27 @@ class StudyRun:
 
 
 # --------------------------------------------------------------------------------- one run
+class _PhaseClock:
+    """CPU and wall time of a run's phases, for metadata.json's ``timings`` (the benchmark's breakdown).
+
+    ``phases[name] = {"cpu_s", "start", "end"}``: CPU seconds of this process in the phase, and its
+    wall-clock start and end (Unix time [s]). ``"start"`` is the process's own start (interpreter,
+    imports, reading the job; from ``spawned``, when the parent started it): its CPU is everything
+    before the clock was made.
+    """
+
+    def __init__(self, spawned: float | None = None) -> None:
+        self.phases: dict[str, dict[str, float]] = {}
+        self._cpu, self._wall = time.process_time(), time.time()
+        began = self._wall if spawned is None else spawned
+        self.phases["start"] = {"cpu_s": self._cpu, "start": began, "end": self._wall}
+
+    def mark(self, name: str) -> None:
+        cpu, wall = time.process_time(), time.time()
+        self.phases[name] = {"cpu_s": cpu - self._cpu, "start": self._wall, "end": wall}
+        self._cpu, self._wall = cpu, wall
+
+
 def _empty_results(system: System, status: str, error: SimulationError) -> Results:
     result = Results(("time",), ("s",), np.empty((0, 1)), status, error, system.experiment.start)
     error.result = result
@@ -158,6 +197,7 @@ def execute_run(
     command: Sequence[str] | None = None,
     validate: bool = True,
     products: RunProducts | None = None,
+    spawned: float | None = None,
 ) -> tuple[Results, list[Path], dict[str, Any]]:
     """Run ``system`` and write its files into ``directory``, ``metadata.json`` first and last.
 
@@ -182,9 +222,11 @@ def execute_run(
     command
         The command line recorded in metadata.json (default: this process's).
     validate
-        Let fmpy validate the FMUs before loading them.
+        Validate the FMUs with fmpy while loading them (False: the caller has).
     products
         The study's derived table and figures (default: none).
+    spawned
+        When this run's process was started (Unix time [s]), for metadata.json's ``timings``.
 
     Returns
     -------
@@ -200,11 +242,14 @@ def execute_run(
         write_json_atomic(meta_path, {"scenario": label, "status": "running", "complete": False})
 
     def stepping_progress(k: int, n: int, t: float) -> None:
+        if k == 0 and "load" not in clock.phases:  # after the FMUs were loaded and the first step
+            clock.mark("load")
         if progress is not None:
             progress(k, n, t)
         if 0 < k < n:
             pause_point(phase("step"))
 
+    clock = _PhaseClock(spawned)
     started = time.perf_counter()
     results: Results | None = None
     try:
@@ -220,6 +265,7 @@ def execute_run(
     if results.status == "interrupted":
         stop.note()
     wall = time.perf_counter() - started
+    clock.mark("step" if "load" in clock.phases else "load")
     noted = stop.count  # a stop that ended the stepping: its rows are still written; a later one skips files
 
     files: list[Path] = []
@@ -232,6 +278,8 @@ def execute_run(
 
     def step(name: str) -> bool:
         nonlocal current
+        if current:
+            clock.mark(current)
         current = name
         if stop.count > noted or write_error is not None:
             skipped.append(name)
@@ -272,6 +320,8 @@ def execute_run(
                 files.extend(drawn)
             except OSError as exc:
                 write_error = _write_failure(exc, Path(getattr(exc, "filename", None) or directory))
+        if current:
+            clock.mark(current)
         current = METADATA_NAME
         pause_point(phase(f"write:{METADATA_NAME}"))
         stop.disarm()  # metadata.json and the report are written whatever comes now
@@ -304,6 +354,7 @@ def execute_run(
     meta["pid"] = os.getpid()
     if command is not None:
         meta["command"] = list(command)
+    meta["timings"] = clock.phases
     try:
         write_json_atomic(meta_path, meta)
         files.append(meta_path)
@@ -328,22 +379,38 @@ def _watch_parent() -> None:
     os.kill(os.getpid(), signal.SIGINT)
 
 
-def _read_job() -> dict[str, Any]:
+def _products_argument(argv: Sequence[str]) -> str | None:
+    """The ``--products REF`` of a run process's command line (see :class:`RunProcess`), or None."""
+    return argv[argv.index("--products") + 1] if "--products" in argv[:-1] else None
+
+
+def _read_job() -> dict[str, Any] | None:
+    """The job (one JSON line on stdin); None when stdin closes before any byte of it."""
     line = b""
     while not line.endswith(b"\n"):
         chunk = os.read(0, 1)
         if not chunk:
-            raise OrchestratorError("the run's job did not arrive on stdin")
+            if not line:
+                return None
+            raise OrchestratorError("the run's job did not arrive complete on stdin")
         line += chunk
     return json.loads(line)
 
 
 def child_main() -> int:
     """``python -m orchestrator.runner``: one run, job on stdin (one JSON line), report on ``report_fd``."""
+    # what every run needs, imported while the parent still checks the scenario (started ahead)
+    import orchestrator.master  # noqa: F401
     from orchestrator.console import progress_bar
+
+    products = load_products(_products_argument(sys.argv[1:]))
+    if products is not None and products.warm_run is not None:
+        products.warm_run()
     from orchestrator.system import system_from_dict
 
     job = _read_job()
+    if job is None:  # started ahead, then not needed (a failed check, a stop before the run)
+        return 0
     report_fd = int(job["report_fd"])
     with StopSignals(raise_on_second=True) as stop:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # blocked by the parent until now
@@ -360,7 +427,8 @@ def child_main() -> int:
             complete=False,
             command=job.get("command"),
             validate=bool(job.get("validate", True)),
-            products=load_products(job.get("products")),
+            products=products,
+            spawned=job.get("spawned"),
         )
         error = results.error
         report = {
@@ -396,6 +464,64 @@ def usable_cores() -> int:
         return os.cpu_count() or 1
 
 
+class RunProcess:
+    """A started ``python -m orchestrator.runner`` that waits for its run's job on stdin.
+
+    Started before its run is known (``softarm run`` starts them before its checks, which then overlap
+    the children's interpreter start and imports), or when its run starts. It starts with the stop
+    signals blocked (the mask survives exec) and keeps them blocked until its job arrives: one that
+    arrives meanwhile waits until the child's handlers are in place. A process never given a job ends
+    quietly when its stdin closes (:meth:`close`, or the parent's end).
+    """
+
+    def __init__(self, products: str | None = None) -> None:
+        read_fd, write_fd = os.pipe()
+        self.spawned = time.time()
+        self.products = products  # the study's products, imported by the process before its job arrives
+        argv = [sys.executable, "-m", "orchestrator.runner"]
+        if products is not None:
+            argv += ["--products", products]
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        try:
+            self.proc = subprocess.Popen(
+                argv,
+                stdin=subprocess.PIPE,
+                pass_fds=(write_fd,),
+                start_new_session=True,  # a terminal's Ctrl-C reaches the parent only, which passes it on
+            )
+        except BaseException:
+            os.close(read_fd)
+            raise
+        finally:
+            os.close(write_fd)
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        self.read_fd, self.report_fd = read_fd, write_fd
+
+    def close(self) -> None:
+        """End a process that was given no job (idempotent)."""
+        if self.read_fd < 0:
+            return
+        if self.proc.stdin is not None:
+            self.proc.stdin.close()
+        os.close(self.read_fd)
+        self.read_fd = -1
+        self.proc.wait()
+
+
+def start_processes(count: int, products: str | None = None) -> list[RunProcess]:
+    """``count`` run processes started ahead of their runs for a study with ``products`` (see
+    :class:`RunProcess`)."""
+    started: list[RunProcess] = []
+    try:
+        for _ in range(count):
+            started.append(RunProcess(products))
+    except BaseException:
+        for process in started:
+            process.close()
+        raise
+    return started
+
+
 class _Child:
     """A started child run: its process and the read end of its report pipe."""
 
@@ -406,24 +532,18 @@ class _Child:
         draw: bool,
         progress: bool,
         validate: bool = True,
+        process: RunProcess | None = None,
         products: str | None = None,
     ) -> None:
         from orchestrator.system import system_to_dict
 
         self.run = run
-        read_fd, write_fd = os.pipe()
-        # the child starts with the stop signals blocked (the caller blocks them; the mask survives
-        # exec): one that arrives while Python starts waits until the child's handlers are in place
-        try:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "orchestrator.runner"],
-                stdin=subprocess.PIPE,
-                pass_fds=(write_fd,),
-                start_new_session=True,  # a terminal's Ctrl-C reaches the parent only, which passes it on
-            )
-        finally:
-            os.close(write_fd)
-        self.read_fd = read_fd
+        if process is not None and process.products != products:  # started for another study
+            process.close()
+            process = None
+        process = process if process is not None else RunProcess(products)
+        self.proc, self.read_fd = process.proc, process.read_fd
+        process.read_fd = -1  # the process is this run's now
         job = {
             "system": system_to_dict(run.system),
             "label": run.label,
@@ -433,8 +553,8 @@ class _Child:
             "progress": progress,
             "command": sys.argv,
             "validate": validate,
-            "products": products,
-            "report_fd": write_fd,
+            "spawned": process.spawned,
+            "report_fd": process.report_fd,
         }
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
             raise OrchestratorError("the run's process has no stdin")
@@ -499,6 +619,7 @@ def run_study(
     echo: Callable[[str], None] | None = None,
     validate: bool = True,
     products: str | None = None,
+    processes: list[RunProcess] | None = None,
 ) -> int:
     """Run a study's runs in child processes into a staging folder; commit it in place of ``out``.
 
@@ -522,15 +643,52 @@ def run_study(
     echo
         Where progress lines go (default: stderr).
     validate
-        Let fmpy validate the FMUs before loading them.
+        Validate the FMUs with fmpy in the runs (False: the caller has).
     products
         ``"module:attribute"`` of the study's :class:`RunProducts` (default: none).
+    processes
+        Run processes started ahead (:func:`start_processes` with the same ``products``), used first;
+        the runs take them from the list, and the ones left are ended when the study ends.
 
     Returns
     -------
     int
         0, 1 (a run failed) or 130 (stopped by a signal).
     """
+    try:
+        return _run_study(
+            runs,
+            out,
+            jobs,
+            draw,
+            discard_previous,
+            comparison,
+            run_files,
+            run_dirs,
+            echo,
+            validate,
+            products,
+            processes,
+        )
+    finally:
+        for process in processes or ():
+            process.close()
+
+
+def _run_study(
+    runs: Sequence[StudyRun],
+    out: Path,
+    jobs: int | None,
+    draw: bool,
+    discard_previous: bool,
+    comparison: tuple[str, str, str] | None,
+    run_files: tuple[str, ...],
+    run_dirs: tuple[str, ...],
+    echo: Callable[[str], None] | None,
+    validate: bool,
+    products: str | None,
+    processes: list[RunProcess] | None,
+) -> int:
     say = echo or (lambda line: print(line, file=sys.stderr, flush=True))
     derives = load_products(products)  # a wrong reference fails here, before anything is touched
     out = check_output(out, jobs, run_files, run_dirs)  # again, under the lock below
@@ -547,6 +705,8 @@ def run_study(
         with StopSignals(forward) as stop:
             staging = create_staging(out, {r.rel: {"scenario": r.label} for r in runs})
             reports: dict[str, dict[str, Any]] = {}
+            # matplotlib imported while the runs step, not after them (the comparison figure's)
+            preimport: threading.Thread | None = None
             pending = list(reversed(runs))  # the reference run first, as before
             while pending and not stop.requested:
                 batch, pending = pending[:jobs], pending[jobs:]
@@ -559,7 +719,13 @@ def run_study(
                     # between the two, and those that came before are passed on now
                     mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
                     try:
-                        live.append(_Child(run, staging, draw, shown, validate, products))
+                        if preimport is None and draw and comparison is not None and derives is not None:
+                            # started with the stop signals blocked, which it keeps: they reach the
+                            # main thread, which passes them on to the children at once
+                            preimport = threading.Thread(target=_warm_compare, args=(derives,), daemon=True)
+                            preimport.start()
+                        ahead = processes.pop(0) if processes else None
+                        live.append(_Child(run, staging, draw, shown, validate, ahead, products))
                         for _ in range(min(stop.count, 2)):
                             live[-1].stop(stop.first or signal.SIGINT)
                     finally:
@@ -577,6 +743,8 @@ def run_study(
                 return 130
             extra: list[str] = []
             all_ok = len(reports) == len(runs) and all(r["status"] == "ok" for r in reports.values())
+            if preimport is not None:
+                preimport.join()
             if all_ok and draw and comparison is not None and derives is not None and not stop.requested:
                 extra = _draw_comparison(staging, comparison, derives)
             commits = all_ok and not stop.requested
@@ -606,6 +774,15 @@ def _study_cause(runs: Sequence[StudyRun], reports: dict[str, dict[str, Any]], s
         return f"stopped by {stop.describe()}"
     missing = [r.label for r in runs if r.rel not in reports]
     return f"not run: {', '.join(missing)}"
+
+
+def _warm_compare(products: RunProducts) -> None:
+    """Import what the comparison figure needs (in a thread of the parent while the runs step)."""
+    try:
+        if products.warm_compare is not None:
+            products.warm_compare()
+    except Exception:  # imported again where drawn, which reports the error
+        pass
 
 
 def _draw_comparison(staging: Path, comparison: tuple[str, str, str], products: RunProducts) -> list[str]:
@@ -655,4 +832,10 @@ if __name__ == "__main__":
     # which this __main__ module's own copies would not match
     from orchestrator.runner import child_main as _child_main
 
-    raise SystemExit(_child_main())
+    status = _child_main()
+    # the run's files are written, made durable and reported (the FMUs freed, their unpacked copies
+    # removed): the interpreter's teardown (every module freed, matplotlib's and numpy's among them)
+    # would only delay the parent, which waits for this process to end
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)

@@ -52,6 +52,28 @@ def _compare(run_dir: Path, companion_dir: Path, path: Path, title: str) -> Path
     return plot_decoupling(read_exchange(run_dir), read_exchange(companion_dir), path, title)
 
 
-RUN_PRODUCTS = RunProducts(EXCHANGE_NAME, _derive, _write, _applies, _draw_run_figures, _compare)
+def _warm_run() -> None:
+    """What deriving the exchange table and writing it need (a run's process, before its job)."""
+    import controller.parameters  # noqa: F401
+    import orchestrator.study.direct  # noqa: F401
+
+
+def _warm_compare() -> None:
+    """What drawing the comparison figure needs (the parent, while the runs step)."""
+    import matplotlib.backends.backend_agg  # noqa: F401  (savefig's canvas)
+
+    import orchestrator.study.figures  # noqa: F401
+
+
+RUN_PRODUCTS = RunProducts(
+    EXCHANGE_NAME,
+    _derive,
+    _write,
+    _applies,
+    _draw_run_figures,
+    _compare,
+    warm_run=_warm_run,
+    warm_compare=_warm_compare,
+)
 #: the reference the engine's runner resolves (:func:`orchestrator.runner.load_products`)
 REF = f"{__name__}:RUN_PRODUCTS"
