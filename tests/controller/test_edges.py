@@ -98,7 +98,7 @@ def test_accepted_edge_values_and_coercions() -> None:
     assert sched.switches == ((1.0, 9.0), (1.0, 6.0), (2.0, 7.0))
     assert all(type(v) is float for pair in sched.switches for v in pair)
     assert sched.switch_indices(1e-3) == ((1000, 9.0), (1000, 6.0), (2000, 7.0))  # t_start defaults to 0
-    cp = ControllerParameters(P_max=600000, T=1, t_start=0, geom_predict=True, pihat0=(-1.0,) * 8)
+    cp = ControllerParameters(P_max=600000, T=1, t_start=0, geom_predict=True, pihat0=[-1] * 8)
     assert (type(cp.P_max), type(cp.T), type(cp.t_start), type(cp.geom_predict)) == (float, float, float, int)
     assert cp.pihat0 == (-1.0,) * 8  # pihat0 may be negative: only finite is required
     assert ControllerParameters(geom_predict=0).geom_predict == 0
@@ -108,9 +108,10 @@ def test_accepted_edge_values_and_coercions() -> None:
 
 
 def test_default_references_are_the_spec_s83_values() -> None:
-    assert CP.q_ref1 == SinusoidReference(offset=0.85, amplitude=0.40, frequency=0.5, phase=0.0)
-    assert CP.S_ref1 == StiffnessSchedule(8.0, ((10.0, 16.0), (20.0, 8.0)))
-    assert CP.S_ref2 == StiffnessSchedule(5.0, ((15.0, 12.0), (25.0, 5.0)))
+    cp = ControllerParameters()  # built here, not at import: the defaults' factories run inside the test
+    assert cp.q_ref1 == SinusoidReference(offset=0.85, amplitude=0.40, frequency=0.5, phase=0.0)
+    assert cp.S_ref1 == StiffnessSchedule(8.0, ((10.0, 16.0), (20.0, 8.0)))
+    assert cp.S_ref2 == StiffnessSchedule(5.0, ((15.0, 12.0), (25.0, 5.0)))
 
 
 def test_reference_at_uses_t_start_plus_j_times_t() -> None:

@@ -229,6 +229,8 @@ def run_and_compare(cp: ControllerParameters, n: int, x=None, state=None, refs_o
         # estimate, while the measured sources still start from S_init
         {"S_init": (60.0, 3.5)},
         {"S_init": (60.0, 3.5), "stiffness_source": "estimate"},
+        # a switch at t = T: the feed-forward's first backward difference (k = 1) is not zero
+        {"sd_feedforward": True, "S_ref2": StiffnessSchedule(5.0, ((1e-3, 6.0),))},
     ],
     ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()) or "default",
 )
@@ -261,6 +263,12 @@ def test_clamp_and_clipping_paths_equal_the_reference() -> None:
         wound = state._replace(nu=nu)
         run_and_compare(cp, 3, x=x, state=wound)
         run_and_compare(dataclasses.replace(cp, nu_clamp=False), 1, x=x, state=wound)
+    # without the clamp, a nu just outside the band clips one pressure only (each of the four in turn)
+    no_clamp = dataclasses.replace(cp, nu_clamp=False)
+    for i in range(2):
+        for nu_i in np.linspace(-4e5, 1.2e6, 33):
+            nu = (nu_i, state.nu[1]) if i == 0 else (state.nu[0], nu_i)
+            run_and_compare(no_clamp, 1, x=x, state=state._replace(nu=nu))
     # a velocity error of 50 rad/s asks for an infeasible torque: the clip acts on the clamped law too
     run_and_compare(cp, 2, x=np.array([q1, q2, v1 - 50.0, v2]), state=state)
     run_and_compare(cp, 2, x=np.array([q1, q2, v1, v2 + 80.0]), state=state)
