@@ -155,7 +155,8 @@ ATOL_PA = 1e-6
 RTOL_ALPHA = 1e-7
 
 
-def compare(P, diag, new_state: ControllerState, ref) -> None:
+def compare(P, diag, new_state: ControllerState, ref, T: float) -> None:
+    """Every field of controller_step's result against the reference, each with its tolerance."""
     P_ref, d_ref, s_ref = ref
     np.testing.assert_allclose(P, P_ref, rtol=RTOL_ROUNDING, atol=ATOL_PA)
     assert diag.t_ref == pytest.approx(d_ref["t_ref"], abs=1e-15)  # the same product t_start + j T
@@ -175,7 +176,7 @@ def compare(P, diag, new_state: ControllerState, ref) -> None:
         assert getattr(diag, name) == d_ref[name], name
     assert new_state.k == s_ref["k"] and new_state.nu_initialised
     np.testing.assert_allclose(new_state.pihat, s_ref["pihat"], rtol=RTOL_ROUNDING)
-    alpha = (np.array(new_state.nu) - np.array(diag.nu)) / BASE.T
+    alpha = (np.array(new_state.nu) - np.array(diag.nu)) / T
     # alpha is O(1e4-1e6) Pa/s; the nu difference itself carries ~1e-10 Pa of rounding
     np.testing.assert_allclose(alpha, s_ref["alpha"], rtol=RTOL_ALPHA, atol=1e-3)
     np.testing.assert_allclose(new_state.tau_prev, s_ref["tau_prev"], rtol=RTOL_ROUNDING, atol=1e-9)
@@ -205,7 +206,7 @@ def run_and_compare(cp: ControllerParameters, n: int, x=None, state=None, refs_o
         refs = None if refs_of is None else refs_of(k)
         ref = reference_step(state, m, refs, cp)
         P, diag, new_state = controller_step(state, m, refs, cp)
-        compare(P, diag, new_state, ref)
+        compare(P, diag, new_state, ref, cp.T)
         state = new_state
         x = rk4_step(x, P, (0.0, 0.0), cp.T, ARM)
         p_last = P
