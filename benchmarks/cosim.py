@@ -263,12 +263,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  + FMU wrappers (classes without FMI)     {us['classes'] - us['direct']:6.1f} us")
     print(f"  + FMI bridge (co-simulation - classes)   {us['cosim'] - us['classes']:6.1f} us")
     print(
-        f"  FMI calls per step: {total_calls:g} ({listing}); one bare fmi2GetReal through the FMU binary: "
-        f"{bridge['bare_call_us']:.2f} us, so at least {floor:.1f} us of bridge per step"
-    )
-    print(
-        f"  lower bound of the ratio with this bridge, even with free FMU wrappers: "
-        f"{(us['direct'] + floor) / us['direct']:.2f}"
+        f"  FMI calls per step: {total_calls:g} ({listing}); one fmi2GetReal of one value as the master "
+        f"calls it (the binary's built-in, answered in C): {bridge['bare_call_us']:.2f} us, so "
+        f"{floor:.1f} us of the bridge at least; the rest is the Python around the calls (the master's "
+        "copies and recording, the slave objects' methods, the binary's entry into the Python slave at "
+        "each doStep)"
     )
     if end_to_end is not None:
         print(f"end to end, best of {args.repeat}, interleaved with the runs above:")
