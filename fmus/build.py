@@ -179,6 +179,9 @@ def compile_native_binary(model_identifier: str, guid: str, compiler: str) -> by
             "-Wall",
             "-Wno-format-truncation",  # messages are cut at their buffer size on purpose
             "-fvisibility=default",
+            # calls inside the binary (its Python built-ins call its FMI functions) bind to its own
+            # functions, never to another FMU's of the same name loaded with RTLD_GLOBAL
+            "-Wl,-Bsymbolic",
             f"-I{fmi_headers()}",
             f'-DSOFTARM_MODEL_IDENTIFIER="{model_identifier}"',
             f'-DSOFTARM_GUID="{guid}"',

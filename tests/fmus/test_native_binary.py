@@ -108,6 +108,13 @@ def test_binary_has_no_undefined_python_symbol(
     assert {"fmi2Instantiate", "fmi2DoStep", "fmi2GetReal", "fmi2SerializeFMUstate"} <= set(
         exported.stdout.split()
     )
+    # the Python built-ins for hosts like ours, and its own FMI functions bound inside it (DT_SYMBOLIC):
+    # a built-in never calls another FMU's fmi2GetReal loaded into the process with RTLD_GLOBAL
+    assert {"softarm_fmu_python_api", "softarm_fmu_keeps_gil"} <= set(exported.stdout.split())
+    readelf = shutil.which("readelf")
+    assert readelf is not None, "readelf (binutils) is needed to inspect the FMU binary"
+    dynamic = subprocess.run([readelf, "-d", str(binary)], capture_output=True, text=True)
+    assert "(SYMBOLIC)" in dynamic.stdout, dynamic.stdout
 
 
 def test_wrong_guid_is_refused_with_a_log_line(unzipped_plant: Path) -> None:
