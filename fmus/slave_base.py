@@ -347,20 +347,22 @@ class SoftArmSlave(Fmi2Slave):
 
     def _direct_names(self, kind_code: int, setting: bool, vrs: list[int]) -> tuple[str, ...] | None:
         """The attribute names the softarm C binary may read (or write) in the instance dict itself for a
-        request that :meth:`get_real` and the others have already checked, or None.
+        request that :meth:`get_real` and the others have already checked.
 
         ``kind_code`` is 0 Real, 1 Integer, 2 Boolean. The binary answers a get this way only while
         ``initialized`` is True (as :meth:`get_real` does) and a set only while ``fmi_state`` is the state
         of this answer (a setter's check depends on the state), with exactly the values the methods
-        would return or store. A subclass that overrides the method gets None: it is always called.
+        would return or store. None: never for this request (a subclass overrides a method on the way,
+        so it must see every request); ``()``: not checked yet, ask again after the next call.
         """
         kind = _DIRECT_KINDS[kind_code]
-        method = f"{'set' if setting else 'get'}_{_TYPE_NAMES[kind].lower()}"
-        if getattr(type(self), method) is not getattr(SoftArmSlave, method):
-            return None
+        op = "set" if setting else "get"
+        for method in (f"{op}_{_TYPE_NAMES[kind].lower()}", f"_{op}", "_get_names", "_check_request"):
+            if getattr(type(self), method) is not getattr(SoftArmSlave, method):
+                return None
         if setting:
-            return self._set_cache.get((kind, self.fmi_state, *vrs))
-        return self._get_cache.get((kind, *vrs))
+            return self._set_cache.get((kind, self.fmi_state, *vrs), ())
+        return self._get_cache.get((kind, *vrs), ())
 
     def values(self, names: tuple[str, ...]) -> tuple[Any, ...]:
         """Current values of the named variables (one C-level getter per distinct ``names``)."""

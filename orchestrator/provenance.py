@@ -20,6 +20,18 @@ from orchestrator.system import System, system_to_dict
 __all__ = ["fmu_identity", "run_metadata", "unconnected_inputs", "versions"]
 
 
+#: the keys of metadata.json that the engine writes (here, and the runner and the output folder): a
+#: study's derived file may not be named like one of them (:class:`orchestrator.runner.RunProducts`)
+RESERVED_KEYS = frozenset(
+    {
+        "scenario", "created", "command", "status", "error", "time_reached", "rows", "last_row_time",
+        "messages", "conversions", "algorithm", "step", "start", "stop", "wall_time_s",
+        "stepping_wall_time_s", "fmus", "unconnected_inputs", "system", "versions", "complete", "target",
+        "study_error", "files", "not_written", "pid", "timings", "write_error",
+    }
+)  # fmt: skip
+
+
 def run_metadata(
     system: System, label: str, results: Results, wall: float, derived: Mapping[str, str] | None = None
 ) -> dict[str, Any]:

@@ -25,6 +25,7 @@ on a pipe of its own.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import importlib
 import json
@@ -111,6 +112,16 @@ class RunProducts:
     compare: Callable[[Path, Path, Path, str], Path]
     warm_run: Callable[[], None] | None = None
     warm_compare: Callable[[], None] | None = None
+
+    def __post_init__(self) -> None:
+        from orchestrator.provenance import RESERVED_KEYS
+
+        stem = Path(self.table).stem
+        if not stem or stem in RESERVED_KEYS or Path(self.table).name != self.table:
+            raise OrchestratorError(
+                f"RunProducts.table = {self.table!r}: the derived table needs a plain file name whose stem "
+                f"is not a key of metadata.json ({', '.join(sorted(RESERVED_KEYS))})"
+            )
 
 
 def load_products(ref: str | None) -> RunProducts | None:
@@ -558,8 +569,14 @@ class _Child:
         }
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
             raise OrchestratorError("the run's process has no stdin")
-        self.proc.stdin.write((json.dumps(job) + "\n").encode("utf-8"))
-        self.proc.stdin.flush()  # stdin stays open: its end tells the child that the parent died
+        try:
+            self.proc.stdin.write((json.dumps(job) + "\n").encode("utf-8"))
+            self.proc.stdin.flush()  # stdin stays open: its end tells the child that the parent died
+        except OSError:  # the process has died (e.g. one started ahead that failed at import): wait()
+            # then reads no report and says how it ended, as for any run's process that died
+            with contextlib.suppress(OSError):
+                self.proc.stdin.close()  # the job's unsent bytes are dropped with it
+            self.proc.stdin = None
 
     def stop(self, signum: int) -> None:
         if self.proc.poll() is None:

@@ -139,6 +139,7 @@ typedef struct {
 /* process-wide: one interpreter per process, resolved once */
 static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;
 static int g_ready = 0;
+static int g_host_python = 0; /* the interpreter is the host's (a Python host), not one this binary started */
 static PyApi g_py;
 
 /* ------------------------------------------------------------------ the instance */
@@ -178,6 +179,7 @@ typedef struct {
     PyObject *strings; /* the last fmi2GetString result, kept alive for the host */
     fmi2Status last_step_status;
     double last_successful_time;
+    int on_sys_path; /* fmi2Instantiate put resources/ on sys.path: fmi2FreeInstance takes it off */
 } Instance;
 
 /* ------------------------------------------------------------------ logging */
@@ -517,6 +519,7 @@ static int ensure_python(const char *resources, char *why, size_t why_size)
         /* a Python host (fmpy, libcosimpy, ecospy) or an earlier load of this binary */
         if (resolve(RTLD_DEFAULT, 0) == 0) {
             g_ready = 1;
+            g_host_python = 1;
             pthread_mutex_unlock(&g_lock);
             return 0;
         }
@@ -700,7 +703,16 @@ static int make_instance(Instance *s)
         s->key_initialized = g_py.PyUnicode_FromString("initialized");
         s->key_state = g_py.PyUnicode_FromString("fmi_state");
         s->py_true = g_py.PyBool_FromLong(1);
-        if (!s->m_direct_names || !s->dict || !s->key_initialized || !s->key_state || !s->py_true) return -1;
+        if (!s->m_direct_names || !s->dict || !s->key_initialized || !s->key_state || !s->py_true) {
+            /* all or none: a partly set block would be used by direct_get/learn */
+            PyObject **direct[] = {&s->m_direct_names, &s->dict, &s->key_initialized, &s->key_state,
+                                   &s->py_true};
+            for (size_t i = 0; i < sizeof direct / sizeof direct[0]; i++) {
+                if (*direct[i]) g_py.Py_DecRef(*direct[i]);
+                *direct[i] = NULL;
+            }
+            return -1;
+        }
     }
     return 0;
 fail:
@@ -709,15 +721,31 @@ fail:
     return -1;
 }
 
+/* take this instance's resources/ off sys.path again (one entry: each instance put one there), so that a
+   process that instantiates many FMUs (a sweep's worker) does not collect dead folders there (GIL held) */
+static void leave_sys_path(Instance *s)
+{
+    if (!s->on_sys_path) return;
+    s->on_sys_path = 0;
+    PyObject *sys = g_py.PyImport_ImportModule("sys");
+    PyObject *sys_path = sys ? g_py.PyObject_GetAttrString(sys, "path") : NULL;
+    PyObject *r = sys_path ? g_py.PyObject_CallMethod(sys_path, "remove", "s", s->resources) : NULL;
+    if (r) g_py.Py_DecRef(r);
+    if (sys_path) g_py.Py_DecRef(sys_path);
+    if (sys) g_py.Py_DecRef(sys);
+    if (g_py.PyErr_Occurred()) g_py.PyErr_Clear(); /* removed by the host meanwhile: nothing to do */
+}
+
 static void free_instance(Instance *s)
 {
     if (s == NULL) return;
-    if (g_ready && (s->cls || s->instance)) {
+    if (g_ready && (s->cls || s->instance || s->on_sys_path)) {
         PyGILState_STATE gil = g_py.PyGILState_Ensure();
         drain_log(s);
         clear_py(s);
         if (s->cls) g_py.Py_DecRef(s->cls);
         s->cls = NULL;
+        leave_sys_path(s);
         g_py.PyGILState_Release(gil);
     }
     free(s->instance_name);
@@ -806,6 +834,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     sys_path = sys ? g_py.PyObject_GetAttrString(sys, "path") : NULL;
     res = g_py.PyUnicode_FromString(s->resources);
     if (sys_path == NULL || res == NULL || g_py.PyList_Insert(sys_path, 0, res) != 0) goto py_error;
+    s->on_sys_path = 1;
     builtins = g_py.PyImport_ImportModule("builtins");
     ns = g_py.PyDict_New();
     if (builtins == NULL || ns == NULL) goto py_error;
@@ -989,7 +1018,7 @@ static int direct_get(Instance *s, int kind, const fmi2ValueReference vr[], size
 {
     if (s->dict == NULL) return 0;
     VrEntry *e = find_entry(s, vr, n);
-    if (e == NULL || e->get_names[kind] == NULL) return 0;
+    if (e == NULL || e->get_names[kind] == NULL || e->get_names[kind] == g_py.none) return 0;
     /* the getters answer from the dict only once initialised (before, outputs follow the inputs) */
     if (g_py.PyDict_GetItem(s->dict, s->key_initialized) != s->py_true) return 0;
     for (size_t i = 0; i < n; i++) {
@@ -1021,7 +1050,7 @@ static int direct_set(Instance *s, int kind, const fmi2ValueReference vr[], size
 {
     if (s->dict == NULL) return 0;
     VrEntry *e = find_entry(s, vr, n);
-    if (e == NULL || e->set_names[kind] == NULL) return 0;
+    if (e == NULL || e->set_names[kind] == NULL || e->set_names[kind] == g_py.none) return 0;
     if (g_py.PyDict_GetItem(s->dict, s->key_state) != e->set_state[kind]) return 0; /* checked in another state */
     for (size_t i = 0; i < n; i++) {
         PyObject *v = kind == K_REAL      ? g_py.PyFloat_FromDouble(((const fmi2Real *)in)[i])
@@ -1040,32 +1069,35 @@ static int direct_set(Instance *s, int kind, const fmi2ValueReference vr[], size
 /* after the slave's getter or setter accepted this request: note its attribute names for direct access */
 static void learn(Instance *s, int kind, int setting, const fmi2ValueReference vr[], size_t n)
 {
-    if (s->m_direct_names == NULL) return;
+    if (s->m_direct_names == NULL || s->dict == NULL) return;
     VrEntry *e = find_entry(s, vr, n);
     if (e == NULL) return;
-    PyObject *state = setting ? g_py.PyDict_GetItem(s->dict, s->key_state) : NULL;
-    if (setting ? (e->set_names[kind] != NULL && e->set_state[kind] == state) : e->get_names[kind] != NULL)
-        return;
+    PyObject *state = setting ? g_py.PyDict_GetItem(s->dict, s->key_state) : NULL; /* borrowed */
+    PyObject **slot = setting ? &e->set_names[kind] : &e->get_names[kind];
+    if (*slot == g_py.none) return; /* the slave answers this request itself, always (a subclass) */
+    if (*slot != NULL && (!setting || e->set_state[kind] == state)) return;
+    if (setting && state == NULL) return;
+    if (state) g_py.Py_IncRef(state); /* held across the Python call below */
     PyObject *args[3] = {g_py.PyLong_FromLong(kind), g_py.PyBool_FromLong(setting), e->list};
     PyObject *names = (args[0] && args[1]) ? call_n(s->m_direct_names, args, 3) : NULL;
     for (size_t i = 0; i < 2; i++)
         if (args[i]) g_py.Py_DecRef(args[i]);
+    if (names != NULL && names != g_py.none && g_py.PyTuple_Size(names) != (Py_ssize_t)n) {
+        g_py.Py_DecRef(names); /* not checked yet (an empty tuple): asked again after the next call */
+        names = NULL;
+    }
     if (names == NULL) {
         g_py.PyErr_Clear();
+        if (state) g_py.Py_DecRef(state);
         return;
     }
-    if (names == g_py.none || g_py.PyTuple_Size(names) != (Py_ssize_t)n || (setting && state == NULL)) {
-        g_py.PyErr_Clear();
-        g_py.Py_DecRef(names);
-        return;
-    }
-    PyObject **slot = setting ? &e->set_names[kind] : &e->get_names[kind];
     if (*slot) g_py.Py_DecRef(*slot);
-    *slot = names;
+    *slot = names; /* None: remembered, so that the slave is not asked again for this request */
     if (setting) {
-        g_py.Py_IncRef(state);
         if (e->set_state[kind]) g_py.Py_DecRef(e->set_state[kind]);
-        e->set_state[kind] = state;
+        e->set_state[kind] = state; /* the reference taken above */
+    } else if (state) {
+        g_py.Py_DecRef(state);
     }
 }
 
@@ -1483,14 +1515,15 @@ int softarm_fmu_keeps_gil(void) { return 1; }
    ctypes' per-call libffi work. Arguments are Python ints (the component and the addresses of the
    value-reference and value arrays, as a C host passes pointers) and floats; the result is the
    fmi2Status. Obtained with softarm_fmu_python_api() (GIL held), a dict {FMI function name: built-in}
-   made once per loaded copy of this binary and never freed (the built-ins point into this library, so
-   they must not be deallocated after it is unloaded; the host drops them before fmi2FreeInstance). */
+   made once per loaded copy of this binary and never freed (a built-in's code is in this library: a
+   host must not call one after unloading the library, as with any function pointer into it; the
+   softarm master drops them when it frees the instance and never unloads the library). */
 static PyObject *bad_arguments(const char *call, Py_ssize_t want, Py_ssize_t got)
 {
     char msg[160];
     snprintf(msg, sizeof msg, "%s takes %zd arguments (%zd given)", call, (size_t)want, (size_t)got);
-    g_py.PyErr_SetString(*g_py.exc_type_error, msg);
-    return NULL;
+    if (g_py.exc_type_error != NULL) g_py.PyErr_SetString(*g_py.exc_type_error, msg);
+    return NULL; /* without PyExc_TypeError the built-ins are never handed out (softarm_fmu_python_api) */
 }
 
 #define VALUES_BUILTIN(cname, ctype)                                                            \
@@ -1499,10 +1532,13 @@ static PyObject *bad_arguments(const char *call, Py_ssize_t want, Py_ssize_t got
         (void)self;                                                                             \
         if (n != 4) return bad_arguments(#cname, 4, n);                                         \
         void *c = g_py.PyLong_AsVoidPtr(a[0]);                                                  \
+        if (c == NULL && g_py.PyErr_Occurred()) return NULL;                                    \
         void *vr = g_py.PyLong_AsVoidPtr(a[1]);                                                 \
+        if (vr == NULL && g_py.PyErr_Occurred()) return NULL;                                   \
         size_t count = g_py.PyLong_AsSize_t(a[2]);                                              \
+        if (count == (size_t)-1 && g_py.PyErr_Occurred()) return NULL;                          \
         void *values = g_py.PyLong_AsVoidPtr(a[3]);                                             \
-        if (g_py.PyErr_Occurred()) return NULL;                                                 \
+        if (values == NULL && g_py.PyErr_Occurred()) return NULL;                               \
         return g_py.PyLong_FromLong(cname((fmi2Component)c, (const fmi2ValueReference *)vr, count, \
                                           (ctype *)values));                                    \
     }
@@ -1519,14 +1555,17 @@ static PyObject *py_fmi2DoStep(PyObject *self, PyObject *const *a, Py_ssize_t n)
     (void)self;
     if (n != 4) return bad_arguments("fmi2DoStep", 4, n);
     void *c = g_py.PyLong_AsVoidPtr(a[0]);
+    if (c == NULL && g_py.PyErr_Occurred()) return NULL;
     double t = g_py.PyFloat_AsDouble(a[1]);
+    if (t == -1.0 && g_py.PyErr_Occurred()) return NULL;
     double h = g_py.PyFloat_AsDouble(a[2]);
+    if (h == -1.0 && g_py.PyErr_Occurred()) return NULL;
     long no_prior = g_py.PyLong_AsLong(a[3]);
-    if (g_py.PyErr_Occurred()) return NULL;
+    if (no_prior == -1 && g_py.PyErr_Occurred()) return NULL;
     return g_py.PyLong_FromLong(fmi2DoStep((fmi2Component)c, t, h, (fmi2Boolean)no_prior));
 }
 
-static PyMethodDef g_builtins[] = {
+static const PyMethodDef g_builtins[] = {
     {"fmi2GetReal", (void *)py_fmi2GetReal, METH_FASTCALL, NULL},
     {"fmi2SetReal", (void *)py_fmi2SetReal, METH_FASTCALL, NULL},
     {"fmi2GetInteger", (void *)py_fmi2GetInteger, METH_FASTCALL, NULL},
@@ -1535,19 +1574,34 @@ static PyMethodDef g_builtins[] = {
     {"fmi2SetBoolean", (void *)py_fmi2SetBoolean, METH_FASTCALL, NULL},
     {"fmi2DoStep", (void *)py_fmi2DoStep, METH_FASTCALL, NULL},
 };
+#define N_BUILTINS (sizeof g_builtins / sizeof g_builtins[0])
 static PyObject *g_builtin_dict = NULL; /* this copy's dict, made once (GIL held) */
 
 PyObject *softarm_fmu_python_api(void)
 {
-    if (!g_ready) return NULL; /* before the first fmi2Instantiate: the host uses its usual calls */
+    /* only in a Python host whose interpreter this binary uses (the built-ins are that runtime's
+       objects), after the first fmi2Instantiate; otherwise the host uses its usual calls */
+    if (!g_ready || !g_host_python || g_py.exc_type_error == NULL) return NULL;
     if (g_builtin_dict != NULL) return g_builtin_dict; /* borrowed: ctypes' py_object takes its own */
+    /* the definitions and names on the heap, never freed: a built-in object (kept by a host, or found by
+       a walk over gc.get_objects()) that is printed after this library was unloaded reads its name from
+       memory that is still there; only calling it then would jump into the unloaded code, as a ctypes
+       function pointer would */
+    PyMethodDef *defs = malloc(sizeof g_builtins);
+    if (defs == NULL) return NULL;
     PyObject *d = g_py.PyDict_New();
-    if (d == NULL) return NULL;
-    for (size_t i = 0; i < sizeof g_builtins / sizeof g_builtins[0]; i++) {
-        PyObject *f = g_py.PyCFunction_NewEx(&g_builtins[i], NULL, NULL);
-        if (f == NULL || g_py.PyDict_SetItemString(d, g_builtins[i].ml_name, f) < 0) {
+    if (d == NULL) {
+        free(defs);
+        return NULL;
+    }
+    for (size_t i = 0; i < N_BUILTINS; i++) {
+        defs[i] = g_builtins[i];
+        defs[i].ml_name = strdup(g_builtins[i].ml_name);
+        PyObject *f = defs[i].ml_name ? g_py.PyCFunction_NewEx(&defs[i], NULL, NULL) : NULL;
+        if (f == NULL || g_py.PyDict_SetItemString(d, defs[i].ml_name, f) < 0) {
             if (f) g_py.Py_DecRef(f);
-            g_py.Py_DecRef(d);
+            g_py.Py_DecRef(d); /* the definitions stay allocated: a built-in made above may outlive d */
+            g_py.PyErr_Clear();
             return NULL;
         }
         g_py.Py_DecRef(f);

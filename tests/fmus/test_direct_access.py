@@ -162,7 +162,7 @@ def test_a_subclass_that_overrides_a_getter_or_setter_is_always_called() -> None
         slave.get_real(vrs)  # checked and cached
     assert base._direct_names(0, False, vrs) == tuple(base.vars[vr].local_name for vr in vrs)
     assert overriding._direct_names(0, False, vrs) is None  # its get_real must see every request
-    assert base._direct_names(0, True, vrs[:1]) is None  # never set: nothing learned
+    assert base._direct_names(0, True, vrs[:1]) == ()  # never set: not checked yet, asked again later
 
 
 def test_the_python_built_ins_check_their_arguments(open_fmu, plant_fmu) -> None:
@@ -192,3 +192,85 @@ def test_ctypes_and_built_in_paths_give_the_same_rows(
     through_ctypes = simulate(system, validate=False).data
     assert with_built_ins.shape == (501, through_ctypes.shape[1])
     np.testing.assert_array_equal(with_built_ins, through_ctypes)
+
+
+def test_a_checked_request_is_answered_without_the_slave_methods(
+    monkeypatch: pytest.MonkeyPatch, open_fmu, plant_fmu
+) -> None:
+    """The direct path is really taken: after the first get (set) of a request, the slave's
+    ``get_real`` (``set_real``) is not called again for it. The FMU's ``fmus.slave_base`` is this
+    process's module (bundled modules are shared by name), so counting wrappers see the binary's calls."""
+    calls = {"get_real": 0, "set_real": 0}
+    for name in calls:
+        original = getattr(SoftArmSlave, name)
+
+        def counted(self, *args, _original=original, _name=name):
+            calls[_name] += 1
+            return _original(self, *args)
+
+        monkeypatch.setattr(SoftArmSlave, name, counted)
+    plant = open_fmu(plant_fmu)  # instantiated after the wrappers are in place: it binds them
+    plant.initialize()
+    for _ in range(5):
+        plant.get("q1", "q2")
+        plant.slave.setReal([plant.vr["P1a"]], [1.0e5])
+    assert calls == {"get_real": 1, "set_real": 1}
+    plant.get("q2", "q1")  # another request: checked by the slave once
+    assert calls["get_real"] == 2
+
+
+def test_fmu_states_do_not_carry_a_learned_set_into_another_state(open_fmu, controller_fmu) -> None:
+    controller = open_fmu(controller_fmu)
+    slave, vr = controller.slave, [controller.vr["Lambda1"]]
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.setReal(vr, [11.0])
+    slave.setReal(vr, [12.0])  # learned in initialisation mode
+    in_initialisation = slave.getFMUstate()
+    slave.exitInitializationMode()
+    stepping = slave.getFMUstate()
+    with pytest.raises(FMICallException):
+        slave.setReal(vr, [13.0])
+    slave.setFMUstate(in_initialisation)  # back in initialisation mode: a fixed parameter may be set
+    slave.setReal(vr, [14.0])
+    assert slave.getReal(vr) == [14.0]
+    serialized = slave.serializeFMUstate(stepping)
+    slave.setFMUstate(slave.deSerializeFMUstate(serialized))  # a step-complete state again
+    with pytest.raises(FMICallException):
+        slave.setReal(vr, [15.0])
+    assert slave.getReal(vr) == [12.0]  # the value of that state
+    for state in (in_initialisation, stepping):
+        slave.freeFMUstate(state)
+
+
+def test_more_requests_than_the_binary_keeps_are_still_answered_right(open_fmu, plant_fmu) -> None:
+    """The binary keeps 16 requests (VR_CACHE); 40 distinct ones, then the first again (evicted,
+    checked and learned anew): every answer equals the slave's own variables."""
+    plant = open_fmu(plant_fmu)
+    plant.initialize()
+    reference = in_process(SoftArmPlant)
+    reference.enter_initialization_mode()
+    reference.exit_initialization_mode()
+    names = [v.name for v in plant.md.modelVariables if v.type == "Real"]
+    requests = [names[i : i + 2] for i in range(40)]
+    for _ in range(2):
+        for request in requests:
+            assert plant.get(*request) == list(reference.values(tuple(request)))
+
+
+def test_a_freed_instance_takes_its_resources_off_sys_path(open_fmu, plant_fmu) -> None:
+    """Each instantiation puts the FMU's resources/ first on sys.path (its bundled packages import from
+    there); fmi2FreeInstance takes that entry off again, so that a process that loads FMUs again and
+    again (a sweep's worker) does not collect dead folders on sys.path."""
+    import sys
+
+    from orchestrator.slaves import free_instance
+
+    before = list(sys.path)
+    drivers = [open_fmu(plant_fmu, f"instance{k}") for k in range(3)]
+    resources = [str(Path(d.unzipped) / "resources") for d in drivers]
+    assert all(r in sys.path for r in resources)
+    for driver in drivers:
+        free_instance(driver.slave)
+        driver.close = lambda: None  # freed here already
+    assert sys.path == before

@@ -114,7 +114,9 @@ def test_binary_has_no_undefined_python_symbol(
     readelf = shutil.which("readelf")
     assert readelf is not None, "readelf (binutils) is needed to inspect the FMU binary"
     dynamic = subprocess.run([readelf, "-d", str(binary)], capture_output=True, text=True)
-    assert "(SYMBOLIC)" in dynamic.stdout, dynamic.stdout
+    # GNU ld writes a DT_SYMBOLIC entry, lld only the DF_SYMBOLIC flag
+    flags = [line for line in dynamic.stdout.splitlines() if "(FLAGS)" in line]
+    assert "(SYMBOLIC)" in dynamic.stdout or any("SYMBOLIC" in line for line in flags), dynamic.stdout
 
 
 def test_wrong_guid_is_refused_with_a_log_line(unzipped_plant: Path) -> None:

@@ -17,14 +17,44 @@ from orchestrator.runner import start_processes
 TIMEOUT = 180.0  # s: generous, for a loaded 2-core machine
 
 
+def _open_descriptors() -> set[str]:
+    return set(os.listdir("/proc/self/fd"))
+
+
 def test_a_process_given_no_job_ends_quietly_when_its_stdin_closes() -> None:
+    before = _open_descriptors()
     processes = start_processes(2)
+    assert len(_open_descriptors() - before) >= 4  # a report pipe and a stdin each: the check can fail
     for process in processes:
         process.close()
         assert process.proc.returncode == 0  # a traceback would be exit status 1
         process.close()  # a second close is a no-op
-    with os.fdopen(os.pipe()[0]) as _:  # the report pipes were closed: no descriptor leaks into a new one
-        pass
+    assert _open_descriptors() - before == set()  # the report pipes and stdins were closed: no leak
+
+
+def test_a_process_that_died_before_its_job_is_a_failed_run_not_a_traceback(
+    tmp_path: Path, plant_fmu: Path
+) -> None:
+    """A process started ahead that is gone when its job comes (killed here; or failed at import): the
+    run is reported as ended without reporting, the command returns 1, nothing is raised or left open."""
+    from orchestrator.runner import StudyRun, run_study
+    from orchestrator.study.runs import load_scenario
+    from orchestrator.system import apply_overrides
+
+    system, label = load_scenario("default", plant_fmu.parent)
+    system = apply_overrides(system, ["experiment.stop=0.01"])
+    (dead,) = start_processes(1)
+    dead.proc.kill()
+    dead.proc.wait(timeout=TIMEOUT)
+    said: list[str] = []
+    before = _open_descriptors()
+    status = run_study(
+        [StudyRun(system, label, "")], tmp_path / "results", processes=[dead], echo=said.append, draw=False
+    )
+    assert status == 1
+    assert any("ended by signal SIGKILL without reporting" in line for line in said), said
+    assert not (tmp_path / "results").exists()  # no complete run: nothing put in place
+    assert _open_descriptors() - before == set()
 
 
 def test_a_failed_check_leaves_no_run_process_and_no_traceback(
