@@ -18,7 +18,17 @@ TIMEOUT = 180.0  # s: generous, for a loaded 2-core machine
 
 
 def _open_descriptors() -> set[str]:
-    return set(os.listdir("/proc/self/fd"))
+    """This process's open pipes (the run processes' report pipes and stdins are pipes; other files a
+    library may open meanwhile are not counted)."""
+    pipes = set()
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            target = os.readlink(f"/proc/self/fd/{fd}")
+        except OSError:  # closed meanwhile (the listing's own descriptor)
+            continue
+        if target.startswith("pipe:"):
+            pipes.add(f"{fd}:{target}")
+    return pipes
 
 
 def test_a_process_given_no_job_ends_quietly_when_its_stdin_closes() -> None:
