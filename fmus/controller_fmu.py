@@ -347,19 +347,8 @@ class SoftArmController(SoftArmSlave):
     #: the pressures and diagnostics are computed from the inputs of the same communication point
     output_dependencies = {  # noqa: RUF012 - read-only class data
         name: (*MEASUREMENTS, *REFERENCE_INPUTS)
-        for name in (
-            *PRESSURES,
-            "q1d",
-            "q2d",
-            "Sd1",
-            "Sd2",
-            "nu1",
-            "nu2",
-            "S1hat",
-            "S2hat",
-            "n_nu_clamped",
-            "n_saturated",
-        )
+        for name in SAMPLE_OUTPUTS
+        if name not in PIHAT_OUTPUTS  # the estimates used for P_k come from the state, not the inputs
     }
 
     def __init__(self, **kwargs: Any) -> None:

@@ -524,9 +524,9 @@ class _Group:
 
 
 #: one call of a channel's plan: get, set, their arguments (component, value references, count, the
-#: values: the group's buffer or the address in the bound array), the group if its values go through its
-#: buffer (else None: in place)
-_Step = tuple[Callable[..., int], Callable[..., int], tuple[Any, ...], "_Group | None"]
+#: values: the group's buffer or the address in the bound array), the FMI type, the group if its values
+#: go through its buffer (else None: in place)
+_Step = tuple[Callable[..., int], Callable[..., int], tuple[Any, ...], str, "_Group | None"]
 
 
 class _Channel:
@@ -550,9 +550,9 @@ class _Channel:
         self.groups = [_Group(kind, pos, vrs) for kind, (pos, vrs) in by_kind.items()]
         self.whole = len(self.groups) == 1  # one group covering all positions in order: no scatter
         self.calls: list[tuple[_Group, Callable[..., int], Callable[..., int]]] = []
-        self._buffer_args: list[tuple[Any, ...]] = []  # per group: the call's arguments through its buffer
         self._bound: np.ndarray | None = None  # the array the in-place addresses below point into
-        self._plan: tuple[_Step, ...] = ()
+        self._plan: tuple[_Step, ...] = ()  # for the bound array
+        self._buffered: tuple[_Step, ...] = ()  # for any other array: every group through its buffer
 
     def attach(self, component: int, bare: BareFunctions) -> None:
         self.bare = bare
@@ -560,7 +560,10 @@ class _Channel:
         self.calls = [
             (g, bare.functions[f"fmi2Get{g.kind}"], bare.functions[f"fmi2Set{g.kind}"]) for g in self.groups
         ]
-        self._buffer_args = [bare.values_args(component, g.vr, g.n, g.buffer) for g in self.groups]
+        self._buffered = tuple(
+            (get, set_, bare.values_args(component, g.vr, g.n, g.buffer), g.kind, g)
+            for g, get, set_ in self.calls
+        )
         if self._bound is not None:
             self._plan = self._make_plan(self._bound)
 
@@ -576,35 +579,33 @@ class _Channel:
 
     def _make_plan(self, values: np.ndarray) -> tuple[_Step, ...]:
         plan = []
-        for (g, get, set_), through_buffer in zip(self.calls, self._buffer_args, strict=True):
+        for (g, get, set_), through_buffer in zip(self.calls, self._buffered, strict=True):
             if g.kind == "Real" and g.span is not None and g.span.stop <= values.size:
                 address = values.ctypes.data + g.span.start * values.itemsize
-                plan.append((get, set_, self.bare.values_args(self.component, g.vr, g.n, address), None))
+                plan.append(
+                    (get, set_, self.bare.values_args(self.component, g.vr, g.n, address), g.kind, None)
+                )
             else:
-                plan.append((get, set_, through_buffer, g))
+                plan.append(through_buffer)
         return tuple(plan)
 
     def write(self, values: np.ndarray) -> None:
-        if values is not self._bound and not self._bind(values):
-            return self._write_through_buffers(values)
-        for _, set_, args, group in self._plan:
+        plan = self._plan if values is self._bound or self._bind(values) else self._buffered
+        for _, set_, args, kind, group in plan:
             if group is not None:
                 self._fill(group, values)
             status = set_(*args)
             if status > _OK_OR_WARNING:
-                raise SlaveCallError(f"fmi2Set{group.kind if group else 'Real'}", status)
-        return None
+                raise SlaveCallError(f"fmi2Set{kind}", status)
 
     def read(self, out: np.ndarray) -> None:
-        if out is not self._bound and not self._bind(out):
-            return self._read_through_buffers(out)
-        for get, _, args, group in self._plan:
+        plan = self._plan if out is self._bound or self._bind(out) else self._buffered
+        for get, _, args, kind, group in plan:
             status = get(*args)
             if status > _OK_OR_WARNING:
-                raise SlaveCallError(f"fmi2Get{group.kind if group else 'Real'}", status)
+                raise SlaveCallError(f"fmi2Get{kind}", status)
             if group is not None:
                 self._scatter(group, out)
-        return None
 
     def _fill(self, g: _Group, values: np.ndarray) -> None:
         v = values if self.whole else values[g.pos]
@@ -617,20 +618,6 @@ class _Channel:
             out[g.span] = g.view
         else:
             out[g.pos] = g.view
-
-    def _write_through_buffers(self, values: np.ndarray) -> None:
-        for (g, _, set_), args in zip(self.calls, self._buffer_args, strict=True):
-            self._fill(g, values)
-            status = set_(*args)
-            if status > _OK_OR_WARNING:
-                raise SlaveCallError(f"fmi2Set{g.kind}", status)
-
-    def _read_through_buffers(self, out: np.ndarray) -> None:
-        for (g, get, _), args in zip(self.calls, self._buffer_args, strict=True):
-            status = get(*args)
-            if status > _OK_OR_WARNING:
-                raise SlaveCallError(f"fmi2Get{g.kind}", status)
-            self._scatter(g, out)
 
 
 # --------------------------------------------------------------------------------------- fake

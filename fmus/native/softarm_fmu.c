@@ -1013,6 +1013,34 @@ static PyObject *vr_list(Instance *s, const fmi2ValueReference vr[], size_t n)
    unusual (a missing attribute, a value of another type) takes the methods' path instead. All with the
    GIL held. */
 
+/* element i of a C array of FMI type kind from a Python value, as float(v), int(v), bool(v) would give it
+   (a float for an Integer raises): 0, or -1 with a Python error set */
+static int from_python(int kind, PyObject *v, void *out, size_t i)
+{
+    if (kind == K_REAL) {
+        double d = g_py.PyFloat_AsDouble(v);
+        if (d == -1.0 && g_py.PyErr_Occurred()) return -1;
+        ((fmi2Real *)out)[i] = d;
+    } else if (kind == K_INTEGER) {
+        long l = g_py.PyLong_AsLong(v);
+        if (l == -1 && g_py.PyErr_Occurred()) return -1;
+        ((fmi2Integer *)out)[i] = (fmi2Integer)l;
+    } else {
+        int b = g_py.PyObject_IsTrue(v);
+        if (b < 0) return -1;
+        ((fmi2Boolean *)out)[i] = b;
+    }
+    return 0;
+}
+
+/* the Python value of element i of a C array of FMI type kind (a new reference, NULL on error) */
+static PyObject *to_python(int kind, const void *in, size_t i)
+{
+    if (kind == K_REAL) return g_py.PyFloat_FromDouble(((const fmi2Real *)in)[i]);
+    if (kind == K_INTEGER) return g_py.PyLong_FromLong(((const fmi2Integer *)in)[i]);
+    return g_py.PyBool_FromLong(((const fmi2Boolean *)in)[i]);
+}
+
 /* fill out[0..n-1] from the dict: 1 if answered, 0 if the caller must call the slave's getter */
 static int direct_get(Instance *s, int kind, const fmi2ValueReference vr[], size_t n, void *out)
 {
@@ -1024,23 +1052,10 @@ static int direct_get(Instance *s, int kind, const fmi2ValueReference vr[], size
     for (size_t i = 0; i < n; i++) {
         PyObject *v = g_py.PyDict_GetItem(s->dict, g_py.PyTuple_GetItem(e->get_names[kind], (Py_ssize_t)i));
         if (v == NULL) return 0;
-        if (kind == K_REAL) {
-            double d = g_py.PyFloat_AsDouble(v);
-            if (d == -1.0 && g_py.PyErr_Occurred()) break;
-            ((fmi2Real *)out)[i] = d;
-        } else if (kind == K_INTEGER) {
-            long l = g_py.PyLong_AsLong(v); /* an int, or an integer type: int(attr); a float: the getter */
-            if (l == -1 && g_py.PyErr_Occurred()) break;
-            ((fmi2Integer *)out)[i] = (fmi2Integer)l;
-        } else {
-            int b = g_py.PyObject_IsTrue(v);
-            if (b < 0) break;
-            ((fmi2Boolean *)out)[i] = b;
+        if (from_python(kind, v, out, i) < 0) { /* a value of another type: the getter converts it */
+            g_py.PyErr_Clear();
+            return 0;
         }
-    }
-    if (g_py.PyErr_Occurred()) {
-        g_py.PyErr_Clear();
-        return 0;
     }
     return 1;
 }
@@ -1053,9 +1068,7 @@ static int direct_set(Instance *s, int kind, const fmi2ValueReference vr[], size
     if (e == NULL || e->set_names[kind] == NULL || e->set_names[kind] == g_py.none) return 0;
     if (g_py.PyDict_GetItem(s->dict, s->key_state) != e->set_state[kind]) return 0; /* checked in another state */
     for (size_t i = 0; i < n; i++) {
-        PyObject *v = kind == K_REAL      ? g_py.PyFloat_FromDouble(((const fmi2Real *)in)[i])
-                      : kind == K_INTEGER ? g_py.PyLong_FromLong(((const fmi2Integer *)in)[i])
-                                          : g_py.PyBool_FromLong(((const fmi2Boolean *)in)[i]);
+        PyObject *v = to_python(kind, in, i);
         int rc = v ? g_py.PyDict_SetItem(s->dict, g_py.PyTuple_GetItem(e->set_names[kind], (Py_ssize_t)i), v) : -1;
         if (v) g_py.Py_DecRef(v);
         if (rc < 0) { /* out of memory: the setter sets them all again, or reports it */
@@ -1141,48 +1154,27 @@ static fmi2Status wrong_count(Instance *s, const char *call, size_t n)
     return fmi2Error;
 }
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[])
-{
-    ENTER(c)
-    if (direct_get(s, K_REAL, vr, n, value)) {
-        status = fmi2OK;
-        LEAVE
-    }
-    PyObject *r = get_values(s, s->m_get_real, vr, n);
-    if (r == NULL) {
-        status = wrong_count(s, "fmi2GetReal", n);
-        LEAVE
-    }
-    for (size_t i = 0; i < n; i++) value[i] = g_py.PyFloat_AsDouble(g_py.PyList_GetItem(r, (Py_ssize_t)i));
-    g_py.Py_DecRef(r);
-    status = g_py.PyErr_Occurred() ? fail(s, "fmi2GetReal") : fmi2OK;
-    if (status == fmi2OK) {
-        drain_log(s);
-        learn(s, K_REAL, 0, vr, n);
-    }
-    LEAVE
-}
+static const char *const GET_CALLS[N_DIRECT] = {"fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean"};
+static const char *const SET_CALLS[N_DIRECT] = {"fmi2SetReal", "fmi2SetInteger", "fmi2SetBoolean"};
 
-static fmi2Status get_ints(fmi2Component c, int boolean, const fmi2ValueReference vr[], size_t n, int value[])
+/* fmi2GetReal, fmi2GetInteger, fmi2GetBoolean: directly, else through the slave's getter */
+static fmi2Status get_numbers(fmi2Component c, int kind, const fmi2ValueReference vr[], size_t n, void *value)
 {
-    const char *call = boolean ? "fmi2GetBoolean" : "fmi2GetInteger";
-    int kind = boolean ? K_BOOLEAN : K_INTEGER;
     ENTER(c)
     if (direct_get(s, kind, vr, n, value)) {
         status = fmi2OK;
         LEAVE
     }
-    PyObject *r = get_values(s, boolean ? s->m_get_boolean : s->m_get_integer, vr, n);
+    PyObject *getter = kind == K_REAL ? s->m_get_real : kind == K_INTEGER ? s->m_get_integer : s->m_get_boolean;
+    PyObject *r = get_values(s, getter, vr, n);
     if (r == NULL) {
-        status = wrong_count(s, call, n);
+        status = wrong_count(s, GET_CALLS[kind], n);
         LEAVE
     }
-    for (size_t i = 0; i < n; i++) {
-        PyObject *item = g_py.PyList_GetItem(r, (Py_ssize_t)i);
-        value[i] = boolean ? (g_py.PyObject_IsTrue(item) > 0) : (int)g_py.PyLong_AsLong(item);
-    }
+    for (size_t i = 0; i < n; i++)
+        if (from_python(kind, g_py.PyList_GetItem(r, (Py_ssize_t)i), value, i) < 0) break;
     g_py.Py_DecRef(r);
-    status = g_py.PyErr_Occurred() ? fail(s, call) : fmi2OK;
+    status = g_py.PyErr_Occurred() ? fail(s, GET_CALLS[kind]) : fmi2OK;
     if (status == fmi2OK) {
         drain_log(s);
         learn(s, kind, 0, vr, n);
@@ -1190,13 +1182,17 @@ static fmi2Status get_ints(fmi2Component c, int boolean, const fmi2ValueReferenc
     LEAVE
 }
 
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[])
+{
+    return get_numbers(c, K_REAL, vr, n, value);
+}
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer value[])
 {
-    return get_ints(c, 0, vr, n, value);
+    return get_numbers(c, K_INTEGER, vr, n, value);
 }
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean value[])
 {
-    return get_ints(c, 1, vr, n, value);
+    return get_numbers(c, K_BOOLEAN, vr, n, value);
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String value[])
@@ -1247,46 +1243,34 @@ static fmi2Status set_values(Instance *s, PyObject *setter, const fmi2ValueRefer
     return finish(s, r, call);
 }
 
+/* fmi2SetReal, fmi2SetInteger, fmi2SetBoolean: directly, else through the slave's setter */
+static fmi2Status set_numbers(fmi2Component c, int kind, const fmi2ValueReference vr[], size_t n,
+                              const void *value)
+{
+    ENTER(c)
+    if (direct_set(s, kind, vr, n, value)) {
+        status = fmi2OK;
+        LEAVE
+    }
+    PyObject *values = g_py.PyList_New((Py_ssize_t)n);
+    for (size_t i = 0; values && i < n; i++) g_py.PyList_SetItem(values, (Py_ssize_t)i, to_python(kind, value, i));
+    PyObject *setter = kind == K_REAL ? s->m_set_real : kind == K_INTEGER ? s->m_set_integer : s->m_set_boolean;
+    status = set_values(s, setter, vr, n, values, SET_CALLS[kind]);
+    if (status == fmi2OK) learn(s, kind, 1, vr, n);
+    LEAVE
+}
+
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[])
 {
-    ENTER(c)
-    if (direct_set(s, K_REAL, vr, n, value)) {
-        status = fmi2OK;
-        LEAVE
-    }
-    PyObject *values = g_py.PyList_New((Py_ssize_t)n);
-    for (size_t i = 0; values && i < n; i++) g_py.PyList_SetItem(values, (Py_ssize_t)i, g_py.PyFloat_FromDouble(value[i]));
-    status = set_values(s, s->m_set_real, vr, n, values, "fmi2SetReal");
-    if (status == fmi2OK) learn(s, K_REAL, 1, vr, n);
-    LEAVE
+    return set_numbers(c, K_REAL, vr, n, value);
 }
-
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer value[])
 {
-    ENTER(c)
-    if (direct_set(s, K_INTEGER, vr, n, value)) {
-        status = fmi2OK;
-        LEAVE
-    }
-    PyObject *values = g_py.PyList_New((Py_ssize_t)n);
-    for (size_t i = 0; values && i < n; i++) g_py.PyList_SetItem(values, (Py_ssize_t)i, g_py.PyLong_FromLong(value[i]));
-    status = set_values(s, s->m_set_integer, vr, n, values, "fmi2SetInteger");
-    if (status == fmi2OK) learn(s, K_INTEGER, 1, vr, n);
-    LEAVE
+    return set_numbers(c, K_INTEGER, vr, n, value);
 }
-
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[])
 {
-    ENTER(c)
-    if (direct_set(s, K_BOOLEAN, vr, n, value)) {
-        status = fmi2OK;
-        LEAVE
-    }
-    PyObject *values = g_py.PyList_New((Py_ssize_t)n);
-    for (size_t i = 0; values && i < n; i++) g_py.PyList_SetItem(values, (Py_ssize_t)i, g_py.PyBool_FromLong(value[i]));
-    status = set_values(s, s->m_set_boolean, vr, n, values, "fmi2SetBoolean");
-    if (status == fmi2OK) learn(s, K_BOOLEAN, 1, vr, n);
-    LEAVE
+    return set_numbers(c, K_BOOLEAN, vr, n, value);
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String value[])
