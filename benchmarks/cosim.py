@@ -49,7 +49,7 @@ def stepping_cpu_probe() -> tuple[dict[str, float], object]:
 
 
 def _direct(stop: float) -> dict[str, float]:
-    from orchestrator.study.direct import run_direct
+    from softarm.orchestrator.study.direct import run_direct
 
     started, cpu = time.perf_counter(), time.process_time()
     run_direct(t_end=stop)
@@ -57,10 +57,10 @@ def _direct(stop: float) -> dict[str, float]:
 
 
 def _cosim(stop: float) -> dict[str, float]:
-    from fmus.build import build_all
-    from orchestrator.master import simulate
-    from orchestrator.study.runs import default_fmu_dir, load_scenario, missing_fmus
-    from orchestrator.system import apply_overrides
+    from softarm.fmus.build import build_all
+    from softarm.orchestrator.master import simulate
+    from softarm.orchestrator.study.runs import default_fmu_dir, load_scenario, missing_fmus
+    from softarm.orchestrator.system import apply_overrides
 
     system, _ = load_scenario("default", default_fmu_dir())
     if missing_fmus(system):
@@ -75,8 +75,8 @@ def _cosim(stop: float) -> dict[str, float]:
 
 def _classes(stop: float) -> dict[str, float]:
     """The plant and controller FMU classes stepped in-process in the S13 order, no FMI in between."""
-    from fmus.controller_fmu import SoftArmController
-    from fmus.plant_fmu import SoftArmPlant
+    from softarm.fmus.controller_fmu import SoftArmController
+    from softarm.fmus.plant_fmu import SoftArmPlant
 
     plant = SoftArmPlant(instance_name="plant", resources=".", visible=False)
     controller = SoftArmController(instance_name="controller", resources=".", visible=False)
@@ -100,10 +100,10 @@ def _classes(stop: float) -> dict[str, float]:
 
 def _bridge(stop: float) -> dict[str, object]:
     """FMI calls per step of the master (counted on a short run) and the cost of one bare call."""
-    import orchestrator.slaves as slaves
-    from orchestrator.master import simulate
-    from orchestrator.study.runs import default_fmu_dir, load_scenario
-    from orchestrator.system import apply_overrides
+    import softarm.orchestrator.slaves as slaves
+    from softarm.orchestrator.master import simulate
+    from softarm.orchestrator.study.runs import default_fmu_dir, load_scenario
+    from softarm.orchestrator.system import apply_overrides
 
     counts: dict[str, int] = {}
     bare = slaves.bare_functions
@@ -142,9 +142,8 @@ def _bare_call_us(calls: int = 20000, blocks: int = 5) -> float:
 
     import fmpy
     from fmpy.fmi2 import FMU2Slave
-
-    from orchestrator.slaves import bare_functions, free_instance
-    from orchestrator.study.runs import default_fmu_dir
+    from softarm.orchestrator.slaves import bare_functions, free_instance
+    from softarm.orchestrator.study.runs import default_fmu_dir
 
     path = str(default_fmu_dir() / "SoftArmPlant.fmu")
     md = fmpy.read_model_description(path)

@@ -47,9 +47,9 @@ PEERS = (
 # --------------------------------------------------------------------------------- child parts
 def _ours_ssp(ssp: Path, stop: float, bare: bool = False) -> dict[str, float]:
     """Our master on the SSP; ``bare``: recording only t0 and tN, as the peers without observers."""
-    from orchestrator.master import simulate
-    from orchestrator.study.runs import load_scenario
-    from orchestrator.system import apply_overrides
+    from softarm.orchestrator.master import simulate
+    from softarm.orchestrator.study.runs import load_scenario
+    from softarm.orchestrator.system import apply_overrides
 
     system, _ = load_scenario(str(ssp), ssp.parent)
     overrides = [f"experiment.stop={stop}"]
@@ -134,7 +134,7 @@ def softarm_command() -> list[str]:
     if script.is_file():
         return [str(script)]
     found = shutil.which("softarm")
-    return [found] if found else [sys.executable, "-m", "orchestrator.study.cli"]
+    return [found] if found else [sys.executable, "-m", "softarm"]
 
 
 def user_environment() -> dict[str, str]:
@@ -225,9 +225,9 @@ def startup(result_dir: Path) -> dict[str, float]:
 
 def export_default_ssp(folder: Path) -> Path:
     """The default scenario exported as an SSP archive (with its FMUs) into ``folder``."""
-    from fmus.build import build_all
-    from orchestrator.study.runs import default_fmu_dir, load_scenario, stale_fmus
-    from orchestrator.study.ssp import export_ssp
+    from softarm.fmus.build import build_all
+    from softarm.orchestrator.study.runs import default_fmu_dir, load_scenario, stale_fmus
+    from softarm.orchestrator.study.ssp import export_ssp
 
     system, _ = load_scenario("default", default_fmu_dir())
     if stale_fmus(system, default_fmu_dir()):

@@ -51,8 +51,8 @@ COUNTERS = ("n_nu_clamped", "n_saturated")
 
 
 def _classes(n: int) -> None:
-    from fmus.controller_fmu import SoftArmController
-    from fmus.plant_fmu import SoftArmPlant
+    from softarm.fmus.controller_fmu import SoftArmController
+    from softarm.fmus.plant_fmu import SoftArmPlant
 
     p = SoftArmPlant(instance_name="plant", resources=".", visible=False)
     c = SoftArmController(instance_name="controller", resources=".", visible=False)
@@ -78,9 +78,9 @@ def _classes(n: int) -> None:
 
 
 def _master(n: int, fmu_dir: Path) -> None:
-    from orchestrator.master import simulate
-    from orchestrator.study.runs import load_scenario
-    from orchestrator.system import apply_overrides
+    from softarm.orchestrator.master import simulate
+    from softarm.orchestrator.study.runs import load_scenario
+    from softarm.orchestrator.system import apply_overrides
 
     system, _ = load_scenario("default", fmu_dir)
     simulate(apply_overrides(system, [f"experiment.stop={n * 1e-3}"]), validate=False)
@@ -89,8 +89,7 @@ def _master(n: int, fmu_dir: Path) -> None:
 def _fmi(n: int, fmu_dir: Path, holding_gil: bool, builtins: bool = False) -> None:
     import fmpy
     from fmpy.fmi2 import FMU2Slave
-
-    from orchestrator.slaves import bare_functions
+    from softarm.orchestrator.slaves import bare_functions
 
     slaves = {}
     for model in ("SoftArmPlant", "SoftArmController"):
@@ -154,7 +153,7 @@ def _fmi(n: int, fmu_dir: Path, holding_gil: bool, builtins: bool = False) -> No
 
 
 def _build(dest: Path, native: bool) -> None:
-    from fmus import build
+    from softarm.fmus import build
 
     if not native:
         build.c_compiler = lambda: None  # this child process only
@@ -166,7 +165,7 @@ def _build(dest: Path, native: bool) -> None:
 
 def _child(mode: str, n: int, fmu_root: Path) -> None:
     if mode == "direct":
-        from orchestrator.study.direct import run_direct
+        from softarm.orchestrator.study.direct import run_direct
 
         run_direct(t_end=n * 1e-3)
     elif mode == "classes":

@@ -41,7 +41,7 @@ def main() -> None:
     parser.add_argument("--stop", type=float, default=10.0, help="simulated time per sample [s]")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     args = parser.parse_args()
-    softarm = [sys.executable, "-m", "orchestrator.study.cli"]
+    softarm = [sys.executable, "-m", "softarm"]
     import pandas as pd
 
     with tempfile.TemporaryDirectory(prefix="softarm-bench-sweep-") as tmp:

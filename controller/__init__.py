@@ -4,8 +4,8 @@ Public entry points: :class:`~controller.parameters.ControllerParameters` and
 :func:`~controller.step.controller_step` with its state helpers.
 """
 
-from controller.parameters import ControllerParameterError, ControllerParameters
-from controller.step import (
+from .parameters import ControllerParameterError, ControllerParameters
+from .step import (
     ControllerInputError,
     ControllerState,
     Diagnostics,

@@ -19,7 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from controller.parameters import JointGeometry
+from .parameters import JointGeometry
 
 __all__ = [
     "JointTerms",

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-from controller.regressor import base_parameters, pi_new
+from .regressor import base_parameters, pi_new
 
 __all__ = [
     "DELAY_COMPENSATIONS",

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from controller.parameters import ControllerParameters, SinusoidReference, StiffnessSchedule
+from .parameters import ControllerParameters, SinusoidReference, StiffnessSchedule
 
 __all__ = ["position_reference", "reference_at", "stiffness_reference"]
 

@@ -14,11 +14,11 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from controller.kernel import clamp_nu, joint_terms, nu_bounds
-from controller.parameters import ControllerParameters
-from controller.references import reference_at
-from controller.regressor import model_acceleration, regressor_rows
-from controller.stiffness import alpha, initial_nu, stiffness_estimate
+from .kernel import clamp_nu, joint_terms, nu_bounds
+from .parameters import ControllerParameters
+from .references import reference_at
+from .regressor import model_acceleration, regressor_rows
+from .stiffness import alpha, initial_nu, stiffness_estimate
 
 __all__ = [
     "STATE_VECTOR_LENGTH",

@@ -6,7 +6,7 @@ and scalar; the geometry comes from :func:`controller.kernel.joint_terms` at the
 
 from __future__ import annotations
 
-from controller.kernel import JointTerms
+from .kernel import JointTerms
 
 __all__ = ["alpha", "initial_nu", "stiffness_estimate"]
 

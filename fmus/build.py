@@ -7,12 +7,13 @@ pythonfmu 0.7 writes no InitialUnknowns, no units, no output dependencies and se
 or reuses a Python interpreter itself; the interpreter of this build is recorded in
 ``resources/softarm_python.txt``. Without a C compiler the FMU keeps pythonfmu's binary, repaired against
 its double release at process exit (:mod:`fmus.unload_fix`), and a warning says that native hosts then
-need ``softarm env``. Usage: ``softarm build`` or ``python -m fmus.build``.
+need ``softarm env``. Usage: ``softarm build`` or ``python -m softarm.fmus.build``.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import importlib
 import os
 import shutil
@@ -25,11 +26,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from fmus.unload_fix import BinaryPatchError, patch_unload_hook
+from softarm.fmus.unload_fix import BinaryPatchError, patch_unload_hook
 
-REPO = Path(__file__).resolve().parent.parent
-FMU_DIR = REPO / "fmus"
-NATIVE_SOURCE = REPO / "fmus" / "native" / "softarm_fmu.c"
+#: the folder holding plant/, controller/, stimuli/ and fmus/: the checkout, or the installed ``softarm``
+PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+#: environment variable naming the folder of the built FMUs (overrides the default below)
+FMU_DIR_VARIABLE = "SOFTARM_FMU_DIR"
+NATIVE_SOURCE = PACKAGE_ROOT / "fmus" / "native" / "softarm_fmu.c"
 #: the file in resources/ naming the build's interpreter (read by the native binary, precedence (b))
 PYTHON_RECORD = "softarm_python.txt"
 
@@ -83,47 +86,119 @@ class NoCompilerWarning(UserWarning):
 
 @dataclass(frozen=True)
 class FmuSpec:
-    """What goes into one FMU: its wrapper script, its class and the packages it bundles."""
+    """What goes into one FMU: its wrapper module in ``fmus/`` and its class."""
 
     script: str
     class_name: str
-    packages: tuple[str, ...]
 
 
 FMUS = (
-    FmuSpec("fmus/plant_fmu.py", "SoftArmPlant", ("plant",)),
-    FmuSpec("fmus/controller_fmu.py", "SoftArmController", ("controller",)),
-    FmuSpec("fmus/pulse_fmu.py", "TorquePulse", ("stimuli",)),
+    FmuSpec("fmus/plant_fmu.py", "SoftArmPlant"),
+    FmuSpec("fmus/controller_fmu.py", "SoftArmController"),
+    FmuSpec("fmus/pulse_fmu.py", "TorquePulse"),
 )
 DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "40.0", "stepSize": "0.001"}
+#: the modules every FMU bundles: the FMI plumbing and wrappers, and the pure math they call
+BUNDLED_FMU_MODULES = ("__init__.py", "slave_base.py", *(Path(spec.script).name for spec in FMUS))
+BUNDLED_PACKAGES = ("plant", "controller", "stimuli")
+#: prefix of the package name under which an FMU bundles its code in resources/
+BUNDLE_PREFIX = "softarm_fmu_"
+
+
+#: the module an FMU's binary executes (resources/slavemodule.txt names it): the class, nothing else
+ENTRY_MODULE = '''"""Entry module of the {model} FMU (written by `softarm build`)."""
+
+from {bundle}.fmus.{wrapper} import {model}
+
+__all__ = ["{model}"]
+
+if locals() is not globals():
+    # pythonfmu's own binary (the build without a C compiler) executes this code again at every
+    # fmi2Instantiate with the imported module's namespace as globals, then releases that namespace once
+    # more than it took it: one reference kept per execution balances that release
+    globals().setdefault("_namespace_references", []).append(globals())
+'''
+
+
+def bundle_files() -> dict[str, bytes]:
+    """The code every softarm FMU bundles, by path inside its bundle package (relative imports only).
+
+    The bundle is not ``softarm`` and not any of its sub-packages' names, so that it never shadows the
+    installed package (pythonfmu puts ``resources/`` first on ``sys.path``). Every FMU of one build
+    bundles the same files, so that the FMUs of one process share one copy of them.
+    """
+    files: dict[str, bytes] = {}
+    for name in BUNDLED_FMU_MODULES:
+        files[f"fmus/{name}"] = (PACKAGE_ROOT / "fmus" / name).read_bytes()
+    for package in BUNDLED_PACKAGES:
+        for source in sorted((PACKAGE_ROOT / package).glob("*.py")):
+            files[f"{package}/{source.name}"] = source.read_bytes()
+    # Every module is imported with the package: a host may delete an FMU's unpacked resources/ once it
+    # is loaded (fmpy does), and a later FMU of the same bundle then finds every module in sys.modules
+    # instead of looking for it in a folder that is gone.
+    modules = sorted(path.removesuffix(".py").replace("/", ".") for path in files)
+    init = [
+        '"""The code a softarm FMU runs, bundled by `softarm build`; every module is loaded at once."""',
+        "",
+        "from importlib import import_module",
+        "",
+        f"for _module in {tuple(m.removesuffix('.__init__') for m in modules)!r}:",
+        '    import_module(f".{_module}", __name__)',
+    ]
+    files["__init__.py"] = ("\n".join(init) + "\n").encode()
+    return files
+
+
+def bundle_name(files: dict[str, bytes]) -> str:
+    """The bundle's package name: ``softarm_fmu_`` and 12 hex digits of the sha256 of its files.
+
+    Python caches a module by name for the whole process, and two FMUs loaded in one process (a run, a
+    sweep worker, a libcosim host) see each other's bundled modules; a name derived from the content
+    guarantees that one name always stands for the same code.
+    """
+    digest = hashlib.sha256()
+    for path in sorted(files):
+        digest.update(path.encode() + b"\0" + hashlib.sha256(files[path]).digest())
+    return BUNDLE_PREFIX + digest.hexdigest()[:12]
 
 
 def build_fmu(spec: FmuSpec, dest_dir: Path) -> Path:
     """Build one FMU into ``dest_dir`` and repair its model description; return the FMU path."""
     from pythonfmu import FmuBuilder
 
-    script = REPO / spec.script
     dest_dir.mkdir(parents=True, exist_ok=True)
+    files = bundle_files()
+    bundle = bundle_name(files)
+    wrapper = Path(spec.script).stem
     with tempfile.TemporaryDirectory(prefix="softarm_build_") as tmp:
         staging = Path(tmp)
-        # the shared FMI plumbing, alone in its package, byte-identical in every FMU
-        (staging / "fmus").mkdir()
-        for name in ("__init__.py", "slave_base.py"):
-            shutil.copy2(REPO / "fmus" / name, staging / "fmus" / name)
-        project = [staging / "fmus"]
-        for package in spec.packages:
-            shutil.copytree(REPO / package, staging / package, ignore=shutil.ignore_patterns("__pycache__"))
-            project.append(staging / package)
-        fmu = FmuBuilder.build_FMU(
-            script,
-            dest=dest_dir,
-            project_files=project,
-            needsExecutionTool=False,
-            canGetAndSetFMUstate=True,
-            canSerializeFMUstate=True,
-            canHandleVariableCommunicationStepSize=True,
-        )
-    module = importlib.import_module(f"fmus.{Path(spec.script).stem}")
+        for path, data in files.items():
+            target = staging / bundle / path
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(data)
+        # the module the FMU's binary executes (resources/slavemodule.txt): the class, nothing else
+        script = staging / "script" / f"{bundle}_{wrapper}.py"
+        script.parent.mkdir()
+        script.write_text(ENTRY_MODULE.format(model=spec.class_name, bundle=bundle, wrapper=wrapper))
+        sys.path.insert(0, str(staging))  # pythonfmu imports the script, which imports the bundle
+        try:
+            fmu = FmuBuilder.build_FMU(
+                script,
+                dest=dest_dir,
+                project_files=[staging / bundle],
+                needsExecutionTool=False,
+                canGetAndSetFMUstate=True,
+                canSerializeFMUstate=True,
+                canHandleVariableCommunicationStepSize=True,
+            )
+        finally:
+            sys.path.remove(str(staging))
+            sys.path[:] = [p for p in sys.path if p != str(script.parent)]
+            # the build's own imports of the bundle point into a folder that is gone now
+            for name in [m for m in sys.modules if m == bundle or m.startswith(f"{bundle}.")]:
+                del sys.modules[name]
+            sys.modules.pop(script.stem, None)
+    module = importlib.import_module(f"softarm.fmus.{wrapper}")
     _repair_archive(Path(fmu), getattr(module, spec.class_name).output_dependencies, spec.class_name)
     return Path(fmu)
 
@@ -203,7 +278,7 @@ def python_record() -> bytes:
     The native binary reads it when it must start Python itself and ``SOFTARM_PYTHON`` is not set.
     An interpreter without a shared libpython gets an empty ``libpython`` line (the binary then says so).
     """
-    from orchestrator.hostenv import HostEnvironmentError, libpython_path, python_path_entries
+    from softarm.orchestrator.hostenv import HostEnvironmentError, libpython_path, python_path_entries
 
     try:
         libpython = str(libpython_path())
@@ -223,9 +298,34 @@ def fmu_spec(model_name: str) -> FmuSpec:
     raise BuildError(f"unknown FMU {model_name!r}; known: {[s.class_name for s in FMUS]}")
 
 
-def build_all(dest_dir: Path = FMU_DIR) -> list[Path]:
-    """Build every softarm FMU into ``dest_dir``."""
-    return [build_fmu(spec, dest_dir) for spec in FMUS]
+def is_checkout() -> bool:
+    """Whether softarm runs from its source tree (an editable install or the repository itself)."""
+    return (PACKAGE_ROOT / "pyproject.toml").is_file() and (PACKAGE_ROOT / "softarm").is_dir()
+
+
+def default_fmu_dir() -> Path:
+    """Where ``softarm build`` writes the FMUs and every command looks for them.
+
+    In this order: the folder named by ``$SOFTARM_FMU_DIR``; ``fmus/`` of the source tree when softarm
+    runs from a checkout; else the user's cache folder (``platformdirs.user_cache_path``, e.g.
+    ``~/.cache/softarm/<version>/fmus`` on Linux), one per softarm version.
+    """
+    named = os.environ.get(FMU_DIR_VARIABLE)
+    if named:
+        return Path(named).expanduser().resolve()
+    if is_checkout():
+        return PACKAGE_ROOT / "fmus"
+    import platformdirs
+
+    from softarm import __version__
+
+    return platformdirs.user_cache_path("softarm") / __version__ / "fmus"
+
+
+def build_all(dest_dir: Path | None = None) -> list[Path]:
+    """Build every softarm FMU into ``dest_dir`` (default: :func:`default_fmu_dir`)."""
+    dest = default_fmu_dir() if dest_dir is None else dest_dir
+    return [build_fmu(spec, dest) for spec in FMUS]
 
 
 def repair_model_description(xml: bytes, output_dependencies: dict[str, tuple[str, ...]]) -> bytes:
@@ -342,7 +442,9 @@ def _is_linux_binary(filename: str) -> bool:
 def main(argv: list[str] | None = None) -> int:
     """Command line: build both FMUs."""
     parser = argparse.ArgumentParser(prog="softarm build", description="Build the softarm FMUs.")
-    parser.add_argument("--out", type=Path, default=FMU_DIR, help="destination folder (default: fmus/)")
+    parser.add_argument(
+        "--out", type=Path, default=None, help=f"destination folder (default: {default_fmu_dir()})"
+    )
     args = parser.parse_args(argv)
     for fmu in build_all(args.out):
         print(f"built {fmu}")

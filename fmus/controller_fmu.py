@@ -12,15 +12,15 @@ from __future__ import annotations
 import re
 from typing import Any
 
-from controller.parameters import (
+from ..controller.parameters import (
     ControllerParameterError,
     ControllerParameters,
     JointGeometry,
     SinusoidReference,
     StiffnessSchedule,
 )
-from controller.references import position_reference
-from controller.step import (
+from ..controller.references import position_reference
+from ..controller.step import (
     Measurement,
     ReferenceInputs,
     controller_step,
@@ -28,7 +28,7 @@ from controller.step import (
     state_from_vector,
     state_to_vector,
 )
-from fmus.slave_base import TIME_TOLERANCE, SlaveCallError, SoftArmSlave
+from .slave_base import TIME_TOLERANCE, SlaveCallError, SoftArmSlave
 
 MEASUREMENTS = ("q1", "q2", "q1dot", "q2dot", "S1", "S2")
 REFERENCE_INPUTS = (

@@ -9,10 +9,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from fmus.slave_base import SlaveCallError, SoftArmSlave
-from plant.actuator import JointRangeError, check_joint_range, clip_pressure, pair_stiffness, pair_torque
-from plant.parameters import ArmParameters, MuscleParameters
-from plant.simulate import MAX_SUBSTEPS, WorkLimitError, advance_state, check_h_max, check_substeps
+from ..plant.actuator import JointRangeError, check_joint_range, clip_pressure, pair_stiffness, pair_torque
+from ..plant.parameters import ArmParameters, MuscleParameters
+from ..plant.simulate import MAX_SUBSTEPS, WorkLimitError, advance_state, check_h_max, check_substeps
+from .slave_base import SlaveCallError, SoftArmSlave
 
 PRESSURES = ("P1a", "P1b", "P2a", "P2b")
 EXTERNAL_TORQUES = ("tau_ext1", "tau_ext2")

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from fmus.slave_base import SoftArmSlave
-from stimuli.pulse import Pulse
+from ..stimuli.pulse import Pulse
+from .slave_base import SoftArmSlave
 
 
 class TorquePulse(SoftArmSlave):

@@ -11,7 +11,7 @@ from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from orchestrator.results import Results
+    from softarm.orchestrator.results import Results
 
 __all__ = [
     "FMULoadError",

@@ -67,16 +67,15 @@ import time as _time
 from collections.abc import Callable, Mapping
 
 import numpy as np
-
-from orchestrator.errors import (
+from softarm.orchestrator.errors import (
     SimulationError,
     SimulationInterruptedError,
     SystemDescriptionError,
 )
-from orchestrator.results import Results
-from orchestrator.slaves import FMUSlave, Slave
-from orchestrator.system import System
-from orchestrator.wiring import Wiring, has_feedthrough, resolve
+from softarm.orchestrator.results import Results
+from softarm.orchestrator.slaves import FMUSlave, Slave
+from softarm.orchestrator.system import System
+from softarm.orchestrator.wiring import Wiring, has_feedthrough, resolve
 
 __all__ = ["MAX_ROW_BYTES", "MAX_STEPS", "ProgressCallback", "check_size", "create_slaves", "simulate"]
 

@@ -44,7 +44,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from orchestrator.errors import OrchestratorError
+from softarm.orchestrator.errors import OrchestratorError
 
 __all__ = [
     "OutputBusyError",

@@ -45,8 +45,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from orchestrator.errors import OrchestratorError, WiringError
-from orchestrator.system import System
+from softarm.orchestrator.errors import OrchestratorError, WiringError
+from softarm.orchestrator.system import System
 
 __all__ = [
     "LOAD_TIMEOUT",
@@ -323,9 +323,9 @@ def _scenario_data(
     problems: list[str],
 ) -> tuple[dict[str, Any], str, Path | None] | None:
     """``(raw data, label, folder relative FMU paths are resolved against)``, or None (problems)."""
-    from orchestrator.errors import SystemDescriptionError
-    from orchestrator.ssp import SSPError, load_ssp_data
-    from orchestrator.system import read_system_text
+    from softarm.orchestrator.errors import SystemDescriptionError
+    from softarm.orchestrator.ssp import SSPError, load_ssp_data
+    from softarm.orchestrator.system import read_system_text
 
     shipped = hooks.scenarios()
     if spec is None and hooks.default_scenario is None:
@@ -390,8 +390,8 @@ def _form(
 ) -> tuple[System | None, bool]:
     """``(system, experiment valid)``: with a bad experiment only, a system with a stand-in experiment,
     so that the FMU and wiring checks still run and report their problems too."""
-    from orchestrator.errors import SystemDescriptionError
-    from orchestrator.system import override_data, system_from_dict
+    from softarm.orchestrator.errors import SystemDescriptionError
+    from softarm.orchestrator.system import override_data, system_from_dict
 
     data = override_data(data, overrides, problems)
     placeholders = {} if fmu_dir is None else {"fmus": fmu_dir}
@@ -445,8 +445,7 @@ def check_fmu_file(path: Path, validation: list[str] | None = None) -> tuple[lis
         ``binaries/<platform>/<modelIdentifier><ext>`` when the file is fit to be loaded.
     """
     import fmpy
-
-    from orchestrator.ssp import MAX_EXTRACTED_BYTES, MAX_MEMBER_BYTES
+    from softarm.orchestrator.ssp import MAX_EXTRACTED_BYTES, MAX_MEMBER_BYTES
 
     try:
         with zipfile.ZipFile(path) as zf:
@@ -612,10 +611,10 @@ def _load_failure(status: int, output: str) -> str | None:
 def _check_run(
     system: System, where: Callable[[str], str], hooks: Hooks, experiment_ok: bool = True
 ) -> list[str]:
-    from orchestrator.errors import SystemDescriptionError
-    from orchestrator.master import check_size
-    from orchestrator.slaves import FMUSlave
-    from orchestrator.wiring import resolve
+    from softarm.orchestrator.errors import SystemDescriptionError
+    from softarm.orchestrator.master import check_size
+    from softarm.orchestrator.slaves import FMUSlave
+    from softarm.orchestrator.wiring import resolve
 
     problems: list[str] = []
     slaves = {}

@@ -14,8 +14,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from orchestrator.results import Results
-from orchestrator.system import System, system_to_dict
+from softarm.orchestrator.results import Results
+from softarm.orchestrator.system import System, system_to_dict
 
 __all__ = ["fmu_identity", "run_metadata", "unconnected_inputs", "versions"]
 

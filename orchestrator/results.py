@@ -34,12 +34,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from orchestrator.errors import OrchestratorError
+from softarm.orchestrator.errors import OrchestratorError
 
 if TYPE_CHECKING:
     import numpy as np
-
-    from orchestrator.errors import SimulationError
+    from softarm.orchestrator.errors import SimulationError
 
 __all__ = [
     "BINARY_SUFFIX",

@@ -2,7 +2,7 @@
 
 ``softarm run`` (the parent) checks everything, takes the output folder's lock and creates the staging
 folder (:mod:`orchestrator.outdir`); then every run of the study (a main run and its companions) is one
-child process, ``python -m orchestrator.runner``, all at once where there are cores (``--jobs``). The
+child process, ``python -m softarm.orchestrator.runner``, all at once where there are cores (``--jobs``). The
 processes are started before the checks (:func:`start_processes`): they start Python and import what a
 run needs while the parent checks, then wait for their job; one that gets none ends quietly. A child
 loads its FMUs, steps, and writes its files in its staging sub-folder: ``results.csv`` + ``units.json``,
@@ -41,9 +41,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from orchestrator.errors import OrchestratorError, SimulationError, SimulationInterruptedError
-from orchestrator.outdir import (
+from softarm.orchestrator.errors import OrchestratorError, SimulationError, SimulationInterruptedError
+from softarm.orchestrator.outdir import (
     METADATA_NAME,
     STOP_SIGNALS,
     StopSignals,
@@ -57,8 +56,8 @@ from orchestrator.outdir import (
     pause_point,
     write_json_atomic,
 )
-from orchestrator.results import BINARY_SUFFIX, CSV_NAME, UNITS_NAME, Results
-from orchestrator.system import System
+from softarm.orchestrator.results import BINARY_SUFFIX, CSV_NAME, UNITS_NAME, Results
+from softarm.orchestrator.system import System
 
 __all__ = [
     "ProductError",
@@ -114,7 +113,7 @@ class RunProducts:
     warm_compare: Callable[[], None] | None = None
 
     def __post_init__(self) -> None:
-        from orchestrator.provenance import RESERVED_KEYS
+        from softarm.orchestrator.provenance import RESERVED_KEYS
 
         stem = Path(self.table).stem
         if not stem or stem in RESERVED_KEYS or Path(self.table).name != self.table:
@@ -180,7 +179,7 @@ def _simulate(
     The master takes SIGINT over from :class:`~orchestrator.outdir.StopSignals` while it steps (its
     deferred handler: a stop at the next communication point, never inside an FMU).
     """
-    from orchestrator.master import simulate
+    from softarm.orchestrator.master import simulate
 
     try:
         return simulate(
@@ -244,7 +243,7 @@ def execute_run(
     tuple
         The results, the files written, and the final metadata.
     """
-    from orchestrator.provenance import run_metadata
+    from softarm.orchestrator.provenance import run_metadata
 
     stop = stop if stop is not None else StopSignals()
     phase = (lambda name: name) if not rel else (lambda name: f"{name}@{rel}")
@@ -300,7 +299,7 @@ def execute_run(
 
     try:
         if len(results) and step(CSV_NAME):
-            from orchestrator.results import write_results
+            from softarm.orchestrator.results import write_results
 
             try:
                 files.append(write_results(results, directory))
@@ -409,15 +408,15 @@ def _read_job() -> dict[str, Any] | None:
 
 
 def child_main() -> int:
-    """``python -m orchestrator.runner``: one run, job on stdin (one JSON line), report on ``report_fd``."""
+    """``python -m softarm.orchestrator.runner``: one run, its job on stdin, its report on ``report_fd``."""
     # what every run needs, imported while the parent still checks the scenario (started ahead)
-    import orchestrator.master  # noqa: F401
-    from orchestrator.console import progress_bar
+    import softarm.orchestrator.master  # noqa: F401
+    from softarm.orchestrator.console import progress_bar
 
     products = load_products(_products_argument(sys.argv[1:]))
     if products is not None and products.warm_run is not None:
         products.warm_run()
-    from orchestrator.system import system_from_dict
+    from softarm.orchestrator.system import system_from_dict
 
     job = _read_job()
     if job is None:  # started ahead, then not needed (a failed check, a stop before the run)
@@ -476,7 +475,7 @@ def usable_cores() -> int:
 
 
 class RunProcess:
-    """A started ``python -m orchestrator.runner`` that waits for its run's job on stdin.
+    """A started ``python -m softarm.orchestrator.runner`` that waits for its run's job on stdin.
 
     Started before its run is known (``softarm run`` starts them before its checks, which then overlap
     the children's interpreter start and imports), or when its run starts. It starts with the stop
@@ -489,7 +488,7 @@ class RunProcess:
         read_fd, write_fd = os.pipe()
         self.spawned = time.time()
         self.products = products  # the study's products, imported by the process before its job arrives
-        argv = [sys.executable, "-m", "orchestrator.runner"]
+        argv = [sys.executable, "-m", "softarm.orchestrator.runner"]
         if products is not None:
             argv += ["--products", products]
         mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
@@ -546,7 +545,7 @@ class _Child:
         process: RunProcess | None = None,
         products: str | None = None,
     ) -> None:
-        from orchestrator.system import system_to_dict
+        from softarm.orchestrator.system import system_to_dict
 
         self.run = run
         if process is not None and process.products != products:  # started for another study
@@ -818,7 +817,7 @@ def _print_reports(
     say: Callable[[str], None],
 ) -> int:
     """The lines the CLI prints after each run (in start order); returns 1 if one failed, else 0."""
-    from orchestrator.console import print_conversions, print_messages
+    from softarm.orchestrator.console import print_conversions, print_messages
 
     status = 0
     for run in reversed(runs):
@@ -847,7 +846,7 @@ def _print_reports(
 if __name__ == "__main__":
     # run the importable module's copy: a study's products use its classes (RunProducts, ProductError),
     # which this __main__ module's own copies would not match
-    from orchestrator.runner import child_main as _child_main
+    from softarm.orchestrator.runner import child_main as _child_main
 
     status = _child_main()
     # the run's files are written, made durable and reported (the FMUs freed, their unpacked copies

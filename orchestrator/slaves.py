@@ -29,9 +29,8 @@ from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-
-from orchestrator.errors import FMULoadError, SlaveCallError
-from orchestrator.system import Value
+from softarm.orchestrator.errors import FMULoadError, SlaveCallError
+from softarm.orchestrator.system import Value
 
 __all__ = ["FMUSlave", "FunctionSlave", "LogMessage", "Slave", "Variable", "inspect_fmu"]
 

@@ -57,9 +57,9 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 from xml.etree import ElementTree as ET
 
-from orchestrator.errors import OrchestratorError
-from orchestrator.system import Connection, System, Value, system_from_dict
-from orchestrator.units import SI_NAMES, Transform, UnitConversionError, connection_transform
+from softarm.orchestrator.errors import OrchestratorError
+from softarm.orchestrator.system import Connection, System, Value, system_from_dict
+from softarm.orchestrator.units import SI_NAMES, Transform, UnitConversionError, connection_transform
 
 __all__ = [
     "NAMESPACES",
@@ -575,7 +575,7 @@ def load_ssp(
     SystemDescriptionError
         The resulting system fails the form check of :func:`orchestrator.system.system_from_dict`.
     """
-    from orchestrator.system import override_data
+    from softarm.orchestrator.system import override_data
 
     data = load_ssp_data(
         path, extract_dir=extract_dir, step=step, parameter_set=parameter_set, allow_outside=allow_outside

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from plant.parameters import ArmParameters, MuscleParameters
+from .parameters import ArmParameters, MuscleParameters
 
 
 class JointRangeError(ValueError):

@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from plant.parameters import ArmParameters
+from .parameters import ArmParameters
 
 
 def mass_matrix(q: ArrayLike, p: ArmParameters) -> np.ndarray:

@@ -10,9 +10,9 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from plant.actuator import pair_potential, pair_torque
-from plant.dynamics import gravity_potential, joint_acceleration, kinetic_energy
-from plant.parameters import ArmParameters
+from .actuator import pair_potential, pair_torque
+from .dynamics import gravity_potential, joint_acceleration, kinetic_energy
+from .parameters import ArmParameters
 
 State = tuple[float, float, float, float]
 

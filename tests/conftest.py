@@ -20,8 +20,7 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
-
-from orchestrator.slaves import free_instance
+from softarm.orchestrator.slaves import free_instance
 
 
 class FmuDriver:
@@ -87,7 +86,7 @@ def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def plant_fmu(fmu_dir: Path) -> Path:
     """``SoftArmPlant.fmu`` built once per session by the project's own build."""
-    from fmus.build import build_fmu, fmu_spec
+    from softarm.fmus.build import build_fmu, fmu_spec
 
     return build_fmu(fmu_spec("SoftArmPlant"), fmu_dir)
 
@@ -95,7 +94,7 @@ def plant_fmu(fmu_dir: Path) -> Path:
 @pytest.fixture(scope="session")
 def controller_fmu(fmu_dir: Path) -> Path:
     """``SoftArmController.fmu`` built once per session by the project's own build."""
-    from fmus.build import build_fmu, fmu_spec
+    from softarm.fmus.build import build_fmu, fmu_spec
 
     return build_fmu(fmu_spec("SoftArmController"), fmu_dir)
 

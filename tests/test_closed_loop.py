@@ -6,16 +6,15 @@ import dataclasses
 
 import numpy as np
 import pytest
-
-from controller.parameters import ControllerParameters, StiffnessSchedule, true_pi_new
-from orchestrator.study.acceptance import (
+from softarm.controller.parameters import ControllerParameters, StiffnessSchedule, true_pi_new
+from softarm.orchestrator.study.acceptance import (
     AcceptanceError,
     CheckResult,
     format_results,
     load_exchange_csv,
     run_checks,
 )
-from orchestrator.study.direct import (
+from softarm.orchestrator.study.direct import (
     EXCHANGE_COLUMNS,
     DirectLoopError,
     DirectResult,

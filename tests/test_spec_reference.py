@@ -735,7 +735,7 @@ def test_reference_reproduces_spec_s9_values(reference_run: ReferenceRun) -> Non
 @pytest.fixture(scope="module")
 def direct_run() -> Any:
     """The project's ``run_direct`` default 40 s closed loop (the implementation under comparison)."""
-    from orchestrator.study.direct import EXCHANGE_COLUMNS, run_direct
+    from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS, run_direct
 
     assert tuple(EXCHANGE_COLUMNS) == COLUMNS
     start = time.perf_counter()
@@ -858,8 +858,8 @@ def test_open_loop_rk4_converged_against_dop853() -> None:
 def test_project_plant_open_loop_matches_the_reference_plant() -> None:
     """The project's plant (``plant.simulate``, the math inside SoftArmPlant.fmu) against this module's
     plant, both RK4 at 1 ms with constant pressures for 3 s (the issue-2 review check, 1e-9 rad)."""
-    from plant.parameters import ArmParameters
-    from plant.simulate import advance_state
+    from softarm.plant.parameters import ArmParameters
+    from softarm.plant.simulate import advance_state
 
     P = (2.6e5, 1.4e5, 1.8e5, 1.2e5)  # Pa, inside [0, P_max]
     x0 = (0.85, 1.2, 0.5, -0.8)

@@ -15,10 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from controller.parameters import ControllerParameters, true_pi_new
-from orchestrator.study.direct import EXCHANGE_COLUMNS
-from orchestrator.study.errors import AcceptanceError
+from softarm.controller.parameters import ControllerParameters, true_pi_new
+from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
+from softarm.orchestrator.study.errors import AcceptanceError
 
 __all__ = [
     "AcceptanceError",
@@ -88,7 +87,7 @@ def load_exchange_csv(path: str | Path) -> np.ndarray:
     A file softarm wrote is read from its binary copy (``exchange.npz``) while the CSV holds the bytes
     the copy was made from (:func:`orchestrator.results.read_binary_copy`); any other file is parsed.
     """
-    from orchestrator.results import read_binary_copy
+    from softarm.orchestrator.results import read_binary_copy
 
     copy = read_binary_copy(path)
     if copy is not None and copy.shape[1] == len(EXCHANGE_COLUMNS):

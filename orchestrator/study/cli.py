@@ -10,8 +10,8 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from orchestrator.errors import OrchestratorError  # numpy-free: a fast --help
-from orchestrator.study.errors import AcceptanceError
+from softarm.orchestrator.errors import OrchestratorError  # numpy-free: a fast --help
+from softarm.orchestrator.study.errors import AcceptanceError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -41,7 +41,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MemoryError:
         print(
             f"softarm {args.command}: out of memory (the run's rows are limited to "
-            "orchestrator.master.MAX_ROW_BYTES; less memory was available)",
+            "softarm.orchestrator.master.MAX_ROW_BYTES; less memory was available)",
             file=sys.stderr,
         )
         return EXIT_FAILED
@@ -70,7 +70,7 @@ def _ssp_folder(args: argparse.Namespace, stack: contextlib.ExitStack) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from orchestrator.study.runs import scenario_names
+    from softarm.orchestrator.study.runs import scenario_names
 
     parser = argparse.ArgumentParser(
         prog="softarm",
@@ -187,8 +187,8 @@ def _ssp_options(p: argparse.ArgumentParser) -> None:
 
 # --------------------------------------------------------------------------------- commands
 def _build(args: argparse.Namespace) -> int:
-    from fmus.build import build_all
-    from orchestrator.study.runs import default_fmu_dir
+    from softarm.fmus.build import build_all
+    from softarm.orchestrator.study.runs import default_fmu_dir
 
     for fmu in build_all(args.out or default_fmu_dir()):
         print(f"built {fmu}")
@@ -205,7 +205,7 @@ def _prepared_system(
 ):
     """The checked system (:func:`orchestrator.study.preflight.prepare_system`): every check, nothing
     touched."""
-    from orchestrator.study.preflight import prepare_system
+    from softarm.orchestrator.study.preflight import prepare_system
 
     return prepare_system(
         scenario,
@@ -220,13 +220,13 @@ def _prepared_system(
 
 
 def _run(args: argparse.Namespace) -> int:
-    from orchestrator.runner import check_output
-    from orchestrator.study.runs import COMPANIONS, RUN_FILES
+    from softarm.orchestrator.runner import check_output
+    from softarm.orchestrator.study.runs import COMPANIONS, RUN_FILES
 
     run_dirs = tuple(c.directory for c in COMPANIONS.values())
     check_output(args.out, args.jobs, RUN_FILES, run_dirs)  # before the preflight builds or loads anything
-    from orchestrator.runner import start_processes, usable_cores
-    from orchestrator.study.products import REF
+    from softarm.orchestrator.runner import start_processes, usable_cores
+    from softarm.orchestrator.study.products import REF
 
     # the runs' processes start now, so that their start-up overlaps the checks below (runner.py)
     expected = 2 if (args.scenario or "default") in COMPANIONS and not args.no_companion else 1
@@ -239,7 +239,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _run_checked(args: argparse.Namespace, run_dirs: tuple[str, ...], processes: list) -> int:
-    from orchestrator.study.runs import COMPANIONS, RUN_FILES
+    from softarm.orchestrator.study.runs import COMPANIONS, RUN_FILES
 
     memo: dict = {}  # each FMU file checked once for the run and its companion
     system, label = _prepared_system(args.scenario, args.overrides, args.plant, args.controller, args, memo)
@@ -254,8 +254,8 @@ def _run_checked(args: argparse.Namespace, run_dirs: tuple[str, ...], processes:
         )
         runs.append((companion, twin_label, args.out / twin.directory))
     # the runs go to a staging folder that replaces the target only when all are complete (runner.py)
-    from orchestrator.runner import StudyRun, run_study
-    from orchestrator.study.products import REF
+    from softarm.orchestrator.runner import StudyRun, run_study
+    from softarm.orchestrator.study.products import REF
 
     study = [StudyRun(s, lbl, "" if o == args.out else o.name) for s, lbl, o in runs]
     comparison = None
@@ -280,8 +280,8 @@ def _run_checked(args: argparse.Namespace, run_dirs: tuple[str, ...], processes:
 
 def _print_unconnected(system: object) -> None:
     """One line naming the inputs that no connection drives (held at their start values)."""
-    from orchestrator.console import MESSAGES_SHOWN
-    from orchestrator.provenance import unconnected_inputs
+    from softarm.orchestrator.console import MESSAGES_SHOWN
+    from softarm.orchestrator.provenance import unconnected_inputs
 
     names = [f"{inst}.{name}" for inst, held in unconnected_inputs(system).items() for name in held]
     if names:
@@ -290,9 +290,9 @@ def _print_unconnected(system: object) -> None:
 
 
 def _verify(args: argparse.Namespace) -> int:
-    from orchestrator.outdir import require_complete
-    from orchestrator.study.acceptance import format_results
-    from orchestrator.study.runs import verify
+    from softarm.orchestrator.outdir import require_complete
+    from softarm.orchestrator.study.acceptance import format_results
+    from softarm.orchestrator.study.runs import verify
 
     require_complete(args.directory)
     results = verify(args.directory)
@@ -301,8 +301,8 @@ def _verify(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from orchestrator.outdir import require_complete
-    from orchestrator.study.runs import draw_figures
+    from softarm.orchestrator.outdir import require_complete
+    from softarm.orchestrator.study.runs import draw_figures
 
     require_complete(args.directory)
     for path in draw_figures(args.directory):
@@ -311,7 +311,7 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from orchestrator.study.contract import check_fmu
+    from softarm.orchestrator.study.contract import check_fmu
 
     rename = {}
     for item in args.rename:
@@ -326,14 +326,14 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _env(args: argparse.Namespace) -> int:
-    from orchestrator.hostenv import format_host_environment
+    from softarm.orchestrator.hostenv import format_host_environment
 
     print(format_host_environment(), end="")
     return EXIT_OK
 
 
 def _export_ssp(args: argparse.Namespace) -> int:
-    from orchestrator.study.ssp import export_ssp
+    from softarm.orchestrator.study.ssp import export_ssp
 
     system, _ = _prepared_system(args.scenario, args.overrides, args=args)
     transformed: list[str] = []
@@ -354,7 +354,7 @@ def _export_ssp(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from orchestrator.study.sweep.cli import sweep_command
+    from softarm.orchestrator.study.sweep.cli import sweep_command
 
     return sweep_command(args)
 

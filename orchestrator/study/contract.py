@@ -19,9 +19,9 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from orchestrator.errors import OrchestratorError, did_you_mean
-from orchestrator.slaves import inspect_fmu
-from orchestrator.units import Transform, UnitConversionError
+from softarm.orchestrator.errors import OrchestratorError, did_you_mean
+from softarm.orchestrator.slaves import inspect_fmu
+from softarm.orchestrator.units import Transform, UnitConversionError
 
 __all__ = ["CONTRACTS", "ROLES", "CheckReport", "ContractError", "Signal", "check_fmu"]
 

@@ -17,13 +17,12 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-
-from controller.parameters import ControllerParameters, StiffnessSchedule
-from controller.references import reference_at
-from controller.step import Measurement, controller_step, initial_state
-from plant.actuator import pair_stiffness
-from plant.parameters import ArmParameters
-from plant.simulate import advance
+from softarm.controller.parameters import ControllerParameters, StiffnessSchedule
+from softarm.controller.references import reference_at
+from softarm.controller.step import Measurement, controller_step, initial_state
+from softarm.plant.actuator import pair_stiffness
+from softarm.plant.parameters import ArmParameters
+from softarm.plant.simulate import advance
 
 __all__ = [
     "EXCHANGE_COLUMNS",
@@ -207,7 +206,7 @@ def write_exchange_csv(path: str | Path, exchange: np.ndarray) -> Path:
         raise DirectLoopError(
             f"exchange array has shape {data.shape}, expected (rows, {len(EXCHANGE_COLUMNS)})"
         )
-    from orchestrator.results import format_rows, write_binary_copy
+    from softarm.orchestrator.results import format_rows, write_binary_copy
 
     out = Path(path)
     digest = hashlib.sha256()

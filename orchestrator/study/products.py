@@ -10,15 +10,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
-from orchestrator.results import Results
-from orchestrator.runner import ProductError, RunProducts
-from orchestrator.study.runs import CONTROLLER, EXCHANGE_NAME, PLANT
-from orchestrator.system import System
+from softarm.orchestrator.results import Results
+from softarm.orchestrator.runner import ProductError, RunProducts
+from softarm.orchestrator.study.runs import CONTROLLER, EXCHANGE_NAME, PLANT
+from softarm.orchestrator.system import System
 
 
 def _derive(results: Results, system: System) -> np.ndarray:
-    from orchestrator.study.runs import StudyError, exchange_from_results
+    from softarm.orchestrator.study.runs import StudyError, exchange_from_results
 
     try:
         return exchange_from_results(results, system)
@@ -27,7 +26,7 @@ def _derive(results: Results, system: System) -> np.ndarray:
 
 
 def _write(path: Path, exchange: np.ndarray) -> Path:
-    from orchestrator.study.direct import write_exchange_csv
+    from softarm.orchestrator.study.direct import write_exchange_csv
 
     return write_exchange_csv(path, exchange)
 
@@ -37,32 +36,31 @@ def _applies(system: System) -> str | None:
 
 
 def _draw_run_figures(directory: Path, exchange: np.ndarray) -> list[Path]:
-    from controller.parameters import true_pi_new
-    from orchestrator.study.direct import EXCHANGE_COLUMNS
-    from orchestrator.study.figures import draw_all
+    from softarm.controller.parameters import true_pi_new
+    from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
+    from softarm.orchestrator.study.figures import draw_all
 
     run = {name: exchange[:, j] for j, name in enumerate(EXCHANGE_COLUMNS)}
     return draw_all(run, directory, pi_true=true_pi_new())
 
 
 def _compare(run_dir: Path, companion_dir: Path, path: Path, title: str) -> Path:
-    from orchestrator.study.figures import plot_decoupling
-    from orchestrator.study.runs import read_exchange
+    from softarm.orchestrator.study.figures import plot_decoupling
+    from softarm.orchestrator.study.runs import read_exchange
 
     return plot_decoupling(read_exchange(run_dir), read_exchange(companion_dir), path, title)
 
 
 def _warm_run() -> None:
     """What deriving the exchange table and writing it need (a run's process, before its job)."""
-    import controller.parameters  # noqa: F401
-    import orchestrator.study.direct  # noqa: F401
+    import softarm.controller.parameters
+    import softarm.orchestrator.study.direct  # noqa: F401
 
 
 def _warm_compare() -> None:
     """What drawing the comparison figure needs (the parent, while the runs step)."""
     import matplotlib.backends.backend_agg  # noqa: F401  (savefig's canvas)
-
-    import orchestrator.study.figures  # noqa: F401
+    import softarm.orchestrator.study.figures  # noqa: F401
 
 
 RUN_PRODUCTS = RunProducts(

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from orchestrator.errors import OrchestratorError, SimulationError
-from orchestrator.results import CSV_NAME, UNITS_NAME, Results
-from orchestrator.system import System, load_system
+from softarm.orchestrator.errors import OrchestratorError, SimulationError
+from softarm.orchestrator.results import CSV_NAME, UNITS_NAME, Results
+from softarm.orchestrator.system import System, load_system
 
 if TYPE_CHECKING:
     import numpy as np  # imported where used: `softarm --help` and `verify` start without it
@@ -89,10 +89,10 @@ def scenario_names() -> tuple[str, ...]:
 
 
 def default_fmu_dir() -> Path:
-    """Where ``softarm build`` writes the FMUs (``fmus/`` of the source tree)."""
-    from fmus.build import FMU_DIR
+    """Where ``softarm build`` writes the FMUs (:func:`softarm.fmus.build.default_fmu_dir`)."""
+    from softarm.fmus.build import default_fmu_dir as fmu_dir
 
-    return FMU_DIR
+    return fmu_dir()
 
 
 def load_scenario(spec: str | Path | None, fmu_dir: Path) -> tuple[System, str]:
@@ -113,7 +113,7 @@ def load_scenario(spec: str | Path | None, fmu_dir: Path) -> tuple[System, str]:
     if path.suffix in (".ssp", ".toml") and not path.is_file():
         raise StudyError(f"no scenario {name!r}: the file {path.resolve()} does not exist")
     if path.suffix == ".ssp":
-        from orchestrator.ssp import load_ssp
+        from softarm.orchestrator.ssp import load_ssp
 
         return load_ssp(path), path.name
     if path.suffix == ".toml" and path.is_file():
@@ -130,10 +130,10 @@ def missing_fmus(system: System) -> list[Path]:
 
 def stale_fmus(system: System, fmu_dir: Path) -> list[Path]:
     """FMUs in ``fmu_dir`` (ours) that are missing or older than the source they are built from."""
-    from fmus.build import REPO
+    from softarm.fmus.build import PACKAGE_ROOT
 
-    sources = [p for d in ("plant", "controller", "stimuli", "fmus") for p in (REPO / d).glob("*.py")]
-    sources += list((REPO / "fmus" / "native").glob("*.c"))  # the FMU binary's source
+    sources = [p for d in ("plant", "controller", "stimuli", "fmus") for p in (PACKAGE_ROOT / d).glob("*.py")]
+    sources += list((PACKAGE_ROOT / "fmus" / "native").glob("*.c"))  # the FMU binary's source
     newest = max((p.stat().st_mtime for p in sources), default=0.0)
     ours = [Path(c.fmu) for c in system.components if c.fmu is not None and Path(c.fmu).parent == fmu_dir]
     return [p for p in ours if not p.is_file() or p.stat().st_mtime < newest]
@@ -142,7 +142,7 @@ def stale_fmus(system: System, fmu_dir: Path) -> list[Path]:
 # --------------------------------------------------------------------------------- parameters
 def plant_parameters(system: System):  # -> plant.parameters.ArmParameters
     """The arm of the ``plant`` component: FMU defaults overridden by the scenario's values."""
-    from fmus.plant_fmu import ARM_PARAMETERS, MUSCLE_PARAMETERS, arm_from_values
+    from softarm.fmus.plant_fmu import ARM_PARAMETERS, MUSCLE_PARAMETERS, arm_from_values
 
     values = {name: default for name, default, *_ in ARM_PARAMETERS}
     values |= {f"{name}{i}": default for i in (1, 2) for name, default, *_ in MUSCLE_PARAMETERS}
@@ -153,7 +153,7 @@ def plant_parameters(system: System):  # -> plant.parameters.ArmParameters
 
 def controller_parameters(system: System):  # -> controller.parameters.ControllerParameters
     """The controller's parameters: FMU defaults overridden by the scenario's values."""
-    from fmus.controller_fmu import (
+    from softarm.fmus.controller_fmu import (
         BOOLEAN_PARAMETERS,
         INTEGER_PARAMETERS,
         REAL_PARAMETERS,
@@ -180,8 +180,8 @@ def exchange_from_results(results: Results, system: System) -> np.ndarray:
     the sampled posture with the pressures applied on [t_k, t_k+1), from the plant's muscle parameters.
     (The plant's own S output at t_k is the one behind P_k-1, as a sensor would see it.)
     """
-    from orchestrator.study.direct import EXCHANGE_COLUMNS
-    from plant.actuator import pair_stiffness
+    from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
+    from softarm.plant.actuator import pair_stiffness
 
     sources = {"t": "time"}
     # the joint state as the controller received it: in SI even when the plant's own outputs are in
@@ -213,8 +213,8 @@ def exchange_from_results(results: Results, system: System) -> np.ndarray:
 
 def read_exchange(directory: Path) -> dict[str, np.ndarray]:
     """``exchange.csv`` of a result folder as ``column -> array``."""
-    from orchestrator.study.acceptance import load_exchange_csv
-    from orchestrator.study.direct import EXCHANGE_COLUMNS
+    from softarm.orchestrator.study.acceptance import load_exchange_csv
+    from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
 
     path = Path(directory) / EXCHANGE_NAME
     if not path.is_file():
@@ -252,8 +252,8 @@ def run_scenario(
     ``validate=False`` skips fmpy's validation of the FMUs (for a system
     :func:`orchestrator.preflight.prepare_system` has checked).
     """
-    from orchestrator.runner import execute_run
-    from orchestrator.study.products import RUN_PRODUCTS
+    from softarm.orchestrator.runner import execute_run
+    from softarm.orchestrator.study.products import RUN_PRODUCTS
 
     prepare_output_folder(out_dir)
     results, files, _ = execute_run(
@@ -318,8 +318,8 @@ def _finished(directory: Path) -> bool:
 def draw_figures(directory: Path) -> list[Path]:
     """(Re)draw the figures of a result folder; with its scenario's finished companion run beside it,
     also ``q^A - q^B``."""
-    from controller.parameters import true_pi_new
-    from orchestrator.study.figures import draw_all
+    from softarm.controller.parameters import true_pi_new
+    from softarm.orchestrator.study.figures import draw_all
 
     directory = Path(directory)
     run = read_exchange(directory)
@@ -358,8 +358,8 @@ def read_metadata(directory: Path) -> dict[str, Any] | None:
 
 def verify(directory: Path, system: System | None = None) -> list:
     """AC1-AC10 (SPEC S9) of the run in ``directory`` (run B read from its ``constant-stiffness/``)."""
-    from orchestrator.study.acceptance import load_exchange_csv
-    from orchestrator.study.metrics import evaluate
+    from softarm.orchestrator.study.acceptance import load_exchange_csv
+    from softarm.orchestrator.study.metrics import evaluate
 
     directory = Path(directory)
     meta = read_metadata(directory)
@@ -373,7 +373,7 @@ def verify(directory: Path, system: System | None = None) -> list:
             "need the whole run"
         )
     if system is None and meta is not None:
-        from orchestrator.system import system_from_dict
+        from softarm.orchestrator.system import system_from_dict
 
         try:
             system = system_from_dict(meta["system"])
@@ -405,7 +405,7 @@ def controller_counters(directory: Path) -> dict[str, int]:
     """AC8's ``n_nu_clamped`` and ``n_saturated``: the controller's counters in the last row of
     ``results.csv`` (they count samples since the start). Empty when the run did not record them
     (another controller, exchange files from another tool): AC8 then judges the pressures only."""
-    from orchestrator.results import CSV_NAME
+    from softarm.orchestrator.results import CSV_NAME
 
     path = Path(directory) / CSV_NAME
     names = {f"{CONTROLLER}.n_nu_clamped": "n_nu_clamped", f"{CONTROLLER}.n_saturated": "n_saturated"}

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from orchestrator.system import System
+from softarm.orchestrator.system import System
 
 __all__ = ["export_ssp"]
 
@@ -38,7 +38,7 @@ def export_ssp(
     Path
         ``out_path``.
     """
-    from orchestrator import ssp
+    from softarm.orchestrator import ssp
 
     jacobi = None if delay_compensation is None else {"delay_compensation": delay_compensation}
     return ssp.export_ssp(system, out_path, jacobi_parameters=jacobi, name=name, transformed=transformed)

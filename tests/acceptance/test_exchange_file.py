@@ -1,4 +1,4 @@
-"""orchestrator.study.acceptance's file reader, result type and report lines, exactly (short runs only)."""
+"""The acceptance module's file reader, result type and report lines, exactly (short runs only)."""
 
 from __future__ import annotations
 
@@ -7,15 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from orchestrator.study.acceptance import (
+from softarm.orchestrator.study.acceptance import (
     AcceptanceError,
     CheckResult,
     format_results,
     load_exchange_csv,
     run_checks,
 )
-from orchestrator.study.direct import EXCHANGE_COLUMNS, run_direct, write_exchange_csv
+from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS, run_direct, write_exchange_csv
 
 
 @pytest.fixture(scope="module")

@@ -13,19 +13,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from orchestrator.study.acceptance import load_exchange_csv
-from orchestrator.study.cli import main
+from softarm.fmus.build import bundle_files, bundle_name
+from softarm.orchestrator.study.acceptance import load_exchange_csv
+from softarm.orchestrator.study.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
 FMU_NAMES = ("SoftArmPlant", "SoftArmController", "TorquePulse")
-#: the packages each FMU bundles (README "Other FMI hosts"); the slave module itself (plant_fmu, ...) is
+#: the package every FMU bundles (its name is derived from its content); the entry module itself is
 #: executed in a namespace of its own by the FMU binary, so it never appears in sys.modules
-BUNDLED = {
-    "SoftArmPlant": {"plant", "fmus"},
-    "SoftArmController": {"controller", "fmus"},
-    "TorquePulse": {"stimuli", "fmus"},
-}
+BUNDLE = bundle_name(bundle_files())
+#: names an FMU must never bring into a process: the installed package and the repository's folders
+SHADOWING = {"softarm", "plant", "controller", "fmus", "stimuli", "orchestrator"}
 
 # In a fresh interpreter: fmpy runs the FMU for 10 ms; prints the top-level modules the run imported.
 # fmpy's own imports (lxml, zipfile, ...) are loaded before the baseline by reading the model description.
@@ -43,7 +41,7 @@ print(json.dumps({"new": new, "t_end": float(result["time"][-1])}))
 
 @pytest.fixture(scope="module")
 def all_fmus(fmu_dir: Path, plant_fmu: Path, controller_fmu: Path) -> dict[str, Path]:
-    from fmus.build import build_fmu, fmu_spec
+    from softarm.fmus.build import build_fmu, fmu_spec
 
     pulse = fmu_dir / "TorquePulse.fmu"
     if not pulse.is_file():
@@ -66,10 +64,9 @@ def test_the_fmus_import_numpy_only(all_fmus: dict[str, Path], name: str, tmp_pa
     report = json.loads(proc.stdout.strip().splitlines()[-1])
     new = set(report["new"])
     assert report["t_end"] == pytest.approx(0.01, abs=1e-12)  # the FMU really stepped to the end
-    assert BUNDLED[name] <= new, f"the FMU's own code did not run in this interpreter: {sorted(new)}"
-    third_party = {
-        m for m in new - BUNDLED[name] - set(sys.stdlib_module_names) if not m.startswith("_cython")
-    }
+    assert BUNDLE in new, f"the FMU's own code did not run in this interpreter: {sorted(new)}"
+    assert not new & SHADOWING, f"the FMU imported {sorted(new & SHADOWING)}"
+    third_party = {m for m in new - {BUNDLE} - set(sys.stdlib_module_names) if not m.startswith("_cython")}
     # numpy (already loaded by fmpy) and pythonfmu's Python side are all an FMU may bring in
     assert third_party <= {"numpy", "pythonfmu", "cython_runtime"}, sorted(third_party)
     assert "scipy" not in new
@@ -90,12 +87,13 @@ def test_slave_base_is_identical_in_all_three_fmus(all_fmus: dict[str, Path]) ->
     sources = {name: _bundled_sources(path) for name, path in all_fmus.items()}
     source = (REPO / "fmus" / "slave_base.py").read_bytes()
     for name, files in sources.items():
-        assert files.get("fmus/slave_base.py") == source, f"{name} bundles another fmus/slave_base.py"
+        assert files.get(f"{BUNDLE}/fmus/slave_base.py") == source, f"{name} bundles another slave_base.py"
+        assert not {path.split("/")[0] for path in files} & SHADOWING, f"{name} bundles {sorted(files)}"
     names = list(sources)
     for i, first in enumerate(names):
         for second in names[i + 1 :]:
             shared = set(sources[first]) & set(sources[second])
-            assert "fmus/slave_base.py" in shared
+            assert f"{BUNDLE}/fmus/slave_base.py" in shared
             differ = sorted(p for p in shared if sources[first][p] != sources[second][p])
             assert not differ, f"{first} and {second} bundle different {differ}"
 
@@ -108,7 +106,7 @@ def test_softarm_run_builds_missing_or_stale_fmus(tmp_path: Path, capsys, monkey
     """README: "softarm run builds the FMUs if they are missing or older than their source"."""
     fmu_dir = tmp_path / "fmus"
     fmu_dir.mkdir()
-    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: fmu_dir)
+    monkeypatch.setattr("softarm.orchestrator.study.runs.default_fmu_dir", lambda: fmu_dir)
     # missing: both FMUs of the default scenario are built before the run
     assert main(["run", "--out", *_quick_run(tmp_path / "r1")]) == 0
     err = capsys.readouterr().err
@@ -139,7 +137,8 @@ DEFLECTION_TOL_MRAD = 0.05
 def test_disturbance_study_writes_no_pulse_and_the_deflection(
     all_fmus: dict[str, Path], tmp_path: Path, capsys, monkeypatch
 ) -> None:
-    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: all_fmus["TorquePulse"].parent)
+    fmu_dir = all_fmus["TorquePulse"].parent
+    monkeypatch.setattr("softarm.orchestrator.study.runs.default_fmu_dir", lambda: fmu_dir)
     out = tmp_path / "disturbance"
     assert main(["run", "disturbance", "--out", str(out)]) == 0, capsys.readouterr().err[-3000:]
     twin = out / "no-pulse"

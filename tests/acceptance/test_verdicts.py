@@ -21,10 +21,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from controller.parameters import ControllerParameters, true_pi_new
-from orchestrator.study.acceptance import CheckResult, format_results, run_checks
-from orchestrator.study.direct import EXCHANGE_COLUMNS, DirectResult, constant_stiffness, run_direct
+from softarm.controller.parameters import ControllerParameters, true_pi_new
+from softarm.orchestrator.study.acceptance import CheckResult, format_results, run_checks
+from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS, DirectResult, constant_stiffness, run_direct
 
 CP = ControllerParameters()
 COL = {name: j for j, name in enumerate(EXCHANGE_COLUMNS)}
@@ -42,7 +41,7 @@ class Pair:
 
 
 def run_pair(cp: ControllerParameters) -> Pair:
-    if os.environ.get("MUTANT_UNDER_TEST", "").startswith("orchestrator.study.acceptance."):
+    if os.environ.get("MUTANT_UNDER_TEST", "").startswith("softarm.orchestrator.study.acceptance."):
         return _cached_pair(cp)
     return Pair(run_direct(cp), run_direct(constant_stiffness(cp)), cp)
 
@@ -54,9 +53,9 @@ def _cached_pair(cp: ControllerParameters) -> Pair:
     import hashlib
     import tempfile
 
-    import controller
-    import plant
-    from orchestrator.study import direct
+    from softarm.orchestrator.study import direct
+
+    from softarm import controller, plant
 
     digest = hashlib.sha256(repr(cp).encode())
     for folder in (Path(controller.__file__).parent, Path(plant.__file__).parent):

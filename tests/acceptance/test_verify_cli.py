@@ -13,8 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from orchestrator.study.direct import EXCHANGE_COLUMNS, constant_stiffness, run_direct, write_exchange_csv
+from softarm.orchestrator.study.direct import (
+    EXCHANGE_COLUMNS,
+    constant_stiffness,
+    run_direct,
+    write_exchange_csv,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -22,7 +26,7 @@ REPO = Path(__file__).resolve().parents[2]
 def softarm(*args: str) -> subprocess.CompletedProcess:
     """The installed command's entry point in a fresh interpreter (``softarm ARGS``)."""
     return subprocess.run(
-        [sys.executable, "-m", "orchestrator.study.cli", *args],
+        [sys.executable, "-m", "softarm", *args],
         capture_output=True,
         text=True,
         cwd=REPO,
@@ -38,7 +42,7 @@ def verdict_lines(out: str) -> dict[str, str]:
 @pytest.fixture(scope="module")
 def tables() -> tuple[np.ndarray, np.ndarray]:
     """Exchange tables of runs A and B of the default study, from the no-FMI loop (they pass AC1-AC10)."""
-    from controller.parameters import ControllerParameters
+    from softarm.controller.parameters import ControllerParameters
 
     return run_direct().exchange, run_direct(constant_stiffness(ControllerParameters())).exchange
 

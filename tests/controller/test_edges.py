@@ -10,9 +10,8 @@ import math
 import re
 
 import pytest
-
-from controller.kernel import clamp_nu, joint_terms, nu_bounds
-from controller.parameters import (
+from softarm.controller.kernel import clamp_nu, joint_terms, nu_bounds
+from softarm.controller.parameters import (
     ControllerParameterError,
     ControllerParameters,
     JointGeometry,
@@ -21,8 +20,8 @@ from controller.parameters import (
     default_gamma,
     default_pihat0,
 )
-from controller.references import reference_at
-from controller.step import (
+from softarm.controller.references import reference_at
+from softarm.controller.step import (
     INPUT_LIMIT,
     ControllerInputError,
     Measurement,
@@ -32,7 +31,7 @@ from controller.step import (
     state_from_vector,
     state_to_vector,
 )
-from controller.stiffness import alpha
+from softarm.controller.stiffness import alpha
 
 CP = ControllerParameters()
 GOOD = Measurement(0.85, 1.339711, 1.256637, 0.989602, 5.0, 3.0)

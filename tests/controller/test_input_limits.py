@@ -6,9 +6,14 @@ import math
 import re
 
 import pytest
-
-from controller.parameters import ControllerParameters
-from controller.step import INPUT_LIMIT, ControllerInputError, Measurement, controller_step, initial_state
+from softarm.controller.parameters import ControllerParameters
+from softarm.controller.step import (
+    INPUT_LIMIT,
+    ControllerInputError,
+    Measurement,
+    controller_step,
+    initial_state,
+)
 
 CP = ControllerParameters()
 GOOD = Measurement(0.85, 1.339711, 1.256637, 0.989602, 5.0, 3.0)

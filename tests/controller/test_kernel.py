@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from controller.kernel import (
+from softarm.controller.kernel import (
     actuator_matrix,
     clamp_nu,
     joint_terms,
@@ -14,10 +13,10 @@ from controller.kernel import (
     pseudo_inverse,
     stiffness_map,
 )
-from controller.parameters import JointGeometry
-from plant.actuator import actuator_matrix as plant_actuator_matrix
-from plant.actuator import joint_stiffness
-from plant.parameters import ArmParameters, MuscleParameters
+from softarm.controller.parameters import JointGeometry
+from softarm.plant.actuator import actuator_matrix as plant_actuator_matrix
+from softarm.plant.actuator import joint_stiffness
+from softarm.plant.parameters import ArmParameters, MuscleParameters
 
 GEOM = (JointGeometry(), JointGeometry())
 ODD = (JointGeometry(R=0.03, lmin=0.2, lmax=0.31, q_off=-1.0), JointGeometry(R=0.05, q_off=0.3))

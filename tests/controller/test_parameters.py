@@ -7,8 +7,7 @@ import math
 
 import numpy as np
 import pytest
-
-from controller.parameters import (
+from softarm.controller.parameters import (
     ControllerParameterError,
     ControllerParameters,
     JointGeometry,

@@ -5,9 +5,8 @@ from __future__ import annotations
 import math
 
 import pytest
-
-from controller.parameters import ControllerParameters, SinusoidReference, StiffnessSchedule
-from controller.references import position_reference, reference_at, stiffness_reference
+from softarm.controller.parameters import ControllerParameters, SinusoidReference, StiffnessSchedule
+from softarm.controller.references import position_reference, reference_at, stiffness_reference
 
 
 def test_initial_values_match_spec() -> None:

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from controller.parameters import true_pi_new
-from controller.regressor import base_parameters, model_acceleration, pi_new, regressor, regressor_new
-from plant.dynamics import coriolis_matrix, gravity, mass_matrix
-from plant.parameters import ArmParameters, MuscleParameters
+from softarm.controller.parameters import true_pi_new
+from softarm.controller.regressor import base_parameters, model_acceleration, pi_new, regressor, regressor_new
+from softarm.plant.dynamics import coriolis_matrix, gravity, mass_matrix
+from softarm.plant.parameters import ArmParameters, MuscleParameters
 
 RNG = np.random.default_rng(7)
 STATES = [RNG.uniform(-3.0, 3.0, size=(4, 2)) for _ in range(50)]  # q, qdot, qdot_r, qddot_r

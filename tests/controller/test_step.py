@@ -7,11 +7,10 @@ import math
 
 import numpy as np
 import pytest
-
-from controller.kernel import actuator_matrix
-from controller.parameters import ControllerParameters
-from controller.references import reference_at
-from controller.step import (
+from softarm.controller.kernel import actuator_matrix
+from softarm.controller.parameters import ControllerParameters
+from softarm.controller.references import reference_at
+from softarm.controller.step import (
     STATE_VECTOR_LENGTH,
     ControllerInputError,
     ControllerState,
@@ -22,9 +21,9 @@ from controller.step import (
     state_from_vector,
     state_to_vector,
 )
-from plant.actuator import pair_stiffness
-from plant.parameters import ArmParameters
-from plant.simulate import rk4_step
+from softarm.plant.actuator import pair_stiffness
+from softarm.plant.parameters import ArmParameters
+from softarm.plant.simulate import rk4_step
 
 CP = ControllerParameters()
 ARM = ArmParameters()

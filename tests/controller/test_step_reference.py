@@ -17,15 +17,20 @@ import math
 
 import numpy as np
 import pytest
-
-from controller.kernel import actuator_matrix, kernel_basis, pseudo_inverse, stiffness_map
-from controller.parameters import ControllerParameters, JointGeometry, StiffnessSchedule
-from controller.references import reference_at
-from controller.regressor import regressor_new
-from controller.step import ControllerState, Measurement, ReferenceInputs, controller_step, initial_state
-from plant.actuator import pair_stiffness
-from plant.parameters import ArmParameters, MuscleParameters
-from plant.simulate import rk4_step
+from softarm.controller.kernel import actuator_matrix, kernel_basis, pseudo_inverse, stiffness_map
+from softarm.controller.parameters import ControllerParameters, JointGeometry, StiffnessSchedule
+from softarm.controller.references import reference_at
+from softarm.controller.regressor import regressor_new
+from softarm.controller.step import (
+    ControllerState,
+    Measurement,
+    ReferenceInputs,
+    controller_step,
+    initial_state,
+)
+from softarm.plant.actuator import pair_stiffness
+from softarm.plant.parameters import ArmParameters, MuscleParameters
+from softarm.plant.simulate import rk4_step
 
 #: the controller knows the plant's geometry exactly (joint 2 differs from joint 1 on purpose)
 GEOMETRY2 = {"R": 0.045, "lmin": 0.225, "lmax": 0.300, "q_off": 0.1}

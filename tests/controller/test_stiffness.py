@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from controller.kernel import joint_terms
-from controller.parameters import JointGeometry
-from controller.stiffness import alpha, initial_nu, stiffness_estimate
+from softarm.controller.kernel import joint_terms
+from softarm.controller.parameters import JointGeometry
+from softarm.controller.stiffness import alpha, initial_nu, stiffness_estimate
 
 G = JointGeometry()
 K = 1.6e-3  # K R [m]

@@ -24,8 +24,7 @@ from pathlib import Path
 import fmpy
 import pytest
 import pythonfmu
-
-from fmus.unload_fix import patch_unload_hook
+from softarm.fmus.unload_fix import patch_unload_hook
 
 CHILD = Path(__file__).with_name("call_sequence_child.py")
 SHIPPED = Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so"

@@ -10,13 +10,12 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
-
-from controller.parameters import ControllerParameters
-from controller.step import Measurement, controller_step, initial_state
-from fmus.build import c_compiler
-from plant.actuator import joint_stiffness
-from plant.parameters import ArmParameters
-from plant.simulate import advance
+from softarm.controller.parameters import ControllerParameters
+from softarm.controller.step import Measurement, controller_step, initial_state
+from softarm.fmus.build import c_compiler
+from softarm.plant.actuator import joint_stiffness
+from softarm.plant.parameters import ArmParameters
+from softarm.plant.simulate import advance
 
 MEASUREMENTS = ("q1", "q2", "q1dot", "q2dot", "S1", "S2")
 PRESSURES = ("P1a", "P1b", "P2a", "P2b")
@@ -143,7 +142,7 @@ def test_reference_inputs_drive_the_controller(controller_fmu: Path, open_fmu) -
     m0 = dict(zip(MEASUREMENTS, measurements[0], strict=True))
     internal.initialize(**m0)
     external.initialize(reference_source="input", **m0)
-    from controller.references import reference_at
+    from softarm.controller.references import reference_at
 
     params = ControllerParameters()
     for k, m in enumerate(measurements):

@@ -15,20 +15,21 @@ rows bit for bit.
 from __future__ import annotations
 
 import ctypes
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+import softarm.orchestrator.slaves as slaves
 from fmpy.fmi1 import FMICallException
 from pythonfmu import Real
-
-import orchestrator.slaves as slaves
-from fmus.controller_fmu import SoftArmController
-from fmus.plant_fmu import SoftArmPlant
-from fmus.slave_base import SoftArmSlave
-from orchestrator.master import simulate
-from orchestrator.study.runs import load_scenario
-from orchestrator.system import apply_overrides
+from softarm.fmus.build import bundle_files, bundle_name
+from softarm.fmus.controller_fmu import SoftArmController
+from softarm.fmus.plant_fmu import SoftArmPlant
+from softarm.fmus.slave_base import SoftArmSlave
+from softarm.orchestrator.master import simulate
+from softarm.orchestrator.study.runs import load_scenario
+from softarm.orchestrator.system import apply_overrides
 
 FMI2_ERROR = 3
 MEASUREMENTS = ("q1", "q2", "q1dot", "q2dot", "S1", "S2")
@@ -198,17 +199,20 @@ def test_a_checked_request_is_answered_without_the_slave_methods(
     monkeypatch: pytest.MonkeyPatch, open_fmu, plant_fmu
 ) -> None:
     """The direct path is really taken: after the first get (set) of a request, the slave's
-    ``get_real`` (``set_real``) is not called again for it. The FMU's ``fmus.slave_base`` is this
-    process's module (bundled modules are shared by name), so counting wrappers see the binary's calls."""
+    ``get_real`` (``set_real``) is not called again for it. The FMU runs its bundled copy of
+    ``slave_base`` (loaded by a first instance, shared by name in the process), so counting wrappers put
+    on that copy see the binary's calls."""
+    open_fmu(plant_fmu)  # loads the FMU's bundle into this process
+    bundled = sys.modules[f"{bundle_name(bundle_files())}.fmus.slave_base"].SoftArmSlave
     calls = {"get_real": 0, "set_real": 0}
     for name in calls:
-        original = getattr(SoftArmSlave, name)
+        original = getattr(bundled, name)
 
         def counted(self, *args, _original=original, _name=name):
             calls[_name] += 1
             return _original(self, *args)
 
-        monkeypatch.setattr(SoftArmSlave, name, counted)
+        monkeypatch.setattr(bundled, name, counted)
     plant = open_fmu(plant_fmu)  # instantiated after the wrappers are in place: it binds them
     plant.initialize()
     for _ in range(5):
@@ -264,7 +268,7 @@ def test_a_freed_instance_takes_its_resources_off_sys_path(open_fmu, plant_fmu) 
     again (a sweep's worker) does not collect dead folders on sys.path."""
     import sys
 
-    from orchestrator.slaves import free_instance
+    from softarm.orchestrator.slaves import free_instance
 
     before = list(sys.path)
     drivers = [open_fmu(plant_fmu, f"instance{k}") for k in range(3)]

@@ -23,8 +23,7 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
-
-from orchestrator.slaves import free_instance
+from softarm.orchestrator.slaves import free_instance
 
 FMI2_WARNING, FMI2_DISCARD, FMI2_ERROR = 1, 2, 3
 
@@ -43,8 +42,11 @@ def _setup(self, start_time, stop_time=None, tolerance=None):
     raise RuntimeError("setupExperiment: a bare exception from the test")
 
 
-SoftArmPlant.terminate = _terminate
-SoftArmPlant.setup_experiment = _setup
+# a subclass under the model's name: the binary takes it, the bundle's class (shared by name in this
+# process) stays as it is
+class SoftArmPlant(SoftArmPlant):
+    terminate = _terminate
+    setup_experiment = _setup
 """
 
 
@@ -149,7 +151,8 @@ def test_unknown_value_reference_is_an_error_not_an_exception(session: Session) 
 
 
 def test_raising_slave_methods_give_their_message_and_status(unzipped_plant: Path) -> None:
-    source = unzipped_plant / "resources" / "plant_fmu.py"
+    resources = unzipped_plant / "resources"
+    source = resources / f"{(resources / 'slavemodule.txt').read_text().strip()}.py"
     source.write_text(source.read_text(encoding="utf-8") + RAISING, encoding="utf-8")
     s = Session(unzipped_plant)
     try:

@@ -10,11 +10,10 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
-
-from fmus.build import c_compiler
-from plant.actuator import joint_stiffness, joint_torque
-from plant.parameters import ArmParameters
-from plant.simulate import advance
+from softarm.fmus.build import bundle_files, bundle_name, c_compiler
+from softarm.plant.actuator import joint_stiffness, joint_torque
+from softarm.plant.parameters import ArmParameters
+from softarm.plant.simulate import advance
 
 STATE = ("q1", "q2", "q1dot", "q2dot")
 OUTPUTS = (*STATE, "S1", "S2", "tau1", "tau2")
@@ -56,7 +55,9 @@ def test_model_description_declares_units_dependencies_and_flags(plant_fmu: Path
     assert {u.variable.name for u in md.initialUnknowns} == set(OUTPUTS)
     assert float(md.defaultExperiment.stopTime) == 40.0 and float(md.defaultExperiment.stepSize) == 1e-3
     names = zipfile.ZipFile(plant_fmu).namelist()
-    assert "resources/plant/simulate.py" in names and not any("controller" in n for n in names)
+    bundle = bundle_name(bundle_files())  # the same code in every FMU of a build, under a name of its own
+    assert f"resources/{bundle}/plant/simulate.py" in names
+    assert not {n.split("/")[1] for n in names if n.startswith("resources/")} & {"plant", "softarm", "fmus"}
     assert not any(
         "scipy" in zipfile.ZipFile(plant_fmu).read(n).decode(errors="ignore")
         for n in names
@@ -252,8 +253,7 @@ def test_outputs_follow_parameters_in_initialization_mode(plant_fmu: Path, open_
 def test_fmpy_simulate_fmu_equals_the_math(plant_fmu: Path) -> None:
     """The one-call way users test a component in fmpy: ``fmpy.simulate_fmu`` with start values."""
     import fmpy
-
-    from plant.simulate import advance_state
+    from softarm.plant.simulate import advance_state
 
     result = fmpy.simulate_fmu(
         str(plant_fmu), stop_time=0.5, output_interval=1e-3, start_values=START, output=["q1", "q2"]

@@ -6,8 +6,7 @@ from pathlib import Path
 
 import pytest
 from fmpy.validation import validate_fmu
-
-from stimuli.pulse import Pulse, PulseParameterError
+from softarm.stimuli.pulse import Pulse, PulseParameterError
 
 
 def test_pulse_is_right_continuous() -> None:
@@ -22,7 +21,7 @@ def test_pulse_is_right_continuous() -> None:
 
 
 def test_pulse_fmu_follows_the_math(tmp_path: Path, fmu_dir: Path, open_fmu) -> None:
-    from fmus.build import build_fmu, fmu_spec
+    from softarm.fmus.build import build_fmu, fmu_spec
 
     fmu_path = build_fmu(fmu_spec("TorquePulse"), fmu_dir)
     assert validate_fmu(str(fmu_path)) == []

@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
-
-from plant.parameters import ArmParameters
+from softarm.plant.parameters import ArmParameters
 
 DRAWS = 300
 H = 1e-3

@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import pytest
 from pythonfmu import Integer, Real
-
-from fmus.controller_fmu import SoftArmController
-from fmus.plant_fmu import SoftArmPlant
-from fmus.slave_base import FmiCallError
+from softarm.fmus.controller_fmu import SoftArmController
+from softarm.fmus.plant_fmu import SoftArmPlant
+from softarm.fmus.slave_base import FmiCallError
 
 
 def started(cls, **kwargs):

@@ -13,11 +13,10 @@ import re
 
 import pytest
 from pythonfmu.enums import Fmi2Status
-
-from fmus.controller_fmu import SoftArmController
-from fmus.plant_fmu import SoftArmPlant
-from fmus.pulse_fmu import TorquePulse
-from fmus.slave_base import (
+from softarm.fmus.controller_fmu import SoftArmController
+from softarm.fmus.plant_fmu import SoftArmPlant
+from softarm.fmus.pulse_fmu import TorquePulse
+from softarm.fmus.slave_base import (
     ERROR,
     INITIALIZATION_MODE,
     INSTANTIATED,
@@ -26,7 +25,7 @@ from fmus.slave_base import (
     TERMINATED,
     FmiCallError,
 )
-from plant.simulate import MAX_SUBSTEPS
+from softarm.plant.simulate import MAX_SUBSTEPS
 
 CLASSES = (SoftArmPlant, SoftArmController, TorquePulse)
 H = 1e-3

@@ -17,8 +17,7 @@ from pathlib import Path
 
 import pytest
 import pythonfmu
-
-from fmus.unload_fix import UNLOAD_HOOK, BinaryPatchError, _function_location, patch_unload_hook
+from softarm.fmus.unload_fix import UNLOAD_HOOK, BinaryPatchError, _function_location, patch_unload_hook
 
 SHIPPED = Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so"
 
@@ -70,7 +69,7 @@ def test_repair_changes_only_the_jump_of_the_unload_hook() -> None:
 @pytest.fixture(scope="module")
 def fallback_plant_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The plant built as on a machine without a C compiler: pythonfmu's binary, repaired."""
-    from fmus import build
+    from softarm.fmus import build
 
     original = build.c_compiler
     build.c_compiler = lambda: None  # module-scoped: restored below, before any other build

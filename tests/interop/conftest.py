@@ -31,9 +31,8 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
-
-from orchestrator.hostenv import host_process_environment
-from orchestrator.slaves import free_instance
+from softarm.orchestrator.hostenv import host_process_environment
+from softarm.orchestrator.slaves import free_instance
 
 HERE = Path(__file__).resolve().parent
 Value = float | int | bool | str
@@ -536,7 +535,7 @@ def _ldconfig() -> list[str]:
 @pytest.fixture(scope="session")
 def scenario(plant_fmu: Path, controller_fmu: Path) -> Callable[..., object]:
     """``scenario(name, *overrides)``: a shipped scenario with the session's FMUs, overrides applied."""
-    from orchestrator.system import apply_overrides, load_system
+    from softarm.orchestrator.system import apply_overrides, load_system
 
     assert plant_fmu.parent == controller_fmu.parent
 

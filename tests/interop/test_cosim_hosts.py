@@ -14,12 +14,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from orchestrator.master import simulate
-from orchestrator.results import Results
-from orchestrator.study.acceptance import format_results, run_checks
-from orchestrator.study.runs import controller_parameters, exchange_from_results
-from orchestrator.study.ssp import export_ssp
+from softarm.orchestrator.master import simulate
+from softarm.orchestrator.results import Results
+from softarm.orchestrator.study.acceptance import format_results, run_checks
+from softarm.orchestrator.study.runs import controller_parameters, exchange_from_results
+from softarm.orchestrator.study.ssp import export_ssp
 
 pytestmark = pytest.mark.interop
 

@@ -20,10 +20,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from orchestrator.master import simulate
-from orchestrator.ssp import PARAMETER_SET
-from orchestrator.study.ssp import export_ssp
+from softarm.orchestrator.master import simulate
+from softarm.orchestrator.ssp import PARAMETER_SET
+from softarm.orchestrator.study.ssp import export_ssp
 
 pytestmark = pytest.mark.interop
 

@@ -21,8 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from orchestrator.hostenv import host_environment
+from softarm.orchestrator.hostenv import host_environment
 
 pytestmark = pytest.mark.interop
 
@@ -267,7 +266,7 @@ def test_corrupted_fmu_code_exits_non_zero(
     with zipfile.ZipFile(plant_fmu) as src, zipfile.ZipFile(broken, "w") as dst:
         for item in src.infolist():
             data = src.read(item)
-            if item.filename == "resources/plant_fmu.py":
+            if item.filename.endswith("/fmus/plant_fmu.py"):  # in the FMU's bundle
                 data = data.replace(b"class SoftArmPlant(", b"class SoftArmPlant((")  # a syntax error
             dst.writestr(item, data)
     run = native_host.run(plant_plan(make_plan, fmu_info_factory(broken), n_steps=5), tmp_path / "run")
@@ -335,7 +334,7 @@ def test_controller_in_native_host_equals_fmpy(
 def test_wired_loop_in_native_host_equals_fmpy_and_our_master(
     native_host, make_plan, plant_info, controller_info, fmpy_host, scenario, tmp_path
 ) -> None:
-    from orchestrator.master import simulate
+    from softarm.orchestrator.master import simulate
 
     plan = loop_plan(make_plan, plant_info, controller_info, n_steps=2000)
     run = native_host.run(plan, tmp_path)

@@ -13,11 +13,10 @@ from xml.etree import ElementTree as ET
 import fmpy
 import numpy as np
 import pytest
-
-from orchestrator.master import simulate
-from orchestrator.ssp import NAMESPACES, PARAMETER_SET, SSD_NAME, SSPError, load_ssp
-from orchestrator.study.ssp import export_ssp
-from orchestrator.system import apply_overrides, replace_fmu, system_from_dict, system_to_dict
+from softarm.orchestrator.master import simulate
+from softarm.orchestrator.ssp import NAMESPACES, PARAMETER_SET, SSD_NAME, SSPError, load_ssp
+from softarm.orchestrator.study.ssp import export_ssp
+from softarm.orchestrator.system import apply_overrides, replace_fmu, system_from_dict, system_to_dict
 
 pytestmark = pytest.mark.interop
 

@@ -29,8 +29,8 @@ N_STEPS = 300
 
 RUN = """
 import json, sys
-from orchestrator.master import simulate
-from orchestrator.system import system_from_dict
+from softarm.orchestrator.master import simulate
+from softarm.orchestrator.system import system_from_dict
 request = json.loads(open(sys.argv[1]).read())
 results = simulate(system_from_dict(request["system"]), validate=True)
 json.dump({"columns": list(results.columns), "data": results.data.tolist()}, open(request["out"], "w"))

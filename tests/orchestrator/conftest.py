@@ -11,9 +11,8 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import pytest
-
-from orchestrator.slaves import FunctionSlave
-from orchestrator.system import System, system_from_dict
+from softarm.orchestrator.slaves import FunctionSlave
+from softarm.orchestrator.system import System, system_from_dict
 
 
 def integrator(name: str = "plant", x0: float = 1.0) -> FunctionSlave:

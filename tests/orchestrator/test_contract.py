@@ -8,9 +8,8 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import pytest
-
-from orchestrator.errors import FMULoadError
-from orchestrator.study.contract import CONTRACTS, ContractError, check_fmu
+from softarm.orchestrator.errors import FMULoadError
+from softarm.orchestrator.study.contract import CONTRACTS, ContractError, check_fmu
 
 
 def _broken(src: Path, dest: Path, edit: Callable[[ET.Element], None]) -> Path:

@@ -15,14 +15,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from orchestrator.errors import SystemDescriptionError, WiringError
-from orchestrator.master import simulate
-from orchestrator.results import read_results, write_results
-from orchestrator.slaves import FunctionSlave
-from orchestrator.system import Connection, loads_system, system_from_dict, system_to_dict
-from orchestrator.units import Transform, UnitConversionError, connection_transform
-from orchestrator.wiring import resolve
+from softarm.orchestrator.errors import SystemDescriptionError, WiringError
+from softarm.orchestrator.master import simulate
+from softarm.orchestrator.results import read_results, write_results
+from softarm.orchestrator.slaves import FunctionSlave
+from softarm.orchestrator.system import Connection, loads_system, system_from_dict, system_to_dict
+from softarm.orchestrator.units import Transform, UnitConversionError, connection_transform
+from softarm.orchestrator.wiring import resolve
 
 DEG = 0.017453292519943295  # pi / 180 as float64 (the BaseUnit factor an FMU writes for deg)
 

@@ -20,8 +20,7 @@ import numpy as np
 import pytest
 from fmpy.validation import _validate_variable_names
 from fmpy.validation import validate_fmu as fmpy_validate_fmu
-
-from orchestrator.preflight import _PLAIN_NAME, validate_fmu
+from softarm.orchestrator.preflight import _PLAIN_NAME, validate_fmu
 
 
 def _rewrite(src: Path, dst: Path, xml_change=None, extra: dict[str, bytes] | None = None) -> Path:

@@ -13,10 +13,9 @@ import numpy as np
 import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-
-from controller.parameters import true_pi_new
-from orchestrator.study import figures
-from orchestrator.study.direct import EXCHANGE_COLUMNS
+from softarm.controller.parameters import true_pi_new
+from softarm.orchestrator.study import figures
+from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
 
 
 def _run(scale: float) -> dict[str, np.ndarray]:

@@ -15,7 +15,7 @@ import pytest
 
 ENGINE_DIR = Path(__file__).resolve().parents[2] / "orchestrator"
 ENGINE_MODULES = sorted(p for p in ENGINE_DIR.glob("*.py"))
-STUDY = "orchestrator.study"
+STUDY = "softarm.orchestrator.study"
 #: names of SPEC's arm and controller, of its acceptance checks and of its runs; none is an engine concept
 STUDY_WORDS = (
     "plant",
@@ -79,7 +79,7 @@ def test_the_engine_modules_are_found() -> None:
 
 @pytest.mark.parametrize("path", ENGINE_MODULES, ids=lambda p: p.name)
 def test_no_engine_module_imports_the_study(path: Path) -> None:
-    module = f"orchestrator.{path.stem}"
+    module = f"softarm.orchestrator.{path.stem}"
     tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
     bad = [
         f"{path.name}:{line} imports {name}"
@@ -106,7 +106,7 @@ def test_importing_the_engine_loads_no_study_module() -> None:
     import subprocess
     import sys
 
-    names = [f"orchestrator.{p.stem}" for p in ENGINE_MODULES if p.stem != "__init__"]
+    names = [f"softarm.orchestrator.{p.stem}" for p in ENGINE_MODULES if p.stem != "__init__"]
     code = (
         "import importlib, sys\n"
         f"for name in {names!r}:\n"
@@ -123,23 +123,23 @@ def test_the_scan_sees_an_import_of_the_study() -> None:
     """The scanner itself: each form of importing the study is caught (lazy, relative, from-package)."""
     source = (
         "def f():\n"
-        "    from orchestrator.study.runs import verify\n"
-        "    import orchestrator.study.metrics\n"
-        "    from orchestrator import study\n"
+        "    from softarm.orchestrator.study.runs import verify\n"
+        "    import softarm.orchestrator.study.metrics\n"
+        "    from softarm.orchestrator import study\n"
         "    from .study import acceptance\n"
-        "    from orchestrator import results\n"
+        "    from softarm.orchestrator import results\n"
     )
-    found = _imported(ast.parse(source), "orchestrator.runner")
+    found = _imported(ast.parse(source), "softarm.orchestrator.runner")
     assert {line for line, name in found if _is_study(name)} == {2, 3, 4, 5}
-    assert (6, "orchestrator.results") in found  # an engine import is seen, and not taken for the study
+    assert (6, "softarm.orchestrator.results") in found  # an engine import, not the study
 
 
 def test_the_engine_runs_a_system_without_a_study(plant_fmu: Path, tmp_path: Path) -> None:
     """The engine's runner on its own: an FMU under a name no study knows, no products. It writes the
     rows, their units and the metadata, and nothing a study derives (no exchange entry, no figures)."""
-    from orchestrator.runner import execute_run
-    from orchestrator.study.products import RUN_PRODUCTS
-    from orchestrator.system import system_from_dict
+    from softarm.orchestrator.runner import execute_run
+    from softarm.orchestrator.study.products import RUN_PRODUCTS
+    from softarm.orchestrator.system import system_from_dict
 
     system = system_from_dict(
         {"components": {"arm": {"fmu": str(plant_fmu)}}, "experiment": {"stop": 0.01, "step": 0.001}}

@@ -10,12 +10,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from fmus.unload_fix import patch_unload_hook
-from orchestrator.errors import FMULoadError, SimulationError
-from orchestrator.master import simulate
-from orchestrator.slaves import FMUSlave, FunctionSlave
-from orchestrator.system import system_from_dict
+from softarm.fmus.unload_fix import patch_unload_hook
+from softarm.orchestrator.errors import FMULoadError, SimulationError
+from softarm.orchestrator.master import simulate
+from softarm.orchestrator.slaves import FMUSlave, FunctionSlave
+from softarm.orchestrator.system import system_from_dict
 
 ECHO = """
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real

@@ -6,11 +6,10 @@ from collections.abc import Mapping
 
 import numpy as np
 import pytest
-
-from orchestrator.errors import SimulationError, SimulationInterruptedError
-from orchestrator.master import simulate
-from orchestrator.slaves import FunctionSlave, LogMessage
-from orchestrator.system import system_from_dict
+from softarm.orchestrator.errors import SimulationError, SimulationInterruptedError
+from softarm.orchestrator.master import simulate
+from softarm.orchestrator.slaves import FunctionSlave, LogMessage
+from softarm.orchestrator.system import system_from_dict
 
 
 def test_gauss_seidel_derives_controller_first_and_has_no_delay(loop):
@@ -122,7 +121,7 @@ def test_time_grid_is_exact_and_do_step_gets_grid_points(make_system, make_integ
 
 
 def test_step_that_does_not_divide_the_interval_is_refused(make_system, make_integrator, make_negator):
-    from orchestrator.errors import SystemDescriptionError
+    from softarm.orchestrator.errors import SystemDescriptionError
 
     with pytest.raises(SystemDescriptionError, match=r"experiment.step = 0.3 does not divide"):
         make_system(stop=1.0, step=0.3)

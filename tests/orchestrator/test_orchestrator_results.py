@@ -6,10 +6,9 @@ import json
 
 import numpy as np
 import pytest
-
-from orchestrator.errors import OrchestratorError, SimulationError
-from orchestrator.master import simulate
-from orchestrator.results import CSV_NAME, UNITS_NAME, Results, read_results, write_results
+from softarm.orchestrator.errors import OrchestratorError, SimulationError
+from softarm.orchestrator.master import simulate
+from softarm.orchestrator.results import CSV_NAME, UNITS_NAME, Results, read_results, write_results
 
 
 def test_round_trip_is_exact(tmp_path):

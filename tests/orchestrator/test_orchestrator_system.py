@@ -5,9 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-from orchestrator.errors import SystemDescriptionError
-from orchestrator.system import (
+from softarm.orchestrator.errors import SystemDescriptionError
+from softarm.orchestrator.system import (
     Connection,
     apply_overrides,
     load_system,

@@ -5,11 +5,10 @@ from __future__ import annotations
 from typing import Any
 
 import pytest
-
-from orchestrator.errors import WiringError
-from orchestrator.slaves import FunctionSlave
-from orchestrator.system import system_from_dict
-from orchestrator.wiring import derive_order, resolve
+from softarm.orchestrator.errors import WiringError
+from softarm.orchestrator.slaves import FunctionSlave
+from softarm.orchestrator.system import system_from_dict
+from softarm.orchestrator.wiring import derive_order, resolve
 
 
 def _slaves() -> dict[str, FunctionSlave]:

@@ -7,9 +7,8 @@ import os
 from pathlib import Path
 
 import pytest
-
-from orchestrator import outdir
-from orchestrator.outdir import (
+from softarm.orchestrator import outdir
+from softarm.orchestrator.outdir import (
     OutputBusyError,
     OutputFolderError,
     check_replaceable,

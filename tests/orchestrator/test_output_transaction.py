@@ -33,7 +33,7 @@ def _cmd(fmu_dir: Path, *args: str) -> list[str]:
     return [
         sys.executable,
         "-m",
-        "orchestrator.study.cli",
+        "softarm.orchestrator.study.cli",
         "run",
         *args,
         "--plant",
@@ -77,7 +77,7 @@ def _partials(out: Path) -> list[Path]:
 
 def _verify(folder: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "orchestrator.study.cli", "verify", str(folder)],
+        [sys.executable, "-m", "softarm", "verify", str(folder)],
         capture_output=True,
         text=True,
         cwd=REPO,
@@ -340,7 +340,7 @@ def test_a_failed_run_keeps_the_previous_results_unless_asked(
     partial = _partials(out)[0]
     refused = _verify(partial / COMPANION)
     assert refused.returncode == 1 and "did not finish" in refused.stderr and "m1 = -1.0" in refused.stderr
-    plot = [sys.executable, "-m", "orchestrator.study.cli", "plot", str(partial)]
+    plot = [sys.executable, "-m", "softarm", "plot", str(partial)]
     refused = subprocess.run(plot, capture_output=True, text=True, cwd=REPO, timeout=TIMEOUT)
     assert refused.returncode == 1 and "not a complete run" in refused.stderr, refused.stderr
     assert not list(partial.glob("*.png"))  # nothing drawn from it

@@ -19,8 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-
-from orchestrator.study.runs import SCENARIO_DIR
+from softarm.orchestrator.study.runs import SCENARIO_DIR
 
 REPO = Path(__file__).resolve().parents[2]
 TIMEOUT = 600  # s: generous, for a loaded machine; no case should come near it
@@ -52,7 +51,7 @@ def softarm(*args: str, cwd: Path, tmpdir: Path) -> subprocess.CompletedProcess[
     env = {**os.environ, "TMPDIR": str(tmpdir)}
     env.pop("SOFTARM_TRACEBACK", None)
     return subprocess.run(
-        [sys.executable, "-m", "orchestrator.study.cli", *args],
+        [sys.executable, "-m", "softarm", *args],
         cwd=cwd,
         env=env,
         capture_output=True,
@@ -381,7 +380,7 @@ def test_a_broken_input_is_one_line_per_problem_and_touches_nothing(
 
 def test_a_missing_shipped_fmu_name_is_reported_before_any_build(env: Env, previous: Path) -> None:
     """``{fmus}/SoftArmPlnt.fmu``: "no such file" at once, and ``fmus/`` untouched (no rebuild)."""
-    from orchestrator.study.runs import default_fmu_dir
+    from softarm.orchestrator.study.runs import default_fmu_dir
 
     text = (SCENARIO_DIR / "default.toml").read_text(encoding="utf-8")
     assert "{fmus}/SoftArmPlant.fmu" in text
@@ -447,7 +446,7 @@ def test_ssp_allow_outside_accepts_a_source_outside_the_archive(env: Env, ssp: P
 
 def test_ssp_member_and_archive_limits(tmp_path: Path, ssp: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The limits are checked from the zip directory, before a byte is unpacked."""
-    from orchestrator import ssp as ssp_module
+    from softarm.orchestrator import ssp as ssp_module
 
     monkeypatch.setattr(ssp_module, "MAX_MEMBER_BYTES", 100_000)
     with pytest.raises(
@@ -472,7 +471,7 @@ def test_ssp_member_and_archive_limits(tmp_path: Path, ssp: Path, monkeypatch: p
 def test_an_internal_error_is_one_line(env: Env) -> None:
     """A defect of softarm itself (here a TypeError raised inside the checks) is one line, no traceback."""
     script = (
-        "import sys, orchestrator.study.cli as cli, orchestrator.preflight as p\n"
+        "import sys, softarm.orchestrator.study.cli as cli, softarm.orchestrator.preflight as p\n"
         "def boom(*a, **k):\n    raise TypeError('unsupported operand')\n"
         "p.prepare_system = boom\n"
         "sys.exit(cli.main(['run', '--out', sys.argv[1]]))\n"

@@ -15,9 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from orchestrator.errors import OrchestratorError
-from orchestrator.results import (
+from softarm.orchestrator.errors import OrchestratorError
+from softarm.orchestrator.results import (
     CSV_NAME,
     Results,
     format_rows,
@@ -25,9 +24,9 @@ from orchestrator.results import (
     read_results,
     write_results,
 )
-from orchestrator.study.acceptance import AcceptanceError, load_exchange_csv
-from orchestrator.study.direct import EXCHANGE_COLUMNS, write_exchange_csv
-from orchestrator.study.runs import (
+from softarm.orchestrator.study.acceptance import AcceptanceError, load_exchange_csv
+from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS, write_exchange_csv
+from softarm.orchestrator.study.runs import (
     COMPANION_DIR,
     EXCHANGE_NAME,
     exchange_from_results,

@@ -12,7 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from orchestrator.runner import start_processes
+from softarm.orchestrator.runner import start_processes
 
 TIMEOUT = 180.0  # s: generous, for a loaded 2-core machine
 
@@ -47,9 +47,9 @@ def test_a_process_that_died_before_its_job_is_a_failed_run_not_a_traceback(
 ) -> None:
     """A process started ahead that is gone when its job comes (killed here; or failed at import): the
     run is reported as ended without reporting, the command returns 1, nothing is raised or left open."""
-    from orchestrator.runner import StudyRun, run_study
-    from orchestrator.study.runs import load_scenario
-    from orchestrator.system import apply_overrides
+    from softarm.orchestrator.runner import StudyRun, run_study
+    from softarm.orchestrator.study.runs import load_scenario
+    from softarm.orchestrator.system import apply_overrides
 
     system, label = load_scenario("default", plant_fmu.parent)
     system = apply_overrides(system, ["experiment.stop=0.01"])
@@ -73,7 +73,7 @@ def test_a_failed_check_leaves_no_run_process_and_no_traceback(
     """The command's stderr pipe closes only when every process holding it has ended: its children too."""
     out = tmp_path / "results"
     command = [
-        sys.executable, "-m", "orchestrator.study.cli", "run", "--out", str(out), "--set", "plant.nosuch=1",
+        sys.executable, "-m", "softarm", "run", "--out", str(out), "--set", "plant.nosuch=1",
         "--plant", str(plant_fmu), "--controller", str(controller_fmu),
     ]  # fmt: skip
     proc = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT, check=False)
@@ -86,7 +86,7 @@ def test_a_failed_check_leaves_no_run_process_and_no_traceback(
 def test_a_job_cut_short_is_an_error_not_a_hang() -> None:
     """Half a job line and then the end of stdin: the child reports it (exit 1), it does not wait."""
     child = subprocess.run(
-        [sys.executable, "-m", "orchestrator.runner"],
+        [sys.executable, "-m", "softarm.orchestrator.runner"],
         input=json.dumps({"label": "x"}).encode()[:5],
         capture_output=True,
         timeout=TIMEOUT,

@@ -9,9 +9,8 @@ import os
 import signal
 
 import pytest
-
-from orchestrator.master import simulate
-from orchestrator.outdir import StopSignals
+from softarm.orchestrator.master import simulate
+from softarm.orchestrator.outdir import StopSignals
 
 
 def _signal_at(slaves: dict, t_signal: float, signum: int) -> None:

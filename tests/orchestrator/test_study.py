@@ -7,12 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from orchestrator.study.acceptance import load_exchange_csv
-from orchestrator.study.cli import main
-from orchestrator.study.direct import EXCHANGE_COLUMNS, constant_stiffness, run_direct
-from orchestrator.study.runs import COMPANION_DIR, load_scenario, run_scenario, verify
-from orchestrator.system import apply_overrides
+from softarm.orchestrator.study.acceptance import load_exchange_csv
+from softarm.orchestrator.study.cli import main
+from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS, constant_stiffness, run_direct
+from softarm.orchestrator.study.runs import COMPANION_DIR, load_scenario, run_scenario, verify
+from softarm.orchestrator.system import apply_overrides
 
 
 @pytest.fixture(scope="module")
@@ -31,12 +30,12 @@ def study_dir(tmp_path_factory: pytest.TempPathFactory, plant_fmu: Path, control
 def test_cosimulation_equals_the_direct_loop(study_dir: Path, tmp_path: Path) -> None:
     """README "bit for bit (tested)": same functions, same float operations, same S13 order, so the
     co-simulated exchange.csv is byte for byte the one the no-FMI loop writes (no tolerance)."""
-    from orchestrator.study.direct import write_exchange_csv
+    from softarm.orchestrator.study.direct import write_exchange_csv
 
     for directory, controller in ((study_dir, None), (study_dir / COMPANION_DIR, "B")):
         params = None
         if controller == "B":
-            from controller.parameters import ControllerParameters
+            from softarm.controller.parameters import ControllerParameters
 
             params = constant_stiffness(ControllerParameters())
         direct = run_direct(params).exchange
@@ -63,7 +62,7 @@ def test_time_grid_is_exact(study_dir: Path) -> None:
 def test_cli_run_writes_every_file(
     tmp_path: Path, plant_fmu: Path, controller_fmu: Path, monkeypatch
 ) -> None:
-    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
+    monkeypatch.setattr("softarm.orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
     out = tmp_path / "run"
     status = main(["run", "--out", str(out), "--set", "experiment.stop=0.5", "--set", "controller.K_s1=4.0"])
     assert status == 0
@@ -97,7 +96,7 @@ def test_cli_run_writes_every_file(
 def test_failed_run_keeps_its_rows_and_says_why(
     tmp_path: Path, fmu_dir: Path, plant_fmu: Path, controller_fmu: Path
 ) -> None:
-    from fmus.build import build_fmu, fmu_spec
+    from softarm.fmus.build import build_fmu, fmu_spec
 
     build_fmu(fmu_spec("TorquePulse"), fmu_dir)
     system, label = load_scenario("disturbance", fmu_dir)
@@ -126,7 +125,7 @@ def test_unknown_scenario_names_the_choices(capsys) -> None:
 def test_fmu_warnings_are_printed_and_kept(
     tmp_path: Path, plant_fmu: Path, controller_fmu: Path, capsys, monkeypatch
 ) -> None:
-    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
+    monkeypatch.setattr("softarm.orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
     out = tmp_path / "run"
     # a relief valve at 1 bar: the controller's pressures are clipped by the plant (one warning per episode)
     status = main(
@@ -142,7 +141,7 @@ def test_fmu_warnings_are_printed_and_kept(
 def test_an_unwritable_output_folder_fails_before_the_run(
     tmp_path: Path, plant_fmu: Path, capsys, monkeypatch
 ) -> None:
-    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
+    monkeypatch.setattr("softarm.orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
     assert main(["run", "--no-figures", "--out", str(blocker / "sub")]) == 1
@@ -154,7 +153,7 @@ def test_an_unwritable_output_folder_fails_before_the_run(
 def test_a_failed_run_keeps_the_older_results_and_verify_says_it_failed(
     tmp_path: Path, plant_fmu: Path, controller_fmu: Path, capsys, monkeypatch
 ) -> None:
-    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
+    monkeypatch.setattr("softarm.orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
     out = tmp_path / "run"
     assert main(["run", "--no-figures", "--out", str(out), "--set", "experiment.stop=0.1"]) == 0
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
@@ -174,7 +173,7 @@ def test_a_failed_run_keeps_the_older_results_and_verify_says_it_failed(
 def test_unconnected_inputs_are_listed_with_their_start_values(plant_fmu: Path, controller_fmu: Path) -> None:
     import dataclasses
 
-    from orchestrator.provenance import unconnected_inputs
+    from softarm.orchestrator.provenance import unconnected_inputs
 
     system, _ = load_scenario("default", plant_fmu.parent)
     held = unconnected_inputs(system)
@@ -190,7 +189,7 @@ def test_unconnected_inputs_are_listed_with_their_start_values(plant_fmu: Path, 
 def test_a_run_clears_companion_folders_it_does_not_write(
     tmp_path: Path, plant_fmu: Path, capsys, monkeypatch
 ) -> None:
-    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
+    monkeypatch.setattr("softarm.orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
     out = tmp_path / "run"
     assert main(["run", "--out", str(out), "--set", "experiment.stop=0.1"]) == 0
     assert (out / COMPANION_DIR / "exchange.csv").is_file() and (out / "fig_decoupling.png").is_file()
@@ -207,7 +206,7 @@ def test_a_run_clears_companion_folders_it_does_not_write(
 def test_files_softarm_did_not_write_are_never_overwritten(
     tmp_path: Path, plant_fmu: Path, capsys, monkeypatch
 ) -> None:
-    monkeypatch.setattr("orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
+    monkeypatch.setattr("softarm.orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
     out = tmp_path / "mine"
     out.mkdir()
     (out / "results.csv").write_text("my own data\n")

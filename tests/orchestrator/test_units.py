@@ -8,11 +8,10 @@ from __future__ import annotations
 from dataclasses import replace
 
 import pytest
-
-from orchestrator.errors import WiringError
-from orchestrator.slaves import FunctionSlave
-from orchestrator.system import system_from_dict
-from orchestrator.wiring import resolve
+from softarm.orchestrator.errors import WiringError
+from softarm.orchestrator.slaves import FunctionSlave
+from softarm.orchestrator.system import system_from_dict
+from softarm.orchestrator.wiring import resolve
 
 NM = (1.0, 2.0, -2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)  # N.m: kg m2 s-2, factor 1, offset 0
 RAD = (0.0,) * 7 + (1.0, 1.0, 0.0)

@@ -7,11 +7,10 @@ import re
 
 import numpy as np
 import pytest
-
-from plant.actuator import actuator_matrix as plant_actuator_matrix
-from plant.actuator import clip_pressures, joint_torque, muscle_forces, muscle_lengths, pair_potential
-from plant.parameters import ArmParameters, MuscleParameters, PlantParameterError, scalar_field_names
-from plant.simulate import WorkLimitError, check_substeps
+from softarm.plant.actuator import actuator_matrix as plant_actuator_matrix
+from softarm.plant.actuator import clip_pressures, joint_torque, muscle_forces, muscle_lengths, pair_potential
+from softarm.plant.parameters import ArmParameters, MuscleParameters, PlantParameterError, scalar_field_names
+from softarm.plant.simulate import WorkLimitError, check_substeps
 
 #: offsets of opposite sign, so that q - q_off and q + q_off differ on both joints
 ARM = ArmParameters(

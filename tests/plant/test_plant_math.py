@@ -6,8 +6,7 @@ import math
 
 import numpy as np
 import pytest
-
-from plant.actuator import (
+from softarm.plant.actuator import (
     JointRangeError,
     actuator_matrix,
     check_joint_range,
@@ -15,9 +14,9 @@ from plant.actuator import (
     joint_stiffness,
     joint_torque,
 )
-from plant.dynamics import coriolis_matrix, gravity, gravity_potential, mass_matrix
-from plant.parameters import ArmParameters, MuscleParameters, PlantParameterError
-from plant.simulate import advance, rk4_step, state_derivative, substep_count, total_energy
+from softarm.plant.dynamics import coriolis_matrix, gravity, gravity_potential, mass_matrix
+from softarm.plant.parameters import ArmParameters, MuscleParameters, PlantParameterError
+from softarm.plant.simulate import advance, rk4_step, state_derivative, substep_count, total_energy
 
 ARM = ArmParameters()
 RNG_SEED = 20261212

@@ -5,8 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-
-from plant.simulate import (
+from softarm.plant.simulate import (
     H_MAX_RANGE,
     MAX_SUBSTEPS,
     WorkLimitError,

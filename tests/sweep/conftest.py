@@ -26,14 +26,14 @@ STARTUP_TIMEOUT = 180.0  # s: generous, the machine may be busy
 
 def sweep_command(path: Path, out: Path, *options: str) -> list[str]:
     """``softarm sweep PATH --out OUT OPTIONS`` as a subprocess command of this interpreter."""
-    return [sys.executable, "-m", "orchestrator.study.cli", "sweep", str(path), "--out", str(out), *options]
+    return [sys.executable, "-m", "softarm", "sweep", str(path), "--out", str(out), *options]
 
 
 def events_digest(path: Path, fmu_dir: Path) -> str:
     """The digest that tags the sweep's task events on a cluster (earlier sweeps there differ in it)."""
-    from orchestrator.study.sweep.description import load_sweep
-    from orchestrator.study.sweep.runner import sweep_digest
-    from orchestrator.study.sweep.task import make_job
+    from softarm.orchestrator.study.sweep.description import load_sweep
+    from softarm.orchestrator.study.sweep.runner import sweep_digest
+    from softarm.orchestrator.study.sweep.task import make_job
 
     spec, system = load_sweep(path, fmu_dir)
     return sweep_digest(spec, make_job(system, spec.base, spec.metrics, spec.windows, spec.keep_results))
@@ -54,8 +54,8 @@ def sweep_events_digest() -> Callable[[Path, Path], str]:
 @pytest.fixture(scope="session")
 def built_fmus() -> Path:
     """softarm's FMUs in ``fmus/`` (built if missing or stale, as ``softarm sweep`` itself does)."""
-    from orchestrator.study.runs import default_fmu_dir
-    from orchestrator.study.sweep.cli import _ensure_fmus
+    from softarm.orchestrator.study.runs import default_fmu_dir
+    from softarm.orchestrator.study.sweep.cli import _ensure_fmus
 
     _ensure_fmus()
     return default_fmu_dir()
@@ -161,8 +161,7 @@ def dask_cluster(built_fmus: Path) -> Iterator[str]:
 def kill_when_started(scheduler: str, digest: str, sample: int, proc: subprocess.Popen) -> int | None:
     """SIGKILL the worker process in which ``sample`` of sweep ``digest`` starts; its pid (None: never)."""
     from distributed import Client
-
-    from orchestrator.study.sweep.task import EVENT_TOPIC
+    from softarm.orchestrator.study.sweep.task import EVENT_TOPIC
 
     with Client(scheduler, timeout=120) as client:
         deadline = time.monotonic() + 900

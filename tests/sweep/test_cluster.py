@@ -12,10 +12,9 @@ import subprocess
 from pathlib import Path
 
 import pandas as pd
-
-from orchestrator.study.sweep.description import load_sweep
-from orchestrator.study.sweep.runner import run_sweep
-from orchestrator.study.sweep.table import PARQUET_NAME, RUN_COLUMNS
+from softarm.orchestrator.study.sweep.description import load_sweep
+from softarm.orchestrator.study.sweep.runner import run_sweep
+from softarm.orchestrator.study.sweep.table import PARQUET_NAME, RUN_COLUMNS
 
 TIMEOUT = 900  # s: a whole sweep on a busy machine
 

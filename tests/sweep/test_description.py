@@ -8,9 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from orchestrator.study.sweep.description import SweepDescriptionError, load_sweep, study_names
-from orchestrator.study.sweep.sampling import _uniforms, make_samples
+from softarm.orchestrator.study.sweep.description import SweepDescriptionError, load_sweep, study_names
+from softarm.orchestrator.study.sweep.sampling import _uniforms, make_samples
 
 BAD = """
 base = "default"
@@ -46,7 +45,7 @@ def test_every_problem_of_a_bad_description_is_one_line(built_fmus: Path, sweep_
 def test_cli_refuses_a_bad_description_before_anything_runs(built_fmus: Path, sweep_file, tmp_path) -> None:
     out = tmp_path / "never"
     proc = subprocess.run(
-        [sys.executable, "-m", "orchestrator.study.cli", "sweep", str(sweep_file(BAD)), "--out", str(out)],
+        [sys.executable, "-m", "softarm", "sweep", str(sweep_file(BAD)), "--out", str(out)],
         capture_output=True,
         text=True,
         timeout=300,

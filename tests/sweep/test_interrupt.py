@@ -16,10 +16,9 @@ import time
 from pathlib import Path
 
 import pandas as pd
-
-from orchestrator.study.sweep.description import load_sweep
-from orchestrator.study.sweep.runner import run_sweep
-from orchestrator.study.sweep.table import JOURNAL_NAME, PARQUET_NAME, RUN_COLUMNS
+from softarm.orchestrator.study.sweep.description import load_sweep
+from softarm.orchestrator.study.sweep.runner import run_sweep
+from softarm.orchestrator.study.sweep.table import JOURNAL_NAME, PARQUET_NAME, RUN_COLUMNS
 
 TIMEOUT = 900  # s, generous: the machine may be busy
 
@@ -29,7 +28,7 @@ SWEEP = 'base = "default"\n[grid]\n"experiment.stop" = [0.5, 4.0]\n"controller.L
 
 def _cli(*args: str, **kwargs) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "orchestrator.study.cli", "sweep", *args],
+        [sys.executable, "-m", "softarm", "sweep", *args],
         stderr=subprocess.PIPE,
         text=True,
         **kwargs,

@@ -10,8 +10,7 @@ import subprocess
 from pathlib import Path
 
 import pandas as pd
-
-from orchestrator.study.sweep.table import PARQUET_NAME
+from softarm.orchestrator.study.sweep.table import PARQUET_NAME
 
 
 def test_a_sample_killed_beyond_the_allowed_failures_is_lost(

@@ -5,10 +5,9 @@ from __future__ import annotations
 import math
 
 import pytest
-
-from orchestrator.study.acceptance import run_checks
-from orchestrator.study.direct import run_direct
-from orchestrator.study.metrics import METRICS, evaluate, metric_names
+from softarm.orchestrator.study.acceptance import run_checks
+from softarm.orchestrator.study.direct import run_direct
+from softarm.orchestrator.study.metrics import METRICS, evaluate, metric_names
 
 
 @pytest.fixture(scope="module")

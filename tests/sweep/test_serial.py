@@ -6,9 +6,8 @@ import os
 from pathlib import Path
 
 import pandas as pd
-
-from orchestrator.study.sweep.description import load_sweep
-from orchestrator.study.sweep.runner import run_sweep
+from softarm.orchestrator.study.sweep.description import load_sweep
+from softarm.orchestrator.study.sweep.runner import run_sweep
 
 
 def _run(path: Path, out: Path, fmus: Path):

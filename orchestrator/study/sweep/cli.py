@@ -10,14 +10,14 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 def _ensure_fmus() -> None:
     """Build softarm's FMUs if any is missing or older than its source (as ``softarm run`` does)."""
-    from orchestrator.study.runs import default_fmu_dir, load_scenario, stale_fmus
+    from softarm.orchestrator.study.runs import default_fmu_dir, load_scenario, stale_fmus
 
     fmu_dir = default_fmu_dir()
     stale = {
         p for name in ("default", "disturbance") for p in stale_fmus(load_scenario(name, fmu_dir)[0], fmu_dir)
     }
     if stale:
-        from fmus.build import build_all
+        from softarm.fmus.build import build_all
 
         names = ", ".join(sorted(p.name for p in stale))
         print(
@@ -28,9 +28,9 @@ def _ensure_fmus() -> None:
 
 def sweep_command(args: argparse.Namespace) -> int:
     """Check the description, run the sweep, print the summary; the exit status."""
-    from orchestrator.study.runs import default_fmu_dir
-    from orchestrator.study.sweep.description import load_sweep
-    from orchestrator.study.sweep.runner import run_sweep
+    from softarm.orchestrator.study.runs import default_fmu_dir
+    from softarm.orchestrator.study.sweep.description import load_sweep
+    from softarm.orchestrator.study.sweep.runner import run_sweep
 
     if args.workers is not None and args.workers < 1:
         print(f"softarm sweep: --workers must be >= 1, got {args.workers}", file=sys.stderr)

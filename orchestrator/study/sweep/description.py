@@ -40,8 +40,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from orchestrator.errors import OrchestratorError, did_you_mean
-from orchestrator.system import Value
+from softarm.orchestrator.errors import OrchestratorError, did_you_mean
+from softarm.orchestrator.system import Value
 
 __all__ = [
     "DISTRIBUTIONS",
@@ -277,7 +277,7 @@ def check_sweep(raw: Mapping[str, Any], source: str, base_dir: Path, fmu_dir: Pa
         problems.append("nothing varies: give a [grid] axis or [random.parameters]")
 
     windows = _windows(raw, system, fixed, problems)
-    from orchestrator.study.metrics import metric_names
+    from softarm.orchestrator.study.metrics import metric_names
 
     known = metric_names(windows)
     metrics = raw.get("metrics", list(known))
@@ -333,14 +333,14 @@ def check_sweep(raw: Mapping[str, Any], source: str, base_dir: Path, fmu_dir: Pa
         recycle_after=recycle,
         nominal=nominal,
     )
-    from orchestrator.study.sweep.task import apply_values
+    from softarm.orchestrator.study.sweep.task import apply_values
 
     return spec, apply_values(system, fixed)
 
 
 # ------------------------------------------------------------------------------------- pieces
 def _base(raw: Mapping[str, Any], base_dir: Path, fmu_dir: Path, problems: list[str]) -> tuple[Any, str]:
-    from orchestrator.study.runs import load_scenario, missing_fmus, scenario_names
+    from softarm.orchestrator.study.runs import load_scenario, missing_fmus, scenario_names
 
     base = raw.get("base")
     if base is None:
@@ -602,7 +602,7 @@ def _nominal(name: str, params: Mapping[str, tuple[str, Any]], fixed: Mapping[st
 def _windows(
     raw: Mapping[str, Any], system: Any, fixed: Mapping[str, Value], problems: list[str]
 ) -> tuple[tuple[float, float], ...]:
-    from orchestrator.study.metrics import default_windows
+    from softarm.orchestrator.study.metrics import default_windows
 
     start = float(fixed.get("experiment.start", system.experiment.start if system else 0.0))
     stop = float(fixed.get("experiment.stop", system.experiment.stop if system else 1.0))

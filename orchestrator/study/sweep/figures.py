@@ -15,8 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from orchestrator.study.sweep.description import SweepSpec
+from softarm.orchestrator.study.sweep.description import SweepSpec
 
 __all__ = ["draw_sweep_figures"]
 

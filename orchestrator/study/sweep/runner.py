@@ -35,9 +35,9 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TextIO
 
-from orchestrator.study.sweep.description import SweepSpec
-from orchestrator.study.sweep.sampling import Sample, make_samples
-from orchestrator.study.sweep.table import (
+from softarm.orchestrator.study.sweep.description import SweepSpec
+from softarm.orchestrator.study.sweep.sampling import Sample, make_samples
+from softarm.orchestrator.study.sweep.table import (
     CSV_NAME,
     JOURNAL_NAME,
     METADATA_NAME,
@@ -48,8 +48,8 @@ from orchestrator.study.sweep.table import (
     rows_to_frame,
     write_table,
 )
-from orchestrator.study.sweep.task import make_job, run_sample
-from orchestrator.system import System
+from softarm.orchestrator.study.sweep.task import make_job, run_sample
+from softarm.orchestrator.system import System
 
 __all__ = ["RETRIES", "SweepOutcome", "run_sweep", "sweep_digest"]
 
@@ -253,7 +253,7 @@ def run_sweep(
     meta = _metadata(spec, system, samples, counts, not_run, interrupted, wall, info)
     files = write_table(frame, out_dir, meta)
     if draw and len(frame):
-        from orchestrator.study.sweep.figures import draw_sweep_figures
+        from softarm.orchestrator.study.sweep.figures import draw_sweep_figures
 
         files += draw_sweep_figures(frame, spec, out_dir)
     return SweepOutcome(
@@ -287,7 +287,7 @@ def _write_run(out_dir: Path, sample_id: int, results: Mapping[str, Any]) -> Non
         folder / f"sample-{sample_id:05d}.parquet", index=False
     )
     if "exchange" in results:
-        from orchestrator.study.direct import EXCHANGE_COLUMNS
+        from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
 
         pd.DataFrame(results["exchange"], columns=list(EXCHANGE_COLUMNS)).to_parquet(
             folder / f"sample-{sample_id:05d}-exchange.parquet", index=False
@@ -341,7 +341,8 @@ def _run_dask(
                     processes=True,
                     dashboard_address=":0",
                     silence_logs=logging.CRITICAL,  # shutdown chatter; failures are in the rows
-                    preload=["orchestrator.study.sweep.worker_setup"],  # Ctrl-C is ours, not the workers'
+                    # Ctrl-C is ours, not the workers'
+                    preload=["softarm.orchestrator.study.sweep.worker_setup"],
                 )
             client = Client(cluster)
             say(f"local Dask cluster: {n} worker process(es) at {cluster.scheduler_address}")
@@ -498,7 +499,7 @@ def _metadata(
 ) -> dict[str, Any]:
     from importlib import metadata as importlib_metadata
 
-    from orchestrator.provenance import fmu_identity, versions
+    from softarm.orchestrator.provenance import fmu_identity, versions
 
     vers = versions()
     for package in ("dask", "distributed", "pandas", "pyarrow"):

@@ -17,9 +17,8 @@ from dataclasses import dataclass
 from statistics import NormalDist
 
 import numpy as np
-
-from orchestrator.study.sweep.description import Distribution, SweepSpec
-from orchestrator.system import Value
+from softarm.orchestrator.study.sweep.description import Distribution, SweepSpec
+from softarm.orchestrator.system import Value
 
 __all__ = ["Sample", "make_samples"]
 

@@ -15,7 +15,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from orchestrator.errors import OrchestratorError
+from softarm.orchestrator.errors import OrchestratorError
 
 __all__ = [
     "CSV_NAME",

@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from orchestrator.system import System, Value, system_from_dict, system_to_dict
+from softarm.orchestrator.system import System, Value, system_from_dict, system_to_dict
 
 __all__ = ["EVENT_TOPIC", "apply_values", "make_job", "run_sample", "unpack_fmus"]
 
@@ -137,9 +137,9 @@ class _SampleFailedError(Exception):
 
 
 def _simulate(job: Mapping[str, Any], values: Mapping[str, Value]) -> tuple[dict[str, float], dict | None]:
-    from orchestrator.master import simulate
-    from orchestrator.study.metrics import evaluate
-    from orchestrator.study.runs import exchange_from_results
+    from softarm.orchestrator.master import simulate
+    from softarm.orchestrator.study.metrics import evaluate
+    from softarm.orchestrator.study.runs import exchange_from_results
 
     paths = unpack_fmus(job["fmus"])
     data = copy.deepcopy(job["system"])
@@ -165,7 +165,7 @@ def _simulate(job: Mapping[str, Any], values: Mapping[str, Value]) -> tuple[dict
             float(results["controller.n_nu_clamped"][-1]),
             float(results["controller.n_saturated"][-1]),
         )
-    from orchestrator.study.runs import controller_parameters
+    from softarm.orchestrator.study.runs import controller_parameters
 
     evaluation = evaluate(
         exchange,
@@ -179,8 +179,8 @@ def _simulate(job: Mapping[str, Any], values: Mapping[str, Value]) -> tuple[dict
 
 def true_pi(system: System) -> tuple[float, ...]:
     """``Pi_new`` of the plant that runs (its masses, inertias, K and R), for AC9 under mismatch."""
-    from controller.regressor import base_parameters, pi_new
-    from orchestrator.study.runs import plant_parameters
+    from softarm.controller.regressor import base_parameters, pi_new
+    from softarm.orchestrator.study.runs import plant_parameters
 
     arm = plant_parameters(system)
     a = base_parameters(arm.m1, arm.m2, arm.l1, arm.l2, arm.I1, arm.I2, arm.g)

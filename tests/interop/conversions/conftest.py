@@ -9,8 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-
-from orchestrator.system import System, apply_overrides, load_system, replace_fmu
+from softarm.orchestrator.system import System, apply_overrides, load_system, replace_fmu
 
 EXAMPLE = Path(__file__).resolve().parents[3] / "examples" / "foreign_plant"
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import ctypes
 from pathlib import Path
 
-import orchestrator.slaves as slaves
+import softarm.orchestrator.slaves as slaves
 
 
 def test_a_foreign_binary_is_called_through_ctypes_with_the_gil_released(armsim_fmu: Path, open_fmu) -> None:

@@ -11,9 +11,8 @@ import fmpy
 import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
-
-from orchestrator.study.contract import check_fmu
-from orchestrator.study.runs import read_exchange, run_scenario, verify
+from softarm.orchestrator.study.contract import check_fmu
+from softarm.orchestrator.study.runs import read_exchange, run_scenario, verify
 
 pytestmark = pytest.mark.interop
 
@@ -100,7 +99,7 @@ def test_worked_example_passes_ac1_to_ac10(worked_example, tmp_path: Path) -> No
 def test_the_commands_show_the_conversions(
     armsim_fmu: Path, controller_fmu: Path, tmp_path: Path, capsys
 ) -> None:
-    from orchestrator.study.cli import main
+    from softarm.orchestrator.study.cli import main
 
     text = (EXAMPLE / "scenario.toml").read_text(encoding="utf-8")
     text = text.replace('fmu = "ArmSim.fmu"', f'fmu = "{armsim_fmu}"')

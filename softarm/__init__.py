@@ -1,0 +1,17 @@
+"""softarm: FMI 2.0 co-simulation components for a soft robot arm with antagonistic McKibben muscles.
+
+The installed distribution has this one import package. Its sub-packages are the repository's top-level
+folders: :mod:`softarm.plant` and :mod:`softarm.controller` (the pure model math),
+:mod:`softarm.stimuli`, :mod:`softarm.fmus` (the FMU classes and their build) and
+:mod:`softarm.orchestrator` (the co-simulation engine, with the paper's study in
+:mod:`softarm.orchestrator.study`).
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("softarm")
+except PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
