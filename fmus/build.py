@@ -328,6 +328,13 @@ def build_all(dest_dir: Path | None = None) -> list[Path]:
     return [build_fmu(spec, dest) for spec in FMUS]
 
 
+def build_native(dest_dir: Path | None = None, models: tuple[str, ...] | None = None) -> list[Path]:
+    """Build the native FMUs (the models in C, no Python): :func:`softarm.fmus.native_build.build_native`."""
+    from softarm.fmus.native_build import build_native as build
+
+    return build(dest_dir, models)
+
+
 def repair_model_description(xml: bytes, output_dependencies: dict[str, tuple[str, ...]]) -> bytes:
     """Return the repaired modelDescription.xml: units, dependencies, InitialUnknowns, flags, experiment."""
     root = ET.fromstring(xml)
@@ -445,8 +452,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out", type=Path, default=None, help=f"destination folder (default: {default_fmu_dir()})"
     )
+    parser.add_argument("--native", action="store_true", help="build the native FMUs (C, no Python)")
     args = parser.parse_args(argv)
-    for fmu in build_all(args.out):
+    for fmu in (build_native if args.native else build_all)(args.out):
         print(f"built {fmu}")
     return 0
 

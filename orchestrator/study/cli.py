@@ -81,6 +81,12 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("build", help="build SoftArmPlant.fmu, SoftArmController.fmu and TorquePulse.fmu")
     p.add_argument("--out", type=Path, default=None, help="destination folder (default: fmus/)")
+    p.add_argument(
+        "--native",
+        action="store_true",
+        help="build SoftArmPlantNative.fmu, SoftArmControllerNative.fmu and TorquePulseNative.fmu: the same "
+        "models in C, no Python (needs a C compiler)",
+    )
     p.set_defaults(handler=_build)
 
     p = sub.add_parser("run", help="run a scenario and write results, exchange.csv, metadata and figures")
@@ -187,10 +193,15 @@ def _ssp_options(p: argparse.ArgumentParser) -> None:
 
 # --------------------------------------------------------------------------------- commands
 def _build(args: argparse.Namespace) -> int:
-    from softarm.fmus.build import build_all
+    from softarm.fmus.build import BuildError, build_all, build_native
     from softarm.orchestrator.study.runs import default_fmu_dir
 
-    for fmu in build_all(args.out or default_fmu_dir()):
+    try:
+        built = (build_native if args.native else build_all)(args.out or default_fmu_dir())
+    except BuildError as exc:  # e.g. no C compiler for --native: nothing was built
+        print(f"softarm build: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    for fmu in built:
         print(f"built {fmu}")
     return EXIT_OK
 

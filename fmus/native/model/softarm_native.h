@@ -1,0 +1,146 @@
+/*
+ * softarm_native.h: the instance of a native softarm FMU (model in C, no Python) and the hooks each
+ * model file (plant.c, controller.c, pulse.c) implements for the FMI layer (fmi2_native.c).
+ *
+ * The variable table comes from softarm_variables.h, which `softarm build --native` generates from the
+ * Python FMU class (names, value references, types, causality, variability, start values) together
+ * with the limits the Python code checks, so that the Python classes stay the one source of truth.
+ */
+#ifndef SOFTARM_NATIVE_H
+#define SOFTARM_NATIVE_H
+
+#include <stddef.h>
+
+#include "fmi2Functions.h"
+
+enum { SA_REAL = 0, SA_INTEGER = 1, SA_BOOLEAN = 2, SA_STRING = 3 };
+enum { SA_PARAMETER = 0, SA_INPUT = 1, SA_OUTPUT = 2, SA_LOCAL = 3 };
+enum { SA_FIXED = 0, SA_TUNABLE = 1, SA_CONTINUOUS = 2, SA_DISCRETE = 3, SA_CONSTANT = 4 };
+
+typedef struct {
+    const char *name;
+    int kind;
+    int causality;
+    int variability;
+    double real_start;
+    int int_start; /* Integer and Boolean */
+    const char *string_start;
+} SaVariable;
+
+#include "softarm_variables.h"
+
+/* the FMI 2.0 co-simulation states, named as the Python FMUs name them in their messages */
+enum { ST_INSTANTIATED, ST_INITIALIZATION_MODE, ST_STEP_COMPLETE, ST_STEP_FAILED, ST_TERMINATED, ST_ERROR };
+#define SA_N_STATES 6
+extern const char *const SA_STATE_NAMES[SA_N_STATES];
+
+#define SA_MESSAGE_SIZE 4096
+#define SA_EXTRA_MAX 64
+
+/* ------------------------------------------------------------------ the models' cached parameters */
+typedef struct {
+    double K, lmax, lmin, R, q_off;
+} MuscleParameters;
+
+typedef struct {
+    double m1, m2, l1, l2, I1, I2, g;
+    MuscleParameters joint1, joint2;
+    double P_max;
+    double base[5]; /* base_tuple a1..a5 */
+} ArmParameters;
+
+typedef struct {
+    double R, lmin, lmax, q_off;
+} JointGeometry;
+
+typedef struct {
+    double offset, amplitude, frequency, phase;
+} SinusoidReference;
+
+typedef struct {
+    double initial;
+    int n;
+    double t[SA_MAX_SWITCHES];
+    double v[SA_MAX_SWITCHES];
+} StiffnessSchedule;
+
+enum { SRC_ESTIMATE = 0, SRC_MEASURED = 1, SRC_MEASURED_CORRECTED = 2 };
+enum { DELAY_NONE = 0, DELAY_EULER = 1, DELAY_MODEL = 2 };
+enum { REF_INTERNAL = 0, REF_INPUT = 1 };
+
+typedef struct {
+    JointGeometry joint1, joint2;
+    double P_max;
+    double k_hat_S[2], Lambda[2], K_d[2], K_s[2], Gamma[8], pihat0[8], S_init[2];
+    double T, t_start;
+    SinusoidReference q_ref1, q_ref2;
+    StiffnessSchedule S_ref1, S_ref2;
+    int stiffness_source, delay_compensation, geom_predict, nu_clamp, sd_feedforward, reference_source;
+} ControllerParameters;
+
+typedef struct {
+    long long k;
+    double pihat[8];
+    double nu[2];
+    double tau_prev[2];
+    double p_prev[4];
+    double p_prev2[4];
+    double sd_prev[2];
+    long long n_nu_clamped;
+    long long n_saturated;
+    int nu_initialised;
+} ControllerState;
+
+typedef struct {
+    double start, duration, amplitude, period;
+} Pulse;
+
+typedef union {
+    ArmParameters arm;
+    ControllerParameters controller;
+    Pulse pulses[2];
+} ModelCache;
+
+/* ------------------------------------------------------------------ the instance */
+typedef struct Instance {
+    double real[SA_NVARS];
+    int integer[SA_NVARS]; /* Integer and Boolean variables */
+    char *string[SA_NVARS];
+    double start_time, time;
+    long long step_count;
+    int state;
+    char failure[SA_MESSAGE_SIZE];
+    int has_failure;
+    double extra[SA_EXTRA_MAX]; /* the model's own state, part of the FMU state (SA_N_EXTRA entries) */
+    ModelCache cache;           /* rebuilt from the variables by sa_model_restore */
+    int cache_valid;
+    const fmi2CallbackFunctions *cb;
+    char *instance_name;
+    int logging_on;
+    fmi2Status last_step_status;
+    double last_successful_time;
+} Instance;
+
+/* ------------------------------------------------------------------ helpers of fmi2_native.c */
+/* Python's repr() of a float (shortest round trip, "1.0", "1e-05", "nan", "inf") into buf (>= 32) */
+char *sa_repr(char *buf, double x);
+/* "(a, b, ...)" of n floats with repr */
+char *sa_tuple(char *buf, size_t size, const double *x, int n);
+/* log a warning "t = <time> s: <message>" (when the host enabled logging, as the Python FMUs do) */
+void sa_warn(Instance *s, const char *fmt, ...);
+
+/* ------------------------------------------------------------------ hooks of each model file */
+/* exitInitializationMode: validate, compute the outputs; 0, or -1 with a message in err */
+int sa_model_initialize(Instance *s, char *err, size_t size);
+/* outputs in instantiated / initialization mode from the current parameters and inputs (no error) */
+void sa_model_initial_outputs(Instance *s);
+/* why a step is refused before any work (1, message in why), else 0 */
+int sa_model_check_step(Instance *s, double t, double h, char *why, size_t size);
+/* one communication step; 0, or -1 with a message in err */
+int sa_model_step(Instance *s, double t, double h, char *err, size_t size);
+/* after the FMU state was set: rebuild the cache from the variables and extra; 0, or -1 with a message */
+int sa_model_restore(Instance *s, char *err, size_t size);
+/* fmi2Reset and fmi2Instantiate: the model's own state back to its initial value */
+void sa_model_reset(Instance *s);
+
+#endif

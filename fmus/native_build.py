@@ -1,0 +1,267 @@
+"""Build the native softarm FMUs: the same models in plain C, no Python in the binary.
+
+Each native FMU is generated from its Python FMU class, which stays the one source of truth: the
+pythonfmu FMU is built and repaired as usual (:func:`softarm.fmus.build.build_fmu`), its
+modelDescription.xml gets its own model identifier (``<Class>Native``) and GUID, and a C header of the
+class's variables (names, value references, types, causality, variability, start values) and of the
+limits the Python code checks is written next to the C sources of ``fmus/native/model/``. The binary
+links libc and libm only. Usage: ``softarm build --native``.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import tempfile
+import uuid
+import zipfile
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+from xml.etree import ElementTree as ET
+
+from softarm.fmus.build import (
+    FMUS,
+    PACKAGE_ROOT,
+    BuildError,
+    FmuSpec,
+    build_fmu,
+    c_compiler,
+    default_fmu_dir,
+    fmi_headers,
+)
+
+#: the C sources of the native FMUs
+MODEL_SOURCES = PACKAGE_ROOT / "fmus" / "native" / "model"
+#: appended to a Python FMU's model identifier (the binary's and the file's name)
+NATIVE_SUFFIX = "Native"
+#: the C file holding each model, and the length of its own state (``extra``) in the FMU state
+MODEL_FILES = {
+    "SoftArmPlant": ("plant.c", 8),
+    "SoftArmController": ("controller.c", 29),
+    "TorquePulse": ("pulse.c", 0),
+}
+#: compiler flags: no fused multiply-add, so that every operation rounds as Python's does
+CFLAGS = (
+    "-shared",
+    "-fPIC",
+    "-O2",
+    "-ffp-contract=off",
+    "-std=c11",
+    "-Wall",
+    "-Werror=implicit-function-declaration",
+    "-Wno-format-truncation",
+    "-fvisibility=hidden",
+)
+
+_KINDS = {"Real": "SA_REAL", "Integer": "SA_INTEGER", "Boolean": "SA_BOOLEAN", "String": "SA_STRING"}
+_CAUSALITIES = {"parameter": "SA_PARAMETER", "input": "SA_INPUT", "output": "SA_OUTPUT", "local": "SA_LOCAL"}
+_VARIABILITIES = {
+    "fixed": "SA_FIXED",
+    "tunable": "SA_TUNABLE",
+    "continuous": "SA_CONTINUOUS",
+    "discrete": "SA_DISCRETE",
+    "constant": "SA_CONSTANT",
+}
+
+
+class NoCompilerError(BuildError):
+    """No C compiler on this machine: native FMUs cannot be built (nothing was written)."""
+
+
+@dataclass(frozen=True)
+class NativeVariable:
+    """One variable of a Python FMU class, as the C table needs it."""
+
+    value_reference: int
+    name: str
+    kind: str
+    causality: str
+    variability: str
+    start: Any
+
+
+def native_identifier(spec: FmuSpec) -> str:
+    """Model identifier (and file stem) of the native twin of ``spec``: ``SoftArmPlantNative``."""
+    return spec.class_name + NATIVE_SUFFIX
+
+
+def native_fmu_name(class_name: str) -> str:
+    """File name of the native FMU of a Python FMU class: ``SoftArmPlantNative.fmu``."""
+    return f"{class_name}{NATIVE_SUFFIX}.fmu"
+
+
+def class_variables(spec: FmuSpec) -> tuple[list[NativeVariable], int]:
+    """The variables of ``spec``'s Python class in value-reference order, and its FMU-state tag checksum."""
+    import importlib
+
+    module = importlib.import_module(f"softarm.fmus.{Path(spec.script).stem}")
+    slave = getattr(module, spec.class_name)(instance_name="softarm_build")
+    kinds = {"Real": None, "Integer": None, "Boolean": None, "String": None}
+    out = []
+    for vr, var in sorted(slave.vars.items()):
+        kind = next(k for k in kinds if any(c.__name__ == k for c in type(var).__mro__))
+        out.append(
+            NativeVariable(
+                vr, var.name, kind, var.causality.name, var.variability.name, slave._start_values[var.name]
+            )
+        )
+    if [v.value_reference for v in out] != list(range(len(out))):
+        raise BuildError(f"{spec.class_name}: value references are not 0..{len(out) - 1}")
+    # the same tag as SoftArmSlave._model_tag, so that a state names the model it belongs to
+    crc = zlib.crc32("\0".join(slave._start_values).encode())
+    return out, crc
+
+
+def _c_double(x: float) -> str:
+    if math.isnan(x):
+        return "NAN"
+    if math.isinf(x):
+        return "INFINITY" if x > 0 else "-INFINITY"
+    return float(x).hex()
+
+
+def _c_string(text: str) -> str:
+    escaped = "".join(ch if 32 <= ord(ch) < 127 and ch not in '"\\' else f"\\{ord(ch):03o}" for ch in text)
+    return f'"{escaped}"'
+
+
+def _limits() -> dict[str, str]:
+    """The limits the Python FMUs check, as C constants (the Python modules are their source)."""
+    from softarm.controller import step
+    from softarm.fmus import controller_fmu, slave_base
+    from softarm.plant import simulate
+
+    lo, hi = simulate.H_MAX_RANGE
+    return {
+        "SA_MAX_SUBSTEPS": str(int(simulate.MAX_SUBSTEPS)),
+        "SA_H_MAX_LO": _c_double(lo),
+        "SA_H_MAX_HI": _c_double(hi),
+        "SA_INPUT_LIMIT": _c_double(step.INPUT_LIMIT),
+        "SA_SATURATION_TOL": _c_double(step._SATURATION_TOL),
+        "SA_MAX_SWITCHES": str(int(controller_fmu.MAX_SWITCHES)),
+        "SA_TIME_TOLERANCE": _c_double(slave_base.TIME_TOLERANCE),
+        "SA_PI": _c_double(math.pi),
+    }
+
+
+def variables_header(spec: FmuSpec, guid: str) -> str:
+    """``softarm_variables.h`` of one native FMU, generated from its Python class."""
+    variables, crc = class_variables(spec)
+    n_extra = MODEL_FILES[spec.class_name][1]
+    lines = [
+        f"/* generated by `softarm build --native` from the Python class {spec.class_name}: do not edit */",
+        "#ifndef SOFTARM_VARIABLES_H",
+        "#define SOFTARM_VARIABLES_H",
+        "#include <math.h>",
+        f"#define SA_MODEL_NAME {_c_string(spec.class_name)}",
+        f"#define SA_MODEL_IDENTIFIER {_c_string(native_identifier(spec))}",
+        f"#define SA_GUID {_c_string(guid)}",
+        f"#define SA_NVARS {len(variables)}",
+        f"#define SA_MODEL_CRC {crc}u",
+        f"#define SA_N_EXTRA {n_extra}",
+    ]
+    lines += [f"#define {name} {value}" for name, value in _limits().items()]
+    lines += [f"#define SA_VR_{v.name} {v.value_reference}" for v in variables]
+    lines.append("static const SaVariable SA_VARIABLES[SA_NVARS] = {")
+    for v in variables:
+        real = _c_double(float(v.start)) if v.kind == "Real" else "0.0"
+        integer = str(int(v.start)) if v.kind in ("Integer", "Boolean") else "0"
+        string = _c_string(v.start) if v.kind == "String" else "NULL"
+        lines.append(
+            f"    {{{_c_string(v.name)}, {_KINDS[v.kind]}, {_CAUSALITIES[v.causality]}, "
+            f"{_VARIABILITIES[v.variability]}, {real}, {integer}, {string}}},"
+        )
+    lines += ["};", "#endif", ""]
+    return "\n".join(lines)
+
+
+def native_model_description(xml: bytes, spec: FmuSpec) -> tuple[bytes, str]:
+    """The pythonfmu FMU's repaired modelDescription.xml with the native identifier and its own GUID.
+
+    The GUID is derived from the Python FMU's GUID (a name-based UUID), so that it differs from it and
+    changes with it.
+    """
+    root = ET.fromstring(xml)
+    guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"softarm-native:{root.get('guid', '')}")) + "}"
+    root.set("guid", guid)
+    root.set("generationTool", "softarm build --native")
+    root.set("description", (root.get("description") or "") + " (native C binary, no Python)")
+    cosim = root.find("CoSimulation")
+    cosim.set("modelIdentifier", native_identifier(spec))
+    cosim.set("needsExecutionTool", "false")
+    for element in root.iter():
+        element.tail = None
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True), guid
+
+
+def compile_model(spec: FmuSpec, header: str, compiler: str, out: Path) -> None:
+    """Compile the native binary of ``spec`` into ``out`` (a shared library linking libc and libm only)."""
+    source = MODEL_SOURCES / MODEL_FILES[spec.class_name][0]
+    with tempfile.TemporaryDirectory(prefix="softarm_native_") as tmp:
+        (Path(tmp) / "softarm_variables.h").write_text(header, encoding="ascii")
+        argv = [
+            compiler,
+            *CFLAGS,
+            f"-I{tmp}",
+            f"-I{MODEL_SOURCES}",
+            f"-I{fmi_headers()}",
+            "-Wl,-Bsymbolic",
+            "-Wl,-z,defs",  # every symbol resolved at link time: libc and libm, nothing else
+            "-o",
+            str(out),
+            str(MODEL_SOURCES / "fmi2_native.c"),
+            str(source),
+            "-lm",
+        ]
+        proc = subprocess.run(argv, capture_output=True, text=True, check=False)
+        if proc.returncode != 0 or not out.is_file():
+            raise BuildError(
+                f"compiling the native {spec.class_name} failed ({' '.join(argv)}):\n{proc.stderr}"
+            )
+
+
+def build_native_fmu(spec: FmuSpec, dest_dir: Path, compiler: str) -> Path:
+    """Build the native twin of one Python FMU into ``dest_dir``; return its path."""
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="softarm_native_fmu_") as tmp:
+        python_fmu = build_fmu(spec, Path(tmp))
+        with zipfile.ZipFile(python_fmu) as archive:
+            xml = archive.read("modelDescription.xml")
+        description, guid = native_model_description(xml, spec)
+        header = variables_header(spec, guid)
+        identifier = native_identifier(spec)
+        binary = Path(tmp) / f"{identifier}.so"
+        compile_model(spec, header, compiler, binary)
+        target = dest_dir / native_fmu_name(spec.class_name)
+        partial = target.with_suffix(".tmp")
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
+            archive.writestr("modelDescription.xml", description)
+            archive.write(binary, f"binaries/linux64/{identifier}.so")
+            # the sources, so that other platforms can compile the same binary
+            archive.writestr("sources/softarm_variables.h", header)
+            for name in ("softarm_native.h", "fmi2_native.c", MODEL_FILES[spec.class_name][0]):
+                archive.write(MODEL_SOURCES / name, f"sources/{name}")
+        partial.replace(target)
+    return target
+
+
+def build_native(dest_dir: Path | None = None, models: tuple[str, ...] | None = None) -> list[Path]:
+    """Build the native FMUs (default: every softarm FMU) into ``dest_dir`` (default: the FMU folder).
+
+    Raises
+    ------
+    NoCompilerError
+        No C compiler (``$CC``, ``cc``, ``gcc``) on this machine; nothing is built.
+    """
+    compiler = c_compiler()
+    if compiler is None:
+        raise NoCompilerError(
+            "no C compiler (cc, gcc or $CC) found: the native FMUs are compiled C; install gcc and run "
+            "`softarm build --native` again (nothing was built)"
+        )
+    dest = default_fmu_dir() if dest_dir is None else dest_dir
+    specs = [s for s in FMUS if models is None or s.class_name in models]
+    return [build_native_fmu(spec, dest, compiler) for spec in specs]
