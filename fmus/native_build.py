@@ -184,7 +184,7 @@ def native_model_description(xml: bytes, spec: FmuSpec) -> tuple[bytes, str]:
     changes with it.
     """
     root = ET.fromstring(xml)
-    guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"softarm-native:{root.get('guid', '')}")) + "}"
+    guid = str(uuid.uuid5(uuid.NAMESPACE_URL, f"softarm-native:{root.get('guid', '')}"))
     root.set("guid", guid)
     root.set("generationTool", "softarm build --native")
     root.set("description", (root.get("description") or "") + " (native C binary, no Python)")

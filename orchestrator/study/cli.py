@@ -129,6 +129,11 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="if this run does not finish, remove the previous results in --out too (default: keep them)",
     )
+    p.add_argument(
+        "--native",
+        action="store_true",
+        help="use the native FMUs (the same models in C, no Python; built first when needed)",
+    )
     _ssp_options(p)
     p.set_defaults(handler=_run)
 
@@ -170,6 +175,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--serial", action="store_true", help="run the samples one by one in this process")
     p.add_argument("--resume", action="store_true", help="run only the samples missing in --out")
     p.add_argument("--no-figures", action="store_true", help="write the table only")
+    p.add_argument(
+        "--native",
+        action="store_true",
+        help="use the native FMUs (the same models in C, no Python; built first when needed)",
+    )
     p.set_defaults(handler=_sweep)
     return parser
 
@@ -254,12 +264,14 @@ def _run_checked(args: argparse.Namespace, run_dirs: tuple[str, ...], processes:
 
     memo: dict = {}  # each FMU file checked once for the run and its companion
     system, label = _prepared_system(args.scenario, args.overrides, args.plant, args.controller, args, memo)
+    system = _native(system, args)
     runs = [(system, label, args.out)]
     if label in COMPANIONS and not args.no_companion:
         twin = COMPANIONS[label]
         companion, _ = _prepared_system(
             twin.scenario, [*args.overrides, *twin.overrides], args.plant, args.controller, args, memo
         )
+        companion = _native(companion, args)
         twin_label = (
             twin.scenario if twin.directory == twin.scenario else f"{twin.scenario} ({twin.directory})"
         )
@@ -287,6 +299,15 @@ def _run_checked(args: argparse.Namespace, run_dirs: tuple[str, ...], processes:
         products=REF,  # exchange.csv, Figs 4-7 and the comparison figure
         processes=processes,
     )
+
+
+def _native(system: object, args: argparse.Namespace) -> object:
+    """``--native``: the system with softarm's FMUs replaced by the native ones."""
+    if not getattr(args, "native", False):
+        return system
+    from softarm.orchestrator.study.native import use_native
+
+    return use_native(system)
 
 
 def _print_unconnected(system: object) -> None:

@@ -49,6 +49,10 @@ def sweep_command(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     _ensure_fmus()
     spec, system = load_sweep(args.description, default_fmu_dir())
+    if getattr(args, "native", False):
+        from softarm.orchestrator.study.native import use_native
+
+        system = use_native(system)
     print(
         f"sweep {spec.source}: {spec.size} samples ({len(spec.grid)} grid axes, {len(spec.draws)} random "
         f"parameters) of {spec.base} (base experiment "

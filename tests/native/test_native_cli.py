@@ -1,0 +1,40 @@
+"""``softarm run --native`` and ``softarm sweep --native`` take the native FMUs (and only softarm's)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+
+def test_use_native_replaces_the_shipped_fmus_only(fmu_dir: Path, native_fmus: dict[str, Path]) -> None:
+    from softarm.orchestrator.study.native import use_native
+    from softarm.orchestrator.study.runs import load_scenario
+    from softarm.orchestrator.system import replace_fmu
+
+    system, _ = load_scenario("disturbance", fmu_dir)
+    foreign = fmu_dir / "elsewhere" / "SoftArmController.fmu"  # not softarm's folder: kept as it is
+    swapped = use_native(replace_fmu(system, "controller", foreign), fmu_dir)
+    fmus = {c.name: Path(c.fmu) for c in swapped.components}
+    assert fmus == {
+        "plant": native_fmus["SoftArmPlant"],
+        "controller": foreign,
+        "pulse": native_fmus["TorquePulse"],
+    }
+
+
+def test_softarm_run_native_records_the_native_fmus(
+    fmu_dir: Path, native_fmus: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from softarm.orchestrator.study.cli import main
+
+    monkeypatch.setenv("SOFTARM_FMU_DIR", str(fmu_dir))
+    out = tmp_path / "run"
+    argv = ["run", "default", "--native", "--out", str(out), "--no-companion", "--no-figures"]
+    assert main([*argv, "--set", "experiment.stop=0.5", "--jobs", "1"]) == 0
+    meta = json.loads((out / "metadata.json").read_text(encoding="utf-8"))
+    assert meta["status"] == "ok"
+    assert Path(meta["fmus"]["plant"]["path"]) == native_fmus["SoftArmPlant"]
+    assert Path(meta["fmus"]["controller"]["path"]) == native_fmus["SoftArmController"]
+    assert meta["fmus"]["plant"]["generation_tool"] == "softarm build --native"
