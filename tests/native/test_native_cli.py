@@ -38,3 +38,17 @@ def test_softarm_run_native_records_the_native_fmus(
     assert Path(meta["fmus"]["plant"]["path"]) == native_fmus["SoftArmPlant"]
     assert Path(meta["fmus"]["controller"]["path"]) == native_fmus["SoftArmController"]
     assert meta["fmus"]["plant"]["generation_tool"] == "softarm build --native"
+
+
+def test_build_native_without_a_compiler_says_so_and_builds_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from softarm.fmus import native_build
+    from softarm.orchestrator.study.cli import main
+
+    monkeypatch.setattr(native_build, "c_compiler", lambda: None)
+    out = tmp_path / "fmus"
+    assert main(["build", "--native", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "no C compiler" in err and "nothing was built" in err, err
+    assert not out.exists() or not list(out.iterdir())
