@@ -107,3 +107,25 @@ def test_the_closed_loop_runs_in_a_c_host_with_an_empty_environment(
     # the host reads the controller before its doStep at t_k (P_k-1); the master records P_k
     p1a = np.asarray(python["controller.P1a"], float)
     assert np.allclose(data[1:, 3], p1a[:-1], rtol=1e-9, atol=0.0)  # the SPEC's 1e-9 relative in P
+
+
+@pytest.mark.parametrize("model", ["SoftArmPlant", "SoftArmController", "TorquePulse"])
+def test_the_interface_is_the_pythonfmu_fmus(model: str, native_fmus: dict[str, Path], fmu_dir: Path) -> None:
+    from xml.etree import ElementTree as ET
+
+    def description(path: Path) -> ET.Element:
+        with zipfile.ZipFile(path) as archive:
+            return ET.fromstring(archive.read("modelDescription.xml"))
+
+    python, native = description(fmu_dir / f"{model}.fmu"), description(native_fmus[model])
+    # variables (names, value references, types, units, start values), structure, units, experiment
+    for tag in ("ModelVariables", "ModelStructure", "UnitDefinitions", "DefaultExperiment", "LogCategories"):
+        assert ET.tostring(python.find(tag)) == ET.tostring(native.find(tag)), tag
+    assert native.get("modelName") == python.get("modelName") == model
+    assert native.get("guid") != python.get("guid")
+    cosim_python, cosim_native = python.find("CoSimulation").attrib, native.find("CoSimulation").attrib
+    assert (
+        cosim_native.pop("modelIdentifier") == f"{model}Native"
+        and cosim_python.pop("modelIdentifier") == model
+    )
+    assert cosim_native == cosim_python  # the same capability flags
