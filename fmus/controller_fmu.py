@@ -1,7 +1,7 @@
 """``SoftArmController``: adaptive position and kernel-based stiffness control as an FMI 2.0 CS slave.
 
 Thin wrapper: the math is :func:`controller.step.controller_step`; this class declares the interface
-(SPEC S12), builds :class:`controller.parameters.ControllerParameters` from its parameters, calls one
+(the FMU contract), builds :class:`controller.parameters.ControllerParameters` from its parameters, calls one
 step per communication step and packs the outputs. The sample period is the communication step, which
 must equal the parameter ``T``. Outputs are valid right after exitInitializationMode (sample 0 computed
 from the initial inputs), so Jacobi hosts hold a meaningful pressure on the first interval.
@@ -86,7 +86,12 @@ REAL_PARAMETERS: tuple[tuple[str, float, str, str], ...] = (
     *_pair("K_d", _D.K_d, "N.s/rad", "damping gain of joint {i} in tau_new units (physical: K R K_d)"),
     *_pair("K_s", _D.K_s, "1/s", "stiffness-loop rate of joint {i}: dS/dt = -K_s (S - S_d)"),
     *[
-        (f"Gamma{j}", _D.Gamma[j - 1], "1", f"adaptation gain of Pi_hat_{j} (S5.3 units squared per N.rad)")
+        (
+            f"Gamma{j}",
+            _D.Gamma[j - 1],
+            "1",
+            f"adaptation gain of Pi_hat_{j} (pihat{j} unit squared per N.rad)",
+        )
         for j in range(1, 9)
     ],
     *[
@@ -152,7 +157,7 @@ INTEGER_PARAMETERS = (
     (
         "geom_predict",
         _D.geom_predict,
-        "1: actuator geometry at q + (T/2) qdot (SPEC S7.6); 0: plain sampled law",
+        "1: actuator geometry at the mid-interval posture q + (T/2) qdot; 0: plain sampled law",
     ),
     (
         "Sd1_switches",
@@ -166,7 +171,7 @@ INTEGER_PARAMETERS = (
     ),
 )
 BOOLEAN_PARAMETERS = (
-    ("nu_clamp", _D.nu_clamp, "clamp nu so that the pressures stay in [0, P_max] (anti-windup, SPEC S6.4)"),
+    ("nu_clamp", _D.nu_clamp, "clamp nu so that the pressures stay in [0, P_max] (anti-windup)"),
     ("sd_feedforward", _D.sd_feedforward, "add the rate of S_d in the stiffness law"),
 )
 REAL_OUTPUTS = (
@@ -214,7 +219,7 @@ INPUT_DESCRIPTIONS = {
     "S1_ref": ("N.m/rad", "stiffness reference of joint 1 (reference_source = input)"),
     "S2_ref": ("N.m/rad", "stiffness reference of joint 2 (reference_source = input)"),
 }
-# start values: the default references at t = 0 (SPEC S8.3: the arm starts on the trajectory)
+# start values: the default references at t = 0 (the default scenario starts on the trajectory)
 _REF0 = [position_reference(ref, 0.0) for ref in (_D.q_ref1, _D.q_ref2)]
 INPUT_STARTS = dict(
     zip(
@@ -337,7 +342,7 @@ def _in_fmu_terms(err: ControllerParameterError, pattern: str) -> SlaveCallError
 
 
 class SoftArmController(SoftArmSlave):
-    """Slotine-Li adaptive position control with kernel-based stiffness control (SPEC S5-S7, S10, S12)."""
+    """Slotine-Li adaptive position control with kernel-based stiffness control (docs/model.md)."""
 
     author = "softarm"
     description = (

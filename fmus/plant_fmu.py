@@ -1,6 +1,6 @@
 """``SoftArmPlant``: the 2-DoF arm with antagonistic McKibben muscles as an FMI 2.0 co-simulation slave.
 
-Thin wrapper: the math is in :mod:`plant`; this class declares the interface (SPEC S12), unpacks the
+Thin wrapper: the math is in :mod:`plant`; this class declares the interface (the FMU contract), unpacks the
 variables, calls :func:`plant.simulate.advance` and packs the outputs.
 """
 
@@ -39,7 +39,7 @@ MUSCLE_PARAMETERS = (
     ("R", _MUSCLE.R, "m", "pulley radius of joint {i}"),
     ("q_off", _MUSCLE.q_off, "rad", "joint {i} offset: range [q_off, q_off + (lmax - lmin)/R]"),
 )
-# SPEC S8.3: the arm starts on the reference trajectory, q(0) = q_d(0), qdot(0) = qdot_d(0), with
+# default scenario: the arm starts on the reference trajectory, q(0) = q_d(0), qdot(0) = qdot_d(0), with
 # q_d,1 = 0.85 + 0.40 sin(pi t), q_d,2 = 0.95 + 0.45 sin(1.4 pi t + pi/3), evaluated exactly as the
 # controller evaluates its references (same float operations), i.e. (0.85, 1.339711, 1.256637, 0.989602)
 INITIAL_VALUES = (
@@ -75,7 +75,7 @@ def arm_from_values(values: dict[str, float]) -> ArmParameters:
 
 
 class SoftArmPlant(SoftArmSlave):
-    """2-DoF planar arm, each joint driven by an antagonistic McKibben pair (SPEC S2, S3, S12)."""
+    """2-DoF planar arm, each joint driven by an antagonistic McKibben pair (docs/model.md)."""
 
     author = "softarm"
     description = (

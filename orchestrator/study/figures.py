@@ -1,7 +1,9 @@
-"""The paper's figures (Figs 4-7) and the decoupling figure, drawn from exchange-format columns (SPEC S10.2).
+"""The paper's figures (Figs 4-7) and the decoupling figure, drawn from the columns of ``exchange.csv``.
 
 Every function takes a mapping ``column name -> 1-D array`` as read from ``exchange.csv`` and writes one
-PNG. Pressures are plotted in bar (1 bar = 1e5 Pa), errors in mrad or µrad.
+PNG. Pressures are plotted in bar (1 bar = 1e5 Pa), errors in mrad or µrad. A ``caption`` (scenario, run
+and date of the run, :func:`orchestrator.study.runs.figure_caption`) heads each figure; legends sit above
+the axes, off the data.
 """
 
 from __future__ import annotations
@@ -17,15 +19,22 @@ PA_PER_BAR = 1e5
 
 
 #: margins around and between the axes [inch]: room for the tick labels and the axis label on the left
-#: (tick labels of up to seven characters, e.g. "-0.0005"), the x label below, the title above
-_MARGINS = {"left": 1.05, "right": 0.15, "bottom": 0.55, "top": 0.35, "between_x": 1.05, "between_y": 0.45}
+#: (tick labels of up to seven characters, e.g. "-0.0005"), the x label below, the caption, the axes
+#: title and the legend above (one row, beside the title)
+_MARGINS = {"left": 1.05, "right": 0.15, "bottom": 0.55, "top": 0.75, "between_x": 1.05, "between_y": 0.5}
+#: the caption's place from the top edge [inch]
+_CAPTION_FROM_TOP = 0.12
 #: PNG compression: zlib level 1 writes the same pixels as the default level 6 in a third of the time
 _PNG = {"compress_level": 1}
 
 
-def _figure(rows: int, cols: int, size: tuple[float, float]) -> tuple[Figure, np.ndarray]:
+def _figure(
+    rows: int, cols: int, size: tuple[float, float], caption: str | None = None
+) -> tuple[Figure, np.ndarray]:
     # a bare Figure (no pyplot): no global figure registry, no display backend needed
     fig = Figure(figsize=size)
+    if caption:
+        fig.suptitle(caption, y=1.0 - _CAPTION_FROM_TOP / size[1], va="top", fontsize=10)
     axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, squeeze=False))
     # a fixed layout instead of tight_layout, which measures every text of the figure first (a third
     # of the time of drawing it): the margins above fit every label these figures have
@@ -44,66 +53,87 @@ def _figure(rows: int, cols: int, size: tuple[float, float]) -> tuple[Figure, np
     return fig, axes
 
 
+def _title(ax, text: str) -> None:
+    # left-aligned, so that the legend fits beside it above the axes
+    ax.set_title(text, loc="left", fontsize=10)
+
+
+def _legend(ax, ncol: int) -> None:
+    """The legend above the axes, right-aligned, in one row: never on the data."""
+    ax.legend(
+        loc="lower right",
+        bbox_to_anchor=(1.0, 1.0),
+        ncol=ncol,
+        frameon=False,
+        fontsize=8,
+        borderaxespad=0.1,
+        handlelength=1.6,
+        columnspacing=1.0,
+    )
+
+
 def _save(fig: Figure, path: Path) -> Path:
     fig.savefig(path, dpi=110, pil_kwargs=_PNG)
     return path
 
 
-def plot_positions(run: Columns, path: Path) -> Path:
+def plot_positions(run: Columns, path: Path, caption: str | None = None) -> Path:
     """Fig 4: joint angles with their references, and the tracking errors [mrad]."""
     t = run["t"]
-    fig, axes = _figure(2, 2, (11, 6))
+    fig, axes = _figure(2, 2, (11, 6.4), caption)
     for i in (1, 2):
         q, qd = run[f"q{i}"], run[f"q{i}d"]
         axes[0, i - 1].plot(t, qd, "k--", lw=1.0, label=f"$q_{{d,{i}}}$")
         axes[0, i - 1].plot(t, q, lw=1.0, label=f"$q_{i}$")
         axes[0, i - 1].set_ylabel("angle [rad]")
-        axes[0, i - 1].set_title(f"joint {i}: position")
-        axes[0, i - 1].legend(loc="upper right")
+        _title(axes[0, i - 1], f"joint {i}: position")
+        _legend(axes[0, i - 1], 2)
         axes[1, i - 1].plot(t, 1e3 * (qd - q), lw=0.8)
         axes[1, i - 1].set_ylabel(r"$\tilde q$ [mrad]")
         axes[1, i - 1].set_xlabel("t [s]")
-        axes[1, i - 1].set_title(f"joint {i}: tracking error")
+        _title(axes[1, i - 1], f"joint {i}: tracking error")
         axes[1, i - 1].grid(alpha=0.3)
     return _save(fig, path)
 
 
-def plot_stiffness(run: Columns, path: Path) -> Path:
+def plot_stiffness(run: Columns, path: Path, caption: str | None = None) -> Path:
     """Fig 5: joint stiffness and its reference [N m/rad]."""
     t = run["t"]
-    fig, grid = _figure(1, 2, (11, 3.6))
+    fig, grid = _figure(1, 2, (11, 4.0), caption)
     axes = grid[0]
     for i in (1, 2):
         axes[i - 1].plot(t, run[f"Sd{i}"], "k--", lw=1.0, label=f"$S_{{d,{i}}}$")
         axes[i - 1].plot(t, run[f"S{i}"], lw=1.0, label=f"$S_{i}$")
         axes[i - 1].set_xlabel("t [s]")
         axes[i - 1].set_ylabel("stiffness [N m/rad]")
-        axes[i - 1].set_title(f"joint {i}: stiffness")
-        axes[i - 1].legend(loc="upper right")
+        _title(axes[i - 1], f"joint {i}: stiffness")
+        _legend(axes[i - 1], 2)
         axes[i - 1].grid(alpha=0.3)
     return _save(fig, path)
 
 
-def plot_pressures(run: Columns, path: Path) -> Path:
+def plot_pressures(run: Columns, path: Path, caption: str | None = None) -> Path:
     """Fig 6: the four muscle pressures [bar]."""
     t = run["t"]
-    fig, grid = _figure(1, 2, (11, 3.6))
+    fig, grid = _figure(1, 2, (11, 4.0), caption)
     axes = grid[0]
     for i in (1, 2):
         for side in ("a", "b"):
             axes[i - 1].plot(t, run[f"P{i}{side}"] / PA_PER_BAR, lw=0.9, label=f"$P_{{{i}{side}}}$")
         axes[i - 1].set_xlabel("t [s]")
         axes[i - 1].set_ylabel("pressure [bar]")
-        axes[i - 1].set_title(f"joint {i}: muscle pressures")
-        axes[i - 1].legend(loc="upper right")
+        _title(axes[i - 1], f"joint {i}: muscle pressures")
+        _legend(axes[i - 1], 2)
         axes[i - 1].grid(alpha=0.3)
     return _save(fig, path)
 
 
-def plot_estimates(run: Columns, path: Path, pi_true: Sequence[float] | None = None) -> Path:
-    """Fig 7: parameter estimates, relative to ``pi_true`` when given (else raw, S5.3 units)."""
+def plot_estimates(
+    run: Columns, path: Path, pi_true: Sequence[float] | None = None, caption: str | None = None
+) -> Path:
+    """Fig 7: parameter estimates, relative to ``pi_true`` when given (else raw: kg m or N)."""
     t = run["t"]
-    fig, grid = _figure(1, 1, (11, 4))
+    fig, grid = _figure(1, 1, (11, 4.4), caption)
     ax = grid[0, 0]
     for j in range(1, 9):
         values = run[f"pihat{j}"]
@@ -111,11 +141,37 @@ def plot_estimates(run: Columns, path: Path, pi_true: Sequence[float] | None = N
             t, values / pi_true[j - 1] if pi_true is not None else values, lw=0.9, label=rf"$\hat\Pi_{j}$"
         )
     ax.set_xlabel("t [s]")
-    ax.set_ylabel(r"$\hat\Pi_j / \Pi_j$" if pi_true is not None else r"$\hat\Pi_j$")
-    ax.set_title("adaptive parameter estimates")
-    ax.legend(ncol=4, loc="lower right")
+    ax.set_ylabel(r"$\hat\Pi_j / \Pi_j$ [1]" if pi_true is not None else r"$\hat\Pi_j$ [kg m or N]")
+    _title(
+        ax, "adaptive parameter estimates" + (" relative to their true values" if pi_true is not None else "")
+    )
+    _legend(ax, 8)
     ax.grid(alpha=0.3)
     return _save(fig, path)
+
+
+#: below this largest difference [rad] the comparison is drawn in µrad, else in mrad
+_MICRO_BELOW = 1e-3
+#: a difference smaller than this share of its largest value counts as none, for the time axis
+_VISIBLE_SHARE = 0.01
+
+
+def _difference_unit(largest: float) -> tuple[float, str]:
+    """Scale and unit that give readable numbers for a largest difference of ``largest`` rad."""
+    return (1e6, "µrad") if largest < _MICRO_BELOW else (1e3, "mrad")
+
+
+def _visible_span(t: np.ndarray, differences: Sequence[np.ndarray]) -> tuple[float, float]:
+    """The time span in which any difference is visible (above 1 % of the largest), with a margin of
+    5 % of the run on each side, inside the run; the whole run when nothing differs."""
+    size = np.max(np.abs(np.vstack(differences)), axis=0)
+    largest = float(size.max(initial=0.0))
+    t0, t1 = float(t[0]), float(t[-1])
+    if not largest > 0.0:
+        return t0, t1
+    visible = np.flatnonzero(size > _VISIBLE_SHARE * largest)
+    margin = 0.05 * (t1 - t0)
+    return max(t0, float(t[visible[0]]) - margin), min(t1, float(t[visible[-1]]) + margin)
 
 
 def plot_decoupling(
@@ -123,18 +179,24 @@ def plot_decoupling(
     run_b: Columns,
     path: Path,
     title: str = "decoupling: effect of the stiffness steps on position",
+    caption: str | None = None,
 ) -> Path:
-    """Position difference between run A and run B [µrad] (default: stiffness steps vs constant S_d)."""
+    """Position difference between run A and run B (default: stiffness steps vs constant S_d), in µrad
+    or mrad, whichever gives readable numbers, over the time span where the runs differ."""
     n = min(len(run_a["t"]), len(run_b["t"]))
     t = run_a["t"][:n]
-    fig, grid = _figure(1, 1, (11, 3.6))
+    differences = [run_a[f"q{i}"][:n] - run_b[f"q{i}"][:n] for i in (1, 2)]
+    largest = max(float(np.max(np.abs(d), initial=0.0)) for d in differences)
+    scale, unit = _difference_unit(largest)
+    fig, grid = _figure(1, 1, (11, 4.0), caption)
     ax = grid[0, 0]
-    for i in (1, 2):
-        ax.plot(t, 1e6 * (run_a[f"q{i}"][:n] - run_b[f"q{i}"][:n]), lw=0.9, label=f"joint {i}")
+    for i, difference in zip((1, 2), differences, strict=True):
+        ax.plot(t, scale * difference, lw=0.9, label=f"joint {i}")
+    ax.set_xlim(*_visible_span(t, differences))
     ax.set_xlabel("t [s]")
-    ax.set_ylabel(r"$q^A - q^B$ [µrad]")
-    ax.set_title(title)
-    ax.legend(loc="upper right")
+    ax.set_ylabel(f"$q^A - q^B$ [{unit}]")
+    _title(ax, title)
+    _legend(ax, 2)
     ax.grid(alpha=0.3)
     return _save(fig, path)
 
@@ -149,16 +211,17 @@ def draw_all(
         "fig_decoupling.png",
         "decoupling: effect of the stiffness steps on position",
     ),
+    caption: str | None = None,
 ) -> list[Path]:
     """Draw Figs 4-7 of ``run`` into ``out_dir``; with ``run_b``, also ``q^A - q^B`` as ``comparison``
-    (file name, title)."""
+    (file name, title). ``caption`` heads every figure (scenario, run, date)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [
-        plot_positions(run, out_dir / "fig4_positions.png"),
-        plot_stiffness(run, out_dir / "fig5_stiffness.png"),
-        plot_pressures(run, out_dir / "fig6_pressures.png"),
-        plot_estimates(run, out_dir / "fig7_estimates.png", pi_true),
+        plot_positions(run, out_dir / "fig4_positions.png", caption),
+        plot_stiffness(run, out_dir / "fig5_stiffness.png", caption),
+        plot_pressures(run, out_dir / "fig6_pressures.png", caption),
+        plot_estimates(run, out_dir / "fig7_estimates.png", pi_true, caption),
     ]
     if run_b is not None:
-        paths.append(plot_decoupling(run, run_b, out_dir / comparison[0], comparison[1]))
+        paths.append(plot_decoupling(run, run_b, out_dir / comparison[0], comparison[1], caption))
     return paths

@@ -1,8 +1,8 @@
 """What the study derives from each of its runs (the engine's :class:`~orchestrator.runner.RunProducts`).
 
-``exchange.csv`` (SPEC S10.2) from the results of a run of the arm loop, Figs 4-7 from it, and the
-figure of run A against its companion (q^A - q^B). ``softarm run`` hands :data:`REF` to the engine's
-runner, which imports it in each child process.
+``exchange.csv`` (the loop's signals, one row per sample) from the results of a run of the arm loop,
+Figs 4-7 from it, and the figure of run A against its companion (q^A - q^B). ``softarm run`` hands
+:data:`REF` to the engine's runner, which imports it in each child process.
 """
 
 from __future__ import annotations
@@ -39,16 +39,19 @@ def _draw_run_figures(directory: Path, exchange: np.ndarray) -> list[Path]:
     from softarm.controller.parameters import true_pi_new
     from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
     from softarm.orchestrator.study.figures import draw_all
+    from softarm.orchestrator.study.runs import figure_caption
 
     run = {name: exchange[:, j] for j, name in enumerate(EXCHANGE_COLUMNS)}
-    return draw_all(run, directory, pi_true=true_pi_new())
+    return draw_all(run, directory, pi_true=true_pi_new(), caption=figure_caption(directory))
 
 
 def _compare(run_dir: Path, companion_dir: Path, path: Path, title: str) -> Path:
     from softarm.orchestrator.study.figures import plot_decoupling
-    from softarm.orchestrator.study.runs import read_exchange
+    from softarm.orchestrator.study.runs import figure_caption, read_exchange
 
-    return plot_decoupling(read_exchange(run_dir), read_exchange(companion_dir), path, title)
+    return plot_decoupling(
+        read_exchange(run_dir), read_exchange(companion_dir), path, title, figure_caption(run_dir)
+    )
 
 
 def _warm_run() -> None:

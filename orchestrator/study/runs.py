@@ -12,6 +12,7 @@ import json
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -315,6 +316,34 @@ def _finished(directory: Path) -> bool:
     return meta is not None and meta.get("status") == "ok"
 
 
+def figure_caption(directory: Path) -> str | None:
+    """The line heading a run's figures: its scenario, its run folder and the date of the run.
+
+    The run folder is named as the user named it (``results``, ``results/constant-stiffness``), never as
+    a path of this machine nor as the staging folder the run is written in; None without metadata.json.
+    """
+    directory = Path(directory)
+    try:
+        meta = read_metadata(directory)
+    except StudyError:
+        meta = None
+    if meta is None:
+        return None
+    from softarm.orchestrator.outdir import PARTIAL_TAG
+
+    target = Path(str(meta.get("target") or directory.resolve()))
+    # the folder the user named: a staging folder's name without its partial tag
+    names = [part.split(PARTIAL_TAG)[0] for part in (target.parent.name, target.name)]
+    companion = (directory.parent / METADATA_NAME).is_file()  # a companion run lies inside its main run
+    run = "/".join(names) if companion else names[1]
+    created = str(meta.get("created") or "")
+    try:  # the day only: the runs of one study start and end at different minutes
+        when = datetime.fromisoformat(created).astimezone(UTC).strftime("%Y-%m-%d")
+    except ValueError:
+        when = "date unknown"
+    return f"scenario {meta.get('scenario', '?')} · run {run} · {when}"
+
+
 def draw_figures(directory: Path) -> list[Path]:
     """(Re)draw the figures of a result folder; with its scenario's finished companion run beside it,
     also ``q^A - q^B``."""
@@ -331,8 +360,9 @@ def draw_figures(directory: Path) -> list[Path]:
             pi_true=true_pi_new(),
             run_b=read_exchange(directory / companion.directory),
             comparison=companion.figure,
+            caption=figure_caption(directory),
         )
-    return draw_all(run, directory, pi_true=true_pi_new())
+    return draw_all(run, directory, pi_true=true_pi_new(), caption=figure_caption(directory))
 
 
 # --------------------------------------------------------------------------------- acceptance
