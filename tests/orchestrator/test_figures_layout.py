@@ -7,6 +7,7 @@ not only from the default study, so that the margins are checked against more th
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -57,3 +58,235 @@ def test_every_label_of_every_figure_is_on_the_canvas(
     assert len(drawn) == len(paths) == 5 and all(p.stat().st_size > 0 for p in paths)
     for fig in drawn:
         _texts_inside_and_apart(fig)
+
+
+# ------------------------------------------------------------------ titles, units, texts on the canvas
+def _visible_texts(fig: Figure) -> list:
+    """Every text drawn, except tick labels: matplotlib keeps labels for ticks beyond the view limits
+    that it never draws; the drawn ones are inside each axes' tight box (:func:`_texts_inside_and_apart`)."""
+    from matplotlib.text import Text
+
+    tick_labels = {
+        id(label)
+        for ax in fig.axes
+        for axis in (ax.xaxis, ax.yaxis)
+        for tick in (*axis.get_major_ticks(), *axis.get_minor_ticks())
+        for label in (tick.label1, tick.label2)
+    }
+    texts = []
+    for text in fig.findobj(Text):
+        axes = text.axes
+        drawn = text.get_visible() and text.get_text().strip() and (axes is None or axes.get_visible())
+        if drawn and id(text) not in tick_labels:
+            texts.append(text)
+    return texts
+
+
+def _every_text_on_the_canvas(fig: Figure) -> None:
+    canvas_agg = FigureCanvasAgg(fig)
+    canvas_agg.draw()  # lay the figure out at its own dpi first: text positions are those of the last draw
+    renderer = canvas_agg.get_renderer()
+    canvas = fig.bbox
+    tolerance = 1.0  # px: an antialiased glyph edge may touch the border
+    for text in _visible_texts(fig):
+        box = text.get_window_extent(renderer)
+        inside = (
+            box.x0 >= canvas.x0 - tolerance
+            and box.x1 <= canvas.x1 + tolerance
+            and box.y0 >= canvas.y0 - tolerance
+            and box.y1 <= canvas.y1 + tolerance
+        )
+        assert inside, (text.get_text(), box)
+
+
+def _unit(label: str) -> bool:
+    """An axis label names its unit in brackets: "t [s]", "angle [rad]", "[mrad]"."""
+    return bool(re.search(r"\[[^\]]+\]", label))
+
+
+def test_run_figures_have_titles_units_and_every_text_on_the_canvas(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    drawn: list[Figure] = []
+    save = figures._save
+    monkeypatch.setattr(figures, "_save", lambda fig, path: (drawn.append(fig), save(fig, path))[1])
+    caption = "scenario default · run results · 2026-12-18"
+    figures.draw_all(_run(1.0), tmp_path, pi_true=true_pi_new(), run_b=_run(0.5), caption=caption)
+    assert len(drawn) == 5
+    for fig in drawn:
+        assert fig._suptitle is not None and fig._suptitle.get_text() == caption
+        for ax in fig.axes:
+            assert ax.get_title(loc="left"), "every panel has a title"
+            assert _unit(ax.get_ylabel()), ax.get_ylabel()
+            if ax.get_xlabel() or not ax.get_shared_x_axes().get_siblings(ax)[1:]:
+                assert _unit(ax.get_xlabel()), ax.get_xlabel()
+        _every_text_on_the_canvas(fig)
+
+
+@pytest.mark.parametrize(("largest", "unit"), [(1.5e-5, "µrad"), (1.08e-2, "mrad")])
+def test_the_comparison_is_in_a_readable_unit_over_the_span_where_the_runs_differ(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, largest: float, unit: str
+) -> None:
+    drawn: list[Figure] = []
+    save = figures._save
+    monkeypatch.setattr(figures, "_save", lambda fig, path: (drawn.append(fig), save(fig, path))[1])
+    t = np.arange(40001) * 1e-3
+    run_a = {"t": t, "q1": np.zeros_like(t), "q2": np.zeros_like(t)}
+    run_b = dict(run_a)
+    pulse = np.where((t >= 30.0) & (t < 31.0), largest * np.sin(np.pi * (t - 30.0)), 0.0)
+    run_b = {"t": t, "q1": -pulse, "q2": 0.5 * pulse}
+    figures.plot_decoupling(run_a, run_b, tmp_path / "cmp.png", "deflection", caption="x")
+    ax = drawn[0].axes[0]
+    assert ax.get_ylabel().endswith(f"[{unit}]")
+    lo, hi = ax.get_xlim()
+    # the pulse spans [30, 31) s; the margin is 5 % of the 40 s run on each side (2 s), so the axis shows
+    # [28, 33] s instead of [0, 40] s; 5 ms of tolerance: the sine is below 1 % of its peak (the visibility
+    # threshold) for its first and last 3.2 ms
+    assert lo == pytest.approx(28.0, abs=5e-3) and hi == pytest.approx(33.0, abs=5e-3)
+    ymax = max(abs(v) for v in ax.get_ylim())
+    assert 1.0 < ymax < 100.0  # readable numbers: the largest difference is 10.8 or 15 in its unit
+
+
+# ------------------------------------------------------------------ sweep figures
+def _sweep_spec(tmp_path: Path, *, grid: dict, draws: dict, links: dict, samples: int = 1):
+    from softarm.orchestrator.study.sweep.description import SweepSpec
+
+    return SweepSpec(
+        source=str(tmp_path / "deep" / "folder" / "my_study.toml"),  # a machine path: never in a figure
+        raw={},
+        base="default",
+        fixed={},
+        grid=grid,
+        links=links,
+        draws=draws,
+        seed=1 if draws else None,
+        samples=samples,
+        latin_hypercube=False,
+        metrics=("q1_err_max_30_40", "S2_err_settled", "P_max", "n_nu_clamped", "AC_all"),
+        windows=((30.0, 40.0),),
+        keep_results=False,
+        recycle_after=250,
+    )
+
+
+def _sweep_frame(spec, rows: list[dict], failed: set[int]):
+    import pandas as pd
+
+    records = []
+    for sid, values in enumerate(rows):
+        ok = sid not in failed
+        rec = {"sample": sid, **values, "status": "ok" if ok else "error"}
+        rec["error"] = "" if ok else "plant.doStep failed: joint 2 angle left its admissible range (t = 3 s)"
+        rec.update(
+            {
+                "q1_err_max_30_40": 1e-3 * (1 + sid) if ok else np.nan,
+                # tiny relative values around 4e-4: a matplotlib offset label unless shown in %
+                "S2_err_settled": 4.1e-4 + 1e-7 * sid if ok else np.nan,
+                "P_max": 3.43e5 if ok else np.nan,  # the same in every sample: left out with a note
+                "n_nu_clamped": float(sid % 2) if ok else np.nan,
+                "AC_all": 1.0 if ok else np.nan,
+            }
+        )
+        records.append(rec)
+    return pd.DataFrame.from_records(records)
+
+
+def _draw_sweep(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, spec, frame, units):
+    from softarm.orchestrator.study.sweep import figures as sweep_figures
+
+    drawn: dict[str, Figure] = {}
+    finish = sweep_figures._finish
+
+    def keep(fig, title, notes, path, legend=None):
+        drawn[path.name] = fig
+        return finish(fig, title, notes, path, legend)
+
+    monkeypatch.setattr(sweep_figures, "_finish", keep)
+    out = tmp_path / "sweep-out"
+    out.mkdir()
+    paths = sweep_figures.draw_sweep_figures(frame, spec, out, units)
+    assert sorted(p.name for p in paths) == sorted(drawn)
+    return drawn
+
+
+def _check_sweep_figure(fig: Figure, tmp_path: Path) -> None:
+    texts = [t.get_text() for t in _visible_texts(fig)]
+    assert fig._suptitle is not None and "my_study" in fig._suptitle.get_text()
+    assert "sweep-out" in fig._suptitle.get_text() and str(tmp_path) not in "\n".join(texts)
+    for ax in fig.axes:
+        if not ax.get_visible():
+            continue
+        assert _unit(ax.get_xlabel()) or (not ax.get_xlabel() and ax.get_label() == "<colorbar>"), (
+            ax.get_xlabel()
+        )
+        assert _unit(ax.get_ylabel()), ax.get_ylabel()
+        assert not ax.yaxis.get_offset_text().get_text(), "no offset tick label"
+    _every_text_on_the_canvas(fig)
+    _texts_inside_and_apart(fig)
+
+
+def test_grid_sweep_figures_have_units_log_axes_and_leave_constant_metrics_out(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    lambdas, scales = (5.0, 10.0, 20.0, 40.0), (0.25, 0.5, 1.0, 2.0, 4.0)
+    spec = _sweep_spec(
+        tmp_path,
+        grid={"Lambda": lambdas, "Gamma_scale": scales},
+        draws={},
+        links={
+            "Lambda": ("set", ("controller.Lambda1", "controller.Lambda2")),
+            "Gamma_scale": ("scale", ("controller.Gamma1",)),
+        },
+    )
+    rows = [{"Lambda": a, "Gamma_scale": b} for a in lambdas for b in scales]
+    frame = _sweep_frame(spec, rows, failed=set())
+    drawn = _draw_sweep(tmp_path, monkeypatch, spec, frame, {"Lambda": "1/s", "Gamma_scale": "x nominal"})
+    assert "fig_failures.png" not in drawn  # nothing failed
+    assert "fig_heatmap_P_max.png" not in drawn  # constant
+    assert {"fig_metrics_Lambda.png", "fig_heatmap_q1_err_max_30_40.png"} <= set(drawn)
+    metrics_fig = drawn["fig_metrics_Lambda.png"]
+    panels = [ax for ax in metrics_fig.axes if ax.get_visible()]
+    assert [ax.get_title() for ax in panels] == ["q1_err_max_30_40", "S2_err_settled", "n_nu_clamped"]
+    assert all(ax.get_xscale() == "log" for ax in panels)  # 5, 10, 20, 40: log-spaced
+    assert [ax.get_ylabel() for ax in panels] == ["[mrad]", "[%]", "[samples]"]
+    assert panels[0].get_xlabel().startswith("Lambda [1/s]")
+    notes = " ".join(t.get_text() for t in metrics_fig.texts)
+    assert "P_max = 3.43 bar" in notes
+    heat = drawn["fig_heatmap_q1_err_max_30_40.png"]
+    assert heat.axes[1].get_ylabel() == "q1_err_max_30_40 [mrad]"  # the colour bar
+    for fig in drawn.values():
+        _check_sweep_figure(fig, tmp_path)
+
+
+def test_random_sweep_figures_and_the_failures_figure_only_when_something_failed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sources = ("estimate", "measured")
+    spec = _sweep_spec(
+        tmp_path,
+        grid={"controller.stiffness_source": sources},
+        draws={"plant.R1": object()},
+        links={},
+        samples=6,
+    )
+    rng = np.random.default_rng(3)
+    rows = [
+        {"controller.stiffness_source": s, "plant.R1": float(0.04 * (1 + 0.1 * rng.uniform(-1, 1)))}
+        for s in sources
+        for _ in range(6)
+    ]
+    frame = _sweep_frame(spec, rows, failed={4})
+    drawn = _draw_sweep(
+        tmp_path, monkeypatch, spec, frame, {"controller.stiffness_source": "", "plant.R1": "m"}
+    )
+    assert {"fig_histograms.png", "fig_metrics_plant_R1.png", "fig_failures.png"} == set(drawn)
+    hist = [ax for ax in drawn["fig_histograms.png"].axes if ax.get_visible()]
+    assert [ax.get_xlabel() for ax in hist] == [
+        "q1_err_max_30_40 [mrad]",
+        "S2_err_settled [%]",
+        "n_nu_clamped [samples]",
+    ]
+    assert drawn["fig_metrics_plant_R1.png"].axes[0].get_xlabel() == "plant.R1 [m]"
+    assert drawn["fig_metrics_plant_R1.png"].legends, "the legend is the figure's, above the panels"
+    for fig in drawn.values():
+        _check_sweep_figure(fig, tmp_path)

@@ -253,9 +253,9 @@ def run_sweep(
     meta = _metadata(spec, system, samples, counts, not_run, interrupted, wall, info)
     files = write_table(frame, out_dir, meta)
     if draw and len(frame):
-        from softarm.orchestrator.study.sweep.figures import draw_sweep_figures
+        from softarm.orchestrator.study.sweep.figures import draw_sweep_figures, parameter_units
 
-        files += draw_sweep_figures(frame, spec, out_dir)
+        files += draw_sweep_figures(frame, spec, out_dir, parameter_units(system, spec))
     return SweepOutcome(
         out_dir,
         frame,
