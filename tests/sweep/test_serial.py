@@ -25,7 +25,8 @@ def test_grid_sweep_keeps_results_and_draws_heat_maps(built_fmus: Path, sweep_fi
     outcome = _run(path, tmp_path / "grid", built_fmus)
     assert outcome.ok == 4
     names = {p.name for p in outcome.files}
-    assert {"fig_heatmap_q1_err_max_0_0_2.png", "fig_heatmap_P_max.png", "fig_failures.png"} <= names
+    assert {"fig_heatmap_q1_err_max_0_0_2.png", "fig_heatmap_P_max.png"} <= names
+    assert "fig_failures.png" not in names  # every sample ok: no empty failures figure
     assert {"fig_metrics_controller_Lambda1.png", "fig_metrics_controller_K_d1.png"} <= names
     full = pd.read_parquet(tmp_path / "grid" / "runs" / "sample-00003.parquet")
     exchange = pd.read_parquet(tmp_path / "grid" / "runs" / "sample-00003-exchange.parquet")
@@ -46,6 +47,6 @@ def test_random_sweep_draws_histograms(built_fmus: Path, sweep_file, tmp_path: P
     outcome = _run(path, tmp_path / "random", built_fmus)
     assert outcome.ok == 4
     names = {p.name for p in outcome.files}
-    assert {"fig_histograms.png", "fig_metrics_plant_R1.png", "fig_failures.png"} <= names
+    assert {"fig_histograms.png", "fig_metrics_plant_R1.png"} <= names and "fig_failures.png" not in names
     frame = outcome.frame
     assert list(frame["plant.R1"].iloc[:2]) == list(frame["plant.R1"].iloc[2:])  # same draws per source
