@@ -5,18 +5,19 @@ in its own child process (so peak RSS is its own) and is repeated; the best wall
 least disturbed by other load on the machine.
 
 To show where the difference goes, it also steps the FMU classes of ``fmus/`` in-process, wired as in
-SPEC S13 but without FMI (the cost of the FMU wrappers: input checks, clipping, time guard, outputs),
+the controller-first order (docs/model.md) but without FMI (the cost of the FMU wrappers: input checks,
+clipping, time guard, outputs),
 and measures the FMI bridge: the FMI calls the master makes per step and the cost of one bare
 fmi2GetReal through the FMU binary.
 
     python benchmarks/cosim.py [--repeat 3] [--stop 40] [--no-end-to-end]
 
 With the parts of ``benchmarks/end_to_end.py`` interleaved into the same rounds, it prints every ratio
-of issue 12 in one run, with the machine's core count: end to end / stepping of run A, co-simulation /
+in one run, with the machine's core count: end to end / stepping of run A, co-simulation /
 direct loop, ours vs Ecos and libcosim, and the start-up of ``softarm --help`` and ``softarm verify``.
 
-Targets: co-simulation <= 1.6x the direct loop (issue 12; issue 4 asked 1.3x), >= 20x faster than real
-time (issue 4); the others in ``end_to_end.py``.
+Targets: co-simulation <= 1.6x the direct loop (an earlier target was 1.3x), >= 20x faster than real
+time; the others in ``end_to_end.py``.
 """
 
 from __future__ import annotations
@@ -189,7 +190,7 @@ def _run_part(part: str, stop: float) -> dict[str, float]:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-#: co-simulation / direct loop, per step (issue 12)
+#: co-simulation / direct loop, per step
 PER_STEP_TARGET = 1.6
 
 PARTS = (

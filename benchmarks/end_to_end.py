@@ -1,6 +1,6 @@
-"""Benchmark parts of issue 12 beyond the per-step ratio: end to end, the peers, start-up.
+"""Benchmark parts beyond the per-step ratio: end to end, the peers, start-up.
 
-Called by ``benchmarks/cosim.py`` (which prints every ratio of issue 12 in one run); runnable alone:
+Called by ``benchmarks/cosim.py`` (which prints every ratio in one run); runnable alone:
 
     python benchmarks/end_to_end.py [--repeat 3] [--stop 40]
 
@@ -15,7 +15,7 @@ Parts, each in its own process, interleaved over the repeats, best of ``--repeat
   recording only the first and the last row (``experiment.record_every``), the peers' workload.
 - ``startup``: ``softarm --help`` and ``softarm verify DIR`` (on the folder ``e2e`` wrote), wall clock.
 
-Targets (issue 12): end to end <= 2.0x the stepping of run A; ours >= 1.2x faster than each peer;
+Targets: end to end <= 2.0x the stepping of run A; ours >= 1.2x faster than each peer;
 ``--help`` and ``verify`` < 0.5 s.
 """
 
@@ -34,7 +34,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-#: ratio targets of issue 12
+#: ratio targets
 E2E_TARGET, PEER_TARGET, STARTUP_TARGET = 2.0, 1.2, 0.5
 PEERS = (
     ("ours_ssp", "softarm master (SSP, jacobi)"),
@@ -75,7 +75,7 @@ def _ecos(ssp: Path, stop: float) -> dict[str, float]:
     if not sim.init(parameter_set="softarm"):  # the SSP's inline parameter set (delay compensation)
         raise RuntimeError(f"Ecos init failed: {EcosLib.get_last_error()}")
     started, cpu = time.perf_counter(), time.process_time()
-    sim.step(n)  # step(n), not step_until(t): float time drift stops one step short (INTEROP.md)
+    sim.step(n)  # step(n), not step_until(t): float time drift stops one step short
     wall, cpu = time.perf_counter() - started, time.process_time() - cpu
     reached = sim.get_time()
     sim.terminate()

@@ -1,4 +1,5 @@
-"""Actuator geometry and the analytic kernel decoupling of one antagonistic joint (SPEC S3.3-S3.4, S6, S7.3).
+"""Actuator geometry and the analytic kernel decoupling of one antagonistic joint (docs/model.md: the muscle
+torque, the muscle derivatives, the kernel-based decoupling and the stiffness control).
 
 Per joint, with ``x = q - q_off``, ``l_a = l_max - R x``, ``l_b = l_min + R x``:
 

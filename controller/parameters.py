@@ -1,4 +1,5 @@
-"""Controller parameters with the SPEC S8.3/S8.4 defaults, validated at construction.
+"""Controller parameters with the default references and controller parameters (docs/model.md) defaults,
+validated at construction.
 
 Everything the controller knows is here: the muscle geometry (S4), the stiffness-estimate constant,
 the gains, the initial estimates, the sample period, the built-in references and the options of
@@ -266,7 +267,8 @@ def _default_s_ref2() -> StiffnessSchedule:
 
 @dataclass(frozen=True)
 class ControllerParameters:
-    """All controller parameters (SPEC S8.3, S8.4); per-joint pairs are ``(joint 1, joint 2)``.
+    """All controller parameters (docs/model.md: the default references and controller parameters); per-joint
+    pairs are ``(joint 1, joint 2)``.
 
     Attributes
     ----------

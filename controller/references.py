@@ -1,4 +1,5 @@
-"""Built-in references of the default scenario (SPEC S8.3): sinusoidal positions, stepped stiffness.
+"""Built-in references of the default scenario (docs/model.md: the default references): sinusoidal positions,
+stepped stiffness.
 
 Time is always ``t = t_start + j T`` from an integer sample index ``j``; the stiffness switch of a
 schedule is the integer index ``round((t_switch - t_start)/T)``, so switching is exact and

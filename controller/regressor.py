@@ -1,4 +1,5 @@
-"""Dynamic regressor of the 2-DoF arm and the row-block actuator parameterisation (SPEC S2.3, S5.2, S5.3).
+"""Dynamic regressor of the 2-DoF arm and the row-block actuator parameterisation (docs/model.md: the base
+parameters, the adaptive position control and the row-block parameters).
 
 ``Y(q, qdot, qdot_r, qddot_r) a = B(q) qddot_r + C(q, qdot) qdot_r + G(q)`` with the five base parameters
 ``a`` of S2.3, and ``K^-1 Y a = Y_new Pi_new`` with the eight row-scaled parameters ``Pi_new`` of S5.3.

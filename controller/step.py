@@ -1,4 +1,4 @@
-"""One controller sample (SPEC S10.1, with S10.1a delay compensation) as a pure function.
+"""One controller sample (docs/model.md), with the delay compensation, as a pure function.
 
 :func:`controller_step` maps ``(state, measurement, references, parameters)`` to the applied pressures,
 diagnostics and the next state. It has no side effects, so the FMU wrapper, the direct loop and the
@@ -323,7 +323,7 @@ def controller_step(
     reference_inputs: ReferenceInputs | None,
     params: ControllerParameters,
 ) -> tuple[tuple[float, float, float, float], Diagnostics, ControllerState]:
-    """Compute the pressures of sample k and advance the controller (SPEC S10.1 steps 1-9, S10.1a).
+    """Compute the pressures of sample k and advance the controller (docs/model.md: one sample, steps 1-9).
 
     Parameters
     ----------
@@ -366,7 +366,8 @@ def controller_step(
         if delay == "model" and k > 0:
             p = state.p_prev  # held by the plant on [t_k, t_k+1)
             # torque of the held pressures at the mid-interval posture (interval average, as S7.6);
-            # Phi(q_k) instead gives 4x the SPEC's S10.1a AC7 values (18/76 instead of 4.3/18 urad)
+            # Phi(q_k) instead gives 4x the documented AC7 values of the delay compensation (18/76 instead of
+            # 4.3/18 urad)
             hm = 0.5 * T if params.geom_predict else 0.0
             t1 = joint_terms(q1 + hm * w1, g1)
             t2 = joint_terms(q2 + hm * w2, g2)

@@ -1,6 +1,7 @@
 """Stiffness control of one joint: the exact null-space rate alpha, the stiffness estimate, nu(0).
 
-SPEC S7.2 (exact alpha), S7.4 (stiffness sources), S7.5 (initialisation). All functions are per joint
+docs/model.md: the stiffness control (exact alpha), the stiffness sources, the initial nu. All functions are
+per joint
 and scalar; the geometry comes from :func:`controller.kernel.joint_terms` at the predicted posture.
 """
 

@@ -1,7 +1,8 @@
 """Build the softarm FMUs with pythonfmu, repair their modelDescription.xml, give them our own binary.
 
 pythonfmu 0.7 writes no InitialUnknowns, no units, no output dependencies and sets
-``needsExecutionTool="true"`` (see shared/INTEROP.md). :func:`build_fmu` post-processes the archive until
+``needsExecutionTool="true"`` (which some native hosts then refuse). :func:`build_fmu` post-processes the
+archive until
 ``fmpy.validation.validate_fmu`` reports nothing. Its Linux binary is replaced by ours
 (``fmus/native/softarm_fmu.c``, compiled here with the system C compiler, GUID compiled in), which starts
 or reuses a Python interpreter itself; the interpreter of this build is recorded in

@@ -33,7 +33,7 @@ Typical use, from a shell with the project's virtual environment active::
 or from Python, for a subprocess: ``subprocess.run(cmd, env=host_process_environment())``.
 
 The exit of a native host is clean: ``softarm build`` repairs pythonfmu 0.7's double release at process
-exit in the FMU binary (:mod:`fmus.unload_fix`). Known limitation (shared/INTEROP.md): FMUs importing
+exit in the FMU binary (:mod:`fmus.unload_fix`). Known limitation of pythonfmu FMUs: FMUs importing
 scipy can crash at process exit in native hosts, after all output is written; the softarm FMUs import
 numpy only.
 """

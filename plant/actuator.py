@@ -1,4 +1,4 @@
-"""Antagonistic McKibben muscle pairs (Chou–Hannaford, SPEC S3): torque and passive stiffness.
+"""Antagonistic McKibben muscle pairs (Chou–Hannaford; docs/model.md): torque and passive stiffness.
 
 Muscle a is the agonist for positive q: ``l_a = lmax - R (q - q_off)``, ``l_b = lmin + R (q - q_off)``,
 ``F = K (l^2 - lmin^2) P``, ``tau = K R (phi_a P_a - phi_b P_b)``,

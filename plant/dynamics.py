@@ -1,7 +1,9 @@
-"""Rigid-body dynamics of the 2-DoF planar arm: ``B(q) q'' + C(q, q') q' + G(q) = tau`` (SPEC S2).
+"""Rigid-body dynamics of the 2-DoF planar arm: ``B(q) q'' + C(q, q') q' + G(q) = tau`` (docs/model.md: the
+arm model).
 
 q1 is measured from the horizontal +x axis, q2 relative to link 1; gravity acts along -y.
-The matrices carry the corrections of SPEC S1 (``B22 = I2 + m2 (l2/2)^2``, ``h = -m2 l1 l2 s2 / 2``).
+The matrices carry the corrections to the paper (docs/model.md) (``B22 = I2 + m2 (l2/2)^2``, ``h = -m2 l1 l2
+s2 / 2``).
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Physical parameters of the arm and its antagonistic McKibben muscles (SPEC S8.1, S8.2)."""
+"""Physical parameters of the arm and its antagonistic McKibben muscles (docs/model.md: the default arm and
+muscle parameters)."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ def _require_positive(name: str, value: float) -> None:
 
 @dataclass(frozen=True)
 class MuscleParameters:
-    """One antagonistic muscle pair on a pulley (Chou–Hannaford model, SPEC S3).
+    """One antagonistic muscle pair on a pulley (Chou–Hannaford model; docs/model.md).
 
     Parameters
     ----------
@@ -74,7 +75,7 @@ class MuscleParameters:
 
 @dataclass(frozen=True)
 class ArmParameters:
-    """Rigid 2-DoF planar arm (SPEC S2) with one muscle pair per joint.
+    """Rigid 2-DoF planar arm (docs/model.md: the arm model) with one muscle pair per joint.
 
     Parameters
     ----------
@@ -133,7 +134,7 @@ class ArmParameters:
         )
 
     def base_parameters(self) -> np.ndarray:
-        """Base parameters ``a1..a5`` of the linear parameterisation (SPEC S2.3).
+        """Base parameters ``a1..a5`` of the linear parameterisation (docs/model.md: the base parameters).
 
         Returns
         -------

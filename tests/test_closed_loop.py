@@ -1,4 +1,5 @@
-"""Closed loop without FMI against the SPEC S9 acceptance checks and reference values (S9, S10.1a, S11.3)."""
+"""Closed loop without FMI against the acceptance checks (docs/model.md) acceptance checks and reference
+values (S9, S10.1a, S11.3)."""
 
 from __future__ import annotations
 
@@ -54,7 +55,8 @@ def test_all_acceptance_checks_pass(default_runs) -> None:
     assert list(res) == [f"AC{i}" for i in range(1, 11)]
 
 
-# SPEC S9 reference values and how closely we expect to meet them. The loop follows the same algorithm
+# the acceptance checks (docs/model.md) reference values and how closely we expect to meet them. The loop
+# follows the same algorithm
 # and the plant is integrated with the same RK4 step, so the differences are rounding-level (AC11 allows
 # 5e-5 rad); the tolerances are the rounding of the printed numbers (2-4 significant digits).
 REFERENCE = {

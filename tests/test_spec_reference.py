@@ -1,6 +1,6 @@
-"""Independent reference implementation of the SPEC default closed loop, and the AC11 same-spec check.
+"""Independent reference implementation of the documented default closed loop, and the AC11 same-spec check.
 
-Everything in the reference part of this module is written from ``SPEC.md`` alone (S2-S8, S10, S13);
+Everything in the reference part of this module is written from ``docs/model.md`` alone (S2-S8, S10, S13);
 it deliberately does not import ``plant`` or ``controller``. Only
 :func:`test_reference_matches_run_direct_ac11` calls the project's public entry point
 ``orchestrator.study.direct.run_direct`` and compares the two exchange logs (S10.2) with the AC11 thresholds
@@ -23,13 +23,13 @@ import pytest
 from scipy.integrate import solve_ivp
 
 # --------------------------------------------------------------------------------------------------
-# Parameters (SPEC S8)
+# Parameters (docs/model.md: the default scenario)
 # --------------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
 class SpecParameters:
-    """Default plant, controller and scenario parameters of SPEC S8 ("run A").
+    """Default plant, controller and scenario parameters of the default scenario (docs/model.md) ("run A").
 
     Attributes
     ----------
@@ -109,7 +109,7 @@ class SpecParameters:
     geom_predict: float = 1.0
 
     def base_parameters(self) -> tuple[float, float, float, float, float]:
-        """Base dynamic parameters a1..a5 of SPEC S2.3.
+        """Base dynamic parameters a1..a5 of the base parameters (docs/model.md).
 
         Returns
         -------
@@ -125,7 +125,7 @@ class SpecParameters:
         return a1, a2, a3, a4, a5
 
     def k_true(self) -> tuple[float, float]:
-        """True actuator constants k_i = K_i R (SPEC S3.3).
+        """True actuator constants k_i = K_i R (docs/model.md: the muscle torque).
 
         Returns
         -------
@@ -135,7 +135,7 @@ class SpecParameters:
         return self.K[0] * self.R, self.K[1] * self.R
 
     def pi_new_true(self) -> tuple[float, ...]:
-        """True row-block parameter vector Π_new ∈ R⁸ of SPEC S5.3.
+        """True row-block parameter vector Π_new ∈ R⁸ of the row-block parameters (docs/model.md).
 
         Returns
         -------
@@ -147,7 +147,7 @@ class SpecParameters:
         return (a1 / k1, a2 / k1, a3 / k1, a4 / k1, a5 / k1, a2 / k2, a3 / k2, a5 / k2)
 
     def gamma(self) -> tuple[float, ...]:
-        """Adaptation gains Γ_j = γ_row(j) Π̂_j(0)² (SPEC S8.4).
+        """Adaptation gains Γ_j = γ_row(j) Π̂_j(0)² (docs/model.md: the default controller parameters).
 
         Returns
         -------
@@ -163,7 +163,7 @@ class SpecParameters:
 
 DEFAULT = SpecParameters()
 
-#: Exchange columns of SPEC S10.2, in order.
+#: Exchange columns of the exchange format (docs/model.md), in order.
 COLUMNS: tuple[str, ...] = (
     "t", "q1", "q2", "q1dot", "q2dot", "q1d", "q2d", "S1", "S2", "Sd1", "Sd2",
     "P1a", "P1b", "P2a", "P2b",
@@ -171,12 +171,12 @@ COLUMNS: tuple[str, ...] = (
 )  # fmt: skip
 
 # --------------------------------------------------------------------------------------------------
-# Plant (SPEC S2, S3)
+# Plant (docs/model.md: the arm model and the muscle model)
 # --------------------------------------------------------------------------------------------------
 
 
 def muscle_lengths(q: float, joint: int, p: SpecParameters) -> tuple[float, float]:
-    """Agonist and antagonist muscle lengths (SPEC S3.2).
+    """Agonist and antagonist muscle lengths (docs/model.md: the muscle lengths and joint range).
 
     Parameters
     ----------
@@ -197,7 +197,7 @@ def muscle_lengths(q: float, joint: int, p: SpecParameters) -> tuple[float, floa
 
 
 def muscle_torque(q: float, Pa: float, Pb: float, joint: int, p: SpecParameters) -> float:
-    """Elastic joint torque τ_i = k_i (φ_a P_a − φ_b P_b) (SPEC S3.3).
+    """Elastic joint torque τ_i = k_i (φ_a P_a − φ_b P_b) (docs/model.md: the muscle torque).
 
     Parameters
     ----------
@@ -223,7 +223,7 @@ def muscle_torque(q: float, Pa: float, Pb: float, joint: int, p: SpecParameters)
 
 
 def true_stiffness(q: float, Pa: float, Pb: float, joint: int, p: SpecParameters) -> float:
-    """True passive stiffness S_i = 2 K_i R² (l_a P_a + l_b P_b) (SPEC S3.6).
+    """True passive stiffness S_i = 2 K_i R² (l_a P_a + l_b P_b) (docs/model.md: the passive stiffness).
 
     Parameters
     ----------
@@ -248,7 +248,7 @@ def true_stiffness(q: float, Pa: float, Pb: float, joint: int, p: SpecParameters
 def plant_rhs(
     x: tuple[float, float, float, float], P: tuple[float, float, float, float], p: SpecParameters
 ) -> tuple[float, float, float, float]:
-    """State derivative of the arm, B q̈ + C q̇ + G = τ (SPEC S2.2, eq 1).
+    """State derivative of the arm, B q̈ + C q̇ + G = τ (the arm's equations (docs/model.md), eq 1).
 
     Parameters
     ----------
@@ -287,7 +287,7 @@ def rk4_step(
     h: float,
     p: SpecParameters,
 ) -> tuple[float, float, float, float]:
-    """One classical RK4 step with the pressures held (SPEC S10.1 item 10).
+    """One classical RK4 step with the pressures held (one controller sample (docs/model.md) item 10).
 
     Parameters
     ----------
@@ -319,12 +319,12 @@ def rk4_step(
 
 
 # --------------------------------------------------------------------------------------------------
-# References (SPEC S8.3)
+# References (docs/model.md: the default references)
 # --------------------------------------------------------------------------------------------------
 
 
 def joint_reference(t: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
-    """Position reference and its first two derivatives (SPEC S8.3).
+    """Position reference and its first two derivatives (docs/model.md: the default references).
 
     Parameters
     ----------
@@ -347,7 +347,8 @@ def joint_reference(t: float) -> tuple[tuple[float, float], tuple[float, float],
 
 
 def stiffness_reference(k: int, p: SpecParameters) -> tuple[float, float]:
-    """Piecewise-constant stiffness reference at sample k (SPEC S8.3, S10.1 item 1).
+    """Piecewise-constant stiffness reference at sample k (the default references and one controller sample
+    (docs/model.md) item 1).
 
     Parameters
     ----------
@@ -370,13 +371,14 @@ def stiffness_reference(k: int, p: SpecParameters) -> tuple[float, float]:
 
 
 # --------------------------------------------------------------------------------------------------
-# Controller geometry (SPEC S6.2, S7.3)
+# Controller geometry (docs/model.md: the analytic kernel basis and the stiffness control)
 # --------------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
 class JointGeometry:
-    """Actuator geometry of one joint and its q-derivatives (SPEC S6.2, S3.4, S7.3).
+    """Actuator geometry of one joint and its q-derivatives (docs/model.md: the analytic kernel basis, the
+    muscle derivatives and the stiffness control).
 
     Attributes
     ----------
@@ -406,7 +408,8 @@ class JointGeometry:
 
 
 def joint_geometry(q: float, joint: int, p: SpecParameters) -> JointGeometry:
-    """Closed-form geometry of SPEC S6.2 / S7.3 at joint angle q.
+    """Closed-form geometry of the analytic kernel basis and the stiffness control (docs/model.md) at joint
+    angle q.
 
     Parameters
     ----------
@@ -445,7 +448,7 @@ def joint_geometry(q: float, joint: int, p: SpecParameters) -> JointGeometry:
 
 
 # --------------------------------------------------------------------------------------------------
-# Closed loop (SPEC S10.1, S13)
+# Closed loop (docs/model.md: one controller sample and the controller-first order)
 # --------------------------------------------------------------------------------------------------
 
 
@@ -479,7 +482,7 @@ class ReferenceRun:
 
 
 def run_reference(p: SpecParameters = DEFAULT) -> ReferenceRun:
-    """Run the default closed loop (SPEC S8 run A) sample by sample as in S10.1.
+    """Run the default closed loop (the default scenario (docs/model.md) run A) sample by sample as in S10.1.
 
     Controller with ``stiffness_source = measured_corrected``, ``delay_compensation = none``,
     ν-clamp on, Ṡ_d feed-forward off, geometry at q̄_k = q_k + (T/2) q̇_k; plant by one RK4 step per
@@ -608,13 +611,13 @@ def run_reference(p: SpecParameters = DEFAULT) -> ReferenceRun:
 
 
 # --------------------------------------------------------------------------------------------------
-# AC11 (SPEC S9)
+# AC11 (docs/model.md: the acceptance checks)
 # --------------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
 class Ac11Differences:
-    """AC11 quantities of SPEC S9, joint by joint / channel by channel.
+    """AC11 quantities of the acceptance checks (docs/model.md), joint by joint / channel by channel.
 
     Attributes
     ----------
@@ -702,7 +705,7 @@ def reference_run() -> ReferenceRun:
 
 @pytest.mark.slow
 def test_reference_reproduces_spec_s9_values(reference_run: ReferenceRun) -> None:
-    """The reference itself meets the S9 reference numbers that SPEC quotes (AC3, AC8, AC9, AC6)."""
+    """The reference itself meets the reference numbers that docs/model.md quotes (AC3, AC8, AC9, AC6)."""
     run = reference_run
     ex = run.exchange
     t = run.column("t")
@@ -746,7 +749,8 @@ def direct_run() -> Any:
 
 @pytest.mark.slow
 def test_reference_matches_run_direct_ac11(reference_run: ReferenceRun, direct_run: Any) -> None:
-    """AC11 (SPEC S9): the project's ``run_direct`` against this independent reference, all 40001 rows."""
+    """AC11 (docs/model.md: the acceptance checks): the project's ``run_direct`` against this independent
+    reference, all 40001 rows."""
     direct = direct_run
     a = np.asarray(direct.exchange, dtype=float)
     b = reference_run.exchange
@@ -762,7 +766,8 @@ def test_reference_matches_run_direct_ac11(reference_run: ReferenceRun, direct_r
     print(f"max|d S_hat| N m/rad    {np.abs(np.asarray(direct.S_hat) - reference_run.S_hat).max(axis=0)}")
     for name, thr in (("q1", 5e-5), ("q2", 5e-5), ("S1", 0.05), ("S2", 0.05), ("P1a", 2e3), ("P2a", 2e3)):
         print(f"first |d{name}| > {thr}: t = {first_exceedance(a, b, name, thr)}")
-    # AC11 thresholds of SPEC S9, verbatim: 5e-5 rad, 0.05 N·m/rad, 0.02 bar, 1e-3 relative.
+    # AC11 thresholds of the acceptance checks (docs/model.md), verbatim: 5e-5 rad, 0.05 N·m/rad, 0.02 bar,
+    # 1e-3 relative.
     assert max(d.dq) <= 5e-5
     assert max(d.dS) <= 0.05
     assert max(d.dP_bar) <= 0.02
@@ -773,7 +778,8 @@ def test_reference_matches_run_direct_ac11(reference_run: ReferenceRun, direct_r
 def test_ac11_comparison_detects_plain_sampled_law(direct_run: Any) -> None:
     """Negative control: the reference without the S7.6 mid-interval posture must fail AC11 on q.
 
-    SPEC S11.3 lists the plain sampled law as failing AC7 and AC11 (0.24 / 1.10 mrad), so a comparison
+    the variants (docs/model.md) lists the plain sampled law as failing AC7 and AC11 (0.24 / 1.10 mrad), so a
+    comparison
     that passes the default but not this variant shows that AC11 resolves the S7.6 discretisation.
     """
     plain = run_reference(SpecParameters(geom_predict=0.0))

@@ -1,12 +1,12 @@
 /*
- * ArmSim: a 2-DoF planar arm driven by antagonistic McKibben muscle pairs, written from SPEC S2-S3
- * (shared/SPEC.md) as another tool would ship it: its own names, pressures in bar, angles and rates in
+ * ArmSim: a 2-DoF planar arm driven by antagonistic McKibben muscle pairs, written from docs/model.md
+ * as another tool would ship it: its own names, pressures in bar, angles and rates in
  * degrees, stiffness in N.m/deg, and the elbow counted clockwise. FMI 2.0 co-simulation, plain C,
  * compiled against fmpy's FMI 2.0 headers (examples/foreign_plant/build.py). It shares no code with
  * plant/.
  *
- * State x = (q1, q2, q1dot, q2dot) in SI, counter-clockwise (SPEC S2.1); the outputs convert on the
- * way out. The pressures are latched at the start of every doStep and held over the step (SPEC S3.7);
+ * State x = (q1, q2, q1dot, q2dot) in SI, counter-clockwise (docs/model.md: the arm's conventions); the outputs convert on the
+ * way out. The pressures are latched at the start of every doStep and held over the step (docs/model.md: pressures held over each step);
  * before the first step they follow the inputs (the stiffness at t0 is that of the initial pressures).
  * They are clipped into [0, 6 bar]. RK4 with ceil(h / 1 ms) sub-steps.
  */
@@ -24,7 +24,7 @@
 #define N_OUT 6
 #define N_VARS (N_IN + N_OUT)
 
-/* SPEC S8.1, S8.2 (true values) */
+/* the default arm and muscle parameters (docs/model.md, true values) */
 static const double M1 = 1.2, M2 = 0.8, L1 = 0.30, L2 = 0.25, GRAV = 9.81;
 static const double KCH = 0.04, LMAX = 0.300, LMIN = 0.225, RAD = 0.04, QOFF = 0.0, PMAX = 6.0e5;
 static const double H_MAX = 1e-3;
@@ -50,7 +50,7 @@ static void logf_(Arm *a, fmi2Status st, const char *cat, const char *fmt, ...) 
     if (a->cb.logger) a->cb.logger(a->cb.componentEnvironment, a->name, st, cat, "%s", buf);
 }
 
-static double a_[5]; /* base parameters a1..a5 (SPEC S2.3) */
+static double a_[5]; /* base parameters a1..a5 (docs/model.md: the base parameters) */
 
 static void base_parameters(void) {
     double lc1 = L1 / 2, lc2 = L2 / 2, i1 = M1 * L1 * L1 / 12, i2 = M2 * L2 * L2 / 12;
@@ -99,7 +99,7 @@ static void rk4(double *x, const double *p, double h) {
 
 static void reset_state(Arm *a) {
     const double pi = 3.14159265358979323846;
-    /* q(0) = q_d(0), q'(0) = q_d'(0) (SPEC S8.3) */
+    /* q(0) = q_d(0), q'(0) = q_d'(0) (docs/model.md: the default references) */
     a->x[0] = 0.85;
     a->x[1] = 0.95 + 0.45 * sin(pi / 3);
     a->x[2] = 0.40 * pi;

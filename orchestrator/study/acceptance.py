@@ -1,6 +1,7 @@
-"""Acceptance checks AC1-AC10 of SPEC S9, computed from exchange-format arrays (SPEC S10.2).
+"""Acceptance checks AC1-AC10 (docs/model.md), computed from exchange-format arrays (docs/model.md: the
+exchange format).
 
-Windows are half-open ``[a, b)`` unless the SPEC says otherwise (AC3 uses ``[30, 40]``). Sample times
+Windows are half-open ``[a, b)`` unless docs/model.md says otherwise (AC3 uses ``[30, 40]``). Sample times
 are matched to window bounds with a half-sample tolerance, so a logged ``t`` with rounding noise falls in
 the window its index belongs to.
 """
@@ -66,7 +67,8 @@ class CheckResult:
 
 
 def load_exchange_csv(path: str | Path) -> np.ndarray:
-    """Read an exchange.csv (SPEC S10.2) into an array with columns in :data:`EXCHANGE_COLUMNS` order.
+    """Read an exchange.csv (docs/model.md: the exchange format) into an array with columns in
+    :data:`EXCHANGE_COLUMNS` order.
 
     Parameters
     ----------
@@ -178,7 +180,7 @@ def run_checks(
     n_nu_clamped: int | None = None,
     n_saturated: int | None = None,
 ) -> list[CheckResult]:
-    """Compute AC1-AC10 of SPEC S9.
+    """Compute AC1-AC10 (docs/model.md).
 
     Parameters
     ----------
@@ -187,9 +189,10 @@ def run_checks(
     run_b : numpy.ndarray, optional
         Exchange data of run B (constant ``S_d``) for AC7; AC7 is skipped (reported failed) without it.
     params : ControllerParameters, optional
-        Source of ``T``, ``K_s``, ``S_init`` and (default) the joint ranges; default SPEC S8.4.
+        Source of ``T``, ``K_s``, ``S_init`` and (default) the joint ranges; default: the values of
+        docs/model.md.
     pi_true : tuple of 8 float, optional
-        True ``Pi_new`` for AC9; default from SPEC S8.1/S8.2.
+        True ``Pi_new`` for AC9; default: the plant's defaults (docs/model.md).
     joint_ranges : ((q_lo, q_hi), (q_lo, q_hi)), optional
         Admissible ranges [rad] for AC10; default from the geometry in ``params``.
     n_nu_clamped, n_saturated : int, optional

@@ -126,7 +126,7 @@ def _parser() -> argparse.ArgumentParser:
     _ssp_options(p)
     p.set_defaults(handler=_run)
 
-    p = sub.add_parser("verify", help="compute the acceptance checks AC1-AC10 (SPEC S9) of a result folder")
+    p = sub.add_parser("verify", help="compute the acceptance checks AC1-AC10 of a result folder")
     p.add_argument("directory", type=Path)
     p.set_defaults(handler=_verify)
 
@@ -134,7 +134,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("directory", type=Path)
     p.set_defaults(handler=_plot)
 
-    p = sub.add_parser("check", help="check a candidate FMU against the SoftArm contract (SPEC S12)")
+    p = sub.add_parser("check", help="check a candidate FMU against the softarm plant or controller contract")
     p.add_argument("fmu", type=Path)
     p.add_argument("--role", choices=("plant", "controller"), required=True)
     p.add_argument(

@@ -1,4 +1,5 @@
-"""The FMU interface contract of SPEC S12 as data, and :func:`check_fmu` (behind ``softarm check``).
+"""The FMU interface contract (docs/guide/connections.md) as data, and :func:`check_fmu` (behind ``softarm
+check``).
 
 A *required* signal is one the default wiring needs to close the loop (plant ``q1, q2, q1dot, q2dot`` to the
 controller, controller ``P1a ... P2b`` to the plant); its absence is an error. An *optional* signal may be

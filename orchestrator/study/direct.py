@@ -4,9 +4,9 @@ At ``t_k`` the controller computes ``P_k`` from the plant state at ``t_k``; the 
 ``[t_k, t_k+1)`` with RK4 and ``P_k`` held (Gauss-Seidel, no loop delay). ``loop_delay=1`` reproduces a
 Jacobi master instead: the plant holds on ``[t_k, t_k+1)`` the controller output computed at
 ``t_k-1`` (on ``[t_0, t_1)`` the controller's initial output, which equals its sample-0 result), the
-set-up of SPEC S10.1a.
+set-up of the delay compensation (docs/model.md).
 
-The result is in the exchange format of SPEC S10.2 (:data:`EXCHANGE_COLUMNS`), plus diagnostics.
+The result is in the exchange format (docs/model.md) (:data:`EXCHANGE_COLUMNS`), plus diagnostics.
 """
 
 from __future__ import annotations
@@ -106,9 +106,9 @@ def run_direct(
     Parameters
     ----------
     controller : ControllerParameters, optional
-        Controller parameters (default: SPEC S8.3/S8.4); its ``T`` is the communication step.
+        Controller parameters (default: the values of docs/model.md); its ``T`` is the communication step.
     arm : ArmParameters, optional
-        Plant parameters (default: SPEC S8.1/S8.2).
+        Plant parameters (default: the values of docs/model.md).
     t_end : float
         End time [s]; ``n = round(t_end / T)`` intervals, ``n + 1`` logged samples.
     x0 : (float, float, float, float), optional
@@ -177,7 +177,8 @@ def run_direct(
 
 
 def write_exchange_csv(path: str | Path, exchange: np.ndarray) -> Path:
-    """Write exchange-format rows to CSV (SPEC S10.2): header row, one row per ``t_k``.
+    """Write exchange-format rows to CSV (docs/model.md: the exchange format): header row, one row per
+    ``t_k``.
 
     Values are written with ``repr`` precision (17 significant digits), so reading them back is exact.
     The bytes equal those of ``csv.writer`` writing ``repr(float(v))`` per value (CRLF row ends), the

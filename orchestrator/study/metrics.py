@@ -1,6 +1,7 @@
 """The named metrics of one run, shared by ``softarm verify`` and ``softarm sweep``.
 
-:func:`evaluate` is the one function that turns a run's exchange table (SPEC S10.2) into the acceptance
+:func:`evaluate` is the one function that turns a run's exchange table (docs/model.md: the exchange format)
+into the acceptance
 checks AC1-AC10 (:func:`orchestrator.study.acceptance.run_checks`) and the named metrics of :data:`METRICS`;
 ``verify`` prints its checks, a sweep keeps its metrics as the columns of its result table.
 
@@ -111,13 +112,15 @@ def evaluate(
     Parameters
     ----------
     run_a : numpy.ndarray, shape (rows, 23)
-        Exchange table of the run (SPEC S10.2).
+        Exchange table of the run (docs/model.md: the exchange format).
     run_b : numpy.ndarray, optional
         Constant-stiffness twin for AC7 (``verify``); sweeps pass none.
     params : ControllerParameters, optional
-        The controller's parameters (``T``, ``K_s``, ``S_init``, joint ranges); default SPEC S8.4.
+        The controller's parameters (``T``, ``K_s``, ``S_init``, joint ranges); default: the values of
+        docs/model.md.
     pi_true : tuple of 8 float, optional
-        True ``Pi_new`` of the plant that ran (AC9, ``pihat_err_final``); default SPEC S8.1/S8.2.
+        True ``Pi_new`` of the plant that ran (AC9, ``pihat_err_final``); default: the plant's defaults
+        (docs/model.md).
     counters : (float, float), optional
         The controller's ``n_nu_clamped`` and ``n_saturated`` at the end; NaN metrics without them.
     windows : sequence of (a, b), optional

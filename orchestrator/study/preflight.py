@@ -3,7 +3,7 @@
 :func:`prepare_system` is the engine's :func:`orchestrator.preflight.prepare_system` with what the study
 ships and knows (:data:`HOOKS`): the scenarios of ``orchestrator/study/scenarios/`` (``default`` when
 none is named), the FMUs of ``fmus/`` (built when missing or older than their source), ``--plant`` and
-``--controller``, the SPEC S12 contract of an instance called ``plant`` or ``controller`` (an FMU of the
+``--controller``, the FMU contract of an instance called ``plant`` or ``controller`` (an FMU of the
 other role is named as such), and the communication step against the controller's sample period ``T``.
 """
 
@@ -116,11 +116,9 @@ def _check_roles(system: System, where: Callable[[str], str], memo: MutableMappi
         label = f"{where(comp.name)} {comp.fmu}"
         (other,) = (r for r in ROLES if r != comp.name)
         if check_fmu(comp.fmu, other, validation=validation).ok:
-            problems.append(
-                f"{label} is a {other} FMU (it meets the SPEC S12 {other} contract), not a {comp.name}"
-            )
+            problems.append(f"{label} is a {other} FMU (it meets the {other} contract), not a {comp.name}")
             continue
-        problems += [f"{label} does not meet the {comp.name} contract (SPEC S12): {e}" for e in errors]
+        problems += [f"{label} does not meet the {comp.name} contract: {e}" for e in errors]
     return problems
 
 

@@ -1,8 +1,9 @@
 """The paper's study on top of the generic master: scenarios, runs, result files, acceptance, figures.
 
 The generic pieces (:mod:`orchestrator.system`, :mod:`orchestrator.master`) know nothing of arms; this
-module knows the roles ``plant`` and ``controller`` of SPEC S12 and turns a run into the files a user
-reads: ``results.csv`` + ``units.json`` (every recorded variable), ``exchange.csv`` (SPEC S10.2),
+module knows the roles ``plant`` and ``controller`` of the FMU contract and turns a run into the files a user
+reads: ``results.csv`` + ``units.json`` (every recorded variable), ``exchange.csv`` (docs/model.md: the
+exchange format),
 ``metadata.json`` and the figures.
 """
 
@@ -174,7 +175,7 @@ def _parameters(system: System, role: str) -> Mapping[str, Any]:
 
 # --------------------------------------------------------------------------------- exchange
 def exchange_from_results(results: Results, system: System) -> np.ndarray:
-    """The SPEC S10.2 exchange table of a run of the arm loop.
+    """The the exchange format (docs/model.md) exchange table of a run of the arm loop.
 
     Row k holds q_k (plant outputs at t_k), the references and P_k the controller computed at t_k,
     the Pi_hat used for P_k, and ``S_k = 2 K R (l_a(q_k) P_ka + l_b(q_k) P_kb)``: the true stiffness at
@@ -387,7 +388,8 @@ def read_metadata(directory: Path) -> dict[str, Any] | None:
 
 
 def verify(directory: Path, system: System | None = None) -> list:
-    """AC1-AC10 (SPEC S9) of the run in ``directory`` (run B read from its ``constant-stiffness/``)."""
+    """AC1-AC10 (docs/model.md: the acceptance checks) of the run in ``directory`` (run B read from its
+    ``constant-stiffness/``)."""
     from softarm.orchestrator.study.acceptance import load_exchange_csv
     from softarm.orchestrator.study.metrics import evaluate
 

@@ -1,7 +1,8 @@
 """SSP export of the study's systems: the engine's :func:`orchestrator.ssp.export_ssp` set up for the
 Jacobi hosts the study is run in (libcosim, Ecos).
 
-Such a host delivers the controller's pressures to the plant one sample late (SPEC S10.1a); the
+Such a host delivers the controller's pressures to the plant one sample late (docs/model.md: the delay
+compensation); the
 controller compensates it with its parameter ``delay_compensation`` (``"model"``), which the export
 writes by default on every component that has it (``softarm export-ssp``).
 """
@@ -30,8 +31,9 @@ def export_ssp(
     system, out_path, name, transformed
         As for :func:`orchestrator.ssp.export_ssp`.
     delay_compensation
-        ``"model"`` (default: the archive is meant for Jacobi hosts such as libcosim and Ecos, SPEC
-        S10.1a), another value of the controller's parameter, or None to keep the system's values.
+        ``"model"`` (default: the archive is meant for Jacobi hosts such as libcosim and Ecos, which
+        add one sample of loop delay: docs/model.md), another value of the controller's parameter, or None to
+        keep the system's values.
 
     Returns
     -------

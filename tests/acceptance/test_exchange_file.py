@@ -109,7 +109,8 @@ def test_a_short_run_fails_the_windowed_checks_with_nan(short: np.ndarray) -> No
     assert res["AC7"].passed and res["AC8"].passed and res["AC10"].passed
 
 
-#: what `softarm verify` prints for each check besides the numbers: description, threshold, unit (SPEC S9)
+#: what `softarm verify` prints for each check besides the numbers: description, threshold, unit
+#: (docs/model.md: the acceptance checks)
 TEXTS = {
     "AC1": ("RMS(q~) on [30,40) / RMS(q~) on [0,10)", "<= 0.40", "-"),
     "AC2": (

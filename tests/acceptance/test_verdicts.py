@@ -1,8 +1,9 @@
-"""Negative controls for every acceptance verdict AC1-AC10 (SPEC S9): data that must fail exactly that check.
+"""Negative controls for every acceptance verdict AC1-AC10 (docs/model.md: the acceptance checks): data that
+must fail exactly that check.
 
 Two kinds of failing data:
 
-- the failing variants of SPEC S11.3 that the controller can express (no adaptation, the stiffness
+- the failing variants (docs/model.md) that the controller can express (no adaptation, the stiffness
   estimate with 0.85 K, a slower stiffness loop), run through the no-FMI loop; each must fail exactly
   the checks S11.3 lists;
 - the default runs A and B with a minimal edit of the exchange table (one sample, one window), placed
@@ -117,7 +118,7 @@ def test_default_runs_pass_every_check(default_pair: Pair) -> None:
     a = default_pair.a.exchange[3 * N_WINDOW : 4 * N_WINDOW]
     rms = np.sqrt(np.mean((a[:, [COL["q1d"], COL["q2d"]]] - a[:, [COL["q1"], COL["q2"]]]) ** 2, axis=0))
     assert res["AC2"].values == pytest.approx(tuple(rms * 1e3), rel=1e-12)
-    # the details `softarm verify` prints (SPEC S9 reference values, to the digits printed)
+    # the details `softarm verify` prints (the reference values of docs/model.md, to the digits printed)
     assert {k: r.detail for k, r in res.items() if r.detail} == {
         "AC2": "j1: 3.45, 1.39, 0.611, 0.346 mrad; j2: 1.7, 0.743, 0.402, 0.232 mrad",
         "AC4": "switch times [10.0, 15.0, 20.0, 25.0] s",
@@ -458,7 +459,7 @@ def test_ac9_uses_the_given_true_parameters(tables) -> None:
     res = {r.id: r for r in run_checks(a, b, CP, pi_true=tuple(1.1 * p for p in PI))}
     assert failing(res) == {"AC9"}, format_results(list(res.values()))
     assert res["AC9"].detail.endswith("end t = 40 s")
-    assert res["AC9"].values == pytest.approx((0.9985 / 1.1, 1.0066 / 1.1), abs=6e-5)  # SPEC S9 / 1.1
+    assert res["AC9"].values == pytest.approx((0.9985 / 1.1, 1.0066 / 1.1), abs=6e-5)  # documented / 1.1
 
 
 # ------------------------------------------------------------------------- AC10: joint range

@@ -121,7 +121,8 @@ def test_verify_counts_the_controllers_nu_clamp(
 ) -> None:
     """AC8 "no nu-clamp, no clipping": verify reads the controller's counters from results.csv.
 
-    A real clamp (S_d1 = S_init1 = 1 N.m/rad, below the feasible band of SPEC S6.4) is counted; and a
+    A real clamp (S_d1 = S_init1 = 1 N.m/rad, below the feasible band of the null-space clamp (docs/model.md))
+    is counted; and a
     clean run's results.csv with the last row's ``n_nu_clamped`` set to 1 fails AC8 on the counter alone.
     """
     fmu_dir = plant_fmu.parent

@@ -1,7 +1,7 @@
 """Edges the mutation run of controller/ found untested: error attributes, bounds on both sides, defaults.
 
-Each test pins one behaviour the README or SPEC states (the error names the parameter, its value and the
-rule; a range is open or closed as documented; a default is the SPEC value) with an exact comparison.
+Each test pins one behaviour the documentation states (the error names the parameter, its value and the
+rule; a range is open or closed as documented; a default is the documented value) with an exact comparison.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Issue 9 in the pure controller step: an infeasible input is refused with its name, never NaN pressures."""
+"""Input limits in the pure controller step: an infeasible input is refused with its name, never NaN
+pressures."""
 
 from __future__ import annotations
 

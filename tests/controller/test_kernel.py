@@ -1,4 +1,5 @@
-"""Kernel decoupling identities and closed-form derivatives (SPEC S3.3-S3.6, S6, S7.3)."""
+"""Kernel decoupling identities and closed-form derivatives (docs/model.md: the muscle torque, the passive
+stiffness, the kernel-based decoupling and the stiffness control)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Controller parameter defaults (SPEC S8.3, S8.4) and validation messages."""
+"""Controller parameter defaults (docs/model.md: the default references and controller parameters) and
+validation messages."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Built-in references (SPEC S8.3)."""
+"""Built-in references (docs/model.md: the default references)."""
 
 from __future__ import annotations
 

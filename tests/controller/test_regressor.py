@@ -1,4 +1,5 @@
-"""Regressor identities against the plant's independent dynamics code (SPEC S2.3, S5.2, S5.3)."""
+"""Regressor identities against the plant's independent dynamics code (docs/model.md: the base parameters, the
+adaptive position control and the row-block parameters)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""controller_step: algorithm invariants, state serialisation, input errors (SPEC S10.1, S10.1a)."""
+"""controller_step: algorithm invariants, state serialisation, input errors (docs/model.md: one controller
+sample and the delay compensation)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,8 @@
-"""controller_step against an independent matrix-form implementation of SPEC S10.1 / S10.1a.
+"""controller_step against an independent matrix-form implementation of one controller sample and the delay
+compensation (docs/model.md).
 
-The reference below is written from the SPEC's matrix equations (S5.1-S5.4, S6.1, S6.4, S7.2, S7.4-S7.6,
-S10.1, S10.1a) with the 2x4 / 4x2 matrices of ``controller.kernel``, the 2x8 regressor ``Y_new`` and
+The reference below is written from the matrix equations of docs/model.md (sections 4-8) with the 2x4 / 4x2
+matrices of ``controller.kernel``, the 2x8 regressor ``Y_new`` and
 *central differences* for every time derivative of the geometry, i.e. without the closed-form
 derivatives, the scalar hot path, ``model_acceleration`` or ``stiffness.alpha`` that controller_step
 uses. Every output, diagnostic and state field of controller_step is compared with it, sample by sample,
@@ -65,7 +66,8 @@ def _model_acceleration(q, qd, tau, pihat) -> np.ndarray:
 def reference_step(
     state: ControllerState, m: Measurement, refs: ReferenceInputs | None, cp: ControllerParameters
 ):
-    """One sample of SPEC S10.1 (with S10.1a) in matrix form; returns (P, diagnostics dict, state dict)."""
+    """One controller sample (docs/model.md, with the delay compensation) in matrix form; returns (P,
+    diagnostics dict, state dict)."""
     T, k = cp.T, state.k
     q, qd = np.array(m[:2], dtype=float), np.array(m[2:4], dtype=float)
     pihat = np.array(state.pihat)

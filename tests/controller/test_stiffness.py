@@ -1,4 +1,5 @@
-"""Stiffness law: exact alpha, estimate sources, initialisation (SPEC S7.2, S7.4, S7.5)."""
+"""Stiffness law: exact alpha, estimate sources, initialisation (docs/model.md: the stiffness control, the
+stiffness sources and the initial nu)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Issue 9: every bad FMI call and every call FMI 2.0 forbids in the current state, as a host makes it.
+"""Every bad FMI call (docs/reliability.md) and every call FMI 2.0 forbids in the current state, as a host
+makes it.
 
 Each case runs in its own subprocess (``call_sequence_child.py``) on the built FMUs through fmpy's
 ``FMU2Slave`` (ctypes), and then keeps that process busy (more calls, reset and a whole run, a second
@@ -268,7 +269,7 @@ def test_bad_call_gets_its_status_and_message_and_the_process_lives_on(
 
 
 def test_the_cases_cover_the_issue() -> None:
-    # the list of issue 9, each for both FMUs where it applies (a guard against dropping a case)
+    # the documented list, each for both FMUs where it applies (a guard against dropping a case)
     assert len(PARAMS) == 47
     assert {f for fmus, *_ in CASES.values() for f in fmus} == {"plant", "controller"}
 

@@ -222,7 +222,8 @@ def test_step_size_other_than_sample_period_is_refused(controller_fmu: Path, ope
 
 
 def test_infeasible_stiffness_is_clamped_counted_and_logged_once(controller_fmu: Path, open_fmu) -> None:
-    # S_d1 = 1 N m/rad from t = 0.1 s is below S_min (SPEC S6.4 demo): clamp, not an error
+    # S_d1 = 1 N m/rad from t = 0.1 s is below S_min (the null-space clamp (docs/model.md) demo): clamp, not
+    # an error
     n = 400
     params = ControllerParameters()
     fmu = open_fmu(controller_fmu)

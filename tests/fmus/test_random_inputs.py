@@ -1,4 +1,4 @@
-"""Issue 9, finite outputs or an error: random finite and non-finite inputs into each built FMU's doStep.
+"""Finite outputs or an error: random finite and non-finite inputs into each built FMU's doStep.
 
 A fixed seed, a few hundred draws per FMU, each from a saved good FMU state. Every doStep either
 returns fmi2OK with every output finite and inside its documented range (README signal tables), or a

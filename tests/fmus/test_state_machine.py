@@ -1,4 +1,5 @@
-"""Issue 9 on the slave classes directly (no FMI, fast): the FMI 2.0 state machine and the argument checks.
+"""Bad calls (docs/reliability.md) on the slave classes directly (no FMI, fast): the FMI 2.0 state machine and
+the argument checks.
 
 ``exceptions_caught=True`` is how the softarm C binary constructs a slave: a violation raises one
 :class:`FmiCallError` (the binary logs it and returns fmi2Error). Without it (pythonfmu's own binary)

@@ -359,7 +359,8 @@ class Instance:
 
 
 class ClosedLoop:
-    """Plant and controller instances wired as in SPEC S12, stepped in the S13 order (controller first).
+    """Plant and controller instances wired as in the FMU contract, stepped in the S13 order (controller
+    first).
 
     Parameters
     ----------

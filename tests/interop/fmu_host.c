@@ -9,7 +9,7 @@
  * never by accumulating h). The values of row k are the outputs the FMUs hold at t_k, read before any
  * doStep at t_k; they are printed with %.17g so that they round-trip exactly.
  *
- * Gauss-Seidel in the listed order (SPEC S13: controller first): at t_k, for each instance in `order`,
+ * Gauss-Seidel in the listed order (the controller-first order (docs/model.md): controller first): at t_k, for each instance in `order`,
  * every connection into it is transferred (fmi2GetReal on the source now, fmi2SetReal on the target),
  * then the instance is stepped.
  *

@@ -18,7 +18,7 @@ REQUEST (JSON)::
 
 Result (npz): ``"<instance>.<variable>"`` arrays of length n_steps + 1, sample j taken after j host steps
 (j = 0: after initialisation), ``"wall"`` the stepping wall time [s]. What a sample shows differs per
-host (shared/INTEROP.md): libcosim's time-series observer samples before connections are transferred,
+host: libcosim's time-series observer samples before connections are transferred,
 so an input at sample j is the value applied on [t_j-1, t_j); Ecos shows after a step the inputs the
 FMU will hold on the next step. Outputs are the same in both: the values at t_j.
 
@@ -131,7 +131,7 @@ def run_ecos(req: dict[str, Any]) -> tuple[dict[str, np.ndarray], float]:
     data[0] = [get(i) for i in ids]
     wall = time.perf_counter()
     for j in range(1, n + 1):
-        sim.step(1)  # step(n), not step_until(t): float time drift stops one step short (INTEROP.md)
+        sim.step(1)  # step(n), not step_until(t): float time drift stops one step short
         data[j] = [get(i) for i in ids]
     wall = time.perf_counter() - wall
     reached = sim.get_time()

@@ -1,7 +1,7 @@
 """The wired system in libcosim and Ecos, set up through each tool's API and from our exported SSP.
 
-Both hosts are Jacobi masters (every doStep on the values exchanged after the previous step, SPEC
-S10.1a), so each is compared with our own master in Jacobi mode on the same scenario, with the
+Both hosts are Jacobi masters (every doStep on the values exchanged after the previous step, one
+sample of loop delay), so each is compared with our own master in Jacobi mode on the same scenario, with the
 controller's ``delay_compensation = "model"`` (what :func:`orchestrator.study.ssp.export_ssp` writes for such
 hosts). The 40 s runs A (default scenario) and B (constant stiffness) of each host set up through its
 API must pass AC1-AC10; the runs from the SSP are compared with the master over :data:`SSP_STEPS`.
@@ -41,7 +41,8 @@ RUNS = ("libcosim-api", "ecos-api", "libcosim-ssp", "ecos-ssp")
 # changed integration fails it by far.
 LIBCOSIM_Q_ATOL = 1e-13  # rad and rad/s
 LIBCOSIM_RTOL = 1e-13  # pressures [Pa, ~1e5] and pihat, relative
-# SPEC S10.1a, one-sample delay with delay_compensation = model (joint 1, joint 2), as printed there
+# the delay compensation (docs/model.md), one-sample delay with delay_compensation = model (joint 1, joint 2),
+# as printed there
 S10_1A_MODEL = {
     "AC1": ((0.099, 0.132), {"abs": 6e-4}),
     "AC3": ((0.92, 0.54), {"abs": 6e-3}),  # mrad

@@ -2,7 +2,7 @@
 
 It is a native C++ program started like any FMI tool, without Python variables (``env -i``): the FMU
 binaries must find and start Python themselves (``fmus/native/softarm_fmu.c``). Before our binary it
-died with SIGSEGV and no message (shared/INTEROP.md). Ecos is a Jacobi master; through ecospy's API it is
+died with SIGSEGV and no message. Ecos is a Jacobi master; through ecospy's API it is
 bit-identical to our master in Jacobi mode (tests/interop/test_cosim_hosts.py), so its CSV is compared
 with that master. The CSV holds every value with six decimals (``%f``), so the tolerance is half a unit
 of the sixth decimal (5e-7, in rad, rad/s and Pa) plus 1e-10, which covers the API comparison's
@@ -53,7 +53,7 @@ def test_ecos_cli_runs_the_exported_ssp_in_a_clean_environment(ecos_ready, scena
     (out,) = tmp_path.glob("*.csv")
     run = read_ecos_csv(out)
     # sample 0 after init, then one per step; Ecos accumulates time in floats and may stop one step
-    # short of stopTime (shared/INTEROP.md), so the last sample can be at 4.999 s
+    # short of stopTime, so the last sample can be at 4.999 s
     n = len(run["time"])
     assert n in (round(STOP / 1e-3), round(STOP / 1e-3) + 1), n
     np.testing.assert_allclose(run["time"], np.arange(n) * 1e-3, rtol=0, atol=PRINTED)

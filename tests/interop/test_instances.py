@@ -1,6 +1,7 @@
 """Both FMUs in one process: several instances, reset, state round trips, instantiate/free cycles, memory.
 
-All runs here are the closed loop of SPEC S13 through fmpy. Comparisons are exact: the same FMU code runs
+All runs here are the closed loop of the controller-first order (docs/model.md) through fmpy. Comparisons are
+exact: the same FMU code runs
 the same float operations in every instance, so any difference is state shared between instances or lost
 by a reset or a state round trip.
 """

@@ -294,7 +294,7 @@ MEASURED = ("q1", "q2", "q1dot", "q2dot", "S1", "S2")
 
 
 def loop_plan(make_plan, plant_info, controller_info, n_steps: int, **controller_values):
-    """The closed loop of SPEC S12 in the S13 order (controller first), recording both sides."""
+    """The closed loop of the FMU contract in the S13 order (controller first), recording both sides."""
     return make_plan(
         t0=0.0,
         h=1e-3,

@@ -51,7 +51,7 @@ def test_default_export_is_set_up_for_jacobi_hosts(scenario, tmp_path) -> None:
     original = scenario("default")
     loaded = load_ssp(export_ssp(original, tmp_path / "a.ssp"), extract_dir=tmp_path / "x")
     expected = system_to_dict(original)
-    expected["experiment"]["algorithm"] = "jacobi"  # libcosim and Ecos are Jacobi masters (SPEC S10.1a)
+    expected["experiment"]["algorithm"] = "jacobi"  # libcosim and Ecos are Jacobi masters (delay compensated)
     expected["components"]["controller"]["parameters"]["delay_compensation"] = "model"
     assert with_fmus_of(loaded, original) == system_from_dict(expected)
 

@@ -1,4 +1,5 @@
-"""Every broken input of issue 10 (items 2, 5, 6) through the real CLI, before anything is touched.
+"""Every broken input of docs/guide/scenarios.md (checks before a run) through the real CLI, before anything
+is touched.
 
 Each case runs ``softarm run`` in a subprocess with ``--out`` on a copy of a finished earlier run and
 asserts: exit status 1, exactly the expected lines on stderr (one per problem, each naming the file or
@@ -247,11 +248,11 @@ CASES: list[tuple[str, Callable[[Env, Path], list[str]], list[str]]] = [
     ("missing FMU via --plant", lambda e, s: _plant(e.tmp / "nope.fmu", e),
      [r"--plant /\S+/nope\.fmu: no such file"]),
     ("a controller given as the plant", lambda e, s: _plant(e.controller, e),
-     [r"--plant /\S+/SoftArmController\.fmu is a controller FMU \(it meets the SPEC S12 controller "
+     [r"--plant /\S+/SoftArmController\.fmu is a controller FMU \(it meets the controller "
       r"contract\), not a plant"]),
-    ("a contract variable of the wrong type (issue 9)",
+    ("a contract variable of the wrong type",
      lambda e, s: _plant(rewrite_zip(e.plant, e.tmp / "int.fmu", md_change(tau1_integer)), e),
-     [r"--plant /\S+/int\.fmu does not meet the plant contract \(SPEC S12\): tau1: type Integer, "
+     [r"--plant /\S+/int\.fmu does not meet the plant contract: tau1: type Integer, "
       r"expected Real"]),
     ("not a zip via --plant", lambda e, s: _plant(_write(e.tmp / "g.fmu", b"garbage"), e),
      [r"--plant /\S+/g\.fmu: not an FMU: not a zip archive"]),
@@ -276,7 +277,7 @@ CASES: list[tuple[str, Callable[[Env, Path], list[str]], list[str]]] = [
      [r"--plant /\S+/novr\.fmu: modelDescription\.xml cannot be read: int\(\) argument must be"]),
     ("a contract variable in the wrong unit",
      lambda e, s: _plant(rewrite_zip(e.plant, e.tmp / "unit.fmu", md_change(_q1_in_metres)), e),
-     [r"--plant /\S+/unit\.fmu does not meet the plant contract \(SPEC S12\): q1: unit 'm' has base "
+     [r"--plant /\S+/unit\.fmu does not meet the plant contract: q1: unit 'm' has base "
       r"units m1, expected 'rad'"]),
     ("a folder as the plant", lambda e, s: _plant(e.tmp, e),
      [r"--plant /\S+: is a folder, not a file"]),

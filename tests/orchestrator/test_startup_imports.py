@@ -1,4 +1,4 @@
-"""`softarm --help` and `softarm verify` start without the heavy packages (issue 12, start-up).
+"""`softarm --help` and `softarm verify` start without the heavy packages (start-up time).
 
 No timing here: what each command imports is checked in a fresh interpreter, which is what its start-up
 time follows (numpy about 0.1 s, matplotlib 0.3 s, fmpy 0.1 s, scipy more). The timing itself is in

@@ -80,7 +80,7 @@ def test_cli_run_writes_every_file(
         assert (out / name).is_file(), name
     assert (out / COMPANION_DIR / "exchange.csv").is_file()
     header = (out / "exchange.csv").read_text().splitlines()[0].split(",")
-    assert header == list(EXCHANGE_COLUMNS)  # SPEC S10.2 column order
+    assert header == list(EXCHANGE_COLUMNS)  # the exchange format (docs/model.md) column order
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["status"] == "ok" and meta["rows"] == 501 and meta["algorithm"] == "gauss-seidel"
     assert meta["system"]["components"]["controller"]["parameters"]["K_s1"] == 4.0

@@ -1,4 +1,5 @@
-"""Plant math against identities, finite differences, hand values and conservation laws (SPEC S2, S3)."""
+"""Plant math against identities, finite differences, hand values and conservation laws (docs/model.md: the
+arm model and the muscle model)."""
 
 from __future__ import annotations
 
@@ -35,7 +36,8 @@ def random_states(n: int = 20) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 def test_base_parameters_match_spec_table() -> None:
-    # SPEC S8.1 prints a1..a5 rounded to 7 decimals: half a unit of the last printed digit
+    # the default arm parameters (docs/model.md) prints a1..a5 rounded to 7 decimals: half a unit of the last
+    # printed digit
     np.testing.assert_allclose(ARM.base_parameters(), [0.1246667, 0.0166667, 0.03, 4.1202, 0.981], atol=5e-8)
 
 
@@ -47,7 +49,8 @@ def test_mass_matrix_symmetric_positive_definite() -> None:
 
 
 def test_mass_matrix_corrected_b22() -> None:
-    # SPEC S1: B22 = I2 + m2 (l2/2)^2 (parallel axis), exact up to rounding (1e-15 relative)
+    # the corrections to the paper (docs/model.md): B22 = I2 + m2 (l2/2)^2 (parallel axis), exact up to
+    # rounding (1e-15 relative)
     B = mass_matrix([0.3, 0.7], ARM)
     assert B[1, 1] == pytest.approx(ARM.I2 + ARM.m2 * (ARM.l2 / 2) ** 2, rel=1e-15)
 
@@ -58,7 +61,7 @@ def test_bdot_minus_2c_is_skew_symmetric() -> None:
         # central difference of B along the motion; its error O(eps^2 * B''') ~ 1e-13
         Bdot = (mass_matrix(q + eps * qdot, ARM) - mass_matrix(q - eps * qdot, ARM)) / (2 * eps)
         W = Bdot - 2.0 * coriolis_matrix(q, qdot, ARM)
-        # skew-symmetry up to the finite-difference error (SPEC S11.2 saw 2.7e-11)
+        # skew-symmetry up to the finite-difference error (the self-test values (docs/model.md) saw 2.7e-11)
         np.testing.assert_allclose(W + W.T, 0.0, atol=1e-8)
 
 
@@ -94,7 +97,8 @@ def test_torque_and_stiffness_at_hand_computed_states() -> None:
     assert tau[0] == pytest.approx(12.6, rel=1e-12)  # rounding only
     assert S[0] == pytest.approx(10.56, rel=1e-12)
     assert tau[1] == 0.0 and S[1] == 0.0  # no pressure, exactly zero
-    # mid-range, both muscles at 6 bar: SPEC S8.2 quotes tau_max = 17.55 N m (one muscle) and S = 40.3
+    # mid-range, both muscles at 6 bar: the default muscle parameters (docs/model.md) quotes tau_max = 17.55 N
+    # m (one muscle) and S = 40.3
     mid = 0.075 / 0.04 / 2
     assert joint_torque([mid, mid], [6e5, 0.0, 0.0, 6e5], ARM) == pytest.approx([17.55, -17.55], rel=1e-12)
     assert joint_stiffness([mid, mid], [6e5] * 4, ARM) == pytest.approx([40.32, 40.32], rel=1e-12)
@@ -108,7 +112,8 @@ def test_actuator_matrix_reproduces_torque() -> None:
 
 
 def test_energy_conserved_at_constant_pressure() -> None:
-    # muscles are conservative springs at constant P; SPEC S11.2 reports 5.0e-9 J drift over 5 s at 1 ms
+    # muscles are conservative springs at constant P; the self-test values (docs/model.md) reports 5.0e-9 J
+    # drift over 5 s at 1 ms
     P = np.array([2.0e5, 1.5e5, 2.2e5, 1.0e5])
     x = np.array([0.85, 1.339711, 1.256637, 0.989602])
     e0 = total_energy(x, P, ARM)

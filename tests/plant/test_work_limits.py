@@ -1,4 +1,4 @@
-"""Issue 9, bounded work in the pure plant integrator: the h_max range and the sub-step limit."""
+"""Bounded work in the pure plant integrator: the h_max range and the sub-step limit."""
 
 from __future__ import annotations
 

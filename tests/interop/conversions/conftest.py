@@ -1,4 +1,5 @@
-"""Fixtures of the worked example of issue 13: ArmSim (``examples/foreign_plant``), a plant from "another
+"""Fixtures of the worked example of docs/guide/connections.md: ArmSim (``examples/foreign_plant``), a plant
+from "another
 tool" (plain C, its own names, bar, degrees, a clockwise elbow), built here with the machine's C compiler.
 """
 

@@ -1,4 +1,5 @@
-"""The worked example of issue 13, end to end: a plant from another implementation (ArmSim, plain C, its
+"""The worked example of docs/guide/connections.md, end to end: a plant from another implementation (ArmSim,
+plain C, its
 own names, pressures in bar, angles in degrees, stiffness in N.m/deg, the elbow counted clockwise) runs
 the default study through renames, unit conversions and a ``factor = -1``, and passes AC1-AC10."""
 
