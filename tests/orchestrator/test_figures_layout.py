@@ -290,3 +290,34 @@ def test_random_sweep_figures_and_the_failures_figure_only_when_something_failed
     assert drawn["fig_metrics_plant_R1.png"].legends, "the legend is the figure's, above the panels"
     for fig in drawn.values():
         _check_sweep_figure(fig, tmp_path)
+
+
+def test_the_caption_names_scenario_run_and_day_never_a_machine_path(tmp_path: Path) -> None:
+    import json
+
+    from softarm.orchestrator.study.runs import figure_caption
+
+    staging = tmp_path / "results.partial-20261218T145508.003733Z"
+    companion = staging / "constant-stiffness"
+    companion.mkdir(parents=True)
+    target = tmp_path / "deep" / "results"
+    for folder, scenario, where in ((staging, "default", target), (companion, "constant-stiffness", None)):
+        meta = {"scenario": scenario, "created": "2026-12-18T23:59:59+00:00", "status": "running"}
+        if where is not None:
+            meta["target"] = str(where)
+        else:
+            meta["target"] = str(target / "constant-stiffness")
+        (folder / "metadata.json").write_text(json.dumps(meta), encoding="utf-8")
+    assert figure_caption(staging) == "scenario default · run results · 2026-12-18"
+    assert (
+        figure_caption(companion)
+        == "scenario constant-stiffness · run results/constant-stiffness · 2026-12-18"
+    )
+    # a finished run's metadata.json has no target: the folder's own name, the partial tag dropped
+    final = tmp_path / "mine"
+    final.mkdir()
+    (final / "metadata.json").write_text(
+        json.dumps({"scenario": "default", "created": "bad"}), encoding="utf-8"
+    )
+    assert figure_caption(final) == "scenario default · run mine · date unknown"
+    assert figure_caption(tmp_path / "nothing-here") is None
