@@ -114,7 +114,8 @@ def _split_constant(frame: Any, metrics: Sequence[str]) -> tuple[list[str], list
         values = values[np.isfinite(values)]
         if values.size and np.ptp(values) == 0.0:
             factor, unit = metric_unit(metric)
-            notes.append(f"{metric} = {factor * values[0]:.4g} {unit}")
+            shown = "" if unit == "1" or "=" in unit else f" {unit}"  # a count or flag needs no unit here
+            notes.append(f"{metric} = {factor * values[0]:.4g}{shown}")
         else:
             varying.append(metric)
     return varying, notes
@@ -235,8 +236,14 @@ def draw_sweep_figures(
                     ax.plot(x[order], y[order], "o-", ms=3, label=label)
                 else:
                     ax.scatter(x, y, s=8, alpha=0.7, label=label)
-            if log_x:
+            if log_x:  # the grid values as plain tick labels (no 6x10^0 minor labels crowding them)
+                from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator
+
                 ax.set_xscale("log")
+                ax.xaxis.set_major_locator(FixedLocator([float(v) for v in spec.grid[param]]))
+                ax.set_xticklabels([f"{float(v):g}" for v in spec.grid[param]])
+                ax.xaxis.set_minor_locator(NullLocator())
+                ax.xaxis.set_minor_formatter(NullFormatter())
             else:
                 ax.ticklabel_format(axis="x", useOffset=False)
             ax.ticklabel_format(axis="y", useOffset=False)
