@@ -73,12 +73,19 @@ def _run(block: Block, cwd: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+#: the pages with at least one example that runs (a page of prose or of not-run blocks only has nothing here)
+PAGES = [page for page in docs_files() if any(b.not_run is None for b in blocks(page))]
+
+
+def test_the_pages_with_examples_are_found() -> None:
+    names = {str(p.relative_to(ROOT)) for p in PAGES}
+    assert {"docs/index.md", "docs/guide/run.md", "docs/guide/scenarios.md", "docs/guide/sweeps.md"} <= names
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("page", docs_files(), ids=lambda p: str(p.relative_to(ROOT)))
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_example_of_the_page_runs(page: Path, tmp_path: Path) -> None:
     runnable = [b for b in blocks(page) if b.not_run is None]
-    if not runnable:
-        pytest.skip(f"{page.relative_to(ROOT)} has no example that is run")
     checkout = tmp_path / "checkout"
     shutil.copytree(ROOT, checkout, ignore=_COPY_IGNORED, symlinks=True)
     for block in runnable:
