@@ -1,8 +1,9 @@
 """The paper's study on top of the generic master: scenarios, runs, result files, acceptance, figures.
 
 The generic pieces (:mod:`orchestrator.system`, :mod:`orchestrator.master`) know nothing of arms; this
-module knows the roles ``plant`` and ``controller`` of SPEC S12 and turns a run into the files a user
-reads: ``results.csv`` + ``units.json`` (every recorded variable), ``exchange.csv`` (SPEC S10.2),
+module knows the roles ``plant`` and ``controller`` of the FMU contract and turns a run into the files a user
+reads: ``results.csv`` + ``units.json`` (every recorded variable), ``exchange.csv`` (docs/model.md: the
+exchange format),
 ``metadata.json`` and the figures.
 """
 
@@ -12,6 +13,7 @@ import json
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -173,7 +175,7 @@ def _parameters(system: System, role: str) -> Mapping[str, Any]:
 
 # --------------------------------------------------------------------------------- exchange
 def exchange_from_results(results: Results, system: System) -> np.ndarray:
-    """The SPEC S10.2 exchange table of a run of the arm loop.
+    """The the exchange format (docs/model.md) exchange table of a run of the arm loop.
 
     Row k holds q_k (plant outputs at t_k), the references and P_k the controller computed at t_k,
     the Pi_hat used for P_k, and ``S_k = 2 K R (l_a(q_k) P_ka + l_b(q_k) P_kb)``: the true stiffness at
@@ -315,6 +317,34 @@ def _finished(directory: Path) -> bool:
     return meta is not None and meta.get("status") == "ok"
 
 
+def figure_caption(directory: Path) -> str | None:
+    """The line heading a run's figures: its scenario, its run folder and the date of the run.
+
+    The run folder is named as the user named it (``results``, ``results/constant-stiffness``), never as
+    a path of this machine nor as the staging folder the run is written in; None without metadata.json.
+    """
+    directory = Path(directory)
+    try:
+        meta = read_metadata(directory)
+    except StudyError:
+        meta = None
+    if meta is None:
+        return None
+    from softarm.orchestrator.outdir import PARTIAL_TAG
+
+    target = Path(str(meta.get("target") or directory.resolve()))
+    # the folder the user named: a staging folder's name without its partial tag
+    names = [part.split(PARTIAL_TAG)[0] for part in (target.parent.name, target.name)]
+    companion = (directory.parent / METADATA_NAME).is_file()  # a companion run lies inside its main run
+    run = "/".join(names) if companion else names[1]
+    created = str(meta.get("created") or "")
+    try:  # the day only: the runs of one study start and end at different minutes
+        when = datetime.fromisoformat(created).astimezone(UTC).strftime("%Y-%m-%d")
+    except ValueError:
+        when = "date unknown"
+    return f"scenario {meta.get('scenario', '?')} · run {run} · {when}"
+
+
 def draw_figures(directory: Path) -> list[Path]:
     """(Re)draw the figures of a result folder; with its scenario's finished companion run beside it,
     also ``q^A - q^B``."""
@@ -331,8 +361,9 @@ def draw_figures(directory: Path) -> list[Path]:
             pi_true=true_pi_new(),
             run_b=read_exchange(directory / companion.directory),
             comparison=companion.figure,
+            caption=figure_caption(directory),
         )
-    return draw_all(run, directory, pi_true=true_pi_new())
+    return draw_all(run, directory, pi_true=true_pi_new(), caption=figure_caption(directory))
 
 
 # --------------------------------------------------------------------------------- acceptance
@@ -357,7 +388,8 @@ def read_metadata(directory: Path) -> dict[str, Any] | None:
 
 
 def verify(directory: Path, system: System | None = None) -> list:
-    """AC1-AC10 (SPEC S9) of the run in ``directory`` (run B read from its ``constant-stiffness/``)."""
+    """AC1-AC10 (docs/model.md: the acceptance checks) of the run in ``directory`` (run B read from its
+    ``constant-stiffness/``)."""
     from softarm.orchestrator.study.acceptance import load_exchange_csv
     from softarm.orchestrator.study.metrics import evaluate
 
