@@ -39,7 +39,7 @@ import shutil
 import signal
 import sys
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -50,17 +50,22 @@ __all__ = [
     "OutputBusyError",
     "OutputFolderError",
     "StopSignals",
+    "check_written",
     "commit",
     "create_staging",
     "discard_target",
     "finalize_partial",
     "output_lock",
     "pause_point",
+    "record_written",
     "require_complete",
     "write_json_atomic",
+    "written_files",
 ]
 
 METADATA_NAME = "metadata.json"
+#: metadata.json's list of the files the run wrote: ``{relative path: {"bytes": size, "sha256": hex}}``
+WRITTEN_KEY = "written"
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 PAUSE_ENV, PAUSE_FILE_ENV = "SOFTARM_TEST_PAUSE", "SOFTARM_TEST_PAUSE_FILE"
 PAUSE_LIMIT_S = 120.0
@@ -84,18 +89,24 @@ def lock_path(out: Path) -> Path:
 
 @contextlib.contextmanager
 def output_lock(out: Path) -> Iterator[Path]:
-    """Hold the exclusive OS lock (``flock``) of ``out`` while the block runs.
+    """Hold the exclusive OS lock (``flock``) of ``out`` and of its tree while the block runs.
 
-    The kernel drops the lock when the process ends (also on SIGKILL), so the lock file left behind is
-    never stale: it only holds the pid of the last run.
+    One lock per tree: besides its own lock, a run or sweep into ``out`` is refused while a run or sweep
+    holds the lock of a folder above ``out`` (which would replace ``out``) or below it (which ``out``'s
+    run would replace). Each holder takes its own lock first and then looks at the others' (a lock
+    file that another holds is busy), so of two that start at the same moment at least one sees the
+    other. The kernel drops the lock when the process ends (also on SIGKILL), so the lock file left
+    behind is never stale: it only holds the pid of the last run.
 
     Raises
     ------
     OutputBusyError
-        Another process holds the lock; the message names its pid.
+        Another process holds the lock of ``out``, of a folder above it or of one below it; the message
+        names the folder and the pid.
     OutputFolderError
         The parent folder cannot be created or the lock file cannot be opened.
     """
+    out = Path(os.path.abspath(out))
     path = lock_path(out)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -106,16 +117,49 @@ def output_lock(out: Path) -> Iterator[Path]:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.pread(fd, 64, 0).decode("ascii", "replace").strip() or "unknown"
-            raise OutputBusyError(
-                f"output folder {out} is in use by another softarm run (pid {holder}); wait for it to "
-                "end or choose another --out"
-            ) from None
+            raise _busy(out, out, fd) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        _refuse_held_tree(out)
         yield path
     finally:
         os.close(fd)  # releases the lock
+
+
+def _busy(out: Path, holder_folder: Path, fd: int) -> OutputBusyError:
+    holder = os.pread(fd, 64, 0).decode("ascii", "replace").strip() or "unknown"
+    if holder_folder == out:
+        where = f"output folder {out} is in use by another softarm run (pid {holder})"
+    else:
+        relation = "holds it" if out.is_relative_to(holder_folder) else "lies inside it"
+        where = (
+            f"output folder {out} is in use: another softarm run or sweep (pid {holder}) writes "
+            f"{holder_folder}, which {relation}"
+        )
+    return OutputBusyError(f"{where}; wait for it to end or choose another --out")
+
+
+def _refuse_held_tree(out: Path) -> None:
+    """Raise :class:`OutputBusyError` if a lock of a folder above or below ``out`` is held."""
+    candidates = [lock_path(folder) for folder in out.parents if folder.parent != folder]
+    if out.is_dir() and not out.is_symlink():
+        for root, dirs, files in os.walk(out):
+            dirs[:] = [d for d in dirs if not os.path.islink(os.path.join(root, d))]
+            candidates += [Path(root) / f for f in files if f.startswith(".") and f.endswith(".lock")]
+    for candidate in candidates:
+        try:
+            fd = os.open(candidate, os.O_RDONLY | os.O_CLOEXEC)
+        except OSError:  # no lock file (or none we may read): no run holds that folder
+            continue
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except BlockingIOError:
+                folder = candidate.parent / candidate.name[1 : -len(".lock")]
+                raise _busy(out, folder, fd) from None
+            fcntl.flock(fd, fcntl.LOCK_UN)
+        finally:
+            os.close(fd)
 
 
 # --------------------------------------------------------------------------------- target check
@@ -201,6 +245,86 @@ def write_json_atomic(path: Path, data: Mapping[str, Any]) -> Path:
     return path
 
 
+def written_files(folder: Path) -> dict[str, dict[str, Any]]:
+    """Size and sha256 of every file in ``folder`` and below, by path relative to it (for metadata.json).
+
+    Left out: metadata.json itself, hidden files (locks, temporaries) and sub-folders holding a
+    metadata.json of their own (a companion run lists its own files).
+    """
+    import hashlib
+
+    listed: dict[str, dict[str, Any]] = {}
+    for root, dirs, files in os.walk(folder):
+        here = Path(root)
+        dirs[:] = sorted(
+            d for d in dirs if not d.startswith(".") and not (here / d / METADATA_NAME).is_file()
+        )
+        for name in sorted(files):
+            if name.startswith(".") or (here == folder and name == METADATA_NAME):
+                continue
+            with (here / name).open("rb") as f:
+                digest = hashlib.file_digest(f, "sha256").hexdigest()
+            listed[(here / name).relative_to(folder).as_posix()] = {
+                "bytes": (here / name).stat().st_size,
+                "sha256": digest,
+            }
+    return listed
+
+
+def check_written(folder: Path, meta: Mapping[str, Any] | None = None) -> None:
+    """Refuse ``folder`` if a file its metadata.json lists is missing or differs from what was written.
+
+    A metadata.json without the list (written by an older softarm) is not checked.
+
+    Raises
+    ------
+    OutputFolderError
+        A listed file is missing, or its size or sha256 differs; the message names the file.
+    """
+    import hashlib
+
+    meta = read_json(folder / METADATA_NAME) if meta is None else meta
+    listed = (meta or {}).get(WRITTEN_KEY)
+    if not isinstance(listed, dict):
+        return
+    for rel, expected in sorted(listed.items()):
+        path = folder / rel
+        try:
+            size = path.stat().st_size
+            if size == expected.get("bytes"):
+                with path.open("rb") as f:
+                    digest = hashlib.file_digest(f, "sha256").hexdigest()
+        except OSError:
+            raise OutputFolderError(
+                f"{path} is missing: the run wrote it ({expected.get('bytes')} bytes) and its metadata.json "
+                "lists it; the folder is not as the run left it"
+            ) from None
+        if size != expected.get("bytes") or digest != expected.get("sha256"):
+            what = (
+                f"{size} bytes, the run wrote {expected.get('bytes')}"
+                if size != expected.get("bytes")
+                else ("same size, other content")
+            )
+            raise OutputFolderError(
+                f"{path} changed after the run wrote it ({what}; sha256 differs from its metadata.json): "
+                "the folder is not as the run left it"
+            )
+
+
+def record_written(folder: Path, paths: Sequence[Path]) -> None:
+    """Update metadata.json's list for ``paths`` rewritten in ``folder`` (e.g. figures ``softarm plot``
+    redrew); a metadata.json without the list is left as it is."""
+    meta = read_json(folder / METADATA_NAME)
+    if meta is None or not isinstance(meta.get(WRITTEN_KEY), dict):
+        return
+    current = written_files(folder)
+    for path in paths:
+        rel = Path(path).resolve().relative_to(folder.resolve()).as_posix()
+        if rel in current:
+            meta[WRITTEN_KEY][rel] = current[rel]
+    write_json_atomic(folder / METADATA_NAME, meta)
+
+
 def read_json(path: Path) -> dict[str, Any] | None:
     """A JSON object from ``path`` (None: missing or unreadable)."""
     try:
@@ -277,6 +401,8 @@ def finalize_partial(staging: Path, status: str, cause: str) -> None:
             meta["complete"] = False
             meta["study_error"] = cause
         meta.pop("note", None)
+        with contextlib.suppress(OSError):  # the rows kept, listed: an export or plot later can trust them
+            meta[WRITTEN_KEY] = written_files(folder)
         with contextlib.suppress(OSError):  # a full disk: the "running" status stays, also recognisable
             write_json_atomic(folder / METADATA_NAME, meta)
 
@@ -320,6 +446,7 @@ def commit(staging: Path, out: Path) -> None:
     for folder in _run_folders(staging):
         meta = read_json(folder / METADATA_NAME) or {}
         meta["complete"] = True  # a kill from here to the rename: the folder's partial name still says it
+        meta[WRITTEN_KEY] = written_files(folder)
         write_json_atomic(folder / METADATA_NAME, meta)
     for root, dirs, files in os.walk(staging):
         for name in files:
@@ -334,15 +461,33 @@ def commit(staging: Path, out: Path) -> None:
             fsync_path(out.parent)
             shutil.rmtree(old, ignore_errors=True)
         else:
-            if out.exists():  # no atomic swap here: move the previous run aside first (documented)
+            if out.exists():  # no atomic swap here: exchange the entries, DIR itself stays (documented)
                 old = out.parent / f"{out.name}{REPLACED_TAG}{_stamp()}"
-                os.rename(out, old)
-                os.rename(staging, out)
-                fsync_path(out.parent)
+                _exchange_entries(staging, out, old)
                 shutil.rmtree(old, ignore_errors=True)
             else:
                 os.rename(staging, out)
         fsync_path(out.parent)
+
+
+def _exchange_entries(staging: Path, out: Path, old: Path) -> None:
+    """Put ``staging``'s entries in place of ``out``'s, which go to the new folder ``old``; ``out`` stays.
+
+    metadata.json is replaced last, in one atomic rename: killed before, ``out`` holds the previous
+    run's metadata.json, whose list of the files it wrote names those already gone (and ``old`` holds
+    them); after, the new run complete.
+    """
+    old.mkdir()
+    for entry in sorted(out.iterdir()):
+        if entry.name != METADATA_NAME:
+            os.rename(entry, old / entry.name)
+    for entry in sorted(staging.iterdir()):
+        if entry.name != METADATA_NAME:
+            os.rename(entry, out / entry.name)
+    os.rename(staging / METADATA_NAME, out / METADATA_NAME)
+    fsync_path(out)
+    staging.rmdir()
+    fsync_path(out.parent)
 
 
 def discard_target(out: Path) -> None:
@@ -396,6 +541,9 @@ def require_complete(directory: Path) -> None:
             f"{directory} is a partial run, not a complete run ({cause}); the previous complete run, if "
             f"any, is in {meta.get('target', 'the target folder')}"
         )
+    check_written(directory, meta)
+    for companion in sorted(p.parent for p in directory.glob(f"*/{METADATA_NAME}")):
+        check_written(companion)
 
 
 # --------------------------------------------------------------------------------- signals

@@ -27,7 +27,7 @@ RESERVED_KEYS = frozenset(
         "scenario", "created", "command", "status", "error", "time_reached", "rows", "last_row_time",
         "messages", "conversions", "algorithm", "step", "start", "stop", "wall_time_s",
         "stepping_wall_time_s", "fmus", "unconnected_inputs", "system", "versions", "complete", "target",
-        "study_error", "files", "not_written", "pid", "timings", "write_error",
+        "study_error", "files", "not_written", "pid", "timings", "write_error", "written",
     }
 )  # fmt: skip
 

@@ -301,11 +301,13 @@ def _verify(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from softarm.orchestrator.outdir import require_complete
+    from softarm.orchestrator.outdir import record_written, require_complete
     from softarm.orchestrator.study.runs import draw_figures
 
     require_complete(args.directory)
-    for path in draw_figures(args.directory):
+    paths = draw_figures(args.directory)
+    record_written(args.directory, paths)  # the redrawn figures are the folder's now
+    for path in paths:
         print(f"wrote {path}")
     return EXIT_OK
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -137,3 +138,88 @@ def test_a_companion_run_of_its_own_leaves_a_folder_the_main_run_may_replace(tmp
     (out / ".notes.lock").write_text("")
     with pytest.raises(OutputFolderError, match=r"\.notes\.lock"):
         check_replaceable(out, RUN_FILES, RUN_DIRS)  # a lock of no companion is foreign
+
+
+@pytest.mark.parametrize("holder", ["parent", "child", "grandchild"])
+def test_one_lock_per_tree_refuses_a_run_into_a_parent_or_child_of_a_held_folder(
+    tmp_path: Path, holder: str
+) -> None:
+    """A run into OUT would replace OUT/sub; a run into OUT/sub would be replaced by one into OUT."""
+    out = tmp_path / "results"
+    held = {"parent": tmp_path, "child": out / "constant-stiffness", "grandchild": out / "a" / "b"}[holder]
+    out.mkdir()
+    with output_lock(held):
+        with pytest.raises(OutputBusyError, match=rf"pid {os.getpid()}\) writes {held}"):
+            with output_lock(out):
+                pass
+    with output_lock(out):  # free once the holder released its lock; its lock file left behind is no hold
+        pass
+
+
+def test_siblings_may_run_at_once_and_a_held_run_refuses_its_companion(tmp_path: Path) -> None:
+    out = tmp_path / "results"
+    with output_lock(out / "a"), output_lock(out / "b"):  # siblings: neither replaces the other
+        with pytest.raises(OutputBusyError, match="lies inside it"):
+            with output_lock(tmp_path):
+                pass
+    with output_lock(out):
+        with pytest.raises(OutputBusyError, match="which holds it"):
+            with output_lock(out / "constant-stiffness"):
+                pass
+
+
+def test_the_fallback_without_an_atomic_swap_never_leaves_the_folder_missing(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """A kill between the fallback's renames (modelled by the last rename failing): DIR is still there."""
+    monkeypatch.setattr(outdir, "_rename_exchange", lambda a, b: False)
+    out = tmp_path / "results"
+    staging = create_staging(out, {"": {"scenario": "default"}})
+    _finish_main(staging, "old\n")
+    commit(staging, out)
+    staging = create_staging(out, {"": {"scenario": "default"}})
+    _finish_main(staging, "new\n")
+    old_meta = _meta(out)
+    real_rename = os.rename
+
+    def killed_before_the_last_rename(src, dst) -> None:
+        if Path(src) == staging / "metadata.json":
+            raise SystemExit("killed")  # the process ends here: nothing after runs
+        real_rename(src, dst)
+
+    monkeypatch.setattr(outdir.os, "rename", killed_before_the_last_rename)
+    with pytest.raises(SystemExit):
+        commit(staging, out)
+    assert out.is_dir()  # before: the old run was renamed away first, and DIR was missing
+    assert _meta(out) == old_meta  # the previous run's metadata.json: replaced last, in one rename
+    replaced = [p for p in tmp_path.iterdir() if ".replaced-" in p.name]
+    assert [p.name for p in replaced[0].iterdir()] == ["results.csv"]  # the previous run's rows
+
+
+def _finish_main(staging: Path, rows: str) -> None:
+    (staging / "results.csv").write_text(rows)
+    (staging / "metadata.json").write_text(json.dumps(_meta(staging) | {"status": "ok"}))
+
+
+def test_a_committed_run_lists_its_files_and_a_changed_one_is_refused_by_name(tmp_path: Path) -> None:
+    out = tmp_path / "results"
+    staging = create_staging(out, {"": {"scenario": "default"}, "constant-stiffness": {"scenario": "b"}})
+    _finish(staging, "1\n2\n")
+    (staging / "figs").mkdir()
+    (staging / "figs" / "a.png").write_bytes(b"png")
+    commit(staging, out)
+    listed = _meta(out)["written"]
+    assert set(listed) == {"results.csv", "figs/a.png"}  # the companion lists its own files
+    assert listed["results.csv"] == {"bytes": 4, "sha256": hashlib.sha256(b"1\n2\n").hexdigest()}
+    assert set(_meta(out / "constant-stiffness")["written"]) == {"results.csv"}
+    require_complete(out)
+    (out / "results.csv").write_text("1\n")
+    with pytest.raises(OutputFolderError, match=r"results\.csv changed after the run wrote it \(2 bytes"):
+        require_complete(out)
+    (out / "results.csv").write_text("1\n3\n")  # same size, other rows
+    with pytest.raises(OutputFolderError, match="same size, other content"):
+        require_complete(out)
+    (out / "results.csv").write_text("1\n2\n")
+    (out / "constant-stiffness" / "results.csv").unlink()
+    with pytest.raises(OutputFolderError, match=r"constant-stiffness/results\.csv is missing"):
+        require_complete(out)

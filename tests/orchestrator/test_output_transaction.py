@@ -382,3 +382,33 @@ def test_a_folder_with_other_files_is_refused_untouched(tmp_path: Path, plant_fm
     proc = subprocess.run(_cmd(plant_fmu.parent, *args), capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 1 and "holds notes.txt but no softarm run there wrote them" in proc.stderr
     assert [p.name for p in out.iterdir()] == ["notes.txt"] and not _partials(out)
+
+
+# --------------------------------------------------------------------------------- integrity
+def test_verify_and_plot_refuse_a_run_whose_files_changed_naming_the_file(
+    out_with_previous: tuple[Path, dict[str, str]],
+) -> None:
+    """metadata.json lists each file the run wrote (size, sha256): a table cut afterwards is refused."""
+    out, _ = out_with_previous
+    listed = _meta(out)["written"]
+    assert {"exchange.csv", "results.csv"} <= set(listed)
+    for name, entry in listed.items():  # an independent digest of each listed file
+        assert entry["sha256"] == hashlib.sha256((out / name).read_bytes()).hexdigest()
+    exchange = out / "exchange.csv"
+    lines = exchange.read_text(encoding="utf-8").splitlines(keepends=True)
+    exchange.write_text("".join(lines[: len(lines) // 2]), encoding="utf-8")
+    for command in ("verify", "plot"):
+        done = subprocess.run(
+            [sys.executable, "-m", "softarm", command, str(out)],
+            capture_output=True,
+            text=True,
+            cwd=REPO,
+            timeout=TIMEOUT,
+        )
+        assert done.returncode == 1, done.stderr
+        assert f"{exchange} changed after the run wrote it" in done.stderr
+        assert "PASS" not in done.stdout  # nothing evaluated on the cut table
+    (out / COMPANION / "results.csv").unlink()
+    exchange.write_text("".join(lines), encoding="utf-8")  # the top folder as written again
+    done = _verify(out)
+    assert done.returncode == 1 and f"{out / COMPANION / 'results.csv'} is missing" in done.stderr

@@ -30,7 +30,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     """Check the description, run the sweep, print the summary; the exit status."""
     from softarm.orchestrator.study.runs import default_fmu_dir
     from softarm.orchestrator.study.sweep.description import load_sweep
-    from softarm.orchestrator.study.sweep.runner import run_sweep
+    from softarm.orchestrator.study.sweep.runner import SweepNotStartedError, run_sweep
 
     if args.workers is not None and args.workers < 1:
         print(f"softarm sweep: --workers must be >= 1, got {args.workers}", file=sys.stderr)
@@ -55,16 +55,20 @@ def sweep_command(args: argparse.Namespace) -> int:
         f"{system.experiment.stop - system.experiment.start:g} s), into {args.out}",
         file=sys.stderr,
     )
-    outcome = run_sweep(
-        spec,
-        system,
-        args.out,
-        scheduler=args.scheduler,
-        workers=args.workers,
-        serial=args.serial,
-        resume=args.resume,
-        draw=not args.no_figures,
-    )
+    try:
+        outcome = run_sweep(
+            spec,
+            system,
+            args.out,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            serial=args.serial,
+            resume=args.resume,
+            draw=not args.no_figures,
+        )
+    except SweepNotStartedError as exc:
+        print(f"softarm sweep: {exc}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     done = outcome.ok + outcome.failed + outcome.lost
     print(
         f"softarm sweep: {done} of {outcome.total} samples in the table: {outcome.ok} ok, {outcome.failed} "

@@ -35,6 +35,14 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TextIO
 
+from softarm.orchestrator.errors import OrchestratorError
+from softarm.orchestrator.outdir import (
+    WRITTEN_KEY,
+    check_written,
+    output_lock,
+    write_json_atomic,
+    written_files,
+)
 from softarm.orchestrator.study.sweep.description import SweepSpec
 from softarm.orchestrator.study.sweep.sampling import Sample, make_samples
 from softarm.orchestrator.study.sweep.table import (
@@ -51,11 +59,34 @@ from softarm.orchestrator.study.sweep.table import (
 from softarm.orchestrator.study.sweep.task import make_job, run_sample
 from softarm.orchestrator.system import System
 
-__all__ = ["RETRIES", "SweepOutcome", "run_sweep", "sweep_digest"]
+__all__ = [
+    "CONNECT_TIMEOUT_S",
+    "RETRIES",
+    "SchedulerError",
+    "SweepNotStartedError",
+    "SweepOutcome",
+    "check_scheduler_address",
+    "probe_scheduler",
+    "run_sweep",
+    "sweep_digest",
+]
 
 #: allowed-failures of softarm's local cluster: a sample may see this many worker deaths and still run
 RETRIES = 3
 RUNS_DIR = "runs"
+#: s: how long a scheduler at ``--scheduler`` has to accept the connection and answer as Dask does
+CONNECT_TIMEOUT_S = 30.0
+_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+
+
+class SchedulerError(OrchestratorError):
+    """``--scheduler`` is malformed, unreachable, or does not answer as a Dask scheduler."""
+
+
+class SweepNotStartedError(OrchestratorError):
+    """The sweep was stopped (Ctrl-C, SIGTERM, SIGHUP) before its first sample: nothing was changed."""
+
+
 _OUR_FILES = (JOURNAL_NAME, CSV_NAME, PARQUET_NAME, METADATA_NAME)
 
 
@@ -133,13 +164,14 @@ def _duration(seconds: float) -> str:
 
 
 # --------------------------------------------------------------------------------------- folder
-def prepare_sweep_folder(out_dir: Path, digest: str, resume: bool) -> dict[int, dict[str, Any]]:
-    """Check the output folder; return the rows already done (``--resume``) or clear an older sweep.
+def check_sweep_folder(out_dir: Path, digest: str, resume: bool) -> dict[int, dict[str, Any]]:
+    """Check the output folder without changing it; the rows already done (``--resume``), else none.
 
     Raises
     ------
     SweepTableError
-        The folder holds files of something else, or ``--resume`` finds no journal of this sweep.
+        The folder holds files of something else, is not writable, or ``--resume`` finds no journal of
+        this sweep.
     """
     journal = out_dir / JOURNAL_NAME
     if resume:
@@ -147,6 +179,7 @@ def prepare_sweep_folder(out_dir: Path, digest: str, resume: bool) -> dict[int, 
             raise SweepTableError(
                 f"--resume: {out_dir} holds no {JOURNAL_NAME} (no earlier run of this sweep)"
             )
+        check_written(out_dir)  # the rows as the earlier sweep left them (a sweep killed lists none)
         return read_journal(journal, digest)
     present = [n for n in (*_OUR_FILES, RUNS_DIR) if (out_dir / n).exists()]
     if present:
@@ -159,18 +192,96 @@ def prepare_sweep_folder(out_dir: Path, digest: str, resume: bool) -> dict[int, 
                 f"output folder {out_dir} holds {', '.join(present)} but no softarm sweep journal: "
                 "softarm will not overwrite them; choose another folder"
             )
-        for name in present:
-            path = out_dir / name
-            shutil.rmtree(path) if path.is_dir() else path.unlink()
-        for fig in out_dir.glob("fig_*.png"):
-            fig.unlink()
+    if out_dir.exists() and not out_dir.is_dir():
+        raise SweepTableError(f"output folder {out_dir} exists and is not a folder; choose another --out")
+    if out_dir.is_dir() and not os.access(out_dir, os.W_OK | os.X_OK):
+        raise SweepTableError(f"output folder {out_dir} is not writable")
+    return {}
+
+
+def clear_sweep_folder(out_dir: Path) -> None:
+    """Remove an older sweep's files from ``out_dir`` (checked by :func:`check_sweep_folder`) and create
+    the folder; called only once the new sweep is known to start."""
+    for name in (*_OUR_FILES, RUNS_DIR):
+        path = out_dir / name
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        elif path.exists() or path.is_symlink():
+            path.unlink()
+    for fig in out_dir.glob("fig_*.png"):
+        fig.unlink()
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise SweepTableError(f"output folder {out_dir} cannot be created: {exc.strerror or exc}") from exc
     if not os.access(out_dir, os.W_OK | os.X_OK):
         raise SweepTableError(f"output folder {out_dir} is not writable")
-    return {}
+
+
+# ------------------------------------------------------------------------------------- scheduler
+def check_scheduler_address(address: str) -> tuple[str, str, int]:
+    """Split ``SCHEME://HOST:PORT``; the scheme, host and port.
+
+    Raises
+    ------
+    SchedulerError
+        The address lacks a scheme among tcp, tls, ws, wss, ucx, a host, or a port in 1 ... 65535.
+    """
+    from urllib.parse import urlsplit
+
+    form = "give it as tcp://HOST:PORT (e.g. tcp://127.0.0.1:8786)"
+    try:
+        parts = urlsplit(address)
+        port = parts.port
+    except ValueError as exc:  # e.g. a port that is not a number or out of range
+        raise SchedulerError(f"--scheduler {address!r} is not an address ({exc}); {form}") from None
+    if parts.scheme not in _SCHEMES or not parts.hostname or port is None or not 0 < port < 65536:
+        raise SchedulerError(f"--scheduler {address!r} is not a Dask scheduler address; {form}")
+    if parts.path not in ("", "/") or parts.query or parts.fragment:
+        raise SchedulerError(f"--scheduler {address!r} has more than SCHEME://HOST:PORT; {form}")
+    return parts.scheme, parts.hostname, port
+
+
+def probe_scheduler(address: str, timeout: float | None = None) -> None:
+    """Connect to ``address`` and ask for its identity as a Dask client does, within ``timeout`` [s]
+    (default :data:`CONNECT_TIMEOUT_S`).
+
+    Ctrl-C while waiting raises ``KeyboardInterrupt`` at once (the wait runs in this thread's event loop).
+
+    Raises
+    ------
+    SchedulerError
+        Nothing accepts the connection, or what does is not a Dask scheduler, within ``timeout``.
+    """
+    import asyncio
+
+    from distributed.comm import connect
+
+    timeout = CONNECT_TIMEOUT_S if timeout is None else timeout
+
+    async def identity() -> Any:
+        comm = await connect(address, timeout=timeout)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            await comm.close()
+
+    try:
+        answer = asyncio.run(asyncio.wait_for(identity(), timeout))
+    except TimeoutError:
+        raise SchedulerError(
+            f"--scheduler {address}: no Dask scheduler answered within {timeout:g} s (nothing listens there, "
+            "or what listens is not Dask)"
+        ) from None
+    except OSError as exc:
+        raise SchedulerError(f"--scheduler {address}: cannot connect ({exc})") from None
+    except Exception as exc:  # whatever a non-Dask peer makes Dask's protocol raise
+        raise SchedulerError(
+            f"--scheduler {address}: what answers there is not a Dask scheduler ({type(exc).__name__})"
+        ) from None
+    if not isinstance(answer, dict) or answer.get("type") != "Scheduler":
+        raise SchedulerError(f"--scheduler {address}: what answers there is not a Dask scheduler")
 
 
 # ------------------------------------------------------------------------------------------ run
@@ -214,48 +325,58 @@ def run_sweep(
     job = make_job(system, spec.base, spec.metrics, spec.windows, spec.keep_results)
     digest = sweep_digest(spec, job)
     samples = make_samples(spec)
-    done = prepare_sweep_folder(out_dir, digest, resume)
-    done = {sid: row for sid, row in done.items() if row["status"] in ("ok", "error") and sid < len(samples)}
-    todo = [s for s in samples if s.id not in done]
-    if resume:
-        say(f"resuming: {len(done)} of {len(samples)} samples are done, {len(todo)} to run")
-    journal = Journal(out_dir / JOURNAL_NAME, digest, fresh=not resume)
-    rows: dict[int, dict[str, Any]] = dict(done)
-    progress = Progress(len(samples), len(done), stream)
-    info: dict[str, Any] = {"mode": "serial" if serial else "dask", "journal_sha256": digest}
-    started = time.perf_counter()
-
-    def finish(row: dict[str, Any]) -> None:
-        results = row.pop("results", None)
-        if results is not None:
-            _write_run(out_dir, row["sample"], results)
-        journal.add(row)
-        rows[row["sample"]] = row
-        progress.update(row)
-
-    interrupted = False
-    try:
-        if todo:
-            if serial:
-                interrupted = _run_serial(todo, job, digest, finish, spec.expand)
+    out_dir = Path(os.path.abspath(out_dir))
+    if scheduler is not None:
+        check_scheduler_address(scheduler)
+    with output_lock(out_dir):  # one sweep or run per folder tree, as for `softarm run`
+        done = check_sweep_folder(out_dir, digest, resume)  # nothing changed yet
+        done = {
+            sid: row for sid, row in done.items() if row["status"] in ("ok", "error") and sid < len(samples)
+        }
+        todo = [s for s in samples if s.id not in done]
+        if resume:
+            say(f"resuming: {len(done)} of {len(samples)} samples are done, {len(todo)} to run")
+        recorder = _Recorder(out_dir, digest, resume, dict(done), Progress(len(samples), len(done), stream))
+        info: dict[str, Any] = {"mode": "serial" if serial else "dask", "journal_sha256": digest}
+        started = time.perf_counter()
+        interrupted = False
+        try:
+            if not todo:
+                recorder.start()
+            elif serial:
+                interrupted = _run_serial(todo, job, digest, recorder, spec.expand)
             else:
                 interrupted = _run_dask(
-                    todo, job, digest, scheduler, workers, spec.recycle_after, finish, say, info, spec.expand
+                    todo,
+                    job,
+                    digest,
+                    scheduler,
+                    workers,
+                    spec.recycle_after,
+                    recorder,
+                    say,
+                    info,
+                    spec.expand,
                 )
-    finally:
-        journal.close()
-        progress.close()
-    wall = time.perf_counter() - started
-    values = {s.id: s.values for s in samples}
-    frame = rows_to_frame(rows.values(), spec.parameters, spec.metrics, values)
-    counts = Counter(row["status"] for row in rows.values())
-    not_run = len(samples) - len(rows)
-    meta = _metadata(spec, system, samples, counts, not_run, interrupted, wall, info)
-    files = write_table(frame, out_dir, meta)
-    if draw and len(frame):
-        from softarm.orchestrator.study.sweep.figures import draw_sweep_figures
+        finally:
+            recorder.close()
+        if not recorder.started:  # stopped while connecting: the previous sweep is as it was
+            raise SweepNotStartedError(f"interrupted before the sweep started; {out_dir} is untouched")
+        rows = recorder.rows
+        wall = time.perf_counter() - started
+        values = {s.id: s.values for s in samples}
+        frame = rows_to_frame(rows.values(), spec.parameters, spec.metrics, values)
+        counts = Counter(row["status"] for row in rows.values())
+        not_run = len(samples) - len(rows)
+        meta = _metadata(spec, system, samples, counts, not_run, interrupted, wall, info)
+        files = write_table(frame, out_dir, meta)
+        if draw and len(frame):
+            from softarm.orchestrator.study.sweep.figures import draw_sweep_figures
 
-        files += draw_sweep_figures(frame, spec, out_dir)
+            files += draw_sweep_figures(frame, spec, out_dir)
+        # every file of the sweep with its size and sha256, for --resume and readers to check
+        listed = {**json.loads(json.dumps(meta, default=str)), WRITTEN_KEY: written_files(out_dir)}
+        write_json_atomic(out_dir / METADATA_NAME, listed)
     return SweepOutcome(
         out_dir,
         frame,
@@ -267,6 +388,52 @@ def run_sweep(
         interrupted,
         tuple(files),
     )
+
+
+class _Recorder:
+    """The sweep's writes into its folder: started (the older sweep cleared, the journal opened) only
+    once the samples are about to run, then one :meth:`finish` per finished sample."""
+
+    def __init__(
+        self,
+        out_dir: Path,
+        digest: str,
+        resume: bool,
+        rows: dict[int, dict[str, Any]],
+        progress: Progress,
+    ) -> None:
+        self.out_dir, self.digest, self.resume = out_dir, digest, resume
+        self.rows = rows
+        self.progress = progress
+        self.journal: Journal | None = None
+
+    @property
+    def started(self) -> bool:
+        """The folder has been prepared and the journal opened."""
+        return self.journal is not None
+
+    def start(self) -> None:
+        """Clear an older sweep (not for ``--resume``) and open the journal (idempotent)."""
+        if self.journal is None:
+            if not self.resume:
+                clear_sweep_folder(self.out_dir)
+            self.journal = Journal(self.out_dir / JOURNAL_NAME, self.digest, fresh=not self.resume)
+
+    def finish(self, row: dict[str, Any]) -> None:
+        """Record one finished sample: its kept results, its journal line, its row, the progress."""
+        self.start()
+        results = row.pop("results", None)
+        if results is not None:
+            _write_run(self.out_dir, row["sample"], results)
+        self.journal.add(row)  # type: ignore[union-attr]  # started just above
+        self.rows[row["sample"]] = row
+        self.progress.update(row)
+
+    def close(self) -> None:
+        """Close the journal and the progress line."""
+        if self.journal is not None:
+            self.journal.close()
+        self.progress.close()
 
 
 def sweep_digest(spec: SweepSpec, job: Mapping[str, Any]) -> str:
@@ -295,16 +462,17 @@ def _write_run(out_dir: Path, sample_id: int, results: Mapping[str, Any]) -> Non
 
 
 def _run_serial(
-    todo: Sequence[Sample], job: Mapping[str, Any], digest: str, finish: Callable, expand: Callable
+    todo: Sequence[Sample], job: Mapping[str, Any], digest: str, recorder: _Recorder, expand: Callable
 ) -> bool:
     """One sample after the other in this process; True if Ctrl-C stopped it."""
+    recorder.start()
     try:
         for sample in todo:
             row = run_sample(job, digest, sample.id, expand(sample.values))
             if row["status"] == "error" and row["error"].startswith("interrupted:"):
                 return True  # Ctrl-C inside the co-simulation: that sample is not a result
             row["attempts"] = 1
-            finish(row)
+            recorder.finish(row)
     except KeyboardInterrupt:
         return True
     return False
@@ -317,7 +485,7 @@ def _run_dask(
     scheduler: str | None,
     workers: int | None,
     recycle_after: int,
-    finish: Callable,
+    recorder: _Recorder,
     say: Callable[[str], None],
     info: dict[str, Any],
     expand: Callable,
@@ -347,7 +515,8 @@ def _run_dask(
             client = Client(cluster)
             say(f"local Dask cluster: {n} worker process(es) at {cluster.scheduler_address}")
         else:
-            client = Client(scheduler, timeout="30s")
+            probe_scheduler(scheduler)  # reachable and speaking Dask, or a clear error within the time-out
+            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s")
             say(f"Dask scheduler {scheduler}")
             client.wait_for_workers(1, timeout=120)
         link = client.dashboard_link if _has_dashboard() else None
@@ -356,6 +525,7 @@ def _run_dask(
         info["allowed_failures"] = client.run_on_scheduler(_allowed_failures)
         info["workers"] = {addr: n for addr, n in client.nthreads().items()}
         slots = max(1, sum(client.nthreads().values()))
+        recorder.start()  # the sweep is known to start: only now is the older sweep replaced
 
         job_future = client.submit(_job_value, job, key=f"softarm-job-{digest[:16]}", pure=False)
         pending = list(reversed(todo))
@@ -412,7 +582,7 @@ def _run_dask(
             attempts[sample.id] = row["attempts"]
             fut.release()
             addr = row.get("worker_address")
-            finish(row)
+            recorder.finish(row)
             if addr:
                 per_worker[addr] += 1
                 if per_worker[addr] >= recycle_after and placed[addr] == 0:
