@@ -55,6 +55,7 @@ __all__ = [
     "create_staging",
     "discard_target",
     "finalize_partial",
+    "is_softarm_run",
     "output_lock",
     "pause_point",
     "record_written",
@@ -215,12 +216,28 @@ def _nested_run_entry(name: str, run_dirs: tuple[str, ...]) -> bool:
     )
 
 
+#: the statuses a softarm run's metadata.json may hold
+RUN_STATUSES = frozenset({"running", "ok", "error", "interrupted"})
+#: what every metadata.json softarm writes for a run holds, from its first ("running") version on
+_RUN_KEYS = frozenset({"scenario", "status", "complete", "created", "pid"})
+
+
+def is_softarm_run(meta: object) -> bool:
+    """``meta`` (a parsed metadata.json) is one softarm wrote for a run: its keys and a known status.
+
+    A file with only ``scenario`` and ``status`` (easily written by anyone) is not enough.
+    """
+    return (
+        isinstance(meta, dict)
+        and _RUN_KEYS <= set(meta)
+        and meta["status"] in RUN_STATUSES
+        and isinstance(meta["complete"], bool)
+        and isinstance(meta["scenario"], str)
+    )
+
+
 def _softarm_metadata(path: Path) -> bool:
-    try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError):
-        return False
-    return isinstance(meta, dict) and {"scenario", "status"} <= set(meta)
+    return is_softarm_run(read_json(path))
 
 
 # --------------------------------------------------------------------------------- files
@@ -520,6 +537,12 @@ def require_complete(directory: Path) -> None:
         if staged is not None:
             raise OutputFolderError(f"{directory} is a partial run ({staged.name}), not a complete run")
         return
+    if not is_softarm_run(meta):
+        missing = ", ".join(sorted(_RUN_KEYS - set(meta))) or "a known status"
+        raise OutputFolderError(
+            f"{directory / METADATA_NAME} was not written by a softarm run (it lacks {missing}): not taken "
+            "for a softarm run"
+        )
     status = meta.get("status")
     if status == "running":
         raise OutputFolderError(

@@ -249,7 +249,11 @@ def execute_run(
     phase = (lambda name: name) if not rel else (lambda name: f"{name}@{rel}")
     meta_path = directory / METADATA_NAME
     if not meta_path.is_file():  # outside a staging folder: say "running" before anything else
-        write_json_atomic(meta_path, {"scenario": label, "status": "running", "complete": False})
+        from datetime import UTC, datetime
+
+        created = datetime.now(UTC).isoformat(timespec="seconds")
+        first = {"scenario": label, "status": "running", "complete": False, "created": created}
+        write_json_atomic(meta_path, {**first, "pid": os.getpid()})
 
     def stepping_progress(k: int, n: int, t: float) -> None:
         if k == 0 and "load" not in clock.phases:  # after the FMUs were loaded and the first step

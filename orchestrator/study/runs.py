@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from softarm.orchestrator.errors import OrchestratorError, SimulationError
+from softarm.orchestrator.outdir import METADATA_NAME, is_softarm_run
 from softarm.orchestrator.results import CSV_NAME, UNITS_NAME, Results
 from softarm.orchestrator.system import System, load_system
 
@@ -65,7 +66,7 @@ COMPANIONS = {
 }
 COMPANION_DIR = COMPANIONS["default"].directory
 PLANT, CONTROLLER = "plant", "controller"
-EXCHANGE_NAME, METADATA_NAME = "exchange.csv", "metadata.json"
+EXCHANGE_NAME = "exchange.csv"
 FIGURE_NAMES = ("fig4_positions.png", "fig5_stiffness.png", "fig6_pressures.png", "fig7_estimates.png")
 #: every file a run may write into its folder
 RUN_FILES = (
@@ -295,7 +296,7 @@ def prepare_output_folder(out_dir: Path) -> None:
         meta = read_metadata(out_dir)
     except StudyError:
         meta = None
-    if meta is None or not {"scenario", "system", "fmus"} <= set(meta):
+    if not is_softarm_run(meta):
         raise StudyError(
             f"output folder {out_dir} holds {', '.join(present)} but no softarm metadata.json: "
             "softarm did not write them and will not overwrite them; choose another folder"

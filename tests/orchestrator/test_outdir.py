@@ -24,6 +24,16 @@ RUN_FILES = ("results.csv", "units.json", "exchange.csv", "metadata.json")
 RUN_DIRS = ("constant-stiffness",)
 
 
+#: what a softarm run's metadata.json holds at least (a file with only scenario and status is not one)
+RUN_META = {
+    "scenario": "default",
+    "status": "ok",
+    "complete": True,
+    "created": "2026-12-18T00:00:00+00:00",
+    "pid": 1,
+}
+
+
 def _meta(folder: Path) -> dict:
     return json.loads((folder / "metadata.json").read_text())
 
@@ -104,6 +114,9 @@ def test_only_an_empty_or_softarm_folder_may_be_replaced(tmp_path: Path) -> None
     with pytest.raises(OutputFolderError, match="softarm did not write them"):
         check_replaceable(out, RUN_FILES, RUN_DIRS)  # run files without softarm metadata
     (out / "metadata.json").write_text(json.dumps({"scenario": "default", "status": "ok"}))
+    with pytest.raises(OutputFolderError, match="softarm did not write them"):
+        check_replaceable(out, RUN_FILES, RUN_DIRS)  # only scenario and status: anyone may write that
+    (out / "metadata.json").write_text(json.dumps(RUN_META))
     (out / "constant-stiffness").mkdir()
     (out / "constant-stiffness" / "results.csv").write_text("1\n")
     check_replaceable(out, RUN_FILES, RUN_DIRS)
@@ -126,7 +139,7 @@ def test_a_companion_run_of_its_own_leaves_a_folder_the_main_run_may_replace(tmp
     companion = out / "constant-stiffness"
     with output_lock(companion):
         staging = create_staging(companion, {"": {"scenario": "constant-stiffness"}})
-    (staging / "metadata.json").write_text(json.dumps({"scenario": "b", "status": "ok"}))
+    (staging / "metadata.json").write_text(json.dumps(_meta(staging) | {"status": "ok"}))
     commit(staging, companion)
     create_staging(companion, {"": {"scenario": "constant-stiffness"}})  # a later one that did not finish
     assert {p.name for p in out.iterdir()} >= {".constant-stiffness.lock", "constant-stiffness"}
@@ -223,3 +236,13 @@ def test_a_committed_run_lists_its_files_and_a_changed_one_is_refused_by_name(tm
     (out / "constant-stiffness" / "results.csv").unlink()
     with pytest.raises(OutputFolderError, match=r"constant-stiffness/results\.csv is missing"):
         require_complete(out)
+
+
+def test_a_metadata_json_with_only_scenario_and_status_is_not_taken_for_a_run(tmp_path: Path) -> None:
+    (tmp_path / "metadata.json").write_text(json.dumps({"scenario": "default", "status": "ok"}))
+    with pytest.raises(
+        OutputFolderError, match=r"was not written by a softarm run \(it lacks complete, created, pid"
+    ):
+        require_complete(tmp_path)
+    (tmp_path / "metadata.json").write_text(json.dumps(RUN_META))
+    require_complete(tmp_path)  # no list of written files (an older softarm): not checked

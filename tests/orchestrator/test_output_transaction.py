@@ -395,8 +395,9 @@ def test_verify_and_plot_refuse_a_run_whose_files_changed_naming_the_file(
     for name, entry in listed.items():  # an independent digest of each listed file
         assert entry["sha256"] == hashlib.sha256((out / name).read_bytes()).hexdigest()
     exchange = out / "exchange.csv"
-    lines = exchange.read_text(encoding="utf-8").splitlines(keepends=True)
-    exchange.write_text("".join(lines[: len(lines) // 2]), encoding="utf-8")
+    written = exchange.read_bytes()
+    lines = written.splitlines(keepends=True)
+    exchange.write_bytes(b"".join(lines[: len(lines) // 2]))  # cut to half its rows afterwards
     for command in ("verify", "plot"):
         done = subprocess.run(
             [sys.executable, "-m", "softarm", command, str(out)],
@@ -409,6 +410,6 @@ def test_verify_and_plot_refuse_a_run_whose_files_changed_naming_the_file(
         assert f"{exchange} changed after the run wrote it" in done.stderr
         assert "PASS" not in done.stdout  # nothing evaluated on the cut table
     (out / COMPANION / "results.csv").unlink()
-    exchange.write_text("".join(lines), encoding="utf-8")  # the top folder as written again
+    exchange.write_bytes(written)  # the top folder as written again
     done = _verify(out)
     assert done.returncode == 1 and f"{out / COMPANION / 'results.csv'} is missing" in done.stderr

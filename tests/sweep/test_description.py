@@ -79,6 +79,10 @@ def test_cli_refuses_a_bad_description_before_anything_runs(built_fmus: Path, sw
         ),
         ('[grid]\nG = { scale = ["controller.Gamma1"], values = [0.5, -1] }', "scale factor must be"),
         ("", "nothing varies"),
+        (  # 1e9 samples: refused before any is drawn (it allocated until memory ran out)
+            '[random]\nseed = 1\nsamples = 1000000000\n[random.parameters]\n"plant.m1" = { relative = 0.1 }',
+            "1000000000 samples: a sweep has at most 1000000",
+        ),
         ('metrics = ["q1_err_mx_0_1"]\n[grid]\n"controller.Lambda1" = [5.0]', "unknown metric"),
     ],
 )

@@ -63,6 +63,8 @@ _DIST_KEYS = {
 }
 _EXPERIMENT_REAL = ("start", "stop", "step")
 DEFAULT_RECYCLE_AFTER = 250
+#: most samples in one sweep (a row per sample is held in memory, and the samples are drawn up front)
+MAX_SAMPLES = 1_000_000
 
 
 class SweepDescriptionError(OrchestratorError, ValueError):
@@ -275,6 +277,12 @@ def check_sweep(raw: Mapping[str, Any], source: str, base_dir: Path, fmu_dir: Pa
         problems.append(f"{name}: in 'set' and varied as well (choose one)")
     if not grid and not draws and not problems:
         problems.append("nothing varies: give a [grid] axis or [random.parameters]")
+    size = (samples if isinstance(samples, int) else 1) * math.prod(len(v) for v in grid.values())
+    if size > MAX_SAMPLES:  # refused before any sample is drawn: each one is a row held in memory
+        problems.append(
+            f"{size} samples: a sweep has at most {MAX_SAMPLES} (its rows are held in memory); "
+            "split it into several sweeps or give fewer grid values or random samples"
+        )
 
     windows = _windows(raw, system, fixed, problems)
     from softarm.orchestrator.study.metrics import metric_names
