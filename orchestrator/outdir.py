@@ -33,6 +33,7 @@ import contextlib
 import ctypes
 import errno
 import fcntl
+import glob
 import json
 import os
 import shutil
@@ -51,11 +52,13 @@ __all__ = [
     "OutputFolderError",
     "StopSignals",
     "check_written",
+    "clean",
     "commit",
     "create_staging",
     "discard_target",
     "finalize_partial",
     "is_softarm_run",
+    "leftovers",
     "output_lock",
     "pause_point",
     "record_written",
@@ -514,6 +517,72 @@ def discard_target(out: Path) -> None:
         os.rename(out, old)
         fsync_path(out.parent)
         shutil.rmtree(old, ignore_errors=True)
+
+
+# --------------------------------------------------------------------------------- housekeeping
+#: a run says how many partial and replaced folders its output folder has beyond this many
+LEFTOVERS_SHOWN = 3
+
+
+def leftovers(out: Path) -> list[Path]:
+    """The partial and replaced folders of output folder ``out``: beside it, and those of the runs into
+    its sub-folders (e.g. a companion run of its own), oldest first by name."""
+    out = Path(os.path.abspath(out))
+    found = [
+        p
+        for p in out.parent.glob(f"{glob.escape(out.name)}.*")
+        if p.is_dir() and not p.is_symlink() and _leftover_of(p.name, out.name)
+    ]
+    if out.is_dir() and not out.is_symlink():
+        found += [
+            p
+            for p in out.iterdir()
+            if p.is_dir() and not p.is_symlink() and any(tag in p.name for tag in (PARTIAL_TAG, REPLACED_TAG))
+        ]
+    return sorted(found)
+
+
+def _leftover_of(name: str, target: str) -> bool:
+    return any(name.startswith(f"{target}{tag}") for tag in (PARTIAL_TAG, REPLACED_TAG))
+
+
+def describe_leftover(folder: Path) -> str:
+    """One line about a partial or replaced folder: its name, what its metadata.json says, its size."""
+    meta = read_json(folder / METADATA_NAME) or {}
+    size = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file() and not p.is_symlink())
+    kind = "replaced (a previous run being removed)" if REPLACED_TAG in folder.name else "partial"
+    error = meta.get("error") if isinstance(meta.get("error"), dict) else {}
+    cause = meta.get("study_error") or error.get("message")
+    said = f"status {meta['status']}" if "status" in meta else "no metadata.json"
+    said += f": {cause}" if cause else ""
+    return f"{folder} ({kind}, {said}; {size / 1e6:.1f} MB)"
+
+
+def clean(out: Path, remove: bool) -> list[str]:
+    """Describe the partial and replaced folders of ``out`` (:func:`leftovers`); remove them if ``remove``.
+
+    Done under the tree lock of ``out``, so a run or sweep writing there is never touched.
+
+    Returns
+    -------
+    list of str
+        One :func:`describe_leftover` line per folder (written before it was removed).
+
+    Raises
+    ------
+    OutputBusyError
+        A run or sweep holds ``out`` or a folder above or below it.
+    """
+    out = Path(os.path.abspath(out))
+    with output_lock(out):
+        found = leftovers(out)
+        lines = [describe_leftover(folder) for folder in found]
+        if remove:
+            for folder in found:
+                shutil.rmtree(folder)
+            if found:
+                fsync_path(out.parent)
+    return lines
 
 
 # --------------------------------------------------------------------------------- completeness

@@ -772,6 +772,7 @@ def _run_study(
             status = _print_reports(runs, reports, out if commits else staging, extra, say)
             if commits:
                 commit(staging, out)
+                _mention_leftovers(out, say)
                 return 0
             interrupted = stop.requested or any(r["status"] == "interrupted" for r in reports.values())
             cause = _study_cause(runs, reports, stop)
@@ -782,7 +783,17 @@ def _run_study(
                 say(f"  the previous results in {out} were removed (--discard-previous)")
             elif out.exists():
                 say(f"  the previous results in {out} are untouched")
+            _mention_leftovers(out, say)
             return 130 if interrupted else max(status, 1)
+
+
+def _mention_leftovers(out: Path, say: Callable[[str], None]) -> None:
+    """Say how many partial and replaced folders ``out`` has when there are more than a few."""
+    from softarm.orchestrator.outdir import LEFTOVERS_SHOWN, leftovers
+
+    count = len(leftovers(out))
+    if count > LEFTOVERS_SHOWN:
+        say(f"  {out} has {count} partial or replaced folders; `softarm clean {out}` lists them")
 
 
 def _study_cause(runs: Sequence[StudyRun], reports: dict[str, dict[str, Any]], stop: StopSignals) -> str:

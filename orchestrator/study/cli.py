@@ -165,6 +165,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="run only the samples missing in --out")
     p.add_argument("--no-figures", action="store_true", help="write the table only")
     p.set_defaults(handler=_sweep)
+
+    p = sub.add_parser("clean", help="list (and with --yes remove) the partial and replaced folders of DIR")
+    p.add_argument("directory", type=Path, help="the output folder (--out) of runs or sweeps")
+    p.add_argument("--yes", action="store_true", help="remove them (default: only list them)")
+    p.set_defaults(handler=_clean)
     return parser
 
 
@@ -309,6 +314,20 @@ def _plot(args: argparse.Namespace) -> int:
     record_written(args.directory, paths)  # the redrawn figures are the folder's now
     for path in paths:
         print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _clean(args: argparse.Namespace) -> int:
+    """``softarm clean DIR [--yes]``: the partial and replaced folders of DIR, listed or removed."""
+    from softarm.orchestrator.outdir import clean
+
+    lines = clean(args.directory, remove=args.yes)
+    for line in lines:
+        print(f"{'removed' if args.yes else 'found'} {line}")
+    if not lines:
+        print(f"{args.directory}: no partial or replaced folders")
+    elif not args.yes:
+        print(f"{len(lines)} folder(s); `softarm clean {args.directory} --yes` removes them")
     return EXIT_OK
 
 

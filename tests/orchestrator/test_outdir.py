@@ -246,3 +246,35 @@ def test_a_metadata_json_with_only_scenario_and_status_is_not_taken_for_a_run(tm
         require_complete(tmp_path)
     (tmp_path / "metadata.json").write_text(json.dumps(RUN_META))
     require_complete(tmp_path)  # no list of written files (an older softarm): not checked
+
+
+def test_clean_lists_then_removes_the_partial_and_replaced_folders_only(tmp_path: Path, capsys) -> None:
+    from softarm.orchestrator.runner import _mention_leftovers
+    from softarm.orchestrator.study.cli import main
+
+    out = tmp_path / "results"
+    staging = create_staging(out, {"": {"scenario": "default"}})
+    _finish_main(staging, "1\n")
+    commit(staging, out)
+    kept = [create_staging(out, {"": {"scenario": "default"}}) for _ in range(3)]
+    finalize_partial(kept[0], "interrupted", "stopped by SIGINT")
+    (tmp_path / "results.replaced-20261218T000000.000000Z").mkdir()
+    (out / "constant-stiffness.partial-20261218T000000.000000Z").mkdir()  # a companion run's own
+    (tmp_path / "results-other.partial-x").mkdir()  # another folder's: not results'
+    said: list[str] = []
+    _mention_leftovers(out, said.append)
+    assert said == [f"  {out} has 5 partial or replaced folders; `softarm clean {out}` lists them"]
+    assert main(["clean", str(out)]) == 0
+    listed = capsys.readouterr().out
+    assert listed.count("\nfound ") + listed.startswith("found ") == 5
+    assert "status interrupted: stopped by SIGINT" in listed and "results-other" not in listed
+    with output_lock(out), pytest.raises(OutputBusyError):  # a run writing there: nothing is removed
+        outdir.clean(out, remove=True)
+    assert main(["clean", str(out), "--yes"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        ".results.lock",
+        "results",
+        "results-other.partial-x",
+    ]
+    assert sorted(p.name for p in out.iterdir()) == ["metadata.json", "results.csv"]
+    require_complete(out)  # the run itself untouched
