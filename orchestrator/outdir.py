@@ -642,7 +642,9 @@ def require_complete(directory: Path) -> None:
 class StopSignals:
     """SIGINT, SIGTERM and SIGHUP as stop requests: counted, forwarded, acted on at safe points.
 
-    Installed as the handler of all three. While the master steps it hands SIGINT over to the master's
+    Installed as the handler of each of the three that is not ignored (a signal ignored when the process
+    started, e.g. SIGINT of a background job or SIGHUP under ``nohup``, stays ignored, as Python itself
+    does for SIGINT). While the master steps it hands SIGINT over to the master's
     deferred handler (``defers_to_master``), and passes SIGTERM and SIGHUP on to it as SIGINT: the run
     stops at the next communication point, never inside an FMU.
 
@@ -685,7 +687,8 @@ class StopSignals:
 
     def __enter__(self) -> StopSignals:
         for sig in STOP_SIGNALS:
-            self._previous[sig] = signal.signal(sig, self)
+            if signal.getsignal(sig) != signal.SIG_IGN:  # ignored at start (nohup, a background job): stays
+                self._previous[sig] = signal.signal(sig, self)
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -46,8 +46,21 @@ def _cmd(fmu_dir: Path, *args: str) -> list[str]:
 def _start(cmd: list[str], log: Path, env: dict[str, str] | None = None, **kw) -> subprocess.Popen:
     with log.open("w") as err:
         return subprocess.Popen(
-            cmd, stdout=subprocess.DEVNULL, stderr=err, cwd=REPO, env={**os.environ, **(env or {})}, **kw
+            cmd,
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            cwd=REPO,
+            env={**os.environ, **(env or {})},
+            preexec_fn=_default_signals,
+            **kw,
         )
+
+
+def _default_signals() -> None:
+    """In a started process before it runs: the stop signals at their defaults, whatever this test
+    process inherited (e.g. SIGINT ignored by a background job), so each signal test holds anywhere."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
 
 
 def _wait_for(condition: Callable[[], bool], what: str, timeout: float = TIMEOUT) -> None:

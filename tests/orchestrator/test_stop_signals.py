@@ -7,10 +7,27 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from softarm.orchestrator.master import simulate
 from softarm.orchestrator.outdir import StopSignals
+
+
+@pytest.fixture(autouse=True)
+def default_dispositions() -> Iterator[None]:
+    """Every test starts from Python's own dispositions, however pytest was started (e.g. with SIGINT
+    ignored, as a background job is), and leaves them as it found them."""
+    found = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    yield
+    for sig, handler in found.items():
+        signal.signal(sig, handler)
 
 
 def _signal_at(slaves: dict, t_signal: float, signum: int) -> None:
@@ -56,3 +73,32 @@ def test_the_second_signal_interrupts_at_once_outside_the_master() -> None:
             os.kill(os.getpid(), signal.SIGINT)
             signal.getsignal(signal.SIGINT)  # a bytecode after the kill: the handler has run
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_signal_ignored_at_start_stays_ignored(loop) -> None:
+    """A background job's SIGINT (or nohup's SIGHUP) is ignored: softarm does not take it over."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    system, slaves = loop("gauss-seidel", stop=10.0)
+    _signal_at(slaves, 2.0, signal.SIGINT)
+    with StopSignals() as stop:
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+        assert signal.getsignal(signal.SIGTERM) is stop  # not ignored: handled
+        result = simulate(system, slaves, raise_on_error=False)
+    assert result.status == "ok" and not stop.requested  # the ignored SIGINT changed nothing
+    assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+
+
+def test_the_signal_tests_pass_when_pytest_starts_with_sigint_ignored(tmp_path: Path) -> None:
+    """Started as ``nohup pytest &`` would be: SIGINT (and SIGHUP) ignored from the start."""
+
+    def ignore() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
+    repo = Path(__file__).resolve().parents[2]
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:randomly", "-p", "no:cacheprovider",
+         f"--basetemp={tmp_path / 'inner'}", str(Path(__file__)), "-k", "not sigint_ignored"],
+        cwd=repo, capture_output=True, text=True, timeout=600, preexec_fn=ignore,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pandas as pd
+import pytest
 from softarm.orchestrator.study.sweep.description import load_sweep
 from softarm.orchestrator.study.sweep.runner import run_sweep
 from softarm.orchestrator.study.sweep.table import JOURNAL_NAME, PARQUET_NAME, RUN_COLUMNS
@@ -31,8 +32,16 @@ def _cli(*args: str, **kwargs) -> subprocess.Popen:
         [sys.executable, "-m", "softarm", "sweep", *args],
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_default_signals,
         **kwargs,
     )
+
+
+def _default_signals() -> None:
+    """In a started process before it runs: the stop signals at their defaults, whatever this test
+    process inherited (e.g. SIGINT ignored by a background job), so each signal test holds anywhere."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
 
 
 def _rows(journal: Path) -> int:
@@ -88,3 +97,22 @@ def test_resume_refuses_another_description(built_fmus: Path, sweep_file, tmp_pa
     _, err = other.communicate(timeout=TIMEOUT)
     assert other.returncode == 1
     assert "belongs to another sweep description" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name)
+def test_each_stop_signal_ends_a_serial_sweep_with_its_table(
+    built_fmus: Path, sweep_file, tmp_path: Path, signum: signal.Signals
+) -> None:
+    """SIGTERM (a service manager) and SIGHUP (a closed terminal) stop a sweep as Ctrl-C does."""
+    out = tmp_path / "stopped"
+    proc = _cli(str(sweep_file(SWEEP)), "--out", str(out), "--serial", "--no-figures")
+    deadline = time.monotonic() + TIMEOUT
+    while _rows(out / JOURNAL_NAME) < 1 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)  # polling the journal for the first row
+    proc.send_signal(signum)  # to the command only: no terminal, no process group
+    _, err = proc.communicate(timeout=TIMEOUT)
+    assert proc.returncode == 130, err
+    kept = pd.read_parquet(out / PARQUET_NAME)
+    assert 1 <= len(kept) < 4 and set(kept["status"]) == {"ok"}, kept
+    assert json.loads((out / "metadata.json").read_text())["interrupted"] is True
+    assert f"interrupted: {4 - len(kept)} sample(s) not run" in err and "Traceback" not in err

@@ -20,16 +20,19 @@ Ctrl-C leaves little to cancel.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
 import math
 import os
 import shutil
+import signal
 import sys
+import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -328,7 +331,7 @@ def run_sweep(
     out_dir = Path(os.path.abspath(out_dir))
     if scheduler is not None:
         check_scheduler_address(scheduler)
-    with output_lock(out_dir):  # one sweep or run per folder tree, as for `softarm run`
+    with output_lock(out_dir), _stop_signals_as_interrupt():  # one sweep or run per folder tree
         done = check_sweep_folder(out_dir, digest, resume)  # nothing changed yet
         done = {
             sid: row for sid, row in done.items() if row["status"] in ("ok", "error") and sid < len(samples)
@@ -388,6 +391,34 @@ def run_sweep(
         interrupted,
         tuple(files),
     )
+
+
+@contextlib.contextmanager
+def _stop_signals_as_interrupt() -> Iterator[None]:
+    """SIGTERM and SIGHUP stop a sweep as Ctrl-C does: the finished rows are kept and the table written.
+
+    Each is passed to the SIGINT handler in place (the master's deferred one while a serial sample
+    steps: a stop at the next communication point, never inside an FMU), or raises
+    ``KeyboardInterrupt`` where SIGINT has none; one ignored when the sweep started stays ignored.
+    """
+
+    def as_sigint(signum: int, frame: Any) -> None:
+        handler = signal.getsignal(signal.SIGINT)
+        if callable(handler):
+            handler(signal.SIGINT, frame)
+        else:
+            raise KeyboardInterrupt
+
+    previous = {
+        sig: signal.signal(sig, as_sigint)
+        for sig in (signal.SIGTERM, signal.SIGHUP)
+        if signal.getsignal(sig) != signal.SIG_IGN and threading.current_thread() is threading.main_thread()
+    }
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 class _Recorder:
