@@ -291,10 +291,11 @@ def written_files(folder: Path) -> dict[str, dict[str, Any]]:
     return listed
 
 
-def check_written(folder: Path, meta: Mapping[str, Any] | None = None) -> None:
+def check_written(folder: Path, meta: Mapping[str, Any] | None = None, redrawn: tuple[str, ...] = ()) -> None:
     """Refuse ``folder`` if a file its metadata.json lists is missing or differs from what was written.
 
-    A metadata.json without the list (written by an older softarm) is not checked.
+    A metadata.json without the list (written by an older softarm) is not checked, nor are the files
+    whose names end with one of ``redrawn`` (e.g. ``".png"`` for ``softarm plot``, which draws them anew).
 
     Raises
     ------
@@ -308,6 +309,8 @@ def check_written(folder: Path, meta: Mapping[str, Any] | None = None) -> None:
     if not isinstance(listed, dict):
         return
     for rel, expected in sorted(listed.items()):
+        if redrawn and rel.endswith(redrawn):
+            continue
         path = folder / rel
         try:
             size = path.stat().st_size
@@ -586,11 +589,13 @@ def clean(out: Path, remove: bool) -> list[str]:
 
 
 # --------------------------------------------------------------------------------- completeness
-def require_complete(directory: Path) -> None:
-    """Refuse a folder that is not a complete run (for ``softarm verify`` and ``softarm plot``).
+def require_complete(directory: Path, redrawn: tuple[str, ...] = ()) -> None:
+    """Refuse a folder that is not a complete run, or whose files changed since (for ``softarm verify``
+    and ``softarm plot``).
 
     A folder without ``metadata.json`` (e.g. another tool's exchange.csv) is taken as it is, unless its
-    name marks it as a partial run.
+    name marks it as a partial run. Files ending with one of ``redrawn`` are not compared with the list
+    of written files (:func:`check_written`).
 
     Raises
     ------
@@ -633,9 +638,9 @@ def require_complete(directory: Path) -> None:
             f"{directory} is a partial run, not a complete run ({cause}); the previous complete run, if "
             f"any, is in {meta.get('target', 'the target folder')}"
         )
-    check_written(directory, meta)
+    check_written(directory, meta, redrawn)
     for companion in sorted(p.parent for p in directory.glob(f"*/{METADATA_NAME}")):
-        check_written(companion)
+        check_written(companion, redrawn=redrawn)
 
 
 # --------------------------------------------------------------------------------- signals

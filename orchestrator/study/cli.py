@@ -309,7 +309,7 @@ def _plot(args: argparse.Namespace) -> int:
     from softarm.orchestrator.outdir import record_written, require_complete
     from softarm.orchestrator.study.runs import draw_figures
 
-    require_complete(args.directory)
+    require_complete(args.directory, redrawn=(".png",))  # the figures are drawn anew from the tables
     paths = draw_figures(args.directory)
     record_written(args.directory, paths)  # the redrawn figures are the folder's now
     for path in paths:
