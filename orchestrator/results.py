@@ -44,17 +44,22 @@ __all__ = [
     "BINARY_SUFFIX",
     "CONVERSIONS_KEY",
     "CSV_NAME",
+    "RECORDED_NAME",
     "UNITS_NAME",
     "Results",
     "format_rows",
     "read_binary_copy",
+    "read_recorded",
     "read_results",
     "write_binary_copy",
+    "write_recorded",
     "write_results",
 ]
 
 CSV_NAME = "results.csv"
 UNITS_NAME = "units.json"
+#: the rows of an interrupted run as recorded (float64, exact), written instead of its CSV files
+RECORDED_NAME = "rows.npz"
 #: suffix of the binary copy of a CSV table (``exchange.csv`` -> ``exchange.npz``)
 BINARY_SUFFIX = ".npz"
 #: rows formatted per call: large enough that the per-call cost vanishes, small enough to bound memory
@@ -292,3 +297,52 @@ def read_binary_copy(csv_path: str | Path) -> np.ndarray | None:
     if actual != expected or data.dtype != np.float64 or data.ndim != 2:
         return None
     return data
+
+
+def write_recorded(results: Results, directory: str | Path) -> Path:
+    """Write the rows of ``results`` as recorded into ``directory/rows.npz`` (fast; reads back exactly).
+
+    What an interrupted run keeps: the float64 table with its column names, units and conversions.
+    :func:`read_recorded` gives them back as :class:`Results`, from which :func:`write_results` writes
+    the same ``results.csv`` the run would have written.
+
+    Returns
+    -------
+    Path
+        The ``.npz`` file.
+    """
+    import numpy as np
+
+    path = Path(directory) / RECORDED_NAME
+    header = {
+        "columns": list(results.columns),
+        "units": list(results.units),
+        CONVERSIONS_KEY: list(results.conversions),
+    }
+    with path.open("wb") as fh:  # a file object: np.savez would otherwise append ".npz" itself
+        np.savez(fh, data=np.asarray(results.data, dtype=np.float64), header=np.array(json.dumps(header)))
+    return path
+
+
+def read_recorded(directory: str | Path) -> Results:
+    """The rows :func:`write_recorded` kept in ``directory`` (status ``"interrupted"``).
+
+    Raises
+    ------
+    OrchestratorError
+        There is no ``rows.npz`` or it cannot be read.
+    """
+    import numpy as np
+    from softarm.orchestrator.errors import OrchestratorError
+
+    path = Path(directory) / RECORDED_NAME
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            data, header = archive["data"], json.loads(str(archive["header"]))
+        columns, units = tuple(header["columns"]), tuple(header["units"])
+    except (OSError, ValueError, KeyError, EOFError, TypeError) as exc:
+        raise OrchestratorError(f"cannot read the kept rows from {path}: {exc}") from exc
+    if data.dtype != np.float64 or data.ndim != 2 or data.shape[1] != len(columns):
+        raise OrchestratorError(f"{path}: not a table of {len(columns)} float64 columns")
+    conversions = tuple(header.get(CONVERSIONS_KEY, ()))
+    return Results(columns, units, data, "interrupted", conversions=conversions)

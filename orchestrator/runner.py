@@ -56,7 +56,14 @@ from softarm.orchestrator.outdir import (
     pause_point,
     write_json_atomic,
 )
-from softarm.orchestrator.results import BINARY_SUFFIX, CSV_NAME, UNITS_NAME, Results
+from softarm.orchestrator.results import (
+    BINARY_SUFFIX,
+    CSV_NAME,
+    RECORDED_NAME,
+    UNITS_NAME,
+    Results,
+    write_recorded,
+)
 from softarm.orchestrator.system import System
 
 __all__ = [
@@ -68,6 +75,7 @@ __all__ = [
     "load_products",
     "run_study",
     "start_processes",
+    "write_kept_rows",
 ]
 
 _FIGURES_PHASE = "figures"
@@ -281,6 +289,9 @@ def execute_run(
     wall = time.perf_counter() - started
     clock.mark("step" if "load" in clock.phases else "load")
     noted = stop.count  # a stop that ended the stepping: its rows are still written; a later one skips files
+    # an interrupted run keeps its rows as recorded (fast, exact) instead of its CSVs, table and figures,
+    # which `softarm export-rows` writes on request (:func:`write_kept_rows`)
+    keeps_rows = results.status == "interrupted" and len(results) > 0
 
     files: list[Path] = []
     skipped: list[str] = []
@@ -302,7 +313,13 @@ def execute_run(
         return True
 
     try:
-        if len(results) and step(CSV_NAME):
+        if keeps_rows and step(RECORDED_NAME):
+            try:
+                files.append(write_recorded(results, directory))
+                fsync_path(files[-1])
+            except OSError as exc:
+                write_error = _write_failure(exc, directory / RECORDED_NAME)
+        if len(results) and not keeps_rows and step(CSV_NAME):
             from softarm.orchestrator.results import write_results
 
             try:
@@ -313,7 +330,7 @@ def execute_run(
             except OSError as exc:
                 write_error = _write_failure(exc, directory / CSV_NAME)
         derives = products is not None and products.applies(system) is None
-        if len(results) and derives and step(products.table):
+        if len(results) and derives and not keeps_rows and step(products.table):
             try:
                 table = products.derive(results, system)
                 files.append(products.write(directory / products.table, table))
@@ -348,7 +365,12 @@ def execute_run(
             table_error = (
                 "no row was recorded"
                 if not len(results)
-                else products.applies(system) or "the run stopped or failed before it was written"
+                else products.applies(system)
+                or (
+                    f"the run was interrupted: its rows are kept in {RECORDED_NAME}"
+                    if keeps_rows and directory / RECORDED_NAME in files
+                    else "the run stopped or failed before it was written"
+                )
             )
         written = "written" if table_error is None else f"not written: {table_error}"
         derived[Path(products.table).stem] = written
@@ -853,9 +875,56 @@ def _print_reports(
             kind = "interrupted" if report["status"] == "interrupted" else "failed"
             say(f"softarm run: {run.label} {kind}: {report.get('error_text')}")
             if rows:
-                first, last = report["first_time"], report["last_time"]
-                say(f"  the {rows} rows recorded, t = {first:.9g} ... {last:.9g} s, are kept")
+                say(_kept_rows(rows, report, out / run.rel))
     return status
+
+
+def _kept_rows(rows: int, report: dict[str, Any], folder: Path) -> str:
+    """What became of an unfinished run's rows: the file that holds them all, or that none does."""
+    span = f"t = {report['first_time']:.9g} ... {report['last_time']:.9g} s"
+    if RECORDED_NAME in report["files"]:
+        return (
+            f"  the {rows} rows recorded, {span}, are kept in {folder / RECORDED_NAME}; "
+            f"`softarm export-rows {folder}` writes its CSV files and figures"
+        )
+    if CSV_NAME in report["files"]:
+        return f"  the {rows} rows recorded, {span}, are kept in {folder / CSV_NAME}"
+    return f"  the {rows} rows recorded, {span}, were not written to disk (see the error above)"
+
+
+def write_kept_rows(
+    directory: Path, products: RunProducts | None, system: System, draw: bool = True
+) -> list[Path]:
+    """Write the files an interrupted run left out, from the rows it kept (``rows.npz``).
+
+    ``results.csv`` and ``units.json``, the study's table and (``draw``) its figures, exactly as the run
+    would have written them from the same rows; metadata.json then lists them. The folder stays what it
+    was (a partial run stays partial).
+
+    Raises
+    ------
+    OrchestratorError
+        ``directory`` holds no kept rows, or they cannot be read.
+    """
+    from softarm.orchestrator.outdir import read_json, record_written
+    from softarm.orchestrator.results import read_recorded, write_results
+
+    results = read_recorded(directory)
+    written = [write_results(results, directory), directory / UNITS_NAME]
+    if products is not None and products.applies(system) is None:
+        table = products.derive(results, system)
+        written.append(products.write(directory / products.table, table))
+        if written[-1].with_suffix(BINARY_SUFFIX).is_file():
+            written.append(written[-1].with_suffix(BINARY_SUFFIX))
+        if draw:
+            written += products.figures(directory, table)
+    meta = read_json(directory / METADATA_NAME) or {}
+    meta["files"] = sorted({*meta.get("files", ()), *(p.name for p in written)})
+    if products is not None and directory / products.table in written:
+        meta[Path(products.table).stem] = "written"
+    write_json_atomic(directory / METADATA_NAME, meta)
+    record_written(directory, written)
+    return written
 
 
 if __name__ == "__main__":

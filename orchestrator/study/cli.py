@@ -166,6 +166,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true", help="write the table only")
     p.set_defaults(handler=_sweep)
 
+    p = sub.add_parser(
+        "export-rows", help="write the CSV files and figures of an interrupted run from the rows it kept"
+    )
+    p.add_argument("directory", type=Path, help="the partial folder (DIR.partial-<time>) of the run")
+    p.add_argument("--no-figures", action="store_true", help="write the tables only")
+    p.set_defaults(handler=_export_rows)
+
     p = sub.add_parser("clean", help="list (and with --yes remove) the partial and replaced folders of DIR")
     p.add_argument("directory", type=Path, help="the output folder (--out) of runs or sweeps")
     p.add_argument("--yes", action="store_true", help="remove them (default: only list them)")
@@ -313,6 +320,15 @@ def _plot(args: argparse.Namespace) -> int:
     paths = draw_figures(args.directory)
     record_written(args.directory, paths)  # the redrawn figures are the folder's now
     for path in paths:
+        print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _export_rows(args: argparse.Namespace) -> int:
+    """``softarm export-rows DIR``: the files an interrupted run left out, from its kept rows."""
+    from softarm.orchestrator.study.runs import export_kept_rows
+
+    for path in export_kept_rows(args.directory, draw=not args.no_figures):
         print(f"wrote {path}")
     return EXIT_OK
 

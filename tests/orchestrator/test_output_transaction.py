@@ -248,9 +248,31 @@ def test_ctrl_c_while_stepping_stops_at_the_next_communication_point(
     assert meta["status"] == "interrupted" and 0 < meta["rows"] < ROWS
     # the interruption's time is the communication point after the last row (one step of h = 1 ms)
     assert abs(meta["error"]["time"] - meta["last_row_time"] - 1e-3) < 1e-9
-    rows = (partial / COMPANION / "results.csv").read_text().splitlines()
-    assert len(rows) - 1 == meta["rows"]  # every recorded row is on disk, and nothing more
-    assert f"t = 0 ... {meta['last_row_time']:.9g} s" in err
+    from softarm.orchestrator.results import read_recorded
+
+    kept = read_recorded(partial / COMPANION)  # the rows as recorded, instead of the CSVs (a quick stop)
+    assert len(kept) == meta["rows"] and kept.data[-1, 0] == meta["last_row_time"]  # all, nothing more
+    assert not (partial / COMPANION / "results.csv").exists()
+    assert f"t = 0 ... {meta['last_row_time']:.9g} s, are kept in {partial / COMPANION / 'rows.npz'}" in err
+    # written on request, the CSVs are the ones an uninterrupted run over the same span writes
+    export = subprocess.run(
+        [sys.executable, "-m", "softarm", "export-rows", str(partial), "--no-figures"],
+        capture_output=True, text=True, cwd=REPO, timeout=TIMEOUT,
+    )  # fmt: skip
+    assert export.returncode == 0, export.stderr
+    same_span = tmp_path / "same-span"
+    done = subprocess.run(
+        [*_cmd(plant_fmu.parent, "constant-stiffness", "--no-figures", "--out", str(same_span)),
+         "--set", f"experiment.stop={meta['last_row_time']!r}"],
+        capture_output=True, text=True, cwd=REPO, timeout=TIMEOUT,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    for name in ("results.csv", "exchange.csv"):  # byte identity: the same rows through the same writers
+        assert (partial / COMPANION / name).read_bytes() == (same_span / name).read_bytes(), name
+    assert (
+        _meta(partial / COMPANION)["written"]["results.csv"]["bytes"]
+        == (same_span / "results.csv").stat().st_size
+    )
 
 
 def test_a_run_process_killed_is_reported_and_its_folder_recognisable(
