@@ -74,6 +74,7 @@ from softarm.orchestrator.errors import (
 )
 from softarm.orchestrator.results import Results
 from softarm.orchestrator.slaves import FMUSlave, Slave
+from softarm.orchestrator.stopping import StopToken
 from softarm.orchestrator.system import System
 from softarm.orchestrator.wiring import Wiring, has_feedthrough, resolve
 
@@ -91,36 +92,38 @@ _REPORTED_STATUSES = frozenset({"WARNING", "ERROR", "FATAL", "DISCARD"})  # kept
 
 
 class _DeferredInterrupt:
-    """Ctrl-C while the master runs: noted by a SIGINT handler and acted on between two steps.
+    """The master's own stop handling, for a run given no :class:`StopToken`: Ctrl-C acted on between
+    two steps.
 
     Python raises ``KeyboardInterrupt`` wherever the main thread happens to be, and during a
     co-simulation that is mostly inside an FMU's own Python code (pythonfmu, in this process). An
     exception there reaches pythonfmu's C++ layer, which corrupts the heap: the process then segfaults.
-    So while the master runs, SIGINT only sets :attr:`requested`; the loop stops at the next
+    So while the master runs, SIGINT only requests a stop on :attr:`token`; the loop stops at the next
     communication point. A second Ctrl-C raises ``KeyboardInterrupt`` at once, wherever that lands (an
     FMU that never returns can still be stopped; a step it interrupts is reported as interrupted).
 
     The handler is installed only over Python's own default one, in the main thread: a process that
-    ignores SIGINT (``nohup``) or a host application with its own handler keeps its behaviour. A handler
-    with ``defers_to_master = True`` (:class:`orchestrator.outdir.StopSignals`) hands over too: a stop it
-    noted before (its ``requested``) stops the run at once, and it is put back afterwards.
+    ignores SIGINT (``nohup``) or a host application with its own handler keeps its behaviour. Given a
+    token, the master installs nothing and only polls it.
     """
 
-    def __init__(self) -> None:
-        self.requested = False
+    def __init__(self, token: StopToken | None = None) -> None:
+        self.token = token if token is not None else StopToken()
+        self._own = token is None
         self._installed = False
         self._previous: object = signal.default_int_handler
 
-    def __enter__(self) -> _DeferredInterrupt:
+    def __enter__(self) -> StopToken:
         current = signal.getsignal(signal.SIGINT)
-        if threading.current_thread() is threading.main_thread() and (
-            current is signal.default_int_handler or getattr(current, "defers_to_master", False)
+        if (
+            self._own
+            and threading.current_thread() is threading.main_thread()
+            and current is signal.default_int_handler
         ):
             self._previous = current
-            self.requested = bool(getattr(current, "requested", False))
             signal.signal(signal.SIGINT, self._note)
             self._installed = True
-        return self
+        return self.token
 
     def __exit__(self, *exc: object) -> None:
         if self._installed:
@@ -128,9 +131,9 @@ class _DeferredInterrupt:
             self._installed = False
 
     def _note(self, signum: int, frame: object) -> None:
-        if self.requested:
+        if self.token.requested:
             signal.default_int_handler(signum, frame)  # second Ctrl-C: raises KeyboardInterrupt
-        self.requested = True
+        self.token.request(signum)
 
 
 def create_slaves(
@@ -208,6 +211,7 @@ def simulate(
     progress_every: int = 1000,
     raise_on_error: bool = True,
     validate: bool = True,
+    stop: StopToken | None = None,
 ) -> Results:
     """Check, set up and run ``system``; return the recorded results.
 
@@ -227,6 +231,10 @@ def simulate(
         with ``status`` and ``error`` set.
     validate
         Validate FMUs with fmpy when loading them.
+    stop
+        Polled before each communication point: once ``stop.requested``, the run ends there (status
+        ``"interrupted"``). None: the master handles Ctrl-C itself while it runs (in the main thread,
+        where SIGINT has Python's default handler).
 
     Raises
     ------
@@ -237,7 +245,7 @@ def simulate(
     """
     all_slaves = create_slaves(system, slaves, validate=validate)
     wiring = resolve(system, all_slaves)
-    result = _Run(system, wiring, all_slaves).execute(progress, max(1, int(progress_every)))
+    result = _Run(system, wiring, all_slaves).execute(progress, max(1, int(progress_every)), stop)
     if result.error is not None and raise_on_error:
         raise result.error
     return result
@@ -477,7 +485,9 @@ class _Run:
             raise self._failure(0, "getReal", exp.start, None)
 
     # -- the run ------------------------------------------------------------------------------
-    def execute(self, progress: ProgressCallback | None, progress_every: int) -> Results:
+    def execute(
+        self, progress: ProgressCallback | None, progress_every: int, stop: StopToken | None = None
+    ) -> Results:
         exp = self.exp
         n, h, t0, every = exp.n_steps, exp.step, exp.start, exp.record_every
         sweep = self._sweep_gauss_seidel if self.gauss_seidel else self._sweep_jacobi
@@ -485,7 +495,7 @@ class _Run:
         started: list[Slave] = []
         error: SimulationError | None = None
         wall = _time.perf_counter()
-        with _DeferredInterrupt() as interrupt:  # over teardown too: Ctrl-C there must not hit an FMU
+        with _DeferredInterrupt(stop) as interrupt:  # over teardown too: Ctrl-C there must not hit an FMU
             try:
                 self._initialize(started)
                 for k in range(n + 1):

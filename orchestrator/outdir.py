@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from softarm.orchestrator.errors import OrchestratorError
+from softarm.orchestrator.stopping import StopToken
 
 __all__ = [
     "OutputBusyError",
@@ -644,51 +645,39 @@ def require_complete(directory: Path, redrawn: tuple[str, ...] = ()) -> None:
 
 
 # --------------------------------------------------------------------------------- signals
-class StopSignals:
-    """SIGINT, SIGTERM and SIGHUP as stop requests: counted, forwarded, acted on at safe points.
+class StopSignals(StopToken):
+    """SIGINT, SIGTERM and SIGHUP as stop requests: a :class:`StopToken` set by signal handlers.
 
     Installed as the handler of each of the three that is not ignored (a signal ignored when the process
     started, e.g. SIGINT of a background job or SIGHUP under ``nohup``, stays ignored, as Python itself
-    does for SIGINT). While the master steps it hands SIGINT over to the master's
-    deferred handler (``defers_to_master``), and passes SIGTERM and SIGHUP on to it as SIGINT: the run
-    stops at the next communication point, never inside an FMU.
+    does for SIGINT). Each signal only requests a stop (and is forwarded): the master, given this token
+    (``simulate(..., stop=...)``), stops at the next communication point, never inside an FMU.
 
     Parameters
     ----------
     forward
         Called with the signal number for each signal (e.g. to pass it to child processes).
     raise_on_second
-        Raise ``KeyboardInterrupt`` on the second signal (a run writing a file stops at once).
+        Raise ``KeyboardInterrupt`` on the second signal (a run writing a file, or an FMU that never
+        returns, stops at once).
     """
-
-    defers_to_master = True
 
     def __init__(
         self, forward: Callable[[int], None] | None = None, *, raise_on_second: bool = False
     ) -> None:
-        self.count = 0
-        self.first: int | None = None
+        super().__init__()
         self._forward = forward
         self._raise = raise_on_second
         self._previous: dict[int, Any] = {}
-
-    @property
-    def requested(self) -> bool:
-        """A stop signal has arrived."""
-        return self.count > 0
-
-    def describe(self) -> str:
-        """The first signal's name, e.g. ``"SIGTERM"``."""
-        return signal.Signals(self.first).name if self.first is not None else "SIGINT"
 
     def disarm(self) -> None:
         """From now on only count: no ``KeyboardInterrupt`` (the run is writing its last words)."""
         self._raise = False
 
     def note(self, signum: int = signal.SIGINT) -> None:
-        """Count a stop request that arrived another way (e.g. the master stopped on SIGINT)."""
-        self.count = max(self.count, 1)
-        self.first = signum if self.first is None else self.first
+        """Count a stop request that arrived another way (e.g. the run ended interrupted)."""
+        if not self.requested:
+            self.request(signum)
 
     def __enter__(self) -> StopSignals:
         for sig in STOP_SIGNALS:
@@ -702,15 +691,10 @@ class StopSignals:
         self._previous.clear()
 
     def __call__(self, signum: int, frame: object) -> None:
-        self.count += 1
-        self.first = signum if self.first is None else self.first
+        self.request(signum)
         if self._forward is not None:
             self._forward(signum)
-        holder = signal.getsignal(signal.SIGINT)
-        holder = getattr(holder, "wrapped", holder)  # the test hook's pause wraps the real handler
-        if holder is not self and callable(holder):  # the master steps: it decides (and may raise)
-            holder(signal.SIGINT, frame)
-        elif self._raise and self.count == 2:
+        if self._raise and self.count == 2:
             raise KeyboardInterrupt
 
 
@@ -731,7 +715,6 @@ def pause_point(phase: str) -> None:
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
 
-    note.wrapped = previous[signal.SIGINT]  # type: ignore[attr-defined]
     for sig in STOP_SIGNALS:
         signal.signal(sig, note)
     try:

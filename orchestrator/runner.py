@@ -180,18 +180,25 @@ def _empty_results(system: System, status: str, error: SimulationError) -> Resul
 
 
 def _simulate(
-    system: System, progress: Callable[[int, int, float], None] | None, validate: bool = True
+    system: System,
+    progress: Callable[[int, int, float], None] | None,
+    validate: bool,
+    stop: StopSignals,
 ) -> Results:
     """The master's run; a load failure or an interruption while loading becomes a result without rows.
 
-    The master takes SIGINT over from :class:`~orchestrator.outdir.StopSignals` while it steps (its
-    deferred handler: a stop at the next communication point, never inside an FMU).
+    The master polls ``stop`` (a stop at the next communication point, never inside an FMU).
     """
     from softarm.orchestrator.master import simulate
 
     try:
         return simulate(
-            system, progress=progress, progress_every=200, raise_on_error=False, validate=validate
+            system,
+            progress=progress,
+            progress_every=200,
+            raise_on_error=False,
+            validate=validate,
+            stop=stop,
         )
     except KeyboardInterrupt:  # a second stop request while the FMUs were loaded
         return _empty_results(
@@ -277,7 +284,7 @@ def execute_run(
     try:
         pause_point(phase("load"))
         if not stop.requested:
-            results = _simulate(system, stepping_progress, validate)
+            results = _simulate(system, stepping_progress, validate, stop)
     except KeyboardInterrupt:  # a second stop request before the master took SIGINT over
         pass
     if results is None:

@@ -1,4 +1,4 @@
-"""Stop signals in-process: StopSignals hands SIGINT to the master's deferred handler and back.
+"""Stopping in-process: a StopToken polled by the master; StopSignals, the token set by signal handlers.
 
 The fakes use h = 0.5 s, so communication points are exact binary fractions and compared exactly.
 """
@@ -48,12 +48,12 @@ def test_a_signal_while_stepping_stops_at_the_next_communication_point(loop, sig
     system, slaves = loop("gauss-seidel", stop=10.0)
     _signal_at(slaves, 2.0, signum)
     with StopSignals() as stop:
-        result = simulate(system, slaves, raise_on_error=False)
-        assert signal.getsignal(signal.SIGINT) is stop  # handed back after the run
+        result = simulate(system, slaves, raise_on_error=False, stop=stop)
+        assert signal.getsignal(signal.SIGINT) is stop  # given a token, the master installs nothing
     assert result.status == "interrupted", result.error
     assert result.error.time == 2.5  # the step at 2.0 completed; exact: binary fractions
     assert result.time[-1] == 2.0 and len(result) == 5
-    assert stop.first == (None if signum == signal.SIGINT else signum)  # SIGINT goes to the master directly
+    assert stop.first == signum
 
 
 def test_a_stop_noted_before_the_run_stops_it_before_the_first_step(loop) -> None:
@@ -61,7 +61,7 @@ def test_a_stop_noted_before_the_run_stops_it_before_the_first_step(loop) -> Non
     with StopSignals() as stop:
         os.kill(os.getpid(), signal.SIGINT)  # e.g. while the FMUs were loaded
         assert stop.requested
-        result = simulate(system, slaves, raise_on_error=False)
+        result = simulate(system, slaves, raise_on_error=False, stop=stop)
     assert result.status == "interrupted" and len(result) == 0 and result.error.time == 0.0
 
 
@@ -83,7 +83,7 @@ def test_a_signal_ignored_at_start_stays_ignored(loop) -> None:
     with StopSignals() as stop:
         assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
         assert signal.getsignal(signal.SIGTERM) is stop  # not ignored: handled
-        result = simulate(system, slaves, raise_on_error=False)
+        result = simulate(system, slaves, raise_on_error=False, stop=stop)
     assert result.status == "ok" and not stop.requested  # the ignored SIGINT changed nothing
     assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
 
@@ -102,3 +102,31 @@ def test_the_signal_tests_pass_when_pytest_starts_with_sigint_ignored(tmp_path: 
         cwd=repo, capture_output=True, text=True, timeout=600, preexec_fn=ignore,
     )  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_a_token_set_from_anywhere_stops_the_run_at_the_next_communication_point(loop) -> None:
+    """The Python API's stop (a notebook's interrupt, another thread): no signal, no handler."""
+    from softarm.orchestrator.stopping import StopToken
+
+    system, slaves = loop("gauss-seidel", stop=10.0)
+    token = StopToken()
+    plant = slaves["plant"]
+    original = plant._step_fn
+
+    def step(t: float, h: float, inputs):
+        if t == 3.0:
+            token.request()  # inside "FMU code": the master acts on it after this step
+        return original(t, h, inputs)
+
+    plant._step_fn = step
+    result = simulate(system, slaves, raise_on_error=False, stop=token)
+    assert result.status == "interrupted" and result.error.time == 3.5  # exact: binary fractions
+    assert result.time[-1] == 3.0 and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_without_a_token_the_master_handles_ctrl_c_itself(loop) -> None:
+    system, slaves = loop("gauss-seidel", stop=10.0)
+    _signal_at(slaves, 1.0, signal.SIGINT)
+    result = simulate(system, slaves, raise_on_error=False)
+    assert result.status == "interrupted" and result.error.time == 1.5 and len(result) == 3
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back

@@ -46,6 +46,7 @@ from softarm.orchestrator.outdir import (
     write_json_atomic,
     written_files,
 )
+from softarm.orchestrator.stopping import StopToken
 from softarm.orchestrator.study.sweep.description import SweepSpec
 from softarm.orchestrator.study.sweep.sampling import Sample, make_samples
 from softarm.orchestrator.study.sweep.table import (
@@ -300,6 +301,7 @@ def run_sweep(
     draw: bool = True,
     log: Callable[[str], None] | None = None,
     stream: TextIO | None = None,
+    stop: StopToken | None = None,
 ) -> SweepOutcome:
     """Run every sample of ``spec`` not yet done and write the table, metadata and figures.
 
@@ -323,6 +325,10 @@ def run_sweep(
         Where status lines go (default: stderr).
     stream
         Where the progress bar goes (default: stderr).
+    stop
+        A serial sweep's stop requests (e.g. from the Python API), polled between samples and by the
+        master; without one, SIGINT, SIGTERM and SIGHUP set this sweep's own (serial) or stop the
+        scheduling (Dask). Either way the finished rows are kept and the table written.
     """
     say = log or (lambda text: print(text, file=sys.stderr, flush=True))
     job = make_job(system, spec.base, spec.metrics, spec.windows, spec.keep_results)
@@ -331,7 +337,7 @@ def run_sweep(
     out_dir = Path(os.path.abspath(out_dir))
     if scheduler is not None:
         check_scheduler_address(scheduler)
-    with output_lock(out_dir), _stop_signals_as_interrupt():  # one sweep or run per folder tree
+    with output_lock(out_dir), _stopping(serial, stop) as token:  # one sweep or run per folder tree
         done = check_sweep_folder(out_dir, digest, resume)  # nothing changed yet
         done = {
             sid: row for sid, row in done.items() if row["status"] in ("ok", "error") and sid < len(samples)
@@ -347,7 +353,7 @@ def run_sweep(
             if not todo:
                 recorder.start()
             elif serial:
-                interrupted = _run_serial(todo, job, digest, recorder, spec.expand)
+                interrupted = _run_serial(todo, job, digest, recorder, spec.expand, token)
             else:
                 interrupted = _run_dask(
                     todo,
@@ -394,12 +400,28 @@ def run_sweep(
 
 
 @contextlib.contextmanager
-def _stop_signals_as_interrupt() -> Iterator[None]:
-    """SIGTERM and SIGHUP stop a sweep as Ctrl-C does: the finished rows are kept and the table written.
+def _stopping(serial: bool, stop: StopToken | None) -> Iterator[StopToken | None]:
+    """The sweep's stop token: ``stop`` as given; else, serially, one set by SIGINT, SIGTERM and SIGHUP
+    (a second one raises ``KeyboardInterrupt``); on Dask none (the three stop the scheduling)."""
+    if stop is not None:
+        yield stop
+    elif serial:
+        from softarm.orchestrator.outdir import StopSignals
 
-    Each is passed to the SIGINT handler in place (the master's deferred one while a serial sample
-    steps: a stop at the next communication point, never inside an FMU), or raises
-    ``KeyboardInterrupt`` where SIGINT has none; one ignored when the sweep started stays ignored.
+        with StopSignals(raise_on_second=True) as signals:
+            yield signals
+    else:
+        with _stop_signals_as_interrupt():
+            yield None
+
+
+@contextlib.contextmanager
+def _stop_signals_as_interrupt() -> Iterator[None]:
+    """SIGTERM and SIGHUP stop a Dask sweep as Ctrl-C does: the finished rows are kept and the table
+    written.
+
+    Each is passed to the SIGINT handler in place, or raises ``KeyboardInterrupt`` where SIGINT has
+    none; one ignored when the sweep started stays ignored.
     """
 
     def as_sigint(signum: int, frame: Any) -> None:
@@ -493,15 +515,22 @@ def _write_run(out_dir: Path, sample_id: int, results: Mapping[str, Any]) -> Non
 
 
 def _run_serial(
-    todo: Sequence[Sample], job: Mapping[str, Any], digest: str, recorder: _Recorder, expand: Callable
+    todo: Sequence[Sample],
+    job: Mapping[str, Any],
+    digest: str,
+    recorder: _Recorder,
+    expand: Callable,
+    stop: StopToken | None = None,
 ) -> bool:
-    """One sample after the other in this process; True if Ctrl-C stopped it."""
+    """One sample after the other in this process; True if a stop request (or Ctrl-C) stopped it."""
     recorder.start()
     try:
         for sample in todo:
-            row = run_sample(job, digest, sample.id, expand(sample.values))
-            if row["status"] == "error" and row["error"].startswith("interrupted:"):
-                return True  # Ctrl-C inside the co-simulation: that sample is not a result
+            if stop is not None and stop.requested:
+                return True
+            row = run_sample(job, digest, sample.id, expand(sample.values), stop)
+            if row["status"] == "interrupted":
+                return True  # stopped inside the co-simulation: that sample is not a result
             row["attempts"] = 1
             recorder.finish(row)
     except KeyboardInterrupt:

@@ -19,6 +19,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from softarm.orchestrator.stopping import StopToken
 from softarm.orchestrator.system import System, Value, system_from_dict, system_to_dict
 
 __all__ = ["EVENT_TOPIC", "apply_values", "make_job", "run_sample", "unpack_fmus"]
@@ -92,13 +93,23 @@ def _announce(sample_id: int, sweep: str) -> str | None:
     return worker.address
 
 
-def run_sample(job: Mapping[str, Any], sweep: str, sample_id: int, values: Mapping[str, Value]) -> dict:
+def run_sample(
+    job: Mapping[str, Any],
+    sweep: str,
+    sample_id: int,
+    values: Mapping[str, Value],
+    stop: StopToken | None = None,
+) -> dict:
     """Run one sample; never raises for a failing run (the row carries the error).
+
+    ``stop`` is polled by the master (a serial sweep's stop requests); a sample it stopped has status
+    ``interrupted`` and is not a result.
 
     Returns
     -------
     dict
-        ``sample``, ``status`` (``ok`` / ``error``), ``error`` (message or ""), ``wall_time_s``,
+        ``sample``, ``status`` (``ok`` / ``error`` / ``interrupted``), ``error`` (message or ""),
+        ``wall_time_s``,
         ``worker`` (``host:pid``), ``worker_address`` (Dask), ``metrics`` (name -> float, NaN for a
         failed run) and, with ``keep_results``, ``results`` (``columns``, ``data``, ``exchange``).
     """
@@ -113,12 +124,12 @@ def run_sample(job: Mapping[str, Any], sweep: str, sample_id: int, values: Mappi
     }
     metrics = {name: math.nan for name in job["metrics"]}
     try:
-        evaluated, kept = _simulate(job, values)
+        evaluated, kept = _simulate(job, values, stop)
         metrics.update({k: v for k, v in evaluated.items() if k in metrics})
         if kept is not None:
             row["results"] = kept
     except _SampleFailedError as exc:
-        row["status"], row["error"] = "error", str(exc)
+        row["status"], row["error"] = exc.status, str(exc)
         if exc.kept is not None:
             row["results"] = exc.kept
     except Exception as exc:  # any other problem of this sample is its row, not the end of the sweep
@@ -131,12 +142,15 @@ def run_sample(job: Mapping[str, Any], sweep: str, sample_id: int, values: Mappi
 class _SampleFailedError(Exception):
     """The co-simulation of a sample stopped early; carries its results when they are kept."""
 
-    def __init__(self, message: str, kept: dict | None) -> None:
+    def __init__(self, message: str, kept: dict | None, status: str = "error") -> None:
         super().__init__(message)
         self.kept = kept
+        self.status = status  # "error", or "interrupted" (stopped by a stop request)
 
 
-def _simulate(job: Mapping[str, Any], values: Mapping[str, Value]) -> tuple[dict[str, float], dict | None]:
+def _simulate(
+    job: Mapping[str, Any], values: Mapping[str, Value], stop: StopToken | None = None
+) -> tuple[dict[str, float], dict | None]:
     from softarm.orchestrator.master import simulate
     from softarm.orchestrator.study.metrics import evaluate
     from softarm.orchestrator.study.runs import exchange_from_results
@@ -147,7 +161,7 @@ def _simulate(job: Mapping[str, Any], values: Mapping[str, Value]) -> tuple[dict
         if "fmu" in entry:
             entry["fmu"] = str(paths[entry["fmu"]])
     system = apply_values(system_from_dict(data), values)
-    results = simulate(system, raise_on_error=False)
+    results = simulate(system, raise_on_error=False, stop=stop)
     kept = None
     if job["keep_results"]:
         kept = {"columns": list(results.columns), "data": results.data}
@@ -155,7 +169,8 @@ def _simulate(job: Mapping[str, Any], values: Mapping[str, Value]) -> tuple[dict
         # one line: the master's message, then the FMU's last log lines
         lines = [line.strip() for line in str(results.error).splitlines() if line.strip()]
         text = " | ".join(line for line in lines if line != "last FMU log messages:")
-        raise _SampleFailedError(text if results.status == "error" else f"{results.status}: {text}", kept)
+        message = text if results.status == "error" else f"{results.status}: {text}"
+        raise _SampleFailedError(message, kept, "interrupted" if results.status == "interrupted" else "error")
     exchange = exchange_from_results(results, system)
     if kept is not None:
         kept["exchange"] = exchange
