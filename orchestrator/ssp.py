@@ -45,6 +45,8 @@ declares the parameter, and then records the algorithm ``jacobi`` in the softarm
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import hashlib
 import math
 import os
@@ -424,14 +426,47 @@ def export_ssp(
     )
     ET.indent(root)
     ssd = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
-        archive.writestr(SSD_NAME, ssd)
-        for entry, path in sources.items():
-            archive.write(path, entry)
-    tmp.replace(out)
+    _write_archive(out, ssd, sources)
     return out
+
+
+def _write_archive(out: Path, ssd: bytes, sources: Mapping[str, Path]) -> None:
+    """Write the archive through a temporary file beside ``out``, then rename it over ``out``.
+
+    Only a regular file is replaced (never a device, FIFO or folder); a failed write leaves no
+    temporary file, and its message names the file.
+    """
+    import stat
+
+    with contextlib.suppress(FileNotFoundError):
+        if not stat.S_ISREG(os.stat(out).st_mode):
+            raise SSPError(
+                f"{out} exists and is not a regular file: softarm replaces only a file; give a file name"
+            )
+    tmp: Path | None = None
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+        tmp = Path(name)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # as a plain open() would create it (mkstemp makes it private)
+        with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as archive:
+            archive.writestr(SSD_NAME, ssd)
+            for entry, path in sources.items():
+                archive.write(path, entry)
+        os.replace(tmp, out)
+        tmp = None
+    except OSError as exc:
+        full = (
+            " (the disk is full or a file size limit is set)"
+            if exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
+            else ""
+        )
+        raise SSPError(f"cannot write {out}: {exc.strerror or exc}{full}") from exc
+    finally:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
 
 
 # ----------------------------------------------------------------------------------------- reading
@@ -624,6 +659,7 @@ def _extract(src: Path, base: Path) -> None:
                     f"{src}: the members unpack to {total} bytes, more than the limit of "
                     f"{MAX_EXTRACTED_BYTES}"
                 )
+            _refuse_overwrite(src, base, archive, infos)
             base.mkdir(parents=True, exist_ok=True)
             for info in infos:
                 archive.extract(info, base)  # zipfile reads at most file_size bytes of a member
@@ -631,6 +667,35 @@ def _extract(src: Path, base: Path) -> None:
         raise SSPError(f"{src}: a corrupt SSP archive: {exc}") from exc
     except OSError as exc:
         raise SSPError(f"{src}: cannot be unpacked into {base}: {exc.strerror or exc}") from exc
+
+
+def _refuse_overwrite(src: Path, base: Path, archive: zipfile.ZipFile, infos: list[zipfile.ZipInfo]) -> None:
+    """Refuse to unpack over a file in ``base`` that differs from the archive's (e.g. the user's own).
+
+    A file equal to the member (an earlier unpacking of the same archive) is simply written again.
+    """
+    import zlib
+
+    differing = []
+    for info in infos:
+        target = base / info.filename
+        if info.is_dir() or not (target.exists() or target.is_symlink()):
+            continue
+        if target.is_symlink() or not target.is_file() or target.stat().st_size != info.file_size:
+            differing.append(info.filename)
+            continue
+        with target.open("rb") as fh:
+            crc = 0
+            while chunk := fh.read(1 << 20):
+                crc = zlib.crc32(chunk, crc)
+        if crc != info.CRC:
+            differing.append(info.filename)
+    if differing:
+        shown = ", ".join(differing[:5]) + (", ..." if len(differing) > 5 else "")
+        raise SSPError(
+            f"{src}: {base} already holds {shown}, different from the archive's: softarm will not overwrite "
+            "them; give an empty or new folder"
+        )
 
 
 def _float(text: str | None, where: str) -> float:
