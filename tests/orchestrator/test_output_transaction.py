@@ -407,6 +407,9 @@ def test_a_full_disk_names_the_file_and_keeps_the_previous_results(
     line = next(x for x in proc.stderr.splitlines() if "cannot write" in x)
     assert "results.csv: File too large (the disk is full or a file size limit is set)" in line, line
     assert _snapshot(out) == previous
+    # no file holds the rows: the console says so instead of calling them kept
+    assert "rows recorded, t = 0 ... 2 s, were not written to disk" in proc.stderr, proc.stderr
+    assert "are kept" not in proc.stderr
 
 
 def test_a_folder_with_other_files_is_refused_untouched(tmp_path: Path, plant_fmu: Path) -> None:
