@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import shutil
 import xml.etree.ElementTree as ET
 import zipfile
@@ -32,7 +33,17 @@ import numpy as np
 from softarm.orchestrator.errors import FMULoadError, SlaveCallError
 from softarm.orchestrator.system import Value
 
-__all__ = ["FMUSlave", "FunctionSlave", "LogMessage", "Slave", "Variable", "inspect_fmu"]
+__all__ = [
+    "FMUInterface",
+    "FMUSlave",
+    "FMUVariable",
+    "FunctionSlave",
+    "LogMessage",
+    "Slave",
+    "Variable",
+    "fmu_interface",
+    "inspect_fmu",
+]
 
 _STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
 MAX_WARNINGS = 1000  # warnings or worse kept per instance and run
@@ -130,8 +141,52 @@ class Slave(Protocol):
 # ------------------------------------------------------------------------------------ FMI 2.0
 
 
-def inspect_fmu(path: str | Path) -> tuple[str, tuple[str, ...]]:
-    """Return ``(fmi_version, kinds)`` of an FMU without loading it, kinds ⊆ {co-simulation, model exchange}.
+#: the type elements of a ScalarVariable (FMI 1.0 and 2.0)
+_VARIABLE_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
+
+
+@dataclass(frozen=True)
+class FMUVariable:
+    """One ScalarVariable of an FMU's modelDescription.xml, as declared (start as the text given)."""
+
+    name: str
+    value_reference: int | None
+    causality: str
+    variability: str | None
+    type: str
+    unit: str | None
+    start: str | None
+
+
+@dataclass(frozen=True)
+class FMUInterface:
+    """What an FMU's modelDescription.xml declares, read once per file version (:func:`fmu_interface`).
+
+    Attributes
+    ----------
+    fmi_version
+        ``fmiVersion`` (e.g. ``"2.0"``; ``"?"`` when missing).
+    kinds
+        A subset of {``"co-simulation"``, ``"model exchange"``}.
+    model_name, guid
+        As declared ("" when missing).
+    variables
+        By name, in the order of the file.
+    units
+        Unit name -> its BaseUnit's attributes.
+    """
+
+    fmi_version: str
+    kinds: tuple[str, ...]
+    model_name: str
+    guid: str
+    variables: Mapping[str, FMUVariable]
+    units: Mapping[str, Mapping[str, str]]
+
+
+def fmu_interface(path: str | Path) -> FMUInterface:
+    """The declared interface of the FMU at ``path``, without loading it; cached per file version
+    (path, size, modification time): a rebuilt FMU is read again.
 
     Raises
     ------
@@ -139,6 +194,17 @@ def inspect_fmu(path: str | Path) -> tuple[str, tuple[str, ...]]:
         The file is missing or not an FMU.
     """
     path = Path(path)
+    try:
+        info = path.stat()
+    except FileNotFoundError as exc:
+        raise FMULoadError(f"{path}: no such file") from exc
+    except OSError as exc:
+        raise FMULoadError(f"{path}: not a readable FMU (zip with modelDescription.xml): {exc}") from exc
+    return _read_interface(str(path.resolve()), info.st_size, info.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=64)
+def _read_interface(path: str, size: int, mtime_ns: int) -> FMUInterface:
     try:
         with zipfile.ZipFile(path) as zf, zf.open("modelDescription.xml") as f:
             root = ET.parse(f).getroot()
@@ -149,14 +215,46 @@ def inspect_fmu(path: str | Path) -> tuple[str, tuple[str, ...]]:
     version = root.get("fmiVersion", "?")
     if version.startswith("1."):
         cs = root.find("Implementation") is not None
-        kinds = ("co-simulation",) if cs else ("model exchange",)
+        kinds: tuple[str, ...] = ("co-simulation",) if cs else ("model exchange",)
     else:
         kinds = tuple(
             k
             for tag, k in (("CoSimulation", "co-simulation"), ("ModelExchange", "model exchange"))
             if root.find(tag) is not None
         )
-    return version, kinds
+    variables: dict[str, FMUVariable] = {}
+    for sv in root.iter("ScalarVariable"):
+        element = next((child for child in sv if child.tag in _VARIABLE_TYPES), None)
+        if element is None:
+            continue
+        name = sv.get("name", "")
+        reference = sv.get("valueReference")
+        variables[name] = FMUVariable(
+            name,
+            int(reference) if reference is not None and reference.strip().isdigit() else None,
+            sv.get("causality", "local"),
+            sv.get("variability"),
+            element.tag,
+            element.get("unit"),
+            element.get("start"),
+        )
+    units: dict[str, Mapping[str, str]] = {}
+    for unit in root.iter("Unit"):
+        base = unit.find("BaseUnit")
+        units[unit.get("name", "")] = dict(base.attrib) if base is not None else {}
+    return FMUInterface(version, kinds, root.get("modelName", ""), root.get("guid", ""), variables, units)
+
+
+def inspect_fmu(path: str | Path) -> tuple[str, tuple[str, ...]]:
+    """Return ``(fmi_version, kinds)`` of an FMU without loading it, kinds ⊆ {co-simulation, model exchange}.
+
+    Raises
+    ------
+    FMULoadError
+        The file is missing or not an FMU.
+    """
+    interface = fmu_interface(path)
+    return interface.fmi_version, interface.kinds
 
 
 def free_instance(fmu: Any) -> None:

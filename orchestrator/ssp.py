@@ -54,12 +54,12 @@ import shutil
 import tempfile
 import zipfile
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
 from xml.etree import ElementTree as ET
 
-from softarm.orchestrator.errors import OrchestratorError
+from softarm.orchestrator.errors import FMULoadError, OrchestratorError
+from softarm.orchestrator.slaves import FMUInterface, FMUVariable, fmu_interface
 from softarm.orchestrator.system import Connection, System, Value, system_from_dict
 from softarm.orchestrator.units import SI_NAMES, Transform, UnitConversionError, connection_transform
 
@@ -103,39 +103,15 @@ class SSPError(OrchestratorError):
 # ----------------------------------------------------------------------------------- FMU metadata
 
 
-@dataclass(frozen=True)
-class _FmuVariable:
-    name: str
-    causality: str
-    type: str
-    unit: str | None
+_FmuVariable, _FmuInterface = FMUVariable, FMUInterface  # the names this module's signatures use
 
 
-@dataclass(frozen=True)
-class _FmuInterface:
-    variables: dict[str, _FmuVariable]
-    units: dict[str, dict[str, str]]  # unit name -> BaseUnit attributes
-
-
-def _read_interface(fmu: Path) -> _FmuInterface:
+def _read_interface(fmu: Path) -> FMUInterface:
+    """The FMU's declared interface (:func:`orchestrator.slaves.fmu_interface`), or an SSPError."""
     try:
-        with zipfile.ZipFile(fmu) as archive, archive.open("modelDescription.xml") as fh:
-            root = ET.parse(fh).getroot()
-    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError) as exc:
-        raise SSPError(f"{fmu}: not a readable FMU: {exc}") from exc
-    variables: dict[str, _FmuVariable] = {}
-    for sv in root.iter("ScalarVariable"):
-        kind = next((child.tag for child in sv if child.tag in (*_TYPES, "Enumeration")), None)
-        if kind is None:
-            continue
-        unit = next((child.get("unit") for child in sv if child.tag == kind), None)
-        name = sv.get("name", "")
-        variables[name] = _FmuVariable(name, sv.get("causality", "local"), kind, unit)
-    units = {}
-    for unit in root.iter("Unit"):
-        base = unit.find("BaseUnit")
-        units[unit.get("name", "")] = dict(base.attrib) if base is not None else {}
-    return _FmuInterface(variables, units)
+        return fmu_interface(fmu)
+    except FMULoadError as exc:
+        raise SSPError(f"{fmu}: not a readable FMU: {exc.__cause__ or exc}") from exc
 
 
 def _base_unit(attrib: Mapping[str, str] | None) -> tuple[float, ...] | None:
