@@ -59,6 +59,7 @@ __all__ = [
     "discard_target",
     "finalize_partial",
     "is_softarm_run",
+    "is_softarm_sweep",
     "leftovers",
     "output_lock",
     "pause_point",
@@ -238,6 +239,20 @@ def is_softarm_run(meta: object) -> bool:
         and isinstance(meta["complete"], bool)
         and isinstance(meta["scenario"], str)
     )
+
+
+def is_softarm_sweep(folder: Path, journal_name: str = "rows.jsonl") -> bool:
+    """``folder`` holds a softarm sweep: its journal's first line is the header a sweep writes."""
+    try:
+        with (folder / journal_name).open(encoding="utf-8") as fh:
+            first = fh.readline()
+    except (OSError, UnicodeDecodeError):
+        return False
+    try:
+        header = json.loads(first)
+    except ValueError:
+        return False
+    return isinstance(header, dict) and isinstance(header.get("sweep"), str)
 
 
 def _softarm_metadata(path: Path) -> bool:

@@ -42,6 +42,7 @@ from softarm.orchestrator.errors import OrchestratorError
 from softarm.orchestrator.outdir import (
     WRITTEN_KEY,
     check_written,
+    is_softarm_sweep,
     output_lock,
     write_json_atomic,
     written_files,
@@ -187,11 +188,7 @@ def check_sweep_folder(out_dir: Path, digest: str, resume: bool) -> dict[int, di
         return read_journal(journal, digest)
     present = [n for n in (*_OUR_FILES, RUNS_DIR) if (out_dir / n).exists()]
     if present:
-        try:
-            first = journal.read_text(encoding="utf-8").split("\n", 1)[0] if journal.is_file() else ""
-        except OSError:
-            first = ""
-        if '"sweep"' not in first:
+        if not is_softarm_sweep(out_dir, JOURNAL_NAME):
             raise SweepTableError(
                 f"output folder {out_dir} holds {', '.join(present)} but no softarm sweep journal: "
                 "softarm will not overwrite them; choose another folder"
