@@ -36,7 +36,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -68,8 +68,10 @@ from softarm.orchestrator.system import System
 
 __all__ = [
     "ProductError",
+    "RunJob",
     "RunProcess",
     "RunProducts",
+    "RunReport",
     "StudyRun",
     "execute_run",
     "load_products",
@@ -149,6 +151,121 @@ class StudyRun:
     system: System
     label: str
     rel: str
+
+
+#: how a run ended: the closed set of a run's status (metadata.json, its report)
+RUN_STATUSES = ("ok", "error", "interrupted")
+
+
+class ReportError(OrchestratorError):
+    """A run's job or report is not what a run process sends (a version mismatch, a cut pipe)."""
+
+
+def _check_fields(kind: str, data: object, names: Sequence[str]) -> dict[str, Any]:
+    if not isinstance(data, dict) or not set(names) <= set(data):
+        missing = sorted(set(names) - set(data)) if isinstance(data, dict) else ["all"]
+        raise ReportError(f"a run's {kind} lacks {', '.join(missing)}")
+    return data
+
+
+@dataclass(frozen=True)
+class RunJob:
+    """What the parent sends a run process: one JSON line on its stdin (:meth:`to_json`)."""
+
+    system: dict[str, Any]
+    label: str
+    directory: str
+    rel: str
+    draw: bool
+    progress: bool
+    command: tuple[str, ...]
+    validate: bool
+    spawned: float | None
+    report_fd: int
+
+    def to_json(self) -> str:
+        """One line of JSON."""
+        return json.dumps({**self.__dict__, "command": list(self.command)})
+
+    @classmethod
+    def from_json(cls, text: str | bytes) -> RunJob:
+        """The job of :meth:`to_json`.
+
+        Raises
+        ------
+        ReportError
+            A field is missing.
+        """
+        data = _check_fields("job", json.loads(text), [f.name for f in fields(cls)])
+        return cls(**{**{f.name: data[f.name] for f in fields(cls)}, "command": tuple(data["command"])})
+
+
+@dataclass(frozen=True)
+class RunReport:
+    """What a run process reports to the parent when it ends: one JSON object on its pipe.
+
+    Attributes
+    ----------
+    status
+        One of :data:`RUN_STATUSES`.
+    rows
+        Rows recorded (None: the process ended without reporting).
+    stepping_wall_time_s
+        Wall-clock time of the stepping [s].
+    files
+        Names of the files written, in order.
+    messages, error_log
+        The FMUs' warnings and errors; the error's last log lines (shown once).
+    conversions
+        The unit conversions on connections.
+    error_text
+        Why the run did not finish (None: it did).
+    first_time, last_time
+        Time of the first and last row [s] (None: no row).
+    """
+
+    status: str
+    rows: int | None = None
+    stepping_wall_time_s: float = 0.0
+    files: tuple[str, ...] = ()
+    messages: tuple[str, ...] = ()
+    conversions: tuple[dict[str, Any], ...] = ()
+    error_text: str | None = None
+    error_log: tuple[str, ...] = ()
+    first_time: float | None = None
+    last_time: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.status not in RUN_STATUSES:
+            raise ReportError(
+                f"a run's report has status {self.status!r}, not one of {', '.join(RUN_STATUSES)}"
+            )
+
+    @property
+    def ok(self) -> bool:
+        """The run finished."""
+        return self.status == "ok"
+
+    def to_json(self) -> str:
+        """One line of JSON."""
+        return json.dumps({f.name: getattr(self, f.name) for f in fields(self)})
+
+    @classmethod
+    def from_json(cls, text: str | bytes) -> RunReport:
+        """The report of :meth:`to_json`.
+
+        Raises
+        ------
+        ReportError
+            Not a report (a field missing, an unknown status).
+        ValueError
+            Not JSON.
+        """
+        data = _check_fields("report", json.loads(text), [f.name for f in fields(cls)])
+        sequences = {"files", "messages", "conversions", "error_log"}
+        return cls(
+            **{f.name: tuple(data[f.name]) if f.name in sequences else data[f.name] for f in fields(cls)}
+        )
 
 
 # --------------------------------------------------------------------------------- one run
@@ -427,7 +544,7 @@ def _products_argument(argv: Sequence[str]) -> str | None:
     return argv[argv.index("--products") + 1] if "--products" in argv[:-1] else None
 
 
-def _read_job() -> dict[str, Any] | None:
+def _read_job() -> RunJob | None:
     """The job (one JSON line on stdin); None when stdin closes before any byte of it."""
     line = b""
     while not line.endswith(b"\n"):
@@ -437,7 +554,7 @@ def _read_job() -> dict[str, Any] | None:
                 return None
             raise OrchestratorError("the run's job did not arrive complete on stdin")
         line += chunk
-    return json.loads(line)
+    return RunJob.from_json(line)
 
 
 def child_main() -> int:
@@ -454,40 +571,40 @@ def child_main() -> int:
     job = _read_job()
     if job is None:  # started ahead, then not needed (a failed check, a stop before the run)
         return 0
-    report_fd = int(job["report_fd"])
+    report_fd = job.report_fd
     with StopSignals(raise_on_second=True) as stop:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # blocked by the parent until now
         threading.Thread(target=_watch_parent, daemon=True).start()
-        system = system_from_dict(job["system"])
+        system = system_from_dict(job.system)
         results, files, meta = execute_run(
             system,
-            Path(job["directory"]),
-            job["label"],
-            draw=bool(job["draw"]),
+            Path(job.directory),
+            job.label,
+            draw=job.draw,
             stop=stop,
-            rel=job["rel"],
-            progress=progress_bar() if job.get("progress", True) else None,
+            rel=job.rel,
+            progress=progress_bar() if job.progress else None,
             complete=False,
-            command=job.get("command"),
-            validate=bool(job.get("validate", True)),
+            command=job.command,
+            validate=job.validate,
             products=products,
-            spawned=job.get("spawned"),
+            spawned=job.spawned,
         )
         error = results.error
-        report = {
-            "status": meta["status"],
-            "rows": len(results),
-            "stepping_wall_time_s": results.wall_time,
-            "files": [p.name for p in files],
-            "messages": list(results.messages),
-            "conversions": [dict(c) for c in results.conversions],
-            "error_text": "; then ".join(str(e) for e in (error, meta.get("write_error")) if e is not None)
+        report = RunReport(
+            status=meta["status"],
+            rows=len(results),
+            stepping_wall_time_s=results.wall_time,
+            files=tuple(p.name for p in files),
+            messages=tuple(results.messages),
+            conversions=tuple(dict(c) for c in results.conversions),
+            error_text="; then ".join(str(e) for e in (error, meta.get("write_error")) if e is not None)
             or (meta.get("error") or {}).get("message"),
-            "error_log": [str(m) for m in error.log] if error is not None else [],
-            "first_time": float(results.data[0, 0]) if len(results) else None,
-            "last_time": float(results.data[-1, 0]) if len(results) else None,
-        }
-        data = (json.dumps(report) + "\n").encode("utf-8")
+            error_log=tuple(str(m) for m in error.log) if error is not None else (),
+            first_time=float(results.data[0, 0]) if len(results) else None,
+            last_time=float(results.data[-1, 0]) if len(results) else None,
+        )
+        data = (report.to_json() + "\n").encode("utf-8")
         try:
             while data:
                 data = data[os.write(report_fd, data) :]
@@ -587,22 +704,22 @@ class _Child:
         process = process if process is not None else RunProcess(products)
         self.proc, self.read_fd = process.proc, process.read_fd
         process.read_fd = -1  # the process is this run's now
-        job = {
-            "system": system_to_dict(run.system),
-            "label": run.label,
-            "directory": str(staging / run.rel),
-            "rel": run.rel,
-            "draw": draw,
-            "progress": progress,
-            "command": sys.argv,
-            "validate": validate,
-            "spawned": process.spawned,
-            "report_fd": process.report_fd,
-        }
+        job = RunJob(
+            system=system_to_dict(run.system),
+            label=run.label,
+            directory=str(staging / run.rel),
+            rel=run.rel,
+            draw=draw,
+            progress=progress,
+            command=tuple(sys.argv),
+            validate=validate,
+            spawned=process.spawned,
+            report_fd=process.report_fd,
+        )
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
             raise OrchestratorError("the run's process has no stdin")
         try:
-            self.proc.stdin.write((json.dumps(job) + "\n").encode("utf-8"))
+            self.proc.stdin.write((job.to_json() + "\n").encode("utf-8"))
             self.proc.stdin.flush()  # stdin stays open: its end tells the child that the parent died
         except OSError:  # the process has died (e.g. one started ahead that failed at import): wait()
             # then reads no report and says how it ended, as for any run's process that died
@@ -614,7 +731,7 @@ class _Child:
         if self.proc.poll() is None:
             self.proc.send_signal(signum)
 
-    def wait(self) -> dict[str, Any]:
+    def wait(self) -> RunReport:
         chunks = []
         while chunk := os.read(self.read_fd, 1 << 16):
             chunks.append(chunk)
@@ -623,12 +740,10 @@ class _Child:
         if self.proc.stdin is not None:
             self.proc.stdin.close()
         try:
-            report = json.loads(b"".join(chunks).decode("utf-8"))
-        except ValueError:
+            return RunReport.from_json(b"".join(chunks).decode("utf-8"))
+        except (ValueError, ReportError):  # no report, or a cut one
             how = f"signal {signal.Signals(-code).name}" if code < 0 else f"exit status {code}"
-            report = {"status": "error", "rows": None, "files": [], "messages": [], "error_log": []}
-            report["error_text"] = f"the run's process ended by {how} without reporting"
-        return report
+            return RunReport("error", error_text=f"the run's process ended by {how} without reporting")
 
 
 def check_output(out: Path, jobs: int | None, run_files: tuple[str, ...], run_dirs: tuple[str, ...]) -> Path:
@@ -753,7 +868,7 @@ def _run_study(
 
         with StopSignals(forward) as stop:
             staging = create_staging(out, {r.rel: {"scenario": r.label} for r in runs})
-            reports: dict[str, dict[str, Any]] = {}
+            reports: dict[str, RunReport] = {}
             # matplotlib imported while the runs step, not after them (the comparison figure's)
             preimport: threading.Thread | None = None
             pending = list(reversed(runs))  # the reference run first, as before
@@ -782,7 +897,7 @@ def _run_study(
                 for child in list(live):
                     reports[child.run.rel] = child.wait()
                     live.remove(child)
-                if jobs == 1 and any(r["status"] != "ok" for r in reports.values()):
+                if jobs == 1 and not all(r.ok for r in reports.values()):
                     break  # one after the other: a failed run ends the study
             if not reports:  # stopped before any run started: nothing to keep
                 import shutil
@@ -791,7 +906,7 @@ def _run_study(
                 say(f"softarm run: stopped by {stop.describe()} before the run started; {out} is untouched")
                 return 130
             extra: list[str] = []
-            all_ok = len(reports) == len(runs) and all(r["status"] == "ok" for r in reports.values())
+            all_ok = len(reports) == len(runs) and all(r.ok for r in reports.values())
             if preimport is not None:
                 preimport.join()
             if all_ok and draw and comparison is not None and derives is not None and not stop.requested:
@@ -803,7 +918,7 @@ def _run_study(
                 commit(staging, out)
                 _mention_leftovers(out, say)
                 return 0
-            interrupted = stop.requested or any(r["status"] == "interrupted" for r in reports.values())
+            interrupted = stop.requested or any(r.status == "interrupted" for r in reports.values())
             cause = _study_cause(runs, reports, stop)
             finalize_partial(staging, "interrupted" if interrupted else "error", cause)
             say(f"  the partial results are in {staging} (not a complete run: verify and plot refuse it)")
@@ -825,11 +940,11 @@ def _mention_leftovers(out: Path, say: Callable[[str], None]) -> None:
         say(f"  {out} has {count} partial or replaced folders; `softarm clean {out}` lists them")
 
 
-def _study_cause(runs: Sequence[StudyRun], reports: dict[str, dict[str, Any]], stop: StopSignals) -> str:
+def _study_cause(runs: Sequence[StudyRun], reports: dict[str, RunReport], stop: StopSignals) -> str:
     for run in reversed(runs):
         report = reports.get(run.rel)
-        if report is not None and report["status"] != "ok":
-            return f"{run.label}: {report.get('error_text') or report['status']}".splitlines()[0]
+        if report is not None and not report.ok:
+            return f"{run.label}: {report.error_text or report.status}".splitlines()[0]
     if stop.requested:
         return f"stopped by {stop.describe()}"
     missing = [r.label for r in runs if r.rel not in reports]
@@ -855,7 +970,7 @@ def _draw_comparison(staging: Path, comparison: tuple[str, str, str], products: 
 
 def _print_reports(
     runs: Sequence[StudyRun],
-    reports: dict[str, dict[str, Any]],
+    reports: dict[str, RunReport],
     out: Path,
     extra: list[str],
     say: Callable[[str], None],
@@ -869,34 +984,33 @@ def _print_reports(
         if report is None:
             say(f"  {run.label}: not run")
             continue
-        files = report["files"] + (extra if run.rel == "" else [])
-        rows = report["rows"]
-        if rows is not None:
-            wall = report.get("stepping_wall_time_s") or 0.0
-            say(f"  {rows} rows, stepping {wall:.2f} s wall; wrote {', '.join(files)}")
-        print_conversions(report.get("conversions") or ())
-        shown = set(report.get("error_log") or ())
-        print_messages([m for m in report["messages"] if m not in shown], out / run.rel)
-        if report["status"] != "ok":
+        files = [*report.files, *(extra if run.rel == "" else [])]
+        if report.rows is not None:
+            wall = report.stepping_wall_time_s
+            say(f"  {report.rows} rows, stepping {wall:.2f} s wall; wrote {', '.join(files)}")
+        print_conversions(report.conversions)
+        shown = set(report.error_log)
+        print_messages([m for m in report.messages if m not in shown], out / run.rel)
+        if not report.ok:
             status = 1
-            kind = "interrupted" if report["status"] == "interrupted" else "failed"
-            say(f"softarm run: {run.label} {kind}: {report.get('error_text')}")
-            if rows:
-                say(_kept_rows(rows, report, out / run.rel))
+            kind = "interrupted" if report.status == "interrupted" else "failed"
+            say(f"softarm run: {run.label} {kind}: {report.error_text}")
+            if report.rows:
+                say(_kept_rows(report, out / run.rel))
     return status
 
 
-def _kept_rows(rows: int, report: dict[str, Any], folder: Path) -> str:
+def _kept_rows(report: RunReport, folder: Path) -> str:
     """What became of an unfinished run's rows: the file that holds them all, or that none does."""
-    span = f"t = {report['first_time']:.9g} ... {report['last_time']:.9g} s"
-    if RECORDED_NAME in report["files"]:
+    span = f"t = {report.first_time:.9g} ... {report.last_time:.9g} s"
+    if RECORDED_NAME in report.files:
         return (
-            f"  the {rows} rows recorded, {span}, are kept in {folder / RECORDED_NAME}; "
+            f"  the {report.rows} rows recorded, {span}, are kept in {folder / RECORDED_NAME}; "
             f"`softarm export-rows {folder}` writes its CSV files and figures"
         )
-    if CSV_NAME in report["files"]:
-        return f"  the {rows} rows recorded, {span}, are kept in {folder / CSV_NAME}"
-    return f"  the {rows} rows recorded, {span}, were not written to disk (see the error above)"
+    if CSV_NAME in report.files:
+        return f"  the {report.rows} rows recorded, {span}, are kept in {folder / CSV_NAME}"
+    return f"  the {report.rows} rows recorded, {span}, were not written to disk (see the error above)"
 
 
 def write_kept_rows(

@@ -12,6 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from softarm.orchestrator.runner import start_processes
 
 TIMEOUT = 180.0  # s: generous, for a loaded 2-core machine
@@ -94,3 +95,19 @@ def test_a_job_cut_short_is_an_error_not_a_hang() -> None:
     )
     assert child.returncode == 1
     assert b"did not arrive complete" in child.stderr
+
+
+def test_the_job_and_the_report_are_typed_records_with_a_closed_status() -> None:
+    from softarm.orchestrator.runner import ReportError, RunJob, RunReport
+
+    report = RunReport(
+        "interrupted", rows=3, files=("rows.npz",), conversions=({"input": "a", "factor": 2.0},),
+        error_text="interrupted by the user", first_time=0.0, last_time=0.002,
+    )  # fmt: skip
+    assert RunReport.from_json(report.to_json()) == report  # through JSON and back, field by field
+    with pytest.raises(ReportError, match="status 'stopped', not one of ok, error, interrupted"):
+        RunReport("stopped")
+    with pytest.raises(ReportError, match="lacks conversions, error_log, error_text, files"):
+        RunReport.from_json('{"status": "ok"}')
+    job = RunJob({"components": {}}, "default", "/tmp/x", "", True, False, ("softarm", "run"), True, None, 5)
+    assert RunJob.from_json(job.to_json()) == job
