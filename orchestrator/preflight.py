@@ -471,6 +471,18 @@ def check_fmu_file(path: Path, validation: list[str] | None = None) -> tuple[lis
         return [f"not an FMU: member {bad!r} of the zip archive is corrupt (CRC check failed)"], None
     if "modelDescription.xml" not in names:
         return ["not an FMU: the zip archive has no modelDescription.xml"], None
+    from softarm.orchestrator.errors import FMULoadError
+    from softarm.orchestrator.slaves import fmu_interface
+
+    try:  # the version first: fmpy's reading of an FMI 1.0 description can fail with Python internals
+        declared = fmu_interface(path)
+    except FMULoadError:
+        declared = None  # fmpy's reading below says what is wrong
+    if declared is not None and declared.fmi_version != "2.0":
+        return [
+            f"is an FMI {declared.fmi_version} FMU ({' and '.join(declared.kinds) or 'no interface'}); "
+            "this master runs FMI 2.0 co-simulation FMUs only"
+        ], None
     try:
         md = fmpy.read_model_description(str(path), validate=False)
     except Exception as exc:  # fmpy raises plain Exception, lxml XMLSyntaxError, KeyError ...

@@ -485,3 +485,22 @@ def test_an_internal_error_is_one_line(env: Env) -> None:
         "softarm run: internal error (TypeError: unsupported operand); SOFTARM_TRACEBACK=1 shows where"
     ]
     assert not (env.tmp / "r").exists()
+
+
+def test_an_fmi1_fmu_is_named_as_such_not_by_python_internals(tmp_path: Path) -> None:
+    """An FMI 1.0 description fmpy cannot read (no numberOfEventIndicators): its version is the answer."""
+    import zipfile
+
+    from softarm.orchestrator.preflight import check_fmu_file
+
+    fmu = tmp_path / "old.fmu"
+    with zipfile.ZipFile(fmu, "w") as archive:
+        archive.writestr(
+            "modelDescription.xml",
+            '<?xml version="1.0"?><fmiModelDescription fmiVersion="1.0" modelName="x" modelIdentifier="x" '
+            'guid="{1}"><ModelVariables/><Implementation><CoSimulation_StandAlone/></Implementation>'
+            "</fmiModelDescription>",
+        )
+    problems, binary = check_fmu_file(fmu)
+    assert problems == ["is an FMI 1.0 FMU (co-simulation); this master runs FMI 2.0 co-simulation FMUs only"]
+    assert binary is None
