@@ -417,72 +417,27 @@ def execute_run(
     # which `softarm export-rows` writes on request (:func:`write_kept_rows`)
     keeps_rows = results.status == "interrupted" and len(results) > 0
 
-    files: list[Path] = []
-    skipped: list[str] = []
-    table_error: str | None = None
-    write_error: str | None = None
-    cut: str | None = None
-    current = ""
-    table = None
-
-    def step(name: str) -> bool:
-        nonlocal current
-        if current:
-            clock.mark(current)
-        current = name
-        if stop.count > noted or write_error is not None:
-            skipped.append(name)
-            return False
-        pause_point(phase(f"write:{name}"))  # a signal here: this file is still finished, the next not
-        return True
-
-    try:
-        if keeps_rows and step(RECORDED_NAME):
-            try:
-                files.append(write_recorded(results, directory))
-                fsync_path(files[-1])
-            except OSError as exc:
-                write_error = _write_failure(exc, directory / RECORDED_NAME)
-        if len(results) and not keeps_rows and step(CSV_NAME):
-            from softarm.orchestrator.results import write_results
-
-            try:
-                files.append(write_results(results, directory))
-                files.append(directory / UNITS_NAME)
-                for path in files:
-                    fsync_path(path)
-            except OSError as exc:
-                write_error = _write_failure(exc, directory / CSV_NAME)
-        derives = products is not None and products.applies(system) is None
-        if len(results) and derives and not keeps_rows and step(products.table):
-            try:
-                table = products.derive(results, system)
-                files.append(products.write(directory / products.table, table))
-                binary = files[-1].with_suffix(BINARY_SUFFIX)  # written beside it (results.py)
-                if binary.is_file():
-                    files.append(binary)
-                for path in files[-2:]:
-                    fsync_path(path)
-            except ProductError as exc:  # e.g. a swapped-in controller without the diagnostics
-                table_error, table = str(exc), None
-            except OSError as exc:
-                write_error, table = _write_failure(exc, directory / products.table), None
-        if draw and products is not None and table is not None and step(_FIGURES_PHASE):
-            try:
-                drawn = (figures or products.figures)(directory, table)
-                for path in drawn:
-                    fsync_path(path)
-                files.extend(drawn)
-            except OSError as exc:
-                write_error = _write_failure(exc, Path(getattr(exc, "filename", None) or directory))
-        if current:
-            clock.mark(current)
-        current = METADATA_NAME
-        pause_point(phase(f"write:{METADATA_NAME}"))
-        stop.disarm()  # metadata.json and the report are written whatever comes now
-    except KeyboardInterrupt:  # the second stop request: the file being written is cut short
-        stop.disarm()
-        cut = current
+    writes = _Writes(directory, stop, noted, clock, phase)
+    phases: list[_WritePhase] = []
+    if keeps_rows:
+        phases.append(_WritePhase(RECORDED_NAME, lambda: [write_recorded(results, directory)]))
+    elif len(results):
+        phases.append(_WritePhase(CSV_NAME, lambda: _write_results(results, directory)))
+        if products is not None and products.applies(system) is None:
+            phases.append(_WritePhase(products.table, lambda: writes.table_files(products, results, system)))
+            if draw:
+                draw_run = figures or products.figures
+                phases.append(
+                    _WritePhase(
+                        _FIGURES_PHASE,
+                        lambda: draw_run(directory, writes.table),
+                        ready=lambda: writes.table is not None,
+                        error_path=directory,
+                    )
+                )
+    writes.run(phases)
+    files, skipped, cut = writes.files, writes.skipped, writes.cut
+    table_error, write_error = writes.table_error, writes.write_error
     derived: dict[str, str] = {}
     if products is not None:
         if table_error is None and directory / products.table not in files:
@@ -522,6 +477,82 @@ def execute_run(
         write_error = write_error or _write_failure(exc, meta_path)
         meta["status"], meta["error"] = "error", {"message": write_error}
     return results, files, meta
+
+
+@dataclass(frozen=True)
+class _WritePhase:
+    """One file (or the figures) a run writes after stepping: its name (the test hook's ``write:<name>``),
+    the writer returning the paths written, when it applies, and the path an OSError names by default."""
+
+    name: str
+    write: Callable[[], list[Path]]
+    ready: Callable[[], bool] = lambda: True
+    error_path: Path | None = None
+
+
+class _Writes:
+    """Runs a run's write phases in one loop, which owns the pause (test hook), the skip after a later
+    stop request or a failed write, the fsync of every file written and the mapping of errors."""
+
+    def __init__(
+        self, directory: Path, stop: StopSignals, noted: int, clock: _PhaseClock, phase: Callable[[str], str]
+    ) -> None:
+        self.directory, self.stop, self.noted, self.clock, self.phase = directory, stop, noted, clock, phase
+        self.files: list[Path] = []
+        self.skipped: list[str] = []
+        self.cut: str | None = None  # the file a second stop request cut short
+        self.table: np.ndarray | None = None
+        self.table_error: str | None = None
+        self.write_error: str | None = None
+
+    def table_files(self, products: RunProducts, results: Results, system: System) -> list[Path]:
+        """Derive and write the study's table (kept for the figures); the table and its binary copy."""
+        self.table = products.derive(results, system)
+        path = products.write(self.directory / products.table, self.table)
+        binary = path.with_suffix(BINARY_SUFFIX)  # written beside it (results.py)
+        return [path, binary] if binary.is_file() else [path]
+
+    def run(self, phases: Sequence[_WritePhase]) -> None:
+        """Every phase in turn, then the pause before metadata.json; a second stop request cuts the
+        current one short (``KeyboardInterrupt`` is caught here)."""
+        current = ""
+        try:
+            for item in phases:
+                if not item.ready():
+                    continue
+                if current:
+                    self.clock.mark(current)
+                current = item.name
+                if self.stop.count > self.noted or self.write_error is not None:
+                    self.skipped.append(item.name)
+                    continue
+                pause_point(
+                    self.phase(f"write:{item.name}")
+                )  # a signal here: this one finishes, not the next
+                try:
+                    written = item.write()
+                    for path in written:
+                        fsync_path(path)
+                    self.files.extend(written)
+                except ProductError as exc:  # e.g. a swapped-in controller without the diagnostics
+                    self.table_error, self.table = str(exc), None
+                except OSError as exc:
+                    self.write_error = _write_failure(exc, item.error_path or self.directory / item.name)
+                    self.table = None if item.name != _FIGURES_PHASE else self.table
+            if current:
+                self.clock.mark(current)
+            current = METADATA_NAME
+            pause_point(self.phase(f"write:{METADATA_NAME}"))
+            self.stop.disarm()  # metadata.json and the report are written whatever comes now
+        except KeyboardInterrupt:  # the second stop request: the file being written is cut short
+            self.stop.disarm()
+            self.cut = current
+
+
+def _write_results(results: Results, directory: Path) -> list[Path]:
+    from softarm.orchestrator.results import write_results
+
+    return [write_results(results, directory), directory / UNITS_NAME]
 
 
 def _write_failure(exc: OSError, path: Path) -> str:
