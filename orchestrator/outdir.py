@@ -3,15 +3,20 @@
 A ``softarm run --out DIR`` never writes into ``DIR``. It
 
 1. takes an exclusive ``flock`` on ``.DIR.lock`` beside ``DIR`` (released by the kernel when the process
-   ends, however it ends; a second run into ``DIR`` is refused at once with the holder's pid),
+   ends, however it ends) and looks at the locks of the folders above and below ``DIR``: a second run
+   or sweep into ``DIR``, into a folder holding it or into one inside it is refused at once with the
+   holder's pid (one lock per tree, :func:`output_lock`),
 2. checks that ``DIR`` is absent, empty or a softarm result folder (anything else is refused, never
    replaced),
 3. creates the staging folder ``DIR.partial-<UTC time>`` beside ``DIR`` with a ``metadata.json`` in every run
    folder saying ``"status": "running"`` (written and fsynced before anything else),
 4. lets the runs write there; each run replaces its ``metadata.json`` last,
-5. and only when every run finished: marks every ``metadata.json`` ``"complete": true``, fsyncs every file
-   and folder, and swaps the staging folder with ``DIR`` in one ``renameat2(RENAME_EXCHANGE)`` (a plain
-   ``rename`` when ``DIR`` does not exist), then removes the previous run.
+5. and only when every run finished: marks every ``metadata.json`` ``"complete": true`` with the list of
+   the files written (size, sha256: :func:`written_files`, checked by :func:`require_complete`), fsyncs
+   every file and folder, and swaps the staging folder with ``DIR`` in one
+   ``renameat2(RENAME_EXCHANGE)`` (a plain ``rename`` when ``DIR`` does not exist; where the file
+   system has no such swap, the entries are exchanged and metadata.json replaced last, so ``DIR``
+   never goes missing), then removes the previous run.
 
 So at every instant ``DIR`` holds the previous complete run or the new complete run. A run that did not
 finish stays in ``DIR.partial-<time>`` with its rows, its ``metadata.json`` saying why (status

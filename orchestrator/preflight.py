@@ -211,106 +211,91 @@ def prepare_system(
     PreflightError
         Listing every problem found.
     """
+    swaps = swaps or {}
+    hooks = hooks or Hooks()
     try:
-        return _prepare(
-            scenario, overrides, swaps or {}, hooks or Hooks(), fmu_dir, ssp_dir, ssp_allow_outside, build,
-            report, memo,
-        )  # fmt: skip
+        memo = {} if memo is None else memo
+        problems: list[str] = []
+        loaded = _scenario_data(scenario, hooks, overrides, ssp_dir, ssp_allow_outside, problems)
+        if loaded is None:
+            raise PreflightError(problems)
+        data, label, base_dir = loaded
+        swapped: dict[str, str] = {}
+        for role, path in swaps.items():
+            if path is not None:
+                _swap(data, role, path, swapped, problems)
+        system, experiment_ok = _form(data, overrides, base_dir, fmu_dir, problems)
+        if system is None:
+            raise PreflightError(problems)
+        problems += [  # an FMU would refuse these only in initialisation, after the output folder is touched
+            f"components.{c.name}.parameters.{name} = {value!r}: a parameter value must be finite"
+            for c in system.components
+            for name, value in c.parameters.items()
+            if isinstance(value, float) and not math.isfinite(value)
+        ]
+
+        def where(name: str) -> str:
+            if name in swapped:
+                return swapped[name]
+            if scenario is not None and str(scenario).endswith(".ssp"):  # not the unpacked copy's path
+                return f"{scenario}: component '{name}'"
+            return f"components.{name}.fmu"
+
+        shipped = hooks.fmus() if fmu_dir is not None else frozenset()
+        to_build: list[Path] = []
+        existing: list[tuple[str, Path]] = []
+        fmu_problems: list[str] = []
+        for comp in system.components:
+            if comp.fmu is None:
+                fmu_problems.append(f"components.{comp.name}.fmu is required")
+                continue
+            path = Path(comp.fmu)
+            ours = path.parent == fmu_dir and path.name in shipped
+            problem = _file_problem(path)
+            if problem is not None and not (ours and problem == "no such file"):
+                fmu_problems.append(f"{where(comp.name)} {path}: {problem}")
+            elif ours and (problem is not None or hooks.stale(path)):
+                to_build.append(path)
+            else:
+                existing.append((comp.name, path))
+        fmu_problems += _check_files([(where(n), p) for n, p in existing], memo)
+        problems += fmu_problems
+        if fmu_problems or (to_build and problems):  # no build while anything else is wrong
+            raise PreflightError(problems)
+        if to_build:
+            if not build or hooks.build is None:
+                raise PreflightError(
+                    [f"{p}: missing or older than its source; run `softarm build`" for p in to_build]
+                )
+            if report is not None:
+                names = ", ".join(sorted({p.name for p in to_build}))
+                report(f"building the FMUs into {fmu_dir} (missing or older than their source: {names})")
+            try:
+                hooks.build(fmu_dir)
+            except Exception as exc:  # pythonfmu, a compiler, a full disk: one line naming the folder
+                raise PreflightError(
+                    [f"building the FMUs into {fmu_dir} failed: {type(exc).__name__}: {_one_line(str(exc))}"]
+                ) from exc
+            for path in to_build:
+                memo.pop(("file", str(path)), None)
+            problems += _check_files([(where(c.name), Path(c.fmu)) for c in system.components], memo)
+            if problems:
+                raise PreflightError(problems)
+
+        role_problems = hooks.instances(system, where, memo)
+        problems += role_problems
+        # the wiring of an FMU in the wrong role would only repeat its contract problems
+        if not role_problems:
+            problems += _check_run(system, where, hooks, experiment_ok)
+        if problems:
+            raise PreflightError(problems)
+        return system, label
     except PreflightError as exc:
         if ssp_dir is None:
             raise
         # an SSP's FMUs are named by their place in the archive, not by the temporary copy's path
         prefix = f"{Path(os.path.abspath(ssp_dir))}{os.sep}"
         raise PreflightError([p.replace(prefix, "") for p in exc.problems]) from None
-
-
-def _prepare(
-    scenario: str | None,
-    overrides: Sequence[str],
-    swaps: Mapping[str, Path | None],
-    hooks: Hooks,
-    fmu_dir: Path | None,
-    ssp_dir: Path | None,
-    ssp_allow_outside: bool,
-    build: bool,
-    report: Callable[[str], None] | None,
-    memo: MutableMapping[Any, Any] | None,
-) -> tuple[System, str]:
-    memo = {} if memo is None else memo
-    problems: list[str] = []
-    loaded = _scenario_data(scenario, hooks, overrides, ssp_dir, ssp_allow_outside, problems)
-    if loaded is None:
-        raise PreflightError(problems)
-    data, label, base_dir = loaded
-    swapped: dict[str, str] = {}
-    for role, path in swaps.items():
-        if path is not None:
-            _swap(data, role, path, swapped, problems)
-    system, experiment_ok = _form(data, overrides, base_dir, fmu_dir, problems)
-    if system is None:
-        raise PreflightError(problems)
-    problems += [  # an FMU would refuse these only in initialisation, after the output folder is touched
-        f"components.{c.name}.parameters.{name} = {value!r}: a parameter value must be finite"
-        for c in system.components
-        for name, value in c.parameters.items()
-        if isinstance(value, float) and not math.isfinite(value)
-    ]
-
-    def where(name: str) -> str:
-        if name in swapped:
-            return swapped[name]
-        if scenario is not None and str(scenario).endswith(".ssp"):  # not the unpacked copy's path
-            return f"{scenario}: component '{name}'"
-        return f"components.{name}.fmu"
-
-    shipped = hooks.fmus() if fmu_dir is not None else frozenset()
-    to_build: list[Path] = []
-    existing: list[tuple[str, Path]] = []
-    fmu_problems: list[str] = []
-    for comp in system.components:
-        if comp.fmu is None:
-            fmu_problems.append(f"components.{comp.name}.fmu is required")
-            continue
-        path = Path(comp.fmu)
-        ours = path.parent == fmu_dir and path.name in shipped
-        problem = _file_problem(path)
-        if problem is not None and not (ours and problem == "no such file"):
-            fmu_problems.append(f"{where(comp.name)} {path}: {problem}")
-        elif ours and (problem is not None or hooks.stale(path)):
-            to_build.append(path)
-        else:
-            existing.append((comp.name, path))
-    fmu_problems += _check_files([(where(n), p) for n, p in existing], memo)
-    problems += fmu_problems
-    if fmu_problems or (to_build and problems):  # no build while anything else is wrong
-        raise PreflightError(problems)
-    if to_build:
-        if not build or hooks.build is None:
-            raise PreflightError(
-                [f"{p}: missing or older than its source; run `softarm build`" for p in to_build]
-            )
-        if report is not None:
-            names = ", ".join(sorted({p.name for p in to_build}))
-            report(f"building the FMUs into {fmu_dir} (missing or older than their source: {names})")
-        try:
-            hooks.build(fmu_dir)
-        except Exception as exc:  # pythonfmu, a compiler, a full disk: one line naming the folder
-            raise PreflightError(
-                [f"building the FMUs into {fmu_dir} failed: {type(exc).__name__}: {_one_line(str(exc))}"]
-            ) from exc
-        for path in to_build:
-            memo.pop(("file", str(path)), None)
-        problems += _check_files([(where(c.name), Path(c.fmu)) for c in system.components], memo)
-        if problems:
-            raise PreflightError(problems)
-
-    role_problems = hooks.instances(system, where, memo)
-    problems += role_problems
-    if not role_problems:  # the wiring of an FMU in the wrong role would only repeat its contract problems
-        problems += _check_run(system, where, hooks, experiment_ok)
-    if problems:
-        raise PreflightError(problems)
-    return system, label
 
 
 # ------------------------------------------------------------------------------- 1. the scenario

@@ -851,115 +851,90 @@ def run_study(
         0, 1 (a run failed) or 130 (stopped by a signal).
     """
     try:
-        return _run_study(
-            runs,
-            out,
-            jobs,
-            draw,
-            discard_previous,
-            comparison,
-            run_files,
-            run_dirs,
-            echo,
-            validate,
-            products,
-            processes,
-        )
+        say = echo or (lambda line: print(line, file=sys.stderr, flush=True))
+        derives = load_products(products)  # a wrong reference fails here, before anything is touched
+        out = check_output(out, jobs, run_files, run_dirs)  # again, under the lock below
+        jobs = min(len(runs), jobs or usable_cores())
+        pause_point("prepare")  # nothing touched yet: a signal here just ends the command
+        with output_lock(out):
+            check_replaceable(out, run_files, run_dirs)
+            live: list[_Child] = []
+
+            def forward(signum: int) -> None:
+                for child in live:
+                    child.stop(signum)
+
+            with StopSignals(forward) as stop:
+                staging = create_staging(out, {r.rel: {"scenario": r.label} for r in runs})
+                reports: dict[str, RunReport] = {}
+                # matplotlib imported while the runs step, not after them (the comparison figure's)
+                preimport: threading.Thread | None = None
+                pending = list(reversed(runs))  # the reference run first, as before
+                while pending and not stop.requested:
+                    batch, pending = pending[:jobs], pending[jobs:]
+                    for run in batch:
+                        exp = run.system.experiment
+                        span = exp.stop - exp.start
+                        say(f"running {run.label} ({span:g} s, {exp.algorithm}) into {out / run.rel}")
+                        shown = (
+                            len(batch) == 1 or run.rel == ""
+                        )  # parallel: one progress line, the main run's
+                        # signals blocked from the start of the child until it is in `live`: none is lost
+                        # between the two, and those that came before are passed on now
+                        mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+                        try:
+                            if preimport is None and draw and comparison is not None and derives is not None:
+                                # started with the stop signals blocked, which it keeps: they reach the
+                                # main thread, which passes them on to the children at once
+                                preimport = threading.Thread(
+                                    target=_warm_compare, args=(derives,), daemon=True
+                                )
+                                preimport.start()
+                            ahead = processes.pop(0) if processes else None
+                            live.append(_Child(run, staging, draw, shown, validate, ahead, products))
+                            for _ in range(min(stop.count, 2)):
+                                live[-1].stop(stop.first or signal.SIGINT)
+                        finally:
+                            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+                    for child in list(live):
+                        reports[child.run.rel] = child.wait()
+                        live.remove(child)
+                    if jobs == 1 and not all(r.ok for r in reports.values()):
+                        break  # one after the other: a failed run ends the study
+                if not reports:  # stopped before any run started: nothing to keep
+                    import shutil
+
+                    shutil.rmtree(staging, ignore_errors=True)
+                    said = f"softarm run: stopped by {stop.describe()} before the run started"
+                    say(f"{said}; {out} is untouched")
+                    return 130
+                extra: list[str] = []
+                all_ok = len(reports) == len(runs) and all(r.ok for r in reports.values())
+                if preimport is not None:
+                    preimport.join()
+                if all_ok and draw and comparison is not None and derives is not None and not stop.requested:
+                    extra = _draw_comparison(staging, comparison, derives)
+                commits = all_ok and not stop.requested
+                # the messages' pointer to metadata.json: the folder the run's files will be in
+                status = _print_reports(runs, reports, out if commits else staging, extra, say)
+                if commits:
+                    commit(staging, out)
+                    _mention_leftovers(out, say)
+                    return 0
+                interrupted = stop.requested or any(r.status == "interrupted" for r in reports.values())
+                cause = _study_cause(runs, reports, stop)
+                finalize_partial(staging, "interrupted" if interrupted else "error", cause)
+                say(f"  the partial results are in {staging} (not a complete run: verify and plot refuse it)")
+                if discard_previous:
+                    discard_target(out)
+                    say(f"  the previous results in {out} were removed (--discard-previous)")
+                elif out.exists():
+                    say(f"  the previous results in {out} are untouched")
+                _mention_leftovers(out, say)
+                return 130 if interrupted else max(status, 1)
     finally:
         for process in processes or ():
             process.close()
-
-
-def _run_study(
-    runs: Sequence[StudyRun],
-    out: Path,
-    jobs: int | None,
-    draw: bool,
-    discard_previous: bool,
-    comparison: tuple[str, str, str] | None,
-    run_files: tuple[str, ...],
-    run_dirs: tuple[str, ...],
-    echo: Callable[[str], None] | None,
-    validate: bool,
-    products: str | None,
-    processes: list[RunProcess] | None,
-) -> int:
-    say = echo or (lambda line: print(line, file=sys.stderr, flush=True))
-    derives = load_products(products)  # a wrong reference fails here, before anything is touched
-    out = check_output(out, jobs, run_files, run_dirs)  # again, under the lock below
-    jobs = min(len(runs), jobs or usable_cores())
-    pause_point("prepare")  # nothing touched yet: a signal here just ends the command
-    with output_lock(out):
-        check_replaceable(out, run_files, run_dirs)
-        live: list[_Child] = []
-
-        def forward(signum: int) -> None:
-            for child in live:
-                child.stop(signum)
-
-        with StopSignals(forward) as stop:
-            staging = create_staging(out, {r.rel: {"scenario": r.label} for r in runs})
-            reports: dict[str, RunReport] = {}
-            # matplotlib imported while the runs step, not after them (the comparison figure's)
-            preimport: threading.Thread | None = None
-            pending = list(reversed(runs))  # the reference run first, as before
-            while pending and not stop.requested:
-                batch, pending = pending[:jobs], pending[jobs:]
-                for run in batch:
-                    exp = run.system.experiment
-                    span = exp.stop - exp.start
-                    say(f"running {run.label} ({span:g} s, {exp.algorithm}) into {out / run.rel}")
-                    shown = len(batch) == 1 or run.rel == ""  # parallel: one progress line, the main run's
-                    # signals blocked from the start of the child until it is in `live`: none is lost
-                    # between the two, and those that came before are passed on now
-                    mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
-                    try:
-                        if preimport is None and draw and comparison is not None and derives is not None:
-                            # started with the stop signals blocked, which it keeps: they reach the
-                            # main thread, which passes them on to the children at once
-                            preimport = threading.Thread(target=_warm_compare, args=(derives,), daemon=True)
-                            preimport.start()
-                        ahead = processes.pop(0) if processes else None
-                        live.append(_Child(run, staging, draw, shown, validate, ahead, products))
-                        for _ in range(min(stop.count, 2)):
-                            live[-1].stop(stop.first or signal.SIGINT)
-                    finally:
-                        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-                for child in list(live):
-                    reports[child.run.rel] = child.wait()
-                    live.remove(child)
-                if jobs == 1 and not all(r.ok for r in reports.values()):
-                    break  # one after the other: a failed run ends the study
-            if not reports:  # stopped before any run started: nothing to keep
-                import shutil
-
-                shutil.rmtree(staging, ignore_errors=True)
-                say(f"softarm run: stopped by {stop.describe()} before the run started; {out} is untouched")
-                return 130
-            extra: list[str] = []
-            all_ok = len(reports) == len(runs) and all(r.ok for r in reports.values())
-            if preimport is not None:
-                preimport.join()
-            if all_ok and draw and comparison is not None and derives is not None and not stop.requested:
-                extra = _draw_comparison(staging, comparison, derives)
-            commits = all_ok and not stop.requested
-            # the messages' pointer to metadata.json: the folder the run's files will be in
-            status = _print_reports(runs, reports, out if commits else staging, extra, say)
-            if commits:
-                commit(staging, out)
-                _mention_leftovers(out, say)
-                return 0
-            interrupted = stop.requested or any(r.status == "interrupted" for r in reports.values())
-            cause = _study_cause(runs, reports, stop)
-            finalize_partial(staging, "interrupted" if interrupted else "error", cause)
-            say(f"  the partial results are in {staging} (not a complete run: verify and plot refuse it)")
-            if discard_previous:
-                discard_target(out)
-                say(f"  the previous results in {out} were removed (--discard-previous)")
-            elif out.exists():
-                say(f"  the previous results in {out} are untouched")
-            _mention_leftovers(out, say)
-            return 130 if interrupted else max(status, 1)
 
 
 def _mention_leftovers(out: Path, say: Callable[[str], None]) -> None:
