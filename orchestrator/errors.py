@@ -146,9 +146,16 @@ class SimulationError(OrchestratorError):
         if time is not None:
             where.append(f"at t = {time:.9g} s")
         text = (" ".join(where) + ": " if where else "") + message
+        self.headline = text  # where and what, without the log
         if self.log:
             text += "\n  last FMU log messages:\n" + "\n".join(f"    {m}" for m in self.log)
         super().__init__(text)
+
+    def one_line(self) -> str:
+        """The error on one line, built from its fields: where and what, then the FMU's last log
+        messages, each line stripped, joined by ``" | "`` (e.g. a sweep's ``error`` column)."""
+        parts = (self.headline, *self.log)
+        return " | ".join(line.strip() for part in parts for line in part.splitlines() if line.strip())
 
 
 class SimulationInterruptedError(SimulationError):

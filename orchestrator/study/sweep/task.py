@@ -166,9 +166,7 @@ def _simulate(
     if job["keep_results"]:
         kept = {"columns": list(results.columns), "data": results.data}
     if results.error is not None:
-        # one line: the master's message, then the FMU's last log lines
-        lines = [line.strip() for line in str(results.error).splitlines() if line.strip()]
-        text = " | ".join(line for line in lines if line != "last FMU log messages:")
+        text = results.error.one_line()  # the master's message, then the FMU's last log lines
         message = text if results.status == "error" else f"{results.status}: {text}"
         raise _SampleFailedError(message, kept, "interrupted" if results.status == "interrupted" else "error")
     exchange = exchange_from_results(results, system)
