@@ -3,15 +3,20 @@
 A ``softarm run --out DIR`` never writes into ``DIR``. It
 
 1. takes an exclusive ``flock`` on ``.DIR.lock`` beside ``DIR`` (released by the kernel when the process
-   ends, however it ends; a second run into ``DIR`` is refused at once with the holder's pid),
+   ends, however it ends) and looks at the locks of the folders above and below ``DIR``: a second run
+   or sweep into ``DIR``, into a folder holding it or into one inside it is refused at once with the
+   holder's pid (one lock per tree, :func:`output_lock`),
 2. checks that ``DIR`` is absent, empty or a softarm result folder (anything else is refused, never
    replaced),
 3. creates the staging folder ``DIR.partial-<UTC time>`` beside ``DIR`` with a ``metadata.json`` in every run
    folder saying ``"status": "running"`` (written and fsynced before anything else),
 4. lets the runs write there; each run replaces its ``metadata.json`` last,
-5. and only when every run finished: marks every ``metadata.json`` ``"complete": true``, fsyncs every file
-   and folder, and swaps the staging folder with ``DIR`` in one ``renameat2(RENAME_EXCHANGE)`` (a plain
-   ``rename`` when ``DIR`` does not exist), then removes the previous run.
+5. and only when every run finished: marks every ``metadata.json`` ``"complete": true`` with the list of
+   the files written (size, sha256: :func:`written_files`, checked by :func:`require_complete`), fsyncs
+   every file and folder, and swaps the staging folder with ``DIR`` in one
+   ``renameat2(RENAME_EXCHANGE)`` (a plain ``rename`` when ``DIR`` does not exist; where the file
+   system has no such swap, the entries are exchanged and metadata.json replaced last, so ``DIR``
+   never goes missing), then removes the previous run.
 
 So at every instant ``DIR`` holds the previous complete run or the new complete run. A run that did not
 finish stays in ``DIR.partial-<time>`` with its rows, its ``metadata.json`` saying why (status
@@ -33,34 +38,45 @@ import contextlib
 import ctypes
 import errno
 import fcntl
+import glob
 import json
 import os
 import shutil
 import signal
 import sys
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from softarm.orchestrator.errors import OrchestratorError
+from softarm.orchestrator.stopping import StopToken
 
 __all__ = [
     "OutputBusyError",
     "OutputFolderError",
     "StopSignals",
+    "check_written",
+    "clean",
     "commit",
     "create_staging",
     "discard_target",
     "finalize_partial",
+    "is_softarm_run",
+    "is_softarm_sweep",
+    "leftovers",
     "output_lock",
     "pause_point",
+    "record_written",
     "require_complete",
     "write_json_atomic",
+    "written_files",
 ]
 
 METADATA_NAME = "metadata.json"
+#: metadata.json's list of the files the run wrote: ``{relative path: {"bytes": size, "sha256": hex}}``
+WRITTEN_KEY = "written"
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 PAUSE_ENV, PAUSE_FILE_ENV = "SOFTARM_TEST_PAUSE", "SOFTARM_TEST_PAUSE_FILE"
 PAUSE_LIMIT_S = 120.0
@@ -84,18 +100,24 @@ def lock_path(out: Path) -> Path:
 
 @contextlib.contextmanager
 def output_lock(out: Path) -> Iterator[Path]:
-    """Hold the exclusive OS lock (``flock``) of ``out`` while the block runs.
+    """Hold the exclusive OS lock (``flock``) of ``out`` and of its tree while the block runs.
 
-    The kernel drops the lock when the process ends (also on SIGKILL), so the lock file left behind is
-    never stale: it only holds the pid of the last run.
+    One lock per tree: besides its own lock, a run or sweep into ``out`` is refused while a run or sweep
+    holds the lock of a folder above ``out`` (which would replace ``out``) or below it (which ``out``'s
+    run would replace). Each holder takes its own lock first and then looks at the others' (a lock
+    file that another holds is busy), so of two that start at the same moment at least one sees the
+    other. The kernel drops the lock when the process ends (also on SIGKILL), so the lock file left
+    behind is never stale: it only holds the pid of the last run.
 
     Raises
     ------
     OutputBusyError
-        Another process holds the lock; the message names its pid.
+        Another process holds the lock of ``out``, of a folder above it or of one below it; the message
+        names the folder and the pid.
     OutputFolderError
         The parent folder cannot be created or the lock file cannot be opened.
     """
+    out = Path(os.path.abspath(out))
     path = lock_path(out)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -106,16 +128,49 @@ def output_lock(out: Path) -> Iterator[Path]:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.pread(fd, 64, 0).decode("ascii", "replace").strip() or "unknown"
-            raise OutputBusyError(
-                f"output folder {out} is in use by another softarm run (pid {holder}); wait for it to "
-                "end or choose another --out"
-            ) from None
+            raise _busy(out, out, fd) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        _refuse_held_tree(out)
         yield path
     finally:
         os.close(fd)  # releases the lock
+
+
+def _busy(out: Path, holder_folder: Path, fd: int) -> OutputBusyError:
+    holder = os.pread(fd, 64, 0).decode("ascii", "replace").strip() or "unknown"
+    if holder_folder == out:
+        where = f"output folder {out} is in use by another softarm run (pid {holder})"
+    else:
+        relation = "holds it" if out.is_relative_to(holder_folder) else "lies inside it"
+        where = (
+            f"output folder {out} is in use: another softarm run or sweep (pid {holder}) writes "
+            f"{holder_folder}, which {relation}"
+        )
+    return OutputBusyError(f"{where}; wait for it to end or choose another --out")
+
+
+def _refuse_held_tree(out: Path) -> None:
+    """Raise :class:`OutputBusyError` if a lock of a folder above or below ``out`` is held."""
+    candidates = [lock_path(folder) for folder in out.parents if folder.parent != folder]
+    if out.is_dir() and not out.is_symlink():
+        for root, dirs, files in os.walk(out):
+            dirs[:] = [d for d in dirs if not os.path.islink(os.path.join(root, d))]
+            candidates += [Path(root) / f for f in files if f.startswith(".") and f.endswith(".lock")]
+    for candidate in candidates:
+        try:
+            fd = os.open(candidate, os.O_RDONLY | os.O_CLOEXEC)
+        except OSError:  # no lock file (or none we may read): no run holds that folder
+            continue
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except BlockingIOError:
+                folder = candidate.parent / candidate.name[1 : -len(".lock")]
+                raise _busy(out, folder, fd) from None
+            fcntl.flock(fd, fcntl.LOCK_UN)
+        finally:
+            os.close(fd)
 
 
 # --------------------------------------------------------------------------------- target check
@@ -171,12 +226,42 @@ def _nested_run_entry(name: str, run_dirs: tuple[str, ...]) -> bool:
     )
 
 
-def _softarm_metadata(path: Path) -> bool:
+#: the statuses a softarm run's metadata.json may hold
+RUN_STATUSES = frozenset({"running", "ok", "error", "interrupted"})
+#: what every metadata.json softarm writes for a run holds, from its first ("running") version on
+_RUN_KEYS = frozenset({"scenario", "status", "complete", "created", "pid"})
+
+
+def is_softarm_run(meta: object) -> bool:
+    """``meta`` (a parsed metadata.json) is one softarm wrote for a run: its keys and a known status.
+
+    A file with only ``scenario`` and ``status`` (easily written by anyone) is not enough.
+    """
+    return (
+        isinstance(meta, dict)
+        and _RUN_KEYS <= set(meta)
+        and meta["status"] in RUN_STATUSES
+        and isinstance(meta["complete"], bool)
+        and isinstance(meta["scenario"], str)
+    )
+
+
+def is_softarm_sweep(folder: Path, journal_name: str = "rows.jsonl") -> bool:
+    """``folder`` holds a softarm sweep: its journal's first line is the header a sweep writes."""
     try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError):
+        with (folder / journal_name).open(encoding="utf-8") as fh:
+            first = fh.readline()
+    except (OSError, UnicodeDecodeError):
         return False
-    return isinstance(meta, dict) and {"scenario", "status"} <= set(meta)
+    try:
+        header = json.loads(first)
+    except ValueError:
+        return False
+    return isinstance(header, dict) and isinstance(header.get("sweep"), str)
+
+
+def _softarm_metadata(path: Path) -> bool:
+    return is_softarm_run(read_json(path))
 
 
 # --------------------------------------------------------------------------------- files
@@ -199,6 +284,89 @@ def write_json_atomic(path: Path, data: Mapping[str, Any]) -> Path:
     os.replace(tmp, path)
     fsync_path(path.parent)
     return path
+
+
+def written_files(folder: Path) -> dict[str, dict[str, Any]]:
+    """Size and sha256 of every file in ``folder`` and below, by path relative to it (for metadata.json).
+
+    Left out: metadata.json itself, hidden files (locks, temporaries) and sub-folders holding a
+    metadata.json of their own (a companion run lists its own files).
+    """
+    import hashlib
+
+    listed: dict[str, dict[str, Any]] = {}
+    for root, dirs, files in os.walk(folder):
+        here = Path(root)
+        dirs[:] = sorted(
+            d for d in dirs if not d.startswith(".") and not (here / d / METADATA_NAME).is_file()
+        )
+        for name in sorted(files):
+            if name.startswith(".") or (here == folder and name == METADATA_NAME):
+                continue
+            with (here / name).open("rb") as f:
+                digest = hashlib.file_digest(f, "sha256").hexdigest()
+            listed[(here / name).relative_to(folder).as_posix()] = {
+                "bytes": (here / name).stat().st_size,
+                "sha256": digest,
+            }
+    return listed
+
+
+def check_written(folder: Path, meta: Mapping[str, Any] | None = None, redrawn: tuple[str, ...] = ()) -> None:
+    """Refuse ``folder`` if a file its metadata.json lists is missing or differs from what was written.
+
+    A metadata.json without the list (written by an older softarm) is not checked, nor are the files
+    whose names end with one of ``redrawn`` (e.g. ``".png"`` for ``softarm plot``, which draws them anew).
+
+    Raises
+    ------
+    OutputFolderError
+        A listed file is missing, or its size or sha256 differs; the message names the file.
+    """
+    import hashlib
+
+    meta = read_json(folder / METADATA_NAME) if meta is None else meta
+    listed = (meta or {}).get(WRITTEN_KEY)
+    if not isinstance(listed, dict):
+        return
+    for rel, expected in sorted(listed.items()):
+        if redrawn and rel.endswith(redrawn):
+            continue
+        path = folder / rel
+        try:
+            size = path.stat().st_size
+            if size == expected.get("bytes"):
+                with path.open("rb") as f:
+                    digest = hashlib.file_digest(f, "sha256").hexdigest()
+        except OSError:
+            raise OutputFolderError(
+                f"{path} is missing: the run wrote it ({expected.get('bytes')} bytes) and its metadata.json "
+                "lists it; the folder is not as the run left it"
+            ) from None
+        if size != expected.get("bytes") or digest != expected.get("sha256"):
+            what = (
+                f"{size} bytes, the run wrote {expected.get('bytes')}"
+                if size != expected.get("bytes")
+                else ("same size, other content")
+            )
+            raise OutputFolderError(
+                f"{path} changed after the run wrote it ({what}; sha256 differs from its metadata.json): "
+                "the folder is not as the run left it"
+            )
+
+
+def record_written(folder: Path, paths: Sequence[Path]) -> None:
+    """Update metadata.json's list for ``paths`` rewritten in ``folder`` (e.g. figures ``softarm plot``
+    redrew); a metadata.json without the list is left as it is."""
+    meta = read_json(folder / METADATA_NAME)
+    if meta is None or not isinstance(meta.get(WRITTEN_KEY), dict):
+        return
+    current = written_files(folder)
+    for path in paths:
+        rel = Path(path).resolve().relative_to(folder.resolve()).as_posix()
+        if rel in current:
+            meta[WRITTEN_KEY][rel] = current[rel]
+    write_json_atomic(folder / METADATA_NAME, meta)
 
 
 def read_json(path: Path) -> dict[str, Any] | None:
@@ -277,6 +445,8 @@ def finalize_partial(staging: Path, status: str, cause: str) -> None:
             meta["complete"] = False
             meta["study_error"] = cause
         meta.pop("note", None)
+        with contextlib.suppress(OSError):  # the rows kept, listed: an export or plot later can trust them
+            meta[WRITTEN_KEY] = written_files(folder)
         with contextlib.suppress(OSError):  # a full disk: the "running" status stays, also recognisable
             write_json_atomic(folder / METADATA_NAME, meta)
 
@@ -320,6 +490,7 @@ def commit(staging: Path, out: Path) -> None:
     for folder in _run_folders(staging):
         meta = read_json(folder / METADATA_NAME) or {}
         meta["complete"] = True  # a kill from here to the rename: the folder's partial name still says it
+        meta[WRITTEN_KEY] = written_files(folder)
         write_json_atomic(folder / METADATA_NAME, meta)
     for root, dirs, files in os.walk(staging):
         for name in files:
@@ -334,15 +505,33 @@ def commit(staging: Path, out: Path) -> None:
             fsync_path(out.parent)
             shutil.rmtree(old, ignore_errors=True)
         else:
-            if out.exists():  # no atomic swap here: move the previous run aside first (documented)
+            if out.exists():  # no atomic swap here: exchange the entries, DIR itself stays (documented)
                 old = out.parent / f"{out.name}{REPLACED_TAG}{_stamp()}"
-                os.rename(out, old)
-                os.rename(staging, out)
-                fsync_path(out.parent)
+                _exchange_entries(staging, out, old)
                 shutil.rmtree(old, ignore_errors=True)
             else:
                 os.rename(staging, out)
         fsync_path(out.parent)
+
+
+def _exchange_entries(staging: Path, out: Path, old: Path) -> None:
+    """Put ``staging``'s entries in place of ``out``'s, which go to the new folder ``old``; ``out`` stays.
+
+    metadata.json is replaced last, in one atomic rename: killed before, ``out`` holds the previous
+    run's metadata.json, whose list of the files it wrote names those already gone (and ``old`` holds
+    them); after, the new run complete.
+    """
+    old.mkdir()
+    for entry in sorted(out.iterdir()):
+        if entry.name != METADATA_NAME:
+            os.rename(entry, old / entry.name)
+    for entry in sorted(staging.iterdir()):
+        if entry.name != METADATA_NAME:
+            os.rename(entry, out / entry.name)
+    os.rename(staging / METADATA_NAME, out / METADATA_NAME)
+    fsync_path(out)
+    staging.rmdir()
+    fsync_path(out.parent)
 
 
 def discard_target(out: Path) -> None:
@@ -354,12 +543,80 @@ def discard_target(out: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
+# --------------------------------------------------------------------------------- housekeeping
+#: a run says how many partial and replaced folders its output folder has beyond this many
+LEFTOVERS_SHOWN = 3
+
+
+def leftovers(out: Path) -> list[Path]:
+    """The partial and replaced folders of output folder ``out``: beside it, and those of the runs into
+    its sub-folders (e.g. a companion run of its own), oldest first by name."""
+    out = Path(os.path.abspath(out))
+    found = [
+        p
+        for p in out.parent.glob(f"{glob.escape(out.name)}.*")
+        if p.is_dir() and not p.is_symlink() and _leftover_of(p.name, out.name)
+    ]
+    if out.is_dir() and not out.is_symlink():
+        found += [
+            p
+            for p in out.iterdir()
+            if p.is_dir() and not p.is_symlink() and any(tag in p.name for tag in (PARTIAL_TAG, REPLACED_TAG))
+        ]
+    return sorted(found)
+
+
+def _leftover_of(name: str, target: str) -> bool:
+    return any(name.startswith(f"{target}{tag}") for tag in (PARTIAL_TAG, REPLACED_TAG))
+
+
+def describe_leftover(folder: Path) -> str:
+    """One line about a partial or replaced folder: its name, what its metadata.json says, its size."""
+    meta = read_json(folder / METADATA_NAME) or {}
+    size = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file() and not p.is_symlink())
+    kind = "replaced (a previous run being removed)" if REPLACED_TAG in folder.name else "partial"
+    error = meta.get("error") if isinstance(meta.get("error"), dict) else {}
+    cause = meta.get("study_error") or error.get("message")
+    said = f"status {meta['status']}" if "status" in meta else "no metadata.json"
+    said += f": {cause}" if cause else ""
+    return f"{folder} ({kind}, {said}; {size / 1e6:.1f} MB)"
+
+
+def clean(out: Path, remove: bool) -> list[str]:
+    """Describe the partial and replaced folders of ``out`` (:func:`leftovers`); remove them if ``remove``.
+
+    Done under the tree lock of ``out``, so a run or sweep writing there is never touched.
+
+    Returns
+    -------
+    list of str
+        One :func:`describe_leftover` line per folder (written before it was removed).
+
+    Raises
+    ------
+    OutputBusyError
+        A run or sweep holds ``out`` or a folder above or below it.
+    """
+    out = Path(os.path.abspath(out))
+    with output_lock(out):
+        found = leftovers(out)
+        lines = [describe_leftover(folder) for folder in found]
+        if remove:
+            for folder in found:
+                shutil.rmtree(folder)
+            if found:
+                fsync_path(out.parent)
+    return lines
+
+
 # --------------------------------------------------------------------------------- completeness
-def require_complete(directory: Path) -> None:
-    """Refuse a folder that is not a complete run (for ``softarm verify`` and ``softarm plot``).
+def require_complete(directory: Path, redrawn: tuple[str, ...] = ()) -> None:
+    """Refuse a folder that is not a complete run, or whose files changed since (for ``softarm verify``
+    and ``softarm plot``).
 
     A folder without ``metadata.json`` (e.g. another tool's exchange.csv) is taken as it is, unless its
-    name marks it as a partial run.
+    name marks it as a partial run. Files ending with one of ``redrawn`` are not compared with the list
+    of written files (:func:`check_written`).
 
     Raises
     ------
@@ -375,6 +632,12 @@ def require_complete(directory: Path) -> None:
         if staged is not None:
             raise OutputFolderError(f"{directory} is a partial run ({staged.name}), not a complete run")
         return
+    if not is_softarm_run(meta):
+        missing = ", ".join(sorted(_RUN_KEYS - set(meta))) or "a known status"
+        raise OutputFolderError(
+            f"{directory / METADATA_NAME} was not written by a softarm run (it lacks {missing}): not taken "
+            "for a softarm run"
+        )
     status = meta.get("status")
     if status == "running":
         raise OutputFolderError(
@@ -396,56 +659,50 @@ def require_complete(directory: Path) -> None:
             f"{directory} is a partial run, not a complete run ({cause}); the previous complete run, if "
             f"any, is in {meta.get('target', 'the target folder')}"
         )
+    check_written(directory, meta, redrawn)
+    for companion in sorted(p.parent for p in directory.glob(f"*/{METADATA_NAME}")):
+        check_written(companion, redrawn=redrawn)
 
 
 # --------------------------------------------------------------------------------- signals
-class StopSignals:
-    """SIGINT, SIGTERM and SIGHUP as stop requests: counted, forwarded, acted on at safe points.
+class StopSignals(StopToken):
+    """SIGINT, SIGTERM and SIGHUP as stop requests: a :class:`StopToken` set by signal handlers.
 
-    Installed as the handler of all three. While the master steps it hands SIGINT over to the master's
-    deferred handler (``defers_to_master``), and passes SIGTERM and SIGHUP on to it as SIGINT: the run
-    stops at the next communication point, never inside an FMU.
+    Installed as the handler of each of the three that is not ignored (a signal ignored when the process
+    started, e.g. SIGINT of a background job or SIGHUP under ``nohup``, stays ignored, as Python itself
+    does for SIGINT). Each signal only requests a stop (and is forwarded): the master, given this token
+    (``simulate(..., stop=...)``), stops at the next communication point, never inside an FMU.
 
     Parameters
     ----------
     forward
         Called with the signal number for each signal (e.g. to pass it to child processes).
     raise_on_second
-        Raise ``KeyboardInterrupt`` on the second signal (a run writing a file stops at once).
+        Raise ``KeyboardInterrupt`` on the second signal (a run writing a file, or an FMU that never
+        returns, stops at once).
     """
-
-    defers_to_master = True
 
     def __init__(
         self, forward: Callable[[int], None] | None = None, *, raise_on_second: bool = False
     ) -> None:
-        self.count = 0
-        self.first: int | None = None
+        super().__init__()
         self._forward = forward
         self._raise = raise_on_second
         self._previous: dict[int, Any] = {}
-
-    @property
-    def requested(self) -> bool:
-        """A stop signal has arrived."""
-        return self.count > 0
-
-    def describe(self) -> str:
-        """The first signal's name, e.g. ``"SIGTERM"``."""
-        return signal.Signals(self.first).name if self.first is not None else "SIGINT"
 
     def disarm(self) -> None:
         """From now on only count: no ``KeyboardInterrupt`` (the run is writing its last words)."""
         self._raise = False
 
     def note(self, signum: int = signal.SIGINT) -> None:
-        """Count a stop request that arrived another way (e.g. the master stopped on SIGINT)."""
-        self.count = max(self.count, 1)
-        self.first = signum if self.first is None else self.first
+        """Count a stop request that arrived another way (e.g. the run ended interrupted)."""
+        if not self.requested:
+            self.request(signum)
 
     def __enter__(self) -> StopSignals:
         for sig in STOP_SIGNALS:
-            self._previous[sig] = signal.signal(sig, self)
+            if signal.getsignal(sig) != signal.SIG_IGN:  # ignored at start (nohup, a background job): stays
+                self._previous[sig] = signal.signal(sig, self)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -454,15 +711,10 @@ class StopSignals:
         self._previous.clear()
 
     def __call__(self, signum: int, frame: object) -> None:
-        self.count += 1
-        self.first = signum if self.first is None else self.first
+        self.request(signum)
         if self._forward is not None:
             self._forward(signum)
-        holder = signal.getsignal(signal.SIGINT)
-        holder = getattr(holder, "wrapped", holder)  # the test hook's pause wraps the real handler
-        if holder is not self and callable(holder):  # the master steps: it decides (and may raise)
-            holder(signal.SIGINT, frame)
-        elif self._raise and self.count == 2:
+        if self._raise and self.count == 2:
             raise KeyboardInterrupt
 
 
@@ -483,7 +735,6 @@ def pause_point(phase: str) -> None:
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
 
-    note.wrapped = previous[signal.SIGINT]  # type: ignore[attr-defined]
     for sig in STOP_SIGNALS:
         signal.signal(sig, note)
     try:

@@ -36,7 +36,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -56,18 +56,28 @@ from softarm.orchestrator.outdir import (
     pause_point,
     write_json_atomic,
 )
-from softarm.orchestrator.results import BINARY_SUFFIX, CSV_NAME, UNITS_NAME, Results
+from softarm.orchestrator.results import (
+    BINARY_SUFFIX,
+    CSV_NAME,
+    RECORDED_NAME,
+    UNITS_NAME,
+    Results,
+    write_recorded,
+)
 from softarm.orchestrator.system import System
 
 __all__ = [
     "ProductError",
+    "RunJob",
     "RunProcess",
     "RunProducts",
+    "RunReport",
     "StudyRun",
     "execute_run",
     "load_products",
     "run_study",
     "start_processes",
+    "write_kept_rows",
 ]
 
 _FIGURES_PHASE = "figures"
@@ -143,6 +153,121 @@ class StudyRun:
     rel: str
 
 
+#: how a run ended: the closed set of a run's status (metadata.json, its report)
+RUN_STATUSES = ("ok", "error", "interrupted")
+
+
+class ReportError(OrchestratorError):
+    """A run's job or report is not what a run process sends (a version mismatch, a cut pipe)."""
+
+
+def _check_fields(kind: str, data: object, names: Sequence[str]) -> dict[str, Any]:
+    if not isinstance(data, dict) or not set(names) <= set(data):
+        missing = sorted(set(names) - set(data)) if isinstance(data, dict) else ["all"]
+        raise ReportError(f"a run's {kind} lacks {', '.join(missing)}")
+    return data
+
+
+@dataclass(frozen=True)
+class RunJob:
+    """What the parent sends a run process: one JSON line on its stdin (:meth:`to_json`)."""
+
+    system: dict[str, Any]
+    label: str
+    directory: str
+    rel: str
+    draw: bool
+    progress: bool
+    command: tuple[str, ...]
+    validate: bool
+    spawned: float | None
+    report_fd: int
+
+    def to_json(self) -> str:
+        """One line of JSON."""
+        return json.dumps({**self.__dict__, "command": list(self.command)})
+
+    @classmethod
+    def from_json(cls, text: str | bytes) -> RunJob:
+        """The job of :meth:`to_json`.
+
+        Raises
+        ------
+        ReportError
+            A field is missing.
+        """
+        data = _check_fields("job", json.loads(text), [f.name for f in fields(cls)])
+        return cls(**{**{f.name: data[f.name] for f in fields(cls)}, "command": tuple(data["command"])})
+
+
+@dataclass(frozen=True)
+class RunReport:
+    """What a run process reports to the parent when it ends: one JSON object on its pipe.
+
+    Attributes
+    ----------
+    status
+        One of :data:`RUN_STATUSES`.
+    rows
+        Rows recorded (None: the process ended without reporting).
+    stepping_wall_time_s
+        Wall-clock time of the stepping [s].
+    files
+        Names of the files written, in order.
+    messages, error_log
+        The FMUs' warnings and errors; the error's last log lines (shown once).
+    conversions
+        The unit conversions on connections.
+    error_text
+        Why the run did not finish (None: it did).
+    first_time, last_time
+        Time of the first and last row [s] (None: no row).
+    """
+
+    status: str
+    rows: int | None = None
+    stepping_wall_time_s: float = 0.0
+    files: tuple[str, ...] = ()
+    messages: tuple[str, ...] = ()
+    conversions: tuple[dict[str, Any], ...] = ()
+    error_text: str | None = None
+    error_log: tuple[str, ...] = ()
+    first_time: float | None = None
+    last_time: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.status not in RUN_STATUSES:
+            raise ReportError(
+                f"a run's report has status {self.status!r}, not one of {', '.join(RUN_STATUSES)}"
+            )
+
+    @property
+    def ok(self) -> bool:
+        """The run finished."""
+        return self.status == "ok"
+
+    def to_json(self) -> str:
+        """One line of JSON."""
+        return json.dumps({f.name: getattr(self, f.name) for f in fields(self)})
+
+    @classmethod
+    def from_json(cls, text: str | bytes) -> RunReport:
+        """The report of :meth:`to_json`.
+
+        Raises
+        ------
+        ReportError
+            Not a report (a field missing, an unknown status).
+        ValueError
+            Not JSON.
+        """
+        data = _check_fields("report", json.loads(text), [f.name for f in fields(cls)])
+        sequences = {"files", "messages", "conversions", "error_log"}
+        return cls(
+            **{f.name: tuple(data[f.name]) if f.name in sequences else data[f.name] for f in fields(cls)}
+        )
+
+
 # --------------------------------------------------------------------------------- one run
 class _PhaseClock:
     """CPU and wall time of a run's phases, for metadata.json's ``timings`` (the benchmark's breakdown).
@@ -172,18 +297,25 @@ def _empty_results(system: System, status: str, error: SimulationError) -> Resul
 
 
 def _simulate(
-    system: System, progress: Callable[[int, int, float], None] | None, validate: bool = True
+    system: System,
+    progress: Callable[[int, int, float], None] | None,
+    validate: bool,
+    stop: StopSignals,
 ) -> Results:
     """The master's run; a load failure or an interruption while loading becomes a result without rows.
 
-    The master takes SIGINT over from :class:`~orchestrator.outdir.StopSignals` while it steps (its
-    deferred handler: a stop at the next communication point, never inside an FMU).
+    The master polls ``stop`` (a stop at the next communication point, never inside an FMU).
     """
     from softarm.orchestrator.master import simulate
 
     try:
         return simulate(
-            system, progress=progress, progress_every=200, raise_on_error=False, validate=validate
+            system,
+            progress=progress,
+            progress_every=200,
+            raise_on_error=False,
+            validate=validate,
+            stop=stop,
         )
     except KeyboardInterrupt:  # a second stop request while the FMUs were loaded
         return _empty_results(
@@ -249,7 +381,11 @@ def execute_run(
     phase = (lambda name: name) if not rel else (lambda name: f"{name}@{rel}")
     meta_path = directory / METADATA_NAME
     if not meta_path.is_file():  # outside a staging folder: say "running" before anything else
-        write_json_atomic(meta_path, {"scenario": label, "status": "running", "complete": False})
+        from datetime import UTC, datetime
+
+        created = datetime.now(UTC).isoformat(timespec="seconds")
+        first = {"scenario": label, "status": "running", "complete": False, "created": created}
+        write_json_atomic(meta_path, {**first, "pid": os.getpid()})
 
     def stepping_progress(k: int, n: int, t: float) -> None:
         if k == 0 and "load" not in clock.phases:  # after the FMUs were loaded and the first step
@@ -265,7 +401,7 @@ def execute_run(
     try:
         pause_point(phase("load"))
         if not stop.requested:
-            results = _simulate(system, stepping_progress, validate)
+            results = _simulate(system, stepping_progress, validate, stop)
     except KeyboardInterrupt:  # a second stop request before the master took SIGINT over
         pass
     if results is None:
@@ -277,74 +413,43 @@ def execute_run(
     wall = time.perf_counter() - started
     clock.mark("step" if "load" in clock.phases else "load")
     noted = stop.count  # a stop that ended the stepping: its rows are still written; a later one skips files
+    # an interrupted run keeps its rows as recorded (fast, exact) instead of its CSVs, table and figures,
+    # which `softarm export-rows` writes on request (:func:`write_kept_rows`)
+    keeps_rows = results.status == "interrupted" and len(results) > 0
 
-    files: list[Path] = []
-    skipped: list[str] = []
-    table_error: str | None = None
-    write_error: str | None = None
-    cut: str | None = None
-    current = ""
-    table = None
-
-    def step(name: str) -> bool:
-        nonlocal current
-        if current:
-            clock.mark(current)
-        current = name
-        if stop.count > noted or write_error is not None:
-            skipped.append(name)
-            return False
-        pause_point(phase(f"write:{name}"))  # a signal here: this file is still finished, the next not
-        return True
-
-    try:
-        if len(results) and step(CSV_NAME):
-            from softarm.orchestrator.results import write_results
-
-            try:
-                files.append(write_results(results, directory))
-                files.append(directory / UNITS_NAME)
-                for path in files:
-                    fsync_path(path)
-            except OSError as exc:
-                write_error = _write_failure(exc, directory / CSV_NAME)
-        derives = products is not None and products.applies(system) is None
-        if len(results) and derives and step(products.table):
-            try:
-                table = products.derive(results, system)
-                files.append(products.write(directory / products.table, table))
-                binary = files[-1].with_suffix(BINARY_SUFFIX)  # written beside it (results.py)
-                if binary.is_file():
-                    files.append(binary)
-                for path in files[-2:]:
-                    fsync_path(path)
-            except ProductError as exc:  # e.g. a swapped-in controller without the diagnostics
-                table_error, table = str(exc), None
-            except OSError as exc:
-                write_error, table = _write_failure(exc, directory / products.table), None
-        if draw and products is not None and table is not None and step(_FIGURES_PHASE):
-            try:
-                drawn = (figures or products.figures)(directory, table)
-                for path in drawn:
-                    fsync_path(path)
-                files.extend(drawn)
-            except OSError as exc:
-                write_error = _write_failure(exc, Path(getattr(exc, "filename", None) or directory))
-        if current:
-            clock.mark(current)
-        current = METADATA_NAME
-        pause_point(phase(f"write:{METADATA_NAME}"))
-        stop.disarm()  # metadata.json and the report are written whatever comes now
-    except KeyboardInterrupt:  # the second stop request: the file being written is cut short
-        stop.disarm()
-        cut = current
+    writes = _Writes(directory, stop, noted, clock, phase)
+    phases: list[_WritePhase] = []
+    if keeps_rows:
+        phases.append(_WritePhase(RECORDED_NAME, lambda: [write_recorded(results, directory)]))
+    elif len(results):
+        phases.append(_WritePhase(CSV_NAME, lambda: _write_results(results, directory)))
+        if products is not None and products.applies(system) is None:
+            phases.append(_WritePhase(products.table, lambda: writes.table_files(products, results, system)))
+            if draw:
+                draw_run = figures or products.figures
+                phases.append(
+                    _WritePhase(
+                        _FIGURES_PHASE,
+                        lambda: draw_run(directory, writes.table),
+                        ready=lambda: writes.table is not None,
+                        error_path=directory,
+                    )
+                )
+    writes.run(phases)
+    files, skipped, cut = writes.files, writes.skipped, writes.cut
+    table_error, write_error = writes.table_error, writes.write_error
     derived: dict[str, str] = {}
     if products is not None:
         if table_error is None and directory / products.table not in files:
             table_error = (
                 "no row was recorded"
                 if not len(results)
-                else products.applies(system) or "the run stopped or failed before it was written"
+                else products.applies(system)
+                or (
+                    f"the run was interrupted: its rows are kept in {RECORDED_NAME}"
+                    if keeps_rows and directory / RECORDED_NAME in files
+                    else "the run stopped or failed before it was written"
+                )
             )
         written = "written" if table_error is None else f"not written: {table_error}"
         derived[Path(products.table).stem] = written
@@ -374,6 +479,82 @@ def execute_run(
     return results, files, meta
 
 
+@dataclass(frozen=True)
+class _WritePhase:
+    """One file (or the figures) a run writes after stepping: its name (the test hook's ``write:<name>``),
+    the writer returning the paths written, when it applies, and the path an OSError names by default."""
+
+    name: str
+    write: Callable[[], list[Path]]
+    ready: Callable[[], bool] = lambda: True
+    error_path: Path | None = None
+
+
+class _Writes:
+    """Runs a run's write phases in one loop, which owns the pause (test hook), the skip after a later
+    stop request or a failed write, the fsync of every file written and the mapping of errors."""
+
+    def __init__(
+        self, directory: Path, stop: StopSignals, noted: int, clock: _PhaseClock, phase: Callable[[str], str]
+    ) -> None:
+        self.directory, self.stop, self.noted, self.clock, self.phase = directory, stop, noted, clock, phase
+        self.files: list[Path] = []
+        self.skipped: list[str] = []
+        self.cut: str | None = None  # the file a second stop request cut short
+        self.table: np.ndarray | None = None
+        self.table_error: str | None = None
+        self.write_error: str | None = None
+
+    def table_files(self, products: RunProducts, results: Results, system: System) -> list[Path]:
+        """Derive and write the study's table (kept for the figures); the table and its binary copy."""
+        self.table = products.derive(results, system)
+        path = products.write(self.directory / products.table, self.table)
+        binary = path.with_suffix(BINARY_SUFFIX)  # written beside it (results.py)
+        return [path, binary] if binary.is_file() else [path]
+
+    def run(self, phases: Sequence[_WritePhase]) -> None:
+        """Every phase in turn, then the pause before metadata.json; a second stop request cuts the
+        current one short (``KeyboardInterrupt`` is caught here)."""
+        current = ""
+        try:
+            for item in phases:
+                if not item.ready():
+                    continue
+                if current:
+                    self.clock.mark(current)
+                current = item.name
+                if self.stop.count > self.noted or self.write_error is not None:
+                    self.skipped.append(item.name)
+                    continue
+                pause_point(
+                    self.phase(f"write:{item.name}")
+                )  # a signal here: this one finishes, not the next
+                try:
+                    written = item.write()
+                    for path in written:
+                        fsync_path(path)
+                    self.files.extend(written)
+                except ProductError as exc:  # e.g. a swapped-in controller without the diagnostics
+                    self.table_error, self.table = str(exc), None
+                except OSError as exc:
+                    self.write_error = _write_failure(exc, item.error_path or self.directory / item.name)
+                    self.table = None if item.name != _FIGURES_PHASE else self.table
+            if current:
+                self.clock.mark(current)
+            current = METADATA_NAME
+            pause_point(self.phase(f"write:{METADATA_NAME}"))
+            self.stop.disarm()  # metadata.json and the report are written whatever comes now
+        except KeyboardInterrupt:  # the second stop request: the file being written is cut short
+            self.stop.disarm()
+            self.cut = current
+
+
+def _write_results(results: Results, directory: Path) -> list[Path]:
+    from softarm.orchestrator.results import write_results
+
+    return [write_results(results, directory), directory / UNITS_NAME]
+
+
 def _write_failure(exc: OSError, path: Path) -> str:
     path = Path(exc.filename) if getattr(exc, "filename", None) else path
     full = (errno.EFBIG, errno.ENOSPC, errno.EDQUOT)
@@ -394,7 +575,7 @@ def _products_argument(argv: Sequence[str]) -> str | None:
     return argv[argv.index("--products") + 1] if "--products" in argv[:-1] else None
 
 
-def _read_job() -> dict[str, Any] | None:
+def _read_job() -> RunJob | None:
     """The job (one JSON line on stdin); None when stdin closes before any byte of it."""
     line = b""
     while not line.endswith(b"\n"):
@@ -404,7 +585,7 @@ def _read_job() -> dict[str, Any] | None:
                 return None
             raise OrchestratorError("the run's job did not arrive complete on stdin")
         line += chunk
-    return json.loads(line)
+    return RunJob.from_json(line)
 
 
 def child_main() -> int:
@@ -421,40 +602,40 @@ def child_main() -> int:
     job = _read_job()
     if job is None:  # started ahead, then not needed (a failed check, a stop before the run)
         return 0
-    report_fd = int(job["report_fd"])
+    report_fd = job.report_fd
     with StopSignals(raise_on_second=True) as stop:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # blocked by the parent until now
         threading.Thread(target=_watch_parent, daemon=True).start()
-        system = system_from_dict(job["system"])
+        system = system_from_dict(job.system)
         results, files, meta = execute_run(
             system,
-            Path(job["directory"]),
-            job["label"],
-            draw=bool(job["draw"]),
+            Path(job.directory),
+            job.label,
+            draw=job.draw,
             stop=stop,
-            rel=job["rel"],
-            progress=progress_bar() if job.get("progress", True) else None,
+            rel=job.rel,
+            progress=progress_bar() if job.progress else None,
             complete=False,
-            command=job.get("command"),
-            validate=bool(job.get("validate", True)),
+            command=job.command,
+            validate=job.validate,
             products=products,
-            spawned=job.get("spawned"),
+            spawned=job.spawned,
         )
         error = results.error
-        report = {
-            "status": meta["status"],
-            "rows": len(results),
-            "stepping_wall_time_s": results.wall_time,
-            "files": [p.name for p in files],
-            "messages": list(results.messages),
-            "conversions": [dict(c) for c in results.conversions],
-            "error_text": "; then ".join(str(e) for e in (error, meta.get("write_error")) if e is not None)
+        report = RunReport(
+            status=meta["status"],
+            rows=len(results),
+            stepping_wall_time_s=results.wall_time,
+            files=tuple(p.name for p in files),
+            messages=tuple(results.messages),
+            conversions=tuple(dict(c) for c in results.conversions),
+            error_text="; then ".join(str(e) for e in (error, meta.get("write_error")) if e is not None)
             or (meta.get("error") or {}).get("message"),
-            "error_log": [str(m) for m in error.log] if error is not None else [],
-            "first_time": float(results.data[0, 0]) if len(results) else None,
-            "last_time": float(results.data[-1, 0]) if len(results) else None,
-        }
-        data = (json.dumps(report) + "\n").encode("utf-8")
+            error_log=tuple(str(m) for m in error.log) if error is not None else (),
+            first_time=float(results.data[0, 0]) if len(results) else None,
+            last_time=float(results.data[-1, 0]) if len(results) else None,
+        )
+        data = (report.to_json() + "\n").encode("utf-8")
         try:
             while data:
                 data = data[os.write(report_fd, data) :]
@@ -554,22 +735,22 @@ class _Child:
         process = process if process is not None else RunProcess(products)
         self.proc, self.read_fd = process.proc, process.read_fd
         process.read_fd = -1  # the process is this run's now
-        job = {
-            "system": system_to_dict(run.system),
-            "label": run.label,
-            "directory": str(staging / run.rel),
-            "rel": run.rel,
-            "draw": draw,
-            "progress": progress,
-            "command": sys.argv,
-            "validate": validate,
-            "spawned": process.spawned,
-            "report_fd": process.report_fd,
-        }
+        job = RunJob(
+            system=system_to_dict(run.system),
+            label=run.label,
+            directory=str(staging / run.rel),
+            rel=run.rel,
+            draw=draw,
+            progress=progress,
+            command=tuple(sys.argv),
+            validate=validate,
+            spawned=process.spawned,
+            report_fd=process.report_fd,
+        )
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
             raise OrchestratorError("the run's process has no stdin")
         try:
-            self.proc.stdin.write((json.dumps(job) + "\n").encode("utf-8"))
+            self.proc.stdin.write((job.to_json() + "\n").encode("utf-8"))
             self.proc.stdin.flush()  # stdin stays open: its end tells the child that the parent died
         except OSError:  # the process has died (e.g. one started ahead that failed at import): wait()
             # then reads no report and says how it ended, as for any run's process that died
@@ -581,7 +762,7 @@ class _Child:
         if self.proc.poll() is None:
             self.proc.send_signal(signum)
 
-    def wait(self) -> dict[str, Any]:
+    def wait(self) -> RunReport:
         chunks = []
         while chunk := os.read(self.read_fd, 1 << 16):
             chunks.append(chunk)
@@ -590,12 +771,10 @@ class _Child:
         if self.proc.stdin is not None:
             self.proc.stdin.close()
         try:
-            report = json.loads(b"".join(chunks).decode("utf-8"))
-        except ValueError:
+            return RunReport.from_json(b"".join(chunks).decode("utf-8"))
+        except (ValueError, ReportError):  # no report, or a cut one
             how = f"signal {signal.Signals(-code).name}" if code < 0 else f"exit status {code}"
-            report = {"status": "error", "rows": None, "files": [], "messages": [], "error_log": []}
-            report["error_text"] = f"the run's process ended by {how} without reporting"
-        return report
+            return RunReport("error", error_text=f"the run's process ended by {how} without reporting")
 
 
 def check_output(out: Path, jobs: int | None, run_files: tuple[str, ...], run_dirs: tuple[str, ...]) -> Path:
@@ -672,120 +851,106 @@ def run_study(
         0, 1 (a run failed) or 130 (stopped by a signal).
     """
     try:
-        return _run_study(
-            runs,
-            out,
-            jobs,
-            draw,
-            discard_previous,
-            comparison,
-            run_files,
-            run_dirs,
-            echo,
-            validate,
-            products,
-            processes,
-        )
+        say = echo or (lambda line: print(line, file=sys.stderr, flush=True))
+        derives = load_products(products)  # a wrong reference fails here, before anything is touched
+        out = check_output(out, jobs, run_files, run_dirs)  # again, under the lock below
+        jobs = min(len(runs), jobs or usable_cores())
+        pause_point("prepare")  # nothing touched yet: a signal here just ends the command
+        with output_lock(out):
+            check_replaceable(out, run_files, run_dirs)
+            live: list[_Child] = []
+
+            def forward(signum: int) -> None:
+                for child in live:
+                    child.stop(signum)
+
+            with StopSignals(forward) as stop:
+                staging = create_staging(out, {r.rel: {"scenario": r.label} for r in runs})
+                reports: dict[str, RunReport] = {}
+                # matplotlib imported while the runs step, not after them (the comparison figure's)
+                preimport: threading.Thread | None = None
+                pending = list(reversed(runs))  # the reference run first, as before
+                while pending and not stop.requested:
+                    batch, pending = pending[:jobs], pending[jobs:]
+                    for run in batch:
+                        exp = run.system.experiment
+                        span = exp.stop - exp.start
+                        say(f"running {run.label} ({span:g} s, {exp.algorithm}) into {out / run.rel}")
+                        shown = (
+                            len(batch) == 1 or run.rel == ""
+                        )  # parallel: one progress line, the main run's
+                        # signals blocked from the start of the child until it is in `live`: none is lost
+                        # between the two, and those that came before are passed on now
+                        mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+                        try:
+                            if preimport is None and draw and comparison is not None and derives is not None:
+                                # started with the stop signals blocked, which it keeps: they reach the
+                                # main thread, which passes them on to the children at once
+                                preimport = threading.Thread(
+                                    target=_warm_compare, args=(derives,), daemon=True
+                                )
+                                preimport.start()
+                            ahead = processes.pop(0) if processes else None
+                            live.append(_Child(run, staging, draw, shown, validate, ahead, products))
+                            for _ in range(min(stop.count, 2)):
+                                live[-1].stop(stop.first or signal.SIGINT)
+                        finally:
+                            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+                    for child in list(live):
+                        reports[child.run.rel] = child.wait()
+                        live.remove(child)
+                    if jobs == 1 and not all(r.ok for r in reports.values()):
+                        break  # one after the other: a failed run ends the study
+                if not reports:  # stopped before any run started: nothing to keep
+                    import shutil
+
+                    shutil.rmtree(staging, ignore_errors=True)
+                    said = f"softarm run: stopped by {stop.describe()} before the run started"
+                    say(f"{said}; {out} is untouched")
+                    return 130
+                extra: list[str] = []
+                all_ok = len(reports) == len(runs) and all(r.ok for r in reports.values())
+                if preimport is not None:
+                    preimport.join()
+                if all_ok and draw and comparison is not None and derives is not None and not stop.requested:
+                    extra = _draw_comparison(staging, comparison, derives)
+                commits = all_ok and not stop.requested
+                # the messages' pointer to metadata.json: the folder the run's files will be in
+                status = _print_reports(runs, reports, out if commits else staging, extra, say)
+                if commits:
+                    commit(staging, out)
+                    _mention_leftovers(out, say)
+                    return 0
+                interrupted = stop.requested or any(r.status == "interrupted" for r in reports.values())
+                cause = _study_cause(runs, reports, stop)
+                finalize_partial(staging, "interrupted" if interrupted else "error", cause)
+                say(f"  the partial results are in {staging} (not a complete run: verify and plot refuse it)")
+                if discard_previous:
+                    discard_target(out)
+                    say(f"  the previous results in {out} were removed (--discard-previous)")
+                elif out.exists():
+                    say(f"  the previous results in {out} are untouched")
+                _mention_leftovers(out, say)
+                return 130 if interrupted else max(status, 1)
     finally:
         for process in processes or ():
             process.close()
 
 
-def _run_study(
-    runs: Sequence[StudyRun],
-    out: Path,
-    jobs: int | None,
-    draw: bool,
-    discard_previous: bool,
-    comparison: tuple[str, str, str] | None,
-    run_files: tuple[str, ...],
-    run_dirs: tuple[str, ...],
-    echo: Callable[[str], None] | None,
-    validate: bool,
-    products: str | None,
-    processes: list[RunProcess] | None,
-) -> int:
-    say = echo or (lambda line: print(line, file=sys.stderr, flush=True))
-    derives = load_products(products)  # a wrong reference fails here, before anything is touched
-    out = check_output(out, jobs, run_files, run_dirs)  # again, under the lock below
-    jobs = min(len(runs), jobs or usable_cores())
-    pause_point("prepare")  # nothing touched yet: a signal here just ends the command
-    with output_lock(out):
-        check_replaceable(out, run_files, run_dirs)
-        live: list[_Child] = []
+def _mention_leftovers(out: Path, say: Callable[[str], None]) -> None:
+    """Say how many partial and replaced folders ``out`` has when there are more than a few."""
+    from softarm.orchestrator.outdir import LEFTOVERS_SHOWN, leftovers
 
-        def forward(signum: int) -> None:
-            for child in live:
-                child.stop(signum)
-
-        with StopSignals(forward) as stop:
-            staging = create_staging(out, {r.rel: {"scenario": r.label} for r in runs})
-            reports: dict[str, dict[str, Any]] = {}
-            # matplotlib imported while the runs step, not after them (the comparison figure's)
-            preimport: threading.Thread | None = None
-            pending = list(reversed(runs))  # the reference run first, as before
-            while pending and not stop.requested:
-                batch, pending = pending[:jobs], pending[jobs:]
-                for run in batch:
-                    exp = run.system.experiment
-                    span = exp.stop - exp.start
-                    say(f"running {run.label} ({span:g} s, {exp.algorithm}) into {out / run.rel}")
-                    shown = len(batch) == 1 or run.rel == ""  # parallel: one progress line, the main run's
-                    # signals blocked from the start of the child until it is in `live`: none is lost
-                    # between the two, and those that came before are passed on now
-                    mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
-                    try:
-                        if preimport is None and draw and comparison is not None and derives is not None:
-                            # started with the stop signals blocked, which it keeps: they reach the
-                            # main thread, which passes them on to the children at once
-                            preimport = threading.Thread(target=_warm_compare, args=(derives,), daemon=True)
-                            preimport.start()
-                        ahead = processes.pop(0) if processes else None
-                        live.append(_Child(run, staging, draw, shown, validate, ahead, products))
-                        for _ in range(min(stop.count, 2)):
-                            live[-1].stop(stop.first or signal.SIGINT)
-                    finally:
-                        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-                for child in list(live):
-                    reports[child.run.rel] = child.wait()
-                    live.remove(child)
-                if jobs == 1 and any(r["status"] != "ok" for r in reports.values()):
-                    break  # one after the other: a failed run ends the study
-            if not reports:  # stopped before any run started: nothing to keep
-                import shutil
-
-                shutil.rmtree(staging, ignore_errors=True)
-                say(f"softarm run: stopped by {stop.describe()} before the run started; {out} is untouched")
-                return 130
-            extra: list[str] = []
-            all_ok = len(reports) == len(runs) and all(r["status"] == "ok" for r in reports.values())
-            if preimport is not None:
-                preimport.join()
-            if all_ok and draw and comparison is not None and derives is not None and not stop.requested:
-                extra = _draw_comparison(staging, comparison, derives)
-            commits = all_ok and not stop.requested
-            # the messages' pointer to metadata.json: the folder the run's files will be in
-            status = _print_reports(runs, reports, out if commits else staging, extra, say)
-            if commits:
-                commit(staging, out)
-                return 0
-            interrupted = stop.requested or any(r["status"] == "interrupted" for r in reports.values())
-            cause = _study_cause(runs, reports, stop)
-            finalize_partial(staging, "interrupted" if interrupted else "error", cause)
-            say(f"  the partial results are in {staging} (not a complete run: verify and plot refuse it)")
-            if discard_previous:
-                discard_target(out)
-                say(f"  the previous results in {out} were removed (--discard-previous)")
-            elif out.exists():
-                say(f"  the previous results in {out} are untouched")
-            return 130 if interrupted else max(status, 1)
+    count = len(leftovers(out))
+    if count > LEFTOVERS_SHOWN:
+        say(f"  {out} has {count} partial or replaced folders; `softarm clean {out}` lists them")
 
 
-def _study_cause(runs: Sequence[StudyRun], reports: dict[str, dict[str, Any]], stop: StopSignals) -> str:
+def _study_cause(runs: Sequence[StudyRun], reports: dict[str, RunReport], stop: StopSignals) -> str:
     for run in reversed(runs):
         report = reports.get(run.rel)
-        if report is not None and report["status"] != "ok":
-            return f"{run.label}: {report.get('error_text') or report['status']}".splitlines()[0]
+        if report is not None and not report.ok:
+            return f"{run.label}: {report.error_text or report.status}".splitlines()[0]
     if stop.requested:
         return f"stopped by {stop.describe()}"
     missing = [r.label for r in runs if r.rel not in reports]
@@ -811,7 +976,7 @@ def _draw_comparison(staging: Path, comparison: tuple[str, str, str], products: 
 
 def _print_reports(
     runs: Sequence[StudyRun],
-    reports: dict[str, dict[str, Any]],
+    reports: dict[str, RunReport],
     out: Path,
     extra: list[str],
     say: Callable[[str], None],
@@ -825,22 +990,68 @@ def _print_reports(
         if report is None:
             say(f"  {run.label}: not run")
             continue
-        files = report["files"] + (extra if run.rel == "" else [])
-        rows = report["rows"]
-        if rows is not None:
-            wall = report.get("stepping_wall_time_s") or 0.0
-            say(f"  {rows} rows, stepping {wall:.2f} s wall; wrote {', '.join(files)}")
-        print_conversions(report.get("conversions") or ())
-        shown = set(report.get("error_log") or ())
-        print_messages([m for m in report["messages"] if m not in shown], out / run.rel)
-        if report["status"] != "ok":
+        files = [*report.files, *(extra if run.rel == "" else [])]
+        if report.rows is not None:
+            wall = report.stepping_wall_time_s
+            say(f"  {report.rows} rows, stepping {wall:.2f} s wall; wrote {', '.join(files)}")
+        print_conversions(report.conversions)
+        shown = set(report.error_log)
+        print_messages([m for m in report.messages if m not in shown], out / run.rel)
+        if not report.ok:
             status = 1
-            kind = "interrupted" if report["status"] == "interrupted" else "failed"
-            say(f"softarm run: {run.label} {kind}: {report.get('error_text')}")
-            if rows:
-                first, last = report["first_time"], report["last_time"]
-                say(f"  the {rows} rows recorded, t = {first:.9g} ... {last:.9g} s, are kept")
+            kind = "interrupted" if report.status == "interrupted" else "failed"
+            say(f"softarm run: {run.label} {kind}: {report.error_text}")
+            if report.rows:
+                say(_kept_rows(report, out / run.rel))
     return status
+
+
+def _kept_rows(report: RunReport, folder: Path) -> str:
+    """What became of an unfinished run's rows: the file that holds them all, or that none does."""
+    span = f"t = {report.first_time:.9g} ... {report.last_time:.9g} s"
+    if RECORDED_NAME in report.files:
+        return (
+            f"  the {report.rows} rows recorded, {span}, are kept in {folder / RECORDED_NAME}; "
+            f"`softarm export-rows {folder}` writes its CSV files and figures"
+        )
+    if CSV_NAME in report.files:
+        return f"  the {report.rows} rows recorded, {span}, are kept in {folder / CSV_NAME}"
+    return f"  the {report.rows} rows recorded, {span}, were not written to disk (see the error above)"
+
+
+def write_kept_rows(
+    directory: Path, products: RunProducts | None, system: System, draw: bool = True
+) -> list[Path]:
+    """Write the files an interrupted run left out, from the rows it kept (``rows.npz``).
+
+    ``results.csv`` and ``units.json``, the study's table and (``draw``) its figures, exactly as the run
+    would have written them from the same rows; metadata.json then lists them. The folder stays what it
+    was (a partial run stays partial).
+
+    Raises
+    ------
+    OrchestratorError
+        ``directory`` holds no kept rows, or they cannot be read.
+    """
+    from softarm.orchestrator.outdir import read_json, record_written
+    from softarm.orchestrator.results import read_recorded, write_results
+
+    results = read_recorded(directory)
+    written = [write_results(results, directory), directory / UNITS_NAME]
+    if products is not None and products.applies(system) is None:
+        table = products.derive(results, system)
+        written.append(products.write(directory / products.table, table))
+        if written[-1].with_suffix(BINARY_SUFFIX).is_file():
+            written.append(written[-1].with_suffix(BINARY_SUFFIX))
+        if draw:
+            written += products.figures(directory, table)
+    meta = read_json(directory / METADATA_NAME) or {}
+    meta["files"] = sorted({*meta.get("files", ()), *(p.name for p in written)})
+    if products is not None and directory / products.table in written:
+        meta[Path(products.table).stem] = "written"
+    write_json_atomic(directory / METADATA_NAME, meta)
+    record_written(directory, written)
+    return written
 
 
 if __name__ == "__main__":

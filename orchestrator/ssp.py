@@ -45,6 +45,8 @@ declares the parameter, and then records the algorithm ``jacobi`` in the softarm
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import hashlib
 import math
 import os
@@ -52,12 +54,12 @@ import shutil
 import tempfile
 import zipfile
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
 from xml.etree import ElementTree as ET
 
-from softarm.orchestrator.errors import OrchestratorError
+from softarm.orchestrator.errors import FMULoadError, OrchestratorError
+from softarm.orchestrator.slaves import FMUInterface, FMUVariable, fmu_interface
 from softarm.orchestrator.system import Connection, System, Value, system_from_dict
 from softarm.orchestrator.units import SI_NAMES, Transform, UnitConversionError, connection_transform
 
@@ -101,39 +103,15 @@ class SSPError(OrchestratorError):
 # ----------------------------------------------------------------------------------- FMU metadata
 
 
-@dataclass(frozen=True)
-class _FmuVariable:
-    name: str
-    causality: str
-    type: str
-    unit: str | None
+_FmuVariable, _FmuInterface = FMUVariable, FMUInterface  # the names this module's signatures use
 
 
-@dataclass(frozen=True)
-class _FmuInterface:
-    variables: dict[str, _FmuVariable]
-    units: dict[str, dict[str, str]]  # unit name -> BaseUnit attributes
-
-
-def _read_interface(fmu: Path) -> _FmuInterface:
+def _read_interface(fmu: Path) -> FMUInterface:
+    """The FMU's declared interface (:func:`orchestrator.slaves.fmu_interface`), or an SSPError."""
     try:
-        with zipfile.ZipFile(fmu) as archive, archive.open("modelDescription.xml") as fh:
-            root = ET.parse(fh).getroot()
-    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError) as exc:
-        raise SSPError(f"{fmu}: not a readable FMU: {exc}") from exc
-    variables: dict[str, _FmuVariable] = {}
-    for sv in root.iter("ScalarVariable"):
-        kind = next((child.tag for child in sv if child.tag in (*_TYPES, "Enumeration")), None)
-        if kind is None:
-            continue
-        unit = next((child.get("unit") for child in sv if child.tag == kind), None)
-        name = sv.get("name", "")
-        variables[name] = _FmuVariable(name, sv.get("causality", "local"), kind, unit)
-    units = {}
-    for unit in root.iter("Unit"):
-        base = unit.find("BaseUnit")
-        units[unit.get("name", "")] = dict(base.attrib) if base is not None else {}
-    return _FmuInterface(variables, units)
+        return fmu_interface(fmu)
+    except FMULoadError as exc:
+        raise SSPError(f"{fmu}: not a readable FMU: {exc.__cause__ or exc}") from exc
 
 
 def _base_unit(attrib: Mapping[str, str] | None) -> tuple[float, ...] | None:
@@ -424,14 +402,47 @@ def export_ssp(
     )
     ET.indent(root)
     ssd = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
-        archive.writestr(SSD_NAME, ssd)
-        for entry, path in sources.items():
-            archive.write(path, entry)
-    tmp.replace(out)
+    _write_archive(out, ssd, sources)
     return out
+
+
+def _write_archive(out: Path, ssd: bytes, sources: Mapping[str, Path]) -> None:
+    """Write the archive through a temporary file beside ``out``, then rename it over ``out``.
+
+    Only a regular file is replaced (never a device, FIFO or folder); a failed write leaves no
+    temporary file, and its message names the file.
+    """
+    import stat
+
+    with contextlib.suppress(FileNotFoundError):
+        if not stat.S_ISREG(os.stat(out).st_mode):
+            raise SSPError(
+                f"{out} exists and is not a regular file: softarm replaces only a file; give a file name"
+            )
+    tmp: Path | None = None
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+        tmp = Path(name)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # as a plain open() would create it (mkstemp makes it private)
+        with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as archive:
+            archive.writestr(SSD_NAME, ssd)
+            for entry, path in sources.items():
+                archive.write(path, entry)
+        os.replace(tmp, out)
+        tmp = None
+    except OSError as exc:
+        full = (
+            " (the disk is full or a file size limit is set)"
+            if exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
+            else ""
+        )
+        raise SSPError(f"cannot write {out}: {exc.strerror or exc}{full}") from exc
+    finally:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
 
 
 # ----------------------------------------------------------------------------------------- reading
@@ -624,6 +635,7 @@ def _extract(src: Path, base: Path) -> None:
                     f"{src}: the members unpack to {total} bytes, more than the limit of "
                     f"{MAX_EXTRACTED_BYTES}"
                 )
+            _refuse_overwrite(src, base, archive, infos)
             base.mkdir(parents=True, exist_ok=True)
             for info in infos:
                 archive.extract(info, base)  # zipfile reads at most file_size bytes of a member
@@ -631,6 +643,35 @@ def _extract(src: Path, base: Path) -> None:
         raise SSPError(f"{src}: a corrupt SSP archive: {exc}") from exc
     except OSError as exc:
         raise SSPError(f"{src}: cannot be unpacked into {base}: {exc.strerror or exc}") from exc
+
+
+def _refuse_overwrite(src: Path, base: Path, archive: zipfile.ZipFile, infos: list[zipfile.ZipInfo]) -> None:
+    """Refuse to unpack over a file in ``base`` that differs from the archive's (e.g. the user's own).
+
+    A file equal to the member (an earlier unpacking of the same archive) is simply written again.
+    """
+    import zlib
+
+    differing = []
+    for info in infos:
+        target = base / info.filename
+        if info.is_dir() or not (target.exists() or target.is_symlink()):
+            continue
+        if target.is_symlink() or not target.is_file() or target.stat().st_size != info.file_size:
+            differing.append(info.filename)
+            continue
+        with target.open("rb") as fh:
+            crc = 0
+            while chunk := fh.read(1 << 20):
+                crc = zlib.crc32(chunk, crc)
+        if crc != info.CRC:
+            differing.append(info.filename)
+    if differing:
+        shown = ", ".join(differing[:5]) + (", ..." if len(differing) > 5 else "")
+        raise SSPError(
+            f"{src}: {base} already holds {shown}, different from the archive's: softarm will not overwrite "
+            "them; give an empty or new folder"
+        )
 
 
 def _float(text: str | None, where: str) -> float:

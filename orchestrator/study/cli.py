@@ -181,6 +181,18 @@ def _parser() -> argparse.ArgumentParser:
         help="use the native FMUs (the same models in C, no Python; built first when needed)",
     )
     p.set_defaults(handler=_sweep)
+
+    p = sub.add_parser(
+        "export-rows", help="write the CSV files and figures of an interrupted run from the rows it kept"
+    )
+    p.add_argument("directory", type=Path, help="the partial folder (DIR.partial-<time>) of the run")
+    p.add_argument("--no-figures", action="store_true", help="write the tables only")
+    p.set_defaults(handler=_export_rows)
+
+    p = sub.add_parser("clean", help="list (and with --yes remove) the partial and replaced folders of DIR")
+    p.add_argument("directory", type=Path, help="the output folder (--out) of runs or sweeps")
+    p.add_argument("--yes", action="store_true", help="remove them (default: only list them)")
+    p.set_defaults(handler=_clean)
     return parser
 
 
@@ -333,12 +345,37 @@ def _verify(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from softarm.orchestrator.outdir import require_complete
+    from softarm.orchestrator.outdir import record_written, require_complete
     from softarm.orchestrator.study.runs import draw_figures
 
-    require_complete(args.directory)
-    for path in draw_figures(args.directory):
+    require_complete(args.directory, redrawn=(".png",))  # the figures are drawn anew from the tables
+    paths = draw_figures(args.directory)
+    record_written(args.directory, paths)  # the redrawn figures are the folder's now
+    for path in paths:
         print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _export_rows(args: argparse.Namespace) -> int:
+    """``softarm export-rows DIR``: the files an interrupted run left out, from its kept rows."""
+    from softarm.orchestrator.study.runs import export_kept_rows
+
+    for path in export_kept_rows(args.directory, draw=not args.no_figures):
+        print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _clean(args: argparse.Namespace) -> int:
+    """``softarm clean DIR [--yes]``: the partial and replaced folders of DIR, listed or removed."""
+    from softarm.orchestrator.outdir import clean
+
+    lines = clean(args.directory, remove=args.yes)
+    for line in lines:
+        print(f"{'removed' if args.yes else 'found'} {line}")
+    if not lines:
+        print(f"{args.directory}: no partial or replaced folders")
+    elif not args.yes:
+        print(f"{len(lines)} folder(s); `softarm clean {args.directory} --yes` removes them")
     return EXIT_OK
 
 

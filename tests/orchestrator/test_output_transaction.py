@@ -46,8 +46,21 @@ def _cmd(fmu_dir: Path, *args: str) -> list[str]:
 def _start(cmd: list[str], log: Path, env: dict[str, str] | None = None, **kw) -> subprocess.Popen:
     with log.open("w") as err:
         return subprocess.Popen(
-            cmd, stdout=subprocess.DEVNULL, stderr=err, cwd=REPO, env={**os.environ, **(env or {})}, **kw
+            cmd,
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            cwd=REPO,
+            env={**os.environ, **(env or {})},
+            preexec_fn=_default_signals,
+            **kw,
         )
+
+
+def _default_signals() -> None:
+    """In a started process before it runs: the stop signals at their defaults, whatever this test
+    process inherited (e.g. SIGINT ignored by a background job), so each signal test holds anywhere."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
 
 
 def _wait_for(condition: Callable[[], bool], what: str, timeout: float = TIMEOUT) -> None:
@@ -235,9 +248,31 @@ def test_ctrl_c_while_stepping_stops_at_the_next_communication_point(
     assert meta["status"] == "interrupted" and 0 < meta["rows"] < ROWS
     # the interruption's time is the communication point after the last row (one step of h = 1 ms)
     assert abs(meta["error"]["time"] - meta["last_row_time"] - 1e-3) < 1e-9
-    rows = (partial / COMPANION / "results.csv").read_text().splitlines()
-    assert len(rows) - 1 == meta["rows"]  # every recorded row is on disk, and nothing more
-    assert f"t = 0 ... {meta['last_row_time']:.9g} s" in err
+    from softarm.orchestrator.results import read_recorded
+
+    kept = read_recorded(partial / COMPANION)  # the rows as recorded, instead of the CSVs (a quick stop)
+    assert len(kept) == meta["rows"] and kept.data[-1, 0] == meta["last_row_time"]  # all, nothing more
+    assert not (partial / COMPANION / "results.csv").exists()
+    assert f"t = 0 ... {meta['last_row_time']:.9g} s, are kept in {partial / COMPANION / 'rows.npz'}" in err
+    # written on request, the CSVs are the ones an uninterrupted run over the same span writes
+    export = subprocess.run(
+        [sys.executable, "-m", "softarm", "export-rows", str(partial), "--no-figures"],
+        capture_output=True, text=True, cwd=REPO, timeout=TIMEOUT,
+    )  # fmt: skip
+    assert export.returncode == 0, export.stderr
+    same_span = tmp_path / "same-span"
+    done = subprocess.run(
+        [*_cmd(plant_fmu.parent, "constant-stiffness", "--no-figures", "--out", str(same_span)),
+         "--set", f"experiment.stop={meta['last_row_time']!r}"],
+        capture_output=True, text=True, cwd=REPO, timeout=TIMEOUT,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    for name in ("results.csv", "exchange.csv"):  # byte identity: the same rows through the same writers
+        assert (partial / COMPANION / name).read_bytes() == (same_span / name).read_bytes(), name
+    assert (
+        _meta(partial / COMPANION)["written"]["results.csv"]["bytes"]
+        == (same_span / "results.csv").stat().st_size
+    )
 
 
 def test_a_run_process_killed_is_reported_and_its_folder_recognisable(
@@ -372,6 +407,9 @@ def test_a_full_disk_names_the_file_and_keeps_the_previous_results(
     line = next(x for x in proc.stderr.splitlines() if "cannot write" in x)
     assert "results.csv: File too large (the disk is full or a file size limit is set)" in line, line
     assert _snapshot(out) == previous
+    # no file holds the rows: the console says so instead of calling them kept
+    assert "rows recorded, t = 0 ... 2 s, were not written to disk" in proc.stderr, proc.stderr
+    assert "are kept" not in proc.stderr
 
 
 def test_a_folder_with_other_files_is_refused_untouched(tmp_path: Path, plant_fmu: Path) -> None:
@@ -382,3 +420,34 @@ def test_a_folder_with_other_files_is_refused_untouched(tmp_path: Path, plant_fm
     proc = subprocess.run(_cmd(plant_fmu.parent, *args), capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 1 and "holds notes.txt but no softarm run there wrote them" in proc.stderr
     assert [p.name for p in out.iterdir()] == ["notes.txt"] and not _partials(out)
+
+
+# --------------------------------------------------------------------------------- integrity
+def test_verify_and_plot_refuse_a_run_whose_files_changed_naming_the_file(
+    out_with_previous: tuple[Path, dict[str, str]],
+) -> None:
+    """metadata.json lists each file the run wrote (size, sha256): a table cut afterwards is refused."""
+    out, _ = out_with_previous
+    listed = _meta(out)["written"]
+    assert {"exchange.csv", "results.csv"} <= set(listed)
+    for name, entry in listed.items():  # an independent digest of each listed file
+        assert entry["sha256"] == hashlib.sha256((out / name).read_bytes()).hexdigest()
+    exchange = out / "exchange.csv"
+    written = exchange.read_bytes()
+    lines = written.splitlines(keepends=True)
+    exchange.write_bytes(b"".join(lines[: len(lines) // 2]))  # cut to half its rows afterwards
+    for command in ("verify", "plot"):
+        done = subprocess.run(
+            [sys.executable, "-m", "softarm", command, str(out)],
+            capture_output=True,
+            text=True,
+            cwd=REPO,
+            timeout=TIMEOUT,
+        )
+        assert done.returncode == 1, done.stderr
+        assert f"{exchange} changed after the run wrote it" in done.stderr
+        assert "PASS" not in done.stdout  # nothing evaluated on the cut table
+    (out / COMPANION / "results.csv").unlink()
+    exchange.write_bytes(written)  # the top folder as written again
+    done = _verify(out)
+    assert done.returncode == 1 and f"{out / COMPANION / 'results.csv'} is missing" in done.stderr

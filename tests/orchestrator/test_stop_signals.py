@@ -1,4 +1,4 @@
-"""Stop signals in-process: StopSignals hands SIGINT to the master's deferred handler and back.
+"""Stopping in-process: a StopToken polled by the master; StopSignals, the token set by signal handlers.
 
 The fakes use h = 0.5 s, so communication points are exact binary fractions and compared exactly.
 """
@@ -7,10 +7,27 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from softarm.orchestrator.master import simulate
 from softarm.orchestrator.outdir import StopSignals
+
+
+@pytest.fixture(autouse=True)
+def default_dispositions() -> Iterator[None]:
+    """Every test starts from Python's own dispositions, however pytest was started (e.g. with SIGINT
+    ignored, as a background job is), and leaves them as it found them."""
+    found = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    yield
+    for sig, handler in found.items():
+        signal.signal(sig, handler)
 
 
 def _signal_at(slaves: dict, t_signal: float, signum: int) -> None:
@@ -31,12 +48,12 @@ def test_a_signal_while_stepping_stops_at_the_next_communication_point(loop, sig
     system, slaves = loop("gauss-seidel", stop=10.0)
     _signal_at(slaves, 2.0, signum)
     with StopSignals() as stop:
-        result = simulate(system, slaves, raise_on_error=False)
-        assert signal.getsignal(signal.SIGINT) is stop  # handed back after the run
+        result = simulate(system, slaves, raise_on_error=False, stop=stop)
+        assert signal.getsignal(signal.SIGINT) is stop  # given a token, the master installs nothing
     assert result.status == "interrupted", result.error
     assert result.error.time == 2.5  # the step at 2.0 completed; exact: binary fractions
     assert result.time[-1] == 2.0 and len(result) == 5
-    assert stop.first == (None if signum == signal.SIGINT else signum)  # SIGINT goes to the master directly
+    assert stop.first == signum
 
 
 def test_a_stop_noted_before_the_run_stops_it_before_the_first_step(loop) -> None:
@@ -44,7 +61,7 @@ def test_a_stop_noted_before_the_run_stops_it_before_the_first_step(loop) -> Non
     with StopSignals() as stop:
         os.kill(os.getpid(), signal.SIGINT)  # e.g. while the FMUs were loaded
         assert stop.requested
-        result = simulate(system, slaves, raise_on_error=False)
+        result = simulate(system, slaves, raise_on_error=False, stop=stop)
     assert result.status == "interrupted" and len(result) == 0 and result.error.time == 0.0
 
 
@@ -56,3 +73,60 @@ def test_the_second_signal_interrupts_at_once_outside_the_master() -> None:
             os.kill(os.getpid(), signal.SIGINT)
             signal.getsignal(signal.SIGINT)  # a bytecode after the kill: the handler has run
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_signal_ignored_at_start_stays_ignored(loop) -> None:
+    """A background job's SIGINT (or nohup's SIGHUP) is ignored: softarm does not take it over."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    system, slaves = loop("gauss-seidel", stop=10.0)
+    _signal_at(slaves, 2.0, signal.SIGINT)
+    with StopSignals() as stop:
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+        assert signal.getsignal(signal.SIGTERM) is stop  # not ignored: handled
+        result = simulate(system, slaves, raise_on_error=False, stop=stop)
+    assert result.status == "ok" and not stop.requested  # the ignored SIGINT changed nothing
+    assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+
+
+def test_the_signal_tests_pass_when_pytest_starts_with_sigint_ignored(tmp_path: Path) -> None:
+    """Started as ``nohup pytest &`` would be: SIGINT (and SIGHUP) ignored from the start."""
+
+    def ignore() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
+    repo = Path(__file__).resolve().parents[2]
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:randomly", "-p", "no:cacheprovider",
+         f"--basetemp={tmp_path / 'inner'}", str(Path(__file__)), "-k", "not sigint_ignored"],
+        cwd=repo, capture_output=True, text=True, timeout=600, preexec_fn=ignore,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_a_token_set_from_anywhere_stops_the_run_at_the_next_communication_point(loop) -> None:
+    """The Python API's stop (a notebook's interrupt, another thread): no signal, no handler."""
+    from softarm.orchestrator.stopping import StopToken
+
+    system, slaves = loop("gauss-seidel", stop=10.0)
+    token = StopToken()
+    plant = slaves["plant"]
+    original = plant._step_fn
+
+    def step(t: float, h: float, inputs):
+        if t == 3.0:
+            token.request()  # inside "FMU code": the master acts on it after this step
+        return original(t, h, inputs)
+
+    plant._step_fn = step
+    result = simulate(system, slaves, raise_on_error=False, stop=token)
+    assert result.status == "interrupted" and result.error.time == 3.5  # exact: binary fractions
+    assert result.time[-1] == 3.0 and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_without_a_token_the_master_handles_ctrl_c_itself(loop) -> None:
+    system, slaves = loop("gauss-seidel", stop=10.0)
+    _signal_at(slaves, 1.0, signal.SIGINT)
+    result = simulate(system, slaves, raise_on_error=False)
+    assert result.status == "interrupted" and result.error.time == 1.5 and len(result) == 3
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
