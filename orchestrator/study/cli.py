@@ -144,7 +144,26 @@ def _parser() -> argparse.ArgumentParser:
         metavar="CONTRACT=FMU_NAME",
         help="the FMU's name for a contract variable; repeatable",
     )
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        help="read the renames from the role's entry in this scenario (.toml), as `softarm run` does",
+    )
     p.set_defaults(handler=_check)
+
+    p = sub.add_parser("qualify", help="test a component for a role in levels and write a report")
+    p.add_argument("fmu", type=Path, nargs="?", default=None, help="the FMU (default: the scenario's)")
+    p.add_argument("--role", choices=("plant", "controller"), required=True)
+    p.add_argument("--scenario", type=Path, default=None, help="renames and transformations from this .toml")
+    p.add_argument("--rename", action="append", default=[], metavar="CONTRACT=FMU_NAME")
+    p.add_argument("--only", action="append", default=[], metavar="LEVEL,...",
+                   help="run only these levels: contract, fmi, reference, closed-loop, robustness")
+    p.add_argument("--skip", action="append", default=[], metavar="LEVEL,...", help="leave these levels out")
+    p.add_argument("--tolerance", action="append", default=[], metavar="KEY=VALUE",
+                   help="change a tolerance (q_abs, S_rel, closed_q_abs, fmi_timeout, ...); repeatable")
+    p.add_argument("--report", type=Path, required=True, metavar="DIR", help="report folder")
+    p.set_defaults(handler=_qualify)
 
     p = sub.add_parser("env", help="print the environment a non-Python FMI host needs for these FMUs")
     p.set_defaults(handler=_env)
@@ -310,19 +329,55 @@ def _plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _check(args: argparse.Namespace) -> int:
-    from softarm.orchestrator.study.contract import check_fmu
-
+def _renames(args: argparse.Namespace) -> dict[str, str] | None:
+    """``--rename`` items as a mapping; None (after a message) when one is malformed."""
     rename = {}
     for item in args.rename:
         contract, sep, name = item.partition("=")
         if not sep or not contract or not name:
-            print(f"softarm check: --rename {item!r} must look like CONTRACT=FMU_NAME", file=sys.stderr)
-            return EXIT_USAGE
+            print(
+                f"softarm {args.command}: --rename {item!r} must look like CONTRACT=FMU_NAME", file=sys.stderr
+            )
+            return None
         rename[contract] = name
+    return rename
+
+
+def _check(args: argparse.Namespace) -> int:
+    from softarm.orchestrator.study.contract import check_fmu
+    from softarm.orchestrator.study.qualify import scenario_entry
+    from softarm.orchestrator.study.qualify.levels import runnable_problems
+
+    rename = _renames(args)
+    if rename is None:
+        return EXIT_USAGE
+    if args.scenario is not None:
+        rename = {**scenario_entry(args.scenario, args.role)[1], **rename}
     report = check_fmu(args.fmu, args.role, rename or None)
     print(report.format())
-    return EXIT_OK if report.ok else EXIT_FAILED
+    # names and units are not enough: the FMU must load and initialise here
+    cannot_run = runnable_problems(args.fmu) if args.fmu.is_file() else []
+    for line in cannot_run:
+        print(f"error: cannot run: {line}")
+    return EXIT_OK if report.ok and not cannot_run else EXIT_FAILED
+
+
+def _qualify(args: argparse.Namespace) -> int:
+    from softarm.orchestrator.study.qualify import qualify
+
+    rename = _renames(args)
+    if rename is None:
+        return EXIT_USAGE
+
+    def show(check: object) -> None:
+        print(f"{check.verdict:4} {check.id}: {check.value} {check.why}"[:200], flush=True)
+
+    result = qualify(args.fmu, args.role, args.report, scenario=args.scenario, rename=rename,
+                     only=args.only, skip=args.skip, tolerance=args.tolerance, progress=show)
+    failed = [c.id for c in result.checks if c.failed]
+    print(f"{len(result.checks)} checks, {len(failed)} failed: {', '.join(failed) or 'none'}; "
+          f"report {result.paths['html']}")
+    return EXIT_FAILED if failed else EXIT_OK
 
 
 def _env(args: argparse.Namespace) -> int:

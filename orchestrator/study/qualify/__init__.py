@@ -1,0 +1,230 @@
+"""Qualify a component for a role: ``softarm qualify FMU --role plant|controller --report DIR``.
+
+A battery in levels, each check with a verdict PASS, FAIL or N/A (a check that does not apply says why):
+
+``contract``
+    the file, a binary for this platform that loads and instantiates, fmpy's validation, the role's
+    signals (what ``softarm check`` does);
+``fmi``
+    the FMU as a host sees it, each case in its own process (a crash is a FAIL naming the signal);
+``reference``
+    open loop beside our component of the same role under fixed stimuli, sample by sample;
+``closed-loop``
+    with our other component in the default study (AC1-AC10), the constant-stiffness run and the
+    disturbance study, and the distance from our trajectories;
+``robustness``
+    the plant's step halved and doubled, the controller's sample period kept.
+
+:func:`qualify` is the Python entry point; the report is ``report.html``, ``report.json``, ``junit.xml``
+and PNG figures in the report folder.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from softarm.orchestrator.study.qualify.checks import (
+    LEVELS,
+    TOLERANCES,
+    Check,
+    QualifyError,
+    parse_levels,
+    parse_tolerances,
+)
+
+__all__ = ["LEVELS", "TOLERANCES", "Check", "QualifyError", "QualifyReport", "qualify", "scenario_entry"]
+
+
+@dataclass(frozen=True)
+class QualifyReport:
+    """The outcome of :func:`qualify`.
+
+    Attributes
+    ----------
+    checks
+        Every check, in the order the levels ran.
+    paths
+        ``{"html", "json", "junit"}``: the report files.
+    """
+
+    checks: tuple[Check, ...]
+    paths: Mapping[str, Path]
+
+    @property
+    def passed(self) -> bool:
+        """No check failed (N/A checks do not count against the component)."""
+        return not any(c.failed for c in self.checks)
+
+    def check(self, check_id: str) -> Check:
+        """The check called ``check_id``."""
+        for c in self.checks:
+            if c.id == check_id:
+                return c
+        raise KeyError(check_id)
+
+
+def scenario_entry(
+    scenario: str | Path, role: str, fmu_dir: Path | None = None
+) -> tuple[Path | None, dict[str, str], dict[str, tuple[float, float]], dict[str, Any]]:
+    """The component of ``role`` in a scenario file, as ``softarm run`` reads it.
+
+    Returns
+    -------
+    tuple
+        ``(fmu, rename, transforms, parameters)``: its FMU, its renames (contract name -> FMU name), the
+        ``(factor, offset)`` of each of its connections by its contract name, and its parameters.
+
+    Raises
+    ------
+    QualifyError
+        The scenario has no component called ``role``.
+    """
+    from softarm.orchestrator.study.runs import default_fmu_dir, load_scenario
+
+    system, _ = load_scenario(str(scenario), fmu_dir or default_fmu_dir())
+    if role not in system.names:
+        raise QualifyError(f"scenario {scenario}: no component '{role}' (it has {', '.join(system.names)})")
+    comp = system.component(role)
+    transforms = {}
+    for c in system.connections:
+        port = c.target_var if c.target == role else c.source_var if c.source == role else None
+        if port is not None and c.transformed:
+            transforms[port] = (c.factor, c.offset)
+    return comp.fmu, dict(comp.rename), transforms, dict(comp.parameters)
+
+
+def _identity(path: Path, role: str, levels: tuple[str, ...], tol: Mapping[str, float]) -> dict[str, Any]:
+    found: dict[str, Any] = {"fmu": str(path), "role": role}
+    try:
+        data = path.read_bytes()
+        found |= {"size [bytes]": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+        import fmpy
+
+        md = fmpy.read_model_description(str(path), validate=False)
+        found |= {
+            "modelName": md.modelName,
+            "guid": md.guid,
+            "fmiVersion": md.fmiVersion,
+            "generationTool": md.generationTool or "",
+        }
+    except Exception as exc:  # an unreadable file is reported by the contract level; keep what we have
+        found["unreadable"] = " ".join(str(exc).split())[:200]
+    found |= {
+        "levels": ", ".join(levels),
+        "tolerances": ", ".join(f"{k}={v:g}" for k, v in tol.items()),
+        "date (UTC)": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S"),
+    }
+    return found
+
+
+def qualify(
+    fmu: str | Path | None,
+    role: str,
+    report: str | Path,
+    *,
+    scenario: str | Path | None = None,
+    rename: Mapping[str, str] | None = None,
+    only: Iterable[str] | None = None,
+    skip: Iterable[str] | None = None,
+    tolerance: Iterable[str] | Mapping[str, float] | None = None,
+    fmu_dir: str | Path | None = None,
+    progress: Callable[[Check], None] | None = None,
+) -> QualifyReport:
+    """Run the qualification battery on a component and write its report.
+
+    Parameters
+    ----------
+    fmu
+        The candidate ``.fmu``; None takes the FMU of ``role``'s entry in ``scenario``.
+    role
+        ``"plant"`` or ``"controller"``.
+    report
+        The report folder (created; its report files are replaced).
+    scenario
+        A ``.toml`` scenario (or shipped name) whose ``role`` entry gives the renames, the connections'
+        factors and offsets and the parameters, as ``softarm run`` reads them.
+    rename
+        Contract name -> FMU name, applied over the scenario's renames.
+    only, skip
+        Levels to run or leave out (names of :data:`LEVELS`, comma-separated items allowed).
+    tolerance
+        ``KEY=VALUE`` items or a mapping over :data:`TOLERANCES` (units there).
+    fmu_dir
+        Where our FMUs are (the other role and the reference); default: where ``softarm build`` puts them,
+        built if missing.
+    progress
+        Called with each check as it is decided.
+
+    Returns
+    -------
+    QualifyReport
+        Every check; ``passed`` exactly when none failed.
+
+    Raises
+    ------
+    QualifyError
+        Unknown role, level or tolerance, a malformed rename, no FMU given.
+    """
+    from softarm.orchestrator.study.qualify import levels as lv
+    from softarm.orchestrator.study.qualify.report import write_report
+    from softarm.orchestrator.study.runs import default_fmu_dir
+
+    if role not in ("plant", "controller"):
+        raise QualifyError(f"unknown role {role!r}; the roles are plant and controller")
+    selected = parse_levels(only, skip)
+    tol = parse_tolerances(tolerance)
+    ours = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
+    needed = [ours / n for n in ("SoftArmPlant.fmu", "SoftArmController.fmu", "TorquePulse.fmu")]
+    if not all(p.is_file() for p in needed):
+        from softarm.fmus.build import build_all
+
+        build_all(ours)
+    entry_fmu, names, transforms, parameters = (None, {}, {}, {})
+    if scenario is not None:
+        entry_fmu, names, transforms, parameters = scenario_entry(scenario, role, ours)
+    for key, value in (rename or {}).items():
+        if not isinstance(value, str) or not value or not key:
+            raise QualifyError(f"rename {key!r}={value!r}: both names must be non-empty")
+        names[key] = value
+    path = Path(fmu) if fmu is not None else entry_fmu
+    if path is None:
+        raise QualifyError("no FMU to qualify: give FMU or a scenario whose component has one")
+    path = path.resolve()
+    cand = lv.Candidate(path, role, ours, names, transforms, parameters)
+    folder = Path(report)
+    folder.mkdir(parents=True, exist_ok=True)
+    checks: list[Check] = []
+
+    def add(found: list[Check]) -> None:
+        for c in found:
+            checks.append(c)
+            if progress is not None:
+                progress(c)
+
+    runnable = True
+    for level in selected:
+        if level != "contract" and level != "fmi" and not runnable:
+            add([Check(f"{level}.run", level, "N/A", why="the contract level found the FMU unable to run")])
+            continue
+        if level == "contract":
+            add(lv.contract_level(cand, tol))
+            runnable = not any(
+                c.failed
+                for c in checks
+                if c.id in ("contract.file", "contract.binary", "contract.runs", "contract.signals")
+            )
+        elif level == "fmi":
+            add(lv.fmi_level(cand, tol))
+        elif level == "reference":
+            add(lv.reference_level(cand, tol, folder))
+        elif level == "closed-loop":
+            add(lv.closed_loop_level(cand, tol, folder))
+        else:
+            add(lv.robustness_level(cand, tol, folder))
+    paths = write_report(folder, checks, _identity(path, role, selected, tol))
+    return QualifyReport(tuple(checks), paths)

@@ -1,0 +1,351 @@
+"""The cases of the ``fmi`` level, each played in a process of its own.
+
+``python -m softarm.orchestrator.study.qualify.fmi_cases CASE FMU CONFIG_JSON`` plays one case on the FMU
+through fmpy, as a host would, and prints one JSON line ``{"verdict", "value", "why"}`` last. Before each
+FMI call it prints ``call NAME``, so that the parent can name the call during which the process died (a
+signal) or stopped answering (a time-out). Inputs are held at their start values (0 without one), the
+step is ``CONFIG_JSON["step"]`` [s]; the FMU is unpacked into ``CONFIG_JSON["unzip"]`` (made and
+removed by the parent, also when this process dies).
+
+Expected answers follow FMI 2.0: a value reference the FMU does not have, a get of the wrong type and a
+fixed parameter set after initialisation are errors the FMU must report (a status other than fmi2OK and
+fmi2Warning). Where the standard leaves the answer to the FMU (a call in a state where it is not allowed,
+a NaN input), the case passes and says what the FMU chose, unless it crashes, hangs or answers a wrong
+value with fmi2OK.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import struct
+import sys
+from collections.abc import Callable
+from typing import Any
+
+__all__ = ["CASES"]
+
+_REFUSED = 2  # fmi2Discard or worse: the call was refused
+
+
+class _Host:
+    """One FMU opened by fmpy, its instances created with a logger that keeps every message."""
+
+    def __init__(self, path: str, config: dict[str, Any]) -> None:
+        import fmpy
+
+        self.md = fmpy.read_model_description(path, validate=False)
+        self.unzip = fmpy.extract(path, unzipdir=config["unzip"])
+        self.step = float(config["step"])
+        self.log: list[str] = []
+        self.reals = [v for v in self.md.modelVariables if v.type == "Real"]
+        self.inputs = [v for v in self.reals if v.causality == "input"]
+        self.outputs = [v for v in self.reals if v.causality == "output"]
+        self._callbacks: list[Any] = []
+
+    def instance(self, name: str = "qualify") -> Any:
+        import fmpy
+        from fmpy.fmi2 import (
+            FMU2Slave,
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+
+        def logger(env: Any, inst: Any, status: int, category: Any, message: bytes) -> None:
+            self.log.append(f"[{status}] {(message or b'').decode(errors='replace')}")
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+        self._callbacks.append(callbacks)  # alive as long as the process
+        slave = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self.unzip,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=name,
+        )
+        call("fmi2Instantiate", slave.instantiate, loggingOn=True, callbacks=callbacks)
+        return slave
+
+    def start(self, slave: Any) -> None:
+        call("fmi2SetupExperiment", slave.setupExperiment, startTime=0.0)
+        call("fmi2EnterInitializationMode", slave.enterInitializationMode)
+        self.hold_inputs(slave)
+        call("fmi2ExitInitializationMode", slave.exitInitializationMode)
+
+    def hold_inputs(self, slave: Any) -> None:
+        if self.inputs:
+            values = [float(v.start) if v.start is not None else 0.0 for v in self.inputs]
+            call("fmi2SetReal", slave.setReal, [v.valueReference for v in self.inputs], values)
+
+    def run(self, slave: Any, steps: int, first: int = 0) -> list[float]:
+        """Step ``steps`` times from step index ``first``; every output after each step, in order."""
+        trace: list[float] = []
+        vrs = [v.valueReference for v in self.outputs]
+        for k in range(first, first + steps):
+            self.hold_inputs(slave)
+            call("fmi2DoStep", slave.doStep, k * self.step, self.step)
+            if vrs:
+                trace += call("fmi2GetReal", slave.getReal, vrs)
+        return trace
+
+    def free(self, slave: Any) -> None:
+        call("fmi2FreeInstance", slave.freeInstance)
+
+
+def call(name: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    """Announce the call (for the parent, should it die here), make it; raise ``_StatusError`` if refused."""
+    from fmpy.fmi1 import FMICallException
+
+    print(f"call {name}", flush=True)
+    try:
+        return fn(*args, **kwargs)
+    except FMICallException as exc:
+        raise _StatusError(name, int(exc.status)) from None
+
+
+def status_of(name: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> int:
+    """The status of one call (0 OK, 1 warning, 2 discard, 3 error, 4 fatal)."""
+    try:
+        call(name, fn, *args, **kwargs)
+    except _StatusError as exc:
+        return exc.status
+    return 0
+
+
+class _StatusError(Exception):
+    """An FMI call answered with a status of discard or worse."""
+
+    def __init__(self, call_name: str, status: int) -> None:
+        super().__init__(f"{call_name} returned {_NAMES.get(status, status)}")
+        self.call_name, self.status = call_name, status
+
+
+_NAMES = {0: "fmi2OK", 1: "fmi2Warning", 2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal", 5: "fmi2Pending"}
+
+
+def _result(verdict: str, value: str, why: str) -> dict[str, str]:
+    return {"verdict": verdict, "value": value, "why": why}
+
+
+def _finite(values: list[float]) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def _digest(values: list[float]) -> str:
+    return hashlib.sha256(struct.pack(f"<{len(values)}d", *values)).hexdigest()[:16]
+
+
+# ------------------------------------------------------------------------------------------- cases
+def instantiate_free(host: _Host, config: dict[str, Any]) -> dict[str, str]:
+    cycles = int(config.get("cycles", 3))
+    for _ in range(cycles):
+        host.free(host.instance())
+    # two instances alive at once, freed in the order they were made
+    first, second = host.instance("first"), host.instance("second")
+    host.free(first)
+    host.free(second)
+    return _result("PASS", f"{cycles + 2} instances", "each instantiated and freed, two at once among them")
+
+
+def smoke(host: _Host, config: dict[str, Any]) -> dict[str, str]:
+    slave = host.instance()
+    host.start(slave)
+    host.free(slave)
+    return _result("PASS", "initialised", "instantiated, initialised and freed")
+
+
+def lifecycle(host: _Host, config: dict[str, Any]) -> dict[str, str]:
+    slave = host.instance()
+    host.start(slave)
+    trace = host.run(slave, int(config["steps"]))
+    call("fmi2Terminate", slave.terminate)
+    host.free(slave)
+    if not _finite(trace):
+        return _result("FAIL", "non-finite output", "an output was NaN or infinite with fmi2OK")
+    return _result(
+        "PASS", f"{config['steps']} steps", "setup, initialisation, steps, terminate, free in order"
+    )
+
+
+def reset(host: _Host, config: dict[str, Any]) -> dict[str, str]:
+    steps = int(config["steps"])
+    slave = host.instance()
+    host.start(slave)
+    first = host.run(slave, steps)
+    call("fmi2Reset", slave.reset)
+    host.start(slave)
+    second = host.run(slave, steps)
+    call("fmi2Terminate", slave.terminate)
+    host.free(slave)
+    if first != second:
+        return _result(
+            "FAIL", "outputs differ", f"a run after fmi2Reset differs from the first ({steps} steps)"
+        )
+    return _result("PASS", "identical", "a run after fmi2Reset repeats the first bit for bit")
+
+
+def out_of_order(host: _Host, config: dict[str, Any]) -> dict[str, str]:
+    slave = host.instance()
+    found = []
+    status = status_of("fmi2DoStep", slave.doStep, 0.0, host.step)
+    found.append(f"fmi2DoStep before initialisation: {_NAMES.get(status, status)}")
+    status2 = status_of("fmi2ExitInitializationMode", slave.exitInitializationMode)
+    found.append(
+        f"fmi2ExitInitializationMode before fmi2EnterInitializationMode: {_NAMES.get(status2, status2)}"
+    )
+    host.free(slave)
+    refused = status >= _REFUSED and status2 >= _REFUSED
+    chose = "refused both" if refused else "tolerated (FMI 2.0 calls these host errors; the FMU may choose)"
+    return _result("PASS", "refused" if refused else "tolerated", f"{chose}: {'; '.join(found)}")
+
+
+def unknown_vr(host: _Host, config: dict[str, Any]) -> dict[str, str]:
+    used = {v.valueReference for v in host.md.modelVariables}
+    vr = max(used, default=0) + 1000
+    slave = host.instance()
+    host.start(slave)
+    get = status_of("fmi2GetReal", slave.getReal, [vr])
+    put = status_of("fmi2SetReal", slave.setReal, [vr], [1.0])
+    host.free(slave)
+    answers = f"fmi2GetReal: {_NAMES[get]}, fmi2SetReal: {_NAMES[put]}"
+    if get < _REFUSED or put < _REFUSED:
+        return _result(
+            "FAIL", answers, f"value reference {vr} does not exist, yet a call on it was not refused"
+        )
+    return _result("PASS", answers, f"value reference {vr} (none such) refused by get and set")
+
+
+def wrong_type(host: _Host, config: dict[str, Any]) -> dict[str, str]:
+    taken = {
+        v.valueReference for v in host.md.modelVariables if v.type in ("Integer", "Enumeration", "Boolean")
+    }
+    candidates = [v for v in host.outputs if v.valueReference not in taken]
+    if not candidates:
+        return _result("N/A", "-", "every Real output's value reference is also an Integer or Boolean one")
+    var = candidates[0]
+    slave = host.instance()
+    host.start(slave)
+    as_int = status_of("fmi2GetInteger", slave.getInteger, [var.valueReference])
+    as_bool = status_of("fmi2GetBoolean", slave.getBoolean, [var.valueReference])
+    host.free(slave)
+    answers = f"fmi2GetInteger: {_NAMES[as_int]}, fmi2GetBoolean: {_NAMES[as_bool]}"
+    if as_int < _REFUSED or as_bool < _REFUSED:
+        return _result(
+            "FAIL", answers, f"the Real output {var.name} was read as another type without an error"
+        )
+    return _result("PASS", answers, f"the Real output {var.name} cannot be read as Integer or Boolean")
+
+
+def fixed_after_init(host: _Host, config: dict[str, Any]) -> dict[str, str]:
+    fixed = [v for v in host.reals if v.causality == "parameter" and v.variability == "fixed"]
+    if not fixed:
+        return _result("N/A", "-", "the FMU has no fixed Real parameter")
+    var = fixed[0]
+    value = float(var.start) if var.start is not None else 0.0
+    slave = host.instance()
+    host.start(slave)
+    status = status_of("fmi2SetReal", slave.setReal, [var.valueReference], [value * 1.5 + 1.0])
+    host.free(slave)
+    if status < _REFUSED:
+        return _result("FAIL", _NAMES[status], f"the fixed parameter {var.name} was set after initialisation")
+    return _result(
+        "PASS", _NAMES[status], f"setting the fixed parameter {var.name} after initialisation refused"
+    )
+
+
+def nan_input(host: _Host, config: dict[str, Any]) -> dict[str, str]:
+    if not host.inputs:
+        return _result("N/A", "-", "the FMU has no Real input")
+    var = host.inputs[0]
+    slave = host.instance()
+    host.start(slave)
+    put = status_of("fmi2SetReal", slave.setReal, [var.valueReference], [math.nan])
+    stepped = status_of("fmi2DoStep", slave.doStep, 0.0, host.step) if put < _REFUSED else None
+    outputs: list[float] = []
+    if stepped is not None and stepped < _REFUSED and host.outputs:
+        outputs = call("fmi2GetReal", slave.getReal, [v.valueReference for v in host.outputs])
+    host.free(slave)
+    if put >= _REFUSED:
+        return _result("PASS", "refused at set", f"NaN on {var.name}: fmi2SetReal returned {_NAMES[put]}")
+    if stepped is not None and stepped >= _REFUSED:
+        return _result("PASS", "refused at step", f"NaN on {var.name}: fmi2DoStep returned {_NAMES[stepped]}")
+    if not _finite(outputs):
+        return _result(
+            "FAIL", "NaN output, fmi2OK", f"NaN on {var.name} accepted and passed on to the outputs"
+        )
+    return _result(
+        "PASS", "accepted", f"NaN on {var.name} accepted; the outputs stay finite (the FMU's choice)"
+    )
+
+
+def fmu_state(host: _Host, config: dict[str, Any]) -> dict[str, str]:
+    cs = host.md.coSimulation
+    if not cs.canGetAndSetFMUstate:
+        return _result("N/A", "-", "canGetAndSetFMUstate is false")
+    steps = int(config["steps"])
+    slave = host.instance()
+    host.start(slave)
+    host.run(slave, steps)
+    state = call("fmi2GetFMUstate", slave.getFMUstate)
+    ahead = host.run(slave, steps, steps)
+    call("fmi2SetFMUstate", slave.setFMUstate, state)
+    again = host.run(slave, steps, steps)
+    checked = "get/set"
+    serialized = again
+    if cs.canSerializeFMUstate:
+        data = call("fmi2SerializeFMUstate", slave.serializeFMUstate, state)
+        copy = call("fmi2DeSerializeFMUstate", slave.deSerializeFMUstate, data)
+        call("fmi2SetFMUstate", slave.setFMUstate, copy)
+        serialized = host.run(slave, steps, steps)
+        call("fmi2FreeFMUstate", slave.freeFMUstate, copy)
+        checked = "get/set and serialize/deserialize"
+    call("fmi2FreeFMUstate", slave.freeFMUstate, state)
+    host.free(slave)
+    if ahead != again or ahead != serialized:
+        return _result("FAIL", "outputs differ", f"the steps after a restored state differ ({checked})")
+    return _result("PASS", "identical", f"{checked}: the steps after a restored state repeat bit for bit")
+
+
+def trace(host: _Host, config: dict[str, Any]) -> dict[str, str]:
+    slave = host.instance()
+    host.start(slave)
+    values = host.run(slave, int(config["steps"]))
+    call("fmi2Terminate", slave.terminate)
+    host.free(slave)
+    return _result("PASS", _digest(values), f"{len(values)} output values")
+
+
+CASES: dict[str, Callable[[_Host, dict[str, Any]], dict[str, str]]] = {
+    "smoke": smoke,
+    "instantiate-free": instantiate_free,
+    "lifecycle": lifecycle,
+    "reset": reset,
+    "out-of-order": out_of_order,
+    "unknown-vr": unknown_vr,
+    "wrong-type": wrong_type,
+    "fixed-after-init": fixed_after_init,
+    "nan-input": nan_input,
+    "fmu-state": fmu_state,
+    "trace": trace,
+}
+
+
+def main(argv: list[str]) -> int:
+    case, path, config = argv[0], argv[1], json.loads(argv[2])
+    host = _Host(path, config)
+    try:
+        result = CASES[case](host, config)
+    except _StatusError as exc:
+        result = _result("FAIL", _NAMES.get(exc.status, str(exc.status)), f"{exc} (expected fmi2OK)")
+    result["log"] = host.log[-20:]
+    print(json.dumps(result), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

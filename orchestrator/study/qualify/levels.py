@@ -1,0 +1,668 @@
+"""The five levels of the battery; each returns its checks (and writes its figures into the report folder).
+
+The candidate stands in for our component of its role; every behavioural level compares it with ours
+under the same inputs, and runs each simulation in a child process (:mod:`.sim`).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from softarm.orchestrator.study.qualify.checks import Check
+from softarm.orchestrator.study.qualify.sim import ClosedLoop, OpenLoop, Outcome, run_in_child
+from softarm.orchestrator.study.qualify.stimuli import controller_stimuli, plant_stimuli
+
+__all__ = [
+    "Candidate",
+    "closed_loop_level",
+    "contract_level",
+    "fmi_level",
+    "reference_level",
+    "robustness_level",
+    "runnable_problems",
+]
+
+_PLANT_OUTPUTS = ("q1", "q2", "q1dot", "q2dot", "S1", "S2", "tau1", "tau2")
+_CONTROLLER_OUTPUTS = ("P1a", "P1b", "P2a", "P2b", "q1d", "q2d", "Sd1", "Sd2")
+_STEP = 1e-3  # s, the study's communication step and our controller's sample period T
+_P_MAX = 6e5  # Pa, our plant's highest pressure: the scale of a controller's pressure differences
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """The component under test and how it is connected.
+
+    Attributes
+    ----------
+    fmu, role
+        The FMU file and ``"plant"`` or ``"controller"``.
+    rename
+        Contract name -> the FMU's variable name.
+    transforms
+        Contract name -> ``(factor, offset)`` on the connection at that port (from a scenario).
+    parameters
+        Parameter values (the FMU's names) from a scenario.
+    fmu_dir
+        The folder of our FMUs (the other role, and the reference of this one).
+    """
+
+    fmu: Path
+    role: str
+    fmu_dir: Path
+    rename: Mapping[str, str] = field(default_factory=dict)
+    transforms: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    parameters: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def ours(self) -> Path:
+        """Our FMU of the same role."""
+        return self.fmu_dir / ("SoftArmPlant.fmu" if self.role == "plant" else "SoftArmController.fmu")
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.3g}"
+
+
+# ------------------------------------------------------------------------------------------ contract
+def runnable_problems(path: Path, timeout: float = 120.0) -> list[str]:
+    """Why an FMU cannot run: its file (zip, sizes, a binary for this platform), its binary loaded in a
+    child process, and one instance made, initialised and freed in another (an FMU whose Python code
+    raises on import fails here). Empty when it can run."""
+    from softarm.orchestrator.preflight import _check_files
+
+    problems = [p.split(": ", 1)[1] if ": " in p else p for p in _check_files([("fmu", path)], {})]
+    if problems:
+        return problems
+    result = _fmi_case(path, "smoke", {"step": _STEP}, timeout)
+    if result["verdict"] != "PASS":
+        return [f"an instance cannot be made and initialised: {result['why']}"]
+    return []
+
+
+def contract_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
+    """``contract``: the file and its binary, fmpy's validation, co-simulation, the role's signals."""
+    from softarm.orchestrator.preflight import check_fmu_file
+    from softarm.orchestrator.study.contract import check_fmu
+
+    checks: list[Check] = []
+    validation: list[str] = []
+    try:
+        file_problems, _ = check_fmu_file(cand.fmu, validation)
+    except OSError as exc:
+        file_problems = [str(exc)]
+    binary = [p for p in file_problems if "binary" in p]
+    other = [p for p in file_problems if p not in binary and not p.startswith("fmpy validation")]
+    checks.append(
+        Check(
+            "contract.file",
+            "contract",
+            "FAIL" if other else "PASS",
+            f"{len(other)} problem(s)",
+            "a zip with a readable FMI 2.0 co-simulation modelDescription.xml, within size limits",
+            "; ".join(other) or "readable FMI 2.0 co-simulation FMU",
+        )
+    )
+    checks.append(
+        Check(
+            "contract.validate",
+            "contract",
+            "FAIL" if validation else "PASS",
+            f"{len(validation)} problem(s)",
+            "fmpy.validation.validate_fmu reports nothing",
+            "; ".join(validation) or "fmpy's validation passes",
+        )
+    )
+    checks.append(
+        Check(
+            "contract.binary",
+            "contract",
+            "FAIL" if binary else "PASS",
+            "",
+            "a binary for this platform",
+            "; ".join(binary) or "present",
+        )
+    )
+    if not other and not binary:
+        runnable = runnable_problems(cand.fmu, tol["fmi_timeout"])
+        checks.append(
+            Check(
+                "contract.runs",
+                "contract",
+                "FAIL" if runnable else "PASS",
+                "",
+                "binary loads, exports FMI 2.0 CS functions, an instance initialises",
+                "; ".join(runnable) or "loaded, instantiated, initialised and freed",
+            )
+        )
+    else:
+        checks.append(Check("contract.runs", "contract", "N/A", why="the file or its binary is unusable"))
+    if other:
+        checks.append(Check("contract.signals", "contract", "N/A", why="the model description is unreadable"))
+        return checks
+    report = check_fmu(cand.fmu, cand.role, dict(cand.rename) or None, validation=validation)
+    errors = [e for e in report.errors if not e.startswith("fmpy validation")]
+    checks.append(
+        Check(
+            "contract.signals",
+            "contract",
+            "FAIL" if errors else "PASS",
+            f"{len(errors)} error(s), {len(report.warnings)} warning(s)",
+            f"the {cand.role} contract's names, causalities, types, variabilities and units",
+            "; ".join(errors) or "; ".join([*report.warnings, *report.notes][:3]) or "every signal matches",
+        )
+    )
+    return checks
+
+
+# ------------------------------------------------------------------------------------------------ fmi
+_SIGNALS = {s.value: s.name for s in signal.Signals}
+
+
+def _fmi_case(path: Path, case: str, config: Mapping[str, Any], timeout: float) -> dict[str, Any]:
+    """Play one case of :mod:`.fmi_cases` in a child process; a death names the signal and the call."""
+    folder = tempfile.mkdtemp(prefix="softarm_qualify_fmi_")
+    try:
+        command = [
+            sys.executable,
+            "-m",
+            "softarm.orchestrator.study.qualify.fmi_cases",
+            case,
+            str(path),
+            json.dumps({**config, "unzip": folder}),
+        ]
+        child = subprocess.Popen(
+            command,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            errors="replace",
+        )
+        try:
+            out, _ = child.communicate(timeout=timeout)
+            hung = False
+        except subprocess.TimeoutExpired:
+            child.kill()
+            out, _ = child.communicate()
+            hung = True
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    lines = [line for line in out.splitlines() if line.strip()]
+    calls = [line[5:] for line in lines if line.startswith("call ")]
+    during = f" during {calls[-1]}" if calls else ""
+    tail = [line for line in lines if not line.startswith("call ")][-20:]
+    if hung:
+        return {
+            "verdict": "FAIL",
+            "value": "time-out",
+            "log": tail,
+            "why": f"no answer within {timeout:g} s{during} (time-out; the process was killed)",
+        }
+    if child.returncode < 0:
+        name = _SIGNALS.get(-child.returncode, f"signal {-child.returncode}")
+        return {
+            "verdict": "FAIL",
+            "value": name,
+            "log": tail,
+            "why": f"the host process died of {name}{during}",
+        }
+    try:
+        return json.loads(lines[-1])
+    except (IndexError, ValueError):
+        return {
+            "verdict": "FAIL",
+            "value": f"exit {child.returncode}",
+            "log": tail,
+            "why": f"the host process ended with status {child.returncode}{during}: "
+            f"{tail[-1] if tail else 'no output'}",
+        }
+
+
+_FMI_CASES = (
+    "instantiate-free",
+    "lifecycle",
+    "reset",
+    "out-of-order",
+    "unknown-vr",
+    "wrong-type",
+    "fixed-after-init",
+    "nan-input",
+    "fmu-state",
+)
+
+
+def fmi_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
+    """``fmi``: each case in its own process; then two runs compared bit for bit (determinism)."""
+    config = {"step": _STEP, "steps": 20}
+    checks = []
+    for case in _FMI_CASES:
+        r = _fmi_case(cand.fmu, case, config, tol["fmi_timeout"])
+        checks.append(
+            Check(
+                f"fmi.{case}",
+                "fmi",
+                r["verdict"],
+                r.get("value", ""),
+                _FMI_EXPECTED[case],
+                r.get("why", ""),
+                log=tuple(r.get("log", ())),
+            )
+        )
+    runs = [_fmi_case(cand.fmu, "trace", {**config, "steps": 50}, tol["fmi_timeout"]) for _ in range(2)]
+    if any(r["verdict"] != "PASS" for r in runs):
+        bad = next(r for r in runs if r["verdict"] != "PASS")
+        checks.append(
+            Check(
+                "fmi.determinism",
+                "fmi",
+                "FAIL",
+                bad.get("value", ""),
+                _FMI_EXPECTED["trace"],
+                f"a run did not complete: {bad.get('why', '')}",
+                log=tuple(bad.get("log", ())),
+            )
+        )
+    else:
+        same = runs[0]["value"] == runs[1]["value"]
+        checks.append(
+            Check(
+                "fmi.determinism",
+                "fmi",
+                "PASS" if same else "FAIL",
+                f"sha256 {runs[0]['value']} / {runs[1]['value']}",
+                _FMI_EXPECTED["trace"],
+                "two runs in two processes give the same outputs bit for bit"
+                if same
+                else "two runs of the same inputs give different outputs",
+            )
+        )
+    return checks
+
+
+_FMI_EXPECTED = {
+    "instantiate-free": "3 instantiate/free cycles and 2 instances at once, no crash",
+    "lifecycle": "setup, init, 20 steps, terminate, free: fmi2OK, finite outputs",
+    "reset": "fmi2Reset then a second run: identical outputs",
+    "out-of-order": "no crash; the answer is the FMU's choice (reported)",
+    "unknown-vr": "get/set of a value reference the FMU lacks: fmi2Error",
+    "wrong-type": "fmi2GetInteger/Boolean of a Real: fmi2Error",
+    "fixed-after-init": "set a fixed parameter after initialisation: fmi2Error",
+    "nan-input": "refused, or finite outputs (the FMU's choice)",
+    "fmu-state": "get/set (and serialize) round trips repeat the run bit for bit",
+    "trace": "two runs of 50 steps: bit-identical outputs",
+}
+
+
+# ------------------------------------------------------------------------------------------ reference
+def _open(cand: Candidate, ours: bool, stimulus: Any, outputs: tuple[str, ...], timeout: float) -> Outcome:
+    if ours:
+        return run_in_child(OpenLoop(cand.role, cand.ours, stimulus, outputs), timeout)
+    return run_in_child(
+        OpenLoop(
+            cand.role,
+            cand.fmu,
+            stimulus,
+            outputs,
+            dict(cand.rename),
+            dict(cand.transforms),
+            dict(cand.parameters),
+        ),
+        timeout,
+    )
+
+
+def _difference(
+    name: str, a: np.ndarray, b: np.ndarray, tol: Mapping[str, float]
+) -> tuple[float, float, str]:
+    """``(measure, threshold, text)`` of the largest difference of an output, in its tolerance's terms."""
+    d = np.abs(a - b)
+    if name.startswith("S") and name[1:].isdigit():
+        scale = max(float(np.max(np.abs(b))), 1e-12)
+        return float(np.max(d)) / scale, tol["S_rel"], "relative to max|S_ours|"
+    if name.startswith("P"):
+        return float(np.max(d)) / _P_MAX, tol["P_rel"], "relative to P_max = 6 bar"
+    key = {
+        "q1": "q_abs",
+        "q2": "q_abs",
+        "q1dot": "qdot_abs",
+        "q2dot": "qdot_abs",
+        "tau1": "tau_abs",
+        "tau2": "tau_abs",
+    }.get(name, "ref_abs")
+    return float(np.max(d)), tol[key], "absolute"
+
+
+def reference_level(cand: Candidate, tol: Mapping[str, float], report_dir: Path) -> list[Check]:
+    """``reference``: open loop beside our component under fixed stimuli, sample by sample."""
+    from softarm.orchestrator.study.qualify.figures import comparison_figure
+
+    timeout = tol["run_timeout"]
+    if cand.role == "plant":
+        stimuli, outputs = plant_stimuli(), _PLANT_OUTPUTS
+    else:
+        recorded = {}
+        for stim in plant_stimuli():
+            if stim.name in ("step", "sweep"):
+                run = _open(
+                    replace(cand, role="plant", fmu=cand.fmu_dir / "SoftArmPlant.fmu"),
+                    True,
+                    stim,
+                    ("q1", "q2", "q1dot", "q2dot", "S1", "S2"),
+                    timeout,
+                )
+                recorded[stim.name] = (run.columns, run.data)
+        stimuli, outputs = controller_stimuli(recorded, _STEP), _CONTROLLER_OUTPUTS
+    checks: list[Check] = []
+    for stim in stimuli:
+        mine, theirs = _open(cand, True, stim, outputs, timeout), _open(cand, False, stim, outputs, timeout)
+        prefix = f"reference.{stim.name}"
+        if mine.error:
+            checks.append(
+                Check(f"{prefix}.run", "reference", "N/A", why=f"our component stopped: {mine.error}")
+            )
+            continue
+        if stim.name == "pulse" and not any(n.startswith("tau_ext") for n in _inputs_of(cand)):
+            checks.append(
+                Check(
+                    f"{prefix}.run",
+                    "reference",
+                    "N/A",
+                    why="the candidate has no external torque inputs tau_ext1/tau_ext2",
+                )
+            )
+            continue
+        if theirs.error:
+            checks.append(
+                Check(
+                    f"{prefix}.run",
+                    "reference",
+                    "FAIL",
+                    "stopped",
+                    "runs to the end",
+                    f"{stim.description}: {theirs.error}",
+                    log=theirs.messages,
+                )
+            )
+            continue
+        figure = f"reference_{stim.name}.png"
+        shown = [n for n in outputs if n in theirs.present and n in mine.present]
+        comparison_figure(
+            report_dir / figure, mine, theirs, shown, f"{cand.role} reference: {stim.description}"
+        )
+        for name in outputs:
+            cid = f"{prefix}.{name}"
+            if name not in theirs.present:
+                checks.append(Check(cid, "reference", "N/A", why=f"the candidate has no output {name}"))
+                continue
+            n = min(len(mine.data), len(theirs.data))
+            a, b = theirs.column(name)[:n], mine.column(name)[:n]
+            measure, threshold, how = _difference(name, a, b, tol)
+            k = int(np.argmax(np.abs(a - b)))
+            ok = measure <= threshold
+            why = (
+                f"{name} matches ours under '{stim.name}'"
+                if ok
+                else f"{name} departs from ours under '{stim.name}' ({stim.description}); largest at "
+                f"t = {mine.column('time')[k]:.3f} s: {a[k]:.6g} vs {b[k]:.6g}"
+            )
+            checks.append(
+                Check(
+                    cid,
+                    "reference",
+                    "PASS" if ok else "FAIL",
+                    f"{_fmt(measure)} ({how})",
+                    f"<= {threshold:g}",
+                    why,
+                    (figure,),
+                )
+            )
+    return checks
+
+
+def _inputs_of(cand: Candidate) -> set[str]:
+    """Contract names of the candidate's inputs."""
+    from softarm.orchestrator.slaves import FMUSlave
+    from softarm.orchestrator.study.contract import CONTRACTS
+
+    variables = FMUSlave(cand.fmu, "dut", validate=False).variables
+    return {
+        s.name
+        for s in CONTRACTS[cand.role]
+        if s.causality == "input" and cand.rename.get(s.name, s.name) in variables
+    }
+
+
+# ---------------------------------------------------------------------------------------- closed loop
+def place(cand: Candidate, scenario: str, overrides: tuple[str, ...] = ()) -> Any:
+    """A shipped scenario with the candidate in its role: its FMU, renames, parameters and the
+    transformations of its connections; ``overrides`` (``instance.param=value``) applied last."""
+    from softarm.orchestrator.study.runs import load_scenario
+    from softarm.orchestrator.system import apply_overrides
+
+    system, _ = load_scenario(scenario, cand.fmu_dir)
+    system = apply_overrides(system, overrides)
+    comp = system.component(cand.role)
+    params = {**comp.parameters, **cand.parameters}
+    new = replace(comp, fmu=cand.fmu, rename=dict(cand.rename), parameters=params)
+    conns = []
+    for c in system.connections:
+        port = c.target_var if c.target == cand.role else c.source_var if c.source == cand.role else None
+        if port is not None and port in cand.transforms:
+            factor, offset = cand.transforms[port]
+            c = replace(c, factor=factor, offset=offset)
+        conns.append(c)
+    return replace(
+        system, components=tuple(new if x is comp else x for x in system.components), connections=tuple(conns)
+    )
+
+
+def _ours(cand: Candidate, scenario: str, overrides: tuple[str, ...] = ()) -> Any:
+    from softarm.orchestrator.study.runs import load_scenario
+    from softarm.orchestrator.system import apply_overrides
+
+    system, _ = load_scenario(scenario, cand.fmu_dir)
+    return apply_overrides(system, overrides)
+
+
+def _without_missing_parameters(cand: Candidate, system: Any) -> tuple[Any, list[str]]:
+    """Drop parameters the candidate does not have; return the system and the names dropped."""
+    from softarm.orchestrator.slaves import FMUSlave
+
+    variables = FMUSlave(cand.fmu, "dut", validate=False).variables
+    comp = system.component(cand.role)
+    kept = {k: v for k, v in comp.parameters.items() if k in variables}
+    dropped = sorted(set(comp.parameters) - set(kept))
+    new = replace(comp, parameters=kept)
+    return replace(system, components=tuple(new if x is comp else x for x in system.components)), dropped
+
+
+def _distance(run: Outcome, ref: Outcome) -> tuple[float, float]:
+    """Largest |q - q_ours| over both joints [rad] and its time [s] (exchange tables)."""
+    n = min(len(run.exchange), len(ref.exchange))
+    d = np.abs(run.exchange[:n, 1:3] - ref.exchange[:n, 1:3])
+    k = int(np.argmax(np.max(d, axis=1)))
+    return float(np.max(d)), float(ref.exchange[k, 0])
+
+
+def closed_loop_level(
+    cand: Candidate,
+    tol: Mapping[str, float],
+    report_dir: Path,
+    runner: Callable[[Any, float], Outcome] | None = None,
+) -> list[Check]:
+    """``closed-loop``: the default study (AC1-AC10 with run B), the constant-stiffness run and the
+    disturbance study, each beside the same run with our component."""
+    from softarm.orchestrator.study.acceptance import run_checks
+    from softarm.orchestrator.study.qualify.figures import closed_loop_figure
+    from softarm.orchestrator.study.runs import controller_parameters
+
+    run = runner or (lambda system, timeout: run_in_child(ClosedLoop(system), timeout))
+    timeout = tol["run_timeout"]
+    checks: list[Check] = []
+    outcomes: dict[str, tuple[Outcome | None, Outcome]] = {}
+    for scenario in ("default", "constant-stiffness", "disturbance"):
+        cid = f"closed-loop.{scenario}"
+        system, dropped = _without_missing_parameters(cand, place(cand, scenario))
+        if (
+            scenario == "disturbance"
+            and cand.role == "plant"
+            and not {"tau_ext1", "tau_ext2"} & _inputs_of(cand)
+        ):
+            checks.append(
+                Check(
+                    f"{cid}.run",
+                    "closed-loop",
+                    "N/A",
+                    why="the plant has no external torque inputs: the disturbance study needs them",
+                )
+            )
+            continue
+        if dropped and scenario != "default":
+            checks.append(
+                Check(
+                    f"{cid}.run",
+                    "closed-loop",
+                    "N/A",
+                    why=f"the candidate lacks the parameter(s) {', '.join(dropped)} this run sets",
+                )
+            )
+            continue
+        theirs, mine = run(system, timeout), run(_ours(cand, scenario), timeout)
+        outcomes[scenario] = (theirs, mine)
+        if theirs.error:
+            checks.append(
+                Check(
+                    f"{cid}.run",
+                    "closed-loop",
+                    "FAIL",
+                    "stopped",
+                    "runs to the end",
+                    theirs.error,
+                    log=theirs.messages,
+                )
+            )
+            continue
+        checks.append(
+            Check(
+                f"{cid}.run",
+                "closed-loop",
+                "PASS",
+                "completed",
+                "runs to the end",
+                f"{len(theirs.data)} rows",
+            )
+        )
+        dist, at = _distance(theirs, mine)
+        figure = f"closed_loop_{scenario}.png"
+        closed_loop_figure(report_dir / figure, theirs, mine, f"closed loop, {scenario}: candidate and ours")
+        checks.append(
+            Check(
+                f"{cid}.distance",
+                "closed-loop",
+                "PASS" if dist <= tol["closed_q_abs"] else "FAIL",
+                f"{_fmt(dist)} rad at t = {at:.3f} s",
+                f"<= {tol['closed_q_abs']:g} rad",
+                "largest |q - q_ours| over both joints",
+                (figure,),
+            )
+        )
+    theirs_a = outcomes.get("default", (None, None))[0]
+    if theirs_a is not None and not theirs_a.error:
+        theirs_b = outcomes.get("constant-stiffness", (None, None))[0]
+        run_b = theirs_b.exchange if theirs_b is not None and not theirs_b.error else None
+        params = controller_parameters(_ours(cand, "default"))
+        for r in run_checks(theirs_a.exchange, run_b, params):
+            values = ", ".join(f"{v:.4g}" for v in r.values)
+            na = r.id == "AC7" and run_b is None
+            checks.append(
+                Check(
+                    f"closed-loop.default.{r.id}",
+                    "closed-loop",
+                    "N/A" if na else "PASS" if r.passed else "FAIL",
+                    f"{values} {r.unit}".strip(),
+                    r.threshold,
+                    "needs the constant-stiffness run" if na else f"{r.description}; {r.detail}".strip("; "),
+                )
+            )
+    else:
+        for j in range(1, 11):
+            checks.append(
+                Check(
+                    f"closed-loop.default.AC{j}",
+                    "closed-loop",
+                    "N/A",
+                    why="the default study did not run to the end",
+                )
+            )
+    return checks
+
+
+# ----------------------------------------------------------------------------------------- robustness
+def robustness_level(cand: Candidate, tol: Mapping[str, float], report_dir: Path) -> list[Check]:
+    """``robustness``: the plant's communication step halved and doubled, the controller's sample period
+    kept (the plant sub-steps, or steps every second sample holding its outputs)."""
+    from softarm.orchestrator.study.acceptance import run_checks
+    from softarm.orchestrator.study.runs import controller_parameters
+
+    timeout = tol["run_timeout"]
+    system, _ = _without_missing_parameters(cand, place(cand, "default"))
+    nominal = run_in_child(ClosedLoop(system), timeout)
+    checks: list[Check] = []
+    params = controller_parameters(_ours(cand, "default"))
+    base = {} if nominal.error else {r.id: r.passed for r in run_checks(nominal.exchange, None, params)}
+    for label, ratio in (("half", 0.5), ("double", 2.0)):
+        cid = f"robustness.{label}"
+        if nominal.error:
+            checks.append(
+                Check(f"{cid}.deviation", "robustness", "N/A", why="the nominal run did not finish")
+            )
+            continue
+        out = run_in_child(ClosedLoop(system, plant_rate=ratio), timeout)
+        if out.error:
+            checks.append(
+                Check(
+                    f"{cid}.deviation",
+                    "robustness",
+                    "FAIL",
+                    "stopped",
+                    "runs to the end",
+                    out.error,
+                    log=out.messages,
+                )
+            )
+            continue
+        dist, at = _distance(out, nominal)
+        checks.append(
+            Check(
+                f"{cid}.deviation",
+                "robustness",
+                "PASS" if dist <= tol["robust_q_abs"] else "FAIL",
+                f"{_fmt(dist)} rad at t = {at:.3f} s",
+                f"<= {tol['robust_q_abs']:g} rad",
+                f"plant step {ratio * _STEP * 1e3:g} ms, controller sample period 1 ms kept: "
+                "largest |q - q_nominal|",
+            )
+        )
+        now = {r.id: r.passed for r in run_checks(out.exchange, None, params)}
+        lost = sorted(k for k, v in base.items() if v and not now.get(k, False))
+        checks.append(
+            Check(
+                f"{cid}.acceptance",
+                "robustness",
+                "FAIL" if lost else "PASS",
+                f"{sum(now.values())} of {len(now)} pass",
+                "every check that passes nominally",
+                f"no longer passing: {', '.join(lost)}" if lost else "the nominal verdicts hold",
+            )
+        )
+    return checks
