@@ -98,6 +98,19 @@ def scenario_entry(
     return comp.fmu, dict(comp.rename), transforms, dict(comp.parameters)
 
 
+def _cache_dir() -> Path:
+    """Where the runs of our own loop are kept between qualifications (``SOFTARM_QUALIFY_CACHE``, else
+    the user cache folder); keyed by the FMU files' contents, so a rebuilt FMU is run again."""
+    import os
+
+    given = os.environ.get("SOFTARM_QUALIFY_CACHE")
+    if given:
+        return Path(given)
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("softarm")) / "qualify"
+
+
 def _identity(path: Path, role: str, levels: tuple[str, ...], tol: Mapping[str, float]) -> dict[str, Any]:
     found: dict[str, Any] = {"fmu": str(path), "role": role}
     try:
@@ -206,6 +219,7 @@ def qualify(
             if progress is not None:
                 progress(c)
 
+    runner = lv.Runner(tol["run_timeout"], _cache_dir())
     runnable = True
     for level in selected:
         if level != "contract" and level != "fmi" and not runnable:
@@ -223,8 +237,8 @@ def qualify(
         elif level == "reference":
             add(lv.reference_level(cand, tol, folder))
         elif level == "closed-loop":
-            add(lv.closed_loop_level(cand, tol, folder))
+            add(lv.closed_loop_level(cand, tol, folder, runner))
         else:
-            add(lv.robustness_level(cand, tol, folder))
+            add(lv.robustness_level(cand, tol, folder, runner))
     paths = write_report(folder, checks, _identity(path, role, selected, tol))
     return QualifyReport(tuple(checks), paths)

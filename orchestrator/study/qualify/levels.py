@@ -7,12 +7,13 @@ under the same inputs, and runs each simulation in a child process (:mod:`.sim`)
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import signal
 import subprocess
 import sys
 import tempfile
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -80,7 +81,9 @@ def runnable_problems(path: Path, timeout: float = 120.0) -> list[str]:
     raises on import fails here). Empty when it can run."""
     from softarm.orchestrator.preflight import _check_files
 
-    problems = [p.split(": ", 1)[1] if ": " in p else p for p in _check_files([("fmu", path)], {})]
+    found = [p.split(": ", 1)[1] if ": " in p else p for p in _check_files([("fmu", path)], {})]
+    # fmpy's validation is a check of its own (contract.validate, and check_fmu's errors)
+    problems = [p for p in found if not p.startswith("fmpy validation")]
     if problems:
         return problems
     result = _fmi_case(path, "smoke", {"step": _STEP}, timeout)
@@ -443,6 +446,53 @@ def _inputs_of(cand: Candidate) -> set[str]:
 
 
 # ---------------------------------------------------------------------------------------- closed loop
+class Runner:
+    """Closed-loop simulations in child processes, each run once per qualification; the runs with our
+    own components only are also kept in ``cache`` (a folder), keyed by the FMU files and the system, so
+    that a second qualification does not repeat them.
+
+    Parameters
+    ----------
+    timeout
+        Seconds one simulation may take [s].
+    cache
+        Folder for our runs' outcomes, or None to keep nothing on disk.
+    """
+
+    def __init__(self, timeout: float, cache: Path | None = None) -> None:
+        self.timeout, self.cache = timeout, cache
+        self._seen: dict[bytes, Outcome] = {}
+
+    def run(self, system: Any, rate: float = 1.0, *, ours: bool = False) -> Outcome:
+        import hashlib
+        import pickle
+
+        key = pickle.dumps((system, rate))
+        if key in self._seen:
+            return self._seen[key]
+        file = None
+        if ours and self.cache is not None:
+            digest = hashlib.sha256(key)
+            for comp in system.components:
+                if comp.fmu is not None:
+                    digest.update(Path(comp.fmu).read_bytes())
+            file = self.cache / f"{digest.hexdigest()[:32]}.pickle"
+            if file.is_file():
+                try:
+                    self._seen[key] = pickle.loads(file.read_bytes())
+                    return self._seen[key]
+                except Exception:  # a damaged cache file: run again and replace it
+                    file.unlink(missing_ok=True)
+        outcome = run_in_child(ClosedLoop(system, plant_rate=rate), self.timeout)
+        self._seen[key] = outcome
+        if file is not None and not outcome.error:
+            file.parent.mkdir(parents=True, exist_ok=True)
+            partial = file.with_suffix(f".{os.getpid()}.tmp")
+            partial.write_bytes(pickle.dumps(outcome))
+            partial.replace(file)  # whole or absent, also with two qualifications at once
+        return outcome
+
+
 def place(cand: Candidate, scenario: str, overrides: tuple[str, ...] = ()) -> Any:
     """A shipped scenario with the candidate in its role: its FMU, renames, parameters and the
     transformations of its connections; ``overrides`` (``instance.param=value``) applied last."""
@@ -498,7 +548,7 @@ def closed_loop_level(
     cand: Candidate,
     tol: Mapping[str, float],
     report_dir: Path,
-    runner: Callable[[Any, float], Outcome] | None = None,
+    runner: Runner,
 ) -> list[Check]:
     """``closed-loop``: the default study (AC1-AC10 with run B), the constant-stiffness run and the
     disturbance study, each beside the same run with our component."""
@@ -506,8 +556,6 @@ def closed_loop_level(
     from softarm.orchestrator.study.qualify.figures import closed_loop_figure
     from softarm.orchestrator.study.runs import controller_parameters
 
-    run = runner or (lambda system, timeout: run_in_child(ClosedLoop(system), timeout))
-    timeout = tol["run_timeout"]
     checks: list[Check] = []
     outcomes: dict[str, tuple[Outcome | None, Outcome]] = {}
     for scenario in ("default", "constant-stiffness", "disturbance"):
@@ -537,7 +585,7 @@ def closed_loop_level(
                 )
             )
             continue
-        theirs, mine = run(system, timeout), run(_ours(cand, scenario), timeout)
+        theirs, mine = runner.run(system), runner.run(_ours(cand, scenario), ours=True)
         outcomes[scenario] = (theirs, mine)
         if theirs.error:
             checks.append(
@@ -608,26 +656,30 @@ def closed_loop_level(
 
 
 # ----------------------------------------------------------------------------------------- robustness
-def robustness_level(cand: Candidate, tol: Mapping[str, float], report_dir: Path) -> list[Check]:
+def robustness_level(
+    cand: Candidate, tol: Mapping[str, float], report_dir: Path, runner: Runner
+) -> list[Check]:
     """``robustness``: the plant's communication step halved and doubled, the controller's sample period
-    kept (the plant sub-steps, or steps every second sample holding its outputs)."""
+    kept (the plant sub-steps, or steps every second sample holding its outputs). The deviation from the
+    candidate's nominal run has a band; the acceptance checks must hold wherever ours hold under the
+    same change (a slower plant rate costs our own loop some accuracy too)."""
     from softarm.orchestrator.study.acceptance import run_checks
     from softarm.orchestrator.study.runs import controller_parameters
 
-    timeout = tol["run_timeout"]
     system, _ = _without_missing_parameters(cand, place(cand, "default"))
-    nominal = run_in_child(ClosedLoop(system), timeout)
+    nominal = runner.run(system)
     checks: list[Check] = []
     params = controller_parameters(_ours(cand, "default"))
-    base = {} if nominal.error else {r.id: r.passed for r in run_checks(nominal.exchange, None, params)}
     for label, ratio in (("half", 0.5), ("double", 2.0)):
         cid = f"robustness.{label}"
+        what = f"plant step {ratio * _STEP * 1e3:g} ms, controller sample period 1 ms kept"
         if nominal.error:
-            checks.append(
-                Check(f"{cid}.deviation", "robustness", "N/A", why="the nominal run did not finish")
-            )
+            for name in ("deviation", "acceptance"):
+                checks.append(
+                    Check(f"{cid}.{name}", "robustness", "N/A", why="the nominal run did not finish")
+                )
             continue
-        out = run_in_child(ClosedLoop(system, plant_rate=ratio), timeout)
+        out = runner.run(system, ratio)
         if out.error:
             checks.append(
                 Check(
@@ -636,33 +688,43 @@ def robustness_level(cand: Candidate, tol: Mapping[str, float], report_dir: Path
                     "FAIL",
                     "stopped",
                     "runs to the end",
-                    out.error,
+                    f"{what}: {out.error}",
                     log=out.messages,
-                )
+                )  # fmt: skip
             )
+            checks.append(Check(f"{cid}.acceptance", "robustness", "N/A", why="the run did not finish"))
             continue
         dist, at = _distance(out, nominal)
+        band = tol["robust_q_abs"]
         checks.append(
             Check(
                 f"{cid}.deviation",
                 "robustness",
-                "PASS" if dist <= tol["robust_q_abs"] else "FAIL",
+                "PASS" if dist <= band else "FAIL",
                 f"{_fmt(dist)} rad at t = {at:.3f} s",
-                f"<= {tol['robust_q_abs']:g} rad",
-                f"plant step {ratio * _STEP * 1e3:g} ms, controller sample period 1 ms kept: "
-                "largest |q - q_nominal|",
-            )
+                f"<= {band:g} rad",
+                f"{what}: largest |q - q_nominal|",
+            )  # fmt: skip
         )
-        now = {r.id: r.passed for r in run_checks(out.exchange, None, params)}
-        lost = sorted(k for k, v in base.items() if v and not now.get(k, False))
+        mine = runner.run(_ours(cand, "default"), ratio, ours=True)
+        if mine.error:
+            checks.append(
+                Check(f"{cid}.acceptance", "robustness", "N/A", why=f"our loop stopped: {mine.error}")
+            )
+            continue
+        now = {r.id: r.passed for r in run_checks(out.exchange, None, params) if r.id != "AC7"}
+        base = {r.id: r.passed for r in run_checks(mine.exchange, None, params) if r.id != "AC7"}
+        lost = sorted((k for k, v in base.items() if v and not now.get(k, False)), key=lambda k: int(k[2:]))
         checks.append(
             Check(
                 f"{cid}.acceptance",
                 "robustness",
                 "FAIL" if lost else "PASS",
-                f"{sum(now.values())} of {len(now)} pass",
-                "every check that passes nominally",
-                f"no longer passing: {', '.join(lost)}" if lost else "the nominal verdicts hold",
-            )
+                f"{sum(now.values())} of {len(now)} pass (ours: {sum(base.values())})",
+                "AC1-AC10 but AC7: each one that passes with our component under the same change",
+                f"{what}: fails where ours passes: {', '.join(lost)}"
+                if lost
+                else f"{what}: every check that holds for our loop holds",
+            )  # fmt: skip
         )
     return checks
