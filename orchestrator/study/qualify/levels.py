@@ -690,7 +690,7 @@ def robustness_level(
                     "runs to the end",
                     f"{what}: {out.error}",
                     log=out.messages,
-                )  # fmt: skip
+                )
             )
             checks.append(Check(f"{cid}.acceptance", "robustness", "N/A", why="the run did not finish"))
             continue
@@ -704,7 +704,7 @@ def robustness_level(
                 f"{_fmt(dist)} rad at t = {at:.3f} s",
                 f"<= {band:g} rad",
                 f"{what}: largest |q - q_nominal|",
-            )  # fmt: skip
+            )
         )
         mine = runner.run(_ours(cand, "default"), ratio, ours=True)
         if mine.error:
@@ -725,6 +725,6 @@ def robustness_level(
                 f"{what}: fails where ours passes: {', '.join(lost)}"
                 if lost
                 else f"{what}: every check that holds for our loop holds",
-            )  # fmt: skip
+            )
         )
     return checks
