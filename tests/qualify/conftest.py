@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
@@ -102,3 +103,15 @@ def our_fmus() -> Path:
 
         build_all(folder)
     return folder
+
+
+@pytest.fixture(scope="session")
+def flawed() -> Callable[[Path, str | None], Path]:
+    """:func:`build_flawed`, for the tests (conftest modules are not importable by name)."""
+    return build_flawed
+
+
+@pytest.fixture(scope="session")
+def patched() -> Callable[[Path, Path, dict[str, tuple[str, str]]], Path]:
+    """:func:`patched_copy`, for the tests."""
+    return patched_copy
