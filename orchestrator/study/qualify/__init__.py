@@ -208,6 +208,8 @@ def qualify(
     if path is None:
         raise QualifyError("no FMU to qualify: give FMU or a scenario whose component has one")
     path = path.resolve()
+    if not path.is_file():
+        raise QualifyError(f"no FMU file {path}")
     cand = lv.Candidate(path, role, ours, names, transforms, parameters)
     folder = Path(report)
     folder.mkdir(parents=True, exist_ok=True)
