@@ -237,7 +237,7 @@ def qualify(
         elif level == "fmi":
             add(lv.fmi_level(cand, tol))
         elif level == "reference":
-            add(lv.reference_level(cand, tol, folder))
+            add(lv.reference_level(cand, tol, folder, runner))
         elif level == "closed-loop":
             add(lv.closed_loop_level(cand, tol, folder, runner))
         else:

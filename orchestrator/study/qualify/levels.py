@@ -36,6 +36,7 @@ __all__ = [
 _PLANT_OUTPUTS = ("q1", "q2", "q1dot", "q2dot", "S1", "S2", "tau1", "tau2")
 _CONTROLLER_OUTPUTS = ("P1a", "P1b", "P2a", "P2b", "q1d", "q2d", "Sd1", "Sd2")
 _STEP = 1e-3  # s, the study's communication step and our controller's sample period T
+_CONCURRENT = 4  # child processes at once (most of their time is spent starting or waiting)
 _P_MAX = 6e5  # Pa, our plant's highest pressure: the scale of a controller's pressure differences
 
 
@@ -246,10 +247,15 @@ _FMI_CASES = (
 
 def fmi_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
     """``fmi``: each case in its own process; then two runs compared bit for bit (determinism)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     config = {"step": _STEP, "steps": 20}
     checks = []
-    for case in _FMI_CASES:
-        r = _fmi_case(cand.fmu, case, config, tol["fmi_timeout"])
+    # the cases are independent processes: a few at once, so that hung ones wait their time-outs together
+    jobs = [(case, config) for case in _FMI_CASES] + [("trace", {**config, "steps": 50})] * 2
+    with ThreadPoolExecutor(max_workers=_CONCURRENT) as pool:
+        answers = list(pool.map(lambda job: _fmi_case(cand.fmu, *job, tol["fmi_timeout"]), jobs))
+    for case, r in zip(_FMI_CASES, answers, strict=False):
         checks.append(
             Check(
                 f"fmi.{case}",
@@ -261,7 +267,7 @@ def fmi_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
                 log=tuple(r.get("log", ())),
             )
         )
-    runs = [_fmi_case(cand.fmu, "trace", {**config, "steps": 50}, tol["fmi_timeout"]) for _ in range(2)]
+    runs = answers[len(_FMI_CASES) :]
     if any(r["verdict"] != "PASS" for r in runs):
         bad = next(r for r in runs if r["verdict"] != "PASS")
         checks.append(
@@ -307,21 +313,12 @@ _FMI_EXPECTED = {
 
 
 # ------------------------------------------------------------------------------------------ reference
-def _open(cand: Candidate, ours: bool, stimulus: Any, outputs: tuple[str, ...], timeout: float) -> Outcome:
+def _open(runner: Runner, cand: Candidate, ours: bool, stimulus: Any, outputs: tuple[str, ...]) -> Outcome:
     if ours:
-        return run_in_child(OpenLoop(cand.role, cand.ours, stimulus, outputs), timeout)
-    return run_in_child(
-        OpenLoop(
-            cand.role,
-            cand.fmu,
-            stimulus,
-            outputs,
-            dict(cand.rename),
-            dict(cand.transforms),
-            dict(cand.parameters),
-        ),
-        timeout,
-    )
+        return runner.open(OpenLoop(cand.role, cand.ours, stimulus, outputs), ours=True)
+    job = OpenLoop(cand.role, cand.fmu, stimulus, outputs, dict(cand.rename), dict(cand.transforms),
+                   dict(cand.parameters))  # fmt: skip
+    return runner.open(job)
 
 
 def _difference(
@@ -345,29 +342,30 @@ def _difference(
     return float(np.max(d)), tol[key], "absolute"
 
 
-def reference_level(cand: Candidate, tol: Mapping[str, float], report_dir: Path) -> list[Check]:
+def reference_level(
+    cand: Candidate, tol: Mapping[str, float], report_dir: Path, runner: Runner
+) -> list[Check]:
     """``reference``: open loop beside our component under fixed stimuli, sample by sample."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from softarm.orchestrator.study.qualify.figures import comparison_figure
 
-    timeout = tol["run_timeout"]
     if cand.role == "plant":
         stimuli, outputs = plant_stimuli(), _PLANT_OUTPUTS
     else:
+        ours_plant = replace(cand, role="plant", fmu=cand.fmu_dir / "SoftArmPlant.fmu")
         recorded = {}
         for stim in plant_stimuli():
             if stim.name in ("step", "sweep"):
-                run = _open(
-                    replace(cand, role="plant", fmu=cand.fmu_dir / "SoftArmPlant.fmu"),
-                    True,
-                    stim,
-                    ("q1", "q2", "q1dot", "q2dot", "S1", "S2"),
-                    timeout,
-                )
+                run = _open(runner, ours_plant, True, stim, ("q1", "q2", "q1dot", "q2dot", "S1", "S2"))
                 recorded[stim.name] = (run.columns, run.data)
         stimuli, outputs = controller_stimuli(recorded, _STEP), _CONTROLLER_OUTPUTS
+    jobs = [(stim, ours) for stim in stimuli for ours in (True, False)]
+    with ThreadPoolExecutor(max_workers=_CONCURRENT) as pool:
+        done = list(pool.map(lambda job: _open(runner, cand, job[1], job[0], outputs), jobs))
     checks: list[Check] = []
-    for stim in stimuli:
-        mine, theirs = _open(cand, True, stim, outputs, timeout), _open(cand, False, stim, outputs, timeout)
+    for n, stim in enumerate(stimuli):
+        mine, theirs = done[2 * n], done[2 * n + 1]
         prefix = f"reference.{stim.name}"
         if mine.error:
             checks.append(
@@ -464,18 +462,30 @@ class Runner:
         self._seen: dict[bytes, Outcome] = {}
 
     def run(self, system: Any, rate: float = 1.0, *, ours: bool = False) -> Outcome:
-        import hashlib
+        """A closed-loop run of ``system`` with the plant at ``rate`` times the communication step."""
         import pickle
 
         key = pickle.dumps((system, rate))
+        return self._job(ClosedLoop(system, plant_rate=rate), key, ours, [c.fmu for c in system.components])
+
+    def open(self, job: OpenLoop, *, ours: bool = False) -> Outcome:
+        """An open-loop run (kept like a closed-loop one when it is ours)."""
+        import pickle
+
+        return self._job(job, pickle.dumps(job), ours, [job.fmu])
+
+    def _job(self, job: OpenLoop | ClosedLoop, key: bytes, ours: bool, fmus: list[Any]) -> Outcome:
+        import hashlib
+        import pickle
+
         if key in self._seen:
             return self._seen[key]
         file = None
         if ours and self.cache is not None:
             digest = hashlib.sha256(key)
-            for comp in system.components:
-                if comp.fmu is not None:
-                    digest.update(Path(comp.fmu).read_bytes())
+            for fmu in fmus:
+                if fmu is not None:
+                    digest.update(Path(fmu).read_bytes())
             file = self.cache / f"{digest.hexdigest()[:32]}.pickle"
             if file.is_file():
                 try:
@@ -483,7 +493,7 @@ class Runner:
                     return self._seen[key]
                 except Exception:  # a damaged cache file: run again and replace it
                     file.unlink(missing_ok=True)
-        outcome = run_in_child(ClosedLoop(system, plant_rate=rate), self.timeout)
+        outcome = run_in_child(job, self.timeout)
         self._seen[key] = outcome
         if file is not None and not outcome.error:
             file.parent.mkdir(parents=True, exist_ok=True)
