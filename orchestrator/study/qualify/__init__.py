@@ -111,8 +111,10 @@ def _cache_dir() -> Path:
     return Path(platformdirs.user_cache_dir("softarm")) / "qualify"
 
 
-def _identity(path: Path, role: str, levels: tuple[str, ...], tol: Mapping[str, float]) -> dict[str, Any]:
-    found: dict[str, Any] = {"fmu": str(path), "role": role}
+def _identity(
+    path: Path, given: Path, role: str, levels: tuple[str, ...], tol: Mapping[str, float]
+) -> dict[str, Any]:
+    found: dict[str, Any] = {"fmu": str(given), "role": role}
     try:
         data = path.read_bytes()
         found |= {"size [bytes]": len(data), "sha256": hashlib.sha256(data).hexdigest()}
@@ -242,5 +244,7 @@ def qualify(
             add(lv.closed_loop_level(cand, tol, folder, runner))
         else:
             add(lv.robustness_level(cand, tol, folder, runner))
-    paths = write_report(folder, checks, _identity(path, role, selected, tol))
+    # the path as given (no machine's folder in a report made from a relative path) and its digest
+    given = Path(fmu) if fmu is not None else path
+    paths = write_report(folder, checks, _identity(path, given, role, selected, tol))
     return QualifyReport(tuple(checks), paths)

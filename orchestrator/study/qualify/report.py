@@ -79,6 +79,14 @@ def _html(
                 f"<figcaption>{e(name)}</figcaption></figure>"
             )
     ident = "".join(f"<tr><th>{e(str(k))}</th><td>{e(str(v))}</td></tr>" for k, v in identity.items())
+    bad = [c for c in checks if c.failed]
+    failed = (
+        '<p id="failed">Failed: '
+        + ", ".join(f'<a href="#{e(c.id)}"><code>{e(c.id)}</code></a>' for c in bad)
+        + "</p>"
+        if bad
+        else ""
+    )
     logs = "\n".join(f"{c.id}: {line}" for c in checks for line in c.log)
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
@@ -91,6 +99,7 @@ td, th {{ border: 1px solid #d0d7de; padding: 2px 6px; font-size: 13px; text-ali
 </style></head><body>
 <h1>softarm qualify: <span id="verdict" style="color:{_COLOURS[verdict]}">{verdict}</span></h1>
 <p>{counts["PASS"]} passed, {counts["FAIL"]} failed, {counts["N/A"]} not applicable.</p>
+{failed}
 <h2>Component</h2><table id="identity">{ident}</table>
 <h2>Checks</h2>
 <table id="checks">
