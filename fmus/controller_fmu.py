@@ -2,8 +2,9 @@
 
 Thin wrapper: the math is :func:`controller.step.controller_step`; this class declares the interface
 (SPEC S12), builds :class:`controller.parameters.ControllerParameters` from its parameters, calls one
-step per communication step and packs the outputs. The sample period is the communication step, which
-must equal the parameter ``T``. Outputs are valid right after exitInitializationMode (sample 0 computed
+sample per period ``T`` and packs the outputs. A communication step must be a whole number n >= 1 of
+sample periods (to rounding): it runs n samples with the inputs held, and the outputs are those of the
+last sample. Outputs are valid right after exitInitializationMode (sample 0 computed
 from the initial inputs), so Jacobi hosts hold a meaningful pressure on the first interval.
 """
 
@@ -99,7 +100,7 @@ REAL_PARAMETERS: tuple[tuple[str, float, str, str], ...] = (
         for j in range(1, 9)
     ],
     *_pair("S_init", _D.S_init, "N.m/rad", "initial stiffness of joint {i} (sets nu(0))"),
-    ("T", _D.T, "s", "sample period; every communication step must have this length"),
+    ("T", _D.T, "s", "sample period; a communication step of n*T (n >= 1) runs n samples, inputs held"),
     *[
         row
         for i, ref in ((1, _D.q_ref1), (2, _D.q_ref2))
@@ -385,10 +386,17 @@ class SoftArmController(SoftArmSlave):
         self.initialize()
 
     def step(self, current_time: float, step_size: float) -> None:
+        # a host's own communication step (fmpy doubles the default one) may span n samples: run them
+        # all on the inputs of this communication point, exactly as n steps of T with the inputs held
         T = self.params.T
-        if abs(step_size - T) > TIME_TOLERANCE * T:
-            raise SlaveCallError(f"step size {step_size!r} s differs from the sample period T = {T!r} s")
-        self._sample(advance=True)
+        n = round(step_size / T)
+        if n < 1 or abs(step_size - n * T) > TIME_TOLERANCE * n * T:
+            raise SlaveCallError(
+                f"step size {step_size!r} s differs from the sample period T = {T!r} s "
+                "(a communication step must be a whole number n >= 1 of samples, n*T)"
+            )
+        for _ in range(n):
+            self._sample(advance=True)
 
     def _sample(self, *, advance: bool) -> None:
         measurement = Measurement(*self.values(MEASUREMENTS))

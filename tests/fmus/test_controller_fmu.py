@@ -213,12 +213,62 @@ def test_non_finite_measurement_fails_the_step(controller_fmu: Path, open_fmu, v
     )
 
 
-def test_step_size_other_than_sample_period_is_refused(controller_fmu: Path, open_fmu) -> None:
+@pytest.mark.parametrize("h", [1.5e-3, 0.5e-3, 2.0000001e-3])
+def test_step_size_not_a_whole_number_of_samples_is_refused(controller_fmu: Path, open_fmu, h: float) -> None:
     fmu = open_fmu(controller_fmu)
     fmu.initialize()
     with pytest.raises(FMICallException, match="discard"):
-        fmu.slave.doStep(0.0, 2e-3)
+        fmu.slave.doStep(0.0, h)
     assert any("differs from the sample period T = 0.001 s" in m for m in fmu.messages(FMI_ERROR))
+
+
+OUTPUTS = (*PRESSURES, *DIAGNOSTICS)
+
+
+def test_a_step_of_5t_equals_five_steps_of_t_with_the_inputs_held(controller_fmu: Path, open_fmu) -> None:
+    # the measurements of a real loop at sample 3, held over samples 3..7 (a state off the start values)
+    measurements, _ = recorded_loop(4)
+    held = dict(zip(MEASUREMENTS, measurements[3], strict=True))
+    one_step, five_steps = open_fmu(controller_fmu, "a"), open_fmu(controller_fmu, "b")
+    for fmu in (one_step, five_steps):
+        fmu.initialize()
+        for k, m in enumerate(measurements[:3]):  # the same three samples of history
+            fmu.set(**dict(zip(MEASUREMENTS, m, strict=True)))
+            fmu.slave.doStep(k * H, H)
+        fmu.set(**held)
+    one_step.slave.doStep(3 * H, 5 * H)
+    for k in range(3, 8):
+        five_steps.slave.doStep(k * H, H)
+    # bit for bit: the same samples run on the same inputs (no tolerance)
+    assert one_step.get(*OUTPUTS) == five_steps.get(*OUTPUTS)
+    # and the states agree: the next ordinary sample is the same in both
+    one_step.slave.doStep(8 * H, H)
+    five_steps.slave.doStep(8 * H, H)
+    assert one_step.get(*OUTPUTS) == five_steps.get(*OUTPUTS)
+    # a different count of samples gives a different state (the comparison can fail)
+    four_steps = open_fmu(controller_fmu, "c")
+    four_steps.initialize()
+    for k, m in enumerate(measurements[:3]):
+        four_steps.set(**dict(zip(MEASUREMENTS, m, strict=True)))
+        four_steps.slave.doStep(k * H, H)
+    four_steps.set(**held)
+    four_steps.slave.doStep(3 * H, 4 * H)
+    assert four_steps.get(*OUTPUTS) != five_steps.get(*OUTPUTS)
+
+
+def test_a_step_of_n_samples_matches_the_pure_steps(controller_fmu: Path, open_fmu) -> None:
+    # an independent computation: controller_step called n times on the same measurement
+    params = ControllerParameters()
+    fmu = open_fmu(controller_fmu)
+    fmu.initialize()
+    measurement = Measurement(*fmu.get(*MEASUREMENTS))
+    state = initial_state(params)
+    n = 64  # fmpy's step for the 40 s default experiment: 0.064 s
+    for _ in range(n):
+        pressures, _, state = controller_step(state, measurement, None, params)
+    fmu.slave.doStep(0.0, n * H)
+    # the same float operations in the same order: equal to rounding, rtol 1e-12 is margin
+    np.testing.assert_allclose(fmu.get(*PRESSURES), pressures, rtol=1e-12, atol=0.0)
 
 
 def test_infeasible_stiffness_is_clamped_counted_and_logged_once(controller_fmu: Path, open_fmu) -> None:
