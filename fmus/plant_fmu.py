@@ -10,6 +10,7 @@ import math
 from typing import Any
 
 from ..plant.actuator import JointRangeError, check_joint_range, clip_pressure, pair_stiffness, pair_torque
+from ..plant.equilibrium import HOLD_STIFFNESS, holding_pressures
 from ..plant.parameters import ArmParameters, MuscleParameters
 from ..plant.simulate import MAX_SUBSTEPS, WorkLimitError, advance_state, check_h_max, check_substeps
 from .slave_base import SlaveCallError, SoftArmSlave
@@ -39,15 +40,19 @@ MUSCLE_PARAMETERS = (
     ("R", _MUSCLE.R, "m", "pulley radius of joint {i}"),
     ("q_off", _MUSCLE.q_off, "rad", "joint {i} offset: range [q_off, q_off + (lmax - lmin)/R]"),
 )
-# SPEC S8.3: the arm starts on the reference trajectory, q(0) = q_d(0), qdot(0) = qdot_d(0), with
+# The arm starts at rest at the first posture of the study's references, q_d(0) with
 # q_d,1 = 0.85 + 0.40 sin(pi t), q_d,2 = 0.95 + 0.45 sin(1.4 pi t + pi/3), evaluated exactly as the
-# controller evaluates its references (same float operations), i.e. (0.85, 1.339711, 1.256637, 0.989602)
+# controller evaluates its references (same float operations), i.e. (0.85, 1.339711) rad. The study's
+# scenarios start on the trajectory: they set q1dot_0, q2dot_0 to qdot_d(0) (1.256637, 0.989602) rad/s.
 INITIAL_VALUES = (
     0.85 + 0.40 * math.sin(0.0),
     0.95 + 0.45 * math.sin(math.pi / 3.0),
-    0.40 * (2.0 * math.pi * 0.5) * math.cos(0.0),
-    0.45 * (2.0 * math.pi * 0.7) * math.cos(math.pi / 3.0),
+    0.0,
+    0.0,
 )
+#: the pressure inputs' start values: those that hold the default arm at rest at the default posture
+#: (gravity torque, stiffness HOLD_STIFFNESS); with other parameters the FMU recomputes them (initialize)
+HELD_PRESSURES = tuple(float(v) for v in holding_pressures(INITIAL_VALUES[:2], _ARM))
 OUTPUTS = (
     ("q1", "rad", "angle of joint 1 from the horizontal +x axis"),
     ("q2", "rad", "angle of joint 2 relative to link 1"),
@@ -109,8 +114,16 @@ class SoftArmPlant(SoftArmSlave):
             "longest RK4 sub-step, in [1e-7, 1] s; each communication step uses ceil(step/h_max) equal "
             "sub-steps, at most 100000",
         )
-        for name in PRESSURES:
-            self.real_input(name, 0.0, "Pa", f"gauge pressure of muscle {name[1:]}, clipped into [0, P_max]")
+        s1, s2 = HOLD_STIFFNESS
+        for name, start in zip(PRESSURES, HELD_PRESSURES, strict=True):
+            self.real_input(
+                name,
+                start,
+                "Pa",
+                f"gauge pressure of muscle {name[1:]}, clipped into [0, P_max]; start: the pressure that "
+                f"holds the arm at rest at q1_0, q2_0 with stiffness S1 = {s1:g}, S2 = {s2:g} N.m/rad "
+                "(recomputed from the parameters at initialisation if all four still hold their start)",
+            )
         for i, name in enumerate(EXTERNAL_TORQUES, start=1):
             self.real_input(name, 0.0, "N.m", f"external torque at joint {i}")
         for name, unit, text in OUTPUTS:
@@ -131,14 +144,45 @@ class SoftArmPlant(SoftArmSlave):
                 f"joint's range [{err.q_lo:.6g}, {err.q_hi:.6g}] rad (muscle lengths in [lmin, lmax])"
             ) from err
         self.clipping = [False] * 4
+        held = self._held_pressures(state[:2])
+        if held is not None:  # the host set no pressures: hold the posture the parameters give
+            self.__dict__.update(zip(PRESSURES, held, strict=True))
         self.applied = self._applied_pressures()
         self._publish(state)
 
     def initial_outputs(self) -> None:
         self.arm = arm_from_values(dict(zip(PARAMETER_NAMES, self.values(PARAMETER_NAMES), strict=True)))
         p_max = self.arm.P_max
-        self.applied = tuple(clip_pressure(v, p_max) for v in self.finite_inputs(PRESSURES))
-        self._publish(self.finite_inputs(INITIAL_STATE))
+        state = self.finite_inputs(INITIAL_STATE)
+        held = None
+        try:
+            check_joint_range(state[:2], self.arm)
+            held = self._held_pressures(state[:2], quiet=True)
+        except JointRangeError:
+            pass  # refused at exitInitializationMode; the preview shows the inputs as they are
+        given = self.finite_inputs(PRESSURES) if held is None else held
+        self.applied = tuple(clip_pressure(v, p_max) for v in given)
+        self._publish(state)
+
+    def _held_pressures(
+        self, angles: tuple[float, float], *, quiet: bool = False
+    ) -> tuple[float, float, float, float] | None:
+        """The holding pressures at ``angles`` if all four pressure inputs still hold their start values
+        (a host that sets them, even to other values for one muscle, is obeyed), else None."""
+        if tuple(getattr(self, name) for name in PRESSURES) != HELD_PRESSURES:
+            return None
+        held = tuple(float(v) for v in holding_pressures(angles, self.arm))
+        if held == HELD_PRESSURES:
+            return held
+        p_max = self.arm.P_max
+        outside = [f"{n} = {v:.6g} Pa" for n, v in zip(PRESSURES, held, strict=True) if not 0.0 <= v <= p_max]
+        if outside and not quiet:
+            self.warn(
+                f"the posture q1_0, q2_0 = {angles} rad cannot be held with stiffness {HOLD_STIFFNESS} "
+                f"N.m/rad: {', '.join(outside)} outside [0, {p_max:g}] Pa; applied clipped (set the "
+                "pressure inputs to choose others)"
+            )
+        return held
 
     def check_step(self, current_time: float, step_size: float) -> str | None:
         if step_size <= MAX_SUBSTEPS * self.h_max:  # the usual case, one comparison

@@ -238,7 +238,7 @@ def test_outputs_follow_parameters_in_initialization_mode(plant_fmu: Path, open_
     fmu = open_fmu(plant_fmu)
     fmu.slave.setupExperiment(startTime=0.0)
     fmu.slave.enterInitializationMode()
-    fmu.set(q1_0=0.5, P1a=2e5)
+    fmu.set(q1_0=0.5, P1a=2e5, P1b=0.0, P2a=0.0, P2b=0.0)
     # libcosim and Ecos read the outputs here and hand them to the controller before exiting
     q1, s1 = fmu.get("q1", "S1")
     assert q1 == 0.5
@@ -276,7 +276,10 @@ def test_fmpy_simulate_fmu_ends_a_failed_run_at_the_last_good_step(plant_fmu: Pa
     import fmpy
 
     # no pressure at all: the arm falls out of its range within a fraction of a second
-    result = fmpy.simulate_fmu(str(plant_fmu), stop_time=1.0, output_interval=1e-3, debug_logging=True)
+    vented = dict.fromkeys(PRESSURES, 0.0)
+    result = fmpy.simulate_fmu(
+        str(plant_fmu), stop_time=1.0, output_interval=1e-3, start_values=vented, debug_logging=True
+    )
     assert 0.05 < result["time"][-1] < 0.5
     out = capsys.readouterr().out
     assert "[ERROR] doStep(" in out and "left its admissible range" in out
