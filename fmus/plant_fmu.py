@@ -51,8 +51,10 @@ INITIAL_VALUES = (
     0.0,
 )
 #: the pressure inputs' start values: those that hold the default arm at rest at the default posture
-#: (gravity torque, stiffness HOLD_STIFFNESS); with other parameters the FMU recomputes them (initialize)
-HELD_PRESSURES = tuple(float(v) for v in holding_pressures(INITIAL_VALUES[:2], _ARM))
+#: (gravity torque, stiffness HOLD_STIFFNESS), to the 16 significant digits pythonfmu writes into the
+#: model description (so that a host that sets the written start values sets exactly these); the FMU
+#: recomputes them from its parameters at initialisation (SoftArmPlant._held_pressures)
+HELD_PRESSURES = tuple(float(f"{v:.16g}") for v in holding_pressures(INITIAL_VALUES[:2], _ARM))
 OUTPUTS = (
     ("q1", "rad", "angle of joint 1 from the horizontal +x axis"),
     ("q2", "rad", "angle of joint 2 relative to link 1"),
@@ -172,8 +174,6 @@ class SoftArmPlant(SoftArmSlave):
         if tuple(getattr(self, name) for name in PRESSURES) != HELD_PRESSURES:
             return None
         held = tuple(float(v) for v in holding_pressures(angles, self.arm))
-        if held == HELD_PRESSURES:
-            return held
         p_max = self.arm.P_max
         outside = [f"{n} = {v:.6g} Pa" for n, v in zip(PRESSURES, held, strict=True) if not 0.0 <= v <= p_max]
         if outside and not quiet:
