@@ -1,13 +1,15 @@
 """Build the softarm FMUs with pythonfmu, repair their modelDescription.xml, give them our own binary.
 
 pythonfmu 0.7 writes no InitialUnknowns, no units, no output dependencies and sets
-``needsExecutionTool="true"`` (see shared/INTEROP.md). :func:`build_fmu` post-processes the archive until
+``needsExecutionTool="true"``. :func:`build_fmu` post-processes the archive until
 ``fmpy.validation.validate_fmu`` reports nothing. Its Linux binary is replaced by ours
 (``fmus/native/softarm_fmu.c``, compiled here with the system C compiler, GUID compiled in), which starts
 or reuses a Python interpreter itself; the interpreter of this build is recorded in
-``resources/softarm_python.txt``. Without a C compiler the FMU keeps pythonfmu's binary, repaired against
-its double release at process exit (:mod:`fmus.unload_fix`), and a warning says that native hosts then
-need ``softarm env``. Usage: ``softarm build`` or ``python -m softarm.fmus.build``.
+``resources/softarm_python.txt``. The FMUs carry a Linux x86-64 binary only (``binaries/linux64``):
+pythonfmu's Windows DLL is removed, as nothing here builds or tests it. Without a C compiler the FMU
+keeps pythonfmu's Linux binary, repaired against its double release at process exit
+(:mod:`fmus.unload_fix`), and a warning says that native hosts then need ``softarm env``.
+Usage: ``softarm build`` or ``python -m softarm.fmus.build``.
 """
 
 from __future__ import annotations
@@ -391,7 +393,8 @@ def repair_model_description(xml: bytes, output_dependencies: dict[str, tuple[st
 def _repair_archive(
     fmu: Path, output_dependencies: dict[str, tuple[str, ...]], model_identifier: str | None = None
 ) -> None:
-    """Rewrite ``fmu`` with a repaired modelDescription.xml and our Linux binary (see the module docstring).
+    """Rewrite ``fmu`` with a repaired modelDescription.xml and our Linux binary (see the module docstring);
+    binaries of other platforms are left out.
 
     ``model_identifier`` ``None`` keeps pythonfmu's binary (repaired), as does a machine without a C
     compiler.
@@ -419,6 +422,8 @@ def _repair_archive(
     tmp = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
         for info, data in entries:
+            if info.filename.startswith("binaries/") and not _is_linux_binary(info.filename):
+                continue  # pythonfmu's other platforms (win64): binaries we neither build nor test
             if info.filename == "modelDescription.xml":
                 data = repair_model_description(data, output_dependencies)
             elif _is_linux_binary(info.filename):
