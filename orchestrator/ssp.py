@@ -30,7 +30,15 @@
   (``osp:Algorithm/osp:FixedStepAlgorithm baseStepSize``), and a softarm annotation
   (:data:`SOFTARM_ANNOTATION`) with what SSP has no place for: the master algorithm, the Gauss-Seidel
   order, the recording settings and each component's contract-name renames. Other tools ignore it;
-  :func:`load_ssp` reads it back so that an export/import round trip gives the same system.
+  :func:`load_ssp` reads it back so that an export/import round trip gives the same system. SSP 1.0
+  allows one element per ``ssc:Annotation``: the experiment's is ``softarm:Experiment`` with the
+  recorded variables as ``softarm:Record`` children, a component's is ``softarm:Renames`` holding
+  ``softarm:Rename`` elements, a connection's is ``softarm:Transformation``.
+
+Every SSD written is checked against the SSP 1.0 schemas (the XSDs fmpy ships, :func:`schema_issues`)
+before the archive is written. :func:`load_ssp` checks the SSD it reads too: one that breaks the schemas
+(an archive of an older softarm, which put several elements in one annotation, or another tool's) is
+read as far as it can be, with an :class:`SSPSchemaWarning` naming line and element.
 
 The literal prefixes ``ssd:``, ``ssc:``, ``ssv:`` (and ``osp:``) are kept: Ecos and libcosim match
 element names textually, so the tags are written verbatim with their ``xmlns`` declarations on the root
@@ -50,6 +58,7 @@ import math
 import os
 import shutil
 import tempfile
+import warnings
 import zipfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -67,10 +76,13 @@ __all__ = [
     "SOFTARM_ANNOTATION",
     "SSD_NAME",
     "SSPError",
+    "SSPSchemaWarning",
+    "SchemaIssue",
     "connection_map",
     "export_ssp",
     "load_ssp",
     "load_ssp_data",
+    "schema_issues",
 ]
 
 SSD_NAME = "SystemStructure.ssd"
@@ -96,6 +108,91 @@ _KINDS = {"input": "input", "output": "output", "parameter": "parameter"}
 
 class SSPError(OrchestratorError):
     """An SSP archive cannot be written or read (the message names the file and the element)."""
+
+
+class SSPSchemaWarning(UserWarning):
+    """An SSD read by :func:`load_ssp` does not conform to the SSP 1.0 schemas; it was read anyway."""
+
+
+# ------------------------------------------------------------------------------ schema validation
+
+
+@dataclass(frozen=True)
+class SchemaIssue:
+    """One place where an SSD breaks the SSP 1.0 schemas.
+
+    Attributes
+    ----------
+    line : int
+        Line of the SSD (1-based).
+    element : str
+        The offending element with the document's prefix (``softarm:Record``).
+    message : str
+        The schema validator's explanation, namespaces written as prefixes.
+    """
+
+    line: int
+    element: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"line {self.line}, element {self.element}: {self.message}"
+
+
+def _ssp_schema() -> Any:
+    """The SSP 1.0 SSD schema (with the common and parameter-value schemas it imports) shipped by fmpy."""
+    from importlib import resources
+
+    from lxml import etree
+
+    xsd = resources.files("fmpy.ssp") / "schema" / "SystemStructureDescription.xsd"
+    with resources.as_file(xsd) as path:
+        return etree.XMLSchema(file=str(path))
+
+
+def schema_issues(ssd: bytes) -> list[SchemaIssue]:
+    """Check an SSD against the SSP 1.0 schemas (``SystemStructureDescription.xsd`` as fmpy ships it).
+
+    Parameters
+    ----------
+    ssd
+        The bytes of a ``SystemStructure.ssd``.
+
+    Returns
+    -------
+    list of SchemaIssue
+        Empty if the SSD is valid.
+
+    Raises
+    ------
+    SSPError
+        The bytes are not well-formed XML (the message gives line and column).
+    """
+    from lxml import etree
+
+    try:
+        document = etree.fromstring(ssd, parser=etree.XMLParser(resolve_entities=False, no_network=True))
+    except etree.XMLSyntaxError as exc:
+        raise SSPError(f"{SSD_NAME} is not well-formed XML: {exc}") from exc
+    schema = _ssp_schema()
+    if schema.validate(document):
+        return []
+    # names with the standard's prefixes (ssd:, ssc:, ...) whatever prefixes the document binds
+    prefixes = {uri: prefix for prefix, uri in document.nsmap.items() if prefix}
+    prefixes.update({uri: prefix for prefix, uri in NAMESPACES.items()})
+    standard = {doc: prefixes.get(uri, doc) for doc, uri in document.nsmap.items() if doc}
+    issues = []
+    for entry in schema.error_log:
+        message = entry.message
+        for uri, prefix in prefixes.items():
+            message = message.replace(f"{{{uri}}}", f"{prefix}:")
+        # the path's last step is the element (``/ssd:A/ssc:B[2]/softarm:C``), its index dropped
+        element = (entry.path or "?").rsplit("/", 1)[-1].split("[", 1)[0] or "?"
+        prefix, colon, local = element.partition(":")
+        if colon:
+            element = f"{standard.get(prefix, prefix)}:{local}"
+        issues.append(SchemaIssue(entry.line, element, message))
+    return issues
 
 
 # ----------------------------------------------------------------------------------- FMU metadata
@@ -314,8 +411,10 @@ def _system_structure(
                 _q("ssc", "Annotation"),
                 type=SOFTARM_ANNOTATION,
             )
+            # SSP 1.0 allows exactly one element in an ssc:Annotation: the renames sit in one wrapper
+            renames = ET.SubElement(annotation, _q("softarm", "Renames"))
             for contract, fmu_name in comp.rename.items():
-                ET.SubElement(annotation, _q("softarm", "Rename"), contract=contract, variable=fmu_name)
+                ET.SubElement(renames, _q("softarm", "Rename"), contract=contract, variable=fmu_name)
     connections = ET.SubElement(sys_node, _q("ssd", "Connections"))
     for conn in system.connections:
         ends = []
@@ -373,9 +472,10 @@ def _system_structure(
     attrib = {"algorithm": algorithm, "recordEvery": str(exp.record_every), "finalRow": exp.final_row}
     if exp.order is not None:
         attrib["order"] = " ".join(exp.order)
-    ET.SubElement(ours, _q("softarm", "Experiment"), attrib)
+    # one element per ssc:Annotation (SSP 1.0): the recorded variables are children of softarm:Experiment
+    settings = ET.SubElement(ours, _q("softarm", "Experiment"), attrib)
     for ref in system.record:
-        ET.SubElement(ours, _q("softarm", "Record"), variables=ref)
+        ET.SubElement(settings, _q("softarm", "Record"), variables=ref)
     return root
 
 
@@ -424,6 +524,12 @@ def export_ssp(
     )
     ET.indent(root)
     ssd = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+    issues = schema_issues(ssd)
+    if issues:  # a defect of this writer, never of the user's system: refuse to write it
+        raise SSPError(
+            f"{out}: the SSD written for this system breaks the SSP 1.0 schema at "
+            + "; ".join(str(i) for i in issues)
+        )
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
@@ -684,9 +790,20 @@ def _ssp_data(
 ) -> dict[str, Any]:
     ssd_path = base / SSD_NAME
     try:
-        root = ET.parse(ssd_path).getroot()
+        ssd = ssd_path.read_bytes()
+        root = ET.fromstring(ssd)
     except (OSError, ET.ParseError) as exc:
         raise SSPError(f"{src}: cannot read {SSD_NAME}: {exc}") from exc
+    issues = schema_issues(ssd)
+    if issues:  # older softarm archives and other tools' SSPs: read what can be read, and say so
+        shown = "; ".join(str(i) for i in issues[:3])
+        if len(issues) > 3:
+            shown += f" (and {len(issues) - 3} more)"
+        warnings.warn(
+            f"{src}: {SSD_NAME} does not conform to the SSP 1.0 schema ({shown}); read anyway",
+            SSPSchemaWarning,
+            stacklevel=2,
+        )
     if root.tag != _tag("ssd", "SystemStructureDescription"):
         raise SSPError(f"{src}: root element is {root.tag}, expected ssd:SystemStructureDescription")
     system_node = root.find(_tag("ssd", "System"))

@@ -7,8 +7,10 @@ import contextlib
 import os
 import sys
 import tempfile
-from collections.abc import Sequence
+import warnings
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import TextIO
 
 from softarm.orchestrator.errors import OrchestratorError  # numpy-free: a fast --help
 from softarm.orchestrator.study.errors import AcceptanceError
@@ -25,6 +27,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         with contextlib.ExitStack() as stack:
+            stack.enter_context(_one_line_warnings(args.command))
             _ssp_folder(args, stack)
             return args.handler(args)
     except (OrchestratorError, AcceptanceError) as exc:
@@ -55,6 +58,33 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return EXIT_FAILED
+
+
+@contextlib.contextmanager
+def _one_line_warnings(command: str) -> Iterator[None]:
+    """Print softarm's own warnings (an SSP that breaks the schema) as one line each, once."""
+    shown: set[str] = set()
+    with warnings.catch_warnings():
+        default = warnings.showwarning
+
+        def show(
+            message: Warning | str,
+            category: type[Warning],
+            filename: str,
+            lineno: int,
+            file: TextIO | None = None,
+            line: str | None = None,
+        ) -> None:
+            from softarm.orchestrator.ssp import SSPSchemaWarning
+
+            if not issubclass(category, SSPSchemaWarning):
+                default(message, category, filename, lineno, file, line)
+            elif str(message) not in shown:
+                shown.add(str(message))
+                print(f"softarm {command}: warning: {message}", file=sys.stderr)
+
+        warnings.showwarning = show
+        yield
 
 
 def _ssp_folder(args: argparse.Namespace, stack: contextlib.ExitStack) -> None:

@@ -14,7 +14,14 @@ import fmpy
 import numpy as np
 import pytest
 from softarm.orchestrator.master import simulate
-from softarm.orchestrator.ssp import NAMESPACES, PARAMETER_SET, SSD_NAME, SSPError, load_ssp
+from softarm.orchestrator.ssp import (
+    NAMESPACES,
+    PARAMETER_SET,
+    SSD_NAME,
+    SSPError,
+    SSPSchemaWarning,
+    load_ssp,
+)
 from softarm.orchestrator.study.ssp import export_ssp
 from softarm.orchestrator.system import apply_overrides, replace_fmu, system_from_dict, system_to_dict
 
@@ -91,7 +98,11 @@ def test_system_structure_description(scenario, plant_fmu, controller_fmu, tmp_p
             for p in sets[0].iter(f"{SSV}Parameter")
         }
 
-    assert parameters(components["plant"]) == {"m2": ("Real", "0.9")}
+    assert parameters(components["plant"]) == {
+        "m2": ("Real", "0.9"),
+        "q1dot_0": ("Real", "1.2566370614359172"),  # the scenario starts on the trajectory
+        "q2dot_0": ("Real", "0.9896016858807851"),
+    }
     assert parameters(components["controller"]) == {
         "nu_clamp": ("Boolean", "false"),
         "delay_compensation": ("String", "model"),
@@ -158,11 +169,151 @@ def test_load_refuses_broken_archives(scenario, tmp_path) -> None:
     with zipfile.ZipFile(good) as src, zipfile.ZipFile(nostep, "w") as dst:
         for item in src.infolist():
             dst.writestr(item, ET.tostring(root) if item.filename == SSD_NAME else src.read(item))
-    with pytest.raises(SSPError, match="no fixed step"):
-        load_ssp(nostep, extract_dir=tmp_path / "y")
-    assert load_ssp(nostep, extract_dir=tmp_path / "z", step=1e-3).experiment.step == 1e-3
+    # emptied ssd:Annotations break the schema (one ssc:Annotation at least): read with a warning
+    with pytest.warns(SSPSchemaWarning, match="element ssd:Annotations"):
+        with pytest.raises(SSPError, match="no fixed step"):
+            load_ssp(nostep, extract_dir=tmp_path / "y")
+        assert load_ssp(nostep, extract_dir=tmp_path / "z", step=1e-3).experiment.step == 1e-3
     evil = tmp_path / "evil.ssp"
     with zipfile.ZipFile(evil, "w") as archive:
         archive.writestr("../outside.txt", "x")
     with pytest.raises(SSPError, match="unsafe entry"):
         load_ssp(evil, extract_dir=tmp_path / "w")
+
+
+# ------------------------------------------------------------------------------ SSP 1.0 schema validity
+
+
+def rewritten(src: Path, dst: Path, root: ET.Element) -> Path:
+    """A copy of the archive ``src`` with its SSD replaced by ``root`` (or by the bytes ``root``)."""
+    for prefix, uri in NAMESPACES.items():  # the literal prefixes, as the writer uses them
+        ET.register_namespace(prefix, uri)
+    ssd = root if isinstance(root, bytes) else ET.tostring(root, xml_declaration=True)
+    with zipfile.ZipFile(src) as a, zipfile.ZipFile(dst, "w") as b:
+        for item in a.infolist():
+            b.writestr(item, ssd if item.filename == SSD_NAME else a.read(item))
+    return dst
+
+
+def with_everything(system):
+    """``system`` with a rename, a transformed connection and a unit-suppressed one (every softarm
+    annotation the writer has), and a recorded-variable list of two entries."""
+    data = system_to_dict(system)
+    data["components"]["plant"]["rename"] = {"q1": "q1", "S2": "S2"}
+    data["connections"][0] = {"from": "plant.q1", "to": "controller.q1", "factor": 1.0, "offset": 0.0}
+    data["connections"][1] = {"from": "plant.q2", "to": "controller.q2", "suppress_unit_conversion": True}
+    data["record"] = {"variables": ["plant.q1", "controller.*"]}
+    return system_from_dict(data)
+
+
+@pytest.mark.parametrize("name", ["default", "constant-stiffness", "disturbance"])
+def test_every_shipped_scenario_exports_a_schema_valid_ssp(scenario, name, tmp_path) -> None:
+    from fmpy.ssp.ssd import read_ssd as fmpy_read_ssd
+    from softarm.orchestrator.ssp import schema_issues
+
+    if name == "disturbance":
+        from softarm.fmus.build import build_fmu, fmu_spec
+
+        build_fmu(fmu_spec("TorquePulse"), Path(scenario("default").component("plant").fmu).parent)
+    for system in (scenario(name), with_everything(scenario(name))):
+        ssp = export_ssp(system, tmp_path / f"{name}.ssp")
+        fmpy_read_ssd(str(ssp), validate=True)  # raises on any schema error (fmpy's SSP 1.0 XSDs)
+        with zipfile.ZipFile(ssp) as archive:
+            assert schema_issues(archive.read(SSD_NAME)) == []
+        # the annotations still carry what the round trip needs
+        loaded = load_ssp(ssp, extract_dir=tmp_path / f"x-{name}")
+        assert loaded.record == system.record
+        assert loaded.component("plant").rename == system.component("plant").rename
+
+
+def test_schema_issues_name_line_and_element(scenario, tmp_path) -> None:
+    from softarm.orchestrator.ssp import schema_issues
+
+    ssp = export_ssp(scenario("default"), tmp_path / "a.ssp")
+    text, _ = read_ssd(ssp)
+    broken = text.replace("<ssd:DefaultExperiment", "<ssd:Bogus />\n  <ssd:DefaultExperiment", 1)
+    line = broken.splitlines().index("  <ssd:Bogus />") + 1
+    (issue,) = schema_issues(broken.encode())
+    assert (issue.line, issue.element) == (line, "ssd:Bogus")
+    assert str(issue).startswith(f"line {line}, element ssd:Bogus: ")
+    with pytest.raises(SSPError, match=r"not well-formed XML.*line 1"):
+        schema_issues(b"<ssd:System")
+
+
+def older_layout(root: ET.Element) -> ET.Element:
+    """The SSD as softarm wrote it before: several elements in one softarm ``ssc:Annotation``."""
+    ours = f"{{{NAMESPACES['softarm']}}}"
+    for annotation in root.iter(f"{SSC}Annotation"):
+        for wrapper in list(annotation):
+            children = [c for c in wrapper if c.tag in (f"{ours}Record", f"{ours}Rename")]
+            for child in children:
+                wrapper.remove(child)
+                annotation.append(child)
+            if wrapper.tag == f"{ours}Renames":
+                annotation.remove(wrapper)
+    return root
+
+
+def test_an_older_non_conforming_ssp_is_read_with_a_warning(scenario, tmp_path) -> None:
+    system = with_everything(scenario("default"))
+    good = export_ssp(system, tmp_path / "a.ssp", delay_compensation=None)
+    _, root = read_ssd(good)
+    old = rewritten(good, tmp_path / "old.ssp", older_layout(root))
+    with pytest.warns(SSPSchemaWarning) as caught:
+        loaded = load_ssp(old, extract_dir=tmp_path / "x")
+    (message,) = {str(w.message) for w in caught}
+    assert "does not conform to the SSP 1.0 schema" in message and "read anyway" in message
+    assert "element softarm:Record" in message or "element softarm:Rename" in message
+    assert f"{old}" in message and "line " in message
+    assert with_fmus_of(loaded, system) == system  # nothing lost
+    # a valid archive reads without a warning
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SSPSchemaWarning)
+        load_ssp(good, extract_dir=tmp_path / "y")
+
+
+def test_the_command_prints_one_line_per_problem_never_a_traceback(
+    scenario, tmp_path, capsys, monkeypatch
+) -> None:
+    from softarm.orchestrator.study.cli import main
+
+    good = export_ssp(scenario("default"), tmp_path / "a.ssp")
+    _, root = read_ssd(good)
+    old = rewritten(good, tmp_path / "old.ssp", older_layout(root))
+    args = ["--out", str(tmp_path / "run"), "--no-companion", "--no-figures", "--jobs", "1"]
+    assert main(["run", str(old), *args, "--set", "experiment.stop=0.002"]) == 0
+    err = capsys.readouterr().err
+    warning = [line for line in err.splitlines() if "SSP 1.0 schema" in line]
+    assert len(warning) == 1 and warning[0].startswith("softarm run: warning: ")
+    assert "Traceback" not in err
+    # not well-formed XML: refused with its line and column, one line, no traceback
+    bad = rewritten(good, tmp_path / "bad.ssp", b"<root>\n<oops")
+    monkeypatch.delenv("SOFTARM_TRACEBACK", raising=False)
+    assert main(["run", str(bad), *args]) != 0
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "line 2" in err and SSD_NAME in err
+
+
+# ------------------------------------------------------------------------ fmpy's own SSP master
+
+
+def test_what_fmpy_simulate_ssp_does_with_the_default_export(scenario, controller_fmu, open_fmu, tmp_path):
+    """fmpy.ssp.simulate_ssp reads the archive (it validates it first), starts every connector at 0.0
+    and writes it into every input before the first doStep: the controller then gets q1 = 0 rad, the
+    end of joint 1's range, and refuses the step (fmi2Discard), which fmpy raises."""
+    from fmpy.fmi1 import FMICallException
+    from fmpy.ssp.simulation import simulate_ssp
+
+    ssp = export_ssp(scenario("default"), tmp_path / "a.ssp")
+    with pytest.raises(FMICallException, match=r"fmi2DoStep failed with status 2 \(discard\)"):
+        simulate_ssp(str(ssp))
+    # why, in the controller alone: all inputs 0.0 and fmpy's default step (stop 1 s / 100 = 0.01 s)
+    fmu = open_fmu(controller_fmu)
+    md = fmpy.read_model_description(str(controller_fmu))
+    fmu.initialize()
+    fmu.set(**{v.name: 0.0 for v in md.modelVariables if v.causality == "input"})
+    with pytest.raises(FMICallException, match="discard"):
+        fmu.slave.doStep(0.0, 0.01)
+    assert any("controller input q1 = 0.0 rad is not inside" in m for m in fmu.messages(3))
