@@ -373,3 +373,19 @@ def test_bad_controller_option_exits_non_zero(
     )
     assert run.returncode == EXIT_FMI, run.stderr
     assert "delay_compensation" in run.stderr and "smith" in run.stderr
+
+
+def test_plant_alone_with_its_defaults_stays_at_rest_in_a_clean_environment(
+    native_host, make_plan, plant_info, fmpy_host, tmp_path
+) -> None:
+    # what a C tool does with the FMU alone (the Compliance Checker: -h 1e-3): no start value set,
+    # 10 s at 1 ms (a quarter of the default experiment, which test_standalone.py runs in fmpy)
+    outputs = [("plant", v) for v in PLANT_OUTPUTS]
+    plan = make_plan(t0=0.0, h=1e-3, n_steps=10000, fmus={"plant": plant_info}, outputs=outputs)
+    run = native_host.run(plan, tmp_path, env=CLEAN)
+    assert run.returncode == 0, run.stderr
+    assert run.data[-1, 0] == pytest.approx(10.0, abs=1e-9)  # t_k = k h: every step ran
+    # at rest at its initial posture: the holding pressures balance gravity to rounding (~1e-13 rad)
+    q = run.data[:, 1:3]
+    assert np.max(np.abs(q - q[0])) < 1e-9 and np.max(np.abs(run.data[:, 3:5])) < 1e-9
+    np.testing.assert_array_equal(run.data, fmpy_host(plan))  # exact: see the module docstring
