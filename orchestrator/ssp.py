@@ -795,15 +795,6 @@ def _ssp_data(
     except (OSError, ET.ParseError) as exc:
         raise SSPError(f"{src}: cannot read {SSD_NAME}: {exc}") from exc
     issues = schema_issues(ssd)
-    if issues:  # older softarm archives and other tools' SSPs: read what can be read, and say so
-        shown = "; ".join(str(i) for i in issues[:3])
-        if len(issues) > 3:
-            shown += f" (and {len(issues) - 3} more)"
-        warnings.warn(
-            f"{src}: {SSD_NAME} does not conform to the SSP 1.0 schema ({shown}); read anyway",
-            SSPSchemaWarning,
-            stacklevel=2,
-        )
     if root.tag != _tag("ssd", "SystemStructureDescription"):
         raise SSPError(f"{src}: root element is {root.tag}, expected ssd:SystemStructureDescription")
     system_node = root.find(_tag("ssd", "System"))
@@ -895,4 +886,13 @@ def _ssp_data(
     data: dict[str, Any] = {"experiment": experiment, "components": components, "connections": connections}
     if record:
         data["record"] = {"variables": record}
+    if issues:  # older softarm archives and other tools' SSPs: read as far as possible, and say so
+        shown = "; ".join(str(i) for i in issues[:3])
+        if len(issues) > 3:
+            shown += f" (and {len(issues) - 3} more)"
+        warnings.warn(
+            f"{src}: {SSD_NAME} does not conform to the SSP 1.0 schema ({shown}); read anyway",
+            SSPSchemaWarning,
+            stacklevel=3,
+        )
     return data

@@ -457,10 +457,10 @@ def test_ssp_member_and_archive_limits(tmp_path: Path, ssp: Path, monkeypatch: p
         ssp_module.load_ssp(ssp, extract_dir=tmp_path / "x")
     assert not (tmp_path / "x").exists()
     monkeypatch.setattr(ssp_module, "MAX_MEMBER_BYTES", 1 << 30)
-    # below the two FMUs together (about 0.9 MB), above each of them
-    monkeypatch.setattr(ssp_module, "MAX_EXTRACTED_BYTES", 600_000)
+    # below the two FMUs together (about 0.55 MB: Linux binaries only), above each of them (< 0.3 MB)
+    monkeypatch.setattr(ssp_module, "MAX_EXTRACTED_BYTES", 400_000)
     with pytest.raises(
-        ssp_module.SSPError, match=r"members unpack to \d+ bytes, more than the limit of 600000"
+        ssp_module.SSPError, match=r"members unpack to \d+ bytes, more than the limit of 400000"
     ):
         ssp_module.load_ssp(ssp, extract_dir=tmp_path / "y")
     monkeypatch.setattr(ssp_module, "MAX_ARCHIVE_BYTES", 1000)
