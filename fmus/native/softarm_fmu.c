@@ -42,13 +42,20 @@
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <errno.h>
+#include <fcntl.h>
+#include <link.h>
+#include <poll.h>
 #include <pthread.h>
+#include <signal.h>
+#include <spawn.h>
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
 #include <unistd.h>
 #include <wchar.h>
 
@@ -90,6 +97,8 @@ typedef struct {
     X(int, PyObject_IsTrue, (PyObject *))                                                       \
     X(PyObject *, PyUnicode_FromString, (const char *))                                         \
     X(const char *, PyUnicode_AsUTF8, (PyObject *))                                             \
+    X(PyObject *, PyUnicode_DecodeFSDefault, (const char *))                                    \
+    X(int, PyObject_RichCompareBool, (PyObject *, PyObject *, int))                             \
     X(PyObject *, PyBytes_FromStringAndSize, (const char *, Py_ssize_t))                        \
     X(int, PyBytes_AsStringAndSize, (PyObject *, char **, Py_ssize_t *))                        \
     X(PyObject *, PyTuple_New, (Py_ssize_t))                                                    \
@@ -160,7 +169,7 @@ typedef struct {
     PyObject *set_state[N_DIRECT];
 } VrEntry;
 
-typedef struct {
+typedef struct Instance_ {
     char *instance_name;
     char *resources;
     const fmi2CallbackFunctions *cb;
@@ -180,7 +189,25 @@ typedef struct {
     fmi2Status last_step_status;
     double last_successful_time;
     int on_sys_path; /* fmi2Instantiate put resources/ on sys.path: fmi2FreeInstance takes it off */
+    struct Instance_ *next_live; /* the live instances of this binary (fmi2FreeInstance checks them) */
 } Instance;
+
+/* ------------------------------------------------------------------ the contract with the Python side
+   What this binary reads on the Python side, published there as fmus/slave_base.py C_BINARY_ABI (the
+   class attribute softarm_c_abi): (version, instance attributes read in the instance dict, methods
+   called, the exception attribute that carries an fmi2Status). A slave class that publishes another
+   value, or lacks one of the names, is refused at fmi2Instantiate; a class without softarm_c_abi (a
+   plain pythonfmu slave) is called through its methods only. */
+#define ABI_VERSION 1L
+static const char *const ABI_ATTRIBUTES[] = {"initialized", "fmi_state"};
+static const char *const ABI_METHODS[] = {
+    "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "terminate", "do_step",
+    "get_real", "set_real", "get_integer", "set_integer", "get_boolean", "set_boolean", "get_string",
+    "set_string", "_get_log_queue", "_direct_names", "_get_fmu_state", "_set_fmu_state",
+    "_fmu_state_to_bytes", "_fmu_state_from_bytes"};
+#define ABI_DIRECT_NAMES 14 /* index of "_direct_names" in ABI_METHODS */
+#define ABI_STATUS_ATTRIBUTE "fmi2_status"
+#define N_OF(a) (sizeof(a) / sizeof((a)[0]))
 
 /* ------------------------------------------------------------------ logging */
 static void host_log(const fmi2CallbackFunctions *cb, const char *name, fmi2Status status, const char *cat,
@@ -270,8 +297,8 @@ static fmi2Status take_exception(char *out, size_t size, int with_type)
     PyObject *text = value ? g_py.PyObject_Str(value) : NULL;
     const char *ctext = text ? g_py.PyUnicode_AsUTF8(text) : NULL;
     if (g_py.PyErr_Occurred()) g_py.PyErr_Clear();
-    if (value && g_py.PyObject_HasAttrString(value, "fmi2_status")) {
-        PyObject *code = g_py.PyObject_GetAttrString(value, "fmi2_status");
+    if (value && g_py.PyObject_HasAttrString(value, ABI_STATUS_ATTRIBUTE)) {
+        PyObject *code = g_py.PyObject_GetAttrString(value, ABI_STATUS_ATTRIBUTE);
         long c = code ? g_py.PyLong_AsLong(code) : -1;
         if (g_py.PyErr_Occurred()) g_py.PyErr_Clear();
         if (c >= fmi2Warning && c <= fmi2Error) status = (fmi2Status)c;
@@ -308,7 +335,8 @@ typedef struct {
     char prefix[4096];
     char sitepackages[8][4096];
     int n_site;
-    int has_numpy; /* -1 unknown (recorded), 0 no, 1 yes */
+    int has_numpy;          /* 0 no (or unknown), 1 numpy was imported by the probe */
+    char numpy_error[1024]; /* why the probe could not import numpy ("" if it could, or was not asked) */
 } Candidate;
 
 static void trim(char *line)
@@ -327,7 +355,8 @@ static void parse_line(Candidate *c, char *line)
     if (strcmp(key, "executable") == 0) snprintf(c->executable, sizeof c->executable, "%s", val);
     else if (strcmp(key, "libpython") == 0) snprintf(c->libpython, sizeof c->libpython, "%s", val);
     else if (strcmp(key, "prefix") == 0) snprintf(c->prefix, sizeof c->prefix, "%s", val);
-    else if (strcmp(key, "numpy") == 0) c->has_numpy = atoi(val);
+    else if (strcmp(key, "numpy") == 0) c->has_numpy = atoi(val) == 1;
+    else if (strcmp(key, "numpy_error") == 0) snprintf(c->numpy_error, sizeof c->numpy_error, "%s", val);
     else if (strcmp(key, "sitepackages") == 0 && c->n_site < 8)
         snprintf(c->sitepackages[c->n_site++], sizeof c->sitepackages[0], "%s", val);
 }
@@ -343,9 +372,11 @@ static int is_executable(const char *path)
     return is_file(path) && access(path, X_OK) == 0;
 }
 
-/* what the interpreter says about itself; the same script as fmus/build.py's record */
+/* What the interpreter says about itself (the paths as fmus/build.py records them). numpy is imported
+   for real, in the probe's own process: a candidate whose numpy is missing or broken is skipped before
+   anything is loaded here (an interpreter started in this process cannot be replaced by another). */
 static const char QUERY[] =
-    "import sys, sysconfig, site, os, importlib.util as u\n"
+    "import sys, sysconfig, site, os\n"
     "d = sysconfig.get_config_var('LIBDIR') or ''\n"
     "n = sysconfig.get_config_var('INSTSONAME') or ''\n"
     "m = sysconfig.get_config_var('MULTIARCH') or ''\n"
@@ -354,57 +385,161 @@ static const char QUERY[] =
     "print('libpython=' + next((p for p in c if '.so' in n and os.path.isfile(p)), ''))\n"
     "print('prefix=' + sys.base_prefix)\n"
     "[print('sitepackages=' + p) for p in site.getsitepackages() if os.path.isdir(p)]\n"
-    "print('numpy=%d' % (u.find_spec('numpy') is not None))\n";
+    "sys.stdout.flush()\n"
+    "try:\n"
+    "    import numpy\n"
+    "    print('numpy=1')\n"
+    "except BaseException as e:\n"
+    "    t = ' '.join(str(e).split())[:300]\n"
+    "    print('numpy=0')\n"
+    "    print('numpy_error=' + type(e).__name__ + (': ' + t if t else ''))\n";
 
-/* ask `exe` for its paths: returns 0 on success, else a reason in why */
-static int ask_interpreter(const char *exe, Candidate *c, char *why, size_t why_size)
+#define PROBE_TIMEOUT_DEFAULT 30.0 /* s: a Python start plus a numpy import on a busy machine, with margin */
+
+/* the time-out of one probe [s]: $SOFTARM_PYTHON_TIMEOUT if it is a number > 0, else the default */
+static double probe_timeout(void)
 {
-    memset(c, 0, sizeof *c);
-    c->has_numpy = 0;
-    if (!is_executable(exe)) {
-        snprintf(why, why_size, "%s does not exist or is not executable", exe);
+    const char *text = getenv("SOFTARM_PYTHON_TIMEOUT");
+    if (text == NULL || text[0] == '\0') return PROBE_TIMEOUT_DEFAULT;
+    char *end;
+    double v = strtod(text, &end);
+    return (*end == '\0' && v > 0.0 && v <= 86400.0) ? v : PROBE_TIMEOUT_DEFAULT;
+}
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* run `exe -c QUERY` with stdin and stderr on /dev/null, in its own process group; collect its standard
+   output into c. Every probe ends within `timeout` seconds: then the whole group is killed. Returns 0
+   when the program exited with status 0 and named its prefix, else -1 with a reason in why. */
+static int run_probe(const char *exe, Candidate *c, double timeout, char *why, size_t why_size)
+{
+    int fds[2];
+    if (pipe2(fds, O_CLOEXEC) != 0) {
+        snprintf(why, why_size, "%s could not be started (pipe: %s)", exe, strerror(errno));
         return -1;
     }
-    char cmd[8192];
-    /* single quotes around the path; the script goes through stdin-free -c with its own quoting */
-    if (strchr(exe, '\'') != NULL) {
-        snprintf(why, why_size, "%s: a path with a quote is not supported", exe);
+    posix_spawn_file_actions_t actions;
+    posix_spawnattr_t attr;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_addopen(&actions, 0, "/dev/null", O_RDONLY, 0);
+    posix_spawn_file_actions_adddup2(&actions, fds[1], 1);
+    posix_spawn_file_actions_addopen(&actions, 2, "/dev/null", O_WRONLY, 0);
+    posix_spawnattr_init(&attr);
+    sigset_t none, defaults;
+    sigemptyset(&none);
+    sigemptyset(&defaults);
+    sigaddset(&defaults, SIGPIPE);
+    sigaddset(&defaults, SIGINT);
+    sigaddset(&defaults, SIGTERM);
+    posix_spawnattr_setsigmask(&attr, &none); /* a host's blocked signals are not the probe's */
+    posix_spawnattr_setsigdefault(&attr, &defaults);
+    posix_spawnattr_setpgroup(&attr, 0); /* its own group: a time-out kills what it started as well */
+    posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETPGROUP | POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
+    char *const argv[] = {(char *)exe, "-c", (char *)QUERY, NULL};
+    extern char **environ;
+    pid_t pid;
+    int rc = posix_spawn(&pid, exe, &actions, &attr, argv, environ);
+    posix_spawn_file_actions_destroy(&actions);
+    posix_spawnattr_destroy(&attr);
+    close(fds[1]);
+    if (rc != 0) {
+        close(fds[0]);
+        snprintf(why, why_size, "%s could not be started (%s)", exe, strerror(rc));
         return -1;
     }
-    char script[sizeof QUERY * 2];
-    size_t k = 0;
-    for (const char *p = QUERY; *p && k + 5 < sizeof script; p++) {
-        if (*p == '\'') { memcpy(script + k, "'\\''", 4); k += 4; }
-        else script[k++] = *p;
+    const double deadline = now_s() + timeout;
+    char buf[4200];
+    size_t used = 0;
+    int timed_out = 0, eof = 0;
+    while (!eof) {
+        double left = deadline - now_s();
+        if (left <= 0.0) {
+            timed_out = 1;
+            break;
+        }
+        struct pollfd p = {fds[0], POLLIN, 0};
+        int n = poll(&p, 1, (int)(left * 1000.0) + 1);
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) continue; /* the deadline is checked above */
+        ssize_t got = read(fds[0], buf + used, sizeof buf - 1 - used);
+        if (got < 0 && errno == EINTR) continue;
+        if (got <= 0) {
+            eof = 1;
+            break;
+        }
+        used += (size_t)got;
+        buf[used] = '\0';
+        char *nl;
+        while ((nl = memchr(buf, '\n', used)) != NULL) { /* one complete line at a time */
+            *nl = '\0';
+            parse_line(c, buf);
+            used -= (size_t)(nl + 1 - buf);
+            memmove(buf, nl + 1, used);
+        }
+        if (used == sizeof buf - 1) used = 0; /* an over-long line: dropped */
     }
-    script[k] = '\0';
-    snprintf(cmd, sizeof cmd, "'%s' -c '%s' 2>/dev/null", exe, script);
-    FILE *f = popen(cmd, "r");
-    if (f == NULL) {
-        snprintf(why, why_size, "%s could not be started (%s)", exe, strerror(errno));
+    close(fds[0]);
+    int status = 0;
+    pid_t done = 0;
+    while (!timed_out) { /* output closed: the program has the rest of the time to exit */
+        done = waitpid(pid, &status, WNOHANG);
+        if (done != 0 || now_s() >= deadline) break;
+        struct timespec pause = {0, 5000000}; /* 5 ms */
+        nanosleep(&pause, NULL);
+    }
+    if (done == 0) { /* still running: the whole group goes */
+        timed_out = 1;
+        kill(-pid, SIGKILL);
+        kill(pid, SIGKILL);
+        while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+        }
+    }
+    if (timed_out) {
+        snprintf(why, why_size, "%s did not answer within %g s (killed; SOFTARM_PYTHON_TIMEOUT sets this limit)",
+                 exe, timeout);
         return -1;
     }
-    char line[4200];
-    while (fgets(line, sizeof line, f) != NULL) parse_line(c, line);
-    int rc = pclose(f);
-    if (rc != 0 || c->prefix[0] == '\0') {
-        snprintf(why, why_size, "%s did not answer (exit status %d)", exe, rc);
+    if (done < 0) status = 0; /* SIGCHLD ignored by the host: reaped already; the output decides */
+    if (!(WIFEXITED(status) && WEXITSTATUS(status) == 0) || c->prefix[0] == '\0') {
+        if (WIFSIGNALED(status))
+            snprintf(why, why_size, "%s did not answer (killed by signal %d)", exe, WTERMSIG(status));
+        else
+            snprintf(why, why_size, "%s did not answer (exit status %d)", exe,
+                     WIFEXITED(status) ? WEXITSTATUS(status) : -1);
         return -1;
     }
     return 0;
 }
 
-static int read_record(const char *resources, Candidate *c)
+/* ask `exe` for its paths: returns 0 on success, else a reason in why */
+static int ask_interpreter(const char *exe, Candidate *c, char *why, size_t why_size)
+{
+    memset(c, 0, sizeof *c);
+    if (!is_executable(exe)) {
+        snprintf(why, why_size, "%s does not exist or is not executable", exe);
+        return -1;
+    }
+    return run_probe(exe, c, probe_timeout(), why, why_size);
+}
+
+/* the interpreter recorded at build time (resources/softarm_python.txt): its executable; -1 if absent */
+static int read_record(const char *resources, char *exe, size_t size)
 {
     char path[4200];
     snprintf(path, sizeof path, "%s/softarm_python.txt", resources);
     FILE *f = fopen(path, "r");
     if (f == NULL) return -1;
-    memset(c, 0, sizeof *c);
-    c->has_numpy = -1;
+    Candidate c;
+    memset(&c, 0, sizeof c);
     char line[4200];
-    while (fgets(line, sizeof line, f) != NULL) parse_line(c, line);
+    while (fgets(line, sizeof line, f) != NULL) parse_line(&c, line);
     fclose(f);
+    snprintf(exe, size, "%s", c.executable[0] ? c.executable : "(no executable recorded)");
     return 0;
 }
 
@@ -468,11 +603,16 @@ static int prepare_paths(const Candidate *c, char *why, size_t why_size)
     return 0;
 }
 
-/* start an interpreter from one candidate; 0 on success (GIL released), else -1 and a reason */
-static int start_candidate(const Candidate *c, char *why, size_t why_size)
+/* start an interpreter from one probed candidate: 0 on success (GIL released), else -1 and a reason.
+   *started is set once an interpreter runs in this process (from then on no other can be tried). */
+static int start_candidate(const Candidate *c, int *started, char *why, size_t why_size)
 {
-    if (c->has_numpy == 0) {
-        snprintf(why, why_size, "%s has no numpy", c->executable[0] ? c->executable : c->prefix);
+    if (!c->has_numpy) {
+        const char *e = c->numpy_error;
+        if (e[0] == '\0' || strncmp(e, "ModuleNotFoundError: No module named 'numpy'", 44) == 0)
+            snprintf(why, why_size, "%s has no numpy", c->executable);
+        else
+            snprintf(why, why_size, "%s cannot import numpy (%s)", c->executable, e);
         return -1;
     }
     if (!is_file(c->libpython)) {
@@ -489,21 +629,83 @@ static int start_candidate(const Candidate *c, char *why, size_t why_size)
         snprintf(why, why_size, "%s lacks part of the CPython API", c->libpython);
         return -1; /* never dlclose a libpython: it may have run code */
     }
-    if (!g_py.Py_IsInitialized()) {
-        if (g_py.Py_SetProgramName && g_py.Py_DecodeLocale && c->executable[0]) {
-            /* the executable decides prefix and, for a virtual environment, its pyvenv.cfg */
-            wchar_t *w = g_py.Py_DecodeLocale(c->executable, NULL);
-            if (w) g_py.Py_SetProgramName(w); /* kept for the interpreter's lifetime, as required */
-        }
-        g_py.Py_InitializeEx(0); /* 0: leave the host's signal handlers alone */
-        int rc = prepare_paths(c, why, why_size);
-        g_py.PyEval_SaveThread(); /* any host thread may call from now on */
-        return rc;
+    if (g_py.Py_IsInitialized()) { /* cannot happen under the process guard; never initialise twice */
+        snprintf(why, why_size, "%s: an interpreter already runs in this process", c->libpython);
+        *started = 1;
+        return -1;
     }
-    PyGILState_STATE gil = g_py.PyGILState_Ensure();
+    if (g_py.Py_SetProgramName && g_py.Py_DecodeLocale && c->executable[0]) {
+        /* the executable decides prefix and, for a virtual environment, its pyvenv.cfg */
+        wchar_t *w = g_py.Py_DecodeLocale(c->executable, NULL);
+        if (w) g_py.Py_SetProgramName(w); /* kept for the interpreter's lifetime, as required */
+    }
+    g_py.Py_InitializeEx(0); /* 0: leave the host's signal handlers alone */
+    *started = 1;
     int rc = prepare_paths(c, why, why_size);
-    g_py.PyGILState_Release(gil);
+    g_py.PyEval_SaveThread(); /* any host thread may call from now on */
     return rc;
+}
+
+/* ------------------------------------------------------------------ the process-wide guard
+   Every softarm FMU binary in a process (each loaded RTLD_LOCAL, with its own copy of this file's static
+   data) must agree on who starts the interpreter: two binaries starting one each at the same moment
+   crash the process. The guard is this exported object; every binary uses the one of the softarm binary
+   loaded first (the first object, in the loader's order, that defines the symbol), found by walking the
+   loaded objects, and pins that library so that it stays loaded. */
+typedef struct {
+    pthread_mutex_t lock;
+    int version; /* of this struct's layout */
+} ProcessGuard;
+#define GUARD_VERSION 1
+__attribute__((visibility("default"))) ProcessGuard softarm_fmu_process_guard = {PTHREAD_MUTEX_INITIALIZER,
+                                                                                  GUARD_VERSION};
+
+typedef struct {
+    char **names;
+    size_t n, cap;
+} ObjectNames;
+
+static int collect_object(struct dl_phdr_info *info, size_t size, void *data)
+{
+    (void)size;
+    ObjectNames *list = data;
+    if (info->dlpi_name == NULL || info->dlpi_name[0] == '\0') return 0; /* the executable, the vdso */
+    if (list->n == list->cap) {
+        size_t cap = list->cap ? 2 * list->cap : 64;
+        char **bigger = realloc(list->names, cap * sizeof *bigger);
+        if (bigger == NULL) return 1;
+        list->names = bigger;
+        list->cap = cap;
+    }
+    list->names[list->n] = strdup(info->dlpi_name);
+    if (list->names[list->n] != NULL) list->n++;
+    return 0;
+}
+
+static pthread_once_t g_guard_once = PTHREAD_ONCE_INIT;
+static ProcessGuard *g_guard = &softarm_fmu_process_guard; /* this binary's own until the search ran */
+
+static void find_guard(void)
+{
+    ObjectNames list = {NULL, 0, 0};
+    dl_iterate_phdr(collect_object, &list); /* in load order; dlopen is not called while it walks */
+    for (size_t i = 0; i < list.n; i++) {
+        void *h = dlopen(list.names[i], RTLD_LAZY | RTLD_NOLOAD);
+        ProcessGuard *g = h ? (ProcessGuard *)dlsym(h, "softarm_fmu_process_guard") : NULL;
+        if (g != NULL && g->version == GUARD_VERSION) {
+            g_guard = g; /* h stays open: the library that holds the guard is never unloaded */
+            break;
+        }
+        if (h) dlclose(h);
+    }
+    for (size_t i = 0; i < list.n; i++) free(list.names[i]);
+    free(list.names);
+}
+
+static ProcessGuard *process_guard(void)
+{
+    pthread_once(&g_guard_once, find_guard);
+    return g_guard;
 }
 
 /* make sure an interpreter is running; 0 or -1 with the full search report in why */
@@ -514,12 +716,15 @@ static int ensure_python(const char *resources, char *why, size_t why_size)
         pthread_mutex_unlock(&g_lock);
         return 0;
     }
+    ProcessGuard *guard = process_guard();
+    pthread_mutex_lock(&guard->lock); /* the same lock in every softarm binary of this process */
     int (*initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
     if (initialized != NULL && initialized()) {
-        /* a Python host (fmpy, libcosimpy, ecospy) or an earlier load of this binary */
+        /* a Python host (fmpy, libcosimpy, ecospy), another softarm FMU or an earlier load of this one */
         if (resolve(RTLD_DEFAULT, 0) == 0) {
             g_ready = 1;
             g_host_python = 1;
+            pthread_mutex_unlock(&guard->lock);
             pthread_mutex_unlock(&g_lock);
             return 0;
         }
@@ -528,31 +733,32 @@ static int ensure_python(const char *resources, char *why, size_t why_size)
     size_t used = 0;
     char reason[4096];
     Candidate c;
-    int ok = -1;
+    int ok = -1, started = 0;
+    char exe[4096];
     const char *override = getenv("SOFTARM_PYTHON");
     if (override != NULL && override[0] != '\0') {
         if (ask_interpreter(override, &c, reason, sizeof reason) == 0)
-            ok = start_candidate(&c, reason, sizeof reason);
+            ok = start_candidate(&c, &started, reason, sizeof reason);
         used += snprintf(report + used, sizeof report - used, " (a) SOFTARM_PYTHON=%s: %s;", override,
                          ok == 0 ? "ok" : reason);
     } else {
         used += snprintf(report + used, sizeof report - used, " (a) SOFTARM_PYTHON is not set;");
     }
-    if (ok != 0 && used < sizeof report) {
-        if (read_record(resources, &c) == 0) {
-            ok = start_candidate(&c, reason, sizeof reason);
-            used += snprintf(report + used, sizeof report - used, " (b) the build's interpreter %s: %s;",
-                             c.executable, ok == 0 ? "ok" : reason);
+    if (ok != 0 && !started && used < sizeof report) {
+        if (read_record(resources, exe, sizeof exe) == 0) {
+            if (ask_interpreter(exe, &c, reason, sizeof reason) == 0)
+                ok = start_candidate(&c, &started, reason, sizeof reason);
+            used += snprintf(report + used, sizeof report - used, " (b) the build's interpreter %s: %s;", exe,
+                             ok == 0 ? "ok" : reason);
         } else {
             used += snprintf(report + used, sizeof report - used, " (b) %s/softarm_python.txt is missing;",
                              resources);
         }
     }
-    if (ok != 0 && used < sizeof report) {
-        char exe[4096];
+    if (ok != 0 && !started && used < sizeof report) {
         if (find_on_path("python3", exe, sizeof exe) == 0) {
             if (ask_interpreter(exe, &c, reason, sizeof reason) == 0)
-                ok = start_candidate(&c, reason, sizeof reason);
+                ok = start_candidate(&c, &started, reason, sizeof reason);
             used += snprintf(report + used, sizeof report - used, " (c) python3 on PATH (%s): %s;", exe,
                              ok == 0 ? "ok" : reason);
         } else {
@@ -564,10 +770,14 @@ static int ensure_python(const char *resources, char *why, size_t why_size)
     if (ok == 0) g_ready = 1;
     else
         snprintf(why, why_size,
-                 "no usable Python with numpy was found. Searched:%s. Point the FMU at an interpreter "
+                 "no usable Python with numpy was found. Searched:%s%s. Point the FMU at an interpreter "
                  "whose environment has numpy with SOFTARM_PYTHON=/path/to/python (a build with a "
                  "shared libpython), or start the host with `eval \"$(softarm env)\"`",
-                 report);
+                 report,
+                 started ? " (the interpreter started above stays loaded: no other can be started in this "
+                           "process)"
+                         : "");
+    pthread_mutex_unlock(&guard->lock);
     pthread_mutex_unlock(&g_lock);
     return ok;
 }
@@ -658,29 +868,98 @@ static void clear_py(Instance *s)
     s->cache_next = 0;
 }
 
+
+/* a tuple of Python strings from C strings (a new reference, NULL on error) */
+static PyObject *string_tuple(const char *const *names, size_t n)
+{
+    PyObject *t = g_py.PyTuple_New((Py_ssize_t)n);
+    for (size_t i = 0; t && i < n; i++) {
+        PyObject *v = g_py.PyUnicode_FromString(names[i]);
+        if (v == NULL || g_py.PyTuple_SetItem(t, (Py_ssize_t)i, v) != 0) {
+            g_py.Py_DecRef(t);
+            return NULL;
+        }
+    }
+    return t;
+}
+
+/* the value this binary expects as softarm_c_abi (a new reference, NULL on error) */
+static PyObject *expected_abi(void)
+{
+    PyObject *items[4] = {g_py.PyLong_FromLong(ABI_VERSION), string_tuple(ABI_ATTRIBUTES, N_OF(ABI_ATTRIBUTES)),
+                          string_tuple(ABI_METHODS, N_OF(ABI_METHODS)), g_py.PyUnicode_FromString(ABI_STATUS_ATTRIBUTE)};
+    PyObject *t = g_py.PyTuple_New(4);
+    for (Py_ssize_t i = 0; i < 4; i++) {
+        if (t && items[i] && g_py.PyTuple_SetItem(t, i, items[i]) == 0) continue; /* reference stolen */
+        if (items[i]) g_py.Py_DecRef(items[i]);
+        if (t) g_py.Py_DecRef(t);
+        t = NULL;
+    }
+    return t;
+}
+
+/* 1: the slave publishes this binary's contract (direct access may be used); 0: a plain pythonfmu slave;
+   -1: a mismatch or a missing name, with a Python TypeError set that says which (GIL held) */
+static int check_abi(PyObject *instance)
+{
+    PyObject *published = g_py.PyObject_GetAttrString(instance, "softarm_c_abi");
+    if (published == NULL) {
+        g_py.PyErr_Clear();
+        return 0;
+    }
+    PyObject *expected = expected_abi();
+    int same = expected ? g_py.PyObject_RichCompareBool(published, expected, 2 /* Py_EQ */) : -1;
+    char msg[1024] = "";
+    if (same == 0) {
+        PyObject *text = g_py.PyObject_Str(published);
+        const char *ctext = text ? g_py.PyUnicode_AsUTF8(text) : NULL;
+        if (ctext == NULL) g_py.PyErr_Clear();
+        snprintf(msg, sizeof msg,
+                 "the slave class publishes softarm_c_abi = %.600s, but this binary reads version %ld of that "
+                 "contract (fmus/slave_base.py C_BINARY_ABI): the FMU's binary and Python code come from "
+                 "different softarm versions; rebuild it with `softarm build`",
+                 ctext ? ctext : "(unprintable)", ABI_VERSION);
+        if (text) g_py.Py_DecRef(text);
+    }
+    if (same == 1) { /* the names themselves must exist: a rename that forgot the constant is caught here */
+        PyObject *dict = g_py.PyObject_GetAttrString(instance, "__dict__");
+        for (size_t i = 0; dict && msg[0] == '\0' && i < N_OF(ABI_ATTRIBUTES); i++)
+            if (g_py.PyDict_GetItemString(dict, ABI_ATTRIBUTES[i]) == NULL)
+                snprintf(msg, sizeof msg, "the slave instance has no attribute '%s' (softarm_c_abi lists it)",
+                         ABI_ATTRIBUTES[i]);
+        for (size_t i = 0; msg[0] == '\0' && i < N_OF(ABI_METHODS); i++)
+            if (!g_py.PyObject_HasAttrString(instance, ABI_METHODS[i]))
+                snprintf(msg, sizeof msg, "the slave class has no method '%s' (softarm_c_abi lists it)",
+                         ABI_METHODS[i]);
+        if (dict) g_py.Py_DecRef(dict);
+        else same = -1;
+    }
+    g_py.Py_DecRef(published);
+    if (expected) g_py.Py_DecRef(expected);
+    if (same < 0) return -1; /* a Python error is set */
+    if (msg[0] == '\0') return 1;
+    if (g_py.exc_type_error != NULL) g_py.PyErr_SetString(*g_py.exc_type_error, msg);
+    return -1;
+}
+
 /* create the slave object from s->cls (GIL held): pythonfmu's constructor keywords */
 static int make_instance(Instance *s)
 {
     PyObject *args = g_py.PyTuple_New(0);
     PyObject *kw = g_py.PyDict_New();
     if (args == NULL || kw == NULL) goto fail;
-    PyObject *v;
-    v = g_py.PyUnicode_FromString(s->instance_name);
-    g_py.PyDict_SetItemString(kw, "instance_name", v);
-    g_py.Py_DecRef(v);
-    v = g_py.PyUnicode_FromString(s->resources);
-    g_py.PyDict_SetItemString(kw, "resources", v);
-    g_py.Py_DecRef(v);
-    v = g_py.PyLong_FromVoidPtr((void *)s->cb);
-    g_py.PyDict_SetItemString(kw, "logger", v);
-    g_py.Py_DecRef(v);
-    v = g_py.PyLong_FromLong(s->visible);
-    g_py.PyDict_SetItemString(kw, "visible", v);
-    g_py.Py_DecRef(v);
-    /* tells the slave that an exception is safe here (fmus/slave_base.py: it raises FmiCallError) */
-    v = g_py.PyBool_FromLong(1);
-    g_py.PyDict_SetItemString(kw, "exceptions_caught", v);
-    g_py.Py_DecRef(v);
+    /* the keywords; exceptions_caught tells the slave that an exception is safe here (fmus/slave_base.py:
+       it raises FmiCallError) */
+    const char *keys[] = {"instance_name", "resources", "logger", "visible", "exceptions_caught"};
+    PyObject *values[] = {g_py.PyUnicode_FromString(s->instance_name), g_py.PyUnicode_DecodeFSDefault(s->resources),
+                          g_py.PyLong_FromVoidPtr((void *)s->cb), g_py.PyLong_FromLong(s->visible),
+                          g_py.PyBool_FromLong(1)};
+    int complete = 1;
+    for (size_t i = 0; i < sizeof keys / sizeof keys[0]; i++) {
+        if (values[i] == NULL || g_py.PyDict_SetItemString(kw, keys[i], values[i]) != 0) complete = 0;
+        if (values[i]) g_py.Py_DecRef(values[i]);
+    }
+    if (!complete) goto fail; /* a Python error is set: reported by the caller */
     s->instance = g_py.PyObject_Call(s->cls, args, kw);
     g_py.Py_DecRef(args);
     g_py.Py_DecRef(kw);
@@ -696,12 +975,14 @@ static int make_instance(Instance *s)
         *slots[i] = g_py.PyObject_GetAttrString(s->instance, names[i]); /* bound once */
         if (*slots[i] == NULL) return -1;
     }
-    if (g_py.PyObject_HasAttrString(s->instance, "_direct_names")) {
+    int abi = check_abi(s->instance);
+    if (abi < 0) return -1;
+    if (abi == 1) {
         /* SoftArmSlave never replaces its __dict__, so the dict object stays that of the instance */
-        s->m_direct_names = g_py.PyObject_GetAttrString(s->instance, "_direct_names");
+        s->m_direct_names = g_py.PyObject_GetAttrString(s->instance, ABI_METHODS[ABI_DIRECT_NAMES]);
         s->dict = g_py.PyObject_GetAttrString(s->instance, "__dict__");
-        s->key_initialized = g_py.PyUnicode_FromString("initialized");
-        s->key_state = g_py.PyUnicode_FromString("fmi_state");
+        s->key_initialized = g_py.PyUnicode_FromString(ABI_ATTRIBUTES[0]);
+        s->key_state = g_py.PyUnicode_FromString(ABI_ATTRIBUTES[1]);
         s->py_true = g_py.PyBool_FromLong(1);
         if (!s->m_direct_names || !s->dict || !s->key_initialized || !s->key_state || !s->py_true) {
             /* all or none: a partly set block would be used by direct_get/learn */
@@ -766,6 +1047,79 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const 
     return fmi2OK;
 }
 
+/* the byte offset of the first invalid UTF-8 sequence in text, or -1 if it is all valid UTF-8 */
+static long invalid_utf8(const char *text)
+{
+    const unsigned char *p = (const unsigned char *)text;
+    for (long i = 0; p[i];) {
+        unsigned char b = p[i];
+        int extra = b < 0x80 ? 0 : (b >= 0xC2 && b <= 0xDF) ? 1 : (b >= 0xE0 && b <= 0xEF) ? 2
+                                                              : (b >= 0xF0 && b <= 0xF4) ? 3 : -1;
+        if (extra < 0) return i;
+        for (int k = 1; k <= extra; k++) /* stops at the terminating NUL, which is no continuation byte */
+            if ((p[i + k] & 0xC0) != 0x80) return i;
+        unsigned char c = p[i + 1];
+        if ((b == 0xE0 && c < 0xA0) || (b == 0xED && c > 0x9F) || (b == 0xF0 && c < 0x90) || (b == 0xF4 && c > 0x8F))
+            return i; /* over-long forms, UTF-16 surrogates, beyond U+10FFFF */
+        i += 1 + extra;
+    }
+    return -1;
+}
+
+/* the instances of this binary that exist: fmi2FreeInstance of anything else is a host error that is
+   logged (through the logger of the freed instance, remembered for the last FREED_KEPT ones) and ignored,
+   never a second free */
+#define FREED_KEPT 64
+typedef struct {
+    const void *address;
+    const fmi2CallbackFunctions *cb;
+    char name[128];
+} FreedInstance;
+static pthread_mutex_t g_instances_lock = PTHREAD_MUTEX_INITIALIZER;
+static Instance *g_instances = NULL; /* linked through Instance.next_live */
+static FreedInstance g_freed[FREED_KEPT];
+static size_t g_freed_next = 0;
+
+static void register_instance(Instance *s)
+{
+    pthread_mutex_lock(&g_instances_lock);
+    s->next_live = g_instances;
+    g_instances = s;
+    for (size_t i = 0; i < FREED_KEPT; i++) /* the address is in use again */
+        if (g_freed[i].address == s) g_freed[i].address = NULL;
+    pthread_mutex_unlock(&g_instances_lock);
+}
+
+/* take s out of the live list: 1 if it was there, else 0 (then *cb and name tell whom to tell, if known) */
+static int unregister_instance(const void *s, const fmi2CallbackFunctions **cb, char *name, size_t size)
+{
+    int found = 0;
+    pthread_mutex_lock(&g_instances_lock);
+    for (Instance **p = &g_instances; *p; p = &(*p)->next_live) {
+        if (*p == s) {
+            Instance *live = *p;
+            *p = live->next_live;
+            FreedInstance *f = &g_freed[g_freed_next];
+            g_freed_next = (g_freed_next + 1) % FREED_KEPT;
+            f->address = live;
+            f->cb = live->cb;
+            snprintf(f->name, sizeof f->name, "%s", live->instance_name ? live->instance_name : "");
+            found = 1;
+            break;
+        }
+    }
+    if (!found) {
+        *cb = NULL;
+        for (size_t i = 0; i < FREED_KEPT; i++)
+            if (g_freed[i].address == s) {
+                *cb = g_freed[i].cb;
+                snprintf(name, size, "%s", g_freed[i].name);
+            }
+    }
+    pthread_mutex_unlock(&g_instances_lock);
+    return found;
+}
+
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resource_uri,
                               const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging_on)
 {
@@ -780,6 +1134,15 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         logf_(cb, iname, fmi2Error,
               "fmi2Instantiate: GUID '%s' does not match this FMU's modelDescription.xml (%s has GUID '%s')",
               guid ? guid : "(null)", SOFTARM_MODEL_IDENTIFIER, SOFTARM_GUID);
+        return NULL;
+    }
+    long bad = invalid_utf8(iname);
+    if (bad >= 0) {
+        /* FMI 2.0 strings are UTF-8; a name in another encoding (Latin-1 "Gelenk\xfc") is refused */
+        logf_(cb, "(instance name not UTF-8)", fmi2Error,
+              "fmi2Instantiate: the instance name is not UTF-8 text (byte %ld is 0x%02x); FMI 2.0 strings "
+              "are UTF-8: pass the name in UTF-8",
+              bad, (unsigned)(unsigned char)iname[bad]);
         return NULL;
     }
     if (resource_uri == NULL || resource_uri[0] == '\0') {
@@ -826,13 +1189,13 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
 
     PyGILState_STATE gil = g_py.PyGILState_Ensure();
     int ok = 0;
-    char msg[8192];
+    char msg[8192] = "";
     PyObject *sys = NULL, *sys_path = NULL, *res = NULL, *builtins = NULL, *ns = NULL, *code = NULL;
     PyObject *src = NULL, *r = NULL, *tmp = NULL;
     /* resources first on sys.path, as pythonfmu does (the bundled packages import from there) */
     sys = g_py.PyImport_ImportModule("sys");
     sys_path = sys ? g_py.PyObject_GetAttrString(sys, "path") : NULL;
-    res = g_py.PyUnicode_FromString(s->resources);
+    res = g_py.PyUnicode_DecodeFSDefault(s->resources); /* a path: any bytes, as os.fsdecode gives them */
     if (sys_path == NULL || res == NULL || g_py.PyList_Insert(sys_path, 0, res) != 0) goto py_error;
     s->on_sys_path = 1;
     builtins = g_py.PyImport_ImportModule("builtins");
@@ -840,9 +1203,11 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     if (builtins == NULL || ns == NULL) goto py_error;
     g_py.PyDict_SetItemString(ns, "__builtins__", builtins);
     tmp = g_py.PyUnicode_FromString(module);
+    if (tmp == NULL) goto py_error;
     g_py.PyDict_SetItemString(ns, "__name__", tmp);
     g_py.Py_DecRef(tmp);
-    tmp = g_py.PyUnicode_FromString(source_path);
+    tmp = g_py.PyUnicode_DecodeFSDefault(source_path);
+    if (tmp == NULL) goto py_error;
     g_py.PyDict_SetItemString(ns, "__file__", tmp);
     g_py.Py_DecRef(tmp);
     tmp = NULL;
@@ -887,10 +1252,24 @@ done:
         free_instance(s);
         return NULL;
     }
+    register_instance(s);
     return s;
 }
 
-void fmi2FreeInstance(fmi2Component c) { free_instance((Instance *)c); }
+void fmi2FreeInstance(fmi2Component c)
+{
+    if (c == NULL) return;
+    const fmi2CallbackFunctions *cb = NULL;
+    char name[128] = "";
+    if (!unregister_instance(c, &cb, name, sizeof name)) {
+        /* FMI forbids it (the pointer is dangling): nothing of it is read; said once, if we know whom to */
+        if (cb) logf_(cb, name, fmi2Error, "fmi2FreeInstance: this instance was freed already (the call is ignored)");
+        else fprintf(stderr, "%s: fmi2FreeInstance(%p): not an instance of this FMU, or freed already; ignored\n",
+                     SOFTARM_MODEL_IDENTIFIER, c);
+        return;
+    }
+    free_instance((Instance *)c);
+}
 
 /* ------------------------------------------------------------------ FMI: calls without values */
 static fmi2Status finish(Instance *s, PyObject *r, const char *call)
@@ -1158,9 +1537,19 @@ static const char *const GET_CALLS[N_DIRECT] = {"fmi2GetReal", "fmi2GetInteger",
 static const char *const SET_CALLS[N_DIRECT] = {"fmi2SetReal", "fmi2SetInteger", "fmi2SetBoolean"};
 
 /* fmi2GetReal, fmi2GetInteger, fmi2GetBoolean: directly, else through the slave's getter */
+/* FMI forbids NULL arrays for n > 0; refused before anything is read (an error, not a crash) */
+#define CHECK_ARRAYS(call, vr, n, value)                                                        \
+    if ((n) > 0 && ((vr) == NULL || (value) == NULL)) {                                         \
+        logf_(s->cb, s->instance_name, fmi2Error, "%s: %s is NULL with nvr = %zu", call,         \
+              (vr) == NULL ? "the value reference array" : "the value array", (size_t)(n));     \
+        status = fmi2Error;                                                                     \
+        LEAVE                                                                                   \
+    }
+
 static fmi2Status get_numbers(fmi2Component c, int kind, const fmi2ValueReference vr[], size_t n, void *value)
 {
     ENTER(c)
+    CHECK_ARRAYS(GET_CALLS[kind], vr, n, value)
     if (direct_get(s, kind, vr, n, value)) {
         status = fmi2OK;
         LEAVE
@@ -1198,6 +1587,7 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String value[])
 {
     ENTER(c)
+    CHECK_ARRAYS("fmi2GetString", vr, n, value)
     PyObject *r = get_values(s, s->m_get_string, vr, n);
     if (r == NULL) {
         status = wrong_count(s, "fmi2GetString", n);
@@ -1248,6 +1638,7 @@ static fmi2Status set_numbers(fmi2Component c, int kind, const fmi2ValueReferenc
                               const void *value)
 {
     ENTER(c)
+    CHECK_ARRAYS(SET_CALLS[kind], vr, n, value)
     if (direct_set(s, kind, vr, n, value)) {
         status = fmi2OK;
         LEAVE
@@ -1276,9 +1667,27 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String value[])
 {
     ENTER(c)
+    CHECK_ARRAYS("fmi2SetString", vr, n, value)
+    for (size_t i = 0; i < n; i++) {
+        if (value[i] == NULL) { /* FMI has no NULL string: refused, nothing is set */
+            logf_(s->cb, s->instance_name, fmi2Error,
+                  "fmi2SetString: value %zu (value reference %u) is NULL: pass \"\" for an empty string", i,
+                  (unsigned)vr[i]);
+            status = fmi2Error;
+            LEAVE
+        }
+        long bad = invalid_utf8(value[i]);
+        if (bad >= 0) {
+            logf_(s->cb, s->instance_name, fmi2Error,
+                  "fmi2SetString: value %zu (value reference %u) is not UTF-8 text (byte %ld is 0x%02x); FMI 2.0 "
+                  "strings are UTF-8", i, (unsigned)vr[i], bad, (unsigned)(unsigned char)value[i][bad]);
+            status = fmi2Error;
+            LEAVE
+        }
+    }
     PyObject *values = g_py.PyList_New((Py_ssize_t)n);
     for (size_t i = 0; values && i < n; i++)
-        g_py.PyList_SetItem(values, (Py_ssize_t)i, g_py.PyUnicode_FromString(value[i] ? value[i] : ""));
+        g_py.PyList_SetItem(values, (Py_ssize_t)i, g_py.PyUnicode_FromString(value[i]));
     status = set_values(s, s->m_set_string, vr, n, values, "fmi2SetString");
     LEAVE
 }

@@ -92,6 +92,8 @@ class HostPlan:
         Gauss-Seidel order (default: as listed in ``fmus``).
     outputs
         ``(instance, variable)`` Real values recorded at every t_k; columns ``instance.variable``.
+    directives
+        Further plan lines, written as given (``threads``, ``rename``, ``probe``: see ``fmu_host.c``).
     """
 
     t0: float
@@ -102,6 +104,7 @@ class HostPlan:
     connections: list[tuple[str, str, str, str]] = field(default_factory=list)
     order: list[str] = field(default_factory=list)
     outputs: list[tuple[str, str]] = field(default_factory=list)
+    directives: list[str] = field(default_factory=list)
 
     @property
     def columns(self) -> list[str]:
@@ -133,6 +136,7 @@ class HostPlan:
         lines.append("order\t" + "\t".join(self.sweep()))
         for inst, var in self.outputs:
             lines.append(f"output\t{inst}\t{self.fmus[inst].vr[var]}\t{inst}.{var}")
+        lines.extend(self.directives)
         path.write_text("\n".join(lines) + "\n", encoding="utf-8")
         return path
 
@@ -262,7 +266,7 @@ def native_host(tmp_path_factory: pytest.TempPathFactory, prerequisite) -> Nativ
     assert (headers / "fmi2Functions.h").is_file(), f"fmpy ships no FMI 2.0 headers in {headers}"
     exe = tmp_path_factory.mktemp("native_host") / "fmu_host"
     cmd = [compiler, "-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{headers}"]
-    cmd += ["-o", str(exe), str(HERE / "fmu_host.c"), "-ldl"]
+    cmd += ["-pthread", "-o", str(exe), str(HERE / "fmu_host.c"), "-ldl"]
     subprocess.run(cmd, check=True, capture_output=True, text=True)
     return NativeHost(exe)
 

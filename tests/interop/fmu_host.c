@@ -24,6 +24,14 @@
  *   connect     src_name  src_vr  dst_name  dst_vr   (Real)
  *   order       name  name ...
  *   output      name  vr  column_name                (Real)
+ * and, to check how the FMUs survive host errors (each is reported on stderr as
+ * "fmu_host: probe KIND of 'name': STATUS", never counted as a failure):
+ *   threads     1                          instantiate every FMU at the same moment, one thread each
+ *   rename      name  hex                  pass these bytes (hex) as the instance name to fmi2Instantiate
+ *   probe       get_before_setup  name  vr fmi2GetReal right after fmi2Instantiate (FMI forbids it)
+ *   probe       null_values  name  vr      fmi2GetReal and fmi2SetReal with nvr = 1 and a NULL value array
+ *   probe       string_null  name  vr      fmi2SetString with a NULL element (in initialisation mode)
+ *   probe       free_twice  name           fmi2FreeInstance a second time at the end
  *
  * Exit status: 0 success; 1 bad usage or plan; 2 an FMU binary or symbol cannot be loaded; 3 an FMI call
  * returned a status worse than fmi2Warning (the call, instance and time are printed on stderr, then all
@@ -33,6 +41,7 @@
  */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -53,6 +62,7 @@ typedef struct {
     char guid[256];
     char binary[4096];
     char resources[4096];
+    char instance_name[256]; /* passed to fmi2Instantiate: the name, unless a rename line gives bytes */
     void *lib;
     fmi2Component c;
     int instantiated;
@@ -67,6 +77,7 @@ typedef struct {
     fmi2SetBooleanTYPE *setBoolean;
     fmi2SetStringTYPE *setString;
     fmi2GetRealTYPE *getReal;
+    fmi2GetStringTYPE *getString;
     fmi2DoStepTYPE *doStep;
 } Fmu;
 
@@ -90,8 +101,18 @@ typedef struct {
     char column[128];
 } Output;
 
+enum { PROBE_GET_BEFORE_SETUP, PROBE_NULL_VALUES, PROBE_STRING_NULL, PROBE_FREE_TWICE, N_PROBES };
+static const char *const PROBE_NAMES[N_PROBES] = {"get_before_setup", "null_values", "string_null", "free_twice"};
+
+typedef struct {
+    int kind, fmu;
+    fmi2ValueReference vr;
+} Probe;
+
 typedef struct {
     double t0, h;
+    int threads, n_probes;
+    Probe probes[MAX_ITEMS];
     long n_steps;
     int n_fmus, n_starts, n_connections, n_outputs, n_order;
     Fmu fmus[MAX_FMUS];
@@ -174,6 +195,31 @@ static int read_plan(const char *path, Plan *p) {
             copy(u->guid, sizeof u->guid, fl[3]);
             copy(u->binary, sizeof u->binary, fl[4]);
             copy(u->resources, sizeof u->resources, fl[5]);
+            copy(u->instance_name, sizeof u->instance_name, fl[1]);
+        } else if (strcmp(kind, "threads") == 0 && n == 2) {
+            p->threads = atoi(fl[1]) != 0;
+        } else if (strcmp(kind, "rename") == 0 && n == 3) {
+            int k = find_fmu(p, fl[1]);
+            size_t len = strlen(fl[2]);
+            if (k < 0 || len % 2 || len / 2 >= sizeof p->fmus[0].instance_name) {
+                rc = plan_error(line_no, "rename needs a known instance and an even number of hex digits");
+                break;
+            }
+            for (size_t i = 0; i < len / 2; i++) {
+                unsigned byte;
+                sscanf(fl[2] + 2 * i, "%2x", &byte);
+                p->fmus[k].instance_name[i] = (char)byte;
+            }
+            p->fmus[k].instance_name[len / 2] = '\0';
+        } else if (strcmp(kind, "probe") == 0 && (n == 3 || n == 4)) {
+            if (p->n_probes == MAX_ITEMS) { rc = plan_error(line_no, "too many probes"); break; }
+            Probe *pr = &p->probes[p->n_probes++];
+            pr->kind = -1;
+            for (int i = 0; i < N_PROBES; i++)
+                if (strcmp(fl[1], PROBE_NAMES[i]) == 0) pr->kind = i;
+            pr->fmu = find_fmu(p, fl[2]);
+            pr->vr = n == 4 ? (fmi2ValueReference)strtoul(fl[3], NULL, 10) : 0;
+            if (pr->kind < 0 || pr->fmu < 0) rc = plan_error(line_no, "unknown probe or instance");
         } else if ((strcmp(kind, "real") == 0 || strcmp(kind, "integer") == 0 || strcmp(kind, "boolean") == 0 ||
                     strcmp(kind, "string") == 0) && n == 4) {
             if (p->n_starts == MAX_ITEMS) { rc = plan_error(line_no, "too many start values"); break; }
@@ -248,6 +294,7 @@ static int load(Fmu *u) {
     LOAD(u, setBoolean, "fmi2SetBoolean");
     LOAD(u, setString, "fmi2SetString");
     LOAD(u, getReal, "fmi2GetReal");
+    LOAD(u, getString, "fmi2GetString");
     LOAD(u, doStep, "fmi2DoStep");
     return 0;
 }
@@ -294,29 +341,107 @@ static int write_row(Plan *p, FILE *out, double t) {
     return 0;
 }
 
+static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+
+static void instantiate(Fmu *u) {
+    u->c = u->instantiate(u->instance_name, fmi2CoSimulation, u->guid, u->resources, &callbacks, fmi2False,
+                          fmi2True);
+}
+
+typedef struct {
+    Fmu *fmu;
+    pthread_barrier_t *start;
+} StartArgs;
+
+static void *instantiate_thread(void *data) {
+    StartArgs *a = data;
+    pthread_barrier_wait(a->start); /* every thread calls fmi2Instantiate at the same moment */
+    instantiate(a->fmu);
+    return NULL;
+}
+
+/* fmi2Instantiate of every FMU, one thread each, all released together */
+static int instantiate_in_threads(Plan *p) {
+    pthread_t threads[MAX_FMUS];
+    StartArgs args[MAX_FMUS];
+    pthread_barrier_t start;
+    if (pthread_barrier_init(&start, NULL, (unsigned)p->n_fmus) != 0) return EXIT_PLAN;
+    int made = 0;
+    for (int i = 0; i < p->n_fmus; i++) {
+        args[i] = (StartArgs){&p->fmus[i], &start};
+        if (pthread_create(&threads[i], NULL, instantiate_thread, &args[i]) != 0) break;
+        made++;
+    }
+    if (made < p->n_fmus) { /* the barrier would never open: cannot happen with a few threads */
+        fprintf(stderr, "fmu_host: cannot start %d threads\n", p->n_fmus);
+        exit(EXIT_PLAN);
+    }
+    for (int i = 0; i < made; i++) pthread_join(threads[i], NULL);
+    pthread_barrier_destroy(&start);
+    return 0;
+}
+
+static void probe_report(const Probe *pr, const Fmu *u, const char *what, fmi2Status s) {
+    fprintf(stderr, "fmu_host: probe %s of '%s': %s%s\n", PROBE_NAMES[pr->kind], u->name, what, status_name(s));
+}
+
+/* the probes of one kind, each on its instance */
+static void run_probes(Plan *p, int kind) {
+    for (int i = 0; i < p->n_probes; i++) {
+        const Probe *pr = &p->probes[i];
+        Fmu *u = &p->fmus[pr->fmu];
+        if (pr->kind != kind || !u->c) continue;
+        if (kind == PROBE_GET_BEFORE_SETUP) {
+            fmi2Real v = -12345.0;
+            fmi2Status s = u->getReal(u->c, &pr->vr, 1, &v);
+            fprintf(stderr, "fmu_host: probe get_before_setup of '%s': %s (value %.17g)\n", u->name,
+                    status_name(s), v);
+        } else if (kind == PROBE_NULL_VALUES) {
+            probe_report(pr, u, "get ", u->getReal(u->c, &pr->vr, 1, NULL));
+            probe_report(pr, u, "set ", u->setReal(u->c, &pr->vr, 1, NULL));
+        } else if (kind == PROBE_STRING_NULL) {
+            fmi2String v[1] = {NULL};
+            probe_report(pr, u, "set ", u->setString(u->c, &pr->vr, 1, v));
+            fmi2String back = NULL;
+            fmi2Status s = u->getString(u->c, &pr->vr, 1, &back);
+            fprintf(stderr, "fmu_host: probe string_null of '%s': get %s (value \"%s\")\n", u->name, status_name(s),
+                    back ? back : "(null)");
+        } else if (kind == PROBE_FREE_TWICE && u->instantiated) {
+            u->freeInstance(u->c);
+            u->instantiated = 0;
+            u->freeInstance(u->c); /* forbidden: the FMU must survive it */
+            fprintf(stderr, "fmu_host: probe free_twice of '%s': survived\n", u->name);
+        }
+    }
+}
+
 static int simulate(Plan *p, FILE *out) {
-    static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
     const double t_stop = p->t0 + (double)p->n_steps * p->h;
     int rc = 0;
+    if (p->threads && (rc = instantiate_in_threads(p)) != 0) return rc;
     for (int i = 0; i < p->n_fmus && rc == 0; i++) {
         Fmu *u = &p->fmus[i];
-        u->c = u->instantiate(u->name, fmi2CoSimulation, u->guid, u->resources, &callbacks, fmi2False, fmi2True);
+        if (!p->threads) instantiate(u);
         if (!u->c) {
             fprintf(stderr, "fmu_host: fmi2Instantiate of instance '%s' failed\n", u->name);
             return EXIT_FMI;
         }
         u->instantiated = 1;
-        rc = check(u->setupExperiment(u->c, fmi2False, 0.0, p->t0, fmi2True, t_stop), "fmi2SetupExperiment", u,
-                   p->t0);
     }
+    run_probes(p, PROBE_GET_BEFORE_SETUP);
+    for (int i = 0; i < p->n_fmus && rc == 0; i++)
+        rc = check(p->fmus[i].setupExperiment(p->fmus[i].c, fmi2False, 0.0, p->t0, fmi2True, t_stop),
+                   "fmi2SetupExperiment", &p->fmus[i], p->t0);
     for (int i = 0; i < p->n_fmus && rc == 0; i++)
         rc = check(p->fmus[i].enterInitializationMode(p->fmus[i].c), "fmi2EnterInitializationMode", &p->fmus[i],
                    p->t0);
+    if (rc == 0) run_probes(p, PROBE_STRING_NULL);
     for (int i = 0; i < p->n_starts && rc == 0; i++) rc = set_start(p, &p->starts[i]);
     for (int i = 0; i < p->n_fmus && rc == 0; i++)
         rc = check(p->fmus[i].exitInitializationMode(p->fmus[i].c), "fmi2ExitInitializationMode", &p->fmus[i],
                    p->t0);
     if (rc) return rc;
+    run_probes(p, PROBE_NULL_VALUES);
 
     fprintf(out, "time");
     for (int i = 0; i < p->n_outputs; i++) fprintf(out, ",%s", p->outputs[i].column);
@@ -362,6 +487,7 @@ int main(int argc, char **argv) {
         }
     }
     if (rc == 0) rc = simulate(p, out);
+    if (rc == 0) run_probes(p, PROBE_FREE_TWICE);
     /* free every instance that exists, also after an error (allowed in every FMI 2.0 state but fatal) */
     for (int i = 0; i < p->n_fmus; i++)
         if (p->fmus[i].instantiated) p->fmus[i].freeInstance(p->fmus[i].c);

@@ -373,3 +373,177 @@ def test_bad_controller_option_exits_non_zero(
     )
     assert run.returncode == EXIT_FMI, run.stderr
     assert "delay_compensation" in run.stderr and "smith" in run.stderr
+
+
+# ---------------------------------------------------------------- host errors and interpreter discovery
+def test_plant_and_controller_instantiated_at_once_from_two_threads(
+    native_host, make_plan, plant_info, controller_info, fmpy_host, tmp_path
+) -> None:
+    """Both binaries start Python at the same moment (env -i): one interpreter, started once, no crash."""
+    plan = loop_plan(make_plan, plant_info, controller_info, n_steps=50)
+    plan.directives.append("threads\t1")
+    reference = fmpy_host(plan)
+    runs = [native_host.run(plan, tmp_path / f"run{i}", env=CLEAN) for i in range(6)]
+    codes = [r.returncode for r in runs]
+    assert codes == [0] * 6, [
+        (c, signal.Signals(-c).name if c < 0 else "", r.stderr[-2000:])
+        for c, r in zip(codes, runs, strict=True)
+    ]
+    for run in runs:
+        np.testing.assert_array_equal(run.data, reference)  # exact: see the module docstring
+
+
+def test_instance_name_that_is_not_utf8_is_refused(native_host, make_plan, plant_info, tmp_path) -> None:
+    plan = plant_plan(make_plan, plant_info, n_steps=5)
+    plan.directives.append("rename\tplant\t" + "Gelenkü".encode("latin-1").hex())  # not UTF-8 (0xfc)
+    run = native_host.run(plan, tmp_path)
+    assert run.returncode == EXIT_FMI, run.stderr  # a refused fmi2Instantiate, not a signal
+    assert "the instance name is not UTF-8 text (byte 6 is 0xfc)" in run.stderr
+    assert "fmi2Instantiate of instance 'plant' failed" in run.stderr
+
+
+def test_utf8_instance_name_is_accepted(native_host, make_plan, plant_info, fmpy_host, tmp_path) -> None:
+    """Negative control of the refusal above: the same name in UTF-8 runs."""
+    plan = plant_plan(make_plan, plant_info, n_steps=5)
+    plan.directives.append("rename\tplant\t" + "Gelenkü".encode().hex())
+    run = native_host.run(plan, tmp_path)
+    assert run.returncode == 0, run.stderr
+    np.testing.assert_array_equal(run.data, fmpy_host(plan))
+
+
+def broken_numpy_env(python: str, where: Path) -> Path:
+    """A virtual environment of ``python`` whose numpy is found but raises at import; its interpreter."""
+    subprocess.run([python, "-m", "venv", "--without-pip", str(where)], check=True, timeout=300)
+    site = subprocess.run(
+        [str(where / "bin" / "python"), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+        check=True,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    ).stdout.strip()
+    package = Path(site) / "numpy"
+    package.mkdir(parents=True)
+    (package / "__init__.py").write_text('raise ImportError("this numpy is broken on purpose")\n')
+    return where / "bin" / "python"
+
+
+def test_override_with_a_broken_numpy_falls_back_to_the_build_interpreter(
+    native_host, make_plan, plant_info, fmpy_host, tmp_path
+) -> None:
+    """A venv of the same Python whose numpy raises: skipped, the recorded interpreter runs the FMU."""
+    broken = broken_numpy_env(sys._base_executable, tmp_path / "broken")
+    plan = plant_plan(make_plan, plant_info, n_steps=100)
+    run = native_host.run(
+        plan, tmp_path / "run", env={"PATH": str(tmp_path / "empty"), "SOFTARM_PYTHON": str(broken)}
+    )
+    assert run.returncode == 0, run.stderr
+    np.testing.assert_array_equal(run.data, fmpy_host(plan))
+
+
+def test_override_with_another_python_that_cannot_import_numpy_falls_back(
+    native_host, make_plan, plant_info, fmpy_host, tmp_path
+) -> None:
+    """Another Python (another libpython) that finds numpy but cannot import it: no second interpreter
+    is started in the process (that aborted it); the fallback runs the FMU."""
+    other = shutil.which("python3", path="/usr/bin")
+    if other is None or Path(other).resolve() == Path(sys._base_executable).resolve():
+        pytest.skip("no second Python installation in /usr/bin")
+    broken = broken_numpy_env(other, tmp_path / "other")
+    plan = plant_plan(make_plan, plant_info, n_steps=100)
+    run = native_host.run(
+        plan, tmp_path / "run", env={"PATH": str(tmp_path / "empty"), "SOFTARM_PYTHON": str(broken)}
+    )
+    assert run.returncode == 0, run.stderr
+    np.testing.assert_array_equal(run.data, fmpy_host(plan))
+
+
+def test_broken_numpy_is_named_when_nothing_else_is_left(
+    native_host, make_plan, plant_info, fmu_info_factory, tmp_path
+) -> None:
+    broken = broken_numpy_env(sys._base_executable, tmp_path / "broken")
+    info = with_record(plant_info, fmu_info_factory, tmp_path, GONE)
+    env = {"PATH": str(tmp_path / "empty"), "SOFTARM_PYTHON": str(broken)}
+    run = native_host.run(plant_plan(make_plan, info, n_steps=5), tmp_path / "run", env=env)
+    assert run.returncode == EXIT_FMI, run.stderr
+    assert f"{broken} cannot import numpy (ImportError: this numpy is broken on purpose)" in run.stderr
+
+
+def test_override_that_never_answers_is_killed_after_the_time_out(
+    native_host, make_plan, plant_info, fmu_info_factory, tmp_path
+) -> None:
+    """SOFTARM_PYTHON naming a program that never exits: the probe is bounded and its process killed."""
+    pid_file = tmp_path / "sleeper.pid"
+    sleeper = tmp_path / "sleeper"
+    sleeper.write_text(f"#!/bin/sh\necho $$ > {pid_file}\nexec sleep 100000\n")
+    sleeper.chmod(0o755)
+    info = with_record(plant_info, fmu_info_factory, tmp_path, GONE)
+    env = {"PATH": "/usr/bin:/bin", "SOFTARM_PYTHON": str(sleeper), "SOFTARM_PYTHON_TIMEOUT": "1"}
+    # PATH has sleep and sh; its python3 (if any) is tried as (c) and has no numpy or works: either way the
+    # run is decided without waiting for the sleeper
+    run = native_host.run(plant_plan(make_plan, info, n_steps=5), tmp_path / "run", env=env, timeout=240)
+    assert f"(a) SOFTARM_PYTHON={sleeper}: {sleeper} did not answer within 1 s (killed" in run.stderr
+    pid = int(pid_file.read_text())
+    assert not Path(f"/proc/{pid}").exists()  # the host reaped it: no process left behind
+
+
+PROBES = ("get_before_setup", "null_values", "string_null", "free_twice")
+
+
+def probed_plan(make_plan, plant_info, controller_info):
+    """The loop with every host-error probe on both instances (see fmu_host.c)."""
+    plan = loop_plan(make_plan, plant_info, controller_info, n_steps=5)
+    for name, info, string in (
+        ("plant", plant_info, None),
+        ("controller", controller_info, "delay_compensation"),
+    ):
+        real = info.vr["q1"] if name == "plant" else info.vr["P1a"]
+        plan.directives += [
+            f"probe\tget_before_setup\t{name}\t{real}",
+            f"probe\tnull_values\t{name}\t{real}",
+            f"probe\tfree_twice\t{name}",
+        ]
+        if string:
+            plan.directives.append(f"probe\tstring_null\t{name}\t{info.vr[string]}")
+    return plan
+
+
+def check_probes(stderr: str) -> None:
+    for name in ("plant", "controller"):
+        assert f"probe get_before_setup of '{name}': error (value -12345)" in stderr  # nothing written
+        assert f"probe null_values of '{name}': get error" in stderr
+        assert f"probe null_values of '{name}': set error" in stderr
+        assert f"probe free_twice of '{name}': survived" in stderr
+    assert "fmi2GetReal: the value array is NULL with nvr = 1" in stderr
+    assert "fmi2FreeInstance: this instance was freed already" in stderr
+    assert "probe string_null of 'controller': set error" in stderr
+    assert "fmi2SetString: value 0 (value reference" in stderr and "is NULL" in stderr
+    assert "fmi2GetReal is not allowed in state 'instantiated'" in stderr
+    # the refused set stored nothing: the string keeps its start value
+    assert "probe string_null of 'controller': get ok (value \"none\")" in stderr
+
+
+def test_forbidden_host_calls_are_refused_and_survived(
+    native_host, make_plan, plant_info, controller_info, fmpy_host, tmp_path
+) -> None:
+    plan = probed_plan(make_plan, plant_info, controller_info)
+    run = native_host.run(plan, tmp_path, env=CLEAN)
+    assert run.returncode == 0, run.stderr
+    check_probes(run.stderr)
+    plain = loop_plan(make_plan, plant_info, controller_info, n_steps=5)
+    np.testing.assert_array_equal(run.data, fmpy_host(plain))  # the refused calls changed nothing
+
+
+def test_forbidden_host_calls_and_threads_under_valgrind(
+    native_host, make_plan, plant_info, controller_info, memcheck, tmp_path
+) -> None:
+    log = tmp_path / "probes.valgrind"
+    plan = probed_plan(make_plan, plant_info, controller_info)
+    plan.directives.append("threads\t1")
+    run = native_host.run(
+        plan, tmp_path / "run", env=CLEAN, runner=lambda argv, env: memcheck.run(argv, log, env)
+    )
+    assert run.returncode == 0, run.stderr
+    check_probes(run.stderr)
+    assert "ERROR SUMMARY" in log.read_text(encoding="utf-8", errors="replace")  # valgrind ran to the end
+    assert invalid_accesses(log) == []
+    assert memcheck.freed_memory_reports(log) == []
