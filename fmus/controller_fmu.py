@@ -23,6 +23,7 @@ from ..controller.references import position_reference
 from ..controller.step import (
     Measurement,
     ReferenceInputs,
+    _check_finite,
     controller_step,
     initial_state,
     state_from_vector,
@@ -392,6 +393,9 @@ class SoftArmController(SoftArmSlave):
 
     def _sample(self, *, advance: bool) -> None:
         measurement = Measurement(*self.values(MEASUREMENTS))
+        if self.params.stiffness_source != "estimate":
+            # sample 0 uses S_init, not the measured S1, S2: a bad one is refused where it arrives anyway
+            _check_finite(("S1", "S2"), measurement[4:6])
         references = (
             ReferenceInputs(*self.values(REFERENCE_INPUTS))
             if self.params.reference_source == "input"

@@ -56,7 +56,58 @@ _SETTABLE = {
     ("input", "continuous"): frozenset((INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE)),
     ("input", "discrete"): frozenset((INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE)),
 }
-_TERMINATE_STATES = frozenset((STEP_COMPLETE, STEP_FAILED))
+_ANY_STATE = frozenset(STATES)
+_SETTING_STATES = frozenset((INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE))
+#: values are readable from initialisation mode on (FMI 2.0 CS state machine: not in 'instantiated')
+_GETTING_STATES = frozenset((INITIALIZATION_MODE, STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR))
+#: The one call-state table: the states in which each FMI call is allowed (FMI 2.0 co-simulation state
+#: machine, section 4.2.4, as the Reference FMUs' masks). :meth:`SoftArmSlave._state_refusal` checks it;
+#: a set is further limited per variable by :data:`_SETTABLE`. fmi2Reset and fmi2FreeInstance are allowed
+#: in every state and handled by the C binary (fmi2Reset makes a new instance).
+CALL_STATES: dict[str, frozenset[str]] = {
+    "fmi2SetupExperiment": frozenset((INSTANTIATED,)),
+    "fmi2EnterInitializationMode": frozenset((INSTANTIATED,)),
+    "fmi2ExitInitializationMode": frozenset((INITIALIZATION_MODE,)),
+    "fmi2DoStep": frozenset((STEP_COMPLETE,)),
+    "fmi2Terminate": frozenset((STEP_COMPLETE, STEP_FAILED)),
+    **{f"fmi2Get{t}": _GETTING_STATES for t in ("Real", "Integer", "Boolean", "String")},
+    **{f"fmi2Set{t}": _SETTING_STATES for t in ("Real", "Integer", "Boolean", "String")},
+    "fmi2GetFMUstate": _ANY_STATE,
+    "fmi2SetFMUstate": _ANY_STATE,
+}
+
+#: The names the softarm C binary (``fmus/native/softarm_fmu.c``) reads on the Python side, and the
+#: version of this set: (version, instance attributes it reads in the instance dict, methods it calls,
+#: the attribute of a raised exception that carries its fmi2Status). The binary compares this value,
+#: published as ``SoftArmSlave.softarm_c_abi``, with its own copy at fmi2Instantiate and checks that each
+#: name exists; a mismatch is a logged error and a NULL instance. Renaming any of them is an edit of both
+#: files and a new version.
+C_BINARY_ABI: tuple[int, tuple[str, ...], tuple[str, ...], str] = (
+    1,
+    ("initialized", "fmi_state"),
+    (
+        "setup_experiment",
+        "enter_initialization_mode",
+        "exit_initialization_mode",
+        "terminate",
+        "do_step",
+        "get_real",
+        "set_real",
+        "get_integer",
+        "set_integer",
+        "get_boolean",
+        "set_boolean",
+        "get_string",
+        "set_string",
+        "_get_log_queue",
+        "_direct_names",
+        "_get_fmu_state",
+        "_set_fmu_state",
+        "_fmu_state_to_bytes",
+        "_fmu_state_from_bytes",
+    ),
+    "fmi2_status",
+)
 #: FMI type name of each pythonfmu variable class, for messages
 _TYPE_NAMES = {Real: "Real", Integer: "Integer", Boolean: "Boolean", String: "String"}
 #: what a refused getter returns when the host's binary cannot return fmi2Error (pythonfmu's own)
@@ -132,6 +183,8 @@ class SoftArmSlave(Fmi2Slave):
 
     #: output name -> names of the inputs it depends on directly (missing: depends on none)
     output_dependencies: dict[str, tuple[str, ...]] = {}  # noqa: RUF012  (read-only class data)
+    #: what the C binary reads here (checked by it at fmi2Instantiate, see :data:`C_BINARY_ABI`)
+    softarm_c_abi = C_BINARY_ABI
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -146,6 +199,16 @@ class SoftArmSlave(Fmi2Slave):
         self._get_cache: dict[tuple[Any, ...], tuple[str, ...]] = {}
         self._set_cache: dict[tuple[Any, ...], tuple[str, ...]] = {}
         self._getters: dict[tuple[str, ...], Callable[[dict[str, Any]], tuple[Any, ...]]] = {}
+        # True while pythonfmu writes the model description: it reads the start values through the
+        # getters, in the instantiated state where a host may not read them
+        self._describing = False
+
+    def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
+        self._describing = True
+        try:
+            return super().to_xml(model_options or {})
+        finally:
+            self._describing = False
 
     # ------------------------------------------------------------------ declarations
     def _declare(
@@ -207,7 +270,7 @@ class SoftArmSlave(Fmi2Slave):
 
     def register_variable(self, var: Any, nested: bool = True) -> None:
         super().register_variable(var, nested)
-        # start values, for fmi2Reset (the helpers above set the attribute before registering)
+        # start values: the variable list of an FMU state (the helpers above set the attribute first)
         self.__dict__.setdefault("_start_values", {})[var.name] = getattr(self, var.name)
 
     # ------------------------------------------------------------------ refusals
@@ -218,7 +281,10 @@ class SoftArmSlave(Fmi2Slave):
         self.log(message, Fmi2Status.error)
         return fallback
 
-    def _not_allowed(self, call: str) -> str:
+    def _state_refusal(self, call: str) -> str | None:
+        """None if ``call`` is allowed in the current state (:data:`CALL_STATES`), else why not."""
+        if self.fmi_state in CALL_STATES[call]:
+            return None
         why = f" ({self.failure})" if self.fmi_state == ERROR and self.failure else ""
         return f"{call} is not allowed in state '{self.fmi_state}'{why}"
 
@@ -284,13 +350,22 @@ class SoftArmSlave(Fmi2Slave):
             try:
                 if len(values) != len(vrs):
                     raise FmiCallError(f"{call}: {len(vrs)} value references but {len(values)} values")
-                names = self._set_cache[key] = self._check_request(call, kind, vrs, state)
+                # per variable first (its message says when that variable can be set), then the call
+                names = self._check_request(call, kind, vrs, state)
+                refusal = self._state_refusal(call)
+                if refusal is not None:
+                    raise FmiCallError(refusal)
+                self._set_cache[key] = names
             except FmiCallError as err:
                 return self._refuse_call(str(err))
         self.__dict__.update(zip(names, values, strict=True))
         return None
 
     def _get(self, call: str, kind: type, convert: Any, vrs: list[int]) -> list[Any]:
+        # the fast paths (get_real, the C binary's direct access) answer only once initialised
+        refusal = self._state_refusal(call)
+        if refusal is not None and not self._describing:
+            return self._refuse_call(refusal, [_PLACEHOLDER[kind]] * len(vrs))
         names = self._get_names(call, kind, vrs)
         if names is None:
             return [_PLACEHOLDER[kind]] * len(vrs)
@@ -387,8 +462,9 @@ class SoftArmSlave(Fmi2Slave):
     def setup_experiment(
         self, start_time: float, stop_time: float | None = None, tolerance: float | None = None
     ) -> None:
-        if self.fmi_state is not INSTANTIATED:
-            return self._refuse_call(self._not_allowed("fmi2SetupExperiment"))
+        refusal = self._state_refusal("fmi2SetupExperiment")
+        if refusal is not None:
+            return self._refuse_call(refusal)
         start = float(start_time)
         if not math.isfinite(start):
             return self._refuse_call(f"fmi2SetupExperiment: startTime = {start_time!r} s must be finite")
@@ -400,14 +476,16 @@ class SoftArmSlave(Fmi2Slave):
         return None
 
     def enter_initialization_mode(self) -> None:
-        if self.fmi_state is not INSTANTIATED:
-            return self._refuse_call(self._not_allowed("fmi2EnterInitializationMode"))
+        refusal = self._state_refusal("fmi2EnterInitializationMode")
+        if refusal is not None:
+            return self._refuse_call(refusal)
         self._enter_state(INITIALIZATION_MODE)
         return None
 
     def exit_initialization_mode(self) -> None:
-        if self.fmi_state is not INITIALIZATION_MODE:
-            return self._refuse_call(self._not_allowed("fmi2ExitInitializationMode"))
+        refusal = self._state_refusal("fmi2ExitInitializationMode")
+        if refusal is not None:
+            return self._refuse_call(refusal)
         self.step_count = 0
         self.time = self.start_time
         self.failure = None
@@ -423,14 +501,16 @@ class SoftArmSlave(Fmi2Slave):
         return None
 
     def terminate(self) -> None:
-        if self.fmi_state not in _TERMINATE_STATES:
-            return self._refuse_call(self._not_allowed("fmi2Terminate"))
+        refusal = self._state_refusal("fmi2Terminate")
+        if refusal is not None:
+            return self._refuse_call(refusal)
         self._enter_state(TERMINATED)
         return None
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.fmi_state is not STEP_COMPLETE:
-            return self._refuse_step(self._not_allowed("fmi2DoStep"))
+        refusal = self._state_refusal("fmi2DoStep")
+        if refusal is not None:
+            return self._refuse_step(refusal)
         expected = self.time
         if not (step_size > 0.0 and math.isfinite(step_size)):
             return self._refuse_step(
@@ -472,19 +552,6 @@ class SoftArmSlave(Fmi2Slave):
         except BaseException:  # reported, with its reason, by exitInitializationMode
             pass
 
-    def reset(self) -> None:
-        """fmi2Reset: every variable back to its start value, time and counters to the instantiated state.
-
-        pythonfmu's binary builds a new instance instead; the model state is rebuilt by the next
-        exitInitializationMode.
-        """
-        for name, value in self._start_values.items():
-            setattr(self, name, value)
-        self.start_time = self.time = 0.0
-        self.step_count = 0
-        self.failure = None
-        self._enter_state(INSTANTIATED)
-
     def warn(self, message: str) -> None:
         """Log a warning at the current time."""
         self.log(f"t = {self.time:.9g} s: {message}", Fmi2Status.warning)
@@ -518,6 +585,7 @@ class SoftArmSlave(Fmi2Slave):
         return [type(self).__name__, len(self.vars), zlib.crc32("\0".join(self._start_values).encode())]
 
     def _get_fmu_state(self) -> dict[str, Any]:
+        # allowed in every state (CALL_STATES): no check needed
         attributes = self.__dict__
         state = {var.name: attributes[var.local_name] for var in self.vars.values()}
         state["__base__"] = [self.start_time, self.time, self.step_count, self.fmi_state, self.failure]
@@ -553,14 +621,26 @@ class SoftArmSlave(Fmi2Slave):
         if missing:
             raise FmiCallError(f"{call}: the FMU state is partial: {', '.join(missing[:5])} missing")
         base = state["__base__"]
-        if not (isinstance(base, list) and len(base) == 5 and base[3] in STATES):
+        if not (
+            isinstance(base, list)
+            and len(base) == 5
+            and base[3] in STATES
+            and all(type(t) in (float, int) and math.isfinite(t) for t in base[:2])
+            and type(base[2]) is int
+            and base[2] >= 0
+        ):
             raise FmiCallError(f"{call}: the FMU state's time and state record is malformed: {base!r}")
         values = {}
         for var in self.vars.values():
-            value = state[var.name]
-            if type(value) not in _STATE_TYPES[_kind(var)]:
+            value, kind = state[var.name], _kind(var)
+            if type(value) not in _STATE_TYPES[kind]:
                 raise FmiCallError(
-                    f"{call}: the FMU state's {var.name} = {value!r} is not a {_TYPE_NAMES[_kind(var)]}"
+                    f"{call}: the FMU state's {var.name} = {value!r} is not a {_TYPE_NAMES[kind]}"
+                )
+            # a state this FMU made holds finite Reals only (a NaN input is refused by the step that reads it)
+            if kind is Real and not math.isfinite(value):
+                raise FmiCallError(
+                    f"{call}: the FMU state's {var.name} = {value!r} is not finite: nothing was changed"
                 )
             values[var.local_name] = value
         return values, base, state["__extra__"]

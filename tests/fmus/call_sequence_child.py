@@ -276,7 +276,8 @@ def main() -> None:
     if isinstance(value, list):
         report["value"] = [v.decode(errors="replace") if isinstance(v, bytes) else v for v in value]
     # keep the process busy: the instance again, reset and a whole run, a second instance, gc, free
-    report["after"] = fmu.call(fmu.slave.getReal, [fmu.a_real("output")])[0]
+    # (a call allowed in every state: a get is refused in the instantiated state some cases end in)
+    report["after"] = fmu.call(fmu.slave.getFMUstate)[0]
     report["reset"] = fmu.call(fmu.slave.reset)[0]
     fmu.start()
     report["rerun"] = fmu.run(3)

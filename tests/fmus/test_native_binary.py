@@ -139,6 +139,8 @@ def test_missing_resources_is_refused_with_a_log_line(unzipped_plant: Path) -> N
 
 def test_unknown_value_reference_is_an_error_not_an_exception(session: Session) -> None:
     session.instantiate()
+    session.slave.setupExperiment(startTime=0.0)
+    session.slave.enterInitializationMode()  # values are readable from here on
     with pytest.raises(FMICallException) as err:
         session.slave.getReal([99999])
     assert err.value.status == FMI2_ERROR  # fmi2Error, not fmi2Fatal
@@ -192,4 +194,6 @@ def test_state_round_trip_and_reset(session: Session) -> None:
     slave.freeFMUstate(copy)
     slave.freeFMUstate(state)
     slave.reset()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()  # values are readable from here on
     assert slave.getReal([q1]) == [0.85]  # the start value again (exact: a parameter's copy)

@@ -63,9 +63,7 @@ def test_the_normal_life_cycle_walks_the_states(cls) -> None:
     assert slave.do_step(0.0, H) is True
     assert slave.fmi_state == STEP_COMPLETE
     slave.terminate()
-    assert slave.fmi_state == TERMINATED
-    slave.reset()
-    assert slave.fmi_state == INSTANTIATED and errors(slave) == []
+    assert slave.fmi_state == TERMINATED and errors(slave) == []
 
 
 # (state reached by the preparation, call, arguments); every pair FMI 2.0 forbids that the issue names
@@ -179,7 +177,7 @@ def test_a_string_option_before_initialization_is_checked_at_exit() -> None:
     assert controller.fmi_state == ERROR
     with pytest.raises(FmiCallError, match=r"fmi2DoStep is not allowed in state 'error' \(exitInit"):
         controller.do_step(0.0, H)
-    controller.reset()  # allowed in error; back to the start values
+    controller = new(SoftArmController)  # fmi2Reset (allowed in error) makes a new instance: start values
     controller.setup_experiment(0.0)
     controller.enter_initialization_mode()
     controller.exit_initialization_mode()
