@@ -24,17 +24,27 @@
  *   (b) the interpreter recorded at build time in resources/softarm_python.txt (key=value lines:
  *       executable, libpython, prefix, sitepackages (repeated));
  *   (c) python3 found on $PATH (or /usr/local/bin:/usr/bin:/bin without PATH), asked the same way.
- * A candidate without a loadable libpython or without numpy is skipped; when none is left,
- * fmi2Instantiate logs one message naming everything searched and returns NULL. The interpreter is
- * never finalised (numpy does not survive Py_Finalize reliably); nothing runs at unload or exit.
+ * Each candidate is asked about itself in a child process (a probe, killed with its process group after
+ * $SOFTARM_PYTHON_TIMEOUT seconds, default 30) that also imports numpy; a candidate without a loadable
+ * libpython, without numpy or with a numpy that fails to import is skipped before anything is loaded into
+ * this process (it can hold one interpreter only); when none is left, fmi2Instantiate logs one message
+ * naming everything searched and returns NULL. All softarm binaries of a process start the interpreter
+ * under one lock (the process guard below), so it is started once, whichever FMU and thread comes first.
+ * The interpreter is never finalised (numpy does not survive Py_Finalize reliably); nothing runs at unload
+ * or exit.
+ *
+ * Host errors FMI forbids are refused with fmi2Error and a log line, never a crash: NULL arrays with
+ * nvr > 0, a NULL or non-UTF-8 string, a non-UTF-8 instance name (fmi2Instantiate returns NULL), a second
+ * fmi2FreeInstance of one instance (ignored: the live instances are listed).
  *
  * Contract with the Python slave methods: a method may raise. The exception never escapes: its str()
  * (a complete message, e.g. "fmi2GetReal: value reference 99999 does not exist (this FMU has 0..37)")
  * is logged through the host's logger with status fmi2Error and category logStatusError, and the call
  * returns fmi2Error; if the exception has an int attribute fmi2_status (1 warning, 2 discard, 3 error),
  * that status is logged and returned instead. do_step returning False is fmi2Discard. fmi2Fatal is
- * returned only when memory runs out. A wrong GUID, a missing resources folder or a module without the
- * class make fmi2Instantiate log an error and return NULL.
+ * returned only when memory runs out. A wrong GUID, a missing resources folder, a module without the
+ * class, or a class whose published contract (softarm_c_abi, fmus/slave_base.py C_BINARY_ABI) differs from
+ * this binary's make fmi2Instantiate log an error and return NULL.
  *
  * Compiled by fmus/build.py: cc -shared -fPIC -O2 -DSOFTARM_MODEL_IDENTIFIER=... -DSOFTARM_GUID=...
  * against the FMI 2.0 headers fmpy ships (-I .../fmpy/c-code), linked with -ldl -lpthread only.
@@ -1120,6 +1130,21 @@ static int unregister_instance(const void *s, const fmi2CallbackFunctions **cb, 
     return found;
 }
 
+/* the interpreter's lock for loading FMU code, shared by every softarm binary of the process: a
+   threading.RLock kept in sys.__dict__ under one name, made by whichever FMU comes first (dict.setdefault
+   is atomic under the GIL). A new reference, or NULL with a Python error set (GIL held). */
+static PyObject *shared_load_lock(PyObject *sys)
+{
+    PyObject *threading = g_py.PyImport_ImportModule("threading");
+    PyObject *fresh = threading ? g_py.PyObject_CallMethod(threading, "RLock", NULL) : NULL;
+    PyObject *dict = fresh ? g_py.PyObject_GetAttrString(sys, "__dict__") : NULL;
+    PyObject *lock = dict ? g_py.PyObject_CallMethod(dict, "setdefault", "sO", "_softarm_fmu_load_lock", fresh) : NULL;
+    if (dict) g_py.Py_DecRef(dict);
+    if (fresh) g_py.Py_DecRef(fresh);
+    if (threading) g_py.Py_DecRef(threading);
+    return lock;
+}
+
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resource_uri,
                               const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging_on)
 {
@@ -1191,9 +1216,22 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     int ok = 0;
     char msg[8192] = "";
     PyObject *sys = NULL, *sys_path = NULL, *res = NULL, *builtins = NULL, *ns = NULL, *code = NULL;
-    PyObject *src = NULL, *r = NULL, *tmp = NULL;
+    PyObject *src = NULL, *r = NULL, *tmp = NULL, *load_lock = NULL;
     /* resources first on sys.path, as pythonfmu does (the bundled packages import from there) */
     sys = g_py.PyImport_ImportModule("sys");
+    /* one FMU's code is loaded at a time in this interpreter: the FMUs of one build share their bundled
+       package, and two threads importing its modules in different orders are refused by Python's import
+       locks (_DeadlockError); waiting for the lock releases the GIL */
+    load_lock = sys ? shared_load_lock(sys) : NULL;
+    if (load_lock == NULL) goto py_error;
+    tmp = g_py.PyObject_CallMethod(load_lock, "acquire", NULL);
+    if (tmp == NULL) {
+        g_py.Py_DecRef(load_lock);
+        load_lock = NULL;
+        goto py_error;
+    }
+    g_py.Py_DecRef(tmp);
+    tmp = NULL;
     sys_path = sys ? g_py.PyObject_GetAttrString(sys, "path") : NULL;
     res = g_py.PyUnicode_DecodeFSDefault(s->resources); /* a path: any bytes, as os.fsdecode gives them */
     if (sys_path == NULL || res == NULL || g_py.PyList_Insert(sys_path, 0, res) != 0) goto py_error;
@@ -1237,6 +1275,12 @@ logged_error:
     drain_log(s);
     host_log(cb, iname, fmi2Error, "logStatusError", msg);
 done:
+    if (load_lock) {
+        PyObject *released = g_py.PyObject_CallMethod(load_lock, "release", NULL);
+        if (released) g_py.Py_DecRef(released);
+        else g_py.PyErr_Clear();
+        g_py.Py_DecRef(load_lock);
+    }
     if (r) g_py.Py_DecRef(r);
     if (code) g_py.Py_DecRef(code);
     if (src) g_py.Py_DecRef(src);

@@ -137,16 +137,16 @@ def test_boolean_and_integer_parameters_round_trip_on_the_direct_path(open_fmu, 
 def test_reset_forgets_the_learned_requests(open_fmu, plant_fmu) -> None:
     plant = open_fmu(plant_fmu)
     slave, vr = plant.slave, [plant.vr["m1"]]
-    start = slave.getReal(vr)
     slave.setupExperiment(startTime=0.0)
-    slave.enterInitializationMode()
+    slave.enterInitializationMode()  # values are readable from here on
+    start = slave.getReal(vr)
     slave.setReal(vr, [start[0] * 1.5])
     slave.setReal(vr, [start[0] * 2.0])  # direct
     slave.exitInitializationMode()
     slave.reset()
-    assert slave.getReal(vr) == start  # a new slave object: the start value, not the dict of the old one
     slave.setupExperiment(startTime=0.0)
     slave.enterInitializationMode()
+    assert slave.getReal(vr) == start  # a new slave object: the start value, not the dict of the old one
     slave.setReal(vr, [start[0] * 3.0])
     slave.exitInitializationMode()
     assert slave.getReal(vr) == [start[0] * 3.0]
@@ -160,6 +160,7 @@ def test_a_subclass_that_overrides_a_getter_or_setter_is_always_called() -> None
     base, overriding = in_process(SoftArmPlant), in_process(Overriding)
     vrs = [vr for vr, v in base.vars.items() if isinstance(v, Real)][:3]
     for slave in (base, overriding):
+        slave.enter_initialization_mode()  # values are readable from here on
         slave.get_real(vrs)  # checked and cached
     assert base._direct_names(0, False, vrs) == tuple(base.vars[vr].local_name for vr in vrs)
     assert overriding._direct_names(0, False, vrs) is None  # its get_real must see every request
@@ -177,6 +178,8 @@ def test_the_python_built_ins_check_their_arguments(open_fmu, plant_fmu) -> None
         get(plant.slave.component, "not an address", 1, 0)
     vrs = (ctypes.c_uint * 1)(plant.vr["q1"])
     values = (ctypes.c_double * 1)()
+    plant.slave.setupExperiment(startTime=0.0)
+    plant.slave.enterInitializationMode()  # values are readable from here on
     assert get(*bare.values_args(plant.slave.component, vrs, 1, values)) == 0
     assert [values[0]] == plant.get("q1")
 
