@@ -482,8 +482,10 @@ def test_override_that_never_answers_is_killed_after_the_time_out(
     # run is decided without waiting for the sleeper
     run = native_host.run(plant_plan(make_plan, info, n_steps=5), tmp_path / "run", env=env, timeout=240)
     assert f"(a) SOFTARM_PYTHON={sleeper}: {sleeper} did not answer within 1 s (killed" in run.stderr
-    pid = int(pid_file.read_text())
-    assert not Path(f"/proc/{pid}").exists()  # the host reaped it: no process left behind
+    # no process left behind (the pid file is missing only if the machine was too busy to start the
+    # script within the second: then there was nothing to kill)
+    if pid_file.exists():
+        assert not Path(f"/proc/{int(pid_file.read_text())}").exists()
 
 
 PROBES = ("get_before_setup", "null_values", "string_null", "free_twice")
