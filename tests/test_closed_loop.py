@@ -184,7 +184,7 @@ def test_short_run_and_acceptance_input_errors(tmp_path) -> None:
     a = run_direct(t_end=0.05)
     assert a.exchange.shape == (51, 23)
     res = {r.id: r for r in run_checks(a.exchange)}
-    assert not res["AC7"].passed and res["AC7"].detail == "not evaluated: no run B"
+    assert not res["AC7"].passed and res["AC7"].verdict == "N/A" and "no run B" in res["AC7"].not_applicable
     with pytest.raises(AcceptanceError, match="not on run A's time grid"):
         run_checks(a.exchange, a.exchange[:-1])
     with pytest.raises(AcceptanceError, match=r"run A has shape \(51, 22\)"):

@@ -22,12 +22,15 @@ from softarm.orchestrator.study.errors import AcceptanceError
 __all__ = [
     "AcceptanceError",
     "CheckResult",
+    "all_passed",
     "format_results",
     "load_exchange_csv",
     "run_checks",
+    "summary_line",
 ]
 
 _BAR = 1e5  # Pa per bar
+AC_SPAN = 40.0  # s: the windows of AC1-AC3 reach t0 + 40 s
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,9 @@ class CheckResult:
         Unit of ``values``.
     detail : str
         Further numbers (window values, ranges).
+    not_applicable : str
+        Why the check cannot apply to this run ("" when it applies): a run too short for the windows
+        of AC1-AC3, no stiffness step for AC5, no run B for AC7. Such a check is never ``passed``.
     """
 
     id: str
@@ -59,10 +65,23 @@ class CheckResult:
     passed: bool
     unit: str = ""
     detail: str = ""
+    not_applicable: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "values", tuple(float(v) for v in self.values))
-        object.__setattr__(self, "passed", bool(self.passed))
+        object.__setattr__(self, "passed", bool(self.passed) and not self.not_applicable)
+
+    @property
+    def applicable(self) -> bool:
+        """Whether the check applies to the run (see ``not_applicable``)."""
+        return not self.not_applicable
+
+    @property
+    def verdict(self) -> str:
+        """``"PASS"``, ``"FAIL"`` or ``"N/A"`` (the check cannot apply to this run)."""
+        if not self.applicable:
+            return "N/A"
+        return "PASS" if self.passed else "FAIL"
 
 
 def load_exchange_csv(path: str | Path) -> np.ndarray:
@@ -185,7 +204,7 @@ def run_checks(
     run_a : numpy.ndarray, shape (rows, 23)
         Exchange data of run A (default scenario).
     run_b : numpy.ndarray, optional
-        Exchange data of run B (constant ``S_d``) for AC7; AC7 is skipped (reported failed) without it.
+        Exchange data of run B (constant ``S_d``) for AC7; without it AC7 is not applicable.
     params : ControllerParameters, optional
         Source of ``T``, ``K_s``, ``S_init`` and (default) the joint ranges; default SPEC S8.4.
     pi_true : tuple of 8 float, optional
@@ -198,7 +217,8 @@ def run_checks(
     Returns
     -------
     list of CheckResult
-        AC1 ... AC10 in order.
+        AC1 ... AC10 in order. A check that cannot apply says why in ``not_applicable``: AC1-AC3 on a
+        run that ends before ``t0 + 40 s``, AC5 on a run without a step of ``S_d``, AC7 without run B.
 
     Raises
     ------
@@ -221,6 +241,12 @@ def run_checks(
     P = _col(a, "P1a", "P1b", "P2a", "P2b")
     ratio = a[:, 15:] / pt
     results: list[CheckResult] = []
+    # half a sample of tolerance: a run to t0 + 40 s whose last logged time has rounding noise is long enough
+    short = (
+        f"the run ends at t = {t1 - t0:g} s after its start; the windows reach {AC_SPAN:g} s"
+        if t1 < t0 + AC_SPAN - 0.5 * T
+        else ""
+    )
 
     # AC1 / AC2: windowed RMS of the tracking error.
     edges = [t0 + 10.0 * i for i in range(5)]
@@ -234,6 +260,7 @@ def run_checks(
             "<= 0.40",
             bool(np.all(r1 <= 0.40)),
             "-",
+            not_applicable=short,
         )
     )
     dec = [bool(np.all(np.diff(rms[:, i]) < 0.0)) for i in range(2)]
@@ -248,6 +275,7 @@ def run_checks(
             "; ".join(
                 f"j{i + 1}: " + ", ".join(f"{v * 1e3:.3g}" for v in rms[:, i]) + " mrad" for i in range(2)
             ),
+            not_applicable=short,
         )
     )
 
@@ -255,7 +283,13 @@ def run_checks(
     m3 = _colmax(np.abs(qt[_window(t, t0 + 30.0, t0 + 40.0, T, closed=True)]))
     results.append(
         CheckResult(
-            "AC3", "max|q~| on [30,40]", tuple(m3 * 1e3), "<= 2.5 mrad", bool(np.all(m3 <= 2.5e-3)), "mrad"
+            "AC3",
+            "max|q~| on [30,40]",
+            tuple(m3 * 1e3),
+            "<= 2.5 mrad",
+            bool(np.all(m3 <= 2.5e-3)),
+            "mrad",
+            not_applicable=short,
         )
     )
 
@@ -296,6 +330,7 @@ def run_checks(
             bool(flat5) and all(0.50 <= v <= 0.70 for v in flat5),
             "s (slowest)",
             "; ".join(f"j{j + 1}: " + ", ".join(f"{v:.4f}" for v in times[j]) for j in range(2)),
+            not_applicable="" if flat5 else "S_d has no step in this run",
         )
     )
 
@@ -327,7 +362,7 @@ def run_checks(
                 "<= 1e-4 rad",
                 False,
                 "rad",
-                "not evaluated: no run B",
+                not_applicable="no run B (the constant-stiffness run) beside this run",
             )
         )
     else:
@@ -390,14 +425,52 @@ def run_checks(
     return results
 
 
+def all_passed(results: list[CheckResult], strict: bool = False) -> bool:
+    """Whether every applicable check passed (``strict``: every check applied and passed).
+
+    Parameters
+    ----------
+    results : list of CheckResult
+        The checks, e.g. from :func:`run_checks`.
+    strict : bool
+        Demand the full set: a check that does not apply counts as failed.
+    """
+    return all(r.passed or (not strict and not r.applicable) for r in results)
+
+
 def format_results(results: list[CheckResult]) -> str:
-    """One line per check: id, PASS/FAIL, per-joint values, threshold, description and details."""
+    """One line per check: id, PASS/FAIL/N/A, per-joint values, threshold, description and details.
+
+    A check that does not apply says why instead of its values.
+    """
     lines = []
     for r in results:
+        if not r.applicable:
+            lines.append(f"{r.id:<5} N/A   {r.description}  (not applicable: {r.not_applicable})")
+            continue
         vals = ", ".join(f"{v:.4g}" for v in r.values)
-        verdict = "PASS" if r.passed else "FAIL"
-        line = f"{r.id:<5} {verdict}  {vals} {r.unit}  (threshold {r.threshold})  {r.description}"
+        line = f"{r.id:<5} {r.verdict}  {vals} {r.unit}  (threshold {r.threshold})  {r.description}"
         if r.detail:
             line += f"  [{r.detail}]"
         lines.append(line)
     return "\n".join(lines)
+
+
+def summary_line(results: list[CheckResult], strict: bool = False) -> str:
+    """How many checks passed, failed and did not apply, and the verdict (``strict``: N/A fails).
+
+    Parameters
+    ----------
+    results : list of CheckResult
+        The checks.
+    strict : bool
+        As for :func:`all_passed`.
+    """
+    passed = sum(r.passed for r in results)
+    na = sum(not r.applicable for r in results)
+    failed = len(results) - passed - na
+    verdict = "all applicable checks pass" if all_passed(results) else "a check fails"
+    if strict:
+        verdict = "the full set passes" if all_passed(results, strict=True) else "the full set does not pass"
+        verdict += " (--strict: N/A counts as a failure)"
+    return f"{passed} passed, {failed} failed, {na} N/A of {len(results)}: {verdict}"

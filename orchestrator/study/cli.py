@@ -127,7 +127,12 @@ def _parser() -> argparse.ArgumentParser:
     p.set_defaults(handler=_run)
 
     p = sub.add_parser("verify", help="compute the acceptance checks AC1-AC10 (SPEC S9) of a result folder")
-    p.add_argument("directory", type=Path)
+    p.add_argument("directory", type=Path, help="a result folder of `softarm run` (or exchange.csv files)")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="demand the paper's full set: a check that cannot apply to the run (N/A) counts as a failure",
+    )
     p.set_defaults(handler=_verify)
 
     p = sub.add_parser("plot", help="redraw the figures of a result folder from its exchange.csv")
@@ -291,13 +296,14 @@ def _print_unconnected(system: object) -> None:
 
 def _verify(args: argparse.Namespace) -> int:
     from softarm.orchestrator.outdir import require_complete
-    from softarm.orchestrator.study.acceptance import format_results
+    from softarm.orchestrator.study.acceptance import all_passed, format_results, summary_line
     from softarm.orchestrator.study.runs import verify
 
     require_complete(args.directory)
     results = verify(args.directory)
     print(format_results(results))
-    return EXIT_OK if all(r.passed for r in results) else EXIT_FAILED
+    print(summary_line(results, strict=args.strict))
+    return EXIT_OK if all_passed(results, strict=args.strict) else EXIT_FAILED
 
 
 def _plot(args: argparse.Namespace) -> int:

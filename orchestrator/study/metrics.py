@@ -64,7 +64,6 @@ METRICS = (
     "AC_all",
 )
 _WINDOWED = ("q1_err_max", "q2_err_max", "q1_err_rms", "q2_err_rms")
-_AC_SPAN = 40.0  # s: AC1-AC3 windows reach t0 + 40 s
 
 
 @dataclass(frozen=True)
@@ -152,16 +151,10 @@ def evaluate(
     metrics["saturated"] = math.nan if saturated is None else float(saturated > 0)
     ratio = a[-1, EXCHANGE_COLUMNS.index("pihat1") :] / np.asarray(_pi(pi_true))
     metrics["pihat_err_final"] = float(np.max(np.abs(ratio - 1.0)))
-    sd = a[:, [EXCHANGE_COLUMNS.index("Sd1"), EXCHANGE_COLUMNS.index("Sd2")]]
-    applies = {
-        "AC1": t1 >= t0 + _AC_SPAN - 0.5 * cp.T,
-        "AC2": t1 >= t0 + _AC_SPAN - 0.5 * cp.T,
-        "AC3": t1 >= t0 + _AC_SPAN - 0.5 * cp.T,
-        "AC5": bool(np.any(sd[1:] != sd[:-1])),
-    }
     verdicts = []
     for name in ("AC1", "AC2", "AC3", "AC4", "AC5", "AC6", "AC8", "AC9", "AC10"):
-        if applies.get(name, True) and not all(math.isnan(v) for v in by_id[name].values):
+        # NaN where `softarm verify` says N/A (the same reasons), or where nothing could be measured
+        if by_id[name].applicable and not all(math.isnan(v) for v in by_id[name].values):
             metrics[name] = float(by_id[name].passed)
             verdicts.append(by_id[name].passed)
         else:

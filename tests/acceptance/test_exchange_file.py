@@ -10,9 +10,11 @@ import pytest
 from softarm.orchestrator.study.acceptance import (
     AcceptanceError,
     CheckResult,
+    all_passed,
     format_results,
     load_exchange_csv,
     run_checks,
+    summary_line,
 )
 from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS, run_direct, write_exchange_csv
 
@@ -100,13 +102,33 @@ def test_run_b_must_be_on_run_as_time_grid(short: np.ndarray) -> None:
         run_checks(short, b)
 
 
-def test_a_short_run_fails_the_windowed_checks_with_nan(short: np.ndarray) -> None:
-    """50 ms: the [10, 40) windows are empty, so AC1-AC3 are NaN and fail; AC5 has no step: fails."""
+def test_a_short_run_says_n_a_for_the_checks_that_cannot_apply(short: np.ndarray) -> None:
+    """50 ms: the [10, 40) windows are empty, so AC1-AC3 do not apply (NaN values, never passed); AC5
+    has no step of S_d; AC7 applies only with run B."""
     res = {r.id: r for r in run_checks(short, short)}
     for ac in ("AC1", "AC2", "AC3"):
         assert not res[ac].passed and all(math.isnan(v) for v in res[ac].values), res[ac]
+        assert res[ac].verdict == "N/A" and "the windows reach 40 s" in res[ac].not_applicable, res[ac]
     assert not res["AC5"].passed and all(math.isnan(v) for v in res["AC5"].values)
+    assert res["AC5"].verdict == "N/A" and res["AC5"].not_applicable == "S_d has no step in this run"
     assert res["AC7"].passed and res["AC8"].passed and res["AC10"].passed
+    without_b = {r.id: r for r in run_checks(short)}
+    assert without_b["AC7"].verdict == "N/A" and "no run B" in without_b["AC7"].not_applicable
+    # the other checks do not depend on run B (repr: NaN values compare unequal)
+    assert all(repr(without_b[k]) == repr(res[k]) for k in res if k != "AC7")
+
+
+def test_all_passed_counts_n_a_only_when_not_strict() -> None:
+    ok = CheckResult("AC1", "d", (0.1,), "t", True)
+    na = CheckResult("AC7", "d", (math.nan,), "t", True, not_applicable="no run B")
+    bad = CheckResult("AC8", "d", (9.0,), "t", False)
+    assert na.passed is False and na.verdict == "N/A"  # never passed, whatever the flag said
+    assert all_passed([ok, na]) and not all_passed([ok, na], strict=True)
+    assert not all_passed([ok, na, bad]) and all_passed([ok]) and all_passed([ok], strict=True)
+    assert summary_line([ok, na, bad]) == "1 passed, 1 failed, 1 N/A of 3: a check fails"
+    strict = summary_line([ok, na], strict=True)
+    assert strict.startswith("1 passed, 0 failed, 1 N/A of 2: the full set does not pass"), strict
+    assert format_results([na]) == "AC7   N/A   d  (not applicable: no run B)"
 
 
 #: what `softarm verify` prints for each check besides the numbers: description, threshold, unit (SPEC S9)

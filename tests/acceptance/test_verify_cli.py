@@ -82,12 +82,23 @@ def test_verify_exits_1_when_one_check_fails(
 
 
 @pytest.mark.slow
-def test_verify_exits_1_without_run_b(tables, tmp_path: Path) -> None:
+def test_verify_says_n_a_without_run_b_and_strict_fails(tables, tmp_path: Path) -> None:
     folder = tmp_path / "no-b"
     folder.mkdir()
     write_exchange_csv(folder / "exchange.csv", tables[0])
     proc = softarm("verify", str(folder))
-    assert proc.returncode == 1 and "not evaluated: no run B" in proc.stdout, proc.stdout
+    assert proc.returncode == 0, proc.stdout + proc.stderr  # every applicable check passes
+    verdicts = verdict_lines(proc.stdout)
+    assert verdicts == {f"AC{i}": "N/A" if i == 7 else "PASS" for i in range(1, 11)}, proc.stdout
+    assert "not applicable: no run B" in proc.stdout and "9 passed, 0 failed, 1 N/A of 10" in proc.stdout
+    strict = softarm("verify", "--strict", str(folder))
+    assert strict.returncode == 1 and "the full set does not pass" in strict.stdout, strict.stdout
+
+
+@pytest.mark.slow
+def test_verify_strict_passes_the_full_set(tables, tmp_path: Path) -> None:
+    proc = softarm("verify", "--strict", str(write_folder(tmp_path / "ok", *tables)))
+    assert proc.returncode == 0 and "10 passed, 0 failed, 0 N/A of 10" in proc.stdout, proc.stdout
 
 
 def test_verify_exits_1_on_a_folder_without_results(tmp_path: Path) -> None:
@@ -112,7 +123,9 @@ def _run(out: Path, fmu_dir: Path, *sets: str) -> None:
 
 def ac8_line(folder: Path) -> str:
     proc = softarm("verify", str(folder))
-    assert proc.returncode == 1, proc.stdout  # a 0.1 s run fails AC1-AC7 (empty windows, no run B)
+    # a 0.1 s run: AC1-AC3, AC5 and AC7 are N/A (empty windows, no step, no run B)
+    not_applicable = {k for k, v in verdict_lines(proc.stdout).items() if v == "N/A"}
+    assert not_applicable == {"AC1", "AC2", "AC3", "AC5", "AC7"}, proc.stdout
     return next(line for line in proc.stdout.splitlines() if line.startswith("AC8"))
 
 

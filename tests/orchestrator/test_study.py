@@ -198,9 +198,9 @@ def test_a_run_clears_companion_folders_it_does_not_write(
     assert not (out / COMPANION_DIR / "exchange.csv").exists()
     assert not (out / "fig_decoupling.png").exists()
     capsys.readouterr()
-    assert main(["verify", str(out)]) == 1  # a 0.2 s run without run B fails AC1-AC7
+    main(["verify", str(out)])  # the exit status depends on AC4/AC6 of a 0.2 s run: not under test here
     ac7 = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("AC7"))
-    assert "not evaluated: no run B" in ac7  # not computed against the older run B
+    assert ac7.startswith("AC7   N/A") and "no run B" in ac7, ac7  # not computed against the older run B
 
 
 def test_files_softarm_did_not_write_are_never_overwritten(
