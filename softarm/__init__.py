@@ -15,3 +15,33 @@ try:
     __version__ = version("softarm")
 except PackageNotFoundError:  # a source tree that was never installed
     __version__ = "0+unknown"
+
+#: the Python API (:mod:`softarm.api`), imported on first use so that ``import softarm`` stays fast
+_API = (
+    "ApiError",
+    "RunFailedError",
+    "RunResult",
+    "StudyResult",
+    "build",
+    "check",
+    "fmu_path",
+    "load",
+    "parameters",
+    "run",
+    "scenarios",
+    "sweep",
+)
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name: str) -> object:
+    """The API's names (:mod:`softarm.api`), imported when first used."""
+    if name in _API:
+        from softarm import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'softarm' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_API})

@@ -50,6 +50,11 @@ def _save(fig: Figure, path: Path) -> Path:
 
 
 def plot_positions(run: Columns, path: Path) -> Path:
+    """Fig 4 (:func:`positions_figure`) written to ``path``."""
+    return _save(positions_figure(run), path)
+
+
+def positions_figure(run: Columns) -> Figure:
     """Fig 4: joint angles with their references, and the tracking errors [mrad]."""
     t = run["t"]
     fig, axes = _figure(2, 2, (11, 6))
@@ -65,10 +70,15 @@ def plot_positions(run: Columns, path: Path) -> Path:
         axes[1, i - 1].set_xlabel("t [s]")
         axes[1, i - 1].set_title(f"joint {i}: tracking error")
         axes[1, i - 1].grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
 
 
 def plot_stiffness(run: Columns, path: Path) -> Path:
+    """Fig 5 (:func:`stiffness_figure`) written to ``path``."""
+    return _save(stiffness_figure(run), path)
+
+
+def stiffness_figure(run: Columns) -> Figure:
     """Fig 5: joint stiffness and its reference [N m/rad]."""
     t = run["t"]
     fig, grid = _figure(1, 2, (11, 3.6))
@@ -81,10 +91,15 @@ def plot_stiffness(run: Columns, path: Path) -> Path:
         axes[i - 1].set_title(f"joint {i}: stiffness")
         axes[i - 1].legend(loc="upper right")
         axes[i - 1].grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
 
 
 def plot_pressures(run: Columns, path: Path) -> Path:
+    """Fig 6 (:func:`pressures_figure`) written to ``path``."""
+    return _save(pressures_figure(run), path)
+
+
+def pressures_figure(run: Columns) -> Figure:
     """Fig 6: the four muscle pressures [bar]."""
     t = run["t"]
     fig, grid = _figure(1, 2, (11, 3.6))
@@ -97,10 +112,15 @@ def plot_pressures(run: Columns, path: Path) -> Path:
         axes[i - 1].set_title(f"joint {i}: muscle pressures")
         axes[i - 1].legend(loc="upper right")
         axes[i - 1].grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
 
 
 def plot_estimates(run: Columns, path: Path, pi_true: Sequence[float] | None = None) -> Path:
+    """Fig 7 (:func:`estimates_figure`) written to ``path``."""
+    return _save(estimates_figure(run, pi_true), path)
+
+
+def estimates_figure(run: Columns, pi_true: Sequence[float] | None = None) -> Figure:
     """Fig 7: parameter estimates, relative to ``pi_true`` when given (else raw, S5.3 units)."""
     t = run["t"]
     fig, grid = _figure(1, 1, (11, 4))
@@ -115,7 +135,7 @@ def plot_estimates(run: Columns, path: Path, pi_true: Sequence[float] | None = N
     ax.set_title("adaptive parameter estimates")
     ax.legend(ncol=4, loc="lower right")
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
 
 
 def plot_decoupling(
@@ -124,6 +144,13 @@ def plot_decoupling(
     path: Path,
     title: str = "decoupling: effect of the stiffness steps on position",
 ) -> Path:
+    """The figure of :func:`decoupling_figure` written to ``path``."""
+    return _save(decoupling_figure(run_a, run_b, title), path)
+
+
+def decoupling_figure(
+    run_a: Columns, run_b: Columns, title: str = "decoupling: effect of the stiffness steps on position"
+) -> Figure:
     """Position difference between run A and run B [µrad] (default: stiffness steps vs constant S_d)."""
     n = min(len(run_a["t"]), len(run_b["t"]))
     t = run_a["t"][:n]
@@ -136,7 +163,30 @@ def plot_decoupling(
     ax.set_title(title)
     ax.legend(loc="upper right")
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
+
+
+def all_figures(
+    run: Columns,
+    *,
+    pi_true: Sequence[float] | None = None,
+    run_b: Columns | None = None,
+    comparison: tuple[str, str] = (
+        "fig_decoupling.png",
+        "decoupling: effect of the stiffness steps on position",
+    ),
+) -> dict[str, Figure]:
+    """Figs 4-7 of ``run`` (and ``q^A - q^B`` with ``run_b``) by the file name :func:`draw_all` gives them;
+    nothing is written."""
+    figures = {
+        "fig4_positions.png": positions_figure(run),
+        "fig5_stiffness.png": stiffness_figure(run),
+        "fig6_pressures.png": pressures_figure(run),
+        "fig7_estimates.png": estimates_figure(run, pi_true),
+    }
+    if run_b is not None:
+        figures[comparison[0]] = decoupling_figure(run, run_b, comparison[1])
+    return figures
 
 
 def draw_all(

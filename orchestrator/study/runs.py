@@ -359,7 +359,6 @@ def read_metadata(directory: Path) -> dict[str, Any] | None:
 def verify(directory: Path, system: System | None = None) -> list:
     """AC1-AC10 (SPEC S9) of the run in ``directory`` (run B read from its ``constant-stiffness/``)."""
     from softarm.orchestrator.study.acceptance import load_exchange_csv
-    from softarm.orchestrator.study.metrics import evaluate
 
     directory = Path(directory)
     meta = read_metadata(directory)
@@ -394,8 +393,27 @@ def verify(directory: Path, system: System | None = None) -> list:
         else:
             use_b = companion.directory == COMPANION_DIR and _finished(run_b_dir)
     run_b = load_exchange_csv(run_b_dir / EXCHANGE_NAME) if use_b else None
+    return verify_tables(run_a, run_b, system, controller_counters(directory))
+
+
+def verify_tables(
+    run_a: np.ndarray, run_b: np.ndarray | None, system: System | None, counts: Mapping[str, int]
+) -> list:
+    """AC1-AC10 (SPEC S9) of exchange tables, as :func:`verify` computes them for a result folder.
+
+    Parameters
+    ----------
+    run_a, run_b
+        Exchange tables (SPEC S10.2) of the run and of its constant-stiffness run B (None: AC7 N/A).
+    system
+        The system that ran (the controller's parameters), or None (SPEC S8.4's defaults).
+    counts
+        The controller's ``n_nu_clamped`` and ``n_saturated`` at the end (:func:`controller_counters`;
+        empty when not recorded).
+    """
+    from softarm.orchestrator.study.metrics import evaluate
+
     params = controller_parameters(system) if system is not None else None
-    counts = controller_counters(directory)
     counters = (counts["n_nu_clamped"], counts["n_saturated"]) if counts else None
     # the checks behind the sweep metrics too (orchestrator.study.metrics)
     return evaluate(run_a, run_b, params=params, counters=counters).checks

@@ -1,0 +1,905 @@
+"""The Python API of softarm: build the FMUs, run the study, sweep, check an FMU, list what can be set.
+
+Every ``softarm`` command is a thin layer over these functions (one code path). The names of
+:data:`__all__` are re-exported by :mod:`softarm` itself (``softarm.run(...)``), imported on first use so
+that ``import softarm`` stays fast.
+
+Example
+-------
+>>> import softarm
+>>> study = softarm.run("default", set={"experiment.stop": 2.0})  # doctest: +SKIP
+>>> study.table["plant.q1"]                                         # doctest: +SKIP
+>>> [check.verdict for check in study.verify()]                     # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from softarm.orchestrator.errors import OrchestratorError
+
+if TYPE_CHECKING:  # imported where used: `import softarm` and `softarm --help` start without them
+    import pandas as pd
+    from matplotlib.figure import Figure
+
+    from softarm.orchestrator.results import Results
+    from softarm.orchestrator.study.acceptance import CheckResult
+    from softarm.orchestrator.study.contract import CheckReport
+    from softarm.orchestrator.study.sweep.runner import SweepOutcome
+    from softarm.orchestrator.system import System
+
+__all__ = [
+    "FMU_ROLES",
+    "MAIN_RUN",
+    "ApiError",
+    "RunFailedError",
+    "RunResult",
+    "StudyResult",
+    "build",
+    "check",
+    "fmu_path",
+    "load",
+    "parameters",
+    "run",
+    "scenarios",
+    "sweep",
+]
+
+#: the FMUs ``softarm build`` writes, by role: the model name (file ``<name>.fmu``)
+FMU_ROLES: dict[str, str] = {
+    "plant": "SoftArmPlant",
+    "controller": "SoftArmController",
+    "pulse": "TorquePulse",
+}
+#: the key of the main run in :attr:`StudyResult.runs` (its companion run is under its sub-folder's name)
+MAIN_RUN = "main"
+#: the marker of a shipped scenario's one-line description (``softarm scenarios``)
+DESCRIPTION_MARK = "# description:"
+
+Overrides = Mapping[str, Any] | Sequence[str] | None
+
+
+class ApiError(OrchestratorError, ValueError):
+    """A bad argument to a softarm API function; the message names it and what is allowed."""
+
+
+class RunFailedError(OrchestratorError):
+    """A run stopped early or failed; :attr:`result` holds what it recorded (a :class:`StudyResult`,
+    or None when nothing was recorded)."""
+
+    def __init__(self, message: str, result: StudyResult | None = None) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+# --------------------------------------------------------------------------------- FMUs
+def build(out: str | Path | None = None) -> dict[str, Path]:
+    """Build SoftArmPlant.fmu, SoftArmController.fmu and TorquePulse.fmu.
+
+    Parameters
+    ----------
+    out : str or Path, optional
+        Destination folder; default :func:`softarm.fmus.build.default_fmu_dir` (``$SOFTARM_FMU_DIR``,
+        ``fmus/`` of a checkout, else a per-version folder in the user's cache). Commands and the API
+        look for the FMUs there, so a build elsewhere needs ``SOFTARM_FMU_DIR`` to be found.
+
+    Returns
+    -------
+    dict of str to Path
+        The FMU files by role (``"plant"``, ``"controller"``, ``"pulse"``).
+    """
+    from softarm.fmus.build import build_all, default_fmu_dir
+
+    paths = build_all(Path(out) if out is not None else default_fmu_dir())
+    by_name = {path.stem: path for path in paths}
+    return {role: by_name[name] for role, name in FMU_ROLES.items()}
+
+
+def fmu_path(role: str) -> Path:
+    """The FMU file of ``role`` where ``softarm build`` puts it and every command looks for it.
+
+    Parameters
+    ----------
+    role : str
+        ``"plant"``, ``"controller"`` or ``"pulse"``.
+
+    Returns
+    -------
+    Path
+        The file (it exists only after :func:`build`, or the first run, which builds what is missing).
+
+    Raises
+    ------
+    ApiError
+        An unknown role.
+    """
+    from softarm.fmus.build import default_fmu_dir
+
+    if role not in FMU_ROLES:
+        raise ApiError(f"role {role!r}: give one of {', '.join(map(repr, FMU_ROLES))}")
+    return default_fmu_dir() / f"{FMU_ROLES[role]}.fmu"
+
+
+def check(fmu: str | Path, role: str, rename: Mapping[str, str] | None = None) -> CheckReport:
+    """Check a candidate FMU against the SoftArm contract of ``role`` (what ``softarm check`` prints).
+
+    Parameters
+    ----------
+    fmu : str or Path
+        The FMU file.
+    role : str
+        ``"plant"`` or ``"controller"``.
+    rename : dict of str to str, optional
+        The FMU's name of a contract variable, by contract name.
+
+    Returns
+    -------
+    softarm.orchestrator.study.contract.CheckReport
+        ``ok``, and the ``errors``, ``warnings`` and ``notes`` found (one sentence each).
+
+    Raises
+    ------
+    ApiError
+        A role other than ``"plant"`` or ``"controller"``.
+    """
+    from softarm.orchestrator.study.contract import ROLES, check_fmu
+
+    if role not in ROLES:
+        raise ApiError(f"role {role!r}: give one of {', '.join(map(repr, ROLES))}")
+    return check_fmu(Path(fmu), role, dict(rename) if rename else None)
+
+
+# --------------------------------------------------------------------------------- scenarios
+def scenarios() -> dict[str, str]:
+    """The shipped scenarios (``softarm run NAME``) with their one-line descriptions.
+
+    Returns
+    -------
+    dict of str to str
+        Scenario name -> description (the ``# description:`` line of its TOML file).
+    """
+    from softarm.orchestrator.study.runs import SCENARIO_DIR, scenario_names
+
+    found: dict[str, str] = {}
+    for name in scenario_names():
+        text = (SCENARIO_DIR / f"{name}.toml").read_text(encoding="utf-8")
+        lines = [ln for ln in text.splitlines() if ln.startswith(DESCRIPTION_MARK)]
+        found[name] = lines[0][len(DESCRIPTION_MARK) :].strip() if lines else ""
+    return found
+
+
+def parameters(scenario: str | Path = "default") -> pd.DataFrame:
+    """Every parameter a ``--set`` (or ``set=``) may change in ``scenario``, read from its FMUs.
+
+    Parameters
+    ----------
+    scenario : str or Path
+        A shipped scenario name or a ``.toml`` system description (its FMUs are built if missing).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per ``instance.parameter`` (then ``experiment.start``, ``stop``, ``step``), indexed by
+        that name, with columns ``type``, ``value`` (the scenario's value, else the FMU's start value),
+        ``default`` (the FMU's start value), ``unit``, ``min``, ``max`` (None where the FMU declares
+        none), ``variability`` and ``description``.
+    """
+    import fmpy
+    import pandas as pd
+
+    system, _ = _prepare(str(scenario), [], None, None)
+    rows = []
+    for comp in system.components:
+        if comp.fmu is None:
+            continue
+        md = fmpy.read_model_description(str(comp.fmu), validate=False)
+        back = {fmu_name: contract for contract, fmu_name in comp.rename.items()}
+        for v in md.modelVariables:
+            if v.causality != "parameter":
+                continue
+            name = back.get(v.name, v.name)
+            default = _typed_start(v.type, v.start)
+            declared = v.declaredType
+            unit = v.unit or (declared.unit if declared is not None else None)
+            low = v.min if v.min is not None else (declared.min if declared is not None else None)
+            high = v.max if v.max is not None else (declared.max if declared is not None else None)
+            rows.append(
+                {
+                    "name": f"{comp.name}.{name}",
+                    "type": v.type,
+                    "value": comp.parameters.get(name, default),
+                    "default": default,
+                    "unit": unit,
+                    "min": _number(low),
+                    "max": _number(high),
+                    "variability": v.variability,
+                    "description": v.description or "",
+                }
+            )
+    for key in ("start", "stop", "step"):
+        value = float(getattr(system.experiment, key))
+        rows.append(
+            {
+                "name": f"experiment.{key}",
+                "type": "Real",
+                "value": value,
+                "default": value,
+                "unit": "s",
+                "min": 0.0 if key != "step" else None,
+                "max": None,
+                "variability": "fixed",
+                "description": f"the experiment's {key} time" if key != "step" else "communication step",
+            }
+        )
+    return pd.DataFrame(rows).set_index("name")
+
+
+def _typed_start(vtype: str, text: str | None) -> Any:
+    if text is None:
+        return None
+    if vtype == "Real":
+        return float(text)
+    if vtype in ("Integer", "Enumeration"):
+        return int(text)
+    if vtype == "Boolean":
+        return str(text).lower() in ("true", "1")
+    return str(text)
+
+
+def _number(text: Any) -> float | None:
+    return None if text is None else float(text)
+
+
+# --------------------------------------------------------------------------------- results
+@dataclass(frozen=True, eq=False)
+class RunResult:
+    """One run of a study.
+
+    Attributes
+    ----------
+    name : str
+        :data:`MAIN_RUN` or the companion's sub-folder (``"constant-stiffness"``, ``"no-pulse"``).
+    label : str
+        The scenario's label.
+    table : pandas.DataFrame
+        Every recorded row: ``time`` [s] then every ``instance.variable``.
+    units : dict of str to str or None
+        Unit of each column of ``table`` (None: not declared); also ``table.attrs["units"]``.
+    exchange : pandas.DataFrame or None
+        The exchange table (columns ``t``, ``q1``, ..., ``pihat8``; SI units), None for a system
+        without plant and controller.
+    metadata : dict
+        Provenance: scenario, FMU hashes and GUIDs, experiment, status, timing, versions
+        (``metadata.json`` of a result folder).
+    system : softarm.orchestrator.system.System
+        The system that ran.
+    """
+
+    name: str
+    label: str
+    table: pd.DataFrame
+    units: Mapping[str, str | None]
+    exchange: pd.DataFrame | None
+    metadata: Mapping[str, Any]
+    system: System = field(repr=False)
+
+    @property
+    def status(self) -> str:
+        """``"ok"``, ``"error"`` or ``"interrupted"``."""
+        return str(self.metadata.get("status"))
+
+    def counters(self) -> dict[str, int]:
+        """The controller's ``n_nu_clamped`` and ``n_saturated`` at the end (empty: not recorded)."""
+        names = {"controller.n_nu_clamped": "n_nu_clamped", "controller.n_saturated": "n_saturated"}
+        if not set(names) <= set(self.table.columns) or self.table.empty:
+            return {}
+        last = self.table.iloc[-1]
+        return {key: int(last[name]) for name, key in names.items()}
+
+
+@dataclass(frozen=True, eq=False)
+class StudyResult:
+    """The runs of :func:`run` (a main run and its companion) or of a result folder (:func:`load`).
+
+    Attributes
+    ----------
+    runs : dict of str to RunResult
+        :data:`MAIN_RUN` first, then the companion run under its sub-folder's name.
+    directory : Path or None
+        The result folder (None: nothing was written).
+    """
+
+    runs: Mapping[str, RunResult]
+    directory: Path | None = None
+
+    @property
+    def main(self) -> RunResult:
+        """The main run (run A of the default study)."""
+        return self.runs[MAIN_RUN]
+
+    @property
+    def table(self) -> pd.DataFrame:
+        """The main run's recorded table (``time`` then every ``instance.variable``)."""
+        return self.main.table
+
+    @property
+    def units(self) -> Mapping[str, str | None]:
+        """Units of the main run's columns."""
+        return self.main.units
+
+    @property
+    def exchange(self) -> pd.DataFrame | None:
+        """The main run's exchange table."""
+        return self.main.exchange
+
+    @property
+    def metadata(self) -> Mapping[str, Any]:
+        """The main run's metadata."""
+        return self.main.metadata
+
+    def verify(self) -> list[CheckResult]:
+        """AC1-AC10 of the main run, as ``softarm verify`` computes them.
+
+        Returns
+        -------
+        list of CheckResult
+            Per check: ``id``, ``values``, ``threshold``, ``passed``, ``verdict`` (PASS, FAIL, N/A) and
+            ``not_applicable`` (why it cannot apply: a run shorter than 40 s, no stiffness step, no run B).
+
+        Raises
+        ------
+        softarm.orchestrator.study.runs.StudyError
+            The main run has no exchange table (no plant and controller).
+        """
+        from softarm.orchestrator.study.runs import COMPANION_DIR, StudyError, verify, verify_tables
+
+        if self.directory is not None:
+            return verify(self.directory)
+        if self.exchange is None:
+            raise StudyError("the run has no exchange table (a system without plant and controller)")
+        twin = self.runs.get(COMPANION_DIR)
+        run_b = twin.exchange.to_numpy() if twin is not None and twin.exchange is not None else None
+        return verify_tables(self.exchange.to_numpy(), run_b, self.main.system, self.main.counters())
+
+    def plot(self) -> dict[str, Figure]:
+        """Figs 4-7 of the main run, and the comparison with its companion when there is one.
+
+        Returns
+        -------
+        dict of str to matplotlib.figure.Figure
+            By the file name ``softarm run`` gives the figure (``fig4_positions.png``, ...). Nothing is
+            written; ``figure.savefig(path)`` writes one.
+        """
+        from softarm.controller.parameters import true_pi_new
+        from softarm.orchestrator.study.figures import all_figures
+        from softarm.orchestrator.study.runs import COMPANIONS, StudyError
+
+        if self.exchange is None:
+            raise StudyError("the run has no exchange table to plot (a system without plant and controller)")
+        columns = _columns(self.exchange)
+        companion = COMPANIONS.get(self.main.label)
+        twin = self.runs.get(companion.directory) if companion is not None else None
+        if twin is not None and twin.exchange is not None:
+            return all_figures(
+                columns, pi_true=true_pi_new(), run_b=_columns(twin.exchange), comparison=companion.figure
+            )
+        return all_figures(columns, pi_true=true_pi_new())
+
+    def __str__(self) -> str:
+        lines = []
+        where = f" in {self.directory}" if self.directory is not None else " (nothing written)"
+        lines.append(f"softarm study of {self.main.label!r}{where}")
+        for key, r in self.runs.items():
+            t = r.table["time"] if "time" in r.table else None
+            span = f"t = {t.iloc[0]:g} ... {t.iloc[-1]:g} s" if t is not None and len(t) else "no rows"
+            size = f"{len(r.table)} rows x {len(r.table.columns)} columns"
+            lines.append(f"  {key}: {r.label}, {r.status}, {size}, {span}")
+        if self.exchange is not None:
+            try:
+                checks = self.verify()
+            except OrchestratorError as exc:
+                lines.append(f"  checks: not computed ({exc})")
+            else:
+                from softarm.orchestrator.study.acceptance import summary_line
+
+                lines.append("  checks: " + " ".join(f"{c.id} {c.verdict}" for c in checks))
+                lines.append(f"  {summary_line(checks)}")
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        runs = ", ".join(f"{k}: {len(r.table)} rows" for k, r in self.runs.items())
+        return f"<StudyResult {self.main.label!r} ({runs}) directory={self.directory}>"
+
+
+def _columns(exchange: pd.DataFrame) -> dict[str, Any]:
+    return {name: exchange[name].to_numpy() for name in exchange.columns}
+
+
+def _frame(results: Results) -> tuple[pd.DataFrame, dict[str, str | None]]:
+    import pandas as pd
+
+    table = pd.DataFrame(results.data, columns=list(results.columns))
+    units = dict(zip(results.columns, results.units, strict=True))
+    table.attrs["units"] = units
+    return table, units
+
+
+def _exchange_frame(exchange: Any) -> pd.DataFrame | None:
+    import pandas as pd
+
+    from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
+
+    return None if exchange is None else pd.DataFrame(exchange, columns=list(EXCHANGE_COLUMNS))
+
+
+def load(directory: str | Path) -> StudyResult:
+    """The result folder of a finished ``softarm run`` (or ``softarm.run(..., out=DIR)``).
+
+    Parameters
+    ----------
+    directory : str or Path
+        The folder (``--out``); its companion run is read from its sub-folder when there is one.
+
+    Raises
+    ------
+    softarm.orchestrator.outdir.OutputFolderError
+        The folder is not a complete run (partial, still running, failed).
+    softarm.orchestrator.study.runs.StudyError
+        It holds no softarm run.
+    """
+    from softarm.orchestrator.outdir import require_complete
+    from softarm.orchestrator.study.runs import EXCHANGE_NAME, StudyError, companion_of, read_metadata
+
+    directory = Path(os.path.abspath(directory))
+    require_complete(directory)
+    if read_metadata(directory) is None:
+        raise StudyError(f"{directory} holds no softarm run (no metadata.json)")
+    runs = {MAIN_RUN: _load_run(directory, MAIN_RUN)}
+    companion = companion_of(directory)
+    if companion is not None and (directory / companion.directory / EXCHANGE_NAME).is_file():
+        runs[companion.directory] = _load_run(directory / companion.directory, companion.directory)
+    return StudyResult(runs, directory)
+
+
+def _load_run(directory: Path, name: str) -> RunResult:
+    from softarm.orchestrator.results import read_results
+    from softarm.orchestrator.study.acceptance import load_exchange_csv
+    from softarm.orchestrator.study.runs import EXCHANGE_NAME, read_metadata
+    from softarm.orchestrator.system import system_from_dict
+
+    meta = read_metadata(directory) or {}
+    table, units = _frame(read_results(directory))
+    exchange = load_exchange_csv(directory / EXCHANGE_NAME) if (directory / EXCHANGE_NAME).is_file() else None
+    system = system_from_dict(meta["system"])
+    return RunResult(name, str(meta.get("scenario")), table, units, _exchange_frame(exchange), meta, system)
+
+
+# --------------------------------------------------------------------------------- running
+def overrides_of(values: Overrides) -> list[str]:
+    """``set=`` as ``instance.name=value`` strings (the ``--set`` form).
+
+    Parameters
+    ----------
+    values : mapping or sequence of str, optional
+        ``{"experiment.stop": 2.0, "controller.K_s1": 5}`` or ``["experiment.stop=2.0", ...]``.
+        A value may be a number, a bool, a string, or (``experiment.order``) a list of instance names.
+
+    Raises
+    ------
+    ApiError
+        Not a mapping or a sequence of strings; a value of another type.
+    """
+    if values is None:
+        return []
+    if isinstance(values, str):
+        raise ApiError(f"set={values!r}: give a dict {{'instance.name': value}} or a list of 'name=value'")
+    if not isinstance(values, Mapping):
+        items = list(values)
+        bad = [v for v in items if not isinstance(v, str)]
+        if bad:
+            raise ApiError(f"set: {bad[0]!r} is not an 'instance.name=value' string")
+        return items
+    out = []
+    for name, value in values.items():
+        if isinstance(value, bool):
+            text = "true" if value else "false"
+        elif isinstance(value, int | float):
+            text = repr(value)  # round-trips exactly
+        elif isinstance(value, str):
+            text = f'"{value}"' if '"' not in value else f"'{value}'"
+        elif isinstance(value, list | tuple) and all(isinstance(v, str) for v in value):
+            text = ",".join(value)
+        else:
+            raise ApiError(
+                f"set[{name!r}] = {value!r}: a value is a number, a bool, a string or a list of names"
+            )
+        out.append(f"{name}={text}")
+    return out
+
+
+def _prepare(
+    scenario: str | None,
+    overrides: Sequence[str],
+    plant: Path | None,
+    controller: Path | None,
+    *,
+    ssp_dir: Path | None = None,
+    ssp_allow_outside: bool = False,
+    memo: dict | None = None,
+) -> tuple[System, str]:
+    """The checked system (:func:`softarm.orchestrator.study.preflight.prepare_system`)."""
+    from softarm.orchestrator.study.preflight import prepare_system
+
+    return prepare_system(
+        scenario,
+        overrides,
+        plant,
+        controller,
+        ssp_dir=ssp_dir,
+        ssp_allow_outside=ssp_allow_outside,
+        report=lambda line: print(line, file=sys.stderr),
+        memo=memo,
+    )
+
+
+def _study(
+    scenario: str | None,
+    overrides: Sequence[str],
+    plant: Path | None,
+    controller: Path | None,
+    companion: bool,
+    ssp_dir: Path | None,
+    ssp_allow_outside: bool,
+) -> list[tuple[System, str, str]]:
+    """The checked runs of a study: ``(system, label, sub-folder)``, the main run first ("")."""
+    from softarm.orchestrator.study.runs import COMPANIONS
+
+    memo: dict = {}  # each FMU file checked once for the run and its companion
+    system, label = _prepare(
+        scenario,
+        overrides,
+        plant,
+        controller,
+        ssp_dir=ssp_dir,
+        ssp_allow_outside=ssp_allow_outside,
+        memo=memo,
+    )
+    runs = [(system, label, "")]
+    if label in COMPANIONS and companion:
+        twin = COMPANIONS[label]
+        other, _ = _prepare(
+            twin.scenario,
+            [*overrides, *twin.overrides],
+            plant,
+            controller,
+            ssp_dir=ssp_dir,
+            ssp_allow_outside=ssp_allow_outside,
+            memo=memo,
+        )
+        twin_label = (
+            twin.scenario if twin.directory == twin.scenario else f"{twin.scenario} ({twin.directory})"
+        )
+        runs.append((other, twin_label, twin.directory))
+    return runs
+
+
+def print_unconnected(system: System) -> None:
+    """One line on stderr naming the inputs that no connection drives (held at their start values)."""
+    from softarm.orchestrator.console import MESSAGES_SHOWN
+    from softarm.orchestrator.provenance import unconnected_inputs
+
+    names = [f"{inst}.{name}" for inst, held in unconnected_inputs(system).items() for name in held]
+    if names:
+        listed = ", ".join(names[:MESSAGES_SHOWN]) + (", ..." if len(names) > MESSAGES_SHOWN else "")
+        print(f"  {len(names)} input(s) not connected, held at their start values: {listed}", file=sys.stderr)
+
+
+def run_into_folder(
+    scenario: str | None,
+    overrides: Sequence[str],
+    out: Path,
+    *,
+    plant: Path | None = None,
+    controller: Path | None = None,
+    companion: bool = True,
+    jobs: int | None = None,
+    draw: bool = True,
+    discard_previous: bool = False,
+    ssp_dir: Path | None = None,
+    ssp_allow_outside: bool = False,
+) -> int:
+    """``softarm run``: the study's runs in child processes, committed into ``out`` as one.
+
+    Every check comes first (nothing is touched when one fails); the runs write into a staging folder
+    that replaces ``out`` only when all are complete (:func:`softarm.orchestrator.runner.run_study`).
+
+    Parameters
+    ----------
+    scenario, overrides, plant, controller, companion
+        As for :func:`run` (``overrides`` in the ``--set`` form, :func:`overrides_of`).
+    out
+        The result folder.
+    jobs
+        Runs at the same time (default: one per usable core).
+    draw
+        Draw the figures.
+    discard_previous
+        If the study does not finish, remove the previous results in ``out`` too.
+    ssp_dir, ssp_allow_outside
+        Where an ``.ssp`` scenario's FMUs are unpacked; accept sources outside the archive.
+
+    Returns
+    -------
+    int
+        0, 1 (a run failed) or 130 (stopped by a signal).
+    """
+    from softarm.orchestrator.runner import StudyRun, check_output, run_study, start_processes, usable_cores
+    from softarm.orchestrator.study.products import REF
+    from softarm.orchestrator.study.runs import COMPANIONS, RUN_FILES
+
+    run_dirs = tuple(c.directory for c in COMPANIONS.values())
+    check_output(out, jobs, RUN_FILES, run_dirs)  # before the preflight builds or loads anything
+    # the runs' processes start now, so that their start-up overlaps the checks below (runner.py)
+    expected = 2 if (scenario or "default") in COMPANIONS and companion else 1
+    processes = start_processes(min(expected, jobs or usable_cores()), REF)
+    try:
+        runs = _study(scenario, overrides, plant, controller, companion, ssp_dir, ssp_allow_outside)
+        comparison = None
+        if len(runs) > 1:
+            twin = COMPANIONS[runs[0][1]]
+            comparison = (twin.directory, *twin.figure)
+        print_unconnected(runs[0][0])
+        return run_study(
+            [StudyRun(system, label, rel) for system, label, rel in runs],
+            out,
+            jobs=jobs,
+            draw=draw,
+            discard_previous=discard_previous,
+            comparison=comparison,
+            run_files=RUN_FILES,
+            run_dirs=run_dirs,
+            validate=False,  # the preflight has validated every FMU
+            products=REF,  # exchange.csv, Figs 4-7 and the comparison figure
+            processes=processes,
+        )
+    finally:
+        for process in processes:
+            process.close()
+
+
+def _run_in_memory(system: System, label: str, name: str) -> RunResult:
+    """One run in this process; nothing written."""
+    from softarm.orchestrator.console import MESSAGES_SHOWN, print_messages
+    from softarm.orchestrator.master import simulate
+    from softarm.orchestrator.provenance import run_metadata
+    from softarm.orchestrator.runner import ProductError
+    from softarm.orchestrator.study.products import RUN_PRODUCTS
+
+    started = time.perf_counter()
+    results = simulate(system, progress_every=200, raise_on_error=False, validate=False)
+    wall = time.perf_counter() - started
+    exchange, derived = None, {}
+    table_name = Path(RUN_PRODUCTS.table).stem
+    reason = RUN_PRODUCTS.applies(system)
+    if reason is None and len(results):
+        try:
+            exchange = RUN_PRODUCTS.derive(results, system)
+            derived[table_name] = "computed (not written)"
+        except ProductError as exc:  # e.g. a swapped-in controller without the diagnostics
+            derived[table_name] = f"not computed: {exc}"
+    else:
+        derived[table_name] = f"not computed: {reason or 'no row was recorded'}"
+    meta = run_metadata(system, label, results, wall, derived)
+    meta["files"] = []
+    if results.messages:  # a clipped or clamped run does not pass unseen (all of them in .metadata)
+        print_messages(list(results.messages)[:MESSAGES_SHOWN], Path("metadata"))
+    table, units = _frame(results)
+    return RunResult(name, label, table, units, _exchange_frame(exchange), meta, system)
+
+
+def run(
+    scenario: str | Path = "default",
+    *,
+    set: Overrides = None,  # the name of `softarm run --set`
+    plant: str | Path | None = None,
+    controller: str | Path | None = None,
+    out: str | Path | None = None,
+    companion: bool = True,
+) -> StudyResult:
+    """Run a scenario (and its companion run) and return its results.
+
+    Parameters
+    ----------
+    scenario : str or Path
+        A shipped scenario (:func:`scenarios`), a ``.toml`` system description or an ``.ssp`` archive.
+    set : dict or sequence of str, optional
+        Parameter and experiment changes: ``{"experiment.stop": 2.0, "controller.K_s1": 5.0}`` (see
+        :func:`parameters`), or ``["experiment.stop=2.0"]`` as for ``--set``.
+    plant, controller : str or Path, optional
+        FMUs that replace the scenario's plant or controller (same contract, or renamed in the scenario).
+    out : str or Path, optional
+        None: the runs step in this process and nothing is written to disk. A folder: the same
+        transactional write as ``softarm run --out`` (child processes, a staging folder that replaces
+        ``out`` only when every run is complete), and the result is read back from it.
+    companion : bool
+        Also run the scenario's reference run (the default study's constant-stiffness run B, needed by
+        AC7; the disturbance demo's run without pulses).
+
+    Returns
+    -------
+    StudyResult
+        The runs' tables, exchange tables and metadata; ``verify()``, ``plot()``.
+
+    Raises
+    ------
+    softarm.orchestrator.preflight.PreflightError
+        A problem found before anything ran (every one listed, e.g. an unknown parameter).
+    RunFailedError
+        A run stopped early or failed (its partial results in ``.result``).
+    """
+    overrides = overrides_of(set)
+    plant_path = Path(plant) if plant is not None else None
+    controller_path = Path(controller) if controller is not None else None
+    spec = str(scenario)
+    with contextlib.ExitStack() as stack:
+        ssp_dir = None
+        if spec.endswith(".ssp"):
+            ssp_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="softarm_ssp_")))
+        if out is not None:
+            folder = Path(os.path.abspath(out))
+            status = run_into_folder(
+                spec, overrides, folder, plant=plant_path, controller=controller_path, companion=companion,
+                ssp_dir=ssp_dir,
+            )  # fmt: skip
+            if status == 130:
+                raise KeyboardInterrupt
+            if status != 0:
+                raise RunFailedError(f"the run into {folder} did not finish (the messages above say why)")
+            return load(folder)
+        runs = _study(spec, overrides, plant_path, controller_path, companion, ssp_dir, False)
+        print_unconnected(runs[0][0])
+        done = {}
+        for system, label, rel in runs:
+            name = rel or MAIN_RUN
+            done[name] = _run_in_memory(system, label, name)
+        ordered = {MAIN_RUN: done[MAIN_RUN], **{k: v for k, v in done.items() if k != MAIN_RUN}}
+        study = StudyResult(ordered)
+        failed = [r for r in ordered.values() if r.status != "ok"]
+        if failed:
+            first = failed[0]
+            error = (first.metadata.get("error") or {}).get("message", first.status)
+            raise RunFailedError(f"{first.label} {first.status}: {error}", study)
+        return study
+
+
+# --------------------------------------------------------------------------------- sweeps
+def ensure_fmus() -> Path:
+    """Build softarm's FMUs if any is missing or older than its source; return their folder."""
+    from softarm.fmus.build import build_all, default_fmu_dir
+    from softarm.orchestrator.study.runs import load_scenario, stale_fmus
+
+    fmu_dir = default_fmu_dir()
+    stale = {
+        p for name in ("default", "disturbance") for p in stale_fmus(load_scenario(name, fmu_dir)[0], fmu_dir)
+    }
+    if stale:
+        names = ", ".join(sorted(p.name for p in stale))
+        print(
+            f"building the FMUs into {fmu_dir} (missing or older than their source: {names})", file=sys.stderr
+        )
+        build_all(fmu_dir)
+    return fmu_dir
+
+
+def sweep_outcome(
+    description: str | Path | Mapping[str, Any],
+    out: Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    serial: bool = False,
+    resume: bool = False,
+    draw: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> SweepOutcome:
+    """``softarm sweep``: check a sweep description, run it into ``out``, return how it ended.
+
+    Parameters
+    ----------
+    description, workers, scheduler
+        As for :func:`sweep`.
+    out
+        The result folder.
+    serial
+        Run the samples one by one in this process (no Dask cluster).
+    resume
+        Run only the samples missing in ``out``.
+    draw
+        Draw the sweep's figures.
+    log
+        Where the one-line summary of the description goes (default: stderr).
+
+    Raises
+    ------
+    ApiError
+        ``workers`` < 1, or options that exclude each other.
+    softarm.orchestrator.study.sweep.description.SweepDescriptionError
+        Every problem of the description.
+    """
+    from softarm.orchestrator.study.sweep.description import check_sweep, load_sweep
+    from softarm.orchestrator.study.sweep.runner import run_sweep
+
+    if workers is not None and workers < 1:
+        raise ApiError(f"workers must be >= 1, got {workers}")
+    if serial and (scheduler or workers):
+        raise ApiError("serial runs in this process; it takes no scheduler or workers")
+    if scheduler and workers:
+        raise ApiError("workers sizes the local cluster; an external scheduler has its own")
+    fmu_dir = ensure_fmus()
+    if isinstance(description, Mapping):
+        spec, system = check_sweep(description, "the sweep description given", Path.cwd(), fmu_dir)
+    else:
+        spec, system = load_sweep(description, fmu_dir)
+    say = log or (lambda line: print(line, file=sys.stderr))
+    say(
+        f"sweep {spec.source}: {spec.size} samples ({len(spec.grid)} grid axes, {len(spec.draws)} random "
+        f"parameters) of {spec.base} (base experiment "
+        f"{system.experiment.stop - system.experiment.start:g} s), into {out}"
+    )
+    return run_sweep(
+        spec, system, out, scheduler=scheduler, workers=workers, serial=serial, resume=resume, draw=draw
+    )
+
+
+def sweep(
+    description: str | Path | Mapping[str, Any],
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    out: str | Path | None = None,
+) -> pd.DataFrame:
+    """Run a parameter grid / Monte Carlo sweep of co-simulations on Dask; return its result table.
+
+    Parameters
+    ----------
+    description : str, Path or dict
+        A shipped study (``"gains"``, ``"robustness"``), a sweep ``.toml`` file, or a dict of the same
+        form (relative paths in it are taken from the current folder).
+    workers : int, optional
+        Local cluster size (default: one worker process per core).
+    scheduler : str, optional
+        ``tcp://HOST:PORT`` of a running Dask scheduler instead of a local cluster.
+    out : str or Path, optional
+        Result folder (``samples.csv``, Parquet, metadata, figures, as ``softarm sweep --out``); None:
+        a temporary folder, removed before returning (nothing kept on disk).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per sample: its parameters, ``status``, ``error`` and the metrics (NaN where a check
+        does not apply to the run).
+
+    Raises
+    ------
+    KeyboardInterrupt
+        The sweep was interrupted (with ``out``, the finished samples are kept there).
+    """
+    with contextlib.ExitStack() as stack:
+        if out is None:
+            folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="softarm_sweep_"))) / "sweep"
+        else:
+            folder = Path(os.path.abspath(out))
+        outcome = sweep_outcome(
+            description, folder, workers=workers, scheduler=scheduler, draw=out is not None
+        )
+        if outcome.interrupted:
+            raise KeyboardInterrupt
+        return outcome.frame.copy()
