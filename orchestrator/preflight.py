@@ -45,7 +45,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from softarm.orchestrator.errors import OrchestratorError, WiringError
+from softarm.orchestrator.errors import OrchestratorError, WiringError, did_you_mean
 from softarm.orchestrator.system import System
 
 __all__ = [
@@ -336,7 +336,8 @@ def _scenario_data(
     label = name if name in shipped else path.name
     if path.suffix not in (".toml", ".ssp"):
         names = f"one of {', '.join(shipped)}, " if shipped else ""
-        problems.append(f"no scenario {name!r}: give {names}a .toml file or an .ssp archive")
+        hint = did_you_mean(name, shipped) if shipped else ""
+        problems.append(f"no scenario {name!r}{hint}: give {names}a .toml file or an .ssp archive")
         return None
     problem = _file_problem(
         path, folder_ok=path.suffix == ".ssp", limit=MAX_TOML_BYTES if path.suffix == ".toml" else None

@@ -24,6 +24,7 @@ _API = (
     "StudyResult",
     "build",
     "check",
+    "fmu_builds",
     "fmu_path",
     "load",
     "parameters",

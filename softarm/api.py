@@ -45,6 +45,7 @@ __all__ = [
     "StudyResult",
     "build",
     "check",
+    "fmu_builds",
     "fmu_path",
     "load",
     "parameters",
@@ -126,6 +127,41 @@ def fmu_path(role: str) -> Path:
     if role not in FMU_ROLES:
         raise ApiError(f"role {role!r}: give one of {', '.join(map(repr, FMU_ROLES))}")
     return default_fmu_dir() / f"{FMU_ROLES[role]}.fmu"
+
+
+def fmu_builds() -> dict[str, dict[str, str]]:
+    """The build identity of each FMU present where :func:`fmu_path` looks (``softarm --version``).
+
+    Returns
+    -------
+    dict of str to dict
+        By role, for each FMU file that exists: ``path``, ``guid`` and ``bundle`` (the package name its
+        code is bundled under in ``resources/``, ``softarm_fmu_<hash of the code>``; "" if none).
+        Read from the archive alone (no FMI library, nothing loaded).
+    """
+    import zipfile
+    from xml.etree import ElementTree as ET
+
+    from softarm.fmus.build import BUNDLE_PREFIX
+
+    found: dict[str, dict[str, str]] = {}
+    for role in FMU_ROLES:
+        path = fmu_path(role)
+        if not path.is_file():
+            continue
+        try:
+            with zipfile.ZipFile(path) as archive:
+                guid = ET.fromstring(archive.read("modelDescription.xml")).get("guid", "")
+                prefix = f"resources/{BUNDLE_PREFIX}"
+                bundles = {
+                    n[len("resources/") :].split("/")[0] for n in archive.namelist() if n.startswith(prefix)
+                }
+        except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError) as exc:
+            found[role] = {"path": str(path), "guid": "", "bundle": "", "error": f"unreadable: {exc}"}
+            continue
+        packages = sorted(b for b in bundles if not b.endswith(".py"))
+        found[role] = {"path": str(path), "guid": guid, "bundle": packages[0] if packages else ""}
+    return found
 
 
 def check(fmu: str | Path, role: str, rename: Mapping[str, str] | None = None) -> CheckReport:

@@ -77,6 +77,11 @@ def _parser() -> argparse.ArgumentParser:
         description="FMI co-simulation of a soft robot arm: adaptive position and kernel-based "
         "stiffness control.",
     )
+    parser.add_argument(
+        "--version",
+        action=_VersionAction,
+        help="print the package version and the build identity (GUID, code bundle) of the built FMUs",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("build", help="build SoftArmPlant.fmu, SoftArmController.fmu and TorquePulse.fmu")
@@ -136,12 +141,14 @@ def _parser() -> argparse.ArgumentParser:
     p.set_defaults(handler=_verify)
 
     p = sub.add_parser("plot", help="redraw the figures of a result folder from its exchange.csv")
-    p.add_argument("directory", type=Path)
+    p.add_argument("directory", type=Path, help="a result folder of `softarm run`")
     p.set_defaults(handler=_plot)
 
     p = sub.add_parser("check", help="check a candidate FMU against the SoftArm contract (SPEC S12)")
-    p.add_argument("fmu", type=Path)
-    p.add_argument("--role", choices=("plant", "controller"), required=True)
+    p.add_argument("fmu", type=Path, help="the FMU file to check")
+    p.add_argument(
+        "--role", choices=("plant", "controller"), required=True, help="the contract to check it against"
+    )
     p.add_argument(
         "--rename",
         action="append",
@@ -157,7 +164,14 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive with its FMUs")
     p.add_argument("scenario", help="shipped scenario name or .toml file")
     p.add_argument("out", type=Path, help="the .ssp file to write")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="INSTANCE.PARAM=VALUE")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="INSTANCE.PARAM=VALUE",
+        help="override a parameter (or experiment.KEY=VALUE) in the archive's system; repeatable",
+    )
     _ssp_options(p)
     p.set_defaults(handler=_export_ssp)
 
@@ -170,7 +184,49 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="run only the samples missing in --out")
     p.add_argument("--no-figures", action="store_true", help="write the table only")
     p.set_defaults(handler=_sweep)
+
+    p = sub.add_parser("scenarios", help="list the shipped scenarios with a one-line description each")
+    p.set_defaults(handler=_scenarios)
+
+    p = sub.add_parser(
+        "params", help="list every parameter a --set may change: value, unit and range, from the FMUs"
+    )
+    p.add_argument(
+        "scenario",
+        nargs="?",
+        default="default",
+        help="shipped scenario or .toml system description (default: default)",
+    )
+    p.set_defaults(handler=_params)
     return parser
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: computed when asked (it reads the built FMUs), then exits like argparse's own."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, help: str | None = None) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: object) -> None:
+        print(version_text())
+        parser.exit()
+
+
+def version_text() -> str:
+    """``softarm --version``: the package version, then one line per built FMU (or where they go)."""
+    from softarm.fmus.build import default_fmu_dir
+
+    from softarm import __version__
+    from softarm.api import fmu_builds
+
+    lines = [f"softarm {__version__}"]
+    builds = fmu_builds()
+    for role, found in builds.items():
+        detail = found.get("error") or f"GUID {found['guid']}, code {found['bundle'] or 'not bundled'}"
+        lines.append(f"  {role}: {found['path']} ({detail})")
+    if not builds:
+        lines.append(f"  no FMUs built yet in {default_fmu_dir()} (softarm build)")
+    return "\n".join(lines)
 
 
 def _ssp_options(p: argparse.ArgumentParser) -> None:
@@ -192,10 +248,9 @@ def _ssp_options(p: argparse.ArgumentParser) -> None:
 
 # --------------------------------------------------------------------------------- commands
 def _build(args: argparse.Namespace) -> int:
-    from softarm.fmus.build import build_all
-    from softarm.orchestrator.study.runs import default_fmu_dir
+    from softarm.api import build
 
-    for fmu in build_all(args.out or default_fmu_dir()):
+    for fmu in build(args.out).values():
         print(f"built {fmu}")
     return EXIT_OK
 
@@ -210,88 +265,35 @@ def _prepared_system(
 ):
     """The checked system (:func:`orchestrator.study.preflight.prepare_system`): every check, nothing
     touched."""
-    from softarm.orchestrator.study.preflight import prepare_system
+    from softarm.api import _prepare
 
-    return prepare_system(
+    return _prepare(
         scenario,
         overrides,
         plant,
         controller,
         ssp_dir=getattr(args, "ssp_folder", None),
         ssp_allow_outside=bool(getattr(args, "ssp_allow_outside", False)),
-        report=lambda line: print(line, file=sys.stderr),
         memo=memo,
     )
 
 
 def _run(args: argparse.Namespace) -> int:
-    from softarm.orchestrator.runner import check_output
-    from softarm.orchestrator.study.runs import COMPANIONS, RUN_FILES
+    from softarm.api import run_into_folder
 
-    run_dirs = tuple(c.directory for c in COMPANIONS.values())
-    check_output(args.out, args.jobs, RUN_FILES, run_dirs)  # before the preflight builds or loads anything
-    from softarm.orchestrator.runner import start_processes, usable_cores
-    from softarm.orchestrator.study.products import REF
-
-    # the runs' processes start now, so that their start-up overlaps the checks below (runner.py)
-    expected = 2 if (args.scenario or "default") in COMPANIONS and not args.no_companion else 1
-    processes = start_processes(min(expected, args.jobs or usable_cores()), REF)
-    try:
-        return _run_checked(args, run_dirs, processes)
-    finally:
-        for process in processes:
-            process.close()
-
-
-def _run_checked(args: argparse.Namespace, run_dirs: tuple[str, ...], processes: list) -> int:
-    from softarm.orchestrator.study.runs import COMPANIONS, RUN_FILES
-
-    memo: dict = {}  # each FMU file checked once for the run and its companion
-    system, label = _prepared_system(args.scenario, args.overrides, args.plant, args.controller, args, memo)
-    runs = [(system, label, args.out)]
-    if label in COMPANIONS and not args.no_companion:
-        twin = COMPANIONS[label]
-        companion, _ = _prepared_system(
-            twin.scenario, [*args.overrides, *twin.overrides], args.plant, args.controller, args, memo
-        )
-        twin_label = (
-            twin.scenario if twin.directory == twin.scenario else f"{twin.scenario} ({twin.directory})"
-        )
-        runs.append((companion, twin_label, args.out / twin.directory))
-    # the runs go to a staging folder that replaces the target only when all are complete (runner.py)
-    from softarm.orchestrator.runner import StudyRun, run_study
-    from softarm.orchestrator.study.products import REF
-
-    study = [StudyRun(s, lbl, "" if o == args.out else o.name) for s, lbl, o in runs]
-    comparison = None
-    if len(runs) > 1:
-        twin = COMPANIONS[label]
-        comparison = (twin.directory, *twin.figure)
-    _print_unconnected(system)
-    return run_study(
-        study,
+    return run_into_folder(
+        args.scenario,
+        args.overrides,
         args.out,
+        plant=args.plant,
+        controller=args.controller,
+        companion=not args.no_companion,
         jobs=args.jobs,
         draw=not args.no_figures,
         discard_previous=args.discard_previous,
-        comparison=comparison,
-        run_files=RUN_FILES,
-        run_dirs=run_dirs,
-        validate=False,  # the preflight has validated every FMU
-        products=REF,  # exchange.csv, Figs 4-7 and the comparison figure
-        processes=processes,
+        ssp_dir=getattr(args, "ssp_folder", None),
+        ssp_allow_outside=args.ssp_allow_outside,
     )
-
-
-def _print_unconnected(system: object) -> None:
-    """One line naming the inputs that no connection drives (held at their start values)."""
-    from softarm.orchestrator.console import MESSAGES_SHOWN
-    from softarm.orchestrator.provenance import unconnected_inputs
-
-    names = [f"{inst}.{name}" for inst, held in unconnected_inputs(system).items() for name in held]
-    if names:
-        listed = ", ".join(names[:MESSAGES_SHOWN]) + (", ..." if len(names) > MESSAGES_SHOWN else "")
-        print(f"  {len(names)} input(s) not connected, held at their start values: {listed}", file=sys.stderr)
 
 
 def _verify(args: argparse.Namespace) -> int:
@@ -317,7 +319,7 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from softarm.orchestrator.study.contract import check_fmu
+    from softarm.api import check
 
     rename = {}
     for item in args.rename:
@@ -326,7 +328,7 @@ def _check(args: argparse.Namespace) -> int:
             print(f"softarm check: --rename {item!r} must look like CONTRACT=FMU_NAME", file=sys.stderr)
             return EXIT_USAGE
         rename[contract] = name
-    report = check_fmu(args.fmu, args.role, rename or None)
+    report = check(args.fmu, args.role, rename or None)
     print(report.format())
     return EXIT_OK if report.ok else EXIT_FAILED
 
@@ -356,6 +358,35 @@ def _export_ssp(args: argparse.Namespace) -> int:
         )
         for line in transformed:
             print(f"  {line}", file=sys.stderr)
+    return EXIT_OK
+
+
+def _scenarios(args: argparse.Namespace) -> int:
+    from softarm.api import scenarios
+
+    found = scenarios()
+    width = max(map(len, found), default=0)
+    for name, description in found.items():
+        print(f"{name:<{width}}  {description}")
+    return EXIT_OK
+
+
+def _params(args: argparse.Namespace) -> int:
+    from softarm.api import parameters
+
+    def shown(value: object) -> str:
+        if value is None or (isinstance(value, float) and value != value):  # None, or NaN: not declared
+            return ""
+        return f"{value:g}" if isinstance(value, float) else str(value)
+
+    rows = [("NAME", "VALUE", "UNIT", "RANGE", "DESCRIPTION")]
+    for name, row in parameters(args.scenario).iterrows():
+        low, high = shown(row["min"]), shown(row["max"])
+        span = f"[{low or '-inf'}, {high or 'inf'}]" if low or high else ""
+        rows.append((str(name), shown(row["value"]), shown(row["unit"]), span, shown(row["description"])))
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    for r in rows:
+        print("  ".join(f"{c:<{w}}" for c, w in zip(r[:4], widths, strict=True)) + f"  {r[4]}")
     return EXIT_OK
 
 

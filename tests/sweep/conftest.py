@@ -54,11 +54,9 @@ def sweep_events_digest() -> Callable[[Path, Path], str]:
 @pytest.fixture(scope="session")
 def built_fmus() -> Path:
     """softarm's FMUs in ``fmus/`` (built if missing or stale, as ``softarm sweep`` itself does)."""
-    from softarm.orchestrator.study.runs import default_fmu_dir
-    from softarm.orchestrator.study.sweep.cli import _ensure_fmus
+    from softarm.api import ensure_fmus
 
-    _ensure_fmus()
-    return default_fmu_dir()
+    return ensure_fmus()
 
 
 @pytest.fixture

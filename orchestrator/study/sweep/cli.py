@@ -8,30 +8,11 @@ import sys
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
-def _ensure_fmus() -> None:
-    """Build softarm's FMUs if any is missing or older than its source (as ``softarm run`` does)."""
-    from softarm.orchestrator.study.runs import default_fmu_dir, load_scenario, stale_fmus
-
-    fmu_dir = default_fmu_dir()
-    stale = {
-        p for name in ("default", "disturbance") for p in stale_fmus(load_scenario(name, fmu_dir)[0], fmu_dir)
-    }
-    if stale:
-        from softarm.fmus.build import build_all
-
-        names = ", ".join(sorted(p.name for p in stale))
-        print(
-            f"building the FMUs into {fmu_dir} (missing or older than their source: {names})", file=sys.stderr
-        )
-        build_all(fmu_dir)
-
-
 def sweep_command(args: argparse.Namespace) -> int:
     """Check the description, run the sweep, print the summary; the exit status."""
-    from softarm.orchestrator.study.runs import default_fmu_dir
-    from softarm.orchestrator.study.sweep.description import load_sweep
-    from softarm.orchestrator.study.sweep.runner import run_sweep
+    from softarm.api import sweep_outcome
 
+    # options that exclude each other: a usage error in the command's words (the API refuses them too)
     if args.workers is not None and args.workers < 1:
         print(f"softarm sweep: --workers must be >= 1, got {args.workers}", file=sys.stderr)
         return EXIT_USAGE
@@ -47,17 +28,8 @@ def sweep_command(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_USAGE
-    _ensure_fmus()
-    spec, system = load_sweep(args.description, default_fmu_dir())
-    print(
-        f"sweep {spec.source}: {spec.size} samples ({len(spec.grid)} grid axes, {len(spec.draws)} random "
-        f"parameters) of {spec.base} (base experiment "
-        f"{system.experiment.stop - system.experiment.start:g} s), into {args.out}",
-        file=sys.stderr,
-    )
-    outcome = run_sweep(
-        spec,
-        system,
+    outcome = sweep_outcome(
+        args.description,
         args.out,
         scheduler=args.scheduler,
         workers=args.workers,
