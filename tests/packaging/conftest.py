@@ -31,6 +31,7 @@ _spec = importlib.util.spec_from_file_location(
     "softarm_tests_interop_conftest", REPO / "tests/interop/conftest.py"
 )
 _interop = importlib.util.module_from_spec(_spec)
+sys.modules[_spec.name] = _interop  # its dataclasses look their module up there
 _spec.loader.exec_module(_interop)
 native_host = _interop.native_host
 make_plan = _interop.make_plan
