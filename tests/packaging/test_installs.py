@@ -62,8 +62,9 @@ def test_build_run_verify_sweep_and_export_from_an_unrelated_folder(installed) -
     with zipfile.ZipFile(installed.work / "d.ssp") as archive:
         names = archive.namelist()
     assert "SystemStructure.ssd" in names and any(n.endswith("SoftArmPlant.fmu") for n in names), names
-    # nothing was written into the installed package or next to the checkout's files
-    assert sorted(p.name for p in installed.work.iterdir()) == ["d.ssp", "r", "short.toml", "sw"]
+    # the commands wrote what they were asked to, nothing else (the output folders' lock files aside)
+    written = sorted(p.name for p in installed.work.iterdir() if not p.name.endswith(".lock"))
+    assert written == ["d.ssp", "r", "short.toml", "sw"], written
 
 
 def test_the_python_api_prints_a_summary(installed) -> None:
