@@ -399,14 +399,14 @@ def verify(directory: Path, system: System | None = None) -> list:
 def verify_tables(
     run_a: np.ndarray, run_b: np.ndarray | None, system: System | None, counts: Mapping[str, int]
 ) -> list:
-    """AC1-AC10 (SPEC S9) of exchange tables, as :func:`verify` computes them for a result folder.
+    """The acceptance checks AC1-AC10 of exchange tables, as :func:`verify` computes them for a folder.
 
     Parameters
     ----------
     run_a, run_b
-        Exchange tables (SPEC S10.2) of the run and of its constant-stiffness run B (None: AC7 N/A).
+        Exchange tables of the run and of its constant-stiffness run B (None: AC7 is N/A).
     system
-        The system that ran (the controller's parameters), or None (SPEC S8.4's defaults).
+        The system that ran (the controller's parameters), or None (the controller's defaults).
     counts
         The controller's ``n_nu_clamped`` and ``n_saturated`` at the end (:func:`controller_counters`;
         empty when not recorded).
