@@ -27,13 +27,22 @@ exclude_docs: |
 nav:
   - Getting started: index.md
   - User guide:
+      - Installing: guide/installing.md
       - Running a study: guide/run.md
+      - The Python API: guide/python-api.md
       - Scenarios and system descriptions: guide/scenarios.md
       - Connections, units and swapping a component: guide/connections.md
+      - SSP archives: guide/ssp.md
       - Sweeps: guide/sweeps.md
+      - Qualifying a component: guide/qualify.md
+      - Each FMU on its own: guide/fmus-standalone.md
+      - Native C FMUs: guide/native-fmus.md
+      - Results and recovery: guide/results-and-recovery.md
   - Model and controller: model.md
   - FMU reference: reference/fmus.md
   - Other FMI hosts: hosts.md
-  - Reliability: reliability.md
+  - Reliability:
+      - What a run guarantees: reliability.md
+      - How the FMUs answer bad calls: guide/reliability-details.md
   - Performance: performance.md
   - Development: development.md

@@ -78,6 +78,11 @@ def _save(fig: Figure, path: Path) -> Path:
 
 
 def plot_positions(run: Columns, path: Path, caption: str | None = None) -> Path:
+    """Fig 4 (:func:`positions_figure`) written to ``path``."""
+    return _save(positions_figure(run, caption), path)
+
+
+def positions_figure(run: Columns, caption: str | None = None) -> Figure:
     """Fig 4: joint angles with their references, and the tracking errors [mrad]."""
     t = run["t"]
     fig, axes = _figure(2, 2, (11, 6.4), caption)
@@ -93,10 +98,15 @@ def plot_positions(run: Columns, path: Path, caption: str | None = None) -> Path
         axes[1, i - 1].set_xlabel("t [s]")
         _title(axes[1, i - 1], f"joint {i}: tracking error")
         axes[1, i - 1].grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
 
 
 def plot_stiffness(run: Columns, path: Path, caption: str | None = None) -> Path:
+    """Fig 5 (:func:`stiffness_figure`) written to ``path``."""
+    return _save(stiffness_figure(run, caption), path)
+
+
+def stiffness_figure(run: Columns, caption: str | None = None) -> Figure:
     """Fig 5: joint stiffness and its reference [N m/rad]."""
     t = run["t"]
     fig, grid = _figure(1, 2, (11, 4.0), caption)
@@ -109,10 +119,15 @@ def plot_stiffness(run: Columns, path: Path, caption: str | None = None) -> Path
         _title(axes[i - 1], f"joint {i}: stiffness")
         _legend(axes[i - 1], 2)
         axes[i - 1].grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
 
 
 def plot_pressures(run: Columns, path: Path, caption: str | None = None) -> Path:
+    """Fig 6 (:func:`pressures_figure`) written to ``path``."""
+    return _save(pressures_figure(run, caption), path)
+
+
+def pressures_figure(run: Columns, caption: str | None = None) -> Figure:
     """Fig 6: the four muscle pressures [bar]."""
     t = run["t"]
     fig, grid = _figure(1, 2, (11, 4.0), caption)
@@ -125,12 +140,19 @@ def plot_pressures(run: Columns, path: Path, caption: str | None = None) -> Path
         _title(axes[i - 1], f"joint {i}: muscle pressures")
         _legend(axes[i - 1], 2)
         axes[i - 1].grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
 
 
 def plot_estimates(
     run: Columns, path: Path, pi_true: Sequence[float] | None = None, caption: str | None = None
 ) -> Path:
+    """Fig 7 (:func:`estimates_figure`) written to ``path``."""
+    return _save(estimates_figure(run, pi_true, caption), path)
+
+
+def estimates_figure(
+    run: Columns, pi_true: Sequence[float] | None = None, caption: str | None = None
+) -> Figure:
     """Fig 7: parameter estimates, relative to ``pi_true`` when given (else raw: kg m or N)."""
     t = run["t"]
     fig, grid = _figure(1, 1, (11, 4.4), caption)
@@ -147,7 +169,7 @@ def plot_estimates(
     )
     _legend(ax, 8)
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
 
 
 #: below this largest difference [rad] the comparison is drawn in µrad, else in mrad
@@ -181,6 +203,16 @@ def plot_decoupling(
     title: str = "decoupling: effect of the stiffness steps on position",
     caption: str | None = None,
 ) -> Path:
+    """The figure of :func:`decoupling_figure` written to ``path``."""
+    return _save(decoupling_figure(run_a, run_b, title, caption), path)
+
+
+def decoupling_figure(
+    run_a: Columns,
+    run_b: Columns,
+    title: str = "decoupling: effect of the stiffness steps on position",
+    caption: str | None = None,
+) -> Figure:
     """Position difference between run A and run B (default: stiffness steps vs constant S_d), in µrad
     or mrad, whichever gives readable numbers, over the time span where the runs differ."""
     n = min(len(run_a["t"]), len(run_b["t"]))
@@ -198,7 +230,31 @@ def plot_decoupling(
     _title(ax, title)
     _legend(ax, 2)
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
+
+
+def all_figures(
+    run: Columns,
+    *,
+    pi_true: Sequence[float] | None = None,
+    run_b: Columns | None = None,
+    comparison: tuple[str, str] = (
+        "fig_decoupling.png",
+        "decoupling: effect of the stiffness steps on position",
+    ),
+    caption: str | None = None,
+) -> dict[str, Figure]:
+    """Figs 4-7 of ``run`` (and ``q^A - q^B`` with ``run_b``) by the file name :func:`draw_all` gives them;
+    nothing is written."""
+    figures = {
+        "fig4_positions.png": positions_figure(run, caption),
+        "fig5_stiffness.png": stiffness_figure(run, caption),
+        "fig6_pressures.png": pressures_figure(run, caption),
+        "fig7_estimates.png": estimates_figure(run, pi_true, caption),
+    }
+    if run_b is not None:
+        figures[comparison[0]] = decoupling_figure(run, run_b, comparison[1], caption)
+    return figures
 
 
 def draw_all(

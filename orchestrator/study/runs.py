@@ -392,7 +392,6 @@ def verify(directory: Path, system: System | None = None) -> list:
     """AC1-AC10 (docs/model.md: the acceptance checks) of the run in ``directory`` (run B read from its
     ``constant-stiffness/``)."""
     from softarm.orchestrator.study.acceptance import load_exchange_csv
-    from softarm.orchestrator.study.metrics import evaluate
 
     directory = Path(directory)
     meta = read_metadata(directory)
@@ -427,8 +426,27 @@ def verify(directory: Path, system: System | None = None) -> list:
         else:
             use_b = companion.directory == COMPANION_DIR and _finished(run_b_dir)
     run_b = load_exchange_csv(run_b_dir / EXCHANGE_NAME) if use_b else None
+    return verify_tables(run_a, run_b, system, controller_counters(directory))
+
+
+def verify_tables(
+    run_a: np.ndarray, run_b: np.ndarray | None, system: System | None, counts: Mapping[str, int]
+) -> list:
+    """The acceptance checks AC1-AC10 of exchange tables, as :func:`verify` computes them for a folder.
+
+    Parameters
+    ----------
+    run_a, run_b
+        Exchange tables of the run and of its constant-stiffness run B (None: AC7 is N/A).
+    system
+        The system that ran (the controller's parameters), or None (the controller's defaults).
+    counts
+        The controller's ``n_nu_clamped`` and ``n_saturated`` at the end (:func:`controller_counters`;
+        empty when not recorded).
+    """
+    from softarm.orchestrator.study.metrics import evaluate
+
     params = controller_parameters(system) if system is not None else None
-    counts = controller_counters(directory)
     counters = (counts["n_nu_clamped"], counts["n_saturated"]) if counts else None
     # the checks behind the sweep metrics too (orchestrator.study.metrics)
     return evaluate(run_a, run_b, params=params, counters=counters).checks
