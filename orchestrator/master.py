@@ -8,8 +8,8 @@ Algorithms (order = ``experiment.order`` or :func:`orchestrator.wiring.derive_or
 Gauss-Seidel, step k: for each instance in order, set its inputs from the latest outputs, ``doStep(t_k, h)``,
 read its outputs. An instance earlier in the order thus sees the *pre-step* outputs (at t_k) of those after
 it, and a later instance the *post-step* outputs of those before it. With the order [controller, plant]
-(SPEC S13): the controller gets the plant's state at t_k, computes P_k; the plant integrates [t_k, t_k+1)
-with P_k.
+(the study's loop): the controller gets the plant's state at t_k, computes P_k; the plant integrates
+[t_k, t_k+1) with P_k.
 
 Jacobi, step k: every instance's inputs are set from the outputs at t_k, then all ``doStep(t_k, h)``, then all
 outputs are read (a one-step delay on every connection).
@@ -25,9 +25,10 @@ equals its source output, and an input is the value applied over [t_k, t_k+1).
   directly on its inputs ("after-step" instance, e.g. the controller), is recorded after its
   ``doStep(t_k)``: the outputs it computed from its inputs at t_k (P_k, the Π̂ used for P_k). Every other
   instance ("before-step", e.g. the plant) is recorded before its ``doStep(t_k)``: its outputs at t_k
-  (q_k). This is the exchange format of SPEC S10.2. Unconnected outputs follow their instance. (With an
-  explicit order that puts an instance without feedthrough before its consumer, that instance is an
-  after-step one and its row at t_k shows its outputs at t_k+1, the values its consumers used.)
+  (q_k). This is the row convention of the study's exchange table. Unconnected outputs follow their
+  instance. (With an explicit order that puts an instance without feedthrough before its consumer,
+  that instance is an after-step one and its row at t_k shows its outputs at t_k+1, the values its
+  consumers used.)
 
 The final row at t_N: before-step instances hold their outputs at t_N and inputs are set from the latest
 outputs. After-step instances (Gauss-Seidel only) have no step at t_N; ``experiment.final_row`` chooses:
@@ -446,8 +447,9 @@ class _Run:
         Instances without direct feedthrough (e.g. the plant) leave first, then the others in execution
         order; before each leaves, its inputs are set from its sources: their outputs after initialisation
         if they have left already, else their start values. So a controller computes its initial
-        outputs from the plant's initial state (needed by Jacobi hosts, INTEROP.md). Finally every
-        instance's inputs are set once more from the initial outputs of all, and its outputs re-read.
+        outputs from the plant's initial state (Jacobi hosts step every instance from the initial
+        outputs). Finally every instance's inputs are set once more from the initial outputs of all, and
+        its outputs re-read.
         """
         exp = self.exp
         i, call = 0, "setup"
