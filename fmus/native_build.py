@@ -131,10 +131,13 @@ def _limits() -> dict[str, str]:
     """The limits the Python FMUs check, as C constants (the Python modules are their source)."""
     from softarm.controller import step
     from softarm.fmus import controller_fmu, slave_base
-    from softarm.plant import simulate
+    from softarm.plant import equilibrium, simulate
 
     lo, hi = simulate.H_MAX_RANGE
+    s1, s2 = equilibrium.HOLD_STIFFNESS
     return {
+        "SA_HOLD_STIFFNESS_1": _c_double(s1),
+        "SA_HOLD_STIFFNESS_2": _c_double(s2),
         "SA_MAX_SUBSTEPS": str(int(simulate.MAX_SUBSTEPS)),
         "SA_H_MAX_LO": _c_double(lo),
         "SA_H_MAX_HI": _c_double(hi),

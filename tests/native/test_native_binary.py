@@ -73,6 +73,9 @@ def test_the_closed_loop_runs_in_a_c_host_with_an_empty_environment(
     host: Path, native_fmus: dict[str, Path], run_both, tmp_path: Path
 ) -> None:
     steps = 200
+    # the same loop through softarm's master with the pythonfmu FMUs; the host sets the scenario's
+    # parameters as the master does (the arm starts on the trajectory, not at the FMU's rest start)
+    system, python, _ = run_both("default", [f"experiment.stop={steps * 1e-3!r}"])
     infos = {}
     for name, model in (("controller", "SoftArmController"), ("plant", "SoftArmPlant")):
         fmu = native_fmus[model]
@@ -88,6 +91,10 @@ def test_the_closed_loop_runs_in_a_c_host_with_an_empty_environment(
         lines.append(f"connect\tplant\t{vr_p[out]}\tcontroller\t{vr_c[out]}")
     for out in ("P1a", "P1b", "P2a", "P2b"):
         lines.append(f"connect\tcontroller\t{vr_c[out]}\tplant\t{vr_p[out]}")
+    for comp in system.components:
+        for name, value in comp.parameters.items():
+            assert isinstance(value, float), (comp.name, name, value)  # the default study's are Real
+            lines.append(f"real\t{comp.name}\t{infos[comp.name][2][name]}\t{value!r}")
     lines.append("order\tcontroller\tplant")
     lines += [f"output\tplant\t{vr_p[n]}\tplant.{n}" for n in ("q1", "q2")]
     lines.append(f"output\tcontroller\t{vr_c['P1a']}\tcontroller.P1a")
@@ -99,8 +106,6 @@ def test_the_closed_loop_runs_in_a_c_host_with_an_empty_environment(
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
-    # the same loop through softarm's master with the pythonfmu FMUs
-    _, python, _ = run_both("default", [f"experiment.stop={steps * 1e-3!r}"])
     for j, name in enumerate(("plant.q1", "plant.q2"), start=1):
         # %.17g in the host's CSV round-trips: the SPEC's 1e-12 rad
         assert np.allclose(data[:, j], np.asarray(python[name], float), rtol=0.0, atol=1e-12), name

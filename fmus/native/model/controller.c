@@ -762,13 +762,21 @@ int sa_model_step(Instance *s, double t, double h, char *err, size_t size)
 {
     (void)t;
     Error e = {err, size, 0};
+    /* a host's own communication step (fmpy doubles the default one) may span n samples: run them all on
+     * the inputs of this communication point, exactly as n steps of T with the inputs held */
     double T = s->cache.controller.T;
-    if (fabs(h - T) > SA_TIME_TOLERANCE * T) {
+    double n = nearbyint(h / T); /* Python's round(): to nearest, ties to even */
+    if (n < 1.0 || fabs(h - n * T) > SA_TIME_TOLERANCE * n * T) {
         char a[32], b[32];
-        fail(&e, "step size %s s differs from the sample period T = %s s", sa_repr(a, h), sa_repr(b, T));
+        fail(&e,
+             "step size %s s differs from the sample period T = %s s (a communication step must be a whole "
+             "number n >= 1 of samples, n*T)",
+             sa_repr(a, h), sa_repr(b, T));
         return -1;
     }
-    return sample(s, 1, &e);
+    for (double i = 0.0; i < n; i += 1.0)
+        if (sample(s, 1, &e)) return -1;
+    return 0;
 }
 
 int sa_model_restore(Instance *s, char *err, size_t size)

@@ -188,6 +188,65 @@ static int advance_state(double x[4], const double P[4], const double tau_ext[2]
     return 0;
 }
 
+/* gravity (plant/dynamics.py): G(q) = (a4 cos q1 + a5 cos(q1 + q2), a5 cos(q1 + q2)) */
+static void gravity(const double q[2], const ArmParameters *p, double G[2])
+{
+    double a4 = p->base[3], a5 = p->base[4];
+    double c12 = cos(q[0] + q[1]);
+    G[0] = a4 * cos(q[0]) + a5 * c12;
+    G[1] = a5 * c12;
+}
+
+/* ------------------------------------------------------------------ plant/equilibrium.py */
+static void muscle_phi(double q, const MuscleParameters *m, double *phi_a, double *phi_b)
+{
+    double la, lb;
+    muscle_lengths(q, m, &la, &lb);
+    double lmin2 = m->lmin * m->lmin;
+    *phi_a = la * la - lmin2;
+    *phi_b = lb * lb - lmin2;
+}
+
+/*
+ * numpy.linalg.solve of the 2 x 2 system [[a, b], [c, d]] x = r as numpy's LAPACK (OpenBLAS dgesv) computes
+ * it: LU with partial pivoting (rows swapped when |c| > |a|), the multiplier scaled by the reciprocal of
+ * the pivot, the forward and the back substitution each with one fused multiply-add (fma() rounds once,
+ * as the library's kernel does; -ffp-contract=off keeps every other operation separately rounded).
+ */
+static void solve_2x2(double a, double b, double c, double d, double r0, double r1, double x[2])
+{
+    if (fabs(c) > fabs(a)) {
+        double t;
+        t = a, a = c, c = t;
+        t = b, b = d, d = t;
+        t = r0, r0 = r1, r1 = t;
+    }
+    double l = c * (1.0 / a);
+    double u = d - l * b;
+    double y1 = fma(-l, r0, r1);
+    x[1] = y1 / u;
+    x[0] = fma(-b, x[1], r0) / a;
+}
+
+/* holding_pressures: [P1a, P1b, P2a, P2b] that hold the arm at rest at the angles q (inside the range,
+ * checked by the caller) with the passive stiffness SA_HOLD_STIFFNESS_1, _2; not clipped */
+static void holding_pressures(const double q[2], const ArmParameters *p, double pressures[4])
+{
+    const double wanted[2] = {SA_HOLD_STIFFNESS_1, SA_HOLD_STIFFNESS_2};
+    const MuscleParameters *muscles[2] = {&p->joint1, &p->joint2};
+    double torque[2];
+    gravity(q, p, torque);
+    for (int i = 0; i < 2; i++) {
+        const MuscleParameters *m = muscles[i];
+        double phi_a, phi_b, l_a, l_b;
+        muscle_phi(q[i], m, &phi_a, &phi_b);
+        muscle_lengths(q[i], m, &l_a, &l_b);
+        double k = muscle_k(m);
+        solve_2x2(phi_a, -phi_b, 2.0 * m->R * l_a, 2.0 * m->R * l_b, torque[i] / k, wanted[i] / k,
+                  pressures + 2 * i);
+    }
+}
+
 /* ------------------------------------------------------------------ fmus/plant_fmu.py */
 static const int PRESSURE_VRS[4] = {SA_VR_P1a, SA_VR_P1b, SA_VR_P2a, SA_VR_P2b};
 static const char *const PRESSURE_NAMES[4] = {"P1a", "P1b", "P2a", "P2b"};
@@ -254,6 +313,33 @@ static int check_h_max(double h_max, char *err, size_t size)
     return 0;
 }
 
+/* SoftArmPlant._held_pressures: the holding pressures at the angles q (1) if all four pressure inputs
+ * still hold their start values (a host that set them, even one to another value, is obeyed: 0) */
+static int held_pressures(Instance *s, const double q[2], int quiet, double held[4])
+{
+    for (int j = 0; j < 4; j++)
+        if (!(s->real[PRESSURE_VRS[j]] == SA_VARIABLES[PRESSURE_VRS[j]].real_start)) return 0;
+    const ArmParameters *arm = &s->cache.arm;
+    holding_pressures(q, arm, held);
+    double p_max = arm->P_max;
+    char outside[400] = "";
+    size_t used = 0;
+    for (int j = 0; j < 4; j++) {
+        if (!(0.0 <= held[j] && held[j] <= p_max))
+            used += (size_t)snprintf(outside + used, sizeof outside - used, "%s%s = %.6g Pa", used ? ", " : "",
+                                     PRESSURE_NAMES[j], held[j]);
+    }
+    if (used && !quiet) {
+        char a[80], b[80];
+        const double stiffness[2] = {SA_HOLD_STIFFNESS_1, SA_HOLD_STIFFNESS_2};
+        sa_warn(s,
+                "the posture q1_0, q2_0 = %s rad cannot be held with stiffness %s N.m/rad: %s outside [0, %g] Pa; "
+                "applied clipped (set the pressure inputs to choose others)",
+                sa_tuple(a, sizeof a, q, 2), sa_tuple(b, sizeof b, stiffness, 2), outside, p_max);
+    }
+    return 1;
+}
+
 static const int INITIAL_STATE_VRS[4] = {SA_VR_q1_0, SA_VR_q2_0, SA_VR_q1dot_0, SA_VR_q2dot_0};
 
 int sa_model_initialize(Instance *s, char *err, size_t size)
@@ -277,6 +363,9 @@ int sa_model_initialize(Instance *s, char *err, size_t size)
         }
     }
     for (int j = 0; j < 4; j++) s->extra[X_CLIPPING + j] = 0.0;
+    double held[4];
+    if (held_pressures(s, state, 0, held)) /* the host set no pressures: hold the posture the parameters give */
+        for (int j = 0; j < 4; j++) s->real[PRESSURE_VRS[j]] = held[j];
     double applied[4];
     if (applied_pressures(s, applied, err, size) != 0) return -1;
     memcpy(s->extra + X_APPLIED, applied, sizeof applied);
@@ -291,10 +380,16 @@ void sa_model_initial_outputs(Instance *s)
     if (arm_from_values(s, &arm, err, sizeof err) != 0) return;
     s->cache.arm = arm;
     s->cache_valid = 1;
-    double raw[4], state[4];
-    if (finite_inputs(s, PRESSURE_VRS, 4, raw, err, sizeof err) != 0) return;
-    for (int j = 0; j < 4; j++) s->extra[X_APPLIED + j] = clip_pressure(raw[j], arm.P_max);
+    double p_max = arm.P_max;
+    double state[4], given[4];
     if (finite_inputs(s, INITIAL_STATE_VRS, 4, state, err, sizeof err) != 0) return;
+    const MuscleParameters *m[2] = {&arm.joint1, &arm.joint2};
+    int in_range = muscle_q_lo(m[0]) <= state[0] && state[0] <= muscle_q_hi(m[0]) && muscle_q_lo(m[1]) <= state[1] &&
+                   state[1] <= muscle_q_hi(m[1]);
+    /* out of range: refused at exitInitializationMode; the preview shows the inputs as they are */
+    int held = in_range && held_pressures(s, state, 1, given);
+    if (!held && finite_inputs(s, PRESSURE_VRS, 4, given, err, sizeof err) != 0) return;
+    for (int j = 0; j < 4; j++) s->extra[X_APPLIED + j] = clip_pressure(given[j], p_max);
     publish(s, state);
 }
 
