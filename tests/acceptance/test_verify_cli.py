@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from softarm.orchestrator.outdir import record_written
 from softarm.orchestrator.study.direct import (
     EXCHANGE_COLUMNS,
     constant_stiffness,
@@ -153,5 +154,8 @@ def test_verify_counts_the_controllers_nu_clamp(
     last = rows[-1].split(",")
     last[column] = "1"
     csv.write_text("\n".join([*rows[:-1], ",".join(last)]) + "\n")
+    refused = softarm("verify", str(plain))  # the folder no longer holds what its run wrote
+    assert refused.returncode == 1 and "results.csv" in refused.stderr, refused.stderr
+    record_written(plain, [csv])  # as if the run had written that row: the file list takes the new file
     line = ac8_line(plain)
     assert line.startswith("AC8   FAIL") and "; 1 clamped, 0 clipped" in line, line
