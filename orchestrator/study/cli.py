@@ -207,9 +207,17 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("qualify", help="test a component for a role in levels and write a report")
     p.add_argument("fmu", type=Path, nargs="?", default=None, help="the FMU (default: the scenario's)")
-    p.add_argument("--role", choices=("plant", "controller"), required=True)
+    p.add_argument(
+        "--role", choices=("plant", "controller"), required=True, help="the role the component is tested for"
+    )
     p.add_argument("--scenario", type=Path, default=None, help="renames and transformations from this .toml")
-    p.add_argument("--rename", action="append", default=[], metavar="CONTRACT=FMU_NAME")
+    p.add_argument(
+        "--rename",
+        action="append",
+        default=[],
+        metavar="CONTRACT=FMU_NAME",
+        help="the FMU's name of a contract variable; repeatable",
+    )
     p.add_argument("--only", action="append", default=[], metavar="LEVEL,...",
                    help="run only these levels: contract, fmi, reference, closed-loop, robustness")
     p.add_argument("--skip", action="append", default=[], metavar="LEVEL,...", help="leave these levels out")
