@@ -215,13 +215,13 @@ def test_every_shipped_scenario_exports_a_schema_valid_ssp(scenario, name, tmp_p
         from softarm.fmus.build import build_fmu, fmu_spec
 
         build_fmu(fmu_spec("TorquePulse"), Path(scenario("default").component("plant").fmu).parent)
-    for system in (scenario(name), with_everything(scenario(name))):
-        ssp = export_ssp(system, tmp_path / f"{name}.ssp")
+    for i, system in enumerate((scenario(name), with_everything(scenario(name)))):
+        ssp = export_ssp(system, tmp_path / f"{name}-{i}.ssp")
         fmpy_read_ssd(str(ssp), validate=True)  # raises on any schema error (fmpy's SSP 1.0 XSDs)
         with zipfile.ZipFile(ssp) as archive:
             assert schema_issues(archive.read(SSD_NAME)) == []
         # the annotations still carry what the round trip needs
-        loaded = load_ssp(ssp, extract_dir=tmp_path / f"x-{name}")
+        loaded = load_ssp(ssp, extract_dir=tmp_path / f"x-{name}-{i}")  # never over the other's files
         assert loaded.record == system.record
         assert loaded.component("plant").rename == system.component("plant").rename
 
