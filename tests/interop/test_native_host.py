@@ -337,6 +337,8 @@ def test_wired_loop_in_native_host_equals_fmpy_and_our_master(
     from softarm.orchestrator.master import simulate
 
     plan = loop_plan(make_plan, plant_info, controller_info, n_steps=2000)
+    # the plant starts on the reference trajectory, as the shipped scenario sets it up
+    plan.starts += [("plant", k, v) for k, v in scenario("default").component("plant").parameters.items()]
     run = native_host.run(plan, tmp_path)
     assert run.returncode == 0, run.stderr
     np.testing.assert_array_equal(run.data, fmpy_host(plan))

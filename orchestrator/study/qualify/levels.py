@@ -314,10 +314,13 @@ _FMI_EXPECTED = {
 
 # ------------------------------------------------------------------------------------------ reference
 def _open(runner: Runner, cand: Candidate, ours: bool, stimulus: Any, outputs: tuple[str, ...]) -> Outcome:
-    if ours:
-        return runner.open(OpenLoop(cand.role, cand.ours, stimulus, outputs), ours=True)
+    if ours:  # ours as the default study sets it up (e.g. the plant starting on the reference trajectory)
+        study = _ours(cand, "default").component(cand.role).parameters
+        return runner.open(OpenLoop(cand.role, cand.ours, stimulus, outputs, {}, {}, dict(study)), ours=True)
+    # the candidate set up as the default study sets up ours, where it has the same parameters
+    placed, _ = _without_missing_parameters(cand, place(cand, "default"))
     job = OpenLoop(cand.role, cand.fmu, stimulus, outputs, dict(cand.rename), dict(cand.transforms),
-                   dict(cand.parameters))  # fmt: skip
+                   dict(placed.component(cand.role).parameters))  # fmt: skip
     return runner.open(job)
 
 

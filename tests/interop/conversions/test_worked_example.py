@@ -6,6 +6,7 @@ the default study through renames, unit conversions and a ``factor = -1``, and p
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import fmpy
@@ -46,7 +47,11 @@ def test_armsim_is_a_valid_fmu_whose_units_the_contract_check_converts(armsim_fm
 def test_armsim_is_the_spec_plant_in_other_units(armsim_fmu: Path, plant_fmu: Path) -> None:
     """Same constant pressures (bar there, Pa here): the same motion, shown in degrees, elbow clockwise."""
     pressures = {"P1a": 2.0e5, "P1b": 1.5e5, "P2a": 2.2e5, "P2b": 1.0e5}
-    ours = fmpy.simulate_fmu(str(plant_fmu), stop_time=0.5, output_interval=1e-3, start_values=pressures)
+    # ArmSim starts on the study's reference trajectory, as the default scenario sets our plant up
+    on_trajectory = {"q1dot_0": 0.4 * math.pi, "q2dot_0": 0.45 * 1.4 * math.pi * math.cos(math.pi / 3)}
+    ours = fmpy.simulate_fmu(
+        str(plant_fmu), stop_time=0.5, output_interval=1e-3, start_values={**pressures, **on_trajectory}
+    )
     theirs = fmpy.simulate_fmu(
         str(armsim_fmu),
         stop_time=0.5,
