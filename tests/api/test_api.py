@@ -278,3 +278,14 @@ def test_verify_of_a_full_run_equals_softarm_verify(fmus: dict[str, Path], tmp_p
     assert proc.returncode == 0 and all(c.passed for c in checks), proc.stdout  # the full set passes
     # the same numbers: the exchange tables are equal, so every value is (NaN-free in a full run)
     assert [c.values for c in checks] == [c.values for c in softarm.load(out).verify()]
+
+
+def test_the_lazy_names_of_softarm_are_the_apis_public_names() -> None:
+    """``softarm`` lists the API's names without importing it; the two lists cannot drift apart."""
+    import softarm
+    import softarm.api as api
+
+    constants = {name for name in api.__all__ if name.isupper()}  # module constants stay in softarm.api
+    assert set(softarm.__all__) - {"__version__"} == set(api.__all__) - constants
+    for name in set(api.__all__) - constants:
+        assert getattr(softarm, name) is getattr(api, name)
