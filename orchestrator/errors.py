@@ -7,14 +7,18 @@ it without parsing messages. All derive from :class:`OrchestratorError`.
 from __future__ import annotations
 
 import difflib
+import json
 from collections.abc import Iterable, Sequence
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
 if TYPE_CHECKING:
     from softarm.orchestrator.results import Results
 
 __all__ = [
+    "LOG_STATUSES",
     "FMULoadError",
+    "LogMessage",
     "OrchestratorError",
     "SimulationError",
     "SimulationInterruptedError",
@@ -43,6 +47,75 @@ def did_you_mean(name: str, candidates: Iterable[str], listing: str | None = Non
 
 class OrchestratorError(Exception):
     """Base class of all errors raised by the orchestrator."""
+
+
+#: the status of an FMU log message: the FMI 2.0 status names, and ``ILLEGAL`` for a code outside them
+LogStatus = Literal["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING", "ILLEGAL"]
+LOG_STATUSES: tuple[str, ...] = get_args(LogStatus)
+
+
+@dataclass(frozen=True)
+class LogMessage:
+    """One message from a slave's logger callback.
+
+    Attributes
+    ----------
+    instance
+        The instance name the FMU passed.
+    status
+        One of :data:`LOG_STATUSES` (the FMI status of the message).
+    category
+        The FMU's log category (e.g. ``"logStatusError"``).
+    message
+        The text, trailing white space removed.
+    """
+
+    instance: str
+    status: LogStatus
+    category: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"[{self.status}] {self.instance} ({self.category}): {self.message}"
+
+    @classmethod
+    def of_code(cls, instance: str, code: int, category: str, message: str) -> LogMessage:
+        """The message of an FMI status code (0 OK ... 5 pending; another code: ``ILLEGAL``)."""
+        status = LOG_STATUSES[code] if 0 <= code < len(LOG_STATUSES) - 1 else "ILLEGAL"
+        return cls(instance, status, category, message)  # type: ignore[arg-type]  # one of LOG_STATUSES
+
+    def to_json(self) -> str:
+        """One line of JSON."""
+        return json.dumps({f.name: getattr(self, f.name) for f in fields(self)})
+
+    @classmethod
+    def from_json(cls, text: str | bytes) -> LogMessage:
+        """The message of :meth:`to_json`.
+
+        Raises
+        ------
+        OrchestratorError
+            Not such a message: a field is missing or not text, or the status is not one of
+            :data:`LOG_STATUSES`.
+        """
+        data = _record(json.loads(text), "an FMU log message", [f.name for f in fields(cls)])
+        if any(not isinstance(data[f.name], str) for f in fields(cls)):
+            raise OrchestratorError("an FMU log message has a field that is not text")
+        if data["status"] not in LOG_STATUSES:
+            raise OrchestratorError(
+                f"an FMU log message has status {data['status']!r}, not one of {', '.join(LOG_STATUSES)}"
+            )
+        return cls(**{f.name: data[f.name] for f in fields(cls)})
+
+
+def _record(data: object, what: str, names: Sequence[str]) -> dict[str, Any]:
+    """``data`` as a JSON object holding ``names``; else an :class:`OrchestratorError` naming ``what``."""
+    if not isinstance(data, dict):
+        raise OrchestratorError(f"{what} is not a JSON object")
+    missing = [n for n in names if n not in data]
+    if missing:
+        raise OrchestratorError(f"{what} lacks {', '.join(missing)}")
+    return data
 
 
 class SystemDescriptionError(OrchestratorError, ValueError):
@@ -106,10 +179,13 @@ class SlaveCallError(OrchestratorError):
 class SimulationError(OrchestratorError):
     """The run stopped before the stop time.
 
+    Every part of the message is a field, so that a caller builds what it shows from them
+    (:meth:`one_line`, :attr:`status`) and never parses the text.
+
     Parameters
     ----------
     message
-        What went wrong.
+        What went wrong (:attr:`reason`).
     instance
         Instance name of the slave that failed, or None (e.g. an interruption).
     call
@@ -122,6 +198,9 @@ class SimulationError(OrchestratorError):
         The rows recorded up to the last completed communication point.
     """
 
+    #: a stop request ended the run (:class:`SimulationInterruptedError`), not a failure
+    interrupted: bool = False
+
     def __init__(
         self,
         message: str,
@@ -129,34 +208,45 @@ class SimulationError(OrchestratorError):
         instance: str | None = None,
         call: str | None = None,
         time: float | None = None,
-        log: Sequence[str] = (),
+        log: Sequence[LogMessage] = (),
         result: Results | None = None,
     ) -> None:
         self.instance = instance
         self.call = call
         self.time = time
-        self.log: tuple[str, ...] = tuple(log)
+        self.log: tuple[LogMessage, ...] = tuple(log)
         self.result = result
         self.reason = message
-        where = []
-        if instance is not None:
-            where.append(f"instance '{instance}'")
-        if call is not None:
-            where.append(f"in {call}")
-        if time is not None:
-            where.append(f"at t = {time:.9g} s")
-        text = (" ".join(where) + ": " if where else "") + message
-        self.headline = text  # where and what, without the log
+        text = self.headline
         if self.log:
             text += "\n  last FMU log messages:\n" + "\n".join(f"    {m}" for m in self.log)
         super().__init__(text)
 
+    @property
+    def status(self) -> Literal["error", "interrupted"]:
+        """How the run ended: ``"interrupted"`` (a stop request) or ``"error"``."""
+        return "interrupted" if self.interrupted else "error"
+
+    @property
+    def headline(self) -> str:
+        """Where and what, without the log: ``instance 'x' in call at t = ... s: reason``."""
+        where = []
+        if self.instance is not None:
+            where.append(f"instance '{self.instance}'")
+        if self.call is not None:
+            where.append(f"in {self.call}")
+        if self.time is not None:
+            where.append(f"at t = {self.time:.9g} s")
+        return (" ".join(where) + ": " if where else "") + self.reason
+
     def one_line(self) -> str:
         """The error on one line, built from its fields: where and what, then the FMU's last log
         messages, each line stripped, joined by ``" | "`` (e.g. a sweep's ``error`` column)."""
-        parts = (self.headline, *self.log)
+        parts = (self.headline, *(str(m) for m in self.log))
         return " | ".join(line.strip() for part in parts for line in part.splitlines() if line.strip())
 
 
 class SimulationInterruptedError(SimulationError):
-    """The run was interrupted (Ctrl-C); ``result`` holds the rows recorded so far."""
+    """The run was interrupted (Ctrl-C, a stop request); ``result`` holds the rows recorded so far."""
+
+    interrupted = True

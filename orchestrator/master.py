@@ -520,7 +520,7 @@ class _Run:
                     instance=self.order[f.index],
                     call=f.call,
                     time=f.t,
-                    log=[str(m) for m in list(self.slaves[f.index].log)[-_LOG_LINES:]],
+                    log=list(self.slaves[f.index].log)[-_LOG_LINES:],
                 )
                 if interrupt.requested:  # a second Ctrl-C stopped that step: say so
                     error = SimulationInterruptedError(
@@ -605,7 +605,7 @@ def _teardown(started: list[Slave], terminate: bool) -> SimulationError | None:
                     _describe(exc),
                     instance=slave.name,
                     call="terminate",
-                    log=[str(m) for m in list(slave.log)[-_LOG_LINES:]],
+                    log=list(slave.log)[-_LOG_LINES:],
                 )
         with contextlib.suppress(Exception):
             slave.free()

@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from softarm.orchestrator.errors import FMULoadError, SlaveCallError
+from softarm.orchestrator.errors import FMULoadError, LogMessage, SlaveCallError
 from softarm.orchestrator.system import Value
 
 __all__ = [
@@ -45,7 +45,6 @@ __all__ = [
     "inspect_fmu",
 ]
 
-_STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
 MAX_WARNINGS = 1000  # warnings or worse kept per instance and run
 _OK_OR_WARNING = 1  # fmi2Warning: any larger status stops the run (discard included: no step retries)
 
@@ -90,19 +89,6 @@ class Variable:
 
 
 BASE_UNIT_FIELDS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor", "offset")
-
-
-@dataclass(frozen=True)
-class LogMessage:
-    """One message from a slave's logger callback."""
-
-    instance: str
-    status: str
-    category: str
-    message: str
-
-    def __str__(self) -> str:
-        return f"[{self.status}] {self.instance} ({self.category}): {self.message}"
 
 
 @runtime_checkable
@@ -536,10 +522,9 @@ class FMUSlave:
 
         def logger(env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
             with contextlib.suppress(Exception):  # never let an exception cross the C boundary
-                label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-                entry = LogMessage(
+                entry = LogMessage.of_code(
                     (instance or b"").decode(errors="replace"),
-                    label,
+                    status,
                     (category or b"").decode(errors="replace"),
                     (message or b"").decode(errors="replace").rstrip(),
                 )

@@ -24,7 +24,6 @@ import contextlib
 import hashlib
 import json
 import logging
-import math
 import os
 import shutil
 import signal
@@ -61,7 +60,7 @@ from softarm.orchestrator.study.sweep.table import (
     rows_to_frame,
     write_table,
 )
-from softarm.orchestrator.study.sweep.task import make_job, run_sample
+from softarm.orchestrator.study.sweep.task import SampleRow, make_job, run_sample
 from softarm.orchestrator.system import System
 
 __all__ = [
@@ -137,11 +136,11 @@ class Progress:
         self.tty = self.stream.isatty()
         self.tenth = 10 * already // max(total, 1)
 
-    def update(self, row: Mapping[str, Any]) -> None:
+    def update(self, row: SampleRow) -> None:
         """Count one finished row and redraw."""
         self.done += 1
         self.session += 1
-        self.failed += row["status"] != "ok"
+        self.failed += row.status != "ok"
         elapsed = time.perf_counter() - self.started
         left = (self.total - self.done) * elapsed / self.session
         fraction = self.done / max(self.total, 1)
@@ -169,7 +168,7 @@ def _duration(seconds: float) -> str:
 
 
 # --------------------------------------------------------------------------------------- folder
-def check_sweep_folder(out_dir: Path, digest: str, resume: bool) -> dict[int, dict[str, Any]]:
+def check_sweep_folder(out_dir: Path, digest: str, resume: bool) -> dict[int, SampleRow]:
     """Check the output folder without changing it; the rows already done (``--resume``), else none.
 
     Raises
@@ -337,7 +336,7 @@ def run_sweep(
     with output_lock(out_dir), _stopping(serial, stop) as token:  # one sweep or run per folder tree
         done = check_sweep_folder(out_dir, digest, resume)  # nothing changed yet
         done = {
-            sid: row for sid, row in done.items() if row["status"] in ("ok", "error") and sid < len(samples)
+            sid: row for sid, row in done.items() if row.status in ("ok", "error") and sid < len(samples)
         }
         todo = [s for s in samples if s.id not in done]
         if resume:
@@ -372,7 +371,7 @@ def run_sweep(
         wall = time.perf_counter() - started
         values = {s.id: s.values for s in samples}
         frame = rows_to_frame(rows.values(), spec.parameters, spec.metrics, values)
-        counts = Counter(row["status"] for row in rows.values())
+        counts = Counter(row.status for row in rows.values())
         not_run = len(samples) - len(rows)
         meta = _metadata(spec, system, samples, counts, not_run, interrupted, wall, info)
         files = write_table(frame, out_dir, meta)
@@ -449,7 +448,7 @@ class _Recorder:
         out_dir: Path,
         digest: str,
         resume: bool,
-        rows: dict[int, dict[str, Any]],
+        rows: dict[int, SampleRow],
         progress: Progress,
     ) -> None:
         self.out_dir, self.digest, self.resume = out_dir, digest, resume
@@ -469,14 +468,14 @@ class _Recorder:
                 clear_sweep_folder(self.out_dir)
             self.journal = Journal(self.out_dir / JOURNAL_NAME, self.digest, fresh=not self.resume)
 
-    def finish(self, row: dict[str, Any]) -> None:
+    def finish(self, row: SampleRow) -> None:
         """Record one finished sample: its kept results, its journal line, its row, the progress."""
         self.start()
-        results = row.pop("results", None)
-        if results is not None:
-            _write_run(self.out_dir, row["sample"], results)
+        if row.results is not None:
+            _write_run(self.out_dir, row.sample, row.results)
+            row = row.replace(results=None)
         self.journal.add(row)  # type: ignore[union-attr]  # started just above
-        self.rows[row["sample"]] = row
+        self.rows[row.sample] = row
         self.progress.update(row)
 
     def close(self) -> None:
@@ -526,9 +525,8 @@ def _run_serial(
             if stop is not None and stop.requested:
                 return True
             row = run_sample(job, digest, sample.id, expand(sample.values), stop)
-            if row["status"] == "interrupted":
+            if row.status == "interrupted":
                 return True  # stopped inside the co-simulation: that sample is not a result
-            row["attempts"] = 1
             recorder.finish(row)
     except KeyboardInterrupt:
         return True
@@ -632,13 +630,12 @@ def _run_dask(
                     sample, f"the worker running it died {info['allowed_failures'] + 1} times ({exc})"
                 )
             except Exception as exc:  # the task itself could not run (e.g. softarm missing on a worker)
-                row = _lost_row(sample, f"{type(exc).__name__}: {exc}")
-                row["status"] = "error"
+                row = _lost_row(sample, f"{type(exc).__name__}: {exc}").replace(status="error")
             # attempts = 1 + the deaths of workers that were running it (the scheduler's count)
-            row["attempts"] = 1 + client.run_on_scheduler(_suspicious, key=fut.key)
-            attempts[sample.id] = row["attempts"]
+            row = row.replace(attempts=1 + client.run_on_scheduler(_suspicious, key=fut.key))
+            attempts[sample.id] = row.attempts
             fut.release()
-            addr = row.get("worker_address")
+            addr = row.worker_address
             recorder.finish(row)
             if addr:
                 per_worker[addr] += 1
@@ -702,16 +699,8 @@ def _allowed_failures(dask_scheduler: Any) -> int:
     return int(dask_scheduler.allowed_failures)
 
 
-def _lost_row(sample: Sample, message: str) -> dict[str, Any]:
-    return {
-        "sample": sample.id,
-        "status": "lost",
-        "error": message,
-        "worker": "",
-        "worker_address": None,
-        "metrics": {},
-        "wall_time_s": math.nan,
-    }
+def _lost_row(sample: Sample, message: str) -> SampleRow:
+    return SampleRow(sample.id, "lost", message)
 
 
 def _metadata(

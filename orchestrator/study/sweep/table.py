@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from softarm.orchestrator.errors import OrchestratorError
+from softarm.orchestrator.study.sweep.task import SampleRow, SampleRowError
 
 __all__ = [
     "CSV_NAME",
@@ -57,16 +58,17 @@ class Journal:
         self._fh.write(json.dumps(obj, allow_nan=True) + "\n")
         self._fh.flush()
 
-    def add(self, row: Mapping[str, Any]) -> None:
+    def add(self, row: SampleRow) -> None:
         """Append one row (without its full results, which are written under runs/)."""
-        self._write({k: v for k, v in row.items() if k not in ("results", "worker_address")})
+        self._fh.write(row.to_json() + "\n")
+        self._fh.flush()
 
     def close(self) -> None:
         """Close the file."""
         self._fh.close()
 
 
-def read_journal(path: Path, digest: str) -> dict[int, dict[str, Any]]:
+def read_journal(path: Path, digest: str) -> dict[int, SampleRow]:
     """The rows in a journal by sample id (the last line of a sample wins).
 
     Raises
@@ -74,7 +76,7 @@ def read_journal(path: Path, digest: str) -> dict[int, dict[str, Any]]:
     SweepTableError
         The journal belongs to another description, or is unreadable.
     """
-    rows: dict[int, dict[str, Any]] = {}
+    rows: dict[int, SampleRow] = {}
     try:
         lines = path.read_text(encoding="utf-8").splitlines()
     except OSError as exc:
@@ -92,17 +94,19 @@ def read_journal(path: Path, digest: str) -> dict[int, dict[str, Any]]:
         )
     for n, line in enumerate(lines[1:], start=2):
         try:
-            row = json.loads(line)
+            row = SampleRow.from_json(line)
         except json.JSONDecodeError:
             if n == len(lines):
                 break  # a line cut short by a kill: that sample is simply not done
             raise SweepTableError(f"{path}:{n}: not a JSON row") from None
-        rows[int(row["sample"])] = row
+        except SampleRowError as exc:
+            raise SweepTableError(f"{path}:{n}: {exc}") from None
+        rows[row.sample] = row
     return rows
 
 
 def rows_to_frame(
-    rows: Iterable[Mapping[str, Any]],
+    rows: Iterable[SampleRow],
     parameters: Sequence[str],
     metrics: Sequence[str],
     values: Mapping[int, Mapping],
@@ -111,17 +115,15 @@ def rows_to_frame(
     import pandas as pd
 
     records = []
-    for row in sorted(rows, key=lambda r: int(r["sample"])):
-        sid = int(row["sample"])
-        rec: dict[str, Any] = {"sample": sid}
-        rec.update({p: values[sid][p] for p in parameters})
-        rec["status"] = row["status"]
-        rec["error"] = row.get("error", "")
-        rec["attempts"] = int(row.get("attempts", 1))
-        rec["wall_time_s"] = float(row.get("wall_time_s", math.nan))
-        rec["worker"] = str(row.get("worker", ""))
-        m = row.get("metrics", {})
-        rec.update({name: float(m.get(name, math.nan)) for name in metrics})
+    for row in sorted(rows, key=lambda r: r.sample):
+        rec: dict[str, Any] = {"sample": row.sample}
+        rec.update({p: values[row.sample][p] for p in parameters})
+        rec["status"] = row.status
+        rec["error"] = row.error
+        rec["attempts"] = row.attempts
+        rec["wall_time_s"] = row.wall_time_s
+        rec["worker"] = row.worker
+        rec.update({name: float(row.metrics.get(name, math.nan)) for name in metrics})
         records.append(rec)
     columns = ["sample", *parameters, "status", "error", *RUN_COLUMNS, *metrics]
     return pd.DataFrame.from_records(records, columns=columns)

@@ -9,23 +9,143 @@ installed and no shared file system.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
+import json
 import math
 import os
 import socket
 import tempfile
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
+from softarm.orchestrator.errors import OrchestratorError, SimulationError
 from softarm.orchestrator.stopping import StopToken
 from softarm.orchestrator.system import System, Value, system_from_dict, system_to_dict
 
-__all__ = ["EVENT_TOPIC", "apply_values", "make_job", "run_sample", "unpack_fmus"]
+__all__ = [
+    "EVENT_TOPIC",
+    "SAMPLE_STATUSES",
+    "SampleRow",
+    "SampleRowError",
+    "apply_values",
+    "make_job",
+    "run_sample",
+    "unpack_fmus",
+]
 
 #: Dask event topic on which each attempt of a sample announces itself (sample id, worker, pid)
 EVENT_TOPIC = "softarm-sweep"
+
+
+#: how a sample ended: finished, failed, stopped by a stop request (not a result), or lost with its worker
+SampleStatus = Literal["ok", "error", "interrupted", "lost"]
+SAMPLE_STATUSES: tuple[str, ...] = get_args(SampleStatus)
+
+
+class SampleRowError(OrchestratorError):
+    """A sweep row (a journal line) is not what :meth:`SampleRow.to_json` writes."""
+
+
+@dataclass(frozen=True)
+class SampleRow:
+    """One finished sample: what a worker returns and what the journal (``rows.jsonl``) holds.
+
+    Attributes
+    ----------
+    sample
+        The sample's id.
+    status
+        One of :data:`SAMPLE_STATUSES`.
+    error
+        Why it did not finish, on one line ("" when it did).
+    worker
+        ``host:pid`` of the process that ran it ("" when unknown).
+    metrics
+        Metric name -> value (NaN for a failed run).
+    wall_time_s
+        Wall-clock time of the sample [s] (NaN when unknown).
+    attempts
+        Times it was started (1 + the deaths of workers that were running it).
+    worker_address
+        The Dask worker's address (None: not on Dask); not written to the journal.
+    results
+        With ``keep_results``: ``columns``, ``data`` and ``exchange`` (written under ``runs/``, not to
+        the journal).
+    """
+
+    sample: int
+    status: SampleStatus
+    error: str = ""
+    worker: str = ""
+    metrics: Mapping[str, float] = field(default_factory=dict)
+    wall_time_s: float = math.nan
+    attempts: int = 1
+    worker_address: str | None = None
+    results: dict[str, Any] | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.status not in SAMPLE_STATUSES:
+            raise SampleRowError(
+                f"sample {self.sample}: status {self.status!r} is not one of {', '.join(SAMPLE_STATUSES)}"
+            )
+
+    def replace(self, **changes: Any) -> SampleRow:
+        """This row with ``changes`` (e.g. ``attempts``, ``results=None``)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_json(self) -> str:
+        """The journal's line (without ``worker_address`` and ``results``); floats round-trip exactly."""
+        data = {
+            "sample": self.sample,
+            "status": self.status,
+            "error": self.error,
+            "worker": self.worker,
+            "metrics": dict(self.metrics),
+            "wall_time_s": self.wall_time_s,
+            "attempts": self.attempts,
+        }
+        return json.dumps(data, allow_nan=True)
+
+    @classmethod
+    def from_json(cls, text: str | bytes) -> SampleRow:
+        """The row of a journal line (:meth:`to_json`).
+
+        Raises
+        ------
+        SampleRowError
+            Not a row: no ``sample`` or ``status``, a status outside :data:`SAMPLE_STATUSES`, or a
+            field of the wrong type.
+        ValueError
+            Not JSON.
+        """
+        data = json.loads(text)
+        if not isinstance(data, dict) or "sample" not in data or "status" not in data:
+            raise SampleRowError("a sweep row lacks its sample or status")
+        try:
+            return cls(
+                sample=int(data["sample"]),
+                status=data["status"],
+                error=str(data.get("error", "")),
+                worker=str(data.get("worker", "")),
+                metrics={str(k): float(v) for k, v in dict(data.get("metrics", {})).items()},
+                wall_time_s=float(data.get("wall_time_s", math.nan)),
+                attempts=int(data.get("attempts", 1)),
+            )
+        except (TypeError, ValueError) as exc:
+            sid = data["sample"]
+            raise SampleRowError(f"sample {sid!r}: a field of its row is malformed ({exc})") from exc
+
+    @classmethod
+    def of_error(cls, sample: int, error: SimulationError, **where: Any) -> SampleRow:
+        """The row of a sample whose co-simulation stopped early: its status and message from the
+        error's fields (``interrupted:`` before an interruption's message)."""
+        text = error.one_line()  # where and what, then the FMU's last log lines
+        message = f"{error.status}: {text}" if error.interrupted else text
+        return cls(sample, error.status, message, **where)
 
 
 def apply_values(system: System, values: Mapping[str, Value]) -> System:
@@ -99,7 +219,7 @@ def run_sample(
     sample_id: int,
     values: Mapping[str, Value],
     stop: StopToken | None = None,
-) -> dict:
+) -> SampleRow:
     """Run one sample; never raises for a failing run (the row carries the error).
 
     ``stop`` is polled by the master (a serial sweep's stop requests); a sample it stopped has status
@@ -107,45 +227,32 @@ def run_sample(
 
     Returns
     -------
-    dict
-        ``sample``, ``status`` (``ok`` / ``error`` / ``interrupted``), ``error`` (message or ""),
-        ``wall_time_s``,
-        ``worker`` (``host:pid``), ``worker_address`` (Dask), ``metrics`` (name -> float, NaN for a
-        failed run) and, with ``keep_results``, ``results`` (``columns``, ``data``, ``exchange``).
+    SampleRow
+        Status ``ok``, ``error`` or ``interrupted``; ``metrics`` NaN for a failed run; with
+        ``keep_results``, ``results`` (``columns``, ``data``, ``exchange``).
     """
     started = time.perf_counter()
     address = _announce(sample_id, sweep)
-    row: dict[str, Any] = {
-        "sample": int(sample_id),
-        "status": "ok",
-        "error": "",
-        "worker": f"{socket.gethostname()}:{os.getpid()}",
-        "worker_address": address,
-    }
+    where = {"worker": f"{socket.gethostname()}:{os.getpid()}", "worker_address": address}
     metrics = {name: math.nan for name in job["metrics"]}
     try:
         evaluated, kept = _simulate(job, values, stop)
         metrics.update({k: v for k, v in evaluated.items() if k in metrics})
-        if kept is not None:
-            row["results"] = kept
+        row = SampleRow(int(sample_id), "ok", results=kept, **where)
     except _SampleFailedError as exc:
-        row["status"], row["error"] = exc.status, str(exc)
-        if exc.kept is not None:
-            row["results"] = exc.kept
+        row = SampleRow.of_error(int(sample_id), exc.error, results=exc.kept, **where)
     except Exception as exc:  # any other problem of this sample is its row, not the end of the sweep
-        row["status"], row["error"] = "error", f"{type(exc).__name__}: {exc}"
-    row["metrics"] = metrics
-    row["wall_time_s"] = time.perf_counter() - started
-    return row
+        row = SampleRow(int(sample_id), "error", f"{type(exc).__name__}: {exc}", **where)
+    return row.replace(metrics=metrics, wall_time_s=time.perf_counter() - started)
 
 
 class _SampleFailedError(Exception):
-    """The co-simulation of a sample stopped early; carries its results when they are kept."""
+    """The co-simulation of a sample stopped early: its error, and its results when they are kept."""
 
-    def __init__(self, message: str, kept: dict | None, status: str = "error") -> None:
-        super().__init__(message)
+    def __init__(self, error: SimulationError, kept: dict | None) -> None:
+        super().__init__(str(error))
+        self.error = error
         self.kept = kept
-        self.status = status  # "error", or "interrupted" (stopped by a stop request)
 
 
 def _simulate(
@@ -166,9 +273,7 @@ def _simulate(
     if job["keep_results"]:
         kept = {"columns": list(results.columns), "data": results.data}
     if results.error is not None:
-        text = results.error.one_line()  # the master's message, then the FMU's last log lines
-        message = text if results.status == "error" else f"{results.status}: {text}"
-        raise _SampleFailedError(message, kept, "interrupted" if results.status == "interrupted" else "error")
+        raise _SampleFailedError(results.error, kept)
     exchange = exchange_from_results(results, system)
     if kept is not None:
         kept["exchange"] = exchange
