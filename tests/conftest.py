@@ -84,6 +84,35 @@ def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def write_study() -> Callable[..., tuple[int, list[str]]]:
+    """``write_study(out, [(system, label, rel), ...], draw=False) -> (exit status, lines printed)``.
+
+    The runs (the main run first, ``rel == ""``) written as ``softarm run`` writes them: the study's
+    products, child processes, a staging folder committed in place of ``out`` when every run finished
+    (:func:`softarm.orchestrator.runner.run_study`); an unfinished study leaves its partial folder.
+    """
+
+    def write(out: Path, runs: list, draw: bool = False) -> tuple[int, list[str]]:
+        from softarm.orchestrator.runner import StudyRun, run_study
+        from softarm.orchestrator.study.products import REF
+        from softarm.orchestrator.study.runs import COMPANIONS, RUN_FILES
+
+        lines: list[str] = []
+        status = run_study(
+            [StudyRun(system, label, rel) for system, label, rel in runs],
+            out,
+            draw=draw,
+            run_files=RUN_FILES,
+            run_dirs=tuple(c.directory for c in COMPANIONS.values()),
+            echo=lines.append,
+            products=REF,
+        )
+        return status, lines
+
+    return write
+
+
+@pytest.fixture(scope="session")
 def plant_fmu(fmu_dir: Path) -> Path:
     """``SoftArmPlant.fmu`` built once per session by the project's own build."""
     from softarm.fmus.build import build_fmu, fmu_spec

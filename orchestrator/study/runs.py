@@ -11,14 +11,14 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from softarm.orchestrator.errors import OrchestratorError, SimulationError
-from softarm.orchestrator.outdir import METADATA_NAME, is_softarm_run
+from softarm.orchestrator.errors import OrchestratorError
+from softarm.orchestrator.outdir import METADATA_NAME
 from softarm.orchestrator.results import CSV_NAME, UNITS_NAME, Results
 from softarm.orchestrator.system import System, load_system
 
@@ -226,87 +226,7 @@ def read_exchange(directory: Path) -> dict[str, np.ndarray]:
     return {name: data[:, j] for j, name in enumerate(EXCHANGE_COLUMNS)}
 
 
-# --------------------------------------------------------------------------------- running
-@dataclass(frozen=True)
-class RunOutcome:
-    """What one run wrote, and how it ended."""
-
-    directory: Path
-    results: Results
-    files: tuple[Path, ...]
-    error: SimulationError | None
-
-
-def run_scenario(
-    system: System,
-    out_dir: Path,
-    label: str,
-    *,
-    progress: Callable[[int, int, float], None] | None = None,
-    draw: bool = True,
-    validate: bool = True,
-) -> RunOutcome:
-    """Run ``system`` with the master and write every result file into ``out_dir``.
-
-    A run that stops early still writes the rows it has (and says why in ``metadata.json``); the
-    error is returned in the outcome rather than raised. This writes into ``out_dir`` itself (metadata.json
-    first, saying "running", and last); ``softarm run`` instead runs :func:`orchestrator.runner.execute_run`
-    in child processes, in a staging folder that replaces the target only when complete.
-    ``validate=False`` skips fmpy's validation of the FMUs (for a system
-    :func:`orchestrator.preflight.prepare_system` has checked).
-    """
-    from softarm.orchestrator.runner import execute_run
-    from softarm.orchestrator.study.products import RUN_PRODUCTS
-
-    prepare_output_folder(out_dir)
-    results, files, _ = execute_run(
-        system,
-        out_dir,
-        label,
-        draw=draw,
-        progress=progress,
-        validate=validate,
-        figures=lambda d, _ex: draw_figures(d),
-        products=RUN_PRODUCTS,
-    )
-    return RunOutcome(out_dir, results, tuple(files), results.error)
-
-
-def prepare_output_folder(out_dir: Path) -> None:
-    """Create ``out_dir`` if needed and remove the files an earlier run left in it (:data:`RUN_FILES`).
-
-    Done before a run starts, so that a folder that cannot be written fails at once, not after the
-    simulation, and a run that fails leaves only its own files, never a mix with an older run's. Files
-    with these names that softarm did not write (no softarm ``metadata.json`` beside them) are not
-    touched: the folder is refused instead.
-
-    Raises
-    ------
-    StudyError
-        ``out_dir`` cannot be created or written, or holds result-like files of another program.
-    """
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StudyError(f"output folder {out_dir} cannot be created: {exc.strerror or exc}") from exc
-    if not os.access(out_dir, os.W_OK | os.X_OK):
-        raise StudyError(f"output folder {out_dir} is not writable")
-    present = [name for name in RUN_FILES if (out_dir / name).exists()]
-    if not present:
-        return
-    try:
-        meta = read_metadata(out_dir)
-    except StudyError:
-        meta = None
-    if not is_softarm_run(meta):
-        raise StudyError(
-            f"output folder {out_dir} holds {', '.join(present)} but no softarm metadata.json: "
-            "softarm did not write them and will not overwrite them; choose another folder"
-        )
-    for name in present:
-        (out_dir / name).unlink()
-
-
+# --------------------------------------------------------------------------------- run folders
 def companion_of(directory: Path) -> Companion | None:
     """The companion run of the scenario recorded in ``directory``'s metadata.json (None: none)."""
     meta = read_metadata(directory)

@@ -31,7 +31,6 @@ from softarm.orchestrator.study.runs import (
     EXCHANGE_NAME,
     exchange_from_results,
     load_scenario,
-    run_scenario,
 )
 
 
@@ -203,15 +202,26 @@ def test_exchange_reader_takes_other_layouts_and_names_a_bad_line(tmp_path: Path
 
 # ------------------------------------------------------------------ the default study through the FMUs
 @pytest.fixture(scope="module")
-def default_study(tmp_path_factory: pytest.TempPathFactory, plant_fmu: Path, controller_fmu: Path):
-    """Runs A and B of the default study (40 s each) through the FMUs, written by run_scenario."""
-    out = tmp_path_factory.mktemp("writers")
+def default_study(
+    tmp_path_factory: pytest.TempPathFactory, plant_fmu: Path, controller_fmu: Path, write_study
+):
+    """Runs A and B of the default study (40 s each) through the FMUs, written as ``softarm run`` writes
+    them; each with the rows the master returns for it in this process (the same deterministic run)."""
+    from types import SimpleNamespace
+
+    from softarm.orchestrator.master import simulate
+
+    out = tmp_path_factory.mktemp("writers") / "run"
+    study = [
+        (name, *load_scenario(name, plant_fmu.parent), rel)
+        for name, rel in (("default", ""), ("constant-stiffness", COMPANION_DIR))
+    ]
+    status, lines = write_study(out, [(system, label, rel) for _, system, label, rel in study])
+    assert status == 0, lines
     runs = {}
-    for name, directory in (("constant-stiffness", out / COMPANION_DIR), ("default", out)):
-        system, label = load_scenario(name, plant_fmu.parent)
-        outcome = run_scenario(system, directory, label, draw=False)
-        assert outcome.error is None
-        runs[name] = (system, outcome)
+    for name, system, _, rel in study:
+        results = simulate(system)
+        runs[name] = (system, SimpleNamespace(directory=out / rel, results=results))
     return runs
 
 

@@ -10,19 +10,24 @@ import pytest
 from softarm.orchestrator.study.acceptance import load_exchange_csv
 from softarm.orchestrator.study.cli import main
 from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS, constant_stiffness, run_direct
-from softarm.orchestrator.study.runs import COMPANION_DIR, load_scenario, run_scenario, verify
+from softarm.orchestrator.study.runs import COMPANION_DIR, load_scenario, verify
 from softarm.orchestrator.system import apply_overrides
 
 
 @pytest.fixture(scope="module")
-def study_dir(tmp_path_factory: pytest.TempPathFactory, plant_fmu: Path, controller_fmu: Path) -> Path:
-    """Runs A and B of the default study co-simulated through the FMUs (40 s each)."""
-    out = tmp_path_factory.mktemp("study")
+def study_dir(
+    tmp_path_factory: pytest.TempPathFactory, plant_fmu: Path, controller_fmu: Path, write_study
+) -> Path:
+    """Runs A and B of the default study co-simulated through the FMUs (40 s each), written as
+    ``softarm run`` writes them."""
+    out = tmp_path_factory.mktemp("study") / "run"
     fmu_dir = plant_fmu.parent
-    for name, directory in (("constant-stiffness", out / COMPANION_DIR), ("default", out)):
-        system, label = load_scenario(name, fmu_dir)
-        outcome = run_scenario(system, directory, label, draw=False)
-        assert outcome.error is None
+    runs = [
+        (*load_scenario(name, fmu_dir), rel)
+        for name, rel in (("default", ""), ("constant-stiffness", COMPANION_DIR))
+    ]
+    status, lines = write_study(out, runs)
+    assert status == 0, lines
     return out
 
 
@@ -94,9 +99,10 @@ def test_cli_run_writes_every_file(
 
 
 def test_failed_run_keeps_its_rows_and_says_why(
-    tmp_path: Path, fmu_dir: Path, plant_fmu: Path, controller_fmu: Path
+    tmp_path: Path, fmu_dir: Path, plant_fmu: Path, controller_fmu: Path, write_study
 ) -> None:
     from softarm.fmus.build import build_fmu, fmu_spec
+    from softarm.orchestrator.outdir import leftovers
 
     build_fmu(fmu_spec("TorquePulse"), fmu_dir)
     system, label = load_scenario("disturbance", fmu_dir)
@@ -104,12 +110,16 @@ def test_failed_run_keeps_its_rows_and_says_why(
     system = apply_overrides(
         system, ["pulse.amplitude1=-40.0", "pulse.duration=0.3", "pulse.start=0.2", "experiment.stop=2.0"]
     )
-    outcome = run_scenario(system, tmp_path, label, draw=False)
-    assert outcome.error is not None and outcome.error.instance == "plant"
-    assert "joint 1 angle q1 = -" in str(outcome.error) and "left its admissible range" in str(outcome.error)
-    meta = json.loads((tmp_path / "metadata.json").read_text())
+    status, lines = write_study(tmp_path / "run", [(system, label, "")])
+    assert status == 1 and not (tmp_path / "run").exists()  # nothing committed: the partial folder only
+    (partial,) = leftovers(tmp_path / "run")
+    meta = json.loads((partial / "metadata.json").read_text())
+    error = meta["error"]
+    assert error["instance"] == "plant", error
+    assert "joint 1 angle q1 = -" in error["message"] and "left its admissible range" in error["message"]
+    assert any("left its admissible range" in line for line in lines)  # and the command said why
     assert meta["status"] == "error" and 0.2 < meta["time_reached"] < 2.0
-    rows = (tmp_path / "results.csv").read_text().splitlines()
+    rows = (partial / "results.csv").read_text().splitlines()
     assert len(rows) - 1 == meta["rows"] > 200  # everything up to the failure is on disk
 
 

@@ -13,8 +13,9 @@ import fmpy
 import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
+from softarm.orchestrator.results import read_results
 from softarm.orchestrator.study.contract import check_fmu
-from softarm.orchestrator.study.runs import read_exchange, run_scenario, verify
+from softarm.orchestrator.study.runs import read_exchange, verify
 
 pytestmark = pytest.mark.interop
 
@@ -67,23 +68,20 @@ def test_armsim_is_the_spec_plant_in_other_units(armsim_fmu: Path, plant_fmu: Pa
 
 
 @pytest.mark.slow
-def test_worked_example_passes_ac1_to_ac10(worked_example, tmp_path: Path) -> None:
+def test_worked_example_passes_ac1_to_ac10(worked_example, tmp_path: Path, write_study) -> None:
     out = tmp_path / "run"
-    run_a = run_scenario(worked_example(), out, "scenario.toml", draw=False)
-    run_b = run_scenario(
-        worked_example("controller.Sd1_switches=0", "controller.Sd2_switches=0"),
-        out / "constant-stiffness",
-        "scenario.toml",
-        draw=False,
+    run_b = worked_example("controller.Sd1_switches=0", "controller.Sd2_switches=0")
+    status, lines = write_study(
+        out, [(worked_example(), "scenario.toml", ""), (run_b, "scenario.toml", "constant-stiffness")]
     )
-    assert run_a.error is None and run_b.error is None
+    assert status == 0, lines
     checks = verify(out)
     assert [c.id for c in checks] == [f"AC{i}" for i in range(1, 11)]
     failed = [f"{c.id}: {c.values} ({c.threshold})" for c in checks if not c.passed]
     assert not failed, failed
 
     # each side in its own unit: the plant's output in deg (clockwise), the controller's input in rad
-    res = run_a.results
+    res = read_results(out)  # as written: results.csv round-trips every value exactly
     assert res.unit("plant.q2") == "deg" and res.unit("controller.q2") == "rad"
     assert res.unit("plant.P1a") == "bar" and res.unit("controller.P1a") == "Pa"
     # the master computes factor * x + 0.0 in float64: exactly these products
