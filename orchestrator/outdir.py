@@ -70,6 +70,7 @@ __all__ = [
     "pause_point",
     "record_written",
     "require_complete",
+    "running_metadata",
     "write_json_atomic",
     "written_files",
 ]
@@ -408,21 +409,30 @@ def create_staging(out: Path, run_dirs: Mapping[str, Mapping[str, Any]]) -> Path
     for rel, first in run_dirs.items():
         folder = staging / rel
         folder.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(
-            folder / METADATA_NAME,
-            {
-                **first,
-                "status": "running",
-                "complete": False,
-                "pid": os.getpid(),
-                "created": started,
-                "command": sys.argv,
-                "target": str(out / rel) if rel else str(out),
-                "note": "a softarm run is writing this folder, or was killed while writing it",
-            },
-        )
+        write_json_atomic(folder / METADATA_NAME, running_metadata(first, started, out / rel if rel else out))
     fsync_path(out.parent)
     return staging
+
+
+def running_metadata(
+    first: Mapping[str, Any], created: str | None = None, target: Path | None = None
+) -> dict[str, Any]:
+    """The metadata.json of a run folder being written: ``first`` (e.g. the scenario), ``"running"``,
+    this process and ``created`` (default: now); with the ``target`` of a staging folder, also the
+    command and a note for whoever finds it after a kill. A run's final metadata.json replaces it
+    (:func:`orchestrator.provenance.run_metadata`)."""
+    meta = {
+        **first,
+        "status": "running",
+        "complete": False,
+        "pid": os.getpid(),
+        "created": created or datetime.now(UTC).isoformat(timespec="seconds"),
+    }
+    if target is not None:
+        meta["command"] = sys.argv
+        meta["target"] = str(target)
+        meta["note"] = "a softarm run is writing this folder, or was killed while writing it"
+    return meta
 
 
 def _run_folders(staging: Path) -> list[Path]:

@@ -7,9 +7,11 @@ particular study adds (a study's derived files are passed in by name, see :func:
 from __future__ import annotations
 
 import hashlib
+import os
 import platform
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -17,7 +19,7 @@ from typing import Any
 from softarm.orchestrator.results import Results
 from softarm.orchestrator.system import System, system_to_dict
 
-__all__ = ["fmu_identity", "run_metadata", "unconnected_inputs", "versions"]
+__all__ = ["RunWriting", "fmu_identity", "run_metadata", "unconnected_inputs", "versions"]
 
 
 #: the keys of metadata.json that the engine writes (here, and the runner and the output folder): a
@@ -32,16 +34,55 @@ RESERVED_KEYS = frozenset(
 )  # fmt: skip
 
 
+@dataclass(frozen=True)
+class RunWriting:
+    """What became of a run's files: the entries of metadata.json after the provenance.
+
+    Attributes
+    ----------
+    files
+        Names of the files written, in order (metadata.json not among them).
+    not_written
+        The files a stop request or a failed write left out (or cut short).
+    write_error
+        Why a file could not be written (None: none failed).
+    interrupted
+        Why a stop request ended the writes early (the run's status is then ``interrupted``), or None.
+    complete
+        The run is complete once written (False inside a staging folder, until the study is committed).
+    command
+        The command line recorded (None: this process's).
+    timings
+        CPU and wall time of each phase (``{phase: {"cpu_s", "start", "end"}}``).
+    """
+
+    files: Sequence[str] = ()
+    not_written: Sequence[str] = ()
+    write_error: str | None = None
+    interrupted: str | None = None
+    complete: bool = True
+    command: Sequence[str] | None = None
+    timings: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+
+
 def run_metadata(
-    system: System, label: str, results: Results, wall: float, derived: Mapping[str, str] | None = None
+    system: System,
+    label: str,
+    results: Results,
+    wall: float,
+    derived: Mapping[str, str] | None = None,
+    writing: RunWriting | None = None,
 ) -> dict[str, Any]:
-    """Provenance of a run: scenario, FMU hashes and GUIDs, algorithm, step, timing, versions.
+    """A run's metadata.json: provenance (scenario, FMU hashes and GUIDs, algorithm, step, timing,
+    versions), then what became of its files.
 
     ``derived`` maps each file a study derives from the results (its name without suffix) to what
-    became of it (``"written"`` or ``"not written: <why>"``).
+    became of it (``"written"`` or ``"not written: <why>"``). ``writing``: the run's files
+    (:class:`RunWriting`); None for a run kept in memory (``files`` is then empty). A stop request or
+    a failed write during the writes sets the status and error.
     """
     err = results.error
-    return {
+    meta: dict[str, Any] = {
         "scenario": label,
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "command": sys.argv,
@@ -50,10 +91,10 @@ def run_metadata(
         if err is None
         else {
             "message": str(err),
-            "instance": getattr(err, "instance", None),
-            "call": getattr(err, "call", None),
-            "time": getattr(err, "time", None),
-            "log": [str(m) for m in getattr(err, "log", ())],
+            "instance": err.instance,
+            "call": err.call,
+            "time": err.time,
+            "log": [str(m) for m in err.log],
         },
         "time_reached": results.time_reached,
         "rows": len(results),
@@ -72,20 +113,37 @@ def run_metadata(
         **(derived or {}),
         "versions": versions(),
     }
+    if writing is None:
+        meta["files"] = []
+        return meta
+    if writing.interrupted is not None:
+        meta["status"], meta["error"] = "interrupted", {"message": writing.interrupted}
+    elif writing.write_error is not None:
+        meta["status"] = "error"
+        meta["error"] = meta["error"] or {"message": writing.write_error}
+    meta["write_error"] = writing.write_error
+    meta["complete"] = writing.complete and meta["status"] == "ok"
+    meta["files"] = list(writing.files)
+    meta["not_written"] = list(writing.not_written)
+    meta["pid"] = os.getpid()
+    if writing.command is not None:
+        meta["command"] = list(writing.command)
+    meta["timings"] = dict(writing.timings)
+    return meta
 
 
 def fmu_identity(path: Path) -> dict[str, Any]:
     """sha256, GUID and generator of an FMU file."""
-    import fmpy
+    from softarm.orchestrator.slaves import fmu_interface
 
-    md = fmpy.read_model_description(str(path), validate=False)
+    interface = fmu_interface(path)
     return {
         "path": str(path),
         "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
-        "guid": md.guid,
-        "model_name": md.modelName,
-        "generation_tool": md.generationTool,
-        "fmi_version": md.fmiVersion,
+        "guid": interface.guid,
+        "model_name": interface.model_name,
+        "generation_tool": interface.generation_tool,
+        "fmi_version": interface.fmi_version,
     }
 
 
@@ -100,17 +158,16 @@ def unconnected_inputs(system: System) -> dict[str, dict[str, str | None]]:
     dict
         ``{instance: {FMU variable name: start value as written in the model description}}``.
     """
-    import fmpy
+    from softarm.orchestrator.slaves import fmu_interface
 
     driven = {(c.target, system.component(c.target).fmu_name(c.target_var)) for c in system.connections}
     held: dict[str, dict[str, str | None]] = {}
     for comp in system.components:
         if comp.fmu is None or not Path(comp.fmu).is_file():
             continue
-        md = fmpy.read_model_description(str(comp.fmu), validate=False)
         inputs = {
-            v.name: None if v.start is None else str(v.start)
-            for v in md.modelVariables
+            v.name: v.start
+            for v in fmu_interface(comp.fmu).variables.values()
             if v.causality == "input" and (comp.name, v.name) not in driven
         }
         if inputs:

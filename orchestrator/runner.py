@@ -54,6 +54,7 @@ from softarm.orchestrator.outdir import (
     fsync_path,
     output_lock,
     pause_point,
+    running_metadata,
     write_json_atomic,
 )
 from softarm.orchestrator.results import (
@@ -335,7 +336,6 @@ def execute_run(
     rel: str = "",
     progress: Callable[[int, int, float], None] | None = None,
     complete: bool = True,
-    figures: Callable[[Path, np.ndarray], list[Path]] | None = None,
     command: Sequence[str] | None = None,
     validate: bool = True,
     products: RunProducts | None = None,
@@ -359,8 +359,6 @@ def execute_run(
     complete
         The value of ``"complete"`` in metadata.json for a run that finished (False inside a staging
         folder, until the study is committed).
-    figures
-        ``figures(directory, table) -> paths``; default: ``products.figures``.
     command
         The command line recorded in metadata.json (default: this process's).
     validate
@@ -375,17 +373,13 @@ def execute_run(
     tuple
         The results, the files written, and the final metadata.
     """
-    from softarm.orchestrator.provenance import run_metadata
+    from softarm.orchestrator.provenance import RunWriting, run_metadata
 
     stop = stop if stop is not None else StopSignals()
     phase = (lambda name: name) if not rel else (lambda name: f"{name}@{rel}")
     meta_path = directory / METADATA_NAME
     if not meta_path.is_file():  # outside a staging folder: say "running" before anything else
-        from datetime import UTC, datetime
-
-        created = datetime.now(UTC).isoformat(timespec="seconds")
-        first = {"scenario": label, "status": "running", "complete": False, "created": created}
-        write_json_atomic(meta_path, {**first, "pid": os.getpid()})
+        write_json_atomic(meta_path, running_metadata({"scenario": label}))
 
     def stepping_progress(k: int, n: int, t: float) -> None:
         if k == 0 and "load" not in clock.phases:  # after the FMUs were loaded and the first step
@@ -426,7 +420,7 @@ def execute_run(
         if products is not None and products.applies(system) is None:
             phases.append(_WritePhase(products.table, lambda: writes.table_files(products, results, system)))
             if draw:
-                draw_run = figures or products.figures
+                draw_run = products.figures
                 phases.append(
                     _WritePhase(
                         _FIGURES_PHASE,
@@ -453,23 +447,20 @@ def execute_run(
             )
         written = "written" if table_error is None else f"not written: {table_error}"
         derived[Path(products.table).stem] = written
-    meta = run_metadata(system, label, results, wall, derived)
-    stopped = stop.count > noted and (skipped or cut)
-    if cut is not None or stopped:
+    interrupted = None
+    if cut is not None or (stop.count > noted and skipped):
         where = f"{cut} is incomplete" if cut is not None else f"not written: {', '.join(skipped)}"
-        meta["status"] = "interrupted"
-        meta["error"] = {"message": f"interrupted by {stop.describe()} while writing the files ({where})"}
-    elif write_error is not None:
-        meta["status"] = "error"
-        meta["error"] = meta["error"] or {"message": write_error}
-    meta["write_error"] = write_error
-    meta["complete"] = complete and meta["status"] == "ok"
-    meta["files"] = [p.name for p in files]
-    meta["not_written"] = skipped + ([cut] if cut else [])
-    meta["pid"] = os.getpid()
-    if command is not None:
-        meta["command"] = list(command)
-    meta["timings"] = clock.phases
+        interrupted = f"interrupted by {stop.describe()} while writing the files ({where})"
+    writing = RunWriting(
+        files=[p.name for p in files],
+        not_written=skipped + ([cut] if cut else []),
+        write_error=write_error,
+        interrupted=interrupted,
+        complete=complete,
+        command=command,
+        timings=clock.phases,
+    )
+    meta = run_metadata(system, label, results, wall, derived, writing)
     try:
         write_json_atomic(meta_path, meta)
         files.append(meta_path)

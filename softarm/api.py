@@ -143,9 +143,10 @@ def fmu_builds() -> dict[str, dict[str, str]]:
         Read from the archive alone (no FMI library, nothing loaded).
     """
     import zipfile
-    from xml.etree import ElementTree as ET
 
     from softarm.fmus.build import BUNDLE_PREFIX
+    from softarm.orchestrator.errors import FMULoadError
+    from softarm.orchestrator.slaves import fmu_interface
 
     found: dict[str, dict[str, str]] = {}
     for role in FMU_ROLES:
@@ -153,13 +154,13 @@ def fmu_builds() -> dict[str, dict[str, str]]:
         if not path.is_file():
             continue
         try:
+            guid = fmu_interface(path).guid
             with zipfile.ZipFile(path) as archive:
-                guid = ET.fromstring(archive.read("modelDescription.xml")).get("guid", "")
                 prefix = f"resources/{BUNDLE_PREFIX}"
                 bundles = {
                     n[len("resources/") :].split("/")[0] for n in archive.namelist() if n.startswith(prefix)
                 }
-        except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError) as exc:
+        except (FMULoadError, OSError, zipfile.BadZipFile) as exc:
             found[role] = {"path": str(path), "guid": "", "bundle": "", "error": f"unreadable: {exc}"}
             continue
         packages = sorted(b for b in bundles if not b.endswith(".py"))
@@ -234,6 +235,8 @@ def parameters(scenario: str | Path = "default") -> pd.DataFrame:
     import fmpy
     import pandas as pd
 
+    from softarm.orchestrator.slaves import typed_start
+
     system, _ = _prepare(str(scenario), [], None, None)
     rows = []
     for comp in system.components:
@@ -245,7 +248,7 @@ def parameters(scenario: str | Path = "default") -> pd.DataFrame:
             if v.causality != "parameter":
                 continue
             name = back.get(v.name, v.name)
-            default = _typed_start(v.type, v.start)
+            default = typed_start(v.start, v.type)
             declared = v.declaredType
             unit = v.unit or (declared.unit if declared is not None else None)
             low = v.min if v.min is not None else (declared.min if declared is not None else None)
@@ -279,18 +282,6 @@ def parameters(scenario: str | Path = "default") -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows).set_index("name")
-
-
-def _typed_start(vtype: str, text: str | None) -> Any:
-    if text is None:
-        return None
-    if vtype == "Real":
-        return float(text)
-    if vtype in ("Integer", "Enumeration"):
-        return int(text)
-    if vtype == "Boolean":
-        return str(text).lower() in ("true", "1")
-    return str(text)
 
 
 def _number(text: Any) -> float | None:
@@ -742,8 +733,7 @@ def _run_in_memory(system: System, label: str, name: str) -> RunResult:
             derived[table_name] = f"not computed: {exc}"
     else:
         derived[table_name] = f"not computed: {reason or 'no row was recorded'}"
-    meta = run_metadata(system, label, results, wall, derived)
-    meta["files"] = []
+    meta = run_metadata(system, label, results, wall, derived)  # nothing written: no files
     if results.messages:  # a clipped or clamped run does not pass unseen (all of them in .metadata)
         print_messages(list(results.messages)[:MESSAGES_SHOWN], Path("metadata"))
     table, units = _frame(results)
