@@ -43,6 +43,7 @@ __all__ = [
     "Variable",
     "fmu_interface",
     "inspect_fmu",
+    "typed_start",
 ]
 
 MAX_WARNINGS = 1000  # warnings or worse kept per instance and run
@@ -160,6 +161,8 @@ class FMUInterface:
         By name, in the order of the file.
     units
         Unit name -> its BaseUnit's attributes.
+    generation_tool
+        ``generationTool`` (None when missing).
     """
 
     fmi_version: str
@@ -168,6 +171,7 @@ class FMUInterface:
     guid: str
     variables: Mapping[str, FMUVariable]
     units: Mapping[str, Mapping[str, str]]
+    generation_tool: str | None = None
 
 
 def fmu_interface(path: str | Path) -> FMUInterface:
@@ -228,7 +232,15 @@ def _read_interface(path: str, size: int, mtime_ns: int) -> FMUInterface:
     for unit in root.iter("Unit"):
         base = unit.find("BaseUnit")
         units[unit.get("name", "")] = dict(base.attrib) if base is not None else {}
-    return FMUInterface(version, kinds, root.get("modelName", ""), root.get("guid", ""), variables, units)
+    return FMUInterface(
+        version,
+        kinds,
+        root.get("modelName", ""),
+        root.get("guid", ""),
+        variables,
+        units,
+        root.get("generationTool"),
+    )
 
 
 def inspect_fmu(path: str | Path) -> tuple[str, tuple[str, ...]]:
@@ -259,7 +271,11 @@ def _count_errors(log: Iterable[LogMessage]) -> int:
     return sum(1 for m in log if m.status in ("ERROR", "FATAL"))
 
 
-def _convert(text: str | None, vtype: str) -> Value | None:
+def typed_start(text: str | None, vtype: str) -> Value | None:
+    """A start value as written in a modelDescription.xml (``text``) as the value of its type
+    (``Real``: float, ``Integer``/``Enumeration``: int, ``Boolean``: ``true``/``1`` is True, else the
+    text); None for None. The one conversion of start strings: every reader of start values uses it.
+    """
     if text is None:
         return None
     if vtype == "Real":
@@ -434,7 +450,7 @@ class FMUSlave:
                 v.variability,
                 v.type,
                 v.unit,
-                _convert(v.start, v.type),
+                typed_start(v.start, v.type),
                 v.description or "",
                 deps.get(v.name),
                 base_units.get(v.unit) if v.unit else None,

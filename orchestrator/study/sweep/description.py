@@ -374,23 +374,17 @@ def _base(raw: Mapping[str, Any], base_dir: Path, fmu_dir: Path, problems: list[
 
 def _parameter_table(system: Any) -> dict[str, tuple[str, Value | None]]:
     """``instance.contract_name -> (type, start)`` of every parameter of every FMU, plus experiment."""
-    import fmpy
+    from softarm.orchestrator.slaves import fmu_interface, typed_start
 
     table: dict[str, tuple[str, Value | None]] = {f"experiment.{k}": ("Real", None) for k in _EXPERIMENT_REAL}
     for comp in system.components:
         if comp.fmu is None:
             continue
-        md = fmpy.read_model_description(str(comp.fmu), validate=False)
         back = {fmu_name: contract for contract, fmu_name in comp.rename.items()}
-        for v in md.modelVariables:
+        for v in fmu_interface(comp.fmu).variables.values():
             if v.causality != "parameter":
                 continue
-            start: Value | None = None
-            if v.start is not None:
-                start = {"Real": float, "Integer": int, "Boolean": _bool, "String": str}.get(v.type, str)(
-                    v.start
-                )
-            table[f"{comp.name}.{back.get(v.name, v.name)}"] = (v.type, start)
+            table[f"{comp.name}.{back.get(v.name, v.name)}"] = (v.type, typed_start(v.start, v.type))
         for pname, value in comp.parameters.items():
             key = f"{comp.name}.{pname}"
             if key in table:
@@ -399,10 +393,6 @@ def _parameter_table(system: Any) -> dict[str, tuple[str, Value | None]]:
     for k in _EXPERIMENT_REAL:
         table[f"experiment.{k}"] = ("Real", float(getattr(exp, k)))
     return table
-
-
-def _bool(text: Any) -> bool:
-    return str(text).strip().lower() in ("true", "1")
 
 
 def _check_name(name: str, params: Mapping[str, Any] | None, problems: list[str], section: str) -> bool:

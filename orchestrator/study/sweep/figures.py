@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from softarm.orchestrator.outdir import METADATA_NAME
 from softarm.orchestrator.study.sweep.description import SweepSpec
 
 __all__ = ["draw_sweep_figures", "metric_unit", "parameter_units"]
@@ -60,7 +61,7 @@ def parameter_units(system: Any, spec: SweepSpec) -> dict[str, str]:
     A linked ``set`` axis has the unit of its parameters, a ``scale`` axis is relative to the nominal
     values ("x nominal"); ``experiment.*`` keys are in s; a parameter whose FMU cannot be read has none.
     """
-    import fmpy
+    from softarm.orchestrator.slaves import fmu_interface
 
     descriptions: dict[str, dict[str, str]] = {}
 
@@ -77,10 +78,10 @@ def parameter_units(system: Any, spec: SweepSpec) -> dict[str, str]:
         key = str(component.fmu)
         if key not in descriptions:
             try:
-                md = fmpy.read_model_description(key, validate=False)
+                variables = fmu_interface(key).variables.values()
             except Exception:  # any unreadable FMU: its parameters are then drawn without a unit
-                md = None
-            descriptions[key] = {} if md is None else {v.name: v.unit or "" for v in md.modelVariables}
+                variables = None
+            descriptions[key] = {} if variables is None else {v.name: v.unit or "" for v in variables}
         return descriptions[key].get(component.fmu_name(variable), "")
 
     units: dict[str, str] = {}
@@ -136,7 +137,7 @@ def _caption(spec: SweepSpec, out_dir: Path) -> str:
     study = Path(spec.source).stem
     when = datetime.now(UTC)
     try:
-        created = json.loads((out_dir / "metadata.json").read_text(encoding="utf-8")).get("created")
+        created = json.loads((out_dir / METADATA_NAME).read_text(encoding="utf-8")).get("created")
         when = datetime.fromisoformat(str(created)).astimezone(UTC)
     except (OSError, ValueError, TypeError, AttributeError):
         pass

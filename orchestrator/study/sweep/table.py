@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from softarm.orchestrator.errors import OrchestratorError
+from softarm.orchestrator.outdir import METADATA_NAME
 from softarm.orchestrator.study.sweep.task import SampleRow, SampleRowError
 
 __all__ = [
@@ -30,12 +31,7 @@ __all__ = [
     "write_table",
 ]
 
-JOURNAL_NAME, CSV_NAME, PARQUET_NAME, METADATA_NAME = (
-    "rows.jsonl",
-    "samples.csv",
-    "samples.parquet",
-    "metadata.json",
-)
+JOURNAL_NAME, CSV_NAME, PARQUET_NAME = ("rows.jsonl", "samples.csv", "samples.parquet")
 #: columns that differ between two runs of the same sweep by nature (timing, placement, retries)
 RUN_COLUMNS = ("attempts", "wall_time_s", "worker")
 
