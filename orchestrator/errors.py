@@ -26,6 +26,7 @@ __all__ = [
     "SystemDescriptionError",
     "WiringError",
     "did_you_mean",
+    "json_record",
 ]
 
 
@@ -98,7 +99,7 @@ class LogMessage:
             Not such a message: a field is missing or not text, or the status is not one of
             :data:`LOG_STATUSES`.
         """
-        data = _record(json.loads(text), "an FMU log message", [f.name for f in fields(cls)])
+        data = json_record(json.loads(text), "an FMU log message", [f.name for f in fields(cls)])
         if any(not isinstance(data[f.name], str) for f in fields(cls)):
             raise OrchestratorError("an FMU log message has a field that is not text")
         if data["status"] not in LOG_STATUSES:
@@ -108,13 +109,21 @@ class LogMessage:
         return cls(**{f.name: data[f.name] for f in fields(cls)})
 
 
-def _record(data: object, what: str, names: Sequence[str]) -> dict[str, Any]:
-    """``data`` as a JSON object holding ``names``; else an :class:`OrchestratorError` naming ``what``."""
+def json_record(
+    data: object, what: str, names: Sequence[str], error: type[OrchestratorError] = OrchestratorError
+) -> dict[str, Any]:
+    """``data`` (parsed JSON) as an object holding every key of ``names``, for a record's ``from_json``.
+
+    Raises
+    ------
+    OrchestratorError
+        (``error``) ``data`` is not an object, or lacks keys; the message names ``what`` and the keys.
+    """
     if not isinstance(data, dict):
-        raise OrchestratorError(f"{what} is not a JSON object")
-    missing = [n for n in names if n not in data]
+        raise error(f"{what} is not a JSON object")
+    missing = sorted(set(names) - set(data))
     if missing:
-        raise OrchestratorError(f"{what} lacks {', '.join(missing)}")
+        raise error(f"{what} lacks {', '.join(missing)}")
     return data
 
 

@@ -41,7 +41,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from softarm.orchestrator.errors import OrchestratorError, SimulationError, SimulationInterruptedError
+from softarm.orchestrator.errors import (
+    OrchestratorError,
+    SimulationError,
+    SimulationInterruptedError,
+    json_record,
+)
 from softarm.orchestrator.outdir import (
     METADATA_NAME,
     STOP_SIGNALS,
@@ -162,13 +167,6 @@ class ReportError(OrchestratorError):
     """A run's job or report is not what a run process sends (a version mismatch, a cut pipe)."""
 
 
-def _check_fields(kind: str, data: object, names: Sequence[str]) -> dict[str, Any]:
-    if not isinstance(data, dict) or not set(names) <= set(data):
-        missing = sorted(set(names) - set(data)) if isinstance(data, dict) else ["all"]
-        raise ReportError(f"a run's {kind} lacks {', '.join(missing)}")
-    return data
-
-
 @dataclass(frozen=True)
 class RunJob:
     """What the parent sends a run process: one JSON line on its stdin (:meth:`to_json`)."""
@@ -197,7 +195,7 @@ class RunJob:
         ReportError
             A field is missing.
         """
-        data = _check_fields("job", json.loads(text), [f.name for f in fields(cls)])
+        data = json_record(json.loads(text), "a run's job", [f.name for f in fields(cls)], ReportError)
         return cls(**{**{f.name: data[f.name] for f in fields(cls)}, "command": tuple(data["command"])})
 
 
@@ -262,7 +260,7 @@ class RunReport:
         ValueError
             Not JSON.
         """
-        data = _check_fields("report", json.loads(text), [f.name for f in fields(cls)])
+        data = json_record(json.loads(text), "a run's report", [f.name for f in fields(cls)], ReportError)
         sequences = {"files", "messages", "conversions", "error_log"}
         return cls(
             **{f.name: tuple(data[f.name]) if f.name in sequences else data[f.name] for f in fields(cls)}
@@ -499,9 +497,7 @@ class _Writes:
     def table_files(self, products: RunProducts, results: Results, system: System) -> list[Path]:
         """Derive and write the study's table (kept for the figures); the table and its binary copy."""
         self.table = products.derive(results, system)
-        path = products.write(self.directory / products.table, self.table)
-        binary = path.with_suffix(BINARY_SUFFIX)  # written beside it (results.py)
-        return [path, binary] if binary.is_file() else [path]
+        return _write_table(products, self.directory, self.table)
 
     def run(self, phases: Sequence[_WritePhase]) -> None:
         """Every phase in turn, then the pause before metadata.json; a second stop request cuts the
@@ -544,6 +540,13 @@ def _write_results(results: Results, directory: Path) -> list[Path]:
     from softarm.orchestrator.results import write_results
 
     return [write_results(results, directory), directory / UNITS_NAME]
+
+
+def _write_table(products: RunProducts, directory: Path, table: np.ndarray) -> list[Path]:
+    """Write a study's derived table; the paths of the table and of its binary copy beside it."""
+    path = products.write(directory / products.table, table)
+    binary = path.with_suffix(BINARY_SUFFIX)  # written beside it (results.py)
+    return [path, binary] if binary.is_file() else [path]
 
 
 def _write_failure(exc: OSError, path: Path) -> str:
@@ -1025,15 +1028,13 @@ def write_kept_rows(
         ``directory`` holds no kept rows, or they cannot be read.
     """
     from softarm.orchestrator.outdir import read_json, record_written
-    from softarm.orchestrator.results import read_recorded, write_results
+    from softarm.orchestrator.results import read_recorded
 
     results = read_recorded(directory)
-    written = [write_results(results, directory), directory / UNITS_NAME]
+    written = _write_results(results, directory)
     if products is not None and products.applies(system) is None:
         table = products.derive(results, system)
-        written.append(products.write(directory / products.table, table))
-        if written[-1].with_suffix(BINARY_SUFFIX).is_file():
-            written.append(written[-1].with_suffix(BINARY_SUFFIX))
+        written += _write_table(products, directory, table)
         if draw:
             written += products.figures(directory, table)
     meta = read_json(directory / METADATA_NAME) or {}

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 from softarm.orchestrator.errors import FMULoadError
-from softarm.orchestrator.slaves import fmu_interface, inspect_fmu
+from softarm.orchestrator.slaves import fmu_interface, inspect_fmu, typed_start
 
 
 @pytest.mark.parametrize("which", ["plant", "controller"])
@@ -17,10 +17,11 @@ def test_the_interface_equals_fmpys_reading(which: str, plant_fmu: Path, control
 
     path = plant_fmu if which == "plant" else controller_fmu
     mine, theirs = fmu_interface(path), read_model_description(str(path))
-    assert (mine.fmi_version, mine.guid, mine.model_name) == (
+    assert (mine.fmi_version, mine.guid, mine.model_name, mine.generation_tool) == (
         theirs.fmiVersion,
         theirs.guid,
         theirs.modelName,
+        theirs.generationTool,
     )
     assert list(mine.variables) == [v.name for v in theirs.modelVariables]  # same order
     for v in theirs.modelVariables:
@@ -48,3 +49,22 @@ def test_it_is_read_once_per_file_version(tmp_path: Path, plant_fmu: Path, contr
         fmu_interface(path)
     with pytest.raises(FMULoadError, match="no such file"):
         fmu_interface(tmp_path / "missing.fmu")
+
+
+@pytest.mark.parametrize(
+    ("text", "vtype", "value"),
+    [
+        ("0.25", "Real", 0.25),
+        ("-3", "Integer", -3),
+        ("2", "Enumeration", 2),
+        ("true", "Boolean", True),
+        (" 1 ", "Boolean", True),
+        ("false", "Boolean", False),
+        ("0", "Boolean", False),
+        ("a b", "String", "a b"),
+        (None, "Real", None),
+    ],
+)
+def test_a_start_string_has_one_typed_value(text: str | None, vtype: str, value: object) -> None:
+    got = typed_start(text, vtype)
+    assert got == value and type(got) is type(value)  # exact: a parse, no arithmetic
