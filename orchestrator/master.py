@@ -535,10 +535,7 @@ class _Run:
                 terminate = error is None or isinstance(error, SimulationInterruptedError)
                 teardown_error = _teardown(started, terminate)
                 error = error or teardown_error
-        if error is None:
-            status = "ok"
-        else:
-            status = "interrupted" if isinstance(error, SimulationInterruptedError) else "error"
+        status = "ok" if error is None else error.status
         messages = (*self.wiring_warnings, *(line for slave in self.slaves for line in _warnings(slave)))
         result = Results(
             self.columns,

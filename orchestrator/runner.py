@@ -289,8 +289,8 @@ class _PhaseClock:
         self._cpu, self._wall = cpu, wall
 
 
-def _empty_results(system: System, status: str, error: SimulationError) -> Results:
-    result = Results(("time",), ("s",), np.empty((0, 1)), status, error, system.experiment.start)
+def _empty_results(system: System, error: SimulationError) -> Results:
+    result = Results(("time",), ("s",), np.empty((0, 1)), error.status, error, system.experiment.start)
     error.result = result
     return result
 
@@ -317,11 +317,9 @@ def _simulate(
             stop=stop,
         )
     except KeyboardInterrupt:  # a second stop request while the FMUs were loaded
-        return _empty_results(
-            system, "interrupted", SimulationInterruptedError("interrupted while loading the FMUs")
-        )
+        return _empty_results(system, SimulationInterruptedError("interrupted while loading the FMUs"))
     except OrchestratorError as exc:  # an FMU that cannot be loaded, a wiring problem
-        return _empty_results(system, "error", SimulationError(str(exc), call="load"))
+        return _empty_results(system, SimulationError(str(exc), call="load"))
 
 
 def execute_run(
@@ -398,7 +396,7 @@ def execute_run(
         pass
     if results is None:
         results = _empty_results(
-            system, "interrupted", SimulationInterruptedError(f"stopped by {stop.describe()} before loading")
+            system, SimulationInterruptedError(f"stopped by {stop.describe()} before loading")
         )
     if results.status == "interrupted":
         stop.note()

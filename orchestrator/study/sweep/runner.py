@@ -335,9 +335,7 @@ def run_sweep(
         check_scheduler_address(scheduler)
     with output_lock(out_dir), _stopping(serial, stop) as token:  # one sweep or run per folder tree
         done = check_sweep_folder(out_dir, digest, resume)  # nothing changed yet
-        done = {
-            sid: row for sid, row in done.items() if row.status in ("ok", "error") and sid < len(samples)
-        }
+        done = {sid: row for sid, row in done.items() if row.status in ("ok", "error") and sid < len(samples)}
         todo = [s for s in samples if s.id not in done]
         if resume:
             say(f"resuming: {len(done)} of {len(samples)} samples are done, {len(todo)} to run")
