@@ -221,7 +221,8 @@ def run_checks(
     -------
     list of CheckResult
         AC1 ... AC10 in order. A check that cannot apply says why in ``not_applicable``: AC1-AC3 on a
-        run that ends before ``t0 + 40 s``, AC5 on a run without a step of ``S_d``, AC7 without run B.
+        run that ends before ``t0 + 40 s``, AC9 on such a run unless an estimate leaves [0.8, 1.2] (its
+        end ratios are specified at 40 s), AC5 on a run without a step of ``S_d``, AC7 without run B.
 
     Raises
     ------
@@ -405,7 +406,16 @@ def run_checks(
     # AC9: parameter estimates.
     lo, hi = float(ratio.min()), float(ratio.max())
     g4, g8 = float(ratio[-1, 3]), float(ratio[-1, 7])
-    ok9 = lo >= 0.8 and hi <= 1.2 and abs(g4 - 1.0) <= 0.02 and abs(g8 - 1.0) <= 0.02
+    in_range = lo >= 0.8 and hi <= 1.2
+    ok9 = in_range and abs(g4 - 1.0) <= 0.02 and abs(g8 - 1.0) <= 0.02
+    # the end ratios are specified at t0 + 40 s (the estimates start at 0.85 and converge over the run):
+    # on a shorter run only the range applies, so a range violation still fails and the rest is N/A
+    end_na = (
+        f"the end ratios are specified at t = {AC_SPAN:g} s after the start; the run ends at t = "
+        f"{t1 - t0:g} s (the range [0.8, 1.2] holds on it)"
+        if short and in_range
+        else ""
+    )
     results.append(
         CheckResult(
             "AC9",
@@ -415,6 +425,7 @@ def run_checks(
             ok9,
             "- (end ratios 4, 8)",
             f"range [{lo:.4f}, {hi:.4f}] at all t; end t = {t1:g} s",
+            not_applicable=end_na,
         )
     )
 

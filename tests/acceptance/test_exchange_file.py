@@ -92,6 +92,25 @@ def test_run_checks_refuses_malformed_arrays(short: np.ndarray) -> None:
     run_checks(short[:2])  # two rows are enough to evaluate (and fail) every check
 
 
+def test_ac9_on_a_short_run_is_n_a_unless_an_estimate_leaves_its_range(short: np.ndarray) -> None:
+    """AC9's end ratios are specified at t = 40 s: on a shorter run (the estimates still near their
+    start, 0.85 of true) the check is N/A with the reason; its range [0.8, 1.2] holds at every t, so a
+    short run whose estimate leaves it fails."""
+    res = {r.id: r for r in run_checks(short)}
+    ac9 = res["AC9"]
+    assert ac9.verdict == "N/A" and not ac9.passed, ac9
+    assert "end ratios are specified at t = 40 s" in ac9.not_applicable and "ends at t = 0.05 s" in (
+        ac9.not_applicable
+    ), ac9.not_applicable
+    # the end ratios are still reported, and are far from 1 after 50 ms (they start at 0.85): judged as
+    # at 40 s, the check would fail (a margin of 0.02 beyond its own 2 % band: no rounding question)
+    assert all(abs(v - 1.0) > 0.04 for v in ac9.values), ac9.values
+    low = short.copy()
+    low[-1, EXCHANGE_COLUMNS.index("pihat1")] *= 0.79 / 0.85  # pihat1 below 0.8 of true at the end
+    bad = {r.id: r for r in run_checks(low)}["AC9"]
+    assert bad.verdict == "FAIL" and bad.applicable, bad
+
+
 def test_run_b_must_be_on_run_as_time_grid(short: np.ndarray) -> None:
     b = short.copy()
     b[:, 0] += 0.4e-3  # within half a sample: the same grid

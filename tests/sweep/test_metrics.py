@@ -37,8 +37,7 @@ def test_metrics_are_the_values_of_the_checks(run_a) -> None:
 def test_checks_that_do_not_apply_are_nan(run_a) -> None:
     short = run_a[:1501]  # 1.5 s: no 40 s window, all inside AC4's 2 s settling, no stiffness step yet
     m = evaluate(short, windows=[(0.0, 1.5)]).metrics
-    assert all(math.isnan(m[name]) for name in ("AC1", "AC2", "AC3", "AC4", "AC5"))
+    # AC9 too: its end ratios are specified at t = 40 s (the estimates stay in [0.8, 1.2] meanwhile)
+    assert all(math.isnan(m[name]) for name in ("AC1", "AC2", "AC3", "AC4", "AC5", "AC9"))
     assert math.isnan(m["n_saturated"])  # counters unknown
-    assert m["AC6"] in (0.0, 1.0) and m["AC_all"] == float(
-        all(m[n] == 1.0 for n in ("AC6", "AC8", "AC9", "AC10"))
-    )
+    assert m["AC6"] in (0.0, 1.0) and m["AC_all"] == float(all(m[n] == 1.0 for n in ("AC6", "AC8", "AC10")))
