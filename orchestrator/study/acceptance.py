@@ -221,7 +221,8 @@ def run_checks(
     -------
     list of CheckResult
         AC1 ... AC10 in order. A check that cannot apply says why in ``not_applicable``: AC1-AC3 on a
-        run that ends before ``t0 + 40 s``, AC9 on such a run unless an estimate leaves [0.8, 1.2] (its
+        run that ends before ``t0 + 40 s``, AC4 on a run with no sample outside its 2 s settling
+        windows, AC9 on such a run unless an estimate leaves [0.8, 1.2] (its
         end ratios are specified at 40 s), AC5 on a run without a step of ``S_d``, AC7 without run B.
 
     Raises
@@ -312,6 +313,9 @@ def run_checks(
             bool(np.all(e4 <= 0.01)),
             "%",
             f"switch times {[round(float(t[i]), 9) for i in sw_idx[1:]]} s",
+            not_applicable=""
+            if keep.any()
+            else "every sample lies within 2 s of t = 0 or of a switch of S_d (the settling AC4 skips)",
         )
     )
 

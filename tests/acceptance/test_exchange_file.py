@@ -128,6 +128,9 @@ def test_a_short_run_says_n_a_for_the_checks_that_cannot_apply(short: np.ndarray
     for ac in ("AC1", "AC2", "AC3"):
         assert not res[ac].passed and all(math.isnan(v) for v in res[ac].values), res[ac]
         assert res[ac].verdict == "N/A" and "the windows reach 40 s" in res[ac].not_applicable, res[ac]
+    # AC4 skips 2 s after t = 0: no sample of a 50 ms run is judged (NaN values, as the sweep metric)
+    assert not res["AC4"].passed and all(math.isnan(v) for v in res["AC4"].values)
+    assert res["AC4"].verdict == "N/A" and "within 2 s of t = 0" in res["AC4"].not_applicable, res["AC4"]
     assert not res["AC5"].passed and all(math.isnan(v) for v in res["AC5"].values)
     assert res["AC5"].verdict == "N/A" and res["AC5"].not_applicable == "S_d has no step in this run"
     assert res["AC7"].passed and res["AC8"].passed and res["AC10"].passed

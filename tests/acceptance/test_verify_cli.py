@@ -124,9 +124,10 @@ def _run(out: Path, fmu_dir: Path, *sets: str) -> None:
 
 def ac8_line(folder: Path) -> str:
     proc = softarm("verify", str(folder))
-    # a 0.1 s run: AC1-AC3, AC5 and AC7 are N/A (empty windows, no step, no run B)
+    # a 0.1 s run: AC1-AC5, AC7 and AC9 are N/A (empty windows, all in AC4's 2 s settling, no step, no
+    # run B, end ratios specified at 40 s)
     not_applicable = {k for k, v in verdict_lines(proc.stdout).items() if v == "N/A"}
-    assert not_applicable == {"AC1", "AC2", "AC3", "AC5", "AC7"}, proc.stdout
+    assert not_applicable == {"AC1", "AC2", "AC3", "AC4", "AC5", "AC7", "AC9"}, proc.stdout
     return next(line for line in proc.stdout.splitlines() if line.startswith("AC8"))
 
 
