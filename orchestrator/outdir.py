@@ -15,8 +15,10 @@ A ``softarm run --out DIR`` never writes into ``DIR``. It
    the files written (size, sha256: :func:`written_files`, checked by :func:`require_complete`), fsyncs
    every file and folder, and swaps the staging folder with ``DIR`` in one
    ``renameat2(RENAME_EXCHANGE)`` (a plain ``rename`` when ``DIR`` does not exist; where the file
-   system has no such swap, the entries are exchanged and metadata.json replaced last, so ``DIR``
-   never goes missing), then removes the previous run.
+   system has no such swap, the entries are exchanged, recorded first in ``.DIR.exchange`` beside it,
+   and metadata.json replaced last, so ``DIR`` never goes missing; a process killed in the middle
+   leaves the record, and the next run, sweep, ``verify``, ``plot`` or ``clean`` of ``DIR`` completes
+   the exchange and says so: :func:`repair_exchange`), then removes the previous run.
 
 So at every instant ``DIR`` holds the previous complete run or the new complete run. A run that did not
 finish stays in ``DIR.partial-<time>`` with its rows, its ``metadata.json`` saying why (status
@@ -28,7 +30,9 @@ Test hook (for the signal tests, not for users): with ``SOFTARM_TEST_PAUSE=<phas
 ``<path>`` (its pid and the phase) and waits there until it gets SIGINT, SIGTERM or SIGHUP, which it
 then handles as it would have without the pause, or until ``<path>`` is deleted (at most
 :data:`PAUSE_LIMIT_S`). Phases: ``prepare`` (before the lock: nothing touched yet), ``load``, ``step``,
-``write:<file name>`` (``write:figures`` for the figures), ``commit``; ``<phase>@<sub-folder>``
+``write:<file name>`` (``write:figures`` for the figures), ``commit``, ``exchange`` (in the exchange of
+entries, with part of each result in ``DIR``; with ``SOFTARM_TEST_NO_SWAP=1``, which makes
+:func:`commit` take that path); ``<phase>@<sub-folder>``
 pauses the companion run (e.g. ``step@constant-stiffness``).
 """
 
@@ -69,6 +73,8 @@ __all__ = [
     "output_lock",
     "pause_point",
     "record_written",
+    "recover_exchange",
+    "repair_exchange",
     "require_complete",
     "write_json_atomic",
     "written_files",
@@ -80,6 +86,7 @@ WRITTEN_KEY = "written"
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 PAUSE_ENV, PAUSE_FILE_ENV = "SOFTARM_TEST_PAUSE", "SOFTARM_TEST_PAUSE_FILE"
 PAUSE_LIMIT_S = 120.0
+NO_SWAP_ENV = "SOFTARM_TEST_NO_SWAP"
 PARTIAL_TAG, REPLACED_TAG = ".partial-", ".replaced-"
 _AT_FDCWD, _RENAME_EXCHANGE = -100, 2
 
@@ -219,7 +226,7 @@ def check_replaceable(out: Path, run_files: tuple[str, ...], run_dirs: tuple[str
 def _nested_run_entry(name: str, run_dirs: tuple[str, ...]) -> bool:
     """``name`` is what ``softarm run --out OUT/D`` leaves in OUT for a companion folder D."""
     return any(
-        name == lock_path(Path(d)).name
+        name in (lock_path(Path(d)).name, exchange_path(Path(d)).name)
         or name.startswith(f"{d}{PARTIAL_TAG}")
         or name.startswith(f"{d}{REPLACED_TAG}")
         for d in run_dirs
@@ -452,7 +459,10 @@ def finalize_partial(staging: Path, status: str, cause: str) -> None:
 
 
 def _rename_exchange(a: Path, b: Path) -> bool:
-    """Swap ``a`` and ``b`` atomically (Linux ``renameat2``); False where the system cannot."""
+    """Swap ``a`` and ``b`` atomically (Linux ``renameat2``); False where the system cannot (or the test
+    hook ``SOFTARM_TEST_NO_SWAP=1`` says so)."""
+    if os.environ.get(NO_SWAP_ENV) == "1":
+        return False
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         renameat2 = libc.renameat2
@@ -514,24 +524,121 @@ def commit(staging: Path, out: Path) -> None:
         fsync_path(out.parent)
 
 
+def exchange_path(out: Path) -> Path:
+    """The record of an exchange of entries in progress into ``out``: ``.NAME.exchange`` beside it."""
+    return out.parent / f".{out.name}.exchange"
+
+
 def _exchange_entries(staging: Path, out: Path, old: Path) -> None:
     """Put ``staging``'s entries in place of ``out``'s, which go to the new folder ``old``; ``out`` stays.
 
-    metadata.json is replaced last, in one atomic rename: killed before, ``out`` holds the previous
-    run's metadata.json, whose list of the files it wrote names those already gone (and ``old`` holds
-    them); after, the new run complete.
+    The exchange is recorded first in :func:`exchange_path` (the three folders and the names of the
+    entries on each side), so that a process killed in the middle leaves what the next command into
+    ``out`` needs to finish it (:func:`repair_exchange`). metadata.json is replaced last, in one atomic
+    rename.
     """
+    record = exchange_path(out)
+    write_json_atomic(
+        record,
+        {
+            "staging": staging.name,
+            "replaced": old.name,
+            "previous": sorted(e.name for e in out.iterdir() if e.name != METADATA_NAME),
+            "new": sorted(e.name for e in staging.iterdir() if e.name != METADATA_NAME),
+        },
+    )
     old.mkdir()
     for entry in sorted(out.iterdir()):
         if entry.name != METADATA_NAME:
             os.rename(entry, old / entry.name)
-    for entry in sorted(staging.iterdir()):
+    for n, entry in enumerate(sorted(staging.iterdir())):
         if entry.name != METADATA_NAME:
             os.rename(entry, out / entry.name)
-    os.rename(staging / METADATA_NAME, out / METADATA_NAME)
+        if n == 0:
+            pause_point("exchange")  # test hook: DIR holds part of each run here
+    _finish_exchange(staging, out, record)
+
+
+def _finish_exchange(staging: Path, out: Path, record: Path) -> None:
+    if (staging / METADATA_NAME).exists():
+        os.rename(staging / METADATA_NAME, out / METADATA_NAME)
     fsync_path(out)
-    staging.rmdir()
+    with contextlib.suppress(FileNotFoundError):
+        staging.rmdir()
+    record.unlink()
     fsync_path(out.parent)
+
+
+def repair_exchange(out: Path) -> str | None:
+    """Finish an exchange of entries into ``out`` that a killed process left half done; what was done.
+
+    Only where the file system has no atomic swap (:func:`commit`'s fallback): the process was killed
+    after the new result was complete and marked so, and before its last rename, so the exchange is
+    completed (never rolled back): the previous result's entries still in ``out`` go to its replaced
+    folder (then removed), the new result's entries still in the staging folder go to ``out``, and its
+    metadata.json last. Call it holding the lock of ``out`` (:func:`output_lock`); without a record of
+    an exchange it does nothing.
+
+    Returns
+    -------
+    str or None
+        One line saying what was repaired (None: nothing to repair).
+
+    Raises
+    ------
+    OutputFolderError
+        The record cannot be read, or an entry cannot be moved (the folders are left as they are).
+    """
+    out = Path(os.path.abspath(out))
+    record = exchange_path(out)
+    if not record.exists():
+        return None
+    plan = read_json(record)
+    try:
+        if plan is None:
+            raise OSError(errno.EINVAL, "not a readable exchange record", str(record))
+        staging, old = out.parent / plan["staging"], out.parent / plan["replaced"]
+        previous, new = set(plan["previous"]), set(plan["new"])
+        if (staging / METADATA_NAME).exists():  # the new result is not in place yet: finish moving
+            out.mkdir(exist_ok=True)
+            old.mkdir(exist_ok=True)
+            for entry in sorted(out.iterdir()):
+                # all of the previous entries moved out before the first new one moved in: an entry of
+                # out is the previous result's unless it is a new one no longer in the staging folder
+                if entry.name == METADATA_NAME:
+                    continue
+                still_staged = (staging / entry.name).exists() or (staging / entry.name).is_symlink()
+                if entry.name in previous and (still_staged or entry.name not in new):
+                    os.rename(entry, old / entry.name)
+            if (out / METADATA_NAME).exists():
+                os.rename(out / METADATA_NAME, old / METADATA_NAME)
+            for name in sorted(new):
+                if (staging / name).exists() or (staging / name).is_symlink():
+                    os.rename(staging / name, out / name)
+        _finish_exchange(staging, out, record)
+    except (OSError, KeyError, TypeError) as exc:
+        raise OutputFolderError(
+            f"{out}: an interrupted exchange of results ({record}) cannot be completed: {exc}; the new "
+            f"result is in {out} and its staging folder, the previous one in its replaced folder"
+        ) from exc
+    shutil.rmtree(old, ignore_errors=True)
+    return (
+        f"{out}: completed the exchange of results that a killed process left half done (no atomic "
+        f"swap on this file system): {out} now holds the new complete result; the previous one was removed"
+    )
+
+
+def recover_exchange(out: Path) -> str | None:
+    """:func:`repair_exchange` under the lock of ``out``, for commands that read ``out`` (``verify``,
+    ``plot``); None when there is nothing to repair or a run or sweep holds ``out`` (it repairs)."""
+    out = Path(os.path.abspath(out))
+    if not exchange_path(out).exists():
+        return None
+    try:
+        with output_lock(out):
+            return repair_exchange(out)
+    except OutputBusyError:
+        return None
 
 
 def discard_target(out: Path) -> None:
@@ -582,10 +689,12 @@ def describe_leftover(folder: Path) -> str:
     return f"{folder} ({kind}, {said}; {size / 1e6:.1f} MB)"
 
 
-def clean(out: Path, remove: bool) -> list[str]:
+def clean(out: Path, remove: bool, say: Callable[[str], None] | None = None) -> list[str]:
     """Describe the partial and replaced folders of ``out`` (:func:`leftovers`); remove them if ``remove``.
 
-    Done under the tree lock of ``out``, so a run or sweep writing there is never touched.
+    Done under the tree lock of ``out``, so a run or sweep writing there is never touched. An exchange
+    into ``out`` that a killed process left half done is completed first (:func:`repair_exchange`), and
+    ``say`` (default: stderr) tells so.
 
     Returns
     -------
@@ -599,6 +708,9 @@ def clean(out: Path, remove: bool) -> list[str]:
     """
     out = Path(os.path.abspath(out))
     with output_lock(out):
+        repaired = repair_exchange(out)
+        if repaired:
+            _say(say, repaired)
         found = leftovers(out)
         lines = [describe_leftover(folder) for folder in found]
         if remove:
@@ -610,13 +722,24 @@ def clean(out: Path, remove: bool) -> list[str]:
 
 
 # --------------------------------------------------------------------------------- completeness
-def require_complete(directory: Path, redrawn: tuple[str, ...] = ()) -> None:
+def _say(say: Callable[[str], None] | None, line: str) -> None:
+    if say is None:
+        print(line, file=sys.stderr, flush=True)
+    else:
+        say(line)
+
+
+def require_complete(
+    directory: Path, redrawn: tuple[str, ...] = (), say: Callable[[str], None] | None = None
+) -> None:
     """Refuse a folder that is not a complete run, or whose files changed since (for ``softarm verify``
     and ``softarm plot``).
 
     A folder without ``metadata.json`` (e.g. another tool's exchange.csv) is taken as it is, unless its
     name marks it as a partial run. Files ending with one of ``redrawn`` are not compared with the list
-    of written files (:func:`check_written`).
+    of written files (:func:`check_written`). An exchange into the folder (or the folder holding it)
+    that a killed process left half done is completed first (:func:`recover_exchange`), and ``say``
+    (default: stderr) tells so.
 
     Raises
     ------
@@ -624,6 +747,10 @@ def require_complete(directory: Path, redrawn: tuple[str, ...] = ()) -> None:
         The folder is a partial run, a run still being written (or killed), or a run that did not finish.
     """
     directory = Path(directory)
+    for folder in (directory, directory.parent):
+        repaired = recover_exchange(folder)
+        if repaired:
+            _say(say, repaired)
     staged = next((p for p in (directory, *directory.parents) if PARTIAL_TAG in p.name), None)
     meta = read_json(directory / METADATA_NAME)
     if (directory / METADATA_NAME).is_file() and meta is None:

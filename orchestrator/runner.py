@@ -54,6 +54,7 @@ from softarm.orchestrator.outdir import (
     fsync_path,
     output_lock,
     pause_point,
+    repair_exchange,
     write_json_atomic,
 )
 from softarm.orchestrator.results import (
@@ -857,6 +858,9 @@ def run_study(
         jobs = min(len(runs), jobs or usable_cores())
         pause_point("prepare")  # nothing touched yet: a signal here just ends the command
         with output_lock(out):
+            repaired = repair_exchange(out)  # a commit killed half way (no atomic swap here): finished
+            if repaired:
+                say(repaired)
             check_replaceable(out, run_files, run_dirs)
             live: list[_Child] = []
 

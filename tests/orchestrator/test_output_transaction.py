@@ -451,3 +451,54 @@ def test_verify_and_plot_refuse_a_run_whose_files_changed_naming_the_file(
     exchange.write_bytes(written)  # the top folder as written again
     done = _verify(out)
     assert done.returncode == 1 and f"{out / COMPANION / 'results.csv'} is missing" in done.stderr
+
+
+# --------------------------------------------------------------------------------- no atomic swap
+@pytest.mark.parametrize("then", ["verify", "plot", "clean", "run"])
+def test_a_kill_inside_the_exchange_without_atomic_swap_is_completed_by_the_next_command(
+    tmp_path: Path, out_with_previous: tuple[Path, dict[str, str]], plant_fmu: Path, then: str
+) -> None:
+    """Where the file system has no atomic swap, a run killed (SIGKILL) in the middle of exchanging the
+    entries of DIR leaves a mix of both runs in DIR; the next command into or of DIR completes the
+    exchange (the new run was complete and marked so before it began) and says so."""
+    out, previous = out_with_previous
+    ready = tmp_path / "ready"
+    env = {
+        "SOFTARM_TEST_NO_SWAP": "1",
+        "SOFTARM_TEST_PAUSE": "exchange",
+        "SOFTARM_TEST_PAUSE_FILE": str(ready),
+    }
+    args = ["--no-figures", "--out", str(out), "--set", f"experiment.stop={STOP}"]
+    proc = _start(_cmd(plant_fmu.parent, *args), tmp_path / "err", env)
+    try:
+        _wait_for(lambda: ready.exists() or proc.poll() is not None, "the exchange")
+        assert proc.poll() is None, (tmp_path / "err").read_text()
+        os.kill(proc.pid, signal.SIGKILL)
+        assert proc.wait(timeout=TIMEOUT) == -signal.SIGKILL
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert out.is_dir() and _snapshot(out) != previous  # half exchanged: part of each run in DIR
+    assert (out.parent / f".{out.name}.exchange").is_file()
+    if then == "run":
+        done = subprocess.run(
+            _cmd(plant_fmu.parent, *args), capture_output=True, text=True, cwd=REPO, timeout=TIMEOUT
+        )
+    else:
+        done = subprocess.run(
+            [sys.executable, "-m", "softarm", then, str(out)],
+            capture_output=True,
+            text=True,
+            cwd=REPO,
+            timeout=TIMEOUT,
+        )
+    assert done.returncode == 0, done.stderr
+    assert "completed the exchange of results that a killed process left half done" in done.stderr
+    assert "Traceback" not in done.stderr
+    assert not (out.parent / f".{out.name}.exchange").exists()
+    assert not list(out.parent.glob(f"{out.name}.partial-*"))
+    assert not list(out.parent.glob(f"{out.name}.replaced-*"))
+    for folder in (out, out / COMPANION):  # the new run, complete and as it wrote its files
+        assert _meta(folder)["complete"] is True and _meta(folder)["status"] == "ok"
+        assert len((folder / "results.csv").read_text().splitlines()) == ROWS + 1
+    assert _verify(out).returncode == 0  # the files are as the run wrote them, every applicable check passes

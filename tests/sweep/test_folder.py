@@ -88,3 +88,80 @@ def test_a_sweep_lists_its_files_and_resume_refuses_a_changed_journal(
     journal.write_text(journal.read_text().splitlines(keepends=True)[0])  # its rows removed by hand
     with pytest.raises(OutputFolderError, match=r"rows\.jsonl changed after the run wrote it"):
         run_sweep(spec, system, out, serial=True, resume=True, log=lambda _: None, stream=quiet)
+
+
+def test_a_sweep_refuses_a_folder_holding_other_files_untouched(
+    built_fmus: Path, sweep_file, tmp_path: Path
+) -> None:
+    """A sweep replaces its whole folder: one that also holds a user's file is refused, never replaced."""
+    out = tmp_path / "sweep"
+    before = _older_sweep(out)
+    (out / "notes.txt").write_text("mine\n")
+    spec, system = load_sweep(sweep_file(SWEEP), built_fmus)
+    with pytest.raises(
+        runner.SweepTableError, match=r"holds notes\.txt but no softarm sweep there wrote them"
+    ):
+        run_sweep(spec, system, out, serial=True, log=lambda _: None, stream=open(os.devnull, "w"))
+    assert _files(out) == {**before, "notes.txt": b"mine\n"}
+    assert not list(tmp_path.glob("sweep.partial-*"))
+
+
+def test_a_kill_inside_the_exchange_without_atomic_swap_is_completed_by_the_next_sweep(
+    built_fmus: Path, sweep_file, tmp_path: Path
+) -> None:
+    """Where the file system has no atomic swap, a sweep killed (SIGKILL) while exchanging the entries
+    of its folder leaves a mix of both sweeps there; the next sweep into it completes the exchange (the
+    new sweep was complete before it began) and says so, then runs."""
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from softarm.orchestrator.outdir import check_written
+
+    out = tmp_path / "sweep"
+    first = sweep_file(SWEEP)
+    second = sweep_file(SWEEP.replace("11.0", "10.0"))
+    command = [sys.executable, "-m", "softarm", "sweep"]
+    done = subprocess.run(
+        [*command, str(first), "--out", str(out), "--serial"], capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    ready = tmp_path / "ready"
+    env = {
+        **os.environ,
+        "SOFTARM_TEST_NO_SWAP": "1",
+        "SOFTARM_TEST_PAUSE": "exchange",
+        "SOFTARM_TEST_PAUSE_FILE": str(ready),
+    }
+    proc = subprocess.Popen(
+        [*command, str(second), "--out", str(out), "--serial", "--no-figures"],
+        stderr=subprocess.DEVNULL,
+        env=env,
+    )
+    try:
+        deadline = time.monotonic() + 600  # s: generous, the machine may be busy
+        while not ready.exists() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)  # polling for the ready file of the test hook
+        assert proc.poll() is None
+        os.kill(proc.pid, signal.SIGKILL)
+        assert proc.wait(timeout=600) == -signal.SIGKILL
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert (tmp_path / ".sweep.exchange").is_file() and out.is_dir()
+    spec, system = load_sweep(second, built_fmus)
+    said: list[str] = []
+    again = run_sweep(
+        spec, system, out, serial=True, resume=True, draw=False, log=said.append, stream=open(os.devnull, "w")
+    )
+    assert any("completed the exchange of results that a killed process left half done" in s for s in said)
+    assert not (tmp_path / ".sweep.exchange").exists()
+    # the repaired folder is the second sweep, complete: --resume finds both of its rows done
+    assert f"resuming from {out}: 2 of 2 samples are done, 0 to run" in said, said
+    assert again.ok == 2 and again.out_dir == out
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["complete"] is True and meta["status"] == "ok"
+    check_written(out)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(("sweep.partial-", "sweep.replaced-"))]

@@ -54,8 +54,8 @@ def sweep_command(args: argparse.Namespace) -> int:
     for _, row in failed.head(10).iterrows():
         print(f"  sample {row['sample']}: {row['status']}: {row['error']}", file=sys.stderr)
     if len(failed) > 10:
-        print(f"  ... all {len(failed)} are in {args.out / 'samples.csv'}", file=sys.stderr)
-    print(f"  wrote {', '.join(p.name for p in outcome.files)} into {args.out}", file=sys.stderr)
+        print(f"  ... all {len(failed)} are in {outcome.out_dir / 'samples.csv'}", file=sys.stderr)
+    print(f"  wrote {', '.join(p.name for p in outcome.files)} into {outcome.out_dir}", file=sys.stderr)
     if outcome.interrupted:
         print(
             f"softarm sweep: interrupted: {outcome.not_run} sample(s) not run; "

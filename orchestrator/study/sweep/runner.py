@@ -21,6 +21,7 @@ Ctrl-C leaves little to cancel.
 from __future__ import annotations
 
 import contextlib
+import glob
 import hashlib
 import json
 import logging
@@ -40,10 +41,14 @@ from typing import Any, TextIO
 
 from softarm.orchestrator.errors import OrchestratorError
 from softarm.orchestrator.outdir import (
+    PARTIAL_TAG,
     WRITTEN_KEY,
     check_written,
+    commit,
+    fsync_path,
     is_softarm_sweep,
     output_lock,
+    repair_exchange,
     write_json_atomic,
     written_files,
 )
@@ -169,8 +174,39 @@ def _duration(seconds: float) -> str:
 
 
 # --------------------------------------------------------------------------------------- folder
-def check_sweep_folder(out_dir: Path, digest: str, resume: bool) -> dict[int, dict[str, Any]]:
-    """Check the output folder without changing it; the rows already done (``--resume``), else none.
+def _sweep_entry(name: str) -> bool:
+    """``name`` is something a sweep writes in its folder (or a run into a folder inside it leaves)."""
+    return (
+        name in (*_OUR_FILES, RUNS_DIR)
+        or (name.startswith("fig_") and name.endswith(".png"))
+        or (name.startswith(".") and name.endswith((".lock", ".exchange")))
+    )
+
+
+def sweep_partials(out_dir: Path) -> list[Path]:
+    """The partial folders of sweeps into ``out_dir`` (``OUT.partial-<time>`` holding a sweep journal),
+    oldest first."""
+    return sorted(
+        p
+        for p in out_dir.parent.glob(f"{glob.escape(out_dir.name)}{PARTIAL_TAG}*")
+        if p.is_dir() and not p.is_symlink() and is_softarm_sweep(p, JOURNAL_NAME)
+    )
+
+
+def check_sweep_folder(
+    out_dir: Path, digest: str, resume: bool
+) -> tuple[Path | None, dict[int, dict[str, Any]]]:
+    """Check the output folder without changing it; where ``--resume`` takes its rows from, and them.
+
+    A sweep replaces the whole folder, so ``out_dir`` must be absent, empty or a softarm sweep's folder.
+    ``--resume`` takes the rows of this sweep (same description) from the folder among ``out_dir`` and
+    its partial folders (:func:`sweep_partials`, left by interrupted sweeps) that holds the most
+    finished samples (``out_dir`` on a tie, then the newest partial).
+
+    Returns
+    -------
+    (Path or None, dict)
+        The folder the rows come from (None: a fresh sweep) and the rows by sample id.
 
     Raises
     ------
@@ -178,45 +214,53 @@ def check_sweep_folder(out_dir: Path, digest: str, resume: bool) -> dict[int, di
         The folder holds files of something else, is not writable, or ``--resume`` finds no journal of
         this sweep.
     """
-    journal = out_dir / JOURNAL_NAME
-    if resume:
-        if not journal.is_file():
-            raise SweepTableError(
-                f"--resume: {out_dir} holds no {JOURNAL_NAME} (no earlier run of this sweep)"
-            )
-        check_written(out_dir)  # the rows as the earlier sweep left them (a sweep killed lists none)
-        return read_journal(journal, digest)
-    present = [n for n in (*_OUR_FILES, RUNS_DIR) if (out_dir / n).exists()]
-    if present:
-        if not is_softarm_sweep(out_dir, JOURNAL_NAME):
-            raise SweepTableError(
-                f"output folder {out_dir} holds {', '.join(present)} but no softarm sweep journal: "
-                "softarm will not overwrite them; choose another folder"
-            )
+    if out_dir.is_symlink():
+        raise SweepTableError(
+            f"output folder {out_dir} is a symbolic link; give the folder it points to ({out_dir.resolve()})"
+        )
     if out_dir.exists() and not out_dir.is_dir():
         raise SweepTableError(f"output folder {out_dir} exists and is not a folder; choose another --out")
-    if out_dir.is_dir() and not os.access(out_dir, os.W_OK | os.X_OK):
-        raise SweepTableError(f"output folder {out_dir} is not writable")
-    return {}
+    if out_dir.is_dir():
+        present = sorted(e.name for e in out_dir.iterdir())
+        foreign = [n for n in present if not _sweep_entry(n)]
+        ours = [n for n in present if n in (*_OUR_FILES, RUNS_DIR)]
+        if foreign or (ours and not is_softarm_sweep(out_dir, JOURNAL_NAME)):
+            shown = ", ".join((foreign or ours)[:8]) + (", ..." if len(foreign or ours) > 8 else "")
+            raise SweepTableError(
+                f"output folder {out_dir} holds {shown} but no softarm sweep there wrote them: softarm "
+                "will not overwrite them (a sweep replaces the whole folder); choose another folder"
+            )
+        if not os.access(out_dir, os.W_OK | os.X_OK):
+            raise SweepTableError(f"output folder {out_dir} is not writable")
+    if not os.access(out_dir.parent, os.W_OK | os.X_OK) and out_dir.parent.exists():
+        raise SweepTableError(f"output folder {out_dir}: its parent folder is not writable")
+    if not resume:
+        return None, {}
+    candidates = [p for p in (out_dir, *reversed(sweep_partials(out_dir))) if (p / JOURNAL_NAME).is_file()]
+    if not candidates:
+        raise SweepTableError(f"--resume: {out_dir} holds no {JOURNAL_NAME} (no earlier run of this sweep)")
+    found: list[tuple[int, int, Path, dict[int, dict[str, Any]]]] = []
+    refused: SweepTableError | None = None
+    for order, folder in enumerate(candidates):
+        try:
+            rows = read_journal(folder / JOURNAL_NAME, digest)
+        except SweepTableError as exc:  # another description's sweep: not this one's rows
+            refused = refused or exc
+            continue
+        finished = sum(row.get("status") in ("ok", "error") for row in rows.values())
+        found.append((-finished, order, folder, rows))
+    if not found:  # every candidate belongs to another description
+        raise refused or SweepTableError(f"--resume: {out_dir} holds no journal of this sweep")
+    _, _, source, rows = min(found, key=lambda f: (f[0], f[1]))
+    check_written(source)  # the rows as the earlier sweep left them (a sweep killed lists none)
+    return source, rows
 
 
-def clear_sweep_folder(out_dir: Path) -> None:
-    """Remove an older sweep's files from ``out_dir`` (checked by :func:`check_sweep_folder`) and create
-    the folder; called only once the new sweep is known to start."""
-    for name in (*_OUR_FILES, RUNS_DIR):
-        path = out_dir / name
-        if path.is_dir() and not path.is_symlink():
-            shutil.rmtree(path)
-        elif path.exists() or path.is_symlink():
-            path.unlink()
-    for fig in out_dir.glob("fig_*.png"):
-        fig.unlink()
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SweepTableError(f"output folder {out_dir} cannot be created: {exc.strerror or exc}") from exc
-    if not os.access(out_dir, os.W_OK | os.X_OK):
-        raise SweepTableError(f"output folder {out_dir} is not writable")
+def _copy_rows(source: Path, staging: Path) -> None:
+    """The journal and kept results of ``source`` (an earlier session of the sweep) into ``staging``."""
+    shutil.copy2(source / JOURNAL_NAME, staging / JOURNAL_NAME)
+    if (source / RUNS_DIR).is_dir():
+        shutil.copytree(source / RUNS_DIR, staging / RUNS_DIR, symlinks=True)
 
 
 # ------------------------------------------------------------------------------------- scheduler
@@ -332,59 +376,101 @@ def run_sweep(
     digest = sweep_digest(spec, job)
     samples = make_samples(spec)
     out_dir = Path(os.path.abspath(out_dir))
+    if out_dir.parent == out_dir or Path.cwd().is_relative_to(out_dir):
+        raise SweepTableError(
+            f"output folder {out_dir} holds the current folder: a sweep replaces the whole folder, so give "
+            "a folder below the current one (e.g. --out sweep)"
+        )
     if scheduler is not None:
         check_scheduler_address(scheduler)
     with output_lock(out_dir), _stopping(serial, stop) as token:  # one sweep or run per folder tree
-        done = check_sweep_folder(out_dir, digest, resume)  # nothing changed yet
+        repaired = repair_exchange(out_dir)  # a commit killed half way (no atomic swap here): finished
+        if repaired:
+            say(repaired)
+        source, done = check_sweep_folder(out_dir, digest, resume)  # nothing changed yet
         done = {
             sid: row for sid, row in done.items() if row["status"] in ("ok", "error") and sid < len(samples)
         }
         todo = [s for s in samples if s.id not in done]
         if resume:
-            say(f"resuming: {len(done)} of {len(samples)} samples are done, {len(todo)} to run")
-        recorder = _Recorder(out_dir, digest, resume, dict(done), Progress(len(samples), len(done), stream))
+            say(f"resuming from {source}: {len(done)} of {len(samples)} samples are done, {len(todo)} to run")
+        first = {"sweep": spec.source, "journal_sha256": digest}
+        progress = Progress(len(samples), len(done), stream)
+        recorder = _Recorder(out_dir, digest, source, first, dict(done), progress)
         info: dict[str, Any] = {"mode": "serial" if serial else "dask", "journal_sha256": digest}
         started = time.perf_counter()
         interrupted = False
         try:
-            if not todo:
-                recorder.start()
-            elif serial:
-                interrupted = _run_serial(todo, job, digest, recorder, spec.expand, token)
-            else:
-                interrupted = _run_dask(
-                    todo,
-                    job,
-                    digest,
-                    scheduler,
-                    workers,
-                    spec.recycle_after,
-                    recorder,
-                    say,
-                    info,
-                    spec.expand,
-                )
-        finally:
-            recorder.close()
-        if not recorder.started:  # stopped while connecting: the previous sweep is as it was
-            raise SweepNotStartedError(f"interrupted before the sweep started; {out_dir} is untouched")
-        rows = recorder.rows
-        wall = time.perf_counter() - started
-        values = {s.id: s.values for s in samples}
-        frame = rows_to_frame(rows.values(), spec.parameters, spec.metrics, values)
-        counts = Counter(row["status"] for row in rows.values())
-        not_run = len(samples) - len(rows)
-        meta = _metadata(spec, system, samples, counts, not_run, interrupted, wall, info)
-        files = write_table(frame, out_dir, meta)
-        if draw and len(frame):
-            from softarm.orchestrator.study.sweep.figures import draw_sweep_figures, parameter_units
+            try:
+                if not todo:
+                    recorder.start()
+                elif serial:
+                    interrupted = _run_serial(todo, job, digest, recorder, spec.expand, token)
+                else:
+                    interrupted = _run_dask(
+                        todo,
+                        job,
+                        digest,
+                        scheduler,
+                        workers,
+                        spec.recycle_after,
+                        recorder,
+                        say,
+                        info,
+                        spec.expand,
+                    )
+            finally:
+                recorder.close()
+            if not recorder.started:  # stopped while connecting: the previous sweep is as it was
+                raise SweepNotStartedError(f"interrupted before the sweep started; {out_dir} is untouched")
+            staging = recorder.staging
+            rows = recorder.rows
+            wall = time.perf_counter() - started
+            values = {s.id: s.values for s in samples}
+            frame = rows_to_frame(rows.values(), spec.parameters, spec.metrics, values)
+            counts = Counter(row["status"] for row in rows.values())
+            not_run = len(samples) - len(rows)
+            meta = _metadata(spec, system, samples, counts, not_run, interrupted, wall, info)
+            meta.update(
+                status="interrupted" if interrupted else "ok",
+                complete=False,
+                pid=os.getpid(),
+                target=str(out_dir),
+            )
+            if interrupted:
+                meta["study_error"] = f"interrupted: {not_run} sample(s) not run"
+            files = write_table(frame, staging, meta)
+            if draw and len(frame):
+                from softarm.orchestrator.study.sweep.figures import draw_sweep_figures, parameter_units
 
-            files += draw_sweep_figures(frame, spec, out_dir, parameter_units(system, spec))
-        # every file of the sweep with its size and sha256, for --resume and readers to check
-        listed = {**json.loads(json.dumps(meta, default=str)), WRITTEN_KEY: written_files(out_dir)}
-        write_json_atomic(out_dir / METADATA_NAME, listed)
+                files += draw_sweep_figures(frame, spec, staging, parameter_units(system, spec))
+            # every file of the sweep with its size and sha256, for --resume and readers to check
+            listed = {**json.loads(json.dumps(meta, default=str)), WRITTEN_KEY: written_files(staging)}
+            write_json_atomic(staging / METADATA_NAME, listed)
+        except SweepNotStartedError:
+            raise
+        except BaseException as exc:
+            if recorder.staging is not None:
+                if isinstance(exc, KeyboardInterrupt):
+                    cause = "interrupted again while the table was being written"
+                else:
+                    cause = f"{type(exc).__name__}: {exc}".rstrip(": ")
+                recorder.fail(cause)
+                kept = f"the sweep's rows so far are in {recorder.staging} (not a complete sweep)"
+                say(f"  {kept}; {_untouched(out_dir)}")
+            raise
+        if interrupted:
+            fsync_path(staging)
+            folder = staging
+            say(f"  the partial sweep is in {staging} (`--resume` continues it); {_untouched(out_dir)}")
+        else:
+            commit(staging, out_dir)  # the whole folder in place of the previous sweep, in one exchange
+            folder = out_dir
+            files = [out_dir / Path(f).relative_to(staging) for f in files]
+        if source is not None and source != out_dir and source != staging:
+            shutil.rmtree(source, ignore_errors=True)  # its rows are all in the new folder
     return SweepOutcome(
-        out_dir,
+        folder,
         frame,
         len(samples),
         counts.get("ok", 0),
@@ -394,6 +480,12 @@ def run_sweep(
         interrupted,
         tuple(files),
     )
+
+
+def _untouched(out_dir: Path) -> str:
+    if out_dir.exists():
+        return f"the previous sweep in {out_dir} is untouched"
+    return f"{out_dir} was not created"
 
 
 @contextlib.contextmanager
@@ -441,43 +533,84 @@ def _stop_signals_as_interrupt() -> Iterator[None]:
 
 
 class _Recorder:
-    """The sweep's writes into its folder: started (the older sweep cleared, the journal opened) only
-    once the samples are about to run, then one :meth:`finish` per finished sample."""
+    """The sweep's writes: into its staging folder ``OUT.partial-<time>``, created (with the rows of the
+    session resumed) only once the samples are about to run, then one :meth:`finish` per finished
+    sample. Nothing of ``OUT`` is touched here."""
 
     def __init__(
         self,
         out_dir: Path,
         digest: str,
-        resume: bool,
+        source: Path | None,
+        first: Mapping[str, Any],
         rows: dict[int, dict[str, Any]],
         progress: Progress,
     ) -> None:
-        self.out_dir, self.digest, self.resume = out_dir, digest, resume
+        self.out_dir, self.digest, self.source, self.first = out_dir, digest, source, dict(first)
         self.rows = rows
         self.progress = progress
         self.journal: Journal | None = None
+        self.staging: Path | None = None
 
     @property
     def started(self) -> bool:
-        """The folder has been prepared and the journal opened."""
+        """The staging folder has been created and the journal opened."""
         return self.journal is not None
 
     def start(self) -> None:
-        """Clear an older sweep (not for ``--resume``) and open the journal (idempotent)."""
-        if self.journal is None:
-            if not self.resume:
-                clear_sweep_folder(self.out_dir)
-            self.journal = Journal(self.out_dir / JOURNAL_NAME, self.digest, fresh=not self.resume)
+        """Create the staging folder, with the resumed session's rows, and open the journal (idempotent)."""
+        if self.journal is not None:
+            return
+        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ")
+        staging = self.out_dir.parent / f"{self.out_dir.name}{PARTIAL_TAG}{stamp}"
+        try:
+            staging.mkdir(parents=True)
+        except OSError as exc:
+            raise SweepTableError(f"cannot create {staging}: {exc.strerror or exc}") from exc
+        self.staging = staging
+        write_json_atomic(
+            staging / METADATA_NAME,
+            {
+                **self.first,
+                "status": "running",
+                "complete": False,
+                "pid": os.getpid(),
+                "created": datetime.now(UTC).isoformat(timespec="seconds"),
+                "command": sys.argv,
+                "target": str(self.out_dir),
+                "note": "a softarm sweep is writing this folder, or was killed while writing it",
+            },
+        )
+        if self.source is not None:
+            _copy_rows(self.source, staging)
+        self.journal = Journal(staging / JOURNAL_NAME, self.digest, fresh=self.source is None)
 
     def finish(self, row: dict[str, Any]) -> None:
         """Record one finished sample: its kept results, its journal line, its row, the progress."""
         self.start()
         results = row.pop("results", None)
         if results is not None:
-            _write_run(self.out_dir, row["sample"], results)
+            _write_run(self.staging, row["sample"], results)  # type: ignore[arg-type]  # started above
         self.journal.add(row)  # type: ignore[union-attr]  # started just above
         self.rows[row["sample"]] = row
         self.progress.update(row)
+
+    def fail(self, cause: str) -> None:
+        """Leave the staging folder as a recognisable partial sweep: status error, the cause, its files."""
+        if self.staging is None:
+            return
+        meta = {
+            **self.first,
+            "status": "error",
+            "complete": False,
+            "pid": os.getpid(),
+            "created": datetime.now(UTC).isoformat(timespec="seconds"),
+            "target": str(self.out_dir),
+            "study_error": cause,
+        }
+        with contextlib.suppress(OSError):  # a full disk: the "running" metadata stays, also recognisable
+            meta[WRITTEN_KEY] = written_files(self.staging)
+            write_json_atomic(self.staging / METADATA_NAME, meta)
 
     def close(self) -> None:
         """Close the journal and the progress line."""
