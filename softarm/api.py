@@ -947,7 +947,9 @@ def sweep(
     Raises
     ------
     KeyboardInterrupt
-        The sweep was interrupted (with ``out``, the finished samples are kept there).
+        The sweep was interrupted (with ``out``, the finished samples are kept in the partial folder
+        ``OUT.partial-<time>`` beside it, which ``softarm sweep ... --resume`` continues; ``out`` keeps
+        what it held).
     """
     with contextlib.ExitStack() as stack:
         if out is None:
