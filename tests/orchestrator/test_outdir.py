@@ -278,3 +278,58 @@ def test_clean_lists_then_removes_the_partial_and_replaced_folders_only(tmp_path
     ]
     assert sorted(p.name for p in out.iterdir()) == ["metadata.json", "results.csv"]
     require_complete(out)  # the run itself untouched
+
+
+def _tree(folder: Path) -> dict[str, bytes]:
+    files = sorted(p for p in folder.rglob("*") if p.is_file())
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in files}
+
+
+def test_an_exchange_killed_at_any_rename_is_completed_by_repair(tmp_path: Path, monkeypatch) -> None:
+    """Without an atomic swap, a kill before any one of the exchange's renames (modelled by that rename
+    ending the process) leaves the record; :func:`repair_exchange` then puts exactly the new run in
+    place (it was complete before the exchange began) and removes the previous one."""
+    monkeypatch.setattr(outdir, "_rename_exchange", lambda a, b: False)
+    real_rename = os.rename
+    k = 0
+    while True:
+        base = tmp_path / f"case{k}"
+        out = base / "results"
+        base.mkdir()
+        staging = create_staging(out, {"": {"scenario": "default"}, "constant-stiffness": {"scenario": "b"}})
+        _finish(staging, "old\n")
+        (staging / "only-old.txt").write_text("old")
+        commit(staging, out)
+        staging = create_staging(out, {"": {"scenario": "default"}, "constant-stiffness": {"scenario": "b"}})
+        _finish(staging, "new\n")
+        (staging / "only-new.txt").write_text("new")
+        calls = 0
+
+        def killed_at_rename_k(src, dst, last: int = k) -> None:
+            nonlocal calls
+            calls += 1
+            if calls > last:
+                raise SystemExit("killed")  # the process ends here: nothing after runs
+            real_rename(src, dst)
+
+        monkeypatch.setattr(outdir.os, "rename", killed_at_rename_k)
+        try:
+            commit(staging, out)
+        except SystemExit:
+            pass
+        else:
+            monkeypatch.setattr(outdir.os, "rename", real_rename)
+            assert k > 0 and outdir.repair_exchange(out) is None  # not killed: nothing left to repair
+            break
+        monkeypatch.setattr(outdir.os, "rename", real_rename)
+        assert out.is_dir()
+        said = outdir.repair_exchange(out)
+        assert said is not None and "completed the exchange" in said, k
+        files = _tree(out)
+        assert files["results.csv"] == b"new\n" and files["constant-stiffness/results.csv"] == b"new\n", k
+        assert "only-new.txt" in files and "only-old.txt" not in files, (k, sorted(files))
+        assert _meta(out)["complete"] is True and _meta(out / "constant-stiffness")["complete"] is True
+        require_complete(out)  # every listed file as the new run wrote it
+        assert [p.name for p in base.iterdir()] == ["results"], k  # no record, partial or replaced folder
+        k += 1
+    assert k >= 5  # the previous run's 3 entries out, then the new run's: a kill before each was tried

@@ -89,19 +89,27 @@ def test_a_signal_ignored_at_start_stays_ignored(loop) -> None:
 
 
 def test_the_signal_tests_pass_when_pytest_starts_with_sigint_ignored(tmp_path: Path) -> None:
-    """Started as ``nohup pytest &`` would be: SIGINT (and SIGHUP) ignored from the start."""
+    """Started as ``nohup pytest &`` would be: SIGINT (and SIGHUP) ignored from the start. The signal
+    tests of this module, a Ctrl-C of a ``softarm run`` process and of a ``softarm sweep`` (each resets
+    the dispositions of the processes it starts)."""
 
     def ignore() -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGHUP, signal.SIG_IGN)
 
     repo = Path(__file__).resolve().parents[2]
+    others = [
+        "tests/orchestrator/test_output_transaction.py::"
+        "test_ctrl_c_while_stepping_stops_at_the_next_communication_point",
+        "tests/sweep/test_interrupt.py::test_each_stop_signal_ends_a_serial_sweep_with_its_table[SIGINT]",
+    ]
     done = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:randomly", "-p", "no:cacheprovider",
-         f"--basetemp={tmp_path / 'inner'}", str(Path(__file__)), "-k", "not sigint_ignored"],
-        cwd=repo, capture_output=True, text=True, timeout=600, preexec_fn=ignore,
+         f"--basetemp={tmp_path / 'inner'}", str(Path(__file__)), *others, "-k", "not sigint_ignored"],
+        cwd=repo, capture_output=True, text=True, timeout=1800, preexec_fn=ignore,
     )  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
+    assert "passed" in done.stdout and "deselected" in done.stdout, done.stdout  # this test, not itself
 
 
 def test_a_token_set_from_anywhere_stops_the_run_at_the_next_communication_point(loop) -> None:
