@@ -109,7 +109,7 @@ def test_the_signal_tests_pass_when_pytest_starts_with_sigint_ignored(tmp_path: 
         cwd=repo, capture_output=True, text=True, timeout=1800, preexec_fn=ignore,
     )  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
-    assert "passed" in done.stdout and "deselected" in done.stdout, done.stdout  # this test, not itself
+    assert "passed" in done.stdout and "skipped" not in done.stdout, done.stdout
 
 
 def test_a_token_set_from_anywhere_stops_the_run_at_the_next_communication_point(loop) -> None:
