@@ -165,3 +165,29 @@ def test_a_kill_inside_the_exchange_without_atomic_swap_is_completed_by_the_next
     assert meta["complete"] is True and meta["status"] == "ok"
     check_written(out)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(("sweep.partial-", "sweep.replaced-"))]
+
+
+def test_a_sweep_that_fails_while_writing_keeps_its_rows_beside_the_older_sweep(
+    built_fmus: Path, sweep_file, tmp_path: Path, monkeypatch
+) -> None:
+    """A full disk while the table is written: the older sweep stays, byte for byte; the rows so far
+    stay in the partial folder, whose metadata.json says why, and the message names it."""
+    import json
+
+    out = tmp_path / "sweep"
+    before = _older_sweep(out)
+    spec, system = load_sweep(sweep_file(SWEEP), built_fmus)
+
+    def disk_full(*args, **kwargs):
+        raise OSError(28, "No space left on device")  # ENOSPC, as a full disk reports it
+
+    monkeypatch.setattr(runner, "write_table", disk_full)
+    said: list[str] = []
+    with pytest.raises(OSError, match="No space left on device"):
+        run_sweep(spec, system, out, serial=True, log=said.append, stream=open(os.devnull, "w"))
+    assert _files(out) == before
+    [partial] = tmp_path.glob("sweep.partial-*")
+    meta = json.loads((partial / "metadata.json").read_text())
+    assert meta["status"] == "error" and meta["complete"] is False and "No space left" in meta["study_error"]
+    assert len((partial / "rows.jsonl").read_text().splitlines()) == 3  # the header and both rows
+    assert any(f"the sweep's rows so far are in {partial}" in s and "untouched" in s for s in said), said
