@@ -45,6 +45,7 @@ from softarm.orchestrator.outdir import (
     WRITTEN_KEY,
     check_written,
     commit,
+    exchange_path,
     fsync_path,
     is_softarm_sweep,
     output_lock,
@@ -464,7 +465,15 @@ def run_sweep(
             folder = staging
             say(f"  the partial sweep is in {staging} (`--resume` continues it); {_untouched(out_dir)}")
         else:
-            commit(staging, out_dir)  # the whole folder in place of the previous sweep, in one exchange
+            try:
+                commit(staging, out_dir)  # the whole folder in place of the previous sweep, in one exchange
+            except BaseException:
+                if exchange_path(out_dir).exists():  # cut short inside the exchange of entries
+                    said = f"the sweep was being put in place of {out_dir}"
+                    say(f"  {said}: the next run, sweep, verify or clean of it completes that")
+                elif staging.exists():  # not in place: the complete sweep is where it was written
+                    say(f"  the sweep is in {staging}, not put in place of {out_dir}; {_untouched(out_dir)}")
+                raise
             folder = out_dir
             files = [out_dir / Path(f).relative_to(staging) for f in files]
         if source is not None and source != out_dir and source != staging:
