@@ -258,7 +258,7 @@ def check_sweep_folder(
 
 
 def _copy_rows(source: Path, staging: Path) -> None:
-    """The journal and kept results of ``source`` (an earlier session of the sweep) into ``staging``."""
+    """The journal and kept results of ``source`` (an earlier, interrupted run of the sweep) into ``staging``."""
     shutil.copy2(source / JOURNAL_NAME, staging / JOURNAL_NAME)
     if (source / RUNS_DIR).is_dir():
         shutil.copytree(source / RUNS_DIR, staging / RUNS_DIR, symlinks=True)
@@ -543,7 +543,7 @@ def _stop_signals_as_interrupt() -> Iterator[None]:
 
 class _Recorder:
     """The sweep's writes: into its staging folder ``OUT.partial-<time>``, created (with the rows of the
-    session resumed) only once the samples are about to run, then one :meth:`finish` per finished
+    run resumed) only once the samples are about to run, then one :meth:`finish` per finished
     sample. Nothing of ``OUT`` is touched here."""
 
     def __init__(
@@ -567,7 +567,7 @@ class _Recorder:
         return self.journal is not None
 
     def start(self) -> None:
-        """Create the staging folder, with the resumed session's rows, and open the journal (idempotent)."""
+        """Create the staging folder, with the rows resumed, and open the journal (idempotent)."""
         if self.journal is not None:
             return
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ")
