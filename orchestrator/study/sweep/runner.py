@@ -258,7 +258,7 @@ def check_sweep_folder(
 
 
 def _copy_rows(source: Path, staging: Path) -> None:
-    """The journal and kept results of ``source`` (an earlier, interrupted run of the sweep) into ``staging``."""
+    """The journal and kept results of ``source`` (an earlier run of the sweep) into ``staging``."""
     shutil.copy2(source / JOURNAL_NAME, staging / JOURNAL_NAME)
     if (source / RUNS_DIR).is_dir():
         shutil.copytree(source / RUNS_DIR, staging / RUNS_DIR, symlinks=True)
