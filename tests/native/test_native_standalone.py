@@ -3,7 +3,7 @@ the holding pressures (recomputed at initialisation, or the host's pressures obe
 takes a communication step of n*T as n samples with the inputs held and refuses any other step.
 
 Every comparison is between two independent computations: the C code of the native FMU on one side, the
-pythonfmu FMU or the pure Python functions (numpy's ``linalg.solve`` for the holding pressures) on the
+pythonfmu FMU or the pure Python functions (the closed-form 2 x 2 solve for the holding pressures) on the
 other. The native FMUs mirror the Python operation by operation, so the tolerance is 0 (bit for bit)
 unless stated.
 """
@@ -109,13 +109,13 @@ def test_native_held_pressures_are_the_pure_functions(
         held[kind] = fmu.get(*PRESSURES)
         angles = tuple(fmu.get("q1_0", "q2_0"))
         parameters = dict(zip(PARAMETER_NAMES, fmu.get(*PARAMETER_NAMES), strict=True))
-    # C against numpy.linalg.solve on the same floats: tolerance 0
+    # C against plant.equilibrium on the same floats, the same operations in the same order: tolerance 0
     assert held["native"] == [float(v) for v in holding_pressures(angles, arm_from_values(parameters))]
     assert held["native"] == held["python"]
 
 
 def test_native_held_pressures_over_the_joint_range(plants: dict[str, Path], open_fmu) -> None:
-    # 40 postures: the C 2 x 2 solve gives numpy's LU solve to the last bit, whichever row it pivots on
+    # 40 postures over the joint range: the C 2 x 2 solve gives the Python one to the last bit
     fmu = open_fmu(plants["native"])
     for q1, q2 in _postures(40):
         fmu.slave.reset()

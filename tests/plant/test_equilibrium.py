@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import math
+import random
 
 import numpy as np
 import pytest
-from softarm.plant.actuator import JointRangeError, joint_stiffness, joint_torque
+from softarm.plant.actuator import JointRangeError, joint_stiffness, joint_torque, muscle_lengths, muscle_phi
 from softarm.plant.dynamics import gravity
-from softarm.plant.equilibrium import HOLD_STIFFNESS, HoldingStiffnessError, holding_pressures
+from softarm.plant.equilibrium import (
+    HOLD_STIFFNESS,
+    HoldingStiffnessError,
+    holding_pressures,
+    solve_holding_pair,
+)
 from softarm.plant.parameters import ArmParameters, MuscleParameters
 from softarm.plant.simulate import advance_state
 
@@ -27,6 +33,30 @@ def test_torque_equals_gravity_and_stiffness_is_the_one_asked(q, arm) -> None:
     # solve (condition number ~1e2 for these postures), so rtol 1e-12 of the torque scale is margin
     np.testing.assert_allclose(joint_torque(q, P, arm), gravity(q, arm), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(joint_stiffness(q, P, arm), (6.0, 4.0), rtol=1e-12, atol=0.0)
+
+
+@pytest.mark.parametrize("arm", ARMS)
+def test_the_closed_form_solve_solves_the_2x2_system(arm) -> None:
+    # 2000 joint angles over each joint's whole range (its ends included, where one phi is 0) and
+    # right-hand sides of either sign. The residual of each row, evaluated in floats, relative to the
+    # row's scale |a x0| + |b x1| + |r|: the solve rounds 3 times per unknown with no cancellation in
+    # det (a sum of non-negative terms), the residual twice more, so 8 eps bounds it with margin
+    # (observed: below 1 eps)
+    rng = random.Random(20)
+    eps = float(np.finfo(float).eps)
+    worst = 0.0
+    for m in arm.muscles:
+        angles = [m.q_lo, m.q_hi] + [rng.uniform(m.q_lo, m.q_hi) for _ in range(998)]
+        for q in angles:
+            phi_a, phi_b = muscle_phi(q, m)
+            l_a, l_b = muscle_lengths(q, m)
+            c_a, c_b = 2.0 * m.R * l_a, 2.0 * m.R * l_b
+            tau, s = rng.uniform(-50.0, 50.0), rng.uniform(0.1, 20.0)
+            x0, x1 = solve_holding_pair(phi_a, phi_b, c_a, c_b, tau, s)
+            rows = ((phi_a * x0 - phi_b * x1 - tau, abs(phi_a * x0) + abs(phi_b * x1) + abs(tau)),
+                    (c_a * x0 + c_b * x1 - s, abs(c_a * x0) + abs(c_b * x1) + abs(s)))  # fmt: skip
+            worst = max(worst, *(abs(r) / scale for r, scale in rows))
+    assert worst <= 8.0 * eps
 
 
 def test_default_stiffness_and_feasible_pressures_at_the_default_posture() -> None:

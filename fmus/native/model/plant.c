@@ -207,25 +207,14 @@ static void muscle_phi(double q, const MuscleParameters *m, double *phi_a, doubl
     *phi_b = lb * lb - lmin2;
 }
 
-/*
- * numpy.linalg.solve of the 2 x 2 system [[a, b], [c, d]] x = r as numpy's LAPACK (OpenBLAS dgesv) computes
- * it: LU with partial pivoting (rows swapped when |c| > |a|), the multiplier scaled by the reciprocal of
- * the pivot, the forward and the back substitution each with one fused multiply-add (fma() rounds once,
- * as the library's kernel does; -ffp-contract=off keeps every other operation separately rounded).
- */
-static void solve_2x2(double a, double b, double c, double d, double r0, double r1, double x[2])
+/* solve_holding_pair: [[phi_a, -phi_b], [c_a, c_b]] P = [tau, s] by Cramer's rule, each operation in the
+ * order of plant/equilibrium.py (one rounding per operation; -ffp-contract=off forbids fused multiply-adds) */
+static void solve_holding_pair(double phi_a, double phi_b, double c_a, double c_b, double tau, double s,
+                               double x[2])
 {
-    if (fabs(c) > fabs(a)) {
-        double t;
-        t = a, a = c, c = t;
-        t = b, b = d, d = t;
-        t = r0, r0 = r1, r1 = t;
-    }
-    double l = c * (1.0 / a);
-    double u = d - l * b;
-    double y1 = fma(-l, r0, r1);
-    x[1] = y1 / u;
-    x[0] = fma(-b, x[1], r0) / a;
+    double det = phi_a * c_b + phi_b * c_a;
+    x[0] = (tau * c_b + phi_b * s) / det;
+    x[1] = (phi_a * s - c_a * tau) / det;
 }
 
 /* holding_pressures: [P1a, P1b, P2a, P2b] that hold the arm at rest at the angles q (inside the range,
@@ -242,8 +231,8 @@ static void holding_pressures(const double q[2], const ArmParameters *p, double 
         muscle_phi(q[i], m, &phi_a, &phi_b);
         muscle_lengths(q[i], m, &l_a, &l_b);
         double k = muscle_k(m);
-        solve_2x2(phi_a, -phi_b, 2.0 * m->R * l_a, 2.0 * m->R * l_b, torque[i] / k, wanted[i] / k,
-                  pressures + 2 * i);
+        solve_holding_pair(phi_a, phi_b, 2.0 * m->R * l_a, 2.0 * m->R * l_b, torque[i] / k, wanted[i] / k,
+                           pressures + 2 * i);
     }
 }
 
