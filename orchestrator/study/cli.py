@@ -240,6 +240,11 @@ def _parser() -> argparse.ArgumentParser:
         metavar="INSTANCE.PARAM=VALUE",
         help="override a parameter (or experiment.KEY=VALUE) in the archive's system; repeatable",
     )
+    p.add_argument(
+        "--native",
+        action="store_true",
+        help="put the native FMUs in the archive (the same models in C, no Python; built first when needed)",
+    )
     _ssp_options(p)
     p.set_defaults(handler=_export_ssp)
 
@@ -499,6 +504,10 @@ def _export_ssp(args: argparse.Namespace) -> int:
     from softarm.orchestrator.study.ssp import export_ssp
 
     system, _ = _prepared_system(args.scenario, args.overrides, args=args)
+    if args.native:
+        from softarm.orchestrator.study.native import use_native
+
+        system = use_native(system)
     transformed: list[str] = []
     path = export_ssp(system, args.out, transformed=transformed)
     print(f"wrote {path}")

@@ -21,6 +21,7 @@ import os
 import re
 import shutil
 import subprocess
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -97,20 +98,27 @@ def run_ecos(ecos: Path, ssp: Path, stop: float, env: dict[str, str], cwd: Path)
 
 
 def test_ecos_cli_runs_the_native_fmus_without_python(
-    ecos: Path, bare_environment: dict[str, str], fmu_dir: Path, native_fmus, to_native, tmp_path: Path
+    ecos: Path,
+    bare_environment: dict[str, str],
+    fmu_dir: Path,
+    native_fmus,
+    to_native,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     from softarm.orchestrator.master import simulate
+    from softarm.orchestrator.study.cli import main
     from softarm.orchestrator.study.runs import load_scenario
-    from softarm.orchestrator.study.ssp import export_ssp
     from softarm.orchestrator.system import apply_overrides
 
-    system, _ = load_scenario("default", fmu_dir)
-    native = to_native(system)
-    assert {Path(c.fmu).name for c in native.components} == {
-        "SoftArmPlantNative.fmu",
-        "SoftArmControllerNative.fmu",
-    }
-    ssp = export_ssp(native, tmp_path / "default.ssp")
+    # the archive as a user writes it: softarm export-ssp default X.ssp --native
+    monkeypatch.setenv("SOFTARM_FMU_DIR", str(fmu_dir))
+    ssp = tmp_path / "default.ssp"
+    assert main(["export-ssp", "default", str(ssp), "--native"]) == 0
+    with zipfile.ZipFile(ssp) as zf:
+        fmus = sorted(Path(n).name for n in zf.namelist() if n.endswith(".fmu"))
+    assert fmus == ["SoftArmControllerNative.fmu", "SoftArmPlantNative.fmu"]
+    native = to_native(load_scenario("default", fmu_dir)[0])
     out, loaded = run_ecos(ecos, ssp, STOP, bare_environment, tmp_path / "native")
     assert not [lib for lib in loaded if "python" in Path(lib).name.lower()], sorted(loaded)
     assert any(Path(lib).name == "SoftArmPlantNative.so" for lib in loaded), sorted(loaded)

@@ -41,7 +41,8 @@ def test_exchange_tables_agree(run_both, same_exchange, scenario: str, overrides
 
     system, python, native = run_both(scenario, overrides)
     assert python.error is None and native.error is None
-    same_exchange(exchange_from_results(python, system), exchange_from_results(native, system))
+    diffs = same_exchange(exchange_from_results(python, system), exchange_from_results(native, system))
+    print(f"{scenario} {overrides}: max difference per column (q absolute, others relative):", diffs)
     # every recorded variable, not only the exchange columns (counters, nu, S_hat, tau)
     assert python.columns == native.columns
     for name in python.columns:
@@ -64,12 +65,15 @@ def test_fifty_random_parameter_sets_of_the_robustness_sweep_agree(
     samples = make_samples(spec)
     chosen = samples[:: max(1, len(samples) // 50)][:50]  # spread over the grid (all stiffness sources)
     assert len(chosen) == 50
+    worst: dict[str, float] = {}
     for sample in chosen:
         system = apply_overrides(apply_values(base, sample.values), ["experiment.stop=0.3"])
         python = simulate(system, validate=False, raise_on_error=False)
         native = simulate(to_native(system), validate=False, raise_on_error=False)
         assert (python.error is None) == (native.error is None), sample
-        same_exchange(exchange_from_results(python, system), exchange_from_results(native, system))
+        diffs = same_exchange(exchange_from_results(python, system), exchange_from_results(native, system))
+        worst = {name: max(worst.get(name, 0.0), d) for name, d in diffs.items()}
+    print("50 parameter sets: max difference per column (q absolute, others relative):", worst)
 
 
 def test_the_default_study_of_40_s_has_the_same_table_and_verdicts(run_both, same_exchange) -> None:
