@@ -52,8 +52,8 @@ def solve_holding_pair(
     """The pressures ``(P_a, P_b)`` [Pa] of one joint: the solution of ``[[phi_a, -phi_b], [c_a, c_b]] P =
     [tau, s]``.
 
-    Evaluated exactly as written below, one rounding per operation, left to right (the order the C plant
-    repeats)::
+    Evaluated exactly as written below, one rounding per operation in Python's order of evaluation
+    (products, then the sum or difference, then the quotient; the order the C plant repeats)::
 
         det = phi_a * c_b + phi_b * c_a
         P_a = (tau * c_b + phi_b * s) / det
