@@ -18,6 +18,8 @@ from __future__ import annotations
 import argparse
 import hashlib
 import importlib
+import importlib.metadata
+import importlib.util
 import os
 import shutil
 import subprocess
@@ -25,6 +27,8 @@ import sys
 import tempfile
 import warnings
 import zipfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -165,42 +169,90 @@ def bundle_name(files: dict[str, bytes]) -> str:
     return BUNDLE_PREFIX + digest.hexdigest()[:12]
 
 
+@contextmanager
+def installed_pythonfmu() -> Iterator[None]:
+    """``pythonfmu`` as installed, in ``sys.modules`` for the duration of a build.
+
+    Every pythonfmu FMU carries a copy of pythonfmu's Python files in ``resources/pythonfmu``, and its
+    binary puts ``resources/`` first on ``sys.path``: an FMU instantiated in this process before pythonfmu
+    was imported leaves that copy in ``sys.modules``. Its builder then looks for the binaries it packs
+    beside itself, in an unpacked FMU that holds none (and that its host may since have deleted). The
+    copy's modules are set aside while the installed package builds, and put back afterwards for the
+    instances that use them.
+
+    Raises
+    ------
+    BuildError
+        pythonfmu is not installed.
+    """
+    try:
+        installed = Path(str(importlib.metadata.distribution("pythonfmu").locate_file("pythonfmu")))
+    except importlib.metadata.PackageNotFoundError:
+        raise BuildError("pythonfmu is not installed: `pip install pythonfmu` (softarm needs it)") from None
+    current = sys.modules.get("pythonfmu")
+    if current is None or Path(current.__file__ or "").resolve().parent == installed.resolve():
+        yield
+        return
+    set_aside = {n: m for n, m in sys.modules.items() if n == "pythonfmu" or n.startswith("pythonfmu.")}
+    for name in set_aside:
+        del sys.modules[name]
+    try:
+        spec = importlib.util.spec_from_file_location(
+            "pythonfmu", installed / "__init__.py", submodule_search_locations=[str(installed)]
+        )
+        if spec is None or spec.loader is None:
+            raise BuildError(f"pythonfmu is not importable from {installed}")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["pythonfmu"] = module
+        spec.loader.exec_module(module)
+        yield
+    finally:
+        for name in [n for n in sys.modules if n == "pythonfmu" or n.startswith("pythonfmu.")]:
+            del sys.modules[name]
+        sys.modules.update(set_aside)
+
+
 def build_fmu(spec: FmuSpec, dest_dir: Path) -> Path:
     """Build one FMU into ``dest_dir`` and repair its model description; return the FMU path."""
-    from pythonfmu import FmuBuilder
+    with installed_pythonfmu():
+        from pythonfmu import FmuBuilder
 
-    dest_dir.mkdir(parents=True, exist_ok=True)
-    files = bundle_files()
-    bundle = bundle_name(files)
-    wrapper = Path(spec.script).stem
-    with tempfile.TemporaryDirectory(prefix="softarm_build_") as tmp:
-        staging = Path(tmp)
-        for path, data in files.items():
-            target = staging / bundle / path
-            target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_bytes(data)
-        # the module the FMU's binary executes (resources/slavemodule.txt): the class, nothing else
-        script = staging / "script" / f"{bundle}_{wrapper}.py"
-        script.parent.mkdir()
-        script.write_text(ENTRY_MODULE.format(model=spec.class_name, bundle=bundle, wrapper=wrapper))
-        sys.path.insert(0, str(staging))  # pythonfmu imports the script, which imports the bundle
-        try:
-            fmu = FmuBuilder.build_FMU(
-                script,
-                dest=dest_dir,
-                project_files=[staging / bundle],
-                needsExecutionTool=False,
-                canGetAndSetFMUstate=True,
-                canSerializeFMUstate=True,
-                canHandleVariableCommunicationStepSize=True,
-            )
-        finally:
-            sys.path.remove(str(staging))
-            sys.path[:] = [p for p in sys.path if p != str(script.parent)]
-            # the build's own imports of the bundle point into a folder that is gone now
-            for name in [m for m in sys.modules if m == bundle or m.startswith(f"{bundle}.")]:
-                del sys.modules[name]
-            sys.modules.pop(script.stem, None)
+        dest_dir.mkdir(parents=True, exist_ok=True)
+        files = bundle_files()
+        bundle = bundle_name(files)
+        wrapper = Path(spec.script).stem
+        with tempfile.TemporaryDirectory(prefix="softarm_build_") as tmp:
+            staging = Path(tmp)
+            for path, data in files.items():
+                target = staging / bundle / path
+                target.parent.mkdir(parents=True, exist_ok=True)
+                target.write_bytes(data)
+            # the module the FMU's binary executes (resources/slavemodule.txt): the class, nothing else
+            script = staging / "script" / f"{bundle}_{wrapper}.py"
+            script.parent.mkdir()
+            script.write_text(ENTRY_MODULE.format(model=spec.class_name, bundle=bundle, wrapper=wrapper))
+            # an FMU of this bundle running in this process keeps its modules; the build imports its own
+            ours = [m for m in sys.modules if m == bundle or m.startswith(f"{bundle}.")]
+            loaded = {m: sys.modules.pop(m) for m in ours}
+            sys.path.insert(0, str(staging))  # pythonfmu imports the script, which imports the bundle
+            try:
+                fmu = FmuBuilder.build_FMU(
+                    script,
+                    dest=dest_dir,
+                    project_files=[staging / bundle],
+                    needsExecutionTool=False,
+                    canGetAndSetFMUstate=True,
+                    canSerializeFMUstate=True,
+                    canHandleVariableCommunicationStepSize=True,
+                )
+            finally:
+                sys.path.remove(str(staging))
+                sys.path[:] = [p for p in sys.path if p != str(script.parent)]
+                # the build's own imports of the bundle point into a folder that is gone now
+                for name in [m for m in sys.modules if m == bundle or m.startswith(f"{bundle}.")]:
+                    del sys.modules[name]
+                sys.modules.update(loaded)
+                sys.modules.pop(script.stem, None)
     module = importlib.import_module(f"softarm.fmus.{wrapper}")
     _repair_archive(Path(fmu), getattr(module, spec.class_name).output_dependencies, spec.class_name)
     return Path(fmu)
