@@ -89,6 +89,7 @@ ProgressCallback = Callable[[int, int, float], None]
 """``progress(k, n_steps, t_k)``."""
 
 _LOG_LINES = 10  # FMU log messages attached to an error
+_OK_OR_WARNING = 1  # the worst FMI status (fmi2Warning) a step continues after
 _REPORTED_STATUSES = frozenset({"WARNING", "ERROR", "FATAL", "DISCARD"})  # kept in Results.messages
 
 
@@ -430,6 +431,76 @@ class _Run:
         if not math.isfinite(sum(y.tolist())) and not np.isfinite(y).all():
             raise self._failure(0, "getReal", t, None)
 
+    def _hot_plan(self) -> tuple | None:
+        """Per instance in order, the bare calls of its exchange (:meth:`FMUSlave.hot_calls`), or None
+        unless every slave offers them."""
+        hot = []
+        for i, slave, u_i, src_i, y_i, _, conv in self.plan:
+            offer = getattr(slave, "hot_calls", None)
+            calls = offer(u_i, y_i) if offer is not None else None
+            if calls is None:
+                return None
+            sets = calls.sets if src_i is not None else ()
+            c = calls
+            hot.append((i, u_i, src_i, conv, sets, c.do_step, c.component, c.gets, c.scatters, c.fail))
+        return tuple(hot)
+
+    def _steps_hot(
+        self, hot: tuple, interrupt: StopToken, progress: ProgressCallback | None, progress_every: int
+    ) -> tuple[int, int, BaseException | None]:
+        """Gauss-Seidel steps k = 0 ... N-1 as :meth:`_sweep_gauss_seidel` makes them, each slave's calls
+        made here, in one loop (no Python call per slave and exchange). Returns ``(k, rows, stop)``: the
+        step reached, the rows recorded and what stopped the loop (a :class:`_StepError` or
+        ``KeyboardInterrupt``) or None after step N-1."""
+        exp = self.exp
+        n, h, t0, every = exp.n_steps, exp.step, exp.start, exp.record_every
+        y, u, y_before, y_after, u_rows = self.y, self.u, self.y_before, self.y_after, self.u_rows
+        failure, isfinite, to_list = self._failure, math.isfinite, y.tolist
+        rows = k = 0
+        i, call, t = 0, "setReal", t0
+        try:
+            for k in range(n):
+                if interrupt.requested:
+                    raise KeyboardInterrupt
+                t = t0 + k * h
+                record = not k % every
+                if record:
+                    y_before[rows] = y
+                for i, u_i, src_i, conv, sets, do_step, component, gets, scatters, fail in hot:  # noqa: B007 (i: in the except)
+                    if src_i is not None:
+                        u_i[:] = y[src_i]
+                        if conv is not None:
+                            _convert(u_i, conv)
+                        call = "setReal"
+                        for function, args, name in sets:
+                            status = function(*args)
+                            if status > _OK_OR_WARNING:
+                                raise fail(name, status)
+                    call = "doStep"
+                    status = do_step(component, t, h, 1)
+                    if status > _OK_OR_WARNING:
+                        raise fail("fmi2DoStep", status)
+                    call = "getReal"
+                    for function, args, name in gets:
+                        status = function(*args)
+                        if status > _OK_OR_WARNING:
+                            raise fail(name, status)
+                    for out, where, view in scatters:
+                        out[where] = view
+                if not isfinite(sum(to_list())) and not np.isfinite(y).all():  # cheap test first
+                    raise failure(0, "getReal", t, None)
+                if record:
+                    y_after[rows] = y
+                    u_rows[rows] = u
+                    rows += 1
+                if progress is not None and k % progress_every == 0:
+                    progress(k, n, exp.time(k))
+        except (_StepError, KeyboardInterrupt) as exc:
+            return k, rows, exc
+        except Exception as exc:
+            return k, rows, failure(i, call, t, exc)
+        return n, rows, None
+
     def _failure(self, i: int, call: str, t: float, exc: BaseException | None) -> _StepError:
         """Locate the failure; a non-finite value read earlier in the sweep is reported as the cause."""
         bad = np.flatnonzero(~np.isfinite(self.y))
@@ -500,7 +571,14 @@ class _Run:
         with _DeferredInterrupt(stop) as interrupt:  # over teardown too: Ctrl-C there must not hit an FMU
             try:
                 self._initialize(started)
-                for k in range(n + 1):
+                first = 0
+                hot = self._hot_plan() if self.gauss_seidel else None
+                if hot is not None:  # steps 0 ... N-1 with bare FMI calls, the final row as below
+                    k, rows, stopped = self._steps_hot(hot, interrupt, progress, progress_every)
+                    if stopped is not None:
+                        raise stopped
+                    first = k
+                for k in range(first, n + 1):
                     if interrupt.requested:
                         raise KeyboardInterrupt
                     t = t0 + k * h

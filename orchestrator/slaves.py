@@ -38,6 +38,7 @@ __all__ = [
     "FMUSlave",
     "FMUVariable",
     "FunctionSlave",
+    "HotCalls",
     "LogMessage",
     "Slave",
     "Variable",
@@ -377,6 +378,24 @@ def bare_functions(fmu: Any) -> BareFunctions:
     return BareFunctions({name: _raw(fmu, name, gil) for name in HOT_FUNCTIONS}, addresses=False)
 
 
+@dataclass(frozen=True)
+class HotCalls:
+    """One exchange of an :class:`FMUSlave` as bare calls, for a master that makes them itself.
+
+    Every call returns the FMI status; a status above warning is the error ``fail(call, status)``
+    (what :meth:`FMUSlave.set_inputs`, :meth:`~FMUSlave.do_step` and :meth:`~FMUSlave.get_outputs`
+    raise). The values go to and come from the arrays given to :meth:`FMUSlave.hot_calls`.
+    """
+
+    sets: tuple[tuple[Callable[..., int], tuple[Any, ...], str], ...]  # (function, arguments, call)
+    do_step: Callable[..., int]  # do_step(component, t, h, 1)
+    component: Any
+    gets: tuple[tuple[Callable[..., int], tuple[Any, ...], str], ...]  # (function, arguments, call)
+    #: after the gets: ``out[where] = view`` for the values read into a buffer (an Integer output)
+    scatters: tuple[tuple[np.ndarray, Any, np.ndarray], ...]
+    fail: Callable[[str, int], SlaveCallError]
+
+
 class FMUSlave:
     """An FMI 2.0 co-simulation FMU driven through fmpy.
 
@@ -584,6 +603,41 @@ class FMUSlave:
         if status > _OK_OR_WARNING:
             self._fatal = status >= 4
             raise SlaveCallError("fmi2DoStep", status)
+
+    def hot_calls(self, inputs: np.ndarray, outputs: np.ndarray) -> HotCalls | None:
+        """The bare calls of one exchange on the master's arrays ``inputs`` and ``outputs`` (those it
+        passes to :meth:`set_inputs` and :meth:`get_outputs` at every step), for a master that makes
+        them itself; None when an input needs a conversion on the way in (an Integer or Boolean input,
+        positions that are not a slice) or the FMU is not set up."""
+        if self._bare is None or self._do_step is None:
+            return None
+        sets: list[tuple[Callable[..., int], tuple[Any, ...], str]] = []
+        if self._in.groups:
+            if not self._in._bind(inputs):
+                return None
+            for _, set_, args, kind, group in self._in._plan:
+                if group is not None:
+                    return None
+                sets.append((set_, args, f"fmi2Set{kind}"))
+        gets: list[tuple[Callable[..., int], tuple[Any, ...], str]] = []
+        scatters: list[tuple[np.ndarray, Any, np.ndarray]] = []
+        if self._out.groups:
+            if not self._out._bind(outputs):
+                return None
+            for get, _, args, kind, group in self._out._plan:
+                gets.append((get, args, f"fmi2Get{kind}"))
+                if group is not None:
+                    where = slice(None) if self._out.whole else group.span if group.span else group.pos
+                    scatters.append((outputs, where, group.view))
+        return HotCalls(
+            tuple(sets), self._do_step, self._component, tuple(gets), tuple(scatters), self._failed
+        )
+
+    def _failed(self, call: str, status: int) -> SlaveCallError:
+        """The error of a bare ``call`` that returned ``status`` (the master's, see :meth:`hot_calls`)."""
+        if call == "fmi2DoStep":
+            self._fatal = status >= 4
+        return SlaveCallError(call, status)
 
     # -- tear-down -----------------------------------------------------------------------
     def terminate(self) -> None:
