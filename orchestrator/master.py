@@ -431,51 +431,74 @@ class _Run:
         if not math.isfinite(sum(y.tolist())) and not np.isfinite(y).all():
             raise self._failure(0, "getReal", t, None)
 
-    def _hot_plan(self) -> tuple | None:
-        """Per instance in order, the bare calls of its exchange (:meth:`FMUSlave.hot_calls`), or None
-        unless every slave offers them."""
+    def _hot_plan(self) -> tuple[tuple, bool] | None:
+        """Per instance in order, the bare calls of its exchange (:meth:`FMUSlave.hot_calls`), and
+        whether the inputs are set straight from the outputs' memory; None unless every slave offers
+        its calls.
+
+        Straight from the outputs (no copy into the inputs' array) when every connection is a plain copy
+        and every instance's sources are consecutive outputs; the recorded inputs are then taken from
+        the recorded outputs (:meth:`_rows_from_outputs`).
+        """
+        direct = all(
+            src_i is None or (isinstance(src_i, slice) and conv is None)
+            for _, _, _, src_i, _, _, conv in self.plan
+        )
         hot = []
         for i, slave, u_i, src_i, y_i, _, conv in self.plan:
             offer = getattr(slave, "hot_calls", None)
-            calls = offer(u_i, y_i) if offer is not None else None
+            source = self.y[src_i] if direct and src_i is not None else u_i
+            calls = offer(source, y_i) if offer is not None else None
             if calls is None:
                 return None
             sets = calls.sets if src_i is not None else ()
+            copy = None if direct else src_i
             c = calls
-            hot.append((i, u_i, src_i, conv, sets, c.do_step, c.component, c.gets, c.scatters, c.fail))
-        return tuple(hot)
+            hot.append((i, copy, u_i, conv, sets, c.do_step, c.component, c.gets, c.scatters, c.fail))
+        return tuple(hot), direct
 
     def _steps_hot(
-        self, hot: tuple, interrupt: StopToken, progress: ProgressCallback | None, progress_every: int
+        self,
+        hot: tuple[tuple, bool],
+        interrupt: StopToken,
+        progress: ProgressCallback | None,
+        progress_every: int,
     ) -> tuple[int, int, BaseException | None]:
         """Gauss-Seidel steps k = 0 ... N-1 as :meth:`_sweep_gauss_seidel` makes them, each slave's calls
         made here, in one loop (no Python call per slave and exchange). Returns ``(k, rows, stop)``: the
         step reached, the rows recorded and what stopped the loop (a :class:`_StepError` or
-        ``KeyboardInterrupt``) or None after step N-1."""
+        ``KeyboardInterrupt``) or None after step N-1.
+
+        Recording every step, the outputs before step k are those after step k-1 and only the latter are
+        kept here (:meth:`_rows_from_outputs` fills in the rest when the loop ends).
+        """
+        plan, direct = hot
         exp = self.exp
         n, h, t0, every = exp.n_steps, exp.step, exp.start, exp.record_every
         y, u, y_before, y_after, u_rows = self.y, self.u, self.y_before, self.y_after, self.u_rows
         failure, isfinite, to_list = self._failure, math.isfinite, y.tolist
-        rows = k = 0
-        i, call, t = 0, "setReal", t0
+        chain = every == 1
+        initial = y.copy()
+        rows = k = i = 0
+        call, t = "setReal", t0
         try:
             for k in range(n):
                 if interrupt.requested:
                     raise KeyboardInterrupt
                 t = t0 + k * h
                 record = not k % every
-                if record:
+                if record and not chain:
                     y_before[rows] = y
-                for i, u_i, src_i, conv, sets, do_step, component, gets, scatters, fail in hot:  # noqa: B007 (i: in the except)
-                    if src_i is not None:
-                        u_i[:] = y[src_i]
+                for i, copy, u_i, conv, sets, do_step, component, gets, scatters, fail in plan:  # noqa: B007
+                    if copy is not None:
+                        u_i[:] = y[copy]
                         if conv is not None:
                             _convert(u_i, conv)
-                        call = "setReal"
-                        for function, args, name in sets:
-                            status = function(*args)
-                            if status > _OK_OR_WARNING:
-                                raise fail(name, status)
+                    call = "setReal"
+                    for function, args, name in sets:
+                        status = function(*args)
+                        if status > _OK_OR_WARNING:
+                            raise fail(name, status)
                     call = "doStep"
                     status = do_step(component, t, h, 1)
                     if status > _OK_OR_WARNING:
@@ -491,15 +514,41 @@ class _Run:
                     raise failure(0, "getReal", t, None)
                 if record:
                     y_after[rows] = y
-                    u_rows[rows] = u
+                    if not direct:
+                        u_rows[rows] = u
                     rows += 1
                 if progress is not None and k % progress_every == 0:
                     progress(k, n, exp.time(k))
         except (_StepError, KeyboardInterrupt) as exc:
-            return k, rows, exc
+            stop: BaseException | None = exc
         except Exception as exc:
-            return k, rows, failure(i, call, t, exc)
-        return n, rows, None
+            stop = failure(i, call, t, exc)
+        else:
+            k, stop = n, None
+        self._rows_from_outputs(rows, initial if chain else None, direct)
+        return k, rows, stop
+
+    def _rows_from_outputs(self, rows: int, initial: np.ndarray | None, inputs: bool) -> None:
+        """Complete the first ``rows`` recorded rows of :meth:`_steps_hot` from the outputs after each step.
+
+        ``initial`` (the outputs after initialisation) given, the outputs before each step are those
+        after the previous one. ``inputs``: each instance's inputs are its sources' outputs as it saw
+        them, those after the step for sources earlier in the order, else those before it.
+        """
+        if not rows:
+            return
+        if initial is not None:
+            self.y_before[0] = initial
+            self.y_before[1:rows] = self.y_after[: rows - 1]
+        if not inputs:
+            return
+        for i, (_, _, u_i, src_i, _, _, _) in enumerate(self.plan):
+            if src_i is None:
+                continue
+            first = int(u_i.ctypes.data - self.u.ctypes.data) // self.u.itemsize
+            for p, q in enumerate(range(src_i.start, src_i.stop), start=first):
+                source = self.y_after if self.y_owner[q][0] < i else self.y_before
+                self.u_rows[:rows, p] = source[:rows, q]
 
     def _failure(self, i: int, call: str, t: float, exc: BaseException | None) -> _StepError:
         """Locate the failure; a non-finite value read earlier in the sweep is reported as the cause."""

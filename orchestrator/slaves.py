@@ -605,17 +605,19 @@ class FMUSlave:
             raise SlaveCallError("fmi2DoStep", status)
 
     def hot_calls(self, inputs: np.ndarray, outputs: np.ndarray) -> HotCalls | None:
-        """The bare calls of one exchange on the master's arrays ``inputs`` and ``outputs`` (those it
-        passes to :meth:`set_inputs` and :meth:`get_outputs` at every step), for a master that makes
-        them itself; None when an input needs a conversion on the way in (an Integer or Boolean input,
-        positions that are not a slice) or the FMU is not set up."""
+        """The bare calls of one exchange for a master that makes them itself: the inputs are set from
+        the memory of ``inputs``, the outputs read into ``outputs`` (the array the master passes to
+        :meth:`get_outputs`). Both arrays must outlive the calls. None when an input needs a conversion
+        on the way in (an Integer or Boolean input, positions that are not a slice), ``inputs`` is not a
+        contiguous float64 array or the FMU is not set up."""
         if self._bare is None or self._do_step is None:
             return None
         sets: list[tuple[Callable[..., int], tuple[Any, ...], str]] = []
         if self._in.groups:
-            if not self._in._bind(inputs):
+            if inputs.dtype != np.float64 or not inputs.flags.c_contiguous or not self._in.calls:
                 return None
-            for _, set_, args, kind, group in self._in._plan:
+            plan = self._in._plan if inputs is self._in._bound else self._in._make_plan(inputs)
+            for _, set_, args, kind, group in plan:
                 if group is not None:
                     return None
                 sets.append((set_, args, f"fmi2Set{kind}"))
