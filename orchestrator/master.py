@@ -61,11 +61,13 @@ returned with ``status`` ``"error"``/``"interrupted"`` and ``error`` set instead
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import math
 import signal
 import threading
 import time as _time
 from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 from softarm.orchestrator.errors import (
@@ -88,6 +90,8 @@ MAX_ROW_BYTES = 2 << 30
 ProgressCallback = Callable[[int, int, float], None]
 """``progress(k, n_steps, t_k)``."""
 
+#: the most steps the compiled loop makes between two polls of the stop request
+CHUNK = 1000
 _LOG_LINES = 10  # FMU log messages attached to an error
 _OK_OR_WARNING = 1  # the worst FMI status (fmi2Warning) a step continues after
 _REPORTED_STATUSES = frozenset({"WARNING", "ERROR", "FATAL", "DISCARD"})  # kept in Results.messages
@@ -528,6 +532,104 @@ class _Run:
         self._rows_from_outputs(rows, initial if chain else None, direct)
         return k, rows, stop
 
+    def _compiled_plan(self, hot: tuple[tuple, bool]) -> tuple | None:
+        """The operations of :meth:`_steps_hot` for the compiled loop (:mod:`orchestrator.stepping`):
+        ``(kernel, ops, where, keep)``: ``where`` per operation ``(instance, call, FMI function, fail)``,
+        ``keep`` the arrays the operations point into; None
+        without the compiled loop, or unless the inputs are set straight from the outputs and every call
+        is a ctypes function of an FMU binary."""
+        from softarm.orchestrator import stepping
+
+        plan, direct = hot
+        if not direct:
+            return None
+        kernel = stepping.load_kernel()
+        if kernel is None:
+            return None
+        ops: list[stepping.Op] = []
+        where: list[tuple[int, str, str, Callable[[str, int], BaseException]]] = []
+        keep: list[np.ndarray] = []  # the position arrays the operations point into
+
+        def values_op(kind: int, function: Any, args: tuple, i: int, call: str, name: str, fail: Any) -> bool:
+            if not isinstance(function, ctypes._CFuncPtr) or len(args) != 4:
+                return False
+            component, vr, count, values = args
+            if not isinstance(component, ctypes.c_void_p) or not isinstance(count, ctypes.c_size_t):
+                return False
+            address = values.value if isinstance(values, ctypes.c_void_p) else ctypes.addressof(values)
+            ops.append(
+                stepping.Op(
+                    kind, _address(function), component.value, ctypes.addressof(vr), count.value, address
+                )
+            )
+            where.append((i, call, name, fail))
+            return True
+
+        y_address = self.y.ctypes.data
+        for i, _, _, _, sets, do_step, component, gets, scatters, fail in plan:
+            for function, args, name in sets:
+                if not values_op(stepping.SET, function, args, i, "setReal", name, fail):
+                    return None
+            if not isinstance(do_step, ctypes._CFuncPtr) or not isinstance(component, int):
+                return None
+            ops.append(stepping.Op(stepping.DO_STEP, _address(do_step), component))
+            where.append((i, "doStep", "fmi2DoStep", fail))
+            for function, args, name in gets:
+                if not values_op(stepping.GET, function, args, i, "getReal", name, fail):
+                    return None
+            for out, positions, view in scatters:
+                if view.dtype != np.dtype(ctypes.c_int) or out.base is not self.y:
+                    return None
+                first = (out.ctypes.data - y_address) // out.itemsize
+                pos = np.ascontiguousarray(first + np.arange(out.size)[positions], dtype=np.int64)
+                keep.append(pos)
+                ops.append(
+                    stepping.Op(stepping.INTS, None, None, None, pos.size, view.ctypes.data, pos.ctypes.data)
+                )
+                where.append((i, "getReal", "", fail))
+        return kernel, (stepping.Op * len(ops))(*ops), tuple(where), keep
+
+    def _steps_compiled(
+        self,
+        compiled: tuple,
+        interrupt: StopToken,
+        progress: ProgressCallback | None,
+        progress_every: int,
+    ) -> tuple[int, int, BaseException | None]:
+        """:meth:`_steps_hot` through the compiled loop, in chunks that end at each progress call and
+        after at most :data:`CHUNK` steps: a stop request is acted on between two chunks."""
+        kernel, ops, where, _ = compiled
+        exp = self.exp
+        n, h, t0, every = exp.n_steps, exp.step, exp.start, exp.record_every
+        y, chain = self.y, every == 1
+        initial = y.copy()
+        rows, at = ctypes.c_longlong(0), ctypes.c_longlong(0)
+        failed_op, failed_status = ctypes.c_int(-1), ctypes.c_int(0)
+        refs = [ctypes.addressof(x) for x in (rows, at, failed_op, failed_status)]
+        arrays = (y.ctypes.data, y.size, self.y_before.ctypes.data, self.y_after.ctypes.data)
+        k, stop = 0, None
+        while k < n and stop is None:
+            if interrupt.requested:
+                stop = KeyboardInterrupt()
+                break
+            due = -(-k // progress_every) * progress_every  # the next progress call, after step `due`
+            end = min(n, due + 1, k + CHUNK)
+            code = kernel(ctypes.addressof(ops), len(ops), k, end, t0, h, every, chain, *arrays, *refs)
+            if code:
+                k = at.value
+                t = t0 + k * h
+                if code == 1:
+                    i, call, name, fail = where[failed_op.value]
+                    stop = self._failure(i, call, t, fail(name, failed_status.value))
+                else:
+                    stop = self._failure(0, "getReal", t, None)
+                break
+            k = end
+            if progress is not None and (k - 1) % progress_every == 0:
+                progress(k - 1, n, exp.time(k - 1))
+        self._rows_from_outputs(rows.value, initial if chain else None, True)
+        return k, rows.value, stop
+
     def _rows_from_outputs(self, rows: int, initial: np.ndarray | None, inputs: bool) -> None:
         """Complete the first ``rows`` recorded rows of :meth:`_steps_hot` from the outputs after each step.
 
@@ -623,7 +725,9 @@ class _Run:
                 first = 0
                 hot = self._hot_plan() if self.gauss_seidel else None
                 if hot is not None:  # steps 0 ... N-1 with bare FMI calls, the final row as below
-                    k, rows, stopped = self._steps_hot(hot, interrupt, progress, progress_every)
+                    compiled = self._compiled_plan(hot)
+                    steps = self._steps_hot if compiled is None else self._steps_compiled
+                    k, rows, stopped = steps(compiled or hot, interrupt, progress, progress_every)
                     if stopped is not None:
                         raise stopped
                     first = k
@@ -689,6 +793,11 @@ class _Run:
         for group, source in (("before", self.y_before), ("after", self.y_after), ("input", self.u_rows)):
             data[:, self.cols[group]] = source[:rows][:, self.idx[group]]
         return data
+
+
+def _address(function: Any) -> int:
+    """The address of the C function behind a ctypes function object."""
+    return int(ctypes.cast(function, ctypes.c_void_p).value or 0)
 
 
 def _as_slice(index: np.ndarray) -> np.ndarray | slice:
