@@ -56,6 +56,15 @@ anything read stops the run: :class:`SimulationError` names the instance, the ca
 point and carries the slave's last log messages and the :class:`~orchestrator.results.Results` so far.
 Ctrl-C gives :class:`SimulationInterruptedError` likewise. With ``raise_on_error=False`` the results are
 returned with ``status`` ``"error"``/``"interrupted"`` and ``error`` set instead.
+
+How the steps are made
+----------------------
+Each step's calls are the same, and the results are the same bit for bit, in three loops: a generic
+one calling each slave's ``set_inputs``/``do_step``/``get_outputs`` (any slave, Jacobi, the final row);
+for Gauss-Seidel with FMUs only, one loop that makes the bare FMI calls itself (:meth:`FMUSlave.hot_calls`);
+and, where the FMU binaries are loaded through ctypes (FMUs whose model is C) and a C compiler is at
+hand, the same loop compiled (:mod:`orchestrator.stepping`), which runs up to :data:`CHUNK` steps per
+call and polls the stop request between two such calls.
 """
 
 from __future__ import annotations
@@ -238,7 +247,8 @@ def simulate(
     validate
         Validate FMUs with fmpy when loading them.
     stop
-        Polled before each communication point: once ``stop.requested``, the run ends there (status
+        Polled before each communication point (by the compiled loop, before every :data:`CHUNK`
+        steps and after each progress call): once ``stop.requested``, the run ends there (status
         ``"interrupted"``). None: the master handles Ctrl-C itself while it runs (in the main thread,
         where SIGINT has Python's default handler).
 

@@ -1,10 +1,10 @@
 """A request to stop a co-simulation, passed in and polled: :class:`StopToken`.
 
-The master checks ``stop.requested`` before each communication point and, once it is set, ends the run
-there (status ``"interrupted"``, the rows so far kept): never inside an FMU. Whoever wants to stop a run
-sets the token: a signal handler (:class:`orchestrator.outdir.StopSignals` is one), a notebook's
-interrupt, another thread, a test. The master installs a signal handler of its own only when it is
-given no token.
+The master checks ``stop.requested`` before each communication point (its compiled loop every
+:data:`~orchestrator.master.CHUNK` steps at most) and, once it is set, ends the run at that point (status
+``"interrupted"``, the rows so far kept): never inside an FMU. Whoever wants to stop a run sets the
+token: a signal handler (:class:`orchestrator.outdir.StopSignals` is one), a notebook's interrupt,
+another thread, a test. The master installs a signal handler of its own only when it is given no token.
 """
 
 from __future__ import annotations
