@@ -79,6 +79,25 @@ def unpack_fmus(fmus: Mapping[str, bytes]) -> dict[str, Path]:
     return paths
 
 
+def passed_validation(path: Path) -> bool:
+    """Whether the FMU ``path`` (unpacked by :func:`unpack_fmus`, named by its sha256) passes fmpy's
+    validation: checked the first time, then remembered by a marker file beside it (the verdict depends
+    only on the bytes and fmpy's version), so that each sample does not validate the FMUs again. An FMU
+    that fails is validated by the master again, which reports the problems."""
+    import fmpy
+    from fmpy.validation import validate_fmu
+
+    marker = path.with_name(f"{path.stem}.fmpy-{fmpy.__version__}.valid")
+    if marker.is_file():
+        return True
+    if validate_fmu(str(path)):
+        return False
+    tmp = marker.with_name(f".{marker.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(b"")
+    os.replace(tmp, marker)
+    return True
+
+
 def _announce(sample_id: int, sweep: str) -> str | None:
     """Log a Dask event for this attempt (a retry shows as a second event); the worker's address."""
     try:
@@ -161,7 +180,8 @@ def _simulate(
         if "fmu" in entry:
             entry["fmu"] = str(paths[entry["fmu"]])
     system = apply_values(system_from_dict(data), values)
-    results = simulate(system, raise_on_error=False, stop=stop)
+    validate = not all(passed_validation(path) for path in paths.values())  # once per machine and FMU
+    results = simulate(system, raise_on_error=False, stop=stop, validate=validate)
     kept = None
     if job["keep_results"]:
         kept = {"columns": list(results.columns), "data": results.data}
