@@ -208,9 +208,8 @@ def exchange_from_results(results: Results, system: System) -> np.ndarray:
     arm = plant_parameters(system)
     for i, muscle in ((1, arm.joint1), (2, arm.joint2)):
         qi, pa, pb = results[sources[f"q{i}"]], results[f"{CONTROLLER}.P{i}a"], results[f"{CONTROLLER}.P{i}b"]
-        out[:, EXCHANGE_COLUMNS.index(f"S{i}")] = [
-            pair_stiffness(float(a), float(b), float(c), muscle) for a, b, c in zip(qi, pa, pb, strict=True)
-        ]
+        # elementwise: the same operations in the same order as for one float, so the same bits
+        out[:, EXCHANGE_COLUMNS.index(f"S{i}")] = pair_stiffness(qi, pa, pb, muscle)  # type: ignore[arg-type]
     return out
 
 
