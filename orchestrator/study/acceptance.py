@@ -341,8 +341,15 @@ def run_checks(
     ks = np.asarray(cp.K_s)
     Sf = np.empty_like(S)
     Sf[0] = cp.S_init
-    for k in range(len(t) - 1):
-        Sf[k + 1] = Sf[k] - T * ks * (Sf[k] - Sd[k])
+    # S_f[k+1] = S_f[k] - T K_s (S_f[k] - S_d[k]) per joint on Python floats: the same operations in
+    # the same order as on the rows of arrays (the same bits), without numpy's cost per row
+    for j in range(Sf.shape[1]):
+        gain, value, target = float(T * ks[j]), float(Sf[0, j]), Sd[:-1, j].tolist()
+        column = [value]
+        for sd in target:
+            value = value - gain * (value - sd)
+            column.append(value)
+        Sf[:, j] = column
     e6 = np.max(np.abs(S - Sf), axis=0)
     results.append(
         CheckResult(
