@@ -5,7 +5,8 @@
    Python inside the same host). Target: <= 2 us per native doStep.
 2. The default study's stepping through softarm's master (``orchestrator.master.simulate``), native vs
    pythonfmu FMUs, in this process; wall and CPU seconds. Target: >= 10x. With native FMUs the master is
-   the floor: the script prints what the FMI calls themselves cost per step (from 1.) and what is left.
+   the floor: the script prints what the FMI calls themselves cost per step (from 1.) and what is left,
+   and the native FMUs' stepping in the master's Python loop (what its compiled loop saves).
 3. ``softarm sweep`` of a subset of the robustness study (``--samples`` per stiffness source; the full
    study is 600 runs of 40 s) end to end, with and without ``--native``. Target: >= 5x.
 
@@ -119,9 +120,14 @@ def do_step_us(host: Path, fmu: Path, folder: Path, steps: int, inputs: dict[str
     return float(out.stdout.strip())
 
 
-def stepping(system, native: bool) -> tuple[float, float, int]:
-    """Wall and CPU seconds of the stepping of one run (set-up excluded), and the number of steps."""
-    from softarm.orchestrator.master import simulate
+def stepping(system, native: bool, compiled: bool = True) -> tuple[float, float, int]:
+    """Wall and CPU seconds of the stepping of one run (set-up excluded), and the number of steps.
+
+    ``compiled=False``: the master's Python loop (bare FMI calls through ctypes) instead of its compiled
+    loop. The run is timed from the progress call after step 0 to the one after the final row (the
+    only two: a progress call ends a chunk of the compiled loop).
+    """
+    from softarm.orchestrator import master
     from softarm.orchestrator.study.native import use_native
 
     if native:
@@ -133,7 +139,13 @@ def stepping(system, native: bool) -> tuple[float, float, int]:
         marks["last"] = (time.perf_counter(), time.process_time())
         marks["n"] = (n, n)
 
-    simulate(system, validate=False, progress=progress, progress_every=1)
+    planned = master._Run._compiled_plan
+    if not compiled:
+        master._Run._compiled_plan = lambda self, hot: None  # type: ignore[method-assign]
+    try:
+        master.simulate(system, validate=False, progress=progress, progress_every=system.experiment.n_steps)
+    finally:
+        master._Run._compiled_plan = planned  # type: ignore[method-assign]
     (w0, c0), (w1, c1) = marks["first"], marks["last"]
     return w1 - w0, c1 - c0, int(marks["n"][0])
 
@@ -191,15 +203,21 @@ def main() -> int:
     system = apply_overrides(system, [f"experiment.stop={args.stop!r}"])
     pw, pc, n = stepping(system, native=False)
     nw, nc, _ = stepping(system, native=True)
+    lw, lc, _ = stepping(system, native=True, compiled=False)
     print(f"\n2. stepping of the default study ({args.stop:g} s, {n} steps) through the master:")
     print(f"   pythonfmu {pw:7.2f} s wall {pc:7.2f} s CPU   ({pc / n * 1e6:6.1f} us CPU per step)")
     print(f"   native    {nw:7.2f} s wall {nc:7.2f} s CPU   ({nc / n * 1e6:6.1f} us CPU per step)")
     print(f"   ratio     {pw / nw:7.1f}x wall {pc / nc:6.1f}x CPU   (target >= 10x)")
+    print(
+        f"   native FMUs, the master's Python loop instead of its compiled one: {lw:.2f} s wall "
+        f"{lc:.2f} s CPU ({lc / n * 1e6:.1f} us CPU per step, ratio {pc / lc:.1f}x CPU)"
+    )
     fmi = per_step["SoftArmPlant"] + per_step["SoftArmController"]
     print(
-        f"   per step with native FMUs: {nc / n * 1e6:.1f} us CPU, of which the two doSteps' model work is "
-        f"{fmi:.2f} us; the rest is the master's FMI calls through ctypes (10 gets and sets, 2 doSteps, "
-        "recording): fewer calls, batched gets and sets or the loop in C would move it"
+        f"   per step with native FMUs: {nc / n * 1e6:.2f} us CPU, of which the two doSteps' model work "
+        f"is {fmi:.2f} us (from 1.); the rest is the 2 sets, 3 gets and the recorded snapshot of the "
+        f"compiled loop ({max(0.0, nc / n * 1e6 - fmi):.2f} us). In the Python loop the same calls cost "
+        f"{max(0.0, (lc - nc) / n * 1e6):.1f} us more: ctypes' argument handling and the interpreter"
     )
 
     # 3. a subset of the robustness sweep, end to end

@@ -13,6 +13,7 @@ import hashlib
 import math
 import os
 import socket
+import sys
 import tempfile
 import time
 from collections.abc import Mapping, Sequence
@@ -100,6 +101,8 @@ def passed_validation(path: Path) -> bool:
 
 def _announce(sample_id: int, sweep: str) -> str | None:
     """Log a Dask event for this attempt (a retry shows as a second event); the worker's address."""
+    if "distributed" not in sys.modules:
+        return None  # not on a Dask worker (a serial run): importing Dask would take a second
     try:
         from distributed import get_worker
 
