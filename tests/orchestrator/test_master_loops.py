@@ -67,7 +67,8 @@ def _same(a, b) -> None:
     assert np.array_equal(a.data, b.data)  # bit for bit: see the module docstring
     assert str(a.error) == str(b.error)
     if a.error is not None:
-        assert (a.error.instance, a.error.call, a.error.time) == (b.error.instance, b.error.call, b.error.time)
+        where = (a.error.instance, a.error.call, a.error.time)
+        assert where == (b.error.instance, b.error.call, b.error.time)
         assert a.error.log == b.error.log
 
 
@@ -76,7 +77,8 @@ def test_native_fmus_run_alike_in_every_loop(native_dir, monkeypatch, every):
     system = _system(native_dir, True, ["experiment.stop=1.5", f"experiment.record_every={every}"])
     runs = {loop: _run(system, loop, monkeypatch) for loop in LOOPS}
     assert runs["compiled"][1] >= 1 and runs["python"][1] == runs["generic"][1] == 0
-    assert runs["generic"][0].status == "ok" and len(runs["generic"][0]) == 1500 // every + 1
+    rows = master.recorded_steps(1500, every).size
+    assert runs["generic"][0].status == "ok" and len(runs["generic"][0]) == rows
     for loop in LOOPS[1:]:
         _same(runs["generic"][0], runs[loop][0])
 
