@@ -8,7 +8,10 @@
    the floor: the script prints what the FMI calls themselves cost per step (from 1.) and what is left,
    and the native FMUs' stepping in the master's Python loop (what its compiled loop saves).
 3. ``softarm sweep`` of a subset of the robustness study (``--samples`` per stiffness source; the full
-   study is 600 runs of 40 s) end to end, with and without ``--native``. Target: >= 5x.
+   study is 600 runs of 40 s) end to end, with and without ``--native``, and the median time of one
+   sample on its worker; from these, the whole study's end-to-end time extrapolated (the subset's time
+   beyond its samples, mostly the Dask cluster's start, plus 600 median samples over the workers).
+   Target: >= 5x for the whole study.
 
     python benchmarks/native.py [--stop 40] [--samples 2] [--no-sweep] [--steps 20000]
 
@@ -150,15 +153,27 @@ def stepping(system, native: bool, compiled: bool = True) -> tuple[float, float,
     return w1 - w0, c1 - c0, int(marks["n"][0])
 
 
-def sweep_seconds(description: Path, out: Path, native: bool) -> tuple[float, float]:
-    """Wall seconds of ``softarm sweep`` end to end, and the CPU seconds of it and its workers."""
+def sweep_seconds(description: Path, out: Path, native: bool) -> tuple[float, float, float]:
+    """Wall seconds of ``softarm sweep`` end to end, the CPU seconds of it and its workers, and the
+    median wall seconds of one sample on its worker (``wall_time_s`` of the sweep's table)."""
+    import pandas as pd
+
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     argv = [sys.executable, "-m", "softarm", "sweep", str(description), "--out", str(out), "--no-figures"]
     start = time.perf_counter()
     subprocess.run([*argv, *(["--native"] if native else [])], check=True, capture_output=True)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    sample = float(pd.read_parquet(out / "samples.parquet")["wall_time_s"].median())
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), sample
+
+
+def full_study(wall: float, sample: float, runs: int, workers: int, total: int = 600) -> float:
+    """The end-to-end seconds of ``total`` runs extrapolated from a subset of ``runs``: what the subset
+    took beyond its samples (the cluster's start, each worker's first sample, the table) plus ``total``
+    samples of the median time shared by ``workers``."""
+    fixed = max(0.0, wall - runs * sample / workers)
+    return fixed + total * sample / workers
 
 
 def main() -> int:
@@ -230,14 +245,20 @@ def main() -> int:
             description = Path(tmp) / "robustness_subset.toml"
             description.write_text(text, encoding="utf-8")
             runs = 3 * args.samples
-            pw, pc = sweep_seconds(description, Path(tmp) / "python", native=False)
-            nw, nc = sweep_seconds(description, Path(tmp) / "native", native=True)
+            pw, pc, ps = sweep_seconds(description, Path(tmp) / "python", native=False)
+            nw, nc, ns = sweep_seconds(description, Path(tmp) / "native", native=True)
+        workers = os.cpu_count() or 1  # the local cluster's default: one worker process per core
+        pf, nf = full_study(pw, ps, runs, workers), full_study(nw, ns, runs, workers)
         print(
             f"\n3. softarm sweep robustness, subset of {runs} runs of 40 s (the study has 600), end to end:"
         )
-        print(f"   pythonfmu {pw:7.1f} s wall {pc:7.1f} s CPU")
-        print(f"   native    {nw:7.1f} s wall {nc:7.1f} s CPU")
-        print(f"   ratio     {pw / nw:7.1f}x wall {pc / nc:6.1f}x CPU   (target >= 5x)")
+        print(f"   pythonfmu {pw:7.1f} s wall {pc:7.1f} s CPU   one sample {ps:6.2f} s wall (median)")
+        print(f"   native    {nw:7.1f} s wall {nc:7.1f} s CPU   one sample {ns:6.2f} s wall (median)")
+        print(f"   ratio     {pw / nw:7.1f}x wall {pc / nc:6.1f}x CPU   one sample {ps / ns:5.1f}x")
+        print(
+            f"   the 600 runs, extrapolated ({workers} workers; the subset's time beyond its samples kept): "
+            f"pythonfmu {pf / 60:.1f} min, native {nf / 60:.1f} min, ratio {pf / nf:.1f}x (target >= 5x)"
+        )
     print(f"\nmachine at the end: {machine()}")
     return 0
 
