@@ -629,7 +629,8 @@ class FMUSlave:
             for get, _, args, kind, group in self._out._plan:
                 gets.append((get, args, f"fmi2Get{kind}"))
                 if group is not None:
-                    where = slice(None) if self._out.whole else group.span if group.span else group.pos
+                    where = group.span if group.span is not None else group.pos
+                    where = slice(None) if self._out.whole else where
                     scatters.append((outputs, where, group.view))
         return HotCalls(
             tuple(sets), self._do_step, self._component, tuple(gets), tuple(scatters), self._failed

@@ -21,7 +21,9 @@ import ctypes
 import functools
 import hashlib
 import os
+import platform
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -115,8 +117,9 @@ SET, DO_STEP, GET, INTS = 0, 1, 2, 3
 
 
 def kernel_path() -> Path:
-    """Where the compiled loop of this source version lives (the user's cache folder, else temp)."""
-    digest = hashlib.sha256((KERNEL_SOURCE + " ".join(_FLAGS)).encode()).hexdigest()[:16]
+    """Where the compiled loop of this source version and platform lives (the user's cache folder)."""
+    key = " ".join((KERNEL_SOURCE, *_FLAGS, sys.platform, platform.machine()))  # a shared home: one each
+    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     try:
         import platformdirs
 

@@ -91,7 +91,10 @@ def passed_validation(path: Path) -> bool:
     marker = path.with_name(f"{path.stem}.fmpy-{fmpy.__version__}.valid")
     if marker.is_file():
         return True
-    if validate_fmu(str(path)):
+    try:
+        if validate_fmu(str(path)):
+            return False
+    except Exception:  # e.g. not a zip file: the master loads it again and says what is wrong
         return False
     tmp = marker.with_name(f".{marker.name}.{os.getpid()}.tmp")
     tmp.write_bytes(b"")
