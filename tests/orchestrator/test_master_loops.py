@@ -19,7 +19,7 @@ LOOPS = ("generic", "python", "compiled")
 
 @pytest.fixture(scope="module")
 def native_dir(fmu_dir: Path, plant_fmu: Path, controller_fmu: Path, prerequisite) -> Path:
-    """The session's FMU folder with the native FMUs built beside the pythonfmu ones."""
+    """The tests' FMU folder with the native FMUs built beside the pythonfmu ones."""
     from softarm.fmus.build import build_fmu, c_compiler, fmu_spec
     from softarm.fmus.native_build import build_native
 
