@@ -155,7 +155,8 @@ def stepping(system, native: bool, compiled: bool = True) -> tuple[float, float,
 
 def sweep_seconds(description: Path, out: Path, native: bool) -> tuple[float, float, float]:
     """Wall seconds of ``softarm sweep`` end to end, the CPU seconds of it and its workers, and the
-    median wall seconds of one sample on its worker (``wall_time_s`` of the sweep's table)."""
+    median wall seconds of one sample on its worker (``wall_time_s`` of the sweep's table, each
+    worker's first sample left out when it ran others)."""
     import pandas as pd
 
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -164,7 +165,10 @@ def sweep_seconds(description: Path, out: Path, native: bool) -> tuple[float, fl
     subprocess.run([*argv, *(["--native"] if native else [])], check=True, capture_output=True)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    sample = float(pd.read_parquet(out / "samples.parquet")["wall_time_s"].median())
+    table = pd.read_parquet(out / "samples.parquet")
+    # each worker's first sample also pays for its imports: left out when there are others
+    later = table[table["sample"] != table.groupby("worker")["sample"].transform("min")]
+    sample = float((later if len(later) else table)["wall_time_s"].median())
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), sample
 
 
