@@ -5,9 +5,13 @@
    Python inside the same host). Target: <= 2 us per native doStep.
 2. The default study's stepping through softarm's master (``orchestrator.master.simulate``), native vs
    pythonfmu FMUs, in this process; wall and CPU seconds. Target: >= 10x. With native FMUs the master is
-   the floor: the script prints what the FMI calls themselves cost per step (from 1.) and what is left.
+   the floor: the script prints what the FMI calls themselves cost per step (from 1.) and what is left,
+   and the native FMUs' stepping in the master's Python loop (what its compiled loop saves).
 3. ``softarm sweep`` of a subset of the robustness study (``--samples`` per stiffness source; the full
-   study is 600 runs of 40 s) end to end, with and without ``--native``. Target: >= 5x.
+   study is 600 runs of 40 s) end to end, with and without ``--native``, and the median time of one
+   sample on its worker; from these, the whole study's end-to-end time extrapolated (the subset's time
+   beyond its samples, mostly the Dask cluster's start, plus 600 median samples over the workers).
+   Target: >= 5x for the whole study.
 
     python benchmarks/native.py [--stop 40] [--samples 2] [--no-sweep] [--steps 20000]
 
@@ -119,9 +123,14 @@ def do_step_us(host: Path, fmu: Path, folder: Path, steps: int, inputs: dict[str
     return float(out.stdout.strip())
 
 
-def stepping(system, native: bool) -> tuple[float, float, int]:
-    """Wall and CPU seconds of the stepping of one run (set-up excluded), and the number of steps."""
-    from softarm.orchestrator.master import simulate
+def stepping(system, native: bool, compiled: bool = True) -> tuple[float, float, int]:
+    """Wall and CPU seconds of the stepping of one run (set-up excluded), and the number of steps.
+
+    ``compiled=False``: the master's Python loop (bare FMI calls through ctypes) instead of its compiled
+    loop. The run is timed from the progress call after step 0 to the one after the final row (the
+    only two: a progress call ends a chunk of the compiled loop).
+    """
+    from softarm.orchestrator import master
     from softarm.orchestrator.study.native import use_native
 
     if native:
@@ -133,20 +142,42 @@ def stepping(system, native: bool) -> tuple[float, float, int]:
         marks["last"] = (time.perf_counter(), time.process_time())
         marks["n"] = (n, n)
 
-    simulate(system, validate=False, progress=progress, progress_every=1)
+    planned = master._Run._compiled_plan
+    if not compiled:
+        master._Run._compiled_plan = lambda self, hot: None  # type: ignore[method-assign]
+    try:
+        master.simulate(system, validate=False, progress=progress, progress_every=system.experiment.n_steps)
+    finally:
+        master._Run._compiled_plan = planned  # type: ignore[method-assign]
     (w0, c0), (w1, c1) = marks["first"], marks["last"]
     return w1 - w0, c1 - c0, int(marks["n"][0])
 
 
-def sweep_seconds(description: Path, out: Path, native: bool) -> tuple[float, float]:
-    """Wall seconds of ``softarm sweep`` end to end, and the CPU seconds of it and its workers."""
+def sweep_seconds(description: Path, out: Path, native: bool) -> tuple[float, float, float]:
+    """Wall seconds of ``softarm sweep`` end to end, the CPU seconds of it and its workers, and the
+    median wall seconds of one sample on its worker (``wall_time_s`` of the sweep's table, each
+    worker's first sample left out when it ran others)."""
+    import pandas as pd
+
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     argv = [sys.executable, "-m", "softarm", "sweep", str(description), "--out", str(out), "--no-figures"]
     start = time.perf_counter()
     subprocess.run([*argv, *(["--native"] if native else [])], check=True, capture_output=True)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    table = pd.read_parquet(out / "samples.parquet")
+    # each worker's first sample also pays for its imports: left out when there are others
+    later = table[table["sample"] != table.groupby("worker")["sample"].transform("min")]
+    sample = float((later if len(later) else table)["wall_time_s"].median())
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), sample
+
+
+def full_study(wall: float, sample: float, runs: int, workers: int, total: int = 600) -> float:
+    """The end-to-end seconds of ``total`` runs extrapolated from a subset of ``runs``: what the subset
+    took beyond its samples (the cluster's start, each worker's first sample, the table) plus ``total``
+    samples of the median time shared by ``workers``."""
+    fixed = max(0.0, wall - runs * sample / workers)
+    return fixed + total * sample / workers
 
 
 def main() -> int:
@@ -191,15 +222,21 @@ def main() -> int:
     system = apply_overrides(system, [f"experiment.stop={args.stop!r}"])
     pw, pc, n = stepping(system, native=False)
     nw, nc, _ = stepping(system, native=True)
+    lw, lc, _ = stepping(system, native=True, compiled=False)
     print(f"\n2. stepping of the default study ({args.stop:g} s, {n} steps) through the master:")
     print(f"   pythonfmu {pw:7.2f} s wall {pc:7.2f} s CPU   ({pc / n * 1e6:6.1f} us CPU per step)")
     print(f"   native    {nw:7.2f} s wall {nc:7.2f} s CPU   ({nc / n * 1e6:6.1f} us CPU per step)")
     print(f"   ratio     {pw / nw:7.1f}x wall {pc / nc:6.1f}x CPU   (target >= 10x)")
+    print(
+        f"   native FMUs, the master's Python loop instead of its compiled one: {lw:.2f} s wall "
+        f"{lc:.2f} s CPU ({lc / n * 1e6:.1f} us CPU per step, ratio {pc / lc:.1f}x CPU)"
+    )
     fmi = per_step["SoftArmPlant"] + per_step["SoftArmController"]
     print(
-        f"   per step with native FMUs: {nc / n * 1e6:.1f} us CPU, of which the two doSteps' model work is "
-        f"{fmi:.2f} us; the rest is the master's FMI calls through ctypes (10 gets and sets, 2 doSteps, "
-        "recording): fewer calls, batched gets and sets or the loop in C would move it"
+        f"   per step with native FMUs: {nc / n * 1e6:.2f} us CPU, of which the two doSteps' model work "
+        f"is {fmi:.2f} us (from 1.); the rest is the 2 sets, 3 gets and the recorded snapshot of the "
+        f"compiled loop ({max(0.0, nc / n * 1e6 - fmi):.2f} us). In the Python loop the same calls cost "
+        f"{max(0.0, (lc - nc) / n * 1e6):.1f} us more: ctypes' argument handling and the interpreter"
     )
 
     # 3. a subset of the robustness sweep, end to end
@@ -212,14 +249,20 @@ def main() -> int:
             description = Path(tmp) / "robustness_subset.toml"
             description.write_text(text, encoding="utf-8")
             runs = 3 * args.samples
-            pw, pc = sweep_seconds(description, Path(tmp) / "python", native=False)
-            nw, nc = sweep_seconds(description, Path(tmp) / "native", native=True)
+            pw, pc, ps = sweep_seconds(description, Path(tmp) / "python", native=False)
+            nw, nc, ns = sweep_seconds(description, Path(tmp) / "native", native=True)
+        workers = os.cpu_count() or 1  # the local cluster's default: one worker process per core
+        pf, nf = full_study(pw, ps, runs, workers), full_study(nw, ns, runs, workers)
         print(
             f"\n3. softarm sweep robustness, subset of {runs} runs of 40 s (the study has 600), end to end:"
         )
-        print(f"   pythonfmu {pw:7.1f} s wall {pc:7.1f} s CPU")
-        print(f"   native    {nw:7.1f} s wall {nc:7.1f} s CPU")
-        print(f"   ratio     {pw / nw:7.1f}x wall {pc / nc:6.1f}x CPU   (target >= 5x)")
+        print(f"   pythonfmu {pw:7.1f} s wall {pc:7.1f} s CPU   one sample {ps:6.2f} s wall (median)")
+        print(f"   native    {nw:7.1f} s wall {nc:7.1f} s CPU   one sample {ns:6.2f} s wall (median)")
+        print(f"   ratio     {pw / nw:7.1f}x wall {pc / nc:6.1f}x CPU   one sample {ps / ns:5.1f}x")
+        print(
+            f"   the 600 runs, extrapolated ({workers} workers; the subset's time beyond its samples kept): "
+            f"pythonfmu {pf / 60:.1f} min, native {nf / 60:.1f} min, ratio {pf / nf:.1f}x (target >= 5x)"
+        )
     print(f"\nmachine at the end: {machine()}")
     return 0
 

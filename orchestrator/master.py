@@ -56,16 +56,27 @@ anything read stops the run: :class:`SimulationError` names the instance, the ca
 point and carries the slave's last log messages and the :class:`~orchestrator.results.Results` so far.
 Ctrl-C gives :class:`SimulationInterruptedError` likewise. With ``raise_on_error=False`` the results are
 returned with ``status`` ``"error"``/``"interrupted"`` and ``error`` set instead.
+
+How the steps are made
+----------------------
+Each step's calls are the same, and the results are the same bit for bit, in three loops: a generic
+one calling each slave's ``set_inputs``/``do_step``/``get_outputs`` (any slave, Jacobi, the final row);
+for Gauss-Seidel with FMUs only, one loop that makes the bare FMI calls itself (:meth:`FMUSlave.hot_calls`);
+and, where the FMU binaries are loaded through ctypes (FMUs whose model is C) and a C compiler is at
+hand, the same loop compiled (:mod:`orchestrator.stepping`), which runs up to :data:`CHUNK` steps per
+call and polls the stop request between two such calls.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import math
 import signal
 import threading
 import time as _time
 from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 from softarm.orchestrator.errors import (
@@ -88,7 +99,10 @@ MAX_ROW_BYTES = 2 << 30
 ProgressCallback = Callable[[int, int, float], None]
 """``progress(k, n_steps, t_k)``."""
 
+#: the most steps the compiled loop makes between two polls of the stop request
+CHUNK = 1000
 _LOG_LINES = 10  # FMU log messages attached to an error
+_OK_OR_WARNING = 1  # the worst FMI status (fmi2Warning) a step continues after
 _REPORTED_STATUSES = frozenset({"WARNING", "ERROR", "FATAL", "DISCARD"})  # kept in Results.messages
 
 
@@ -233,7 +247,8 @@ def simulate(
     validate
         Validate FMUs with fmpy when loading them.
     stop
-        Polled before each communication point: once ``stop.requested``, the run ends there (status
+        Polled before each communication point (by the compiled loop, before every :data:`CHUNK`
+        steps and after each progress call): once ``stop.requested``, the run ends there (status
         ``"interrupted"``). None: the master handles Ctrl-C itself while it runs (in the main thread,
         where SIGINT has Python's default handler).
 
@@ -430,6 +445,223 @@ class _Run:
         if not math.isfinite(sum(y.tolist())) and not np.isfinite(y).all():
             raise self._failure(0, "getReal", t, None)
 
+    def _hot_plan(self) -> tuple[tuple, bool] | None:
+        """Per instance in order, the bare calls of its exchange (:meth:`FMUSlave.hot_calls`), and
+        whether the inputs are set straight from the outputs' memory; None unless every slave offers
+        its calls.
+
+        Straight from the outputs (no copy into the inputs' array) when every connection is a plain copy
+        and every instance's sources are consecutive outputs; the recorded inputs are then taken from
+        the recorded outputs (:meth:`_rows_from_outputs`).
+        """
+        direct = all(
+            src_i is None or (isinstance(src_i, slice) and conv is None)
+            for _, _, _, src_i, _, _, conv in self.plan
+        )
+        hot = []
+        for i, slave, u_i, src_i, y_i, _, conv in self.plan:
+            offer = getattr(slave, "hot_calls", None)
+            source = self.y[src_i] if direct and src_i is not None else u_i
+            calls = offer(source, y_i) if offer is not None else None
+            if calls is None:
+                return None
+            sets = calls.sets if src_i is not None else ()
+            copy = None if direct else src_i
+            c = calls
+            hot.append((i, copy, u_i, conv, sets, c.do_step, c.component, c.gets, c.scatters, c.fail))
+        return tuple(hot), direct
+
+    def _steps_hot(
+        self,
+        hot: tuple[tuple, bool],
+        interrupt: StopToken,
+        progress: ProgressCallback | None,
+        progress_every: int,
+    ) -> tuple[int, int, BaseException | None]:
+        """Gauss-Seidel steps k = 0 ... N-1 as :meth:`_sweep_gauss_seidel` makes them, each slave's calls
+        made here, in one loop (no Python call per slave and exchange). Returns ``(k, rows, stop)``: the
+        step reached, the rows recorded and what stopped the loop (a :class:`_StepError` or
+        ``KeyboardInterrupt``) or None after step N-1.
+
+        Recording every step, the outputs before step k are those after step k-1 and only the latter are
+        kept here (:meth:`_rows_from_outputs` fills in the rest when the loop ends).
+        """
+        plan, direct = hot
+        exp = self.exp
+        n, h, t0, every = exp.n_steps, exp.step, exp.start, exp.record_every
+        y, u, y_before, y_after, u_rows = self.y, self.u, self.y_before, self.y_after, self.u_rows
+        failure, isfinite, to_list = self._failure, math.isfinite, y.tolist
+        chain = every == 1
+        initial = y.copy()
+        rows = k = i = 0
+        call, t = "setReal", t0
+        try:
+            for k in range(n):
+                if interrupt.requested:
+                    raise KeyboardInterrupt
+                t = t0 + k * h
+                record = not k % every
+                if record and not chain:
+                    y_before[rows] = y
+                for i, copy, u_i, conv, sets, do_step, component, gets, scatters, fail in plan:  # noqa: B007
+                    if copy is not None:
+                        u_i[:] = y[copy]
+                        if conv is not None:
+                            _convert(u_i, conv)
+                    call = "setReal"
+                    for function, args, name in sets:
+                        status = function(*args)
+                        if status > _OK_OR_WARNING:
+                            raise fail(name, status)
+                    call = "doStep"
+                    status = do_step(component, t, h, 1)
+                    if status > _OK_OR_WARNING:
+                        raise fail("fmi2DoStep", status)
+                    call = "getReal"
+                    for function, args, name in gets:
+                        status = function(*args)
+                        if status > _OK_OR_WARNING:
+                            raise fail(name, status)
+                    for out, where, view in scatters:
+                        out[where] = view
+                if not isfinite(sum(to_list())) and not np.isfinite(y).all():  # cheap test first
+                    raise failure(0, "getReal", t, None)
+                if record:
+                    y_after[rows] = y
+                    if not direct:
+                        u_rows[rows] = u
+                    rows += 1
+                if progress is not None and k % progress_every == 0:
+                    progress(k, n, exp.time(k))
+        except (_StepError, KeyboardInterrupt) as exc:
+            stop: BaseException | None = exc
+        except Exception as exc:
+            stop = failure(i, call, t, exc)
+        else:
+            k, stop = n, None
+        self._rows_from_outputs(rows, initial if chain else None, direct)
+        return k, rows, stop
+
+    def _compiled_plan(self, hot: tuple[tuple, bool]) -> tuple | None:
+        """The operations of :meth:`_steps_hot` for the compiled loop (:mod:`orchestrator.stepping`):
+        ``(kernel, ops, where, keep)``: ``where`` per operation ``(instance, call, FMI function, fail)``,
+        ``keep`` the arrays the operations point into; None
+        without the compiled loop, or unless the inputs are set straight from the outputs and every call
+        is a ctypes function of an FMU binary."""
+        from softarm.orchestrator import stepping
+
+        plan, direct = hot
+        if not direct:
+            return None
+        kernel = stepping.load_kernel()
+        if kernel is None:
+            return None
+        ops: list[stepping.Op] = []
+        where: list[tuple[int, str, str, Callable[[str, int], BaseException]]] = []
+        keep: list[np.ndarray] = []  # the position arrays the operations point into
+
+        def values_op(kind: int, function: Any, args: tuple, i: int, call: str, name: str, fail: Any) -> bool:
+            if not isinstance(function, ctypes._CFuncPtr) or len(args) != 4:
+                return False
+            component, vr, count, values = args
+            if not isinstance(component, ctypes.c_void_p) or not isinstance(count, ctypes.c_size_t):
+                return False
+            address = values.value if isinstance(values, ctypes.c_void_p) else ctypes.addressof(values)
+            ops.append(
+                stepping.Op(
+                    kind, _address(function), component.value, ctypes.addressof(vr), count.value, address
+                )
+            )
+            where.append((i, call, name, fail))
+            return True
+
+        y_address = self.y.ctypes.data
+        for i, _, _, _, sets, do_step, component, gets, scatters, fail in plan:
+            for function, args, name in sets:
+                if not values_op(stepping.SET, function, args, i, "setReal", name, fail):
+                    return None
+            if not isinstance(do_step, ctypes._CFuncPtr) or not isinstance(component, int):
+                return None
+            ops.append(stepping.Op(stepping.DO_STEP, _address(do_step), component))
+            where.append((i, "doStep", "fmi2DoStep", fail))
+            for function, args, name in gets:
+                if not values_op(stepping.GET, function, args, i, "getReal", name, fail):
+                    return None
+            for out, positions, view in scatters:
+                if view.dtype != np.dtype(ctypes.c_int) or out.base is not self.y:
+                    return None
+                first = (out.ctypes.data - y_address) // out.itemsize
+                pos = np.ascontiguousarray(first + np.arange(out.size)[positions], dtype=np.int64)
+                keep.append(pos)
+                ops.append(
+                    stepping.Op(stepping.INTS, None, None, None, pos.size, view.ctypes.data, pos.ctypes.data)
+                )
+                where.append((i, "getReal", "", fail))
+        return kernel, (stepping.Op * len(ops))(*ops), tuple(where), keep
+
+    def _steps_compiled(
+        self,
+        compiled: tuple,
+        interrupt: StopToken,
+        progress: ProgressCallback | None,
+        progress_every: int,
+    ) -> tuple[int, int, BaseException | None]:
+        """:meth:`_steps_hot` through the compiled loop, in chunks that end at each progress call and
+        after at most :data:`CHUNK` steps: a stop request is acted on between two chunks."""
+        kernel, ops, where, _ = compiled
+        exp = self.exp
+        n, h, t0, every = exp.n_steps, exp.step, exp.start, exp.record_every
+        y, chain = self.y, every == 1
+        initial = y.copy()
+        rows, at = ctypes.c_longlong(0), ctypes.c_longlong(0)
+        failed_op, failed_status = ctypes.c_int(-1), ctypes.c_int(0)
+        refs = [ctypes.addressof(x) for x in (rows, at, failed_op, failed_status)]
+        arrays = (y.ctypes.data, y.size, self.y_before.ctypes.data, self.y_after.ctypes.data)
+        k, stop = 0, None
+        while k < n and stop is None:
+            if interrupt.requested:
+                stop = KeyboardInterrupt()
+                break
+            due = -(-k // progress_every) * progress_every  # the next progress call, after step `due`
+            end = min(n, due + 1, k + CHUNK)
+            code = kernel(ctypes.addressof(ops), len(ops), k, end, t0, h, every, chain, *arrays, *refs)
+            if code:
+                k = at.value
+                t = t0 + k * h
+                if code == 1:
+                    i, call, name, fail = where[failed_op.value]
+                    stop = self._failure(i, call, t, fail(name, failed_status.value))
+                else:
+                    stop = self._failure(0, "getReal", t, None)
+                break
+            k = end
+            if progress is not None and (k - 1) % progress_every == 0:
+                progress(k - 1, n, exp.time(k - 1))
+        self._rows_from_outputs(rows.value, initial if chain else None, True)
+        return k, rows.value, stop
+
+    def _rows_from_outputs(self, rows: int, initial: np.ndarray | None, inputs: bool) -> None:
+        """Complete the first ``rows`` recorded rows of :meth:`_steps_hot` from the outputs after each step.
+
+        ``initial`` (the outputs after initialisation) given, the outputs before each step are those
+        after the previous one. ``inputs``: each instance's inputs are its sources' outputs as it saw
+        them, those after the step for sources earlier in the order, else those before it.
+        """
+        if not rows:
+            return
+        if initial is not None:
+            self.y_before[0] = initial
+            self.y_before[1:rows] = self.y_after[: rows - 1]
+        if not inputs:
+            return
+        for i, (_, _, u_i, src_i, _, _, _) in enumerate(self.plan):
+            if src_i is None:
+                continue
+            first = int(u_i.ctypes.data - self.u.ctypes.data) // self.u.itemsize
+            for p, q in enumerate(range(src_i.start, src_i.stop), start=first):
+                source = self.y_after if self.y_owner[q][0] < i else self.y_before
+                self.u_rows[:rows, p] = source[:rows, q]
+
     def _failure(self, i: int, call: str, t: float, exc: BaseException | None) -> _StepError:
         """Locate the failure; a non-finite value read earlier in the sweep is reported as the cause."""
         bad = np.flatnonzero(~np.isfinite(self.y))
@@ -500,7 +732,16 @@ class _Run:
         with _DeferredInterrupt(stop) as interrupt:  # over teardown too: Ctrl-C there must not hit an FMU
             try:
                 self._initialize(started)
-                for k in range(n + 1):
+                first = 0
+                hot = self._hot_plan() if self.gauss_seidel else None
+                if hot is not None:  # steps 0 ... N-1 with bare FMI calls, the final row as below
+                    compiled = self._compiled_plan(hot)
+                    steps = self._steps_hot if compiled is None else self._steps_compiled
+                    k, rows, stopped = steps(compiled or hot, interrupt, progress, progress_every)
+                    if stopped is not None:
+                        raise stopped
+                    first = k
+                for k in range(first, n + 1):
                     if interrupt.requested:
                         raise KeyboardInterrupt
                     t = t0 + k * h
@@ -559,6 +800,11 @@ class _Run:
         for group, source in (("before", self.y_before), ("after", self.y_after), ("input", self.u_rows)):
             data[:, self.cols[group]] = source[:rows][:, self.idx[group]]
         return data
+
+
+def _address(function: Any) -> int:
+    """The address of the C function behind a ctypes function object."""
+    return int(ctypes.cast(function, ctypes.c_void_p).value or 0)
 
 
 def _as_slice(index: np.ndarray) -> np.ndarray | slice:
