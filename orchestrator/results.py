@@ -3,7 +3,7 @@
 Files (one run per folder)::
 
     results.csv    header ``time,instance.var,...``; one row per recorded communication point;
-                   values written with 17 significant digits (float64 round trip is exact)
+                   each value in the shortest text that reads back as the same float64
     units.json     {"time": "s", "instance.var": "rad" or null, ...}; each column in its own variable's
                    unit: a source output in the source's unit, a converted input in the input's unit.
                    A run whose connections convert also has "conversions": {input column:
@@ -12,11 +12,10 @@ Files (one run per folder)::
 
 A run that stopped early has fewer rows; writing it is the same call.
 
-The writers format blocks of rows column by column, each column in one C-level call (:func:`format_rows`),
-instead of one Python call per row or per value; a column equal to one already formatted and a constant
-column are formatted once. They produce the same bytes as the per-row writers they replace
-(``numpy.savetxt(fmt="%.17g")`` here, ``csv.writer`` of ``repr`` values for ``exchange.csv``): the tests
-compare both byte for byte. The readers parse with numpy's C parser.
+The writers (:func:`write_csv_table`) format blocks of rows with Arrow's C++ CSV writer (pyarrow),
+each value in its shortest round-trip text (``0.1``, ``0``, ``-0``, ``1e+300``, ``nan``, ``inf``); a
+column equal to one already formatted and a constant column are formatted once. Every float64 reads
+back bit for bit (NaN as NaN); the readers parse with numpy's C parser.
 
 Parsing text stays the slow part of reading (about 0.2 us per value, 0.2 s for a 40 s exchange.csv),
 so ``exchange.csv`` gets a binary copy beside it, ``exchange.npz`` (:func:`write_binary_copy`): the same
@@ -27,9 +26,10 @@ the CSV still has exactly those bytes, so an edited or replaced CSV is always pa
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import warnings
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -47,11 +47,12 @@ __all__ = [
     "RECORDED_NAME",
     "UNITS_NAME",
     "Results",
-    "format_rows",
+    "format_blocks",
     "read_binary_copy",
     "read_recorded",
     "read_results",
     "write_binary_copy",
+    "write_csv_table",
     "write_recorded",
     "write_results",
 ]
@@ -126,77 +127,124 @@ class Results:
         return self.units[self.columns.index(name)]
 
 
-def format_rows(data: np.ndarray, style: str, newline: str = "\n") -> Iterator[str]:
-    """The rows of a float table as CSV text, in blocks of up to ``_BLOCK_ROWS`` rows.
+def format_blocks(data: np.ndarray, newline: str = "\n") -> Iterator[bytes]:
+    """The rows of a float table as CSV text (ASCII), in blocks of up to ``_BLOCK_ROWS`` rows.
+
+    Each value is written in its shortest form that reads back as the same float64 (Arrow's C++
+    float-to-text conversion, the shortest round trip of the double-conversion library): ``0``,
+    ``-0``, ``0.1``, ``1.5``, ``100``, ``1e+300``, ``5e-324``, ``0.00001``, ``nan``, ``inf``, ``-inf``.
+    Every finite value, ``-0.0`` and both infinities read back bit for bit with ``float``,
+    ``numpy.loadtxt`` and :func:`read_results`; every NaN is written ``nan`` (its sign and payload
+    are not kept).
 
     Parameters
     ----------
     data : numpy.ndarray, shape (rows, columns)
         The values (float64).
-    style : {"%.17g", "repr"}
-        ``"%.17g"``: 17 significant digits as ``numpy.savetxt(fmt="%.17g")`` writes them (``0``,
-        ``0.10000000000000001``, ``nan``); ``"repr"``: Python's shortest round-trip ``repr`` as
-        ``csv.writer`` writes ``repr(float(v))`` (``0.0``, ``0.1``, ``nan``). Both read back exactly.
     newline : str
-        Row terminator.
+        Row terminator (``"\n"`` or ``"\r\n"``).
 
     Yields
     ------
-    str
+    bytes
         Consecutive blocks of whole rows, each ending with ``newline``.
 
     Raises
     ------
     OrchestratorError
-        Unknown ``style`` or a table that is not two-dimensional.
+        A table that is not two-dimensional.
     """
-    if style not in ("%.17g", "repr"):
-        raise OrchestratorError(f"unknown number format {style!r}, expected '%.17g' or 'repr'")
     if data.ndim != 2:
         raise OrchestratorError(f"a table of rows must be two-dimensional, got shape {data.shape}")
     import numpy as np
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.csv as pcsv
 
     rows, cols = data.shape
+    options = pcsv.WriteOptions(
+        include_header=False, batch_size=_BLOCK_ROWS, delimiter=",", eol=newline, quoting_style="none"
+    )
     for start in range(0, rows, _BLOCK_ROWS):
-        block = data[start : start + _BLOCK_ROWS]
-        n = len(block)
-        if not cols:  # rows without values: empty lines, as a %-format of no value made them
-            yield newline * n
+        block = np.ascontiguousarray(data[start : start + _BLOCK_ROWS].T, dtype=np.float64)
+        n = block.shape[1]
+        if not cols:  # rows without values: empty lines
+            yield (newline * n).encode("ascii")
             continue
         # column by column: a column equal to one already formatted (a connected input is a copy of
-        # its source output) and a constant one are formatted once. Same bit pattern, same text.
-        bits = np.ascontiguousarray(block.T, dtype=np.float64).view(np.uint64)
-        done: dict[bytes, list[str]] = {}
-        texts: list[list[str]] = []
-        for col in bits:
+        # its source output) is formatted once, a constant one from its first value. Same bit
+        # pattern, same text. The columns go to the writer as text, which it copies as it is.
+        done: dict[bytes, pa.Array] = {}
+        texts: list[pa.Array] = []
+        for col in block:
             key = col.tobytes()
             text = done.get(key)
             if text is None:
-                values = col.view(np.float64).tolist()
-                if (col == col[0]).all():
-                    text = [_format_one(values[0], style)] * n
-                elif style == "%.17g":
-                    # one %-format over the whole column: the conversion savetxt's ``fmt % row`` made
-                    text = ("\n".join(["%.17g"] * n) % tuple(values)).split("\n")
-                else:
-                    # repr of a list holds repr(float) of every value, separated by ", " (a float's
-                    # repr holds no comma): the conversion csv.writer of repr(value) made
-                    text = repr(values)[1:-1].split(", ")
+                constant = bool((col.view(np.uint64) == col.view(np.uint64)[0]).all())
+                values = pa.Array.from_buffers(
+                    pa.float64(), 1 if constant else n, [None, pa.py_buffer(col)]
+                )  # no copy, no nulls: numpy's NaN stays a value
+                text = pc.cast(values, pa.string())
+                if constant:
+                    text = pa.repeat(text[0], n)
                 done[key] = text
             texts.append(text)
-        yield newline.join(map(",".join, zip(*texts, strict=True))) + newline
+        table = pa.Table.from_arrays(texts, names=[f"c{j}" for j in range(cols)])
+        sink = pa.BufferOutputStream()
+        pcsv.write_csv(table, sink, options)
+        yield sink.getvalue().to_pybytes()
 
 
-def _format_one(value: float, style: str) -> str:
-    return style % value if style == "%.17g" else repr(value)
+def write_csv_table(
+    path: str | Path, columns: Sequence[str], data: np.ndarray, newline: str = "\n", *, sha256: bool = False
+) -> str | None:
+    """Write a header line and the rows of ``data`` (:func:`format_blocks`) to ``path``, block by block.
+
+    The header is the column names joined by ``,`` as they are (no quotes; UTF-8). At most one block
+    of text is held in memory; a write cut short leaves the rows written so far.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file (created or replaced).
+    columns : sequence of str
+        Column names, one per column of ``data``.
+    data : numpy.ndarray, shape (rows, len(columns))
+        The values (float64).
+    newline : str
+        Row terminator, also of the header.
+    sha256 : bool
+        Hash the bytes as they are written (for a binary copy tied to them); hashing costs about a
+        fifth of the formatting, so it is asked for only where needed.
+
+    Returns
+    -------
+    str or None
+        Hex sha256 of the bytes written (``sha256``), else None.
+
+    Raises
+    ------
+    OrchestratorError
+        ``data`` has not one column per name.
+    """
+    if data.ndim != 2 or data.shape[1] != len(columns):
+        raise OrchestratorError(f"a table of {len(columns)} columns cannot hold values of shape {data.shape}")
+    digest = hashlib.sha256() if sha256 else None
+    with Path(path).open("wb") as fh:
+        header = (",".join(columns) + newline).encode("utf-8")
+        for chunk in itertools.chain((header,), format_blocks(data, newline)):
+            fh.write(chunk)
+            if digest is not None:
+                digest.update(chunk)
+    return None if digest is None else digest.hexdigest()
 
 
 def write_results(results: Results, directory: str | Path) -> Path:
     """Write ``results.csv`` and ``units.json`` into ``directory`` (created if needed).
 
-    The CSV is byte-identical to ``numpy.savetxt(fmt="%.17g", delimiter=",", header=..., comments="")``
-    of the same table (the writer before), written faster (:func:`format_rows`). The header is UTF-8,
-    as :func:`read_results` reads it (savetxt wrote Latin-1: the same bytes for ASCII names).
+    The CSV (:func:`write_csv_table`): the header line ``time,instance.var,...``, then one row per
+    recorded communication point, every value in the shortest text that reads back as the same
+    float64 (:func:`format_blocks`), ``\n`` row ends.
 
     Returns
     -------
@@ -209,10 +257,7 @@ def write_results(results: Results, directory: str | Path) -> Path:
     directory.mkdir(parents=True, exist_ok=True)
     csv = directory / CSV_NAME
     data = np.asarray(results.data, dtype=float).reshape(-1, len(results.columns))
-    with csv.open("w", encoding="utf-8", newline="") as fh:
-        fh.write(",".join(results.columns) + "\n")
-        for block in format_rows(data, "%.17g"):
-            fh.write(block)
+    write_csv_table(csv, results.columns, data)
     units: dict[str, Any] = dict(zip(results.columns, results.units, strict=True))
     if results.conversions:
         units[CONVERSIONS_KEY] = {

@@ -584,6 +584,8 @@ def _read_job() -> RunJob | None:
 def child_main() -> int:
     """``python -m softarm.orchestrator.runner``: one run, its job on stdin, its report on ``report_fd``."""
     # what every run needs, imported while the parent still checks the scenario (started ahead)
+    import pyarrow.compute
+    import pyarrow.csv  # noqa: F401  (both: the CSV writers of orchestrator.results)
     import softarm.orchestrator.master  # noqa: F401
     from softarm.orchestrator.console import progress_bar
 

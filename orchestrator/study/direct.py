@@ -11,7 +11,6 @@ The result is in the exchange format (docs/model.md) (:data:`EXCHANGE_COLUMNS`),
 
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -34,7 +33,7 @@ __all__ = [
     "write_exchange_csv",
 ]
 
-#: row terminator of exchange.csv: csv.writer's default, which wrote the file before
+#: row terminator of exchange.csv (CRLF, as written from the start)
 _CSV_NEWLINE = "\r\n"
 
 EXCHANGE_COLUMNS: tuple[str, ...] = (
@@ -180,10 +179,10 @@ def write_exchange_csv(path: str | Path, exchange: np.ndarray) -> Path:
     """Write exchange-format rows to CSV (docs/model.md: the exchange format): header row, one row per
     ``t_k``.
 
-    Values are written with ``repr`` precision (17 significant digits), so reading them back is exact.
-    The bytes equal those of ``csv.writer`` writing ``repr(float(v))`` per value (CRLF row ends), the
-    writer before, made in blocks by :func:`orchestrator.results.format_rows`. A binary copy,
-    ``<stem>.npz``, is written beside it for fast reading (:func:`orchestrator.results.write_binary_copy`).
+    Values are written in their shortest text that reads back as the same float64 (``0.1``, ``0``,
+    ``-0``, ``1e+300``; :func:`orchestrator.results.format_blocks`), CRLF row ends, the header names
+    unquoted. A binary copy, ``<stem>.npz``, is written beside it for fast reading
+    (:func:`orchestrator.results.write_binary_copy`).
 
     Parameters
     ----------
@@ -207,15 +206,9 @@ def write_exchange_csv(path: str | Path, exchange: np.ndarray) -> Path:
         raise DirectLoopError(
             f"exchange array has shape {data.shape}, expected (rows, {len(EXCHANGE_COLUMNS)})"
         )
-    from softarm.orchestrator.results import format_rows, write_binary_copy
+    from softarm.orchestrator.results import write_binary_copy, write_csv_table
 
     out = Path(path)
-    digest = hashlib.sha256()
-    with out.open("wb") as fh:
-        header = ",".join(EXCHANGE_COLUMNS) + _CSV_NEWLINE  # plain names: csv.writer quoted none
-        for text in (header, *format_rows(data, "repr", newline=_CSV_NEWLINE)):
-            chunk = text.encode("ascii")  # names and float reprs are ASCII
-            fh.write(chunk)
-            digest.update(chunk)
-    write_binary_copy(out, data, digest.hexdigest())
+    digest = write_csv_table(out, EXCHANGE_COLUMNS, data, newline=_CSV_NEWLINE, sha256=True)
+    write_binary_copy(out, data, str(digest))
     return out
