@@ -1,27 +1,30 @@
-"""The fast writers of results.csv and exchange.csv write the same bytes as the writers they replace.
+"""The writers of results.csv and exchange.csv: every float64 reads back exactly, in the same layout.
 
-Reference: the writers of main at 20010ed, kept below verbatim in behaviour (``_savetxt_results``,
-``_csv_writer_exchange``). A reference implementation rather than a stored digest of a run, so that the
-check keeps holding when the models or the recorded variables change: it compares the formatting of the
-same values, on hand-made tables with the awkward values and on the default study run through the FMUs.
-Read-back is checked bit for bit (``view(np.int64)``, so that -0.0 is told from 0.0), from the CSV and
-from the binary copy ``exchange.npz`` beside it.
+Each value is written in its shortest round-trip text (Arrow's C++ CSV writer). What must hold:
+every finite value, -0.0 and both infinities read back bit for bit (``view(np.int64)``, so that
+-0.0 is told from 0.0) through :func:`read_results`, the exchange reader, ``numpy.loadtxt`` and
+``float``; NaN reads back as NaN (text keeps no sign or payload); the header is the column names
+joined by commas, unquoted; rows end with LF (``results.csv``) or CRLF (``exchange.csv``). Checked on
+random bit patterns (every exponent, subnormals, NaN payloads), awkward values, copied and constant
+columns across block boundaries, and the default study run through the FMUs.
 """
 
 from __future__ import annotations
 
-import csv
+import hashlib
 from pathlib import Path
 
 import numpy as np
 import pytest
 from softarm.orchestrator.errors import OrchestratorError
 from softarm.orchestrator.results import (
+    _BLOCK_ROWS,
     CSV_NAME,
     Results,
-    format_rows,
+    format_blocks,
     read_binary_copy,
     read_results,
+    write_csv_table,
     write_results,
 )
 from softarm.orchestrator.study.acceptance import AcceptanceError, load_exchange_csv
@@ -32,27 +35,6 @@ from softarm.orchestrator.study.runs import (
     exchange_from_results,
     load_scenario,
 )
-
-
-# ------------------------------------------------------------------ the writers of main 20010ed
-def _savetxt_results(data: np.ndarray, columns: tuple[str, ...], path: Path) -> None:
-    """results.csv as orchestrator.results.write_results wrote it at 20010ed."""
-    np.savetxt(
-        path,
-        data.reshape(-1, len(columns)),
-        fmt="%.17g",
-        delimiter=",",
-        header=",".join(columns),
-        comments="",
-    )
-
-
-def _csv_writer_exchange(data: np.ndarray, path: Path) -> None:
-    """exchange.csv as orchestrator.study.direct.write_exchange_csv wrote it at 20010ed."""
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(EXCHANGE_COLUMNS)
-        w.writerows([repr(float(v)) for v in row] for row in data)
 
 
 def _bits(a: np.ndarray) -> np.ndarray:
@@ -80,100 +62,168 @@ def _table(rows: int, cols: int, seed: int) -> np.ndarray:
     return data
 
 
-# rows: none, one, across the block boundary of format_rows (4096) and more than two blocks
-@pytest.mark.parametrize("rows", [0, 1, 2, 4095, 4096, 4097, 9000])
-def test_results_csv_equals_savetxt_bytes(tmp_path: Path, rows: int) -> None:
+def _assert_reads_back(back: np.ndarray, data: np.ndarray) -> None:
+    """Exact (no tolerance: the format's promise): the same bits for every value but NaN, NaN as NaN."""
+    assert back.shape == data.shape
+    nan = np.isnan(data)
+    assert np.array_equal(np.isnan(back), nan)  # NaN keeps no sign or payload in text
+    assert np.array_equal(_bits(back)[~nan], _bits(data)[~nan])  # -0.0, subnormals, +-inf included
+
+
+def _random_bits(rows: int, cols: int, seed: int) -> np.ndarray:
+    """Random float64 bit patterns (every exponent, subnormals, NaN payloads, infinities rarely), with
+    ordinary magnitudes in every third row and every awkward value somewhere."""
+    rng = np.random.default_rng(seed)
+    data = rng.integers(0, 2**64, size=(rows, cols), dtype=np.uint64).view(np.float64)
+    data[::3] = rng.standard_normal((len(data[::3]), cols)) * 10.0 ** rng.integers(
+        -8, 8, (len(data[::3]), cols)
+    )
+    flat = data.reshape(-1)
+    where = np.arange(1, flat.size, 7)[: AWKWARD.size + 4]
+    flat[where] = np.concatenate([AWKWARD, [np.nan, -np.nan, np.inf, -np.inf]])[: where.size]
+    return data
+
+
+def _parse_each(path: Path, newline: str) -> np.ndarray:
+    """The body of a CSV file parsed value by value with Python's ``float``."""
+    lines = path.read_bytes().decode("ascii").split(newline)
+    assert lines[-1] == ""  # the last row ends with the newline too
+    return np.array([[float(v) for v in line.split(",")] for line in lines[1:-1]], dtype=np.float64)
+
+
+# rows: none, one, across the block boundary of format_blocks and more than two blocks
+@pytest.mark.parametrize("rows", [0, 1, 2, _BLOCK_ROWS - 1, _BLOCK_ROWS, _BLOCK_ROWS + 1, 9000])
+def test_results_csv_reads_back_exactly_with_its_header(tmp_path: Path, rows: int) -> None:
     columns = ("time", "plant.q1", "plant.q2", "controller.P1a", "controller.n_saturated")
-    data = _table(rows, len(columns), seed=rows)
-    if rows:
-        data[-1, 1:] = (np.nan, np.inf, -np.inf, -0.0)
-    csv_path = write_results(Results(columns, ("s", "rad", "rad", "Pa", None), data), tmp_path / "new")
-    _savetxt_results(data, columns, tmp_path / "old.csv")
-    assert csv_path.read_bytes() == (tmp_path / "old.csv").read_bytes()
-    back = read_results(tmp_path / "new")
-    assert back.data.shape == (rows, len(columns))
-    finite = np.isfinite(data)
-    assert np.array_equal(_bits(back.data)[finite], _bits(data)[finite])  # exact, -0.0 included
-    assert np.array_equal(np.isnan(back.data), np.isnan(data))  # NaN keeps no sign in text
-    assert np.array_equal(back.data[~np.isnan(data)], data[~np.isnan(data)])  # inf and -inf
+    data = _random_bits(rows, len(columns), seed=rows)
+    csv_path = write_results(Results(columns, ("s", "rad", "rad", "Pa", None), data), tmp_path / "run")
+    raw = csv_path.read_bytes()
+    assert raw.startswith(b"time,plant.q1,plant.q2,controller.P1a,controller.n_saturated\n")
+    assert b"\r" not in raw and b'"' not in raw and raw.count(b"\n") == rows + 1
+    back = read_results(tmp_path / "run")
+    assert back.columns == columns and back.units == ("s", "rad", "rad", "Pa", None)
+    _assert_reads_back(back.data, data)
+    if rows:  # numpy warns on a file without rows
+        _assert_reads_back(np.loadtxt(csv_path, delimiter=",", skiprows=1, ndmin=2), data)
+        _assert_reads_back(_parse_each(csv_path, "\n"), data)
 
 
-@pytest.mark.parametrize("rows", [1, 2, 4096, 4097, 9000])
-def test_exchange_csv_equals_csv_writer_bytes(tmp_path: Path, rows: int) -> None:
-    data = _table(rows, len(EXCHANGE_COLUMNS), seed=100 + rows)
-    write_exchange_csv(tmp_path / "new.csv", data)
-    _csv_writer_exchange(data, tmp_path / "old.csv")
-    assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "old.csv").read_bytes()
-    assert np.array_equal(_bits(load_exchange_csv(tmp_path / "new.csv")), _bits(data))
+@pytest.mark.parametrize("rows", [1, 2, _BLOCK_ROWS, _BLOCK_ROWS + 1, 9000])
+def test_exchange_csv_reads_back_exactly_with_its_header(tmp_path: Path, rows: int) -> None:
+    data = _random_bits(rows, len(EXCHANGE_COLUMNS), seed=100 + rows)
+    path = write_exchange_csv(tmp_path / "exchange.csv", data)
+    raw = path.read_bytes()
+    assert raw.startswith((",".join(EXCHANGE_COLUMNS) + "\r\n").encode())
+    assert b'"' not in raw and raw.count(b"\r\n") == raw.count(b"\n") == rows + 1
+    _assert_reads_back(np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2), data)
+    _assert_reads_back(_parse_each(path, "\r\n"), data)
+    copy = read_binary_copy(path)  # tied to exactly these bytes
+    assert copy is not None and np.array_equal(_bits(copy), _bits(data))
+    # the exchange reader refuses non-finite values: a finite table through its text parser
+    finite = np.where(np.isfinite(data), data, 0.5)
+    path = write_exchange_csv(tmp_path / "finite.csv", finite)
+    (tmp_path / "finite.npz").unlink()
+    assert np.array_equal(_bits(load_exchange_csv(path)), _bits(finite))
+
+
+def test_values_are_written_in_their_shortest_round_trip_text(tmp_path: Path) -> None:
+    """The documented forms (docs: result files), and the digits of Python's ``repr`` for random values:
+    the same shortest digits, so no value is written with more digits than it needs."""
+    values = [0.0, -0.0, 0.1, 1.5, 100.0, 1e300, 5e-324, 1e-5, np.nan, np.inf, -np.inf, 1 / 3, 40.0, 1e16]
+    text = b"".join(format_blocks(np.array([values]))).decode()
+    assert text.split(",") == [
+        "0", "-0", "0.1", "1.5", "100", "1e+300", "5e-324", "0.00001", "nan", "inf", "-inf",
+        "0.3333333333333333", "40", "1e+16\n",
+    ]  # fmt: skip
+    rng = np.random.default_rng(7)
+    data = rng.integers(0, 2**64, size=(3000, 7), dtype=np.uint64).view(np.float64)
+    data = np.where(np.isfinite(data), data, 1.0)
+    tokens = b"".join(format_blocks(data)).decode().split()
+    for token, value in zip(
+        (t for line in tokens for t in line.split(",")), data.reshape(-1).tolist(), strict=True
+    ):
+        assert float(token) == value
+        digits = token.split("e")[0].lstrip("-").replace(".", "").strip("0")
+        assert digits == repr(value).split("e")[0].lstrip("-").replace(".", "").strip("0"), (token, value)
+
+
+def test_write_csv_table_returns_the_sha256_of_its_bytes_on_request(tmp_path: Path) -> None:
+    data = _random_bits(_BLOCK_ROWS + 3, 4, seed=5)
+    digest = write_csv_table(tmp_path / "a.csv", ("a", "b", "c", "d"), data, "\r\n", sha256=True)
+    assert digest == hashlib.sha256((tmp_path / "a.csv").read_bytes()).hexdigest()
+    assert write_csv_table(tmp_path / "b.csv", ("a", "b", "c", "d"), data, "\r\n") is None
+    assert (tmp_path / "b.csv").read_bytes() == (tmp_path / "a.csv").read_bytes()
+
+
+def test_format_blocks_streams_blocks_of_whole_rows() -> None:
+    """Bounded memory: the text comes block by block, each of at most _BLOCK_ROWS whole rows."""
+    data = _random_bits(2 * _BLOCK_ROWS + 5, 3, seed=9)
+    blocks = format_blocks(data, "\r\n")
+    first = next(blocks)  # a generator: the first block exists before the others are formatted
+    rest = list(blocks)
+    assert [b.count(b"\r\n") for b in (first, *rest)] == [_BLOCK_ROWS, _BLOCK_ROWS, 5]
+    assert all(b.endswith(b"\r\n") for b in (first, *rest))
 
 
 def _repeating_table(rows: int, seed: int) -> np.ndarray:
     """Columns the writers format once: copies of another column, constant ones (0.0, -0.0, NaN, inf),
-    one constant in its first block only, and one that differs from another by the sign of its zeros."""
-    data = _table(rows, 12, seed)
+    one constant in its first block only, one that differs from another by the sign of its zeros, and
+    zeros of both signs."""
+    data = _random_bits(rows, 13, seed)
     data[:, 2] = data[:, 1]  # a connected input: the same values as its source
     data[:, 3] = 0.0
-    data[:, 4] = -0.0  # the same value as column 3, not the same bits: written "-0" / "-0.0"
+    data[:, 4] = -0.0  # the same value as column 3, not the same bits: written "-0"
     data[:, 5] = np.nan
     data[:, 6] = -np.inf
     data[:, 7] = 0.1
     data[:, 8] = 0.1
-    data[4096:, 8] = 0.2  # constant in the first block of rows, not in the second
+    data[_BLOCK_ROWS:, 8] = 0.2  # constant in the first block of rows, not in the second
     data[:, 9] = np.where(np.arange(rows) % 2, 0.0, 1.5)  # few distinct values
     data[:, 10] = np.where(np.arange(rows) % 2, -0.0, 1.5)  # column 9 with -0.0 for 0.0
     data[:, 11] = data[:, 0]
+    data[:, 12] = np.where(np.arange(rows) % 2, -0.0, 0.0)  # equal values, not equal bits: not constant
     return data
 
 
-@pytest.mark.parametrize("rows", [1, 2, 4096, 4097, 9000])
-def test_repeated_and_constant_columns_are_written_like_before(tmp_path: Path, rows: int) -> None:
+@pytest.mark.parametrize("rows", [1, 2, _BLOCK_ROWS, _BLOCK_ROWS + 1, 9000])
+def test_repeated_and_constant_columns_read_back_exactly(tmp_path: Path, rows: int) -> None:
     data = _repeating_table(rows, seed=200 + rows)
     columns = ("time", *(f"x.c{j}" for j in range(1, data.shape[1])))
-    csv_path = write_results(Results(columns, (None,) * len(columns), data), tmp_path / "new")
-    _savetxt_results(data, columns, tmp_path / "old.csv")
-    assert csv_path.read_bytes() == (tmp_path / "old.csv").read_bytes()
+    write_results(Results(columns, (None,) * len(columns), data), tmp_path / "run")
+    _assert_reads_back(read_results(tmp_path / "run").data, data)
     exchange = np.tile(data, 2)[:, : len(EXCHANGE_COLUMNS)]
-    write_exchange_csv(tmp_path / "new_exchange.csv", exchange)
-    _csv_writer_exchange(exchange, tmp_path / "old_exchange.csv")
-    assert (tmp_path / "new_exchange.csv").read_bytes() == (tmp_path / "old_exchange.csv").read_bytes()
-
-
-def test_many_random_values_are_formatted_like_repr_and_savetxt() -> None:
-    """Random bit patterns (every exponent, subnormals, NaN payloads), against the per-value reference."""
-    rng = np.random.default_rng(2026)
-    data = rng.integers(0, 2**64, size=(5000, 40), dtype=np.uint64).view(np.float64)
-    data[::3, 1::2] = rng.standard_normal((len(data[::3]), 20))  # ordinary magnitudes too
-    text = "".join(format_rows(data, "%.17g"))
-    g17 = "%.17g"  # savetxt's per-value conversion
-    assert text == "".join(",".join(g17 % v for v in row) + "\n" for row in data.tolist())
-    text = "".join(format_rows(data, "repr", "\r\n"))
-    assert text == "".join(",".join(repr(v) for v in row) + "\r\n" for row in data.tolist())
+    path = write_exchange_csv(tmp_path / "exchange.csv", exchange)
+    _assert_reads_back(np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2), exchange)
+    first = path.read_text().splitlines()[1].split(",")
+    assert first[3:7] == ["0", "-0", "nan", "-inf"]
 
 
 def test_exchange_csv_of_no_rows_is_the_header_alone(tmp_path: Path) -> None:
-    empty = np.empty((0, len(EXCHANGE_COLUMNS)))
-    write_exchange_csv(tmp_path / "new.csv", empty)
-    _csv_writer_exchange(empty, tmp_path / "old.csv")
-    assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "old.csv").read_bytes()
+    write_exchange_csv(tmp_path / "new.csv", np.empty((0, len(EXCHANGE_COLUMNS))))
+    assert (tmp_path / "new.csv").read_bytes() == (",".join(EXCHANGE_COLUMNS) + "\r\n").encode()
     with pytest.raises(AcceptanceError, match="no data rows"):
         load_exchange_csv(tmp_path / "new.csv")
 
 
-def test_non_finite_exchange_values_are_written_like_before_and_refused_on_reading(tmp_path: Path) -> None:
-    data = _table(3, len(EXCHANGE_COLUMNS), seed=7)
+def test_non_finite_exchange_values_are_written_and_refused_on_reading(tmp_path: Path) -> None:
+    data = _random_bits(3, len(EXCHANGE_COLUMNS), seed=7)
+    data = np.where(np.isfinite(data), data, 0.0)
     data[1, 2:5] = (np.nan, np.inf, -np.inf)
-    write_exchange_csv(tmp_path / "new.csv", data)
-    _csv_writer_exchange(data, tmp_path / "old.csv")
-    assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "old.csv").read_bytes()
+    path = write_exchange_csv(tmp_path / "new.csv", data)
+    assert path.read_text().splitlines()[2].split(",")[2:5] == ["nan", "inf", "-inf"]
     with pytest.raises(AcceptanceError, match="non-finite values"):
-        load_exchange_csv(tmp_path / "new.csv")
+        load_exchange_csv(path)
+    (tmp_path / "new.npz").unlink()  # the text parser refuses them as well
+    with pytest.raises(AcceptanceError, match="non-finite values"):
+        load_exchange_csv(path)
 
 
-def test_format_rows_refuses_an_unknown_style_and_a_flat_array() -> None:
-    with pytest.raises(OrchestratorError, match=r"unknown number format '%\.6f'"):
-        next(format_rows(np.zeros((1, 2)), "%.6f"))
+def test_the_writers_refuse_a_flat_array_and_a_wrong_column_count(tmp_path: Path) -> None:
     with pytest.raises(OrchestratorError, match=r"two-dimensional, got shape \(3,\)"):
-        next(format_rows(np.zeros(3), "repr"))
+        next(format_blocks(np.zeros(3)))
+    with pytest.raises(OrchestratorError, match=r"a table of 2 columns cannot hold values of shape \(1, 3\)"):
+        write_csv_table(tmp_path / "x.csv", ("a", "b"), np.zeros((1, 3)))
+    assert not (tmp_path / "x.csv").exists()
 
 
 def test_exchange_reader_takes_other_layouts_and_names_a_bad_line(tmp_path: Path) -> None:
@@ -227,21 +277,23 @@ def default_study(
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["default", "constant-stiffness"])
-def test_default_study_files_equal_the_old_writers(default_study, tmp_path: Path, scenario: str) -> None:
+def test_default_study_files_read_back_exactly(default_study, scenario: str) -> None:
     system, outcome = default_study[scenario]
     results = outcome.results
     assert results.data.shape == (40001, len(results.columns))
-    _savetxt_results(results.data, results.columns, tmp_path / "results.csv")
-    assert (outcome.directory / CSV_NAME).read_bytes() == (tmp_path / "results.csv").read_bytes()
-    exchange = exchange_from_results(results, system)
-    _csv_writer_exchange(exchange, tmp_path / "exchange.csv")
-    assert (outcome.directory / EXCHANGE_NAME).read_bytes() == (tmp_path / "exchange.csv").read_bytes()
-    # read back: bit for bit what was written
+    csv_path = outcome.directory / CSV_NAME
+    assert csv_path.read_text().splitlines()[0] == ",".join(results.columns)
     back = read_results(outcome.directory)
     assert back.columns == results.columns and back.units == results.units
-    assert np.array_equal(_bits(back.data), _bits(results.data))
-    assert np.array_equal(_bits(load_exchange_csv(outcome.directory / EXCHANGE_NAME)), _bits(exchange))
-    copy = read_binary_copy(outcome.directory / EXCHANGE_NAME)  # what verify and plot read
+    assert np.array_equal(_bits(back.data), _bits(results.data))  # exact: the format's promise
+    assert np.array_equal(_bits(np.loadtxt(csv_path, delimiter=",", skiprows=1)), _bits(results.data))
+    exchange = exchange_from_results(results, system)
+    exchange_path = outcome.directory / EXCHANGE_NAME
+    assert exchange_path.read_bytes().startswith((",".join(EXCHANGE_COLUMNS) + "\r\n").encode())
+    parsed = np.loadtxt(exchange_path, delimiter=",", skiprows=1)  # the text, not the binary copy
+    assert np.array_equal(_bits(parsed), _bits(exchange))
+    assert np.array_equal(_bits(load_exchange_csv(exchange_path)), _bits(exchange))
+    copy = read_binary_copy(exchange_path)  # what verify and plot read
     assert copy is not None and np.array_equal(_bits(copy), _bits(exchange))
 
 
