@@ -15,10 +15,12 @@ table into a temporary folder, the writers interleaved over the repeats, best of
   shortest round-trip text), with the sha256 for ``exchange.csv`` as ``softarm run`` writes it.
 
 Every new file is read back (``numpy.loadtxt``) and compared bit for bit with the table. Target: the
-new writers at least 3x faster than ``format_rows`` for each file. ``--end-to-end`` also times
-``softarm run default --native --out X`` (best of ``--repeat``) and prints the writers' phases from
-its ``metadata.json``. The core count and load average are printed with the figures: on a shared
-machine, compare ratios measured in one run, not times from different runs.
+new writers at least 3x faster than ``format_rows`` for each file (wall clock; the CPU time of the
+benchmark's process is printed beside it, the steadier figure on a loaded machine).
+``--end-to-end`` also times ``softarm run default --native --out X`` (best of ``--repeat``) and
+prints the writers' phases from its ``metadata.json``. The core count and load average are printed
+with the figures: on a shared machine, compare ratios measured in one run, not times from different
+runs.
 """
 
 from __future__ import annotations
@@ -181,16 +183,18 @@ def main(argv: list[str] | None = None) -> int:
             source = tmp_path / "run"
             print(f"softarm run default --native: {_run_default(source):.2f} s")
         tables = _tables(source)
-        best: dict[tuple[str, str], float] = {}
+        best: dict[tuple[str, str], float] = {}  # wall clock [s]
+        best_cpu: dict[tuple[str, str], float] = {}  # CPU time of this process [s], steadier under load
         for _ in range(args.repeat):
             for name, writers in WRITERS.items():
                 columns, data = tables[name]
                 for label, writer in writers:
                     path = tmp_path / f"{label.split()[0]}-{name}"
-                    started = time.perf_counter()
+                    started, cpu = time.perf_counter(), time.process_time()
                     writer(path, columns, data)
-                    elapsed = time.perf_counter() - started
+                    elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu
                     best[name, label] = min(elapsed, best.get((name, label), float("inf")))
+                    best_cpu[name, label] = min(cpu, best_cpu.get((name, label), float("inf")))
                     if label == "arrow":
                         back = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
                         if back.shape != data.shape or not np.array_equal(
@@ -203,11 +207,14 @@ def main(argv: list[str] | None = None) -> int:
         met = True
         for name, writers in WRITERS.items():
             rows, cols = tables[name][1].shape
-            new = best[name, "arrow"]
+            new, new_cpu = best[name, "arrow"], best_cpu[name, "arrow"]
             print(f"  {name} ({rows} x {cols})")
             for label, _writer in writers:
-                t = best[name, label]
-                print(f"    {label:<16} {t:7.3f} s   {t / new:5.2f}x the new writer's time")
+                t, c = best[name, label], best_cpu[name, label]
+                print(
+                    f"    {label:<16} wall {t:7.3f} s  {t / new:5.2f}x the new writer's;"
+                    f"  CPU {c:7.3f} s  {c / new_cpu:5.2f}x"
+                )
             ratio = best[name, "format_rows"] / new
             met = met and ratio >= TARGET
         verdict = "met" if met else "NOT met"
