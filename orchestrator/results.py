@@ -38,6 +38,7 @@ from softarm.orchestrator.errors import OrchestratorError
 
 if TYPE_CHECKING:
     import numpy as np
+    import pyarrow as pa
     from softarm.orchestrator.errors import SimulationError
 
 __all__ = [
@@ -158,41 +159,49 @@ def format_blocks(data: np.ndarray, newline: str = "\n") -> Iterator[bytes]:
         raise OrchestratorError(f"a table of rows must be two-dimensional, got shape {data.shape}")
     import numpy as np
     import pyarrow as pa
-    import pyarrow.compute as pc
     import pyarrow.csv as pcsv
 
     rows, cols = data.shape
     options = pcsv.WriteOptions(
         include_header=False, batch_size=_BLOCK_ROWS, delimiter=",", eol=newline, quoting_style="none"
     )
+    names = [f"c{j}" for j in range(cols)]
     for start in range(0, rows, _BLOCK_ROWS):
         block = np.ascontiguousarray(data[start : start + _BLOCK_ROWS].T, dtype=np.float64)
         n = block.shape[1]
         if not cols:  # rows without values: empty lines
             yield (newline * n).encode("ascii")
             continue
-        # column by column: a column equal to one already formatted (a connected input is a copy of
-        # its source output) is formatted once, a constant one from its first value. Same bit
-        # pattern, same text. The columns go to the writer as text, which it copies as it is.
-        done: dict[bytes, pa.Array] = {}
-        texts: list[pa.Array] = []
-        for col in block:
-            key = col.tobytes()
-            text = done.get(key)
-            if text is None:
-                constant = bool((col.view(np.uint64) == col.view(np.uint64)[0]).all())
-                values = pa.Array.from_buffers(
-                    pa.float64(), 1 if constant else n, [None, pa.py_buffer(col)]
-                )  # no copy, no nulls: numpy's NaN stays a value
-                text = pc.cast(values, pa.string())
-                if constant:
-                    text = pa.repeat(text[0], n)
-                done[key] = text
-            texts.append(text)
-        table = pa.Table.from_arrays(texts, names=[f"c{j}" for j in range(cols)])
+        # a column equal, bit for bit, to one before it (a connected input is a copy of its source
+        # output) takes that one's text; a constant column is converted from its first value; the
+        # other columns are converted in one call (one array of them all, one slice each)
+        bits = block.view(np.uint64)
+        constant = (bits == bits[:, :1]).all(axis=1)
+        first: dict[bytes, int] = {}
+        source = [first.setdefault(bits[j].tobytes(), j) for j in range(cols)]
+        texts: dict[int, pa.Array] = {}
+        varying = [j for j in range(cols) if source[j] == j and not constant[j]]
+        if varying:
+            converted = _to_text(np.ascontiguousarray(block[varying]).reshape(-1))
+            texts.update((j, converted.slice(i * n, n)) for i, j in enumerate(varying))
+        fixed = [j for j in range(cols) if source[j] == j and constant[j]]
+        if fixed:
+            converted = _to_text(np.ascontiguousarray(block[fixed, 0]))
+            texts.update((j, pa.repeat(converted[i], n)) for i, j in enumerate(fixed))
+        table = pa.Table.from_arrays([texts[source[j]] for j in range(cols)], names=names)
         sink = pa.BufferOutputStream()
-        pcsv.write_csv(table, sink, options)
+        pcsv.write_csv(table, sink, options)  # the columns are text already: copied as they are
         yield sink.getvalue().to_pybytes()
+
+
+def _to_text(values: np.ndarray) -> pa.Array:
+    """Arrow's shortest round-trip text of each value of a contiguous float64 array (no copy of it;
+    no nulls, so a NaN stays a value and is written ``nan``)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    floats = pa.Array.from_buffers(pa.float64(), values.size, [None, pa.py_buffer(values)])
+    return pc.cast(floats, pa.string())
 
 
 def write_csv_table(
