@@ -205,8 +205,9 @@ def test_verify_summary_and_plot(
     checks = short_study.verify()
     assert [c.id for c in checks] == [f"AC{i}" for i in range(1, 11)]
     verdicts = {c.id: c.verdict for c in checks}
-    # 2 s: no 40 s windows for AC1-AC3, and the first stiffness step comes later (AC5)
-    assert {k for k, v in verdicts.items() if v == "N/A"} == {"AC1", "AC2", "AC3", "AC5"}
+    # 2 s: no 40 s windows for AC1-AC3, the first stiffness step comes later (AC5), and AC9's end
+    # ratios are specified at t = 40 s (its [0.8, 1.2] range holds, so N/A rather than FAIL)
+    assert {k for k, v in verdicts.items() if v == "N/A"} == {"AC1", "AC2", "AC3", "AC5", "AC9"}
     assert all(c.not_applicable == "" for c in checks if c.verdict != "N/A")
     assert [repr(c) for c in softarm.load(short_folder).verify()] == [repr(c) for c in checks]
     text = str(short_study)

@@ -70,7 +70,8 @@ def test_verify_imports_neither_fmpy_nor_matplotlib(
     )
     assert run.returncode == 0, run.stderr
     status, imported = _imported("verify", str(out), cwd=tmp_path)
-    assert status == 1  # 0.2 s of the 40 s study: AC1-AC10 cannot pass, but verify ran them all
+    # 0.2 s of the 40 s study: the windowed checks are N/A, the others pass; verify ran them all
+    assert status == 0
     assert "numpy" in imported
     # pythonfmu comes with the controller's parameter tables in fmus/controller_fmu.py (known, small)
     assert not set(imported) & {"matplotlib", "fmpy", "scipy", "lark"}, imported
