@@ -213,11 +213,23 @@ def installed_pythonfmu() -> Iterator[None]:
 
 
 def build_fmu(spec: FmuSpec, dest_dir: Path) -> Path:
-    """Build one FMU into ``dest_dir`` and repair its model description; return the FMU path."""
+    """Build one FMU into ``dest_dir`` and repair its model description; return the FMU path.
+
+    The FMU is built and repaired beside its place and then renamed into it: a run or sweep reading
+    the previous FMU of that name meanwhile sees either the previous file or the finished new one.
+    """
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=".softarm_build_", dir=dest_dir) as beside:
+        fmu = _build_repaired(spec, Path(beside))
+        target = dest_dir / fmu.name
+        os.replace(fmu, target)
+    return target
+
+
+def _build_repaired(spec: FmuSpec, dest_dir: Path) -> Path:
     with installed_pythonfmu():
         from pythonfmu import FmuBuilder
 
-        dest_dir.mkdir(parents=True, exist_ok=True)
         files = bundle_files()
         bundle = bundle_name(files)
         wrapper = Path(spec.script).stem

@@ -11,6 +11,7 @@ links libc and libm only. Usage: ``softarm build --native``.
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import tempfile
 import uuid
@@ -239,7 +240,7 @@ def build_native_fmu(spec: FmuSpec, dest_dir: Path, compiler: str) -> Path:
         binary = Path(tmp) / f"{identifier}.so"
         compile_model(spec, header, compiler, binary)
         target = dest_dir / native_fmu_name(spec.class_name)
-        partial = target.with_suffix(".tmp")
+        partial = target.with_name(f".{target.name}.{os.getpid()}.tmp")  # two builds at once: two names
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
             archive.writestr("modelDescription.xml", description)
             archive.write(binary, f"binaries/linux64/{identifier}.so")

@@ -60,3 +60,27 @@ def test_a_build_beside_a_running_fmu_packs_the_installed_pythonfmu(plant_fmu: P
     assert any(e.startswith("resources/pythonfmu/") and e.endswith(".py") for e in entries), entries
     with zipfile.ZipFile(report["built"]) as built, zipfile.ZipFile(plant_fmu) as reference:
         assert sorted(built.namelist()) == sorted(reference.namelist())
+
+
+def test_a_build_replaces_an_fmu_in_one_rename(tmp_path: Path, monkeypatch) -> None:
+    """A sweep or run reading ``fmus/`` while ``softarm build`` runs sees the previous FMU until the new
+    one is repaired (pythonfmu's own output lacks the repairs: fmpy validation fails on it)."""
+    from softarm.fmus import build
+
+    previous = tmp_path / "SoftArmPlant.fmu"
+    previous.write_bytes(b"the previous FMU")
+    seen: list[bytes] = []
+    repair = build._repair_archive
+
+    def watching(fmu: Path, *args, **kwargs) -> None:
+        seen.append(previous.read_bytes())  # while pythonfmu's unrepaired FMU exists
+        repair(fmu, *args, **kwargs)
+        seen.append(previous.read_bytes())  # repaired, not yet renamed into place
+
+    monkeypatch.setattr(build, "_repair_archive", watching)
+    built = build.build_fmu(build.fmu_spec("SoftArmPlant"), tmp_path)
+    assert built == previous
+    assert seen == [b"the previous FMU"] * 2
+    with zipfile.ZipFile(built) as archive:
+        assert "binaries/linux64/SoftArmPlant.so" in archive.namelist()
+    assert [p.name for p in tmp_path.iterdir()] == ["SoftArmPlant.fmu"]  # nothing left beside it
