@@ -21,7 +21,6 @@ import importlib
 import importlib.metadata
 import importlib.util
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -33,7 +32,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from softarm.fmus.unload_fix import BinaryPatchError, patch_unload_hook
+from ..orchestrator.toolchain import c_compiler
+from .unload_fix import BinaryPatchError, patch_unload_hook
 
 #: the folder holding plant/, controller/, stimuli/ and fmus/: the checkout, or the installed ``softarm``
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
@@ -270,16 +270,6 @@ def _build_repaired(spec: FmuSpec, dest_dir: Path) -> Path:
     return Path(fmu)
 
 
-def c_compiler() -> str | None:
-    """The C compiler of this machine: ``$CC``, else ``cc``, else ``gcc`` on PATH; ``None`` without one."""
-    for name in (os.environ.get("CC"), "cc", "gcc"):
-        if name:
-            path = shutil.which(name)
-            if path is not None:
-                return path
-    return None
-
-
 def fmi_headers() -> Path:
     """The folder of the FMI 2.0 C headers that fmpy ships (``fmi2Functions.h``)."""
     import fmpy
@@ -345,7 +335,7 @@ def python_record() -> bytes:
     The native binary reads it when it must start Python itself and ``SOFTARM_PYTHON`` is not set.
     An interpreter without a shared libpython gets an empty ``libpython`` line (the binary then says so).
     """
-    from softarm.orchestrator.hostenv import HostEnvironmentError, libpython_path, python_path_entries
+    from ..orchestrator.hostenv import HostEnvironmentError, libpython_path, python_path_entries
 
     try:
         libpython = str(libpython_path())
@@ -384,9 +374,9 @@ def default_fmu_dir() -> Path:
         return PACKAGE_ROOT / "fmus"
     import platformdirs
 
-    from softarm import __version__
+    from ..orchestrator.provenance import softarm_version
 
-    return platformdirs.user_cache_path("softarm") / __version__ / "fmus"
+    return platformdirs.user_cache_path("softarm") / softarm_version() / "fmus"
 
 
 def build_all(dest_dir: Path | None = None) -> list[Path]:
@@ -397,7 +387,7 @@ def build_all(dest_dir: Path | None = None) -> list[Path]:
 
 def build_native(dest_dir: Path | None = None, models: tuple[str, ...] | None = None) -> list[Path]:
     """Build the native FMUs (the models in C, no Python): :func:`softarm.fmus.native_build.build_native`."""
-    from softarm.fmus.native_build import build_native as build
+    from .native_build import build_native as build
 
     return build(dest_dir, models)
 

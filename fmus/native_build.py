@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
-from softarm.fmus.build import (
+from .build import (
     FMUS,
     PACKAGE_ROOT,
     BuildError,
@@ -130,9 +130,9 @@ def _c_string(text: str) -> str:
 
 def _limits() -> dict[str, str]:
     """The limits the Python FMUs check, as C constants (the Python modules are their source)."""
-    from softarm.controller import step
-    from softarm.fmus import controller_fmu, slave_base
-    from softarm.plant import equilibrium, simulate
+    from ..controller import step
+    from ..plant import equilibrium, simulate
+    from . import controller_fmu, slave_base
 
     lo, hi = simulate.H_MAX_RANGE
     s1, s2 = equilibrium.HOLD_STIFFNESS

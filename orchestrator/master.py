@@ -79,16 +79,17 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
-from softarm.orchestrator.errors import (
+
+from .errors import (
     SimulationError,
     SimulationInterruptedError,
     SystemDescriptionError,
 )
-from softarm.orchestrator.results import Results
-from softarm.orchestrator.slaves import FMUSlave, Slave
-from softarm.orchestrator.stopping import StopToken
-from softarm.orchestrator.system import System
-from softarm.orchestrator.wiring import Wiring, has_feedthrough, resolve
+from .results import Results
+from .slaves import FMUSlave, Slave
+from .stopping import StopToken
+from .system import System
+from .wiring import Wiring, has_feedthrough, resolve
 
 __all__ = ["MAX_ROW_BYTES", "MAX_STEPS", "ProgressCallback", "check_size", "create_slaves", "simulate"]
 
@@ -548,7 +549,7 @@ class _Run:
         ``keep`` the arrays the operations point into; None
         without the compiled loop, or unless the inputs are set straight from the outputs and every call
         is a ctypes function of an FMU binary."""
-        from softarm.orchestrator import stepping
+        from . import stepping
 
         plan, direct = hot
         if not direct:

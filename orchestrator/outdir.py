@@ -54,8 +54,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from softarm.orchestrator.errors import OrchestratorError
-from softarm.orchestrator.stopping import StopToken
+from .errors import OrchestratorError
+from .stopping import StopToken
 
 __all__ = [
     "OutputBusyError",

@@ -45,8 +45,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from softarm.orchestrator.errors import OrchestratorError, WiringError, did_you_mean
-from softarm.orchestrator.system import System
+from .errors import OrchestratorError, WiringError, did_you_mean
+from .system import System
 
 __all__ = [
     "LOAD_TIMEOUT",
@@ -308,9 +308,9 @@ def _scenario_data(
     problems: list[str],
 ) -> tuple[dict[str, Any], str, Path | None] | None:
     """``(raw data, label, folder relative FMU paths are resolved against)``, or None (problems)."""
-    from softarm.orchestrator.errors import SystemDescriptionError
-    from softarm.orchestrator.ssp import SSPError, load_ssp_data
-    from softarm.orchestrator.system import read_system_text
+    from .errors import SystemDescriptionError
+    from .ssp import SSPError, load_ssp_data
+    from .system import read_system_text
 
     shipped = hooks.scenarios()
     if spec is None and hooks.default_scenario is None:
@@ -376,8 +376,8 @@ def _form(
 ) -> tuple[System | None, bool]:
     """``(system, experiment valid)``: with a bad experiment only, a system with a stand-in experiment,
     so that the FMU and wiring checks still run and report their problems too."""
-    from softarm.orchestrator.errors import SystemDescriptionError
-    from softarm.orchestrator.system import override_data, system_from_dict
+    from .errors import SystemDescriptionError
+    from .system import override_data, system_from_dict
 
     data = override_data(data, overrides, problems)
     placeholders = {} if fmu_dir is None else {"fmus": fmu_dir}
@@ -431,7 +431,8 @@ def check_fmu_file(path: Path, validation: list[str] | None = None) -> tuple[lis
         ``binaries/<platform>/<modelIdentifier><ext>`` when the file is fit to be loaded.
     """
     import fmpy
-    from softarm.orchestrator.ssp import MAX_EXTRACTED_BYTES, MAX_MEMBER_BYTES
+
+    from .ssp import MAX_EXTRACTED_BYTES, MAX_MEMBER_BYTES
 
     try:
         with zipfile.ZipFile(path) as zf:
@@ -457,8 +458,8 @@ def check_fmu_file(path: Path, validation: list[str] | None = None) -> tuple[lis
         return [f"not an FMU: member {bad!r} of the zip archive is corrupt (CRC check failed)"], None
     if "modelDescription.xml" not in names:
         return ["not an FMU: the zip archive has no modelDescription.xml"], None
-    from softarm.orchestrator.errors import FMULoadError
-    from softarm.orchestrator.slaves import fmu_interface
+    from .errors import FMULoadError
+    from .slaves import fmu_interface
 
     try:  # the version first: fmpy's reading of an FMI 1.0 description can fail with Python internals
         declared = fmu_interface(path)
@@ -609,10 +610,10 @@ def _load_failure(status: int, output: str) -> str | None:
 def _check_run(
     system: System, where: Callable[[str], str], hooks: Hooks, experiment_ok: bool = True
 ) -> list[str]:
-    from softarm.orchestrator.errors import SystemDescriptionError
-    from softarm.orchestrator.master import check_size
-    from softarm.orchestrator.slaves import FMUSlave
-    from softarm.orchestrator.wiring import resolve
+    from .errors import SystemDescriptionError
+    from .master import check_size
+    from .slaves import FMUSlave
+    from .wiring import resolve
 
     problems: list[str] = []
     slaves = {}

@@ -16,10 +16,10 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from softarm.orchestrator.results import Results
-from softarm.orchestrator.system import System, system_to_dict
+from .results import Results
+from .system import System, system_to_dict
 
-__all__ = ["RunWriting", "fmu_identity", "run_metadata", "unconnected_inputs", "versions"]
+__all__ = ["RunWriting", "fmu_identity", "run_metadata", "softarm_version", "unconnected_inputs", "versions"]
 
 
 #: the keys of metadata.json that the engine writes (here, and the runner and the output folder): a
@@ -134,7 +134,7 @@ def run_metadata(
 
 def fmu_identity(path: Path) -> dict[str, Any]:
     """sha256, GUID and generator of an FMU file."""
-    from softarm.orchestrator.slaves import fmu_interface
+    from .slaves import fmu_interface
 
     interface = fmu_interface(path)
     return {
@@ -158,7 +158,7 @@ def unconnected_inputs(system: System) -> dict[str, dict[str, str | None]]:
     dict
         ``{instance: {FMU variable name: start value as written in the model description}}``.
     """
-    from softarm.orchestrator.slaves import fmu_interface
+    from .slaves import fmu_interface
 
     driven = {(c.target, system.component(c.target).fmu_name(c.target_var)) for c in system.connections}
     held: dict[str, dict[str, str | None]] = {}
@@ -173,6 +173,16 @@ def unconnected_inputs(system: System) -> dict[str, dict[str, str | None]]:
         if inputs:
             held[comp.name] = inputs
     return held
+
+
+def softarm_version() -> str:
+    """The installed softarm's version; ``0+unknown`` in a source tree that was never installed."""
+    from importlib import metadata as importlib_metadata
+
+    try:
+        return importlib_metadata.version("softarm")
+    except importlib_metadata.PackageNotFoundError:
+        return "0+unknown"
 
 
 def versions() -> dict[str, str]:

@@ -34,12 +34,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from softarm.orchestrator.errors import OrchestratorError
+from .errors import OrchestratorError
 
 if TYPE_CHECKING:
     import numpy as np
     import pyarrow as pa
-    from softarm.orchestrator.errors import SimulationError
+
+    from .errors import SimulationError
 
 __all__ = [
     "BINARY_SUFFIX",
@@ -387,7 +388,8 @@ def read_recorded(directory: str | Path) -> Results:
         There is no ``rows.npz`` or it cannot be read.
     """
     import numpy as np
-    from softarm.orchestrator.errors import OrchestratorError
+
+    from .errors import OrchestratorError
 
     path = Path(directory) / RECORDED_NAME
     try:

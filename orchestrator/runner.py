@@ -41,13 +41,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from softarm.orchestrator.errors import (
+
+from .errors import (
     OrchestratorError,
     SimulationError,
     SimulationInterruptedError,
     json_record,
 )
-from softarm.orchestrator.outdir import (
+from .outdir import (
     METADATA_NAME,
     STOP_SIGNALS,
     StopSignals,
@@ -63,7 +64,7 @@ from softarm.orchestrator.outdir import (
     running_metadata,
     write_json_atomic,
 )
-from softarm.orchestrator.results import (
+from .results import (
     BINARY_SUFFIX,
     CSV_NAME,
     RECORDED_NAME,
@@ -71,7 +72,7 @@ from softarm.orchestrator.results import (
     Results,
     write_recorded,
 )
-from softarm.orchestrator.system import System
+from .system import System
 
 __all__ = [
     "ProductError",
@@ -130,7 +131,7 @@ class RunProducts:
     warm_compare: Callable[[], None] | None = None
 
     def __post_init__(self) -> None:
-        from softarm.orchestrator.provenance import RESERVED_KEYS
+        from .provenance import RESERVED_KEYS
 
         stem = Path(self.table).stem
         if not stem or stem in RESERVED_KEYS or Path(self.table).name != self.table:
@@ -306,7 +307,7 @@ def _simulate(
 
     The master polls ``stop`` (a stop at the next communication point, never inside an FMU).
     """
-    from softarm.orchestrator.master import simulate
+    from .master import simulate
 
     try:
         return simulate(
@@ -370,7 +371,7 @@ def execute_run(
     tuple
         The results, the files written, and the final metadata.
     """
-    from softarm.orchestrator.provenance import RunWriting, run_metadata
+    from .provenance import RunWriting, run_metadata
 
     stop = stop if stop is not None else StopSignals()
     phase = (lambda name: name) if not rel else (lambda name: f"{name}@{rel}")
@@ -536,7 +537,7 @@ class _Writes:
 
 
 def _write_results(results: Results, directory: Path) -> list[Path]:
-    from softarm.orchestrator.results import write_results
+    from .results import write_results
 
     return [write_results(results, directory), directory / UNITS_NAME]
 
@@ -586,13 +587,14 @@ def child_main() -> int:
     # what every run needs, imported while the parent still checks the scenario (started ahead)
     import pyarrow.compute
     import pyarrow.csv  # noqa: F401  (both: the CSV writers of orchestrator.results)
-    import softarm.orchestrator.master  # noqa: F401
-    from softarm.orchestrator.console import progress_bar
+
+    from . import master  # noqa: F401
+    from .console import progress_bar
 
     products = load_products(_products_argument(sys.argv[1:]))
     if products is not None and products.warm_run is not None:
         products.warm_run()
-    from softarm.orchestrator.system import system_from_dict
+    from .system import system_from_dict
 
     job = _read_job()
     if job is None:  # started ahead, then not needed (a failed check, a stop before the run)
@@ -721,7 +723,7 @@ class _Child:
         process: RunProcess | None = None,
         products: str | None = None,
     ) -> None:
-        from softarm.orchestrator.system import system_to_dict
+        from .system import system_to_dict
 
         self.run = run
         if process is not None and process.products != products:  # started for another study
@@ -937,7 +939,7 @@ def run_study(
 
 def _mention_leftovers(out: Path, say: Callable[[str], None]) -> None:
     """Say how many partial and replaced folders ``out`` has when there are more than a few."""
-    from softarm.orchestrator.outdir import LEFTOVERS_SHOWN, leftovers
+    from .outdir import LEFTOVERS_SHOWN, leftovers
 
     count = len(leftovers(out))
     if count > LEFTOVERS_SHOWN:
@@ -980,7 +982,7 @@ def _print_reports(
     say: Callable[[str], None],
 ) -> int:
     """The lines the CLI prints after each run (in start order); returns 1 if one failed, else 0."""
-    from softarm.orchestrator.console import print_conversions, print_messages
+    from .console import print_conversions, print_messages
 
     status = 0
     for run in reversed(runs):
@@ -1031,8 +1033,8 @@ def write_kept_rows(
     OrchestratorError
         ``directory`` holds no kept rows, or they cannot be read.
     """
-    from softarm.orchestrator.outdir import read_json, record_written
-    from softarm.orchestrator.results import read_recorded
+    from .outdir import read_json, record_written
+    from .results import read_recorded
 
     results = read_recorded(directory)
     written = _write_results(results, directory)
@@ -1053,7 +1055,7 @@ def write_kept_rows(
 if __name__ == "__main__":
     # run the importable module's copy: a study's products use its classes (RunProducts, ProductError),
     # which this __main__ module's own copies would not match
-    from softarm.orchestrator.runner import child_main as _child_main
+    from .runner import child_main as _child_main
 
     status = _child_main()
     # the run's files are written, made durable and reported (the FMUs freed, their unpacked copies

@@ -30,8 +30,9 @@ from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from softarm.orchestrator.errors import FMULoadError, LogMessage, SlaveCallError
-from softarm.orchestrator.system import Value
+
+from .errors import FMULoadError, LogMessage, SlaveCallError
+from .system import Value
 
 __all__ = [
     "FMUInterface",

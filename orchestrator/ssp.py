@@ -68,10 +68,10 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 from xml.etree import ElementTree as ET
 
-from softarm.orchestrator.errors import FMULoadError, OrchestratorError
-from softarm.orchestrator.slaves import FMUInterface, FMUVariable, fmu_interface
-from softarm.orchestrator.system import Connection, System, Value, system_from_dict
-from softarm.orchestrator.units import SI_NAMES, Transform, UnitConversionError, connection_transform
+from .errors import FMULoadError, OrchestratorError
+from .slaves import FMUInterface, FMUVariable, fmu_interface
+from .system import Connection, System, Value, system_from_dict
+from .units import SI_NAMES, Transform, UnitConversionError, connection_transform
 
 __all__ = [
     "NAMESPACES",
@@ -693,7 +693,7 @@ def load_ssp(
     SystemDescriptionError
         The resulting system fails the form check of :func:`orchestrator.system.system_from_dict`.
     """
-    from softarm.orchestrator.system import override_data
+    from .system import override_data
 
     data = load_ssp_data(
         path, extract_dir=extract_dir, step=step, parameter_set=parameter_set, allow_outside=allow_outside

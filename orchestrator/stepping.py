@@ -27,6 +27,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from .toolchain import c_compiler
+
 __all__ = ["KERNEL_SOURCE", "Op", "kernel_path", "load_kernel"]
 
 KERNEL_SOURCE = r"""
@@ -133,8 +135,6 @@ def kernel_path() -> Path:
 def load_kernel() -> ctypes._CFuncPtr | None:  # type: ignore[name-defined]
     """The compiled loop ``softarm_master_steps`` (compiled first if needed), or None without a C
     compiler or when compiling or loading fails (the master then steps in Python)."""
-    from softarm.fmus.build import c_compiler
-
     path = kernel_path()
     if not path.is_file():
         compiler = c_compiler()

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from softarm.orchestrator.errors import SystemDescriptionError, did_you_mean
+from .errors import SystemDescriptionError, did_you_mean
 
 __all__ = [
     "ALGORITHMS",

@@ -23,10 +23,10 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
-from softarm.orchestrator.errors import WiringError, did_you_mean
-from softarm.orchestrator.slaves import Slave, Variable
-from softarm.orchestrator.system import Component, System, Value
-from softarm.orchestrator.units import Transform, UnitConversionError, connection_transform
+from .errors import WiringError, did_you_mean
+from .slaves import Slave, Variable
+from .system import Component, System, Value
+from .units import Transform, UnitConversionError, connection_transform
 
 __all__ = ["Port", "Wiring", "derive_order", "has_feedthrough", "resolve"]
 

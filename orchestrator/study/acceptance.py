@@ -16,9 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from softarm.controller.parameters import ControllerParameters, true_pi_new
-from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
-from softarm.orchestrator.study.errors import AcceptanceError
+
+from ...controller.parameters import ControllerParameters, true_pi_new
+from .direct import EXCHANGE_COLUMNS
+from .errors import AcceptanceError
 
 __all__ = [
     "AcceptanceError",
@@ -108,7 +109,7 @@ def load_exchange_csv(path: str | Path) -> np.ndarray:
     A file softarm wrote is read from its binary copy (``exchange.npz``) while the CSV holds the bytes
     the copy was made from (:func:`orchestrator.results.read_binary_copy`); any other file is parsed.
     """
-    from softarm.orchestrator.results import read_binary_copy
+    from ..results import read_binary_copy
 
     copy = read_binary_copy(path)
     if copy is not None and copy.shape[1] == len(EXCHANGE_COLUMNS):

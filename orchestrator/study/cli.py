@@ -12,8 +12,8 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TextIO
 
-from softarm.orchestrator.errors import OrchestratorError  # numpy-free: a fast --help
-from softarm.orchestrator.study.errors import AcceptanceError
+from ..errors import OrchestratorError  # numpy-free: a fast --help
+from .errors import AcceptanceError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -75,7 +75,7 @@ def _one_line_warnings(command: str) -> Iterator[None]:
             file: TextIO | None = None,
             line: str | None = None,
         ) -> None:
-            from softarm.orchestrator.ssp import SSPSchemaWarning
+            from ..ssp import SSPSchemaWarning
 
             if not issubclass(category, SSPSchemaWarning):
                 default(message, category, filename, lineno, file, line)
@@ -100,7 +100,7 @@ def _ssp_folder(args: argparse.Namespace, stack: contextlib.ExitStack) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from softarm.orchestrator.study.runs import scenario_names
+    from .runs import scenario_names
 
     parser = argparse.ArgumentParser(
         prog="softarm",
@@ -304,12 +304,11 @@ class _VersionAction(argparse.Action):
 
 def version_text() -> str:
     """``softarm --version``: the package version, then one line per built FMU (or where they go)."""
-    from softarm.fmus.build import default_fmu_dir
+    from ...fmus.build import default_fmu_dir
+    from ..provenance import softarm_version
+    from .api import fmu_builds
 
-    from softarm import __version__
-    from softarm.api import fmu_builds
-
-    lines = [f"softarm {__version__}"]
+    lines = [f"softarm {softarm_version()}"]
     builds = fmu_builds()
     for role, found in builds.items():
         detail = found.get("error") or f"GUID {found['guid']}, code {found['bundle'] or 'not bundled'}"
@@ -338,9 +337,8 @@ def _ssp_options(p: argparse.ArgumentParser) -> None:
 
 # --------------------------------------------------------------------------------- commands
 def _build(args: argparse.Namespace) -> int:
-    from softarm.fmus.build import BuildError
-
-    from softarm.api import build
+    from ...fmus.build import BuildError
+    from .api import build
 
     try:
         built = build(args.out, native=args.native)
@@ -362,7 +360,7 @@ def _prepared_system(
 ):
     """The checked system (:func:`orchestrator.study.preflight.prepare_system`): every check, nothing
     touched."""
-    from softarm.api import _prepare
+    from .api import _prepare
 
     return _prepare(
         scenario,
@@ -376,7 +374,7 @@ def _prepared_system(
 
 
 def _run(args: argparse.Namespace) -> int:
-    from softarm.api import run_into_folder
+    from .api import run_into_folder
 
     return run_into_folder(
         args.scenario,
@@ -395,9 +393,9 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _verify(args: argparse.Namespace) -> int:
-    from softarm.orchestrator.outdir import require_complete
-    from softarm.orchestrator.study.acceptance import all_passed, format_results, summary_line
-    from softarm.orchestrator.study.runs import verify
+    from ..outdir import require_complete
+    from .acceptance import all_passed, format_results, summary_line
+    from .runs import verify
 
     require_complete(args.directory)
     results = verify(args.directory)
@@ -407,8 +405,8 @@ def _verify(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from softarm.orchestrator.outdir import record_written, require_complete
-    from softarm.orchestrator.study.runs import draw_figures
+    from ..outdir import record_written, require_complete
+    from .runs import draw_figures
 
     require_complete(args.directory, redrawn=(".png",))  # the figures are drawn anew from the tables
     paths = draw_figures(args.directory)
@@ -420,7 +418,7 @@ def _plot(args: argparse.Namespace) -> int:
 
 def _export_rows(args: argparse.Namespace) -> int:
     """``softarm export-rows DIR``: the files an interrupted run left out, from its kept rows."""
-    from softarm.orchestrator.study.runs import export_kept_rows
+    from .runs import export_kept_rows
 
     for path in export_kept_rows(args.directory, draw=not args.no_figures):
         print(f"wrote {path}")
@@ -429,7 +427,7 @@ def _export_rows(args: argparse.Namespace) -> int:
 
 def _clean(args: argparse.Namespace) -> int:
     """``softarm clean DIR [--yes]``: the partial and replaced folders of DIR, listed or removed."""
-    from softarm.orchestrator.outdir import clean
+    from ..outdir import clean
 
     lines = clean(args.directory, remove=args.yes)
     for line in lines:
@@ -456,10 +454,9 @@ def _renames(args: argparse.Namespace) -> dict[str, str] | None:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from softarm.orchestrator.study.qualify import scenario_entry
-    from softarm.orchestrator.study.qualify.levels import runnable_problems
-
-    from softarm.api import check
+    from .api import check
+    from .qualify import scenario_entry
+    from .qualify.levels import runnable_problems
 
     rename = _renames(args)
     if rename is None:
@@ -476,7 +473,7 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _qualify(args: argparse.Namespace) -> int:
-    from softarm.orchestrator.study.qualify import qualify
+    from .qualify import qualify
 
     rename = _renames(args)
     if rename is None:
@@ -494,18 +491,18 @@ def _qualify(args: argparse.Namespace) -> int:
 
 
 def _env(args: argparse.Namespace) -> int:
-    from softarm.orchestrator.hostenv import format_host_environment
+    from ..hostenv import format_host_environment
 
     print(format_host_environment(), end="")
     return EXIT_OK
 
 
 def _export_ssp(args: argparse.Namespace) -> int:
-    from softarm.orchestrator.study.ssp import export_ssp
+    from .ssp import export_ssp
 
     system, _ = _prepared_system(args.scenario, args.overrides, args=args)
     if args.native:
-        from softarm.orchestrator.study.native import use_native
+        from .native import use_native
 
         system = use_native(system)
     transformed: list[str] = []
@@ -526,7 +523,7 @@ def _export_ssp(args: argparse.Namespace) -> int:
 
 
 def _scenarios(args: argparse.Namespace) -> int:
-    from softarm.api import scenarios
+    from .api import scenarios
 
     found = scenarios()
     width = max(map(len, found), default=0)
@@ -536,7 +533,7 @@ def _scenarios(args: argparse.Namespace) -> int:
 
 
 def _params(args: argparse.Namespace) -> int:
-    from softarm.api import parameters
+    from .api import parameters
 
     def shown(value: object) -> str:
         if value is None or (isinstance(value, float) and value != value):  # None, or NaN: not declared
@@ -555,7 +552,7 @@ def _params(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from softarm.orchestrator.study.sweep.cli import sweep_command
+    from .sweep.cli import sweep_command
 
     return sweep_command(args)
 

@@ -20,9 +20,9 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from softarm.orchestrator.errors import OrchestratorError, did_you_mean
-from softarm.orchestrator.slaves import inspect_fmu
-from softarm.orchestrator.units import Transform, UnitConversionError
+from ..errors import OrchestratorError, did_you_mean
+from ..slaves import inspect_fmu
+from ..units import Transform, UnitConversionError
 
 __all__ = ["CONTRACTS", "ROLES", "CheckReport", "ContractError", "Signal", "check_fmu"]
 

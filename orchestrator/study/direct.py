@@ -16,12 +16,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from softarm.controller.parameters import ControllerParameters, StiffnessSchedule
-from softarm.controller.references import reference_at
-from softarm.controller.step import Measurement, controller_step, initial_state
-from softarm.plant.actuator import pair_stiffness
-from softarm.plant.parameters import ArmParameters
-from softarm.plant.simulate import advance
+
+from ...controller.parameters import ControllerParameters, StiffnessSchedule
+from ...controller.references import reference_at
+from ...controller.step import Measurement, controller_step, initial_state
+from ...plant.actuator import pair_stiffness
+from ...plant.parameters import ArmParameters
+from ...plant.simulate import advance
 
 __all__ = [
     "EXCHANGE_COLUMNS",
@@ -206,7 +207,7 @@ def write_exchange_csv(path: str | Path, exchange: np.ndarray) -> Path:
         raise DirectLoopError(
             f"exchange array has shape {data.shape}, expected (rows, {len(EXCHANGE_COLUMNS)})"
         )
-    from softarm.orchestrator.results import write_binary_copy, write_csv_table
+    from ..results import write_binary_copy, write_csv_table
 
     out = Path(path)
     digest = write_csv_table(out, EXCHANGE_COLUMNS, data, newline=_CSV_NEWLINE, sha256=True)

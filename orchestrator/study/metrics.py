@@ -37,9 +37,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from softarm.controller.parameters import ControllerParameters
-from softarm.orchestrator.study.acceptance import CheckResult, _window, run_checks
-from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
+
+from ...controller.parameters import ControllerParameters
+from .acceptance import CheckResult, _window, run_checks
+from .direct import EXCHANGE_COLUMNS
 
 __all__ = ["METRICS", "Evaluation", "default_windows", "evaluate", "metric_names"]
 
@@ -167,6 +168,6 @@ def evaluate(
 
 
 def _pi(pi_true: tuple[float, ...] | None) -> tuple[float, ...]:
-    from softarm.controller.parameters import true_pi_new
+    from ...controller.parameters import true_pi_new
 
     return true_pi_new() if pi_true is None else tuple(pi_true)

@@ -11,15 +11,15 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from softarm.orchestrator.system import System, replace_fmu
+from ..system import System, replace_fmu
 
 __all__ = ["native_twin", "stale_native_fmus", "use_native"]
 
 
 def native_twin(fmu: Path, fmu_dir: Path) -> Path | None:
     """The native FMU standing for ``fmu``, or None when ``fmu`` is not one of softarm's in ``fmu_dir``."""
-    from softarm.fmus.build import FMUS
-    from softarm.fmus.native_build import native_fmu_name
+    from ...fmus.build import FMUS
+    from ...fmus.native_build import native_fmu_name
 
     fmu = Path(fmu)
     if fmu.parent.resolve() != Path(fmu_dir).resolve():
@@ -33,7 +33,7 @@ def native_twin(fmu: Path, fmu_dir: Path) -> Path | None:
 def stale_native_fmus(paths: list[Path]) -> list[Path]:
     """The native FMUs among ``paths`` that are missing or older than a source they are generated from
     (the C model files and the Python FMU classes)."""
-    from softarm.fmus.build import PACKAGE_ROOT
+    from ...fmus.build import PACKAGE_ROOT
 
     sources = list((PACKAGE_ROOT / "fmus" / "native" / "model").glob("*.[ch]"))
     sources += [
@@ -58,16 +58,16 @@ def use_native(system: System, fmu_dir: Path | None = None) -> System:
     softarm.orchestrator.study.runs.StudyError
         The native FMUs must be built and cannot be (no C compiler: the message says so).
     """
-    from softarm.fmus.build import default_fmu_dir
+    from ...fmus.build import default_fmu_dir
 
     folder = default_fmu_dir() if fmu_dir is None else Path(fmu_dir)
     twins = {c.name: native_twin(Path(c.fmu), folder) for c in system.components if c.fmu is not None}
     twins = {name: path for name, path in twins.items() if path is not None}
     stale = stale_native_fmus(sorted(set(twins.values())))
     if stale:
-        from softarm.fmus.build import BuildError
-        from softarm.fmus.native_build import build_native
-        from softarm.orchestrator.study.runs import StudyError
+        from ...fmus.build import BuildError
+        from ...fmus.native_build import build_native
+        from .runs import StudyError
 
         names = ", ".join(p.name for p in stale)
         print(

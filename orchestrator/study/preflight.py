@@ -13,9 +13,9 @@ from collections.abc import Callable, Mapping, MutableMapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from softarm.orchestrator.preflight import Hooks
-from softarm.orchestrator.study.runs import DEFAULT_SCENARIO
-from softarm.orchestrator.system import System
+from ..preflight import Hooks
+from ..system import System
+from .runs import DEFAULT_SCENARIO
 
 __all__ = ["HOOKS", "prepare_system"]
 
@@ -53,8 +53,8 @@ def prepare_system(
     orchestrator.preflight.PreflightError
         Listing every problem found.
     """
-    from softarm.orchestrator import preflight
-    from softarm.orchestrator.study.runs import CONTROLLER, PLANT, default_fmu_dir
+    from .. import preflight
+    from .runs import CONTROLLER, PLANT, default_fmu_dir
 
     return preflight.prepare_system(
         scenario,
@@ -71,37 +71,37 @@ def prepare_system(
 
 
 def _scenarios() -> Mapping[str, Path]:
-    from softarm.orchestrator.study.runs import SCENARIO_DIR, scenario_names
+    from .runs import SCENARIO_DIR, scenario_names
 
     return {name: SCENARIO_DIR / f"{name}.toml" for name in scenario_names()}
 
 
 def _build(fmu_dir: Path) -> object:
-    from softarm.fmus.build import build_all
+    from ...fmus.build import build_all
 
     return build_all(fmu_dir)
 
 
 def _shipped_names() -> frozenset[str]:
-    from softarm.fmus.build import FMUS
+    from ...fmus.build import FMUS
 
     return frozenset(f"{spec.class_name}.fmu" for spec in FMUS)
 
 
 def _stale(path: Path) -> bool:
-    from softarm.orchestrator.study.runs import stale_fmus
+    from .runs import stale_fmus
 
     return bool(stale_fmus(_one_component(path), path.parent))
 
 
 def _one_component(path: Path) -> System:
-    from softarm.orchestrator.system import Component, Experiment
+    from ..system import Component, Experiment
 
     return System(Experiment(1.0, 1.0), (Component("x", path),))
 
 
 def _check_roles(system: System, where: Callable[[str], str], memo: MutableMapping[Any, Any]) -> list[str]:
-    from softarm.orchestrator.study.contract import ROLES, check_fmu
+    from .contract import ROLES, check_fmu
 
     problems: list[str] = []
     for comp in system.components:

@@ -10,14 +10,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from softarm.orchestrator.results import Results
-from softarm.orchestrator.runner import ProductError, RunProducts
-from softarm.orchestrator.study.runs import CONTROLLER, EXCHANGE_NAME, PLANT
-from softarm.orchestrator.system import System
+
+from ..results import Results
+from ..runner import ProductError, RunProducts
+from ..system import System
+from .runs import CONTROLLER, EXCHANGE_NAME, PLANT
 
 
 def _derive(results: Results, system: System) -> np.ndarray:
-    from softarm.orchestrator.study.runs import StudyError, exchange_from_results
+    from .runs import StudyError, exchange_from_results
 
     try:
         return exchange_from_results(results, system)
@@ -26,7 +27,7 @@ def _derive(results: Results, system: System) -> np.ndarray:
 
 
 def _write(path: Path, exchange: np.ndarray) -> Path:
-    from softarm.orchestrator.study.direct import write_exchange_csv
+    from .direct import write_exchange_csv
 
     return write_exchange_csv(path, exchange)
 
@@ -36,18 +37,18 @@ def _applies(system: System) -> str | None:
 
 
 def _draw_run_figures(directory: Path, exchange: np.ndarray) -> list[Path]:
-    from softarm.controller.parameters import true_pi_new
-    from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
-    from softarm.orchestrator.study.figures import draw_all
-    from softarm.orchestrator.study.runs import figure_caption
+    from ...controller.parameters import true_pi_new
+    from .direct import EXCHANGE_COLUMNS
+    from .figures import draw_all
+    from .runs import figure_caption
 
     run = {name: exchange[:, j] for j, name in enumerate(EXCHANGE_COLUMNS)}
     return draw_all(run, directory, pi_true=true_pi_new(), caption=figure_caption(directory))
 
 
 def _compare(run_dir: Path, companion_dir: Path, path: Path, title: str) -> Path:
-    from softarm.orchestrator.study.figures import plot_decoupling
-    from softarm.orchestrator.study.runs import figure_caption, read_exchange
+    from .figures import plot_decoupling
+    from .runs import figure_caption, read_exchange
 
     return plot_decoupling(
         read_exchange(run_dir), read_exchange(companion_dir), path, title, figure_caption(run_dir)
@@ -56,14 +57,14 @@ def _compare(run_dir: Path, companion_dir: Path, path: Path, title: str) -> Path
 
 def _warm_run() -> None:
     """What deriving the exchange table and writing it need (a run's process, before its job)."""
-    import softarm.controller.parameters
-    import softarm.orchestrator.study.direct  # noqa: F401
+    from . import direct  # noqa: F401
 
 
 def _warm_compare() -> None:
     """What drawing the comparison figure needs (the parent, while the runs step)."""
     import matplotlib.backends.backend_agg  # noqa: F401  (savefig's canvas)
-    import softarm.orchestrator.study.figures  # noqa: F401
+
+    from . import figures  # noqa: F401
 
 
 RUN_PRODUCTS = RunProducts(

@@ -17,10 +17,10 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from softarm.orchestrator.errors import OrchestratorError
-from softarm.orchestrator.outdir import METADATA_NAME
-from softarm.orchestrator.results import CSV_NAME, UNITS_NAME, Results
-from softarm.orchestrator.system import System, load_system
+from ..errors import OrchestratorError
+from ..outdir import METADATA_NAME
+from ..results import CSV_NAME, UNITS_NAME, Results
+from ..system import System, load_system
 
 if TYPE_CHECKING:
     import numpy as np  # imported where used: `softarm --help` and `verify` start without it
@@ -93,7 +93,7 @@ def scenario_names() -> tuple[str, ...]:
 
 def default_fmu_dir() -> Path:
     """Where ``softarm build`` writes the FMUs (:func:`softarm.fmus.build.default_fmu_dir`)."""
-    from softarm.fmus.build import default_fmu_dir as fmu_dir
+    from ...fmus.build import default_fmu_dir as fmu_dir
 
     return fmu_dir()
 
@@ -116,7 +116,7 @@ def load_scenario(spec: str | Path | None, fmu_dir: Path) -> tuple[System, str]:
     if path.suffix in (".ssp", ".toml") and not path.is_file():
         raise StudyError(f"no scenario {name!r}: the file {path.resolve()} does not exist")
     if path.suffix == ".ssp":
-        from softarm.orchestrator.ssp import load_ssp
+        from ..ssp import load_ssp
 
         return load_ssp(path), path.name
     if path.suffix == ".toml" and path.is_file():
@@ -133,7 +133,7 @@ def missing_fmus(system: System) -> list[Path]:
 
 def stale_fmus(system: System, fmu_dir: Path) -> list[Path]:
     """FMUs in ``fmu_dir`` (ours) that are missing or older than the source they are built from."""
-    from softarm.fmus.build import PACKAGE_ROOT
+    from ...fmus.build import PACKAGE_ROOT
 
     sources = [p for d in ("plant", "controller", "stimuli", "fmus") for p in (PACKAGE_ROOT / d).glob("*.py")]
     sources += list((PACKAGE_ROOT / "fmus" / "native").glob("*.c"))  # the FMU binary's source
@@ -145,7 +145,7 @@ def stale_fmus(system: System, fmu_dir: Path) -> list[Path]:
 # --------------------------------------------------------------------------------- parameters
 def plant_parameters(system: System):  # -> plant.parameters.ArmParameters
     """The arm of the ``plant`` component: FMU defaults overridden by the scenario's values."""
-    from softarm.fmus.plant_fmu import ARM_PARAMETERS, MUSCLE_PARAMETERS, arm_from_values
+    from ...fmus.plant_fmu import ARM_PARAMETERS, MUSCLE_PARAMETERS, arm_from_values
 
     values = {name: default for name, default, *_ in ARM_PARAMETERS}
     values |= {f"{name}{i}": default for i in (1, 2) for name, default, *_ in MUSCLE_PARAMETERS}
@@ -156,7 +156,7 @@ def plant_parameters(system: System):  # -> plant.parameters.ArmParameters
 
 def controller_parameters(system: System):  # -> controller.parameters.ControllerParameters
     """The controller's parameters: FMU defaults overridden by the scenario's values."""
-    from softarm.fmus.controller_fmu import (
+    from ...fmus.controller_fmu import (
         BOOLEAN_PARAMETERS,
         INTEGER_PARAMETERS,
         REAL_PARAMETERS,
@@ -183,8 +183,8 @@ def exchange_from_results(results: Results, system: System) -> np.ndarray:
     the sampled posture with the pressures applied on [t_k, t_k+1), from the plant's muscle parameters.
     (The plant's own S output at t_k is the one behind P_k-1, as a sensor would see it.)
     """
-    from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
-    from softarm.plant.actuator import pair_stiffness
+    from ...plant.actuator import pair_stiffness
+    from .direct import EXCHANGE_COLUMNS
 
     sources = {"t": "time"}
     # the joint state as the controller received it: in SI even when the plant's own outputs are in
@@ -215,8 +215,8 @@ def exchange_from_results(results: Results, system: System) -> np.ndarray:
 
 def read_exchange(directory: Path) -> dict[str, np.ndarray]:
     """``exchange.csv`` of a result folder as ``column -> array``."""
-    from softarm.orchestrator.study.acceptance import load_exchange_csv
-    from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
+    from .acceptance import load_exchange_csv
+    from .direct import EXCHANGE_COLUMNS
 
     path = Path(directory) / EXCHANGE_NAME
     if not path.is_file():
@@ -250,7 +250,7 @@ def figure_caption(directory: Path) -> str | None:
         meta = None
     if meta is None:
         return None
-    from softarm.orchestrator.outdir import PARTIAL_TAG
+    from ..outdir import PARTIAL_TAG
 
     target = Path(str(meta.get("target") or directory.resolve()))
     # the folder the user named: a staging folder's name without its partial tag
@@ -268,8 +268,8 @@ def figure_caption(directory: Path) -> str | None:
 def draw_figures(directory: Path) -> list[Path]:
     """(Re)draw the figures of a result folder; with its scenario's finished companion run beside it,
     also ``q^A - q^B``."""
-    from softarm.controller.parameters import true_pi_new
-    from softarm.orchestrator.study.figures import draw_all
+    from ...controller.parameters import true_pi_new
+    from .figures import draw_all
 
     directory = Path(directory)
     run = read_exchange(directory)
@@ -310,7 +310,7 @@ def read_metadata(directory: Path) -> dict[str, Any] | None:
 def verify(directory: Path, system: System | None = None) -> list:
     """AC1-AC10 (docs/model.md: the acceptance checks) of the run in ``directory`` (run B read from its
     ``constant-stiffness/``)."""
-    from softarm.orchestrator.study.acceptance import load_exchange_csv
+    from .acceptance import load_exchange_csv
 
     directory = Path(directory)
     meta = read_metadata(directory)
@@ -324,7 +324,7 @@ def verify(directory: Path, system: System | None = None) -> list:
             "need the whole run"
         )
     if system is None and meta is not None:
-        from softarm.orchestrator.system import system_from_dict
+        from ..system import system_from_dict
 
         try:
             system = system_from_dict(meta["system"])
@@ -363,7 +363,7 @@ def verify_tables(
         The controller's ``n_nu_clamped`` and ``n_saturated`` at the end (:func:`controller_counters`;
         empty when not recorded).
     """
-    from softarm.orchestrator.study.metrics import evaluate
+    from .metrics import evaluate
 
     params = controller_parameters(system) if system is not None else None
     counters = (counts["n_nu_clamped"], counts["n_saturated"]) if counts else None
@@ -375,7 +375,7 @@ def controller_counters(directory: Path) -> dict[str, int]:
     """AC8's ``n_nu_clamped`` and ``n_saturated``: the controller's counters in the last row of
     ``results.csv`` (they count samples since the start). Empty when the run did not record them
     (another controller, exchange files from another tool): AC8 then judges the pressures only."""
-    from softarm.orchestrator.results import CSV_NAME
+    from ..results import CSV_NAME
 
     path = Path(directory) / CSV_NAME
     names = {f"{CONTROLLER}.n_nu_clamped": "n_nu_clamped", f"{CONTROLLER}.n_saturated": "n_saturated"}
@@ -411,10 +411,10 @@ def export_kept_rows(directory: Path, draw: bool = True) -> list[Path]:
     StudyError
         No run there kept rows, or one's metadata.json has no system to derive its table from.
     """
-    from softarm.orchestrator.results import RECORDED_NAME
-    from softarm.orchestrator.runner import write_kept_rows
-    from softarm.orchestrator.study.products import RUN_PRODUCTS
-    from softarm.orchestrator.system import system_from_dict
+    from ..results import RECORDED_NAME
+    from ..runner import write_kept_rows
+    from ..system import system_from_dict
+    from .products import RUN_PRODUCTS
 
     directory = Path(directory)
     folders = [

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from softarm.orchestrator.system import System
+from ..system import System
 
 __all__ = ["export_ssp"]
 
@@ -40,7 +40,7 @@ def export_ssp(
     Path
         ``out_path``.
     """
-    from softarm.orchestrator import ssp
+    from .. import ssp
 
     jacobi = None if delay_compensation is None else {"delay_compensation": delay_compensation}
     return ssp.export_ssp(system, out_path, jacobi_parameters=jacobi, name=name, transformed=transformed)

@@ -126,7 +126,7 @@ def test_scenarios_have_descriptions_and_parameters_come_from_the_fmus(fmus: dic
 
 
 def test_set_takes_a_dict_or_the_command_line_form() -> None:
-    from softarm.api import overrides_of
+    from softarm.orchestrator.study.api import overrides_of
 
     given = {"experiment.stop": 0.1, "controller.N": 3, "controller.x": True, "c.s": "estimate"}
     assert overrides_of(given) == [
@@ -283,10 +283,11 @@ def test_verify_of_a_full_run_equals_softarm_verify(fmus: dict[str, Path], tmp_p
 
 def test_the_lazy_names_of_softarm_are_the_apis_public_names() -> None:
     """``softarm`` lists the API's names without importing it; the two lists cannot drift apart."""
-    import softarm
-    import softarm.api as api
+    import softarm.orchestrator.study.api as api
 
-    constants = {name for name in api.__all__ if name.isupper()}  # module constants stay in softarm.api
+    import softarm
+
+    constants = {name for name in api.__all__ if name.isupper()}  # module constants stay in the API module
     assert set(softarm.__all__) - {"__version__"} == set(api.__all__) - constants
     for name in set(api.__all__) - constants:
         assert getattr(softarm, name) is getattr(api, name)

@@ -123,10 +123,8 @@ def test_a_stop_requested_at_a_progress_call_ends_the_run_alike_in_every_loop(na
 
 
 def test_without_a_c_compiler_there_is_no_compiled_loop(monkeypatch, tmp_path):
-    import softarm.fmus.build
-
     monkeypatch.setattr(stepping, "kernel_path", lambda: tmp_path / "missing" / "steps.so")
-    monkeypatch.setattr(softarm.fmus.build, "c_compiler", lambda: None)
+    monkeypatch.setattr(stepping, "c_compiler", lambda: None)
     stepping.load_kernel.cache_clear()
     try:
         assert stepping.load_kernel() is None

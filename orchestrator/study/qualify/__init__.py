@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from softarm.orchestrator.study.qualify.checks import (
+from .checks import (
     LEVELS,
     TOLERANCES,
     Check,
@@ -84,7 +84,7 @@ def scenario_entry(
     QualifyError
         The scenario has no component called ``role``.
     """
-    from softarm.orchestrator.study.runs import default_fmu_dir, load_scenario
+    from ..runs import default_fmu_dir, load_scenario
 
     system, _ = load_scenario(str(scenario), fmu_dir or default_fmu_dir())
     if role not in system.names:
@@ -185,9 +185,9 @@ def qualify(
     QualifyError
         Unknown role, level or tolerance, a malformed rename, no FMU given.
     """
-    from softarm.orchestrator.study.qualify import levels as lv
-    from softarm.orchestrator.study.qualify.report import write_report
-    from softarm.orchestrator.study.runs import default_fmu_dir
+    from ..runs import default_fmu_dir
+    from . import levels as lv
+    from .report import write_report
 
     if role not in ("plant", "controller"):
         raise QualifyError(f"unknown role {role!r}; the roles are plant and controller")
@@ -196,7 +196,7 @@ def qualify(
     ours = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
     needed = [ours / n for n in ("SoftArmPlant.fmu", "SoftArmController.fmu", "TorquePulse.fmu")]
     if not all(p.is_file() for p in needed):
-        from softarm.fmus.build import build_all
+        from ....fmus.build import build_all
 
         build_all(ours)
     entry_fmu, names, transforms, parameters = (None, {}, {}, {})

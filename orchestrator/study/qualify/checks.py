@@ -7,7 +7,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
-from softarm.orchestrator.errors import OrchestratorError
+from ...errors import OrchestratorError
 
 __all__ = [
     "LEVELS",

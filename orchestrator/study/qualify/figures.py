@@ -6,7 +6,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from softarm.orchestrator.study.qualify.sim import Outcome
+
+from .sim import Outcome
 
 __all__ = ["closed_loop_figure", "comparison_figure"]
 

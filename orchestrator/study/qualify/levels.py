@@ -19,9 +19,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from softarm.orchestrator.study.qualify.checks import Check
-from softarm.orchestrator.study.qualify.sim import ClosedLoop, OpenLoop, Outcome, run_in_child
-from softarm.orchestrator.study.qualify.stimuli import controller_stimuli, plant_stimuli
+
+from .checks import Check
+from .sim import ClosedLoop, OpenLoop, Outcome, run_in_child
+from .stimuli import controller_stimuli, plant_stimuli
 
 __all__ = [
     "Candidate",
@@ -80,7 +81,7 @@ def runnable_problems(path: Path, timeout: float = 120.0) -> list[str]:
     """Why an FMU cannot run: its file (zip, sizes, a binary for this platform), its binary loaded in a
     child process, and one instance made, initialised and freed in another (an FMU whose Python code
     raises on import fails here). Empty when it can run."""
-    from softarm.orchestrator.preflight import _check_files
+    from ...preflight import _check_files
 
     found = [p.split(": ", 1)[1] if ": " in p else p for p in _check_files([("fmu", path)], {})]
     # fmpy's validation is a check of its own (contract.validate, and check_fmu's errors)
@@ -95,8 +96,8 @@ def runnable_problems(path: Path, timeout: float = 120.0) -> list[str]:
 
 def contract_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
     """``contract``: the file and its binary, fmpy's validation, co-simulation, the role's signals."""
-    from softarm.orchestrator.preflight import check_fmu_file
-    from softarm.orchestrator.study.contract import check_fmu
+    from ...preflight import check_fmu_file
+    from ..contract import check_fmu
 
     checks: list[Check] = []
     validation: list[str] = []
@@ -351,7 +352,7 @@ def reference_level(
     """``reference``: open loop beside our component under fixed stimuli, sample by sample."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from softarm.orchestrator.study.qualify.figures import comparison_figure
+    from .figures import comparison_figure
 
     if cand.role == "plant":
         stimuli, outputs = plant_stimuli(), _PLANT_OUTPUTS
@@ -435,8 +436,8 @@ def reference_level(
 
 def _inputs_of(cand: Candidate) -> set[str]:
     """Contract names of the candidate's inputs."""
-    from softarm.orchestrator.slaves import FMUSlave
-    from softarm.orchestrator.study.contract import CONTRACTS
+    from ...slaves import FMUSlave
+    from ..contract import CONTRACTS
 
     variables = FMUSlave(cand.fmu, "dut", validate=False).variables
     return {
@@ -509,8 +510,8 @@ class Runner:
 def place(cand: Candidate, scenario: str, overrides: tuple[str, ...] = ()) -> Any:
     """A shipped scenario with the candidate in its role: its FMU, renames, parameters and the
     transformations of its connections; ``overrides`` (``instance.param=value``) applied last."""
-    from softarm.orchestrator.study.runs import load_scenario
-    from softarm.orchestrator.system import apply_overrides
+    from ...system import apply_overrides
+    from ..runs import load_scenario
 
     system, _ = load_scenario(scenario, cand.fmu_dir)
     system = apply_overrides(system, overrides)
@@ -530,8 +531,8 @@ def place(cand: Candidate, scenario: str, overrides: tuple[str, ...] = ()) -> An
 
 
 def _ours(cand: Candidate, scenario: str, overrides: tuple[str, ...] = ()) -> Any:
-    from softarm.orchestrator.study.runs import load_scenario
-    from softarm.orchestrator.system import apply_overrides
+    from ...system import apply_overrides
+    from ..runs import load_scenario
 
     system, _ = load_scenario(scenario, cand.fmu_dir)
     return apply_overrides(system, overrides)
@@ -539,7 +540,7 @@ def _ours(cand: Candidate, scenario: str, overrides: tuple[str, ...] = ()) -> An
 
 def _without_missing_parameters(cand: Candidate, system: Any) -> tuple[Any, list[str]]:
     """Drop parameters the candidate does not have; return the system and the names dropped."""
-    from softarm.orchestrator.slaves import FMUSlave
+    from ...slaves import FMUSlave
 
     variables = FMUSlave(cand.fmu, "dut", validate=False).variables
     comp = system.component(cand.role)
@@ -565,9 +566,9 @@ def closed_loop_level(
 ) -> list[Check]:
     """``closed-loop``: the default study (AC1-AC10 with run B), the constant-stiffness run and the
     disturbance study, each beside the same run with our component."""
-    from softarm.orchestrator.study.acceptance import run_checks
-    from softarm.orchestrator.study.qualify.figures import closed_loop_figure
-    from softarm.orchestrator.study.runs import controller_parameters
+    from ..acceptance import run_checks
+    from ..runs import controller_parameters
+    from .figures import closed_loop_figure
 
     checks: list[Check] = []
     outcomes: dict[str, tuple[Outcome | None, Outcome]] = {}
@@ -676,8 +677,8 @@ def robustness_level(
     kept (the plant sub-steps, or steps every second sample holding its outputs). The deviation from the
     candidate's nominal run has a band; the acceptance checks must hold wherever ours hold under the
     same change (a slower plant rate costs our own loop some accuracy too)."""
-    from softarm.orchestrator.study.acceptance import run_checks
-    from softarm.orchestrator.study.runs import controller_parameters
+    from ..acceptance import run_checks
+    from ..runs import controller_parameters
 
     system, _ = _without_missing_parameters(cand, place(cand, "default"))
     nominal = runner.run(system)

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
-from softarm.orchestrator.study.qualify.checks import LEVELS, Check
+from .checks import LEVELS, Check
 
 __all__ = ["write_report"]
 

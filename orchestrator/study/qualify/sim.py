@@ -19,7 +19,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from softarm.orchestrator.study.qualify.stimuli import Stimulus
+
+from .stimuli import Stimulus
 
 __all__ = ["ClosedLoop", "OpenLoop", "Outcome", "run_in_child"]
 
@@ -117,8 +118,8 @@ def _si_slave(
     engine converts to and from an FMU's own units)."""
     import dataclasses
 
-    from softarm.orchestrator.slaves import FunctionSlave
-    from softarm.orchestrator.study.contract import _BASE_UNITS, CONTRACTS
+    from ...slaves import FunctionSlave
+    from ..contract import _BASE_UNITS, CONTRACTS
 
     units = {s.name: s.unit for role in CONTRACTS.values() for s in role}
     if causality == "output":
@@ -133,10 +134,10 @@ def _si_slave(
 
 
 def _open_loop(job: OpenLoop) -> Outcome:
-    from softarm.orchestrator.master import simulate
-    from softarm.orchestrator.slaves import FMUSlave
-    from softarm.orchestrator.study.contract import CONTRACTS
-    from softarm.orchestrator.system import Component, Connection, Experiment, System
+    from ...master import simulate
+    from ...slaves import FMUSlave
+    from ...system import Component, Connection, Experiment, System
+    from ..contract import CONTRACTS
 
     fmu_vars = FMUSlave(job.fmu, "dut", validate=False).variables
     has = {s.name for s in CONTRACTS[job.role] if job.rename.get(s.name, s.name) in fmu_vars}
@@ -181,12 +182,12 @@ def _open_loop(job: OpenLoop) -> Outcome:
 
 
 def _closed_loop(job: ClosedLoop) -> Outcome:
-    from softarm.orchestrator.master import simulate
-    from softarm.orchestrator.study.runs import exchange_from_results
+    from ...master import simulate
+    from ..runs import exchange_from_results
 
     given = {}
     if job.plant_rate != 1.0:
-        from softarm.orchestrator.slaves import FMUSlave
+        from ...slaves import FMUSlave
 
         plant = job.system.component("plant")
         given["plant"] = _Rate(FMUSlave(plant.fmu, "plant", validate=False), job.plant_rate)
@@ -285,6 +286,6 @@ def _signal_name(number: int) -> str:
 
 if __name__ == "__main__":
     # through the package's module, so that pickled classes have their importable names
-    from softarm.orchestrator.study.qualify import sim
+    from . import sim
 
     raise SystemExit(sim.main(sys.argv[1:]))

@@ -40,8 +40,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from softarm.orchestrator.errors import OrchestratorError, did_you_mean
-from softarm.orchestrator.system import Value
+from ...errors import OrchestratorError, did_you_mean
+from ...system import Value
 
 __all__ = [
     "DISTRIBUTIONS",
@@ -285,7 +285,7 @@ def check_sweep(raw: Mapping[str, Any], source: str, base_dir: Path, fmu_dir: Pa
         )
 
     windows = _windows(raw, system, fixed, problems)
-    from softarm.orchestrator.study.metrics import metric_names
+    from ..metrics import metric_names
 
     known = metric_names(windows)
     metrics = raw.get("metrics", list(known))
@@ -341,14 +341,14 @@ def check_sweep(raw: Mapping[str, Any], source: str, base_dir: Path, fmu_dir: Pa
         recycle_after=recycle,
         nominal=nominal,
     )
-    from softarm.orchestrator.study.sweep.task import apply_values
+    from .task import apply_values
 
     return spec, apply_values(system, fixed)
 
 
 # ------------------------------------------------------------------------------------- pieces
 def _base(raw: Mapping[str, Any], base_dir: Path, fmu_dir: Path, problems: list[str]) -> tuple[Any, str]:
-    from softarm.orchestrator.study.runs import load_scenario, missing_fmus, scenario_names
+    from ..runs import load_scenario, missing_fmus, scenario_names
 
     base = raw.get("base")
     if base is None:
@@ -374,7 +374,7 @@ def _base(raw: Mapping[str, Any], base_dir: Path, fmu_dir: Path, problems: list[
 
 def _parameter_table(system: Any) -> dict[str, tuple[str, Value | None]]:
     """``instance.contract_name -> (type, start)`` of every parameter of every FMU, plus experiment."""
-    from softarm.orchestrator.slaves import fmu_interface, typed_start
+    from ...slaves import fmu_interface, typed_start
 
     table: dict[str, tuple[str, Value | None]] = {f"experiment.{k}": ("Real", None) for k in _EXPERIMENT_REAL}
     for comp in system.components:
@@ -600,7 +600,7 @@ def _nominal(name: str, params: Mapping[str, tuple[str, Any]], fixed: Mapping[st
 def _windows(
     raw: Mapping[str, Any], system: Any, fixed: Mapping[str, Value], problems: list[str]
 ) -> tuple[tuple[float, float], ...]:
-    from softarm.orchestrator.study.metrics import default_windows
+    from ..metrics import default_windows
 
     start = float(fixed.get("experiment.start", system.experiment.start if system else 0.0))
     stop = float(fixed.get("experiment.stop", system.experiment.stop if system else 1.0))

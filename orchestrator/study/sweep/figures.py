@@ -24,8 +24,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from softarm.orchestrator.outdir import METADATA_NAME
-from softarm.orchestrator.study.sweep.description import SweepSpec
+
+from ...outdir import METADATA_NAME
+from .description import SweepSpec
 
 __all__ = ["draw_sweep_figures", "metric_unit", "parameter_units"]
 
@@ -61,7 +62,7 @@ def parameter_units(system: Any, spec: SweepSpec) -> dict[str, str]:
     A linked ``set`` axis has the unit of its parameters, a ``scale`` axis is relative to the nominal
     values ("x nominal"); ``experiment.*`` keys are in s; a parameter whose FMU cannot be read has none.
     """
-    from softarm.orchestrator.slaves import fmu_interface
+    from ...slaves import fmu_interface
 
     descriptions: dict[str, dict[str, str]] = {}
 

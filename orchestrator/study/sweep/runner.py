@@ -38,8 +38,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TextIO
 
-from softarm.orchestrator.errors import OrchestratorError
-from softarm.orchestrator.outdir import (
+from ...errors import OrchestratorError
+from ...outdir import (
     PARTIAL_TAG,
     WRITTEN_KEY,
     check_written,
@@ -52,10 +52,11 @@ from softarm.orchestrator.outdir import (
     write_json_atomic,
     written_files,
 )
-from softarm.orchestrator.stopping import StopToken
-from softarm.orchestrator.study.sweep.description import SweepSpec
-from softarm.orchestrator.study.sweep.sampling import Sample, make_samples
-from softarm.orchestrator.study.sweep.table import (
+from ...stopping import StopToken
+from ...system import System
+from .description import SweepSpec
+from .sampling import Sample, make_samples
+from .table import (
     CSV_NAME,
     JOURNAL_NAME,
     METADATA_NAME,
@@ -66,8 +67,7 @@ from softarm.orchestrator.study.sweep.table import (
     rows_to_frame,
     write_table,
 )
-from softarm.orchestrator.study.sweep.task import SampleRow, make_job, run_sample
-from softarm.orchestrator.system import System
+from .task import SampleRow, make_job, run_sample
 
 __all__ = [
     "CONNECT_TIMEOUT_S",
@@ -441,7 +441,7 @@ def run_sweep(
                 meta["study_error"] = f"interrupted: {not_run} sample(s) not run"
             files = write_table(frame, staging, meta)
             if draw and len(frame):
-                from softarm.orchestrator.study.sweep.figures import draw_sweep_figures, parameter_units
+                from .figures import draw_sweep_figures, parameter_units
 
                 files += draw_sweep_figures(frame, spec, staging, parameter_units(system, spec))
             # every file of the sweep with its size and sha256, for --resume and readers to check
@@ -503,7 +503,7 @@ def _stopping(serial: bool, stop: StopToken | None) -> Iterator[StopToken | None
     if stop is not None:
         yield stop
     elif serial:
-        from softarm.orchestrator.outdir import StopSignals
+        from ...outdir import StopSignals
 
         with StopSignals(raise_on_second=True) as signals:
             yield signals
@@ -645,7 +645,7 @@ def _write_run(out_dir: Path, sample_id: int, results: Mapping[str, Any]) -> Non
         folder / f"sample-{sample_id:05d}.parquet", index=False
     )
     if "exchange" in results:
-        from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
+        from ..direct import EXCHANGE_COLUMNS
 
         pd.DataFrame(results["exchange"], columns=list(EXCHANGE_COLUMNS)).to_parquet(
             folder / f"sample-{sample_id:05d}-exchange.parquet", index=False
@@ -857,7 +857,7 @@ def _metadata(
 ) -> dict[str, Any]:
     from importlib import metadata as importlib_metadata
 
-    from softarm.orchestrator.provenance import fmu_identity, versions
+    from ...provenance import fmu_identity, versions
 
     vers = versions()
     for package in ("dask", "distributed", "pandas", "pyarrow"):

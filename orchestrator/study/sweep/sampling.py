@@ -17,8 +17,9 @@ from dataclasses import dataclass
 from statistics import NormalDist
 
 import numpy as np
-from softarm.orchestrator.study.sweep.description import Distribution, SweepSpec
-from softarm.orchestrator.system import Value
+
+from ...system import Value
+from .description import Distribution, SweepSpec
 
 __all__ = ["Sample", "make_samples"]
 

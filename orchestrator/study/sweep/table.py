@@ -15,9 +15,9 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from softarm.orchestrator.errors import OrchestratorError
-from softarm.orchestrator.outdir import METADATA_NAME
-from softarm.orchestrator.study.sweep.task import SampleRow, SampleRowError
+from ...errors import OrchestratorError
+from ...outdir import METADATA_NAME
+from .task import SampleRow, SampleRowError
 
 __all__ = [
     "CSV_NAME",

@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args
 
-from softarm.orchestrator.errors import OrchestratorError, SimulationError
-from softarm.orchestrator.stopping import StopToken
-from softarm.orchestrator.system import System, Value, system_from_dict, system_to_dict
+from ...errors import OrchestratorError, SimulationError
+from ...stopping import StopToken
+from ...system import System, Value, system_from_dict, system_to_dict
 
 __all__ = [
     "EVENT_TOPIC",
@@ -283,9 +283,9 @@ class _SampleFailedError(Exception):
 def _simulate(
     job: Mapping[str, Any], values: Mapping[str, Value], stop: StopToken | None = None
 ) -> tuple[dict[str, float], dict | None]:
-    from softarm.orchestrator.master import simulate
-    from softarm.orchestrator.study.metrics import evaluate
-    from softarm.orchestrator.study.runs import exchange_from_results
+    from ...master import simulate
+    from ..metrics import evaluate
+    from ..runs import exchange_from_results
 
     paths = unpack_fmus(job["fmus"])
     data = copy.deepcopy(job["system"])
@@ -309,7 +309,7 @@ def _simulate(
             float(results["controller.n_nu_clamped"][-1]),
             float(results["controller.n_saturated"][-1]),
         )
-    from softarm.orchestrator.study.runs import controller_parameters
+    from ..runs import controller_parameters
 
     evaluation = evaluate(
         exchange,
@@ -323,8 +323,8 @@ def _simulate(
 
 def true_pi(system: System) -> tuple[float, ...]:
     """``Pi_new`` of the plant that runs (its masses, inertias, K and R), for AC9 under mismatch."""
-    from softarm.controller.regressor import base_parameters, pi_new
-    from softarm.orchestrator.study.runs import plant_parameters
+    from ....controller.regressor import base_parameters, pi_new
+    from ..runs import plant_parameters
 
     arm = plant_parameters(system)
     a = base_parameters(arm.m1, arm.m2, arm.l1, arm.l2, arm.I1, arm.I2, arm.g)

@@ -24,17 +24,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from softarm.orchestrator.errors import OrchestratorError
+from ..errors import OrchestratorError
 
 if TYPE_CHECKING:  # imported where used: `import softarm` and `softarm --help` start without them
     import pandas as pd
     from matplotlib.figure import Figure
 
-    from softarm.orchestrator.results import Results
-    from softarm.orchestrator.study.acceptance import CheckResult
-    from softarm.orchestrator.study.contract import CheckReport
-    from softarm.orchestrator.study.sweep.runner import SweepOutcome
-    from softarm.orchestrator.system import System
+    from ..results import Results
+    from ..system import System
+    from .acceptance import CheckResult
+    from .contract import CheckReport
+    from .sweep.runner import SweepOutcome
 
 __all__ = [
     "FMU_ROLES",
@@ -100,7 +100,7 @@ def build(out: str | Path | None = None, *, native: bool = False) -> dict[str, P
     dict of str to Path
         The FMU files by role (``"plant"``, ``"controller"``, ``"pulse"``).
     """
-    from softarm.fmus.build import build_all, build_native, default_fmu_dir
+    from ...fmus.build import build_all, build_native, default_fmu_dir
 
     paths = (build_native if native else build_all)(Path(out) if out is not None else default_fmu_dir())
     by_name = {path.stem.removesuffix("Native"): path for path in paths}
@@ -125,7 +125,7 @@ def fmu_path(role: str) -> Path:
     ApiError
         An unknown role.
     """
-    from softarm.fmus.build import default_fmu_dir
+    from ...fmus.build import default_fmu_dir
 
     if role not in FMU_ROLES:
         raise ApiError(f"role {role!r}: give one of {', '.join(map(repr, FMU_ROLES))}")
@@ -144,9 +144,9 @@ def fmu_builds() -> dict[str, dict[str, str]]:
     """
     import zipfile
 
-    from softarm.fmus.build import BUNDLE_PREFIX
-    from softarm.orchestrator.errors import FMULoadError
-    from softarm.orchestrator.slaves import fmu_interface
+    from ...fmus.build import BUNDLE_PREFIX
+    from ..errors import FMULoadError
+    from ..slaves import fmu_interface
 
     found: dict[str, dict[str, str]] = {}
     for role in FMU_ROLES:
@@ -190,7 +190,7 @@ def check(fmu: str | Path, role: str, rename: Mapping[str, str] | None = None) -
     ApiError
         A role other than ``"plant"`` or ``"controller"``.
     """
-    from softarm.orchestrator.study.contract import ROLES, check_fmu
+    from .contract import ROLES, check_fmu
 
     if role not in ROLES:
         raise ApiError(f"role {role!r}: give one of {', '.join(map(repr, ROLES))}")
@@ -206,7 +206,7 @@ def scenarios() -> dict[str, str]:
     dict of str to str
         Scenario name -> description (the ``# description:`` line of its TOML file).
     """
-    from softarm.orchestrator.study.runs import SCENARIO_DIR, scenario_names
+    from .runs import SCENARIO_DIR, scenario_names
 
     found: dict[str, str] = {}
     for name in scenario_names():
@@ -235,7 +235,7 @@ def parameters(scenario: str | Path = "default") -> pd.DataFrame:
     import fmpy
     import pandas as pd
 
-    from softarm.orchestrator.slaves import typed_start
+    from ..slaves import typed_start
 
     system, _ = _prepare(str(scenario), [], None, None)
     rows = []
@@ -389,7 +389,7 @@ class StudyResult:
         softarm.orchestrator.study.runs.StudyError
             The main run has no exchange table (no plant and controller).
         """
-        from softarm.orchestrator.study.runs import COMPANION_DIR, StudyError, verify, verify_tables
+        from .runs import COMPANION_DIR, StudyError, verify, verify_tables
 
         if self.directory is not None:
             return verify(self.directory)
@@ -408,9 +408,9 @@ class StudyResult:
             By the file name ``softarm run`` gives the figure (``fig4_positions.png``, ...). Nothing is
             written; ``figure.savefig(path)`` writes one.
         """
-        from softarm.controller.parameters import true_pi_new
-        from softarm.orchestrator.study.figures import all_figures
-        from softarm.orchestrator.study.runs import COMPANIONS, StudyError
+        from ...controller.parameters import true_pi_new
+        from .figures import all_figures
+        from .runs import COMPANIONS, StudyError
 
         if self.exchange is None:
             raise StudyError("the run has no exchange table to plot (a system without plant and controller)")
@@ -438,7 +438,7 @@ class StudyResult:
             except OrchestratorError as exc:
                 lines.append(f"  checks: not computed ({exc})")
             else:
-                from softarm.orchestrator.study.acceptance import summary_line
+                from .acceptance import summary_line
 
                 lines.append("  checks: " + " ".join(f"{c.id} {c.verdict}" for c in checks))
                 lines.append(f"  {summary_line(checks)}")
@@ -465,7 +465,7 @@ def _frame(results: Results) -> tuple[pd.DataFrame, dict[str, str | None]]:
 def _exchange_frame(exchange: Any) -> pd.DataFrame | None:
     import pandas as pd
 
-    from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
+    from .direct import EXCHANGE_COLUMNS
 
     return None if exchange is None else pd.DataFrame(exchange, columns=list(EXCHANGE_COLUMNS))
 
@@ -485,8 +485,8 @@ def load(directory: str | Path) -> StudyResult:
     softarm.orchestrator.study.runs.StudyError
         It holds no softarm run.
     """
-    from softarm.orchestrator.outdir import require_complete
-    from softarm.orchestrator.study.runs import EXCHANGE_NAME, StudyError, companion_of, read_metadata
+    from ..outdir import require_complete
+    from .runs import EXCHANGE_NAME, StudyError, companion_of, read_metadata
 
     directory = Path(os.path.abspath(directory))
     require_complete(directory)
@@ -500,10 +500,10 @@ def load(directory: str | Path) -> StudyResult:
 
 
 def _load_run(directory: Path, name: str) -> RunResult:
-    from softarm.orchestrator.results import read_results
-    from softarm.orchestrator.study.acceptance import load_exchange_csv
-    from softarm.orchestrator.study.runs import EXCHANGE_NAME, read_metadata
-    from softarm.orchestrator.system import system_from_dict
+    from ..results import read_results
+    from ..system import system_from_dict
+    from .acceptance import load_exchange_csv
+    from .runs import EXCHANGE_NAME, read_metadata
 
     meta = read_metadata(directory) or {}
     table, units = _frame(read_results(directory))
@@ -566,7 +566,7 @@ def _prepare(
     memo: dict | None = None,
 ) -> tuple[System, str]:
     """The checked system (:func:`softarm.orchestrator.study.preflight.prepare_system`)."""
-    from softarm.orchestrator.study.preflight import prepare_system
+    from .preflight import prepare_system
 
     return prepare_system(
         scenario,
@@ -592,8 +592,8 @@ def _study(
 ) -> list[tuple[System, str, str]]:
     """The checked runs of a study: ``(system, label, sub-folder)``, the main run first ("");
     ``native``: softarm's own FMUs replaced by the native ones (built when missing)."""
-    from softarm.orchestrator.study.native import use_native
-    from softarm.orchestrator.study.runs import COMPANIONS
+    from .native import use_native
+    from .runs import COMPANIONS
 
     memo: dict = {}  # each FMU file checked once for the run and its companion
     system, label = _prepare(
@@ -626,8 +626,8 @@ def _study(
 
 def print_unconnected(system: System) -> None:
     """One line on stderr naming the inputs that no connection drives (held at their start values)."""
-    from softarm.orchestrator.console import MESSAGES_SHOWN
-    from softarm.orchestrator.provenance import unconnected_inputs
+    from ..console import MESSAGES_SHOWN
+    from ..provenance import unconnected_inputs
 
     names = [f"{inst}.{name}" for inst, held in unconnected_inputs(system).items() for name in held]
     if names:
@@ -677,9 +677,9 @@ def run_into_folder(
     int
         0, 1 (a run failed) or 130 (stopped by a signal).
     """
-    from softarm.orchestrator.runner import StudyRun, check_output, run_study, start_processes, usable_cores
-    from softarm.orchestrator.study.products import REF
-    from softarm.orchestrator.study.runs import COMPANIONS, RUN_FILES
+    from ..runner import StudyRun, check_output, run_study, start_processes, usable_cores
+    from .products import REF
+    from .runs import COMPANIONS, RUN_FILES
 
     run_dirs = tuple(c.directory for c in COMPANIONS.values())
     check_output(out, jobs, RUN_FILES, run_dirs)  # before the preflight builds or loads anything
@@ -713,11 +713,11 @@ def run_into_folder(
 
 def _run_in_memory(system: System, label: str, name: str) -> RunResult:
     """One run in this process; nothing written."""
-    from softarm.orchestrator.console import MESSAGES_SHOWN, print_messages
-    from softarm.orchestrator.master import simulate
-    from softarm.orchestrator.provenance import run_metadata
-    from softarm.orchestrator.runner import ProductError
-    from softarm.orchestrator.study.products import RUN_PRODUCTS
+    from ..console import MESSAGES_SHOWN, print_messages
+    from ..master import simulate
+    from ..provenance import run_metadata
+    from ..runner import ProductError
+    from .products import RUN_PRODUCTS
 
     started = time.perf_counter()
     results = simulate(system, progress_every=200, raise_on_error=False, validate=False)
@@ -822,8 +822,8 @@ def run(
 # --------------------------------------------------------------------------------- sweeps
 def ensure_fmus() -> Path:
     """Build softarm's FMUs if any is missing or older than its source; return their folder."""
-    from softarm.fmus.build import build_all, default_fmu_dir
-    from softarm.orchestrator.study.runs import load_scenario, stale_fmus
+    from ...fmus.build import build_all, default_fmu_dir
+    from .runs import load_scenario, stale_fmus
 
     fmu_dir = default_fmu_dir()
     stale = {
@@ -877,8 +877,8 @@ def sweep_outcome(
     softarm.orchestrator.study.sweep.description.SweepDescriptionError
         Every problem of the description.
     """
-    from softarm.orchestrator.study.sweep.description import check_sweep, load_sweep
-    from softarm.orchestrator.study.sweep.runner import run_sweep
+    from .sweep.description import check_sweep, load_sweep
+    from .sweep.runner import run_sweep
 
     if workers is not None and workers < 1:
         raise ApiError(f"workers must be >= 1, got {workers}")
@@ -892,7 +892,7 @@ def sweep_outcome(
     else:
         spec, system = load_sweep(description, fmu_dir)
     if native:
-        from softarm.orchestrator.study.native import use_native
+        from .native import use_native
 
         system = use_native(system)
     say = log or (lambda line: print(line, file=sys.stderr))
