@@ -356,22 +356,30 @@ def fmu_spec(model_name: str) -> FmuSpec:
 
 
 def is_checkout() -> bool:
-    """Whether softarm runs from its source tree (an editable install or the repository itself)."""
-    return (PACKAGE_ROOT / "pyproject.toml").is_file() and (PACKAGE_ROOT / "softarm").is_dir()
+    """Whether softarm runs from its source tree: the folder above the package holds softarm's
+    ``pyproject.toml`` (an editable install, or the repository on ``sys.path``)."""
+    import tomllib
+
+    try:
+        project = tomllib.loads((PACKAGE_ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return False
+    return project.get("project", {}).get("name") == "softarm"
 
 
 def default_fmu_dir() -> Path:
     """Where ``softarm build`` writes the FMUs and every command looks for them.
 
-    In this order: the folder named by ``$SOFTARM_FMU_DIR``; ``fmus/`` of the source tree when softarm
-    runs from a checkout; else the user's cache folder (``platformdirs.user_cache_path``, e.g.
+    In this order: the folder named by ``$SOFTARM_FMU_DIR``; ``build/fmus/`` of the source tree when
+    softarm runs from a checkout (``build/`` holds every build output, apart from the sources); else the
+    user's cache folder (``platformdirs.user_cache_path``, e.g.
     ``~/.cache/softarm/<version>/fmus`` on Linux), one per softarm version.
     """
     named = os.environ.get(FMU_DIR_VARIABLE)
     if named:
         return Path(named).expanduser().resolve()
     if is_checkout():
-        return PACKAGE_ROOT / "fmus"
+        return PACKAGE_ROOT / "build" / "fmus"
     import platformdirs
 
     from ..orchestrator.provenance import softarm_version
