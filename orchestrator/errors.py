@@ -25,6 +25,7 @@ __all__ = [
     "SlaveCallError",
     "SystemDescriptionError",
     "WiringError",
+    "describe",
     "did_you_mean",
     "json_record",
 ]
@@ -259,3 +260,9 @@ class SimulationInterruptedError(SimulationError):
     """The run was interrupted (Ctrl-C, a stop request); ``result`` holds the rows recorded so far."""
 
     interrupted = True
+
+
+def describe(exc: BaseException) -> str:
+    """The text of ``exc`` as a run's error shows it: one of ours (an :class:`OrchestratorError`, e.g. a
+    slave's :class:`SlaveCallError`) as it is, any other prefixed with its type (``ValueError: ...``)."""
+    return str(exc) if isinstance(exc, OrchestratorError) else f"{type(exc).__name__}: {exc}"

@@ -10,8 +10,9 @@ another thread, a test. The master installs a signal handler of its own only whe
 from __future__ import annotations
 
 import signal
+import threading
 
-__all__ = ["StopToken"]
+__all__ = ["DeferredInterrupt", "StopToken"]
 
 
 class StopToken:
@@ -43,3 +44,48 @@ class StopToken:
     def describe(self) -> str:
         """The first request's signal name, e.g. ``"SIGTERM"`` (``"SIGINT"`` for one without a signal)."""
         return signal.Signals(self.first).name if self.first is not None else "SIGINT"
+
+
+class DeferredInterrupt:
+    """The master's own stop handling, for a run given no :class:`StopToken`: Ctrl-C acted on between
+    two steps.
+
+    Python raises ``KeyboardInterrupt`` wherever the main thread happens to be, and during a
+    co-simulation that is mostly inside an FMU's own Python code (pythonfmu, in this process). An
+    exception there reaches pythonfmu's C++ layer, which corrupts the heap: the process then segfaults.
+    So while the master runs, SIGINT only requests a stop on :attr:`token`; the loop stops at the next
+    communication point. A second Ctrl-C raises ``KeyboardInterrupt`` at once, wherever that lands (an
+    FMU that never returns can still be stopped; a step it interrupts is reported as interrupted).
+
+    The handler is installed only over Python's own default one, in the main thread: a process that
+    ignores SIGINT (``nohup``) or a host application with its own handler keeps its behaviour. Given a
+    token, the master installs nothing and only polls it.
+    """
+
+    def __init__(self, token: StopToken | None = None) -> None:
+        self.token = token if token is not None else StopToken()
+        self._own = token is None
+        self._installed = False
+        self._previous: object = signal.default_int_handler
+
+    def __enter__(self) -> StopToken:
+        current = signal.getsignal(signal.SIGINT)
+        if (
+            self._own
+            and threading.current_thread() is threading.main_thread()
+            and current is signal.default_int_handler
+        ):
+            self._previous = current
+            signal.signal(signal.SIGINT, self._note)
+            self._installed = True
+        return self.token
+
+    def __exit__(self, *exc: object) -> None:
+        if self._installed:
+            signal.signal(signal.SIGINT, self._previous)
+            self._installed = False
+
+    def _note(self, signum: int, frame: object) -> None:
+        if self.token.requested:
+            signal.default_int_handler(signum, frame)  # second Ctrl-C: raises KeyboardInterrupt
+        self.token.request(signum)

@@ -48,16 +48,16 @@ def _run(system, loop: str, monkeypatch: pytest.MonkeyPatch, **kwargs):
     used = []
     with monkeypatch.context() as patch:
         if loop == "generic":
-            patch.setattr(master._Run, "_hot_plan", lambda self: None)
+            patch.setattr(stepping, "bare_plan", lambda plan: None)
         elif loop == "python":
-            patch.setattr(master._Run, "_compiled_plan", lambda self, hot: None)
-        compiled = master._Run._steps_compiled
+            patch.setattr(stepping, "compiled_plan", lambda plan, bare: None)
+        compiled = stepping.CompiledStepper.steps
 
         def counted(self, *args, **kw):
             used.append(1)
             return compiled(self, *args, **kw)
 
-        patch.setattr(master._Run, "_steps_compiled", counted)
+        patch.setattr(stepping.CompiledStepper, "steps", counted)
         result = master.simulate(system, validate=False, raise_on_error=False, **kwargs)
     return result, len(used)
 

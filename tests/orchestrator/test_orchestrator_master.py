@@ -177,6 +177,22 @@ def test_slave_exception_stops_run_and_keeps_rows(algorithm, make_system, make_i
     assert "terminate" not in [c for c, _ in slaves["plant"].calls]
 
 
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_a_slave_call_error_reads_as_its_own_message(algorithm, make_system, make_integrator, make_negator):
+    # our own errors are shown as they are; another exception keeps its type's name (ValueError: boom)
+    from softarm.orchestrator.errors import SlaveCallError
+
+    failing = _failing(make_negator(), 1.0, SlaveCallError("fmi2DoStep", 3))
+    res = simulate(
+        make_system(algorithm), {"plant": make_integrator(), "controller": failing}, raise_on_error=False
+    )
+    assert res.error.reason == "fmi2DoStep returned status 3 (error)"
+    assert "SlaveCallError" not in str(res.error)
+    assert str(res.error).startswith(
+        "instance 'controller' in doStep at t = 1 s: fmi2DoStep returned status 3"
+    )
+
+
 def test_non_finite_output_is_detected_with_name_and_time(make_system, make_integrator, make_negator):
     plant = make_integrator()
     plant._step_fn = lambda t, h, i: {"x": np.nan if t >= 1.0 else 1.0}
