@@ -130,7 +130,7 @@ def stepping(system, native: bool, compiled: bool = True) -> tuple[float, float,
     loop. The run is timed from the progress call after step 0 to the one after the final row (the
     only two: a progress call ends a chunk of the compiled loop).
     """
-    from softarm.orchestrator import master
+    from softarm.orchestrator import master, stepping
     from softarm.orchestrator.study.native import use_native
 
     if native:
@@ -142,13 +142,13 @@ def stepping(system, native: bool, compiled: bool = True) -> tuple[float, float,
         marks["last"] = (time.perf_counter(), time.process_time())
         marks["n"] = (n, n)
 
-    planned = master._Run._compiled_plan
+    planned = stepping.compiled_plan
     if not compiled:
-        master._Run._compiled_plan = lambda self, hot: None  # type: ignore[method-assign]
+        stepping.compiled_plan = lambda plan, bare: None
     try:
         master.simulate(system, validate=False, progress=progress, progress_every=system.experiment.n_steps)
     finally:
-        master._Run._compiled_plan = planned  # type: ignore[method-assign]
+        stepping.compiled_plan = planned
     (w0, c0), (w1, c1) = marks["first"], marks["last"]
     return w1 - w0, c1 - c0, int(marks["n"][0])
 

@@ -103,8 +103,8 @@ class StepOutcome:
     Attributes
     ----------
     k
-        The step reached: steps before ``k`` completed; completed: the last step it was to make + 1
-        (the final row: ``N``).
+        The step reached: the steps before ``k`` were made (``N`` once all were, the final row
+        included); the run's time reached is ``t_k``.
     rows
         The rows recorded.
     stopped
