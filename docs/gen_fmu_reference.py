@@ -4,9 +4,9 @@ The page is generated, never edited by hand: after a change of an FMU's variable
 
     python docs/gen_fmu_reference.py
 
-(it reads ``build/fmus/*.fmu`` of the checkout, ``softarm build`` writes them). ``--fmu-dir DIR`` reads another
-folder, ``--out FILE`` writes elsewhere, ``--check`` exits 1 when the committed page differs from what the
-FMUs give. ``tests/docs/test_fmu_reference.py`` builds the FMUs afresh and compares.
+(it reads ``build/fmus/*.fmu`` of the checkout, ``softarm build`` writes them). ``--fmu-dir DIR`` reads
+another folder, ``--out FILE`` writes elsewhere, ``--check`` exits 1 when the committed page differs from
+what the FMUs give. ``tests/docs/test_fmu_reference.py`` builds the FMUs afresh and compares.
 """
 
 from __future__ import annotations
@@ -142,7 +142,9 @@ def reference_page(fmu_dir: Path) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Command line: write (or ``--check``) the reference page."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fmu-dir", type=Path, default=ROOT / "build" / "fmus", help="folder with the built FMUs")
+    parser.add_argument(
+        "--fmu-dir", type=Path, default=ROOT / "build" / "fmus", help="folder with the built FMUs"
+    )
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="the page to write")
     parser.add_argument("--check", action="store_true", help="only compare with the page; 1 if it differs")
     args = parser.parse_args(argv)

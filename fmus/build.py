@@ -10,7 +10,8 @@ or reuses a Python interpreter itself; the interpreter of this build is recorded
 pythonfmu's Windows DLL is removed, as nothing here builds or tests it. Without a C compiler the FMU
 keeps pythonfmu's Linux binary, repaired against its double release at process exit
 (:mod:`fmus.unload_fix`), and a warning says that native hosts then need ``softarm env``.
-Usage: ``softarm build`` or ``python -m softarm.fmus.build``.
+Usage: ``softarm build`` or ``python -m softarm.fmus.build`` (the native FMUs:
+``softarm build --native`` or ``python -m softarm.fmus.native_build``).
 """
 
 from __future__ import annotations
@@ -393,13 +394,6 @@ def build_all(dest_dir: Path | None = None) -> list[Path]:
     return [build_fmu(spec, dest) for spec in FMUS]
 
 
-def build_native(dest_dir: Path | None = None, models: tuple[str, ...] | None = None) -> list[Path]:
-    """Build the native FMUs (the models in C, no Python): :func:`softarm.fmus.native_build.build_native`."""
-    from .native_build import build_native as build
-
-    return build(dest_dir, models)
-
-
 def repair_model_description(xml: bytes, output_dependencies: dict[str, tuple[str, ...]]) -> bytes:
     """Return the repaired modelDescription.xml: units, dependencies, InitialUnknowns, flags, experiment."""
     root = ET.fromstring(xml)
@@ -520,9 +514,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out", type=Path, default=None, help=f"destination folder (default: {default_fmu_dir()})"
     )
-    parser.add_argument("--native", action="store_true", help="build the native FMUs (C, no Python)")
     args = parser.parse_args(argv)
-    for fmu in (build_native if args.native else build_all)(args.out):
+    for fmu in build_all(args.out):
         print(f"built {fmu}")
     return 0
 

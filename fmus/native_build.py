@@ -10,6 +10,7 @@ links libc and libm only. Usage: ``softarm build --native``.
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import subprocess
@@ -269,3 +270,21 @@ def build_native(dest_dir: Path | None = None, models: tuple[str, ...] | None = 
     dest = default_fmu_dir() if dest_dir is None else dest_dir
     specs = [s for s in FMUS if models is None or s.class_name in models]
     return [build_native_fmu(spec, dest, compiler) for spec in specs]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line: build the native FMUs (``python -m softarm.fmus.native_build [--out DIR]``)."""
+    parser = argparse.ArgumentParser(
+        prog="softarm build --native", description="Build the native softarm FMUs (the models in C)."
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help=f"destination folder (default: {default_fmu_dir()})"
+    )
+    args = parser.parse_args(argv)
+    for fmu in build_native(args.out):
+        print(f"built {fmu}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any, Literal, get_args
 
 if TYPE_CHECKING:
-    from .results import Results
+    from .table import Results
 
 __all__ = [
     "LOG_STATUSES",

@@ -29,18 +29,16 @@ import hashlib
 import itertools
 import json
 import warnings
-from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .errors import OrchestratorError
+from .table import Results
 
 if TYPE_CHECKING:
     import numpy as np
     import pyarrow as pa
-
-    from .errors import SimulationError
 
 __all__ = [
     "BINARY_SUFFIX",
@@ -68,65 +66,6 @@ BINARY_SUFFIX = ".npz"
 #: rows formatted per call: large enough that the per-call cost vanishes, small enough to bound memory
 _BLOCK_ROWS = 4096
 CONVERSIONS_KEY = "conversions"
-
-
-@dataclass(frozen=True, eq=False)
-class Results:
-    """A table of recorded values.
-
-    Attributes
-    ----------
-    columns
-        ``"time"`` then ``"instance.variable"`` for each recorded variable.
-    units
-        Unit per column (None: not declared).
-    data
-        float64 array, shape (rows, len(columns)); column 0 is the time [s].
-    status
-        ``"ok"``, ``"error"`` or ``"interrupted"``.
-    error
-        The error that stopped the run, or None.
-    time_reached
-        Last communication point the run completed [s].
-    wall_time
-        Wall-clock duration of the stepping loop [s].
-    messages
-        The warnings and errors the instances logged during the run (``[STATUS] instance (category):
-        message``), in the order they arrived per instance; wiring warnings (a unit on one end of a
-        connection only) come first as ``[WARNING] wiring: ...``.
-    conversions
-        One entry per connection that converts or transforms: ``{"input", "unit", "from", "from_unit",
-        "factor", "offset"}`` (column names, units, and ``input = factor * from + offset``).
-    """
-
-    columns: tuple[str, ...]
-    units: tuple[str | None, ...]
-    data: np.ndarray
-    status: str = "ok"
-    error: SimulationError | None = field(default=None, repr=False)
-    time_reached: float | None = None
-    wall_time: float = 0.0
-    messages: tuple[str, ...] = ()
-    conversions: tuple[Mapping[str, Any], ...] = ()
-
-    @property
-    def time(self) -> np.ndarray:
-        """The time column [s]."""
-        return self.data[:, 0]
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        """The column called ``name`` (``"time"`` or ``"instance.variable"``)."""
-        try:
-            return self.data[:, self.columns.index(name)]
-        except ValueError:
-            raise KeyError(f"no column '{name}' in the results") from None
-
-    def __len__(self) -> int:
-        return self.data.shape[0]
-
-    def unit(self, name: str) -> str | None:
-        """Unit of column ``name``."""
-        return self.units[self.columns.index(name)]
 
 
 def format_blocks(data: np.ndarray, newline: str = "\n") -> Iterator[bytes]:
@@ -388,8 +327,6 @@ def read_recorded(directory: str | Path) -> Results:
         There is no ``rows.npz`` or it cannot be read.
     """
     import numpy as np
-
-    from .errors import OrchestratorError
 
     path = Path(directory) / RECORDED_NAME
     try:

@@ -57,13 +57,15 @@ def _imports(path: Path) -> list[tuple[int, str, Path | None]]:
             if parts and _module_file(base, parts) is not None:
                 # `from .a import b`: the file a, and b's file too when b is a module of its own
                 found.append((node.lineno, text, _module_file(base, parts)))
-                found += [(node.lineno, f"{text}.{alias.name}", f) for alias, f in zip(node.names, submodules) if f]
+                named = zip(node.names, submodules, strict=True)
+                found += [(node.lineno, f"{text}.{alias.name}", f) for alias, f in named if f]
             elif parts:
                 found.append((node.lineno, text, None))
             else:
                 # `from . import b`: b must be a module of the package (a name of its __init__ would be a
                 # cycle through the package itself)
-                found += [(node.lineno, f"{text}{alias.name}", f) for alias, f in zip(node.names, submodules)]
+                named = zip(node.names, submodules, strict=True)
+                found += [(node.lineno, f"{text}{alias.name}", f) for alias, f in named]
         elif isinstance(node, ast.Import | ast.ImportFrom):
             names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
             for name in names:
@@ -91,7 +93,8 @@ def test_the_package_list_is_the_tree() -> None:
         for init in (REPO / folder).rglob("__init__.py"):
             relative = init.parent.relative_to(REPO / folder).parts
             on_disk.add(".".join([name, *relative]))
-    assert declared == on_disk, f"pyproject lists {sorted(declared - on_disk)}, the tree has {sorted(on_disk - declared)}"
+    only_declared, only_on_disk = sorted(declared - on_disk), sorted(on_disk - declared)
+    assert declared == on_disk, f"only in pyproject: {only_declared}; only in the tree: {only_on_disk}"
 
 
 @pytest.mark.parametrize("path", _package_files(), ids=lambda p: str(p.relative_to(REPO)))
@@ -101,7 +104,9 @@ def test_every_import_of_our_own_modules_names_a_file(path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    "path", [p for p in _package_files() if p.parts[len(REPO.parts)] != "softarm"], ids=lambda p: str(p.relative_to(REPO))
+    "path",
+    [p for p in _package_files() if p.parts[len(REPO.parts)] != "softarm"],
+    ids=lambda p: str(p.relative_to(REPO)),
 )
 def test_the_folders_import_each_other_relatively(path: Path) -> None:
     """Only the face may name ``softarm.``: inside the folders an absolute name would resolve only

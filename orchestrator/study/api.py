@@ -100,7 +100,8 @@ def build(out: str | Path | None = None, *, native: bool = False) -> dict[str, P
     dict of str to Path
         The FMU files by role (``"plant"``, ``"controller"``, ``"pulse"``).
     """
-    from ...fmus.build import build_all, build_native, default_fmu_dir
+    from ...fmus.build import build_all, default_fmu_dir
+    from ...fmus.native_build import build_native
 
     paths = (build_native if native else build_all)(Path(out) if out is not None else default_fmu_dir())
     by_name = {path.stem.removesuffix("Native"): path for path in paths}
