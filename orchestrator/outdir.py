@@ -6,8 +6,8 @@ A ``softarm run --out DIR`` never writes into ``DIR``. It
    ends, however it ends) and looks at the locks of the folders above and below ``DIR``: a second run
    or sweep into ``DIR``, into a folder holding it or into one inside it is refused at once with the
    holder's pid (one lock per tree, :func:`output_lock`),
-2. checks that ``DIR`` is absent, empty or a softarm result folder (anything else is refused, never
-   replaced),
+2. checks that ``DIR`` is absent, empty or a softarm result folder of its kind, known by its marker file
+   (:class:`FolderKind`, :func:`check_folder`; anything else is refused, never replaced),
 3. creates the staging folder ``DIR.partial-<UTC time>`` beside ``DIR`` with a ``metadata.json`` in every run
    folder saying ``"status": "running"`` (written and fsynced before anything else),
 4. lets the runs write there; each run replaces its ``metadata.json`` last,
@@ -20,10 +20,11 @@ A ``softarm run --out DIR`` never writes into ``DIR``. It
    leaves the record, and the next run, sweep, ``verify``, ``plot`` or ``clean`` of ``DIR`` completes
    the exchange and says so: :func:`repair_exchange`), then removes the previous run.
 
-So at every instant ``DIR`` holds the previous complete run or the new complete run. A run that did not
-finish stays in ``DIR.partial-<time>`` with its rows, its ``metadata.json`` saying why (status
-``"running"`` if the process was killed), ``"complete": false``; ``softarm verify`` and ``softarm plot``
-refuse it (:func:`require_complete`).
+A ``softarm sweep --out DIR`` does the same (its journal is its marker, and it writes one folder): both
+go through :class:`OutputTransaction`. So at every instant ``DIR`` holds the previous complete run or
+the new complete run. A run that did not finish stays in ``DIR.partial-<time>`` with its rows, its
+``metadata.json`` saying why (status ``"running"`` if the process was killed), ``"complete": false``;
+``softarm verify`` and ``softarm plot`` refuse it (:func:`require_complete`).
 
 Test hook (for the signal tests, not for users): with ``SOFTARM_TEST_PAUSE=<phase>`` and
 ``SOFTARM_TEST_PAUSE_FILE=<path>`` in the environment, the process that reaches ``<phase>`` writes
@@ -42,6 +43,7 @@ import contextlib
 import ctypes
 import errno
 import fcntl
+import fnmatch
 import glob
 import json
 import os
@@ -50,6 +52,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -58,15 +61,20 @@ from .errors import OrchestratorError
 from .stopping import StopToken
 
 __all__ = [
+    "FolderKind",
     "OutputBusyError",
     "OutputFolderError",
+    "OutputTransaction",
     "StopSignals",
+    "check_folder",
+    "check_replaceable",
     "check_written",
     "clean",
     "commit",
     "create_staging",
     "discard_target",
     "finalize_partial",
+    "is_softarm_journal",
     "is_softarm_run",
     "is_softarm_sweep",
     "leftovers",
@@ -76,6 +84,7 @@ __all__ = [
     "recover_exchange",
     "repair_exchange",
     "require_complete",
+    "run_folder",
     "running_metadata",
     "write_json_atomic",
     "written_files",
@@ -182,62 +191,125 @@ def _refuse_held_tree(out: Path) -> None:
 
 
 # --------------------------------------------------------------------------------- target check
-def check_replaceable(out: Path, run_files: tuple[str, ...], run_dirs: tuple[str, ...]) -> None:
-    """Refuse ``out`` unless it is absent, empty, or holds only a softarm run (its files, its companions).
+#: the statuses of a softarm result folder's metadata.json (a run's, a sweep's): "running" while it is
+#: being written (or when its process was killed), then how it ended
+RUN_STATUSES = ("running", "ok", "error", "interrupted")
+#: how a run or a sweep ended (a run's report): every status but "running"
+ENDED_STATUSES = RUN_STATUSES[1:]
+#: what every metadata.json softarm writes for a run holds, from its first ("running") version on
+_RUN_KEYS = frozenset({"scenario", "status", "complete", "created", "pid"})
+
+
+@dataclass(frozen=True)
+class FolderKind:
+    """What one kind of softarm result folder holds, and how softarm knows that it wrote one.
+
+    The one rule of "is this folder ours" (:func:`check_folder`), for a study's runs and for a sweep
+    alike: each kind is recognised by its own marker file.
+
+    Attributes
+    ----------
+    noun
+        What writes such a folder, in the messages: ``"run"`` or ``"sweep"``.
+    marker
+        The file whose content says that softarm wrote the folder (a run's ``metadata.json``, a sweep's
+        journal).
+    owns
+        ``owns(path of the marker) -> bool``: the marker holds what softarm writes there.
+    files
+        Names (or ``fnmatch`` patterns) of the files it writes in the folder.
+    folders
+        Sub-folders it writes whole (a sweep's kept results).
+    companions
+        Sub-folders that are folders of the same kind (a study's companion runs): they hold its files
+        and their own marker; the lock, exchange record, partial and replaced folders a command into one
+        of them leaves beside it are ours too.
+    example
+        A folder name to suggest (``--out results``).
+    error
+        The exception a refusal raises.
+    """
+
+    noun: str
+    marker: str
+    owns: Callable[[Path], bool]
+    files: tuple[str, ...]
+    folders: tuple[str, ...] = ()
+    companions: tuple[str, ...] = ()
+    example: str = "results"
+    error: type[OutputFolderError] = OutputFolderError
+
+    def writes(self, entry: Path) -> bool:
+        """``entry`` is a file of a name this kind writes."""
+        return entry.is_file() and any(fnmatch.fnmatchcase(entry.name, f) for f in self.files)
+
+    def left_by_companion(self, name: str) -> bool:
+        """``name`` is what a command into a companion folder D leaves beside D (its lock, its exchange
+        record, its partial and replaced folders)."""
+        return any(
+            name in (lock_path(Path(d)).name, exchange_path(Path(d)).name)
+            or name.startswith(f"{d}{PARTIAL_TAG}")
+            or name.startswith(f"{d}{REPLACED_TAG}")
+            for d in self.companions
+        )
+
+
+def run_folder(run_files: tuple[str, ...], run_dirs: tuple[str, ...] = ()) -> FolderKind:
+    """The folder of a study's runs: the files ``run_files``, companion runs in ``run_dirs``, each known by
+    a softarm run's ``metadata.json`` (:func:`is_softarm_run`)."""
+    return FolderKind("run", METADATA_NAME, _softarm_metadata, run_files, companions=run_dirs)
+
+
+def check_folder(out: Path, kind: FolderKind) -> None:
+    """Refuse ``out`` unless it is absent, empty, or holds only what a softarm ``kind`` wrote there.
 
     Raises
     ------
     OutputFolderError
-        ``out`` is not a folder, or holds anything softarm did not write, or holds run files without a
-        softarm ``metadata.json`` (e.g. another program's ``results.csv``).
+        (``kind.error``) ``out`` is a symbolic link or not a folder, it or its parent folder is not
+        writable, it holds anything softarm did not write, or files of ``kind`` without its marker
+        (e.g. another program's ``results.csv``).
     """
-    if not out.exists() and not out.is_symlink():
-        return
+    fail = kind.error
     if out.is_symlink():  # the swap would replace the link, not the folder it points to
-        raise OutputFolderError(
-            f"output folder {out} is a symbolic link; give the folder it points to ({out.resolve()})"
-        )
-    if not out.is_dir():
-        raise OutputFolderError(f"output folder {out} exists and is not a folder; choose another --out")
-    if not os.access(out, os.W_OK | os.X_OK) or not os.access(out.parent, os.W_OK | os.X_OK):
-        raise OutputFolderError(f"output folder {out} is not writable")
+        raise fail(f"output folder {out} is a symbolic link; give the folder it points to ({out.resolve()})")
+    if out.exists() and not out.is_dir():
+        raise fail(f"output folder {out} exists and is not a folder; choose another --out")
+    if out.parent.exists() and not os.access(out.parent, os.W_OK | os.X_OK):
+        raise fail(f"output folder {out}: its parent folder is not writable")
+    if not out.exists():
+        return
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise fail(f"output folder {out} is not writable")
+    present = sorted(out.iterdir())
     foreign: list[str] = []
-    for entry in sorted(out.iterdir()):
-        if _nested_run_entry(entry.name, run_dirs):  # a companion run into OUT/DIR: its lock, its partial
+    for entry in present:
+        if kind.left_by_companion(entry.name):
             continue
-        if entry.name in run_dirs and entry.is_dir() and not entry.is_symlink():
-            foreign += [f"{entry.name}/{e.name}" for e in sorted(entry.iterdir()) if e.name not in run_files]
-        elif entry.name not in run_files or not entry.is_file():
+        folder = entry.is_dir() and not entry.is_symlink()
+        if entry.name in kind.companions and folder:
+            foreign += [f"{entry.name}/{e.name}" for e in sorted(entry.iterdir()) if not kind.writes(e)]
+        elif not (entry.name in kind.folders and folder) and not kind.writes(entry):
             foreign.append(entry.name)
-    # run files need a softarm metadata.json beside them: OUT's own, or each companion folder's
-    files = [e for e in out.iterdir() if e.name in run_files]
-    folders = [e for e in out.iterdir() if e.name in run_dirs and e.is_dir() and any(e.iterdir())]
-    if not foreign and files and not _softarm_metadata(out / METADATA_NAME):
-        foreign = sorted(e.name for e in out.iterdir())
-    elif not foreign and not files and not all(_softarm_metadata(d / METADATA_NAME) for d in folders):
-        foreign = sorted(e.name for e in out.iterdir())
+    # what it wrote needs its marker beside it: OUT's own, or each companion folder's
+    if not foreign:
+        mine = [e for e in present if e.name in kind.folders or kind.writes(e)]
+        companions = [e for e in present if e.name in kind.companions and e.is_dir() and any(e.iterdir())]
+        marked = [out] if mine else companions
+        if not all(kind.owns(folder / kind.marker) for folder in marked):
+            foreign = [e.name for e in present]
     if foreign:
         shown = ", ".join(foreign[:8]) + (", ..." if len(foreign) > 8 else "")
-        raise OutputFolderError(
-            f"output folder {out} holds {shown} but no softarm run there wrote them: softarm did not write "
-            "them and will not overwrite them (a run replaces the whole folder); choose another folder"
+        raise fail(
+            f"output folder {out} holds {shown} but no softarm {kind.noun} there wrote them: softarm did not "
+            f"write them and will not overwrite them (a {kind.noun} replaces the whole folder); choose "
+            "another folder"
         )
 
 
-def _nested_run_entry(name: str, run_dirs: tuple[str, ...]) -> bool:
-    """``name`` is what ``softarm run --out OUT/D`` leaves in OUT for a companion folder D."""
-    return any(
-        name in (lock_path(Path(d)).name, exchange_path(Path(d)).name)
-        or name.startswith(f"{d}{PARTIAL_TAG}")
-        or name.startswith(f"{d}{REPLACED_TAG}")
-        for d in run_dirs
-    )
-
-
-#: the statuses a softarm run's metadata.json may hold
-RUN_STATUSES = frozenset({"running", "ok", "error", "interrupted"})
-#: what every metadata.json softarm writes for a run holds, from its first ("running") version on
-_RUN_KEYS = frozenset({"scenario", "status", "complete", "created", "pid"})
+def check_replaceable(out: Path, run_files: tuple[str, ...], run_dirs: tuple[str, ...]) -> None:
+    """:func:`check_folder` of a study's runs (:func:`run_folder`)."""
+    check_folder(out, run_folder(run_files, run_dirs))
 
 
 def is_softarm_run(meta: object) -> bool:
@@ -254,10 +326,10 @@ def is_softarm_run(meta: object) -> bool:
     )
 
 
-def is_softarm_sweep(folder: Path, journal_name: str = "rows.jsonl") -> bool:
-    """``folder`` holds a softarm sweep: its journal's first line is the header a sweep writes."""
+def is_softarm_journal(journal: Path) -> bool:
+    """``journal`` is a softarm sweep's journal: its first line is the header a sweep writes."""
     try:
-        with (folder / journal_name).open(encoding="utf-8") as fh:
+        with journal.open(encoding="utf-8") as fh:
             first = fh.readline()
     except (OSError, UnicodeDecodeError):
         return False
@@ -266,6 +338,11 @@ def is_softarm_sweep(folder: Path, journal_name: str = "rows.jsonl") -> bool:
     except ValueError:
         return False
     return isinstance(header, dict) and isinstance(header.get("sweep"), str)
+
+
+def is_softarm_sweep(folder: Path, journal_name: str = "rows.jsonl") -> bool:
+    """``folder`` holds a softarm sweep: its journal is one (:func:`is_softarm_journal`)."""
+    return is_softarm_journal(folder / journal_name)
 
 
 def _softarm_metadata(path: Path) -> bool:
@@ -391,7 +468,9 @@ def _stamp() -> str:
 
 
 # --------------------------------------------------------------------------------- staging
-def create_staging(out: Path, run_dirs: Mapping[str, Mapping[str, Any]]) -> Path:
+def create_staging(
+    out: Path, run_dirs: Mapping[str, Mapping[str, Any]], kind: FolderKind | None = None
+) -> Path:
     """Create ``OUT.partial-<time>`` with one sub-folder per run and its ``"running"`` metadata.json.
 
     Parameters
@@ -400,34 +479,44 @@ def create_staging(out: Path, run_dirs: Mapping[str, Mapping[str, Any]]) -> Path
         The target folder.
     run_dirs
         ``{relative folder ("" for the main run): first metadata entries (e.g. the scenario)}``.
+    kind
+        What is written there (its noun, its error; default: a study's runs).
 
     Returns
     -------
     Path
         The staging folder.
+
+    Raises
+    ------
+    OutputFolderError
+        (``kind.error``) The staging folder cannot be created.
     """
     stamp = _stamp()
     staging = out.parent / f"{out.name}{PARTIAL_TAG}{stamp}"
     try:
         staging.mkdir()
     except OSError as exc:
-        raise OutputFolderError(f"cannot create {staging}: {exc.strerror or exc}") from exc
+        fail = kind.error if kind is not None else OutputFolderError
+        raise fail(f"cannot create {staging}: {exc.strerror or exc}") from exc
     started = datetime.now(UTC).isoformat(timespec="seconds")
+    noun = kind.noun if kind is not None else "run"
     for rel, first in run_dirs.items():
         folder = staging / rel
         folder.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(folder / METADATA_NAME, running_metadata(first, started, out / rel if rel else out))
+        target = out / rel if rel else out
+        write_json_atomic(folder / METADATA_NAME, running_metadata(first, started, target, noun))
     fsync_path(out.parent)
     return staging
 
 
 def running_metadata(
-    first: Mapping[str, Any], created: str | None = None, target: Path | None = None
+    first: Mapping[str, Any], created: str | None = None, target: Path | None = None, noun: str = "run"
 ) -> dict[str, Any]:
-    """The metadata.json of a run folder being written: ``first`` (e.g. the scenario), ``"running"``,
+    """The metadata.json of a folder being written: ``first`` (e.g. the scenario), ``"running"``,
     this process and ``created`` (default: now); with the ``target`` of a staging folder, also the
-    command and a note for whoever finds it after a kill. A run's final metadata.json replaces it
-    (:func:`orchestrator.provenance.run_metadata`)."""
+    command and a note for whoever finds it after a kill (which names the ``noun`` writing it). A
+    run's final metadata.json replaces it (:func:`orchestrator.provenance.run_metadata`)."""
     meta = {
         **first,
         "status": "running",
@@ -438,7 +527,7 @@ def running_metadata(
     if target is not None:
         meta["command"] = sys.argv
         meta["target"] = str(target)
-        meta["note"] = "a softarm run is writing this folder, or was killed while writing it"
+        meta["note"] = f"a softarm {noun} is writing this folder, or was killed while writing it"
     return meta
 
 
@@ -658,6 +747,112 @@ def discard_target(out: Path) -> None:
         os.rename(out, old)
         fsync_path(out.parent)
         shutil.rmtree(old, ignore_errors=True)
+
+
+# --------------------------------------------------------------------------------- the transaction
+class OutputTransaction:
+    """One command's output folder as a transaction: lock, repair, check, staging, then commit or partial.
+
+    The one way runs and sweeps write their results (the module docstring says how)::
+
+        with OutputTransaction(out, kind) as output:  # the lock; a half-done exchange finished; the check
+            staging = output.stage({"": first})  # OUT.partial-<time>
+            ...  # write into staging
+            output.commit()  # or output.partial(status, cause): staging stays, recognisable
+
+    Opening is done once per command: an open transaction entered again (e.g. by the function a
+    command gives it to) is not checked again; leaving the block releases the lock.
+
+    Parameters
+    ----------
+    out
+        The output folder (made absolute).
+    kind
+        What it holds (:class:`FolderKind`: the rule of "is this folder ours").
+    say
+        Where the line about a repaired exchange goes (default: stderr).
+
+    Raises
+    ------
+    OutputFolderError
+        (``kind.error``) ``out`` holds the current folder (it is replaced as a whole, so it needs a name
+        of its own).
+    """
+
+    def __init__(self, out: Path, kind: FolderKind, say: Callable[[str], None] | None = None) -> None:
+        out = Path(os.path.abspath(out))  # "." and ".." resolved: the folder is renamed, it needs a name
+        if out.parent == out or Path.cwd().is_relative_to(out):
+            raise kind.error(
+                f"output folder {out} holds the current folder: a {kind.noun} replaces the whole folder, so "
+                f"give a folder below the current one (e.g. --out {kind.example})"
+            )
+        self.out, self.kind, self._say = out, kind, say
+        self.staging: Path | None = None
+        self._held: contextlib.ExitStack | None = None
+
+    def open(self) -> OutputTransaction:
+        """Take the tree lock (:func:`output_lock`), finish an exchange a killed process left half done
+        (:func:`repair_exchange`, said) and check the folder (:func:`check_folder`); an open
+        transaction is returned as it is.
+
+        Raises
+        ------
+        OutputBusyError
+            Another run or sweep holds the folder's tree.
+        OutputFolderError
+            The folder may not be replaced, or the exchange cannot be completed.
+        """
+        if self._held is not None:
+            return self
+        pause_point("prepare")  # test hook: nothing touched yet, a signal here just ends the command
+        with contextlib.ExitStack() as held:
+            held.enter_context(output_lock(self.out))
+            repaired = repair_exchange(self.out)
+            if repaired:
+                _say(self._say, repaired)
+            check_folder(self.out, self.kind)
+            self._held = held.pop_all()
+        return self
+
+    def close(self) -> None:
+        """Release the lock (the staging folder, if any, stays as it is)."""
+        if self._held is not None:
+            held, self._held = self._held, None
+            held.close()
+
+    def __enter__(self) -> OutputTransaction:
+        return self.open()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def stage(self, folders: Mapping[str, Mapping[str, Any]]) -> Path:
+        """Create the staging folder (:func:`create_staging`): ``{relative folder: first metadata}``."""
+        self.staging = create_staging(self.out, folders, self.kind)
+        return self.staging
+
+    def _staged(self) -> Path:
+        if self.staging is None:
+            raise OutputFolderError(f"no staging folder of {self.out} was created")
+        return self.staging
+
+    def commit(self) -> None:
+        """Put the staging folder in place of the output folder, complete (:func:`commit`)."""
+        commit(self._staged(), self.out)
+
+    def partial(self, status: str, cause: str) -> Path:
+        """Leave the staging folder as a recognisable partial result (:func:`finalize_partial`); its path."""
+        staging = self._staged()
+        finalize_partial(staging, status, cause)
+        return staging
+
+    def abandon(self) -> None:
+        """Remove the staging folder (nothing was written there worth keeping)."""
+        shutil.rmtree(self._staged(), ignore_errors=True)
+
+    def discard_previous(self) -> None:
+        """Remove the previous result in the output folder (:func:`discard_target`)."""
+        discard_target(self.out)
 
 
 # --------------------------------------------------------------------------------- housekeeping

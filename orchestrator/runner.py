@@ -49,18 +49,14 @@ from .errors import (
     json_record,
 )
 from .outdir import (
+    ENDED_STATUSES,
     METADATA_NAME,
     STOP_SIGNALS,
+    OutputTransaction,
     StopSignals,
-    check_replaceable,
-    commit,
-    create_staging,
-    discard_target,
-    finalize_partial,
     fsync_path,
-    output_lock,
     pause_point,
-    repair_exchange,
+    run_folder,
     running_metadata,
     write_json_atomic,
 )
@@ -161,10 +157,6 @@ class StudyRun:
     rel: str
 
 
-#: how a run ended: the closed set of a run's status (metadata.json, its report)
-RUN_STATUSES = ("ok", "error", "interrupted")
-
-
 class ReportError(OrchestratorError):
     """A run's job or report is not what a run process sends (a version mismatch, a cut pipe)."""
 
@@ -208,7 +200,7 @@ class RunReport:
     Attributes
     ----------
     status
-        One of :data:`RUN_STATUSES`.
+        One of :data:`orchestrator.outdir.ENDED_STATUSES`.
     rows
         Rows recorded (None: the process ended without reporting).
     stepping_wall_time_s
@@ -237,9 +229,9 @@ class RunReport:
     last_time: float | None = None
 
     def __post_init__(self) -> None:
-        if self.status not in RUN_STATUSES:
+        if self.status not in ENDED_STATUSES:
             raise ReportError(
-                f"a run's report has status {self.status!r}, not one of {', '.join(RUN_STATUSES)}"
+                f"a run's report has status {self.status!r}, not one of {', '.join(ENDED_STATUSES)}"
             )
 
     @property
@@ -774,28 +766,27 @@ class _Child:
             return RunReport("error", error_text=f"the run's process ended by {how} without reporting")
 
 
-def check_output(out: Path, jobs: int | None, run_files: tuple[str, ...], run_dirs: tuple[str, ...]) -> Path:
-    """The checks of ``--out`` and ``--jobs`` that need no lock; returns ``out`` as an absolute path.
+def open_output(
+    out: Path,
+    jobs: int | None,
+    run_files: tuple[str, ...],
+    run_dirs: tuple[str, ...],
+    say: Callable[[str], None] | None = None,
+) -> OutputTransaction:
+    """Check ``--jobs``, then open the output transaction of ``out``: its lock, a repair, its check.
 
-    The CLI calls it before anything else is touched (no build, no FMU loaded); :func:`run_study` calls
-    it again and checks ``out`` once more under the folder's lock.
+    The CLI opens it before anything else is touched (no build, no FMU loaded) and gives it to
+    :func:`run_study`, so ``out`` is checked once, under its lock, and stays locked until the study ends.
 
     Raises
     ------
     OrchestratorError
-        ``jobs`` < 1, ``out`` holds the current folder, or ``out`` may not be replaced
-        (:func:`orchestrator.outdir.check_replaceable`).
+        ``jobs`` < 1, ``out`` holds the current folder, is in use or may not be replaced
+        (:class:`orchestrator.outdir.OutputTransaction`).
     """
     if jobs is not None and jobs < 1:
         raise OrchestratorError(f"--jobs {jobs}: give 1 or more runs at the same time")
-    out = Path(os.path.abspath(out))  # "." and ".." resolved: the folder is renamed, it needs a name
-    if out.parent == out or Path.cwd().is_relative_to(out):
-        raise OrchestratorError(
-            f"output folder {out} holds the current folder: a run replaces the whole folder, so give a "
-            "folder below the current one (e.g. --out results)"
-        )
-    check_replaceable(out, run_files, run_dirs)
-    return out
+    return OutputTransaction(out, run_folder(run_files, run_dirs), say).open()
 
 
 def run_study(
@@ -812,6 +803,7 @@ def run_study(
     validate: bool = True,
     products: str | None = None,
     processes: list[RunProcess] | None = None,
+    output: OutputTransaction | None = None,
 ) -> int:
     """Run a study's runs in child processes into a staging folder; commit it in place of ``out``.
 
@@ -841,6 +833,9 @@ def run_study(
     processes
         Run processes started ahead (:func:`start_processes` with the same ``products``), used first;
         the runs take them from the list, and the ones left are ended when the study ends.
+    output
+        The open transaction of ``out`` (:func:`open_output`, closed when the study ends); default:
+        opened here.
 
     Returns
     -------
@@ -850,14 +845,11 @@ def run_study(
     try:
         say = echo or (lambda line: print(line, file=sys.stderr, flush=True))
         derives = load_products(products)  # a wrong reference fails here, before anything is touched
-        out = check_output(out, jobs, run_files, run_dirs)  # again, under the lock below
+        if output is None:
+            output = open_output(out, jobs, run_files, run_dirs, say)  # lock, repair, check
+        out = output.out
         jobs = min(len(runs), jobs or usable_cores())
-        pause_point("prepare")  # nothing touched yet: a signal here just ends the command
-        with output_lock(out):
-            repaired = repair_exchange(out)  # a commit killed half way (no atomic swap here): finished
-            if repaired:
-                say(repaired)
-            check_replaceable(out, run_files, run_dirs)
+        with output:
             live: list[_Child] = []
 
             def forward(signum: int) -> None:
@@ -865,7 +857,7 @@ def run_study(
                     child.stop(signum)
 
             with StopSignals(forward) as stop:
-                staging = create_staging(out, {r.rel: {"scenario": r.label} for r in runs})
+                staging = output.stage({r.rel: {"scenario": r.label} for r in runs})
                 reports: dict[str, RunReport] = {}
                 # matplotlib imported while the runs step, not after them (the comparison figure's)
                 preimport: threading.Thread | None = None
@@ -902,9 +894,7 @@ def run_study(
                     if jobs == 1 and not all(r.ok for r in reports.values()):
                         break  # one after the other: a failed run ends the study
                 if not reports:  # stopped before any run started: nothing to keep
-                    import shutil
-
-                    shutil.rmtree(staging, ignore_errors=True)
+                    output.abandon()
                     said = f"softarm run: stopped by {stop.describe()} before the run started"
                     say(f"{said}; {out} is untouched")
                     return 130
@@ -918,15 +908,15 @@ def run_study(
                 # the messages' pointer to metadata.json: the folder the run's files will be in
                 status = _print_reports(runs, reports, out if commits else staging, extra, say)
                 if commits:
-                    commit(staging, out)
+                    output.commit()
                     _mention_leftovers(out, say)
                     return 0
                 interrupted = stop.requested or any(r.status == "interrupted" for r in reports.values())
                 cause = _study_cause(runs, reports, stop)
-                finalize_partial(staging, "interrupted" if interrupted else "error", cause)
+                output.partial("interrupted" if interrupted else "error", cause)
                 say(f"  the partial results are in {staging} (not a complete run: verify and plot refuse it)")
                 if discard_previous:
-                    discard_target(out)
+                    output.discard_previous()
                     say(f"  the previous results in {out} were removed (--discard-previous)")
                 elif out.exists():
                     say(f"  the previous results in {out} are untouched")

@@ -652,8 +652,9 @@ def run_into_folder(
 ) -> int:
     """``softarm run``: the study's runs in child processes, committed into ``out`` as one.
 
-    Every check comes first (nothing is touched when one fails); the runs write into a staging folder
-    that replaces ``out`` only when all are complete (:func:`softarm.orchestrator.runner.run_study`).
+    Every check comes first (nothing but the lock file of ``out`` is touched when one fails; ``out`` is
+    locked and checked first, once); the runs write into a staging folder that replaces ``out`` only
+    when all are complete (:func:`softarm.orchestrator.runner.run_study`).
 
     Parameters
     ----------
@@ -677,16 +678,18 @@ def run_into_folder(
     int
         0, 1 (a run failed) or 130 (stopped by a signal).
     """
-    from ..runner import StudyRun, check_output, run_study, start_processes, usable_cores
+    from ..runner import RunProcess, StudyRun, open_output, run_study, start_processes, usable_cores
     from .products import REF
     from .runs import COMPANIONS, RUN_FILES
 
     run_dirs = tuple(c.directory for c in COMPANIONS.values())
-    check_output(out, jobs, RUN_FILES, run_dirs)  # before the preflight builds or loads anything
+    # locked and checked once, before the preflight builds or loads anything
+    output = open_output(out, jobs, RUN_FILES, run_dirs)
     # the runs' processes start now, so that their start-up overlaps the checks below (runner.py)
     expected = 2 if (scenario or "default") in COMPANIONS and companion else 1
-    processes = start_processes(min(expected, jobs or usable_cores()), REF)
+    processes: list[RunProcess] = []
     try:
+        processes += start_processes(min(expected, jobs or usable_cores()), REF)
         runs = _study(scenario, overrides, plant, controller, companion, ssp_dir, ssp_allow_outside, native)
         comparison = None
         if len(runs) > 1:
@@ -705,8 +708,10 @@ def run_into_folder(
             validate=False,  # the preflight has validated every FMU
             products=REF,  # exchange.csv, Figs 4-7 and the comparison figure
             processes=processes,
+            output=output,
         )
     finally:
+        output.close()
         for process in processes:
             process.close()
 

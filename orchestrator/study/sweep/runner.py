@@ -42,13 +42,13 @@ from ...errors import OrchestratorError
 from ...outdir import (
     PARTIAL_TAG,
     WRITTEN_KEY,
+    FolderKind,
+    OutputTransaction,
     check_written,
-    commit,
     exchange_path,
     fsync_path,
+    is_softarm_journal,
     is_softarm_sweep,
-    output_lock,
-    repair_exchange,
     write_json_atomic,
     written_files,
 )
@@ -97,7 +97,16 @@ class SweepNotStartedError(OrchestratorError):
     """The sweep was stopped (Ctrl-C, SIGTERM, SIGHUP) before its first sample: nothing was changed."""
 
 
-_OUR_FILES = (JOURNAL_NAME, CSV_NAME, PARQUET_NAME, METADATA_NAME)
+#: a sweep's folder: its table, metadata and figures, its kept results; its journal says it is softarm's
+SWEEP_FOLDER = FolderKind(
+    "sweep",
+    JOURNAL_NAME,
+    is_softarm_journal,
+    (JOURNAL_NAME, CSV_NAME, PARQUET_NAME, METADATA_NAME, "fig_*.png"),
+    folders=(RUNS_DIR,),
+    example="sweep",
+    error=SweepTableError,
+)
 
 
 @dataclass(frozen=True)
@@ -174,15 +183,6 @@ def _duration(seconds: float) -> str:
 
 
 # --------------------------------------------------------------------------------------- folder
-def _sweep_entry(name: str) -> bool:
-    """``name`` is something a sweep writes in its folder (or a run into a folder inside it leaves)."""
-    return (
-        name in (*_OUR_FILES, RUNS_DIR)
-        or (name.startswith("fig_") and name.endswith(".png"))
-        or (name.startswith(".") and name.endswith((".lock", ".exchange")))
-    )
-
-
 def sweep_partials(out_dir: Path) -> list[Path]:
     """The partial folders of sweeps into ``out_dir`` (``OUT.partial-<time>`` holding a sweep journal),
     oldest first."""
@@ -193,12 +193,9 @@ def sweep_partials(out_dir: Path) -> list[Path]:
     )
 
 
-def check_sweep_folder(
-    out_dir: Path, digest: str, resume: bool
-) -> tuple[Path | None, dict[int, SampleRow]]:
-    """Check the output folder without changing it; where ``--resume`` takes its rows from, and them.
+def resumed_rows(out_dir: Path, digest: str, resume: bool) -> tuple[Path | None, dict[int, SampleRow]]:
+    """Where ``--resume`` takes its rows from, and them (nothing is changed).
 
-    A sweep replaces the whole folder, so ``out_dir`` must be absent, empty or a softarm sweep's folder.
     ``--resume`` takes the rows of this sweep (same description) from the folder among ``out_dir`` and
     its partial folders (:func:`sweep_partials`, left by interrupted sweeps) that holds the most
     finished samples (``out_dir`` on a tie, then the newest partial).
@@ -211,29 +208,8 @@ def check_sweep_folder(
     Raises
     ------
     SweepTableError
-        The folder holds files of something else, is not writable, or ``--resume`` finds no journal of
-        this sweep.
+        ``--resume`` finds no journal of this sweep.
     """
-    if out_dir.is_symlink():
-        raise SweepTableError(
-            f"output folder {out_dir} is a symbolic link; give the folder it points to ({out_dir.resolve()})"
-        )
-    if out_dir.exists() and not out_dir.is_dir():
-        raise SweepTableError(f"output folder {out_dir} exists and is not a folder; choose another --out")
-    if out_dir.is_dir():
-        present = sorted(e.name for e in out_dir.iterdir())
-        foreign = [n for n in present if not _sweep_entry(n)]
-        ours = [n for n in present if n in (*_OUR_FILES, RUNS_DIR)]
-        if foreign or (ours and not is_softarm_sweep(out_dir, JOURNAL_NAME)):
-            shown = ", ".join((foreign or ours)[:8]) + (", ..." if len(foreign or ours) > 8 else "")
-            raise SweepTableError(
-                f"output folder {out_dir} holds {shown} but no softarm sweep there wrote them: softarm "
-                "will not overwrite them (a sweep replaces the whole folder); choose another folder"
-            )
-        if not os.access(out_dir, os.W_OK | os.X_OK):
-            raise SweepTableError(f"output folder {out_dir} is not writable")
-    if not os.access(out_dir.parent, os.W_OK | os.X_OK) and out_dir.parent.exists():
-        raise SweepTableError(f"output folder {out_dir}: its parent folder is not writable")
     if not resume:
         return None, {}
     candidates = [p for p in (out_dir, *reversed(sweep_partials(out_dir))) if (p / JOURNAL_NAME).is_file()]
@@ -375,19 +351,12 @@ def run_sweep(
     job = make_job(system, spec.base, spec.metrics, spec.windows, spec.keep_results)
     digest = sweep_digest(spec, job)
     samples = make_samples(spec)
-    out_dir = Path(os.path.abspath(out_dir))
-    if out_dir.parent == out_dir or Path.cwd().is_relative_to(out_dir):
-        raise SweepTableError(
-            f"output folder {out_dir} holds the current folder: a sweep replaces the whole folder, so give "
-            "a folder below the current one (e.g. --out sweep)"
-        )
+    output = OutputTransaction(out_dir, SWEEP_FOLDER, say)
+    out_dir = output.out
     if scheduler is not None:
         check_scheduler_address(scheduler)
-    with output_lock(out_dir), _stopping(serial, stop) as token:  # one sweep or run per folder tree
-        repaired = repair_exchange(out_dir)  # a commit killed half way (no atomic swap here): finished
-        if repaired:
-            say(repaired)
-        source, done = check_sweep_folder(out_dir, digest, resume)  # nothing changed yet
+    with output, _stopping(serial, stop) as token:  # one sweep or run per folder tree: lock, repair, check
+        source, done = resumed_rows(out_dir, digest, resume)  # nothing changed yet
         done = {
             sid: row for sid, row in done.items() if row.status in ("ok", "error") and sid < len(samples)
         }
@@ -396,7 +365,7 @@ def run_sweep(
             say(f"resuming from {source}: {len(done)} of {len(samples)} samples are done, {len(todo)} to run")
         first = {"sweep": spec.source, "journal_sha256": digest}
         progress = Progress(len(samples), len(done), stream)
-        recorder = _Recorder(out_dir, digest, source, first, dict(done), progress)
+        recorder = _Recorder(output, digest, source, first, dict(done), progress)
         info: dict[str, Any] = {"mode": "serial" if serial else "dask", "journal_sha256": digest}
         started = time.perf_counter()
         interrupted = False
@@ -465,7 +434,7 @@ def run_sweep(
             say(f"  the partial sweep is in {staging} (`--resume` continues it); {_untouched(out_dir)}")
         else:
             try:
-                commit(staging, out_dir)  # the whole folder in place of the previous sweep, in one exchange
+                output.commit()  # the whole folder in place of the previous sweep, in one exchange
             except BaseException:
                 if exchange_path(out_dir).exists():  # cut short inside the exchange of entries
                     said = f"the sweep was being put in place of {out_dir}"
@@ -547,14 +516,14 @@ class _Recorder:
 
     def __init__(
         self,
-        out_dir: Path,
+        output: OutputTransaction,
         digest: str,
         source: Path | None,
         first: Mapping[str, Any],
         rows: dict[int, SampleRow],
         progress: Progress,
     ) -> None:
-        self.out_dir, self.digest, self.source, self.first = out_dir, digest, source, dict(first)
+        self.output, self.digest, self.source, self.first = output, digest, source, dict(first)
         self.rows = rows
         self.progress = progress
         self.journal: Journal | None = None
@@ -569,26 +538,7 @@ class _Recorder:
         """Create the staging folder, with the rows resumed, and open the journal (idempotent)."""
         if self.journal is not None:
             return
-        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ")
-        staging = self.out_dir.parent / f"{self.out_dir.name}{PARTIAL_TAG}{stamp}"
-        try:
-            staging.mkdir(parents=True)
-        except OSError as exc:
-            raise SweepTableError(f"cannot create {staging}: {exc.strerror or exc}") from exc
-        self.staging = staging
-        write_json_atomic(
-            staging / METADATA_NAME,
-            {
-                **self.first,
-                "status": "running",
-                "complete": False,
-                "pid": os.getpid(),
-                "created": datetime.now(UTC).isoformat(timespec="seconds"),
-                "command": sys.argv,
-                "target": str(self.out_dir),
-                "note": "a softarm sweep is writing this folder, or was killed while writing it",
-            },
-        )
+        self.staging = staging = self.output.stage({"": self.first})  # its "running" metadata.json
         if self.source is not None:
             _copy_rows(self.source, staging)
         self.journal = Journal(staging / JOURNAL_NAME, self.digest, fresh=self.source is None)
@@ -605,20 +555,8 @@ class _Recorder:
 
     def fail(self, cause: str) -> None:
         """Leave the staging folder as a recognisable partial sweep: status error, the cause, its files."""
-        if self.staging is None:
-            return
-        meta = {
-            **self.first,
-            "status": "error",
-            "complete": False,
-            "pid": os.getpid(),
-            "created": datetime.now(UTC).isoformat(timespec="seconds"),
-            "target": str(self.out_dir),
-            "study_error": cause,
-        }
-        with contextlib.suppress(OSError):  # a full disk: the "running" metadata stays, also recognisable
-            meta[WRITTEN_KEY] = written_files(self.staging)
-            write_json_atomic(self.staging / METADATA_NAME, meta)
+        if self.staging is not None:
+            self.output.partial("error", cause)
 
     def close(self) -> None:
         """Close the journal and the progress line."""

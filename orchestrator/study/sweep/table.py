@@ -15,8 +15,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from ...errors import OrchestratorError
-from ...outdir import METADATA_NAME
+from ...outdir import METADATA_NAME, OutputFolderError
 from .task import SampleRow, SampleRowError
 
 __all__ = [
@@ -36,7 +35,7 @@ JOURNAL_NAME, CSV_NAME, PARQUET_NAME = ("rows.jsonl", "samples.csv", "samples.pa
 RUN_COLUMNS = ("attempts", "wall_time_s", "worker")
 
 
-class SweepTableError(OrchestratorError):
+class SweepTableError(OutputFolderError):
     """A journal or output folder that does not belong to this sweep, or cannot be written."""
 
 
