@@ -760,8 +760,8 @@ class OutputTransaction:
             ...  # write into staging
             output.commit()  # or output.partial(status, cause): staging stays, recognisable
 
-    Opening is done once per command: an open transaction entered again (e.g. by the function a
-    command gives it to) is not checked again; leaving the block releases the lock.
+    Opening is done once per command: an open transaction entered (e.g. by the function a command gives
+    it to, which then owns it) is not checked again; the block's end, or :meth:`close`, releases the lock.
 
     Parameters
     ----------
@@ -815,7 +815,7 @@ class OutputTransaction:
         return self
 
     def close(self) -> None:
-        """Release the lock (the staging folder, if any, stays as it is)."""
+        """Release the lock (the staging folder, if any, stays as it is); idempotent."""
         if self._held is not None:
             held, self._held = self._held, None
             held.close()

@@ -153,6 +153,58 @@ def test_a_companion_run_of_its_own_leaves_a_folder_the_main_run_may_replace(tmp
         check_replaceable(out, RUN_FILES, RUN_DIRS)  # a lock of no companion is foreign
 
 
+def test_one_rule_knows_runs_and_sweeps_each_by_its_marker(tmp_path: Path) -> None:
+    """The same rule refuses a sweep's folder to a run and a run's folder to a sweep (each by its own
+    marker file), with the same message but for the noun."""
+    sweep = outdir.FolderKind(
+        "sweep", "rows.jsonl", outdir.is_softarm_journal, ("rows.jsonl", "metadata.json", "fig_*.png"),
+        folders=("runs",), example="sweep",
+    )  # fmt: skip
+    runs = outdir.run_folder(RUN_FILES, RUN_DIRS)
+    swept = tmp_path / "sweep"
+    (swept / "runs").mkdir(parents=True)
+    (swept / "rows.jsonl").write_text('{"sweep": "0123"}\n')
+    (swept / "fig_failures.png").write_bytes(b"\x89PNG")
+    outdir.check_folder(swept, sweep)
+    with pytest.raises(OutputFolderError, match="but no softarm run there wrote them"):
+        outdir.check_folder(swept, runs)
+    (swept / "rows.jsonl").write_text('{"written by": "another program"}\n')  # no sweep's header
+    with pytest.raises(OutputFolderError, match="but no softarm sweep there wrote them: softarm did not"):
+        outdir.check_folder(swept, sweep)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "results.csv").write_text("1\n")
+    (run / "metadata.json").write_text(json.dumps(RUN_META))
+    outdir.check_folder(run, runs)
+    with pytest.raises(OutputFolderError, match=r"holds results\.csv but no softarm sweep there wrote them"):
+        outdir.check_folder(run, sweep)
+
+
+def test_an_open_transaction_is_checked_once_and_its_lock_released_at_the_end(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A command opens its output transaction once (lock, repair, check); the function it gives it to
+    enters it without a second check, and the end of that block releases the lock."""
+    checked: list[Path] = []
+    real = outdir.check_folder
+    monkeypatch.setattr(outdir, "check_folder", lambda out, kind: (checked.append(out), real(out, kind)))
+    out = tmp_path / "results"
+    kind = outdir.run_folder(RUN_FILES, RUN_DIRS)
+    output = outdir.OutputTransaction(out, kind).open()  # e.g. the command, before its preflight
+    with pytest.raises(OutputBusyError):  # held from here on
+        outdir.OutputTransaction(out, kind).open()
+    with output:  # e.g. run_study given the command's transaction
+        staging = output.stage({"": {"scenario": "default"}, "constant-stiffness": {"scenario": "b"}})
+        _finish(staging, "t\n0\n")
+        output.commit()
+    output.close()  # idempotent: the block has released it
+    assert checked == [out]
+    assert _meta(out)["complete"] is True and not staging.exists()
+    with outdir.OutputTransaction(out, kind):  # free again, and the committed run may be replaced
+        pass
+    assert checked == [out, out]
+
+
 @pytest.mark.parametrize("holder", ["parent", "child", "grandchild"])
 def test_one_lock_per_tree_refuses_a_run_into_a_parent_or_child_of_a_held_folder(
     tmp_path: Path, holder: str

@@ -160,6 +160,21 @@ def test_an_unwritable_output_folder_fails_before_the_run(
     assert "running default" not in err  # refused before any simulation
 
 
+def test_softarm_run_checks_its_output_folder_once(tmp_path: Path, plant_fmu: Path, monkeypatch) -> None:
+    """One ``softarm run``: its output folder is locked and checked once, before the preflight, and the
+    runs use that transaction (no second check under a second lock)."""
+    from softarm.orchestrator import outdir
+
+    monkeypatch.setattr("softarm.orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
+    checked: list[Path] = []
+    real = outdir.check_folder
+    monkeypatch.setattr(outdir, "check_folder", lambda out, kind: (checked.append(out), real(out, kind)))
+    out = tmp_path / "run"
+    assert main(["run", "--no-figures", "--out", str(out), "--set", "experiment.stop=0.1"]) == 0
+    assert checked == [out]
+    assert json.loads((out / "metadata.json").read_text())["complete"] is True
+
+
 def test_a_failed_run_keeps_the_older_results_and_verify_says_it_failed(
     tmp_path: Path, plant_fmu: Path, controller_fmu: Path, capsys, monkeypatch
 ) -> None:
