@@ -760,8 +760,9 @@ class OutputTransaction:
             ...  # write into staging
             output.commit()  # or output.partial(status, cause): staging stays, recognisable
 
-    Opening is done once per command: an open transaction entered (e.g. by the function a command gives
-    it to, which then owns it) is not checked again; the block's end, or :meth:`close`, releases the lock.
+    It is opened once per command: made early (the path's own checks, nothing touched), opened where the
+    command begins to write; an open transaction entered again is not checked again. The block's end, or
+    :meth:`close`, releases the lock.
 
     Parameters
     ----------

@@ -766,27 +766,26 @@ class _Child:
             return RunReport("error", error_text=f"the run's process ended by {how} without reporting")
 
 
-def open_output(
+def study_output(
     out: Path,
     jobs: int | None,
     run_files: tuple[str, ...],
     run_dirs: tuple[str, ...],
     say: Callable[[str], None] | None = None,
 ) -> OutputTransaction:
-    """Check ``--jobs``, then open the output transaction of ``out``: its lock, a repair, its check.
+    """The checks of ``--out`` and ``--jobs`` that need no lock; the output transaction of ``out``, not
+    yet open (:func:`run_study` opens it: the lock, a repair, the check of the folder, once).
 
-    The CLI opens it before anything else is touched (no build, no FMU loaded) and gives it to
-    :func:`run_study`, so ``out`` is checked once, under its lock, and stays locked until the study ends.
+    The CLI calls it before anything else is touched (no build, no FMU loaded).
 
     Raises
     ------
     OrchestratorError
-        ``jobs`` < 1, ``out`` holds the current folder, is in use or may not be replaced
-        (:class:`orchestrator.outdir.OutputTransaction`).
+        ``jobs`` < 1, or ``out`` holds the current folder (:class:`orchestrator.outdir.OutputTransaction`).
     """
     if jobs is not None and jobs < 1:
         raise OrchestratorError(f"--jobs {jobs}: give 1 or more runs at the same time")
-    return OutputTransaction(out, run_folder(run_files, run_dirs), say).open()
+    return OutputTransaction(out, run_folder(run_files, run_dirs), say)
 
 
 def run_study(
@@ -834,8 +833,8 @@ def run_study(
         Run processes started ahead (:func:`start_processes` with the same ``products``), used first;
         the runs take them from the list, and the ones left are ended when the study ends.
     output
-        The open transaction of ``out`` (:func:`open_output`, closed when the study ends); default:
-        opened here.
+        The transaction of ``out`` (:func:`study_output`; default: made here), opened here and closed
+        when the study ends.
 
     Returns
     -------
@@ -846,10 +845,10 @@ def run_study(
         say = echo or (lambda line: print(line, file=sys.stderr, flush=True))
         derives = load_products(products)  # a wrong reference fails here, before anything is touched
         if output is None:
-            output = open_output(out, jobs, run_files, run_dirs, say)  # lock, repair, check
+            output = study_output(out, jobs, run_files, run_dirs, say)
         out = output.out
         jobs = min(len(runs), jobs or usable_cores())
-        with output:
+        with output:  # the lock, a repair, the check: once
             live: list[_Child] = []
 
             def forward(signum: int) -> None:

@@ -652,9 +652,8 @@ def run_into_folder(
 ) -> int:
     """``softarm run``: the study's runs in child processes, committed into ``out`` as one.
 
-    Every check comes first (nothing but the lock file of ``out`` is touched when one fails; ``out`` is
-    locked and checked first, once); the runs write into a staging folder that replaces ``out`` only
-    when all are complete (:func:`softarm.orchestrator.runner.run_study`).
+    Every check comes first (nothing is touched when one fails); the runs write into a staging folder
+    that replaces ``out`` only when all are complete (:func:`softarm.orchestrator.runner.run_study`).
 
     Parameters
     ----------
@@ -678,18 +677,17 @@ def run_into_folder(
     int
         0, 1 (a run failed) or 130 (stopped by a signal).
     """
-    from ..runner import RunProcess, StudyRun, open_output, run_study, start_processes, usable_cores
+    from ..runner import StudyRun, run_study, start_processes, study_output, usable_cores
     from .products import REF
     from .runs import COMPANIONS, RUN_FILES
 
     run_dirs = tuple(c.directory for c in COMPANIONS.values())
-    # locked and checked once, before the preflight builds or loads anything
-    output = open_output(out, jobs, RUN_FILES, run_dirs)
+    # before the preflight builds or loads anything; run_study locks and checks the folder (once)
+    output = study_output(out, jobs, RUN_FILES, run_dirs)
     # the runs' processes start now, so that their start-up overlaps the checks below (runner.py)
     expected = 2 if (scenario or "default") in COMPANIONS and companion else 1
-    processes: list[RunProcess] = []
+    processes = start_processes(min(expected, jobs or usable_cores()), REF)
     try:
-        processes += start_processes(min(expected, jobs or usable_cores()), REF)
         runs = _study(scenario, overrides, plant, controller, companion, ssp_dir, ssp_allow_outside, native)
         comparison = None
         if len(runs) > 1:
@@ -711,7 +709,6 @@ def run_into_folder(
             output=output,
         )
     finally:
-        output.close()
         for process in processes:
             process.close()
 

@@ -183,17 +183,17 @@ def test_one_rule_knows_runs_and_sweeps_each_by_its_marker(tmp_path: Path) -> No
 def test_an_open_transaction_is_checked_once_and_its_lock_released_at_the_end(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A command opens its output transaction once (lock, repair, check); the function it gives it to
-    enters it without a second check, and the end of that block releases the lock."""
+    """An output transaction is opened once (lock, repair, check): entered again it is not checked
+    again, and the end of that block releases the lock."""
     checked: list[Path] = []
     real = outdir.check_folder
     monkeypatch.setattr(outdir, "check_folder", lambda out, kind: (checked.append(out), real(out, kind)))
     out = tmp_path / "results"
     kind = outdir.run_folder(RUN_FILES, RUN_DIRS)
-    output = outdir.OutputTransaction(out, kind).open()  # e.g. the command, before its preflight
+    output = outdir.OutputTransaction(out, kind).open()
     with pytest.raises(OutputBusyError):  # held from here on
         outdir.OutputTransaction(out, kind).open()
-    with output:  # e.g. run_study given the command's transaction
+    with output:
         staging = output.stage({"": {"scenario": "default"}, "constant-stiffness": {"scenario": "b"}})
         _finish(staging, "t\n0\n")
         output.commit()

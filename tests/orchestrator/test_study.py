@@ -161,8 +161,8 @@ def test_an_unwritable_output_folder_fails_before_the_run(
 
 
 def test_softarm_run_checks_its_output_folder_once(tmp_path: Path, plant_fmu: Path, monkeypatch) -> None:
-    """One ``softarm run``: its output folder is locked and checked once, before the preflight, and the
-    runs use that transaction (no second check under a second lock)."""
+    """One ``softarm run``: its output folder is locked and checked once (one transaction, no second
+    check under a second lock)."""
     from softarm.orchestrator import outdir
 
     monkeypatch.setattr("softarm.orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
