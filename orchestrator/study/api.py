@@ -678,12 +678,13 @@ def run_into_folder(
     int
         0, 1 (a run failed) or 130 (stopped by a signal).
     """
-    from ..runner import StudyRun, check_output, run_study, start_processes, usable_cores
+    from ..runner import StudyRun, run_study, start_processes, study_output, usable_cores
     from .products import REF
     from .runs import COMPANIONS, RUN_FILES
 
     run_dirs = tuple(c.directory for c in COMPANIONS.values())
-    check_output(out, jobs, RUN_FILES, run_dirs)  # before the preflight builds or loads anything
+    # before the preflight builds or loads anything; run_study locks and checks the folder (once)
+    output = study_output(out, jobs, RUN_FILES, run_dirs)
     # the runs' processes start now, so that their start-up overlaps the checks below (runner.py)
     expected = 2 if (scenario or "default") in COMPANIONS and companion else 1
     processes = start_processes(min(expected, jobs or usable_cores()), REF)
@@ -706,6 +707,7 @@ def run_into_folder(
             validate=False,  # the preflight has validated every FMU
             products=REF,  # exchange.csv, Figs 4-7 and the comparison figure
             processes=processes,
+            output=output,
         )
     finally:
         for process in processes:
