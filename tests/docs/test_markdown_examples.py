@@ -54,8 +54,10 @@ _COPY_IGNORED = shutil.ignore_patterns(
 )
 
 
-def _environment() -> dict[str, str]:
+def _environment(fmu_dir: Path) -> dict[str, str]:
     env = dict(os.environ)
+    # the copy's own build/fmus/: `softarm build` then writes where the copy's blocks and scripts read
+    env["SOFTARM_FMU_DIR"] = str(fmu_dir)
     bin_dir = str(Path(sys.executable).parent)
     env["PATH"] = bin_dir + os.pathsep + env.get("PATH", "")
     env["VIRTUAL_ENV"] = str(Path(sys.executable).parent.parent)
@@ -64,12 +66,13 @@ def _environment() -> dict[str, str]:
 
 
 def _run(block: Block, cwd: Path) -> subprocess.CompletedProcess[str]:
+    env = _environment(cwd / "build" / "fmus")
     if block.language in SHELL:
         command = ["bash", "-e", "-o", "pipefail", "-c", block.code]
     else:
         command = [sys.executable, "-c", block.code]
     return subprocess.run(
-        command, cwd=cwd, env=_environment(), capture_output=True, text=True, timeout=TIMEOUT, check=False
+        command, cwd=cwd, env=env, capture_output=True, text=True, timeout=TIMEOUT, check=False
     )
 
 
@@ -82,12 +85,24 @@ def test_the_pages_with_examples_are_found() -> None:
     assert {"docs/index.md", "docs/guide/run.md", "docs/guide/scenarios.md", "docs/guide/sweeps.md"} <= names
 
 
+@pytest.fixture(scope="module")
+def session_fmus(fmu_dir: Path, plant_fmu: Path, controller_fmu: Path) -> list[Path]:
+    """The three FMUs, built once for every page: a page's copy starts with them as a built checkout would."""
+    from softarm.fmus.build import build_fmu, fmu_spec
+
+    pulse = fmu_dir / "TorquePulse.fmu"
+    return [plant_fmu, controller_fmu, pulse if pulse.is_file() else build_fmu(fmu_spec("TorquePulse"), fmu_dir)]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
-def test_every_example_of_the_page_runs(page: Path, tmp_path: Path) -> None:
+def test_every_example_of_the_page_runs(page: Path, tmp_path: Path, session_fmus: list[Path]) -> None:
     runnable = [b for b in blocks(page) if b.not_run is None]
     checkout = tmp_path / "checkout"
     shutil.copytree(ROOT, checkout, ignore=_COPY_IGNORED, symlinks=True)
+    (checkout / "build" / "fmus").mkdir(parents=True)
+    for fmu in session_fmus:
+        shutil.copy2(fmu, checkout / "build" / "fmus" / fmu.name)
     for block in runnable:
         proc = _run(block, checkout)
         assert proc.returncode == 0, (
