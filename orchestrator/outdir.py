@@ -55,12 +55,11 @@ from pathlib import Path
 from typing import Any
 
 from .errors import OrchestratorError
-from .stopping import StopToken
+from .stopping import STOP_SIGNALS
 
 __all__ = [
     "OutputBusyError",
     "OutputFolderError",
-    "StopSignals",
     "check_written",
     "clean",
     "commit",
@@ -84,7 +83,6 @@ __all__ = [
 METADATA_NAME = "metadata.json"
 #: metadata.json's list of the files the run wrote: ``{relative path: {"bytes": size, "sha256": hex}}``
 WRITTEN_KEY = "written"
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 PAUSE_ENV, PAUSE_FILE_ENV = "SOFTARM_TEST_PAUSE", "SOFTARM_TEST_PAUSE_FILE"
 PAUSE_LIMIT_S = 120.0
 NO_SWAP_ENV = "SOFTARM_TEST_NO_SWAP"
@@ -799,60 +797,6 @@ def require_complete(
     check_written(directory, meta, redrawn)
     for companion in sorted(p.parent for p in directory.glob(f"*/{METADATA_NAME}")):
         check_written(companion, redrawn=redrawn)
-
-
-# --------------------------------------------------------------------------------- signals
-class StopSignals(StopToken):
-    """SIGINT, SIGTERM and SIGHUP as stop requests: a :class:`StopToken` set by signal handlers.
-
-    Installed as the handler of each of the three that is not ignored (a signal ignored when the process
-    started, e.g. SIGINT of a background job or SIGHUP under ``nohup``, stays ignored, as Python itself
-    does for SIGINT). Each signal only requests a stop (and is forwarded): the master, given this token
-    (``simulate(..., stop=...)``), stops at the next communication point, never inside an FMU.
-
-    Parameters
-    ----------
-    forward
-        Called with the signal number for each signal (e.g. to pass it to child processes).
-    raise_on_second
-        Raise ``KeyboardInterrupt`` on the second signal (a run writing a file, or an FMU that never
-        returns, stops at once).
-    """
-
-    def __init__(
-        self, forward: Callable[[int], None] | None = None, *, raise_on_second: bool = False
-    ) -> None:
-        super().__init__()
-        self._forward = forward
-        self._raise = raise_on_second
-        self._previous: dict[int, Any] = {}
-
-    def disarm(self) -> None:
-        """From now on only count: no ``KeyboardInterrupt`` (the run is writing its last words)."""
-        self._raise = False
-
-    def note(self, signum: int = signal.SIGINT) -> None:
-        """Count a stop request that arrived another way (e.g. the run ended interrupted)."""
-        if not self.requested:
-            self.request(signum)
-
-    def __enter__(self) -> StopSignals:
-        for sig in STOP_SIGNALS:
-            if signal.getsignal(sig) != signal.SIG_IGN:  # ignored at start (nohup, a background job): stays
-                self._previous[sig] = signal.signal(sig, self)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-        self._previous.clear()
-
-    def __call__(self, signum: int, frame: object) -> None:
-        self.request(signum)
-        if self._forward is not None:
-            self._forward(signum)
-        if self._raise and self.count == 2:
-            raise KeyboardInterrupt
 
 
 # --------------------------------------------------------------------------------- test hook

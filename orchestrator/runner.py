@@ -50,8 +50,6 @@ from .errors import (
 )
 from .outdir import (
     METADATA_NAME,
-    STOP_SIGNALS,
-    StopSignals,
     check_replaceable,
     commit,
     create_staging,
@@ -72,14 +70,17 @@ from .results import (
     Results,
     write_recorded,
 )
+from .stopping import STOP_SIGNALS, StopSignals, StopToken
 from .system import System
 
 __all__ = [
     "ProductError",
     "RunJob",
+    "RunOutcome",
     "RunProcess",
     "RunProducts",
     "RunReport",
+    "StudyOutcome",
     "StudyRun",
     "execute_run",
     "load_products",
@@ -267,6 +268,72 @@ class RunReport:
         return cls(
             **{f.name: tuple(data[f.name]) if f.name in sequences else data[f.name] for f in fields(cls)}
         )
+
+
+#: how a study ended: every run finished and was put in place, a run failed, or it was stopped
+STUDY_STATUSES = ("ok", "failed", "interrupted")
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """One run of a study as it ended (:class:`StudyOutcome`).
+
+    Attributes
+    ----------
+    label, rel
+        The run's label and sub-folder (as in its :class:`StudyRun`).
+    report
+        What its process reported (None: the run was not started).
+    files
+        The files of its folder: those the run wrote, then (main run) the study's comparison figure.
+    """
+
+    label: str
+    rel: str
+    report: RunReport | None
+    files: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class StudyOutcome:
+    """How :func:`run_study` ended: a record for its caller, which alone turns it into text.
+
+    Attributes
+    ----------
+    status
+        One of :data:`STUDY_STATUSES`.
+    target
+        The output folder.
+    folder
+        Where the runs' files are: ``target`` (committed), the staging folder ``target.partial-<time>``
+        (a study that did not finish), or None (stopped before any run started: nothing written).
+    runs
+        Every run, in the order they were started (the companions first, the main run last).
+    stopped_by
+        The signal name of the first stop request (``"SIGINT"`` for a token set without one); None:
+        no stop was requested.
+    previous
+        What became of an earlier run in ``target`` when this one did not finish: ``"untouched"``,
+        ``"removed"`` (``discard_previous``), or None (there was none, or the study finished).
+    """
+
+    status: str
+    target: Path
+    folder: Path | None
+    runs: tuple[RunOutcome, ...] = ()
+    stopped_by: str | None = None
+    previous: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.status not in STUDY_STATUSES:
+            raise OrchestratorError(
+                f"a study's status is one of {', '.join(STUDY_STATUSES)}, not {self.status!r}"
+            )
+
+    @property
+    def ok(self) -> bool:
+        """Every run finished and the study is in place."""
+        return self.status == "ok"
 
 
 # --------------------------------------------------------------------------------- one run
@@ -726,6 +793,7 @@ class _Child:
         from .system import system_to_dict
 
         self.run = run
+        self.stopped = 0  # stop signals passed on to the process
         if process is not None and process.products != products:  # started for another study
             process.close()
             process = None
@@ -812,7 +880,8 @@ def run_study(
     validate: bool = True,
     products: str | None = None,
     processes: list[RunProcess] | None = None,
-) -> int:
+    stop: StopToken | None = None,
+) -> StudyOutcome:
     """Run a study's runs in child processes into a staging folder; commit it in place of ``out``.
 
     Parameters
@@ -833,7 +902,7 @@ def run_study(
     run_files, run_dirs
         The file names and sub-folders a softarm run writes (what may be replaced in ``out``).
     echo
-        Where progress lines go (default: stderr).
+        Where progress lines go (default: stderr): the runs started, an interrupted commit completed.
     validate
         Validate the FMUs with fmpy in the runs (False: the caller has).
     products
@@ -841,11 +910,14 @@ def run_study(
     processes
         Run processes started ahead (:func:`start_processes` with the same ``products``), used first;
         the runs take them from the list, and the ones left are ended when the study ends.
+    stop
+        Stop requests from elsewhere (another thread, the Python API), passed on to the runs as SIGINT
+        is; SIGINT, SIGTERM and SIGHUP are handled either way (in the main thread).
 
     Returns
     -------
-    int
-        0, 1 (a run failed) or 130 (stopped by a signal).
+    StudyOutcome
+        How it ended (``"ok"``, ``"failed"``, ``"interrupted"``), where the files are, every run's report.
     """
     try:
         say = echo or (lambda line: print(line, file=sys.stderr, flush=True))
@@ -859,18 +931,28 @@ def run_study(
                 say(repaired)
             check_replaceable(out, run_files, run_dirs)
             live: list[_Child] = []
+            passing = threading.RLock()  # re-entrant: a signal may land while the main thread passes one on
 
-            def forward(signum: int) -> None:
-                for child in live:
-                    child.stop(signum)
+            def pass_on(signum: int | None = None) -> None:
+                """Every live child gets as many stop signals as were requested (at most two: the second
+                interrupts at once), each one once: from a signal handler, another thread, or a child
+                just started."""
+                with passing:
+                    for child in list(live):
+                        while child.stopped < min(signals.count, 2):
+                            child.stopped += 1
+                            child.stop(signals.first or signal.SIGINT)
 
-            with StopSignals(forward) as stop:
+            given = stop.listening(lambda signum: signals.request(signum)) if stop is not None else None
+            with StopSignals() as signals, signals.listening(pass_on), given or contextlib.nullcontext():
+                if stop is not None and stop.requested:  # set before the study began
+                    signals.request(stop.first)
                 staging = create_staging(out, {r.rel: {"scenario": r.label} for r in runs})
                 reports: dict[str, RunReport] = {}
                 # matplotlib imported while the runs step, not after them (the comparison figure's)
                 preimport: threading.Thread | None = None
                 pending = list(reversed(runs))  # the reference run first, as before
-                while pending and not stop.requested:
+                while pending and not signals.requested:
                     batch, pending = pending[:jobs], pending[jobs:]
                     for run in batch:
                         exp = run.system.experiment
@@ -891,59 +973,56 @@ def run_study(
                                 )
                                 preimport.start()
                             ahead = processes.pop(0) if processes else None
-                            live.append(_Child(run, staging, draw, shown, validate, ahead, products))
-                            for _ in range(min(stop.count, 2)):
-                                live[-1].stop(stop.first or signal.SIGINT)
+                            with passing:
+                                live.append(_Child(run, staging, draw, shown, validate, ahead, products))
+                            pass_on()
                         finally:
                             signal.pthread_sigmask(signal.SIG_SETMASK, mask)
                     for child in list(live):
                         reports[child.run.rel] = child.wait()
-                        live.remove(child)
+                        with passing:
+                            live.remove(child)
                     if jobs == 1 and not all(r.ok for r in reports.values()):
                         break  # one after the other: a failed run ends the study
                 if not reports:  # stopped before any run started: nothing to keep
                     import shutil
 
                     shutil.rmtree(staging, ignore_errors=True)
-                    said = f"softarm run: stopped by {stop.describe()} before the run started"
-                    say(f"{said}; {out} is untouched")
-                    return 130
+                    return StudyOutcome("interrupted", out, None, stopped_by=signals.describe())
                 extra: list[str] = []
                 all_ok = len(reports) == len(runs) and all(r.ok for r in reports.values())
                 if preimport is not None:
                     preimport.join()
-                if all_ok and draw and comparison is not None and derives is not None and not stop.requested:
+                wanted = draw and comparison is not None and derives is not None
+                if all_ok and wanted and not signals.requested:
                     extra = _draw_comparison(staging, comparison, derives)
-                commits = all_ok and not stop.requested
-                # the messages' pointer to metadata.json: the folder the run's files will be in
-                status = _print_reports(runs, reports, out if commits else staging, extra, say)
+                commits = all_ok and not signals.requested
+                outcomes = tuple(_run_outcome(run, reports.get(run.rel), extra) for run in reversed(runs))
+                stopped_by = signals.describe() if signals.requested else None
                 if commits:
                     commit(staging, out)
-                    _mention_leftovers(out, say)
-                    return 0
-                interrupted = stop.requested or any(r.status == "interrupted" for r in reports.values())
-                cause = _study_cause(runs, reports, stop)
+                    return StudyOutcome("ok", out, out, outcomes)
+                interrupted = signals.requested or any(r.status == "interrupted" for r in reports.values())
+                status = "interrupted" if interrupted else "failed"
+                cause = _study_cause(runs, reports, signals)
                 finalize_partial(staging, "interrupted" if interrupted else "error", cause)
-                say(f"  the partial results are in {staging} (not a complete run: verify and plot refuse it)")
+                previous = None
                 if discard_previous:
                     discard_target(out)
-                    say(f"  the previous results in {out} were removed (--discard-previous)")
+                    previous = "removed"
                 elif out.exists():
-                    say(f"  the previous results in {out} are untouched")
-                _mention_leftovers(out, say)
-                return 130 if interrupted else max(status, 1)
+                    previous = "untouched"
+                return StudyOutcome(status, out, staging, outcomes, stopped_by, previous)
     finally:
         for process in processes or ():
             process.close()
 
 
-def _mention_leftovers(out: Path, say: Callable[[str], None]) -> None:
-    """Say how many partial and replaced folders ``out`` has when there are more than a few."""
-    from .outdir import LEFTOVERS_SHOWN, leftovers
-
-    count = len(leftovers(out))
-    if count > LEFTOVERS_SHOWN:
-        say(f"  {out} has {count} partial or replaced folders; `softarm clean {out}` lists them")
+def _run_outcome(run: StudyRun, report: RunReport | None, extra: Sequence[str]) -> RunOutcome:
+    """The record of one run; the main run's files include the study's comparison figure (``extra``)."""
+    if report is None:
+        return RunOutcome(run.label, run.rel, None)
+    return RunOutcome(run.label, run.rel, report, (*report.files, *(extra if run.rel == "" else ())))
 
 
 def _study_cause(runs: Sequence[StudyRun], reports: dict[str, RunReport], stop: StopSignals) -> str:
@@ -972,51 +1051,6 @@ def _draw_comparison(staging: Path, comparison: tuple[str, str, str], products: 
     path = products.compare(staging, staging / rel, staging / name, title)
     fsync_path(path)
     return [path.name]
-
-
-def _print_reports(
-    runs: Sequence[StudyRun],
-    reports: dict[str, RunReport],
-    out: Path,
-    extra: list[str],
-    say: Callable[[str], None],
-) -> int:
-    """The lines the CLI prints after each run (in start order); returns 1 if one failed, else 0."""
-    from .console import print_conversions, print_messages
-
-    status = 0
-    for run in reversed(runs):
-        report = reports.get(run.rel)
-        if report is None:
-            say(f"  {run.label}: not run")
-            continue
-        files = [*report.files, *(extra if run.rel == "" else [])]
-        if report.rows is not None:
-            wall = report.stepping_wall_time_s
-            say(f"  {report.rows} rows, stepping {wall:.2f} s wall; wrote {', '.join(files)}")
-        print_conversions(report.conversions)
-        shown = set(report.error_log)
-        print_messages([m for m in report.messages if m not in shown], out / run.rel)
-        if not report.ok:
-            status = 1
-            kind = "interrupted" if report.status == "interrupted" else "failed"
-            say(f"softarm run: {run.label} {kind}: {report.error_text}")
-            if report.rows:
-                say(_kept_rows(report, out / run.rel))
-    return status
-
-
-def _kept_rows(report: RunReport, folder: Path) -> str:
-    """What became of an unfinished run's rows: the file that holds them all, or that none does."""
-    span = f"t = {report.first_time:.9g} ... {report.last_time:.9g} s"
-    if RECORDED_NAME in report.files:
-        return (
-            f"  the {report.rows} rows recorded, {span}, are kept in {folder / RECORDED_NAME}; "
-            f"`softarm export-rows {folder}` writes its CSV files and figures"
-        )
-    if CSV_NAME in report.files:
-        return f"  the {report.rows} rows recorded, {span}, are kept in {folder / CSV_NAME}"
-    return f"  the {report.rows} rows recorded, {span}, were not written to disk (see the error above)"
 
 
 def write_kept_rows(

@@ -19,8 +19,10 @@ except PackageNotFoundError:  # a source tree that was never installed
 #: the Python API (:mod:`softarm.orchestrator.study.api`), imported on first use: `import softarm` stays fast
 _API = (
     "ApiError",
+    "Interrupted",
     "RunFailedError",
     "RunResult",
+    "StopToken",
     "StudyResult",
     "build",
     "check",

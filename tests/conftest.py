@@ -94,11 +94,12 @@ def write_study() -> Callable[..., tuple[int, list[str]]]:
 
     def write(out: Path, runs: list, draw: bool = False) -> tuple[int, list[str]]:
         from softarm.orchestrator.runner import StudyRun, run_study
+        from softarm.orchestrator.study.cli import report_study
         from softarm.orchestrator.study.products import REF
         from softarm.orchestrator.study.runs import COMPANIONS, RUN_FILES
 
         lines: list[str] = []
-        status = run_study(
+        outcome = run_study(
             [StudyRun(system, label, rel) for system, label, rel in runs],
             out,
             draw=draw,
@@ -107,7 +108,7 @@ def write_study() -> Callable[..., tuple[int, list[str]]]:
             echo=lines.append,
             products=REF,
         )
-        return status, lines
+        return report_study(outcome, lines.append), lines  # as `softarm run` prints it
 
     return write
 

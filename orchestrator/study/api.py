@@ -15,22 +15,26 @@ Example
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
+import signal
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import OrchestratorError
+from ..stopping import Interrupted, StopSignals, StopToken
 
 if TYPE_CHECKING:  # imported where used: `import softarm` and `softarm --help` start without them
     import pandas as pd
     from matplotlib.figure import Figure
 
     from ..results import Results
+    from ..runner import StudyOutcome
     from ..system import System
     from .acceptance import CheckResult
     from .contract import CheckReport
@@ -40,8 +44,10 @@ __all__ = [
     "FMU_ROLES",
     "MAIN_RUN",
     "ApiError",
+    "Interrupted",
     "RunFailedError",
     "RunResult",
+    "StopToken",
     "StudyResult",
     "build",
     "check",
@@ -73,8 +79,8 @@ class ApiError(OrchestratorError, ValueError):
 
 
 class RunFailedError(OrchestratorError):
-    """A run stopped early or failed; :attr:`result` holds what it recorded (a :class:`StudyResult`,
-    or None when nothing was recorded)."""
+    """A run failed; :attr:`result` holds what it recorded (a :class:`StudyResult`, or None when nothing
+    was recorded). A run that was stopped raises :class:`Interrupted` instead."""
 
     def __init__(self, message: str, result: StudyResult | None = None) -> None:
         super().__init__(message)
@@ -649,7 +655,8 @@ def run_into_folder(
     ssp_dir: Path | None = None,
     ssp_allow_outside: bool = False,
     native: bool = False,
-) -> int:
+    stop: StopToken | None = None,
+) -> StudyOutcome:
     """``softarm run``: the study's runs in child processes, committed into ``out`` as one.
 
     Every check comes first (nothing is touched when one fails); the runs write into a staging folder
@@ -671,11 +678,15 @@ def run_into_folder(
         Where an ``.ssp`` scenario's FMUs are unpacked; accept sources outside the archive.
     native
         Run softarm's native C FMUs instead of the pythonfmu FMUs (built when missing).
+    stop
+        Stop requests from elsewhere (another thread): the runs stop at their next communication point,
+        as on SIGINT (which stops them either way).
 
     Returns
     -------
-    int
-        0, 1 (a run failed) or 130 (stopped by a signal).
+    softarm.orchestrator.runner.StudyOutcome
+        How it ended (``"ok"``, ``"failed"``, ``"interrupted"``), where the files are, every run's report;
+        ``softarm run`` prints it (:func:`softarm.orchestrator.study.cli.report_study`).
     """
     from ..runner import StudyRun, check_output, run_study, start_processes, usable_cores
     from .products import REF
@@ -705,14 +716,16 @@ def run_into_folder(
             validate=False,  # the preflight has validated every FMU
             products=REF,  # exchange.csv, Figs 4-7 and the comparison figure
             processes=processes,
+            stop=stop,
         )
     finally:
         for process in processes:
             process.close()
 
 
-def _run_in_memory(system: System, label: str, name: str) -> RunResult:
-    """One run in this process; nothing written."""
+def _run_in_memory(system: System, label: str, name: str, stop: StopToken | None = None) -> RunResult:
+    """One run in this process; nothing written (``stop``: polled by the master; None: the master
+    handles Ctrl-C itself)."""
     from ..console import MESSAGES_SHOWN, print_messages
     from ..master import simulate
     from ..provenance import run_metadata
@@ -720,7 +733,7 @@ def _run_in_memory(system: System, label: str, name: str) -> RunResult:
     from .products import RUN_PRODUCTS
 
     started = time.perf_counter()
-    results = simulate(system, progress_every=200, raise_on_error=False, validate=False)
+    results = simulate(system, progress_every=200, raise_on_error=False, validate=False, stop=stop)
     wall = time.perf_counter() - started
     exchange, derived = None, {}
     table_name = Path(RUN_PRODUCTS.table).stem
@@ -749,6 +762,7 @@ def run(
     out: str | Path | None = None,
     companion: bool = True,
     native: bool = False,
+    stop: StopToken | None = None,
 ) -> StudyResult:
     """Run a scenario (and its companion run) and return its results.
 
@@ -771,6 +785,10 @@ def run(
     native : bool
         Run softarm's native C FMUs (the same models in C, no Python; built when missing) instead of the
         pythonfmu FMUs.
+    stop : StopToken, optional
+        ``stop.request()`` (from another thread, a notebook's interrupt handler) ends the run at its next
+        communication point, never inside an FMU; the runs not yet started are not run. Without one,
+        Ctrl-C does the same.
 
     Returns
     -------
@@ -781,8 +799,11 @@ def run(
     ------
     softarm.orchestrator.preflight.PreflightError
         A problem found before anything ran (every one listed, e.g. an unknown parameter).
+    Interrupted
+        The run was stopped (``stop``, Ctrl-C, SIGTERM): ``.result`` holds what it recorded (a
+        :class:`StudyResult`; None: nothing). A ``KeyboardInterrupt``.
     RunFailedError
-        A run stopped early or failed (its partial results in ``.result``).
+        A run failed (its partial results in ``.result``).
     """
     overrides = overrides_of(set)
     plant_path = Path(plant) if plant is not None else None
@@ -794,29 +815,95 @@ def run(
             ssp_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="softarm_ssp_")))
         if out is not None:
             folder = Path(os.path.abspath(out))
-            status = run_into_folder(
+            outcome = run_into_folder(
                 spec, overrides, folder, plant=plant_path, controller=controller_path, companion=companion,
-                ssp_dir=ssp_dir, native=native,
+                ssp_dir=ssp_dir, native=native, stop=stop,
             )  # fmt: skip
-            if status == 130:
-                raise KeyboardInterrupt
-            if status != 0:
-                raise RunFailedError(f"the run into {folder} did not finish (the messages above say why)")
-            return load(folder)
+            if outcome.ok:
+                return load(folder)
+            _raise_unfinished(outcome)
         runs = _study(spec, overrides, plant_path, controller_path, companion, ssp_dir, False, native)
         print_unconnected(runs[0][0])
-        done = {}
-        for system, label, rel in runs:
-            name = rel or MAIN_RUN
-            done[name] = _run_in_memory(system, label, name)
-        ordered = {MAIN_RUN: done[MAIN_RUN], **{k: v for k, v in done.items() if k != MAIN_RUN}}
-        study = StudyResult(ordered)
-        failed = [r for r in ordered.values() if r.status != "ok"]
+        done: dict[str, RunResult] = {}  # the main run first (runs[0]), then its companion
+        with _interrupts(stop) as token:
+            for system, label, rel in runs:
+                if token.requested and done:  # stopped: the runs not started are not run
+                    break
+                done[rel or MAIN_RUN] = _run_in_memory(system, label, rel or MAIN_RUN, token)
+        study = StudyResult(done)
+        failed = [r for r in done.values() if r.status != "ok"]
+        stopped = [r for r in failed if r.status == "interrupted"]
+        if stopped or len(done) < len(runs):
+            first = (stopped or failed or [study.main])[0]
+            error = (first.metadata.get("error") or {}).get("message", f"stopped by {token.describe()}")
+            raise Interrupted(f"{first.label} interrupted: {error}", study)
         if failed:
             first = failed[0]
             error = (first.metadata.get("error") or {}).get("message", first.status)
             raise RunFailedError(f"{first.label} {first.status}: {error}", study)
         return study
+
+
+@contextlib.contextmanager
+def _interrupts(stop: StopToken | None) -> Iterator[StopToken]:
+    """The token a run in this process polls: ``stop``; else one set by Ctrl-C, as the master's own
+    handler does (SIGINT only, only over Python's default handler, in the main thread; a second Ctrl-C
+    raises ``KeyboardInterrupt`` at once), which also keeps the runs not started from starting."""
+    if stop is not None:
+        yield stop
+        return
+    with StopSignals(signals=(signal.SIGINT,), over_default_only=True, raise_on_second=True) as own:
+        yield own
+
+
+def _raise_unfinished(outcome: StudyOutcome) -> None:
+    """:class:`Interrupted` or :class:`RunFailedError` for a study into a folder that did not finish,
+    with the rows its runs kept (read from the partial folder)."""
+    if outcome.folder is None:
+        said = f"stopped by {outcome.stopped_by} before the run started"
+        raise Interrupted(f"{said}; {outcome.target} is untouched")
+    partial = _partial_study(outcome)
+    why = "; ".join(
+        f"{r.label} {r.report.status}: {r.report.error_text}"
+        for r in outcome.runs
+        if r.report is not None and not r.report.ok
+    )
+    where = f"the partial results are in {outcome.folder}"
+    if outcome.status == "interrupted":
+        raise Interrupted(f"{why or f'stopped by {outcome.stopped_by}'} ({where})", partial)
+    raise RunFailedError(f"{why or 'the study did not finish'} ({where})", partial)
+
+
+def _partial_study(outcome: StudyOutcome) -> StudyResult | None:
+    """The rows each run of an unfinished study kept in its partial folder (``rows.npz`` or
+    ``results.csv``), as a :class:`StudyResult` of tables in memory (``directory`` None: the folder is
+    not a complete run, ``verify()`` works on the tables); None: the main run kept no rows."""
+    from ..results import CSV_NAME, RECORDED_NAME, read_recorded, read_results
+    from ..system import system_from_dict
+    from .products import RUN_PRODUCTS
+    from .runs import read_metadata
+
+    if outcome.folder is None:
+        return None
+    found: dict[str, RunResult] = {}
+    for run in sorted(outcome.runs, key=lambda r: r.rel != ""):  # the main run first
+        folder = outcome.folder / run.rel
+        meta = read_metadata(folder) or {}
+        if (folder / RECORDED_NAME).is_file():
+            results = read_recorded(folder)
+        elif (folder / CSV_NAME).is_file():
+            results = read_results(folder)
+        else:
+            continue
+        system = system_from_dict(meta["system"])
+        exchange = None
+        if RUN_PRODUCTS.applies(system) is None and len(results):
+            with contextlib.suppress(OrchestratorError):  # e.g. a controller without the diagnostics
+                exchange = RUN_PRODUCTS.derive(results, system)
+        table, units = _frame(results)
+        name = run.rel or MAIN_RUN
+        found[name] = RunResult(name, run.label, table, units, _exchange_frame(exchange), meta, system)
+    return StudyResult(found) if MAIN_RUN in found else None
 
 
 # --------------------------------------------------------------------------------- sweeps
@@ -849,6 +936,7 @@ def sweep_outcome(
     draw: bool = True,
     log: Callable[[str], None] | None = None,
     native: bool = False,
+    stop: StopToken | None = None,
 ) -> SweepOutcome:
     """``softarm sweep``: check a sweep description, run it into ``out``, return how it ended.
 
@@ -869,6 +957,14 @@ def sweep_outcome(
     native
         Run softarm's native C FMUs (``softarm build --native``; built when missing) instead of the
         pythonfmu FMUs.
+    stop
+        Stop requests from elsewhere (another thread): the sweep stops as on Ctrl-C.
+
+    Returns
+    -------
+    softarm.orchestrator.study.sweep.runner.SweepOutcome
+        How it ended (``status``: ``"ok"``, ``"failed"``, ``"interrupted"``), its folder, table, counts
+        and files; ``softarm sweep`` prints it.
 
     Raises
     ------
@@ -902,7 +998,15 @@ def sweep_outcome(
         f"{system.experiment.stop - system.experiment.start:g} s), into {out}"
     )
     return run_sweep(
-        spec, system, out, scheduler=scheduler, workers=workers, serial=serial, resume=resume, draw=draw
+        spec,
+        system,
+        out,
+        scheduler=scheduler,
+        workers=workers,
+        serial=serial,
+        resume=resume,
+        draw=draw,
+        stop=stop,
     )
 
 
@@ -912,6 +1016,8 @@ def sweep(
     workers: int | None = None,
     scheduler: str | None = None,
     out: str | Path | None = None,
+    serial: bool = False,
+    stop: StopToken | None = None,
 ) -> pd.DataFrame:
     """Run a parameter grid / Monte Carlo sweep of co-simulations on Dask; return its result table.
 
@@ -927,6 +1033,12 @@ def sweep(
     out : str or Path, optional
         Result folder (``samples.csv``, Parquet, metadata, figures, as ``softarm sweep --out``); None:
         a temporary folder, removed before returning (nothing kept on disk).
+    serial : bool
+        Run the samples one after the other in this process (no Dask), as ``softarm sweep --serial``.
+    stop : StopToken, optional
+        ``stop.request()`` (from another thread) stops the sweep: no sample is started after it, the
+        samples in flight are cancelled (serially: the one running stops at its next communication
+        point and is not a result). Without one, Ctrl-C does the same.
 
     Returns
     -------
@@ -936,19 +1048,34 @@ def sweep(
 
     Raises
     ------
-    KeyboardInterrupt
-        The sweep was interrupted (with ``out``, the finished samples are kept in the partial folder
-        ``OUT.partial-<time>`` beside it, which ``softarm sweep ... --resume`` continues; ``out`` keeps
-        what it held).
+    Interrupted
+        The sweep was stopped (``stop``, Ctrl-C, SIGTERM); a ``KeyboardInterrupt``. Its ``.result`` is
+        the :class:`~softarm.orchestrator.study.sweep.runner.SweepOutcome`: ``.frame`` holds the finished
+        samples. With ``out``, they are kept in the partial folder ``OUT.partial-<time>`` beside it
+        (``.result.out_dir``), which ``softarm sweep ... --resume`` continues; ``out`` keeps what it held.
     """
     with contextlib.ExitStack() as stack:
         if out is None:
             folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="softarm_sweep_"))) / "sweep"
         else:
             folder = Path(os.path.abspath(out))
-        outcome = sweep_outcome(
-            description, folder, workers=workers, scheduler=scheduler, draw=out is not None
-        )
-        if outcome.interrupted:
-            raise KeyboardInterrupt
+        from .sweep.runner import SweepNotStartedError
+
+        try:
+            outcome = sweep_outcome(
+                description,
+                folder,
+                workers=workers,
+                scheduler=scheduler,
+                serial=serial,
+                draw=out is not None,
+                stop=stop,
+            )
+        except SweepNotStartedError as exc:  # stopped while connecting: nothing was run or changed
+            raise Interrupted(str(exc)) from None
+        if outcome.interrupted:  # the finished samples kept, with the folder (removed if temporary)
+            raise Interrupted(
+                f"the sweep was stopped: {outcome.not_run} of {outcome.total} samples not run",
+                dataclasses.replace(outcome, frame=outcome.frame.copy()),
+            )
         return outcome.frame.copy()

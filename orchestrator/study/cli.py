@@ -8,12 +8,15 @@ import os
 import sys
 import tempfile
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from ..errors import OrchestratorError  # numpy-free: a fast --help
 from .errors import AcceptanceError
+
+if TYPE_CHECKING:
+    from ..runner import RunOutcome, StudyOutcome
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -360,15 +363,16 @@ def _prepared_system(
 ):
     """The checked system (:func:`orchestrator.study.preflight.prepare_system`): every check, nothing
     touched."""
-    from .api import _prepare
+    from .preflight import prepare_system
 
-    return _prepare(
+    return prepare_system(
         scenario,
         overrides,
         plant,
         controller,
         ssp_dir=getattr(args, "ssp_folder", None),
         ssp_allow_outside=bool(getattr(args, "ssp_allow_outside", False)),
+        report=lambda line: print(line, file=sys.stderr),
         memo=memo,
     )
 
@@ -376,7 +380,7 @@ def _prepared_system(
 def _run(args: argparse.Namespace) -> int:
     from .api import run_into_folder
 
-    return run_into_folder(
+    outcome = run_into_folder(
         args.scenario,
         args.overrides,
         args.out,
@@ -390,6 +394,74 @@ def _run(args: argparse.Namespace) -> int:
         ssp_allow_outside=args.ssp_allow_outside,
         native=args.native,
     )
+    return report_study(outcome)
+
+
+def report_study(outcome: StudyOutcome, say: Callable[[str], None] | None = None) -> int:
+    """What ``softarm run`` prints when its study has ended (on stderr, or ``say``); the exit status.
+
+    0: every run finished and is in place; 1: a run failed; 130: stopped (a signal, a stop token).
+    """
+    from ..console import print_conversions, print_messages
+
+    say = say or (lambda line: print(line, file=sys.stderr, flush=True))
+    if outcome.folder is None:
+        said = f"softarm run: stopped by {outcome.stopped_by} before the run started"
+        say(f"{said}; {outcome.target} is untouched")
+        return EXIT_INTERRUPTED
+    for run in outcome.runs:
+        report = run.report
+        if report is None:
+            say(f"  {run.label}: not run")
+            continue
+        if report.rows is not None:
+            wall = report.stepping_wall_time_s
+            say(f"  {report.rows} rows, stepping {wall:.2f} s wall; wrote {', '.join(run.files)}")
+        print_conversions(report.conversions)
+        shown = set(report.error_log)
+        print_messages([m for m in report.messages if m not in shown], outcome.folder / run.rel)
+        if not report.ok:
+            kind = "interrupted" if report.status == "interrupted" else "failed"
+            say(f"softarm run: {run.label} {kind}: {report.error_text}")
+            if report.rows:
+                say(_kept_rows(run, outcome.folder / run.rel))
+    if outcome.ok:
+        _mention_leftovers(outcome.target, say)
+        return EXIT_OK
+    say(f"  the partial results are in {outcome.folder} (not a complete run: verify and plot refuse it)")
+    if outcome.previous == "removed":
+        say(f"  the previous results in {outcome.target} were removed (--discard-previous)")
+    elif outcome.previous == "untouched":
+        say(f"  the previous results in {outcome.target} are untouched")
+    _mention_leftovers(outcome.target, say)
+    return EXIT_INTERRUPTED if outcome.status == "interrupted" else EXIT_FAILED
+
+
+def _kept_rows(run: RunOutcome, folder: Path) -> str:
+    """What became of an unfinished run's rows: the file that holds them all, or that none does."""
+    from ..results import CSV_NAME, RECORDED_NAME
+
+    report = run.report
+    if report is None:  # not run: no rows (the caller asks only for a run that kept some)
+        return f"  {run.label}: not run"
+    span = f"t = {report.first_time:.9g} ... {report.last_time:.9g} s"
+    if RECORDED_NAME in report.files:
+        return (
+            f"  the {report.rows} rows recorded, {span}, are kept in {folder / RECORDED_NAME}; "
+            f"`softarm export-rows {folder}` writes its CSV files and figures"
+        )
+    if CSV_NAME in report.files:
+        return f"  the {report.rows} rows recorded, {span}, are kept in {folder / CSV_NAME}"
+    return f"  the {report.rows} rows recorded, {span}, were not written to disk (see the error above)"
+
+
+def _mention_leftovers(out: Path, say: Callable[[str], None]) -> None:
+    """Say how many partial and replaced folders ``out`` has when there are more than a few."""
+    from ..outdir import LEFTOVERS_SHOWN, leftovers
+
+    count = len(leftovers(out))
+    if count > LEFTOVERS_SHOWN:
+        say(f"  {out} has {count} partial or replaced folders; `softarm clean {out}` lists them")
 
 
 def _verify(args: argparse.Namespace) -> int:

@@ -49,6 +49,7 @@ def test_a_process_that_died_before_its_job_is_a_failed_run_not_a_traceback(
     """A process started ahead that is gone when its job comes (killed here; or failed at import): the
     run is reported as ended without reporting, the command returns 1, nothing is raised or left open."""
     from softarm.orchestrator.runner import StudyRun, run_study
+    from softarm.orchestrator.study.cli import report_study
     from softarm.orchestrator.study.runs import load_scenario
     from softarm.orchestrator.system import apply_overrides
 
@@ -59,10 +60,10 @@ def test_a_process_that_died_before_its_job_is_a_failed_run_not_a_traceback(
     dead.proc.wait(timeout=TIMEOUT)
     said: list[str] = []
     before = _open_descriptors()
-    status = run_study(
+    outcome = run_study(
         [StudyRun(system, label, "")], tmp_path / "results", processes=[dead], echo=said.append, draw=False
     )
-    assert status == 1
+    assert outcome.status == "failed" and report_study(outcome, said.append) == 1
     assert any("ended by signal SIGKILL without reporting" in line for line in said), said
     assert not (tmp_path / "results").exists()  # no complete run: nothing put in place
     assert _open_descriptors() - before == set()

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 from softarm.orchestrator.master import simulate
-from softarm.orchestrator.outdir import StopSignals
+from softarm.orchestrator.stopping import StopSignals
 
 
 @pytest.fixture(autouse=True)
@@ -138,3 +138,71 @@ def test_without_a_token_the_master_handles_ctrl_c_itself(loop) -> None:
     result = simulate(system, slaves, raise_on_error=False)
     assert result.status == "interrupted" and result.error.time == 1.5 and len(result) == 3
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
+
+
+def test_a_token_wakes_its_waiters_and_listeners_in_the_requesting_thread() -> None:
+    """``wait`` returns as soon as another thread requests a stop; listeners hear each request."""
+    import threading
+
+    from softarm.orchestrator.stopping import StopToken
+
+    token = StopToken()
+    heard: list[tuple[int | None, str]] = []
+    woke = threading.Event()
+
+    def waiter() -> None:
+        if token.wait(120):  # s: generous, the machine may be busy
+            woke.set()
+
+    with token.listening(lambda signum: heard.append((signum, threading.current_thread().name))):
+        thread = threading.Thread(target=waiter)
+        thread.start()
+        requester = threading.Thread(target=token.request, name="requester")
+        requester.start()
+        requester.join(120)
+        thread.join(120)
+    token.request(signal.SIGTERM)  # after the listener left: not heard
+    assert woke.is_set() and heard == [(None, "requester")]
+    assert token.count == 2
+
+
+def test_stop_signals_outside_the_main_thread_install_nothing() -> None:
+    """Python lets only the main thread set a handler: elsewhere the token is set by other means."""
+    import threading
+
+    found: list[object] = []
+
+    def run() -> None:
+        with StopSignals() as stop:
+            found.append(signal.getsignal(signal.SIGINT))
+            stop.request()
+            found.append(stop.requested)
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    thread.join(120)  # s: generous
+    assert found == [signal.default_int_handler, True]
+
+
+def test_while_raising_a_first_signal_interrupts_at_once() -> None:
+    """For waits that poll nothing (connecting to a cluster): Ctrl-C raises there, and is counted."""
+    with StopSignals() as stop:
+        with pytest.raises(KeyboardInterrupt), stop.raising():
+            os.kill(os.getpid(), signal.SIGTERM)
+            signal.getsignal(signal.SIGINT)  # a bytecode after the kill: the handler has run
+        assert stop.count == 1 and stop.first == signal.SIGTERM
+        os.kill(os.getpid(), signal.SIGINT)  # outside: only counted
+        signal.getsignal(signal.SIGINT)
+        assert stop.count == 2
+        with pytest.raises(KeyboardInterrupt), stop.raising():  # requested already: raises on entry
+            pass
+
+
+def test_over_default_only_keeps_a_host_application_s_own_handler() -> None:
+    def host(signum: int, frame: object) -> None:
+        pass
+
+    signal.signal(signal.SIGTERM, host)
+    with StopSignals(over_default_only=True) as stop:
+        assert signal.getsignal(signal.SIGINT) is stop and signal.getsignal(signal.SIGTERM) is host
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -9,8 +9,10 @@ Survival rules (README "Sweeps"):
   sample is recorded with ``status = lost``. The ``attempts`` column is 1 + the number of worker
   deaths during the sample (the scheduler's count); every attempt also logs a Dask event (topic
   ``softarm-sweep``: sample, worker, pid);
-* Ctrl-C stops scheduling, cancels the samples in flight, keeps every finished row and reports how many
-  were not run; ``--resume`` runs only the samples not in the journal (and the lost ones);
+* a stop request (Ctrl-C, SIGTERM, SIGHUP: :class:`~orchestrator.stopping.StopSignals`; or a stop
+  token given by the caller) stops scheduling, cancels the samples in flight, keeps every finished row
+  and reports how many were not run; ``--resume`` runs only the samples not in the journal (and the
+  lost ones);
 * every worker process is restarted after ``recycle_after`` samples, which bounds its memory
   (pythonfmu keeps ~50 kB per FMU instantiation).
 
@@ -27,9 +29,7 @@ import json
 import logging
 import os
 import shutil
-import signal
 import sys
-import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -52,7 +52,7 @@ from ...outdir import (
     write_json_atomic,
     written_files,
 )
-from ...stopping import StopToken
+from ...stopping import StopSignals, StopToken
 from ...system import System
 from .description import SweepSpec
 from .sampling import Sample, make_samples
@@ -113,7 +113,7 @@ class SweepOutcome:
     total, ok, failed, lost, not_run
         Sample counts.
     interrupted
-        Ctrl-C stopped the sweep.
+        A stop request (Ctrl-C, SIGTERM, SIGHUP, a stop token) stopped the sweep.
     files
         Files written.
     """
@@ -127,6 +127,13 @@ class SweepOutcome:
     not_run: int
     interrupted: bool
     files: tuple[Path, ...]
+
+    @property
+    def status(self) -> str:
+        """``"interrupted"`` (stopped), ``"failed"`` (a sample failed or was lost) or ``"ok"``."""
+        if self.interrupted:
+            return "interrupted"
+        return "failed" if self.failed + self.lost else "ok"
 
 
 # ----------------------------------------------------------------------------------- progress
@@ -367,9 +374,11 @@ def run_sweep(
     stream
         Where the progress bar goes (default: stderr).
     stop
-        A serial sweep's stop requests (e.g. from the Python API), polled between samples and by the
-        master; without one, SIGINT, SIGTERM and SIGHUP set this sweep's own (serial) or stop the
-        scheduling (Dask). Either way the finished rows are kept and the table written.
+        Stop requests from elsewhere (e.g. another thread, through the Python API): polled between
+        samples and by the master (serial), or while the samples run on Dask, whose samples in flight
+        are then cancelled. SIGINT, SIGTERM and SIGHUP set this sweep's own token (in the main thread;
+        a second one raises ``KeyboardInterrupt``). Either way the finished rows are kept and the table
+        written.
     """
     say = log or (lambda text: print(text, file=sys.stderr, flush=True))
     job = make_job(system, spec.base, spec.metrics, spec.windows, spec.keep_results)
@@ -383,7 +392,7 @@ def run_sweep(
         )
     if scheduler is not None:
         check_scheduler_address(scheduler)
-    with output_lock(out_dir), _stopping(serial, stop) as token:  # one sweep or run per folder tree
+    with output_lock(out_dir), _stopping(stop) as token:  # one sweep or run per folder tree
         repaired = repair_exchange(out_dir)  # a commit killed half way (no atomic swap here): finished
         if repaired:
             say(repaired)
@@ -418,6 +427,7 @@ def run_sweep(
                         say,
                         info,
                         spec.expand,
+                        token,
                     )
             finally:
                 recorder.close()
@@ -497,47 +507,17 @@ def _untouched(out_dir: Path) -> str:
 
 
 @contextlib.contextmanager
-def _stopping(serial: bool, stop: StopToken | None) -> Iterator[StopToken | None]:
-    """The sweep's stop token: ``stop`` as given; else, serially, one set by SIGINT, SIGTERM and SIGHUP
-    (a second one raises ``KeyboardInterrupt``); on Dask none (the three stop the scheduling)."""
-    if stop is not None:
-        yield stop
-    elif serial:
-        from ...outdir import StopSignals
-
-        with StopSignals(raise_on_second=True) as signals:
+def _stopping(stop: StopToken | None) -> Iterator[StopSignals]:
+    """The sweep's stop token: set by SIGINT, SIGTERM and SIGHUP (a second one raises
+    ``KeyboardInterrupt``), and by ``stop`` when one is given."""
+    with StopSignals(raise_on_second=True) as signals:
+        if stop is None:
             yield signals
-    else:
-        with _stop_signals_as_interrupt():
-            yield None
-
-
-@contextlib.contextmanager
-def _stop_signals_as_interrupt() -> Iterator[None]:
-    """SIGTERM and SIGHUP stop a Dask sweep as Ctrl-C does: the finished rows are kept and the table
-    written.
-
-    Each is passed to the SIGINT handler in place, or raises ``KeyboardInterrupt`` where SIGINT has
-    none; one ignored when the sweep started stays ignored.
-    """
-
-    def as_sigint(signum: int, frame: Any) -> None:
-        handler = signal.getsignal(signal.SIGINT)
-        if callable(handler):
-            handler(signal.SIGINT, frame)
-        else:
-            raise KeyboardInterrupt
-
-    previous = {
-        sig: signal.signal(sig, as_sigint)
-        for sig in (signal.SIGTERM, signal.SIGHUP)
-        if signal.getsignal(sig) != signal.SIG_IGN and threading.current_thread() is threading.main_thread()
-    }
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            return
+        with stop.listening(signals.request):
+            if stop.requested:  # set before the sweep began
+                signals.request(stop.first)
+            yield signals
 
 
 class _Recorder:
@@ -686,8 +666,14 @@ def _run_dask(
     say: Callable[[str], None],
     info: dict[str, Any],
     expand: Callable,
+    stop: StopSignals,
 ) -> bool:
-    """Run the samples on Dask; True if Ctrl-C stopped it. Fills ``info`` for metadata.json."""
+    """Run the samples on Dask; True if a stop request stopped it (the samples in flight are then
+    cancelled). Fills ``info`` for metadata.json.
+
+    ``stop`` is polled while the samples run. While the cluster starts or is connected to (calls that
+    poll nothing), a stop signal raises ``KeyboardInterrupt`` at once (:meth:`StopSignals.raising`).
+    """
     import dask
     from distributed import Client, LocalCluster, as_completed
     from distributed.scheduler import KilledWorker
@@ -697,25 +683,28 @@ def _run_dask(
     attempts: Counter[int] = Counter()
     futures: dict[Any, Sample] = {}
     try:
-        if scheduler is None:
-            n = workers or os.cpu_count() or 1
-            with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES}):
-                cluster = LocalCluster(
-                    n_workers=n,
-                    threads_per_worker=1,
-                    processes=True,
-                    dashboard_address=":0",
-                    silence_logs=logging.CRITICAL,  # shutdown chatter; failures are in the rows
-                    # Ctrl-C is ours, not the workers'
-                    preload=["softarm.orchestrator.study.sweep.worker_setup"],
-                )
-            client = Client(cluster)
-            say(f"local Dask cluster: {n} worker process(es) at {cluster.scheduler_address}")
-        else:
-            probe_scheduler(scheduler)  # reachable and speaking Dask, or a clear error within the time-out
-            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s")
-            say(f"Dask scheduler {scheduler}")
-            client.wait_for_workers(1, timeout=120)
+        with stop.raising():  # connecting: nothing of ours runs, and the calls poll no token
+            if scheduler is None:
+                n = workers or os.cpu_count() or 1
+                with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES}):
+                    cluster = LocalCluster(
+                        n_workers=n,
+                        threads_per_worker=1,
+                        processes=True,
+                        dashboard_address=":0",
+                        silence_logs=logging.CRITICAL,  # shutdown chatter; failures are in the rows
+                        # Ctrl-C is ours, not the workers'
+                        preload=["softarm.orchestrator.study.sweep.worker_setup"],
+                    )
+                client = Client(cluster)
+                say(f"local Dask cluster: {n} worker process(es) at {cluster.scheduler_address}")
+            else:
+                probe_scheduler(scheduler)  # reachable and speaking Dask, or a clear error in time
+                client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s")
+                say(f"Dask scheduler {scheduler}")
+                client.wait_for_workers(1, timeout=120)
+        if stop.requested:  # set from another thread while connecting
+            return True
         link = client.dashboard_link if _has_dashboard() else None
         say(f"dashboard: {link}" if link else "dashboard: not available (pip install 'bokeh>=3.1')")
         info["scheduler"] = client.scheduler.address
@@ -761,7 +750,7 @@ def _run_dask(
 
         for _ in range(min(slots, len(pending))):
             submit(free_worker())
-        for fut in queue:
+        for fut in _completed(queue, stop):
             sample = futures.pop(fut)
             if fut in where:
                 placed[where.pop(fut)] -= 1
@@ -786,14 +775,17 @@ def _run_dask(
                     del per_worker[addr]
                     client.restart_workers([addr], raise_for_error=False)
                     recycled += 1
-            while pending and len(futures) < max(1, sum(client.nthreads().values())):
+            while pending and not stop.requested and len(futures) < max(1, sum(client.nthreads().values())):
                 target = free_worker()
                 if target is None and futures:
                     break
                 submit(target)
         info["recycled_workers"] = recycled
-        return False
-    except KeyboardInterrupt:
+        if not stop.requested:
+            return False
+        client.cancel(list(futures))  # the samples in flight: not results (--resume runs them)
+        return True
+    except KeyboardInterrupt:  # a second stop signal, or one while connecting
         if client is not None and futures:
             client.cancel(list(futures))
         return True
@@ -805,6 +797,21 @@ def _run_dask(
         if cluster is not None:
             with _quiet():
                 cluster.close()
+
+
+#: s: the longest a Dask sweep waits for a finished sample before it looks again (a stop request wakes it
+#: at once)
+_POLL_S = 0.05
+
+
+def _completed(queue: Any, stop: StopToken) -> Iterator[Any]:
+    """The futures of ``queue`` (``distributed.as_completed``) as they finish, until it is empty or a
+    stop is requested."""
+    while not queue.is_empty() and not stop.requested:
+        batch = queue.next_batch(block=False)
+        if not batch:
+            stop.wait(_POLL_S)
+        yield from batch  # finished samples are results, stop or not
 
 
 class _quiet:  # noqa: N801 - a context manager used like a function
