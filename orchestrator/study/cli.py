@@ -490,7 +490,7 @@ def _plot(args: argparse.Namespace) -> int:
 
 def _export_rows(args: argparse.Namespace) -> int:
     """``softarm export-rows DIR``: the files an interrupted run left out, from its kept rows."""
-    from .runs import export_kept_rows
+    from .products import export_kept_rows
 
     for path in export_kept_rows(args.directory, draw=not args.no_figures):
         print(f"wrote {path}")

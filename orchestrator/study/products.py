@@ -79,3 +79,37 @@ RUN_PRODUCTS = RunProducts(
 )
 #: the reference the engine's runner resolves (:func:`orchestrator.runner.load_products`)
 REF = f"{__name__}:RUN_PRODUCTS"
+
+
+def export_kept_rows(directory: Path, draw: bool = True) -> list[Path]:
+    """Write the CSV files, exchange table and figures of the interrupted runs in ``directory``.
+
+    An interrupted run keeps its rows in ``rows.npz`` and writes nothing else from them (so that a stop
+    is quick); this writes what it left out, for the run in ``directory`` and each companion run in its
+    sub-folders that kept rows.
+
+    Raises
+    ------
+    StudyError
+        No run there kept rows, or one's metadata.json has no system to derive its table from.
+    """
+    from ..results import RECORDED_NAME
+    from ..runner import write_kept_rows
+    from ..system import system_from_dict
+    from .runs import METADATA_NAME, StudyError, read_metadata
+
+    directory = Path(directory)
+    folders = [
+        f
+        for f in (directory, *sorted(p for p in directory.iterdir() if p.is_dir()))
+        if (f / RECORDED_NAME).is_file()
+    ]
+    if not folders:
+        raise StudyError(f"{directory} holds no {RECORDED_NAME}: no interrupted run kept its rows there")
+    written: list[Path] = []
+    for folder in folders:
+        meta = read_metadata(folder) or {}
+        if not isinstance(meta.get("system"), dict):
+            raise StudyError(f"{folder / METADATA_NAME} holds no system: its table cannot be derived")
+        written += write_kept_rows(folder, RUN_PRODUCTS, system_from_dict(meta["system"]), draw)
+    return written
