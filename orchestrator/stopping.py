@@ -128,9 +128,9 @@ class StopSignals(StopToken):
     signals
         The signals handled (default :data:`STOP_SIGNALS`).
     over_default_only
-        Take a signal over only from Python's own default handler (``signal.default_int_handler``,
-        ``SIG_DFL``): a host application with a handler of its own keeps it (the master's handling of
-        Ctrl-C for a run given no token, and the API's).
+        Take a signal over only from Python's own default handler (``signal.default_int_handler`` for
+        SIGINT, ``SIG_DFL`` for the others): a host application with a handler of its own keeps it (the
+        master's handling of Ctrl-C for a run given no token, and the API's).
     """
 
     def __init__(
@@ -176,7 +176,8 @@ class StopSignals(StopToken):
                 current = signal.getsignal(sig)
                 if current == signal.SIG_IGN:  # ignored at start (nohup, a background job): stays ignored
                     continue
-                if self._over_default_only and current not in (signal.default_int_handler, signal.SIG_DFL):
+                default = signal.default_int_handler if sig == signal.SIGINT else signal.SIG_DFL
+                if self._over_default_only and current != default:
                     continue
                 self._previous[sig] = signal.signal(sig, self)
         return self

@@ -61,5 +61,4 @@ def sweep_command(args: argparse.Namespace) -> int:
             f"`softarm sweep {args.description} --out {args.out} --resume` runs them",
             file=sys.stderr,
         )
-        return EXIT_INTERRUPTED
-    return EXIT_OK if outcome.failed + outcome.lost == 0 else EXIT_FAILED
+    return {"ok": EXIT_OK, "failed": EXIT_FAILED, "interrupted": EXIT_INTERRUPTED}[outcome.status]
