@@ -24,7 +24,7 @@ import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from ..errors import OrchestratorError
 from ..stopping import Interrupted, StopSignals, StopToken
@@ -856,7 +856,7 @@ def _interrupts(stop: StopToken | None) -> Iterator[StopToken]:
         yield own
 
 
-def _raise_unfinished(outcome: StudyOutcome) -> None:
+def _raise_unfinished(outcome: StudyOutcome) -> NoReturn:
     """:class:`Interrupted` or :class:`RunFailedError` for a study into a folder that did not finish,
     with the rows its runs kept (read from the partial folder)."""
     if outcome.folder is None:
