@@ -90,7 +90,7 @@ from .plan import Plan, build_plan, recorded_steps
 from .results import Results
 from .slaves import FMUSlave, Slave
 from .stepping import CHUNK, GenericStepper, ProgressCallback, StepOutcome, choose_stepper
-from .stopping import DeferredInterrupt, StopToken
+from .stopping import StopToken, deferred_interrupt
 from .system import System
 from .wiring import Wiring, resolve
 
@@ -235,7 +235,7 @@ def execute(
     outcome: StepOutcome | None = None
     error: SimulationError | None = None
     wall = _time.perf_counter()
-    with DeferredInterrupt(stop) as token:  # over teardown too: Ctrl-C there must not hit an FMU
+    with deferred_interrupt(stop) as token:  # over teardown too: Ctrl-C there must not hit an FMU
         try:
             outcome = _steps(plan, started, token, progress, progress_every)
         except KeyboardInterrupt:  # a second Ctrl-C between the loops (while the stepper is chosen)

@@ -87,7 +87,7 @@ def test_the_pages_with_examples_are_found() -> None:
 
 @pytest.fixture(scope="module")
 def session_fmus(fmu_dir: Path, plant_fmu: Path, controller_fmu: Path) -> list[Path]:
-    """The three FMUs, built once for every page: a page's copy starts with them as a built checkout would."""
+    """The three FMUs, built once for all pages: each page's copy starts with them, as a built checkout does."""
     from softarm.fmus.build import build_fmu, fmu_spec
 
     pulse = fmu_dir / "TorquePulse.fmu"
