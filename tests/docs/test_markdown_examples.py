@@ -87,11 +87,13 @@ def test_the_pages_with_examples_are_found() -> None:
 
 @pytest.fixture(scope="module")
 def session_fmus(fmu_dir: Path, plant_fmu: Path, controller_fmu: Path) -> list[Path]:
-    """The three FMUs, built once for all pages: each page's copy starts with them, as a built checkout does."""
+    """The three FMUs, built once for all pages: each page's copy starts with them, as a checkout does."""
     from softarm.fmus.build import build_fmu, fmu_spec
 
     pulse = fmu_dir / "TorquePulse.fmu"
-    return [plant_fmu, controller_fmu, pulse if pulse.is_file() else build_fmu(fmu_spec("TorquePulse"), fmu_dir)]
+    if not pulse.is_file():
+        build_fmu(fmu_spec("TorquePulse"), fmu_dir)
+    return [plant_fmu, controller_fmu, pulse]
 
 
 @pytest.mark.slow
