@@ -12,7 +12,7 @@ the difference per step, for:
 ``pythonfmu``
     the built FMUs with pythonfmu's binary (repaired), through fmpy's bare ctypes functions;
 ``ours``
-    the built FMUs with our binary (``fmus/native/softarm_fmu.c``), the same calls;
+    the built FMUs with our binary (``fmus/c/python_host/fmi2_python_host.c``), the same calls;
 ``ours-gil``
     the same, called holding the GIL (``ctypes.PyDLL``): what the GIL hand-over of fmpy's ``ctypes.CDLL``
     calls costs;

@@ -2,14 +2,13 @@
 
 pythonfmu 0.7 writes no InitialUnknowns, no units, no output dependencies and sets
 ``needsExecutionTool="true"`` (which some native hosts then refuse). :func:`build_fmu` post-processes the
-archive until
-``fmpy.validation.validate_fmu`` reports nothing. Its Linux binary is replaced by ours
-(``fmus/native/softarm_fmu.c``, compiled here with the system C compiler, GUID compiled in), which starts
-or reuses a Python interpreter itself; the interpreter of this build is recorded in
-``resources/softarm_python.txt``. The FMUs carry a Linux x86-64 binary only (``binaries/linux64``):
-pythonfmu's Windows DLL is removed, as nothing here builds or tests it. Without a C compiler the FMU
-keeps pythonfmu's Linux binary, repaired against its double release at process exit
-(:mod:`fmus.unload_fix`), and a warning says that native hosts then need ``softarm env``.
+archive until ``fmpy.validation.validate_fmu`` reports nothing. Its Linux binary is replaced by ours, the
+Python-hosting binary (``fmus/c/python_host/fmi2_python_host.c`` with ``fmus/c/common/``, compiled here
+with the system C compiler, GUID compiled in), which starts or reuses a Python interpreter itself; the
+interpreter of this build is recorded in ``resources/softarm_python.txt``. The FMUs carry a Linux x86-64
+binary only (``binaries/linux64``): pythonfmu's Windows DLL is removed, as nothing here builds or tests it.
+Without a C compiler the FMU keeps pythonfmu's Linux binary, repaired against its double release at
+process exit (:mod:`fmus.unload_fix`), and a warning says that native hosts then need ``softarm env``.
 Usage: ``softarm build`` or ``python -m softarm.fmus.build``.
 """
 
@@ -33,14 +32,14 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from ..orchestrator.toolchain import c_compiler
+from .c_sources import CALL_STATES_HEADER, COMMON_DIR, COMMON_SOURCE, PYTHON_HOST_SOURCE, call_states_header
 from .unload_fix import BinaryPatchError, patch_unload_hook
 
 #: the folder holding plant/, controller/, stimuli/ and fmus/: the checkout, or the installed ``softarm``
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 #: environment variable naming the folder of the built FMUs (overrides the default below)
 FMU_DIR_VARIABLE = "SOFTARM_FMU_DIR"
-NATIVE_SOURCE = PACKAGE_ROOT / "fmus" / "native" / "softarm_fmu.c"
-#: the file in resources/ naming the build's interpreter (read by the native binary, precedence (b))
+#: the file in resources/ naming the build's interpreter (read by the Python-hosting binary, precedence (b))
 PYTHON_RECORD = "softarm_python.txt"
 
 # SI base-unit exponents of every unit an FMU may declare (FMI 2.0 BaseUnit attributes)
@@ -280,8 +279,8 @@ def fmi_headers() -> Path:
     return folder
 
 
-def compile_native_binary(model_identifier: str, guid: str, compiler: str) -> bytes:
-    """Compile ``fmus/native/softarm_fmu.c`` for one FMU and return the shared library.
+def compile_python_host(model_identifier: str, guid: str, compiler: str) -> bytes:
+    """Compile the Python-hosting binary (``fmus/c/python_host/``) for one FMU and return the shared library.
 
     Parameters
     ----------
@@ -302,6 +301,7 @@ def compile_native_binary(model_identifier: str, guid: str, compiler: str) -> by
             raise BuildError(f"{name} {value!r} cannot be compiled in (letters, digits, - _ {{ }} only)")
     with tempfile.TemporaryDirectory(prefix="softarm_cc_") as tmp:
         out = Path(tmp) / f"{model_identifier}.so"
+        (Path(tmp) / CALL_STATES_HEADER).write_text(call_states_header(), encoding="ascii")
         argv = [
             compiler,
             "-shared",
@@ -314,25 +314,28 @@ def compile_native_binary(model_identifier: str, guid: str, compiler: str) -> by
             # calls inside the binary (its Python built-ins call its FMI functions) bind to its own
             # functions, never to another FMU's of the same name loaded with RTLD_GLOBAL
             "-Wl,-Bsymbolic",
+            f"-I{tmp}",
+            f"-I{COMMON_DIR}",
             f"-I{fmi_headers()}",
             f'-DSOFTARM_MODEL_IDENTIFIER="{model_identifier}"',
             f'-DSOFTARM_GUID="{guid}"',
             "-o",
             str(out),
-            str(NATIVE_SOURCE),
+            str(PYTHON_HOST_SOURCE),
+            str(COMMON_SOURCE),
             "-ldl",
             "-lpthread",
         ]
         proc = subprocess.run(argv, capture_output=True, text=True, check=False)
         if proc.returncode != 0 or not out.is_file():
-            raise BuildError(f"compiling {NATIVE_SOURCE.name} failed ({' '.join(argv)}):\n{proc.stderr}")
+            raise BuildError(f"compiling {PYTHON_HOST_SOURCE.name} failed ({' '.join(argv)}):\n{proc.stderr}")
         return out.read_bytes()
 
 
 def python_record() -> bytes:
     """``resources/softarm_python.txt``: this interpreter, its libpython, prefix and site-packages.
 
-    The native binary reads it when it must start Python itself and ``SOFTARM_PYTHON`` is not set.
+    The Python-hosting binary reads it when it must start Python itself and ``SOFTARM_PYTHON`` is not set.
     An interpreter without a shared libpython gets an empty ``libpython`` line (the binary then says so).
     """
     from ..orchestrator.hostenv import HostEnvironmentError, libpython_path, python_path_entries
@@ -466,7 +469,7 @@ def _repair_archive(
     names = [info.filename for info, _ in entries]
     if not any(_is_linux_binary(n) for n in names):
         raise BuildError(f"{fmu.name} has no binaries/linux64/*.so (entries: {names})")
-    native = None
+    host_binary = None
     if model_identifier is not None:
         compiler = c_compiler()
         if compiler is None:
@@ -480,7 +483,7 @@ def _repair_archive(
         else:
             xml = next(data for info, data in entries if info.filename == "modelDescription.xml")
             guid = ET.fromstring(xml).get("guid", "")
-            native = compile_native_binary(model_identifier, guid, compiler)
+            host_binary = compile_python_host(model_identifier, guid, compiler)
     tmp = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
         for info, data in entries:
@@ -489,15 +492,15 @@ def _repair_archive(
             if info.filename == "modelDescription.xml":
                 data = repair_model_description(data, output_dependencies)
             elif _is_linux_binary(info.filename):
-                if native is not None:
-                    data = native
+                if host_binary is not None:
+                    data = host_binary
                 else:
                     try:
                         data, _ = patch_unload_hook(data, f"{fmu.name}:{info.filename}")
                     except BinaryPatchError as exc:
                         raise BuildError(str(exc)) from exc
             archive.writestr(info, data)
-        if native is not None:
+        if host_binary is not None:
             archive.writestr(f"resources/{PYTHON_RECORD}", python_record())
     tmp.replace(fmu)
 

@@ -4,8 +4,10 @@ Each native FMU is generated from its Python FMU class, which stays the one sour
 pythonfmu FMU is built and repaired as usual (:func:`softarm.fmus.build.build_fmu`), its
 modelDescription.xml gets its own model identifier (``<Class>Native``) and GUID, and a C header of the
 class's variables (names, value references, types, causality, variability, start values) and of the
-limits the Python code checks is written next to the C sources of ``fmus/native/model/``. The binary
-links libc and libm only. Usage: ``softarm build --native``.
+limits the Python code checks is written next to the C sources of ``fmus/c/models/`` (the model files and
+the FMI 2.0 layer over them, ``fmi2_functions.c``), which are compiled with ``fmus/c/common/`` (shared
+with the pythonfmu FMUs' binary) and the call-state header generated from ``slave_base.CALL_STATES``. The
+binary links libc and libm only. Usage: ``softarm build --native``.
 """
 
 from __future__ import annotations
@@ -24,7 +26,6 @@ from xml.etree import ElementTree as ET
 
 from .build import (
     FMUS,
-    PACKAGE_ROOT,
     BuildError,
     FmuSpec,
     build_fmu,
@@ -32,9 +33,18 @@ from .build import (
     default_fmu_dir,
     fmi_headers,
 )
+from .c_sources import (
+    CALL_STATES_HEADER,
+    COMMON_DIR,
+    COMMON_HEADER,
+    COMMON_SOURCE,
+    MODELS_DIR,
+    call_states_header,
+)
 
-#: the C sources of the native FMUs
-MODEL_SOURCES = PACKAGE_ROOT / "fmus" / "native" / "model"
+#: the FMI 2.0 layer over every C model, and the models' interface (in :data:`~fmus.c_sources.MODELS_DIR`)
+FMI2_LAYER = "fmi2_functions.c"
+MODEL_HEADER = "model.h"
 #: appended to a Python FMU's model identifier (the binary's and the file's name)
 NATIVE_SUFFIX = "Native"
 #: the C file holding each model, and the length of its own state (``extra``) in the FMU state
@@ -203,21 +213,24 @@ def native_model_description(xml: bytes, spec: FmuSpec) -> tuple[bytes, str]:
 
 def compile_model(spec: FmuSpec, header: str, compiler: str, out: Path) -> None:
     """Compile the native binary of ``spec`` into ``out`` (a shared library linking libc and libm only)."""
-    source = MODEL_SOURCES / MODEL_FILES[spec.class_name][0]
+    source = MODELS_DIR / MODEL_FILES[spec.class_name][0]
     with tempfile.TemporaryDirectory(prefix="softarm_native_") as tmp:
         (Path(tmp) / "softarm_variables.h").write_text(header, encoding="ascii")
+        (Path(tmp) / CALL_STATES_HEADER).write_text(call_states_header(), encoding="ascii")
         argv = [
             compiler,
             *CFLAGS,
             f"-I{tmp}",
-            f"-I{MODEL_SOURCES}",
+            f"-I{MODELS_DIR}",
+            f"-I{COMMON_DIR}",
             f"-I{fmi_headers()}",
             "-Wl,-Bsymbolic",
             "-Wl,-z,defs",  # every symbol resolved at link time: libc and libm, nothing else
             "-o",
             str(out),
-            str(MODEL_SOURCES / "fmi2_native.c"),
+            str(MODELS_DIR / FMI2_LAYER),
             str(source),
+            str(COMMON_SOURCE),
             "-lm",
         ]
         proc = subprocess.run(argv, capture_output=True, text=True, check=False)
@@ -244,10 +257,14 @@ def build_native_fmu(spec: FmuSpec, dest_dir: Path, compiler: str) -> Path:
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
             archive.writestr("modelDescription.xml", description)
             archive.write(binary, f"binaries/linux64/{identifier}.so")
-            # the sources, so that other platforms can compile the same binary
+            # the sources, so that other platforms can compile the same binary (one folder: every
+            # #include is by file name)
             archive.writestr("sources/softarm_variables.h", header)
-            for name in ("softarm_native.h", "fmi2_native.c", MODEL_FILES[spec.class_name][0]):
-                archive.write(MODEL_SOURCES / name, f"sources/{name}")
+            archive.writestr(f"sources/{CALL_STATES_HEADER}", call_states_header())
+            for name in (MODEL_HEADER, FMI2_LAYER, MODEL_FILES[spec.class_name][0]):
+                archive.write(MODELS_DIR / name, f"sources/{name}")
+            for path in (COMMON_HEADER, COMMON_SOURCE):
+                archive.write(path, f"sources/{path.name}")
         partial.replace(target)
     return target
 

@@ -63,7 +63,9 @@ _GETTING_STATES = frozenset((INITIALIZATION_MODE, STEP_COMPLETE, STEP_FAILED, TE
 #: The one call-state table: the states in which each FMI call is allowed (FMI 2.0 co-simulation state
 #: machine, section 4.2.4, as the Reference FMUs' masks). :meth:`SoftArmSlave._state_refusal` checks it;
 #: a set is further limited per variable by :data:`_SETTABLE`. fmi2Reset and fmi2FreeInstance are allowed
-#: in every state and handled by the C binary (fmi2Reset makes a new instance).
+#: in every state and handled by the C binary (fmi2Reset makes a new instance). Both C FMI layers
+#: (``fmus/c/``) check the same table: ``softarm build`` writes it as a C header of masks
+#: (:func:`fmus.c_sources.call_states_header`).
 CALL_STATES: dict[str, frozenset[str]] = {
     "fmi2SetupExperiment": frozenset((INSTANTIATED,)),
     "fmi2EnterInitializationMode": frozenset((INSTANTIATED,)),
@@ -76,15 +78,15 @@ CALL_STATES: dict[str, frozenset[str]] = {
     "fmi2SetFMUstate": _ANY_STATE,
 }
 
-#: The names the softarm C binary (``fmus/native/softarm_fmu.c``) reads on the Python side, and the
+#: The names the Python-hosting C binary (``fmus/c/python_host/``) reads on the Python side, and the
 #: version of this set: (version, instance attributes it reads in the instance dict, methods it calls,
 #: the attribute of a raised exception that carries its fmi2Status). The binary compares this value,
 #: published as ``SoftArmSlave.softarm_c_abi``, with its own copy at fmi2Instantiate and checks that each
 #: name exists; a mismatch is a logged error and a NULL instance. Renaming any of them is an edit of both
 #: files and a new version.
 C_BINARY_ABI: tuple[int, tuple[str, ...], tuple[str, ...], str] = (
-    1,
-    ("initialized", "fmi_state"),
+    2,
+    ("initialized", "fmi_state", "failure"),
     (
         "setup_experiment",
         "enter_initialization_mode",
@@ -169,7 +171,7 @@ class SoftArmSlave(Fmi2Slave):
     instance to ``error`` (then only get, reset, setFMUstate and free are accepted); a failed step
     (doStep returning False, fmi2Discard) to ``step failed``.
 
-    Contract with the C binary (``fmus/native/softarm_fmu.c``): it catches every exception a slave
+    Contract with the C binary (``fmus/c/python_host/fmi2_python_host.c``): it catches every exception a slave
     method raises, logs its ``str()`` (a complete message) through the host's logger with status
     fmi2Error and returns fmi2Error, or the exception's integer attribute ``fmi2_status`` if it has one
     (1 warning, 2 discard, 3 error); a ``False`` from ``do_step`` is fmi2Discard. That binary

@@ -1,8 +1,8 @@
 """The process environment a non-Python FMI host needs to run the softarm FMUs (``softarm env``).
 
 FMUs built by ``softarm build`` with a C compiler need none of this: their own binary
-(``fmus/native/softarm_fmu.c``) finds and starts Python itself. What follows holds for FMUs that carry
-pythonfmu's binary (older builds, or a build without a C compiler).
+(``fmus/c/python_host/fmi2_python_host.c``) finds and starts Python itself. What follows holds for FMUs
+that carry pythonfmu's binary (older builds, or a build without a C compiler).
 
 The softarm FMUs are built with pythonfmu: their ``binaries/linux64/<id>.so`` embeds a CPython
 interpreter but is **not linked** against ``libpython``, and the model code imports ``numpy`` and

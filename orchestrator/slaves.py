@@ -293,7 +293,7 @@ def typed_start(text: str | None, vtype: str) -> Value | None:
 #: none: they are passed ready ctypes objects (component, value references, count, values), which ctypes
 #: passes without converting
 _DO_STEP_ARGS = (ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
-#: exported by the softarm C binary (fmus/native/softarm_fmu.c): every call takes the GIL itself
+#: exported by the softarm C binary (fmus/c/python_host/fmi2_python_host.c): every call takes the GIL itself
 _KEEPS_GIL_SYMBOL = "softarm_fmu_keeps_gil"
 #: exported by the softarm C binary: its hot FMI functions as Python built-ins
 _PYTHON_API_SYMBOL = "softarm_fmu_python_api"

@@ -34,8 +34,9 @@ def stale_native_fmus(paths: list[Path]) -> list[Path]:
     """The native FMUs among ``paths`` that are missing or older than a source they are generated from
     (the C model files and the Python FMU classes)."""
     from ...fmus.build import PACKAGE_ROOT
+    from ...fmus.c_sources import models_sources
 
-    sources = list((PACKAGE_ROOT / "fmus" / "native" / "model").glob("*.[ch]"))
+    sources = models_sources()
     sources += [
         p for d in ("plant", "controller", "stimuli", "fmus") for p in (PACKAGE_ROOT / d).glob("*.py")
     ]

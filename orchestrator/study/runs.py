@@ -134,9 +134,10 @@ def missing_fmus(system: System) -> list[Path]:
 def stale_fmus(system: System, fmu_dir: Path) -> list[Path]:
     """FMUs in ``fmu_dir`` (ours) that are missing or older than the source they are built from."""
     from ...fmus.build import PACKAGE_ROOT
+    from ...fmus.c_sources import python_host_sources
 
     sources = [p for d in ("plant", "controller", "stimuli", "fmus") for p in (PACKAGE_ROOT / d).glob("*.py")]
-    sources += list((PACKAGE_ROOT / "fmus" / "native").glob("*.c"))  # the FMU binary's source
+    sources += python_host_sources()  # the FMU binary's source
     newest = max((p.stat().st_mtime for p in sources), default=0.0)
     ours = [Path(c.fmu) for c in system.components if c.fmu is not None and Path(c.fmu).parent == fmu_dir]
     return [p for p in ours if not p.is_file() or p.stat().st_mtime < newest]

@@ -1,6 +1,6 @@
 """The contract between the C binary and the Python slaves, and the value references of the FMUs.
 
-The binary (``fmus/native/softarm_fmu.c``) reads names on the Python side; they are published as
+The binary (``fmus/c/python_host/fmi2_python_host.c``) reads names on the Python side; they are published as
 ``slave_base.C_BINARY_ABI`` and checked by the binary at fmi2Instantiate. The value references are the
 FMUs' public interface (hosts and SSP files store them): the table below pins every one, so that a
 change is a deliberate edit of it.
@@ -28,7 +28,7 @@ from softarm.fmus.plant_fmu import SoftArmPlant
 from softarm.fmus.pulse_fmu import TorquePulse
 from softarm.fmus.slave_base import C_BINARY_ABI, CALL_STATES, STATES, FmiCallError
 
-NATIVE_SOURCE = Path(slave_base.__file__).parent / "native" / "softarm_fmu.c"
+PYTHON_HOST_SOURCE = Path(slave_base.__file__).parent / "c" / "python_host" / "fmi2_python_host.c"
 
 #: every variable of each FMU, in value-reference order (value reference = position in this list)
 VALUE_REFERENCES = {
@@ -81,7 +81,7 @@ def c_strings(block: str) -> tuple[str, ...]:
 
 def test_the_binary_reads_exactly_the_published_names() -> None:
     """Two independent copies of the contract: the C constants and the Python constant agree."""
-    source = NATIVE_SOURCE.read_text(encoding="utf-8")
+    source = PYTHON_HOST_SOURCE.read_text(encoding="utf-8")
     version = int(re.search(r"#define ABI_VERSION (\d+)L", source).group(1))
     attributes = c_strings(re.search(r"ABI_ATTRIBUTES\[\] = \{([^}]*)\}", source).group(1))
     methods = c_strings(re.search(r"ABI_METHODS\[\] = \{([^}]*)\}", source).group(1))
@@ -199,7 +199,7 @@ def test_the_estimate_ignores_the_measured_stiffness() -> None:
 OTHER_CONTRACT = """
 
 class SoftArmPlant(SoftArmPlant):
-    softarm_c_abi = (2, *SoftArmPlant.softarm_c_abi[1:])
+    softarm_c_abi = (SoftArmPlant.softarm_c_abi[0] + 1, *SoftArmPlant.softarm_c_abi[1:])
 """
 LOST_ATTRIBUTE = """
 
@@ -213,7 +213,7 @@ class SoftArmPlant(SoftArmPlant):
 @pytest.mark.parametrize(
     ("patch", "message"),
     [
-        (OTHER_CONTRACT, "this binary reads version 1 of that contract"),
+        (OTHER_CONTRACT, f"this binary reads version {C_BINARY_ABI[0]} of that contract"),
         (LOST_ATTRIBUTE, "the slave instance has no attribute 'fmi_state' (softarm_c_abi lists it)"),
     ],
 )

@@ -6,7 +6,7 @@ Each case runs in its own subprocess (``call_sequence_child.py``) on the built F
 instance, gc, freeInstance, interpreter exit). Every subprocess must exit normally, print ``clean``,
 and the offending call must return the documented status with the documented message logged.
 
-The status depends on the binary the FMU carries: the softarm C binary (``fmus/native/``) turns the
+The status depends on the binary the FMU carries: the softarm C binary (``fmus/c/python_host/``) turns the
 slave's :class:`fmus.slave_base.FmiCallError` into fmi2Error (3); pythonfmu's own binary (the fallback
 build without a C compiler, not hardened) cannot return fmi2Error without corrupting the heap, so the
 slave logs the same message with status fmi2Error, does nothing and the call returns fmi2OK (doStep:

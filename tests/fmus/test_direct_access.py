@@ -1,11 +1,12 @@
 """The C binary's direct access to the slave's variables, and its FMI functions as Python built-ins.
 
 Once the slave's own getter or setter has checked a request, the binary answers the same request from
-the instance dict without calling Python (``direct_get``/``direct_set`` in ``fmus/native/softarm_fmu.c``,
-``SoftArmSlave._direct_names``). These tests drive the real binary through fmpy and compare with the
-Python classes called in-process (an independent path through the same variables): the values must be
-identical (same floats, so exact equality), and every check of the FMI rules must still apply to a
-request the binary has learned (a setter's check depends on the state).
+the instance dict without calling Python (``direct_get``/``direct_set`` in
+``fmus/c/python_host/fmi2_python_host.c``, ``SoftArmSlave._direct_names``). These tests drive the real
+binary through fmpy and compare with the Python classes called in-process (an independent path through
+the same variables): the values must be identical (same floats, so exact equality), and every check of
+the FMI rules must still apply to a request the binary has learned (a setter's check depends on the
+state).
 
 The master calls our binary's hot FMI functions through its Python built-ins
 (``softarm_fmu_python_api``) instead of ctypes; a co-simulation through either path gives the same

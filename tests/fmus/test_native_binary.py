@@ -1,4 +1,5 @@
-"""Our own FMU binary (``fmus/native/softarm_fmu.c``): linkage, GUID check, exceptions never escape.
+"""Our own FMU binary (``fmus/c/python_host/fmi2_python_host.c``): linkage, GUID check, exceptions
+never escape.
 
 The binary is driven through fmpy in this process (fmpy is a Python host, so the binary reuses this
 interpreter). A slave method that raises must give a logged message and a status, never an exception

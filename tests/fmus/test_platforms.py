@@ -8,7 +8,7 @@ from xml.etree import ElementTree as ET
 
 import fmpy
 import pytest
-from softarm.fmus.build import c_compiler, compile_native_binary
+from softarm.fmus.build import c_compiler, compile_python_host
 
 
 @pytest.fixture(scope="module")
@@ -33,9 +33,9 @@ def test_only_the_linux64_binary_the_build_compiled(name: str, request) -> None:
     compiler = c_compiler()
     if compiler is None:
         pytest.skip("no C compiler: the FMU carries pythonfmu's repaired Linux binary (build warns)")
-    # the very binary this build compiles from fmus/native/softarm_fmu.c (the compile is deterministic),
+    # the very binary this build compiles from fmus/c/python_host/ (the compile is deterministic),
     # the one every FMU test in this session loads through fmpy
-    assert shipped == compile_native_binary(identifier, root.get("guid"), compiler)
+    assert shipped == compile_python_host(identifier, root.get("guid"), compiler)
 
 
 def test_the_shipped_binary_runs_in_this_session(plant_fmu: Path) -> None:

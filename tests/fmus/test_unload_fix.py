@@ -1,8 +1,8 @@
 """The build's repair of pythonfmu 0.7's exit-time double release (``fmus.unload_fix``).
 
-The FMUs normally carry our own binary (``fmus/native/``); pythonfmu's binary, repaired, is what a build
-without a C compiler ships. Static checks compare that fallback binary with the one pythonfmu ships; the
-memcheck runs show the defect itself: under valgrind the unrepaired binary touches its freed
+The FMUs normally carry our own binary (``fmus/c/python_host/``); pythonfmu's binary, repaired, is what
+a build without a C compiler ships. Static checks compare that fallback binary with the one pythonfmu
+ships; the memcheck runs show the defect itself: under valgrind the unrepaired binary touches its freed
 ``shared_ptr`` control block at exit, while the repaired one and ours touch no freed memory.
 """
 

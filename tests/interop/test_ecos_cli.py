@@ -1,8 +1,8 @@
 """The ``ecos`` command-line host from the ecospy wheel runs our exported SSP from an empty environment.
 
 It is a native C++ program started like any FMI tool, without Python variables (``env -i``): the FMU
-binaries must find and start Python themselves (``fmus/native/softarm_fmu.c``). Before our binary it
-died with SIGSEGV and no message. Ecos is a Jacobi master; through ecospy's API it is
+binaries must find and start Python themselves (``fmus/c/python_host/fmi2_python_host.c``). Before our
+binary it died with SIGSEGV and no message. Ecos is a Jacobi master; through ecospy's API it is
 bit-identical to our master in Jacobi mode (tests/interop/test_cosim_hosts.py), so its CSV is compared
 with that master. The CSV holds every value with six decimals (``%f``), so the tolerance is half a unit
 of the sixth decimal (5e-7, in rad, rad/s and Pa) plus 1e-10, which covers the API comparison's

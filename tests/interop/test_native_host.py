@@ -1,7 +1,7 @@
 """The FMUs in a native (C) FMI 2.0 host: same results as fmpy, clean exits, non-zero exit on failure.
 
 The host (``fmu_host.c``) is started either with an empty environment (``env -i``: the FMU binary finds
-and starts Python itself, see ``fmus/native/softarm_fmu.c``) or with
+and starts Python itself, see ``fmus/c/python_host/fmi2_python_host.c``) or with
 :func:`orchestrator.hostenv.host_process_environment` (``softarm env``, for older builds). The FMU code
 runs in the same Python version with the same numpy in both hosts and the host only moves doubles
 through the C ABI (printed with ``%.17g``, which round-trips), so the CSV must equal fmpy's run **exactly**.

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -74,6 +75,19 @@ def test_the_python_api_prints_a_summary(installed) -> None:
     assert out.startswith("softarm study of 'default' (nothing written)"), out
     assert "main: default, ok, 2001 rows" in out and "constant-stiffness" in out, out
     assert sorted(p.name for p in installed.work.iterdir()) == before  # out=None writes nothing
+
+
+def test_the_installed_package_carries_every_c_source(installed) -> None:
+    """Both FMU binaries are compiled from the installed package's ``fmus/c/`` (every C file)."""
+    checkout = Path(__file__).resolve().parents[2] / "fmus" / "c"
+    expected = sorted(p.relative_to(checkout).as_posix() for p in checkout.rglob("*.[ch]"))
+    probe = (
+        "import json\n"
+        "from softarm.fmus.c_sources import C_ROOT as r\n"
+        "print(json.dumps(sorted(p.relative_to(r).as_posix() for p in r.rglob('*.[ch]'))))"
+    )
+    found = json.loads(installed.run("python", "-c", probe).stdout)
+    assert found == expected and len(expected) >= 8, found
 
 
 def test_python_m_softarm_and_version(installed) -> None:

@@ -1,5 +1,6 @@
 /*
- * softarm_fmu.c: the FMI 2.0 co-simulation binary of every softarm FMU (binaries/linux64/<model>.so).
+ * fmi2_python_host.c: the FMI 2.0 co-simulation binary of every pythonfmu softarm FMU
+ * (binaries/linux64/<model>.so), which hosts Python. (The native FMUs, models in C, are ../models/.)
  *
  * It implements every FMI 2.0 CS entry point itself and calls the FMU's Python slave class (a pythonfmu
  * Fmi2Slave subclass in resources/) through the CPython API, as pythonfmu 0.7's C++ layer does:
@@ -46,8 +47,14 @@
  * class, or a class whose published contract (softarm_c_abi, fmus/slave_base.py C_BINARY_ABI) differs from
  * this binary's make fmi2Instantiate log an error and return NULL.
  *
- * Compiled by fmus/build.py: cc -shared -fPIC -O2 -DSOFTARM_MODEL_IDENTIFIER=... -DSOFTARM_GUID=...
- * against the FMI 2.0 headers fmpy ships (-I .../fmpy/c-code), linked with -ldl -lpthread only.
+ * Every call listed in the call-state table (fmus/slave_base.py CALL_STATES, as fmi2_call_states.h) is
+ * checked here before the slave is called, as the slave checks it (see "the call-state check" below).
+ * Logging, fmi2SetDebugLogging, the status getters and the unsupported calls are ../common/fmi2_common.c,
+ * shared with the native FMUs' layer.
+ *
+ * Compiled by fmus/build.py with ../common/fmi2_common.c: cc -shared -fPIC -O2
+ * -DSOFTARM_MODEL_IDENTIFIER=... -DSOFTARM_GUID=... against the FMI 2.0 headers fmpy ships
+ * (-I .../fmpy/c-code) and the generated fmi2_call_states.h, linked with -ldl -lpthread only.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -69,7 +76,7 @@
 #include <unistd.h>
 #include <wchar.h>
 
-#include "fmi2Functions.h"
+#include "fmi2_common.h"
 
 #ifndef SOFTARM_MODEL_IDENTIFIER
 #error "define SOFTARM_MODEL_IDENTIFIER (the class name, e.g. SoftArmPlant)"
@@ -180,24 +187,24 @@ typedef struct {
 } VrEntry;
 
 typedef struct Instance_ {
-    char *instance_name;
+    Fmi2Common fmi; /* first: what fmi2_common.c reads (logger, name, logging, status of the last step) */
     char *resources;
-    const fmi2CallbackFunctions *cb;
-    int logging_on;
     int visible;
     PyObject *cls;      /* the slave class */
     PyObject *instance; /* the slave object */
     PyObject *queue;    /* its log_queue list */
     PyObject *m_get_real, *m_set_real, *m_get_integer, *m_set_integer;
     PyObject *m_get_boolean, *m_set_boolean, *m_get_string, *m_set_string, *m_do_step;
-    /* direct access (slave_base.SoftArmSlave._direct_names): the bound method, the instance dict and
-       the interned keys of the two flags read at each direct call; all NULL for other slave classes */
-    PyObject *m_direct_names, *dict, *key_initialized, *key_state, *py_true;
+    /* direct access (slave_base.SoftArmSlave._direct_names): the bound method, the instance dict, the
+       interned keys of the two flags read at each direct call and of the failure a refusal in state
+       'error' names; all NULL for other slave classes */
+    PyObject *m_direct_names, *dict, *key_initialized, *key_state, *key_failure, *py_true;
+    /* the last fmi_state value read (a reference held, so that its address names it) and its ST_ index */
+    PyObject *state_seen;
+    int state_index;
     VrEntry cache[VR_CACHE];
     size_t cache_next;
     PyObject *strings; /* the last fmi2GetString result, kept alive for the host */
-    fmi2Status last_step_status;
-    double last_successful_time;
     int on_sys_path; /* fmi2Instantiate put resources/ on sys.path: fmi2FreeInstance takes it off */
     struct Instance_ *next_live; /* the live instances of this binary (fmi2FreeInstance checks them) */
 } Instance;
@@ -208,8 +215,8 @@ typedef struct Instance_ {
    called, the exception attribute that carries an fmi2Status). A slave class that publishes another
    value, or lacks one of the names, is refused at fmi2Instantiate; a class without softarm_c_abi (a
    plain pythonfmu slave) is called through its methods only. */
-#define ABI_VERSION 1L
-static const char *const ABI_ATTRIBUTES[] = {"initialized", "fmi_state"};
+#define ABI_VERSION 2L
+static const char *const ABI_ATTRIBUTES[] = {"initialized", "fmi_state", "failure"};
 static const char *const ABI_METHODS[] = {
     "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "terminate", "do_step",
     "get_real", "set_real", "get_integer", "set_integer", "get_boolean", "set_boolean", "get_string",
@@ -219,49 +226,8 @@ static const char *const ABI_METHODS[] = {
 #define ABI_STATUS_ATTRIBUTE "fmi2_status"
 #define N_OF(a) (sizeof(a) / sizeof((a)[0]))
 
-/* ------------------------------------------------------------------ logging */
-static void host_log(const fmi2CallbackFunctions *cb, const char *name, fmi2Status status, const char *cat,
-                     const char *msg)
-{
-    if (cb == NULL || cb->logger == NULL) return;
-    /* the message is passed as the format, as pythonfmu does; a '%' is doubled so that printf-style
-       loggers print it and never read a missing argument */
-    if (strchr(msg, '%') == NULL) {
-        cb->logger(cb->componentEnvironment, name, status, cat, msg);
-        return;
-    }
-    size_t n = strlen(msg), k = 0;
-    char *esc = malloc(2 * n + 1);
-    if (esc == NULL) return;
-    for (size_t i = 0; i < n; i++) {
-        esc[k++] = msg[i];
-        if (msg[i] == '%') esc[k++] = '%';
-    }
-    esc[k] = '\0';
-    cb->logger(cb->componentEnvironment, name, status, cat, esc);
-    free(esc);
-}
-
-static const char *status_category(long status)
-{
-    switch (status) {
-    case fmi2Warning: return "logStatusWarning";
-    case fmi2Discard: return "logStatusDiscard";
-    case fmi2Error: return "logStatusError";
-    case fmi2Fatal: return "logStatusFatal";
-    default: return "logAll";
-    }
-}
-
-static void logf_(const fmi2CallbackFunctions *cb, const char *name, fmi2Status status, const char *fmt, ...)
-{
-    char buf[8192];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
-    va_end(ap);
-    host_log(cb, name, status, status_category(status), buf);
-}
+/* ------------------------------------------------------------------ logging (fmi2_common.c) */
+#define MESSAGE_SIZE 8192 /* the longest message this layer logs, plus 1 */
 
 /* pass the slave's queued messages to the host and empty the queue (GIL held) */
 static void drain_log(Instance *s)
@@ -272,7 +238,7 @@ static void drain_log(Instance *s)
         if (n < 0) g_py.PyErr_Clear();
         return;
     }
-    for (Py_ssize_t i = 0; s->logging_on && i < n; i++) {
+    for (Py_ssize_t i = 0; s->fmi.logging_on && i < n; i++) {
         PyObject *m = g_py.PyList_GetItem(s->queue, i); /* borrowed */
         PyObject *st = m ? g_py.PyObject_GetAttrString(m, "status") : NULL;
         PyObject *cat = m ? g_py.PyObject_GetAttrString(m, "category") : NULL;
@@ -283,7 +249,7 @@ static void drain_log(Instance *s)
         const char *ccat = (cat && cat != g_py.none) ? g_py.PyUnicode_AsUTF8(cat) : NULL;
         if (g_py.PyErr_Occurred()) g_py.PyErr_Clear();
         if (status < fmi2OK || status > fmi2Fatal) status = fmi2Error;
-        host_log(s->cb, s->instance_name, (fmi2Status)status, ccat ? ccat : status_category(status),
+        fmi2_log(s->fmi.cb, s->fmi.instance_name, (fmi2Status)status, ccat ? ccat : fmi2_status_category(status),
                  ctext ? ctext : "(a log message that could not be read)");
         if (st) g_py.Py_DecRef(st);
         if (cat) g_py.Py_DecRef(cat);
@@ -334,7 +300,7 @@ static fmi2Status fail(Instance *s, const char *call)
     fmi2Status status = take_exception(msg, sizeof msg, 0);
     drain_log(s);
     (void)call;
-    host_log(s->cb, s->instance_name, status, status_category(status), msg);
+    fmi2_log(s->fmi.cb, s->fmi.instance_name, status, fmi2_status_category(status), msg);
     return status;
 }
 
@@ -869,7 +835,7 @@ static void clear_py(Instance *s)
                          &s->m_get_boolean, &s->m_set_boolean, &s->m_get_string,  &s->m_set_string,
                          &s->m_do_step,     &s->queue,         &s->instance,      &s->strings,
                          &s->m_direct_names, &s->dict,         &s->key_initialized, &s->key_state,
-                         &s->py_true};
+                         &s->key_failure,    &s->py_true,      &s->state_seen};
     for (size_t i = 0; i < sizeof refs / sizeof refs[0]; i++) {
         if (*refs[i]) g_py.Py_DecRef(*refs[i]);
         *refs[i] = NULL;
@@ -961,8 +927,8 @@ static int make_instance(Instance *s)
     /* the keywords; exceptions_caught tells the slave that an exception is safe here (fmus/slave_base.py:
        it raises FmiCallError) */
     const char *keys[] = {"instance_name", "resources", "logger", "visible", "exceptions_caught"};
-    PyObject *values[] = {g_py.PyUnicode_FromString(s->instance_name), g_py.PyUnicode_DecodeFSDefault(s->resources),
-                          g_py.PyLong_FromVoidPtr((void *)s->cb), g_py.PyLong_FromLong(s->visible),
+    PyObject *values[] = {g_py.PyUnicode_FromString(s->fmi.instance_name), g_py.PyUnicode_DecodeFSDefault(s->resources),
+                          g_py.PyLong_FromVoidPtr((void *)s->fmi.cb), g_py.PyLong_FromLong(s->visible),
                           g_py.PyBool_FromLong(1)};
     int complete = 1;
     for (size_t i = 0; i < sizeof keys / sizeof keys[0]; i++) {
@@ -993,11 +959,13 @@ static int make_instance(Instance *s)
         s->dict = g_py.PyObject_GetAttrString(s->instance, "__dict__");
         s->key_initialized = g_py.PyUnicode_FromString(ABI_ATTRIBUTES[0]);
         s->key_state = g_py.PyUnicode_FromString(ABI_ATTRIBUTES[1]);
+        s->key_failure = g_py.PyUnicode_FromString(ABI_ATTRIBUTES[2]);
         s->py_true = g_py.PyBool_FromLong(1);
-        if (!s->m_direct_names || !s->dict || !s->key_initialized || !s->key_state || !s->py_true) {
-            /* all or none: a partly set block would be used by direct_get/learn */
+        if (!s->m_direct_names || !s->dict || !s->key_initialized || !s->key_state || !s->key_failure ||
+            !s->py_true) {
+            /* all or none: a partly set block would be used by direct_get/learn/slave_state */
             PyObject **direct[] = {&s->m_direct_names, &s->dict, &s->key_initialized, &s->key_state,
-                                   &s->py_true};
+                                   &s->key_failure, &s->py_true};
             for (size_t i = 0; i < sizeof direct / sizeof direct[0]; i++) {
                 if (*direct[i]) g_py.Py_DecRef(*direct[i]);
                 *direct[i] = NULL;
@@ -1039,24 +1007,13 @@ static void free_instance(Instance *s)
         leave_sys_path(s);
         g_py.PyGILState_Release(gil);
     }
-    free(s->instance_name);
+    free(s->fmi.instance_name);
     free(s->resources);
     free(s);
 }
 
-/* ------------------------------------------------------------------ FMI: general */
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[])
-{
-    (void)n;
-    (void)cats;
-    if (c == NULL) return fmi2Error;
-    ((Instance *)c)->logging_on = on;
-    return fmi2OK;
-}
-
+/* ------------------------------------------------------------------ FMI: general (fmi2GetTypesPlatform,
+   fmi2GetVersion, fmi2SetDebugLogging: fmi2_common.c) */
 /* the byte offset of the first invalid UTF-8 sequence in text, or -1 if it is all valid UTF-8 */
 static long invalid_utf8(const char *text)
 {
@@ -1112,8 +1069,8 @@ static int unregister_instance(const void *s, const fmi2CallbackFunctions **cb, 
             FreedInstance *f = &g_freed[g_freed_next];
             g_freed_next = (g_freed_next + 1) % FREED_KEPT;
             f->address = live;
-            f->cb = live->cb;
-            snprintf(f->name, sizeof f->name, "%s", live->instance_name ? live->instance_name : "");
+            f->cb = live->fmi.cb;
+            snprintf(f->name, sizeof f->name, "%s", live->fmi.instance_name ? live->fmi.instance_name : "");
             found = 1;
             break;
         }
@@ -1151,12 +1108,12 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     const char *iname = name ? name : "";
     if (cb == NULL) return NULL;
     if (type != fmi2CoSimulation) {
-        logf_(cb, iname, fmi2Error, "fmi2Instantiate: %s is a co-simulation FMU (fmuType %d requested)",
+        fmi2_logf(cb, iname, fmi2Error, MESSAGE_SIZE, "fmi2Instantiate: %s is a co-simulation FMU (fmuType %d requested)",
               SOFTARM_MODEL_IDENTIFIER, (int)type);
         return NULL;
     }
     if (guid == NULL || strcmp(guid, SOFTARM_GUID) != 0) {
-        logf_(cb, iname, fmi2Error,
+        fmi2_logf(cb, iname, fmi2Error, MESSAGE_SIZE,
               "fmi2Instantiate: GUID '%s' does not match this FMU's modelDescription.xml (%s has GUID '%s')",
               guid ? guid : "(null)", SOFTARM_MODEL_IDENTIFIER, SOFTARM_GUID);
         return NULL;
@@ -1164,31 +1121,32 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     long bad = invalid_utf8(iname);
     if (bad >= 0) {
         /* FMI 2.0 strings are UTF-8; a name in another encoding (Latin-1 "Gelenk\xfc") is refused */
-        logf_(cb, "(instance name not UTF-8)", fmi2Error,
+        fmi2_logf(cb, "(instance name not UTF-8)", fmi2Error, MESSAGE_SIZE,
               "fmi2Instantiate: the instance name is not UTF-8 text (byte %ld is 0x%02x); FMI 2.0 strings "
               "are UTF-8: pass the name in UTF-8",
               bad, (unsigned)(unsigned char)iname[bad]);
         return NULL;
     }
     if (resource_uri == NULL || resource_uri[0] == '\0') {
-        logf_(cb, iname, fmi2Error, "fmi2Instantiate: no fmuResourceLocation given (%s needs its resources/)",
+        fmi2_logf(cb, iname, fmi2Error, MESSAGE_SIZE, "fmi2Instantiate: no fmuResourceLocation given (%s needs its resources/)",
               SOFTARM_MODEL_IDENTIFIER);
         return NULL;
     }
     Instance *s = calloc(1, sizeof *s);
     if (s == NULL) return NULL;
-    s->instance_name = strdup(iname);
+    s->fmi.instance_name = strdup(iname);
     s->resources = uri_to_path(resource_uri);
-    s->cb = cb;
+    s->fmi.cb = cb;
+    s->fmi.model_identifier = SOFTARM_MODEL_IDENTIFIER;
     s->visible = visible;
-    s->logging_on = logging_on;
-    if (s->instance_name == NULL || s->resources == NULL) {
+    s->fmi.logging_on = logging_on;
+    if (s->fmi.instance_name == NULL || s->resources == NULL) {
         free_instance(s);
         return NULL;
     }
     char why[12288];
     if (ensure_python(s->resources, why, sizeof why) != 0) {
-        logf_(cb, iname, fmi2Error, "fmi2Instantiate: %s", why);
+        fmi2_logf(cb, iname, fmi2Error, MESSAGE_SIZE, "fmi2Instantiate: %s", why);
         free_instance(s);
         return NULL;
     }
@@ -1197,7 +1155,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     size_t size = 0;
     char *module = read_text(path, &size);
     if (module == NULL) {
-        logf_(cb, iname, fmi2Error, "fmi2Instantiate: cannot read %s (%s)", path, strerror(errno));
+        fmi2_logf(cb, iname, fmi2Error, MESSAGE_SIZE, "fmi2Instantiate: cannot read %s (%s)", path, strerror(errno));
         free_instance(s);
         return NULL;
     }
@@ -1206,7 +1164,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     snprintf(source_path, sizeof source_path, "%s/%s.py", s->resources, module);
     char *source = read_text(source_path, &size);
     if (source == NULL) {
-        logf_(cb, iname, fmi2Error, "fmi2Instantiate: cannot read %s (%s)", source_path, strerror(errno));
+        fmi2_logf(cb, iname, fmi2Error, MESSAGE_SIZE, "fmi2Instantiate: cannot read %s (%s)", source_path, strerror(errno));
         free(module);
         free_instance(s);
         return NULL;
@@ -1273,7 +1231,7 @@ py_error : {
 }
 logged_error:
     drain_log(s);
-    host_log(cb, iname, fmi2Error, "logStatusError", msg);
+    fmi2_log(cb, iname, fmi2Error, "logStatusError", msg);
 done:
     if (load_lock) {
         PyObject *released = g_py.PyObject_CallMethod(load_lock, "release", NULL);
@@ -1307,12 +1265,59 @@ void fmi2FreeInstance(fmi2Component c)
     char name[128] = "";
     if (!unregister_instance(c, &cb, name, sizeof name)) {
         /* FMI forbids it (the pointer is dangling): nothing of it is read; said once, if we know whom to */
-        if (cb) logf_(cb, name, fmi2Error, "fmi2FreeInstance: this instance was freed already (the call is ignored)");
+        if (cb) fmi2_logf(cb, name, fmi2Error, MESSAGE_SIZE, "fmi2FreeInstance: this instance was freed already (the call is ignored)");
         else fprintf(stderr, "%s: fmi2FreeInstance(%p): not an instance of this FMU, or freed already; ignored\n",
                      SOFTARM_MODEL_IDENTIFIER, c);
         return;
     }
     free_instance((Instance *)c);
+}
+
+/* ------------------------------------------------------------------ the call-state check
+   The slave keeps its FMI state (fmi_state, one of slave_base.STATES) and checks every call against
+   CALL_STATES itself; this binary checks the same table (fmi2_call_states.h, generated from it) before it
+   calls the slave, with the slave's message, so that a call its state forbids never enters Python. A
+   set is the exception: the slave checks each variable first (its message says when that variable can
+   be set) and the call after that, so a set is left to the slave. GIL held. */
+
+/* the slave's state as an ST_ index, or -1 if it cannot be read (a plain pythonfmu slave, which checks
+   nothing, or an unknown value): then the slave decides */
+static int slave_state(Instance *s)
+{
+    if (s->dict == NULL) return -1;
+    PyObject *state = g_py.PyDict_GetItem(s->dict, s->key_state); /* borrowed */
+    if (state == NULL) return -1;
+    if (state == s->state_seen) return s->state_index; /* the state strings are the module's constants */
+    const char *name = g_py.PyUnicode_AsUTF8(state);
+    if (name == NULL) {
+        g_py.PyErr_Clear();
+        return -1;
+    }
+    for (int k = 0; k < FMI2_N_STATES; k++) {
+        if (strcmp(name, FMI2_STATE_NAMES[k]) == 0) {
+            g_py.Py_IncRef(state);
+            if (s->state_seen) g_py.Py_DecRef(s->state_seen);
+            s->state_seen = state;
+            s->state_index = k;
+            return k;
+        }
+    }
+    return -1;
+}
+
+/* fmi2OK if the slave's state allows a call of this mask, else the refusal, logged (fmi2Error) */
+static fmi2Status check_state(Instance *s, unsigned mask, const char *call)
+{
+    int state = slave_state(s);
+    if (state < 0 || FMI2_ALLOWS(mask, state)) return fmi2OK;
+    const char *failure = NULL;
+    if (state == ST_ERROR) {
+        PyObject *text = g_py.PyDict_GetItem(s->dict, s->key_failure); /* borrowed: a str or None */
+        failure = (text != NULL && text != g_py.none) ? g_py.PyUnicode_AsUTF8(text) : NULL;
+        if (failure == NULL) g_py.PyErr_Clear();
+        else if (failure[0] == '\0') failure = NULL; /* named only when not empty, as the slave does */
+    }
+    return fmi2_refuse_state(&s->fmi, call, state, failure, MESSAGE_SIZE);
 }
 
 /* ------------------------------------------------------------------ FMI: calls without values */
@@ -1332,37 +1337,46 @@ static fmi2Status finish(Instance *s, PyObject *r, const char *call)
 #define LEAVE                                                                                   \
     g_py.PyGILState_Release(gil);                                                               \
     return status;
+/* the first check of a call of CALL_STATES (after ENTER and any NULL-argument check) */
+#define CHECK_STATE(call)                                                                       \
+    if ((status = check_state(s, MASK_##call, #call)) != fmi2OK) {                              \
+        LEAVE                                                                                   \
+    }
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real start,
                                fmi2Boolean stop_defined, fmi2Real stop)
 {
     ENTER(c)
+    CHECK_STATE(fmi2SetupExperiment)
     PyObject *py_stop = stop_defined ? g_py.PyFloat_FromDouble(stop) : (g_py.Py_IncRef(g_py.none), g_py.none);
     PyObject *py_tol = tol_defined ? g_py.PyFloat_FromDouble(tol) : (g_py.Py_IncRef(g_py.none), g_py.none);
     PyObject *r = g_py.PyObject_CallMethod(s->instance, "setup_experiment", "(dOO)", start, py_stop, py_tol);
     g_py.Py_DecRef(py_stop);
     g_py.Py_DecRef(py_tol);
     status = finish(s, r, "fmi2SetupExperiment");
-    if (status == fmi2OK) s->last_successful_time = start; /* a refused call moves nothing */
+    if (status == fmi2OK) s->fmi.last_successful_time = start; /* a refused call moves nothing */
     LEAVE
 }
 
-static fmi2Status call0(fmi2Component c, const char *method, const char *call)
+static fmi2Status call0(fmi2Component c, const char *method, unsigned mask, const char *call)
 {
     ENTER(c)
+    if ((status = check_state(s, mask, call)) != fmi2OK) {
+        LEAVE
+    }
     status = finish(s, g_py.PyObject_CallMethod(s->instance, method, NULL), call);
     LEAVE
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
-    return call0(c, "enter_initialization_mode", "fmi2EnterInitializationMode");
+    return call0(c, "enter_initialization_mode", MASK_fmi2EnterInitializationMode, "fmi2EnterInitializationMode");
 }
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
-    return call0(c, "exit_initialization_mode", "fmi2ExitInitializationMode");
+    return call0(c, "exit_initialization_mode", MASK_fmi2ExitInitializationMode, "fmi2ExitInitializationMode");
 }
-fmi2Status fmi2Terminate(fmi2Component c) { return call0(c, "terminate", "fmi2Terminate"); }
+fmi2Status fmi2Terminate(fmi2Component c) { return call0(c, "terminate", MASK_fmi2Terminate, "fmi2Terminate"); }
 
 fmi2Status fmi2Reset(fmi2Component c)
 {
@@ -1371,8 +1385,8 @@ fmi2Status fmi2Reset(fmi2Component c)
     drain_log(s);
     clear_py(s);
     status = make_instance(s) == 0 ? (drain_log(s), fmi2OK) : fail(s, "fmi2Reset");
-    s->last_step_status = fmi2OK;
-    s->last_successful_time = 0.0;
+    s->fmi.last_step_status = fmi2OK;
+    s->fmi.last_successful_time = 0.0;
     LEAVE
 }
 
@@ -1572,19 +1586,20 @@ static fmi2Status wrong_count(Instance *s, const char *call, size_t n)
 {
     if (g_py.PyErr_Occurred()) return fail(s, call);
     drain_log(s);
-    logf_(s->cb, s->instance_name, fmi2Error, "%s: the slave returned another number of values than the %zu asked for",
+    fmi2_logf(s->fmi.cb, s->fmi.instance_name, fmi2Error, MESSAGE_SIZE, "%s: the slave returned another number of values than the %zu asked for",
           call, n);
     return fmi2Error;
 }
 
 static const char *const GET_CALLS[N_DIRECT] = {"fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean"};
 static const char *const SET_CALLS[N_DIRECT] = {"fmi2SetReal", "fmi2SetInteger", "fmi2SetBoolean"};
+static const unsigned GET_MASKS[N_DIRECT] = {MASK_fmi2GetReal, MASK_fmi2GetInteger, MASK_fmi2GetBoolean};
 
 /* fmi2GetReal, fmi2GetInteger, fmi2GetBoolean: directly, else through the slave's getter */
 /* FMI forbids NULL arrays for n > 0; refused before anything is read (an error, not a crash) */
 #define CHECK_ARRAYS(call, vr, n, value)                                                        \
     if ((n) > 0 && ((vr) == NULL || (value) == NULL)) {                                         \
-        logf_(s->cb, s->instance_name, fmi2Error, "%s: %s is NULL with nvr = %zu", call,         \
+        fmi2_logf(s->fmi.cb, s->fmi.instance_name, fmi2Error, MESSAGE_SIZE, "%s: %s is NULL with nvr = %zu", call,         \
               (vr) == NULL ? "the value reference array" : "the value array", (size_t)(n));     \
         status = fmi2Error;                                                                     \
         LEAVE                                                                                   \
@@ -1594,6 +1609,9 @@ static fmi2Status get_numbers(fmi2Component c, int kind, const fmi2ValueReferenc
 {
     ENTER(c)
     CHECK_ARRAYS(GET_CALLS[kind], vr, n, value)
+    if ((status = check_state(s, GET_MASKS[kind], GET_CALLS[kind])) != fmi2OK) {
+        LEAVE
+    }
     if (direct_get(s, kind, vr, n, value)) {
         status = fmi2OK;
         LEAVE
@@ -1632,6 +1650,7 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 {
     ENTER(c)
     CHECK_ARRAYS("fmi2GetString", vr, n, value)
+    CHECK_STATE(fmi2GetString)
     PyObject *r = get_values(s, s->m_get_string, vr, n);
     if (r == NULL) {
         status = wrong_count(s, "fmi2GetString", n);
@@ -1714,7 +1733,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     CHECK_ARRAYS("fmi2SetString", vr, n, value)
     for (size_t i = 0; i < n; i++) {
         if (value[i] == NULL) { /* FMI has no NULL string: refused, nothing is set */
-            logf_(s->cb, s->instance_name, fmi2Error,
+            fmi2_logf(s->fmi.cb, s->fmi.instance_name, fmi2Error, MESSAGE_SIZE,
                   "fmi2SetString: value %zu (value reference %u) is NULL: pass \"\" for an empty string", i,
                   (unsigned)vr[i]);
             status = fmi2Error;
@@ -1722,7 +1741,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
         }
         long bad = invalid_utf8(value[i]);
         if (bad >= 0) {
-            logf_(s->cb, s->instance_name, fmi2Error,
+            fmi2_logf(s->fmi.cb, s->fmi.instance_name, fmi2Error, MESSAGE_SIZE,
                   "fmi2SetString: value %zu (value reference %u) is not UTF-8 text (byte %ld is 0x%02x); FMI 2.0 "
                   "strings are UTF-8", i, (unsigned)vr[i], bad, (unsigned)(unsigned char)value[i][bad]);
             status = fmi2Error;
@@ -1741,6 +1760,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
 {
     (void)no_prior;
     ENTER(c)
+    CHECK_STATE(fmi2DoStep)
     PyObject *args[2] = {g_py.PyFloat_FromDouble(t), g_py.PyFloat_FromDouble(h)};
     PyObject *r = (args[0] && args[1]) ? call_n(s->m_do_step, args, 2) : NULL;
     if (args[0]) g_py.Py_DecRef(args[0]);
@@ -1757,93 +1777,18 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     }
     drain_log(s);
     status = truth ? fmi2OK : fmi2Discard;
-    s->last_step_status = status;
-    if (truth) s->last_successful_time = t + h;
+    s->fmi.last_step_status = status;
+    if (truth) s->fmi.last_successful_time = t + h;
     LEAVE
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c)
-{
-    Instance *s = (Instance *)c;
-    if (s) logf_(s->cb, s->instance_name, fmi2Error, "fmi2CancelStep: doStep is synchronous in this FMU");
-    return fmi2Error;
-}
-
-/* status queries: doStep is synchronous; after a discarded step the slave asks to terminate, at the end
-   of its last successful step (what fmpy's simulate_fmu reads) */
-static fmi2Status no_status(fmi2Component c, const char *call)
-{
-    Instance *s = (Instance *)c;
-    if (s) logf_(s->cb, s->instance_name, fmi2Discard, "%s: no asynchronous step is running", call);
-    return fmi2Discard;
-}
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v)
-{
-    Instance *s = (Instance *)c;
-    if (s == NULL || v == NULL) return fmi2Error;
-    if (k != fmi2DoStepStatus) return no_status(c, "fmi2GetStatus");
-    *v = s->last_step_status;
-    return fmi2OK;
-}
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
-{
-    Instance *s = (Instance *)c;
-    if (s == NULL || v == NULL) return fmi2Error;
-    if (k != fmi2LastSuccessfulTime) return no_status(c, "fmi2GetRealStatus");
-    *v = s->last_successful_time;
-    return fmi2OK;
-}
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v)
-{
-    (void)k;
-    (void)v;
-    return no_status(c, "fmi2GetIntegerStatus");
-}
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v)
-{
-    Instance *s = (Instance *)c;
-    if (s == NULL || v == NULL) return fmi2Error;
-    if (k != fmi2Terminated) return no_status(c, "fmi2GetBooleanStatus");
-    *v = s->last_step_status == fmi2Discard ? fmi2True : fmi2False;
-    return fmi2OK;
-}
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v)
-{
-    (void)k;
-    (void)v;
-    return no_status(c, "fmi2GetStringStatus");
-}
-
-static fmi2Status unsupported(fmi2Component c, const char *call)
-{
-    Instance *s = (Instance *)c;
-    if (s) logf_(s->cb, s->instance_name, fmi2Error, "%s is not supported by %s", call, SOFTARM_MODEL_IDENTIFIER);
-    return fmi2Error;
-}
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
-                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
-                                        fmi2Real dz[])
-{
-    (void)u, (void)nu, (void)z, (void)nz, (void)dv, (void)dz;
-    return unsupported(c, "fmi2GetDirectionalDerivative");
-}
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                       const fmi2Integer order[], const fmi2Real value[])
-{
-    (void)vr, (void)n, (void)order, (void)value;
-    return unsupported(c, "fmi2SetRealInputDerivatives");
-}
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                        const fmi2Integer order[], fmi2Real value[])
-{
-    (void)vr, (void)n, (void)order, (void)value;
-    return unsupported(c, "fmi2GetRealOutputDerivatives");
-}
+/* fmi2CancelStep, the status queries (fmi2GetStatus & co) and the unsupported calls: fmi2_common.c */
 
 /* ------------------------------------------------------------------ FMI: state */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
     ENTER(c)
+    CHECK_STATE(fmi2GetFMUstate)
     PyObject *r = g_py.PyObject_CallMethod(s->instance, "_get_fmu_state", NULL);
     if (r == NULL) {
         status = fail(s, "fmi2GetFMUstate");
@@ -1859,8 +1804,9 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 {
     ENTER(c)
+    CHECK_STATE(fmi2SetFMUstate)
     if (state == NULL) {
-        logf_(s->cb, s->instance_name, fmi2Error, "fmi2SetFMUstate: the state is NULL");
+        fmi2_logf(s->fmi.cb, s->fmi.instance_name, fmi2Error, MESSAGE_SIZE, "fmi2SetFMUstate: the state is NULL");
         status = fmi2Error;
         LEAVE
     }
@@ -1914,7 +1860,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte o
         LEAVE
     }
     if ((size_t)len > size) {
-        logf_(s->cb, s->instance_name, fmi2Error, "fmi2SerializeFMUstate: %zu bytes given, %zd needed", size, len);
+        fmi2_logf(s->fmi.cb, s->fmi.instance_name, fmi2Error, MESSAGE_SIZE, "fmi2SerializeFMUstate: %zu bytes given, %zd needed", size, len);
         status = fmi2Error;
     } else {
         memcpy(out, data, (size_t)len);

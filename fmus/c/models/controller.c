@@ -8,7 +8,7 @@
 #include <stdio.h>
 #include <string.h>
 
-#include "softarm_native.h"
+#include "model.h"
 
 #define RV(name) (s->real[SA_VR_##name])
 #define IV(name) (s->integer[SA_VR_##name])

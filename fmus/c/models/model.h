@@ -1,6 +1,6 @@
 /*
- * softarm_native.h: the instance of a native softarm FMU (model in C, no Python) and the hooks each
- * model file (plant.c, controller.c, pulse.c) implements for the FMI layer (fmi2_native.c).
+ * model.h: the instance of a native softarm FMU (model in C, no Python) and the hooks each model file
+ * (plant.c, controller.c, pulse.c) implements for the FMI layer over them (fmi2_functions.c).
  *
  * The variable table comes from softarm_variables.h, which `softarm build --native` generates from the
  * Python FMU class (names, value references, types, causality, variability, start values) together
@@ -11,7 +11,7 @@
 
 #include <stddef.h>
 
-#include "fmi2Functions.h"
+#include "fmi2_common.h" /* fmi2Functions.h, the FMI states (ST_...) and the call masks */
 
 enum { SA_REAL = 0, SA_INTEGER = 1, SA_BOOLEAN = 2, SA_STRING = 3 };
 enum { SA_PARAMETER = 0, SA_INPUT = 1, SA_OUTPUT = 2, SA_LOCAL = 3 };
@@ -28,11 +28,6 @@ typedef struct {
 } SaVariable;
 
 #include "softarm_variables.h"
-
-/* the FMI 2.0 co-simulation states, named as the Python FMUs name them in their messages */
-enum { ST_INSTANTIATED, ST_INITIALIZATION_MODE, ST_STEP_COMPLETE, ST_STEP_FAILED, ST_TERMINATED, ST_ERROR };
-#define SA_N_STATES 6
-extern const char *const SA_STATE_NAMES[SA_N_STATES];
 
 #define SA_MESSAGE_SIZE 4096
 #define SA_EXTRA_MAX 64
@@ -103,6 +98,7 @@ typedef union {
 
 /* ------------------------------------------------------------------ the instance */
 typedef struct Instance {
+    Fmi2Common fmi; /* first: what fmi2_common.c reads (logger, name, logging, status of the last step) */
     double real[SA_NVARS];
     int integer[SA_NVARS]; /* Integer and Boolean variables */
     char *string[SA_NVARS];
@@ -114,14 +110,9 @@ typedef struct Instance {
     double extra[SA_EXTRA_MAX]; /* the model's own state, part of the FMU state (SA_N_EXTRA entries) */
     ModelCache cache;           /* rebuilt from the variables by sa_model_restore */
     int cache_valid;
-    const fmi2CallbackFunctions *cb;
-    char *instance_name;
-    int logging_on;
-    fmi2Status last_step_status;
-    double last_successful_time;
 } Instance;
 
-/* ------------------------------------------------------------------ helpers of fmi2_native.c */
+/* ------------------------------------------------------------------ helpers of fmi2_functions.c */
 /* Python's repr() of a float (shortest round trip, "1.0", "1e-05", "nan", "inf") into buf (>= 32) */
 char *sa_repr(char *buf, double x);
 /* "(a, b, ...)" of n floats with repr */

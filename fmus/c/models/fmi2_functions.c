@@ -1,12 +1,16 @@
 /*
- * fmi2_native.c: the FMI 2.0 co-simulation layer of the native softarm FMUs (model in C, no Python).
+ * fmi2_functions.c: the FMI 2.0 co-simulation layer over every C model (plant.c, controller.c, pulse.c):
+ * the native softarm FMUs (model in C, no Python).
  *
- * It mirrors fmus/slave_base.py: the same state machine, the same argument checks and the same messages
+ * It mirrors fmus/slave_base.py: the same state machine (the masks of fmi2_call_states.h, generated from
+ * its CALL_STATES), the same argument checks and the same messages
  * (numbers formatted as Python formats them), FMU state get/set and a JSON serialization with the
  * Python FMUs' layout (one entry per variable, "__base__", "__extra__", "__model__"). Refused calls are
  * always logged with status fmi2Error; warnings and failed steps only when the host enabled logging
  * (as the Python FMUs' binary does). The model is one of plant.c, controller.c, pulse.c; the variable
- * table is softarm_variables.h, generated from the Python FMU class by `softarm build --native`.
+ * table is softarm_variables.h, generated from the Python FMU class by `softarm build --native`. Logging,
+ * the status getters and the unsupported calls are common/fmi2_common.c, shared with the Python FMUs'
+ * binary.
  */
 #define _POSIX_C_SOURCE 200809L /* strdup */
 #include <ctype.h>
@@ -17,10 +21,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "softarm_native.h"
+#include "model.h"
 
-const char *const SA_STATE_NAMES[SA_N_STATES] = {"instantiated",  "initialization mode", "step complete",
-                                                 "step failed",   "terminated",          "error"};
 static const char *const TYPE_NAMES[4] = {"Real", "Integer", "Boolean", "String"};
 static const char *const CAUSALITY_NAMES[4] = {"parameter", "input", "output", "local"};
 static const char *const VARIABILITY_NAMES[5] = {"fixed", "tunable", "continuous", "discrete", "constant"};
@@ -88,25 +90,10 @@ char *sa_tuple(char *buf, size_t size, const double *x, int n)
     return buf;
 }
 
-/* ------------------------------------------------------------------ logging */
-static void host_log(const Instance *s, fmi2Status status, const char *category, const char *msg)
+/* ------------------------------------------------------------------ logging (fmi2_common.c) */
+static void host_log(const Instance *s, fmi2Status status, const char *msg)
 {
-    if (s->cb == NULL || s->cb->logger == NULL) return;
-    /* the message is passed as the format: a '%' is doubled so that printf-style loggers print it */
-    if (strchr(msg, '%') == NULL) {
-        s->cb->logger(s->cb->componentEnvironment, s->instance_name, status, category, msg);
-        return;
-    }
-    size_t n = strlen(msg), k = 0;
-    char *esc = malloc(2 * n + 1);
-    if (esc == NULL) return;
-    for (size_t i = 0; i < n; i++) {
-        esc[k++] = msg[i];
-        if (msg[i] == '%') esc[k++] = '%';
-    }
-    esc[k] = '\0';
-    s->cb->logger(s->cb->componentEnvironment, s->instance_name, status, category, esc);
-    free(esc);
+    fmi2_log(s->fmi.cb, s->fmi.instance_name, status, fmi2_status_category(status), msg);
 }
 
 /* a refused call: always logged, fmi2Error */
@@ -117,47 +104,33 @@ static fmi2Status refuse(const Instance *s, const char *fmt, ...)
     va_start(ap, fmt);
     vsnprintf(msg, sizeof msg, fmt, ap);
     va_end(ap);
-    host_log(s, fmi2Error, "logStatusError", msg);
+    host_log(s, fmi2Error, msg);
     return fmi2Error;
 }
 
 void sa_warn(Instance *s, const char *fmt, ...)
 {
-    if (!s->logging_on) return;
+    if (!s->fmi.logging_on) return;
     char msg[SA_MESSAGE_SIZE], line[SA_MESSAGE_SIZE + 64];
     va_list ap;
     va_start(ap, fmt);
     vsnprintf(msg, sizeof msg, fmt, ap);
     va_end(ap);
     snprintf(line, sizeof line, "t = %.9g s: %s", s->time, msg);
-    host_log(s, fmi2Warning, "logStatusWarning", line);
-}
-
-static const char *not_allowed(const Instance *s, const char *call, char *buf, size_t size)
-{
-    if (s->state == ST_ERROR && s->has_failure)
-        snprintf(buf, size, "%s is not allowed in state '%s' (%s)", call, SA_STATE_NAMES[s->state], s->failure);
-    else
-        snprintf(buf, size, "%s is not allowed in state '%s'", call, SA_STATE_NAMES[s->state]);
-    return buf;
+    host_log(s, fmi2Warning, line);
 }
 
 #define CHECK_INSTANCE(c)                                                                                    \
     Instance *s = (Instance *)(c);                                                                           \
     if (s == NULL) return fmi2Error;
 
-/* ------------------------------------------------------------------ instantiation */
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
+/* the first check of a call of CALL_STATES: refused (logged, fmi2Error) unless the state allows it */
+#define CHECK_STATE(call)                                                                                    \
+    if (!FMI2_ALLOWS(MASK_##call, s->state))                                                                 \
+        return fmi2_refuse_state(&s->fmi, #call, s->state, s->has_failure ? s->failure : NULL, SA_MESSAGE_SIZE);
 
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[])
-{
-    (void)n, (void)cats;
-    CHECK_INSTANCE(c)
-    s->logging_on = on;
-    return fmi2OK;
-}
-
+/* ------------------------------------------------------------------ instantiation
+   (fmi2GetTypesPlatform, fmi2GetVersion, fmi2SetDebugLogging: fmi2_common.c) */
 static void set_start_values(Instance *s)
 {
     for (int vr = 0; vr < SA_NVARS; vr++) {
@@ -178,7 +151,7 @@ static void free_instance(Instance *s)
 {
     if (s == NULL) return;
     for (int vr = 0; vr < SA_NVARS; vr++) free(s->string[vr]);
-    free(s->instance_name);
+    free(s->fmi.instance_name);
     free(s);
 }
 
@@ -188,8 +161,8 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     (void)resource_uri, (void)visible;
     if (cb == NULL) return NULL;
     Instance probe = {0};
-    probe.cb = cb;
-    probe.instance_name = (char *)(name ? name : "");
+    probe.fmi.cb = cb;
+    probe.fmi.instance_name = (char *)(name ? name : "");
     if (type != fmi2CoSimulation) {
         refuse(&probe, "fmi2Instantiate: %s is a co-simulation FMU (fmuType %d requested)", SA_MODEL_NAME, (int)type);
         return NULL;
@@ -201,11 +174,12 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     }
     Instance *s = calloc(1, sizeof *s);
     if (s == NULL) return NULL;
-    s->instance_name = strdup(name ? name : "");
-    s->cb = cb;
-    s->logging_on = logging_on;
+    s->fmi.instance_name = strdup(name ? name : "");
+    s->fmi.cb = cb;
+    s->fmi.model_identifier = SA_MODEL_IDENTIFIER;
+    s->fmi.logging_on = logging_on;
     s->state = ST_INSTANTIATED;
-    s->last_step_status = fmi2OK;
+    s->fmi.last_step_status = fmi2OK;
     set_start_values(s);
     for (int vr = 0; vr < SA_NVARS; vr++) {
         if (SA_VARIABLES[vr].kind == SA_STRING && s->string[vr] == NULL) {
@@ -213,7 +187,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
             return NULL;
         }
     }
-    if (s->instance_name == NULL) {
+    if (s->fmi.instance_name == NULL) {
         free_instance(s);
         return NULL;
     }
@@ -229,8 +203,8 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Rea
 {
     (void)tol_defined, (void)tol;
     CHECK_INSTANCE(c)
-    char buf[SA_MESSAGE_SIZE], a[32], b[32];
-    if (s->state != ST_INSTANTIATED) return refuse(s, "%s", not_allowed(s, "fmi2SetupExperiment", buf, sizeof buf));
+    CHECK_STATE(fmi2SetupExperiment)
+    char a[32], b[32];
     if (!isfinite(start)) return refuse(s, "fmi2SetupExperiment: startTime = %s s must be finite", sa_repr(a, start));
     if (stop_defined && !(stop >= start))
         return refuse(s, "fmi2SetupExperiment: stopTime = %s s must be >= startTime = %s s", sa_repr(a, stop),
@@ -242,9 +216,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Rea
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
     CHECK_INSTANCE(c)
-    char buf[SA_MESSAGE_SIZE];
-    if (s->state != ST_INSTANTIATED)
-        return refuse(s, "%s", not_allowed(s, "fmi2EnterInitializationMode", buf, sizeof buf));
+    CHECK_STATE(fmi2EnterInitializationMode)
     s->state = ST_INITIALIZATION_MODE;
     return fmi2OK;
 }
@@ -252,9 +224,8 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     CHECK_INSTANCE(c)
+    CHECK_STATE(fmi2ExitInitializationMode)
     char buf[SA_MESSAGE_SIZE];
-    if (s->state != ST_INITIALIZATION_MODE)
-        return refuse(s, "%s", not_allowed(s, "fmi2ExitInitializationMode", buf, sizeof buf));
     s->step_count = 0;
     s->time = s->start_time;
     s->has_failure = 0;
@@ -271,9 +242,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 fmi2Status fmi2Terminate(fmi2Component c)
 {
     CHECK_INSTANCE(c)
-    char buf[SA_MESSAGE_SIZE];
-    if (s->state != ST_STEP_COMPLETE && s->state != ST_STEP_FAILED)
-        return refuse(s, "%s", not_allowed(s, "fmi2Terminate", buf, sizeof buf));
+    CHECK_STATE(fmi2Terminate)
     s->state = ST_TERMINATED;
     return fmi2OK;
 }
@@ -324,7 +293,7 @@ static fmi2Status check_request(const Instance *s, const char *call, int kind, c
                                    : "in states 'instantiated', 'initialization mode', 'step complete'";
             return refuse(s, "%s: %s (value reference %u) is a %s %s and can be set %s, not in state '%s'", call,
                           v->name, (unsigned)vr[i], VARIABILITY_NAMES[v->variability], CAUSALITY_NAMES[v->causality],
-                          when, SA_STATE_NAMES[s->state]);
+                          when, FMI2_STATE_NAMES[s->state]);
         }
     }
     return fmi2OK;
@@ -432,8 +401,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
 {
     (void)no_prior;
     CHECK_INSTANCE(c)
+    CHECK_STATE(fmi2DoStep)
     char buf[SA_MESSAGE_SIZE], a[32], b[32];
-    if (s->state != ST_STEP_COMPLETE) return refuse(s, "%s", not_allowed(s, "fmi2DoStep", buf, sizeof buf));
     double expected = s->time;
     if (!(h > 0.0 && isfinite(h)))
         return refuse(s, "fmi2DoStep at t = %s s: communicationStepSize = %s s must be finite and > 0", sa_repr(a, t),
@@ -446,91 +415,22 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     if (sa_model_check_step(s, t, h, buf, sizeof buf)) return refuse(s, "fmi2DoStep at t = %s s: %s", sa_repr(a, t), buf);
     if (sa_model_step(s, t, h, buf, sizeof buf) != 0) {
         s->state = ST_STEP_FAILED;
-        if (s->logging_on) {
+        if (s->fmi.logging_on) {
             char line[SA_MESSAGE_SIZE + 128];
             snprintf(line, sizeof line, "doStep(%.9g s, %.9g s) failed: %s", t, h, buf);
-            host_log(s, fmi2Error, "logStatusError", line);
+            host_log(s, fmi2Error, line);
         }
-        s->last_step_status = fmi2Discard;
+        s->fmi.last_step_status = fmi2Discard;
         return fmi2Discard;
     }
     s->step_count += 1;
     s->time = t + h;
-    s->last_step_status = fmi2OK;
-    s->last_successful_time = t + h;
+    s->fmi.last_step_status = fmi2OK;
+    s->fmi.last_successful_time = t + h;
     return fmi2OK;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c)
-{
-    CHECK_INSTANCE(c)
-    return refuse(s, "fmi2CancelStep: doStep is synchronous in this FMU");
-}
-
-static fmi2Status no_status(fmi2Component c, const char *call)
-{
-    Instance *s = (Instance *)c;
-    if (s) host_log(s, fmi2Discard, "logStatusDiscard", call);
-    return fmi2Discard;
-}
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v)
-{
-    CHECK_INSTANCE(c)
-    if (v == NULL) return fmi2Error;
-    if (k != fmi2DoStepStatus) return no_status(c, "fmi2GetStatus: no asynchronous step is running");
-    *v = s->last_step_status;
-    return fmi2OK;
-}
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
-{
-    CHECK_INSTANCE(c)
-    if (v == NULL) return fmi2Error;
-    if (k != fmi2LastSuccessfulTime) return no_status(c, "fmi2GetRealStatus: no asynchronous step is running");
-    *v = s->last_successful_time;
-    return fmi2OK;
-}
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v)
-{
-    (void)k, (void)v;
-    return no_status(c, "fmi2GetIntegerStatus: no asynchronous step is running");
-}
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v)
-{
-    CHECK_INSTANCE(c)
-    if (v == NULL) return fmi2Error;
-    if (k != fmi2Terminated) return no_status(c, "fmi2GetBooleanStatus: no asynchronous step is running");
-    *v = s->last_step_status == fmi2Discard ? fmi2True : fmi2False;
-    return fmi2OK;
-}
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v)
-{
-    (void)k, (void)v;
-    return no_status(c, "fmi2GetStringStatus: no asynchronous step is running");
-}
-
-static fmi2Status unsupported(fmi2Component c, const char *call)
-{
-    CHECK_INSTANCE(c)
-    return refuse(s, "%s is not supported by %s", call, SA_MODEL_IDENTIFIER);
-}
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
-                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[])
-{
-    (void)u, (void)nu, (void)z, (void)nz, (void)dv, (void)dz;
-    return unsupported(c, "fmi2GetDirectionalDerivative");
-}
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                       const fmi2Integer order[], const fmi2Real value[])
-{
-    (void)vr, (void)n, (void)order, (void)value;
-    return unsupported(c, "fmi2SetRealInputDerivatives");
-}
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                        const fmi2Integer order[], fmi2Real value[])
-{
-    (void)vr, (void)n, (void)order, (void)value;
-    return unsupported(c, "fmi2GetRealOutputDerivatives");
-}
+/* fmi2CancelStep, the status queries (fmi2GetStatus & co) and the unsupported calls: fmi2_common.c */
 
 /* ------------------------------------------------------------------ JSON (the serialized FMU state) */
 enum { J_NULL, J_BOOL, J_NUMBER, J_STRING, J_ARRAY, J_OBJECT };
@@ -847,6 +747,7 @@ static int copy_values(Instance *dest, const Instance *src)
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
     CHECK_INSTANCE(c)
+    CHECK_STATE(fmi2GetFMUstate)
     if (state == NULL) return refuse(s, "fmi2GetFMUstate: the state pointer is NULL");
     SaState *st = *state;
     if (st != NULL && st->magic == STATE_MAGIC) { /* FMI: an earlier state may be overwritten */
@@ -902,8 +803,8 @@ static fmi2Status snapshot_from_tree(Instance *s, const JValue *tree, Instance *
     const JValue *base = json_get(tree, "__base__");
     int state_index = -1;
     if (base->type == J_ARRAY && base->n == 5 && base->items[3].type == J_STRING)
-        for (int k = 0; k < SA_N_STATES; k++)
-            if (strcmp(base->items[3].string, SA_STATE_NAMES[k]) == 0) state_index = k;
+        for (int k = 0; k < FMI2_N_STATES; k++)
+            if (strcmp(base->items[3].string, FMI2_STATE_NAMES[k]) == 0) state_index = k;
     if (state_index < 0) return refuse(s, "%s: the FMU state's time and state record is malformed", call);
     for (int vr = 0; vr < SA_NVARS; vr++) {
         const SaVariable *v = &SA_VARIABLES[vr];
@@ -944,6 +845,7 @@ static fmi2Status snapshot_from_tree(Instance *s, const JValue *tree, Instance *
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 {
     CHECK_INSTANCE(c)
+    CHECK_STATE(fmi2SetFMUstate)
     const char *call = "fmi2SetFMUstate";
     SaState *st = state;
     if (st == NULL || st->magic != STATE_MAGIC)
@@ -1025,7 +927,7 @@ static int serialize(SaState *st)
     put_number(&t, x->start_time);
     put(&t, ", ");
     put_number(&t, x->time);
-    put(&t, ", %lld, \"%s\", ", x->step_count, SA_STATE_NAMES[x->state]);
+    put(&t, ", %lld, \"%s\", ", x->step_count, FMI2_STATE_NAMES[x->state]);
     if (x->has_failure)
         put_string(&t, x->failure);
     else

@@ -5,7 +5,7 @@
 #include <stdio.h>
 #include <string.h>
 
-#include "softarm_native.h"
+#include "model.h"
 
 #define RV(name) (s->real[SA_VR_##name])
 
