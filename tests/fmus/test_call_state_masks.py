@@ -38,10 +38,10 @@ def test_the_header_holds_exactly_the_table() -> None:
     assert all(f"{state_constant(s)} = {k}" in header for k, s in enumerate(STATES))
 
 
-def test_the_native_layer_checks_the_calls_of_the_table() -> None:
+def test_the_native_layer_checks_every_call_of_the_table() -> None:
     source = (MODELS_DIR / "fmi2_functions.c").read_text(encoding="utf-8")
-    lifecycle = [c for c in CALL_STATES if not c.startswith(("fmi2Get", "fmi2Set")) or "FMUstate" in c]
-    assert all(f"CHECK_STATE({call})" in source for call in lifecycle)
+    for call in CALL_STATES:
+        assert f"CHECK_STATE({call})" in source or f"MASK_{call}," in source or f"MASK_{call}}}" in source, call
     assert "is not allowed in state" not in source  # the refusal is the common one
 
 

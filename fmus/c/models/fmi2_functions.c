@@ -124,10 +124,14 @@ void sa_warn(Instance *s, const char *fmt, ...)
     Instance *s = (Instance *)(c);                                                                           \
     if (s == NULL) return fmi2Error;
 
-/* the first check of a call of CALL_STATES: refused (logged, fmi2Error) unless the state allows it */
-#define CHECK_STATE(call)                                                                                    \
-    if (!FMI2_ALLOWS(MASK_##call, s->state))                                                                 \
-        return fmi2_refuse_state(&s->fmi, #call, s->state, s->has_failure ? s->failure : NULL, SA_MESSAGE_SIZE);
+/* the check of a call of CALL_STATES: refused (logged, fmi2Error) unless the state allows it. It is the
+   first check of a call, but for a get after the NULL-array check (as the Python FMUs' binary) and for a
+   set after the checks of the values and of each variable (slave_base.SoftArmSlave._set: the variable's
+   message says when it can be set) */
+#define CHECK_MASK(mask, call)                                                                               \
+    if (!FMI2_ALLOWS(mask, s->state))                                                                        \
+        return fmi2_refuse_state(&s->fmi, call, s->state, s->has_failure ? s->failure : NULL, SA_MESSAGE_SIZE);
+#define CHECK_STATE(call) CHECK_MASK(MASK_##call, #call)
 
 /* ------------------------------------------------------------------ instantiation
    (fmi2GetTypesPlatform, fmi2GetVersion, fmi2SetDebugLogging: fmi2_common.c) */
@@ -308,11 +312,14 @@ static void preview(Instance *s)
 
 static const char *const GET_CALLS[4] = {"fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2GetString"};
 static const char *const SET_CALLS[4] = {"fmi2SetReal", "fmi2SetInteger", "fmi2SetBoolean", "fmi2SetString"};
+static const unsigned GET_MASKS[4] = {MASK_fmi2GetReal, MASK_fmi2GetInteger, MASK_fmi2GetBoolean, MASK_fmi2GetString};
+static const unsigned SET_MASKS[4] = {MASK_fmi2SetReal, MASK_fmi2SetInteger, MASK_fmi2SetBoolean, MASK_fmi2SetString};
 
 static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference vr[], size_t n, void *out)
 {
     CHECK_INSTANCE(c)
     if (n > 0 && (vr == NULL || out == NULL)) return refuse(s, "%s: NULL array for %zu values", GET_CALLS[kind], n);
+    CHECK_MASK(GET_MASKS[kind], GET_CALLS[kind])
     if (check_request(s, GET_CALLS[kind], kind, vr, n, 0) != fmi2OK) return fmi2Error;
     preview(s);
     for (size_t i = 0; i < n; i++) {
@@ -363,6 +370,7 @@ static fmi2Status set_values(fmi2Component c, int kind, const fmi2ValueReference
         }
     }
     if (check_request(s, SET_CALLS[kind], kind, vr, n, 1) != fmi2OK) return fmi2Error;
+    CHECK_MASK(SET_MASKS[kind], SET_CALLS[kind])
     for (size_t i = 0; i < n; i++) {
         switch (kind) {
         case SA_REAL: s->real[vr[i]] = ((const fmi2Real *)in)[i]; break;
