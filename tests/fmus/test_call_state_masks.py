@@ -19,6 +19,11 @@ from softarm.fmus.slave_base import CALL_STATES, STATES
 SETTERS = {f"fmi2Set{t}" for t in ("Real", "Integer", "Boolean", "String")}
 
 
+def checks(source: str, call: str) -> bool:
+    """Whether a C layer checks ``call`` against its mask (one call, or a table of masks per type)."""
+    return f"CHECK_STATE({call})" in source or f"MASK_{call}," in source or f"MASK_{call}}}" in source
+
+
 def masks(header: str) -> dict[str, frozenset[str]]:
     """``call -> states`` read back from the generated header's ``#define MASK_...`` lines."""
     constants = dict(re.findall(r"\b(ST_\w+) = (\d+)", header))
@@ -40,17 +45,14 @@ def test_the_header_holds_exactly_the_table() -> None:
 
 def test_the_native_layer_checks_every_call_of_the_table() -> None:
     source = (MODELS_DIR / "fmi2_functions.c").read_text(encoding="utf-8")
-    for call in CALL_STATES:
-        assert f"CHECK_STATE({call})" in source or f"MASK_{call}," in source or f"MASK_{call}}}" in source, call
+    assert [call for call in CALL_STATES if not checks(source, call)] == []
     assert "is not allowed in state" not in source  # the refusal is the common one
 
 
 def test_the_python_host_checks_every_call_but_the_setters() -> None:
     """A setter's variables are checked first (the message says when each can be set): the slave does it."""
     source = PYTHON_HOST_SOURCE.read_text(encoding="utf-8")
-    for call in CALL_STATES:
-        checked = f"CHECK_STATE({call})" in source or f"MASK_{call}," in source or f"MASK_{call}}}" in source
-        assert checked is (call not in SETTERS), call
+    assert [call for call in CALL_STATES if not checks(source, call)] == sorted(SETTERS, key=list(CALL_STATES).index)
     assert "is not allowed in state" not in source
 
 
