@@ -52,7 +52,8 @@ def test_the_native_layer_checks_every_call_of_the_table() -> None:
 def test_the_python_host_checks_every_call_but_the_setters() -> None:
     """A setter's variables are checked first (the message says when each can be set): the slave does it."""
     source = PYTHON_HOST_SOURCE.read_text(encoding="utf-8")
-    assert [call for call in CALL_STATES if not checks(source, call)] == sorted(SETTERS, key=list(CALL_STATES).index)
+    unchecked = [call for call in CALL_STATES if not checks(source, call)]
+    assert unchecked == [call for call in CALL_STATES if call in SETTERS]
     assert "is not allowed in state" not in source
 
 
