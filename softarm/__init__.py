@@ -16,7 +16,7 @@ try:
 except PackageNotFoundError:  # a source tree that was never installed
     __version__ = "0+unknown"
 
-#: the Python API (:mod:`softarm.orchestrator.study.api`), imported on first use: `import softarm` stays fast
+#: the Python API (:mod:`softarm.orchestrator.study.app.api`), imported on first use (a fast `import softarm`)
 _API = (
     "ApiError",
     "Interrupted",
@@ -38,9 +38,9 @@ __all__ = ["__version__", *_API]
 
 
 def __getattr__(name: str) -> object:
-    """The API's names (:mod:`softarm.orchestrator.study.api`), imported when first used."""
+    """The API's names (:mod:`softarm.orchestrator.study.app.api`), imported when first used."""
     if name in _API:
-        from softarm.orchestrator.study import api
+        from softarm.orchestrator.study.app import api
 
         return getattr(api, name)
     raise AttributeError(f"module 'softarm' has no attribute {name!r}")

@@ -94,7 +94,7 @@ def write_study() -> Callable[..., tuple[int, list[str]]]:
 
     def write(out: Path, runs: list, draw: bool = False) -> tuple[int, list[str]]:
         from softarm.orchestrator.runner import StudyRun, run_study
-        from softarm.orchestrator.study.cli import report_study
+        from softarm.orchestrator.study.app.cli import report_study
         from softarm.orchestrator.study.products import REF
         from softarm.orchestrator.study.runs import COMPANIONS, RUN_FILES
 

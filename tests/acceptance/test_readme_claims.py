@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from softarm.fmus.build import bundle_files, bundle_name
 from softarm.orchestrator.study.acceptance import load_exchange_csv
-from softarm.orchestrator.study.cli import main
+from softarm.orchestrator.study.app.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
 FMU_NAMES = ("SoftArmPlant", "SoftArmController", "TorquePulse")

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from softarm.orchestrator.preflight import PreflightError
-from softarm.orchestrator.study.cli import main
+from softarm.orchestrator.study.app.cli import main
 from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS, write_exchange_csv
 
 import softarm
@@ -126,7 +126,7 @@ def test_scenarios_have_descriptions_and_parameters_come_from_the_fmus(fmus: dic
 
 
 def test_set_takes_a_dict_or_the_command_line_form() -> None:
-    from softarm.orchestrator.study.api import overrides_of
+    from softarm.orchestrator.study.app.api import overrides_of
 
     given = {"experiment.stop": 0.1, "controller.N": 3, "controller.x": True, "c.s": "estimate"}
     assert overrides_of(given) == [
@@ -283,7 +283,7 @@ def test_verify_of_a_full_run_equals_softarm_verify(fmus: dict[str, Path], tmp_p
 
 def test_the_lazy_names_of_softarm_are_the_apis_public_names() -> None:
     """``softarm`` lists the API's names without importing it; the two lists cannot drift apart."""
-    import softarm.orchestrator.study.api as api
+    import softarm.orchestrator.study.app.api as api
 
     import softarm
 

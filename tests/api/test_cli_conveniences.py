@@ -10,7 +10,7 @@ from importlib.metadata import version
 from pathlib import Path
 
 import pytest
-from softarm.orchestrator.study.cli import _parser, main
+from softarm.orchestrator.study.app.cli import _parser, main
 
 import softarm
 

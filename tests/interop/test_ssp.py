@@ -277,7 +277,7 @@ def test_an_older_non_conforming_ssp_is_read_with_a_warning(scenario, tmp_path) 
 def test_the_command_prints_one_line_per_problem_never_a_traceback(
     scenario, tmp_path, capsys, monkeypatch
 ) -> None:
-    from softarm.orchestrator.study.cli import main
+    from softarm.orchestrator.study.app.cli import main
 
     good = export_ssp(scenario("default"), tmp_path / "a.ssp")
     _, root = read_ssd(good)

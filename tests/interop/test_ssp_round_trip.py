@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 import pytest
-from softarm.orchestrator.study.cli import main
+from softarm.orchestrator.study.app.cli import main
 
 pytestmark = pytest.mark.interop
 

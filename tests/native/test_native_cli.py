@@ -27,7 +27,7 @@ def test_use_native_replaces_the_shipped_fmus_only(fmu_dir: Path, native_fmus: d
 def test_softarm_run_native_records_the_native_fmus(
     fmu_dir: Path, native_fmus: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from softarm.orchestrator.study.cli import main
+    from softarm.orchestrator.study.app.cli import main
 
     monkeypatch.setenv("SOFTARM_FMU_DIR", str(fmu_dir))
     out = tmp_path / "run"
@@ -44,7 +44,7 @@ def test_build_native_without_a_compiler_says_so_and_builds_nothing(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from softarm.fmus import native_build
-    from softarm.orchestrator.study.cli import main
+    from softarm.orchestrator.study.app.cli import main
 
     monkeypatch.setattr(native_build, "c_compiler", lambda: None)
     out = tmp_path / "fmus"

@@ -107,7 +107,7 @@ def test_ecos_cli_runs_the_native_fmus_without_python(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     from softarm.orchestrator.master import simulate
-    from softarm.orchestrator.study.cli import main
+    from softarm.orchestrator.study.app.cli import main
     from softarm.orchestrator.study.runs import load_scenario
     from softarm.orchestrator.system import apply_overrides
 

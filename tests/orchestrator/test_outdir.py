@@ -301,7 +301,7 @@ def test_a_metadata_json_with_only_scenario_and_status_is_not_taken_for_a_run(tm
 
 
 def test_clean_lists_then_removes_the_partial_and_replaced_folders_only(tmp_path: Path, capsys) -> None:
-    from softarm.orchestrator.study.cli import _mention_leftovers, main
+    from softarm.orchestrator.study.app.cli import _mention_leftovers, main
 
     out = tmp_path / "results"
     staging = create_staging(out, {"": {"scenario": "default"}})

@@ -33,7 +33,7 @@ def _cmd(fmu_dir: Path, *args: str) -> list[str]:
     return [
         sys.executable,
         "-m",
-        "softarm.orchestrator.study.cli",
+        "softarm.orchestrator.study.app.cli",
         "run",
         *args,
         "--plant",

@@ -472,7 +472,7 @@ def test_ssp_member_and_archive_limits(tmp_path: Path, ssp: Path, monkeypatch: p
 def test_an_internal_error_is_one_line(env: Env) -> None:
     """A defect of softarm itself (here a TypeError raised inside the checks) is one line, no traceback."""
     script = (
-        "import sys, softarm.orchestrator.study.cli as cli, softarm.orchestrator.preflight as p\n"
+        "import sys, softarm.orchestrator.study.app.cli as cli, softarm.orchestrator.preflight as p\n"
         "def boom(*a, **k):\n    raise TypeError('unsupported operand')\n"
         "p.prepare_system = boom\n"
         "sys.exit(cli.main(['run', '--out', sys.argv[1]]))\n"

@@ -49,7 +49,7 @@ def test_a_process_that_died_before_its_job_is_a_failed_run_not_a_traceback(
     """A process started ahead that is gone when its job comes (killed here; or failed at import): the
     run is reported as ended without reporting, the command returns 1, nothing is raised or left open."""
     from softarm.orchestrator.runner import StudyRun, run_study
-    from softarm.orchestrator.study.cli import report_study
+    from softarm.orchestrator.study.app.cli import report_study
     from softarm.orchestrator.study.runs import load_scenario
     from softarm.orchestrator.system import apply_overrides
 

@@ -15,7 +15,7 @@ from pathlib import Path
 # runs the command in-process, then reports which of the packages were imported (stdout's last line)
 PROBE = """
 import json, sys
-from softarm.orchestrator.study.cli import main
+from softarm.orchestrator.study.app.cli import main
 try:
     status = main(sys.argv[1:])
 except SystemExit as exc:  # argparse's --help
@@ -54,7 +54,7 @@ def test_verify_imports_neither_fmpy_nor_matplotlib(
         [
             sys.executable,
             "-m",
-            "softarm.orchestrator.study.cli",
+            "softarm.orchestrator.study.app.cli",
             "run",
             "--out",
             str(out),

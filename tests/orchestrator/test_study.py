@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from softarm.orchestrator.study.acceptance import load_exchange_csv
-from softarm.orchestrator.study.cli import main
+from softarm.orchestrator.study.app.cli import main
 from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS, constant_stiffness, run_direct
 from softarm.orchestrator.study.runs import COMPANION_DIR, load_scenario, verify
 from softarm.orchestrator.system import apply_overrides

@@ -54,7 +54,7 @@ def sweep_events_digest() -> Callable[[Path, Path], str]:
 @pytest.fixture(scope="session")
 def built_fmus() -> Path:
     """softarm's FMUs in ``fmus/`` (built if missing or stale, as ``softarm sweep`` itself does)."""
-    from softarm.orchestrator.study.api import ensure_fmus
+    from softarm.orchestrator.study.app.api import ensure_fmus
 
     return ensure_fmus()
 

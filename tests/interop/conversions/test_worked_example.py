@@ -103,7 +103,7 @@ def test_worked_example_passes_ac1_to_ac10(worked_example, tmp_path: Path, write
 def test_the_commands_show_the_conversions(
     armsim_fmu: Path, controller_fmu: Path, tmp_path: Path, capsys
 ) -> None:
-    from softarm.orchestrator.study.cli import main
+    from softarm.orchestrator.study.app.cli import main
 
     text = (EXAMPLE / "scenario.toml").read_text(encoding="utf-8")
     text = text.replace('fmu = "ArmSim.fmu"', f'fmu = "{armsim_fmu}"')

@@ -12,11 +12,11 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-from ..errors import OrchestratorError  # numpy-free: a fast --help
-from .errors import AcceptanceError
+from ...errors import OrchestratorError  # numpy-free: a fast --help
+from ..errors import AcceptanceError
 
 if TYPE_CHECKING:
-    from ..runner import RunOutcome, StudyOutcome
+    from ...runner import RunOutcome, StudyOutcome
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -78,7 +78,7 @@ def _one_line_warnings(command: str) -> Iterator[None]:
             file: TextIO | None = None,
             line: str | None = None,
         ) -> None:
-            from ..ssp import SSPSchemaWarning
+            from ...ssp import SSPSchemaWarning
 
             if not issubclass(category, SSPSchemaWarning):
                 default(message, category, filename, lineno, file, line)
@@ -103,7 +103,7 @@ def _ssp_folder(args: argparse.Namespace, stack: contextlib.ExitStack) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from .runs import scenario_names
+    from ..runs import scenario_names
 
     parser = argparse.ArgumentParser(
         prog="softarm",
@@ -307,8 +307,8 @@ class _VersionAction(argparse.Action):
 
 def version_text() -> str:
     """``softarm --version``: the package version, then one line per built FMU (or where they go)."""
-    from ...fmus.build import default_fmu_dir
-    from ..provenance import softarm_version
+    from ....fmus.build import default_fmu_dir
+    from ...provenance import softarm_version
     from .api import fmu_builds
 
     lines = [f"softarm {softarm_version()}"]
@@ -340,7 +340,7 @@ def _ssp_options(p: argparse.ArgumentParser) -> None:
 
 # --------------------------------------------------------------------------------- commands
 def _build(args: argparse.Namespace) -> int:
-    from ...fmus.build import BuildError
+    from ....fmus.build import BuildError
     from .api import build
 
     try:
@@ -363,7 +363,7 @@ def _prepared_system(
 ):
     """The checked system (:func:`orchestrator.study.preflight.prepare_system`): every check, nothing
     touched."""
-    from .preflight import prepare_system
+    from ..preflight import prepare_system
 
     return prepare_system(
         scenario,
@@ -402,7 +402,7 @@ def report_study(outcome: StudyOutcome, say: Callable[[str], None] | None = None
 
     0: every run finished and is in place; 1: a run failed; 130: stopped (a signal, a stop token).
     """
-    from ..console import print_conversions, print_messages
+    from ...console import print_conversions, print_messages
 
     say = say or (lambda line: print(line, file=sys.stderr, flush=True))
     if outcome.folder is None:
@@ -439,7 +439,7 @@ def report_study(outcome: StudyOutcome, say: Callable[[str], None] | None = None
 
 def _kept_rows(run: RunOutcome, folder: Path) -> str:
     """What became of an unfinished run's rows: the file that holds them all, or that none does."""
-    from ..results import CSV_NAME, RECORDED_NAME
+    from ...results import CSV_NAME, RECORDED_NAME
 
     report = run.report
     if report is None:  # not run: no rows (the caller asks only for a run that kept some)
@@ -457,7 +457,7 @@ def _kept_rows(run: RunOutcome, folder: Path) -> str:
 
 def _mention_leftovers(out: Path, say: Callable[[str], None]) -> None:
     """Say how many partial and replaced folders ``out`` has when there are more than a few."""
-    from ..outdir import LEFTOVERS_SHOWN, leftovers
+    from ...outdir import LEFTOVERS_SHOWN, leftovers
 
     count = len(leftovers(out))
     if count > LEFTOVERS_SHOWN:
@@ -465,9 +465,9 @@ def _mention_leftovers(out: Path, say: Callable[[str], None]) -> None:
 
 
 def _verify(args: argparse.Namespace) -> int:
-    from ..outdir import require_complete
-    from .acceptance import all_passed, format_results, summary_line
-    from .runs import verify
+    from ...outdir import require_complete
+    from ..acceptance import all_passed, format_results, summary_line
+    from ..runs import verify
 
     require_complete(args.directory)
     results = verify(args.directory)
@@ -477,8 +477,8 @@ def _verify(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from ..outdir import record_written, require_complete
-    from .runs import draw_figures
+    from ...outdir import record_written, require_complete
+    from ..runs import draw_figures
 
     require_complete(args.directory, redrawn=(".png",))  # the figures are drawn anew from the tables
     paths = draw_figures(args.directory)
@@ -490,7 +490,7 @@ def _plot(args: argparse.Namespace) -> int:
 
 def _export_rows(args: argparse.Namespace) -> int:
     """``softarm export-rows DIR``: the files an interrupted run left out, from its kept rows."""
-    from .products import export_kept_rows
+    from ..products import export_kept_rows
 
     for path in export_kept_rows(args.directory, draw=not args.no_figures):
         print(f"wrote {path}")
@@ -499,7 +499,7 @@ def _export_rows(args: argparse.Namespace) -> int:
 
 def _clean(args: argparse.Namespace) -> int:
     """``softarm clean DIR [--yes]``: the partial and replaced folders of DIR, listed or removed."""
-    from ..outdir import clean
+    from ...outdir import clean
 
     lines = clean(args.directory, remove=args.yes)
     for line in lines:
@@ -526,9 +526,9 @@ def _renames(args: argparse.Namespace) -> dict[str, str] | None:
 
 
 def _check(args: argparse.Namespace) -> int:
+    from ..qualify import scenario_entry
+    from ..qualify.levels import runnable_problems
     from .api import check
-    from .qualify import scenario_entry
-    from .qualify.levels import runnable_problems
 
     rename = _renames(args)
     if rename is None:
@@ -545,7 +545,7 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _qualify(args: argparse.Namespace) -> int:
-    from .qualify import qualify
+    from ..qualify import qualify
 
     rename = _renames(args)
     if rename is None:
@@ -563,18 +563,18 @@ def _qualify(args: argparse.Namespace) -> int:
 
 
 def _env(args: argparse.Namespace) -> int:
-    from ..hostenv import format_host_environment
+    from ...hostenv import format_host_environment
 
     print(format_host_environment(), end="")
     return EXIT_OK
 
 
 def _export_ssp(args: argparse.Namespace) -> int:
-    from .ssp import export_ssp
+    from ..ssp import export_ssp
 
     system, _ = _prepared_system(args.scenario, args.overrides, args=args)
     if args.native:
-        from .native import use_native
+        from ..native import use_native
 
         system = use_native(system)
     transformed: list[str] = []
@@ -624,7 +624,7 @@ def _params(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from .sweep.cli import sweep_command
+    from .sweep_cli import sweep_command
 
     return sweep_command(args)
 

@@ -10,8 +10,8 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 def sweep_command(args: argparse.Namespace) -> int:
     """Check the description, run the sweep, print the summary; the exit status."""
-    from ..api import sweep_outcome
-    from .runner import SweepNotStartedError
+    from ..sweep.runner import SweepNotStartedError
+    from .api import sweep_outcome
 
     # options that exclude each other: a usage error in the command's words (the API refuses them too)
     if args.workers is not None and args.workers < 1:

@@ -26,19 +26,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
-from ..errors import OrchestratorError
-from ..stopping import Interrupted, StopSignals, StopToken
+from ...errors import OrchestratorError
+from ...stopping import Interrupted, StopSignals, StopToken
 
 if TYPE_CHECKING:  # imported where used: `import softarm` and `softarm --help` start without them
     import pandas as pd
     from matplotlib.figure import Figure
 
-    from ..results import Results
-    from ..runner import StudyOutcome
-    from ..system import System
-    from .acceptance import CheckResult
-    from .contract import CheckReport
-    from .sweep.runner import SweepOutcome
+    from ...results import Results
+    from ...runner import StudyOutcome
+    from ...system import System
+    from ..acceptance import CheckResult
+    from ..contract import CheckReport
+    from ..sweep.runner import SweepOutcome
 
 __all__ = [
     "FMU_ROLES",
@@ -106,8 +106,8 @@ def build(out: str | Path | None = None, *, native: bool = False) -> dict[str, P
     dict of str to Path
         The FMU files by role (``"plant"``, ``"controller"``, ``"pulse"``).
     """
-    from ...fmus.build import build_all, default_fmu_dir
-    from ...fmus.native_build import build_native
+    from ....fmus.build import build_all, default_fmu_dir
+    from ....fmus.native_build import build_native
 
     paths = (build_native if native else build_all)(Path(out) if out is not None else default_fmu_dir())
     by_name = {path.stem.removesuffix("Native"): path for path in paths}
@@ -132,7 +132,7 @@ def fmu_path(role: str) -> Path:
     ApiError
         An unknown role.
     """
-    from ...fmus.build import default_fmu_dir
+    from ....fmus.build import default_fmu_dir
 
     if role not in FMU_ROLES:
         raise ApiError(f"role {role!r}: give one of {', '.join(map(repr, FMU_ROLES))}")
@@ -151,9 +151,9 @@ def fmu_builds() -> dict[str, dict[str, str]]:
     """
     import zipfile
 
-    from ...fmus.build import BUNDLE_PREFIX
-    from ..errors import FMULoadError
-    from ..slaves import fmu_interface
+    from ....fmus.build import BUNDLE_PREFIX
+    from ...errors import FMULoadError
+    from ...slaves import fmu_interface
 
     found: dict[str, dict[str, str]] = {}
     for role in FMU_ROLES:
@@ -197,7 +197,7 @@ def check(fmu: str | Path, role: str, rename: Mapping[str, str] | None = None) -
     ApiError
         A role other than ``"plant"`` or ``"controller"``.
     """
-    from .contract import ROLES, check_fmu
+    from ..contract import ROLES, check_fmu
 
     if role not in ROLES:
         raise ApiError(f"role {role!r}: give one of {', '.join(map(repr, ROLES))}")
@@ -213,7 +213,7 @@ def scenarios() -> dict[str, str]:
     dict of str to str
         Scenario name -> description (the ``# description:`` line of its TOML file).
     """
-    from .runs import SCENARIO_DIR, scenario_names
+    from ..runs import SCENARIO_DIR, scenario_names
 
     found: dict[str, str] = {}
     for name in scenario_names():
@@ -242,7 +242,7 @@ def parameters(scenario: str | Path = "default") -> pd.DataFrame:
     import fmpy
     import pandas as pd
 
-    from ..slaves import typed_start
+    from ...slaves import typed_start
 
     system, _ = _prepare(str(scenario), [], None, None)
     rows = []
@@ -396,7 +396,7 @@ class StudyResult:
         softarm.orchestrator.study.runs.StudyError
             The main run has no exchange table (no plant and controller).
         """
-        from .runs import COMPANION_DIR, StudyError, verify, verify_tables
+        from ..runs import COMPANION_DIR, StudyError, verify, verify_tables
 
         if self.directory is not None:
             return verify(self.directory)
@@ -415,9 +415,9 @@ class StudyResult:
             By the file name ``softarm run`` gives the figure (``fig4_positions.png``, ...). Nothing is
             written; ``figure.savefig(path)`` writes one.
         """
-        from ...controller.parameters import true_pi_new
-        from .figures import all_figures
-        from .runs import COMPANIONS, StudyError
+        from ....controller.parameters import true_pi_new
+        from ..figures import all_figures
+        from ..runs import COMPANIONS, StudyError
 
         if self.exchange is None:
             raise StudyError("the run has no exchange table to plot (a system without plant and controller)")
@@ -445,7 +445,7 @@ class StudyResult:
             except OrchestratorError as exc:
                 lines.append(f"  checks: not computed ({exc})")
             else:
-                from .acceptance import summary_line
+                from ..acceptance import summary_line
 
                 lines.append("  checks: " + " ".join(f"{c.id} {c.verdict}" for c in checks))
                 lines.append(f"  {summary_line(checks)}")
@@ -472,7 +472,7 @@ def _frame(results: Results) -> tuple[pd.DataFrame, dict[str, str | None]]:
 def _exchange_frame(exchange: Any) -> pd.DataFrame | None:
     import pandas as pd
 
-    from .direct import EXCHANGE_COLUMNS
+    from ..direct import EXCHANGE_COLUMNS
 
     return None if exchange is None else pd.DataFrame(exchange, columns=list(EXCHANGE_COLUMNS))
 
@@ -492,8 +492,8 @@ def load(directory: str | Path) -> StudyResult:
     softarm.orchestrator.study.runs.StudyError
         It holds no softarm run.
     """
-    from ..outdir import require_complete
-    from .runs import EXCHANGE_NAME, StudyError, companion_of, read_metadata
+    from ...outdir import require_complete
+    from ..runs import EXCHANGE_NAME, StudyError, companion_of, read_metadata
 
     directory = Path(os.path.abspath(directory))
     require_complete(directory)
@@ -507,10 +507,10 @@ def load(directory: str | Path) -> StudyResult:
 
 
 def _load_run(directory: Path, name: str) -> RunResult:
-    from ..results import read_results
-    from ..system import system_from_dict
-    from .acceptance import load_exchange_csv
-    from .runs import EXCHANGE_NAME, read_metadata
+    from ...results import read_results
+    from ...system import system_from_dict
+    from ..acceptance import load_exchange_csv
+    from ..runs import EXCHANGE_NAME, read_metadata
 
     meta = read_metadata(directory) or {}
     table, units = _frame(read_results(directory))
@@ -573,7 +573,7 @@ def _prepare(
     memo: dict | None = None,
 ) -> tuple[System, str]:
     """The checked system (:func:`softarm.orchestrator.study.preflight.prepare_system`)."""
-    from .preflight import prepare_system
+    from ..preflight import prepare_system
 
     return prepare_system(
         scenario,
@@ -599,8 +599,8 @@ def _study(
 ) -> list[tuple[System, str, str]]:
     """The checked runs of a study: ``(system, label, sub-folder)``, the main run first ("");
     ``native``: softarm's own FMUs replaced by the native ones (built when missing)."""
-    from .native import use_native
-    from .runs import COMPANIONS
+    from ..native import use_native
+    from ..runs import COMPANIONS
 
     memo: dict = {}  # each FMU file checked once for the run and its companion
     system, label = _prepare(
@@ -633,8 +633,8 @@ def _study(
 
 def print_unconnected(system: System) -> None:
     """One line on stderr naming the inputs that no connection drives (held at their start values)."""
-    from ..console import MESSAGES_SHOWN
-    from ..provenance import unconnected_inputs
+    from ...console import MESSAGES_SHOWN
+    from ...provenance import unconnected_inputs
 
     names = [f"{inst}.{name}" for inst, held in unconnected_inputs(system).items() for name in held]
     if names:
@@ -687,11 +687,11 @@ def run_into_folder(
     -------
     softarm.orchestrator.runner.StudyOutcome
         How it ended (``"ok"``, ``"failed"``, ``"interrupted"``), where the files are, every run's report;
-        ``softarm run`` prints it (:func:`softarm.orchestrator.study.cli.report_study`).
+        ``softarm run`` prints it (:func:`softarm.orchestrator.study.app.cli.report_study`).
     """
-    from ..runner import StudyRun, run_study, start_processes, study_output, usable_cores
-    from .products import REF
-    from .runs import COMPANIONS, RUN_FILES
+    from ...runner import StudyRun, run_study, start_processes, study_output, usable_cores
+    from ..products import REF
+    from ..runs import COMPANIONS, RUN_FILES
 
     run_dirs = tuple(c.directory for c in COMPANIONS.values())
     # before the preflight builds or loads anything; run_study locks and checks the folder (once)
@@ -729,11 +729,11 @@ def run_into_folder(
 def _run_in_memory(system: System, label: str, name: str, stop: StopToken | None = None) -> RunResult:
     """One run in this process; nothing written (``stop``: polled by the master; None: the master
     handles Ctrl-C itself)."""
-    from ..console import MESSAGES_SHOWN, print_messages
-    from ..master import simulate
-    from ..provenance import run_metadata
-    from ..runner import ProductError
-    from .products import RUN_PRODUCTS
+    from ...console import MESSAGES_SHOWN, print_messages
+    from ...master import simulate
+    from ...provenance import run_metadata
+    from ...runner import ProductError
+    from ..products import RUN_PRODUCTS
 
     started = time.perf_counter()
     results = simulate(system, progress_every=200, raise_on_error=False, validate=False, stop=stop)
@@ -881,10 +881,10 @@ def _partial_study(outcome: StudyOutcome) -> StudyResult | None:
     """The rows each run of an unfinished study kept in its partial folder (``rows.npz`` or
     ``results.csv``), as a :class:`StudyResult` of tables in memory (``directory`` None: the folder is
     not a complete run, ``verify()`` works on the tables); None: the main run kept no rows."""
-    from ..results import CSV_NAME, RECORDED_NAME, read_recorded, read_results
-    from ..system import system_from_dict
-    from .products import RUN_PRODUCTS
-    from .runs import read_metadata
+    from ...results import CSV_NAME, RECORDED_NAME, read_recorded, read_results
+    from ...system import system_from_dict
+    from ..products import RUN_PRODUCTS
+    from ..runs import read_metadata
 
     if outcome.folder is None:
         return None
@@ -912,8 +912,8 @@ def _partial_study(outcome: StudyOutcome) -> StudyResult | None:
 # --------------------------------------------------------------------------------- sweeps
 def ensure_fmus() -> Path:
     """Build softarm's FMUs if any is missing or older than its source; return their folder."""
-    from ...fmus.build import build_all, default_fmu_dir
-    from .runs import load_scenario, stale_fmus
+    from ....fmus.build import build_all, default_fmu_dir
+    from ..runs import load_scenario, stale_fmus
 
     fmu_dir = default_fmu_dir()
     stale = {
@@ -976,8 +976,8 @@ def sweep_outcome(
     softarm.orchestrator.study.sweep.description.SweepDescriptionError
         Every problem of the description.
     """
-    from .sweep.description import check_sweep, load_sweep
-    from .sweep.runner import run_sweep
+    from ..sweep.description import check_sweep, load_sweep
+    from ..sweep.runner import run_sweep
 
     if workers is not None and workers < 1:
         raise ApiError(f"workers must be >= 1, got {workers}")
@@ -991,7 +991,7 @@ def sweep_outcome(
     else:
         spec, system = load_sweep(description, fmu_dir)
     if native:
-        from .native import use_native
+        from ..native import use_native
 
         system = use_native(system)
     say = log or (lambda line: print(line, file=sys.stderr))
@@ -1062,7 +1062,7 @@ def sweep(
             folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="softarm_sweep_"))) / "sweep"
         else:
             folder = Path(os.path.abspath(out))
-        from .sweep.runner import SweepNotStartedError
+        from ..sweep.runner import SweepNotStartedError
 
         try:
             outcome = sweep_outcome(
