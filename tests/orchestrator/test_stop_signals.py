@@ -104,7 +104,7 @@ def test_the_signal_tests_pass_when_pytest_starts_with_sigint_ignored(tmp_path: 
         "tests/sweep/test_interrupt.py::test_each_stop_signal_ends_a_serial_sweep_with_its_table[SIGINT]",
     ]
     done = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "no:randomly", "-p", "no:cacheprovider",
+        [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:randomly", "-p", "no:cacheprovider",
          f"--basetemp={tmp_path / 'inner'}", str(Path(__file__)), *others, "-k", "not sigint_ignored"],
         cwd=repo, capture_output=True, text=True, timeout=1800, preexec_fn=ignore,
     )  # fmt: skip
