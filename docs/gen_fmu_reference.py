@@ -1,4 +1,5 @@
-"""Write the FMU reference page (``docs/reference/fmus.md``) from the built FMUs' ``modelDescription.xml``.
+"""Write the FMU reference page (``docs/reference/fmus.md``) from the built FMUs' ``modelDescription.xml``,
+read by :func:`softarm.orchestrator.interface.fmu_interface` (the package's one reader of it).
 
 The page is generated, never edited by hand: after a change of an FMU's variables run
 
@@ -13,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import xml.etree.ElementTree as ET
-import zipfile
 from pathlib import Path
 
 #: the FMUs of ``softarm build``, in the order of the page
@@ -43,11 +42,18 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ").strip()
 
 
-def _range(element: ET.Element) -> str:
-    low, high = element.get("min"), element.get("max")
+def _range(low: str | None, high: str | None) -> str:
     if low is None and high is None:
         return ""
     return f"[{low if low is not None else '-inf'}, {high if high is not None else 'inf'}]"
+
+
+#: the capability flags the page lists (the attribute of the CoSimulation element, the record's field)
+_CAPABILITIES = (
+    ("canHandleVariableCommunicationStepSize", "can_handle_variable_communication_step_size"),
+    ("canGetAndSetFMUstate", "can_get_and_set_fmu_state"),
+    ("canSerializeFMUstate", "can_serialize_fmu_state"),
+)
 
 
 def fmu_section(fmu: Path) -> str:
@@ -63,59 +69,48 @@ def fmu_section(fmu: Path) -> str:
     str
         The section, ending in a newline.
     """
+    from softarm.orchestrator.errors import FMULoadError
+    from softarm.orchestrator.interface import fmu_interface
+
     try:
-        with zipfile.ZipFile(fmu) as archive:
-            root = ET.fromstring(archive.read("modelDescription.xml"))
-    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError) as exc:
+        declared = fmu_interface(fmu)
+    except FMULoadError as exc:
         raise FmuReferenceError(f"{fmu}: cannot read its modelDescription.xml: {exc}") from exc
-    name = root.get("modelName", fmu.stem)
-    cosim = root.find("CoSimulation")
-    experiment = root.find("DefaultExperiment")
-    lines = [f"## {name}", "", _cell(root.get("description", "")) + ".", ""]
+    name = declared.model_name or fmu.stem
+    cosim = declared.co_simulation
+    experiment = declared.default_experiment
+    lines = [f"## {name}", "", _cell(declared.description) + ".", ""]
     lines.append(
-        f"- FMI {root.get('fmiVersion')} co-simulation, model identifier "
-        f"`{cosim.get('modelIdentifier') if cosim is not None else name}`"
+        f"- FMI {declared.fmi_version} co-simulation, model identifier "
+        f"`{cosim.model_identifier if cosim is not None else name}`"
     )
     if experiment is not None:
+        times = (("startTime", experiment.start_time), ("stopTime", experiment.stop_time))
+        times += (("stepSize", experiment.step_size),)
         lines.append(
             "- default experiment: "
-            + ", ".join(
-                f"{key} {experiment.get(key)} s"
-                for key in ("startTime", "stopTime", "stepSize")
-                if experiment.get(key) is not None
-            )
+            + ", ".join(f"{key} {value} s" for key, value in times if value is not None)
         )
     if cosim is not None:
-        flags = [
-            key
-            for key in (
-                "canHandleVariableCommunicationStepSize",
-                "canGetAndSetFMUstate",
-                "canSerializeFMUstate",
-            )
-            if cosim.get(key) == "true"
-        ]
+        flags = [key for key, field in _CAPABILITIES if getattr(cosim, field)]
         lines.append("- capabilities: " + ", ".join(f"`{flag}`" for flag in flags))
-    variables = root.findall("ModelVariables/ScalarVariable")
+    variables = list(declared.variables.values())
     lines += ["", f"{len(variables)} variables:", ""]
     lines.append("| " + " | ".join(COLUMNS) + " |")
     lines.append("|" + "---|" * len(COLUMNS))
     for var in variables:
-        typed = next(iter(var))
         cells = (
-            f"`{var.get('name')}`",
-            var.get("causality", "local"),
-            var.get("variability", "continuous"),
-            typed.tag,
-            typed.get("unit", ""),
-            typed.get("start", ""),
-            _range(typed),
-            var.get("description", ""),
+            f"`{var.name}`",
+            var.causality,
+            var.variability,
+            var.type,
+            var.unit or "",
+            var.start or "",
+            _range(var.min, var.max),
+            var.description,
         )
         lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
-    outputs = root.findall("ModelStructure/Outputs/Unknown")
-    by_index = {str(i + 1): v.get("name") for i, v in enumerate(variables)}
-    direct = [by_index[u.get("index")] for u in outputs if (u.get("dependencies") or "").strip()]
+    direct = [u.name for u in declared.outputs if u.dependencies]
     lines.append("")
     if direct:
         lines.append(

@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import OrchestratorError, WiringError, did_you_mean
+from .problems import Problem, problems_of
 from .system import System
 
 __all__ = [
@@ -54,6 +55,7 @@ __all__ = [
     "Hooks",
     "PreflightError",
     "check_fmu_file",
+    "fmu_file_problems",
     "prepare_system",
     "validate_fmu",
 ]
@@ -99,11 +101,19 @@ class PreflightError(OrchestratorError):
     Parameters
     ----------
     problems
-        One sentence each, naming the file or value concerned.
+        The problems (a plain sentence is a problem of kind ``"scenario"``).
+
+    Attributes
+    ----------
+    records
+        The problems as :class:`~orchestrator.problems.Problem` records.
+    problems
+        Their lines, one sentence each, naming the file or value concerned.
     """
 
-    def __init__(self, problems: Sequence[str]) -> None:
-        self.problems: tuple[str, ...] = tuple(problems)
+    def __init__(self, problems: Sequence[str | Problem]) -> None:
+        self.records: tuple[Problem, ...] = tuple(problems_of("scenario", problems))
+        self.problems: tuple[str, ...] = tuple(str(p) for p in self.records)
         super().__init__("\n".join(self.problems))
 
 
@@ -159,10 +169,10 @@ class Hooks:
     fmus: Callable[[], frozenset[str]] = _no_fmus
     stale: Callable[[Path], bool] = _never_stale
     build: Callable[[Path], object] | None = None
-    instances: Callable[[System, Callable[[str], str], MutableMapping[Any, Any]], list[str]] = (
+    instances: Callable[[System, Callable[[str], str], MutableMapping[Any, Any]], list[str | Problem]] = (
         _no_instance_checks
     )
-    system: Callable[[System, Mapping[str, Any]], list[str]] = _no_system_checks
+    system: Callable[[System, Mapping[str, Any]], list[str | Problem]] = _no_system_checks
 
 
 def prepare_system(
@@ -215,20 +225,25 @@ def prepare_system(
     hooks = hooks or Hooks()
     try:
         memo = {} if memo is None else memo
-        problems: list[str] = []
-        loaded = _scenario_data(scenario, hooks, overrides, ssp_dir, ssp_allow_outside, problems)
+        lines: list[str] = []  # the scenario's problems, as its readers report them
+        loaded = _scenario_data(scenario, hooks, overrides, ssp_dir, ssp_allow_outside, lines)
         if loaded is None:
-            raise PreflightError(problems)
+            raise PreflightError(problems_of("scenario", lines))
         data, label, base_dir = loaded
         swapped: dict[str, str] = {}
         for role, path in swaps.items():
             if path is not None:
-                _swap(data, role, path, swapped, problems)
-        system, experiment_ok = _form(data, overrides, base_dir, fmu_dir, problems)
+                _swap(data, role, path, swapped, lines)
+        system, experiment_ok = _form(data, overrides, base_dir, fmu_dir, lines)
+        problems: list[Problem] = problems_of("scenario", lines)
         if system is None:
             raise PreflightError(problems)
         problems += [  # an FMU would refuse these only in initialisation, after the output folder is touched
-            f"components.{c.name}.parameters.{name} = {value!r}: a parameter value must be finite"
+            Problem(
+                "parameter",
+                f"components.{c.name}.parameters.{name} = {value!r}",
+                "a parameter value must be finite",
+            )
             for c in system.components
             for name, value in c.parameters.items()
             if isinstance(value, float) and not math.isfinite(value)
@@ -244,16 +259,16 @@ def prepare_system(
         shipped = hooks.fmus() if fmu_dir is not None else frozenset()
         to_build: list[Path] = []
         existing: list[tuple[str, Path]] = []
-        fmu_problems: list[str] = []
+        fmu_problems: list[Problem] = []
         for comp in system.components:
             if comp.fmu is None:
-                fmu_problems.append(f"components.{comp.name}.fmu is required")
+                fmu_problems.append(Problem("scenario", "", f"components.{comp.name}.fmu is required"))
                 continue
             path = Path(comp.fmu)
             ours = path.parent == fmu_dir and path.name in shipped
             problem = _file_problem(path)
             if problem is not None and not (ours and problem == "no such file"):
-                fmu_problems.append(f"{where(comp.name)} {path}: {problem}")
+                fmu_problems.append(Problem("file", f"{where(comp.name)} {path}", problem))
             elif ours and (problem is not None or hooks.stale(path)):
                 to_build.append(path)
             else:
@@ -265,7 +280,10 @@ def prepare_system(
         if to_build:
             if not build or hooks.build is None:
                 raise PreflightError(
-                    [f"{p}: missing or older than its source; run `softarm build`" for p in to_build]
+                    [
+                        Problem("build", str(p), "missing or older than its source; run `softarm build`")
+                        for p in to_build
+                    ]
                 )
             if report is not None:
                 names = ", ".join(sorted({p.name for p in to_build}))
@@ -274,7 +292,13 @@ def prepare_system(
                 hooks.build(fmu_dir)
             except Exception as exc:  # pythonfmu, a compiler, a full disk: one line naming the folder
                 raise PreflightError(
-                    [f"building the FMUs into {fmu_dir} failed: {type(exc).__name__}: {_one_line(str(exc))}"]
+                    [
+                        Problem(
+                            "build",
+                            f"building the FMUs into {fmu_dir} failed",
+                            f"{type(exc).__name__}: {_one_line(str(exc))}",
+                        )
+                    ]
                 ) from exc
             for path in to_build:
                 memo.pop(("file", str(path)), None)
@@ -282,7 +306,7 @@ def prepare_system(
             if problems:
                 raise PreflightError(problems)
 
-        role_problems = hooks.instances(system, where, memo)
+        role_problems = problems_of("role", hooks.instances(system, where, memo))
         problems += role_problems
         # the wiring of an FMU in the wrong role would only repeat its contract problems
         if not role_problems:
@@ -295,7 +319,12 @@ def prepare_system(
             raise
         # an SSP's FMUs are named by their place in the archive, not by the temporary copy's path
         prefix = f"{Path(os.path.abspath(ssp_dir))}{os.sep}"
-        raise PreflightError([p.replace(prefix, "") for p in exc.problems]) from None
+        raise PreflightError(
+            [
+                Problem(p.kind, p.where.replace(prefix, ""), p.message.replace(prefix, ""), p.level)
+                for p in exc.records
+            ]
+        ) from None
 
 
 # ------------------------------------------------------------------------------- 1. the scenario
@@ -415,6 +444,12 @@ def _file_problem(path: Path, *, folder_ok: bool = False, limit: int | None = No
 
 
 def check_fmu_file(path: Path, validation: list[str] | None = None) -> tuple[list[str], str | None]:
+    """:func:`fmu_file_problems` with each problem as its line."""
+    problems, binary = fmu_file_problems(path, validation)
+    return [str(p) for p in problems], binary
+
+
+def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[list[Problem], str | None]:
     """The problems of one FMU file without loading it, and the archive name of its binary.
 
     Parameters
@@ -427,75 +462,85 @@ def check_fmu_file(path: Path, validation: list[str] | None = None) -> tuple[lis
     Returns
     -------
     tuple
-        ``(problems, binary)``: one sentence each (without the file name), and
-        ``binaries/<platform>/<modelIdentifier><ext>`` when the file is fit to be loaded.
+        ``(problems, binary)``: problems of kind ``file``, ``version``, ``validation`` or ``binary``
+        (their lines without the file name), and ``binaries/<platform>/<modelIdentifier><ext>`` when the
+        file is fit to be loaded.
     """
     import fmpy
 
+    from .errors import FMULoadError
+    from .interface import fmpy_description, fmu_interface
     from .ssp import MAX_EXTRACTED_BYTES, MAX_MEMBER_BYTES
+
+    def file(message: str) -> tuple[list[Problem], None]:
+        return [Problem("file", "", message)], None
 
     try:
         with zipfile.ZipFile(path) as zf:
             infos = zf.infolist()
             big = [i for i in infos if i.file_size > MAX_MEMBER_BYTES]
             if big:  # checked from the zip directory: a zip bomb is not unpacked, not even by testzip
-                return [
+                return file(
                     f"member {big[0].filename!r} unpacks to {big[0].file_size} bytes, more than the limit "
                     f"of {MAX_MEMBER_BYTES}"
-                ], None
+                )
             total = sum(i.file_size for i in infos)
             if total > MAX_EXTRACTED_BYTES:
-                return [f"unpacks to {total} bytes, more than the limit of {MAX_EXTRACTED_BYTES}"], None
+                return file(f"unpacks to {total} bytes, more than the limit of {MAX_EXTRACTED_BYTES}")
             bad = zf.testzip()
             names = set(zf.namelist())
     except zipfile.BadZipFile:
-        return ["not an FMU: not a zip archive"], None
+        return file("not an FMU: not a zip archive")
     except (OSError, EOFError, ValueError, RuntimeError, NotImplementedError, zipfile.LargeZipFile) as exc:
-        return [f"not an FMU: a corrupt zip archive ({_one_line(str(exc))})"], None
+        return file(f"not an FMU: a corrupt zip archive ({_one_line(str(exc))})")
     except Exception as exc:  # zlib.error and other decoder errors of a damaged member
-        return [f"not an FMU: a corrupt zip archive ({type(exc).__name__}: {_one_line(str(exc))})"], None
+        return file(f"not an FMU: a corrupt zip archive ({type(exc).__name__}: {_one_line(str(exc))})")
     if bad is not None:
-        return [f"not an FMU: member {bad!r} of the zip archive is corrupt (CRC check failed)"], None
+        return file(f"not an FMU: member {bad!r} of the zip archive is corrupt (CRC check failed)")
     if "modelDescription.xml" not in names:
-        return ["not an FMU: the zip archive has no modelDescription.xml"], None
-    from .errors import FMULoadError
-    from .slaves import fmu_interface
-
+        return file("not an FMU: the zip archive has no modelDescription.xml")
     try:  # the version first: fmpy's reading of an FMI 1.0 description can fail with Python internals
-        declared = fmu_interface(path)
-    except FMULoadError:
-        declared = None  # fmpy's reading below says what is wrong
-    if declared is not None and declared.fmi_version != "2.0":
-        return [
-            f"is an FMI {declared.fmi_version} FMU ({' and '.join(declared.kinds) or 'no interface'}); "
-            "this master runs FMI 2.0 co-simulation FMUs only"
-        ], None
-    try:
-        md = fmpy.read_model_description(str(path), validate=False)
+        declared: Any = fmu_interface(path)
+    except FMULoadError as exc:
+        declared = exc  # fmpy's reading below says what is wrong
+    if not isinstance(declared, Exception) and declared.fmi_version != "2.0":
+        return version_problem(declared.fmi_version, declared.kinds)
+    try:  # what fmpy cannot read it cannot validate: its own message says why
+        md = fmpy_description(path)
     except Exception as exc:  # fmpy raises plain Exception, lxml XMLSyntaxError, KeyError ...
-        return [f"modelDescription.xml cannot be read: {_one_line(str(exc)) or type(exc).__name__}"], None
-    if md.fmiVersion != "2.0" or md.coSimulation is None:
-        interfaces = (("co-simulation", md.coSimulation), ("model exchange", md.modelExchange))
-        kinds = [k for k, v in interfaces if v]
-        return [
-            f"is an FMI {md.fmiVersion} FMU ({' and '.join(kinds) or 'no interface'}); "
-            "this master runs FMI 2.0 co-simulation FMUs only"
-        ], None
-    problems: list[str] = []
+        return file(f"modelDescription.xml cannot be read: {_one_line(str(exc)) or type(exc).__name__}")
+    if isinstance(declared, Exception):  # fmpy's reader accepts what ours does not
+        return file(f"modelDescription.xml cannot be read: {_one_line(str(declared))}")
+    if declared.co_simulation is None:
+        return version_problem(declared.fmi_version, declared.kinds)
     try:
         found = [_one_line(str(p)) for p in validate_fmu(path, md)]
     except Exception as exc:  # fmpy's validation of a malformed description
         found = [f"cannot be validated: {_one_line(str(exc))}"]
-    problems += [f"fmpy validation: {p}" for p in found]
+    problems = [Problem("validation", "fmpy validation", p) for p in found]
     if validation is not None:
         validation.extend(found)
-    binary = f"binaries/{fmpy.platform}/{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
+    binary = (
+        f"binaries/{fmpy.platform}/{declared.co_simulation.model_identifier}{fmpy.sharedLibraryExtension}"
+    )
     if binary not in names:
         platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") > 1})
         has = f"it has binaries for {', '.join(platforms)}" if platforms else "it has no binaries"
-        problems.append(f"has no binary for this platform ({binary}); {has}")
+        problems.append(Problem("binary", "", f"has no binary for this platform ({binary}); {has}"))
         return problems, None
     return problems, None if problems else binary
+
+
+def version_problem(version: str, kinds: Sequence[str]) -> tuple[list[Problem], None]:
+    """The problem of an FMU that is not FMI 2.0 co-simulation (``kinds``: the interfaces it has)."""
+    return [
+        Problem(
+            "version",
+            "",
+            f"is an FMI {version} FMU ({' and '.join(kinds) or 'no interface'}); "
+            "this master runs FMI 2.0 co-simulation FMUs only",
+        )
+    ], None
 
 
 #: a variable name that the FMI 2.0 "structured" naming grammar accepts (a subset of it: dotted
@@ -503,7 +548,7 @@ def check_fmu_file(path: Path, validation: list[str] | None = None) -> tuple[lis
 _PLAIN_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*")
 
 
-def validate_fmu(path: Path, md: Any) -> list[str]:
+def validate_fmu(path: Path, md: Any = None) -> list[str]:
     """What ``fmpy.validation.validate_fmu(path)`` reports, the same list, in less time.
 
     fmpy checks every variable name of a "structured" FMU with an Earley parser (lark), most of the
@@ -516,14 +561,17 @@ def validate_fmu(path: Path, md: Any) -> list[str]:
     path
         The FMU file.
     md
-        Its model description, as ``fmpy.read_model_description(path, validate=False)`` read it.
+        Anything with fmpy's ``modelVariables`` (their names are checked); None: the names that
+        :func:`orchestrator.interface.fmu_interface` reads.
     """
     from fmpy.model_description import ValidationError
     from fmpy.validation import validate_fmu as fmpy_validate_fmu
 
-    if not all(_PLAIN_NAME.fullmatch(v.name) for v in md.modelVariables):
+    from .interface import fmpy_description, fmu_interface
+
+    names = fmu_interface(path).variables if md is None else [v.name for v in md.modelVariables]
+    if not all(_PLAIN_NAME.fullmatch(name) for name in names):
         return list(fmpy_validate_fmu(str(path)))
-    import fmpy
 
     problems: list[str] = []
     with zipfile.ZipFile(path) as zf:  # fmpy's check of the archive's file paths
@@ -533,9 +581,7 @@ def validate_fmu(path: Path, md: Any) -> list[str]:
             if "\\" in f.orig_filename
         ]
     try:  # fmpy's validate_fmu, without the variable names' check (validate_variable_names=False)
-        fmpy.read_model_description(
-            str(path), validate=True, validate_variable_names=False, validate_model_structure=True
-        )
+        fmpy_description(path, validate=True, validate_variable_names=False, validate_model_structure=True)
     except ValidationError as exc:
         problems = exc.problems
     except Exception as exc:  # as fmpy's validate_fmu: the error is the problem
@@ -543,21 +589,22 @@ def validate_fmu(path: Path, md: Any) -> list[str]:
     return problems
 
 
-def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, Any]) -> list[str]:
-    """Problems of each FMU file (see :func:`check_fmu_file`), then its binary loaded in a child."""
-    problems: list[str] = []
+def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, Any]) -> list[Problem]:
+    """Problems of each FMU file (see :func:`fmu_file_problems`), then its binary loaded in a child; each
+    named ``"<label> <path>"``."""
+    problems: list[Problem] = []
     children: list[tuple[str, Path, str, subprocess.Popen[str], str]] = []
     try:
         for label, path in items:
             key = ("file", str(path))
             if key in memo:
-                problems += [f"{label} {path}: {p}" for p in memo[key]]
+                problems += [p.within(f"{label} {path}") for p in memo[key]]
                 continue
             validation: list[str] = []
-            found, binary = check_fmu_file(path, validation)
+            found, binary = fmu_file_problems(path, validation)
             memo[("validation", str(path))] = validation
             memo[key] = found
-            problems += [f"{label} {path}: {p}" for p in found]
+            problems += [p.within(f"{label} {path}") for p in found]
             if binary is not None:
                 # one child per FMU, all at once: a crash or hang names its FMU
                 folder = tempfile.mkdtemp(prefix="softarm_preflight_")
@@ -581,9 +628,9 @@ def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, An
             else:
                 why = _load_failure(child.returncode, out)
             if why is not None:
-                problem = f"its binary {binary} cannot be loaded: {why}"
+                problem = Problem("binary", f"its binary {binary} cannot be loaded", why)
                 memo[("file", str(path))] = [*memo[("file", str(path))], problem]
-                problems.append(f"{label} {path}: {problem}")
+                problems.append(problem.within(f"{label} {path}"))
     finally:  # also on Ctrl-C: no child outlives the check, no folder is left behind
         for *_, child, folder in children:
             if child.poll() is None:
@@ -609,32 +656,32 @@ def _load_failure(status: int, output: str) -> str | None:
 # ------------------------------------------------------------------------------- 4. wiring, step, size
 def _check_run(
     system: System, where: Callable[[str], str], hooks: Hooks, experiment_ok: bool = True
-) -> list[str]:
+) -> list[Problem]:
     from .errors import SystemDescriptionError
     from .master import check_size
     from .slaves import FMUSlave
     from .wiring import resolve
 
-    problems: list[str] = []
+    problems: list[Problem] = []
     slaves = {}
     for comp in system.components:
         try:  # reads the model description only; nothing is loaded
             slaves[comp.name] = FMUSlave(comp.fmu, comp.name, validate=False)
         except Exception as exc:  # checked above; a last guard
-            problems.append(f"{where(comp.name)} {comp.fmu}: {_one_line(str(exc))}")
+            problems.append(Problem("file", f"{where(comp.name)} {comp.fmu}", _one_line(str(exc))))
     if problems:
         return problems
     try:
         wiring = resolve(system, slaves)
     except WiringError as exc:
-        return list(exc.problems)
+        return problems_of("wiring", exc.problems)
     if not experiment_ok:  # the experiment's own problems are reported already
         return problems
-    problems += hooks.system(system, slaves)
+    problems += problems_of("experiment", hooks.system(system, slaves))
     try:
         check_size(system, wiring)
     except SystemDescriptionError as exc:
-        problems.extend(exc.problems)
+        problems += problems_of("size", exc.problems)
     return problems
 
 

@@ -134,7 +134,7 @@ def run_metadata(
 
 def fmu_identity(path: Path) -> dict[str, Any]:
     """sha256, GUID and generator of an FMU file."""
-    from .slaves import fmu_interface
+    from .interface import fmu_interface
 
     interface = fmu_interface(path)
     return {
@@ -158,7 +158,7 @@ def unconnected_inputs(system: System) -> dict[str, dict[str, str | None]]:
     dict
         ``{instance: {FMU variable name: start value as written in the model description}}``.
     """
-    from .slaves import fmu_interface
+    from .interface import fmu_interface
 
     driven = {(c.target, system.component(c.target).fmu_name(c.target_var)) for c in system.connections}
     held: dict[str, dict[str, str | None]] = {}

@@ -19,10 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import functools
 import shutil
-import xml.etree.ElementTree as ET
-import zipfile
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -32,6 +29,9 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from .errors import FMULoadError, LogMessage, SlaveCallError
+
+# the declared interface is read by .interface; re-exported here, where it was first defined
+from .interface import FMUInterface, FMUVariable, fmu_interface, inspect_fmu, typed_start
 from .system import Value
 
 __all__ = [
@@ -91,9 +91,6 @@ class Variable:
     base_unit: tuple[float, ...] | None = None
 
 
-BASE_UNIT_FIELDS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor", "offset")
-
-
 @runtime_checkable
 class Slave(Protocol):
     """The interface the master drives (see the module docstring for the call sequence)."""
@@ -130,133 +127,6 @@ class Slave(Protocol):
 # ------------------------------------------------------------------------------------ FMI 2.0
 
 
-#: the type elements of a ScalarVariable (FMI 1.0 and 2.0)
-_VARIABLE_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
-
-
-@dataclass(frozen=True)
-class FMUVariable:
-    """One ScalarVariable of an FMU's modelDescription.xml, as declared (start as the text given)."""
-
-    name: str
-    value_reference: int | None
-    causality: str
-    variability: str | None
-    type: str
-    unit: str | None
-    start: str | None
-
-
-@dataclass(frozen=True)
-class FMUInterface:
-    """What an FMU's modelDescription.xml declares, read once per file version (:func:`fmu_interface`).
-
-    Attributes
-    ----------
-    fmi_version
-        ``fmiVersion`` (e.g. ``"2.0"``; ``"?"`` when missing).
-    kinds
-        A subset of {``"co-simulation"``, ``"model exchange"``}.
-    model_name, guid
-        As declared ("" when missing).
-    variables
-        By name, in the order of the file.
-    units
-        Unit name -> its BaseUnit's attributes.
-    generation_tool
-        ``generationTool`` (None when missing).
-    """
-
-    fmi_version: str
-    kinds: tuple[str, ...]
-    model_name: str
-    guid: str
-    variables: Mapping[str, FMUVariable]
-    units: Mapping[str, Mapping[str, str]]
-    generation_tool: str | None = None
-
-
-def fmu_interface(path: str | Path) -> FMUInterface:
-    """The declared interface of the FMU at ``path``, without loading it; cached per file version
-    (path, size, modification time): a rebuilt FMU is read again.
-
-    Raises
-    ------
-    FMULoadError
-        The file is missing or not an FMU.
-    """
-    path = Path(path)
-    try:
-        info = path.stat()
-    except FileNotFoundError as exc:
-        raise FMULoadError(f"{path}: no such file") from exc
-    except OSError as exc:
-        raise FMULoadError(f"{path}: not a readable FMU (zip with modelDescription.xml): {exc}") from exc
-    return _read_interface(str(path.resolve()), info.st_size, info.st_mtime_ns)
-
-
-@functools.lru_cache(maxsize=64)
-def _read_interface(path: str, size: int, mtime_ns: int) -> FMUInterface:
-    try:
-        with zipfile.ZipFile(path) as zf, zf.open("modelDescription.xml") as f:
-            root = ET.parse(f).getroot()
-    except FileNotFoundError as exc:
-        raise FMULoadError(f"{path}: no such file") from exc
-    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError) as exc:
-        raise FMULoadError(f"{path}: not a readable FMU (zip with modelDescription.xml): {exc}") from exc
-    version = root.get("fmiVersion", "?")
-    if version.startswith("1."):
-        cs = root.find("Implementation") is not None
-        kinds: tuple[str, ...] = ("co-simulation",) if cs else ("model exchange",)
-    else:
-        kinds = tuple(
-            k
-            for tag, k in (("CoSimulation", "co-simulation"), ("ModelExchange", "model exchange"))
-            if root.find(tag) is not None
-        )
-    variables: dict[str, FMUVariable] = {}
-    for sv in root.iter("ScalarVariable"):
-        element = next((child for child in sv if child.tag in _VARIABLE_TYPES), None)
-        if element is None:
-            continue
-        name = sv.get("name", "")
-        reference = sv.get("valueReference")
-        variables[name] = FMUVariable(
-            name,
-            int(reference) if reference is not None and reference.strip().isdigit() else None,
-            sv.get("causality", "local"),
-            sv.get("variability"),
-            element.tag,
-            element.get("unit"),
-            element.get("start"),
-        )
-    units: dict[str, Mapping[str, str]] = {}
-    for unit in root.iter("Unit"):
-        base = unit.find("BaseUnit")
-        units[unit.get("name", "")] = dict(base.attrib) if base is not None else {}
-    return FMUInterface(
-        version,
-        kinds,
-        root.get("modelName", ""),
-        root.get("guid", ""),
-        variables,
-        units,
-        root.get("generationTool"),
-    )
-
-
-def inspect_fmu(path: str | Path) -> tuple[str, tuple[str, ...]]:
-    """Return ``(fmi_version, kinds)`` of an FMU without loading it, kinds ⊆ {co-simulation, model exchange}.
-
-    Raises
-    ------
-    FMULoadError
-        The file is missing or not an FMU.
-    """
-    interface = fmu_interface(path)
-    return interface.fmi_version, interface.kinds
-
-
 def free_instance(fmu: Any) -> None:
     """fmi2FreeInstance on an fmpy ``FMU2Slave`` without unloading its shared library.
 
@@ -271,22 +141,6 @@ def free_instance(fmu: Any) -> None:
 
 def _count_errors(log: Iterable[LogMessage]) -> int:
     return sum(1 for m in log if m.status in ("ERROR", "FATAL"))
-
-
-def typed_start(text: str | None, vtype: str) -> Value | None:
-    """A start value as written in a modelDescription.xml (``text``) as the value of its type
-    (``Real``: float, ``Integer``/``Enumeration``: int, ``Boolean``: ``true``/``1`` is True, else the
-    text); None for None. The one conversion of start strings: every reader of start values uses it.
-    """
-    if text is None:
-        return None
-    if vtype == "Real":
-        return float(text)
-    if vtype in ("Integer", "Enumeration"):
-        return int(text)
-    if vtype == "Boolean":
-        return text.strip().lower() in ("true", "1")
-    return text
 
 
 #: argument types of the bare fmi2DoStep through ctypes; the bare fmi2Get*/fmi2Set* through ctypes have
@@ -431,13 +285,13 @@ class FMUSlave:
         logging_on: bool = True,
         max_log: int = 200,
     ) -> None:
-        from fmpy import read_model_description
         from fmpy.validation import validate_fmu
 
         self.path = Path(path)
         self.name = name
-        version, kinds = inspect_fmu(self.path)
-        if version != "2.0" or "co-simulation" not in kinds:
+        interface = fmu_interface(self.path)
+        version, kinds = interface.fmi_version, interface.kinds
+        if version != "2.0" or interface.co_simulation is None:
             raise FMULoadError(
                 f"{self.path}: is an FMI {version} FMU ({' and '.join(kinds) or 'no interface'}); "
                 "this master runs FMI 2.0 co-simulation FMUs only"
@@ -449,33 +303,30 @@ class FMUSlave:
                     f"{self.path}: fmpy validation found {len(problems)} problem(s):\n"
                     + "\n".join(f"  - {p}" for p in problems)
                 )
-        try:
-            self._md = read_model_description(str(self.path), validate=False)  # validated above
-        except Exception as exc:  # fmpy raises plain Exception / ValidationError
-            raise FMULoadError(f"{self.path}: cannot read modelDescription.xml: {exc}") from exc
-        deps = {
-            u.variable.name: (None if u.dependencies is None else tuple(d.name for d in u.dependencies))
-            for u in self._md.outputs
-        }
-        base_units = {
-            u.name: tuple(float(getattr(u.baseUnit, f)) for f in BASE_UNIT_FIELDS)
-            for u in self._md.unitDefinitions
-            if u.baseUnit is not None
-        }
+        #: what fmpy's loader needs (FMU2Slave): the GUID and the co-simulation model identifier
+        self._guid = interface.guid
+        self._model_identifier = interface.co_simulation.model_identifier
+        deps = {u.name: u.dependencies for u in interface.outputs}
+        base_units = {name: base.as_tuple() for name, base in interface.base_units.items()}
+        unreferenced = [v.name for v in interface.variables.values() if v.value_reference is None]
+        if unreferenced:
+            raise FMULoadError(
+                f"{self.path}: cannot read modelDescription.xml: no valueReference of {unreferenced[0]!r}"
+            )
         self.variables: dict[str, Variable] = {
             v.name: Variable(
                 v.name,
-                v.valueReference,
+                int(v.value_reference or 0),
                 v.causality,
                 v.variability,
                 v.type,
                 v.unit,
                 typed_start(v.start, v.type),
-                v.description or "",
+                v.description,
                 deps.get(v.name),
                 base_units.get(v.unit) if v.unit else None,
             )
-            for v in self._md.modelVariables
+            for v in interface.variables.values()
         }
         self._logging_on = logging_on
         self.log: deque[LogMessage] = deque(maxlen=max_log)
@@ -508,9 +359,9 @@ class FMUSlave:
         self._unzip = Path(extract(str(self.path)))
         try:
             self._fmu = FMU2Slave(
-                guid=self._md.guid,
+                guid=self._guid,
                 unzipDirectory=str(self._unzip),
-                modelIdentifier=self._md.coSimulation.modelIdentifier,
+                modelIdentifier=self._model_identifier,
                 instanceName=self.name,
             )
         except Exception as exc:  # fmpy: missing or unloadable shared library

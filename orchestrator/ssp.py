@@ -69,7 +69,7 @@ from typing import Any
 from xml.etree import ElementTree as ET
 
 from .errors import FMULoadError, OrchestratorError
-from .slaves import FMUInterface, FMUVariable, fmu_interface
+from .interface import FMUInterface, FMUVariable, fmu_interface
 from .system import Connection, System, Value, system_from_dict
 from .units import SI_NAMES, Transform, UnitConversionError, connection_transform
 
@@ -205,7 +205,7 @@ _FmuVariable, _FmuInterface = FMUVariable, FMUInterface  # the names this module
 
 
 def _read_interface(fmu: Path) -> FMUInterface:
-    """The FMU's declared interface (:func:`orchestrator.slaves.fmu_interface`), or an SSPError."""
+    """The FMU's declared interface (:func:`orchestrator.interface.fmu_interface`), or an SSPError."""
     try:
         return fmu_interface(fmu)
     except FMULoadError as exc:

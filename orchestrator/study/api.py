@@ -146,7 +146,7 @@ def fmu_builds() -> dict[str, dict[str, str]]:
 
     from ...fmus.build import BUNDLE_PREFIX
     from ..errors import FMULoadError
-    from ..slaves import fmu_interface
+    from ..interface import fmu_interface
 
     found: dict[str, dict[str, str]] = {}
     for role in FMU_ROLES:
@@ -232,27 +232,24 @@ def parameters(scenario: str | Path = "default") -> pd.DataFrame:
         ``default`` (the FMU's start value), ``unit``, ``min``, ``max`` (None where the FMU declares
         none), ``variability`` and ``description``.
     """
-    import fmpy
     import pandas as pd
 
-    from ..slaves import typed_start
+    from ..interface import fmu_interface, typed_start
 
     system, _ = _prepare(str(scenario), [], None, None)
     rows = []
     for comp in system.components:
         if comp.fmu is None:
             continue
-        md = fmpy.read_model_description(str(comp.fmu), validate=False)
+        interface = fmu_interface(comp.fmu)
         back = {fmu_name: contract for contract, fmu_name in comp.rename.items()}
-        for v in md.modelVariables:
+        for v in interface.variables.values():
             if v.causality != "parameter":
                 continue
             name = back.get(v.name, v.name)
             default = typed_start(v.start, v.type)
-            declared = v.declaredType
-            unit = v.unit or (declared.unit if declared is not None else None)
-            low = v.min if v.min is not None else (declared.min if declared is not None else None)
-            high = v.max if v.max is not None else (declared.max if declared is not None else None)
+            unit = v.unit or interface.declared(v, "unit")
+            low, high = interface.declared(v, "min"), interface.declared(v, "max")
             rows.append(
                 {
                     "name": f"{comp.name}.{name}",
@@ -263,7 +260,7 @@ def parameters(scenario: str | Path = "default") -> pd.DataFrame:
                     "min": _number(low),
                     "max": _number(high),
                     "variability": v.variability,
-                    "description": v.description or "",
+                    "description": v.description,
                 }
             )
     for key in ("start", "stop", "step"):

@@ -18,10 +18,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
 
 from ..errors import OrchestratorError, did_you_mean
-from ..slaves import inspect_fmu
+from ..interface import BaseUnit, fmu_interface
+from ..problems import Problem, ProblemKind, ProblemLevel
 from ..units import Transform, UnitConversionError
 
 __all__ = ["CONTRACTS", "ROLES", "CheckReport", "ContractError", "Signal", "check_fmu"]
@@ -123,6 +123,9 @@ class CheckReport:
         The FMU checked and the role it was checked against.
     errors, warnings, notes
         One sentence each, prefixed by the contract name concerned (``"q1: ..."``) where there is one.
+    problems
+        The same findings as :class:`~orchestrator.problems.Problem` records (their ``level`` says which
+        of the three lists holds each), to be filtered by kind.
     """
 
     path: Path
@@ -130,6 +133,11 @@ class CheckReport:
     errors: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
+    problems: tuple[Problem, ...] = ()
+
+    def of_level(self, level: ProblemLevel, *, besides: tuple[ProblemKind, ...] = ()) -> list[Problem]:
+        """The findings of ``level``, without those of the kinds ``besides``."""
+        return [p for p in self.problems if p.level == level and p.kind not in besides]
 
     @property
     def ok(self) -> bool:
@@ -151,14 +159,15 @@ class CheckReport:
         return "\n".join(lines)
 
 
-def _unit_finding(sig: Signal, declared: str | None, definitions: Mapping[str, Any]) -> tuple[str, str]:
-    """``(level, message)`` about ``declared`` against the contract unit, level "" when it matches."""
+def _unit_finding(sig: Signal, declared: str | None, definitions: Mapping[str, BaseUnit]) -> tuple[str, str]:
+    """``(level, message)`` about ``declared`` against the contract unit, level "" when it matches
+    (``definitions``: the FMU's units that declare a BaseUnit)."""
     if not declared:
         return "warning", (
             f"declares no unit, expected '{sig.unit}': `softarm run` passes its values unchanged (with a "
             f"warning), so they must be in '{sig.unit}'"
         )
-    base = getattr(definitions.get(declared), "baseUnit", None)
+    base = definitions.get(declared)
     if base is None:
         if declared == sig.unit:
             return "", ""
@@ -199,8 +208,11 @@ def _unit_finding(sig: Signal, declared: str | None, definitions: Mapping[str, A
     return "", ""
 
 
-def _report(path: Path, role: str, found: Mapping[str, list[str]]) -> CheckReport:
-    return CheckReport(path, role, tuple(found["error"]), tuple(found["warning"]), tuple(found["note"]))
+def _report(path: Path, role: str, found: Sequence[Problem]) -> CheckReport:
+    def lines(level: str) -> tuple[str, ...]:
+        return tuple(str(p) for p in found if p.level == level)
+
+    return CheckReport(path, role, lines("error"), lines("warning"), lines("note"), tuple(found))
 
 
 def check_fmu(
@@ -237,7 +249,6 @@ def check_fmu(
     FMULoadError
         The file is missing or is not a zip with a modelDescription.xml.
     """
-    from fmpy import read_model_description
     from fmpy.validation import validate_fmu
 
     if role not in CONTRACTS:
@@ -246,37 +257,43 @@ def check_fmu(
     if bad := [k for k, v in rename.items() if not isinstance(v, str) or not v]:
         raise ContractError(f"rename values must be non-empty variable names; bad entries: {bad}")
     path, contract = Path(path), CONTRACTS[role]
-    found: dict[str, list[str]] = {"error": [], "warning": [], "note": []}
-    version, kinds = inspect_fmu(path)
+    found: list[Problem] = []
+
+    def add(kind: ProblemKind, where: str, message: str, level: ProblemLevel = "error") -> None:
+        found.append(Problem(kind, where, message, level))
+
+    interface = fmu_interface(path)
+    version, kinds = interface.fmi_version, interface.kinds
     if version != "2.0":
-        found["error"].append(f"is an FMI {version} FMU; the contract is for FMI 2.0")
+        add("version", "", f"is an FMI {version} FMU; the contract is for FMI 2.0")
     if "co-simulation" not in kinds:
-        found["error"].append(f"has no co-simulation interface ({' and '.join(kinds) or 'none'})")
+        add("version", "", f"has no co-simulation interface ({' and '.join(kinds) or 'none'})")
     try:
         problems = validate_fmu(str(path)) if validation is None else validation
-        found["error"].extend(f"fmpy validation: {p}" for p in problems)
-        md = read_model_description(str(path), validate=False)
     except Exception as exc:  # fmpy raises plain Exception on unreadable descriptions
-        found["error"].append(f"cannot read modelDescription.xml: {exc}")
+        add("file", "", f"cannot read modelDescription.xml: {exc}")
         return _report(path, role, found)
+    for p in problems:
+        add("validation", "fmpy validation", str(p))
     names = {s.name for s in contract}
     for key in rename:
         if key not in names:
-            found["error"].append(
-                f"rename key '{key}' is not a {role} contract name{did_you_mean(key, names)}"
-            )
+            add("rename", "", f"rename key '{key}' is not a {role} contract name{did_you_mean(key, names)}")
     if len(set(rename.values())) < len(rename):
-        found["error"].append(f"rename maps several contract names to one FMU variable: {rename}")
-    if md.coSimulation is not None:
-        if md.coSimulation.needsExecutionTool:
-            found["note"].append("needsExecutionTool=true: the FMU needs its authoring tool to run")
-        if not md.coSimulation.canHandleVariableCommunicationStepSize:
-            found["note"].append(
-                "canHandleVariableCommunicationStepSize=false: fine, the master uses a fixed step"
+        add("rename", "", f"rename maps several contract names to one FMU variable: {rename}")
+    cs = interface.co_simulation
+    if cs is not None:
+        if cs.needs_execution_tool:
+            add("capability", "", "needsExecutionTool=true: the FMU needs its authoring tool to run", "note")
+        if not cs.can_handle_variable_communication_step_size:
+            add(
+                "capability",
+                "",
+                "canHandleVariableCommunicationStepSize=false: fine, the master uses a fixed step",
+                "note",
             )
-    variables = {v.name: v for v in md.modelVariables}
-    deps = {u.variable.name: u.dependencies for u in md.outputs}
-    units = {u.name: u for u in md.unitDefinitions}
+    variables = interface.variables
+    deps = {u.name: u.dependencies for u in interface.outputs}
     signals = {n for n, v in variables.items() if v.causality in ("input", "output")}
     taken = {rename.get(s.name, s.name) for s in contract}  # not suggested for another signal
     for sig in contract:
@@ -287,36 +304,44 @@ def check_fmu(
         if v is None:
             hint = did_you_mean(fname, signals - taken)
             if sig.required:
-                found["error"].append(f"{what} is missing{hint}; map another name to it with rename")
+                add("missing", "", f"{what} is missing{hint}; map another name to it with rename")
             else:
-                found["warning"].append(f"optional {what} is absent{hint}: {sig.absent}")
+                add("missing", "", f"optional {what} is absent{hint}: {sig.absent}", "warning")
             continue
         if v.type != "Real":
-            found["error"].append(f"{label}: type {v.type}, expected Real")
+            add("type", label, f"type {v.type}, expected Real")
         if v.causality != sig.causality:
-            found["error"].append(f"{label}: causality '{v.causality}', expected '{sig.causality}'")
+            add("causality", label, f"causality '{v.causality}', expected '{sig.causality}'")
         elif v.variability in ("constant", "fixed", "tunable"):
-            found["error"].append(
-                f"{label}: variability '{v.variability}', but it is exchanged every step "
-                "(expected continuous or discrete)"
+            add(
+                "variability",
+                label,
+                f"variability '{v.variability}', but it is exchanged every step "
+                "(expected continuous or discrete)",
             )
         if v.type == "Real":
-            level, text = _unit_finding(sig, v.unit, units)
+            level, text = _unit_finding(sig, v.unit, interface.base_units)
             if level:
-                found[level].append(f"{label}: {text}")
+                add("unit", label, text, level)  # type: ignore[arg-type]  # "error", "warning" or "note"
         if role != "plant" or sig.causality != "output" or v.causality != "output":
             continue
         if deps.get(fname, ()) is None:
-            found["warning" if sig.wired else "note"].append(
-                f"{label}: declares no dependencies, which FMI 2.0 reads as depending directly on every "
-                'input; the master then sees a plant-controller cycle; declare dependencies=""'
+            add(
+                "dependency",
+                label,
+                "declares no dependencies, which FMI 2.0 reads as depending directly on every "
+                'input; the master then sees a plant-controller cycle; declare dependencies=""',
+                "warning" if sig.wired else "note",
             )
-        direct = [d.name for d in deps.get(fname) or () if d.causality == "input"]
+        direct = [d for d in deps.get(fname) or () if d in variables and variables[d].causality == "input"]
         if direct:
-            found["error" if sig.wired else "warning"].append(
-                f"{label}: declares a direct dependency on input(s) {', '.join(direct)}: a plant's outputs "
+            add(
+                "dependency",
+                label,
+                f"declares a direct dependency on input(s) {', '.join(direct)}: a plant's outputs "
                 "at t_k must be its state at t_k (S13); with direct feedthrough from the pressures the "
                 "plant-controller loop is algebraic, and the default Gauss-Seidel order (controller first, "
-                "reading the plant's outputs before P_k is set) gives it values that change once P_k is set"
+                "reading the plant's outputs before P_k is set) gives it values that change once P_k is set",
+                "error" if sig.wired else "warning",
             )
     return _report(path, role, found)

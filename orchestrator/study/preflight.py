@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ..preflight import Hooks
+from ..problems import Problem
 from ..system import System
 from .runs import DEFAULT_SCENARIO
 
@@ -100,29 +101,36 @@ def _one_component(path: Path) -> System:
     return System(Experiment(1.0, 1.0), (Component("x", path),))
 
 
-def _check_roles(system: System, where: Callable[[str], str], memo: MutableMapping[Any, Any]) -> list[str]:
+def _check_roles(
+    system: System, where: Callable[[str], str], memo: MutableMapping[Any, Any]
+) -> list[str | Problem]:
     from .contract import ROLES, check_fmu
 
-    problems: list[str] = []
+    problems: list[str | Problem] = []
     for comp in system.components:
         if comp.name not in ROLES or comp.fmu is None:
             continue
         validation = memo.get(("validation", str(comp.fmu)), [])
         rename = dict(comp.rename)
         report = check_fmu(comp.fmu, comp.name, rename, validation=validation)
-        errors = [e for e in report.errors if not e.startswith("fmpy validation:")]
+        # fmpy's validation is reported by the file check already
+        errors = report.of_level("error", besides=("validation",))
         if not errors:
             continue
         label = f"{where(comp.name)} {comp.fmu}"
         (other,) = (r for r in ROLES if r != comp.name)
         if check_fmu(comp.fmu, other, validation=validation).ok:
-            problems.append(f"{label} is a {other} FMU (it meets the {other} contract), not a {comp.name}")
+            problems.append(
+                Problem(
+                    "role", "", f"{label} is a {other} FMU (it meets the {other} contract), not a {comp.name}"
+                )
+            )
             continue
-        problems += [f"{label} does not meet the {comp.name} contract: {e}" for e in errors]
+        problems += [e.within(f"{label} does not meet the {comp.name} contract") for e in errors]
     return problems
 
 
-def _check_sample_period(system: System, slaves: Mapping[str, Any]) -> list[str]:
+def _check_sample_period(system: System, slaves: Mapping[str, Any]) -> list[str | Problem]:
     """The controller refuses a doStep whose length is not its sample period ``T``."""
     if "controller" not in system.names:
         return []
@@ -140,9 +148,13 @@ def _check_sample_period(system: System, slaves: Mapping[str, Any]) -> list[str]
         return []
     source = "set in the scenario" if given else "its default"
     return [
-        f"experiment.step = {step:g} s differs from the controller's sample period controller.T = "
-        f"{float(period):g} s ({source}); the controller refuses a doStep of another length: set both, "
-        f"e.g. --set experiment.step={step:g} --set controller.T={step:g}"
+        Problem(
+            "experiment",
+            "",
+            f"experiment.step = {step:g} s differs from the controller's sample period controller.T = "
+            f"{float(period):g} s ({source}); the controller refuses a doStep of another length: set both, "
+            f"e.g. --set experiment.step={step:g} --set controller.T={step:g}",
+        )
     ]
 
 

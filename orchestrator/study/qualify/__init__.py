@@ -118,14 +118,14 @@ def _identity(
     try:
         data = path.read_bytes()
         found |= {"size [bytes]": len(data), "sha256": hashlib.sha256(data).hexdigest()}
-        import fmpy
+        from ...interface import fmu_interface
 
-        md = fmpy.read_model_description(str(path), validate=False)
+        declared = fmu_interface(path)
         found |= {
-            "modelName": md.modelName,
-            "guid": md.guid,
-            "fmiVersion": md.fmiVersion,
-            "generationTool": md.generationTool or "",
+            "modelName": declared.model_name,
+            "guid": declared.guid,
+            "fmiVersion": declared.fmi_version,
+            "generationTool": declared.generation_tool or "",
         }
     except Exception as exc:  # an unreadable file is reported by the contract level; keep what we have
         found["unreadable"] = " ".join(str(exc).split())[:200]

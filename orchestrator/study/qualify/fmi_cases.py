@@ -35,11 +35,14 @@ class _Host:
     def __init__(self, path: str, config: dict[str, Any]) -> None:
         import fmpy
 
-        self.md = fmpy.read_model_description(path, validate=False)
+        from ...interface import fmu_interface
+
+        self.interface = fmu_interface(path)
+        self.variables = list(self.interface.variables.values())
         self.unzip = fmpy.extract(path, unzipdir=config["unzip"])
         self.step = float(config["step"])
         self.log: list[str] = []
-        self.reals = [v for v in self.md.modelVariables if v.type == "Real"]
+        self.reals = [v for v in self.variables if v.type == "Real"]
         self.inputs = [v for v in self.reals if v.causality == "input"]
         self.outputs = [v for v in self.reals if v.causality == "output"]
         self._callbacks: list[Any] = []
@@ -63,9 +66,9 @@ class _Host:
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
         self._callbacks.append(callbacks)  # alive as long as the process
         slave = FMU2Slave(
-            guid=self.md.guid,
+            guid=self.interface.guid,
             unzipDirectory=self.unzip,
-            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            modelIdentifier=self.interface.co_simulation.model_identifier,
             instanceName=name,
         )
         call("fmi2Instantiate", slave.instantiate, loggingOn=True, callbacks=callbacks)
@@ -80,12 +83,12 @@ class _Host:
     def hold_inputs(self, slave: Any) -> None:
         if self.inputs:
             values = [float(v.start) if v.start is not None else 0.0 for v in self.inputs]
-            call("fmi2SetReal", slave.setReal, [v.valueReference for v in self.inputs], values)
+            call("fmi2SetReal", slave.setReal, [v.value_reference for v in self.inputs], values)
 
     def run(self, slave: Any, steps: int, first: int = 0) -> list[float]:
         """Step ``steps`` times from step index ``first``; every output after each step, in order."""
         trace: list[float] = []
-        vrs = [v.valueReference for v in self.outputs]
+        vrs = [v.value_reference for v in self.outputs]
         for k in range(first, first + steps):
             self.hold_inputs(slave)
             call("fmi2DoStep", slave.doStep, k * self.step, self.step)
@@ -205,7 +208,7 @@ def out_of_order(host: _Host, config: dict[str, Any]) -> dict[str, str]:
 
 
 def unknown_vr(host: _Host, config: dict[str, Any]) -> dict[str, str]:
-    used = {v.valueReference for v in host.md.modelVariables}
+    used = {v.value_reference for v in host.variables if v.value_reference is not None}
     vr = max(used, default=0) + 1000
     slave = host.instance()
     host.start(slave)
@@ -221,17 +224,15 @@ def unknown_vr(host: _Host, config: dict[str, Any]) -> dict[str, str]:
 
 
 def wrong_type(host: _Host, config: dict[str, Any]) -> dict[str, str]:
-    taken = {
-        v.valueReference for v in host.md.modelVariables if v.type in ("Integer", "Enumeration", "Boolean")
-    }
-    candidates = [v for v in host.outputs if v.valueReference not in taken]
+    taken = {v.value_reference for v in host.variables if v.type in ("Integer", "Enumeration", "Boolean")}
+    candidates = [v for v in host.outputs if v.value_reference not in taken]
     if not candidates:
         return _result("N/A", "-", "every Real output's value reference is also an Integer or Boolean one")
     var = candidates[0]
     slave = host.instance()
     host.start(slave)
-    as_int = status_of("fmi2GetInteger", slave.getInteger, [var.valueReference])
-    as_bool = status_of("fmi2GetBoolean", slave.getBoolean, [var.valueReference])
+    as_int = status_of("fmi2GetInteger", slave.getInteger, [var.value_reference])
+    as_bool = status_of("fmi2GetBoolean", slave.getBoolean, [var.value_reference])
     host.free(slave)
     answers = f"fmi2GetInteger: {_NAMES[as_int]}, fmi2GetBoolean: {_NAMES[as_bool]}"
     if as_int < _REFUSED or as_bool < _REFUSED:
@@ -249,7 +250,7 @@ def fixed_after_init(host: _Host, config: dict[str, Any]) -> dict[str, str]:
     value = float(var.start) if var.start is not None else 0.0
     slave = host.instance()
     host.start(slave)
-    status = status_of("fmi2SetReal", slave.setReal, [var.valueReference], [value * 1.5 + 1.0])
+    status = status_of("fmi2SetReal", slave.setReal, [var.value_reference], [value * 1.5 + 1.0])
     host.free(slave)
     if status < _REFUSED:
         return _result("FAIL", _NAMES[status], f"the fixed parameter {var.name} was set after initialisation")
@@ -264,11 +265,11 @@ def nan_input(host: _Host, config: dict[str, Any]) -> dict[str, str]:
     var = host.inputs[0]
     slave = host.instance()
     host.start(slave)
-    put = status_of("fmi2SetReal", slave.setReal, [var.valueReference], [math.nan])
+    put = status_of("fmi2SetReal", slave.setReal, [var.value_reference], [math.nan])
     stepped = status_of("fmi2DoStep", slave.doStep, 0.0, host.step) if put < _REFUSED else None
     outputs: list[float] = []
     if stepped is not None and stepped < _REFUSED and host.outputs:
-        outputs = call("fmi2GetReal", slave.getReal, [v.valueReference for v in host.outputs])
+        outputs = call("fmi2GetReal", slave.getReal, [v.value_reference for v in host.outputs])
     host.free(slave)
     if put >= _REFUSED:
         return _result("PASS", "refused at set", f"NaN on {var.name}: fmi2SetReal returned {_NAMES[put]}")
@@ -284,8 +285,8 @@ def nan_input(host: _Host, config: dict[str, Any]) -> dict[str, str]:
 
 
 def fmu_state(host: _Host, config: dict[str, Any]) -> dict[str, str]:
-    cs = host.md.coSimulation
-    if not cs.canGetAndSetFMUstate:
+    cs = host.interface.co_simulation
+    if not cs.can_get_and_set_fmu_state:
         return _result("N/A", "-", "canGetAndSetFMUstate is false")
     steps = int(config["steps"])
     slave = host.instance()
@@ -297,7 +298,7 @@ def fmu_state(host: _Host, config: dict[str, Any]) -> dict[str, str]:
     again = host.run(slave, steps, steps)
     checked = "get/set"
     serialized = again
-    if cs.canSerializeFMUstate:
+    if cs.can_serialize_fmu_state:
         data = call("fmi2SerializeFMUstate", slave.serializeFMUstate, state)
         copy = call("fmi2DeSerializeFMUstate", slave.deSerializeFMUstate, data)
         call("fmi2SetFMUstate", slave.setFMUstate, copy)

@@ -83,9 +83,9 @@ def runnable_problems(path: Path, timeout: float = 120.0) -> list[str]:
     raises on import fails here). Empty when it can run."""
     from ...preflight import _check_files
 
-    found = [p.split(": ", 1)[1] if ": " in p else p for p in _check_files([("fmu", path)], {})]
-    # fmpy's validation is a check of its own (contract.validate, and check_fmu's errors)
-    problems = [p for p in found if not p.startswith("fmpy validation")]
+    # each problem without its "fmu <path>" label; fmpy's validation is a check of its own
+    # (contract.validate, and check_fmu's errors)
+    problems = [p.message for p in _check_files([("fmu", path)], {}) if p.kind != "validation"]
     if problems:
         return problems
     result = _fmi_case(path, "smoke", {"step": _STEP}, timeout)
@@ -96,17 +96,18 @@ def runnable_problems(path: Path, timeout: float = 120.0) -> list[str]:
 
 def contract_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
     """``contract``: the file and its binary, fmpy's validation, co-simulation, the role's signals."""
-    from ...preflight import check_fmu_file
+    from ...preflight import fmu_file_problems
+    from ...problems import Problem
     from ..contract import check_fmu
 
     checks: list[Check] = []
     validation: list[str] = []
     try:
-        file_problems, _ = check_fmu_file(cand.fmu, validation)
+        file_problems, _ = fmu_file_problems(cand.fmu, validation)
     except OSError as exc:
-        file_problems = [str(exc)]
-    binary = [p for p in file_problems if "binary" in p]
-    other = [p for p in file_problems if p not in binary and not p.startswith("fmpy validation")]
+        file_problems = [Problem("file", "", str(exc))]
+    binary = [str(p) for p in file_problems if p.kind == "binary"]
+    other = [str(p) for p in file_problems if p.kind not in ("binary", "validation")]
     checks.append(
         Check(
             "contract.file",
@@ -155,7 +156,7 @@ def contract_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
         checks.append(Check("contract.signals", "contract", "N/A", why="the model description is unreadable"))
         return checks
     report = check_fmu(cand.fmu, cand.role, dict(cand.rename) or None, validation=validation)
-    errors = [e for e in report.errors if not e.startswith("fmpy validation")]
+    errors = [str(e) for e in report.of_level("error", besides=("validation",))]
     checks.append(
         Check(
             "contract.signals",

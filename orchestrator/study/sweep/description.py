@@ -374,7 +374,7 @@ def _base(raw: Mapping[str, Any], base_dir: Path, fmu_dir: Path, problems: list[
 
 def _parameter_table(system: Any) -> dict[str, tuple[str, Value | None]]:
     """``instance.contract_name -> (type, start)`` of every parameter of every FMU, plus experiment."""
-    from ...slaves import fmu_interface, typed_start
+    from ...interface import fmu_interface, typed_start
 
     table: dict[str, tuple[str, Value | None]] = {f"experiment.{k}": ("Real", None) for k in _EXPERIMENT_REAL}
     for comp in system.components:

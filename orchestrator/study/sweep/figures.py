@@ -62,7 +62,7 @@ def parameter_units(system: Any, spec: SweepSpec) -> dict[str, str]:
     A linked ``set`` axis has the unit of its parameters, a ``scale`` axis is relative to the nominal
     values ("x nominal"); ``experiment.*`` keys are in s; a parameter whose FMU cannot be read has none.
     """
-    from ...slaves import fmu_interface
+    from ...interface import fmu_interface
 
     descriptions: dict[str, dict[str, str]] = {}
 

@@ -1,0 +1,477 @@
+"""The one reader of an FMU's ``modelDescription.xml``: what the FMU declares, as frozen records.
+
+Everything in the package that needs a declared fact of an FMU (its variables, their types, units,
+ranges and dependencies, its capability flags, GUID and model identifiers) reads it through
+:func:`fmu_interface`, which parses the file once per file version without loading anything. fmpy's own
+reading is used only where fmpy itself needs it, to validate: :func:`fmpy_description` is the one place
+that calls ``fmpy.read_model_description`` (a test keeps it so). Loading an FMU with fmpy
+(``FMU2Slave``) takes the GUID and the model identifier from these records.
+
+The records keep the attribute text as declared (``start``, ``min``, ``max``, ``nominal``); the
+defaults FMI 2.0 gives a missing attribute are filled in where a reader would otherwise have to know
+them (``causality`` "local", ``variability`` "continuous", a BaseUnit's exponents 0, factor 1, offset 0).
+"""
+
+from __future__ import annotations
+
+import functools
+import xml.etree.ElementTree as ET
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import FMULoadError
+from .system import Value
+
+__all__ = [
+    "BASE_UNIT_FIELDS",
+    "BaseUnit",
+    "Capabilities",
+    "DeclaredType",
+    "DefaultExperiment",
+    "FMUInterface",
+    "FMUVariable",
+    "Unknown",
+    "fmpy_description",
+    "fmu_interface",
+    "inspect_fmu",
+    "typed_start",
+]
+
+#: the type elements of a ScalarVariable (FMI 1.0 and 2.0)
+VARIABLE_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
+#: the attributes of a BaseUnit, in the order of :meth:`BaseUnit.as_tuple`
+BASE_UNIT_FIELDS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor", "offset")
+
+
+@dataclass(frozen=True)
+class BaseUnit:
+    """A unit's SI base-unit exponents and its scaling (value in SI = factor * value + offset)."""
+
+    kg: int = 0
+    m: int = 0
+    s: int = 0
+    A: int = 0
+    K: int = 0
+    mol: int = 0
+    cd: int = 0
+    rad: int = 0
+    factor: float = 1.0
+    offset: float = 0.0
+
+    def as_tuple(self) -> tuple[float, ...]:
+        """``(kg, m, s, A, K, mol, cd, rad, factor, offset)`` as floats."""
+        return tuple(float(getattr(self, f)) for f in BASE_UNIT_FIELDS)
+
+
+@dataclass(frozen=True)
+class DeclaredType:
+    """One ``SimpleType`` of the TypeDefinitions (attribute text as declared, None when absent)."""
+
+    name: str
+    type: str
+    quantity: str | None = None
+    unit: str | None = None
+    display_unit: str | None = None
+    min: str | None = None
+    max: str | None = None
+    nominal: str | None = None
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class FMUVariable:
+    """One ScalarVariable of an FMU's modelDescription.xml, as declared (attribute values as the text given).
+
+    Attributes
+    ----------
+    name, value_reference
+        As declared (None for a missing or non-numeric valueReference).
+    causality, variability
+        FMI strings; FMI 2.0's defaults (``"local"``, ``"continuous"``) when not declared.
+    type
+        The type element: ``"Real"``, ``"Integer"``, ``"Boolean"``, ``"String"`` or ``"Enumeration"``.
+    unit
+        The variable's own ``unit`` (Real only, as FMI 2.0 has it), or None; a unit of its declared type
+        is in :attr:`FMUInterface.types`.
+    start, min, max, nominal
+        The attribute text, or None (``min``/``max`` of Real, Integer and Enumeration; ``nominal`` of Real).
+    description, initial, declared_type, quantity, display_unit
+        As declared ("" or None when absent); ``declared_type`` names a :class:`DeclaredType`.
+    index
+        Its 1-based position among the ScalarVariables (what ModelStructure's indices refer to).
+    """
+
+    name: str
+    value_reference: int | None
+    causality: str
+    variability: str
+    type: str
+    unit: str | None
+    start: str | None
+    description: str = ""
+    initial: str | None = None
+    declared_type: str | None = None
+    quantity: str | None = None
+    display_unit: str | None = None
+    min: str | None = None
+    max: str | None = None
+    nominal: str | None = None
+    index: int = 0
+
+
+@dataclass(frozen=True)
+class Unknown:
+    """One ``Unknown`` of the ModelStructure (Outputs, Derivatives or InitialUnknowns).
+
+    Attributes
+    ----------
+    name
+        The variable it is about.
+    dependencies
+        Names of the variables it depends on directly; None when not declared (or not resolvable),
+        which FMI 2.0 reads as "depends on all"; ``()`` for ``dependencies=""``.
+    dependencies_kind
+        ``dependenciesKind`` as declared, or None.
+    """
+
+    name: str
+    dependencies: tuple[str, ...] | None = None
+    dependencies_kind: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
+class Capabilities:
+    """The ``CoSimulation`` or ``ModelExchange`` element: its model identifier and capability flags."""
+
+    model_identifier: str
+    needs_execution_tool: bool = False
+    can_handle_variable_communication_step_size: bool = False
+    can_interpolate_inputs: bool = False
+    max_output_derivative_order: int = 0
+    can_run_asynchronuously: bool = False
+    can_be_instantiated_only_once_per_process: bool = False
+    can_not_use_memory_management_functions: bool = False
+    can_get_and_set_fmu_state: bool = False
+    can_serialize_fmu_state: bool = False
+    provides_directional_derivative: bool = False
+
+
+#: attribute of the FMI 2.0 element -> field of :class:`Capabilities` (flags; the order integer apart)
+_CAPABILITY_FLAGS = (
+    ("needsExecutionTool", "needs_execution_tool"),
+    ("canHandleVariableCommunicationStepSize", "can_handle_variable_communication_step_size"),
+    ("canInterpolateInputs", "can_interpolate_inputs"),
+    ("canRunAsynchronuously", "can_run_asynchronuously"),
+    ("canBeInstantiatedOnlyOncePerProcess", "can_be_instantiated_only_once_per_process"),
+    ("canNotUseMemoryManagementFunctions", "can_not_use_memory_management_functions"),
+    ("canGetAndSetFMUstate", "can_get_and_set_fmu_state"),
+    ("canSerializeFMUstate", "can_serialize_fmu_state"),
+    ("providesDirectionalDerivative", "provides_directional_derivative"),
+)
+
+
+@dataclass(frozen=True)
+class DefaultExperiment:
+    """The ``DefaultExperiment`` element's attribute text (None when absent), times in s."""
+
+    start_time: str | None = None
+    stop_time: str | None = None
+    tolerance: str | None = None
+    step_size: str | None = None
+
+
+@dataclass(frozen=True)
+class FMUInterface:
+    """What an FMU's modelDescription.xml declares, read once per file version (:func:`fmu_interface`).
+
+    Attributes
+    ----------
+    fmi_version
+        ``fmiVersion`` (e.g. ``"2.0"``; ``"?"`` when missing).
+    kinds
+        A subset of {``"co-simulation"``, ``"model exchange"``}.
+    model_name, guid
+        As declared ("" when missing).
+    variables
+        By name, in the order of the file.
+    units
+        Unit name -> its BaseUnit's attributes, as the text given ({} for a unit without BaseUnit).
+    generation_tool
+        ``generationTool`` (None when missing).
+    description
+        The model's ``description`` ("" when missing).
+    co_simulation, model_exchange
+        The interfaces' model identifiers and capability flags (None when the FMU lacks that interface).
+    base_units
+        Unit name -> its :class:`BaseUnit`, for the units that declare a readable one.
+    types
+        The TypeDefinitions by name.
+    outputs, derivatives, initial_unknowns
+        The ModelStructure, in the order of the file.
+    default_experiment
+        None when not declared.
+    """
+
+    fmi_version: str
+    kinds: tuple[str, ...]
+    model_name: str
+    guid: str
+    variables: Mapping[str, FMUVariable]
+    units: Mapping[str, Mapping[str, str]]
+    generation_tool: str | None = None
+    description: str = ""
+    co_simulation: Capabilities | None = None
+    model_exchange: Capabilities | None = None
+    base_units: Mapping[str, BaseUnit] = field(default_factory=dict)
+    types: Mapping[str, DeclaredType] = field(default_factory=dict)
+    outputs: tuple[Unknown, ...] = ()
+    derivatives: tuple[Unknown, ...] = ()
+    initial_unknowns: tuple[Unknown, ...] = ()
+    default_experiment: DefaultExperiment | None = None
+
+    @property
+    def model_identifiers(self) -> tuple[str, ...]:
+        """The model identifiers of the co-simulation and model-exchange interfaces, distinct, in order."""
+        found = [c.model_identifier for c in (self.co_simulation, self.model_exchange) if c is not None]
+        return tuple(dict.fromkeys(found))
+
+    def declared(self, variable: FMUVariable, attribute: str) -> str | None:
+        """``attribute`` (``"unit"``, ``"min"``, ``"max"``, ``"nominal"``, ``"quantity"``,
+        ``"display_unit"``) of ``variable``: its own, else that of its declared type, else None."""
+        own = getattr(variable, attribute)
+        if own is not None or variable.declared_type is None:
+            return own
+        declared = self.types.get(variable.declared_type)
+        return None if declared is None else getattr(declared, attribute)
+
+
+def fmu_interface(path: str | Path) -> FMUInterface:
+    """The declared interface of the FMU at ``path``, without loading it; cached per file version
+    (path, size, modification time): a rebuilt FMU is read again.
+
+    Raises
+    ------
+    FMULoadError
+        The file is missing or not an FMU.
+    """
+    path = Path(path)
+    try:
+        info = path.stat()
+    except FileNotFoundError as exc:
+        raise FMULoadError(f"{path}: no such file") from exc
+    except OSError as exc:
+        raise FMULoadError(f"{path}: not a readable FMU (zip with modelDescription.xml): {exc}") from exc
+    return _read_interface(str(path.resolve()), info.st_size, info.st_mtime_ns)
+
+
+def inspect_fmu(path: str | Path) -> tuple[str, tuple[str, ...]]:
+    """Return ``(fmi_version, kinds)`` of an FMU without loading it, kinds ⊆ {co-simulation, model exchange}.
+
+    Raises
+    ------
+    FMULoadError
+        The file is missing or not an FMU.
+    """
+    interface = fmu_interface(path)
+    return interface.fmi_version, interface.kinds
+
+
+def fmpy_description(path: str | Path, **options: bool) -> Any:
+    """fmpy's reading of the FMU's model description (``fmpy.read_model_description``), for fmpy's
+    validation only: the package's one call of it. ``options`` are fmpy's (``validate`` defaults to
+    False here). Raises whatever fmpy raises for a description it cannot read."""
+    from fmpy import read_model_description
+
+    return read_model_description(str(path), **{"validate": False, **options})
+
+
+def typed_start(text: str | None, vtype: str) -> Value | None:
+    """A start value as written in a modelDescription.xml (``text``) as the value of its type
+    (``Real``: float, ``Integer``/``Enumeration``: int, ``Boolean``: ``true``/``1`` is True, else the
+    text); None for None. The one conversion of start strings: every reader of start values uses it.
+    """
+    if text is None:
+        return None
+    if vtype == "Real":
+        return float(text)
+    if vtype in ("Integer", "Enumeration"):
+        return int(text)
+    if vtype == "Boolean":
+        return text.strip().lower() in ("true", "1")
+    return text
+
+
+# ------------------------------------------------------------------------------------- parsing
+@functools.lru_cache(maxsize=64)
+def _read_interface(path: str, size: int, mtime_ns: int) -> FMUInterface:
+    try:
+        with zipfile.ZipFile(path) as zf, zf.open("modelDescription.xml") as f:
+            root = ET.parse(f).getroot()
+    except FileNotFoundError as exc:
+        raise FMULoadError(f"{path}: no such file") from exc
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError) as exc:
+        raise FMULoadError(f"{path}: not a readable FMU (zip with modelDescription.xml): {exc}") from exc
+    version = root.get("fmiVersion", "?")
+    fmi1 = version.startswith("1.")
+    co_simulation, model_exchange = _interfaces(root, fmi1)
+    kinds = tuple(
+        k for k, c in (("co-simulation", co_simulation), ("model exchange", model_exchange)) if c is not None
+    )
+    scalars = list(root.iter("ScalarVariable"))
+    variables: dict[str, FMUVariable] = {}
+    for index, sv in enumerate(scalars, start=1):
+        variable = _variable(sv, index)
+        if variable is not None:
+            variables[variable.name] = variable
+    units: dict[str, Mapping[str, str]] = {}
+    base_units: dict[str, BaseUnit] = {}
+    for unit in root.iter("Unit"):
+        name = unit.get("name", "")
+        base = unit.find("BaseUnit")
+        units[name] = dict(base.attrib) if base is not None else {}
+        parsed = _base_unit(base)
+        if parsed is not None:
+            base_units[name] = parsed
+    names = [sv.get("name", "") for sv in scalars]
+    structure = root.find("ModelStructure")
+    experiment = root.find("DefaultExperiment")
+    return FMUInterface(
+        version,
+        kinds,
+        root.get("modelName", ""),
+        root.get("guid", ""),
+        variables,
+        units,
+        root.get("generationTool"),
+        description=root.get("description", ""),
+        co_simulation=co_simulation,
+        model_exchange=model_exchange,
+        base_units=base_units,
+        types=_types(root),
+        outputs=_unknowns(structure, "Outputs", names),
+        derivatives=_unknowns(structure, "Derivatives", names),
+        initial_unknowns=_unknowns(structure, "InitialUnknowns", names),
+        default_experiment=None
+        if experiment is None
+        else DefaultExperiment(
+            experiment.get("startTime"),
+            experiment.get("stopTime"),
+            experiment.get("tolerance"),
+            experiment.get("stepSize"),
+        ),
+    )
+
+
+def _flag(text: str | None) -> bool:
+    return text is not None and text.strip() in ("true", "1")
+
+
+def _interfaces(root: ET.Element, fmi1: bool) -> tuple[Capabilities | None, Capabilities | None]:
+    """``(co-simulation, model exchange)`` of the description (FMI 1.0: one of them, by Implementation)."""
+    if fmi1:
+        identifier = root.get("modelIdentifier", "")
+        if root.find("Implementation") is not None:
+            return Capabilities(identifier), None
+        return None, Capabilities(identifier)
+    found = []
+    for tag in ("CoSimulation", "ModelExchange"):
+        element = root.find(tag)
+        if element is None:
+            found.append(None)
+            continue
+        order = element.get("maxOutputDerivativeOrder", "0").strip()
+        found.append(
+            Capabilities(
+                element.get("modelIdentifier", ""),
+                max_output_derivative_order=int(order) if order.isdigit() else 0,
+                **{field: _flag(element.get(attr)) for attr, field in _CAPABILITY_FLAGS},
+            )
+        )
+    return found[0], found[1]
+
+
+def _variable(sv: ET.Element, index: int) -> FMUVariable | None:
+    element = next((child for child in sv if child.tag in VARIABLE_TYPES), None)
+    if element is None:
+        return None
+    reference = sv.get("valueReference")
+    real = element.tag == "Real"
+    return FMUVariable(
+        sv.get("name", ""),
+        int(reference) if reference is not None and reference.strip().isdigit() else None,
+        sv.get("causality", "local"),
+        sv.get("variability") or "continuous",
+        element.tag,
+        element.get("unit") if real else None,
+        element.get("start"),
+        description=sv.get("description", ""),
+        initial=sv.get("initial"),
+        declared_type=element.get("declaredType"),
+        quantity=element.get("quantity"),
+        display_unit=element.get("displayUnit") if real else None,
+        min=element.get("min"),
+        max=element.get("max"),
+        nominal=element.get("nominal") if real else None,
+        index=index,
+    )
+
+
+def _base_unit(base: ET.Element | None) -> BaseUnit | None:
+    """The BaseUnit's numbers; None without one, or when one is not a number (validation reports it)."""
+    if base is None:
+        return None
+    try:
+        exponents = {k: int(base.get(k, "0")) for k in BASE_UNIT_FIELDS[:8]}
+        return BaseUnit(
+            **exponents, factor=float(base.get("factor", "1")), offset=float(base.get("offset", "0"))
+        )
+    except ValueError:
+        return None
+
+
+def _types(root: ET.Element) -> dict[str, DeclaredType]:
+    found: dict[str, DeclaredType] = {}
+    for simple in root.iter("SimpleType"):
+        element = next(iter(simple), None)
+        if element is None:
+            continue
+        name = simple.get("name", "")
+        found[name] = DeclaredType(
+            name,
+            element.tag,
+            element.get("quantity"),
+            element.get("unit"),
+            element.get("displayUnit"),
+            element.get("min"),
+            element.get("max"),
+            element.get("nominal"),
+            simple.get("description", ""),
+        )
+    return found
+
+
+def _unknowns(structure: ET.Element | None, section: str, names: list[str]) -> tuple[Unknown, ...]:
+    if structure is None:
+        return ()
+    found = []
+    for unknown in structure.findall(f"{section}/Unknown"):
+        name = _by_index(unknown.get("index"), names)
+        if name is None:
+            continue  # validation reports it
+        text = unknown.get("dependencies")
+        resolved = None if text is None else [_by_index(i, names) for i in text.split()]
+        dependencies = None if resolved is None or None in resolved else tuple(str(n) for n in resolved)
+        kind = unknown.get("dependenciesKind")
+        found.append(Unknown(name, dependencies, None if kind is None else tuple(kind.split())))
+    return tuple(found)
+
+
+def _by_index(text: str | None, names: list[str]) -> str | None:
+    """The name of the ScalarVariable with this 1-based index, or None (not a valid index)."""
+    if text is None or not text.strip().isdigit():
+        return None
+    i = int(text)
+    return names[i - 1] if 1 <= i <= len(names) else None
