@@ -323,7 +323,7 @@ def _read_interface(path: str, size: int, mtime_ns: int) -> FMUInterface:
     scalars = list(root.iter("ScalarVariable"))
     variables: dict[str, FMUVariable] = {}
     for index, sv in enumerate(scalars, start=1):
-        variable = _variable(sv, index)
+        variable = _variable(sv, index, fmi1)
         if variable is not None:
             variables[variable.name] = variable
     units: dict[str, Mapping[str, str]] = {}
@@ -393,17 +393,22 @@ def _interfaces(root: ET.Element, fmi1: bool) -> tuple[Capabilities | None, Capa
     return found[0], found[1]
 
 
-def _variable(sv: ET.Element, index: int) -> FMUVariable | None:
+def _variable(sv: ET.Element, index: int, fmi1: bool) -> FMUVariable | None:
     element = next((child for child in sv if child.tag in VARIABLE_TYPES), None)
     if element is None:
         return None
     reference = sv.get("valueReference")
     real = element.tag == "Real"
+    causality, variability = sv.get("causality", "local"), sv.get("variability") or "continuous"
+    if fmi1:  # FMI 1.0's words for FMI 2.0's (as fmpy reads them)
+        causality = "local" if causality == "internal" else causality
+        if variability == "parameter":
+            causality, variability = "parameter", "fixed"
     return FMUVariable(
         sv.get("name", ""),
         int(reference) if reference is not None and reference.strip().isdigit() else None,
-        sv.get("causality", "local"),
-        sv.get("variability") or "continuous",
+        causality,
+        variability,
         element.tag,
         element.get("unit") if real else None,
         element.get("start"),
