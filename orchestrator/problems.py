@@ -10,7 +10,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Literal, get_args
 
-__all__ = ["PROBLEM_KINDS", "Problem", "ProblemKind", "ProblemLevel", "problems_of"]
+__all__ = ["PROBLEM_KINDS", "PROBLEM_LEVELS", "Problem", "ProblemKind", "ProblemLevel", "problems_of"]
 
 #: what a problem is about
 ProblemKind = Literal[
@@ -37,6 +37,7 @@ ProblemKind = Literal[
 PROBLEM_KINDS: tuple[str, ...] = get_args(ProblemKind)
 #: how bad it is: an error stops the run (or fails the check), a warning or a note does not
 ProblemLevel = Literal["error", "warning", "note"]
+PROBLEM_LEVELS: tuple[str, ...] = get_args(ProblemLevel)
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,13 @@ class Problem:
     where: str
     message: str
     level: ProblemLevel = "error"
+
+    def __post_init__(self) -> None:
+        # a kind or level outside the lists would slip past every filter by kind, silently
+        if self.kind not in PROBLEM_KINDS:
+            raise ValueError(f"problem kind {self.kind!r}: not one of {', '.join(PROBLEM_KINDS)}")
+        if self.level not in PROBLEM_LEVELS:
+            raise ValueError(f"problem level {self.level!r}: not one of {', '.join(PROBLEM_LEVELS)}")
 
     def __str__(self) -> str:
         return f"{self.where}: {self.message}" if self.where else self.message

@@ -52,6 +52,7 @@ from .outdir import (
     ENDED_STATUSES,
     METADATA_NAME,
     OutputTransaction,
+    check_folder,
     fsync_path,
     pause_point,
     run_folder,
@@ -66,7 +67,7 @@ from .results import (
     Results,
     write_recorded,
 )
-from .stopping import STOP_SIGNALS, StopSignals, StopToken
+from .stopping import STOP_SIGNALS, StopSignals, StopToken, stop_requests
 from .system import System
 
 __all__ = [
@@ -842,9 +843,11 @@ def study_output(
     say: Callable[[str], None] | None = None,
 ) -> OutputTransaction:
     """The checks of ``--out`` and ``--jobs`` that need no lock; the output transaction of ``out``, not
-    yet open (:func:`run_study` opens it: the lock, a repair, the check of the folder, once).
+    yet open (:func:`run_study` opens it: the lock, a repair, the check of the folder under the lock).
 
-    The CLI calls it before anything else is touched (no build, no FMU loaded).
+    The CLI calls it before anything else is touched (no build, no FMU loaded): a folder that cannot be
+    ours is refused here at once, from a look without the lock (nothing is created for a command that
+    then fails its checks), and once more, for certain, under the lock when the runs begin.
 
     Raises
     ------
@@ -853,7 +856,9 @@ def study_output(
     """
     if jobs is not None and jobs < 1:
         raise OrchestratorError(f"--jobs {jobs}: give 1 or more runs at the same time")
-    return OutputTransaction(out, run_folder(run_files, run_dirs), say)
+    output = OutputTransaction(out, run_folder(run_files, run_dirs), say)
+    check_folder(output.out, output.kind)
+    return output
 
 
 def run_study(
@@ -934,10 +939,7 @@ def run_study(
                             child.stopped += 1
                             child.stop(signals.first or signal.SIGINT)
 
-            given = stop.listening(lambda signum: signals.request(signum)) if stop is not None else None
-            with StopSignals() as signals, signals.listening(pass_on), given or contextlib.nullcontext():
-                if stop is not None and stop.requested:  # set before the study began
-                    signals.request(stop.first)
+            with stop_requests(stop) as signals, signals.listening(pass_on):
                 staging = output.stage({r.rel: {"scenario": r.label} for r in runs})
                 reports: dict[str, RunReport] = {}
                 # matplotlib imported while the runs step, not after them (the comparison figure's)

@@ -20,7 +20,7 @@ import threading
 from collections.abc import Callable, Iterator
 from typing import Any
 
-__all__ = ["STOP_SIGNALS", "Interrupted", "StopSignals", "StopToken", "deferred_interrupt"]
+__all__ = ["STOP_SIGNALS", "Interrupted", "StopSignals", "StopToken", "deferred_interrupt", "stop_requests"]
 
 #: the signals that ask a run to stop: Ctrl-C, a service manager, a closed terminal
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -147,6 +147,8 @@ class StopSignals(StopToken):
         self._signals = tuple(signals)
         self._over_default_only = over_default_only
         self._raise_now = False
+        #: the signals received (requests made by code, e.g. a token given from elsewhere, not counted)
+        self.signalled = 0
         self._previous: dict[int, Any] = {}
 
     def disarm(self) -> None:
@@ -188,28 +190,40 @@ class StopSignals(StopToken):
         self._previous.clear()
 
     def __call__(self, signum: int, frame: object) -> None:
+        self.signalled += 1
         self.request(signum)
         if self._forward is not None:
             self._forward(signum)
-        if self._raise_now or (self._raise and self.count == 2):
+        # the second signal and every one after it: someone insists (a request made by code does not count)
+        if self._raise_now or (self._raise and self.signalled >= 2):
             raise KeyboardInterrupt
 
 
 @contextlib.contextmanager
-def deferred_interrupt(token: StopToken | None) -> Iterator[StopToken]:
-    """The token a run polls: ``token`` as given, or, for a run given none, one that Ctrl-C sets.
+def stop_requests(stop: StopToken | None, **options: Any) -> Iterator[StopSignals]:
+    """:class:`StopSignals` (``options`` as it takes them) that ``stop``, a token given from elsewhere
+    (another thread, the Python API), sets too: one request on it, made before or while inside, is one
+    request here. Whoever does the work polls (and passes on) this one token."""
+    with StopSignals(**options) as signals:
+        if stop is None:
+            yield signals
+            return
+        with stop.listening(signals.request):
+            if stop.requested:  # set before the work began
+                signals.request(stop.first)
+            yield signals
+
+
+def deferred_interrupt(stop: StopToken | None) -> contextlib.AbstractContextManager[StopSignals]:
+    """The token a co-simulation in this process polls: set by ``stop`` (if given) and by Ctrl-C.
 
     Python raises ``KeyboardInterrupt`` wherever the main thread happens to be, and during a
     co-simulation that is mostly inside an FMU's own Python code (pythonfmu, in this process). An
     exception there reaches pythonfmu's C++ layer, which corrupts the heap: the process then segfaults.
-    So while a run given no token steps, SIGINT only requests a stop (:class:`StopSignals`); the loop
-    stops at the next communication point. A second Ctrl-C raises ``KeyboardInterrupt`` at once, wherever
-    that lands (an FMU that never returns can still be stopped). The handler is taken over only from
-    Python's own default one, in the main thread: a process that ignores SIGINT (``nohup``) or a host
-    application with its own handler keeps its behaviour. Given a token, nothing is installed.
+    So while a run steps, SIGINT only requests a stop; the loop stops at the next communication point.
+    A second Ctrl-C raises ``KeyboardInterrupt`` at once, wherever that lands (an FMU that never returns
+    can still be stopped). The handler is taken over only from Python's own default one, in the main
+    thread: a process that ignores SIGINT (``nohup``), a host application with its own handler, or a
+    run whose caller already turns signals into its token (:class:`StopSignals`) keeps its behaviour.
     """
-    if token is not None:
-        yield token
-        return
-    with StopSignals(signals=(signal.SIGINT,), raise_on_second=True, over_default_only=True) as own:
-        yield own
+    return stop_requests(stop, signals=(signal.SIGINT,), raise_on_second=True, over_default_only=True)

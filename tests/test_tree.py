@@ -11,6 +11,7 @@ would build it: imports inside functions and under ``TYPE_CHECKING`` count as mu
 from __future__ import annotations
 
 import ast
+import re
 import tomllib
 from collections import defaultdict
 from pathlib import Path
@@ -177,3 +178,34 @@ def test_no_package_imports_a_package_that_imports_it() -> None:
 
     loops = sorted((a, b) for a, targets in edges.items() for b in targets if reaches(b, a))
     assert not loops, f"packages importing each other (a -> b, b reaches a): {loops}"
+
+
+def _module_names_in_strings(path: Path) -> list[tuple[int, str]]:
+    """``(line, name)`` of each ``softarm.x.y`` that the code (not a docstring) holds in a string: a
+    module started with ``-m``, a Dask preload, a reference the runner imports."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    docstrings = {
+        id(node.body[0].value)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef)
+        and node.body
+        and isinstance(node.body[0], ast.Expr)
+        and isinstance(node.body[0].value, ast.Constant)
+    }
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+            found += [(node.lineno, name) for name in re.findall(r"\bsoftarm(?:\.\w+)+", node.value)]
+    return found
+
+
+@pytest.mark.parametrize("path", _package_files(), ids=lambda p: str(p.relative_to(REPO)))
+def test_every_module_named_in_a_string_exists(path: Path) -> None:
+    """A module name in a string (``python -m softarm.x``) names a module, or an attribute of one: a
+    rename breaks it here, not when a user's run starts that process."""
+    wrong = [
+        f"line {line}: {name}"
+        for line, name in _module_names_in_strings(path)
+        if _installed_name_to_file(name) is None and _installed_name_to_file(name.rpartition(".")[0]) is None
+    ]
+    assert not wrong, f"{path.relative_to(REPO)}: {wrong}"

@@ -103,3 +103,13 @@ def test_no_caller_sorts_problems_by_their_wording(module: str) -> None:
     assert not re.search(r"startswith\(\s*\"fmpy validation", text), module
     assert not re.search(r"\"binary\" in p\b", text), module
     assert "for p in _check_files" not in text or ".split(" not in text, module
+
+
+def test_a_problem_of_an_unknown_kind_or_level_is_refused() -> None:
+    """A misspelt kind would pass every filter by kind unseen: it is refused where it is made."""
+    from softarm.orchestrator.problems import Problem
+
+    with pytest.raises(ValueError, match="problem kind 'unts'"):
+        Problem("unts", "plant.q1", "no unit")
+    with pytest.raises(ValueError, match="problem level 'fatal'"):
+        Problem("unit", "plant.q1", "no unit", "fatal")

@@ -178,21 +178,20 @@ def test_stop_signals_outside_the_main_thread_install_nothing() -> None:
             stop.request()
             found.append(stop.requested)
 
+    before = signal.getsignal(signal.SIGINT)  # the main thread's, whatever the test runner set
     thread = threading.Thread(target=run)
     thread.start()
     thread.join(120)  # s: generous
-    assert found == [signal.default_int_handler, True]
+    assert found == [before, True]
 
 
 def test_while_raising_a_first_signal_interrupts_at_once() -> None:
     """For waits that poll nothing (connecting to a cluster): Ctrl-C raises there, and is counted."""
     with StopSignals() as stop:
         with pytest.raises(KeyboardInterrupt), stop.raising():
-            os.kill(os.getpid(), signal.SIGTERM)
-            signal.getsignal(signal.SIGINT)  # a bytecode after the kill: the handler has run
+            signal.raise_signal(signal.SIGTERM)  # its handler runs before raise_signal returns
         assert stop.count == 1 and stop.first == signal.SIGTERM
-        os.kill(os.getpid(), signal.SIGINT)  # outside: only counted
-        signal.getsignal(signal.SIGINT)
+        signal.raise_signal(signal.SIGINT)  # outside: only counted
         assert stop.count == 2
         with pytest.raises(KeyboardInterrupt), stop.raising():  # requested already: raises on entry
             pass
@@ -202,7 +201,10 @@ def test_over_default_only_keeps_a_host_application_s_own_handler() -> None:
     def host(signum: int, frame: object) -> None:
         pass
 
-    signal.signal(signal.SIGTERM, host)
-    with StopSignals(over_default_only=True) as stop:
-        assert signal.getsignal(signal.SIGINT) is stop and signal.getsignal(signal.SIGTERM) is host
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    previous = signal.signal(signal.SIGTERM, host)
+    try:
+        with StopSignals(over_default_only=True) as stop:
+            assert signal.getsignal(signal.SIGINT) is stop and signal.getsignal(signal.SIGTERM) is host
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:  # the test process's SIGTERM as it was (xdist workers run many tests)
+        signal.signal(signal.SIGTERM, previous)

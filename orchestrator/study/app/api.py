@@ -17,17 +17,16 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
-import signal
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from ...errors import OrchestratorError
-from ...stopping import Interrupted, StopSignals, StopToken
+from ...stopping import Interrupted, StopToken, deferred_interrupt
 
 if TYPE_CHECKING:  # imported where used: `import softarm` and `softarm --help` start without them
     import pandas as pd
@@ -825,7 +824,7 @@ def run(
         runs = _study(spec, overrides, plant_path, controller_path, companion, ssp_dir, False, native)
         print_unconnected(runs[0][0])
         done: dict[str, RunResult] = {}  # the main run first (runs[0]), then its companion
-        with _interrupts(stop) as token:
+        with deferred_interrupt(stop) as token:
             for system, label, rel in runs:
                 if token.requested and done:  # stopped: the runs not started are not run
                     break
@@ -842,18 +841,6 @@ def run(
             error = (first.metadata.get("error") or {}).get("message", first.status)
             raise RunFailedError(f"{first.label} {first.status}: {error}", study)
         return study
-
-
-@contextlib.contextmanager
-def _interrupts(stop: StopToken | None) -> Iterator[StopToken]:
-    """The token a run in this process polls: ``stop``; else one set by Ctrl-C, as the master's own
-    handler does (SIGINT only, only over Python's default handler, in the main thread; a second Ctrl-C
-    raises ``KeyboardInterrupt`` at once), which also keeps the runs not started from starting."""
-    if stop is not None:
-        yield stop
-        return
-    with StopSignals(signals=(signal.SIGINT,), over_default_only=True, raise_on_second=True) as own:
-        yield own
 
 
 def _raise_unfinished(outcome: StudyOutcome) -> NoReturn:

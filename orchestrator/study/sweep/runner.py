@@ -22,7 +22,6 @@ Ctrl-C leaves little to cancel.
 
 from __future__ import annotations
 
-import contextlib
 import glob
 import hashlib
 import json
@@ -52,7 +51,7 @@ from ...outdir import (
     write_json_atomic,
     written_files,
 )
-from ...stopping import StopSignals, StopToken
+from ...stopping import StopSignals, StopToken, stop_requests
 from ...system import System
 from .description import SweepSpec
 from .sampling import Sample, make_samples
@@ -364,7 +363,8 @@ def run_sweep(
     out_dir = output.out
     if scheduler is not None:
         check_scheduler_address(scheduler)
-    with output, _stopping(stop) as token:  # one sweep or run per folder tree: lock, repair, check
+    # one sweep or run per folder tree (lock, repair, check); SIGINT, SIGTERM, SIGHUP and `stop` set `token`
+    with output, stop_requests(stop, raise_on_second=True) as token:
         source, done = resumed_rows(out_dir, digest, resume)  # nothing changed yet
         done = {
             sid: row for sid, row in done.items() if row.status in ("ok", "error") and sid < len(samples)
@@ -473,20 +473,6 @@ def _untouched(out_dir: Path) -> str:
     if out_dir.exists():
         return f"the previous sweep in {out_dir} is untouched"
     return f"{out_dir} was not created"
-
-
-@contextlib.contextmanager
-def _stopping(stop: StopToken | None) -> Iterator[StopSignals]:
-    """The sweep's stop token: set by SIGINT, SIGTERM and SIGHUP (a second one raises
-    ``KeyboardInterrupt``), and by ``stop`` when one is given."""
-    with StopSignals(raise_on_second=True) as signals:
-        if stop is None:
-            yield signals
-            return
-        with stop.listening(signals.request):
-            if stop.requested:  # set before the sweep began
-                signals.request(stop.first)
-            yield signals
 
 
 class _Recorder:
