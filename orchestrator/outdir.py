@@ -273,7 +273,8 @@ def check_folder(out: Path, kind: FolderKind) -> None:
         raise fail(f"output folder {out} is a symbolic link; give the folder it points to ({out.resolve()})")
     if out.exists() and not out.is_dir():
         raise fail(f"output folder {out} exists and is not a folder; choose another --out")
-    if out.parent.exists() and not os.access(out.parent, os.W_OK | os.X_OK):
+    # (a parent that is a file is said by the lock: the folder "cannot be created")
+    if out.parent.is_dir() and not os.access(out.parent, os.W_OK | os.X_OK):
         raise fail(f"output folder {out}: its parent folder is not writable")
     if not out.exists():
         return
