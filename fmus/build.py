@@ -26,7 +26,7 @@ import sys
 import tempfile
 import warnings
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -511,16 +511,23 @@ def _is_linux_binary(filename: str) -> bool:
     return filename.startswith("binaries/linux64/") and filename.endswith(".so")
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Command line: build both FMUs."""
-    parser = argparse.ArgumentParser(prog="softarm build", description="Build the softarm FMUs.")
+def build_command(
+    builder: Callable[[Path | None], list[Path]], prog: str, description: str, argv: list[str] | None
+) -> int:
+    """A build's command line (``--out DIR``): ``builder(out)``, then each FMU built, one line each."""
+    parser = argparse.ArgumentParser(prog=prog, description=description)
     parser.add_argument(
         "--out", type=Path, default=None, help=f"destination folder (default: {default_fmu_dir()})"
     )
     args = parser.parse_args(argv)
-    for fmu in build_all(args.out):
+    for fmu in builder(args.out):
         print(f"built {fmu}")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line: build the FMUs (``python -m softarm.fmus.build [--out DIR]``)."""
+    return build_command(build_all, "softarm build", "Build the softarm FMUs.", argv)
 
 
 if __name__ == "__main__":

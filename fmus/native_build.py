@@ -12,7 +12,6 @@ binary links libc and libm only. Usage: ``softarm build --native``.
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import subprocess
@@ -29,6 +28,7 @@ from .build import (
     FMUS,
     BuildError,
     FmuSpec,
+    build_command,
     build_fmu,
     c_compiler,
     default_fmu_dir,
@@ -291,16 +291,8 @@ def build_native(dest_dir: Path | None = None, models: tuple[str, ...] | None = 
 
 def main(argv: list[str] | None = None) -> int:
     """Command line: build the native FMUs (``python -m softarm.fmus.native_build [--out DIR]``)."""
-    parser = argparse.ArgumentParser(
-        prog="softarm build --native", description="Build the native softarm FMUs (the models in C)."
-    )
-    parser.add_argument(
-        "--out", type=Path, default=None, help=f"destination folder (default: {default_fmu_dir()})"
-    )
-    args = parser.parse_args(argv)
-    for fmu in build_native(args.out):
-        print(f"built {fmu}")
-    return 0
+    description = "Build the native softarm FMUs (the models in C)."
+    return build_command(build_native, "softarm build --native", description, argv)
 
 
 if __name__ == "__main__":
