@@ -134,4 +134,29 @@ int sa_model_restore(Instance *s, char *err, size_t size);
 /* fmi2Reset and fmi2Instantiate: the model's own state back to its initial value */
 void sa_model_reset(Instance *s);
 
+/* ------------------------------------------------------------------ hooks of a model with continuous states
+ * (SA_N_STATES > 0: the plant). Its states are output variables (SA_STATE_VRS, in softarm_variables.h);
+ * the derivative of state i has the value reference SA_NVARS + i (a variable "der(<state>)" that is no
+ * part of the FMU state: it is computed from the states, the inputs and the parameters). */
+#define SA_VR_DERIVATIVE(i) ((unsigned)(SA_NVARS + (i)))
+
+/* Model Exchange: the derivatives of the states at the instance's states, time and inputs (the outputs
+   are brought up to date as well); 0, or -1 with a message in err */
+int sa_model_derivatives(Instance *s, double dx[], char *err, size_t size);
+/* Model Exchange: the event indicators (SA_N_EVENT_INDICATORS of them) at the current states */
+void sa_model_event_indicators(Instance *s, double z[]);
+/* Model Exchange, event mode: why the simulation must end (1, message in why), else 0 */
+int sa_model_event(Instance *s, char *why, size_t size);
+
+/* The directional derivative (forward mode): the knowns known[0..nk) (value references of states, inputs
+   or parameters) are seeded with dv_known; the derivative of each unknown[0..nu) (an output, or a state
+   derivative SA_VR_DERIVATIVE(i)) goes into dv_unknown. Evaluated at the current point: in
+   initialization mode the initial unknowns as functions of the parameters, the start values and the
+   inputs; after it at the current states (Model Exchange) or communication point (co-simulation) and the
+   current inputs. Exact (no finite differences); 0, or -1 with a message in err (a value reference that
+   is no known or no unknown of the ModelStructure) */
+int sa_model_directional_derivative(Instance *s, const unsigned known[], size_t nk, const double dv_known[],
+                                    const unsigned unknown[], size_t nu, double dv_unknown[], char *err,
+                                    size_t size);
+
 #endif
