@@ -253,10 +253,119 @@ def native_model_description(xml: bytes, spec: FmuSpec) -> tuple[bytes, str]:
     cosim = root.find("CoSimulation")
     cosim.set("modelIdentifier", native_identifier(spec))
     cosim.set("needsExecutionTool", "false")
+    model = MODEL_FILES[spec.class_name]
+    if model.model_exchange:
+        add_model_exchange(root, model, native_identifier(spec))
     for element in root.iter():
         element.tail = None
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True), guid
+
+
+#: the unit of a state's derivative, by the state's unit
+_DERIVATIVE_UNITS = {"rad": "rad/s", "rad/s": "rad/s2", "m": "m/s", "m/s": "m/s2"}
+_BASE_UNITS = {"rad/s": {"rad": "1", "s": "-1"}, "rad/s2": {"rad": "1", "s": "-2"}}
+
+
+def _structural_dependencies(model: NativeModel, variables: dict[str, int]) -> dict[str, list[str]]:
+    """Per output and state derivative of the plant, the knowns (states, inputs) it depends on.
+
+    These follow the equations (docs: the model): an angle and a velocity are states; der(q) is the
+    velocity; the accelerations couple both joints through the mass matrix and gravity, so they depend
+    on every state and every input; a joint's stiffness and muscle torque depend on its angle and its two
+    pressures.
+    """
+    states = list(model.states)
+    inputs = ["P1a", "P1b", "P2a", "P2b", "tau_ext1", "tau_ext2"]
+    missing = [name for name in states + inputs if name not in variables]
+    if missing:
+        raise BuildError(f"the Model Exchange structure names variables the class does not have: {missing}")
+    return {
+        **{q: [q] for q in states},
+        "S1": ["q1", "P1a", "P1b"],
+        "tau1": ["q1", "P1a", "P1b"],
+        "S2": ["q2", "P2a", "P2b"],
+        "tau2": ["q2", "P2a", "P2b"],
+        "der(q1)": ["q1dot"],
+        "der(q2)": ["q2dot"],
+        "der(q1dot)": states + inputs,
+        "der(q2dot)": states + inputs,
+    }
+
+
+def add_model_exchange(root: ET.Element, model: NativeModel, identifier: str) -> None:
+    """Add the Model Exchange interface to a native modelDescription.xml (in place).
+
+    The states' derivatives become variables ``der(<state>)`` (local, continuous, value references after
+    the class's own), the ModelStructure lists them with the exact dependencies of the outputs and
+    derivatives on the states and inputs, and both interfaces provide directional derivatives.
+    """
+    cosim = root.find("CoSimulation")
+    me = ET.Element(
+        "ModelExchange",
+        {
+            "modelIdentifier": identifier,
+            "needsExecutionTool": "false",
+            "completedIntegratorStepNotNeeded": "true",
+            "canGetAndSetFMUstate": cosim.get("canGetAndSetFMUstate", "false"),
+            "canSerializeFMUstate": cosim.get("canSerializeFMUstate", "false"),
+            "canNotUseMemoryManagementFunctions": "true",
+            "providesDirectionalDerivative": "true",
+        },
+    )
+    root.insert(list(root).index(cosim), me)
+    cosim.set("providesDirectionalDerivative", "true")
+    root.set("numberOfEventIndicators", str(model.event_indicators))
+    variables = root.find("ModelVariables")
+    scalars = list(variables)
+    index = {sv.get("name"): k + 1 for k, sv in enumerate(scalars)}
+    by_name = {sv.get("name"): sv for sv in scalars}
+    units = root.find("UnitDefinitions")
+    known_units = {u.get("name") for u in units} if units is not None else set()
+    next_vr = 1 + max(int(sv.get("valueReference")) for sv in scalars)
+    for k, state in enumerate(model.states):
+        unit = _DERIVATIVE_UNITS[by_name[state].find("Real").get("unit")]
+        if unit not in known_units and units is not None:
+            ET.SubElement(ET.SubElement(units, "Unit", {"name": unit}), "BaseUnit", _BASE_UNITS[unit])
+            known_units.add(unit)
+        sv = ET.SubElement(
+            variables,
+            "ScalarVariable",
+            {
+                "name": f"der({state})",
+                "valueReference": str(next_vr + k),
+                "description": f"time derivative of {state}",
+                "causality": "local",
+                "variability": "continuous",
+                "initial": "calculated",
+            },
+        )
+        ET.SubElement(sv, "Real", {"unit": unit, "derivative": str(index[state])})
+        index[f"der({state})"] = len(scalars) + k + 1
+    if units is not None:  # the schema's order: sorted by name, as the rest
+        units[:] = sorted(units, key=lambda u: u.get("name"))
+    dependencies = _structural_dependencies(model, index)
+    structure = root.find("ModelStructure")
+    structure.clear()
+    outputs = ET.SubElement(structure, "Outputs")
+    for sv in scalars:
+        if sv.get("causality") == "output":
+            name = sv.get("name")
+            deps = " ".join(str(index[d]) for d in dependencies[name])
+            ET.SubElement(outputs, "Unknown", {"index": str(index[name]), "dependencies": deps})
+    derivatives = ET.SubElement(structure, "Derivatives")
+    for state in model.states:
+        name = f"der({state})"
+        deps = " ".join(str(index[d]) for d in dependencies[name])
+        ET.SubElement(derivatives, "Unknown", {"index": str(index[name]), "dependencies": deps})
+    # at initialization every one of them depends on the parameters and inputs (no dependency list: all)
+    initial = ET.SubElement(structure, "InitialUnknowns")
+    ordered = sorted(
+        [index[sv.get("name")] for sv in scalars if sv.get("causality") == "output"]
+        + [index[f"der({state})"] for state in model.states]
+    )
+    for k in ordered:
+        ET.SubElement(initial, "Unknown", {"index": str(k)})
 
 
 def compile_model(spec: FmuSpec, header: str, compiler: str, out: Path) -> None:

@@ -167,8 +167,9 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     Instance probe = {0};
     probe.fmi.cb = cb;
     probe.fmi.instance_name = (char *)(name ? name : "");
-    if (type != fmi2CoSimulation) {
-        refuse(&probe, "fmi2Instantiate: %s is a co-simulation FMU (fmuType %d requested)", SA_MODEL_NAME, (int)type);
+    if (type != fmi2CoSimulation && !(SA_N_STATES > 0 && type == fmi2ModelExchange)) {
+        refuse(&probe, "fmi2Instantiate: %s is a %s FMU (fmuType %d requested)", SA_MODEL_NAME,
+               SA_N_STATES > 0 ? "Model Exchange and co-simulation" : "co-simulation", (int)type);
         return NULL;
     }
     if (guid == NULL || strcmp(guid, SA_GUID) != 0) {
@@ -183,6 +184,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     s->fmi.model_identifier = SA_MODEL_IDENTIFIER;
     s->fmi.logging_on = logging_on;
     s->state = ST_INSTANTIATED;
+    s->model_exchange = type == fmi2ModelExchange;
     s->fmi.last_step_status = fmi2OK;
     set_start_values(s);
     for (int vr = 0; vr < SA_NVARS; vr++) {
@@ -239,7 +241,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
         s->state = ST_ERROR;
         return refuse(s, "%s", s->failure);
     }
-    s->state = ST_STEP_COMPLETE;
+    s->state = s->model_exchange ? ST_EVENT_MODE : ST_STEP_COMPLETE;
     return fmi2OK;
 }
 
@@ -265,17 +267,30 @@ fmi2Status fmi2Reset(fmi2Component c)
 /* ------------------------------------------------------------------ variable access */
 static int initialized(const Instance *s)
 {
-    return s->state == ST_STEP_COMPLETE || s->state == ST_STEP_FAILED || s->state == ST_TERMINATED;
+    return s->state == ST_STEP_COMPLETE || s->state == ST_STEP_FAILED || s->state == ST_TERMINATED ||
+           s->state == ST_EVENT_MODE || s->state == ST_CONTINUOUS_TIME_MODE;
 }
+
+/* a state derivative der(<state>) (value reference SA_VR_DERIVATIVE(i)): computed, never set */
+static int is_derivative(fmi2ValueReference vr) { return vr >= SA_NVARS && vr < (fmi2ValueReference)(SA_NVARS + SA_N_STATES); }
 
 /* SoftArmSlave._check_request: 0, or a refusal logged (fmi2Error) */
 static fmi2Status check_request(const Instance *s, const char *call, int kind, const fmi2ValueReference vr[],
                                 size_t n, int setting)
 {
     for (size_t i = 0; i < n; i++) {
+        if (is_derivative(vr[i])) {
+            if (kind != SA_REAL)
+                return refuse(s, "%s: value reference %u is a state derivative, a Real variable, not %s", call,
+                              (unsigned)vr[i], TYPE_NAMES[kind]);
+            if (setting)
+                return refuse(s, "%s: value reference %u is a state derivative: it is computed and cannot be set",
+                              call, (unsigned)vr[i]);
+            continue;
+        }
         if (vr[i] >= SA_NVARS)
             return refuse(s, "%s: value reference %u does not exist (this FMU has 0..%d)", call, (unsigned)vr[i],
-                          SA_NVARS - 1);
+                          SA_NVARS + SA_N_STATES - 1);
         const SaVariable *v = &SA_VARIABLES[vr[i]];
         if (v->kind != kind)
             return refuse(s, "%s: value reference %u is %s, a %s variable, not %s", call, (unsigned)vr[i], v->name,
@@ -287,14 +302,19 @@ static fmi2Status check_request(const Instance *s, const char *call, int kind, c
         if (!settable)
             return refuse(s, "%s: %s (value reference %u) has causality %s: it cannot be set", call, v->name,
                           (unsigned)vr[i], CAUSALITY_NAMES[v->causality]);
-        int allowed = v->variability == SA_FIXED
-                          ? (s->state == ST_INSTANTIATED || s->state == ST_INITIALIZATION_MODE)
-                          : (s->state == ST_INSTANTIATED || s->state == ST_INITIALIZATION_MODE ||
-                             s->state == ST_STEP_COMPLETE);
+        int before = s->state == ST_INSTANTIATED || s->state == ST_INITIALIZATION_MODE;
+        int allowed = v->variability == SA_FIXED ? before
+                      : s->model_exchange
+                          ? before || s->state == ST_EVENT_MODE ||
+                                (v->causality == SA_INPUT && s->state == ST_CONTINUOUS_TIME_MODE)
+                          : before || s->state == ST_STEP_COMPLETE;
         if (!allowed) {
-            const char *when = v->variability == SA_FIXED
-                                   ? "only before fmi2ExitInitializationMode"
-                                   : "in states 'instantiated', 'initialization mode', 'step complete'";
+            const char *when = v->variability == SA_FIXED ? "only before fmi2ExitInitializationMode"
+                               : !s->model_exchange
+                                   ? "in states 'instantiated', 'initialization mode', 'step complete'"
+                               : v->causality == SA_INPUT
+                                   ? "in states 'instantiated', 'initialization mode', 'event mode', 'continuous time mode'"
+                                   : "in states 'instantiated', 'initialization mode', 'event mode'";
             return refuse(s, "%s: %s (value reference %u) is a %s %s and can be set %s, not in state '%s'", call,
                           v->name, (unsigned)vr[i], VARIABILITY_NAMES[v->variability], CAUSALITY_NAMES[v->causality],
                           when, FMI2_STATE_NAMES[s->state]);
@@ -310,6 +330,28 @@ static void preview(Instance *s)
         sa_model_initial_outputs(s);
 }
 
+/* whether a get needs the model evaluated at the current point: a state derivative, or in Model
+   Exchange an output (it follows the states and inputs the host set since the last evaluation) */
+static int computed_values_requested(const Instance *s, const fmi2ValueReference vr[], size_t n)
+{
+    if (SA_N_STATES == 0) return 0;
+    int running = s->model_exchange && (s->state == ST_EVENT_MODE || s->state == ST_CONTINUOUS_TIME_MODE);
+    for (size_t i = 0; i < n; i++)
+        if (is_derivative(vr[i]) || (running && SA_VARIABLES[vr[i]].causality == SA_OUTPUT)) return 1;
+    return 0;
+}
+
+/* the state derivatives at the current point (models without states: none); 0, or -1 with a message */
+static int model_derivatives(Instance *s, double dx[], char *err, size_t size)
+{
+#if SA_N_STATES > 0
+    return sa_model_derivatives(s, dx, err, size);
+#else
+    (void)s, (void)dx, (void)err, (void)size;
+    return 0;
+#endif
+}
+
 static const char *const GET_CALLS[4] = {"fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2GetString"};
 static const char *const SET_CALLS[4] = {"fmi2SetReal", "fmi2SetInteger", "fmi2SetBoolean", "fmi2SetString"};
 static const unsigned GET_MASKS[4] = {MASK_fmi2GetReal, MASK_fmi2GetInteger, MASK_fmi2GetBoolean, MASK_fmi2GetString};
@@ -322,7 +364,16 @@ static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference
     CHECK_MASK(GET_MASKS[kind], GET_CALLS[kind])
     if (check_request(s, GET_CALLS[kind], kind, vr, n, 0) != fmi2OK) return fmi2Error;
     preview(s);
+    double dx[SA_N_STATES > 0 ? SA_N_STATES : 1];
+    if (kind == SA_REAL && computed_values_requested(s, vr, n)) {
+        char buf[SA_MESSAGE_SIZE];
+        if (model_derivatives(s, dx, buf, sizeof buf) != 0) return refuse(s, "%s: %s", GET_CALLS[kind], buf);
+    }
     for (size_t i = 0; i < n; i++) {
+        if (is_derivative(vr[i])) {
+            ((fmi2Real *)out)[i] = dx[vr[i] - SA_NVARS];
+            continue;
+        }
         switch (kind) {
         case SA_REAL: ((fmi2Real *)out)[i] = s->real[vr[i]]; break;
         case SA_INTEGER: ((fmi2Integer *)out)[i] = s->integer[vr[i]]; break;
@@ -439,6 +490,145 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
 }
 
 /* fmi2CancelStep, the status queries (fmi2GetStatus & co) and the unsupported calls: fmi2_common.c */
+
+/* ------------------------------------------------------------------ Model Exchange (models with states)
+   The host's solver integrates the states; the model gives their derivatives at the states, time and
+   inputs the host set. The pressure clipping depends on the inputs only, so that between two changes of
+   the inputs the right-hand side is smooth; the event indicators are the distances of the joint angles
+   to the ends of their ranges, and an angle outside its range ends the simulation (as a co-simulation
+   step fails there). */
+#if SA_N_STATES > 0
+/* a state vector of the host: n must be SA_N_STATES, the array not NULL */
+static fmi2Status check_vector(const Instance *s, const char *call, const void *x, size_t n, size_t expected,
+                               const char *what)
+{
+    if (n != expected)
+        return refuse(s, "%s: %zu %s given, this FMU has %zu", call, n, what, expected);
+    if (n > 0 && x == NULL) return refuse(s, "%s: NULL array for %zu values", call, n);
+    return fmi2OK;
+}
+
+/* the end of the simulation when a joint left its range: logged, state 'error' */
+static fmi2Status check_event(Instance *s, const char *call, fmi2Boolean *terminate)
+{
+    char why[SA_MESSAGE_SIZE];
+    if (!sa_model_event(s, why, sizeof why)) return fmi2OK;
+    if (terminate != NULL) *terminate = fmi2True;
+    snprintf(s->failure, sizeof s->failure, "%s", why);
+    s->has_failure = 1;
+    s->state = ST_ERROR;
+    return refuse(s, "%s: %s", call, why);
+}
+
+fmi2Status fmi2EnterEventMode(fmi2Component c)
+{
+    CHECK_INSTANCE(c)
+    CHECK_STATE(fmi2EnterEventMode)
+    s->state = ST_EVENT_MODE;
+    return fmi2OK;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info)
+{
+    CHECK_INSTANCE(c)
+    CHECK_STATE(fmi2NewDiscreteStates)
+    if (info == NULL) return refuse(s, "fmi2NewDiscreteStates: the fmi2EventInfo pointer is NULL");
+    info->newDiscreteStatesNeeded = fmi2False;
+    info->terminateSimulation = fmi2False;
+    info->nominalsOfContinuousStatesChanged = fmi2False;
+    info->valuesOfContinuousStatesChanged = fmi2False;
+    info->nextEventTimeDefined = fmi2False;
+    info->nextEventTime = 0.0;
+    return check_event(s, "fmi2NewDiscreteStates", &info->terminateSimulation);
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c)
+{
+    CHECK_INSTANCE(c)
+    CHECK_STATE(fmi2EnterContinuousTimeMode)
+    s->state = ST_CONTINUOUS_TIME_MODE;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean no_set_state_prior, fmi2Boolean *enter_event,
+                                       fmi2Boolean *terminate)
+{
+    (void)no_set_state_prior;
+    CHECK_INSTANCE(c)
+    CHECK_STATE(fmi2CompletedIntegratorStep)
+    if (enter_event == NULL || terminate == NULL)
+        return refuse(s, "fmi2CompletedIntegratorStep: NULL enterEventMode or terminateSimulation pointer");
+    *enter_event = fmi2False;
+    *terminate = fmi2False;
+    s->step_count += 1;
+    return check_event(s, "fmi2CompletedIntegratorStep", terminate);
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time)
+{
+    CHECK_INSTANCE(c)
+    CHECK_STATE(fmi2SetTime)
+    char a[32];
+    if (!isfinite(time)) return refuse(s, "fmi2SetTime: time = %s s must be finite", sa_repr(a, time));
+    s->time = time;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx)
+{
+    CHECK_INSTANCE(c)
+    CHECK_STATE(fmi2SetContinuousStates)
+    if (check_vector(s, "fmi2SetContinuousStates", x, nx, SA_N_STATES, "states") != fmi2OK) return fmi2Error;
+    char a[32];
+    for (size_t i = 0; i < nx; i++)
+        if (!isfinite(x[i]))
+            return refuse(s, "fmi2SetContinuousStates at t = %s s: state %s = %s must be finite", sa_repr(a, s->time),
+                          SA_VARIABLES[SA_STATE_VRS[i]].name, sa_repr(a, x[i]));
+    for (size_t i = 0; i < nx; i++) s->real[SA_STATE_VRS[i]] = x[i];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx)
+{
+    CHECK_INSTANCE(c)
+    CHECK_STATE(fmi2GetContinuousStates)
+    if (check_vector(s, "fmi2GetContinuousStates", x, nx, SA_N_STATES, "states") != fmi2OK) return fmi2Error;
+    preview(s);
+    for (size_t i = 0; i < nx; i++) x[i] = s->real[SA_STATE_VRS[i]];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real dx[], size_t nx)
+{
+    CHECK_INSTANCE(c)
+    CHECK_STATE(fmi2GetDerivatives)
+    if (check_vector(s, "fmi2GetDerivatives", dx, nx, SA_N_STATES, "derivatives") != fmi2OK) return fmi2Error;
+    char buf[SA_MESSAGE_SIZE];
+    if (sa_model_derivatives(s, dx, buf, sizeof buf) != 0) return refuse(s, "fmi2GetDerivatives: %s", buf);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], size_t ni)
+{
+    CHECK_INSTANCE(c)
+    CHECK_STATE(fmi2GetEventIndicators)
+    if (check_vector(s, "fmi2GetEventIndicators", z, ni, SA_N_EVENT_INDICATORS, "event indicators") != fmi2OK)
+        return fmi2Error;
+    preview(s);
+    sa_model_event_indicators(s, z);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx)
+{
+    CHECK_INSTANCE(c)
+    CHECK_STATE(fmi2GetNominalsOfContinuousStates)
+    if (check_vector(s, "fmi2GetNominalsOfContinuousStates", x_nominal, nx, SA_N_STATES, "nominals") != fmi2OK)
+        return fmi2Error;
+    for (size_t i = 0; i < nx; i++) x_nominal[i] = SA_STATE_NOMINALS[i];
+    return fmi2OK;
+}
+#endif
 
 /* ------------------------------------------------------------------ JSON (the serialized FMU state) */
 enum { J_NULL, J_BOOL, J_NUMBER, J_STRING, J_ARRAY, J_OBJECT };
@@ -877,6 +1067,14 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
             status = refuse(s, "%s: out of memory", call);
             goto done;
         }
+    }
+    int me_state = incoming->state == ST_EVENT_MODE || incoming->state == ST_CONTINUOUS_TIME_MODE;
+    int cs_state = incoming->state == ST_STEP_COMPLETE || incoming->state == ST_STEP_FAILED;
+    if ((s->model_exchange && cs_state) || (!s->model_exchange && me_state)) {
+        status = refuse(s, "%s: the FMU state was taken in state '%s' of a %s instance; this one is %s", call,
+                        FMI2_STATE_NAMES[incoming->state], me_state ? "Model Exchange" : "co-simulation",
+                        s->model_exchange ? "Model Exchange" : "co-simulation");
+        goto done;
     }
     if (copy_values(before, s) != 0 || copy_values(s, incoming) != 0) {
         status = refuse(s, "%s: out of memory", call);

@@ -105,6 +105,7 @@ typedef struct Instance {
     double start_time, time;
     long long step_count;
     int state;
+    int model_exchange; /* instantiated as fmi2ModelExchange (the host integrates the states) */
     char failure[SA_MESSAGE_SIZE];
     int has_failure;
     double extra[SA_EXTRA_MAX]; /* the model's own state, part of the FMU state (SA_N_EXTRA entries) */

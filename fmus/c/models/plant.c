@@ -455,3 +455,68 @@ void sa_model_reset(Instance *s)
     memset(s->extra, 0, sizeof s->extra);
     s->cache_valid = 0;
 }
+
+/* ------------------------------------------------------------------ Model Exchange */
+static void current_state(const Instance *s, double x[4])
+{
+    x[0] = RV(q1), x[1] = RV(q2), x[2] = RV(q1dot), x[3] = RV(q2dot);
+}
+
+int sa_model_derivatives(Instance *s, double dx[], char *err, size_t size)
+{
+    static const int TAU_VRS[2] = {SA_VR_tau_ext1, SA_VR_tau_ext2};
+    double x[4], tau_ext[2];
+    if (!s->cache_valid) {
+        snprintf(err, size, "the parameters are not valid: %s", s->has_failure ? s->failure : "see the log");
+        return -1;
+    }
+    /* before exitInitializationMode the applied pressures are the preview's (the holding pressures while
+       the host set none); after it the inputs, clipped */
+    int running = s->state != ST_INSTANTIATED && s->state != ST_INITIALIZATION_MODE;
+    if (running) {
+        double applied[4];
+        if (applied_pressures(s, applied, err, size) != 0) return -1;
+        memcpy(s->extra + X_APPLIED, applied, sizeof applied);
+    }
+    if (finite_inputs(s, TAU_VRS, 2, tau_ext, err, size) != 0) return -1;
+    current_state(s, x);
+    int domain_error = 0;
+    derivative(x, s->extra + X_APPLIED, tau_ext, &s->cache.arm, dx, &domain_error);
+    if (domain_error) {
+        char a[200];
+        snprintf(err, size, "the derivatives are not defined at the state (q1, q2, q1dot, q2dot) = %s (math domain error)",
+                 sa_tuple(a, sizeof a, x, 4));
+        return -1;
+    }
+    if (running) publish(s, x);
+    return 0;
+}
+
+void sa_model_event_indicators(Instance *s, double z[])
+{
+    const ArmParameters *arm = &s->cache.arm;
+    const MuscleParameters *m[2] = {&arm->joint1, &arm->joint2};
+    const double q[2] = {RV(q1), RV(q2)};
+    for (int i = 0; i < 2; i++) {
+        z[2 * i] = q[i] - muscle_q_lo(m[i]);
+        z[2 * i + 1] = muscle_q_hi(m[i]) - q[i];
+    }
+}
+
+int sa_model_event(Instance *s, char *why, size_t size)
+{
+    const ArmParameters *arm = &s->cache.arm;
+    const MuscleParameters *m[2] = {&arm->joint1, &arm->joint2};
+    const double q[2] = {RV(q1), RV(q2)};
+    for (int i = 0; i < 2; i++) {
+        double lo = muscle_q_lo(m[i]), hi = muscle_q_hi(m[i]);
+        if (!(lo <= q[i] && q[i] <= hi)) {
+            snprintf(why, size,
+                     "at t = %.9g s joint %d angle q%d = %.6g rad left its admissible range [%.6g, %.6g] rad "
+                     "(muscle lengths outside [lmin, lmax])",
+                     s->time, i + 1, i + 1, q[i], lo, hi);
+            return 1;
+        }
+    }
+    return 0;
+}
