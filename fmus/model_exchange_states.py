@@ -22,6 +22,9 @@ ALL_STATES = (*STATES, *ME_ONLY_STATES)
 _RUNNING = frozenset((EVENT_MODE, CONTINUOUS_TIME_MODE))
 _AFTER_INITIALIZATION = _RUNNING | {TERMINATED, ERROR}
 _ANY_STATE = frozenset((INSTANTIATED, INITIALIZATION_MODE, *_AFTER_INITIALIZATION))
+_GETTING = _AFTER_INITIALIZATION | {INITIALIZATION_MODE}
+_SETTING = _RUNNING | {INSTANTIATED, INITIALIZATION_MODE}
+_TYPES = ("Real", "Integer", "Boolean", "String")
 
 #: the states in which each call is allowed in Model Exchange (FMI 2.0 section 3.2.3, as the Reference
 #: FMUs' masks); a set is further limited per variable (a fixed parameter before fmi2ExitInitializationMode,
@@ -41,15 +44,15 @@ ME_CALL_STATES: dict[str, frozenset[str]] = {
     },
     "fmi2GetFMUstate": _ANY_STATE,
     "fmi2SetFMUstate": _ANY_STATE,
-    "fmi2GetDirectionalDerivative": _AFTER_INITIALIZATION | {INITIALIZATION_MODE},
+    "fmi2GetDirectionalDerivative": _GETTING,
     "fmi2EnterEventMode": _RUNNING,
     "fmi2NewDiscreteStates": frozenset((EVENT_MODE,)),
     "fmi2EnterContinuousTimeMode": frozenset((EVENT_MODE,)),
     "fmi2CompletedIntegratorStep": frozenset((CONTINUOUS_TIME_MODE,)),
     "fmi2SetTime": _RUNNING,
     "fmi2SetContinuousStates": frozenset((CONTINUOUS_TIME_MODE,)),
-    "fmi2GetEventIndicators": _AFTER_INITIALIZATION | {INITIALIZATION_MODE},
-    "fmi2GetContinuousStates": _AFTER_INITIALIZATION | {INITIALIZATION_MODE},
+    "fmi2GetEventIndicators": _GETTING,
+    "fmi2GetContinuousStates": _GETTING,
     "fmi2GetDerivatives": _AFTER_INITIALIZATION,
     "fmi2GetNominalsOfContinuousStates": _AFTER_INITIALIZATION | {INSTANTIATED},
 }
