@@ -43,8 +43,10 @@ from .c_sources import (
     call_states_header,
 )
 
-#: the FMI 2.0 layer over every C model, and the models' interface (in :data:`~fmus.c_sources.MODELS_DIR`)
+#: the FMI 2.0 layer over every C model, what the layers share, and the models' interface (in
+#: :data:`~fmus.c_sources.MODELS_DIR`)
 FMI2_LAYER = "fmi2_functions.c"
+INSTANCE_SOURCE = "instance.c"
 MODEL_HEADER = "model.h"
 #: appended to a Python FMU's model identifier (the binary's and the file's name)
 NATIVE_SUFFIX = "Native"
@@ -272,8 +274,11 @@ def _structural_dependencies(model: NativeModel, variables: dict[str, int]) -> d
 
     These follow the equations (docs: the model): an angle and a velocity are states; der(q) is the
     velocity; the accelerations couple both joints through the mass matrix and gravity, so they depend
-    on every state and every input; a joint's stiffness and muscle torque depend on its angle and its two
-    pressures.
+    on every state and every input. A joint's stiffness and muscle torque depend on its angle and on the
+    pressures *applied*: in co-simulation those of the last step, in Model Exchange those the host set
+    when it last left event mode (sampled pressures, as the controller sets them). So they depend on no
+    input directly, in both interfaces alike (FMI 2.0 has one ModelStructure for both), and a master
+    that orders its instances by feedthrough keeps the plant after the controller.
     """
     states = list(model.states)
     inputs = ["P1a", "P1b", "P2a", "P2b", "tau_ext1", "tau_ext2"]
@@ -282,10 +287,10 @@ def _structural_dependencies(model: NativeModel, variables: dict[str, int]) -> d
         raise BuildError(f"the Model Exchange structure names variables the class does not have: {missing}")
     return {
         **{q: [q] for q in states},
-        "S1": ["q1", "P1a", "P1b"],
-        "tau1": ["q1", "P1a", "P1b"],
-        "S2": ["q2", "P2a", "P2b"],
-        "tau2": ["q2", "P2a", "P2b"],
+        "S1": ["q1"],
+        "tau1": ["q1"],
+        "S2": ["q2"],
+        "tau2": ["q2"],
         "der(q1)": ["q1dot"],
         "der(q2)": ["q2dot"],
         "der(q1dot)": states + inputs,
@@ -386,6 +391,7 @@ def compile_model(spec: FmuSpec, header: str, compiler: str, out: Path) -> None:
             "-o",
             str(out),
             str(MODELS_DIR / FMI2_LAYER),
+            str(MODELS_DIR / INSTANCE_SOURCE),
             *map(str, sources),
             str(COMMON_SOURCE),
             "-lm",
@@ -418,7 +424,7 @@ def build_native_fmu(spec: FmuSpec, dest_dir: Path, compiler: str) -> Path:
             # #include is by file name)
             archive.writestr("sources/softarm_variables.h", header)
             archive.writestr(f"sources/{CALL_STATES_HEADER}", call_states_header())
-            for name in (MODEL_HEADER, FMI2_LAYER, *MODEL_FILES[spec.class_name].sources):
+            for name in (MODEL_HEADER, FMI2_LAYER, INSTANCE_SOURCE, *MODEL_FILES[spec.class_name].sources):
                 archive.write(MODELS_DIR / name, f"sources/{name}")
             for path in (COMMON_HEADER, COMMON_SOURCE):
                 archive.write(path, f"sources/{path.name}")

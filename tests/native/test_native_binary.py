@@ -11,9 +11,11 @@ from pathlib import Path
 import fmpy
 import numpy as np
 import pytest
+from softarm.fmus.native_build import MODEL_FILES
 
 HOST_SOURCE = Path(__file__).resolve().parents[1] / "interop" / "fmu_host.c"
 FMI_FUNCTIONS = 34  # every FMI 2.0 co-simulation entry point (fmi2Functions.h): 25 common, 9 of CS
+ME_FUNCTIONS = 10  # and those of Model Exchange, for a model with continuous states (the plant)
 
 
 def _binary(fmu: Path, dest: Path) -> Path:
@@ -51,7 +53,8 @@ def test_the_binary_needs_libc_and_libm_only(
     ).stdout.splitlines()
     functions = [line.split()[-1] for line in listing if line.split()[-2] in ("T", "t")]
     # the FMI functions and nothing else (the model's own functions are hidden)
-    assert len(functions) == FMI_FUNCTIONS and all(f.startswith("fmi2") for f in functions), functions
+    expected = FMI_FUNCTIONS + (ME_FUNCTIONS if model == "SoftArmPlant" else 0)
+    assert len(functions) == expected and all(f.startswith("fmi2") for f in functions), functions
     with zipfile.ZipFile(native_fmus[model]) as archive:
         assert not [n for n in archive.namelist() if n.startswith("resources/")]  # no Python code inside
 
@@ -120,11 +123,32 @@ def test_the_interface_is_the_pythonfmu_fmus(model: str, native_fmus: dict[str, 
 
     def description(path: Path) -> ET.Element:
         with zipfile.ZipFile(path) as archive:
-            return ET.fromstring(archive.read("modelDescription.xml"))
+            root = ET.fromstring(archive.read("modelDescription.xml"))
+        for element in root.iter():  # the layout is no part of the comparison
+            element.tail = None
+            element.text = (element.text or "").strip() or None
+        return root
 
     python, native = description(fmu_dir / f"{model}.fmu"), description(native_fmus[model])
+    states = MODEL_FILES[model].states
+    if states:  # Model Exchange adds the states' derivatives, their units and the structure of both
+        variables = native.find("ModelVariables")
+        added = list(variables)[len(python.find("ModelVariables")) :]
+        assert [v.get("name") for v in added] == [f"der({s})" for s in states]
+        for v in added:
+            variables.remove(v)
+        units = native.find("UnitDefinitions")
+        for unit in [
+            u for u in units if u.get("name") not in {p.get("name") for p in python.find("UnitDefinitions")}
+        ]:
+            units.remove(unit)
+        outputs = [u.get("index") for u in native.find("ModelStructure/Outputs")]
+        assert outputs == [u.get("index") for u in python.find("ModelStructure/Outputs")]
+        tags = ("ModelVariables", "UnitDefinitions", "DefaultExperiment", "LogCategories")
+    else:
+        tags = ("ModelVariables", "ModelStructure", "UnitDefinitions", "DefaultExperiment", "LogCategories")
     # variables (names, value references, types, units, start values), structure, units, experiment
-    for tag in ("ModelVariables", "ModelStructure", "UnitDefinitions", "DefaultExperiment", "LogCategories"):
+    for tag in tags:
         assert ET.tostring(python.find(tag)) == ET.tostring(native.find(tag)), tag
     assert native.get("modelName") == python.get("modelName") == model
     assert native.get("guid") != python.get("guid")
@@ -133,4 +157,6 @@ def test_the_interface_is_the_pythonfmu_fmus(model: str, native_fmus: dict[str, 
         cosim_native.pop("modelIdentifier") == f"{model}Native"
         and cosim_python.pop("modelIdentifier") == model
     )
+    if states:  # and exact directional derivatives
+        assert cosim_native.pop("providesDirectionalDerivative") == "true"
     assert cosim_native == cosim_python  # the same capability flags

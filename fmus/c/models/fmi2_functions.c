@@ -27,69 +27,6 @@ static const char *const TYPE_NAMES[4] = {"Real", "Integer", "Boolean", "String"
 static const char *const CAUSALITY_NAMES[4] = {"parameter", "input", "output", "local"};
 static const char *const VARIABILITY_NAMES[5] = {"fixed", "tunable", "continuous", "discrete", "constant"};
 
-/* ------------------------------------------------------------------ Python's number formatting */
-char *sa_repr(char *buf, double x)
-{
-    if (isnan(x)) return strcpy(buf, "nan");
-    if (isinf(x)) return strcpy(buf, x > 0 ? "inf" : "-inf");
-    if (x == 0.0) return strcpy(buf, signbit(x) ? "-0.0" : "0.0");
-    char e[40];
-    int p;
-    for (p = 1; p <= 17; p++) {
-        snprintf(e, sizeof e, "%.*e", p - 1, x);
-        if (strtod(e, NULL) == x) break;
-    }
-    /* e = [-]d.ddde[+-]XX: the digits and the decimal exponent */
-    char digits[24];
-    int nd = 0, neg = e[0] == '-';
-    const char *c = e + neg;
-    for (; *c && *c != 'e'; c++)
-        if (isdigit((unsigned char)*c)) digits[nd++] = *c;
-    while (nd > 1 && digits[nd - 1] == '0') nd--;
-    digits[nd] = '\0';
-    int exp10 = atoi(c + 1);
-    int decpt = exp10 + 1;
-    char *o = buf;
-    if (neg) *o++ = '-';
-    if (decpt <= -4 || decpt > 16) {
-        *o++ = digits[0];
-        if (nd > 1) {
-            *o++ = '.';
-            memcpy(o, digits + 1, (size_t)(nd - 1));
-            o += nd - 1;
-        }
-        sprintf(o, "e%c%02d", exp10 < 0 ? '-' : '+', exp10 < 0 ? -exp10 : exp10);
-    } else if (decpt <= 0) {
-        *o++ = '0', *o++ = '.';
-        for (int i = 0; i < -decpt; i++) *o++ = '0';
-        memcpy(o, digits, (size_t)nd);
-        o[nd] = '\0';
-    } else if (decpt >= nd) {
-        memcpy(o, digits, (size_t)nd);
-        o += nd;
-        for (int i = nd; i < decpt; i++) *o++ = '0';
-        strcpy(o, ".0");
-    } else {
-        memcpy(o, digits, (size_t)decpt);
-        o += decpt;
-        *o++ = '.';
-        memcpy(o, digits + decpt, (size_t)(nd - decpt));
-        o[nd - decpt] = '\0';
-    }
-    return buf;
-}
-
-char *sa_tuple(char *buf, size_t size, const double *x, int n)
-{
-    size_t used = 0;
-    char r[32];
-    used += (size_t)snprintf(buf, size, "(");
-    for (int i = 0; i < n && used < size; i++)
-        used += (size_t)snprintf(buf + used, size - used, "%s%s", i ? ", " : "", sa_repr(r, x[i]));
-    if (used < size) snprintf(buf + used, size - used, ")");
-    return buf;
-}
-
 /* ------------------------------------------------------------------ logging (fmi2_common.c) */
 static void host_log(const Instance *s, fmi2Status status, const char *msg)
 {
@@ -494,9 +431,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
 /* ------------------------------------------------------------------ Model Exchange (models with states)
    The host's solver integrates the states; the model gives their derivatives at the states, time and
    inputs the host set. The pressure clipping depends on the inputs only, so that between two changes of
-   the inputs the right-hand side is smooth; the event indicators are the distances of the joint angles
-   to the ends of their ranges, and an angle outside its range ends the simulation (as a co-simulation
-   step fails there). */
+   the inputs the right-hand side is smooth. The outputs S and tau use the pressures sampled when the
+   host last was in event mode (fmi2NewDiscreteStates), as co-simulation uses those of the last step:
+   no output feeds an input through. The event indicators are the distances of the joint angles to the
+   ends of their ranges, and an angle outside its range ends the simulation (as a co-simulation step
+   fails there). */
 #if SA_N_STATES > 0
 /* a state vector of the host: n must be SA_N_STATES, the array not NULL */
 static fmi2Status check_vector(const Instance *s, const char *call, const void *x, size_t n, size_t expected,
@@ -509,10 +448,10 @@ static fmi2Status check_vector(const Instance *s, const char *call, const void *
 }
 
 /* the end of the simulation when a joint left its range: logged, state 'error' */
-static fmi2Status check_event(Instance *s, const char *call, fmi2Boolean *terminate)
+static fmi2Status check_event(Instance *s, const char *call, int event_mode, fmi2Boolean *terminate)
 {
     char why[SA_MESSAGE_SIZE];
-    if (!sa_model_event(s, why, sizeof why)) return fmi2OK;
+    if (!sa_model_event(s, event_mode, why, sizeof why)) return fmi2OK;
     if (terminate != NULL) *terminate = fmi2True;
     snprintf(s->failure, sizeof s->failure, "%s", why);
     s->has_failure = 1;
@@ -539,7 +478,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info)
     info->valuesOfContinuousStatesChanged = fmi2False;
     info->nextEventTimeDefined = fmi2False;
     info->nextEventTime = 0.0;
-    return check_event(s, "fmi2NewDiscreteStates", &info->terminateSimulation);
+    return check_event(s, "fmi2NewDiscreteStates", 1, &info->terminateSimulation);
 }
 
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c)
@@ -561,7 +500,7 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean no_set_state
     *enter_event = fmi2False;
     *terminate = fmi2False;
     s->step_count += 1;
-    return check_event(s, "fmi2CompletedIntegratorStep", terminate);
+    return check_event(s, "fmi2CompletedIntegratorStep", 0, terminate);
 }
 
 fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time)
@@ -630,413 +569,14 @@ fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal
 }
 #endif
 
-/* ------------------------------------------------------------------ JSON (the serialized FMU state) */
-enum { J_NULL, J_BOOL, J_NUMBER, J_STRING, J_ARRAY, J_OBJECT };
-typedef struct JValue {
-    int type;
-    double number;
-    int integral; /* a number written without fraction or exponent (a Python int) */
-    int boolean;
-    char *string;
-    struct JValue *items; /* array items or object values */
-    char **keys;
-    int n;
-} JValue;
-
-static void json_free(JValue *v)
-{
-    if (v == NULL) return;
-    free(v->string);
-    for (int i = 0; i < v->n; i++) {
-        json_free(&v->items[i]);
-        if (v->keys) free(v->keys[i]);
-    }
-    free(v->items);
-    free(v->keys);
-    memset(v, 0, sizeof *v);
-}
-
-typedef struct {
-    const char *p, *end, *start;
-    char error[160];
-} JParser;
-
-static int json_value(JParser *jp, JValue *out, int depth);
-
-static void skip_ws(JParser *jp)
-{
-    while (jp->p < jp->end && (*jp->p == ' ' || *jp->p == '\t' || *jp->p == '\n' || *jp->p == '\r')) jp->p++;
-}
-
-static int json_error(JParser *jp, const char *what)
-{
-    if (!jp->error[0]) snprintf(jp->error, sizeof jp->error, "%s at byte %ld", what, (long)(jp->p - jp->start));
-    return -1;
-}
-
-static int literal(JParser *jp, const char *word)
-{
-    size_t n = strlen(word);
-    if ((size_t)(jp->end - jp->p) >= n && memcmp(jp->p, word, n) == 0) {
-        jp->p += n;
-        return 1;
-    }
-    return 0;
-}
-
-static int json_string(JParser *jp, char **out)
-{
-    jp->p++; /* the opening quote */
-    size_t cap = 16, len = 0;
-    char *buf = malloc(cap);
-    if (buf == NULL) return json_error(jp, "out of memory");
-    while (jp->p < jp->end && *jp->p != '"') {
-        unsigned char ch = (unsigned char)*jp->p++;
-        if (ch < 0x20) {
-            free(buf);
-            return json_error(jp, "invalid control character in a string");
-        }
-        if (ch == '\\') {
-            if (jp->p >= jp->end) break;
-            char esc = *jp->p++;
-            switch (esc) {
-            case 'n': ch = '\n'; break;
-            case 't': ch = '\t'; break;
-            case 'r': ch = '\r'; break;
-            case 'b': ch = '\b'; break;
-            case 'f': ch = '\f'; break;
-            case 'u': {
-                if (jp->end - jp->p < 4) {
-                    free(buf);
-                    return json_error(jp, "invalid \\u escape");
-                }
-                char hex[5] = {jp->p[0], jp->p[1], jp->p[2], jp->p[3], 0};
-                jp->p += 4;
-                long code = strtol(hex, NULL, 16);
-                ch = code < 0x80 ? (unsigned char)code : '?';
-                break;
-            }
-            default: ch = (unsigned char)esc; break;
-            }
-        }
-        if (len + 2 > cap) {
-            char *grown = realloc(buf, cap *= 2);
-            if (grown == NULL) {
-                free(buf);
-                return json_error(jp, "out of memory");
-            }
-            buf = grown;
-        }
-        buf[len++] = (char)ch;
-    }
-    if (jp->p >= jp->end) {
-        free(buf);
-        return json_error(jp, "unterminated string");
-    }
-    jp->p++;
-    buf[len] = '\0';
-    *out = buf;
-    return 0;
-}
-
-static int json_items(JParser *jp, JValue *out, int object, int depth)
-{
-    jp->p++;
-    out->type = object ? J_OBJECT : J_ARRAY;
-    int cap = 0;
-    skip_ws(jp);
-    if (jp->p < jp->end && *jp->p == (object ? '}' : ']')) {
-        jp->p++;
-        return 0;
-    }
-    for (;;) {
-        if (out->n == cap) {
-            cap = cap ? 2 * cap : 8;
-            JValue *items = realloc(out->items, (size_t)cap * sizeof *items);
-            if (items == NULL) return json_error(jp, "out of memory");
-            out->items = items;
-            if (object) {
-                char **keys = realloc(out->keys, (size_t)cap * sizeof *keys);
-                if (keys == NULL) return json_error(jp, "out of memory");
-                out->keys = keys;
-            }
-        }
-        memset(&out->items[out->n], 0, sizeof out->items[0]);
-        if (object) {
-            out->keys[out->n] = NULL;
-            skip_ws(jp);
-            if (jp->p >= jp->end || *jp->p != '"') return json_error(jp, "expected a property name");
-            if (json_string(jp, &out->keys[out->n]) != 0) return -1;
-            skip_ws(jp);
-            if (jp->p >= jp->end || *jp->p != ':') {
-                out->n++;
-                return json_error(jp, "expected ':'");
-            }
-            jp->p++;
-        }
-        int rc = json_value(jp, &out->items[out->n], depth + 1);
-        out->n++;
-        if (rc != 0) return -1;
-        skip_ws(jp);
-        if (jp->p < jp->end && *jp->p == ',') {
-            jp->p++;
-            continue;
-        }
-        if (jp->p < jp->end && *jp->p == (object ? '}' : ']')) {
-            jp->p++;
-            return 0;
-        }
-        return json_error(jp, object ? "expected ',' or '}'" : "expected ',' or ']'");
-    }
-}
-
-static int json_value(JParser *jp, JValue *out, int depth)
-{
-    if (depth > 32) return json_error(jp, "nested too deeply");
-    skip_ws(jp);
-    if (jp->p >= jp->end) return json_error(jp, "expecting a value");
-    char ch = *jp->p;
-    if (ch == '{' || ch == '[') return json_items(jp, out, ch == '{', depth);
-    if (ch == '"') {
-        out->type = J_STRING;
-        return json_string(jp, &out->string);
-    }
-    if (literal(jp, "null")) return out->type = J_NULL, 0;
-    if (literal(jp, "true")) return out->type = J_BOOL, out->boolean = 1, 0;
-    if (literal(jp, "false")) return out->type = J_BOOL, out->boolean = 0, 0;
-    out->type = J_NUMBER;
-    if (literal(jp, "NaN")) return out->number = NAN, 0;
-    if (literal(jp, "Infinity")) return out->number = INFINITY, 0;
-    if (literal(jp, "-Infinity")) return out->number = -INFINITY, 0;
-    const char *begin = jp->p;
-    if (jp->p < jp->end && *jp->p == '-') jp->p++;
-    int integral = 1;
-    while (jp->p < jp->end && (isdigit((unsigned char)*jp->p) || strchr(".eE+-", *jp->p))) {
-        if (!isdigit((unsigned char)*jp->p)) integral = 0;
-        jp->p++;
-    }
-    if (jp->p == begin || (jp->p - begin == 1 && *begin == '-')) return json_error(jp, "expecting a value");
-    char text[64];
-    size_t n = (size_t)(jp->p - begin);
-    if (n >= sizeof text) return json_error(jp, "number too long");
-    memcpy(text, begin, n);
-    text[n] = '\0';
-    char *stop;
-    out->number = strtod(text, &stop);
-    if (*stop != '\0') return json_error(jp, "invalid number");
-    out->integral = integral;
-    return 0;
-}
-
-static const JValue *json_get(const JValue *object, const char *key)
-{
-    for (int i = 0; object->type == J_OBJECT && i < object->n; i++)
-        if (strcmp(object->keys[i], key) == 0) return &object->items[i];
-    return NULL;
-}
-
-/* a growing text buffer */
-typedef struct {
-    char *data;
-    size_t len, cap;
-    int failed;
-} Text;
-
-static void put(Text *t, const char *fmt, ...)
-{
-    if (t->failed) return;
-    for (;;) {
-        va_list ap;
-        va_start(ap, fmt);
-        int n = vsnprintf(t->data ? t->data + t->len : NULL, t->data ? t->cap - t->len : 0, fmt, ap);
-        va_end(ap);
-        if (n < 0) {
-            t->failed = 1;
-            return;
-        }
-        if (t->data && t->len + (size_t)n < t->cap) {
-            t->len += (size_t)n;
-            return;
-        }
-        size_t cap = t->cap ? t->cap : 4096;
-        while (cap <= t->len + (size_t)n) cap *= 2;
-        char *grown = realloc(t->data, cap);
-        if (grown == NULL) {
-            t->failed = 1;
-            return;
-        }
-        t->data = grown, t->cap = cap;
-    }
-}
-
-static void put_number(Text *t, double x)
-{
-    char r[32];
-    if (isnan(x))
-        put(t, "NaN");
-    else if (isinf(x))
-        put(t, x > 0 ? "Infinity" : "-Infinity");
-    else
-        put(t, "%s", sa_repr(r, x));
-}
-
-static void put_string(Text *t, const char *str)
-{
-    put(t, "\"");
-    for (const unsigned char *c = (const unsigned char *)str; *c; c++) {
-        if (*c == '"' || *c == '\\')
-            put(t, "\\%c", *c);
-        else if (*c < 0x20)
-            put(t, "\\u%04x", *c);
-        else
-            put(t, "%c", *c);
-    }
-    put(t, "\"");
-}
-
-/* ------------------------------------------------------------------ FMU states */
-#define STATE_MAGIC 0x53414e53u /* "SANS" */
-
-typedef struct {
-    uint32_t magic;
-    char model[64];
-    int nvars;
-    uint32_t crc;
-    int parsed;         /* 1: from fmi2DeSerializeFMUstate (tree), 0: a snapshot of an instance */
-    Instance snapshot;  /* values, base record, extra; strings owned */
-    JValue tree;
-    char *serialized;   /* the JSON text, made on request */
-    size_t serialized_len;
-} SaState;
-
-static void state_free_contents(SaState *st)
-{
-    if (!st->parsed)
-        for (int vr = 0; vr < SA_NVARS; vr++) free(st->snapshot.string[vr]);
-    json_free(&st->tree);
-    free(st->serialized);
-    st->serialized = NULL;
-}
-
-/* the variables, base record and extra of s copied into dest (strings duplicated); -1 out of memory */
-static int copy_values(Instance *dest, const Instance *src)
-{
-    char *strings[SA_NVARS] = {0};
-    for (int vr = 0; vr < SA_NVARS; vr++) {
-        if (src->string[vr] != NULL && (strings[vr] = strdup(src->string[vr])) == NULL) {
-            for (int k = 0; k < vr; k++) free(strings[k]);
-            return -1;
-        }
-    }
-    for (int vr = 0; vr < SA_NVARS; vr++) free(dest->string[vr]);
-    memcpy(dest->real, src->real, sizeof dest->real);
-    memcpy(dest->integer, src->integer, sizeof dest->integer);
-    memcpy(dest->string, strings, sizeof dest->string);
-    dest->start_time = src->start_time, dest->time = src->time, dest->step_count = src->step_count;
-    dest->state = src->state;
-    memcpy(dest->failure, src->failure, sizeof dest->failure);
-    dest->has_failure = src->has_failure;
-    memcpy(dest->extra, src->extra, sizeof dest->extra);
-    dest->cache = src->cache;
-    dest->cache_valid = src->cache_valid;
-    return 0;
-}
-
+/* ------------------------------------------------------------------ FMU states (instance.c) */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi2GetFMUstate)
     if (state == NULL) return refuse(s, "fmi2GetFMUstate: the state pointer is NULL");
-    SaState *st = *state;
-    if (st != NULL && st->magic == STATE_MAGIC) { /* FMI: an earlier state may be overwritten */
-        state_free_contents(st);
-        st->parsed = 0;
-        memset(&st->snapshot, 0, sizeof st->snapshot);
-    } else {
-        st = calloc(1, sizeof *st);
-        if (st == NULL) return refuse(s, "fmi2GetFMUstate: out of memory");
-    }
-    st->magic = STATE_MAGIC;
-    snprintf(st->model, sizeof st->model, "%s", SA_MODEL_NAME);
-    st->nvars = SA_NVARS;
-    st->crc = SA_MODEL_CRC;
-    if (copy_values(&st->snapshot, s) != 0) {
-        free(st);
-        *state = NULL;
-        return refuse(s, "fmi2GetFMUstate: out of memory");
-    }
-    *state = st;
-    return fmi2OK;
-}
-
-/* a snapshot checked and built from a deserialized tree (SoftArmSlave._checked_state); fmi2OK or refused */
-static fmi2Status snapshot_from_tree(Instance *s, const JValue *tree, Instance *dest)
-{
-    const char *call = "fmi2SetFMUstate";
-    const JValue *tag = json_get(tree, "__model__");
-    if (tree->type != J_OBJECT || tag == NULL)
-        return refuse(s, "%s: the argument is not an FMU state of a softarm FMU", call);
-    int same = tag->type == J_ARRAY && tag->n == 3 && tag->items[0].type == J_STRING &&
-               strcmp(tag->items[0].string, SA_MODEL_NAME) == 0 && tag->items[1].type == J_NUMBER &&
-               tag->items[1].number == SA_NVARS && tag->items[2].type == J_NUMBER &&
-               tag->items[2].number == (double)SA_MODEL_CRC;
-    if (!same) {
-        const char *owner = tag->type == J_ARRAY && tag->n > 0 && tag->items[0].type == J_STRING
-                                ? tag->items[0].string
-                                : "another FMU";
-        return refuse(s, "%s: the FMU state belongs to %s (a different variable list), not to this %s", call, owner,
-                      SA_MODEL_NAME);
-    }
-    char missing[SA_MESSAGE_SIZE / 2] = "";
-    int n_missing = 0;
-    for (int vr = 0; vr < SA_NVARS + 2 && n_missing < 5; vr++) {
-        const char *name = vr < SA_NVARS ? SA_VARIABLES[vr].name : (vr == SA_NVARS ? "__base__" : "__extra__");
-        if (json_get(tree, name) == NULL) {
-            size_t used = strlen(missing);
-            snprintf(missing + used, sizeof missing - used, "%s%s", n_missing ? ", " : "", name);
-            n_missing++;
-        }
-    }
-    if (n_missing) return refuse(s, "%s: the FMU state is partial: %s missing", call, missing);
-    const JValue *base = json_get(tree, "__base__");
-    int state_index = -1;
-    if (base->type == J_ARRAY && base->n == 5 && base->items[3].type == J_STRING)
-        for (int k = 0; k < FMI2_N_STATES; k++)
-            if (strcmp(base->items[3].string, FMI2_STATE_NAMES[k]) == 0) state_index = k;
-    if (state_index < 0) return refuse(s, "%s: the FMU state's time and state record is malformed", call);
-    for (int vr = 0; vr < SA_NVARS; vr++) {
-        const SaVariable *v = &SA_VARIABLES[vr];
-        const JValue *x = json_get(tree, v->name);
-        int ok = (v->kind == SA_REAL && x->type == J_NUMBER) || (v->kind == SA_INTEGER && x->type == J_NUMBER && x->integral) ||
-                 (v->kind == SA_BOOLEAN && x->type == J_BOOL) || (v->kind == SA_STRING && x->type == J_STRING);
-        if (!ok) return refuse(s, "%s: the FMU state's %s is not a %s", call, v->name, TYPE_NAMES[v->kind]);
-    }
-    const JValue *extra = json_get(tree, "__extra__");
-    int extra_ok = extra->type == J_ARRAY && extra->n == SA_N_EXTRA;
-    for (int i = 0; extra_ok && i < extra->n; i++) extra_ok = extra->items[i].type == J_NUMBER;
-    int base_ok = base->items[0].type == J_NUMBER && base->items[1].type == J_NUMBER &&
-                  base->items[2].type == J_NUMBER && (base->items[4].type == J_NULL || base->items[4].type == J_STRING);
-    if (!extra_ok || !base_ok)
-        return refuse(s, "%s: the FMU state is malformed (%s)", call,
-                      !extra_ok ? "its __extra__ is not the model's list of numbers" : "its __base__ entries have wrong types");
-    for (int vr = 0; vr < SA_NVARS; vr++) {
-        const JValue *x = json_get(tree, SA_VARIABLES[vr].name);
-        switch (SA_VARIABLES[vr].kind) {
-        case SA_REAL: dest->real[vr] = x->number; break;
-        case SA_INTEGER: dest->integer[vr] = (int)x->number; break;
-        case SA_BOOLEAN: dest->integer[vr] = x->boolean; break;
-        default:
-            dest->string[vr] = strdup(x->string);
-            if (dest->string[vr] == NULL) return refuse(s, "%s: out of memory", call);
-        }
-    }
-    dest->start_time = base->items[0].number;
-    dest->time = base->items[1].number;
-    dest->step_count = (long long)base->items[2].number;
-    dest->state = state_index;
-    dest->has_failure = base->items[4].type == J_STRING;
-    snprintf(dest->failure, sizeof dest->failure, "%s", dest->has_failure ? base->items[4].string : "");
-    for (int i = 0; i < SA_N_EXTRA; i++) dest->extra[i] = extra->items[i].number;
+    char err[SA_MESSAGE_SIZE];
+    if (sa_state_capture(s, state, err, sizeof err) != 0) return refuse(s, "fmi2GetFMUstate: %s", err);
     return fmi2OK;
 }
 
@@ -1044,186 +584,50 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 {
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi2SetFMUstate)
-    const char *call = "fmi2SetFMUstate";
-    SaState *st = state;
-    if (st == NULL || st->magic != STATE_MAGIC)
-        return refuse(s, "%s: the argument is not an FMU state of a softarm FMU", call);
-    Instance *incoming = calloc(1, sizeof *incoming);
-    Instance *before = calloc(1, sizeof *before);
-    fmi2Status status = fmi2OK;
-    if (incoming == NULL || before == NULL) {
-        status = refuse(s, "%s: out of memory", call);
-        goto done;
-    }
-    if (st->parsed) {
-        if ((status = snapshot_from_tree(s, &st->tree, incoming)) != fmi2OK) goto done;
-    } else {
-        if (strcmp(st->model, SA_MODEL_NAME) != 0 || st->nvars != SA_NVARS || st->crc != SA_MODEL_CRC) {
-            status = refuse(s, "%s: the FMU state belongs to %s (a different variable list), not to this %s", call,
-                            st->model, SA_MODEL_NAME);
-            goto done;
-        }
-        if (copy_values(incoming, &st->snapshot) != 0) {
-            status = refuse(s, "%s: out of memory", call);
-            goto done;
-        }
-    }
-    int me_state = incoming->state == ST_EVENT_MODE || incoming->state == ST_CONTINUOUS_TIME_MODE;
-    int cs_state = incoming->state == ST_STEP_COMPLETE || incoming->state == ST_STEP_FAILED;
-    if ((s->model_exchange && cs_state) || (!s->model_exchange && me_state)) {
-        status = refuse(s, "%s: the FMU state was taken in state '%s' of a %s instance; this one is %s", call,
-                        FMI2_STATE_NAMES[incoming->state], me_state ? "Model Exchange" : "co-simulation",
-                        s->model_exchange ? "Model Exchange" : "co-simulation");
-        goto done;
-    }
-    if (copy_values(before, s) != 0 || copy_values(s, incoming) != 0) {
-        status = refuse(s, "%s: out of memory", call);
-        goto done;
-    }
-    char why[SA_MESSAGE_SIZE];
-    if (sa_model_restore(s, why, sizeof why) != 0) {
-        copy_values(s, before); /* all or nothing */
-        status = refuse(s, "%s: the FMU state is malformed (%s)", call, why);
-    }
-done:
-    if (incoming) {
-        for (int vr = 0; vr < SA_NVARS; vr++) free(incoming->string[vr]);
-        free(incoming);
-    }
-    if (before) {
-        for (int vr = 0; vr < SA_NVARS; vr++) free(before->string[vr]);
-        free(before);
-    }
-    return status;
+    char err[SA_MESSAGE_SIZE];
+    if (sa_state_restore(s, state, err, sizeof err) != 0) return refuse(s, "fmi2SetFMUstate: %s", err);
+    return fmi2OK;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
     (void)c;
-    if (state == NULL || *state == NULL) return fmi2OK;
-    SaState *st = *state;
-    if (st->magic == STATE_MAGIC) {
-        state_free_contents(st);
-        st->magic = 0;
-        free(st);
-    }
-    *state = NULL;
+    sa_state_free(state);
     return fmi2OK;
-}
-
-static int serialize(SaState *st)
-{
-    if (st->serialized != NULL) return 0;
-    if (st->parsed) return -1; /* a parsed state keeps its text (set at deserialization) */
-    const Instance *x = &st->snapshot;
-    Text t = {0};
-    put(&t, "{");
-    for (int vr = 0; vr < SA_NVARS; vr++) {
-        put_string(&t, SA_VARIABLES[vr].name);
-        put(&t, ": ");
-        switch (SA_VARIABLES[vr].kind) {
-        case SA_REAL: put_number(&t, x->real[vr]); break;
-        case SA_INTEGER: put(&t, "%d", x->integer[vr]); break;
-        case SA_BOOLEAN: put(&t, x->integer[vr] ? "true" : "false"); break;
-        default: put_string(&t, x->string[vr] ? x->string[vr] : ""); break;
-        }
-        put(&t, ", ");
-    }
-    put(&t, "\"__base__\": [");
-    put_number(&t, x->start_time);
-    put(&t, ", ");
-    put_number(&t, x->time);
-    put(&t, ", %lld, \"%s\", ", x->step_count, FMI2_STATE_NAMES[x->state]);
-    if (x->has_failure)
-        put_string(&t, x->failure);
-    else
-        put(&t, "null");
-    put(&t, "], \"__extra__\": [");
-    for (int i = 0; i < SA_N_EXTRA; i++) {
-        if (i) put(&t, ", ");
-        put_number(&t, x->extra[i]);
-    }
-    put(&t, "], \"__model__\": [");
-    put_string(&t, st->model);
-    put(&t, ", %d, %u]}", st->nvars, (unsigned)st->crc);
-    if (t.failed) {
-        free(t.data);
-        return -1;
-    }
-    st->serialized = t.data;
-    st->serialized_len = t.len;
-    return 0;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
 {
     CHECK_INSTANCE(c)
-    SaState *st = state;
-    if (st == NULL || st->magic != STATE_MAGIC || size == NULL)
+    const char *text;
+    char err[SA_MESSAGE_SIZE];
+    if (size == NULL || !sa_is_state(state))
         return refuse(s, "fmi2SerializedFMUstateSize: the argument is not an FMU state of a softarm FMU");
-    if (serialize(st) != 0) return refuse(s, "fmi2SerializedFMUstateSize: out of memory");
-    *size = st->serialized_len;
+    if (sa_state_serialize(state, &text, size, err, sizeof err) != 0)
+        return refuse(s, "fmi2SerializedFMUstateSize: %s", err);
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte out[], size_t size)
 {
     CHECK_INSTANCE(c)
-    SaState *st = state;
-    if (st == NULL || st->magic != STATE_MAGIC)
-        return refuse(s, "fmi2SerializeFMUstate: the argument is not an FMU state of a softarm FMU");
-    if (serialize(st) != 0) return refuse(s, "fmi2SerializeFMUstate: out of memory");
-    if (st->serialized_len > size || (st->serialized_len > 0 && out == NULL))
-        return refuse(s, "fmi2SerializeFMUstate: %zu bytes given, %zu needed", size, st->serialized_len);
-    memcpy(out, st->serialized, st->serialized_len);
+    const char *text;
+    size_t length;
+    char err[SA_MESSAGE_SIZE];
+    if (sa_state_serialize(state, &text, &length, err, sizeof err) != 0)
+        return refuse(s, "fmi2SerializeFMUstate: %s", err);
+    if (length > size || (length > 0 && out == NULL))
+        return refuse(s, "fmi2SerializeFMUstate: %zu bytes given, %zu needed", size, length);
+    memcpy(out, text, length);
     return fmi2OK;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte in[], size_t size, fmi2FMUstate *state)
 {
     CHECK_INSTANCE(c)
-    const char *call = "fmi2DeSerializeFMUstate";
-    if (state == NULL || (size > 0 && in == NULL)) return refuse(s, "%s: NULL argument", call);
-    JParser jp = {in, in + size, in, ""};
-    JValue tree = {0};
-    /* the text must be UTF-8 JSON (as json.loads of bytes.decode('utf-8') requires) */
-    for (size_t i = 0; i < size; i++) {
-        if ((unsigned char)in[i] >= 0x80 && (unsigned char)in[i] < 0xC2) {
-            return refuse(s, "%s: the %zu bytes are not a serialized softarm FMU state (not UTF-8: byte 0x%02x at %zu)",
-                          call, size, (unsigned char)in[i], i);
-        }
-        if ((unsigned char)in[i] >= 0xF5)
-            return refuse(s, "%s: the %zu bytes are not a serialized softarm FMU state (not UTF-8: byte 0x%02x at %zu)",
-                          call, size, (unsigned char)in[i], i);
-    }
-    int rc = json_value(&jp, &tree, 0);
-    if (rc == 0) {
-        skip_ws(&jp);
-        if (jp.p != jp.end) rc = json_error(&jp, "extra data");
-    }
-    if (rc != 0) {
-        json_free(&tree);
-        return refuse(s, "%s: the %zu bytes are not a serialized softarm FMU state (JSON: %s)", call, size, jp.error);
-    }
-    if (tree.type != J_OBJECT || json_get(&tree, "__model__") == NULL) {
-        json_free(&tree);
-        return refuse(s, "%s: the %zu bytes are not a serialized softarm FMU state", call, size);
-    }
-    SaState *st = calloc(1, sizeof *st);
-    char *text = malloc(size + 1);
-    if (st == NULL || text == NULL) {
-        free(st);
-        free(text);
-        json_free(&tree);
-        return refuse(s, "%s: out of memory", call);
-    }
-    memcpy(text, in, size);
-    text[size] = '\0';
-    st->magic = STATE_MAGIC;
-    st->parsed = 1;
-    st->tree = tree;
-    st->serialized = text;
-    st->serialized_len = size;
-    *state = st;
+    if (state == NULL || (size > 0 && in == NULL)) return refuse(s, "fmi2DeSerializeFMUstate: NULL argument");
+    char err[SA_MESSAGE_SIZE];
+    if (sa_state_deserialize(in, size, state, err, sizeof err) != 0)
+        return refuse(s, "fmi2DeSerializeFMUstate: %s", err);
     return fmi2OK;
 }

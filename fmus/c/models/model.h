@@ -113,11 +113,25 @@ typedef struct Instance {
     int cache_valid;
 } Instance;
 
-/* ------------------------------------------------------------------ helpers of fmi2_functions.c */
+/* ------------------------------------------------------------------ instance.c (any FMI version) */
 /* Python's repr() of a float (shortest round trip, "1.0", "1e-05", "nan", "inf") into buf (>= 32) */
 char *sa_repr(char *buf, double x);
 /* "(a, b, ...)" of n floats with repr */
 char *sa_tuple(char *buf, size_t size, const double *x, int n);
+
+/* FMU states: each returns 0, or -1 with a message in err (without the call's name) */
+int sa_is_state(const void *state);
+/* a snapshot of s into *state (a new one, or the earlier one *state points to, overwritten) */
+int sa_state_capture(const Instance *s, void **state, char *err, size_t size);
+/* s set from a snapshot or a deserialized state, all or nothing (the model's cache rebuilt) */
+int sa_state_restore(Instance *s, const void *state, char *err, size_t size);
+void sa_state_free(void **state);
+/* the JSON text of a state (owned by the state) */
+int sa_state_serialize(void *state, const char **text, size_t *length, char *err, size_t size);
+/* a state parsed from its JSON text; checked against the instance when it is restored */
+int sa_state_deserialize(const char *in, size_t size, void **state, char *err, size_t err_size);
+
+/* ------------------------------------------------------------------ of each FMI layer */
 /* log a warning "t = <time> s: <message>" (when the host enabled logging, as the Python FMUs do) */
 void sa_warn(Instance *s, const char *fmt, ...);
 
@@ -146,8 +160,10 @@ void sa_model_reset(Instance *s);
 int sa_model_derivatives(Instance *s, double dx[], char *err, size_t size);
 /* Model Exchange: the event indicators (SA_N_EVENT_INDICATORS of them) at the current states */
 void sa_model_event_indicators(Instance *s, double z[]);
-/* Model Exchange, event mode: why the simulation must end (1, message in why), else 0 */
-int sa_model_event(Instance *s, char *why, size_t size);
+/* Model Exchange, after an integrator step (event_mode 0) or in event mode (1: the model samples the
+   inputs its outputs keep until the next event): why the simulation must end (1, message in why),
+   else 0 */
+int sa_model_event(Instance *s, int event_mode, char *why, size_t size);
 
 /* The directional derivative (forward mode): the knowns known[0..nk) (value references of states, inputs
    or parameters) are seeded with dv_known; the derivative of each unknown[0..nu) (an output, or a state

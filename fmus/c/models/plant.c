@@ -470,18 +470,20 @@ int sa_model_derivatives(Instance *s, double dx[], char *err, size_t size)
         snprintf(err, size, "the parameters are not valid: %s", s->has_failure ? s->failure : "see the log");
         return -1;
     }
-    /* before exitInitializationMode the applied pressures are the preview's (the holding pressures while
-       the host set none); after it the inputs, clipped */
+    /* the derivatives follow the pressure inputs as they are now (clipped); before exitInitializationMode
+       the applied pressures are the preview's (the holding pressures while the host set none). The
+       outputs S and tau keep the pressures latched when the host last left event mode (extra) */
     int running = s->state != ST_INSTANTIATED && s->state != ST_INITIALIZATION_MODE;
+    double applied[4];
     if (running) {
-        double applied[4];
         if (applied_pressures(s, applied, err, size) != 0) return -1;
-        memcpy(s->extra + X_APPLIED, applied, sizeof applied);
+    } else {
+        memcpy(applied, s->extra + X_APPLIED, sizeof applied);
     }
     if (finite_inputs(s, TAU_VRS, 2, tau_ext, err, size) != 0) return -1;
     current_state(s, x);
     int domain_error = 0;
-    derivative(x, s->extra + X_APPLIED, tau_ext, &s->cache.arm, dx, &domain_error);
+    derivative(x, applied, tau_ext, &s->cache.arm, dx, &domain_error);
     if (domain_error) {
         char a[200];
         snprintf(err, size, "the derivatives are not defined at the state (q1, q2, q1dot, q2dot) = %s (math domain error)",
@@ -503,8 +505,13 @@ void sa_model_event_indicators(Instance *s, double z[])
     }
 }
 
-int sa_model_event(Instance *s, char *why, size_t size)
+int sa_model_event(Instance *s, int event_mode, char *why, size_t size)
 {
+    if (event_mode) { /* the pressures the outputs S and tau use from now on (a sample of the inputs) */
+        double applied[4];
+        if (applied_pressures(s, applied, why, size) != 0) return 1;
+        memcpy(s->extra + X_APPLIED, applied, sizeof applied);
+    }
     const ArmParameters *arm = &s->cache.arm;
     const MuscleParameters *m[2] = {&arm->joint1, &arm->joint2};
     const double q[2] = {RV(q1), RV(q2)};
