@@ -518,11 +518,11 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi2SetContinuousStates)
     if (check_vector(s, "fmi2SetContinuousStates", x, nx, SA_N_STATES, "states") != fmi2OK) return fmi2Error;
-    char a[32];
+    char a[32], b[32];
     for (size_t i = 0; i < nx; i++)
         if (!isfinite(x[i]))
             return refuse(s, "fmi2SetContinuousStates at t = %s s: state %s = %s must be finite", sa_repr(a, s->time),
-                          SA_VARIABLES[SA_STATE_VRS[i]].name, sa_repr(a, x[i]));
+                          SA_VARIABLES[SA_STATE_VRS[i]].name, sa_repr(b, x[i]));
     for (size_t i = 0; i < nx; i++) s->real[SA_STATE_VRS[i]] = x[i];
     return fmi2OK;
 }
