@@ -67,6 +67,8 @@ class NativeModel:
         Nominal value of each state (in its unit), for the host's error control.
     event_indicators
         Number of event indicators (Model Exchange).
+    headers
+        The model's own C headers (shared by its sources), packed into the FMU's ``sources/`` with them.
     """
 
     sources: tuple[str, ...]
@@ -74,6 +76,7 @@ class NativeModel:
     states: tuple[str, ...] = ()
     nominals: tuple[float, ...] = ()
     event_indicators: int = 0
+    headers: tuple[str, ...] = ()
 
     @property
     def model_exchange(self) -> bool:
@@ -89,6 +92,7 @@ MODEL_FILES = {
         states=("q1", "q2", "q1dot", "q2dot"),
         nominals=(1.0, 1.0, 1.0, 1.0),
         event_indicators=4,
+        headers=("plant.h",),
     ),
     "SoftArmController": NativeModel(("controller.c",), 29),
     "TorquePulse": NativeModel(("pulse.c",), 0),
@@ -309,7 +313,8 @@ def build_native_fmu(spec: FmuSpec, dest_dir: Path, compiler: str) -> Path:
             # #include is by file name)
             archive.writestr("sources/softarm_variables.h", header)
             archive.writestr(f"sources/{CALL_STATES_HEADER}", call_states_header())
-            for name in (MODEL_HEADER, FMI2_LAYER, *MODEL_FILES[spec.class_name].sources):
+            model = MODEL_FILES[spec.class_name]
+            for name in (MODEL_HEADER, *model.headers, FMI2_LAYER, *model.sources):
                 archive.write(MODELS_DIR / name, f"sources/{name}")
             for path in (COMMON_HEADER, COMMON_SOURCE):
                 archive.write(path, f"sources/{path.name}")

@@ -2,7 +2,8 @@
  * fmi2_common.c: the part of the FMI 2.0 co-simulation interface that both softarm layers share (see
  * fmi2_common.h): the host logger, the call-state refusal, fmi2GetTypesPlatform, fmi2GetVersion,
  * fmi2SetDebugLogging, the status getters (fmi2GetStatus & co: doStep is synchronous) and the calls the
- * FMUs do not support (fmi2CancelStep, derivatives). Compiled into each binary beside its layer.
+ * FMUs do not support (fmi2CancelStep, the input and output derivatives; fmi2GetDirectionalDerivative is
+ * each layer's own: the native plant answers it). Compiled into each binary beside its layer.
  */
 #include <stdarg.h>
 #include <stdio.h>
@@ -139,30 +140,23 @@ fmi2Status fmi2CancelStep(fmi2Component c)
     return fmi2Error;
 }
 
-static fmi2Status unsupported(fmi2Component c, const char *call)
+fmi2Status fmi2_unsupported(fmi2Component c, const char *call)
 {
     const Fmi2Common *s = c;
     if (s) fmi2_logf(s->cb, s->instance_name, fmi2Error, LOG_SIZE, "%s is not supported by %s", call, s->model_identifier);
     return fmi2Error;
 }
 
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
-                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[])
-{
-    (void)u, (void)nu, (void)z, (void)nz, (void)dv, (void)dz;
-    return unsupported(c, "fmi2GetDirectionalDerivative");
-}
-
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                        const fmi2Integer order[], const fmi2Real value[])
 {
     (void)vr, (void)n, (void)order, (void)value;
-    return unsupported(c, "fmi2SetRealInputDerivatives");
+    return fmi2_unsupported(c, "fmi2SetRealInputDerivatives");
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                         const fmi2Integer order[], fmi2Real value[])
 {
     (void)vr, (void)n, (void)order, (void)value;
-    return unsupported(c, "fmi2GetRealOutputDerivatives");
+    return fmi2_unsupported(c, "fmi2GetRealOutputDerivatives");
 }

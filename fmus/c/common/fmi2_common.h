@@ -51,4 +51,8 @@ FMI2_INTERNAL void fmi2_logf(const fmi2CallbackFunctions *cb, const char *name, 
 FMI2_INTERNAL fmi2Status fmi2_refuse_state(const Fmi2Common *c, const char *call, int state, const char *failure,
                                            size_t size);
 
+/* a call this FMU does not support: "<call> is not supported by <model identifier>", logged with fmi2Error;
+   returns fmi2Error */
+FMI2_INTERNAL fmi2Status fmi2_unsupported(fmi2Component c, const char *call);
+
 #endif

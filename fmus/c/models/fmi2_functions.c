@@ -1029,3 +1029,44 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte in[], size_t 
     *state = st;
     return fmi2OK;
 }
+
+/* ------------------------------------------------------------------ directional derivatives */
+#if SA_N_STATES > 0
+/* FMI 2.0 allows fmi2GetDirectionalDerivative in initialization mode and after it (co-simulation: step
+   complete, step failed, step canceled, terminated, error; this FMU has no step canceled) */
+static int directional_derivative_allowed(int state)
+{
+    return state == ST_INITIALIZATION_MODE || state == ST_STEP_COMPLETE || state == ST_STEP_FAILED ||
+           state == ST_TERMINATED || state == ST_ERROR;
+}
+
+/* the exact derivatives of the model (sa_model_directional_derivative: forward mode, no finite
+   differences); dvUnknown is written only when the whole call succeeds (the model checks every value
+   reference and seed first) */
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
+                                        const fmi2ValueReference vKnown_ref[], size_t nKnown, const fmi2Real dvKnown[],
+                                        fmi2Real dvUnknown[])
+{
+    CHECK_INSTANCE(c)
+    const char *call = "fmi2GetDirectionalDerivative";
+    if (nUnknown > 0 && (vUnknown_ref == NULL || dvUnknown == NULL))
+        return refuse(s, "%s: NULL array for %zu unknowns (vUnknown_ref, dvUnknown)", call, nUnknown);
+    if (nKnown > 0 && (vKnown_ref == NULL || dvKnown == NULL))
+        return refuse(s, "%s: NULL array for %zu knowns (vKnown_ref, dvKnown)", call, nKnown);
+    if (!directional_derivative_allowed(s->state))
+        return fmi2_refuse_state(&s->fmi, call, s->state, s->has_failure ? s->failure : NULL, SA_MESSAGE_SIZE);
+    char err[SA_MESSAGE_SIZE];
+    if (sa_model_directional_derivative(s, vKnown_ref, nKnown, dvKnown, vUnknown_ref, nUnknown, dvUnknown, err,
+                                        sizeof err) != 0)
+        return refuse(s, "%s: %s", call, err);
+    return fmi2OK;
+}
+#else
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
+                                        const fmi2ValueReference vKnown_ref[], size_t nKnown, const fmi2Real dvKnown[],
+                                        fmi2Real dvUnknown[])
+{
+    (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
+    return fmi2_unsupported(c, "fmi2GetDirectionalDerivative");
+}
+#endif

@@ -7,7 +7,7 @@
 #include <stdio.h>
 #include <string.h>
 
-#include "model.h"
+#include "plant.h"
 
 #define RV(name) (s->real[SA_VR_##name])
 
@@ -48,11 +48,11 @@ static int muscle_validate(const MuscleParameters *m, const char *joint, char *e
 }
 
 static double muscle_k(const MuscleParameters *m) { return m->K * m->R; }
-static double muscle_q_lo(const MuscleParameters *m) { return m->q_off; }
-static double muscle_q_hi(const MuscleParameters *m) { return m->q_off + (m->lmax - m->lmin) / m->R; }
+double muscle_q_lo(const MuscleParameters *m) { return m->q_off; }
+double muscle_q_hi(const MuscleParameters *m) { return m->q_off + (m->lmax - m->lmin) / m->R; }
 
 /* arm_from_values (fmus/plant_fmu.py) with ArmParameters.validate and base_tuple */
-static int arm_from_values(const Instance *s, ArmParameters *p, char *err, size_t size)
+int arm_from_values(const Instance *s, ArmParameters *p, char *err, size_t size)
 {
     p->m1 = RV(m1), p->m2 = RV(m2), p->l1 = RV(l1), p->l2 = RV(l2), p->I1 = RV(I1), p->I2 = RV(I2);
     p->g = RV(g), p->P_max = RV(P_max);

@@ -50,7 +50,7 @@
  * Every call listed in the call-state table (fmus/slave_base.py CALL_STATES, as fmi2_call_states.h) is
  * checked here before the slave is called, as the slave checks it (see "the call-state check" below).
  * Logging, fmi2SetDebugLogging, the status getters and the unsupported calls are ../common/fmi2_common.c,
- * shared with the native FMUs' layer.
+ * shared with the native FMUs' layer; fmi2GetDirectionalDerivative, unsupported here, is each layer's own.
  *
  * Compiled by fmus/build.py with ../common/fmi2_common.c: cc -shared -fPIC -O2
  * -DSOFTARM_MODEL_IDENTIFIER=... -DSOFTARM_GUID=... against the FMI 2.0 headers fmpy ships
@@ -1783,6 +1783,14 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
 }
 
 /* fmi2CancelStep, the status queries (fmi2GetStatus & co) and the unsupported calls: fmi2_common.c */
+
+/* ------------------------------------------------------------------ FMI: not supported */
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[])
+{
+    (void)u, (void)nu, (void)z, (void)nz, (void)dv, (void)dz;
+    return fmi2_unsupported(c, "fmi2GetDirectionalDerivative");
+}
 
 /* ------------------------------------------------------------------ FMI: state */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
