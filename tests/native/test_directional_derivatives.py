@@ -75,14 +75,22 @@ def applied_pressures(values: dict[str, float], initializing: bool, start: tuple
     return [clip_pressure(v, arm.P_max) for v in given]
 
 
-def unknowns(values: dict[str, float], initializing: bool, start: tuple[float, ...]) -> np.ndarray:
-    """The twelve unknowns (outputs, then state derivatives) of the Python model at ``values``."""
+def unknowns(
+    values: dict[str, float],
+    initializing: bool,
+    start: tuple[float, ...],
+    held: tuple[float, ...] | None = None,
+) -> np.ndarray:
+    """The twelve unknowns (outputs, then state derivatives) of the Python model at ``values``; after
+    initialization S and tau hold the pressures ``held`` (those applied at initialization: constants, as
+    the outputs keep the pressures applied over the last step)."""
     arm = arm_of(values)
     x = tuple(values[n] for n in (INITIAL if initializing else STATES))
     P = applied_pressures(values, initializing, start)
     tau_ext = tuple(values[n] for n in TORQUES)
-    S = [pair_stiffness(x[i], P[2 * i], P[2 * i + 1], m) for i, m in enumerate(arm.muscles)]
-    tau = [pair_torque(x[i], P[2 * i], P[2 * i + 1], m) for i, m in enumerate(arm.muscles)]
+    H = P if held is None else held
+    S = [pair_stiffness(x[i], H[2 * i], H[2 * i + 1], m) for i, m in enumerate(arm.muscles)]
+    tau = [pair_torque(x[i], H[2 * i], H[2 * i + 1], m) for i, m in enumerate(arm.muscles)]
     return np.array([*x, *S, *tau, *state_derivative(x, P, tau_ext, arm)])
 
 
@@ -96,7 +104,7 @@ def typical_size(name: str, value: float) -> float:
     return abs(value)
 
 
-def central_differences(values, knowns, initializing, start) -> np.ndarray:
+def central_differences(values, knowns, initializing, start, held=None) -> np.ndarray:
     """12 x len(knowns) Jacobian of :func:`unknowns` by central differences with Richardson extrapolation
     (steps: RELATIVE_STEP and half of it times the known's typical size; each difference is divided by
     the step actually represented)."""
@@ -104,7 +112,7 @@ def central_differences(values, knowns, initializing, start) -> np.ndarray:
     def difference(name: str, h: float) -> np.ndarray:
         up, down = dict(values), dict(values)
         up[name], down[name] = values[name] + h, values[name] - h
-        return (unknowns(up, initializing, start) - unknowns(down, initializing, start)) / (
+        return (unknowns(up, initializing, start, held) - unknowns(down, initializing, start, held)) / (
             up[name] - down[name]
         )
 
@@ -227,8 +235,10 @@ def test_every_unknown_and_known_against_central_differences_of_the_python_model
         fmu.slave.setupExperiment(startTime=0.0)
         fmu.slave.enterInitializationMode()
         fmu.set(**{n: values[n] for n in (*parameters, *TORQUES, *(() if held else PRESSURES))})
+        held_pressures = None
         for phase, (initializing, knowns) in phases.items():
             if not initializing:
+                held_pressures = tuple(applied_pressures(values, True, start))
                 fmu.slave.exitInitializationMode()
                 # the state is the initial state; new inputs, inside and outside [0, P_max]
                 values.update(zip(STATES, (values[n] for n in INITIAL), strict=True))
@@ -242,9 +252,9 @@ def test_every_unknown_and_known_against_central_differences_of_the_python_model
                 # not enter (documented convention at the start values): derivative exactly 0
                 assert np.all(J[:, [knowns.index(n) for n in PRESSURES]] == 0.0)
             columns = [knowns.index(n) for n in smooth]
-            J_fd = central_differences(values, smooth, initializing, start)
+            J_fd = central_differences(values, smooth, initializing, start, held_pressures)
             sizes = np.array([typical_size(n, values[n]) for n in smooth])
-            y = unknowns(values, initializing, start)
+            y = unknowns(values, initializing, start, held_pressures)
             errors = scaled_errors(J[:, columns], J_fd, sizes, y)
             worst_index = np.unravel_index(np.argmax(errors), errors.shape)
             assert errors.max() <= TOLERANCE, (
@@ -332,14 +342,16 @@ def test_the_value_parts_are_the_double_models_bit_for_bit(plant) -> None:
             )
             model = unknowns(values, initializing, start)
             published = fmu.get("S1", "S2", "tau1", "tau2")  # plant.c's outputs (preview or published)
-            assert d[4:8] == published == list(model[4:8]), (k, initializing)
+            assert published == list(model[4:8]), (k, initializing)
+            # after initialization S and tau hold the pressures applied: no pressure, torque or g enters
+            assert d[4:8] == (published if initializing else [0.0] * 4), (k, initializing)
             assert d[10:12] == list(model[10:12]), (k, initializing)  # der(q1dot), der(q2dot)
-            # the partials of the outputs linear in the pressures, bit for bit
+            # the partials of the outputs linear in the pressures, bit for bit (in initialization mode)
             column = fmu.slave.getDirectionalDerivative(unknown_vrs(fmu), [fmu.vr["P1a"]], [1.0])
             m = arm.joint1
             la, _ = muscle_lengths(values["q1_0"], m)
-            assert column[4] == 2.0 * m.k * m.R * la
-            assert column[6] == m.k * (la * la - m.lmin * m.lmin)
+            assert column[4] == (2.0 * m.k * m.R * la if initializing else 0.0)
+            assert column[6] == (m.k * (la * la - m.lmin * m.lmin) if initializing else 0.0)
             column = fmu.slave.getDirectionalDerivative(
                 unknown_vrs(fmu), [fmu.vr["q1dot_0" if initializing else "q1dot"]], [1.0]
             )
@@ -566,7 +578,7 @@ vr = {v.name: v.valueReference for v in md.modelVariables}
 n = len(md.modelVariables)
 fmu = fmpy.instantiate_fmu(fmpy.extract(path), md, fmi_type="CoSimulation")
 outputs = ("q1", "q2", "q1dot", "q2dot", "S1", "S2", "tau1", "tau2")
-unknowns = [vr[x] for x in outputs] + [n, n + 1, n + 2, n + 3]
+unknowns = [vr[x] for x in outputs] + [vr[f"der({x})"] for x in outputs[:4]]
 parameters = [v.valueReference for v in md.modelVariables if v.causality == "parameter"]
 inputs = [v.valueReference for v in md.modelVariables if v.causality == "input"]
 answers = []
@@ -582,7 +594,7 @@ fmu.setupExperiment(startTime=0.0)
 fmu.enterInitializationMode()
 attempt(unknowns, parameters + inputs, [1.0] * len(parameters + inputs))
 attempt(unknowns, [vr["q1"]], [1.0])
-attempt([n + 4], [0], [1.0])
+attempt([n], [0], [1.0])  # one past the last variable (the derivatives are the last four)
 attempt(unknowns, [2**32 - 1], [1.0])
 attempt(unknowns, [0], [math.nan])
 fmu.exitInitializationMode()

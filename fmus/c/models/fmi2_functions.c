@@ -1,16 +1,16 @@
 /*
- * fmi2_functions.c: the FMI 2.0 co-simulation layer over every C model (plant.c, controller.c, pulse.c):
- * the native softarm FMUs (model in C, no Python).
+ * fmi2_functions.c: the FMI 2.0 layer over every C model (plant.c, controller.c, pulse.c): the native
+ * softarm FMUs (model in C, no Python). Co-simulation for every model; Model Exchange and exact
+ * directional derivatives for a model with continuous states (the plant), in the same binary.
  *
  * It mirrors fmus/slave_base.py: the same state machine (the masks of fmi2_call_states.h, generated from
- * its CALL_STATES), the same argument checks and the same messages
- * (numbers formatted as Python formats them), FMU state get/set and a JSON serialization with the
- * Python FMUs' layout (one entry per variable, "__base__", "__extra__", "__model__"). Refused calls are
+ * its CALL_STATES and, for Model Exchange, fmus/model_exchange_states.py), the same argument checks and
+ * the same messages (numbers formatted as Python formats them). FMU states and their JSON serialization
+ * (the Python FMUs' layout) are instance.c's, which any FMI version's layer shares. Refused calls are
  * always logged with status fmi2Error; warnings and failed steps only when the host enabled logging
- * (as the Python FMUs' binary does). The model is one of plant.c, controller.c, pulse.c; the variable
- * table is softarm_variables.h, generated from the Python FMU class by `softarm build --native`. Logging,
- * the status getters and the unsupported calls are common/fmi2_common.c, shared with the Python FMUs'
- * binary.
+ * (as the Python FMUs' binary does). The variable table is softarm_variables.h, generated from the
+ * Python FMU class by `softarm build --native`. Logging, the status getters and fmi2_unsupported are
+ * common/fmi2_common.c, shared with the Python FMUs' binary.
  */
 #define _POSIX_C_SOURCE 200809L /* strdup */
 #include <ctype.h>
@@ -426,7 +426,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     return fmi2OK;
 }
 
-/* fmi2CancelStep, the status queries (fmi2GetStatus & co) and the unsupported calls: fmi2_common.c */
+/* fmi2CancelStep, the status queries (fmi2GetStatus & co) and fmi2_unsupported: fmi2_common.c */
 
 /* ------------------------------------------------------------------ Model Exchange (models with states)
    The host's solver integrates the states; the model gives their derivatives at the states, time and
@@ -634,14 +634,6 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte in[], size_t 
 
 /* ------------------------------------------------------------------ directional derivatives */
 #if SA_N_STATES > 0
-/* FMI 2.0 allows fmi2GetDirectionalDerivative in initialization mode and after it (co-simulation: step
-   complete, step failed, step canceled, terminated, error; this FMU has no step canceled) */
-static int directional_derivative_allowed(int state)
-{
-    return state == ST_INITIALIZATION_MODE || state == ST_STEP_COMPLETE || state == ST_STEP_FAILED ||
-           state == ST_TERMINATED || state == ST_ERROR;
-}
-
 /* the exact derivatives of the model (sa_model_directional_derivative: forward mode, no finite
    differences); dvUnknown is written only when the whole call succeeds (the model checks every value
    reference and seed first) */
@@ -655,8 +647,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
         return refuse(s, "%s: NULL array for %zu unknowns (vUnknown_ref, dvUnknown)", call, nUnknown);
     if (nKnown > 0 && (vKnown_ref == NULL || dvKnown == NULL))
         return refuse(s, "%s: NULL array for %zu knowns (vKnown_ref, dvKnown)", call, nKnown);
-    if (!directional_derivative_allowed(s->state))
-        return fmi2_refuse_state(&s->fmi, call, s->state, s->has_failure ? s->failure : NULL, SA_MESSAGE_SIZE);
+    CHECK_STATE(fmi2GetDirectionalDerivative) /* initialization mode and after it, either interface */
     char err[SA_MESSAGE_SIZE];
     if (sa_model_directional_derivative(s, vKnown_ref, nKnown, dvKnown, vUnknown_ref, nUnknown, dvUnknown, err,
                                         sizeof err) != 0)

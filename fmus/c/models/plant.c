@@ -11,9 +11,6 @@
 
 #define RV(name) (s->real[SA_VR_##name])
 
-/* extra state layout: applied pressures [4], clipping flags [4] */
-#define X_APPLIED 0
-#define X_CLIPPING 4
 
 /* ------------------------------------------------------------------ plant/parameters.py */
 static int require_positive(const char *name, double value, char *err, size_t size)

@@ -9,6 +9,11 @@
 
 #include "model.h"
 
+/* the model's own state (Instance.extra): the pressures applied (co-simulation: over the last step;
+   Model Exchange: sampled in the last event mode) [4], then the clipping flags [4] */
+#define X_APPLIED 0
+#define X_CLIPPING 4
+
 /* arm_from_values (fmus/plant_fmu.py): the validated ArmParameters of the instance's parameter values,
    with base_tuple a1..a5; 0, or -1 with a message naming the first non-physical parameter */
 int arm_from_values(const Instance *s, ArmParameters *p, char *err, size_t size);

@@ -407,15 +407,17 @@ int sa_model_directional_derivative(Instance *s, const unsigned known[], size_t 
             if (variable(s, PRESSURE_VRS[j], seed, &given[j], err, size) != 0) return -1;
     for (int j = 0; j < 4; j++) P[j] = clip_pressure(given[j], p.P_max);
 
-    /* the unknowns, in the order of UNKNOWN_VRS. S and tau at the pressures applied now: in co-simulation
-       they are the continuous model's feedthrough (the outputs read after a step hold the pressures of
-       that step until the next one) */
-    Dual value[N_UNKNOWNS];
+    /* the unknowns, in the order of UNKNOWN_VRS. After initialization S and tau hold the pressures applied
+       (co-simulation: over the last step; Model Exchange: sampled in the last event mode), constants here:
+       no output feeds an input through (the ModelStructure's dependencies). The derivatives follow the
+       inputs as they are now */
+    Dual value[N_UNKNOWNS], held_P[4];
+    for (int j = 0; j < 4; j++) held_P[j] = initializing ? P[j] : (Dual){s->extra[X_APPLIED + j], 0.0};
     for (int i = 0; i < SA_N_STATES; i++) value[i] = x[i];
-    value[4] = pair_stiffness(x[0], P[0], P[1], &p.joint1);
-    value[5] = pair_stiffness(x[1], P[2], P[3], &p.joint2);
-    value[6] = pair_torque(x[0], P[0], P[1], &p.joint1);
-    value[7] = pair_torque(x[1], P[2], P[3], &p.joint2);
+    value[4] = pair_stiffness(x[0], held_P[0], held_P[1], &p.joint1);
+    value[5] = pair_stiffness(x[1], held_P[2], held_P[3], &p.joint2);
+    value[6] = pair_torque(x[0], held_P[0], held_P[1], &p.joint1);
+    value[7] = pair_torque(x[1], held_P[2], held_P[3], &p.joint2);
     derivative(x, P, tau_ext, &p, value + N_OUTPUTS);
     /* written only now: a refused call leaves dv_unknown as it was */
     for (size_t i = 0; i < nu; i++) dv_unknown[i] = value[unknown_index(unknown[i])].d;
