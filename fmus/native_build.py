@@ -279,8 +279,8 @@ def _structural_dependencies(model: NativeModel, variables: dict[str, int]) -> d
     These follow the equations (docs: the model): an angle and a velocity are states; der(q) is the
     velocity; the accelerations couple both joints through the mass matrix and gravity, so they depend
     on every state and every input. A joint's stiffness and muscle torque depend on its angle and on the
-    pressures *applied*: in co-simulation those of the last step, in Model Exchange those the host set
-    when it last left event mode (sampled pressures, as the controller sets them). So they depend on no
+    pressures *applied*: in co-simulation those of the last step, in Model Exchange those sampled at the
+    last completed integrator step or event (as a sampled controller sets them). So they depend on no
     input directly, in both interfaces alike (FMI 2.0 has one ModelStructure for both), and a master
     that orders its instances by feedthrough keeps the plant after the controller.
     """
@@ -315,7 +315,8 @@ def add_model_exchange(root: ET.Element, model: NativeModel, identifier: str) ->
         {
             "modelIdentifier": identifier,
             "needsExecutionTool": "false",
-            "completedIntegratorStepNotNeeded": "true",
+            # the outputs S and tau sample the pressures at each completed step: the host must call it
+            "completedIntegratorStepNotNeeded": "false",
             "canGetAndSetFMUstate": cosim.get("canGetAndSetFMUstate", "false"),
             "canSerializeFMUstate": cosim.get("canSerializeFMUstate", "false"),
             "canNotUseMemoryManagementFunctions": "true",

@@ -277,9 +277,10 @@ def test_the_derivatives_are_the_python_models_bit_for_bit(open_me) -> None:
         assert f.getReal([d.vr[f"der({s})"] for s in STATES]) == list(dx)
 
 
-def test_stiffness_and_torque_keep_the_pressures_sampled_in_event_mode(open_me) -> None:
+@pytest.mark.parametrize("sampling", ["completed integrator step", "event"])
+def test_stiffness_and_torque_keep_the_pressures_sampled_at_the_last_step(sampling: str, open_me) -> None:
     """No output feeds a pressure through (the ModelStructure says so): S1 follows a new pressure only
-    after the host passed event mode, as a co-simulation step applies it."""
+    after the host completed an integrator step or passed event mode, as a co-simulation step applies it."""
     d = open_me()
     d.to(CONTINUOUS_TIME_MODE)
     f = d.fmu
@@ -287,9 +288,12 @@ def test_stiffness_and_torque_keep_the_pressures_sampled_in_event_mode(open_me) 
     P1a = f.getReal([d.vr["P1a"]])[0]
     f.setReal([d.vr["P1a"]], [P1a * 1.5])
     assert f.getReal([d.vr["S1"], d.vr["tau1"]]) == s_before  # identity: nothing was sampled yet
-    f.enterEventMode()
-    f.newDiscreteStates()
-    f.enterContinuousTimeMode()
+    if sampling == "event":
+        f.enterEventMode()
+        f.newDiscreteStates()
+        f.enterContinuousTimeMode()
+    else:
+        f.completedIntegratorStep()
     s_after = f.getReal([d.vr["S1"], d.vr["tau1"]])
     assert s_after[0] > s_before[0] and s_after[1] != s_before[1]
 

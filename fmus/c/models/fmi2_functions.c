@@ -431,9 +431,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
 /* ------------------------------------------------------------------ Model Exchange (models with states)
    The host's solver integrates the states; the model gives their derivatives at the states, time and
    inputs the host set. The pressure clipping depends on the inputs only, so that between two changes of
-   the inputs the right-hand side is smooth. The outputs S and tau use the pressures sampled when the
-   host last was in event mode (fmi2NewDiscreteStates), as co-simulation uses those of the last step:
-   no output feeds an input through. The event indicators are the distances of the joint angles to the
+   the inputs the right-hand side is smooth. The outputs S and tau use the pressures sampled at the last
+   completed integrator step or event (fmi2CompletedIntegratorStep, fmi2NewDiscreteStates), as
+   co-simulation uses those of the last step: no output feeds an input through. The event indicators are the distances of the joint angles to the
    ends of their ranges, and an angle outside its range ends the simulation (as a co-simulation step
    fails there). */
 #if SA_N_STATES > 0
@@ -448,10 +448,10 @@ static fmi2Status check_vector(const Instance *s, const char *call, const void *
 }
 
 /* the end of the simulation when a joint left its range: logged, state 'error' */
-static fmi2Status check_event(Instance *s, const char *call, int event_mode, fmi2Boolean *terminate)
+static fmi2Status check_event(Instance *s, const char *call, fmi2Boolean *terminate)
 {
     char why[SA_MESSAGE_SIZE];
-    if (!sa_model_event(s, event_mode, why, sizeof why)) return fmi2OK;
+    if (!sa_model_event(s, why, sizeof why)) return fmi2OK;
     if (terminate != NULL) *terminate = fmi2True;
     snprintf(s->failure, sizeof s->failure, "%s", why);
     s->has_failure = 1;
@@ -478,7 +478,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info)
     info->valuesOfContinuousStatesChanged = fmi2False;
     info->nextEventTimeDefined = fmi2False;
     info->nextEventTime = 0.0;
-    return check_event(s, "fmi2NewDiscreteStates", 1, &info->terminateSimulation);
+    return check_event(s, "fmi2NewDiscreteStates", &info->terminateSimulation);
 }
 
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c)
@@ -500,7 +500,7 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean no_set_state
     *enter_event = fmi2False;
     *terminate = fmi2False;
     s->step_count += 1;
-    return check_event(s, "fmi2CompletedIntegratorStep", 0, terminate);
+    return check_event(s, "fmi2CompletedIntegratorStep", terminate);
 }
 
 fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time)

@@ -160,10 +160,9 @@ void sa_model_reset(Instance *s);
 int sa_model_derivatives(Instance *s, double dx[], char *err, size_t size);
 /* Model Exchange: the event indicators (SA_N_EVENT_INDICATORS of them) at the current states */
 void sa_model_event_indicators(Instance *s, double z[]);
-/* Model Exchange, after an integrator step (event_mode 0) or in event mode (1: the model samples the
-   inputs its outputs keep until the next event): why the simulation must end (1, message in why),
-   else 0 */
-int sa_model_event(Instance *s, int event_mode, char *why, size_t size);
+/* Model Exchange, after an integrator step or in event mode: the model samples the inputs its outputs
+   keep until the next such call; why the simulation must end (1, message in why), else 0 */
+int sa_model_event(Instance *s, char *why, size_t size);
 
 /* The directional derivative (forward mode): the knowns known[0..nk) (value references of states, inputs
    or parameters) are seeded with dv_known; the derivative of each unknown[0..nu) (an output, or a state

@@ -502,13 +502,12 @@ void sa_model_event_indicators(Instance *s, double z[])
     }
 }
 
-int sa_model_event(Instance *s, int event_mode, char *why, size_t size)
+int sa_model_event(Instance *s, char *why, size_t size)
 {
-    if (event_mode) { /* the pressures the outputs S and tau use from now on (a sample of the inputs) */
-        double applied[4];
-        if (applied_pressures(s, applied, why, size) != 0) return 1;
-        memcpy(s->extra + X_APPLIED, applied, sizeof applied);
-    }
+    /* the pressures the outputs S and tau use from now on (a sample of the inputs) */
+    double applied[4];
+    if (applied_pressures(s, applied, why, size) != 0) return 1;
+    memcpy(s->extra + X_APPLIED, applied, sizeof applied);
     const ArmParameters *arm = &s->cache.arm;
     const MuscleParameters *m[2] = {&arm->joint1, &arm->joint2};
     const double q[2] = {RV(q1), RV(q2)};
