@@ -61,6 +61,8 @@ SAMPLE_OUTPUTS = (
     "n_saturated",
 )
 MAX_SWITCHES = 4  # stiffness-schedule slots per joint
+#: the most samples one doStep runs (a bound on its work, as the plant's sub-steps have one)
+MAX_SAMPLES_PER_STEP = 100_000
 
 _D = ControllerParameters()
 _G = JointGeometry()
@@ -390,6 +392,15 @@ class SoftArmController(SoftArmSlave):
 
     def initial_outputs(self) -> None:
         self.initialize()
+
+    def check_step(self, current_time: float, step_size: float) -> str | None:
+        T = self.params.T
+        if step_size <= MAX_SAMPLES_PER_STEP * T:  # the usual case, one comparison (also refuses NaN)
+            return None
+        return (
+            f"step size h = {step_size!r} s needs round(h/T) = {step_size / T:.6g} samples of T = {T!r} s, "
+            f"more than the limit {MAX_SAMPLES_PER_STEP} per doStep (h <= {MAX_SAMPLES_PER_STEP * T:g} s)"
+        )
 
     def step(self, current_time: float, step_size: float) -> None:
         # a host's own communication step (fmpy doubles the default one) may span n samples: run them

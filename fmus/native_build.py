@@ -201,6 +201,7 @@ def _limits() -> dict[str, str]:
         "SA_INPUT_LIMIT": _c_double(step.INPUT_LIMIT),
         "SA_SATURATION_TOL": _c_double(step._SATURATION_TOL),
         "SA_MAX_SWITCHES": str(int(controller_fmu.MAX_SWITCHES)),
+        "SA_MAX_SAMPLES_PER_STEP": str(int(controller_fmu.MAX_SAMPLES_PER_STEP)),
         "SA_TIME_TOLERANCE": _c_double(slave_base.TIME_TOLERANCE),
         "SA_PI": _c_double(math.pi),
     }

@@ -240,6 +240,19 @@ def plant_huge_step(fmu: Instance, other: str, extra: dict) -> tuple:
     return fmu.call(fmu.slave.doStep, 0.0, 1e7)
 
 
+def controller_huge_step(fmu: Instance, other: str, extra: dict) -> tuple:
+    fmu.start()
+    return fmu.call(fmu.slave.doStep, 0.0, 1e7)
+
+
+def controller_tiny_sample_period(fmu: Instance, other: str, extra: dict) -> tuple:
+    fmu.slave.setupExperiment(startTime=0.0)
+    fmu.slave.enterInitializationMode()
+    fmu.slave.setReal([fmu.vr["T"]], [1e-12])
+    fmu.slave.exitInitializationMode()
+    return fmu.call(fmu.slave.doStep, 0.0, H)
+
+
 def plant_tiny_h_max(fmu: Instance, other: str, extra: dict) -> tuple:
     fmu.slave.setupExperiment(startTime=0.0)
     fmu.slave.enterInitializationMode()

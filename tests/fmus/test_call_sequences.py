@@ -183,6 +183,21 @@ CASES: dict[str, tuple[tuple[str, ...], int, int | None, str]] = {
         r"^fmi2DoStep at t = 0\.0 s: step size h = 10000000\.0 s needs ceil\(h/h_max\) = 1e\+10 sub-steps of "
         r"h_max = 0\.001 s, more than the limit 100000 per doStep \(h <= 100 s\)$",
     ),
+    # every doStep has a bound on its work: the controller's samples as the plant's sub-steps
+    "controller_huge_step": (
+        ("controller",),
+        ERROR,
+        DISCARD,
+        r"^fmi2DoStep at t = 0\.0 s: step size h = 10000000\.0 s needs round\(h/T\) = 1e\+10 samples of "
+        r"T = 0\.001 s, more than the limit 100000 per doStep \(h <= 100 s\)$",
+    ),
+    "controller_tiny_sample_period": (
+        ("controller",),
+        ERROR,
+        DISCARD,
+        r"^fmi2DoStep at t = 0\.0 s: step size h = 0\.001 s needs round\(h/T\) = 1e\+09 samples of "
+        r"T = 1e-12 s, more than the limit 100000 per doStep \(h <= 1e-07 s\)$",
+    ),
     "plant_tiny_h_max": (
         ("plant",),
         ERROR,

@@ -754,8 +754,15 @@ void sa_model_initial_outputs(Instance *s)
 
 int sa_model_check_step(Instance *s, double t, double h, char *why, size_t size)
 {
-    (void)s, (void)t, (void)h, (void)why, (void)size;
-    return 0;
+    (void)t;
+    double T = s->cache.controller.T;
+    if (h <= SA_MAX_SAMPLES_PER_STEP * T) return 0; /* the usual case (a NaN step is refused before) */
+    char a[32], b[32];
+    snprintf(why, size,
+             "step size h = %s s needs round(h/T) = %.6g samples of T = %s s, more than the limit %d per doStep "
+             "(h <= %g s)",
+             sa_repr(a, h), h / T, sa_repr(b, T), SA_MAX_SAMPLES_PER_STEP, SA_MAX_SAMPLES_PER_STEP * T);
+    return 1;
 }
 
 int sa_model_step(Instance *s, double t, double h, char *err, size_t size)
@@ -774,7 +781,7 @@ int sa_model_step(Instance *s, double t, double h, char *err, size_t size)
              sa_repr(a, h), sa_repr(b, T));
         return -1;
     }
-    for (double i = 0.0; i < n; i += 1.0)
+    for (long long i = 0; i < (long long)n; i++) /* n <= SA_MAX_SAMPLES_PER_STEP (sa_model_check_step) */
         if (sample(s, 1, &e)) return -1;
     return 0;
 }
