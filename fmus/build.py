@@ -512,15 +512,35 @@ def _is_linux_binary(filename: str) -> bool:
 
 
 def build_command(
-    builder: Callable[[Path | None], list[Path]], prog: str, description: str, argv: list[str] | None
+    builder: Callable[..., list[Path]],
+    prog: str,
+    description: str,
+    argv: list[str] | None,
+    platforms: tuple[str, ...] | None = None,
 ) -> int:
-    """A build's command line (``--out DIR``): ``builder(out)``, then each FMU built, one line each."""
+    """A build's command line (``--out DIR``): ``builder(out)``, then each FMU built, one line each.
+
+    With ``platforms`` (the names a build can target) it also takes ``--platform NAME`` (repeatable;
+    default: every platform) and calls ``builder(out, platforms=names or None)``.
+    """
     parser = argparse.ArgumentParser(prog=prog, description=description)
     parser.add_argument(
         "--out", type=Path, default=None, help=f"destination folder (default: {default_fmu_dir()})"
     )
+    if platforms is not None:
+        parser.add_argument(
+            "--platform",
+            action="append",
+            choices=platforms,
+            default=None,
+            help=f"build for this platform only (repeatable; default: {', '.join(platforms)})",
+        )
     args = parser.parse_args(argv)
-    for fmu in builder(args.out):
+    if platforms is None:
+        built = builder(args.out)
+    else:
+        built = builder(args.out, platforms=None if args.platform is None else tuple(args.platform))
+    for fmu in built:
         print(f"built {fmu}")
     return 0
 

@@ -7,7 +7,10 @@ class's variables (names, value references, types, causality, variability, start
 limits the Python code checks is written next to the C sources of ``fmus/c/models/`` (the model files and
 the FMI 2.0 layer over them, ``fmi2_functions.c``), which are compiled with ``fmus/c/common/`` (shared
 with the pythonfmu FMUs' binary) and the call-state header generated from ``slave_base.CALL_STATES``. The
-binary links libc and libm only. Usage: ``softarm build --native``.
+binary links libc and libm only. Each FMU carries a binary per platform of :mod:`fmus.platforms` that
+this machine has a compiler for (``linux64``, ``win64``, ``aarch64-linux``; the others are skipped, one
+line each) and the C sources it was compiled from, in ``sources/``, listed in ``<SourceFiles>``
+(:func:`compiled_files` is the one list of them). Usage: ``softarm build --native [--platform NAME]``.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from __future__ import annotations
 import math
 import os
 import subprocess
+import sys
 import tempfile
 import uuid
 import zipfile
@@ -30,18 +34,17 @@ from .build import (
     FmuSpec,
     build_command,
     build_fmu,
-    c_compiler,
     default_fmu_dir,
     fmi_headers,
 )
 from .c_sources import (
     CALL_STATES_HEADER,
-    COMMON_DIR,
     COMMON_HEADER,
     COMMON_SOURCE,
     MODELS_DIR,
     call_states_header,
 )
+from .platforms import PLATFORMS, Platform, platform_compiler, select_platforms
 
 #: the FMI 2.0 layer over every C model, and the models' interface (in :data:`~fmus.c_sources.MODELS_DIR`)
 FMI2_LAYER = "fmi2_functions.c"
@@ -94,9 +97,9 @@ MODEL_FILES = {
     "TorquePulse": NativeModel(("pulse.c",), 0),
 }
 #: compiler flags: no fused multiply-add, so that every operation rounds as Python's does
+#: (and the flags of each platform: :attr:`fmus.platforms.Platform.link_flags`)
 CFLAGS = (
     "-shared",
-    "-fPIC",
     "-O2",
     "-ffp-contract=off",
     "-std=c11",
@@ -259,37 +262,76 @@ def native_model_description(xml: bytes, spec: FmuSpec) -> tuple[bytes, str]:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True), guid
 
 
-def compile_model(spec: FmuSpec, header: str, compiler: str, out: Path) -> None:
-    """Compile the native binary of ``spec`` into ``out`` (a shared library linking libc and libm only)."""
-    sources = [MODELS_DIR / name for name in MODEL_FILES[spec.class_name].sources]
-    with tempfile.TemporaryDirectory(prefix="softarm_native_") as tmp:
-        (Path(tmp) / "softarm_variables.h").write_text(header, encoding="ascii")
-        (Path(tmp) / CALL_STATES_HEADER).write_text(call_states_header(), encoding="ascii")
-        argv = [
-            compiler,
-            *CFLAGS,
-            f"-I{tmp}",
-            f"-I{MODELS_DIR}",
-            f"-I{COMMON_DIR}",
-            f"-I{fmi_headers()}",
-            "-Wl,-Bsymbolic",
-            "-Wl,-z,defs",  # every symbol resolved at link time: libc and libm, nothing else
-            "-o",
-            str(out),
-            str(MODELS_DIR / FMI2_LAYER),
-            *map(str, sources),
-            str(COMMON_SOURCE),
-            "-lm",
-        ]
-        proc = subprocess.run(argv, capture_output=True, text=True, check=False)
-        if proc.returncode != 0 or not out.is_file():
-            raise BuildError(
-                f"compiling the native {spec.class_name} failed ({' '.join(argv)}):\n{proc.stderr}"
-            )
+def compiled_files(class_name: str) -> list[Path]:
+    """The C files compiled into the native binary of ``class_name``: the FMI layer, the model's files and
+    the common code. The one list: the build compiles these, ships them in ``sources/`` and names them in
+    ``<SourceFiles>``."""
+    model = MODEL_FILES[class_name]
+    return [MODELS_DIR / FMI2_LAYER, *(MODELS_DIR / name for name in model.sources), COMMON_SOURCE]
 
 
-def build_native_fmu(spec: FmuSpec, dest_dir: Path, compiler: str) -> Path:
-    """Build the native twin of one Python FMU into ``dest_dir``; return its path."""
+def shipped_headers() -> list[Path]:
+    """The headers in ``sources/`` beside the compiled files (with the two generated at build time)."""
+    return [MODELS_DIR / MODEL_HEADER, COMMON_HEADER]
+
+
+def add_source_files(root: ET.Element, files: list[str]) -> None:
+    """List ``files`` (names in ``sources/``) as ``<SourceFiles>`` of every interface element of a
+    modelDescription (``CoSimulation``, ``ModelExchange``), replacing a list already there.
+
+    In FMI 2.0, ``<SourceFiles>`` is the only child an interface element may have; fmpy's
+    ``fmpy.build.build_platform_binary`` compiles the files it lists (with ``sources/`` as include path).
+    """
+    for tag in ("ModelExchange", "CoSimulation"):
+        for interface in root.findall(tag):
+            for old in interface.findall("SourceFiles"):
+                interface.remove(old)
+            listing = ET.Element("SourceFiles")
+            for name in files:
+                ET.SubElement(listing, "File", name=name)
+            interface.insert(0, listing)
+
+
+def write_sources(spec: FmuSpec, header: str, folder: Path) -> list[str]:
+    """Write the C sources of ``spec``'s native binary into ``folder`` (flat: every ``#include`` is by file
+    name) and return the names of the files to compile, in order."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "softarm_variables.h").write_text(header, encoding="ascii")
+    (folder / CALL_STATES_HEADER).write_text(call_states_header(), encoding="ascii")
+    compiled = compiled_files(spec.class_name)
+    for path in (*shipped_headers(), *compiled):
+        (folder / path.name).write_bytes(path.read_bytes())
+    return [path.name for path in compiled]
+
+
+def compile_model(
+    spec: FmuSpec, sources: Path, files: list[str], compiler: str, out: Path, target: Platform = PLATFORMS[0]
+) -> None:
+    """Compile the native binary of ``spec`` for ``target`` from the folder ``sources`` (as
+    :func:`write_sources` wrote it) into ``out``: a shared library that links the C library and libm
+    only (and, on Windows, KERNEL32)."""
+    argv = [
+        compiler,
+        *CFLAGS,
+        *target.link_flags,
+        f"-I{sources}",
+        f"-I{fmi_headers()}",
+        "-o",
+        str(out),
+        *(str(sources / name) for name in files),
+        "-lm",
+    ]
+    proc = subprocess.run(argv, capture_output=True, text=True, check=False)
+    if proc.returncode != 0 or not out.is_file():
+        raise BuildError(
+            f"compiling the native {spec.class_name} for {target.name} failed ({' '.join(argv)}):\n"
+            f"{proc.stderr}"
+        )
+
+
+def build_native_fmu(spec: FmuSpec, dest_dir: Path, compilers: dict[Platform, str]) -> Path:
+    """Build the native twin of one Python FMU, with a binary per platform of ``compilers``
+    (platform -> its compiler) and its sources, into ``dest_dir``; return its path."""
     dest_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="softarm_native_fmu_") as tmp:
         python_fmu = build_fmu(spec, Path(tmp))
@@ -298,48 +340,100 @@ def build_native_fmu(spec: FmuSpec, dest_dir: Path, compiler: str) -> Path:
         description, guid = native_model_description(xml, spec)
         header = variables_header(spec, guid)
         identifier = native_identifier(spec)
-        binary = Path(tmp) / f"{identifier}.so"
-        compile_model(spec, header, compiler, binary)
+        sources = Path(tmp) / "sources"
+        files = write_sources(spec, header, sources)
+        description = with_source_files(description, files)
+        binaries = {}
+        for target, compiler in compilers.items():
+            binary = Path(tmp) / target.name / f"{identifier}{target.suffix}"
+            binary.parent.mkdir()
+            compile_model(spec, sources, files, compiler, binary, target)
+            binaries[target.binary_name(identifier)] = binary
         target = dest_dir / native_fmu_name(spec.class_name)
         partial = target.with_name(f".{target.name}.{os.getpid()}.tmp")  # two builds at once: two names
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
             archive.writestr("modelDescription.xml", description)
-            archive.write(binary, f"binaries/linux64/{identifier}.so")
-            # the sources, so that other platforms can compile the same binary (one folder: every
-            # #include is by file name)
-            archive.writestr("sources/softarm_variables.h", header)
-            archive.writestr(f"sources/{CALL_STATES_HEADER}", call_states_header())
-            for name in (MODEL_HEADER, FMI2_LAYER, *MODEL_FILES[spec.class_name].sources):
-                archive.write(MODELS_DIR / name, f"sources/{name}")
-            for path in (COMMON_HEADER, COMMON_SOURCE):
+            for name, binary in binaries.items():
+                archive.write(binary, name)
+            # the sources, so that other platforms can compile the same binary
+            for path in sorted(sources.iterdir()):
                 archive.write(path, f"sources/{path.name}")
         partial.replace(target)
     return target
 
 
-def build_native(dest_dir: Path | None = None, models: tuple[str, ...] | None = None) -> list[Path]:
-    """Build the native FMUs (default: every softarm FMU) into ``dest_dir`` (default: the FMU folder).
+def with_source_files(xml: bytes, files: list[str]) -> bytes:
+    """``xml`` (a modelDescription) with ``files`` listed by :func:`add_source_files`."""
+    root = ET.fromstring(xml)
+    add_source_files(root, files)
+    for element in root.iter():
+        element.tail = None
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def platform_compilers(platforms: tuple[str, ...] | None = None) -> dict[Platform, str]:
+    """The platforms among ``platforms`` (default: all) that this machine can compile for, with their
+    compiler; each one without a compiler is named on stderr, one line.
+
+    Raises
+    ------
+    softarm.fmus.platforms.UnknownPlatformError
+        A name is not a platform of :data:`~fmus.platforms.PLATFORMS`.
+    NoCompilerError
+        No platform asked for has a compiler here; nothing is built.
+    """
+    wanted = select_platforms(platforms)
+    found = {}
+    for target in wanted:
+        compiler = platform_compiler(target)
+        if compiler is None:
+            names = " or ".join(("$CC, cc, gcc", *target.cross_compilers)) if target.machines else None
+            names = names or " or ".join(target.cross_compilers)
+            print(
+                f"softarm build --native: skipping {target.name}: no compiler for it ({names}) on PATH "
+                f"(apt-get install {target.package})",
+                file=sys.stderr,
+            )
+        else:
+            found[target] = compiler
+    if not found:
+        raise NoCompilerError(
+            f"no C compiler for {', '.join(t.name for t in wanted)} found: the native FMUs are compiled C; "
+            "install gcc (or a cross compiler named above) and run `softarm build --native` again "
+            "(nothing was built)"
+        )
+    return found
+
+
+def build_native(
+    dest_dir: Path | None = None,
+    models: tuple[str, ...] | None = None,
+    platforms: tuple[str, ...] | None = None,
+) -> list[Path]:
+    """Build the native FMUs (default: every softarm FMU) into ``dest_dir`` (default: the FMU folder),
+    each with a binary for every platform of ``platforms`` (default: all of
+    :data:`~fmus.platforms.PLATFORMS`) this machine has a compiler for, and its sources.
 
     Raises
     ------
     NoCompilerError
-        No C compiler (``$CC``, ``cc``, ``gcc``) on this machine; nothing is built.
+        No C compiler for any platform asked for; nothing is built.
+    softarm.fmus.platforms.UnknownPlatformError
+        A platform name is unknown.
     """
-    compiler = c_compiler()
-    if compiler is None:
-        raise NoCompilerError(
-            "no C compiler (cc, gcc or $CC) found: the native FMUs are compiled C; install gcc and run "
-            "`softarm build --native` again (nothing was built)"
-        )
+    compilers = platform_compilers(platforms)
     dest = default_fmu_dir() if dest_dir is None else dest_dir
     specs = [s for s in FMUS if models is None or s.class_name in models]
-    return [build_native_fmu(spec, dest, compiler) for spec in specs]
+    return [build_native_fmu(spec, dest, compilers) for spec in specs]
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Command line: build the native FMUs (``python -m softarm.fmus.native_build [--out DIR]``)."""
+    """Command line: build the native FMUs
+    (``python -m softarm.fmus.native_build [--out DIR] [--platform NAME ...]``)."""
     description = "Build the native softarm FMUs (the models in C)."
-    return build_command(build_native, "softarm build --native", description, argv)
+    names = tuple(p.name for p in PLATFORMS)
+    return build_command(build_native, "softarm build --native", description, argv, platforms=names)
 
 
 if __name__ == "__main__":

@@ -37,10 +37,19 @@
  * returned a status worse than fmi2Warning (the call, instance and time are printed on stderr, then all
  * instances are freed). The FMU's log messages go to stderr through the logger callback.
  *
- * Built by tests/interop/conftest.py with the machine's cc against the FMI 2.0 headers fmpy ships.
+ * Built by tests/interop/conftest.py with the machine's cc against the FMI 2.0 headers fmpy ships; the
+ * platform tests (tests/native/test_platforms.py) cross-compile the same file for win64 (mingw-w64, run
+ * under Wine: the FMU's DLL is loaded with LoadLibrary) and aarch64 Linux (run under qemu-user).
  */
 #define _POSIX_C_SOURCE 200809L
+#ifdef _WIN32
+/* Windows (mingw-w64, run under Wine in the tests): the FMU's DLL through LoadLibrary; threads from
+ * winpthreads, linked statically so that the host needs no DLL beside it */
+#include <windows.h>
+#define strtok_r strtok_s
+#else
 #include <dlfcn.h>
+#endif
 #include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -268,19 +277,35 @@ static int read_plan(const char *path, Plan *p) {
     return rc;
 }
 
+#ifdef _WIN32
+static void *library_open(const char *path) { return (void *)LoadLibraryA(path); }
+static void *library_symbol(void *lib, const char *name) { return (void *)GetProcAddress((HMODULE)lib, name); }
+static void library_close(void *lib) { FreeLibrary((HMODULE)lib); }
+static const char *library_error(void) {
+    static char text[64];
+    snprintf(text, sizeof text, "Windows error %lu", (unsigned long)GetLastError());
+    return text;
+}
+#else
+static void *library_open(const char *path) { return dlopen(path, RTLD_NOW | RTLD_LOCAL); }
+static void *library_symbol(void *lib, const char *name) { return dlsym(lib, name); }
+static void library_close(void *lib) { dlclose(lib); }
+static const char *library_error(void) { return dlerror(); }
+#endif
+
 #define LOAD(u, field, symbol)                                                                 \
     do {                                                                                       \
-        *(void **)(&(u)->field) = dlsym((u)->lib, symbol);                                     \
+        *(void **)(&(u)->field) = library_symbol((u)->lib, symbol);                            \
         if (!(u)->field) {                                                                     \
-            fprintf(stderr, "fmu_host: %s: symbol %s not found: %s\n", (u)->binary, symbol, dlerror()); \
+            fprintf(stderr, "fmu_host: %s: symbol %s not found: %s\n", (u)->binary, symbol, library_error()); \
             return EXIT_LOAD;                                                                  \
         }                                                                                      \
     } while (0)
 
 static int load(Fmu *u) {
-    u->lib = dlopen(u->binary, RTLD_NOW | RTLD_LOCAL);
+    u->lib = library_open(u->binary);
     if (!u->lib) {
-        fprintf(stderr, "fmu_host: cannot load %s: %s\n", u->binary, dlerror());
+        fprintf(stderr, "fmu_host: cannot load %s: %s\n", u->binary, library_error());
         return EXIT_LOAD;
     }
     LOAD(u, instantiate, "fmi2Instantiate");
@@ -496,7 +521,7 @@ int main(int argc, char **argv) {
         rc = EXIT_PLAN;
     }
     for (int i = 0; i < p->n_fmus; i++)
-        if (p->fmus[i].lib) dlclose(p->fmus[i].lib);
+        if (p->fmus[i].lib) library_close(p->fmus[i].lib);
     free(p);
     return rc;
 }

@@ -15,8 +15,13 @@
 #include "fmi2Functions.h"
 #include "fmi2_call_states.h"
 
-/* the helpers below are internal to each binary: never exported, whatever the layer's visibility */
+/* the helpers below are internal to each binary: never exported, whatever the layer's visibility (a
+ * Windows DLL exports only what is declared __declspec(dllexport): the FMI functions) */
+#ifdef _WIN32
+#define FMI2_INTERNAL
+#else
 #define FMI2_INTERNAL __attribute__((visibility("hidden")))
+#endif
 
 /* the first member of each layer's instance */
 typedef struct {

@@ -87,7 +87,9 @@ class RunFailedError(OrchestratorError):
 
 
 # --------------------------------------------------------------------------------- FMUs
-def build(out: str | Path | None = None, *, native: bool = False) -> dict[str, Path]:
+def build(
+    out: str | Path | None = None, *, native: bool = False, platforms: tuple[str, ...] | None = None
+) -> dict[str, Path]:
     """Build SoftArmPlant.fmu, SoftArmController.fmu and TorquePulse.fmu.
 
     Parameters
@@ -99,6 +101,10 @@ def build(out: str | Path | None = None, *, native: bool = False) -> dict[str, P
     native : bool
         Build the native FMUs instead (the same models in C, no Python: ``SoftArmPlantNative.fmu``, ...;
         needs a C compiler, else :class:`softarm.fmus.build.BuildError` and nothing is built).
+    platforms : tuple of str, optional
+        With ``native``: the platforms to build a binary for (``"linux64"``, ``"win64"``,
+        ``"aarch64-linux"``; default: all). One whose compiler is missing is skipped, with a line on
+        stderr; an unknown name raises :class:`softarm.fmus.platforms.UnknownPlatformError`.
 
     Returns
     -------
@@ -108,7 +114,12 @@ def build(out: str | Path | None = None, *, native: bool = False) -> dict[str, P
     from ....fmus.build import build_all, default_fmu_dir
     from ....fmus.native_build import build_native
 
-    paths = (build_native if native else build_all)(Path(out) if out is not None else default_fmu_dir())
+    dest = Path(out) if out is not None else default_fmu_dir()
+    if platforms is not None and not native:
+        raise ApiError(
+            f"platforms={platforms!r}: only the native FMUs are built per platform (pass native=True)"
+        )
+    paths = build_native(dest, platforms=platforms) if native else build_all(dest)
     by_name = {path.stem.removesuffix("Native"): path for path in paths}
     return {role: by_name[name] for role, name in FMU_ROLES.items()}
 

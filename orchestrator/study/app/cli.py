@@ -102,6 +102,12 @@ def _ssp_folder(args: argparse.Namespace, stack: contextlib.ExitStack) -> None:
         args.ssp_folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="softarm_ssp_")))
 
 
+def _platform_names() -> list[str]:
+    from ....fmus.platforms import PLATFORMS
+
+    return [p.name for p in PLATFORMS]
+
+
 def _parser() -> argparse.ArgumentParser:
     from ..runs import scenario_names
 
@@ -123,7 +129,17 @@ def _parser() -> argparse.ArgumentParser:
         "--native",
         action="store_true",
         help="build SoftArmPlantNative.fmu, SoftArmControllerNative.fmu and TorquePulseNative.fmu: the same "
-        "models in C, no Python (needs a C compiler)",
+        "models in C, no Python (needs a C compiler), with a binary for linux64, win64 and aarch64-linux "
+        "(each platform whose compiler is missing is skipped) and their C sources",
+    )
+    p.add_argument(
+        "--platform",
+        action="append",
+        choices=_platform_names(),
+        default=None,
+        metavar="PLATFORM",
+        help=f"with --native: build for this platform only ({', '.join(_platform_names())}; repeatable; "
+        "default: all)",
     )
     p.set_defaults(handler=_build)
 
@@ -221,11 +237,21 @@ def _parser() -> argparse.ArgumentParser:
         metavar="CONTRACT=FMU_NAME",
         help="the FMU's name of a contract variable; repeatable",
     )
-    p.add_argument("--only", action="append", default=[], metavar="LEVEL,...",
-                   help="run only these levels: contract, fmi, reference, closed-loop, robustness")
+    p.add_argument(
+        "--only",
+        action="append",
+        default=[],
+        metavar="LEVEL,...",
+        help="run only these levels: contract, fmi, reference, closed-loop, robustness",
+    )
     p.add_argument("--skip", action="append", default=[], metavar="LEVEL,...", help="leave these levels out")
-    p.add_argument("--tolerance", action="append", default=[], metavar="KEY=VALUE",
-                   help="change a tolerance (q_abs, S_rel, closed_q_abs, fmi_timeout, ...); repeatable")
+    p.add_argument(
+        "--tolerance",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="change a tolerance (q_abs, S_rel, closed_q_abs, fmi_timeout, ...); repeatable",
+    )
     p.add_argument("--report", type=Path, required=True, metavar="DIR", help="report folder")
     p.set_defaults(handler=_qualify)
 
@@ -343,8 +369,15 @@ def _build(args: argparse.Namespace) -> int:
     from ....fmus.build import BuildError
     from .api import build
 
+    if args.platform is not None and not args.native:
+        print(
+            "softarm build: --platform needs --native (the pythonfmu FMUs are built for linux64)",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    platforms = None if args.platform is None else tuple(args.platform)
     try:
-        built = build(args.out, native=args.native)
+        built = build(args.out, native=args.native, platforms=platforms)
     except BuildError as exc:  # e.g. no C compiler for --native: nothing was built
         print(f"softarm build: {exc}", file=sys.stderr)
         return EXIT_FAILED
@@ -554,11 +587,22 @@ def _qualify(args: argparse.Namespace) -> int:
     def show(check: object) -> None:
         print(f"{check.verdict:4} {check.id}: {check.value} {check.why}"[:200], flush=True)
 
-    result = qualify(args.fmu, args.role, args.report, scenario=args.scenario, rename=rename,
-                     only=args.only, skip=args.skip, tolerance=args.tolerance, progress=show)
+    result = qualify(
+        args.fmu,
+        args.role,
+        args.report,
+        scenario=args.scenario,
+        rename=rename,
+        only=args.only,
+        skip=args.skip,
+        tolerance=args.tolerance,
+        progress=show,
+    )
     failed = [c.id for c in result.checks if c.failed]
-    print(f"{len(result.checks)} checks, {len(failed)} failed: {', '.join(failed) or 'none'}; "
-          f"report {result.paths['html']}")
+    print(
+        f"{len(result.checks)} checks, {len(failed)} failed: {', '.join(failed) or 'none'}; "
+        f"report {result.paths['html']}"
+    )
     return EXIT_FAILED if failed else EXIT_OK
 
 
