@@ -33,6 +33,21 @@
  *   probe       string_null  name  vr      fmi2SetString with a NULL element (in initialisation mode)
  *   probe       free_twice  name           fmi2FreeInstance a second time at the end
  *
+ * Usage: fmu_host --calls
+ * runs FMI calls one at a time as a host does them, for the bad-call suite on every platform
+ * (tests/native/platforms/remote_child.py drives it): one command per line on stdin, fields separated by
+ * TABs, one answer line "=\tSTATUS[\tVALUE]" on stdout per command (STATUS the fmi2Status as a number),
+ * preceded by the lines "log\tINSTANCE\tSTATUS\tMESSAGE" the FMUs logged during the call. Strings and
+ * serialized states travel as hex ("-" for NULL); reals are printed with %.17g.
+ *   fmu NAME modelIdentifier binary_path resource_uri   load the binary for instance NAME (= 0, or = 2)
+ *   instantiate NAME GUID                 (= ok, or = null)
+ *   setup NAME t0 | enter NAME | exit NAME | terminate NAME | reset NAME | free NAME
+ *   dostep NAME t h
+ *   getreal|getinteger|getboolean|getstring NAME vr      setreal|setinteger|setboolean|setstring NAME vr v
+ *   getstate NAME slot | setstate NAME slot | freestate NAME slot | serialize NAME slot
+ *   deserialize NAME slot hex               (FMU states are kept in numbered slots, shared by instances)
+ *   quit                                    (the host also ends at the end of its input)
+ *
  * Exit status: 0 success; 1 bad usage or plan; 2 an FMU binary or symbol cannot be loaded; 3 an FMI call
  * returned a status worse than fmi2Warning (the call, instance and time are printed on stderr, then all
  * instances are freed). The FMU's log messages go to stderr through the logger callback.
@@ -88,6 +103,16 @@ typedef struct {
     fmi2GetRealTYPE *getReal;
     fmi2GetStringTYPE *getString;
     fmi2DoStepTYPE *doStep;
+    /* used by --calls only */
+    fmi2ResetTYPE *reset;
+    fmi2GetIntegerTYPE *getInteger;
+    fmi2GetBooleanTYPE *getBoolean;
+    fmi2GetFMUstateTYPE *getFMUstate;
+    fmi2SetFMUstateTYPE *setFMUstate;
+    fmi2FreeFMUstateTYPE *freeFMUstate;
+    fmi2SerializedFMUstateSizeTYPE *serializedFMUstateSize;
+    fmi2SerializeFMUstateTYPE *serializeFMUstate;
+    fmi2DeSerializeFMUstateTYPE *deSerializeFMUstate;
 } Fmu;
 
 typedef struct {
@@ -145,9 +170,18 @@ static const char *status_name(fmi2Status s) {
 
 /* pythonfmu passes its messages without format arguments: print them literally (a '%' in a Python
  * traceback must not be read as a conversion). */
+/* --calls: the FMUs' messages go to stdout, in order with the answers, one line each */
+static int calls_mode = 0;
+
 static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status, fmi2String category,
                    fmi2String message, ...) {
     (void)env;
+    if (calls_mode) {
+        printf("log\t%s\t%d\t", instance ? instance : "?", (int)status);
+        for (const char *c = message ? message : ""; *c; c++) putchar(*c == '\n' || *c == '\t' ? ' ' : *c);
+        putchar('\n');
+        return;
+    }
     fprintf(stderr, "[%s] %s (%s): %s\n", status_name(status), instance ? instance : "?",
             category ? category : "", message ? message : "");
 }
@@ -321,6 +355,17 @@ static int load(Fmu *u) {
     LOAD(u, getReal, "fmi2GetReal");
     LOAD(u, getString, "fmi2GetString");
     LOAD(u, doStep, "fmi2DoStep");
+    if (calls_mode) {
+        LOAD(u, reset, "fmi2Reset");
+        LOAD(u, getInteger, "fmi2GetInteger");
+        LOAD(u, getBoolean, "fmi2GetBoolean");
+        LOAD(u, getFMUstate, "fmi2GetFMUstate");
+        LOAD(u, setFMUstate, "fmi2SetFMUstate");
+        LOAD(u, freeFMUstate, "fmi2FreeFMUstate");
+        LOAD(u, serializedFMUstateSize, "fmi2SerializedFMUstateSize");
+        LOAD(u, serializeFMUstate, "fmi2SerializeFMUstate");
+        LOAD(u, deSerializeFMUstate, "fmi2DeSerializeFMUstate");
+    }
     return 0;
 }
 
@@ -494,9 +539,163 @@ static int simulate(Plan *p, FILE *out) {
     return rc;
 }
 
+/* ------------------------------------------------------------------------- --calls: one call at a time */
+#define MAX_SLOTS 64
+#define MAX_CALL_LINE (1 << 20)
+
+static void print_hex(const unsigned char *bytes, size_t n) {
+    for (size_t i = 0; i < n; i++) printf("%02x", bytes[i]);
+}
+
+/* hex text -> bytes (malloc'ed, NUL-terminated); NULL for "-" */
+static unsigned char *from_hex(const char *hex, size_t *n) {
+    if (strcmp(hex, "-") == 0) return NULL;
+    size_t len = strlen(hex) / 2;
+    unsigned char *out = calloc(len + 1, 1);
+    for (size_t i = 0; out && i < len; i++) {
+        unsigned byte;
+        sscanf(hex + 2 * i, "%2x", &byte);
+        out[i] = (unsigned char)byte;
+    }
+    *n = len;
+    return out;
+}
+
+static void answer(fmi2Status s) {
+    printf("=\t%d\n", (int)s);
+}
+
+static int run_calls(void) {
+    static Fmu fmus[MAX_FMUS];
+    static fmi2FMUstate slots[MAX_SLOTS];
+    int n_fmus = 0;
+    char *line = malloc(MAX_CALL_LINE);
+    char *f[MAX_FIELDS];
+    if (!line) return EXIT_PLAN;
+    while (fgets(line, MAX_CALL_LINE, stdin)) {
+        int n = split(line, f);
+        if (n == 0) continue;
+        const char *cmd = f[0];
+        if (strcmp(cmd, "quit") == 0) break;
+        Fmu *u = NULL;
+        for (int i = 0; n >= 2 && i < n_fmus; i++)
+            if (strcmp(fmus[i].name, f[1]) == 0) u = &fmus[i];
+        if (strcmp(cmd, "fmu") == 0 && n == 5) {
+            if (u == NULL && n_fmus < MAX_FMUS) u = &fmus[n_fmus++];
+            if (u == NULL) { printf("=\t%d\n", EXIT_PLAN); fflush(stdout); continue; }
+            memset(u, 0, sizeof *u);
+            copy(u->name, sizeof u->name, f[1]);
+            copy(u->id, sizeof u->id, f[2]);
+            copy(u->binary, sizeof u->binary, f[3]);
+            copy(u->resources, sizeof u->resources, f[4]);
+            printf("=\t%d\n", load(u));
+        } else if (u == NULL) {
+            printf("=\terror\tunknown instance or command\n");
+        } else if (strcmp(cmd, "instantiate") == 0 && n == 3) {
+            copy(u->guid, sizeof u->guid, f[2]);
+            copy(u->instance_name, sizeof u->instance_name, u->name);
+            instantiate(u);
+            printf("=\t%s\n", u->c ? "ok" : "null");
+        } else if (strcmp(cmd, "setup") == 0 && n == 3) {
+            answer(u->setupExperiment(u->c, fmi2False, 0.0, strtod(f[2], NULL), fmi2False, 0.0));
+        } else if (strcmp(cmd, "enter") == 0) {
+            answer(u->enterInitializationMode(u->c));
+        } else if (strcmp(cmd, "exit") == 0) {
+            answer(u->exitInitializationMode(u->c));
+        } else if (strcmp(cmd, "terminate") == 0) {
+            answer(u->terminate(u->c));
+        } else if (strcmp(cmd, "reset") == 0) {
+            answer(u->reset(u->c));
+        } else if (strcmp(cmd, "free") == 0) {
+            u->freeInstance(u->c);
+            answer(fmi2OK);
+        } else if (strcmp(cmd, "dostep") == 0 && n == 4) {
+            answer(u->doStep(u->c, strtod(f[2], NULL), strtod(f[3], NULL), fmi2True));
+        } else if (strncmp(cmd, "get", 3) == 0 && n == 3 && strcmp(cmd, "getstate") != 0) {
+            fmi2ValueReference vr = (fmi2ValueReference)strtoul(f[2], NULL, 10);
+            fmi2Status st;
+            if (strcmp(cmd, "getreal") == 0) {
+                fmi2Real v = 0.0;
+                st = u->getReal(u->c, &vr, 1, &v);
+                printf("=\t%d\t%.17g\n", (int)st, v);
+            } else if (strcmp(cmd, "getinteger") == 0) {
+                fmi2Integer v = 0;
+                st = u->getInteger(u->c, &vr, 1, &v);
+                printf("=\t%d\t%d\n", (int)st, (int)v);
+            } else if (strcmp(cmd, "getboolean") == 0) {
+                fmi2Boolean v = fmi2False;
+                st = u->getBoolean(u->c, &vr, 1, &v);
+                printf("=\t%d\t%d\n", (int)st, (int)v);
+            } else {
+                fmi2String v = NULL;
+                st = u->getString(u->c, &vr, 1, &v);
+                printf("=\t%d\t", (int)st);
+                if (v) print_hex((const unsigned char *)v, strlen(v));
+                else putchar('-');
+                putchar('\n');
+            }
+        } else if (strncmp(cmd, "set", 3) == 0 && n == 4 && strcmp(cmd, "setstate") != 0) {
+            fmi2ValueReference vr = (fmi2ValueReference)strtoul(f[2], NULL, 10);
+            if (strcmp(cmd, "setreal") == 0) {
+                fmi2Real v = strtod(f[3], NULL);
+                answer(u->setReal(u->c, &vr, 1, &v));
+            } else if (strcmp(cmd, "setinteger") == 0) {
+                fmi2Integer v = (fmi2Integer)strtol(f[3], NULL, 10);
+                answer(u->setInteger(u->c, &vr, 1, &v));
+            } else if (strcmp(cmd, "setboolean") == 0) {
+                fmi2Boolean v = strtol(f[3], NULL, 10) ? fmi2True : fmi2False;
+                answer(u->setBoolean(u->c, &vr, 1, &v));
+            } else {
+                size_t len = 0;
+                char *text = (char *)from_hex(f[3], &len);
+                fmi2String v = text;
+                answer(u->setString(u->c, &vr, 1, &v));
+                free(text);
+            }
+        } else if (n >= 3 && atoi(f[2]) >= 0 && atoi(f[2]) < MAX_SLOTS) {
+            fmi2FMUstate *slot = &slots[atoi(f[2])];
+            if (strcmp(cmd, "getstate") == 0) {
+                answer(u->getFMUstate(u->c, slot));
+            } else if (strcmp(cmd, "setstate") == 0) {
+                answer(u->setFMUstate(u->c, *slot));
+            } else if (strcmp(cmd, "freestate") == 0) {
+                answer(u->freeFMUstate(u->c, slot));
+            } else if (strcmp(cmd, "serialize") == 0) {
+                size_t size = 0;
+                fmi2Status st = u->serializedFMUstateSize(u->c, *slot, &size);
+                unsigned char *bytes = st <= fmi2Warning ? calloc(size + 1, 1) : NULL;
+                if (bytes) st = u->serializeFMUstate(u->c, *slot, (fmi2Byte *)bytes, size);
+                printf("=\t%d\t", (int)st);
+                if (bytes && st <= fmi2Warning) print_hex(bytes, size);
+                else putchar('-');
+                putchar('\n');
+                free(bytes);
+            } else if (strcmp(cmd, "deserialize") == 0 && n == 4) {
+                size_t len = 0;
+                unsigned char *bytes = from_hex(f[3], &len);
+                answer(u->deSerializeFMUstate(u->c, (const fmi2Byte *)bytes, len, slot));
+                free(bytes);
+            } else {
+                printf("=\terror\tunknown command\n");
+            }
+        } else {
+            printf("=\terror\tunknown command or wrong number of fields\n");
+        }
+        fflush(stdout);
+    }
+    free(line);
+    for (int i = 0; i < n_fmus; i++)
+        if (fmus[i].lib) library_close(fmus[i].lib);
+    return 0;
+}
+
 int main(int argc, char **argv) {
+    if (argc == 2 && strcmp(argv[1], "--calls") == 0) {
+        calls_mode = 1;
+        return run_calls();
+    }
     if (argc != 3) {
-        fprintf(stderr, "usage: %s PLAN OUT.csv\n", argv[0]);
+        fprintf(stderr, "usage: %s PLAN OUT.csv, or %s --calls\n", argv[0], argv[0]);
         return EXIT_PLAN;
     }
     Plan *p = calloc(1, sizeof *p);

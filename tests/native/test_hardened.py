@@ -41,9 +41,14 @@ def _pair(which: str, native_fmus: dict[str, Path]) -> tuple[Path, Path]:
 @pytest.mark.parametrize(("which", "case"), PARAMS)
 def test_bad_call_on_the_native_fmu(which: str, case: str, native_fmus: dict[str, Path]) -> None:
     fmu, other = _pair(which, native_fmus)
+    assert_native_report(case, CALLS.run_case(fmu, other, case), fmu)
+
+
+def assert_native_report(case: str, report: dict, fmu: Path) -> None:
+    """``report`` (of ``call_sequence_child.py``) shows the status and the one message the C binary gives
+    for ``case``, and an instance and process that live on (also used by ``platforms/``)."""
     _, status, _legacy, pattern = CALLS.CASES[case]
     highest = len(fmpy.read_model_description(str(fmu)).modelVariables) - 1
-    report = CALLS.run_case(fmu, other, case)
     assert report["status"] == status, report
     errors = [m for m in report["messages"] if re.search(pattern.format(n=highest), m)]
     assert len(errors) == 1, (pattern, report["messages"])
