@@ -1,4 +1,5 @@
-"""Every binary an FMU carries is one the build produced and the tests run: Linux x86-64 only."""
+"""Every binary a pythonfmu FMU carries is one the build produced and the tests run: Linux x86-64 only.
+(The native FMUs carry linux64, win64 and aarch64-linux binaries: ``tests/native/platforms/``.)"""
 
 from __future__ import annotations
 
