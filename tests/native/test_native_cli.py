@@ -46,9 +46,40 @@ def test_build_native_without_a_compiler_says_so_and_builds_nothing(
     from softarm.fmus import native_build
     from softarm.orchestrator.study.app.cli import main
 
-    monkeypatch.setattr(native_build, "c_compiler", lambda: None)
+    monkeypatch.setattr(native_build, "platform_compiler", lambda target: None)  # no compiler for any
     out = tmp_path / "fmus"
     assert main(["build", "--native", "--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert "no C compiler" in err and "nothing was built" in err, err
+    # each platform named once, as skipped, before the refusal
+    assert [line.split(":")[1].strip() for line in err.splitlines() if "skipping" in line] == [
+        "skipping linux64",
+        "skipping win64",
+        "skipping aarch64-linux",
+    ], err
     assert not out.exists() or not list(out.iterdir())
+
+
+def test_build_native_platform_picks_the_binaries(tmp_path: Path, prerequisite) -> None:
+    import zipfile
+
+    from softarm.fmus.platforms import PLATFORMS, platform_compiler
+    from softarm.orchestrator.study.app.cli import main
+
+    (win64,) = [p for p in PLATFORMS if p.name == "win64"]
+    if platform_compiler(win64) is None:
+        prerequisite("x86_64-w64-mingw32-gcc", "apt-get install gcc-mingw-w64-x86-64")
+    out = tmp_path / "fmus"
+    assert main(["build", "--native", "--platform", "win64", "--out", str(out)]) == 0
+    with zipfile.ZipFile(out / "TorquePulseNative.fmu") as archive:
+        binaries = [n for n in archive.namelist() if n.startswith("binaries/")]
+    assert binaries == ["binaries/win64/TorquePulseNative.dll"]
+
+
+def test_platform_without_native_is_a_usage_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from softarm.orchestrator.study.app.cli import main
+
+    out = tmp_path / "fmus"
+    assert main(["build", "--platform", "win64", "--out", str(out)]) == 2
+    assert "--platform needs --native" in capsys.readouterr().err
+    assert not out.exists()
