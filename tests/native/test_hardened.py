@@ -66,7 +66,8 @@ def assert_native_report(case: str, report: dict, fmu: Path) -> None:
 
 
 def test_the_native_suite_has_every_case() -> None:
-    assert len(PARAMS) == 47  # the cases of the pythonfmu FMUs' suite, each on its FMUs
+    # the cases of the pythonfmu FMUs' suite, each on its FMUs (49 today)
+    assert len(PARAMS) == sum(len(fmus) for fmus, *_ in CALLS.CASES.values()) >= 49
 
 
 def test_native_plant_random_inputs(native_fmus: dict[str, Path], open_fmu) -> None:

@@ -72,4 +72,4 @@ def test_bad_call_on_the_platform(
 
 
 def test_every_case_on_every_platform() -> None:
-    assert len(PARAMS) == 3 * 47  # the native suite's 47 (test_hardened.py), on each platform
+    assert len(PARAMS) == 3 * len(HARDENED.PARAMS)  # the native suite (test_hardened.py), on each platform

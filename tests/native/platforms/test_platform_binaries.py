@@ -12,9 +12,11 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
+from softarm.fmus.native_build import MODEL_FILES
 
 MODELS = ("SoftArmPlant", "SoftArmController", "TorquePulse")
 FMI_FUNCTIONS = 34  # every FMI 2.0 co-simulation entry point (fmi2Functions.h): 25 common, 9 of CS
+ME_FUNCTIONS = 10  # and those of Model Exchange, for a model with continuous states (the plant)
 #: the DLLs every Windows has: the kernel and the C runtime (msvcrt, or the UCRT's api sets)
 WINDOWS_DLLS = {"KERNEL32.dll", "msvcrt.dll"}
 
@@ -90,8 +92,9 @@ def test_the_dll_needs_only_windows_and_exports_the_fmi_functions(
     assert "KERNEL32.dll" in imported
     exports = header.split("[Ordinal/Name Pointer] Table", 1)[1].split("\n\n", 1)[0]
     names = [line.split()[-1] for line in exports.splitlines() if line.strip().startswith("[")]
-    # undecorated (no _name@bytes) and nothing but the FMI 2.0 co-simulation functions
-    assert len(names) == FMI_FUNCTIONS and all(n.startswith("fmi2") and "@" not in n for n in names), names
+    # undecorated (no _name@bytes) and nothing but the FMI 2.0 functions of its interfaces
+    expected = FMI_FUNCTIONS + (ME_FUNCTIONS if MODEL_FILES[model].model_exchange else 0)
+    assert len(names) == expected and all(n.startswith("fmi2") and "@" not in n for n in names), names
     assert "fmi2DoStep" in names and "fmi2Instantiate" in names
 
 
