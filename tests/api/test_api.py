@@ -20,6 +20,7 @@ import pytest
 from softarm.orchestrator.preflight import PreflightError
 from softarm.orchestrator.study.app.cli import main
 from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS, write_exchange_csv
+from softarm.orchestrator.study.runs import StudyError
 
 import softarm
 
@@ -291,3 +292,74 @@ def test_the_lazy_names_of_softarm_are_the_apis_public_names() -> None:
     assert set(softarm.__all__) - {"__version__"} == set(api.__all__) - constants
     for name in set(api.__all__) - constants:
         assert getattr(softarm, name) is getattr(api, name)
+
+
+def test_numpy_numbers_are_numbers_in_set() -> None:
+    """NumPy scalars (a sweep's grid, a notebook's arrays) are written as the numbers they hold, exactly."""
+    from softarm.orchestrator.study.app.api import overrides_of
+
+    values = {"experiment.stop": np.float64(1.5), "controller.K_s1": np.int64(3), "x.flag": np.bool_(True)}
+    assert overrides_of(values) == [
+        "experiment.stop=1.5",
+        "controller.K_s1=3",
+        "x.flag=true",
+    ]
+    assert overrides_of({"a.b": np.float64(0.1)}) == ["a.b=0.1"]
+
+
+@pytest.mark.parametrize("workers", ["2", 1.5, True, 0])
+def test_workers_must_be_a_whole_number_from_one(workers: object, tmp_path: Path) -> None:
+    with pytest.raises(softarm.ApiError, match=r"workers must be a whole number >= 1, got"):
+        softarm.sweep({"base": "default", "grid": {"controller.Lambda1": [8.0]}}, workers=workers)
+
+
+def test_a_run_into_a_folder_works_from_another_thread(fmus: dict[str, Path], tmp_path: Path) -> None:
+    """Signals are handled where they can be (the main thread); a run started from a worker thread
+    writes its folder as from the main one."""
+    import threading
+
+    outcome: dict[str, object] = {}
+
+    def work() -> None:
+        try:
+            outcome["study"] = softarm.run(
+                "default", set={"experiment.stop": 0.2}, out=tmp_path / "r", companion=False
+            )
+        except BaseException as exc:  # the test reports it below
+            outcome["error"] = exc
+
+    thread = threading.Thread(target=work)
+    thread.start()
+    thread.join(timeout=600)
+    assert not thread.is_alive() and "error" not in outcome, outcome
+    assert outcome["study"].directory == tmp_path / "r" and (tmp_path / "r" / "metadata.json").is_file()
+
+
+@pytest.mark.parametrize("into_folder", [False, True], ids=["in-memory", "into-a-folder"])
+def test_a_run_that_failed_half_way_is_judged_as_unfinished(
+    into_folder: bool, fmus: dict[str, Path], tmp_path: Path
+) -> None:
+    """The disturbance demo with a 200 N.m pulse drives joint 1 out of its range at t = 0.521 s: the
+    result holds the rows up to there, and every check says N/A because the run did not finish."""
+    kwargs = {"out": tmp_path / "r"} if into_folder else {}
+    changes = {"experiment.stop": 3.0, "pulse.amplitude1": 200.0, "pulse.start": 0.5}
+    with pytest.raises(softarm.RunFailedError) as info:
+        softarm.run("disturbance", set=changes, companion=False, **kwargs)
+    study = info.value.result
+    assert study is not None and study.main.status == "error" and 2 <= len(study.main.table) < 3001
+    checks = study.verify()
+    assert [c.verdict for c in checks] == ["N/A"] * len(checks)
+    assert all(c.not_applicable.startswith("the run did not finish (error at t = 0.5") for c in checks)
+
+
+def test_a_run_that_failed_at_its_start_into_a_folder_keeps_its_metadata(
+    fmus: dict[str, Path], tmp_path: Path
+) -> None:
+    with pytest.raises(softarm.RunFailedError) as info:
+        softarm.run(
+            "default", set={"experiment.stop": 0.1, "plant.m1": -1.0}, companion=False, out=tmp_path / "r"
+        )
+    study = info.value.result
+    assert study is not None and study.main.status == "error" and study.main.table.empty
+    with pytest.raises(StudyError, match=r"did not finish .* recorded no exchange rows"):
+        study.verify()

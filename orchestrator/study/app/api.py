@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import numbers
 import os
 import sys
 import tempfile
@@ -398,20 +399,33 @@ class StudyResult:
             Per check: ``id``, ``values``, ``threshold``, ``passed``, ``verdict`` (PASS, FAIL, N/A) and
             ``not_applicable`` (why it cannot apply: a run shorter than 40 s, no stiffness step, no run B).
 
+        A main run that did not finish (failed, interrupted) is judged N/A by every check, which says
+        why (the checks judge complete runs); the values are those of the rows it recorded.
+
         Raises
         ------
         softarm.orchestrator.study.runs.StudyError
-            The main run has no exchange table (no plant and controller).
+            The main run has no exchange table (no plant and controller), or did not finish before
+            recording two rows.
         """
         from ..runs import COMPANION_DIR, StudyError, verify, verify_tables
 
         if self.directory is not None:
             return verify(self.directory)
-        if self.exchange is None:
+        if self.exchange is None and self.main.status == "ok":
             raise StudyError("the run has no exchange table (a system without plant and controller)")
         twin = self.runs.get(COMPANION_DIR)
         run_b = twin.exchange.to_numpy() if twin is not None and twin.exchange is not None else None
-        return verify_tables(self.exchange.to_numpy(), run_b, self.main.system, self.main.counters())
+        if self.main.status == "ok":
+            return verify_tables(self.exchange.to_numpy(), run_b, self.main.system, self.main.counters())
+        # a run that did not finish: the checks judge whole runs; each says why it does not apply
+        error = self.main.metadata.get("error") or {}
+        at = f" at t = {error['time']:g} s" if isinstance(error.get("time"), int | float) else ""
+        reason = f"the run did not finish ({self.main.status}{at}): the checks judge complete runs"
+        if self.exchange is None or len(self.exchange) < 2:
+            raise StudyError(f"{reason}; it recorded no exchange rows to judge")
+        checks = verify_tables(self.exchange.to_numpy(), run_b, self.main.system, {})
+        return [dataclasses.replace(c, passed=False, not_applicable=reason) for c in checks]
 
     def plot(self) -> dict[str, Figure]:
         """Figs 4-7 of the main run, and the comparison with its companion when there is one.
@@ -553,10 +567,12 @@ def overrides_of(values: Overrides) -> list[str]:
         return items
     out = []
     for name, value in values.items():
-        if isinstance(value, bool):
+        if _is_bool(value):
             text = "true" if value else "false"
-        elif isinstance(value, int | float):
-            text = repr(value)  # round-trips exactly
+        elif isinstance(value, numbers.Integral):  # int, and NumPy's integers
+            text = repr(int(value))
+        elif isinstance(value, numbers.Real):  # float, and NumPy's floats (whose repr is np.float64(...))
+            text = repr(float(value))  # round-trips exactly
         elif isinstance(value, str):
             text = f'"{value}"' if '"' not in value else f"'{value}'"
         elif isinstance(value, list | tuple) and all(isinstance(v, str) for v in value):
@@ -567,6 +583,11 @@ def overrides_of(values: Overrides) -> list[str]:
             )
         out.append(f"{name}={text}")
     return out
+
+
+def _is_bool(value: object) -> bool:
+    """A bool, or NumPy's (``np.True_``), without importing NumPy (which the API loads lazily)."""
+    return isinstance(value, bool) or getattr(getattr(value, "dtype", None), "kind", None) == "b"
 
 
 def _prepare(
@@ -876,6 +897,8 @@ def _partial_study(outcome: StudyOutcome) -> StudyResult | None:
     """The rows each run of an unfinished study kept in its partial folder (``rows.npz`` or
     ``results.csv``), as a :class:`StudyResult` of tables in memory (``directory`` None: the folder is
     not a complete run, ``verify()`` works on the tables); None: the main run kept no rows."""
+    import pandas as pd
+
     from ...results import CSV_NAME, RECORDED_NAME, read_recorded, read_results
     from ...system import system_from_dict
     from ..products import RUN_PRODUCTS
@@ -891,14 +914,19 @@ def _partial_study(outcome: StudyOutcome) -> StudyResult | None:
             results = read_recorded(folder)
         elif (folder / CSV_NAME).is_file():
             results = read_results(folder)
+        elif meta.get("system"):  # it failed before its first row: its metadata say what happened
+            results = None
         else:
             continue
         system = system_from_dict(meta["system"])
         exchange = None
-        if RUN_PRODUCTS.applies(system) is None and len(results):
+        if results is not None and RUN_PRODUCTS.applies(system) is None and len(results):
             with contextlib.suppress(OrchestratorError):  # e.g. a controller without the diagnostics
                 exchange = RUN_PRODUCTS.derive(results, system)
-        table, units = _frame(results)
+        if results is None:
+            table, units = pd.DataFrame(), {}
+        else:
+            table, units = _frame(results)
         name = run.rel or MAIN_RUN
         found[name] = RunResult(name, run.label, table, units, _exchange_frame(exchange), meta, system)
     return StudyResult(found) if MAIN_RUN in found else None
@@ -974,8 +1002,10 @@ def sweep_outcome(
     from ..sweep.description import check_sweep, load_sweep
     from ..sweep.runner import run_sweep
 
-    if workers is not None and workers < 1:
-        raise ApiError(f"workers must be >= 1, got {workers}")
+    if workers is not None and (
+        isinstance(workers, bool) or not isinstance(workers, numbers.Integral) or workers < 1
+    ):
+        raise ApiError(f"workers must be a whole number >= 1, got {workers!r}")
     if serial and (scheduler or workers):
         raise ApiError("serial runs in this process; it takes no scheduler or workers")
     if scheduler and workers:
