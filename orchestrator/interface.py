@@ -102,6 +102,10 @@ class FMUVariable:
         As declared ("" or None when absent); ``declared_type`` names a :class:`DeclaredType`.
     index
         Its 1-based position among the ScalarVariables (what ModelStructure's indices refer to).
+    derivative
+        Real only: the name of the variable this one is the time derivative of (the ``derivative``
+        attribute, a 1-based index, resolved), or None: not a derivative, or an index that names no
+        variable (validation reports it).
     """
 
     name: str
@@ -120,6 +124,7 @@ class FMUVariable:
     max: str | None = None
     nominal: str | None = None
     index: int = 0
+    derivative: str | None = None
 
 
 @dataclass(frozen=True)
@@ -321,9 +326,10 @@ def _read_interface(path: str, size: int, mtime_ns: int) -> FMUInterface:
         k for k, c in (("co-simulation", co_simulation), ("model exchange", model_exchange)) if c is not None
     )
     scalars = list(root.iter("ScalarVariable"))
+    names = [sv.get("name", "") for sv in scalars]
     variables: dict[str, FMUVariable] = {}
     for index, sv in enumerate(scalars, start=1):
-        variable = _variable(sv, index, fmi1)
+        variable = _variable(sv, index, fmi1, names)
         if variable is not None:
             variables[variable.name] = variable
     units: dict[str, Mapping[str, str]] = {}
@@ -335,7 +341,6 @@ def _read_interface(path: str, size: int, mtime_ns: int) -> FMUInterface:
         parsed = _base_unit(base)
         if parsed is not None:
             base_units[name] = parsed
-    names = [sv.get("name", "") for sv in scalars]
     structure = root.find("ModelStructure")
     experiment = root.find("DefaultExperiment")
     return FMUInterface(
@@ -393,7 +398,7 @@ def _interfaces(root: ET.Element, fmi1: bool) -> tuple[Capabilities | None, Capa
     return found[0], found[1]
 
 
-def _variable(sv: ET.Element, index: int, fmi1: bool) -> FMUVariable | None:
+def _variable(sv: ET.Element, index: int, fmi1: bool, names: list[str]) -> FMUVariable | None:
     element = next((child for child in sv if child.tag in VARIABLE_TYPES), None)
     if element is None:
         return None
@@ -421,6 +426,7 @@ def _variable(sv: ET.Element, index: int, fmi1: bool) -> FMUVariable | None:
         max=element.get("max"),
         nominal=element.get("nominal") if real else None,
         index=index,
+        derivative=_by_index(element.get("derivative"), names) if real else None,
     )
 
 
