@@ -18,6 +18,7 @@ if TYPE_CHECKING:
 __all__ = [
     "LOG_STATUSES",
     "FMULoadError",
+    "LinearizationError",
     "LogMessage",
     "OrchestratorError",
     "SimulationError",
@@ -151,6 +152,12 @@ class SystemDescriptionError(OrchestratorError, ValueError):
 
 class FMULoadError(OrchestratorError):
     """An FMU cannot be used: missing file, wrong FMI version or kind, or an invalid model description."""
+
+
+class LinearizationError(OrchestratorError, ValueError):
+    """An FMU cannot be linearised as asked: it lacks Model Exchange or directional derivatives, the
+    operating point names a variable the FMU does not have, has the wrong length or a value that is not
+    finite, or the FMU refused a call or answered a value that is not finite (its log in the message)."""
 
 
 class WiringError(OrchestratorError):
