@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..system import System, replace_fmu
 
-__all__ = ["native_twin", "stale_native_fmus", "use_native"]
+__all__ = ["native_plant", "native_twin", "stale_native_fmus", "use_native"]
 
 
 def native_twin(fmu: Path, fmu_dir: Path) -> Path | None:
@@ -64,21 +64,50 @@ def use_native(system: System, fmu_dir: Path | None = None) -> System:
     folder = default_fmu_dir() if fmu_dir is None else Path(fmu_dir)
     twins = {c.name: native_twin(Path(c.fmu), folder) for c in system.components if c.fmu is not None}
     twins = {name: path for name, path in twins.items() if path is not None}
-    stale = stale_native_fmus(sorted(set(twins.values())))
-    if stale:
-        from ...fmus.build import BuildError
-        from ...fmus.native_build import build_native
-        from .runs import StudyError
-
-        names = ", ".join(p.name for p in stale)
-        print(
-            f"building the native FMUs into {folder} (missing or older than their source: {names})",
-            file=sys.stderr,
-        )
-        try:
-            build_native(folder)
-        except BuildError as exc:  # no C compiler: the message says so
-            raise StudyError(f"--native: {exc}") from exc
+    _build_stale(sorted(set(twins.values())), folder, "--native")
     for name, path in twins.items():
         system = replace_fmu(system, name, path)
     return system
+
+
+def native_plant(fmu_dir: Path | None = None) -> Path:
+    """The native plant ``SoftArmPlantNative.fmu`` of ``fmu_dir``, built first when it is missing or
+    older than its sources (the one softarm FMU with Model Exchange and directional derivatives).
+
+    Parameters
+    ----------
+    fmu_dir
+        The folder of the shipped FMUs; default :func:`softarm.fmus.build.default_fmu_dir`.
+
+    Raises
+    ------
+    softarm.orchestrator.study.runs.StudyError
+        It must be built and cannot be (no C compiler: the message says so).
+    """
+    from ...fmus.build import default_fmu_dir
+    from ...fmus.native_build import native_fmu_name
+
+    folder = default_fmu_dir() if fmu_dir is None else Path(fmu_dir)
+    path = folder / native_fmu_name("SoftArmPlant")
+    _build_stale([path], folder, "the native plant")
+    return path
+
+
+def _build_stale(paths: list[Path], folder: Path, what: str) -> None:
+    """Build the native FMUs into ``folder`` when one of ``paths`` is stale (:func:`stale_native_fmus`)."""
+    stale = stale_native_fmus(paths)
+    if not stale:
+        return
+    from ...fmus.build import BuildError
+    from ...fmus.native_build import build_native
+    from .runs import StudyError
+
+    names = ", ".join(p.name for p in stale)
+    print(
+        f"building the native FMUs into {folder} (missing or older than their source: {names})",
+        file=sys.stderr,
+    )
+    try:
+        build_native(folder)
+    except BuildError as exc:  # no C compiler: the message says so
+        raise StudyError(f"{what}: {exc}") from exc
