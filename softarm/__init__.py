@@ -28,6 +28,7 @@ _API = (
     "check",
     "fmu_builds",
     "fmu_path",
+    "linearize",
     "load",
     "parameters",
     "run",

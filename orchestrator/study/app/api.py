@@ -32,6 +32,7 @@ if TYPE_CHECKING:  # imported where used: `import softarm` and `softarm --help` 
     import pandas as pd
     from matplotlib.figure import Figure
 
+    from ...linearize import Linearization
     from ...results import Results
     from ...runner import StudyOutcome
     from ...system import System
@@ -52,6 +53,7 @@ __all__ = [
     "check",
     "fmu_builds",
     "fmu_path",
+    "linearize",
     "load",
     "parameters",
     "run",
@@ -67,6 +69,10 @@ FMU_ROLES: dict[str, str] = {
 }
 #: the key of the main run in :attr:`StudyResult.runs` (its companion run is under its sub-folder's name)
 MAIN_RUN = "main"
+#: the plant's states, pressure inputs and external torques, in the order a sequence of them gives them
+PLANT_STATES = ("q1", "q2", "q1dot", "q2dot")
+PLANT_PRESSURES = ("P1a", "P1b", "P2a", "P2b")
+PLANT_TORQUES = ("tau_ext1", "tau_ext2")
 #: the marker of a shipped scenario's one-line description (``softarm scenarios``)
 DESCRIPTION_MARK = "# description:"
 
@@ -201,6 +207,187 @@ def check(fmu: str | Path, role: str, rename: Mapping[str, str] | None = None) -
     if role not in ROLES:
         raise ApiError(f"role {role!r}: give one of {', '.join(map(repr, ROLES))}")
     return check_fmu(Path(fmu), role, dict(rename) if rename else None)
+
+
+# --------------------------------------------------------------------------------- linearisation
+Point = Sequence[float] | Mapping[str, float] | None
+
+
+def linearize(
+    state: Point = None,
+    pressures: Point = None,
+    *,
+    tau_ext: Point = None,
+    run: StudyResult | RunResult | str | Path | None = None,
+    time: float | None = None,
+    set: Mapping[str, Any] | None = None,  # the name of `run(set=...)`
+    fmu: str | Path | None = None,
+    instance: str = "plant",
+) -> Linearization:
+    """The plant's linear model (A, B, C, D and the eigenvalues of A) at an operating point, from the
+    FMU's exact directional derivatives (``softarm linearize``).
+
+    States x = (q1, q2, q1dot, q2dot), inputs u = (P1a, P1b, P2a, P2b, tau_ext1, tau_ext2), outputs
+    y = (q1, q2, q1dot, q2dot, S1, S2, tau1, tau2) for the native plant; A = d der(x)/dx,
+    B = d der(x)/du, C = dy/dx, D = dy/du.
+
+    Parameters
+    ----------
+    state : sequence of 4 floats or dict, optional
+        (q1, q2, q1dot, q2dot) [rad, rad, rad/s, rad/s], or some of them by name; default: the FMU's
+        initial state (``q1_0`` ... ``q2dot_0``: the initial posture at rest).
+    pressures : sequence of 4 floats or dict, optional
+        (P1a, P1b, P2a, P2b) [Pa], or some by name; default: the FMU's start values (the pressures that
+        hold the initial posture at rest, stiffness 5 and 3 N.m/rad).
+    tau_ext : sequence of 2 floats or dict, optional
+        (tau_ext1, tau_ext2) [N.m]; default 0.
+    run : StudyResult, RunResult, str or Path, optional
+        Instead of ``state`` and ``pressures``: a run (the main run of a :class:`StudyResult`) or a
+        result folder (:func:`load`); the point is the plant's recorded state, pressures and external
+        torques at ``time``, with the run's plant parameters.
+    time : float, optional
+        With ``run``: the time of the run [s]; the recorded row nearest to it is taken (its time is in
+        the result's :attr:`~softarm.orchestrator.linearize.Linearization.point`).
+    set : dict, optional
+        Plant parameters, by name (``{"m2": 1.0}``; ``"plant.m2"`` as :func:`parameters` lists them
+        is the same), over the run's when ``run`` is given.
+    fmu : str or Path, optional
+        An FMI 2.0 FMU with Model Exchange and directional derivatives; default: the native plant
+        ``SoftArmPlantNative.fmu`` where :func:`build` puts it (built first when missing or stale).
+    instance : str
+        The plant's instance name in ``run``.
+
+    Returns
+    -------
+    softarm.orchestrator.linearize.Linearization
+        ``A``, ``B``, ``C``, ``D``, the names and units, ``eigenvalues``, the operating point; ``print``
+        shows it all, ``to_dict()`` gives it as JSON data.
+
+    Raises
+    ------
+    ApiError
+        ``run`` without ``time`` or the other way round, both a run and a state or pressures, a
+        sequence of the wrong length, a time outside the run, a run without the plant's columns.
+    softarm.orchestrator.errors.LinearizationError
+        The FMU has no Model Exchange or no directional derivatives, a name it does not have, a value
+        that is not finite, or the FMU refused the point (e.g. a joint outside its range).
+    """
+    from ...linearize import linearize as linearize_fmu
+    from ..native import native_plant
+
+    parameters = _plant_parameters(set, instance)
+    label, point_time = "", 0.0
+    if run is not None or time is not None:
+        if run is None:
+            raise ApiError(
+                "time= is a time of a run: give run= too (a StudyResult, RunResult or result folder)"
+            )
+        if time is None:
+            raise ApiError("run= needs time=: the time of the run whose state and pressures are taken [s]")
+        if state is not None or pressures is not None or tau_ext is not None:
+            raise ApiError(
+                "give the operating point either as state and pressures or as run= and time=, not both"
+            )
+        recorded = _run_point(run, time, instance)
+        state, pressures, tau_ext = recorded.state, recorded.pressures, recorded.tau_ext
+        parameters = {**recorded.parameters, **parameters}
+        label, point_time = recorded.label, recorded.time
+    given_states = _by_name(state, PLANT_STATES, "state")
+    inputs = {
+        **_by_name(pressures, PLANT_PRESSURES, "pressures"),
+        **_by_name(tau_ext, PLANT_TORQUES, "tau_ext"),
+    }
+    path = Path(fmu) if fmu is not None else native_plant()
+    return linearize_fmu(path, given_states or None, inputs or None, parameters, time=point_time, label=label)
+
+
+def _plant_parameters(given: Mapping[str, Any] | None, instance: str) -> dict[str, Any]:
+    """``set=`` of :func:`linearize` by parameter name (an ``instance.`` prefix taken off)."""
+    if given is None:
+        return {}
+    if not isinstance(given, Mapping):
+        raise ApiError(f"set={given!r}: give a dict of plant parameters, e.g. {{'m2': 1.0}}")
+    prefix = f"{instance}."
+    return {str(k).removeprefix(prefix): v for k, v in given.items()}
+
+
+def _by_name(given: Point, names: Sequence[str], what: str) -> dict[str, float]:
+    """``state``, ``pressures`` or ``tau_ext`` of :func:`linearize` by name (a sequence: in the order
+    of ``names``)."""
+    if given is None:
+        return {}
+    if isinstance(given, Mapping):
+        return dict(given)
+    try:
+        if isinstance(given, str | bytes):
+            raise TypeError(given)
+        values = list(given)  # a list, a tuple, a numpy array
+    except TypeError:
+        raise ApiError(
+            f"{what}={given!r}: give {len(names)} numbers ({', '.join(names)}) or a dict by name"
+        ) from None
+    if len(values) != len(names):
+        raise ApiError(f"{what}: {len(values)} value(s) given, {len(names)} expected ({', '.join(names)})")
+    return dict(zip(names, values, strict=True))
+
+
+@dataclass(frozen=True)
+class _RunPoint:
+    """The plant's recorded values in one row of a run (:func:`_run_point`)."""
+
+    state: dict[str, float]
+    pressures: dict[str, float]
+    tau_ext: dict[str, float]
+    parameters: dict[str, Any]
+    time: float
+    label: str
+
+
+def _run_point(run: StudyResult | RunResult | str | Path, time: float, instance: str) -> _RunPoint:
+    """The plant's state, pressures and external torques in the row of ``run`` nearest to ``time``."""
+    import numpy as np
+
+    if isinstance(run, str | Path):
+        study = load(run)
+        chosen, where = study.main, f"the run in {study.directory}"
+    elif isinstance(run, StudyResult):
+        chosen = run.main
+        where = f"the run in {run.directory}" if run.directory is not None else f"the run of {chosen.label!r}"
+    elif isinstance(run, RunResult):
+        chosen, where = run, f"the run of {run.label!r}"
+    else:
+        raise ApiError(f"run={run!r}: give a StudyResult, a RunResult or a result folder")
+    if isinstance(time, bool) or not isinstance(time, int | float) or not np.isfinite(time):
+        raise ApiError(f"time={time!r}: give a finite number of seconds")
+    table = chosen.table
+    wanted = [f"{instance}.{n}" for n in (*PLANT_STATES, *PLANT_PRESSURES)]
+    missing = [c for c in ["time", *wanted] if c not in table.columns]
+    if missing or table.empty:
+        said = f"lacks the columns {', '.join(missing)}" if missing else "has no rows"
+        raise ApiError(
+            f"{where} {said}: it must record the plant's state and pressures (instance {instance!r})"
+        )
+    times = table["time"].to_numpy(dtype=float)
+    step = float(np.median(np.diff(times))) if len(times) > 1 else 0.0
+    if not times[0] - step / 2 <= time <= times[-1] + step / 2:
+        raise ApiError(f"time={time:g} s is outside {where}: t = {times[0]:g} ... {times[-1]:g} s")
+    row = int(np.argmin(np.abs(times - time)))
+    values = table.iloc[row]
+
+    def named(names: Sequence[str]) -> dict[str, float]:
+        return {n: float(values[f"{instance}.{n}"]) for n in names if f"{instance}.{n}" in table.columns}
+
+    component = next((c for c in chosen.system.components if c.name == instance), None)
+    recorded = dict(component.parameters) if component is not None else {}
+    at = float(times[row])
+    return _RunPoint(
+        named(PLANT_STATES),
+        named(PLANT_PRESSURES),
+        named(PLANT_TORQUES),
+        recorded,
+        at,
+        f"{where} at t = {at:.9g} s",
+    )
 
 
 # --------------------------------------------------------------------------------- scenarios

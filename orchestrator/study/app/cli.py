@@ -229,6 +229,53 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--report", type=Path, required=True, metavar="DIR", help="report folder")
     p.set_defaults(handler=_qualify)
 
+    p = sub.add_parser(
+        "linearize",
+        help="the plant's A, B, C, D and the eigenvalues of A at an operating point, from the FMU's exact "
+        "directional derivatives",
+    )
+    p.add_argument(
+        "--state",
+        nargs=4,
+        type=float,
+        metavar=("Q1", "Q2", "Q1DOT", "Q2DOT"),
+        help="the state [rad, rad, rad/s, rad/s] (default: the FMU's initial posture, at rest)",
+    )
+    p.add_argument(
+        "--pressures",
+        nargs=4,
+        type=float,
+        metavar=("P1A", "P1B", "P2A", "P2B"),
+        help="the muscle pressures [Pa] (default: the FMU's start values, which hold the initial posture)",
+    )
+    p.add_argument(
+        "--tau-ext", nargs=2, type=float, metavar=("TAU1", "TAU2"), help="external torques [N.m] (default 0)"
+    )
+    p.add_argument(
+        "--results",
+        type=Path,
+        metavar="DIR",
+        help="a result folder of `softarm run`: the point is its run's plant state and pressures at --time",
+    )
+    p.add_argument("--time", type=float, metavar="T", help="with --results: the time of the run [s]")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="PARAM=VALUE",
+        help="a plant parameter (m2=1.0 or plant.m2=1.0; over the run's with --results); repeatable",
+    )
+    p.add_argument(
+        "--fmu",
+        type=Path,
+        default=None,
+        help="an FMI 2.0 FMU with Model Exchange and directional derivatives (default: the native plant "
+        "SoftArmPlantNative.fmu, built first when needed)",
+    )
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the result as JSON")
+    p.set_defaults(handler=_linearize)
+
     p = sub.add_parser("env", help="print the environment a non-Python FMI host needs for these FMUs")
     p.set_defaults(handler=_env)
 
@@ -560,6 +607,43 @@ def _qualify(args: argparse.Namespace) -> int:
     print(f"{len(result.checks)} checks, {len(failed)} failed: {', '.join(failed) or 'none'}; "
           f"report {result.paths['html']}")
     return EXIT_FAILED if failed else EXIT_OK
+
+
+def _linearize(args: argparse.Namespace) -> int:
+    """``softarm linearize``: the point from the options, the linearisation printed (and --json)."""
+    import json
+
+    from ...system import parse_value
+    from .api import linearize
+
+    def usage(message: str) -> int:
+        print(f"softarm linearize: {message}", file=sys.stderr)
+        return EXIT_USAGE
+
+    if (args.results is None) != (args.time is None):
+        return usage("--results DIR and --time T go together (the time of that folder's run)")
+    if args.results is not None and (args.state or args.pressures or args.tau_ext):
+        return usage("give the point either as --state/--pressures/--tau-ext or as --results with --time")
+    parameters = {}
+    for item in args.overrides:
+        name, sep, text = item.partition("=")
+        if not sep or not name.strip() or not text.strip():
+            return usage(f"--set {item!r} must look like PARAM=VALUE")
+        parameters[name.strip()] = parse_value(text)
+    result = linearize(
+        args.state,
+        args.pressures,
+        tau_ext=args.tau_ext,
+        run=args.results,
+        time=args.time,
+        set=parameters,
+        fmu=args.fmu,
+    )
+    print(result)
+    if args.json is not None:
+        args.json.write_text(json.dumps(result.to_dict(), indent=2) + "\n", encoding="utf-8")
+        print(f"wrote {args.json}")
+    return EXIT_OK
 
 
 def _env(args: argparse.Namespace) -> int:
