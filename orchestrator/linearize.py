@@ -95,6 +95,9 @@ class Linearization:
         Its ``modelName``.
     label
         Where the operating point comes from, in words ("" when given as numbers).
+    warnings
+        What the FMU logged with status warning while it was set to the point and differentiated (e.g. an
+        input it clipped: the matrices then hold for the clipped value).
     """
 
     A: np.ndarray
@@ -113,6 +116,29 @@ class Linearization:
     fmu: Path
     model_name: str
     label: str = ""
+    warnings: tuple[str, ...] = ()
+
+    def submatrix(self, rows: Sequence[str], columns: Sequence[str]) -> np.ndarray:
+        """The entries of ``[[A, B], [C, D]]`` by name: ``rows`` among :attr:`derivative_names` and
+        :attr:`outputs`, ``columns`` among :attr:`states` and :attr:`inputs` (a new array).
+
+        Raises
+        ------
+        LinearizationError
+            A name that is not a row or not a column.
+        """
+        full = np.block([[self.A, self.B], [self.C, self.D]])
+        down, across = [*self.derivative_names, *self.outputs], [*self.states, *self.inputs]
+        for names, known, what in (
+            (rows, down, "row (a der(x) or an output)"),
+            (columns, across, "column (a state or an input)"),
+        ):
+            for name in names:
+                if name not in known:
+                    raise LinearizationError(
+                        f"{name!r} is not a {what}{did_you_mean(name, known, 'the names')}"
+                    )
+        return full[np.ix_([down.index(r) for r in rows], [across.index(c) for c in columns])]
 
     def to_dict(self) -> dict[str, Any]:
         """The linearisation as plain JSON data: names, units, the four matrices as nested lists,
@@ -139,6 +165,7 @@ class Linearization:
             "C": self.C.tolist(),
             "D": self.D.tolist(),
             "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eigenvalues],
+            "warnings": list(self.warnings),
         }
 
     def __str__(self) -> str:
@@ -151,6 +178,7 @@ class Linearization:
             lines.append("  parameters set: " + self._values(self.point.parameters))
         named = dict(zip(self.derivative_names, self.derivatives.tolist(), strict=True))
         lines.append("  der(x):  " + (self._values(named) or "none"))
+        lines.extend(f"  the FMU warned: {w}" for w in self.warnings)
         for title, matrix, rows, columns in (
             ("A = d der(x)/dx", self.A, self.derivative_names, self.states),
             ("B = d der(x)/du", self.B, self.derivative_names, self.inputs),
@@ -367,6 +395,7 @@ def linearize(
         fmu=path,
         model_name=interface.model_name,
         label=label,
+        warnings=tuple(m.message for m in model.log if m.status == "WARNING"),
     )
 
 
