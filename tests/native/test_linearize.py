@@ -215,6 +215,15 @@ def test_the_structure_of_the_matrices_is_the_model_s(plant: Path) -> None:
     assert np.allclose(slopes, -S, rtol=1e-12, atol=0.0), (slopes, S)
     inverse_mass = np.linalg.inv(mass_matrix(x[:2], ARM))
     assert np.allclose(lin.B[2:, 4:], inverse_mass, rtol=1e-12, atol=1e-12 * np.abs(inverse_mass).max())
+    by_name = lin.submatrix(["der(q1dot)", "der(q2dot)"], ["tau_ext1", "tau_ext2"])
+    assert np.array_equal(by_name, lin.B[2:, 4:])  # the same entries (identity)
+    assert np.array_equal(
+        lin.submatrix(["tau2", "der(q1)"], ["P2b", "q1dot"]), [[lin.D[7, 3], 0.0], [0.0, 1.0]]
+    )
+    with pytest.raises(LinearizationError, match="'S3' is not a row"):
+        lin.submatrix(["S3"], ["q1"])
+    with pytest.raises(LinearizationError, match="'S1' is not a column"):
+        lin.submatrix(["S1"], ["S1"])
 
 
 def test_the_eigenvalues_are_those_of_a(plant: Path) -> None:
@@ -266,6 +275,13 @@ def test_the_record_is_frozen_named_and_readable(plant: Path) -> None:
     data = json.loads(json.dumps(lin.to_dict()))
     assert np.array_equal(np.array(data["A"]), lin.A)
     assert data["states"] == list(STATES) and len(data["eigenvalues"]) == 4
+
+
+def test_a_clipped_pressure_is_said(plant: Path) -> None:
+    lin = linearize(plant, inputs={"P1a": 7e5})  # above P_max = 6e5 Pa
+    assert lin.point.inputs["P1a"] == 7e5  # the input as set; the FMU applies it clipped and says so
+    assert any("P1a" in w and "clipped" in w for w in lin.warnings), lin.warnings
+    assert "the FMU warned" in str(lin)
 
 
 def test_parameters_change_the_matrices_as_the_python_model_says(plant: Path) -> None:
