@@ -7,8 +7,11 @@ declares them) :func:`linearize` returns, at the operating point (x0, u0)::
 
 each column from one ``fmi2GetDirectionalDerivative`` call (the seed 1 on one known, every unknown at
 once): no finite differences, so the matrices carry the digits of the FMU's own derivative code. The
-FMU is instantiated for Model Exchange, initialised with the parameters given, taken into continuous-time
-mode, and its states and inputs are set to the operating point there (FMI 2.0 sections 3.2.1, 3.2.3).
+FMU is instantiated for Model Exchange and initialised with the parameters and inputs given; in
+continuous-time mode its states are set to the point, and one event iteration follows there (FMI 2.0
+sections 3.2.1, 3.2.3), so that what an FMU samples at events (inputs it holds, the checks of its
+domain) it samples at the operating point. The derivatives are then those of continuous-time mode: an
+output that holds an input sampled at the last event does not depend on the input directly.
 
 Names and units come from the model description (:mod:`.interface`): the states are the variables the
 ``Derivatives`` of the ModelStructure are the derivatives of, in that order (the order of
@@ -353,13 +356,14 @@ def linearize(
     input_values = _vector("input", inputs, found.inputs, path)
     parameter_values = _parameters(parameters or {}, found, path)
     interface = fmu_interface(path)
+    given_inputs = [found.inputs[i] for i in input_values], list(input_values.values())
     with _ModelExchange(path, interface) as model:
-        model.start(time, parameter_values, found.parameters)
+        model.start(time, parameter_values, found.parameters, *given_inputs)
         x = model.states(len(found.states))
         for position, value in state_values.items():
             x[position] = value
         model.set_states(x)
-        model.set_reals([found.inputs[i] for i in input_values], list(input_values.values()))
+        model.event(*given_inputs, "at the operating point")
         x = model.states(len(found.states))
         u = model.get_reals(found.inputs)
         derivatives = model.derivatives(len(found.states))
@@ -578,17 +582,19 @@ class _ModelExchange:
         except Exception as exc:  # fmpy's FMICallException (a status), or its "Failed to instantiate"
             status = getattr(exc, "status", None)
             said = f"returned status {status}" if status is not None else f"failed ({exc})"
-            shown = [m for m in self.log if m.status != "OK"][-LOG_SHOWN:] or self.log[-LOG_SHOWN:]
-            log = "".join(f"\n    {m}" for m in shown)
-            raise LinearizationError(
-                f"{self.path.name}: {call} {said}" + (f"; the FMU's log:{log}" if log else "")
-            ) from exc
+            raise LinearizationError(f"{self.path.name}: {call} {said}{self._log_text()}") from exc
 
     # -- the calls of a linearisation ----------------------------------------------------------
     def start(
-        self, time: float, parameters: Mapping[str, Value], declared: Mapping[str, FMUVariable]
+        self,
+        time: float,
+        parameters: Mapping[str, Value],
+        declared: Mapping[str, FMUVariable],
+        inputs: Sequence[FMUVariable],
+        values: Sequence[float],
     ) -> None:
-        """setupExperiment, the parameters, initialisation, the event iteration, continuous-time mode."""
+        """setupExperiment, the parameters, initialisation with the inputs, the event iteration,
+        continuous-time mode at ``time``."""
         m = self._model
         self._call("fmi2SetupExperiment", m.setupExperiment, startTime=time)
         for name, value in parameters.items():
@@ -602,20 +608,41 @@ class _ModelExchange:
             }[variable.type]
             self._call(f"fmi2Set{variable.type} ({name})", setter, [variable.value_reference], [value])
         self._call("fmi2EnterInitializationMode", m.enterInitializationMode)
+        self.set_reals(inputs, values)  # the initial equations see the point's inputs
         self._call("fmi2ExitInitializationMode", m.exitInitializationMode)
-        for _ in range(MAX_EVENT_ITERATIONS):  # FMI 2.0 section 3.2.3: event mode until no new step
+        self._settle(inputs, values, "at initialisation")
+        self._call("fmi2SetTime", m.setTime, time)
+
+    def event(self, inputs: Sequence[FMUVariable], values: Sequence[float], when: str) -> None:
+        """An event at the current states: event mode, the inputs, the event iteration, back to
+        continuous-time mode (what an FMU samples at events, it samples at the operating point)."""
+        self._call("fmi2EnterEventMode", self._model.enterEventMode)
+        self._settle(inputs, values, when)
+
+    def _settle(self, inputs: Sequence[FMUVariable], values: Sequence[float], when: str) -> None:
+        """In event mode: the inputs, fmi2NewDiscreteStates until no new one is needed (FMI 2.0 section
+        3.2.3), then continuous-time mode."""
+        m = self._model
+        self.set_reals(inputs, values)
+        for _ in range(MAX_EVENT_ITERATIONS):
             needed, terminate, *_ = self._call("fmi2NewDiscreteStates", m.newDiscreteStates)
             if terminate:
-                raise LinearizationError(f"{self.path.name}: the FMU asked to terminate at initialisation")
+                raise LinearizationError(
+                    f"{self.path.name}: the FMU asked to terminate the simulation {when}{self._log_text()}"
+                )
             if not needed:
                 break
         else:
             raise LinearizationError(
-                f"{self.path.name}: the event iteration at initialisation did not settle in "
+                f"{self.path.name}: the event iteration {when} did not settle in "
                 f"{MAX_EVENT_ITERATIONS} rounds of fmi2NewDiscreteStates"
             )
         self._call("fmi2EnterContinuousTimeMode", m.enterContinuousTimeMode)
-        self._call("fmi2SetTime", m.setTime, time)
+
+    def _log_text(self) -> str:
+        """``; the FMU's log: ...`` with its last messages (those above OK first), or ""."""
+        shown = [m for m in self.log if m.status != "OK"][-LOG_SHOWN:] or self.log[-LOG_SHOWN:]
+        return "; the FMU's log:" + "".join(f"\n    {m}" for m in shown) if shown else ""
 
     def states(self, n: int) -> np.ndarray:
         from fmpy.fmi2 import fmi2Real

@@ -2,10 +2,12 @@
 plant, against central differences of two independent computations of the same model.
 
 The matrices come from the FMU's ``fmi2GetDirectionalDerivative``. They are compared with central
-differences of (a) the same FMU's ``fmi2GetDerivatives``/``fmi2GetReal`` (driven through fmpy here, not
-through the code under test) and (b) the pure Python model of ``plant/`` (``state_derivative``,
-``joint_torque``, ``joint_stiffness``), at the initial posture and at seeded random points across the
-admissible ranges.
+differences of (a) the same FMU's ``fmi2GetDerivatives``/``fmi2GetReal`` in continuous-time mode
+(driven through fmpy here, not through the code under test) and (b) the pure Python model of ``plant/``
+(``state_derivative``, ``joint_torque``, ``joint_stiffness``), at the initial posture and at seeded
+random points across the admissible ranges. In Model Exchange the outputs S and tau hold the pressures
+sampled at the last event (as in co-simulation those of the last step), so both references keep the
+point's pressures for them: no output depends on an input directly (D = 0), as the ModelStructure says.
 
 Tolerance of the comparison (:data:`TOLERANCE`): each entry J[i, j] is compared as the change of unknown
 i for a typical change of known j (:data:`KNOWN_SCALES`: 1 rad, 1 rad/s, 1e5 Pa, 1 N.m), relative to the
@@ -73,8 +75,19 @@ class PlantME:
             pass
         self.model.enterContinuousTimeMode()
 
+    def sample(self, x: np.ndarray, u: np.ndarray) -> None:
+        """The states x, then an event with the inputs u: the pressures the outputs S and tau hold."""
+        from fmpy.fmi2 import fmi2Real
+
+        self.model.setContinuousStates((fmi2Real * 4)(*x.tolist()), 4)
+        self.model.enterEventMode()
+        self.model.setReal([self.vr[n] for n in INPUTS], u.tolist())
+        while self.model.newDiscreteStates()[0]:
+            pass
+        self.model.enterContinuousTimeMode()
+
     def evaluate(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``[der(x), y]`` at (x, u)."""
+        """``[der(x), y]`` at (x, u) in continuous-time mode (S and tau at the pressures sampled last)."""
         from fmpy.fmi2 import fmi2Real
 
         self.model.setContinuousStates((fmi2Real * 4)(*x.tolist()), 4)
@@ -84,18 +97,28 @@ class PlantME:
         y = self.model.getReal([self.vr[n] for n in OUTPUTS])
         return np.array([*dx, *y])
 
+    def differences(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Central differences at (x, u), with u sampled there."""
+        self.sample(x, u)
+        return central_differences(self.evaluate, x, u)
+
     def close(self) -> None:
         self.model.terminate()
         self.model.freeInstance()
         shutil.rmtree(self.unzipped, ignore_errors=True)
 
 
-def python_model(x: np.ndarray, u: np.ndarray, arm: ArmParameters) -> np.ndarray:
-    """``[der(x), y]`` of the pure Python plant (y = q, qdot, S = joint_stiffness, tau = joint_torque)."""
+def python_model(x: np.ndarray, u: np.ndarray, arm: ArmParameters, sampled: np.ndarray) -> np.ndarray:
+    """``[der(x), y]`` of the pure Python plant: y = (q, qdot, S = joint_stiffness, tau = joint_torque),
+    S and tau at the ``sampled`` pressures."""
     q, P, tau_ext = x[:2], u[:4], u[4:]
-    return np.array(
-        [*state_derivative(x, P, tau_ext, arm), *x, *joint_stiffness(q, P, arm), *joint_torque(q, P, arm)]
-    )
+    S, tau = joint_stiffness(q, sampled[:4], arm), joint_torque(q, sampled[:4], arm)
+    return np.array([*state_derivative(x, P, tau_ext, arm), *x, *S, *tau])
+
+
+def python_differences(x: np.ndarray, u: np.ndarray, arm: ArmParameters) -> np.ndarray:
+    """Central differences of :func:`python_model` at (x, u), with u sampled there."""
+    return central_differences(lambda x_, u_: python_model(x_, u_, arm, u), x, u)
 
 
 def central_differences(f, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -182,8 +205,8 @@ def test_at_the_initial_posture_the_matrices_equal_central_differences(
     u = np.array([lin.point.inputs[n] for n in INPUTS])
     assert x.tolist() == [0.85, 1.339711431702997, 0.0, 0.0]  # q1_0 ... q2dot_0 (identity)
     exact = stacked(lin)
-    of_fmu = central_differences(reference.evaluate, x, u)
-    of_python = central_differences(lambda x, u: python_model(x, u, ARM), x, u)
+    of_fmu = reference.differences(x, u)
+    of_python = python_differences(x, u, ARM)
     assert row_relative_error(exact, of_fmu) <= TOLERANCE
     assert row_relative_error(exact, of_python) <= TOLERANCE
 
@@ -194,18 +217,15 @@ def test_at_random_points_the_matrices_equal_central_differences(plant: Path, re
         lin = linearize(plant, x, u)
         assert np.array_equal([lin.point.states[n] for n in STATES], x)  # set as given (identity)
         exact = stacked(lin)
-        worst["fmu"] = max(
-            worst["fmu"], row_relative_error(exact, central_differences(reference.evaluate, x, u))
-        )
-        of_python = central_differences(lambda x, u: python_model(x, u, ARM), x, u)
-        worst["python"] = max(worst["python"], row_relative_error(exact, of_python))
+        worst["fmu"] = max(worst["fmu"], row_relative_error(exact, reference.differences(x, u)))
+        worst["python"] = max(worst["python"], row_relative_error(exact, python_differences(x, u, ARM)))
     assert max(worst.values()) <= TOLERANCE, worst
 
 
 def test_the_structure_of_the_matrices_is_the_model_s(plant: Path) -> None:
     """Identities of the model, each exact or to rounding (1e-12 relative: one formula evaluated in two
-    orders): q' = qdot, dtau_i/dq_i = -S_i (the stiffness is the torque's slope, docs/model.md),
-    d der(qdot)/d tau_ext = B(q)^-1, y depends on no input except through S and tau."""
+    orders): q' = qdot, y's q and qdot are the states, dtau_i/dq_i = -S_i (the stiffness is the torque's
+    slope, docs/model.md), d der(qdot)/d tau_ext = B(q)^-1."""
     x, u = next(random_points(ARM, 1, SEED + 1))
     lin = linearize(plant, x, u)
     assert lin.A[:2].tolist() == [[0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
@@ -224,6 +244,22 @@ def test_the_structure_of_the_matrices_is_the_model_s(plant: Path) -> None:
         lin.submatrix(["S3"], ["q1"])
     with pytest.raises(LinearizationError, match="'S1' is not a column"):
         lin.submatrix(["S1"], ["S1"])
+
+
+def test_what_the_model_structure_leaves_out_is_zero(plant: Path) -> None:
+    """Every entry of [[A, B], [C, D]] for a pair the ModelStructure declares no dependency of is 0
+    (exactly: the FMU computes no such term), at a point where every declared one is not."""
+    from softarm.orchestrator.interface import fmu_interface
+
+    interface = fmu_interface(plant)
+    declared = {u.name: set(u.dependencies or ()) for u in (*interface.derivatives, *interface.outputs)}
+    x, u = next(random_points(ARM, 1, SEED + 4))
+    lin = linearize(plant, x, u)
+    rows, columns = [*lin.derivative_names, *lin.outputs], [*lin.states, *lin.inputs]
+    for i, row in enumerate(stacked(lin)):
+        for j, value in enumerate(row):
+            assert (value != 0.0) == (columns[j] in declared[rows[i]]), (rows[i], columns[j], value)
+    assert not lin.D.any()  # S and tau hold the pressures sampled at the last event
 
 
 def test_the_eigenvalues_are_those_of_a(plant: Path) -> None:
@@ -288,8 +324,7 @@ def test_parameters_change_the_matrices_as_the_python_model_says(plant: Path) ->
     heavier = ArmParameters(m2=1.1)
     x, u = next(random_points(heavier, 1, SEED + 3))
     lin = linearize(plant, x, u, {"m2": 1.1})
-    of_python = central_differences(lambda x, u: python_model(x, u, heavier), x, u)
-    assert row_relative_error(stacked(lin), of_python) <= TOLERANCE
+    assert row_relative_error(stacked(lin), python_differences(x, u, heavier)) <= TOLERANCE
 
 
 # ------------------------------------------------------------------------------------- refusals
@@ -326,6 +361,7 @@ def test_an_fmu_without_directional_derivatives_is_refused(plant: Path, tmp_path
         ({"inputs": {"P2b": "1e5"}}, "input P2b = '1e5': give a finite number"),
         ({"parameters": {"m2": math.nan}}, "parameter m2 = nan"),
         ({"time": math.nan}, "time = nan"),
+        ({"states": [1.9, 1.0, 0.0, 0.0]}, "q1 = 1.9 rad left its admissible range"),
     ],
 )
 def test_a_bad_operating_point_is_refused(plant: Path, kwargs: dict, message: str) -> None:
