@@ -144,7 +144,9 @@ def _call(d: MeDriver, name: str) -> Callable[[], object]:
         "fmi2SetString": lambda: f.setString([], []),
         "fmi2GetFMUstate": lambda: f.freeFMUState(f.getFMUState()),
         "fmi2SetFMUstate": None,  # needs a state of the same interface and state: its own test
-        "fmi2GetDirectionalDerivative": None,  # the derivatives' own tests
+        "fmi2GetDirectionalDerivative": lambda: f.getDirectionalDerivative(
+            [d.vr["q1"]], [d.vr["P1a"]], [1.0]
+        ),
         "fmi2EnterEventMode": f.enterEventMode,
         "fmi2NewDiscreteStates": f.newDiscreteStates,
         "fmi2EnterContinuousTimeMode": f.enterContinuousTimeMode,
@@ -164,7 +166,7 @@ def _call(d: MeDriver, name: str) -> Callable[[], object]:
 STATE_CASES = [
     pytest.param(call, state, id=f"{call}-{state.replace(' ', '_')}")
     for call in ME_CALL_STATES
-    if call not in ("fmi2SetFMUstate", "fmi2GetDirectionalDerivative")
+    if call != "fmi2SetFMUstate"
     for state in (INSTANTIATED, INITIALIZATION_MODE, EVENT_MODE, CONTINUOUS_TIME_MODE, TERMINATED, ERROR)
 ]
 

@@ -635,11 +635,13 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte in[], size_t 
 /* ------------------------------------------------------------------ directional derivatives */
 #if SA_N_STATES > 0
 /* FMI 2.0 allows fmi2GetDirectionalDerivative in initialization mode and after it (co-simulation: step
-   complete, step failed, step canceled, terminated, error; this FMU has no step canceled) */
+   complete, step failed, step canceled, terminated, error; this FMU has no step canceled; Model Exchange:
+   event mode, continuous-time mode, terminated, error) */
 static int directional_derivative_allowed(int state)
 {
     return state == ST_INITIALIZATION_MODE || state == ST_STEP_COMPLETE || state == ST_STEP_FAILED ||
-           state == ST_TERMINATED || state == ST_ERROR;
+           state == ST_EVENT_MODE || state == ST_CONTINUOUS_TIME_MODE || state == ST_TERMINATED ||
+           state == ST_ERROR;
 }
 
 /* the exact derivatives of the model (sa_model_directional_derivative: forward mode, no finite
