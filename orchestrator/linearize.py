@@ -192,7 +192,8 @@ class Linearization:
             lines.extend(self._matrix(title, matrix, rows, columns))
         lines.append("")
         lines.append("eigenvalues of A [1/s]:")
-        lines.extend(f"  {describe_eigenvalue(e)}" for e in self.eigenvalues)
+        # a complex pair once, as re ± im j (its member with the negative imaginary part is not shown)
+        lines.extend(f"  {describe_eigenvalue(e)}" for e in self.eigenvalues if e.imag >= 0.0)
         if not len(self.eigenvalues):
             lines.append("  none (no states)")
         return "\n".join(lines)
@@ -226,8 +227,9 @@ class Linearization:
 
 
 def describe_eigenvalue(value: complex) -> str:
-    """One eigenvalue in words: the value, and for a complex one (positive imaginary part shown with
-    ``±``) its natural frequency and damping ratio; for a real one its time constant."""
+    """One eigenvalue in words: the value, and for a complex one (one with a positive imaginary part
+    stands for the pair, shown with ``±``) its natural frequency and damping ratio; for a real one its
+    time constant."""
     re, im = float(value.real), float(value.imag)
     if im > 0.0:
         wn = math.hypot(re, im)
