@@ -139,18 +139,6 @@ def stacked(lin: Linearization) -> np.ndarray:
     return np.block([[lin.A, lin.B], [lin.C, lin.D]])
 
 
-#: the block of D for S and tau (rows) and the pressures (columns) in :func:`stacked`: compared apart
-#: (:func:`test_s_and_tau_hold_the_sampled_pressures`), the other comparisons leave it out
-SAMPLED = (slice(8, 12), slice(4, 8))
-
-
-def outside_sampled(J: np.ndarray) -> np.ndarray:
-    """``J`` with the :data:`SAMPLED` block set to 0 (every reference has 0 there)."""
-    J = J.copy()
-    J[SAMPLED] = 0.0
-    return J
-
-
 def row_relative_error(exact: np.ndarray, reference: np.ndarray) -> float:
     """Largest ``|exact - reference|`` of a row, each entry times its known's scale, relative to the row's
     largest scaled reference entry (the measure of the module docstring)."""
@@ -221,8 +209,8 @@ def test_at_the_initial_posture_the_matrices_equal_central_differences(
     exact = stacked(lin)
     of_fmu = reference.differences(x, u)
     of_python = python_differences(x, u, ARM)
-    assert row_relative_error(outside_sampled(exact), of_fmu) <= TOLERANCE
-    assert row_relative_error(outside_sampled(exact), of_python) <= TOLERANCE
+    assert row_relative_error(exact, of_fmu) <= TOLERANCE
+    assert row_relative_error(exact, of_python) <= TOLERANCE
 
 
 def test_at_random_points_the_matrices_equal_central_differences(plant: Path, reference: PlantME) -> None:
@@ -230,7 +218,7 @@ def test_at_random_points_the_matrices_equal_central_differences(plant: Path, re
     for x, u in random_points(ARM, RANDOM_POINTS, SEED):
         lin = linearize(plant, x, u)
         assert np.array_equal([lin.point.states[n] for n in STATES], x)  # set as given (identity)
-        exact = outside_sampled(stacked(lin))
+        exact = stacked(lin)
         worst["fmu"] = max(worst["fmu"], row_relative_error(exact, reference.differences(x, u)))
         worst["python"] = max(worst["python"], row_relative_error(exact, python_differences(x, u, ARM)))
     assert max(worst.values()) <= TOLERANCE, worst
@@ -261,9 +249,8 @@ def test_the_structure_of_the_matrices_is_the_model_s(plant: Path) -> None:
 
 
 def test_what_the_model_structure_leaves_out_is_zero(plant: Path) -> None:
-    """Every entry of [[A, B], [C, D]] (the :data:`SAMPLED` block apart) for a pair the ModelStructure
-    declares no dependency of is 0 (exactly: the FMU computes no such term), and every declared one is
-    not, at a random point."""
+    """Every entry of [[A, B], [C, D]] for a pair the ModelStructure declares no dependency of is 0
+    (exactly: the FMU computes no such term), and every declared one is not, at a random point."""
     from softarm.orchestrator.interface import fmu_interface
 
     interface = fmu_interface(plant)
@@ -271,18 +258,11 @@ def test_what_the_model_structure_leaves_out_is_zero(plant: Path) -> None:
     x, u = next(random_points(ARM, 1, SEED + 4))
     lin = linearize(plant, x, u)
     rows, columns = [*lin.derivative_names, *lin.outputs], [*lin.states, *lin.inputs]
-    for i, row in enumerate(outside_sampled(stacked(lin))):
+    for i, row in enumerate(stacked(lin)):
         for j, value in enumerate(row):
-            if (i, j) not in {(r, c) for r in range(8, 12) for c in range(4, 8)}:
-                assert (value != 0.0) == (columns[j] in declared[rows[i]]), (rows[i], columns[j], value)
+            assert (value != 0.0) == (columns[j] in declared[rows[i]]), (rows[i], columns[j], value)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="fmi2GetDirectionalDerivative gives S and tau the derivative of the current pressure inputs "
-    "(feedthrough, plant_derivatives.c), while the ModelStructure declares no input dependency and the "
-    "FMU's outputs hold the pressures sampled at the last event",
-)
 def test_s_and_tau_hold_the_sampled_pressures(plant: Path, reference: PlantME) -> None:
     """In Model Exchange S and tau hold the pressures sampled at the last event (the FMU's outputs do
     not move when a pressure input is set in continuous-time mode, and the ModelStructure declares that
@@ -290,7 +270,7 @@ def test_s_and_tau_hold_the_sampled_pressures(plant: Path, reference: PlantME) -
     outputs show (exactly 0: the same value twice)."""
     x, u = next(random_points(ARM, 1, SEED + 5))
     lin = linearize(plant, x, u)
-    assert not reference.differences(x, u)[SAMPLED].any()  # the FMU's outputs: no feedthrough
+    assert not reference.differences(x, u)[8:, 4:].any()  # the FMU's outputs: no feedthrough
     assert not lin.D.any()
 
 
@@ -356,7 +336,7 @@ def test_parameters_change_the_matrices_as_the_python_model_says(plant: Path) ->
     heavier = ArmParameters(m2=1.1)
     x, u = next(random_points(heavier, 1, SEED + 3))
     lin = linearize(plant, x, u, {"m2": 1.1})
-    assert row_relative_error(outside_sampled(stacked(lin)), python_differences(x, u, heavier)) <= TOLERANCE
+    assert row_relative_error(stacked(lin), python_differences(x, u, heavier)) <= TOLERANCE
 
 
 # ------------------------------------------------------------------------------------- refusals
