@@ -351,9 +351,7 @@ def linearize(
     """
     path = Path(fmu)
     found = linear_variables(path)
-    if not (isinstance(time, int | float) and not isinstance(time, bool) and math.isfinite(time)):
-        raise LinearizationError(f"time = {time!r}: give a finite number of seconds")
-    time = float(time)
+    time = _finite_number("time", time)
     state_values = _vector("state", states, found.states, path)
     input_values = _vector("input", inputs, found.inputs, path)
     parameter_values = _parameters(parameters or {}, found, path)
