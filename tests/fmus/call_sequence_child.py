@@ -235,6 +235,44 @@ def set_partial_state(fmu: Instance, other: str, extra: dict) -> tuple:
     return result
 
 
+def _set_edited_state(fmu: Instance, edit) -> tuple:
+    """fmi2SetFMUstate of this FMU's own serialized state, its JSON text edited by ``edit``."""
+    fmu.start()
+    state = fmu.slave.getFMUstate()
+    text = bytes(fmu.slave.serializeFMUstate(state)).decode()
+    fmu.slave.freeFMUstate(state)
+    edited = fmu.slave.deSerializeFMUstate(edit(text).encode())
+    result = fmu.call(fmu.slave.setFMUstate, edited)
+    fmu.slave.freeFMUstate(edited)
+    return result
+
+
+def set_state_with_a_non_finite_real(fmu: Instance, other: str, extra: dict) -> tuple:
+    def nan_first(text: str) -> str:
+        content = json.loads(text)
+        content[next(iter(content))] = float("nan")  # the first variable (m1 / R1); json writes NaN
+        return json.dumps(content)
+
+    return _set_edited_state(fmu, nan_first)
+
+
+def set_state_with_a_repeated_key(fmu: Instance, other: str, extra: dict) -> tuple:
+    def repeated(text: str) -> str:
+        first = next(iter(json.loads(text)))
+        return text.rstrip().removesuffix("}") + f', "{first}": NaN}}'  # the key again, last
+
+    return _set_edited_state(fmu, repeated)
+
+
+def controller_nan_measured_stiffness(fmu: Instance, other: str, extra: dict) -> tuple:
+    fmu.slave.setupExperiment(startTime=0.0)
+    fmu.slave.enterInitializationMode()
+    fmu.slave.setString([fmu.vr["stiffness_source"]], ["measured"])
+    fmu.slave.exitInitializationMode()
+    fmu.slave.setReal([fmu.vr["S1"]], [float("nan")])
+    return fmu.call(fmu.slave.doStep, 0.0, H)
+
+
 def plant_huge_step(fmu: Instance, other: str, extra: dict) -> tuple:
     fmu.start()
     return fmu.call(fmu.slave.doStep, 0.0, 1e7)

@@ -176,6 +176,19 @@ CASES: dict[str, tuple[tuple[str, ...], int, int | None, str]] = {
         OK,
         r"^fmi2SetFMUstate: the FMU state is partial: (m1|R1) missing$",
     ),
+    # a state this FMU made holds finite Reals only; a repeated key counts as json.loads reads it (the last)
+    "set_state_with_a_non_finite_real": (
+        ("plant", "controller"),
+        ERROR,
+        OK,
+        r"^fmi2SetFMUstate: the FMU state's (m1|R1) = nan is not finite: nothing was changed$",
+    ),
+    "set_state_with_a_repeated_key": (
+        ("plant", "controller"),
+        ERROR,
+        OK,
+        r"^fmi2SetFMUstate: the FMU state's (m1|R1) = nan is not finite: nothing was changed$",
+    ),
     "plant_huge_step": (
         ("plant",),
         ERROR,
@@ -205,6 +218,12 @@ CASES: dict[str, tuple[tuple[str, ...], int, int | None, str]] = {
         r"^exitInitializationMode failed: h_max = 1e-300 s is not allowed: it must lie in \[1e-07, 1\] s$",
     ),
     # a failed step is fmi2Discard on both binaries (FMI: the master may retry from a saved state)
+    "controller_nan_measured_stiffness": (
+        ("controller",),
+        DISCARD,
+        DISCARD,
+        r"^doStep\(0 s, 0\.001 s\) failed: controller input S1 = nan is not finite$",
+    ),
     "controller_huge_velocity": (
         ("controller",),
         DISCARD,
@@ -285,7 +304,7 @@ def test_bad_call_gets_its_status_and_message_and_the_process_lives_on(
 
 def test_the_cases_cover_the_issue() -> None:
     # the documented list, each for both FMUs where it applies (a guard against dropping a case)
-    assert len(PARAMS) == 47
+    assert len(PARAMS) == 54
     assert {f for fmus, *_ in CASES.values() for f in fmus} == {"plant", "controller"}
 
 

@@ -66,8 +66,8 @@ def assert_native_report(case: str, report: dict, fmu: Path) -> None:
 
 
 def test_the_native_suite_has_every_case() -> None:
-    # the cases of the pythonfmu FMUs' suite, each on its FMUs (49 today)
-    assert len(PARAMS) == sum(len(fmus) for fmus, *_ in CALLS.CASES.values()) >= 49
+    # the cases of the pythonfmu FMUs' suite, each on its FMUs (54 today)
+    assert len(PARAMS) == sum(len(fmus) for fmus, *_ in CALLS.CASES.values()) >= 54
 
 
 def test_native_plant_random_inputs(native_fmus: dict[str, Path], open_fmu) -> None:
@@ -92,3 +92,64 @@ def test_native_bad_calls_under_valgrind(
     assert report["status"] in (CALLS.OK, CALLS.DISCARD, CALLS.ERROR) and report["messages"], report
     # no invalid read or write and no access to freed memory anywhere (the FMU's C included)
     assert CALLS.invalid_accesses(log) + memcheck.freed_memory_reports(log) == [], log.read_text()[-3000:]
+
+
+_FREED_CALLS = r"""
+import ctypes, json, sys
+import fmpy
+from fmpy.fmi2 import FMU2Slave
+
+path = sys.argv[1]
+md = fmpy.read_model_description(path)
+identifier = md.coSimulation.modelIdentifier
+folder = fmpy.extract(path)
+fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=identifier, instanceName="freed")
+fmu.instantiate()
+fmu.setupExperiment(startTime=0.0)
+fmu.enterInitializationMode()
+fmu.exitInitializationMode()
+lib, component = fmu.dll, fmu.component
+lib.fmi2FreeFMUstate.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p)]
+lib.fmi2FreeInstance.argtypes = [ctypes.c_void_p]
+lib.fmi2DoStep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+state = fmu.getFMUstate()
+address = state.value
+fmu.freeFMUstate(state)
+report = {"second state free": lib.fmi2FreeFMUstate(component, ctypes.byref(ctypes.c_void_p(address)))}
+lib.fmi2FreeInstance(component)
+lib.fmi2FreeInstance(component)  # FMI forbids it: ignored, not a second free
+report["doStep after free"] = lib.fmi2DoStep(component, 0.0, 1e-3, 1)
+print(json.dumps(report))
+"""
+
+
+@pytest.mark.parametrize("model", ["SoftArmPlant", "SoftArmController", "TorquePulse"])
+def test_freed_instances_and_states_are_recognised_not_touched(
+    model: str, native_fmus: dict[str, Path]
+) -> None:
+    """A second fmi2FreeFMUstate or fmi2FreeInstance, and a call after the free, are host errors FMI
+    forbids: the binary keeps a registry of what it made and did not free, so it answers them (fmi2Error,
+    or ignored) without reading the freed memory, and the process lives on (it aborted before)."""
+    import subprocess
+
+    proc = subprocess.run(
+        [sys.executable, "-c", _FREED_CALLS, str(native_fmus[model])],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads(proc.stdout.splitlines()[-1])
+    assert report == {"second state free": 3, "doStep after free": 3}
+    identifier = f"{model}Native"
+    assert re.search(
+        rf"^{identifier}: fmi2FreeInstance\(0x[0-9a-f]+\): not an instance of this FMU, or freed already; "
+        "ignored$",
+        proc.stderr,
+        re.M,
+    )
+    assert re.search(
+        rf"^{identifier}: fmi2DoStep\(0x[0-9a-f]+\): not an instance of this FMU, or freed already; refused$",
+        proc.stderr,
+        re.M,
+    )

@@ -696,6 +696,12 @@ static int sample(Instance *s, int advance, Error *e)
                             RV(q1ddot_ref), RV(q2ddot_ref), RV(S1_ref),    RV(S2_ref)};
     ControllerState state, next;
     if (state_from_vector(s->extra + X_VECTOR, &state, e)) return -1;
+    if (params->stiffness_source != SRC_ESTIMATE) {
+        /* sample 0 uses S_init, not the measured S1, S2: a bad one is refused where it arrives anyway
+           (ControllerFmu._sample) */
+        static const char *const S_NAMES[2] = {"S1", "S2"};
+        if (check_inputs(e, S_NAMES, meas + 4, 2)) return -1;
+    }
     Diagnostics diag;
     if (controller_step(&state, meas, refs, params, &diag, &next, e)) return -1;
     RV(P1a) = diag.P[0], RV(P1b) = diag.P[1], RV(P2a) = diag.P[2], RV(P2b) = diag.P[3];

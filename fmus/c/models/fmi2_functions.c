@@ -57,9 +57,10 @@ void sa_warn(Instance *s, const char *fmt, ...)
     host_log(s, fmi2Warning, line);
 }
 
+/* a component this binary made and has not freed (else nothing is read through it: fmi2Error) */
 #define CHECK_INSTANCE(c)                                                                                    \
     Instance *s = (Instance *)(c);                                                                           \
-    if (s == NULL) return fmi2Error;
+    if (!sa_live(s, SA_LIVE_INSTANCE)) return not_an_instance(c, __func__);
 
 /* the check of a call of CALL_STATES: refused (logged, fmi2Error) unless the state allows it. It is the
    first check of a call, but for a get after the NULL-array check (as the Python FMUs' binary) and for a
@@ -69,6 +70,16 @@ void sa_warn(Instance *s, const char *fmt, ...)
     if (!FMI2_ALLOWS(mask, s->state))                                                                        \
         return fmi2_refuse_state(&s->fmi, call, s->state, s->has_failure ? s->failure : NULL, SA_MESSAGE_SIZE);
 #define CHECK_STATE(call) CHECK_MASK(MASK_##call, #call)
+
+/* a call with a pointer that is no live instance (NULL, freed already, or another binary's): FMI forbids
+   it; nothing of it is read, and without an instance there is no logger: said on stderr */
+static fmi2Status not_an_instance(const void *c, const char *call)
+{
+    if (c != NULL)
+        fprintf(stderr, "%s: %s(%p): not an instance of this FMU, or freed already; refused\n", SA_MODEL_IDENTIFIER,
+                call, c);
+    return fmi2Error;
+}
 
 /* ------------------------------------------------------------------ instantiation
    (fmi2GetTypesPlatform, fmi2GetVersion, fmi2SetDebugLogging: fmi2_common.c) */
@@ -91,6 +102,7 @@ static void set_start_values(Instance *s)
 static void free_instance(Instance *s)
 {
     if (s == NULL) return;
+    sa_live_remove(s, SA_LIVE_INSTANCE);
     for (int vr = 0; vr < SA_NVARS; vr++) free(s->string[vr]);
     free(s->fmi.instance_name);
     free(s);
@@ -115,7 +127,10 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         return NULL;
     }
     Instance *s = calloc(1, sizeof *s);
-    if (s == NULL) return NULL;
+    if (s == NULL || sa_live_add(s, SA_LIVE_INSTANCE) != 0) {
+        free(s);
+        return NULL;
+    }
     s->fmi.instance_name = strdup(name ? name : "");
     s->fmi.cb = cb;
     s->fmi.model_identifier = SA_MODEL_IDENTIFIER;
@@ -138,7 +153,16 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     return s;
 }
 
-void fmi2FreeInstance(fmi2Component c) { free_instance((Instance *)c); }
+void fmi2FreeInstance(fmi2Component c)
+{
+    if (c == NULL) return;
+    if (!sa_live_remove(c, SA_LIVE_INSTANCE)) { /* FMI forbids it (the pointer is dangling): ignored */
+        fprintf(stderr, "%s: fmi2FreeInstance(%p): not an instance of this FMU, or freed already; ignored\n",
+                SA_MODEL_IDENTIFIER, (void *)c);
+        return;
+    }
+    free_instance((Instance *)c);
+}
 
 /* ------------------------------------------------------------------ calls without values */
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real start,
@@ -591,8 +615,10 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
-    (void)c;
-    sa_state_free(state);
+    CHECK_INSTANCE(c)
+    if (sa_state_free(state) != 0)
+        return refuse(s, "fmi2FreeFMUstate: the argument is not a live FMU state of this FMU (freed already?): "
+                         "ignored");
     return fmi2OK;
 }
 

@@ -18,6 +18,88 @@
 
 static const char *const TYPE_NAMES[4] = {"Real", "Integer", "Boolean", "String"};
 
+/* ------------------------------------------------------------------ the live instances and FMU states
+   Every instance and FMU state this binary made and has not freed, so that a pointer the host passes
+   after freeing it (FMI forbids it) is recognised without reading the memory it points to: a second
+   free is ignored, any other call refused. A spin lock of GCC's atomic builtins guards it: the binary
+   links the C library only, on every platform (no pthread, no winpthread). */
+#define FREED_KEPT 64 /* the last freed pointers of each kind, recognised as freed (not read) */
+typedef struct {
+    const void **items;
+    size_t n, capacity;
+    const void *freed[FREED_KEPT];
+    size_t freed_next;
+} Registry;
+
+static Registry g_live[2];
+static volatile int g_live_lock;
+
+static void lock_live(void)
+{
+    while (__atomic_test_and_set(&g_live_lock, __ATOMIC_ACQUIRE)) {
+    }
+}
+static void unlock_live(void) { __atomic_clear(&g_live_lock, __ATOMIC_RELEASE); }
+
+int sa_live_add(const void *p, int kind)
+{
+    lock_live();
+    Registry *r = &g_live[kind];
+    int ok = 1;
+    if (r->n == r->capacity) {
+        size_t capacity = r->capacity ? 2 * r->capacity : 16;
+        const void **grown = realloc(r->items, capacity * sizeof *grown);
+        if (grown == NULL)
+            ok = 0;
+        else
+            r->items = grown, r->capacity = capacity;
+    }
+    if (ok) r->items[r->n++] = p;
+    for (size_t i = 0; ok && i < FREED_KEPT; i++) /* the address is in use again */
+        if (r->freed[i] == p) r->freed[i] = NULL;
+    unlock_live();
+    return ok ? 0 : -1;
+}
+
+int sa_live_remove(const void *p, int kind)
+{
+    int found = 0;
+    lock_live();
+    Registry *r = &g_live[kind];
+    for (size_t i = r->n; i-- > 0;) {
+        if (r->items[i] == p) {
+            r->items[i] = r->items[--r->n];
+            r->freed[r->freed_next] = p;
+            r->freed_next = (r->freed_next + 1) % FREED_KEPT;
+            found = 1;
+            break;
+        }
+    }
+    unlock_live();
+    return found;
+}
+
+int sa_freed(const void *p, int kind)
+{
+    if (p == NULL) return 0;
+    int found = 0;
+    lock_live();
+    for (size_t i = 0; i < FREED_KEPT && !found; i++) found = g_live[kind].freed[i] == p;
+    unlock_live();
+    return found;
+}
+
+int sa_live(const void *p, int kind)
+{
+    if (p == NULL) return 0;
+    int found = 0;
+    lock_live();
+    const Registry *r = &g_live[kind];
+    for (size_t i = r->n; i-- > 0 && !found;) found = r->items[i] == p;
+    unlock_live();
+    return found;
+}
+
 /* a message into err; returns -1 */
 static int fail(char *err, size_t size, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
 static int fail(char *err, size_t size, const char *fmt, ...)
@@ -290,9 +372,10 @@ static int json_value(JParser *jp, JValue *out, int depth)
     return 0;
 }
 
+/* the value of key in an object: the last one when the key repeats, as Python's json.loads keeps it */
 static const JValue *json_get(const JValue *object, const char *key)
 {
-    for (int i = 0; object->type == J_OBJECT && i < object->n; i++)
+    for (int i = object->type == J_OBJECT ? object->n : 0; i-- > 0;)
         if (strcmp(object->keys[i], key) == 0) return &object->items[i];
     return NULL;
 }
@@ -445,12 +528,21 @@ static int snapshot_from_tree(const JValue *tree, Instance *dest, char *err, siz
         int ok = (v->kind == SA_REAL && x->type == J_NUMBER) || (v->kind == SA_INTEGER && x->type == J_NUMBER && x->integral) ||
                  (v->kind == SA_BOOLEAN && x->type == J_BOOL) || (v->kind == SA_STRING && x->type == J_STRING);
         if (!ok) return fail(err, size, "the FMU state's %s is not a %s", v->name, TYPE_NAMES[v->kind]);
+        /* a state this FMU made holds finite Reals only (SoftArmSlave._checked_state) */
+        if (v->kind == SA_REAL && !isfinite(x->number)) {
+            char r[32];
+            return fail(err, size, "the FMU state's %s = %s is not finite: nothing was changed", v->name,
+                        sa_repr(r, x->number));
+        }
     }
     const JValue *extra = json_get(tree, "__extra__");
     int extra_ok = extra->type == J_ARRAY && extra->n == SA_N_EXTRA;
     for (int i = 0; extra_ok && i < extra->n; i++) extra_ok = extra->items[i].type == J_NUMBER;
-    int base_ok = base->items[0].type == J_NUMBER && base->items[1].type == J_NUMBER &&
-                  base->items[2].type == J_NUMBER && (base->items[4].type == J_NULL || base->items[4].type == J_STRING);
+    /* start time and time finite, the step count a whole number >= 0 */
+    int base_ok = base->items[0].type == J_NUMBER && isfinite(base->items[0].number) &&
+                  base->items[1].type == J_NUMBER && isfinite(base->items[1].number) &&
+                  base->items[2].type == J_NUMBER && base->items[2].integral && base->items[2].number >= 0 &&
+                  (base->items[4].type == J_NULL || base->items[4].type == J_STRING);
     if (!extra_ok || !base_ok)
         return fail(err, size, "the FMU state is malformed (%s)",
                       !extra_ok ? "its __extra__ is not the model's list of numbers" : "its __base__ entries have wrong types");
@@ -519,24 +611,34 @@ static int serialize(SaState *st)
     return 0;
 }
 
-int sa_is_state(const void *state) { return state != NULL && ((const SaState *)state)->magic == STATE_MAGIC; }
+int sa_is_state(const void *state)
+{
+    if (sa_live(state, SA_LIVE_STATE)) return 1;
+    /* not this binary's: another softarm binary's state (its model name tells whose) is read as the FMU
+       states of the Python FMUs are; one this binary freed, or NULL, is not read */
+    return state != NULL && !sa_freed(state, SA_LIVE_STATE) && ((const SaState *)state)->magic == STATE_MAGIC;
+}
 
 int sa_state_capture(const Instance *s, void **state, char *err, size_t size)
 {
     SaState *st = *state;
-    if (sa_is_state(st)) { /* FMI: an earlier state may be overwritten */
+    if (sa_live(st, SA_LIVE_STATE)) { /* FMI: an earlier state of this binary may be overwritten */
         state_free_contents(st);
         st->parsed = 0;
         memset(&st->snapshot, 0, sizeof st->snapshot);
     } else {
         st = calloc(1, sizeof *st);
-        if (st == NULL) return fail(err, size, "out of memory");
+        if (st == NULL || sa_live_add(st, SA_LIVE_STATE) != 0) {
+            free(st);
+            return fail(err, size, "out of memory");
+        }
     }
     st->magic = STATE_MAGIC;
     snprintf(st->model, sizeof st->model, "%s", SA_MODEL_NAME);
     st->nvars = SA_NVARS;
     st->crc = SA_MODEL_CRC;
     if (copy_values(&st->snapshot, s) != 0) {
+        sa_live_remove(st, SA_LIVE_STATE);
         free(st);
         *state = NULL;
         return fail(err, size, "out of memory");
@@ -598,16 +700,18 @@ done:
     return rc;
 }
 
-void sa_state_free(void **state)
+int sa_state_free(void **state)
 {
-    if (state == NULL || *state == NULL) return;
+    if (state == NULL || *state == NULL) return 0;
     SaState *st = *state;
-    if (st->magic == STATE_MAGIC) {
-        state_free_contents(st);
-        st->magic = 0;
-        free(st);
-    }
     *state = NULL;
+    if (!sa_live_remove(st, SA_LIVE_STATE)) return -1; /* freed already, or never one: not touched */
+    state_free_contents(st);
+    /* a volatile store: the optimiser cannot drop it as dead before free (a stale pointer beyond the
+       freed list then shows no magic) */
+    *(volatile uint32_t *)&st->magic = 0;
+    free(st);
+    return 0;
 }
 
 int sa_state_serialize(void *state, const char **text, size_t *length, char *err, size_t size)
@@ -646,7 +750,7 @@ int sa_state_deserialize(const char *in, size_t size, void **state, char *err, s
     }
     SaState *st = calloc(1, sizeof *st);
     char *text = malloc(size + 1);
-    if (st == NULL || text == NULL) {
+    if (st == NULL || text == NULL || sa_live_add(st, SA_LIVE_STATE) != 0) {
         free(st);
         free(text);
         json_free(&tree);

@@ -119,13 +119,23 @@ char *sa_repr(char *buf, double x);
 /* "(a, b, ...)" of n floats with repr */
 char *sa_tuple(char *buf, size_t size, const double *x, int n);
 
+/* the live instances and FMU states of this binary (made and not freed yet): add (0, or -1 out of
+   memory), remove (1 if it was live, else 0: nothing is read through the pointer), whether live */
+enum { SA_LIVE_INSTANCE = 0, SA_LIVE_STATE = 1 };
+int sa_live_add(const void *p, int kind);
+int sa_live_remove(const void *p, int kind);
+int sa_live(const void *p, int kind);
+/* whether p is one of the last pointers of that kind this binary freed (recognised without reading it) */
+int sa_freed(const void *p, int kind);
+
 /* FMU states: each returns 0, or -1 with a message in err (without the call's name) */
 int sa_is_state(const void *state);
 /* a snapshot of s into *state (a new one, or the earlier one *state points to, overwritten) */
 int sa_state_capture(const Instance *s, void **state, char *err, size_t size);
 /* s set from a snapshot or a deserialized state, all or nothing (the model's cache rebuilt) */
 int sa_state_restore(Instance *s, const void *state, char *err, size_t size);
-void sa_state_free(void **state);
+/* 0, or -1 if *state is no live FMU state (freed already: nothing is touched); *state becomes NULL */
+int sa_state_free(void **state);
 /* the JSON text of a state (owned by the state) */
 int sa_state_serialize(void *state, const char **text, size_t *length, char *err, size_t size);
 /* a state parsed from its JSON text; checked against the instance when it is restored */
