@@ -464,7 +464,10 @@ def execute_run(
         stop.note()
     wall = time.perf_counter() - started
     clock.mark("step" if "load" in clock.phases else "load")
-    noted = stop.count  # a stop that ended the stepping: its rows are still written; a later one skips files
+    # the first stop request never costs a file: one that ended the stepping leaves its rows to write, and
+    # one that came after it finds a run that is over, whose files are written whole (a stranded run
+    # helps nobody); only a second one cuts the writing short
+    noted = max(stop.count, 1)
     # an interrupted run keeps its rows as recorded (fast, exact) instead of its CSVs, table and figures,
     # which `softarm export-rows` writes on request (:func:`write_kept_rows`)
     keeps_rows = results.status == "interrupted" and len(results) > 0
@@ -985,14 +988,19 @@ def run_study(
                 if preimport is not None:
                     preimport.join()
                 wanted = draw and comparison is not None and derives is not None
-                if all_ok and wanted and not signals.requested:
+                # every run stepped to its end and wrote its files: a stop request that came after that
+                # (while they wrote, or now) stops nothing any more; the study is completed and committed
+                if all_ok and wanted:
                     extra = _draw_comparison(staging, comparison, derives)
-                commits = all_ok and not signals.requested
+                commits = all_ok
                 outcomes = tuple(_run_outcome(run, reports.get(run.rel), extra) for run in reversed(runs))
                 stopped_by = signals.describe() if signals.requested else None
                 if commits:
                     output.commit()
-                    return StudyOutcome("ok", out, out, outcomes)
+                    if stopped_by is not None:
+                        late = f"{stopped_by} came after every run had finished"
+                        say(f"{late}: the results are complete in {out}")
+                    return StudyOutcome("ok", out, out, outcomes, stopped_by)
                 interrupted = signals.requested or any(r.status == "interrupted" for r in reports.values())
                 status = "interrupted" if interrupted else "failed"
                 cause = _study_cause(runs, reports, signals)

@@ -201,6 +201,12 @@ def test_a_signal_at_any_phase_leaves_the_previous_or_the_new_complete_run(
             proc.kill()
     err = (tmp_path / "err").read_text()
     assert "Traceback" not in err and "Fatal Python error" not in err, err
+    after_stepping = phase.startswith("write:") or phase == "commit"
+    completes = kind != "SIGKILL" and (phase == "commit" or (after_stepping and kind != "SIGINT twice"))
+    if after_stepping and kind == "SIGINT twice" and code == 0:
+        # two SIGINTs sent back to back may reach the process as one (a pending signal is not queued
+        # twice): then the study completes as after one; else the second cut the writing short (130)
+        completes = True
     if phase == "prepare":  # before the lock: nothing was touched, the command just ends
         assert code == {"SIGTERM": -signal.SIGTERM, "SIGHUP": -signal.SIGHUP, "SIGKILL": -9}.get(kind, 130)
         assert _check_folder_after(out, previous, stopped=True, touched=False) is None
@@ -212,10 +218,14 @@ def test_a_signal_at_any_phase_leaves_the_previous_or_the_new_complete_run(
         for folder in (partial, partial / COMPANION):
             _wait_for(lambda f=folder: _meta(f)["status"] != "running", "the children")
     else:
-        assert code == (0 if phase == "commit" else 130), err
-    partial = _check_folder_after(out, previous, stopped=True)
-    if phase == "commit" and kind != "SIGKILL":
-        assert partial is None  # every file was complete: the swap is finished, not undone
+        assert code == (0 if completes else 130), err
+    partial = _check_folder_after(out, previous, stopped=not completes)
+    if completes:
+        # every run had finished stepping: its files are written whole and the study committed, not
+        # left stranded as a partial folder (one signal; a second one cuts the writing short)
+        assert partial is None
+        if phase != "commit":
+            assert "came after every run had finished: the results are complete in" in err, err
         return
     assert partial is not None
     refused = _verify(partial)
