@@ -19,7 +19,7 @@ import numpy as np
 
 from .slaves import Slave
 from .system import Experiment, System
-from .wiring import Wiring, has_feedthrough
+from .wiring import Wiring, feeds_through, has_feedthrough
 
 __all__ = [
     "ORDERS",
@@ -34,6 +34,7 @@ __all__ = [
     "Plan",
     "Recording",
     "build_plan",
+    "exit_order",
     "recorded_steps",
 ]
 
@@ -256,6 +257,9 @@ class Plan:
         The connections that convert (for the results): input, unit, source, its unit, factor, offset.
     warnings
         The wiring's warnings, as the results list them.
+    leaving
+        The members' indices in the order they leave initialisation mode (:func:`exit_order`); empty:
+        those without direct feedthrough first, then in execution order.
     """
 
     experiment: Experiment
@@ -266,6 +270,13 @@ class Plan:
     recording: Recording
     conversions: tuple[dict[str, Any], ...]
     warnings: tuple[str, ...]
+    leaving: tuple[int, ...] = ()
+
+    def exit_members(self) -> tuple[Member, ...]:
+        """The members in the order they leave initialisation mode (see :attr:`leaving`)."""
+        if self.leaving:
+            return tuple(self.members[i] for i in self.leaving)
+        return tuple(sorted(self.members, key=lambda m: m.feedthrough))  # stable: keeps the order
 
 
 def recorded_steps(n: int, every: int) -> np.ndarray:
@@ -339,6 +350,32 @@ def _after(order: Order, wiring: Wiring, feedthrough: Sequence[bool]) -> list[bo
     for s, d in wiring.connections:
         consumers[s.instance].append(pos[d.instance])
     return [order.after_step(i, consumers[n], feedthrough[i]) for i, n in enumerate(wiring.order)]
+
+
+def exit_order(wiring: Wiring, slaves: Mapping[str, Slave]) -> tuple[int, ...]:
+    """The order in which the instances (by position in the execution order) leave initialisation mode.
+
+    An instance leaves after the instances whose outputs it reads where those outputs do not depend
+    directly on their instance's inputs: such a value is final once its instance has left (e.g. a
+    plant's joint state, even when another of its outputs depends on the pressures). Where that leaves
+    a choice, and to break a cycle, instances without direct feedthrough come first, then the
+    execution order; a system with only all-or-nothing feedthrough thus keeps that rule.
+    """
+    names = wiring.order
+    pos = {n: i for i, n in enumerate(names)}
+    feedthrough = [has_feedthrough(slaves[n]) for n in names]
+    needs: list[set[int]] = [set() for _ in names]
+    for src, dst in wiring.connections:
+        if src.instance != dst.instance and not feeds_through(src, slaves[src.instance]):
+            needs[pos[dst.instance]].add(pos[src.instance])
+    left: list[int] = []
+    remaining = list(range(len(names)))
+    while remaining:
+        ready = [i for i in remaining if needs[i] <= set(left)]
+        pick = min(ready or remaining, key=lambda i: (feedthrough[i], i))
+        left.append(pick)
+        remaining.remove(pick)
+    return tuple(left)
 
 
 def _conversions(wiring: Wiring) -> tuple[dict[str, Any], ...]:
@@ -430,4 +467,14 @@ def build_plan(system: System, wiring: Wiring, slaves: Mapping[str, Slave]) -> P
     )
     slots = tuple(OutputSlot(i, v) for i, reads in enumerate(lay.reads) for v in reads)
     warnings = tuple(f"[WARNING] wiring: {w}" for w in wiring.warnings)
-    return Plan(exp, order, tuple(members), slots, buffers, recording, _conversions(wiring), warnings)
+    return Plan(
+        exp,
+        order,
+        tuple(members),
+        slots,
+        buffers,
+        recording,
+        _conversions(wiring),
+        warnings,
+        exit_order(wiring, slaves),
+    )

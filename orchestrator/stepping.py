@@ -165,12 +165,13 @@ class GenericStepper:
     def initialize(self, started: list[Slave]) -> StepOutcome:
         """Set up every slave (appending it to ``started``), then leave initialisation mode one by one.
 
-        Instances without direct feedthrough (e.g. the plant) leave first, then the others in execution
-        order; before each leaves, its inputs are set from its sources: their outputs after initialisation
-        if they have left already, else their start values. So a controller computes its initial
-        outputs from the plant's initial state (Jacobi hosts step every instance from the initial
-        outputs). Finally every instance's inputs are set once more from the initial outputs of all, and
-        its outputs re-read.
+        They leave in the plan's order (:func:`~orchestrator.plan.exit_order`): an instance after those
+        whose outputs it reads that do not depend directly on their inputs (e.g. a plant's state), else
+        instances without direct feedthrough first, then in execution order; before each leaves, its
+        inputs are set from its sources: their outputs after initialisation if they have left already,
+        else their start values. So a controller computes its initial outputs from the plant's initial
+        state (Jacobi hosts step every instance from the initial outputs). Finally every instance's
+        inputs are set once more from the initial outputs of all, and its outputs re-read.
         """
         plan, exp, y = self.plan, self.plan.experiment, self.plan.buffers.y
         index, call = 0, "setup"
@@ -180,7 +181,7 @@ class GenericStepper:
                 started.append(m.slave)
                 stop_time = exp.time(exp.n_steps + 1 if m.final_step else exp.n_steps)
                 m.slave.setup(exp.start, stop_time, m.parameters)
-            for m in sorted(plan.members, key=lambda m: m.feedthrough):  # stable: keeps the order
+            for m in plan.exit_members():
                 index = m.index
                 if m.sources is not None:
                     call = "setReal (initialization mode)"

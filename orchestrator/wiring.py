@@ -28,7 +28,7 @@ from .slaves import Slave, Variable
 from .system import Component, System, Value
 from .units import Transform, UnitConversionError, connection_transform
 
-__all__ = ["Port", "Wiring", "derive_order", "has_feedthrough", "resolve"]
+__all__ = ["Port", "Wiring", "derive_order", "feeds_through", "has_feedthrough", "resolve"]
 
 _EXCHANGEABLE = ("Real", "Integer", "Boolean", "Enumeration")
 
@@ -223,7 +223,7 @@ def derive_order(
     connections = list(connections)
     before: dict[str, set[str]] = {n: set() for n in names}
     for src, dst in connections:
-        if src.instance != dst.instance and _feeds_through(src, slaves[src.instance]):
+        if src.instance != dst.instance and feeds_through(src, slaves[src.instance]):
             before[dst.instance].add(src.instance)
     last = [n for n in names if not has_feedthrough(slaves[n])]
     order: list[str] = []
@@ -239,10 +239,12 @@ def derive_order(
 def has_feedthrough(slave: Slave) -> bool:
     """Whether some output of ``slave`` depends directly on its inputs (undeclared counts as yes)."""
     outputs = [v for v in slave.variables.values() if v.causality == "output"]
-    return any(_feeds_through(Port("", v.name, v.name, v), slave) for v in outputs)
+    return any(feeds_through(Port("", v.name, v.name, v), slave) for v in outputs)
 
 
-def _feeds_through(src: Port, slave: Slave) -> bool:
+def feeds_through(src: Port, slave: Slave) -> bool:
+    """Whether the output ``src`` of ``slave`` depends directly on one of its inputs (undeclared
+    dependencies count as yes)."""
     deps = src.variable.depends_on
     if deps is None:  # undeclared: depends on every input (there may be none)
         return any(v.causality == "input" for v in slave.variables.values())
