@@ -18,6 +18,12 @@ the same shape (:func:`system_from_dict`), so that a built-in default system can
     m1 = 1.2
     [components.plant.rename]         # contract name -> this FMU's variable name
     q1 = "joint1.angle"
+    # optional: how the FMU runs; default co-simulation if it offers it, else model exchange
+    # interface = "model-exchange"
+    # [components.plant.solver]      # model exchange only: how the master integrates it
+    # method = "rk4"                  # or "cvode", "rk45", "bdf"
+    # max_step = 1e-3                 # rk4: the longest sub-step [s] (default: the communication step)
+    # rtol = 1e-8                     # variable-step methods: tolerances (atol default: rtol * nominal)
 
     [[connections]]
     from = "plant.q1"
@@ -51,9 +57,12 @@ from .errors import SystemDescriptionError, did_you_mean
 __all__ = [
     "ALGORITHMS",
     "FINAL_ROWS",
+    "INTERFACES",
+    "SOLVER_METHODS",
     "Component",
     "Connection",
     "Experiment",
+    "Solver",
     "System",
     "Value",
     "apply_overrides",
@@ -69,6 +78,14 @@ __all__ = [
 Value = bool | int | float | str
 ALGORITHMS = ("gauss-seidel", "jacobi")
 FINAL_ROWS = ("step", "hold")
+#: how a component's FMU is run: the FMU steps itself, or the master integrates its states
+INTERFACES = ("co-simulation", "model-exchange")
+#: the methods the master integrates a model-exchange component with (see :class:`Solver`)
+SOLVER_METHODS = ("rk4", "cvode", "rk45", "bdf")
+#: the methods among them with a fixed step (no tolerances)
+FIXED_STEP_METHODS = ("rk4",)
+#: the relative tolerance of the variable-step methods when the description gives none
+DEFAULT_RTOL = 1e-8
 _STEP_RTOL = 1e-9  # (stop - start) / step may differ from an integer by this much (relative)
 _PLACEHOLDER = re.compile(r"\{(\w+)\}")
 
@@ -111,6 +128,48 @@ class Experiment:
 
 
 @dataclass(frozen=True)
+class Solver:
+    """How the master integrates a model-exchange component over each communication step.
+
+    Attributes
+    ----------
+    method
+        ``"rk4"``: classical Runge-Kutta with equal fixed sub-steps; ``"cvode"``: SUNDIALS CVODE (BDF,
+        Newton with a dense Jacobian, root finding on the event indicators) as fmpy ships it;
+        ``"rk45"``, ``"bdf"``: ``scipy.integrate.solve_ivp``'s RK45 and BDF.
+    max_step
+        ``"rk4"``: the longest sub-step [s]; a communication step of length h takes
+        ``n = ceil(h / max_step * (1 - 1e-9))`` equal sub-steps (at least one), the rule of a
+        co-simulation FMU with the same ``h_max``. None: one sub-step per communication step. Variable-step
+        methods: the longest internal step [s]; None: no limit.
+    rtol, atol
+        Variable-step methods only: the relative and absolute tolerance of the local error; None:
+        ``rtol`` :data:`DEFAULT_RTOL`, ``atol`` ``rtol`` times each state's nominal value. None for
+        ``"rk4"``.
+    """
+
+    method: str = "cvode"
+    max_step: float | None = None
+    rtol: float | None = None
+    atol: float | None = None
+
+    @property
+    def fixed_step(self) -> bool:
+        """Whether the method has a fixed step (``"rk4"``)."""
+        return self.method in FIXED_STEP_METHODS
+
+    @property
+    def relative_tolerance(self) -> float:
+        """``rtol``, or :data:`DEFAULT_RTOL` when none is given."""
+        return DEFAULT_RTOL if self.rtol is None else self.rtol
+
+    def to_data(self) -> dict[str, Any]:
+        """The TOML form (the keys that are set)."""
+        fields = dataclasses.fields(self)
+        return {f.name: getattr(self, f.name) for f in fields if getattr(self, f.name) is not None}
+
+
+@dataclass(frozen=True)
 class Component:
     """One FMU instance.
 
@@ -124,12 +183,20 @@ class Component:
         Parameter values by contract name (applied before initialisation). Do not mutate.
     rename
         Contract name -> this FMU's variable name, for FMUs whose names differ from the contract.
+    interface
+        ``"co-simulation"`` or ``"model-exchange"``; None: co-simulation when the FMU offers it, else
+        model exchange.
+    solver
+        How the master integrates the component when it runs as model exchange; None: the default
+        :class:`Solver` (CVODE).
     """
 
     name: str
     fmu: Path | None = None
     parameters: dict[str, Value] = field(default_factory=dict)
     rename: dict[str, str] = field(default_factory=dict)
+    interface: str | None = None
+    solver: Solver | None = None
 
     def fmu_name(self, name: str) -> str:
         """The FMU's name for contract variable ``name``."""
@@ -372,7 +439,7 @@ def _component(
     key = f"components.{name}"
     if not name.isidentifier():
         raise SystemDescriptionError(f"{key}: instance names must be identifiers (letters, digits, _)")
-    _check_keys(table, {"fmu", "parameters", "rename"}, key + ".")
+    _check_keys(table, {"fmu", "parameters", "rename", "interface", "solver"}, key + ".")
     fmu = table.get("fmu")
     path = None
     if fmu is not None:
@@ -393,7 +460,55 @@ def _component(
             raise SystemDescriptionError(
                 f"{key}.rename.{cname} must be a variable name string, got {fname!r}"
             )
-    return Component(name, path, parameters, rename)
+    interface = table.get("interface")
+    if interface is not None and interface not in INTERFACES:
+        raise SystemDescriptionError(f"{key}.interface must be one of {INTERFACES}, got {interface!r}")
+    solver = None
+    if "solver" in table:
+        if interface == "co-simulation":
+            raise SystemDescriptionError(
+                f"{key}.solver is for a model-exchange component (the master integrates it), but "
+                f'{key}.interface = "co-simulation" (the FMU steps itself); remove one of them'
+            )
+        solver = _solver(_table(table, "solver", prefix=key + "."), f"{key}.solver")
+    return Component(name, path, parameters, rename, interface, solver)
+
+
+def _solver(table: Mapping[str, Any], key: str) -> Solver:
+    problems: list[str] = []
+    try:
+        _check_keys(table, {f.name for f in dataclasses.fields(Solver)}, key + ".")
+    except SystemDescriptionError as exc:
+        problems.extend(exc.problems)
+    method = table.get("method", Solver.method)
+    if method not in SOLVER_METHODS:
+        problems.append(f"{key}.method must be one of {SOLVER_METHODS}, got {method!r}")
+    values: dict[str, float | None] = {}
+    for name in ("max_step", "rtol", "atol"):
+        if name not in table:
+            values[name] = None
+            continue
+        try:
+            value = _real(table[name], f"{key}.{name}")
+        except SystemDescriptionError as exc:
+            problems.extend(exc.problems)
+            continue
+        if value <= 0.0:
+            problems.append(f"{key}.{name} must be > 0, got {value:g}")
+        elif name == "rtol" and value >= 1.0:
+            problems.append(f"{key}.rtol must be < 1 (a relative tolerance), got {value:g}")
+        values[name] = value
+    if method in FIXED_STEP_METHODS:
+        given = [name for name in ("rtol", "atol") if name in table]
+        if given:
+            problems.append(
+                f"{key}: method {method!r} has a fixed step and no error control, so it takes no "
+                f"{' and no '.join(given)}; set max_step, or a variable-step method "
+                f"({', '.join(m for m in SOLVER_METHODS if m not in FIXED_STEP_METHODS)})"
+            )
+    if problems:
+        raise SystemDescriptionError.of(problems)
+    return Solver(method, values.get("max_step"), values.get("rtol"), values.get("atol"))
 
 
 def _connections(raw: Any) -> Iterable[Connection]:
@@ -464,6 +579,10 @@ def system_to_dict(system: System) -> dict[str, Any]:
         entry: dict[str, Any] = {"parameters": dict(c.parameters), "rename": dict(c.rename)}
         if c.fmu is not None:
             entry["fmu"] = str(c.fmu)
+        if c.interface is not None:
+            entry["interface"] = c.interface
+        if c.solver is not None:
+            entry["solver"] = c.solver.to_data()
         components[c.name] = entry
     return {
         "experiment": exp,
