@@ -213,6 +213,8 @@ class FMUInterface:
         The ModelStructure, in the order of the file.
     default_experiment
         None when not declared.
+    event_indicators
+        ``numberOfEventIndicators`` (Model Exchange; 0 when not declared or not a number).
     """
 
     fmi_version: str
@@ -231,6 +233,7 @@ class FMUInterface:
     derivatives: tuple[Unknown, ...] = ()
     initial_unknowns: tuple[Unknown, ...] = ()
     default_experiment: DefaultExperiment | None = None
+    event_indicators: int = 0
 
     @property
     def model_identifiers(self) -> tuple[str, ...]:
@@ -362,7 +365,13 @@ def _read_interface(path: str, size: int, mtime_ns: int) -> FMUInterface:
             experiment.get("tolerance"),
             experiment.get("stepSize"),
         ),
+        event_indicators=_count(root.get("numberOfEventIndicators")),
     )
+
+
+def _count(text: str | None) -> int:
+    """A non-negative integer attribute; 0 when absent or not one (validation reports it)."""
+    return int(text) if text is not None and text.strip().isdigit() else 0
 
 
 def _flag(text: str | None) -> bool:

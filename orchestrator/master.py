@@ -86,9 +86,10 @@ from .errors import (
     SystemDescriptionError,
     describe,
 )
+from .model_exchange import make_slave
 from .plan import Plan, build_plan, recorded_steps
 from .results import Results
-from .slaves import FMUSlave, Slave
+from .slaves import Slave
 from .stepping import CHUNK, GenericStepper, ProgressCallback, StepOutcome, choose_stepper
 from .stopping import StopToken, deferred_interrupt
 from .system import System
@@ -117,7 +118,9 @@ _REPORTED_STATUSES = frozenset({"WARNING", "ERROR", "FATAL", "DISCARD"})  # kept
 def create_slaves(
     system: System, given: Mapping[str, Slave] | None = None, *, validate: bool = True
 ) -> dict[str, Slave]:
-    """One slave per component: those in ``given``, else an :class:`FMUSlave` from the component's FMU."""
+    """One slave per component: those in ``given``, else one from the component's FMU: an
+    :class:`FMUSlave`, or a :class:`~orchestrator.model_exchange.ModelExchangeSlave` for a component
+    that runs as model exchange (:func:`~orchestrator.model_exchange.run_as`)."""
     given = dict(given or {})
     slaves: dict[str, Slave] = {}
     for comp in system.components:
@@ -128,7 +131,7 @@ def create_slaves(
                 f"components.{comp.name}.fmu is required (no slave object was given)"
             )
         else:
-            slaves[comp.name] = FMUSlave(comp.fmu, comp.name, validate=validate)
+            slaves[comp.name] = make_slave(comp, validate=validate)
     if given:
         raise SystemDescriptionError(f"slaves given for unknown instances: {', '.join(sorted(given))}")
     return slaves

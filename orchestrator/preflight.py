@@ -16,9 +16,11 @@ which are then checked with a stand-in experiment):
    parameter value finite;
 2. the FMU files: every path exists (a missing one is reported, never built, unless it is one of the
    shipped FMUs in ``fmus/``); each is a zip whose members pass their CRC check, holds a
-   modelDescription.xml that parses, declares FMI 2.0 co-simulation, passes fmpy's validation, and has a
-   binary for this platform that loads **in a child process** (so a truncated or foreign library
-   cannot take this process down) and exports the FMI 2.0 co-simulation functions;
+   modelDescription.xml that parses, declares FMI 2.0 co-simulation or model exchange, passes fmpy's
+   validation, and has a binary for this platform that loads **in a child process** (so a truncated or
+   foreign library cannot take this process down) and exports the FMI 2.0 functions of co-simulation
+   (or of model exchange, for an FMU that has only that); whether a component's ``interface`` is one
+   its FMU has is checked with the wiring;
 3. the application's checks of its instances (:attr:`Hooks.instances`, e.g. an interface contract);
 4. the wiring (:func:`orchestrator.wiring.resolve`, every problem), the application's checks of the
    wired system (:attr:`Hooks.system`), and the size of the run (:func:`orchestrator.master.check_size`).
@@ -64,8 +66,8 @@ __all__ = [
 LOAD_TIMEOUT = 120.0
 #: the largest scenario file read [bytes]
 MAX_TOML_BYTES = 16 << 20
-#: the FMI 2.0 co-simulation functions a binary must export
-_FMI2_CS_FUNCTIONS = (
+#: the FMI 2.0 functions every binary must export
+_FMI2_FUNCTIONS = (
     "fmi2Instantiate",
     "fmi2FreeInstance",
     "fmi2SetupExperiment",
@@ -74,7 +76,21 @@ _FMI2_CS_FUNCTIONS = (
     "fmi2Terminate",
     "fmi2GetReal",
     "fmi2SetReal",
-    "fmi2DoStep",
+)
+#: and those of co-simulation (an FMU that has it) or of model exchange (an FMU that has only that)
+_FMI2_CS_FUNCTIONS = (*_FMI2_FUNCTIONS, "fmi2DoStep")
+_FMI2_ME_FUNCTIONS = (
+    *_FMI2_FUNCTIONS,
+    "fmi2EnterEventMode",
+    "fmi2NewDiscreteStates",
+    "fmi2EnterContinuousTimeMode",
+    "fmi2CompletedIntegratorStep",
+    "fmi2SetTime",
+    "fmi2SetContinuousStates",
+    "fmi2GetContinuousStates",
+    "fmi2GetDerivatives",
+    "fmi2GetEventIndicators",
+    "fmi2GetNominalsOfContinuousStates",
 )
 # run in a child: unpack the FMU's binaries into a folder the parent made (and removes, even if the child
 # dies), dlopen its binary, look up the functions (argv: folder, fmu, member, names...)
@@ -511,7 +527,7 @@ def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[
         return file(f"modelDescription.xml cannot be read: {_one_line(str(exc)) or type(exc).__name__}")
     if isinstance(declared, Exception):  # fmpy's reader accepts what ours does not
         return file(f"modelDescription.xml cannot be read: {_one_line(str(declared))}")
-    if declared.co_simulation is None:
+    if declared.co_simulation is None and declared.model_exchange is None:
         return version_problem(declared.fmi_version, declared.kinds)
     try:
         found = [_one_line(str(p)) for p in validate_fmu(path, md)]
@@ -520,9 +536,8 @@ def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[
     problems = [Problem("validation", "fmpy validation", p) for p in found]
     if validation is not None:
         validation.extend(found)
-    binary = (
-        f"binaries/{fmpy.platform}/{declared.co_simulation.model_identifier}{fmpy.sharedLibraryExtension}"
-    )
+    identifier = (declared.co_simulation or declared.model_exchange).model_identifier
+    binary = f"binaries/{fmpy.platform}/{identifier}{fmpy.sharedLibraryExtension}"
     if binary not in names:
         platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") > 1})
         has = f"it has binaries for {', '.join(platforms)}" if platforms else "it has no binaries"
@@ -532,13 +547,14 @@ def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[
 
 
 def version_problem(version: str, kinds: Sequence[str]) -> tuple[list[Problem], None]:
-    """The problem of an FMU that is not FMI 2.0 co-simulation (``kinds``: the interfaces it has)."""
+    """The problem of an FMU that is neither FMI 2.0 co-simulation nor model exchange (``kinds``: the
+    interfaces it has)."""
     return [
         Problem(
             "version",
             "",
             f"is an FMI {version} FMU ({' and '.join(kinds) or 'no interface'}); "
-            "this master runs FMI 2.0 co-simulation FMUs only",
+            "this master runs FMI 2.0 co-simulation and model-exchange FMUs only",
         )
     ], None
 
@@ -589,6 +605,13 @@ def validate_fmu(path: Path, md: Any = None) -> list[str]:
     return problems
 
 
+def _required_functions(path: Path) -> tuple[str, ...]:
+    """The FMI functions the binary of the FMU at ``path`` must export (its description was read)."""
+    from .interface import fmu_interface
+
+    return _FMI2_CS_FUNCTIONS if fmu_interface(path).co_simulation is not None else _FMI2_ME_FUNCTIONS
+
+
 def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, Any]) -> list[Problem]:
     """Problems of each FMU file (see :func:`fmu_file_problems`), then its binary loaded in a child; each
     named ``"<label> <path>"``."""
@@ -610,7 +633,7 @@ def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, An
                 folder = tempfile.mkdtemp(prefix="softarm_preflight_")
                 command = [sys.executable, "-I", "-c", _LOAD_SCRIPT, folder, str(path), binary]
                 child = subprocess.Popen(
-                    [*command, *_FMI2_CS_FUNCTIONS],
+                    [*command, *_required_functions(path)],
                     stdin=subprocess.DEVNULL,
                     stdout=subprocess.PIPE,
                     stderr=subprocess.STDOUT,
@@ -659,14 +682,16 @@ def _check_run(
 ) -> list[Problem]:
     from .errors import SystemDescriptionError
     from .master import check_size
-    from .slaves import FMUSlave
+    from .model_exchange import make_slave
     from .wiring import resolve
 
     problems: list[Problem] = []
     slaves = {}
     for comp in system.components:
         try:  # reads the model description only; nothing is loaded
-            slaves[comp.name] = FMUSlave(comp.fmu, comp.name, validate=False)
+            slaves[comp.name] = make_slave(comp, validate=False)
+        except SystemDescriptionError as exc:  # the interface asked for is not the FMU's
+            problems += problems_of("scenario", exc.problems)
         except Exception as exc:  # checked above; a last guard
             problems.append(Problem("file", f"{where(comp.name)} {comp.fmu}", _one_line(str(exc))))
     if problems:

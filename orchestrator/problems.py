@@ -18,7 +18,7 @@ ProblemKind = Literal[
     "experiment",  # the experiment's times and steps, against each other or an FMU's own
     "parameter",  # a parameter value
     "file",  # an FMU file: missing, not a regular file, not a zip, too large, unreadable description
-    "version",  # not FMI 2.0, or no co-simulation interface
+    "version",  # not FMI 2.0, or neither a co-simulation nor a model-exchange interface
     "validation",  # what fmpy's validation reports
     "binary",  # no binary for this platform, or it does not load
     "build",  # the shipped FMUs could not be built

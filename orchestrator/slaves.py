@@ -43,6 +43,7 @@ __all__ = [
     "LogMessage",
     "Slave",
     "Variable",
+    "bare_function",
     "fmu_interface",
     "inspect_fmu",
     "typed_start",
@@ -193,6 +194,16 @@ def _raw(fmu: Any, name: str, keep_gil: bool = False) -> Callable[..., int]:
     return bare
 
 
+def bare_function(fmu: Any, name: str, *argtypes: Any) -> Callable[..., int]:
+    """The C function ``name`` of an fmpy FMU's binary, taking ``argtypes`` and returning the FMI
+    status, without fmpy's wrapper (a function object of its own: fmpy's are not changed)."""
+    function = _symbol(fmu, name)
+    if function is None:
+        raise FMULoadError(f"the FMU's binary has no function {name}")
+    factory = ctypes.PYFUNCTYPE if keeps_gil(fmu) else ctypes.CFUNCTYPE
+    return factory(ctypes.c_int, *argtypes)(ctypes.cast(function, ctypes.c_void_p).value)
+
+
 @dataclass(frozen=True)
 class BareFunctions:
     """The FMI functions of the hot path of one loaded FMU binary, and how their arguments are passed.
@@ -220,8 +231,9 @@ class BareFunctions:
         )
 
 
-def bare_functions(fmu: Any) -> BareFunctions:
-    """The :class:`BareFunctions` of an instantiated fmpy FMU (see there)."""
+def bare_functions(fmu: Any, names: Sequence[str] = HOT_FUNCTIONS) -> BareFunctions:
+    """The :class:`BareFunctions` ``names`` (default: :data:`HOT_FUNCTIONS`) of an instantiated fmpy FMU
+    (see there)."""
     api = _symbol(fmu, _PYTHON_API_SYMBOL)
     if api is not None:
         getter = ctypes.PYFUNCTYPE(ctypes.py_object)(ctypes.cast(api, ctypes.c_void_p).value)
@@ -229,10 +241,10 @@ def bare_functions(fmu: Any) -> BareFunctions:
             builtins = getter()
         except ValueError:  # NULL: no interpreter yet (not instantiated), the ctypes path then
             builtins = None
-        if isinstance(builtins, dict) and all(name in builtins for name in HOT_FUNCTIONS):
-            return BareFunctions({name: builtins[name] for name in HOT_FUNCTIONS}, addresses=True)
+        if isinstance(builtins, dict) and all(name in builtins for name in names):
+            return BareFunctions({name: builtins[name] for name in names}, addresses=True)
     gil = keeps_gil(fmu)
-    return BareFunctions({name: _raw(fmu, name, gil) for name in HOT_FUNCTIONS}, addresses=False)
+    return BareFunctions({name: _raw(fmu, name, gil) for name in names}, addresses=False)
 
 
 @dataclass(frozen=True)
@@ -273,7 +285,8 @@ class FMUSlave:
     Raises
     ------
     FMULoadError
-        Not FMI 2.0, no co-simulation interface, or validation problems (all listed).
+        Not FMI 2.0, no co-simulation interface (:class:`~orchestrator.model_exchange.ModelExchangeSlave`
+        runs model exchange), or validation problems (all listed).
     """
 
     def __init__(
@@ -290,12 +303,7 @@ class FMUSlave:
         self.path = Path(path)
         self.name = name
         interface = fmu_interface(self.path)
-        version, kinds = interface.fmi_version, interface.kinds
-        if version != "2.0" or interface.co_simulation is None:
-            raise FMULoadError(
-                f"{self.path}: is an FMI {version} FMU ({' and '.join(kinds) or 'no interface'}); "
-                "this master runs FMI 2.0 co-simulation FMUs only"
-            )
+        capabilities = self._capabilities(interface)
         if validate:
             problems = validate_fmu(str(self.path))
             if problems:
@@ -303,9 +311,10 @@ class FMUSlave:
                     f"{self.path}: fmpy validation found {len(problems)} problem(s):\n"
                     + "\n".join(f"  - {p}" for p in problems)
                 )
-        #: what fmpy's loader needs (FMU2Slave): the GUID and the co-simulation model identifier
+        #: what fmpy's loader needs (FMU2Slave, FMU2Model): the GUID and the interface's model identifier
         self._guid = interface.guid
-        self._model_identifier = interface.co_simulation.model_identifier
+        self._model_identifier = capabilities.model_identifier
+        self.interface = interface
         deps = {u.name: u.dependencies for u in interface.outputs}
         base_units = {name: base.as_tuple() for name, base in interface.base_units.items()}
         unreferenced = [v.name for v in interface.variables.values() if v.value_reference is None]
@@ -341,6 +350,30 @@ class FMUSlave:
         self._in = _Channel(self, ())
         self._out = _Channel(self, ())
 
+    #: the FMI 2.0 interface this slave runs (the FMU's element ``CoSimulation``)
+    kind = "co-simulation"
+
+    def _capabilities(self, interface: FMUInterface) -> Any:
+        """The FMU's element of the interface this slave runs; FMULoadError if it has none."""
+        if interface.fmi_version != "2.0" or interface.co_simulation is None:
+            kinds = " and ".join(interface.kinds) or "no interface"
+            hint = (
+                " (the master runs a model-exchange FMU as a ModelExchangeSlave, integrating it itself)"
+                if interface.fmi_version == "2.0" and interface.model_exchange is not None
+                else ""
+            )
+            raise FMULoadError(
+                f"{self.path}: is an FMI {interface.fmi_version} FMU ({kinds}); FMUSlave runs FMI 2.0 "
+                f"co-simulation FMUs only{hint}"
+            )
+        return interface.co_simulation
+
+    def _fmpy_class(self) -> Any:
+        """fmpy's class of an instance of this interface."""
+        from fmpy.fmi2 import FMU2Slave
+
+        return FMU2Slave
+
     # -- set-up ---------------------------------------------------------------------------
     def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
         self._in = _Channel(self, inputs)
@@ -354,11 +387,10 @@ class FMUSlave:
 
     def setup(self, start_time: float, stop_time: float, parameters: Mapping[str, Value]) -> None:
         from fmpy import extract
-        from fmpy.fmi2 import FMU2Slave
 
         self._unzip = Path(extract(str(self.path)))
         try:
-            self._fmu = FMU2Slave(
+            self._fmu = self._fmpy_class()(
                 guid=self._guid,
                 unzipDirectory=str(self._unzip),
                 modelIdentifier=self._model_identifier,
@@ -371,7 +403,11 @@ class FMUSlave:
             "fmi2Instantiate", self._fmu.instantiate, loggingOn=self._logging_on, callbacks=self._callbacks
         )
         self._checked(
-            "fmi2SetupExperiment", self._fmu.setupExperiment, startTime=start_time, stopTime=stop_time
+            "fmi2SetupExperiment",
+            self._fmu.setupExperiment,
+            tolerance=self._tolerance(),
+            startTime=start_time,
+            stopTime=stop_time,
         )
         for name, value in parameters.items():
             var = self.variables[name]
@@ -384,11 +420,18 @@ class FMUSlave:
             }[var.type]
             self._checked(f"fmi2Set{var.type} ({name})", setter, [var.value_reference], [value])
         self._checked("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
-        self._bare = bare_functions(self._fmu)
+        self._bare = bare_functions(self._fmu, self._hot_functions)
         self._in.attach(self._fmu.component, self._bare)
         self._out.attach(self._fmu.component, self._bare)
-        self._do_step = self._bare.functions["fmi2DoStep"]
+        self._do_step = self._bare.functions.get("fmi2DoStep")
         self._component = self._fmu.component
+
+    #: the bare FMI functions of the exchange (:class:`BareFunctions`)
+    _hot_functions = HOT_FUNCTIONS
+
+    def _tolerance(self) -> float | None:
+        """The tolerance given to fmi2SetupExperiment (None: not defined)."""
+        return None
 
     def exit_initialization(self) -> None:
         errors_before = _count_errors(self.log)
@@ -494,6 +537,19 @@ class FMUSlave:
         if call == "fmi2DoStep":
             self._fatal = status >= 4
         return SlaveCallError(call, status)
+
+    # -- FMU state -----------------------------------------------------------------------
+    def get_state(self) -> Any:
+        """fmi2GetFMUstate: a copy of the instance's state (free it with :meth:`free_state`)."""
+        return self._checked("fmi2GetFMUstate", self._fmu.getFMUstate)
+
+    def set_state(self, state: Any) -> None:
+        """fmi2SetFMUstate: the instance back in ``state`` (from :meth:`get_state`)."""
+        self._checked("fmi2SetFMUstate", self._fmu.setFMUstate, state)
+
+    def free_state(self, state: Any) -> None:
+        """fmi2FreeFMUstate."""
+        self._checked("fmi2FreeFMUstate", self._fmu.freeFMUstate, state)
 
     # -- tear-down -----------------------------------------------------------------------
     def terminate(self) -> None:
