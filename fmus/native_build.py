@@ -426,6 +426,54 @@ def build_native_fmu(spec: FmuSpec, dest_dir: Path, compiler: str) -> Path:
     return target
 
 
+#: appended to the file stem of a model-exchange-only copy (:func:`model_exchange_only`)
+MODEL_EXCHANGE_SUFFIX = "ME"
+
+
+def model_exchange_only(fmu: Path, dest: Path | None = None) -> Path:
+    """Write a copy of a native FMU that offers Model Exchange only; return its path.
+
+    The copy is the same archive (the same binary, GUID and sources) with the ``CoSimulation`` element
+    removed from its modelDescription.xml: a host sees a model-exchange FMU and integrates it itself
+    (the softarm master with the component's solver, ``softarm run --plant THAT.fmu``).
+
+    Parameters
+    ----------
+    fmu
+        A native FMU that offers Model Exchange (``SoftArmPlantNative.fmu``).
+    dest
+        The copy; default ``<stem>ME.fmu`` beside ``fmu``.
+
+    Raises
+    ------
+    BuildError
+        ``fmu`` offers no Model Exchange, or ``dest`` is ``fmu`` itself.
+    """
+    from ..orchestrator.interface import fmu_interface
+
+    fmu = Path(fmu)
+    dest = fmu.with_name(f"{fmu.stem}{MODEL_EXCHANGE_SUFFIX}.fmu") if dest is None else Path(dest)
+    if dest.resolve() == fmu.resolve():
+        raise BuildError(f"model_exchange_only: the copy of {fmu} cannot replace it; give another dest")
+    if fmu_interface(fmu).model_exchange is None:
+        raise BuildError(f"{fmu} offers no Model Exchange (its modelDescription.xml has no ModelExchange)")
+    with zipfile.ZipFile(fmu) as archive:
+        xml = archive.read("modelDescription.xml")
+        root = ET.fromstring(xml)  # edited, not read: the reader is orchestrator.interface
+        cosim = root.find("CoSimulation")
+        if cosim is not None:
+            root.remove(cosim)
+        description = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        partial = dest.with_name(f".{dest.name}.{os.getpid()}.tmp")
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as copy:
+            for info in archive.infolist():
+                data = description if info.filename == "modelDescription.xml" else archive.read(info)
+                copy.writestr(info, data, zipfile.ZIP_DEFLATED)
+    partial.replace(dest)
+    return dest
+
+
 def build_native(dest_dir: Path | None = None, models: tuple[str, ...] | None = None) -> list[Path]:
     """Build the native FMUs (default: every softarm FMU) into ``dest_dir`` (default: the FMU folder).
 

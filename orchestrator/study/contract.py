@@ -85,6 +85,9 @@ _MEASURED = (
 _REFS = "the acceptance checks and figures of `softarm run` read the references in use"
 _DIAG = "diagnostic output only"
 _PIHAT = "diagnostic: the acceptance check and figure of the estimates read it"
+#: plant outputs that are functions of the state and the pressures applied (not states): a direct
+#: dependency on the pressures is what they are, not a plant-controller algebraic loop
+_SENSED = ("S1", "S2", "tau1", "tau2")
 CONTRACTS: Mapping[str, tuple[Signal, ...]] = MappingProxyType(
     {
         "plant": (
@@ -266,8 +269,15 @@ def check_fmu(
     version, kinds = interface.fmi_version, interface.kinds
     if version != "2.0":
         add("version", "", f"is an FMI {version} FMU; the contract is for FMI 2.0")
-    if "co-simulation" not in kinds:
-        add("version", "", f"has no co-simulation interface ({' and '.join(kinds) or 'none'})")
+    if "co-simulation" not in kinds and "model exchange" not in kinds:
+        add("version", "", f"has neither a co-simulation nor a model-exchange interface ({kinds or 'none'})")
+    elif "co-simulation" not in kinds:
+        add(
+            "capability",
+            "",
+            "model exchange only: the master integrates it (the component's [components.NAME.solver])",
+            "note",
+        )
     try:
         problems = validate_fmu(str(path)) if validation is None else validation
     except Exception as exc:  # fmpy raises plain Exception on unreadable descriptions
@@ -334,7 +344,16 @@ def check_fmu(
                 "warning" if sig.wired else "note",
             )
         direct = [d for d in deps.get(fname) or () if d in variables and variables[d].causality == "input"]
-        if direct:
+        if direct and sig.name in _SENSED:
+            add(
+                "dependency",
+                label,
+                f"depends directly on input(s) {', '.join(direct)} (its value with the pressures applied): "
+                "the master reads it after the plant's step, so at t_k it is the value behind P_k-1, "
+                "as a sensor would see it",
+                "note",
+            )
+        elif direct:
             add(
                 "dependency",
                 label,
