@@ -16,7 +16,8 @@ across it (the solver of the component's description, :class:`~orchestrator.syst
   the inputs or the states changed since it last stopped: a piecewise-constant input is a
   discontinuity of the right-hand side, and its history is not valid across one.
 * :class:`ScipyIVP`: ``scipy.integrate.solve_ivp`` (``"rk45"``: RK45, ``"bdf"``: BDF) over each step,
-  the event indicators as terminal events. scipy is imported only when this integrator is made.
+  error control by ``rtol``/``atol``; like RK4 it leaves the event indicators to the slave, which sees a
+  sign change at the end of the step. scipy is imported only when this integrator is made.
 
 Every integrator sees the model through a :class:`ContinuousModel` (derivatives and event indicators at
 a time and a state, as addresses of float64 arrays, so that a C solver's vectors are passed without a
@@ -313,8 +314,8 @@ class ScipyIVP:
     ----------
     method
         ``"rk45"`` or ``"bdf"``.
-    nx, nz
-        Number of states and of event indicators.
+    nx
+        Number of states.
     rtol
         Relative tolerance.
     atol
@@ -323,39 +324,23 @@ class ScipyIVP:
         The longest internal step [s]; None: no limit.
     """
 
-    locates_events = True
+    # solve_ivp's terminal events stop on either side of a zero crossing (its root finder's tolerance),
+    # so that a crossing stopped just before is found again at once after the event; the crossings
+    # are therefore seen at the end of the step, as RK4 sees them
+    locates_events = False
 
     def __init__(
-        self, method: str, nx: int, nz: int, rtol: float, atol: Sequence[float], max_step: float | None
+        self, method: str, nx: int, rtol: float, atol: Sequence[float], max_step: float | None
     ) -> None:
         from scipy.integrate import solve_ivp
 
         self._solve = solve_ivp
         self.method = _SCIPY_METHODS[method]
-        self.nx, self.nz = nx, nz
+        self.nx = nx
         self.rtol, self.atol = rtol, np.array(atol, dtype=float)
         self.max_step = math.inf if max_step is None else max_step
         self._model: ContinuousModel | None = None
         self._state = np.zeros(nx)
-        self._z = np.zeros(max(nz, 1))
-        self._z_at: tuple[float, bytes] | None = None
-        self._events = [self._event(i) for i in range(nz)]
-
-    def _event(self, i: int) -> Any:
-        def indicator(t: float, y: np.ndarray) -> float:
-            return float(self._indicators(t, y)[i])
-
-        indicator.terminal = True  # type: ignore[attr-defined]  # solve_ivp's attribute
-        return indicator
-
-    def _indicators(self, t: float, y: np.ndarray) -> np.ndarray:
-        """All event indicators at (t, y), computed once for the nz event functions that ask."""
-        key = (t, y.tobytes())
-        if self._z_at != key:
-            self._state[:] = y
-            self._model.event_indicators(t, int(self._state.ctypes.data), int(self._z.ctypes.data))  # type: ignore[union-attr]
-            self._z_at = key
-        return self._z
 
     def _derivatives(self, t: float, y: np.ndarray) -> np.ndarray:
         self._state[:] = y
@@ -364,7 +349,7 @@ class ScipyIVP:
         return dx
 
     def advance(self, model: ContinuousModel, t: float, h: float, x: np.ndarray, restart: bool) -> Reached:
-        self._model, self._z_at = model, None
+        self._model = model
         end = t + h
         solution = self._solve(
             self._derivatives,
@@ -374,15 +359,12 @@ class ScipyIVP:
             rtol=self.rtol,
             atol=self.atol,
             max_step=self.max_step,
-            events=self._events or None,
         )
         if solution.status < 0:
             raise IntegratorError(
                 f"scipy solve_ivp ({self.method}) failed over [{t:.9g}, {end:.9g}] s: {solution.message}"
             )
         x[:] = solution.y[:, -1]
-        if solution.status == 1:  # a terminal event: the solution ends at its time
-            return Reached(float(solution.t[-1]), True)
         return Reached(end)
 
     def close(self) -> None:
@@ -399,5 +381,5 @@ def make_integrator(solver: Solver, nx: int, nz: int, nominals: Sequence[float])
     if solver.method == "cvode":
         return CVode(nx, nz, rtol, atol, solver.max_step)
     if solver.method in _SCIPY_METHODS:
-        return ScipyIVP(solver.method, nx, nz, rtol, atol, solver.max_step)
+        return ScipyIVP(solver.method, nx, rtol, atol, solver.max_step)
     raise IntegratorError(f"unknown integration method {solver.method!r}")

@@ -88,3 +88,31 @@ def to_native():
 def same_exchange():
     """:func:`assert_same_exchange`, for the test modules."""
     return assert_same_exchange
+
+
+@pytest.fixture(scope="session")
+def me_plant(native_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The native plant with its CoSimulation element removed: a model-exchange-only FMU."""
+    from softarm.fmus.native_build import model_exchange_only
+
+    return model_exchange_only(native_fmus["SoftArmPlant"], tmp_path_factory.mktemp("me") / "PlantME.fmu")
+
+
+def plant_as(system, interface: str | None = None, solver=None, fmu: Path | None = None):
+    """``system`` with its plant run as ``interface`` by ``solver`` (and from ``fmu`` if given)."""
+    import dataclasses
+
+    def changed(comp):
+        if comp.name != "plant":
+            return comp
+        return dataclasses.replace(
+            comp, interface=interface, solver=solver, fmu=comp.fmu if fmu is None else fmu
+        )
+
+    return dataclasses.replace(system, components=tuple(changed(c) for c in system.components))
+
+
+@pytest.fixture(scope="session")
+def with_plant():
+    """:func:`plant_as`, for the test modules."""
+    return plant_as
