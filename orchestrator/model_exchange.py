@@ -146,6 +146,8 @@ class ModelExchangeSlave(FMUSlave):
         self._z = np.zeros(max(self.nz, 1))
         self._z_start = np.zeros(max(self.nz, 1))
         self._inputs = np.zeros(0)  # the inputs as last set
+        self._outputs = np.zeros(0)  # the outputs sampled at the last communication point
+        self._sampled = False
         self._restart = True
         self._next_event = math.inf  # the time of the next time event [s]
         self._model: _Continuous | None = None
@@ -268,6 +270,11 @@ class ModelExchangeSlave(FMUSlave):
         return bool(np.any((self._z > 0.0) != (self._z_start > 0.0)))
 
     # -- stepping -------------------------------------------------------------------------
+    def hot_calls(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
+        """None: a step is the integration of the states, not one bare call (the generic stepper
+        steps a run with a model-exchange member)."""
+        return None
+
     def do_step(self, t: float, h: float) -> None:
         try:
             self._step(t, h)
