@@ -69,6 +69,11 @@ ctypes and a C compiler is at hand, which runs up to :data:`CHUNK` steps per cal
 request between two such calls. Each step's calls are the same, and the results are the same bit for
 bit. A stepper returns how the steps ended as a value; this module turns it into the results and
 their error.
+
+A component whose FMU runs as model exchange (``interface = "model-exchange"``, or an FMU that has
+nothing else) is a :class:`~orchestrator.model_exchange.ModelExchangeSlave`: the master integrates its
+states over each step with the component's solver. It offers no bare calls, so a run with one is
+stepped by the generic stepper; everything else above holds for it unchanged.
 """
 
 from __future__ import annotations
