@@ -356,3 +356,42 @@ def test_controller_initial_outputs_come_from_the_plants_initial_state(make_syst
     )
     res = simulate(make_system("jacobi"), {"plant": plant, "controller": make_negator()})
     assert res["controller.y"][0] == -3.0 and res["plant.u"][0] == -3.0  # exact
+
+
+def test_an_instance_leaves_initialisation_after_the_input_free_outputs_it_reads() -> None:
+    # a plant whose state x does not depend on its input but whose sensor s does (s = x + u), and a
+    # controller (y = -x - s) that must see the plant's initial x: the controller is listed first and
+    # both have direct feedthrough, yet the plant leaves initialisation first
+    import dataclasses
+
+    seen: list[float] = []
+    plant = FunctionSlave(
+        "plant",
+        outputs={"x": 0.0, "s": 0.0},
+        step=lambda t, h, i: {},
+        inputs={"u": 0.0},
+        init=lambda i: {"x": 3.0, "s": 3.0 + i["u"]},
+    )
+    plant.variables["x"] = dataclasses.replace(plant.variables["x"], depends_on=())  # x: no feedthrough
+
+    def controller_init(inputs: Mapping[str, float]) -> dict[str, float]:
+        seen.append(inputs["x"])
+        return {"y": -inputs["x"] - inputs["s"]}
+
+    controller = FunctionSlave(
+        "controller",
+        outputs={"y": 0.0},
+        step=lambda t, h, i: {"y": -i["x"] - i["s"]},
+        inputs={"x": 0.0, "s": 0.0},
+        init=controller_init,
+    )
+    system = system_from_dict(
+        {
+            "experiment": {"stop": 1.0, "step": 0.5, "order": ["controller", "plant"]},
+            "components": {"controller": {}, "plant": {}},
+            "connections": ["plant.x -> controller.x", "plant.s -> controller.s", "controller.y -> plant.u"],
+        }
+    )
+    res = simulate(system, {"plant": plant, "controller": controller})
+    assert seen == [3.0]  # the plant's initial state, not its start value 0 (the old order's)
+    assert res["controller.y"][0] == -6.0  # from x = 3 and s = 3 + u(start 0): exact small integers
