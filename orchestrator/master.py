@@ -69,6 +69,11 @@ ctypes and a C compiler is at hand, which runs up to :data:`CHUNK` steps per cal
 request between two such calls. Each step's calls are the same, and the results are the same bit for
 bit. A stepper returns how the steps ended as a value; this module turns it into the results and
 their error.
+
+A component whose FMU runs as model exchange (``interface = "model-exchange"``, or an FMU that has
+nothing else) is a :class:`~orchestrator.model_exchange.ModelExchangeSlave`: the master integrates its
+states over each step with the component's solver. It offers no bare calls, so a run with one is
+stepped by the generic stepper; everything else above holds for it unchanged.
 """
 
 from __future__ import annotations
@@ -86,9 +91,10 @@ from .errors import (
     SystemDescriptionError,
     describe,
 )
+from .model_exchange import make_slave
 from .plan import Plan, build_plan, recorded_steps
 from .results import Results
-from .slaves import FMUSlave, Slave
+from .slaves import Slave
 from .stepping import CHUNK, GenericStepper, ProgressCallback, StepOutcome, choose_stepper
 from .stopping import StopToken, deferred_interrupt
 from .system import System
@@ -117,7 +123,9 @@ _REPORTED_STATUSES = frozenset({"WARNING", "ERROR", "FATAL", "DISCARD"})  # kept
 def create_slaves(
     system: System, given: Mapping[str, Slave] | None = None, *, validate: bool = True
 ) -> dict[str, Slave]:
-    """One slave per component: those in ``given``, else an :class:`FMUSlave` from the component's FMU."""
+    """One slave per component: those in ``given``, else one from the component's FMU: an
+    :class:`FMUSlave`, or a :class:`~orchestrator.model_exchange.ModelExchangeSlave` for a component
+    that runs as model exchange (:func:`~orchestrator.model_exchange.run_as`)."""
     given = dict(given or {})
     slaves: dict[str, Slave] = {}
     for comp in system.components:
@@ -128,7 +136,7 @@ def create_slaves(
                 f"components.{comp.name}.fmu is required (no slave object was given)"
             )
         else:
-            slaves[comp.name] = FMUSlave(comp.fmu, comp.name, validate=validate)
+            slaves[comp.name] = make_slave(comp, validate=validate)
     if given:
         raise SystemDescriptionError(f"slaves given for unknown instances: {', '.join(sorted(given))}")
     return slaves

@@ -266,8 +266,15 @@ def check_fmu(
     version, kinds = interface.fmi_version, interface.kinds
     if version != "2.0":
         add("version", "", f"is an FMI {version} FMU; the contract is for FMI 2.0")
-    if "co-simulation" not in kinds:
-        add("version", "", f"has no co-simulation interface ({' and '.join(kinds) or 'none'})")
+    if "co-simulation" not in kinds and "model exchange" not in kinds:
+        add("version", "", f"has neither a co-simulation nor a model-exchange interface ({kinds or 'none'})")
+    elif "co-simulation" not in kinds:
+        add(
+            "capability",
+            "",
+            "model exchange only: the master integrates it (the component's [components.NAME.solver])",
+            "note",
+        )
     try:
         problems = validate_fmu(str(path)) if validation is None else validation
     except Exception as exc:  # fmpy raises plain Exception on unreadable descriptions
