@@ -201,12 +201,14 @@ def test_a_signal_at_any_phase_leaves_the_previous_or_the_new_complete_run(
             proc.kill()
     err = (tmp_path / "err").read_text()
     assert "Traceback" not in err and "Fatal Python error" not in err, err
-    after_stepping = phase.startswith("write:") or phase == "commit"
-    completes = kind != "SIGKILL" and (phase == "commit" or (after_stepping and kind != "SIGINT twice"))
-    if after_stepping and kind == "SIGINT twice" and code == 0:
-        # two SIGINTs sent back to back may reach the process as one (a pending signal is not queued
-        # twice): then the study completes as after one; else the second cut the writing short (130)
-        completes = True
+    # after every run stepped to its end (the comparison figure, the commit) one signal stops nothing;
+    # while the main run writes (its phases "write:..."), run B steps beside it (--jobs 2): the study then
+    # completes if B had finished, else B was interrupted. Two SIGINTs sent back to back may reach the
+    # process as one (a pending signal is not queued twice): then they act as one
+    all_done = phase in ("commit", "write:fig_decoupling.png")
+    completes = kind != "SIGKILL" and (all_done or (phase.startswith("write:") and code == 0))
+    if completes and kind != "SIGKILL" and phase != "commit":
+        assert code == 0, err
     if phase == "prepare":  # before the lock: nothing was touched, the command just ends
         assert code == {"SIGTERM": -signal.SIGTERM, "SIGHUP": -signal.SIGHUP, "SIGKILL": -9}.get(kind, 130)
         assert _check_folder_after(out, previous, stopped=True, touched=False) is None
@@ -228,6 +230,10 @@ def test_a_signal_at_any_phase_leaves_the_previous_or_the_new_complete_run(
             assert "came after every run had finished: the results are complete in" in err, err
         return
     assert partial is not None
+    if phase.startswith("write:") and kind == "SIGINT":  # the main run had finished stepping: kept whole
+        meta = _meta(partial)
+        assert meta["status"] == "ok" and meta["rows"] == ROWS, meta
+        assert len((partial / "results.csv").read_text().splitlines()) == ROWS + 1
     refused = _verify(partial)
     assert refused.returncode == 1 and "not a complete run" in refused.stderr, refused.stderr
     assert "Traceback" not in refused.stderr
@@ -237,6 +243,33 @@ def test_a_signal_at_any_phase_leaves_the_previous_or_the_new_complete_run(
         for folder in (out, out / COMPANION):
             assert _meta(folder)["complete"] is True and _meta(folder)["rows"] == ROWS
         assert _partials(out) == [partial]  # the killed run's partial rows stay until the user removes them
+
+
+@pytest.mark.parametrize("phase", ["write:results.csv", "write:exchange.csv", "write:metadata.json"])
+def test_a_stop_after_the_last_run_stepped_completes_the_study(
+    tmp_path: Path, out_with_previous: tuple[Path, dict[str, str]], plant_fmu: Path, phase: str
+) -> None:
+    """One after the other (--jobs 1: run B, then the main run), a Ctrl-C while the main run writes its
+    files comes after every run stepped to its end: the files are written whole and the study committed
+    (exit 0, said on stderr), not stranded as a partial folder that verify refuses. The pause names the
+    main run's phase (run B's is "<phase>@constant-stiffness"), so run B is complete when it comes."""
+    out, previous = out_with_previous
+    ready = tmp_path / "ready"
+    args = ["--no-figures", "--jobs", "1", "--out", str(out), "--set", f"experiment.stop={STOP}"]
+    env = {"SOFTARM_TEST_PAUSE": phase, "SOFTARM_TEST_PAUSE_FILE": str(ready)}
+    proc = _start(_cmd(plant_fmu.parent, *args), tmp_path / "err", env)
+    try:
+        _wait_for(lambda: ready.exists() or proc.poll() is not None, f"phase {phase}")
+        assert proc.poll() is None, (tmp_path / "err").read_text()
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(timeout=TIMEOUT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    err = (tmp_path / "err").read_text()
+    assert code == 0 and "SIGINT came after every run had finished: the results are complete in" in err, err
+    assert _check_folder_after(out, previous, stopped=False) is None
+    assert _verify(out).returncode == 0
 
 
 def test_ctrl_c_while_stepping_stops_at_the_next_communication_point(
