@@ -30,7 +30,8 @@ Test hook (for the signal tests, not for users): with ``SOFTARM_TEST_PAUSE=<phas
 ``SOFTARM_TEST_PAUSE_FILE=<path>`` in the environment, the process that reaches ``<phase>`` writes
 ``<path>`` (its pid and the phase) and waits there until it gets SIGINT, SIGTERM or SIGHUP, which it
 then handles as it would have without the pause, or until ``<path>`` is deleted (at most
-:data:`PAUSE_LIMIT_S`). Phases: ``prepare`` (before the lock: nothing touched yet), ``load``, ``step``,
+:data:`PAUSE_LIMIT_S`). Phases: ``start`` (the first instruction of ``softarm run``), ``prepare``
+(before the lock: nothing touched yet), ``load``, ``step``,
 ``write:<file name>`` (``write:figures`` for the figures), ``commit``, ``exchange`` (in the exchange of
 entries, with part of each result in ``DIR``; with ``SOFTARM_TEST_NO_SWAP=1``, which makes
 :func:`commit` take that path); ``<phase>@<sub-folder>``
@@ -804,7 +805,7 @@ class OutputTransaction:
         """
         if self._held is not None:
             return self
-        pause_point("prepare")  # test hook: nothing touched yet, a signal here just ends the command
+        pause_point("prepare")  # test hook: nothing touched yet, a signal here stops before any run
         with contextlib.ExitStack() as held:
             held.enter_context(output_lock(self.out))
             repaired = repair_exchange(self.out)

@@ -209,8 +209,8 @@ def test_a_signal_at_any_phase_leaves_the_previous_or_the_new_complete_run(
     completes = kind != "SIGKILL" and (all_done or (phase.startswith("write:") and code == 0))
     if completes and kind != "SIGKILL" and phase != "commit":
         assert code == 0, err
-    if phase == "prepare":  # before the lock: nothing was touched, the command just ends
-        assert code == {"SIGTERM": -signal.SIGTERM, "SIGHUP": -signal.SIGHUP, "SIGKILL": -9}.get(kind, 130)
+    if phase == "prepare":  # before the lock: nothing was touched; the stop is honoured (not lost), 130
+        assert code == (-9 if kind == "SIGKILL" else 130), err
         assert _check_folder_after(out, previous, stopped=True, touched=False) is None
         return
     if kind == "SIGKILL":
@@ -243,6 +243,30 @@ def test_a_signal_at_any_phase_leaves_the_previous_or_the_new_complete_run(
         for folder in (out, out / COMPANION):
             assert _meta(folder)["complete"] is True and _meta(folder)["rows"] == ROWS
         assert _partials(out) == [partial]  # the killed run's partial rows stay until the user removes them
+
+
+@pytest.mark.parametrize("kind", ["SIGINT", "SIGTERM"])
+def test_a_stop_at_the_first_instruction_of_softarm_run_is_honoured(
+    tmp_path: Path, out_with_previous: tuple[Path, dict[str, str]], plant_fmu: Path, kind: str
+) -> None:
+    """A signal at the start of `softarm run` (before its checks, builds and processes) is a stop
+    request from then on, never lost: nothing runs, the previous results stay, exit 130."""
+    out, previous = out_with_previous
+    ready = tmp_path / "ready"
+    args = ["--no-figures", "--out", str(out), "--set", f"experiment.stop={STOP}"]
+    env = {"SOFTARM_TEST_PAUSE": "start", "SOFTARM_TEST_PAUSE_FILE": str(ready)}
+    proc = _start(_cmd(plant_fmu.parent, *args), tmp_path / "err", env)
+    try:
+        _wait_for(lambda: ready.exists() or proc.poll() is not None, "the start")
+        assert proc.poll() is None, (tmp_path / "err").read_text()
+        proc.send_signal(getattr(signal, kind))
+        code = proc.wait(timeout=TIMEOUT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    err = (tmp_path / "err").read_text()
+    assert code == 130 and f"stopped by {kind} before the run started" in err, err
+    assert _check_folder_after(out, previous, stopped=True, touched=False) is None
 
 
 @pytest.mark.parametrize("phase", ["write:results.csv", "write:exchange.csv", "write:metadata.json"])

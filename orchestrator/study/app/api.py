@@ -904,41 +904,64 @@ def run_into_folder(
         How it ended (``"ok"``, ``"failed"``, ``"interrupted"``), where the files are, every run's report;
         ``softarm run`` prints it (:func:`softarm.orchestrator.study.app.cli.report_study`).
     """
-    from ...runner import StudyRun, run_study, start_processes, study_output, usable_cores
+    from ...outdir import pause_point
+    from ...runner import StudyOutcome, start_processes, study_output, usable_cores
+    from ...stopping import stop_requests
+    from ..products import REF
+    from ..runs import COMPANIONS, RUN_FILES
+
+    # from the first instruction a stop signal is a request, never lost: the checks and builds below run
+    # to their end (a second one interrupts them at once), then nothing is started
+    with stop_requests(stop, raise_on_second=True) as early:
+        pause_point("start")  # test hook: a signal from here on is a request
+        run_dirs = tuple(c.directory for c in COMPANIONS.values())
+        # before the preflight builds or loads anything; run_study locks and checks the folder (once)
+        output = study_output(out, jobs, RUN_FILES, run_dirs)
+        # the runs' processes start now, so that their start-up overlaps the checks below (runner.py)
+        expected = 2 if (scenario or "default") in COMPANIONS and companion else 1
+        processes = start_processes(min(expected, jobs or usable_cores()), REF)
+        try:
+            runs = _study(
+                scenario, overrides, plant, controller, companion, ssp_dir, ssp_allow_outside, native
+            )
+            if early.requested:  # nothing was touched yet: the folder is locked and checked by run_study
+                return StudyOutcome("interrupted", output.out, None, stopped_by=early.describe())
+            return _run_study(runs, out, jobs, draw, discard_previous, processes, output, early)
+        finally:
+            for process in processes:
+                process.close()
+
+
+def _run_study(
+    runs: list, out: Path, jobs: int | None, draw: bool, discard_previous: bool, processes: list,
+    output: Any, stop: StopToken,
+) -> StudyOutcome:  # fmt: skip
+    """:func:`run_into_folder`'s runs after its checks (``runs`` as :func:`_study` gives them)."""
+    from ...runner import StudyRun, run_study
     from ..products import REF
     from ..runs import COMPANIONS, RUN_FILES
 
     run_dirs = tuple(c.directory for c in COMPANIONS.values())
-    # before the preflight builds or loads anything; run_study locks and checks the folder (once)
-    output = study_output(out, jobs, RUN_FILES, run_dirs)
-    # the runs' processes start now, so that their start-up overlaps the checks below (runner.py)
-    expected = 2 if (scenario or "default") in COMPANIONS and companion else 1
-    processes = start_processes(min(expected, jobs or usable_cores()), REF)
-    try:
-        runs = _study(scenario, overrides, plant, controller, companion, ssp_dir, ssp_allow_outside, native)
-        comparison = None
-        if len(runs) > 1:
-            twin = COMPANIONS[runs[0][1]]
-            comparison = (twin.directory, *twin.figure)
-        print_unconnected(runs[0][0])
-        return run_study(
-            [StudyRun(system, label, rel) for system, label, rel in runs],
-            out,
-            jobs=jobs,
-            draw=draw,
-            discard_previous=discard_previous,
-            comparison=comparison,
-            run_files=RUN_FILES,
-            run_dirs=run_dirs,
-            validate=False,  # the preflight has validated every FMU
-            products=REF,  # exchange.csv, Figs 4-7 and the comparison figure
-            processes=processes,
-            output=output,
-            stop=stop,
-        )
-    finally:
-        for process in processes:
-            process.close()
+    comparison = None
+    if len(runs) > 1:
+        twin = COMPANIONS[runs[0][1]]
+        comparison = (twin.directory, *twin.figure)
+    print_unconnected(runs[0][0])
+    return run_study(
+        [StudyRun(system, label, rel) for system, label, rel in runs],
+        out,
+        jobs=jobs,
+        draw=draw,
+        discard_previous=discard_previous,
+        comparison=comparison,
+        run_files=RUN_FILES,
+        run_dirs=run_dirs,
+        validate=False,  # the preflight has validated every FMU
+        products=REF,  # exchange.csv, Figs 4-7 and the comparison figure
+        processes=processes,
+        output=output,
+        stop=stop,
+    )
 
 
 def _run_in_memory(system: System, label: str, name: str, stop: StopToken | None = None) -> RunResult:
