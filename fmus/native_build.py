@@ -206,8 +206,15 @@ def _limits() -> dict[str, str]:
     }
 
 
-def variables_header(spec: FmuSpec, guid: str) -> str:
-    """``softarm_variables.h`` of one native FMU, generated from its Python class."""
+def variables_header(
+    spec: FmuSpec, guid: str, identifier: str | None = None, extra: tuple[str, ...] = ()
+) -> str:
+    """``softarm_variables.h`` of one native FMU, generated from its Python class.
+
+    ``identifier`` is the model identifier compiled in (default: the FMI 2.0 one, :func:`native_identifier`),
+    ``guid`` the GUID or instantiation token the instantiation checks, and ``extra`` lines go at the end
+    (the FMI 3.0 build's value references and clock).
+    """
     variables, crc = class_variables(spec)
     model = MODEL_FILES[spec.class_name]
     by_name = {v.name: v.value_reference for v in variables}
@@ -217,7 +224,7 @@ def variables_header(spec: FmuSpec, guid: str) -> str:
         "#define SOFTARM_VARIABLES_H",
         "#include <math.h>",
         f"#define SA_MODEL_NAME {_c_string(spec.class_name)}",
-        f"#define SA_MODEL_IDENTIFIER {_c_string(native_identifier(spec))}",
+        f"#define SA_MODEL_IDENTIFIER {_c_string(identifier or native_identifier(spec))}",
         f"#define SA_GUID {_c_string(guid)}",
         f"#define SA_NVARS {len(variables)}",
         f"#define SA_MODEL_CRC {crc}u",
@@ -241,7 +248,7 @@ def variables_header(spec: FmuSpec, guid: str) -> str:
             f"    {{{_c_string(v.name)}, {_KINDS[v.kind]}, {_CAUSALITIES[v.causality]}, "
             f"{_VARIABILITIES[v.variability]}, {real}, {integer}, {string}}},"
         )
-    lines += ["};", "#endif", ""]
+    lines += ["};", *extra, "#endif", ""]
     return "\n".join(lines)
 
 
@@ -438,8 +445,152 @@ def build_native_fmu(spec: FmuSpec, dest_dir: Path, compiler: str) -> Path:
     return target
 
 
-def build_native(dest_dir: Path | None = None, models: tuple[str, ...] | None = None) -> list[Path]:
-    """Build the native FMUs (default: every softarm FMU) into ``dest_dir`` (default: the FMU folder).
+# ---------------------------------------------------------------------- FMI 3.0
+#: the FMI 3.0 layer over the same model files, its header, and the generated state table's header
+FMI3_LAYER = "fmi3_functions.c"
+FMI3_LAYER_HEADER = "fmi3_layer.h"
+FMI3_CALL_STATES_HEADER = "fmi3_call_states.h"
+#: appended to a Python FMU's model identifier for the FMI 3.0 FMU
+NATIVE3_SUFFIX = "Native3"
+#: the FMI 3.0 platform tuple of the binary compiled here (FMI 3.0 section 2.5.1.1)
+FMI3_PLATFORM = "x86_64-linux"
+
+
+def native3_identifier(spec: FmuSpec) -> str:
+    """Model identifier (and file stem) of the FMI 3.0 native FMU of ``spec``: ``SoftArmPlantNative3``."""
+    return spec.class_name + NATIVE3_SUFFIX
+
+
+def native3_fmu_name(class_name: str) -> str:
+    """File name of the FMI 3.0 native FMU of a Python FMU class: ``SoftArmPlantNative3.fmu``."""
+    return f"{class_name}{NATIVE3_SUFFIX}.fmu"
+
+
+def fmi3_headers() -> Path:
+    """The folder of the FMI 3.0 C headers that fmpy ships (``fmi3Functions.h``, the standard's own)."""
+    folder = fmi_headers()
+    if not (folder / "fmi3Functions.h").is_file():
+        raise BuildError(f"fmpy's FMI 3.0 headers are missing in {folder}")
+    return folder
+
+
+def fmi3_header_lines(spec: FmuSpec, fmi2_xml: bytes) -> tuple[str, ...]:
+    """The FMI 3.0 additions to ``softarm_variables.h``: the value references after the class's (der(),
+    event indicators, time, the clock), their names, the clock and which variables it clocks."""
+    from .fmi3_description import FMI3_MODELS, extra_variables
+
+    variables, _ = class_variables(spec)
+    model = MODEL_FILES[spec.class_name]
+    fmi3 = FMI3_MODELS[spec.class_name]
+    if len(fmi3.event_indicators) != model.event_indicators:
+        raise BuildError(
+            f"{spec.class_name}: {model.event_indicators} event indicators, but FMI 3.0 names "
+            f"{len(fmi3.event_indicators)}"
+        )
+    extras = extra_variables(len(variables), model.states, fmi3)
+    by_kind = {e.kind: e.value_reference for e in extras}
+    lines = [
+        "/* FMI 3.0: the value references after the class's, in this order: der(<state>), the event",
+        " * indicators, time, the clock (fmus/fmi3_description.py) */",
+        "#define SA_FMI3_VR_EVENT_INDICATORS (SA_NVARS + SA_N_STATES)",
+        f"#define SA_FMI3_VR_TIME {by_kind['time']}",
+        f"#define SA_FMI3_N_VRS {len(variables) + len(extras)}",
+        "static const char *const SA_FMI3_EXTRA_NAMES[] = {"
+        + ", ".join(_c_string(e.name) for e in extras)
+        + "};",
+        f"#define SA_HAS_EVENT_MODE {int(fmi3.clock_period is not None)}",
+        f"#define SA_N_CLOCKS {int(fmi3.clock_period is not None)}",
+    ]
+    if fmi3.clock_period is not None:
+        period = next(v for v in variables if v.name == fmi3.clock_period)
+        clocked = ", ".join("1" if v.causality == "output" else "0" for v in variables)
+        lines += [
+            f"#define SA_FMI3_VR_CLOCK {by_kind['clock']}",
+            f"/* the clock's constant interval: the start value of {fmi3.clock_period} (s) */",
+            f"#define SA_CLOCK_INTERVAL {_c_double(float(period.start))}",
+            f"static const unsigned char SA_CLOCKED[SA_NVARS] = {{{clocked}}};",
+        ]
+    return tuple(lines)
+
+
+#: the preprocessor definitions of an FMI 3.0 build (model.h takes the FMI 3.0 layer's header)
+FMI3_DEFINITIONS = {"SA_FMI_VERSION": "3"}
+
+
+def compile_model3(spec: FmuSpec, header: str, compiler: str, out: Path) -> None:
+    """Compile the FMI 3.0 native binary of ``spec`` into ``out`` (libc and libm only, as the FMI 2.0
+    one)."""
+    from .fmi3_states import fmi3_call_states_header
+
+    sources = [MODELS_DIR / name for name in MODEL_FILES[spec.class_name].sources]
+    with tempfile.TemporaryDirectory(prefix="softarm_native3_") as tmp:
+        (Path(tmp) / "softarm_variables.h").write_text(header, encoding="ascii")
+        (Path(tmp) / FMI3_CALL_STATES_HEADER).write_text(fmi3_call_states_header(), encoding="ascii")
+        argv = [
+            compiler,
+            *CFLAGS,
+            *(f"-D{name}={value}" for name, value in FMI3_DEFINITIONS.items()),
+            f"-I{tmp}",
+            f"-I{MODELS_DIR}",
+            f"-I{fmi3_headers()}",
+            "-Wl,-Bsymbolic",
+            "-Wl,-z,defs",
+            "-o",
+            str(out),
+            str(MODELS_DIR / FMI3_LAYER),
+            str(MODELS_DIR / INSTANCE_SOURCE),
+            *map(str, sources),
+            "-lm",
+        ]
+        proc = subprocess.run(argv, capture_output=True, text=True, check=False)
+        if proc.returncode != 0 or not out.is_file():
+            raise BuildError(
+                f"compiling the FMI 3.0 native {spec.class_name} failed ({' '.join(argv)}):\n{proc.stderr}"
+            )
+
+
+def build_native3_fmu(spec: FmuSpec, fmi2_fmu: Path, dest_dir: Path, compiler: str) -> Path:
+    """Build the FMI 3.0 native FMU of one Python FMU class from its FMI 2.0 native FMU ``fmi2_fmu``
+    (whose modelDescription.xml it converts, :func:`~fmus.fmi3_description.fmi3_model_description`)
+    into ``dest_dir``; return its path."""
+    from .fmi3_description import FMI3_MODELS, build_description, fmi3_model_description
+    from .fmi3_states import fmi3_call_states_header
+
+    with zipfile.ZipFile(fmi2_fmu) as archive:
+        fmi2_xml = archive.read("modelDescription.xml")
+    identifier = native3_identifier(spec)
+    description, token = fmi3_model_description(fmi2_xml, identifier, FMI3_MODELS[spec.class_name])
+    header = variables_header(spec, token, identifier, fmi3_header_lines(spec, fmi2_xml))
+    model = MODEL_FILES[spec.class_name]
+    c_sources = [FMI3_LAYER, INSTANCE_SOURCE, *model.sources]
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="softarm_native3_fmu_") as tmp:
+        binary = Path(tmp) / f"{identifier}.so"
+        compile_model3(spec, header, compiler, binary)
+        target = dest_dir / native3_fmu_name(spec.class_name)
+        partial = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
+            archive.writestr("modelDescription.xml", description)
+            archive.write(binary, f"binaries/{FMI3_PLATFORM}/{identifier}.so")
+            # the sources and how to compile them (FMI 3.0 section 2.5.1.2): one folder, every #include by
+            # file name; the FMI 3.0 headers are the importer's
+            archive.writestr(
+                "sources/buildDescription.xml", build_description(identifier, c_sources, FMI3_DEFINITIONS)
+            )
+            archive.writestr("sources/softarm_variables.h", header)
+            archive.writestr(f"sources/{FMI3_CALL_STATES_HEADER}", fmi3_call_states_header())
+            for name in (MODEL_HEADER, FMI3_LAYER_HEADER, *model.headers, *c_sources):
+                archive.write(MODELS_DIR / name, f"sources/{name}")
+        partial.replace(target)
+    return target
+
+
+def build_native(
+    dest_dir: Path | None = None, models: tuple[str, ...] | None = None, fmi3: bool = True
+) -> list[Path]:
+    """Build the native FMUs (default: every softarm FMU) into ``dest_dir`` (default: the FMU folder):
+    the FMI 2.0 ones (``SoftArmPlantNative.fmu`` ...) and, unless ``fmi3`` is false, the FMI 3.0 ones
+    (``SoftArmPlantNative3.fmu`` ...), FMI 2.0 first.
 
     Raises
     ------
@@ -454,7 +605,12 @@ def build_native(dest_dir: Path | None = None, models: tuple[str, ...] | None = 
         )
     dest = default_fmu_dir() if dest_dir is None else dest_dir
     specs = [s for s in FMUS if models is None or s.class_name in models]
-    return [build_native_fmu(spec, dest, compiler) for spec in specs]
+    fmi2 = [build_native_fmu(spec, dest, compiler) for spec in specs]
+    if not fmi3:
+        return fmi2
+    return fmi2 + [
+        build_native3_fmu(spec, path, dest, compiler) for spec, path in zip(specs, fmi2, strict=True)
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:

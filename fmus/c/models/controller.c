@@ -782,7 +782,7 @@ int sa_model_step(Instance *s, double t, double h, char *err, size_t size)
 int sa_model_restore(Instance *s, char *err, size_t size)
 {
     Error e = {err, size, 0};
-    if (s->state == ST_STEP_COMPLETE || s->state == ST_STEP_FAILED || s->state == ST_TERMINATED) {
+    if (SA_PARAMETERS_BUILT(s)) {
         if (parameters_from_values(s, s->start_time, &s->cache.controller, &e)) return -1;
         s->cache_valid = 1;
         if (s->extra[X_HAS_STATE] == 0.0) {
@@ -799,4 +799,20 @@ void sa_model_reset(Instance *s)
 {
     memset(s->extra, 0, sizeof s->extra);
     s->cache_valid = 0;
+}
+
+/* ------------------------------------------------------------------ the sample clock (FMI 3.0 layer) */
+double sa_model_next_sample_time(const Instance *s)
+{
+    /* t_k = t_start + k T (controller/step.py), k the samples taken so far (the state vector's first entry) */
+    const ControllerParameters *p = &s->cache.controller;
+    return p->t_start + s->extra[X_VECTOR] * p->T;
+}
+
+double sa_model_sample_period(const Instance *s) { return s->cache.controller.T; }
+
+int sa_model_sample(Instance *s, int advance, char *err, size_t size)
+{
+    Error e = {err, size, 0};
+    return sample(s, advance, &e);
 }

@@ -364,7 +364,7 @@ typedef struct {
     char model[64];
     int nvars;
     uint32_t crc;
-    int parsed;         /* 1: from fmi2DeSerializeFMUstate (tree), 0: a snapshot of an instance */
+    int parsed;         /* 1: from a deserialized state (tree), 0: a snapshot of an instance */
     Instance snapshot;  /* values, base record, extra; strings owned */
     JValue tree;
     char *serialized;   /* the JSON text, made on request */
@@ -436,8 +436,8 @@ static int snapshot_from_tree(const JValue *tree, Instance *dest, char *err, siz
     const JValue *base = json_get(tree, "__base__");
     int state_index = -1;
     if (base->type == J_ARRAY && base->n == 5 && base->items[3].type == J_STRING)
-        for (int k = 0; k < FMI2_N_STATES; k++)
-            if (strcmp(base->items[3].string, FMI2_STATE_NAMES[k]) == 0) state_index = k;
+        for (int k = 0; k < SA_N_FMI_STATES; k++)
+            if (strcmp(base->items[3].string, SA_FMI_STATE_NAMES[k]) == 0) state_index = k;
     if (state_index < 0) return fail(err, size, "the FMU state's time and state record is malformed");
     for (int vr = 0; vr < SA_NVARS; vr++) {
         const SaVariable *v = &SA_VARIABLES[vr];
@@ -497,7 +497,7 @@ static int serialize(SaState *st)
     put_number(&t, x->start_time);
     put(&t, ", ");
     put_number(&t, x->time);
-    put(&t, ", %lld, \"%s\", ", x->step_count, FMI2_STATE_NAMES[x->state]);
+    put(&t, ", %lld, \"%s\", ", x->step_count, SA_FMI_STATE_NAMES[x->state]);
     if (x->has_failure)
         put_string(&t, x->failure);
     else
@@ -569,11 +569,11 @@ int sa_state_restore(Instance *s, const void *state, char *err, size_t size)
             goto done;
         }
     }
-    int me_state = incoming->state == ST_EVENT_MODE || incoming->state == ST_CONTINUOUS_TIME_MODE;
-    int cs_state = incoming->state == ST_STEP_COMPLETE || incoming->state == ST_STEP_FAILED;
+    int me_state = SA_ME_ONLY_STATE(incoming->state);
+    int cs_state = SA_CS_ONLY_STATE(incoming->state);
     if ((s->model_exchange && cs_state) || (!s->model_exchange && me_state)) {
         rc = fail(err, size, "the FMU state was taken in state '%s' of a %s instance; this one is %s",
-                  FMI2_STATE_NAMES[incoming->state], me_state ? "Model Exchange" : "co-simulation",
+                  SA_FMI_STATE_NAMES[incoming->state], me_state ? "Model Exchange" : "co-simulation",
                   s->model_exchange ? "Model Exchange" : "co-simulation");
         goto done;
     }

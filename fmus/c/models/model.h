@@ -11,7 +11,25 @@
 
 #include <stddef.h>
 
+/* the FMI version's layer (SA_FMI_VERSION: 2 unless the build says 3): its headers, the states ST_... and
+   call masks, the host record that starts the instance (SaHost), and what instance.c and the model files
+   need to know of the states (below) */
+#if defined(SA_FMI_VERSION) && SA_FMI_VERSION == 3
+#include "fmi3_layer.h"
+#else
 #include "fmi2_common.h" /* fmi2Functions.h, the FMI states (ST_...) and the call masks */
+typedef Fmi2Common SaHost;
+#define SA_N_FMI_STATES FMI2_N_STATES
+#define SA_FMI_STATE_NAMES FMI2_STATE_NAMES
+/* instantiated or initialization mode: the variables hold what the host set, no cache is built */
+#define SA_BEFORE_INITIALIZATION(st) ((st) == ST_INSTANTIATED || (st) == ST_INITIALIZATION_MODE)
+/* the states after a successful exitInitializationMode in which a restored FMU state rebuilds the cache */
+#define SA_PARAMETERS_BUILT(s)                                                                              \
+    ((s)->state == ST_STEP_COMPLETE || (s)->state == ST_STEP_FAILED || (s)->state == ST_TERMINATED)
+/* the states only a Model Exchange / only a co-simulation instance can be in */
+#define SA_ME_ONLY_STATE(st) ((st) == ST_EVENT_MODE || (st) == ST_CONTINUOUS_TIME_MODE)
+#define SA_CS_ONLY_STATE(st) ((st) == ST_STEP_COMPLETE || (st) == ST_STEP_FAILED)
+#endif
 
 enum { SA_REAL = 0, SA_INTEGER = 1, SA_BOOLEAN = 2, SA_STRING = 3 };
 enum { SA_PARAMETER = 0, SA_INPUT = 1, SA_OUTPUT = 2, SA_LOCAL = 3 };
@@ -98,7 +116,7 @@ typedef union {
 
 /* ------------------------------------------------------------------ the instance */
 typedef struct Instance {
-    Fmi2Common fmi; /* first: what fmi2_common.c reads (logger, name, logging, status of the last step) */
+    SaHost fmi; /* first: what the layer's common code reads (logger, name, logging, status of the last step) */
     double real[SA_NVARS];
     int integer[SA_NVARS]; /* Integer and Boolean variables */
     char *string[SA_NVARS];
@@ -148,6 +166,17 @@ int sa_model_step(Instance *s, double t, double h, char *err, size_t size);
 int sa_model_restore(Instance *s, char *err, size_t size);
 /* fmi2Reset and fmi2Instantiate: the model's own state back to its initial value */
 void sa_model_reset(Instance *s);
+
+/* ------------------------------------------------------------------ hooks of a model with a sample clock
+ * (the controller; the FMI 3.0 layer's input clock, SA_N_CLOCKS > 0 in softarm_variables.h). Its samples are
+ * the ones sa_model_step runs: a clock tick is one sample. */
+/* the time of the next sample, t_start + k T (k the samples taken so far); after initialization only */
+double sa_model_next_sample_time(const Instance *s);
+/* the sample period T (s); after initialization only */
+double sa_model_sample_period(const Instance *s);
+/* one sample on the current inputs: the outputs computed, and with advance the model's state moved on
+   (as one of the samples of sa_model_step); 0, or -1 with a message in err */
+int sa_model_sample(Instance *s, int advance, char *err, size_t size);
 
 /* ------------------------------------------------------------------ hooks of a model with continuous states
  * (SA_N_STATES > 0: the plant). Its states are output variables (SA_STATE_VRS, in softarm_variables.h);

@@ -440,7 +440,7 @@ int sa_model_step(Instance *s, double t, double h, char *err, size_t size)
 
 int sa_model_restore(Instance *s, char *err, size_t size)
 {
-    if (s->state == ST_STEP_COMPLETE || s->state == ST_STEP_FAILED || s->state == ST_TERMINATED) {
+    if (SA_PARAMETERS_BUILT(s)) {
         if (arm_from_values(s, &s->cache.arm, err, size) != 0) return -1;
         s->cache_valid = 1;
     }
@@ -470,7 +470,7 @@ int sa_model_derivatives(Instance *s, double dx[], char *err, size_t size)
     /* the derivatives follow the pressure inputs as they are now (clipped); before exitInitializationMode
        the applied pressures are the preview's (the holding pressures while the host set none). The
        outputs S and tau keep the pressures latched when the host last left event mode (extra) */
-    int running = s->state != ST_INSTANTIATED && s->state != ST_INITIALIZATION_MODE;
+    int running = !SA_BEFORE_INITIALIZATION(s->state);
     double applied[4];
     if (running) {
         if (applied_pressures(s, applied, err, size) != 0) return -1;

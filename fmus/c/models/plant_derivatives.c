@@ -365,7 +365,7 @@ int sa_model_directional_derivative(Instance *s, const unsigned known[], size_t 
                                     const unsigned unknown[], size_t nu, double dv_unknown[], char *err,
                                     size_t size)
 {
-    int initializing = s->state == ST_INSTANTIATED || s->state == ST_INITIALIZATION_MODE;
+    int initializing = SA_BEFORE_INITIALIZATION(s->state);
     if (check_request(known, nk, dv_known, unknown, nu, initializing, err, size) != 0) return -1;
     double seed[SA_NVARS] = {0};
     for (size_t k = 0; k < nk; k++) seed[known[k]] += dv_known[k]; /* a known given twice: its seeds add up */

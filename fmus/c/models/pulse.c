@@ -83,7 +83,7 @@ int sa_model_step(Instance *s, double t, double h, char *err, size_t size)
 
 int sa_model_restore(Instance *s, char *err, size_t size)
 {
-    if (s->state == ST_STEP_COMPLETE || s->state == ST_STEP_FAILED || s->state == ST_TERMINATED)
+    if (SA_PARAMETERS_BUILT(s))
         return build(s, err, size);
     return 0;
 }
