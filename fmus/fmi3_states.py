@@ -53,8 +53,6 @@ def _table(running: frozenset[str], interface_calls: dict[str, frozenset[str]]) 
         "fmi3SerializeFMUState": _ANY,
         "fmi3DeserializeFMUState": _ANY,
         "fmi3GetDirectionalDerivative": initialized | {INITIALIZATION_MODE},
-        "fmi3GetNumberOfVariableDependencies": _ANY,
-        "fmi3GetVariableDependencies": _ANY,
         "fmi3UpdateDiscreteStates": frozenset((EVENT_MODE,)),
         # clocks (the controller's input clock; FMI 3.0 section 2.2.9, table of clock types): a periodic
         # input clock's interval and shift are read in initialization mode, the interval in event mode too;

@@ -9,16 +9,29 @@ import pytest
 
 
 @pytest.fixture(scope="session")
-def native_fmus(fmu_dir: Path, plant_fmu: Path, controller_fmu: Path, prerequisite) -> dict[str, Path]:
-    """``class name -> native FMU``, built by ``softarm build --native``'s function into the session's
-    FMU folder, beside the pythonfmu FMUs (``plant_fmu``, ``controller_fmu``, and the pulse built here)."""
+def native_builds(fmu_dir: Path, plant_fmu: Path, controller_fmu: Path, prerequisite) -> list[Path]:
+    """Every native FMU (FMI 2.0 and FMI 3.0), built by ``softarm build --native``'s function into the
+    session's FMU folder, beside the pythonfmu FMUs (``plant_fmu``, ``controller_fmu``, and the pulse
+    built here)."""
     from softarm.fmus.build import build_fmu, c_compiler, fmu_spec
     from softarm.fmus.native_build import build_native
 
     if c_compiler() is None:
         prerequisite("a C compiler (cc, gcc or $CC)", "apt-get install gcc")
     build_fmu(fmu_spec("TorquePulse"), fmu_dir)
-    return {p.stem.removesuffix("Native"): p for p in build_native(fmu_dir)}
+    return build_native(fmu_dir)
+
+
+@pytest.fixture(scope="session")
+def native_fmus(native_builds: list[Path]) -> dict[str, Path]:
+    """``class name -> FMI 2.0 native FMU`` (``SoftArmPlantNative.fmu`` ...)."""
+    return {p.stem.removesuffix("Native"): p for p in native_builds if p.stem.endswith("Native")}
+
+
+@pytest.fixture(scope="session")
+def native3_fmus(native_builds: list[Path]) -> dict[str, Path]:
+    """``class name -> FMI 3.0 native FMU`` (``SoftArmPlantNative3.fmu`` ...)."""
+    return {p.stem.removesuffix("Native3"): p for p in native_builds if p.stem.endswith("Native3")}
 
 
 def native_system(system):
@@ -88,3 +101,119 @@ def to_native():
 def same_exchange():
     """:func:`assert_same_exchange`, for the test modules."""
     return assert_same_exchange
+
+
+class Fmi3Driver:
+    """One instance of an FMI 3.0 native FMU through fmpy, every status and log message kept.
+
+    ``interface`` is ``"CoSimulation"`` or ``"ModelExchange"``; ``event_mode`` is the co-simulation
+    instance's ``eventModeUsed``.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        unzipped: str,
+        interface: str = "CoSimulation",
+        event_mode: bool = False,
+        logging=True,
+    ):
+        import fmpy
+        from fmpy.fmi3 import FMU3Model, FMU3Slave, fmi3LogMessageCallback
+
+        self.path = path
+        self.md = fmpy.read_model_description(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.log: list[tuple[int, str]] = []
+        self.interface, self.event_mode = interface, event_mode
+
+        def logger(env, status, category, message):
+            self.log.append((status, (message or b"").decode()))
+
+        self._logger = fmi3LogMessageCallback(logger)
+        part = self.md.modelExchange if interface == "ModelExchange" else self.md.coSimulation
+        kind = FMU3Model if interface == "ModelExchange" else FMU3Slave
+        self.fmu = kind(
+            guid=self.md.guid,
+            unzipDirectory=unzipped,
+            modelIdentifier=part.modelIdentifier,
+            instanceName="fmi3",
+        )
+        if interface == "ModelExchange":
+            self.fmu.instantiate(loggingOn=logging, logMessage=logger)
+        else:
+            self.fmu.instantiate(loggingOn=logging, eventModeUsed=event_mode, logMessage=logger)
+
+    def status(self, call) -> int:
+        """The status of one call (fmpy raises on a status above fmi3Warning)."""
+        from fmpy.fmi1 import FMICallException
+
+        try:
+            call()
+        except FMICallException as exc:
+            return exc.status
+        return 0
+
+    def messages(self) -> list[str]:
+        return [m for _, m in self.log]
+
+    def tick(self) -> None:
+        """The controller's clock tick at the current time: activate it, end the event iteration."""
+        self.fmu.setClock([self.vr["sample_clock"]], [True])
+        self.fmu.updateDiscreteStates()
+
+    def to(self, state: str) -> None:
+        """Drive the fresh instance into ``state`` (a state of fmus/fmi3_states.py) as a host does."""
+        from softarm.fmus.fmi3_states import STEP_MODE
+        from softarm.fmus.model_exchange_states import CONTINUOUS_TIME_MODE, EVENT_MODE
+        from softarm.fmus.slave_base import INITIALIZATION_MODE, INSTANTIATED, TERMINATED
+
+        f = self.fmu
+        if state == INSTANTIATED:
+            return
+        f.enterInitializationMode(startTime=0.0)
+        if state == INITIALIZATION_MODE:
+            return
+        f.exitInitializationMode()
+        if state == EVENT_MODE:
+            return
+        if self.interface == "ModelExchange":
+            f.enterContinuousTimeMode()
+            if state == CONTINUOUS_TIME_MODE:
+                return
+        elif self.event_mode:
+            self.tick()
+            f.enterStepMode()
+        if state == STEP_MODE:
+            return
+        f.terminate()
+        assert state == TERMINATED, state
+
+    def close(self) -> None:
+        self.fmu.fmi3FreeInstance(self.fmu.component)  # the library stays loaded for the next driver
+
+
+@pytest.fixture(scope="session")
+def native3_unzipped(
+    native3_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
+) -> dict[str, str]:
+    """``class name -> folder`` of each FMI 3.0 native FMU, extracted once."""
+    import fmpy
+
+    root = tmp_path_factory.mktemp("native3_unzipped")
+    return {name: fmpy.extract(str(path), unzipdir=str(root / name)) for name, path in native3_fmus.items()}
+
+
+@pytest.fixture
+def open_fmi3(native3_fmus: dict[str, Path], native3_unzipped: dict[str, str]):
+    """``open_fmi3(class name, interface="CoSimulation", event_mode=False, logging=True)``: a
+    :class:`Fmi3Driver` of the FMI 3.0 native FMU, freed at the end of the test."""
+    drivers: list[Fmi3Driver] = []
+
+    def factory(name: str, interface: str = "CoSimulation", event_mode: bool = False, logging: bool = True):
+        drivers.append(Fmi3Driver(native3_fmus[name], native3_unzipped[name], interface, event_mode, logging))
+        return drivers[-1]
+
+    yield factory
+    for driver in drivers:
+        driver.close()

@@ -16,7 +16,7 @@ def native_suite_fmus(tmp_path_factory: pytest.TempPathFactory, prerequisite) ->
     if c_compiler() is None:
         prerequisite("a C compiler (cc, gcc or $CC)", "apt-get install gcc")
     folder = tmp_path_factory.mktemp("native_suite_fmus")
-    paths = build_native(folder, models=("SoftArmPlant", "SoftArmController"))
+    paths = build_native(folder, models=("SoftArmPlant", "SoftArmController"), fmi3=False)
     return {p.stem.removesuffix("Native"): p for p in paths}
 
 
