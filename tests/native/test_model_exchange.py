@@ -321,3 +321,19 @@ def test_a_joint_beyond_its_range_ends_the_simulation_saying_when_and_why(open_m
     info = fmi2EventInfo()
     assert info.terminateSimulation == 0  # untouched fresh record; the call above ended it
     assert d.status(lambda: f.enterContinuousTimeMode()) == ERR  # state 'error' now
+
+
+def test_a_serialized_state_restores_the_derivatives(open_me) -> None:
+    """A state serialized in continuous time mode and deserialized into the instance gives the same
+    derivatives (identity: the parameters' cache is rebuilt from the restored variables)."""
+    d = open_me()
+    d.to(CONTINUOUS_TIME_MODE)
+    f = d.fmu
+    before = (ctypes.c_double * 4)()
+    f.getDerivatives(before, 4)
+    data = f.serializeFMUState(f.getFMUState())
+    f.setContinuousStates((ctypes.c_double * 4)(0.9, 1.2, 0.5, -0.5), 4)
+    f.setFMUState(f.deserializeFMUState(data))
+    after = (ctypes.c_double * 4)()
+    assert d.status(lambda: f.getDerivatives(after, 4)) == OK, d.messages()[-1:]
+    assert list(after) == list(before)

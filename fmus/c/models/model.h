@@ -23,9 +23,11 @@ typedef Fmi2Common SaHost;
 #define SA_FMI_STATE_NAMES FMI2_STATE_NAMES
 /* instantiated or initialization mode: the variables hold what the host set, no cache is built */
 #define SA_BEFORE_INITIALIZATION(st) ((st) == ST_INSTANTIATED || (st) == ST_INITIALIZATION_MODE)
-/* the states after a successful exitInitializationMode in which a restored FMU state rebuilds the cache */
+/* the states after a successful exitInitializationMode in which a restored FMU state rebuilds the cache
+   (a deserialized state has none: Model Exchange's states too) */
 #define SA_PARAMETERS_BUILT(s)                                                                              \
-    ((s)->state == ST_STEP_COMPLETE || (s)->state == ST_STEP_FAILED || (s)->state == ST_TERMINATED)
+    ((s)->state == ST_STEP_COMPLETE || (s)->state == ST_STEP_FAILED || (s)->state == ST_TERMINATED ||         \
+     (s)->state == ST_EVENT_MODE || (s)->state == ST_CONTINUOUS_TIME_MODE)
 /* the states only a Model Exchange / only a co-simulation instance can be in */
 #define SA_ME_ONLY_STATE(st) ((st) == ST_EVENT_MODE || (st) == ST_CONTINUOUS_TIME_MODE)
 #define SA_CS_ONLY_STATE(st) ((st) == ST_STEP_COMPLETE || (st) == ST_STEP_FAILED)
