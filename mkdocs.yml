@@ -37,6 +37,7 @@ nav:
       - Qualifying a component: guide/qualify.md
       - Each FMU on its own: guide/fmus-standalone.md
       - Native C FMUs: guide/native-fmus.md
+      - FMI 3.0 FMUs: guide/fmi3-fmus.md
       - Results and recovery: guide/results-and-recovery.md
   - Model and controller: model.md
   - FMU reference: reference/fmus.md
