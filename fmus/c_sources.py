@@ -6,7 +6,9 @@
   Python interpreter and calls the FMU's Python slave class (compiled by :mod:`fmus.build`);
 - ``models/``: the models in C (``plant.c``, ``controller.c``, ``pulse.c``, one file per model, behind
   ``model.h``) and the FMI 2.0 layer over every one of them (``fmi2_functions.c``); the native FMUs
-  (``SoftArmPlantNative.fmu`` ..., compiled by :mod:`fmus.native_build`);
+  (``SoftArmPlantNative.fmu`` ..., compiled by :mod:`fmus.native_build`); beside it the FMI 3.0 layer
+  over the same models (``fmi3_functions.c``, ``fmi3_layer.h``; ``SoftArmPlantNative3.fmu`` ...), whose
+  state machine is :mod:`fmus.fmi3_states` (its masks generated as ``fmi3_call_states.h``);
 - ``common/``: what both layers compile in: logging, the unsupported-call stubs, the status getters and
   the call-state check (``fmi2_common.c``).
 

@@ -94,7 +94,7 @@ def test_fmpy_simulates_each_alone_to_its_end_as_the_fmi2_twin(
         assert np.array_equal(r3[name], r2[name]), name
 
 
-def _open(path: Path, slave: bool, fmi3: bool, **instantiate):
+def _open(path: Path, slave: bool, fmi3: bool, unzipped: Path, **instantiate):
     md = fmpy.read_model_description(str(path))
     part = md.coSimulation if slave else md.modelExchange
     kind = {
@@ -105,7 +105,7 @@ def _open(path: Path, slave: bool, fmi3: bool, **instantiate):
     }
     fmu = kind[(slave, fmi3)](
         guid=md.guid,
-        unzipDirectory=fmpy.extract(str(path)),
+        unzipDirectory=fmpy.extract(str(path), unzipdir=str(unzipped / path.stem)),
         modelIdentifier=part.modelIdentifier,
         instanceName="x",
     )
@@ -116,9 +116,9 @@ def _open(path: Path, slave: bool, fmi3: bool, **instantiate):
 class Twins:
     """An FMI 2.0 and an FMI 3.0 instance of one model, driven by the same calls."""
 
-    def __init__(self, fmi2: Path, fmi3: Path, slave: bool = True) -> None:
-        self.md2, self.f2 = _open(fmi2, slave, False)
-        self.md3, self.f3 = _open(fmi3, slave, True)
+    def __init__(self, fmi2: Path, fmi3: Path, unzipped: Path, slave: bool = True) -> None:
+        self.md2, self.f2 = _open(fmi2, slave, False, unzipped)
+        self.md3, self.f3 = _open(fmi3, slave, True, unzipped)
         self.vr = {v.name: v.valueReference for v in self.md2.modelVariables}
         self.types = {v.name: v.type for v in self.md2.modelVariables}
 
@@ -183,11 +183,11 @@ PARAMETERS = {
 
 @pytest.mark.parametrize("model", MODELS)
 def test_step_by_step_the_numbers_are_the_fmi2_fmus_bit_for_bit(
-    model: str, native_fmus, native3_fmus
+    model: str, native_fmus, native3_fmus, tmp_path: Path
 ) -> None:
     """The same parameters, random inputs and steps (one and two samples long) on both twins: every output
     after every step is the same float (identity: the same C model behind both layers)."""
-    twins = Twins(native_fmus[model], native3_fmus[model])
+    twins = Twins(native_fmus[model], native3_fmus[model], tmp_path)
     rng = np.random.default_rng(20261224)
     try:
         twins.set(PARAMETERS[model])
@@ -209,10 +209,10 @@ def test_step_by_step_the_numbers_are_the_fmi2_fmus_bit_for_bit(
         twins.close()
 
 
-def test_model_exchange_is_the_fmi2_plants_bit_for_bit(native_fmus, native3_fmus) -> None:
+def test_model_exchange_is_the_fmi2_plants_bit_for_bit(native_fmus, native3_fmus, tmp_path: Path) -> None:
     """Euler steps by hand on both Model Exchange twins: derivatives, outputs and event indicators (the
     FMI 3.0 variables too) after the same calls are the same floats."""
-    twins = Twins(native_fmus["SoftArmPlant"], native3_fmus["SoftArmPlant"], slave=False)
+    twins = Twins(native_fmus["SoftArmPlant"], native3_fmus["SoftArmPlant"], tmp_path, slave=False)
     f2, f3 = twins.f2, twins.f3
     rng = np.random.default_rng(7)
     z_vrs = [
@@ -257,11 +257,13 @@ def test_model_exchange_is_the_fmi2_plants_bit_for_bit(native_fmus, native3_fmus
         twins.close()
 
 
-def test_directional_derivatives_are_the_fmi2_plants(native_fmus, native3_fmus) -> None:
+def test_directional_derivatives_are_the_fmi2_plants(native_fmus, native3_fmus, tmp_path: Path) -> None:
     """The same seeds in initialization mode and after it, co-simulation and Model Exchange: the same
     derivatives (the same forward-mode code behind both layers)."""
     for slave in (True, False):
-        twins = Twins(native_fmus["SoftArmPlant"], native3_fmus["SoftArmPlant"], slave=slave)
+        twins = Twins(
+            native_fmus["SoftArmPlant"], native3_fmus["SoftArmPlant"], tmp_path / f"cs{slave}", slave=slave
+        )
         vr, md = twins.vr, twins.md2
         unknowns = [vr[n] for n in ("q1", "q2", "S1", "S2", "tau1", "tau2")] + [
             vr[f"der({s})"] for s in ("q1dot", "q2dot")

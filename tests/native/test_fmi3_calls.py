@@ -249,7 +249,7 @@ def test_instantiation_refusals_name_the_reason(native3_fmus, native3_unzipped) 
             "unzipDirectory": native3_unzipped[name],
             "modelIdentifier": f"{name}Native3",
         }
-        return FMU3Slave(**{**args, **kw}, instanceName="x")
+        return FMU3Slave(**{**args, "instanceName": "x", **kw})
 
     with pytest.raises(Exception, match="Failed to instantiate"):
         slave("SoftArmPlant", guid="{not-the-token}").instantiate(loggingOn=True, logMessage=logger)
@@ -278,6 +278,9 @@ def test_instantiation_refusals_name_the_reason(native3_fmus, native3_unzipped) 
         "fmi3InstantiateModelExchange: SoftArmControllerNative3 is a co-simulation FMU "
         "(no ModelExchange element)"
     )
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        slave("TorquePulse", instanceName=" ").instantiate(loggingOn=True, logMessage=logger)
+    assert log[-1] == "fmi3InstantiateCoSimulation: instanceName must be a non-empty string"
     # with logging off the FMU says nothing (FMI 3.0: the logger only for enabled categories)
     n = len(log)
     with pytest.raises(Exception, match="Failed to instantiate"):

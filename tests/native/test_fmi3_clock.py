@@ -42,11 +42,11 @@ def _inputs(rng, n: int) -> list[dict[str, float]]:
     return [{k: c + w * rng.uniform(-1, 1) for k, (c, w) in INPUTS.items()} for _ in range(n)]
 
 
-def _fmi2_controller(path):
+def _fmi2_controller(path, unzipped):
     md = fmpy.read_model_description(str(path))
     f = FMU2Slave(
         guid=md.guid,
-        unzipDirectory=fmpy.extract(str(path)),
+        unzipDirectory=fmpy.extract(str(path), unzipdir=str(unzipped)),
         modelIdentifier=md.coSimulation.modelIdentifier,
         instanceName="c2",
     )
@@ -87,13 +87,13 @@ def test_the_clock_is_declared_periodic_with_the_sample_period(native3_fmus) -> 
 
 
 def test_ticks_in_event_mode_plain_steps_and_the_fmi2_controller_give_the_same_numbers(
-    open_fmi3, native_fmus
+    open_fmi3, native_fmus, tmp_path
 ) -> None:
     """300 ticks on random inputs: the outputs of each tick (read while the clock is active) equal those
     after the plain FMI 3.0 step and after the FMI 2.0 step from the same time (identity)."""
     ticked = open_fmi3("SoftArmController", event_mode=True)
     plain = open_fmi3("SoftArmController")
-    fmi2 = _fmi2_controller(native_fmus["SoftArmController"])
+    fmi2 = _fmi2_controller(native_fmus["SoftArmController"], tmp_path)
     real, ints = _outputs(ticked)
     vr = ticked.vr
     try:

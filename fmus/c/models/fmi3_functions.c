@@ -217,8 +217,15 @@ static Instance *instantiate(const char *call, fmi3String name, fmi3String token
                              fmi3InstanceEnvironment env, fmi3LogMessageCallback logger, int model_exchange,
                              int event_mode_used)
 {
-    if (name == NULL || token == NULL || strcmp(token, SA_GUID) != 0) {
-        refuse_instantiation(name ? name : "", logging_on, env, logger,
+    int blank = 1;
+    for (const char *c = name; c != NULL && *c; c++)
+        if (*c != ' ' && *c != '\t' && *c != '\n' && *c != '\r') blank = 0;
+    if (blank) { /* FMI 3.0 section 2.3.1: at least one character that is not white space */
+        refuse_instantiation("", logging_on, env, logger, "%s: instanceName must be a non-empty string", call);
+        return NULL;
+    }
+    if (token == NULL || strcmp(token, SA_GUID) != 0) {
+        refuse_instantiation(name, logging_on, env, logger,
                              "%s: instantiationToken '%s' does not match this FMU's modelDescription.xml (%s has "
                              "'%s')",
                              call, token ? token : "(null)", SA_MODEL_IDENTIFIER, SA_GUID);
