@@ -70,10 +70,12 @@ def test_the_fmus_carry_their_sources_and_binaries(native3_fmus: dict[str, Path]
         text = subprocess.run(
             ["nm", "-D", "--defined-only", str(path)], capture_output=True, text=True
         ).stdout
-        return {line.split()[-1] for line in text.splitlines() if line.split()[-1].startswith("fmi3")}
+        return {line.split()[-1] for line in text.splitlines()}
 
     shipped = exported(tmp_path / "binaries" / "x86_64-linux" / "SoftArmControllerNative3.so")
-    assert len(shipped) > 60 and exported(out) >= shipped
+    # the 75 calls fmi3Functions.h declares, and nothing else of the binary
+    assert len(shipped) == 75 and all(name.startswith("fmi3") for name in shipped), sorted(shipped)
+    assert {n for n in exported(out) if n.startswith("fmi3")} == shipped
 
 
 @pytest.mark.parametrize(
