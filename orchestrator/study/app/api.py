@@ -97,13 +97,15 @@ def build(out: str | Path | None = None, *, native: bool = False) -> dict[str, P
         ``fmus/`` of a checkout, else a per-version folder in the user's cache). Commands and the API
         look for the FMUs there, so a build elsewhere needs ``SOFTARM_FMU_DIR`` to be found.
     native : bool
-        Build the native FMUs instead (the same models in C, no Python: ``SoftArmPlantNative.fmu``, ...;
-        needs a C compiler, else :class:`softarm.fmus.build.BuildError` and nothing is built).
+        Build the native FMUs instead (the same models in C, no Python: ``SoftArmPlantNative.fmu``, ...,
+        and beside them their FMI 3.0 versions ``SoftArmPlantNative3.fmu`` ...; needs a C compiler, else
+        :class:`softarm.fmus.build.BuildError` and nothing is built).
 
     Returns
     -------
     dict of str to Path
-        The FMU files by role (``"plant"``, ``"controller"``, ``"pulse"``).
+        The FMU files by role (``"plant"``, ``"controller"``, ``"pulse"``); with ``native``, the FMI 2.0
+        ones.
     """
     from ....fmus.build import build_all, default_fmu_dir
     from ....fmus.native_build import build_native
