@@ -38,6 +38,7 @@ nav:
       - Each FMU on its own: guide/fmus-standalone.md
       - Native C FMUs: guide/native-fmus.md
       - Linearising the plant: guide/linearize.md
+      - FMI 3.0 FMUs: guide/fmi3-fmus.md
       - Results and recovery: guide/results-and-recovery.md
   - Model and controller: model.md
   - FMU reference: reference/fmus.md
