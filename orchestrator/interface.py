@@ -10,6 +10,16 @@ that calls ``fmpy.read_model_description`` (a test keeps it so). Loading an FMU 
 The records keep the attribute text as declared (``start``, ``min``, ``max``, ``nominal``); the
 defaults FMI 2.0 gives a missing attribute are filled in where a reader would otherwise have to know
 them (``causality`` "local", ``variability`` "continuous", a BaseUnit's exponents 0, factor 1, offset 0).
+
+FMI 3.0 descriptions are read into the same records. A variable's :attr:`FMUVariable.type` is the
+master's name of its type where the master exchanges it as FMI 2.0 does: ``Float64`` is ``"Real"``,
+``Int32`` ``"Integer"``, ``Boolean``, ``String`` and ``Enumeration`` (an Int64 in FMI 3.0) keep their
+names; any other FMI 3.0 type (``Float32``, ``Int8`` ... ``UInt64``, ``Binary``, ``Clock``) keeps its
+FMI 3.0 name, and an array variable is ``"<type> array"``, which the master refuses by that name. The
+element as declared is :attr:`FMUVariable.fmi_type`. FMI 3.0's defaults are filled in likewise
+(``variability`` "continuous" for Float32/Float64, else "discrete"); the ModelStructure (which names
+variables by value reference in FMI 3.0) is read into the same :class:`Unknown` records by name, and
+the clocks into :class:`ClockDeclaration` records.
 """
 
 from __future__ import annotations
@@ -27,8 +37,10 @@ from .system import Value
 
 __all__ = [
     "BASE_UNIT_FIELDS",
+    "FMI3_TYPES",
     "BaseUnit",
     "Capabilities",
+    "ClockDeclaration",
     "DeclaredType",
     "DefaultExperiment",
     "FMUInterface",
@@ -42,6 +54,29 @@ __all__ = [
 
 #: the type elements of a ScalarVariable (FMI 1.0 and 2.0)
 VARIABLE_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
+#: the variable elements of FMI 3.0's ModelVariables
+FMI3_TYPES = (
+    "Float32",
+    "Float64",
+    "Int8",
+    "UInt8",
+    "Int16",
+    "UInt16",
+    "Int32",
+    "UInt32",
+    "Int64",
+    "UInt64",
+    "Boolean",
+    "String",
+    "Binary",
+    "Enumeration",
+    "Clock",
+)
+#: FMI 3.0 type -> the master's type, for the types it exchanges as FMI 2.0's (the others keep their name)
+_FMI3_AS_MASTER = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean", "String": "String"}
+_FMI3_AS_MASTER["Enumeration"] = "Enumeration"  # an Int64 in FMI 3.0, an Integer in the master
+#: FMI 3.0 types whose default variability is "continuous" (the others: "discrete")
+_FMI3_FLOATS = ("Float32", "Float64")
 #: the attributes of a BaseUnit, in the order of :meth:`BaseUnit.as_tuple`
 BASE_UNIT_FIELDS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor", "offset")
 
@@ -92,16 +127,23 @@ class FMUVariable:
     causality, variability
         FMI strings; FMI 2.0's defaults (``"local"``, ``"continuous"``) when not declared.
     type
-        The type element: ``"Real"``, ``"Integer"``, ``"Boolean"``, ``"String"`` or ``"Enumeration"``.
+        The master's type: ``"Real"``, ``"Integer"``, ``"Boolean"``, ``"String"`` or ``"Enumeration"``
+        (FMI 3.0: Float64, Int32, Boolean, String, Enumeration); another FMI 3.0 type keeps its name
+        (``"Float32"``, ``"UInt8"``, ``"Clock"`` ...), an FMI 3.0 array is ``"<type> array"``.
     unit
-        The variable's own ``unit`` (Real only, as FMI 2.0 has it), or None; a unit of its declared type
-        is in :attr:`FMUInterface.types`.
+        The variable's own ``unit`` (Real only, as FMI 2.0 has it; FMI 3.0: Float32 and Float64), or
+        None; a unit of its declared type is in :attr:`FMUInterface.types`.
     start, min, max, nominal
         The attribute text, or None (``min``/``max`` of Real, Integer and Enumeration; ``nominal`` of Real).
     description, initial, declared_type, quantity, display_unit
         As declared ("" or None when absent); ``declared_type`` names a :class:`DeclaredType`.
     index
-        Its 1-based position among the ScalarVariables (what ModelStructure's indices refer to).
+        Its 1-based position among the ScalarVariables (what ModelStructure's indices refer to; FMI 3.0:
+        among the ModelVariables).
+    fmi_type
+        The type element as declared (``"Real"`` ... in FMI 2.0, ``"Float64"`` ... in FMI 3.0).
+    clocks
+        FMI 3.0: the value references of the clocks the variable belongs to (``clocks``), () for none.
     """
 
     name: str
@@ -120,6 +162,41 @@ class FMUVariable:
     max: str | None = None
     nominal: str | None = None
     index: int = 0
+    fmi_type: str = ""
+    clocks: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class ClockDeclaration:
+    """One FMI 3.0 ``Clock`` variable, its timing as declared.
+
+    Attributes
+    ----------
+    name, value_reference, causality
+        As declared.
+    interval_variability
+        ``intervalVariability``: ``"constant"``, ``"fixed"``, ``"tunable"``, ``"changing"``,
+        ``"countdown"`` or ``"triggered"``.
+    interval
+        The interval [s] (``intervalDecimal``, else ``intervalCounter / resolution``); None when not
+        declared.
+    shift
+        The delay of the first activation after the start time [s] (``shiftDecimal``, else
+        ``shiftCounter / resolution``; 0 when not declared).
+    """
+
+    name: str
+    value_reference: int
+    causality: str
+    interval_variability: str
+    interval: float | None = None
+    shift: float = 0.0
+
+    @property
+    def periodic(self) -> bool:
+        """A time-based clock whose activations the importer knows from the description alone
+        (``constant`` with its interval declared)."""
+        return self.interval_variability == "constant" and self.interval is not None
 
 
 @dataclass(frozen=True)
@@ -157,6 +234,8 @@ class Capabilities:
     can_get_and_set_fmu_state: bool = False
     can_serialize_fmu_state: bool = False
     provides_directional_derivative: bool = False
+    has_event_mode: bool = False
+    might_return_early_from_do_step: bool = False
 
 
 #: attribute of the FMI 2.0 element -> field of :class:`Capabilities` (flags; the order integer apart)
@@ -170,6 +249,17 @@ _CAPABILITY_FLAGS = (
     ("canGetAndSetFMUstate", "can_get_and_set_fmu_state"),
     ("canSerializeFMUstate", "can_serialize_fmu_state"),
     ("providesDirectionalDerivative", "provides_directional_derivative"),
+)
+#: the same for FMI 3.0 (its spellings; canInterpolateInputs and canRunAsynchronuously are gone)
+_CAPABILITY_FLAGS_3 = (
+    ("needsExecutionTool", "needs_execution_tool"),
+    ("canHandleVariableCommunicationStepSize", "can_handle_variable_communication_step_size"),
+    ("canBeInstantiatedOnlyOncePerProcess", "can_be_instantiated_only_once_per_process"),
+    ("canGetAndSetFMUState", "can_get_and_set_fmu_state"),
+    ("canSerializeFMUState", "can_serialize_fmu_state"),
+    ("providesDirectionalDerivatives", "provides_directional_derivative"),
+    ("hasEventMode", "has_event_mode"),
+    ("mightReturnEarlyFromDoStep", "might_return_early_from_do_step"),
 )
 
 
@@ -194,7 +284,7 @@ class FMUInterface:
     kinds
         A subset of {``"co-simulation"``, ``"model exchange"``}.
     model_name, guid
-        As declared ("" when missing).
+        As declared ("" when missing); ``guid`` is FMI 3.0's ``instantiationToken``.
     variables
         By name, in the order of the file.
     units
@@ -213,6 +303,8 @@ class FMUInterface:
         The ModelStructure, in the order of the file.
     default_experiment
         None when not declared.
+    clocks
+        FMI 3.0: the Clock variables by name ({} for an FMU without clocks, and for FMI 2.0).
     """
 
     fmi_version: str
@@ -231,6 +323,12 @@ class FMUInterface:
     derivatives: tuple[Unknown, ...] = ()
     initial_unknowns: tuple[Unknown, ...] = ()
     default_experiment: DefaultExperiment | None = None
+    clocks: Mapping[str, ClockDeclaration] = field(default_factory=dict)
+
+    @property
+    def fmi3(self) -> bool:
+        """An FMI 3.0 description (``fmiVersion`` 3.x)."""
+        return self.fmi_version.startswith("3.")
 
     @property
     def model_identifiers(self) -> tuple[str, ...]:
@@ -291,7 +389,8 @@ def fmpy_description(path: str | Path, **options: bool) -> Any:
 def typed_start(text: str | None, vtype: str) -> Value | None:
     """A start value as written in a modelDescription.xml (``text``) as the value of its type
     (``Real``: float, ``Integer``/``Enumeration``: int, ``Boolean``: ``true``/``1`` is True, else the
-    text); None for None. The one conversion of start strings: every reader of start values uses it.
+    text, as for FMI 3.0's types the master does not exchange); None for None. The one conversion of
+    start strings: every reader of start values uses it.
     """
     if text is None:
         return None
@@ -315,6 +414,8 @@ def _read_interface(path: str, size: int, mtime_ns: int) -> FMUInterface:
     except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError) as exc:
         raise FMULoadError(f"{path}: not a readable FMU (zip with modelDescription.xml): {exc}") from exc
     version = root.get("fmiVersion", "?")
+    if version.startswith("3."):
+        return _read_fmi3(root, version)
     fmi1 = version.startswith("1.")
     co_simulation, model_exchange = _interfaces(root, fmi1)
     kinds = tuple(
@@ -326,18 +427,9 @@ def _read_interface(path: str, size: int, mtime_ns: int) -> FMUInterface:
         variable = _variable(sv, index, fmi1)
         if variable is not None:
             variables[variable.name] = variable
-    units: dict[str, Mapping[str, str]] = {}
-    base_units: dict[str, BaseUnit] = {}
-    for unit in root.iter("Unit"):
-        name = unit.get("name", "")
-        base = unit.find("BaseUnit")
-        units[name] = dict(base.attrib) if base is not None else {}
-        parsed = _base_unit(base)
-        if parsed is not None:
-            base_units[name] = parsed
+    units, base_units = _units(root)
     names = [sv.get("name", "") for sv in scalars]
     structure = root.find("ModelStructure")
-    experiment = root.find("DefaultExperiment")
     return FMUInterface(
         version,
         kinds,
@@ -354,15 +446,192 @@ def _read_interface(path: str, size: int, mtime_ns: int) -> FMUInterface:
         outputs=_unknowns(structure, "Outputs", names),
         derivatives=_unknowns(structure, "Derivatives", names),
         initial_unknowns=_unknowns(structure, "InitialUnknowns", names),
-        default_experiment=None
-        if experiment is None
-        else DefaultExperiment(
-            experiment.get("startTime"),
-            experiment.get("stopTime"),
-            experiment.get("tolerance"),
-            experiment.get("stepSize"),
-        ),
+        default_experiment=_experiment(root),
     )
+
+
+def _units(root: ET.Element) -> tuple[dict[str, Mapping[str, str]], dict[str, BaseUnit]]:
+    """The UnitDefinitions (the same elements in FMI 2.0 and 3.0): BaseUnit attributes and records."""
+    units: dict[str, Mapping[str, str]] = {}
+    base_units: dict[str, BaseUnit] = {}
+    for unit in root.iter("Unit"):
+        name = unit.get("name", "")
+        base = unit.find("BaseUnit")
+        units[name] = dict(base.attrib) if base is not None else {}
+        parsed = _base_unit(base)
+        if parsed is not None:
+            base_units[name] = parsed
+    return units, base_units
+
+
+def _experiment(root: ET.Element) -> DefaultExperiment | None:
+    experiment = root.find("DefaultExperiment")
+    if experiment is None:
+        return None
+    return DefaultExperiment(
+        experiment.get("startTime"),
+        experiment.get("stopTime"),
+        experiment.get("tolerance"),
+        experiment.get("stepSize"),
+    )
+
+
+# ------------------------------------------------------------------------------------- FMI 3.0
+def _read_fmi3(root: ET.Element, version: str) -> FMUInterface:
+    """An FMI 3.0 description into the records (see the module docstring for the types)."""
+    found = []
+    for tag in ("CoSimulation", "ModelExchange"):
+        element = root.find(tag)
+        if element is None:
+            found.append(None)
+            continue
+        order = element.get("maxOutputDerivativeOrder", "0").strip()
+        found.append(
+            Capabilities(
+                element.get("modelIdentifier", ""),
+                max_output_derivative_order=int(order) if order.isdigit() else 0,
+                **{field: _flag(element.get(attr)) for attr, field in _CAPABILITY_FLAGS_3},
+            )
+        )
+    co_simulation, model_exchange = found
+    kinds = tuple(
+        k for k, c in (("co-simulation", co_simulation), ("model exchange", model_exchange)) if c is not None
+    )
+    container = root.find("ModelVariables")
+    elements = [e for e in container if e.tag in FMI3_TYPES] if container is not None else []
+    variables: dict[str, FMUVariable] = {}
+    clocks: dict[str, ClockDeclaration] = {}
+    by_reference: dict[int, str] = {}
+    for index, element in enumerate(elements, start=1):
+        variable = _variable3(element, index)
+        variables[variable.name] = variable
+        if variable.value_reference is not None:
+            by_reference.setdefault(variable.value_reference, variable.name)
+        if element.tag == "Clock" and variable.value_reference is not None:
+            clocks[variable.name] = _clock(element, variable)
+    units, base_units = _units(root)
+    structure = root.find("ModelStructure")
+    return FMUInterface(
+        version,
+        kinds,
+        root.get("modelName", ""),
+        root.get("instantiationToken", ""),
+        variables,
+        units,
+        root.get("generationTool"),
+        description=root.get("description", ""),
+        co_simulation=co_simulation,
+        model_exchange=model_exchange,
+        base_units=base_units,
+        types=_types3(root),
+        outputs=_unknowns3(structure, "Output", by_reference),
+        derivatives=_unknowns3(structure, "ContinuousStateDerivative", by_reference),
+        initial_unknowns=_unknowns3(structure, "InitialUnknown", by_reference),
+        default_experiment=_experiment(root),
+        clocks=clocks,
+    )
+
+
+def _reference(text: str | None) -> int | None:
+    return int(text) if text is not None and text.strip().isdigit() else None
+
+
+def _variable3(element: ET.Element, index: int) -> FMUVariable:
+    tag = element.tag
+    floating = tag in _FMI3_FLOATS
+    array = element.find("Dimension") is not None
+    vtype = _FMI3_AS_MASTER.get(tag, tag)
+    if array:
+        vtype = f"{tag} array"
+    start = element.get("start")
+    if tag in ("String", "Binary"):
+        first = element.find("Start")
+        start = None if first is None else first.get("value", "")
+    clocks = tuple(int(r) for r in (element.get("clocks") or "").split() if r.isdigit())
+    return FMUVariable(
+        element.get("name", ""),
+        _reference(element.get("valueReference")),
+        element.get("causality", "local"),
+        element.get("variability") or ("continuous" if floating else "discrete"),
+        vtype,
+        element.get("unit") if floating else None,
+        start,
+        description=element.get("description", ""),
+        initial=element.get("initial"),
+        declared_type=element.get("declaredType"),
+        quantity=element.get("quantity"),
+        display_unit=element.get("displayUnit") if floating else None,
+        min=element.get("min"),
+        max=element.get("max"),
+        nominal=element.get("nominal") if floating else None,
+        index=index,
+        fmi_type=tag,
+        clocks=clocks,
+    )
+
+
+def _seconds(decimal: str | None, counter: str | None, resolution: str | None) -> float | None:
+    """A clock's interval or shift [s]: the decimal, else counter / resolution (1 by default); None
+    when neither is declared or a number is malformed (validation reports it)."""
+    try:
+        if decimal is not None:
+            return float(decimal)
+        if counter is not None:
+            return int(counter) / int(resolution or "1")
+    except (ValueError, ZeroDivisionError):
+        return None
+    return None
+
+
+def _clock(element: ET.Element, variable: FMUVariable) -> ClockDeclaration:
+    resolution = element.get("resolution")
+    interval = _seconds(element.get("intervalDecimal"), element.get("intervalCounter"), resolution)
+    shift = _seconds(element.get("shiftDecimal"), element.get("shiftCounter"), resolution)
+    return ClockDeclaration(
+        variable.name,
+        int(variable.value_reference or 0),
+        variable.causality,
+        element.get("intervalVariability", ""),
+        interval,
+        0.0 if shift is None else shift,
+    )
+
+
+def _types3(root: ET.Element) -> dict[str, DeclaredType]:
+    found: dict[str, DeclaredType] = {}
+    definitions = root.find("TypeDefinitions")
+    for element in () if definitions is None else definitions:
+        tag = element.tag.removesuffix("Type")
+        name = element.get("name", "")
+        found[name] = DeclaredType(
+            name,
+            _FMI3_AS_MASTER.get(tag, tag),
+            element.get("quantity"),
+            element.get("unit"),
+            element.get("displayUnit"),
+            element.get("min"),
+            element.get("max"),
+            element.get("nominal"),
+            element.get("description", ""),
+        )
+    return found
+
+
+def _unknowns3(structure: ET.Element | None, tag: str, names: Mapping[int, str]) -> tuple[Unknown, ...]:
+    """FMI 3.0's ModelStructure elements ``tag`` by variable name (their value references resolved)."""
+    if structure is None:
+        return ()
+    found = []
+    for unknown in structure.findall(tag):
+        name = _by_reference(unknown.get("valueReference"), names)
+        if name is None:
+            continue  # validation reports it
+        text = unknown.get("dependencies")
+        resolved = None if text is None else [_by_reference(r, names) for r in text.split()]
+        dependencies = None if resolved is None or None in resolved else tuple(str(n) for n in resolved)
+        kind = unknown.get("dependenciesKind")
+        found.append(Unknown(name, dependencies, None if kind is None else tuple(kind.split())))
+    return tuple(found)
 
 
 def _flag(text: str | None) -> bool:
@@ -421,6 +690,7 @@ def _variable(sv: ET.Element, index: int, fmi1: bool) -> FMUVariable | None:
         max=element.get("max"),
         nominal=element.get("nominal") if real else None,
         index=index,
+        fmi_type=element.tag,
     )
 
 
@@ -472,6 +742,12 @@ def _unknowns(structure: ET.Element | None, section: str, names: list[str]) -> t
         kind = unknown.get("dependenciesKind")
         found.append(Unknown(name, dependencies, None if kind is None else tuple(kind.split())))
     return tuple(found)
+
+
+def _by_reference(text: str | None, names: Mapping[int, str]) -> str | None:
+    """The name of the FMI 3.0 variable with this value reference, or None (no such variable)."""
+    reference = _reference(text)
+    return None if reference is None else names.get(reference)
 
 
 def _by_index(text: str | None, names: list[str]) -> str | None:

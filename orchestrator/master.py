@@ -86,9 +86,10 @@ from .errors import (
     SystemDescriptionError,
     describe,
 )
+from .loader import fmu_slave
 from .plan import Plan, build_plan, recorded_steps
 from .results import Results
-from .slaves import FMUSlave, Slave
+from .slaves import Slave
 from .stepping import CHUNK, GenericStepper, ProgressCallback, StepOutcome, choose_stepper
 from .stopping import StopToken, deferred_interrupt
 from .system import System
@@ -117,7 +118,9 @@ _REPORTED_STATUSES = frozenset({"WARNING", "ERROR", "FATAL", "DISCARD"})  # kept
 def create_slaves(
     system: System, given: Mapping[str, Slave] | None = None, *, validate: bool = True
 ) -> dict[str, Slave]:
-    """One slave per component: those in ``given``, else an :class:`FMUSlave` from the component's FMU."""
+    """One slave per component: those in ``given``, else one from the component's FMU
+    (:func:`~orchestrator.loader.fmu_slave`: an :class:`FMUSlave` for FMI 2.0, an
+    :class:`~orchestrator.fmi3.FMI3Slave` for FMI 3.0)."""
     given = dict(given or {})
     slaves: dict[str, Slave] = {}
     for comp in system.components:
@@ -128,7 +131,7 @@ def create_slaves(
                 f"components.{comp.name}.fmu is required (no slave object was given)"
             )
         else:
-            slaves[comp.name] = FMUSlave(comp.fmu, comp.name, validate=validate)
+            slaves[comp.name] = fmu_slave(comp.fmu, comp.name, validate=validate)
     if given:
         raise SystemDescriptionError(f"slaves given for unknown instances: {', '.join(sorted(given))}")
     return slaves

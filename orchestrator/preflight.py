@@ -76,6 +76,24 @@ _FMI2_CS_FUNCTIONS = (
     "fmi2SetReal",
     "fmi2DoStep",
 )
+#: the FMI 3.0 co-simulation functions a binary must export (the master's calls; FMI 3.0 has every
+#: binary export all its functions)
+_FMI3_CS_FUNCTIONS = (
+    "fmi3InstantiateCoSimulation",
+    "fmi3FreeInstance",
+    "fmi3EnterInitializationMode",
+    "fmi3ExitInitializationMode",
+    "fmi3Terminate",
+    "fmi3GetFloat64",
+    "fmi3SetFloat64",
+    "fmi3DoStep",
+    "fmi3EnterEventMode",
+    "fmi3UpdateDiscreteStates",
+    "fmi3EnterStepMode",
+    "fmi3SetClock",
+)
+#: the FMI versions the master runs (co-simulation)
+_RUN_VERSIONS = ("2.0", "3.0")
 # run in a child: unpack the FMU's binaries into a folder the parent made (and removes, even if the child
 # dies), dlopen its binary, look up the functions (argv: folder, fmu, member, names...)
 _LOAD_SCRIPT = """
@@ -503,7 +521,7 @@ def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[
         declared: Any = fmu_interface(path)
     except FMULoadError as exc:
         declared = exc  # fmpy's reading below says what is wrong
-    if not isinstance(declared, Exception) and declared.fmi_version != "2.0":
+    if not isinstance(declared, Exception) and declared.fmi_version not in _RUN_VERSIONS:
         return version_problem(declared.fmi_version, declared.kinds)
     try:  # what fmpy cannot read it cannot validate: its own message says why
         md = fmpy_description(path)
@@ -520,9 +538,8 @@ def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[
     problems = [Problem("validation", "fmpy validation", p) for p in found]
     if validation is not None:
         validation.extend(found)
-    binary = (
-        f"binaries/{fmpy.platform}/{declared.co_simulation.model_identifier}{fmpy.sharedLibraryExtension}"
-    )
+    platform = fmpy.platform_tuple if declared.fmi3 else fmpy.platform  # x86_64-linux, linux64 ...
+    binary = f"binaries/{platform}/{declared.co_simulation.model_identifier}{fmpy.sharedLibraryExtension}"
     if binary not in names:
         platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") > 1})
         has = f"it has binaries for {', '.join(platforms)}" if platforms else "it has no binaries"
@@ -532,13 +549,13 @@ def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[
 
 
 def version_problem(version: str, kinds: Sequence[str]) -> tuple[list[Problem], None]:
-    """The problem of an FMU that is not FMI 2.0 co-simulation (``kinds``: the interfaces it has)."""
+    """The problem of an FMU that is not FMI 2.0 or 3.0 co-simulation (``kinds``: the interfaces it has)."""
     return [
         Problem(
             "version",
             "",
             f"is an FMI {version} FMU ({' and '.join(kinds) or 'no interface'}); "
-            "this master runs FMI 2.0 co-simulation FMUs only",
+            "this master runs FMI 2.0 and FMI 3.0 co-simulation FMUs only",
         )
     ], None
 
@@ -592,6 +609,8 @@ def validate_fmu(path: Path, md: Any = None) -> list[str]:
 def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, Any]) -> list[Problem]:
     """Problems of each FMU file (see :func:`fmu_file_problems`), then its binary loaded in a child; each
     named ``"<label> <path>"``."""
+    from .interface import fmu_interface
+
     problems: list[Problem] = []
     children: list[tuple[str, Path, str, subprocess.Popen[str], str]] = []
     try:
@@ -609,8 +628,9 @@ def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, An
                 # one child per FMU, all at once: a crash or hang names its FMU
                 folder = tempfile.mkdtemp(prefix="softarm_preflight_")
                 command = [sys.executable, "-I", "-c", _LOAD_SCRIPT, folder, str(path), binary]
+                functions = _FMI3_CS_FUNCTIONS if fmu_interface(path).fmi3 else _FMI2_CS_FUNCTIONS
                 child = subprocess.Popen(
-                    [*command, *_FMI2_CS_FUNCTIONS],
+                    [*command, *functions],
                     stdin=subprocess.DEVNULL,
                     stdout=subprocess.PIPE,
                     stderr=subprocess.STDOUT,
@@ -658,15 +678,15 @@ def _check_run(
     system: System, where: Callable[[str], str], hooks: Hooks, experiment_ok: bool = True
 ) -> list[Problem]:
     from .errors import SystemDescriptionError
+    from .loader import fmu_slave
     from .master import check_size
-    from .slaves import FMUSlave
     from .wiring import resolve
 
     problems: list[Problem] = []
     slaves = {}
     for comp in system.components:
         try:  # reads the model description only; nothing is loaded
-            slaves[comp.name] = FMUSlave(comp.fmu, comp.name, validate=False)
+            slaves[comp.name] = fmu_slave(comp.fmu, comp.name, validate=False)
         except Exception as exc:  # checked above; a last guard
             problems.append(Problem("file", f"{where(comp.name)} {comp.fmu}", _one_line(str(exc))))
     if problems:

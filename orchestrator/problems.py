@@ -18,7 +18,7 @@ ProblemKind = Literal[
     "experiment",  # the experiment's times and steps, against each other or an FMU's own
     "parameter",  # a parameter value
     "file",  # an FMU file: missing, not a regular file, not a zip, too large, unreadable description
-    "version",  # not FMI 2.0, or no co-simulation interface
+    "version",  # not FMI 2.0 or 3.0, or no co-simulation interface
     "validation",  # what fmpy's validation reports
     "binary",  # no binary for this platform, or it does not load
     "build",  # the shipped FMUs could not be built
@@ -31,6 +31,7 @@ ProblemKind = Literal[
     "unit",  # a unit that differs, is missing or cannot be converted
     "dependency",  # declared (or undeclared) direct dependencies of an output
     "capability",  # a capability flag worth knowing (needsExecutionTool ...)
+    "clock",  # an FMI 3.0 clock: one the master activates (a note), or one it cannot
     "wiring",  # connections and parameters against the FMUs' variables
     "size",  # a run too large for the limits
 ]

@@ -294,7 +294,7 @@ class FMUSlave:
         if version != "2.0" or interface.co_simulation is None:
             raise FMULoadError(
                 f"{self.path}: is an FMI {version} FMU ({' and '.join(kinds) or 'no interface'}); "
-                "this master runs FMI 2.0 co-simulation FMUs only"
+                "FMUSlave runs FMI 2.0 co-simulation FMUs only (FMI 3.0 ones: orchestrator.fmi3.FMI3Slave)"
             )
         if validate:
             problems = validate_fmu(str(self.path))

@@ -6,6 +6,10 @@ controller, controller ``P1a ... P2b`` to the plant); its absence is an error. A
 absent (a warning says what is lost), but if present it must match like a required one: causality, type
 Real, a non-constant variability and the unit (compared by BaseUnit exponents when the FMU defines them).
 
+FMI 2.0 and FMI 3.0 FMUs are checked alike: FMI 3.0's ``Float64`` is the contract's Real. An FMI 3.0
+FMU's clocks are checked too: each must be one the master activates (an input clock of constant
+interval, with Event Mode), and a note gives its interval and the signals it clocks.
+
 Units: a unit with the contract's base units but another factor or offset (``bar``, ``deg``, ``N.m/deg``)
 is a note, because ``softarm run`` converts it on the connection; other base units are an error; a
 signal without a unit is a warning (its values pass unchanged). The contract cannot see a sign
@@ -14,13 +18,13 @@ convention (a joint counted clockwise): give such a connection ``factor = -1`` i
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
 
 from ..errors import OrchestratorError, did_you_mean
-from ..interface import BaseUnit, fmu_interface
+from ..interface import BaseUnit, FMUInterface, fmu_interface
 from ..problems import Problem, ProblemKind, ProblemLevel
 from ..units import Transform, UnitConversionError
 
@@ -208,6 +212,41 @@ def _unit_finding(sig: Signal, declared: str | None, definitions: Mapping[str, B
     return "", ""
 
 
+def _check_clocks(interface: FMUInterface, add: Callable[..., None]) -> None:
+    """The FMI 3.0 clocks: each one the master can activate (error otherwise), and a note on each."""
+    if not interface.clocks:
+        return
+    cs = interface.co_simulation
+    if cs is not None and not cs.has_event_mode:
+        add("capability", "", 'declares clocks but hasEventMode="false": FMI 3.0 needs Event Mode for clocks')
+    clocked: dict[int, list[str]] = {}
+    for v in interface.variables.values():
+        for reference in v.clocks:
+            if v.causality in ("input", "output"):
+                clocked.setdefault(reference, []).append(v.name)
+    for clock in interface.clocks.values():
+        signals = clocked.get(clock.value_reference, [])
+        what = f"clocks {', '.join(signals)}" if signals else "clocks no input or output"
+        if clock.causality != "input" or clock.interval_variability != "constant":
+            add(
+                "clock",
+                clock.name,
+                f"{clock.causality} clock of intervalVariability={clock.interval_variability!r} ({what}): "
+                'the master activates input clocks of intervalVariability="constant" only',
+            )
+            continue
+        interval = (
+            "its interval asked of the FMU" if clock.interval is None else f"every {clock.interval:g} s"
+        )
+        shift = f" from {clock.shift:g} s after the start" if clock.shift else ""
+        add(
+            "clock",
+            clock.name,
+            f"periodic input clock, {interval}{shift} ({what}): the master activates it in Event Mode",
+            "note",
+        )
+
+
 def _report(path: Path, role: str, found: Sequence[Problem]) -> CheckReport:
     def lines(level: str) -> tuple[str, ...]:
         return tuple(str(p) for p in found if p.level == level)
@@ -264,8 +303,8 @@ def check_fmu(
 
     interface = fmu_interface(path)
     version, kinds = interface.fmi_version, interface.kinds
-    if version != "2.0":
-        add("version", "", f"is an FMI {version} FMU; the contract is for FMI 2.0")
+    if version not in ("2.0", "3.0"):
+        add("version", "", f"is an FMI {version} FMU; the contract is for FMI 2.0 and FMI 3.0")
     if "co-simulation" not in kinds:
         add("version", "", f"has no co-simulation interface ({' and '.join(kinds) or 'none'})")
     try:
@@ -292,8 +331,10 @@ def check_fmu(
                 "canHandleVariableCommunicationStepSize=false: fine, the master uses a fixed step",
                 "note",
             )
+    _check_clocks(interface, add)
     variables = interface.variables
     deps = {u.name: u.dependencies for u in interface.outputs}
+    real = "Float64" if interface.fmi3 else "Real"
     signals = {n for n, v in variables.items() if v.causality in ("input", "output")}
     taken = {rename.get(s.name, s.name) for s in contract}  # not suggested for another signal
     for sig in contract:
@@ -309,7 +350,7 @@ def check_fmu(
                 add("missing", "", f"optional {what} is absent{hint}: {sig.absent}", "warning")
             continue
         if v.type != "Real":
-            add("type", label, f"type {v.type}, expected Real")
+            add("type", label, f"type {v.fmi_type or v.type}, expected {real}")
         if v.causality != sig.causality:
             add("causality", label, f"causality '{v.causality}', expected '{sig.causality}'")
         elif v.variability in ("constant", "fixed", "tunable"):
@@ -329,11 +370,15 @@ def check_fmu(
             add(
                 "dependency",
                 label,
-                "declares no dependencies, which FMI 2.0 reads as depending directly on every "
+                f"declares no dependencies, which FMI {version} reads as depending directly on every "
                 'input; the master then sees a plant-controller cycle; declare dependencies=""',
                 "warning" if sig.wired else "note",
             )
-        direct = [d for d in deps.get(fname) or () if d in variables and variables[d].causality == "input"]
+        direct = [  # a clock is no signal: depending on one is no feedthrough
+            d
+            for d in deps.get(fname) or ()
+            if d in variables and variables[d].causality == "input" and d not in interface.clocks
+        ]
         if direct:
             add(
                 "dependency",

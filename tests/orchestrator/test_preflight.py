@@ -503,5 +503,7 @@ def test_an_fmi1_fmu_is_named_as_such_not_by_python_internals(tmp_path: Path) ->
             "</fmiModelDescription>",
         )
     problems, binary = check_fmu_file(fmu)
-    assert problems == ["is an FMI 1.0 FMU (co-simulation); this master runs FMI 2.0 co-simulation FMUs only"]
+    assert problems == [
+        "is an FMI 1.0 FMU (co-simulation); this master runs FMI 2.0 and FMI 3.0 co-simulation FMUs only"
+    ]
     assert binary is None

@@ -7,11 +7,11 @@ signal) or stopped answering (a time-out). Inputs are held at their start values
 step is ``CONFIG_JSON["step"]`` [s]; the FMU is unpacked into ``CONFIG_JSON["unzip"]`` (made and
 removed by the parent, also when this process dies).
 
-Expected answers follow FMI 2.0: a value reference the FMU does not have, a get of the wrong type and a
-fixed parameter set after initialisation are errors the FMU must report (a status other than fmi2OK and
-fmi2Warning). Where the standard leaves the answer to the FMU (a call in a state where it is not allowed,
-a NaN input), the case passes and says what the FMU chose, unless it crashes, hangs or answers a wrong
-value with fmi2OK.
+The cases of an FMI 3.0 FMU are :mod:`.fmi3_cases`. Expected answers follow FMI 2.0: a value reference
+the FMU does not have, a get of the wrong type and a fixed parameter set after initialisation are errors
+the FMU must report (a status other than fmi2OK and fmi2Warning). Where the standard leaves the answer
+to the FMU (a call in a state where it is not allowed, a NaN input), the case passes and says what the
+FMU chose, unless it crashes, hangs or answers a wrong value with fmi2OK.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["CASES"]
+__all__ = ["CASES", "FMI3_NAMES"]
 
 _REFUSED = 2  # fmi2Discard or worse: the call was refused
 
@@ -124,11 +124,14 @@ class _StatusError(Exception):
     """An FMI call answered with a status of discard or worse."""
 
     def __init__(self, call_name: str, status: int) -> None:
-        super().__init__(f"{call_name} returned {_NAMES.get(status, status)}")
+        names = FMI3_NAMES if call_name.startswith("fmi3") else _NAMES
+        super().__init__(f"{call_name} returned {names.get(status, status)}")
         self.call_name, self.status = call_name, status
 
 
 _NAMES = {0: "fmi2OK", 1: "fmi2Warning", 2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal", 5: "fmi2Pending"}
+#: the same for FMI 3.0 (the cases of :mod:`.fmi3_cases`)
+FMI3_NAMES = {0: "fmi3OK", 1: "fmi3Warning", 2: "fmi3Discard", 3: "fmi3Error", 4: "fmi3Fatal"}
 
 
 def _result(verdict: str, value: str, why: str) -> dict[str, str]:

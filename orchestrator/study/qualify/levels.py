@@ -114,8 +114,8 @@ def contract_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
             "contract",
             "FAIL" if other else "PASS",
             f"{len(other)} problem(s)",
-            "a zip with a readable FMI 2.0 co-simulation modelDescription.xml, within size limits",
-            "; ".join(other) or "readable FMI 2.0 co-simulation FMU",
+            "a zip with a readable FMI 2.0 or 3.0 co-simulation modelDescription.xml, within size limits",
+            "; ".join(other) or f"readable FMI {'3.0' if _fmi3(cand.fmu) else '2.0'} co-simulation FMU",
         )
     )
     checks.append(
@@ -146,7 +146,7 @@ def contract_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
                 "contract",
                 "FAIL" if runnable else "PASS",
                 "",
-                "binary loads, exports FMI 2.0 CS functions, an instance initialises",
+                "binary loads, exports the FMI co-simulation functions, an instance initialises",
                 "; ".join(runnable) or "loaded, instantiated, initialised and freed",
             )
         )
@@ -174,14 +174,27 @@ def contract_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
 _SIGNALS = {s.value: s.name for s in signal.Signals}
 
 
+def _fmi3(path: Path) -> bool:
+    """An FMI 3.0 FMU (its cases are :mod:`.fmi3_cases`); False for an unreadable file."""
+    from ...errors import FMULoadError
+    from ...interface import fmu_interface
+
+    try:
+        return fmu_interface(path).fmi3
+    except FMULoadError:
+        return False
+
+
 def _fmi_case(path: Path, case: str, config: Mapping[str, Any], timeout: float) -> dict[str, Any]:
-    """Play one case of :mod:`.fmi_cases` in a child process; a death names the signal and the call."""
+    """Play one case of :mod:`.fmi_cases` (FMI 2.0) or :mod:`.fmi3_cases` (FMI 3.0) in a child process;
+    a death names the signal and the call."""
     folder = tempfile.mkdtemp(prefix="softarm_qualify_fmi_")
+    module = "fmi3_cases" if _fmi3(path) else "fmi_cases"
     try:
         command = [
             sys.executable,
             "-m",
-            "softarm.orchestrator.study.qualify.fmi_cases",
+            f"softarm.orchestrator.study.qualify.{module}",
             case,
             str(path),
             json.dumps({**config, "unzip": folder}),
@@ -253,23 +266,25 @@ def fmi_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
 
     config = {"step": _STEP, "steps": 20}
     checks = []
+    fmi3 = _fmi3(cand.fmu)
+    cases, expected = (_FMI3_CASES, _FMI3_EXPECTED) if fmi3 else (_FMI_CASES, _FMI_EXPECTED)
     # the cases are independent processes: a few at once, so that hung ones wait their time-outs together
-    jobs = [(case, config) for case in _FMI_CASES] + [("trace", {**config, "steps": 50})] * 2
+    jobs = [(case, config) for case in cases] + [("trace", {**config, "steps": 50})] * 2
     with ThreadPoolExecutor(max_workers=_CONCURRENT) as pool:
         answers = list(pool.map(lambda job: _fmi_case(cand.fmu, *job, tol["fmi_timeout"]), jobs))
-    for case, r in zip(_FMI_CASES, answers, strict=False):
+    for case, r in zip(cases, answers, strict=False):
         checks.append(
             Check(
                 f"fmi.{case}",
                 "fmi",
                 r["verdict"],
                 r.get("value", ""),
-                _FMI_EXPECTED[case],
+                expected[case],
                 r.get("why", ""),
                 log=tuple(r.get("log", ())),
             )
         )
-    runs = answers[len(_FMI_CASES) :]
+    runs = answers[len(cases) :]
     if any(r["verdict"] != "PASS" for r in runs):
         bad = next(r for r in runs if r["verdict"] != "PASS")
         checks.append(
@@ -310,6 +325,36 @@ _FMI_EXPECTED = {
     "fixed-after-init": "set a fixed parameter after initialisation: fmi2Error",
     "nan-input": "refused, or finite outputs (the FMU's choice)",
     "fmu-state": "get/set (and serialize) round trips repeat the run bit for bit",
+    "trace": "two runs of 50 steps: bit-identical outputs",
+}
+#: the cases of an FMI 3.0 FMU (:mod:`.fmi3_cases`): FMI 2.0's in FMI 3.0 terms, Step Mode's host
+#: errors, and Event Mode at the clocks' activations against plain co-simulation
+_FMI3_CASES = (
+    "instantiate-free",
+    "lifecycle",
+    "reset",
+    "out-of-order",
+    "step-mode",
+    "unknown-vr",
+    "wrong-type",
+    "fixed-after-init",
+    "nan-input",
+    "fmu-state",
+    "event-mode",
+)
+_FMI3_EXPECTED = {
+    "instantiate-free": "3 instantiate/free cycles and 2 instances at once, no crash",
+    "lifecycle": "instantiate, init, 20 steps (Event Mode at each clock activation), terminate, free: "
+    "fmi3OK, finite outputs",
+    "reset": "fmi3Reset then a second run: identical outputs",
+    "out-of-order": "no crash; the answer is the FMU's choice (reported)",
+    "step-mode": "Event Mode calls and clocked reads in Step Mode: no crash; the FMU's choice (reported)",
+    "unknown-vr": "get/set of a value reference the FMU lacks: fmi3Error",
+    "wrong-type": "fmi3GetInt32/Boolean/Float32 of a Float64: fmi3Error",
+    "fixed-after-init": "set a fixed parameter after initialisation: fmi3Error",
+    "nan-input": "refused, or finite outputs (the FMU's choice)",
+    "fmu-state": "get/set (and serialize) round trips repeat the run bit for bit",
+    "event-mode": "clocks activated in Event Mode; without Event Mode (if accepted) the same outputs",
     "trace": "two runs of 50 steps: bit-identical outputs",
 }
 
@@ -437,10 +482,10 @@ def reference_level(
 
 def _inputs_of(cand: Candidate) -> set[str]:
     """Contract names of the candidate's inputs."""
-    from ...slaves import FMUSlave
+    from ...loader import fmu_slave
     from ..contract import CONTRACTS
 
-    variables = FMUSlave(cand.fmu, "dut", validate=False).variables
+    variables = fmu_slave(cand.fmu, "dut", validate=False).variables
     return {
         s.name
         for s in CONTRACTS[cand.role]
@@ -541,9 +586,9 @@ def _ours(cand: Candidate, scenario: str, overrides: tuple[str, ...] = ()) -> An
 
 def _without_missing_parameters(cand: Candidate, system: Any) -> tuple[Any, list[str]]:
     """Drop parameters the candidate does not have; return the system and the names dropped."""
-    from ...slaves import FMUSlave
+    from ...loader import fmu_slave
 
-    variables = FMUSlave(cand.fmu, "dut", validate=False).variables
+    variables = fmu_slave(cand.fmu, "dut", validate=False).variables
     comp = system.component(cand.role)
     kept = {k: v for k, v in comp.parameters.items() if k in variables}
     dropped = sorted(set(comp.parameters) - set(kept))

@@ -134,12 +134,12 @@ def _si_slave(
 
 
 def _open_loop(job: OpenLoop) -> Outcome:
+    from ...loader import fmu_slave
     from ...master import simulate
-    from ...slaves import FMUSlave
     from ...system import Component, Connection, Experiment, System
     from ..contract import CONTRACTS
 
-    fmu_vars = FMUSlave(job.fmu, "dut", validate=False).variables
+    fmu_vars = fmu_slave(job.fmu, "dut", validate=False).variables
     has = {s.name for s in CONTRACTS[job.role] if job.rename.get(s.name, s.name) in fmu_vars}
     stim = job.stimulus
     driven = tuple(n for n in stim.names if n in has)
@@ -187,10 +187,10 @@ def _closed_loop(job: ClosedLoop) -> Outcome:
 
     given = {}
     if job.plant_rate != 1.0:
-        from ...slaves import FMUSlave
+        from ...loader import fmu_slave
 
         plant = job.system.component("plant")
-        given["plant"] = _Rate(FMUSlave(plant.fmu, "plant", validate=False), job.plant_rate)
+        given["plant"] = _Rate(fmu_slave(plant.fmu, "plant", validate=False), job.plant_rate)
     results = simulate(job.system, given, raise_on_error=False, validate=False)
     exchange = None
     if job.exchange and len(results.data):
