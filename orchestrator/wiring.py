@@ -148,11 +148,13 @@ def resolve(system: System, slaves: Mapping[str, Slave]) -> Wiring:
         if dst.variable.causality != "input":
             problems.append(f"{what}: '{dst.ref}' is not an input (causality {dst.variable.causality})")
             ok = False
-        if src.variable.type != dst.variable.type:
-            problems.append(f"{what}: type mismatch ({src.variable.type} -> {dst.variable.type})")
+        types = dict.fromkeys((src.variable.type, dst.variable.type))
+        unusable = [t for t in types if t not in _EXCHANGEABLE]
+        if unusable:  # named first: an FMI 3.0 Float32 is no Real with another spelling
+            problems.append(f"{what}: {' and '.join(unusable)} variables cannot be exchanged by this master")
             ok = False
-        elif src.variable.type not in _EXCHANGEABLE:
-            problems.append(f"{what}: {src.variable.type} variables cannot be exchanged by this master")
+        elif src.variable.type != dst.variable.type:
+            problems.append(f"{what}: type mismatch ({src.variable.type} -> {dst.variable.type})")
             ok = False
         transform = Transform()
         if ok and src.variable.type != "Real":
