@@ -327,7 +327,9 @@ class FMI3Slave:
                 self._event(now, ticking, h)
         while True:
             stop = self._next_stop(now, end, h)
-            handled, terminate, _, reached = self._checked_step(now, stop - now)
+            # a whole step is (t, h) as given: (t + h) - t need not be h in floating point
+            size = h if now == t and stop == end else stop - now
+            handled, terminate, _, reached = self._checked_step(now, size)
             if terminate:
                 self._terminate_requested(reached)
             now = stop

@@ -157,3 +157,58 @@ def test_the_library_check_sees_python_in_a_pythonfmu_run(
     ssp = export_ssp(system, tmp_path / "default.ssp")
     _, loaded = run_ecos(ecos, ssp, 0.01, bare_environment, tmp_path / "python")
     assert [lib for lib in loaded if Path(lib).name.startswith("libpython")], sorted(loaded)
+
+
+def test_ecos_cli_runs_the_fmi3_fmus(
+    ecos: Path, bare_environment: dict[str, str], fmu_dir: Path, native_fmus, tmp_path: Path
+) -> None:
+    """Ecos takes FMI 3.0 FMUs (through fmi4c), as plain co-simulation (``eventModeUsed = false``): the
+    SSP 1.0 export of the FMI 3.0 pair runs to softarm's Jacobi master's numbers on the same FMUs.
+
+    fmi4c frees the ``clocks`` array of each clocked variable twice (once after reading the variable,
+    once in ``fmi4c_freeFmu``), so with the clocked controller Ecos aborts (SIGABRT, "double free or
+    corruption") after it has written its CSV; with the FMI 3.0 plant alone (no clocks) it exits 0.
+    Either way the CSV it wrote is checked."""
+    import signal
+
+    from softarm.orchestrator.master import simulate
+    from softarm.orchestrator.ssp import PARAMETER_SET
+    from softarm.orchestrator.study.runs import load_scenario
+    from softarm.orchestrator.study.ssp import export_ssp
+    from softarm.orchestrator.system import apply_overrides, replace_fmu
+
+    stop = 10.0
+    system, _ = load_scenario("default", fmu_dir)
+    for label, models in (
+        ("fmi3", ("SoftArmPlantNative3", "SoftArmControllerNative3")),
+        ("fmi3-plant", ("SoftArmPlantNative3", "SoftArmControllerNative")),
+    ):
+        swapped = replace_fmu(system, "plant", fmu_dir / f"{models[0]}.fmu")
+        swapped = replace_fmu(swapped, "controller", fmu_dir / f"{models[1]}.fmu")
+        ssp = export_ssp(swapped, tmp_path / f"{label}.ssp")
+        cwd = tmp_path / label
+        cwd.mkdir()
+        argv = [str(ecos), "simulate", "--path", str(ssp), "--stepSize", repr(STEP), "--stopTime", repr(stop)]
+        argv += ["--noParallel", "--parameterSet", PARAMETER_SET]
+        proc = subprocess.run(
+            argv, cwd=cwd, env=bare_environment, capture_output=True, text=True, timeout=1800
+        )
+        clocked = label == "fmi3"
+        if clocked and proc.returncode == -signal.SIGABRT:
+            assert "double free or corruption" in proc.stderr + proc.stdout, proc.stderr[-3000:]
+            assert "Wrote CSV data" in proc.stdout + proc.stderr  # the run itself completed
+        else:
+            assert proc.returncode == 0, (label, proc.returncode, proc.stdout[-3000:], proc.stderr[-3000:])
+        (out,) = cwd.glob("*.csv")
+        run = read_ecos_csv(out)
+        n = len(run["time"])
+        assert n in (round(stop / STEP), round(stop / STEP) + 1), n
+        master = simulate(apply_overrides(swapped, [*JACOBI, f"experiment.stop={stop!r}"]), validate=False)
+        assert master.error is None
+        for column in COMPARED:
+            first = 1 if column in ("plant.S1", "plant.S2") else 0  # see the test above
+            ours = np.asarray(master[column], float)[first:n]
+            np.testing.assert_allclose(
+                run[column][first:], ours, rtol=0, atol=PRINTED + TRANSFER, err_msg=f"{label} {column}"
+            )
+        assert np.ptp(run["plant.q1"]) > 0.1

@@ -278,14 +278,23 @@ def unknown_vr(host: _Host, config: dict[str, Any]) -> dict[str, str]:
 
 
 def wrong_type(host: _Host, config: dict[str, Any]) -> dict[str, str]:
+    """A Float64 output read as Int32, Boolean and Float32: in Step Mode, or, if every output is clocked,
+    in Event Mode at its clock's first activation (where it may be read)."""
     plain = host.clocked(host.outputs, False, host.event_mode)
-    if not plain:
-        return _result("N/A", "-", "the FMU has no Float64 output that Step Mode may read")
-    var = plain[0]
+    ticking = host.ticking(0.0)
+    clocked = [v for v in host.outputs if v.clocks and set(v.clocks) <= {c.value_reference for c in ticking}]
+    if not plain and not clocked:
+        return _result("N/A", "-", "the FMU has no Float64 output that it must answer for at t = 0")
+    var = plain[0] if plain else clocked[0]
     slave = host.instance()
     host.start(slave)
-    if slave.qualify_mode == "event":
+    where = "Step Mode"
+    if plain and slave.qualify_mode == "event":
         host.event(slave, 0.0, [])
+    elif not plain:  # Event Mode (entered at the end of initialisation), the clock active
+        references = [c.value_reference for c in ticking]
+        call("fmi3SetClock", slave.setClock, references, [True] * len(references))
+        where = "Event Mode, its clock active"
     answers = []
     for kind in ("Int32", "Boolean", "Float32"):
         status = status_of(f"fmi3Get{kind}", getattr(slave, f"get{kind}"), [var.value_reference])
@@ -294,9 +303,11 @@ def wrong_type(host: _Host, config: dict[str, Any]) -> dict[str, str]:
     text = ", ".join(f"fmi3Get{k}: {FMI3_NAMES[s]}" for k, s in answers)
     if any(s < _REFUSED for _, s in answers):
         return _result(
-            "FAIL", text, f"the Float64 output {var.name} was read as another type without an error"
+            "FAIL", text, f"the Float64 output {var.name} was read as another type without an error ({where})"
         )
-    return _result("PASS", text, f"the Float64 output {var.name} cannot be read as Int32, Boolean or Float32")
+    return _result(
+        "PASS", text, f"the Float64 output {var.name} cannot be read as Int32, Boolean or Float32 ({where})"
+    )
 
 
 def fixed_after_init(host: _Host, config: dict[str, Any]) -> dict[str, str]:

@@ -212,6 +212,11 @@ class _Rate:
     def __getattr__(self, name: str) -> Any:
         return getattr(self._inner, name)
 
+    def hot_calls(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
+        """None: the master steps this slave through :meth:`set_inputs` and :meth:`do_step` (its rate).
+        Forwarded to an FMU slave, its bare calls would step the FMU at the master's rate."""
+        return None
+
     def set_inputs(self, values: np.ndarray) -> None:
         if self._k % self._every == 0:
             self._inner.set_inputs(values)
