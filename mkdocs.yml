@@ -37,6 +37,7 @@ nav:
       - Qualifying a component: guide/qualify.md
       - Each FMU on its own: guide/fmus-standalone.md
       - Native C FMUs: guide/native-fmus.md
+      - FMI 3.0 components in the master: guide/fmi3-master.md
       - Results and recovery: guide/results-and-recovery.md
   - Model and controller: model.md
   - FMU reference: reference/fmus.md

@@ -1,5 +1,8 @@
 """What the master needs from a co-simulation slave, an FMI 2.0 implementation on fmpy, and a fake.
 
+The FMI 3.0 slave is :class:`orchestrator.fmi3.FMI3Slave`; :func:`orchestrator.loader.fmu_slave`
+picks the slave of an FMU file by its FMI version.
+
 Life cycle driven by the master (:mod:`orchestrator.master`)::
 
     bind(inputs, outputs)           # once: which variables are exchanged, in which order

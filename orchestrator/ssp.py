@@ -1,5 +1,11 @@
 """SSP 1.0 export and import of a system (``softarm export-ssp``, ``softarm run X.ssp``).
 
+FMI 3.0 components are written into the same SSP 1.0 archive: their Float64, Int32, Boolean and String
+variables as ``ssc:Real``, ``ssc:Integer``, ``ssc:Boolean`` and ``ssc:String`` connectors (SSP 1.0's Real
+is the IEEE 754 double that Float64 is), no connector for a clock (the FMU's description declares it;
+SSP 2.0's ``ssc:Clock`` connectors are not written). So the archive validates against the SSP 1.0
+schemas and runs in Ecos, which reads SSP 1.0 only (docs/guide/fmi3-master.md says why).
+
 :func:`export_ssp` writes an archive that libcosim (``CosimExecution.from_ssp_file``) and Ecos
 (``EcosSimulation(ssp_path=...)``) load as they are::
 

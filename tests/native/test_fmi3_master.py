@@ -186,3 +186,38 @@ def test_the_ssp_export_with_fmi3_components_runs_in_our_importer(fmu_dir, swap,
         runs[label] = simulate(apply_overrides(loaded, ["experiment.stop=3.0"]), validate=False)
     for name in runs["fmi2"].columns:
         assert np.array_equal(np.asarray(runs["fmi2"][name]), np.asarray(runs["fmi3"][name])), name
+
+
+def test_qualifys_plant_rate_is_applied_whatever_the_stepper(fmu_dir, swap) -> None:
+    """The robustness level's plant at twice the step: with FMI 2.0 FMUs only (which the master would
+    step with its bare calls) the run equals the one with the FMI 3.0 controller (generic stepper), and
+    differs from the nominal run (the rate is applied; it once was not)."""
+    from softarm.orchestrator.study.qualify.sim import ClosedLoop, _closed_loop
+
+    system = scenario(fmu_dir, "default", "experiment.stop=2.0")
+    fmi2 = swap(system, FMI2)
+    mixed = swap(system, {"plant": FMI2["plant"], "controller": FMI3["controller"]})
+    doubled = _closed_loop(ClosedLoop(fmi2, plant_rate=2.0))
+    assert not doubled.error
+    assert np.array_equal(doubled.exchange, _closed_loop(ClosedLoop(mixed, plant_rate=2.0)).exchange)
+    assert not np.array_equal(doubled.exchange, _closed_loop(ClosedLoop(fmi2)).exchange)
+
+
+def test_the_python_api_takes_the_fmi3_fmus(
+    fmu_dir: Path, native_fmus, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import softarm
+
+    monkeypatch.setenv("SOFTARM_FMU_DIR", str(fmu_dir))
+    report = softarm.check(fmu_dir / f"{FMI3['controller']}.fmu", "controller")
+    assert report.ok and any(n.startswith("sample_clock: periodic input clock") for n in report.notes)
+    studies = {
+        label: softarm.run(
+            "default",
+            plant=fmu_dir / f"{models['plant']}.fmu",
+            controller=fmu_dir / f"{models['controller']}.fmu",
+            set={"experiment.stop": 0.5},
+        )
+        for label, models in (("fmi2", FMI2), ("fmi3", FMI3))
+    }
+    assert studies["fmi3"].table.equals(studies["fmi2"].table)  # every column, bit for bit
