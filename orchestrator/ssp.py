@@ -565,14 +565,26 @@ def _tag(prefix: str, tag: str) -> str:
     return f"{{{NAMESPACES[prefix]}}}{tag}"
 
 
+#: the parameter value elements read, and the type each is read as (SSP 2.0's Float64 and Int32 are the
+#: Real and Integer of SSP 1.0)
+_VALUE_TYPES = (
+    ("Real", "Real"),
+    ("Float64", "Real"),
+    ("Integer", "Integer"),
+    ("Int32", "Integer"),
+    ("Boolean", "Boolean"),
+    ("String", "String"),
+)
+
+
 def _parse_value(node: ET.Element, where: str) -> Value:
-    for vtype in _TYPES:
-        typed = node.find(_tag("ssv", vtype))
+    for element, vtype in _VALUE_TYPES:
+        typed = node.find(_tag("ssv", element))
         if typed is None:
             continue
         text = typed.get("value")
         if text is None:
-            raise SSPError(f"{where}: ssv:{vtype} has no value attribute")
+            raise SSPError(f"{where}: ssv:{element} has no value attribute")
         try:
             if vtype == "Real":
                 return float(text)
@@ -585,7 +597,10 @@ def _parse_value(node: ET.Element, where: str) -> Value:
         except ValueError as exc:
             raise SSPError(f"{where}: {text!r} is not a valid {vtype}") from exc
         return text
-    raise SSPError(f"{where}: no ssv:Real, ssv:Integer, ssv:Boolean or ssv:String value")
+    raise SSPError(
+        f"{where}: no ssv:Real, ssv:Integer, ssv:Boolean or ssv:String value (nor SSP 2.0's ssv:Float64 or "
+        "ssv:Int32)"
+    )
 
 
 def _annotation(parent: ET.Element | None, kind: str) -> ET.Element | None:

@@ -23,7 +23,7 @@ FMI3 = {role: f"{name}3" for role, name in FMI2.items()}
 
 
 @pytest.fixture(scope="module")
-def swap(fmu_dir: Path, native_fmus: dict[str, Path]):
+def swap(fmu_dir: Path, native_fmus: dict[str, Path], native3_fmus: dict[str, Path]):
     """``swap(system, {role: model})``: the system with those components' FMUs replaced (same folder)."""
     from softarm.orchestrator.system import replace_fmu
 
@@ -221,3 +221,51 @@ def test_the_python_api_takes_the_fmi3_fmus(
         for label, models in (("fmi2", FMI2), ("fmi3", FMI3))
     }
     assert studies["fmi3"].table.equals(studies["fmi2"].table)  # every column, bit for bit
+
+
+def test_an_ssp_2_archive_of_the_fmi3_pair_is_read_too(fmu_dir, swap, tmp_path: Path) -> None:
+    """What SSP 2.0 adds for FMI 3.0 components, as another tool would write it: ``version="2.0"``,
+    ``ssc:Float64`` connectors, ``ssv:Float64`` parameter values, the clock as an ``ssc:Clock`` connector
+    and clocked connectors naming it. Read with a warning (the schemas checked are SSP 1.0's), it runs to
+    the numbers of our SSP 1.0 archive of the same pair."""
+    import re
+    import zipfile
+
+    from softarm.orchestrator.master import simulate
+    from softarm.orchestrator.ssp import SSD_NAME, SSPSchemaWarning, load_ssp
+    from softarm.orchestrator.study.ssp import export_ssp
+    from softarm.orchestrator.system import apply_overrides
+
+    ours = export_ssp(swap(scenario(fmu_dir, "default"), FMI3), tmp_path / "ssp1.ssp")
+    with zipfile.ZipFile(ours) as archive:
+        members = {name: archive.read(name) for name in archive.namelist()}
+    ssd = members[SSD_NAME].decode("utf-8")
+    ssd = ssd.replace('version="1.0" name="softarm"', 'version="2.0" name="softarm"', 1)
+    ssd = ssd.replace("<ssc:Real", "<ssc:Float64").replace("<ssv:Real", "<ssv:Float64")
+    clocked = ("P1a", "P1b", "P2a", "P2b")  # a few of the controller's clocked outputs, marked as such
+    for name in clocked:
+        ssd, n = re.subn(
+            rf'(<ssd:Connector name="{name}" kind="output">\s*<ssc:Float64 unit="Pa" />)',
+            r'\1<ssd:Clock name="sample_clock" />',
+            ssd,
+        )
+        assert n == 1, name  # the controller's output (the plant's P1a ... are kind="input")
+    ssd, n = re.subn(
+        r'(<ssd:Component name="controller"[^>]*>\s*<ssd:Connectors>)',
+        r'\1<ssd:Connector name="sample_clock" kind="input">'
+        r'<ssc:Clock intervalVariability="constant" intervalDecimal="0.001" /></ssd:Connector>',
+        ssd,
+    )
+    assert n == 1
+    members[SSD_NAME] = ssd.encode("utf-8")
+    theirs = tmp_path / "ssp2.ssp"
+    with zipfile.ZipFile(theirs, "w") as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    with pytest.warns(SSPSchemaWarning):
+        two = load_ssp(theirs, extract_dir=tmp_path / "two")
+    one = load_ssp(ours, extract_dir=tmp_path / "one")
+    assert two.component("controller").parameters == one.component("controller").parameters
+    runs = [simulate(apply_overrides(s, ["experiment.stop=1.0"]), validate=False) for s in (one, two)]
+    for name in runs[0].columns:
+        assert np.array_equal(np.asarray(runs[0][name]), np.asarray(runs[1][name])), name
