@@ -1,10 +1,11 @@
 /* A small FMI 3.0 co-simulation FMU for the master's tests: a sampler on a periodic input clock.
  *
  * Clock `tick` (vr 9, input, constant interval SAMPLER_INTERVAL, shift SAMPLER_SHIFT) clocks the input
- * u (vr 1) and the outputs y (vr 2) and n (vr 4): at activation j, y_j = y_(j-1) + u and n_j = n_(j-1) + 1.
- * Not clocked: the input w (vr 11, unused), the outputs x (vr 10, the time reached), hits (vr 12, the
- * time events handled) and events (vr 14, the Event Modes entered); the parameter t_event (vr 13, < 0:
- * none) is a time event the FMU announces through nextEventTime.
+ * u (vr 1) and the outputs y (vr 2) and n (vr 4): at activation j, y_j = y_(j-1) + gain * u and
+ * n_j = n_(j-1) + 1. Not clocked: the inputs w (vr 11, unused) and gain (vr 16, an Enumeration: Int64
+ * 1, 2 or 3), the outputs x (vr 10, the time reached), hits (vr 12, the time events handled), events
+ * (vr 14, the Event Modes entered) and odd (vr 15, Boolean: the last activation's n is odd); the
+ * parameter t_event (vr 13, < 0: none) is a time event the FMU announces through nextEventTime.
  *
  * With eventModeUsed = true the importer must activate `tick` at each activation and handle the time
  * event; fmi3DoStep refuses to step over either (fmi3Error, logged). With eventModeUsed = false
@@ -34,6 +35,7 @@ typedef struct {
     int event_mode_used, mode, clock_active, computed, hit;
     double start, t, u, w, y, y_prev, t_event;
     int n, n_prev, hits, events;
+    long long gain;
     long long next; /* the next activation to make */
 } Sampler;
 
@@ -52,7 +54,7 @@ static fmi3Status fail(Sampler *s, const char *message, double t)
 static void compute(Sampler *s)
 {
     if (s->computed) return;
-    s->y = s->y_prev + s->u;
+    s->y = s->y_prev + (double)s->gain * s->u;
     s->n = s->n_prev + 1;
     s->computed = 1;
 }
@@ -76,7 +78,7 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String toke
     if (token == NULL || strcmp(token, "{sampler-fmi3-test}") != 0) return NULL;
     Sampler *s = calloc(1, sizeof *s);
     if (s == NULL) return NULL;
-    s->log = log, s->env = env, s->event_mode_used = event_mode, s->t_event = -1.0;
+    s->log = log, s->env = env, s->event_mode_used = event_mode, s->t_event = -1.0, s->gain = 1;
     return s;
 }
 
@@ -235,6 +237,43 @@ EXPORT fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference v
     return fmi3OK;
 }
 
+EXPORT fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference vr[], size_t n, fmi3Boolean v[],
+                                 size_t nv)
+{
+    Sampler *s = instance;
+    if (n != nv) return fail(s, "fmi3GetBoolean: nValues differs", s->t);
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] != 15) return fail(s, "fmi3GetBoolean: no such Boolean", s->t);
+        v[i] = s->n_prev % 2 == 1;
+    }
+    return fmi3OK;
+}
+
+EXPORT fmi3Status fmi3GetInt64(fmi3Instance instance, const fmi3ValueReference vr[], size_t n, fmi3Int64 v[],
+                               size_t nv)
+{
+    Sampler *s = instance;
+    if (n != nv) return fail(s, "fmi3GetInt64: nValues differs", s->t);
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] != 16) return fail(s, "fmi3GetInt64: no such Int64 or Enumeration", s->t);
+        v[i] = s->gain;
+    }
+    return fmi3OK;
+}
+
+EXPORT fmi3Status fmi3SetInt64(fmi3Instance instance, const fmi3ValueReference vr[], size_t n, const fmi3Int64 v[],
+                               size_t nv)
+{
+    Sampler *s = instance;
+    if (n != nv) return fail(s, "fmi3SetInt64: nValues differs", s->t);
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] != 16) return fail(s, "fmi3SetInt64: no such input", s->t);
+        if (v[i] < 1 || v[i] > 3) return fail(s, "fmi3SetInt64: gain is 1, 2 or 3", s->t);
+        s->gain = v[i], s->computed = 0;
+    }
+    return fmi3OK;
+}
+
 EXPORT fmi3Status fmi3Terminate(fmi3Instance instance)
 {
     Sampler *s = instance;
@@ -249,7 +288,7 @@ EXPORT fmi3Status fmi3Reset(fmi3Instance instance)
     fmi3InstanceEnvironment env = s->env;
     int event_mode = s->event_mode_used;
     memset(s, 0, sizeof *s);
-    s->log = log, s->env = env, s->event_mode_used = event_mode, s->t_event = -1.0;
+    s->log = log, s->env = env, s->event_mode_used = event_mode, s->t_event = -1.0, s->gain = 1;
     return fmi3OK;
 }
 
@@ -263,9 +302,9 @@ EXPORT fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean on, siz
 #define REFUSED(name)                                                                                              \
     EXPORT fmi3Status name() { return fmi3Error; }
 REFUSED(fmi3GetFloat32) REFUSED(fmi3GetInt8) REFUSED(fmi3GetUInt8) REFUSED(fmi3GetInt16) REFUSED(fmi3GetUInt16)
-REFUSED(fmi3GetUInt32) REFUSED(fmi3GetInt64) REFUSED(fmi3GetUInt64) REFUSED(fmi3GetBoolean) REFUSED(fmi3GetString)
+REFUSED(fmi3GetUInt32) REFUSED(fmi3GetUInt64) REFUSED(fmi3GetString)
 REFUSED(fmi3GetBinary) REFUSED(fmi3GetClock) REFUSED(fmi3SetFloat32) REFUSED(fmi3SetInt8) REFUSED(fmi3SetUInt8)
-REFUSED(fmi3SetInt16) REFUSED(fmi3SetUInt16) REFUSED(fmi3SetInt32) REFUSED(fmi3SetUInt32) REFUSED(fmi3SetInt64)
+REFUSED(fmi3SetInt16) REFUSED(fmi3SetUInt16) REFUSED(fmi3SetInt32) REFUSED(fmi3SetUInt32)
 REFUSED(fmi3SetUInt64) REFUSED(fmi3SetBoolean) REFUSED(fmi3SetString) REFUSED(fmi3SetBinary)
 REFUSED(fmi3GetNumberOfVariableDependencies) REFUSED(fmi3GetVariableDependencies) REFUSED(fmi3GetFMUState)
 REFUSED(fmi3SetFMUState) REFUSED(fmi3FreeFMUState) REFUSED(fmi3SerializedFMUStateSize)

@@ -32,6 +32,11 @@ DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
     generationTool="softarm tests">
   <CoSimulation modelIdentifier="{identifier}" canHandleVariableCommunicationStepSize="true"
       hasEventMode="true"/>
+  <TypeDefinitions>
+    <EnumerationType name="Gain">
+      <Item name="one" value="1"/><Item name="two" value="2"/><Item name="three" value="3"/>
+    </EnumerationType>
+  </TypeDefinitions>
   <DefaultExperiment startTime="0" stopTime="0.01" stepSize="{interval}"/>
   <ModelVariables>
     <Float64 name="time" valueReference="0" causality="independent" variability="continuous"/>
@@ -45,6 +50,8 @@ DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
     <Int32 name="hits" valueReference="12" causality="output"/>
     <Float64 name="t_event" valueReference="13" causality="parameter" variability="fixed" start="-1"/>
     <Int32 name="events" valueReference="14" causality="output"/>
+    <Boolean name="odd" valueReference="15" causality="output"/>
+    <Enumeration name="gain" declaredType="Gain" valueReference="16" causality="input" start="1"/>
   </ModelVariables>
   <ModelStructure>
     <Output valueReference="2" dependencies="1 9"/>
@@ -52,9 +59,11 @@ DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
     <Output valueReference="10" dependencies=""/>
     <Output valueReference="12" dependencies=""/>
     <Output valueReference="14" dependencies=""/>
+    <Output valueReference="15" dependencies=""/>
     <InitialUnknown valueReference="10"/>
     <InitialUnknown valueReference="12"/>
     <InitialUnknown valueReference="14"/>
+    <InitialUnknown valueReference="15"/>
   </ModelStructure>
 </fmiModelDescription>
 """
@@ -201,3 +210,21 @@ def test_qualifys_fmi3_cases_on_the_sampler(sampler: Path) -> None:
     assert verdicts["fmi.nan-input"] == ("FAIL", "NaN output, fmi3OK")  # y = y + u passes NaN on
     assert verdicts["fmi.fmu-state"][0] == "N/A"  # canGetAndSetFMUState is not declared
     assert verdicts["fmi.determinism"][0] == "PASS"
+
+
+def test_enumeration_and_boolean_variables_cross_as_numbers(sampler: Path) -> None:
+    """An Enumeration input (FMI 3.0: an Int64, set from a float64 array) and a Boolean output (0.0 or
+    1.0): gain 3 from a source triples every activation's addition, odd follows n."""
+    gain = FunctionSlave(
+        "g", {"k": 3.0}, lambda t, h, u: {"k": 3.0}, types={"k": "Enumeration"}, feedthrough=False
+    )
+    data = {
+        "experiment": {"stop": 0.01, "step": 1e-3},
+        "components": {"dut": {"fmu": str(sampler)}, "src": {}, "g": {}},
+        "connections": ["src.s -> dut.u", "g.k -> dut.gain"],
+        "record": {"variables": ["dut.y", "dut.n", "dut.odd"]},
+    }
+    r = simulate(system_from_dict(data), {"dut": FMI3Slave(sampler, "dut"), "src": source(), "g": gain})
+    k = np.arange(len(r.data)) * 1.0
+    assert np.array_equal(r["dut.y"], 3 * k * (k + 1) / 2)  # exact: small integers
+    assert np.array_equal(r["dut.odd"], (k + 1) % 2)  # n = k + 1 after the activation at t_k
