@@ -39,6 +39,7 @@ nav:
       - Native C FMUs: guide/native-fmus.md
       - Linearising the plant: guide/linearize.md
       - FMI 3.0 FMUs: guide/fmi3-fmus.md
+      - FMI 3.0 components in the master: guide/fmi3-master.md
       - Results and recovery: guide/results-and-recovery.md
   - Model and controller: model.md
   - FMU reference: reference/fmus.md

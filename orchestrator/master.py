@@ -123,9 +123,12 @@ _REPORTED_STATUSES = frozenset({"WARNING", "ERROR", "FATAL", "DISCARD"})  # kept
 def create_slaves(
     system: System, given: Mapping[str, Slave] | None = None, *, validate: bool = True
 ) -> dict[str, Slave]:
-    """One slave per component: those in ``given``, else one from the component's FMU: an
-    :class:`FMUSlave`, or a :class:`~orchestrator.model_exchange.ModelExchangeSlave` for a component
-    that runs as model exchange (:func:`~orchestrator.model_exchange.run_as`)."""
+    """One slave per component: those in ``given``, else one from the component's FMU
+    (:func:`~orchestrator.model_exchange.make_slave`): a
+    :class:`~orchestrator.model_exchange.ModelExchangeSlave` for a component that runs as model
+    exchange (:func:`~orchestrator.model_exchange.run_as`), else the co-simulation slave of its FMI
+    version (:func:`~orchestrator.loader.fmu_slave`: :class:`FMUSlave` for FMI 2.0,
+    :class:`~orchestrator.fmi3.FMI3Slave` for FMI 3.0)."""
     given = dict(given or {})
     slaves: dict[str, Slave] = {}
     for comp in system.components:

@@ -41,8 +41,10 @@ from typing import Any
 import numpy as np
 
 from .errors import FMULoadError, OrchestratorError, SlaveCallError, SystemDescriptionError
+from .fmi3 import FMI3Slave
 from .integrators import Integrator, make_integrator
 from .interface import FMUInterface, fmu_interface
+from .loader import fmu_slave
 from .slaves import FMUSlave, bare_function
 from .system import Component, Solver, Value
 
@@ -381,9 +383,10 @@ def run_as(component: Component, interface: FMUInterface) -> str:
     return chosen
 
 
-def make_slave(component: Component, *, validate: bool = True) -> FMUSlave:
-    """The slave of a component with an FMU: a :class:`ModelExchangeSlave` or an :class:`FMUSlave`."""
+def make_slave(component: Component, *, validate: bool = True) -> FMUSlave | FMI3Slave:
+    """The slave of a component with an FMU: a :class:`ModelExchangeSlave`, or the co-simulation slave
+    of its FMI version (:func:`~orchestrator.loader.fmu_slave`)."""
     path = Path(component.fmu)  # type: ignore[arg-type]  # the caller checked it is set
     if run_as(component, fmu_interface(path)) == "model-exchange":
         return ModelExchangeSlave(path, component.name, solver=component.solver, validate=validate)
-    return FMUSlave(path, component.name, validate=validate)
+    return fmu_slave(path, component.name, validate=validate)

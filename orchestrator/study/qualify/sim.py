@@ -134,12 +134,12 @@ def _si_slave(
 
 
 def _open_loop(job: OpenLoop) -> Outcome:
+    from ...loader import fmu_slave
     from ...master import simulate
-    from ...slaves import FMUSlave
     from ...system import Component, Connection, Experiment, System
     from ..contract import CONTRACTS
 
-    fmu_vars = FMUSlave(job.fmu, "dut", validate=False).variables
+    fmu_vars = fmu_slave(job.fmu, "dut", validate=False).variables
     has = {s.name for s in CONTRACTS[job.role] if job.rename.get(s.name, s.name) in fmu_vars}
     stim = job.stimulus
     driven = tuple(n for n in stim.names if n in has)
@@ -187,10 +187,10 @@ def _closed_loop(job: ClosedLoop) -> Outcome:
 
     given = {}
     if job.plant_rate != 1.0:
-        from ...slaves import FMUSlave
+        from ...loader import fmu_slave
 
         plant = job.system.component("plant")
-        given["plant"] = _Rate(FMUSlave(plant.fmu, "plant", validate=False), job.plant_rate)
+        given["plant"] = _Rate(fmu_slave(plant.fmu, "plant", validate=False), job.plant_rate)
     results = simulate(job.system, given, raise_on_error=False, validate=False)
     exchange = None
     if job.exchange and len(results.data):
@@ -211,6 +211,11 @@ class _Rate:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._inner, name)
+
+    def hot_calls(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
+        """None: the master steps this slave through :meth:`set_inputs` and :meth:`do_step` (its rate).
+        Forwarded to an FMU slave, its bare calls would step the FMU at the master's rate."""
+        return None
 
     def set_inputs(self, values: np.ndarray) -> None:
         if self._k % self._every == 0:
