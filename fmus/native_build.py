@@ -23,6 +23,7 @@ import tempfile
 import uuid
 import zipfile
 import zlib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -441,15 +442,22 @@ def write_sources(spec: FmuSpec, header: str, folder: Path) -> list[str]:
 
 
 def compile_model(
-    spec: FmuSpec, sources: Path, files: list[str], compiler: str, out: Path, target: Platform = PLATFORMS[0]
+    spec: FmuSpec,
+    sources: Path,
+    files: list[str],
+    compiler: str,
+    out: Path,
+    target: Platform = PLATFORMS[0],
+    definitions: Mapping[str, str] | None = None,
 ) -> None:
     """Compile the native binary of ``spec`` for ``target`` from the folder ``sources`` (as
     :func:`write_sources` wrote it) into ``out``: a shared library that links the C library and libm
-    only (and, on Windows, KERNEL32)."""
+    only (and, on Windows, KERNEL32); ``definitions``: preprocessor names (the FMI 3.0 build's)."""
     argv = [
         compiler,
         *CFLAGS,
         *target.link_flags,
+        *(f"-D{name}={value}" for name, value in (definitions or {}).items()),
         f"-I{sources}",
         f"-I{fmi_headers()}",
         "-o",
@@ -597,8 +605,6 @@ FMI3_LAYER_HEADER = "fmi3_layer.h"
 FMI3_CALL_STATES_HEADER = "fmi3_call_states.h"
 #: appended to a Python FMU's model identifier for the FMI 3.0 FMU
 NATIVE3_SUFFIX = "Native3"
-#: the FMI 3.0 platform tuple of the binary compiled here (FMI 3.0 section 2.5.1.1)
-FMI3_PLATFORM = "x86_64-linux"
 
 
 def native3_identifier(spec: FmuSpec) -> str:
@@ -662,42 +668,11 @@ def fmi3_header_lines(spec: FmuSpec, fmi2_xml: bytes) -> tuple[str, ...]:
 FMI3_DEFINITIONS = {"SA_FMI_VERSION": "3"}
 
 
-def compile_model3(spec: FmuSpec, header: str, compiler: str, out: Path) -> None:
-    """Compile the FMI 3.0 native binary of ``spec`` into ``out`` (libc and libm only, as the FMI 2.0
-    one)."""
-    from .fmi3_states import fmi3_call_states_header
-
-    sources = [MODELS_DIR / name for name in MODEL_FILES[spec.class_name].sources]
-    with tempfile.TemporaryDirectory(prefix="softarm_native3_") as tmp:
-        (Path(tmp) / "softarm_variables.h").write_text(header, encoding="ascii")
-        (Path(tmp) / FMI3_CALL_STATES_HEADER).write_text(fmi3_call_states_header(), encoding="ascii")
-        argv = [
-            compiler,
-            *CFLAGS,
-            *(f"-D{name}={value}" for name, value in FMI3_DEFINITIONS.items()),
-            f"-I{tmp}",
-            f"-I{MODELS_DIR}",
-            f"-I{fmi3_headers()}",
-            "-Wl,-Bsymbolic",
-            "-Wl,-z,defs",
-            "-o",
-            str(out),
-            str(MODELS_DIR / FMI3_LAYER),
-            str(MODELS_DIR / INSTANCE_SOURCE),
-            *map(str, sources),
-            "-lm",
-        ]
-        proc = subprocess.run(argv, capture_output=True, text=True, check=False)
-        if proc.returncode != 0 or not out.is_file():
-            raise BuildError(
-                f"compiling the FMI 3.0 native {spec.class_name} failed ({' '.join(argv)}):\n{proc.stderr}"
-            )
-
-
-def build_native3_fmu(spec: FmuSpec, fmi2_fmu: Path, dest_dir: Path, compiler: str) -> Path:
+def build_native3_fmu(spec: FmuSpec, fmi2_fmu: Path, dest_dir: Path, compilers: dict[Platform, str]) -> Path:
     """Build the FMI 3.0 native FMU of one Python FMU class from its FMI 2.0 native FMU ``fmi2_fmu``
-    (whose modelDescription.xml it converts, :func:`~fmus.fmi3_description.fmi3_model_description`)
-    into ``dest_dir``; return its path."""
+    (whose modelDescription.xml it converts, :func:`~fmus.fmi3_description.fmi3_model_description`),
+    with a binary per platform of ``compilers`` (in ``binaries/<platform tuple>/``) and its sources, into
+    ``dest_dir``; return its path."""
     from .fmi3_description import FMI3_MODELS, build_description, fmi3_model_description
     from .fmi3_states import fmi3_call_states_header
 
@@ -710,24 +685,34 @@ def build_native3_fmu(spec: FmuSpec, fmi2_fmu: Path, dest_dir: Path, compiler: s
     c_sources = [FMI3_LAYER, INSTANCE_SOURCE, *model.sources]
     dest_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="softarm_native3_fmu_") as tmp:
-        binary = Path(tmp) / f"{identifier}.so"
-        compile_model3(spec, header, compiler, binary)
-        target = dest_dir / native3_fmu_name(spec.class_name)
-        partial = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+        # the sources, flat (every #include by file name; the FMI 3.0 headers are the importer's), and how
+        # to compile them (FMI 3.0 section 2.5.1.2); every platform is compiled from this one folder
+        sources = Path(tmp) / "sources"
+        sources.mkdir()
+        (sources / "buildDescription.xml").write_bytes(
+            build_description(identifier, c_sources, FMI3_DEFINITIONS)
+        )
+        (sources / "softarm_variables.h").write_text(header, encoding="ascii")
+        (sources / FMI3_CALL_STATES_HEADER).write_text(fmi3_call_states_header(), encoding="ascii")
+        for name in (MODEL_HEADER, FMI3_LAYER_HEADER, *model.headers, *c_sources):
+            (sources / name).write_bytes((MODELS_DIR / name).read_bytes())
+        fmi3_headers()  # fmpy's FMI 3.0 headers are there (compile_model includes fmi_headers())
+        binaries = {}
+        for target, compiler in compilers.items():
+            binary = Path(tmp) / target.name / f"{identifier}{target.suffix}"
+            binary.parent.mkdir()
+            compile_model(spec, sources, c_sources, compiler, binary, target, FMI3_DEFINITIONS)
+            binaries[target.binary_name(identifier, fmi3=True)] = binary
+        target_fmu = dest_dir / native3_fmu_name(spec.class_name)
+        partial = target_fmu.with_name(f".{target_fmu.name}.{os.getpid()}.tmp")
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
             archive.writestr("modelDescription.xml", description)
-            archive.write(binary, f"binaries/{FMI3_PLATFORM}/{identifier}.so")
-            # the sources and how to compile them (FMI 3.0 section 2.5.1.2): one folder, every #include by
-            # file name; the FMI 3.0 headers are the importer's
-            archive.writestr(
-                "sources/buildDescription.xml", build_description(identifier, c_sources, FMI3_DEFINITIONS)
-            )
-            archive.writestr("sources/softarm_variables.h", header)
-            archive.writestr(f"sources/{FMI3_CALL_STATES_HEADER}", fmi3_call_states_header())
-            for name in (MODEL_HEADER, FMI3_LAYER_HEADER, *model.headers, *c_sources):
-                archive.write(MODELS_DIR / name, f"sources/{name}")
-        partial.replace(target)
-    return target
+            for name, binary in binaries.items():
+                archive.write(binary, name)
+            for path in sorted(sources.iterdir()):
+                archive.write(path, f"sources/{path.name}")
+        partial.replace(target_fmu)
+    return target_fmu
 
 
 def build_native(
@@ -753,11 +738,10 @@ def build_native(
     dest = default_fmu_dir() if dest_dir is None else dest_dir
     specs = [s for s in FMUS if models is None or s.class_name in models]
     fmi2 = [build_native_fmu(spec, dest, compilers) for spec in specs]
-    native = next((compiler for target, compiler in compilers.items() if target.name == "linux64"), None)
-    if not fmi3 or native is None:  # the FMI 3.0 binary is this machine's (x86_64-linux)
+    if not fmi3:
         return fmi2
     return fmi2 + [
-        build_native3_fmu(spec, path, dest, native) for spec, path in zip(specs, fmi2, strict=True)
+        build_native3_fmu(spec, path, dest, compilers) for spec, path in zip(specs, fmi2, strict=True)
     ]
 
 

@@ -50,6 +50,9 @@ class Platform:
         Flags of this platform's compiler on top of the common ones.
     package
         The Debian package that installs the cross compiler (named when it is missing).
+    fmi3_tuple
+        The folder of ``binaries/`` in an FMI 3.0 FMU (FMI 3.0's platform tuple ``<arch>-<sys>``:
+        ``x86_64-linux``, ``x86_64-windows``, ``aarch64-linux``).
     """
 
     name: str
@@ -59,14 +62,25 @@ class Platform:
     suffix: str
     link_flags: tuple[str, ...]
     package: str
+    fmi3_tuple: str = ""
 
-    def binary_name(self, model_identifier: str) -> str:
-        """Path of a model's binary inside the FMU: ``binaries/<platform>/<id><suffix>``."""
-        return f"binaries/{self.name}/{model_identifier}{self.suffix}"
+    def binary_name(self, model_identifier: str, fmi3: bool = False) -> str:
+        """Path of a model's binary inside the FMU: ``binaries/<platform>/<id><suffix>`` (FMI 3.0:
+        ``binaries/<platform tuple>/...``)."""
+        return f"binaries/{self.fmi3_tuple if fmi3 else self.name}/{model_identifier}{self.suffix}"
 
 
 PLATFORMS = (
-    Platform("linux64", "Linux", ("x86_64", "amd64"), ("x86_64-linux-gnu-gcc",), ".so", _ELF_FLAGS, "gcc"),
+    Platform(
+        "linux64",
+        "Linux",
+        ("x86_64", "amd64"),
+        ("x86_64-linux-gnu-gcc",),
+        ".so",
+        _ELF_FLAGS,
+        "gcc",
+        "x86_64-linux",
+    ),
     # -static: libgcc (and winpthreads, were it needed) inside the DLL; msvcrt stays the system's DLL;
     # -s: without the static libraries' debug sections (a quarter of the size)
     Platform(
@@ -77,6 +91,7 @@ PLATFORMS = (
         ".dll",
         ("-static-libgcc", "-static", "-s"),
         "gcc-mingw-w64-x86-64",
+        "x86_64-windows",
     ),
     Platform(
         "aarch64-linux",
@@ -86,6 +101,7 @@ PLATFORMS = (
         ".so",
         _ELF_FLAGS,
         "gcc-aarch64-linux-gnu",
+        "aarch64-linux",
     ),
 )
 

@@ -186,3 +186,45 @@ def test_fmpy_builds_the_sources_into_the_shipped_binary(
     same = np.array_equal(rebuilt.data, shipped.data)
     print(f"fmpy's build of the sources: bit for bit the shipped binary's run: {same}")
     assert np.ptp(shipped["plant.q1"]) > 0.05  # the arm moved
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_the_fmi3_fmus_carry_a_binary_per_platform_tuple_each_self_contained(
+    model: str, native3_fmus: dict[str, Path], prerequisite, tmp_path: Path
+) -> None:
+    """FMI 3.0's platform tuples: one FMU for every platform. The Windows DLL imports only what every
+    Windows has and exports the FMI 3.0 functions undecorated; the ARM library needs libc and libm."""
+    objdump = _tool("x86_64-w64-mingw32-objdump", "binutils-mingw-w64-x86-64", prerequisite)
+    readelf = _tool("readelf", "binutils", prerequisite)
+    identifier = f"{model}Native3"
+    with zipfile.ZipFile(native3_fmus[model]) as archive:
+        binaries = sorted(n for n in archive.namelist() if n.startswith("binaries/"))
+    assert binaries == [
+        f"binaries/aarch64-linux/{identifier}.so",
+        f"binaries/x86_64-linux/{identifier}.so",
+        f"binaries/x86_64-windows/{identifier}.dll",
+    ]
+    folder = _unzipped(native3_fmus[model], tmp_path)
+    header = subprocess.run(
+        [objdump, "-p", str(folder / "binaries" / "x86_64-windows" / f"{identifier}.dll")],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    imported = {line.split(":", 1)[1].strip() for line in header.splitlines() if "DLL Name:" in line}
+    assert imported <= WINDOWS_DLLS | {n for n in imported if n.lower().startswith("api-ms-win-crt-")}, (
+        imported
+    )
+    exports = header.split("[Ordinal/Name Pointer] Table", 1)[1].split("\n\n", 1)[0]
+    names = [line.split()[-1] for line in exports.splitlines() if line.strip().startswith("[")]
+    assert names and all(n.startswith("fmi3") and "@" not in n for n in names), names
+    assert {"fmi3InstantiateCoSimulation", "fmi3DoStep", "fmi3GetFloat64"} <= set(names)
+    arm = subprocess.run(
+        [readelf, "-h", "-d", str(folder / "binaries" / "aarch64-linux" / f"{identifier}.so")],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert "AArch64" in arm
+    needed = {line.split("[")[1].rstrip("]") for line in arm.splitlines() if "(NEEDED)" in line}
+    assert needed <= {"libc.so.6", "libm.so.6"}, needed
