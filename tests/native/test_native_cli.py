@@ -60,7 +60,7 @@ def test_build_native_without_a_compiler_says_so_and_builds_nothing(
     assert not out.exists() or not list(out.iterdir())
 
 
-def test_build_native_platform_picks_the_binaries(tmp_path: Path, prerequisite) -> None:
+def test_build_native_platform_picks_the_binaries(tmp_path: Path, prerequisite, capsys) -> None:
     import zipfile
 
     from softarm.fmus.platforms import PLATFORMS, platform_compiler
@@ -74,6 +74,15 @@ def test_build_native_platform_picks_the_binaries(tmp_path: Path, prerequisite) 
     with zipfile.ZipFile(out / "TorquePulseNative.fmu") as archive:
         binaries = [n for n in archive.namelist() if n.startswith("binaries/")]
     assert binaries == ["binaries/win64/TorquePulseNative.dll"]
+    with zipfile.ZipFile(out / "TorquePulseNative3.fmu") as archive:  # FMI 3.0: the platform tuple
+        binaries = [n for n in archive.namelist() if n.startswith("binaries/")]
+    assert binaries == ["binaries/x86_64-windows/TorquePulseNative3.dll"]
+    # every file written is named, the FMI 3.0 ones too
+    built = [line.removeprefix("built ") for line in capsys.readouterr().out.splitlines()]
+    names = [
+        f"{m}Native{v}.fmu" for v in ("", "3") for m in ("SoftArmPlant", "SoftArmController", "TorquePulse")
+    ]
+    assert [Path(b).name for b in built] == names
 
 
 def test_platform_without_native_is_a_usage_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -430,6 +430,11 @@ def _build(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     for fmu in built.values():
         print(f"built {fmu}")
+    if args.native:  # and their FMI 3.0 versions beside them (SoftArmPlantNative3.fmu ...)
+        for fmu in built.values():
+            fmi3 = fmu.with_name(f"{fmu.stem}3{fmu.suffix}")
+            if fmi3.is_file():
+                print(f"built {fmi3}")
     return EXIT_OK
 
 
