@@ -15,10 +15,12 @@ which are then checked with a stand-in experiment):
    by ``--set`` need not be in the file; the form of every section (all problems at once); every Real
    parameter value finite;
 2. the FMU files: every path exists (a missing one is reported, never built, unless it is one of the
-   shipped FMUs in ``fmus/``); each is a zip whose members pass their CRC check, holds a
-   modelDescription.xml that parses, declares FMI 2.0 co-simulation, passes fmpy's validation, and has a
-   binary for this platform that loads **in a child process** (so a truncated or foreign library
-   cannot take this process down) and exports the FMI 2.0 co-simulation functions;
+   shipped FMUs in ``fmus/``); each is a zip within the limits of :mod:`orchestrator.archive` (the
+   number of members, their sizes, no absolute, ``..`` or symbolic-link member) whose members pass
+   their CRC check, holds a modelDescription.xml that parses, declares FMI 2.0 co-simulation, passes
+   fmpy's validation, and has a binary for this platform that loads **in a child process** (so a
+   truncated or foreign library cannot take this process down) and exports the FMI 2.0 co-simulation
+   functions;
 3. the application's checks of its instances (:attr:`Hooks.instances`, e.g. an interface contract);
 4. the wiring (:func:`orchestrator.wiring.resolve`, every problem), the application's checks of the
    wired system (:attr:`Hooks.system`), and the size of the run (:func:`orchestrator.master.check_size`).
@@ -45,6 +47,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .archive import ArchiveLimits, directory_problem
 from .errors import OrchestratorError, WiringError, did_you_mean
 from .problems import Problem, problems_of
 from .system import System
@@ -54,8 +57,11 @@ __all__ = [
     "MAX_TOML_BYTES",
     "Hooks",
     "PreflightError",
+    "binary_member",
     "check_fmu_file",
     "fmu_file_problems",
+    "load_command",
+    "load_failure",
     "prepare_system",
     "validate_fmu",
 ]
@@ -77,12 +83,16 @@ _FMI2_CS_FUNCTIONS = (
     "fmi2DoStep",
 )
 # run in a child: unpack the FMU's binaries into a folder the parent made (and removes, even if the child
-# dies), dlopen its binary, look up the functions (argv: folder, fmu, member, names...)
+# dies), or take the folder the FMU was unpacked into, dlopen its binary, look up the functions (argv:
+# folder, fmu or its unpacked folder, member, names...)
 _LOAD_SCRIPT = """
 import ctypes, os, sys, zipfile
 tmp, fmu, member, names = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
-with zipfile.ZipFile(fmu) as zf:  # the binaries only: loading one reads nothing else
-    zf.extractall(tmp, [n for n in zf.namelist() if n.startswith("binaries/")])
+if os.path.isdir(fmu):
+    tmp = fmu
+else:
+    with zipfile.ZipFile(fmu) as zf:  # the binaries only: loading one reads nothing else
+        zf.extractall(tmp, [n for n in zf.namelist() if n.startswith("binaries/")])
 try:
     lib = ctypes.CDLL(os.path.join(tmp, member))
 except OSError as exc:
@@ -449,7 +459,9 @@ def check_fmu_file(path: Path, validation: list[str] | None = None) -> tuple[lis
     return [str(p) for p in problems], binary
 
 
-def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[list[Problem], str | None]:
+def fmu_file_problems(
+    path: Path, validation: list[str] | None = None, limits: ArchiveLimits | None = None
+) -> tuple[list[Problem], str | None]:
     """The problems of one FMU file without loading it, and the archive name of its binary.
 
     Parameters
@@ -458,6 +470,9 @@ def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[
         The ``.fmu`` file (known to exist).
     validation
         Filled with what ``fmpy.validation.validate_fmu`` reports, for the contract check.
+    limits
+        What the archive must keep (:func:`orchestrator.archive.directory_problem`: the number of
+        members, safe member names, the sizes); default :class:`~orchestrator.archive.ArchiveLimits`.
 
     Returns
     -------
@@ -466,27 +481,18 @@ def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[
         (their lines without the file name), and ``binaries/<platform>/<modelIdentifier><ext>`` when the
         file is fit to be loaded.
     """
-    import fmpy
-
     from .errors import FMULoadError
     from .interface import fmpy_description, fmu_interface
-    from .ssp import MAX_EXTRACTED_BYTES, MAX_MEMBER_BYTES
 
     def file(message: str) -> tuple[list[Problem], None]:
         return [Problem("file", "", message)], None
 
     try:
         with zipfile.ZipFile(path) as zf:
-            infos = zf.infolist()
-            big = [i for i in infos if i.file_size > MAX_MEMBER_BYTES]
-            if big:  # checked from the zip directory: a zip bomb is not unpacked, not even by testzip
-                return file(
-                    f"member {big[0].filename!r} unpacks to {big[0].file_size} bytes, more than the limit "
-                    f"of {MAX_MEMBER_BYTES}"
-                )
-            total = sum(i.file_size for i in infos)
-            if total > MAX_EXTRACTED_BYTES:
-                return file(f"unpacks to {total} bytes, more than the limit of {MAX_EXTRACTED_BYTES}")
+            # checked from the zip directory: a zip bomb is not unpacked, not even by testzip
+            refused = directory_problem(zf.infolist(), limits)
+            if refused is not None:
+                return file(refused)
             bad = zf.testzip()
             names = set(zf.namelist())
     except zipfile.BadZipFile:
@@ -520,15 +526,20 @@ def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[
     problems = [Problem("validation", "fmpy validation", p) for p in found]
     if validation is not None:
         validation.extend(found)
-    binary = (
-        f"binaries/{fmpy.platform}/{declared.co_simulation.model_identifier}{fmpy.sharedLibraryExtension}"
-    )
+    binary = binary_member(declared.co_simulation.model_identifier)
     if binary not in names:
         platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") > 1})
         has = f"it has binaries for {', '.join(platforms)}" if platforms else "it has no binaries"
         problems.append(Problem("binary", "", f"has no binary for this platform ({binary}); {has}"))
         return problems, None
     return problems, None if problems else binary
+
+
+def binary_member(model_identifier: str) -> str:
+    """The archive name of an FMU's binary for this platform: ``binaries/<platform>/<id><extension>``."""
+    import fmpy
+
+    return f"binaries/{fmpy.platform}/{model_identifier}{fmpy.sharedLibraryExtension}"
 
 
 def version_problem(version: str, kinds: Sequence[str]) -> tuple[list[Problem], None]:
@@ -608,9 +619,8 @@ def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, An
             if binary is not None:
                 # one child per FMU, all at once: a crash or hang names its FMU
                 folder = tempfile.mkdtemp(prefix="softarm_preflight_")
-                command = [sys.executable, "-I", "-c", _LOAD_SCRIPT, folder, str(path), binary]
                 child = subprocess.Popen(
-                    [*command, *_FMI2_CS_FUNCTIONS],
+                    load_command(path, binary, Path(folder)),
                     stdin=subprocess.DEVNULL,
                     stdout=subprocess.PIPE,
                     stderr=subprocess.STDOUT,
@@ -626,7 +636,7 @@ def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, An
                 child.communicate()
                 why: str | None = f"loading it did not finish within {LOAD_TIMEOUT:g} s"
             else:
-                why = _load_failure(child.returncode, out)
+                why = load_failure(child.returncode, out)
             if why is not None:
                 problem = Problem("binary", f"its binary {binary} cannot be loaded", why)
                 memo[("file", str(path))] = [*memo[("file", str(path))], problem]
@@ -640,7 +650,17 @@ def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, An
     return problems
 
 
-def _load_failure(status: int, output: str) -> str | None:
+def load_command(fmu: Path, binary: str, folder: Path) -> list[str]:
+    """The command of a child process that loads the binary ``binary`` (its archive name) of ``fmu`` and
+    looks up the FMI 2.0 co-simulation functions: unpacked into ``folder`` (made and removed by the
+    caller), or read where it is when ``fmu`` is the folder an FMU was unpacked into
+    (:func:`orchestrator.archive.unpack`). Its outcome is :func:`load_failure`'s."""
+    return [sys.executable, "-I", "-c", _LOAD_SCRIPT, str(folder), str(fmu), binary, *_FMI2_CS_FUNCTIONS]
+
+
+def load_failure(status: int, output: str) -> str | None:
+    """Why the binary did not load, from the exit status and output of :func:`load_command`'s process
+    (None: it loaded)."""
     if status == 0:
         return None
     last = [line for line in output.splitlines() if line.strip()]

@@ -269,6 +269,10 @@ class FMUSlave:
     max_log
         Number of log messages kept (the most recent) in :attr:`log`. Messages are stored as the FMU
         passes them: printf-style arguments of C FMUs are not expanded (see ``_make_callbacks``).
+    unpacked
+        The folder the FMU was unpacked into already (:func:`orchestrator.archive.unpack`), used as it
+        is and left in place; None: unpacked into a temporary folder by :meth:`setup`, removed by
+        :meth:`free`.
 
     Raises
     ------
@@ -284,10 +288,12 @@ class FMUSlave:
         validate: bool = True,
         logging_on: bool = True,
         max_log: int = 200,
+        unpacked: str | Path | None = None,
     ) -> None:
         from fmpy.validation import validate_fmu
 
         self.path = Path(path)
+        self._unpacked = Path(unpacked) if unpacked is not None else None
         self.name = name
         interface = fmu_interface(self.path)
         version, kinds = interface.fmi_version, interface.kinds
@@ -356,11 +362,12 @@ class FMUSlave:
         from fmpy import extract
         from fmpy.fmi2 import FMU2Slave
 
-        self._unzip = Path(extract(str(self.path)))
+        if self._unpacked is None:
+            self._unzip = Path(extract(str(self.path)))
         try:
             self._fmu = FMU2Slave(
                 guid=self._guid,
-                unzipDirectory=str(self._unzip),
+                unzipDirectory=str(self._unzip or self._unpacked),
                 modelIdentifier=self._model_identifier,
                 instanceName=self.name,
             )

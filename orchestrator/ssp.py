@@ -64,10 +64,11 @@ import warnings
 import zipfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
+from .archive import MAX_EXTRACTED_BYTES, MAX_MEMBER_BYTES, unsafe_member
 from .errors import FMULoadError, OrchestratorError
 from .interface import FMUInterface, FMUVariable, fmu_interface
 from .system import Connection, System, Value, system_from_dict
@@ -710,9 +711,9 @@ def load_ssp(
 
 
 #: limits of an archive ``softarm run`` unpacks: the .ssp file, each member, and all members together
+#: (:data:`MAX_MEMBER_BYTES` and :data:`MAX_EXTRACTED_BYTES` are those of every archive, from
+#: :mod:`orchestrator.archive`)
 MAX_ARCHIVE_BYTES = 1 << 30
-MAX_MEMBER_BYTES = 512 << 20
-MAX_EXTRACTED_BYTES = 2 << 30
 
 
 def _extract(src: Path, base: Path) -> None:
@@ -728,9 +729,9 @@ def _extract(src: Path, base: Path) -> None:
             infos = archive.infolist()
             total = 0
             for info in infos:
-                target = PurePosixPath(info.filename)
-                if target.is_absolute() or ".." in target.parts or "\\" in info.filename:
-                    raise SSPError(f"{src}: unsafe entry {info.filename!r}")
+                unsafe = unsafe_member(info)  # the rule of every archive softarm unpacks
+                if unsafe is not None:
+                    raise SSPError(f"{src}: unsafe entry {info.filename!r}: it {unsafe}")
                 if info.file_size > MAX_MEMBER_BYTES:
                     raise SSPError(
                         f"{src}: member {info.filename!r} unpacks to {info.file_size} bytes, more than the "
