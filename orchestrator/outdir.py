@@ -224,6 +224,8 @@ class FolderKind:
         of them leaves beside it are ours too.
     example
         A folder name to suggest (``--out results``).
+    option
+        The command's option that names the folder, in the messages (``--out``).
     error
         The exception a refusal raises.
     """
@@ -235,6 +237,7 @@ class FolderKind:
     folders: tuple[str, ...] = ()
     companions: tuple[str, ...] = ()
     example: str = "results"
+    option: str = "--out"
     error: type[OutputFolderError] = OutputFolderError
 
     def writes(self, entry: Path) -> bool:
@@ -272,7 +275,7 @@ def check_folder(out: Path, kind: FolderKind) -> None:
     if out.is_symlink():  # the swap would replace the link, not the folder it points to
         raise fail(f"output folder {out} is a symbolic link; give the folder it points to ({out.resolve()})")
     if out.exists() and not out.is_dir():
-        raise fail(f"output folder {out} exists and is not a folder; choose another --out")
+        raise fail(f"output folder {out} exists and is not a folder; choose another {kind.option}")
     # (a parent that is a file is said by the lock: the folder "cannot be created")
     if out.parent.is_dir() and not os.access(out.parent, os.W_OK | os.X_OK):
         raise fail(f"output folder {out}: its parent folder is not writable")
@@ -784,7 +787,7 @@ class OutputTransaction:
         if out.parent == out or Path.cwd().is_relative_to(out):
             raise kind.error(
                 f"output folder {out} holds the current folder: a {kind.noun} replaces the whole folder, so "
-                f"give a folder below the current one (e.g. --out {kind.example})"
+                f"give a folder below the current one (e.g. {kind.option} {kind.example})"
             )
         self.out, self.kind, self._say = out, kind, say
         self.staging: Path | None = None

@@ -144,6 +144,10 @@ class CheckReport:
         """No errors (warnings and notes are tolerated)."""
         return not self.errors
 
+    def adding(self, found: Sequence[Problem]) -> CheckReport:
+        """This report with the findings ``found`` after its own (e.g. why the FMU cannot run here)."""
+        return _report(self.path, self.role, [*self.problems, *found])
+
     def format(self) -> str:
         """One line per finding, then a summary line."""
         lines = [

@@ -32,12 +32,17 @@ _BASE_UNITS = {
 }
 
 
-def _model_description(identifier: str) -> bytes:
+#: the flaws built with an FMU state (fmi2GetFMUstate/fmi2SetFMUstate), declared in the description
+STATEFUL = frozenset({"NAN_OUTPUT"})
+
+
+def _model_description(identifier: str, stateful: bool = False) -> bytes:
     root = ET.Element("fmiModelDescription", fmiVersion="2.0", modelName=identifier, guid=GUID,
                       variableNamingConvention="flat", numberOfEventIndicators="0")  # fmt: skip
     ET.SubElement(
-        root, "CoSimulation", modelIdentifier=identifier, canHandleVariableCommunicationStepSize="true"
-    )
+        root, "CoSimulation", modelIdentifier=identifier, canHandleVariableCommunicationStepSize="true",
+        **({"canGetAndSetFMUstate": "true"} if stateful else {}),
+    )  # fmt: skip
     units = ET.SubElement(root, "UnitDefinitions")
     for name, exponents in _BASE_UNITS.items():
         ET.SubElement(ET.SubElement(units, "Unit", name=name), "BaseUnit", exponents)
@@ -72,7 +77,7 @@ def build_flawed(out_dir: Path, flaw: str | None) -> Path:
                    check=True, capture_output=True)  # fmt: skip
     fmu = out_dir / f"{identifier}.fmu"
     with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("modelDescription.xml", _model_description(identifier))
+        zf.writestr("modelDescription.xml", _model_description(identifier, flaw in STATEFUL))
         zf.write(library, f"binaries/{fmpy.platform}/{library.name}")
     return fmu
 

@@ -1,8 +1,12 @@
 /* A small FMI 2.0 co-simulation FMU with the plant contract's signals, for the qualification kit's
  * negative controls. Built with one of -DFLAW_UNKNOWN_VR (get/set of an unknown value reference answer
- * fmi2OK), -DFLAW_SECOND_FREE (the second fmi2FreeInstance of the process writes through NULL) or
- * -DFLAW_HANG (fmi2DoStep never returns); without a flaw it is a well-behaved FMU (a damped spring). */
+ * fmi2OK), -DFLAW_SECOND_FREE (the second fmi2FreeInstance of the process writes through NULL),
+ * -DFLAW_HANG (fmi2DoStep never returns; it first appends its process id to the file named by the
+ * environment variable FLAWED_FMU_HANG_MARK, if set, so that a test knows a case is hanging) or
+ * -DFLAW_NAN_OUTPUT (S2 is NaN after every step, the same NaN each time; this one also gets and sets its
+ * FMU state); without a flaw it is a well-behaved FMU (a damped spring). */
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
@@ -78,6 +82,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     Model *m = c; (void)t; (void)noSet;
     if (m->mode != STEPPING) return fmi2Error;
 #ifdef FLAW_HANG
+    const char *mark = getenv("FLAWED_FMU_HANG_MARK");
+    FILE *f = mark ? fopen(mark, "a") : NULL;
+    if (f) { fprintf(f, "%ld\n", (long)getpid()); fclose(f); }
     for (;;) sleep(1); /* the flaw: never returns */
 #endif
     for (int i = 0; i < 4; i++) if (!isfinite(m->v[i])) return fmi2Discard;
@@ -87,6 +94,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
         double a = tau - 20.0 * (q - 0.5) - 2.0 * w;
         m->v[4 + j] = q + h * w; m->v[6 + j] = w + h * a;
     }
+#ifdef FLAW_NAN_OUTPUT
+    m->v[9] = NAN; /* the flaw: a NaN output (repeatable: the same bits after a reset or a restore) */
+#endif
     return fmi2OK;
 }
 
@@ -98,9 +108,18 @@ REFUSE_ALL(fmi2GetString, fmi2String)
 REFUSE_ALL(fmi2SetInteger, const fmi2Integer)
 REFUSE_ALL(fmi2SetBoolean, const fmi2Boolean)
 REFUSE_ALL(fmi2SetString, const fmi2String)
+#ifdef FLAW_NAN_OUTPUT /* the FMU state: a copy of the model */
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
+    Model *copy = malloc(sizeof *copy);
+    if (!copy) return fmi2Error;
+    *copy = *(Model *)c; *s = copy; return fmi2OK; }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { *(Model *)c = *(Model *)s; return fmi2OK; }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { (void)c; free(*s); *s = NULL; return fmi2OK; }
+#else
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { (void)c; (void)s; return fmi2Error; }
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { (void)c; (void)s; return fmi2Error; }
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { (void)c; (void)s; return fmi2Error; }
+#endif
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) {
     (void)c; (void)s; (void)n; return fmi2Error; }
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) {

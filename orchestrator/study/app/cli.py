@@ -606,6 +606,7 @@ def _renames(args: argparse.Namespace) -> dict[str, str] | None:
 
 
 def _check(args: argparse.Namespace) -> int:
+    from ...problems import Problem
     from ..qualify import scenario_entry
     from ..qualify.levels import runnable_problems
     from .api import check
@@ -616,15 +617,15 @@ def _check(args: argparse.Namespace) -> int:
     if args.scenario is not None:
         rename = {**scenario_entry(args.scenario, args.role)[1], **rename}
     report = check(args.fmu, args.role, rename or None)
-    print(report.format())
-    # names and units are not enough: the FMU must load and initialise here
+    # names and units are not enough: the FMU must load and initialise here; the verdict line comes last
     cannot_run = runnable_problems(args.fmu) if args.fmu.is_file() else []
-    for line in cannot_run:
-        print(f"error: cannot run: {line}")
-    return EXIT_OK if report.ok and not cannot_run else EXIT_FAILED
+    report = report.adding([Problem("binary", "cannot run", line) for line in cannot_run])
+    print(report.format())
+    return EXIT_OK if report.ok else EXIT_FAILED
 
 
 def _qualify(args: argparse.Namespace) -> int:
+    from ...stopping import StopSignals
     from ..qualify import qualify
 
     rename = _renames(args)
@@ -634,17 +635,20 @@ def _qualify(args: argparse.Namespace) -> int:
     def show(check: object) -> None:
         print(f"{check.verdict:4} {check.id}: {check.value} {check.why}"[:200], flush=True)
 
-    result = qualify(
-        args.fmu,
-        args.role,
-        args.report,
-        scenario=args.scenario,
-        rename=rename,
-        only=args.only,
-        skip=args.skip,
-        tolerance=args.tolerance,
-        progress=show,
-    )
+    # SIGTERM and SIGHUP stop it as Ctrl-C does (every FMU runs in a child process, which is killed; the
+    # earlier report stays): at once, wherever the main thread waits
+    with StopSignals() as signals, signals.raising():
+        result = qualify(
+            args.fmu,
+            args.role,
+            args.report,
+            scenario=args.scenario,
+            rename=rename,
+            only=args.only,
+            skip=args.skip,
+            tolerance=args.tolerance,
+            progress=show,
+        )
     failed = [c.id for c in result.checks if c.failed]
     print(
         f"{len(result.checks)} checks, {len(failed)} failed: {', '.join(failed) or 'none'}; "

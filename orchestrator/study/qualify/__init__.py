@@ -16,19 +16,26 @@ A battery in levels, each check with a verdict PASS, FAIL or N/A (a check that d
     the plant's step halved and doubled, the controller's sample period kept.
 
 :func:`qualify` is the Python entry point; the report is ``report.html``, ``report.json``, ``junit.xml``
-and PNG figures in the report folder.
+and PNG figures in the report folder, which is replaced whole when the qualification ends (:mod:`.report`).
+
+The FMU is read once, within the archive limits (:func:`.levels.admit`): unpacked into one folder that
+every level uses. A file that cannot be an FMU, or is one the levels do not run (an FMI version outside
+:data:`FMI_VERSIONS`, no co-simulation, no binary for this platform), stops at the contract level (run
+even when skipped); every other level is then N/A with the reason.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
 import hashlib
+import tempfile
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .checks import (
+    FMI_VERSIONS,
     LEVELS,
     TOLERANCES,
     Check,
@@ -37,7 +44,20 @@ from .checks import (
     parse_tolerances,
 )
 
-__all__ = ["LEVELS", "TOLERANCES", "Check", "QualifyError", "QualifyReport", "qualify", "scenario_entry"]
+if TYPE_CHECKING:
+    from ...archive import ArchiveLimits
+    from .levels import Admission, Candidate
+
+__all__ = [
+    "FMI_VERSIONS",
+    "LEVELS",
+    "TOLERANCES",
+    "Check",
+    "QualifyError",
+    "QualifyReport",
+    "qualify",
+    "scenario_entry",
+]
 
 
 @dataclass(frozen=True)
@@ -112,21 +132,27 @@ def _cache_dir() -> Path:
 
 
 def _identity(
-    path: Path, given: Path, role: str, levels: tuple[str, ...], tol: Mapping[str, float]
+    path: Path, given: Path, role: str, levels: tuple[str, ...], tol: Mapping[str, float], readable: bool
 ) -> dict[str, Any]:
+    """The component's identity; its model description only when the guarded reading found it
+    ``readable`` (a member beyond the limits is never read)."""
     found: dict[str, Any] = {"fmu": str(given), "role": role}
     try:
-        data = path.read_bytes()
-        found |= {"size [bytes]": len(data), "sha256": hashlib.sha256(data).hexdigest()}
-        from ...interface import fmu_interface
+        with path.open("rb") as fh:
+            digest = hashlib.file_digest(fh, "sha256")
+        found |= {"size [bytes]": path.stat().st_size, "sha256": digest.hexdigest()}
+        if readable:
+            from ...interface import fmu_interface
 
-        declared = fmu_interface(path)
-        found |= {
-            "modelName": declared.model_name,
-            "guid": declared.guid,
-            "fmiVersion": declared.fmi_version,
-            "generationTool": declared.generation_tool or "",
-        }
+            declared = fmu_interface(path)
+            found |= {
+                "modelName": declared.model_name,
+                "guid": declared.guid,
+                "fmiVersion": declared.fmi_version,
+                "generationTool": declared.generation_tool or "",
+            }
+        else:
+            found["unreadable"] = "not an FMU the contract level could read (contract.file says why)"
     except Exception as exc:  # an unreadable file is reported by the contract level; keep what we have
         found["unreadable"] = " ".join(str(exc).split())[:200]
     found |= {
@@ -149,6 +175,7 @@ def qualify(
     tolerance: Iterable[str] | Mapping[str, float] | None = None,
     fmu_dir: str | Path | None = None,
     progress: Callable[[Check], None] | None = None,
+    limits: ArchiveLimits | None = None,
 ) -> QualifyReport:
     """Run the qualification battery on a component and write its report.
 
@@ -159,7 +186,9 @@ def qualify(
     role
         ``"plant"`` or ``"controller"``.
     report
-        The report folder (created; its report files are replaced).
+        The report folder: absent, empty or an earlier report, replaced whole at the end (the files are
+        written into ``REPORT.partial-<time>`` beside it first; a qualification stopped before its end,
+        by Ctrl-C or an error, leaves the earlier report as it was and removes its own files).
     scenario
         A ``.toml`` scenario (or shipped name) whose ``role`` entry gives the renames, the connections'
         factors and offsets and the parameters, as ``softarm run`` reads them.
@@ -174,6 +203,9 @@ def qualify(
         built if missing.
     progress
         Called with each check as it is decided.
+    limits
+        What the FMU's archive must keep to be unpacked (:class:`orchestrator.archive.ArchiveLimits`:
+        members, their sizes); default: the limits of ``softarm run``.
 
     Returns
     -------
@@ -183,11 +215,15 @@ def qualify(
     Raises
     ------
     QualifyError
-        Unknown role, level or tolerance, a malformed rename, no FMU given.
+        Unknown role, level or tolerance, a malformed rename, no FMU given; (``ReportFolderError``) a
+        report folder that holds files no qualification wrote.
+    OutputBusyError
+        Another qualification, run or sweep is writing the report folder (or a folder holding it).
     """
+    from ...outdir import OutputTransaction
     from ..runs import default_fmu_dir
     from . import levels as lv
-    from .report import write_report
+    from .report import REPORT_FOLDER, write_report
 
     if role not in ("plant", "controller"):
         raise QualifyError(f"unknown role {role!r}; the roles are plant and controller")
@@ -213,8 +249,49 @@ def qualify(
     if not path.is_file():
         raise QualifyError(f"no FMU file {path}")
     cand = lv.Candidate(path, role, ours, names, transforms, parameters)
-    folder = Path(report)
-    folder.mkdir(parents=True, exist_ok=True)
+    # the path as given (no machine's folder in a report made from a relative path)
+    given = Path(fmu) if fmu is not None else path
+    output = OutputTransaction(Path(report), REPORT_FOLDER)
+    with output, tempfile.TemporaryDirectory(prefix="softarm_qualify_fmu_") as scratch:
+        staging = output.stage({"": {"qualify": str(given), "role": role}})
+        try:
+            admission = lv.admit(path, Path(scratch, "fmu"), limits)
+            checks = _levels(cand, selected, tol, staging, admission, progress)
+            identity = _identity(path, given, role, selected, tol, bool(admission.version))
+            written = write_report(staging, checks, identity)
+            _finished(staging, checks)
+            output.commit()
+        except BaseException:  # Ctrl-C, an error: the earlier report stays as it was, nothing of this one
+            output.abandon()
+            raise
+    return QualifyReport(tuple(checks), {k: output.out / p.name for k, p in written.items()})
+
+
+def _finished(staging: Path, checks: list[Check]) -> None:
+    """The staging folder's metadata.json (its "running" record) says the qualification ended; the
+    commit then adds ``complete`` and the list of the files written, with their sha256."""
+    from ...outdir import METADATA_NAME, read_json, write_json_atomic
+
+    meta = read_json(staging / METADATA_NAME) or {}
+    meta.pop("note", None)
+    write_json_atomic(
+        staging / METADATA_NAME, {**meta, "status": "ok", "passed": not any(c.failed for c in checks)}
+    )
+
+
+def _levels(
+    cand: Candidate,
+    selected: tuple[str, ...],
+    tol: Mapping[str, float],
+    folder: Path,
+    admission: Admission,
+    progress: Callable[[Check], None] | None,
+) -> list[Check]:
+    """The checks of the ``selected`` levels on the admitted candidate, figures written into ``folder``;
+    every child process started is killed at once when this is interrupted (:class:`.children.Children`)."""
+    from . import levels as lv
+    from .children import Children
+
     checks: list[Check] = []
 
     def add(found: list[Check]) -> None:
@@ -223,28 +300,28 @@ def qualify(
             if progress is not None:
                 progress(c)
 
-    runner = lv.Runner(tol["run_timeout"], _cache_dir())
+    children = Children()
+    unpacked = {cand.fmu: admission.unpacked} if admission.unpacked is not None else {}
+    runner = lv.Runner(tol["run_timeout"], children, _cache_dir(), unpacked)
+    if admission.refusal and "contract" not in selected:  # what stops every level is said
+        selected = ("contract", *selected)
     runnable = True
     for level in selected:
+        if level != "contract" and admission.refusal:
+            add([Check(f"{level}.run", level, "N/A", why=admission.refusal)])
+            continue
         if level != "contract" and level != "fmi" and not runnable:
             add([Check(f"{level}.run", level, "N/A", why="the contract level found the FMU unable to run")])
             continue
         if level == "contract":
-            add(lv.contract_level(cand, tol))
-            runnable = not any(
-                c.failed
-                for c in checks
-                if c.id in ("contract.file", "contract.binary", "contract.runs", "contract.signals")
-            )
+            add(lv.contract_level(cand, tol, admission, children))
+            runnable = not any(c.failed for c in checks if c.id in ("contract.runs", "contract.signals"))
         elif level == "fmi":
-            add(lv.fmi_level(cand, tol))
+            add(lv.fmi_level(cand, tol, admission, children))
         elif level == "reference":
             add(lv.reference_level(cand, tol, folder, runner))
         elif level == "closed-loop":
             add(lv.closed_loop_level(cand, tol, folder, runner))
         else:
             add(lv.robustness_level(cand, tol, folder, runner))
-    # the path as given (no machine's folder in a report made from a relative path) and its digest
-    given = Path(fmu) if fmu is not None else path
-    paths = write_report(folder, checks, _identity(path, given, role, selected, tol))
-    return QualifyReport(tuple(checks), paths)
+    return checks

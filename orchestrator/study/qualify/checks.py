@@ -10,6 +10,7 @@ from types import MappingProxyType
 from ...errors import OrchestratorError
 
 __all__ = [
+    "FMI_VERSIONS",
     "LEVELS",
     "TOLERANCES",
     "VERDICTS",
@@ -21,6 +22,10 @@ __all__ = [
 
 #: the levels in the order they run
 LEVELS = ("contract", "fmi", "reference", "closed-loop", "robustness")
+#: the FMI versions (``fmiVersion`` of modelDescription.xml) whose co-simulation FMUs the levels after
+#: ``contract`` run: the one place that says it. An FMU of another version is an FMU all the same; the
+#: contract level reports its version and the other levels are N/A, saying why.
+FMI_VERSIONS = ("2.0",)
 VERDICTS = ("PASS", "FAIL", "N/A")
 
 #: default tolerances: name -> (value, unit, meaning)

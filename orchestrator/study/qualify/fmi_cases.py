@@ -4,8 +4,10 @@
 through fmpy, as a host would, and prints one JSON line ``{"verdict", "value", "why"}`` last. Before each
 FMI call it prints ``call NAME``, so that the parent can name the call during which the process died (a
 signal) or stopped answering (a time-out). Inputs are held at their start values (0 without one), the
-step is ``CONFIG_JSON["step"]`` [s]; the FMU is unpacked into ``CONFIG_JSON["unzip"]`` (made and
-removed by the parent, also when this process dies).
+step is ``CONFIG_JSON["step"]`` [s]; the FMU is the one the parent unpacked once for the qualification
+into ``CONFIG_JSON["unpacked"]`` (within the archive limits: :func:`orchestrator.archive.unpack`). A case
+that stops on an unexpected error prints its verdict like the others (FAIL, naming the error), never a
+traceback.
 
 Expected answers follow FMI 2.0: a value reference the FMU does not have, a get of the wrong type and a
 fixed parameter set after initialisation are errors the FMU must report (a status other than fmi2OK and
@@ -33,13 +35,11 @@ class _Host:
     """One FMU opened by fmpy, its instances created with a logger that keeps every message."""
 
     def __init__(self, path: str, config: dict[str, Any]) -> None:
-        import fmpy
-
         from ...interface import fmu_interface
 
         self.interface = fmu_interface(path)
         self.variables = list(self.interface.variables.values())
-        self.unzip = fmpy.extract(path, unzipdir=config["unzip"])
+        self.unzip = str(config["unpacked"])
         self.step = float(config["step"])
         self.log: list[str] = []
         self.reals = [v for v in self.variables if v.type == "Real"]
@@ -139,8 +139,17 @@ def _finite(values: list[float]) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+def _bits(values: list[float]) -> bytes:
+    return struct.pack(f"<{len(values)}d", *values)
+
+
+def _same(a: list[float], b: list[float]) -> bool:
+    """Bit for bit: a NaN equals the same NaN (``==`` never holds for one), 0.0 differs from -0.0."""
+    return _bits(a) == _bits(b)
+
+
 def _digest(values: list[float]) -> str:
-    return hashlib.sha256(struct.pack(f"<{len(values)}d", *values)).hexdigest()[:16]
+    return hashlib.sha256(_bits(values)).hexdigest()[:16]
 
 
 # ------------------------------------------------------------------------------------------- cases
@@ -185,7 +194,7 @@ def reset(host: _Host, config: dict[str, Any]) -> dict[str, str]:
     second = host.run(slave, steps)
     call("fmi2Terminate", slave.terminate)
     host.free(slave)
-    if first != second:
+    if not _same(first, second):
         return _result(
             "FAIL", "outputs differ", f"a run after fmi2Reset differs from the first ({steps} steps)"
         )
@@ -307,7 +316,7 @@ def fmu_state(host: _Host, config: dict[str, Any]) -> dict[str, str]:
         checked = "get/set and serialize/deserialize"
     call("fmi2FreeFMUstate", slave.freeFMUstate, state)
     host.free(slave)
-    if ahead != again or ahead != serialized:
+    if not (_same(ahead, again) and _same(ahead, serialized)):
         return _result("FAIL", "outputs differ", f"the steps after a restored state differ ({checked})")
     return _result("PASS", "identical", f"{checked}: the steps after a restored state repeat bit for bit")
 
@@ -338,12 +347,16 @@ CASES: dict[str, Callable[[_Host, dict[str, Any]], dict[str, str]]] = {
 
 def main(argv: list[str]) -> int:
     case, path, config = argv[0], argv[1], json.loads(argv[2])
-    host = _Host(path, config)
+    host: _Host | None = None
     try:
+        host = _Host(path, config)
         result = CASES[case](host, config)
     except _StatusError as exc:
         result = _result("FAIL", _NAMES.get(exc.status, str(exc.status)), f"{exc} (expected fmi2OK)")
-    result["log"] = host.log[-20:]
+    except Exception as exc:  # fmpy or the FMU raised: the case's verdict, in one line (no traceback)
+        text = " ".join(str(exc).split())[:300]
+        result = _result("FAIL", type(exc).__name__, f"the case stopped: {type(exc).__name__}: {text}")
+    result["log"] = host.log[-20:] if host is not None else []
     print(json.dumps(result), flush=True)
     return 0
 

@@ -1,16 +1,17 @@
-"""The five levels of the battery; each returns its checks (and writes its figures into the report folder).
+"""The five levels of the battery; each returns its checks (and writes its figures into the report's
+staging folder).
 
-The candidate stands in for our component of its role; every behavioural level compares it with ours
-under the same inputs, and runs each simulation in a child process (:mod:`.sim`).
+The candidate is read once, within the archive limits (:func:`admit`): every level uses the folder it was
+unpacked into. It stands in for our component of its role; every behavioural level compares it with ours
+under the same inputs, and runs each case and simulation in a child process (:mod:`.fmi_cases`,
+:mod:`.sim`) started through the qualification's :class:`.children.Children`.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
-import subprocess
 import sys
 import tempfile
 from collections.abc import Mapping
@@ -20,12 +21,17 @@ from typing import Any
 
 import numpy as np
 
-from .checks import Check
+from ...archive import ArchiveLimits
+from ...outdir import pause_point
+from .checks import FMI_VERSIONS, Check
+from .children import Children
 from .sim import ClosedLoop, OpenLoop, Outcome, run_in_child
 from .stimuli import controller_stimuli, plant_stimuli
 
 __all__ = [
+    "Admission",
     "Candidate",
+    "admit",
     "closed_loop_level",
     "contract_level",
     "fmi_level",
@@ -77,10 +83,86 @@ def _fmt(x: float) -> str:
 
 
 # ------------------------------------------------------------------------------------------ contract
+@dataclass(frozen=True)
+class Admission:
+    """What the one guarded reading of the candidate found, before any level runs (:func:`admit`).
+
+    Attributes
+    ----------
+    file
+        What keeps it from being an FMU the levels run (the archive, its limits and members, its model
+        description, its FMI version and kind), one line each: ``contract.file``'s findings.
+    validation
+        What fmpy's validation reported; None when it did not run (the file stopped before it).
+    binary_problems
+        Why it has no binary for this platform; None when that was not looked at.
+    binary
+        The archive name of its binary for this platform, when it has one.
+    unpacked
+        The folder it was unpacked into, once for every level (None: not unpacked).
+    refusal
+        Why no level after ``contract`` can run it ("": they can).
+    version
+        The FMI version it declares ("": unreadable).
+    """
+
+    file: tuple[str, ...]
+    validation: tuple[str, ...] | None = None
+    binary_problems: tuple[str, ...] | None = None
+    binary: str | None = None
+    unpacked: Path | None = None
+    refusal: str = ""
+    version: str = ""
+
+
+def admit(path: Path, folder: Path, limits: ArchiveLimits | None = None) -> Admission:
+    """Read the candidate once, within ``limits``: its archive and model description (without loading
+    anything), its FMI version and kind against :data:`.checks.FMI_VERSIONS`, its binary; then, if the
+    levels can run it, unpack it into ``folder`` (:func:`orchestrator.archive.unpack`), the copy every
+    level uses."""
+    from ...archive import ArchiveError, unpack
+    from ...interface import fmu_interface
+    from ...preflight import binary_member, fmu_file_problems
+
+    validation: list[str] = []
+    try:
+        problems, _ = fmu_file_problems(path, validation, limits)
+    except OSError as exc:
+        why = f"cannot be read: {exc.strerror or exc}"
+        return Admission((why,), refusal=f"the file {why}")
+    unreadable = [str(p) for p in problems if p.kind == "file"]
+    if unreadable:
+        why = unreadable[0].removeprefix("not an FMU: ")
+        return Admission(tuple(unreadable), refusal=f"the file cannot be an FMU: {why}")
+    declared = fmu_interface(path)  # readable: fmu_file_problems read it
+    version, kinds = declared.fmi_version, " and ".join(declared.kinds) or "no interface"
+    refused = [str(p) for p in problems if p.kind == "version"]
+    if version not in FMI_VERSIONS:
+        why = f"an FMI {version} FMU ({kinds}): the levels run FMI {' or '.join(FMI_VERSIONS)} FMUs"
+        return Admission(tuple(refused) or (why,), refusal=why, version=version)
+    if declared.co_simulation is None:
+        why = f"an FMI {version} FMU without co-simulation ({kinds}): the levels run co-simulation FMUs"
+        return Admission(tuple(refused) or (why,), refusal=why, version=version)
+    if refused:  # the master refuses what the levels would run (its own list of versions)
+        return Admission(tuple(refused), refusal=refused[0], version=version)
+    missing = tuple(str(p) for p in problems if p.kind == "binary")
+    found = Admission((), tuple(validation), missing, None, None, "", version)
+    if missing:
+        return replace(found, refusal=f"no binary for this platform: {missing[0]}")
+    binary = binary_member(declared.co_simulation.model_identifier)
+    try:
+        unpacked = unpack(path, folder, limits)
+    except ArchiveError as exc:
+        why = f"cannot be unpacked: {' '.join(str(exc).split())}"
+        return replace(found, file=(why,), binary=binary, refusal=f"the file {why}")
+    return replace(found, binary=binary, unpacked=unpacked)
+
+
 def runnable_problems(path: Path, timeout: float = 120.0) -> list[str]:
     """Why an FMU cannot run: its file (zip, sizes, a binary for this platform), its binary loaded in a
     child process, and one instance made, initialised and freed in another (an FMU whose Python code
     raises on import fails here). Empty when it can run."""
+    from ...archive import ArchiveError, unpack
     from ...preflight import _check_files
 
     # each problem without its "fmu <path>" label; fmpy's validation is a check of its own
@@ -88,58 +170,91 @@ def runnable_problems(path: Path, timeout: float = 120.0) -> list[str]:
     problems = [p.message for p in _check_files([("fmu", path)], {}) if p.kind != "validation"]
     if problems:
         return problems
-    result = _fmi_case(path, "smoke", {"step": _STEP}, timeout)
+    with tempfile.TemporaryDirectory(prefix="softarm_check_") as folder:
+        try:
+            unpacked = unpack(path, Path(folder, "fmu"))
+        except ArchiveError as exc:
+            return [f"cannot be unpacked: {exc}"]
+        result = _fmi_case(unpacked, path, "smoke", {"step": _STEP}, timeout, Children())
     if result["verdict"] != "PASS":
         return [f"an instance cannot be made and initialised: {result['why']}"]
     return []
 
 
-def contract_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
-    """``contract``: the file and its binary, fmpy's validation, co-simulation, the role's signals."""
-    from ...preflight import fmu_file_problems
-    from ...problems import Problem
+def _runs(cand: Candidate, admission: Admission, tol: Mapping[str, float], children: Children) -> list[str]:
+    """Why the admitted candidate cannot run: its binary loaded in a child process (from the unpacked
+    copy), then one instance made, initialised and freed in another."""
+    from ...preflight import LOAD_TIMEOUT, load_command, load_failure
+
+    if admission.unpacked is None or admission.binary is None:
+        return [admission.refusal or "the file was not unpacked"]
+    command = load_command(admission.unpacked, admission.binary, admission.unpacked)
+    loaded = children.run(command, LOAD_TIMEOUT)
+    why = (
+        f"loading it did not finish within {LOAD_TIMEOUT:g} s"
+        if loaded.hung
+        else load_failure(loaded.status, loaded.output)
+    )
+    if why is not None:
+        return [f"its binary {admission.binary} cannot be loaded: {why}"]
+    result = _fmi_case(admission.unpacked, cand.fmu, "smoke", {"step": _STEP}, tol["fmi_timeout"], children)
+    if result["verdict"] != "PASS":
+        return [f"an instance cannot be made and initialised: {result['why']}"]
+    return []
+
+
+def contract_level(
+    cand: Candidate, tol: Mapping[str, float], admission: Admission, children: Children
+) -> list[Check]:
+    """``contract``: the file and its binary, fmpy's validation, co-simulation, the role's signals; each
+    check says N/A, and why, where what it looks at could not be reached (never a PASS unchecked)."""
     from ..contract import check_fmu
 
-    checks: list[Check] = []
-    validation: list[str] = []
-    try:
-        file_problems, _ = fmu_file_problems(cand.fmu, validation)
-    except OSError as exc:
-        file_problems = [Problem("file", "", str(exc))]
-    binary = [str(p) for p in file_problems if p.kind == "binary"]
-    other = [str(p) for p in file_problems if p.kind not in ("binary", "validation")]
-    checks.append(
+    versions = " or ".join(FMI_VERSIONS)
+    checks = [
         Check(
             "contract.file",
             "contract",
-            "FAIL" if other else "PASS",
-            f"{len(other)} problem(s)",
-            "a zip with a readable FMI 2.0 co-simulation modelDescription.xml, within size limits",
-            "; ".join(other) or "readable FMI 2.0 co-simulation FMU",
+            "FAIL" if admission.file else "PASS",
+            f"{len(admission.file)} problem(s)",
+            f"a zip within the unpacking limits (members, their sizes, no absolute, '..' or symbolic-link "
+            f"member) with a readable FMI {versions} co-simulation modelDescription.xml",
+            "; ".join(admission.file) or f"readable FMI {admission.version} co-simulation FMU",
         )
-    )
-    checks.append(
-        Check(
-            "contract.validate",
-            "contract",
-            "FAIL" if validation else "PASS",
-            f"{len(validation)} problem(s)",
-            "fmpy.validation.validate_fmu reports nothing",
-            "; ".join(validation) or "fmpy's validation passes",
+    ]
+    before = admission.refusal or "the file stopped before"
+    validation = admission.validation
+    if validation is None:
+        checks.append(Check("contract.validate", "contract", "N/A", why=f"not validated: {before}"))
+    else:
+        checks.append(
+            Check(
+                "contract.validate",
+                "contract",
+                "FAIL" if validation else "PASS",
+                f"{len(validation)} problem(s)",
+                "fmpy.validation.validate_fmu reports nothing",
+                "; ".join(validation) or "fmpy's validation passes",
+            )
         )
-    )
-    checks.append(
-        Check(
-            "contract.binary",
-            "contract",
-            "FAIL" if binary else "PASS",
-            "",
-            "a binary for this platform",
-            "; ".join(binary) or "present",
+    missing = admission.binary_problems
+    if missing is None:
+        checks.append(Check("contract.binary", "contract", "N/A", why=f"not looked for: {before}"))
+    else:
+        checks.append(
+            Check(
+                "contract.binary",
+                "contract",
+                "FAIL" if missing else "PASS",
+                "",
+                "a binary for this platform",
+                "; ".join(missing) or f"{admission.binary} present",
+            )
         )
-    )
-    if not other and not binary:
-        runnable = runnable_problems(cand.fmu, tol["fmi_timeout"])
+    if admission.refusal:
+        checks.append(Check("contract.runs", "contract", "N/A", why=admission.refusal))
+    else:
+        runnable = _runs(cand, admission, tol, children)
         checks.append(
             Check(
                 "contract.runs",
@@ -150,13 +265,12 @@ def contract_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
                 "; ".join(runnable) or "loaded, instantiated, initialised and freed",
             )
         )
-    else:
-        checks.append(Check("contract.runs", "contract", "N/A", why="the file or its binary is unusable"))
-    if other:
-        checks.append(Check("contract.signals", "contract", "N/A", why="the model description is unreadable"))
+    if not admission.version or admission.version not in FMI_VERSIONS:
+        why = admission.refusal or "the model description is unreadable"
+        checks.append(Check("contract.signals", "contract", "N/A", why=why))
         return checks
-    report = check_fmu(cand.fmu, cand.role, dict(cand.rename) or None, validation=validation)
-    errors = [str(e) for e in report.of_level("error", besides=("validation",))]
+    report = check_fmu(cand.fmu, cand.role, dict(cand.rename) or None, validation=list(validation or ()))
+    errors = [str(e) for e in report.of_level("error", besides=("validation", "version"))]
     checks.append(
         Check(
             "contract.signals",
@@ -174,48 +288,33 @@ def contract_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
 _SIGNALS = {s.value: s.name for s in signal.Signals}
 
 
-def _fmi_case(path: Path, case: str, config: Mapping[str, Any], timeout: float) -> dict[str, Any]:
-    """Play one case of :mod:`.fmi_cases` in a child process; a death names the signal and the call."""
-    folder = tempfile.mkdtemp(prefix="softarm_qualify_fmi_")
-    try:
-        command = [
-            sys.executable,
-            "-m",
-            "softarm.orchestrator.study.qualify.fmi_cases",
-            case,
-            str(path),
-            json.dumps({**config, "unzip": folder}),
-        ]
-        child = subprocess.Popen(
-            command,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            errors="replace",
-        )
-        try:
-            out, _ = child.communicate(timeout=timeout)
-            hung = False
-        except subprocess.TimeoutExpired:
-            child.kill()
-            out, _ = child.communicate()
-            hung = True
-    finally:
-        shutil.rmtree(folder, ignore_errors=True)
-    lines = [line for line in out.splitlines() if line.strip()]
+def _fmi_case(
+    unpacked: Path, path: Path, case: str, config: Mapping[str, Any], timeout: float, children: Children
+) -> dict[str, Any]:
+    """Play one case of :mod:`.fmi_cases` on the FMU ``path`` unpacked in ``unpacked``, in a child
+    process; a death names the signal and the call."""
+    command = [
+        sys.executable,
+        "-m",
+        "softarm.orchestrator.study.qualify.fmi_cases",
+        case,
+        str(path),
+        json.dumps({**config, "unpacked": str(unpacked)}),
+    ]
+    done = children.run(command, timeout)
+    lines = [line for line in done.output.splitlines() if line.strip()]
     calls = [line[5:] for line in lines if line.startswith("call ")]
     during = f" during {calls[-1]}" if calls else ""
     tail = [line for line in lines if not line.startswith("call ")][-20:]
-    if hung:
+    if done.hung:
         return {
             "verdict": "FAIL",
             "value": "time-out",
             "log": tail,
             "why": f"no answer within {timeout:g} s{during} (time-out; the process was killed)",
         }
-    if child.returncode < 0:
-        name = _SIGNALS.get(-child.returncode, f"signal {-child.returncode}")
+    if done.status < 0:
+        name = _SIGNALS.get(-done.status, f"signal {-done.status}")
         return {
             "verdict": "FAIL",
             "value": name,
@@ -227,9 +326,9 @@ def _fmi_case(path: Path, case: str, config: Mapping[str, Any], timeout: float) 
     except (IndexError, ValueError):
         return {
             "verdict": "FAIL",
-            "value": f"exit {child.returncode}",
+            "value": f"exit {done.status}",
             "log": tail,
-            "why": f"the host process ended with status {child.returncode}{during}: "
+            "why": f"the host process ended with status {done.status}{during}: "
             f"{tail[-1] if tail else 'no output'}",
         }
 
@@ -247,16 +346,20 @@ _FMI_CASES = (
 )
 
 
-def fmi_level(cand: Candidate, tol: Mapping[str, float]) -> list[Check]:
+def fmi_level(
+    cand: Candidate, tol: Mapping[str, float], admission: Admission, children: Children
+) -> list[Check]:
     """``fmi``: each case in its own process; then two runs compared bit for bit (determinism)."""
-    from concurrent.futures import ThreadPoolExecutor
-
+    if admission.unpacked is None:
+        return [Check("fmi.run", "fmi", "N/A", why=admission.refusal or "the file was not unpacked")]
     config = {"step": _STEP, "steps": 20}
     checks = []
     # the cases are independent processes: a few at once, so that hung ones wait their time-outs together
     jobs = [(case, config) for case in _FMI_CASES] + [("trace", {**config, "steps": 50})] * 2
-    with ThreadPoolExecutor(max_workers=_CONCURRENT) as pool:
-        answers = list(pool.map(lambda job: _fmi_case(cand.fmu, *job, tol["fmi_timeout"]), jobs))
+    unpacked, timeout = admission.unpacked, tol["fmi_timeout"]
+    answers = children.map(
+        lambda job: _fmi_case(unpacked, cand.fmu, *job, timeout, children), jobs, _CONCURRENT
+    )
     for case, r in zip(_FMI_CASES, answers, strict=False):
         checks.append(
             Check(
@@ -351,8 +454,6 @@ def reference_level(
     cand: Candidate, tol: Mapping[str, float], report_dir: Path, runner: Runner
 ) -> list[Check]:
     """``reference``: open loop beside our component under fixed stimuli, sample by sample."""
-    from concurrent.futures import ThreadPoolExecutor
-
     from .figures import comparison_figure
 
     if cand.role == "plant":
@@ -366,8 +467,7 @@ def reference_level(
                 recorded[stim.name] = (run.columns, run.data)
         stimuli, outputs = controller_stimuli(recorded, _STEP), _CONTROLLER_OUTPUTS
     jobs = [(stim, ours) for stim in stimuli for ours in (True, False)]
-    with ThreadPoolExecutor(max_workers=_CONCURRENT) as pool:
-        done = list(pool.map(lambda job: _open(runner, cand, job[1], job[0], outputs), jobs))
+    done = runner.children.map(lambda job: _open(runner, cand, job[1], job[0], outputs), jobs, _CONCURRENT)
     checks: list[Check] = []
     for n, stim in enumerate(stimuli):
         mine, theirs = done[2 * n], done[2 * n + 1]
@@ -405,6 +505,7 @@ def reference_level(
         comparison_figure(
             report_dir / figure, mine, theirs, shown, f"{cand.role} reference: {stim.description}"
         )
+        pause_point(f"write:{figure}")  # test hook: a figure of the report being staged is written
         for name in outputs:
             cid = f"{prefix}.{name}"
             if name not in theirs.present:
@@ -458,12 +559,24 @@ class Runner:
     ----------
     timeout
         Seconds one simulation may take [s].
+    children
+        The qualification's child processes (killed together on Ctrl-C).
     cache
         Folder for our runs' outcomes, or None to keep nothing on disk.
+    unpacked
+        FMU file -> the folder it was unpacked into once for the qualification (the candidate): every
+        simulation of that FMU uses the folder.
     """
 
-    def __init__(self, timeout: float, cache: Path | None = None) -> None:
-        self.timeout, self.cache = timeout, cache
+    def __init__(
+        self,
+        timeout: float,
+        children: Children,
+        cache: Path | None = None,
+        unpacked: Mapping[Path, Path] | None = None,
+    ) -> None:
+        self.timeout, self.children, self.cache = timeout, children, cache
+        self.unpacked = dict(unpacked or {})
         self._seen: dict[bytes, Outcome] = {}
 
     def run(self, system: Any, rate: float = 1.0, *, ours: bool = False) -> Outcome:
@@ -498,7 +611,7 @@ class Runner:
                     return self._seen[key]
                 except Exception:  # a damaged cache file: run again and replace it
                     file.unlink(missing_ok=True)
-        outcome = run_in_child(job, self.timeout)
+        outcome = run_in_child(self._with_unpacked(job), self.timeout, self.children)
         self._seen[key] = outcome
         if file is not None and not outcome.error:
             file.parent.mkdir(parents=True, exist_ok=True)
@@ -506,6 +619,18 @@ class Runner:
             partial.write_bytes(pickle.dumps(outcome))
             partial.replace(file)  # whole or absent, also with two qualifications at once
         return outcome
+
+    def _with_unpacked(self, job: OpenLoop | ClosedLoop) -> OpenLoop | ClosedLoop:
+        """``job`` reading each FMU of :attr:`unpacked` from its folder (after the job's key is taken:
+        the folder changes from one qualification to the next, the run does not)."""
+        if isinstance(job, OpenLoop):
+            return replace(job, unpacked=self.unpacked.get(Path(job.fmu)))
+        found = {
+            c.name: self.unpacked[Path(c.fmu)]
+            for c in job.system.components
+            if c.fmu is not None and Path(c.fmu) in self.unpacked
+        }
+        return replace(job, unpacked=found)
 
 
 def place(cand: Candidate, scenario: str, overrides: tuple[str, ...] = ()) -> Any:
@@ -628,6 +753,7 @@ def closed_loop_level(
         dist, at = _distance(theirs, mine)
         figure = f"closed_loop_{scenario}.png"
         closed_loop_figure(report_dir / figure, theirs, mine, f"closed loop, {scenario}: candidate and ours")
+        pause_point(f"write:{figure}")
         checks.append(
             Check(
                 f"{cid}.distance",

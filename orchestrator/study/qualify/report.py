@@ -1,4 +1,10 @@
-"""The report folder: ``report.html`` (self-contained), ``report.json``, ``junit.xml`` and the PNG figures."""
+"""The report folder: ``report.html`` (self-contained), ``report.json``, ``junit.xml`` and the PNG figures.
+
+A qualification writes its report as a run writes its results (:class:`orchestrator.outdir.OutputTransaction`
+over :data:`REPORT_FOLDER`): into a staging folder beside the report folder, which replaces the report
+folder whole once every file is written; a qualification that does not finish leaves the previous report
+as it was.
+"""
 
 from __future__ import annotations
 
@@ -10,9 +16,36 @@ from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
-from .checks import LEVELS, Check
+from ...outdir import METADATA_NAME, FolderKind, OutputFolderError, read_json
+from .checks import LEVELS, Check, QualifyError
 
-__all__ = ["write_report"]
+__all__ = ["REPORT_FILES", "REPORT_FOLDER", "ReportFolderError", "write_report"]
+
+#: what a report folder holds (metadata.json: the staging's record, then the list of files written)
+REPORT_FILES = ("report.html", "report.json", "junit.xml", "*.png", METADATA_NAME)
+_REPORT_KEYS = frozenset({"identity", "passed", "counts", "checks"})
+
+
+class ReportFolderError(QualifyError, OutputFolderError):
+    """The report folder cannot be used (it holds files no qualification wrote, it is not a folder ...)."""
+
+
+def _is_report(path: Path) -> bool:
+    """``path`` (a report.json) is one a qualification wrote: its keys."""
+    data = read_json(path)
+    return isinstance(data, dict) and _REPORT_KEYS <= set(data)
+
+
+#: a qualification's report folder, known by its report.json (:func:`orchestrator.outdir.check_folder`)
+REPORT_FOLDER = FolderKind(
+    "qualification",
+    "report.json",
+    _is_report,
+    REPORT_FILES,
+    example="qualify-report",
+    option="--report",
+    error=ReportFolderError,
+)
 
 _COLOURS = {"PASS": "#1a7f37", "FAIL": "#cf222e", "N/A": "#6e7781"}
 

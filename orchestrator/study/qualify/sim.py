@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import pickle
 import signal
-import subprocess
 import sys
 import tempfile
 from collections.abc import Mapping
@@ -20,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from .children import Children
 from .stimuli import Stimulus
 
 __all__ = ["ClosedLoop", "OpenLoop", "Outcome", "run_in_child"]
@@ -46,6 +46,8 @@ class OpenLoop:
         Contract names of the outputs to record (those the FMU lacks are left out).
     parameters
         Parameter values for the FMU (its own names).
+    unpacked
+        The folder the FMU was unpacked into once for the qualification (None: it is unpacked here).
     """
 
     role: str
@@ -55,6 +57,7 @@ class OpenLoop:
     rename: Mapping[str, str] = field(default_factory=dict)
     transforms: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     parameters: Mapping[str, Any] = field(default_factory=dict)
+    unpacked: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -71,11 +74,15 @@ class ClosedLoop:
     plant_rate
         The plant's own step as a multiple of the communication step: 0.5 (two sub-steps per step), 1,
         or 2 (one step of two communication steps every second step, its outputs held in between).
+    unpacked
+        Instance name -> the folder its FMU was unpacked into once for the qualification (the others are
+        unpacked here).
     """
 
     system: Any
     exchange: bool = True
     plant_rate: float = 1.0
+    unpacked: Mapping[str, Path] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -175,7 +182,10 @@ def _open_loop(job: OpenLoop) -> Outcome:
         tuple(connections),
         ("probe.*",),
     )
-    results = simulate(system, {"stim": source, "probe": probe}, raise_on_error=False, validate=False)
+    given: dict[str, Any] = {"stim": source, "probe": probe}
+    if job.unpacked is not None:
+        given["dut"] = FMUSlave(job.fmu, "dut", validate=False, unpacked=job.unpacked)
+    results = simulate(system, given, raise_on_error=False, validate=False)
     columns = ("time", *(c.split(".", 1)[1] for c in results.columns[1:]))
     error = "" if results.error is None else " ".join(str(results.error).split())
     return Outcome(columns, results.data, None, error, tuple(results.messages[-20:]), read)
@@ -183,14 +193,16 @@ def _open_loop(job: OpenLoop) -> Outcome:
 
 def _closed_loop(job: ClosedLoop) -> Outcome:
     from ...master import simulate
+    from ...slaves import FMUSlave
     from ..runs import exchange_from_results
 
-    given = {}
+    given: dict[str, Any] = {
+        name: FMUSlave(job.system.component(name).fmu, name, validate=False, unpacked=folder)
+        for name, folder in job.unpacked.items()
+    }
     if job.plant_rate != 1.0:
-        from ...slaves import FMUSlave
-
-        plant = job.system.component("plant")
-        given["plant"] = _Rate(FMUSlave(plant.fmu, "plant", validate=False), job.plant_rate)
+        plant = given.get("plant") or FMUSlave(job.system.component("plant").fmu, "plant", validate=False)
+        given["plant"] = _Rate(plant, job.plant_rate)
     results = simulate(job.system, given, raise_on_error=False, validate=False)
     exchange = None
     if job.exchange and len(results.data):
@@ -234,7 +246,7 @@ def main(argv: list[str]) -> int:
 
 
 # -------------------------------------------------------------------------------------- the parent
-def run_in_child(job: OpenLoop | ClosedLoop, timeout: float) -> Outcome:
+def run_in_child(job: OpenLoop | ClosedLoop, timeout: float, children: Children) -> Outcome:
     """Run ``job`` in a child process; a death (the signal) or a time-out becomes the outcome's error.
 
     Parameters
@@ -243,35 +255,25 @@ def run_in_child(job: OpenLoop | ClosedLoop, timeout: float) -> Outcome:
         The simulation.
     timeout
         Seconds the child may take [s].
+    children
+        The qualification's child processes (this one is killed with them on Ctrl-C).
     """
     with tempfile.TemporaryDirectory(prefix="softarm_qualify_") as folder:
         job_file, out_file = Path(folder, "job.pickle"), Path(folder, "outcome.pickle")
         job_file.write_bytes(pickle.dumps(job))
         env = {**os.environ, "TMPDIR": folder}  # what the FMUs unpack goes with the folder
-        child = subprocess.Popen(
-            [sys.executable, "-m", "softarm.orchestrator.study.qualify.sim", str(job_file), str(out_file)],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            errors="replace",
-            env=env,
-        )
-        try:
-            output, _ = child.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.communicate()
+        module = "softarm.orchestrator.study.qualify.sim"
+        done = children.run([sys.executable, "-m", module, str(job_file), str(out_file)], timeout, env)
+        if done.hung:
             return Outcome(error=f"the simulation did not finish within {timeout:g} s (time-out)")
-        tail = tuple(line for line in output.splitlines() if line.strip())[-20:]
-        if child.returncode < 0:
-            return Outcome(
-                error=f"the simulation process died of {_signal_name(-child.returncode)}", messages=tail
-            )
+        tail = tuple(line for line in done.output.splitlines() if line.strip())[-20:]
+        if done.status < 0:
+            died = f"the simulation process died of {_signal_name(-done.status)}"
+            return Outcome(error=died, messages=tail)
         if not out_file.is_file():
             last = tail[-1] if tail else ""
             return Outcome(
-                error=f"the simulation process exited with status {child.returncode}: {last}", messages=tail
+                error=f"the simulation process exited with status {done.status}: {last}", messages=tail
             )
         outcome: Outcome = pickle.loads(out_file.read_bytes())
         return outcome
