@@ -5,6 +5,7 @@ the case processes at once; NaN outputs are compared bit for bit."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -15,9 +16,14 @@ import time
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
-from softarm.orchestrator.archive import ArchiveLimits
+from softarm.orchestrator.archive import ArchiveLimits, unpack
 from softarm.orchestrator.study.qualify import FMI_VERSIONS, qualify
+from softarm.orchestrator.study.qualify.children import Children
+from softarm.orchestrator.study.qualify.levels import Candidate, Runner, _without_missing_parameters, place
+from softarm.orchestrator.study.qualify.sim import OpenLoop
+from softarm.orchestrator.study.qualify.stimuli import plant_stimuli
 
 ROOT = Path(__file__).resolve().parents[2]
 WAIT = 300.0  # s: the longest wait for an event (a case process started, a pause reached), never reached
@@ -198,6 +204,27 @@ def test_the_archive_limits_hold_for_every_level(flawed, our_fmus: Path, tmp_pat
     assert within.passed and within.check("fmi.lifecycle").verdict == "PASS"
 
 
+def test_every_simulation_of_the_candidate_reads_the_one_unpacked_copy(
+    flawed, our_fmus: Path, tmp_path: Path
+) -> None:
+    # the candidate file without its binary: a simulation that unpacked the file itself could not load it
+    good = flawed(tmp_path / "good", None)
+    nobin = _rewritten(good, tmp_path / "nobin.fmu", lambda n, d: None if n.startswith("binaries/") else d)
+    copy = unpack(good, tmp_path / "unpacked")
+    runner = Runner(900.0, Children(), None, {nobin: copy})
+    stimulus = plant_stimuli()[0]
+    opened = runner.open(OpenLoop("plant", nobin, stimulus, ("q1", "q2")))
+    assert opened.error == ""
+    # the same binary read from the file itself: identical rows, bit for bit
+    reference = Runner(900.0, Children()).open(OpenLoop("plant", good, stimulus, ("q1", "q2")))
+    assert reference.error == "" and np.array_equal(opened.data, reference.data)
+    cand = Candidate(nobin, "plant", our_fmus)
+    system, _ = _without_missing_parameters(cand, place(cand, "default", ("experiment.stop=0.05",)))
+    closed = runner.run(system)
+    assert closed.error == "" and len(closed.exchange) == 51  # t = 0, 1 ms, ..., 50 ms
+    assert runner.run(system, 2.0).error == ""  # the robustness level's plant at another rate too
+
+
 def test_nan_outputs_repeat_bit_for_bit_after_a_reset_and_a_restored_state(
     flawed, our_fmus: Path, tmp_path: Path
 ) -> None:
@@ -289,16 +316,18 @@ def test_ctrl_c_in_the_fmi_level_kills_the_case_processes_at_once(flawed, tmp_pa
         _wait_for(mark, proc)  # a case process hangs in fmi2DoStep
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=GONE)
-    finally:
+        assert proc.returncode == 130 and "interrupted" in out, out
+        deadline = time.monotonic() + GONE
+        while _processes_with(str(fmu)) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _processes_with(str(fmu)) == []  # every case process, the hung ones among them
+    finally:  # whatever failed, nothing of this test keeps running
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 130 and "interrupted" in out, out
-    deadline = time.monotonic() + GONE
-    while _processes_with(str(fmu)) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert _processes_with(str(fmu)) == []
-    for pid in map(int, mark.read_text().split()):
-        assert not Path(f"/proc/{pid}").exists() or "Z" in Path(f"/proc/{pid}/stat").read_text().split()[2]
+            proc.communicate()
+        for pid in _processes_with(str(fmu)):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
     assert _folder(report) == before  # the earlier report, whole
     assert [p.name for p in tmp_path.iterdir() if ".partial-" in p.name] == []
 
