@@ -186,8 +186,12 @@ class FMI3Slave:
         logging_on: bool = True,
         max_log: int = 200,
         event_mode: bool | None = None,
+        unpacked: str | Path | None = None,
     ) -> None:
         self.path = Path(path)
+        #: the folder the FMU was unpacked into already (orchestrator.archive.unpack), used as it is and
+        #: left in place; None: unpacked into a temporary folder by setup, removed by close
+        self._unpacked = Path(unpacked) if unpacked is not None else None
         self.name = name
         interface = fmu_interface(self.path)
         cs = interface.co_simulation
@@ -263,11 +267,12 @@ class FMI3Slave:
         from fmpy import extract
         from fmpy.fmi3 import FMU3Slave
 
-        self._unzip = Path(extract(str(self.path)))
+        if self._unpacked is None:
+            self._unzip = Path(extract(str(self.path)))
         try:
             self._fmu = FMU3Slave(
                 guid=self._guid,
-                unzipDirectory=str(self._unzip),
+                unzipDirectory=str(self._unzip or self._unpacked),
                 modelIdentifier=self._model_identifier,
                 instanceName=self.name,
             )

@@ -16,9 +16,16 @@ FMI_VERSIONS = ("2.0", "3.0")
 
 
 def fmu_slave(
-    path: str | Path, name: str, *, validate: bool = True, logging_on: bool = True, max_log: int = 200
+    path: str | Path,
+    name: str,
+    *,
+    validate: bool = True,
+    logging_on: bool = True,
+    max_log: int = 200,
+    unpacked: str | Path | None = None,
 ) -> FMUSlave | FMI3Slave:
-    """The slave of the co-simulation FMU at ``path`` (see the classes for the arguments).
+    """The slave of the co-simulation FMU at ``path`` (see the classes for the arguments; ``unpacked``:
+    the folder it was unpacked into already, :func:`orchestrator.archive.unpack`).
 
     Raises
     ------
@@ -26,6 +33,7 @@ def fmu_slave(
         The file is missing, not an FMU, of another FMI version, without co-simulation, or refused by
         the slave (validation problems, a clock it cannot activate ...).
     """
+    options = {"validate": validate, "logging_on": logging_on, "max_log": max_log, "unpacked": unpacked}
     if fmu_interface(path).fmi3:
-        return FMI3Slave(path, name, validate=validate, logging_on=logging_on, max_log=max_log)
-    return FMUSlave(path, name, validate=validate, logging_on=logging_on, max_log=max_log)
+        return FMI3Slave(path, name, **options)
+    return FMUSlave(path, name, **options)

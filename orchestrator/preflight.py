@@ -15,12 +15,13 @@ which are then checked with a stand-in experiment):
    by ``--set`` need not be in the file; the form of every section (all problems at once); every Real
    parameter value finite;
 2. the FMU files: every path exists (a missing one is reported, never built, unless it is one of the
-   shipped FMUs in ``fmus/``); each is a zip whose members pass their CRC check, holds a
-   modelDescription.xml that parses, declares FMI 2.0 co-simulation or model exchange, passes fmpy's
-   validation, and has a binary for this platform that loads **in a child process** (so a truncated or
-   foreign library cannot take this process down) and exports the FMI 2.0 functions of co-simulation
-   (or of model exchange, for an FMU that has only that); whether a component's ``interface`` is one
-   its FMU has is checked with the wiring;
+   shipped FMUs in ``fmus/``); each is a zip within the limits of :mod:`orchestrator.archive` (the
+   number of members, their sizes, no absolute, ``..`` or symbolic-link member) whose members pass
+   their CRC check, holds a modelDescription.xml that parses, declares FMI 2.0 co-simulation or model
+   exchange or FMI 3.0 co-simulation, passes fmpy's validation, and has a binary for this platform that
+   loads **in a child process** (so a truncated or foreign library cannot take this process down) and
+   exports the functions the master calls (:func:`required_functions`); whether a component's
+   ``interface`` is one its FMU has is checked with the wiring;
 3. the application's checks of its instances (:attr:`Hooks.instances`, e.g. an interface contract);
 4. the wiring (:func:`orchestrator.wiring.resolve`, every problem), the application's checks of the
    wired system (:attr:`Hooks.system`), and the size of the run (:func:`orchestrator.master.check_size`).
@@ -45,19 +46,26 @@ import zipfile
 from collections.abc import Callable, Mapping, MutableMapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from .archive import ArchiveLimits, directory_problem
 from .errors import OrchestratorError, WiringError, did_you_mean
 from .problems import Problem, problems_of
 from .system import System
+
+if TYPE_CHECKING:
+    from .interface import FMUInterface
 
 __all__ = [
     "LOAD_TIMEOUT",
     "MAX_TOML_BYTES",
     "Hooks",
     "PreflightError",
+    "binary_member",
     "check_fmu_file",
     "fmu_file_problems",
+    "load_command",
+    "load_failure",
     "prepare_system",
     "validate_fmu",
 ]
@@ -111,12 +119,16 @@ _FMI3_CS_FUNCTIONS = (
 #: the FMI versions the master runs (co-simulation)
 _RUN_VERSIONS = ("2.0", "3.0")
 # run in a child: unpack the FMU's binaries into a folder the parent made (and removes, even if the child
-# dies), dlopen its binary, look up the functions (argv: folder, fmu, member, names...)
+# dies), or take the folder the FMU was unpacked into, dlopen its binary, look up the functions (argv:
+# folder, fmu or its unpacked folder, member, names...)
 _LOAD_SCRIPT = """
 import ctypes, os, sys, zipfile
 tmp, fmu, member, names = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
-with zipfile.ZipFile(fmu) as zf:  # the binaries only: loading one reads nothing else
-    zf.extractall(tmp, [n for n in zf.namelist() if n.startswith("binaries/")])
+if os.path.isdir(fmu):
+    tmp = fmu
+else:
+    with zipfile.ZipFile(fmu) as zf:  # the binaries only: loading one reads nothing else
+        zf.extractall(tmp, [n for n in zf.namelist() if n.startswith("binaries/")])
 try:
     lib = ctypes.CDLL(os.path.join(tmp, member))
 except OSError as exc:
@@ -483,7 +495,9 @@ def check_fmu_file(path: Path, validation: list[str] | None = None) -> tuple[lis
     return [str(p) for p in problems], binary
 
 
-def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[list[Problem], str | None]:
+def fmu_file_problems(
+    path: Path, validation: list[str] | None = None, limits: ArchiveLimits | None = None
+) -> tuple[list[Problem], str | None]:
     """The problems of one FMU file without loading it, and the archive name of its binary.
 
     Parameters
@@ -492,6 +506,9 @@ def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[
         The ``.fmu`` file (known to exist).
     validation
         Filled with what ``fmpy.validation.validate_fmu`` reports, for the contract check.
+    limits
+        What the archive must keep (:func:`orchestrator.archive.directory_problem`: the number of
+        members, safe member names, the sizes); default :class:`~orchestrator.archive.ArchiveLimits`.
 
     Returns
     -------
@@ -500,27 +517,18 @@ def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[
         (their lines without the file name), and ``binaries/<platform>/<modelIdentifier><ext>`` when the
         file is fit to be loaded.
     """
-    import fmpy
-
     from .errors import FMULoadError
     from .interface import fmpy_description, fmu_interface
-    from .ssp import MAX_EXTRACTED_BYTES, MAX_MEMBER_BYTES
 
     def file(message: str) -> tuple[list[Problem], None]:
         return [Problem("file", "", message)], None
 
     try:
         with zipfile.ZipFile(path) as zf:
-            infos = zf.infolist()
-            big = [i for i in infos if i.file_size > MAX_MEMBER_BYTES]
-            if big:  # checked from the zip directory: a zip bomb is not unpacked, not even by testzip
-                return file(
-                    f"member {big[0].filename!r} unpacks to {big[0].file_size} bytes, more than the limit "
-                    f"of {MAX_MEMBER_BYTES}"
-                )
-            total = sum(i.file_size for i in infos)
-            if total > MAX_EXTRACTED_BYTES:
-                return file(f"unpacks to {total} bytes, more than the limit of {MAX_EXTRACTED_BYTES}")
+            # checked from the zip directory: a zip bomb is not unpacked, not even by testzip
+            refused = directory_problem(zf.infolist(), limits)
+            if refused is not None:
+                return file(refused)
             bad = zf.testzip()
             names = set(zf.namelist())
     except zipfile.BadZipFile:
@@ -554,15 +562,23 @@ def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[
     problems = [Problem("validation", "fmpy validation", p) for p in found]
     if validation is not None:
         validation.extend(found)
-    declared_kind = declared.co_simulation or declared.model_exchange
-    platform = fmpy.platform_tuple if declared.fmi3 else fmpy.platform  # x86_64-linux, linux64 ...
-    binary = f"binaries/{platform}/{declared_kind.model_identifier}{fmpy.sharedLibraryExtension}"
+    kind = declared.co_simulation or declared.model_exchange
+    binary = binary_member(kind.model_identifier, declared.fmi3)
     if binary not in names:
         platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") > 1})
         has = f"it has binaries for {', '.join(platforms)}" if platforms else "it has no binaries"
         problems.append(Problem("binary", "", f"has no binary for this platform ({binary}); {has}"))
         return problems, None
     return problems, None if problems else binary
+
+
+def binary_member(model_identifier: str, fmi3: bool = False) -> str:
+    """The archive name of an FMU's binary for this platform: ``binaries/<platform>/<id><extension>``
+    (FMI 3.0: the platform tuple, ``x86_64-linux``; FMI 2.0: ``linux64`` ...)."""
+    import fmpy
+
+    platform = fmpy.platform_tuple if fmi3 else fmpy.platform
+    return f"binaries/{platform}/{model_identifier}{fmpy.sharedLibraryExtension}"
 
 
 def version_problem(version: str, kinds: Sequence[str]) -> tuple[list[Problem], None]:
@@ -624,11 +640,13 @@ def validate_fmu(path: Path, md: Any = None) -> list[str]:
     return problems
 
 
-def _required_functions(path: Path) -> tuple[str, ...]:
-    """The FMI functions the binary of the FMU at ``path`` must export (its description was read)."""
-    from .interface import fmu_interface
-
-    return _FMI2_CS_FUNCTIONS if fmu_interface(path).co_simulation is not None else _FMI2_ME_FUNCTIONS
+def required_functions(declared: FMUInterface) -> tuple[str, ...]:
+    """The FMI functions the binary of an FMU with this description must export for the master: FMI
+    3.0 co-simulation's, FMI 2.0 co-simulation's, or FMI 2.0 model exchange's (an FMU that has only
+    that)."""
+    if declared.fmi3:
+        return _FMI3_CS_FUNCTIONS
+    return _FMI2_CS_FUNCTIONS if declared.co_simulation is not None else _FMI2_ME_FUNCTIONS
 
 
 def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, Any]) -> list[Problem]:
@@ -652,10 +670,8 @@ def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, An
             if binary is not None:
                 # one child per FMU, all at once: a crash or hang names its FMU
                 folder = tempfile.mkdtemp(prefix="softarm_preflight_")
-                command = [sys.executable, "-I", "-c", _LOAD_SCRIPT, folder, str(path), binary]
-                functions = _FMI3_CS_FUNCTIONS if fmu_interface(path).fmi3 else _required_functions(path)
                 child = subprocess.Popen(
-                    [*command, *functions],
+                    load_command(path, binary, Path(folder), required_functions(fmu_interface(path))),
                     stdin=subprocess.DEVNULL,
                     stdout=subprocess.PIPE,
                     stderr=subprocess.STDOUT,
@@ -671,7 +687,7 @@ def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, An
                 child.communicate()
                 why: str | None = f"loading it did not finish within {LOAD_TIMEOUT:g} s"
             else:
-                why = _load_failure(child.returncode, out)
+                why = load_failure(child.returncode, out)
             if why is not None:
                 problem = Problem("binary", f"its binary {binary} cannot be loaded", why)
                 memo[("file", str(path))] = [*memo[("file", str(path))], problem]
@@ -685,7 +701,20 @@ def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, An
     return problems
 
 
-def _load_failure(status: int, output: str) -> str | None:
+def load_command(
+    fmu: Path, binary: str, folder: Path, functions: Sequence[str] = _FMI2_CS_FUNCTIONS
+) -> list[str]:
+    """The command of a child process that loads the binary ``binary`` (its archive name) of ``fmu`` and
+    looks up ``functions`` (default: the FMI 2.0 co-simulation ones; :func:`required_functions`):
+    unpacked into ``folder`` (made and removed by the caller), or read where it is when ``fmu`` is the
+    folder an FMU was unpacked into (:func:`orchestrator.archive.unpack`). Its outcome is
+    :func:`load_failure`'s."""
+    return [sys.executable, "-I", "-c", _LOAD_SCRIPT, str(folder), str(fmu), binary, *functions]
+
+
+def load_failure(status: int, output: str) -> str | None:
+    """Why the binary did not load, from the exit status and output of :func:`load_command`'s process
+    (None: it loaded)."""
     if status == 0:
         return None
     last = [line for line in output.splitlines() if line.strip()]

@@ -284,6 +284,10 @@ class FMUSlave:
     max_log
         Number of log messages kept (the most recent) in :attr:`log`. Messages are stored as the FMU
         passes them: printf-style arguments of C FMUs are not expanded (see ``_make_callbacks``).
+    unpacked
+        The folder the FMU was unpacked into already (:func:`orchestrator.archive.unpack`), used as it
+        is and left in place; None: unpacked into a temporary folder by :meth:`setup`, removed by
+        :meth:`free`.
 
     Raises
     ------
@@ -300,10 +304,12 @@ class FMUSlave:
         validate: bool = True,
         logging_on: bool = True,
         max_log: int = 200,
+        unpacked: str | Path | None = None,
     ) -> None:
         from fmpy.validation import validate_fmu
 
         self.path = Path(path)
+        self._unpacked = Path(unpacked) if unpacked is not None else None
         self.name = name
         interface = fmu_interface(self.path)
         capabilities = self._capabilities(interface)
@@ -391,11 +397,12 @@ class FMUSlave:
     def setup(self, start_time: float, stop_time: float, parameters: Mapping[str, Value]) -> None:
         from fmpy import extract
 
-        self._unzip = Path(extract(str(self.path)))
+        if self._unpacked is None:
+            self._unzip = Path(extract(str(self.path)))
         try:
             self._fmu = self._fmpy_class()(
                 guid=self._guid,
-                unzipDirectory=str(self._unzip),
+                unzipDirectory=str(self._unzip or self._unpacked),
                 modelIdentifier=self._model_identifier,
                 instanceName=self.name,
             )

@@ -48,13 +48,11 @@ class _Host:
     """One FMI 3.0 FMU opened by fmpy, its instances created with a logger that keeps every message."""
 
     def __init__(self, path: str, config: dict[str, Any]) -> None:
-        import fmpy
-
         from ...interface import fmu_interface
 
         self.interface = fmu_interface(path)
         self.variables = list(self.interface.variables.values())
-        self.unzip = fmpy.extract(path, unzipdir=config["unzip"])
+        self.unzip = str(config["unpacked"])  # the copy the parent unpacked once (orchestrator.archive)
         self.step = float(config["step"])
         self.log: list[str] = []
         self.floats = [v for v in self.variables if v.type == "Real"]  # scalar Float64
