@@ -6,6 +6,7 @@ sweep is refused, or cannot reach its scheduler, and every byte of the older one
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 from pathlib import Path
@@ -191,3 +192,21 @@ def test_a_sweep_that_fails_while_writing_keeps_its_rows_beside_the_older_sweep(
     assert meta["status"] == "error" and meta["complete"] is False and "No space left" in meta["study_error"]
     assert len((partial / "rows.jsonl").read_text().splitlines()) == 3  # the header and both rows
     assert any(f"the sweep's rows so far are in {partial}" in s and "untouched" in s for s in said), said
+
+
+def test_resume_names_a_partial_sweep_whose_journal_is_gone(tmp_path: Path) -> None:
+    """A partial folder an interrupted sweep left, its rows.jsonl removed since: --resume says that it
+    found it and why it cannot continue from it, not that there was no earlier run."""
+    from softarm.orchestrator.study.sweep.runner import resumed_rows
+    from softarm.orchestrator.study.sweep.table import SweepTableError
+
+    out = tmp_path / "sweep"
+    partial = tmp_path / "sweep.partial-20261224T000000.000000Z"
+    partial.mkdir()
+    (partial / "metadata.json").write_text(json.dumps({"sweep": "s.toml", "sha256": "0" * 64}))
+    (partial / "samples.csv").write_text("id,status\n0,ok\n")
+    with pytest.raises(SweepTableError, match=rf"{partial.name} beside .* hold no rows\.jsonl"):
+        resumed_rows(out, "0" * 64, True)
+    partial.rename(tmp_path / "elsewhere")  # without it: no earlier run, as before
+    with pytest.raises(SweepTableError, match=r"holds no rows\.jsonl \(no earlier run of this sweep\)"):
+        resumed_rows(out, "0" * 64, True)

@@ -199,6 +199,21 @@ def sweep_partials(out_dir: Path) -> list[Path]:
     )
 
 
+def _journal_less_partials(out_dir: Path) -> list[Path]:
+    """Partial folders of sweeps into ``out_dir`` whose journal is gone: their ``metadata.json`` is a
+    sweep's (it names the description's sha256), but no ``rows.jsonl`` is beside it."""
+    from ...outdir import read_json
+
+    found = []
+    for folder in sorted(out_dir.parent.glob(f"{glob.escape(out_dir.name)}{PARTIAL_TAG}*")):
+        if not folder.is_dir() or folder.is_symlink() or (folder / JOURNAL_NAME).exists():
+            continue
+        meta = read_json(folder / "metadata.json")
+        if isinstance(meta, dict) and "sweep" in meta and "sha256" in meta:
+            found.append(folder)
+    return found
+
+
 def resumed_rows(out_dir: Path, digest: str, resume: bool) -> tuple[Path | None, dict[int, SampleRow]]:
     """Where ``--resume`` takes its rows from, and them (nothing is changed).
 
@@ -219,6 +234,14 @@ def resumed_rows(out_dir: Path, digest: str, resume: bool) -> tuple[Path | None,
     if not resume:
         return None, {}
     candidates = [p for p in (out_dir, *reversed(sweep_partials(out_dir))) if (p / JOURNAL_NAME).is_file()]
+    orphans = _journal_less_partials(out_dir)
+    if not candidates and orphans:  # an earlier run left folders, but their journals are gone
+        names = ", ".join(p.name for p in orphans)
+        raise SweepTableError(
+            f"--resume: the partial sweep folder(s) {names} beside {out_dir} hold no {JOURNAL_NAME} (the "
+            "journal of finished samples was removed): there is nothing to resume from; run the sweep "
+            "without --resume (`softarm clean` lists and removes the partial folders)"
+        )
     if not candidates:
         raise SweepTableError(f"--resume: {out_dir} holds no {JOURNAL_NAME} (no earlier run of this sweep)")
     found: list[tuple[int, int, Path, dict[int, SampleRow]]] = []
