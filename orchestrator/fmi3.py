@@ -41,6 +41,12 @@ Values
 
 The fast paths of the FMI 2.0 slave (:meth:`FMUSlave.hot_calls`) are not offered: the master steps an
 FMI 3.0 member with its generic stepper.
+
+Model Exchange
+    :class:`~orchestrator.model_exchange.FMI3ModelExchangeSlave` is this slave (variables, exchange,
+    log, parameters, initialisation, FMU states, tear-down) with the master's integration on top; it
+    replaces the interface's element (``_capabilities``), fmpy's class (``_fmpy_class``) and the
+    instantiation (``_instantiate``).
 """
 
 from __future__ import annotations
@@ -190,13 +196,7 @@ class FMI3Slave:
         self.path = Path(path)
         self.name = name
         interface = fmu_interface(self.path)
-        cs = interface.co_simulation
-        if not interface.fmi3 or cs is None:
-            kinds = " and ".join(interface.kinds) or "no interface"
-            raise FMULoadError(
-                f"{self.path}: is an FMI {interface.fmi_version} FMU ({kinds}); this slave runs FMI 3.0 "
-                "co-simulation FMUs"
-            )
+        capabilities = self._capabilities(interface)
         if validate:
             from fmpy.validation import validate_fmu
 
@@ -212,14 +212,15 @@ class FMI3Slave:
                 f"{self.path}: cannot read modelDescription.xml: no valueReference of {unreferenced[0]!r}"
             )
         self.event_mode = bool(interface.clocks) if event_mode is None else bool(event_mode)
-        if self.event_mode and not cs.has_event_mode:
+        if self.event_mode and not capabilities.has_event_mode:
             raise FMULoadError(
                 f"{self.path}: Event Mode is needed (it declares clocks) but the FMU declares "
                 'hasEventMode="false"; FMI 3.0 requires hasEventMode of an FMU with clocks'
             )
         self.periodic_clocks = _periodic_clocks(self.path, interface) if self.event_mode else ()
+        self.interface = interface
         self._guid = interface.guid
-        self._model_identifier = cs.model_identifier
+        self._model_identifier = capabilities.model_identifier
         self.variables = _variables(interface)
         self.clocks_of = {v.name: v.clocks for v in interface.variables.values() if v.clocks}
         self._logging_on = logging_on
@@ -244,6 +245,42 @@ class FMI3Slave:
         self._start = 0.0
         self._next_event: float | None = None  # a nextEventTime the FMU announced
 
+    def _capabilities(self, interface: FMUInterface) -> Any:
+        """The FMU's element of the interface this slave runs; FMULoadError if it has none."""
+        if not interface.fmi3 or interface.co_simulation is None:
+            kinds = " and ".join(interface.kinds) or "no interface"
+            hint = (
+                " (the master integrates a model-exchange FMU itself: "
+                "orchestrator.model_exchange.FMI3ModelExchangeSlave)"
+                if interface.fmi3 and interface.model_exchange is not None
+                else ""
+            )
+            raise FMULoadError(
+                f"{self.path}: is an FMI {interface.fmi_version} FMU ({kinds}); this slave runs FMI 3.0 "
+                f"co-simulation FMUs{hint}"
+            )
+        return interface.co_simulation
+
+    def _fmpy_class(self) -> Any:
+        """fmpy's class of an instance of this interface."""
+        from fmpy.fmi3 import FMU3Slave
+
+        return FMU3Slave
+
+    def _instantiate(self) -> None:
+        """fmi3InstantiateCoSimulation, with the log callback and ``eventModeUsed``."""
+        self._checked(
+            "fmi3InstantiateCoSimulation",
+            self._fmu.instantiate,
+            loggingOn=self._logging_on,
+            eventModeUsed=self.event_mode,
+            logMessage=self._callback,
+        )
+
+    def _tolerance(self) -> float | None:
+        """The tolerance given to fmi3EnterInitializationMode (None: not defined)."""
+        return None
+
     # -- set-up ---------------------------------------------------------------------------
     def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
         for name in (*inputs, *outputs):
@@ -261,11 +298,10 @@ class FMI3Slave:
 
     def setup(self, start_time: float, stop_time: float, parameters: Mapping[str, Value]) -> None:
         from fmpy import extract
-        from fmpy.fmi3 import FMU3Slave
 
         self._unzip = Path(extract(str(self.path)))
         try:
-            self._fmu = FMU3Slave(
+            self._fmu = self._fmpy_class()(
                 guid=self._guid,
                 unzipDirectory=str(self._unzip),
                 modelIdentifier=self._model_identifier,
@@ -274,19 +310,14 @@ class FMI3Slave:
         except Exception as exc:  # fmpy: missing or unloadable shared library
             raise FMULoadError(f"{self.path}: {exc}") from exc
         self._callback = self._logger()
-        self._checked(
-            "fmi3InstantiateCoSimulation",
-            self._fmu.instantiate,
-            loggingOn=self._logging_on,
-            eventModeUsed=self.event_mode,
-            logMessage=self._callback,
-        )
+        self._instantiate()
         self._start = float(start_time)
         for name, value in parameters.items():
             self._set_parameter(name, value)
         self._checked(
             "fmi3EnterInitializationMode",
             self._fmu.enterInitializationMode,
+            tolerance=self._tolerance(),
             startTime=start_time,
             stopTime=stop_time,
         )
@@ -344,6 +375,21 @@ class FMI3Slave:
                     self._event(now, ticking, h)
         self._set_since_step = False
         self._read(self._out, "Step Mode")
+
+    # -- FMU state -----------------------------------------------------------------------
+    def get_state(self) -> Any:
+        """fmi3GetFMUState: a copy of the instance's state (free it with :meth:`free_state`)."""
+        return self._checked("fmi3GetFMUState", self._fmu.getFMUState)
+
+    def set_state(self, state: Any) -> None:
+        """fmi3SetFMUState: the instance back in ``state`` (from :meth:`get_state`). The slave's own
+        records (its mode, a next event time the FMU announced) are not part of an FMU state: set one
+        taken at the same kind of point (after a step)."""
+        self._checked("fmi3SetFMUState", self._fmu.setFMUState, state)
+
+    def free_state(self, state: Any) -> None:
+        """fmi3FreeFMUState."""
+        self._checked("fmi3FreeFMUState", self._fmu.freeFMUState, state)
 
     # -- tear-down -----------------------------------------------------------------------
     def terminate(self) -> None:

@@ -11,7 +11,7 @@ from .slaves import FMUSlave
 
 __all__ = ["FMI_VERSIONS", "fmu_slave"]
 
-#: the FMI versions the master runs (co-simulation)
+#: the FMI versions the master runs (co-simulation and model exchange)
 FMI_VERSIONS = ("2.0", "3.0")
 
 

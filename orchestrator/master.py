@@ -71,7 +71,8 @@ bit. A stepper returns how the steps ended as a value; this module turns it into
 their error.
 
 A component whose FMU runs as model exchange (``interface = "model-exchange"``, or an FMU that has
-nothing else) is a :class:`~orchestrator.model_exchange.ModelExchangeSlave`: the master integrates its
+nothing else) is a :class:`~orchestrator.model_exchange.ModelExchange` slave of its FMI version
+(``ModelExchangeSlave`` for FMI 2.0, ``FMI3ModelExchangeSlave`` for FMI 3.0): the master integrates its
 states over each step with the component's solver. It offers no bare calls, so a run with one is
 stepped by the generic stepper; everything else above holds for it unchanged.
 """
@@ -124,8 +125,8 @@ def create_slaves(
     system: System, given: Mapping[str, Slave] | None = None, *, validate: bool = True
 ) -> dict[str, Slave]:
     """One slave per component: those in ``given``, else one from the component's FMU
-    (:func:`~orchestrator.model_exchange.make_slave`): a
-    :class:`~orchestrator.model_exchange.ModelExchangeSlave` for a component that runs as model
+    (:func:`~orchestrator.model_exchange.make_slave`): the model-exchange slave of its FMI version
+    (:class:`~orchestrator.model_exchange.ModelExchange`) for a component that runs as model
     exchange (:func:`~orchestrator.model_exchange.run_as`), else the co-simulation slave of its FMI
     version (:func:`~orchestrator.loader.fmu_slave`: :class:`FMUSlave` for FMI 2.0,
     :class:`~orchestrator.fmi3.FMI3Slave` for FMI 3.0)."""

@@ -92,23 +92,39 @@ _FMI2_ME_FUNCTIONS = (
     "fmi2GetEventIndicators",
     "fmi2GetNominalsOfContinuousStates",
 )
-#: the FMI 3.0 co-simulation functions a binary must export (the master's calls; FMI 3.0 has every
-#: binary export all its functions)
-_FMI3_CS_FUNCTIONS = (
-    "fmi3InstantiateCoSimulation",
+#: the FMI 3.0 functions a binary must export for the master's calls (FMI 3.0 has every binary export
+#: all its functions): those of both interfaces, and those of co-simulation (an FMU that has it) or of
+#: model exchange (an FMU that has only that)
+_FMI3_FUNCTIONS = (
     "fmi3FreeInstance",
     "fmi3EnterInitializationMode",
     "fmi3ExitInitializationMode",
     "fmi3Terminate",
     "fmi3GetFloat64",
     "fmi3SetFloat64",
-    "fmi3DoStep",
     "fmi3EnterEventMode",
     "fmi3UpdateDiscreteStates",
+)
+_FMI3_CS_FUNCTIONS = (
+    "fmi3InstantiateCoSimulation",
+    *_FMI3_FUNCTIONS,
+    "fmi3DoStep",
     "fmi3EnterStepMode",
     "fmi3SetClock",
 )
-#: the FMI versions the master runs (co-simulation)
+_FMI3_ME_FUNCTIONS = (
+    "fmi3InstantiateModelExchange",
+    *_FMI3_FUNCTIONS,
+    "fmi3EnterContinuousTimeMode",
+    "fmi3CompletedIntegratorStep",
+    "fmi3SetTime",
+    "fmi3SetContinuousStates",
+    "fmi3GetContinuousStates",
+    "fmi3GetContinuousStateDerivatives",
+    "fmi3GetEventIndicators",
+    "fmi3GetNominalsOfContinuousStates",
+)
+#: the FMI versions the master runs (co-simulation and model exchange)
 _RUN_VERSIONS = ("2.0", "3.0")
 # run in a child: unpack the FMU's binaries into a folder the parent made (and removes, even if the child
 # dies), dlopen its binary, look up the functions (argv: folder, fmu, member, names...)
@@ -566,14 +582,14 @@ def fmu_file_problems(path: Path, validation: list[str] | None = None) -> tuple[
 
 
 def version_problem(version: str, kinds: Sequence[str]) -> tuple[list[Problem], None]:
-    """The problem of an FMU that is neither FMI 2.0 (co-simulation or model exchange) nor FMI 3.0
-    co-simulation (``kinds``: the interfaces it has)."""
+    """The problem of an FMU that is neither FMI 2.0 nor FMI 3.0 with co-simulation or model exchange
+    (``kinds``: the interfaces it has)."""
     return [
         Problem(
             "version",
             "",
             f"is an FMI {version} FMU ({' and '.join(kinds) or 'no interface'}); "
-            "this master runs FMI 2.0 co-simulation and model-exchange FMUs and FMI 3.0 co-simulation FMUs",
+            "this master runs FMI 2.0 and FMI 3.0 co-simulation and model-exchange FMUs",
         )
     ], None
 
@@ -628,13 +644,15 @@ def _required_functions(path: Path) -> tuple[str, ...]:
     """The FMI functions the binary of the FMU at ``path`` must export (its description was read)."""
     from .interface import fmu_interface
 
-    return _FMI2_CS_FUNCTIONS if fmu_interface(path).co_simulation is not None else _FMI2_ME_FUNCTIONS
+    interface = fmu_interface(path)
+    if interface.fmi3:
+        return _FMI3_CS_FUNCTIONS if interface.co_simulation is not None else _FMI3_ME_FUNCTIONS
+    return _FMI2_CS_FUNCTIONS if interface.co_simulation is not None else _FMI2_ME_FUNCTIONS
 
 
 def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, Any]) -> list[Problem]:
     """Problems of each FMU file (see :func:`fmu_file_problems`), then its binary loaded in a child; each
     named ``"<label> <path>"``."""
-    from .interface import fmu_interface
 
     problems: list[Problem] = []
     children: list[tuple[str, Path, str, subprocess.Popen[str], str]] = []
@@ -653,9 +671,8 @@ def _check_files(items: Sequence[tuple[str, Path]], memo: MutableMapping[Any, An
                 # one child per FMU, all at once: a crash or hang names its FMU
                 folder = tempfile.mkdtemp(prefix="softarm_preflight_")
                 command = [sys.executable, "-I", "-c", _LOAD_SCRIPT, folder, str(path), binary]
-                functions = _FMI3_CS_FUNCTIONS if fmu_interface(path).fmi3 else _required_functions(path)
                 child = subprocess.Popen(
-                    [*command, *functions],
+                    [*command, *_required_functions(path)],
                     stdin=subprocess.DEVNULL,
                     stdout=subprocess.PIPE,
                     stderr=subprocess.STDOUT,

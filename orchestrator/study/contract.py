@@ -308,20 +308,12 @@ def check_fmu(
     if "co-simulation" not in kinds and "model exchange" not in kinds:
         add("version", "", f"has neither a co-simulation nor a model-exchange interface ({kinds or 'none'})")
     elif "co-simulation" not in kinds:
-        if version != "2.0":
-            add(
-                "version",
-                "",
-                f"has no co-simulation interface ({' and '.join(kinds)}): the master runs "
-                "FMI 3.0 FMUs as co-simulation",
-            )
-        else:
-            add(
-                "capability",
-                "",
-                "model exchange only: the master integrates it (the component's [components.NAME.solver])",
-                "note",
-            )
+        add(
+            "capability",
+            "",
+            "model exchange only: the master integrates it (the component's [components.NAME.solver])",
+            "note",
+        )
     try:
         problems = validate_fmu(str(path)) if validation is None else validation
     except Exception as exc:  # fmpy raises plain Exception on unreadable descriptions

@@ -12,7 +12,7 @@ from fmpy.validation import validate_fmu
 from softarm.orchestrator.errors import FMULoadError, SystemDescriptionError
 from softarm.orchestrator.interface import fmu_interface
 from softarm.orchestrator.master import simulate
-from softarm.orchestrator.model_exchange import ModelExchangeSlave, make_slave
+from softarm.orchestrator.model_exchange import FMI3ModelExchangeSlave, ModelExchangeSlave, make_slave
 from softarm.orchestrator.slaves import FMUSlave
 from softarm.orchestrator.stopping import StopToken
 from softarm.orchestrator.study.runs import load_scenario
@@ -90,10 +90,12 @@ def test_rk4_sub_steps_give_the_co_simulation_plants_rows_bit_for_bit(
     assert not np.array_equal(other.data, cs.data)
 
 
+@pytest.mark.parametrize("version", ["2.0", "3.0"])
 def test_a_joint_leaving_its_range_stops_the_run_in_the_same_step(
-    fmu_dir: Path, native_fmus, to_native, with_plant
+    fmu_dir: Path, native_fmus, native3_fmus, to_native, with_plant, version: str
 ) -> None:
-    # a 40 N.m pulse at 0.2 s throws joint 1 out of its range (the CS plant fails at t = 0.3 s)
+    # a 40 N.m pulse at 0.2 s throws joint 1 out of its range (the CS plant fails at t = 0.3 s); the
+    # FMI 2.0 CS plant is the reference of the model-exchange plant of either FMI version
     system = _native(
         fmu_dir,
         to_native,
@@ -109,21 +111,24 @@ def test_a_joint_leaving_its_range_stops_the_run_in_the_same_step(
         and cs.error.instance == "plant"
         and "left its admissible range" in str(cs.error.log)
     )
-    for solver in (RK4, RK45, CVODE):
-        me = simulate(with_plant(system, "model-exchange", solver), raise_on_error=False, validate=False)
-        error = me.error
+    plant = native_fmus["SoftArmPlant"] if version == "2.0" else native3_fmus["SoftArmPlant"]
+    runs = {}
+    for key, solver in (("rk4", RK4), ("rk45", RK45), ("cvode", CVODE)):
+        me = simulate(
+            with_plant(system, "model-exchange", solver, plant), raise_on_error=False, validate=False
+        )
+        error = runs[key] = me.error
         assert me.status == "error", solver
         # where and when: the same communication step; why: the plant's own message
         assert (error.instance, error.call, error.time) == ("plant", cs.error.call, cs.error.time), solver
         assert me.time_reached == cs.time_reached and len(me.data) == len(cs.data)
         line = error.one_line()
-        assert "fmi2CompletedIntegratorStep" in line and "joint 1 angle q1" in line, line
+        assert f"fmi{version[0]}CompletedIntegratorStep" in line and "joint 1 angle q1" in line, line
         assert "left its admissible range [0, 1.875] rad" in line, line
-    rk4 = simulate(with_plant(system, "model-exchange", RK4), raise_on_error=False, validate=False)
-    np.testing.assert_array_equal(rk4.data, cs.data)  # the rows before the failure, bit for bit
+        if key == "rk4":
+            np.testing.assert_array_equal(me.data, cs.data)  # the rows before the failure, bit for bit
     # CVODE locates the crossing inside the step (its root finding on the event indicators)
-    cvode = simulate(with_plant(system, "model-exchange", CVODE), raise_on_error=False, validate=False)
-    at = float(cvode.error.one_line().split("at t = ")[-1].split(" s")[0])
+    at = float(runs["cvode"].one_line().split("at t = ")[-1].split(" s")[0])
     assert cs.error.time < at < cs.error.time + system.experiment.step
 
 
@@ -155,11 +160,18 @@ def test_a_stop_request_ends_a_model_exchange_run_as_a_co_simulation_run(
     np.testing.assert_array_equal(me.data, cs.data)  # the same rows, bit for bit (RK4: identity)
 
 
+@pytest.mark.parametrize("version", ["2.0", "3.0"])
 @pytest.mark.parametrize("solver", [RK4, CVODE], ids=["rk4", "cvode"])
-def test_fmu_state_set_back_repeats_the_steps_bit_for_bit(me_plant: Path, solver: Solver) -> None:
+def test_fmu_state_set_back_repeats_the_steps_bit_for_bit(
+    me_plant: Path, native3_fmus: dict[str, Path], solver: Solver, version: str
+) -> None:
     # the slave keeps nothing between steps that the FMU state does not hold: states are read from the
     # FMU at each step, and a set state restarts the integrator; the same inputs give the same bits
-    slave = ModelExchangeSlave(me_plant, "plant", solver=solver, validate=False)
+    # (both FMI versions: the one integration, ModelExchange)
+    if version == "2.0":
+        slave = ModelExchangeSlave(me_plant, "plant", solver=solver, validate=False)
+    else:
+        slave = FMI3ModelExchangeSlave(native3_fmus["SoftArmPlant"], "plant", solver=solver, validate=False)
     slave.bind(["P1a", "P1b", "P2a", "P2b"], ["q1", "q2", "q1dot", "q2dot", "S1"])
     slave.setup(0.0, 1.0, {})
     pressures = np.array([2.2e5, 1.3e5, 1.6e5, 1.0e5])

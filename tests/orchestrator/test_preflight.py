@@ -504,7 +504,7 @@ def test_an_fmi1_fmu_is_named_as_such_not_by_python_internals(tmp_path: Path) ->
         )
     problems, binary = check_fmu_file(fmu)
     assert problems == [
-        "is an FMI 1.0 FMU (co-simulation); this master runs FMI 2.0 co-simulation and model-exchange "
-        "FMUs and FMI 3.0 co-simulation FMUs"
+        "is an FMI 1.0 FMU (co-simulation); this master runs FMI 2.0 and FMI 3.0 co-simulation and "
+        "model-exchange FMUs"
     ]
     assert binary is None
