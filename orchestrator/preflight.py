@@ -100,23 +100,39 @@ _FMI2_ME_FUNCTIONS = (
     "fmi2GetEventIndicators",
     "fmi2GetNominalsOfContinuousStates",
 )
-#: the FMI 3.0 co-simulation functions a binary must export (the master's calls; FMI 3.0 has every
-#: binary export all its functions)
-_FMI3_CS_FUNCTIONS = (
-    "fmi3InstantiateCoSimulation",
+#: the FMI 3.0 functions a binary must export for the master's calls (FMI 3.0 has every binary export
+#: all its functions): those of both interfaces, and those of co-simulation (an FMU that has it) or of
+#: model exchange (an FMU that has only that)
+_FMI3_FUNCTIONS = (
     "fmi3FreeInstance",
     "fmi3EnterInitializationMode",
     "fmi3ExitInitializationMode",
     "fmi3Terminate",
     "fmi3GetFloat64",
     "fmi3SetFloat64",
-    "fmi3DoStep",
     "fmi3EnterEventMode",
     "fmi3UpdateDiscreteStates",
+)
+_FMI3_CS_FUNCTIONS = (
+    "fmi3InstantiateCoSimulation",
+    *_FMI3_FUNCTIONS,
+    "fmi3DoStep",
     "fmi3EnterStepMode",
     "fmi3SetClock",
 )
-#: the FMI versions the master runs (co-simulation)
+_FMI3_ME_FUNCTIONS = (
+    "fmi3InstantiateModelExchange",
+    *_FMI3_FUNCTIONS,
+    "fmi3EnterContinuousTimeMode",
+    "fmi3CompletedIntegratorStep",
+    "fmi3SetTime",
+    "fmi3SetContinuousStates",
+    "fmi3GetContinuousStates",
+    "fmi3GetContinuousStateDerivatives",
+    "fmi3GetEventIndicators",
+    "fmi3GetNominalsOfContinuousStates",
+)
+#: the FMI versions the master runs (co-simulation and model exchange)
 _RUN_VERSIONS = ("2.0", "3.0")
 # run in a child: unpack the FMU's binaries into a folder the parent made (and removes, even if the child
 # dies), or take the folder the FMU was unpacked into, dlopen its binary, look up the functions (argv:
@@ -582,14 +598,14 @@ def binary_member(model_identifier: str, fmi3: bool = False) -> str:
 
 
 def version_problem(version: str, kinds: Sequence[str]) -> tuple[list[Problem], None]:
-    """The problem of an FMU that is neither FMI 2.0 (co-simulation or model exchange) nor FMI 3.0
-    co-simulation (``kinds``: the interfaces it has)."""
+    """The problem of an FMU that is neither FMI 2.0 nor FMI 3.0 with co-simulation or model exchange
+    (``kinds``: the interfaces it has)."""
     return [
         Problem(
             "version",
             "",
             f"is an FMI {version} FMU ({' and '.join(kinds) or 'no interface'}); "
-            "this master runs FMI 2.0 co-simulation and model-exchange FMUs and FMI 3.0 co-simulation FMUs",
+            "this master runs FMI 2.0 and FMI 3.0 co-simulation and model-exchange FMUs",
         )
     ], None
 
@@ -641,11 +657,10 @@ def validate_fmu(path: Path, md: Any = None) -> list[str]:
 
 
 def required_functions(declared: FMUInterface) -> tuple[str, ...]:
-    """The FMI functions the binary of an FMU with this description must export for the master: FMI
-    3.0 co-simulation's, FMI 2.0 co-simulation's, or FMI 2.0 model exchange's (an FMU that has only
-    that)."""
+    """The FMI functions the binary of an FMU with this description must export for the master: those
+    of co-simulation, or of model exchange for an FMU that has only that, of its FMI version."""
     if declared.fmi3:
-        return _FMI3_CS_FUNCTIONS
+        return _FMI3_CS_FUNCTIONS if declared.co_simulation is not None else _FMI3_ME_FUNCTIONS
     return _FMI2_CS_FUNCTIONS if declared.co_simulation is not None else _FMI2_ME_FUNCTIONS
 
 
