@@ -321,3 +321,36 @@ def test_the_caption_names_scenario_run_and_day_never_a_machine_path(tmp_path: P
     )
     assert figure_caption(final) == "scenario default · run mine · date unknown"
     assert figure_caption(tmp_path / "nothing-here") is None
+
+
+def test_sweep_figure_titles_name_the_folder_the_user_gave_never_the_staging_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import json
+
+    from softarm.orchestrator.study.sweep import figures as sweep_figures
+
+    titles: list[str] = []
+    finish = sweep_figures._finish
+
+    def keep(fig, title, notes, path, legend=None):
+        titles.append(title)
+        return finish(fig, title, notes, path, legend)
+
+    monkeypatch.setattr(sweep_figures, "_finish", keep)
+    spec = _sweep_spec(
+        tmp_path, grid={"Lambda": (5.0, 10.0)}, draws={}, links={"Lambda": ("set", ("controller.Lambda1",))}
+    )
+    frame = _sweep_frame(spec, [{"Lambda": 5.0}, {"Lambda": 10.0}], failed=set())
+    # as the runner draws them: in the staging folder, whose metadata.json names the target
+    staging = tmp_path / "gains.partial-20261223T185108.885582Z"
+    staging.mkdir()
+    meta = {"created": "2026-12-23T18:51:08+00:00", "target": str(tmp_path / "deep" / "gains")}
+    (staging / "metadata.json").write_text(json.dumps(meta), encoding="utf-8")
+    sweep_figures.draw_sweep_figures(frame, spec, staging, {"Lambda": "1/s"})
+    assert titles and all(t.startswith("sweep my_study · gains · 2026-12-23") for t in titles), titles
+    # without a target (a finished sweep's folder, or no metadata): the folder's name, its partial tag dropped
+    titles.clear()
+    (staging / "metadata.json").unlink()
+    sweep_figures.draw_sweep_figures(frame, spec, staging, {"Lambda": "1/s"})
+    assert titles and all(" · gains · " in t and "partial" not in t for t in titles), titles

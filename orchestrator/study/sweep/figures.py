@@ -6,11 +6,12 @@
 * ``fig_histograms.png``: histograms of the metrics (sweeps with random draws);
 * ``fig_failures.png``: which samples failed and why (only when some did).
 
-Every figure is titled with the study, its output folder's name and the date of the sweep (never a path
-of the machine). Metrics are shown in the units the documentation uses (errors in mrad, relative errors
-in %, pressures in bar); every axis and colour bar names its unit; a grid axis whose values are spaced
-geometrically is drawn on a log axis; a metric that is the same in every sample is left out, and a note
-under the panels says so with its value.
+Every figure is titled with the study, its output folder's name as the user gave it and the date of the
+sweep (never a path of the machine, nor the staging folder the sweep is written in). Metrics are shown
+in the units the documentation uses (errors in mrad, relative errors in %, pressures in bar); every axis
+and colour bar names its unit; a grid axis whose values are spaced geometrically is drawn on a log axis;
+a metric that is the same in every sample is left out, and a note under the panels says so with its
+value.
 """
 
 from __future__ import annotations
@@ -134,15 +135,24 @@ def _grid(n: int) -> tuple[int, int]:
 
 
 def _caption(spec: SweepSpec, out_dir: Path) -> str:
-    """Study, output folder and date of the sweep (from its metadata.json, else today)."""
+    """Study, output folder and date of the sweep (from its metadata.json, else today).
+
+    The folder is the one the user named (metadata.json's ``target`` while the sweep is written in its
+    staging folder), never the staging folder's name with its partial tag.
+    """
+    from ...outdir import PARTIAL_TAG
+
     study = Path(spec.source).stem
     when = datetime.now(UTC)
+    meta: dict[str, Any] = {}
     try:
-        created = json.loads((out_dir / METADATA_NAME).read_text(encoding="utf-8")).get("created")
-        when = datetime.fromisoformat(str(created)).astimezone(UTC)
+        loaded = json.loads((out_dir / METADATA_NAME).read_text(encoding="utf-8"))
+        meta = loaded if isinstance(loaded, dict) else {}
+        when = datetime.fromisoformat(str(meta.get("created"))).astimezone(UTC)
     except (OSError, ValueError, TypeError, AttributeError):
         pass
-    return f"sweep {study} · {Path(out_dir).resolve().name} · {when:%Y-%m-%d}"
+    folder = Path(str(meta.get("target") or Path(out_dir).resolve())).name.split(PARTIAL_TAG)[0]
+    return f"sweep {study} · {folder} · {when:%Y-%m-%d}"
 
 
 def _finish(fig: Any, title: str, notes: Sequence[str], path: Path, legend: tuple | None = None) -> Path:
