@@ -10,6 +10,7 @@ from the initial inputs), so Jacobi hosts hold a meaningful pressure on the firs
 
 from __future__ import annotations
 
+import math
 import re
 from typing import Any
 
@@ -22,6 +23,7 @@ from ..controller.parameters import (
 )
 from ..controller.references import position_reference
 from ..controller.step import (
+    INPUT_LIMIT,
     Measurement,
     ReferenceInputs,
     _check_finite,
@@ -412,11 +414,38 @@ class SoftArmController(SoftArmSlave):
                 f"step size {step_size!r} s differs from the sample period T = {T!r} s "
                 "(a communication step must be a whole number n >= 1 of samples, n*T)"
             )
+        measurement = self._first_measurement() if self.step_count == 0 else None
         for _ in range(n):
-            self._sample(advance=True)
+            self._sample(advance=True, measurement=measurement)
 
-    def _sample(self, *, advance: bool) -> None:
-        measurement = Measurement(*self.values(MEASUREMENTS))
+    def _first_measurement(self) -> Measurement | None:
+        """The measurement of the first step if the host passed no plant state before it, else None.
+
+        A master that exchanges nothing before the first step (fmpy's ``simulate_ssp`` starts every
+        connection at 0.0) hands the controller finite joint angles outside the joints' ranges. Those are
+        no state of the arm: sample 0 then uses the inputs' start values, the initial state on the
+        reference trajectory that the outputs of initialization were computed from (unless the host set
+        other inputs then), and says so. From the second step on such inputs are refused.
+        """
+        values = self.values(MEASUREMENTS)
+        q1, q2 = values[0], values[1]
+        g1, g2 = self.params.joint1, self.params.joint2
+        if g1.q_lo < q1 < g1.q_hi and g2.q_lo < q2 < g2.q_hi:
+            return None
+        if not all(math.isfinite(v) and abs(v) <= INPUT_LIMIT for v in values):
+            return None  # refused by the sample, naming the input
+        start = tuple(INPUT_STARTS[name] for name in MEASUREMENTS)
+        self.warn(
+            f"no plant state at the first step (q1 = {q1!r} rad, q2 = {q2!r} rad are outside the joints' "
+            "ranges: the host passed no plant output before it, as fmpy's simulate_ssp does): sample 0 "
+            f"uses the inputs' start values (q1 = {start[0]:.6g} rad, q2 = {start[1]:.6g} rad, "
+            f"q1dot = {start[2]:.6g} rad/s, q2dot = {start[3]:.6g} rad/s)"
+        )
+        return Measurement(*start)
+
+    def _sample(self, *, advance: bool, measurement: Measurement | None = None) -> None:
+        if measurement is None:
+            measurement = Measurement(*self.values(MEASUREMENTS))
         if self.params.stiffness_source != "estimate":
             # sample 0 uses S_init, not the measured S1, S2: a bad one is refused where it arrives anyway
             _check_finite(("S1", "S2"), measurement[4:6])

@@ -9,9 +9,12 @@
 ``SystemStructure.ssd`` holds
 
 * one ``ssd:Component`` per instance (``source="resources/<name>.fmu"``) with an ``ssd:Connector`` for
-  every input and output of its FMU and for every parameter the system sets, each with its type
-  (``ssc:Real`` ...) and, for Real variables, the FMU's unit; the units are defined once in
-  ``ssd:Units`` (base-unit exponents copied from the FMUs' ``UnitDefinitions``);
+  every output of its FMU, every input a connection feeds and every parameter the system sets, each
+  with its type (``ssc:Real`` ...) and, for Real variables, the FMU's unit; the units are defined once
+  in ``ssd:Units`` (base-unit exponents copied from the FMUs' ``UnitDefinitions``). An input nothing
+  feeds has no connector, so that every host leaves it at its start value: fmpy's ``simulate_ssp``
+  writes every input connector before each step, and feeds one without a connection from the last
+  connection it matched;
 * the system's parameter values inline, ``ssd:ParameterBindings/ssd:ParameterBinding/
   ssd:ParameterValues/ssv:ParameterSet`` named :data:`PARAMETER_SET` in every component (Ecos applies
   a set only when ``init(parameter_set=...)`` names it; libcosim takes each component's first set);
@@ -362,8 +365,15 @@ def _system_structure(
         )
         connectors = ET.SubElement(node, _q("ssd", "Connectors"))
         bound = {comp.fmu_name(p) for p in parameters}
+        # an input nothing feeds gets no connector: it keeps its start value in every host (fmpy's
+        # simulate_ssp would otherwise wire it to the last connection it matched, and write 0.0 into it)
+        fed = {comp.fmu_name(c.target_var) for c in system.connections if c.target == comp.name}
         for var in iface.variables.values():
-            if var.causality in ("input", "output") or (var.causality == "parameter" and var.name in bound):
+            if (
+                var.causality == "output"
+                or (var.causality == "input" and var.name in fed)
+                or (var.causality == "parameter" and var.name in bound)
+            ):
                 _connector(connectors, var, _KINDS[var.causality])
                 if var.type == "Real" and var.unit:
                     used_units.add(var.unit)

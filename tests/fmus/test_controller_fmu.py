@@ -313,10 +313,48 @@ def test_reference_input_outside_range_fails_the_step(
 def test_measurement_at_the_end_of_the_range_names_the_input(controller_fmu: Path, open_fmu) -> None:
     fmu = open_fmu(controller_fmu)
     fmu.initialize()
+    fmu.slave.doStep(0.0, H)
     fmu.set(q1=0.0)  # q_lo: muscle b has no lever there, the kernel basis degenerates
     with pytest.raises(FMICallException, match="discard"):
-        fmu.slave.doStep(0.0, H)
+        fmu.slave.doStep(H, H)
     assert any(
         "q1 = 0.0 rad is not inside the joint's admissible range (0, 1.875)" in m
         for m in fmu.messages(FMI_ERROR)
     )
+
+
+def test_a_first_step_without_a_plant_state_takes_the_inputs_start_values(
+    controller_fmu: Path, open_fmu
+) -> None:
+    """A host that passes nothing before the first step (fmpy's simulate_ssp writes 0.0 into every
+    input) gives joint angles outside the joints' ranges: that sample takes the inputs' start values,
+    with one warning, and equals the sample of a host that left the inputs alone (identity: the same
+    inputs through the same code, so the same bits). From the second step on such inputs are refused."""
+    md = fmpy.read_model_description(str(controller_fmu))
+    outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    untouched = open_fmu(controller_fmu, "untouched")
+    untouched.initialize()
+    untouched.slave.doStep(0.0, 10 * H)  # fmpy's default step: 10 samples on the inputs of t = 0
+    zeroed = open_fmu(controller_fmu, "zeroed")
+    zeroed.initialize()
+    zeroed.set(**{v.name: 0.0 for v in md.modelVariables if v.causality == "input"})
+    zeroed.slave.doStep(0.0, 10 * H)
+    assert zeroed.get(*outputs) == untouched.get(*outputs)
+    (warning,) = [m for m in zeroed.messages(FMI_WARNING) if "no plant state at the first step" in m]
+    assert "(q1 = 0.0 rad, q2 = 0.0 rad are outside the joints' ranges" in warning
+    assert "sample 0 uses the inputs' start values (q1 = 0.85 rad, q2 = 1.33971 rad" in warning
+    assert not untouched.messages(FMI_WARNING)
+    with pytest.raises(FMICallException, match="discard"):
+        zeroed.slave.doStep(10 * H, H)
+    assert any("controller input q1 = 0.0 rad is not inside" in m for m in zeroed.messages(FMI_ERROR))
+
+
+@pytest.mark.parametrize(("name", "value"), [("q2", math.nan), ("q2dot", math.inf), ("S1", 2e6)])
+def test_a_bad_input_at_the_first_step_is_still_refused(controller_fmu: Path, open_fmu, name, value) -> None:
+    # the start values stand in only for finite inputs of no plant state, never for a NaN or a huge value
+    fmu = open_fmu(controller_fmu)
+    fmu.initialize()
+    fmu.set(**{"q1": 0.0, "q2": 0.0, name: value})
+    with pytest.raises(FMICallException, match="discard"):
+        fmu.slave.doStep(0.0, H)
+    assert any(f"controller input {name} = " in m for m in fmu.messages(FMI_ERROR)), fmu.messages(FMI_ERROR)

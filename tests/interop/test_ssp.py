@@ -81,7 +81,12 @@ def test_system_structure_description(scenario, plant_fmu, controller_fmu, tmp_p
         assert comp.get("source") == f"resources/{fmu.name}"
         assert comp.get("type") == "application/x-fmu-sharedlibrary"
         connectors = {c.get("name"): c for c in comp.iter(f"{SSD}Connector")}
+        fed = {c.target_var for c in system.connections if c.target == name}
         for v in fmpy.read_model_description(str(fmu)).modelVariables:
+            if v.causality == "input" and v.name not in fed:
+                # nothing feeds it: no connector, so that fmpy's simulate_ssp leaves its start value
+                assert v.name not in connectors, v.name
+                continue
             if v.causality not in ("input", "output"):
                 continue
             conn = connectors[v.name]
@@ -299,21 +304,101 @@ def test_the_command_prints_one_line_per_problem_never_a_traceback(
 # ------------------------------------------------------------------------ fmpy's own SSP master
 
 
-def test_what_fmpy_simulate_ssp_does_with_the_default_export(scenario, controller_fmu, open_fmu, tmp_path):
-    """fmpy.ssp.simulate_ssp reads the archive (it validates it first), starts every connector at 0.0
-    and writes it into every input before the first doStep: the controller then gets q1 = 0 rad, the
-    end of joint 1's range, and refuses the step (fmi2Discard), which fmpy raises."""
-    from fmpy.fmi1 import FMICallException
+def fmpy_parameter_set(ssp: Path):
+    """The archive's parameter bindings as the one set fmpy's simulate_ssp applies (docs/guide/ssp.md):
+    names ``<component>.<variable>``, values as fmpy's ``set_value`` takes them, String ones left out
+    (fmpy cannot set them)."""
+    from fmpy.ssp.ssd import Parameter, ParameterSet, find_components
+    from fmpy.ssp.ssd import read_ssd as fmpy_read_ssd
+
+    pset = ParameterSet(name="softarm", parameters=[])
+    for component in find_components(fmpy_read_ssd(str(ssp)).system):
+        for binding in component.parameterBindings:
+            for values in binding.parameterValues:
+                for p in values.parameters:
+                    if p.type == "String":
+                        continue
+                    value = p.value == "true" if p.type == "Boolean" else p.value
+                    pset.parameters.append(
+                        Parameter(name=f"{component.name}.{p.name}", type=p.type, value=value)
+                    )
+    return pset
+
+
+def fmpy_exchange(result: np.ndarray, system, h: float) -> np.ndarray:
+    """fmpy's result of the arm loop as the exchange table (row k at t_k = k h).
+
+    fmpy records, per step from t_j, the connectors after the step and the transfer: the plant's state
+    at t_j+1 and the controller's sample j. So q_k is fmpy's row k-1, and q_0 the plant's initial state
+    (its parameters, which fmpy set from the parameter set); the controller's columns are row k as is.
+    """
+    from softarm.orchestrator.results import Results
+    from softarm.orchestrator.study.runs import exchange_from_results
+
+    plant = system.component("plant")
+    start = {v.name: v.start for v in fmpy.read_model_description(str(plant.fmu)).modelVariables}
+    initial = {
+        v: float(plant.parameters.get(f"{v}_0", start[f"{v}_0"])) for v in ("q1", "q2", "q1dot", "q2dot")
+    }
+    n = len(result) - 1
+    columns = {
+        f"controller.{v}": np.concatenate([[x0], result[f"plant.{v}"][:n]]) for v, x0 in initial.items()
+    }
+    for name in ("q1d", "q2d", "Sd1", "Sd2", "P1a", "P1b", "P2a", "P2b", *(f"pihat{j}" for j in range(1, 9))):
+        columns[f"controller.{name}"] = result[f"controller.{name}"][: n + 1].astype(float)
+    names = sorted(columns)
+    data = np.column_stack([np.arange(n + 1) * h, *(columns[c] for c in names)])
+    return exchange_from_results(Results(("time", *names), ("s", *(None for _ in names)), data), system)
+
+
+@pytest.mark.slow
+def test_fmpy_simulate_ssp_runs_the_default_export_to_its_end_and_passes_the_checks(scenario, tmp_path):
+    """fmpy.ssp.simulate_ssp runs the archive `softarm export-ssp default` writes for its 40 s, given the
+    SSD's stop time and step (it ignores ssd:DefaultExperiment) and its parameter bindings as a set (it
+    applies no inline binding of its own), and the run passes the acceptance checks that apply to one run.
+
+    fmpy starts every connection at 0.0: the controller's first step takes its inputs' start values (the
+    plant's initial state) and the plant's first millisecond runs at 0 Pa. fmpy cannot set the String
+    parameter delay_compensation, so the controller runs without it in fmpy's Jacobi loop."""
     from fmpy.ssp.simulation import simulate_ssp
+    from softarm.orchestrator.study.acceptance import format_results, run_checks
+    from softarm.orchestrator.study.runs import controller_parameters
+
+    system = scenario("default")
+    ssp = export_ssp(system, tmp_path / "a.ssp")
+    h, stop = system.experiment.step, system.experiment.stop
+    result = simulate_ssp(str(ssp), stop_time=stop, step_size=h, parameter_set=fmpy_parameter_set(ssp))
+    # fmpy steps while t < stop with t += h, and the sum of 40 000 steps of 1 ms is 39.99999999999748 s:
+    # it takes a 40 001st step from there, which holds the controller's sample at 40 s
+    n = round(stop / h)
+    assert len(result) == n + 1 and result["time"][-1] == pytest.approx(stop, abs=1e-9)
+    exchange = fmpy_exchange(result, system, h)  # rows 0 ... n: t = 0 ... 40 s
+    checks = run_checks(
+        exchange,
+        None,
+        controller_parameters(system),
+        n_nu_clamped=int(result["controller.n_nu_clamped"][-1]),
+        n_saturated=int(result["controller.n_saturated"][-1]),
+    )
+    by_id = {c.id: c for c in checks}
+    failed = [c for c in checks if c.id != "AC7" and not c.passed]
+    assert not failed, format_results(checks)
+    assert by_id["AC7"].verdict == "N/A"  # one run: no run B to compare with
+
+
+def test_fmpy_feeds_no_input_the_export_leaves_unconnected(scenario, tmp_path) -> None:
+    """fmpy's simulate_ssp matches each input connector to a connection, and one without takes the
+    previous connector's source (a loop variable left over): with a connector, the plant's tau_ext1
+    would get the controller's P2b in Pa. The export declares no connector for such an input."""
+    from fmpy.ssp.ssd import find_components, get_connections
+    from fmpy.ssp.ssd import read_ssd as fmpy_read_ssd
 
     ssp = export_ssp(scenario("default"), tmp_path / "a.ssp")
-    with pytest.raises(FMICallException, match=r"fmi2DoStep failed with status 2 \(discard\)"):
-        simulate_ssp(str(ssp))
-    # why, in the controller alone: all inputs 0.0 and fmpy's default step (stop 1 s / 100 = 0.01 s)
-    fmu = open_fmu(controller_fmu)
-    md = fmpy.read_model_description(str(controller_fmu))
-    fmu.initialize()
-    fmu.set(**{v.name: 0.0 for v in md.modelVariables if v.causality == "input"})
-    with pytest.raises(FMICallException, match="discard"):
-        fmu.slave.doStep(0.0, 0.01)
-    assert any("controller input q1 = 0.0 rad is not inside" in m for m in fmu.messages(3))
+    ssd = fmpy_read_ssd(str(ssp))
+    pairs = {(b.parent.name, b.name): (a.parent.name, a.name) for a, b in get_connections(ssd.system)}
+    wired = {(c.target, c.target_var): (c.source, c.source_var) for c in scenario("default").connections}
+    assert pairs == wired
+    inputs = {
+        (c.name, x.name) for c in find_components(ssd.system) for x in c.connectors if x.kind == "input"
+    }
+    assert inputs == set(wired)

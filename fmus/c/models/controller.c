@@ -688,10 +688,11 @@ static int state_from_vector(const double *v, ControllerState *st, Error *e)
 }
 
 /* ------------------------------------------------------------------ fmus/controller_fmu.py */
-static int sample(Instance *s, int advance, Error *e)
+static int sample(Instance *s, int advance, const double *held, Error *e)
 {
     const ControllerParameters *params = &s->cache.controller;
-    const double meas[6] = {RV(q1), RV(q2), RV(q1dot), RV(q2dot), RV(S1), RV(S2)};
+    double meas[6] = {RV(q1), RV(q2), RV(q1dot), RV(q2dot), RV(S1), RV(S2)};
+    if (held) memcpy(meas, held, sizeof meas);
     const double refs[8] = {RV(q1_ref),    RV(q2_ref),    RV(q1dot_ref), RV(q2dot_ref),
                             RV(q1ddot_ref), RV(q2ddot_ref), RV(S1_ref),    RV(S2_ref)};
     ControllerState state, next;
@@ -732,6 +733,29 @@ static int sample(Instance *s, int advance, Error *e)
     return 0;
 }
 
+/* SoftArmController._first_measurement: 1 with the inputs' start values in start[6] if the first step brings
+ * finite joint angles outside the joints' ranges (the host passed no plant state before it, as fmpy's
+ * simulate_ssp does), else 0 (the sample reads the inputs and refuses bad ones, naming them) */
+static int first_measurement(Instance *s, double start[6])
+{
+    const ControllerParameters *params = &s->cache.controller;
+    const double meas[6] = {RV(q1), RV(q2), RV(q1dot), RV(q2dot), RV(S1), RV(S2)};
+    const unsigned vrs[6] = {SA_VR_q1, SA_VR_q2, SA_VR_q1dot, SA_VR_q2dot, SA_VR_S1, SA_VR_S2};
+    if (q_lo(&params->joint1) < meas[0] && meas[0] < q_hi(&params->joint1) && q_lo(&params->joint2) < meas[1] &&
+        meas[1] < q_hi(&params->joint2))
+        return 0;
+    for (int i = 0; i < 6; i++)
+        if (!isfinite(meas[i]) || fabs(meas[i]) > SA_INPUT_LIMIT) return 0;
+    for (int i = 0; i < 6; i++) start[i] = SA_VARIABLES[vrs[i]].real_start;
+    char a[32], b[32];
+    sa_warn(s,
+            "no plant state at the first step (q1 = %s rad, q2 = %s rad are outside the joints' ranges: the host "
+            "passed no plant output before it, as fmpy's simulate_ssp does): sample 0 uses the inputs' start values "
+            "(q1 = %.6g rad, q2 = %.6g rad, q1dot = %.6g rad/s, q2dot = %.6g rad/s)",
+            sa_repr(a, meas[0]), sa_repr(b, meas[1]), start[0], start[1], start[2], start[3]);
+    return 1;
+}
+
 static void initial_state(const ControllerParameters *params, double *extra)
 {
     ControllerState st;
@@ -749,7 +773,7 @@ int sa_model_initialize(Instance *s, char *err, size_t size)
     s->cache_valid = 1;
     initial_state(&s->cache.controller, s->extra);
     s->extra[X_CLAMPING] = s->extra[X_SATURATING] = 0.0;
-    return sample(s, 0, &e);
+    return sample(s, 0, NULL, &e);
 }
 
 void sa_model_initial_outputs(Instance *s)
@@ -787,8 +811,10 @@ int sa_model_step(Instance *s, double t, double h, char *err, size_t size)
              sa_repr(a, h), sa_repr(b, T));
         return -1;
     }
+    double start[6];
+    const double *held = s->step_count == 0 && first_measurement(s, start) ? start : NULL;
     for (long long i = 0; i < (long long)n; i++) /* n <= SA_MAX_SAMPLES_PER_STEP (sa_model_check_step) */
-        if (sample(s, 1, &e)) return -1;
+        if (sample(s, 1, held, &e)) return -1;
     return 0;
 }
 
