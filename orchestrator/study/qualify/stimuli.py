@@ -1,8 +1,11 @@
 """The fixed stimuli of the ``reference`` level: inputs over time on the grid ``t_k = start + k h``.
 
-A plant gets muscle pressures (steps, ramps, a sine sweep, inside [0, P_max]) and an external torque
-pulse, starting at rest or with unbalanced pressures from the first step on (away from equilibrium). A
-controller gets plant trajectories recorded from our plant under those stimuli, replayed as its inputs.
+A plant gets muscle pressures (steps, ramps, a sine sweep, inside [0, P_max]) around 3 bar per muscle,
+or unbalanced pressures from the first step on (away from equilibrium), and an external torque pulse.
+The descriptions give times in seconds: the plant's initial state is not theirs to say (the reference
+level starts both plants as the default study does, on the reference trajectory; the figures show it).
+A controller gets plant trajectories recorded from our plant under those stimuli, replayed as its
+inputs.
 """
 
 from __future__ import annotations
@@ -74,28 +77,32 @@ def plant_stimuli(duration: float = 2.0, step: float = 1e-3) -> tuple[Stimulus, 
     return (
         _plant(
             "step",
-            "pressure steps at 0.2 T: +0.4 bar on P1a, -0.4 bar on P2b, from rest",
+            f"pressure steps at t = {0.2 * duration:g} s: +0.4 bar on P1a, -0.4 bar on P2b, the others "
+            "held at 3 bar",
             t,
             {"P1a": rest + up, "P1b": rest, "P2a": rest, "P2b": rest - up},
             step,
         ),
         _plant(
             "ramp",
-            "pressure ramps of 0.4 bar on P1b and P2a over 0.6 T, from rest",
+            f"pressure ramps of +0.4 bar on P1b and P2a from t = {0.1 * duration:g} s to "
+            f"{0.7 * duration:g} s, the others held at 3 bar",
             t,
             {"P1a": rest, "P1b": rest + ramp, "P2a": rest + ramp, "P2b": rest},
             step,
         ),
         _plant(
             "sweep",
-            "antagonistic sine sweep 0.5-5 Hz, 0.4 bar, on both joints",
+            f"antagonistic sine sweep of 0.4 bar around 3 bar, {f0:g} Hz to {f1:g} Hz over "
+            f"{duration:g} s, on both joints",
             t,
             {"P1a": rest + sweep, "P1b": rest - sweep, "P2a": rest - sweep, "P2b": rest + sweep},
             step,
         ),
         _plant(
             "pulse",
-            "external torque pulse 0.5 / 0.3 N.m for 50 ms at 0.3 T, pressures held",
+            f"external torque pulse of 0.5 N.m on joint 1 and 0.3 N.m on joint 2 from t = "
+            f"{0.3 * duration:g} s for 50 ms, pressures held at 3 bar",
             t,
             {
                 "P1a": rest,
@@ -109,7 +116,8 @@ def plant_stimuli(duration: float = 2.0, step: float = 1e-3) -> tuple[Stimulus, 
         ),
         _plant(
             "unbalanced",
-            "away from rest: unbalanced pressures (1 bar) from the first step, then held",
+            "away from equilibrium: unbalanced pressures from the first step on, held (joint 1 "
+            "+-1 bar, joint 2 +-0.5 bar around 3 bar)",
             t,
             {
                 "P1a": rest + 2.5 * _STEP,
