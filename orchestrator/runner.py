@@ -1049,6 +1049,13 @@ def _draw_comparison(staging: Path, comparison: tuple[str, str, str], products: 
     pause_point(f"write:{name}")
     path = products.compare(staging, staging / rel, staging / name, title)
     fsync_path(path)
+    # the main run's record lists it with the files the run wrote before (commit adds its checksum)
+    from .outdir import read_json
+
+    meta = read_json(staging / METADATA_NAME)
+    if meta is not None:
+        meta["files"] = [*(f for f in meta.get("files", ()) if f != path.name), path.name]
+        write_json_atomic(staging / METADATA_NAME, meta)
     return [path.name]
 
 

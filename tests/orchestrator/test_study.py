@@ -92,6 +92,10 @@ def test_cli_run_writes_every_file(
     assert len(meta["fmus"]["plant"]["sha256"]) == 64 and meta["fmus"]["controller"]["guid"]
     units = json.loads((out / "units.json").read_text())
     assert units["plant.q1"] == "rad" and units["controller.P1a"] == "Pa"
+    # metadata.json lists every file of the folder, the study's comparison figure among them
+    on_disk = {p.name for p in out.iterdir() if p.is_file() and p.name != "metadata.json"}
+    assert sorted(meta["files"]) == sorted(on_disk) and "fig_decoupling.png" in meta["files"]
+    assert sorted(meta["written"]) == sorted(on_disk)
     for png in out.glob("*.png"):
         png.unlink()
     assert main(["plot", str(out)]) == 0
