@@ -29,17 +29,25 @@ _PNG = {"compress_level": 1}
 
 
 def _figure(
-    rows: int, cols: int, size: tuple[float, float], caption: str | None = None
+    rows: int,
+    cols: int,
+    size: tuple[float, float],
+    caption: str | None = None,
+    *,
+    sharex: bool = True,
+    between_y: float | None = None,
 ) -> tuple[Figure, np.ndarray]:
     # a bare Figure (no pyplot): no global figure registry, no display backend needed
     fig = Figure(figsize=size)
     if caption:
         fig.suptitle(caption, y=1.0 - _CAPTION_FROM_TOP / size[1], va="top", fontsize=10)
-    axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, squeeze=False))
+    axes = np.atleast_1d(fig.subplots(rows, cols, sharex=sharex, squeeze=False))
     # a fixed layout instead of tight_layout, which measures every text of the figure first (a third
     # of the time of drawing it): the margins above fit every label these figures have
     width, height = size
-    m = _MARGINS
+    m = dict(_MARGINS)
+    if between_y is not None:  # room for an x axis label between two rows
+        m["between_y"] = between_y
     axes_w = (width - m["left"] - m["right"] - (cols - 1) * m["between_x"]) / cols
     axes_h = (height - m["bottom"] - m["top"] - (rows - 1) * m["between_y"]) / rows
     fig.subplots_adjust(
@@ -82,22 +90,58 @@ def plot_positions(run: Columns, path: Path, caption: str | None = None) -> Path
     return _save(positions_figure(run, caption), path)
 
 
+#: the zoom of Fig 4: at most this many seconds on each side of the largest tracking error, and
+#: narrowed until the reference moves by at most this many times that error in it (so that the error
+#: is a visible share of the zoom's height)
+_ZOOM_HALF_WIDTH = 0.5
+_ZOOM_ERRORS = 4.0
+
+
+def _zoom_window(t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> tuple[int, int, int]:
+    """``(k, lo, hi)``: the sample of the largest ``|q_d - q|`` and a window ``[lo, hi)`` around it in
+    which ``q_d`` spans at most :data:`_ZOOM_ERRORS` times that error (at least 5 samples a side)."""
+    error = np.abs(qd - q)
+    k = int(np.argmax(error))
+    step = float(t[1] - t[0]) if len(t) > 1 else 1.0
+    half = max(5, round(_ZOOM_HALF_WIDTH / step))
+    while True:
+        lo, hi = max(0, k - half), min(len(t), k + half + 1)
+        window = qd[lo:hi]
+        if half <= 5 or float(window.max() - window.min()) <= _ZOOM_ERRORS * float(error[k]):
+            return k, lo, hi
+        half = max(5, half * 2 // 3)
+
+
 def positions_figure(run: Columns, caption: str | None = None) -> Figure:
-    """Fig 4: joint angles with their references, and the tracking errors [mrad]."""
+    """Fig 4: joint angles with their references, the tracking errors [mrad], and a zoom on the angle
+    and its reference around the largest tracking error (over the whole run the two lines coincide:
+    the errors are milliradians on a swing of tenths of a radian)."""
     t = run["t"]
-    fig, axes = _figure(2, 2, (11, 6.4), caption)
+    fig, axes = _figure(3, 2, (11, 9.4), caption, sharex=False, between_y=0.95)
     for i in (1, 2):
+        whole, error, zoom = axes[0, i - 1], axes[1, i - 1], axes[2, i - 1]
+        error.sharex(whole)
         q, qd = run[f"q{i}"], run[f"q{i}d"]
-        axes[0, i - 1].plot(t, qd, "k--", lw=1.0, label=f"$q_{{d,{i}}}$")
-        axes[0, i - 1].plot(t, q, lw=1.0, label=f"$q_{i}$")
-        axes[0, i - 1].set_ylabel("angle [rad]")
-        _title(axes[0, i - 1], f"joint {i}: position")
-        _legend(axes[0, i - 1], 2)
-        axes[1, i - 1].plot(t, 1e3 * (qd - q), lw=0.8)
-        axes[1, i - 1].set_ylabel(r"$\tilde q$ [mrad]")
-        axes[1, i - 1].set_xlabel("t [s]")
-        _title(axes[1, i - 1], f"joint {i}: tracking error")
-        axes[1, i - 1].grid(alpha=0.3)
+        k, lo, hi = _zoom_window(t, q, qd)
+        whole.plot(t, qd, "k--", lw=1.0, label=f"$q_{{d,{i}}}$")
+        whole.plot(t, q, lw=1.0, label=f"$q_{i}$")
+        whole.axvline(float(t[k]), color="tab:orange", lw=1.0, label="zoom (below)")
+        whole.set_ylabel("angle [rad]")
+        _title(whole, f"joint {i}: position")
+        _legend(whole, 3)
+        error.plot(t, 1e3 * (qd - q), lw=0.8)
+        error.set_ylabel(r"$\tilde q$ [mrad]")
+        error.set_xlabel("t [s]")
+        _title(error, f"joint {i}: tracking error")
+        error.grid(alpha=0.3)
+        zoom.plot(t[lo:hi], qd[lo:hi], "k--", lw=1.2, label=f"$q_{{d,{i}}}$")
+        zoom.plot(t[lo:hi], q[lo:hi], lw=1.2, label=f"$q_{i}$")
+        zoom.set_xlim(float(t[lo]), float(t[hi - 1]))
+        _legend(zoom, 2)
+        zoom.set_ylabel("angle [rad]")
+        zoom.set_xlabel("t [s]")
+        _title(zoom, f"joint {i}: zoom, largest error {1e3 * abs(qd[k] - q[k]):.3g} mrad at t = {t[k]:.3g} s")
+        zoom.grid(alpha=0.3)
     return fig
 
 
@@ -196,6 +240,24 @@ def _visible_span(t: np.ndarray, differences: Sequence[np.ndarray]) -> tuple[flo
     return max(t0, float(t[visible[0]]) - margin), min(t1, float(t[visible[-1]]) + margin)
 
 
+def _hidden_note(t: np.ndarray, differences: Sequence[np.ndarray], lo: float, hi: float) -> str:
+    """Why the time axis leaves out the start or the end of the run: ``""`` if it shows all of it."""
+    size = np.max(np.abs(np.vstack(differences)), axis=0)
+    nonzero = np.flatnonzero(size)
+    parts = []
+    for sign, hidden, edge in (("<", t < lo, lo), (">", t > hi, hi)):
+        if not hidden.any():
+            continue
+        if size[hidden].any():
+            why = "the difference stays below 1 % of its largest value there"
+        elif sign == "<":  # the last sample at which the runs are still equal
+            why = f"runs A and B are equal up to t = {float(t[nonzero[0] - 1]):.4g} s"
+        else:
+            why = f"runs A and B are equal again from t = {float(t[nonzero[-1] + 1]):.4g} s"
+        parts.append(f"t {sign} {edge:.3g} s not shown: {why}")
+    return "".join(f"; {p}" for p in parts)
+
+
 def plot_decoupling(
     run_a: Columns,
     run_b: Columns,
@@ -224,8 +286,9 @@ def decoupling_figure(
     ax = grid[0, 0]
     for i, difference in zip((1, 2), differences, strict=True):
         ax.plot(t, scale * difference, lw=0.9, label=f"joint {i}")
-    ax.set_xlim(*_visible_span(t, differences))
-    ax.set_xlabel("t [s]")
+    lo, hi = _visible_span(t, differences)
+    ax.set_xlim(lo, hi)
+    ax.set_xlabel("t [s]" + _hidden_note(t, differences, lo, hi))
     ax.set_ylabel(f"$q^A - q^B$ [{unit}]")
     _title(ax, title)
     _legend(ax, 2)

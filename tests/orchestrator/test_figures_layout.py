@@ -145,6 +145,57 @@ def test_the_comparison_is_in_a_readable_unit_over_the_span_where_the_runs_diffe
     assert lo == pytest.approx(28.0, abs=5e-3) and hi == pytest.approx(33.0, abs=5e-3)
     ymax = max(abs(v) for v in ax.get_ylim())
     assert 1.0 < ymax < 100.0  # readable numbers: the largest difference is 10.8 or 15 in its unit
+    # the axis says why it leaves the start and the end out: the runs are equal there
+    assert ax.get_xlabel() == (
+        "t [s]; t < 28 s not shown: runs A and B are equal up to t = 30 s"
+        "; t > 33 s not shown: runs A and B are equal again from t = 31 s"
+    )
+
+
+def test_the_comparison_over_the_whole_run_has_no_note(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    drawn: list[Figure] = []
+    save = figures._save
+    monkeypatch.setattr(figures, "_save", lambda fig, path: (drawn.append(fig), save(fig, path))[1])
+    t = np.arange(4001) * 1e-2
+    run_a = {"t": t, "q1": 1e-5 * np.sin(t), "q2": np.zeros_like(t)}
+    run_b = {"t": t, "q1": np.zeros_like(t), "q2": np.zeros_like(t)}
+    figures.plot_decoupling(run_a, run_b, tmp_path / "cmp.png", "deflection", caption="x")
+    assert drawn[0].axes[0].get_xlabel() == "t [s]"
+
+
+def test_fig4_zooms_in_where_the_tracking_error_is_largest_so_that_q_and_q_d_part(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # over 40 s a swing of 0.4 rad hides an error of milliradians: the zoom's window is chosen so that the
+    # error is a visible share of its height (at least a fifth: the window spans at most 4 errors of q_d)
+    drawn: list[Figure] = []
+    save = figures._save
+    monkeypatch.setattr(figures, "_save", lambda fig, path: (drawn.append(fig), save(fig, path))[1])
+    t = np.arange(40001) * 1e-3
+    run = {"t": t}
+    for i, (a, f, e) in enumerate(((0.4, 0.5, 9e-3), (0.45, 0.7, 8e-3)), start=1):
+        run[f"q{i}d"] = 0.9 + a * np.sin(2 * np.pi * f * t)
+        run[f"q{i}"] = run[f"q{i}d"] - e * np.exp(-t / 5.0) * np.sin(3.0 * t)
+    figures.plot_positions(run, tmp_path / "fig4.png", caption="x")
+    (fig,) = drawn
+    zooms = [
+        ax
+        for ax in fig.axes
+        if ax.get_title(loc="left").startswith("joint") and "zoom" in ax.get_title(loc="left")
+    ]
+    assert len(zooms) == 2
+    for i, ax in enumerate(zooms, start=1):
+        error = np.abs(run[f"q{i}d"] - run[f"q{i}"])
+        k = int(np.argmax(error))
+        lo, hi = ax.get_xlim()
+        assert lo <= t[k] <= hi and hi - lo < 1.0
+        window = (t >= lo) & (t <= hi)
+        y0, y1 = ax.get_ylim()
+        assert error[window].max() >= 0.2 * (y1 - y0) / 1.1  # matplotlib pads the y range by 5 % a side
+        assert f"{1e3 * error[k]:.3g} mrad at t = {t[k]:.3g} s" in ax.get_title(loc="left")
+    _texts_inside_and_apart(fig)
 
 
 # ------------------------------------------------------------------ sweep figures
