@@ -4,6 +4,8 @@ docs_dir: docs
 strict: true
 theme:
   name: material
+  # the reader's own fonts: the site fetches nothing from another server (readable with no network)
+  font: false
   features:
     - navigation.sections
     - navigation.top
@@ -17,6 +19,15 @@ markdown_extensions:
       permalink: true
   - pymdownx.highlight
   - pymdownx.superfences
+  # maths as TeX, $...$ inline and $$...$$ displayed, typeset by MathJax served by the site itself
+  - pymdownx.arithmatex:
+      generic: true
+hooks:
+  # copies MathJax from the installed docs extra into site/assets/mathjax/ after each build
+  - docs/mathjax_assets.py
+extra_javascript:
+  - javascripts/mathjax.js
+  - assets/mathjax/tex-chtml.js
 validation:
   omitted_files: warn
   absolute_links: warn
@@ -24,6 +35,7 @@ validation:
   anchors: warn
 exclude_docs: |
   gen_fmu_reference.py
+  mathjax_assets.py
 nav:
   - Getting started: index.md
   - User guide:
