@@ -1,6 +1,6 @@
 """The documentation site as a reader gets it: built by ``mkdocs build --strict``, it fetches nothing from
-another server (fonts are the reader's own, MathJax is served by the site), and every formula of the
-model page is typeset by MathJax in headless Chromium with every address but the loopback unreachable.
+another server (fonts are the reader's own, MathJax is served by the site), and every formula of every
+page is typeset by MathJax in headless Chromium with every address but the loopback unreachable.
 
 Needs the docs extra (``pip install -e ".[docs]"``) and Chromium; CI installs both, elsewhere the tests
 skip without them (:func:`tests.conftest.missing_prerequisite`).
@@ -105,21 +105,26 @@ def _flags(profile: Path) -> list[str]:
     ]
 
 
-def test_the_model_page_typesets_every_formula_with_no_network(
+def test_every_page_typesets_every_formula_with_no_network(
     site: Path, served: str, tmp_path: Path, prerequisite
 ) -> None:
     chromium = _chromium(prerequisite)
-    page = (site / "model" / "index.html").read_text(encoding="utf-8")
-    marked = len(re.findall(r'class="arithmatex"', page))
-    assert marked > 150  # every formula of the page, inline and displayed
-    dom = subprocess.run(
-        [chromium, *_flags(tmp_path / "profile"), "--dump-dom", f"{served}/model/"],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert dom.returncode == 0, dom.stderr[-2000:]
-    typeset = dom.stdout.count("<mjx-container")
-    assert typeset == marked, f"{typeset} of {marked} formulas typeset"
-    assert "<mjx-merror" not in dom.stdout and "data-mjx-error" not in dom.stdout  # no TeX error
+    pages = {}
+    for path in sorted(site.rglob("index.html")):
+        marked = len(re.findall(r'class="arithmatex"', path.read_text(encoding="utf-8")))
+        if marked:
+            pages[path.parent.relative_to(site).as_posix()] = marked
+    # the model page holds every formula of the model, inline and displayed; two guides have some too
+    assert pages["model"] > 150 and {"guide/linearize", "guide/fmus-standalone"} <= set(pages), pages
+    for page, marked in pages.items():
+        dom = subprocess.run(
+            [chromium, *_flags(tmp_path / "profile"), "--dump-dom", f"{served}/{page}/"],
+            capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert dom.returncode == 0, dom.stderr[-2000:]
+        typeset = dom.stdout.count("<mjx-container")
+        assert typeset == marked, f"{page}: {typeset} of {marked} formulas typeset"
+        assert "<mjx-merror" not in dom.stdout and "data-mjx-error" not in dom.stdout, f"{page}: a TeX error"
 
 
 def test_the_install_commands_on_the_start_page_are_short_lines(site: Path) -> None:
