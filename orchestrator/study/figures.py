@@ -139,8 +139,8 @@ def positions_figure(run: Columns, caption: str | None = None) -> Figure:
         zoom.set_xlim(float(t[lo]), float(t[hi - 1]))
         _legend(zoom, 2)
         zoom.set_ylabel("angle [rad]")
-        zoom.set_xlabel("t [s]")
-        _title(zoom, f"joint {i}: zoom, largest error {1e3 * abs(qd[k] - q[k]):.3g} mrad at t = {t[k]:.3g} s")
+        zoom.set_xlabel(f"t [s]; the largest error, {1e3 * abs(qd[k] - q[k]):.3g} mrad, at t = {t[k]:.3g} s")
+        _title(zoom, f"joint {i}: zoom on the largest error")
         zoom.grid(alpha=0.3)
     return fig
 

@@ -194,8 +194,14 @@ def test_fig4_zooms_in_where_the_tracking_error_is_largest_so_that_q_and_q_d_par
         window = (t >= lo) & (t <= hi)
         y0, y1 = ax.get_ylim()
         assert error[window].max() >= 0.2 * (y1 - y0) / 1.1  # matplotlib pads the y range by 5 % a side
-        assert f"{1e3 * error[k]:.3g} mrad at t = {t[k]:.3g} s" in ax.get_title(loc="left")
+        assert f"{1e3 * error[k]:.3g} mrad, at t = {t[k]:.3g} s" in ax.get_xlabel()
     _texts_inside_and_apart(fig)
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    for ax in fig.axes:  # each panel's title beside its legend, not under it
+        legend = ax.get_legend()
+        if legend is not None:
+            title = ax.title if ax.get_title() else ax._left_title
+            assert not title.get_window_extent(renderer).overlaps(legend.get_window_extent(renderer)), title
 
 
 # ------------------------------------------------------------------ sweep figures
