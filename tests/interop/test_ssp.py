@@ -384,6 +384,10 @@ def test_fmpy_simulate_ssp_runs_the_default_export_to_its_end_and_passes_the_che
     failed = [c for c in checks if c.id != "AC7" and not c.passed]
     assert not failed, format_results(checks)
     assert by_id["AC7"].verdict == "N/A"  # one run: no run B to compare with
+    # the plain call, as a user first tries it: fmpy's own 1 s in steps of 0.01 s (ten controller
+    # samples each), the FMUs' defaults, runs to its end too
+    plain = simulate_ssp(str(ssp))
+    assert len(plain) == 100 and plain["time"][-1] == pytest.approx(0.99, abs=1e-9)
 
 
 def test_fmpy_feeds_no_input_the_export_leaves_unconnected(scenario, tmp_path) -> None:
