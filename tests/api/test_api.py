@@ -261,6 +261,28 @@ def test_sweep_from_a_dict_equals_the_same_sweep_from_a_file(fmus: dict[str, Pat
     pd.testing.assert_frame_equal(frame[metrics], kept[metrics], check_exact=True)
 
 
+def test_a_plain_script_sweeps_on_dask_without_a_main_guard(fmus: dict[str, Path], tmp_path: Path) -> None:
+    """A script file that calls ``softarm.sweep`` at its top level, run as ``python script.py``: the
+    worker processes must not run the script again (multiprocessing's spawn would: "Nanny failed to
+    start"), so it sweeps once and prints its table once."""
+    script = tmp_path / "sweep_script.py"
+    script.write_text(
+        "import softarm\n"
+        'description = {"base": "default", "set": {"experiment.stop": 0.2},'
+        ' "grid": {"controller.Lambda1": [8.0, 12.0]}}\n'
+        "table = softarm.sweep(description, workers=2)\n"
+        'print("statuses:", ",".join(table["status"]))\n',
+        encoding="utf-8",
+    )
+    proc = subprocess.run(
+        [sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.splitlines() == ["statuses: ok,ok"]  # once: the workers did not run the script
+    assert proc.stderr.count("sweep the sweep description given") == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
 @pytest.mark.slow
 def test_verify_of_a_full_run_equals_softarm_verify(fmus: dict[str, Path], tmp_path: Path) -> None:
     """The paper's 40 s study twice: in memory (this process) and by ``softarm run`` (child processes)."""

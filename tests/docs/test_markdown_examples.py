@@ -3,7 +3,9 @@
 Each Markdown file's ``bash``/``sh``/``console`` and ``python`` blocks run in order (a page is read top to
 bottom: a later block may use the files an earlier one wrote), in a fresh shell (``bash -e``) or a fresh
 interpreter, with the project's virtual environment first on ``PATH``, from the root of a temporary copy
-of the repository, so that the output folders they write land in the temporary folder. A block whose
+of the repository, so that the output folders they write land in the temporary folder. A ``python``
+block is saved as a script file and run as ``python FILE``, as a user runs it (``python -c`` would hide
+what a script's ``__main__`` module does to the processes it starts). A block whose
 preceding line is ``<!-- not run: REASON -->`` is not run; its reason must be given.
 """
 
@@ -69,8 +71,11 @@ def _run(block: Block, cwd: Path) -> subprocess.CompletedProcess[str]:
     env = _environment(cwd / "build" / "fmus")
     if block.language in SHELL:
         command = ["bash", "-e", "-o", "pipefail", "-c", block.code]
-    else:
-        command = [sys.executable, "-c", block.code]
+    else:  # a script file, as a user saves it (`python -c` would hide what a script's __main__ does)
+        script = cwd.parent / "scripts" / f"{block.path.stem}_{block.line}.py"  # outside the copy
+        script.parent.mkdir(exist_ok=True)
+        script.write_text(block.code, encoding="utf-8")
+        command = [sys.executable, str(script)]
     return subprocess.run(
         command, cwd=cwd, env=env, capture_output=True, text=True, timeout=TIMEOUT, check=False
     )

@@ -366,9 +366,7 @@ def run_sweep(
     # one sweep or run per folder tree (lock, repair, check); SIGINT, SIGTERM, SIGHUP and `stop` set `token`
     with output, stop_requests(stop, raise_on_second=True) as token:
         source, done = resumed_rows(out_dir, digest, resume)  # nothing changed yet
-        done = {
-            sid: row for sid, row in done.items() if row.status in ("ok", "error") and sid < len(samples)
-        }
+        done = {sid: row for sid, row in done.items() if row.status in ("ok", "error") and sid < len(samples)}
         todo = [s for s in samples if s.id not in done]
         if resume:
             say(f"resuming from {source}: {len(done)} of {len(samples)} samples are done, {len(todo)} to run")
@@ -599,7 +597,7 @@ def _run_dask(
     poll nothing), a stop signal raises ``KeyboardInterrupt`` at once (:meth:`StopSignals.raising`).
     """
     import dask
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import Client, as_completed
     from distributed.scheduler import KilledWorker
 
     cluster = None
@@ -609,18 +607,14 @@ def _run_dask(
     try:
         with stop.raising():  # connecting: nothing of ours runs, and the calls poll no token
             if scheduler is None:
+                from .cluster import local_cluster
+
                 n = workers or os.cpu_count() or 1
                 with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES}):
-                    cluster = LocalCluster(
-                        n_workers=n,
-                        threads_per_worker=1,
-                        processes=True,
-                        dashboard_address=":0",
-                        silence_logs=logging.CRITICAL,  # shutdown chatter; failures are in the rows
-                        # Ctrl-C is ours, not the workers'
-                        preload=["softarm.orchestrator.study.sweep.worker_setup"],
+                    # workers that never run the caller's script (a plain script needs no __main__ guard)
+                    cluster, client = local_cluster(
+                        n, preload=("softarm.orchestrator.study.sweep.worker_setup",)
                     )
-                client = Client(cluster)
                 say(f"local Dask cluster: {n} worker process(es) at {cluster.scheduler_address}")
             else:
                 probe_scheduler(scheduler)  # reachable and speaking Dask, or a clear error in time
