@@ -16,8 +16,14 @@ from .regressor import base_parameters, pi_new
 
 __all__ = [
     "DELAY_COMPENSATIONS",
+    "FINITE",
+    "GEOM_PREDICT_VALUES",
+    "NON_NEGATIVE",
+    "POSITIVE",
+    "RANGES",
     "REFERENCE_SOURCES",
     "STIFFNESS_SOURCES",
+    "Bounds",
     "ControllerParameterError",
     "ControllerParameters",
     "JointGeometry",
@@ -101,6 +107,38 @@ def default_gamma(
     return tuple(gamma_rows[0 if j < 5 else 1] * p0[j] ** 2 for j in range(8))
 
 
+#: The values a parameter may take, as ``(low, high, low_included)``: finite, above ``low`` (or equal to
+#: it when ``low_included``) and at most ``high``.
+Bounds = tuple[float, float, bool]
+POSITIVE: Bounds = (0.0, math.inf, False)
+NON_NEGATIVE: Bounds = (0.0, math.inf, True)
+FINITE: Bounds = (-math.inf, math.inf, True)
+#: The range of every scalar (or each entry of a vector) the classes below validate, by class and field,
+#: as they enforce it; the controller FMU declares the same ranges as min/max (fmus/controller_fmu.py).
+#: Not said by a range: lmax > lmin, the switch times in order, a built-in reference inside the joint's
+#: range, and the options' allowed values.
+RANGES: dict[str, dict[str, Bounds]] = {
+    "ControllerParameters": {
+        "P_max": POSITIVE,
+        "k_hat_S": POSITIVE,
+        "Lambda": POSITIVE,
+        "K_d": POSITIVE,
+        "K_s": POSITIVE,
+        "Gamma": POSITIVE,
+        "pihat0": FINITE,
+        "S_init": POSITIVE,
+        "T": POSITIVE,
+        "t_start": FINITE,
+    },
+    # lmax: > lmin, which is > 0
+    "JointGeometry": {"R": POSITIVE, "lmin": POSITIVE, "lmax": POSITIVE, "q_off": FINITE},
+    "SinusoidReference": {"offset": FINITE, "amplitude": FINITE, "frequency": NON_NEGATIVE, "phase": FINITE},
+    "StiffnessSchedule": {"initial": POSITIVE, "t_switch": FINITE, "value": POSITIVE},
+}
+#: the values of ``geom_predict``: 1 (mid-interval geometry) or 0
+GEOM_PREDICT_VALUES = (0, 1)
+
+
 def _fail(name: str, value: object, allowed: str) -> ControllerParameterError:
     return ControllerParameterError(name, value, allowed)
 
@@ -115,22 +153,26 @@ def _finite(name: str, value: object) -> float:
     return v
 
 
-def _positive(name: str, value: object) -> float:
+def _ranged(name: str, value: object, bounds: Bounds, unit: str = "") -> float:
+    """``value`` as a float if it lies in ``bounds``, else :class:`ControllerParameterError`."""
     v = _finite(name, value)
-    if v <= 0.0:
-        raise _fail(name, value, "must be > 0")
+    low, high, included = bounds
+    unit = f" {unit}" if unit else ""
+    if not (v >= low if included else v > low):
+        raise _fail(name, value, f"must be {'>=' if included else '>'} {low:g}{unit}")
+    if v > high:
+        raise _fail(name, value, f"must be <= {high:g}{unit}")
     return v
 
 
-def _vector(name: str, value: object, n: int, positive: bool) -> tuple[float, ...]:
+def _vector(name: str, value: object, n: int, bounds: Bounds) -> tuple[float, ...]:
     try:
         items = tuple(value)  # type: ignore[arg-type]
     except TypeError:
         raise _fail(name, value, f"must be a sequence of {n} numbers") from None
     if len(items) != n:
         raise _fail(name, value, f"must have exactly {n} entries")
-    check = _positive if positive else _finite
-    return tuple(check(f"{name}[{i}]", v) for i, v in enumerate(items))
+    return tuple(_ranged(f"{name}[{i}]", v, bounds) for i, v in enumerate(items))
 
 
 @dataclass(frozen=True)
@@ -155,11 +197,12 @@ class JointGeometry:
     q_off: float = 0.0
 
     def __post_init__(self) -> None:
-        _positive("R", self.R)
-        _positive("lmin", self.lmin)
-        if not _finite("lmax", self.lmax) > self.lmin:
+        ranges = RANGES["JointGeometry"]
+        _ranged("R", self.R, ranges["R"])
+        _ranged("lmin", self.lmin, ranges["lmin"])
+        if not _finite("lmax", self.lmax) > self.lmin:  # and so > 0
             raise _fail("lmax", self.lmax, f"must be > lmin = {self.lmin}")
-        _finite("q_off", self.q_off)
+        _ranged("q_off", self.q_off, ranges["q_off"])
 
     @property
     def q_lo(self) -> float:
@@ -194,10 +237,9 @@ class SinusoidReference:
     phase: float = 0.0
 
     def __post_init__(self) -> None:
+        ranges = RANGES["SinusoidReference"]
         for f in fields(self):
-            _finite(f.name, getattr(self, f.name))
-        if self.frequency < 0.0:
-            raise _fail("frequency", self.frequency, "must be >= 0 Hz")
+            _ranged(f.name, getattr(self, f.name), ranges[f.name], "Hz" if f.name == "frequency" else "")
 
 
 @dataclass(frozen=True)
@@ -217,14 +259,15 @@ class StiffnessSchedule:
     switches: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
-        _positive("initial", self.initial)
+        ranges = RANGES["StiffnessSchedule"]
+        _ranged("initial", self.initial, ranges["initial"])
         try:
             sw = tuple((float(t), float(v)) for t, v in self.switches)
         except (TypeError, ValueError):
             raise _fail("switches", self.switches, "must be a sequence of (t_switch, value) pairs") from None
         for i, (t, v) in enumerate(sw):
-            _finite(f"switches[{i}].t_switch", t)
-            _positive(f"switches[{i}].value", v)
+            _ranged(f"switches[{i}].t_switch", t, ranges["t_switch"])
+            _ranged(f"switches[{i}].value", v, ranges["value"])
             if i and t < sw[i - 1][0]:
                 raise _fail(
                     f"switches[{i}].t_switch", t, f"must be >= the previous switch time {sw[i - 1][0]!r} s"
@@ -342,13 +385,14 @@ class ControllerParameters:
         for name in ("joint1", "joint2"):
             if not isinstance(getattr(self, name), JointGeometry):
                 raise _fail(name, getattr(self, name), "must be a JointGeometry")
-        put("P_max", _positive("P_max", self.P_max))
+        ranges = RANGES["ControllerParameters"]
+        put("P_max", _ranged("P_max", self.P_max, ranges["P_max"]))
         for name in ("k_hat_S", "Lambda", "K_d", "K_s", "S_init"):
-            put(name, _vector(name, getattr(self, name), 2, positive=True))
-        put("Gamma", _vector("Gamma", self.Gamma, 8, positive=True))
-        put("pihat0", _vector("pihat0", self.pihat0, 8, positive=False))
-        put("T", _positive("T", self.T))
-        put("t_start", _finite("t_start", self.t_start))
+            put(name, _vector(name, getattr(self, name), 2, ranges[name]))
+        put("Gamma", _vector("Gamma", self.Gamma, 8, ranges["Gamma"]))
+        put("pihat0", _vector("pihat0", self.pihat0, 8, ranges["pihat0"]))
+        put("T", _ranged("T", self.T, ranges["T"]))
+        put("t_start", _ranged("t_start", self.t_start, ranges["t_start"]))
         for name, allowed in (
             ("stiffness_source", STIFFNESS_SOURCES),
             ("delay_compensation", DELAY_COMPENSATIONS),
@@ -356,7 +400,7 @@ class ControllerParameters:
         ):
             if getattr(self, name) not in allowed:
                 raise _fail(name, getattr(self, name), f"must be one of {', '.join(map(repr, allowed))}")
-        if self.geom_predict not in (0, 1):
+        if self.geom_predict not in GEOM_PREDICT_VALUES:
             raise _fail("geom_predict", self.geom_predict, "must be 1 (S7.6 prediction) or 0")
         put("geom_predict", int(self.geom_predict))
         for name in ("nu_clamp", "sd_feedforward"):

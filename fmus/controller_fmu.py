@@ -14,6 +14,10 @@ import re
 from typing import Any
 
 from ..controller.parameters import (
+    GEOM_PREDICT_VALUES,
+    POSITIVE,
+    RANGES,
+    Bounds,
     ControllerParameterError,
     ControllerParameters,
     JointGeometry,
@@ -22,6 +26,7 @@ from ..controller.parameters import (
 )
 from ..controller.references import position_reference
 from ..controller.step import (
+    INPUT_LIMIT,
     Measurement,
     ReferenceInputs,
     _check_finite,
@@ -148,6 +153,38 @@ REAL_PARAMETERS: tuple[tuple[str, float, str, str], ...] = (
         )
     ],
 )
+#: which range of controller.parameters.RANGES each Real parameter has: its name's pattern, the class, and
+#: the field (None: the pattern's group 1)
+_RANGE_OF = (
+    (r"(R|lmin|lmax|q_off)[12]", "JointGeometry", None),
+    (r"(P_max|T)", "ControllerParameters", None),
+    (r"(k_hat_S|Lambda|K_d|K_s|S_init)[12]", "ControllerParameters", None),
+    (r"(Gamma)[1-8]", "ControllerParameters", None),
+    (r"(pihat0)_[1-8]", "ControllerParameters", None),
+    (r"q[12]d_(offset|amplitude|frequency|phase)", "SinusoidReference", None),
+    (r"Sd[12]_(initial)", "StiffnessSchedule", None),
+    (r"Sd[12]_t[1-9]", "StiffnessSchedule", "t_switch"),
+    (r"Sd[12]_v[1-9]", "StiffnessSchedule", "value"),
+)
+
+
+def parameter_bounds(name: str) -> Bounds:
+    """The range of the Real parameter ``name`` (``Lambda1``, ``Sd2_v3``) as
+    :mod:`controller.parameters` validates it (a switch slot that is not in use is not validated)."""
+    for pattern, owner, field in _RANGE_OF:
+        match = re.fullmatch(pattern, name)
+        if match is not None:
+            return RANGES[owner][field or match.group(1)]
+    raise KeyError(f"the controller parameter {name} has no range in controller.parameters.RANGES")
+
+
+#: the range of each measurement and reference input, as the control law checks it (controller.step);
+#: a stiffness reference must be > 0 too
+INPUT_BOUNDS: dict[str, Bounds] = {
+    **{name: (-INPUT_LIMIT, INPUT_LIMIT, True) for name in (*MEASUREMENTS, *REFERENCE_INPUTS)},
+    "S1_ref": (POSITIVE[0], INPUT_LIMIT, POSITIVE[2]),
+    "S2_ref": (POSITIVE[0], INPUT_LIMIT, POSITIVE[2]),
+}
 STRING_PARAMETERS = (
     ("stiffness_source", _D.stiffness_source, "stiffness feedback: measured_corrected | estimate | measured"),
     (
@@ -157,21 +194,25 @@ STRING_PARAMETERS = (
     ),
     ("reference_source", _D.reference_source, "internal (built-in references) | input (the *_ref inputs)"),
 )
+# name, default, description, (lowest, highest value)
 INTEGER_PARAMETERS = (
     (
         "geom_predict",
         _D.geom_predict,
         "1: actuator geometry at the mid-interval posture q + (T/2) qdot; 0: plain sampled law",
+        (min(GEOM_PREDICT_VALUES), max(GEOM_PREDICT_VALUES)),
     ),
     (
         "Sd1_switches",
         len(_D.S_ref1.switches),
         f"number of used stiffness switches of joint 1 (0..{MAX_SWITCHES})",
+        (0, MAX_SWITCHES),
     ),
     (
         "Sd2_switches",
         len(_D.S_ref2.switches),
         f"number of used stiffness switches of joint 2 (0..{MAX_SWITCHES})",
+        (0, MAX_SWITCHES),
     ),
 )
 BOOLEAN_PARAMETERS = (
@@ -362,16 +403,17 @@ class SoftArmController(SoftArmSlave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
+        # the ranges the parameters' validation enforces (controller.parameters), declared as min/max
         for name, start, unit, text in REAL_PARAMETERS:
-            self.parameter(name, start, unit, text)
+            self.parameter(name, start, unit, text, bounds=parameter_bounds(name))
         for name, start, text in STRING_PARAMETERS:
             self.string_parameter(name, start, text)
-        for name, start, text in INTEGER_PARAMETERS:
-            self.integer_parameter(name, start, text)
+        for name, start, text, values in INTEGER_PARAMETERS:
+            self.integer_parameter(name, start, text, values=values)
         for name, start, text in BOOLEAN_PARAMETERS:
             self.boolean_parameter(name, start, text)
         for name, start in {**INPUT_STARTS, **REF_STARTS}.items():
-            self.real_input(name, start, *INPUT_DESCRIPTIONS[name])
+            self.real_input(name, start, *INPUT_DESCRIPTIONS[name], bounds=INPUT_BOUNDS[name])
         for name, unit, text in REAL_OUTPUTS:
             self.real_output(name, unit, text, discrete=True)
         for name, text in INTEGER_OUTPUTS:

@@ -7,12 +7,20 @@ variables, calls :func:`plant.simulate.advance` and packs the outputs.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 from ..plant.actuator import JointRangeError, check_joint_range, clip_pressure, pair_stiffness, pair_torque
 from ..plant.equilibrium import HOLD_STIFFNESS, holding_pressures
-from ..plant.parameters import ArmParameters, MuscleParameters
-from ..plant.simulate import MAX_SUBSTEPS, WorkLimitError, advance_state, check_h_max, check_substeps
+from ..plant.parameters import ARM_RANGES, MUSCLE_RANGES, NON_NEGATIVE, ArmParameters, MuscleParameters
+from ..plant.simulate import (
+    H_MAX_RANGE,
+    MAX_SUBSTEPS,
+    WorkLimitError,
+    advance_state,
+    check_h_max,
+    check_substeps,
+)
 from .slave_base import SlaveCallError, SoftArmSlave
 
 PRESSURES = ("P1a", "P1b", "P2a", "P2b")
@@ -71,7 +79,7 @@ PARAMETER_NAMES = tuple(n for n, *_ in ARM_PARAMETERS) + tuple(
 )
 
 
-def arm_from_values(values: dict[str, float]) -> ArmParameters:
+def arm_from_values(values: Mapping[str, float]) -> ArmParameters:
     """Build the validated :class:`ArmParameters` from FMU parameter values (raises on non-physical ones)."""
     muscles = [
         MuscleParameters(**{name: values[f"{name}{i}"] for name, *_ in MUSCLE_PARAMETERS}) for i in (1, 2)
@@ -79,6 +87,49 @@ def arm_from_values(values: dict[str, float]) -> ArmParameters:
     return ArmParameters(
         **{name: values[name] for name, *_ in ARM_PARAMETERS}, joint1=muscles[0], joint2=muscles[1]
     )
+
+
+def check_initial_angles(angles: tuple[float, float], arm: ArmParameters) -> None:
+    """Refuse initial joint angles ``q1_0, q2_0`` [rad] outside the joint ranges of ``arm``.
+
+    Raises
+    ------
+    SlaveCallError
+        Naming the angle, its value and the range.
+    """
+    try:
+        check_joint_range(angles, arm)
+    except JointRangeError as err:
+        raise SlaveCallError(
+            f"initial state q{err.joint}_0 = {err.angle!r} rad is not allowed: it must lie in the "
+            f"joint's range [{err.q_lo:.6g}, {err.q_hi:.6g}] rad (muscle lengths in [lmin, lmax])"
+        ) from err
+
+
+def check_parameters(values: Mapping[str, float]) -> ArmParameters:
+    """Check FMU parameter values as exitInitializationMode does, before any FMU is loaded.
+
+    Parameters
+    ----------
+    values
+        Every parameter by its FMU name (:data:`PARAMETER_NAMES`, :data:`INITIAL_STATE`, ``h_max``),
+        finite.
+
+    Returns
+    -------
+    ArmParameters
+        The validated arm.
+
+    Raises
+    ------
+    ValueError
+        The first value the FMU would refuse (a :class:`~plant.parameters.PlantParameterError`, a
+        :class:`~plant.simulate.WorkLimitError` or a :class:`SlaveCallError`), naming it and its range.
+    """
+    arm = arm_from_values(values)
+    check_h_max(values["h_max"])
+    check_initial_angles((values["q1_0"], values["q2_0"]), arm)
+    return arm
 
 
 class SoftArmPlant(SoftArmSlave):
@@ -92,11 +143,12 @@ class SoftArmPlant(SoftArmSlave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
+        # the ranges the parameters' validation enforces (plant.parameters), declared as min/max
         for name, start, unit, text in ARM_PARAMETERS:
-            self.parameter(name, start, unit, text)
+            self.parameter(name, start, unit, text, bounds=ARM_RANGES[name])
         for i in (1, 2):
             for name, start, unit, text in MUSCLE_PARAMETERS:
-                self.parameter(f"{name}{i}", start, unit, text.format(i=i))
+                self.parameter(f"{name}{i}", start, unit, text.format(i=i), bounds=MUSCLE_RANGES[name])
         for name, start, (unit, text) in zip(
             INITIAL_STATE,
             INITIAL_VALUES,
@@ -113,8 +165,9 @@ class SoftArmPlant(SoftArmSlave):
             "h_max",
             1e-3,
             "s",
-            "longest RK4 sub-step, in [1e-7, 1] s; each communication step uses ceil(step/h_max) equal "
-            "sub-steps, at most 100000",
+            f"longest RK4 sub-step, in [{H_MAX_RANGE[0]:g}, {H_MAX_RANGE[1]:g}] s; each communication "
+            f"step uses ceil(step/h_max) equal sub-steps, at most {MAX_SUBSTEPS}",
+            bounds=(*H_MAX_RANGE, True),
         )
         s1, s2 = HOLD_STIFFNESS
         for name, start in zip(PRESSURES, HELD_PRESSURES, strict=True):
@@ -125,6 +178,7 @@ class SoftArmPlant(SoftArmSlave):
                 f"gauge pressure of muscle {name[1:]}, clipped into [0, P_max]; start: the pressure that "
                 f"holds the arm at rest at q1_0, q2_0 with stiffness S1 = {s1:g}, S2 = {s2:g} N.m/rad "
                 "(recomputed from the parameters at initialisation if all four still hold their start)",
+                bounds=NON_NEGATIVE,  # a gauge pressure: a value below 0 is applied as 0
             )
         for i, name in enumerate(EXTERNAL_TORQUES, start=1):
             self.real_input(name, 0.0, "N.m", f"external torque at joint {i}")
@@ -138,13 +192,7 @@ class SoftArmPlant(SoftArmSlave):
         self.arm = arm_from_values(dict(zip(PARAMETER_NAMES, self.values(PARAMETER_NAMES), strict=True)))
         check_h_max(self.h_max)
         state = self.finite_inputs(INITIAL_STATE)
-        try:
-            check_joint_range(state[:2], self.arm)
-        except JointRangeError as err:
-            raise SlaveCallError(
-                f"initial state q{err.joint}_0 = {err.angle!r} rad is not allowed: it must lie in the "
-                f"joint's range [{err.q_lo:.6g}, {err.q_hi:.6g}] rad (muscle lengths in [lmin, lmax])"
-            ) from err
+        check_initial_angles(state[:2], self.arm)
         self.clipping = [False] * 4
         held = self._held_pressures(state[:2])
         if held is not None:  # the host set no pressures: hold the posture the parameters give

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..stimuli.pulse import Pulse
+from ..stimuli.pulse import RANGES, Pulse
 from .slave_base import SoftArmSlave
 
 
@@ -20,11 +20,21 @@ class TorquePulse(SoftArmSlave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self.parameter("start", Pulse.start, "s", "onset of the pulse")
-        self.parameter("duration", Pulse.duration, "s", "length of each pulse (>= 0)")
-        self.parameter("period", Pulse.period, "s", "repetition period; 0 for a single pulse")
+        # the ranges stimuli.pulse enforces, declared as min/max
+        self.parameter("start", Pulse.start, "s", "onset of the pulse", bounds=RANGES["start"])
+        self.parameter(
+            "duration", Pulse.duration, "s", "length of each pulse (>= 0)", bounds=RANGES["duration"]
+        )
+        period = "repetition period; 0 for a single pulse, else > duration"
+        self.parameter("period", Pulse.period, "s", period, bounds=RANGES["period"])
         for i in (1, 2):
-            self.parameter(f"amplitude{i}", 0.0, "N.m", f"torque at joint {i} during the pulse")
+            self.parameter(
+                f"amplitude{i}",
+                0.0,
+                "N.m",
+                f"torque at joint {i} during the pulse",
+                bounds=RANGES["amplitude"],
+            )
             self.real_output(f"tau{i}", "N.m", f"external torque for joint {i}", discrete=True)
         self.pulses: tuple[Pulse, Pulse] | None = None
 

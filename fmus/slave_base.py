@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import zlib
 from collections.abc import Callable
 from operator import itemgetter
@@ -19,6 +20,27 @@ from pythonfmu.enums import Fmi2Status
 
 # relative tolerance when comparing a host's communication point with the FMU's own time
 TIME_TOLERANCE = 1e-9
+#: The declared ``min`` of a value that must be > 0: the smallest positive normal double. FMI's min is
+#: inclusive, so ``min="0"`` would claim that 0 is allowed; and a subnormal bound (the very smallest
+#: positive double) is a range error to C's ``strtod``, which the XML readers of FMI tools use. The FMU
+#: itself refuses only values <= 0: the declaration leaves out just the subnormal numbers below this.
+POSITIVE_MIN = sys.float_info.min
+
+
+def fmi_limits(bounds: tuple[float, float, bool] | None) -> tuple[float | None, float | None]:
+    """FMI ``(min, max)`` of ``(low, high, low_included)`` (the ranges of :mod:`plant.parameters` and
+    :mod:`controller.parameters`); None where there is no bound. An excluded lower bound is the next
+    double above it, :data:`POSITIVE_MIN` above 0."""
+    if bounds is None:
+        return None, None
+    low, high, included = bounds
+    if low == -math.inf:
+        lowest = None
+    elif included:
+        lowest = float(low)
+    else:
+        lowest = POSITIVE_MIN if low == 0.0 else math.nextafter(low, math.inf)
+    return lowest, None if high == math.inf else float(high)
 
 
 class SlaveCallError(Exception):
@@ -142,17 +164,48 @@ def _describe(err: BaseException) -> str:
     return f"internal error {type(err).__name__}: {err}"
 
 
-class UnitReal(Real):
-    """A Real variable that also writes its ``unit`` attribute into the model description."""
+def _set_limits(node: Element, limits: tuple[float | int | None, float | int | None]) -> None:
+    # repr: the shortest text that reads back as the same number
+    for key, value in zip(("min", "max"), limits, strict=True):
+        if value is not None:
+            node.set(key, repr(value))
 
-    def __init__(self, name: str, unit: str | None = None, **kwargs: Any) -> None:
+
+class UnitReal(Real):
+    """A Real variable that also writes its ``unit`` and, when it has them, its ``min`` and ``max``
+    attributes into the model description."""
+
+    def __init__(
+        self,
+        name: str,
+        unit: str | None = None,
+        limits: tuple[float | None, float | None] = (None, None),
+        **kwargs: Any,
+    ) -> None:
         super().__init__(name, **kwargs)
         self.unit = unit
+        self.limits = limits
 
     def to_xml(self) -> Element:
         node = super().to_xml()
         if self.unit:
             node[0].set("unit", self.unit)
+        _set_limits(node[0], self.limits)
+        return node
+
+
+class RangedInteger(Integer):
+    """An Integer variable that also writes its ``min`` and ``max`` attributes."""
+
+    def __init__(
+        self, name: str, limits: tuple[int | None, int | None] = (None, None), **kwargs: Any
+    ) -> None:
+        super().__init__(name, **kwargs)
+        self.limits = limits
+
+    def to_xml(self) -> Element:
+        node = super().to_xml()
+        _set_limits(node[0], self.limits)
         return node
 
 
@@ -229,17 +282,42 @@ class SoftArmSlave(Fmi2Slave):
         )
 
     def parameter(
-        self, name: str, start: float, unit: str | None, description: str, *, tunable: bool = False
+        self,
+        name: str,
+        start: float,
+        unit: str | None,
+        description: str,
+        *,
+        tunable: bool = False,
+        bounds: tuple[float, float, bool] | None = None,
     ) -> None:
-        """Declare a Real parameter (fixed unless ``tunable``) and set its start value."""
+        """Declare a Real parameter (fixed unless ``tunable``) and set its start value; ``bounds``:
+        the values it may take, ``(low, high, low_included)``, declared as min/max (:func:`fmi_limits`)."""
         variability = Fmi2Variability.tunable if tunable else Fmi2Variability.fixed
         self._declare(
-            UnitReal, name, float(start), Fmi2Causality.parameter, variability, description, unit=unit
+            UnitReal,
+            name,
+            float(start),
+            Fmi2Causality.parameter,
+            variability,
+            description,
+            unit=unit,
+            limits=fmi_limits(bounds),
         )
 
-    def integer_parameter(self, name: str, start: int, description: str) -> None:
-        """Declare a fixed Integer parameter."""
-        self._declare(Integer, name, int(start), Fmi2Causality.parameter, Fmi2Variability.fixed, description)
+    def integer_parameter(
+        self, name: str, start: int, description: str, *, values: tuple[int, int] | None = None
+    ) -> None:
+        """Declare a fixed Integer parameter; ``values``: its lowest and highest value (min, max)."""
+        self._declare(
+            RangedInteger,
+            name,
+            int(start),
+            Fmi2Causality.parameter,
+            Fmi2Variability.fixed,
+            description,
+            limits=values or (None, None),
+        )
 
     def boolean_parameter(self, name: str, start: bool, description: str) -> None:
         """Declare a fixed Boolean parameter (an on/off option)."""
@@ -249,8 +327,16 @@ class SoftArmSlave(Fmi2Slave):
         """Declare a fixed String parameter (an option such as ``stiffness_source``)."""
         self._declare(String, name, str(start), Fmi2Causality.parameter, Fmi2Variability.fixed, description)
 
-    def real_input(self, name: str, start: float, unit: str | None, description: str) -> None:
-        """Declare a continuous Real input."""
+    def real_input(
+        self,
+        name: str,
+        start: float,
+        unit: str | None,
+        description: str,
+        *,
+        bounds: tuple[float, float, bool] | None = None,
+    ) -> None:
+        """Declare a continuous Real input; ``bounds`` as for :meth:`parameter`."""
         self._declare(
             UnitReal,
             name,
@@ -259,6 +345,7 @@ class SoftArmSlave(Fmi2Slave):
             Fmi2Variability.continuous,
             description,
             unit=unit,
+            limits=fmi_limits(bounds),
         )
 
     def real_output(self, name: str, unit: str | None, description: str, *, discrete: bool = False) -> None:

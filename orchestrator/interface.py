@@ -15,6 +15,7 @@ them (``causality`` "local", ``variability`` "continuous", a BaseUnit's exponent
 from __future__ import annotations
 
 import functools
+import sys
 import xml.etree.ElementTree as ET
 import zipfile
 from collections.abc import Mapping
@@ -27,6 +28,7 @@ from .system import Value
 
 __all__ = [
     "BASE_UNIT_FIELDS",
+    "POSITIVE_MIN",
     "BaseUnit",
     "Capabilities",
     "DeclaredType",
@@ -37,6 +39,8 @@ __all__ = [
     "fmpy_description",
     "fmu_interface",
     "inspect_fmu",
+    "number_text",
+    "range_text",
     "typed_start",
 ]
 
@@ -255,6 +259,20 @@ class FMUInterface:
         declared = self.types.get(variable.declared_type)
         return None if declared is None else getattr(declared, attribute)
 
+    def declared_range(self, variable: FMUVariable) -> tuple[float | None, float | None]:
+        """``(min, max)`` of a Real, Integer or Enumeration ``variable`` as numbers (its own, else its
+        declared type's); None where none is declared, or one cannot be read as a number."""
+
+        def number(text: str | None) -> float | None:
+            try:
+                return None if text is None else float(text)
+            except ValueError:
+                return None
+
+        if variable.type not in ("Real", "Integer", "Enumeration"):
+            return None, None
+        return number(self.declared(variable, "min")), number(self.declared(variable, "max"))
+
 
 def fmu_interface(path: str | Path) -> FMUInterface:
     """The declared interface of the FMU at ``path``, without loading it; cached per file version
@@ -294,6 +312,31 @@ def fmpy_description(path: str | Path, **options: bool) -> Any:
     from fmpy import read_model_description
 
     return read_model_description(str(path), **{"validate": False, **options})
+
+
+#: the ``min`` that says "> 0": the smallest positive normal double, the closest to 0 that an inclusive
+#: FMI min can come and every XML reader still reads (a subnormal bound is a range error to C's strtod)
+POSITIVE_MIN = sys.float_info.min
+
+
+def range_text(low: float | None, high: float | None, unit: str | None = None) -> str:
+    """A declared range as a user reads it: ``"> 0"`` (a min of :data:`POSITIVE_MIN`), ``">= 0"``,
+    ``"<= 1"``, ``"in [1e-07, 1] s"``, ``"in (0, 1e+06]"``; "" when neither bound is declared."""
+    shown = f" {unit}" if unit and unit != "1" else ""
+    if low is not None and high is not None:
+        opening = "(0" if low == POSITIVE_MIN else f"[{number_text(low)}"
+        return f"in {opening}, {number_text(high)}]{shown}"
+    if low is not None:
+        return f"> 0{shown}" if low == POSITIVE_MIN else f">= {number_text(low)}{shown}"
+    if high is not None:
+        return f"<= {number_text(high)}{shown}"
+    return ""
+
+
+def number_text(x: float) -> str:
+    """``x`` in its shortest form that reads back as ``x`` (``1e-07``, ``4``, ``0.1``)."""
+    short = f"{x:g}"
+    return short if float(short) == x else repr(float(x))
 
 
 def typed_start(text: str | None, vtype: str) -> Value | None:

@@ -14,9 +14,49 @@ class PlantParameterError(ValueError):
     """A plant parameter has a non-physical value; the message names it, its value and the allowed range."""
 
 
-def _require_positive(name: str, value: float) -> None:
-    if not (math.isfinite(value) and value > 0.0):
-        raise PlantParameterError(f"{name} = {value!r} is not allowed: it must be finite and > 0")
+#: The values a parameter may take, as ``(low, high, low_included)``: finite, above ``low`` (or equal to
+#: it when ``low_included``) and at most ``high``.
+Bounds = tuple[float, float, bool]
+POSITIVE: Bounds = (0.0, math.inf, False)
+NON_NEGATIVE: Bounds = (0.0, math.inf, True)
+FINITE: Bounds = (-math.inf, math.inf, True)
+#: the range of each of the arm's scalar parameters, as :meth:`ArmParameters.validate` enforces it (the
+#: plant FMU declares the same ranges as min/max: fmus/plant_fmu.py)
+ARM_RANGES: dict[str, Bounds] = {
+    "m1": POSITIVE,
+    "m2": POSITIVE,
+    "l1": POSITIVE,
+    "l2": POSITIVE,
+    "I1": POSITIVE,
+    "I2": POSITIVE,
+    "P_max": POSITIVE,
+    "g": NON_NEGATIVE,  # 0: a horizontal plane
+}
+#: the range of each parameter of a muscle pair (:meth:`MuscleParameters.validate`; lmin < lmax too)
+MUSCLE_RANGES: dict[str, Bounds] = {
+    "K": POSITIVE,
+    "lmax": POSITIVE,
+    "lmin": POSITIVE,
+    "R": POSITIVE,
+    "q_off": FINITE,
+}
+
+
+def allowed(bounds: Bounds) -> str:
+    """What ``bounds`` allows, as a message says it: ``"finite and > 0"``."""
+    low, high, included = bounds
+    parts = ["finite"]
+    if low > -math.inf:
+        parts.append(f"{'>=' if included else '>'} {low:g}")
+    if high < math.inf:
+        parts.append(f"<= {high:g}")
+    return " and ".join(parts)
+
+
+def _require(name: str, value: float, bounds: Bounds) -> None:
+    low, high, included = bounds
+    if not (math.isfinite(value) and (value >= low if included else value > low) and value <= high):
+        raise PlantParameterError(f"{name} = {value!r} is not allowed: it must be {allowed(bounds)}")
 
 
 @dataclass(frozen=True)
@@ -48,10 +88,8 @@ class MuscleParameters:
 
         ``joint`` is appended to the names in the message (``"1"``: ``lmin1``, as the FMU calls it).
         """
-        for name in ("K", "lmax", "lmin", "R"):
-            _require_positive(name + joint, getattr(self, name))
-        if not math.isfinite(self.q_off):
-            raise PlantParameterError(f"q_off{joint} = {self.q_off!r} is not allowed: it must be finite")
+        for name, bounds in MUSCLE_RANGES.items():
+            _require(name + joint, getattr(self, name), bounds)
         if self.lmin >= self.lmax:
             raise PlantParameterError(
                 f"lmin{joint} = {self.lmin!r} m is not allowed: it must be < lmax{joint} = {self.lmax!r} m"
@@ -109,10 +147,8 @@ class ArmParameters:
 
     def validate(self) -> None:
         """Raise :class:`PlantParameterError` naming the first non-physical parameter."""
-        for name in ("m1", "m2", "l1", "l2", "I1", "I2", "P_max"):
-            _require_positive(name, getattr(self, name))
-        if not (math.isfinite(self.g) and self.g >= 0.0):
-            raise PlantParameterError(f"g = {self.g!r} is not allowed: it must be finite and >= 0")
+        for name, bounds in ARM_RANGES.items():
+            _require(name, getattr(self, name), bounds)
         self.joint1.validate("1")
         self.joint2.validate("2")
 

@@ -10,6 +10,16 @@ class PulseParameterError(ValueError):
     """A pulse parameter is out of range; the message names it and the allowed range."""
 
 
+#: the range of each parameter as ``(low, high, low_included)`` (finite, ``low <= x <= high``), as
+#: :class:`Pulse` enforces it; the pulse FMU declares them as min/max. ``period`` is 0 or > duration.
+RANGES: dict[str, tuple[float, float, bool]] = {
+    "start": (-math.inf, math.inf, True),
+    "duration": (0.0, math.inf, True),
+    "amplitude": (-math.inf, math.inf, True),
+    "period": (0.0, math.inf, True),  # 0, or > duration (>= 0)
+}
+
+
 @dataclass(frozen=True)
 class Pulse:
     """``amplitude`` on ``[start + n period, start + n period + duration)``, 0 elsewhere.
@@ -32,12 +42,12 @@ class Pulse:
     period: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("start", "duration", "amplitude", "period"):
+        for name in RANGES:
             if not math.isfinite(getattr(self, name)):
                 raise PulseParameterError(
                     f"{name} = {getattr(self, name)!r} is not allowed: it must be finite"
                 )
-        if self.duration < 0.0:
+        if self.duration < RANGES["duration"][0]:
             raise PulseParameterError(f"duration = {self.duration!r} s is not allowed: it must be >= 0")
         if self.period != 0.0 and not self.period > self.duration:
             raise PulseParameterError(
