@@ -31,6 +31,7 @@ on top come in as :class:`Hooks`; without them only the generic checks run.
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import re
@@ -49,7 +50,7 @@ from typing import Any
 
 from .errors import OrchestratorError, WiringError, did_you_mean
 from .problems import Problem, problems_of
-from .system import System
+from .system import Component, System
 
 __all__ = [
     "LOAD_TIMEOUT",
@@ -59,6 +60,7 @@ __all__ = [
     "check_fmu_file",
     "fmu_file_problems",
     "prepare_system",
+    "range_problems",
     "validate_fmu",
 ]
 
@@ -250,16 +252,16 @@ def prepare_system(
         for role, path in swaps.items():
             if path is not None:
                 _swap(data, role, path, swapped, lines)
-        system, experiment_ok = _form(data, overrides, base_dir, fmu_dir, lines)
+        lines += _repeated_overrides(overrides)
+        bare = [o for o in overrides if _names_no_instance(o)]  # "m1=2": said with the instances known
+        given = [o for o in overrides if o not in bare]
+        system, experiment_ok = _form(data, given, base_dir, fmu_dir, lines)
         problems: list[Problem] = problems_of("scenario", lines)
         if system is None:
-            raise PreflightError(problems)
+            raise PreflightError([*problems, *(_bare_override(o, None) for o in bare)])
+        problems += [_bare_override(o, system) for o in bare]
         problems += [  # an FMU would refuse these only in initialisation, after the output folder is touched
-            Problem(
-                "parameter",
-                f"components.{c.name}.parameters.{name} = {value!r}",
-                "a parameter value must be finite",
-            )
+            Problem("parameter", f"{c.name}.{name} = {value!r}", "a parameter value must be finite")
             for c in system.components
             for name, value in c.parameters.items()
             if isinstance(value, float) and not math.isfinite(value)
@@ -435,6 +437,58 @@ def _form(
         return system_from_dict(stand_in, base_dir=base_dir, placeholders=placeholders), False
     except SystemDescriptionError:
         return None, False
+
+
+def _repeated_overrides(overrides: Sequence[str]) -> list[str]:
+    """One line per name given more than once: which value would win is no choice to make silently."""
+    given: dict[str, list[str]] = {}
+    for item in overrides:
+        target, eq, _ = item.partition("=")
+        if eq:
+            given.setdefault(target.strip(), []).append(item.strip())
+    return [
+        f"override {name!r} is given {'twice' if len(items) == 2 else f'{len(items)} times'} "
+        f"({', '.join(items)}): give it once"
+        for name, items in given.items()
+        if len(items) > 1
+    ]
+
+
+def _names_no_instance(item: str) -> bool:
+    target, eq, _ = item.partition("=")
+    return bool(eq and target.strip()) and "." not in target
+
+
+def _bare_override(item: str, system: System | None) -> Problem:
+    """The problem of an override without its instance (``m1=2``), pointing to the instances whose
+    FMUs have a parameter of that name (``plant.m1=2``), when the FMUs can be read already."""
+    from .errors import FMULoadError
+    from .interface import fmu_interface
+
+    name, _, raw = item.partition("=")
+    name, raw = name.strip(), raw.strip()
+    owners, known = [], []
+    for comp in system.components if system is not None else ():
+        try:
+            interface = fmu_interface(comp.fmu) if comp.fmu is not None else None
+        except FMULoadError:  # reported by the file check
+            interface = None
+        if interface is None:
+            continue
+        back = {fmu_name: contract for contract, fmu_name in comp.rename.items()}
+        params = [
+            back.get(v.name, v.name) for v in interface.variables.values() if v.causality == "parameter"
+        ]
+        known += [f"{comp.name}.{p}" for p in params]
+        if name in params:
+            owners.append(f"{comp.name}.{name}={raw}")
+    if owners:
+        hint = f"did you mean {' or '.join(repr(o) for o in owners)}?"
+        return Problem("scenario", "", f"override {item!r} names no instance: {hint}")
+    close = difflib.get_close_matches(name, [k.partition(".")[2] for k in known], n=3)
+    near = [k for k in known if k.partition(".")[2] in close][:3]
+    hint = f" (did you mean {', '.join(repr(k) for k in near)}?)" if near else ""
+    return Problem("scenario", "", f"override {item!r} must look like 'instance.name=value'{hint}")
 
 
 # ------------------------------------------------------------------------------- 2. the FMU files
@@ -700,6 +754,8 @@ def _check_run(
         wiring = resolve(system, slaves)
     except WiringError as exc:
         return problems_of("wiring", exc.problems)
+    for comp in system.components:
+        problems += range_problems(comp)
     if not experiment_ok:  # the experiment's own problems are reported already
         return problems
     problems += problems_of("experiment", hooks.system(system, slaves))
@@ -707,6 +763,38 @@ def _check_run(
         check_size(system, wiring)
     except SystemDescriptionError as exc:
         problems += problems_of("size", exc.problems)
+    return problems
+
+
+def range_problems(comp: Component) -> list[Problem]:
+    """One problem per parameter value of ``comp`` (its scenario's and ``--set``'s) outside the min/max
+    that its FMU declares for it, naming the parameter, the value and the range; none for a component
+    without an FMU file or a value that is not a number (the wiring check reports those)."""
+    from .interface import fmu_interface, number_text, range_text
+
+    if comp.fmu is None:
+        return []
+    interface = fmu_interface(comp.fmu)
+    problems = []
+    for name, value in comp.parameters.items():
+        var = interface.variables.get(comp.fmu_name(name))
+        if var is None or isinstance(value, bool) or not isinstance(value, int | float):
+            continue
+        if not math.isfinite(value):
+            continue  # refused as such before
+        low, high = interface.declared_range(var)
+        if (low is None or value >= low) and (high is None or value <= high):
+            continue
+        unit = var.unit or interface.declared(var, "unit")
+        shown = f" {unit}" if unit and unit != "1" else ""
+        problems.append(
+            Problem(
+                "parameter",
+                "",
+                f"{comp.name}.{name} = {number_text(value)}{shown} is out of range: it must be "
+                f"{range_text(low, high, unit)}",
+            )
+        )
     return problems
 
 

@@ -255,7 +255,7 @@ def _parameters(comp: Component, slave: Slave, problems: list[str]) -> dict[str,
     out: dict[str, Value] = {}
     params = [_contract(comp, v.name) for v in slave.variables.values() if v.causality == "parameter"]
     for name, value in comp.parameters.items():
-        what = f"components.{comp.name}.parameters.{name}"
+        what = f"{comp.name}.{name}"  # as --set names it (and `softarm params` lists it)
         var = slave.variables.get(comp.fmu_name(name))
         if var is None:
             problems.append(
@@ -269,10 +269,22 @@ def _parameters(comp: Component, slave: Slave, problems: list[str]) -> dict[str,
         elif var.variability not in ("fixed", "tunable"):
             problems.append(f"{what}: '{name}' has variability {var.variability}, not fixed or tunable")
         elif not _fits(value, var.type):
-            problems.append(f"{what}: {type(value).__name__} value {value!r} for a {var.type} parameter")
+            takes = _TAKES.get(var.type, "another kind of value")
+            article = "an" if var.type[:1] in "AEIOU" else "a"
+            problems.append(f"{what} = {value!r}: {article} {var.type} parameter takes {takes}")
         else:
             out[var.name] = float(value) if var.type == "Real" else value
     return out
+
+
+#: what a parameter of each type takes, for a message
+_TAKES = {
+    "Real": "a number",
+    "Integer": "a whole number",
+    "Enumeration": "a whole number",
+    "Boolean": "true or false",
+    "String": "a string",
+}
 
 
 def _fits(value: Value, vtype: str) -> bool:

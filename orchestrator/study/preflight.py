@@ -9,6 +9,7 @@ other role is named as such), and the communication step against the controller'
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, MutableMapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -158,6 +159,79 @@ def _check_sample_period(system: System, slaves: Mapping[str, Any]) -> list[str 
     ]
 
 
+def _check_system(system: System, slaves: Mapping[str, Any]) -> list[str | Problem]:
+    return [*_check_sample_period(system, slaves), *_check_models(system)]
+
+
+def _check_models(system: System) -> list[str | Problem]:
+    """softarm's own models (the pythonfmu and the native FMUs alike, known by their model name) refuse
+    some values only at initialisation: an option's value, lmin >= lmax, an initial angle outside its
+    joint's range, a reference outside it. Their own checks run here on the values a run would set,
+    before anything is loaded; a component with a value outside its declared range is reported by
+    that check alone (:func:`orchestrator.preflight.range_problems`)."""
+    from ...fmus.slave_base import SlaveCallError
+    from ..interface import fmu_interface, typed_start
+    from ..preflight import range_problems
+
+    problems: list[str | Problem] = []
+    for comp in system.components:
+        if comp.fmu is None:
+            continue
+        interface = fmu_interface(comp.fmu)
+        check = _MODEL_CHECKS.get(interface.model_name)
+        finite = all(math.isfinite(v) for v in comp.parameters.values() if isinstance(v, float))
+        if check is None or not finite or range_problems(comp):
+            continue  # a value that is not finite, or out of its range, is reported as such
+        variables = interface.variables
+        values = {
+            v.name: typed_start(v.start, v.type) for v in variables.values() if v.causality == "parameter"
+        }
+        for name, value in comp.parameters.items():
+            var = variables.get(comp.fmu_name(name))
+            if var is not None:
+                values[var.name] = (
+                    float(value) if var.type == "Real" and not isinstance(value, str) else value
+                )
+        try:
+            check(values, system.experiment.start)
+        except KeyError:  # another version of the model, with other variables: its FMU will say
+            continue
+        except (ValueError, SlaveCallError) as exc:
+            message = " ".join(str(exc).split())
+            named = message.split(" ", 1)[0] in values  # "m1 = ...": the parameter is named first
+            problems.append(
+                Problem("parameter", "", f"{comp.name}.{message}" if named else f"{comp.name}: {message}")
+            )
+    return problems
+
+
+def _check_plant(values: Mapping[str, Any], start: float) -> None:
+    from ...fmus.plant_fmu import check_parameters
+
+    check_parameters(values)
+
+
+def _check_controller(values: Mapping[str, Any], start: float) -> None:
+    from ...fmus.controller_fmu import parameters_from_values
+
+    parameters_from_values(dict(values), start)
+
+
+def _check_pulse(values: Mapping[str, Any], start: float) -> None:
+    from ...stimuli.pulse import Pulse
+
+    for i in (1, 2):
+        Pulse(values["start"], values["duration"], values[f"amplitude{i}"], values["period"])
+
+
+#: the model name of each of softarm's FMUs (pythonfmu and native), and its check of parameter values
+_MODEL_CHECKS: Mapping[str, Callable[[Mapping[str, Any], float], None]] = {
+    "SoftArmPlant": _check_plant,
+    "SoftArmController": _check_controller,
+    "TorquePulse": _check_pulse,
+}
+
+
 HOOKS = Hooks(
     scenarios=_scenarios,
     default_scenario=DEFAULT_SCENARIO,
@@ -165,5 +239,5 @@ HOOKS = Hooks(
     stale=_stale,
     build=_build,
     instances=_check_roles,
-    system=_check_sample_period,
+    system=_check_system,
 )

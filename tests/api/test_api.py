@@ -236,8 +236,9 @@ def test_run_into_a_folder_is_the_cli_s_write(short_study: softarm.StudyResult, 
 
 def test_a_failed_run_raises_with_what_it_recorded(fmus: dict[str, Path]) -> None:
     with pytest.raises(softarm.RunFailedError) as info:
-        softarm.run("default", set={"experiment.stop": 0.1, "plant.m1": -1.0}, companion=False)
-    assert "m1" in str(info.value)
+        # q1_0 = 0 is the plant's range's end, which the controller refuses as an input (0 rows)
+        softarm.run("default", set={"experiment.stop": 0.1, "plant.q1_0": 0.0}, companion=False)
+    assert "q1 = 0.0" in str(info.value)
     assert info.value.result is not None and info.value.result.main.status == "error"
 
 
@@ -379,7 +380,7 @@ def test_a_run_that_failed_at_its_start_into_a_folder_keeps_its_metadata(
 ) -> None:
     with pytest.raises(softarm.RunFailedError) as info:
         softarm.run(
-            "default", set={"experiment.stop": 0.1, "plant.m1": -1.0}, companion=False, out=tmp_path / "r"
+            "default", set={"experiment.stop": 0.1, "plant.q1_0": 0.0}, companion=False, out=tmp_path / "r"
         )
     study = info.value.result
     assert study is not None and study.main.status == "error" and study.main.table.empty

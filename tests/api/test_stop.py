@@ -129,5 +129,5 @@ def test_a_token_set_from_another_thread_stops_a_run_into_a_folder(
 
 def test_without_a_token_a_failed_run_is_not_an_interruption(fmus: dict[str, Path]) -> None:
     with pytest.raises(softarm.RunFailedError) as info:
-        softarm.run("default", set={"experiment.stop": 0.1, "plant.m1": -1.0}, companion=False)
+        softarm.run("default", set={"experiment.stop": 0.1, "plant.q1_0": 0.0}, companion=False)
     assert not isinstance(info.value, KeyboardInterrupt)

@@ -78,10 +78,10 @@ def test_input_driven_twice():
 @pytest.mark.parametrize(
     ("parameters", "expected"),
     [
-        ({"m11": 1.0}, "parameters.m11: instance 'plant' has no variable 'm11' (did you mean 'm1'?)"),
+        ({"m11": 1.0}, "plant.m11: instance 'plant' has no variable 'm11' (did you mean 'm1'?)"),
         ({"tau_ext1": 1.0}, "'tau_ext1' is not a parameter (causality input)"),
-        ({"n_sub": 1.5}, "float value 1.5 for a Integer parameter"),
-        ({"m1": True}, "bool value True for a Real parameter"),
+        ({"n_sub": 1.5}, "plant.n_sub = 1.5: an Integer parameter takes a whole number"),
+        ({"m1": True}, "plant.m1 = True: a Real parameter takes a number"),
     ],
 )
 def test_parameter_override_problems(parameters, expected):

@@ -435,13 +435,14 @@ def test_a_failed_run_keeps_the_previous_results_unless_asked(
     tmp_path: Path, out_with_previous: tuple[Path, dict[str, str]], plant_fmu: Path
 ) -> None:
     out, previous = out_with_previous
-    args = ["--no-figures", "--out", str(out), "--set", "plant.m1=-1"]  # fails in initialisation
+    # q1_0 = 0: the end of the plant's range, refused by the controller in initialisation
+    args = ["--no-figures", "--out", str(out), "--set", "plant.q1_0=0"]
     proc = subprocess.run(_cmd(plant_fmu.parent, *args), capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 1 and f"the previous results in {out} are untouched" in proc.stderr
     assert _snapshot(out) == previous
     partial = _partials(out)[0]
     refused = _verify(partial / COMPANION)
-    assert refused.returncode == 1 and "did not finish" in refused.stderr and "m1 = -1.0" in refused.stderr
+    assert refused.returncode == 1 and "did not finish" in refused.stderr and "q1 = 0.0" in refused.stderr
     plot = [sys.executable, "-m", "softarm", "plot", str(partial)]
     refused = subprocess.run(plot, capture_output=True, text=True, cwd=REPO, timeout=TIMEOUT)
     assert refused.returncode == 1 and "not a complete run" in refused.stderr, refused.stderr

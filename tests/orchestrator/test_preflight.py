@@ -201,9 +201,9 @@ SET = "--set"
 #: (id, command builder, the expected stderr lines as regular expressions, one per line)
 CASES: list[tuple[str, Callable[[Env, Path], list[str]], list[str]]] = [
     ("parameter typo", lambda e, s: [*e.swap, SET, "plant.mass1=2"],
-     [r"components\.plant\.parameters\.mass1: instance 'plant' has no variable 'mass1' \(did you mean"]),
+     [r"plant\.mass1: instance 'plant' has no variable 'mass1' \(did you mean"]),
     ("string for a Real parameter", lambda e, s: [*e.swap, SET, "plant.m1=abc"],
-     [r"components\.plant\.parameters\.m1: str value 'abc' for a Real parameter"]),
+     [r"plant\.m1 = 'abc': a Real parameter takes a number"]),
     ("string for experiment.stop", lambda e, s: [*e.swap, SET, "experiment.stop=abc"],
      [r"experiment\.stop must be a number, got 'abc'"]),
     ("negative step and stop before start",
@@ -213,7 +213,7 @@ CASES: list[tuple[str, Callable[[Env, Path], list[str]], list[str]]] = [
     ("a bad experiment and a parameter typo: both",
      lambda e, s: [*e.swap, SET, "experiment.step=-1", SET, "plant.mass1=2"],
      [r"experiment\.step must be > 0, got -1",
-      r"components\.plant\.parameters\.mass1: instance 'plant' has no variable 'mass1'"]),
+      r"plant\.mass1: instance 'plant' has no variable 'mass1'"]),
     ("a bad experiment and a missing FMU: both",
      lambda e, s: [*_plant(e.tmp / "nope.fmu", e), SET, "experiment.step=-1"],
      [r"experiment\.step must be > 0, got -1", r"--plant /\S+/nope\.fmu: no such file"]),
@@ -225,8 +225,29 @@ CASES: list[tuple[str, Callable[[Env, Path], list[str]], list[str]]] = [
      [r"experiment: 100000001 recorded rows .* GiB of memory, more than the limit of 2 GiB; "
       r"set experiment\.record_every >= \d+"]),
     ("non-finite parameters", lambda e, s: [*e.swap, SET, "plant.m1=inf", SET, "controller.Lambda1=nan"],
-     [r"components\.plant\.parameters\.m1 = inf: a parameter value must be finite",
-      r"components\.controller\.parameters\.Lambda1 = nan: a parameter value must be finite"]),
+     [r"plant\.m1 = inf: a parameter value must be finite",
+      r"controller\.Lambda1 = nan: a parameter value must be finite"]),
+    # out of a range: said once (not again for run B), in the FMU's words where it has no declared range
+    ("a value below its declared min", lambda e, s: [*e.swap, SET, "plant.m1=-1"],
+     [r"plant\.m1 = -1 kg is out of range: it must be > 0 kg$"]),
+    ("a value above its declared max", lambda e, s: [*e.swap, SET, "plant.h_max=5"],
+     [r"plant\.h_max = 5 s is out of range: it must be in \[1e-07, 1\] s$"]),
+    ("an Integer out of its declared range", lambda e, s: [*e.swap, SET, "controller.Sd1_switches=7"],
+     [r"controller\.Sd1_switches = 7 is out of range: it must be in \[0, 4\]$"]),
+    ("an option value the controller does not have",
+     lambda e, s: [*e.swap, SET, "controller.reference_source=inputs"],
+     [r"controller\.reference_source = 'inputs' is not allowed: it must be one of 'internal', 'input'$"]),
+    ("lmin above lmax", lambda e, s: [*e.swap, SET, "controller.lmin1=0.4"],
+     [r"controller\.lmax1 = 0\.3 m is not allowed: it must be > lmin1 = 0\.4$"]),
+    ("an initial angle outside its joint's range", lambda e, s: [*e.swap, SET, "plant.q1_0=3"],
+     [r"plant: initial state q1_0 = 3\.0 rad is not allowed: it must lie in the joint's range "
+      r"\[0, 1\.875\]"]),
+    ("an override without its instance", lambda e, s: [*e.swap, SET, "m1=2", SET, "P_max=5e5"],
+     [r"override 'm1=2' names no instance: did you mean 'plant\.m1=2'\?$",
+      r"override 'P_max=5e5' names no instance: did you mean 'plant\.P_max=5e5' or "
+      r"'controller\.P_max=5e5'\?$"]),
+    ("an override given twice", lambda e, s: [*e.swap, SET, "plant.m1=2", SET, "plant.m1=3"],
+     [r"override 'plant\.m1' is given twice \(plant\.m1=2, plant\.m1=3\): give it once$"]),
     ("a FIFO as the plant", lambda e, s: _plant(_fifo(e.tmp / "pipe.fmu"), e),
      [r"--plant /\S+/pipe\.fmu: is not a regular file"]),
     ("a device as the scenario", lambda e, s: [str(_device_toml(e))],
@@ -368,7 +389,9 @@ def test_a_broken_input_is_one_line_per_problem_and_touches_nothing(
     before = snapshot(out)
     tmpdir = env.tmp / "tmpdir"
     tmpdir.mkdir()
-    done = softarm("run", *build(env, ssp), "--no-figures", "--out", str(out), cwd=env.tmp, tmpdir=tmpdir)
+    args = build(env, ssp)
+    beside = sorted(env.tmp.iterdir())
+    done = softarm("run", *args, "--no-figures", "--out", str(out), cwd=env.tmp, tmpdir=tmpdir)
     lines = done.stderr.splitlines()
     assert done.returncode == 1, done.stderr
     assert "Traceback" not in done.stderr and done.stdout == ""
@@ -376,6 +399,7 @@ def test_a_broken_input_is_one_line_per_problem_and_touches_nothing(
     for line, pattern in zip(lines, expected, strict=True):
         assert line.startswith("softarm run: ") and re.search(pattern, line), (pattern, line)
     assert snapshot(out) == before, "the earlier run's folder changed"
+    assert sorted(env.tmp.iterdir()) == beside, "a file or folder was made beside it (a lock, a partial run)"
     assert list(tmpdir.iterdir()) == [], "temporary files were left behind"
 
 

@@ -733,17 +733,21 @@ def _scenarios(args: argparse.Namespace) -> int:
 
 
 def _params(args: argparse.Namespace) -> int:
+    from ...interface import range_text
     from .api import parameters
 
+    def missing(value: object) -> bool:  # None, or NaN (pandas' missing): not declared
+        return value is None or (isinstance(value, float) and value != value)
+
     def shown(value: object) -> str:
-        if value is None or (isinstance(value, float) and value != value):  # None, or NaN: not declared
+        if missing(value):
             return ""
         return f"{value:g}" if isinstance(value, float) else str(value)
 
     rows = [("NAME", "VALUE", "UNIT", "RANGE", "DESCRIPTION")]
     for name, row in parameters(args.scenario).iterrows():
-        low, high = shown(row["min"]), shown(row["max"])
-        span = f"[{low or '-inf'}, {high or 'inf'}]" if low or high else ""
+        low, high = (None if missing(row[k]) else float(row[k]) for k in ("min", "max"))
+        span = range_text(low, high)
         rows.append((str(name), shown(row["value"]), shown(row["unit"]), span, shown(row["description"])))
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     for r in rows:
