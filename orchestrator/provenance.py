@@ -19,7 +19,15 @@ from typing import Any
 from .results import Results
 from .system import System, system_to_dict
 
-__all__ = ["RunWriting", "fmu_identity", "run_metadata", "softarm_version", "unconnected_inputs", "versions"]
+__all__ = [
+    "NO_REASON",
+    "RunWriting",
+    "fmu_identity",
+    "run_metadata",
+    "softarm_version",
+    "unconnected_inputs",
+    "versions",
+]
 
 
 #: the keys of metadata.json that the engine writes (here, and the runner and the output folder): a
@@ -28,7 +36,7 @@ RESERVED_KEYS = frozenset(
     {
         "scenario", "created", "command", "status", "error", "time_reached", "rows", "last_row_time",
         "messages", "conversions", "algorithm", "step", "start", "stop", "wall_time_s",
-        "stepping_wall_time_s", "fmus", "unconnected_inputs", "system", "versions", "complete", "target",
+        "stepping_wall_time_s", "fmus", "held_inputs", "system", "versions", "complete", "target",
         "study_error", "files", "not_written", "pid", "timings", "write_error", "written",
     }
 )  # fmt: skip
@@ -72,14 +80,16 @@ def run_metadata(
     wall: float,
     derived: Mapping[str, str] | None = None,
     writing: RunWriting | None = None,
+    held: Mapping[str, Mapping[str, str]] | None = None,
 ) -> dict[str, Any]:
     """A run's metadata.json: provenance (scenario, FMU hashes and GUIDs, algorithm, step, timing,
-    versions), then what became of its files.
+    versions, the inputs held at their start values), then what became of its files.
 
     ``derived`` maps each file a study derives from the results (its name without suffix) to what
     became of it (``"written"`` or ``"not written: <why>"``). ``writing``: the run's files
     (:class:`RunWriting`); None for a run kept in memory (``files`` is then empty). A stop request or
-    a failed write during the writes sets the status and error.
+    a failed write during the writes sets the status and error. ``held``: why the study leaves inputs
+    unconnected (:func:`unconnected_inputs`).
     """
     err = results.error
     meta: dict[str, Any] = {
@@ -108,7 +118,7 @@ def run_metadata(
         "wall_time_s": wall,
         "stepping_wall_time_s": results.wall_time,
         "fmus": {c.name: fmu_identity(Path(c.fmu)) for c in system.components if c.fmu is not None},
-        "unconnected_inputs": unconnected_inputs(system),
+        "held_inputs": unconnected_inputs(system, held),
         "system": system_to_dict(system),
         **(derived or {}),
         "versions": versions(),
@@ -147,26 +157,44 @@ def fmu_identity(path: Path) -> dict[str, Any]:
     }
 
 
-def unconnected_inputs(system: System) -> dict[str, dict[str, str | None]]:
-    """The inputs no connection drives, per instance, with the start value they are held at.
+#: why an unconnected input is held, when nobody said why (a forgotten wire looks like this)
+NO_REASON = "not connected: held at its start value"
+
+
+def unconnected_inputs(
+    system: System, reasons: Mapping[str, Mapping[str, str]] | None = None
+) -> dict[str, dict[str, dict[str, str | None]]]:
+    """The inputs no connection drives, per instance: the start value each is held at, and why.
 
     Legal in FMI, and often intended (a disturbance input left at 0, references the controller makes
-    itself), but a forgotten measurement wire shows here.
+    itself, which an application says in ``reasons``), but a forgotten measurement wire shows here too:
+    its reason is :data:`NO_REASON`.
+
+    Parameters
+    ----------
+    system
+        The system.
+    reasons
+        ``{instance: {FMU variable name: why it is left unconnected}}``, for the inputs an application
+        leaves so on purpose.
 
     Returns
     -------
     dict
-        ``{instance: {FMU variable name: start value as written in the model description}}``.
+        ``{instance: {FMU variable name: {"start": start value as written in the model description,
+        "why": the reason, or NO_REASON}}}``.
     """
     from .interface import fmu_interface
 
+    reasons = reasons or {}
     driven = {(c.target, system.component(c.target).fmu_name(c.target_var)) for c in system.connections}
-    held: dict[str, dict[str, str | None]] = {}
+    held: dict[str, dict[str, dict[str, str | None]]] = {}
     for comp in system.components:
         if comp.fmu is None or not Path(comp.fmu).is_file():
             continue
+        known = reasons.get(comp.name, {})
         inputs = {
-            v.name: v.start
+            v.name: {"start": v.start, "why": known.get(v.name, NO_REASON)}
             for v in fmu_interface(comp.fmu).variables.values()
             if v.causality == "input" and (comp.name, v.name) not in driven
         }

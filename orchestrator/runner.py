@@ -35,7 +35,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -117,6 +117,10 @@ class RunProducts:
         Import ahead what deriving and drawing a run's products, and drawing the comparison, need (in a
         run's process before its job arrives, and in a thread of the parent while the runs step), or
         None.
+    held
+        ``held(system) -> {instance: {input: why}}``: the inputs the study leaves unconnected on
+        purpose, and why (metadata.json's ``held_inputs``,
+        :func:`orchestrator.provenance.unconnected_inputs`); None: no reasons known.
     """
 
     table: str
@@ -127,6 +131,7 @@ class RunProducts:
     compare: Callable[[Path, Path, Path, str], Path]
     warm_run: Callable[[], None] | None = None
     warm_compare: Callable[[], None] | None = None
+    held: Callable[[System], Mapping[str, Mapping[str, str]]] | None = None
 
     def __post_init__(self) -> None:
         from .provenance import RESERVED_KEYS
@@ -521,7 +526,8 @@ def execute_run(
         command=command,
         timings=clock.phases,
     )
-    meta = run_metadata(system, label, results, wall, derived, writing)
+    held = products.held(system) if products is not None and products.held is not None else None
+    meta = run_metadata(system, label, results, wall, derived, writing, held)
     try:
         write_json_atomic(meta_path, meta)
         files.append(meta_path)

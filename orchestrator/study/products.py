@@ -68,6 +68,12 @@ def _warm_compare() -> None:
     from . import figures  # noqa: F401
 
 
+def _held(system: System) -> dict[str, dict[str, str]]:
+    from .held import held_reasons
+
+    return held_reasons(system)
+
+
 RUN_PRODUCTS = RunProducts(
     EXCHANGE_NAME,
     _derive,
@@ -77,6 +83,7 @@ RUN_PRODUCTS = RunProducts(
     _compare,
     warm_run=_warm_run,
     warm_compare=_warm_compare,
+    held=_held,
 )
 #: the reference the engine's runner resolves (:func:`orchestrator.runner.load_products`)
 REF = f"{__name__}:RUN_PRODUCTS"

@@ -9,7 +9,7 @@ from pathlib import Path
 PROVENANCE = [
     "scenario", "created", "command", "status", "error", "time_reached", "rows", "last_row_time", "messages",
     "conversions", "algorithm", "step", "start", "stop", "wall_time_s", "stepping_wall_time_s", "fmus",
-    "unconnected_inputs", "system",
+    "held_inputs", "system",
 ]  # fmt: skip
 WRITTEN = ["write_error", "complete", "files", "not_written", "pid", "timings"]
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from softarm.fmus.controller_fmu import REFERENCE_INPUTS
 from softarm.orchestrator.study.acceptance import load_exchange_csv
 from softarm.orchestrator.study.app.cli import main
 from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS, constant_stiffness, run_direct
@@ -182,8 +183,9 @@ def test_a_failed_run_keeps_the_older_results_and_verify_says_it_failed(
     out = tmp_path / "run"
     assert main(["run", "--no-figures", "--out", str(out), "--set", "experiment.stop=0.1"]) == 0
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    # the same folder, a run that fails in initialisation: the older run stays as it was, complete
-    assert main(["run", "--no-figures", "--out", str(out), "--set", "plant.m1=-1"]) == 1
+    # the same folder, a run that fails in initialisation (q1_0 = 0: the end of the plant's range, which
+    # the controller refuses as its input): the older run stays as it was, complete
+    assert main(["run", "--no-figures", "--out", str(out), "--set", "plant.q1_0=0"]) == 1
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
     (partial,) = tmp_path.glob("run.partial-*")
     meta = json.loads((partial / COMPANION_DIR / "metadata.json").read_text())
@@ -192,23 +194,61 @@ def test_a_failed_run_keeps_the_older_results_and_verify_says_it_failed(
     capsys.readouterr()
     assert main(["verify", str(partial / COMPANION_DIR)]) == 1
     err = capsys.readouterr().err
-    assert "did not finish" in err and "m1 = -1.0 is not allowed" in err
+    assert "did not finish" in err and "q1 = 0.0 rad is not inside" in err
 
 
-def test_unconnected_inputs_are_listed_with_their_start_values(plant_fmu: Path, controller_fmu: Path) -> None:
+def test_held_inputs_are_listed_with_their_start_values_and_why(
+    plant_fmu: Path, controller_fmu: Path
+) -> None:
     import dataclasses
 
-    from softarm.orchestrator.provenance import unconnected_inputs
+    from softarm.orchestrator.provenance import NO_REASON, unconnected_inputs
+    from softarm.orchestrator.study.held import held_reasons, unintended_inputs
 
     system, _ = load_scenario("default", plant_fmu.parent)
-    held = unconnected_inputs(system)
-    assert held["plant"] == {"tau_ext1": "0", "tau_ext2": "0"}  # no disturbance in run A
-    assert "q1" not in held["controller"] and held["controller"]["S1_ref"] == "8"  # built-in references
-    # a forgotten measurement wire shows up
+    held = unconnected_inputs(system, held_reasons(system))
+    assert {n: v["start"] for n, v in held["plant"].items()} == {"tau_ext1": "0", "tau_ext2": "0"}
+    assert held["plant"]["tau_ext1"]["why"].startswith("optional: the external torques stay at 0")
+    assert "q1" not in held["controller"] and held["controller"]["S1_ref"]["start"] == "8"
+    assert held["controller"]["S1_ref"]["why"] == (
+        "not read: reference_source = 'internal' (the controller's own references)"
+    )
+    assert unintended_inputs(system) == []  # nothing to warn about in run A
+    # a forgotten measurement wire shows up, and is the one input worth a warning
     forgotten = dataclasses.replace(
         system, connections=tuple(c for c in system.connections if str(c) != "plant.q1 -> controller.q1")
     )
-    assert set(unconnected_inputs(forgotten)["controller"]) - set(held["controller"]) == {"q1"}
+    assert unconnected_inputs(forgotten, held_reasons(forgotten))["controller"]["q1"]["why"] == NO_REASON
+    assert unintended_inputs(forgotten) == ["controller.q1"]
+    # references the controller reads (reference_source = input) but no connection drives: warned too
+    given = dataclasses.replace(
+        system,
+        components=tuple(
+            dataclasses.replace(c, parameters={**c.parameters, "reference_source": "input"})
+            if c.name == "controller"
+            else c
+            for c in system.components
+        ),
+    )
+    assert unintended_inputs(given) == [f"controller.{n}" for n in REFERENCE_INPUTS]
+
+
+def test_a_run_warns_about_no_input_that_it_leaves_unconnected_on_purpose(
+    plant_fmu: Path, controller_fmu: Path, tmp_path: Path, capsys, monkeypatch
+) -> None:
+    """Run A leaves the external torques and the reference inputs unconnected on purpose: no warning,
+    and its metadata.json says why each is held."""
+    monkeypatch.setattr("softarm.orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
+    out = tmp_path / "run"
+    capsys.readouterr()
+    assert (
+        main(["run", "--no-figures", "--no-companion", "--out", str(out), "--set", "experiment.stop=0.01"])
+        == 0
+    )
+    err = capsys.readouterr().err
+    assert "not connected" not in err, err
+    held = json.loads((out / "metadata.json").read_text())["held_inputs"]
+    assert set(held) == {"plant", "controller"} and all(v["why"] for i in held.values() for v in i.values())
 
 
 def test_a_run_clears_companion_folders_it_does_not_write(

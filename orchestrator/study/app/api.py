@@ -439,7 +439,7 @@ def parameters(scenario: str | Path = "default") -> pd.DataFrame:
     """
     import pandas as pd
 
-    from ...interface import fmu_interface, typed_start
+    from ...interface import POSITIVE_MIN, fmu_interface, typed_start
 
     system, _ = _prepare(str(scenario), [], None, None)
     rows = []
@@ -454,7 +454,7 @@ def parameters(scenario: str | Path = "default") -> pd.DataFrame:
             name = back.get(v.name, v.name)
             default = typed_start(v.start, v.type)
             unit = v.unit or interface.declared(v, "unit")
-            low, high = interface.declared(v, "min"), interface.declared(v, "max")
+            low, high = interface.declared_range(v)
             rows.append(
                 {
                     "name": f"{comp.name}.{name}",
@@ -462,13 +462,19 @@ def parameters(scenario: str | Path = "default") -> pd.DataFrame:
                     "value": comp.parameters.get(name, default),
                     "default": default,
                     "unit": unit,
-                    "min": _number(low),
-                    "max": _number(high),
+                    "min": low,
+                    "max": high,
                     "variability": v.variability,
                     "description": v.description,
                 }
             )
-    for key in ("start", "stop", "step"):
+    # as the system description's check has them: any start, a stop after it, a step > 0
+    experiment = (
+        ("start", None, "the experiment's start time"),
+        ("stop", None, "the experiment's stop time (after its start)"),
+        ("step", POSITIVE_MIN, "communication step"),
+    )
+    for key, low, description in experiment:
         value = float(getattr(system.experiment, key))
         rows.append(
             {
@@ -477,17 +483,13 @@ def parameters(scenario: str | Path = "default") -> pd.DataFrame:
                 "value": value,
                 "default": value,
                 "unit": "s",
-                "min": 0.0 if key != "step" else None,
+                "min": low,
                 "max": None,
                 "variability": "fixed",
-                "description": f"the experiment's {key} time" if key != "step" else "communication step",
+                "description": description,
             }
         )
     return pd.DataFrame(rows).set_index("name")
-
-
-def _number(text: Any) -> float | None:
-    return None if text is None else float(text)
 
 
 # --------------------------------------------------------------------------------- results
@@ -830,9 +832,10 @@ def _study(
     runs = [(system, label, "")]
     if label in COMPANIONS and companion:
         twin = COMPANIONS[label]
+        own = {o.partition("=")[0].strip() for o in twin.overrides}  # the companion's own values win
         other, _ = _prepare(
             twin.scenario,
-            [*overrides, *twin.overrides],
+            [*(o for o in overrides if o.partition("=")[0].strip() not in own), *twin.overrides],
             plant,
             controller,
             ssp_dir=ssp_dir,
@@ -847,11 +850,12 @@ def _study(
 
 
 def print_unconnected(system: System) -> None:
-    """One line on stderr naming the inputs that no connection drives (held at their start values)."""
+    """One line on stderr naming the inputs that no connection drives (held at their start values),
+    unless the study leaves them so on purpose (:mod:`softarm.orchestrator.study.held`)."""
     from ...console import MESSAGES_SHOWN
-    from ...provenance import unconnected_inputs
+    from ..held import unintended_inputs
 
-    names = [f"{inst}.{name}" for inst, held in unconnected_inputs(system).items() for name in held]
+    names = unintended_inputs(system)
     if names:
         listed = ", ".join(names[:MESSAGES_SHOWN]) + (", ..." if len(names) > MESSAGES_SHOWN else "")
         print(f"  {len(names)} input(s) not connected, held at their start values: {listed}", file=sys.stderr)
@@ -971,6 +975,7 @@ def _run_in_memory(system: System, label: str, name: str, stop: StopToken | None
     from ...master import simulate
     from ...provenance import run_metadata
     from ...runner import ProductError
+    from ..held import held_reasons
     from ..products import RUN_PRODUCTS
 
     started = time.perf_counter()
@@ -987,7 +992,7 @@ def _run_in_memory(system: System, label: str, name: str, stop: StopToken | None
             derived[table_name] = f"not computed: {exc}"
     else:
         derived[table_name] = f"not computed: {reason or 'no row was recorded'}"
-    meta = run_metadata(system, label, results, wall, derived)  # nothing written: no files
+    meta = run_metadata(system, label, results, wall, derived, held=held_reasons(system))  # no files
     if results.messages:  # a clipped or clamped run does not pass unseen (all of them in .metadata)
         print_messages(list(results.messages)[:MESSAGES_SHOWN], Path("metadata"))
     table, units = _frame(results)
