@@ -401,7 +401,7 @@ class ControllerParameters:
             if getattr(self, name) not in allowed:
                 raise _fail(name, getattr(self, name), f"must be one of {', '.join(map(repr, allowed))}")
         if self.geom_predict not in GEOM_PREDICT_VALUES:
-            raise _fail("geom_predict", self.geom_predict, "must be 1 (S7.6 prediction) or 0")
+            raise _fail("geom_predict", self.geom_predict, "must be 1 (mid-interval geometry) or 0")
         put("geom_predict", int(self.geom_predict))
         for name in ("nu_clamp", "sd_feedforward"):
             if getattr(self, name) not in (True, False):
@@ -424,7 +424,7 @@ class ControllerParameters:
                         name,
                         ref,
                         f"reference spans [{lo:.6g}, {hi:.6g}] rad, which must lie inside the joint's "
-                        f"admissible range ({g.q_lo:.6g}, {g.q_hi:.6g}) rad (S3.2)",
+                        f"admissible range ({g.q_lo:.6g}, {g.q_hi:.6g}) rad",
                     )
 
     @property

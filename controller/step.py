@@ -294,7 +294,7 @@ def _check_inside(q1: float, q2: float, params: ControllerParameters) -> None:
         if not g.q_lo < value < g.q_hi:
             raise ControllerInputError(
                 f"controller input {name} = {value!r} rad is not inside the joint's admissible range "
-                f"({g.q_lo:.6g}, {g.q_hi:.6g}) rad, where the muscle model and its kernel hold (S3.2)"
+                f"({g.q_lo:.6g}, {g.q_hi:.6g}) rad, where the muscle model and its kernel hold"
             )
 
 
@@ -306,7 +306,7 @@ def _check_reference_inputs(
         if not g.q_lo < value < g.q_hi:
             raise ControllerInputError(
                 f"controller input reference {name} = {value!r} rad is outside the joint's admissible "
-                f"range ({g.q_lo:.6g}, {g.q_hi:.6g}) rad (S3.2)"
+                f"range ({g.q_lo:.6g}, {g.q_hi:.6g}) rad"
             )
     for name, value in (("Sd1", sd1), ("Sd2", sd2)):
         if not value > 0.0:

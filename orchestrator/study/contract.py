@@ -153,7 +153,7 @@ class CheckReport:
         ]
         verdict = "passes" if self.ok else "FAILS"
         lines.append(
-            f"{self.path.name} {verdict} the S12 {self.role} contract: {len(self.errors)} error(s), "
+            f"{self.path.name} {verdict} the {self.role} contract: {len(self.errors)} error(s), "
             f"{len(self.warnings)} warning(s), {len(self.notes)} note(s)"
         )
         return "\n".join(lines)
@@ -346,7 +346,7 @@ def check_fmu(
                 "dependency",
                 label,
                 f"declares a direct dependency on input(s) {', '.join(direct)}: a plant's outputs "
-                "at t_k must be its state at t_k (S13); with direct feedthrough from the pressures the "
+                "at t_k must be its state at t_k; with direct feedthrough from the pressures the "
                 "plant-controller loop is algebraic, and the default Gauss-Seidel order (controller first, "
                 "reading the plant's outputs before P_k is set) gives it values that change once P_k is set",
                 "error" if sig.wired else "warning",

@@ -49,7 +49,7 @@ GOOD = Measurement(0.85, 1.339711, 1.256637, 0.989602, 5.0, 3.0)
             lambda: ControllerParameters(geom_predict=3),
             "geom_predict",
             3,
-            "must be 1 (S7.6 prediction) or 0",
+            "must be 1 (mid-interval geometry) or 0",
         ),
         (lambda: JointGeometry(lmin=-0.2), "lmin", -0.2, "must be > 0"),
         (lambda: JointGeometry(lmax=math.nan), "lmax", math.nan, "must be finite"),
@@ -201,7 +201,7 @@ def test_a_measured_angle_on_the_range_end_is_refused(name: str, index: int, end
         ControllerInputError,
         match=re.escape(
             f"controller input {name} = {value!r} rad is not inside the joint's admissible range "
-            f"(0, 1.875) rad, where the muscle model and its kernel hold (S3.2)"
+            f"(0, 1.875) rad, where the muscle model and its kernel hold"
         ),
     ):
         controller_step(initial_state(CP), Measurement(*m), None, CP)
@@ -216,12 +216,12 @@ CP_IN = ControllerParameters(reference_source="input")
         (
             ReferenceInputs(0.0, 1.0),
             "controller input reference q1d = 0.0 rad is outside the joint's admissible range "
-            "(0, 1.875) rad (S3.2)",
+            "(0, 1.875) rad",
         ),
         (
             ReferenceInputs(0.9, CP.joint2.q_hi),
             f"controller input reference q2d = {CP.joint2.q_hi!r} rad is outside the joint's admissible "
-            "range (0, 1.875) rad (S3.2)",
+            "range (0, 1.875) rad",
         ),
         (ReferenceInputs(0.9, 1.0, Sd1=0.0), "controller input reference Sd1 = 0.0 N.m/rad must be > 0"),
         (ReferenceInputs(0.9, 1.0, Sd2=-2.0), "controller input reference Sd2 = -2.0 N.m/rad must be > 0"),

@@ -61,7 +61,7 @@ def test_built_fmus_pass_their_own_role(request: pytest.FixtureRequest, fixture:
     assert (
         report.format()
         .splitlines()[-1]
-        .endswith(f"passes the S12 {role} contract: 0 error(s), 0 warning(s), 0 note(s)")
+        .endswith(f"passes the {role} contract: 0 error(s), 0 warning(s), 0 note(s)")
     )
 
 

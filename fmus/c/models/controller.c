@@ -231,7 +231,7 @@ static int parameters_from_values(const Instance *s, double t_start, ControllerP
     if (option(e, "reference_source", SV(reference_source), REFERENCES, 2, &p->reference_source)) return -1;
     p->geom_predict = IV(geom_predict);
     if (p->geom_predict != 0 && p->geom_predict != 1) {
-        fail(e, "geom_predict = %d is not allowed: it must be 1 (S7.6 prediction) or 0", p->geom_predict);
+        fail(e, "geom_predict = %d is not allowed: it must be 1 (mid-interval geometry) or 0", p->geom_predict);
         return -1;
     }
     p->nu_clamp = IV(nu_clamp) != 0;
@@ -246,7 +246,7 @@ static int parameters_from_values(const Instance *s, double t_start, ControllerP
                 char a[32], b[32];
                 fail(e,
                      "q%dd_offset \xc2\xb1 q%dd_amplitude = (%s, %s) is not allowed: reference spans [%.6g, %.6g] "
-                     "rad, which must lie inside the joint's admissible range (%.6g, %.6g) rad (S3.2)",
+                     "rad, which must lie inside the joint's admissible range (%.6g, %.6g) rad",
                      i + 1, i + 1, sa_repr(a, refs[i]->offset), sa_repr(b, refs[i]->amplitude), lo, hi, q_lo(gs[i]),
                      q_hi(gs[i]));
                 return -1;
@@ -449,7 +449,7 @@ static int controller_step(const ControllerState *state, const double meas[6], c
         if (!(q_lo(gs[i]) < qs[i] && qs[i] < q_hi(gs[i]))) {
             fail(e,
                  "controller input q%d = %s rad is not inside the joint's admissible range (%.6g, %.6g) rad, where "
-                 "the muscle model and its kernel hold (S3.2)",
+                 "the muscle model and its kernel hold",
                  i + 1, sa_repr(r, qs[i]), q_lo(gs[i]), q_hi(gs[i]));
             return -1;
         }
@@ -497,7 +497,7 @@ static int controller_step(const ControllerState *state, const double meas[6], c
             if (!(q_lo(gs[i]) < qds[i] && qds[i] < q_hi(gs[i]))) {
                 fail(e,
                      "controller input reference q%dd = %s rad is outside the joint's admissible range (%.6g, "
-                     "%.6g) rad (S3.2)",
+                     "%.6g) rad",
                      i + 1, sa_repr(r, qds[i]), q_lo(gs[i]), q_hi(gs[i]));
                 return -1;
             }

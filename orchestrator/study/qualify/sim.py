@@ -224,11 +224,13 @@ class _Rate:
 
 
 def main(argv: list[str]) -> int:
+    from ...errors import describe  # a slave's own errors as they are, any other with its type
+
     job = pickle.loads(Path(argv[0]).read_bytes())
     try:
         outcome = _open_loop(job) if isinstance(job, OpenLoop) else _closed_loop(job)
     except Exception as exc:  # a load or wiring failure: the parent reports it as the check's reason
-        outcome = Outcome(error=f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+        outcome = Outcome(error=" ".join(describe(exc).split()))
     Path(argv[1]).write_bytes(pickle.dumps(outcome))
     return 0
 

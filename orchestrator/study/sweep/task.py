@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args
 
-from ...errors import OrchestratorError, SimulationError
+from ...errors import OrchestratorError, SimulationError, describe
 from ...stopping import StopToken
 from ...system import System, Value, system_from_dict, system_to_dict
 
@@ -267,7 +267,7 @@ def run_sample(
     except _SampleFailedError as exc:
         row = SampleRow.of_error(int(sample_id), exc.error, results=exc.kept, **where)
     except Exception as exc:  # any other problem of this sample is its row, not the end of the sweep
-        row = SampleRow(int(sample_id), "error", f"{type(exc).__name__}: {exc}", **where)
+        row = SampleRow(int(sample_id), "error", describe(exc), **where)
     return row.replace(metrics=metrics, wall_time_s=time.perf_counter() - started)
 
 
