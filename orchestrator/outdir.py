@@ -884,15 +884,23 @@ def _leftover_of(name: str, target: str) -> bool:
 
 
 def describe_leftover(folder: Path) -> str:
-    """One line about a partial or replaced folder: its name, what its metadata.json says, its size."""
+    """A partial or replaced folder: a line with its name, kind, status and size, and, when its
+    metadata.json says why it did not finish, a second line (indented) with the reason in one line: the
+    error's first line and the last message the FMUs logged."""
     meta = read_json(folder / METADATA_NAME) or {}
     size = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file() and not p.is_symlink())
     kind = "replaced (a previous run being removed)" if REPLACED_TAG in folder.name else "partial"
     error = meta.get("error") if isinstance(meta.get("error"), dict) else {}
-    cause = meta.get("study_error") or error.get("message")
     said = f"status {meta['status']}" if "status" in meta else "no metadata.json"
-    said += f": {cause}" if cause else ""
-    return f"{folder} ({kind}, {said}; {size / 1e6:.1f} MB)"
+    line = f"{folder} ({kind}, {said}, {size / 1e6:.1f} MB)"
+    cause = meta.get("study_error") or error.get("message")
+    if not isinstance(cause, str) or not cause.strip():
+        return line
+    why = " ".join(cause.strip().splitlines()[0].split())
+    log = error.get("log")
+    if isinstance(log, list) and log and isinstance(log[-1], str):
+        why += f"; last FMU message: {' '.join(log[-1].split())}"
+    return f"{line}\n  why: {why}"
 
 
 def clean(out: Path, remove: bool, say: Callable[[str], None] | None = None) -> list[str]:

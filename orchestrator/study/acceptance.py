@@ -24,6 +24,7 @@ from .errors import AcceptanceError
 __all__ = [
     "AcceptanceError",
     "CheckResult",
+    "CheckResults",
     "all_passed",
     "format_results",
     "load_exchange_csv",
@@ -49,29 +50,30 @@ class CheckResult:
         The measured value per joint (units as in ``unit``).
     threshold : str
         The pass condition, human readable.
-    passed : bool
-        Whether the check passed.
+    passed : bool or None
+        One of three states: True (passed), False (failed), None (the check does not apply to this
+        run, see ``not_applicable``; whatever was given).
     unit : str
         Unit of ``values``.
     detail : str
         Further numbers (window values, ranges).
     not_applicable : str
         Why the check cannot apply to this run ("" when it applies): a run too short for the windows
-        of AC1-AC3, no stiffness step for AC5, no run B for AC7. Such a check is never ``passed``.
+        of AC1-AC3, no stiffness step for AC5, no run B for AC7.
     """
 
     id: str
     description: str
     values: tuple[float, ...]
     threshold: str
-    passed: bool
+    passed: bool | None
     unit: str = ""
     detail: str = ""
     not_applicable: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "values", tuple(float(v) for v in self.values))
-        object.__setattr__(self, "passed", bool(self.passed) and not self.not_applicable)
+        object.__setattr__(self, "passed", None if self.not_applicable else bool(self.passed))
 
     @property
     def applicable(self) -> bool:
@@ -79,11 +81,34 @@ class CheckResult:
         return not self.not_applicable
 
     @property
+    def failed(self) -> bool:
+        """Whether the check applies and failed (``[c for c in checks if c.failed]``: the failures)."""
+        return self.passed is False
+
+    @property
     def verdict(self) -> str:
         """``"PASS"``, ``"FAIL"`` or ``"N/A"`` (the check cannot apply to this run)."""
-        if not self.applicable:
+        if self.passed is None:
             return "N/A"
         return "PASS" if self.passed else "FAIL"
+
+    def __str__(self) -> str:
+        return format_results([self])
+
+
+class CheckResults(list):
+    """The checks of a run (a list of :class:`CheckResult`) that prints as a table
+    (:func:`format_results`) with the summary line under it."""
+
+    def __str__(self) -> str:
+        return f"{format_results(self)}\n{summary_line(self)}" if self else "no checks"
+
+    __repr__ = __str__
+
+    def _repr_html_(self) -> str:  # a notebook shows the same table
+        from html import escape
+
+        return f"<pre>{escape(str(self))}</pre>"
 
 
 def load_exchange_csv(path: str | Path) -> np.ndarray:
@@ -448,7 +473,7 @@ def run_checks(
             "AC10", "distance of q to the ends of [q_lo, q_hi]", marg, ">= 0.30 rad", min(marg) >= 0.30, "rad"
         )
     )
-    return results
+    return CheckResults(results)
 
 
 def all_passed(results: list[CheckResult], strict: bool = False) -> bool:
@@ -461,24 +486,35 @@ def all_passed(results: list[CheckResult], strict: bool = False) -> bool:
     strict : bool
         Demand the full set: a check that does not apply counts as failed.
     """
-    return all(r.passed or (not strict and not r.applicable) for r in results)
+    return all(r.passed is True or (not strict and r.passed is None) for r in results)
 
 
-def format_results(results: list[CheckResult]) -> str:
-    """One line per check: id, PASS/FAIL/N/A, per-joint values, threshold, description and details.
+#: the width of the table :func:`format_results` prints, and of its values column [characters]
+TABLE_WIDTH = 100
+_VALUES_WIDTH = 32
 
-    A check that does not apply says why instead of its values.
+
+def format_results(results: list[CheckResult], width: int = TABLE_WIDTH) -> str:
+    """The checks as a table of lines at most ``width`` characters long: a header, then per check a line
+    with its id, verdict (PASS, FAIL, N/A), per-joint values and threshold, and under it what it
+    measures and its details, wrapped. A check that does not apply says why instead of its values.
     """
-    lines = []
+    import textwrap
+
+    values = {id(r): f"{', '.join(f'{v:.4g}' for v in r.values)} {r.unit}".strip() for r in results}
+    measured = [values[id(r)] for r in results if r.applicable]
+    left = max([len("VALUES"), *(len(v) for v in measured)]) if measured else len("VALUES")
+    left = min(left, _VALUES_WIDTH)  # a longer one pushes its threshold to the right
+    indent = " " * 6  # what a check measures, and why it does not apply: under its verdict
+    lines = [f"{'CHECK':<6}{'VERDICT':<9}{'VALUES':<{left}}  THRESHOLD"]
     for r in results:
-        if not r.applicable:
-            lines.append(f"{r.id:<5} N/A   {r.description}  (not applicable: {r.not_applicable})")
-            continue
-        vals = ", ".join(f"{v:.4g}" for v in r.values)
-        line = f"{r.id:<5} {r.verdict}  {vals} {r.unit}  (threshold {r.threshold})  {r.description}"
-        if r.detail:
-            line += f"  [{r.detail}]"
-        lines.append(line)
+        if r.applicable:
+            shown, texts = values[id(r)], [f"{r.description}; {r.detail}" if r.detail else r.description]
+        else:
+            shown, texts = "-", [r.description, f"not applicable: {r.not_applicable}"]
+        lines.append(f"{r.id:<6}{r.verdict:<9}{shown:<{left}}  {r.threshold}".rstrip())
+        for text in texts:
+            lines += textwrap.wrap(text, width, initial_indent=indent, subsequent_indent=indent + "  ")
     return "\n".join(lines)
 
 
@@ -492,9 +528,9 @@ def summary_line(results: list[CheckResult], strict: bool = False) -> str:
     strict : bool
         As for :func:`all_passed`.
     """
-    passed = sum(r.passed for r in results)
-    na = sum(not r.applicable for r in results)
-    failed = len(results) - passed - na
+    passed = sum(r.passed is True for r in results)
+    na = sum(r.passed is None for r in results)
+    failed = sum(r.passed is False for r in results)
     verdict = "all applicable checks pass" if all_passed(results) else "a check fails"
     if strict:
         verdict = "the full set passes" if all_passed(results, strict=True) else "the full set does not pass"

@@ -364,12 +364,13 @@ def verify_tables(
         The controller's ``n_nu_clamped`` and ``n_saturated`` at the end (:func:`controller_counters`;
         empty when not recorded).
     """
+    from .acceptance import CheckResults
     from .metrics import evaluate
 
     params = controller_parameters(system) if system is not None else None
     counters = (counts["n_nu_clamped"], counts["n_saturated"]) if counts else None
-    # the checks behind the sweep metrics too (orchestrator.study.metrics)
-    return evaluate(run_a, run_b, params=params, counters=counters).checks
+    # the checks behind the sweep metrics too (orchestrator.study.metrics); a list that prints as a table
+    return CheckResults(evaluate(run_a, run_b, params=params, counters=counters).checks)
 
 
 def controller_counters(directory: Path) -> dict[str, int]:

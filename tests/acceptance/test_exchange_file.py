@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import html
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 from softarm.orchestrator.study.acceptance import (
+    TABLE_WIDTH,
     AcceptanceError,
     CheckResult,
+    CheckResults,
     all_passed,
     format_results,
     load_exchange_csv,
@@ -79,9 +82,36 @@ def test_report_lines_are_exact() -> None:
         CheckResult("AC10", "margin", (0.29,), ">= 0.30 rad", False, "rad", "j1 low"),
     ]
     assert format_results(results) == (
-        "AC1   PASS  0.1, 0.25 -  (threshold <= 0.40)  ratio\n"
-        "AC10  FAIL  0.29 rad  (threshold >= 0.30 rad)  margin  [j1 low]"
+        "CHECK VERDICT  VALUES       THRESHOLD\n"
+        "AC1   PASS     0.1, 0.25 -  <= 0.40\n"
+        "      ratio\n"
+        "AC10  FAIL     0.29 rad     >= 0.30 rad\n"
+        "      margin; j1 low"
     )
+
+
+def test_checks_print_as_a_table_of_short_lines_with_their_summary() -> None:
+    """``print(study.verify())``: a table with the summary under it, no line longer than the table's
+    width (a long reason is wrapped under its check), in a notebook too."""
+    long = "the run ends at t = 0.1 s after its start; the windows reach 40 s " * 3
+    results = CheckResults(
+        [
+            CheckResult("AC1", "ratio", (math.nan,), "<= 0.40", False, not_applicable=long),
+            CheckResult("AC10", "margin", (0.29, 0.5), ">= 0.30 rad", False, "rad"),
+        ]
+    )
+    text = str(results)
+    assert text == repr(results) and f"<pre>{html.escape(text)}</pre>" == results._repr_html_()
+    lines = text.splitlines()
+    assert lines[0].split() == ["CHECK", "VERDICT", "VALUES", "THRESHOLD"]
+    assert (
+        lines[1].split()[:2] == ["AC1", "N/A"]
+        and lines[-1] == "0 passed, 1 failed, 1 N/A of 2: a check fails"
+    )
+    assert max(len(line) for line in lines) <= TABLE_WIDTH, text
+    assert " ".join(" ".join(lines).split()).count("the windows reach 40 s") == 3  # wrapped, not cut
+    assert "CheckResult(" not in text
+    assert [c.id for c in results if c.failed] == ["AC10"]  # N/A is not a failure
 
 
 def test_run_checks_refuses_malformed_arrays(short: np.ndarray) -> None:
@@ -144,13 +174,18 @@ def test_all_passed_counts_n_a_only_when_not_strict() -> None:
     ok = CheckResult("AC1", "d", (0.1,), "t", True)
     na = CheckResult("AC7", "d", (math.nan,), "t", True, not_applicable="no run B")
     bad = CheckResult("AC8", "d", (9.0,), "t", False)
-    assert na.passed is False and na.verdict == "N/A"  # never passed, whatever the flag said
+    assert na.passed is None and na.verdict == "N/A"  # the third state, whatever the flag said
+    assert not na.failed and bad.failed and not ok.failed
     assert all_passed([ok, na]) and not all_passed([ok, na], strict=True)
     assert not all_passed([ok, na, bad]) and all_passed([ok]) and all_passed([ok], strict=True)
     assert summary_line([ok, na, bad]) == "1 passed, 1 failed, 1 N/A of 3: a check fails"
     strict = summary_line([ok, na], strict=True)
     assert strict.startswith("1 passed, 0 failed, 1 N/A of 2: the full set does not pass"), strict
-    assert format_results([na]) == "AC7   N/A   d  (not applicable: no run B)"
+    assert format_results([na]).splitlines()[1:] == [
+        "AC7   N/A      -       t",
+        "      d",
+        "      not applicable: no run B",
+    ]
 
 
 #: what `softarm verify` prints for each check besides the numbers: description, threshold, unit

@@ -7,6 +7,7 @@ verify"); the failing ones differ from it in one value. AC8's counters come from
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 from pathlib import Path
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from softarm.orchestrator.outdir import record_written
+from softarm.orchestrator.study.acceptance import TABLE_WIDTH
 from softarm.orchestrator.study.direct import (
     EXCHANGE_COLUMNS,
     constant_stiffness,
@@ -128,7 +130,11 @@ def ac8_line(folder: Path) -> str:
     # run B, end ratios specified at 40 s)
     not_applicable = {k for k, v in verdict_lines(proc.stdout).items() if v == "N/A"}
     assert not_applicable == {"AC1", "AC2", "AC3", "AC4", "AC5", "AC7", "AC9"}, proc.stdout
-    return next(line for line in proc.stdout.splitlines() if line.startswith("AC8"))
+    lines = proc.stdout.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("AC8"))
+    block = [lines[start], *itertools.takewhile(lambda line: line.startswith(" "), lines[start + 1 :])]
+    assert max(map(len, lines)) <= TABLE_WIDTH, proc.stdout
+    return " ".join(" ".join(block).split())  # its lines joined: the wrapped details read as one
 
 
 def test_verify_counts_the_controllers_nu_clamp(
@@ -145,9 +151,9 @@ def test_verify_counts_the_controllers_nu_clamp(
     _run(plain, fmu_dir)
     _run(clamped, fmu_dir, "controller.Sd1_initial=1.0", "controller.S_init1=1.0")
     line = ac8_line(plain)
-    assert line.startswith("AC8   PASS") and "; 0 clamped, 0 clipped" in line, line
+    assert line.startswith("AC8 PASS") and "; 0 clamped, 0 clipped" in line, line
     line = ac8_line(clamped)
-    assert line.startswith("AC8   FAIL") and int(line.split("; ")[-1].split()[0]) > 0, line
+    assert line.startswith("AC8 FAIL") and int(line.split("; ")[-1].split()[0]) > 0, line
     # the counter alone: the plain run, its last row saying one sample was clamped
     csv = plain / "results.csv"
     rows = csv.read_text().splitlines()
@@ -159,4 +165,4 @@ def test_verify_counts_the_controllers_nu_clamp(
     assert refused.returncode == 1 and "results.csv" in refused.stderr, refused.stderr
     record_written(plain, [csv])  # as if the run had written that row: the file list takes the new file
     line = ac8_line(plain)
-    assert line.startswith("AC8   FAIL") and "; 1 clamped, 0 clipped" in line, line
+    assert line.startswith("AC8 FAIL") and "; 1 clamped, 0 clipped" in line, line

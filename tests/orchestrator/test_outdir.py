@@ -318,7 +318,8 @@ def test_clean_lists_then_removes_the_partial_and_replaced_folders_only(tmp_path
     assert main(["clean", str(out)]) == 0
     listed = capsys.readouterr().out
     assert listed.count("\nfound ") + listed.startswith("found ") == 5
-    assert "status interrupted: stopped by SIGINT" in listed and "results-other" not in listed
+    assert "(partial, status interrupted, " in listed and "\n  why: stopped by SIGINT" in listed
+    assert "results-other" not in listed
     with output_lock(out), pytest.raises(OutputBusyError):  # a run writing there: nothing is removed
         outdir.clean(out, remove=True)
     assert main(["clean", str(out), "--yes"]) == 0
@@ -384,3 +385,26 @@ def test_an_exchange_killed_at_any_rename_is_completed_by_repair(tmp_path: Path,
         assert [p.name for p in base.iterdir()] == ["results"], k  # no record, partial or replaced folder
         k += 1
     assert k >= 5  # the previous run's 3 entries out, then the new run's: a kill before each was tried
+
+
+def test_clean_says_why_a_run_failed_in_one_line_under_its_folder(tmp_path: Path) -> None:
+    """A run that failed in an FMU: its error is several lines (the call, then the FMU's log); ``softarm
+    clean`` lists the folder on one line and the reason, with the FMU's last message, on one line under
+    it, never inside the folder's parentheses."""
+    folder = tmp_path / "results.partial-20261223T000000.000000Z"
+    folder.mkdir()
+    message = (
+        "instance 'plant' in exitInitializationMode at t = 0 s: fmi2ExitInitializationMode returned "
+        "status 3 (error)\n  last FMU log messages:\n    [ERROR] plant (logStatusError): m1 is wrong"
+    )
+    meta = {
+        "status": "error",
+        "error": {"message": message, "log": ["[ERROR] plant (logStatusError): m1 is wrong"]},
+    }
+    (folder / "metadata.json").write_text(json.dumps(meta))
+    lines = outdir.describe_leftover(folder).splitlines()
+    assert lines == [
+        f"{folder} (partial, status error, 0.0 MB)",
+        "  why: instance 'plant' in exitInitializationMode at t = 0 s: fmi2ExitInitializationMode returned "
+        "status 3 (error); last FMU message: [ERROR] plant (logStatusError): m1 is wrong",
+    ]

@@ -584,9 +584,11 @@ class StudyResult:
 
         Returns
         -------
-        list of CheckResult
-            Per check: ``id``, ``values``, ``threshold``, ``passed``, ``verdict`` (PASS, FAIL, N/A) and
-            ``not_applicable`` (why it cannot apply: a run shorter than 40 s, no stiffness step, no run B).
+        CheckResults
+            A list of :class:`~softarm.orchestrator.study.acceptance.CheckResult` that prints as a table.
+            Per check: ``id``, ``values``, ``threshold``, ``verdict`` (PASS, FAIL, N/A), ``passed`` in
+            three states (True, False, None: N/A), ``failed`` and ``not_applicable`` (why it cannot
+            apply: a run shorter than 40 s, no stiffness step, no run B).
 
         A main run that did not finish (failed, interrupted) is judged N/A by every check, which says
         why (the checks judge complete runs); the values are those of the rows it recorded.
@@ -597,6 +599,7 @@ class StudyResult:
             The main run has no exchange table (no plant and controller), or did not finish before
             recording two rows.
         """
+        from ..acceptance import CheckResults
         from ..runs import COMPANION_DIR, StudyError, verify, verify_tables
 
         if self.directory is not None:
@@ -614,7 +617,7 @@ class StudyResult:
         if self.exchange is None or len(self.exchange) < 2:
             raise StudyError(f"{reason}; it recorded no exchange rows to judge")
         checks = verify_tables(self.exchange.to_numpy(), run_b, self.main.system, {})
-        return [dataclasses.replace(c, passed=False, not_applicable=reason) for c in checks]
+        return CheckResults(dataclasses.replace(c, not_applicable=reason) for c in checks)
 
     def plot(self) -> dict[str, Figure]:
         """Figs 4-7 of the main run, and the comparison with its companion when there is one.

@@ -651,10 +651,12 @@ def closed_loop_level(
                 Check(
                     f"closed-loop.default.{r.id}",
                     "closed-loop",
-                    "N/A" if na else "PASS" if r.passed else "FAIL",
+                    "N/A" if na else r.verdict,
                     f"{values} {r.unit}".strip(),
                     r.threshold,
-                    "needs the constant-stiffness run" if na else f"{r.description}; {r.detail}".strip("; "),
+                    "needs the constant-stiffness run"
+                    if na
+                    else r.not_applicable or f"{r.description}; {r.detail}".strip("; "),
                 )
             )
     else:
@@ -727,8 +729,8 @@ def robustness_level(
                 Check(f"{cid}.acceptance", "robustness", "N/A", why=f"our loop stopped: {mine.error}")
             )
             continue
-        now = {r.id: r.passed for r in run_checks(out.exchange, None, params) if r.id != "AC7"}
-        base = {r.id: r.passed for r in run_checks(mine.exchange, None, params) if r.id != "AC7"}
+        now = {r.id: r.passed is True for r in run_checks(out.exchange, None, params) if r.id != "AC7"}
+        base = {r.id: r.passed is True for r in run_checks(mine.exchange, None, params) if r.id != "AC7"}
         lost = sorted((k for k, v in base.items() if v and not now.get(k, False)), key=lambda k: int(k[2:]))
         checks.append(
             Check(
