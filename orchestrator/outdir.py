@@ -3,9 +3,9 @@
 A ``softarm run --out DIR`` never writes into ``DIR``. It
 
 1. takes an exclusive ``flock`` on ``.DIR.lock`` beside ``DIR`` (released by the kernel when the process
-   ends, however it ends) and looks at the locks of the folders above and below ``DIR``: a second run
-   or sweep into ``DIR``, into a folder holding it or into one inside it is refused at once with the
-   holder's pid (one lock per tree, :func:`output_lock`),
+   ends, however it ends; the file is removed when the command is done) and looks at the locks of the
+   folders above and below ``DIR``: a second run or sweep into ``DIR``, into a folder holding it or
+   into one inside it is refused at once with the holder's pid (one lock per tree, :func:`output_lock`),
 2. checks that ``DIR`` is absent, empty or a softarm result folder of its kind, known by its marker file
    (:class:`FolderKind`, :func:`check_folder`; anything else is refused, never replaced),
 3. creates the staging folder ``DIR.partial-<UTC time>`` beside ``DIR`` with a ``metadata.json`` in every run
@@ -110,7 +110,8 @@ class OutputBusyError(OutputFolderError):
 
 # --------------------------------------------------------------------------------- lock
 def lock_path(out: Path) -> Path:
-    """The lock file of output folder ``out``: ``.NAME.lock`` beside it (it survives the folder swap)."""
+    """The lock file of output folder ``out``: ``.NAME.lock`` beside it (it survives the folder swap,
+    and is removed when its holder is done)."""
     return out.parent / f".{out.name}.lock"
 
 
@@ -122,8 +123,11 @@ def output_lock(out: Path) -> Iterator[Path]:
     holds the lock of a folder above ``out`` (which would replace ``out``) or below it (which ``out``'s
     run would replace). Each holder takes its own lock first and then looks at the others' (a lock
     file that another holds is busy), so of two that start at the same moment at least one sees the
-    other. The kernel drops the lock when the process ends (also on SIGKILL), so the lock file left
-    behind is never stale: it only holds the pid of the last run.
+    other. The holder removes its lock file when the block ends, still holding the lock; one that takes
+    a lock file which was removed meanwhile (its inode is no longer the path's) takes the path's anew.
+    The kernel drops the lock when the process ends (also on SIGKILL), so a lock file a killed process
+    left behind is never stale: it only holds that process's pid, and the next run takes it and
+    removes it.
 
     Raises
     ------
@@ -135,22 +139,43 @@ def output_lock(out: Path) -> Iterator[Path]:
     """
     out = Path(os.path.abspath(out))
     path = lock_path(out)
+    fd = _take_lock(out, path)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-    except OSError as exc:
-        raise OutputFolderError(f"output folder {out} cannot be created: {exc.strerror or exc}") from exc
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise _busy(out, out, fd) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
         _refuse_held_tree(out)
         yield path
     finally:
+        with contextlib.suppress(OSError):  # removed while held: no other holder can have it
+            path.unlink()
         os.close(fd)  # releases the lock
+
+
+def _take_lock(out: Path, path: Path) -> int:
+    """The descriptor of ``path``, created if needed, with its exclusive lock taken; the file is the
+    path's (a holder that removed it between our open and our lock leaves us an orphan: taken again)."""
+    while True:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        except OSError as exc:
+            raise OutputFolderError(f"output folder {out} cannot be created: {exc.strerror or exc}") from exc
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            busy = _busy(out, out, fd)
+            os.close(fd)
+            raise busy from None
+        except BaseException:
+            os.close(fd)
+            raise
+        try:
+            held, named = os.fstat(fd), os.stat(path)
+            if (held.st_dev, held.st_ino) == (named.st_dev, named.st_ino):
+                return fd
+        except FileNotFoundError:
+            pass
+        os.close(fd)
 
 
 def _busy(out: Path, holder_folder: Path, fd: int) -> OutputBusyError:

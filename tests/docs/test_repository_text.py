@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import importlib.util
 import re
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -85,3 +87,17 @@ def test_each_pattern_catches_what_it_is_for(text: str) -> None:
 )
 def test_ordinary_text_passes(text: str) -> None:
     assert not leaks(text)
+
+
+#: what building the FMUs and the site, and running, write into a checkout: none of it is to be committed
+WRITTEN = ("site/index.html", "build/fmus/SoftArmPlant.fmu", "results/metadata.json",
+           "results.partial-20261224T000000.000000Z/metadata.json", "dist/softarm.whl")  # fmt: skip
+
+
+@pytest.mark.parametrize("path", WRITTEN)
+def test_what_builds_and_runs_write_is_ignored_by_git(path: str) -> None:
+    git = shutil.which("git")
+    if git is None or subprocess.run([git, "-C", str(ROOT), "rev-parse"], capture_output=True).returncode:
+        pytest.skip("not a git checkout")
+    ignored = subprocess.run([git, "-C", str(ROOT), "check-ignore", "--no-index", "-q", path], check=False)
+    assert ignored.returncode == 0, f"{path} is not in .gitignore"

@@ -59,6 +59,45 @@ def test_the_lock_refuses_a_second_holder_with_the_pid_and_is_free_afterwards(tm
     assert not out.exists()  # the lock lives beside the folder, not in it
 
 
+def test_the_lock_file_is_removed_when_its_holder_is_done(tmp_path: Path) -> None:
+    """No ``.DIR.lock`` stays beside a folder after the command; one a killed process left (its lock
+    released by the kernel) is taken and removed by the next holder."""
+    out = tmp_path / "results"
+    with output_lock(out) as lock:
+        assert lock.is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    outdir.lock_path(out).write_text("12345\n")  # left by a process killed while it held it
+    with output_lock(out) as lock:
+        assert lock.read_text() == f"{os.getpid()}\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_lock_file_removed_between_open_and_lock_is_taken_anew(tmp_path: Path, monkeypatch) -> None:
+    """A holder that is done removes its file: a second process that opened the old file just before
+    must not hold a lock nobody else can see (the file is no longer the path's), so it takes the path's
+    own file instead."""
+    out = tmp_path / "results"
+    path = outdir.lock_path(out)
+    real_flock = outdir.fcntl.flock
+    taken: list[int] = []
+
+    def flock(fd: int, operation: int) -> None:
+        if operation & outdir.fcntl.LOCK_EX:
+            taken.append(fd)
+            if len(taken) == 1:  # the first lock taken: another holder removes its file meanwhile
+                path.unlink()
+        real_flock(fd, operation)
+
+    monkeypatch.setattr(outdir.fcntl, "flock", flock)
+    with output_lock(out) as lock:
+        assert len(taken) == 2 and lock.is_file()  # the orphan let go, the path's own file taken
+        monkeypatch.setattr(outdir.fcntl, "flock", real_flock)
+        with pytest.raises(OutputBusyError):  # the path's file is the one held
+            with output_lock(out):
+                pass
+    assert not path.exists()
+
+
 @pytest.mark.parametrize("exchange", [True, False], ids=["renameat2", "two-renames"])
 def test_commit_replaces_the_whole_folder_and_leaves_nothing_beside_it(
     tmp_path: Path, monkeypatch, exchange: bool
@@ -132,8 +171,9 @@ def test_only_an_empty_or_softarm_folder_may_be_replaced(tmp_path: Path) -> None
 def test_a_companion_run_of_its_own_leaves_a_folder_the_main_run_may_replace(tmp_path: Path) -> None:
     """``softarm run constant-stiffness --out OUT/constant-stiffness`` then ``softarm run --out OUT``.
 
-    The companion's own run leaves its lock (and, if it failed, its partial folder) in OUT: softarm wrote
-    them, so they do not make OUT foreign (the worked example of the README runs its run B this way).
+    The companion's own run may leave its lock (a killed one) and, if it failed, its partial folder in
+    OUT: softarm wrote them, so they do not make OUT foreign (the worked example of the README runs its
+    run B this way).
     """
     out = tmp_path / "results"
     companion = out / "constant-stiffness"
@@ -142,6 +182,7 @@ def test_a_companion_run_of_its_own_leaves_a_folder_the_main_run_may_replace(tmp
     (staging / "metadata.json").write_text(json.dumps(_meta(staging) | {"status": "ok"}))
     commit(staging, companion)
     create_staging(companion, {"": {"scenario": "constant-stiffness"}})  # a later one that did not finish
+    outdir.lock_path(companion).write_text("12345\n")  # the lock file of a process killed holding it
     assert {p.name for p in out.iterdir()} >= {".constant-stiffness.lock", "constant-stiffness"}
     assert any(p.name.startswith("constant-stiffness.partial-") for p in out.iterdir())
     check_replaceable(out, RUN_FILES, RUN_DIRS)  # only the companion's folder, lock and partial: accepted
@@ -323,11 +364,7 @@ def test_clean_lists_then_removes_the_partial_and_replaced_folders_only(tmp_path
     with output_lock(out), pytest.raises(OutputBusyError):  # a run writing there: nothing is removed
         outdir.clean(out, remove=True)
     assert main(["clean", str(out), "--yes"]) == 0
-    assert sorted(p.name for p in tmp_path.iterdir()) == [
-        ".results.lock",
-        "results",
-        "results-other.partial-x",
-    ]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results", "results-other.partial-x"]
     assert sorted(p.name for p in out.iterdir()) == ["metadata.json", "results.csv"]
     require_complete(out)  # the run itself untouched
 

@@ -77,4 +77,4 @@ def test_a_token_set_before_a_dask_sweep_starts_changes_nothing(built_fmus: Path
     with pytest.raises(softarm.Interrupted) as info:
         softarm.sweep(SWEEP, out=tmp_path / "sweep", stop=token, workers=1)
     assert info.value.result is None and "before the sweep started" in str(info.value)
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".sweep.lock"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
