@@ -84,6 +84,7 @@ __all__ = [
     "recover_exchange",
     "repair_exchange",
     "require_complete",
+    "require_folder",
     "run_folder",
     "running_metadata",
     "write_json_atomic",
@@ -968,6 +969,23 @@ def _say(say: Callable[[str], None] | None, line: str) -> None:
         say(line)
 
 
+def require_folder(directory: Path) -> None:
+    """Refuse a file given where a result folder is wanted, pointing to the folder that holds it when
+    that one is a result folder (a path that does not exist is left to the caller, which says what it
+    looked for there).
+
+    Raises
+    ------
+    OutputFolderError
+        ``directory`` is a file (or anything but a folder).
+    """
+    directory = Path(directory)
+    if directory.exists() and not directory.is_dir():
+        parent = directory.parent
+        hint = f": give the folder it is in, {parent}" if (parent / METADATA_NAME).is_file() else ""
+        raise OutputFolderError(f"{directory} is a file, not a result folder{hint}")
+
+
 def require_complete(
     directory: Path, redrawn: tuple[str, ...] = (), say: Callable[[str], None] | None = None
 ) -> None:
@@ -983,9 +1001,11 @@ def require_complete(
     Raises
     ------
     OutputFolderError
-        The folder is a partial run, a run still being written (or killed), or a run that did not finish.
+        The folder is a file (:func:`require_folder`), a partial run, a run still being written (or
+        killed), or a run that did not finish.
     """
     directory = Path(directory)
+    require_folder(directory)
     for folder in (directory, directory.parent):
         repaired = recover_exchange(folder)
         if repaired:

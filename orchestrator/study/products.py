@@ -101,11 +101,15 @@ def export_kept_rows(directory: Path, draw: bool = True) -> list[Path]:
     StudyError
         No run there kept rows, or one's metadata.json has no system to derive its table from.
     """
+    from ..outdir import require_folder
     from ..results import RECORDED_NAME
     from ..runner import write_kept_rows
     from ..system import system_from_dict
 
     directory = Path(directory)
+    require_folder(directory)
+    if not directory.is_dir():
+        raise StudyError(f"{directory}: no such folder")
     folders = [
         f
         for f in (directory, *sorted(p for p in directory.iterdir() if p.is_dir()))

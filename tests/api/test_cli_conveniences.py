@@ -70,6 +70,70 @@ def test_params_lists_value_unit_and_description(fmu_dir: Path, capsys, monkeypa
     assert set(rows) == set(table.index)  # one line per parameter, nothing else
     assert rows["plant.m1"].split()[1:3] == ["1.2", "kg"] and "mass of link 1" in rows["plant.m1"]
     assert rows["experiment.stop"].split()[1:3] == [f"{table.loc['experiment.stop', 'value']:g}", "s"]
+    # the ranges the FMUs declare, as a user reads them
+    assert rows["plant.m1"].split()[3:5] == [">", "0"] and rows["plant.g"].split()[3:5] == [">=", "0"]
+    assert "in [1e-07, 1]" in rows["plant.h_max"] and "in [0, 4]" in rows["controller.Sd1_switches"]
+    assert table.loc["plant.h_max", "min"] == 1e-7 and table.loc["plant.h_max", "max"] == 1.0
+    assert rows["experiment.step"].split()[3:5] == [">", "0"]  # the system's own rule for the step
+
+
+def test_params_into_a_pipe_closed_early_ends_quietly(fmu_dir: Path, tmp_path: Path) -> None:
+    """``softarm params | head``: the reader is gone before the table is written; no "Broken pipe"
+    error, the status of a program ended by SIGPIPE (as the shell's own tools)."""
+    softarm.build(fmu_dir)
+    read, write = os.pipe()
+    os.close(read)  # the reader has gone before the first line: every write fails, deterministically
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "softarm", "params"],
+            stdout=write,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=300,
+            check=False,
+            env={**os.environ, "SOFTARM_FMU_DIR": str(fmu_dir)},
+            cwd=tmp_path,
+        )
+    finally:
+        os.close(write)
+    assert proc.stderr == "" and proc.returncode == 141, proc.stderr
+
+
+def test_a_misspelt_command_or_choice_gets_a_suggestion(capsys) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["bulid"])
+    assert info.value.code == 2
+    assert "invalid choice: 'bulid' (did you mean 'build'?)" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["check", "x.fmu", "--role", "plnt"])
+    assert "invalid choice: 'plnt' (did you mean 'plant'?)" in capsys.readouterr().err
+
+
+def test_a_file_given_for_a_result_folder_says_so(tmp_path: Path, capsys) -> None:
+    """``softarm verify FILE``: said to be a file (no advice to run ``softarm run --out FILE``, which
+    cannot work); a file of a result folder points to that folder."""
+    stray = tmp_path / "notes.txt"
+    stray.write_text("x")
+    for command in ("verify", "plot", "export-rows"):
+        assert main([command, str(stray)]) == 1
+        err = capsys.readouterr().err
+        assert err == f"softarm {command}: {stray} is a file, not a result folder\n", err
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "metadata.json").write_text("{}")
+    (run / "exchange.csv").write_text("t\n")
+    assert main(["verify", str(run / "exchange.csv")]) == 1
+    err = capsys.readouterr().err
+    assert err.endswith(f"is a file, not a result folder: give the folder it is in, {run}\n"), err
+
+
+def test_a_report_folder_that_is_a_file_is_refused_in_words(tmp_path: Path, capsys) -> None:
+    taken = tmp_path / "report"
+    taken.write_text("x")
+    assert main(["qualify", str(taken), "--role", "plant", "--report", str(taken)]) == 1
+    err = capsys.readouterr().err
+    assert err == f"softarm qualify: report folder {taken} is a file: give a folder (it is made if missing)\n"
+    assert "Errno" not in err
 
 
 def test_a_misspelt_scenario_gets_a_suggestion(capsys) -> None:

@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import re
 import sys
 import tempfile
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING, NoReturn, TextIO
 
 from ...errors import OrchestratorError  # numpy-free: a fast --help
 from ..errors import AcceptanceError
@@ -19,6 +20,36 @@ if TYPE_CHECKING:
     from ...runner import RunOutcome, StudyOutcome
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: the status of a command whose reader closed its output early, as a program that SIGPIPE ended (128 + 13)
+EXIT_BROKEN_PIPE = 141
+
+
+def os_error_text(exc: OSError) -> str:
+    """An OSError as a sentence naming the path: ``results: Permission denied``, not ``[Errno 13] ...``."""
+    if exc.filename is None:
+        return exc.strerror or str(exc)
+    paths = f"{exc.filename} -> {exc.filename2}" if exc.filename2 is not None else str(exc.filename)
+    return f"{paths}: {exc.strerror or exc}"
+
+
+def _stdout_closed() -> bool:
+    """Whether standard output is a pipe whose reader is gone (poll says POLLERR); if so it is pointed at
+    /dev/null, so that the interpreter's last flush at exit has nowhere to fail."""
+    import select
+
+    try:
+        fd = sys.stdout.fileno()
+        poll = select.poll()
+        poll.register(fd, select.POLLOUT)
+        gone = any(events & select.POLLERR for _, events in poll.poll(0))
+    except (OSError, ValueError, AttributeError):  # no file descriptor (a test's capture), no poll
+        return False
+    if not gone:
+        return False
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+    return True
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -38,8 +69,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         for line in getattr(exc, "problems", None) or (str(exc),):
             print(f"softarm {args.command}: {line}", file=sys.stderr)
         return EXIT_FAILED
+    except BrokenPipeError as exc:
+        if exc.filename is None and _stdout_closed():  # `softarm params | head`: the reader has enough
+            return EXIT_BROKEN_PIPE
+        print(f"softarm {args.command}: {os_error_text(exc)}", file=sys.stderr)
+        return EXIT_FAILED
     except OSError as exc:  # a path that cannot be read or written: the message names it
-        print(f"softarm {args.command}: {exc}", file=sys.stderr)
+        print(f"softarm {args.command}: {os_error_text(exc)}", file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:
         print(f"softarm {args.command}: interrupted", file=sys.stderr)
@@ -108,10 +144,25 @@ def _platform_names() -> list[str]:
     return [p.name for p in PLATFORMS]
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser, whose message for a misspelt command or choice suggests the closest ones."""
+
+    def error(self, message: str) -> NoReturn:
+        from ...errors import did_you_mean
+
+        found = re.search(r"invalid choice: '(?P<given>[^']*)' \(choose from (?P<choices>.*)\)", message)
+        if found is not None:
+            choices = [c.strip().strip("'\"") for c in found["choices"].split(",")]
+            hint = did_you_mean(found["given"], choices)
+            if hint:
+                message = f"{message[: found.start()]}invalid choice: '{found['given']}'{hint}"
+        super().error(message)
+
+
 def _parser() -> argparse.ArgumentParser:
     from ..runs import scenario_names
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="softarm",
         description="FMI co-simulation of a soft robot arm: adaptive position and kernel-based "
         "stiffness control.",

@@ -193,6 +193,8 @@ def qualify(
         raise QualifyError(f"unknown role {role!r}; the roles are plant and controller")
     selected = parse_levels(only, skip)
     tol = parse_tolerances(tolerance)
+    if Path(report).exists() and not Path(report).is_dir():  # said before anything is built or run
+        raise QualifyError(f"report folder {report} is a file: give a folder (it is made if missing)")
     ours = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
     needed = [ours / n for n in ("SoftArmPlant.fmu", "SoftArmController.fmu", "TorquePulse.fmu")]
     if not all(p.is_file() for p in needed):
@@ -214,7 +216,10 @@ def qualify(
         raise QualifyError(f"no FMU file {path}")
     cand = lv.Candidate(path, role, ours, names, transforms, parameters)
     folder = Path(report)
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # e.g. a file of that name
+        raise QualifyError(f"report folder {folder} cannot be created: {_os_reason(exc, folder)}") from exc
     checks: list[Check] = []
 
     def add(found: list[Check]) -> None:
@@ -248,3 +253,10 @@ def qualify(
     given = Path(fmu) if fmu is not None else path
     paths = write_report(folder, checks, _identity(path, given, role, selected, tol))
     return QualifyReport(tuple(checks), paths)
+
+
+def _os_reason(exc: OSError, path: Path) -> str:
+    """Why ``path`` could not be made, in words (not ``[Errno 17] ...``)."""
+    if isinstance(exc, FileExistsError | NotADirectoryError):
+        return "a file is in the way"
+    return exc.strerror or str(exc)
