@@ -161,3 +161,9 @@ def test_every_argument_of_every_subcommand_has_a_help_text() -> None:
     assert {"softarm run", "softarm verify", "softarm sweep", "softarm params", "softarm check"} <= commands
     missing = [f"{path} {a.option_strings or a.dest}" for path, a in actions if not (a.help or "").strip()]
     assert missing == []
+
+
+def test_linearize_refuses_a_parameter_given_twice(capsys) -> None:
+    """``m2`` and ``plant.m2`` are the same plant parameter: which value would win is not guessed."""
+    assert main(["linearize", "--set", "m2=1.0", "--set", "plant.m2=2.0"]) == 2
+    assert capsys.readouterr().err == "softarm linearize: --set m2 is given twice: give it once\n"

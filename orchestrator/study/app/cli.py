@@ -724,7 +724,10 @@ def _linearize(args: argparse.Namespace) -> int:
         name, sep, text = item.partition("=")
         if not sep or not name.strip() or not text.strip():
             return usage(f"--set {item!r} must look like PARAM=VALUE")
-        parameters[name.strip()] = parse_value(text)
+        key = name.strip().removeprefix("plant.")  # m2 and plant.m2 are the same parameter
+        if key in parameters:
+            return usage(f"--set {key} is given twice: give it once")
+        parameters[key] = parse_value(text)
     result = linearize(
         args.state,
         args.pressures,
