@@ -215,8 +215,7 @@ CP_IN = ControllerParameters(reference_source="input")
     [
         (
             ReferenceInputs(0.0, 1.0),
-            "controller input reference q1d = 0.0 rad is outside the joint's admissible range "
-            "(0, 1.875) rad",
+            "controller input reference q1d = 0.0 rad is outside the joint's admissible range (0, 1.875) rad",
         ),
         (
             ReferenceInputs(0.9, CP.joint2.q_hi),
