@@ -123,6 +123,8 @@ def _enriched(xml: str) -> str:
     xml = xml.replace("</UnitDefinitions>", "</UnitDefinitions>" + _TYPES, 1)
     xml, n = re.subn(r'(<ScalarVariable name="q1"[^>]*>\s*<Real)', r'\1 declaredType="Angle"', xml, count=1)
     assert n == 1, "the plant's modelDescription changed: adapt this test"
+    # m1's own declared range (> 0) replaced by another
+    xml = re.sub(r'(<ScalarVariable name="m1"[^>]*>\s*<Real[^>]*?) min="[^"]*"', r"\1", xml, count=1)
     xml, n = re.subn(
         r'(<ScalarVariable name="m1"[^>]*>\s*<Real)', r'\1 min="0.5" max="20" nominal="2"', xml, count=1
     )

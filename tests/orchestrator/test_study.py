@@ -264,7 +264,9 @@ def test_a_run_clears_companion_folders_it_does_not_write(
     assert not (out / "fig_decoupling.png").exists()
     capsys.readouterr()
     main(["verify", str(out)])  # the exit status depends on AC4/AC6 of a 0.2 s run: not under test here
-    ac7 = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("AC7"))
+    lines = capsys.readouterr().out.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("AC7"))
+    ac7 = " ".join([lines[start], *(line for line in lines[start + 1 : start + 3] if line.startswith(" "))])
     assert ac7.startswith("AC7   N/A") and "no run B" in ac7, ac7  # not computed against the older run B
 
 
