@@ -22,8 +22,13 @@ which are then checked with a stand-in experiment):
    (or of model exchange, for an FMU that has only that); whether a component's ``interface`` is one
    its FMU has is checked with the wiring;
 3. the application's checks of its instances (:attr:`Hooks.instances`, e.g. an interface contract);
-4. the wiring (:func:`orchestrator.wiring.resolve`, every problem), the application's checks of the
-   wired system (:attr:`Hooks.system`), and the size of the run (:func:`orchestrator.master.check_size`).
+4. the wiring (:func:`orchestrator.wiring.resolve`, every problem), every parameter value against the
+   min/max its FMU declares (:func:`range_problems`), the application's checks of the wired system
+   (:attr:`Hooks.system`), and the size of the run (:func:`orchestrator.master.check_size`).
+
+The overrides are checked with level 1: one given twice is refused (which value wins is no choice to
+make silently), and one without its instance (``m1=2``) names the instances whose FMUs have such a
+parameter, once their model descriptions can be read.
 
 What an application ships (its scenarios by name, its FMUs and how to build them) and what it checks
 on top come in as :class:`Hooks`; without them only the generic checks run.

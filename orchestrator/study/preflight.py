@@ -4,7 +4,10 @@
 ships and knows (:data:`HOOKS`): the scenarios of ``orchestrator/study/scenarios/`` (``default`` when
 none is named), the FMUs of ``fmus/`` (built when missing or older than their source), ``--plant`` and
 ``--controller``, the FMU contract of an instance called ``plant`` or ``controller`` (an FMU of the
-other role is named as such), and the communication step against the controller's sample period ``T``.
+other role is named as such), the communication step against the controller's sample period ``T``, and
+the parameter values of softarm's own models, checked by their own code before anything is loaded (what
+they would refuse only in initialisation: an option's value, lmin >= lmax, an initial angle outside its
+joint's range).
 """
 
 from __future__ import annotations
