@@ -3,9 +3,9 @@
 A ``softarm run --out DIR`` never writes into ``DIR``. It
 
 1. takes an exclusive ``flock`` on ``.DIR.lock`` beside ``DIR`` (released by the kernel when the process
-   ends, however it ends) and looks at the locks of the folders above and below ``DIR``: a second run
-   or sweep into ``DIR``, into a folder holding it or into one inside it is refused at once with the
-   holder's pid (one lock per tree, :func:`output_lock`),
+   ends, however it ends; the file is removed when the command is done) and looks at the locks of the
+   folders above and below ``DIR``: a second run or sweep into ``DIR``, into a folder holding it or
+   into one inside it is refused at once with the holder's pid (one lock per tree, :func:`output_lock`),
 2. checks that ``DIR`` is absent, empty or a softarm result folder of its kind, known by its marker file
    (:class:`FolderKind`, :func:`check_folder`; anything else is refused, never replaced),
 3. creates the staging folder ``DIR.partial-<UTC time>`` beside ``DIR`` with a ``metadata.json`` in every run
@@ -84,6 +84,7 @@ __all__ = [
     "recover_exchange",
     "repair_exchange",
     "require_complete",
+    "require_folder",
     "run_folder",
     "running_metadata",
     "write_json_atomic",
@@ -110,7 +111,8 @@ class OutputBusyError(OutputFolderError):
 
 # --------------------------------------------------------------------------------- lock
 def lock_path(out: Path) -> Path:
-    """The lock file of output folder ``out``: ``.NAME.lock`` beside it (it survives the folder swap)."""
+    """The lock file of output folder ``out``: ``.NAME.lock`` beside it (it survives the folder swap,
+    and is removed when its holder is done)."""
     return out.parent / f".{out.name}.lock"
 
 
@@ -122,8 +124,11 @@ def output_lock(out: Path) -> Iterator[Path]:
     holds the lock of a folder above ``out`` (which would replace ``out``) or below it (which ``out``'s
     run would replace). Each holder takes its own lock first and then looks at the others' (a lock
     file that another holds is busy), so of two that start at the same moment at least one sees the
-    other. The kernel drops the lock when the process ends (also on SIGKILL), so the lock file left
-    behind is never stale: it only holds the pid of the last run.
+    other. The holder removes its lock file when the block ends, still holding the lock; one that takes
+    a lock file which was removed meanwhile (its inode is no longer the path's) takes the path's anew.
+    The kernel drops the lock when the process ends (also on SIGKILL), so a lock file a killed process
+    left behind is never stale: it only holds that process's pid, and the next run takes it and
+    removes it.
 
     Raises
     ------
@@ -135,22 +140,43 @@ def output_lock(out: Path) -> Iterator[Path]:
     """
     out = Path(os.path.abspath(out))
     path = lock_path(out)
+    fd = _take_lock(out, path)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-    except OSError as exc:
-        raise OutputFolderError(f"output folder {out} cannot be created: {exc.strerror or exc}") from exc
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise _busy(out, out, fd) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
         _refuse_held_tree(out)
         yield path
     finally:
+        with contextlib.suppress(OSError):  # removed while held: no other holder can have it
+            path.unlink()
         os.close(fd)  # releases the lock
+
+
+def _take_lock(out: Path, path: Path) -> int:
+    """The descriptor of ``path``, created if needed, with its exclusive lock taken; the file is the
+    path's (a holder that removed it between our open and our lock leaves us an orphan: taken again)."""
+    while True:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        except OSError as exc:
+            raise OutputFolderError(f"output folder {out} cannot be created: {exc.strerror or exc}") from exc
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            busy = _busy(out, out, fd)
+            os.close(fd)
+            raise busy from None
+        except BaseException:
+            os.close(fd)
+            raise
+        try:
+            held, named = os.fstat(fd), os.stat(path)
+            if (held.st_dev, held.st_ino) == (named.st_dev, named.st_ino):
+                return fd
+        except FileNotFoundError:
+            pass
+        os.close(fd)
 
 
 def _busy(out: Path, holder_folder: Path, fd: int) -> OutputBusyError:
@@ -887,15 +913,23 @@ def _leftover_of(name: str, target: str) -> bool:
 
 
 def describe_leftover(folder: Path) -> str:
-    """One line about a partial or replaced folder: its name, what its metadata.json says, its size."""
+    """A partial or replaced folder: a line with its name, kind, status and size, and, when its
+    metadata.json says why it did not finish, a second line (indented) with the reason in one line: the
+    error's first line and the last message the FMUs logged."""
     meta = read_json(folder / METADATA_NAME) or {}
     size = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file() and not p.is_symlink())
     kind = "replaced (a previous run being removed)" if REPLACED_TAG in folder.name else "partial"
     error = meta.get("error") if isinstance(meta.get("error"), dict) else {}
-    cause = meta.get("study_error") or error.get("message")
     said = f"status {meta['status']}" if "status" in meta else "no metadata.json"
-    said += f": {cause}" if cause else ""
-    return f"{folder} ({kind}, {said}; {size / 1e6:.1f} MB)"
+    line = f"{folder} ({kind}, {said}, {size / 1e6:.1f} MB)"
+    cause = meta.get("study_error") or error.get("message")
+    if not isinstance(cause, str) or not cause.strip():
+        return line
+    why = " ".join(cause.strip().splitlines()[0].split())
+    log = error.get("log")
+    if isinstance(log, list) and log and isinstance(log[-1], str):
+        why += f"; last FMU message: {' '.join(log[-1].split())}"
+    return f"{line}\n  why: {why}"
 
 
 def clean(out: Path, remove: bool, say: Callable[[str], None] | None = None) -> list[str]:
@@ -938,6 +972,23 @@ def _say(say: Callable[[str], None] | None, line: str) -> None:
         say(line)
 
 
+def require_folder(directory: Path) -> None:
+    """Refuse a file given where a result folder is wanted, pointing to the folder that holds it when
+    that one is a result folder (a path that does not exist is left to the caller, which says what it
+    looked for there).
+
+    Raises
+    ------
+    OutputFolderError
+        ``directory`` is a file (or anything but a folder).
+    """
+    directory = Path(directory)
+    if directory.exists() and not directory.is_dir():
+        parent = directory.parent
+        hint = f": give the folder it is in, {parent}" if (parent / METADATA_NAME).is_file() else ""
+        raise OutputFolderError(f"{directory} is a file, not a result folder{hint}")
+
+
 def require_complete(
     directory: Path, redrawn: tuple[str, ...] = (), say: Callable[[str], None] | None = None
 ) -> None:
@@ -953,9 +1004,11 @@ def require_complete(
     Raises
     ------
     OutputFolderError
-        The folder is a partial run, a run still being written (or killed), or a run that did not finish.
+        The folder is a file (:func:`require_folder`), a partial run, a run still being written (or
+        killed), or a run that did not finish.
     """
     directory = Path(directory)
+    require_folder(directory)
     for folder in (directory, directory.parent):
         repaired = recover_exchange(folder)
         if repaired:

@@ -68,6 +68,12 @@ def _warm_compare() -> None:
     from . import figures  # noqa: F401
 
 
+def _held(system: System) -> dict[str, dict[str, str]]:
+    from .held import held_reasons
+
+    return held_reasons(system)
+
+
 RUN_PRODUCTS = RunProducts(
     EXCHANGE_NAME,
     _derive,
@@ -77,6 +83,7 @@ RUN_PRODUCTS = RunProducts(
     _compare,
     warm_run=_warm_run,
     warm_compare=_warm_compare,
+    held=_held,
 )
 #: the reference the engine's runner resolves (:func:`orchestrator.runner.load_products`)
 REF = f"{__name__}:RUN_PRODUCTS"
@@ -94,11 +101,15 @@ def export_kept_rows(directory: Path, draw: bool = True) -> list[Path]:
     StudyError
         No run there kept rows, or one's metadata.json has no system to derive its table from.
     """
+    from ..outdir import require_folder
     from ..results import RECORDED_NAME
     from ..runner import write_kept_rows
     from ..system import system_from_dict
 
     directory = Path(directory)
+    require_folder(directory)
+    if not directory.is_dir():
+        raise StudyError(f"{directory}: no such folder")
     folders = [
         f
         for f in (directory, *sorted(p for p in directory.iterdir() if p.is_dir()))

@@ -236,8 +236,9 @@ def test_run_into_a_folder_is_the_cli_s_write(short_study: softarm.StudyResult, 
 
 def test_a_failed_run_raises_with_what_it_recorded(fmus: dict[str, Path]) -> None:
     with pytest.raises(softarm.RunFailedError) as info:
-        softarm.run("default", set={"experiment.stop": 0.1, "plant.m1": -1.0}, companion=False)
-    assert "m1" in str(info.value)
+        # q1_0 = 0 is the plant's range's end, which the controller refuses as an input (0 rows)
+        softarm.run("default", set={"experiment.stop": 0.1, "plant.q1_0": 0.0}, companion=False)
+    assert "q1 = 0.0" in str(info.value)
     assert info.value.result is not None and info.value.result.main.status == "error"
 
 
@@ -259,6 +260,28 @@ def test_sweep_from_a_dict_equals_the_same_sweep_from_a_file(fmus: dict[str, Pat
     metrics = [c for c in frame.columns if c.startswith(("q1_err", "P_", "AC"))]
     # the same samples give the same metrics to the last bit (deterministic runs)
     pd.testing.assert_frame_equal(frame[metrics], kept[metrics], check_exact=True)
+
+
+def test_a_plain_script_sweeps_on_dask_without_a_main_guard(fmus: dict[str, Path], tmp_path: Path) -> None:
+    """A script file that calls ``softarm.sweep`` at its top level, run as ``python script.py``: the
+    worker processes must not run the script again (multiprocessing's spawn would: "Nanny failed to
+    start"), so it sweeps once and prints its table once."""
+    script = tmp_path / "sweep_script.py"
+    script.write_text(
+        "import softarm\n"
+        'description = {"base": "default", "set": {"experiment.stop": 0.2},'
+        ' "grid": {"controller.Lambda1": [8.0, 12.0]}}\n'
+        "table = softarm.sweep(description, workers=2)\n"
+        'print("statuses:", ",".join(table["status"]))\n',
+        encoding="utf-8",
+    )
+    proc = subprocess.run(
+        [sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.splitlines() == ["statuses: ok,ok"]  # once: the workers did not run the script
+    assert proc.stderr.count("sweep the sweep description given") == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
 
 
 @pytest.mark.slow
@@ -357,7 +380,7 @@ def test_a_run_that_failed_at_its_start_into_a_folder_keeps_its_metadata(
 ) -> None:
     with pytest.raises(softarm.RunFailedError) as info:
         softarm.run(
-            "default", set={"experiment.stop": 0.1, "plant.m1": -1.0}, companion=False, out=tmp_path / "r"
+            "default", set={"experiment.stop": 0.1, "plant.q1_0": 0.0}, companion=False, out=tmp_path / "r"
         )
     study = info.value.result
     assert study is not None and study.main.status == "error" and study.main.table.empty

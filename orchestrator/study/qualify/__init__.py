@@ -229,6 +229,8 @@ def qualify(
         raise QualifyError(f"unknown role {role!r}; the roles are plant and controller")
     selected = parse_levels(only, skip)
     tol = parse_tolerances(tolerance)
+    if Path(report).exists() and not Path(report).is_dir():  # said before anything is built or run
+        raise QualifyError(f"report folder {report} is a file: give a folder (it is made if missing)")
     ours = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
     needed = [ours / n for n in ("SoftArmPlant.fmu", "SoftArmController.fmu", "TorquePulse.fmu")]
     if not all(p.is_file() for p in needed):
