@@ -244,7 +244,7 @@ def test_check_says_the_fmu_cannot_run_before_its_verdict(flawed, tmp_path: Path
     lines = out.strip().splitlines()
     assert proc.returncode == 1, out
     assert "passes" not in out, out  # never "passes" above a "cannot run"
-    assert lines[-1].startswith("nobin.fmu FAILS the S12 plant contract: 1 error(s)"), out
+    assert lines[-1].startswith("nobin.fmu FAILS the plant contract: 1 error(s)"), out
     assert any(
         line.startswith("error: cannot run: has no binary for this platform") for line in lines[:-1]
     ), out

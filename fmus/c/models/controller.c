@@ -853,5 +853,6 @@ double sa_model_sample_period(const Instance *s) { return s->cache.controller.T;
 int sa_model_sample(Instance *s, int advance, char *err, size_t size)
 {
     Error e = {err, size, 0};
-    return sample(s, advance, &e);
+    /* a clock tick reads the inputs set at it: no stand-in for a first step without a plant state */
+    return sample(s, advance, NULL, &e);
 }
