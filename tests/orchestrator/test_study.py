@@ -166,17 +166,25 @@ def test_an_unwritable_output_folder_fails_before_the_run(
 
 
 def test_softarm_run_checks_its_output_folder_once(tmp_path: Path, plant_fmu: Path, monkeypatch) -> None:
-    """One ``softarm run``: its output folder is locked and checked once (one transaction, no second
-    check under a second lock)."""
-    from softarm.orchestrator import outdir
+    """One ``softarm run``: its output folder is locked once (one transaction) and checked twice: a look
+    without the lock before anything is built (a folder that cannot be ours is refused at once, nothing
+    created), then for certain under the lock when the runs begin; no third check under a second lock.
+    Both modules' names are patched, whichever was imported first."""
+    from softarm.orchestrator import outdir, runner
 
     monkeypatch.setattr("softarm.orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
-    checked: list[Path] = []
+    checked: list[tuple[Path, bool]] = []
     real = outdir.check_folder
-    monkeypatch.setattr(outdir, "check_folder", lambda out, kind: (checked.append(out), real(out, kind)))
+
+    def spy(out: Path, kind) -> None:
+        checked.append((out, outdir.lock_path(out).exists()))
+        real(out, kind)
+
+    monkeypatch.setattr(outdir, "check_folder", spy)
+    monkeypatch.setattr(runner, "check_folder", spy)
     out = tmp_path / "run"
     assert main(["run", "--no-figures", "--out", str(out), "--set", "experiment.stop=0.1"]) == 0
-    assert checked == [out]
+    assert checked == [(out, False), (out, True)]  # first without the lock, then under it
     assert json.loads((out / "metadata.json").read_text())["complete"] is True
 
 
