@@ -194,14 +194,18 @@ def test_an_fmi3_member_beside_function_slaves_takes_the_generic_stepper(sampler
     assert choose_stepper(plan, generic) is generic
 
 
-def test_qualifys_fmi3_cases_on_the_sampler(sampler: Path) -> None:
+def test_qualifys_fmi3_cases_on_the_sampler(sampler: Path, tmp_path: Path) -> None:
     """The fmi level's FMI 3.0 cases, each in its own process: Event Mode at the activations equals
     plain co-simulation; the refusals the sampler makes are seen; its NaN passed on to y is a FAIL."""
     from softarm.orchestrator.study.qualify import levels as lv
     from softarm.orchestrator.study.qualify.checks import parse_tolerances
+    from softarm.orchestrator.study.qualify.children import Children
 
     cand = lv.Candidate(sampler, "controller", sampler.parent)
-    verdicts = {c.id: (c.verdict, c.value) for c in lv.fmi_level(cand, parse_tolerances(None))}
+    admission = lv.admit(sampler, tmp_path / "fmu")  # the one unpacked copy every level uses
+    verdicts = {
+        c.id: (c.verdict, c.value) for c in lv.fmi_level(cand, parse_tolerances(None), admission, Children())
+    }
     assert verdicts["fmi.event-mode"] == ("PASS", "identical")
     assert verdicts["fmi.lifecycle"][0] == "PASS" and verdicts["fmi.reset"] == ("PASS", "identical")
     assert verdicts["fmi.unknown-vr"][0] == "PASS" and verdicts["fmi.wrong-type"][0] == "PASS"

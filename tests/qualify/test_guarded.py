@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from softarm.orchestrator.archive import ArchiveLimits, unpack
-from softarm.orchestrator.study.qualify import FMI_VERSIONS, qualify
+from softarm.orchestrator.study.qualify import qualify
 from softarm.orchestrator.study.qualify.children import Children
 from softarm.orchestrator.study.qualify.levels import Candidate, Runner, _without_missing_parameters, place
 from softarm.orchestrator.study.qualify.sim import OpenLoop
@@ -144,10 +144,7 @@ def _assert_stopped_at_contract(result, report: Path, why: str) -> None:
     "kind",
     [
         "not-a-zip",
-        "fmi1",
-        pytest.param(
-            "fmi3", marks=pytest.mark.skipif("3.0" in FMI_VERSIONS, reason="the levels run FMI 3.0 FMUs")
-        ),
+        "fmi1",  # an FMI 3.0 file is admitted: tests/native/test_fmi3_qualify.py
         "model-exchange-only",
         "absolute",
         "dotdot",

@@ -173,7 +173,7 @@ def test_a_controller_with_a_quarter_of_the_adaptation_gain_fails_ac9(
 def test_a_controller_whose_outputs_turn_nan_fails_the_closed_loop(
     patched, our_fmus: Path, tmp_path: Path
 ) -> None:
-    step = "        self._sample(advance=True)\n"
+    step = "            self._sample(advance=True, measurement=measurement)\n"
     flaw = step + '        if current_time >= 5.0:\n            self.P1a = float("nan")\n'
     fmu = _controller_copy(patched, our_fmus, tmp_path / "NaN5.fmu", step, flaw)
     result = qualify(fmu, "controller", tmp_path / "report", only=["contract,fmi,reference,closed-loop"])

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import sys
 import tempfile
@@ -115,6 +116,11 @@ class Admission:
     version: str = ""
 
 
+def _one_line(text: str) -> str:
+    """``text`` with its line breaks and runs of spaces made single spaces (a message in one line)."""
+    return re.sub(r"\s+", " ", text).strip()
+
+
 def admit(path: Path, folder: Path, limits: ArchiveLimits | None = None) -> Admission:
     """Read the candidate once, within ``limits``: its archive and model description (without loading
     anything), its FMI version and kind against :data:`.checks.FMI_VERSIONS`, its binary; then, if the
@@ -153,7 +159,7 @@ def admit(path: Path, folder: Path, limits: ArchiveLimits | None = None) -> Admi
     try:
         unpacked = unpack(path, folder, limits)
     except ArchiveError as exc:
-        why = f"cannot be unpacked: {' '.join(str(exc).split())}"
+        why = f"cannot be unpacked: {_one_line(str(exc))}"
         return replace(found, file=(why,), binary=binary, refusal=f"the file {why}")
     return replace(found, binary=binary, unpacked=unpacked)
 
