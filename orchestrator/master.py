@@ -62,11 +62,12 @@ How the steps are made
 The run is data plus strategies: :func:`orchestrator.plan.build_plan` makes the frozen plan of the run
 once (the members in order, where each input comes from, the conversions, the recording), the
 algorithm is one of two orders over it, and one stepper (:mod:`orchestrator.stepping`), chosen once
-after initialisation, makes the steps: the generic one through the slaves' calls (any slave, Jacobi,
-the final row), one making the bare FMI calls itself (Gauss-Seidel with FMUs,
+after initialisation, makes the steps: the generic one through the slaves' calls (any slave, the
+final row), one making the bare FMI calls itself (either algorithm with FMUs,
 :meth:`FMUSlave.hot_calls`), or the same loop compiled where the FMU binaries are loaded through
-ctypes and a C compiler is at hand, which runs up to :data:`CHUNK` steps per call and polls the stop
-request between two such calls. Each step's calls are the same, and the results are the same bit for
+ctypes and a C compiler is at hand (conversions, any number of instances and recorded subsets
+included), which runs up to :data:`CHUNK` steps per call and polls the stop request between two such
+calls. Each step's calls are the same, and the results are the same bit for
 bit. A stepper returns how the steps ended as a value; this module turns it into the results and
 their error.
 

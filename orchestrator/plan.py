@@ -203,6 +203,11 @@ class Order:
         of the members its outputs feed)."""
         raise NotImplementedError
 
+    def sees_after_step(self, source: int, target: int) -> bool:
+        """Whether the member at ``target`` sets its inputs from the outputs of the member at ``source``
+        as they are after that member's step of the same communication point (else: before it)."""
+        raise NotImplementedError
+
 
 class GaussSeidel(Order):
     """One member after the other, each seeing the outputs its predecessors computed in this step."""
@@ -217,6 +222,9 @@ class GaussSeidel(Order):
         # outputs consumed by a member later in the order, or by none but depending on the inputs
         return any(c > position for c in consumers) or (not consumers and feedthrough)
 
+    def sees_after_step(self, source: int, target: int) -> bool:
+        return source < target
+
 
 class Jacobi(Order):
     """All members at once, from the outputs of the previous step (a one-step delay on every connection)."""
@@ -228,6 +236,9 @@ class Jacobi(Order):
         return (tuple(members),)
 
     def after_step(self, position: int, consumers: Sequence[int], feedthrough: bool) -> bool:
+        return False
+
+    def sees_after_step(self, source: int, target: int) -> bool:
         return False
 
 

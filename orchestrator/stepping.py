@@ -6,13 +6,20 @@ for bit:
 
 * :class:`GenericStepper` calls each slave's ``set_inputs``/``do_step``/``get_outputs``, in the stages
   of the plan's order (Gauss-Seidel or Jacobi). It also initialises the slaves and makes the final row.
-* :class:`BareStepper` (Gauss-Seidel, every slave offering :meth:`FMUSlave.hot_calls`) makes the bare FMI
-  calls itself, in one loop without a Python call per slave and exchange.
+* :class:`BareStepper` (either order, every slave offering :meth:`FMUSlave.hot_calls`) makes the bare
+  FMI calls itself, in one loop without a Python call per slave and exchange.
 * :class:`CompiledStepper` runs that loop compiled (``stepping.c`` beside this module, no Python API),
   where the FMU binaries are loaded through ctypes and a C compiler is at hand: up to :data:`CHUNK`
   steps per call, the stop request polled between two calls. The source is compiled once per version
   into the user's cache folder; the time of step k is ``t0 + k * h`` in double precision as in Python
-  (compiled with ``-ffp-contract=off``), the copies are copies.
+  (compiled with ``-ffp-contract=off``), the copies are copies, and a converted input is
+  ``factor * y`` then ``+ offset``, one rounding each as in numpy. Its operations follow the plan's
+  order: Gauss-Seidel member by member, Jacobi every member's sets and doStep, then every member's
+  gets. Any number of members, converted or gathered inputs and any recorded subset take it.
+
+Only a member whose slave offers no bare calls (model exchange, FMI 3.0, a Python object), or whose
+inputs need more than a copy and a linear conversion (an Integer or Boolean input), leaves the run to
+the generic stepper.
 
 :func:`choose_stepper` picks one, once per run. A stepper never raises to say how the steps ended: it
 returns a :class:`StepOutcome` (completed, stopped at step k, or failed at step k with a
@@ -39,7 +46,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from .errors import describe
-from .plan import Conversion, GaussSeidel, Member, Plan
+from .plan import Conversion, Member, Plan
 from .slaves import HotCalls, Slave
 from .stopping import StopToken
 from .toolchain import c_compiler
@@ -280,13 +287,20 @@ class GenericStepper:
         return None
 
 
+def chained(plan: Plan) -> bool:
+    """Whether the bare and compiled loops keep only the outputs after each step: every step recorded
+    and the outputs after it recorded too (Gauss-Seidel), so those before it are the previous step's."""
+    return plan.experiment.record_every == 1 and plan.order.records_after
+
+
 def rows_from_outputs(plan: Plan, rows: int, initial: np.ndarray | None, inputs: bool) -> None:
-    """Complete the first ``rows`` recorded rows of the bare or compiled loop from the outputs after
+    """Complete the first ``rows`` recorded rows of the bare or compiled loop from the outputs around
     each step.
 
     ``initial`` (the outputs after initialisation) given, the outputs before each step are those after
-    the previous one. ``inputs``: each instance's inputs are its sources' outputs as it saw them, those
-    after the step for sources earlier in the order, else those before it.
+    the previous one. ``inputs``: each instance's inputs are its sources' outputs as it saw them (after
+    the step for the sources the plan's order says it sees so, :meth:`Order.sees_after_step`; else before
+    it), converted as at each step (the same multiply and add per value, so the same bits).
     """
     if not rows:
         return
@@ -296,12 +310,22 @@ def rows_from_outputs(plan: Plan, rows: int, initial: np.ndarray | None, inputs:
         b.y_before[1:rows] = b.y_after[: rows - 1]
     if not inputs:
         return
+    positions = np.arange(b.y.size)
     for m in plan.members:
-        if not isinstance(m.sources, slice):
+        if m.sources is None:
             continue
-        for p, q in enumerate(range(m.sources.start, m.sources.stop), start=m.input_start):
-            source = b.y_after if plan.slots[q].member < m.index else b.y_before
-            b.u_rows[:rows, p] = source[:rows, q]
+        sources = positions[m.sources]
+        block = b.u_rows[:rows, m.input_start : m.input_start + sources.size]  # a view: written in place
+        after = np.array([plan.order.sees_after_step(plan.slots[q].member, m.index) for q in sources])
+        if after.all():
+            block[:] = b.y_after[:rows, sources]
+        elif not after.any():
+            block[:] = b.y_before[:rows, sources]
+        else:
+            block[:, after] = b.y_after[:rows, sources[after]]
+            block[:, ~after] = b.y_before[:rows, sources[~after]]
+        if m.conversion is not None:
+            m.conversion.apply(block)  # factors and offsets broadcast over the rows
 
 
 # -- bare FMI calls ----------------------------------------------------------------------------------
@@ -362,17 +386,19 @@ def bare_plan(plan: Plan) -> BarePlan | None:
 
 
 class BareStepper:
-    """Gauss-Seidel steps as :meth:`GenericStepper.sweep` makes them, each slave's calls made here.
+    """The steps as :meth:`GenericStepper.sweep` makes them (Gauss-Seidel or Jacobi: the stages of the
+    plan's order), each slave's calls made here.
 
-    Recording every step, the outputs before step k are those after step k-1 and only the latter are
-    kept in the loop (:func:`rows_from_outputs` fills in the rest when it ends).
+    Recording every step of Gauss-Seidel, the outputs before step k are those after step k-1 and only
+    the latter are kept in the loop (:func:`rows_from_outputs` fills in the rest when it ends).
     """
 
     def __init__(self, plan: Plan, bare: BarePlan) -> None:
         self.plan, self.bare = plan, bare
+        self.stages = plan.order.stages(bare.members)  # type: ignore[arg-type]  # any sequence serves
 
     def steps(self, stop: StopToken, progress: ProgressCallback | None, progress_every: int) -> StepOutcome:
-        chain = self.plan.experiment.record_every == 1
+        chain = chained(self.plan)
         initial = self.plan.buffers.y.copy()
         outcome = self._loop(stop, progress, progress_every)
         rows_from_outputs(self.plan, outcome.rows, initial if chain else None, self.bare.direct)
@@ -382,7 +408,8 @@ class BareStepper:
         exp, b = self.plan.experiment, self.plan.buffers
         n, h, t0, every = exp.n_steps, exp.step, exp.start, exp.record_every
         y, u, y_before, y_after, u_rows = b.y, b.u, b.y_before, b.y_after, b.u_rows
-        members, direct, chain = self.bare.members, self.bare.direct, every == 1
+        stages, direct, chain = self.stages, self.bare.direct, chained(self.plan)
+        after = self.plan.order.records_after
         rows = k = index = 0
         call, t = "setReal", t0
         try:
@@ -393,32 +420,36 @@ class BareStepper:
                 record = not k % every
                 if record and not chain:
                     y_before[rows] = y
-                for m in members:
-                    index, calls = m.index, m.calls
-                    if m.copy is not None:
-                        m.inputs[:] = y[m.copy]
-                        if m.conversion is not None:
-                            m.conversion.apply(m.inputs)
-                    call = "setReal"
-                    for function, args, name in calls.sets:
-                        status = function(*args)
+                for stage in stages:
+                    for m in stage:
+                        index, calls = m.index, m.calls
+                        if m.copy is not None:
+                            m.inputs[:] = y[m.copy]
+                            if m.conversion is not None:
+                                m.conversion.apply(m.inputs)
+                        call = "setReal"
+                        for function, args, name in calls.sets:
+                            status = function(*args)
+                            if status > _OK_OR_WARNING:
+                                return self._failed(k, rows, index, call, t, calls.fail(name, status))
+                        call = "doStep"
+                        status = calls.do_step(calls.component, t, h, 1)
                         if status > _OK_OR_WARNING:
-                            return self._failed(k, rows, index, call, t, calls.fail(name, status))
-                    call = "doStep"
-                    status = calls.do_step(calls.component, t, h, 1)
-                    if status > _OK_OR_WARNING:
-                        return self._failed(k, rows, index, call, t, calls.fail("fmi2DoStep", status))
+                            return self._failed(k, rows, index, call, t, calls.fail("fmi2DoStep", status))
                     call = "getReal"
-                    for function, args, name in calls.gets:
-                        status = function(*args)
-                        if status > _OK_OR_WARNING:
-                            return self._failed(k, rows, index, call, t, calls.fail(name, status))
-                    for out, where, view in calls.scatters:
-                        out[where] = view
+                    for m in stage:
+                        index, calls = m.index, m.calls
+                        for function, args, name in calls.gets:
+                            status = function(*args)
+                            if status > _OK_OR_WARNING:
+                                return self._failed(k, rows, index, call, t, calls.fail(name, status))
+                        for out, where, view in calls.scatters:
+                            out[where] = view
                 if not _finite(y):
                     return self._failed(k, rows, 0, "getReal", t, None)
                 if record:
-                    y_after[rows] = y
+                    if after:
+                        y_after[rows] = y
                     if not direct:
                         u_rows[rows] = u
                     rows += 1
@@ -452,10 +483,12 @@ class Op(ctypes.Structure):
         ("n", ctypes.c_size_t),
         ("values", ctypes.c_void_p),
         ("pos", ctypes.c_void_p),
+        ("factors", ctypes.c_void_p),
+        ("offsets", ctypes.c_void_p),
     )
 
 
-SET, DO_STEP, GET, INTS = 0, 1, 2, 3
+SET, DO_STEP, GET, INTS, COPY = 0, 1, 2, 3, 4
 
 
 @dataclass(frozen=True, slots=True)
@@ -472,7 +505,7 @@ class OpSite:
 @dataclass(frozen=True)
 class CompiledPlan:
     """The compiled loop and its operations: ``ops`` a ctypes array of :class:`Op`, ``sites`` one per
-    operation, ``keep`` the position arrays the operations point into (alive as long as the plan)."""
+    operation, ``keep`` the arrays the operations point into (alive as long as the plan)."""
 
     kernel: Any
     ops: Any
@@ -497,11 +530,59 @@ def _values_op(kind: int, function: Any, args: tuple[Any, ...]) -> Op | None:
     return Op(kind, _address(function), component.value, ctypes.addressof(vr), count.value, address)
 
 
-def compiled_plan(plan: Plan, bare: BarePlan) -> CompiledPlan | None:
-    """The operations of the bare calls for the compiled loop; None without it, or unless the inputs are
-    set straight from the outputs and every call is a ctypes function of an FMU binary."""
-    if not bare.direct:
+def _kept(keep: list[np.ndarray], array: np.ndarray, dtype: Any) -> int:
+    """The address of ``array`` as a contiguous array of ``dtype``, kept alive in ``keep``."""
+    kept = np.ascontiguousarray(array, dtype=dtype)
+    keep.append(kept)
+    return int(kept.ctypes.data)
+
+
+_Ops = tuple[list["Op | None"], list[OpSite]]
+
+
+def _member_ops(m: BareMember, y: np.ndarray, keep: list[np.ndarray]) -> tuple[_Ops, _Ops] | None:
+    """The operations of one member: those up to its doStep (its inputs' copy when they do not read the
+    outputs' memory, the sets, the doStep) and its gets; None unless the compiled loop can make them."""
+    calls = m.calls
+    ops: list[Op | None] = []
+    sites: list[OpSite] = []
+    if m.copy is not None:
+        if m.inputs.dtype != np.float64 or not m.inputs.flags.c_contiguous:
+            return None
+        pos = _kept(keep, np.arange(y.size)[m.copy], np.int64)
+        factors = offsets = None
+        if m.conversion is not None:
+            factors = _kept(keep, m.conversion.factors, np.float64)
+            if m.conversion.offsets is not None:
+                offsets = _kept(keep, m.conversion.offsets, np.float64)
+        ops.append(Op(COPY, None, None, None, m.inputs.size, m.inputs.ctypes.data, pos, factors, offsets))
+        sites.append(OpSite(m.index, "setReal", "", calls.fail))
+    for function, args, name in calls.sets:
+        ops.append(_values_op(SET, function, args))
+        sites.append(OpSite(m.index, "setReal", name, calls.fail))
+    if not isinstance(calls.do_step, ctypes._CFuncPtr) or not isinstance(calls.component, int):
         return None
+    ops.append(Op(DO_STEP, _address(calls.do_step), calls.component))
+    sites.append(OpSite(m.index, "doStep", "fmi2DoStep", calls.fail))
+    get_ops: list[Op | None] = []
+    get_sites: list[OpSite] = []
+    for function, args, name in calls.gets:
+        get_ops.append(_values_op(GET, function, args))
+        get_sites.append(OpSite(m.index, "getReal", name, calls.fail))
+    for out, positions, view in calls.scatters:
+        if view.dtype != np.dtype(ctypes.c_int) or out.base is not y:
+            return None
+        first = (out.ctypes.data - y.ctypes.data) // out.itemsize
+        pos = _kept(keep, first + np.arange(out.size)[positions], np.int64)
+        get_ops.append(Op(INTS, None, None, None, view.size, view.ctypes.data, pos))
+        get_sites.append(OpSite(m.index, "getReal", "", calls.fail))
+    return (ops, sites), (get_ops, get_sites)
+
+
+def compiled_plan(plan: Plan, bare: BarePlan) -> CompiledPlan | None:
+    """The operations of the bare calls for the compiled loop, stage by stage of the plan's order (in a
+    stage: each member's copy, sets and doStep, then every member's gets); None without the compiled
+    loop, or unless every call is a ctypes function of an FMU binary."""
     kernel = load_kernel()
     if kernel is None:
         return None
@@ -509,26 +590,14 @@ def compiled_plan(plan: Plan, bare: BarePlan) -> CompiledPlan | None:
     ops: list[Op | None] = []
     sites: list[OpSite] = []
     keep: list[np.ndarray] = []
-    for m in bare.members:
-        calls = m.calls
-        for function, args, name in calls.sets:
-            ops.append(_values_op(SET, function, args))
-            sites.append(OpSite(m.index, "setReal", name, calls.fail))
-        if not isinstance(calls.do_step, ctypes._CFuncPtr) or not isinstance(calls.component, int):
+    for stage in plan.order.stages(bare.members):  # type: ignore[arg-type]  # any sequence serves
+        parts = [_member_ops(m, y, keep) for m in stage]
+        if any(part is None for part in parts):
             return None
-        ops.append(Op(DO_STEP, _address(calls.do_step), calls.component))
-        sites.append(OpSite(m.index, "doStep", "fmi2DoStep", calls.fail))
-        for function, args, name in calls.gets:
-            ops.append(_values_op(GET, function, args))
-            sites.append(OpSite(m.index, "getReal", name, calls.fail))
-        for out, positions, view in calls.scatters:
-            if view.dtype != np.dtype(ctypes.c_int) or out.base is not y:
-                return None
-            first = (out.ctypes.data - y.ctypes.data) // out.itemsize
-            pos = np.ascontiguousarray(first + np.arange(out.size)[positions], dtype=np.int64)
-            keep.append(pos)
-            ops.append(Op(INTS, None, None, None, pos.size, view.ctypes.data, pos.ctypes.data))
-            sites.append(OpSite(m.index, "getReal", "", calls.fail))
+        for phase in (0, 1):
+            for part in parts:
+                ops += part[phase][0]  # type: ignore[index]  # no None left
+                sites += part[phase][1]  # type: ignore[index]
     if any(op is None for op in ops):
         return None
     return CompiledPlan(kernel, (Op * len(ops))(*ops), tuple(sites), tuple(keep))
@@ -544,12 +613,13 @@ class CompiledStepper:
     def steps(self, stop: StopToken, progress: ProgressCallback | None, progress_every: int) -> StepOutcome:
         plan, exp, b, c = self.plan, self.plan.experiment, self.plan.buffers, self.compiled
         n, h, t0, every = exp.n_steps, exp.step, exp.start, exp.record_every
-        chain = every == 1
+        chain = chained(plan)
         initial = b.y.copy()
         rows, at = ctypes.c_longlong(0), ctypes.c_longlong(0)
         failed_op, failed_status = ctypes.c_int(-1), ctypes.c_int(0)
         refs = [ctypes.addressof(x) for x in (rows, at, failed_op, failed_status)]
-        arrays = (b.y.ctypes.data, b.y.size, b.y_before.ctypes.data, b.y_after.ctypes.data)
+        y_after = b.y_after.ctypes.data if plan.order.records_after else None
+        arrays = (b.y.ctypes.data, b.y.size, b.y_before.ctypes.data, y_after)
         k, outcome = 0, None
         try:
             while k < n and outcome is None:
@@ -589,9 +659,8 @@ class CompiledStepper:
 
 def choose_stepper(plan: Plan, generic: GenericStepper) -> Stepper:
     """The stepper of a run, chosen once after initialisation: the compiled loop if it can make the
-    plan's calls, else the bare calls if every slave offers them (Gauss-Seidel), else ``generic``."""
-    if not isinstance(plan.order, GaussSeidel):
-        return generic
+    plan's calls, else the bare calls if every slave offers them (either order), else ``generic`` (any
+    slave: model exchange, FMI 3.0, Python objects)."""
     bare = bare_plan(plan)
     if bare is None:
         return generic
