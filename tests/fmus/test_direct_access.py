@@ -185,6 +185,23 @@ def test_the_python_built_ins_check_their_arguments(open_fmu, plant_fmu) -> None
     assert [values[0]] == plant.get("q1")
 
 
+def test_the_built_ins_stay_alive_over_repeated_requests(open_fmu, plant_fmu) -> None:
+    """Each request of ``softarm_fmu_python_api`` hands out a reference of its own (ctypes' py_object
+    takes it over): the dict asked for again after the first one was dropped is the same, whole one (it
+    was freed with the first answer before, and the second request read freed memory)."""
+    import gc
+
+    plant = open_fmu(plant_fmu)
+    first = slaves.bare_functions(plant.slave)
+    names = sorted(first.functions)
+    del first
+    gc.collect()
+    for _ in range(3):
+        again = slaves.bare_functions(plant.slave)
+        assert again.addresses and sorted(again.functions) == names
+        assert all(callable(f) for f in again.functions.values())
+
+
 def test_ctypes_and_built_in_paths_give_the_same_rows(
     monkeypatch: pytest.MonkeyPatch, plant_fmu: Path, controller_fmu: Path
 ) -> None:

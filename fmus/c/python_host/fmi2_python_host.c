@@ -1973,7 +1973,12 @@ PyObject *softarm_fmu_python_api(void)
     /* only in a Python host whose interpreter this binary uses (the built-ins are that runtime's
        objects), after the first fmi2Instantiate; otherwise the host uses its usual calls */
     if (!g_ready || !g_host_python || g_py.exc_type_error == NULL) return NULL;
-    if (g_builtin_dict != NULL) return g_builtin_dict; /* borrowed: ctypes' py_object takes its own */
+    /* a new reference each call: ctypes' py_object result takes over the reference it is given (it drops
+       one when the Python object goes), while this copy keeps its own in g_builtin_dict */
+    if (g_builtin_dict != NULL) {
+        g_py.Py_IncRef(g_builtin_dict);
+        return g_builtin_dict;
+    }
     /* the definitions and names on the heap, never freed: a built-in object (kept by a host, or found by
        a walk over gc.get_objects()) that is printed after this library was unloaded reads its name from
        memory that is still there; only calling it then would jump into the unloaded code, as a ctypes
@@ -1997,6 +2002,7 @@ PyObject *softarm_fmu_python_api(void)
         }
         g_py.Py_DecRef(f);
     }
-    g_builtin_dict = d;
+    g_builtin_dict = d; /* this copy's reference */
+    g_py.Py_IncRef(d); /* the caller's */
     return d;
 }
