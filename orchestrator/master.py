@@ -82,7 +82,7 @@ from __future__ import annotations
 import contextlib
 import math
 import time as _time
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 
 import numpy as np
 
@@ -94,6 +94,7 @@ from .errors import (
 )
 from .model_exchange import make_slave
 from .plan import Plan, build_plan, recorded_steps
+from .pool import SlavePool
 from .results import Results
 from .slaves import Slave
 from .stepping import CHUNK, GenericStepper, ProgressCallback, StepOutcome, choose_stepper
@@ -122,25 +123,44 @@ _REPORTED_STATUSES = frozenset({"WARNING", "ERROR", "FATAL", "DISCARD"})  # kept
 
 
 def create_slaves(
-    system: System, given: Mapping[str, Slave] | None = None, *, validate: bool = True
+    system: System,
+    given: Mapping[str, Slave] | None = None,
+    *,
+    validate: bool = True,
+    pool: SlavePool | None = None,
 ) -> dict[str, Slave]:
     """One slave per component: those in ``given``, else one from the component's FMU: an
     :class:`FMUSlave`, or a :class:`~orchestrator.model_exchange.ModelExchangeSlave` for a component
-    that runs as model exchange (:func:`~orchestrator.model_exchange.run_as`)."""
+    that runs as model exchange (:func:`~orchestrator.model_exchange.run_as`); taken from ``pool``
+    when given (a kept instance, reset, where it has one)."""
     given = dict(given or {})
     slaves: dict[str, Slave] = {}
-    for comp in system.components:
-        if comp.name in given:
-            slaves[comp.name] = given.pop(comp.name)
-        elif comp.fmu is None:
-            raise SystemDescriptionError(
-                f"components.{comp.name}.fmu is required (no slave object was given)"
-            )
-        else:
-            slaves[comp.name] = make_slave(comp, validate=validate)
-    if given:
-        raise SystemDescriptionError(f"slaves given for unknown instances: {', '.join(sorted(given))}")
+    taken: list[Slave] = []
+    try:
+        for comp in system.components:
+            if comp.name in given:
+                slaves[comp.name] = given.pop(comp.name)
+            elif comp.fmu is None:
+                raise SystemDescriptionError(
+                    f"components.{comp.name}.fmu is required (no slave object was given)"
+                )
+            elif pool is not None:
+                slaves[comp.name] = pool.take(comp, validate=validate)
+                taken.append(slaves[comp.name])
+            else:
+                slaves[comp.name] = make_slave(comp, validate=validate)
+        if given:
+            raise SystemDescriptionError(f"slaves given for unknown instances: {', '.join(sorted(given))}")
+    except BaseException:
+        _give_back(pool, taken)
+        raise
     return slaves
+
+
+def _give_back(pool: SlavePool | None, slaves: Iterable[Slave]) -> None:
+    """Those of ``slaves`` taken from ``pool`` for a run that never set them up: back, freed."""
+    for slave in slaves if pool is not None else ():
+        pool.give_back(slave, keep=False)  # type: ignore[union-attr]  # not None here
 
 
 def run_size(system: System, wiring: Wiring) -> tuple[int, int, int]:
@@ -193,6 +213,7 @@ def simulate(
     raise_on_error: bool = True,
     validate: bool = True,
     stop: StopToken | None = None,
+    pool: SlavePool | None = None,
 ) -> Results:
     """Check, set up and run ``system``; return the recorded results.
 
@@ -217,6 +238,10 @@ def simulate(
         steps and after each progress call): once ``stop.requested``, the run ends there (status
         ``"interrupted"``). None: the master handles Ctrl-C itself while it runs (in the main thread,
         where SIGINT has Python's default handler).
+    pool
+        Where the components' slaves come from and go back to after the run
+        (:class:`~orchestrator.pool.SlavePool`: FMU instances kept between the runs of a process and
+        reset between them); None: each run makes and frees its own.
 
     Raises
     ------
@@ -225,20 +250,29 @@ def simulate(
     SimulationError
         The run stopped early (``raise_on_error``); ``SimulationInterruptedError`` for Ctrl-C.
     """
-    all_slaves = create_slaves(system, slaves, validate=validate)
-    wiring = resolve(system, all_slaves)
-    check_size(system, wiring)  # before any buffer is allocated
-    result = execute(build_plan(system, wiring, all_slaves), progress, max(1, int(progress_every)), stop)
+    all_slaves = create_slaves(system, slaves, validate=validate, pool=pool)
+    try:
+        wiring = resolve(system, all_slaves)
+        check_size(system, wiring)  # before any buffer is allocated
+        plan = build_plan(system, wiring, all_slaves)
+    except BaseException:
+        _give_back(pool, all_slaves.values())
+        raise
+    result = execute(plan, progress, max(1, int(progress_every)), stop, pool)
     if result.error is not None and raise_on_error:
         raise result.error
     return result
 
 
 def execute(
-    plan: Plan, progress: ProgressCallback | None, progress_every: int, stop: StopToken | None = None
+    plan: Plan,
+    progress: ProgressCallback | None,
+    progress_every: int,
+    stop: StopToken | None = None,
+    pool: SlavePool | None = None,
 ) -> Results:
-    """Run ``plan``: initialise, step, make the final row, free the slaves; the results (see
-    :func:`simulate` for the arguments, ``progress_every`` >= 1)."""
+    """Run ``plan``: initialise, step, make the final row, free the slaves (or give them back to
+    ``pool``); the results (see :func:`simulate` for the arguments, ``progress_every`` >= 1)."""
     exp = plan.experiment
     started: list[Slave] = []
     outcome: StepOutcome | None = None
@@ -252,10 +286,15 @@ def execute(
         finally:
             wall = _time.perf_counter() - wall
             error = _error(plan, outcome, token) if outcome is not None else None
-            teardown_error = _teardown(started, error is None or error.interrupted)
+            teardown_error, back = _teardown(started, error is None or error.interrupted, pool, error is None)
             error = error or teardown_error
+            # read before a slave goes back to the pool, where the next run's reset clears its log
+            messages = (*plan.warnings, *(line for m in plan.members for line in _warnings(m.slave)))
+            for slave, keep in back:
+                pool.give_back(slave, keep=keep)  # type: ignore[union-attr]  # back is empty without
+            # taken from the pool, never set up (an earlier one failed to)
+            _give_back(pool, (m.slave for m in plan.members if all(m.slave is not s for s in started)))
     status = "ok" if error is None else error.status
-    messages = (*plan.warnings, *(line for m in plan.members for line in _warnings(m.slave)))
     rec = plan.recording
     result = Results(
         rec.columns,
@@ -321,7 +360,12 @@ def _table(plan: Plan, rows: int) -> np.ndarray:
     data[:, 0] = exp.start + rec.steps[:rows] * exp.step  # = start + k * step
     snapshots = {"before": b.y_before, "after": b.y_after, "input": b.u_rows}
     for group in rec.groups:
-        data[:, group.columns] = snapshots[group.source][:rows][:, group.positions]
+        source = snapshots[group.source]
+        # runs of consecutive columns from consecutive positions copy as slices, without a temporary
+        breaks = np.flatnonzero((np.diff(group.columns) != 1) | (np.diff(group.positions) != 1)) + 1
+        for c, p in zip(np.split(group.columns, breaks), np.split(group.positions, breaks), strict=True):
+            if c.size:
+                data[:, c[0] : c[-1] + 1] = source[:rows, p[0] : p[-1] + 1]
     return data
 
 
@@ -337,13 +381,20 @@ def _warnings(slave: Slave) -> list[str]:
     return lines
 
 
-def _teardown(started: list[Slave], terminate: bool) -> SimulationError | None:
-    """Terminate (if the run did not fail) and free every slave that was set up; report a failed terminate."""
+def _teardown(
+    started: list[Slave], terminate: bool, pool: SlavePool | None = None, completed: bool = False
+) -> tuple[SimulationError | None, list[tuple[Slave, bool]]]:
+    """Terminate (if the run did not fail) and free every slave that was set up, except those taken
+    from ``pool``: they are listed with whether the pool may keep them (the run ``completed`` and they
+    terminated). The error of a failed terminate, and that list."""
     error = None
+    back: list[tuple[Slave, bool]] = []
     for slave in started:
+        terminated = False
         if terminate:
             try:
                 slave.terminate()
+                terminated = True
             except Exception as exc:
                 error = error or SimulationError(
                     describe(exc),
@@ -351,6 +402,9 @@ def _teardown(started: list[Slave], terminate: bool) -> SimulationError | None:
                     call="terminate",
                     log=list(slave.log)[-_LOG_LINES:],
                 )
+        if pool is not None and pool.lent(slave):
+            back.append((slave, completed and terminated))
+            continue
         with contextlib.suppress(Exception):
             slave.free()
-    return error
+    return error, back

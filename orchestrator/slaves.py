@@ -386,22 +386,8 @@ class FMUSlave:
             self._out.attach(self._fmu.component, self._bare)
 
     def setup(self, start_time: float, stop_time: float, parameters: Mapping[str, Value]) -> None:
-        from fmpy import extract
-
-        self._unzip = Path(extract(str(self.path)))
-        try:
-            self._fmu = self._fmpy_class()(
-                guid=self._guid,
-                unzipDirectory=str(self._unzip),
-                modelIdentifier=self._model_identifier,
-                instanceName=self.name,
-            )
-        except Exception as exc:  # fmpy: missing or unloadable shared library
-            raise FMULoadError(f"{self.path}: {exc}") from exc
-        self._callbacks = self._make_callbacks()
-        self._checked(
-            "fmi2Instantiate", self._fmu.instantiate, loggingOn=self._logging_on, callbacks=self._callbacks
-        )
+        if self._fmu is None:  # else an instance kept and reset (:meth:`reset`): set up again as it is
+            self._instantiate()
         self._checked(
             "fmi2SetupExperiment",
             self._fmu.setupExperiment,
@@ -420,11 +406,49 @@ class FMUSlave:
             }[var.type]
             self._checked(f"fmi2Set{var.type} ({name})", setter, [var.value_reference], [value])
         self._checked("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
-        self._bare = bare_functions(self._fmu, self._hot_functions)
+        if self._bare is None:  # kept over a reset: the same binary's functions, the same component
+            self._bare = bare_functions(self._fmu, self._hot_functions)
         self._in.attach(self._fmu.component, self._bare)
         self._out.attach(self._fmu.component, self._bare)
         self._do_step = self._bare.functions.get("fmi2DoStep")
         self._component = self._fmu.component
+
+    def _instantiate(self) -> None:
+        """Unpack the FMU, load its binary and instantiate it."""
+        from fmpy import extract
+
+        self._unzip = Path(extract(str(self.path)))
+        try:
+            self._fmu = self._fmpy_class()(
+                guid=self._guid,
+                unzipDirectory=str(self._unzip),
+                modelIdentifier=self._model_identifier,
+                instanceName=self.name,
+            )
+        except Exception as exc:  # fmpy: missing or unloadable shared library
+            raise FMULoadError(f"{self.path}: {exc}") from exc
+        self._callbacks = self._make_callbacks()
+        self._checked(
+            "fmi2Instantiate", self._fmu.instantiate, loggingOn=self._logging_on, callbacks=self._callbacks
+        )
+
+    def reset(self) -> None:
+        """fmi2Reset: the instance as just instantiated, to serve another run (bind, setup ... again)
+        without unpacking, loading and instantiating the FMU anew (:class:`~orchestrator.pool.SlavePool`).
+
+        Its log and kept warnings start empty, as a new instance's do.
+
+        Raises
+        ------
+        SlaveCallError
+            The instance is not set up, or fmi2Reset failed (free it then).
+        """
+        if self._fmu is None or self._fatal:
+            raise SlaveCallError("fmi2Reset (no live instance)", 3)
+        self._checked("fmi2Reset", self._fmu.reset)
+        self.log.clear()
+        self.warnings.clear()
+        self.warnings_dropped = 0
 
     #: the bare FMI functions of the exchange (:class:`BareFunctions`)
     _hot_functions = HOT_FUNCTIONS
