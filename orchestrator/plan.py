@@ -173,6 +173,10 @@ class Buffers:
         Per recorded row, ``y`` before and (Gauss-Seidel; else no columns) after the steps.
     u_rows
         Per recorded row, the inputs applied.
+    chained
+        ``y_before[r + 1]`` is ``y_after[r]``, the same memory: every step is recorded (Gauss-Seidel,
+        ``record_every = 1``), so the outputs before a step are those after the step before and are
+        kept once.
     """
 
     y: np.ndarray
@@ -180,6 +184,7 @@ class Buffers:
     y_before: np.ndarray
     y_after: np.ndarray
     u_rows: np.ndarray
+    chained: bool = False
 
 
 class Order:
@@ -463,12 +468,15 @@ def build_plan(system: System, wiring: Wiring, slaves: Mapping[str, Slave]) -> P
         )
     steps = recorded_steps(exp.n_steps, exp.record_every)
     rows = len(steps)
+    chained = order.records_after and exp.record_every == 1
+    if chained:  # one array: the outputs after step k are those before step k + 1
+        snapshots = np.zeros((rows + 1, y.size))
+        y_before, y_after = snapshots[:-1], snapshots[1:]
+    else:
+        y_before = np.zeros((rows, y.size))
+        y_after = np.zeros((rows, y.size if order.records_after else 0))
     buffers = Buffers(
-        y=y,
-        u=u,
-        y_before=np.zeros((rows, y.size)),
-        y_after=np.zeros((rows, y.size if order.records_after else 0)),
-        u_rows=np.zeros((rows, u.size)),
+        y=y, u=u, y_before=y_before, y_after=y_after, u_rows=np.zeros((rows, u.size)), chained=chained
     )
     recording = Recording(
         columns=("time", *(p.ref for p in wiring.record)),

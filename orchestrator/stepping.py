@@ -289,7 +289,8 @@ class GenericStepper:
 
 def chained(plan: Plan) -> bool:
     """Whether the bare and compiled loops keep only the outputs after each step: every step recorded
-    and the outputs after it recorded too (Gauss-Seidel), so those before it are the previous step's."""
+    and the outputs after it recorded too (Gauss-Seidel), so those before it are the previous step's
+    (:attr:`~orchestrator.plan.Buffers.chained`: the same memory)."""
     return plan.experiment.record_every == 1 and plan.order.records_after
 
 
@@ -298,34 +299,46 @@ def rows_from_outputs(plan: Plan, rows: int, initial: np.ndarray | None, inputs:
     each step.
 
     ``initial`` (the outputs after initialisation) given, the outputs before each step are those after
-    the previous one. ``inputs``: each instance's inputs are its sources' outputs as it saw them (after
-    the step for the sources the plan's order says it sees so, :meth:`Order.sees_after_step`; else before
-    it), converted as at each step (the same multiply and add per value, so the same bits).
+    the previous one. ``inputs``: each recorded input is its source's output as its instance saw it
+    (after the source's step where the plan's order says it sees so, :meth:`Order.sees_after_step`;
+    else before it), converted as at each step (the same multiply and add per value, so the same bits);
+    inputs that are not recorded are left out.
     """
     if not rows:
         return
     b = plan.buffers
     if initial is not None:
         b.y_before[0] = initial
-        b.y_before[1:rows] = b.y_after[: rows - 1]
+        if not b.chained:  # chained: the same memory already
+            b.y_before[1:rows] = b.y_after[: rows - 1]
     if not inputs:
         return
+    # the recorded inputs' positions (a set of small ints: np.unique would import numpy.ma, 15 ms)
+    recorded = {int(p) for g in plan.recording.groups if g.source == "input" for p in g.positions}
+    wanted = np.array(sorted(recorded), dtype=np.intp)
     positions = np.arange(b.y.size)
     for m in plan.members:
         if m.sources is None:
             continue
-        sources = positions[m.sources]
-        block = b.u_rows[:rows, m.input_start : m.input_start + sources.size]  # a view: written in place
+        local = wanted[(wanted >= m.input_start) & (wanted < m.input_start + m.inputs.size)] - m.input_start
+        if not local.size:
+            continue
+        sources = positions[m.sources][local]
         after = np.array([plan.order.sees_after_step(plan.slots[q].member, m.index) for q in sources])
-        if after.all():
-            block[:] = b.y_after[:rows, sources]
-        elif not after.any():
-            block[:] = b.y_before[:rows, sources]
-        else:
-            block[:, after] = b.y_after[:rows, sources[after]]
-            block[:, ~after] = b.y_before[:rows, sources[~after]]
-        if m.conversion is not None:
-            m.conversion.apply(block)  # factors and offsets broadcast over the rows
+        # runs of consecutive inputs from consecutive outputs of one snapshot: copied as slices
+        breaks = np.flatnonzero((np.diff(local) != 1) | (np.diff(sources) != 1) | (after[1:] != after[:-1]))
+        for run in np.split(np.arange(local.size), breaks + 1):
+            first, last = int(run[0]), int(run[-1]) + 1
+            snapshot = b.y_after if after[first] else b.y_before
+            source = snapshot[:rows, sources[first] : sources[last - 1] + 1]
+            target = b.u_rows[:rows, m.input_start + local[first] : m.input_start + local[last - 1] + 1]
+            if m.conversion is None:
+                target[:] = source
+                continue
+            # as Conversion.apply: the member's factors, then its offsets (if it has any)
+            np.multiply(source, m.conversion.factors[local[first:last]], out=target)
+            if m.conversion.offsets is not None:
+                np.add(target, m.conversion.offsets[local[first:last]], out=target)
 
 
 # -- bare FMI calls ----------------------------------------------------------------------------------
