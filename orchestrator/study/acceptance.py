@@ -9,7 +9,9 @@ the window its index belongs to.
 from __future__ import annotations
 
 import csv
+import functools
 import io
+import itertools
 import math
 import warnings
 from dataclasses import dataclass
@@ -172,9 +174,30 @@ def _col(data: np.ndarray, *names: str) -> np.ndarray:
     return data[:, [EXCHANGE_COLUMNS.index(n) for n in names]]
 
 
-def _window(t: np.ndarray, a: float, b: float, T: float, closed: bool = False) -> np.ndarray:
+def _window(
+    t: np.ndarray, a: float, b: float, T: float, closed: bool = False, ordered: bool = False
+) -> np.ndarray | slice:
+    """The rows of ``t`` in ``[a, b)`` (``closed``: ``[a, b]``) with half a sample of tolerance: a
+    boolean mask, or, for ``ordered`` times (ascending, see :func:`_ordered`), the slice of the same
+    rows (found by bisection instead of a pass over every row; indexing with either gives the same
+    values in the same order)."""
     eps = 0.5 * T
+    if ordered:
+        lo = int(np.searchsorted(t, a - eps, "left"))
+        hi = int(np.searchsorted(t, b + eps, "right") if closed else np.searchsorted(t, b - eps, "left"))
+        return slice(lo, max(lo, hi))
     return (t >= a - eps) & ((t <= b + eps) if closed else (t < b - eps))
+
+
+def _rows(x: np.ndarray, window: np.ndarray | slice) -> np.ndarray:
+    """The rows of ``x`` in ``window`` (:func:`_window`) as a C-ordered array, the layout a mask gives:
+    numpy's sums then add in the same order, so the same bits."""
+    return x[window] if isinstance(window, np.ndarray) else np.ascontiguousarray(x[window])
+
+
+def _ordered(t: np.ndarray) -> bool:
+    """Whether the times ascend (never decrease; no NaN), as those of a run do."""
+    return bool(np.all(t[1:] >= t[:-1]))
 
 
 def _rms(x: np.ndarray) -> np.ndarray:
@@ -189,6 +212,42 @@ def _colmax(x: np.ndarray) -> np.ndarray:
 
 def _switches(sd: np.ndarray) -> list[int]:
     return [int(i) + 1 for i in np.flatnonzero(sd[1:] != sd[:-1])]
+
+
+@functools.lru_cache(maxsize=8)
+def _ideal_response(gain: float, start: float, target: bytes) -> np.ndarray:
+    """:func:`_first_order` of the float64 ``target`` given as its bytes, remembered: the runs of a
+    sweep share their stiffness references, and so their ideal response (read-only: it is shared)."""
+    out = _first_order(gain, start, np.frombuffer(target, dtype=np.float64))
+    out.flags.writeable = False
+    return out
+
+
+def _first_order(gain: float, start: float, target: np.ndarray) -> np.ndarray:
+    """``S_f[k+1] = S_f[k] - gain (S_f[k] - target[k])`` from ``S_f[0] = start``: ``len(target) + 1``
+    values.
+
+    Each value is computed on Python floats with the same operations in the same order as on the rows
+    of arrays (the same bits), without numpy's cost per row. Where the target holds still, the value
+    reaches a fixed point once ``gain (S_f - target)`` no longer changes it in floating point: a step
+    that returns its own input returns it at every later step of the same target, so the rest of that
+    stretch is filled with it (the same bits as stepping on, in a fraction of the time).
+    """
+    out = np.empty(target.size + 1)
+    out[0] = value = start
+    edges = [0, *(int(i) + 1 for i in np.flatnonzero(target[1:] != target[:-1])), target.size]
+    for a, b in itertools.pairwise(edges):
+        sd = float(target[a])
+        column = []
+        for _ in range(b - a):
+            new = value - gain * (value - sd)
+            if new == value and math.copysign(1.0, new) == math.copysign(1.0, value):  # bit for bit
+                break
+            value = new
+            column.append(value)
+        out[a + 1 : a + 1 + len(column)] = column
+        out[a + 1 + len(column) : b + 1] = value
+    return out
 
 
 def run_checks(
@@ -256,7 +315,10 @@ def run_checks(
 
     # AC1 / AC2: windowed RMS of the tracking error.
     edges = [t0 + 10.0 * i for i in range(5)]
-    rms = np.array([_rms(qt[_window(t, edges[i], edges[i + 1], T)]) for i in range(4)])  # (4, 2)
+    ordered = _ordered(t)
+    rms = np.array(
+        [_rms(_rows(qt, _window(t, edges[i], edges[i + 1], T, ordered=ordered))) for i in range(4)]
+    )
     r1 = rms[3] / rms[0]
     results.append(
         CheckResult(
@@ -286,7 +348,7 @@ def run_checks(
     )
 
     # AC3: max tracking error on [30, 40].
-    m3 = _colmax(np.abs(qt[_window(t, t0 + 30.0, t0 + 40.0, T, closed=True)]))
+    m3 = _colmax(np.abs(_rows(qt, _window(t, t0 + 30.0, t0 + 40.0, T, closed=True, ordered=ordered))))
     results.append(
         CheckResult(
             "AC3",
@@ -303,7 +365,7 @@ def run_checks(
     sw_idx = sorted({0, *_switches(Sd[:, 0]), *_switches(Sd[:, 1])})
     keep = np.ones(len(t), dtype=bool)
     for i in sw_idx:
-        keep &= ~_window(t, float(t[i]), float(t[i]) + 2.0, T)
+        keep[_window(t, float(t[i]), float(t[i]) + 2.0, T, ordered=ordered)] = False
     e4 = _colmax(np.abs(S[keep] - Sd[keep]) / Sd[keep])
     results.append(
         CheckResult(
@@ -347,15 +409,10 @@ def run_checks(
     ks = np.asarray(cp.K_s)
     Sf = np.empty_like(S)
     Sf[0] = cp.S_init
-    # S_f[k+1] = S_f[k] - T K_s (S_f[k] - S_d[k]) per joint on Python floats: the same operations in
-    # the same order as on the rows of arrays (the same bits), without numpy's cost per row
     for j in range(Sf.shape[1]):
-        gain, value, target = float(T * ks[j]), float(Sf[0, j]), Sd[:-1, j].tolist()
-        column = [value]
-        for sd in target:
-            value = value - gain * (value - sd)
-            column.append(value)
-        Sf[:, j] = column
+        Sf[:, j] = _ideal_response(
+            float(T * ks[j]), float(Sf[0, j]), np.ascontiguousarray(Sd[:-1, j]).tobytes()
+        )
     e6 = np.max(np.abs(S - Sf), axis=0)
     results.append(
         CheckResult(

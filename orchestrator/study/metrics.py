@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...controller.parameters import ControllerParameters
-from .acceptance import CheckResult, _window, run_checks
+from .acceptance import CheckResult, _ordered, _rows, _window, run_checks
 from .direct import EXCHANGE_COLUMNS
 
 __all__ = ["METRICS", "Evaluation", "default_windows", "evaluate", "metric_names"]
@@ -139,8 +139,9 @@ def evaluate(
     metrics: dict[str, float] = {}
     err = a[:, [EXCHANGE_COLUMNS.index("q1d"), EXCHANGE_COLUMNS.index("q2d")]]
     err = err - a[:, [EXCHANGE_COLUMNS.index("q1"), EXCHANGE_COLUMNS.index("q2")]]
+    ordered = _ordered(t)
     for w in windows or default_windows(t0, t1):
-        sel = err[_window(t, w[0], w[1], cp.T, closed=True)]
+        sel = _rows(err, _window(t, w[0], w[1], cp.T, closed=True, ordered=ordered))
         tag = _window_tag(w)
         for i in range(2):
             e = sel[:, i]

@@ -41,3 +41,45 @@ def test_checks_that_do_not_apply_are_nan(run_a) -> None:
     assert all(math.isnan(m[name]) for name in ("AC1", "AC2", "AC3", "AC4", "AC5", "AC9"))
     assert math.isnan(m["n_saturated"])  # counters unknown
     assert m["AC6"] in (0.0, 1.0) and m["AC_all"] == float(all(m[n] == 1.0 for n in ("AC6", "AC8", "AC10")))
+
+
+def test_windows_by_bisection_give_the_checks_of_the_masks(run_a, monkeypatch) -> None:
+    """Ascending times: each window is found by bisection (a slice of rows) instead of a mask over all
+    rows; the checks and metrics are the same bit for bit (the same rows in the same order)."""
+    from softarm.orchestrator.study import acceptance, metrics
+
+    fast = evaluate(run_a, counters=(0, 0))
+    monkeypatch.setattr(acceptance, "_ordered", lambda t: False)
+    monkeypatch.setattr(metrics, "_ordered", lambda t: False)
+    masked = evaluate(run_a, counters=(0, 0))
+    assert fast.checks == masked.checks  # every value exact
+    assert fast.metrics == masked.metrics
+
+
+def test_times_out_of_order_take_the_masks(run_a) -> None:
+    """A table whose times do not ascend (here two rows swapped) is windowed by masks, as before."""
+    from softarm.orchestrator.study.acceptance import _ordered, _window
+
+    t = run_a[:, 0].copy()
+    assert _ordered(t)
+    t[[100, 101]] = t[[101, 100]]
+    assert not _ordered(t)
+    mask = _window(t, 0.05, 0.2, 1e-3)
+    assert mask.dtype == bool and int(mask.sum()) == 150  # [0.05, 0.2) s at 1 ms, whatever the order
+
+
+def test_the_ideal_first_order_response_is_the_plain_recurrence(run_a) -> None:
+    """AC6's ideal response, stepped until it holds still at each stiffness reference and remembered,
+    equals the plain recurrence S_f[k+1] = S_f[k] - T K_s (S_f[k] - S_d[k]) bit for bit."""
+    import numpy as np
+    from softarm.orchestrator.study.acceptance import _first_order, _ideal_response
+    from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
+
+    sd = run_a[:-1, EXCHANGE_COLUMNS.index("Sd1")]
+    for gain in (5e-3, 0.5, 1.0, 1.9, 1e-12):
+        plain = [5.0]
+        for target in sd.tolist():
+            plain.append(plain[-1] - gain * (plain[-1] - target))
+        fast = _first_order(gain, 5.0, sd)
+        assert np.array_equal(fast.view(np.int64), np.array(plain).view(np.int64)), gain
+        assert np.array_equal(_ideal_response(gain, 5.0, sd.tobytes()), fast)
