@@ -7,7 +7,7 @@ A sweep names a base scenario and what varies::
     metrics = ["q1_err_max_30_40", "AC_all"]   # optional: the metrics kept (default: all)
     windows = [[30, 40]]                   # optional: error windows [s] (default: the last 10 s)
     keep_results = false                   # write every run's full results under runs/
-    recycle_after = 250                    # samples per worker process before it is restarted
+    recycle_after = 250                    # samples instantiating FMUs per worker before it restarts
 
     [grid]                                 # full factorial over the axes, in the order written
     "controller.Lambda1" = [5, 10, 20]
@@ -123,7 +123,8 @@ class SweepSpec:
     keep_results
         Write each run's full results under ``runs/``.
     recycle_after
-        Samples a worker process runs before it is restarted (bounds its memory).
+        Samples that instantiated FMUs a worker process runs before it is restarted (bounds its memory;
+        a worker keeps its FMU instances between samples, so normally only its first sample does).
     nominal
         Nominal value of every varied parameter (scenario value, else the FMU's start value).
     """

@@ -13,15 +13,21 @@ Survival rules (README "Sweeps"):
   token given by the caller) stops scheduling, cancels the samples in flight, keeps every finished row
   and reports how many were not run; ``--resume`` runs only the samples not in the journal (and the
   lost ones);
-* every worker process is restarted after ``recycle_after`` samples, which bounds its memory
-  (pythonfmu keeps ~50 kB per FMU instantiation).
+* every worker process is restarted after ``recycle_after`` samples that instantiated FMUs, which
+  bounds its memory (pythonfmu keeps ~50 kB per FMU instantiation). A worker keeps its FMU instances
+  between samples (:class:`~.task.SampleCache`, reset between them), so normally only its first sample
+  instantiates them and it is never restarted.
 
-At most one sample per worker thread is in flight, so a sample is never queued behind a long one and
-Ctrl-C leaves little to cancel.
+A worker thread runs one sample and, while the samples are short (a median below
+:data:`_PIPELINE_BELOW_S`), has the next one waiting beside it, so that it never waits for the round
+trip to the sweep's process between two; a sample is thus never queued behind a long one, and Ctrl-C
+leaves little to cancel. The sweep's process waits for finished samples without polling (a finished
+sample wakes it).
 """
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import hashlib
 import json
@@ -29,6 +35,7 @@ import logging
 import os
 import shutil
 import sys
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -66,7 +73,7 @@ from .table import (
     rows_to_frame,
     write_table,
 )
-from .task import SampleRow, make_job, run_sample
+from .task import SampleCache, SampleRow, make_job, run_sample
 
 __all__ = [
     "CONNECT_TIMEOUT_S",
@@ -364,11 +371,10 @@ def run_sweep(
     if scheduler is not None:
         check_scheduler_address(scheduler)
     # one sweep or run per folder tree (lock, repair, check); SIGINT, SIGTERM, SIGHUP and `stop` set `token`
-    with output, stop_requests(stop, raise_on_second=True) as token:
+    closing: list[threading.Thread] = []  # the local cluster's close, while the table is written
+    with output, stop_requests(stop, raise_on_second=True) as token, _joined(closing):
         source, done = resumed_rows(out_dir, digest, resume)  # nothing changed yet
-        done = {
-            sid: row for sid, row in done.items() if row.status in ("ok", "error") and sid < len(samples)
-        }
+        done = {sid: row for sid, row in done.items() if row.status in ("ok", "error") and sid < len(samples)}
         todo = [s for s in samples if s.id not in done]
         if resume:
             say(f"resuming from {source}: {len(done)} of {len(samples)} samples are done, {len(todo)} to run")
@@ -376,6 +382,9 @@ def run_sweep(
         progress = Progress(len(samples), len(done), stream)
         recorder = _Recorder(output, digest, source, first, dict(done), progress)
         info: dict[str, Any] = {"mode": "serial" if serial else "dask", "journal_sha256": digest}
+        # what the table is written with, imported while the samples run (a Dask sweep's process waits)
+        warming = threading.Thread(target=_import, args=(_TABLE_MODULES,), name="softarm-sweep-imports")
+        warming.start()
         started = time.perf_counter()
         interrupted = False
         try:
@@ -397,9 +406,11 @@ def run_sweep(
                         info,
                         spec.expand,
                         token,
+                        closing,
                     )
             finally:
                 recorder.close()
+                warming.join()
             if not recorder.started:  # stopped while connecting: the previous sweep is as it was
                 raise SweepNotStartedError(f"interrupted before the sweep started; {out_dir} is untouched")
             staging = recorder.staging
@@ -467,6 +478,29 @@ def run_sweep(
         interrupted,
         tuple(files),
     )
+
+
+#: the modules the table is written with (not needed before the samples are done)
+_TABLE_MODULES = ("pandas", "pyarrow.parquet")
+
+
+def _import(modules: Sequence[str]) -> None:
+    """Import ``modules`` (those that fail are left for their users to report)."""
+    import importlib
+
+    for name in modules:
+        with contextlib.suppress(ImportError):
+            importlib.import_module(name)
+
+
+@contextlib.contextmanager
+def _joined(threads: list[threading.Thread]) -> Iterator[None]:
+    """On the way out, wait for each thread of ``threads`` (as it is then) to end."""
+    try:
+        yield
+    finally:
+        for thread in threads:
+            thread.join()
 
 
 def _untouched(out_dir: Path) -> str:
@@ -564,18 +598,22 @@ def _run_serial(
     expand: Callable,
     stop: StopToken | None = None,
 ) -> bool:
-    """One sample after the other in this process; True if a stop request (or Ctrl-C) stopped it."""
+    """One sample after the other in this process, the FMUs instantiated once (reset between
+    samples); True if a stop request (or Ctrl-C) stopped it."""
     recorder.start()
+    cache = SampleCache()
     try:
         for sample in todo:
             if stop is not None and stop.requested:
                 return True
-            row = run_sample(job, digest, sample.id, expand(sample.values), stop)
+            row = run_sample(job, digest, sample.id, expand(sample.values), stop, cache)
             if row.status == "interrupted":
                 return True  # stopped inside the co-simulation: that sample is not a result
             recorder.finish(row)
     except KeyboardInterrupt:
         return True
+    finally:
+        cache.close()
     return False
 
 
@@ -591,9 +629,11 @@ def _run_dask(
     info: dict[str, Any],
     expand: Callable,
     stop: StopSignals,
+    closing: list[threading.Thread],
 ) -> bool:
     """Run the samples on Dask; True if a stop request stopped it (the samples in flight are then
-    cancelled). Fills ``info`` for metadata.json.
+    cancelled). Fills ``info`` for metadata.json; appends to ``closing`` the thread that closes the
+    client and the local cluster (join it before the sweep returns).
 
     ``stop`` is polled while the samples run. While the cluster starts or is connected to (calls that
     poll nothing), a stop signal raises ``KeyboardInterrupt`` at once (:meth:`StopSignals.raising`).
@@ -635,20 +675,42 @@ def _run_dask(
         info["allowed_failures"] = client.run_on_scheduler(_allowed_failures)
         info["workers"] = {addr: n for addr, n in client.nthreads().items()}
         slots = max(1, sum(client.nthreads().values()))
+        from .worker_setup import SampleCachePlugin
+
+        # each worker keeps its FMU files and instances for all its samples (also after a restart)
+        client.register_plugin(SampleCachePlugin(), name=SampleCachePlugin.name)
         recorder.start()  # the sweep is known to start: only now is the older sweep replaced
 
         job_future = client.submit(_job_value, job, key=f"softarm-job-{digest[:16]}", pure=False)
         pending = list(reversed(todo))
         queue = as_completed()
-        per_worker: Counter[str] = Counter()  # samples finished by each worker process since its start
+        per_worker: Counter[str] = Counter()  # samples that instantiated FMUs, per worker process
         placed: Counter[str] = Counter()  # samples in flight placed on each worker
         where: dict[Any, str] = {}
         recycled = 0
+        # the workers' threads, asked again after a restart, for a worker not known yet, and every
+        # _THREADS_S (workers that joined or left): not once per sample, a round trip to the scheduler
+        threads = {"by_worker": dict(client.nthreads()), "asked": time.monotonic()}
+
+        def nthreads(again: bool = False) -> dict[str, int]:
+            if again or time.monotonic() - threads["asked"] > _THREADS_S:
+                threads.update(by_worker=dict(client.nthreads()), asked=time.monotonic())
+            return threads["by_worker"]  # type: ignore[return-value]
+
+        durations: list[float] = []  # the wall times of the finished samples on their workers [s]
+
+        def depth() -> int:
+            """Samples placed per worker thread: a second one waits on the worker while the samples
+            are short (the worker then never waits for the round trip to this process between two),
+            never behind a long one."""
+            recent = sorted(durations[-_PIPELINE_OVER:])
+            return 2 if recent and recent[len(recent) // 2] < _PIPELINE_BELOW_S else 1
 
         def free_worker() -> str | None:
-            """A worker with a free thread: one sample per worker thread, never queued behind another."""
-            for addr, threads in sorted(client.nthreads().items()):
-                if placed[addr] < threads:
+            """A worker with a free place (:func:`depth`), not due for a restart."""
+            places = depth()
+            for addr, count in sorted(nthreads().items()):
+                if placed[addr] < count * places and per_worker[addr] < recycle_after:
                     return addr
             return None
 
@@ -674,36 +736,44 @@ def _run_dask(
 
         for _ in range(min(slots, len(pending))):
             submit(free_worker())
-        for fut in _completed(queue, stop):
-            sample = futures.pop(fut)
-            if fut in where:
-                placed[where.pop(fut)] -= 1
-            try:
-                row = fut.result()
-            except KilledWorker as exc:
-                row = _lost_row(
-                    sample, f"the worker running it died {info['allowed_failures'] + 1} times ({exc})"
-                )
-            except Exception as exc:  # the task itself could not run (e.g. softarm missing on a worker)
-                row = _lost_row(sample, f"{type(exc).__name__}: {exc}").replace(status="error")
-            # attempts = 1 + the deaths of workers that were running it (the scheduler's count)
-            row = row.replace(attempts=1 + client.run_on_scheduler(_suspicious, key=fut.key))
-            attempts[sample.id] = row.attempts
-            fut.release()
-            addr = row.worker_address
-            recorder.finish(row)
-            if addr:
-                per_worker[addr] += 1
-                if per_worker[addr] >= recycle_after and placed[addr] == 0:
-                    # bounded memory: a fresh process, restarted idle by its nanny (the address changes)
-                    del per_worker[addr]
-                    client.restart_workers([addr], raise_for_error=False)
-                    recycled += 1
-            while pending and not stop.requested and len(futures) < max(1, sum(client.nthreads().values())):
-                target = free_worker()
-                if target is None and futures:
-                    break
-                submit(target)
+        for batch in _completed(queue, stop):
+            # attempts = 1 + the deaths of workers that were running it (the scheduler's count), asked
+            # once per batch of finished samples
+            deaths = client.run_on_scheduler(_suspicious, keys=[fut.key for fut in batch])
+            for fut in batch:
+                sample = futures.pop(fut)
+                if fut in where:
+                    placed[where.pop(fut)] -= 1
+                try:
+                    row = fut.result()
+                except KilledWorker as exc:
+                    row = _lost_row(
+                        sample, f"the worker running it died {info['allowed_failures'] + 1} times ({exc})"
+                    )
+                except Exception as exc:  # the task itself could not run (e.g. softarm missing on a worker)
+                    row = _lost_row(sample, f"{type(exc).__name__}: {exc}").replace(status="error")
+                row = row.replace(attempts=1 + deaths.get(fut.key, 0))
+                attempts[sample.id] = row.attempts
+                if row.status == "ok":
+                    durations.append(row.wall_time_s)
+                fut.release()
+                addr = row.worker_address
+                recorder.finish(row)
+                if addr:
+                    if addr not in nthreads():
+                        nthreads(again=True)
+                    per_worker[addr] += 1 if row.instantiated else 0
+                    if per_worker[addr] >= recycle_after and placed[addr] == 0:
+                        # bounded memory: a fresh process, restarted idle by its nanny (the address changes)
+                        del per_worker[addr]
+                        client.restart_workers([addr], raise_for_error=False)
+                        nthreads(again=True)
+                        recycled += 1
+                while pending and not stop.requested:
+                    target = free_worker()
+                    if target is None and futures:
+                        break
+                    submit(target)
         info["recycled_workers"] = recycled
         if not stop.requested:
             return False
@@ -716,26 +786,51 @@ def _run_dask(
     finally:
         if client is not None:
             info.setdefault("attempts_total", sum(attempts.values()))
-            with _quiet():
-                client.close()
-        if cluster is not None:
-            with _quiet():
-                cluster.close()
+        # the local cluster's processes take a while to end: they do while the table is written
+        closing.append(threading.Thread(target=_close, args=(client, cluster), name="softarm-sweep-close"))
+        closing[-1].start()
 
 
-#: s: the longest a Dask sweep waits for a finished sample before it looks again (a stop request wakes it
-#: at once)
+def _close(client: Any, cluster: Any) -> None:
+    """Close the client, then the local cluster (None: not there), without their shutdown chatter."""
+    if client is not None:
+        with _quiet():
+            client.close()
+    if cluster is not None:
+        with _quiet():
+            cluster.close()
+
+
+#: s: the longest a Dask sweep waits for a finished sample before it looks again (a finished sample and
+#: a stop request each wake it at once)
 _POLL_S = 0.05
+#: s: how often a Dask sweep asks the scheduler again which workers there are
+_THREADS_S = 1.0
+#: a second sample waits on each worker thread while the median of the last _PIPELINE_OVER samples'
+#: wall times is below _PIPELINE_BELOW_S [s]
+_PIPELINE_OVER = 20
+_PIPELINE_BELOW_S = 0.5
 
 
-def _completed(queue: Any, stop: StopToken) -> Iterator[Any]:
-    """The futures of ``queue`` (``distributed.as_completed``) as they finish, until it is empty or a
-    stop is requested."""
-    while not queue.is_empty() and not stop.requested:
-        batch = queue.next_batch(block=False)
-        if not batch:
-            stop.wait(_POLL_S)
-        yield from batch  # finished samples are results, stop or not
+def _completed(queue: Any, stop: StopToken) -> Iterator[list[Any]]:
+    """The futures of ``queue`` (``distributed.as_completed``) in batches as they finish, until it is
+    empty or a stop is requested. A finished future, or a stop request, ends the wait at once: the
+    queue notifies its ``thread_condition`` after each future it takes in (as its own blocking
+    iteration waits), and a stop request notifies it too."""
+    ready = getattr(queue, "thread_condition", None) or threading.Condition()
+
+    def wake(_signum: int | None) -> None:
+        with ready:  # a re-entrant lock: also from a signal handler in the waiting thread
+            ready.notify_all()
+
+    with stop.listening(wake):
+        while not queue.is_empty() and not stop.requested:
+            batch = queue.next_batch(block=False)
+            if batch:
+                yield batch  # finished samples are results, stop or not
+                continue
+            with ready:
+                ready.wait_for(lambda: queue.has_ready() or stop.requested, _POLL_S)
 
 
 class _quiet:  # noqa: N801 - a context manager used like a function
@@ -763,9 +858,10 @@ def _job_value(job: Mapping[str, Any]) -> Mapping[str, Any]:
     return job
 
 
-def _suspicious(dask_scheduler: Any, key: str) -> int:
-    ts = dask_scheduler.tasks.get(key)
-    return 0 if ts is None else int(ts.suspicious)
+def _suspicious(dask_scheduler: Any, keys: Sequence[str]) -> dict[str, int]:
+    """Per task key, the deaths of workers while they ran it."""
+    tasks = dask_scheduler.tasks
+    return {key: int(tasks[key].suspicious) for key in keys if key in tasks}
 
 
 def _allowed_failures(dask_scheduler: Any) -> int:

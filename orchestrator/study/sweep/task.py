@@ -4,6 +4,11 @@ Everything a worker needs travels with the work (:func:`make_job`): the base sys
 FMU paths are ``{sha256}`` placeholders, and the FMU files' bytes. A worker writes each FMU once into
 its temporary folder under its sha256 (:func:`unpack_fmus`), so workers need nothing but softarm
 installed and no shared file system.
+
+A worker keeps what serves every sample in a :class:`SampleCache`: the FMU files it wrote and the FMU
+instances of the samples before (a :class:`~orchestrator.pool.SlavePool`: instantiated once, reset
+between samples). Unless the results are kept, a sample records only the variables its metrics read
+(:func:`metric_record`).
 """
 
 from __future__ import annotations
@@ -24,22 +29,28 @@ from pathlib import Path
 from typing import Any, Literal, get_args
 
 from ...errors import OrchestratorError, SimulationError
+from ...pool import SlavePool
 from ...stopping import StopToken
 from ...system import System, Value, system_from_dict, system_to_dict
 
 __all__ = [
+    "CACHE_PLUGIN",
     "EVENT_TOPIC",
     "SAMPLE_STATUSES",
+    "SampleCache",
     "SampleRow",
     "SampleRowError",
     "apply_values",
     "make_job",
+    "metric_record",
     "run_sample",
     "unpack_fmus",
 ]
 
 #: Dask event topic on which each attempt of a sample announces itself (sample id, worker, pid)
 EVENT_TOPIC = "softarm-sweep"
+#: the name of the Dask worker plugin that holds a worker's :class:`SampleCache`
+CACHE_PLUGIN = "softarm-sample-cache"
 
 
 #: how a sample ended: finished, failed, stopped by a stop request (not a result), or lost with its worker
@@ -76,6 +87,9 @@ class SampleRow:
     results
         With ``keep_results``: ``columns``, ``data`` and ``exchange`` (written under ``runs/``, not to
         the journal).
+    instantiated
+        FMU instances the sample made (0 when its process had them from an earlier sample, reset); not
+        written to the journal.
     """
 
     sample: int
@@ -87,6 +101,7 @@ class SampleRow:
     attempts: int = 1
     worker_address: str | None = None
     results: dict[str, Any] | None = field(default=None, repr=False, compare=False)
+    instantiated: int = field(default=0, compare=False)
 
     def __post_init__(self) -> None:
         if self.status not in SAMPLE_STATUSES:
@@ -163,10 +178,56 @@ def apply_values(system: System, values: Mapping[str, Value]) -> System:
     return system_from_dict(data)
 
 
+#: the controller's variables the exchange table reads (:func:`..runs.exchange_from_results`), and its
+#: counters at the end (optional)
+_EXCHANGE_INPUTS = ("q1", "q2", "q1dot", "q2dot")
+_EXCHANGE_OUTPUTS = (
+    "q1d",
+    "q2d",
+    "Sd1",
+    "Sd2",
+    "P1a",
+    "P1b",
+    "P2a",
+    "P2b",
+    *(f"pihat{j}" for j in range(1, 9)),
+)
+_COUNTERS = ("n_nu_clamped", "n_saturated")
+
+
+def metric_record(system: System) -> tuple[str, ...] | None:
+    """The recorded variables a sample's metrics read: the exchange table's sources and the
+    controller's counters, where its FMU has them. None (record what the system says) when a component
+    has no FMU file, or the controller's FMU lacks an output the exchange table needs (the metrics then
+    say what is missing)."""
+    from ...interface import fmu_interface
+    from ..runs import CONTROLLER, PLANT
+
+    names = {c.name: c for c in system.components}
+    if CONTROLLER not in names or PLANT not in names or any(c.fmu is None for c in names.values()):
+        return None
+
+    def has(role: str, name: str, causalities: tuple[str, ...]) -> bool:
+        comp = names[role]
+        var = fmu_interface(Path(comp.fmu)).variables.get(comp.fmu_name(name))  # type: ignore[arg-type]
+        return var is not None and var.causality in causalities
+
+    record = [
+        f"{CONTROLLER}.{n}" if has(CONTROLLER, n, ("input",)) else f"{PLANT}.{n}" for n in _EXCHANGE_INPUTS
+    ]
+    if not all(has(CONTROLLER, n, ("output",)) for n in _EXCHANGE_OUTPUTS):
+        return None
+    record += [f"{CONTROLLER}.{n}" for n in _EXCHANGE_OUTPUTS]
+    record += [f"{CONTROLLER}.{n}" for n in _COUNTERS if has(CONTROLLER, n, ("output",))]
+    return tuple(record)
+
+
 def make_job(
     system: System, label: str, metrics: Sequence[str], windows: Sequence[tuple[float, float]], keep: bool
 ) -> dict[str, Any]:
-    """What every sample task carries: the system with FMUs by sha256, the FMU bytes, what to compute."""
+    """What every sample task carries: the system with FMUs by sha256, the FMU bytes, what to compute;
+    ``record``: what a sample records (None: what the system says; see :func:`metric_record`)."""
+    record = None if keep else metric_record(system)
     data = system_to_dict(system)
     fmus: dict[str, bytes] = {}
     for entry in data["components"].values():
@@ -182,7 +243,41 @@ def make_job(
         "metrics": list(metrics),
         "windows": [list(w) for w in windows],
         "keep_results": keep,
+        "record": None if record is None else list(record),
     }
+
+
+@dataclass
+class SampleCache:
+    """What one process keeps for the samples it runs: the FMU files it wrote (sha256 -> path) and
+    the FMU instances of its earlier samples (reset for the next one). Close it to free them."""
+
+    pool: SlavePool = field(default_factory=SlavePool)
+    paths: dict[str, Path] = field(default_factory=dict)
+
+    def unpack(self, fmus: Mapping[str, bytes]) -> dict[str, Path]:
+        """:func:`unpack_fmus`, once per FMU and cache (while the files stay in place)."""
+        if any(sha not in self.paths or not self.paths[sha].is_file() for sha in fmus):
+            self.paths.update(unpack_fmus(fmus))
+        return {sha: self.paths[sha] for sha in fmus}
+
+    def close(self) -> None:
+        """Free the FMU instances kept."""
+        self.pool.close()
+
+
+def worker_cache() -> SampleCache | None:
+    """The :class:`SampleCache` of the Dask worker this runs on (its plugin :data:`CACHE_PLUGIN`);
+    None elsewhere, or when the worker has none."""
+    if "distributed" not in sys.modules:
+        return None  # not on a Dask worker (a serial run): importing Dask would take a second
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+    except (ImportError, ValueError):
+        return None
+    return getattr(worker.plugins.get(CACHE_PLUGIN), "cache", None)
 
 
 def unpack_fmus(fmus: Mapping[str, bytes]) -> dict[str, Path]:
@@ -244,11 +339,13 @@ def run_sample(
     sample_id: int,
     values: Mapping[str, Value],
     stop: StopToken | None = None,
+    cache: SampleCache | None = None,
 ) -> SampleRow:
     """Run one sample; never raises for a failing run (the row carries the error).
 
     ``stop`` is polled by the master (a serial sweep's stop requests); a sample it stopped has status
-    ``interrupted`` and is not a result.
+    ``interrupted`` and is not a result. ``cache``: what this process keeps between samples (default:
+    the Dask worker's, :func:`worker_cache`; none: the FMUs are instantiated for this sample alone).
 
     Returns
     -------
@@ -260,15 +357,18 @@ def run_sample(
     address = _announce(sample_id, sweep)
     where = {"worker": f"{socket.gethostname()}:{os.getpid()}", "worker_address": address}
     metrics = {name: math.nan for name in job["metrics"]}
+    cache = cache or worker_cache()
+    made = cache.pool.created if cache is not None else 0
     try:
-        evaluated, kept = _simulate(job, values, stop)
+        evaluated, kept = _simulate(job, values, stop, cache)
         metrics.update({k: v for k, v in evaluated.items() if k in metrics})
         row = SampleRow(int(sample_id), "ok", results=kept, **where)
     except _SampleFailedError as exc:
         row = SampleRow.of_error(int(sample_id), exc.error, results=exc.kept, **where)
     except Exception as exc:  # any other problem of this sample is its row, not the end of the sweep
         row = SampleRow(int(sample_id), "error", f"{type(exc).__name__}: {exc}", **where)
-    return row.replace(metrics=metrics, wall_time_s=time.perf_counter() - started)
+    made = cache.pool.created - made if cache is not None else len(job["fmus"])
+    return row.replace(metrics=metrics, wall_time_s=time.perf_counter() - started, instantiated=made)
 
 
 class _SampleFailedError(Exception):
@@ -281,20 +381,26 @@ class _SampleFailedError(Exception):
 
 
 def _simulate(
-    job: Mapping[str, Any], values: Mapping[str, Value], stop: StopToken | None = None
+    job: Mapping[str, Any],
+    values: Mapping[str, Value],
+    stop: StopToken | None = None,
+    cache: SampleCache | None = None,
 ) -> tuple[dict[str, float], dict | None]:
     from ...master import simulate
     from ..metrics import evaluate
     from ..runs import exchange_from_results
 
-    paths = unpack_fmus(job["fmus"])
+    paths = cache.unpack(job["fmus"]) if cache is not None else unpack_fmus(job["fmus"])
     data = copy.deepcopy(job["system"])
     for entry in data["components"].values():
         if "fmu" in entry:
             entry["fmu"] = str(paths[entry["fmu"]])
+    if job.get("record") is not None:
+        data["record"] = {"variables": list(job["record"])}
     system = apply_values(system_from_dict(data), values)
     validate = not all(passed_validation(path) for path in paths.values())  # once per machine and FMU
-    results = simulate(system, raise_on_error=False, stop=stop, validate=validate)
+    pool = cache.pool if cache is not None else None
+    results = simulate(system, raise_on_error=False, stop=stop, validate=validate, pool=pool)
     kept = None
     if job["keep_results"]:
         kept = {"columns": list(results.columns), "data": results.data}
