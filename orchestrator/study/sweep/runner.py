@@ -89,6 +89,14 @@ __all__ = [
 
 #: allowed-failures of softarm's local cluster: a sample may see this many worker deaths and still run
 RETRIES = 3
+#: softarm's local cluster: RETRIES, and its worker processes without Dask's MALLOC_TRIM_THRESHOLD_ (set,
+#: it also fixes glibc's threshold for mmap: every array above 128 kB is mapped afresh and page-faulted
+#: at each sample, which made a sample of native FMUs half as slow again); Dask's one thread per
+#: numerical library stays
+_LOCAL_CLUSTER_CONFIG = {
+    "distributed.scheduler.allowed-failures": RETRIES,
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+}
 RUNS_DIR = "runs"
 #: s: how long a scheduler at ``--scheduler`` has to accept the connection and answer as Dask does
 CONNECT_TIMEOUT_S = 30.0
@@ -650,7 +658,7 @@ def _run_dask(
         with stop.raising():  # connecting: nothing of ours runs, and the calls poll no token
             if scheduler is None:
                 n = workers or os.cpu_count() or 1
-                with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES}):
+                with dask.config.set(_LOCAL_CLUSTER_CONFIG):
                     cluster = LocalCluster(
                         n_workers=n,
                         threads_per_worker=1,
@@ -707,10 +715,11 @@ def _run_dask(
             return 2 if recent and recent[len(recent) // 2] < _PIPELINE_BELOW_S else 1
 
         def free_worker() -> str | None:
-            """A worker with a free place (:func:`depth`), not due for a restart."""
+            """A worker with a free place (:func:`depth`) that its samples in flight cannot make due
+            for a restart (each may instantiate FMUs)."""
             places = depth()
             for addr, count in sorted(nthreads().items()):
-                if placed[addr] < count * places and per_worker[addr] < recycle_after:
+                if placed[addr] < count * places and per_worker[addr] + placed[addr] < recycle_after:
                     return addr
             return None
 
