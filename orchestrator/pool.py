@@ -59,7 +59,8 @@ class SlavePool:
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._idle: dict[tuple[Any, ...], list[FMUSlave]] = {}
-        self._lent: dict[int, tuple[Any, ...]] = {}  # id of a slave out on a run -> its key
+        # id of a slave out on a run -> the slave (held: its id is not reused meanwhile) and its key
+        self._lent: dict[int, tuple[Slave, tuple[Any, ...] | None]] = {}
         self._closed = False
         self.created = 0
         self.reused = 0
@@ -81,13 +82,13 @@ class SlavePool:
                     slave.free()
                 continue
             with self._lock:
-                self._lent[id(slave)] = key
+                self._lent[id(slave)] = (slave, key)
                 self.reused += 1
             return slave
         made = make_slave(component, validate=validate)
         with self._lock:
             self.created += 1
-            self._lent[id(made)] = key if _reusable(made) else None
+            self._lent[id(made)] = (made, key if _reusable(made) else None)
         return made
 
     def give_back(self, slave: Slave, *, keep: bool) -> bool:
@@ -95,9 +96,9 @@ class SlavePool:
         terminated) and it can be reset, else freed. Whether it came from :meth:`take` (a slave that did
         not is left alone)."""
         with self._lock:
-            if id(slave) not in self._lent:
+            if not self._holds(slave):
                 return False
-            key = self._lent.pop(id(slave))
+            _, key = self._lent.pop(id(slave))
             if keep and key is not None and not self._closed:
                 self._idle.setdefault(key, []).append(slave)  # type: ignore[arg-type]  # see _reusable
                 return True
@@ -108,7 +109,12 @@ class SlavePool:
     def lent(self, slave: Slave) -> bool:
         """Whether ``slave`` came from :meth:`take` and has not been given back."""
         with self._lock:
-            return id(slave) in self._lent
+            return self._holds(slave)
+
+    def _holds(self, slave: Slave) -> bool:
+        """:meth:`lent`, the lock held by the caller."""
+        entry = self._lent.get(id(slave))
+        return entry is not None and entry[0] is slave
 
     def close(self) -> None:
         """Free every slave kept; those out on a run are freed when given back, and the pool keeps
