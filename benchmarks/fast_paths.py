@@ -37,6 +37,7 @@ import dataclasses
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -269,107 +270,112 @@ def main(argv: list[str] | None = None) -> int:
         build_all(fmus)
     build_native(fmus)
     work = Path(tempfile.mkdtemp(prefix="softarm_bench_fast_"))
-    ssp = export_ssp(use_native(load_scenario("default", fmus)[0]), work / "default_native.ssp")
+    try:
+        ssp = export_ssp(use_native(load_scenario("default", fmus)[0]), work / "default_native.ssp")
 
-    # 1. the master's own cost, per algorithm and system; 2. the native SSP beside the peers
-    runs: dict[str, list] = {v: [] for v, _ in VARIANTS}
-    peers: dict[str, list] = {"ecos": [], "libcosim": []}
-    models = ModelHost(work)
-    for _ in range(args.repeat):  # interleaved: a slow spell of the machine hits every part
-        models.measure()
-        for variant, _ in VARIANTS:
-            runs[variant].append(run_child(f"step:{variant}", args.stop, ssp))
-        for peer in peers:
-            peers[peer].append(peer_child(peer, ssp, args.stop))
-    m = models.best
-    print(
-        f"\n1. the master's own cost per step: CPU of the stepping (best of {args.repeat}) minus the "
-        f"models' doSteps in a C host, measured in the same rounds (plant {m['plant']:.3f} us + controller "
-        f"{m['controller']:.3f} us = {models.floor('default'):.3f} us; the three-component study adds its "
-        f"pulse, {m['pulse']:.3f} us)"
-    )
-    best: dict[str, dict] = {}
-    for variant, label in VARIANTS:
-        done = [r for r in runs[variant] if isinstance(r, dict)]
-        if not done:
-            print(f"   {label:38s} not run: {runs[variant][0]}")
-            continue
-        best[variant] = min(done, key=lambda r: r["cpu"])
-        b = best[variant]
-        per_step = 1e6 * b["cpu"] / b["steps"]
-        own = per_step - models.floor(variant)
-        before = BEFORE["master_us"].get(variant)
-        was = f"before {before:g} us" if before is not None else "before: at the floor"
+        # 1. the master's own cost, per algorithm and system; 2. the native SSP beside the peers
+        runs: dict[str, list] = {v: [] for v, _ in VARIANTS}
+        peers: dict[str, list] = {"ecos": [], "libcosim": []}
+        models = ModelHost(work)
+        for _ in range(args.repeat):  # interleaved: a slow spell of the machine hits every part
+            models.measure()
+            for variant, _ in VARIANTS:
+                runs[variant].append(run_child(f"step:{variant}", args.stop, ssp))
+            for peer in peers:
+                peers[peer].append(peer_child(peer, ssp, args.stop))
+        m = models.best
         print(
-            f"   {label:38s} {b['stepper']:15s} {per_step:6.2f} us/step  master {own:5.2f} us  "
-            f"(target <= {TARGETS['master_us']:g}: {_verdict(own <= TARGETS['master_us'])}; {was})  "
-            f"wall {b['wall']:.3f} s"
+            f"\n1. the master's own cost per step: CPU of the stepping (best of {args.repeat}) minus "
+            "the models' doSteps in a C host, measured in the same rounds "
+            f"(plant {m['plant']:.3f} us + controller {m['controller']:.3f} us = "
+            f"{models.floor('default'):.3f} us; the three-component study adds its pulse, "
+            f"{m['pulse']:.3f} us)"
         )
-
-    print(
-        f"\n2. stepping of the exported native SSP ({round(args.stop / 1e-3)} steps), best of {args.repeat}:"
-    )
-    ours = best.get("ssp")
-    if ours is not None:
-        cpu = ours["cpu"]
-        print(
-            f"   softarm master      wall {ours['wall']:6.3f} s  CPU {cpu:6.3f} s  (with set-up and "
-            f"initialisation: {min(r['with_setup'] for r in runs['ssp'] if isinstance(r, dict)):.3f} s)"
-        )
-    for peer, label in (("ecos", "Ecos (ecospy)"), ("libcosim", "libcosim")):
-        done = [r for r in peers[peer] if isinstance(r, dict)]
-        if not done:
-            print(f"   {label:18s} not run: {peers[peer][0]}")
-            continue
-        wall, cpu = min(r["wall"] for r in done), min(r["cpu"] for r in done)
-        text = f"   {label:18s}  wall {wall:6.3f} s  CPU {cpu:6.3f} s"
-        if ours is not None:
-            ratio = wall / ours["wall"]
-            text += (
-                f"  = {ratio:.2f}x ours (target >= {TARGETS['peers']:g}: "
-                f"{_verdict(ratio >= TARGETS['peers'])}; before {BEFORE['peers'][peer]:.2f}x); "
-                f"by CPU {cpu / ours['cpu']:.2f}x"
-            )
-        print(text)
-
-    # 3. sweeps against their floor
-    if not args.no_sweep and "gauss-seidel" in best:
-        from softarm.orchestrator.study.sweep.description import resolve_sweep_path
-
-        done = [r for r in runs["gauss-seidel"] if isinstance(r, dict)]
-        one_run = min(r["wall"] for r in done)  # the best of the runs in 1.
-        one_cpu = min(r["cpu"] for r in done)
-        text = resolve_sweep_path("robustness").read_text(encoding="utf-8")
-        sizes = [(60, "sweep_60")] + ([] if args.no_600 else [(600, "sweep_600")])
-        print(
-            "\n3. softarm sweep robustness --native --workers 2 --no-figures, end to end; one run's "
-            f"stepping {one_run:.4f} s wall ({one_cpu:.4f} s CPU), from 1."
-        )
-        for samples, key in sizes:
-            description = work / f"robustness_{samples}.toml"
-            description.write_text(
-                text.replace("samples = 200", f"samples = {samples // 3}"), encoding="utf-8"
-            )
-            print(f"   ({machine()})")
-            measured = sweep_seconds(description, work / f"sweep_{samples}")
-            floor = samples * one_run / 2
-            ratio = measured["wall"] / floor
-            cpu_ratio = measured["cpu"] / (samples * one_cpu)
+        best: dict[str, dict] = {}
+        for variant, label in VARIANTS:
+            done = [r for r in runs[variant] if isinstance(r, dict)]
+            if not done:
+                print(f"   {label:38s} not run: {runs[variant][0]}")
+                continue
+            best[variant] = min(done, key=lambda r: r["cpu"])
+            b = best[variant]
+            per_step = 1e6 * b["cpu"] / b["steps"]
+            own = per_step - models.floor(variant)
+            before = BEFORE["master_us"].get(variant)
+            was = f"before {before:g} us" if before is not None else "before: at the floor"
             print(
-                f"   {samples:4d} samples  wall {measured['wall']:6.2f} s  floor {floor:6.2f} s  "
-                f"ratio {ratio:5.2f}x (target <= {TARGETS[key]:g}: {_verdict(ratio <= TARGETS[key])}; "
-                f"before {BEFORE[key]:g}x)  CPU of all its processes {measured['cpu']:6.2f} s = "
-                f"{cpu_ratio:4.2f}x {samples} runs' stepping CPU; one sample on its worker "
-                f"{measured['sample'] * 1e3:5.1f} ms (median)"
+                f"   {label:38s} {b['stepper']:15s} {per_step:6.2f} us/step  master {own:5.2f} us  "
+                f"(target <= {TARGETS['master_us']:g}: {_verdict(own <= TARGETS['master_us'])}; {was})  "
+                f"wall {b['wall']:.3f} s"
             )
 
-    # 4. start-up
-    wall, cpu = help_seconds(args.repeat)
-    print(
-        f"\n4. softarm --help  wall {wall:.3f} s  CPU {cpu:.3f} s  "
-        f"(target <= {TARGETS['help_s']:g} s: {_verdict(wall <= TARGETS['help_s'])})"
-    )
-    print(f"\nmachine at the end: {machine()}")
+        print(
+            f"\n2. stepping of the exported native SSP ({round(args.stop / 1e-3)} steps), "
+            f"best of {args.repeat}:"
+        )
+        ours = best.get("ssp")
+        if ours is not None:
+            cpu = ours["cpu"]
+            print(
+                f"   softarm master      wall {ours['wall']:6.3f} s  CPU {cpu:6.3f} s  (with set-up and "
+                f"initialisation: {min(r['with_setup'] for r in runs['ssp'] if isinstance(r, dict)):.3f} s)"
+            )
+        for peer, label in (("ecos", "Ecos (ecospy)"), ("libcosim", "libcosim")):
+            done = [r for r in peers[peer] if isinstance(r, dict)]
+            if not done:
+                print(f"   {label:18s} not run: {peers[peer][0]}")
+                continue
+            wall, cpu = min(r["wall"] for r in done), min(r["cpu"] for r in done)
+            text = f"   {label:18s}  wall {wall:6.3f} s  CPU {cpu:6.3f} s"
+            if ours is not None:
+                ratio = wall / ours["wall"]
+                text += (
+                    f"  = {ratio:.2f}x ours (target >= {TARGETS['peers']:g}: "
+                    f"{_verdict(ratio >= TARGETS['peers'])}; before {BEFORE['peers'][peer]:.2f}x); "
+                    f"by CPU {cpu / ours['cpu']:.2f}x"
+                )
+            print(text)
+
+        # 3. sweeps against their floor
+        if not args.no_sweep and "gauss-seidel" in best:
+            from softarm.orchestrator.study.sweep.description import resolve_sweep_path
+
+            done = [r for r in runs["gauss-seidel"] if isinstance(r, dict)]
+            one_run = min(r["wall"] for r in done)  # the best of the runs in 1.
+            one_cpu = min(r["cpu"] for r in done)
+            text = resolve_sweep_path("robustness").read_text(encoding="utf-8")
+            sizes = [(60, "sweep_60")] + ([] if args.no_600 else [(600, "sweep_600")])
+            print(
+                "\n3. softarm sweep robustness --native --workers 2 --no-figures, end to end; one run's "
+                f"stepping {one_run:.4f} s wall ({one_cpu:.4f} s CPU), from 1."
+            )
+            for samples, key in sizes:
+                description = work / f"robustness_{samples}.toml"
+                description.write_text(
+                    text.replace("samples = 200", f"samples = {samples // 3}"), encoding="utf-8"
+                )
+                print(f"   ({machine()})")
+                measured = sweep_seconds(description, work / f"sweep_{samples}")
+                floor = samples * one_run / 2
+                ratio = measured["wall"] / floor
+                cpu_ratio = measured["cpu"] / (samples * one_cpu)
+                print(
+                    f"   {samples:4d} samples  wall {measured['wall']:6.2f} s  floor {floor:6.2f} s  "
+                    f"ratio {ratio:5.2f}x (target <= {TARGETS[key]:g}: {_verdict(ratio <= TARGETS[key])}; "
+                    f"before {BEFORE[key]:g}x)  CPU of all its processes {measured['cpu']:6.2f} s = "
+                    f"{cpu_ratio:4.2f}x {samples} runs' stepping CPU; one sample on its worker "
+                    f"{measured['sample'] * 1e3:5.1f} ms (median)"
+                )
+
+        # 4. start-up
+        wall, cpu = help_seconds(args.repeat)
+        print(
+            f"\n4. softarm --help  wall {wall:.3f} s  CPU {cpu:.3f} s  "
+            f"(target <= {TARGETS['help_s']:g} s: {_verdict(wall <= TARGETS['help_s'])})"
+        )
+        print(f"\nmachine at the end: {machine()}")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
     return 0
 
 
