@@ -24,6 +24,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import dask.config
 from distributed.deploy.spec import ProcessInterface, SpecCluster
 
 __all__ = ["START_TIMEOUT_S", "WorkerStartError", "local_cluster"]
@@ -55,7 +56,12 @@ class _WorkerProcess(ProcessInterface):
 
     async def start(self) -> None:
         spec = json.dumps({"cls": "distributed.Nanny", "opts": self.options})
-        env = {**os.environ, "DASK_LOGGING__DISTRIBUTED": "error"}  # start-up chatter: not the user's
+        env = {
+            **os.environ,
+            "DASK_LOGGING__DISTRIBUTED": "error",  # start-up chatter: not the user's
+            # the caller's Dask configuration (dask.config.set), as a LocalCluster's workers inherit it
+            "DASK_INTERNAL_INHERIT_CONFIG": dask.config.serialize(dask.config.global_config),
+        }
         with self.log.open("wb") as log:
             self.process = await asyncio.create_subprocess_exec(
                 sys.executable, "-m", "distributed.cli.dask_spec", self.scheduler, "--spec", spec,
