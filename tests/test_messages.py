@@ -78,7 +78,7 @@ def test_a_sweep_sample_that_fails_says_why_without_a_class_name(monkeypatch: py
         raise SlaveCallError("fmi2ExitInitializationMode", 3)
 
     monkeypatch.setattr(task, "_simulate", refuse)
-    row = task.run_sample({"metrics": ["P_max"]}, "digest", 3, {})
+    row = task.run_sample({"metrics": ["P_max"], "fmus": {}}, "digest", 3, {})
     assert row.status == "error" and row.error == "fmi2ExitInitializationMode returned status 3 (error)"
 
 
