@@ -26,6 +26,7 @@ _API = (
     "StudyResult",
     "build",
     "check",
+    "cross_check",
     "fmu_builds",
     "fmu_path",
     "linearize",

@@ -39,6 +39,7 @@ if TYPE_CHECKING:  # imported where used: `import softarm` and `softarm --help` 
     from ...system import System
     from ..acceptance import CheckResult
     from ..contract import CheckReport
+    from ..crosscheck import CrossCheckFolder
     from ..sweep.runner import SweepOutcome
 
 __all__ = [
@@ -52,6 +53,7 @@ __all__ = [
     "StudyResult",
     "build",
     "check",
+    "cross_check",
     "fmu_builds",
     "fmu_path",
     "linearize",
@@ -221,6 +223,44 @@ def check(fmu: str | Path, role: str, rename: Mapping[str, str] | None = None) -
     if role not in ROLES:
         raise ApiError(f"role {role!r}: give one of {', '.join(map(repr, ROLES))}")
     return check_fmu(Path(fmu), role, dict(rename) if rename else None)
+
+
+def cross_check(
+    out: str | Path, *, fmu_dir: str | Path | None = None, stop: float | None = None
+) -> CrossCheckFolder:
+    """Write the native FMUs as an FMI cross-check vendor folder (what ``softarm cross-check OUT`` writes).
+
+    Per FMI version (2.0, 3.0), type (``cs``; ``me`` for the plant) and platform whose binary the FMUs
+    carry: the FMU, its reference result (the default study's closed loop, a short run), its options and
+    input signals; and, for this machine's platform, FMPy's import of each FMU alone (``passed`` or
+    ``failed``). ``python -m fmpy.cross_check.validate_vendor_repo OUT`` checks it.
+
+    Parameters
+    ----------
+    out : str or Path
+        A new (or empty) folder.
+    fmu_dir : str or Path, optional
+        Where the native FMUs are, built there first when missing or stale; default
+        :func:`softarm.fmus.build.default_fmu_dir`.
+    stop : float, optional
+        Length of the closed loop of the references [s], at most (and by default)
+        :data:`softarm.orchestrator.study.crosscheck.STOP` (2 s: the files stay within the layout's 1 MB).
+
+    Returns
+    -------
+    softarm.orchestrator.study.crosscheck.CrossCheckFolder
+        The folder, its entries (``result``: ``"passed"``, ``"failed"`` or None where not run here).
+
+    Raises
+    ------
+    softarm.orchestrator.study.crosscheck.CrossCheckError
+        ``out`` is not empty, ``stop`` is out of range or a file breaks the layout's limits.
+    """
+    from ..crosscheck import STOP, write_cross_check
+
+    return write_cross_check(
+        Path(out), None if fmu_dir is None else Path(fmu_dir), stop=STOP if stop is None else stop
+    )
 
 
 # --------------------------------------------------------------------------------- linearisation

@@ -307,6 +307,28 @@ def _parser() -> argparse.ArgumentParser:
     p.set_defaults(handler=_qualify)
 
     p = sub.add_parser(
+        "cross-check",
+        help="write the native FMUs as an FMI cross-check vendor folder (FMUs, reference results, inputs, "
+        "FMPy's import on this machine)",
+    )
+    p.add_argument("out", type=Path, help="the folder to write (new or empty)")
+    p.add_argument(
+        "--fmus",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="where the native FMUs are (built there first when missing or stale; default: where "
+        "`softarm build` puts them)",
+    )
+    p.add_argument(
+        "--stop",
+        type=float,
+        default=None,
+        help="length of the references' closed loop [s] (default and at most 2)",
+    )
+    p.set_defaults(handler=_cross_check)
+
+    p = sub.add_parser(
         "linearize",
         help="the plant's A, B, C, D and the eigenvalues of A at an operating point, from the FMU's exact "
         "directional derivatives",
@@ -711,6 +733,23 @@ def _qualify(args: argparse.Namespace) -> int:
         f"report {result.paths['html']}"
     )
     return EXIT_FAILED if failed else EXIT_OK
+
+
+def _cross_check(args: argparse.Namespace) -> int:
+    """``softarm cross-check OUT``: the vendor folder, one line per import, how to validate it."""
+    from .api import cross_check
+
+    folder = cross_check(args.out, fmu_dir=args.fmus, stop=args.stop)
+    for entry in folder.entries:
+        if entry.result is not None:
+            print(f"{entry.result:6} {entry.label} ({folder.importer} {folder.importer_version})")
+    ran = [e for e in folder.entries if e.result is not None]
+    print(
+        f"wrote {folder.path}: {len(folder.entries)} FMU folders, {len(ran)} imports here, "
+        f"{len(folder.failed)} failed; check it with "
+        f"`python -m fmpy.cross_check.validate_vendor_repo {folder.path}`"
+    )
+    return EXIT_FAILED if folder.failed else EXIT_OK
 
 
 def _linearize(args: argparse.Namespace) -> int:
