@@ -83,6 +83,15 @@ PLATFORM_FOLDERS = {
         "aarch64-linux": "aarch64-linux",
     },
 }
+#: the platform folders of this machine's binaries by (system, machine), per FMI version
+THIS_MACHINE = {
+    ("Linux", "x86_64"): {"2.0": "linux64", "3.0": "x86_64-linux"},
+    ("Linux", "amd64"): {"2.0": "linux64", "3.0": "x86_64-linux"},
+    ("Windows", "amd64"): {"2.0": "win64", "3.0": "x86_64-windows"},
+    ("Windows", "x86_64"): {"2.0": "win64", "3.0": "x86_64-windows"},
+    ("Linux", "aarch64"): {"3.0": "aarch64-linux"},
+    ("Linux", "arm64"): {"3.0": "aarch64-linux"},
+}
 #: the FMU file of each FMI version, from the Python FMU class name
 FMU_FILES = {"2.0": "{}Native.fmu", "3.0": "{}Native3.fmu"}
 
@@ -350,11 +359,17 @@ def _placements(fmu: Path, version: str) -> list[tuple[str, str]]:
     return [(t, p) for t in types for p in platforms]
 
 
-def _this_platform(version: str) -> str:
-    """The platform folder of this machine's binaries (FMPy's names: ``linux64``, ``x86_64-linux``)."""
+def _this_platform(version: str) -> str | None:
+    """The platform folder whose binaries FMPy runs on this machine, or None (an FMI 2.0 FMU on ARM: FMPy
+    0.3 loads FMI 2.0 binaries from ``linux64`` on any Linux machine, so no FMI 2.0 import runs there)."""
+    import platform
+
     import fmpy
 
-    return fmpy.platform if version == "2.0" else fmpy.platform_tuple
+    key = (platform.system(), platform.machine().lower())
+    ours = THIS_MACHINE.get(key, {}).get(version)
+    theirs = fmpy.platform if version == "2.0" else fmpy.platform_tuple
+    return ours if ours == theirs else None
 
 
 def _write_fmu_folder(
