@@ -35,6 +35,7 @@ import os
 import shutil
 import sys
 import tempfile
+import warnings
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -428,9 +429,11 @@ def _import(root: Path, entry: CrossCheckEntry, signals: _Signals, version: str)
                 output=list(reference.dtype.names[1:]),
                 validate=False,
             )
-        problem = validate_result(
-            result=result, reference=reference, t_start=options["StartTime"], t_stop=options["StopTime"]
-        )
+        with warnings.catch_warnings():  # FMPy 0.3 imports SciPy's deprecated scipy.ndimage.filters
+            warnings.simplefilter("ignore", DeprecationWarning)
+            problem = validate_result(
+                result=result, reference=reference, t_start=options["StartTime"], t_stop=options["StopTime"]
+            )
     except Exception as exc:  # the importer's verdict: any failure of the FMU or of FMPy is a failed import
         result, problem = None, f"{type(exc).__name__}: {exc}"
     verdict = "passed" if problem is None else "failed"
