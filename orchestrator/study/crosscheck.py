@@ -239,7 +239,7 @@ def write_cross_check(
     from ...fmus.build import default_fmu_dir
 
     out = Path(out)
-    if not (isinstance(stop, int | float) and 0.0 < stop <= STOP):
+    if isinstance(stop, bool) or not (isinstance(stop, int | float) and 0.0 < stop <= STOP):
         raise CrossCheckError(f"stop = {stop!r} s is not allowed: it must lie in (0, {STOP:g}] s")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise CrossCheckError(f"{out}: exists and is not an empty folder (give a new one)")
@@ -309,14 +309,13 @@ def _closed_loop(folder: Path, stop: float) -> tuple[dict[str, dict[str, Path]],
             if not path.is_file():
                 raise CrossCheckError(f"{path}: missing (softarm build --native --out {folder} builds it)")
     loop = simulate(system, validate=False)
+    # the pulse has no inputs: alone, on the same grid
     pulse = System(
-        experiment=system.experiment,
+        experiment=dataclasses.replace(system.experiment, order=None),
         components=(Component("pulse", fmu2["TorquePulse"]),),
         record=("pulse.*",),
     )
-    alone = simulate(
-        dataclasses.replace(pulse, experiment=dataclasses.replace(system.experiment, order=None))
-    )
+    alone = simulate(pulse, validate=False)
     data = {name: loop.data[:, j] for j, name in enumerate(loop.columns)}
     if not np.array_equal(alone.data[:, 0], loop.data[:, 0]):
         raise CrossCheckError("the pulse's run and the closed loop have different time grids")
@@ -332,7 +331,9 @@ def _signals(model: CrossCheckModel, fmu: Path, data: dict[str, np.ndarray]) -> 
     inputs = tuple(v.name for v in md.modelVariables if v.causality == "input" and v.type != "Clock")
     t = data["time"]
     ref = np.column_stack([data[f"{model.instance}.{name}"] for name in model.reference])
-    if model.after_step:  # row k is the host's value at t_k+1; at t_0 the same as at t_1
+    # after-step (the controller): row k is what a host reads at t_k+1; at t_0, after initialisation from
+    # the inputs at t_0, the FMU gives what its step at t_0 computes, row 0
+    if model.after_step:
         ref = np.vstack([ref[:1], ref[:-1]])
     in_table = None
     if inputs:
