@@ -222,3 +222,12 @@ def test_the_command_refuses_a_folder_with_files_and_a_long_run(tmp_path: Path, 
     with pytest.raises(CrossCheckError, match=r"stop = 40\.0 s is not allowed: it must lie in \(0, 2\] s"):
         write_cross_check(tmp_path / "new", fmu_dir, stop=40.0)
     assert not (tmp_path / "new").exists()
+
+
+def test_the_command_says_why_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from softarm.orchestrator.study.app.cli import main
+
+    (tmp_path / "kept.txt").write_text("x", encoding="utf-8")
+    assert main(["cross-check", str(tmp_path)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == f"softarm cross-check: {tmp_path}: exists and is not an empty folder (give a new one)"
