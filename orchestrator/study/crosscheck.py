@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OrchestratorError
+from ..interface import fmu_interface
 
 __all__ = [
     "IMPORTER",
@@ -325,10 +326,9 @@ def _closed_loop(folder: Path, stop: float) -> tuple[dict[str, dict[str, Path]],
 
 def _signals(model: CrossCheckModel, fmu: Path, data: dict[str, np.ndarray]) -> _Signals:
     """The input and reference tables of ``model`` from the recorded columns (the FMU's own input names)."""
-    import fmpy
-
-    md = fmpy.read_model_description(str(fmu))
-    inputs = tuple(v.name for v in md.modelVariables if v.causality == "input" and v.type != "Clock")
+    described = fmu_interface(fmu)
+    variables = described.variables.values()
+    inputs = tuple(v.name for v in variables if v.causality == "input" and v.name not in described.clocks)
     t = data["time"]
     ref = np.column_stack([data[f"{model.instance}.{name}"] for name in model.reference])
     # after-step (the controller): row k is what a host reads at t_k+1; at t_0, after initialisation from
@@ -349,15 +349,13 @@ def _signals(model: CrossCheckModel, fmu: Path, data: dict[str, np.ndarray]) -> 
 # --------------------------------------------------------------------------------- the layout
 def _placements(fmu: Path, version: str) -> list[tuple[str, str]]:
     """``(cs|me, platform folder)`` of each interface the FMU offers and each binary it carries."""
-    import fmpy
-
-    md = fmpy.read_model_description(str(fmu))
+    described = fmu_interface(fmu)
     with zipfile.ZipFile(fmu) as archive:
         binaries = {
             n.split("/")[1] for n in archive.namelist() if n.startswith("binaries/") and n.count("/") > 1
         }
     platforms = [name for binary, name in PLATFORM_FOLDERS[version].items() if binary in binaries]
-    types = [t for t, part in (("cs", md.coSimulation), ("me", md.modelExchange)) if part is not None]
+    types = [t for t, part in (("cs", described.co_simulation), ("me", described.model_exchange)) if part]
     return [(t, p) for t in types for p in platforms]
 
 
