@@ -396,6 +396,29 @@ class FMI3Slave:
         """fmi3FreeFMUState."""
         self._checked("fmi3FreeFMUState", self._fmu.freeFMUState, state)
 
+    def serialize_state(self) -> bytes:
+        """The instance's state now as bytes (fmi3GetFMUState, fmi3SerializeFMUState, then
+        fmi3FreeFMUState): what a snapshot keeps (:mod:`orchestrator.snapshot`)."""
+        state = self.get_state()
+        try:
+            return bytes(self._checked("fmi3SerializeFMUState", self._fmu.serializeFMUState, state))
+        finally:
+            self.free_state(state)
+
+    def restore_state(self, data: bytes) -> None:
+        """The instance back in the state :meth:`serialize_state` gave after a step (of an instance of
+        the same FMU, in any process): fmi3DeserializeFMUState, fmi3SetFMUState, fmi3FreeFMUState."""
+        state = self._checked("fmi3DeserializeFMUState", self._fmu.deserializeFMUState, bytes(data))
+        try:
+            self.set_state(state)
+        finally:
+            self.free_state(state)
+
+    def set_values(self, values: Mapping[str, Value]) -> None:
+        """Set variables by name (tunable parameters and inputs, in Step Mode)."""
+        for name, value in values.items():
+            self._set_parameter(name, value)
+
     # -- tear-down -----------------------------------------------------------------------
     def terminate(self) -> None:
         if self._fmu is not None and not self._fatal:

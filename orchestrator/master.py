@@ -83,7 +83,7 @@ from __future__ import annotations
 import contextlib
 import math
 import time as _time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -98,9 +98,10 @@ from .plan import Plan, build_plan, recorded_steps
 from .pool import SlavePool
 from .results import Results
 from .slaves import Slave
-from .stepping import CHUNK, GenericStepper, ProgressCallback, StepOutcome, choose_stepper
+from .snapshot import ComponentState, Snapshot, SnapshotError, check_snapshot, fmu_sha256, snapshot_steps
+from .stepping import CHUNK, GenericStepper, ProgressCallback, Span, StepFailure, StepOutcome, choose_stepper
 from .stopping import StopToken, deferred_interrupt
-from .system import System
+from .system import System, Value, system_to_dict
 from .wiring import Wiring, resolve
 
 __all__ = [
@@ -218,6 +219,8 @@ def simulate(
     validate: bool = True,
     stop: StopToken | None = None,
     pool: SlavePool | None = None,
+    snapshot_at: Sequence[float] = (),
+    resume: Snapshot | None = None,
 ) -> Results:
     """Check, set up and run ``system``; return the recorded results.
 
@@ -246,23 +249,43 @@ def simulate(
         Where the components' slaves come from and go back to after the run
         (:class:`~orchestrator.pool.SlavePool`: FMU instances kept between the runs of a process and
         reset between them); None: each run makes and frees its own.
+    snapshot_at
+        Communication points [s] at which the run takes a snapshot (:mod:`orchestrator.snapshot`),
+        listed in the results' ``snapshots``; the run itself is the same bit for bit.
+    resume
+        A snapshot of this system to go on from: the run is set up, every FMU is put back in the
+        snapshot's state, and the steps go on from its time; the rows are those from its time on, bit
+        for bit those of the uninterrupted run. ``system`` may differ from the snapshot's only in what
+        FMI allows after initialisation (:func:`~orchestrator.snapshot.check_snapshot`).
 
     Raises
     ------
+    SnapshotError
+        Before anything runs: a snapshot time off the grid, a slave whose state cannot be saved, or a
+        ``resume`` snapshot that does not fit ``system``.
     SystemDescriptionError, FMULoadError, WiringError
         Before anything runs.
     SimulationError
         The run stopped early (``raise_on_error``); ``SimulationInterruptedError`` for Ctrl-C.
     """
+    cuts = snapshot_steps(system.experiment, snapshot_at) if len(snapshot_at) else ()
+    changes = check_snapshot(resume, system) if resume is not None else {}
+    if resume is not None:
+        cuts = tuple(k for k in cuts if k > resume.step)
     all_slaves = create_slaves(system, slaves, validate=validate, pool=pool)
     try:
         wiring = resolve(system, all_slaves)
         check_size(system, wiring)  # before any buffer is allocated
-        plan = build_plan(system, wiring, all_slaves)
+        saving = None
+        if cuts or resume is not None:
+            saving = _Saving(system, all_slaves, cuts, resume, changes)
+        plan = build_plan(system, wiring, all_slaves, resume.step if resume is not None else 0)
+        if resume is not None:
+            _check_fit(plan, resume)
     except BaseException:
         _give_back(pool, all_slaves.values())
         raise
-    result = execute(plan, progress, max(1, int(progress_every)), stop, pool)
+    result = execute(plan, progress, max(1, int(progress_every)), stop, pool, saving)
     if result.error is not None and raise_on_error:
         raise result.error
     return result
@@ -274,9 +297,11 @@ def execute(
     progress_every: int,
     stop: StopToken | None = None,
     pool: SlavePool | None = None,
+    saving: _Saving | None = None,
 ) -> Results:
     """Run ``plan``: initialise, step, make the final row, free the slaves (or give them back to
-    ``pool``); the results (see :func:`simulate` for the arguments, ``progress_every`` >= 1)."""
+    ``pool``); the results (see :func:`simulate` for the arguments, ``progress_every`` >= 1;
+    ``saving``: the snapshots to take and the one to go on from)."""
     exp = plan.experiment
     started: list[Slave] = []
     outcome: StepOutcome | None = None
@@ -284,7 +309,7 @@ def execute(
     wall = _time.perf_counter()
     with deferred_interrupt(stop) as token:  # over teardown too: Ctrl-C there must not hit an FMU
         try:
-            outcome = _steps(plan, started, token, progress, progress_every)
+            outcome = _steps(plan, started, token, progress, progress_every, saving)
         except KeyboardInterrupt:  # a second Ctrl-C between the loops (while the stepper is chosen)
             outcome = StepOutcome(0, 0, stopped=True)
         finally:
@@ -310,6 +335,7 @@ def execute(
         wall,
         messages,
         plan.conversions,
+        tuple(saving.taken) if saving is not None else (),
     )
     if error is not None:
         error.result = result
@@ -322,15 +348,133 @@ def _steps(
     stop: StopToken,
     progress: ProgressCallback | None,
     progress_every: int,
+    saving: _Saving | None = None,
 ) -> StepOutcome:
-    """Initialise, make steps 0 ... N-1 with the stepper chosen for the plan, then the final row."""
+    """Initialise, make steps 0 ... N-1 with the stepper chosen for the plan, then the final row.
+
+    With ``saving``: the FMUs are put back in the state of the snapshot to go on from (the steps
+    start there), and the steps are cut at each snapshot step K (made up to K, the snapshot taken,
+    then on from K with the same stepper: the same calls as without the cut)."""
     generic = GenericStepper(plan)
     outcome = generic.initialize(started)
+    n = plan.experiment.n_steps
+    if outcome.completed and saving is not None and saving.resume is not None:
+        outcome = saving.restore(plan)
     if outcome.completed:
-        outcome = choose_stepper(plan, generic).steps(stop, progress, progress_every)
+        stepper = choose_stepper(plan, generic)
+        cuts = saving.cuts if saving is not None else ()
+        for last in (*cuts, n):
+            outcome = stepper.steps(stop, progress, progress_every, Span(outcome.k, last, outcome.rows))
+            if not outcome.completed or last == n:
+                break
+            outcome = saving.take(plan, outcome)  # type: ignore[union-attr]  # cuts: saving is set
+            if not outcome.completed:
+                break
     if outcome.completed:
         outcome = generic.final_row(outcome.rows, stop, progress)
     return outcome
+
+
+class _Saving:
+    """The snapshots a run takes and the one it goes on from (:func:`simulate`'s ``snapshot_at`` and
+    ``resume``), with what they need of the system: each FMU's identity, read once before the run."""
+
+    def __init__(
+        self,
+        system: System,
+        slaves: Mapping[str, Slave],
+        cuts: tuple[int, ...],
+        resume: Snapshot | None,
+        changes: Mapping[str, Mapping[str, Value]],
+    ) -> None:
+        from .interface import fmu_interface
+
+        self.cuts, self.resume, self.changes = cuts, resume, changes
+        self.system = system_to_dict(system)
+        self.taken: list[Snapshot] = []
+        self.identity: dict[str, tuple[str, str, str, str]] = {}
+        for comp in system.components:
+            slave = slaves[comp.name]
+            if getattr(slave, "kind", None) != "co-simulation" or not hasattr(slave, "serialize_state"):
+                why = "model exchange" if getattr(slave, "kind", None) == "model-exchange" else "not an FMU"
+                raise SnapshotError(
+                    f"{comp.name}: its state cannot be saved in a snapshot ({why}; snapshots take "
+                    "co-simulation FMUs that can serialize their state)"
+                )
+            interface = fmu_interface(comp.fmu)  # type: ignore[arg-type]  # an FMU slave has its file
+            cs = interface.co_simulation
+            if cs is None or not cs.can_serialize_fmu_state:
+                raise SnapshotError(
+                    f"{comp.name}: {comp.fmu} cannot serialize its FMU state (canSerializeFMUstate is "
+                    "not true in its modelDescription.xml), which a snapshot needs"
+                )
+            self.identity[comp.name] = (
+                str(comp.fmu),
+                interface.fmi_version,
+                interface.guid,
+                fmu_sha256(comp.fmu),  # type: ignore[arg-type]
+            )
+        #: rows recorded before this run's first step (the continued run's rows follow the snapshot's)
+        self.row_offset = resume.rows if resume is not None else 0
+
+    def take(self, plan: Plan, outcome: StepOutcome) -> StepOutcome:
+        """The snapshot at step ``outcome.k`` (the steps before it made); ``outcome``, or the failure of
+        an FMU that could not serialize its state."""
+        from .provenance import softarm_version
+
+        k = outcome.k
+        states = []
+        for m in plan.members:
+            try:
+                states.append(ComponentState(m.name, *self.identity[m.name], m.slave.serialize_state()))  # type: ignore[attr-defined]
+            except Exception as exc:
+                failure = StepFailure(m.index, "serializeFMUstate", plan.experiment.time(k), describe(exc))
+                return StepOutcome(k, outcome.rows, failure=failure)
+        b = plan.buffers
+        self.taken.append(
+            Snapshot(
+                time=plan.experiment.time(k),
+                step=k,
+                rows=self.row_offset + outcome.rows,
+                system=self.system,
+                version=softarm_version(),
+                components=tuple(states),
+                outputs=tuple(b.y.tolist()),
+                inputs=tuple(b.u.tolist()),
+                conversions=plan.conversions,
+            )
+        )
+        return outcome
+
+    def restore(self, plan: Plan) -> StepOutcome:
+        """Every FMU back in the state of :attr:`resume`, the changes set, the master's values as they
+        were; the outcome of the steps before the snapshot's (or the failure of a call)."""
+        snap = self.resume
+        k = snap.step  # type: ignore[union-attr]  # restore is called with a snapshot to go on from
+        t = plan.experiment.time(k)
+        for m in plan.members:
+            call = "setFMUstate"
+            try:
+                m.slave.restore_state(snap.component(m.name).state)  # type: ignore[attr-defined, union-attr]
+                call = "set (after the snapshot)"
+                m.slave.set_values(self.changes.get(m.name, {}))  # type: ignore[attr-defined]
+            except Exception as exc:
+                return StepOutcome(k, 0, failure=StepFailure(m.index, call, t, describe(exc)))
+        plan.buffers.y[:] = snap.outputs  # type: ignore[union-attr]
+        plan.buffers.u[:] = snap.inputs  # type: ignore[union-attr]
+        return StepOutcome(k, 0)
+
+
+def _check_fit(plan: Plan, snapshot: Snapshot) -> None:
+    """Refuse a snapshot whose master values or conversions are not those of ``plan``'s run."""
+    b = plan.buffers
+    if len(snapshot.outputs) != b.y.size or len(snapshot.inputs) != b.u.size:
+        raise SnapshotError(
+            f"{snapshot.name}: a snapshot of another system ({len(snapshot.outputs)} outputs and "
+            f"{len(snapshot.inputs)} inputs exchanged; this system exchanges {b.y.size} and {b.u.size})"
+        )
+    if [dict(c) for c in snapshot.conversions] != [dict(c) for c in plan.conversions]:
+        raise SnapshotError(f"{snapshot.name}: a snapshot of another system (its unit conversions differ)")
 
 
 def _error(plan: Plan, outcome: StepOutcome, stop: StopToken) -> SimulationError | None:

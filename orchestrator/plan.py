@@ -426,8 +426,11 @@ def _recording(wiring: Wiring, after: Sequence[bool], lay: _Layout) -> tuple[Col
     )
 
 
-def build_plan(system: System, wiring: Wiring, slaves: Mapping[str, Slave]) -> Plan:
+def build_plan(system: System, wiring: Wiring, slaves: Mapping[str, Slave], first_step: int = 0) -> Plan:
     """The plan of a run of ``system`` wired as ``wiring``; binds each slave to its inputs and outputs.
+
+    ``first_step``: the run goes on from step k = ``first_step`` (a run continued from a snapshot,
+    :mod:`orchestrator.snapshot`): only the rows from there on are recorded, on the same grid.
 
     Call :func:`orchestrator.master.check_size` first: this allocates the recorded rows.
     """
@@ -467,6 +470,8 @@ def build_plan(system: System, wiring: Wiring, slaves: Mapping[str, Slave]) -> P
             )
         )
     steps = recorded_steps(exp.n_steps, exp.record_every)
+    if first_step:
+        steps = steps[steps >= first_step]
     rows = len(steps)
     chained = order.records_after and exp.record_every == 1
     if chained:  # one array: the outputs after step k are those before step k + 1

@@ -404,16 +404,7 @@ class FMUSlave:
             startTime=start_time,
             stopTime=stop_time,
         )
-        for name, value in parameters.items():
-            var = self.variables[name]
-            setter = {
-                "Real": self._fmu.setReal,
-                "Integer": self._fmu.setInteger,
-                "Enumeration": self._fmu.setInteger,
-                "Boolean": self._fmu.setBoolean,
-                "String": self._fmu.setString,
-            }[var.type]
-            self._checked(f"fmi2Set{var.type} ({name})", setter, [var.value_reference], [value])
+        self.set_values(parameters)
         self._checked("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
         if self._bare is None:  # kept over a reset: the same binary's functions, the same component
             self._bare = bare_functions(self._fmu, self._hot_functions)
@@ -584,6 +575,38 @@ class FMUSlave:
     def free_state(self, state: Any) -> None:
         """fmi2FreeFMUstate."""
         self._checked("fmi2FreeFMUstate", self._fmu.freeFMUstate, state)
+
+    def serialize_state(self) -> bytes:
+        """The instance's state now as bytes (fmi2GetFMUstate, fmi2SerializeFMUstate, then
+        fmi2FreeFMUstate): what a snapshot keeps (:mod:`orchestrator.snapshot`)."""
+        state = self.get_state()
+        try:
+            return bytes(self._checked("fmi2SerializeFMUstate", self._fmu.serializeFMUstate, state))
+        finally:
+            self.free_state(state)
+
+    def restore_state(self, data: bytes) -> None:
+        """The instance back in the state :meth:`serialize_state` gave (of an instance of the same FMU,
+        in any process): fmi2DeSerializeFMUstate, fmi2SetFMUstate, fmi2FreeFMUstate."""
+        state = self._checked("fmi2DeSerializeFMUstate", self._fmu.deSerializeFMUstate, bytes(data))
+        try:
+            self.set_state(state)
+        finally:
+            self.free_state(state)
+
+    def set_values(self, values: Mapping[str, Value]) -> None:
+        """Set variables by name with fmi2Set<T> (parameters before initialisation, tunable parameters
+        and inputs at any time)."""
+        for name, value in values.items():
+            var = self.variables[name]
+            setter = {
+                "Real": self._fmu.setReal,
+                "Integer": self._fmu.setInteger,
+                "Enumeration": self._fmu.setInteger,
+                "Boolean": self._fmu.setBoolean,
+                "String": self._fmu.setString,
+            }[var.type]
+            self._checked(f"fmi2Set{var.type} ({name})", setter, [var.value_reference], [value])
 
     # -- tear-down -----------------------------------------------------------------------
     def terminate(self) -> None:

@@ -61,6 +61,7 @@ __all__ = [
     "GenericStepper",
     "Op",
     "ProgressCallback",
+    "Span",
     "StepFailure",
     "StepOutcome",
     "Stepper",
@@ -152,12 +153,35 @@ def _finite(y: np.ndarray) -> bool:
 
 
 class Stepper(Protocol):
-    """Makes the steps k = 0 ... N-1 of a run from the state after initialisation."""
+    """Makes the steps k = first ... last-1 of a run (default: 0 ... N-1 from the state after
+    initialisation)."""
 
-    def steps(self, stop: StopToken, progress: ProgressCallback | None, progress_every: int) -> StepOutcome:
-        """Make the steps; poll ``stop`` before each (at least every :data:`CHUNK` steps), call
-        ``progress`` after every ``progress_every``-th."""
+    def steps(
+        self,
+        stop: StopToken,
+        progress: ProgressCallback | None,
+        progress_every: int,
+        span: Span | None = None,
+    ) -> StepOutcome:
+        """Make the steps of ``span`` (None: all); poll ``stop`` before each (at least every
+        :data:`CHUNK` steps), call ``progress`` after every ``progress_every``-th."""
         ...
+
+
+@dataclass(frozen=True, slots=True)
+class Span:
+    """Steps ``first <= k < last`` of a run, the first of them recorded as row ``rows`` (the rows before
+    it were recorded already): a run cut where a snapshot is taken (:mod:`orchestrator.snapshot`), or
+    one continued from one. The steps are those of the uncut run, ``t_k = t0 + k * h`` with the same k."""
+
+    first: int
+    last: int
+    rows: int = 0
+
+
+def _span(plan: Plan, span: Span | None) -> Span:
+    """``span``, or every step of ``plan``'s run."""
+    return span if span is not None else Span(0, plan.experiment.n_steps, 0)
 
 
 # -- through the Slave objects ----------------------------------------------------------------------
@@ -214,12 +238,18 @@ class GenericStepper:
             return StepOutcome(0, 0, failure=locate_failure(plan, 0, "getReal", exp.start, None))
         return StepOutcome(0, 0)
 
-    def steps(self, stop: StopToken, progress: ProgressCallback | None, progress_every: int) -> StepOutcome:
-        exp = self.plan.experiment
+    def steps(
+        self,
+        stop: StopToken,
+        progress: ProgressCallback | None,
+        progress_every: int,
+        span: Span | None = None,
+    ) -> StepOutcome:
+        exp, span = self.plan.experiment, _span(self.plan, span)
         n, h, t0, every = exp.n_steps, exp.step, exp.start, exp.record_every
-        rows = k = 0
+        rows, k = span.rows, span.first
         try:
-            for k in range(n):
+            for k in range(span.first, span.last):
                 if stop.requested:
                     return StepOutcome(k, rows, stopped=True)
                 row = -1 if k % every else rows
@@ -232,7 +262,7 @@ class GenericStepper:
                     progress(k, n, exp.time(k))
         except KeyboardInterrupt:  # a second Ctrl-C, in a slave or a progress call
             return StepOutcome(k, rows, stopped=True)
-        return StepOutcome(n, rows)
+        return StepOutcome(span.last, rows)
 
     def final_row(self, rows: int, stop: StopToken, progress: ProgressCallback | None) -> StepOutcome:
         """The row at t_N after ``rows`` rows: inputs set from the latest outputs, the after-step
@@ -294,9 +324,9 @@ def chained(plan: Plan) -> bool:
     return plan.experiment.record_every == 1 and plan.order.records_after
 
 
-def rows_from_outputs(plan: Plan, rows: int, initial: np.ndarray | None, inputs: bool) -> None:
-    """Complete the first ``rows`` recorded rows of the bare or compiled loop from the outputs around
-    each step.
+def rows_from_outputs(plan: Plan, rows: int, initial: np.ndarray | None, inputs: bool, row0: int = 0) -> None:
+    """Complete the recorded rows ``row0 ... rows - 1`` of the bare or compiled loop from the outputs
+    around each step (``row0``: the row of the span's first step, :class:`Span`).
 
     ``initial`` (the outputs after initialisation) given, the outputs before each step are those after
     the previous one. ``inputs``: each recorded input is its source's output as its instance saw it
@@ -304,13 +334,13 @@ def rows_from_outputs(plan: Plan, rows: int, initial: np.ndarray | None, inputs:
     else before it), converted as at each step (the same multiply and add per value, so the same bits);
     inputs that are not recorded are left out.
     """
-    if not rows:
+    if rows <= row0:
         return
     b = plan.buffers
     if initial is not None:
-        b.y_before[0] = initial
+        b.y_before[row0] = initial
         if not b.chained:  # chained: the same memory already
-            b.y_before[1:rows] = b.y_after[: rows - 1]
+            b.y_before[row0 + 1 : rows] = b.y_after[row0 : rows - 1]
     if not inputs:
         return
     # the recorded inputs' positions (a set of small ints: np.unique would import numpy.ma, 15 ms)
@@ -330,8 +360,8 @@ def rows_from_outputs(plan: Plan, rows: int, initial: np.ndarray | None, inputs:
         for run in np.split(np.arange(local.size), breaks + 1):
             first, last = int(run[0]), int(run[-1]) + 1
             snapshot = b.y_after if after[first] else b.y_before
-            source = snapshot[:rows, sources[first] : sources[last - 1] + 1]
-            target = b.u_rows[:rows, m.input_start + local[first] : m.input_start + local[last - 1] + 1]
+            source = snapshot[row0:rows, sources[first] : sources[last - 1] + 1]
+            target = b.u_rows[row0:rows, m.input_start + local[first] : m.input_start + local[last - 1] + 1]
             if m.conversion is None:
                 target[:] = source
                 continue
@@ -410,23 +440,31 @@ class BareStepper:
         self.plan, self.bare = plan, bare
         self.stages = plan.order.stages(bare.members)  # type: ignore[arg-type]  # any sequence serves
 
-    def steps(self, stop: StopToken, progress: ProgressCallback | None, progress_every: int) -> StepOutcome:
-        chain = chained(self.plan)
+    def steps(
+        self,
+        stop: StopToken,
+        progress: ProgressCallback | None,
+        progress_every: int,
+        span: Span | None = None,
+    ) -> StepOutcome:
+        chain, span = chained(self.plan), _span(self.plan, span)
         initial = self.plan.buffers.y.copy()
-        outcome = self._loop(stop, progress, progress_every)
-        rows_from_outputs(self.plan, outcome.rows, initial if chain else None, self.bare.direct)
+        outcome = self._loop(stop, progress, progress_every, span)
+        rows_from_outputs(self.plan, outcome.rows, initial if chain else None, self.bare.direct, span.rows)
         return outcome
 
-    def _loop(self, stop: StopToken, progress: ProgressCallback | None, progress_every: int) -> StepOutcome:
+    def _loop(
+        self, stop: StopToken, progress: ProgressCallback | None, progress_every: int, span: Span
+    ) -> StepOutcome:
         exp, b = self.plan.experiment, self.plan.buffers
         n, h, t0, every = exp.n_steps, exp.step, exp.start, exp.record_every
         y, u, y_before, y_after, u_rows = b.y, b.u, b.y_before, b.y_after, b.u_rows
         stages, direct, chain = self.stages, self.bare.direct, chained(self.plan)
         after = self.plan.order.records_after
-        rows = k = index = 0
+        rows, k, index = span.rows, span.first, 0
         call, t = "setReal", t0
         try:
-            for k in range(n):
+            for k in range(span.first, span.last):
                 if stop.requested:
                     return StepOutcome(k, rows, stopped=True)
                 t = t0 + k * h
@@ -472,7 +510,7 @@ class BareStepper:
             return StepOutcome(k, rows, stopped=True)
         except Exception as exc:
             return self._failed(k, rows, index, call, t, exc)
-        return StepOutcome(n, rows)
+        return StepOutcome(span.last, rows)
 
     def _failed(
         self, k: int, rows: int, index: int, call: str, t: float, exc: BaseException | None
@@ -623,24 +661,31 @@ class CompiledStepper:
     def __init__(self, plan: Plan, compiled: CompiledPlan) -> None:
         self.plan, self.compiled = plan, compiled
 
-    def steps(self, stop: StopToken, progress: ProgressCallback | None, progress_every: int) -> StepOutcome:
+    def steps(
+        self,
+        stop: StopToken,
+        progress: ProgressCallback | None,
+        progress_every: int,
+        span: Span | None = None,
+    ) -> StepOutcome:
         plan, exp, b, c = self.plan, self.plan.experiment, self.plan.buffers, self.compiled
         n, h, t0, every = exp.n_steps, exp.step, exp.start, exp.record_every
-        chain = chained(plan)
+        chain, span = chained(plan), _span(plan, span)
+        last = span.last
         initial = b.y.copy()
-        rows, at = ctypes.c_longlong(0), ctypes.c_longlong(0)
+        rows, at = ctypes.c_longlong(span.rows), ctypes.c_longlong(span.first)
         failed_op, failed_status = ctypes.c_int(-1), ctypes.c_int(0)
         refs = [ctypes.addressof(x) for x in (rows, at, failed_op, failed_status)]
         y_after = b.y_after.ctypes.data if plan.order.records_after else None
         arrays = (b.y.ctypes.data, b.y.size, b.y_before.ctypes.data, y_after)
-        k, outcome = 0, None
+        k, outcome = span.first, None
         try:
-            while k < n and outcome is None:
+            while k < last and outcome is None:
                 if stop.requested:
                     outcome = StepOutcome(k, rows.value, stopped=True)
                     break
                 due = -(-k // progress_every) * progress_every  # the next progress call, after step `due`
-                end = min(n, due + 1, k + CHUNK)
+                end = min(last, due + 1, k + CHUNK)
                 code = c.kernel(
                     ctypes.addressof(c.ops), len(c.ops), k, end, t0, h, every, chain, *arrays, *refs
                 )
@@ -655,8 +700,8 @@ class CompiledStepper:
                     progress(k - 1, n, exp.time(k - 1))
         except KeyboardInterrupt:  # a second Ctrl-C: the steps up to the one reached were made
             outcome = StepOutcome(at.value, rows.value, stopped=True)
-        outcome = outcome or StepOutcome(n, rows.value)
-        rows_from_outputs(plan, outcome.rows, initial if chain else None, True)
+        outcome = outcome or StepOutcome(last, rows.value)
+        rows_from_outputs(plan, outcome.rows, initial if chain else None, True, span.rows)
         return outcome
 
     def _failure(

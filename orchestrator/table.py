@@ -39,6 +39,8 @@ class Results:
     conversions
         One entry per connection that converts or transforms: ``{"input", "unit", "from", "from_unit",
         "factor", "offset"}`` (column names, units, and ``input = factor * from + offset``).
+    snapshots
+        The snapshots the run took (``snapshot_at``), in time order.
     """
 
     columns: tuple[str, ...]
@@ -51,6 +53,8 @@ class Results:
     wall_time: float = 0.0
     messages: tuple[str, ...] = ()
     conversions: tuple[Mapping[str, Any], ...] = ()
+    #: the snapshots the run took (:class:`orchestrator.snapshot.Snapshot`), in time order
+    snapshots: tuple[Any, ...] = field(default=(), repr=False)
 
     @property
     def time(self) -> np.ndarray:

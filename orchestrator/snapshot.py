@@ -1,0 +1,476 @@
+"""Snapshots of a run: every FMU's serialized state and the master's, saved at a communication point.
+
+A snapshot taken at ``t_K = start + K * step`` holds what the run needs to go on from step K exactly as
+it would have without the cut: each instance's FMU state (``fmi2SerializeFMUstate`` /
+``fmi3SerializeFMUState`` of the state after its step to t_K), the master's exchange values (every
+output read, ``y``, and every connected input as last set, ``u``), its conversions, the recorder's
+position (the step K and the rows recorded before it), the system description it ran, each FMU's
+identity (GUID or instantiation token, and the sha256 of the ``.fmu`` file) and the softarm version.
+
+The file (format :data:`FORMAT_VERSION`, docs/guide/snapshots.md) is a ZIP archive:
+
+* ``snapshot.json``: everything but the FMU states, as JSON (floats written with ``repr``, so they read
+  back bit for bit);
+* ``fmu-states/<instance>.fmustate``: the bytes each FMU serialized, as they are (what fmusim's
+  ``--initial-fmu-state-file`` reads for an FMU of the same file);
+* ``snapshot.sha256``: the sha256 of ``snapshot.json``, which holds the sha256 of every state file.
+
+:func:`read_snapshot` refuses a file that is cut or altered; :func:`check_snapshot` one of other FMUs,
+of another system or of another softarm version, and a change that FMI does not allow after
+initialisation. Each refusal is one line (:class:`SnapshotError`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+import os
+import zipfile
+import zlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import OrchestratorError
+from .system import Experiment, System, Value, system_to_dict
+
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "SUFFIX",
+    "ComponentState",
+    "Snapshot",
+    "SnapshotError",
+    "check_snapshot",
+    "read_snapshot",
+    "snapshot_name",
+    "snapshot_steps",
+]
+
+#: the format's name and version (``snapshot.json``'s ``format`` and ``format_version``)
+FORMAT = "softarm-snapshot"
+FORMAT_VERSION = 1
+#: a snapshot file's suffix
+SUFFIX = ".snapshot"
+MANIFEST = "snapshot.json"
+CHECKSUM = "snapshot.sha256"
+STATE_FOLDER = "fmu-states"
+_DATE = (1980, 1, 1, 0, 0, 0)  # every member's date: the same run writes the same bytes
+_GRID_RTOL = 1e-9  # a snapshot time may differ from t0 + k h by this much (relative to the span)
+#: what may change after initialisation, in the refusals
+_ALLOWED = (
+    "after initialisation FMI lets a run change only tunable parameters and inputs that no connection "
+    "drives, and the experiment's stop"
+)
+
+
+class SnapshotError(OrchestratorError):
+    """A snapshot cannot be taken, read or continued: one line saying why (nothing has run)."""
+
+
+@dataclass(frozen=True)
+class ComponentState:
+    """One instance's part of a snapshot.
+
+    Attributes
+    ----------
+    instance
+        The instance name.
+    fmu
+        Its FMU file as the system named it.
+    fmi_version
+        ``"2.0"`` or ``"3.0"``.
+    token
+        The FMU's GUID (FMI 2.0) or instantiation token (FMI 3.0).
+    sha256
+        The sha256 of the ``.fmu`` file.
+    state
+        The bytes the FMU serialized.
+    """
+
+    instance: str
+    fmu: str
+    fmi_version: str
+    token: str
+    sha256: str
+    state: bytes = field(repr=False)
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """A run saved at ``t_K`` (see the module docstring).
+
+    Attributes
+    ----------
+    time
+        ``t_K`` [s].
+    step
+        K: the steps before it were made; the run goes on with step K.
+    rows
+        The rows the run recorded before step K (the continued run's first row is row ``rows`` of the
+        uninterrupted run).
+    system
+        The system description that ran (:func:`~orchestrator.system.system_to_dict`).
+    version
+        The softarm version that took it.
+    components
+        Every instance's FMU identity and state, in execution order.
+    outputs, inputs
+        The master's exchange arrays at t_K (every output read, every connected input as last set).
+    conversions
+        The run's unit conversions (:attr:`orchestrator.plan.Plan.conversions`).
+    path
+        The file it was read from or written to (None: in memory only).
+    """
+
+    time: float
+    step: int
+    rows: int
+    system: Mapping[str, Any]
+    version: str
+    components: tuple[ComponentState, ...]
+    outputs: tuple[float, ...]
+    inputs: tuple[float, ...]
+    conversions: tuple[Mapping[str, Any], ...] = ()
+    path: Path | None = None
+
+    def component(self, instance: str) -> ComponentState:
+        """The part of ``instance``."""
+        for c in self.components:
+            if c.instance == instance:
+                return c
+        raise SnapshotError(f"{self.name}: no state of instance {instance!r}")
+
+    @property
+    def name(self) -> str:
+        """How the messages name it: its file, else ``snapshot at t = T s``."""
+        return str(self.path) if self.path is not None else f"snapshot at t = {self.time!r} s"
+
+    def manifest(self) -> dict[str, Any]:
+        """``snapshot.json``'s content."""
+        return {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "softarm": self.version,
+            "time": self.time,
+            "step": self.step,
+            "rows": self.rows,
+            "system": dict(self.system),
+            "components": [
+                {
+                    "instance": c.instance,
+                    "fmu": c.fmu,
+                    "fmi_version": c.fmi_version,
+                    "token": c.token,
+                    "sha256": c.sha256,
+                    "state": _state_member(c.instance),
+                    "state_bytes": len(c.state),
+                    "state_sha256": hashlib.sha256(c.state).hexdigest(),
+                }
+                for c in self.components
+            ],
+            "master": {
+                "outputs": list(self.outputs),
+                "inputs": list(self.inputs),
+                "conversions": [dict(c) for c in self.conversions],
+            },
+        }
+
+    def to_bytes(self) -> bytes:
+        """The file's bytes (the same snapshot gives the same bytes)."""
+        manifest = json.dumps(self.manifest(), indent=1, sort_keys=True).encode("utf-8")
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w") as archive:
+            _add(archive, MANIFEST, manifest)
+            _add(archive, CHECKSUM, (hashlib.sha256(manifest).hexdigest() + "\n").encode("ascii"))
+            for c in self.components:
+                _add(archive, _state_member(c.instance), c.state)
+        return buffer.getvalue()
+
+    def write(self, path: str | Path) -> Path:
+        """Write the file at ``path`` (whole or not at all: a temporary file, fsynced, then renamed)."""
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            with open(tmp, "wb") as f:
+                f.write(self.to_bytes())
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+        return path
+
+
+def _state_member(instance: str) -> str:
+    return f"{STATE_FOLDER}/{instance}.fmustate"
+
+
+def _add(archive: zipfile.ZipFile, name: str, data: bytes) -> None:
+    info = zipfile.ZipInfo(name, date_time=_DATE)
+    info.compress_type = zipfile.ZIP_DEFLATED
+    info.external_attr = 0o644 << 16
+    archive.writestr(info, data)
+
+
+def snapshot_name(time: float) -> str:
+    """The file name of the snapshot at ``time`` in a run's folder: ``snapshot-t<time>.snapshot``."""
+    return f"snapshot-t{time:.10g}{SUFFIX}"
+
+
+#: the pattern of :func:`snapshot_name` (the files a run's folder may hold)
+SNAPSHOT_PATTERN = f"snapshot-t*{SUFFIX}"
+
+
+def snapshot_steps(experiment: Experiment, times: Sequence[float]) -> tuple[int, ...]:
+    """The steps K of the snapshot times ``times`` (each ``start + K * step`` with ``0 < K < N``),
+    ascending, each once.
+
+    Raises
+    ------
+    SnapshotError
+        A time that is not a finite communication point strictly inside the run.
+    """
+    n, t0, h = experiment.n_steps, experiment.start, experiment.step
+    steps: set[int] = set()
+    for t in times:
+        if not isinstance(t, int | float) or isinstance(t, bool) or not math.isfinite(t):
+            raise SnapshotError(f"snapshot time {t!r} is not a number of seconds")
+        k = round((t - t0) / h)
+        if abs(t0 + k * h - t) > _GRID_RTOL * max(abs(experiment.stop - t0), h):
+            raise SnapshotError(
+                f"snapshot time {t!r} s is not a communication point: the run's points are "
+                f"{t0!r} + k * {h!r} s"
+            )
+        if not 0 < k < n:
+            raise SnapshotError(
+                f"snapshot time {t!r} s is outside the run: it must be after the start ({t0!r} s) and "
+                f"before the stop ({experiment.stop!r} s)"
+            )
+        steps.add(k)
+    return tuple(sorted(steps))
+
+
+# --------------------------------------------------------------------------------------- reading
+def read_snapshot(source: str | Path | bytes, name: str | None = None) -> Snapshot:
+    """The snapshot in the file ``source`` (or its bytes), checked whole.
+
+    Raises
+    ------
+    SnapshotError
+        The file cannot be read, is not a snapshot, is cut short or was altered since it was written
+        (the sha256 of ``snapshot.json`` and of every FMU state are checked), or is of another format.
+    OSError
+        The file cannot be opened.
+    """
+    path = None if isinstance(source, bytes | bytearray) else Path(source)
+    label = name or (str(path) if path is not None else "snapshot")
+    data = bytes(source) if path is None else path.read_bytes()  # type: ignore[arg-type]  # bytes here
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(data))
+    except zipfile.BadZipFile:
+        raise SnapshotError(
+            f"{label}: not a complete softarm snapshot (cut short, or not a snapshot file: no ZIP "
+            "directory at its end)"
+        ) from None
+    with archive:
+        names = set(archive.namelist())
+        missing = [m for m in (MANIFEST, CHECKSUM) if m not in names]
+        if missing:
+            raise SnapshotError(f"{label}: not a softarm snapshot ({' and '.join(missing)} missing)")
+        manifest_bytes = _member(archive, MANIFEST, label)
+        checksum = _member(archive, CHECKSUM, label).decode("ascii", errors="replace").strip()
+        if hashlib.sha256(manifest_bytes).hexdigest() != checksum:
+            raise SnapshotError(
+                f"{label}: altered since it was written (the sha256 of {MANIFEST} is not the one in "
+                f"{CHECKSUM})"
+            )
+        try:
+            manifest = json.loads(manifest_bytes)
+        except ValueError as exc:
+            raise SnapshotError(f"{label}: {MANIFEST} is not JSON ({exc})") from None
+        if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+            raise SnapshotError(f"{label}: not a softarm snapshot ({MANIFEST} has no format {FORMAT!r})")
+        version = manifest.get("format_version")
+        if version != FORMAT_VERSION:
+            raise SnapshotError(
+                f"{label}: snapshot format version {version!r}; this softarm reads version {FORMAT_VERSION}"
+            )
+        try:
+            components = []
+            for c in manifest["components"]:
+                state = _member(archive, c["state"], label) if c["state"] in names else None
+                if state is None or len(state) != c["state_bytes"]:
+                    raise SnapshotError(f"{label}: the FMU state of {c['instance']} is missing or cut short")
+                if hashlib.sha256(state).hexdigest() != c["state_sha256"]:
+                    raise SnapshotError(
+                        f"{label}: altered since it was written (the FMU state of {c['instance']} does "
+                        "not match its sha256)"
+                    )
+                components.append(
+                    ComponentState(
+                        str(c["instance"]),
+                        str(c["fmu"]),
+                        str(c["fmi_version"]),
+                        str(c["token"]),
+                        str(c["sha256"]),
+                        state,
+                    )
+                )
+            master = manifest["master"]
+            return Snapshot(
+                time=float(manifest["time"]),
+                step=int(manifest["step"]),
+                rows=int(manifest["rows"]),
+                system=manifest["system"],
+                version=str(manifest["softarm"]),
+                components=tuple(components),
+                outputs=tuple(float(v) for v in master["outputs"]),
+                inputs=tuple(float(v) for v in master["inputs"]),
+                conversions=tuple(master["conversions"]),
+                path=path,
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SnapshotError(f"{label}: {MANIFEST} lacks or mangles {exc}") from None
+
+
+def _member(archive: zipfile.ZipFile, member: str, label: str) -> bytes:
+    """A member's bytes; SnapshotError if its compressed data or CRC is damaged."""
+    try:
+        return archive.read(member)
+    except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
+        raise SnapshotError(f"{label}: altered or damaged ({member}: {exc})") from None
+
+
+# ------------------------------------------------------------------------------------- checking
+def check_snapshot(snapshot: Snapshot, system: System) -> dict[str, dict[str, Value]]:
+    """Refuse to continue ``snapshot`` as ``system`` unless it is the system, FMUs and softarm version
+    the snapshot was taken with, changed only where FMI allows it after initialisation.
+
+    Returns
+    -------
+    dict
+        ``{instance: {FMU variable name: value}}``: the tunable parameters and unconnected inputs that
+        ``system`` sets otherwise than the snapshot's system (set after the state is restored).
+
+    Raises
+    ------
+    SnapshotError
+        One line: another softarm version, another set of instances, an FMU of another GUID or file, a
+        system that differs elsewhere than allowed, a stop not after the snapshot.
+    """
+    from .provenance import softarm_version
+
+    here = softarm_version()
+    if snapshot.version != here:
+        raise SnapshotError(
+            f"{snapshot.name}: taken by softarm {snapshot.version}, this is softarm {here}: a snapshot "
+            "continues only in the version that took it"
+        )
+    _check_fmus(snapshot, system)
+    return _changes(snapshot, system)
+
+
+def fmu_sha256(path: str | Path) -> str:
+    """The sha256 of an FMU file."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _check_fmus(snapshot: Snapshot, system: System) -> None:
+    from .interface import fmu_interface
+
+    theirs = [c.instance for c in snapshot.components]
+    if sorted(theirs) != sorted(system.names):
+        raise SnapshotError(
+            f"{snapshot.name}: a snapshot of another system (instances {', '.join(sorted(theirs))}; "
+            f"this system has {', '.join(sorted(system.names))})"
+        )
+    for comp in system.components:
+        saved = snapshot.component(comp.name)
+        if comp.fmu is None:
+            raise SnapshotError(f"{snapshot.name}: components.{comp.name} has no FMU to restore the state in")
+        token = fmu_interface(comp.fmu).guid
+        if token != saved.token:
+            word = "instantiation token" if saved.fmi_version.startswith("3") else "GUID"
+            raise SnapshotError(
+                f"{snapshot.name}: {comp.name} is another FMU ({comp.fmu} has {word} {token}, the "
+                f"snapshot's FMU {saved.token})"
+            )
+        digest = fmu_sha256(comp.fmu)
+        if digest != saved.sha256:
+            raise SnapshotError(
+                f"{snapshot.name}: {comp.name}'s FMU file is not the one the snapshot was taken with "
+                f"({comp.fmu} has sha256 {digest[:16]}..., the snapshot's {saved.sha256[:16]}...)"
+            )
+
+
+def _changes(snapshot: Snapshot, system: System) -> dict[str, dict[str, Value]]:
+    """What ``system`` changes against the snapshot's system; SnapshotError for what may not change."""
+    from .interface import fmu_interface, typed_start
+
+    name = snapshot.name
+    mine, theirs = system_to_dict(system), dict(snapshot.system)
+    exp, saved_exp = dict(mine["experiment"]), dict(theirs.get("experiment", {}))
+    for key in sorted(set(exp) | set(saved_exp)):
+        if key != "stop" and exp.get(key) != saved_exp.get(key):
+            raise SnapshotError(
+                f"{name}: experiment.{key} = {exp.get(key)!r} (the snapshot's: {saved_exp.get(key)!r}) "
+                f"cannot change: {_ALLOWED}"
+            )
+    if system.experiment.n_steps <= snapshot.step:
+        raise SnapshotError(
+            f"{name}: experiment.stop = {system.experiment.stop!r} s is not after the snapshot's time "
+            f"{snapshot.time!r} s"
+        )
+    for key in ("connections", "record"):
+        if mine.get(key) != theirs.get(key):
+            raise SnapshotError(f"{name}: a snapshot of another system (its {key} differ from this system's)")
+    driven = {(c.target, system.component(c.target).fmu_name(c.target_var)) for c in system.connections}
+    changes: dict[str, dict[str, Value]] = {}
+    for comp in system.components:
+        entry, saved = mine["components"][comp.name], theirs["components"][comp.name]
+        for key in ("rename", "interface", "solver"):
+            if entry.get(key) != saved.get(key):
+                raise SnapshotError(
+                    f"{name}: components.{comp.name}.{key} differs from the snapshot's: {_ALLOWED}"
+                )
+        given, before = entry.get("parameters", {}), saved.get("parameters", {})
+        variables = fmu_interface(comp.fmu).variables if comp.fmu is not None else {}
+        for param in sorted(set(given) | set(before)):
+            if param in given and param in before and _same(given[param], before[param]):
+                continue
+            fmu_name = comp.fmu_name(param)
+            var = variables.get(fmu_name)
+            ref = f"{comp.name}.{param}"
+            if var is None:
+                raise SnapshotError(f"{name}: {ref} is not a variable of {comp.fmu}")
+            tunable = var.causality == "parameter" and var.variability == "tunable"
+            free_input = var.causality == "input" and (comp.name, fmu_name) not in driven
+            if not (tunable or free_input):
+                what = f"a {var.variability} {var.causality}" + (
+                    " driven by a connection" if var.causality == "input" else ""
+                )
+                was = before.get(param, "its start value")
+                raise SnapshotError(
+                    f"{name}: {ref} = {given.get(param, 'its start value')!r} (the snapshot's: {was!r}) "
+                    f"cannot change: it is {what}; {_ALLOWED}"
+                )
+            value = given[param] if param in given else typed_start(var.start, var.type)
+            changes.setdefault(comp.name, {})[fmu_name] = value
+    return changes
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal values, an int and the same float included, as the system description reads them."""
+    return (
+        (a == b
+        and type(a) is type(b))
+        or (isinstance(a, int | float) and isinstance(b, int | float) and not isinstance(a, bool) and a == b)
+    )
