@@ -157,11 +157,15 @@ def load_products(ref: str | None) -> RunProducts | None:
 
 @dataclass(frozen=True)
 class StudyRun:
-    """One run of a study: its system, its label, its folder relative to the output folder ("": the top)."""
+    """One run of a study: its system, its label, its folder relative to the output folder ("": the top);
+    the times [s] it takes a snapshot at, and the snapshot file it goes on from (None: from the start;
+    :mod:`orchestrator.snapshot`)."""
 
     system: System
     label: str
     rel: str
+    snapshot_at: tuple[float, ...] = ()
+    resume: str | None = None
 
 
 class ReportError(OrchestratorError):
@@ -182,10 +186,14 @@ class RunJob:
     validate: bool
     spawned: float | None
     report_fd: int
+    snapshot_at: tuple[float, ...] = ()
+    resume: str | None = None
 
     def to_json(self) -> str:
         """One line of JSON."""
-        return json.dumps({**self.__dict__, "command": list(self.command)})
+        return json.dumps(
+            {**self.__dict__, "command": list(self.command), "snapshot_at": list(self.snapshot_at)}
+        )
 
     @classmethod
     def from_json(cls, text: str | bytes) -> RunJob:
@@ -197,7 +205,13 @@ class RunJob:
             A field is missing.
         """
         data = json_record(json.loads(text), "a run's job", [f.name for f in fields(cls)], ReportError)
-        return cls(**{**{f.name: data[f.name] for f in fields(cls)}, "command": tuple(data["command"])})
+        return cls(
+            **{
+                **{f.name: data[f.name] for f in fields(cls)},
+                "command": tuple(data["command"]),
+                "snapshot_at": tuple(data["snapshot_at"]),
+            }
+        )
 
 
 @dataclass(frozen=True)
@@ -367,12 +381,16 @@ def _simulate(
     progress: Callable[[int, int, float], None] | None,
     validate: bool,
     stop: StopSignals,
+    snapshot_at: Sequence[float] = (),
+    resume: str | None = None,
 ) -> Results:
     """The master's run; a load failure or an interruption while loading becomes a result without rows.
 
     The master polls ``stop`` (a stop at the next communication point, never inside an FMU).
+    ``snapshot_at``, ``resume``: the times to take snapshots at, the snapshot file to go on from.
     """
     from .master import simulate
+    from .snapshot import read_snapshot
 
     try:
         return simulate(
@@ -382,6 +400,8 @@ def _simulate(
             raise_on_error=False,
             validate=validate,
             stop=stop,
+            snapshot_at=snapshot_at,
+            resume=read_snapshot(resume) if resume is not None else None,
         )
     except KeyboardInterrupt:  # a second stop request while the FMUs were loaded
         return _empty_results(system, SimulationInterruptedError("interrupted while loading the FMUs"))
@@ -403,6 +423,8 @@ def execute_run(
     validate: bool = True,
     products: RunProducts | None = None,
     spawned: float | None = None,
+    snapshot_at: Sequence[float] = (),
+    resume: str | None = None,
 ) -> tuple[Results, list[Path], dict[str, Any]]:
     """Run ``system`` and write its files into ``directory``, ``metadata.json`` first and last.
 
@@ -430,6 +452,11 @@ def execute_run(
         The study's derived table and figures (default: none).
     spawned
         When this run's process was started (Unix time [s]), for metadata.json's ``timings``.
+    snapshot_at
+        Times [s] to take a snapshot at, each written as ``snapshot-t<time>.snapshot`` into
+        ``directory`` (:mod:`orchestrator.snapshot`), those taken before a failure included.
+    resume
+        The snapshot file the run goes on from (None: from the start).
 
     Returns
     -------
@@ -458,7 +485,7 @@ def execute_run(
     try:
         pause_point(phase("load"))
         if not stop.requested:
-            results = _simulate(system, stepping_progress, validate, stop)
+            results = _simulate(system, stepping_progress, validate, stop, snapshot_at, resume)
     except KeyboardInterrupt:  # a second stop request before the master took SIGINT over
         pass
     if results is None:
@@ -479,6 +506,8 @@ def execute_run(
 
     writes = _Writes(directory, stop, noted, clock, phase)
     phases: list[_WritePhase] = []
+    if results.snapshots:  # first: a run that failed after a snapshot keeps it
+        phases.append(_WritePhase("snapshots", lambda: _write_snapshots(results, directory)))
     if keeps_rows:
         phases.append(_WritePhase(RECORDED_NAME, lambda: [write_recorded(results, directory)]))
     elif len(results):
@@ -605,6 +634,13 @@ class _Writes:
             self.cut = current
 
 
+def _write_snapshots(results: Results, directory: Path) -> list[Path]:
+    """Write the snapshots the run took into ``directory``; their paths."""
+    from .snapshot import snapshot_name
+
+    return [s.write(directory / snapshot_name(s.time)) for s in results.snapshots]
+
+
 def _write_results(results: Results, directory: Path) -> list[Path]:
     from .results import write_results
 
@@ -686,6 +722,8 @@ def child_main() -> int:
             validate=job.validate,
             products=products,
             spawned=job.spawned,
+            snapshot_at=job.snapshot_at,
+            resume=job.resume,
         )
         error = results.error
         report = RunReport(
@@ -813,6 +851,8 @@ class _Child:
             validate=validate,
             spawned=process.spawned,
             report_fd=process.report_fd,
+            snapshot_at=run.snapshot_at,
+            resume=run.resume,
         )
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
             raise OrchestratorError("the run's process has no stdin")

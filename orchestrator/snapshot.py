@@ -40,11 +40,13 @@ from .system import Experiment, System, Value, system_to_dict
 __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
+    "SNAPSHOT_PATTERN",
     "SUFFIX",
     "ComponentState",
     "Snapshot",
     "SnapshotError",
     "check_snapshot",
+    "check_snapshot_times",
     "read_snapshot",
     "snapshot_name",
     "snapshot_steps",
@@ -129,12 +131,12 @@ class Snapshot:
     time: float
     step: int
     rows: int
-    system: Mapping[str, Any]
+    system: Mapping[str, Any] = field(repr=False)
     version: str
-    components: tuple[ComponentState, ...]
-    outputs: tuple[float, ...]
-    inputs: tuple[float, ...]
-    conversions: tuple[Mapping[str, Any], ...] = ()
+    components: tuple[ComponentState, ...] = field(repr=False)
+    outputs: tuple[float, ...] = field(repr=False)
+    inputs: tuple[float, ...] = field(repr=False)
+    conversions: tuple[Mapping[str, Any], ...] = field(default=(), repr=False)
     path: Path | None = None
 
     def component(self, instance: str) -> ComponentState:
@@ -252,6 +254,38 @@ def snapshot_steps(experiment: Experiment, times: Sequence[float]) -> tuple[int,
             )
         steps.add(k)
     return tuple(sorted(steps))
+
+
+def check_snapshot_times(system: System, times: Sequence[float]) -> tuple[int, ...]:
+    """Before a run: the steps of ``times`` (:func:`snapshot_steps`), and that every component's state
+    can be saved (a co-simulation FMU that declares ``canSerializeFMUstate``).
+
+    Raises
+    ------
+    SnapshotError
+        A time off the grid or outside the run; a component run as model exchange (the master's
+        integrator state is not an FMU state), without an FMU, or whose FMU cannot serialize its state.
+    """
+    from .interface import fmu_interface
+    from .model_exchange import run_as
+
+    steps = snapshot_steps(system.experiment, times)
+    for comp in system.components:
+        if comp.fmu is None:
+            raise SnapshotError(f"{comp.name}: no FMU, so no FMU state for a snapshot")
+        interface = fmu_interface(comp.fmu)
+        if run_as(comp, interface) != "co-simulation":
+            raise SnapshotError(
+                f"{comp.name}: runs as model exchange; snapshots take co-simulation FMUs only (the "
+                "master's integrator state is not saved)"
+            )
+        cs = interface.co_simulation
+        if cs is None or not cs.can_serialize_fmu_state:
+            raise SnapshotError(
+                f"{comp.name}: {comp.fmu} cannot serialize its FMU state (canSerializeFMUstate is not "
+                "true in its modelDescription.xml), which a snapshot needs"
+            )
+    return steps
 
 
 # --------------------------------------------------------------------------------------- reading
@@ -396,6 +430,11 @@ def _check_fmus(snapshot: Snapshot, system: System) -> None:
         saved = snapshot.component(comp.name)
         if comp.fmu is None:
             raise SnapshotError(f"{snapshot.name}: components.{comp.name} has no FMU to restore the state in")
+        if not Path(comp.fmu).is_file():
+            raise SnapshotError(
+                f"{snapshot.name}: {comp.name}'s FMU {comp.fmu} is not there; name the scenario whose FMUs "
+                "to use (softarm run SCENARIO --from-snapshot FILE)"
+            )
         token = fmu_interface(comp.fmu).guid
         if token != saved.token:
             word = "instantiation token" if saved.fmi_version.startswith("3") else "GUID"
@@ -457,10 +496,10 @@ def _changes(snapshot: Snapshot, system: System) -> dict[str, dict[str, Value]]:
                 what = f"a {var.variability} {var.causality}" + (
                     " driven by a connection" if var.causality == "input" else ""
                 )
-                was = before.get(param, "its start value")
+                now = repr(given[param]) if param in given else "its start value"
+                was = repr(before[param]) if param in before else "its start value"
                 raise SnapshotError(
-                    f"{name}: {ref} = {given.get(param, 'its start value')!r} (the snapshot's: {was!r}) "
-                    f"cannot change: it is {what}; {_ALLOWED}"
+                    f"{name}: {ref} = {now} (the snapshot's: {was}) cannot change: it is {what}; {_ALLOWED}"
                 )
             value = given[param] if param in given else typed_start(var.start, var.type)
             changes.setdefault(comp.name, {})[fmu_name] = value

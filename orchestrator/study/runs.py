@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 from ..errors import OrchestratorError
 from ..outdir import METADATA_NAME
 from ..results import CSV_NAME, UNITS_NAME, Results
+from ..snapshot import SNAPSHOT_PATTERN
 from ..system import System, load_system
 
 if TYPE_CHECKING:
@@ -79,6 +80,7 @@ RUN_FILES = (
     METADATA_NAME,
     *FIGURE_NAMES,
     *(c.figure[0] for c in COMPANIONS.values()),
+    SNAPSHOT_PATTERN,  # the snapshots a run takes (softarm run --snapshot-at)
 )
 
 

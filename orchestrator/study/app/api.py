@@ -36,6 +36,7 @@ if TYPE_CHECKING:  # imported where used: `import softarm` and `softarm --help` 
     from ...linearize import Linearization
     from ...results import Results
     from ...runner import StudyOutcome
+    from ...snapshot import Snapshot
     from ...system import System
     from ..acceptance import CheckResult
     from ..contract import CheckReport
@@ -517,6 +518,9 @@ class RunResult:
         (``metadata.json`` of a result folder).
     system : softarm.orchestrator.system.System
         The system that ran.
+    snapshots : tuple of softarm.orchestrator.snapshot.Snapshot
+        The snapshots the run took (``snapshot_at``), in time order; each has ``time`` [s] and
+        ``path`` (its file in the result folder; None for a run in memory, ``write(path)`` saves it).
     """
 
     name: str
@@ -526,6 +530,7 @@ class RunResult:
     exchange: pd.DataFrame | None
     metadata: Mapping[str, Any]
     system: System = field(repr=False)
+    snapshots: tuple[Snapshot, ...] = field(default=(), repr=False)
 
     @property
     def status(self) -> str:
@@ -565,6 +570,11 @@ class StudyResult:
     def table(self) -> pd.DataFrame:
         """The main run's recorded table (``time`` then every ``instance.variable``)."""
         return self.main.table
+
+    @property
+    def snapshots(self) -> tuple[Snapshot, ...]:
+        """The main run's snapshots (:attr:`RunResult.snapshots`)."""
+        return self.main.snapshots
 
     @property
     def units(self) -> Mapping[str, str | None]:
@@ -731,7 +741,84 @@ def _load_run(directory: Path, name: str) -> RunResult:
     table, units = _frame(read_results(directory))
     exchange = load_exchange_csv(directory / EXCHANGE_NAME) if (directory / EXCHANGE_NAME).is_file() else None
     system = system_from_dict(meta["system"])
-    return RunResult(name, str(meta.get("scenario")), table, units, _exchange_frame(exchange), meta, system)
+    snapshots = _read_snapshots(directory)
+    return RunResult(
+        name, str(meta.get("scenario")), table, units, _exchange_frame(exchange), meta, system, snapshots
+    )
+
+
+def _read_snapshots(directory: Path) -> tuple[Snapshot, ...]:
+    """The snapshots in a run's folder, in time order."""
+    from ...snapshot import SNAPSHOT_PATTERN, read_snapshot
+
+    return tuple(sorted((read_snapshot(p) for p in directory.glob(SNAPSHOT_PATTERN)), key=lambda s: s.time))
+
+
+def snapshot_times(value: float | Sequence[float] | str | None) -> tuple[float, ...]:
+    """``snapshot_at=`` (a time, a sequence of times, or ``"T,T,..."`` as ``--snapshot-at`` takes it) as
+    a tuple of times [s].
+
+    Raises
+    ------
+    ApiError
+        A value that is not a number of seconds.
+    """
+    if value is None:
+        return ()
+    items: list[Any]
+    if isinstance(value, str):
+        items = [v.strip() for v in value.split(",") if v.strip()]
+    elif isinstance(value, numbers.Real):
+        items = [value]
+    else:
+        items = list(value)
+    times = []
+    for item in items:
+        try:
+            if _is_bool(item):
+                raise ValueError(item)
+            times.append(float(item))
+        except (TypeError, ValueError):
+            raise ApiError(f"snapshot_at: {item!r} is not a time in seconds") from None
+    return tuple(times)
+
+
+def _continued(
+    snapshot: Snapshot,
+    scenario: str | None,
+    overrides: Sequence[str],
+    plant: Path | None,
+    controller: Path | None,
+    ssp_dir: Path | None,
+    ssp_allow_outside: bool,
+    native: bool,
+) -> list[tuple[System, str, str]]:
+    """The run that goes on from ``snapshot``: its own system with ``overrides``, or (a scenario, FMUs or
+    ``native`` given) that system, checked against the snapshot
+    (:func:`softarm.orchestrator.snapshot.check_snapshot`)."""
+    from ...snapshot import check_snapshot
+    from ...system import override_data, system_from_dict
+
+    name = snapshot.path.name if snapshot.path is not None else f"t = {snapshot.time!r} s"
+    if scenario is None and plant is None and controller is None and not native:
+        system = system_from_dict(override_data(snapshot.system, overrides))
+        label = f"continued from {name}"
+    else:
+        system, label, _ = _study(
+            scenario, overrides, plant, controller, False, ssp_dir, ssp_allow_outside, native
+        )[0]
+        label = f"{label} (continued from {name})"
+    check_snapshot(snapshot, system)
+    return [(system, label, "")]
+
+
+def _check_times(runs: Sequence[tuple[System, str, str]], times: Sequence[float]) -> None:
+    """Refuse snapshot times a run cannot take
+    (:func:`softarm.orchestrator.snapshot.check_snapshot_times`)."""
+    from ...snapshot import check_snapshot_times
+
+    for system, _, _ in runs:
+        check_snapshot_times(system, times)
 
 
 # --------------------------------------------------------------------------------- running
@@ -881,6 +968,8 @@ def run_into_folder(
     ssp_allow_outside: bool = False,
     native: bool = False,
     stop: StopToken | None = None,
+    snapshot_at: Sequence[float] = (),
+    from_snapshot: Path | None = None,
 ) -> StudyOutcome:
     """``softarm run``: the study's runs in child processes, committed into ``out`` as one.
 
@@ -906,6 +995,12 @@ def run_into_folder(
     stop
         Stop requests from elsewhere (another thread): the runs stop at their next communication point,
         as on SIGINT (which stops them either way).
+    snapshot_at
+        Times [s] at which every run writes a snapshot into its folder (``softarm run --snapshot-at``).
+    from_snapshot
+        A snapshot file to go on from (``--from-snapshot``): one run, no companion; its system is the
+        snapshot's with ``overrides``, or the scenario's when ``scenario``, ``plant``, ``controller`` or
+        ``native`` is given.
 
     Returns
     -------
@@ -927,15 +1022,30 @@ def run_into_folder(
         # before the preflight builds or loads anything; run_study locks and checks the folder (once)
         output = study_output(out, jobs, RUN_FILES, run_dirs)
         # the runs' processes start now, so that their start-up overlaps the checks below (runner.py)
+        companion = companion and from_snapshot is None  # a snapshot continues one run
         expected = 2 if (scenario or "default") in COMPANIONS and companion else 1
         processes = start_processes(min(expected, jobs or usable_cores()), REF)
         try:
-            runs = _study(
-                scenario, overrides, plant, controller, companion, ssp_dir, ssp_allow_outside, native
-            )
+            if from_snapshot is not None:
+                from ...snapshot import read_snapshot
+
+                from_snapshot = Path(os.path.abspath(from_snapshot))
+                runs = _continued(
+                    read_snapshot(from_snapshot), scenario, overrides, plant, controller, ssp_dir,
+                    ssp_allow_outside, native,
+                )  # fmt: skip
+            else:
+                runs = _study(
+                    scenario, overrides, plant, controller, companion, ssp_dir, ssp_allow_outside, native
+                )
+            if snapshot_at:
+                _check_times(runs, snapshot_at)
             if early.requested:  # nothing was touched yet: the folder is locked and checked by run_study
                 return StudyOutcome("interrupted", output.out, None, stopped_by=early.describe())
-            return _run_study(runs, out, jobs, draw, discard_previous, processes, output, early)
+            return _run_study(
+                runs, out, jobs, draw, discard_previous, processes, output, early, tuple(snapshot_at),
+                str(from_snapshot) if from_snapshot is not None else None,
+            )  # fmt: skip
         finally:
             for process in processes:
                 process.close()
@@ -943,9 +1053,10 @@ def run_into_folder(
 
 def _run_study(
     runs: list, out: Path, jobs: int | None, draw: bool, discard_previous: bool, processes: list,
-    output: Any, stop: StopToken,
+    output: Any, stop: StopToken, snapshot_at: tuple[float, ...] = (), resume: str | None = None,
 ) -> StudyOutcome:  # fmt: skip
-    """:func:`run_into_folder`'s runs after its checks (``runs`` as :func:`_study` gives them)."""
+    """:func:`run_into_folder`'s runs after its checks (``runs`` as :func:`_study` gives them; every run
+    takes the snapshots ``snapshot_at``, the main run goes on from the snapshot file ``resume``)."""
     from ...runner import StudyRun, run_study
     from ..products import REF
     from ..runs import COMPANIONS, RUN_FILES
@@ -957,7 +1068,10 @@ def _run_study(
         comparison = (twin.directory, *twin.figure)
     print_unconnected(runs[0][0])
     return run_study(
-        [StudyRun(system, label, rel) for system, label, rel in runs],
+        [
+            StudyRun(system, label, rel, snapshot_at, resume if rel == "" else None)
+            for system, label, rel in runs
+        ],
         out,
         jobs=jobs,
         draw=draw,
@@ -973,9 +1087,16 @@ def _run_study(
     )
 
 
-def _run_in_memory(system: System, label: str, name: str, stop: StopToken | None = None) -> RunResult:
+def _run_in_memory(
+    system: System,
+    label: str,
+    name: str,
+    stop: StopToken | None = None,
+    snapshot_at: Sequence[float] = (),
+    resume: Snapshot | None = None,
+) -> RunResult:
     """One run in this process; nothing written (``stop``: polled by the master; None: the master
-    handles Ctrl-C itself)."""
+    handles Ctrl-C itself; ``snapshot_at``, ``resume``: the snapshots to take, the one to go on from)."""
     from ...console import MESSAGES_SHOWN, print_messages
     from ...master import simulate
     from ...provenance import run_metadata
@@ -984,7 +1105,15 @@ def _run_in_memory(system: System, label: str, name: str, stop: StopToken | None
     from ..products import RUN_PRODUCTS
 
     started = time.perf_counter()
-    results = simulate(system, progress_every=200, raise_on_error=False, validate=False, stop=stop)
+    results = simulate(
+        system,
+        progress_every=200,
+        raise_on_error=False,
+        validate=False,
+        stop=stop,
+        snapshot_at=snapshot_at,
+        resume=resume,
+    )
     wall = time.perf_counter() - started
     exchange, derived = None, {}
     table_name = Path(RUN_PRODUCTS.table).stem
@@ -1001,11 +1130,13 @@ def _run_in_memory(system: System, label: str, name: str, stop: StopToken | None
     if results.messages:  # a clipped or clamped run does not pass unseen (all of them in .metadata)
         print_messages(list(results.messages)[:MESSAGES_SHOWN], Path("metadata"))
     table, units = _frame(results)
-    return RunResult(name, label, table, units, _exchange_frame(exchange), meta, system)
+    return RunResult(
+        name, label, table, units, _exchange_frame(exchange), meta, system, tuple(results.snapshots)
+    )
 
 
 def run(
-    scenario: str | Path = "default",
+    scenario: str | Path | None = None,
     *,
     set: Overrides = None,  # the name of `softarm run --set`
     plant: str | Path | None = None,
@@ -1014,13 +1145,16 @@ def run(
     companion: bool = True,
     native: bool = False,
     stop: StopToken | None = None,
+    snapshot_at: float | Sequence[float] | None = None,
+    from_snapshot: str | Path | Snapshot | None = None,
 ) -> StudyResult:
     """Run a scenario (and its companion run) and return its results.
 
     Parameters
     ----------
-    scenario : str or Path
-        A shipped scenario (:func:`scenarios`), a ``.toml`` system description or an ``.ssp`` archive.
+    scenario : str or Path, optional
+        A shipped scenario (:func:`scenarios`), a ``.toml`` system description or an ``.ssp`` archive;
+        default ``"default"`` (with ``from_snapshot``: the snapshot's own system).
     set : dict or sequence of str, optional
         Parameter and experiment changes: ``{"experiment.stop": 2.0, "controller.K_s1": 5.0}`` (see
         :func:`parameters`), or ``["experiment.stop=2.0"]`` as for ``--set``.
@@ -1040,6 +1174,15 @@ def run(
         ``stop.request()`` (from another thread, a notebook's interrupt handler) ends the run at its next
         communication point, never inside an FMU; the runs not yet started are not run. Without one,
         Ctrl-C does the same.
+    snapshot_at : float or sequence of float, optional
+        Communication points [s] at which every run takes a snapshot (docs: Snapshots), listed in
+        :attr:`RunResult.snapshots` (written into the run's folder with ``out``). The run's rows are
+        the same bit for bit as without.
+    from_snapshot : str, Path or Snapshot, optional
+        Go on from this snapshot (a file, or a :class:`~softarm.orchestrator.snapshot.Snapshot` of a
+        result): one run, no companion, its rows from the snapshot's time on, bit for bit those of the
+        uninterrupted run. ``set`` may change only what FMI allows after initialisation (tunable
+        parameters, inputs no connection drives, ``experiment.stop``).
 
     Returns
     -------
@@ -1050,37 +1193,59 @@ def run(
     ------
     softarm.orchestrator.preflight.PreflightError
         A problem found before anything ran (every one listed, e.g. an unknown parameter).
+    softarm.orchestrator.snapshot.SnapshotError
+        Before anything ran: a snapshot time off the grid, a snapshot that is cut or altered, of other
+        FMUs, of another system or softarm version, or a change FMI does not allow after initialisation.
     Interrupted
         The run was stopped (``stop``, Ctrl-C, SIGTERM): ``.result`` holds what it recorded (a
         :class:`StudyResult`; None: nothing). A ``KeyboardInterrupt``.
     RunFailedError
         A run failed (its partial results in ``.result``).
     """
+    from ...snapshot import Snapshot, read_snapshot
+
     overrides = overrides_of(set)
+    times = snapshot_times(snapshot_at)
     plant_path = Path(plant) if plant is not None else None
     controller_path = Path(controller) if controller is not None else None
-    spec = str(scenario)
+    spec = str(scenario) if scenario is not None else None
     with contextlib.ExitStack() as stack:
         ssp_dir = None
-        if spec.endswith(".ssp"):
+        if spec is not None and spec.endswith(".ssp"):
             ssp_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="softarm_ssp_")))
+        snapshot = None
+        if from_snapshot is not None:
+            snapshot = from_snapshot if isinstance(from_snapshot, Snapshot) else read_snapshot(from_snapshot)
         if out is not None:
             folder = Path(os.path.abspath(out))
+            resume_file = None
+            if snapshot is not None:
+                resume_file = snapshot.path
+                if resume_file is None:  # one in memory: the run's process reads it from a file
+                    where = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="softarm_snap_")))
+                    resume_file = snapshot.write(where / "resume.snapshot")
             outcome = run_into_folder(
                 spec, overrides, folder, plant=plant_path, controller=controller_path, companion=companion,
-                ssp_dir=ssp_dir, native=native, stop=stop,
+                ssp_dir=ssp_dir, native=native, stop=stop, snapshot_at=times, from_snapshot=resume_file,
             )  # fmt: skip
             if outcome.ok:
                 return load(folder)
             _raise_unfinished(outcome)
-        runs = _study(spec, overrides, plant_path, controller_path, companion, ssp_dir, False, native)
+        if snapshot is not None:
+            runs = _continued(snapshot, spec, overrides, plant_path, controller_path, ssp_dir, False, native)
+        else:
+            runs = _study(spec, overrides, plant_path, controller_path, companion, ssp_dir, False, native)
+        if times:
+            _check_times(runs, times)
         print_unconnected(runs[0][0])
         done: dict[str, RunResult] = {}  # the main run first (runs[0]), then its companion
         with deferred_interrupt(stop) as token:
             for system, label, rel in runs:
                 if token.requested and done:  # stopped: the runs not started are not run
                     break
-                done[rel or MAIN_RUN] = _run_in_memory(system, label, rel or MAIN_RUN, token)
+                done[rel or MAIN_RUN] = _run_in_memory(
+                    system, label, rel or MAIN_RUN, token, times, snapshot if rel == "" else None
+                )
         study = StudyResult(done)
         failed = [r for r in done.values() if r.status != "ok"]
         stopped = [r for r in failed if r.status == "interrupted"]

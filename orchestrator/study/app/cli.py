@@ -239,6 +239,25 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="use the native FMUs (the same models in C, no Python; built first when needed)",
     )
+    p.add_argument(
+        "--snapshot-at",
+        dest="snapshot_at",
+        action="append",
+        default=[],
+        metavar="T[,T...]",
+        help="write a snapshot of every run at these communication points [s] into its folder "
+        "(snapshot-t<T>.snapshot: every FMU's state and the master's); repeatable",
+    )
+    p.add_argument(
+        "--from-snapshot",
+        dest="from_snapshot",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="go on from this snapshot (one run, no companion): its rows from the snapshot's time on are "
+        "those of the uninterrupted run; --set may change only tunable parameters, unconnected inputs "
+        "and experiment.stop; SCENARIO (or --native) names the FMUs to use, default: the snapshot's",
+    )
     _ssp_options(p)
     p.set_defaults(handler=_run)
 
@@ -514,7 +533,7 @@ def _prepared_system(
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .api import run_into_folder
+    from .api import run_into_folder, snapshot_times
 
     outcome = run_into_folder(
         args.scenario,
@@ -529,6 +548,8 @@ def _run(args: argparse.Namespace) -> int:
         ssp_dir=getattr(args, "ssp_folder", None),
         ssp_allow_outside=args.ssp_allow_outside,
         native=args.native,
+        snapshot_at=snapshot_times(",".join(args.snapshot_at)),
+        from_snapshot=args.from_snapshot,
     )
     return report_study(outcome)
 
