@@ -414,6 +414,25 @@ class FMI3Slave:
         finally:
             self.free_state(state)
 
+    def host_record(self) -> dict[str, Any]:
+        """What this slave keeps beside the FMU's state (its mode, the next event time the FMU
+        announced, the values it holds between calls): a snapshot keeps it with the state."""
+        return {
+            "mode": self._mode,
+            "next_event": self._next_event,
+            "set_since_step": self._set_since_step,
+            "latest": self._latest.tolist(),
+            "pending": self._pending.tolist(),
+        }
+
+    def restore_host_record(self, record: Mapping[str, Any]) -> None:
+        """This slave's records as :meth:`host_record` gave them (after :meth:`restore_state`)."""
+        self._mode = str(record["mode"])
+        self._next_event = None if record["next_event"] is None else float(record["next_event"])
+        self._set_since_step = bool(record["set_since_step"])
+        self._latest[:] = record["latest"]
+        self._pending[:] = record["pending"]
+
     def set_values(self, values: Mapping[str, Value]) -> None:
         """Set variables by name (tunable parameters and inputs, in Step Mode)."""
         for name, value in values.items():

@@ -221,6 +221,7 @@ def simulate(
     pool: SlavePool | None = None,
     snapshot_at: Sequence[float] = (),
     resume: Snapshot | None = None,
+    resume_inputs: Mapping[str, Mapping[str, Value]] | None = None,
 ) -> Results:
     """Check, set up and run ``system``; return the recorded results.
 
@@ -257,6 +258,10 @@ def simulate(
         snapshot's state, and the steps go on from its time; the rows are those from its time on, bit
         for bit those of the uninterrupted run. ``system`` may differ from the snapshot's only in what
         FMI allows after initialisation (:func:`~orchestrator.snapshot.check_snapshot`).
+    resume_inputs
+        ``{instance: {FMU input name: value}}``: inputs no connection drives (held inputs, e.g.
+        references) set once the snapshot's state is restored
+        (:func:`~orchestrator.snapshot.held_input_overrides`).
 
     Raises
     ------
@@ -270,6 +275,8 @@ def simulate(
     """
     cuts = snapshot_steps(system.experiment, snapshot_at) if len(snapshot_at) else ()
     changes = check_snapshot(resume, system) if resume is not None else {}
+    for name, values in (resume_inputs or {}).items():
+        changes[name] = {**changes.get(name, {}), **values}
     if resume is not None:
         cuts = tuple(k for k in cuts if k > resume.step)
     all_slaves = create_slaves(system, slaves, validate=validate, pool=pool)
@@ -395,8 +402,9 @@ class _Saving:
         self.identity: dict[str, tuple[str, str, str, str]] = {}
         for comp in system.components:
             slave = slaves[comp.name]
-            if getattr(slave, "kind", None) != "co-simulation" or not hasattr(slave, "serialize_state"):
-                why = "model exchange" if getattr(slave, "kind", None) == "model-exchange" else "not an FMU"
+            exchange = getattr(slave, "kind", None) == "model-exchange"  # its integrator's state is ours
+            if exchange or not hasattr(slave, "serialize_state"):
+                why = "model exchange" if exchange else "not an FMU"
                 raise SnapshotError(
                     f"{comp.name}: its state cannot be saved in a snapshot ({why}; snapshots take "
                     "co-simulation FMUs that can serialize their state)"
@@ -426,7 +434,10 @@ class _Saving:
         states = []
         for m in plan.members:
             try:
-                states.append(ComponentState(m.name, *self.identity[m.name], m.slave.serialize_state()))  # type: ignore[attr-defined]
+                state = m.slave.serialize_state()  # type: ignore[attr-defined]  # checked in __init__
+                record = getattr(m.slave, "host_record", None)
+                host = record() if record is not None else {}
+                states.append(ComponentState(m.name, *self.identity[m.name], state, host))
             except Exception as exc:
                 failure = StepFailure(m.index, "serializeFMUstate", plan.experiment.time(k), describe(exc))
                 return StepOutcome(k, outcome.rows, failure=failure)
@@ -455,7 +466,10 @@ class _Saving:
         for m in plan.members:
             call = "setFMUstate"
             try:
-                m.slave.restore_state(snap.component(m.name).state)  # type: ignore[attr-defined, union-attr]
+                saved = snap.component(m.name)  # type: ignore[union-attr]
+                m.slave.restore_state(saved.state)  # type: ignore[attr-defined]
+                if saved.host:
+                    m.slave.restore_host_record(saved.host)  # type: ignore[attr-defined]
                 call = "set (after the snapshot)"
                 m.slave.set_values(self.changes.get(m.name, {}))  # type: ignore[attr-defined]
             except Exception as exc:

@@ -36,7 +36,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -166,6 +166,7 @@ class StudyRun:
     rel: str
     snapshot_at: tuple[float, ...] = ()
     resume: str | None = None
+    resume_inputs: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 class ReportError(OrchestratorError):
@@ -188,6 +189,7 @@ class RunJob:
     report_fd: int
     snapshot_at: tuple[float, ...] = ()
     resume: str | None = None
+    resume_inputs: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def to_json(self) -> str:
         """One line of JSON."""
@@ -383,6 +385,7 @@ def _simulate(
     stop: StopSignals,
     snapshot_at: Sequence[float] = (),
     resume: str | None = None,
+    resume_inputs: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> Results:
     """The master's run; a load failure or an interruption while loading becomes a result without rows.
 
@@ -402,6 +405,7 @@ def _simulate(
             stop=stop,
             snapshot_at=snapshot_at,
             resume=read_snapshot(resume) if resume is not None else None,
+            resume_inputs=resume_inputs,
         )
     except KeyboardInterrupt:  # a second stop request while the FMUs were loaded
         return _empty_results(system, SimulationInterruptedError("interrupted while loading the FMUs"))
@@ -425,6 +429,7 @@ def execute_run(
     spawned: float | None = None,
     snapshot_at: Sequence[float] = (),
     resume: str | None = None,
+    resume_inputs: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> tuple[Results, list[Path], dict[str, Any]]:
     """Run ``system`` and write its files into ``directory``, ``metadata.json`` first and last.
 
@@ -457,6 +462,8 @@ def execute_run(
         ``directory`` (:mod:`orchestrator.snapshot`), those taken before a failure included.
     resume
         The snapshot file the run goes on from (None: from the start).
+    resume_inputs
+        Held inputs set once that snapshot's state is restored (:func:`orchestrator.master.simulate`).
 
     Returns
     -------
@@ -485,7 +492,7 @@ def execute_run(
     try:
         pause_point(phase("load"))
         if not stop.requested:
-            results = _simulate(system, stepping_progress, validate, stop, snapshot_at, resume)
+            results = _simulate(system, stepping_progress, validate, stop, snapshot_at, resume, resume_inputs)
     except KeyboardInterrupt:  # a second stop request before the master took SIGINT over
         pass
     if results is None:
@@ -724,6 +731,7 @@ def child_main() -> int:
             spawned=job.spawned,
             snapshot_at=job.snapshot_at,
             resume=job.resume,
+            resume_inputs=job.resume_inputs,
         )
         error = results.error
         report = RunReport(
@@ -853,6 +861,7 @@ class _Child:
             report_fd=process.report_fd,
             snapshot_at=run.snapshot_at,
             resume=run.resume,
+            resume_inputs=run.resume_inputs,
         )
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
             raise OrchestratorError("the run's process has no stdin")

@@ -47,6 +47,7 @@ __all__ = [
     "SnapshotError",
     "check_snapshot",
     "check_snapshot_times",
+    "held_input_overrides",
     "read_snapshot",
     "snapshot_name",
     "snapshot_steps",
@@ -91,6 +92,9 @@ class ComponentState:
         The sha256 of the ``.fmu`` file.
     state
         The bytes the FMU serialized.
+    host
+        What the master's slave keeps beside the FMU's state (FMI 3.0: its mode and the next event
+        time the FMU announced), as JSON values; empty when it keeps nothing.
     """
 
     instance: str
@@ -99,6 +103,7 @@ class ComponentState:
     token: str
     sha256: str
     state: bytes = field(repr=False)
+    host: Mapping[str, Any] = field(default_factory=dict, repr=False)
 
 
 @dataclass(frozen=True)
@@ -171,6 +176,7 @@ class Snapshot:
                     "state": _state_member(c.instance),
                     "state_bytes": len(c.state),
                     "state_sha256": hashlib.sha256(c.state).hexdigest(),
+                    "host": dict(c.host),
                 }
                 for c in self.components
             ],
@@ -352,6 +358,7 @@ def read_snapshot(source: str | Path | bytes, name: str | None = None) -> Snapsh
                         str(c["token"]),
                         str(c["sha256"]),
                         state,
+                        dict(c.get("host") or {}),
                     )
                 )
             master = manifest["master"]
@@ -406,6 +413,49 @@ def check_snapshot(snapshot: Snapshot, system: System) -> dict[str, dict[str, Va
         )
     _check_fmus(snapshot, system)
     return _changes(snapshot, system)
+
+
+def held_input_overrides(
+    system: System, overrides: Sequence[str]
+) -> tuple[list[str], dict[str, dict[str, Value]]]:
+    """Split ``instance.name=value`` overrides of a run that goes on from a snapshot: those that set an
+    input no connection drives (a held input, e.g. a reference: FMI lets an input be set at any time;
+    the run sets it once the snapshot's state is restored), and the others (parameters and the
+    experiment, for the system description).
+
+    Returns
+    -------
+    tuple
+        The other overrides, and ``{instance: {FMU variable name: value}}`` of the inputs.
+
+    Raises
+    ------
+    SnapshotError
+        An override of an input that a connection drives (its value comes from its source).
+    """
+    from .interface import fmu_interface
+    from .system import parse_value
+
+    driven = {(c.target, c.target_var) for c in system.connections}
+    rest: list[str] = []
+    inputs: dict[str, dict[str, Value]] = {}
+    for item in overrides:
+        target, eq, raw = item.partition("=")
+        inst, _, name = target.strip().partition(".")
+        comp = next((c for c in system.components if c.name == inst.strip()), None)
+        var = None
+        if eq and comp is not None and comp.fmu is not None and Path(comp.fmu).is_file():
+            var = fmu_interface(comp.fmu).variables.get(comp.fmu_name(name.strip()))
+        if comp is None or var is None or var.causality != "input":
+            rest.append(item)
+            continue
+        if (comp.name, name.strip()) in driven:
+            raise SnapshotError(
+                f"{item}: {comp.name}.{name.strip()} is an input driven by a connection (its value comes "
+                "from its source at every step)"
+            )
+        inputs.setdefault(comp.name, {})[var.name] = parse_value(raw)
+    return rest, inputs
 
 
 def fmu_sha256(path: str | Path) -> str:
@@ -508,8 +558,6 @@ def _changes(snapshot: Snapshot, system: System) -> dict[str, dict[str, Value]]:
 
 def _same(a: Any, b: Any) -> bool:
     """Equal values, an int and the same float included, as the system description reads them."""
-    return (
-        (a == b
-        and type(a) is type(b))
-        or (isinstance(a, int | float) and isinstance(b, int | float) and not isinstance(a, bool) and a == b)
+    return (a == b and type(a) is type(b)) or (
+        isinstance(a, int | float) and isinstance(b, int | float) and not isinstance(a, bool) and a == b
     )

@@ -792,14 +792,16 @@ def _continued(
     ssp_dir: Path | None,
     ssp_allow_outside: bool,
     native: bool,
-) -> list[tuple[System, str, str]]:
+) -> tuple[list[tuple[System, str, str]], dict[str, dict[str, Any]]]:
     """The run that goes on from ``snapshot``: its own system with ``overrides``, or (a scenario, FMUs or
     ``native`` given) that system, checked against the snapshot
-    (:func:`softarm.orchestrator.snapshot.check_snapshot`)."""
-    from ...snapshot import check_snapshot
+    (:func:`softarm.orchestrator.snapshot.check_snapshot`); and the held inputs that ``overrides`` set
+    (after the state is restored, :func:`~softarm.orchestrator.snapshot.held_input_overrides`)."""
+    from ...snapshot import check_snapshot, held_input_overrides
     from ...system import override_data, system_from_dict
 
     name = snapshot.path.name if snapshot.path is not None else f"t = {snapshot.time!r} s"
+    overrides, inputs = held_input_overrides(system_from_dict(snapshot.system), overrides)
     if scenario is None and plant is None and controller is None and not native:
         system = system_from_dict(override_data(snapshot.system, overrides))
         label = f"continued from {name}"
@@ -809,7 +811,7 @@ def _continued(
         )[0]
         label = f"{label} (continued from {name})"
     check_snapshot(snapshot, system)
-    return [(system, label, "")]
+    return [(system, label, "")], inputs
 
 
 def _check_times(runs: Sequence[tuple[System, str, str]], times: Sequence[float]) -> None:
@@ -1030,11 +1032,12 @@ def run_into_folder(
                 from ...snapshot import read_snapshot
 
                 from_snapshot = Path(os.path.abspath(from_snapshot))
-                runs = _continued(
+                runs, inputs = _continued(
                     read_snapshot(from_snapshot), scenario, overrides, plant, controller, ssp_dir,
                     ssp_allow_outside, native,
                 )  # fmt: skip
             else:
+                inputs = {}
                 runs = _study(
                     scenario, overrides, plant, controller, companion, ssp_dir, ssp_allow_outside, native
                 )
@@ -1044,7 +1047,7 @@ def run_into_folder(
                 return StudyOutcome("interrupted", output.out, None, stopped_by=early.describe())
             return _run_study(
                 runs, out, jobs, draw, discard_previous, processes, output, early, tuple(snapshot_at),
-                str(from_snapshot) if from_snapshot is not None else None,
+                str(from_snapshot) if from_snapshot is not None else None, inputs,
             )  # fmt: skip
         finally:
             for process in processes:
@@ -1054,9 +1057,11 @@ def run_into_folder(
 def _run_study(
     runs: list, out: Path, jobs: int | None, draw: bool, discard_previous: bool, processes: list,
     output: Any, stop: StopToken, snapshot_at: tuple[float, ...] = (), resume: str | None = None,
+    resume_inputs: dict[str, dict[str, Any]] | None = None,
 ) -> StudyOutcome:  # fmt: skip
     """:func:`run_into_folder`'s runs after its checks (``runs`` as :func:`_study` gives them; every run
-    takes the snapshots ``snapshot_at``, the main run goes on from the snapshot file ``resume``)."""
+    takes the snapshots ``snapshot_at``, the main run goes on from the snapshot file ``resume`` with
+    the held inputs ``resume_inputs``)."""
     from ...runner import StudyRun, run_study
     from ..products import REF
     from ..runs import COMPANIONS, RUN_FILES
@@ -1069,7 +1074,7 @@ def _run_study(
     print_unconnected(runs[0][0])
     return run_study(
         [
-            StudyRun(system, label, rel, snapshot_at, resume if rel == "" else None)
+            StudyRun(system, label, rel, snapshot_at, resume if rel == "" else None, resume_inputs or {})
             for system, label, rel in runs
         ],
         out,
@@ -1094,9 +1099,11 @@ def _run_in_memory(
     stop: StopToken | None = None,
     snapshot_at: Sequence[float] = (),
     resume: Snapshot | None = None,
+    resume_inputs: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> RunResult:
     """One run in this process; nothing written (``stop``: polled by the master; None: the master
-    handles Ctrl-C itself; ``snapshot_at``, ``resume``: the snapshots to take, the one to go on from)."""
+    handles Ctrl-C itself; ``snapshot_at``, ``resume``, ``resume_inputs``: the snapshots to take, the
+    one to go on from and the held inputs set then)."""
     from ...console import MESSAGES_SHOWN, print_messages
     from ...master import simulate
     from ...provenance import run_metadata
@@ -1113,6 +1120,7 @@ def _run_in_memory(
         stop=stop,
         snapshot_at=snapshot_at,
         resume=resume,
+        resume_inputs=resume_inputs,
     )
     wall = time.perf_counter() - started
     exchange, derived = None, {}
@@ -1231,8 +1239,11 @@ def run(
             if outcome.ok:
                 return load(folder)
             _raise_unfinished(outcome)
+        inputs: dict[str, dict[str, Any]] = {}
         if snapshot is not None:
-            runs = _continued(snapshot, spec, overrides, plant_path, controller_path, ssp_dir, False, native)
+            runs, inputs = _continued(
+                snapshot, spec, overrides, plant_path, controller_path, ssp_dir, False, native
+            )
         else:
             runs = _study(spec, overrides, plant_path, controller_path, companion, ssp_dir, False, native)
         if times:
@@ -1244,7 +1255,7 @@ def run(
                 if token.requested and done:  # stopped: the runs not started are not run
                     break
                 done[rel or MAIN_RUN] = _run_in_memory(
-                    system, label, rel or MAIN_RUN, token, times, snapshot if rel == "" else None
+                    system, label, rel or MAIN_RUN, token, times, snapshot if rel == "" else None, inputs
                 )
         study = StudyResult(done)
         failed = [r for r in done.values() if r.status != "ok"]

@@ -1,0 +1,237 @@
+"""Snapshots in the master (orchestrator.snapshot): a run cut at t_K and continued from its snapshot gives
+the uninterrupted run's rows from t_K on, and a bad snapshot is refused before anything runs.
+
+Every comparison of numbers is ``np.array_equal`` (identity, bit for bit): the continued run makes the
+same FMI calls with the same arguments on FMUs put back in the same state, so nothing may differ, not
+even by rounding. The runs are 2 s of the default study (or shorter), cut at 1 s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import shutil
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from softarm.orchestrator.master import simulate
+from softarm.orchestrator.snapshot import (
+    CHECKSUM,
+    MANIFEST,
+    Snapshot,
+    SnapshotError,
+    check_snapshot,
+    held_input_overrides,
+    read_snapshot,
+    snapshot_steps,
+)
+from softarm.orchestrator.study.runs import load_scenario
+from softarm.orchestrator.system import apply_overrides, replace_fmu, system_to_dict
+
+
+@pytest.fixture(scope="module")
+def system(fmu_dir: Path, plant_fmu: Path, controller_fmu: Path):
+    """The default study cut to 2 s (the session's pythonfmu FMUs)."""
+    loaded, _ = load_scenario("default", fmu_dir)
+    return apply_overrides(loaded, ["experiment.stop=2.0"])
+
+
+@pytest.fixture(scope="module")
+def whole(system):
+    """The uninterrupted run."""
+    return simulate(system, validate=False)
+
+
+@pytest.fixture(scope="module")
+def cut(system):
+    """The same run with a snapshot at 1 s (and one at 0.5 s)."""
+    return simulate(system, validate=False, snapshot_at=[1.0, 0.5])
+
+
+def test_a_snapshot_leaves_the_run_unchanged(whole, cut) -> None:
+    assert np.array_equal(whole.data, cut.data)
+    assert [s.time for s in cut.snapshots] == [0.5, 1.0]
+    assert [s.step for s in cut.snapshots] == [500, 1000]
+    assert [s.rows for s in cut.snapshots] == [500, 1000]  # every step recorded: row k is step k
+
+
+def test_continued_run_equals_the_uninterrupted_rows(system, whole, cut, tmp_path: Path) -> None:
+    snap = cut.snapshots[1]
+    path = snap.write(tmp_path / "at1.snapshot")
+    again = read_snapshot(path)
+    assert again.to_bytes() == snap.to_bytes()  # the file holds the whole snapshot
+    continued = simulate(system, validate=False, resume=again)
+    assert continued.error is None
+    assert continued.columns == whole.columns
+    assert continued.data[0, 0] == 1.0
+    assert np.array_equal(continued.data, whole.data[snap.rows :])
+
+
+def test_a_continued_run_can_snapshot_again(system, whole, cut) -> None:
+    first = cut.snapshots[0]  # 0.5 s
+    middle = simulate(system, validate=False, resume=first, snapshot_at=[1.0])
+    assert np.array_equal(middle.data, whole.data[first.rows :])
+    (second,) = middle.snapshots
+    assert second.rows == cut.snapshots[1].rows
+    assert second.to_bytes() == cut.snapshots[1].to_bytes()  # the same state, the same bytes
+    last = simulate(system, validate=False, resume=second)
+    assert np.array_equal(last.data, whole.data[second.rows :])
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["experiment.algorithm=jacobi", "experiment.order=plant,controller"],
+        ["experiment.record_every=7"],
+        ["experiment.final_row=hold"],
+    ],
+)
+def test_other_algorithms_and_recordings(system, overrides) -> None:
+    varied = apply_overrides(system, ["experiment.stop=0.2", *overrides])
+    whole = simulate(varied, validate=False)
+    cut = simulate(varied, validate=False, snapshot_at=[0.1])
+    assert np.array_equal(whole.data, cut.data)
+    (snap,) = cut.snapshots
+    continued = simulate(varied, validate=False, resume=snap)
+    assert np.array_equal(continued.data, whole.data[snap.rows :])
+    # record_every = 7: step 100 is not recorded, the continued run starts at the next recorded step
+    assert continued.data[0, 0] == whole.data[snap.rows, 0] >= 0.1
+
+
+def test_a_longer_stop_goes_on_as_the_longer_run(system, cut) -> None:
+    longer = apply_overrides(system, ["experiment.stop=2.5"])
+    reference = simulate(longer, validate=False)
+    continued = simulate(longer, validate=False, resume=cut.snapshots[1])
+    # rows after t = 2 s too: the FMUs were set up with the shorter stop and go on past it
+    assert np.array_equal(continued.data, reference.data[1000:])
+    assert continued.data[-1, 0] == 2.5
+
+
+def test_an_unconnected_input_may_change(system, cut) -> None:
+    rest, inputs = held_input_overrides(system, ["controller.q1_ref=0.25", "experiment.stop=2.0"])
+    assert rest == ["experiment.stop=2.0"] and inputs == {"controller": {"q1_ref": 0.25}}
+    continued = simulate(system, validate=False, resume=cut.snapshots[1], resume_inputs=inputs)
+    assert continued.error is None
+    assert np.all(continued["controller.q1_ref"] == 0.25)  # set after the state was restored
+    with pytest.raises(SnapshotError, match=r"plant.P1a is an input driven by a connection"):
+        held_input_overrides(system, ["plant.P1a=1e5"])
+
+
+@pytest.mark.parametrize(
+    ("override", "words"),
+    [
+        ("controller.K_s1=3.0", "controller.K_s1 = 3.0 (the snapshot's: its start value) cannot change: "
+         "it is a fixed parameter"),
+        ("experiment.step=0.002", "experiment.step = 0.002 (the snapshot's: 0.001) cannot change"),
+        ("plant.q1dot_0=1.0", "plant.q1dot_0 = 1.0 (the snapshot's: 1.2566370614359172) cannot change"),
+        ("experiment.stop=1.0", "experiment.stop = 1.0 s is not after the snapshot's time 1.0 s"),
+    ],
+)  # fmt: skip
+def test_changes_that_fmi_forbids_after_initialisation_are_refused(system, cut, override, words) -> None:
+    with pytest.raises(SnapshotError) as refused:
+        simulate(apply_overrides(system, [override]), validate=False, resume=cut.snapshots[1])
+    assert words in str(refused.value)
+    assert "\n" not in str(refused.value)
+
+
+def test_another_system_is_refused(system, cut) -> None:
+    fewer = dataclasses.replace(system, record=("plant.*",))
+    with pytest.raises(SnapshotError, match=r"a snapshot of another system \(its record differ"):
+        check_snapshot(cut.snapshots[1], fewer)
+    alone = dataclasses.replace(system, components=system.components[:1], connections=())
+    with pytest.raises(SnapshotError, match=r"a snapshot of another system \(instances controller, plant"):
+        check_snapshot(cut.snapshots[1], alone)
+
+
+def test_another_fmu_is_refused(system, cut, fmu_dir: Path, tmp_path: Path) -> None:
+    from softarm.fmus.build import build_fmu, fmu_spec
+
+    pulse = build_fmu(fmu_spec("TorquePulse"), fmu_dir)
+    other = replace_fmu(system, "plant", pulse)
+    with pytest.raises(SnapshotError, match=r"plant is another FMU .* has GUID"):
+        check_snapshot(cut.snapshots[1], other)
+    # the same GUID in another file: a copy with one more entry
+    copy = tmp_path / "SoftArmPlant.fmu"
+    shutil.copy(system.component("plant").fmu, copy)
+    with zipfile.ZipFile(copy, "a") as archive:
+        archive.writestr("documentation/note.txt", "changed")
+    with pytest.raises(SnapshotError, match=r"plant's FMU file is not the one the snapshot was taken with"):
+        check_snapshot(cut.snapshots[1], replace_fmu(system, "plant", copy))
+    # the very file elsewhere (another clone) is the same FMU
+    same = tmp_path / "elsewhere.fmu"
+    shutil.copy(system.component("plant").fmu, same)
+    assert check_snapshot(cut.snapshots[1], replace_fmu(system, "plant", same)) == {}
+
+
+def test_another_version_is_refused(system, cut) -> None:
+    older = dataclasses.replace(cut.snapshots[1], version="0.0.1")
+    again = read_snapshot(older.to_bytes(), "old.snapshot")
+    with pytest.raises(SnapshotError, match=r"t = 1.0 s: taken by softarm 0.0.1, this is softarm .*: a "
+                       r"snapshot continues only in the version that took it"):  # fmt: skip
+        simulate(system, validate=False, resume=again)
+
+
+def _members(data: bytes) -> dict[str, bytes]:
+    with zipfile.ZipFile(io.BytesIO(data)) as archive:
+        return {name: archive.read(name) for name in archive.namelist()}
+
+
+def _zipped(members: dict[str, bytes]) -> bytes:
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    return buffer.getvalue()
+
+
+def test_a_cut_or_altered_file_is_refused(cut) -> None:
+    data = cut.snapshots[1].to_bytes()
+    with pytest.raises(SnapshotError, match=r"x: not a complete softarm snapshot \(cut short"):
+        read_snapshot(data[: len(data) - 100], "x")
+    # an edited snapshot.json (the archive itself intact): its sha256 no longer matches
+    members = _members(data)
+    manifest = json.loads(members[MANIFEST])
+    manifest["step"] = 999
+    edited = {**members, MANIFEST: json.dumps(manifest).encode()}
+    with pytest.raises(SnapshotError, match=r"x: altered since it was written \(the sha256 of snapshot.json"):
+        read_snapshot(_zipped(edited), "x")
+    # an FMU state replaced by another (both hashes of snapshot.json intact)
+    state = next(n for n in members if n.endswith("plant.fmustate"))
+    other = {**members, state: members[state].replace(b"1", b"2", 1)}
+    with pytest.raises(SnapshotError, match=r"x: altered since it was written \(the FMU state of plant"):
+        read_snapshot(_zipped(other), "x")
+    # a byte flipped in the compressed data: the archive's own CRC finds it
+    flipped = bytearray(data)
+    offset = data.index(b"fmu-states/plant.fmustate") + 60
+    flipped[offset] ^= 0xFF
+    with pytest.raises(SnapshotError, match=r"x: (altered|not a complete)"):
+        read_snapshot(bytes(flipped), "x")
+    # another file altogether
+    with pytest.raises(SnapshotError, match=r"no ZIP directory"):
+        read_snapshot(b"not a snapshot", "x")
+    assert CHECKSUM in members
+
+
+def test_snapshot_times_are_on_the_grid(system) -> None:
+    exp = system.experiment
+    assert snapshot_steps(exp, [1.0, 0.001, 1.0]) == (1, 1000)
+    with pytest.raises(SnapshotError, match=r"1.0005 s is not a communication point"):
+        snapshot_steps(exp, [1.0005])
+    for outside in (0.0, 2.0, 3.0):
+        with pytest.raises(SnapshotError, match=r"outside the run"):
+            snapshot_steps(exp, [outside])
+
+
+def test_the_format_holds_what_it_says(cut, system) -> None:
+    snap = cut.snapshots[1]
+    members = _members(snap.to_bytes())
+    manifest = json.loads(members[MANIFEST])
+    assert manifest["format"] == "softarm-snapshot" and manifest["format_version"] == 1
+    assert manifest["system"] == json.loads(json.dumps(system_to_dict(system)))
+    assert {c["instance"] for c in manifest["components"]} == {"plant", "controller"}
+    for c in manifest["components"]:
+        assert members[c["state"]] == snap.component(c["instance"]).state
+    assert isinstance(snap, Snapshot) and len(manifest["master"]["outputs"]) == len(snap.outputs)
