@@ -47,10 +47,13 @@ __all__ = [
     "SnapshotError",
     "check_snapshot",
     "check_snapshot_times",
+    "held_input",
     "held_input_overrides",
+    "held_inputs",
     "read_snapshot",
     "snapshot_name",
     "snapshot_steps",
+    "why_not_changeable",
 ]
 
 #: the format's name and version (``snapshot.json``'s ``format`` and ``format_version``)
@@ -433,29 +436,85 @@ def held_input_overrides(
     SnapshotError
         An override of an input that a connection drives (its value comes from its source).
     """
-    from .interface import fmu_interface
     from .system import parse_value
 
-    driven = {(c.target, c.target_var) for c in system.connections}
     rest: list[str] = []
     inputs: dict[str, dict[str, Value]] = {}
     for item in overrides:
         target, eq, raw = item.partition("=")
-        inst, _, name = target.strip().partition(".")
-        comp = next((c for c in system.components if c.name == inst.strip()), None)
-        var = None
-        if eq and comp is not None and comp.fmu is not None and Path(comp.fmu).is_file():
-            var = fmu_interface(comp.fmu).variables.get(comp.fmu_name(name.strip()))
-        if comp is None or var is None or var.causality != "input":
+        name = target.strip()
+        if eq and held_input(system, name, item):
+            held = held_inputs(system, {name: parse_value(raw)})[1]
+            for inst, values in held.items():
+                inputs.setdefault(inst, {}).update(values)
+        else:
             rest.append(item)
-            continue
-        if (comp.name, name.strip()) in driven:
-            raise SnapshotError(
-                f"{item}: {comp.name}.{name.strip()} is an input driven by a connection (its value comes "
-                "from its source at every step)"
-            )
-        inputs.setdefault(comp.name, {})[var.name] = parse_value(raw)
     return rest, inputs
+
+
+def held_input(system: System, name: str, what: str | None = None) -> bool:
+    """Whether ``instance.variable`` names an input of its FMU that no connection drives.
+
+    Raises
+    ------
+    SnapshotError
+        It names an input that a connection drives (``what``: how the message names it).
+    """
+    from .interface import fmu_interface
+
+    inst, _, var_name = name.partition(".")
+    comp = next((c for c in system.components if c.name == inst), None)
+    if comp is None or comp.fmu is None or not Path(comp.fmu).is_file():
+        return False
+    var = fmu_interface(comp.fmu).variables.get(comp.fmu_name(var_name))
+    if var is None or var.causality != "input":
+        return False
+    if any(c.target == inst and c.target_var == var_name for c in system.connections):
+        raise SnapshotError(
+            f"{what or name}: {name} is an input driven by a connection (its value comes from its "
+            "source at every step)"
+        )
+    return True
+
+
+def held_inputs(
+    system: System, values: Mapping[str, Value]
+) -> tuple[dict[str, Value], dict[str, dict[str, Value]]]:
+    """Split ``{instance.name: value}``: the held inputs (:func:`held_input`), as ``{instance: {FMU
+    variable name: value}}`` to set once a snapshot is restored, and the others, unchanged."""
+    rest: dict[str, Value] = {}
+    inputs: dict[str, dict[str, Value]] = {}
+    for name, value in values.items():
+        if held_input(system, name):
+            inst, _, var_name = name.partition(".")
+            inputs.setdefault(inst, {})[system.component(inst).fmu_name(var_name)] = value
+        else:
+            rest[name] = value
+    return rest, inputs
+
+
+def why_not_changeable(system: System, name: str) -> str | None:
+    """Why ``instance.name`` (or ``experiment.KEY``) may not change in a run that goes on from a
+    snapshot; None if it may (a tunable parameter, a held input, ``experiment.stop``)."""
+    from .interface import fmu_interface
+
+    inst, _, var_name = name.partition(".")
+    if inst == "experiment":
+        return None if var_name == "stop" else f"experiment.{var_name} cannot change: {_ALLOWED}"
+    comp = next((c for c in system.components if c.name == inst), None)
+    if comp is None or comp.fmu is None:
+        return f"{name}: no such instance with an FMU"
+    var = fmu_interface(comp.fmu).variables.get(comp.fmu_name(var_name))
+    if var is None:
+        return f"{name} is not a variable of {comp.fmu}"
+    if var.causality == "parameter" and var.variability == "tunable":
+        return None
+    try:
+        if held_input(system, name):
+            return None
+    except SnapshotError as exc:
+        return str(exc)
+    return f"{name} cannot change: it is a {var.variability} {var.causality}; {_ALLOWED}"
 
 
 def fmu_sha256(path: str | Path) -> str:

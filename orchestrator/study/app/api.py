@@ -1359,6 +1359,7 @@ def sweep_outcome(
     log: Callable[[str], None] | None = None,
     native: bool = False,
     stop: StopToken | None = None,
+    from_snapshot: str | Path | None = None,
 ) -> SweepOutcome:
     """``softarm sweep``: check a sweep description, run it into ``out``, return how it ended.
 
@@ -1381,6 +1382,8 @@ def sweep_outcome(
         pythonfmu FMUs.
     stop
         Stop requests from elsewhere (another thread): the sweep stops as on Ctrl-C.
+    from_snapshot
+        As for :func:`sweep` (the description's ``from_snapshot``, given here instead).
 
     Returns
     -------
@@ -1407,7 +1410,19 @@ def sweep_outcome(
     if scheduler and workers:
         raise ApiError("workers sizes the local cluster; an external scheduler has its own")
     fmu_dir = ensure_fmus()
-    if isinstance(description, Mapping):
+    if from_snapshot is not None:  # the description's key, given here: one path for both
+        import tomllib
+
+        from ..sweep.description import resolve_sweep_path
+
+        source, base_dir = "the sweep description given", Path.cwd()
+        if not isinstance(description, Mapping):
+            source, path = str(description), resolve_sweep_path(description)
+            description = tomllib.loads(path.read_text(encoding="utf-8"))
+            base_dir = path.resolve().parent  # its base is relative to the file, as load_sweep has it
+        description = {**description, "from_snapshot": os.path.abspath(from_snapshot)}
+        spec, system = check_sweep(description, source, base_dir, fmu_dir)
+    elif isinstance(description, Mapping):
         spec, system = check_sweep(description, "the sweep description given", Path.cwd(), fmu_dir)
     else:
         spec, system = load_sweep(description, fmu_dir)
@@ -1415,6 +1430,10 @@ def sweep_outcome(
         from ..native import use_native
 
         system = use_native(system)
+        if spec.snapshot is not None:  # the snapshot was checked against the base's own FMUs
+            from ...snapshot import check_snapshot, read_snapshot
+
+            check_snapshot(read_snapshot(spec.snapshot), system)
     say = log or (lambda line: print(line, file=sys.stderr))
     say(
         f"sweep {spec.source}: {spec.size} samples ({len(spec.grid)} grid axes, {len(spec.draws)} random "
@@ -1442,6 +1461,7 @@ def sweep(
     out: str | Path | None = None,
     serial: bool = False,
     stop: StopToken | None = None,
+    from_snapshot: str | Path | None = None,
 ) -> pd.DataFrame:
     """Run a parameter grid / Monte Carlo sweep of co-simulations on Dask; return its result table.
 
@@ -1463,6 +1483,12 @@ def sweep(
         ``stop.request()`` (from another thread) stops the sweep: no sample is started after it, the
         samples in flight are cancelled (serially: the one running stops at its next communication
         point and is not a result). Without one, Ctrl-C does the same.
+    from_snapshot : str or Path, optional
+        A snapshot of the base (``softarm run --snapshot-at``): every sample goes on from its time, with
+        the rows and metrics of running it from 0 (docs: Snapshots). The sweep may then vary only what
+        FMI allows after initialisation: tunable parameters, inputs that no connection drives (held
+        references, external torques) and ``experiment.stop``. Also the description's key
+        ``from_snapshot``.
 
     Returns
     -------
@@ -1494,6 +1520,7 @@ def sweep(
                 serial=serial,
                 draw=out is not None,
                 stop=stop,
+                from_snapshot=from_snapshot,
             )
         except SweepNotStartedError as exc:  # stopped while connecting: nothing was run or changed
             raise Interrupted(str(exc)) from None

@@ -8,6 +8,7 @@ A sweep names a base scenario and what varies::
     windows = [[30, 40]]                   # optional: error windows [s] (default: the last 10 s)
     keep_results = false                   # write every run's full results under runs/
     recycle_after = 250                    # samples instantiating FMUs per worker before it restarts
+    from_snapshot = "A/snapshot-t20.snapshot"   # optional: every sample goes on from this snapshot
 
     [grid]                                 # full factorial over the axes, in the order written
     "controller.Lambda1" = [5, 10, 20]
@@ -27,6 +28,12 @@ A sweep names a base scenario and what varies::
 
 Every problem is collected and reported at once, one line each (:class:`SweepDescriptionError`);
 parameter names, causality and types are checked against the FMUs' model descriptions.
+
+A sweep ``from_snapshot`` (a file of ``softarm run --snapshot-at``, relative to the description) steps
+each sample from the snapshot's time only: its base must be the snapshot's system, and it may vary only
+what FMI lets a run change after initialisation (tunable parameters, inputs that no connection drives,
+such as a held reference or external torque, and ``experiment.stop``); its metrics are computed on
+the rows from the snapshot's time on (:mod:`orchestrator.snapshot`).
 """
 
 from __future__ import annotations
@@ -54,7 +61,17 @@ __all__ = [
 
 STUDY_DIR = Path(__file__).resolve().parent / "studies"
 DISTRIBUTIONS = ("uniform", "normal", "lognormal")
-_TOP_KEYS = {"base", "set", "grid", "random", "metrics", "windows", "keep_results", "recycle_after"}
+_TOP_KEYS = {
+    "base",
+    "set",
+    "grid",
+    "random",
+    "metrics",
+    "windows",
+    "keep_results",
+    "recycle_after",
+    "from_snapshot",
+}
 _RANDOM_KEYS = {"seed", "samples", "latin_hypercube", "parameters"}
 _DIST_KEYS = {
     "uniform": {"low", "high"},
@@ -127,6 +144,11 @@ class SweepSpec:
         a worker keeps its FMU instances between samples, so normally only its first sample does).
     nominal
         Nominal value of every varied parameter (scenario value, else the FMU's start value).
+    snapshot
+        The snapshot file every sample goes on from (None: from the start).
+    held
+        The names in ``set`` and the varied ones that are inputs no connection drives (a sweep from a
+        snapshot sets them once the snapshot's state is restored).
     """
 
     source: str
@@ -144,6 +166,8 @@ class SweepSpec:
     keep_results: bool
     recycle_after: int
     nominal: dict[str, Value] = field(default_factory=dict)
+    snapshot: Path | None = None
+    held: tuple[str, ...] = ()
 
     @property
     def parameters(self) -> tuple[str, ...]:
@@ -231,7 +255,8 @@ def check_sweep(raw: Mapping[str, Any], source: str, base_dir: Path, fmu_dir: Pa
             problems.append(f"unknown key {key!r}{did_you_mean(key, _TOP_KEYS)}")
 
     system, base = _base(raw, base_dir, fmu_dir, problems)
-    params = _parameter_table(system) if system is not None else None
+    snapshot = _snapshot_path(raw, base_dir, problems)
+    params = _parameter_table(system, snapshot is not None) if system is not None else None
 
     fixed: dict[str, Value] = {}
     for name, value in _mapping(raw, "set", problems).items():
@@ -322,6 +347,9 @@ def check_sweep(raw: Mapping[str, Any], source: str, base_dir: Path, fmu_dir: Pa
                 nom = nominal.get(name)
                 if mode == "scale" and (not isinstance(nom, int | float) or isinstance(nom, bool)):
                     problems.append(f"grid.{axis}: {name} has no numeric nominal value to scale ({nom!r})")
+    held: tuple[str, ...] = ()
+    if snapshot is not None and system is not None and not problems:
+        held = _check_snapshot(snapshot, system, fixed, (*varied, *draws), problems)
     if problems:
         raise SweepDescriptionError(source, problems)
     draws = {name: _absolute(d, nominal[name]) for name, d in draws.items()}
@@ -341,10 +369,12 @@ def check_sweep(raw: Mapping[str, Any], source: str, base_dir: Path, fmu_dir: Pa
         keep_results=keep,
         recycle_after=recycle,
         nominal=nominal,
+        snapshot=snapshot,
+        held=held,
     )
     from .task import apply_values
 
-    return spec, apply_values(system, fixed)
+    return spec, apply_values(system, {k: v for k, v in fixed.items() if k not in held})
 
 
 # ------------------------------------------------------------------------------------- pieces
@@ -373,17 +403,59 @@ def _base(raw: Mapping[str, Any], base_dir: Path, fmu_dir: Path, problems: list[
     return system, base
 
 
-def _parameter_table(system: Any) -> dict[str, tuple[str, Value | None]]:
-    """``instance.contract_name -> (type, start)`` of every parameter of every FMU, plus experiment."""
+def _snapshot_path(raw: Mapping[str, Any], base_dir: Path, problems: list[str]) -> Path | None:
+    """``from_snapshot``, relative to the description's folder; None without one."""
+    given = raw.get("from_snapshot")
+    if given is None:
+        return None
+    if not isinstance(given, str):
+        problems.append(f"from_snapshot: must be a file name, got {given!r}")
+        return None
+    path = (base_dir / given).resolve()
+    if not path.is_file():
+        problems.append(f"from_snapshot: {path} is not a file")
+        return None
+    return path
+
+
+def _check_snapshot(
+    path: Path, system: Any, fixed: Mapping[str, Value], varied: Sequence[str], problems: list[str]
+) -> tuple[str, ...]:
+    """Check that the base (with ``set``) goes on from the snapshot and that every varied name may change
+    after initialisation; the names in ``set`` and ``varied`` that are held inputs."""
+    from ...snapshot import SnapshotError, check_snapshot, held_inputs, read_snapshot, why_not_changeable
+    from .task import apply_values
+
+    try:
+        snapshot = read_snapshot(path)
+        rest, _ = held_inputs(system, fixed)
+        check_snapshot(snapshot, apply_values(system, rest))
+        names = (*fixed, *varied)
+        held = tuple(n for n in names if n not in held_inputs(system, {n: 0.0})[0])
+    except SnapshotError as exc:
+        problems.append(f"from_snapshot: {exc}")
+        return ()
+    for name in dict.fromkeys(varied):
+        why = why_not_changeable(system, name)
+        if why is not None:
+            problems.append(f"{name}: cannot vary in a sweep from a snapshot: {why}")
+    return held
+
+
+def _parameter_table(system: Any, held_inputs: bool = False) -> dict[str, tuple[str, Value | None]]:
+    """``instance.contract_name -> (type, start)`` of every parameter of every FMU, plus experiment;
+    ``held_inputs``: the inputs no connection drives too (a sweep from a snapshot sets them)."""
     from ...interface import fmu_interface, typed_start
 
     table: dict[str, tuple[str, Value | None]] = {f"experiment.{k}": ("Real", None) for k in _EXPERIMENT_REAL}
+    driven = {(c.target, c.target_var) for c in system.connections}
     for comp in system.components:
         if comp.fmu is None:
             continue
         back = {fmu_name: contract for contract, fmu_name in comp.rename.items()}
         for v in fmu_interface(comp.fmu).variables.values():
-            if v.causality != "parameter":
+            held = v.causality == "input" and (comp.name, back.get(v.name, v.name)) not in driven
+            if v.causality != "parameter" and not (held_inputs and held):
                 continue
             table[f"{comp.name}.{back.get(v.name, v.name)}"] = (v.type, typed_start(v.start, v.type))
         for pname, value in comp.parameters.items():

@@ -394,7 +394,8 @@ def run_sweep(
         written.
     """
     say = log or (lambda text: print(text, file=sys.stderr, flush=True))
-    job = make_job(system, spec.base, spec.metrics, spec.windows, spec.keep_results)
+    held = {name: value for name, value in spec.fixed.items() if name in spec.held}
+    job = make_job(system, spec.base, spec.metrics, spec.windows, spec.keep_results, spec.snapshot, held)
     digest = sweep_digest(spec, job)
     samples = make_samples(spec)
     output = OutputTransaction(out_dir, SWEEP_FOLDER, say)
@@ -601,7 +602,10 @@ def sweep_digest(spec: SweepSpec, job: Mapping[str, Any]) -> str:
 
     A changed description, base scenario or FMU makes ``--resume`` refuse the old journal.
     """
-    text = json.dumps({"sweep": spec.digest(), "system": job["system"]}, sort_keys=True, default=str)
+    identity = {"sweep": spec.digest(), "system": job["system"]}
+    if job.get("snapshot") is not None:  # the journal belongs to this snapshot's bytes too
+        identity["snapshot"] = hashlib.sha256(job["snapshot"]).hexdigest()
+    text = json.dumps(identity, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 
 

@@ -223,11 +223,20 @@ def metric_record(system: System) -> tuple[str, ...] | None:
 
 
 def make_job(
-    system: System, label: str, metrics: Sequence[str], windows: Sequence[tuple[float, float]], keep: bool
+    system: System,
+    label: str,
+    metrics: Sequence[str],
+    windows: Sequence[tuple[float, float]],
+    keep: bool,
+    snapshot: Path | None = None,
+    held: Mapping[str, Value] | None = None,
 ) -> dict[str, Any]:
     """What every sample task carries: the system with FMUs by sha256, the FMU bytes, what to compute;
-    ``record``: what a sample records (None: what the system says; see :func:`metric_record`)."""
-    record = None if keep else metric_record(system)
+    ``record``: what a sample records (None: what the system says; see :func:`metric_record`);
+    ``snapshot``: the bytes of the snapshot file each sample goes on from, and ``held``: the held
+    inputs of the sweep's ``set`` (set once it is restored)."""
+    # from a snapshot the run records what the snapshot's run did: the master's values are laid out so
+    record = None if keep or snapshot is not None else metric_record(system)
     data = system_to_dict(system)
     fmus: dict[str, bytes] = {}
     for entry in data["components"].values():
@@ -244,6 +253,8 @@ def make_job(
         "windows": [list(w) for w in windows],
         "keep_results": keep,
         "record": None if record is None else list(record),
+        "snapshot": snapshot.read_bytes() if snapshot is not None else None,
+        "held": dict(held or {}),
     }
 
 
@@ -397,10 +408,25 @@ def _simulate(
             entry["fmu"] = str(paths[entry["fmu"]])
     if job.get("record") is not None:
         data["record"] = {"variables": list(job["record"])}
-    system = apply_values(system_from_dict(data), values)
+    base = system_from_dict(data)
+    resume, inputs = None, None
+    if job.get("snapshot") is not None:  # a sweep from a snapshot: held inputs are set once restored
+        from ...snapshot import held_inputs, read_snapshot
+
+        resume = read_snapshot(job["snapshot"], "the sweep's snapshot")
+        values, inputs = held_inputs(base, {**job.get("held", {}), **values})
+    system = apply_values(base, values)
     validate = not all(passed_validation(path) for path in paths.values())  # once per machine and FMU
     pool = cache.pool if cache is not None else None
-    results = simulate(system, raise_on_error=False, stop=stop, validate=validate, pool=pool)
+    results = simulate(
+        system,
+        raise_on_error=False,
+        stop=stop,
+        validate=validate,
+        pool=pool,
+        resume=resume,
+        resume_inputs=inputs,
+    )
     kept = None
     if job["keep_results"]:
         kept = {"columns": list(results.columns), "data": results.data}

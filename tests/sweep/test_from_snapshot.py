@@ -1,0 +1,144 @@
+"""A sweep from a snapshot: each sample steps from the snapshot's time only, and its table equals the
+same samples run from 0, bit for bit.
+
+The sweep varies the plant's external torque ``tau_ext1``, an input no connection drives in the default
+study (held at 0): from the snapshot at 1 s each sample sets it once the state is restored, so the
+torque acts from step 1000 on. The same samples from 0 are runs where a TorquePulse FMU drives that
+input with a pulse that starts between t = 0.999 s and 1 s and outlasts the run: the plant receives 0.0
+before step 1000 and the amplitude from step 1000 on, exactly as from the snapshot. The metrics
+compared are those of the rows after the snapshot (the error window [1.5, 2] s, the final estimate
+error, the controller's counters, which the FMU state carries); ``np.array_equal`` (identity): the
+plant and controller make the same calls with the same values on the same states.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from softarm.orchestrator.study.sweep.description import SweepDescriptionError, load_sweep
+from softarm.orchestrator.study.sweep.runner import run_sweep
+
+import softarm
+
+METRICS = [
+    "q1_err_max_1.5_2",
+    "q2_err_max_1.5_2",
+    "q1_err_rms_1.5_2",
+    "q2_err_rms_1.5_2",
+    "pihat_err_final",
+    "n_saturated",
+    "n_nu_clamped",
+]
+TORQUES = [0.0, 0.4, -0.6]
+
+PULSED = """
+connections = [
+    "plant.q1 -> controller.q1", "plant.q2 -> controller.q2",
+    "plant.q1dot -> controller.q1dot", "plant.q2dot -> controller.q2dot",
+    "plant.S1 -> controller.S1", "plant.S2 -> controller.S2",
+    "controller.P1a -> plant.P1a", "controller.P1b -> plant.P1b",
+    "controller.P2a -> plant.P2a", "controller.P2b -> plant.P2b",
+    "pulse.tau1 -> plant.tau_ext1",
+]
+[experiment]
+start = 0.0
+stop = 2.0
+step = 1e-3
+algorithm = "gauss-seidel"
+order = ["controller", "plant", "pulse"]
+[components.plant]
+fmu = "{fmus}/SoftArmPlant.fmu"
+[components.plant.parameters]
+q1dot_0 = 1.2566370614359172
+q2dot_0 = 0.9896016858807851
+[components.controller]
+fmu = "{fmus}/SoftArmController.fmu"
+[components.pulse]
+fmu = "{fmus}/TorquePulse.fmu"
+[components.pulse.parameters]
+start = 0.9995
+duration = 100.0
+[record]
+variables = ["plant.*", "controller.*"]
+"""
+
+
+def _sweep(path: Path, out: Path, fmus: Path):
+    spec, system = load_sweep(path, fmus)
+    with open(os.devnull, "w") as quiet:
+        outcome = run_sweep(spec, system, out, serial=True, log=lambda _: None, stream=quiet)
+    assert outcome.ok == len(TORQUES), outcome.frame
+    return outcome.frame
+
+
+@pytest.fixture(scope="module")
+def snapshot(built_fmus: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    study = softarm.run(set={"experiment.stop": 2.0}, companion=False, snapshot_at=1.0)
+    return study.snapshots[0].write(tmp_path_factory.mktemp("snap") / "at1.snapshot")
+
+
+def test_sweep_from_a_snapshot_equals_the_samples_from_zero(
+    built_fmus: Path, snapshot: Path, sweep_file, tmp_path: Path
+) -> None:
+    metrics = ", ".join(f'"{m}"' for m in METRICS)
+    values = ", ".join(map(repr, TORQUES))
+    late = sweep_file(
+        f'base = "default"\nset = {{ "experiment.stop" = 2.0 }}\nfrom_snapshot = "{snapshot}"\n'
+        f"metrics = [{metrics}]\nwindows = [[1.5, 2.0]]\n"
+        f'[grid]\n"plant.tau_ext1" = [{values}]\n'
+    )
+    scenario = tmp_path / "pulsed.toml"
+    scenario.write_text(PULSED, encoding="utf-8")
+    whole = sweep_file(
+        f'base = "{scenario}"\nmetrics = [{metrics}]\nwindows = [[1.5, 2.0]]\n'
+        f'[grid]\n"pulse.amplitude1" = [{values}]\n'
+    )
+    from_snapshot = _sweep(late, tmp_path / "late", built_fmus)
+    from_zero = _sweep(whole, tmp_path / "whole", built_fmus)
+    assert np.array_equal(from_snapshot[METRICS].to_numpy(), from_zero[METRICS].to_numpy())
+    # the torque matters: the samples differ from one another
+    assert len(set(from_snapshot["q1_err_max_1.5_2"])) == len(TORQUES)
+    # the API's from_snapshot gives the same table as the description's key
+    api = softarm.sweep(
+        {
+            "base": "default",
+            "set": {"experiment.stop": 2.0},
+            "metrics": METRICS,
+            "windows": [[1.5, 2.0]],
+            "grid": {"plant.tau_ext1": TORQUES},
+        },
+        serial=True,
+        from_snapshot=snapshot,
+    )
+    assert np.array_equal(api[METRICS].to_numpy(), from_snapshot[METRICS].to_numpy())
+
+
+def test_a_sweep_from_a_snapshot_varies_only_what_may_change(
+    built_fmus: Path, snapshot: Path, sweep_file
+) -> None:
+    path = sweep_file(
+        f'base = "default"\nset = {{ "experiment.stop" = 2.0 }}\nfrom_snapshot = "{snapshot}"\n'
+        '[grid]\n"controller.Lambda1" = [8.0, 12.0]\n"experiment.step" = [0.002]\n'
+    )
+    with pytest.raises(SweepDescriptionError) as refused:
+        load_sweep(path, built_fmus)
+    problems = refused.value.problems
+    assert problems[0].startswith("controller.Lambda1: cannot vary in a sweep from a snapshot: ")
+    assert "it is a fixed parameter" in problems[0]
+    assert problems[1].startswith("experiment.step: cannot vary in a sweep from a snapshot: ")
+    assert len(problems) == 2
+    driven = sweep_file(
+        f'base = "default"\nset = {{ "experiment.stop" = 2.0 }}\nfrom_snapshot = "{snapshot}"\n'
+        '[grid]\n"plant.P1a" = [1e5]\n'
+    )
+    with pytest.raises(SweepDescriptionError, match=r"grid.plant.P1a: unknown parameter"):
+        load_sweep(driven, built_fmus)  # a driven input is no parameter, from a snapshot or not
+    other = sweep_file(
+        f'base = "disturbance"\nfrom_snapshot = "{snapshot}"\n'
+        '[grid]\n"experiment.stop" = [1.5, 2.0]\n'
+    )
+    with pytest.raises(SweepDescriptionError, match=r"from_snapshot: .*a snapshot of another system"):
+        load_sweep(other, built_fmus)
