@@ -137,8 +137,7 @@ def test_a_sweep_from_a_snapshot_varies_only_what_may_change(
     with pytest.raises(SweepDescriptionError, match=r"grid.plant.P1a: unknown parameter"):
         load_sweep(driven, built_fmus)  # a driven input is no parameter, from a snapshot or not
     other = sweep_file(
-        f'base = "disturbance"\nfrom_snapshot = "{snapshot}"\n'
-        '[grid]\n"experiment.stop" = [1.5, 2.0]\n'
+        f'base = "disturbance"\nfrom_snapshot = "{snapshot}"\n[grid]\n"experiment.stop" = [1.5, 2.0]\n'
     )
     with pytest.raises(SweepDescriptionError, match=r"from_snapshot: .*a snapshot of another system"):
         load_sweep(other, built_fmus)
