@@ -453,6 +453,8 @@ class _Saving:
                 outputs=tuple(b.y.tolist()),
                 inputs=tuple(b.u.tolist()),
                 conversions=plan.conversions,
+                output_names=_output_names(plan),
+                input_names=_input_names(plan),
             )
         )
         return outcome
@@ -474,19 +476,33 @@ class _Saving:
                 m.slave.set_values(self.changes.get(m.name, {}))  # type: ignore[attr-defined]
             except Exception as exc:
                 return StepOutcome(k, 0, failure=StepFailure(m.index, call, t, describe(exc)))
-        plan.buffers.y[:] = snap.outputs  # type: ignore[union-attr]
-        plan.buffers.u[:] = snap.inputs  # type: ignore[union-attr]
+        outputs = dict(zip(snap.output_names, snap.outputs, strict=True))  # type: ignore[union-attr]
+        inputs = dict(zip(snap.input_names, snap.inputs, strict=True))  # type: ignore[union-attr]
+        plan.buffers.y[:] = [outputs[name] for name in _output_names(plan)]
+        plan.buffers.u[:] = [inputs[name] for name in _input_names(plan)]
         return StepOutcome(k, 0)
+
+
+def _output_names(plan: Plan) -> tuple[str, ...]:
+    """``instance.variable`` of each position of the plan's outputs."""
+    return tuple(f"{plan.members[s.member].name}.{s.name}" for s in plan.slots)
+
+
+def _input_names(plan: Plan) -> tuple[str, ...]:
+    """``instance.variable`` of each position of the plan's connected inputs."""
+    return tuple(f"{m.name}.{name}" for m in plan.members for name in m.input_names)
 
 
 def _check_fit(plan: Plan, snapshot: Snapshot) -> None:
     """Refuse a snapshot whose master values or conversions are not those of ``plan``'s run."""
-    b = plan.buffers
-    if len(snapshot.outputs) != b.y.size or len(snapshot.inputs) != b.u.size:
+    missing = sorted(set(_output_names(plan)) - set(snapshot.output_names))
+    if missing:
         raise SnapshotError(
-            f"{snapshot.name}: a snapshot of another system ({len(snapshot.outputs)} outputs and "
-            f"{len(snapshot.inputs)} inputs exchanged; this system exchanges {b.y.size} and {b.u.size})"
+            f"{snapshot.name}: this run reads {', '.join(missing[:3])}, which the snapshot's run did not "
+            "read (record only what it recorded, or less)"
         )
+    if sorted(_input_names(plan)) != sorted(snapshot.input_names):
+        raise SnapshotError(f"{snapshot.name}: a snapshot of another system (its connected inputs differ)")
     if [dict(c) for c in snapshot.conversions] != [dict(c) for c in plan.conversions]:
         raise SnapshotError(f"{snapshot.name}: a snapshot of another system (its unit conversions differ)")
 

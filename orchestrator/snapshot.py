@@ -22,6 +22,7 @@ initialisation. Each refusal is one line (:class:`SnapshotError`).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 import json
@@ -130,6 +131,9 @@ class Snapshot:
         Every instance's FMU identity and state, in execution order.
     outputs, inputs
         The master's exchange arrays at t_K (every output read, every connected input as last set).
+    output_names, input_names
+        Whose value each entry of ``outputs`` and ``inputs`` is (``instance.FMU variable name``): a run
+        that records less reads fewer outputs, and takes its values by name.
     conversions
         The run's unit conversions (:attr:`orchestrator.plan.Plan.conversions`).
     path
@@ -145,6 +149,8 @@ class Snapshot:
     outputs: tuple[float, ...] = field(repr=False)
     inputs: tuple[float, ...] = field(repr=False)
     conversions: tuple[Mapping[str, Any], ...] = field(default=(), repr=False)
+    output_names: tuple[str, ...] = field(default=(), repr=False)
+    input_names: tuple[str, ...] = field(default=(), repr=False)
     path: Path | None = None
 
     def component(self, instance: str) -> ComponentState:
@@ -186,6 +192,8 @@ class Snapshot:
             "master": {
                 "outputs": list(self.outputs),
                 "inputs": list(self.inputs),
+                "output_names": list(self.output_names),
+                "input_names": list(self.input_names),
                 "conversions": [dict(c) for c in self.conversions],
             },
         }
@@ -374,6 +382,8 @@ def read_snapshot(source: str | Path | bytes, name: str | None = None) -> Snapsh
                 components=tuple(components),
                 outputs=tuple(float(v) for v in master["outputs"]),
                 inputs=tuple(float(v) for v in master["inputs"]),
+                output_names=tuple(str(v) for v in master["output_names"]),
+                input_names=tuple(str(v) for v in master["input_names"]),
                 conversions=tuple(master["conversions"]),
                 path=path,
             )
@@ -518,7 +528,14 @@ def why_not_changeable(system: System, name: str) -> str | None:
 
 
 def fmu_sha256(path: str | Path) -> str:
-    """The sha256 of an FMU file."""
+    """The sha256 of an FMU file (computed once per file, size and modification time: a sweep's
+    samples check the same files)."""
+    stat = os.stat(path)
+    return _sha256_of(str(path), stat.st_size, stat.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=64)
+def _sha256_of(path: str, size: int, mtime_ns: int) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -577,7 +594,7 @@ def _changes(snapshot: Snapshot, system: System) -> dict[str, dict[str, Value]]:
             f"{name}: experiment.stop = {system.experiment.stop!r} s is not after the snapshot's time "
             f"{snapshot.time!r} s"
         )
-    for key in ("connections", "record"):
+    for key in ("connections",):  # the record may differ: the master takes its values by name
         if mine.get(key) != theirs.get(key):
             raise SnapshotError(f"{name}: a snapshot of another system (its {key} differ from this system's)")
     driven = {(c.target, system.component(c.target).fmu_name(c.target_var)) for c in system.connections}

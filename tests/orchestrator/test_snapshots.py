@@ -137,10 +137,20 @@ def test_changes_that_fmi_forbids_after_initialisation_are_refused(system, cut, 
     assert "\n" not in str(refused.value)
 
 
+def test_a_run_may_record_less_not_more(system, whole, cut) -> None:
+    fewer = dataclasses.replace(system, record=("plant.q1", "controller.P1a"))
+    continued = simulate(fewer, validate=False, resume=cut.snapshots[1])
+    for name in ("plant.q1", "controller.P1a"):  # its values are taken by name
+        assert np.array_equal(continued[name], whole[name][1000:])
+    (narrow,) = simulate(fewer, validate=False, snapshot_at=[1.0]).snapshots
+    with pytest.raises(SnapshotError, match=r"this run reads .*, which the snapshot's run did not read"):
+        simulate(system, validate=False, resume=narrow)
+
+
 def test_another_system_is_refused(system, cut) -> None:
-    fewer = dataclasses.replace(system, record=("plant.*",))
-    with pytest.raises(SnapshotError, match=r"a snapshot of another system \(its record differ"):
-        check_snapshot(cut.snapshots[1], fewer)
+    rewired = dataclasses.replace(system, connections=system.connections[1:])
+    with pytest.raises(SnapshotError, match=r"a snapshot of another system \(its connections differ"):
+        check_snapshot(cut.snapshots[1], rewired)
     alone = dataclasses.replace(system, components=system.components[:1], connections=())
     with pytest.raises(SnapshotError, match=r"a snapshot of another system \(instances controller, plant"):
         check_snapshot(cut.snapshots[1], alone)

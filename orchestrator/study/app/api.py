@@ -1421,19 +1421,11 @@ def sweep_outcome(
             description = tomllib.loads(path.read_text(encoding="utf-8"))
             base_dir = path.resolve().parent  # its base is relative to the file, as load_sweep has it
         description = {**description, "from_snapshot": os.path.abspath(from_snapshot)}
-        spec, system = check_sweep(description, source, base_dir, fmu_dir)
+        spec, system = check_sweep(description, source, base_dir, fmu_dir, native)
     elif isinstance(description, Mapping):
-        spec, system = check_sweep(description, "the sweep description given", Path.cwd(), fmu_dir)
+        spec, system = check_sweep(description, "the sweep description given", Path.cwd(), fmu_dir, native)
     else:
-        spec, system = load_sweep(description, fmu_dir)
-    if native:
-        from ..native import use_native
-
-        system = use_native(system)
-        if spec.snapshot is not None:  # the snapshot was checked against the base's own FMUs
-            from ...snapshot import check_snapshot, read_snapshot
-
-            check_snapshot(read_snapshot(spec.snapshot), system)
+        spec, system = load_sweep(description, fmu_dir, native)
     say = log or (lambda line: print(line, file=sys.stderr))
     say(
         f"sweep {spec.source}: {spec.size} samples ({len(spec.grid)} grid axes, {len(spec.draws)} random "
@@ -1462,6 +1454,7 @@ def sweep(
     serial: bool = False,
     stop: StopToken | None = None,
     from_snapshot: str | Path | None = None,
+    native: bool = False,
 ) -> pd.DataFrame:
     """Run a parameter grid / Monte Carlo sweep of co-simulations on Dask; return its result table.
 
@@ -1489,6 +1482,8 @@ def sweep(
         FMI allows after initialisation: tunable parameters, inputs that no connection drives (held
         references, external torques) and ``experiment.stop``. Also the description's key
         ``from_snapshot``.
+    native : bool
+        Run softarm's native C FMUs instead of the pythonfmu FMUs (as ``softarm sweep --native``).
 
     Returns
     -------
@@ -1521,6 +1516,7 @@ def sweep(
                 draw=out is not None,
                 stop=stop,
                 from_snapshot=from_snapshot,
+                native=native,
             )
         except SweepNotStartedError as exc:  # stopped while connecting: nothing was run or changed
             raise Interrupted(str(exc)) from None

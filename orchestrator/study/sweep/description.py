@@ -216,7 +216,7 @@ def resolve_sweep_path(spec: str | Path) -> Path:
     return path
 
 
-def load_sweep(spec: str | Path, fmu_dir: Path) -> tuple[SweepSpec, Any]:
+def load_sweep(spec: str | Path, fmu_dir: Path, native: bool = False) -> tuple[SweepSpec, Any]:
     """Read and check a sweep description completely; return it with its base system.
 
     Parameters
@@ -225,6 +225,8 @@ def load_sweep(spec: str | Path, fmu_dir: Path) -> tuple[SweepSpec, Any]:
         A shipped study name or a sweep ``.toml`` file.
     fmu_dir
         Folder substituted for ``{fmus}`` in the base scenario.
+    native
+        The base runs softarm's native FMUs (:func:`..native.use_native`), its snapshot too.
 
     Returns
     -------
@@ -244,10 +246,12 @@ def load_sweep(spec: str | Path, fmu_dir: Path) -> tuple[SweepSpec, Any]:
         raise SweepDescriptionError(source, [f"cannot be read: {exc}"]) from exc
     except tomllib.TOMLDecodeError as exc:
         raise SweepDescriptionError(source, [f"invalid TOML: {exc}"]) from exc
-    return check_sweep(raw, source, path.resolve().parent, fmu_dir)
+    return check_sweep(raw, source, path.resolve().parent, fmu_dir, native)
 
 
-def check_sweep(raw: Mapping[str, Any], source: str, base_dir: Path, fmu_dir: Path) -> tuple[SweepSpec, Any]:
+def check_sweep(
+    raw: Mapping[str, Any], source: str, base_dir: Path, fmu_dir: Path, native: bool = False
+) -> tuple[SweepSpec, Any]:
     """Check a sweep description given as a dict (see :func:`load_sweep`)."""
     problems: list[str] = []
     for key in raw:
@@ -255,6 +259,10 @@ def check_sweep(raw: Mapping[str, Any], source: str, base_dir: Path, fmu_dir: Pa
             problems.append(f"unknown key {key!r}{did_you_mean(key, _TOP_KEYS)}")
 
     system, base = _base(raw, base_dir, fmu_dir, problems)
+    if native and system is not None:
+        from ..native import use_native
+
+        system = use_native(system)
     snapshot = _snapshot_path(raw, base_dir, problems)
     params = _parameter_table(system, snapshot is not None) if system is not None else None
 

@@ -235,8 +235,7 @@ def make_job(
     ``record``: what a sample records (None: what the system says; see :func:`metric_record`);
     ``snapshot``: the bytes of the snapshot file each sample goes on from, and ``held``: the held
     inputs of the sweep's ``set`` (set once it is restored)."""
-    # from a snapshot the run records what the snapshot's run did: the master's values are laid out so
-    record = None if keep or snapshot is not None else metric_record(system)
+    record = None if keep else metric_record(system)
     data = system_to_dict(system)
     fmus: dict[str, bytes] = {}
     for entry in data["components"].values():
