@@ -46,6 +46,7 @@ nav:
       - Connections, units and swapping a component: guide/connections.md
       - SSP archives: guide/ssp.md
       - Sweeps: guide/sweeps.md
+      - Snapshots: guide/snapshots.md
       - Qualifying a component: guide/qualify.md
       - Each FMU on its own: guide/fmus-standalone.md
       - Native C FMUs: guide/native-fmus.md
