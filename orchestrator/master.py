@@ -222,6 +222,7 @@ def simulate(
     snapshot_at: Sequence[float] = (),
     resume: Snapshot | None = None,
     resume_inputs: Mapping[str, Mapping[str, Value]] | None = None,
+    initial_states: Mapping[str, bytes] | None = None,
 ) -> Results:
     """Check, set up and run ``system``; return the recorded results.
 
@@ -262,6 +263,11 @@ def simulate(
         ``{instance: {FMU input name: value}}``: inputs no connection drives (held inputs, e.g.
         references) set once the snapshot's state is restored
         (:func:`~orchestrator.snapshot.held_input_overrides`).
+    initial_states
+        ``{instance: serialized FMU state}``: those instances are put in that state once every
+        instance has left initialisation (a state file of another host, e.g. fmusim's
+        ``--final-fmu-state-file``, of the same FMU), their outputs read again and every input set from
+        them; then the steps start at ``experiment.start``.
 
     Raises
     ------
@@ -279,13 +285,18 @@ def simulate(
         changes[name] = {**changes.get(name, {}), **values}
     if resume is not None:
         cuts = tuple(k for k in cuts if k > resume.step)
+    if initial_states and resume is not None:
+        raise SnapshotError("a run goes on from a snapshot or starts from FMU states, not both")
+    unknown = sorted(set(initial_states or {}) - set(system.names))
+    if unknown:
+        raise SnapshotError(f"initial FMU states for unknown instances: {', '.join(unknown)}")
     all_slaves = create_slaves(system, slaves, validate=validate, pool=pool)
     try:
         wiring = resolve(system, all_slaves)
         check_size(system, wiring)  # before any buffer is allocated
         saving = None
-        if cuts or resume is not None:
-            saving = _Saving(system, all_slaves, cuts, resume, changes)
+        if cuts or resume is not None or initial_states:
+            saving = _Saving(system, all_slaves, cuts, resume, changes, initial_states)
         plan = build_plan(system, wiring, all_slaves, resume.step if resume is not None else 0)
         if resume is not None:
             _check_fit(plan, resume)
@@ -367,6 +378,8 @@ def _steps(
     n = plan.experiment.n_steps
     if outcome.completed and saving is not None and saving.resume is not None:
         outcome = saving.restore(plan)
+    elif outcome.completed and saving is not None and saving.seeds:
+        outcome = saving.seed(plan)
     if outcome.completed:
         stepper = choose_stepper(plan, generic)
         cuts = saving.cuts if saving is not None else ()
@@ -393,10 +406,12 @@ class _Saving:
         cuts: tuple[int, ...],
         resume: Snapshot | None,
         changes: Mapping[str, Mapping[str, Value]],
+        seeds: Mapping[str, bytes] | None = None,
     ) -> None:
         from .interface import fmu_interface
 
         self.cuts, self.resume, self.changes = cuts, resume, changes
+        self.seeds = dict(seeds or {})
         self.system = system_to_dict(system)
         self.taken: list[Snapshot] = []
         self.identity: dict[str, tuple[str, str, str, str]] = {}
@@ -481,6 +496,30 @@ class _Saving:
         plan.buffers.y[:] = [outputs[name] for name in _output_names(plan)]
         plan.buffers.u[:] = [inputs[name] for name in _input_names(plan)]
         return StepOutcome(k, 0)
+
+    def seed(self, plan: Plan) -> StepOutcome:
+        """The instances of :attr:`seeds` put in their states after initialisation, their outputs read
+        again, every instance's inputs set from the outputs as they are then (as at the end of
+        :meth:`GenericStepper.initialize`); the outcome, or the failure of a call."""
+        t, y = plan.experiment.start, plan.buffers.y
+        index, call = 0, "setFMUstate"
+        try:
+            for m in plan.members:
+                if m.name in self.seeds:
+                    index, call = m.index, "setFMUstate"
+                    m.slave.restore_state(self.seeds[m.name])  # type: ignore[attr-defined]
+                    call = "getReal"
+                    m.slave.get_outputs(m.outputs)
+            for m in plan.members:
+                if m.sources is not None:
+                    index, call = m.index, "setReal"
+                    m.copy_inputs(y)
+                    m.slave.set_inputs(m.inputs)
+                    call = "getReal"
+                    m.slave.get_outputs(m.outputs)
+        except Exception as exc:
+            return StepOutcome(0, 0, failure=StepFailure(index, call, t, describe(exc)))
+        return StepOutcome(0, 0)
 
 
 def _output_names(plan: Plan) -> tuple[str, ...]:

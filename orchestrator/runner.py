@@ -167,6 +167,7 @@ class StudyRun:
     snapshot_at: tuple[float, ...] = ()
     resume: str | None = None
     resume_inputs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    initial_states: dict[str, str] = field(default_factory=dict)
 
 
 class ReportError(OrchestratorError):
@@ -190,6 +191,7 @@ class RunJob:
     snapshot_at: tuple[float, ...] = ()
     resume: str | None = None
     resume_inputs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    initial_states: dict[str, str] = field(default_factory=dict)
 
     def to_json(self) -> str:
         """One line of JSON."""
@@ -386,6 +388,7 @@ def _simulate(
     snapshot_at: Sequence[float] = (),
     resume: str | None = None,
     resume_inputs: Mapping[str, Mapping[str, Any]] | None = None,
+    initial_states: Mapping[str, str] | None = None,
 ) -> Results:
     """The master's run; a load failure or an interruption while loading becomes a result without rows.
 
@@ -406,6 +409,7 @@ def _simulate(
             snapshot_at=snapshot_at,
             resume=read_snapshot(resume) if resume is not None else None,
             resume_inputs=resume_inputs,
+            initial_states={k: Path(v).read_bytes() for k, v in (initial_states or {}).items()},
         )
     except KeyboardInterrupt:  # a second stop request while the FMUs were loaded
         return _empty_results(system, SimulationInterruptedError("interrupted while loading the FMUs"))
@@ -430,6 +434,7 @@ def execute_run(
     snapshot_at: Sequence[float] = (),
     resume: str | None = None,
     resume_inputs: Mapping[str, Mapping[str, Any]] | None = None,
+    initial_states: Mapping[str, str] | None = None,
 ) -> tuple[Results, list[Path], dict[str, Any]]:
     """Run ``system`` and write its files into ``directory``, ``metadata.json`` first and last.
 
@@ -464,6 +469,9 @@ def execute_run(
         The snapshot file the run goes on from (None: from the start).
     resume_inputs
         Held inputs set once that snapshot's state is restored (:func:`orchestrator.master.simulate`).
+    initial_states
+        ``{instance: FMU state file}``: instances put in these states after initialisation (a state
+        file of fmusim's ``--final-fmu-state-file``, or a snapshot's ``.fmustate``).
 
     Returns
     -------
@@ -492,7 +500,16 @@ def execute_run(
     try:
         pause_point(phase("load"))
         if not stop.requested:
-            results = _simulate(system, stepping_progress, validate, stop, snapshot_at, resume, resume_inputs)
+            results = _simulate(
+                system,
+                stepping_progress,
+                validate,
+                stop,
+                snapshot_at,
+                resume,
+                resume_inputs,
+                initial_states,
+            )
     except KeyboardInterrupt:  # a second stop request before the master took SIGINT over
         pass
     if results is None:
@@ -732,6 +749,7 @@ def child_main() -> int:
             snapshot_at=job.snapshot_at,
             resume=job.resume,
             resume_inputs=job.resume_inputs,
+            initial_states=job.initial_states,
         )
         error = results.error
         report = RunReport(
@@ -862,6 +880,7 @@ class _Child:
             snapshot_at=run.snapshot_at,
             resume=run.resume,
             resume_inputs=run.resume_inputs,
+            initial_states=run.initial_states,
         )
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
             raise OrchestratorError("the run's process has no stdin")

@@ -245,3 +245,66 @@ def test_the_format_holds_what_it_says(cut, system) -> None:
     for c in manifest["components"]:
         assert members[c["state"]] == snap.component(c["instance"]).state
     assert isinstance(snap, Snapshot) and len(manifest["master"]["outputs"]) == len(snap.outputs)
+
+
+def _fmpy_plant(path: Path):
+    """The plant FMU in fmpy alone, called as fmusim calls it (another host than the master)."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(path))
+    fmu = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=extract(str(path)),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="plant",
+    )
+    fmu.instantiate()
+    return fmu, {v.name: v.valueReference for v in md.modelVariables}
+
+
+PRESSURES = ("P1a", "P1b", "P2a", "P2b")
+STATES = ("q1", "q2", "q1dot", "q2dot")
+
+
+def test_a_state_file_of_another_host_seeds_a_component(system) -> None:
+    plant = system.component("plant").fmu
+    fmu, vr = _fmpy_plant(plant)
+    try:  # fmusim's sequence: set up, initialise, step, then --final-fmu-state-file
+        fmu.setupExperiment(startTime=0.0)
+        fmu.setReal([vr["q1dot_0"], vr["q2dot_0"]], [1.2566370614359172, 0.9896016858807851])
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        fmu.setReal([vr[p] for p in PRESSURES], [3.0e5, 2.0e5, 2.5e5, 2.5e5])
+        for k in range(500):
+            fmu.doStep(currentCommunicationPoint=k * 1e-3, communicationStepSize=1e-3)
+        reached = fmu.getReal([vr[s] for s in STATES])
+        state = fmu.getFMUstate()
+        data = fmu.serializeFMUstate(state)
+        fmu.freeFMUstate(state)
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
+    later = apply_overrides(system, ["experiment.start=0.5", "experiment.stop=0.6"])
+    seeded = simulate(later, validate=False, initial_states={"plant": data})
+    assert seeded.error is None
+    # the first row holds the state the other host reached (identity: the same doubles, put back)
+    assert [seeded[f"plant.{s}"][0] for s in STATES] == reached
+    assert seeded["controller.q1"][0] == reached[0]  # and the controller read it
+
+
+def test_a_snapshot_state_restores_in_another_host(system, whole, cut) -> None:
+    snap = cut.snapshots[1]
+    fmu, vr = _fmpy_plant(system.component("plant").fmu)
+    try:  # fmusim's sequence for --initial-fmu-state-file: the state right after fmi2Instantiate
+        state = fmu.deSerializeFMUstate(snap.component("plant").state)
+        fmu.setFMUstate(state)
+        fmu.freeFMUstate(state)
+        k = snap.step  # the step the snapshot's run would make next, with the inputs it applied there
+        fmu.setReal([vr[p] for p in PRESSURES], [float(whole[f"plant.{p}"][k]) for p in PRESSURES])
+        fmu.doStep(currentCommunicationPoint=snap.time, communicationStepSize=1e-3)
+        after = fmu.getReal([vr[s] for s in STATES])
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
+    assert after == [float(whole[f"plant.{s}"][k + 1]) for s in STATES]

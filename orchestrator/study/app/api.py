@@ -814,6 +814,28 @@ def _continued(
     return [(system, label, "")], inputs
 
 
+def _initial_states(
+    runs: Sequence[tuple[System, str, str]], given: Mapping[str, Path] | None, from_snapshot: bool
+) -> dict[str, Path]:
+    """``initial_fmu_states`` checked: instances of the runs, files that are there, no snapshot."""
+    from ...snapshot import SnapshotError, check_snapshot_times
+
+    seeds = {str(name): Path(os.path.abspath(path)) for name, path in (given or {}).items()}
+    if not seeds:
+        return seeds
+    if from_snapshot:
+        raise SnapshotError("a run goes on from a snapshot or starts from FMU states, not both")
+    for system, _, _ in runs:
+        unknown = sorted(set(seeds) - set(system.names))
+        if unknown:
+            raise SnapshotError(f"initial FMU state of {', '.join(unknown)}: no such instance")
+        check_snapshot_times(system, ())  # every component can take a state
+    for name, path in seeds.items():
+        if not path.is_file():
+            raise SnapshotError(f"initial FMU state of {name}: {path} is not a file")
+    return seeds
+
+
 def _check_times(runs: Sequence[tuple[System, str, str]], times: Sequence[float]) -> None:
     """Refuse snapshot times a run cannot take
     (:func:`softarm.orchestrator.snapshot.check_snapshot_times`)."""
@@ -972,6 +994,7 @@ def run_into_folder(
     stop: StopToken | None = None,
     snapshot_at: Sequence[float] = (),
     from_snapshot: Path | None = None,
+    initial_states: Mapping[str, Path] | None = None,
 ) -> StudyOutcome:
     """``softarm run``: the study's runs in child processes, committed into ``out`` as one.
 
@@ -1003,6 +1026,9 @@ def run_into_folder(
         A snapshot file to go on from (``--from-snapshot``): one run, no companion; its system is the
         snapshot's with ``overrides``, or the scenario's when ``scenario``, ``plant``, ``controller`` or
         ``native`` is given.
+    initial_states
+        ``{instance: FMU state file}`` (``--initial-fmu-state``): those instances start from these
+        states, put in after initialisation (e.g. fmusim's ``--final-fmu-state-file`` of the same FMU).
 
     Returns
     -------
@@ -1043,11 +1069,13 @@ def run_into_folder(
                 )
             if snapshot_at:
                 _check_times(runs, snapshot_at)
+            seeds = _initial_states(runs, initial_states, from_snapshot is not None)
             if early.requested:  # nothing was touched yet: the folder is locked and checked by run_study
                 return StudyOutcome("interrupted", output.out, None, stopped_by=early.describe())
             return _run_study(
                 runs, out, jobs, draw, discard_previous, processes, output, early, tuple(snapshot_at),
                 str(from_snapshot) if from_snapshot is not None else None, inputs,
+                {name: str(path) for name, path in seeds.items()},
             )  # fmt: skip
         finally:
             for process in processes:
@@ -1057,7 +1085,7 @@ def run_into_folder(
 def _run_study(
     runs: list, out: Path, jobs: int | None, draw: bool, discard_previous: bool, processes: list,
     output: Any, stop: StopToken, snapshot_at: tuple[float, ...] = (), resume: str | None = None,
-    resume_inputs: dict[str, dict[str, Any]] | None = None,
+    resume_inputs: dict[str, dict[str, Any]] | None = None, initial_states: dict[str, str] | None = None,
 ) -> StudyOutcome:  # fmt: skip
     """:func:`run_into_folder`'s runs after its checks (``runs`` as :func:`_study` gives them; every run
     takes the snapshots ``snapshot_at``, the main run goes on from the snapshot file ``resume`` with
@@ -1074,7 +1102,15 @@ def _run_study(
     print_unconnected(runs[0][0])
     return run_study(
         [
-            StudyRun(system, label, rel, snapshot_at, resume if rel == "" else None, resume_inputs or {})
+            StudyRun(
+                system,
+                label,
+                rel,
+                snapshot_at,
+                resume if rel == "" else None,
+                resume_inputs or {},
+                initial_states or {},
+            )
             for system, label, rel in runs
         ],
         out,
@@ -1100,6 +1136,7 @@ def _run_in_memory(
     snapshot_at: Sequence[float] = (),
     resume: Snapshot | None = None,
     resume_inputs: Mapping[str, Mapping[str, Any]] | None = None,
+    initial_states: Mapping[str, bytes] | None = None,
 ) -> RunResult:
     """One run in this process; nothing written (``stop``: polled by the master; None: the master
     handles Ctrl-C itself; ``snapshot_at``, ``resume``, ``resume_inputs``: the snapshots to take, the
@@ -1121,6 +1158,7 @@ def _run_in_memory(
         snapshot_at=snapshot_at,
         resume=resume,
         resume_inputs=resume_inputs,
+        initial_states=initial_states,
     )
     wall = time.perf_counter() - started
     exchange, derived = None, {}
@@ -1155,6 +1193,7 @@ def run(
     stop: StopToken | None = None,
     snapshot_at: float | Sequence[float] | None = None,
     from_snapshot: str | Path | Snapshot | None = None,
+    initial_fmu_states: Mapping[str, str | Path] | None = None,
 ) -> StudyResult:
     """Run a scenario (and its companion run) and return its results.
 
@@ -1191,6 +1230,10 @@ def run(
         result): one run, no companion, its rows from the snapshot's time on, bit for bit those of the
         uninterrupted run. ``set`` may change only what FMI allows after initialisation (tunable
         parameters, inputs no connection drives, ``experiment.stop``).
+    initial_fmu_states : dict of str to str or Path, optional
+        ``{instance: FMU state file}``: these instances start from these serialized FMU states, put in
+        once every instance is initialised (an fmusim ``--final-fmu-state-file``, or a snapshot's
+        ``fmu-states/<instance>.fmustate``, of the same FMU); the run starts at ``experiment.start``.
 
     Returns
     -------
@@ -1235,6 +1278,7 @@ def run(
             outcome = run_into_folder(
                 spec, overrides, folder, plant=plant_path, controller=controller_path, companion=companion,
                 ssp_dir=ssp_dir, native=native, stop=stop, snapshot_at=times, from_snapshot=resume_file,
+                initial_states={k: Path(v) for k, v in (initial_fmu_states or {}).items()},
             )  # fmt: skip
             if outcome.ok:
                 return load(folder)
@@ -1248,6 +1292,10 @@ def run(
             runs = _study(spec, overrides, plant_path, controller_path, companion, ssp_dir, False, native)
         if times:
             _check_times(runs, times)
+        seeds = _initial_states(
+            runs, {k: Path(v) for k, v in (initial_fmu_states or {}).items()}, snapshot is not None
+        )
+        states = {name: path.read_bytes() for name, path in seeds.items()}
         print_unconnected(runs[0][0])
         done: dict[str, RunResult] = {}  # the main run first (runs[0]), then its companion
         with deferred_interrupt(stop) as token:
@@ -1255,8 +1303,9 @@ def run(
                 if token.requested and done:  # stopped: the runs not started are not run
                     break
                 done[rel or MAIN_RUN] = _run_in_memory(
-                    system, label, rel or MAIN_RUN, token, times, snapshot if rel == "" else None, inputs
-                )
+                    system, label, rel or MAIN_RUN, token, times, snapshot if rel == "" else None, inputs,
+                    states,
+                )  # fmt: skip
         study = StudyResult(done)
         failed = [r for r in done.values() if r.status != "ok"]
         stopped = [r for r in failed if r.status == "interrupted"]

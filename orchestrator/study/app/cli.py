@@ -258,6 +258,15 @@ def _parser() -> argparse.ArgumentParser:
         "those of the uninterrupted run; --set may change only tunable parameters, unconnected inputs "
         "and experiment.stop; SCENARIO (or --native) names the FMUs to use, default: the snapshot's",
     )
+    p.add_argument(
+        "--initial-fmu-state",
+        dest="initial_states",
+        action="append",
+        default=[],
+        metavar="INSTANCE=FILE",
+        help="start INSTANCE from this serialized FMU state (put in after initialisation): a state file of "
+        "fmusim's --final-fmu-state-file, or a snapshot's fmu-states/INSTANCE.fmustate; repeatable",
+    )
     _ssp_options(p)
     p.set_defaults(handler=_run)
 
@@ -550,8 +559,22 @@ def _run(args: argparse.Namespace) -> int:
         native=args.native,
         snapshot_at=snapshot_times(",".join(args.snapshot_at)),
         from_snapshot=args.from_snapshot,
+        initial_states=_pairs(args.initial_states, "--initial-fmu-state"),
     )
     return report_study(outcome)
+
+
+def _pairs(items: Sequence[str], option: str) -> dict[str, Path]:
+    """``INSTANCE=FILE`` options as a dict; ApiError for one without ``=``."""
+    from .api import ApiError
+
+    pairs = {}
+    for item in items:
+        name, eq, path = item.partition("=")
+        if not eq or not name.strip() or not path.strip():
+            raise ApiError(f"{option} {item!r}: give INSTANCE=FILE")
+        pairs[name.strip()] = Path(path.strip())
+    return pairs
 
 
 def report_study(outcome: StudyOutcome, say: Callable[[str], None] | None = None) -> int:
