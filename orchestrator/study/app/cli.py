@@ -239,6 +239,34 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="use the native FMUs (the same models in C, no Python; built first when needed)",
     )
+    p.add_argument(
+        "--snapshot-at",
+        dest="snapshot_at",
+        action="append",
+        default=[],
+        metavar="T[,T...]",
+        help="write a snapshot of every run at these communication points [s] into its folder "
+        "(snapshot-t<T>.snapshot: every FMU's state and the master's); repeatable",
+    )
+    p.add_argument(
+        "--from-snapshot",
+        dest="from_snapshot",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="go on from this snapshot (one run, no companion): its rows from the snapshot's time on are "
+        "those of the uninterrupted run; --set may change only tunable parameters, unconnected inputs "
+        "and experiment.stop; SCENARIO (or --native) names the FMUs to use, default: the snapshot's",
+    )
+    p.add_argument(
+        "--initial-fmu-state",
+        dest="initial_states",
+        action="append",
+        default=[],
+        metavar="INSTANCE=FILE",
+        help="start INSTANCE from this serialized FMU state (put in after initialisation): a state file of "
+        "fmusim's --final-fmu-state-file, or a snapshot's fmu-states/INSTANCE.fmustate; repeatable",
+    )
     _ssp_options(p)
     p.set_defaults(handler=_run)
 
@@ -536,7 +564,7 @@ def _prepared_system(
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .api import run_into_folder
+    from .api import run_into_folder, snapshot_times
 
     outcome = run_into_folder(
         args.scenario,
@@ -551,8 +579,24 @@ def _run(args: argparse.Namespace) -> int:
         ssp_dir=getattr(args, "ssp_folder", None),
         ssp_allow_outside=args.ssp_allow_outside,
         native=args.native,
+        snapshot_at=snapshot_times(",".join(args.snapshot_at)),
+        from_snapshot=args.from_snapshot,
+        initial_states=_pairs(args.initial_states, "--initial-fmu-state"),
     )
     return report_study(outcome)
+
+
+def _pairs(items: Sequence[str], option: str) -> dict[str, Path]:
+    """``INSTANCE=FILE`` options as a dict; ApiError for one without ``=``."""
+    from .api import ApiError
+
+    pairs = {}
+    for item in items:
+        name, eq, path = item.partition("=")
+        if not eq or not name.strip() or not path.strip():
+            raise ApiError(f"{option} {item!r}: give INSTANCE=FILE")
+        pairs[name.strip()] = Path(path.strip())
+    return pairs
 
 
 def report_study(outcome: StudyOutcome, say: Callable[[str], None] | None = None) -> int:
