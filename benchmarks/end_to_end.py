@@ -17,6 +17,13 @@ Parts, each in its own process, interleaved over the repeats, best of ``--repeat
 
 Targets: end to end <= 2.0x the stepping of run A; ours >= 1.2x faster than each peer;
 ``--help`` and ``verify`` < 0.5 s.
+
+``--ratios`` (also part of the whole run): ``softarm run default`` with the pythonfmu FMUs and with
+``--native``, wall clock of the command against the stepping of its longer run (runs A and B step side
+by side; each run's stepping as its ``metadata.json`` records it), beside the targets (pythonfmu <= 1.5x,
+native <= 10x) and the figures measured before the binary result files, the decimated figures and the
+parallel writers (2.45x and 15.7x); and the bytes each run writes by default, beside the 52 MB of before
+(``results.csv`` 31 MB, ``exchange.csv`` 15 MB, ``exchange.npz`` 7 MB).
 """
 
 from __future__ import annotations
@@ -30,7 +37,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -159,6 +166,65 @@ def timed(command: list[str], cwd: Path) -> tuple[float, subprocess.CompletedPro
 
 #: the runs of ``softarm run default``: label, folder below the output folder
 RUNS = (("run A", ""), ("run B", "constant-stiffness"))
+
+#: ``softarm run default`` variants: name, extra arguments, target ratio, the ratio measured before
+#: (2026-12-23, 2 idle cores)
+VARIANTS = (("pythonfmu", (), 1.5, 2.45), ("native", ("--native",), 10.0, 15.7))
+#: bytes one run wrote by default before (results.csv, exchange.csv, exchange.npz of the 40 s default run)
+BYTES_BEFORE = {"results.csv": 31_128_667, "exchange.csv": 15_336_481, "exchange.npz": 7_360_954}
+
+
+def ratio_run(out: Path, stop: float, extra: Sequence[str]) -> dict[str, object]:
+    """``softarm run default`` (with ``extra`` arguments) into ``out``: its wall clock [s], the stepping of
+    its longer run [s] (from each run's metadata.json) and the bytes per file of run A's folder."""
+    shutil.rmtree(out, ignore_errors=True)
+    command = [*softarm_command(), "run", "default", *extra, "--set", f"experiment.stop={stop}"]
+    wall, proc = timed([*command, "--out", str(out)], REPO)
+    if proc.returncode != 0:
+        raise RuntimeError(f"softarm run default failed (exit {proc.returncode}): {proc.stderr[-500:]}")
+    stepping = [
+        json.loads((out / rel / "metadata.json").read_text(encoding="utf-8"))["stepping_wall_time_s"]
+        for _, rel in RUNS
+    ]
+    sizes = {p.name: p.stat().st_size for p in sorted(out.iterdir()) if p.is_file()}
+    return {"wall": wall, "stepping": max(stepping), "sizes": sizes}
+
+
+def measure_ratios(repeat: int, stop: float, work: Path) -> dict[str, list[dict[str, object]]]:
+    """Each of :data:`VARIANTS` ``repeat`` times, interleaved (a slow spell of the machine hits both)."""
+    out: dict[str, list[dict[str, object]]] = {name: [] for name, *_ in VARIANTS}
+    for _ in range(repeat):
+        for name, extra, *_ in VARIANTS:
+            out[name].append(ratio_run(work / f"ratio-{name}", stop, extra))
+    return out
+
+
+def ratio_lines(measured: dict[str, list[dict[str, object]]]) -> list[str]:
+    """The end-to-end ratios beside their targets and the ratios before; the output's size before and
+    after."""
+    lines = ["softarm run default, wall clock of the command / stepping of its longer run (best ratio):"]
+    for name, _, target, before in VARIANTS:
+        ratios = [r["wall"] / r["stepping"] for r in measured[name]]
+        best = min(range(len(ratios)), key=ratios.__getitem__)
+        r = measured[name][best]
+        listing = ", ".join(f"{x:.2f}" for x in ratios)
+        verdict = "met" if ratios[best] <= target else "NOT met"
+        lines.append(
+            f"  {name:9s} {ratios[best]:5.2f}x  ({listing}; wall {r['wall']:.2f} s, stepping "
+            f"{r['stepping']:.3f} s)  target <= {target:g}x: {verdict}; before {before:g}x"
+        )
+    sizes = measured[VARIANTS[0][0]][-1]["sizes"]
+    data = {k: v for k, v in sizes.items() if not k.endswith((".png", ".json"))}
+    after, was = sum(data.values()), sum(BYTES_BEFORE.values())
+    listing = ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in data.items())
+    before = ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in BYTES_BEFORE.items())
+    verdict = "met" if after <= was / 2 else "NOT met"
+    lines.append(f"  output of run A (data files): {after / 1e6:.1f} MB ({listing})")
+    lines.append(
+        f"    before {was / 1e6:.1f} MB ({before}); after / before {after / was:.2f} "
+        f"(target <= 0.5: {verdict})"
+    )
+    return lines
 
 
 def end_to_end(out: Path, stop: float) -> tuple[float, float, dict[str, object]]:
@@ -354,6 +420,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--no-peers", action="store_true", help="end to end and start-up only (no Ecos, no libcosim)"
     )
+    parser.add_argument(
+        "--ratios", action="store_true", help="only the end-to-end ratios (pythonfmu, --native) and sizes"
+    )
     parser.add_argument("--child", choices=tuple(CHILDREN), help=argparse.SUPPRESS)
     parser.add_argument("--ssp", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -361,6 +430,16 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(CHILDREN[args.child](args.ssp, args.stop)))
         return 0
     print(f"machine: {os.cpu_count()} cores; best of {args.repeat}; {args.stop:g} s simulated")
+    print(f"load average at the start: {_load()}")
+    work = Path(tempfile.mkdtemp(prefix="softarm-ratios-"))
+    try:
+        ratios = measure_ratios(args.repeat, args.stop, work)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    print("\n".join(ratio_lines(ratios)))
+    if args.ratios:
+        print(f"load average at the end: {_load()}")
+        return 0
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from cosim import _run_part
 
@@ -375,7 +454,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  stepping of run A alone: wall {walls} s")
     best_wall, best_cpu = min(r["wall"] for r in alone), min(r["cpu"] for r in alone)
     print("\n".join(report(measured, stepping_a=best_wall, stepping_a_cpu=best_cpu)))
+    print(f"load average at the end: {_load()}")
     return 0
+
+
+def _load() -> str:
+    """The 1, 5 and 15 minute load averages (other work on the machine skews every wall time)."""
+    try:
+        return ", ".join(f"{v:.1f}" for v in os.getloadavg())
+    except OSError:
+        return "unknown"
 
 
 if __name__ == "__main__":
