@@ -2,8 +2,12 @@
 
 Files (one run per folder)::
 
-    results.csv    header ``time,instance.var,...``; one row per recorded communication point;
-                   each value in the shortest text that reads back as the same float64
+    results.npz    every recorded value as float64, each distinct column once (:func:`write_columns`):
+                   a column equal bit for bit to one before it (a connected input is a copy of its
+                   source output) and a constant column are stored once; the column names, units and
+                   conversions in its header. The default file.
+    results.csv    (on request) header ``time,instance.var,...``; one row per recorded communication
+                   point; each value in the shortest text that reads back as the same float64
     units.json     {"time": "s", "instance.var": "rad" or null, ...}; each column in its own variable's
                    unit: a source output in the source's unit, a converted input in the input's unit.
                    A run whose connections convert also has "conversions": {input column:
@@ -18,9 +22,11 @@ column equal to one already formatted and a constant column are formatted once. 
 back bit for bit (NaN as NaN); the readers parse with numpy's C parser.
 
 Parsing text stays the slow part of reading (about 0.2 us per value, 0.2 s for a 40 s exchange.csv),
-so ``exchange.csv`` gets a binary copy beside it, ``exchange.npz`` (:func:`write_binary_copy`): the same
-float64 table and the sha256 of the CSV's bytes. :func:`read_binary_copy` returns the table only while
-the CSV still has exactly those bytes, so an edited or replaced CSV is always parsed, never shadowed.
+and formatting it the slow part of writing, so a run writes the binary columnar files by default and
+the CSV text only on request. A CSV written with a binary copy beside it (:func:`write_binary_copy`,
+the format of earlier runs' ``exchange.npz``: the same float64 table and the sha256 of the CSV's bytes)
+is read from the copy only while the CSV still has exactly those bytes (:func:`read_binary_copy`), so
+an edited or replaced CSV is always parsed, never shadowed.
 """
 
 from __future__ import annotations
@@ -42,22 +48,30 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BINARY_SUFFIX",
+    "COLUMNS_FORMAT",
     "CONVERSIONS_KEY",
     "CSV_NAME",
     "RECORDED_NAME",
+    "RESULTS_NAME",
     "UNITS_NAME",
     "Results",
     "format_blocks",
     "read_binary_copy",
+    "read_columns",
     "read_recorded",
     "read_results",
     "write_binary_copy",
+    "write_columns",
     "write_csv_table",
     "write_recorded",
     "write_results",
 ]
 
 CSV_NAME = "results.csv"
+#: the default file of the recorded values (binary, columnar; :func:`write_columns`)
+RESULTS_NAME = "results.npz"
+#: the ``format`` entry of the header of a file of :func:`write_columns`
+COLUMNS_FORMAT = "softarm-columns-1"
 UNITS_NAME = "units.json"
 #: the rows of an interrupted run as recorded (float64, exact), written instead of its CSV files
 RECORDED_NAME = "rows.npz"
@@ -188,42 +202,166 @@ def write_csv_table(
     return None if digest is None else digest.hexdigest()
 
 
-def write_results(results: Results, directory: str | Path) -> Path:
-    """Write ``results.csv`` and ``units.json`` into ``directory`` (created if needed).
+def write_columns(
+    path: str | Path, columns: Sequence[str], data: np.ndarray, header: dict[str, Any] | None = None
+) -> Path:
+    """Write a float64 table as a binary columnar file (``.npz``, uncompressed), each distinct column once.
 
-    The CSV (:func:`write_csv_table`): the header line ``time,instance.var,...``, then one row per
-    recorded communication point, every value in the shortest text that reads back as the same
-    float64 (:func:`format_blocks`), ``\n`` row ends.
+    A column equal, bit for bit, to one before it is stored as a reference to that one, a constant
+    column as its one value; every other column as its float64 values. :func:`read_columns` gives back
+    the same table, every value (NaN payloads and signed zeros included) with the same bits.
+
+    Members of the archive (``numpy.load`` reads them): ``values``, shape (distinct columns, rows);
+    ``constants``, shape (constant columns,); ``layout``, one int64 per column: ``i >= 0`` is row ``i``
+    of ``values``, ``i < 0`` is ``constants[-1 - i]``; ``header``, a JSON text with ``format``
+    (:data:`COLUMNS_FORMAT`), ``columns`` (the names), ``rows`` and the entries of ``header``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file (created or replaced; the name is kept as given).
+    columns : sequence of str
+        Column names, one per column of ``data``.
+    data : numpy.ndarray, shape (rows, len(columns))
+        The values (float64).
+    header : dict, optional
+        More JSON entries of the header (e.g. ``units``), besides ``format``, ``columns`` and ``rows``.
 
     Returns
     -------
     Path
-        The CSV file.
+        The file.
+
+    Raises
+    ------
+    OrchestratorError
+        ``data`` has not one column per name.
     """
     import numpy as np
 
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    csv = directory / CSV_NAME
-    data = np.asarray(results.data, dtype=float).reshape(-1, len(results.columns))
-    write_csv_table(csv, results.columns, data)
-    units: dict[str, Any] = dict(zip(results.columns, results.units, strict=True))
-    if results.conversions:
-        units[CONVERSIONS_KEY] = {
-            c["input"]: {k: v for k, v in c.items() if k != "input"} for c in results.conversions
-        }
-    (directory / UNITS_NAME).write_text(json.dumps(units, indent=1) + "\n", encoding="utf-8")
-    return csv
+    data = np.asarray(data, dtype=np.float64)
+    if data.ndim != 2 or data.shape[1] != len(columns):
+        raise OrchestratorError(f"a table of {len(columns)} columns cannot hold values of shape {data.shape}")
+    rows = data.shape[0]
+    bits = np.ascontiguousarray(data.T).view(np.uint64)  # one row per column, compared by their bits
+    constant = (bits == bits[:, :1]).all(axis=1) if rows else np.ones(len(columns), dtype=bool)
+    layout = np.empty(len(columns), dtype=np.int64)
+    first: dict[bytes, int] = {}
+    varying: list[int] = []
+    constants: list[int] = []
+    for j in range(len(columns)):
+        if constant[j] and rows:
+            key = b"c" + bits[j, :1].tobytes()
+            if key not in first:
+                first[key] = -1 - len(constants)
+                constants.append(j)
+        else:
+            key = b"v" + bits[j].tobytes()
+            if key not in first:
+                first[key] = len(varying)
+                varying.append(j)
+        layout[j] = first[key]
+    entries = {"format": COLUMNS_FORMAT, "columns": list(columns), "rows": rows, **(header or {})}
+    path = Path(path)
+    with path.open("wb") as fh:  # a file object: np.savez would otherwise append ".npz" itself
+        np.savez(
+            fh,
+            values=bits[varying].view(np.float64),
+            constants=data[0, constants] if rows else np.empty(0),
+            layout=layout,
+            header=np.array(json.dumps(entries)),
+        )
+    return path
 
 
-def read_results(path: str | Path) -> Results:
-    """Read results written by :func:`write_results` (``path``: the folder or the CSV file).
+def read_columns(path: str | Path) -> tuple[tuple[str, ...], np.ndarray, dict[str, Any]]:
+    """The table of a file :func:`write_columns` wrote: column names, float64 data (rows, columns) and
+    the header's entries.
 
-    The units come from ``units.json`` beside the CSV when present, else they are None.
+    Raises
+    ------
+    OrchestratorError
+        The file cannot be read or is not such a file.
     """
     import numpy as np
 
     path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            header = json.loads(str(archive["header"]))
+            values, constants, layout = archive["values"], archive["constants"], archive["layout"]
+        columns, rows = tuple(header["columns"]), int(header["rows"])
+        if header.get("format") != COLUMNS_FORMAT:
+            raise ValueError(f"format {header.get('format')!r}, expected {COLUMNS_FORMAT!r}")
+    except (OSError, ValueError, KeyError, EOFError, TypeError) as exc:
+        raise OrchestratorError(f"cannot read the table in {path}: {exc}") from exc
+    if layout.shape != (len(columns),) or values.dtype != np.float64 or values.shape[1:] != (rows,):
+        raise OrchestratorError(f"{path}: not a table of {len(columns)} float64 columns of {rows} rows")
+    data = np.empty((rows, len(columns)))
+    stored = layout >= 0
+    data[:, stored] = values[layout[stored]].T
+    if rows:
+        data[:, ~stored] = constants[-1 - layout[~stored]]
+    return columns, data, header
+
+
+def write_results(results: Results, directory: str | Path, *, binary: bool = True, csv: bool = False) -> Path:
+    """Write ``results.npz`` (``binary``), ``results.csv`` (``csv``) and ``units.json`` into ``directory``
+    (created if needed).
+
+    ``results.npz`` (:func:`write_columns`): every value once, its header holding the column names,
+    units and conversions. The CSV (:func:`write_csv_table`): the header line ``time,instance.var,...``,
+    then one row per recorded communication point, every value in the shortest text that reads back as
+    the same float64 (:func:`format_blocks`), ``\n`` row ends.
+
+    Returns
+    -------
+    Path
+        The first file written: ``results.npz``, or the CSV without ``binary``.
+
+    Raises
+    ------
+    OrchestratorError
+        Neither ``binary`` nor ``csv``.
+    """
+    import numpy as np
+
+    if not (binary or csv):
+        raise OrchestratorError("write_results needs binary=True or csv=True: nothing would be written")
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    data = np.asarray(results.data, dtype=float).reshape(-1, len(results.columns))
+    conversions = {c["input"]: {k: v for k, v in c.items() if k != "input"} for c in results.conversions}
+    written = []
+    if binary:
+        header = {"units": list(results.units), CONVERSIONS_KEY: conversions}
+        written.append(write_columns(directory / RESULTS_NAME, results.columns, data, header))
+    if csv:
+        write_csv_table(directory / CSV_NAME, results.columns, data)
+        written.append(directory / CSV_NAME)
+    units: dict[str, Any] = dict(zip(results.columns, results.units, strict=True))
+    if conversions:
+        units[CONVERSIONS_KEY] = conversions
+    (directory / UNITS_NAME).write_text(json.dumps(units, indent=1) + "\n", encoding="utf-8")
+    return written[0]
+
+
+def read_results(path: str | Path) -> Results:
+    """Read results written by :func:`write_results` (``path``: the folder, ``results.npz`` or a CSV).
+
+    A folder is read from its ``results.npz``, or from its ``results.csv`` when it has no
+    ``results.npz`` (folders of earlier runs). A CSV's units come from ``units.json`` beside it when
+    present, else they are None.
+    """
+    import numpy as np
+
+    path = Path(path)
+    binary = path / RESULTS_NAME if path.is_dir() else path
+    if binary.suffix == BINARY_SUFFIX and (binary.is_file() or not path.is_dir()):
+        columns, data, header = read_columns(binary)
+        units = tuple(header.get("units") or (None,) * len(columns))
+        conversions = tuple({"input": k, **v} for k, v in (header.get(CONVERSIONS_KEY) or {}).items())
+        return Results(columns, units, data, conversions=conversions)
     csv = path / CSV_NAME if path.is_dir() else path
     try:
         with csv.open(encoding="utf-8") as f:

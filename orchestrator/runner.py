@@ -5,7 +5,8 @@ folder (:mod:`orchestrator.outdir`); then every run of the study (a main run and
 child process, ``python -m softarm.orchestrator.runner``, all at once where there are cores (``--jobs``). The
 processes are started before the checks (:func:`start_processes`): they start Python and import what a
 run needs while the parent checks, then wait for their job; one that gets none ends quietly. A child
-loads its FMUs, steps, and writes its files in its staging sub-folder: ``results.csv`` + ``units.json``,
+loads its FMUs, steps, and writes its files in its staging sub-folder: ``results.npz`` + ``units.json``
+(and, on request, ``results.csv``),
 the table and figures its study derives from them (:class:`RunProducts`, none by default), and
 ``metadata.json`` last (with the CPU and wall time of each phase, ``timings``). Meanwhile the parent
 imports what the study's comparison figure needs; once every child succeeded, it draws that figure of
@@ -60,9 +61,8 @@ from .outdir import (
     write_json_atomic,
 )
 from .results import (
-    BINARY_SUFFIX,
-    CSV_NAME,
     RECORDED_NAME,
+    RESULTS_NAME,
     UNITS_NAME,
     Results,
     write_recorded,
@@ -95,7 +95,7 @@ class ProductError(OrchestratorError):
 
 @dataclass(frozen=True)
 class RunProducts:
-    """What a study derives from each of its runs, besides ``results.csv`` and ``units.json``.
+    """What a study derives from each of its runs, besides ``results.npz`` and ``units.json``.
 
     Attributes
     ----------
@@ -106,7 +106,7 @@ class RunProducts:
         ``derive(results, system) -> table``; raises :class:`ProductError` when the run lacks what the
         table needs.
     write
-        ``write(path, table) -> path``; a binary copy beside it (``BINARY_SUFFIX``) is kept too.
+        ``write(path, table, csv) -> paths``: the table's file and, with ``csv``, its CSV text too.
     applies
         ``applies(system) -> None``, or why the table does not apply to this system.
     figures
@@ -125,7 +125,7 @@ class RunProducts:
 
     table: str
     derive: Callable[[Results, System], np.ndarray]
-    write: Callable[[Path, np.ndarray], Path]
+    write: Callable[[Path, np.ndarray, bool], list[Path]]
     applies: Callable[[System], str | None]
     figures: Callable[[Path, np.ndarray], list[Path]]
     compare: Callable[[Path, Path, Path, str], Path]
@@ -182,6 +182,7 @@ class RunJob:
     validate: bool
     spawned: float | None
     report_fd: int
+    csv: bool
 
     def to_json(self) -> str:
         """One line of JSON."""
@@ -403,6 +404,7 @@ def execute_run(
     validate: bool = True,
     products: RunProducts | None = None,
     spawned: float | None = None,
+    csv: bool = False,
 ) -> tuple[Results, list[Path], dict[str, Any]]:
     """Run ``system`` and write its files into ``directory``, ``metadata.json`` first and last.
 
@@ -430,6 +432,9 @@ def execute_run(
         The study's derived table and figures (default: none).
     spawned
         When this run's process was started (Unix time [s]), for metadata.json's ``timings``.
+    csv
+        Also write the tables as CSV text (``results.csv``, the study's table's CSV); the binary files
+        are written either way.
 
     Returns
     -------
@@ -482,9 +487,11 @@ def execute_run(
     if keeps_rows:
         phases.append(_WritePhase(RECORDED_NAME, lambda: [write_recorded(results, directory)]))
     elif len(results):
-        phases.append(_WritePhase(CSV_NAME, lambda: _write_results(results, directory)))
+        phases.append(_WritePhase(RESULTS_NAME, lambda: _write_results(results, directory, csv)))
         if products is not None and products.applies(system) is None:
-            phases.append(_WritePhase(products.table, lambda: writes.table_files(products, results, system)))
+            phases.append(
+                _WritePhase(products.table, lambda: writes.table_files(products, results, system, csv))
+            )
             if draw:
                 draw_run = products.figures
                 phases.append(
@@ -563,10 +570,10 @@ class _Writes:
         self.table_error: str | None = None
         self.write_error: str | None = None
 
-    def table_files(self, products: RunProducts, results: Results, system: System) -> list[Path]:
-        """Derive and write the study's table (kept for the figures); the table and its binary copy."""
+    def table_files(self, products: RunProducts, results: Results, system: System, csv: bool) -> list[Path]:
+        """Derive and write the study's table (kept for the figures); the files written."""
         self.table = products.derive(results, system)
-        return _write_table(products, self.directory, self.table)
+        return _write_table(products, self.directory, self.table, csv)
 
     def run(self, phases: Sequence[_WritePhase]) -> None:
         """Every phase in turn, then the pause before metadata.json; a second stop request cuts the
@@ -605,17 +612,16 @@ class _Writes:
             self.cut = current
 
 
-def _write_results(results: Results, directory: Path) -> list[Path]:
-    from .results import write_results
+def _write_results(results: Results, directory: Path, csv: bool = False) -> list[Path]:
+    from .results import CSV_NAME, write_results
 
-    return [write_results(results, directory), directory / UNITS_NAME]
+    write_results(results, directory, csv=csv)
+    return [directory / RESULTS_NAME, *([directory / CSV_NAME] if csv else []), directory / UNITS_NAME]
 
 
-def _write_table(products: RunProducts, directory: Path, table: np.ndarray) -> list[Path]:
-    """Write a study's derived table; the paths of the table and of its binary copy beside it."""
-    path = products.write(directory / products.table, table)
-    binary = path.with_suffix(BINARY_SUFFIX)  # written beside it (results.py)
-    return [path, binary] if binary.is_file() else [path]
+def _write_table(products: RunProducts, directory: Path, table: np.ndarray, csv: bool = False) -> list[Path]:
+    """Write a study's derived table (with ``csv``, its CSV text too); the paths written."""
+    return products.write(directory / products.table, table, csv)
 
 
 def _write_failure(exc: OSError, path: Path) -> str:
@@ -686,6 +692,7 @@ def child_main() -> int:
             validate=job.validate,
             products=products,
             spawned=job.spawned,
+            csv=job.csv,
         )
         error = results.error
         report = RunReport(
@@ -791,6 +798,7 @@ class _Child:
         validate: bool = True,
         process: RunProcess | None = None,
         products: str | None = None,
+        csv: bool = False,
     ) -> None:
         from .system import system_to_dict
 
@@ -813,6 +821,7 @@ class _Child:
             validate=validate,
             spawned=process.spawned,
             report_fd=process.report_fd,
+            csv=csv,
         )
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
             raise OrchestratorError("the run's process has no stdin")
@@ -886,6 +895,7 @@ def run_study(
     processes: list[RunProcess] | None = None,
     output: OutputTransaction | None = None,
     stop: StopToken | None = None,
+    csv: bool = False,
 ) -> StudyOutcome:
     """Run a study's runs in child processes into a staging folder; commit it in place of ``out``.
 
@@ -921,6 +931,8 @@ def run_study(
     stop
         Stop requests from elsewhere (another thread, the Python API), passed on to the runs as SIGINT
         is; SIGINT, SIGTERM and SIGHUP are handled either way (in the main thread).
+    csv
+        The runs also write their tables as CSV text (:func:`execute_run`).
 
     Returns
     -------
@@ -976,7 +988,7 @@ def run_study(
                                 preimport.start()
                             ahead = processes.pop(0) if processes else None
                             with passing:
-                                live.append(_Child(run, staging, draw, shown, validate, ahead, products))
+                                live.append(_Child(run, staging, draw, shown, validate, ahead, products, csv))
                             pass_on()
                         finally:
                             signal.pthread_sigmask(signal.SIG_SETMASK, mask)
@@ -1066,12 +1078,13 @@ def _draw_comparison(staging: Path, comparison: tuple[str, str, str], products: 
 
 
 def write_kept_rows(
-    directory: Path, products: RunProducts | None, system: System, draw: bool = True
+    directory: Path, products: RunProducts | None, system: System, draw: bool = True, csv: bool = False
 ) -> list[Path]:
     """Write the files an interrupted run left out, from the rows it kept (``rows.npz``).
 
-    ``results.csv`` and ``units.json``, the study's table and (``draw``) its figures, exactly as the run
-    would have written them from the same rows; metadata.json then lists them. The folder stays what it
+    ``results.npz`` (with ``csv``, ``results.csv`` too) and ``units.json``, the study's table and
+    (``draw``) its figures, exactly as the run would have written them from the same rows; metadata.json
+    then lists them. The folder stays what it
     was (a partial run stays partial).
 
     Raises
@@ -1083,10 +1096,10 @@ def write_kept_rows(
     from .results import read_recorded
 
     results = read_recorded(directory)
-    written = _write_results(results, directory)
+    written = _write_results(results, directory, csv)
     if products is not None and products.applies(system) is None:
         table = products.derive(results, system)
-        written += _write_table(products, directory, table)
+        written += _write_table(products, directory, table, csv)
         if draw:
             written += products.figures(directory, table)
     meta = read_json(directory / METADATA_NAME) or {}

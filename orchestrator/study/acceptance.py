@@ -29,6 +29,7 @@ __all__ = [
     "CheckResults",
     "all_passed",
     "format_results",
+    "load_exchange",
     "load_exchange_csv",
     "run_checks",
     "summary_line",
@@ -111,6 +112,43 @@ class CheckResults(list):
         from html import escape
 
         return f"<pre>{escape(str(self))}</pre>"
+
+
+def load_exchange(path: str | Path) -> np.ndarray:
+    """Read an exchange table, ``exchange.npz`` (binary, as ``softarm run`` writes it) or a CSV
+    (:func:`load_exchange_csv`), into an array with columns in :data:`EXCHANGE_COLUMNS` order.
+
+    An ``.npz`` in the format of earlier runs (the binary copy of the ``exchange.csv`` beside it) is read
+    through that CSV.
+
+    Raises
+    ------
+    AcceptanceError
+        The file cannot be read, misses exchange columns, or holds non-finite entries or no rows.
+    """
+    from ..errors import OrchestratorError
+    from ..results import BINARY_SUFFIX, read_columns
+
+    path = Path(path)
+    if path.suffix != BINARY_SUFFIX:
+        return load_exchange_csv(path)
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            earlier = "csv_sha256" in archive.files  # a binary copy of the CSV beside it
+    except (OSError, ValueError, EOFError) as exc:
+        raise AcceptanceError(f"{path}: cannot be read ({exc})") from exc
+    if earlier:
+        return load_exchange_csv(path.with_suffix(".csv"))
+    try:
+        columns, data, _ = read_columns(path)
+    except OrchestratorError as exc:
+        raise AcceptanceError(str(exc)) from exc
+    missing = [c for c in EXCHANGE_COLUMNS if c not in columns]
+    if missing:
+        raise AcceptanceError(f"{path}: missing exchange columns {missing}")
+    if columns != EXCHANGE_COLUMNS:
+        data = data[:, [columns.index(c) for c in EXCHANGE_COLUMNS]]
+    return _checked(data, path)
 
 
 def load_exchange_csv(path: str | Path) -> np.ndarray:

@@ -31,6 +31,7 @@ __all__ = [
     "constant_stiffness",
     "default_initial_state",
     "run_direct",
+    "write_exchange",
     "write_exchange_csv",
 ]
 
@@ -176,6 +177,51 @@ def run_direct(
     return DirectResult(out, nu, s_hat, s_meas, state.n_nu_clamped, state.n_saturated)
 
 
+def _checked_exchange(exchange: np.ndarray) -> np.ndarray:
+    data = np.asarray(exchange, dtype=float)
+    if data.ndim != 2 or data.shape[1] != len(EXCHANGE_COLUMNS):
+        raise DirectLoopError(
+            f"exchange array has shape {data.shape}, expected (rows, {len(EXCHANGE_COLUMNS)})"
+        )
+    return data
+
+
+def write_exchange(path: str | Path, exchange: np.ndarray, csv: bool = False) -> list[Path]:
+    """Write exchange-format rows (docs/model.md: the exchange format) as a binary columnar file
+    (``exchange.npz``, :func:`orchestrator.results.write_columns`: every float64 as it is, each distinct
+    column once), and with ``csv`` as CSV text beside it (``exchange.csv``, the text of
+    :func:`write_exchange_csv`, without a binary copy: the ``.npz`` is the table itself).
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.npz`` file.
+    exchange : numpy.ndarray, shape (m, 23)
+        Rows in :data:`EXCHANGE_COLUMNS` order.
+    csv : bool
+        Also write the CSV text (same stem, suffix ``.csv``).
+
+    Returns
+    -------
+    list of Path
+        The files written: the ``.npz``, then the CSV.
+
+    Raises
+    ------
+    DirectLoopError
+        Wrong number of columns.
+    """
+    from ..results import write_columns, write_csv_table
+
+    data = _checked_exchange(exchange)
+    out = [write_columns(path, EXCHANGE_COLUMNS, data)]
+    if csv:
+        text = Path(path).with_suffix(".csv")
+        write_csv_table(text, EXCHANGE_COLUMNS, data, newline=_CSV_NEWLINE)
+        out.append(text)
+    return out
+
+
 def write_exchange_csv(path: str | Path, exchange: np.ndarray) -> Path:
     """Write exchange-format rows to CSV (docs/model.md: the exchange format): header row, one row per
     ``t_k``.
@@ -202,11 +248,7 @@ def write_exchange_csv(path: str | Path, exchange: np.ndarray) -> Path:
     DirectLoopError
         Wrong number of columns.
     """
-    data = np.asarray(exchange, dtype=float)
-    if data.ndim != 2 or data.shape[1] != len(EXCHANGE_COLUMNS):
-        raise DirectLoopError(
-            f"exchange array has shape {data.shape}, expected (rows, {len(EXCHANGE_COLUMNS)})"
-        )
+    data = _checked_exchange(exchange)
     from ..results import write_binary_copy, write_csv_table
 
     out = Path(path)

@@ -4,6 +4,12 @@ Every function takes a mapping ``column name -> 1-D array`` as read from ``excha
 PNG. Pressures are plotted in bar (1 bar = 1e5 Pa), errors in mrad or µrad. A ``caption`` (scenario, run
 and date of the run, :func:`orchestrator.study.runs.figure_caption`) heads each figure; legends sit above
 the axes, off the data.
+
+Each line is drawn from the samples the figure can show (:func:`orchestrator.study.decimate.column_extremes`:
+per pixel column the first, last, lowest and highest sample), not from all of them: the same picture
+from at most four samples per pixel column instead of the 40001 of a 40 s run. For that the x limits
+of each axes are set before its lines are added, to what matplotlib's autoscaling gives (the data's
+span and a margin of 5 % of it on each side), and each figure is made at the resolution it is saved at.
 """
 
 from __future__ import annotations
@@ -13,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+
+from .decimate import column_extremes
 
 Columns = Mapping[str, np.ndarray]
 PA_PER_BAR = 1e5
@@ -26,6 +34,11 @@ _MARGINS = {"left": 1.05, "right": 0.15, "bottom": 0.55, "top": 0.75, "between_x
 _CAPTION_FROM_TOP = 0.12
 #: PNG compression: zlib level 1 writes the same pixels as the default level 6 in a third of the time
 _PNG = {"compress_level": 1}
+#: the resolution the figures are made and saved at [pixels per inch]
+_DPI = 110
+#: the margin matplotlib's autoscaling leaves on each side of the data (``axes.xmargin``), as a share of
+#: the data's span
+_X_MARGIN = 0.05
 
 
 def _figure(
@@ -38,7 +51,7 @@ def _figure(
     between_y: float | None = None,
 ) -> tuple[Figure, np.ndarray]:
     # a bare Figure (no pyplot): no global figure registry, no display backend needed
-    fig = Figure(figsize=size)
+    fig = Figure(figsize=size, dpi=_DPI)  # the pixel columns of the lines are those of the saved PNG
     if caption:
         fig.suptitle(caption, y=1.0 - _CAPTION_FROM_TOP / size[1], va="top", fontsize=10)
     axes = np.atleast_1d(fig.subplots(rows, cols, sharex=sharex, squeeze=False))
@@ -61,6 +74,26 @@ def _figure(
     return fig, axes
 
 
+def _xlim(ax, x: np.ndarray) -> None:
+    """The x limits autoscaling would give ``x`` (its span and :data:`_X_MARGIN` of it on each side),
+    set before any line is drawn (:func:`_line` needs them)."""
+    x0, x1 = float(x[0]), float(x[-1])
+    margin = _X_MARGIN * (x1 - x0)
+    ax.set_xlim(x0 - margin, x1 + margin)
+
+
+def pixel_columns(ax, x: np.ndarray) -> np.ndarray:
+    """The pixel column of the saved figure each ``x`` falls in (the axes' x limits set)."""
+    points = np.column_stack((x, np.zeros_like(x)))
+    return np.floor(ax.transData.transform(points)[:, 0]).astype(np.int64)
+
+
+def _line(ax, x: np.ndarray, y: np.ndarray, *args, **kwargs) -> None:
+    """``ax.plot(x, y, ...)`` through the samples its pixel columns can show (:func:`column_extremes`)."""
+    keep = column_extremes(pixel_columns(ax, x), y)
+    ax.plot(x[keep], y[keep], *args, **kwargs)
+
+
 def _title(ax, text: str) -> None:
     # left-aligned, so that the legend fits beside it above the axes
     ax.set_title(text, loc="left", fontsize=10)
@@ -81,7 +114,7 @@ def _legend(ax, ncol: int) -> None:
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, dpi=110, pil_kwargs=_PNG)
+    fig.savefig(path, dpi=_DPI, pil_kwargs=_PNG)
     return path
 
 
@@ -123,20 +156,21 @@ def positions_figure(run: Columns, caption: str | None = None) -> Figure:
         error.sharex(whole)
         q, qd = run[f"q{i}"], run[f"q{i}d"]
         k, lo, hi = _zoom_window(t, q, qd)
-        whole.plot(t, qd, "k--", lw=1.0, label=f"$q_{{d,{i}}}$")
-        whole.plot(t, q, lw=1.0, label=f"$q_{i}$")
+        _xlim(whole, t)  # and so of `error`, which shares it
+        _line(whole, t, qd, "k--", lw=1.0, label=f"$q_{{d,{i}}}$")
+        _line(whole, t, q, lw=1.0, label=f"$q_{i}$")
         whole.axvline(float(t[k]), color="tab:orange", lw=1.0, label="zoom (below)")
         whole.set_ylabel("angle [rad]")
         _title(whole, f"joint {i}: position")
         _legend(whole, 3)
-        error.plot(t, 1e3 * (qd - q), lw=0.8)
+        _line(error, t, 1e3 * (qd - q), lw=0.8)
         error.set_ylabel(r"$\tilde q$ [mrad]")
         error.set_xlabel("t [s]")
         _title(error, f"joint {i}: tracking error")
         error.grid(alpha=0.3)
-        zoom.plot(t[lo:hi], qd[lo:hi], "k--", lw=1.2, label=f"$q_{{d,{i}}}$")
-        zoom.plot(t[lo:hi], q[lo:hi], lw=1.2, label=f"$q_{i}$")
         zoom.set_xlim(float(t[lo]), float(t[hi - 1]))
+        _line(zoom, t[lo:hi], qd[lo:hi], "k--", lw=1.2, label=f"$q_{{d,{i}}}$")
+        _line(zoom, t[lo:hi], q[lo:hi], lw=1.2, label=f"$q_{i}$")
         _legend(zoom, 2)
         zoom.set_ylabel("angle [rad]")
         zoom.set_xlabel(f"t [s]; the largest error, {1e3 * abs(qd[k] - q[k]):.3g} mrad, at t = {t[k]:.3g} s")
@@ -156,8 +190,9 @@ def stiffness_figure(run: Columns, caption: str | None = None) -> Figure:
     fig, grid = _figure(1, 2, (11, 4.0), caption)
     axes = grid[0]
     for i in (1, 2):
-        axes[i - 1].plot(t, run[f"Sd{i}"], "k--", lw=1.0, label=f"$S_{{d,{i}}}$")
-        axes[i - 1].plot(t, run[f"S{i}"], lw=1.0, label=f"$S_{i}$")
+        _xlim(axes[i - 1], t)
+        _line(axes[i - 1], t, run[f"Sd{i}"], "k--", lw=1.0, label=f"$S_{{d,{i}}}$")
+        _line(axes[i - 1], t, run[f"S{i}"], lw=1.0, label=f"$S_{i}$")
         axes[i - 1].set_xlabel("t [s]")
         axes[i - 1].set_ylabel("stiffness [N m/rad]")
         _title(axes[i - 1], f"joint {i}: stiffness")
@@ -177,8 +212,9 @@ def pressures_figure(run: Columns, caption: str | None = None) -> Figure:
     fig, grid = _figure(1, 2, (11, 4.0), caption)
     axes = grid[0]
     for i in (1, 2):
+        _xlim(axes[i - 1], t)
         for side in ("a", "b"):
-            axes[i - 1].plot(t, run[f"P{i}{side}"] / PA_PER_BAR, lw=0.9, label=f"$P_{{{i}{side}}}$")
+            _line(axes[i - 1], t, run[f"P{i}{side}"] / PA_PER_BAR, lw=0.9, label=f"$P_{{{i}{side}}}$")
         axes[i - 1].set_xlabel("t [s]")
         axes[i - 1].set_ylabel("pressure [bar]")
         _title(axes[i - 1], f"joint {i}: muscle pressures")
@@ -201,10 +237,11 @@ def estimates_figure(
     t = run["t"]
     fig, grid = _figure(1, 1, (11, 4.4), caption)
     ax = grid[0, 0]
+    _xlim(ax, t)
     for j in range(1, 9):
         values = run[f"pihat{j}"]
-        ax.plot(
-            t, values / pi_true[j - 1] if pi_true is not None else values, lw=0.9, label=rf"$\hat\Pi_{j}$"
+        _line(
+            ax, t, values / pi_true[j - 1] if pi_true is not None else values, lw=0.9, label=rf"$\hat\Pi_{j}$"
         )
     ax.set_xlabel("t [s]")
     ax.set_ylabel(r"$\hat\Pi_j / \Pi_j$ [1]" if pi_true is not None else r"$\hat\Pi_j$ [kg m or N]")
@@ -284,10 +321,10 @@ def decoupling_figure(
     scale, unit = _difference_unit(largest)
     fig, grid = _figure(1, 1, (11, 4.0), caption)
     ax = grid[0, 0]
-    for i, difference in zip((1, 2), differences, strict=True):
-        ax.plot(t, scale * difference, lw=0.9, label=f"joint {i}")
     lo, hi = _visible_span(t, differences)
     ax.set_xlim(lo, hi)
+    for i, difference in zip((1, 2), differences, strict=True):
+        _line(ax, t, scale * difference, lw=0.9, label=f"joint {i}")
     ax.set_xlabel("t [s]" + _hidden_note(t, differences, lo, hi))
     ax.set_ylabel(f"$q^A - q^B$ [{unit}]")
     _title(ax, title)

@@ -1,8 +1,8 @@
 """What the study derives from each of its runs (the engine's :class:`~orchestrator.runner.RunProducts`).
 
-``exchange.csv`` (the loop's signals, one row per sample) from the results of a run of the arm loop,
-Figs 4-7 from it, and the figure of run A against its companion (q^A - q^B). ``softarm run`` hands
-:data:`REF` to the engine's runner, which imports it in each child process.
+``exchange.npz`` (the loop's signals, one row per sample; ``exchange.csv`` too on request) from the
+results of a run of the arm loop, Figs 4-7 from it, and the figure of run A against its companion
+(q^A - q^B). ``softarm run`` hands :data:`REF` to the engine's runner, which imports it in each child process.
 """
 
 from __future__ import annotations
@@ -27,10 +27,10 @@ def _derive(results: Results, system: System) -> np.ndarray:
         raise ProductError(str(exc)) from exc
 
 
-def _write(path: Path, exchange: np.ndarray) -> Path:
-    from .direct import write_exchange_csv
+def _write(path: Path, exchange: np.ndarray, csv: bool) -> list[Path]:
+    from .direct import write_exchange
 
-    return write_exchange_csv(path, exchange)
+    return write_exchange(path, exchange, csv)
 
 
 def _applies(system: System) -> str | None:
@@ -89,8 +89,9 @@ RUN_PRODUCTS = RunProducts(
 REF = f"{__name__}:RUN_PRODUCTS"
 
 
-def export_kept_rows(directory: Path, draw: bool = True) -> list[Path]:
-    """Write the CSV files, exchange table and figures of the interrupted runs in ``directory``.
+def export_kept_rows(directory: Path, draw: bool = True, csv: bool = False) -> list[Path]:
+    """Write the result files, exchange table and figures of the interrupted runs in ``directory``
+    (``csv``: their CSV text too).
 
     An interrupted run keeps its rows in ``rows.npz`` and writes nothing else from them (so that a stop
     is quick); this writes what it left out, for the run in ``directory`` and each companion run in its
@@ -122,5 +123,5 @@ def export_kept_rows(directory: Path, draw: bool = True) -> list[Path]:
         meta = read_metadata(folder) or {}
         if not isinstance(meta.get("system"), dict):
             raise StudyError(f"{folder / METADATA_NAME} holds no system: its table cannot be derived")
-        written += write_kept_rows(folder, RUN_PRODUCTS, system_from_dict(meta["system"]), draw)
+        written += write_kept_rows(folder, RUN_PRODUCTS, system_from_dict(meta["system"]), draw, csv)
     return written

@@ -2,9 +2,9 @@
 
 The generic pieces (:mod:`orchestrator.system`, :mod:`orchestrator.master`) know nothing of arms; this
 module knows the roles ``plant`` and ``controller`` of the FMU contract and turns a run into the files a user
-reads: ``results.csv`` + ``units.json`` (every recorded variable), ``exchange.csv`` (docs/model.md: the
-exchange format),
-``metadata.json`` and the figures.
+reads: ``results.npz`` + ``units.json`` (every recorded variable), ``exchange.npz`` (docs/model.md: the
+exchange format), their CSV text on request (``results.csv``, ``exchange.csv``), ``metadata.json`` and
+the figures.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..errors import OrchestratorError
 from ..outdir import METADATA_NAME
-from ..results import CSV_NAME, UNITS_NAME, Results
+from ..results import CSV_NAME, RESULTS_NAME, UNITS_NAME, Results
 from ..system import System, load_system
 
 if TYPE_CHECKING:
@@ -68,14 +68,16 @@ COMPANIONS = {
 }
 COMPANION_DIR = COMPANIONS["default"].directory
 PLANT, CONTROLLER = "plant", "controller"
-EXCHANGE_NAME = "exchange.csv"
+#: the exchange table a run writes (binary, columnar); its CSV text, written on request
+EXCHANGE_NAME, EXCHANGE_CSV_NAME = "exchange.npz", "exchange.csv"
 FIGURE_NAMES = ("fig4_positions.png", "fig5_stiffness.png", "fig6_pressures.png", "fig7_estimates.png")
 #: every file a run may write into its folder
 RUN_FILES = (
+    RESULTS_NAME,
     CSV_NAME,
     UNITS_NAME,
     EXCHANGE_NAME,
-    "exchange.npz",  # binary copy of exchange.csv, for fast reading (orchestrator.results)
+    EXCHANGE_CSV_NAME,
     METADATA_NAME,
     *FIGURE_NAMES,
     *(c.figure[0] for c in COMPANIONS.values()),
@@ -214,15 +216,39 @@ def exchange_from_results(results: Results, system: System) -> np.ndarray:
     return out
 
 
+def exchange_file(directory: Path) -> Path | None:
+    """The exchange table of a result folder: ``exchange.npz``, else ``exchange.csv`` (a folder of
+    another tool, or of an earlier softarm); None when it has neither."""
+    for name in (EXCHANGE_NAME, EXCHANGE_CSV_NAME):
+        if (Path(directory) / name).is_file():
+            return Path(directory) / name
+    return None
+
+
+def load_exchange_of(directory: Path) -> np.ndarray:
+    """The exchange table of a result folder (:func:`exchange_file`), in ``EXCHANGE_COLUMNS`` order.
+
+    Raises
+    ------
+    StudyError
+        The folder holds no exchange table.
+    """
+    from .acceptance import load_exchange
+
+    path = exchange_file(directory)
+    if path is None:
+        raise StudyError(
+            f"{directory} holds no {EXCHANGE_NAME} nor {EXCHANGE_CSV_NAME} "
+            f"(run `softarm run --out {directory}` first)"
+        )
+    return load_exchange(path)
+
+
 def read_exchange(directory: Path) -> dict[str, np.ndarray]:
-    """``exchange.csv`` of a result folder as ``column -> array``."""
-    from .acceptance import load_exchange_csv
+    """The exchange table of a result folder (:func:`exchange_file`) as ``column -> array``."""
     from .direct import EXCHANGE_COLUMNS
 
-    path = Path(directory) / EXCHANGE_NAME
-    if not path.is_file():
-        raise StudyError(f"{directory} holds no {EXCHANGE_NAME} (run `softarm run --out {directory}` first)")
-    data = load_exchange_csv(path)
+    data = load_exchange_of(directory)
     return {name: data[:, j] for j, name in enumerate(EXCHANGE_COLUMNS)}
 
 
@@ -234,7 +260,7 @@ def companion_of(directory: Path) -> Companion | None:
 
 
 def _finished(directory: Path) -> bool:
-    meta = read_metadata(directory) if (directory / EXCHANGE_NAME).is_file() else None
+    meta = read_metadata(directory) if exchange_file(directory) is not None else None
     return meta is not None and meta.get("status") == "ok"
 
 
@@ -311,8 +337,6 @@ def read_metadata(directory: Path) -> dict[str, Any] | None:
 def verify(directory: Path, system: System | None = None) -> list:
     """AC1-AC10 (docs/model.md: the acceptance checks) of the run in ``directory`` (run B read from its
     ``constant-stiffness/``)."""
-    from .acceptance import load_exchange_csv
-
     directory = Path(directory)
     meta = read_metadata(directory)
     if meta is not None and meta.get("status") != "ok":
@@ -331,21 +355,19 @@ def verify(directory: Path, system: System | None = None) -> list:
             system = system_from_dict(meta["system"])
         except (KeyError, TypeError) as exc:
             raise StudyError(f"{directory / METADATA_NAME} has no valid 'system' entry ({exc})") from exc
-    if not (directory / EXCHANGE_NAME).is_file():
-        raise StudyError(f"{directory} holds no {EXCHANGE_NAME} (run `softarm run --out {directory}` first)")
-    run_a = load_exchange_csv(directory / EXCHANGE_NAME)
+    run_a = load_exchange_of(directory)
     # run B of AC7 is the default study's constant-stiffness run, and only a finished one (a folder
     # without metadata.json, e.g. exchange files from another tool, is taken as it is)
     run_b_dir = directory / COMPANION_DIR
     if meta is None:
-        use_b = (run_b_dir / EXCHANGE_NAME).is_file()
+        use_b = exchange_file(run_b_dir) is not None
     else:
         companion = COMPANIONS.get(str(meta.get("scenario")))
         if companion is None:  # a scenario file run with its own run B beside it (e.g. a swapped plant)
             use_b = _finished(run_b_dir)
         else:
             use_b = companion.directory == COMPANION_DIR and _finished(run_b_dir)
-    run_b = load_exchange_csv(run_b_dir / EXCHANGE_NAME) if use_b else None
+    run_b = load_exchange_of(run_b_dir) if use_b else None
     return verify_tables(run_a, run_b, system, controller_counters(directory))
 
 
@@ -375,12 +397,22 @@ def verify_tables(
 
 def controller_counters(directory: Path) -> dict[str, int]:
     """AC8's ``n_nu_clamped`` and ``n_saturated``: the controller's counters in the last row of
-    ``results.csv`` (they count samples since the start). Empty when the run did not record them
-    (another controller, exchange files from another tool): AC8 then judges the pressures only."""
-    from ..results import CSV_NAME
-
-    path = Path(directory) / CSV_NAME
+    ``results.npz`` (else ``results.csv``; they count samples since the start). Empty when the run did
+    not record them (another controller, exchange files from another tool): AC8 then judges the
+    pressures only."""
     names = {f"{CONTROLLER}.n_nu_clamped": "n_nu_clamped", f"{CONTROLLER}.n_saturated": "n_saturated"}
+    binary = Path(directory) / RESULTS_NAME
+    if binary.is_file():
+        from ..results import read_columns
+
+        try:
+            columns, data, _ = read_columns(binary)
+        except OrchestratorError as exc:
+            raise StudyError(str(exc)) from exc
+        if not set(names) <= set(columns) or not len(data):
+            return {}
+        return {key: int(data[-1, columns.index(name)]) for name, key in names.items()}
+    path = Path(directory) / CSV_NAME
     if not path.is_file():
         return {}
     with path.open("rb") as fh:

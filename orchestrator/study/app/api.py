@@ -708,7 +708,7 @@ def load(directory: str | Path) -> StudyResult:
         It holds no softarm run.
     """
     from ...outdir import require_complete
-    from ..runs import EXCHANGE_NAME, StudyError, companion_of, read_metadata
+    from ..runs import StudyError, companion_of, exchange_file, read_metadata
 
     directory = Path(os.path.abspath(directory))
     require_complete(directory)
@@ -716,7 +716,7 @@ def load(directory: str | Path) -> StudyResult:
         raise StudyError(f"{directory} holds no softarm run (no metadata.json)")
     runs = {MAIN_RUN: _load_run(directory, MAIN_RUN)}
     companion = companion_of(directory)
-    if companion is not None and (directory / companion.directory / EXCHANGE_NAME).is_file():
+    if companion is not None and exchange_file(directory / companion.directory) is not None:
         runs[companion.directory] = _load_run(directory / companion.directory, companion.directory)
     return StudyResult(runs, directory)
 
@@ -724,12 +724,11 @@ def load(directory: str | Path) -> StudyResult:
 def _load_run(directory: Path, name: str) -> RunResult:
     from ...results import read_results
     from ...system import system_from_dict
-    from ..acceptance import load_exchange_csv
-    from ..runs import EXCHANGE_NAME, read_metadata
+    from ..runs import exchange_file, load_exchange_of, read_metadata
 
     meta = read_metadata(directory) or {}
     table, units = _frame(read_results(directory))
-    exchange = load_exchange_csv(directory / EXCHANGE_NAME) if (directory / EXCHANGE_NAME).is_file() else None
+    exchange = load_exchange_of(directory) if exchange_file(directory) is not None else None
     system = system_from_dict(meta["system"])
     return RunResult(name, str(meta.get("scenario")), table, units, _exchange_frame(exchange), meta, system)
 
@@ -881,6 +880,7 @@ def run_into_folder(
     ssp_allow_outside: bool = False,
     native: bool = False,
     stop: StopToken | None = None,
+    csv: bool = False,
 ) -> StudyOutcome:
     """``softarm run``: the study's runs in child processes, committed into ``out`` as one.
 
@@ -906,6 +906,9 @@ def run_into_folder(
     stop
         Stop requests from elsewhere (another thread): the runs stop at their next communication point,
         as on SIGINT (which stops them either way).
+    csv
+        Also write ``results.csv`` and ``exchange.csv`` (the text of ``results.npz`` and
+        ``exchange.npz``, which are written either way).
 
     Returns
     -------
@@ -935,7 +938,7 @@ def run_into_folder(
             )
             if early.requested:  # nothing was touched yet: the folder is locked and checked by run_study
                 return StudyOutcome("interrupted", output.out, None, stopped_by=early.describe())
-            return _run_study(runs, out, jobs, draw, discard_previous, processes, output, early)
+            return _run_study(runs, out, jobs, draw, discard_previous, processes, output, early, csv)
         finally:
             for process in processes:
                 process.close()
@@ -943,7 +946,7 @@ def run_into_folder(
 
 def _run_study(
     runs: list, out: Path, jobs: int | None, draw: bool, discard_previous: bool, processes: list,
-    output: Any, stop: StopToken,
+    output: Any, stop: StopToken, csv: bool = False,
 ) -> StudyOutcome:  # fmt: skip
     """:func:`run_into_folder`'s runs after its checks (``runs`` as :func:`_study` gives them)."""
     from ...runner import StudyRun, run_study
@@ -966,10 +969,11 @@ def _run_study(
         run_files=RUN_FILES,
         run_dirs=run_dirs,
         validate=False,  # the preflight has validated every FMU
-        products=REF,  # exchange.csv, Figs 4-7 and the comparison figure
+        products=REF,  # exchange.npz, Figs 4-7 and the comparison figure
         processes=processes,
         output=output,
         stop=stop,
+        csv=csv,
     )
 
 
@@ -1115,11 +1119,12 @@ def _raise_unfinished(outcome: StudyOutcome) -> NoReturn:
 
 def _partial_study(outcome: StudyOutcome) -> StudyResult | None:
     """The rows each run of an unfinished study kept in its partial folder (``rows.npz`` or
-    ``results.csv``), as a :class:`StudyResult` of tables in memory (``directory`` None: the folder is
-    not a complete run, ``verify()`` works on the tables); None: the main run kept no rows."""
+    ``results.npz``, or ``results.csv`` of an earlier run), as a :class:`StudyResult` of tables in
+    memory (``directory`` None: the folder is not a complete run, ``verify()`` works on the tables);
+    None: the main run kept no rows."""
     import pandas as pd
 
-    from ...results import CSV_NAME, RECORDED_NAME, read_recorded, read_results
+    from ...results import CSV_NAME, RECORDED_NAME, RESULTS_NAME, read_recorded, read_results
     from ...system import system_from_dict
     from ..products import RUN_PRODUCTS
     from ..runs import read_metadata
@@ -1132,7 +1137,7 @@ def _partial_study(outcome: StudyOutcome) -> StudyResult | None:
         meta = read_metadata(folder) or {}
         if (folder / RECORDED_NAME).is_file():
             results = read_recorded(folder)
-        elif (folder / CSV_NAME).is_file():
+        elif (folder / RESULTS_NAME).is_file() or (folder / CSV_NAME).is_file():
             results = read_results(folder)
         elif meta.get("system"):  # it failed before its first row: its metadata say what happened
             results = None

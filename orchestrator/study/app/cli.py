@@ -194,7 +194,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(handler=_build)
 
-    p = sub.add_parser("run", help="run a scenario and write results, exchange.csv, metadata and figures")
+    p = sub.add_parser("run", help="run a scenario and write results, exchange table, metadata and figures")
     p.add_argument(
         "scenario",
         nargs="?",
@@ -222,6 +222,11 @@ def _parser() -> argparse.ArgumentParser:
         "figure; disturbance: the same run without the pulses)",
     )
     p.add_argument("--no-figures", action="store_true", help="write data only")
+    p.add_argument(
+        "--csv",
+        action="store_true",
+        help="also write results.csv and exchange.csv, the CSV text of results.npz and exchange.npz",
+    )
     p.add_argument(
         "--jobs",
         type=int,
@@ -251,7 +256,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(handler=_verify)
 
-    p = sub.add_parser("plot", help="redraw the figures of a result folder from its exchange.csv")
+    p = sub.add_parser("plot", help="redraw the figures of a result folder from its exchange table")
     p.add_argument("directory", type=Path, help="a result folder of `softarm run`")
     p.set_defaults(handler=_plot)
 
@@ -391,10 +396,11 @@ def _parser() -> argparse.ArgumentParser:
     p.set_defaults(handler=_sweep)
 
     p = sub.add_parser(
-        "export-rows", help="write the CSV files and figures of an interrupted run from the rows it kept"
+        "export-rows", help="write the result files and figures of an interrupted run from the rows it kept"
     )
     p.add_argument("directory", type=Path, help="the partial folder (DIR.partial-<time>) of the run")
     p.add_argument("--no-figures", action="store_true", help="write the tables only")
+    p.add_argument("--csv", action="store_true", help="also write results.csv and exchange.csv")
     p.set_defaults(handler=_export_rows)
 
     p = sub.add_parser("clean", help="list (and with --yes remove) the partial and replaced folders of DIR")
@@ -529,6 +535,7 @@ def _run(args: argparse.Namespace) -> int:
         ssp_dir=getattr(args, "ssp_folder", None),
         ssp_allow_outside=args.ssp_allow_outside,
         native=args.native,
+        csv=args.csv,
     )
     return report_study(outcome)
 
@@ -575,7 +582,7 @@ def report_study(outcome: StudyOutcome, say: Callable[[str], None] | None = None
 
 def _kept_rows(run: RunOutcome, folder: Path) -> str:
     """What became of an unfinished run's rows: the file that holds them all, or that none does."""
-    from ...results import CSV_NAME, RECORDED_NAME
+    from ...results import CSV_NAME, RECORDED_NAME, RESULTS_NAME
 
     report = run.report
     if report is None:  # not run: no rows (the caller asks only for a run that kept some)
@@ -584,10 +591,11 @@ def _kept_rows(run: RunOutcome, folder: Path) -> str:
     if RECORDED_NAME in report.files:
         return (
             f"  the {report.rows} rows recorded, {span}, are kept in {folder / RECORDED_NAME}; "
-            f"`softarm export-rows {folder}` writes its CSV files and figures"
+            f"`softarm export-rows {folder}` writes its result files and figures"
         )
-    if CSV_NAME in report.files:
-        return f"  the {report.rows} rows recorded, {span}, are kept in {folder / CSV_NAME}"
+    for name in (RESULTS_NAME, CSV_NAME):
+        if name in report.files:
+            return f"  the {report.rows} rows recorded, {span}, are kept in {folder / name}"
     return f"  the {report.rows} rows recorded, {span}, were not written to disk (see the error above)"
 
 
@@ -628,7 +636,7 @@ def _export_rows(args: argparse.Namespace) -> int:
     """``softarm export-rows DIR``: the files an interrupted run left out, from its kept rows."""
     from ..products import export_kept_rows
 
-    for path in export_kept_rows(args.directory, draw=not args.no_figures):
+    for path in export_kept_rows(args.directory, draw=not args.no_figures, csv=args.csv):
         print(f"wrote {path}")
     return EXIT_OK
 
