@@ -102,8 +102,7 @@ def main() -> None:
                 f"{100 * overhead / one_run:+.1f} % of a run"
             )
         print(
-            "targets (2 cores): speed-up >= 1.8x (wall <= 0.55 x the softarm runs), "
-            "overhead <= 10 % of a run"
+            "targets (2 cores): speed-up >= 1.8x (wall <= 0.55 x the softarm runs), overhead <= 10 % of a run"
         )
 
 

@@ -35,6 +35,7 @@ import hashlib
 import itertools
 import json
 import warnings
+import zipfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -80,6 +81,8 @@ BINARY_SUFFIX = ".npz"
 #: rows formatted per call: large enough that the per-call cost vanishes, small enough to bound memory
 _BLOCK_ROWS = 4096
 CONVERSIONS_KEY = "conversions"
+#: the date of every member of a file of :func:`write_columns` (the zip format's earliest)
+_MEMBER_DATE = (1980, 1, 1, 0, 0, 0)
 
 
 def format_blocks(data: np.ndarray, newline: str = "\n") -> Iterator[bytes]:
@@ -262,15 +265,19 @@ def write_columns(
                 varying.append(j)
         layout[j] = first[key]
     entries = {"format": COLUMNS_FORMAT, "columns": list(columns), "rows": rows, **(header or {})}
+    arrays = {
+        "values": bits[varying].view(np.float64),
+        "constants": data[0, constants] if rows else np.empty(0),
+        "layout": layout,
+        "header": np.array(json.dumps(entries)),
+    }
     path = Path(path)
-    with path.open("wb") as fh:  # a file object: np.savez would otherwise append ".npz" itself
-        np.savez(
-            fh,
-            values=bits[varying].view(np.float64),
-            constants=data[0, constants] if rows else np.empty(0),
-            layout=layout,
-            header=np.array(json.dumps(entries)),
-        )
+    # numpy.savez's format, with a fixed date on each member: the same table gives the same bytes
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as archive:
+        for name, array in arrays.items():
+            member = zipfile.ZipInfo(f"{name}.npy", date_time=_MEMBER_DATE)
+            with archive.open(member, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, array, allow_pickle=False)
     return path
 
 
@@ -293,7 +300,7 @@ def read_columns(path: str | Path) -> tuple[tuple[str, ...], np.ndarray, dict[st
         columns, rows = tuple(header["columns"]), int(header["rows"])
         if header.get("format") != COLUMNS_FORMAT:
             raise ValueError(f"format {header.get('format')!r}, expected {COLUMNS_FORMAT!r}")
-    except (OSError, ValueError, KeyError, EOFError, TypeError) as exc:
+    except (OSError, ValueError, KeyError, EOFError, TypeError, zipfile.BadZipFile) as exc:
         raise OrchestratorError(f"cannot read the table in {path}: {exc}") from exc
     if layout.shape != (len(columns),) or values.dtype != np.float64 or values.shape[1:] != (rows,):
         raise OrchestratorError(f"{path}: not a table of {len(columns)} float64 columns of {rows} rows")
@@ -424,7 +431,7 @@ def read_binary_copy(csv_path: str | Path) -> np.ndarray | None:
         with np.load(path, allow_pickle=False) as archive:
             expected, data = str(archive["csv_sha256"]), archive["data"]
         actual = hashlib.sha256(csv_path.read_bytes()).hexdigest()
-    except (OSError, ValueError, KeyError, EOFError):  # unreadable or foreign: parse the CSV
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # unreadable, foreign: parse
         return None
     if actual != expected or data.dtype != np.float64 or data.ndim != 2:
         return None

@@ -85,14 +85,15 @@ def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="session")
 def write_study() -> Callable[..., tuple[int, list[str]]]:
-    """``write_study(out, [(system, label, rel), ...], draw=False) -> (exit status, lines printed)``.
+    """``write_study(out, [(system, label, rel), ...], draw=False, csv=False) -> (exit status, lines
+    printed)``; ``csv``: the CSV text too (``softarm run --csv``).
 
     The runs (the main run first, ``rel == ""``) written as ``softarm run`` writes them: the study's
     products, child processes, a staging folder committed in place of ``out`` when every run finished
     (:func:`softarm.orchestrator.runner.run_study`); an unfinished study leaves its partial folder.
     """
 
-    def write(out: Path, runs: list, draw: bool = False) -> tuple[int, list[str]]:
+    def write(out: Path, runs: list, draw: bool = False, csv: bool = False) -> tuple[int, list[str]]:
         from softarm.orchestrator.runner import StudyRun, run_study
         from softarm.orchestrator.study.app.cli import report_study
         from softarm.orchestrator.study.products import REF
@@ -107,6 +108,7 @@ def write_study() -> Callable[..., tuple[int, list[str]]]:
             run_dirs=tuple(c.directory for c in COMPANIONS.values()),
             echo=lines.append,
             products=REF,
+            csv=csv,
         )
         return report_study(outcome, lines.append), lines  # as `softarm run` prints it
 

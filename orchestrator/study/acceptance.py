@@ -14,6 +14,7 @@ import io
 import itertools
 import math
 import warnings
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -135,7 +136,7 @@ def load_exchange(path: str | Path) -> np.ndarray:
     try:
         with np.load(path, allow_pickle=False) as archive:
             earlier = "csv_sha256" in archive.files  # a binary copy of the CSV beside it
-    except (OSError, ValueError, EOFError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise AcceptanceError(f"{path}: cannot be read ({exc})") from exc
     if earlier:
         return load_exchange_csv(path.with_suffix(".csv"))

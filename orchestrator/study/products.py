@@ -57,8 +57,11 @@ def _compare(run_dir: Path, companion_dir: Path, path: Path, title: str) -> Path
 
 
 def _warm_run() -> None:
-    """What deriving the exchange table and writing it need (a run's process, before its job)."""
-    from . import direct  # noqa: F401
+    """What deriving the exchange table, writing it and drawing the figures need (a run's process,
+    before its job: matplotlib's import, about 0.3 s, then overlaps the parent's checks)."""
+    import matplotlib.backends.backend_agg  # noqa: F401  (savefig's canvas)
+
+    from . import direct, figures  # noqa: F401
 
 
 def _warm_compare() -> None:

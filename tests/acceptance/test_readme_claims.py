@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from softarm.fmus.build import bundle_files, bundle_name
-from softarm.orchestrator.study.acceptance import load_exchange_csv
+from softarm.orchestrator.study.acceptance import load_exchange
 from softarm.orchestrator.study.app.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
@@ -149,7 +149,7 @@ def test_disturbance_study_writes_no_pulse_and_the_deflection(
     figure = out / "fig_deflection.png"
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and figure.stat().st_size > 10_000
     assert not (twin / "fig_deflection.png").exists()
-    a, b = load_exchange_csv(out / "exchange.csv"), load_exchange_csv(twin / "exchange.csv")
+    a, b = load_exchange(out / "exchange.npz"), load_exchange(twin / "exchange.npz")
     # row k is t_k = k ms: before the first pulse (k < 30000) the two runs compute the same values
     assert np.array_equal(a[:30_000], b[:30_000])
     d = np.abs(a[:, 1:3] - b[:, 1:3]) * 1e3

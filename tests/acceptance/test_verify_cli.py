@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from softarm.orchestrator.outdir import record_written
+from softarm.orchestrator.results import read_columns, write_columns
 from softarm.orchestrator.study.acceptance import TABLE_WIDTH
 from softarm.orchestrator.study.direct import (
     EXCHANGE_COLUMNS,
@@ -107,7 +108,7 @@ def test_verify_strict_passes_the_full_set(tables, tmp_path: Path) -> None:
 def test_verify_exits_1_on_a_folder_without_results(tmp_path: Path) -> None:
     proc = softarm("verify", str(tmp_path))
     assert proc.returncode == 1
-    assert f"{tmp_path} holds no exchange.csv" in proc.stderr
+    assert f"{tmp_path} holds no exchange.npz nor exchange.csv" in proc.stderr
 
 
 def _run(out: Path, fmu_dir: Path, *sets: str) -> None:
@@ -140,11 +141,11 @@ def ac8_line(folder: Path) -> str:
 def test_verify_counts_the_controllers_nu_clamp(
     tmp_path: Path, plant_fmu: Path, controller_fmu: Path
 ) -> None:
-    """AC8 "no nu-clamp, no clipping": verify reads the controller's counters from results.csv.
+    """AC8 "no nu-clamp, no clipping": verify reads the controller's counters from results.npz.
 
     A real clamp (S_d1 = S_init1 = 1 N.m/rad, below the feasible band of the null-space clamp (docs/model.md))
     is counted; and a
-    clean run's results.csv with the last row's ``n_nu_clamped`` set to 1 fails AC8 on the counter alone.
+    clean run's results.npz with the last row's ``n_nu_clamped`` set to 1 fails AC8 on the counter alone.
     """
     fmu_dir = plant_fmu.parent
     plain, clamped = tmp_path / "plain", tmp_path / "clamped"
@@ -155,14 +156,12 @@ def test_verify_counts_the_controllers_nu_clamp(
     line = ac8_line(clamped)
     assert line.startswith("AC8 FAIL") and int(line.split("; ")[-1].split()[0]) > 0, line
     # the counter alone: the plain run, its last row saying one sample was clamped
-    csv = plain / "results.csv"
-    rows = csv.read_text().splitlines()
-    column = rows[0].split(",").index("controller.n_nu_clamped")
-    last = rows[-1].split(",")
-    last[column] = "1"
-    csv.write_text("\n".join([*rows[:-1], ",".join(last)]) + "\n")
+    binary = plain / "results.npz"
+    columns, data, header = read_columns(binary)
+    data[-1, columns.index("controller.n_nu_clamped")] = 1.0
+    write_columns(binary, columns, data, {k: v for k, v in header.items() if k not in ("columns", "rows")})
     refused = softarm("verify", str(plain))  # the folder no longer holds what its run wrote
-    assert refused.returncode == 1 and "results.csv" in refused.stderr, refused.stderr
-    record_written(plain, [csv])  # as if the run had written that row: the file list takes the new file
+    assert refused.returncode == 1 and "results.npz" in refused.stderr, refused.stderr
+    record_written(plain, [binary])  # as if the run had written that row: the file list takes the new file
     line = ac8_line(plain)
     assert line.startswith("AC8 FAIL") and "; 1 clamped, 0 clipped" in line, line

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from softarm.orchestrator.preflight import PreflightError
+from softarm.orchestrator.study.acceptance import load_exchange
 from softarm.orchestrator.study.app.cli import main
 from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS, write_exchange_csv
 from softarm.orchestrator.study.runs import StudyError
@@ -57,9 +58,9 @@ def short_study(fmus: dict[str, Path]) -> softarm.StudyResult:
 
 @pytest.fixture(scope="module")
 def short_folder(fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The same 2 s study written by ``softarm run``."""
+    """The same 2 s study written by ``softarm run --csv`` (the binary files and their CSV text)."""
     out = tmp_path_factory.mktemp("cli") / "short"
-    assert main(["run", "--out", str(out), "--set", "experiment.stop=2.0", "--no-figures"]) == 0
+    assert main(["run", "--out", str(out), "--set", "experiment.stop=2.0", "--no-figures", "--csv"]) == 0
     return out
 
 
@@ -172,6 +173,8 @@ def test_the_in_memory_exchange_table_is_the_cli_s_bit_for_bit(
 ) -> None:
     for name, sub in (("main", ""), ("constant-stiffness", "constant-stiffness")):
         api = short_study.runs[name].exchange
+        binary = load_exchange(short_folder / sub / "exchange.npz")  # what verify, plot and load read
+        assert np.array_equal(binary.view(np.int64), api.to_numpy().view(np.int64)), name
         cli_file = short_folder / sub / "exchange.csv"
         # the values parsed from the CSV text (not its binary copy) equal the API's exactly
         header = cli_file.read_text().splitlines()[0].split(",")
@@ -192,7 +195,7 @@ def test_the_run_table_has_time_then_every_variable_with_units(
     assert short_study.units["plant.q1"] == "rad" and short_study.units["time"] == "s"
     assert table.attrs["units"] == dict(short_study.units)
     loaded = softarm.load(short_folder)
-    # results.csv read back: the same columns and values (its number format round-trips float64)
+    # results.npz read back: the same columns and values, bit for bit
     assert list(loaded.table.columns) == list(table.columns)
     assert np.array_equal(loaded.table.to_numpy(), table.to_numpy())
     assert dict(loaded.units) == dict(short_study.units)

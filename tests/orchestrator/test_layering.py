@@ -81,11 +81,7 @@ def test_the_engine_modules_are_found() -> None:
 def test_no_engine_module_imports_the_study(path: Path) -> None:
     module = f"softarm.orchestrator.{path.stem}"
     tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
-    bad = [
-        f"{path.name}:{line} imports {name}"
-        for line, name in _imported(tree, module)
-        if _is_study(name)
-    ]
+    bad = [f"{path.name}:{line} imports {name}" for line, name in _imported(tree, module) if _is_study(name)]
     assert not bad, "the engine must not import the study:\n" + "\n".join(bad)
 
 
@@ -149,10 +145,10 @@ def test_the_engine_runs_a_system_without_a_study(plant_fmu: Path, tmp_path: Pat
     results, files, meta = execute_run(system, tmp_path / "bare", "one arm", draw=True)
     assert results.status == "ok"
     assert len(results) == 11  # t = 0, 1, ..., 10 ms: the grid t0 + k h, both ends recorded
-    assert [p.name for p in files] == ["results.csv", "units.json", "metadata.json"]
+    assert [p.name for p in files] == ["results.npz", "units.json", "metadata.json"]
     assert sorted(p.name for p in (tmp_path / "bare").iterdir()) == sorted(p.name for p in files)
     assert "exchange" not in meta and meta["status"] == "ok" and meta["complete"] is True
     # with the study's products the same system is not the arm loop: the study says so, and writes nothing
     _, files, meta = execute_run(system, tmp_path / "study", "one arm", products=RUN_PRODUCTS)
     assert meta["exchange"] == "not written: the system has no plant and controller"
-    assert [p.name for p in files] == ["results.csv", "units.json", "metadata.json"]
+    assert [p.name for p in files] == ["results.npz", "units.json", "metadata.json"]

@@ -32,7 +32,7 @@ def test_a_written_run_has_its_entries_in_one_order(plant_fmu: Path, tmp_path: P
     on_disk = json.loads((out / "metadata.json").read_text(encoding="utf-8"))
     assert list(on_disk) == [*PROVENANCE, "exchange", "versions", *WRITTEN]
     assert on_disk == json.loads(json.dumps(meta))  # the file holds what the run returned
-    assert on_disk["command"] == ["x", "y"] and on_disk["files"] == ["results.csv", "units.json"]
+    assert on_disk["command"] == ["x", "y"] and on_disk["files"] == ["results.npz", "units.json"]
     assert on_disk["complete"] is True and on_disk["write_error"] is None and on_disk["not_written"] == []
     assert on_disk["fmus"]["arm"]["generation_tool"].startswith("PythonFMU")  # read by fmu_interface
 

@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 from softarm.orchestrator.errors import OrchestratorError, SimulationError
 from softarm.orchestrator.master import simulate
-from softarm.orchestrator.results import CSV_NAME, UNITS_NAME, Results, read_results, write_results
+from softarm.orchestrator.results import (
+    CSV_NAME,
+    RESULTS_NAME,
+    UNITS_NAME,
+    Results,
+    read_results,
+    write_results,
+)
 
 
 def test_round_trip_is_exact(tmp_path):
@@ -16,18 +23,20 @@ def test_round_trip_is_exact(tmp_path):
     data = np.column_stack([np.arange(5) * 0.1, rng.normal(size=(5, 2))])
     data[2, 1] = np.nan
     res = Results(("time", "plant.q1", "controller.P1a"), ("s", "rad", None), data)
-    csv = write_results(res, tmp_path / "run")
-    assert csv == tmp_path / "run" / CSV_NAME
+    binary = write_results(res, tmp_path / "run", csv=True)
+    assert binary == tmp_path / "run" / RESULTS_NAME
+    csv = tmp_path / "run" / CSV_NAME
     assert csv.read_text().splitlines()[0] == "time,plant.q1,controller.P1a"
     assert json.loads((tmp_path / "run" / UNITS_NAME).read_text()) == {
         "time": "s",
         "plant.q1": "rad",
         "controller.P1a": None,
     }
-    back = read_results(tmp_path / "run")
+    back = read_results(tmp_path / "run")  # results.npz: every bit
     assert back.columns == res.columns and back.units == res.units
-    # 17 significant digits round-trip float64 exactly (NaN included)
-    np.testing.assert_array_equal(back.data, res.data)
+    assert np.array_equal(back.data.view(np.int64), res.data.view(np.int64))
+    # the shortest round-trip text reads back as the same float64 (NaN as NaN)
+    np.testing.assert_array_equal(read_results(csv).data, res.data)
     np.testing.assert_array_equal(back["plant.q1"], data[:, 1])
     with pytest.raises(KeyError, match="no column 'q3'"):
         back["q3"]
@@ -39,7 +48,7 @@ def test_a_failed_run_writes_the_rows_it_has(tmp_path, make_system, make_integra
     with pytest.raises(SimulationError) as info:
         simulate(make_system(), {"plant": plant, "controller": make_negator()})
     write_results(info.value.result, tmp_path)
-    back = read_results(tmp_path / CSV_NAME)
+    back = read_results(tmp_path / RESULTS_NAME)
     np.testing.assert_array_equal(back.time, [0.0, 0.5, 1.0])  # rows before t_3 = 1.5, exact
     assert back.columns == info.value.result.columns
 

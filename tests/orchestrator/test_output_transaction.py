@@ -21,6 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from softarm.orchestrator.results import read_results
 
 REPO = Path(__file__).resolve().parents[2]
 STOP = 0.3  # s simulated: 301 rows, short enough for a suite of many runs
@@ -128,8 +129,8 @@ PHASES = (
     "load",
     "step",
     "step@constant-stiffness",
-    "write:results.csv",
-    "write:exchange.csv",
+    "write:results.npz",
+    "write:exchange.npz",
     "write:figures",
     "write:metadata.json",
     "write:fig_decoupling.png",
@@ -177,7 +178,7 @@ def _check_folder_after(
     for folder in (out, out / COMPANION):
         meta = _meta(folder)
         assert meta["status"] == "ok" and meta["complete"] is True and meta["rows"] == ROWS, meta
-        assert len((folder / "results.csv").read_text().splitlines()) == ROWS + 1
+        assert len(read_results(folder)) == ROWS
     return None
 
 
@@ -233,7 +234,7 @@ def test_a_signal_at_any_phase_leaves_the_previous_or_the_new_complete_run(
     if phase.startswith("write:") and kind == "SIGINT":  # the main run had finished stepping: kept whole
         meta = _meta(partial)
         assert meta["status"] == "ok" and meta["rows"] == ROWS, meta
-        assert len((partial / "results.csv").read_text().splitlines()) == ROWS + 1
+        assert len(read_results(partial)) == ROWS
     refused = _verify(partial)
     assert refused.returncode == 1 and "not a complete run" in refused.stderr, refused.stderr
     assert "Traceback" not in refused.stderr
@@ -269,7 +270,7 @@ def test_a_stop_at_the_first_instruction_of_softarm_run_is_honoured(
     assert _check_folder_after(out, previous, stopped=True, touched=False) is None
 
 
-@pytest.mark.parametrize("phase", ["write:results.csv", "write:exchange.csv", "write:metadata.json"])
+@pytest.mark.parametrize("phase", ["write:results.npz", "write:exchange.npz", "write:metadata.json"])
 def test_a_stop_after_the_last_run_stepped_completes_the_study(
     tmp_path: Path, out_with_previous: tuple[Path, dict[str, str]], plant_fmu: Path, phase: str
 ) -> None:
@@ -319,7 +320,7 @@ def test_ctrl_c_while_stepping_stops_at_the_next_communication_point(
 
     kept = read_recorded(partial / COMPANION)  # the rows as recorded, instead of the CSVs (a quick stop)
     assert len(kept) == meta["rows"] and kept.data[-1, 0] == meta["last_row_time"]  # all, nothing more
-    assert not (partial / COMPANION / "results.csv").exists()
+    assert not (partial / COMPANION / "results.npz").exists()
     assert f"t = 0 ... {meta['last_row_time']:.9g} s, are kept in {partial / COMPANION / 'rows.npz'}" in err
     # written on request, the CSVs are the ones an uninterrupted run over the same span writes
     export = subprocess.run(
@@ -334,11 +335,11 @@ def test_ctrl_c_while_stepping_stops_at_the_next_communication_point(
         capture_output=True, text=True, cwd=REPO, timeout=TIMEOUT,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
-    for name in ("results.csv", "exchange.csv"):  # byte identity: the same rows through the same writers
+    for name in ("results.npz", "exchange.npz"):  # byte identity: the same rows through the same writers
         assert (partial / COMPANION / name).read_bytes() == (same_span / name).read_bytes(), name
     assert (
-        _meta(partial / COMPANION)["written"]["results.csv"]["bytes"]
-        == (same_span / "results.csv").stat().st_size
+        _meta(partial / COMPANION)["written"]["results.npz"]["bytes"]
+        == (same_span / "results.npz").stat().st_size
     )
 
 
@@ -348,7 +349,7 @@ def test_a_run_process_killed_is_reported_and_its_folder_recognisable(
     """SIGKILL of run A's own process (as a crash would end it): the study says so, the rest is kept."""
     out, previous = out_with_previous
     ready = tmp_path / "ready"
-    env = {"SOFTARM_TEST_PAUSE": "write:exchange.csv", "SOFTARM_TEST_PAUSE_FILE": str(ready)}
+    env = {"SOFTARM_TEST_PAUSE": "write:exchange.npz", "SOFTARM_TEST_PAUSE_FILE": str(ready)}
     args = ["--no-figures", "--jobs", "2", "--out", str(out), "--set", f"experiment.stop={STOP}"]
     proc = _start(_cmd(plant_fmu.parent, *args), tmp_path / "err", env)
     _wait_for(lambda: ready.exists() or proc.poll() is not None, "run A writing")
@@ -406,7 +407,7 @@ def test_runs_a_and_b_in_parallel_equal_the_sequential_runs(tmp_path: Path, plan
     )
     assert sequential.wait(timeout=TIMEOUT) == 0, (tmp_path / "seq.err").read_text()
     for rel in ("", COMPANION):
-        for name in ("results.csv", "exchange.csv", "units.json"):
+        for name in ("results.npz", "exchange.npz", "units.json"):
             a, b = tmp_path / "par" / rel / name, tmp_path / "seq" / rel / name
             assert a.read_bytes() == b.read_bytes(), f"{rel}/{name}"  # byte-identical, no tolerance
 
@@ -461,22 +462,23 @@ def test_a_full_disk_names_the_file_and_keeps_the_previous_results(
     import resource
 
     out, previous = out_with_previous
-    limit = 1 << 20  # 1 MiB per file: the FMUs' members fit (~0.35 MB), results.csv of 2 s (1.6 MB) does not
+    # 1 MiB per file: the FMUs' members fit (~0.35 MB), results.npz of 6 s (about 1.3 MB) does not
+    limit = 1 << 20
 
     def small_files() -> None:
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
-    args = ["--no-figures", "--out", str(out), "--set", "experiment.stop=2.0"]
+    args = ["--no-figures", "--out", str(out), "--set", "experiment.stop=6.0"]
     proc = subprocess.run(
         _cmd(plant_fmu.parent, *args), capture_output=True, text=True, cwd=REPO, preexec_fn=small_files
     )
     assert proc.returncode == 1, proc.stderr
     assert "Traceback" not in proc.stderr
     line = next(x for x in proc.stderr.splitlines() if "cannot write" in x)
-    assert "results.csv: File too large (the disk is full or a file size limit is set)" in line, line
+    assert "results.npz: File too large (the disk is full or a file size limit is set)" in line, line
     assert _snapshot(out) == previous
     # no file holds the rows: the console says so instead of calling them kept
-    assert "rows recorded, t = 0 ... 2 s, were not written to disk" in proc.stderr, proc.stderr
+    assert "rows recorded, t = 0 ... 6 s, were not written to disk" in proc.stderr, proc.stderr
     assert "are kept" not in proc.stderr
 
 
@@ -497,13 +499,12 @@ def test_verify_and_plot_refuse_a_run_whose_files_changed_naming_the_file(
     """metadata.json lists each file the run wrote (size, sha256): a table cut afterwards is refused."""
     out, _ = out_with_previous
     listed = _meta(out)["written"]
-    assert {"exchange.csv", "results.csv"} <= set(listed)
+    assert {"exchange.npz", "results.npz"} <= set(listed)
     for name, entry in listed.items():  # an independent digest of each listed file
         assert entry["sha256"] == hashlib.sha256((out / name).read_bytes()).hexdigest()
-    exchange = out / "exchange.csv"
+    exchange = out / "exchange.npz"
     written = exchange.read_bytes()
-    lines = written.splitlines(keepends=True)
-    exchange.write_bytes(b"".join(lines[: len(lines) // 2]))  # cut to half its rows afterwards
+    exchange.write_bytes(written[: len(written) // 2])  # cut to half its bytes afterwards
     for command in ("verify", "plot"):
         done = subprocess.run(
             [sys.executable, "-m", "softarm", command, str(out)],
@@ -515,10 +516,10 @@ def test_verify_and_plot_refuse_a_run_whose_files_changed_naming_the_file(
         assert done.returncode == 1, done.stderr
         assert f"{exchange} changed after the run wrote it" in done.stderr
         assert "PASS" not in done.stdout  # nothing evaluated on the cut table
-    (out / COMPANION / "results.csv").unlink()
+    (out / COMPANION / "results.npz").unlink()
     exchange.write_bytes(written)  # the top folder as written again
     done = _verify(out)
-    assert done.returncode == 1 and f"{out / COMPANION / 'results.csv'} is missing" in done.stderr
+    assert done.returncode == 1 and f"{out / COMPANION / 'results.npz'} is missing" in done.stderr
 
 
 # --------------------------------------------------------------------------------- no atomic swap
@@ -568,5 +569,5 @@ def test_a_kill_inside_the_exchange_without_atomic_swap_is_completed_by_the_next
     assert not list(out.parent.glob(f"{out.name}.replaced-*"))
     for folder in (out, out / COMPANION):  # the new run, complete and as it wrote its files
         assert _meta(folder)["complete"] is True and _meta(folder)["status"] == "ok"
-        assert len((folder / "results.csv").read_text().splitlines()) == ROWS + 1
+        assert len(read_results(folder)) == ROWS
     assert _verify(out).returncode == 0  # the files are as the run wrote them, every applicable check passes

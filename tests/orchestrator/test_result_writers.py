@@ -1,4 +1,8 @@
-"""The writers of results.csv and exchange.csv: every float64 reads back exactly, in the same layout.
+"""The writers of results.npz, exchange.npz and their CSV text (results.csv, exchange.csv): every
+float64 reads back exactly, in the same layout.
+
+The binary columnar files (:func:`write_columns`) keep every value's bits, NaN payloads and signed
+zeros included, with copied and constant columns stored once.
 
 Each value is written in its shortest round-trip text (Arrow's C++ CSV writer). What must hold:
 every finite value, -0.0 and both infinities read back bit for bit (``view(np.int64)``, so that
@@ -20,17 +24,21 @@ from softarm.orchestrator.errors import OrchestratorError
 from softarm.orchestrator.results import (
     _BLOCK_ROWS,
     CSV_NAME,
+    RESULTS_NAME,
     Results,
     format_blocks,
     read_binary_copy,
+    read_columns,
     read_results,
+    write_columns,
     write_csv_table,
     write_results,
 )
-from softarm.orchestrator.study.acceptance import AcceptanceError, load_exchange_csv
+from softarm.orchestrator.study.acceptance import AcceptanceError, load_exchange, load_exchange_csv
 from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS, write_exchange_csv
 from softarm.orchestrator.study.runs import (
     COMPANION_DIR,
+    EXCHANGE_CSV_NAME,
     EXCHANGE_NAME,
     exchange_from_results,
     load_scenario,
@@ -96,7 +104,10 @@ def _parse_each(path: Path, newline: str) -> np.ndarray:
 def test_results_csv_reads_back_exactly_with_its_header(tmp_path: Path, rows: int) -> None:
     columns = ("time", "plant.q1", "plant.q2", "controller.P1a", "controller.n_saturated")
     data = _random_bits(rows, len(columns), seed=rows)
-    csv_path = write_results(Results(columns, ("s", "rad", "rad", "Pa", None), data), tmp_path / "run")
+    results = Results(columns, ("s", "rad", "rad", "Pa", None), data)
+    write_results(results, tmp_path / "run", binary=False, csv=True)
+    csv_path = tmp_path / "run" / CSV_NAME
+    assert not (tmp_path / "run" / RESULTS_NAME).exists()
     raw = csv_path.read_bytes()
     assert raw.startswith(b"time,plant.q1,plant.q2,controller.P1a,controller.n_saturated\n")
     assert b"\r" not in raw and b'"' not in raw and raw.count(b"\n") == rows + 1
@@ -266,7 +277,7 @@ def default_study(
         (name, *load_scenario(name, plant_fmu.parent), rel)
         for name, rel in (("default", ""), ("constant-stiffness", COMPANION_DIR))
     ]
-    status, lines = write_study(out, [(system, label, rel) for _, system, label, rel in study])
+    status, lines = write_study(out, [(system, label, rel) for _, system, label, rel in study], csv=True)
     assert status == 0, lines
     runs = {}
     for name, system, _, rel in study:
@@ -283,18 +294,22 @@ def test_default_study_files_read_back_exactly(default_study, scenario: str) -> 
     assert results.data.shape == (40001, len(results.columns))
     csv_path = outcome.directory / CSV_NAME
     assert csv_path.read_text().splitlines()[0] == ",".join(results.columns)
-    back = read_results(outcome.directory)
+    back = read_results(outcome.directory)  # results.npz
     assert back.columns == results.columns and back.units == results.units
     assert np.array_equal(_bits(back.data), _bits(results.data))  # exact: the format's promise
+    assert np.array_equal(_bits(read_results(csv_path).data), _bits(results.data))
     assert np.array_equal(_bits(np.loadtxt(csv_path, delimiter=",", skiprows=1)), _bits(results.data))
     exchange = exchange_from_results(results, system)
-    exchange_path = outcome.directory / EXCHANGE_NAME
+    binary = outcome.directory / EXCHANGE_NAME  # what verify and plot read
+    assert np.array_equal(_bits(load_exchange(binary)), _bits(exchange))
+    exchange_path = outcome.directory / EXCHANGE_CSV_NAME
     assert exchange_path.read_bytes().startswith((",".join(EXCHANGE_COLUMNS) + "\r\n").encode())
-    parsed = np.loadtxt(exchange_path, delimiter=",", skiprows=1)  # the text, not the binary copy
+    parsed = np.loadtxt(exchange_path, delimiter=",", skiprows=1)  # the text
     assert np.array_equal(_bits(parsed), _bits(exchange))
     assert np.array_equal(_bits(load_exchange_csv(exchange_path)), _bits(exchange))
-    copy = read_binary_copy(exchange_path)  # what verify and plot read
-    assert copy is not None and np.array_equal(_bits(copy), _bits(exchange))
+    # every value once: results.npz stores each distinct column once, so it is smaller than the table
+    distinct = {_bits(results.data)[:, j].tobytes() for j in range(results.data.shape[1])}
+    assert (outcome.directory / RESULTS_NAME).stat().st_size < 8 * len(results) * (len(distinct) + 1)
 
 
 # ------------------------------------------------------------------ the binary copy beside exchange.csv
@@ -334,3 +349,48 @@ def test_binary_copy_keeps_the_readers_checks(tmp_path: Path) -> None:
     assert read_binary_copy(path) is not None
     with pytest.raises(AcceptanceError, match="non-finite values"):
         load_exchange_csv(path)
+
+
+# ------------------------------------------------------------------ the binary columnar files
+@pytest.mark.parametrize("rows", [0, 1, 2, 1000])
+def test_columns_file_reads_back_every_bit(tmp_path: Path, rows: int) -> None:
+    """Random bit patterns (NaN payloads, signed zeros, subnormals), copied and constant columns."""
+    data = _random_bits(rows, 7, seed=rows + 100)
+    if rows:
+        data[:, 3] = data[:, 1]  # a copy
+        data[:, 4] = data[0, 2]  # a constant (any bit pattern, a NaN payload too)
+        data[:, 5] = data[:, 4]  # a copy of a constant
+        data[:, 6] = -0.0
+    columns = tuple(f"c{j}" for j in range(7))
+    path = write_columns(tmp_path / "t.npz", columns, data, {"units": ["s"] * 7})
+    back_columns, back, header = read_columns(path)
+    assert back_columns == columns and header["units"] == ["s"] * 7 and header["rows"] == rows
+    assert back.shape == data.shape and np.array_equal(_bits(back), _bits(data))  # identity
+    with np.load(path) as archive:  # each distinct column once
+        stored = archive["values"].shape[0] + archive["constants"].shape[0]
+    # without rows every column is the same empty column, stored once
+    assert stored == (len({_bits(data)[:, j].tobytes() for j in range(7)}) if rows else 1)
+
+
+def test_results_npz_is_the_default_and_reads_back_with_units(tmp_path: Path) -> None:
+    columns = ("time", "plant.q1", "controller.q1")
+    data = _random_bits(300, 3, seed=5)
+    data[:, 2] = data[:, 1]
+    conversions = ({"input": "controller.q1", "from": "plant.q1", "factor": 1.0, "offset": 0.0},)
+    write_results(Results(columns, ("s", "rad", None), data, conversions=conversions), tmp_path)
+    assert (tmp_path / RESULTS_NAME).is_file() and not (tmp_path / CSV_NAME).exists()
+    back = read_results(tmp_path)
+    assert back.columns == columns and back.units == ("s", "rad", None)
+    assert back.conversions == conversions
+    assert np.array_equal(_bits(back.data), _bits(data))
+
+
+def test_a_damaged_columns_file_is_an_error_naming_it(tmp_path: Path) -> None:
+    path = tmp_path / "results.npz"
+    path.write_bytes(b"PK\x03\x04 not a zip")
+    with pytest.raises(OrchestratorError, match=r"results\.npz"):
+        read_columns(path)
+    exchange = tmp_path / "exchange.npz"
+    exchange.write_bytes(b"x")
+    with pytest.raises(AcceptanceError, match=r"exchange\.npz"):
+        load_exchange(exchange)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from softarm.fmus.controller_fmu import REFERENCE_INPUTS
-from softarm.orchestrator.study.acceptance import load_exchange_csv
+from softarm.orchestrator.study.acceptance import load_exchange, load_exchange_csv
 from softarm.orchestrator.study.app.cli import main
 from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS, constant_stiffness, run_direct
 from softarm.orchestrator.study.runs import COMPANION_DIR, load_scenario, verify
@@ -20,14 +20,14 @@ def study_dir(
     tmp_path_factory: pytest.TempPathFactory, plant_fmu: Path, controller_fmu: Path, write_study
 ) -> Path:
     """Runs A and B of the default study co-simulated through the FMUs (40 s each), written as
-    ``softarm run`` writes them."""
+    ``softarm run --csv`` writes them (the binary files and their CSV text)."""
     out = tmp_path_factory.mktemp("study") / "run"
     fmu_dir = plant_fmu.parent
     runs = [
         (*load_scenario(name, fmu_dir), rel)
         for name, rel in (("default", ""), ("constant-stiffness", COMPANION_DIR))
     ]
-    status, lines = write_study(out, runs)
+    status, lines = write_study(out, runs, csv=True)
     assert status == 0, lines
     return out
 
@@ -35,7 +35,8 @@ def study_dir(
 @pytest.mark.slow
 def test_cosimulation_equals_the_direct_loop(study_dir: Path, tmp_path: Path) -> None:
     """README "bit for bit (tested)": same functions, same float operations, same S13 order, so the
-    co-simulated exchange.csv is byte for byte the one the no-FMI loop writes (no tolerance)."""
+    co-simulated exchange table is bit for bit the one of the no-FMI loop (no tolerance), and its
+    exchange.csv byte for byte the one the no-FMI loop writes."""
     from softarm.orchestrator.study.direct import write_exchange_csv
 
     for directory, controller in ((study_dir, None), (study_dir / COMPANION_DIR, "B")):
@@ -45,9 +46,12 @@ def test_cosimulation_equals_the_direct_loop(study_dir: Path, tmp_path: Path) ->
 
             params = constant_stiffness(ControllerParameters())
         direct = run_direct(params).exchange
-        cosim = load_exchange_csv(directory / "exchange.csv")
+        cosim = load_exchange(directory / "exchange.npz")  # the file softarm run writes by default
         assert cosim.shape == direct.shape == (40001, len(EXCHANGE_COLUMNS))
-        assert np.array_equal(cosim, direct), f"max |difference| {np.max(np.abs(cosim - direct)):.3g}"
+        assert np.array_equal(cosim.view(np.int64), direct.view(np.int64)), (
+            f"max |difference| {np.max(np.abs(cosim - direct)):.3g}"
+        )
+        assert np.array_equal(load_exchange_csv(directory / "exchange.csv"), direct)  # the text
         mine = write_exchange_csv(tmp_path / f"direct-{controller or 'A'}.csv", direct)
         assert mine.read_bytes() == (directory / "exchange.csv").read_bytes()
 
@@ -61,7 +65,7 @@ def test_cosimulated_study_passes_ac1_to_ac10(study_dir: Path) -> None:
 
 
 def test_time_grid_is_exact(study_dir: Path) -> None:
-    t = load_exchange_csv(study_dir / "exchange.csv")[:, 0]
+    t = load_exchange(study_dir / "exchange.npz")[:, 0]
     assert np.all(t == np.arange(40001) * 1e-3)  # t_k = t0 + k h from an integer k, bit for bit
 
 
@@ -73,9 +77,9 @@ def test_cli_run_writes_every_file(
     status = main(["run", "--out", str(out), "--set", "experiment.stop=0.5", "--set", "controller.K_s1=4.0"])
     assert status == 0
     for name in (
-        "results.csv",
+        "results.npz",
         "units.json",
-        "exchange.csv",
+        "exchange.npz",
         "metadata.json",
         "fig4_positions.png",
         "fig5_stiffness.png",
@@ -84,8 +88,10 @@ def test_cli_run_writes_every_file(
         "fig_decoupling.png",
     ):
         assert (out / name).is_file(), name
-    assert (out / COMPANION_DIR / "exchange.csv").is_file()
-    header = (out / "exchange.csv").read_text().splitlines()[0].split(",")
+    assert (out / COMPANION_DIR / "exchange.npz").is_file()
+    assert not (out / "results.csv").exists() and not (out / "exchange.csv").exists()  # text on request
+    with np.load(out / "exchange.npz") as archive:
+        header = json.loads(str(archive["header"]))["columns"]
     assert header == list(EXCHANGE_COLUMNS)  # the exchange format (docs/model.md) column order
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["status"] == "ok" and meta["rows"] == 501 and meta["algorithm"] == "gauss-seidel"
@@ -124,8 +130,15 @@ def test_failed_run_keeps_its_rows_and_says_why(
     assert "joint 1 angle q1 = -" in error["message"] and "left its admissible range" in error["message"]
     assert any("left its admissible range" in line for line in lines)  # and the command said why
     assert meta["status"] == "error" and 0.2 < meta["time_reached"] < 2.0
-    rows = (partial / "results.csv").read_text().splitlines()
-    assert len(rows) - 1 == meta["rows"] > 200  # everything up to the failure is on disk
+    rows = load_results_rows(partial)
+    assert rows == meta["rows"] > 200  # everything up to the failure is on disk
+
+
+def load_results_rows(folder: Path) -> int:
+    """The rows of a folder's results.npz."""
+    from softarm.orchestrator.results import read_results
+
+    return len(read_results(folder))
 
 
 def test_unknown_scenario_names_the_choices(capsys) -> None:
@@ -202,7 +215,7 @@ def test_a_failed_run_keeps_the_older_results_and_verify_says_it_failed(
     (partial,) = tmp_path.glob("run.partial-*")
     meta = json.loads((partial / COMPANION_DIR / "metadata.json").read_text())
     assert meta["status"] == "error" and meta["rows"] == 0 and meta["complete"] is False
-    assert not (partial / COMPANION_DIR / "exchange.csv").exists()
+    assert not (partial / COMPANION_DIR / "exchange.npz").exists()
     capsys.readouterr()
     assert main(["verify", str(partial / COMPANION_DIR)]) == 1
     err = capsys.readouterr().err
@@ -269,10 +282,10 @@ def test_a_run_clears_companion_folders_it_does_not_write(
     monkeypatch.setattr("softarm.orchestrator.study.runs.default_fmu_dir", lambda: plant_fmu.parent)
     out = tmp_path / "run"
     assert main(["run", "--out", str(out), "--set", "experiment.stop=0.1"]) == 0
-    assert (out / COMPANION_DIR / "exchange.csv").is_file() and (out / "fig_decoupling.png").is_file()
+    assert (out / COMPANION_DIR / "exchange.npz").is_file() and (out / "fig_decoupling.png").is_file()
     # without run B this time: the old run B must neither be compared against nor stay beside it
     assert main(["run", "--no-companion", "--out", str(out), "--set", "experiment.stop=0.2"]) == 0
-    assert not (out / COMPANION_DIR / "exchange.csv").exists()
+    assert not (out / COMPANION_DIR / "exchange.npz").exists()
     assert not (out / "fig_decoupling.png").exists()
     capsys.readouterr()
     main(["verify", str(out)])  # the exit status depends on AC4/AC6 of a 0.2 s run: not under test here
