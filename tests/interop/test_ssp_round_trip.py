@@ -6,7 +6,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
+from softarm.orchestrator.results import read_results
 from softarm.orchestrator.study.app.cli import main
 
 pytestmark = pytest.mark.interop
@@ -39,13 +41,10 @@ def test_export_then_run_gives_the_toml_scenarios_exchange_table(
     meta = json.loads((tmp_path / "ssp" / "metadata.json").read_text())
     assert meta["algorithm"] == "jacobi" and meta["rows"] == 301
     # bit for bit: the same FMU files, parameters and loop (no tolerance)
-    toml_table = (tmp_path / "toml" / "exchange.csv").read_bytes()
-    assert (tmp_path / "ssp" / "exchange.csv").read_bytes() == toml_table
+    toml_table = (tmp_path / "toml" / "exchange.npz").read_bytes()  # the same table: the same bytes
+    assert (tmp_path / "ssp" / "exchange.npz").read_bytes() == toml_table
     if name == "disturbance":  # the pulse reached the plant in this window
-        results = (tmp_path / "ssp" / "results.csv").read_text().splitlines()
-        header = results[0].split(",")
-        column = header.index("plant.tau_ext1")
-        assert any(float(row.split(",")[column]) != 0.0 for row in results[1:])
+        assert np.any(read_results(tmp_path / "ssp")["plant.tau_ext1"] != 0.0)
     if name == "default":  # the comparison can fail: the Gauss-Seidel run of the scenario differs
         assert main(["run", name, "--out", str(tmp_path / "gs"), *RUN]) == 0
-        assert (tmp_path / "gs" / "exchange.csv").read_bytes() != toml_table
+        assert (tmp_path / "gs" / "exchange.npz").read_bytes() != toml_table

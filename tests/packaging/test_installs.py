@@ -45,8 +45,8 @@ def test_build_run_verify_sweep_and_export_from_an_unrelated_folder(installed) -
         assert f"built {installed.fmu_dir / name}.fmu" in built, built
     # the paper's study: runs A and B in child processes of the installed command
     installed.run("softarm", "run", "--out", "r", "--no-figures")
-    assert (installed.work / "r" / "exchange.csv").is_file()
-    assert (installed.work / "r" / "constant-stiffness" / "exchange.csv").is_file()
+    assert (installed.work / "r" / "exchange.npz").is_file()
+    assert (installed.work / "r" / "constant-stiffness" / "exchange.npz").is_file()
     meta = json.loads((installed.work / "r" / "metadata.json").read_text())
     assert meta["fmus"]["plant"]["path"] == str(installed.fmu_dir / "SoftArmPlant.fmu")
     verified = installed.run("softarm", "verify", "--strict", "r").stdout
