@@ -333,6 +333,22 @@ def decoupling_figure(
     return fig
 
 
+def warm() -> None:
+    """Draw a small figure with the fonts, mathtext and legend the figures use, nothing saved: a
+    process's first figure loads and parses them (about 0.04 s), so a process that waits for its data
+    (a run's process before its job, the parent while the runs step) does it ahead."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig, grid = _figure(1, 1, (2.0, 2.0), "caption")
+    ax = grid[0, 0]
+    _title(ax, r"$\hat\Pi_1$ $q_{d,1}$ [mrad]")
+    ax.plot([0.0, 1.0], [0.0, 1.0], "k--", lw=1.0, label="$S_1$")
+    _legend(ax, 1)
+    ax.set_xlabel("t [s]")
+    ax.grid(alpha=0.3)
+    FigureCanvasAgg(fig).draw()
+
+
 def all_figures(
     run: Columns,
     *,

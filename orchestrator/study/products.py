@@ -59,16 +59,18 @@ def _compare(run_dir: Path, companion_dir: Path, path: Path, title: str) -> Path
 def _warm_run() -> None:
     """What deriving the exchange table, writing it and drawing the figures need (a run's process,
     before its job: matplotlib's import, about 0.3 s, then overlaps the parent's checks)."""
-    import matplotlib.backends.backend_agg  # noqa: F401  (savefig's canvas)
+    from . import direct  # noqa: F401
+    from .figures import warm
 
-    from . import direct, figures  # noqa: F401
+    warm()
 
 
 def _warm_compare() -> None:
-    """What drawing the comparison figure needs (the parent, while the runs step)."""
-    import matplotlib.backends.backend_agg  # noqa: F401  (savefig's canvas)
+    """What drawing the comparison figure needs, fonts and mathtext loaded (the parent, while the runs
+    step)."""
+    from .figures import warm
 
-    from . import figures  # noqa: F401
+    warm()
 
 
 def _held(system: System) -> dict[str, dict[str, str]]:
