@@ -23,7 +23,9 @@ Targets: end to end <= 2.0x the stepping of run A; ours >= 1.2x faster than each
 by side; each run's stepping as its ``metadata.json`` records it), beside the targets (pythonfmu <= 1.5x,
 native <= 10x) and the figures measured before the binary result files, the decimated figures and the
 parallel writers (2.45x and 15.7x); and the bytes each run writes by default, beside the 52 MB of before
-(``results.csv`` 31 MB, ``exchange.csv`` 15 MB, ``exchange.npz`` 7 MB).
+(``results.csv`` 31 MB, ``exchange.csv`` 15 MB, ``exchange.npz`` 7 MB). ``--baseline SOFTARM`` (the
+``softarm`` command of another installation, e.g. of an earlier commit) measures that one too, in the
+same rounds, so that the before and after share the machine's load.
 """
 
 from __future__ import annotations
@@ -174,12 +176,16 @@ VARIANTS = (("pythonfmu", (), 1.5, 2.45), ("native", ("--native",), 10.0, 15.7))
 BYTES_BEFORE = {"results.csv": 31_128_667, "exchange.csv": 15_336_481, "exchange.npz": 7_360_954}
 
 
-def ratio_run(out: Path, stop: float, extra: Sequence[str]) -> dict[str, object]:
-    """``softarm run default`` (with ``extra`` arguments) into ``out``: its wall clock [s], the stepping of
-    its longer run [s] (from each run's metadata.json) and the bytes per file of run A's folder."""
+def ratio_run(
+    out: Path, stop: float, extra: Sequence[str], softarm: Sequence[str] | None = None
+) -> dict[str, object]:
+    """``softarm run default`` (with ``extra`` arguments; ``softarm``: the command, default this
+    environment's) into ``out``: its wall clock [s], the stepping of its longer run [s] (from each run's
+    metadata.json) and the bytes per file of run A's folder."""
     shutil.rmtree(out, ignore_errors=True)
-    command = [*softarm_command(), "run", "default", *extra, "--set", f"experiment.stop={stop}"]
-    wall, proc = timed([*command, "--out", str(out)], REPO)
+    softarm = list(softarm) if softarm is not None else softarm_command()
+    command = [*softarm, "run", "default", *extra, "--set", f"experiment.stop={stop}"]
+    wall, proc = timed([*command, "--out", str(out)], out.parent)
     if proc.returncode != 0:
         raise RuntimeError(f"softarm run default failed (exit {proc.returncode}): {proc.stderr[-500:]}")
     stepping = [
@@ -190,29 +196,50 @@ def ratio_run(out: Path, stop: float, extra: Sequence[str]) -> dict[str, object]
     return {"wall": wall, "stepping": max(stepping), "sizes": sizes}
 
 
-def measure_ratios(repeat: int, stop: float, work: Path) -> dict[str, list[dict[str, object]]]:
-    """Each of :data:`VARIANTS` ``repeat`` times, interleaved (a slow spell of the machine hits both)."""
-    out: dict[str, list[dict[str, object]]] = {name: [] for name, *_ in VARIANTS}
+def measure_ratios(
+    repeat: int, stop: float, work: Path, baseline: Path | None = None
+) -> dict[str, list[dict[str, object]]]:
+    """Each of :data:`VARIANTS` ``repeat`` times, interleaved (a slow spell of the machine hits all);
+    with ``baseline`` (a ``softarm`` command), the same with it, keyed ``"<variant> baseline"``."""
+    out: dict[str, list[dict[str, object]]] = {}
     for _ in range(repeat):
         for name, extra, *_ in VARIANTS:
-            out[name].append(ratio_run(work / f"ratio-{name}", stop, extra))
+            out.setdefault(name, []).append(ratio_run(work / f"ratio-{name}", stop, extra))
+            if baseline is not None:
+                run = ratio_run(work / f"base-{name}", stop, extra, [str(baseline)])
+                out.setdefault(f"{name} baseline", []).append(run)
     return out
 
 
 def ratio_lines(measured: dict[str, list[dict[str, object]]]) -> list[str]:
     """The end-to-end ratios beside their targets and the ratios before; the output's size before and
-    after."""
-    lines = ["softarm run default, wall clock of the command / stepping of its longer run (best ratio):"]
+    after.
+
+    The ratio is the best wall clock of the command over the least disturbed stepping of its longer run:
+    the smallest, over the rounds (and the baseline's rounds, the same stepping), of the longer run's
+    stepping. A run's own stepping is slowed by what its process prepares beside it (the figures'
+    warm-up thread) and by other load, so each round's own ratio (listed) would flatter a slow round.
+    """
+    lines = ["softarm run default, wall clock of the command / stepping of its longer run:"]
     for name, _, target, before in VARIANTS:
-        ratios = [r["wall"] / r["stepping"] for r in measured[name]]
-        best = min(range(len(ratios)), key=ratios.__getitem__)
-        r = measured[name][best]
-        listing = ", ".join(f"{x:.2f}" for x in ratios)
-        verdict = "met" if ratios[best] <= target else "NOT met"
+        rounds = measured[name] + measured.get(f"{name} baseline", [])
+        stepping = min(r["stepping"] for r in rounds)
+        wall = min(r["wall"] for r in measured[name])
+        ratio = wall / stepping
+        own = ", ".join(f"{r['wall'] / r['stepping']:.2f}" for r in measured[name])
+        walls = ", ".join(f"{r['wall']:.2f}" for r in measured[name])
+        verdict = "met" if ratio <= target else "NOT met"
         lines.append(
-            f"  {name:9s} {ratios[best]:5.2f}x  ({listing}; wall {r['wall']:.2f} s, stepping "
-            f"{r['stepping']:.3f} s)  target <= {target:g}x: {verdict}; before {before:g}x"
+            f"  {name:9s} {ratio:5.2f}x  (wall {wall:.2f} s of {walls}; stepping {stepping:.3f} s; each "
+            f"round's own ratio {own})  target <= {target:g}x: {verdict}; before {before:g}x (2026-12-23, idle)"
         )
+        if f"{name} baseline" in measured:
+            base = min(r["wall"] for r in measured[f"{name} baseline"])
+            walls = ", ".join(f"{r['wall']:.2f}" for r in measured[f"{name} baseline"])
+            lines.append(
+                f"    baseline, same rounds: {base / stepping:5.2f}x  (wall {base:.2f} s of {walls}); "
+                f"wall after / baseline {wall / base:.2f}"
+            )
     sizes = measured[VARIANTS[0][0]][-1]["sizes"]
     data = {k: v for k, v in sizes.items() if not k.endswith((".png", ".json"))}
     after, was = sum(data.values()), sum(BYTES_BEFORE.values())
@@ -423,6 +450,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--ratios", action="store_true", help="only the end-to-end ratios (pythonfmu, --native) and sizes"
     )
+    parser.add_argument(
+        "--baseline", type=Path, help="another installation's softarm command, measured in the same rounds"
+    )
     parser.add_argument("--child", choices=tuple(CHILDREN), help=argparse.SUPPRESS)
     parser.add_argument("--ssp", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -433,7 +463,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"load average at the start: {_load()}")
     work = Path(tempfile.mkdtemp(prefix="softarm-ratios-"))
     try:
-        ratios = measure_ratios(args.repeat, args.stop, work)
+        ratios = measure_ratios(args.repeat, args.stop, work, args.baseline)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     print("\n".join(ratio_lines(ratios)))

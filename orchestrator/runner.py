@@ -115,8 +115,8 @@ class RunProducts:
         ``compare(run_dir, companion_dir, path, title) -> path``: the main run against a companion.
     warm_run, warm_compare
         Import ahead what deriving and drawing a run's products, and drawing the comparison, need (in a
-        run's process before its job arrives, and in a thread of the parent while the runs step), or
-        None.
+        thread of a run's process from its start until it writes its files, and in a thread of the
+        parent while the runs step), or None.
     held
         ``held(system) -> {instance: {input: why}}``: the inputs the study leaves unconnected on
         purpose, and why (metadata.json's ``held_inputs``,
@@ -405,6 +405,7 @@ def execute_run(
     products: RunProducts | None = None,
     spawned: float | None = None,
     csv: bool = False,
+    warmed: Callable[[], None] | None = None,
 ) -> tuple[Results, list[Path], dict[str, Any]]:
     """Run ``system`` and write its files into ``directory``, ``metadata.json`` first and last.
 
@@ -435,6 +436,9 @@ def execute_run(
     csv
         Also write the tables as CSV text (``results.csv``, the study's table's CSV); the binary files
         are written either way.
+    warmed
+        Called after the stepping, before any file is written: waits for what a thread of this process
+        imports and prepares ahead (:attr:`RunProducts.warm_run`).
 
     Returns
     -------
@@ -474,6 +478,8 @@ def execute_run(
         stop.note()
     wall = time.perf_counter() - started
     clock.mark("step" if "load" in clock.phases else "load")
+    if warmed is not None:
+        warmed()
     # the first stop request never costs a file: one that ended the stepping leaves its rows to write, and
     # one that came after it finds a run that is over, whose files are written whole (a stranded run
     # helps nobody); only a second one cuts the writing short
@@ -660,15 +666,17 @@ def _read_job() -> RunJob | None:
 def child_main() -> int:
     """``python -m softarm.orchestrator.runner``: one run, its job on stdin, its report on ``report_fd``."""
     # what every run needs, imported while the parent still checks the scenario (started ahead)
-    import pyarrow.compute
-    import pyarrow.csv  # noqa: F401  (both: the CSV writers of orchestrator.results)
-
     from . import master  # noqa: F401
     from .console import progress_bar
 
     products = load_products(_products_argument(sys.argv[1:]))
+    warming: threading.Thread | None = None
     if products is not None and products.warm_run is not None:
-        products.warm_run()
+        # in a thread beside the wait for the job, so that a job that comes first is not kept waiting
+        # (matplotlib's import alone takes longer than the parent's checks may); joined before the run
+        # writes its files
+        warming = threading.Thread(target=_warm, args=(products.warm_run,), daemon=True)
+        warming.start()
     from .system import system_from_dict
 
     job = _read_job()
@@ -693,6 +701,7 @@ def child_main() -> int:
             products=products,
             spawned=job.spawned,
             csv=job.csv,
+            warmed=warming.join if warming is not None else None,
         )
         error = results.error
         report = RunReport(
@@ -1051,6 +1060,15 @@ def _study_cause(runs: Sequence[StudyRun], reports: dict[str, RunReport], stop: 
         return f"stopped by {stop.describe()}"
     missing = [r.label for r in runs if r.rel not in reports]
     return f"not run: {', '.join(missing)}"
+
+
+def _warm(prepare: Callable[[], None]) -> None:
+    """``prepare()`` in a run's warm-up thread; an error is left to the phase that needs the module,
+    which imports it again and reports it there."""
+    try:
+        prepare()
+    except Exception:
+        pass
 
 
 def _warm_compare(products: RunProducts) -> None:
