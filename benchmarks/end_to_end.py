@@ -231,7 +231,7 @@ def ratio_lines(measured: dict[str, list[dict[str, object]]]) -> list[str]:
         verdict = "met" if ratio <= target else "NOT met"
         lines.append(
             f"  {name:9s} {ratio:5.2f}x  (wall {wall:.2f} s of {walls}; stepping {stepping:.3f} s; each "
-            f"round's own ratio {own})  target <= {target:g}x: {verdict}; before {before:g}x (2026-12-23, idle)"
+            f"round's own ratio {own})  target <= {target:g}x: {verdict}; before {before:g}x (idle)"
         )
         if f"{name} baseline" in measured:
             base = min(r["wall"] for r in measured[f"{name} baseline"])
