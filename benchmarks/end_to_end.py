@@ -185,15 +185,23 @@ def ratio_run(
     shutil.rmtree(out, ignore_errors=True)
     softarm = list(softarm) if softarm is not None else softarm_command()
     command = [*softarm, "run", "default", *extra, "--set", f"experiment.stop={stop}"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     wall, proc = timed([*command, "--out", str(out)], out.parent)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # every finished child process of this one
     if proc.returncode != 0:
         raise RuntimeError(f"softarm run default failed (exit {proc.returncode}): {proc.stderr[-500:]}")
-    stepping = [
-        json.loads((out / rel / "metadata.json").read_text(encoding="utf-8"))["stepping_wall_time_s"]
-        for _, rel in RUNS
-    ]
+    metas = [json.loads((out / rel / "metadata.json").read_text(encoding="utf-8")) for _, rel in RUNS]
+    stepping = [m["stepping_wall_time_s"] for m in metas]
+    stepping_cpu = [m["timings"]["step"]["cpu_s"] for m in metas]
     sizes = {p.name: p.stat().st_size for p in sorted(out.iterdir()) if p.is_file()}
-    return {"wall": wall, "stepping": max(stepping), "sizes": sizes}
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    return {
+        "wall": wall,
+        "stepping": max(stepping),
+        "cpu": cpu,
+        "stepping_cpu": max(stepping_cpu),
+        "sizes": sizes,
+    }
 
 
 def measure_ratios(
@@ -233,12 +241,21 @@ def ratio_lines(measured: dict[str, list[dict[str, object]]]) -> list[str]:
             f"  {name:9s} {ratio:5.2f}x  (wall {wall:.2f} s of {walls}; stepping {stepping:.3f} s; each "
             f"round's own ratio {own})  target <= {target:g}x: {verdict}; before {before:g}x (idle)"
         )
+        cpu = min(r["cpu"] for r in measured[name])
+        cores = os.cpu_count() or 1
+        step_cpu = min(r["stepping_cpu"] for r in rounds)
+        lines.append(
+            f"    by CPU (steadier under load): the command {cpu:.2f} s, {cpu / step_cpu:.1f}x the "
+            f"stepping's {step_cpu:.3f} s; on {cores} idle cores the wall ratio cannot go below "
+            f"{cpu / cores / step_cpu:.1f}x"
+        )
         if f"{name} baseline" in measured:
             base = min(r["wall"] for r in measured[f"{name} baseline"])
             walls = ", ".join(f"{r['wall']:.2f}" for r in measured[f"{name} baseline"])
+            base_cpu = min(r["cpu"] for r in measured[f"{name} baseline"])
             lines.append(
-                f"    baseline, same rounds: {base / stepping:5.2f}x  (wall {base:.2f} s of {walls}); "
-                f"wall after / baseline {wall / base:.2f}"
+                f"    baseline, same rounds: {base / stepping:5.2f}x  (wall {base:.2f} s of {walls}; CPU "
+                f"{base_cpu:.2f} s); after / baseline: wall {wall / base:.2f}, CPU {cpu / base_cpu:.2f}"
             )
     sizes = measured[VARIANTS[0][0]][-1]["sizes"]
     data = {k: v for k, v in sizes.items() if not k.endswith((".png", ".json"))}
