@@ -437,8 +437,8 @@ def execute_run(
         Also write the tables as CSV text (``results.csv``, the study's table's CSV); the binary files
         are written either way.
     warmed
-        Called after the stepping, before any file is written: waits for what a thread of this process
-        imports and prepares ahead (:attr:`RunProducts.warm_run`).
+        Called after the stepping, before the files of rows that were not kept are written: waits for
+        what a thread of this process imports and prepares ahead (:attr:`RunProducts.warm_run`).
 
     Returns
     -------
@@ -478,8 +478,6 @@ def execute_run(
         stop.note()
     wall = time.perf_counter() - started
     clock.mark("step" if "load" in clock.phases else "load")
-    if warmed is not None:
-        warmed()
     # the first stop request never costs a file: one that ended the stepping leaves its rows to write, and
     # one that came after it finds a run that is over, whose files are written whole (a stranded run
     # helps nobody); only a second one cuts the writing short
@@ -493,6 +491,11 @@ def execute_run(
     if keeps_rows:
         phases.append(_WritePhase(RECORDED_NAME, lambda: [write_recorded(results, directory)]))
     elif len(results):
+        if warmed is not None:  # not for kept rows, which need nothing of it: a stop stays quick
+            try:
+                warmed()
+            except KeyboardInterrupt:  # a second stop request while waiting: the writes see it
+                pass
         phases.append(_WritePhase(RESULTS_NAME, lambda: _write_results(results, directory, csv)))
         if products is not None and products.applies(system) is None:
             phases.append(
