@@ -1,4 +1,5 @@
-"""Benchmark the writers of ``results.csv`` and ``exchange.csv`` against the writers they replaced.
+"""Benchmark the writers of ``results.csv`` and ``exchange.csv`` against the writers they replaced,
+and the binary columnar writer ``softarm run`` uses by default (``results.npz``, ``exchange.npz``).
 
     python benchmarks/writers.py [--from DIR] [--repeat 3] [--end-to-end]
 
@@ -12,7 +13,12 @@ table into a temporary folder, the writers interleaved over the repeats, best of
 - ``format_rows``: the column-wise Python formatter that replaced them (the same bytes), kept here
   verbatim in behaviour; with the sha256 for ``exchange.csv``;
 - ``arrow``: the writers now (:func:`orchestrator.results.write_csv_table`, Arrow's C++ CSV writer,
-  shortest round-trip text), with the sha256 for ``exchange.csv`` as ``softarm run`` writes it.
+  shortest round-trip text), with the sha256 for ``exchange.csv`` as ``softarm run --csv`` wrote it
+  beside its binary copy before the binary files became the default (``--csv`` now writes no hash);
+- ``npz columns``: :func:`orchestrator.results.write_columns`, the default files now (each distinct
+  column once), read back with :func:`orchestrator.results.read_columns`;
+- ``raw bytes``: the table's float64 bytes written as they are (``ndarray.tofile``), the disk's speed
+  for the same data, which the binary writer is compared with.
 
 Every new file is read back (``numpy.loadtxt``) and compared bit for bit with the table. Target: the
 new writers at least 3x faster than ``format_rows`` for each file (wall clock; the CPU time of the
@@ -112,17 +118,31 @@ def _arrow_exchange(path: Path, columns: tuple[str, ...], data: np.ndarray) -> N
     write_csv_table(path, columns, data, newline="\r\n", sha256=True)
 
 
+def _npz_columns(path: Path, columns: tuple[str, ...], data: np.ndarray) -> None:
+    from softarm.orchestrator.results import write_columns
+
+    write_columns(path, columns, data)
+
+
+def _raw_bytes(path: Path, columns: tuple[str, ...], data: np.ndarray) -> None:
+    np.ascontiguousarray(data).tofile(path)
+
+
 Writer = Callable[[Path, tuple[str, ...], np.ndarray], None]
 WRITERS: dict[str, tuple[tuple[str, Writer], ...]] = {
     "results.csv": (
         ("savetxt %.17g", _savetxt_results),
         ("format_rows", _format_rows_results),
         ("arrow", _arrow_results),
+        ("npz columns", _npz_columns),
+        ("raw bytes", _raw_bytes),
     ),
     "exchange.csv": (
         ("csv.writer repr", _csv_writer_exchange),
         ("format_rows", _format_rows_exchange),
         ("arrow", _arrow_exchange),
+        ("npz columns", _npz_columns),
+        ("raw bytes", _raw_bytes),
     ),
 }
 
@@ -141,13 +161,13 @@ def _run_default(out: Path) -> float:
 
 def _tables(folder: Path) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
     from softarm.orchestrator.results import read_results
-    from softarm.orchestrator.study.acceptance import load_exchange_csv
     from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
+    from softarm.orchestrator.study.runs import load_exchange_of
 
-    results = read_results(folder)
+    results = read_results(folder)  # results.npz (or results.csv of an earlier run)
     return {
         "results.csv": (results.columns, results.data),
-        "exchange.csv": (EXCHANGE_COLUMNS, load_exchange_csv(folder / "exchange.csv")),
+        "exchange.csv": (EXCHANGE_COLUMNS, load_exchange_of(folder)),
     }
 
 
@@ -159,7 +179,7 @@ def _machine() -> str:
 def _phases(folder: Path) -> str:
     timings = json.loads((folder / "metadata.json").read_text())["timings"]
     parts = []
-    for name in ("results.csv", "exchange.csv"):
+    for name in ("results.npz", "exchange.npz", "results.csv", "exchange.csv"):
         span = timings.get(name, {})
         if span:
             parts.append(f"{name} {span['end'] - span['start']:.2f} s wall / {span['cpu_s']:.2f} s CPU")
@@ -195,8 +215,13 @@ def main(argv: list[str] | None = None) -> int:
                     elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu
                     best[name, label] = min(elapsed, best.get((name, label), float("inf")))
                     best_cpu[name, label] = min(cpu, best_cpu.get((name, label), float("inf")))
-                    if label == "arrow":
-                        back = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+                    if label in ("arrow", "npz columns"):
+                        if label == "arrow":
+                            back = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+                        else:
+                            from softarm.orchestrator.results import read_columns
+
+                            back = read_columns(path)[1]
                         if back.shape != data.shape or not np.array_equal(
                             back.view(np.uint64), data.view(np.uint64)
                         ):
@@ -208,13 +233,15 @@ def main(argv: list[str] | None = None) -> int:
         for name, writers in WRITERS.items():
             rows, cols = tables[name][1].shape
             new, new_cpu = best[name, "arrow"], best_cpu[name, "arrow"]
-            print(f"  {name} ({rows} x {cols})")
+            print(f"  {name} ({rows} x {cols}; {rows * cols * 8 / 1e6:.1f} MB of float64)")
             for label, _writer in writers:
                 t, c = best[name, label], best_cpu[name, label]
                 print(
-                    f"    {label:<16} wall {t:7.3f} s  {t / new:5.2f}x the new writer's;"
+                    f"    {label:<16} wall {t:7.3f} s  {t / new:5.2f}x the CSV writer's;"
                     f"  CPU {c:7.3f} s  {c / new_cpu:5.2f}x"
                 )
+            npz, raw = best[name, "npz columns"], best[name, "raw bytes"]
+            print(f"    the binary file: {npz / raw:.2f}x the time of writing the raw bytes")
             ratio = best[name, "format_rows"] / new
             met = met and ratio >= TARGET
         verdict = "met" if met else "NOT met"

@@ -249,21 +249,24 @@ def write_columns(
     bits = np.ascontiguousarray(data.T).view(np.uint64)  # one row per column, compared by their bits
     constant = (bits == bits[:, :1]).all(axis=1) if rows else np.ones(len(columns), dtype=bool)
     layout = np.empty(len(columns), dtype=np.int64)
-    first: dict[bytes, int] = {}
+    # a column is looked up by a fingerprint (constant: its value's bits; else the sum of its bits,
+    # wrapping) and taken as a copy only when equal bit for bit to the stored one
+    fingerprints = bits.sum(axis=1, dtype=np.uint64)
+    seen: dict[tuple[bool, int], list[int]] = {}
     varying: list[int] = []
     constants: list[int] = []
     for j in range(len(columns)):
-        if constant[j] and rows:
-            key = b"c" + bits[j, :1].tobytes()
-            if key not in first:
-                first[key] = -1 - len(constants)
-                constants.append(j)
-        else:
-            key = b"v" + bits[j].tobytes()
-            if key not in first:
-                first[key] = len(varying)
-                varying.append(j)
-        layout[j] = first[key]
+        is_constant = bool(constant[j] and rows)
+        key = (is_constant, int(bits[j, 0]) if is_constant else int(fingerprints[j]))
+        stored = constants if is_constant else varying
+        match = next(
+            (i for i in seen.get(key, ()) if is_constant or np.array_equal(bits[stored[i]], bits[j])), None
+        )
+        if match is None:
+            match = len(stored)
+            stored.append(j)
+            seen.setdefault(key, []).append(match)
+        layout[j] = -1 - match if is_constant else match
     entries = {"format": COLUMNS_FORMAT, "columns": list(columns), "rows": rows, **(header or {})}
     arrays = {
         "values": bits[varying].view(np.float64),
