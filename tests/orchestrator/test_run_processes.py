@@ -110,5 +110,7 @@ def test_the_job_and_the_report_are_typed_records_with_a_closed_status() -> None
         RunReport("stopped")
     with pytest.raises(ReportError, match="lacks conversions, error_log, error_text, files"):
         RunReport.from_json('{"status": "ok"}')
-    job = RunJob({"components": {}}, "default", "/tmp/x", "", True, False, ("softarm", "run"), True, None, 5)
+    job = RunJob(
+        {"components": {}}, "default", "/tmp/x", "", True, False, ("softarm", "run"), True, None, 5, True
+    )
     assert RunJob.from_json(job.to_json()) == job
