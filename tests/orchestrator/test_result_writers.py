@@ -394,3 +394,13 @@ def test_a_damaged_columns_file_is_an_error_naming_it(tmp_path: Path) -> None:
     exchange.write_bytes(b"x")
     with pytest.raises(AcceptanceError, match=r"exchange\.npz"):
         load_exchange(exchange)
+
+
+def test_an_earlier_runs_exchange_files_are_still_read(tmp_path: Path) -> None:
+    """A folder of an earlier softarm: exchange.csv with its binary copy exchange.npz (the CSV's sha256)."""
+    data = _table(30, len(EXCHANGE_COLUMNS), seed=21)
+    csv_path = write_exchange_csv(tmp_path / "exchange.csv", data)  # the earlier layout: CSV + copy
+    with np.load(tmp_path / "exchange.npz") as archive:
+        assert "csv_sha256" in archive.files
+    assert np.array_equal(_bits(load_exchange(tmp_path / "exchange.npz")), _bits(data))
+    assert np.array_equal(_bits(load_exchange(csv_path)), _bits(data))
