@@ -114,9 +114,11 @@ class RunProducts:
     compare
         ``compare(run_dir, companion_dir, path, title) -> path``: the main run against a companion.
     warm_run, warm_compare
-        Import ahead what deriving and drawing a run's products, and drawing the comparison, need (in a
-        thread of a run's process from its start until it writes its files, and in a thread of the
-        parent while the runs step), or None.
+        Import ahead what deriving and drawing a run's products, and drawing the comparison, need, or
+        None. ``warm_run(job_arrived)`` runs in a thread of a run's process from its start, beside the
+        wait for the job, and starts no further step once ``job_arrived()`` is true (it is joined
+        before the run writes its files); ``warm_compare()`` in a thread of the parent while the runs
+        step.
     held
         ``held(system) -> {instance: {input: why}}``: the inputs the study leaves unconnected on
         purpose, and why (metadata.json's ``held_inputs``,
@@ -129,7 +131,7 @@ class RunProducts:
     applies: Callable[[System], str | None]
     figures: Callable[[Path, np.ndarray], list[Path]]
     compare: Callable[[Path, Path, Path, str], Path]
-    warm_run: Callable[[], None] | None = None
+    warm_run: Callable[[Callable[[], bool]], None] | None = None
     warm_compare: Callable[[], None] | None = None
     held: Callable[[System], Mapping[str, Mapping[str, str]]] | None = None
 
@@ -674,15 +676,18 @@ def child_main() -> int:
 
     products = load_products(_products_argument(sys.argv[1:]))
     warming: threading.Thread | None = None
+    arrived = threading.Event()
     if products is not None and products.warm_run is not None:
         # in a thread beside the wait for the job, so that a job that comes first is not kept waiting
-        # (matplotlib's import alone takes longer than the parent's checks may); joined before the run
-        # writes its files
-        warming = threading.Thread(target=_warm, args=(products.warm_run,), daemon=True)
+        # (matplotlib's import alone may take longer than the parent's checks); it stops preparing when
+        # the job arrives, and is joined before the run writes its files
+        prepare = products.warm_run
+        warming = threading.Thread(target=_warm, args=(lambda: prepare(arrived.is_set),), daemon=True)
         warming.start()
     from .system import system_from_dict
 
     job = _read_job()
+    arrived.set()
     if job is None:  # started ahead, then not needed (a failed check, a stop before the run)
         return 0
     report_fd = job.report_fd

@@ -7,6 +7,7 @@ results of a run of the arm loop, Figs 4-7 from it, and the figure of run A agai
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -56,13 +57,33 @@ def _compare(run_dir: Path, companion_dir: Path, path: Path, title: str) -> Path
     )
 
 
-def _warm_run() -> None:
-    """What deriving the exchange table, writing it and drawing the figures need (a run's process,
-    before its job: matplotlib's import, about 0.3 s, then overlaps the parent's checks)."""
-    from . import direct  # noqa: F401
-    from .figures import warm
+#: what a run's process prepares while it waits for its job, in this order: the modules (matplotlib's
+#: import is about 0.3 s of CPU), then a first small figure (fonts, mathtext)
+_WARM_MODULES = (
+    "direct",
+    "matplotlib",
+    "matplotlib.axes",
+    "matplotlib.figure",
+    "matplotlib.backends.backend_agg",
+    "figures",
+)
 
-    warm()
+
+def _warm_run(job_arrived: Callable[[], bool]) -> None:
+    """What deriving the exchange table and drawing the figures need, step by step while the run's
+    process waits for its job (beside the parent's checks); once the job has arrived no further step
+    starts, so that the stepping shares the interpreter with one step at most (the rest is imported
+    where it is used)."""
+    import importlib
+
+    for name in _WARM_MODULES:
+        if job_arrived():
+            return
+        importlib.import_module(f"{__package__}.{name}" if "." not in name else name)
+    if not job_arrived():
+        from .figures import warm
+
+        warm()
 
 
 def _warm_compare() -> None:
