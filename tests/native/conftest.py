@@ -129,8 +129,6 @@ def plant_as(system, interface: str | None = None, solver=None, fmu: Path | None
 def with_plant():
     """:func:`plant_as`, for the test modules."""
     return plant_as
-
-
 class Fmi3Driver:
     """One instance of an FMI 3.0 native FMU through fmpy, every status and log message kept.
 
