@@ -361,7 +361,11 @@ def all_figures(
     caption: str | None = None,
 ) -> dict[str, Figure]:
     """Figs 4-7 of ``run`` (and ``q^A - q^B`` with ``run_b``) by the file name :func:`draw_all` gives them;
-    nothing is written."""
+    nothing is written.
+
+    The figures are made at 110 dpi, and their lines hold the samples the pixel columns at that
+    resolution can show (:func:`_line`): saved at a higher resolution they keep every extreme, but a
+    line's course inside a 110-dpi column is drawn straight."""
     figures = {
         "fig4_positions.png": positions_figure(run, caption),
         "fig5_stiffness.png": stiffness_figure(run, caption),
