@@ -14,7 +14,9 @@ fmi2GetReal through the FMU binary.
 
 With the parts of ``benchmarks/end_to_end.py`` interleaved into the same rounds, it prints every ratio
 in one run, with the machine's core count: end to end / stepping of run A, co-simulation /
-direct loop, ours vs Ecos and libcosim, and the start-up of ``softarm --help`` and ``softarm verify``.
+direct loop, ours vs Ecos and libcosim, the start-up of ``softarm --help`` and ``softarm verify``, and
+``softarm run default`` with the pythonfmu FMUs and with ``--native`` against the stepping of its longer
+run, with the bytes a run writes (``end_to_end.py --ratios``).
 
 Targets: co-simulation <= 1.6x the direct loop (an earlier target was 1.3x), >= 20x faster than real
 time; the others in ``end_to_end.py``.
@@ -272,6 +274,15 @@ def main(argv: list[str] | None = None) -> int:
     if end_to_end is not None:
         print(f"end to end, best of {args.repeat}, interleaved with the runs above:")
         print("\n".join(end_to_end.report(measured, stepping_a=best["cosim"], stepping_a_cpu=cpu["cosim"])))
+        import tempfile
+
+        work = Path(tempfile.mkdtemp(prefix="softarm-ratios-"))
+        try:  # the pythonfmu and --native ratios and the output's size (end_to_end.py --ratios)
+            print("\n".join(end_to_end.ratio_lines(end_to_end.measure_ratios(args.repeat, args.stop, work))))
+        finally:
+            import shutil
+
+            shutil.rmtree(work, ignore_errors=True)
     print(f"machine load average at the end: {_load()}")
     return 0
 
