@@ -174,6 +174,7 @@ RUNS = (("run A", ""), ("run B", "constant-stiffness"))
 VARIANTS = (("pythonfmu", (), 1.5, 2.45), ("native", ("--native",), 10.0, 15.7))
 #: bytes one run wrote by default before (results.csv, exchange.csv, exchange.npz of the 40 s default run)
 BYTES_BEFORE = {"results.csv": 31_128_667, "exchange.csv": 15_336_481, "exchange.npz": 7_360_954}
+ROWS_BEFORE = 40001
 
 
 def ratio_run(
@@ -201,6 +202,7 @@ def ratio_run(
         "cpu": cpu,
         "stepping_cpu": max(stepping_cpu),
         "sizes": sizes,
+        "rows": metas[0]["rows"],
     }
 
 
@@ -257,11 +259,14 @@ def ratio_lines(measured: dict[str, list[dict[str, object]]]) -> list[str]:
                 f"    baseline, same rounds: {base / stepping:5.2f}x  (wall {base:.2f} s of {walls}; CPU "
                 f"{base_cpu:.2f} s); after / baseline: wall {wall / base:.2f}, CPU {cpu / base_cpu:.2f}"
             )
-    sizes = measured[VARIANTS[0][0]][-1]["sizes"]
-    data = {k: v for k, v in sizes.items() if not k.endswith((".png", ".json"))}
-    after, was = sum(data.values()), sum(BYTES_BEFORE.values())
+    last = measured[VARIANTS[0][0]][-1]
+    data = {k: v for k, v in last["sizes"].items() if not k.endswith((".png", ".json"))}
+    scale = last["rows"] / ROWS_BEFORE  # the sizes before are of the 40 s run: scaled to these rows
+    after, was = sum(data.values()), scale * sum(BYTES_BEFORE.values())
     listing = ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in data.items())
-    before = ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in BYTES_BEFORE.items())
+    before = ", ".join(f"{k} {scale * v / 1e6:.1f} MB" for k, v in BYTES_BEFORE.items())
+    if last["rows"] != ROWS_BEFORE:
+        before += f"; scaled from the {ROWS_BEFORE} rows of the 40 s run to {last['rows']}"
     verdict = "met" if after <= was / 2 else "NOT met"
     lines.append(f"  output of run A (data files): {after / 1e6:.1f} MB ({listing})")
     lines.append(
