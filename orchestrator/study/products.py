@@ -60,12 +60,12 @@ def _compare(run_dir: Path, companion_dir: Path, path: Path, title: str) -> Path
 #: what a run's process prepares while it waits for its job, in this order: the modules (matplotlib's
 #: import is about 0.3 s of CPU), then a first small figure (fonts, mathtext)
 _WARM_MODULES = (
-    "direct",
+    ".direct",
     "matplotlib",
     "matplotlib.axes",
     "matplotlib.figure",
     "matplotlib.backends.backend_agg",
-    "figures",
+    ".figures",
 )
 
 
@@ -79,7 +79,7 @@ def _warm_run(job_arrived: Callable[[], bool]) -> None:
     for name in _WARM_MODULES:
         if job_arrived():
             return
-        importlib.import_module(f"{__package__}.{name}" if "." not in name else name)
+        importlib.import_module(name, __package__)  # ".x": a module of this package
     if not job_arrived():
         from .figures import warm
 

@@ -75,3 +75,33 @@ def test_verify_imports_neither_fmpy_nor_matplotlib(
     assert "numpy" in imported
     # pythonfmu comes with the controller's parameter tables in fmus/controller_fmu.py (known, small)
     assert not set(imported) & {"matplotlib", "fmpy", "scipy", "lark"}, imported
+
+
+# a run's warm-up (products._warm_run) with a job that arrives after ``steps`` of its checks
+WARM_PROBE = """
+import json, sys
+from softarm.orchestrator.study.products import _warm_run
+asked = []
+def job_arrived():
+    asked.append(1)
+    return len(asked) > int(sys.argv[1])
+_warm_run(job_arrived)
+names = ("matplotlib", "matplotlib.figure", "softarm.orchestrator.study.figures")
+print(json.dumps([n for n in names if n in sys.modules]))
+"""
+
+
+def _warmed(steps: int) -> list[str]:
+    proc = subprocess.run(
+        [sys.executable, "-c", WARM_PROBE, str(steps)], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_a_runs_warm_up_stops_when_the_job_arrives() -> None:
+    """Before the job it imports what the figures need, module by module; once the job has arrived it
+    starts no further module (the stepping shares the interpreter with one at most)."""
+    assert _warmed(0) == []  # the job was there at once: nothing of matplotlib imported
+    assert _warmed(2) == ["matplotlib"]  # two steps (the exchange writer, matplotlib), then the job
+    assert _warmed(100) == ["matplotlib", "matplotlib.figure", "softarm.orchestrator.study.figures"]
