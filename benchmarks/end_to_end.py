@@ -17,6 +17,15 @@ Parts, each in its own process, interleaved over the repeats, best of ``--repeat
 
 Targets: end to end <= 2.0x the stepping of run A; ours >= 1.2x faster than each peer;
 ``--help`` and ``verify`` < 0.5 s.
+
+``--ratios`` (also part of the whole run): ``softarm run default`` with the pythonfmu FMUs and with
+``--native``, wall clock of the command against the stepping of its longer run (runs A and B step side
+by side; each run's stepping as its ``metadata.json`` records it), beside the targets (pythonfmu <= 1.5x,
+native <= 10x) and the figures measured before the binary result files, the decimated figures and the
+parallel writers (2.45x and 15.7x); and the bytes each run writes by default, beside the 52 MB of before
+(``results.csv`` 31 MB, ``exchange.csv`` 15 MB, ``exchange.npz`` 7 MB). ``--baseline SOFTARM`` (the
+``softarm`` command of another installation, e.g. of an earlier commit) measures that one too, in the
+same rounds, so that the before and after share the machine's load.
 """
 
 from __future__ import annotations
@@ -30,7 +39,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -159,6 +168,112 @@ def timed(command: list[str], cwd: Path) -> tuple[float, subprocess.CompletedPro
 
 #: the runs of ``softarm run default``: label, folder below the output folder
 RUNS = (("run A", ""), ("run B", "constant-stiffness"))
+
+#: ``softarm run default`` variants: name, extra arguments, target ratio, the ratio measured before
+#: (2026-12-23, 2 idle cores)
+VARIANTS = (("pythonfmu", (), 1.5, 2.45), ("native", ("--native",), 10.0, 15.7))
+#: bytes one run wrote by default before (results.csv, exchange.csv, exchange.npz of the 40 s default run)
+BYTES_BEFORE = {"results.csv": 31_128_667, "exchange.csv": 15_336_481, "exchange.npz": 7_360_954}
+ROWS_BEFORE = 40001
+
+
+def ratio_run(
+    out: Path, stop: float, extra: Sequence[str], softarm: Sequence[str] | None = None
+) -> dict[str, object]:
+    """``softarm run default`` (with ``extra`` arguments; ``softarm``: the command, default this
+    environment's) into ``out``: its wall clock [s], the stepping of its longer run [s] (from each run's
+    metadata.json) and the bytes per file of run A's folder."""
+    shutil.rmtree(out, ignore_errors=True)
+    softarm = list(softarm) if softarm is not None else softarm_command()
+    command = [*softarm, "run", "default", *extra, "--set", f"experiment.stop={stop}"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    wall, proc = timed([*command, "--out", str(out)], out.parent)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # every finished child process of this one
+    if proc.returncode != 0:
+        raise RuntimeError(f"softarm run default failed (exit {proc.returncode}): {proc.stderr[-500:]}")
+    metas = [json.loads((out / rel / "metadata.json").read_text(encoding="utf-8")) for _, rel in RUNS]
+    stepping = [m["stepping_wall_time_s"] for m in metas]
+    stepping_cpu = [m["timings"]["step"]["cpu_s"] for m in metas]
+    sizes = {p.name: p.stat().st_size for p in sorted(out.iterdir()) if p.is_file()}
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    return {
+        "wall": wall,
+        "stepping": max(stepping),
+        "cpu": cpu,
+        "stepping_cpu": max(stepping_cpu),
+        "sizes": sizes,
+        "rows": metas[0]["rows"],
+    }
+
+
+def measure_ratios(
+    repeat: int, stop: float, work: Path, baseline: Path | None = None
+) -> dict[str, list[dict[str, object]]]:
+    """Each of :data:`VARIANTS` ``repeat`` times, interleaved (a slow spell of the machine hits all);
+    with ``baseline`` (a ``softarm`` command), the same with it, keyed ``"<variant> baseline"``."""
+    out: dict[str, list[dict[str, object]]] = {}
+    for _ in range(repeat):
+        for name, extra, *_ in VARIANTS:
+            out.setdefault(name, []).append(ratio_run(work / f"ratio-{name}", stop, extra))
+            if baseline is not None:
+                run = ratio_run(work / f"base-{name}", stop, extra, [str(baseline)])
+                out.setdefault(f"{name} baseline", []).append(run)
+    return out
+
+
+def ratio_lines(measured: dict[str, list[dict[str, object]]]) -> list[str]:
+    """The end-to-end ratios beside their targets and the ratios before; the output's size before and
+    after.
+
+    The ratio is the best wall clock of the command over the least disturbed stepping of its longer run:
+    the smallest, over the rounds (and the baseline's rounds, the same stepping), of the longer run's
+    stepping. A run's own stepping is slowed by what its process prepares beside it (the figures'
+    warm-up thread) and by other load, so each round's own ratio (listed) would flatter a slow round.
+    """
+    lines = ["softarm run default, wall clock of the command / stepping of its longer run:"]
+    for name, _, target, before in VARIANTS:
+        rounds = measured[name] + measured.get(f"{name} baseline", [])
+        stepping = min(r["stepping"] for r in rounds)
+        wall = min(r["wall"] for r in measured[name])
+        ratio = wall / stepping
+        own = ", ".join(f"{r['wall'] / r['stepping']:.2f}" for r in measured[name])
+        walls = ", ".join(f"{r['wall']:.2f}" for r in measured[name])
+        verdict = "met" if ratio <= target else "NOT met"
+        lines.append(
+            f"  {name:9s} {ratio:5.2f}x  (wall {wall:.2f} s of {walls}; stepping {stepping:.3f} s; each "
+            f"round's own ratio {own})  target <= {target:g}x: {verdict}; before {before:g}x (idle)"
+        )
+        cpu = min(r["cpu"] for r in measured[name])
+        cores = os.cpu_count() or 1
+        step_cpu = min(r["stepping_cpu"] for r in rounds)
+        lines.append(
+            f"    by CPU (steadier under load): the command {cpu:.2f} s, {cpu / step_cpu:.1f}x the "
+            f"stepping's {step_cpu:.3f} s; on {cores} idle cores the wall ratio cannot go below "
+            f"{cpu / cores / step_cpu:.1f}x"
+        )
+        if f"{name} baseline" in measured:
+            base = min(r["wall"] for r in measured[f"{name} baseline"])
+            walls = ", ".join(f"{r['wall']:.2f}" for r in measured[f"{name} baseline"])
+            base_cpu = min(r["cpu"] for r in measured[f"{name} baseline"])
+            lines.append(
+                f"    baseline, same rounds: {base / stepping:5.2f}x  (wall {base:.2f} s of {walls}; CPU "
+                f"{base_cpu:.2f} s); after / baseline: wall {wall / base:.2f}, CPU {cpu / base_cpu:.2f}"
+            )
+    last = measured[VARIANTS[0][0]][-1]
+    data = {k: v for k, v in last["sizes"].items() if not k.endswith((".png", ".json"))}
+    scale = last["rows"] / ROWS_BEFORE  # the sizes before are of the 40 s run: scaled to these rows
+    after, was = sum(data.values()), scale * sum(BYTES_BEFORE.values())
+    listing = ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in data.items())
+    before = ", ".join(f"{k} {scale * v / 1e6:.1f} MB" for k, v in BYTES_BEFORE.items())
+    if last["rows"] != ROWS_BEFORE:
+        before += f"; scaled from the {ROWS_BEFORE} rows of the 40 s run to {last['rows']}"
+    verdict = "met" if after <= was / 2 else "NOT met"
+    lines.append(f"  output of run A (data files): {after / 1e6:.1f} MB ({listing})")
+    lines.append(
+        f"    before {was / 1e6:.1f} MB ({before}); after / before {after / was:.2f} "
+        f"(target <= 0.5: {verdict})"
+    )
+    return lines
 
 
 def end_to_end(out: Path, stop: float) -> tuple[float, float, dict[str, object]]:
@@ -354,6 +469,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--no-peers", action="store_true", help="end to end and start-up only (no Ecos, no libcosim)"
     )
+    parser.add_argument(
+        "--ratios", action="store_true", help="only the end-to-end ratios (pythonfmu, --native) and sizes"
+    )
+    parser.add_argument(
+        "--baseline", type=Path, help="another installation's softarm command, measured in the same rounds"
+    )
     parser.add_argument("--child", choices=tuple(CHILDREN), help=argparse.SUPPRESS)
     parser.add_argument("--ssp", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -361,6 +482,16 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(CHILDREN[args.child](args.ssp, args.stop)))
         return 0
     print(f"machine: {os.cpu_count()} cores; best of {args.repeat}; {args.stop:g} s simulated")
+    print(f"load average at the start: {_load()}")
+    work = Path(tempfile.mkdtemp(prefix="softarm-ratios-"))
+    try:
+        ratios = measure_ratios(args.repeat, args.stop, work, args.baseline)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    print("\n".join(ratio_lines(ratios)))
+    if args.ratios:
+        print(f"load average at the end: {_load()}")
+        return 0
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from cosim import _run_part
 
@@ -375,7 +506,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  stepping of run A alone: wall {walls} s")
     best_wall, best_cpu = min(r["wall"] for r in alone), min(r["cpu"] for r in alone)
     print("\n".join(report(measured, stepping_a=best_wall, stepping_a_cpu=best_cpu)))
+    print(f"load average at the end: {_load()}")
     return 0
+
+
+def _load() -> str:
+    """The 1, 5 and 15 minute load averages (other work on the machine skews every wall time)."""
+    try:
+        return ", ".join(f"{v:.1f}" for v in os.getloadavg())
+    except OSError:
+        return "unknown"
 
 
 if __name__ == "__main__":

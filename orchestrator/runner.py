@@ -5,7 +5,8 @@ folder (:mod:`orchestrator.outdir`); then every run of the study (a main run and
 child process, ``python -m softarm.orchestrator.runner``, all at once where there are cores (``--jobs``). The
 processes are started before the checks (:func:`start_processes`): they start Python and import what a
 run needs while the parent checks, then wait for their job; one that gets none ends quietly. A child
-loads its FMUs, steps, and writes its files in its staging sub-folder: ``results.csv`` + ``units.json``,
+loads its FMUs, steps, and writes its files in its staging sub-folder: ``results.npz`` + ``units.json``
+(and, on request, ``results.csv``),
 the table and figures its study derives from them (:class:`RunProducts`, none by default), and
 ``metadata.json`` last (with the CPU and wall time of each phase, ``timings``). Meanwhile the parent
 imports what the study's comparison figure needs; once every child succeeded, it draws that figure of
@@ -60,9 +61,8 @@ from .outdir import (
     write_json_atomic,
 )
 from .results import (
-    BINARY_SUFFIX,
-    CSV_NAME,
     RECORDED_NAME,
+    RESULTS_NAME,
     UNITS_NAME,
     Results,
     write_recorded,
@@ -95,7 +95,7 @@ class ProductError(OrchestratorError):
 
 @dataclass(frozen=True)
 class RunProducts:
-    """What a study derives from each of its runs, besides ``results.csv`` and ``units.json``.
+    """What a study derives from each of its runs, besides ``results.npz`` and ``units.json``.
 
     Attributes
     ----------
@@ -106,7 +106,7 @@ class RunProducts:
         ``derive(results, system) -> table``; raises :class:`ProductError` when the run lacks what the
         table needs.
     write
-        ``write(path, table) -> path``; a binary copy beside it (``BINARY_SUFFIX``) is kept too.
+        ``write(path, table, csv) -> paths``: the table's file and, with ``csv``, its CSV text too.
     applies
         ``applies(system) -> None``, or why the table does not apply to this system.
     figures
@@ -114,9 +114,11 @@ class RunProducts:
     compare
         ``compare(run_dir, companion_dir, path, title) -> path``: the main run against a companion.
     warm_run, warm_compare
-        Import ahead what deriving and drawing a run's products, and drawing the comparison, need (in a
-        run's process before its job arrives, and in a thread of the parent while the runs step), or
-        None.
+        Import ahead what deriving and drawing a run's products, and drawing the comparison, need, or
+        None. ``warm_run(job_arrived)`` runs in a thread of a run's process from its start, beside the
+        wait for the job, and starts no further step once ``job_arrived()`` is true (it is joined
+        before the run writes its files); ``warm_compare()`` in a thread of the parent while the runs
+        step.
     held
         ``held(system) -> {instance: {input: why}}``: the inputs the study leaves unconnected on
         purpose, and why (metadata.json's ``held_inputs``,
@@ -125,11 +127,11 @@ class RunProducts:
 
     table: str
     derive: Callable[[Results, System], np.ndarray]
-    write: Callable[[Path, np.ndarray], Path]
+    write: Callable[[Path, np.ndarray, bool], list[Path]]
     applies: Callable[[System], str | None]
     figures: Callable[[Path, np.ndarray], list[Path]]
     compare: Callable[[Path, Path, Path, str], Path]
-    warm_run: Callable[[], None] | None = None
+    warm_run: Callable[[Callable[[], bool]], None] | None = None
     warm_compare: Callable[[], None] | None = None
     held: Callable[[System], Mapping[str, Mapping[str, str]]] | None = None
 
@@ -188,6 +190,7 @@ class RunJob:
     validate: bool
     spawned: float | None
     report_fd: int
+    csv: bool
     snapshot_at: tuple[float, ...] = ()
     resume: str | None = None
     resume_inputs: dict[str, dict[str, Any]] = field(default_factory=dict)
@@ -435,6 +438,8 @@ def execute_run(
     resume: str | None = None,
     resume_inputs: Mapping[str, Mapping[str, Any]] | None = None,
     initial_states: Mapping[str, str] | None = None,
+    csv: bool = False,
+    warmed: Callable[[], None] | None = None,
 ) -> tuple[Results, list[Path], dict[str, Any]]:
     """Run ``system`` and write its files into ``directory``, ``metadata.json`` first and last.
 
@@ -472,6 +477,12 @@ def execute_run(
     initial_states
         ``{instance: FMU state file}``: instances put in these states after initialisation (a state
         file of fmusim's ``--final-fmu-state-file``, or a snapshot's ``.fmustate``).
+    csv
+        Also write the tables as CSV text (``results.csv``, the study's table's CSV); the binary files
+        are written either way.
+    warmed
+        Called after the stepping, before the files of rows that were not kept are written: waits for
+        what a thread of this process imports and prepares ahead (:attr:`RunProducts.warm_run`).
 
     Returns
     -------
@@ -535,9 +546,16 @@ def execute_run(
     if keeps_rows:
         phases.append(_WritePhase(RECORDED_NAME, lambda: [write_recorded(results, directory)]))
     elif len(results):
-        phases.append(_WritePhase(CSV_NAME, lambda: _write_results(results, directory)))
+        if warmed is not None:  # not for kept rows, which need nothing of it: a stop stays quick
+            try:
+                warmed()
+            except KeyboardInterrupt:  # a second stop request while waiting: the writes see it
+                pass
+        phases.append(_WritePhase(RESULTS_NAME, lambda: _write_results(results, directory, csv)))
         if products is not None and products.applies(system) is None:
-            phases.append(_WritePhase(products.table, lambda: writes.table_files(products, results, system)))
+            phases.append(
+                _WritePhase(products.table, lambda: writes.table_files(products, results, system, csv))
+            )
             if draw:
                 draw_run = products.figures
                 phases.append(
@@ -616,10 +634,10 @@ class _Writes:
         self.table_error: str | None = None
         self.write_error: str | None = None
 
-    def table_files(self, products: RunProducts, results: Results, system: System) -> list[Path]:
-        """Derive and write the study's table (kept for the figures); the table and its binary copy."""
+    def table_files(self, products: RunProducts, results: Results, system: System, csv: bool) -> list[Path]:
+        """Derive and write the study's table (kept for the figures); the files written."""
         self.table = products.derive(results, system)
-        return _write_table(products, self.directory, self.table)
+        return _write_table(products, self.directory, self.table, csv)
 
     def run(self, phases: Sequence[_WritePhase]) -> None:
         """Every phase in turn, then the pause before metadata.json; a second stop request cuts the
@@ -665,17 +683,16 @@ def _write_snapshots(results: Results, directory: Path) -> list[Path]:
     return [s.write(directory / snapshot_name(s.time)) for s in results.snapshots]
 
 
-def _write_results(results: Results, directory: Path) -> list[Path]:
-    from .results import write_results
+def _write_results(results: Results, directory: Path, csv: bool = False) -> list[Path]:
+    from .results import CSV_NAME, write_results
 
-    return [write_results(results, directory), directory / UNITS_NAME]
+    write_results(results, directory, csv=csv)
+    return [directory / RESULTS_NAME, *([directory / CSV_NAME] if csv else []), directory / UNITS_NAME]
 
 
-def _write_table(products: RunProducts, directory: Path, table: np.ndarray) -> list[Path]:
-    """Write a study's derived table; the paths of the table and of its binary copy beside it."""
-    path = products.write(directory / products.table, table)
-    binary = path.with_suffix(BINARY_SUFFIX)  # written beside it (results.py)
-    return [path, binary] if binary.is_file() else [path]
+def _write_table(products: RunProducts, directory: Path, table: np.ndarray, csv: bool = False) -> list[Path]:
+    """Write a study's derived table (with ``csv``, its CSV text too); the paths written."""
+    return products.write(directory / products.table, table, csv)
 
 
 def _write_failure(exc: OSError, path: Path) -> str:
@@ -714,18 +731,23 @@ def _read_job() -> RunJob | None:
 def child_main() -> int:
     """``python -m softarm.orchestrator.runner``: one run, its job on stdin, its report on ``report_fd``."""
     # what every run needs, imported while the parent still checks the scenario (started ahead)
-    import pyarrow.compute
-    import pyarrow.csv  # noqa: F401  (both: the CSV writers of orchestrator.results)
-
     from . import master  # noqa: F401
     from .console import progress_bar
 
     products = load_products(_products_argument(sys.argv[1:]))
+    warming: threading.Thread | None = None
+    arrived = threading.Event()
     if products is not None and products.warm_run is not None:
-        products.warm_run()
+        # in a thread beside the wait for the job, so that a job that comes first is not kept waiting
+        # (matplotlib's import alone may take longer than the parent's checks); it stops preparing when
+        # the job arrives, and is joined before the run writes its files
+        prepare = products.warm_run
+        warming = threading.Thread(target=_warm, args=(lambda: prepare(arrived.is_set),), daemon=True)
+        warming.start()
     from .system import system_from_dict
 
     job = _read_job()
+    arrived.set()
     if job is None:  # started ahead, then not needed (a failed check, a stop before the run)
         return 0
     report_fd = job.report_fd
@@ -750,6 +772,8 @@ def child_main() -> int:
             resume=job.resume,
             resume_inputs=job.resume_inputs,
             initial_states=job.initial_states,
+            csv=job.csv,
+            warmed=warming.join if warming is not None else None,
         )
         error = results.error
         report = RunReport(
@@ -855,6 +879,7 @@ class _Child:
         validate: bool = True,
         process: RunProcess | None = None,
         products: str | None = None,
+        csv: bool = False,
     ) -> None:
         from .system import system_to_dict
 
@@ -881,6 +906,7 @@ class _Child:
             resume=run.resume,
             resume_inputs=run.resume_inputs,
             initial_states=run.initial_states,
+            csv=csv,
         )
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
             raise OrchestratorError("the run's process has no stdin")
@@ -954,6 +980,7 @@ def run_study(
     processes: list[RunProcess] | None = None,
     output: OutputTransaction | None = None,
     stop: StopToken | None = None,
+    csv: bool = False,
 ) -> StudyOutcome:
     """Run a study's runs in child processes into a staging folder; commit it in place of ``out``.
 
@@ -989,6 +1016,8 @@ def run_study(
     stop
         Stop requests from elsewhere (another thread, the Python API), passed on to the runs as SIGINT
         is; SIGINT, SIGTERM and SIGHUP are handled either way (in the main thread).
+    csv
+        The runs also write their tables as CSV text (:func:`execute_run`).
 
     Returns
     -------
@@ -1044,7 +1073,7 @@ def run_study(
                                 preimport.start()
                             ahead = processes.pop(0) if processes else None
                             with passing:
-                                live.append(_Child(run, staging, draw, shown, validate, ahead, products))
+                                live.append(_Child(run, staging, draw, shown, validate, ahead, products, csv))
                             pass_on()
                         finally:
                             signal.pthread_sigmask(signal.SIG_SETMASK, mask)
@@ -1109,6 +1138,15 @@ def _study_cause(runs: Sequence[StudyRun], reports: dict[str, RunReport], stop: 
     return f"not run: {', '.join(missing)}"
 
 
+def _warm(prepare: Callable[[], None]) -> None:
+    """``prepare()`` in a run's warm-up thread; an error is left to the phase that needs the module,
+    which imports it again and reports it there."""
+    try:
+        prepare()
+    except Exception:
+        pass
+
+
 def _warm_compare(products: RunProducts) -> None:
     """Import what the comparison figure needs (in a thread of the parent while the runs step)."""
     try:
@@ -1134,12 +1172,13 @@ def _draw_comparison(staging: Path, comparison: tuple[str, str, str], products: 
 
 
 def write_kept_rows(
-    directory: Path, products: RunProducts | None, system: System, draw: bool = True
+    directory: Path, products: RunProducts | None, system: System, draw: bool = True, csv: bool = False
 ) -> list[Path]:
     """Write the files an interrupted run left out, from the rows it kept (``rows.npz``).
 
-    ``results.csv`` and ``units.json``, the study's table and (``draw``) its figures, exactly as the run
-    would have written them from the same rows; metadata.json then lists them. The folder stays what it
+    ``results.npz`` (with ``csv``, ``results.csv`` too) and ``units.json``, the study's table and
+    (``draw``) its figures, exactly as the run would have written them from the same rows; metadata.json
+    then lists them. The folder stays what it
     was (a partial run stays partial).
 
     Raises
@@ -1151,10 +1190,10 @@ def write_kept_rows(
     from .results import read_recorded
 
     results = read_recorded(directory)
-    written = _write_results(results, directory)
+    written = _write_results(results, directory, csv)
     if products is not None and products.applies(system) is None:
         table = products.derive(results, system)
-        written += _write_table(products, directory, table)
+        written += _write_table(products, directory, table, csv)
         if draw:
             written += products.figures(directory, table)
     meta = read_json(directory / METADATA_NAME) or {}

@@ -1,12 +1,13 @@
 """What the study derives from each of its runs (the engine's :class:`~orchestrator.runner.RunProducts`).
 
-``exchange.csv`` (the loop's signals, one row per sample) from the results of a run of the arm loop,
-Figs 4-7 from it, and the figure of run A against its companion (q^A - q^B). ``softarm run`` hands
-:data:`REF` to the engine's runner, which imports it in each child process.
+``exchange.npz`` (the loop's signals, one row per sample; ``exchange.csv`` too on request) from the
+results of a run of the arm loop, Figs 4-7 from it, and the figure of run A against its companion
+(q^A - q^B). ``softarm run`` hands :data:`REF` to the engine's runner, which imports it in each child process.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -27,10 +28,10 @@ def _derive(results: Results, system: System) -> np.ndarray:
         raise ProductError(str(exc)) from exc
 
 
-def _write(path: Path, exchange: np.ndarray) -> Path:
-    from .direct import write_exchange_csv
+def _write(path: Path, exchange: np.ndarray, csv: bool) -> list[Path]:
+    from .direct import write_exchange
 
-    return write_exchange_csv(path, exchange)
+    return write_exchange(path, exchange, csv)
 
 
 def _applies(system: System) -> str | None:
@@ -56,16 +57,41 @@ def _compare(run_dir: Path, companion_dir: Path, path: Path, title: str) -> Path
     )
 
 
-def _warm_run() -> None:
-    """What deriving the exchange table and writing it need (a run's process, before its job)."""
-    from . import direct  # noqa: F401
+#: what a run's process prepares while it waits for its job, in this order: the modules (matplotlib's
+#: import is about 0.3 s of CPU), then a first small figure (fonts, mathtext)
+_WARM_MODULES = (
+    ".direct",
+    "matplotlib",
+    "matplotlib.axes",
+    "matplotlib.figure",
+    "matplotlib.backends.backend_agg",
+    ".figures",
+)
+
+
+def _warm_run(job_arrived: Callable[[], bool]) -> None:
+    """What deriving the exchange table and drawing the figures need, step by step while the run's
+    process waits for its job (beside the parent's checks); once the job has arrived no further step
+    starts, so that the stepping shares the interpreter with one step at most (the rest is imported
+    where it is used)."""
+    import importlib
+
+    for name in _WARM_MODULES:
+        if job_arrived():
+            return
+        importlib.import_module(name, __package__)  # ".x": a module of this package
+    if not job_arrived():
+        from .figures import warm
+
+        warm()
 
 
 def _warm_compare() -> None:
-    """What drawing the comparison figure needs (the parent, while the runs step)."""
-    import matplotlib.backends.backend_agg  # noqa: F401  (savefig's canvas)
+    """What drawing the comparison figure needs, fonts and mathtext loaded (the parent, while the runs
+    step)."""
+    from .figures import warm
 
-    from . import figures  # noqa: F401
+    warm()
 
 
 def _held(system: System) -> dict[str, dict[str, str]]:
@@ -89,8 +115,9 @@ RUN_PRODUCTS = RunProducts(
 REF = f"{__name__}:RUN_PRODUCTS"
 
 
-def export_kept_rows(directory: Path, draw: bool = True) -> list[Path]:
-    """Write the CSV files, exchange table and figures of the interrupted runs in ``directory``.
+def export_kept_rows(directory: Path, draw: bool = True, csv: bool = False) -> list[Path]:
+    """Write the result files, exchange table and figures of the interrupted runs in ``directory``
+    (``csv``: their CSV text too).
 
     An interrupted run keeps its rows in ``rows.npz`` and writes nothing else from them (so that a stop
     is quick); this writes what it left out, for the run in ``directory`` and each companion run in its
@@ -122,5 +149,5 @@ def export_kept_rows(directory: Path, draw: bool = True) -> list[Path]:
         meta = read_metadata(folder) or {}
         if not isinstance(meta.get("system"), dict):
             raise StudyError(f"{folder / METADATA_NAME} holds no system: its table cannot be derived")
-        written += write_kept_rows(folder, RUN_PRODUCTS, system_from_dict(meta["system"]), draw)
+        written += write_kept_rows(folder, RUN_PRODUCTS, system_from_dict(meta["system"]), draw, csv)
     return written
