@@ -5,8 +5,9 @@
  *
  * It mirrors fmus/slave_base.py: the same state machine (the masks of fmi2_call_states.h, generated from
  * its CALL_STATES and, for Model Exchange, fmus/model_exchange_states.py), the same argument checks and
- * the same messages (numbers formatted as Python formats them). FMU states and their JSON serialization
- * (the Python FMUs' layout) are instance.c's, which any FMI version's layer shares. Refused calls are
+ * the same messages (numbers formatted as Python formats them). What a call does beyond its FMI 2.0
+ * names and types (the variable checks, Model Exchange's calls, FMU states and their JSON serialization
+ * in the Python FMUs' layout) is instance.c's, which any FMI version's layer shares. Refused calls are
  * always logged with status fmi2Error; warnings and failed steps only when the host enabled logging
  * (as the Python FMUs' binary does). The variable table is softarm_variables.h, generated from the
  * Python FMU class by `softarm build --native`. Logging, the status getters and fmi2_unsupported are
@@ -24,8 +25,6 @@
 #include "model.h"
 
 static const char *const TYPE_NAMES[4] = {"Real", "Integer", "Boolean", "String"};
-static const char *const CAUSALITY_NAMES[4] = {"parameter", "input", "output", "local"};
-static const char *const VARIABILITY_NAMES[5] = {"fixed", "tunable", "continuous", "discrete", "constant"};
 
 /* ------------------------------------------------------------------ logging (fmi2_common.c) */
 static void host_log(const Instance *s, fmi2Status status, const char *msg)
@@ -71,6 +70,12 @@ void sa_warn(Instance *s, const char *fmt, ...)
         return fmi2_refuse_state(&s->fmi, call, s->state, s->has_failure ? s->failure : NULL, SA_MESSAGE_SIZE);
 #define CHECK_STATE(call) CHECK_MASK(MASK_##call, #call)
 
+/* the rest of a call whose work is instance.c's (sa_...: 0, or -1 with the refusal's message in err) */
+#define SHARED(work)                                                                                         \
+    char err[SA_MESSAGE_SIZE];                                                                               \
+    if ((work) != 0) return refuse(s, "%s", err);                                                            \
+    return fmi2OK;
+
 /* a call with a pointer that is no live instance (NULL, freed already, or another binary's): FMI forbids
    it; nothing of it is read, and without an instance there is no logger: said on stderr */
 static fmi2Status not_an_instance(const void *c, const char *call)
@@ -83,31 +88,6 @@ static fmi2Status not_an_instance(const void *c, const char *call)
 
 /* ------------------------------------------------------------------ instantiation
    (fmi2GetTypesPlatform, fmi2GetVersion, fmi2SetDebugLogging: fmi2_common.c) */
-static void set_start_values(Instance *s)
-{
-    for (int vr = 0; vr < SA_NVARS; vr++) {
-        const SaVariable *v = &SA_VARIABLES[vr];
-        s->real[vr] = v->real_start;
-        s->integer[vr] = v->int_start;
-        if (v->kind == SA_STRING) {
-            char *copy = strdup(v->string_start);
-            if (copy != NULL) {
-                free(s->string[vr]);
-                s->string[vr] = copy;
-            }
-        }
-    }
-}
-
-static void free_instance(Instance *s)
-{
-    if (s == NULL) return;
-    sa_live_remove(s, SA_LIVE_INSTANCE);
-    for (int vr = 0; vr < SA_NVARS; vr++) free(s->string[vr]);
-    free(s->fmi.instance_name);
-    free(s);
-}
-
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resource_uri,
                               const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging_on)
 {
@@ -126,30 +106,15 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
                guid ? guid : "(null)", SA_MODEL_NAME, SA_GUID);
         return NULL;
     }
-    Instance *s = calloc(1, sizeof *s);
-    if (s == NULL || sa_live_add(s, SA_LIVE_INSTANCE) != 0) {
-        free(s);
+    Instance *s = sa_instance_new(name ? name : "", type == fmi2ModelExchange);
+    if (s == NULL) return NULL;
+    if (sa_live_add(s, SA_LIVE_INSTANCE) != 0) {
+        sa_instance_free(s);
         return NULL;
     }
-    s->fmi.instance_name = strdup(name ? name : "");
     s->fmi.cb = cb;
-    s->fmi.model_identifier = SA_MODEL_IDENTIFIER;
     s->fmi.logging_on = logging_on;
-    s->state = ST_INSTANTIATED;
-    s->model_exchange = type == fmi2ModelExchange;
     s->fmi.last_step_status = fmi2OK;
-    set_start_values(s);
-    for (int vr = 0; vr < SA_NVARS; vr++) {
-        if (SA_VARIABLES[vr].kind == SA_STRING && s->string[vr] == NULL) {
-            free_instance(s);
-            return NULL;
-        }
-    }
-    if (s->fmi.instance_name == NULL) {
-        free_instance(s);
-        return NULL;
-    }
-    sa_model_reset(s);
     return s;
 }
 
@@ -161,7 +126,7 @@ void fmi2FreeInstance(fmi2Component c)
                 SA_MODEL_IDENTIFIER, (void *)c);
         return;
     }
-    free_instance((Instance *)c);
+    sa_instance_free((Instance *)c);
 }
 
 /* ------------------------------------------------------------------ calls without values */
@@ -171,11 +136,9 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tol_defined, fmi2Rea
     (void)tol_defined, (void)tol;
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi2SetupExperiment)
-    char a[32], b[32];
-    if (!isfinite(start)) return refuse(s, "fmi2SetupExperiment: startTime = %s s must be finite", sa_repr(a, start));
-    if (stop_defined && !(stop >= start))
-        return refuse(s, "fmi2SetupExperiment: stopTime = %s s must be >= startTime = %s s", sa_repr(a, stop),
-                      sa_repr(b, start));
+    char err[SA_MESSAGE_SIZE];
+    if (sa_check_experiment("fmi2SetupExperiment", start, stop_defined, stop, err, sizeof err) != 0)
+        return refuse(s, "%s", err);
     s->start_time = s->time = start;
     return fmi2OK;
 }
@@ -192,13 +155,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi2ExitInitializationMode)
-    char buf[SA_MESSAGE_SIZE];
-    s->step_count = 0;
-    s->time = s->start_time;
-    s->has_failure = 0;
-    if (sa_model_initialize(s, buf, sizeof buf) != 0) {
-        snprintf(s->failure, sizeof s->failure, "exitInitializationMode failed: %.4000s", buf);
-        s->has_failure = 1;
+    if (sa_initialize(s) != 0) {
         s->state = ST_ERROR;
         return refuse(s, "%s", s->failure);
     }
@@ -217,28 +174,39 @@ fmi2Status fmi2Terminate(fmi2Component c)
 fmi2Status fmi2Reset(fmi2Component c)
 {
     CHECK_INSTANCE(c)
-    set_start_values(s);
-    s->start_time = s->time = 0.0;
-    s->step_count = 0;
-    s->has_failure = 0;
-    s->state = ST_INSTANTIATED;
+    sa_instance_reset(s);
     return fmi2OK;
 }
 
 /* ------------------------------------------------------------------ variable access */
-static int initialized(const Instance *s)
-{
-    return s->state == ST_STEP_COMPLETE || s->state == ST_STEP_FAILED || s->state == ST_TERMINATED ||
-           s->state == ST_EVENT_MODE || s->state == ST_CONTINUOUS_TIME_MODE;
-}
-
 /* a state derivative der(<state>) (value reference SA_VR_DERIVATIVE(i)): computed, never set */
 static int is_derivative(fmi2ValueReference vr) { return vr >= SA_NVARS && vr < (fmi2ValueReference)(SA_NVARS + SA_N_STATES); }
+
+/* when a parameter or input can be set: before initialization; a tunable parameter or an input also in
+   step complete (co-simulation), in event mode (Model Exchange) and, an input, in continuous time mode */
+int sa_settable(const Instance *s, const SaVariable *v, char *when, size_t size)
+{
+    int before = SA_BEFORE_INITIALIZATION(s->state);
+    int allowed = v->variability == SA_FIXED ? before
+                  : s->model_exchange
+                      ? before || s->state == ST_EVENT_MODE ||
+                            (v->causality == SA_INPUT && s->state == ST_CONTINUOUS_TIME_MODE)
+                      : before || s->state == ST_STEP_COMPLETE;
+    if (allowed) return 1;
+    snprintf(when, size, "%s",
+             v->variability == SA_FIXED ? "only before fmi2ExitInitializationMode"
+             : !s->model_exchange       ? "in states 'instantiated', 'initialization mode', 'step complete'"
+             : v->causality == SA_INPUT
+                 ? "in states 'instantiated', 'initialization mode', 'event mode', 'continuous time mode'"
+                 : "in states 'instantiated', 'initialization mode', 'event mode'");
+    return 0;
+}
 
 /* SoftArmSlave._check_request: 0, or a refusal logged (fmi2Error) */
 static fmi2Status check_request(const Instance *s, const char *call, int kind, const fmi2ValueReference vr[],
                                 size_t n, int setting)
 {
+    char err[SA_MESSAGE_SIZE];
     for (size_t i = 0; i < n; i++) {
         if (is_derivative(vr[i])) {
             if (kind != SA_REAL)
@@ -252,65 +220,10 @@ static fmi2Status check_request(const Instance *s, const char *call, int kind, c
         if (vr[i] >= SA_NVARS)
             return refuse(s, "%s: value reference %u does not exist (this FMU has 0..%d)", call, (unsigned)vr[i],
                           SA_NVARS + SA_N_STATES - 1);
-        const SaVariable *v = &SA_VARIABLES[vr[i]];
-        if (v->kind != kind)
-            return refuse(s, "%s: value reference %u is %s, a %s variable, not %s", call, (unsigned)vr[i], v->name,
-                          TYPE_NAMES[v->kind], TYPE_NAMES[kind]);
-        if (!setting) continue;
-        int settable = (v->causality == SA_PARAMETER && (v->variability == SA_FIXED || v->variability == SA_TUNABLE)) ||
-                       (v->causality == SA_INPUT &&
-                        (v->variability == SA_CONTINUOUS || v->variability == SA_DISCRETE));
-        if (!settable)
-            return refuse(s, "%s: %s (value reference %u) has causality %s: it cannot be set", call, v->name,
-                          (unsigned)vr[i], CAUSALITY_NAMES[v->causality]);
-        int before = s->state == ST_INSTANTIATED || s->state == ST_INITIALIZATION_MODE;
-        int allowed = v->variability == SA_FIXED ? before
-                      : s->model_exchange
-                          ? before || s->state == ST_EVENT_MODE ||
-                                (v->causality == SA_INPUT && s->state == ST_CONTINUOUS_TIME_MODE)
-                          : before || s->state == ST_STEP_COMPLETE;
-        if (!allowed) {
-            const char *when = v->variability == SA_FIXED ? "only before fmi2ExitInitializationMode"
-                               : !s->model_exchange
-                                   ? "in states 'instantiated', 'initialization mode', 'step complete'"
-                               : v->causality == SA_INPUT
-                                   ? "in states 'instantiated', 'initialization mode', 'event mode', 'continuous time mode'"
-                                   : "in states 'instantiated', 'initialization mode', 'event mode'";
-            return refuse(s, "%s: %s (value reference %u) is a %s %s and can be set %s, not in state '%s'", call,
-                          v->name, (unsigned)vr[i], VARIABILITY_NAMES[v->variability], CAUSALITY_NAMES[v->causality],
-                          when, FMI2_STATE_NAMES[s->state]);
-        }
+        if (sa_check_variable(s, call, vr[i], kind, setting, TYPE_NAMES, err, sizeof err) != 0)
+            return refuse(s, "%s", err);
     }
     return fmi2OK;
-}
-
-/* hosts read outputs in initialization mode: they follow the parameters and inputs (_preview_outputs) */
-static void preview(Instance *s)
-{
-    if (!initialized(s) && (s->state == ST_INSTANTIATED || s->state == ST_INITIALIZATION_MODE))
-        sa_model_initial_outputs(s);
-}
-
-/* whether a get needs the model evaluated at the current point: a state derivative, or in Model
-   Exchange an output (it follows the states and inputs the host set since the last evaluation) */
-static int computed_values_requested(const Instance *s, const fmi2ValueReference vr[], size_t n)
-{
-    if (SA_N_STATES == 0) return 0;
-    int running = s->model_exchange && (s->state == ST_EVENT_MODE || s->state == ST_CONTINUOUS_TIME_MODE);
-    for (size_t i = 0; i < n; i++)
-        if (is_derivative(vr[i]) || (running && SA_VARIABLES[vr[i]].causality == SA_OUTPUT)) return 1;
-    return 0;
-}
-
-/* the state derivatives at the current point (models without states: none); 0, or -1 with a message */
-static int model_derivatives(Instance *s, double dx[], char *err, size_t size)
-{
-#if SA_N_STATES > 0
-    return sa_model_derivatives(s, dx, err, size);
-#else
-    (void)s, (void)dx, (void)err, (void)size;
-    return 0;
-#endif
 }
 
 static const char *const GET_CALLS[4] = {"fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2GetString"};
@@ -324,12 +237,11 @@ static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference
     if (n > 0 && (vr == NULL || out == NULL)) return refuse(s, "%s: NULL array for %zu values", GET_CALLS[kind], n);
     CHECK_MASK(GET_MASKS[kind], GET_CALLS[kind])
     if (check_request(s, GET_CALLS[kind], kind, vr, n, 0) != fmi2OK) return fmi2Error;
-    preview(s);
+    sa_preview(s);
     double dx[SA_N_STATES > 0 ? SA_N_STATES : 1];
-    if (kind == SA_REAL && computed_values_requested(s, vr, n)) {
-        char buf[SA_MESSAGE_SIZE];
-        if (model_derivatives(s, dx, buf, sizeof buf) != 0) return refuse(s, "%s: %s", GET_CALLS[kind], buf);
-    }
+    char err[SA_MESSAGE_SIZE];
+    if (kind == SA_REAL && sa_computed_values(s, GET_CALLS[kind], vr, n, dx, err, sizeof err) != 0)
+        return refuse(s, "%s", err);
     for (size_t i = 0; i < n; i++) {
         if (is_derivative(vr[i])) {
             ((fmi2Real *)out)[i] = dx[vr[i] - SA_NVARS];
@@ -422,17 +334,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     (void)no_prior;
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi2DoStep)
-    char buf[SA_MESSAGE_SIZE], a[32], b[32];
-    double expected = s->time;
-    if (!(h > 0.0 && isfinite(h)))
-        return refuse(s, "fmi2DoStep at t = %s s: communicationStepSize = %s s must be finite and > 0", sa_repr(a, t),
-                      sa_repr(b, h));
-    if (fabs(t - expected) > SA_TIME_TOLERANCE * fmax(1.0, fabs(expected)))
-        return refuse(s,
-                      "fmi2DoStep at t = %s s, but this FMU is at t = %s s: communication points must follow each "
-                      "other (no rollback without fmi2SetFMUstate)",
-                      sa_repr(a, t), sa_repr(b, expected));
-    if (sa_model_check_step(s, t, h, buf, sizeof buf)) return refuse(s, "fmi2DoStep at t = %s s: %s", sa_repr(a, t), buf);
+    char buf[SA_MESSAGE_SIZE];
+    if (sa_check_step(s, "fmi2DoStep", "fmi2SetFMUstate", t, h, buf, sizeof buf) != 0 ||
+        sa_check_model_step(s, "fmi2DoStep", t, h, buf, sizeof buf) != 0)
+        return refuse(s, "%s", buf);
     if (sa_model_step(s, t, h, buf, sizeof buf) != 0) {
         s->state = ST_STEP_FAILED;
         if (s->fmi.logging_on) {
@@ -461,26 +366,14 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
    ends of their ranges, and an angle outside its range ends the simulation (as a co-simulation step
    fails there). */
 #if SA_N_STATES > 0
-/* a state vector of the host: n must be SA_N_STATES, the array not NULL */
-static fmi2Status check_vector(const Instance *s, const char *call, const void *x, size_t n, size_t expected,
-                               const char *what)
-{
-    if (n != expected)
-        return refuse(s, "%s: %zu %s given, this FMU has %zu", call, n, what, expected);
-    if (n > 0 && x == NULL) return refuse(s, "%s: NULL array for %zu values", call, n);
-    return fmi2OK;
-}
-
 /* the end of the simulation when a joint left its range: logged, state 'error' */
 static fmi2Status check_event(Instance *s, const char *call, fmi2Boolean *terminate)
 {
-    char why[SA_MESSAGE_SIZE];
-    if (!sa_model_event(s, why, sizeof why)) return fmi2OK;
+    char err[SA_MESSAGE_SIZE];
+    if (sa_event(s, call, err, sizeof err) == 0) return fmi2OK;
     if (terminate != NULL) *terminate = fmi2True;
-    snprintf(s->failure, sizeof s->failure, "%s", why);
-    s->has_failure = 1;
     s->state = ST_ERROR;
-    return refuse(s, "%s: %s", call, why);
+    return refuse(s, "%s", err);
 }
 
 fmi2Status fmi2EnterEventMode(fmi2Component c)
@@ -531,65 +424,43 @@ fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time)
 {
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi2SetTime)
-    char a[32];
-    if (!isfinite(time)) return refuse(s, "fmi2SetTime: time = %s s must be finite", sa_repr(a, time));
-    s->time = time;
-    return fmi2OK;
+    SHARED(sa_set_time(s, "fmi2SetTime", time, err, sizeof err))
 }
 
 fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx)
 {
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi2SetContinuousStates)
-    if (check_vector(s, "fmi2SetContinuousStates", x, nx, SA_N_STATES, "states") != fmi2OK) return fmi2Error;
-    char a[32], b[32];
-    for (size_t i = 0; i < nx; i++)
-        if (!isfinite(x[i]))
-            return refuse(s, "fmi2SetContinuousStates at t = %s s: state %s = %s must be finite", sa_repr(a, s->time),
-                          SA_VARIABLES[SA_STATE_VRS[i]].name, sa_repr(b, x[i]));
-    for (size_t i = 0; i < nx; i++) s->real[SA_STATE_VRS[i]] = x[i];
-    return fmi2OK;
+    SHARED(sa_set_continuous_states(s, "fmi2SetContinuousStates", x, nx, err, sizeof err))
 }
 
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx)
 {
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi2GetContinuousStates)
-    if (check_vector(s, "fmi2GetContinuousStates", x, nx, SA_N_STATES, "states") != fmi2OK) return fmi2Error;
-    preview(s);
-    for (size_t i = 0; i < nx; i++) x[i] = s->real[SA_STATE_VRS[i]];
-    return fmi2OK;
+    SHARED(sa_get_continuous_states(s, "fmi2GetContinuousStates", x, nx, err, sizeof err))
 }
 
+/* (allowed after initialization only: the preview of sa_get_derivatives does nothing) */
 fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real dx[], size_t nx)
 {
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi2GetDerivatives)
-    if (check_vector(s, "fmi2GetDerivatives", dx, nx, SA_N_STATES, "derivatives") != fmi2OK) return fmi2Error;
-    char buf[SA_MESSAGE_SIZE];
-    if (sa_model_derivatives(s, dx, buf, sizeof buf) != 0) return refuse(s, "fmi2GetDerivatives: %s", buf);
-    return fmi2OK;
+    SHARED(sa_get_derivatives(s, "fmi2GetDerivatives", dx, nx, err, sizeof err))
 }
 
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], size_t ni)
 {
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi2GetEventIndicators)
-    if (check_vector(s, "fmi2GetEventIndicators", z, ni, SA_N_EVENT_INDICATORS, "event indicators") != fmi2OK)
-        return fmi2Error;
-    preview(s);
-    sa_model_event_indicators(s, z);
-    return fmi2OK;
+    SHARED(sa_get_event_indicators(s, "fmi2GetEventIndicators", z, ni, err, sizeof err))
 }
 
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx)
 {
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi2GetNominalsOfContinuousStates)
-    if (check_vector(s, "fmi2GetNominalsOfContinuousStates", x_nominal, nx, SA_N_STATES, "nominals") != fmi2OK)
-        return fmi2Error;
-    for (size_t i = 0; i < nx; i++) x_nominal[i] = SA_STATE_NOMINALS[i];
-    return fmi2OK;
+    SHARED(sa_get_nominals(s, "fmi2GetNominalsOfContinuousStates", x_nominal, nx, err, sizeof err))
 }
 #endif
 
@@ -598,19 +469,14 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi2GetFMUstate)
-    if (state == NULL) return refuse(s, "fmi2GetFMUstate: the state pointer is NULL");
-    char err[SA_MESSAGE_SIZE];
-    if (sa_state_capture(s, state, err, sizeof err) != 0) return refuse(s, "fmi2GetFMUstate: %s", err);
-    return fmi2OK;
+    SHARED(sa_get_fmu_state(s, "fmi2GetFMUstate", state, err, sizeof err))
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 {
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi2SetFMUstate)
-    char err[SA_MESSAGE_SIZE];
-    if (sa_state_restore(s, state, err, sizeof err) != 0) return refuse(s, "fmi2SetFMUstate: %s", err);
-    return fmi2OK;
+    SHARED(sa_set_fmu_state(s, "fmi2SetFMUstate", state, err, sizeof err))
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
@@ -625,37 +491,19 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
 {
     CHECK_INSTANCE(c)
-    const char *text;
-    char err[SA_MESSAGE_SIZE];
-    if (size == NULL || !sa_is_state(state))
-        return refuse(s, "fmi2SerializedFMUstateSize: the argument is not an FMU state of a softarm FMU");
-    if (sa_state_serialize(state, &text, size, err, sizeof err) != 0)
-        return refuse(s, "fmi2SerializedFMUstateSize: %s", err);
-    return fmi2OK;
+    SHARED(sa_serialized_fmu_state_size("fmi2SerializedFMUstateSize", state, size, err, sizeof err))
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte out[], size_t size)
 {
     CHECK_INSTANCE(c)
-    const char *text;
-    size_t length;
-    char err[SA_MESSAGE_SIZE];
-    if (sa_state_serialize(state, &text, &length, err, sizeof err) != 0)
-        return refuse(s, "fmi2SerializeFMUstate: %s", err);
-    if (length > size || (length > 0 && out == NULL))
-        return refuse(s, "fmi2SerializeFMUstate: %zu bytes given, %zu needed", size, length);
-    memcpy(out, text, length);
-    return fmi2OK;
+    SHARED(sa_serialize_fmu_state("fmi2SerializeFMUstate", state, out, size, err, sizeof err))
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte in[], size_t size, fmi2FMUstate *state)
 {
     CHECK_INSTANCE(c)
-    if (state == NULL || (size > 0 && in == NULL)) return refuse(s, "fmi2DeSerializeFMUstate: NULL argument");
-    char err[SA_MESSAGE_SIZE];
-    if (sa_state_deserialize(in, size, state, err, sizeof err) != 0)
-        return refuse(s, "fmi2DeSerializeFMUstate: %s", err);
-    return fmi2OK;
+    SHARED(sa_deserialize_fmu_state("fmi2DeSerializeFMUstate", in, size, state, err, sizeof err))
 }
 
 /* ------------------------------------------------------------------ directional derivatives */
@@ -674,11 +522,8 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     if (nKnown > 0 && (vKnown_ref == NULL || dvKnown == NULL))
         return refuse(s, "%s: NULL array for %zu knowns (vKnown_ref, dvKnown)", call, nKnown);
     CHECK_STATE(fmi2GetDirectionalDerivative) /* initialization mode and after it, either interface */
-    char err[SA_MESSAGE_SIZE];
-    if (sa_model_directional_derivative(s, vKnown_ref, nKnown, dvKnown, vUnknown_ref, nUnknown, dvUnknown, err,
-                                        sizeof err) != 0)
-        return refuse(s, "%s: %s", call, err);
-    return fmi2OK;
+    SHARED(sa_directional_derivative(s, call, vKnown_ref, nKnown, dvKnown, vUnknown_ref, nUnknown, dvUnknown, err,
+                                   sizeof err))
 }
 #else
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,

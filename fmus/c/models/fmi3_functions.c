@@ -3,7 +3,8 @@
  * FMUs SoftArmPlantNative3.fmu ... Co-simulation for every model; Model Exchange and exact directional
  * derivatives for a model with continuous states (the plant); for a model with a sample clock (the
  * controller) a periodic input clock whose ticks are its samples, in the same binary. The model files
- * and instance.c (number formatting, FMU states and their serialization) are the FMI 2.0 layer's.
+ * and instance.c (number formatting, FMU states and their serialization, the version-neutral part of
+ * the calls: variable checks, Model Exchange, FMU state calls) are the FMI 2.0 layer's.
  *
  * The states in which each call is allowed are fmus/fmi3_states.py's table (fmi3_call_states.h, a mask
  * per call and interface). It follows the FMI 2.0 layer (fmi2_functions.c): the same checks, the same
@@ -36,8 +37,6 @@
 const char *const FMI3_STATE_NAMES[FMI3_N_STATES] = {FMI3_STATE_NAME_LIST};
 
 static const char *const TYPE_NAMES[4] = {"Float64", "Int32", "Boolean", "String"};
-static const char *const CAUSALITY_NAMES[4] = {"parameter", "input", "output", "local"};
-static const char *const VARIABILITY_NAMES[5] = {"fixed", "tunable", "continuous", "discrete", "constant"};
 
 /* ------------------------------------------------------------------ logging
    The categories of the modelDescription.xml's LogCategories, one bit each; loggingOn enables all of
@@ -136,6 +135,12 @@ static fmi3Status refuse_state(Instance *s, const char *call, unsigned cs_mask, 
     if (!ALLOWS(cs_mask, me_mask)) return refuse_state(s, call, cs_mask, me_mask);
 #define CHECK_STATE(call) CHECK_MASKS(MASK_CS_##call, MASK_ME_##call, #call)
 
+/* the rest of a call whose work is instance.c's (sa_...: 0, or -1 with the refusal's message in err) */
+#define SHARED(work)                                                                                         \
+    char err[SA_MESSAGE_SIZE];                                                                               \
+    if ((work) != 0) return refuse(s, "%s", err);                                                            \
+    return fmi3OK;
+
 /* ------------------------------------------------------------------ the value references
    0 .. SA_NVARS - 1: the class's variables (SA_VARIABLES); then der(<state>), the event indicators, time
    and the clock (softarm_variables.h: SA_FMI3_VR_...) */
@@ -169,30 +174,6 @@ static int clocked(fmi3ValueReference vr)
 }
 
 /* ------------------------------------------------------------------ instantiation */
-static void set_start_values(Instance *s)
-{
-    for (int vr = 0; vr < SA_NVARS; vr++) {
-        const SaVariable *v = &SA_VARIABLES[vr];
-        s->real[vr] = v->real_start;
-        s->integer[vr] = v->int_start;
-        if (v->kind == SA_STRING) {
-            char *copy = strdup(v->string_start);
-            if (copy != NULL) {
-                free(s->string[vr]);
-                s->string[vr] = copy;
-            }
-        }
-    }
-}
-
-static void free_instance(Instance *s)
-{
-    if (s == NULL) return;
-    for (int vr = 0; vr < SA_NVARS; vr++) free(s->string[vr]);
-    free(s->fmi.instance_name);
-    free(s);
-}
-
 /* a refusal before there is an instance: logged through a stand-in */
 static void refuse_instantiation(const char *name, int logging_on, fmi3InstanceEnvironment env,
                                  fmi3LogMessageCallback logger, const char *fmt, ...)
@@ -231,25 +212,12 @@ static Instance *instantiate(const char *call, fmi3String name, fmi3String token
                              call, token ? token : "(null)", SA_MODEL_IDENTIFIER, SA_GUID);
         return NULL;
     }
-    Instance *s = calloc(1, sizeof *s);
+    Instance *s = sa_instance_new(name, model_exchange);
     if (s == NULL) return NULL;
-    s->fmi.instance_name = strdup(name);
     s->fmi.env = env;
     s->fmi.logger = logger;
-    s->fmi.model_identifier = SA_MODEL_IDENTIFIER;
     s->fmi.logging_on = logging_on ? ALL_CATEGORIES : 0;
     s->fmi.event_mode_used = event_mode_used;
-    s->state = ST_INSTANTIATED;
-    s->model_exchange = model_exchange;
-    set_start_values(s);
-    int ok = s->fmi.instance_name != NULL;
-    for (int vr = 0; vr < SA_NVARS; vr++)
-        if (SA_VARIABLES[vr].kind == SA_STRING && s->string[vr] == NULL) ok = 0;
-    if (!ok) {
-        free_instance(s);
-        return NULL;
-    }
-    sa_model_reset(s);
     return s;
 }
 
@@ -306,7 +274,7 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3String token
     return NULL;
 }
 
-void fmi3FreeInstance(fmi3Instance c) { free_instance((Instance *)c); }
+void fmi3FreeInstance(fmi3Instance c) { sa_instance_free((Instance *)c); }
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
 
@@ -342,12 +310,9 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tol_defined, 
     (void)tol_defined, (void)tol;
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi3EnterInitializationMode)
-    char a[32], b[32];
-    if (!isfinite(start))
-        return refuse(s, "fmi3EnterInitializationMode: startTime = %s s must be finite", sa_repr(a, start));
-    if (stop_defined && !(stop >= start))
-        return refuse(s, "fmi3EnterInitializationMode: stopTime = %s s must be >= startTime = %s s", sa_repr(a, stop),
-                      sa_repr(b, start));
+    char err[SA_MESSAGE_SIZE];
+    if (sa_check_experiment("fmi3EnterInitializationMode", start, stop_defined, stop, err, sizeof err) != 0)
+        return refuse(s, "%s", err);
     s->start_time = s->time = start;
     s->fmi.stop_defined = stop_defined ? 1 : 0;
     s->fmi.stop_time = stop;
@@ -355,24 +320,25 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tol_defined, 
     return fmi3OK;
 }
 
-/* with event mode, the controller's samples are the ticks of its clock, whose interval is constant */
-static int check_clock_interval(Instance *s, char *err, size_t size)
+/* with event mode, the controller's samples are the ticks of its clock, whose interval is constant: else
+   a failed initialization (sa_initialization_failed) */
+static int check_clock_interval(Instance *s)
 {
 #if SA_N_CLOCKS > 0
     if (s->model_exchange || !s->fmi.event_mode_used) return 0;
     double T = sa_model_sample_period(s);
     if (T != SA_CLOCK_INTERVAL) {
-        char a[32], b[32];
-        snprintf(err, size,
+        char a[32], b[32], why[SA_MESSAGE_SIZE];
+        snprintf(why, sizeof why,
                  "T = %s s differs from the interval %s s of the clock %s (intervalVariability = constant): with "
                  "event mode each tick is one sample; set T = %s s, or instantiate without event mode (then a "
                  "step of n*T runs n samples)",
                  sa_repr(a, T), sa_repr(b, SA_CLOCK_INTERVAL), SA_FMI3_EXTRA_NAMES[SA_FMI3_VR_CLOCK - SA_NVARS],
                  sa_repr(b, SA_CLOCK_INTERVAL));
-        return -1;
+        return sa_initialization_failed(s, why);
     }
 #else
-    (void)s, (void)err, (void)size;
+    (void)s;
 #endif
     return 0;
 }
@@ -381,14 +347,8 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance c)
 {
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi3ExitInitializationMode)
-    char buf[SA_MESSAGE_SIZE];
-    s->step_count = 0;
-    s->time = s->start_time;
-    s->has_failure = 0;
     s->fmi.clock_active = 0;
-    if (sa_model_initialize(s, buf, sizeof buf) != 0 || check_clock_interval(s, buf, sizeof buf) != 0) {
-        snprintf(s->failure, sizeof s->failure, "exitInitializationMode failed: %.4000s", buf);
-        s->has_failure = 1;
+    if (sa_initialize(s) != 0 || check_clock_interval(s) != 0) {
         s->cache_valid = 0;
         return refuse(s, "%s", s->failure);
     }
@@ -408,14 +368,10 @@ fmi3Status fmi3Terminate(fmi3Instance c)
 fmi3Status fmi3Reset(fmi3Instance c)
 {
     CHECK_INSTANCE(c)
-    set_start_values(s);
-    s->start_time = s->time = 0.0;
-    s->step_count = 0;
-    s->has_failure = 0;
+    sa_instance_reset(s);
     s->fmi.clock_active = 0;
     s->fmi.interval_reported = 0;
     s->fmi.stop_defined = 0;
-    s->state = ST_INSTANTIATED;
     sa_model_reset(s);
     return fmi3OK;
 }
@@ -448,11 +404,37 @@ static const char *clock_name(void)
 #endif
 }
 
+/* when a parameter or input can be set: the masks of fmus/fmi3_states.py's table per causality and
+   variability (fmi3_call_states.h) */
+int sa_settable(const Instance *s, const SaVariable *v, char *when, size_t size)
+{
+    unsigned cs = 0u, me = 0u;
+    const char *text = "";
+    if (v->causality == SA_PARAMETER && v->variability == SA_FIXED)
+        cs = SETTABLE_CS_PARAMETER_FIXED, me = SETTABLE_ME_PARAMETER_FIXED;
+    else if (v->causality == SA_PARAMETER && v->variability == SA_TUNABLE)
+        cs = SETTABLE_CS_PARAMETER_TUNABLE, me = SETTABLE_ME_PARAMETER_TUNABLE,
+        text = s->model_exchange ? SETTABLE_ME_PARAMETER_TUNABLE_TEXT : SETTABLE_CS_PARAMETER_TUNABLE_TEXT;
+    else if (v->causality == SA_INPUT && v->variability == SA_CONTINUOUS)
+        cs = SETTABLE_CS_INPUT_CONTINUOUS, me = SETTABLE_ME_INPUT_CONTINUOUS,
+        text = s->model_exchange ? SETTABLE_ME_INPUT_CONTINUOUS_TEXT : SETTABLE_CS_INPUT_CONTINUOUS_TEXT;
+    else if (v->causality == SA_INPUT && v->variability == SA_DISCRETE)
+        cs = SETTABLE_CS_INPUT_DISCRETE, me = SETTABLE_ME_INPUT_DISCRETE,
+        text = s->model_exchange ? SETTABLE_ME_INPUT_DISCRETE_TEXT : SETTABLE_CS_INPUT_DISCRETE_TEXT;
+    if (ALLOWS(cs, me)) return 1;
+    if (v->variability == SA_FIXED)
+        snprintf(when, size, "only before fmi3ExitInitializationMode");
+    else
+        snprintf(when, size, "in states %s", text);
+    return 0;
+}
+
 /* the checks of one get or set (slave_base.SoftArmSlave._check_request in FMI 3.0 terms); fmi3OK or a
    refusal */
 static fmi3Status check_request(Instance *s, const char *call, int kind, const fmi3ValueReference vr[], size_t n,
                                 int setting)
 {
+    char err[SA_MESSAGE_SIZE];
     for (size_t i = 0; i < n; i++) {
         int what = vr_kind(vr[i]);
         if (what == VR_NONE)
@@ -474,45 +456,14 @@ static fmi3Status check_request(Instance *s, const char *call, int kind, const f
                                                       : "an event indicator computed from the states");
             continue;
         }
-        const SaVariable *v = &SA_VARIABLES[vr[i]];
-        if (v->kind != kind)
-            return refuse(s, "%s: value reference %u is %s, a %s variable, not %s", call, (unsigned)vr[i], v->name,
-                          TYPE_NAMES[v->kind], TYPE_NAMES[kind]);
-        if (!setting) {
-            if (clocked(vr[i]) && clock_must_be_active(s))
-                return refuse(s,
-                              "%s: %s (value reference %u) is clocked by %s (value reference %u), which is not "
-                              "active: a clocked variable can be read in initialization mode, while its clock is "
-                              "active (fmi3SetClock until fmi3UpdateDiscreteStates) and after fmi3Terminate",
-                              call, v->name, (unsigned)vr[i], clock_name(), clock_vr());
-            continue;
-        }
-        unsigned cs = 0u, me = 0u;
-        const char *text = "";
-        if (v->causality == SA_PARAMETER && v->variability == SA_FIXED)
-            cs = SETTABLE_CS_PARAMETER_FIXED, me = SETTABLE_ME_PARAMETER_FIXED;
-        else if (v->causality == SA_PARAMETER && v->variability == SA_TUNABLE)
-            cs = SETTABLE_CS_PARAMETER_TUNABLE, me = SETTABLE_ME_PARAMETER_TUNABLE,
-            text = s->model_exchange ? SETTABLE_ME_PARAMETER_TUNABLE_TEXT : SETTABLE_CS_PARAMETER_TUNABLE_TEXT;
-        else if (v->causality == SA_INPUT && v->variability == SA_CONTINUOUS)
-            cs = SETTABLE_CS_INPUT_CONTINUOUS, me = SETTABLE_ME_INPUT_CONTINUOUS,
-            text = s->model_exchange ? SETTABLE_ME_INPUT_CONTINUOUS_TEXT : SETTABLE_CS_INPUT_CONTINUOUS_TEXT;
-        else if (v->causality == SA_INPUT && v->variability == SA_DISCRETE)
-            cs = SETTABLE_CS_INPUT_DISCRETE, me = SETTABLE_ME_INPUT_DISCRETE,
-            text = s->model_exchange ? SETTABLE_ME_INPUT_DISCRETE_TEXT : SETTABLE_CS_INPUT_DISCRETE_TEXT;
-        else
-            return refuse(s, "%s: %s (value reference %u) has causality %s: it cannot be set", call, v->name,
-                          (unsigned)vr[i], CAUSALITY_NAMES[v->causality]);
-        if (!ALLOWS(cs, me)) {
-            char when[200];
-            if (v->variability == SA_FIXED)
-                snprintf(when, sizeof when, "only before fmi3ExitInitializationMode");
-            else
-                snprintf(when, sizeof when, "in states %s", text);
-            return refuse(s, "%s: %s (value reference %u) is a %s %s and can be set %s, not in state '%s'", call,
-                          v->name, (unsigned)vr[i], VARIABILITY_NAMES[v->variability], CAUSALITY_NAMES[v->causality],
-                          when, FMI3_STATE_NAMES[s->state]);
-        }
+        if (sa_check_variable(s, call, vr[i], kind, setting, TYPE_NAMES, err, sizeof err) != 0)
+            return refuse(s, "%s", err);
+        if (!setting && clocked(vr[i]) && clock_must_be_active(s))
+            return refuse(s,
+                          "%s: %s (value reference %u) is clocked by %s (value reference %u), which is not "
+                          "active: a clocked variable can be read in initialization mode, while its clock is "
+                          "active (fmi3SetClock until fmi3UpdateDiscreteStates) and after fmi3Terminate",
+                          call, vr_name(vr[i]), (unsigned)vr[i], clock_name(), clock_vr());
     }
     return fmi3OK;
 }
@@ -527,35 +478,6 @@ static fmi3Status check_counts(Instance *s, const char *call, size_t n_vr, size_
                       call, n_values, n_vr);
     if (n_vr > 0 && (vr == NULL || values == NULL)) return refuse(s, "%s: NULL array for %zu values", call, n_vr);
     return fmi3OK;
-}
-
-/* hosts read outputs in initialization mode: they follow the parameters and inputs (_preview_outputs) */
-static void preview(Instance *s)
-{
-    if (SA_BEFORE_INITIALIZATION(s->state)) sa_model_initial_outputs(s);
-}
-
-/* whether a get needs the model evaluated at the current point: a state derivative, or in Model
-   Exchange an output (it follows the states and inputs the host set since the last evaluation) */
-static int computed_values_requested(const Instance *s, const fmi3ValueReference vr[], size_t n)
-{
-    if (SA_N_STATES == 0) return 0;
-    int running = s->model_exchange && (s->state == ST_EVENT_MODE || s->state == ST_CONTINUOUS_TIME_MODE);
-    for (size_t i = 0; i < n; i++)
-        if (vr_kind(vr[i]) == VR_DERIVATIVE ||
-            (running && vr[i] < SA_NVARS && SA_VARIABLES[vr[i]].causality == SA_OUTPUT))
-            return 1;
-    return 0;
-}
-
-static int model_derivatives(Instance *s, double dx[], char *err, size_t size)
-{
-#if SA_N_STATES > 0
-    return sa_model_derivatives(s, dx, err, size);
-#else
-    (void)s, (void)dx, (void)err, (void)size;
-    return 0;
-#endif
 }
 
 static void model_event_indicators(Instance *s, double z[])
@@ -599,13 +521,11 @@ static fmi3Status get_values(fmi3Instance c, int kind, const fmi3ValueReference 
     if (check_counts(s, call, n, n_values, vr, out) != fmi3OK) return fmi3Error;
     CHECK_MASKS(GET_CS[kind], GET_ME[kind], call)
     if (check_request(s, call, kind, vr, n, 0) != fmi3OK) return fmi3Error;
-    preview(s);
+    sa_preview(s);
     char buf[SA_MESSAGE_SIZE];
     if (tick_outputs(s, vr, n, buf, sizeof buf) != 0) return refuse(s, "%s: %s", call, buf);
     double dx[SA_N_STATES > 0 ? SA_N_STATES : 1], z[SA_N_EVENT_INDICATORS > 0 ? SA_N_EVENT_INDICATORS : 1];
-    if (kind == SA_REAL && computed_values_requested(s, vr, n)) {
-        if (model_derivatives(s, dx, buf, sizeof buf) != 0) return refuse(s, "%s: %s", call, buf);
-    }
+    if (kind == SA_REAL && sa_computed_values(s, call, vr, n, dx, buf, sizeof buf) != 0) return refuse(s, "%s", buf);
     int z_done = 0;
     for (size_t i = 0; i < n; i++) {
         switch (vr_kind(vr[i])) {
@@ -925,12 +845,10 @@ fmi3Status fmi3SetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], s
 /* the end of the simulation when a joint left its range: logged, terminated */
 static fmi3Status check_event(Instance *s, const char *call, fmi3Boolean *terminate)
 {
-    char why[SA_MESSAGE_SIZE];
-    if (!sa_model_event(s, why, sizeof why)) return fmi3OK;
+    char err[SA_MESSAGE_SIZE];
+    if (sa_event(s, call, err, sizeof err) == 0) return fmi3OK;
     if (terminate != NULL) *terminate = fmi3True;
-    snprintf(s->failure, sizeof s->failure, "%s", why);
-    s->has_failure = 1;
-    return refuse(s, "%s: %s", call, why);
+    return refuse(s, "%s", err);
 }
 #endif
 
@@ -1004,15 +922,7 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
     char buf[SA_MESSAGE_SIZE], a[32], b[32];
     if (event_needed == NULL || terminate == NULL || early_return == NULL || last_time == NULL)
         return refuse(s, "fmi3DoStep: NULL pointer among the four return arguments");
-    double expected = s->time;
-    if (!(h > 0.0 && isfinite(h)))
-        return refuse(s, "fmi3DoStep at t = %s s: communicationStepSize = %s s must be finite and > 0", sa_repr(a, t),
-                      sa_repr(b, h));
-    if (fabs(t - expected) > SA_TIME_TOLERANCE * fmax(1.0, fabs(expected)))
-        return refuse(s,
-                      "fmi3DoStep at t = %s s, but this FMU is at t = %s s: communication points must follow each "
-                      "other (no rollback without fmi3SetFMUState)",
-                      sa_repr(a, t), sa_repr(b, expected));
+    if (sa_check_step(s, "fmi3DoStep", "fmi3SetFMUState", t, h, buf, sizeof buf) != 0) return refuse(s, "%s", buf);
     if (s->fmi.stop_defined && t + h > s->fmi.stop_time + SA_TIME_TOLERANCE * fmax(1.0, fabs(s->fmi.stop_time)))
         return refuse(s, "fmi3DoStep at t = %s s: the step ends past stopTime = %s s (fmi3EnterInitializationMode)",
                       sa_repr(a, t), sa_repr(b, s->fmi.stop_time));
@@ -1036,7 +946,7 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
         return fmi3OK;
     }
 #endif
-    if (sa_model_check_step(s, t, h, buf, sizeof buf)) return refuse(s, "fmi3DoStep at t = %s s: %s", sa_repr(a, t), buf);
+    if (sa_check_model_step(s, "fmi3DoStep", t, h, buf, sizeof buf) != 0) return refuse(s, "%s", buf);
     StepBackup *before = malloc(sizeof *before);
     if (before == NULL) return refuse(s, "fmi3DoStep: out of memory");
     memcpy(before->real, s->real, sizeof before->real);
@@ -1060,15 +970,6 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
 }
 
 /* ------------------------------------------------------------------ Model Exchange (models with states) */
-#if SA_N_STATES > 0
-static fmi3Status check_vector(Instance *s, const char *call, const void *x, size_t n, size_t expected,
-                               const char *what)
-{
-    if (n != expected) return refuse(s, "%s: %zu %s given, this FMU has %zu", call, n, what, expected);
-    if (n > 0 && x == NULL) return refuse(s, "%s: NULL array for %zu values", call, n);
-    return fmi3OK;
-}
-#endif
 
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance c)
 {
@@ -1100,10 +1001,7 @@ fmi3Status fmi3SetTime(fmi3Instance c, fmi3Float64 time)
 {
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi3SetTime)
-    char a[32];
-    if (!isfinite(time)) return refuse(s, "fmi3SetTime: time = %s s must be finite", sa_repr(a, time));
-    s->time = time;
-    return fmi3OK;
+    SHARED(sa_set_time(s, "fmi3SetTime", time, err, sizeof err))
 }
 
 fmi3Status fmi3SetContinuousStates(fmi3Instance c, const fmi3Float64 x[], size_t nx)
@@ -1111,17 +1009,11 @@ fmi3Status fmi3SetContinuousStates(fmi3Instance c, const fmi3Float64 x[], size_t
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi3SetContinuousStates)
 #if SA_N_STATES > 0
-    if (check_vector(s, "fmi3SetContinuousStates", x, nx, SA_N_STATES, "states") != fmi3OK) return fmi3Error;
-    char a[32], b[32];
-    for (size_t i = 0; i < nx; i++)
-        if (!isfinite(x[i]))
-            return refuse(s, "fmi3SetContinuousStates at t = %s s: state %s = %s must be finite", sa_repr(a, s->time),
-                          SA_VARIABLES[SA_STATE_VRS[i]].name, sa_repr(b, x[i]));
-    for (size_t i = 0; i < nx; i++) s->real[SA_STATE_VRS[i]] = x[i];
+    SHARED(sa_set_continuous_states(s, "fmi3SetContinuousStates", x, nx, err, sizeof err))
 #else
     (void)x, (void)nx;
-#endif
     return fmi3OK;
+#endif
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64 x[], size_t nx)
@@ -1129,13 +1021,11 @@ fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64 x[], size_t nx)
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi3GetContinuousStates)
 #if SA_N_STATES > 0
-    if (check_vector(s, "fmi3GetContinuousStates", x, nx, SA_N_STATES, "states") != fmi3OK) return fmi3Error;
-    preview(s);
-    for (size_t i = 0; i < nx; i++) x[i] = s->real[SA_STATE_VRS[i]];
+    SHARED(sa_get_continuous_states(s, "fmi3GetContinuousStates", x, nx, err, sizeof err))
 #else
     (void)x, (void)nx;
-#endif
     return fmi3OK;
+#endif
 }
 
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance c, fmi3Float64 dx[], size_t nx)
@@ -1143,15 +1033,11 @@ fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance c, fmi3Float64 dx[], s
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi3GetContinuousStateDerivatives)
 #if SA_N_STATES > 0
-    const char *call = "fmi3GetContinuousStateDerivatives";
-    if (check_vector(s, call, dx, nx, SA_N_STATES, "derivatives") != fmi3OK) return fmi3Error;
-    preview(s);
-    char buf[SA_MESSAGE_SIZE];
-    if (sa_model_derivatives(s, dx, buf, sizeof buf) != 0) return refuse(s, "%s: %s", call, buf);
+    SHARED(sa_get_derivatives(s, "fmi3GetContinuousStateDerivatives", dx, nx, err, sizeof err))
 #else
     (void)dx, (void)nx;
-#endif
     return fmi3OK;
+#endif
 }
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64 z[], size_t nz)
@@ -1159,14 +1045,11 @@ fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64 z[], size_t nz)
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi3GetEventIndicators)
 #if SA_N_STATES > 0
-    if (check_vector(s, "fmi3GetEventIndicators", z, nz, SA_N_EVENT_INDICATORS, "event indicators") != fmi3OK)
-        return fmi3Error;
-    preview(s);
-    sa_model_event_indicators(s, z);
+    SHARED(sa_get_event_indicators(s, "fmi3GetEventIndicators", z, nz, err, sizeof err))
 #else
     (void)z, (void)nz;
-#endif
     return fmi3OK;
+#endif
 }
 
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64 nominals[], size_t nx)
@@ -1174,13 +1057,11 @@ fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64 nominal
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi3GetNominalsOfContinuousStates)
 #if SA_N_STATES > 0
-    if (check_vector(s, "fmi3GetNominalsOfContinuousStates", nominals, nx, SA_N_STATES, "nominals") != fmi3OK)
-        return fmi3Error;
-    for (size_t i = 0; i < nx; i++) nominals[i] = SA_STATE_NOMINALS[i];
+    SHARED(sa_get_nominals(s, "fmi3GetNominalsOfContinuousStates", nominals, nx, err, sizeof err))
 #else
     (void)nominals, (void)nx;
-#endif
     return fmi3OK;
+#endif
 }
 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t *n)
@@ -1206,10 +1087,7 @@ fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *state)
 {
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi3GetFMUState)
-    if (state == NULL) return refuse(s, "fmi3GetFMUState: the state pointer is NULL");
-    char err[SA_MESSAGE_SIZE];
-    if (sa_state_capture(s, state, err, sizeof err) != 0) return refuse(s, "fmi3GetFMUState: %s", err);
-    return fmi3OK;
+    SHARED(sa_get_fmu_state(s, "fmi3GetFMUState", state, err, sizeof err))
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState state)
@@ -1217,7 +1095,7 @@ fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState state)
     CHECK_INSTANCE(c)
     CHECK_STATE(fmi3SetFMUState)
     char err[SA_MESSAGE_SIZE];
-    if (sa_state_restore(s, state, err, sizeof err) != 0) return refuse(s, "fmi3SetFMUState: %s", err);
+    if (sa_set_fmu_state(s, "fmi3SetFMUState", state, err, sizeof err) != 0) return refuse(s, "%s", err);
     s->fmi.clock_active = 0; /* a clock's activation belongs to the event mode it was set in */
     return fmi3OK;
 }
@@ -1232,37 +1110,19 @@ fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state)
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState state, size_t *size)
 {
     CHECK_INSTANCE(c)
-    const char *text;
-    char err[SA_MESSAGE_SIZE];
-    if (size == NULL || !sa_is_state(state))
-        return refuse(s, "fmi3SerializedFMUStateSize: the argument is not an FMU state of a softarm FMU");
-    if (sa_state_serialize(state, &text, size, err, sizeof err) != 0)
-        return refuse(s, "fmi3SerializedFMUStateSize: %s", err);
-    return fmi3OK;
+    SHARED(sa_serialized_fmu_state_size("fmi3SerializedFMUStateSize", state, size, err, sizeof err))
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState state, fmi3Byte out[], size_t size)
 {
     CHECK_INSTANCE(c)
-    const char *text;
-    size_t length;
-    char err[SA_MESSAGE_SIZE];
-    if (sa_state_serialize(state, &text, &length, err, sizeof err) != 0)
-        return refuse(s, "fmi3SerializeFMUState: %s", err);
-    if (length > size || (length > 0 && out == NULL))
-        return refuse(s, "fmi3SerializeFMUState: %zu bytes given, %zu needed", size, length);
-    memcpy(out, text, length);
-    return fmi3OK;
+    SHARED(sa_serialize_fmu_state("fmi3SerializeFMUState", state, out, size, err, sizeof err))
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte in[], size_t size, fmi3FMUState *state)
 {
     CHECK_INSTANCE(c)
-    if (state == NULL || (size > 0 && in == NULL)) return refuse(s, "fmi3DeserializeFMUState: NULL argument");
-    char err[SA_MESSAGE_SIZE];
-    if (sa_state_deserialize((const char *)in, size, state, err, sizeof err) != 0)
-        return refuse(s, "fmi3DeserializeFMUState: %s", err);
-    return fmi3OK;
+    SHARED(sa_deserialize_fmu_state("fmi3DeserializeFMUState", in, size, state, err, sizeof err))
 }
 
 /* ------------------------------------------------------------------ directional derivatives */
@@ -1282,11 +1142,8 @@ fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference
     if (n_knowns > 0 && (knowns == NULL || seed == NULL))
         return refuse(s, "%s: NULL array for %zu knowns (knowns, seed)", call, n_knowns);
     CHECK_STATE(fmi3GetDirectionalDerivative)
-    char err[SA_MESSAGE_SIZE];
-    if (sa_model_directional_derivative(s, knowns, n_knowns, seed, unknowns, n_unknowns, sensitivity, err,
-                                        sizeof err) != 0)
-        return refuse(s, "%s: %s", call, err);
-    return fmi3OK;
+    SHARED(sa_directional_derivative(s, call, knowns, n_knowns, seed, unknowns, n_unknowns, sensitivity, err,
+                                     sizeof err))
 #else
     (void)unknowns, (void)n_unknowns, (void)knowns, (void)n_knowns, (void)seed, (void)n_seed, (void)sensitivity,
         (void)n_sensitivity;

@@ -1,9 +1,13 @@
 /*
  * instance.c: what the FMI layers of the native models share, whatever the FMI version: Python's number
- * formatting for messages, and the FMU state (a snapshot of an instance's variables, time, FMI state and
- * the model's own state) with its JSON serialization in the Python FMUs' layout (one entry per
- * variable, "__base__", "__extra__", "__model__"), so that a state of a native FMU and one of its Python
- * twin are the same text. Every function here reports a failure as a message (the layer logs it).
+ * formatting for messages, the live-instance registry, the FMU state (a snapshot of an instance's
+ * variables, time, FMI state and the model's own state) with its JSON serialization in the Python FMUs'
+ * layout (one entry per variable, "__base__", "__extra__", "__model__"), so that a state of a native FMU
+ * and one of its Python twin are the same text, and the version-neutral part of the FMI calls: the
+ * instance made, reset and freed, the checks of a variable, a step, a vector or an experiment, Model
+ * Exchange's calls and the FMU state calls. Each layer (fmi2_functions.c, fmi3_functions.c) checks the
+ * instance and the call's state, translates its API's types and names, and logs what is refused its
+ * way. Every function here reports a failure as a message (the layer logs it).
  */
 #define _POSIX_C_SOURCE 200809L /* strdup */
 #include <ctype.h>
@@ -764,5 +768,288 @@ int sa_state_deserialize(const char *in, size_t size, void **state, char *err, s
     st->serialized = text;
     st->serialized_len = size;
     *state = st;
+    return 0;
+}
+
+/* ------------------------------------------------------------------ the calls' version-neutral part
+   What an FMI call does once its layer checked the instance and the call's state and translated the FMI
+   types; a refusal is the whole message in err (the call's name first), which the layer logs its way. */
+static const char *const CAUSALITY_NAMES[4] = {"parameter", "input", "output", "local"};
+static const char *const VARIABILITY_NAMES[5] = {"fixed", "tunable", "continuous", "discrete", "constant"};
+
+void sa_set_start_values(Instance *s)
+{
+    for (int vr = 0; vr < SA_NVARS; vr++) {
+        const SaVariable *v = &SA_VARIABLES[vr];
+        s->real[vr] = v->real_start;
+        s->integer[vr] = v->int_start;
+        if (v->kind == SA_STRING) {
+            char *copy = strdup(v->string_start);
+            if (copy != NULL) {
+                free(s->string[vr]);
+                s->string[vr] = copy;
+            }
+        }
+    }
+}
+
+void sa_instance_free(Instance *s)
+{
+    if (s == NULL) return;
+    for (int vr = 0; vr < SA_NVARS; vr++) free(s->string[vr]);
+    free(s->fmi.instance_name);
+    free(s);
+}
+
+Instance *sa_instance_new(const char *name, int model_exchange)
+{
+    Instance *s = calloc(1, sizeof *s);
+    if (s == NULL) return NULL;
+    s->fmi.instance_name = strdup(name);
+    s->fmi.model_identifier = SA_MODEL_IDENTIFIER;
+    s->state = ST_INSTANTIATED;
+    s->model_exchange = model_exchange;
+    sa_set_start_values(s);
+    int ok = s->fmi.instance_name != NULL;
+    for (int vr = 0; vr < SA_NVARS; vr++)
+        if (SA_VARIABLES[vr].kind == SA_STRING && s->string[vr] == NULL) ok = 0;
+    if (!ok) {
+        sa_instance_free(s);
+        return NULL;
+    }
+    sa_model_reset(s);
+    return s;
+}
+
+void sa_instance_reset(Instance *s)
+{
+    sa_set_start_values(s);
+    s->start_time = s->time = 0.0;
+    s->step_count = 0;
+    s->has_failure = 0;
+    s->state = ST_INSTANTIATED;
+}
+
+int sa_check_experiment(const char *call, double start, int stop_defined, double stop, char *err, size_t size)
+{
+    char a[32], b[32];
+    if (!isfinite(start)) return fail(err, size, "%s: startTime = %s s must be finite", call, sa_repr(a, start));
+    if (stop_defined && !(stop >= start))
+        return fail(err, size, "%s: stopTime = %s s must be >= startTime = %s s", call, sa_repr(a, stop),
+                    sa_repr(b, start));
+    return 0;
+}
+
+int sa_initialization_failed(Instance *s, const char *why)
+{
+    snprintf(s->failure, sizeof s->failure, "exitInitializationMode failed: %.4000s", why);
+    s->has_failure = 1;
+    return -1;
+}
+
+int sa_initialize(Instance *s)
+{
+    char why[SA_MESSAGE_SIZE];
+    s->step_count = 0;
+    s->time = s->start_time;
+    s->has_failure = 0;
+    if (sa_model_initialize(s, why, sizeof why) != 0) return sa_initialization_failed(s, why);
+    return 0;
+}
+
+/* ------------------------------------------------------------------ variable access */
+int sa_check_variable(const Instance *s, const char *call, unsigned vr, int kind, int setting,
+                      const char *const type_names[4], char *err, size_t size)
+{
+    const SaVariable *v = &SA_VARIABLES[vr];
+    if (v->kind != kind)
+        return fail(err, size, "%s: value reference %u is %s, a %s variable, not %s", call, vr, v->name,
+                    type_names[v->kind], type_names[kind]);
+    if (!setting) return 0;
+    int settable = (v->causality == SA_PARAMETER && (v->variability == SA_FIXED || v->variability == SA_TUNABLE)) ||
+                   (v->causality == SA_INPUT && (v->variability == SA_CONTINUOUS || v->variability == SA_DISCRETE));
+    if (!settable)
+        return fail(err, size, "%s: %s (value reference %u) has causality %s: it cannot be set", call, v->name, vr,
+                    CAUSALITY_NAMES[v->causality]);
+    char when[200];
+    if (!sa_settable(s, v, when, sizeof when))
+        return fail(err, size, "%s: %s (value reference %u) is a %s %s and can be set %s, not in state '%s'", call,
+                    v->name, vr, VARIABILITY_NAMES[v->variability], CAUSALITY_NAMES[v->causality], when,
+                    SA_FMI_STATE_NAMES[s->state]);
+    return 0;
+}
+
+void sa_preview(Instance *s)
+{
+    if (SA_BEFORE_INITIALIZATION(s->state)) sa_model_initial_outputs(s);
+}
+
+int sa_computed_values(Instance *s, const char *call, const unsigned vr[], size_t n, double dx[], char *err,
+                       size_t size)
+{
+#if SA_N_STATES > 0
+    int running = s->model_exchange && (s->state == ST_EVENT_MODE || s->state == ST_CONTINUOUS_TIME_MODE);
+    int needed = 0;
+    for (size_t i = 0; i < n && !needed; i++)
+        needed = (vr[i] >= SA_NVARS && vr[i] < SA_VR_DERIVATIVE(SA_N_STATES)) ||
+                 (running && vr[i] < SA_NVARS && SA_VARIABLES[vr[i]].causality == SA_OUTPUT);
+    char why[SA_MESSAGE_SIZE];
+    if (needed && sa_model_derivatives(s, dx, why, sizeof why) != 0) return fail(err, size, "%s: %s", call, why);
+#else
+    (void)s, (void)call, (void)vr, (void)n, (void)dx, (void)err, (void)size;
+#endif
+    return 0;
+}
+
+/* ------------------------------------------------------------------ co-simulation steps */
+int sa_check_step(const Instance *s, const char *call, const char *set_state_call, double t, double h, char *err,
+                  size_t size)
+{
+    char a[32], b[32];
+    double expected = s->time;
+    if (!(h > 0.0 && isfinite(h)))
+        return fail(err, size, "%s at t = %s s: communicationStepSize = %s s must be finite and > 0", call,
+                    sa_repr(a, t), sa_repr(b, h));
+    if (fabs(t - expected) > SA_TIME_TOLERANCE * fmax(1.0, fabs(expected)))
+        return fail(err, size,
+                    "%s at t = %s s, but this FMU is at t = %s s: communication points must follow each other (no "
+                    "rollback without %s)",
+                    call, sa_repr(a, t), sa_repr(b, expected), set_state_call);
+    return 0;
+}
+
+int sa_check_model_step(Instance *s, const char *call, double t, double h, char *err, size_t size)
+{
+    char why[SA_MESSAGE_SIZE], a[32];
+    if (sa_model_check_step(s, t, h, why, sizeof why)) return fail(err, size, "%s at t = %s s: %s", call, sa_repr(a, t), why);
+    return 0;
+}
+
+/* ------------------------------------------------------------------ Model Exchange */
+int sa_set_time(Instance *s, const char *call, double time, char *err, size_t size)
+{
+    char a[32];
+    if (!isfinite(time)) return fail(err, size, "%s: time = %s s must be finite", call, sa_repr(a, time));
+    s->time = time;
+    return 0;
+}
+
+#if SA_N_STATES > 0
+/* a vector of the host: n must be expected, the array not NULL */
+static int check_vector(const char *call, const void *x, size_t n, size_t expected, const char *what, char *err,
+                        size_t size)
+{
+    if (n != expected) return fail(err, size, "%s: %zu %s given, this FMU has %zu", call, n, what, expected);
+    if (n > 0 && x == NULL) return fail(err, size, "%s: NULL array for %zu values", call, n);
+    return 0;
+}
+
+int sa_set_continuous_states(Instance *s, const char *call, const double x[], size_t nx, char *err, size_t size)
+{
+    if (check_vector(call, x, nx, SA_N_STATES, "states", err, size) != 0) return -1;
+    char a[32], b[32];
+    for (size_t i = 0; i < nx; i++)
+        if (!isfinite(x[i]))
+            return fail(err, size, "%s at t = %s s: state %s = %s must be finite", call, sa_repr(a, s->time),
+                        SA_VARIABLES[SA_STATE_VRS[i]].name, sa_repr(b, x[i]));
+    for (size_t i = 0; i < nx; i++) s->real[SA_STATE_VRS[i]] = x[i];
+    return 0;
+}
+
+int sa_get_continuous_states(Instance *s, const char *call, double x[], size_t nx, char *err, size_t size)
+{
+    if (check_vector(call, x, nx, SA_N_STATES, "states", err, size) != 0) return -1;
+    sa_preview(s);
+    for (size_t i = 0; i < nx; i++) x[i] = s->real[SA_STATE_VRS[i]];
+    return 0;
+}
+
+int sa_get_derivatives(Instance *s, const char *call, double dx[], size_t nx, char *err, size_t size)
+{
+    if (check_vector(call, dx, nx, SA_N_STATES, "derivatives", err, size) != 0) return -1;
+    sa_preview(s);
+    char why[SA_MESSAGE_SIZE];
+    if (sa_model_derivatives(s, dx, why, sizeof why) != 0) return fail(err, size, "%s: %s", call, why);
+    return 0;
+}
+
+int sa_get_event_indicators(Instance *s, const char *call, double z[], size_t nz, char *err, size_t size)
+{
+    if (check_vector(call, z, nz, SA_N_EVENT_INDICATORS, "event indicators", err, size) != 0) return -1;
+    sa_preview(s);
+    sa_model_event_indicators(s, z);
+    return 0;
+}
+
+int sa_get_nominals(const Instance *s, const char *call, double nominals[], size_t nx, char *err, size_t size)
+{
+    (void)s;
+    if (check_vector(call, nominals, nx, SA_N_STATES, "nominals", err, size) != 0) return -1;
+    for (size_t i = 0; i < nx; i++) nominals[i] = SA_STATE_NOMINALS[i];
+    return 0;
+}
+
+int sa_event(Instance *s, const char *call, char *err, size_t size)
+{
+    char why[SA_MESSAGE_SIZE];
+    if (!sa_model_event(s, why, sizeof why)) return 0;
+    snprintf(s->failure, sizeof s->failure, "%s", why);
+    s->has_failure = 1;
+    return fail(err, size, "%s: %s", call, why);
+}
+
+int sa_directional_derivative(Instance *s, const char *call, const unsigned known[], size_t nk, const double dv_known[],
+                              const unsigned unknown[], size_t nu, double dv_unknown[], char *err, size_t size)
+{
+    char why[SA_MESSAGE_SIZE];
+    if (sa_model_directional_derivative(s, known, nk, dv_known, unknown, nu, dv_unknown, why, sizeof why) != 0)
+        return fail(err, size, "%s: %s", call, why);
+    return 0;
+}
+#endif
+
+/* ------------------------------------------------------------------ the FMU state calls */
+int sa_get_fmu_state(const Instance *s, const char *call, void **state, char *err, size_t size)
+{
+    if (state == NULL) return fail(err, size, "%s: the state pointer is NULL", call);
+    char why[SA_MESSAGE_SIZE];
+    if (sa_state_capture(s, state, why, sizeof why) != 0) return fail(err, size, "%s: %s", call, why);
+    return 0;
+}
+
+int sa_set_fmu_state(Instance *s, const char *call, const void *state, char *err, size_t size)
+{
+    char why[SA_MESSAGE_SIZE];
+    if (sa_state_restore(s, state, why, sizeof why) != 0) return fail(err, size, "%s: %s", call, why);
+    return 0;
+}
+
+int sa_serialized_fmu_state_size(const char *call, void *state, size_t *length, char *err, size_t size)
+{
+    const char *text;
+    char why[SA_MESSAGE_SIZE];
+    if (length == NULL || !sa_is_state(state))
+        return fail(err, size, "%s: the argument is not an FMU state of a softarm FMU", call);
+    if (sa_state_serialize(state, &text, length, why, sizeof why) != 0) return fail(err, size, "%s: %s", call, why);
+    return 0;
+}
+
+int sa_serialize_fmu_state(const char *call, void *state, void *out, size_t out_size, char *err, size_t size)
+{
+    const char *text;
+    size_t length;
+    char why[SA_MESSAGE_SIZE];
+    if (sa_state_serialize(state, &text, &length, why, sizeof why) != 0) return fail(err, size, "%s: %s", call, why);
+    if (length > out_size || (length > 0 && out == NULL))
+        return fail(err, size, "%s: %zu bytes given, %zu needed", call, out_size, length);
+    memcpy(out, text, length);
+    return 0;
+}
+
+int sa_deserialize_fmu_state(const char *call, const void *in, size_t in_size, void **state, char *err, size_t size)
+{
+    if (state == NULL || (in_size > 0 && in == NULL)) return fail(err, size, "%s: NULL argument", call);
+    char why[SA_MESSAGE_SIZE];
+    if (sa_state_deserialize(in, in_size, state, why, sizeof why) != 0) return fail(err, size, "%s: %s", call, why);
     return 0;
 }

@@ -161,9 +161,74 @@ int sa_state_serialize(void *state, const char **text, size_t *length, char *err
 /* a state parsed from its JSON text; checked against the instance when it is restored */
 int sa_state_deserialize(const char *in, size_t size, void **state, char *err, size_t err_size);
 
+/* ------------------------------------------------------------------ the calls' version-neutral part (instance.c)
+ * What an FMI call does once the layer has checked the instance and the call's state and translated the
+ * FMI types: the same for every FMI version. Each returns 0, or -1 with the whole message of the refusal
+ * in err (the call's name first, as the layer passes it), which the layer logs its way. */
+/* a new instance in state 'instantiated' (the start values set, the model reset, name copied), NULL out of
+   memory; the layer sets the host's part (logger, logging) */
+Instance *sa_instance_new(const char *name, int model_exchange);
+/* the instance and what it owns (not the live-instance registry's entry: the layer's) */
+void sa_instance_free(Instance *s);
+/* the variables at their start values */
+void sa_set_start_values(Instance *s);
+/* reset: the start values, time 0, no steps, no failure, state 'instantiated' (the model's own state and the
+   layer's part: the layer's) */
+void sa_instance_reset(Instance *s);
+/* the experiment's startTime (finite) and stopTime (>= startTime if defined) */
+int sa_check_experiment(const char *call, double start, int stop_defined, double stop, char *err, size_t size);
+/* exitInitializationMode: time back at the start, no steps, no failure, the model initialized; -1 with the
+   failure in s->failure (the message of the refusal) */
+int sa_initialize(Instance *s);
+/* a failed initialization: s->failure says why (the message of the refusal); returns -1 */
+int sa_initialization_failed(Instance *s, const char *why);
+
+/* the checks of a get (setting 0) or a set of type kind of the class's variable vr (vr < SA_NVARS): its type
+   (type_names: the layer's names of SA_REAL ...), and for a set its causality and (sa_settable) the state */
+int sa_check_variable(const Instance *s, const char *call, unsigned vr, int kind, int setting,
+                      const char *const type_names[4], char *err, size_t size);
+/* hosts read outputs in instantiated and initialization mode: they follow the parameters and inputs */
+void sa_preview(Instance *s);
+/* a get's state derivatives (value reference SA_VR_DERIVATIVE(i)) into dx when it needs the model evaluated
+   at the current point: a state derivative, or in Model Exchange an output (it follows the states and
+   inputs the host set since the last evaluation) */
+int sa_computed_values(Instance *s, const char *call, const unsigned vr[], size_t n, double dx[], char *err,
+                       size_t size);
+
+/* a communication step from t by h: its size, and its start at the instance's time (no rollback without
+   set_state_call) */
+int sa_check_step(const Instance *s, const char *call, const char *set_state_call, double t, double h, char *err,
+                  size_t size);
+/* the model's refusal of the step before any work (sa_model_check_step) */
+int sa_check_model_step(Instance *s, const char *call, double t, double h, char *err, size_t size);
+
+/* Model Exchange (SA_N_STATES > 0 but for the time) */
+int sa_set_time(Instance *s, const char *call, double time, char *err, size_t size);
+int sa_set_continuous_states(Instance *s, const char *call, const double x[], size_t nx, char *err, size_t size);
+int sa_get_continuous_states(Instance *s, const char *call, double x[], size_t nx, char *err, size_t size);
+int sa_get_derivatives(Instance *s, const char *call, double dx[], size_t nx, char *err, size_t size);
+int sa_get_event_indicators(Instance *s, const char *call, double z[], size_t nz, char *err, size_t size);
+int sa_get_nominals(const Instance *s, const char *call, double nominals[], size_t nx, char *err, size_t size);
+/* in event mode or after an integrator step: 0, or -1 when the simulation must end (the model says why:
+   the failure recorded in s, the message in err; the layer terminates the instance) */
+int sa_event(Instance *s, const char *call, char *err, size_t size);
+/* sa_model_directional_derivative, its refusal prefixed with the call */
+int sa_directional_derivative(Instance *s, const char *call, const unsigned known[], size_t nk, const double dv_known[],
+                              const unsigned unknown[], size_t nu, double dv_unknown[], char *err, size_t size);
+
+/* the FMU state calls over sa_state_... */
+int sa_get_fmu_state(const Instance *s, const char *call, void **state, char *err, size_t size);
+int sa_set_fmu_state(Instance *s, const char *call, const void *state, char *err, size_t size);
+int sa_serialized_fmu_state_size(const char *call, void *state, size_t *length, char *err, size_t size);
+int sa_serialize_fmu_state(const char *call, void *state, void *out, size_t out_size, char *err, size_t size);
+int sa_deserialize_fmu_state(const char *call, const void *in, size_t in_size, void **state, char *err, size_t size);
+
 /* ------------------------------------------------------------------ of each FMI layer */
 /* log a warning "t = <time> s: <message>" (when the host enabled logging, as the Python FMUs do) */
 void sa_warn(Instance *s, const char *fmt, ...);
+/* whether v (a parameter or an input) can be set in the instance's state; if not, when it can be, into when
+   (the end of "... can be set <when>, not in state ...") */
+int sa_settable(const Instance *s, const SaVariable *v, char *when, size_t size);
 
 /* ------------------------------------------------------------------ hooks of each model file */
 /* exitInitializationMode: validate, compute the outputs; 0, or -1 with a message in err */
