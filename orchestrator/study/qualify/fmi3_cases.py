@@ -17,7 +17,8 @@ Expected answers follow FMI 3.0: a value reference the FMU does not have, a get 
 fixed parameter set after initialisation are errors (a status worse than fmi3Warning). Calls in a state
 where FMI 3.0 does not allow them (a step before initialisation, Step Mode calls of Event Mode, a clocked
 variable read in Step Mode, a NaN input) are host errors: the case passes and says what the FMU chose,
-unless it crashes, hangs or answers a wrong value with fmi3OK.
+unless it crashes, hangs or answers a wrong value with fmi3OK. The cases FMI 2.0 has as well are
+:mod:`.fmi_cases`' own, played over this module's host.
 """
 
 from __future__ import annotations
@@ -27,37 +28,23 @@ import math
 import sys
 from typing import Any
 
-from .fmi_cases import FMI3_NAMES, _digest, _finite, _result, _StatusError, call
+from . import fmi_cases
+from .fmi_cases import FMI3_NAMES, CaseCalls, Host, _finite, _result, _StatusError, call, status_of
 
 __all__ = ["CASES"]
 
 _REFUSED = 2  # fmi3Discard or worse: the call was refused
 _MAX_UPDATES = 100  # fmi3UpdateDiscreteStates calls in one Event Mode
+FMI3_CALLS = CaseCalls("fmi3", "FMI 3.0", "Float64", "FMUState", "DeserializeFMUState", FMI3_NAMES)
 
 
-def status_of(name: str, fn: Any, *args: Any, **kwargs: Any) -> int:
-    """The status of one call (0 OK, 1 warning, 2 discard, 3 error, 4 fatal)."""
-    try:
-        call(name, fn, *args, **kwargs)
-    except _StatusError as exc:
-        return exc.status
-    return 0
+class _Host(Host):
+    """An FMI 3.0 FMU."""
 
-
-class _Host:
-    """One FMI 3.0 FMU opened by fmpy, its instances created with a logger that keeps every message."""
+    calls = FMI3_CALLS
 
     def __init__(self, path: str, config: dict[str, Any]) -> None:
-        from ...interface import fmu_interface
-
-        self.interface = fmu_interface(path)
-        self.variables = list(self.interface.variables.values())
-        self.unzip = str(config["unpacked"])  # the copy the parent unpacked once (orchestrator.archive)
-        self.step = float(config["step"])
-        self.log: list[str] = []
-        self.floats = [v for v in self.variables if v.type == "Real"]  # scalar Float64
-        self.inputs = [v for v in self.floats if v.causality == "input"]
-        self.outputs = [v for v in self.floats if v.causality == "output"]
+        super().__init__(path, config)
         self.clocks = list(self.interface.clocks.values())
         self.event_mode = bool(self.clocks)
         self._loggers: list[Any] = []
@@ -73,12 +60,7 @@ class _Host:
             self.log.append(f"[{status}] {(message or b'').decode(errors='replace')}")
 
         self._loggers.append(logger)  # alive as long as the process
-        slave = FMU3Slave(
-            guid=self.interface.guid,
-            unzipDirectory=self.unzip,
-            modelIdentifier=self.interface.co_simulation.model_identifier,
-            instanceName=name,
-        )
+        slave = self._slave(FMU3Slave, name)
         used = self.event_mode if event_mode is None else event_mode
         call(
             "fmi3InstantiateCoSimulation",
@@ -163,75 +145,31 @@ class _Host:
             ]
         return trace
 
-    def free(self, slave: Any) -> None:
-        call("fmi3FreeInstance", slave.freeInstance)
+    def reset(self, slave: Any) -> None:
+        super().reset(slave)
+        slave.qualify_mode, slave.qualify_clocked = "instantiated", {}
+
+    def get_state(self, slave: Any) -> Any:
+        """The FMU state, and the clocked outputs as last read (which a restored state reads again)."""
+        slave.qualify_kept = dict(slave.qualify_clocked)
+        return super().get_state(slave)
+
+    def set_state(self, slave: Any, state: Any) -> None:
+        super().set_state(slave, state)
+        slave.qualify_clocked = dict(slave.qualify_kept)
+
+    def same(self, a: list[float], b: list[float]) -> bool:
+        """``==`` of the lists, as the FMI 3.0 cases have always compared (a NaN never equals itself,
+        0.0 equals -0.0), not bit for bit."""
+        return a == b
+
+    def lifecycle(self) -> str:
+        mode = "Event Mode at each clock activation" if self.event_mode else "Step Mode"
+        return f"instantiate, initialisation, steps ({mode}), terminate, free"
 
 
 # ------------------------------------------------------------------------------------------- cases
-def instantiate_free(host: _Host, config: dict[str, Any]) -> dict[str, str]:
-    cycles = int(config.get("cycles", 3))
-    for _ in range(cycles):
-        host.free(host.instance())
-    first, second = host.instance("first"), host.instance("second")
-    host.free(first)
-    host.free(second)
-    return _result("PASS", f"{cycles + 2} instances", "each instantiated and freed, two at once among them")
-
-
-def smoke(host: _Host, config: dict[str, Any]) -> dict[str, str]:
-    slave = host.instance()
-    host.start(slave)
-    host.free(slave)
-    return _result("PASS", "initialised", "instantiated, initialised and freed")
-
-
-def lifecycle(host: _Host, config: dict[str, Any]) -> dict[str, str]:
-    slave = host.instance()
-    host.start(slave)
-    trace = host.run(slave, int(config["steps"]))
-    call("fmi3Terminate", slave.terminate)
-    host.free(slave)
-    if not _finite(trace):
-        return _result("FAIL", "non-finite output", "an output was NaN or infinite with fmi3OK")
-    mode = "Event Mode at each clock activation" if host.event_mode else "Step Mode"
-    return _result(
-        "PASS", f"{config['steps']} steps", f"instantiate, initialisation, steps ({mode}), terminate, free"
-    )
-
-
-def reset(host: _Host, config: dict[str, Any]) -> dict[str, str]:
-    steps = int(config["steps"])
-    slave = host.instance()
-    host.start(slave)
-    first = host.run(slave, steps)
-    call("fmi3Reset", slave.reset)
-    slave.qualify_mode, slave.qualify_clocked = "instantiated", {}
-    host.start(slave)
-    second = host.run(slave, steps)
-    call("fmi3Terminate", slave.terminate)
-    host.free(slave)
-    if first != second:
-        return _result(
-            "FAIL", "outputs differ", f"a run after fmi3Reset differs from the first ({steps} steps)"
-        )
-    return _result("PASS", "identical", "a run after fmi3Reset repeats the first bit for bit")
-
-
-def out_of_order(host: _Host, config: dict[str, Any]) -> dict[str, str]:
-    slave = host.instance()
-    found = []
-    step = status_of("fmi3DoStep", slave.doStep, 0.0, host.step)
-    found.append(f"fmi3DoStep before initialisation: {FMI3_NAMES.get(step, step)}")
-    leave = status_of("fmi3ExitInitializationMode", slave.exitInitializationMode)
-    found.append(
-        f"fmi3ExitInitializationMode before fmi3EnterInitializationMode: {FMI3_NAMES.get(leave, leave)}"
-    )
-    host.free(slave)
-    refused = step >= _REFUSED and leave >= _REFUSED
-    chose = "refused both" if refused else "tolerated (FMI 3.0 calls these host errors; the FMU may choose)"
-    return _result("PASS", "refused" if refused else "tolerated", f"{chose}: {'; '.join(found)}")
-
-
+# (FMI 3.0's own: the others are fmi_cases')
 def step_mode(host: _Host, config: dict[str, Any]) -> dict[str, str]:
     """Calls Step Mode does not allow: the FMU's answers (no crash, no wrong value with fmi3OK)."""
     slave = host.instance()
@@ -257,22 +195,6 @@ def step_mode(host: _Host, config: dict[str, Any]) -> dict[str, str]:
         "refused" if all(": fmi3OK" not in f and ": fmi3Warning" not in f for f in found) else "tolerated"
     )
     return _result("PASS", refused, f"host errors, the FMU's choice: {'; '.join(found)}")
-
-
-def unknown_vr(host: _Host, config: dict[str, Any]) -> dict[str, str]:
-    used = {v.value_reference for v in host.variables if v.value_reference is not None}
-    vr = max(used, default=0) + 1000
-    slave = host.instance()
-    host.start(slave)
-    get = status_of("fmi3GetFloat64", slave.getFloat64, [vr])
-    put = status_of("fmi3SetFloat64", slave.setFloat64, [vr], [1.0])
-    host.free(slave)
-    answers = f"fmi3GetFloat64: {FMI3_NAMES[get]}, fmi3SetFloat64: {FMI3_NAMES[put]}"
-    if get < _REFUSED or put < _REFUSED:
-        return _result(
-            "FAIL", answers, f"value reference {vr} does not exist, yet a call on it was not refused"
-        )
-    return _result("PASS", answers, f"value reference {vr} (none such) refused by get and set")
 
 
 def wrong_type(host: _Host, config: dict[str, Any]) -> dict[str, str]:
@@ -305,25 +227,6 @@ def wrong_type(host: _Host, config: dict[str, Any]) -> dict[str, str]:
         )
     return _result(
         "PASS", text, f"the Float64 output {var.name} cannot be read as Int32, Boolean or Float32 ({where})"
-    )
-
-
-def fixed_after_init(host: _Host, config: dict[str, Any]) -> dict[str, str]:
-    fixed = [v for v in host.floats if v.causality == "parameter" and v.variability == "fixed"]
-    if not fixed:
-        return _result("N/A", "-", "the FMU has no fixed Float64 parameter")
-    var = fixed[0]
-    value = float(var.start) if var.start is not None else 0.0
-    slave = host.instance()
-    host.start(slave)
-    status = status_of("fmi3SetFloat64", slave.setFloat64, [var.value_reference], [value * 1.5 + 1.0])
-    host.free(slave)
-    if status < _REFUSED:
-        return _result(
-            "FAIL", FMI3_NAMES[status], f"the fixed parameter {var.name} was set after initialisation"
-        )
-    return _result(
-        "PASS", FMI3_NAMES[status], f"setting the fixed parameter {var.name} after initialisation refused"
     )
 
 
@@ -363,47 +266,12 @@ def nan_input(host: _Host, config: dict[str, Any]) -> dict[str, str]:
     )
 
 
-def fmu_state(host: _Host, config: dict[str, Any]) -> dict[str, str]:
-    cs = host.interface.co_simulation
-    if not cs.can_get_and_set_fmu_state:
-        return _result("N/A", "-", "canGetAndSetFMUState is false")
-    steps = int(config["steps"])
-    slave = host.instance()
-    host.start(slave)
-    host.run(slave, steps)
-    kept = dict(slave.qualify_clocked)
-    state = call("fmi3GetFMUState", slave.getFMUState)
-    ahead = host.run(slave, steps, steps)
-    call("fmi3SetFMUState", slave.setFMUState, state)
-    slave.qualify_clocked = dict(kept)
-    again = host.run(slave, steps, steps)
-    checked = "get/set"
-    serialized = again
-    if cs.can_serialize_fmu_state:
-        data = call("fmi3SerializeFMUState", slave.serializeFMUState, state)
-        copy = call("fmi3DeserializeFMUState", slave.deserializeFMUState, data)
-        call("fmi3SetFMUState", slave.setFMUState, copy)
-        slave.qualify_clocked = dict(kept)
-        serialized = host.run(slave, steps, steps)
-        call("fmi3FreeFMUState", slave.freeFMUState, copy)
-        checked = "get/set and serialize/deserialize"
-    call("fmi3FreeFMUState", slave.freeFMUState, state)
-    host.free(slave)
-    if ahead != again or ahead != serialized:
-        return _result("FAIL", "outputs differ", f"the steps after a restored state differ ({checked})")
-    return _result("PASS", "identical", f"{checked}: the steps after a restored state repeat bit for bit")
-
-
 def event_mode(host: _Host, config: dict[str, Any]) -> dict[str, str]:
     """A clocked FMU stepped with Event Mode and, if it accepts it, without: the same outputs."""
     if not host.clocks:
         return _result("N/A", "-", "the FMU declares no clocks (it runs without Event Mode)")
     steps = int(config["steps"])
-    slave = host.instance()
-    host.start(slave)
-    with_events = host.run(slave, steps)
-    call("fmi3Terminate", slave.terminate)
-    host.free(slave)
+    with_events = host.whole_run(steps)
     if not _finite(with_events):
         return _result("FAIL", "non-finite output", "an output was NaN or infinite in Event Mode")
     try:
@@ -432,29 +300,20 @@ def event_mode(host: _Host, config: dict[str, Any]) -> dict[str, str]:
     )
 
 
-def trace(host: _Host, config: dict[str, Any]) -> dict[str, str]:
-    slave = host.instance()
-    host.start(slave)
-    values = host.run(slave, int(config["steps"]))
-    call("fmi3Terminate", slave.terminate)
-    host.free(slave)
-    return _result("PASS", _digest(values), f"{len(values)} output values")
-
-
 CASES = {
-    "smoke": smoke,
-    "instantiate-free": instantiate_free,
-    "lifecycle": lifecycle,
-    "reset": reset,
-    "out-of-order": out_of_order,
+    "smoke": fmi_cases.smoke,
+    "instantiate-free": fmi_cases.instantiate_free,
+    "lifecycle": fmi_cases.lifecycle,
+    "reset": fmi_cases.reset,
+    "out-of-order": fmi_cases.out_of_order,
     "step-mode": step_mode,
-    "unknown-vr": unknown_vr,
+    "unknown-vr": fmi_cases.unknown_vr,
     "wrong-type": wrong_type,
-    "fixed-after-init": fixed_after_init,
+    "fixed-after-init": fmi_cases.fixed_after_init,
     "nan-input": nan_input,
-    "fmu-state": fmu_state,
+    "fmu-state": fmi_cases.fmu_state,
     "event-mode": event_mode,
-    "trace": trace,
+    "trace": fmi_cases.trace,
 }
 
 
