@@ -469,9 +469,6 @@ def _read_interface(path: str, size: int, mtime_ns: int) -> FMUInterface:
         return _read_fmi3(root, version)
     fmi1 = version.startswith("1.")
     co_simulation, model_exchange = _interfaces(root, fmi1)
-    kinds = tuple(
-        k for k, c in (("co-simulation", co_simulation), ("model exchange", model_exchange)) if c is not None
-    )
     scalars = list(root.iter("ScalarVariable"))
     names = [sv.get("name", "") for sv in scalars]
     variables: dict[str, FMUVariable] = {}
@@ -479,13 +476,44 @@ def _read_interface(path: str, size: int, mtime_ns: int) -> FMUInterface:
         variable = _variable(sv, index, fmi1, names)
         if variable is not None:
             variables[variable.name] = variable
-    units, base_units = _units(root)
     structure = root.find("ModelStructure")
+    return _interface(
+        root,
+        version,
+        root.get("guid", ""),
+        variables,
+        co_simulation,
+        model_exchange,
+        types=_types(root),
+        outputs=_unknowns(structure, "Outputs", names),
+        derivatives=_unknowns(structure, "Derivatives", names),
+        initial_unknowns=_unknowns(structure, "InitialUnknowns", names),
+        event_indicators=_count(root.get("numberOfEventIndicators")),
+    )
+
+
+def _interface(
+    root: ET.Element,
+    version: str,
+    token: str,
+    variables: dict[str, FMUVariable],
+    co_simulation: Capabilities | None,
+    model_exchange: Capabilities | None,
+    **structure: Any,
+) -> FMUInterface:
+    """The record of a description: what every FMI version declares alike (names, units, the default
+    experiment, the interfaces it has), with what each version's reader read its own way (``token``: the
+    GUID or instantiation token; ``structure``: the types, the model structure, the event indicators,
+    the clocks)."""
+    kinds = tuple(
+        k for k, c in (("co-simulation", co_simulation), ("model exchange", model_exchange)) if c is not None
+    )
+    units, base_units = _units(root)
     return FMUInterface(
         version,
         kinds,
         root.get("modelName", ""),
-        root.get("guid", ""),
+        token,
         variables,
         units,
         root.get("generationTool"),
@@ -493,13 +521,31 @@ def _read_interface(path: str, size: int, mtime_ns: int) -> FMUInterface:
         co_simulation=co_simulation,
         model_exchange=model_exchange,
         base_units=base_units,
-        types=_types(root),
-        outputs=_unknowns(structure, "Outputs", names),
-        derivatives=_unknowns(structure, "Derivatives", names),
-        initial_unknowns=_unknowns(structure, "InitialUnknowns", names),
         default_experiment=_experiment(root),
-        event_indicators=_count(root.get("numberOfEventIndicators")),
+        **structure,
     )
+
+
+def _capabilities(
+    root: ET.Element, flags: tuple[tuple[str, str], ...]
+) -> tuple[Capabilities | None, Capabilities | None]:
+    """``(co-simulation, model exchange)``: the ``CoSimulation`` and ``ModelExchange`` elements (FMI 2.0
+    and 3.0), None for one that is absent; ``flags``: the version's ``(attribute, field)`` of each flag."""
+    found = []
+    for tag in ("CoSimulation", "ModelExchange"):
+        element = root.find(tag)
+        if element is None:
+            found.append(None)
+            continue
+        order = element.get("maxOutputDerivativeOrder", "0").strip()
+        found.append(
+            Capabilities(
+                element.get("modelIdentifier", ""),
+                max_output_derivative_order=int(order) if order.isdigit() else 0,
+                **{field: _flag(element.get(attr)) for attr, field in flags},
+            )
+        )
+    return found[0], found[1]
 
 
 def _count(text: str | None) -> int:
@@ -536,24 +582,7 @@ def _experiment(root: ET.Element) -> DefaultExperiment | None:
 # ------------------------------------------------------------------------------------- FMI 3.0
 def _read_fmi3(root: ET.Element, version: str) -> FMUInterface:
     """An FMI 3.0 description into the records (see the module docstring for the types)."""
-    found = []
-    for tag in ("CoSimulation", "ModelExchange"):
-        element = root.find(tag)
-        if element is None:
-            found.append(None)
-            continue
-        order = element.get("maxOutputDerivativeOrder", "0").strip()
-        found.append(
-            Capabilities(
-                element.get("modelIdentifier", ""),
-                max_output_derivative_order=int(order) if order.isdigit() else 0,
-                **{field: _flag(element.get(attr)) for attr, field in _CAPABILITY_FLAGS_3},
-            )
-        )
-    co_simulation, model_exchange = found
-    kinds = tuple(
-        k for k, c in (("co-simulation", co_simulation), ("model exchange", model_exchange)) if c is not None
-    )
+    co_simulation, model_exchange = _capabilities(root, _CAPABILITY_FLAGS_3)
     container = root.find("ModelVariables")
     elements = [e for e in container if e.tag in FMI3_TYPES] if container is not None else []
     variables: dict[str, FMUVariable] = {}
@@ -573,25 +602,18 @@ def _read_fmi3(root: ET.Element, version: str) -> FMUInterface:
         else v
         for name, v in variables.items()
     }
-    units, base_units = _units(root)
     structure = root.find("ModelStructure")
-    return FMUInterface(
+    return _interface(
+        root,
         version,
-        kinds,
-        root.get("modelName", ""),
         root.get("instantiationToken", ""),
         variables,
-        units,
-        root.get("generationTool"),
-        description=root.get("description", ""),
-        co_simulation=co_simulation,
-        model_exchange=model_exchange,
-        base_units=base_units,
+        co_simulation,
+        model_exchange,
         types=_types3(root),
         outputs=_unknowns3(structure, "Output", by_reference),
         derivatives=_unknowns3(structure, "ContinuousStateDerivative", by_reference),
         initial_unknowns=_unknowns3(structure, "InitialUnknown", by_reference),
-        default_experiment=_experiment(root),
         event_indicators=0 if structure is None else len(structure.findall("EventIndicator")),
         clocks=clocks,
     )
@@ -710,21 +732,7 @@ def _interfaces(root: ET.Element, fmi1: bool) -> tuple[Capabilities | None, Capa
         if root.find("Implementation") is not None:
             return Capabilities(identifier), None
         return None, Capabilities(identifier)
-    found = []
-    for tag in ("CoSimulation", "ModelExchange"):
-        element = root.find(tag)
-        if element is None:
-            found.append(None)
-            continue
-        order = element.get("maxOutputDerivativeOrder", "0").strip()
-        found.append(
-            Capabilities(
-                element.get("modelIdentifier", ""),
-                max_output_derivative_order=int(order) if order.isdigit() else 0,
-                **{field: _flag(element.get(attr)) for attr, field in _CAPABILITY_FLAGS},
-            )
-        )
-    return found[0], found[1]
+    return _capabilities(root, _CAPABILITY_FLAGS)
 
 
 def _variable(sv: ET.Element, index: int, fmi1: bool, names: list[str]) -> FMUVariable | None:
