@@ -64,8 +64,8 @@ from typing import Any
 import numpy as np
 
 from .errors import FMULoadError, LogMessage, SlaveCallError
-from .interface import ClockDeclaration, FMUInterface, fmu_interface, typed_start
-from .slaves import MAX_WARNINGS, Variable
+from .interface import ClockDeclaration, FMUInterface, typed_start
+from .slaves import MAX_WARNINGS, FMUSlaveBase, Variable
 from .system import Value
 
 __all__ = ["EXCHANGED_TYPES", "MAX_EVENT_ITERATIONS", "FMI3Slave", "PeriodicClock"]
@@ -143,7 +143,7 @@ def _groups(slave: FMI3Slave, names: Sequence[str], clocked: bool) -> list[_Grou
     return [_Group(kind, pos, vrs) for kind, (pos, vrs) in by_kind.items()]
 
 
-class FMI3Slave:
+class FMI3Slave(FMUSlaveBase):
     """An FMI 3.0 co-simulation FMU driven through fmpy (see the module docstring for the calls).
 
     Parameters
@@ -194,47 +194,19 @@ class FMI3Slave:
         event_mode: bool | None = None,
         unpacked: str | Path | None = None,
     ) -> None:
-        self.path = Path(path)
-        #: the folder the FMU was unpacked into already (orchestrator.archive.unpack), used as it is and
-        #: left in place; None: unpacked into a temporary folder by setup, removed by close
-        self._unpacked = Path(unpacked) if unpacked is not None else None
-        self.name = name
-        interface = fmu_interface(self.path)
-        capabilities = self._capabilities(interface)
-        if validate:
-            from fmpy.validation import validate_fmu
-
-            problems = validate_fmu(str(self.path))
-            if problems:
-                raise FMULoadError(
-                    f"{self.path}: fmpy validation found {len(problems)} problem(s):\n"
-                    + "\n".join(f"  - {p}" for p in problems)
-                )
-        unreferenced = [v.name for v in interface.variables.values() if v.value_reference is None]
-        if unreferenced:
-            raise FMULoadError(
-                f"{self.path}: cannot read modelDescription.xml: no valueReference of {unreferenced[0]!r}"
-            )
+        super().__init__(
+            path, name, validate=validate, logging_on=logging_on, max_log=max_log, unpacked=unpacked
+        )
+        interface = self.interface
         self.event_mode = bool(interface.clocks) if event_mode is None else bool(event_mode)
-        if self.event_mode and not capabilities.has_event_mode:
+        if self.event_mode and not self._element.has_event_mode:
             raise FMULoadError(
                 f"{self.path}: Event Mode is needed (it declares clocks) but the FMU declares "
                 'hasEventMode="false"; FMI 3.0 requires hasEventMode of an FMU with clocks'
             )
         self.periodic_clocks = _periodic_clocks(self.path, interface) if self.event_mode else ()
-        self.interface = interface
-        self._guid = interface.guid
-        self._model_identifier = capabilities.model_identifier
         self.variables = _variables(interface)
         self.clocks_of = {v.name: v.clocks for v in interface.variables.values() if v.clocks}
-        self._logging_on = logging_on
-        self.log: deque[LogMessage] = deque(maxlen=max_log)
-        #: every warning or worse, apart from :attr:`log` (where chatty INFO lines would push them out)
-        self.warnings: list[LogMessage] = []
-        self.warnings_dropped = 0  # beyond MAX_WARNINGS
-        self._fmu: Any = None
-        self._unzip: Path | None = None
-        self._fatal = False
         self._callback: Any = None
         self._inputs: tuple[str, ...] = ()
         self._outputs: tuple[str, ...] = ()

@@ -40,6 +40,7 @@ from .system import Value
 __all__ = [
     "FMUInterface",
     "FMUSlave",
+    "FMUSlaveBase",
     "FMUVariable",
     "FunctionSlave",
     "HotCalls",
@@ -268,7 +269,73 @@ class HotCalls:
     fail: Callable[[str, int], SlaveCallError]
 
 
-class FMUSlave:
+class FMUSlaveBase:
+    """What the constructor of every slave of an FMU file does first, whatever its FMI version and
+    interface (:class:`FMUSlave`, :class:`~orchestrator.fmi3.FMI3Slave` and their model-exchange
+    subclasses): the description read, the interface checked (the subclass's ``_capabilities``), the
+    FMU validated, every variable's value reference there, the log set up. The parameters are
+    :class:`FMUSlave`'s.
+
+    Raises
+    ------
+    FMULoadError
+        The interface is not the slave's (``_capabilities``), validation problems (all listed), or a
+        variable without a value reference.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        name: str,
+        *,
+        validate: bool,
+        logging_on: bool,
+        max_log: int,
+        unpacked: str | Path | None,
+    ) -> None:
+        self.path = Path(path)
+        #: the folder the FMU was unpacked into already (orchestrator.archive.unpack), used as it is and
+        #: left in place; None: unpacked into a temporary folder by setup, removed when the slave is freed
+        self._unpacked = Path(unpacked) if unpacked is not None else None
+        self.name = name
+        interface = fmu_interface(self.path)
+        capabilities = self._capabilities(interface)
+        if validate:
+            from fmpy.validation import validate_fmu
+
+            problems = validate_fmu(str(self.path))
+            if problems:
+                raise FMULoadError(
+                    f"{self.path}: fmpy validation found {len(problems)} problem(s):\n"
+                    + "\n".join(f"  - {p}" for p in problems)
+                )
+        unreferenced = [v.name for v in interface.variables.values() if v.value_reference is None]
+        if unreferenced:
+            raise FMULoadError(
+                f"{self.path}: cannot read modelDescription.xml: no valueReference of {unreferenced[0]!r}"
+            )
+        self.interface = interface
+        #: the FMU's element of the interface this slave runs (``_capabilities``)
+        self._element = capabilities
+        #: what fmpy's loader needs (FMU2Slave, FMU3Model ...): the GUID (FMI 3.0: the instantiation
+        #: token) and the interface's model identifier
+        self._guid = interface.guid
+        self._model_identifier = capabilities.model_identifier
+        self._logging_on = logging_on
+        self.log: deque[LogMessage] = deque(maxlen=max_log)
+        #: every warning or worse, apart from :attr:`log` (where chatty INFO lines would push them out)
+        self.warnings: list[LogMessage] = []
+        self.warnings_dropped = 0  # beyond MAX_WARNINGS
+        self._fmu: Any = None
+        self._unzip: Path | None = None
+        self._fatal = False
+
+    def _capabilities(self, interface: FMUInterface) -> Any:
+        """The FMU's element of the interface this slave runs; FMULoadError if it has none."""
+        raise NotImplementedError
+
+
+class FMUSlave(FMUSlaveBase):
     """An FMI 2.0 co-simulation FMU driven through fmpy.
 
     Parameters
@@ -306,31 +373,12 @@ class FMUSlave:
         max_log: int = 200,
         unpacked: str | Path | None = None,
     ) -> None:
-        from fmpy.validation import validate_fmu
-
-        self.path = Path(path)
-        self._unpacked = Path(unpacked) if unpacked is not None else None
-        self.name = name
-        interface = fmu_interface(self.path)
-        capabilities = self._capabilities(interface)
-        if validate:
-            problems = validate_fmu(str(self.path))
-            if problems:
-                raise FMULoadError(
-                    f"{self.path}: fmpy validation found {len(problems)} problem(s):\n"
-                    + "\n".join(f"  - {p}" for p in problems)
-                )
-        #: what fmpy's loader needs (FMU2Slave, FMU2Model): the GUID and the interface's model identifier
-        self._guid = interface.guid
-        self._model_identifier = capabilities.model_identifier
-        self.interface = interface
+        super().__init__(
+            path, name, validate=validate, logging_on=logging_on, max_log=max_log, unpacked=unpacked
+        )
+        interface = self.interface
         deps = {u.name: u.dependencies for u in interface.outputs}
         base_units = {name: base.as_tuple() for name, base in interface.base_units.items()}
-        unreferenced = [v.name for v in interface.variables.values() if v.value_reference is None]
-        if unreferenced:
-            raise FMULoadError(
-                f"{self.path}: cannot read modelDescription.xml: no valueReference of {unreferenced[0]!r}"
-            )
         self.variables: dict[str, Variable] = {
             v.name: Variable(
                 v.name,
@@ -346,14 +394,6 @@ class FMUSlave:
             )
             for v in interface.variables.values()
         }
-        self._logging_on = logging_on
-        self.log: deque[LogMessage] = deque(maxlen=max_log)
-        #: every warning or worse, apart from :attr:`log` (where chatty INFO lines would push them out)
-        self.warnings: list[LogMessage] = []
-        self.warnings_dropped = 0  # beyond MAX_WARNINGS
-        self._fmu: Any = None
-        self._unzip: Path | None = None
-        self._fatal = False
         self._bare: BareFunctions | None = None
         self._do_step: Callable[..., int] | None = None
         self._in = _Channel(self, ())
