@@ -104,6 +104,28 @@ def same_exchange():
 
 
 @pytest.fixture(scope="session")
+def qualify_roles(fmu_dir: Path, tmp_path_factory: pytest.TempPathFactory):
+    """``qualify_roles(candidates, tag) -> {role: QualifyReport}``: ``softarm qualify`` of each candidate
+    FMU (``role -> .fmu``) in its role, every level, with the pythonfmu FMUs of ``fmu_dir`` as the
+    reference and the other role; our own loop's runs cached between the roles in a folder of this call
+    only (``<tag>_cache``), each report in a folder of its own (``<tag>_<role>``)."""
+
+    def run(candidates: dict[str, Path], tag: str) -> dict[str, object]:
+        from softarm.orchestrator.study.qualify import LEVELS, qualify
+
+        cache = tmp_path_factory.mktemp(f"{tag}_cache")
+        found = {}
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setenv("SOFTARM_QUALIFY_CACHE", str(cache))
+            for role, fmu in candidates.items():
+                report = tmp_path_factory.mktemp(f"{tag}_{role}")
+                found[role] = qualify(fmu, role, report, only=LEVELS, fmu_dir=fmu_dir)
+        return found
+
+    return run
+
+
+@pytest.fixture(scope="session")
 def me_plant(native_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The native plant with its CoSimulation element removed: a model-exchange-only FMU."""
     from softarm.fmus.native_build import model_exchange_only
@@ -129,6 +151,8 @@ def plant_as(system, interface: str | None = None, solver=None, fmu: Path | None
 def with_plant():
     """:func:`plant_as`, for the test modules."""
     return plant_as
+
+
 class Fmi3Driver:
     """One instance of an FMI 3.0 native FMU through fmpy, every status and log message kept.
 

@@ -9,7 +9,6 @@ its plain co-simulation run. One qualification per role, shared by the tests of 
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -20,20 +19,10 @@ ROLES = {"plant": "SoftArmPlantNative3", "controller": "SoftArmControllerNative3
 
 
 @pytest.fixture(scope="module")
-def reports(
-    fmu_dir: Path, native_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
-) -> Iterator[dict[str, object]]:
-    """``role -> QualifyReport`` of the FMI 3.0 native FMU of that role, every level."""
-    from softarm.orchestrator.study.qualify import LEVELS, qualify
-
-    cache = tmp_path_factory.mktemp("qualify3_cache")
-    found = {}
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("SOFTARM_QUALIFY_CACHE", str(cache))
-        for role, model in ROLES.items():
-            report = tmp_path_factory.mktemp(f"qualify3_{role}")
-            found[role] = qualify(fmu_dir / f"{model}.fmu", role, report, only=LEVELS, fmu_dir=fmu_dir)
-    yield found
+def reports(fmu_dir: Path, native_fmus: dict[str, Path], qualify_roles) -> dict[str, object]:
+    """``role -> QualifyReport`` of the FMI 3.0 native FMU of that role, every level (``native_fmus``:
+    built with the FMI 2.0 ones, into ``fmu_dir``)."""
+    return qualify_roles({role: fmu_dir / f"{model}.fmu" for role, model in ROLES.items()}, "qualify3")
 
 
 @pytest.mark.parametrize("role", list(ROLES))

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import zipfile
-from collections.abc import Iterator
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
@@ -23,20 +22,9 @@ ROLES = {"plant": "SoftArmPlant", "controller": "SoftArmController"}
 
 
 @pytest.fixture(scope="module")
-def reports(
-    fmu_dir: Path, native_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
-) -> Iterator[dict[str, object]]:
+def reports(native_fmus: dict[str, Path], qualify_roles) -> dict[str, object]:
     """``role -> QualifyReport`` of the native FMU of that role, every level."""
-    from softarm.orchestrator.study.qualify import LEVELS, qualify
-
-    cache = tmp_path_factory.mktemp("qualify_cache")
-    found = {}
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("SOFTARM_QUALIFY_CACHE", str(cache))
-        for role, model in ROLES.items():
-            report = tmp_path_factory.mktemp(f"qualify_{role}")
-            found[role] = qualify(native_fmus[model], role, report, only=LEVELS, fmu_dir=fmu_dir)
-    yield found
+    return qualify_roles({role: native_fmus[model] for role, model in ROLES.items()}, "qualify")
 
 
 def _generation_tool(fmu: Path) -> str:
