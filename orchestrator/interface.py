@@ -28,7 +28,7 @@ import functools
 import sys
 import xml.etree.ElementTree as ET
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -690,17 +690,7 @@ def _types3(root: ET.Element) -> dict[str, DeclaredType]:
     for element in () if definitions is None else definitions:
         tag = element.tag.removesuffix("Type")
         name = element.get("name", "")
-        found[name] = DeclaredType(
-            name,
-            _FMI3_AS_MASTER.get(tag, tag),
-            element.get("quantity"),
-            element.get("unit"),
-            element.get("displayUnit"),
-            element.get("min"),
-            element.get("max"),
-            element.get("nominal"),
-            element.get("description", ""),
-        )
+        found[name] = _declared_type(name, _FMI3_AS_MASTER.get(tag, tag), element, element)
     return found
 
 
@@ -708,17 +698,7 @@ def _unknowns3(structure: ET.Element | None, tag: str, names: Mapping[int, str])
     """FMI 3.0's ModelStructure elements ``tag`` by variable name (their value references resolved)."""
     if structure is None:
         return ()
-    found = []
-    for unknown in structure.findall(tag):
-        name = _by_reference(unknown.get("valueReference"), names)
-        if name is None:
-            continue  # validation reports it
-        text = unknown.get("dependencies")
-        resolved = None if text is None else [_by_reference(r, names) for r in text.split()]
-        dependencies = None if resolved is None or None in resolved else tuple(str(n) for n in resolved)
-        kind = unknown.get("dependenciesKind")
-        found.append(Unknown(name, dependencies, None if kind is None else tuple(kind.split())))
-    return tuple(found)
+    return _unknowns_of(structure.findall(tag), "valueReference", lambda r: _by_reference(r, names))
 
 
 def _flag(text: str | None) -> bool:
@@ -788,30 +768,46 @@ def _types(root: ET.Element) -> dict[str, DeclaredType]:
         if element is None:
             continue
         name = simple.get("name", "")
-        found[name] = DeclaredType(
-            name,
-            element.tag,
-            element.get("quantity"),
-            element.get("unit"),
-            element.get("displayUnit"),
-            element.get("min"),
-            element.get("max"),
-            element.get("nominal"),
-            simple.get("description", ""),
-        )
+        found[name] = _declared_type(name, element.tag, element, simple)
     return found
 
 
+def _declared_type(name: str, vtype: str, element: ET.Element, described: ET.Element) -> DeclaredType:
+    """A type definition (FMI 2.0's SimpleType, FMI 3.0's ...Type) of the attributes of ``element``, the
+    description of ``described`` (FMI 2.0: the SimpleType around the element)."""
+    return DeclaredType(
+        name,
+        vtype,
+        element.get("quantity"),
+        element.get("unit"),
+        element.get("displayUnit"),
+        element.get("min"),
+        element.get("max"),
+        element.get("nominal"),
+        described.get("description", ""),
+    )
+
+
 def _unknowns(structure: ET.Element | None, section: str, names: list[str]) -> tuple[Unknown, ...]:
+    """FMI 2.0's ModelStructure section ``section`` by variable name (their indices resolved)."""
     if structure is None:
         return ()
+    return _unknowns_of(structure.findall(f"{section}/Unknown"), "index", lambda i: _by_index(i, names))
+
+
+def _unknowns_of(
+    elements: list[ET.Element], key: str, name_of: Callable[[str | None], str | None]
+) -> tuple[Unknown, ...]:
+    """The unknowns ``elements`` of a ModelStructure by variable name: ``key`` the attribute that names
+    the variable, ``name_of`` its name from a reference (an index, a value reference; None: no such
+    variable, which validation reports); the dependencies the same way."""
     found = []
-    for unknown in structure.findall(f"{section}/Unknown"):
-        name = _by_index(unknown.get("index"), names)
+    for unknown in elements:
+        name = name_of(unknown.get(key))
         if name is None:
             continue  # validation reports it
         text = unknown.get("dependencies")
-        resolved = None if text is None else [_by_index(i, names) for i in text.split()]
+        resolved = None if text is None else [name_of(r) for r in text.split()]
         dependencies = None if resolved is None or None in resolved else tuple(str(n) for n in resolved)
         kind = unknown.get("dependenciesKind")
         found.append(Unknown(name, dependencies, None if kind is None else tuple(kind.split())))
