@@ -372,7 +372,6 @@ fmi3Status fmi3Reset(fmi3Instance c)
     s->fmi.clock_active = 0;
     s->fmi.interval_reported = 0;
     s->fmi.stop_defined = 0;
-    sa_model_reset(s);
     return fmi3OK;
 }
 

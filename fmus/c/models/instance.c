@@ -828,6 +828,8 @@ void sa_instance_reset(Instance *s)
     s->step_count = 0;
     s->has_failure = 0;
     s->state = ST_INSTANTIATED;
+    /* the model's own state as just instantiated too (fmi2Reset and fmi3Reset both promise that) */
+    sa_model_reset(s);
 }
 
 int sa_check_experiment(const char *call, double start, int stop_defined, double stop, char *err, size_t size)
