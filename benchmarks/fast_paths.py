@@ -27,7 +27,7 @@ CPU times are printed beside them.
 4. **``softarm --help``**: wall clock of the command (best of ``--repeat``, after one untimed call that
    leaves Python's bytecode cache). Target <= 0.3 s.
 
-    python benchmarks/fast_paths.py [--repeat 5] [--no-sweep] [--no-600] [--stop 40]
+    python benchmarks/fast_paths.py [--repeat 5] [--no-sweep] [--no-600] [--sweeps-only] [--stop 40]
 """
 
 from __future__ import annotations
@@ -206,17 +206,49 @@ class ModelHost:
         )
 
 
+#: Linux prctl option: orphaned descendants are reparented to this process instead of init
+_PR_SET_CHILD_SUBREAPER = 36
+
+
+def _adopt_orphans() -> bool:
+    """Make this process the subreaper of its descendants (Linux), so that the CPU of a sweep's worker
+    processes counts in ``RUSAGE_CHILDREN`` once they are reaped here: the local cluster kills each
+    worker process and then its nanny, which never waits for it. Whether it worked."""
+    import ctypes
+
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _reap_orphans(timeout: float = 30.0) -> None:
+    """Wait for the descendants reparented to this process (:func:`_adopt_orphans`) to end."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            pid, _ = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return  # none left
+        if pid == 0:
+            time.sleep(0.01)  # one is still ending
+
+
 def sweep_seconds(description: Path, out: Path) -> dict[str, float]:
     """``softarm sweep DESCRIPTION --native --workers 2 --no-figures``: wall clock, CPU of the command
-    and its processes, and the median time of one sample on its worker."""
+    and all its processes (the workers included: :func:`_adopt_orphans`), and the median time of one
+    sample on its worker."""
     import pandas as pd
     from end_to_end import softarm_command, user_environment
 
+    adopting = _adopt_orphans()
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     argv = [*softarm_command(), "sweep", str(description), "--out", str(out), "--native", "--workers", "2"]
     started = time.perf_counter()
     subprocess.run([*argv, "--no-figures"], check=True, capture_output=True, env=user_environment(), cwd=REPO)
     wall = time.perf_counter() - started
+    if adopting:
+        _reap_orphans()
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     table = pd.read_parquet(out / "samples.parquet")
     cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
@@ -244,12 +276,67 @@ def _verdict(ok: bool) -> str:
     return "met" if ok else "NOT met"
 
 
+def print_master(models: ModelHost, runs: dict, best: dict, peers: dict, args: argparse.Namespace) -> None:
+    """Print 1. (the master's own cost per step) and 2. (the native SSP beside Ecos and libcosim)."""
+    m = models.best
+    print(
+        f"\n1. the master's own cost per step: CPU of the stepping (best of {args.repeat}) minus "
+        "the models' doSteps in a C host, measured in the same rounds "
+        f"(plant {m['plant']:.3f} us + controller {m['controller']:.3f} us = "
+        f"{models.floor('default'):.3f} us; the three-component study adds its pulse, "
+        f"{m['pulse']:.3f} us)"
+    )
+    for variant, label in VARIANTS:
+        if variant not in best:
+            print(f"   {label:38s} not run: {runs[variant][0]}")
+            continue
+        b = best[variant]
+        per_step = 1e6 * b["cpu"] / b["steps"]
+        own = per_step - models.floor(variant)
+        before = BEFORE["master_us"].get(variant)
+        was = f"before {before:g} us" if before is not None else "before: at the floor"
+        print(
+            f"   {label:38s} {b['stepper']:15s} {per_step:6.2f} us/step  master {own:5.2f} us  "
+            f"(target <= {TARGETS['master_us']:g}: {_verdict(own <= TARGETS['master_us'])}; {was})  "
+            f"wall {b['wall']:.3f} s"
+        )
+
+    print(
+        f"\n2. stepping of the exported native SSP ({round(args.stop / 1e-3)} steps), best of {args.repeat}:"
+    )
+    ours = best.get("ssp")
+    if ours is not None:
+        cpu = ours["cpu"]
+        print(
+            f"   softarm master      wall {ours['wall']:6.3f} s  CPU {cpu:6.3f} s  (with set-up and "
+            f"initialisation: {min(r['with_setup'] for r in runs['ssp'] if isinstance(r, dict)):.3f} s)"
+        )
+    for peer, label in (("ecos", "Ecos (ecospy)"), ("libcosim", "libcosim")):
+        done = [r for r in peers[peer] if isinstance(r, dict)]
+        if not done:
+            print(f"   {label:18s} not run: {peers[peer][0]}")
+            continue
+        wall, cpu = min(r["wall"] for r in done), min(r["cpu"] for r in done)
+        text = f"   {label:18s}  wall {wall:6.3f} s  CPU {cpu:6.3f} s"
+        if ours is not None:
+            ratio = wall / ours["wall"]
+            text += (
+                f"  = {ratio:.2f}x ours (target >= {TARGETS['peers']:g}: "
+                f"{_verdict(ratio >= TARGETS['peers'])}; before {BEFORE['peers'][peer]:.2f}x); "
+                f"by CPU {cpu / ours['cpu']:.2f}x"
+            )
+        print(text)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5, help="runs per part (the best counts)")
     parser.add_argument("--stop", type=float, default=40.0, help="simulated time of the stepping parts [s]")
     parser.add_argument("--no-sweep", action="store_true", help="leave the sweeps out")
     parser.add_argument("--no-600", action="store_true", help="the 60-sample sweep only")
+    parser.add_argument(
+        "--sweeps-only", action="store_true", help="the sweeps only (3., with 1.'s stepping for the floor)"
+    )
     parser.add_argument("--child", help=argparse.SUPPRESS)
     parser.add_argument("--ssp", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -276,66 +363,22 @@ def main(argv: list[str] | None = None) -> int:
         # 1. the master's own cost, per algorithm and system; 2. the native SSP beside the peers
         runs: dict[str, list] = {v: [] for v, _ in VARIANTS}
         peers: dict[str, list] = {"ecos": [], "libcosim": []}
-        models = ModelHost(work)
+        variants = (VARIANTS[0],) if args.sweeps_only else VARIANTS  # the first: the sweeps' floor
+        models = None if args.sweeps_only else ModelHost(work)
         for _ in range(args.repeat):  # interleaved: a slow spell of the machine hits every part
-            models.measure()
-            for variant, _ in VARIANTS:
+            if models is not None:
+                models.measure()
+            for variant, _ in variants:
                 runs[variant].append(run_child(f"step:{variant}", args.stop, ssp))
-            for peer in peers:
+            for peer in peers if models is not None else ():
                 peers[peer].append(peer_child(peer, ssp, args.stop))
-        m = models.best
-        print(
-            f"\n1. the master's own cost per step: CPU of the stepping (best of {args.repeat}) minus "
-            "the models' doSteps in a C host, measured in the same rounds "
-            f"(plant {m['plant']:.3f} us + controller {m['controller']:.3f} us = "
-            f"{models.floor('default'):.3f} us; the three-component study adds its pulse, "
-            f"{m['pulse']:.3f} us)"
-        )
         best: dict[str, dict] = {}
-        for variant, label in VARIANTS:
+        for variant, _ in variants:
             done = [r for r in runs[variant] if isinstance(r, dict)]
-            if not done:
-                print(f"   {label:38s} not run: {runs[variant][0]}")
-                continue
-            best[variant] = min(done, key=lambda r: r["cpu"])
-            b = best[variant]
-            per_step = 1e6 * b["cpu"] / b["steps"]
-            own = per_step - models.floor(variant)
-            before = BEFORE["master_us"].get(variant)
-            was = f"before {before:g} us" if before is not None else "before: at the floor"
-            print(
-                f"   {label:38s} {b['stepper']:15s} {per_step:6.2f} us/step  master {own:5.2f} us  "
-                f"(target <= {TARGETS['master_us']:g}: {_verdict(own <= TARGETS['master_us'])}; {was})  "
-                f"wall {b['wall']:.3f} s"
-            )
-
-        print(
-            f"\n2. stepping of the exported native SSP ({round(args.stop / 1e-3)} steps), "
-            f"best of {args.repeat}:"
-        )
-        ours = best.get("ssp")
-        if ours is not None:
-            cpu = ours["cpu"]
-            print(
-                f"   softarm master      wall {ours['wall']:6.3f} s  CPU {cpu:6.3f} s  (with set-up and "
-                f"initialisation: {min(r['with_setup'] for r in runs['ssp'] if isinstance(r, dict)):.3f} s)"
-            )
-        for peer, label in (("ecos", "Ecos (ecospy)"), ("libcosim", "libcosim")):
-            done = [r for r in peers[peer] if isinstance(r, dict)]
-            if not done:
-                print(f"   {label:18s} not run: {peers[peer][0]}")
-                continue
-            wall, cpu = min(r["wall"] for r in done), min(r["cpu"] for r in done)
-            text = f"   {label:18s}  wall {wall:6.3f} s  CPU {cpu:6.3f} s"
-            if ours is not None:
-                ratio = wall / ours["wall"]
-                text += (
-                    f"  = {ratio:.2f}x ours (target >= {TARGETS['peers']:g}: "
-                    f"{_verdict(ratio >= TARGETS['peers'])}; before {BEFORE['peers'][peer]:.2f}x); "
-                    f"by CPU {cpu / ours['cpu']:.2f}x"
-                )
-            print(text)
-
+            if done:
+                best[variant] = min(done, key=lambda r: r["cpu"])
+        if models is not None:
+            print_master(models, runs, best, peers, args)
         # 3. sweeps against their floor
         if not args.no_sweep and "gauss-seidel" in best:
             from softarm.orchestrator.study.sweep.description import resolve_sweep_path
@@ -368,11 +411,12 @@ def main(argv: list[str] | None = None) -> int:
                 )
 
         # 4. start-up
-        wall, cpu = help_seconds(args.repeat)
-        print(
-            f"\n4. softarm --help  wall {wall:.3f} s  CPU {cpu:.3f} s  "
-            f"(target <= {TARGETS['help_s']:g} s: {_verdict(wall <= TARGETS['help_s'])})"
-        )
+        if not args.sweeps_only:
+            wall, cpu = help_seconds(args.repeat)
+            print(
+                f"\n4. softarm --help  wall {wall:.3f} s  CPU {cpu:.3f} s  "
+                f"(target <= {TARGETS['help_s']:g} s: {_verdict(wall <= TARGETS['help_s'])})"
+            )
         print(f"\nmachine at the end: {machine()}")
     finally:
         shutil.rmtree(work, ignore_errors=True)
