@@ -5,8 +5,16 @@ method runs the caller's ``__main__`` module again in every worker. A plain scri
 :func:`softarm.sweep` at its top level (no ``if __name__ == "__main__":`` guard) would then call it
 again in each worker, which refuses to start processes while it is being bootstrapped ("Nanny failed to
 start"). Here every worker is instead a Dask nanny started as ``python -m distributed.cli.dask_spec``: a
-new interpreter that never sees the caller's script. Its own worker process is spawned from that
+new interpreter that never sees the caller's script. Its own worker process is started from that
 interpreter, whose main module is Dask's command line (guarded), so nothing of the caller runs twice.
+
+On Linux the nanny forks its worker process (``distributed.worker.multiprocessing-method = fork``)
+instead of spawning a second interpreter: the nanny imports what a sample runs with (its ``preload``,
+:func:`.worker_setup.dask_setup`) before it forks, so a worker starts, and restarts after a death or a
+recycling, with numpy, fmpy and softarm's master already loaded, and each worker costs one
+interpreter's start instead of two. The nanny gets the environment Dask gives a spawned worker
+(``distributed.nanny.pre-spawn-environ``: one thread per numerical library, a fixed hash seed), which
+the forked worker inherits.
 
 Each worker runs in a session of its own: Ctrl-C in a terminal reaches ``softarm sweep`` only, which
 stops scheduling and closes the workers itself. Its log goes to a temporary file, read only when the
@@ -35,6 +43,8 @@ START_TIMEOUT_S = 180.0
 _HOST = "127.0.0.1"
 #: s: a worker whose scheduler is gone (this process killed) closes itself after this long
 _DEATH_TIMEOUT_S = 60.0
+#: Python's hash seed in the workers, the one Dask gives the workers it spawns
+_HASH_SEED = "6640"
 
 
 class WorkerStartError(RuntimeError):
@@ -58,6 +68,7 @@ class _WorkerProcess(ProcessInterface):
         spec = json.dumps({"cls": "distributed.Nanny", "opts": self.options})
         env = {
             **os.environ,
+            **_spawn_environment(),  # what Dask sets for a spawned worker, for the nanny that forks it
             "DASK_LOGGING__DISTRIBUTED": "error",  # start-up chatter: not the user's
             # the caller's Dask configuration (dask.config.set), as a LocalCluster's workers inherit it
             "DASK_INTERNAL_INHERIT_CONFIG": dask.config.serialize(dask.config.global_config),
@@ -100,6 +111,16 @@ class _WorkerProcess(ProcessInterface):
         await super().close()
 
 
+def _spawn_environment() -> dict[str, str]:
+    """The variables Dask sets before it spawns a worker process (``pre-spawn-environ``, those not
+    unset by None, and Python's hash seed as Dask fixes it), as strings."""
+    env = {k: str(v) for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ") or {}).items()}
+    env = {k: v for k, v in env.items() if v != "None"}
+    if env.get("PYTHONHASHSEED") in (None, "0"):
+        env["PYTHONHASHSEED"] = _HASH_SEED
+    return env
+
+
 def local_cluster(workers: int, preload: tuple[str, ...] = ()) -> tuple[SpecCluster, Any]:
     """A local cluster of ``workers`` worker processes of one thread each, and a client of it, ready.
 
@@ -108,7 +129,7 @@ def local_cluster(workers: int, preload: tuple[str, ...] = ()) -> tuple[SpecClus
     workers
         Worker processes.
     preload
-        Modules each worker imports at start (Dask's ``preload``).
+        Modules each worker and its nanny import at start (Dask's ``preload`` and ``preload_nanny``).
 
     Raises
     ------
@@ -125,6 +146,7 @@ def local_cluster(workers: int, preload: tuple[str, ...] = ()) -> tuple[SpecClus
         # the memory of the machine shared by the workers, as LocalCluster shares it
         "memory_limit": parse_memory_limit("auto", 1, workers, logger=logging.getLogger(__name__)),
         "preload": list(preload),
+        "preload_nanny": list(preload),  # imported before the nanny forks its worker
         "death_timeout": _DEATH_TIMEOUT_S,
     }
     scheduler = {"host": _HOST, "dashboard": True, "dashboard_address": ":0"}

@@ -89,13 +89,15 @@ __all__ = [
 
 #: allowed-failures of softarm's local cluster: a sample may see this many worker deaths and still run
 RETRIES = 3
-#: softarm's local cluster: RETRIES, and its worker processes without Dask's MALLOC_TRIM_THRESHOLD_ (set,
+#: softarm's local cluster: RETRIES, its worker processes without Dask's MALLOC_TRIM_THRESHOLD_ (set,
 #: it also fixes glibc's threshold for mmap: every array above 128 kB is mapped afresh and page-faulted
-#: at each sample, which made a sample of native FMUs half as slow again); Dask's one thread per
-#: numerical library stays
+#: at each sample, which made a sample of native FMUs half as slow again), forked by their nannies;
+#: Dask's one thread per numerical library stays
 _LOCAL_CLUSTER_CONFIG = {
     "distributed.scheduler.allowed-failures": RETRIES,
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    # each nanny forks its worker from what it preloaded (cluster.py); fork is Linux's, elsewhere spawn
+    "distributed.worker.multiprocessing-method": "fork" if sys.platform.startswith("linux") else "spawn",
 }
 RUNS_DIR = "runs"
 #: s: how long a scheduler at ``--scheduler`` has to accept the connection and answer as Dask does

@@ -427,6 +427,20 @@ def _simulate(
     return evaluation.metrics, kept
 
 
+def load_sample_code() -> None:
+    """Import what a sample runs with (:func:`_simulate`'s imports, fmpy and its validation) and load
+    the master's compiled loop: a worker that does so at its start (its nanny, which forks it, on
+    softarm's local cluster) does not at its first sample."""
+    import fmpy.validation  # noqa: F401 - for passed_validation
+
+    from ...master import simulate  # noqa: F401
+    from ...stepping import load_kernel
+    from ..metrics import evaluate  # noqa: F401
+    from ..runs import controller_parameters, exchange_from_results  # noqa: F401
+
+    load_kernel()
+
+
 def true_pi(system: System) -> tuple[float, ...]:
     """``Pi_new`` of the plant that runs (its masses, inertias, K and R), for AC9 under mismatch."""
     from ....controller.regressor import base_parameters, pi_new

@@ -5,7 +5,8 @@
 included. In a worker it would raise ``KeyboardInterrupt`` wherever the worker is, mostly inside an FMU's
 Python code, where an exception reaching pythonfmu's C++ layer corrupts the heap (README "Known
 limitations"), and the worker would die noisily. The workers therefore ignore SIGINT; ``softarm sweep``
-stops scheduling and closes them.
+stops scheduling and closes them. It also imports what a sample runs with
+(:func:`~.task.load_sample_code`); in a nanny, before it forks its worker (:mod:`.cluster`).
 
 :class:`SampleCachePlugin` is the worker plugin every sweep registers (on a local cluster or at
 ``--scheduler``): each worker process keeps one :class:`~.task.SampleCache` (the FMU files it wrote, the
@@ -21,15 +22,17 @@ from typing import Any
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from .task import CACHE_PLUGIN, SampleCache
+from .task import CACHE_PLUGIN, SampleCache, load_sample_code
 
 __all__ = ["SampleCachePlugin", "dask_setup"]
 
 
-def dask_setup(worker: Any) -> None:
-    """Called by Dask in each worker process at start (also after a restart by its nanny)."""
+def dask_setup(server: Any) -> None:
+    """Called by Dask in each worker process and in its nanny at start (a worker also after a restart
+    by its nanny)."""
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+    load_sample_code()
 
 
 class SampleCachePlugin(WorkerPlugin):
