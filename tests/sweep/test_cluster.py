@@ -56,6 +56,29 @@ def test_cluster_sweep_equals_the_serial_sweep(
     assert set(meta["fmus"]) == {"plant", "controller"} and len(meta["fmus"]["plant"]["sha256"]) == 64
 
 
+def test_samples_run_in_batches_give_the_serial_sweep(
+    dask_cluster: str, built_fmus: Path, sweep_file, tmp_path, monkeypatch
+) -> None:
+    from softarm.orchestrator.study.sweep import runner
+
+    # batches as long as the samples left allow (each worker thread's share), whatever a sample takes
+    monkeypatch.setattr(runner, "_BATCH_S", 1e9)
+    path = sweep_file(
+        'base = "default"\nset = { "experiment.stop" = 0.2 }\n'
+        '[grid]\n"controller.Lambda1" = [8.0, 9.0, 10.0, 11.0, 12.0, 13.0, 14.0, 15.0]\n'
+        '"plant.m2" = [0.7, 0.9]\n'
+    )
+    batched = _sweep(path, tmp_path / "batched", built_fmus, scheduler=dask_cluster)
+    assert (batched.ok, batched.failed, batched.lost, batched.not_run) == (16, 0, 0, 0)
+    meta = json.loads((tmp_path / "batched" / "metadata.json").read_text())
+    assert meta["execution"]["batches"] < 16  # some task ran several samples
+    assert list(batched.frame["attempts"]) == [1] * 16
+    _same(batched.frame, _sweep(path, tmp_path / "serial", built_fmus, serial=True).frame)
+    # every sample is in the journal once
+    lines = (tmp_path / "batched" / "rows.jsonl").read_text().splitlines()[1:]
+    assert sorted(json.loads(line)["sample"] for line in lines) == list(range(16))
+
+
 def test_a_killed_worker_has_its_sample_retried(
     dask_cluster: str,
     built_fmus: Path,

@@ -30,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import glob
 import hashlib
+import itertools
 import json
 import logging
 import os
@@ -73,7 +74,7 @@ from .table import (
     rows_to_frame,
     write_table,
 )
-from .task import SampleCache, SampleRow, make_job, run_sample
+from .task import SampleCache, SampleRow, SampleRowError, make_job, run_sample
 
 __all__ = [
     "CONNECT_TIMEOUT_S",
@@ -664,7 +665,7 @@ def _run_dask(
     stop: StopSignals,
     closing: list[threading.Thread],
 ) -> bool:
-    """Run the samples on Dask; True if a stop request stopped it (the samples in flight are then
+    """Run the samples on Dask; True if a stop request stopped it (the batches in flight are then
     cancelled). Fills ``info`` for metadata.json; appends to ``closing`` the thread that closes the
     client and the local cluster (join it before the sweep returns).
 
@@ -675,10 +676,12 @@ def _run_dask(
     from distributed import Client, as_completed
     from distributed.scheduler import KilledWorker
 
+    from .task import EVENT_TOPIC, rows_topic, run_samples
+
     cluster = None
     client = None
     attempts: Counter[int] = Counter()
-    futures: dict[Any, Sample] = {}
+    futures: dict[Any, list[Sample]] = {}
     try:
         with stop.raising():  # connecting: nothing of ours runs, and the calls poll no token
             if scheduler is None:
@@ -710,15 +713,44 @@ def _run_dask(
         client.register_plugin(SampleCachePlugin(), name=SampleCachePlugin.name)
         recorder.start()  # the sweep is known to start: only now is the older sweep replaced
 
-        job_future = client.submit(_job_value, job, key=f"softarm-job-{digest[:16]}", pure=False)
-        pending = list(reversed(todo))
         queue = as_completed()
+        woken = getattr(queue, "thread_condition", None) or threading.Condition()
+        streamed: list[SampleRow] = []  # rows published by the workers, not yet recorded
+        started: Counter[int] = Counter()  # attempts started per sample (the workers' announcements)
+        lock = threading.Lock()
+
+        def on_start(event: tuple[float, Any]) -> None:  # in the client's event loop
+            msg = event[1]
+            if isinstance(msg, dict) and msg.get("sweep") == digest:
+                with lock:
+                    started[int(msg["sample"])] += 1
+
+        def on_row(event: tuple[float, Any]) -> None:  # in the client's event loop
+            row = _streamed_row(event[1])
+            if row is not None:
+                with lock:
+                    streamed.append(row)
+                with woken:
+                    woken.notify_all()
+
+        # subscribed before the first batch is submitted (the same stream to the scheduler, in order)
+        client.subscribe_topic(EVENT_TOPIC, on_start)
+        client.subscribe_topic(rows_topic(digest), on_row)
+
+        job_future = client.submit(_job_value, job, key=f"softarm-job-{digest[:16]}", pure=False)
+        session = f"{digest[:16]}-{os.getpid()}-{time.monotonic_ns()}"  # keys of no earlier sweep
+        pending = list(reversed(todo))
+        waiting = {s.id for s in todo}  # not recorded yet
         per_worker: Counter[str] = Counter()  # samples that instantiated FMUs, per worker process
-        placed: Counter[str] = Counter()  # samples in flight placed on each worker
-        where: dict[Any, str] = {}
+        placed: Counter[str] = Counter()  # batches in flight placed on each worker
+        unrecorded: Counter[str] = Counter()  # their samples not recorded yet, per worker
+        where: dict[Any, str] = {}  # batch -> the worker it was placed on
+        batch_of: dict[int, Any] = {}  # sample in flight -> its batch
+        resubmitted: Counter[int] = Counter()  # samples put back after their batch's worker died
+        submitted = itertools.count()  # the batches' numbers, in their keys
         recycled = 0
         # the workers' threads, asked again after a restart, for a worker not known yet, and every
-        # _THREADS_S (workers that joined or left): not once per sample, a round trip to the scheduler
+        # _THREADS_S (workers that joined or left): not once per batch, a round trip to the scheduler
         threads = {"by_worker": dict(client.nthreads()), "asked": time.monotonic()}
 
         def nthreads(again: bool = False) -> dict[str, int]:
@@ -728,86 +760,154 @@ def _run_dask(
 
         durations: list[float] = []  # the wall times of the finished samples on their workers [s]
 
+        def median() -> float | None:
+            recent = sorted(durations[-_PIPELINE_OVER:])
+            return recent[len(recent) // 2] if recent else None
+
         def depth() -> int:
-            """Samples placed per worker thread: a second one waits on the worker while the samples
+            """Batches placed per worker thread: a second one waits on the worker while the samples
             are short (the worker then never waits for the round trip to this process between two),
             never behind a long one."""
-            recent = sorted(durations[-_PIPELINE_OVER:])
-            return 2 if recent and recent[len(recent) // 2] < _PIPELINE_BELOW_S else 1
+            m = median()
+            return 2 if m is not None and m < _PIPELINE_BELOW_S else 1
 
-        def free_worker() -> str | None:
-            """A worker with a free place (:func:`depth`) that its samples in flight cannot make due
-            for a restart (each may instantiate FMUs)."""
+        def batch_size() -> int:
+            """Samples per batch: one until a sample's time is known, then about :data:`_BATCH_S`
+            of them; towards the end a share of what is left per worker thread, so that none waits
+            long for another's last batch."""
+            m = median()
+            if m is None or job["keep_results"]:  # kept results travel with the batch's result
+                return 1
+            share = -(-len(pending) // (2 * slots))
+            return max(1, min(int(_BATCH_S / max(m, 1e-3)), share, _BATCH_MAX))
+
+        def free_worker() -> tuple[str | None, int]:
+            """A worker with a free place (:func:`depth`) and how many samples it may take: as many
+            as its samples in flight leave before it is due for a restart (each may instantiate
+            FMUs)."""
             places = depth()
             for addr, count in sorted(nthreads().items()):
-                if placed[addr] < count * places and per_worker[addr] + placed[addr] < recycle_after:
-                    return addr
-            return None
+                room = recycle_after - per_worker[addr] - unrecorded[addr]
+                if placed[addr] < count * places and room > 0:
+                    return addr, room
+            return None, 1
 
-        def submit(addr: str | None) -> None:
-            sample = pending.pop()
+        def submit(addr: str | None, room: int) -> None:
+            size = min(batch_size(), room, len(pending))
+            batch = [pending.pop() for _ in range(size)]
             fut = client.submit(
-                run_sample,
+                run_samples,
                 job_future,
                 digest,
-                sample.id,
-                expand(sample.values),
-                key=f"softarm-sample-{digest[:16]}-{sample.id}",
+                [(s.id, expand(s.values)) for s in batch],
+                key=f"softarm-samples-{session}-{next(submitted)}",
                 pure=False,
-                # a preference, not a rule: if that worker dies, Dask runs the sample elsewhere
+                # a preference, not a rule: if that worker dies, Dask runs the batch elsewhere
                 workers=None if addr is None else [addr],
                 allow_other_workers=True,
             )
-            futures[fut] = sample
+            futures[fut] = batch
+            batch_of.update((s.id, fut) for s in batch)
             if addr is not None:
                 placed[addr] += 1
+                unrecorded[addr] += size
                 where[fut] = addr
             queue.add(fut)
 
+        def release(sample: int) -> None:
+            """``sample`` is no longer in flight in its batch."""
+            placed_on = where.get(batch_of.pop(sample, None))
+            if placed_on is not None:
+                unrecorded[placed_on] -= 1
+
+        def record(row: SampleRow) -> None:
+            """Record a finished sample once (a batch retried after a worker's death runs it again);
+            its attempts: the times it was started."""
+            if row.sample not in waiting:
+                return
+            waiting.discard(row.sample)
+            release(row.sample)
+            with lock:
+                row = row.replace(attempts=max(1, started[row.sample]))
+            attempts[row.sample] = row.attempts
+            if row.status == "ok":
+                durations.append(row.wall_time_s)
+            addr = row.worker_address
+            recorder.finish(row)
+            if addr:
+                if addr not in nthreads():
+                    nthreads(again=True)
+                per_worker[addr] += 1 if row.instantiated else 0
+
+        def take_streamed() -> None:
+            with lock:
+                rows = streamed[:]
+                streamed.clear()
+            for row in rows:
+                record(row)
+
+        def arrived() -> bool:
+            with lock:
+                return bool(streamed)
+
+        def killed(samples: list[Sample], exc: BaseException) -> list[SampleRow]:
+            """The rows of a batch whose workers died more often than allowed: its samples started and
+            not finished are lost; those never started go back to be run (a few times at most)."""
+            rows = []
+            for sample in samples:
+                if sample.id not in waiting:
+                    continue
+                with lock:
+                    ran = started[sample.id]
+                if ran or resubmitted[sample.id] >= RETRIES:
+                    message = f"the worker running it died {info['allowed_failures'] + 1} times ({exc})"
+                    rows.append(_lost_row(sample, message))
+                else:
+                    resubmitted[sample.id] += 1
+                    release(sample.id)
+                    pending.append(sample)
+            return rows
+
+        def top_up() -> None:
+            while pending and not stop.requested:
+                target, room = free_worker()
+                if target is None and futures:
+                    break
+                submit(target, room)
+
         for _ in range(min(slots, len(pending))):
-            submit(free_worker())
-        for batch in _completed(queue, stop):
-            # attempts = 1 + the deaths of workers that were running it (the scheduler's count), asked
-            # once per batch of finished samples
-            deaths = client.run_on_scheduler(_suspicious, keys=[fut.key for fut in batch])
+            submit(*free_worker())
+        for batch in _completed(queue, stop, arrived):
+            take_streamed()  # the samples finished so far, batch or not
             for fut in batch:
-                sample = futures.pop(fut)
-                if fut in where:
-                    placed[where.pop(fut)] -= 1
+                samples = futures.pop(fut)
                 try:
-                    row = fut.result()
+                    rows = fut.result()
                 except KilledWorker as exc:
-                    row = _lost_row(
-                        sample, f"the worker running it died {info['allowed_failures'] + 1} times ({exc})"
-                    )
+                    rows = killed(samples, exc)
                 except Exception as exc:  # the task itself could not run (e.g. softarm missing on a worker)
-                    row = _lost_row(sample, f"{type(exc).__name__}: {exc}").replace(status="error")
-                row = row.replace(attempts=1 + deaths.get(fut.key, 0))
-                attempts[sample.id] = row.attempts
-                if row.status == "ok":
-                    durations.append(row.wall_time_s)
+                    error = f"{type(exc).__name__}: {exc}"
+                    rows = [_lost_row(s, error).replace(status="error") for s in samples]
                 fut.release()
-                addr = row.worker_address
-                recorder.finish(row)
-                if addr:
-                    if addr not in nthreads():
-                        nthreads(again=True)
-                    per_worker[addr] += 1 if row.instantiated else 0
-                    if per_worker[addr] >= recycle_after and placed[addr] == 0:
+                for row in rows:  # those not published (kept results), or whose event is still on its way
+                    record(row)
+                addr = where.pop(fut, None)
+                if addr is not None:
+                    placed[addr] -= 1
+                for worker in sorted({r.worker_address for r in rows if r.worker_address}):
+                    if per_worker[worker] >= recycle_after and placed[worker] == 0:
                         # bounded memory: a fresh process, restarted idle by its nanny (the address changes)
-                        del per_worker[addr]
-                        client.restart_workers([addr], raise_for_error=False)
+                        del per_worker[worker]
+                        client.restart_workers([worker], raise_for_error=False)
                         nthreads(again=True)
                         recycled += 1
-                while pending and not stop.requested:
-                    target = free_worker()
-                    if target is None and futures:
-                        break
-                    submit(target)
+            top_up()
+        take_streamed()  # finished before the stop: results
         info["recycled_workers"] = recycled
+        info["batches"] = next(submitted)  # Dask tasks, each a batch of samples
         if not stop.requested:
             return False
-        client.cancel(list(futures))  # the samples in flight: not results (--resume runs them)
+        client.cancel(list(futures))  # the batches in flight: their samples not finished are not results
         return True
     except KeyboardInterrupt:  # a second stop signal, or one while connecting
         if client is not None and futures:
@@ -836,17 +936,25 @@ def _close(client: Any, cluster: Any) -> None:
 _POLL_S = 0.05
 #: s: how often a Dask sweep asks the scheduler again which workers there are
 _THREADS_S = 1.0
-#: a second sample waits on each worker thread while the median of the last _PIPELINE_OVER samples'
+#: a second batch waits on each worker thread while the median of the last _PIPELINE_OVER samples'
 #: wall times is below _PIPELINE_BELOW_S [s]
 _PIPELINE_OVER = 20
 _PIPELINE_BELOW_S = 0.5
+#: s: the time a batch of samples (one Dask task) aims at, at most _BATCH_MAX samples: long enough that
+#: Dask's cost per task (a few milliseconds in the scheduler's process and in the worker) is small beside
+#: it. A stop or a worker's death costs no finished sample of a batch (each is published as it finishes),
+#: but a batch retried after its worker died runs its finished samples again, and a batch cancelled on
+#: an external cluster runs to its end there
+_BATCH_S = 1.0
+_BATCH_MAX = 64
 
 
-def _completed(queue: Any, stop: StopToken) -> Iterator[list[Any]]:
+def _completed(queue: Any, stop: StopToken, arrived: Callable[[], bool]) -> Iterator[list[Any]]:
     """The futures of ``queue`` (``distributed.as_completed``) in batches as they finish, until it is
-    empty or a stop is requested. A finished future, or a stop request, ends the wait at once: the
-    queue notifies its ``thread_condition`` after each future it takes in (as its own blocking
-    iteration waits), and a stop request notifies it too."""
+    empty or a stop is requested; an empty batch when only ``arrived()`` (rows published by the
+    workers). A finished future, a published row, or a stop request ends the wait at once: the queue
+    notifies its ``thread_condition`` after each future it takes in (as its own blocking iteration
+    waits), and a published row and a stop request notify it too."""
     ready = getattr(queue, "thread_condition", None) or threading.Condition()
 
     def wake(_signum: int | None) -> None:
@@ -856,11 +964,11 @@ def _completed(queue: Any, stop: StopToken) -> Iterator[list[Any]]:
     with stop.listening(wake):
         while not queue.is_empty() and not stop.requested:
             batch = queue.next_batch(block=False)
-            if batch:
+            if batch or arrived():
                 yield batch  # finished samples are results, stop or not
                 continue
             with ready:
-                ready.wait_for(lambda: queue.has_ready() or stop.requested, _POLL_S)
+                ready.wait_for(lambda: queue.has_ready() or arrived() or stop.requested, _POLL_S)
 
 
 class _quiet:  # noqa: N801 - a context manager used like a function
@@ -888,10 +996,15 @@ def _job_value(job: Mapping[str, Any]) -> Mapping[str, Any]:
     return job
 
 
-def _suspicious(dask_scheduler: Any, keys: Sequence[str]) -> dict[str, int]:
-    """Per task key, the deaths of workers while they ran it."""
-    tasks = dask_scheduler.tasks
-    return {key: int(tasks[key].suspicious) for key in keys if key in tasks}
+def _streamed_row(msg: Any) -> SampleRow | None:
+    """The row a worker published (:func:`.task.run_samples`); None for anything else."""
+    if not isinstance(msg, dict) or not isinstance(msg.get("row"), str):
+        return None
+    try:
+        row = SampleRow.from_json(msg["row"])
+    except (ValueError, SampleRowError):
+        return None
+    return row.replace(worker_address=msg.get("address"), instantiated=int(msg.get("instantiated", 0)))
 
 
 def _allowed_failures(dask_scheduler: Any) -> int:

@@ -43,7 +43,9 @@ __all__ = [
     "apply_values",
     "make_job",
     "metric_record",
+    "rows_topic",
     "run_sample",
+    "run_samples",
     "unpack_fmus",
 ]
 
@@ -51,6 +53,9 @@ __all__ = [
 EVENT_TOPIC = "softarm-sweep"
 #: the name of the Dask worker plugin that holds a worker's :class:`SampleCache`
 CACHE_PLUGIN = "softarm-sample-cache"
+#: Dask event topic (followed by a sweep's digest, :func:`rows_topic`) on which a worker publishes each
+#: finished sample's row as soon as it is done
+ROWS_TOPIC = "softarm-sweep-rows"
 
 
 #: how a sample ended: finished, failed, stopped by a stop request (not a result), or lost with its worker
@@ -369,6 +374,45 @@ def run_sample(
         row = SampleRow(int(sample_id), "error", describe(exc), **where)
     made = cache.pool.created - made if cache is not None else len(job["fmus"])
     return row.replace(metrics=metrics, wall_time_s=time.perf_counter() - started, instantiated=made)
+
+
+def rows_topic(sweep: str) -> str:
+    """The Dask event topic of sweep ``sweep``'s finished rows (:func:`run_samples`)."""
+    return f"{ROWS_TOPIC}-{sweep[:16]}"
+
+
+def run_samples(
+    job: Mapping[str, Any], sweep: str, samples: Sequence[tuple[int, Mapping[str, Value]]]
+) -> list[SampleRow]:
+    """Run a batch of samples (``(id, values)``) one after the other with :func:`run_sample`: one Dask
+    task for several samples, whose cost per task is then shared.
+
+    On a Dask worker each finished row is published at once as an event on :func:`rows_topic`
+    (without kept results, which travel in the returned rows only): the sweep records every sample as
+    it finishes, not only when its batch does, and keeps those finished when the batch's worker dies
+    or the sweep is stopped.
+    """
+    worker = _worker()
+    rows = []
+    for sample_id, values in samples:
+        row = run_sample(job, sweep, sample_id, values)
+        if worker is not None and row.results is None:
+            message = {"row": row.to_json(), "address": row.worker_address, "instantiated": row.instantiated}
+            worker.log_event(rows_topic(sweep), message)
+        rows.append(row)
+    return rows
+
+
+def _worker() -> Any:
+    """The Dask worker this runs on; None elsewhere."""
+    if "distributed" not in sys.modules:
+        return None  # not on a Dask worker (a serial run): importing Dask would take a second
+    try:
+        from distributed import get_worker
+
+        return get_worker()
+    except (ImportError, ValueError):
+        return None
 
 
 class _SampleFailedError(Exception):
