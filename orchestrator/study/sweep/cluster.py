@@ -16,35 +16,23 @@ interpreter's start instead of two. The nanny gets the environment Dask gives a 
 (``distributed.nanny.pre-spawn-environ``: one thread per numerical library, a fixed hash seed), which
 the forked worker inherits.
 
-Each worker runs in a session of its own: Ctrl-C in a terminal reaches ``softarm sweep`` only, which
-stops scheduling and closes the workers itself. Its log goes to a temporary file, read only when the
-worker does not start (its last line then says why).
+The nannies are started before Dask is imported in this process (:func:`.launch.launch_workers`), so
+that they start while this process imports Dask and starts the scheduler.
 """
 
 from __future__ import annotations
 
-import asyncio
-import json
 import logging
-import os
-import sys
-import tempfile
-from pathlib import Path
 from typing import Any
 
-import dask.config
 from distributed.deploy.spec import ProcessInterface, SpecCluster
 
-__all__ = ["START_TIMEOUT_S", "WorkerStartError", "local_cluster"]
+from .launch import HOST, Launched, WorkerLaunch, launch_workers, nanny_options
+
+__all__ = ["START_TIMEOUT_S", "WorkerStartError", "launch_workers", "local_cluster"]
 
 #: s: the longest the cluster waits for its workers to connect (imports on a busy machine are slow)
 START_TIMEOUT_S = 180.0
-#: the cluster listens on this machine only, as Dask's LocalCluster does
-_HOST = "127.0.0.1"
-#: s: a worker whose scheduler is gone (this process killed) closes itself after this long
-_DEATH_TIMEOUT_S = 60.0
-#: Python's hash seed in the workers, the one Dask gives the workers it spawns
-_HASH_SEED = "6640"
 
 
 class WorkerStartError(RuntimeError):
@@ -52,76 +40,40 @@ class WorkerStartError(RuntimeError):
 
 
 class _WorkerProcess(ProcessInterface):
-    """One Dask nanny (and its worker) in a new interpreter (``python -m distributed.cli.dask_spec``)."""
+    """One Dask nanny (and its worker) in a new interpreter (``python -m distributed.cli.dask_spec``):
+    the one ``launched`` started already, else one started now."""
 
-    def __init__(self, scheduler: str, name: Any = None, options: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        scheduler: str,
+        name: Any = None,
+        options: dict[str, Any] | None = None,
+        launched: WorkerLaunch | None = None,
+    ) -> None:
         super().__init__()
         self.scheduler = scheduler
         self.name = name
-        self.options = {**(options or {}), "name": name}
-        self.process: asyncio.subprocess.Process | None = None
-        fd, log = tempfile.mkstemp(prefix="softarm_worker_", suffix=".log")
-        os.close(fd)
-        self.log = Path(log)
+        self.options = dict(options or {})
+        self.launched = launched
 
     async def start(self) -> None:
-        spec = json.dumps({"cls": "distributed.Nanny", "opts": self.options})
-        env = {
-            **os.environ,
-            **_spawn_environment(),  # what Dask sets for a spawned worker, for the nanny that forks it
-            "DASK_LOGGING__DISTRIBUTED": "error",  # start-up chatter: not the user's
-            # the caller's Dask configuration (dask.config.set), as a LocalCluster's workers inherit it
-            "DASK_INTERNAL_INHERIT_CONFIG": dask.config.serialize(dask.config.global_config),
-        }
-        with self.log.open("wb") as log:
-            self.process = await asyncio.create_subprocess_exec(
-                sys.executable, "-m", "distributed.cli.dask_spec", self.scheduler, "--spec", spec,
-                stdin=asyncio.subprocess.DEVNULL, stdout=log, stderr=log, env=env,
-                start_new_session=True,  # a terminal's Ctrl-C is for softarm sweep, not its workers
-            )  # fmt: skip
+        if self.launched is None:
+            self.launched = WorkerLaunch(self.scheduler, self.name, self.options)
         await super().start()
 
     def exited(self) -> str | None:
         """Why the process has exited (its exit status and the last line of its log), None if it runs."""
-        if self.process is None or self.process.returncode is None:
-            return None
-        try:
-            lines = [ln for ln in self.log.read_text(errors="replace").splitlines() if ln.strip()]
-        except OSError:
-            lines = []
-        said = f": {lines[-1].strip()}" if lines else ""
-        return f"worker {self.name} exited with status {self.process.returncode}{said}"
+        return None if self.launched is None else self.launched.exited()
 
     async def close(self) -> None:
-        if self.process is not None and self.process.returncode is None:
-            import psutil  # a dependency of distributed
-
-            try:
-                family = psutil.Process(self.process.pid).children(recursive=True)
-            except psutil.Error:
-                family = []
-            for child in family:  # the nanny's worker process, then the nanny
-                try:
-                    child.kill()
-                except psutil.Error:
-                    pass
-            self.process.kill()
-            await self.process.wait()
-        self.log.unlink(missing_ok=True)
+        if self.launched is not None:
+            self.launched.kill()
         await super().close()
 
 
-def _spawn_environment() -> dict[str, str]:
-    """The variables Dask sets before it spawns a worker process (``pre-spawn-environ``, those not
-    unset by None, and Python's hash seed as Dask fixes it), as strings."""
-    env = {k: str(v) for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ") or {}).items()}
-    env = {k: v for k, v in env.items() if v != "None"}
-    if env.get("PYTHONHASHSEED") in (None, "0"):
-        env["PYTHONHASHSEED"] = _HASH_SEED
-    return env
-
-
-def local_cluster(workers: int, preload: tuple[str, ...] = ()) -> tuple[SpecCluster, Any]:
+def local_cluster(
+    workers: int, preload: tuple[str, ...] = (), launched: Launched | None = None
+) -> tuple[SpecCluster, Any]:
     """A local cluster of ``workers`` worker processes of one thread each, and a client of it, ready.
 
     Parameters
@@ -130,6 +82,10 @@ def local_cluster(workers: int, preload: tuple[str, ...] = ()) -> tuple[SpecClus
         Worker processes.
     preload
         Modules each worker and its nanny import at start (Dask's ``preload`` and ``preload_nanny``).
+    launched
+        The nannies already started for it (:func:`.launch.launch_workers`, ``workers`` of them with
+        ``preload``); their scheduler listens at the port they were given. Were that port taken
+        meanwhile, they are killed and the cluster starts without them.
 
     Raises
     ------
@@ -137,32 +93,55 @@ def local_cluster(workers: int, preload: tuple[str, ...] = ()) -> tuple[SpecClus
         A worker exited before it connected, or they did not all connect within
         :data:`START_TIMEOUT_S`.
     """
-    from distributed import Client, Scheduler
-    from distributed.worker_memory import parse_memory_limit
+    if launched is not None:
+        try:
+            return _start(workers, preload, launched)
+        except Exception as exc:
+            if not _port_taken(exc):
+                raise
+    return _start(workers, preload, None)
 
-    options = {
-        "host": _HOST,
-        "nthreads": 1,
-        # the memory of the machine shared by the workers, as LocalCluster shares it
-        "memory_limit": parse_memory_limit("auto", 1, workers, logger=logging.getLogger(__name__)),
-        "preload": list(preload),
-        "preload_nanny": list(preload),  # imported before the nanny forks its worker
-        "death_timeout": _DEATH_TIMEOUT_S,
+
+def _port_taken(exc: BaseException | None) -> bool:
+    """Whether ``exc`` says the scheduler could not listen at its port: an ``OSError``, which
+    ``SpecCluster`` and the scheduler wrap in ``RuntimeError``s."""
+    while exc is not None:
+        if isinstance(exc, OSError):
+            return True
+        exc = exc.__cause__
+    return False
+
+
+def _start(workers: int, preload: tuple[str, ...], launched: Launched | None) -> tuple[SpecCluster, Any]:
+    from distributed import Client, Scheduler
+
+    options = nanny_options(workers, preload)
+    scheduler = {"host": HOST, "port": 0 if launched is None else launched.port}
+    scheduler |= {"dashboard": True, "dashboard_address": ":0"}
+    specs = {
+        i: {
+            "cls": _WorkerProcess,
+            "options": {"options": options, "launched": None if launched is None else launched.workers[i]},
+        }
+        for i in range(workers)
     }
-    scheduler = {"host": _HOST, "dashboard": True, "dashboard_address": ":0"}
-    cluster = SpecCluster(
-        scheduler={"cls": Scheduler, "options": scheduler},
-        workers={i: {"cls": _WorkerProcess, "options": {"options": options}} for i in range(workers)},
-        silence_logs=logging.CRITICAL,  # shutdown chatter; failures are in the rows
-    )
+    cluster = None
     client = None
     try:
+        cluster = SpecCluster(
+            scheduler={"cls": Scheduler, "options": scheduler},
+            workers=specs,
+            silence_logs=logging.CRITICAL,  # shutdown chatter; failures are in the rows
+        )
         client = Client(cluster)
         _wait_for_workers(cluster, client, workers)
     except BaseException:
         if client is not None:
             client.close()
-        cluster.close()
+        if cluster is not None:
+            cluster.close()
+        if launched is not None:
+            launched.kill()  # those the cluster did not take over
         raise
     return cluster, client
 

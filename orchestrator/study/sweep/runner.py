@@ -672,9 +672,7 @@ def _run_dask(
     ``stop`` is polled while the samples run. While the cluster starts or is connected to (calls that
     poll nothing), a stop signal raises ``KeyboardInterrupt`` at once (:meth:`StopSignals.raising`).
     """
-    import dask
-    from distributed import Client, as_completed
-    from distributed.scheduler import KilledWorker
+    import dask.config  # not distributed: the local cluster's workers are started before it is imported
 
     from .task import EVENT_TOPIC, rows_topic, run_samples
 
@@ -685,22 +683,36 @@ def _run_dask(
     try:
         with stop.raising():  # connecting: nothing of ours runs, and the calls poll no token
             if scheduler is None:
-                from .cluster import local_cluster
+                from .launch import launch_workers
 
                 n = workers or os.cpu_count() or 1
+                preload = ("softarm.orchestrator.study.sweep.worker_setup",)
+                with dask.config.set(_LOCAL_CLUSTER_CONFIG):  # the configuration the workers inherit
+                    # they start while distributed is imported here and the scheduler starts
+                    launched = launch_workers(n, preload)
+                try:
+                    # imported outside the block above: leaving it puts back the configuration as it
+                    # was, which would drop the defaults distributed adds when imported
+                    from .cluster import local_cluster
+                except BaseException:
+                    launched.kill()
+                    raise
                 with dask.config.set(_LOCAL_CLUSTER_CONFIG):
                     # workers that never run the caller's script (a plain script needs no __main__ guard)
-                    cluster, client = local_cluster(
-                        n, preload=("softarm.orchestrator.study.sweep.worker_setup",)
-                    )
+                    cluster, client = local_cluster(n, preload, launched)
                 say(f"local Dask cluster: {n} worker process(es) at {cluster.scheduler_address}")
             else:
+                from distributed import Client
+
                 probe_scheduler(scheduler)  # reachable and speaking Dask, or a clear error in time
                 client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s")
                 say(f"Dask scheduler {scheduler}")
                 client.wait_for_workers(1, timeout=120)
         if stop.requested:  # set from another thread while connecting
             return True
+        from distributed import as_completed
+        from distributed.scheduler import KilledWorker
+
         link = client.dashboard_link if _has_dashboard() else None
         say(f"dashboard: {link}" if link else "dashboard: not available (pip install 'bokeh>=3.1')")
         info["scheduler"] = client.scheduler.address

@@ -1,0 +1,62 @@
+"""softarm's local Dask cluster: workers launched before the scheduler listens, and the way back when
+the port picked for it is taken meanwhile."""
+
+from __future__ import annotations
+
+import socket
+
+import dask.config
+from softarm.orchestrator.study.sweep.cluster import local_cluster
+from softarm.orchestrator.study.sweep.launch import HOST, launch_workers
+from softarm.orchestrator.study.sweep.runner import _LOCAL_CLUSTER_CONFIG
+
+PRELOAD = ("softarm.orchestrator.study.sweep.worker_setup",)
+
+
+def _workers_config(client) -> dict:
+    import dask as worker_dask  # the name the function is pickled with: resolved in the worker
+
+    return client.run(
+        lambda: (
+            worker_dask.config.get("distributed.scheduler.allowed-failures"),
+            worker_dask.config.get("distributed.worker.multiprocessing-method"),
+        )
+    )
+
+
+def test_launched_workers_join_their_scheduler() -> None:
+    with dask.config.set(_LOCAL_CLUSTER_CONFIG):
+        launched = launch_workers(2, PRELOAD)
+    with dask.config.set(_LOCAL_CLUSTER_CONFIG):
+        cluster, client = local_cluster(2, PRELOAD, launched)
+    try:
+        assert cluster.scheduler_address == launched.address
+        assert len(client.nthreads()) == 2
+        # the sweep's configuration reached the workers through their nannies
+        assert set(_workers_config(client).values()) == {
+            (
+                _LOCAL_CLUSTER_CONFIG["distributed.scheduler.allowed-failures"],
+                _LOCAL_CLUSTER_CONFIG["distributed.worker.multiprocessing-method"],
+            )
+        }
+    finally:
+        client.close()
+        cluster.close()
+    assert all(w.process.poll() is not None for w in launched.workers)  # closed with the cluster
+
+
+def test_a_port_taken_meanwhile_starts_the_cluster_without_the_launched_workers() -> None:
+    with dask.config.set(_LOCAL_CLUSTER_CONFIG):
+        launched = launch_workers(1, PRELOAD)
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as taker:
+        taker.bind((HOST, launched.port))  # another program took the port before the scheduler
+        taker.listen()
+        with dask.config.set(_LOCAL_CLUSTER_CONFIG):
+            cluster, client = local_cluster(1, PRELOAD, launched)
+        try:
+            assert cluster.scheduler_address != launched.address
+            assert len(client.nthreads()) == 1
+            assert all(w.process.poll() is not None for w in launched.workers)  # killed
+        finally:
+            client.close()
+            cluster.close()
