@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["HOST", "Launched", "WorkerLaunch", "launch_workers", "nanny_options"]
+__all__ = ["HOST", "Launched", "WorkerLaunch", "launch_workers", "nanny_environment", "nanny_options"]
 
 #: the cluster listens on this machine only, as Dask's LocalCluster does
 HOST = "127.0.0.1"
@@ -47,9 +47,13 @@ class WorkerLaunch:
         The worker's name.
     options
         The nanny's options (:func:`nanny_options`).
+    env
+        Its environment (default: :func:`nanny_environment`, as the Dask configuration is now).
     """
 
-    def __init__(self, scheduler: str, name: Any, options: dict[str, Any]) -> None:
+    def __init__(
+        self, scheduler: str, name: Any, options: dict[str, Any], env: dict[str, str] | None = None
+    ) -> None:
         self.name = name
         spec = json.dumps({"cls": "distributed.Nanny", "opts": {**options, "name": name}})
         fd, log = tempfile.mkstemp(prefix="softarm_worker_", suffix=".log")
@@ -57,7 +61,7 @@ class WorkerLaunch:
         try:
             self.process = subprocess.Popen(
                 [sys.executable, "-m", "distributed.cli.dask_spec", scheduler, "--spec", spec],
-                stdin=subprocess.DEVNULL, stdout=fd, stderr=fd, env=_environment(),
+                stdin=subprocess.DEVNULL, stdout=fd, stderr=fd, env=env or nanny_environment(),
                 start_new_session=True,  # a terminal's Ctrl-C is for softarm sweep, not its workers
             )  # fmt: skip
         except BaseException:
@@ -136,17 +140,18 @@ def launch_workers(workers: int, preload: tuple[str, ...]) -> Launched:
         probe.bind((HOST, 0))
         port = int(probe.getsockname()[1])
     options = nanny_options(workers, preload)
+    env = nanny_environment()
     started: list[WorkerLaunch] = []
     try:
         for i in range(workers):
-            started.append(WorkerLaunch(f"tcp://{HOST}:{port}", i, options))
+            started.append(WorkerLaunch(f"tcp://{HOST}:{port}", i, options, env))
     except BaseException:
         Launched(port, tuple(started)).kill()
         raise
     return Launched(port, tuple(started))
 
 
-def _environment() -> dict[str, str]:
+def nanny_environment() -> dict[str, str]:
     """A nanny's environment: this one, what Dask sets for a worker it spawns (the nanny forks its
     worker, which inherits it), Dask's start-up chatter off, and the caller's Dask configuration
     (``dask.config.set``), as a LocalCluster's workers inherit it."""
