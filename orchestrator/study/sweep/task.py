@@ -259,6 +259,16 @@ class SampleCache:
 
     pool: SlavePool = field(default_factory=SlavePool)
     paths: dict[str, Path] = field(default_factory=dict)
+    #: the job last run and its base system (:func:`base_system`): the same job object serves every
+    #: sample of a sweep on a worker (Dask keeps one copy per worker)
+    base: tuple[Mapping[str, Any], System] | None = None
+
+    def base_system(self, job: Mapping[str, Any]) -> System:
+        """:func:`base_system` of ``job`` with the FMUs unpacked here, made once per job."""
+        paths = self.unpack(job["fmus"])
+        if self.base is None or self.base[0] is not job:
+            self.base = (job, base_system(job, paths))
+        return self.base[1]
 
     def unpack(self, fmus: Mapping[str, bytes]) -> dict[str, Path]:
         """:func:`unpack_fmus`, once per FMU and cache (while the files stay in place)."""
@@ -298,6 +308,18 @@ def unpack_fmus(fmus: Mapping[str, bytes]) -> dict[str, Path]:
             os.replace(tmp, path)  # atomic: two workers on one machine never see half a file
         paths[sha] = path
     return paths
+
+
+def base_system(job: Mapping[str, Any], paths: Mapping[str, Path]) -> System:
+    """The job's system with each FMU at ``paths[sha256]`` and the job's recording, before a
+    sample's values."""
+    data = copy.deepcopy(job["system"])
+    for entry in data["components"].values():
+        if "fmu" in entry:
+            entry["fmu"] = str(paths[entry["fmu"]])
+    if job.get("record") is not None:
+        data["record"] = {"variables": list(job["record"])}
+    return system_from_dict(data)
 
 
 def passed_validation(path: Path) -> bool:
@@ -435,13 +457,8 @@ def _simulate(
     from ..runs import exchange_from_results
 
     paths = cache.unpack(job["fmus"]) if cache is not None else unpack_fmus(job["fmus"])
-    data = copy.deepcopy(job["system"])
-    for entry in data["components"].values():
-        if "fmu" in entry:
-            entry["fmu"] = str(paths[entry["fmu"]])
-    if job.get("record") is not None:
-        data["record"] = {"variables": list(job["record"])}
-    system = apply_values(system_from_dict(data), values)
+    base = cache.base_system(job) if cache is not None else base_system(job, paths)
+    system = apply_values(base, values)
     validate = not all(passed_validation(path) for path in paths.values())  # once per machine and FMU
     pool = cache.pool if cache is not None else None
     results = simulate(system, raise_on_error=False, stop=stop, validate=validate, pool=pool)
