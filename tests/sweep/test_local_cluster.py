@@ -60,3 +60,31 @@ def test_a_port_taken_meanwhile_starts_the_cluster_without_the_launched_workers(
         finally:
             client.close()
             cluster.close()
+
+
+def test_the_dashboard_is_drawn_when_started() -> None:
+    import time
+    import urllib.error
+    import urllib.request
+
+    from softarm.orchestrator.study.sweep.cluster import start_dashboard
+
+    def status(link: str) -> int:
+        try:
+            return urllib.request.urlopen(link, timeout=30).status
+        except urllib.error.HTTPError as exc:
+            return exc.code
+
+    with dask.config.set(_LOCAL_CLUSTER_CONFIG):
+        cluster, client = local_cluster(1, PRELOAD)
+    try:
+        link = client.dashboard_link  # listening from the start, its pages not drawn yet
+        assert status(link) == 404
+        assert start_dashboard(cluster)
+        deadline = time.monotonic() + 120  # added on the scheduler's event loop: wait for it
+        while status(link) != 200 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert status(link) == 200
+    finally:
+        client.close()
+        cluster.close()

@@ -18,6 +18,10 @@ the forked worker inherits.
 
 The nannies are started before Dask is imported in this process (:func:`.launch.launch_workers`), so
 that they start while this process imports Dask and starts the scheduler.
+
+The scheduler listens for its dashboard from the start, but draws it (Bokeh's applications, about a
+quarter of a second of this process's CPU) only when :func:`start_dashboard` is called: a short sweep is
+over before anyone would open it.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from distributed.deploy.spec import ProcessInterface, SpecCluster
 
 from .launch import HOST, Launched, WorkerLaunch, launch_workers, nanny_options
 
-__all__ = ["START_TIMEOUT_S", "WorkerStartError", "launch_workers", "local_cluster"]
+__all__ = ["START_TIMEOUT_S", "WorkerStartError", "launch_workers", "local_cluster", "start_dashboard"]
 
 #: s: the longest the cluster waits for its workers to connect (imports on a busy machine are slow)
 START_TIMEOUT_S = 180.0
@@ -117,7 +121,8 @@ def _start(workers: int, preload: tuple[str, ...], launched: Launched | None) ->
 
     options = nanny_options(workers, preload)
     scheduler = {"host": HOST, "port": 0 if launched is None else launched.port}
-    scheduler |= {"dashboard": True, "dashboard_address": ":0"}
+    # the dashboard's port and address now, its pages from start_dashboard
+    scheduler |= {"dashboard": False, "dashboard_address": ":0"}
     specs = {
         i: {
             "cls": _WorkerProcess,
@@ -144,6 +149,29 @@ def _start(workers: int, preload: tuple[str, ...], launched: Launched | None) ->
             launched.kill()  # those the cluster did not take over
         raise
     return cluster, client
+
+
+def start_dashboard(cluster: SpecCluster) -> bool:
+    """Add Dask's dashboard (Bokeh's applications) to the running scheduler of ``cluster``, at the
+    address it listens at since its start (``client.dashboard_link``). Whether it is being added
+    (False: Bokeh is not installed)."""
+    try:
+        import distributed.dashboard.scheduler as dashboard
+    except ImportError:
+        return False
+    scheduler = cluster.scheduler
+
+    def connect() -> None:  # on the scheduler's event loop, as the scheduler connects it itself
+        try:
+            dashboard.connect(scheduler.http_application, scheduler.http_server, scheduler, prefix="/")
+        except Exception:  # a dashboard that fails is not the sweep's failure
+            logging.getLogger(__name__).debug("the dashboard did not start", exc_info=True)
+
+    try:
+        cluster.loop.add_callback(connect)
+    except RuntimeError:  # the cluster closed meanwhile
+        return False
+    return True
 
 
 def _wait_for_workers(cluster: SpecCluster, client: Any, workers: int) -> None:

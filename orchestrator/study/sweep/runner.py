@@ -678,6 +678,7 @@ def _run_dask(
 
     cluster = None
     client = None
+    dashboard: threading.Timer | None = None
     attempts: Counter[int] = Counter()
     futures: dict[Any, list[Sample]] = {}
     try:
@@ -714,7 +715,15 @@ def _run_dask(
         from distributed.scheduler import KilledWorker
 
         link = client.dashboard_link if _has_dashboard() else None
-        say(f"dashboard: {link}" if link else "dashboard: not available (pip install 'bokeh>=3.1')")
+        if link and cluster is not None:  # the local cluster draws its dashboard once the sweep lasts
+            from .cluster import start_dashboard
+
+            dashboard = threading.Timer(_DASHBOARD_AFTER_S, start_dashboard, args=(cluster,))
+            dashboard.name, dashboard.daemon = "softarm-sweep-dashboard", True
+            dashboard.start()  # cancelled when the samples are done
+            say(f"dashboard: {link} (from {_DASHBOARD_AFTER_S:g} s into the sweep)")
+        else:
+            say(f"dashboard: {link}" if link else "dashboard: not available (pip install 'bokeh>=3.1')")
         info["scheduler"] = client.scheduler.address
         info["allowed_failures"] = client.run_on_scheduler(_allowed_failures)
         info["workers"] = {addr: n for addr, n in client.nthreads().items()}
@@ -926,6 +935,8 @@ def _run_dask(
             client.cancel(list(futures))
         return True
     finally:
+        if dashboard is not None:
+            dashboard.cancel()
         if client is not None:
             info.setdefault("attempts_total", sum(attempts.values()))
         # the local cluster's processes take a while to end: they do while the table is written
@@ -946,6 +957,9 @@ def _close(client: Any, cluster: Any) -> None:
 #: s: the longest a Dask sweep waits for a finished sample before it looks again (a finished sample and
 #: a stop request each wake it at once)
 _POLL_S = 0.05
+#: s: how long a sweep on softarm's local cluster runs before its scheduler draws the dashboard (Bokeh's
+#: applications cost about a quarter of a second of CPU: not worth it for a sweep over before)
+_DASHBOARD_AFTER_S = 20.0
 #: s: how often a Dask sweep asks the scheduler again which workers there are
 _THREADS_S = 1.0
 #: a second batch waits on each worker thread while the median of the last _PIPELINE_OVER samples'
