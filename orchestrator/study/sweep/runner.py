@@ -3,12 +3,14 @@
 Survival rules (README "Sweeps"):
 
 * a sample whose co-simulation fails is a row with ``status = error`` and its message;
-* a worker process that dies (kill -9, segfault) has its sample rescheduled by Dask on another worker;
-  after ``distributed.scheduler.allowed-failures`` + 1 deaths with that sample (softarm's local
-  cluster: :data:`RETRIES` = 3, so 4 attempts; an external scheduler: its own setting, default 3) the
-  sample is recorded with ``status = lost``. The ``attempts`` column is 1 + the number of worker
-  deaths during the sample (the scheduler's count); every attempt also logs a Dask event (topic
-  ``softarm-sweep``: sample, worker, pid);
+* a worker process that dies (kill -9, segfault) has its batch of samples rescheduled by Dask on
+  another worker (its finished samples are kept: each is published as it finishes). After
+  ``distributed.scheduler.allowed-failures`` + 1 deaths with that batch (softarm's local cluster:
+  :data:`RETRIES` = 3, so 4 attempts; an external scheduler: its own setting, default 3) the sample
+  that was running is recorded with ``status = lost`` and those never started run again in another
+  batch. The ``attempts`` column is the number of times the sample was started (1 + the worker deaths
+  during it), counted from the Dask event every attempt logs (topic ``softarm-sweep``: sample, worker,
+  pid);
 * a stop request (Ctrl-C, SIGTERM, SIGHUP: :class:`~orchestrator.stopping.StopSignals`; or a stop
   token given by the caller) stops scheduling, cancels the samples in flight, keeps every finished row
   and reports how many were not run; ``--resume`` runs only the samples not in the journal (and the
@@ -18,11 +20,14 @@ Survival rules (README "Sweeps"):
   between samples (:class:`~.task.SampleCache`, reset between them), so normally only its first sample
   instantiates them and it is never restarted.
 
-A worker thread runs one sample and, while the samples are short (a median below
-:data:`_PIPELINE_BELOW_S`), has the next one waiting beside it, so that it never waits for the round
-trip to the sweep's process between two; a sample is thus never queued behind a long one, and Ctrl-C
-leaves little to cancel. The sweep's process waits for finished samples without polling (a finished
-sample wakes it).
+A Dask task runs a batch of samples (:func:`.task.run_samples`): one sample until their time is
+known, then about :data:`_BATCH_S` of them, fewer towards the end (a share of what is left per worker
+thread), so that Dask's cost per task is shared. Each finished sample's row is published at once as a
+Dask event (:func:`.task.rows_topic`) and recorded when it arrives: the progress and the journal follow
+every sample, not every batch. While the samples are short (a median below :data:`_PIPELINE_BELOW_S`)
+a worker thread has the next batch waiting beside the one it runs, so that it never waits for the
+round trip to the sweep's process between two; a sample is never queued behind a long one. The sweep's
+process waits for finished samples without polling (a published row or a finished batch wakes it).
 """
 
 from __future__ import annotations
