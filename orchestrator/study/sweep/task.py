@@ -394,7 +394,7 @@ def run_sample(
         row = SampleRow.of_error(int(sample_id), exc.error, results=exc.kept, **where)
     except Exception as exc:  # any other problem of this sample is its row, not the end of the sweep
         row = SampleRow(int(sample_id), "error", describe(exc), **where)
-    made = cache.pool.created - made if cache is not None else len(job["fmus"])
+    made = cache.pool.created - made if cache is not None else len(job.get("fmus", ()))
     return row.replace(metrics=metrics, wall_time_s=time.perf_counter() - started, instantiated=made)
 
 
