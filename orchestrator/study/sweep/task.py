@@ -9,6 +9,9 @@ A worker keeps what serves every sample in a :class:`SampleCache`: the FMU files
 instances of the samples before (a :class:`~orchestrator.pool.SlavePool`: instantiated once, reset
 between samples). Unless the results are kept, a sample records only the variables its metrics read
 (:func:`metric_record`).
+
+On Dask a task runs a batch of samples (:func:`run_samples`) and publishes each finished row as it
+goes (:func:`rows_topic`).
 """
 
 from __future__ import annotations
