@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import resource
 import shutil
@@ -252,7 +253,16 @@ def sweep_seconds(description: Path, out: Path) -> dict[str, float]:
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     table = pd.read_parquet(out / "samples.parquet")
     cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
-    return {"wall": wall, "cpu": cpu, "sample": float(table["wall_time_s"].median()), "n": len(table)}
+    meta = json.loads((out / "metadata.json").read_text(encoding="utf-8"))
+    timeline = meta.get("execution", {}).get("timeline_s", {})
+    return {
+        "wall": wall,
+        "cpu": cpu,
+        "sample": float(table["wall_time_s"].median()),
+        "n": len(table),
+        "timeline": timeline,
+        "sweep_wall": float(meta.get("wall_time_s", float("nan"))),
+    }
 
 
 def help_seconds(repeat: int) -> tuple[float, float]:
@@ -409,6 +419,17 @@ def main(argv: list[str] | None = None) -> int:
                     f"{cpu_ratio:4.2f}x {samples} runs' stepping CPU; one sample on its worker "
                     f"{measured['sample'] * 1e3:5.1f} ms (median)"
                 )
+                line = measured["timeline"]
+                if line:
+                    # where the fixed time goes: the cluster's start, the samples, the rest of the command
+                    rest = measured["wall"] - measured["sweep_wall"]
+                    print(
+                        f"{'':16s} from the sweep's start: workers ready "
+                        f"{line.get('workers_ready', math.nan):5.2f} s, first sample "
+                        f"{line.get('first_sample', math.nan):5.2f} s, last "
+                        f"{line.get('last_sample', math.nan):5.2f} s; the rest of the command (start-up, "
+                        f"the table, exit) {rest:5.2f} s"
+                    )
 
         # 4. start-up
         if not args.sweeps_only:

@@ -681,6 +681,9 @@ def _run_dask(
 
     from .task import EVENT_TOPIC, rows_topic, run_samples
 
+    begun = time.perf_counter()
+    timeline: dict[str, float] = {}  # s since the Dask part began: where a sweep's fixed time goes
+    info["timeline_s"] = timeline
     cluster = None
     client = None
     dashboard: threading.Timer | None = None
@@ -714,6 +717,7 @@ def _run_dask(
                 client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s")
                 say(f"Dask scheduler {scheduler}")
                 client.wait_for_workers(1, timeout=120)
+        timeline["workers_ready"] = time.perf_counter() - begun
         if stop.requested:  # set from another thread while connecting
             return True
         from distributed import as_completed
@@ -860,6 +864,8 @@ def _run_dask(
                 durations.append(row.wall_time_s)
             addr = row.worker_address
             recorder.finish(row)
+            timeline.setdefault("first_sample", time.perf_counter() - begun)
+            timeline["last_sample"] = time.perf_counter() - begun
             if addr:
                 if addr not in nthreads():
                     nthreads(again=True)
