@@ -79,7 +79,7 @@ from .table import (
     rows_to_frame,
     write_table,
 )
-from .task import SampleCache, SampleRow, SampleRowError, make_job, run_sample
+from .task import SampleCache, SampleRow, SampleRowError, make_job, prepare_fmus, run_sample
 
 __all__ = [
     "CONNECT_TIMEOUT_S",
@@ -433,6 +433,12 @@ def run_sweep(
                 elif serial:
                     interrupted = _run_serial(todo, job, digest, recorder, spec.expand, token)
                 else:
+                    if scheduler is None:  # the local cluster's workers share this machine's FMU folder
+                        checking = threading.Thread(
+                            target=prepare_fmus, args=(job["fmus"],), name="softarm-sweep-fmus", daemon=True
+                        )
+                        checking.start()  # while the cluster starts
+                        closing.append(checking)
                     interrupted = _run_dask(
                         todo,
                         job,

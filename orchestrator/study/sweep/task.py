@@ -325,6 +325,17 @@ def base_system(job: Mapping[str, Any], paths: Mapping[str, Path]) -> System:
     return system_from_dict(data)
 
 
+def prepare_fmus(fmus: Mapping[str, bytes]) -> None:
+    """Unpack ``fmus`` into this machine's folder and validate each once (:func:`passed_validation`),
+    as a worker here does at its first sample: done by the sweep while its local cluster starts, the
+    workers find them ready. Never raises (a worker then does it and reports what fails)."""
+    try:
+        for path in unpack_fmus(fmus).values():
+            passed_validation(path)
+    except Exception:  # e.g. a full disk: each worker tries again and says why
+        return
+
+
 def passed_validation(path: Path) -> bool:
     """Whether the FMU ``path`` (unpacked by :func:`unpack_fmus`, named by its sha256) passes fmpy's
     validation: checked the first time, then remembered by a marker file beside it (the verdict depends
