@@ -9,6 +9,9 @@ A worker keeps what serves every sample in a :class:`SampleCache`: the FMU files
 instances of the samples before (a :class:`~orchestrator.pool.SlavePool`: instantiated once, reset
 between samples). Unless the results are kept, a sample records only the variables its metrics read
 (:func:`metric_record`).
+
+On Dask a task runs a batch of samples (:func:`run_samples`) and publishes each finished row as it
+goes (:func:`rows_topic`).
 """
 
 from __future__ import annotations
@@ -43,7 +46,9 @@ __all__ = [
     "apply_values",
     "make_job",
     "metric_record",
+    "rows_topic",
     "run_sample",
+    "run_samples",
     "unpack_fmus",
 ]
 
@@ -51,6 +56,9 @@ __all__ = [
 EVENT_TOPIC = "softarm-sweep"
 #: the name of the Dask worker plugin that holds a worker's :class:`SampleCache`
 CACHE_PLUGIN = "softarm-sample-cache"
+#: Dask event topic (followed by a sweep's digest, :func:`rows_topic`) on which a worker publishes each
+#: finished sample's row as soon as it is done
+ROWS_TOPIC = "softarm-sweep-rows"
 
 
 #: how a sample ended: finished, failed, stopped by a stop request (not a result), or lost with its worker
@@ -264,6 +272,16 @@ class SampleCache:
 
     pool: SlavePool = field(default_factory=SlavePool)
     paths: dict[str, Path] = field(default_factory=dict)
+    #: the job last run and its base system (:func:`base_system`): the same job object serves every
+    #: sample of a sweep on a worker (Dask keeps one copy per worker)
+    base: tuple[Mapping[str, Any], System] | None = None
+
+    def base_system(self, job: Mapping[str, Any]) -> System:
+        """:func:`base_system` of ``job`` with the FMUs unpacked here, made once per job."""
+        paths = self.unpack(job["fmus"])
+        if self.base is None or self.base[0] is not job:
+            self.base = (job, base_system(job, paths))
+        return self.base[1]
 
     def unpack(self, fmus: Mapping[str, bytes]) -> dict[str, Path]:
         """:func:`unpack_fmus`, once per FMU and cache (while the files stay in place)."""
@@ -303,6 +321,29 @@ def unpack_fmus(fmus: Mapping[str, bytes]) -> dict[str, Path]:
             os.replace(tmp, path)  # atomic: two workers on one machine never see half a file
         paths[sha] = path
     return paths
+
+
+def base_system(job: Mapping[str, Any], paths: Mapping[str, Path]) -> System:
+    """The job's system with each FMU at ``paths[sha256]`` and the job's recording, before a
+    sample's values."""
+    data = copy.deepcopy(job["system"])
+    for entry in data["components"].values():
+        if "fmu" in entry:
+            entry["fmu"] = str(paths[entry["fmu"]])
+    if job.get("record") is not None:
+        data["record"] = {"variables": list(job["record"])}
+    return system_from_dict(data)
+
+
+def prepare_fmus(fmus: Mapping[str, bytes]) -> None:
+    """Unpack ``fmus`` into this machine's folder and validate each once (:func:`passed_validation`),
+    as a worker here does at its first sample: done by the sweep while its local cluster starts, the
+    workers find them ready. Never raises (a worker then does it and reports what fails)."""
+    try:
+        for path in unpack_fmus(fmus).values():
+            passed_validation(path)
+    except Exception:  # e.g. a full disk: each worker tries again and says why
+        return
 
 
 def passed_validation(path: Path) -> bool:
@@ -377,8 +418,47 @@ def run_sample(
         row = SampleRow.of_error(int(sample_id), exc.error, results=exc.kept, **where)
     except Exception as exc:  # any other problem of this sample is its row, not the end of the sweep
         row = SampleRow(int(sample_id), "error", describe(exc), **where)
-    made = cache.pool.created - made if cache is not None else len(job["fmus"])
+    made = cache.pool.created - made if cache is not None else len(job.get("fmus", ()))
     return row.replace(metrics=metrics, wall_time_s=time.perf_counter() - started, instantiated=made)
+
+
+def rows_topic(sweep: str) -> str:
+    """The Dask event topic of sweep ``sweep``'s finished rows (:func:`run_samples`)."""
+    return f"{ROWS_TOPIC}-{sweep[:16]}"
+
+
+def run_samples(
+    job: Mapping[str, Any], sweep: str, samples: Sequence[tuple[int, Mapping[str, Value]]]
+) -> list[SampleRow]:
+    """Run a batch of samples (``(id, values)``) one after the other with :func:`run_sample`: one Dask
+    task for several samples, whose cost per task is then shared.
+
+    On a Dask worker each finished row is published at once as an event on :func:`rows_topic`
+    (without kept results, which travel in the returned rows only): the sweep records every sample as
+    it finishes, not only when its batch does, and keeps those finished when the batch's worker dies
+    or the sweep is stopped.
+    """
+    worker = _worker()
+    rows = []
+    for sample_id, values in samples:
+        row = run_sample(job, sweep, sample_id, values)
+        if worker is not None and row.results is None:
+            message = {"row": row.to_json(), "address": row.worker_address, "instantiated": row.instantiated}
+            worker.log_event(rows_topic(sweep), message)
+        rows.append(row)
+    return rows
+
+
+def _worker() -> Any:
+    """The Dask worker this runs on; None elsewhere."""
+    if "distributed" not in sys.modules:
+        return None  # not on a Dask worker (a serial run): importing Dask would take a second
+    try:
+        from distributed import get_worker
+
+        return get_worker()
+    except (ImportError, ValueError):
+        return None
 
 
 class _SampleFailedError(Exception):
@@ -401,13 +481,7 @@ def _simulate(
     from ..runs import exchange_from_results
 
     paths = cache.unpack(job["fmus"]) if cache is not None else unpack_fmus(job["fmus"])
-    data = copy.deepcopy(job["system"])
-    for entry in data["components"].values():
-        if "fmu" in entry:
-            entry["fmu"] = str(paths[entry["fmu"]])
-    if job.get("record") is not None:
-        data["record"] = {"variables": list(job["record"])}
-    base = system_from_dict(data)
+    base = cache.base_system(job) if cache is not None else base_system(job, paths)
     resume, inputs = None, None
     if job.get("snapshot") is not None:  # a sweep from a snapshot: held inputs are set once restored
         from ...snapshot import held_inputs, read_snapshot
@@ -450,6 +524,20 @@ def _simulate(
         windows=[tuple(w) for w in job["windows"]],
     )
     return evaluation.metrics, kept
+
+
+def load_sample_code() -> None:
+    """Import what a sample runs with (:func:`_simulate`'s imports, fmpy and its validation) and load
+    the master's compiled loop: a worker that does so at its start (its nanny, which forks it, on
+    softarm's local cluster) does not at its first sample."""
+    import fmpy.validation  # noqa: F401 - for passed_validation
+
+    from ...master import simulate  # noqa: F401
+    from ...stepping import load_kernel
+    from ..metrics import evaluate  # noqa: F401
+    from ..runs import controller_parameters, exchange_from_results  # noqa: F401
+
+    load_kernel()
 
 
 def true_pi(system: System) -> tuple[float, ...]:
