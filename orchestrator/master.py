@@ -98,7 +98,15 @@ from .plan import Plan, build_plan, recorded_steps
 from .pool import SlavePool
 from .results import Results
 from .slaves import Slave
-from .snapshot import ComponentState, Snapshot, SnapshotError, check_snapshot, fmu_sha256, snapshot_steps
+from .snapshot import (
+    ComponentState,
+    Snapshot,
+    SnapshotError,
+    check_snapshot,
+    fmu_sha256,
+    snapshot_steps,
+    why_not_serializable,
+)
 from .stepping import CHUNK, GenericStepper, ProgressCallback, Span, StepFailure, StepOutcome, choose_stepper
 from .stopping import StopToken, deferred_interrupt
 from .system import System, Value, system_to_dict
@@ -417,20 +425,17 @@ class _Saving:
         self.identity: dict[str, tuple[str, str, str, str]] = {}
         for comp in system.components:
             slave = slaves[comp.name]
-            exchange = getattr(slave, "kind", None) == "model-exchange"  # its integrator's state is ours
-            if exchange or not hasattr(slave, "serialize_state"):
-                why = "model exchange" if exchange else "not an FMU"
+            if not hasattr(slave, "serialize_state"):
                 raise SnapshotError(
-                    f"{comp.name}: its state cannot be saved in a snapshot ({why}; snapshots take "
-                    "co-simulation FMUs that can serialize their state)"
+                    f"{comp.name}: its state cannot be saved in a snapshot (not an FMU; snapshots take "
+                    "FMUs that can serialize their state)"
                 )
             interface = fmu_interface(comp.fmu)  # type: ignore[arg-type]  # an FMU slave has its file
-            cs = interface.co_simulation
-            if cs is None or not cs.can_serialize_fmu_state:
-                raise SnapshotError(
-                    f"{comp.name}: {comp.fmu} cannot serialize its FMU state (canSerializeFMUstate is "
-                    "not true in its modelDescription.xml), which a snapshot needs"
-                )
+            # a model-exchange slave's own state (its integrator's) goes in the snapshot's host record
+            kind = "model-exchange" if getattr(slave, "kind", None) == "model-exchange" else "co-simulation"
+            why = why_not_serializable(comp.fmu, interface, kind)  # type: ignore[arg-type]
+            if why is not None:
+                raise SnapshotError(f"{comp.name}: {why}")
             self.identity[comp.name] = (
                 str(comp.fmu),
                 interface.fmi_version,

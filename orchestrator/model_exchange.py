@@ -437,6 +437,62 @@ class ModelExchange:
         if self._sampled:
             self._sample()
 
+    def host_record(self) -> dict[str, Any]:
+        """What this slave keeps beside the FMU's state at a communication point (a snapshot keeps it
+        with the state, :mod:`orchestrator.snapshot`): the inputs as last set (a change restarts the
+        integrator), the states the last step ended with, whether the next step restarts the
+        integrator, the next time event the FMU announced, the outputs sampled at the point; and the
+        record of the slave of the FMI version, if it keeps one. Floats are written as ``float.hex``
+        (exact, NaN and infinity included).
+
+        The integrators keep nothing else between steps, except CVODE's history (its step size, order
+        and Nordsieck array) over steps whose inputs and states did not change, which fmpy does not
+        give access to: a run continued from the record restarts CVODE at its first step."""
+        base = getattr(super(), "host_record", None)
+        record = dict(base()) if base is not None else {}
+        record["model_exchange"] = {
+            "method": self.solver.method,
+            "inputs": _hex(self._inputs),
+            "x_end": _hex(self._x_end),
+            "outputs": _hex(self._outputs),
+            "sampled": self._sampled,
+            "restart": self._restart,
+            "next_event": float.hex(float(self._next_event)),
+            "continuous_mode": self._continuous_mode,
+        }
+        return record
+
+    def restore_host_record(self, record: Mapping[str, Any]) -> None:
+        """This slave's records as :meth:`host_record` gave them (after ``restore_state``).
+
+        Raises
+        ------
+        OrchestratorError
+            A record of another solver, or of other numbers of inputs, states or outputs.
+        """
+        base = getattr(super(), "restore_host_record", None)
+        if base is not None:
+            base({k: v for k, v in record.items() if k != "model_exchange"})
+        me = record.get("model_exchange")
+        if not isinstance(me, Mapping):
+            raise OrchestratorError(f"{self.name}: the snapshot has no record of its model-exchange slave")
+        if me.get("method") != self.solver.method:
+            raise OrchestratorError(
+                f"{self.name}: the snapshot was taken with solver {me.get('method')!r}, this run "
+                f"integrates with {self.solver.method!r}"
+            )
+        for key, array in (("inputs", self._inputs), ("x_end", self._x_end), ("outputs", self._outputs)):
+            values = [float.fromhex(v) for v in me[key]]
+            if len(values) != array.size:
+                raise OrchestratorError(
+                    f"{self.name}: the snapshot's {key} has {len(values)} values, this slave {array.size}"
+                )
+            array[:] = values
+        self._sampled = bool(me["sampled"])
+        self._restart = bool(me["restart"])
+        self._next_event = float.fromhex(me["next_event"])
+        self._continuous_mode = bool(me["continuous_mode"])
+
     # -- tear-down -----------------------------------------------------------------------
     def free(self) -> None:
         if self._integrator is not None:
@@ -500,6 +556,11 @@ class FMI3ModelExchangeSlave(ModelExchange, FMI3Slave):
     def _read_outputs(self, out: np.ndarray) -> None:
         self._read(self._out, "Model Exchange")
         out[:] = self._latest
+
+
+def _hex(values: np.ndarray) -> list[str]:
+    """Each float as ``float.hex``: exact, and NaN and infinity in JSON."""
+    return [float.hex(float(v)) for v in values]
 
 
 def run_as(component: Component, interface: FMUInterface) -> str:

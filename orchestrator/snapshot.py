@@ -55,6 +55,7 @@ __all__ = [
     "snapshot_name",
     "snapshot_steps",
     "why_not_changeable",
+    "why_not_serializable",
 ]
 
 #: the format's name and version (``snapshot.json``'s ``format`` and ``format_version``)
@@ -98,7 +99,9 @@ class ComponentState:
         The bytes the FMU serialized.
     host
         What the master's slave keeps beside the FMU's state (FMI 3.0: its mode and the next event
-        time the FMU announced), as JSON values; empty when it keeps nothing.
+        time the FMU announced; model exchange, under ``"model_exchange"``: its integration's record,
+        :meth:`~orchestrator.model_exchange.ModelExchange.host_record`), as JSON values; empty when it
+        keeps nothing.
     """
 
     instance: str
@@ -275,13 +278,14 @@ def snapshot_steps(experiment: Experiment, times: Sequence[float]) -> tuple[int,
 
 def check_snapshot_times(system: System, times: Sequence[float]) -> tuple[int, ...]:
     """Before a run: the steps of ``times`` (:func:`snapshot_steps`), and that every component's state
-    can be saved (a co-simulation FMU that declares ``canSerializeFMUstate``).
+    can be saved (an FMU that declares ``canSerializeFMUstate`` in the interface it runs as: a
+    co-simulation FMU, or a model-exchange FMU, whose slave's own state the snapshot keeps beside it).
 
     Raises
     ------
     SnapshotError
-        A time off the grid or outside the run; a component run as model exchange (the master's
-        integrator state is not an FMU state), without an FMU, or whose FMU cannot serialize its state.
+        A time off the grid or outside the run; a component without an FMU, or whose FMU cannot
+        serialize its state in the interface it runs as.
     """
     from .interface import fmu_interface
     from .model_exchange import run_as
@@ -291,18 +295,23 @@ def check_snapshot_times(system: System, times: Sequence[float]) -> tuple[int, .
         if comp.fmu is None:
             raise SnapshotError(f"{comp.name}: no FMU, so no FMU state for a snapshot")
         interface = fmu_interface(comp.fmu)
-        if run_as(comp, interface) != "co-simulation":
-            raise SnapshotError(
-                f"{comp.name}: runs as model exchange; snapshots take co-simulation FMUs only (the "
-                "master's integrator state is not saved)"
-            )
-        cs = interface.co_simulation
-        if cs is None or not cs.can_serialize_fmu_state:
-            raise SnapshotError(
-                f"{comp.name}: {comp.fmu} cannot serialize its FMU state (canSerializeFMUstate is not "
-                "true in its modelDescription.xml), which a snapshot needs"
-            )
+        why = why_not_serializable(comp.fmu, interface, run_as(comp, interface))
+        if why is not None:
+            raise SnapshotError(f"{comp.name}: {why}")
     return steps
+
+
+def why_not_serializable(fmu: str | Path, interface: Any, kind: str) -> str | None:
+    """Why the FMU ``fmu`` (its :class:`~orchestrator.interface.FMUInterface`) run as ``kind``
+    (``"co-simulation"`` or ``"model-exchange"``) cannot serialize its state; None if it can."""
+    element = interface.model_exchange if kind == "model-exchange" else interface.co_simulation
+    if element is None or not element.can_serialize_fmu_state:
+        where = "ModelExchange" if kind == "model-exchange" else "CoSimulation"
+        return (
+            f"{fmu} cannot serialize its FMU state as {kind.replace('-', ' ')} (canSerializeFMUstate is "
+            f"not true in its modelDescription.xml's {where} element), which a snapshot needs"
+        )
+    return None
 
 
 # --------------------------------------------------------------------------------------- reading

@@ -82,3 +82,139 @@ def test_a_python_fmu_snapshot_is_refused_for_the_native_fmus(short, fmu_dir: Pa
     ).snapshots
     with pytest.raises(SnapshotError, match="is another FMU"):
         simulate(short, validate=False, resume=snap)
+
+
+#: the model-exchange plant's solvers: rk4 fixed, the others adaptive (tolerances of the ME tests)
+ME_SOLVERS = {
+    "rk4": {"method": "rk4"},
+    "rk45": {"method": "rk45", "rtol": 1e-8, "atol": 1e-10},
+    "bdf": {"method": "bdf", "rtol": 1e-8, "atol": 1e-10},
+    "cvode": {"method": "cvode", "rtol": 1e-10, "atol": 1e-12},
+}
+
+
+@pytest.mark.parametrize("solver", list(ME_SOLVERS))
+def test_a_model_exchange_plant_is_cut_and_continued_bit_for_bit(short, with_plant, solver: str) -> None:
+    # the plant integrated by the master: its FMU state plus the slave's record (inputs, states the
+    # last step ended with, the restart flag, the next time event, the sampled outputs). rk4 and
+    # solve_ivp's rk45 and bdf start afresh at every step, so nothing else is kept; CVODE is restarted
+    # whenever the plant's inputs change, which the controller's pressures do at every step here, so
+    # it restarts at the snapshot's step in the uninterrupted run as well. Identity throughout.
+    from softarm.orchestrator.master import simulate
+    from softarm.orchestrator.system import Solver
+
+    system = with_plant(short, "model-exchange", Solver(**ME_SOLVERS[solver]))
+    whole = simulate(system, validate=False)
+    cut = simulate(system, validate=False, snapshot_at=[1.0])
+    assert whole.error is None and cut.error is None, (whole.error, cut.error)
+    assert np.array_equal(whole.data, cut.data)  # taking the snapshot changes nothing
+    (snap,) = cut.snapshots
+    assert snap.component("plant").host["model_exchange"]["method"] == solver
+    continued = simulate(system, validate=False, resume=snap)
+    assert continued.error is None, continued.error
+    assert not np.array_equal(whole.data[snap.rows], whole.data[-1])  # the arm moved after the cut
+    assert np.array_equal(continued.data, whole.data[snap.rows :])
+
+
+def test_an_fmi3_model_exchange_plant_is_cut_and_continued_bit_for_bit(
+    short, fmu_dir: Path, native3_fmus: dict[str, Path], with_plant
+) -> None:
+    from softarm.orchestrator.master import simulate
+    from softarm.orchestrator.system import Solver
+
+    system = with_plant(_fmi3(short, fmu_dir), "model-exchange", Solver("rk4"))
+    whole = simulate(system, validate=False)
+    cut = simulate(system, validate=False, snapshot_at=[1.0])
+    assert np.array_equal(whole.data, cut.data)
+    (snap,) = cut.snapshots
+    assert snap.component("plant").fmi_version == "3.0"
+    continued = simulate(system, validate=False, resume=snap)
+    assert continued.error is None, continued.error
+    assert np.array_equal(continued.data, whole.data[snap.rows :])  # identity
+
+
+def test_cvode_with_inputs_held_restarts_at_the_snapshot_to_its_tolerance(short, with_plant) -> None:
+    # the plant alone, its pressures held at their start values: no input changes, so the
+    # uninterrupted run carries CVODE's history (step size, order, Nordsieck array) across the
+    # communication points, which fmpy gives no access to; the continued run restarts CVODE at 1 s
+    import dataclasses
+
+    from softarm.orchestrator.master import simulate
+    from softarm.orchestrator.system import Solver
+
+    solver = Solver(**ME_SOLVERS["cvode"])
+    alone = with_plant(short, "model-exchange", solver)
+    alone = dataclasses.replace(
+        alone,
+        experiment=dataclasses.replace(alone.experiment, order=None),
+        components=(alone.component("plant"),),
+        connections=(),
+        record=("plant.*",),
+    )
+    cut = simulate(alone, validate=False, snapshot_at=[1.0])
+    assert cut.error is None, cut.error
+    (snap,) = cut.snapshots
+    continued = simulate(alone, validate=False, resume=snap)
+    assert continued.error is None, continued.error
+    after = cut.data[snap.rows :]
+    assert not np.array_equal(continued.data, after)  # the restart is seen: not bit for bit
+    # each run is a CVODE solution to rtol = 1e-10 (atol 1e-12); the two differ by their error after
+    # the restart, which stays within 100 rtol of each column's largest magnitude over the second
+    # (measured: 5.7e-10, in q2dot; 1.1e-11 in q1, i.e. 1.6e-11 rad)
+    scale = np.abs(after).max(axis=0)
+    assert np.all(np.abs(continued.data - after) <= 100 * solver.rtol * scale)
+
+
+@pytest.mark.parametrize("version", ["2.0", "3.0"])
+def test_a_model_exchange_slaves_record_goes_with_its_state(
+    me_plant: Path, native3_fmus: dict[str, Path], version: str
+) -> None:
+    # another instance, restored from the bytes and the record of the first after 50 steps, has the
+    # first's record (the inputs it compares the next ones with, the states the last step ended with,
+    # the sampled outputs, the next time event) and makes the same next steps; identity
+    from softarm.orchestrator.errors import OrchestratorError
+    from softarm.orchestrator.model_exchange import FMI3ModelExchangeSlave, ModelExchangeSlave
+    from softarm.orchestrator.system import Solver
+
+    def made(solver: Solver):
+        if version == "2.0":
+            slave = ModelExchangeSlave(me_plant, "plant", solver=solver, validate=False)
+        else:
+            fmu = native3_fmus["SoftArmPlant"]
+            slave = FMI3ModelExchangeSlave(fmu, "plant", solver=solver, validate=False)
+        slave.bind(["P1a", "P1b", "P2a", "P2b"], ["q1", "q2", "q1dot", "q2dot", "S1"])
+        slave.setup(0.0, 1.0, {})
+        slave.set_inputs(pressures)
+        slave.exit_initialization()
+        return slave
+
+    pressures = np.array([2.2e5, 1.3e5, 1.6e5, 1.0e5])
+    h, out = 1e-3, np.zeros(5)
+
+    def steps(slave, k0: int, k1: int) -> np.ndarray:
+        rows = []
+        for k in range(k0, k1):
+            slave.set_inputs(pressures * (1.0 + 0.1 * np.sin(0.05 * k)))
+            slave.do_step(k * h, h)
+            slave.get_outputs(out)
+            rows.append(out.copy())
+        return np.array(rows)
+
+    first, second, other = made(Solver("rk4")), made(Solver("rk4")), made(Solver("rk45"))
+    try:
+        steps(first, 0, 50)
+        state, record = first.serialize_state(), first.host_record()
+        assert record["model_exchange"]["method"] == "rk4"
+        second.restore_state(state)
+        second.restore_host_record(record)
+        assert second.host_record() == record
+        np.testing.assert_array_equal(steps(second, 50, 60), steps(first, 50, 60))
+        other.restore_state(state)
+        with pytest.raises(
+            OrchestratorError, match="taken with solver 'rk4', this run integrates with 'rk45'"
+        ):
+            other.restore_host_record(record)
+    finally:
+        for slave in (first, second, other):
+            slave.terminate()
+            slave.free()
