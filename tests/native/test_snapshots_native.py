@@ -218,3 +218,26 @@ def test_a_model_exchange_slaves_record_goes_with_its_state(
         for slave in (first, second, other):
             slave.terminate()
             slave.free()
+
+
+def test_a_model_exchange_fmu_that_cannot_serialize_its_state_is_refused(
+    short, with_plant, me_plant: Path, tmp_path: Path
+) -> None:
+    import zipfile
+
+    from softarm.orchestrator.snapshot import SnapshotError, check_snapshot_times
+    from softarm.orchestrator.system import Solver
+
+    system = with_plant(short, "model-exchange", Solver("rk4"), me_plant)
+    assert check_snapshot_times(system, [1.0]) == (round(1.0 / system.experiment.step),)
+    flagless = tmp_path / "PlantME.fmu"  # the same FMU, its ModelExchange element without the flag
+    with zipfile.ZipFile(me_plant) as src, zipfile.ZipFile(flagless, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                text = data.decode("utf-8")
+                assert 'canSerializeFMUstate="true"' in text
+                data = text.replace('canSerializeFMUstate="true"', 'canSerializeFMUstate="false"').encode()
+            dst.writestr(item, data)
+    with pytest.raises(SnapshotError, match=r"plant: .* cannot serialize its FMU state as model exchange"):
+        check_snapshot_times(with_plant(short, "model-exchange", Solver("rk4"), flagless), [1.0])
