@@ -264,9 +264,13 @@ def simulate(
         listed in the results' ``snapshots``; the run itself is the same bit for bit.
     resume
         A snapshot of this system to go on from: the run is set up, every FMU is put back in the
-        snapshot's state, and the steps go on from its time; the rows are those from its time on, bit
-        for bit those of the uninterrupted run. ``system`` may differ from the snapshot's only in what
-        FMI allows after initialisation (:func:`~orchestrator.snapshot.check_snapshot`).
+        snapshot's state, and the steps go on from its time. The table starts with the rows the
+        snapshot's run recorded before its time (the columns this run records, taken by name), then
+        the rows stepped from its time on: bit for bit the uninterrupted run's whole table
+        (``Results.rows_copied`` counts the rows taken from the snapshot). ``system`` may differ from
+        the snapshot's only in what FMI allows after initialisation
+        (:func:`~orchestrator.snapshot.check_snapshot`), and record no column the snapshot's run did
+        not record.
     resume_inputs
         ``{instance: {FMU input name: value}}``: inputs no connection drives (held inputs, e.g.
         references) set once the snapshot's state is restored
@@ -308,6 +312,7 @@ def simulate(
         plan = build_plan(system, wiring, all_slaves, resume.step if resume is not None else 0)
         if resume is not None:
             _check_fit(plan, resume)
+            saving.before = _rows_before(plan, resume)  # type: ignore[union-attr]  # set with resume
     except BaseException:
         _give_back(pool, all_slaves.values())
         raise
@@ -351,10 +356,14 @@ def execute(
             _give_back(pool, (m.slave for m in plan.members if all(m.slave is not s for s in started)))
     status = "ok" if error is None else error.status
     rec = plan.recording
+    data = _table(plan, outcome.rows)
+    before = saving.before if saving is not None else None
+    if before is not None:  # a continued run: the rows before the snapshot's time, then its own
+        data = np.concatenate((before, data))
     result = Results(
         rec.columns,
         rec.units,
-        _table(plan, outcome.rows),
+        data,
         status,
         error,
         exp.time(outcome.k),
@@ -362,6 +371,7 @@ def execute(
         messages,
         plan.conversions,
         tuple(saving.taken) if saving is not None else (),
+        len(before) if before is not None else 0,
     )
     if error is not None:
         error.result = result
@@ -444,6 +454,8 @@ class _Saving:
             )
         #: rows recorded before this run's first step (the continued run's rows follow the snapshot's)
         self.row_offset = resume.rows if resume is not None else 0
+        #: those rows, in this run's columns (:func:`_rows_before`; set once the plan is made)
+        self.before: np.ndarray | None = None
 
     def take(self, plan: Plan, outcome: StepOutcome) -> StepOutcome:
         """The snapshot at step ``outcome.k`` (the steps before it made); ``outcome``, or the failure of
@@ -462,6 +474,9 @@ class _Saving:
                 failure = StepFailure(m.index, "serializeFMUstate", plan.experiment.time(k), describe(exc))
                 return StepOutcome(k, outcome.rows, failure=failure)
         b = plan.buffers
+        table = _table(plan, outcome.rows)
+        if self.before is not None:  # a continued run's snapshot holds the rows before its own too
+            table = np.concatenate((self.before, table))
         self.taken.append(
             Snapshot(
                 time=plan.experiment.time(k),
@@ -475,6 +490,8 @@ class _Saving:
                 conversions=plan.conversions,
                 output_names=_output_names(plan),
                 input_names=_input_names(plan),
+                columns=plan.recording.columns,
+                table=table,
             )
         )
         return outcome
@@ -549,6 +566,21 @@ def _check_fit(plan: Plan, snapshot: Snapshot) -> None:
         raise SnapshotError(f"{snapshot.name}: a snapshot of another system (its connected inputs differ)")
     if [dict(c) for c in snapshot.conversions] != [dict(c) for c in plan.conversions]:
         raise SnapshotError(f"{snapshot.name}: a snapshot of another system (its unit conversions differ)")
+
+
+def _rows_before(plan: Plan, snapshot: Snapshot) -> np.ndarray:
+    """The rows ``snapshot``'s run recorded before its time, in the columns of ``plan``'s run (taken by
+    name); SnapshotError if this run records a column that the snapshot's run did not."""
+    where = {name: i for i, name in enumerate(snapshot.columns)}
+    missing = [c for c in plan.recording.columns if c not in where]
+    if missing:
+        raise SnapshotError(
+            f"{snapshot.name}: this run records {', '.join(missing[:3])}, which the snapshot's run did "
+            "not record (record only what it recorded, or less)"
+        )
+    if plan.recording.columns == snapshot.columns:  # the same record: the rows as they are
+        return snapshot.table
+    return snapshot.table[:, [where[c] for c in plan.recording.columns]]
 
 
 def _error(plan: Plan, outcome: StepOutcome, stop: StopToken) -> SimulationError | None:

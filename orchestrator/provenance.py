@@ -34,7 +34,8 @@ __all__ = [
 #: study's derived file may not be named like one of them (:class:`orchestrator.runner.RunProducts`)
 RESERVED_KEYS = frozenset(
     {
-        "scenario", "created", "command", "status", "error", "time_reached", "rows", "last_row_time",
+        "scenario", "created", "command", "status", "error", "time_reached", "rows", "rows_from_snapshot",
+        "last_row_time",
         "messages", "conversions", "algorithm", "step", "start", "stop", "wall_time_s",
         "stepping_wall_time_s", "fmus", "held_inputs", "system", "versions", "complete", "target",
         "study_error", "files", "not_written", "pid", "timings", "write_error", "written",
@@ -108,6 +109,8 @@ def run_metadata(
         },
         "time_reached": results.time_reached,
         "rows": len(results),
+        # of them, taken from the snapshot a continued run went on from (not stepped by this run)
+        "rows_from_snapshot": results.rows_copied,
         "last_row_time": float(results.data[-1, 0]) if len(results) else None,
         "messages": list(results.messages),
         "conversions": list(results.conversions),

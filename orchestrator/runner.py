@@ -231,6 +231,8 @@ class RunReport:
         One of :data:`orchestrator.outdir.ENDED_STATUSES`.
     rows
         Rows recorded (None: the process ended without reporting).
+    rows_from_snapshot
+        Of them, the first rows a run continued from a snapshot took from it (not stepped).
     stepping_wall_time_s
         Wall-clock time of the stepping [s].
     files
@@ -247,6 +249,7 @@ class RunReport:
 
     status: str
     rows: int | None = None
+    rows_from_snapshot: int = 0
     stepping_wall_time_s: float = 0.0
     files: tuple[str, ...] = ()
     messages: tuple[str, ...] = ()
@@ -779,6 +782,7 @@ def child_main() -> int:
         report = RunReport(
             status=meta["status"],
             rows=len(results),
+            rows_from_snapshot=results.rows_copied,
             stepping_wall_time_s=results.wall_time,
             files=tuple(p.name for p in files),
             messages=tuple(results.messages),

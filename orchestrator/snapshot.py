@@ -4,8 +4,10 @@ A snapshot taken at ``t_K = start + K * step`` holds what the run needs to go on
 it would have without the cut: each instance's FMU state (``fmi2SerializeFMUstate`` /
 ``fmi3SerializeFMUState`` of the state after its step to t_K), the master's exchange values (every
 output read, ``y``, and every connected input as last set, ``u``), its conversions, the recorder's
-position (the step K and the rows recorded before it), the system description it ran, each FMU's
-identity (GUID or instantiation token, and the sha256 of the ``.fmu`` file) and the softarm version.
+position (the step K and the rows recorded before it), those rows themselves (a continued run's table
+starts with them: it is the uninterrupted run's whole table), the system description it ran, each
+FMU's identity (GUID or instantiation token, and the sha256 of the ``.fmu`` file) and the softarm
+version.
 
 The file (format :data:`FORMAT_VERSION`, docs/guide/snapshots.md) is a ZIP archive:
 
@@ -13,7 +15,15 @@ The file (format :data:`FORMAT_VERSION`, docs/guide/snapshots.md) is a ZIP archi
   back bit for bit);
 * ``fmu-states/<instance>.fmustate``: the bytes each FMU serialized, as they are (what fmusim's
   ``--initial-fmu-state-file`` reads for an FMU of the same file);
-* ``snapshot.sha256``: the sha256 of ``snapshot.json``, which holds the sha256 of every state file.
+* ``rows.npy``: the rows recorded before step K, float64, shape (rows, columns) (``numpy.save``; the
+  columns' names are in ``snapshot.json``);
+* ``snapshot.sha256``: the sha256 of ``snapshot.json``, which holds the sha256 of every state file and
+  of ``rows.npy``.
+
+Format versions: a member or entry that a reader needs and an older file lacks bumps
+:data:`FORMAT_VERSION`; an entry an older reader may ignore does not. Version 1 had no ``rows.npy``: a
+run continued from such a file could not give the rows before its time, so it is refused (take the
+snapshot again).
 
 :func:`read_snapshot` refuses a file that is cut or altered; :func:`check_snapshot` one of other FMUs,
 of another system or of another softarm version, and a change that FMI does not allow after
@@ -34,6 +44,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from .errors import OrchestratorError
 from .system import Experiment, System, Value, system_to_dict
@@ -60,12 +72,13 @@ __all__ = [
 
 #: the format's name and version (``snapshot.json``'s ``format`` and ``format_version``)
 FORMAT = "softarm-snapshot"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 #: a snapshot file's suffix
 SUFFIX = ".snapshot"
 MANIFEST = "snapshot.json"
 CHECKSUM = "snapshot.sha256"
 STATE_FOLDER = "fmu-states"
+ROWS_MEMBER = "rows.npy"
 _DATE = (1980, 1, 1, 0, 0, 0)  # every member's date: the same run writes the same bytes
 _GRID_RTOL = 1e-9  # a snapshot time may differ from t0 + k h by this much (relative to the span)
 #: what may change after initialisation, in the refusals
@@ -124,8 +137,8 @@ class Snapshot:
     step
         K: the steps before it were made; the run goes on with step K.
     rows
-        The rows the run recorded before step K (the continued run's first row is row ``rows`` of the
-        uninterrupted run).
+        The rows the run recorded before step K (the continued run's first stepped row is row ``rows``
+        of the uninterrupted run).
     system
         The system description that ran (:func:`~orchestrator.system.system_to_dict`).
     version
@@ -139,6 +152,11 @@ class Snapshot:
         that records less reads fewer outputs, and takes its values by name.
     conversions
         The run's unit conversions (:attr:`orchestrator.plan.Plan.conversions`).
+    columns
+        The names of the columns the run recorded (``"time"`` first).
+    table
+        Those ``rows`` rows, float64, shape (rows, len(columns)): a continued run's table starts with
+        them (its columns taken by name).
     path
         The file it was read from or written to (None: in memory only).
     """
@@ -154,6 +172,8 @@ class Snapshot:
     conversions: tuple[Mapping[str, Any], ...] = field(default=(), repr=False)
     output_names: tuple[str, ...] = field(default=(), repr=False)
     input_names: tuple[str, ...] = field(default=(), repr=False)
+    columns: tuple[str, ...] = field(default=(), repr=False)
+    table: np.ndarray = field(default_factory=lambda: np.empty((0, 0)), repr=False, compare=False)
     path: Path | None = None
 
     def component(self, instance: str) -> ComponentState:
@@ -199,6 +219,12 @@ class Snapshot:
                 "input_names": list(self.input_names),
                 "conversions": [dict(c) for c in self.conversions],
             },
+            "table": {
+                "member": ROWS_MEMBER,
+                "columns": list(self.columns),
+                "shape": list(self.table.shape),
+                "sha256": hashlib.sha256(_rows_bytes(self.table)).hexdigest(),
+            },
         }
 
     def to_bytes(self) -> bytes:
@@ -210,6 +236,8 @@ class Snapshot:
             _add(archive, CHECKSUM, (hashlib.sha256(manifest).hexdigest() + "\n").encode("ascii"))
             for c in self.components:
                 _add(archive, _state_member(c.instance), c.state)
+            # stored, not deflated: doubles hardly compress, and a sweep's samples read it again
+            _add(archive, ROWS_MEMBER, _rows_bytes(self.table), zipfile.ZIP_STORED)
         return buffer.getvalue()
 
     def write(self, path: str | Path) -> Path:
@@ -227,13 +255,38 @@ class Snapshot:
         return path
 
 
+def _rows_bytes(table: np.ndarray) -> bytes:
+    """The ``.npy`` bytes of ``table`` (float64, C order: the same rows give the same bytes)."""
+    buffer = io.BytesIO()
+    np.save(buffer, np.ascontiguousarray(table, dtype=np.float64), allow_pickle=False)
+    return buffer.getvalue()
+
+
+def _read_rows(archive: zipfile.ZipFile, entry: Mapping[str, Any], rows: int, label: str) -> np.ndarray:
+    """The rows of ``rows.npy``, checked against ``snapshot.json``'s ``table`` entry."""
+    member = str(entry["member"])
+    if member not in archive.namelist():
+        raise SnapshotError(f"{label}: the recorded rows ({member}) are missing")
+    data = _member(archive, member, label)
+    if hashlib.sha256(data).hexdigest() != entry["sha256"]:
+        raise SnapshotError(f"{label}: altered since it was written ({member} does not match its sha256)")
+    table = np.load(io.BytesIO(data), allow_pickle=False)
+    shape = (rows, len(entry["columns"]))
+    if table.dtype != np.float64 or table.shape != shape or list(entry["shape"]) != list(shape):
+        raise SnapshotError(
+            f"{label}: {member} holds {table.dtype} rows of shape {table.shape}, not the {shape[0]} "
+            f"float64 rows of {shape[1]} columns that {MANIFEST} announces"
+        )
+    return table
+
+
 def _state_member(instance: str) -> str:
     return f"{STATE_FOLDER}/{instance}.fmustate"
 
 
-def _add(archive: zipfile.ZipFile, name: str, data: bytes) -> None:
+def _add(archive: zipfile.ZipFile, name: str, data: bytes, compression: int = zipfile.ZIP_DEFLATED) -> None:
     info = zipfile.ZipInfo(name, date_time=_DATE)
-    info.compress_type = zipfile.ZIP_DEFLATED
+    info.compress_type = compression
     info.external_attr = 0o644 << 16
     archive.writestr(info, data)
 
@@ -322,7 +375,8 @@ def read_snapshot(source: str | Path | bytes, name: str | None = None) -> Snapsh
     ------
     SnapshotError
         The file cannot be read, is not a snapshot, is cut short or was altered since it was written
-        (the sha256 of ``snapshot.json`` and of every FMU state are checked), or is of another format.
+        (the sha256 of ``snapshot.json``, of every FMU state and of the recorded rows are checked), or is
+        of another format (version 1 included, which lacks the recorded rows).
     OSError
         The file cannot be opened.
     """
@@ -355,6 +409,12 @@ def read_snapshot(source: str | Path | bytes, name: str | None = None) -> Snapsh
         if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
             raise SnapshotError(f"{label}: not a softarm snapshot ({MANIFEST} has no format {FORMAT!r})")
         version = manifest.get("format_version")
+        if version == 1:
+            raise SnapshotError(
+                f"{label}: snapshot format version 1, which lacks the rows recorded before its time (a "
+                f"continued run starts with them); this softarm reads version {FORMAT_VERSION}: take the "
+                "snapshot again"
+            )
         if version != FORMAT_VERSION:
             raise SnapshotError(
                 f"{label}: snapshot format version {version!r}; this softarm reads version {FORMAT_VERSION}"
@@ -382,6 +442,8 @@ def read_snapshot(source: str | Path | bytes, name: str | None = None) -> Snapsh
                     )
                 )
             master = manifest["master"]
+            entry = manifest["table"]
+            table = _read_rows(archive, entry, int(manifest["rows"]), label)
             return Snapshot(
                 time=float(manifest["time"]),
                 step=int(manifest["step"]),
@@ -394,6 +456,8 @@ def read_snapshot(source: str | Path | bytes, name: str | None = None) -> Snapsh
                 output_names=tuple(str(v) for v in master["output_names"]),
                 input_names=tuple(str(v) for v in master["input_names"]),
                 conversions=tuple(master["conversions"]),
+                columns=tuple(str(v) for v in entry["columns"]),
+                table=table,
                 path=path,
             )
         except (KeyError, TypeError, ValueError) as exc:

@@ -41,6 +41,9 @@ class Results:
         "factor", "offset"}`` (column names, units, and ``input = factor * from + offset``).
     snapshots
         The snapshots the run took (``snapshot_at``), in time order.
+    rows_copied
+        The first rows of ``data`` that a run continued from a snapshot took from it (those before the
+        snapshot's time, recorded by the run that took it); the rows after them were stepped.
     """
 
     columns: tuple[str, ...]
@@ -55,6 +58,7 @@ class Results:
     conversions: tuple[Mapping[str, Any], ...] = ()
     #: the snapshots the run took (:class:`orchestrator.snapshot.Snapshot`), in time order
     snapshots: tuple[Any, ...] = field(default=(), repr=False)
+    rows_copied: int = 0
 
     @property
     def time(self) -> np.ndarray:

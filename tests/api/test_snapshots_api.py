@@ -49,8 +49,9 @@ def test_the_api_lists_its_snapshots(in_memory) -> None:
     (snap,) = in_memory.snapshots
     assert snap.time == 1.0 and snap.path is None
     continued = softarm.run(from_snapshot=snap)
-    rows = in_memory.table.to_numpy()[snap.rows :]
-    assert np.array_equal(continued.table.to_numpy(), rows)
+    # the whole table: the rows before 1 s from the snapshot, those after stepped again
+    assert np.array_equal(continued.table.to_numpy(), in_memory.table.to_numpy())
+    assert continued.main.metadata["rows_from_snapshot"] == snap.rows == 1000
     assert list(continued.runs) == ["main"]  # a snapshot continues one run
 
 
@@ -67,19 +68,22 @@ def test_the_command_line_writes_and_continues(folder: Path, in_memory, tmp_path
     assert main(["run", "--from-snapshot", str(snapshot), "--no-figures", "--out", str(out)]) == 0
     continued = softarm.load(out)
     whole = study.table.to_numpy()
-    assert np.array_equal(continued.table.to_numpy(), whole[1000:])
-    assert np.array_equal(continued.exchange.to_numpy(), study.exchange.to_numpy()[1000:])
+    assert np.array_equal(continued.table.to_numpy(), whole)
+    assert np.array_equal(continued.exchange.to_numpy(), study.exchange.to_numpy())
+    assert continued.metadata["rows"] == 2001 and continued.metadata["rows_from_snapshot"] == 1000
     # the API into a folder: the same rows
     again = softarm.run(from_snapshot=snapshot, out=tmp_path / "C")
-    assert np.array_equal(again.table.to_numpy(), whole[1000:])
+    assert np.array_equal(again.table.to_numpy(), whole)
 
 
 def test_a_longer_stop_and_a_reference_may_be_set(folder: Path, fmus, tmp_path: Path) -> None:
     snapshot = folder / "snapshot-t1.snapshot"
     longer = softarm.run(set={"experiment.stop": 2.5}, companion=False)
     continued = softarm.run(from_snapshot=snapshot, set={"experiment.stop": 2.5, "controller.q1_ref": 0.5})
-    got, want = continued.table, longer.table.iloc[1000:]
-    assert np.all(got["controller.q1_ref"] == 0.5)  # a held input, set once the state was restored
+    got, want = continued.table, longer.table
+    # a held input, set once the state was restored: the rows before hold the snapshot's reference
+    assert np.all(got["controller.q1_ref"].iloc[1000:] == 0.5)
+    assert np.array_equal(got.iloc[:1000].to_numpy(), want.iloc[:1000].to_numpy())
     others = [c for c in got.columns if c != "controller.q1_ref"]
     # the controller's own references (reference_source is not "input"): nothing else changes
     assert np.array_equal(got[others].to_numpy(), want[others].to_numpy())

@@ -1,4 +1,4 @@
-"""Snapshots with the native FMUs: cut at 1 s and continued, the runs give the uninterrupted run's rows.
+"""Snapshots with the native FMUs: cut at 1 s and continued, the runs give the uninterrupted run's table.
 
 The FMI 2.0 native pair runs in the master's compiled loop, which the cut must stop at the snapshot's
 step and restart there; the FMI 3.0 pair (the controller in Event Mode) goes through the generic
@@ -53,7 +53,7 @@ def test_the_compiled_loop_is_cut_and_continued(short) -> None:
     assert np.array_equal(whole.data, cut.data)
     (snap,) = cut.snapshots
     continued = simulate(short, validate=False, resume=snap)
-    assert np.array_equal(continued.data, whole.data[snap.rows :])
+    assert np.array_equal(continued.data, whole.data)
 
 
 def test_fmi3_native_pair(short, fmu_dir: Path, native3_fmus: dict[str, Path]) -> None:
@@ -67,7 +67,7 @@ def test_fmi3_native_pair(short, fmu_dir: Path, native3_fmus: dict[str, Path]) -
     assert {c.fmi_version for c in snap.components} == {"3.0"}
     continued = simulate(system, validate=False, resume=snap)
     assert continued.error is None, continued.error
-    assert np.array_equal(continued.data, whole.data[snap.rows :])
+    assert np.array_equal(continued.data, whole.data)
 
 
 def test_a_python_fmu_snapshot_is_refused_for_the_native_fmus(short, fmu_dir: Path) -> None:
@@ -113,7 +113,7 @@ def test_a_model_exchange_plant_is_cut_and_continued_bit_for_bit(short, with_pla
     continued = simulate(system, validate=False, resume=snap)
     assert continued.error is None, continued.error
     assert not np.array_equal(whole.data[snap.rows], whole.data[-1])  # the arm moved after the cut
-    assert np.array_equal(continued.data, whole.data[snap.rows :])
+    assert np.array_equal(continued.data, whole.data)
 
 
 def test_an_fmi3_model_exchange_plant_is_cut_and_continued_bit_for_bit(
@@ -130,7 +130,7 @@ def test_an_fmi3_model_exchange_plant_is_cut_and_continued_bit_for_bit(
     assert snap.component("plant").fmi_version == "3.0"
     continued = simulate(system, validate=False, resume=snap)
     assert continued.error is None, continued.error
-    assert np.array_equal(continued.data, whole.data[snap.rows :])  # identity
+    assert np.array_equal(continued.data, whole.data)  # identity
 
 
 def test_cvode_with_inputs_held_restarts_at_the_snapshot_to_its_tolerance(short, with_plant) -> None:
@@ -156,13 +156,15 @@ def test_cvode_with_inputs_held_restarts_at_the_snapshot_to_its_tolerance(short,
     (snap,) = cut.snapshots
     continued = simulate(alone, validate=False, resume=snap)
     assert continued.error is None, continued.error
-    after = cut.data[snap.rows :]
-    assert not np.array_equal(continued.data, after)  # the restart is seen: not bit for bit
+    # the rows before the cut are the snapshot's own; those stepped after it are CVODE's again
+    assert np.array_equal(continued.data[: snap.rows], cut.data[: snap.rows])
+    stepped, after = continued.data[snap.rows :], cut.data[snap.rows :]
+    assert not np.array_equal(stepped, after)  # the restart is seen: not bit for bit
     # each run is a CVODE solution to rtol = 1e-10 (atol 1e-12); the two differ by their error after
     # the restart, which stays within 100 rtol of each column's largest magnitude over the second
     # (measured: 5.7e-10, in q2dot; 1.1e-11 in q1, i.e. 1.6e-11 rad)
     scale = np.abs(after).max(axis=0)
-    assert np.all(np.abs(continued.data - after) <= 100 * solver.rtol * scale)
+    assert np.all(np.abs(stepped - after) <= 100 * solver.rtol * scale)
 
 
 @pytest.mark.parametrize("version", ["2.0", "3.0"])
@@ -241,3 +243,30 @@ def test_a_model_exchange_fmu_that_cannot_serialize_its_state_is_refused(
             dst.writestr(item, data)
     with pytest.raises(SnapshotError, match=r"plant: .* cannot serialize its FMU state as model exchange"):
         check_snapshot_times(with_plant(short, "model-exchange", Solver("rk4"), flagless), [1.0])
+
+
+def test_verify_judges_a_continued_default_run_as_the_uninterrupted_one(
+    native_fmus: dict[str, Path], tmp_path: Path
+) -> None:
+    # the whole 40 s default study, cut at 20 s: the checks that look before the cut (AC1-AC3's
+    # windows from t0, AC5's stiffness steps at 10 s and 15 s, AC6's ideal response from S at t0,
+    # AC9's estimates over the whole run) must see the rows before it, which the snapshot carries
+    import softarm
+
+    whole = softarm.run(native=True, companion=False, snapshot_at=20.0)
+    (snap,) = whole.snapshots
+    continued = softarm.run(from_snapshot=snap, native=True, out=tmp_path / "B")  # read back from disk
+    assert continued.metadata["rows_from_snapshot"] == snap.rows == 20000
+    assert np.array_equal(continued.table.to_numpy(), whole.table.to_numpy())  # identity
+    assert np.array_equal(continued.exchange.to_numpy(), whole.exchange.to_numpy())
+    got, want = continued.verify(), whole.verify()
+    assert [c.id for c in got] == [c.id for c in want] == [f"AC{i}" for i in range(1, 11)]
+    for mine, theirs in zip(got, want, strict=True):
+        # identity: the same rows give the same numbers (AC7 is N/A in both: no run B)
+        assert (mine.verdict, mine.detail, mine.not_applicable) == (
+            theirs.verdict,
+            theirs.detail,
+            theirs.not_applicable,
+        ), mine.id
+        assert np.array_equal(mine.values, theirs.values, equal_nan=True), mine.id
+    assert [c.verdict for c in got].count("PASS") == 9

@@ -7,7 +7,8 @@ import json
 from pathlib import Path
 
 PROVENANCE = [
-    "scenario", "created", "command", "status", "error", "time_reached", "rows", "last_row_time", "messages",
+    "scenario", "created", "command", "status", "error", "time_reached", "rows", "rows_from_snapshot",
+    "last_row_time", "messages",
     "conversions", "algorithm", "step", "start", "stop", "wall_time_s", "stepping_wall_time_s", "fmus",
     "held_inputs", "system",
 ]  # fmt: skip

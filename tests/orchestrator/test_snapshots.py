@@ -1,5 +1,6 @@
 """Snapshots in the master (orchestrator.snapshot): a run cut at t_K and continued from its snapshot gives
-the uninterrupted run's rows from t_K on, and a bad snapshot is refused before anything runs.
+the uninterrupted run's whole table (the rows before t_K taken from the snapshot, those from t_K on
+stepped), and a bad snapshot is refused before anything runs.
 
 Every comparison of numbers is ``np.array_equal`` (identity, bit for bit): the continued run makes the
 same FMI calls with the same arguments on FMUs put back in the same state, so nothing may differ, not
@@ -9,6 +10,7 @@ even by rounding. The runs are 2 s of the default study (or shorter), cut at 1 s
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import io
 import json
 import shutil
@@ -58,27 +60,31 @@ def test_a_snapshot_leaves_the_run_unchanged(whole, cut) -> None:
     assert [s.rows for s in cut.snapshots] == [500, 1000]  # every step recorded: row k is step k
 
 
-def test_continued_run_equals_the_uninterrupted_rows(system, whole, cut, tmp_path: Path) -> None:
+def test_continued_run_equals_the_uninterrupted_run(system, whole, cut, tmp_path: Path) -> None:
     snap = cut.snapshots[1]
     path = snap.write(tmp_path / "at1.snapshot")
     again = read_snapshot(path)
     assert again.to_bytes() == snap.to_bytes()  # the file holds the whole snapshot
+    assert again.columns == whole.columns and np.array_equal(again.table, whole.data[: snap.rows])
     continued = simulate(system, validate=False, resume=again)
     assert continued.error is None
     assert continued.columns == whole.columns
-    assert continued.data[0, 0] == 1.0
-    assert np.array_equal(continued.data, whole.data[snap.rows :])
+    # the whole table: the rows before 1 s from the snapshot, the rows from 1 s on stepped again
+    assert np.array_equal(continued.data, whole.data)
+    assert continued.rows_copied == snap.rows == 1000 and whole.rows_copied == 0
+    assert continued.data[continued.rows_copied, 0] == 1.0  # the first row stepped
 
 
 def test_a_continued_run_can_snapshot_again(system, whole, cut) -> None:
     first = cut.snapshots[0]  # 0.5 s
     middle = simulate(system, validate=False, resume=first, snapshot_at=[1.0])
-    assert np.array_equal(middle.data, whole.data[first.rows :])
+    assert np.array_equal(middle.data, whole.data)
     (second,) = middle.snapshots
     assert second.rows == cut.snapshots[1].rows
-    assert second.to_bytes() == cut.snapshots[1].to_bytes()  # the same state, the same bytes
+    # the same state and the same rows before it (those before 0.5 s came from the first snapshot)
+    assert second.to_bytes() == cut.snapshots[1].to_bytes()
     last = simulate(system, validate=False, resume=second)
-    assert np.array_equal(last.data, whole.data[second.rows :])
+    assert np.array_equal(last.data, whole.data)
 
 
 @pytest.mark.parametrize(
@@ -96,9 +102,10 @@ def test_other_algorithms_and_recordings(system, overrides) -> None:
     assert np.array_equal(whole.data, cut.data)
     (snap,) = cut.snapshots
     continued = simulate(varied, validate=False, resume=snap)
-    assert np.array_equal(continued.data, whole.data[snap.rows :])
-    # record_every = 7: step 100 is not recorded, the continued run starts at the next recorded step
-    assert continued.data[0, 0] == whole.data[snap.rows, 0] >= 0.1
+    assert np.array_equal(continued.data, whole.data)
+    # record_every = 7: step 100 is not recorded, the continued run steps from it and records from the
+    # next recorded step on
+    assert continued.data[continued.rows_copied, 0] == whole.data[snap.rows, 0] >= 0.1
 
 
 def test_a_longer_stop_goes_on_as_the_longer_run(system, cut) -> None:
@@ -106,7 +113,7 @@ def test_a_longer_stop_goes_on_as_the_longer_run(system, cut) -> None:
     reference = simulate(longer, validate=False)
     continued = simulate(longer, validate=False, resume=cut.snapshots[1])
     # rows after t = 2 s too: the FMUs were set up with the shorter stop and go on past it
-    assert np.array_equal(continued.data, reference.data[1000:])
+    assert np.array_equal(continued.data, reference.data)
     assert continued.data[-1, 0] == 2.5
 
 
@@ -115,7 +122,9 @@ def test_an_unconnected_input_may_change(system, cut) -> None:
     assert rest == ["experiment.stop=2.0"] and inputs == {"controller": {"q1_ref": 0.25}}
     continued = simulate(system, validate=False, resume=cut.snapshots[1], resume_inputs=inputs)
     assert continued.error is None
-    assert np.all(continued["controller.q1_ref"] == 0.25)  # set after the state was restored
+    # set after the state was restored: the rows before hold the reference the snapshot's run had
+    assert np.all(continued["controller.q1_ref"][1000:] == 0.25)
+    assert np.array_equal(continued.data[:1000], cut.data[:1000])
     with pytest.raises(SnapshotError, match=r"plant.P1a is an input driven by a connection"):
         held_input_overrides(system, ["plant.P1a=1e5"])
 
@@ -140,11 +149,16 @@ def test_changes_that_fmi_forbids_after_initialisation_are_refused(system, cut, 
 def test_a_run_may_record_less_not_more(system, whole, cut) -> None:
     fewer = dataclasses.replace(system, record=("plant.q1", "controller.P1a"))
     continued = simulate(fewer, validate=False, resume=cut.snapshots[1])
-    for name in ("plant.q1", "controller.P1a"):  # its values are taken by name
-        assert np.array_equal(continued[name], whole[name][1000:])
+    assert continued.columns == ("time", "plant.q1", "controller.P1a")
+    for name in ("time", "plant.q1", "controller.P1a"):  # its values are taken by name, rows before too
+        assert np.array_equal(continued[name], whole[name])
     (narrow,) = simulate(fewer, validate=False, snapshot_at=[1.0]).snapshots
     with pytest.raises(SnapshotError, match=r"this run reads .*, which the snapshot's run did not read"):
         simulate(system, validate=False, resume=narrow)
+    # an input column it did not record (every input is set, so only the table lacks it)
+    inputs = dataclasses.replace(system, record=("plant.q1", "plant.P1a"))
+    with pytest.raises(SnapshotError, match=r"this run records plant.P1a, which the snapshot's run did not "):
+        simulate(inputs, validate=False, resume=narrow)
 
 
 def test_another_system_is_refused(system, cut) -> None:
@@ -213,6 +227,15 @@ def test_a_cut_or_altered_file_is_refused(cut) -> None:
     other = {**members, state: members[state].replace(b"1", b"2", 1)}
     with pytest.raises(SnapshotError, match=r"x: altered since it was written \(the FMU state of plant"):
         read_snapshot(_zipped(other), "x")
+    # the recorded rows replaced by others of the same shape (both hashes of snapshot.json intact)
+    rows = io.BytesIO()
+    np.save(rows, cut.snapshots[1].table + 1.0)
+    altered = {**members, "rows.npy": rows.getvalue()}
+    with pytest.raises(SnapshotError, match=r"x: altered since it was written \(rows.npy does not match"):
+        read_snapshot(_zipped(altered), "x")
+    without = {name: data for name, data in members.items() if name != "rows.npy"}
+    with pytest.raises(SnapshotError, match=r"x: the recorded rows \(rows.npy\) are missing"):
+        read_snapshot(_zipped(without), "x")
     # a byte flipped in the compressed data: the archive's own CRC finds it
     flipped = bytearray(data)
     offset = data.index(b"fmu-states/plant.fmustate") + 60
@@ -223,6 +246,18 @@ def test_a_cut_or_altered_file_is_refused(cut) -> None:
     with pytest.raises(SnapshotError, match=r"no ZIP directory"):
         read_snapshot(b"not a snapshot", "x")
     assert CHECKSUM in members
+
+
+def test_a_version_1_file_is_refused(cut) -> None:
+    members = _members(cut.snapshots[1].to_bytes())
+    manifest = json.loads(members[MANIFEST])
+    manifest["format_version"] = 1
+    del manifest["table"]
+    old = json.dumps(manifest).encode()
+    digest = hashlib.sha256(old).hexdigest() + "\n"
+    v1 = {n: d for n, d in members.items() if n != "rows.npy"} | {MANIFEST: old, CHECKSUM: digest.encode()}
+    with pytest.raises(SnapshotError, match=r"x: snapshot format version 1, which lacks the rows recorded "):
+        read_snapshot(_zipped(v1), "x")
 
 
 def test_snapshot_times_are_on_the_grid(system) -> None:
@@ -239,7 +274,9 @@ def test_the_format_holds_what_it_says(cut, system) -> None:
     snap = cut.snapshots[1]
     members = _members(snap.to_bytes())
     manifest = json.loads(members[MANIFEST])
-    assert manifest["format"] == "softarm-snapshot" and manifest["format_version"] == 1
+    assert manifest["format"] == "softarm-snapshot" and manifest["format_version"] == 2
+    assert manifest["table"]["columns"] == list(cut.columns) and manifest["table"]["shape"] == [1000, 51]
+    assert np.array_equal(np.load(io.BytesIO(members["rows.npy"])), cut.data[:1000])
     assert manifest["system"] == json.loads(json.dumps(system_to_dict(system)))
     assert {c["instance"] for c in manifest["components"]} == {"plant", "controller"}
     for c in manifest["components"]:

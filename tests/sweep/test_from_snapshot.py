@@ -7,8 +7,10 @@ torque acts from step 1000 on. The same samples from 0 are runs where a TorquePu
 input with a pulse that starts between t = 0.999 s and 1 s and outlasts the run: the plant receives 0.0
 before step 1000 and the amplitude from step 1000 on, exactly as from the snapshot. The metrics
 compared are those of the rows after the snapshot (the error window [1.5, 2] s, the final estimate
-error, the controller's counters, which the FMU state carries); ``np.array_equal`` (identity): the
-plant and controller make the same calls with the same values on the same states.
+error, the controller's counters, which the FMU state carries), and those that look before it (the
+window [0, 1] s, the pressures' extremes, the stiffness errors, AC4 and AC6), which a sample from the
+snapshot computes on the whole table (the rows before 1 s come from the snapshot); ``np.array_equal``
+(identity): the plant and controller make the same calls with the same values on the same states.
 """
 
 from __future__ import annotations
@@ -80,24 +82,28 @@ def snapshot(built_fmus: Path, tmp_path_factory: pytest.TempPathFactory) -> Path
     return study.snapshots[0].write(tmp_path_factory.mktemp("snap") / "at1.snapshot")
 
 
-def test_sweep_from_a_snapshot_equals_the_samples_from_zero(
-    built_fmus: Path, snapshot: Path, sweep_file, tmp_path: Path
-) -> None:
-    metrics = ", ".join(f'"{m}"' for m in METRICS)
+def _both(snapshot: Path, sweep_file, tmp_path: Path, fmus: Path, names: list[str], window: str):
+    """The sweep of :data:`TORQUES` from the snapshot and the same samples from 0 (pulsed)."""
+    metrics = ", ".join(f'"{m}"' for m in names)
     values = ", ".join(map(repr, TORQUES))
     late = sweep_file(
         f'base = "default"\nset = {{ "experiment.stop" = 2.0 }}\nfrom_snapshot = "{snapshot}"\n'
-        f"metrics = [{metrics}]\nwindows = [[1.5, 2.0]]\n"
+        f"metrics = [{metrics}]\nwindows = [{window}]\n"
         f'[grid]\n"plant.tau_ext1" = [{values}]\n'
     )
     scenario = tmp_path / "pulsed.toml"
     scenario.write_text(PULSED, encoding="utf-8")
     whole = sweep_file(
-        f'base = "{scenario}"\nmetrics = [{metrics}]\nwindows = [[1.5, 2.0]]\n'
+        f'base = "{scenario}"\nmetrics = [{metrics}]\nwindows = [{window}]\n'
         f'[grid]\n"pulse.amplitude1" = [{values}]\n'
     )
-    from_snapshot = _sweep(late, tmp_path / "late", built_fmus)
-    from_zero = _sweep(whole, tmp_path / "whole", built_fmus)
+    return _sweep(late, tmp_path / "late", fmus), _sweep(whole, tmp_path / "whole", fmus)
+
+
+def test_sweep_from_a_snapshot_equals_the_samples_from_zero(
+    built_fmus: Path, snapshot: Path, sweep_file, tmp_path: Path
+) -> None:
+    from_snapshot, from_zero = _both(snapshot, sweep_file, tmp_path, built_fmus, METRICS, "[1.5, 2.0]")
     assert np.array_equal(from_snapshot[METRICS].to_numpy(), from_zero[METRICS].to_numpy())
     # the torque matters: the samples differ from one another
     assert len(set(from_snapshot["q1_err_max_1.5_2"])) == len(TORQUES)
@@ -114,6 +120,21 @@ def test_sweep_from_a_snapshot_equals_the_samples_from_zero(
         from_snapshot=snapshot,
     )
     assert np.array_equal(api[METRICS].to_numpy(), from_snapshot[METRICS].to_numpy())
+
+
+BEFORE = ["q1_err_max_0_1", "q2_err_rms_0_1", "S1_err_settled", "P_max", "P_min", "AC4", "AC6"]
+
+
+def test_metrics_that_look_before_the_snapshot_see_the_whole_run(
+    built_fmus: Path, snapshot: Path, sweep_file, tmp_path: Path
+) -> None:
+    from_snapshot, from_zero = _both(snapshot, sweep_file, tmp_path, built_fmus, BEFORE, "[0.0, 1.0]")
+    got, want = from_snapshot[BEFORE].to_numpy(), from_zero[BEFORE].to_numpy()
+    assert np.array_equal(got, want, equal_nan=True)  # identity (NaN: a check that does not apply)
+    # the window [0, 1] s lies wholly before the snapshot: a number, the same for every torque
+    window = from_snapshot["q1_err_max_0_1"].to_numpy()
+    assert np.all(np.isfinite(window)) and np.all(window == window[0]) and window[0] > 0
+    assert np.all(np.isfinite(from_snapshot["AC6"]))  # AC6 applies: its ideal response starts at t0
 
 
 def test_a_sweep_from_a_snapshot_varies_only_what_may_change(

@@ -1272,9 +1272,11 @@ def run(
         the same bit for bit as without.
     from_snapshot : str, Path or Snapshot, optional
         Go on from this snapshot (a file, or a :class:`~softarm.orchestrator.snapshot.Snapshot` of a
-        result): one run, no companion, its rows from the snapshot's time on, bit for bit those of the
-        uninterrupted run. ``set`` may change only what FMI allows after initialisation (tunable
-        parameters, inputs no connection drives, ``experiment.stop``).
+        result): one run, no companion, stepped from the snapshot's time on; its table starts with the
+        rows the snapshot holds (those before its time), so it is bit for bit the uninterrupted run's
+        whole table (``metadata["rows_from_snapshot"]`` counts the rows taken from it). ``set`` may
+        change only what FMI allows after initialisation (tunable parameters, inputs no connection
+        drives, ``experiment.stop``).
     initial_fmu_states : dict of str to str or Path, optional
         ``{instance: FMU state file}``: these instances start from these serialized FMU states, put in
         once every instance is initialised (an fmusim ``--final-fmu-state-file``, or a snapshot's

@@ -259,9 +259,10 @@ def _parser() -> argparse.ArgumentParser:
         type=Path,
         default=None,
         metavar="FILE",
-        help="go on from this snapshot (one run, no companion): its rows from the snapshot's time on are "
-        "those of the uninterrupted run; --set may change only tunable parameters, unconnected inputs "
-        "and experiment.stop; SCENARIO (or --native) names the FMUs to use, default: the snapshot's",
+        help="go on from this snapshot (one run, no companion): it steps from the snapshot's time on, and "
+        "its table (the rows before that time taken from the snapshot) is the uninterrupted run's; "
+        "--set may change only tunable parameters, unconnected inputs and experiment.stop; SCENARIO "
+        "(or --native) names the FMUs to use, default: the snapshot's",
     )
     p.add_argument(
         "--initial-fmu-state",
@@ -625,7 +626,9 @@ def report_study(outcome: StudyOutcome, say: Callable[[str], None] | None = None
             continue
         if report.rows is not None:
             wall = report.stepping_wall_time_s
-            say(f"  {report.rows} rows, stepping {wall:.2f} s wall; wrote {', '.join(run.files)}")
+            copied = report.rows_from_snapshot
+            rows = f"{report.rows} rows ({copied} from the snapshot)" if copied else f"{report.rows} rows"
+            say(f"  {rows}, stepping {wall:.2f} s wall; wrote {', '.join(run.files)}")
         print_conversions(report.conversions)
         shown = set(report.error_log)
         print_messages([m for m in report.messages if m not in shown], outcome.folder / run.rel)

@@ -33,7 +33,8 @@ A sweep ``from_snapshot`` (a file of ``softarm run --snapshot-at``, relative to 
 each sample from the snapshot's time only: its base must be the snapshot's system, and it may vary only
 what FMI lets a run change after initialisation (tunable parameters, inputs that no connection drives,
 such as a held reference or external torque, and ``experiment.stop``); its metrics are computed on
-the rows from the snapshot's time on (:mod:`orchestrator.snapshot`).
+the whole table, whose rows before the snapshot's time come from the snapshot
+(:mod:`orchestrator.snapshot`).
 """
 
 from __future__ import annotations

@@ -275,6 +275,8 @@ class SampleCache:
     #: the job last run and its base system (:func:`base_system`): the same job object serves every
     #: sample of a sweep on a worker (Dask keeps one copy per worker)
     base: tuple[Mapping[str, Any], System] | None = None
+    #: the job last run and the snapshot its samples go on from (read and checked once per job)
+    resume: tuple[Mapping[str, Any], Any] | None = None
 
     def base_system(self, job: Mapping[str, Any]) -> System:
         """:func:`base_system` of ``job`` with the FMUs unpacked here, made once per job."""
@@ -282,6 +284,16 @@ class SampleCache:
         if self.base is None or self.base[0] is not job:
             self.base = (job, base_system(job, paths))
         return self.base[1]
+
+    def snapshot(self, job: Mapping[str, Any]) -> Any:
+        """The :class:`~orchestrator.snapshot.Snapshot` of ``job["snapshot"]``, read once per job (its
+        rows before the snapshot's time can be large: reading them for every sample would cost what
+        the snapshot saves)."""
+        from ...snapshot import read_snapshot
+
+        if self.resume is None or self.resume[0] is not job:
+            self.resume = (job, read_snapshot(job["snapshot"], "the sweep's snapshot"))
+        return self.resume[1]
 
     def unpack(self, fmus: Mapping[str, bytes]) -> dict[str, Path]:
         """:func:`unpack_fmus`, once per FMU and cache (while the files stay in place)."""
@@ -486,7 +498,11 @@ def _simulate(
     if job.get("snapshot") is not None:  # a sweep from a snapshot: held inputs are set once restored
         from ...snapshot import held_inputs, read_snapshot
 
-        resume = read_snapshot(job["snapshot"], "the sweep's snapshot")
+        resume = (
+            cache.snapshot(job)
+            if cache is not None
+            else read_snapshot(job["snapshot"], "the sweep's snapshot")
+        )
         values, inputs = held_inputs(base, {**job.get("held", {}), **values})
     system = apply_values(base, values)
     validate = not all(passed_validation(path) for path in paths.values())  # once per machine and FMU
