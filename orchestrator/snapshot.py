@@ -43,12 +43,13 @@ import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from .errors import OrchestratorError
 from .system import Experiment, System, Value, system_to_dict
+
+if TYPE_CHECKING:  # numpy is imported where rows are read or written: `softarm --help` imports none of it
+    import numpy as np
 
 __all__ = [
     "FORMAT",
@@ -173,7 +174,7 @@ class Snapshot:
     output_names: tuple[str, ...] = field(default=(), repr=False)
     input_names: tuple[str, ...] = field(default=(), repr=False)
     columns: tuple[str, ...] = field(default=(), repr=False)
-    table: np.ndarray = field(default_factory=lambda: np.empty((0, 0)), repr=False, compare=False)
+    table: np.ndarray = field(default_factory=lambda: _no_rows(), repr=False, compare=False)
     path: Path | None = None
 
     def component(self, instance: str) -> ComponentState:
@@ -255,8 +256,17 @@ class Snapshot:
         return path
 
 
+def _no_rows() -> np.ndarray:
+    """An empty table of rows (a snapshot made in memory before any row)."""
+    import numpy as np
+
+    return np.empty((0, 0))
+
+
 def _rows_bytes(table: np.ndarray) -> bytes:
     """The ``.npy`` bytes of ``table`` (float64, C order: the same rows give the same bytes)."""
+    import numpy as np
+
     buffer = io.BytesIO()
     np.save(buffer, np.ascontiguousarray(table, dtype=np.float64), allow_pickle=False)
     return buffer.getvalue()
@@ -270,6 +280,8 @@ def _read_rows(archive: zipfile.ZipFile, entry: Mapping[str, Any], rows: int, la
     data = _member(archive, member, label)
     if hashlib.sha256(data).hexdigest() != entry["sha256"]:
         raise SnapshotError(f"{label}: altered since it was written ({member} does not match its sha256)")
+    import numpy as np
+
     table = np.load(io.BytesIO(data), allow_pickle=False)
     shape = (rows, len(entry["columns"]))
     if table.dtype != np.float64 or table.shape != shape or list(entry["shape"]) != list(shape):
