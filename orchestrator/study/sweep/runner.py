@@ -966,13 +966,17 @@ def _run_dask(
 
 
 def _close(client: Any, cluster: Any) -> None:
-    """Close the client, then the local cluster (None: not there), without their shutdown chatter."""
-    if client is not None:
-        with _quiet():
-            client.close()
-    if cluster is not None:
-        with _quiet():
-            cluster.close()
+    """Close the client, then the local cluster (None: not there), without their shutdown chatter.
+
+    One quiet span for both: the local scheduler runs on in this process until the cluster is closed,
+    and it logs a client's closed connection at CRITICAL with a traceback."""
+    with _quiet():
+        if client is not None:
+            with _quiet():  # a failed close of the client still closes the cluster
+                client.close()
+        if cluster is not None:
+            with _quiet():
+                cluster.close()
 
 
 #: s: the longest a Dask sweep waits for a finished sample before it looks again (a finished sample and
@@ -1023,7 +1027,8 @@ class _quiet:  # noqa: N801 - a context manager used like a function
 
     def __enter__(self) -> None:
         self.level = logging.getLogger("distributed").level
-        logging.getLogger("distributed").setLevel(logging.CRITICAL)
+        # above CRITICAL: the scheduler's "Closed comm ... while trying to write" is a CRITICAL record
+        logging.getLogger("distributed").setLevel(logging.CRITICAL + 1)
 
     def __exit__(self, *exc: object) -> bool:
         logging.getLogger("distributed").setLevel(self.level)
