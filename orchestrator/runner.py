@@ -8,9 +8,10 @@ run needs while the parent checks, then wait for their job; one that gets none e
 loads its FMUs, steps, and writes its files in its staging sub-folder: ``results.npz`` + ``units.json``
 (and, on request, ``results.csv``),
 the table and figures its study derives from them (:class:`RunProducts`, none by default), and
-``metadata.json`` last (with the CPU and wall time of each phase, ``timings``). Meanwhile the parent
-imports what the study's comparison figure needs; once every child succeeded, it draws that figure of
-the main run against a companion and commits the staging folder in place of the target.
+``metadata.json`` last (with the CPU and wall time of each phase, ``timings``). Once every child
+succeeded, the main run's process, which has stayed after its report with what drawing needs imported,
+draws the study's comparison figure of the main run against a companion at the parent's request; then
+the parent commits the staging folder in place of the target.
 
 The runner knows no study: a study names its :class:`RunProducts` by reference (``"module:attribute"``),
 which the parent and each child import (:func:`load_products`).
@@ -113,12 +114,11 @@ class RunProducts:
         ``figures(directory, table) -> paths``: the run's figures.
     compare
         ``compare(run_dir, companion_dir, path, title) -> path``: the main run against a companion.
-    warm_run, warm_compare
-        Import ahead what deriving and drawing a run's products, and drawing the comparison, need, or
-        None. ``warm_run(job_arrived)`` runs in a thread of a run's process from its start, beside the
-        wait for the job, and starts no further step once ``job_arrived()`` is true (it is joined
-        before the run writes its files); ``warm_compare()`` in a thread of the parent while the runs
-        step.
+    warm_run
+        Import ahead what deriving and drawing a run's products (and the comparison, which the main
+        run's process draws) need, or None. ``warm_run(job_arrived)`` runs in a thread of a run's
+        process from its start, beside the wait for the job, and starts no further step once
+        ``job_arrived()`` is true (it is joined before the run writes its files).
     held
         ``held(system) -> {instance: {input: why}}``: the inputs the study leaves unconnected on
         purpose, and why (metadata.json's ``held_inputs``,
@@ -132,7 +132,6 @@ class RunProducts:
     figures: Callable[[Path, np.ndarray], list[Path]]
     compare: Callable[[Path, Path, Path, str], Path]
     warm_run: Callable[[Callable[[], bool]], None] | None = None
-    warm_compare: Callable[[], None] | None = None
     held: Callable[[System], Mapping[str, Mapping[str, str]]] | None = None
 
     def __post_init__(self) -> None:
@@ -195,6 +194,9 @@ class RunJob:
     resume: str | None = None
     resume_inputs: dict[str, dict[str, Any]] = field(default_factory=dict)
     initial_states: dict[str, str] = field(default_factory=dict)
+    #: the study's comparison figure, drawn by this run's process when the parent asks for it after
+    #: the report: this run's folder, the companion's, the figure's path and its title (None: none)
+    compare: tuple[str, str, str, str] | None = None
 
     def to_json(self) -> str:
         """One line of JSON."""
@@ -217,6 +219,7 @@ class RunJob:
                 **{f.name: data[f.name] for f in fields(cls)},
                 "command": tuple(data["command"]),
                 "snapshot_at": tuple(data["snapshot_at"]),
+                "compare": tuple(data["compare"]) if data["compare"] is not None else None,
             }
         )
 
@@ -337,6 +340,9 @@ class StudyOutcome:
     previous
         What became of an earlier run in ``target`` when this one did not finish: ``"untouched"``,
         ``"removed"`` (``discard_previous``), or None (there was none, or the study finished).
+    error
+        Why the study failed when every run finished (its comparison figure could not be drawn); None
+        otherwise (a failed run says why in its report).
     """
 
     status: str
@@ -345,6 +351,7 @@ class StudyOutcome:
     runs: tuple[RunOutcome, ...] = ()
     stopped_by: str | None = None
     previous: str | None = None
+    error: str | None = None
 
     def __post_init__(self) -> None:
         if self.status not in STUDY_STATUSES:
@@ -706,11 +713,38 @@ def _write_failure(exc: OSError, path: Path) -> str:
 
 
 # --------------------------------------------------------------------------------- the child
-def _watch_parent() -> None:
-    """Stop this run (as one SIGINT) when the parent's end of stdin closes: the parent died."""
-    while os.read(0, 4096):  # the raw fd: a buffered reader's lock would block the interpreter's exit
-        pass
-    os.kill(os.getpid(), signal.SIGINT)
+#: what the parent sends the main run's process after its report when the study's comparison figure
+#: is to be drawn there (one line on its stdin)
+_COMPARE_REQUEST = b"compare\n"
+
+
+class _ParentLine:
+    """The parent's end of stdin after the job, read by a thread: a request to draw the comparison
+    figure, or its close. While the run is going, the close means the parent died: the run stops as on
+    one SIGINT; after the report it means no comparison is wanted."""
+
+    def __init__(self) -> None:
+        self.reported = threading.Event()  # set by the main thread once the report is written
+        self.woken = threading.Event()  # a request came, or stdin closed
+        self.compare = False
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        received = b""
+        # the raw fd: a buffered reader's lock would block the interpreter's exit
+        while chunk := os.read(0, 4096):
+            received += chunk
+            if _COMPARE_REQUEST in received:
+                self.compare = True
+                self.woken.set()
+        self.woken.set()
+        if not self.reported.is_set():
+            os.kill(os.getpid(), signal.SIGINT)
+
+    def wants_comparison(self) -> bool:
+        """After the report: wait for the parent's request (True) or its close of stdin (False)."""
+        self.woken.wait()
+        return self.compare
 
 
 def _products_argument(argv: Sequence[str]) -> str | None:
@@ -756,7 +790,7 @@ def child_main() -> int:
     report_fd = job.report_fd
     with StopSignals(raise_on_second=True) as stop:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # blocked by the parent until now
-        threading.Thread(target=_watch_parent, daemon=True).start()
+        parent = _ParentLine()
         system = system_from_dict(job.system)
         results, files, meta = execute_run(
             system,
@@ -793,15 +827,37 @@ def child_main() -> int:
             first_time=float(results.data[0, 0]) if len(results) else None,
             last_time=float(results.data[-1, 0]) if len(results) else None,
         )
-        data = (report.to_json() + "\n").encode("utf-8")
         try:
-            while data:
-                data = data[os.write(report_fd, data) :]
+            parent.reported.set()  # from now on the close of stdin is no stop request
+            _send_line(report_fd, report.to_json())
+            if job.compare is not None and report.ok and parent.wants_comparison():
+                _send_line(report_fd, json.dumps(_draw_compare(products, job.compare)))
         except BrokenPipeError:  # the parent is gone (SIGKILL): the files are in place, nobody to tell
             return 1
         finally:
             os.close(report_fd)
     return 0
+
+
+def _send_line(fd: int, text: str) -> None:
+    """``text`` and a newline, written whole to ``fd``."""
+    data = (text + "\n").encode("utf-8")
+    while data:
+        data = data[os.write(fd, data) :]
+
+
+def _draw_compare(products: RunProducts | None, compare: Sequence[str]) -> dict[str, str]:
+    """Draw the study's comparison figure (``compare``: this run's folder, the companion's, the figure's
+    path and title) and make it durable; ``{"file": name}``, or ``{"error": why}``."""
+    run_dir, companion_dir, path, title = compare
+    try:
+        if products is None:
+            raise OrchestratorError("the study has no products to draw its comparison figure with")
+        drawn = products.compare(Path(run_dir), Path(companion_dir), Path(path), title)
+        fsync_path(drawn)
+    except Exception as exc:  # reported to the parent, which says why the study has no comparison
+        return {"error": f"{type(exc).__name__}: {exc}"}
+    return {"file": drawn.name}
 
 
 # --------------------------------------------------------------------------------- the parent
@@ -884,11 +940,14 @@ class _Child:
         process: RunProcess | None = None,
         products: str | None = None,
         csv: bool = False,
+        compare: tuple[str, str, str, str] | None = None,
     ) -> None:
         from .system import system_to_dict
 
         self.run = run
         self.stopped = 0  # stop signals passed on to the process
+        self.compares = compare is not None  # the process stays after its report, to draw the figure
+        self.received = b""  # what came on the report pipe after the report (the comparison's answer)
         if process is not None and process.products != products:  # started for another study
             process.close()
             process = None
@@ -911,6 +970,7 @@ class _Child:
             resume_inputs=run.resume_inputs,
             initial_states=run.initial_states,
             csv=csv,
+            compare=compare,
         )
         if self.proc.stdin is None:  # Popen(stdin=PIPE) always sets it
             raise OrchestratorError("the run's process has no stdin")
@@ -927,19 +987,70 @@ class _Child:
         if self.proc.poll() is None:
             self.proc.send_signal(signum)
 
+    def _line(self) -> bytes | None:
+        """The next line on the report pipe (without its newline); None: the pipe closed first."""
+        while b"\n" not in self.received:
+            chunk = os.read(self.read_fd, 1 << 16)
+            if not chunk:
+                return None
+            self.received += chunk
+        line, _, self.received = self.received.partition(b"\n")
+        return line
+
     def wait(self) -> RunReport:
-        chunks = []
-        while chunk := os.read(self.read_fd, 1 << 16):
-            chunks.append(chunk)
-        os.close(self.read_fd)
-        code = self.proc.wait()
-        if self.proc.stdin is not None:
-            self.proc.stdin.close()
+        """The run's report. A process that is to draw the comparison figure (``compare``) and reported
+        that its run finished stays, waiting for :meth:`compare` or :meth:`finish`; any other has ended."""
+        line = self._line()
         try:
-            return RunReport.from_json(b"".join(chunks).decode("utf-8"))
+            report = RunReport.from_json((line if line is not None else self.received).decode("utf-8"))
         except (ValueError, ReportError):  # no report, or a cut one
+            code = self.finish()
             how = f"signal {signal.Signals(-code).name}" if code < 0 else f"exit status {code}"
             return RunReport("error", error_text=f"the run's process ended by {how} without reporting")
+        if not (self.compares and report.ok):
+            self.finish()
+        return report
+
+    def compare(self) -> str:
+        """Have the process draw the comparison figure (its job's ``compare``): the file's name.
+
+        Raises
+        ------
+        OrchestratorError
+            It could not be drawn, or the process ended without answering.
+        """
+        try:
+            if self.proc.stdin is None:
+                raise BrokenPipeError
+            self.proc.stdin.write(_COMPARE_REQUEST)
+            self.proc.stdin.flush()
+            line = self._line()
+        except OSError:
+            line = None
+        if line is None:
+            code = self.finish()
+            raise OrchestratorError(
+                f"the main run's process ended (status {code}) before it drew the comparison"
+            )
+        answer = json.loads(line)
+        self.finish()
+        if "error" in answer:
+            raise OrchestratorError(f"the comparison figure was not drawn: {answer['error']}")
+        return str(answer["file"])
+
+    def finish(self) -> int:
+        """Close the pipes (a process waiting to draw the comparison then ends) and wait for the
+        process; its exit status (idempotent)."""
+        if self.read_fd >= 0:
+            os.close(self.read_fd)
+            self.read_fd = -1
+        if not self.compares:  # as before there was a comparison: the process ends, then stdin closes
+            self.proc.wait()
+        if self.proc.stdin is not None:
+            with contextlib.suppress(OSError):
+                self.proc.stdin.close()
+            self.proc.stdin = None
+        return self.proc.wait()
 
 
 def study_output(
@@ -1002,7 +1113,7 @@ def run_study(
         If the study does not finish, remove the previous run in ``out`` too.
     comparison
         ``(companion sub-folder, figure file, title)`` of the figure of the main run against that
-        companion (``products.compare``), drawn by this process.
+        companion (``products.compare``), drawn by the main run's process once every run has finished.
     run_files, run_dirs
         The file names and sub-folders a softarm run writes (what may be replaced in ``out``).
     echo
@@ -1028,6 +1139,9 @@ def run_study(
     StudyOutcome
         How it ended (``"ok"``, ``"failed"``, ``"interrupted"``), where the files are, every run's report.
     """
+    # the comparison figure is drawn by the main run's process, which has what drawing needs imported
+    # and warm, once every run has finished (:meth:`_Child.compare`)
+    drawer: _Child | None = None
     try:
         say = echo or (lambda line: print(line, file=sys.stderr, flush=True))
         derives = load_products(products)  # a wrong reference fails here, before anything is touched
@@ -1052,8 +1166,7 @@ def run_study(
             with stop_requests(stop) as signals, signals.listening(pass_on):
                 staging = output.stage({r.rel: {"scenario": r.label} for r in runs})
                 reports: dict[str, RunReport] = {}
-                # matplotlib imported while the runs step, not after them (the comparison figure's)
-                preimport: threading.Thread | None = None
+                wanted = draw and comparison is not None and derives is not None
                 pending = list(reversed(runs))  # the reference run first, as before
                 while pending and not signals.requested:
                     batch, pending = pending[:jobs], pending[jobs:]
@@ -1068,16 +1181,16 @@ def run_study(
                         # between the two, and those that came before are passed on now
                         mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
                         try:
-                            if preimport is None and draw and comparison is not None and derives is not None:
-                                # started with the stop signals blocked, which it keeps: they reach the
-                                # main thread, which passes them on to the children at once
-                                preimport = threading.Thread(
-                                    target=_warm_compare, args=(derives,), daemon=True
-                                )
-                                preimport.start()
                             ahead = processes.pop(0) if processes else None
+                            compare = None
+                            if wanted and run.rel == "":
+                                rel, name, title = comparison  # type: ignore[misc]  # wanted: given
+                                compare = (str(staging), str(staging / rel), str(staging / name), title)
+                            child = _Child(run, staging, draw, shown, validate, ahead, products, csv, compare)
+                            if compare is not None:
+                                drawer = child
                             with passing:
-                                live.append(_Child(run, staging, draw, shown, validate, ahead, products, csv))
+                                live.append(child)
                             pass_on()
                         finally:
                             signal.pthread_sigmask(signal.SIG_SETMASK, mask)
@@ -1092,14 +1205,15 @@ def run_study(
                     return StudyOutcome("interrupted", out, None, stopped_by=signals.describe())
                 extra: list[str] = []
                 all_ok = len(reports) == len(runs) and all(r.ok for r in reports.values())
-                if preimport is not None:
-                    preimport.join()
-                wanted = draw and comparison is not None and derives is not None
                 # every run stepped to its end and wrote its files: a stop request that came after that
                 # (while they wrote, or now) stops nothing any more; the study is completed and committed
-                if all_ok and wanted:
-                    extra = _draw_comparison(staging, comparison, derives)
-                commits = all_ok
+                failure: str | None = None  # why the study failed although every run finished
+                if all_ok and drawer is not None:
+                    try:
+                        extra = _draw_comparison(staging, comparison[1], drawer)  # type: ignore[index]
+                    except OrchestratorError as exc:
+                        failure = str(exc)
+                commits = all_ok and failure is None
                 outcomes = tuple(_run_outcome(run, reports.get(run.rel), extra) for run in reversed(runs))
                 stopped_by = signals.describe() if signals.requested else None
                 if commits:
@@ -1108,9 +1222,11 @@ def run_study(
                         late = f"{stopped_by} came after every run had finished"
                         say(f"{late}: the results are complete in {out}")
                     return StudyOutcome("ok", out, out, outcomes, stopped_by)
-                interrupted = signals.requested or any(r.status == "interrupted" for r in reports.values())
+                interrupted = failure is None and (
+                    signals.requested or any(r.status == "interrupted" for r in reports.values())
+                )
                 status = "interrupted" if interrupted else "failed"
-                cause = _study_cause(runs, reports, signals)
+                cause = failure or _study_cause(runs, reports, signals)
                 output.partial("interrupted" if interrupted else "error", cause)
                 previous = None
                 if discard_previous:
@@ -1118,10 +1234,12 @@ def run_study(
                     previous = "removed"
                 elif out.exists():
                     previous = "untouched"
-                return StudyOutcome(status, out, staging, outcomes, stopped_by, previous)
+                return StudyOutcome(status, out, staging, outcomes, stopped_by, previous, failure)
     finally:
         for process in processes or ():
             process.close()
+        if drawer is not None:  # not asked to draw (a run failed, an error here): it ends now
+            drawer.finish()
 
 
 def _run_outcome(run: StudyRun, report: RunReport | None, extra: Sequence[str]) -> RunOutcome:
@@ -1151,20 +1269,11 @@ def _warm(prepare: Callable[[], None]) -> None:
         pass
 
 
-def _warm_compare(products: RunProducts) -> None:
-    """Import what the comparison figure needs (in a thread of the parent while the runs step)."""
-    try:
-        if products.warm_compare is not None:
-            products.warm_compare()
-    except Exception:  # imported again where drawn, which reports the error
-        pass
-
-
-def _draw_comparison(staging: Path, comparison: tuple[str, str, str], products: RunProducts) -> list[str]:
-    rel, name, title = comparison
+def _draw_comparison(staging: Path, name: str, drawer: _Child) -> list[str]:
+    """The comparison figure ``name``, drawn by the main run's process ``drawer`` into ``staging``, added
+    to the main run's metadata.json; its name."""
     pause_point(f"write:{name}")
-    path = products.compare(staging, staging / rel, staging / name, title)
-    fsync_path(path)
+    path = staging / drawer.compare()
     # the main run's record lists it with the files the run wrote before (commit adds its checksum)
     from .outdir import read_json
 

@@ -86,14 +86,6 @@ def _warm_run(job_arrived: Callable[[], bool]) -> None:
         warm()
 
 
-def _warm_compare() -> None:
-    """What drawing the comparison figure needs, fonts and mathtext loaded (the parent, while the runs
-    step)."""
-    from .figures import warm
-
-    warm()
-
-
 def _held(system: System) -> dict[str, dict[str, str]]:
     from .held import held_reasons
 
@@ -108,7 +100,6 @@ RUN_PRODUCTS = RunProducts(
     _draw_run_figures,
     _compare,
     warm_run=_warm_run,
-    warm_compare=_warm_compare,
     held=_held,
 )
 #: the reference the engine's runner resolves (:func:`orchestrator.runner.load_products`)

@@ -114,3 +114,82 @@ def test_the_job_and_the_report_are_typed_records_with_a_closed_status() -> None
         {"components": {}}, "default", "/tmp/x", "", True, False, ("softarm", "run"), True, None, 5, True
     )
     assert RunJob.from_json(job.to_json()) == job
+
+
+# ------------------------------------------------------------------- the comparison figure
+#: what drives ``softarm run`` in a process of its own, then says whether that process (the parent of
+#: the runs) ever imported matplotlib
+_RUN_AND_TELL = """
+import json, sys
+from softarm.orchestrator.study.app.cli import main
+status = main(sys.argv[1:])
+print(json.dumps({"status": status, "matplotlib": "matplotlib" in sys.modules}))
+"""
+
+
+def test_the_comparison_figure_is_drawn_by_the_main_runs_process_not_the_parent(
+    tmp_path: Path, plant_fmu: Path, controller_fmu: Path
+) -> None:
+    """The main run's process, which has matplotlib imported and warm for its own figures, draws the
+    study's comparison figure once both runs have finished: the command's own process never imports
+    matplotlib, and the figure is in place and listed in the main run's metadata.json."""
+    out = tmp_path / "results"
+    command = [
+        sys.executable, "-c", _RUN_AND_TELL, "run", "--out", str(out), "--set", "experiment.stop=0.05",
+        "--plant", str(plant_fmu), "--controller", str(controller_fmu),
+    ]  # fmt: skip
+    proc = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT, check=False)
+    told = json.loads(proc.stdout.splitlines()[-1])
+    assert told == {"status": 0, "matplotlib": False}, proc.stderr
+    assert (out / "fig_decoupling.png").is_file()
+    meta = json.loads((out / "metadata.json").read_text(encoding="utf-8"))
+    assert "fig_decoupling.png" in meta["files"] and meta["complete"] is True
+
+
+#: a study's products whose comparison figure cannot be drawn (imported by the parent and the children)
+_BROKEN_PRODUCTS = """
+import dataclasses
+from softarm.orchestrator.study.products import RUN_PRODUCTS
+
+def _compare(run_dir, companion_dir, path, title):
+    raise ValueError("no companion table to compare with")
+
+PRODUCTS = dataclasses.replace(RUN_PRODUCTS, compare=_compare)
+"""
+
+
+def test_a_comparison_figure_that_cannot_be_drawn_fails_the_study_and_says_why(
+    tmp_path: Path, plant_fmu: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Both runs finish, the figure's drawing raises in the main run's process: the study is not put in
+    place but left as a partial folder with both runs' files, the error is named, and no process or
+    pipe is left behind."""
+    from softarm.orchestrator.runner import StudyRun, run_study
+    from softarm.orchestrator.study.app.cli import report_study
+    from softarm.orchestrator.study.runs import load_scenario
+    from softarm.orchestrator.system import apply_overrides
+
+    (tmp_path / "broken_products.py").write_text(_BROKEN_PRODUCTS, encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))  # this process imports the products; the children by
+    monkeypatch.setenv(
+        "PYTHONPATH", os.pathsep.join(filter(None, (str(tmp_path), os.environ.get("PYTHONPATH"))))
+    )
+    system, label = load_scenario("default", plant_fmu.parent)
+    system = apply_overrides(system, ["experiment.stop=0.02"])
+    runs = [StudyRun(system, label, ""), StudyRun(system, "companion", "companion")]
+    said: list[str] = []
+    before = _open_descriptors()
+    outcome = run_study(
+        runs, tmp_path / "results", jobs=2, echo=said.append, products="broken_products:PRODUCTS",
+        comparison=("companion", "fig_compare.png", "A against B"),
+    )  # fmt: skip
+    assert outcome.status == "failed" and all(r.report is not None and r.report.ok for r in outcome.runs)
+    assert outcome.error == (
+        "the comparison figure was not drawn: ValueError: no companion table to compare with"
+    )
+    assert report_study(outcome, said.append) == 1
+    assert f"softarm run: {outcome.error}" in said, said
+    assert not (tmp_path / "results").exists()  # not a complete study: nothing put in place
+    assert outcome.folder is not None and (outcome.folder / "companion" / "exchange.npz").is_file()
+    assert not (outcome.folder / "fig_compare.png").exists()
+    assert _open_descriptors() - before == set()

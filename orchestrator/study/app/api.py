@@ -1378,7 +1378,7 @@ def _raise_unfinished(outcome: StudyOutcome) -> NoReturn:
         f"{r.label} {r.report.status}: {r.report.error_text}"
         for r in outcome.runs
         if r.report is not None and not r.report.ok
-    )
+    ) or (outcome.error or "")
     where = f"the partial results are in {outcome.folder}"
     if outcome.status == "interrupted":
         raise Interrupted(f"{why or f'stopped by {outcome.stopped_by}'} ({where})", partial)

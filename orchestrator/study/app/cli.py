@@ -640,6 +640,8 @@ def report_study(outcome: StudyOutcome, say: Callable[[str], None] | None = None
     if outcome.ok:
         _mention_leftovers(outcome.target, say)
         return EXIT_OK
+    if outcome.error is not None:
+        say(f"softarm run: {outcome.error}")
     say(f"  the partial results are in {outcome.folder} (not a complete run: verify and plot refuse it)")
     if outcome.previous == "removed":
         say(f"  the previous results in {outcome.target} were removed (--discard-previous)")
