@@ -95,8 +95,10 @@ def _line(ax, x: np.ndarray, y: np.ndarray, *args, **kwargs) -> None:
 
 
 def _title(ax, text: str) -> None:
-    # left-aligned, so that the legend fits beside it above the axes
-    ax.set_title(text, loc="left", fontsize=10)
+    # left-aligned, so that the legend fits beside it above the axes; at y = 1 (above the axes, by the
+    # title's pad) as matplotlib's automatic place is for axes without tick labels on top, which it
+    # would find by measuring the axes' every tick label (about a sixth of the time of a figure)
+    ax.set_title(text, loc="left", fontsize=10, y=1.0)
 
 
 def _legend(ax, ncol: int) -> None:
