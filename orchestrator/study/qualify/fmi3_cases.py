@@ -158,11 +158,6 @@ class _Host(Host):
         super().set_state(slave, state)
         slave.qualify_clocked = dict(slave.qualify_kept)
 
-    def same(self, a: list[float], b: list[float]) -> bool:
-        """``==`` of the lists, as the FMI 3.0 cases have always compared (a NaN never equals itself,
-        0.0 equals -0.0), not bit for bit."""
-        return a == b
-
     def lifecycle(self) -> str:
         mode = "Event Mode at each clock activation" if self.event_mode else "Step Mode"
         return f"instantiate, initialisation, steps ({mode}), terminate, free"
@@ -287,7 +282,7 @@ def event_mode(host: _Host, config: dict[str, Any]) -> dict[str, str]:
     plain = host.run(plain_slave, steps)
     call("fmi3Terminate", plain_slave.terminate)
     host.free(plain_slave)
-    if plain != with_events:
+    if not host.same(plain, with_events):
         return _result(
             "FAIL",
             "outputs differ",
