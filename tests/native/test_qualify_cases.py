@@ -1,17 +1,23 @@
-"""The ``fmi`` level's cases judge the same way under FMI 2.0 and FMI 3.0: on the native FMUs of both
-versions (the same C models behind two FMI layers), a run compared with another is compared bit for bit.
+"""The ``fmi`` level's cases judge the same way under FMI 2.0 and FMI 3.0, on the native FMUs of both
+versions (the same C models behind two FMI layers): a run compared with another is compared bit for bit,
+and a case stopped by an unexpected error is one FAIL naming it, never a traceback.
 
-The cases run in this process on the real FMUs: every FMI call is made, only the outputs a run returns
-are replaced by the values under test (the native FMUs refuse a NaN input, and never give -0.0 for 0.0
-on demand), so that what is judged is the comparison itself.
+The comparisons are played in this process on the real FMUs: every FMI call is made, only the outputs a
+run returns are replaced by the values under test (the native FMUs refuse a NaN input, and never give
+-0.0 for 0.0 on demand), so that what is judged is the comparison itself.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
+import zipfile
 from pathlib import Path
 from types import ModuleType
 from typing import Any
+from xml.etree import ElementTree as ET
 
 import pytest
 from softarm.orchestrator.archive import unpack
@@ -90,3 +96,70 @@ def test_both_hosts_compare_through_the_one_bit_for_bit_comparison(version: str)
     assert fmi_cases._same([math.nan, 0.0], [math.nan, 0.0])
     assert not fmi_cases._same([0.0], [-0.0])
     assert not fmi_cases._same([0.0], [0.0, 0.0])
+
+
+# ------------------------------------------------------------------------------ unexpected errors
+def _foreign(fmu: Path, out: Path) -> Path:
+    """A copy of ``fmu`` whose description names another GUID (instantiation token): the binary
+    refuses to instantiate (NULL), on which fmpy raises a plain ``Exception``, not a status error."""
+    key = "instantiationToken" if "Native3" in fmu.stem else "guid"
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename == "modelDescription.xml":
+                root = ET.fromstring(data)
+                assert root.get(key), f"{fmu.name} has no {key}"
+                root.set(key, "{not-this-fmu}")
+                data = ET.tostring(root, encoding="utf-8", xml_declaration=True)
+            dst.writestr(info, data)
+    return out
+
+
+@pytest.fixture(scope="module")
+def foreign(unpacked, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """``version -> the native plant whose description names another GUID``."""
+    folder = tmp_path_factory.mktemp("foreign")
+    return {v: _foreign(unpacked[v, "SoftArmPlant"][0], folder / f"Plant{v[0]}.fmu") for v in VERSIONS}
+
+
+#: what each version's fmpy says when the binary gives no instance
+NO_INSTANCE = {"2.0": "Failed to instantiate model", "3.0": "Failed to instantiate FMU"}
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_case_stopped_by_an_unexpected_error_prints_one_fail_verdict(
+    foreign: dict[str, Path], tmp_path: Path, version: str
+) -> None:
+    fmu = foreign[version]
+    config = {"steps": STEPS, "step": 1e-3, "unpacked": str(unpack(fmu, tmp_path / "unpacked"))}
+    module = _module(version).__name__
+    done = subprocess.run(
+        [sys.executable, "-m", module, "reset", str(fmu), json.dumps(config)],
+        capture_output=True,
+        text=True,
+        timeout=120,  # s: against a hang only; the case ends at its first call
+    )
+    assert done.returncode == 0 and "Traceback" not in done.stdout + done.stderr, done
+    lines = [line for line in done.stdout.splitlines() if not line.startswith("call ")]
+    assert len(lines) == 1, done.stdout  # the verdict, and nothing else
+    result = json.loads(lines[0])
+    assert (result["verdict"], result["value"]) == ("FAIL", "Exception"), result
+    assert result["why"] == f"the case stopped: Exception: {NO_INSTANCE[version]}", result
+    assert any("does not match" in line for line in result["log"]), result  # the FMU's own reason
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_softarm_qualify_reports_the_unexpected_error_in_each_case(
+    foreign: dict[str, Path], fmu_dir: Path, tmp_path: Path, version: str
+) -> None:
+    from softarm.orchestrator.study.qualify import qualify
+
+    report = tmp_path / "report"
+    result = qualify(foreign[version], "plant", report, only=["fmi"], fmu_dir=fmu_dir)
+    cases = [c for c in result.checks if c.level == "fmi" and c.verdict != "N/A"]
+    assert len(cases) >= 10, result.checks
+    why = f"the case stopped: Exception: {NO_INSTANCE[version]}"
+    for c in cases:
+        assert c.verdict == "FAIL" and c.value == "Exception" and c.why.endswith(why), c
+    for name in ("report.json", "report.html", "junit.xml"):
+        assert "Traceback" not in (report / name).read_text(encoding="utf-8"), name

@@ -1,9 +1,10 @@
 """The cases of the ``fmi`` level for an FMI 3.0 FMU, each played in a process of its own.
 
 ``python -m softarm.orchestrator.study.qualify.fmi3_cases CASE FMU CONFIG_JSON`` plays one case as
-:mod:`.fmi_cases` does for FMI 2.0 (the same announcements ``call NAME``, the same JSON line last), in
-FMI 3.0's state machine: Instantiated, Initialization Mode, then Step Mode, or Event Mode first where
-the FMU has clocks (FMI 3.0 needs ``eventModeUsed = true`` for them).
+:mod:`.fmi_cases` does for FMI 2.0, through the same :func:`.fmi_cases.play` (the same announcements
+``call NAME``, the same JSON line last, a FAIL naming an unexpected error), in FMI 3.0's state machine:
+Instantiated, Initialization Mode, then Step Mode, or Event Mode first where the FMU has clocks (FMI 3.0
+needs ``eventModeUsed = true`` for them).
 
 The host steps on the grid ``k * step``. An input clock of constant interval is activated at each
 communication point that is one of its activations (``shift + j * interval``): Event Mode
@@ -23,7 +24,6 @@ unless it crashes, hangs or answers a wrong value with fmi3OK. The cases FMI 2.0
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from typing import Any
@@ -313,15 +313,7 @@ CASES = {
 
 
 def main(argv: list[str]) -> int:
-    case, path, config = argv[0], argv[1], json.loads(argv[2])
-    host = _Host(path, config)
-    try:
-        result = CASES[case](host, config)
-    except _StatusError as exc:
-        result = _result("FAIL", FMI3_NAMES.get(exc.status, str(exc.status)), f"{exc} (expected fmi3OK)")
-    result["log"] = host.log[-20:]
-    print(json.dumps(result), flush=True)
-    return 0
+    return fmi_cases.play(_Host, CASES, argv)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["CASES", "FMI3_NAMES", "CaseCalls", "Host"]
+__all__ = ["CASES", "FMI3_NAMES", "CaseCalls", "Host", "play"]
 
 _REFUSED = 2  # fmi2Discard or worse: the call was refused
 _NAMES = {0: "fmi2OK", 1: "fmi2Warning", 2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal", 5: "fmi2Pending"}
@@ -472,20 +472,29 @@ CASES: dict[str, Callable[[Host, dict[str, Any]], dict[str, str]]] = {
 }
 
 
-def main(argv: list[str]) -> int:
+def play(host_class: type[Host], cases: Mapping[str, Callable[..., dict[str, str]]], argv: list[str]) -> int:
+    """Play the case ``argv[0]`` on the FMU ``argv[1]`` (config: the JSON ``argv[2]``) over a
+    ``host_class`` host and print its verdict as one JSON line, with the last messages of the FMU's log:
+    a refused call and an unexpected error too (FAIL, naming it), never a traceback. The ``main`` of
+    both FMI versions' case modules."""
     case, path, config = argv[0], argv[1], json.loads(argv[2])
-    host: _Host | None = None
+    names = host_class.calls
+    host: Host | None = None
     try:
-        host = _Host(path, config)
-        result = CASES[case](host, config)
+        host = host_class(path, config)
+        result = cases[case](host, config)
     except _StatusError as exc:
-        result = _result("FAIL", _NAMES.get(exc.status, str(exc.status)), f"{exc} (expected fmi2OK)")
+        result = _result("FAIL", names.status(exc.status), f"{exc} (expected {names.status(0)})")
     except Exception as exc:  # fmpy or the FMU raised: the case's verdict, in one line (no traceback)
         text = " ".join(str(exc).split())[:300]
         result = _result("FAIL", type(exc).__name__, f"the case stopped: {type(exc).__name__}: {text}")
     result["log"] = host.log[-20:] if host is not None else []
     print(json.dumps(result), flush=True)
     return 0
+
+
+def main(argv: list[str]) -> int:
+    return play(_Host, CASES, argv)
 
 
 if __name__ == "__main__":
