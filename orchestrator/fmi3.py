@@ -65,7 +65,7 @@ import numpy as np
 
 from .errors import FMULoadError, LogMessage, SlaveCallError
 from .interface import ClockDeclaration, FMUInterface, typed_start
-from .slaves import MAX_WARNINGS, FMUSlaveBase, Variable
+from .slaves import MAX_WARNINGS, FMUSlaveBase, StateCalls, Variable
 from .system import Value
 
 __all__ = ["EXCHANGED_TYPES", "MAX_EVENT_ITERATIONS", "FMI3Slave", "PeriodicClock"]
@@ -80,6 +80,14 @@ EXCHANGED_TYPES: Mapping[str, tuple[str, Any]] = {
 #: the most fmi3UpdateDiscreteStates calls in one Event Mode (an FMU that always needs another update)
 MAX_EVENT_ITERATIONS = 100
 _FATAL = 4
+#: FMI 3.0's FMU-state functions (:class:`FMI3Slave`)
+FMI3_STATE_CALLS = StateCalls(
+    get=("fmi3GetFMUState", "getFMUState"),
+    set=("fmi3SetFMUState", "setFMUState"),
+    free=("fmi3FreeFMUState", "freeFMUState"),
+    serialize=("fmi3SerializeFMUState", "serializeFMUState"),
+    deserialize=("fmi3DeserializeFMUState", "deserializeFMUState"),
+)
 
 
 @dataclass(frozen=True)
@@ -221,6 +229,9 @@ class FMI3Slave(FMUSlaveBase):
         self._start = 0.0
         self._next_event: float | None = None  # a nextEventTime the FMU announced
 
+    #: the functions of FMUSlaveBase's FMU-state methods (get_state ... restore_state)
+    _state_calls = FMI3_STATE_CALLS
+
     def _capabilities(self, interface: FMUInterface) -> Any:
         """The FMU's element of the interface this slave runs; FMULoadError if it has none."""
         if not interface.fmi3 or interface.co_simulation is None:
@@ -353,39 +364,7 @@ class FMI3Slave(FMUSlaveBase):
         self._set_since_step = False
         self._read(self._out, "Step Mode")
 
-    # -- FMU state -----------------------------------------------------------------------
-    def get_state(self) -> Any:
-        """fmi3GetFMUState: a copy of the instance's state (free it with :meth:`free_state`)."""
-        return self._checked("fmi3GetFMUState", self._fmu.getFMUState)
-
-    def set_state(self, state: Any) -> None:
-        """fmi3SetFMUState: the instance back in ``state`` (from :meth:`get_state`). The slave's own
-        records (its mode, a next event time the FMU announced) are not part of an FMU state: set one
-        taken at the same kind of point (after a step)."""
-        self._checked("fmi3SetFMUState", self._fmu.setFMUState, state)
-
-    def free_state(self, state: Any) -> None:
-        """fmi3FreeFMUState."""
-        self._checked("fmi3FreeFMUState", self._fmu.freeFMUState, state)
-
-    def serialize_state(self) -> bytes:
-        """The instance's state now as bytes (fmi3GetFMUState, fmi3SerializeFMUState, then
-        fmi3FreeFMUState): what a snapshot keeps (:mod:`orchestrator.snapshot`)."""
-        state = self.get_state()
-        try:
-            return bytes(self._checked("fmi3SerializeFMUState", self._fmu.serializeFMUState, state))
-        finally:
-            self.free_state(state)
-
-    def restore_state(self, data: bytes) -> None:
-        """The instance back in the state :meth:`serialize_state` gave after a step (of an instance of
-        the same FMU, in any process): fmi3DeserializeFMUState, fmi3SetFMUState, fmi3FreeFMUState."""
-        state = self._checked("fmi3DeserializeFMUState", self._fmu.deserializeFMUState, bytes(data))
-        try:
-            self.set_state(state)
-        finally:
-            self.free_state(state)
-
+    # -- FMU state (FMUSlaveBase's, with FMI3_STATE_CALLS) ------------------------------
     def host_record(self) -> dict[str, Any]:
         """What this slave keeps beside the FMU's state (its mode, the next event time the FMU
         announced, the values it holds between calls): a snapshot keeps it with the state."""
@@ -428,19 +407,6 @@ class FMI3Slave(FMUSlaveBase):
                 self._unzip = None
 
     # -- the calls ------------------------------------------------------------------------
-    def _checked(self, call: str, fn: Any, *args: Any, **kwargs: Any) -> Any:
-        from fmpy.fmi1 import FMICallException
-
-        try:
-            return fn(*args, **kwargs)
-        except FMICallException as exc:
-            self._fatal = self._fatal or exc.status >= _FATAL
-            raise SlaveCallError(call, exc.status) from exc
-        except SlaveCallError:
-            raise
-        except Exception as exc:  # e.g. "Failed to instantiate FMU"
-            raise SlaveCallError(call, 3) from exc
-
     def _set_parameter(self, name: str, value: Value) -> None:
         var = self.variables[name]
         fmi_type = "String" if var.type == "String" else EXCHANGED_TYPES.get(var.type, ("", None))[0]

@@ -269,12 +269,35 @@ class HotCalls:
     fail: Callable[[str, int], SlaveCallError]
 
 
+@dataclass(frozen=True)
+class StateCalls:
+    """The FMU-state functions of one FMI version, each ``(C name, fmpy's method)``: the C name is the
+    one an error names (:class:`~orchestrator.errors.SlaveCallError`)."""
+
+    get: tuple[str, str]
+    set: tuple[str, str]
+    free: tuple[str, str]
+    serialize: tuple[str, str]
+    deserialize: tuple[str, str]
+
+
+#: FMI 2.0's (:class:`FMUSlave`)
+FMI2_STATE_CALLS = StateCalls(
+    get=("fmi2GetFMUstate", "getFMUstate"),
+    set=("fmi2SetFMUstate", "setFMUstate"),
+    free=("fmi2FreeFMUstate", "freeFMUstate"),
+    serialize=("fmi2SerializeFMUstate", "serializeFMUstate"),
+    deserialize=("fmi2DeSerializeFMUstate", "deSerializeFMUstate"),
+)
+
+
 class FMUSlaveBase:
     """What the constructor of every slave of an FMU file does first, whatever its FMI version and
     interface (:class:`FMUSlave`, :class:`~orchestrator.fmi3.FMI3Slave` and their model-exchange
     subclasses): the description read, the interface checked (the subclass's ``_capabilities``), the
     FMU validated, every variable's value reference there, the log set up. The parameters are
-    :class:`FMUSlave`'s.
+    :class:`FMUSlave`'s. And what they share after it: the checked call of an FMI function, and the
+    FMU-state methods over the functions of the slave's FMI version (``_state_calls``).
 
     Raises
     ------
@@ -333,6 +356,64 @@ class FMUSlaveBase:
     def _capabilities(self, interface: FMUInterface) -> Any:
         """The FMU's element of the interface this slave runs; FMULoadError if it has none."""
         raise NotImplementedError
+
+    def _checked(self, call: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+        """``fn(*args, **kwargs)``, fmpy's call of the FMI function ``call``; a refusal (or any error of
+        fmpy's, e.g. "Failed to instantiate model") as the SlaveCallError naming ``call``."""
+        from fmpy.fmi1 import FMICallException
+
+        try:
+            return fn(*args, **kwargs)
+        except FMICallException as exc:
+            self._fatal = self._fatal or exc.status >= 4
+            raise SlaveCallError(call, exc.status) from exc
+        except SlaveCallError:
+            raise
+        except Exception as exc:  # e.g. "Failed to instantiate model"
+            raise SlaveCallError(call, 3) from exc
+
+    # -- FMU state -----------------------------------------------------------------------
+    #: the FMU-state functions of the slave's FMI version
+    _state_calls: StateCalls
+
+    def _state_call(self, function: tuple[str, str], *args: Any) -> Any:
+        """Call the FMU-state ``function`` (of :attr:`_state_calls`) of the instance."""
+        name, method = function
+        return self._checked(name, getattr(self._fmu, method), *args)
+
+    def get_state(self) -> Any:
+        """fmi2GetFMUstate (fmi3GetFMUState): a copy of the instance's state (free it with
+        :meth:`free_state`)."""
+        return self._state_call(self._state_calls.get)
+
+    def set_state(self, state: Any) -> None:
+        """fmi2SetFMUstate (fmi3SetFMUState): the instance back in ``state`` (from :meth:`get_state`).
+        The records of an FMI 3.0 slave (its mode, a next event time the FMU announced) are not part of
+        an FMU state: set one taken at the same kind of point (after a step)."""
+        self._state_call(self._state_calls.set, state)
+
+    def free_state(self, state: Any) -> None:
+        """fmi2FreeFMUstate (fmi3FreeFMUState)."""
+        self._state_call(self._state_calls.free, state)
+
+    def serialize_state(self) -> bytes:
+        """The instance's state now as bytes (fmi2GetFMUstate, fmi2SerializeFMUstate, then
+        fmi2FreeFMUstate; FMI 3.0's likewise): what a snapshot keeps (:mod:`orchestrator.snapshot`)."""
+        state = self.get_state()
+        try:
+            return bytes(self._state_call(self._state_calls.serialize, state))
+        finally:
+            self.free_state(state)
+
+    def restore_state(self, data: bytes) -> None:
+        """The instance back in the state :meth:`serialize_state` gave (of an instance of the same FMU,
+        in any process; of an FMI 3.0 slave, after a step): fmi2DeSerializeFMUstate, fmi2SetFMUstate,
+        fmi2FreeFMUstate (FMI 3.0's likewise)."""
+        state = self._state_call(self._state_calls.deserialize, bytes(data))
+        try:
+            self.set_state(state)
+        finally:
+            self.free_state(state)
 
 
 class FMUSlave(FMUSlaveBase):
@@ -401,6 +482,8 @@ class FMUSlave(FMUSlaveBase):
 
     #: the FMI 2.0 interface this slave runs (the FMU's element ``CoSimulation``)
     kind = "co-simulation"
+    #: the functions of FMUSlaveBase's FMU-state methods (get_state ... restore_state)
+    _state_calls = FMI2_STATE_CALLS
 
     def _capabilities(self, interface: FMUInterface) -> Any:
         """The FMU's element of the interface this slave runs; FMULoadError if it has none."""
@@ -539,19 +622,6 @@ class FMUSlave(FMUSlaveBase):
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         return callbacks
 
-    def _checked(self, call: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
-        from fmpy.fmi1 import FMICallException
-
-        try:
-            return fn(*args, **kwargs)
-        except FMICallException as exc:
-            self._fatal = self._fatal or exc.status >= 4
-            raise SlaveCallError(call, exc.status) from exc
-        except SlaveCallError:
-            raise
-        except Exception as exc:  # e.g. "Failed to instantiate model"
-            raise SlaveCallError(call, 3) from exc
-
     # -- stepping (hot path) -------------------------------------------------------------
     def set_inputs(self, values: np.ndarray) -> None:
         self._in.write(values)
@@ -602,37 +672,6 @@ class FMUSlave(FMUSlaveBase):
         if call == "fmi2DoStep":
             self._fatal = status >= 4
         return SlaveCallError(call, status)
-
-    # -- FMU state -----------------------------------------------------------------------
-    def get_state(self) -> Any:
-        """fmi2GetFMUstate: a copy of the instance's state (free it with :meth:`free_state`)."""
-        return self._checked("fmi2GetFMUstate", self._fmu.getFMUstate)
-
-    def set_state(self, state: Any) -> None:
-        """fmi2SetFMUstate: the instance back in ``state`` (from :meth:`get_state`)."""
-        self._checked("fmi2SetFMUstate", self._fmu.setFMUstate, state)
-
-    def free_state(self, state: Any) -> None:
-        """fmi2FreeFMUstate."""
-        self._checked("fmi2FreeFMUstate", self._fmu.freeFMUstate, state)
-
-    def serialize_state(self) -> bytes:
-        """The instance's state now as bytes (fmi2GetFMUstate, fmi2SerializeFMUstate, then
-        fmi2FreeFMUstate): what a snapshot keeps (:mod:`orchestrator.snapshot`)."""
-        state = self.get_state()
-        try:
-            return bytes(self._checked("fmi2SerializeFMUstate", self._fmu.serializeFMUstate, state))
-        finally:
-            self.free_state(state)
-
-    def restore_state(self, data: bytes) -> None:
-        """The instance back in the state :meth:`serialize_state` gave (of an instance of the same FMU,
-        in any process): fmi2DeSerializeFMUstate, fmi2SetFMUstate, fmi2FreeFMUstate."""
-        state = self._checked("fmi2DeSerializeFMUstate", self._fmu.deSerializeFMUstate, bytes(data))
-        try:
-            self.set_state(state)
-        finally:
-            self.free_state(state)
 
     def set_values(self, values: Mapping[str, Value]) -> None:
         """Set variables by name with fmi2Set<T> (parameters before initialisation, tunable parameters

@@ -270,3 +270,35 @@ def test_verify_judges_a_continued_default_run_as_the_uninterrupted_one(
         ), mine.id
         assert np.array_equal(mine.values, theirs.values, equal_nan=True), mine.id
     assert [c.verdict for c in got].count("PASS") == 9
+
+
+@pytest.mark.parametrize(
+    ("version", "deserialize"), [("2.0", "fmi2DeSerializeFMUstate"), ("3.0", "fmi3DeserializeFMUState")]
+)
+def test_the_state_methods_call_and_name_the_functions_of_the_slaves_version(
+    native_fmus: dict[str, Path], native3_fmus: dict[str, Path], version: str, deserialize: str
+) -> None:
+    from softarm.orchestrator.errors import SlaveCallError
+    from softarm.orchestrator.loader import fmu_slave
+
+    fmu = (native3_fmus if version == "3.0" else native_fmus)["SoftArmPlant"]
+    slave = fmu_slave(fmu, "plant", validate=False)
+    try:
+        slave.bind((), ("q1", "q2"))
+        slave.setup(0.0, 1.0, {})
+        slave.exit_initialization()
+        slave.do_step(0.0, 1e-3)
+        data = slave.serialize_state()
+        slave.do_step(1e-3, 1e-3)
+        after, again = np.zeros(2), np.zeros(2)
+        slave.get_outputs(after)
+        slave.restore_state(data)  # back to t = 1 ms: the same step gives the same outputs
+        slave.do_step(1e-3, 1e-3)
+        slave.get_outputs(again)
+        assert np.array_equal(again, after)  # identity: the same calls from the same state
+        with pytest.raises(SlaveCallError) as refused:
+            slave.restore_state(b"not a state")
+        assert refused.value.call == deserialize, refused.value
+        assert str(refused.value).startswith(f"{deserialize} returned status"), refused.value
+    finally:
+        slave.free()
