@@ -3,9 +3,10 @@
 The study: the default scenario (40 s), a constant external torque on joint 1 from T = 30 s on, its
 size swept over ``--samples`` values (``plant.tau_ext1``, an input no connection drives). From the
 snapshot, each sample restores the state at T and steps 10 s; from 0, each sample steps 40 s, the
-torque coming from a TorquePulse FMU that switches on between T - h and T (the same numbers, which the
-benchmark checks: the two tables are compared bit for bit). Both sweeps run serially in this process
-(``softarm.sweep(serial=True)``), so the figures are the stepping itself, not a cluster's start-up.
+torque coming from a TorquePulse FMU that switches on between T - h and T (``pulsed.toml``; the same
+numbers, which the benchmark checks: the two tables are compared bit for bit). Both sweeps run serially
+in this process (``softarm.sweep(serial=True)``), so the figures are the stepping itself, not a
+cluster's start-up.
 
 Printed: the wall time of the snapshot run (once), of each sweep, per sample, and the saving.
 
@@ -23,36 +24,8 @@ import numpy as np
 
 METRICS = ["q1_err_max_{a:g}_{b:g}", "q1_err_rms_{a:g}_{b:g}", "pihat_err_final", "n_saturated"]
 
-SCENARIO = """
-connections = [
-    "plant.q1 -> controller.q1", "plant.q2 -> controller.q2",
-    "plant.q1dot -> controller.q1dot", "plant.q2dot -> controller.q2dot",
-    "plant.S1 -> controller.S1", "plant.S2 -> controller.S2",
-    "controller.P1a -> plant.P1a", "controller.P1b -> plant.P1b",
-    "controller.P2a -> plant.P2a", "controller.P2b -> plant.P2b",
-    "pulse.tau1 -> plant.tau_ext1",
-]
-[experiment]
-start = 0.0
-stop = {stop!r}
-step = 1e-3
-algorithm = "gauss-seidel"
-order = ["controller", "plant", "pulse"]
-[components.plant]
-fmu = "{{fmus}}/SoftArmPlant{suffix}.fmu"
-[components.plant.parameters]
-q1dot_0 = 1.2566370614359172
-q2dot_0 = 0.9896016858807851
-[components.controller]
-fmu = "{{fmus}}/SoftArmController{suffix}.fmu"
-[components.pulse]
-fmu = "{{fmus}}/TorquePulse{suffix}.fmu"
-[components.pulse.parameters]
-start = {onset!r}
-duration = 1000.0
-[record]
-variables = ["plant.*", "controller.*"]
-"""
+#: the default study with the torque from a TorquePulse FMU (the samples from 0)
+PULSED = Path(__file__).resolve().parent / "pulsed.toml"
 
 
 def main() -> None:
@@ -88,12 +61,10 @@ def main() -> None:
             "windows": [list(window)],
             "grid": {"plant.tau_ext1": torques},
         }
-        scenario = root / "pulsed.toml"
-        suffix = "Native" if args.native else ""
         onset = args.at - 0.5e-3  # between t_(K-1) and t_K: the plant gets the torque from step K on
-        scenario.write_text(SCENARIO.format(stop=args.stop, onset=onset, suffix=suffix), encoding="utf-8")
         whole = {
-            "base": str(scenario),
+            "base": str(PULSED),
+            "set": {"experiment.stop": args.stop, "pulse.start": onset},
             "metrics": metrics,
             "windows": [list(window)],
             "grid": {"pulse.amplitude1": torques},
@@ -102,7 +73,7 @@ def main() -> None:
         from_snapshot = softarm.sweep(late, serial=True, from_snapshot=snapshot, native=args.native)
         late_wall = time.perf_counter() - started
         started = time.perf_counter()
-        from_zero = softarm.sweep(whole, serial=True)
+        from_zero = softarm.sweep(whole, serial=True, native=args.native)
         whole_wall = time.perf_counter() - started
     same = np.array_equal(from_snapshot[metrics].to_numpy(), from_zero[metrics].to_numpy())
     n = args.samples

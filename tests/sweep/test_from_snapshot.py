@@ -36,36 +36,9 @@ METRICS = [
 ]
 TORQUES = [0.0, 0.4, -0.6]
 
-PULSED = """
-connections = [
-    "plant.q1 -> controller.q1", "plant.q2 -> controller.q2",
-    "plant.q1dot -> controller.q1dot", "plant.q2dot -> controller.q2dot",
-    "plant.S1 -> controller.S1", "plant.S2 -> controller.S2",
-    "controller.P1a -> plant.P1a", "controller.P1b -> plant.P1b",
-    "controller.P2a -> plant.P2a", "controller.P2b -> plant.P2b",
-    "pulse.tau1 -> plant.tau_ext1",
-]
-[experiment]
-start = 0.0
-stop = 2.0
-step = 1e-3
-algorithm = "gauss-seidel"
-order = ["controller", "plant", "pulse"]
-[components.plant]
-fmu = "{fmus}/SoftArmPlant.fmu"
-[components.plant.parameters]
-q1dot_0 = 1.2566370614359172
-q2dot_0 = 0.9896016858807851
-[components.controller]
-fmu = "{fmus}/SoftArmController.fmu"
-[components.pulse]
-fmu = "{fmus}/TorquePulse.fmu"
-[components.pulse.parameters]
-start = 0.9995
-duration = 100.0
-[record]
-variables = ["plant.*", "controller.*"]
-"""
+#: the default study with the torque from a TorquePulse FMU, the benchmark's too (the samples from 0)
+PULSED = Path(__file__).resolve().parents[2] / "benchmarks" / "pulsed.toml"
+ONSET = 0.9995  # s: the pulse's start, between t = 0.999 s and the snapshot's 1 s
 
 
 def _sweep(path: Path, out: Path, fmus: Path):
@@ -91,10 +64,9 @@ def _both(snapshot: Path, sweep_file, tmp_path: Path, fmus: Path, names: list[st
         f"metrics = [{metrics}]\nwindows = [{window}]\n"
         f'[grid]\n"plant.tau_ext1" = [{values}]\n'
     )
-    scenario = tmp_path / "pulsed.toml"
-    scenario.write_text(PULSED, encoding="utf-8")
     whole = sweep_file(
-        f'base = "{scenario}"\nmetrics = [{metrics}]\nwindows = [{window}]\n'
+        f'base = "{PULSED}"\nset = {{ "experiment.stop" = 2.0, "pulse.start" = {ONSET!r} }}\n'
+        f"metrics = [{metrics}]\nwindows = [{window}]\n"
         f'[grid]\n"pulse.amplitude1" = [{values}]\n'
     )
     return _sweep(late, tmp_path / "late", fmus), _sweep(whole, tmp_path / "whole", fmus)
