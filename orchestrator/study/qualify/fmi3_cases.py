@@ -1,9 +1,10 @@
 """The cases of the ``fmi`` level for an FMI 3.0 FMU, each played in a process of its own.
 
 ``python -m softarm.orchestrator.study.qualify.fmi3_cases CASE FMU CONFIG_JSON`` plays one case as
-:mod:`.fmi_cases` does for FMI 2.0 (the same announcements ``call NAME``, the same JSON line last), in
-FMI 3.0's state machine: Instantiated, Initialization Mode, then Step Mode, or Event Mode first where
-the FMU has clocks (FMI 3.0 needs ``eventModeUsed = true`` for them).
+:mod:`.fmi_cases` does for FMI 2.0, through the same :func:`.fmi_cases.play` (the same announcements
+``call NAME``, the same JSON line last, a FAIL naming an unexpected error), in FMI 3.0's state machine:
+Instantiated, Initialization Mode, then Step Mode, or Event Mode first where the FMU has clocks (FMI 3.0
+needs ``eventModeUsed = true`` for them).
 
 The host steps on the grid ``k * step``. An input clock of constant interval is activated at each
 communication point that is one of its activations (``shift + j * interval``): Event Mode
@@ -23,7 +24,6 @@ unless it crashes, hangs or answers a wrong value with fmi3OK. The cases FMI 2.0
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from typing import Any
@@ -158,11 +158,6 @@ class _Host(Host):
         super().set_state(slave, state)
         slave.qualify_clocked = dict(slave.qualify_kept)
 
-    def same(self, a: list[float], b: list[float]) -> bool:
-        """``==`` of the lists, as the FMI 3.0 cases have always compared (a NaN never equals itself,
-        0.0 equals -0.0), not bit for bit."""
-        return a == b
-
     def lifecycle(self) -> str:
         mode = "Event Mode at each clock activation" if self.event_mode else "Step Mode"
         return f"instantiate, initialisation, steps ({mode}), terminate, free"
@@ -287,7 +282,7 @@ def event_mode(host: _Host, config: dict[str, Any]) -> dict[str, str]:
     plain = host.run(plain_slave, steps)
     call("fmi3Terminate", plain_slave.terminate)
     host.free(plain_slave)
-    if plain != with_events:
+    if not host.same(plain, with_events):
         return _result(
             "FAIL",
             "outputs differ",
@@ -318,15 +313,7 @@ CASES = {
 
 
 def main(argv: list[str]) -> int:
-    case, path, config = argv[0], argv[1], json.loads(argv[2])
-    host = _Host(path, config)
-    try:
-        result = CASES[case](host, config)
-    except _StatusError as exc:
-        result = _result("FAIL", FMI3_NAMES.get(exc.status, str(exc.status)), f"{exc} (expected fmi3OK)")
-    result["log"] = host.log[-20:]
-    print(json.dumps(result), flush=True)
-    return 0
+    return fmi_cases.play(_Host, CASES, argv)
 
 
 if __name__ == "__main__":
