@@ -767,7 +767,10 @@ def _read_job() -> RunJob | None:
 
 def child_main() -> int:
     """``python -m softarm.orchestrator.runner``: one run, its job on stdin, its report on ``report_fd``."""
-    # what every run needs, imported while the parent still checks the scenario (started ahead)
+    # what every run needs, imported while the parent still checks the scenario (started ahead); the
+    # package versions its metadata.json records are read through importlib.metadata
+    from importlib import metadata  # noqa: F401
+
     from . import master  # noqa: F401
     from .console import progress_bar
 

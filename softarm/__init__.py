@@ -9,13 +9,6 @@ folders: :mod:`softarm.plant` and :mod:`softarm.controller` (the pure model math
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("softarm")
-except PackageNotFoundError:  # a source tree that was never installed
-    __version__ = "0+unknown"
-
 #: the Python API (:mod:`softarm.orchestrator.study.app.api`), imported on first use (a fast `import softarm`)
 _API = (
     "ApiError",
@@ -40,7 +33,13 @@ __all__ = ["__version__", *_API]
 
 
 def __getattr__(name: str) -> object:
-    """The API's names (:mod:`softarm.orchestrator.study.app.api`), imported when first used."""
+    """The API's names (:mod:`softarm.orchestrator.study.app.api`), imported when first used, and
+    ``__version__``, read when first asked for (``importlib.metadata`` alone costs every process that
+    imports softarm, a run's and a sweep worker's too, about 30 ms)."""
+    if name == "__version__":
+        from softarm.orchestrator.provenance import softarm_version
+
+        return softarm_version()
     if name in _API:
         from softarm.orchestrator.study.app import api
 
@@ -49,4 +48,4 @@ def __getattr__(name: str) -> object:
 
 
 def __dir__() -> list[str]:
-    return sorted({*globals(), *_API})
+    return sorted({*globals(), "__version__", *_API})
