@@ -234,10 +234,6 @@ def _parse_rows_fast(body: str, width: int, idx: list[int]) -> np.ndarray | None
     return table[:, idx]
 
 
-def _col(data: np.ndarray, *names: str) -> np.ndarray:
-    return data[:, [EXCHANGE_COLUMNS.index(n) for n in names]]
-
-
 def _window(
     t: np.ndarray, a: float, b: float, T: float, closed: bool = False, ordered: bool = False
 ) -> np.ndarray | slice:
@@ -253,36 +249,46 @@ def _window(
     return (t >= a - eps) & ((t <= b + eps) if closed else (t < b - eps))
 
 
-def _rows(x: np.ndarray, window: np.ndarray | slice) -> np.ndarray:
-    """The rows of ``x`` in ``window`` (:func:`_window`) as a C-ordered array, the layout a mask gives:
-    numpy's sums then add in the same order, so the same bits."""
-    return x[window] if isinstance(window, np.ndarray) else np.ascontiguousarray(x[window])
-
-
 def _ordered(t: np.ndarray) -> bool:
     """Whether the times ascend (never decrease; no NaN), as those of a run do."""
     return bool(np.all(t[1:] >= t[:-1]))
 
 
-def _rms(x: np.ndarray) -> np.ndarray:
-    """Column RMS; NaN for an empty window (the check then fails)."""
-    return np.sqrt(np.mean(x * x, axis=0)) if len(x) else np.full(x.shape[1], np.nan)
+def _rms(x: np.ndarray) -> float:
+    """RMS of the 1-D ``x``; NaN when empty (the check then fails).
+
+    The sum is taken row after row, as numpy's mean over axis 0 of a row-major ``(rows, 2)`` array
+    adds (a running sum: ``np.add.accumulate``), not pairwise as numpy sums one column: the values of
+    the checks as specified on those blocks, bit for bit, whatever the table's layout."""
+    if not x.size:
+        return math.nan
+    return float(np.sqrt(np.add.accumulate(x * x)[-1] / x.size))
 
 
-def _colmax(x: np.ndarray) -> np.ndarray:
-    """Column maximum; NaN for an empty window (the check then fails)."""
-    return np.max(x, axis=0) if len(x) else np.full(x.shape[1], np.nan)
+def _colmax(x: np.ndarray) -> float:
+    """Maximum of the 1-D ``x`` (NaN if it holds one); NaN when empty (the check then fails)."""
+    return float(np.max(x)) if x.size else math.nan
 
 
 def _switches(sd: np.ndarray) -> list[int]:
     return [int(i) + 1 for i in np.flatnonzero(sd[1:] != sd[:-1])]
 
 
+def _steps_of(target: np.ndarray, switches: list[int] | None = None) -> tuple[int, tuple[int, ...], bytes]:
+    """The float64 ``target`` as its stretches: its length, the rows where it changes
+    (:func:`_switches`; given: those of a longer array it begins, whose switches past its end are
+    dropped) and its value (float64 bytes) at the start of each stretch, all that
+    :func:`_first_order` reads of it. Small, and a key for :func:`_ideal_response`."""
+    edges = tuple(i for i in (_switches(target) if switches is None else switches) if i < target.size)
+    return target.size, edges, np.ascontiguousarray(target[[0, *edges]], dtype=np.float64).tobytes()
+
+
 @functools.lru_cache(maxsize=8)
-def _ideal_response(gain: float, start: float, target: bytes) -> np.ndarray:
-    """:func:`_first_order` of the float64 ``target`` given as its bytes, remembered: the runs of a
-    sweep share their stiffness references, and so their ideal response (read-only: it is shared)."""
-    out = _first_order(gain, start, np.frombuffer(target, dtype=np.float64))
+def _ideal_response(gain: float, start: float, steps: tuple[int, tuple[int, ...], bytes]) -> np.ndarray:
+    """:func:`_first_order` of the target given by its stretches (:func:`_steps_of`), remembered: the
+    runs of a sweep share their stiffness references, and so their ideal response (read-only: it is
+    shared)."""
+    out = _stepwise(gain, start, steps)
     out.flags.writeable = False
     return out
 
@@ -297,11 +303,16 @@ def _first_order(gain: float, start: float, target: np.ndarray) -> np.ndarray:
     that returns its own input returns it at every later step of the same target, so the rest of that
     stretch is filled with it (the same bits as stepping on, in a fraction of the time).
     """
-    out = np.empty(target.size + 1)
+    return _stepwise(gain, start, _steps_of(np.asarray(target, dtype=np.float64)))
+
+
+def _stepwise(gain: float, start: float, steps: tuple[int, tuple[int, ...], bytes]) -> np.ndarray:
+    """:func:`_first_order` of the target given by its stretches (:func:`_steps_of`)."""
+    size, inner, values = steps
+    out = np.empty(size + 1)
     out[0] = value = start
-    edges = [0, *(int(i) + 1 for i in np.flatnonzero(target[1:] != target[:-1])), target.size]
-    for a, b in itertools.pairwise(edges):
-        sd = float(target[a])
+    edges = [0, *inner, size]
+    for (a, b), sd in zip(itertools.pairwise(edges), np.frombuffer(values).tolist(), strict=True):
         column = []
         for _ in range(b - a):
             new = value - gain * (value - sd)
@@ -363,12 +374,16 @@ def run_checks(
     T = cp.T
     t = a[:, 0]
     t0, t1 = float(t[0]), float(t[-1])
-    q = _col(a, "q1", "q2")
-    qt = _col(a, "q1d", "q2d") - q
-    S = _col(a, "S1", "S2")
-    Sd = _col(a, "Sd1", "Sd2")
-    P = _col(a, "P1a", "P1b", "P2a", "P2b")
-    ratio = a[:, 15:] / pt
+    # per column (views of ``a``: contiguous in a column-major table, as a sweep's is), with the
+    # operations numpy applies to each column of the row-major (rows, 2) blocks these checks are
+    # specified on (:func:`_rms`): the values do not depend on the table's memory layout
+    col = {name: a[:, j] for j, name in enumerate(EXCHANGE_COLUMNS)}
+    q = (col["q1"], col["q2"])
+    qt = (col["q1d"] - q[0], col["q2d"] - q[1])
+    S = (col["S1"], col["S2"])
+    Sd = (col["Sd1"], col["Sd2"])
+    P = tuple(col[name] for name in ("P1a", "P1b", "P2a", "P2b"))
+    ratio = [col[f"pihat{j + 1}"] / pt[j] for j in range(len(pt))]
     results: list[CheckResult] = []
     # half a sample of tolerance: a run to t0 + 40 s whose last logged time has rounding noise is long enough
     short = (
@@ -380,9 +395,8 @@ def run_checks(
     # AC1 / AC2: windowed RMS of the tracking error.
     edges = [t0 + 10.0 * i for i in range(5)]
     ordered = _ordered(t)
-    rms = np.array(
-        [_rms(_rows(qt, _window(t, edges[i], edges[i + 1], T, ordered=ordered))) for i in range(4)]
-    )
+    windows = [_window(t, edges[i], edges[i + 1], T, ordered=ordered) for i in range(4)]
+    rms = np.array([[_rms(x[w]) for x in qt] for w in windows])
     r1 = rms[3] / rms[0]
     results.append(
         CheckResult(
@@ -412,7 +426,8 @@ def run_checks(
     )
 
     # AC3: max tracking error on [30, 40].
-    m3 = _colmax(np.abs(_rows(qt, _window(t, t0 + 30.0, t0 + 40.0, T, closed=True, ordered=ordered))))
+    w3 = _window(t, t0 + 30.0, t0 + 40.0, T, closed=True, ordered=ordered)
+    m3 = np.array([_colmax(np.abs(x[w3])) for x in qt])
     results.append(
         CheckResult(
             "AC3",
@@ -426,11 +441,13 @@ def run_checks(
     )
 
     # AC4: relative stiffness error outside [t_s, t_s + 2 s) of every switch and of t = 0.
-    sw_idx = sorted({0, *_switches(Sd[:, 0]), *_switches(Sd[:, 1])})
+    switches = [_switches(sd) for sd in Sd]
+    sw_idx = sorted({0, *switches[0], *switches[1]})
     keep = np.ones(len(t), dtype=bool)
     for i in sw_idx:
         keep[_window(t, float(t[i]), float(t[i]) + 2.0, T, ordered=ordered)] = False
-    e4 = _colmax(np.abs(S[keep] - Sd[keep]) / Sd[keep])
+    # elementwise over every row, then the rows kept: the same values as on the rows kept alone
+    e4 = np.array([_colmax((np.abs(s - sd) / sd)[keep]) for s, sd in zip(S, Sd, strict=True)])
     results.append(
         CheckResult(
             "AC4",
@@ -449,11 +466,11 @@ def run_checks(
     # AC5: time from each S_d step to entering the 5 % band of the step.
     times: list[list[float]] = [[], []]
     for j in range(2):
-        idx = _switches(Sd[:, j])
+        idx = switches[j]
         for n_sw, i in enumerate(idx):
             stop = idx[n_sw + 1] if n_sw + 1 < len(idx) else len(t)
-            new, old = Sd[i, j], Sd[i - 1, j]
-            inside = np.flatnonzero(np.abs(S[i:stop, j] - new) <= 0.05 * abs(new - old))
+            new, old = Sd[j][i], Sd[j][i - 1]
+            inside = np.flatnonzero(np.abs(S[j][i:stop] - new) <= 0.05 * abs(new - old))
             times[j].append(float(t[i + inside[0]] - t[i]) if inside.size else math.inf)
     flat5 = times[0] + times[1]
     results.append(
@@ -471,13 +488,13 @@ def run_checks(
 
     # AC6: distance to the ideal discrete first-order response.
     ks = np.asarray(cp.K_s)
-    Sf = np.empty_like(S)
-    Sf[0] = cp.S_init
-    for j in range(Sf.shape[1]):
-        Sf[:, j] = _ideal_response(
-            float(T * ks[j]), float(Sf[0, j]), np.ascontiguousarray(Sd[:-1, j]).tobytes()
-        )
-    e6 = np.max(np.abs(S - Sf), axis=0)
+    start = np.empty(2)
+    start[:] = cp.S_init
+    e6 = np.empty(2)
+    for j in range(2):
+        target = Sd[j][:-1]
+        ideal = _ideal_response(float(T * ks[j]), float(start[j]), _steps_of(target, switches[j]))
+        e6[j] = np.max(np.abs(S[j] - ideal))
     results.append(
         CheckResult(
             "AC6",
@@ -506,7 +523,8 @@ def run_checks(
         b = np.asarray(run_b, dtype=float)
         if b.shape != a.shape or np.max(np.abs(b[:, 0] - t)) > 0.5 * T:
             raise AcceptanceError(f"run B (shape {b.shape}) is not on run A's time grid (shape {a.shape})")
-        e7 = np.max(np.abs(q - _col(b, "q1", "q2")), axis=0)
+        qb = (b[:, EXCHANGE_COLUMNS.index("q1")], b[:, EXCHANGE_COLUMNS.index("q2")])
+        e7 = np.array([np.max(np.abs(qa - qo)) for qa, qo in zip(q, qb, strict=True)])
         results.append(
             CheckResult(
                 "AC7",
@@ -519,9 +537,9 @@ def run_checks(
         )
 
     # AC8: physical pressures.
-    pj = [P[:, 0:2], P[:, 2:4]]
-    pmin = tuple(float(p.min()) / _BAR for p in pj)
-    pmax = tuple(float(p.max()) / _BAR for p in pj)
+    pj = [P[0:2], P[2:4]]
+    pmin = tuple(float(np.minimum(*(p.min() for p in pair))) / _BAR for pair in pj)
+    pmax = tuple(float(np.maximum(*(p.max() for p in pair))) / _BAR for pair in pj)
     ok8 = min(pmin) >= 0.2 and max(pmax) <= 4.0 and not n_nu_clamped and not n_saturated
     counters = "" if n_nu_clamped is None else f"; {n_nu_clamped} clamped, {n_saturated} clipped"
     results.append(
@@ -537,8 +555,8 @@ def run_checks(
     )
 
     # AC9: parameter estimates.
-    lo, hi = float(ratio.min()), float(ratio.max())
-    g4, g8 = float(ratio[-1, 3]), float(ratio[-1, 7])
+    lo, hi = float(np.min([r.min() for r in ratio])), float(np.max([r.max() for r in ratio]))
+    g4, g8 = float(ratio[3][-1]), float(ratio[7][-1])
     in_range = lo >= 0.8 and hi <= 1.2
     ok9 = in_range and abs(g4 - 1.0) <= 0.02 and abs(g8 - 1.0) <= 0.02
     # the end ratios are specified at t0 + 40 s (the estimates start at 0.85 and converge over the run):
@@ -563,7 +581,7 @@ def run_checks(
     )
 
     # AC10: model validity (margin to the joint range).
-    marg = tuple(float(min(np.min(q[:, i] - ranges[i][0]), np.min(ranges[i][1] - q[:, i]))) for i in range(2))
+    marg = tuple(float(min(np.min(q[i] - ranges[i][0]), np.min(ranges[i][1] - q[i]))) for i in range(2))
     results.append(
         CheckResult(
             "AC10", "distance of q to the ends of [q_lo, q_hi]", marg, ">= 0.30 rad", min(marg) >= 0.30, "rad"

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...controller.parameters import ControllerParameters
-from .acceptance import CheckResult, _ordered, _rows, _window, run_checks
+from .acceptance import CheckResult, _ordered, _window, run_checks
 from .direct import EXCHANGE_COLUMNS
 
 __all__ = ["METRICS", "Evaluation", "default_windows", "evaluate", "metric_names"]
@@ -137,20 +137,21 @@ def evaluate(
     t = a[:, 0]
     t0, t1 = float(t[0]), float(t[-1])
     metrics: dict[str, float] = {}
-    err = a[:, [EXCHANGE_COLUMNS.index("q1d"), EXCHANGE_COLUMNS.index("q2d")]]
-    err = err - a[:, [EXCHANGE_COLUMNS.index("q1"), EXCHANGE_COLUMNS.index("q2")]]
+    # per column (1-D): as the rows of a row-major (rows, 2) block give them, whatever the layout of ``a``
+    err = [a[:, EXCHANGE_COLUMNS.index(f"q{i}d")] - a[:, EXCHANGE_COLUMNS.index(f"q{i}")] for i in (1, 2)]
     ordered = _ordered(t)
     for w in windows or default_windows(t0, t1):
-        sel = _rows(err, _window(t, w[0], w[1], cp.T, closed=True, ordered=ordered))
+        window = _window(t, w[0], w[1], cp.T, closed=True, ordered=ordered)
         tag = _window_tag(w)
         for i in range(2):
-            e = sel[:, i]
+            e = err[i][window]
             metrics[f"q{i + 1}_err_max_{tag}"] = float(np.max(np.abs(e))) if e.size else math.nan
             metrics[f"q{i + 1}_err_rms_{tag}"] = float(np.sqrt(np.mean(e * e))) if e.size else math.nan
     by_id = {c.id: c for c in checks}
     metrics["S1_err_settled"], metrics["S2_err_settled"] = (v / 100.0 for v in by_id["AC4"].values)
-    pressures = a[:, [EXCHANGE_COLUMNS.index(n) for n in ("P1a", "P1b", "P2a", "P2b")]]
-    metrics["P_max"], metrics["P_min"] = float(pressures.max()), float(pressures.min())
+    pressures = [a[:, EXCHANGE_COLUMNS.index(n)] for n in ("P1a", "P1b", "P2a", "P2b")]
+    metrics["P_max"] = float(np.max([p.max() for p in pressures]))
+    metrics["P_min"] = float(np.min([p.min() for p in pressures]))
     metrics["n_saturated"] = math.nan if saturated is None else float(saturated)
     metrics["n_nu_clamped"] = math.nan if clamped is None else float(clamped)
     metrics["saturated"] = math.nan if saturated is None else float(saturated > 0)

@@ -180,13 +180,16 @@ def _parameters(system: System, role: str) -> Mapping[str, Any]:
 
 
 # --------------------------------------------------------------------------------- exchange
-def exchange_from_results(results: Results, system: System) -> np.ndarray:
+def exchange_from_results(results: Results, system: System, column_major: bool = False) -> np.ndarray:
     """The the exchange format (docs/model.md) exchange table of a run of the arm loop.
 
     Row k holds q_k (plant outputs at t_k), the references and P_k the controller computed at t_k,
     the Pi_hat used for P_k, and ``S_k = 2 K R (l_a(q_k) P_ka + l_b(q_k) P_kb)``: the true stiffness at
     the sampled posture with the pressures applied on [t_k, t_k+1), from the plant's muscle parameters.
     (The plant's own S output at t_k is the one behind P_k-1, as a sensor would see it.)
+
+    ``column_major``: the table in column-major (Fortran) order, each column contiguous, as the
+    metrics read it (:func:`.metrics.evaluate`, the same values in either layout); else row-major.
     """
     from ...plant.actuator import pair_stiffness
     from .direct import EXCHANGE_COLUMNS
@@ -206,16 +209,17 @@ def exchange_from_results(results: Results, system: System) -> np.ndarray:
         raise StudyError(f"the run did not record {missing}, which the exchange format needs")
     import numpy as np
 
-    out = np.empty((len(results), len(EXCHANGE_COLUMNS)))
-    for j, name in enumerate(EXCHANGE_COLUMNS):
-        if name in sources:
-            out[:, j] = results[sources[name]] if name != "t" else results.time
+    # one contiguous row per exchange column: each written in one pass, and read so by the stiffness
+    columns = np.empty((len(EXCHANGE_COLUMNS), len(results)))
+    where = {name: j for j, name in enumerate(EXCHANGE_COLUMNS)}
+    for name, source in sources.items():
+        columns[where[name]] = results[source]
     arm = plant_parameters(system)
     for i, muscle in ((1, arm.joint1), (2, arm.joint2)):
-        qi, pa, pb = results[sources[f"q{i}"]], results[f"{CONTROLLER}.P{i}a"], results[f"{CONTROLLER}.P{i}b"]
+        qi, pa, pb = (columns[where[n]] for n in (f"q{i}", f"P{i}a", f"P{i}b"))
         # elementwise: the same operations in the same order as for one float, so the same bits
-        out[:, EXCHANGE_COLUMNS.index(f"S{i}")] = pair_stiffness(qi, pa, pb, muscle)  # type: ignore[arg-type]
-    return out
+        columns[where[f"S{i}"]] = pair_stiffness(qi, pa, pb, muscle)  # type: ignore[arg-type]
+    return columns.T if column_major else np.ascontiguousarray(columns.T)
 
 
 def exchange_file(directory: Path) -> Path | None:

@@ -72,14 +72,80 @@ def test_the_ideal_first_order_response_is_the_plain_recurrence(run_a) -> None:
     """AC6's ideal response, stepped until it holds still at each stiffness reference and remembered,
     equals the plain recurrence S_f[k+1] = S_f[k] - T K_s (S_f[k] - S_d[k]) bit for bit."""
     import numpy as np
-    from softarm.orchestrator.study.acceptance import _first_order, _ideal_response
+    from softarm.orchestrator.study.acceptance import _first_order, _ideal_response, _steps_of, _switches
     from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
 
-    sd = run_a[:-1, EXCHANGE_COLUMNS.index("Sd1")]
+    column = run_a[:, EXCHANGE_COLUMNS.index("Sd1")]
+    sd = column[:-1]
     for gain in (5e-3, 0.5, 1.0, 1.9, 1e-12):
         plain = [5.0]
         for target in sd.tolist():
             plain.append(plain[-1] - gain * (plain[-1] - target))
         fast = _first_order(gain, 5.0, sd)
         assert np.array_equal(fast.view(np.int64), np.array(plain).view(np.int64)), gain
-        assert np.array_equal(_ideal_response(gain, 5.0, sd.tobytes()), fast)
+        # keyed by the stretches of the target, those of the whole column cut to its length
+        assert _steps_of(sd, _switches(column)) == _steps_of(sd)
+        assert np.array_equal(_ideal_response(gain, 5.0, _steps_of(sd)), fast)
+
+
+def test_the_ideal_response_is_remembered_per_reference(run_a) -> None:
+    """The remembered ideal response belongs to its stiffness reference: a reference that changes
+    anywhere (its value in one stretch, or the row of one step) is another key, with its own response."""
+    import numpy as np
+    from softarm.orchestrator.study.acceptance import _first_order, _ideal_response, _steps_of, _switches
+    from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
+
+    sd = run_a[:-1, EXCHANGE_COLUMNS.index("Sd1")].copy()
+    step = _switches(sd)[0]
+    later = sd.copy()
+    later[step : step + 7] = sd[step - 1]  # the first step 7 rows later
+    higher = sd.copy()
+    higher[step:] += 0.5 * (sd[step] - sd[step - 1])  # a higher value after the first step
+    keys = {_steps_of(x) for x in (sd, later, higher)}
+    assert len(keys) == 3
+    for x in (sd, later, higher):
+        remembered = _ideal_response(5e-3, 5.0, _steps_of(x))
+        assert np.array_equal(remembered, _first_order(5e-3, 5.0, x))  # exact: the same recurrence
+    assert not np.array_equal(
+        _ideal_response(5e-3, 5.0, _steps_of(later)), _ideal_response(5e-3, 5.0, _steps_of(sd))
+    )
+
+
+def test_the_checks_do_not_depend_on_the_tables_layout(run_a) -> None:
+    """A column-major exchange table (as a sweep's sample makes it) gives every check and metric of the
+    row-major one bit for bit; the windowed RMS is numpy's mean over axis 0 of the row-major (rows, 2)
+    block of the window (a running sum), as the checks were specified, not the pairwise sum of one
+    column."""
+    import numpy as np
+    from softarm.orchestrator.study.acceptance import _rms, _window
+    from softarm.orchestrator.study.direct import EXCHANGE_COLUMNS
+
+    noisy = run_a * (1.0 + 1e-3 * np.random.default_rng(7).standard_normal(run_a.shape))
+    noisy[:, 0] = run_a[:, 0]
+    for table in (run_a, noisy):
+        rows = evaluate(np.ascontiguousarray(table), counters=(0, 0))
+        columns = evaluate(np.asfortranarray(table), counters=(0, 0))
+        assert _bits(rows) == _bits(columns)  # every value exact, NaN where NaN
+    j = [EXCHANGE_COLUMNS.index(n) for n in ("q1d", "q2d", "q1", "q2")]
+    err = np.ascontiguousarray(noisy[:, j[:2]] - noisy[:, j[2:]])  # row-major (rows, 2)
+    window = _window(noisy[:, 0], 0.0, 10.0, 1e-3, ordered=True)
+    x = np.ascontiguousarray(err[window])
+    block = np.sqrt(np.mean(x * x, axis=0))
+    assert block.tolist() != np.sqrt([np.mean(x[:, i] * x[:, i]) for i in range(2)]).tolist()  # pairwise
+    assert [_rms(np.asfortranarray(err)[:, i][window]) for i in range(2)] == block.tolist()
+
+
+def _bits(evaluation):
+    """Every check and metric of ``evaluation`` with its floats as their bit patterns (NaN included)."""
+    import dataclasses
+
+    import numpy as np
+
+    def bits(v: float) -> int:
+        return int(np.float64(v).view(np.int64))
+
+    checks = (
+        [dataclasses.replace(c, values=()) for c in evaluation.checks],
+        [tuple(bits(v) for v in c.values) for c in evaluation.checks],
+    )
+    return checks, {k: bits(v) for k, v in evaluation.metrics.items()}

@@ -74,3 +74,24 @@ def test_no_subset_without_the_outputs_the_metrics_need(sweep, tmp_path) -> None
     )
     assert metric_record(other) is None
     assert metric_record(dataclasses.replace(system, components=system.components[:1])) is None
+
+
+def test_the_exchange_table_of_a_sample_is_the_run_s_in_either_layout(sweep) -> None:
+    """A sample's exchange table is built column by column (column-major, as its metrics read it):
+    the values of the row-major table of the same results, bit for bit."""
+    import numpy as np
+    from softarm.orchestrator.study.runs import exchange_from_results
+    from softarm.orchestrator.study.sweep.task import apply_values
+    from softarm.orchestrator.table import Results
+
+    spec, base, samples = sweep
+    job = make_job(base, spec.base, spec.metrics, spec.windows, True)
+    values = spec.expand(samples[0].values)
+    kept = run_sample(job, "t", samples[0].id, values).results
+    system = apply_values(base, values)  # the sample's plant: the stiffness column depends on it
+    results = Results(tuple(kept["columns"]), (None,) * len(kept["columns"]), kept["data"])
+    rows = exchange_from_results(results, system)
+    columns = exchange_from_results(results, system, column_major=True)
+    assert rows.flags.c_contiguous and columns.flags.f_contiguous
+    assert np.array_equal(rows.view(np.int64), columns.view(np.int64))
+    assert np.array_equal(kept["exchange"].view(np.int64), rows.view(np.int64))

@@ -521,7 +521,7 @@ def _simulate(
         kept = {"columns": list(results.columns), "data": results.data}
     if results.error is not None:
         raise _SampleFailedError(results.error, kept)
-    exchange = exchange_from_results(results, system)
+    exchange = exchange_from_results(results, system, column_major=True)
     if kept is not None:
         kept["exchange"] = exchange
     counters = None
