@@ -422,9 +422,12 @@ def run_sweep(
         progress = Progress(len(samples), len(done), stream)
         recorder = _Recorder(output, digest, source, first, dict(done), progress)
         info: dict[str, Any] = {"mode": "serial" if serial else "dask", "journal_sha256": digest}
-        # what the table is written with, imported while the samples run (a Dask sweep's process waits)
-        warming = threading.Thread(target=_import, args=(_TABLE_MODULES,), name="softarm-sweep-imports")
-        warming.start()
+        # what the table is written with, imported while the samples run (a Dask sweep's process waits);
+        # on Dask once the workers have a batch of samples each: before, the import would hold the GIL
+        # while this process starts the workers, imports Dask and schedules the first samples
+        warming = _Warming(_TABLE_MODULES)
+        if serial or not todo:
+            warming.start()
         started = time.perf_counter()
         interrupted = False
         try:
@@ -453,6 +456,7 @@ def run_sweep(
                         spec.expand,
                         token,
                         closing,
+                        warming.start,
                     )
             finally:
                 recorder.close()
@@ -537,6 +541,22 @@ def _import(modules: Sequence[str]) -> None:
     for name in modules:
         with contextlib.suppress(ImportError):
             importlib.import_module(name)
+
+
+class _Warming:
+    """:func:`_import` of ``modules`` in a thread of its own, started once (:meth:`start`, again: a
+    no-op) and joined if it was (:meth:`join`)."""
+
+    def __init__(self, modules: Sequence[str]) -> None:
+        self.thread = threading.Thread(target=_import, args=(modules,), name="softarm-sweep-imports")
+
+    def start(self) -> None:
+        if self.thread.ident is None:
+            self.thread.start()
+
+    def join(self) -> None:
+        if self.thread.ident is not None:
+            self.thread.join()
 
 
 @contextlib.contextmanager
@@ -679,10 +699,12 @@ def _run_dask(
     expand: Callable,
     stop: StopSignals,
     closing: list[threading.Thread],
+    ready: Callable[[], None] = lambda: None,
 ) -> bool:
     """Run the samples on Dask; True if a stop request stopped it (the batches in flight are then
     cancelled). Fills ``info`` for metadata.json; appends to ``closing`` the thread that closes the
-    client and the local cluster (join it before the sweep returns).
+    client and the local cluster (join it before the sweep returns); calls ``ready()`` (again and
+    again) once the batches sized by the first samples' time are submitted.
 
     ``stop`` is polled while the samples run. While the cluster starts or is connected to (calls that
     poll nothing), a stop signal raises ``KeyboardInterrupt`` at once (:meth:`StopSignals.raising`).
@@ -944,6 +966,8 @@ def _run_dask(
                         nthreads(again=True)
                         recycled += 1
             top_up()
+            if durations:  # the batches by the samples' time are on their way: the workers are busy
+                ready()
         take_streamed()  # finished before the stop: results
         info["recycled_workers"] = recycled
         info["batches"] = next(submitted)  # Dask tasks, each a batch of samples
