@@ -9,6 +9,7 @@ the figures.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from collections.abc import Mapping
@@ -160,7 +161,27 @@ def plant_parameters(system: System):  # -> plant.parameters.ArmParameters
 
 
 def controller_parameters(system: System):  # -> controller.parameters.ControllerParameters
-    """The controller's parameters: FMU defaults overridden by the scenario's values."""
+    """The controller's parameters: FMU defaults overridden by the scenario's values (made once per
+    set of values and start time, :func:`_controller`)."""
+    start = system.experiment.start
+    return _controller(_values_key(_parameters(system, CONTROLLER)), repr(start), start)
+
+
+#: a parameter's name, its type's name, its ``repr`` and its value
+_Keyed = tuple[tuple[str, str, str, Any], ...]
+
+
+def _values_key(values: Mapping[str, Any]) -> _Keyed:
+    """``values`` as a key that tells apart what compares equal but differs (``1``, ``1.0`` and
+    ``True``; ``0.0`` and ``-0.0``): name, type, ``repr`` and value of each, in name order."""
+    return tuple(sorted((name, type(v).__name__, repr(v), v) for name, v in values.items()))
+
+
+@functools.lru_cache(maxsize=64)
+def _controller(key: _Keyed, start_repr: str, start: float):  # -> ControllerParameters
+    """The controller's parameters of the values ``key`` (:func:`_values_key`) and the run's start
+    time (with its ``repr``, in the key), remembered (frozen: shared): the samples of a sweep share a
+    few controllers, and building one (its validation) costs about 0.1 ms."""
     from ...fmus.controller_fmu import (
         BOOLEAN_PARAMETERS,
         INTEGER_PARAMETERS,
@@ -171,8 +192,8 @@ def controller_parameters(system: System):  # -> controller.parameters.Controlle
 
     values: dict[str, Any] = {row[0]: row[1] for row in REAL_PARAMETERS + STRING_PARAMETERS}
     values |= {row[0]: row[1] for row in INTEGER_PARAMETERS + BOOLEAN_PARAMETERS}
-    values |= {k: v for k, v in _parameters(system, CONTROLLER).items() if k in values}
-    return parameters_from_values(values, system.experiment.start)
+    values |= {k: v for k, _, _, v in key if k in values}
+    return parameters_from_values(values, start)
 
 
 def _parameters(system: System, role: str) -> Mapping[str, Any]:

@@ -95,3 +95,27 @@ def test_the_exchange_table_of_a_sample_is_the_run_s_in_either_layout(sweep) -> 
     assert rows.flags.c_contiguous and columns.flags.f_contiguous
     assert np.array_equal(rows.view(np.int64), columns.view(np.int64))
     assert np.array_equal(kept["exchange"].view(np.int64), rows.view(np.int64))
+
+
+def test_the_controller_s_parameters_are_made_once_per_set_of_values(sweep) -> None:
+    """The controller's parameters are remembered by their values and the start time: the same values
+    give the same (frozen) object; any that changes, also one that compares equal but differs in sign
+    (``0.0`` and ``-0.0``), gives its own, built from it."""
+    import dataclasses
+
+    from softarm.orchestrator.study.runs import controller_parameters
+    from softarm.orchestrator.study.sweep.task import apply_values
+
+    _, base, _ = sweep
+    measured, again, estimate = (
+        apply_values(base, {"controller.stiffness_source": source})
+        for source in ("measured", "measured", "estimate")
+    )
+    assert measured is not again and controller_parameters(measured) is controller_parameters(again)
+    assert controller_parameters(measured).stiffness_source == "measured"
+    assert controller_parameters(estimate).stiffness_source == "estimate"
+    slower = apply_values(base, {"controller.K_s1": 4.0})
+    assert controller_parameters(slower).K_s[0] == 4.0 and controller_parameters(base).K_s[0] != 4.0
+    for start in (0.0, -0.0):
+        system = dataclasses.replace(base, experiment=dataclasses.replace(base.experiment, start=start))
+        assert str(controller_parameters(system).t_start) == str(start)
