@@ -37,6 +37,9 @@ __all__ = ["START_TIMEOUT_S", "WorkerStartError", "launch_workers", "local_clust
 
 #: s: the longest the cluster waits for its workers to connect (imports on a busy machine are slow)
 START_TIMEOUT_S = 180.0
+#: s: how often it looks whether they have; the samples start on average half of it after the last
+#: one connected
+_WAIT_POLL_S = 0.01
 
 
 class WorkerStartError(RuntimeError):
@@ -139,7 +142,7 @@ def _start(workers: int, preload: tuple[str, ...], launched: Launched | None) ->
             silence_logs=logging.CRITICAL,  # shutdown chatter; failures are in the rows
         )
         client = Client(cluster)
-        _wait_for_workers(cluster, client, workers)
+        _wait_for_workers(cluster, workers)
     except BaseException:
         if client is not None:
             client.close()
@@ -174,13 +177,14 @@ def start_dashboard(cluster: SpecCluster) -> bool:
     return True
 
 
-def _wait_for_workers(cluster: SpecCluster, client: Any, workers: int) -> None:
+def _wait_for_workers(cluster: SpecCluster, workers: int) -> None:
     """Return when ``workers`` workers have connected; raise :class:`WorkerStartError` as soon as one
     process has exited, or after :data:`START_TIMEOUT_S`."""
     import time
 
     deadline = time.monotonic() + START_TIMEOUT_S
-    while len(client.nthreads()) < workers:
+    # the scheduler runs in this process: its table of workers, read without a round trip to it
+    while len(cluster.scheduler.workers) < workers:
         for process in cluster.workers.values():
             why = process.exited() if isinstance(process, _WorkerProcess) else None
             if why is not None:
@@ -190,4 +194,4 @@ def _wait_for_workers(cluster: SpecCluster, client: Any, workers: int) -> None:
                 f"the local Dask cluster did not start: {workers} worker(s) did not connect within "
                 f"{START_TIMEOUT_S:g} s"
             )
-        time.sleep(0.05)
+        time.sleep(_WAIT_POLL_S)
