@@ -1,5 +1,5 @@
 """``python -m softarm``: the ``softarm`` command."""
 
-from softarm.orchestrator.study.app.cli import main
+from softarm.orchestrator.study.app.cli import program
 
-raise SystemExit(main())
+program()

@@ -167,3 +167,30 @@ def test_linearize_refuses_a_parameter_given_twice(capsys) -> None:
     """``m2`` and ``plant.m2`` are the same plant parameter: which value would win is not guessed."""
     assert main(["linearize", "--set", "m2=1.0", "--set", "plant.m2=2.0"]) == 2
     assert capsys.readouterr().err == "softarm linearize: --set m2 is given twice: give it once\n"
+
+
+def test_the_program_ends_after_a_sweep_without_the_interpreter_s_teardown(monkeypatch, capsys) -> None:
+    """After ``softarm sweep`` the program flushes its output and ends with the command's status at
+    once (``os._exit``: Dask's, pandas' and pyarrow's teardown does nothing a sweep needs); after any
+    other command it exits as Python does, and ``main`` (called by code) always returns."""
+    from softarm.orchestrator.study.app import cli
+
+    class EndedError(Exception):
+        pass
+
+    ended: list[int] = []
+
+    def end(status: int) -> None:
+        ended.append(status)
+        raise EndedError
+
+    monkeypatch.setattr(cli.os, "_exit", end)
+    monkeypatch.setattr(cli, "_command", lambda argv: (print("table written"), ("sweep", 3))[1])
+    with pytest.raises(EndedError):
+        cli.program()
+    assert ended == [3] and capsys.readouterr().out == "table written\n"
+    assert cli.main([]) == 3  # the same command through main: its status, the process goes on
+    monkeypatch.setattr(cli, "_command", lambda argv: ("verify", 1))
+    with pytest.raises(SystemExit) as exc:
+        cli.program()
+    assert exc.value.code == 1 and ended == [3]

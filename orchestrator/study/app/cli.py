@@ -52,13 +52,43 @@ def _stdout_closed() -> bool:
     return True
 
 
+#: the commands after which the program (:func:`program`) ends without the interpreter's teardown: a
+#: sweep's process has loaded Dask, pandas and pyarrow, whose teardown (every module freed) takes
+#: about 0.1 s once everything of the sweep is written, closed and reported
+_NO_TEARDOWN = ("sweep",)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``softarm`` console script; returns the exit status."""
+    """The ``softarm`` command with the arguments ``argv`` (default: the program's); returns the exit
+    status."""
+    return _command(argv)[1]
+
+
+def program() -> NoReturn:
+    """The ``softarm`` program (its console script, ``python -m softarm``): :func:`main`, then the exit;
+    after a command of :data:`_NO_TEARDOWN`, with the output flushed and without the interpreter's
+    teardown (as a run's child process ends)."""
+    command, status = _command(None)
+    if command in _NO_TEARDOWN:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError, AttributeError):  # closed, or none
+                stream.flush()
+        os._exit(status)
+    raise SystemExit(status)
+
+
+def _command(argv: Sequence[str] | None) -> tuple[str | None, int]:
+    """The command that ran (None: none) and its exit status."""
     parser = _parser()
     args = parser.parse_args(argv)
     if not hasattr(args, "handler"):
         parser.print_help()
-        return EXIT_USAGE
+        return None, EXIT_USAGE
+    return args.command, _handled(args)
+
+
+def _handled(args: argparse.Namespace) -> int:
+    """Run the command of ``args``; its exit status, errors reported on one line each."""
     try:
         with contextlib.ExitStack() as stack:
             stack.enter_context(_one_line_warnings(args.command))
