@@ -547,7 +547,9 @@ def load_sample_code() -> None:
     the master's compiled loop: a worker that does so at its start (its nanny, which forks it, on
     softarm's local cluster) does not at its first sample."""
     import fmpy.validation  # noqa: F401 - for passed_validation
+    import numpy.ctypeslib  # noqa: F401 - the compiled loop's views of the FMU binaries' arrays
 
+    from ....fmus import controller_fmu, plant_fmu  # noqa: F401 - the parameters' tables (runs.py)
     from ...master import simulate  # noqa: F401
     from ...stepping import load_kernel
     from ..metrics import evaluate  # noqa: F401
