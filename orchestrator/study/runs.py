@@ -9,6 +9,7 @@ the figures.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from collections.abc import Mapping
@@ -160,7 +161,27 @@ def plant_parameters(system: System):  # -> plant.parameters.ArmParameters
 
 
 def controller_parameters(system: System):  # -> controller.parameters.ControllerParameters
-    """The controller's parameters: FMU defaults overridden by the scenario's values."""
+    """The controller's parameters: FMU defaults overridden by the scenario's values (made once per
+    set of values and start time, :func:`_controller`)."""
+    start = system.experiment.start
+    return _controller(_values_key(_parameters(system, CONTROLLER)), repr(start), start)
+
+
+#: a parameter's name, its type's name, its ``repr`` and its value
+_Keyed = tuple[tuple[str, str, str, Any], ...]
+
+
+def _values_key(values: Mapping[str, Any]) -> _Keyed:
+    """``values`` as a key that tells apart what compares equal but differs (``1``, ``1.0`` and
+    ``True``; ``0.0`` and ``-0.0``): name, type, ``repr`` and value of each, in name order."""
+    return tuple(sorted((name, type(v).__name__, repr(v), v) for name, v in values.items()))
+
+
+@functools.lru_cache(maxsize=64)
+def _controller(key: _Keyed, start_repr: str, start: float):  # -> ControllerParameters
+    """The controller's parameters of the values ``key`` (:func:`_values_key`) and the run's start
+    time (with its ``repr``, in the key), remembered (frozen: shared): the samples of a sweep share a
+    few controllers, and building one (its validation) costs about 0.1 ms."""
     from ...fmus.controller_fmu import (
         BOOLEAN_PARAMETERS,
         INTEGER_PARAMETERS,
@@ -171,8 +192,8 @@ def controller_parameters(system: System):  # -> controller.parameters.Controlle
 
     values: dict[str, Any] = {row[0]: row[1] for row in REAL_PARAMETERS + STRING_PARAMETERS}
     values |= {row[0]: row[1] for row in INTEGER_PARAMETERS + BOOLEAN_PARAMETERS}
-    values |= {k: v for k, v in _parameters(system, CONTROLLER).items() if k in values}
-    return parameters_from_values(values, system.experiment.start)
+    values |= {k: v for k, _, _, v in key if k in values}
+    return parameters_from_values(values, start)
 
 
 def _parameters(system: System, role: str) -> Mapping[str, Any]:
@@ -180,13 +201,16 @@ def _parameters(system: System, role: str) -> Mapping[str, Any]:
 
 
 # --------------------------------------------------------------------------------- exchange
-def exchange_from_results(results: Results, system: System) -> np.ndarray:
+def exchange_from_results(results: Results, system: System, column_major: bool = False) -> np.ndarray:
     """The the exchange format (docs/model.md) exchange table of a run of the arm loop.
 
     Row k holds q_k (plant outputs at t_k), the references and P_k the controller computed at t_k,
     the Pi_hat used for P_k, and ``S_k = 2 K R (l_a(q_k) P_ka + l_b(q_k) P_kb)``: the true stiffness at
     the sampled posture with the pressures applied on [t_k, t_k+1), from the plant's muscle parameters.
     (The plant's own S output at t_k is the one behind P_k-1, as a sensor would see it.)
+
+    ``column_major``: the table in column-major (Fortran) order, each column contiguous, as the
+    metrics read it (:func:`.metrics.evaluate`, the same values in either layout); else row-major.
     """
     from ...plant.actuator import pair_stiffness
     from .direct import EXCHANGE_COLUMNS
@@ -206,16 +230,17 @@ def exchange_from_results(results: Results, system: System) -> np.ndarray:
         raise StudyError(f"the run did not record {missing}, which the exchange format needs")
     import numpy as np
 
-    out = np.empty((len(results), len(EXCHANGE_COLUMNS)))
-    for j, name in enumerate(EXCHANGE_COLUMNS):
-        if name in sources:
-            out[:, j] = results[sources[name]] if name != "t" else results.time
+    # one contiguous row per exchange column: each written in one pass, and read so by the stiffness
+    columns = np.empty((len(EXCHANGE_COLUMNS), len(results)))
+    where = {name: j for j, name in enumerate(EXCHANGE_COLUMNS)}
+    for name, source in sources.items():
+        columns[where[name]] = results[source]
     arm = plant_parameters(system)
     for i, muscle in ((1, arm.joint1), (2, arm.joint2)):
-        qi, pa, pb = results[sources[f"q{i}"]], results[f"{CONTROLLER}.P{i}a"], results[f"{CONTROLLER}.P{i}b"]
+        qi, pa, pb = (columns[where[n]] for n in (f"q{i}", f"P{i}a", f"P{i}b"))
         # elementwise: the same operations in the same order as for one float, so the same bits
-        out[:, EXCHANGE_COLUMNS.index(f"S{i}")] = pair_stiffness(qi, pa, pb, muscle)  # type: ignore[arg-type]
-    return out
+        columns[where[f"S{i}"]] = pair_stiffness(qi, pa, pb, muscle)  # type: ignore[arg-type]
+    return columns.T if column_major else np.ascontiguousarray(columns.T)
 
 
 def exchange_file(directory: Path) -> Path | None:
