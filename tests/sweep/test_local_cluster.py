@@ -88,3 +88,34 @@ def test_the_dashboard_is_drawn_when_started() -> None:
     finally:
         client.close()
         cluster.close()
+
+
+def test_a_sweep_on_the_local_cluster_leaves_no_temporary_file(
+    built_fmus, sweep_file, sweep_cli, tmp_path
+) -> None:
+    """The workers are killed when the sweep ends, so their own clean-up never runs: what they unpack
+    (each FMU they keep between samples) goes into a folder of each worker's own, removed with it. In
+    the sweep's temporary folder (``TMPDIR``) there are then only the two caches kept on purpose:
+    the FMU files by their sha256 (with fmpy's verdicts), which the workers found there, and Dask's
+    scratch space."""
+    import os
+    import subprocess
+
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    path = sweep_file(
+        'base = "default"\nset = { "experiment.stop" = 0.05 }\nmetrics = ["AC_all"]\n'
+        '[grid]\n"controller.Lambda1" = [8.0, 9.0, 10.0, 11.0]\n'
+    )
+    proc = subprocess.run(
+        sweep_cli(path, tmp_path / "out", "--workers", "2", "--no-figures"),
+        capture_output=True, text=True, timeout=600, check=False, env={**os.environ, "TMPDIR": str(temp)},
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "4 ok" in proc.stderr, proc.stderr
+    fmus = temp / f"softarm-sweep-fmus-{os.getuid()}"
+    assert sorted(p.name for p in temp.iterdir()) == ["dask-scratch-space", fmus.name]
+    kept = sorted(p.suffix for p in fmus.iterdir())
+    assert kept == [".fmu", ".fmu", ".valid", ".valid"], kept  # plant, controller: no unpacked folder
+    # Dask's own lock files only: no worker's folder (those are in the workers' own temporary folders)
+    assert sorted(p.name for p in (temp / "dask-scratch-space").iterdir()) == ["global.lock", "purge.lock"]

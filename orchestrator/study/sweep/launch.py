@@ -18,6 +18,7 @@ import contextlib
 import importlib.util
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -26,7 +27,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["HOST", "Launched", "WorkerLaunch", "launch_workers", "nanny_environment", "nanny_options"]
+__all__ = [
+    "FMU_FOLDER_ENV",
+    "HOST",
+    "Launched",
+    "WorkerLaunch",
+    "launch_workers",
+    "nanny_environment",
+    "nanny_options",
+    "sweep_fmu_folder",
+]
 
 #: the cluster listens on this machine only, as Dask's LocalCluster does
 HOST = "127.0.0.1"
@@ -34,6 +44,19 @@ HOST = "127.0.0.1"
 _DEATH_TIMEOUT_S = 60.0
 #: Python's hash seed in the workers, the one Dask gives the workers it spawns
 _HASH_SEED = "6640"
+
+
+#: the environment variable naming the folder where a machine's sweep processes keep the FMU files of
+#: their samples (:func:`sweep_fmu_folder`)
+FMU_FOLDER_ENV = "SOFTARM_SWEEP_FMUS"
+
+
+def sweep_fmu_folder() -> Path:
+    """The folder of this machine where sweeps keep their FMU files, shared by the sweep's own process
+    and its local workers (whose temporary folders are their own): ``$SOFTARM_SWEEP_FMUS``, or
+    ``softarm-sweep-fmus-<uid>`` in the temporary folder."""
+    given = os.environ.get(FMU_FOLDER_ENV)
+    return Path(given) if given else Path(tempfile.gettempdir()) / f"softarm-sweep-fmus-{os.getuid()}"
 
 
 class WorkerLaunch:
@@ -58,14 +81,24 @@ class WorkerLaunch:
         spec = json.dumps({"cls": "distributed.Nanny", "opts": {**options, "name": name}})
         fd, log = tempfile.mkstemp(prefix="softarm_worker_", suffix=".log")
         self.log = Path(log)
+        # the worker's temporary files (the FMUs it unpacks and keeps between samples, Dask's scratch
+        # space) go into a folder of its own, removed with the worker: a worker is killed when the
+        # sweep ends, so its own clean-up never runs
+        self.temp = Path(tempfile.mkdtemp(prefix="softarm_worker_"))
         try:
             self.process = subprocess.Popen(
                 [sys.executable, "-m", "distributed.cli.dask_spec", scheduler, "--spec", spec],
-                stdin=subprocess.DEVNULL, stdout=fd, stderr=fd, env=env or nanny_environment(),
+                stdin=subprocess.DEVNULL, stdout=fd, stderr=fd,
+                env={
+                    **(env or nanny_environment()),
+                    "TMPDIR": str(self.temp),
+                    FMU_FOLDER_ENV: str(sweep_fmu_folder()),  # the FMUs the sweep prepared for it
+                },
                 start_new_session=True,  # a terminal's Ctrl-C is for softarm sweep, not its workers
             )  # fmt: skip
         except BaseException:
             self.log.unlink(missing_ok=True)
+            shutil.rmtree(self.temp, ignore_errors=True)
             raise
         finally:
             os.close(fd)
@@ -82,7 +115,7 @@ class WorkerLaunch:
         return f"worker {self.name} exited with status {self.process.returncode}{said}"
 
     def kill(self) -> None:
-        """Kill the nanny's worker process, then the nanny; remove the log."""
+        """Kill the nanny's worker process, then the nanny; remove the log and the temporary folder."""
         if self.process.poll() is None:
             import psutil  # a dependency of distributed
 
@@ -97,6 +130,7 @@ class WorkerLaunch:
                 self.process.kill()
             self.process.wait()
         self.log.unlink(missing_ok=True)
+        shutil.rmtree(self.temp, ignore_errors=True)
 
 
 @dataclass(frozen=True)

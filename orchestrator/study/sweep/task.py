@@ -24,7 +24,6 @@ import math
 import os
 import socket
 import sys
-import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -321,8 +320,11 @@ def worker_cache() -> SampleCache | None:
 
 
 def unpack_fmus(fmus: Mapping[str, bytes]) -> dict[str, Path]:
-    """Write each FMU into this machine's temp folder as ``<sha256>.fmu`` (once); return the paths."""
-    folder = Path(tempfile.gettempdir()) / f"softarm-sweep-fmus-{os.getuid()}"
+    """Write each FMU into this machine's sweep folder (:func:`~.launch.sweep_fmu_folder`) as
+    ``<sha256>.fmu`` (once); return the paths."""
+    from .launch import sweep_fmu_folder
+
+    folder = sweep_fmu_folder()
     folder.mkdir(parents=True, exist_ok=True)
     paths = {}
     for sha, blob in fmus.items():
