@@ -32,6 +32,8 @@ from .description import SweepSpec
 __all__ = ["draw_sweep_figures", "metric_unit", "parameter_units"]
 
 _MAX_PANELS = 12  # metrics drawn per figure (the first ones of the kept list, verdicts last)
+#: PNG compression: zlib level 1 writes the same pixels as the default level 6 in a fraction of the time
+_PNG = {"compress_level": 1}
 #: (pattern of the metric's name, factor from its SI value, unit shown)
 _METRIC_UNITS: tuple[tuple[re.Pattern[str], float, str], ...] = (
     (re.compile(r"^q[12]_err_(max|rms)_"), 1e3, "mrad"),
@@ -181,7 +183,10 @@ def _finish(fig: Any, title: str, notes: Sequence[str], path: Path, legend: tupl
         bottom = (0.15 + 0.14 * len(lines)) / height
     fig.suptitle(title, y=1.0 - 0.08 / height, va="top", fontsize=10)
     fig.tight_layout(rect=(0.0, bottom, 1.0, top))
-    fig.savefig(path, dpi=90)
+    # laid out once: with the layout engine left set, savefig would draw the figure twice, the first
+    # time only to lay it out again
+    fig.set_layout_engine(None)
+    fig.savefig(path, dpi=90, pil_kwargs=_PNG)
     plt.close(fig)
     return path
 
