@@ -60,7 +60,10 @@ def _finish(fig: Any, top: float, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     fig.tight_layout(rect=(0.0, 0.0, 1.0, top))
-    fig.savefig(path, dpi=80)
+    # laid out once: with the layout engine left set, savefig would draw the figure twice, the first
+    # time only to lay it out again; zlib level 1 writes the same pixels faster than the default 6
+    fig.set_layout_engine(None)
+    fig.savefig(path, dpi=80, pil_kwargs={"compress_level": 1})
     plt.close(fig)
     return path
 
