@@ -1035,11 +1035,16 @@ class _Child:
             raise OrchestratorError(
                 f"the main run's process ended (status {code}) before it drew the comparison"
             )
-        answer = json.loads(line)
         self.finish()
-        if "error" in answer:
-            raise OrchestratorError(f"the comparison figure was not drawn: {answer['error']}")
-        return str(answer["file"])
+        try:
+            answer = json.loads(line)
+            if "error" in answer:
+                raise OrchestratorError(f"the comparison figure was not drawn: {answer['error']}")
+            return str(answer["file"])
+        except (ValueError, TypeError, KeyError) as exc:  # not the answer the process gives
+            raise OrchestratorError(
+                f"the main run's process answered {line[:200]!r} about the comparison"
+            ) from exc
 
     def finish(self) -> int:
         """Close the pipes (a process waiting to draw the comparison then ends) and wait for the
