@@ -150,6 +150,23 @@ def controller_fmu(fmu_dir: Path) -> Path:
     return build_fmu(fmu_spec("SoftArmController"), fmu_dir)
 
 
+@pytest.fixture(scope="session")
+def native_builds(
+    fmu_dir: Path, plant_fmu: Path, controller_fmu: Path, prerequisite: Callable[[str, str], NoReturn]
+) -> list[Path]:
+    """Every native FMU (FMI 2.0 and FMI 3.0), built by ``softarm build --native``'s function into the
+    session's FMU folder, beside the pythonfmu FMUs (``plant_fmu``, ``controller_fmu``, and the pulse
+    built here). Once per session: a second build into the same folder would give the files new
+    GUIDs under binaries a test process may have loaded already."""
+    from softarm.fmus.build import build_fmu, c_compiler, fmu_spec
+    from softarm.fmus.native_build import build_native
+
+    if c_compiler() is None:
+        prerequisite("a C compiler (cc, gcc or $CC)", "apt-get install gcc")
+    build_fmu(fmu_spec("TorquePulse"), fmu_dir)
+    return build_native(fmu_dir)
+
+
 @pytest.fixture
 def open_fmu() -> Iterator:
     """Factory ``open_fmu(path, name)`` of :class:`FmuDriver`; every instance is freed at teardown."""

@@ -1,4 +1,5 @@
-"""Fixtures of the native FMUs' tests: both kinds of FMU built once per session into one folder."""
+"""Fixtures of the native FMUs' tests, over the native FMUs built once per session (``native_builds``,
+tests/conftest.py)."""
 
 from __future__ import annotations
 
@@ -6,20 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-
-@pytest.fixture(scope="session")
-def native_builds(fmu_dir: Path, plant_fmu: Path, controller_fmu: Path, prerequisite) -> list[Path]:
-    """Every native FMU (FMI 2.0 and FMI 3.0), built by ``softarm build --native``'s function into the
-    session's FMU folder, beside the pythonfmu FMUs (``plant_fmu``, ``controller_fmu``, and the pulse
-    built here)."""
-    from softarm.fmus.build import build_fmu, c_compiler, fmu_spec
-    from softarm.fmus.native_build import build_native
-
-    if c_compiler() is None:
-        prerequisite("a C compiler (cc, gcc or $CC)", "apt-get install gcc")
-    build_fmu(fmu_spec("TorquePulse"), fmu_dir)
-    return build_native(fmu_dir)
 
 
 @pytest.fixture(scope="session")

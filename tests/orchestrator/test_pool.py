@@ -20,15 +20,8 @@ from softarm.orchestrator.slaves import FMUSlave, FunctionSlave
 
 
 @pytest.fixture(scope="module")
-def native_dir(fmu_dir: Path, plant_fmu: Path, controller_fmu: Path, prerequisite) -> Path:
-    """The tests' FMU folder with the native FMUs built beside the pythonfmu ones."""
-    from softarm.fmus.build import build_fmu, c_compiler, fmu_spec
-    from softarm.fmus.native_build import build_native
-
-    if c_compiler() is None:
-        prerequisite("a C compiler (cc, gcc or $CC)", "apt-get install gcc")
-    build_fmu(fmu_spec("TorquePulse"), fmu_dir)
-    build_native(fmu_dir)
+def native_dir(fmu_dir: Path, native_builds: list[Path]) -> Path:
+    """The tests' FMU folder with the native FMUs built beside the pythonfmu ones (once per session)."""
     return fmu_dir
 
 
