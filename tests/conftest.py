@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
 import subprocess
 import tempfile
 import zipfile
@@ -76,6 +77,35 @@ class FmuDriver:
 
     def messages(self, status: int | None = None) -> list[str]:
         return [m for s, _, m in self.log if status is None or s == status]
+
+
+#: the signals a run, a sweep and the tests' Ctrl-C cases rely on
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def _ignored_by_the_os() -> set[int]:
+    """The signals this process ignores as the kernel sees it (``SigIgn`` of /proc/self/status)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            mask = next(int(line.split()[1], 16) for line in status if line.startswith("SigIgn:"))
+    except (OSError, StopIteration, ValueError):  # no procfs: nothing to compare with
+        return set()
+    return {sig for sig in _STOP_SIGNALS if mask & (1 << (sig - 1))}
+
+
+@pytest.fixture(autouse=True)
+def signal_dispositions() -> Iterator[None]:
+    """Each test starts with the stop signals as Python set them: unblocked in the main thread, and
+    handled by the kernel as Python's own table says. A library loaded into a test process (an FMU's
+    binary, a co-simulation tool's) may change them underneath Python, which then still reports its
+    own handler, and every later Ctrl-C test of that process would fail. A signal Python itself
+    ignores (pytest started under nohup) stays ignored."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+    for sig in _ignored_by_the_os():
+        handler = signal.getsignal(sig)
+        if handler not in (signal.SIG_IGN, None):
+            signal.signal(sig, handler)  # the kernel's disposition back to Python's handler
+    yield
 
 
 @pytest.fixture(scope="session", autouse=True)
