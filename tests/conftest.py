@@ -93,18 +93,26 @@ def _ignored_by_the_os() -> set[int]:
     return {sig for sig in _STOP_SIGNALS if mask & (1 << (sig - 1))}
 
 
+@pytest.fixture(scope="session")
+def session_dispositions() -> dict[int, object]:
+    """How the stop signals were handled when the session started: Python's own handlers, or ignored
+    (pytest started under nohup or as a background job)."""
+    return {sig: signal.getsignal(sig) for sig in _STOP_SIGNALS}
+
+
 @pytest.fixture(autouse=True)
-def signal_dispositions() -> Iterator[None]:
-    """Each test starts with the stop signals as Python set them: unblocked in the main thread, and
-    handled by the kernel as Python's own table says. A library loaded into a test process (an FMU's
-    binary, a co-simulation tool's) may change them underneath Python, which then still reports its
-    own handler, and every later Ctrl-C test of that process would fail. A signal Python itself
-    ignores (pytest started under nohup) stays ignored."""
+def signal_dispositions(session_dispositions: dict[int, object]) -> Iterator[None]:
+    """Each test starts with the stop signals as the session started with them: unblocked in the main
+    thread and handled, in Python's table and in the kernel's, as then. A test or a library loaded
+    into a test process (an FMU's binary, a co-simulation tool's) that changes them, underneath Python
+    or not, would make every later Ctrl-C test of that process and of the processes it starts fail."""
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
-    for sig in _ignored_by_the_os():
-        handler = signal.getsignal(sig)
-        if handler not in (signal.SIG_IGN, None):
-            signal.signal(sig, handler)  # the kernel's disposition back to Python's handler
+    ignored = _ignored_by_the_os()
+    for sig, handler in session_dispositions.items():
+        if handler is not None and (
+            signal.getsignal(sig) is not handler or (sig in ignored) != (handler is signal.SIG_IGN)
+        ):
+            signal.signal(sig, handler)  # Python's table and the kernel's disposition as at the start
     yield
 
 
