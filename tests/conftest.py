@@ -83,16 +83,6 @@ class FmuDriver:
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
-def _ignored_by_the_os() -> set[int]:
-    """The signals this process ignores as the kernel sees it (``SigIgn`` of /proc/self/status)."""
-    try:
-        with open("/proc/self/status", encoding="ascii") as status:
-            mask = next(int(line.split()[1], 16) for line in status if line.startswith("SigIgn:"))
-    except (OSError, StopIteration, ValueError):  # no procfs: nothing to compare with
-        return set()
-    return {sig for sig in _STOP_SIGNALS if mask & (1 << (sig - 1))}
-
-
 @pytest.fixture(scope="session")
 def session_dispositions() -> dict[int, object]:
     """How the stop signals were handled when the session started: Python's own handlers, or ignored
@@ -107,11 +97,8 @@ def signal_dispositions(session_dispositions: dict[int, object]) -> Iterator[Non
     into a test process (an FMU's binary, a co-simulation tool's) that changes them, underneath Python
     or not, would make every later Ctrl-C test of that process and of the processes it starts fail."""
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
-    ignored = _ignored_by_the_os()
     for sig, handler in session_dispositions.items():
-        if handler is not None and (
-            signal.getsignal(sig) is not handler or (sig in ignored) != (handler is signal.SIG_IGN)
-        ):
+        if handler is not None:  # set again, always: a C library's own handler is not visible from here
             signal.signal(sig, handler)  # Python's table and the kernel's disposition as at the start
     yield
 
