@@ -2,16 +2,17 @@
 
 ``softarm run`` (the parent) checks everything, takes the output folder's lock and creates the staging
 folder (:mod:`orchestrator.outdir`); then every run of the study (a main run and its companions) is one
-child process, ``python -m softarm.orchestrator.runner``, all at once where there are cores (``--jobs``). The
-processes are started before the checks (:func:`start_processes`): they start Python and import what a
-run needs while the parent checks, then wait for their job; one that gets none ends quietly. A child
-loads its FMUs, steps, and writes its files in its staging sub-folder: ``results.npz`` + ``units.json``
-(and, on request, ``results.csv``),
-the table and figures its study derives from them (:class:`RunProducts`, none by default), and
-``metadata.json`` last (with the CPU and wall time of each phase, ``timings``). Once every child
-succeeded, the main run's process, which has stayed after its report with what drawing needs imported,
-draws the study's comparison figure of the main run against a companion at the parent's request; then
-the parent commits the staging folder in place of the target.
+child process, ``python -m softarm.orchestrator.run_process``, all at once where there are cores
+(``--jobs``). The processes are started before the checks (:func:`start_processes`): they start Python
+and import what a run needs while the parent checks, then wait for their job; one that gets none ends
+quietly. A child loads its FMUs, steps, and writes its files in its staging sub-folder: ``results.npz``
++ ``units.json`` (and, on request, ``results.csv``), the table and figures its study derives from them
+(:class:`RunProducts`, none by default), and ``metadata.json`` last (with the CPU and wall time of each
+phase, ``timings``). The main run's process stays after its report, with what drawing needs imported,
+and draws the study's comparison figure of the main run against a companion at the parent's request:
+as soon as the companion has written its derived table (it says so on its report pipe), so that the
+figure is drawn while the companion still draws its own. Once every child succeeded, the parent
+commits the staging folder in place of the target.
 
 The runner knows no study: a study names its :class:`RunProducts` by reference (``"module:attribute"``),
 which the parent and each child import (:func:`load_products`).
@@ -29,9 +30,11 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import gc
 import importlib
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -450,6 +453,7 @@ def execute_run(
     initial_states: Mapping[str, str] | None = None,
     csv: bool = False,
     warmed: Callable[[], None] | None = None,
+    table_written: Callable[[], None] | None = None,
 ) -> tuple[Results, list[Path], dict[str, Any]]:
     """Run ``system`` and write its files into ``directory``, ``metadata.json`` first and last.
 
@@ -493,6 +497,9 @@ def execute_run(
     warmed
         Called after the stepping, before the files of rows that were not kept are written: waits for
         what a thread of this process imports and prepares ahead (:attr:`RunProducts.warm_run`).
+    table_written
+        Called once the study's derived table is written and durable, before the figures (a run's
+        process tells its parent, which may then have the study's comparison figure drawn).
 
     Returns
     -------
@@ -564,7 +571,11 @@ def execute_run(
         phases.append(_WritePhase(RESULTS_NAME, lambda: _write_results(results, directory, csv)))
         if products is not None and products.applies(system) is None:
             phases.append(
-                _WritePhase(products.table, lambda: writes.table_files(products, results, system, csv))
+                _WritePhase(
+                    products.table,
+                    lambda: writes.table_files(products, results, system, csv),
+                    done=table_written,
+                )
             )
             if draw:
                 draw_run = products.figures
@@ -627,6 +638,8 @@ class _WritePhase:
     write: Callable[[], list[Path]]
     ready: Callable[[], bool] = lambda: True
     error_path: Path | None = None
+    #: called once its files are written and durable
+    done: Callable[[], None] | None = None
 
 
 class _Writes:
@@ -671,6 +684,8 @@ class _Writes:
                     for path in written:
                         fsync_path(path)
                     self.files.extend(written)
+                    if item.done is not None and written:
+                        item.done()
                 except ProductError as exc:  # e.g. a swapped-in controller without the diagnostics
                     self.table_error, self.table = str(exc), None
                 except OSError as exc:
@@ -716,6 +731,9 @@ def _write_failure(exc: OSError, path: Path) -> str:
 #: what the parent sends the main run's process after its report when the study's comparison figure
 #: is to be drawn there (one line on its stdin)
 _COMPARE_REQUEST = b"compare\n"
+#: what a run's process sends its parent on the report pipe once the study's derived table is written
+#: (one line before the report): the comparison figure, which reads it, may be drawn from then on
+_TABLE_WRITTEN = "table written"
 
 
 class _ParentLine:
@@ -747,6 +765,14 @@ class _ParentLine:
         return self.compare
 
 
+def _collect_from_now() -> None:
+    """The cyclic garbage collector on, if the process's program turned it off for the imports
+    (:mod:`orchestrator.run_process`), with every object made so far frozen out of its walks."""
+    if not gc.isenabled():
+        gc.freeze()
+        gc.enable()
+
+
 def _products_argument(argv: Sequence[str]) -> str | None:
     """The ``--products REF`` of a run process's command line (see :class:`RunProcess`), or None."""
     return argv[argv.index("--products") + 1] if "--products" in argv[:-1] else None
@@ -766,7 +792,8 @@ def _read_job() -> RunJob | None:
 
 
 def child_main() -> int:
-    """``python -m softarm.orchestrator.runner``: one run, its job on stdin, its report on ``report_fd``."""
+    """The run of a run's process (:mod:`orchestrator.run_process`): its job on stdin, its report on
+    ``report_fd``; the exit status."""
     # what every run needs, imported while the parent still checks the scenario (started ahead); the
     # package versions its metadata.json records are read through importlib.metadata
     from importlib import metadata  # noqa: F401
@@ -788,6 +815,7 @@ def child_main() -> int:
 
     job = _read_job()
     arrived.set()
+    _collect_from_now()
     if job is None:  # started ahead, then not needed (a failed check, a stop before the run)
         return 0
     report_fd = job.report_fd
@@ -814,6 +842,7 @@ def child_main() -> int:
             initial_states=job.initial_states,
             csv=job.csv,
             warmed=warming.join if warming is not None else None,
+            table_written=lambda: _tell_parent(report_fd, _TABLE_WRITTEN),
         )
         error = results.error
         report = RunReport(
@@ -849,6 +878,13 @@ def _send_line(fd: int, text: str) -> None:
         data = data[os.write(fd, data) :]
 
 
+def _tell_parent(fd: int, text: str) -> None:
+    """A note to the parent before the report: lost if the parent is gone, which the report's own
+    send finds out (and a parent that died stops the run through stdin's close)."""
+    with contextlib.suppress(OSError):
+        _send_line(fd, text)
+
+
 def _draw_compare(products: RunProducts | None, compare: Sequence[str]) -> dict[str, str]:
     """Draw the study's comparison figure (``compare``: this run's folder, the companion's, the figure's
     path and title) and make it durable; ``{"file": name}``, or ``{"error": why}``."""
@@ -873,7 +909,7 @@ def usable_cores() -> int:
 
 
 class RunProcess:
-    """A started ``python -m softarm.orchestrator.runner`` that waits for its run's job on stdin.
+    """A started ``python -m softarm.orchestrator.run_process`` that waits for its run's job on stdin.
 
     Started before its run is known (``softarm run`` starts them before its checks, which then overlap
     the children's interpreter start and imports), or when its run starts. It starts with the stop
@@ -886,7 +922,7 @@ class RunProcess:
         read_fd, write_fd = os.pipe()
         self.spawned = time.time()
         self.products = products  # the study's products, imported by the process before its job arrives
-        argv = [sys.executable, "-m", "softarm.orchestrator.runner"]
+        argv = [sys.executable, "-m", "softarm.orchestrator.run_process"]
         if products is not None:
             argv += ["--products", products]
         mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
@@ -950,7 +986,10 @@ class _Child:
         self.run = run
         self.stopped = 0  # stop signals passed on to the process
         self.compares = compare is not None  # the process stays after its report, to draw the figure
-        self.received = b""  # what came on the report pipe after the report (the comparison's answer)
+        self.received = b""  # what came on the report pipe and is not read yet
+        self.table_written = False  # the process said its run's derived table is written
+        self.report: RunReport | None = None  # its report, once it came (:meth:`feed`)
+        self.asked = False  # the comparison figure was requested (:meth:`ask`)
         if process is not None and process.products != products:  # started for another study
             process.close()
             process = None
@@ -1000,12 +1039,28 @@ class _Child:
         line, _, self.received = self.received.partition(b"\n")
         return line
 
-    def wait(self) -> RunReport:
-        """The run's report. A process that is to draw the comparison figure (``compare``) and reported
-        that its run finished stays, waiting for :meth:`compare` or :meth:`finish`; any other has ended."""
-        line = self._line()
+    def feed(self) -> bool:
+        """Read what the report pipe has (one read: call it when the pipe is readable, or to block
+        until it is) and take its lines: the note that the derived table is written, then the report.
+        Whether the report is in (:attr:`report`)."""
+        if self.report is not None:
+            return True
+        chunk = os.read(self.read_fd, 1 << 16)
+        self.received += chunk
+        while self.report is None and b"\n" in self.received:
+            line, _, self.received = self.received.partition(b"\n")
+            if line == _TABLE_WRITTEN.encode("utf-8"):
+                self.table_written = True
+            else:
+                self.report = self._report(line)
+        if self.report is None and not chunk:  # the pipe closed first (a cut report included)
+            self.report = self._report(self.received)
+        return self.report is not None
+
+    def _report(self, line: bytes) -> RunReport:
+        """The report in ``line``; the process is finished unless it is to stay for the comparison."""
         try:
-            report = RunReport.from_json((line if line is not None else self.received).decode("utf-8"))
+            report = RunReport.from_json(line.decode("utf-8"))
         except (ValueError, ReportError):  # no report, or a cut one
             code = self.finish()
             how = f"signal {signal.Signals(-code).name}" if code < 0 else f"exit status {code}"
@@ -1014,20 +1069,39 @@ class _Child:
             self.finish()
         return report
 
+    def wait(self) -> RunReport:
+        """The run's report. A process that is to draw the comparison figure (``compare``) and reported
+        that its run finished stays, waiting for :meth:`compare` or :meth:`finish`; any other has ended."""
+        while not self.feed():
+            pass
+        return self.report  # type: ignore[return-value]  # feed() is True: it is set
+
+    def ask(self) -> None:
+        """Ask the process to draw the comparison figure (its job's ``compare``); :meth:`compare` reads
+        the answer. A process that is gone answers nothing, which :meth:`compare` reports."""
+        if self.asked:
+            return
+        self.asked = True
+        try:
+            if self.proc.stdin is None:
+                raise BrokenPipeError
+            self.proc.stdin.write(_COMPARE_REQUEST)
+            self.proc.stdin.flush()
+        except OSError:  # gone: compare() finds no answer
+            pass
+
     def compare(self) -> str:
-        """Have the process draw the comparison figure (its job's ``compare``): the file's name.
+        """Have the process draw the comparison figure (asked now unless :meth:`ask` did): the file's
+        name.
 
         Raises
         ------
         OrchestratorError
             It could not be drawn, or the process ended without answering.
         """
+        self.ask()
         try:
-            if self.proc.stdin is None:
-                raise BrokenPipeError
-            self.proc.stdin.write(_COMPARE_REQUEST)
-            self.proc.stdin.flush()
-            line = self._line()
+            line = self._line() if self.read_fd >= 0 else None
         except OSError:
             line = None
         if line is None:
@@ -1121,7 +1195,9 @@ def run_study(
         If the study does not finish, remove the previous run in ``out`` too.
     comparison
         ``(companion sub-folder, figure file, title)`` of the figure of the main run against that
-        companion (``products.compare``), drawn by the main run's process once every run has finished.
+        companion (``products.compare``), drawn by the main run's process once its run has finished and
+        the companion's derived table is written (the companion may still be drawing its figures); it
+        is part of the study when every run finishes.
     run_files, run_dirs
         The file names and sub-folders a softarm run writes (what may be replaced in ``out``).
     echo
@@ -1148,7 +1224,7 @@ def run_study(
         How it ended (``"ok"``, ``"failed"``, ``"interrupted"``), where the files are, every run's report.
     """
     # the comparison figure is drawn by the main run's process, which has what drawing needs imported
-    # and warm, once every run has finished (:meth:`_Child.compare`)
+    # and warm, as soon as its run has finished and the companion's table is written (:meth:`_Child.ask`)
     drawer: _Child | None = None
     try:
         say = echo or (lambda line: print(line, file=sys.stderr, flush=True))
@@ -1202,10 +1278,17 @@ def run_study(
                             pass_on()
                         finally:
                             signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-                    for child in list(live):
-                        reports[child.run.rel] = child.wait()
-                        with passing:
-                            live.remove(child)
+                    waiting = list(live)
+                    while waiting:
+                        readable, _, _ = select.select([c.read_fd for c in waiting], [], [])
+                        for child in [c for c in waiting if c.read_fd in readable]:
+                            if child.feed():
+                                reports[child.run.rel] = child.report  # type: ignore[assignment]
+                                waiting.remove(child)
+                                with passing:
+                                    live.remove(child)
+                        if drawer is not None and _comparison_ready(drawer, comparison, live, reports):
+                            drawer.ask()  # drawn while the companion still draws its own figures
                     if jobs == 1 and not all(r.ok for r in reports.values()):
                         break  # one after the other: a failed run ends the study
                 if not reports:  # stopped before any run started: nothing to keep
@@ -1216,11 +1299,14 @@ def run_study(
                 # every run stepped to its end and wrote its files: a stop request that came after that
                 # (while they wrote, or now) stops nothing any more; the study is completed and committed
                 failure: str | None = None  # why the study failed although every run finished
-                if all_ok and drawer is not None:
+                if drawer is not None and (all_ok or drawer.asked):
+                    # asked while a run was still writing, it is answered whatever became of that run:
+                    # the figure, drawn from two written tables, is listed with the files kept
                     try:
                         extra = _draw_comparison(staging, comparison[1], drawer)  # type: ignore[index]
                     except OrchestratorError as exc:
-                        failure = str(exc)
+                        if all_ok:
+                            failure = str(exc)
                 commits = all_ok and failure is None
                 outcomes = tuple(_run_outcome(run, reports.get(run.rel), extra) for run in reversed(runs))
                 stopped_by = signals.describe() if signals.requested else None
@@ -1277,6 +1363,22 @@ def _warm(prepare: Callable[[], None]) -> None:
         pass
 
 
+def _comparison_ready(
+    drawer: _Child,
+    comparison: tuple[str, str, str] | None,
+    live: Sequence[_Child],
+    reports: Mapping[str, RunReport],
+) -> bool:
+    """Whether the comparison figure can be drawn now: the main run (``drawer``) finished, and the
+    companion (``comparison[0]``) wrote its derived table or finished too."""
+    if comparison is None or drawer.report is None or not drawer.report.ok:
+        return False
+    companion = reports.get(comparison[0])
+    if companion is not None:
+        return companion.ok
+    return any(c.run.rel == comparison[0] and c.table_written for c in live)
+
+
 def _draw_comparison(staging: Path, name: str, drawer: _Child) -> list[str]:
     """The comparison figure ``name``, drawn by the main run's process ``drawer`` into ``staging``, added
     to the main run's metadata.json; its name."""
@@ -1324,17 +1426,3 @@ def write_kept_rows(
     write_json_atomic(directory / METADATA_NAME, meta)
     record_written(directory, written)
     return written
-
-
-if __name__ == "__main__":
-    # run the importable module's copy: a study's products use its classes (RunProducts, ProductError),
-    # which this __main__ module's own copies would not match
-    from .runner import child_main as _child_main
-
-    status = _child_main()
-    # the run's files are written, made durable and reported (the FMUs freed, their unpacked copies
-    # removed): the interpreter's teardown (every module freed, matplotlib's and numpy's among them)
-    # would only delay the parent, which waits for this process to end
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(status)

@@ -88,7 +88,7 @@ def test_a_failed_check_leaves_no_run_process_and_no_traceback(
 def test_a_job_cut_short_is_an_error_not_a_hang() -> None:
     """Half a job line and then the end of stdin: the child reports it (exit 1), it does not wait."""
     child = subprocess.run(
-        [sys.executable, "-m", "softarm.orchestrator.runner"],
+        [sys.executable, "-m", "softarm.orchestrator.run_process"],
         input=json.dumps({"label": "x"}).encode()[:5],
         capture_output=True,
         timeout=TIMEOUT,
@@ -193,3 +193,105 @@ def test_a_comparison_figure_that_cannot_be_drawn_fails_the_study_and_says_why(
     assert outcome.folder is not None and (outcome.folder / "companion" / "exchange.npz").is_file()
     assert not (outcome.folder / "fig_compare.png").exists()
     assert _open_descriptors() - before == set()
+
+
+#: a study's products whose companion, in its figures phase, waits for the main run's comparison
+#: figure (written by a stand-in that draws nothing) and notes whether it came while it waited, and
+#: how the cyclic garbage collector stands in its process; ``fail_companion``: its figures then fail
+#: as on a full disk
+_WATCHING_PRODUCTS = """
+import dataclasses, errno, gc, json, os, time
+from pathlib import Path
+from softarm.orchestrator.study.products import RUN_PRODUCTS
+
+FAIL = {fail}
+
+def _compare(run_dir, companion_dir, path, title):
+    path.write_bytes(b"compared")
+    return path
+
+def _figures(directory, exchange):
+    seen = {{"gc_enabled": gc.isenabled(), "frozen": gc.get_freeze_count()}}
+    if directory.name == "companion":
+        deadline = time.monotonic() + 120.0  # s: ends the wait on the code that draws it only later
+        while not (directory.parent / "fig_compare.png").exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        seen["comparison_while_drawing"] = (directory.parent / "fig_compare.png").exists()
+    (directory / "seen.json").write_text(json.dumps(seen), encoding="utf-8")
+    if FAIL and directory.name == "companion":
+        raise OSError(errno.ENOSPC, "No space left on device", str(directory / "fig.png"))
+    return [directory / "seen.json"]
+
+PRODUCTS = dataclasses.replace(RUN_PRODUCTS, compare=_compare, figures=_figures)
+"""
+
+
+def _watched_study(tmp_path: Path, plant_fmu: Path, monkeypatch: pytest.MonkeyPatch, fail: bool):
+    """A two-run study (0.02 s) of the default scenario with the FMUs in ``plant_fmu``'s folder (the
+    controller's built there too) and :data:`_WATCHING_PRODUCTS`; its outcome."""
+    from softarm.orchestrator.runner import StudyRun, run_study
+    from softarm.orchestrator.study.runs import load_scenario
+    from softarm.orchestrator.system import apply_overrides
+
+    module = f"watching_products_{'fail' if fail else 'ok'}"
+    (tmp_path / f"{module}.py").write_text(_WATCHING_PRODUCTS.format(fail=fail), encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))  # this process imports the products; the children by
+    monkeypatch.setenv(
+        "PYTHONPATH", os.pathsep.join(filter(None, (str(tmp_path), os.environ.get("PYTHONPATH"))))
+    )
+    system, label = load_scenario("default", plant_fmu.parent)
+    system = apply_overrides(system, ["experiment.stop=0.02"])
+    runs = [StudyRun(system, label, ""), StudyRun(system, "companion", "companion")]
+    return run_study(
+        runs, tmp_path / "results", jobs=2, echo=lambda line: None, products=f"{module}:PRODUCTS",
+        comparison=("companion", "fig_compare.png", "A against B"),
+    )  # fmt: skip
+
+
+def test_the_comparison_is_drawn_while_the_companion_still_draws_its_figures(
+    tmp_path: Path, plant_fmu: Path, controller_fmu: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The companion says when its table is written; the main run's process, done with its own files,
+    draws the comparison from then on, not after the companion's figures: the companion's figures wait
+    for it (on code that draws it only after every run, they wait in vain and note that)."""
+    before = _open_descriptors()
+    outcome = _watched_study(tmp_path, plant_fmu, monkeypatch, fail=False)
+    assert outcome.status == "ok", outcome
+    seen = json.loads((tmp_path / "results" / "companion" / "seen.json").read_text(encoding="utf-8"))
+    assert seen["comparison_while_drawing"] is True
+    assert (tmp_path / "results" / "fig_compare.png").read_bytes() == b"compared"
+    meta = json.loads((tmp_path / "results" / "metadata.json").read_text(encoding="utf-8"))
+    assert "fig_compare.png" in meta["files"]
+    assert _open_descriptors() - before == set()
+
+
+def test_a_comparison_drawn_before_the_companion_failed_is_kept_with_the_partial_study(
+    tmp_path: Path, plant_fmu: Path, controller_fmu: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The companion fails after the comparison was drawn from its written table: the study fails and
+    names the companion's error; its partial folder keeps the figure, listed in the main run's
+    metadata.json; no process or pipe is left behind."""
+    before = _open_descriptors()
+    outcome = _watched_study(tmp_path, plant_fmu, monkeypatch, fail=True)
+    assert outcome.status == "failed" and outcome.error is None  # the study's own step did not fail
+    companion = next(r for r in outcome.runs if r.rel == "companion")
+    assert companion.report is not None and "No space left on device" in (companion.report.error_text or "")
+    assert outcome.folder is not None and not (tmp_path / "results").exists()
+    assert (outcome.folder / "fig_compare.png").read_bytes() == b"compared"
+    meta = json.loads((outcome.folder / "metadata.json").read_text(encoding="utf-8"))
+    assert "fig_compare.png" in meta["files"]
+    assert _open_descriptors() - before == set()
+
+
+def test_a_runs_process_collects_garbage_with_its_imports_frozen(
+    tmp_path: Path, plant_fmu: Path, controller_fmu: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A run's process imports with the cyclic collector off (orchestrator.run_process) and has it on
+    again once its job came, with what it imported frozen out of the collector's walks: in its figures
+    phase the collector is on and objects are frozen."""
+    outcome = _watched_study(tmp_path, plant_fmu, monkeypatch, fail=False)
+    assert outcome.status == "ok", outcome
+    for rel in ("", "companion"):
+        seen = json.loads((tmp_path / "results" / rel / "seen.json").read_text(encoding="utf-8"))
+        assert seen["gc_enabled"] is True
+        assert seen["frozen"] > 10_000  # numpy's and fmpy's objects at least: tens of thousands
