@@ -24,6 +24,12 @@ def _workers_config(client) -> dict:
     )
 
 
+def _frozen_objects(client) -> dict:
+    import gc as worker_gc  # resolved in the worker
+
+    return client.run(worker_gc.get_freeze_count)
+
+
 def test_launched_workers_join_their_scheduler() -> None:
     with dask.config.set(_LOCAL_CLUSTER_CONFIG):
         launched = launch_workers(2, PRELOAD)
@@ -39,6 +45,10 @@ def test_launched_workers_join_their_scheduler() -> None:
                 _LOCAL_CLUSTER_CONFIG["distributed.worker.multiprocessing-method"],
             )
         }
+        # the preload froze what each worker imported out of the garbage collector's walks: Dask's,
+        # fmpy's, numpy's and softarm's objects, about 72 000 (after importing numpy alone, 19 000)
+        frozen = _frozen_objects(client)
+        assert all(count > 50_000 for count in frozen.values()), frozen
     finally:
         client.close()
         cluster.close()

@@ -6,7 +6,8 @@ included. In a worker it would raise ``KeyboardInterrupt`` wherever the worker i
 Python code, where an exception reaching pythonfmu's C++ layer corrupts the heap (README "Known
 limitations"), and the worker would die noisily. The workers therefore ignore SIGINT; ``softarm sweep``
 stops scheduling and closes them. It also imports what a sample runs with
-(:func:`~.task.load_sample_code`); in a nanny, before it forks its worker (:mod:`.cluster`).
+(:func:`~.task.load_sample_code`); in a nanny, before it forks its worker (:mod:`.cluster`), and freezes
+it out of the garbage collector's walks (:func:`gc.freeze`).
 
 :class:`SampleCachePlugin` is the worker plugin every sweep registers (on a local cluster or at
 ``--scheduler``): each worker process keeps one :class:`~.task.SampleCache` (the FMU files it wrote, the
@@ -16,6 +17,7 @@ closes.
 
 from __future__ import annotations
 
+import gc
 import signal
 import threading
 from typing import Any
@@ -33,6 +35,11 @@ def dask_setup(server: Any) -> None:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     load_sample_code()
+    # what is imported now (Dask, numpy, fmpy, softarm: most of the process's objects) lives as long as
+    # the process: frozen out of the cyclic collector's walks, which each sample's garbage would
+    # otherwise make through all of it (about 4 % of a sweep's time); in a nanny, before it forks its
+    # worker, which then shares those pages instead of copying them on the collector's writes
+    gc.freeze()
 
 
 class SampleCachePlugin(WorkerPlugin):
