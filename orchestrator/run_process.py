@@ -3,9 +3,10 @@
 :class:`orchestrator.runner.RunProcess` starts it; it imports what a run needs, waits for its job on
 stdin and runs it (:func:`orchestrator.runner.child_main`).
 
-The cyclic garbage collector is off while the process imports: numpy, fmpy and matplotlib leave some
-300 000 objects, and every full collection during the imports walks all of them (about a sixth of the
-imports' CPU time, and of a run's figures'). Once the job has come, :func:`orchestrator.runner.child_main`
+The cyclic garbage collector is off while the process imports: numpy, fmpy, softarm and matplotlib
+leave some 130 000 objects it tracks, and each of its collections during the imports and the figures
+walks a growing share of them (about a sixth of the imports' CPU time, a tenth of the figures'). Once
+the job has come, :func:`orchestrator.runner.child_main`
 freezes what was imported (:func:`gc.freeze`: never walked again) and turns the collector back on, so
 that a long run's garbage is collected as in any process.
 """
