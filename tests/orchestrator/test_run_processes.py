@@ -164,25 +164,13 @@ def test_a_comparison_figure_that_cannot_be_drawn_fails_the_study_and_says_why(
     """Both runs finish, the figure's drawing raises in the main run's process: the study is not put in
     place but left as a partial folder with both runs' files, the error is named, and no process or
     pipe is left behind."""
-    from softarm.orchestrator.runner import StudyRun, run_study
     from softarm.orchestrator.study.app.cli import report_study
-    from softarm.orchestrator.study.runs import load_scenario
-    from softarm.orchestrator.system import apply_overrides
 
-    (tmp_path / "broken_products.py").write_text(_BROKEN_PRODUCTS, encoding="utf-8")
-    monkeypatch.syspath_prepend(str(tmp_path))  # this process imports the products; the children by
-    monkeypatch.setenv(
-        "PYTHONPATH", os.pathsep.join(filter(None, (str(tmp_path), os.environ.get("PYTHONPATH"))))
-    )
-    system, label = load_scenario("default", plant_fmu.parent)
-    system = apply_overrides(system, ["experiment.stop=0.02"])
-    runs = [StudyRun(system, label, ""), StudyRun(system, "companion", "companion")]
     said: list[str] = []
     before = _open_descriptors()
-    outcome = run_study(
-        runs, tmp_path / "results", jobs=2, echo=said.append, products="broken_products:PRODUCTS",
-        comparison=("companion", "fig_compare.png", "A against B"),
-    )  # fmt: skip
+    outcome = _two_run_study(
+        tmp_path, plant_fmu, monkeypatch, "broken_products", _BROKEN_PRODUCTS, echo=said.append
+    )
     assert outcome.status == "failed" and all(r.report is not None and r.report.ok for r in outcome.runs)
     assert outcome.error == (
         "the comparison figure was not drawn: ValueError: no companion table to compare with"
@@ -226,15 +214,23 @@ PRODUCTS = dataclasses.replace(RUN_PRODUCTS, compare=_compare, figures=_figures)
 """
 
 
-def _watched_study(tmp_path: Path, plant_fmu: Path, monkeypatch: pytest.MonkeyPatch, fail: bool):
-    """A two-run study (0.02 s) of the default scenario with the FMUs in ``plant_fmu``'s folder (the
-    controller's built there too) and :data:`_WATCHING_PRODUCTS`; its outcome."""
+def _two_run_study(
+    tmp_path: Path,
+    plant_fmu: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    module: str,
+    source: str,
+    echo=lambda line: None,
+):
+    """A two-run study (0.02 s each) of the default scenario with the FMUs in ``plant_fmu``'s folder (the
+    controller's built there too) and the products ``PRODUCTS`` of ``source``, written as ``module``
+    (imported by this process and the runs' processes); its outcome. Its comparison figure, of the main
+    run against run ``companion``, is ``fig_compare.png``."""
     from softarm.orchestrator.runner import StudyRun, run_study
     from softarm.orchestrator.study.runs import load_scenario
     from softarm.orchestrator.system import apply_overrides
 
-    module = f"watching_products_{'fail' if fail else 'ok'}"
-    (tmp_path / f"{module}.py").write_text(_WATCHING_PRODUCTS.format(fail=fail), encoding="utf-8")
+    (tmp_path / f"{module}.py").write_text(source, encoding="utf-8")
     monkeypatch.syspath_prepend(str(tmp_path))  # this process imports the products; the children by
     monkeypatch.setenv(
         "PYTHONPATH", os.pathsep.join(filter(None, (str(tmp_path), os.environ.get("PYTHONPATH"))))
@@ -243,9 +239,15 @@ def _watched_study(tmp_path: Path, plant_fmu: Path, monkeypatch: pytest.MonkeyPa
     system = apply_overrides(system, ["experiment.stop=0.02"])
     runs = [StudyRun(system, label, ""), StudyRun(system, "companion", "companion")]
     return run_study(
-        runs, tmp_path / "results", jobs=2, echo=lambda line: None, products=f"{module}:PRODUCTS",
+        runs, tmp_path / "results", jobs=2, echo=echo, products=f"{module}:PRODUCTS",
         comparison=("companion", "fig_compare.png", "A against B"),
     )  # fmt: skip
+
+
+def _watched_study(tmp_path: Path, plant_fmu: Path, monkeypatch: pytest.MonkeyPatch, fail: bool):
+    """:func:`_two_run_study` with :data:`_WATCHING_PRODUCTS`."""
+    module = f"watching_products_{'fail' if fail else 'ok'}"
+    return _two_run_study(tmp_path, plant_fmu, monkeypatch, module, _WATCHING_PRODUCTS.format(fail=fail))
 
 
 def test_the_comparison_is_drawn_while_the_companion_still_draws_its_figures(
