@@ -1019,7 +1019,7 @@ class _Child:
         try:
             self.proc.stdin.write((job.to_json() + "\n").encode("utf-8"))
             self.proc.stdin.flush()  # stdin stays open: its end tells the child that the parent died
-        except OSError:  # the process has died (e.g. one started ahead that failed at import): wait()
+        except OSError:  # the process has died (e.g. one started ahead that failed at import): feed()
             # then reads no report and says how it ended, as for any run's process that died
             with contextlib.suppress(OSError):
                 self.proc.stdin.close()  # the job's unsent bytes are dropped with it
@@ -1042,7 +1042,9 @@ class _Child:
     def feed(self) -> bool:
         """Read what the report pipe has (one read: call it when the pipe is readable, or to block
         until it is) and take its lines: the note that the derived table is written, then the report.
-        Whether the report is in (:attr:`report`)."""
+        Whether the report is in (:attr:`report`). A process that is to draw the comparison figure
+        (``compare``) and reported that its run finished then stays, waiting for :meth:`compare` or
+        :meth:`finish`; any other has ended."""
         if self.report is not None:
             return True
         chunk = os.read(self.read_fd, 1 << 16)
@@ -1068,13 +1070,6 @@ class _Child:
         if not (self.compares and report.ok):
             self.finish()
         return report
-
-    def wait(self) -> RunReport:
-        """The run's report. A process that is to draw the comparison figure (``compare``) and reported
-        that its run finished stays, waiting for :meth:`compare` or :meth:`finish`; any other has ended."""
-        while not self.feed():
-            pass
-        return self.report  # type: ignore[return-value]  # feed() is True: it is set
 
     def ask(self) -> None:
         """Ask the process to draw the comparison figure (its job's ``compare``); :meth:`compare` reads
