@@ -1273,13 +1273,19 @@ def run_study(
                             pass_on()
                         finally:
                             signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-                    waiting = list(live)
+                    # poll, not select: a report pipe may have a descriptor above select's 1024 (an
+                    # API caller with many files open)
+                    waiting = {child.read_fd: child for child in live}
+                    pipes = select.poll()
+                    for fd in waiting:
+                        pipes.register(fd, select.POLLIN)
                     while waiting:
-                        readable, _, _ = select.select([c.read_fd for c in waiting], [], [])
-                        for child in [c for c in waiting if c.read_fd in readable]:
-                            if child.feed():
+                        for fd, _ in pipes.poll():
+                            child = waiting[fd]
+                            if child.feed():  # the report is in (the pipe may be closed now)
+                                pipes.unregister(fd)
+                                del waiting[fd]
                                 reports[child.run.rel] = child.report  # type: ignore[assignment]
-                                waiting.remove(child)
                                 with passing:
                                     live.remove(child)
                         if drawer is not None and _comparison_ready(drawer, comparison, live, reports):

@@ -297,3 +297,28 @@ def test_a_runs_process_collects_garbage_with_its_imports_frozen(
         seen = json.loads((tmp_path / "results" / rel / "seen.json").read_text(encoding="utf-8"))
         assert seen["gc_enabled"] is True
         assert seen["frozen"] > 10_000  # numpy's and fmpy's objects at least: tens of thousands
+
+
+def test_a_study_reads_report_pipes_above_descriptor_1024(
+    tmp_path: Path, plant_fmu: Path, controller_fmu: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A Python API caller with over a thousand files open: the runs' report pipes get descriptors
+    above 1024, which ``select`` cannot wait on; the study still reads both runs and their notes."""
+    import resource
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    resource.setrlimit(
+        resource.RLIMIT_NOFILE, (max(soft, 4096) if hard == resource.RLIM_INFINITY else hard, hard)
+    )
+    held: list[int] = []
+    try:
+        with open(os.devnull, "rb") as null:
+            while not held or held[-1] < 1100:  # the lowest free descriptors are taken first
+                held.append(os.dup(null.fileno()))
+        outcome = _watched_study(tmp_path, plant_fmu, monkeypatch, fail=False)
+    finally:
+        for fd in held:
+            os.close(fd)
+        resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
+    assert outcome.status == "ok", outcome
+    assert (tmp_path / "results" / "fig_compare.png").read_bytes() == b"compared"
